@@ -1,0 +1,217 @@
+//! FAST's fault tolerance: IssueBeacon and AcknowledgeBeacon (thesis 5.7.2, Algorithms 5.4 and
+//! 5.5).
+//!
+//! A robot whose token timer τ1 expires broadcasts a beacon and gathers acknowledgements for τ2
+//! (or until every member of the current ring has answered, which makes a spurious beacon cheap).
+//! Each acknowledgement carries the responder's rank, its configuration and the stamp of the last
+//! token it released. If the monitor answered, the beacon sender forwards the acknowledgements to
+//! it; otherwise the beacon sender becomes the monitor. The monitor forms a ring of the
+//! respondents and names the respondent whose released token is the freshest: that robot (the
+//! Nearest Active Upstream Neighbour of the lost token) sends its whole map on as the next token,
+//! with the flags of departed robots cleared so their frontiers are covered by others.
+//!
+//! Choices where the thesis is terse:
+//! - Two robots beaconing at once: the lower rank wins; the higher one abandons its own beacon and
+//!   acknowledges the other.
+//! - When a beacon sender's wait for the new ring times out, Algorithm 5.4 goes back to gathering;
+//!   here it backs off and issues a fresh beacon, exactly as a responder does in Algorithm 5.5,
+//!   since acknowledgements are only sent in answer to a beacon.
+//! - A configuration that leaves this robot out (its acknowledgement came too late) is ignored:
+//!   its beacon timer runs out and its own beacon brings it back into the ring.
+//! - Tokens of an older configuration are dropped; a token of a newer one is kept until that
+//!   configuration arrives. The highest sequence number therefore wins, as 5.7.2 requires.
+
+use std::collections::BTreeMap;
+
+use super::{Acknowledgement, BeaconId, Epoch, FastEvent, FastMessage, FastRobot, Protocol, RingConfig, Token};
+use crate::coverage::{CellState, Rank};
+use crate::time::Millis;
+
+impl FastRobot {
+    /// Algorithm 5.4, lines 1-2: broadcast a beacon and start gathering acknowledgements.
+    pub(super) fn issue_beacon(&mut self, now: Millis) {
+        self.beacon_attempts += 1;
+        let beacon = BeaconId { from: self.config.rank, attempt: self.beacon_attempts };
+        self.timers.token = None;
+        self.timers.beacon = None;
+        self.timers.backoff = None;
+        self.timers.gather = Some(now.plus(self.config.timing.beacon_timeout_ms));
+        self.protocol = Protocol::Gathering { beacon, acknowledgements: BTreeMap::new() };
+        self.event(FastEvent::BeaconIssued { beacon });
+        let me = self.config.rank;
+        // The whole team hears the beacon, so a robot left out of the last ring can rejoin.
+        let team: Vec<Rank> = self.config.team.iter().copied().filter(|r| *r != me).collect();
+        for rank in &team {
+            self.send(*rank, FastMessage::Beacon { beacon });
+        }
+        if self.all_ring_members_answered() {
+            self.timers.gather = None;
+            self.finish_gathering(now);
+        }
+    }
+
+    /// Algorithm 5.5: answer a beacon and wait for the new ring.
+    pub(super) fn acknowledge_beacon(&mut self, now: Millis, beacon: BeaconId) {
+        if let Protocol::Gathering { beacon: mine, .. } = &self.protocol {
+            if mine.from < beacon.from {
+                // Our own beacon takes precedence; the other sender will answer ours.
+                return;
+            }
+        }
+        self.timers.token = None;
+        self.timers.gather = None;
+        self.timers.backoff = None;
+        self.timers.beacon = Some(now.plus(self.config.timing.beacon_timeout_ms));
+        self.protocol = Protocol::AwaitingRing;
+        let ack = self.own_acknowledgement(beacon);
+        self.event(FastEvent::BeaconAcknowledged { beacon });
+        self.send(beacon.from, FastMessage::Acknowledgement(ack));
+    }
+
+    pub(super) fn receive_acknowledgement(&mut self, now: Millis, ack: Acknowledgement) {
+        let Protocol::Gathering { beacon, acknowledgements } = &mut self.protocol else {
+            return;
+        };
+        if ack.beacon != *beacon {
+            return;
+        }
+        acknowledgements.insert(ack.rank, ack);
+        if self.all_ring_members_answered() {
+            self.timers.gather = None;
+            self.finish_gathering(now);
+        }
+    }
+
+    fn all_ring_members_answered(&self) -> bool {
+        let Protocol::Gathering { acknowledgements, .. } = &self.protocol else {
+            return false;
+        };
+        let me = self.config.rank;
+        self.ring.iter().all(|r| *r == me || acknowledgements.contains_key(r))
+    }
+
+    /// Algorithm 5.4, lines 3-15: hand the results to a living monitor, or become the monitor.
+    pub(super) fn finish_gathering(&mut self, now: Millis) {
+        let Protocol::Gathering { beacon, acknowledgements } = std::mem::replace(&mut self.protocol, Protocol::AwaitingRing) else {
+            return;
+        };
+        let mut acks: Vec<Acknowledgement> = acknowledgements.into_values().collect();
+        acks.push(self.own_acknowledgement(beacon));
+        // The freshest configuration among the respondents names the monitor they follow.
+        let newest = acks.iter().map(|a| a.epoch).max().unwrap_or(self.epoch);
+        let monitor = newest.monitor;
+        let monitor_alive = acks.iter().any(|a| a.rank == monitor);
+        if monitor_alive && monitor != self.config.rank {
+            self.timers.beacon = Some(now.plus(self.config.timing.beacon_timeout_ms));
+            self.send(monitor, FastMessage::BeaconResults { beacon, acknowledgements: acks });
+        } else {
+            self.form_ring(now, acks);
+        }
+    }
+
+    pub(super) fn receive_beacon_results(&mut self, now: Millis, _from: Rank, beacon: BeaconId, mut acks: Vec<Acknowledgement>) {
+        let me = self.config.rank;
+        let newest = acks.iter().map(|a| a.epoch).max().unwrap_or(self.epoch);
+        if newest.monitor != me {
+            return;
+        }
+        if !acks.iter().any(|a| a.rank == me) {
+            acks.push(self.own_acknowledgement(beacon));
+        }
+        self.form_ring(now, acks);
+    }
+
+    /// As monitor, set up the network of the living robots (Algorithm 5.4, line 14).
+    fn form_ring(&mut self, now: Millis, acks: Vec<Acknowledgement>) {
+        let me = self.config.rank;
+        let number = acks.iter().map(|a| a.epoch.number).max().unwrap_or(self.epoch.number) + 1;
+        let mut ring: Vec<Rank> = acks.iter().map(|a| a.rank).collect();
+        ring.sort();
+        ring.dedup();
+        // The freshest released token; ties (nobody released one yet) go to the lowest rank.
+        let freshest = acks
+            .iter()
+            .max_by(|a, b| a.last_released.seq.cmp(&b.last_released.seq).then_with(|| b.rank.cmp(&a.rank)))
+            .map(|a| (a.rank, a.last_released))
+            .unwrap_or((me, self.last_released));
+        let config = RingConfig {
+            epoch: Epoch { number, monitor: me },
+            ring: ring.clone(),
+            resume_from: freshest.0,
+            resume: freshest.1,
+            flags: acks.iter().filter_map(|a| Some((a.rank, a.target?))).collect(),
+        };
+        let removed: Vec<Rank> = self.ring.iter().copied().filter(|r| !ring.contains(r)).collect();
+        self.event(FastEvent::RingFormed { epoch: number, ring: ring.clone(), removed, resume_from: freshest.0 });
+        for rank in ring.iter().copied().filter(|r| *r != me) {
+            self.send(rank, FastMessage::RingConfig(config.clone()));
+        }
+        self.adopt_ring(now, config);
+    }
+
+    /// Join a new configuration; the freshest survivor sends its map on as the next token.
+    pub(super) fn adopt_ring(&mut self, now: Millis, config: RingConfig) {
+        let me = self.config.rank;
+        if config.epoch <= self.epoch || !config.ring.contains(&me) {
+            return;
+        }
+        self.epoch = config.epoch;
+        self.ring = config.ring.clone();
+        self.protocol = Protocol::Running;
+        self.timers.gather = None;
+        self.timers.beacon = None;
+        self.timers.backoff = None;
+        self.timers.token = None;
+        let ring = self.ring.clone();
+        let cleared_flags = self.map.clear_flags_except(|r| ring.contains(&r));
+        for (rank, cell) in &config.flags {
+            if self.map.state(*cell) == CellState::Frontier {
+                self.map.set(*cell, CellState::Flagged(*rank));
+            }
+        }
+        self.event(FastEvent::RingAdopted { epoch: config.epoch.number, monitor: config.epoch.monitor, cleared_flags });
+        if self.held_token.as_ref().is_some_and(|t| t.epoch < self.epoch) {
+            self.held_token = None;
+        }
+        if config.resume_from == me {
+            let seq = config.resume.seq.max(self.last_released.seq).max(self.last_accepted_seq.unwrap_or(0)) + 1;
+            let to = self.downstream();
+            let token = Token {
+                seq,
+                epoch: self.epoch,
+                round: config.resume.round,
+                from: me,
+                to,
+                updates: Vec::new(),
+                full_map: Some(self.map.cells().to_vec()),
+                complete_by: None,
+            };
+            self.release(token);
+        }
+        self.enter_entry_section(now);
+    }
+
+    /// Algorithm 5.5, lines 5-7: the ring was not set up in time; wait rank x τ2 / 2, then beacon.
+    pub(super) fn back_off(&mut self, now: Millis) {
+        if self.protocol != Protocol::AwaitingRing {
+            return;
+        }
+        self.protocol = Protocol::BackingOff;
+        let wait = u64::from(self.config.rank.0) * self.config.timing.beacon_timeout_ms / 2;
+        if wait == 0 {
+            self.issue_beacon(now);
+        } else {
+            self.timers.backoff = Some(now.plus(wait));
+        }
+    }
+
+    fn own_acknowledgement(&self, beacon: BeaconId) -> Acknowledgement {
+        Acknowledgement {
+            beacon,
+            rank: self.config.rank,
+            last_released: self.last_released,
+            target: self.target,
+            epoch: self.epoch,
+        }
+    }
+}

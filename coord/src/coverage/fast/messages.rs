@@ -1,0 +1,135 @@
+//! What FAST robots say to each other (thesis figure 5.3 and Algorithms 5.4-5.5).
+//!
+//! These are the payloads; `wire` wraps them in versioned frames for the transports.
+
+use std::cmp::Ordering;
+
+use serde::{Deserialize, Serialize};
+
+use crate::coverage::map::{CellState, CellUpdate};
+use crate::coverage::Rank;
+use crate::grid::Cell;
+
+/// A token-ring configuration's identity. A newer configuration has a larger `number`; two
+/// configurations formed concurrently with the same number are ordered by the monitor's rank, the
+/// lower rank winning, so every robot settles on the same one.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub struct Epoch {
+    /// How many re-formations precede this configuration.
+    pub number: u64,
+    /// The monitor that formed it.
+    pub monitor: Rank,
+}
+
+impl Epoch {
+    /// The configuration set up at start-up: rank 0 is the initial monitor (thesis 5.6.2).
+    pub const INITIAL: Epoch = Epoch { number: 0, monitor: Rank(0) };
+}
+
+impl Ord for Epoch {
+    fn cmp(&self, other: &Self) -> Ordering {
+        self.number.cmp(&other.number).then_with(|| other.monitor.cmp(&self.monitor))
+    }
+}
+
+impl PartialOrd for Epoch {
+    fn partial_cmp(&self, other: &Self) -> Option<Ordering> {
+        Some(self.cmp(other))
+    }
+}
+
+/// Identifies one released token: enough for a beacon sender to tell the freshest survivor.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub struct TokenStamp {
+    /// The token's sequence number (0: this robot never released a token).
+    pub seq: u64,
+    /// The iteration it belonged to.
+    pub round: u64,
+}
+
+/// The token (thesis figure 5.3): sequence number, sender, receiver and map updates.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Token {
+    /// Incremented by every holder; the highest sequence number wins after a failure.
+    pub seq: u64,
+    /// The ring configuration this token circulates in; tokens of older configurations are stale.
+    pub epoch: Epoch,
+    /// The iteration: the monitor increments it each time the token reaches it.
+    pub round: u64,
+    /// Sender rank.
+    pub from: Rank,
+    /// Receiver rank.
+    pub to: Rank,
+    /// The exclusive-or of the sender's map before and after its critical section (eq. 5.2),
+    /// which carries every change of the last ring round: at most nine cells per robot.
+    pub updates: Vec<CellUpdate>,
+    /// A whole map, sent only by the survivor that resumes the ring after a re-formation
+    /// (thesis 5.7.2, "receive map from NAUN"), in row-major order.
+    pub full_map: Option<Vec<CellState>>,
+    /// Set by the first robot that sees no frontier left; the token then makes one last lap so
+    /// every robot learns that coverage is complete (Algorithm 5.2, line 20).
+    pub complete_by: Option<Rank>,
+}
+
+/// Names one beacon: who issued it and which of its attempts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
+pub struct BeaconId {
+    /// The beacon sender.
+    pub from: Rank,
+    /// The sender's attempt counter.
+    pub attempt: u32,
+}
+
+/// The answer to a beacon (Algorithm 5.5, line 3).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Acknowledgement {
+    /// The beacon being answered.
+    pub beacon: BeaconId,
+    /// The responding robot.
+    pub rank: Rank,
+    /// The last token this robot released.
+    pub last_released: TokenStamp,
+    /// The frontier this robot holds, if any, so its flag survives the re-formation.
+    pub target: Option<Cell>,
+    /// The configuration this robot is in, and so who it believes the monitor is.
+    pub epoch: Epoch,
+}
+
+/// A new ring configuration, sent by the monitor to every member (Algorithm 5.4, line 14).
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct RingConfig {
+    /// The new configuration's identity; its `monitor` is the robot that formed it.
+    pub epoch: Epoch,
+    /// Members in increasing rank order.
+    pub ring: Vec<Rank>,
+    /// The member whose last released token is the freshest; it sends its map on (the NAUN).
+    pub resume_from: Rank,
+    /// That token's stamp.
+    pub resume: TokenStamp,
+    /// The frontiers the members reported holding, re-asserted so a flag set just before a
+    /// failure is not lost.
+    pub flags: Vec<(Rank, Cell)>,
+}
+
+/// Every message a FAST robot sends to another.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub enum FastMessage {
+    /// The token.
+    Token(Token),
+    /// A beacon (Algorithm 5.4, line 1): who is alive?
+    Beacon {
+        /// The beacon's id.
+        beacon: BeaconId,
+    },
+    /// An acknowledgement of a beacon.
+    Acknowledgement(Acknowledgement),
+    /// The beacon sender forwards what it gathered to a living monitor (Algorithm 5.4, line 4).
+    BeaconResults {
+        /// The beacon the acknowledgements answered.
+        beacon: BeaconId,
+        /// Every acknowledgement, the sender's own included.
+        acknowledgements: Vec<Acknowledgement>,
+    },
+    /// A new ring configuration.
+    RingConfig(RingConfig),
+}

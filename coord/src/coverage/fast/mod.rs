@@ -1,0 +1,544 @@
+//! FAST: Frontier Allocation Synchronized by Token passing (thesis chapter 5, sections 5.4-5.7).
+//!
+//! One [`FastRobot`] is one robot's decision maker. It holds the robot's local map, takes part
+//! in the token ring and, when it holds the token, picks its next frontier (Algorithm 5.3,
+//! [`select`]) and asks its body for a one-cell move. Failures are handled by the beacon protocol
+//! of Algorithms 5.4 and 5.5 ([`fault`]).
+//!
+//! The robot finite-state machine of thesis figure 5.2 appears as [`FsmState`]: *sense
+//! neighbouring cells* while the body senses, *wait for token* with the token timer τ1 armed,
+//! *critical section* (one call, atomic), *move towards target* while the body steps, and
+//! *handle timeout* during a re-formation. A robot accepts the token only once its move and
+//! sensing are done, so the order of decisions is fixed by the ring alone: this is what lets a
+//! live fleet and the simulated host produce the same run.
+//!
+//! Choices where the thesis is silent, also listed in docs/algorithms.md:
+//! - A robot keeps its allotted frontier until someone visits it or it is cleared; it only calls
+//!   SelectNextTarget when it holds none. This keeps the token's updates within nine cells per
+//!   robot (5.6.4: seven new frontiers, one flag, one visit).
+//! - The first robot to see no frontier left marks the token complete; it makes one more lap so
+//!   every robot stops, instead of robots dropping out of the ring one by one.
+//!
+//! This module is not a host: it never sends anything itself. Drain [`FastRobot::poll_output`]
+//! after every input and wake the node at [`FastRobot::poll_timeout`].
+
+pub mod fault;
+pub mod messages;
+pub mod select;
+pub mod timing;
+
+use std::collections::{BTreeMap, VecDeque};
+
+use serde::{Deserialize, Serialize};
+
+use crate::coverage::map::{CellState, CoverageMap};
+use crate::coverage::{BodyCommand, Rank, SenseReading};
+use crate::grid::{Cell, GridSize};
+use crate::time::Millis;
+
+pub use messages::{Acknowledgement, BeaconId, Epoch, FastMessage, RingConfig, Token, TokenStamp};
+pub use select::PreferredDirection;
+pub use timing::FastTiming;
+
+/// Everything a FAST robot is configured with at network set-up (thesis 5.7.1).
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct FastConfig {
+    /// This robot's rank.
+    pub rank: Rank,
+    /// Every robot of the team at start-up, including this one.
+    pub team: Vec<Rank>,
+    /// The grid's dimensions (the map itself is unknown and discovered by sensing).
+    pub size: GridSize,
+    /// The global preferred direction θ_P (5.6.3).
+    pub preferred_direction: PreferredDirection,
+    /// τ1 and τ2.
+    pub timing: FastTiming,
+}
+
+/// The states of the robot FSM of thesis figure 5.2.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum FsmState {
+    /// The body is sensing the neighbouring cells.
+    SenseNeighbouringCells,
+    /// Waiting for the token, token timer armed.
+    WaitForToken,
+    /// Holding the token. Never observable between calls: the critical section is one call.
+    CriticalSection,
+    /// The body is stepping towards the target.
+    MoveTowardsTarget,
+    /// A timeout is being handled: beacon, acknowledgements, ring re-formation.
+    HandleTimeout,
+    /// Coverage is complete.
+    Finished,
+}
+
+/// Something worth recording in a run's trace, reported by a node (the host adds rank and time).
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(tag = "event", rename_all = "snake_case")]
+pub enum FastEvent {
+    /// The monitor accepted the token and so began a new iteration.
+    RoundStarted {
+        /// The iteration that began.
+        round: u64,
+    },
+    /// This robot entered its critical section.
+    TokenAccepted {
+        /// The token's sequence number as received.
+        seq: u64,
+        /// The iteration.
+        round: u64,
+        /// The ring configuration number.
+        epoch: u64,
+        /// The sender.
+        from: Rank,
+    },
+    /// This robot's allotted frontier changed (None: it holds none and stays where it is).
+    TargetSelected {
+        /// The new target.
+        cell: Option<Cell>,
+        /// The token sequence number under which it was chosen.
+        seq: u64,
+    },
+    /// This robot released the token.
+    TokenReleased {
+        /// The released token's sequence number.
+        seq: u64,
+        /// The receiver.
+        to: Rank,
+        /// How many cell updates it carried.
+        updates: usize,
+        /// Whether it carried a whole map (the first token after a re-formation).
+        full_map: bool,
+    },
+    /// A token was ignored (stale sequence number or configuration, or not addressed to us).
+    TokenDropped {
+        /// Its sequence number.
+        seq: u64,
+        /// Why.
+        reason: String,
+    },
+    /// The token timer (or a beacon back-off) expired and this robot issued a beacon.
+    BeaconIssued {
+        /// The beacon.
+        beacon: BeaconId,
+    },
+    /// This robot acknowledged a beacon.
+    BeaconAcknowledged {
+        /// The beacon.
+        beacon: BeaconId,
+    },
+    /// This robot, as monitor, formed a new ring.
+    RingFormed {
+        /// The new configuration number.
+        epoch: u64,
+        /// Members.
+        ring: Vec<Rank>,
+        /// Members of the previous ring that did not answer.
+        removed: Vec<Rank>,
+        /// The survivor that resumes the token.
+        resume_from: Rank,
+    },
+    /// This robot joined a new ring configuration.
+    RingAdopted {
+        /// The configuration number.
+        epoch: u64,
+        /// Its monitor.
+        monitor: Rank,
+        /// Flags of departed robots cleared in this robot's map.
+        cleared_flags: usize,
+    },
+    /// Coverage is complete as far as this robot can see.
+    Finished {
+        /// The iteration in which it learned so.
+        round: u64,
+    },
+}
+
+/// What a [`FastRobot`] asks its host to do.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Output {
+    /// Send a message to one peer (a broadcast is one `Send` per peer).
+    Send {
+        /// The receiver.
+        to: Rank,
+        /// The message.
+        message: FastMessage,
+    },
+    /// Command the body.
+    Body(BodyCommand),
+    /// Record an event in the trace.
+    Event(FastEvent),
+}
+
+/// Where the robot's protocol stands (the token-ring part of figure 5.2's states).
+#[derive(Debug, Clone, PartialEq, Eq)]
+enum Protocol {
+    /// In a ring, taking turns with the token.
+    Running,
+    /// This robot issued a beacon and is gathering acknowledgements until the gather deadline
+    /// (Algorithm 5.4, lines 1-2).
+    Gathering { beacon: BeaconId, acknowledgements: BTreeMap<Rank, Acknowledgement> },
+    /// Acknowledged a beacon (or forwarded results to the monitor) and waits for a new ring,
+    /// beacon timer armed (Algorithm 5.5, lines 4-12; Algorithm 5.4, lines 5-10).
+    AwaitingRing,
+    /// The beacon timer expired; waiting rank x τ2 / 2 before beaconing (Algorithm 5.5, line 6).
+    BackingOff,
+    /// Coverage complete.
+    Finished,
+}
+
+/// The armed deadlines. Each kind is armed at most once; re-arming replaces the deadline.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+struct Timers {
+    /// τ1: the token should be back by then.
+    token: Option<Millis>,
+    /// τ2 after a beacon this robot issued: stop gathering acknowledgements.
+    gather: Option<Millis>,
+    /// τ2 after acknowledging: a new ring should be set up by then.
+    beacon: Option<Millis>,
+    /// End of the rank-proportional back-off before beaconing.
+    backoff: Option<Millis>,
+}
+
+impl Timers {
+    fn earliest(&self) -> Option<Millis> {
+        [self.token, self.gather, self.beacon, self.backoff].into_iter().flatten().min()
+    }
+}
+
+/// One robot running FAST.
+#[derive(Debug, Clone)]
+pub struct FastRobot {
+    config: FastConfig,
+    /// The local map, M_i (5.6.4).
+    map: CoverageMap,
+    /// The map as it was when this robot last released the token, M_i^{t-1} in eq. 5.2.
+    released_map: CoverageMap,
+    position: Option<Cell>,
+    /// Sensings not yet written into the map; they are integrated in the critical section (5.6.5).
+    pending_sensings: Vec<SenseReading>,
+    /// The frontier allotted to this robot.
+    target: Option<Cell>,
+    /// Whether a body command is outstanding.
+    body_busy: bool,
+    protocol: Protocol,
+    epoch: Epoch,
+    ring: Vec<Rank>,
+    /// The sequence number of the last token this robot accepted.
+    last_accepted_seq: Option<u64>,
+    last_released: TokenStamp,
+    /// A token that arrived while the body was busy or before its configuration was adopted.
+    held_token: Option<Token>,
+    /// Whether the initial monitor has generated the first token.
+    token_generated: bool,
+    beacon_attempts: u32,
+    timers: Timers,
+    outputs: VecDeque<Output>,
+}
+
+impl FastRobot {
+    /// A robot at network set-up: the ring is the whole team, rank 0 is the monitor.
+    pub fn new(config: FastConfig) -> Self {
+        let mut ring = config.team.clone();
+        ring.sort();
+        ring.dedup();
+        let map = CoverageMap::new(config.size);
+        let epoch = Epoch { number: 0, monitor: ring.first().copied().unwrap_or(config.rank) };
+        Self {
+            released_map: map.clone(),
+            map,
+            position: None,
+            pending_sensings: Vec::new(),
+            target: None,
+            body_busy: false,
+            protocol: Protocol::Running,
+            epoch,
+            ring,
+            last_accepted_seq: None,
+            last_released: TokenStamp::default(),
+            held_token: None,
+            token_generated: false,
+            beacon_attempts: 0,
+            timers: Timers::default(),
+            outputs: VecDeque::new(),
+            config,
+        }
+    }
+
+    /// This robot's rank.
+    pub fn rank(&self) -> Rank {
+        self.config.rank
+    }
+
+    /// The robot's local map.
+    pub fn map(&self) -> &CoverageMap {
+        &self.map
+    }
+
+    /// The current ring members, in rank order.
+    pub fn ring(&self) -> &[Rank] {
+        &self.ring
+    }
+
+    /// The current monitor.
+    pub fn monitor(&self) -> Rank {
+        self.epoch.monitor
+    }
+
+    /// The frontier allotted to this robot, if any.
+    pub fn target(&self) -> Option<Cell> {
+        self.target
+    }
+
+    /// Whether coverage is complete as far as this robot knows.
+    pub fn is_finished(&self) -> bool {
+        self.protocol == Protocol::Finished
+    }
+
+    /// The state of figure 5.2 the robot is in.
+    pub fn fsm_state(&self) -> FsmState {
+        match self.protocol {
+            Protocol::Finished => FsmState::Finished,
+            Protocol::Gathering { .. } | Protocol::AwaitingRing | Protocol::BackingOff => FsmState::HandleTimeout,
+            Protocol::Running if self.body_busy && self.position.is_none() => FsmState::SenseNeighbouringCells,
+            Protocol::Running if self.body_busy => FsmState::MoveTowardsTarget,
+            Protocol::Running => FsmState::WaitForToken,
+        }
+    }
+
+    /// The team has been set up: sense the start cell.
+    pub fn handle_start(&mut self, _now: Millis) {
+        self.body_busy = true;
+        self.outputs.push_back(Output::Body(BodyCommand::Sense));
+    }
+
+    /// The body finished sensing (after start-up or after a move).
+    pub fn handle_body_report(&mut self, now: Millis, reading: SenseReading) {
+        self.body_busy = false;
+        self.position = Some(reading.at);
+        self.pending_sensings.push(reading);
+        if self.protocol != Protocol::Running {
+            return;
+        }
+        // The initial monitor creates the token once it has sensed its start cell (5.6.2).
+        if !self.token_generated && self.epoch == Epoch::INITIAL && self.config.rank == self.epoch.monitor && self.last_accepted_seq.is_none() {
+            self.token_generated = true;
+            let me = self.config.rank;
+            self.held_token = Some(Token {
+                seq: 0,
+                epoch: self.epoch,
+                round: 0,
+                from: me,
+                to: me,
+                updates: Vec::new(),
+                full_map: None,
+                complete_by: None,
+            });
+        }
+        self.enter_entry_section(now);
+    }
+
+    /// A message from a peer.
+    pub fn handle_peer_message(&mut self, now: Millis, from: Rank, message: FastMessage) {
+        if self.protocol == Protocol::Finished {
+            return;
+        }
+        match message {
+            FastMessage::Token(token) => self.receive_token(now, token),
+            FastMessage::Beacon { beacon } => self.acknowledge_beacon(now, beacon),
+            FastMessage::Acknowledgement(ack) => self.receive_acknowledgement(now, ack),
+            FastMessage::BeaconResults { beacon, acknowledgements } => {
+                self.receive_beacon_results(now, from, beacon, acknowledgements)
+            }
+            FastMessage::RingConfig(config) => self.adopt_ring(now, config),
+        }
+    }
+
+    /// Fires every timer whose deadline is at or before `now`.
+    pub fn handle_timeout(&mut self, now: Millis) {
+        let due = |deadline: Option<Millis>| deadline.is_some_and(|d| d <= now);
+        if due(self.timers.token) {
+            self.timers.token = None;
+            self.issue_beacon(now);
+        }
+        if due(self.timers.gather) {
+            self.timers.gather = None;
+            self.finish_gathering(now);
+        }
+        if due(self.timers.beacon) {
+            self.timers.beacon = None;
+            self.back_off(now);
+        }
+        if due(self.timers.backoff) {
+            self.timers.backoff = None;
+            self.issue_beacon(now);
+        }
+    }
+
+    /// The earliest instant at which [`FastRobot::handle_timeout`] should be called.
+    pub fn poll_timeout(&self) -> Option<Millis> {
+        self.timers.earliest()
+    }
+
+    /// The next output, if any.
+    pub fn poll_output(&mut self) -> Option<Output> {
+        self.outputs.pop_front()
+    }
+
+    /// The next robot in the ring after this one, the Nearest Downstream Neighbour (5.7.1).
+    fn downstream(&self) -> Rank {
+        let me = self.config.rank;
+        self.ring.iter().copied().find(|r| *r > me).or_else(|| self.ring.first().copied()).unwrap_or(me)
+    }
+
+    fn event(&mut self, event: FastEvent) {
+        self.outputs.push_back(Output::Event(event));
+    }
+
+    fn send(&mut self, to: Rank, message: FastMessage) {
+        self.outputs.push_back(Output::Send { to, message });
+    }
+
+    /// Entry section (Algorithm 5.2, line 3): take a waiting token, or arm the token timer.
+    fn enter_entry_section(&mut self, now: Millis) {
+        if self.protocol != Protocol::Running || self.body_busy {
+            return;
+        }
+        if let Some(token) = self.held_token.take() {
+            if token.epoch == self.epoch {
+                self.critical_section(now, token);
+                return;
+            }
+            if token.epoch > self.epoch {
+                // Its configuration has not reached us yet; keep it for when it does.
+                self.held_token = Some(token);
+            }
+        }
+        self.timers.token = Some(now.plus(self.config.timing.token_timeout_ms));
+    }
+
+    fn receive_token(&mut self, now: Millis, token: Token) {
+        let drop_reason = if token.to != self.config.rank {
+            Some(format!("addressed to {}", token.to))
+        } else if token.epoch < self.epoch {
+            Some(format!("stale configuration {}", token.epoch.number))
+        } else if let Some(seen) = self.last_accepted_seq.filter(|seen| token.seq <= *seen) {
+            Some(format!("stale sequence number (accepted {seen} already)"))
+        } else {
+            None
+        };
+        if let Some(reason) = drop_reason {
+            self.event(FastEvent::TokenDropped { seq: token.seq, reason });
+            return;
+        }
+        let newer = self.held_token.as_ref().is_none_or(|held| (token.epoch, token.seq) > (held.epoch, held.seq));
+        if newer {
+            self.held_token = Some(token);
+        }
+        self.enter_entry_section(now);
+    }
+
+    /// Critical section (Algorithm 5.2, lines 14-18), then the move of the remainder section.
+    fn critical_section(&mut self, now: Millis, token: Token) {
+        self.timers.token = None;
+        let me = self.config.rank;
+        let round = if me == self.epoch.monitor { token.round + 1 } else { token.round };
+        if me == self.epoch.monitor {
+            self.event(FastEvent::RoundStarted { round });
+        }
+        self.event(FastEvent::TokenAccepted { seq: token.seq, round, epoch: token.epoch.number, from: token.from });
+
+        // Line 14: read the token and update the map (5.6.5): others' changes first, then ours,
+        // which are newer.
+        match &token.full_map {
+            Some(cells) => match CoverageMap::from_cells(self.config.size, cells.clone()) {
+                Some(map) => self.map = map,
+                None => self.event(FastEvent::TokenDropped {
+                    seq: token.seq,
+                    reason: "full map of the wrong size; updates applied without it".to_owned(),
+                }),
+            },
+            None => self.map.apply(&token.updates),
+        }
+        for reading in std::mem::take(&mut self.pending_sensings) {
+            self.map.integrate_sensing(&reading);
+        }
+
+        // Line 15: the sequence number.
+        self.last_accepted_seq = Some(token.seq);
+        let seq = token.seq + 1;
+
+        if let Some(origin) = token.complete_by {
+            self.finish(round);
+            let next = self.downstream();
+            if next != origin && next != me {
+                self.release(Token { seq, round, from: me, to: next, complete_by: Some(origin), ..token });
+            }
+            return;
+        }
+
+        // Lines 16-17: keep the allotted frontier while it is still ours, else select and flag.
+        let still_ours = self.target.is_some_and(|cell| self.map.state(cell) == CellState::Flagged(me));
+        if !still_ours {
+            let at = self.position.unwrap_or(Cell::new(0, 0));
+            let selected = select::select_next_target(&self.map, at, self.config.preferred_direction);
+            if let Some(cell) = selected {
+                self.map.set(cell, CellState::Flagged(me));
+            }
+            if selected != self.target {
+                self.event(FastEvent::TargetSelected { cell: selected, seq });
+            }
+            self.target = selected;
+        }
+
+        let next = self.downstream();
+        if !self.map.has_open_frontiers() {
+            // Line 20: nothing left to cover. One last lap tells everyone.
+            self.finish(round);
+            if next != me {
+                self.release(Token { seq, round, from: me, to: next, updates: self.map.diff_since(&self.released_map), full_map: None, complete_by: Some(me), epoch: self.epoch });
+            }
+            return;
+        }
+
+        // Line 18: release the token with the exclusive-or of our map (eq. 5.2).
+        let updates = self.map.diff_since(&self.released_map);
+        self.release(Token { seq, epoch: self.epoch, round, from: me, to: next, updates, full_map: None, complete_by: None });
+
+        // Line 19: one step closer to the target. Without one the robot stays, and waits again.
+        let step = match (self.position, self.target) {
+            (Some(at), Some(target)) => select::next_step(&self.map, at, target),
+            _ => None,
+        };
+        match step {
+            Some(cell) => {
+                self.body_busy = true;
+                self.outputs.push_back(Output::Body(BodyCommand::MoveTo { cell, round }));
+            }
+            None => self.enter_entry_section(now),
+        }
+    }
+
+    fn release(&mut self, token: Token) {
+        self.released_map = self.map.clone();
+        self.last_released = TokenStamp { seq: token.seq, round: token.round };
+        self.event(FastEvent::TokenReleased {
+            seq: token.seq,
+            to: token.to,
+            updates: token.updates.len(),
+            full_map: token.full_map.is_some(),
+        });
+        let to = token.to;
+        self.send(to, FastMessage::Token(token));
+    }
+
+    fn finish(&mut self, round: u64) {
+        self.protocol = Protocol::Finished;
+        self.timers = Timers::default();
+        self.held_token = None;
+        self.event(FastEvent::Finished { round });
+    }
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,206 @@
+//! A robot's local instance of the coverage map: a thresholded occupancy grid with the states of
+//! thesis 5.6.4 (visited, flagged, unvisited, frontier, occupied).
+//!
+//! "Unvisited" in the thesis is a cell nobody has sensed yet; here it is [`CellState::Unknown`].
+//! A frontier is a cell known to be free that nobody has visited; a flagged cell is a frontier
+//! allotted to one robot.
+
+use serde::{Deserialize, Serialize};
+
+use super::{Rank, SenseReading};
+use crate::grid::{Cell, GridSize};
+
+/// The state of one cell in a robot's local map (thesis 5.6.4).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Default, Serialize, Deserialize)]
+pub enum CellState {
+    /// Not sensed by anyone yet ("unvisited" in the thesis).
+    #[default]
+    Unknown,
+    /// Sensed as an obstacle.
+    Occupied,
+    /// Sensed as free, not visited, not allotted.
+    Frontier,
+    /// A frontier allotted to the robot of this rank.
+    Flagged(Rank),
+    /// Visited by some robot.
+    Visited,
+}
+
+impl CellState {
+    /// Whether a robot may plan a path through a cell in this state. Unknown cells are treated as
+    /// blocked: a robot only plans over cells someone has sensed.
+    pub fn is_known_free(self) -> bool {
+        matches!(self, CellState::Frontier | CellState::Flagged(_) | CellState::Visited)
+    }
+}
+
+/// One changed cell, as carried by the token (thesis eq. 5.2).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct CellUpdate {
+    /// The cell.
+    pub cell: Cell,
+    /// Its new state.
+    pub state: CellState,
+}
+
+/// A robot's local map.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct CoverageMap {
+    size: GridSize,
+    cells: Vec<CellState>,
+}
+
+impl CoverageMap {
+    /// An all-unknown map of `size`.
+    pub fn new(size: GridSize) -> Self {
+        Self { size, cells: vec![CellState::Unknown; size.cell_count()] }
+    }
+
+    /// A map from a row-major state vector, if its length matches `size`.
+    pub fn from_cells(size: GridSize, cells: Vec<CellState>) -> Option<Self> {
+        (cells.len() == size.cell_count()).then_some(Self { size, cells })
+    }
+
+    /// The grid's dimensions.
+    pub fn size(&self) -> GridSize {
+        self.size
+    }
+
+    /// Row-major cell states.
+    pub fn cells(&self) -> &[CellState] {
+        &self.cells
+    }
+
+    /// The state of `cell`; cells outside the grid read as [`CellState::Occupied`].
+    pub fn state(&self, cell: Cell) -> CellState {
+        if self.size.contains(cell) {
+            self.cells[self.size.index(cell)]
+        } else {
+            CellState::Occupied
+        }
+    }
+
+    /// Sets `cell` to `state`; cells outside the grid are ignored, since they come from peers
+    /// and a bad update must not panic the node.
+    pub fn set(&mut self, cell: Cell, state: CellState) {
+        if self.size.contains(cell) {
+            let idx = self.size.index(cell);
+            self.cells[idx] = state;
+        }
+    }
+
+    /// Records a sensing: the robot's own cell becomes visited, free unknown neighbours become
+    /// frontiers and blocked neighbours become occupied (thesis 5.6.5, the robot's own updates).
+    pub fn integrate_sensing(&mut self, reading: &SenseReading) {
+        self.set(reading.at, CellState::Visited);
+        for (cell, free) in self.size.neighbours_with_reading(reading) {
+            match (free, self.state(cell)) {
+                (true, CellState::Unknown) => self.set(cell, CellState::Frontier),
+                (false, _) => self.set(cell, CellState::Occupied),
+                _ => {}
+            }
+        }
+    }
+
+    /// Overwrites cells with the states carried by a token.
+    pub fn apply(&mut self, updates: &[CellUpdate]) {
+        for update in updates {
+            self.set(update.cell, update.state);
+        }
+    }
+
+    /// The cells whose state differs from `earlier` (the exclusive-or of eq. 5.2), in row-major
+    /// order. `earlier` must have the same size.
+    pub fn diff_since(&self, earlier: &CoverageMap) -> Vec<CellUpdate> {
+        self.cells
+            .iter()
+            .zip(earlier.cells.iter())
+            .enumerate()
+            .filter(|(_, (now, then))| now != then)
+            .map(|(idx, (now, _))| CellUpdate { cell: self.size.cell_at(idx), state: *now })
+            .collect()
+    }
+
+    /// Turns every cell flagged by a rank that `keep` rejects back into a frontier (thesis 5.7.2:
+    /// the cells chosen by failed robots are assumed unvisited). Returns how many were cleared.
+    pub fn clear_flags_except(&mut self, keep: impl Fn(Rank) -> bool) -> usize {
+        let mut cleared = 0;
+        for state in &mut self.cells {
+            if let CellState::Flagged(rank) = *state {
+                if !keep(rank) {
+                    *state = CellState::Frontier;
+                    cleared += 1;
+                }
+            }
+        }
+        cleared
+    }
+
+    /// Whether any frontier, allotted or not, remains (the loop condition of Algorithm 5.2).
+    pub fn has_open_frontiers(&self) -> bool {
+        self.cells.iter().any(|s| matches!(s, CellState::Frontier | CellState::Flagged(_)))
+    }
+
+    /// All unallotted frontier cells, in row-major order.
+    pub fn frontiers(&self) -> impl Iterator<Item = Cell> + '_ {
+        self.cells
+            .iter()
+            .enumerate()
+            .filter(|(_, s)| **s == CellState::Frontier)
+            .map(|(idx, _)| self.size.cell_at(idx))
+    }
+}
+
+impl GridSize {
+    /// Pairs each in-grid neighbour of a reading's cell with whether it was sensed free.
+    pub fn neighbours_with_reading(self, reading: &SenseReading) -> impl Iterator<Item = (Cell, bool)> + '_ {
+        let at = reading.at;
+        crate::grid::NEIGHBOUR_OFFSETS
+            .into_iter()
+            .zip(reading.neighbours)
+            .filter_map(move |(offset, free)| Some((self.offset(at, offset)?, free?)))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sensing_marks_visited_frontiers_and_obstacles() {
+        let size = GridSize { height: 3, width: 3 };
+        let mut map = CoverageMap::new(size);
+        let mut neighbours = [Some(true); 8];
+        neighbours[0] = Some(false);
+        map.integrate_sensing(&SenseReading { at: Cell::new(1, 1), neighbours });
+        assert_eq!(map.state(Cell::new(1, 1)), CellState::Visited);
+        assert_eq!(map.state(Cell::new(0, 1)), CellState::Occupied);
+        assert_eq!(map.state(Cell::new(0, 0)), CellState::Frontier);
+        assert_eq!(map.frontiers().count(), 7);
+    }
+
+    #[test]
+    fn diff_is_exactly_the_changed_cells() {
+        let size = GridSize { height: 4, width: 4 };
+        let before = CoverageMap::new(size);
+        let mut after = before.clone();
+        after.set(Cell::new(2, 3), CellState::Flagged(Rank(1)));
+        after.set(Cell::new(0, 0), CellState::Visited);
+        let diff = after.diff_since(&before);
+        assert_eq!(diff.len(), 2);
+        let mut replayed = before.clone();
+        replayed.apply(&diff);
+        assert_eq!(replayed, after);
+    }
+
+    #[test]
+    fn clearing_flags_keeps_the_living() {
+        let size = GridSize { height: 1, width: 3 };
+        let mut map = CoverageMap::new(size);
+        map.set(Cell::new(0, 0), CellState::Flagged(Rank(0)));
+        map.set(Cell::new(0, 1), CellState::Flagged(Rank(1)));
+        assert_eq!(map.clear_flags_except(|r| r == Rank(0)), 1);
+        assert_eq!(map.state(Cell::new(0, 1)), CellState::Frontier);
+        assert_eq!(map.state(Cell::new(0, 0)), CellState::Flagged(Rank(0)));
+    }
+}

@@ -1,0 +1,115 @@
+//! The fault schedule: which robots die when, with the same meaning on both hosts.
+//!
+//! A kill fires when an iteration begins (the monitor accepts the token, which both hosts see as
+//! a `round_started` event), or, for `while_holding_token`, the moment the named robot accepts the
+//! token in that iteration or later, so it dies inside its critical section and the token is lost.
+//! The failure experiment of thesis 5.9.1 kills one random robot every 250 iterations until one
+//! is left: [`FaultSchedule::every`] picks that robot with a small seeded generator (SplitMix64,
+//! written here because it is six lines and must give the same choice on both hosts).
+
+use std::collections::BTreeSet;
+
+use coord::coverage::Rank;
+use serde::{Deserialize, Serialize};
+
+/// One scheduled kill of a named robot.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Kill {
+    /// The robot to kill.
+    pub rank: Rank,
+    /// The iteration at (or after) which it dies.
+    pub at_iteration: u64,
+    /// Kill it while it holds the token, rather than when the iteration begins.
+    #[serde(default)]
+    pub while_holding_token: bool,
+}
+
+/// Kill a pseudo-randomly chosen robot every `iterations` iterations, never the last one.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct KillEvery {
+    /// The period, in iterations (250 in thesis 5.9.1).
+    pub iterations: u64,
+    /// Seeds the choice of victim.
+    pub seed: u64,
+}
+
+/// All faults of a run.
+#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct FaultSchedule {
+    /// Named kills.
+    pub kills: Vec<Kill>,
+    /// A periodic random kill.
+    pub every: Option<KillEvery>,
+}
+
+impl FaultSchedule {
+    /// Whether the schedule kills nobody.
+    pub fn is_empty(&self) -> bool {
+        self.kills.is_empty() && self.every.is_none()
+    }
+
+    /// Robots to kill because iteration `round` began, given who is still alive and who has
+    /// already been killed. Never kills the last survivor.
+    pub fn victims_at_round_start(&self, round: u64, alive: &BTreeSet<Rank>, already_killed: &BTreeSet<Rank>) -> Vec<Rank> {
+        let mut victims: Vec<Rank> = self
+            .kills
+            .iter()
+            .filter(|k| !k.while_holding_token && k.at_iteration <= round && !already_killed.contains(&k.rank) && alive.contains(&k.rank))
+            .map(|k| k.rank)
+            .collect();
+        if let Some(every) = self.every {
+            if every.iterations > 0 && round > 0 && round % every.iterations == 0 {
+                let candidates: Vec<Rank> = alive.iter().copied().filter(|r| !victims.contains(r)).collect();
+                if candidates.len() > 1 {
+                    let pick = splitmix64(every.seed ^ round.wrapping_mul(0x9E37_79B9_7F4A_7C15)) % candidates.len() as u64;
+                    victims.push(candidates[pick as usize]);
+                }
+            }
+        }
+        victims.sort();
+        victims.dedup();
+        // Keep at least one robot alive.
+        while !victims.is_empty() && victims.len() >= alive.len() {
+            victims.pop();
+        }
+        victims
+    }
+
+    /// Whether `rank`, accepting the token in iteration `round`, must die now.
+    pub fn kills_on_token(&self, rank: Rank, round: u64, already_killed: &BTreeSet<Rank>) -> bool {
+        self.kills
+            .iter()
+            .any(|k| k.while_holding_token && k.rank == rank && k.at_iteration <= round && !already_killed.contains(&rank))
+    }
+}
+
+fn splitmix64(mut x: u64) -> u64 {
+    x = x.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    x = (x ^ (x >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    x = (x ^ (x >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    x ^ (x >> 31)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn never_kills_the_last_robot() {
+        let schedule = FaultSchedule { kills: vec![], every: Some(KillEvery { iterations: 10, seed: 3 }) };
+        let alive: BTreeSet<Rank> = [Rank(2)].into();
+        assert!(schedule.victims_at_round_start(10, &alive, &BTreeSet::new()).is_empty());
+        let alive: BTreeSet<Rank> = [Rank(0), Rank(1), Rank(2)].into();
+        assert_eq!(schedule.victims_at_round_start(10, &alive, &BTreeSet::new()).len(), 1);
+        assert!(schedule.victims_at_round_start(11, &alive, &BTreeSet::new()).is_empty());
+    }
+
+    #[test]
+    fn named_kills_fire_once() {
+        let schedule = FaultSchedule { kills: vec![Kill { rank: Rank(1), at_iteration: 5, while_holding_token: false }], every: None };
+        let alive: BTreeSet<Rank> = [Rank(0), Rank(1)].into();
+        assert!(schedule.victims_at_round_start(4, &alive, &BTreeSet::new()).is_empty());
+        assert_eq!(schedule.victims_at_round_start(5, &alive, &BTreeSet::new()), vec![Rank(1)]);
+        assert!(schedule.victims_at_round_start(6, &alive, &[Rank(1)].into()).is_empty());
+    }
+}

@@ -1,0 +1,2 @@
+//! Wire messages, framing and transports.
+pub mod transport;

@@ -1,0 +1,286 @@
+//! Integration tests of the iceoryx2 mailbox transport (same host, shared memory).
+//!
+//! Every test uses its own fleet name (process id + counter), so tests can run in parallel,
+//! and every wait is bounded.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use tokio::time::timeout;
+use wire::transport::iceoryx2::{cleanup_dead_nodes, Iceoryx2Mailbox, Iceoryx2Sizing};
+
+const SIZING: Iceoryx2Sizing = Iceoryx2Sizing {
+    max_processes: 12,
+    max_payload_bytes: 64 * 1024,
+    subscriber_buffer: 12,
+};
+
+const WAIT: Duration = Duration::from_secs(10);
+
+fn fleet_name() -> String {
+    static COUNTER: AtomicUsize = AtomicUsize::new(0);
+    format!(
+        "wire-test-{}-{}",
+        std::process::id(),
+        COUNTER.fetch_add(1, Ordering::Relaxed)
+    )
+}
+
+fn open(fleet: &str, endpoint: &str) -> Iceoryx2Mailbox {
+    match Iceoryx2Mailbox::open(fleet, endpoint, SIZING) {
+        Ok(mailbox) => mailbox,
+        Err(e) => panic!("open {fleet}/{endpoint}: {e}"),
+    }
+}
+
+async fn recv(mailbox: &mut Iceoryx2Mailbox) -> Vec<u8> {
+    match timeout(WAIT, mailbox.recv()).await {
+        Ok(Some(payload)) => payload,
+        Ok(None) => panic!("mailbox {} closed", mailbox.endpoint()),
+        Err(_) => panic!("timed out waiting for a message on {}", mailbox.endpoint()),
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn two_mailboxes_exchange_both_ways() {
+    let fleet = fleet_name();
+    let mut world = open(&fleet, "world");
+    let mut robot = open(&fleet, "robot-1");
+
+    world.send("robot-1", b"hello robot".to_vec()).unwrap();
+    assert_eq!(recv(&mut robot).await, b"hello robot");
+
+    robot.send("world", b"hello world".to_vec()).unwrap();
+    assert_eq!(recv(&mut world).await, b"hello world");
+
+    // Several round trips, binary content, empty payload.
+    for i in 0u32..20 {
+        let payload: Vec<u8> = (0..=255u8).chain(i.to_le_bytes()).collect();
+        world.send("robot-1", payload.clone()).unwrap();
+        assert_eq!(recv(&mut robot).await, payload);
+        robot.send("world", Vec::new()).unwrap();
+        assert_eq!(recv(&mut world).await, Vec::<u8>::new());
+    }
+
+    // Messages to oneself work too.
+    world.send("world", b"note to self".to_vec()).unwrap();
+    assert_eq!(recv(&mut world).await, b"note to self");
+
+    // Too large payloads are rejected up front.
+    assert!(world.send("robot-1", vec![0; 64 * 1024 + 1]).is_err());
+
+    // A message sent right before the sender is dropped is still delivered.
+    let sender = open(&fleet, "short-lived");
+    sender.send("world", b"last words".to_vec()).unwrap();
+    drop(sender);
+    assert_eq!(recv(&mut world).await, b"last words");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn eight_simultaneous_senders_and_a_large_payload_lose_nothing() {
+    const SENDERS: usize = 8;
+    const PER_SENDER: usize = 3;
+    let fleet = fleet_name();
+    let mut inbox = open(&fleet, "orchestrator");
+
+    let senders: Vec<Iceoryx2Mailbox> = (0..SENDERS)
+        .map(|i| open(&fleet, &format!("robot-{i}")))
+        .collect();
+    // Open the publishers first, so the burst below really is simultaneous.
+    for sender in &senders {
+        sender.send("orchestrator", b"hello".to_vec()).unwrap();
+    }
+    for _ in 0..SENDERS {
+        assert_eq!(recv(&mut inbox).await, b"hello");
+    }
+
+    let barrier = Arc::new(std::sync::Barrier::new(SENDERS));
+    let large: Vec<u8> = (0..60 * 1024).map(|i| (i % 251) as u8).collect();
+    let handles: Vec<_> = senders
+        .into_iter()
+        .enumerate()
+        .map(|(i, sender)| {
+            let barrier = Arc::clone(&barrier);
+            let large = large.clone();
+            std::thread::spawn(move || {
+                barrier.wait();
+                for n in 0..PER_SENDER {
+                    sender
+                        .send("orchestrator", format!("{i}:{n}").into_bytes())
+                        .unwrap();
+                }
+                if i == 0 {
+                    sender.send("orchestrator", large).unwrap();
+                }
+                sender
+            })
+        })
+        .collect();
+    // Keep the senders alive until everything is received.
+    let senders: Vec<Iceoryx2Mailbox> = handles.into_iter().map(|h| h.join().unwrap()).collect();
+
+    let mut next = [0usize; SENDERS];
+    let mut got_large = false;
+    for _ in 0..SENDERS * PER_SENDER + 1 {
+        let payload = recv(&mut inbox).await;
+        if payload.len() > 1000 {
+            assert_eq!(payload, large, "large payload corrupted");
+            assert_eq!(next[0], PER_SENDER, "large payload overtook sender 0's messages");
+            got_large = true;
+            continue;
+        }
+        let text = String::from_utf8(payload).unwrap();
+        let (sender, n) = text.split_once(':').unwrap();
+        let sender: usize = sender.parse().unwrap();
+        let n: usize = n.parse().unwrap();
+        assert_eq!(n, next[sender], "out of order from sender {sender}");
+        next[sender] += 1;
+    }
+    assert!(got_large);
+    assert_eq!(next, [PER_SENDER; SENDERS]);
+    drop(senders);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn burst_larger_than_the_subscriber_buffer_loses_nothing() {
+    const COUNT: u32 = 500;
+    let fleet = fleet_name();
+    let mut inbox = open(&fleet, "world");
+    let sender = open(&fleet, "robot-0");
+
+    // Far more messages than the subscriber buffer holds, sent without reading: the publisher
+    // must wait for the receiver instead of dropping.
+    for n in 0..COUNT {
+        sender.send("world", n.to_le_bytes().to_vec()).unwrap();
+    }
+    for n in 0..COUNT {
+        assert_eq!(recv(&mut inbox).await, n.to_le_bytes());
+    }
+
+    // Two mailboxes flooding each other at the same time must not deadlock.
+    let mut a = inbox;
+    let mut b = sender;
+    for n in 0..COUNT {
+        a.send("robot-0", n.to_le_bytes().to_vec()).unwrap();
+        b.send("world", n.to_le_bytes().to_vec()).unwrap();
+    }
+    for n in 0..COUNT {
+        assert_eq!(recv(&mut a).await, n.to_le_bytes());
+        assert_eq!(recv(&mut b).await, n.to_le_bytes());
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn sending_to_a_missing_endpoint_neither_hangs_nor_panics() {
+    let fleet = fleet_name();
+    let mailbox = open(&fleet, "world");
+    let started = Instant::now();
+    let result = timeout(
+        WAIT,
+        tokio::task::spawn_blocking(move || {
+            let results: Vec<_> = (0..50)
+                .map(|n| mailbox.send("robot-404", vec![n; 100]))
+                .collect();
+            (mailbox, results)
+        }),
+    )
+    .await;
+    let (mut mailbox, results) = match result {
+        Ok(Ok(v)) => v,
+        Ok(Err(e)) => panic!("send task failed: {e}"),
+        Err(_) => panic!("sending to a missing endpoint hung"),
+    };
+    // Ok (message lost) and Err are both acceptable; the call must just return.
+    for result in results {
+        if let Err(e) = result {
+            eprintln!("send to missing endpoint returned: {e}");
+        }
+    }
+    assert!(started.elapsed() < WAIT);
+
+    // The mailbox still works afterwards.
+    mailbox.send("world", b"still alive".to_vec()).unwrap();
+    assert_eq!(recv(&mut mailbox).await, b"still alive");
+    drop(mailbox);
+}
+
+#[test]
+fn cleanup_dead_nodes_succeeds() {
+    let cleaned = cleanup_dead_nodes().unwrap();
+    eprintln!("cleaned {cleaned} dead nodes");
+}
+
+#[test]
+fn open_rejects_invalid_names() {
+    assert!(Iceoryx2Mailbox::open("", "world", SIZING).is_err());
+    assert!(Iceoryx2Mailbox::open(&fleet_name(), "", SIZING).is_err());
+    assert!(Iceoryx2Mailbox::open(&fleet_name(), &"x".repeat(300), SIZING).is_err());
+}
+
+const CHILD_FLEET_ENV: &str = "WIRE_IOX2_TEST_CHILD_FLEET";
+
+/// Not a test of its own: the body of the child process of
+/// `sigkilled_receiver_does_not_block_senders`. Does nothing unless started by it.
+#[test]
+fn child_process_helper() {
+    let Ok(fleet) = std::env::var(CHILD_FLEET_ENV) else {
+        return;
+    };
+    let victim = open(&fleet, "victim");
+    victim.send("parent", b"ready".to_vec()).unwrap();
+    // Never read the inbox; wait to be killed (bounded, in case the parent dies first).
+    std::thread::sleep(Duration::from_secs(60));
+    drop(victim);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn sigkilled_receiver_does_not_block_senders() {
+    let fleet = fleet_name();
+    let mut parent = open(&fleet, "parent");
+    let exe = std::env::current_exe().unwrap();
+    let mut child = std::process::Command::new(exe)
+        .args(["--exact", "child_process_helper", "--nocapture", "--test-threads=1"])
+        .env(CHILD_FLEET_ENV, &fleet)
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    assert_eq!(recv(&mut parent).await, b"ready");
+
+    // Fill the victim's inbox, then SIGKILL it.
+    for n in 0..5u8 {
+        parent.send("victim", vec![n]).unwrap();
+    }
+    child.kill().unwrap(); // SIGKILL
+    child.wait().unwrap();
+
+    // Sending to the dead endpoint must stay non-blocking (the IO thread gives up on it after
+    // about a second) and must not disturb other traffic.
+    let started = Instant::now();
+    for n in 0..100u8 {
+        let _ = parent.send("victim", vec![n]);
+    }
+    assert!(started.elapsed() < Duration::from_secs(2), "send blocked on a dead receiver");
+    parent.send("parent", b"self".to_vec()).unwrap();
+    assert_eq!(recv(&mut parent).await, b"self");
+
+    let cleaned = cleanup_dead_nodes().unwrap();
+    eprintln!("cleaned {cleaned} dead nodes after SIGKILL");
+
+    // A new incarnation of the endpoint can open its inbox and receives new messages.
+    let mut victim = open(&fleet, "victim");
+    let deadline = Instant::now() + WAIT;
+    loop {
+        parent.send("victim", b"welcome back".to_vec()).unwrap();
+        match timeout(Duration::from_millis(200), victim.recv()).await {
+            Ok(Some(payload)) if payload == b"welcome back" => break,
+            Ok(Some(_stale)) => {}
+            Ok(None) => panic!("victim mailbox closed"),
+            Err(_) => {}
+        }
+        assert!(Instant::now() < deadline, "new incarnation never received a message");
+    }
+    victim.send("parent", b"back".to_vec()).unwrap();
+    assert_eq!(recv(&mut parent).await, b"back");
+}

@@ -1,0 +1,1 @@
+//! Serving the world over wire (see the world-server binary).

@@ -1,0 +1,733 @@
+//! The true static terrain of the grid world: which cells are free and which are blocked.
+//!
+//! The world server owns this ground truth; robots only learn it cell by cell through sensing
+//! (thesis 5.4: the environment is a grid of square cells, each either free or occupied by an
+//! obstacle). Terrain is loaded from the Moving AI `.map` benchmark format, the format of the
+//! three evaluation maps of thesis 5.9.1 (Free World, Outdoor, Office; 50x50 cells, free space a
+//! single connected component) shipped in `configs/maps/`, and of the public benchmark maps
+//! used in tests.
+//!
+//! # Format
+//!
+//! ```text
+//! type octile
+//! height 3
+//! width 4
+//! map
+//! ..@.
+//! .T..
+//! ....
+//! ```
+//!
+//! Header lines `type <anything>`, `height <H>` and `width <W>` (each exactly once, any order,
+//! blank lines ignored) precede a line `map`, followed by exactly `H` rows of exactly `W`
+//! characters. `.`, `G` and `S` are free; `@`, `O`, `T` and `W` (water) are blocked; any other
+//! character is an error. CRLF line endings, trailing whitespace and blank trailing lines are
+//! accepted. Both dimensions must lie in `1..=65535`. Every error carries the 1-based line number
+//! it was found on.
+//!
+//! Connectivity follows [`GridSize::steps`]: 8-neighbour moves without corner cutting, so the
+//! components computed here are exactly the regions a robot can reach.
+
+use std::path::{Path, PathBuf};
+
+use coord::grid::{Cell, GridSize};
+
+/// The static terrain of a rectangular grid world.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Terrain {
+    size: GridSize,
+    /// Row-major: `blocked[size.index(cell)]` is true for an obstacle cell.
+    blocked: Vec<bool>,
+    name: String,
+}
+
+/// Why a map could not be read or parsed.
+///
+/// Line numbers are 1-based lines of the map text (for [`Terrain::from_rows`], 1-based row
+/// numbers); columns are 1-based characters within the line.
+#[derive(Debug, thiserror::Error)]
+pub enum TerrainError {
+    /// The map file could not be read.
+    #[error("cannot read map file {}: {source}", path.display())]
+    Io {
+        /// The file that was being read.
+        path: PathBuf,
+        /// The underlying IO error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// The map file was read but its contents are malformed.
+    #[error("map file {}: {source}", path.display())]
+    InFile {
+        /// The file that was being parsed.
+        path: PathBuf,
+        /// What was wrong with it.
+        #[source]
+        source: Box<TerrainError>,
+    },
+    /// A header line before `map` is not `type`, `height`, `width` or `map`.
+    #[error(
+        "line {line}: unknown header line `{text}` (expected `type`, `height`, `width` or `map`)"
+    )]
+    UnknownHeader {
+        /// Line number.
+        line: usize,
+        /// The offending line, trimmed.
+        text: String,
+    },
+    /// A header key appears twice.
+    #[error("line {line}: duplicate `{key}` header (first given on line {first})")]
+    DuplicateHeader {
+        /// Line number of the repetition.
+        line: usize,
+        /// The repeated key.
+        key: &'static str,
+        /// Line number of the first occurrence.
+        first: usize,
+    },
+    /// A `height` or `width` value is not a non-negative integer.
+    #[error("line {line}: invalid {key} `{value}`: expected a whole number")]
+    InvalidDimension {
+        /// Line number.
+        line: usize,
+        /// `height` or `width`.
+        key: &'static str,
+        /// The value as written.
+        value: String,
+    },
+    /// A `height` or `width` is zero or larger than 65535.
+    #[error("line {line}: {key} {value} is out of range (must be 1..=65535)")]
+    DimensionOutOfRange {
+        /// Line number (for [`Terrain::from_rows`], 1).
+        line: usize,
+        /// `height` or `width`.
+        key: &'static str,
+        /// The value given.
+        value: u64,
+    },
+    /// The `map` line was reached (or the text ended) without a required header key.
+    #[error("line {line}: missing `{key}` header before the `map` line")]
+    MissingHeader {
+        /// Line number of the `map` line, or of the end of the text.
+        line: usize,
+        /// The missing key.
+        key: &'static str,
+    },
+    /// The text ended before the `map` line.
+    #[error("line {line}: text ended before the `map` line")]
+    MissingMapLine {
+        /// The line number just past the last line.
+        line: usize,
+    },
+    /// A grid row does not have exactly `width` characters.
+    #[error("line {line}: row {row} has {found} cells, expected {expected}")]
+    RowLength {
+        /// Line number.
+        line: usize,
+        /// 1-based grid row.
+        row: usize,
+        /// The declared width.
+        expected: usize,
+        /// The number of characters found (after trimming trailing whitespace).
+        found: usize,
+    },
+    /// A grid row contains a character that is neither a free nor a blocked terrain code.
+    #[error("line {line}, column {column}: unknown terrain character {ch:?} (free: . G S; blocked: @ O T W)")]
+    UnknownChar {
+        /// Line number.
+        line: usize,
+        /// 1-based column.
+        column: usize,
+        /// The character found.
+        ch: char,
+    },
+    /// The text ended before `height` rows were read.
+    #[error("line {line}: expected {expected} rows, found only {found}")]
+    MissingRows {
+        /// The line number just past the last line.
+        line: usize,
+        /// The declared height.
+        expected: usize,
+        /// Rows actually present.
+        found: usize,
+    },
+    /// A non-blank line follows the last declared row.
+    #[error("line {line}: unexpected text after the last of {height} rows")]
+    ExtraRow {
+        /// Line number.
+        line: usize,
+        /// The declared height.
+        height: usize,
+    },
+}
+
+/// Classifies one terrain character: `Some(true)` blocked, `Some(false)` free, `None` unknown.
+fn blocked_char(ch: char) -> Option<bool> {
+    match ch {
+        '.' | 'G' | 'S' => Some(false),
+        '@' | 'O' | 'T' | 'W' => Some(true),
+        _ => None,
+    }
+}
+
+/// Checks a dimension lies in `1..=65535`.
+fn dimension(line: usize, key: &'static str, value: u64) -> Result<u16, TerrainError> {
+    match u16::try_from(value) {
+        Ok(v) if v > 0 => Ok(v),
+        _ => Err(TerrainError::DimensionOutOfRange { line, key, value }),
+    }
+}
+
+/// Parses one grid row into `blocked`, checking its length and characters.
+fn parse_row(
+    line: usize,
+    row: usize,
+    text: &str,
+    width: usize,
+    blocked: &mut Vec<bool>,
+) -> Result<(), TerrainError> {
+    let text = text.trim_end();
+    let found = text.chars().count();
+    if found != width {
+        return Err(TerrainError::RowLength {
+            line,
+            row: row + 1,
+            expected: width,
+            found,
+        });
+    }
+    for (i, ch) in text.chars().enumerate() {
+        let b = blocked_char(ch).ok_or(TerrainError::UnknownChar {
+            line,
+            column: i + 1,
+            ch,
+        })?;
+        blocked.push(b);
+    }
+    Ok(())
+}
+
+impl Terrain {
+    /// Parses Moving AI `.map` text (see the module docs). `name` labels the terrain; no IO.
+    pub fn parse_moving_ai(name: &str, text: &str) -> Result<Terrain, TerrainError> {
+        // `lines()` strips "\n" and "\r\n"; trailing whitespace is trimmed per line below.
+        let mut lines = text.lines().enumerate().map(|(i, l)| (i + 1, l));
+        let mut last_line = 0;
+        let mut type_line: Option<usize> = None;
+        let mut height: Option<(usize, u16)> = None;
+        let mut width: Option<(usize, u16)> = None;
+        let mut map_line = None;
+
+        for (line, raw) in lines.by_ref() {
+            last_line = line;
+            let trimmed = raw.trim();
+            if trimmed.is_empty() {
+                continue;
+            }
+            let mut parts = trimmed.splitn(2, char::is_whitespace);
+            let key = parts.next().unwrap_or("");
+            let value = parts.next().unwrap_or("").trim();
+            match key {
+                "map" if value.is_empty() => {
+                    map_line = Some(line);
+                    break;
+                }
+                "type" => {
+                    if let Some(first) = type_line {
+                        return Err(TerrainError::DuplicateHeader {
+                            line,
+                            key: "type",
+                            first,
+                        });
+                    }
+                    type_line = Some(line);
+                }
+                "height" | "width" => {
+                    let key: &'static str = if key == "height" { "height" } else { "width" };
+                    let slot = if key == "height" {
+                        &mut height
+                    } else {
+                        &mut width
+                    };
+                    if let Some((first, _)) = *slot {
+                        return Err(TerrainError::DuplicateHeader { line, key, first });
+                    }
+                    let parsed: u64 =
+                        value.parse().map_err(|_| TerrainError::InvalidDimension {
+                            line,
+                            key,
+                            value: value.to_owned(),
+                        })?;
+                    *slot = Some((line, dimension(line, key, parsed)?));
+                }
+                _ => {
+                    return Err(TerrainError::UnknownHeader {
+                        line,
+                        text: trimmed.to_owned(),
+                    })
+                }
+            }
+        }
+
+        let Some(map_line) = map_line else {
+            return Err(TerrainError::MissingMapLine {
+                line: last_line + 1,
+            });
+        };
+        if type_line.is_none() {
+            return Err(TerrainError::MissingHeader {
+                line: map_line,
+                key: "type",
+            });
+        }
+        let Some((_, height)) = height else {
+            return Err(TerrainError::MissingHeader {
+                line: map_line,
+                key: "height",
+            });
+        };
+        let Some((_, width)) = width else {
+            return Err(TerrainError::MissingHeader {
+                line: map_line,
+                key: "width",
+            });
+        };
+
+        let size = GridSize { height, width };
+        let mut blocked = Vec::with_capacity(size.cell_count());
+        let mut rows = 0;
+        last_line = map_line;
+        for (line, raw) in lines.by_ref() {
+            last_line = line;
+            parse_row(line, rows, raw, usize::from(width), &mut blocked)?;
+            rows += 1;
+            if rows == usize::from(height) {
+                break;
+            }
+        }
+        if rows < usize::from(height) {
+            return Err(TerrainError::MissingRows {
+                line: last_line + 1,
+                expected: usize::from(height),
+                found: rows,
+            });
+        }
+        if let Some((line, _)) = lines.find(|(_, l)| !l.trim().is_empty()) {
+            return Err(TerrainError::ExtraRow {
+                line,
+                height: usize::from(height),
+            });
+        }
+        Ok(Terrain {
+            size,
+            blocked,
+            name: name.to_owned(),
+        })
+    }
+
+    /// Reads and parses a Moving AI `.map` file; the terrain is named after the file stem.
+    ///
+    /// Every error names `path`.
+    pub fn load(path: &Path) -> Result<Terrain, TerrainError> {
+        let text = std::fs::read_to_string(path).map_err(|source| TerrainError::Io {
+            path: path.to_owned(),
+            source,
+        })?;
+        let name = path
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        Self::parse_moving_ai(&name, &text).map_err(|e| TerrainError::InFile {
+            path: path.to_owned(),
+            source: Box::new(e),
+        })
+    }
+
+    /// Builds terrain from grid rows alone (no header), using the `.map` character codes.
+    ///
+    /// Errors number rows from 1 as "lines". An empty slice or empty rows are out of range.
+    pub fn from_rows(name: &str, rows: &[&str]) -> Result<Terrain, TerrainError> {
+        let height = dimension(1, "height", rows.len() as u64)?;
+        let first = rows
+            .first()
+            .map(|r| r.trim_end().chars().count())
+            .unwrap_or(0);
+        let width = dimension(1, "width", first as u64)?;
+        let size = GridSize { height, width };
+        let mut blocked = Vec::with_capacity(size.cell_count());
+        for (i, row) in rows.iter().enumerate() {
+            parse_row(i + 1, i, row, usize::from(width), &mut blocked)?;
+        }
+        Ok(Terrain {
+            size,
+            blocked,
+            name: name.to_owned(),
+        })
+    }
+
+    /// The terrain's label (the file stem for [`Terrain::load`]).
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// The grid dimensions.
+    pub fn size(&self) -> GridSize {
+        self.size
+    }
+
+    /// Whether `cell` is inside the grid and free of obstacles.
+    pub fn is_free(&self, cell: Cell) -> bool {
+        self.size.contains(cell) && !self.blocked[self.size.index(cell)]
+    }
+
+    /// The number of free cells.
+    pub fn free_cell_count(&self) -> usize {
+        self.blocked.iter().filter(|b| !**b).count()
+    }
+
+    /// Connected components of free space under the stepping rule, largest first (ties: the one
+    /// containing the smallest cell first); each a sorted `Vec<Cell>`.
+    pub fn components(&self) -> Vec<Vec<Cell>> {
+        let size = self.size;
+        let passable = |c: Cell| self.is_free(c);
+        let mut seen = vec![false; size.cell_count()];
+        let mut components = Vec::new();
+        let mut stack = Vec::new();
+        // Scanning in row-major order discovers components in order of their smallest cell.
+        for start in 0..size.cell_count() {
+            if seen[start] || self.blocked[start] {
+                continue;
+            }
+            seen[start] = true;
+            stack.push(size.cell_at(start));
+            let mut members = Vec::new();
+            while let Some(cell) = stack.pop() {
+                members.push(cell);
+                for next in size.steps(cell, &passable) {
+                    let idx = size.index(next);
+                    if !seen[idx] {
+                        seen[idx] = true;
+                        stack.push(next);
+                    }
+                }
+            }
+            members.sort_unstable();
+            components.push(members);
+        }
+        // Stable: equal sizes keep discovery (smallest-cell) order.
+        components.sort_by_key(|c| std::cmp::Reverse(c.len()));
+        components
+    }
+
+    /// Row-major membership mask of the component containing `cell` (all false if `cell` is
+    /// blocked or outside the grid).
+    pub fn component_of(&self, cell: Cell) -> Vec<bool> {
+        self.size.component(cell, &|c: Cell| self.is_free(c))
+    }
+
+    /// Writes the terrain in Moving AI `.map` format (`\n` line endings, free cells as `.`,
+    /// blocked cells as `@`). Parsing the output gives back an equal terrain.
+    pub fn to_moving_ai(&self) -> String {
+        let w = usize::from(self.size.width);
+        let mut out = format!(
+            "type octile\nheight {}\nwidth {}\nmap\n",
+            self.size.height, self.size.width
+        );
+        out.reserve(self.blocked.len() + usize::from(self.size.height));
+        for row in self.blocked.chunks(w) {
+            out.extend(row.iter().map(|b| if *b { '@' } else { '.' }));
+            out.push('\n');
+        }
+        out
+    }
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::expect_used)]
+mod tests {
+    use super::*;
+
+    const SMALL: &str = "type octile\nheight 3\nwidth 4\nmap\n..@.\n.T..\nGS.W\n";
+
+    fn err_of(text: &str) -> String {
+        match Terrain::parse_moving_ai("t", text) {
+            Ok(_) => panic!("expected an error for {text:?}"),
+            Err(e) => e.to_string(),
+        }
+    }
+
+    #[test]
+    fn parses_a_small_map() {
+        let t = Terrain::parse_moving_ai("small", SMALL).unwrap();
+        assert_eq!(t.name(), "small");
+        assert_eq!(
+            t.size(),
+            GridSize {
+                height: 3,
+                width: 4
+            }
+        );
+        assert!(t.is_free(Cell::new(0, 0)));
+        assert!(!t.is_free(Cell::new(0, 2)));
+        assert!(!t.is_free(Cell::new(1, 1)));
+        assert!(t.is_free(Cell::new(2, 0)));
+        assert!(t.is_free(Cell::new(2, 1)));
+        assert!(!t.is_free(Cell::new(2, 3)));
+        assert!(!t.is_free(Cell::new(3, 0)));
+        assert!(!t.is_free(Cell::new(0, 4)));
+        assert_eq!(t.free_cell_count(), 9);
+    }
+
+    #[test]
+    fn header_order_blank_lines_and_crlf() {
+        let crlf = "height 2\r\ntype octile\r\nwidth 3\r\n\r\nmap\r\n.@.  \r\n...\r\n\r\n  \r\n";
+        let t = Terrain::parse_moving_ai("crlf", crlf).unwrap();
+        assert_eq!(
+            t.size(),
+            GridSize {
+                height: 2,
+                width: 3
+            }
+        );
+        assert_eq!(t.free_cell_count(), 5);
+        // No trailing newline at all is fine too.
+        let t2 = Terrain::parse_moving_ai("x", "type octile\nheight 1\nwidth 2\nmap\n.@").unwrap();
+        assert_eq!(t2.free_cell_count(), 1);
+    }
+
+    #[test]
+    fn malformed_maps_report_line_numbers() {
+        let cases: &[(&str, &[&str])] = &[
+            (
+                "type octile\nheight 2\nwidth 2\nmap\n..\n.\n",
+                &["line 6", "expected 2", "1"],
+            ),
+            (
+                "type octile\nheight 2\nwidth 2\nmap\n..\n.x\n",
+                &["line 6", "column 2", "'x'"],
+            ),
+            (
+                "type octile\nheight 3\nwidth 2\nmap\n..\n..\n",
+                &["line 7", "expected 3", "only 2"],
+            ),
+            (
+                "type octile\nheight two\nwidth 2\nmap\n..\n",
+                &["line 2", "invalid height", "two"],
+            ),
+            ("type octile\nwidth 2\nmap\n..\n", &["line 3", "height"]),
+            ("height 1\nwidth 2\nmap\n..\n", &["line 3", "type"]),
+            ("type octile\nheight 1\nwidth 2\n", &["line 4", "`map`"]),
+            (
+                "type octile\nheight 0\nwidth 2\nmap\n",
+                &["line 2", "out of range"],
+            ),
+            (
+                "type octile\nheight 1\nwidth 65536\nmap\n",
+                &["line 3", "65536", "out of range"],
+            ),
+            (
+                "type octile\nheight 1\nwidth 2\nheight 1\nmap\n..\n",
+                &["line 4", "duplicate", "line 2"],
+            ),
+            (
+                "type octile\nheigth 1\nwidth 2\nmap\n..\n",
+                &["line 2", "unknown header"],
+            ),
+            (
+                "type octile\nheight 1\nwidth 2\nmap\n..\n\n..\n",
+                &["line 7", "after the last"],
+            ),
+        ];
+        for (text, needles) in cases {
+            let msg = err_of(text);
+            for needle in *needles {
+                assert!(msg.contains(needle), "{msg:?} should contain {needle:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn from_rows_builds_and_validates() {
+        let t = Terrain::from_rows("r", &["..@", "O.T", "..."]).unwrap();
+        assert_eq!(
+            t.size(),
+            GridSize {
+                height: 3,
+                width: 3
+            }
+        );
+        assert_eq!(t.free_cell_count(), 6);
+        let msg = Terrain::from_rows("r", &["...", ".."])
+            .unwrap_err()
+            .to_string();
+        assert!(
+            msg.contains("line 2") && msg.contains("expected 3"),
+            "{msg}"
+        );
+        let msg = Terrain::from_rows("r", &["...", ".?."])
+            .unwrap_err()
+            .to_string();
+        assert!(msg.contains("line 2") && msg.contains("column 2"), "{msg}");
+        assert!(Terrain::from_rows("r", &[]).is_err());
+        assert!(Terrain::from_rows("r", &[""]).is_err());
+    }
+
+    #[test]
+    fn round_trips_through_moving_ai_text() {
+        let t = Terrain::parse_moving_ai("small", SMALL).unwrap();
+        let text = t.to_moving_ai();
+        assert!(text.starts_with("type octile\nheight 3\nwidth 4\nmap\n"));
+        let back = Terrain::parse_moving_ai("small", &text).unwrap();
+        assert_eq!(back, t);
+        assert_eq!(back.to_moving_ai(), text);
+    }
+
+    #[test]
+    fn components_largest_first_and_no_corner_cutting() {
+        // Left region 2x2 = 4 cells, right region 3x2 = 6 cells, and an isolated single cell.
+        let t = Terrain::from_rows(
+            "two",
+            &[
+                "..@...", //
+                "..@...", //
+                "@@@@@@", //
+                "@@@@@.", //
+            ],
+        )
+        .unwrap();
+        let comps = t.components();
+        assert_eq!(
+            comps.iter().map(Vec::len).collect::<Vec<_>>(),
+            vec![6, 4, 1]
+        );
+        assert_eq!(comps[0][0], Cell::new(0, 3));
+        assert_eq!(
+            comps[1],
+            vec![
+                Cell::new(0, 0),
+                Cell::new(0, 1),
+                Cell::new(1, 0),
+                Cell::new(1, 1)
+            ]
+        );
+        let mask = t.component_of(Cell::new(1, 1));
+        assert_eq!(mask.iter().filter(|m| **m).count(), 4);
+        assert!(mask[t.size().index(Cell::new(0, 0))]);
+        assert!(!mask[t.size().index(Cell::new(0, 3))]);
+        assert!(t.component_of(Cell::new(0, 2)).iter().all(|m| !m));
+        assert!(t.component_of(Cell::new(9, 9)).iter().all(|m| !m));
+        // Two free cells meeting only at a corner are not connected.
+        let diag = Terrain::from_rows("d", &[".@", "@."]).unwrap();
+        assert_eq!(diag.components().len(), 2);
+    }
+
+    #[test]
+    fn ties_break_by_smallest_cell() {
+        let t = Terrain::from_rows("tie", &["..@..", "@@@@@", "..@.."]).unwrap();
+        let firsts: Vec<Cell> = t.components().iter().map(|c| c[0]).collect();
+        assert_eq!(
+            firsts,
+            vec![
+                Cell::new(0, 0),
+                Cell::new(0, 3),
+                Cell::new(2, 0),
+                Cell::new(2, 3)
+            ]
+        );
+    }
+
+    #[test]
+    fn load_names_the_path_in_errors() {
+        let missing = Path::new("/nonexistent/definitely-not-here.map");
+        let msg = Terrain::load(missing).unwrap_err().to_string();
+        assert!(msg.contains("definitely-not-here.map"), "{msg}");
+    }
+
+    fn map_files(dir: &Path) -> Vec<PathBuf> {
+        let entries = std::fs::read_dir(dir)
+            .unwrap_or_else(|e| panic!("map directory {} is missing: {e}", dir.display()));
+        let mut files: Vec<PathBuf> = entries
+            .map(|e| e.unwrap().path())
+            .filter(|p| p.extension().is_some_and(|x| x == "map"))
+            .collect();
+        files.sort();
+        files
+    }
+
+    #[test]
+    fn loads_every_shared_benchmark_map() {
+        let dir = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../../shared/maps"));
+        let files = map_files(dir);
+        assert!(!files.is_empty(), "no .map files in {}", dir.display());
+        for path in files {
+            let t = Terrain::load(&path).unwrap_or_else(|e| panic!("{e}"));
+            assert!(
+                t.free_cell_count() > 1,
+                "{} has {} free cells",
+                path.display(),
+                t.free_cell_count()
+            );
+            let comps = t.components();
+            assert_eq!(
+                comps.iter().map(Vec::len).sum::<usize>(),
+                t.free_cell_count()
+            );
+            eprintln!(
+                "{}: {}x{} (w x h), {} free cells, {} components, largest {}",
+                t.name(),
+                t.size().width,
+                t.size().height,
+                t.free_cell_count(),
+                comps.len(),
+                comps[0].len()
+            );
+            let back = Terrain::parse_moving_ai(t.name(), &t.to_moving_ai()).unwrap();
+            assert_eq!(back, t);
+        }
+    }
+
+    #[test]
+    fn shipped_maps_are_50x50_with_one_component() {
+        let dir = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../configs/maps"));
+        for name in ["free-world", "outdoor", "office"] {
+            let path = dir.join(format!("{name}.map"));
+            let t = Terrain::load(&path).unwrap_or_else(|e| panic!("{e}"));
+            assert_eq!(
+                t.size(),
+                GridSize {
+                    height: 50,
+                    width: 50
+                },
+                "{name}"
+            );
+            let comps = t.components();
+            assert_eq!(
+                comps.len(),
+                1,
+                "{name}: free space has {} components",
+                comps.len()
+            );
+            assert_eq!(comps[0].len(), t.free_cell_count());
+        }
+        let tiny = Terrain::load(&dir.join("tiny-rooms.map")).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(
+            tiny.size(),
+            GridSize {
+                height: 12,
+                width: 12
+            }
+        );
+        assert_eq!(tiny.components().len(), 1);
+    }
+
+    #[test]
+    fn free_world_has_no_obstacles() {
+        let path = Path::new(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../configs/maps/free-world.map"
+        ));
+        let t = Terrain::load(path).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(t.free_cell_count(), 2500);
+    }
+}
