@@ -14,8 +14,7 @@ pub struct TraceRecord {
     pub t_ms: u64,
     /// The robot the event concerns, if any.
     pub rank: Option<Rank>,
-    /// What happened.
-    #[serde(flatten)]
+    /// What happened, as `{"kind": {fields}}`, e.g. `{"token_accepted": {"seq": 4, ...}}`.
     pub event: TraceEvent,
 }
 
@@ -31,7 +30,7 @@ pub enum TraceEvent {
 
 /// Events that hosts and the world report.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(tag = "event", rename_all = "snake_case")]
+#[serde(rename_all = "snake_case")]
 pub enum HostEvent {
     /// A robot completed a one-cell step.
     Moved {

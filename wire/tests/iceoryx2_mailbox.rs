@@ -3,7 +3,6 @@
 //! Every test uses its own fleet name (process id + counter), so tests can run in parallel,
 //! and every wait is bounded.
 
-#![allow(clippy::unwrap_used, clippy::expect_used)]
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -127,7 +126,10 @@ async fn eight_simultaneous_senders_and_a_large_payload_lose_nothing() {
         let payload = recv(&mut inbox).await;
         if payload.len() > 1000 {
             assert_eq!(payload, large, "large payload corrupted");
-            assert_eq!(next[0], PER_SENDER, "large payload overtook sender 0's messages");
+            assert_eq!(
+                next[0], PER_SENDER,
+                "large payload overtook sender 0's messages"
+            );
             got_large = true;
             continue;
         }
@@ -241,29 +243,48 @@ async fn sigkilled_receiver_does_not_block_senders() {
     let mut parent = open(&fleet, "parent");
     let exe = std::env::current_exe().unwrap();
     let mut child = std::process::Command::new(exe)
-        .args(["--exact", "child_process_helper", "--nocapture", "--test-threads=1"])
+        .args([
+            "--exact",
+            "child_process_helper",
+            "--nocapture",
+            "--test-threads=1",
+        ])
         .env(CHILD_FLEET_ENV, &fleet)
         .stdout(std::process::Stdio::null())
         .spawn()
         .unwrap();
     assert_eq!(recv(&mut parent).await, b"ready");
 
-    // Fill the victim's inbox, then SIGKILL it.
+    // Open the parent's own publisher now: opening services later would let iceoryx2 clean up
+    // the dead child on its own, and this test wants the sender to meet the stale subscriber.
+    parent.send("parent", b"self".to_vec()).unwrap();
+    assert_eq!(recv(&mut parent).await, b"self");
+    // Deliver some messages to the victim (it never reads them), then SIGKILL it.
     for n in 0..5u8 {
         parent.send("victim", vec![n]).unwrap();
     }
+    tokio::time::sleep(Duration::from_millis(100)).await;
     child.kill().unwrap(); // SIGKILL
     child.wait().unwrap();
 
     // Sending to the dead endpoint must stay non-blocking (the IO thread gives up on it after
     // about a second) and must not disturb other traffic.
+    // The dead subscriber's buffer fills up, so the IO thread retries and, after about a
+    // second, drops the queued messages and cleans up the dead node.
     let started = Instant::now();
     for n in 0..100u8 {
         let _ = parent.send("victim", vec![n]);
     }
-    assert!(started.elapsed() < Duration::from_secs(2), "send blocked on a dead receiver");
-    parent.send("parent", b"self".to_vec()).unwrap();
-    assert_eq!(recv(&mut parent).await, b"self");
+    assert!(
+        started.elapsed() < Duration::from_secs(2),
+        "send blocked on a dead receiver"
+    );
+    let until = Instant::now() + Duration::from_millis(1500);
+    while Instant::now() < until {
+        parent.send("parent", b"self".to_vec()).unwrap();
+        assert_eq!(recv(&mut parent).await, b"self");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
 
     let cleaned = cleanup_dead_nodes().unwrap();
     eprintln!("cleaned {cleaned} dead nodes after SIGKILL");
@@ -279,7 +300,10 @@ async fn sigkilled_receiver_does_not_block_senders() {
             Ok(None) => panic!("victim mailbox closed"),
             Err(_) => {}
         }
-        assert!(Instant::now() < deadline, "new incarnation never received a message");
+        assert!(
+            Instant::now() < deadline,
+            "new incarnation never received a message"
+        );
     }
     victim.send("parent", b"back".to_vec()).unwrap();
     assert_eq!(recv(&mut parent).await, b"back");

@@ -1,1 +1,175 @@
-//! Serving the world over wire (see the world-server binary).
+//! The world-server process: serves a [`World`] over `wire`.
+//!
+//! Robot nodes send body commands (sense, step); a step completes after `move_ms` of wall-clock
+//! time, and the node then gets what its body senses at the new cell. The orchestrator gets every
+//! completed step (for the trace and its progress line), the moment coverage completes, and the
+//! final ground truth when it stops the world. Commands the world refuses are answered with a
+//! reason; nothing a peer sends can panic the process.
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::time::Duration;
+
+use anyhow::Context;
+use coord::coverage::Rank;
+use coord::grid::Cell;
+use tokio::time::Instant;
+use wire::messages::world_to_orchestrator::TruthReport;
+use wire::messages::{orchestrator_to_world, robot_to_world, world_to_orchestrator, world_to_robot, Message};
+use wire::transport::Mailbox;
+use wire::Endpoint;
+
+use crate::terrain::Terrain;
+use crate::world::{GroundTruth, World};
+
+/// The world-server's command line.
+#[derive(Debug, clap::Parser)]
+#[command(name = "world-server", about = "Serves the grid world (physics, sensing, ground truth) to a fleet")]
+pub struct Args {
+    /// The map, in Moving AI `.map` format.
+    #[arg(long)]
+    pub map: PathBuf,
+    /// Start cells in rank order, `ROW,COL;ROW,COL;...`.
+    #[arg(long)]
+    pub starts: String,
+    /// Wall-clock duration of one step, in milliseconds.
+    #[arg(long, default_value_t = 5)]
+    pub move_ms: u64,
+    /// How the fleet talks.
+    #[command(flatten)]
+    pub transport: wire::host::TransportArgs,
+}
+
+/// Parses `ROW,COL;ROW,COL;...`.
+pub fn parse_cells(text: &str) -> Result<Vec<Cell>, String> {
+    text.split(';')
+        .map(str::trim)
+        .filter(|s| !s.is_empty())
+        .map(|pair| {
+            let (r, c) = pair.split_once(',').ok_or_else(|| format!("{pair:?} is not ROW,COL"))?;
+            let row = r.trim().parse().map_err(|_| format!("{r:?} is not a row number"))?;
+            let col = c.trim().parse().map_err(|_| format!("{c:?} is not a column number"))?;
+            Ok(Cell::new(row, col))
+        })
+        .collect()
+}
+
+/// Formats cells for [`parse_cells`].
+pub fn format_cells(cells: &[Cell]) -> String {
+    cells.iter().map(|c| format!("{},{}", c.row, c.col)).collect::<Vec<_>>().join(";")
+}
+
+/// The ground truth as the wire reports it.
+pub fn truth_report(truth: GroundTruth) -> TruthReport {
+    TruthReport {
+        free_cells: truth.free_cells as u64,
+        visited_cells: truth.visited_cells as u64,
+        cells_unreachable: truth.cells_unreachable as u64,
+        total_moves: truth.total_moves,
+        redundant_moves: truth.redundant_moves,
+        completed_at_round: truth.completed_at_round,
+    }
+}
+
+/// Runs the world-server until the orchestrator stops it.
+pub async fn run(args: Args) -> anyhow::Result<()> {
+    let terrain = Terrain::load(&args.map).with_context(|| format!("loading map {}", args.map.display()))?;
+    let starts = parse_cells(&args.starts).map_err(anyhow::Error::msg).context("parsing --starts")?;
+    let world = World::new(terrain, &starts).context("placing the robots")?;
+    let directory = args.transport.directory(Endpoint::World).map_err(anyhow::Error::msg)?;
+    let mailbox = Mailbox::open(Endpoint::World, &directory).await.context("opening the world's inbox")?;
+    serve(world, mailbox, Duration::from_millis(args.move_ms)).await
+}
+
+/// Serves `world` on `mailbox` until told to stop.
+pub async fn serve(mut world: World, mut mailbox: Mailbox, move_time: Duration) -> anyhow::Result<()> {
+    let send = |mailbox: &Mailbox, to: Endpoint, message: Message| {
+        if let Err(error) = mailbox.send(to, &message) {
+            tracing::warn!(%to, %error, "send failed");
+        }
+    };
+    send(&mailbox, Endpoint::Orchestrator, Message::WorldToOrchestrator(world_to_orchestrator::Message::Ready { pid: std::process::id() }));
+    let mut steps: BTreeMap<(Instant, u64), Rank> = BTreeMap::new();
+    let mut step_id = 0u64;
+    let mut completion_reported = false;
+    let mut terminate = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).context("installing the SIGTERM handler")?;
+    loop {
+        let next_step = steps.keys().next().map(|(at, _)| *at);
+        tokio::select! {
+            received = mailbox.recv() => {
+                let Some(received) = received else { anyhow::bail!("the world's inbox closed") };
+                let envelope = match received {
+                    Ok(envelope) => envelope,
+                    Err(error) => { tracing::warn!(%error, "dropping a malformed frame"); continue; }
+                };
+                match envelope.message {
+                    Message::RobotToWorld(robot_to_world::Message::Sense { rank }) => {
+                        let reply = match world.sense(rank) {
+                            Ok(reading) => world_to_robot::Message::Sensed(reading),
+                            Err(error) => world_to_robot::Message::Refused { reason: error.to_string() },
+                        };
+                        send(&mailbox, Endpoint::Robot(rank), Message::WorldToRobot(reply));
+                    }
+                    Message::RobotToWorld(robot_to_world::Message::MoveTo { rank, cell, round }) => {
+                        match world.begin_step(rank, cell, round) {
+                            Ok(()) => {
+                                step_id += 1;
+                                steps.insert((Instant::now() + move_time, step_id), rank);
+                            }
+                            Err(error) => {
+                                tracing::warn!(%rank, %error, "refused a step");
+                                send(&mailbox, Endpoint::Robot(rank), Message::WorldToRobot(world_to_robot::Message::Refused { reason: error.to_string() }));
+                                send(&mailbox, Endpoint::Orchestrator, Message::WorldToOrchestrator(world_to_orchestrator::Message::Refused { rank, reason: error.to_string() }));
+                            }
+                        }
+                    }
+                    Message::OrchestratorToWorld(orchestrator_to_world::Message::Killed { rank }) => {
+                        match world.kill(rank) {
+                            Ok(cell) => tracing::info!(%rank, %cell, "robot killed; its body stays where it stopped"),
+                            Err(error) => tracing::warn!(%rank, %error, "kill of an unknown robot"),
+                        }
+                    }
+                    Message::OrchestratorToWorld(orchestrator_to_world::Message::Stop) => {
+                        let truth = truth_report(world.ground_truth());
+                        send(&mailbox, Endpoint::Orchestrator, Message::WorldToOrchestrator(world_to_orchestrator::Message::Final(truth)));
+                        // Give the transport a moment to deliver the final report before exiting.
+                        tokio::time::sleep(Duration::from_millis(100)).await;
+                        return Ok(());
+                    }
+                    other => tracing::warn!(from = %envelope.from, ?other, "unexpected message"),
+                }
+            }
+            _ = sleep_until(next_step) => {
+                let Some(((_, _), rank)) = steps.pop_first() else { continue };
+                let from = world.bodies().get(&rank).map(|b| b.cell);
+                let target = world.bodies().get(&rank).and_then(|b| b.stepping_to);
+                let (Some(from), Some((to, round))) = (from, target) else { continue };
+                let redundant = world.is_visited(to);
+                match world.complete_step(rank) {
+                    Ok(reading) => {
+                        send(&mailbox, Endpoint::Robot(rank), Message::WorldToRobot(world_to_robot::Message::Sensed(reading)));
+                        send(&mailbox, Endpoint::Orchestrator, Message::WorldToOrchestrator(world_to_orchestrator::Message::Moved { rank, from, to, round, redundant }));
+                    }
+                    Err(error) => tracing::debug!(%rank, %error, "step abandoned"),
+                }
+                let truth = world.ground_truth();
+                if truth.is_complete() && !completion_reported {
+                    completion_reported = true;
+                    tracing::info!(round = ?truth.completed_at_round, "coverage complete");
+                    send(&mailbox, Endpoint::Orchestrator, Message::WorldToOrchestrator(world_to_orchestrator::Message::CoverageComplete(truth_report(truth))));
+                }
+            }
+            _ = terminate.recv() => {
+                tracing::info!("SIGTERM: exiting");
+                return Ok(());
+            }
+        }
+    }
+}
+
+async fn sleep_until(deadline: Option<Instant>) {
+    match deadline {
+        Some(at) => tokio::time::sleep_until(at).await,
+        None => std::future::pending().await,
+    }
+}

@@ -53,11 +53,12 @@ use ::iceoryx2::port::publisher::Publisher;
 use ::iceoryx2::port::subscriber::Subscriber;
 use ::iceoryx2::port::{BackpressureAction, BackpressureInfo, SendError};
 use ::iceoryx2::prelude::{
-    ipc, AllocationStrategy, CallbackProgression, LogLevel, NodeName, PortFactory as _, ServiceName,
-    SignalHandlingMode,
+    ipc, AllocationStrategy, CallbackProgression, LogLevel, NodeName, PortFactory as _,
+    ServiceName, SignalHandlingMode, WaitSetBuilder,
 };
 use ::iceoryx2::service::port_factory::event::PortFactory as EventFactory;
 use ::iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
+use ::iceoryx2::waitset::WaitSet;
 use tokio::sync::mpsc as tokio_mpsc;
 
 /// Extra publishers/notifiers/nodes per service on top of `max_processes` (restarted processes
@@ -65,10 +66,16 @@ use tokio::sync::mpsc as tokio_mpsc;
 const MARGIN: usize = 4;
 /// Subscribers / listeners per inbox: the owner plus one stale or restarting predecessor.
 const MAX_RECEIVERS: usize = 2;
-/// Timed wait on the own listener when nothing is pending.
+/// Timed wait on the own wake event when nothing is pending. It also bounds the latency of
+/// outbound messages, which are only picked up between waits.
 const IDLE_WAIT: Duration = Duration::from_millis(2);
-/// Timed wait on the own listener while outbound messages wait for a full receiver.
+/// Timed wait on the own wake event while outbound messages wait for a full receiver.
 const BUSY_WAIT: Duration = Duration::from_millis(1);
+/// How long the IO thread keeps its publishers alive after the last delivery when the mailbox
+/// is dropped. A sample is only readable while its publisher exists *or* after the subscriber
+/// has connected to it; receivers connect on their next poll (woken by the notification), so a
+/// short linger makes "send, then drop the mailbox" reliable.
+const LINGER: Duration = Duration::from_millis(50);
 /// How long a message may wait for a full (or dead) receiver before it is dropped.
 pub const GIVE_UP_AFTER: Duration = Duration::from_secs(1);
 /// How long `Drop` lets the IO thread flush messages that are still queued.
@@ -182,11 +189,24 @@ pub enum Iceoryx2Error {
     Closed,
 }
 
-/// Sets iceoryx2's own logger (console, info level by default) to `warn` unless the user
-/// configured `IOX2_LOG_LEVEL`. Done once per process, before iceoryx2 loads its config.
+/// iceoryx2 logs to the console (stderr) at `info` level by default. Set its level to `error`
+/// (unless `IOX2_LOG_LEVEL` is set, e.g. `IOX2_LOG_LEVEL=warn`) once per process, before
+/// iceoryx2 loads its global config.
 fn init_iceoryx2_logging() {
     static INIT: Once = Once::new();
-    INIT.call_once(|| ::iceoryx2::prelude::set_log_level_from_env_or(LogLevel::Warn));
+    INIT.call_once(|| {
+        if std::env::var_os("IOX2_LOG_LEVEL").is_some() {
+            ::iceoryx2::prelude::set_log_level_from_env_or(LogLevel::Warn);
+            let _ = Config::global_config();
+        } else {
+            // iceoryx2 warnings dump whole Debug structs (several KiB per line) and fire for
+            // routine events here, e.g. "Detected dead node ... Trying to cleanup stale
+            // resources" after every SIGKILLed robot, or "No config file was loaded" in every
+            // process. This module reports problems itself through `tracing`.
+            ::iceoryx2::prelude::set_log_level(LogLevel::Error);
+            let _ = Config::global_config();
+        }
+    });
 }
 
 fn service_name(name: &str) -> Result<ServiceName, Iceoryx2Error> {
@@ -250,7 +270,11 @@ pub fn cleanup_dead_nodes() -> Result<usize, Iceoryx2Error> {
         reason: format!("{e:?}"),
     })?;
     if cleaned > 0 {
-        tracing::info!(cleaned, dead, "iceoryx2: removed stale resources of dead nodes");
+        tracing::info!(
+            cleaned,
+            dead,
+            "iceoryx2: removed stale resources of dead nodes"
+        );
     }
     Ok(cleaned)
 }
@@ -285,7 +309,10 @@ impl std::fmt::Debug for Iceoryx2Mailbox {
             .field("fleet", &self.fleet)
             .field("endpoint", &self.endpoint)
             .field("sizing", &self.sizing)
-            .field("running", &self.thread.as_ref().is_some_and(|t| !t.is_finished()))
+            .field(
+                "running",
+                &self.thread.as_ref().is_some_and(|t| !t.is_finished()),
+            )
             .finish()
     }
 }
@@ -298,7 +325,11 @@ const _: fn() = || {
 
 impl Iceoryx2Mailbox {
     /// Opens this endpoint's inbox (creating the services if needed) and starts its IO thread.
-    pub fn open(fleet: &str, endpoint: &str, sizing: Iceoryx2Sizing) -> Result<Self, Iceoryx2Error> {
+    pub fn open(
+        fleet: &str,
+        endpoint: &str,
+        sizing: Iceoryx2Sizing,
+    ) -> Result<Self, Iceoryx2Error> {
         init_iceoryx2_logging();
         check_component("fleet", fleet)?;
         check_component("endpoint", endpoint)?;
@@ -317,8 +348,8 @@ impl Iceoryx2Mailbox {
             std::thread::Builder::new()
                 .name(format!("iox2-{endpoint}"))
                 .spawn(move || {
-                    let io = match Io::open(&fleet, &endpoint, sizing) {
-                        Ok(io) => io,
+                    let (io, listener) = match Io::open(&fleet, &endpoint, sizing) {
+                        Ok(v) => v,
                         Err(e) => {
                             let _ = ready_tx.send(Err(e));
                             return;
@@ -328,7 +359,7 @@ impl Iceoryx2Mailbox {
                         // `open` gave up waiting; nobody will ever use this mailbox.
                         return;
                     }
-                    io.run(commands_rx, inbound_tx, &stop);
+                    io.run(&listener, commands_rx, inbound_tx, &stop);
                 })
                 .map_err(|e| Iceoryx2Error::Startup {
                     reason: e.to_string(),
@@ -429,6 +460,8 @@ impl Iceoryx2Mailbox {
     }
 
     /// The next payload delivered to this inbox, from any sender; None once the IO thread has stopped.
+    ///
+    /// Cancel safe (usable in `tokio::select!`): no message is lost if the future is dropped.
     pub async fn recv(&mut self) -> Option<Vec<u8>> {
         self.inbound.recv().await
     }
@@ -472,7 +505,7 @@ impl Throttle {
 struct Target {
     publisher: Publisher<ipc::Service, [u8], ()>,
     notifier: Notifier<ipc::Service>,
-    _inbox: PubSubFactory<ipc::Service, [u8], ()>,
+    inbox: PubSubFactory<ipc::Service, [u8], ()>,
     _wake: EventFactory<ipc::Service>,
     /// Framed messages not yet delivered, oldest first.
     pending: VecDeque<Vec<u8>>,
@@ -491,13 +524,14 @@ struct Io {
     sender_id: u64,
     targets: HashMap<String, Target>,
     subscriber: Subscriber<ipc::Service, [u8], ()>,
-    listener: Listener<ipc::Service>,
     _inbox: PubSubFactory<ipc::Service, [u8], ()>,
     _wake: EventFactory<ipc::Service>,
     /// Highest sequence number seen per sender id (duplicate suppression).
     last_seq: HashMap<u64, u64>,
     receive_warn: Throttle,
     wait_warn: Throttle,
+    /// Last time a message was handed to at least one receiver.
+    last_delivery: Option<Instant>,
     node: Node<ipc::Service>,
 }
 
@@ -576,7 +610,13 @@ fn with_cleanup_retry<T>(
 }
 
 impl Io {
-    fn open(fleet: &str, endpoint: &str, sizing: Iceoryx2Sizing) -> Result<Self, Iceoryx2Error> {
+    /// Creates the node, the own inbox (subscriber) and wake event (listener, returned separately
+    /// because the wait set in [`Io::run`] borrows it).
+    fn open(
+        fleet: &str,
+        endpoint: &str,
+        sizing: Iceoryx2Sizing,
+    ) -> Result<(Self, Listener<ipc::Service>), Iceoryx2Error> {
         // iceoryx2 also cleans dead nodes on node creation by default, but that can be turned off
         // by a config file; stale inboxes of a SIGKILLed predecessor must not block us.
         if let Err(e) = cleanup_dead_nodes() {
@@ -620,21 +660,22 @@ impl Io {
             Ok((wake, listener))
         })?;
 
-        Ok(Self {
+        let io = Self {
             fleet: fleet.to_owned(),
             endpoint: endpoint.to_owned(),
             sizing,
             sender_id: new_sender_id(),
             targets: HashMap::new(),
             subscriber,
-            listener,
             _inbox: inbox,
             _wake: wake,
             last_seq: HashMap::new(),
             receive_warn: Throttle::default(),
             wait_warn: Throttle::default(),
+            last_delivery: None,
             node,
-        })
+        };
+        Ok((io, listener))
     }
 
     fn open_target(&self, to: &str) -> Result<Target, Iceoryx2Error> {
@@ -677,7 +718,7 @@ impl Io {
         Ok(Target {
             publisher,
             notifier,
-            _inbox: inbox,
+            inbox,
             _wake: wake,
             pending: VecDeque::new(),
             next_seq: 1,
@@ -688,23 +729,43 @@ impl Io {
 
     fn run(
         mut self,
+        listener: &Listener<ipc::Service>,
         commands: std_mpsc::Receiver<Command>,
         inbound: tokio_mpsc::UnboundedSender<Vec<u8>>,
         stop: &AtomicBool,
     ) {
+        // `Listener::timed_wait` (unix datagram socket receive timeout) has a granularity of
+        // several milliseconds (a 1 ms wait takes ~8 ms); a WaitSet (select/epoll) is accurate.
+        let waitset = WaitSetBuilder::new()
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<ipc::Service>();
+        let waitset = match waitset {
+            Ok(ws) => Some(ws),
+            Err(e) => {
+                tracing::warn!(endpoint = %self.endpoint, error = ?e, "iceoryx2: waitset creation failed, falling back to listener waits");
+                None
+            }
+        };
+        let guard = waitset.as_ref().and_then(|ws| match ws.attach_notification(listener) {
+            Ok(guard) => Some(guard),
+            Err(e) => {
+                tracing::warn!(endpoint = %self.endpoint, error = ?e, "iceoryx2: waitset attach failed, falling back to listener waits");
+                None
+            }
+        });
+        let waitset = waitset.as_ref().filter(|_| guard.is_some());
+
         loop {
             let disconnected = self.drain_commands(&commands);
             if stop.load(Ordering::Relaxed) || disconnected || inbound.is_closed() {
                 break;
             }
             let pending = self.flush(Instant::now());
-            let wait = if pending { BUSY_WAIT } else { IDLE_WAIT };
-            if let Err(e) = self.listener.timed_wait(|_| {}, wait) {
-                if self.wait_warn.ready() {
-                    tracing::warn!(endpoint = %self.endpoint, error = ?e, "iceoryx2: listener wait failed");
-                }
-                std::thread::sleep(wait);
-            }
+            self.wait_for_wake(
+                waitset,
+                listener,
+                if pending { BUSY_WAIT } else { IDLE_WAIT },
+            );
             self.receive(&inbound);
         }
 
@@ -714,11 +775,49 @@ impl Io {
         while self.flush(Instant::now()) && Instant::now() < deadline {
             std::thread::sleep(BUSY_WAIT);
         }
+        if let Some(last) = self.last_delivery {
+            let linger_until = last + LINGER;
+            let now = Instant::now();
+            if linger_until > now {
+                std::thread::sleep(linger_until - now);
+            }
+        }
         let lost: usize = self.targets.values().map(|t| t.pending.len()).sum();
         if lost > 0 {
             tracing::warn!(endpoint = %self.endpoint, lost, "iceoryx2 mailbox closed with undelivered messages");
         }
         tracing::debug!(endpoint = %self.endpoint, "iceoryx2 mailbox io thread stopped");
+    }
+
+    /// Waits (at most `timeout`) for a notification on the own wake event and consumes it.
+    fn wait_for_wake(
+        &mut self,
+        waitset: Option<&WaitSet<ipc::Service>>,
+        listener: &Listener<ipc::Service>,
+        timeout: Duration,
+    ) {
+        let result = match waitset {
+            Some(ws) => ws
+                .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, timeout)
+                .map(|_| ())
+                .map_err(|e| format!("{e:?}"))
+                .and_then(|()| {
+                    listener
+                        .try_wait(|_| {})
+                        .map(|_| ())
+                        .map_err(|e| format!("{e:?}"))
+                }),
+            None => listener
+                .timed_wait(|_| {}, timeout)
+                .map(|_| ())
+                .map_err(|e| format!("{e:?}")),
+        };
+        if let Err(e) = result {
+            if self.wait_warn.ready() {
+                tracing::warn!(endpoint = %self.endpoint, error = %e, "iceoryx2: waiting for the wake event failed");
+            }
+            std::thread::sleep(timeout);
+        }
     }
 
     /// Moves all queued commands into the per-target queues. Returns true if the public side is gone.
@@ -764,16 +863,31 @@ impl Io {
         for (to, target) in &mut self.targets {
             let mut sent = 0usize;
             while let Some(frame) = target.pending.front() {
-                match send_frame(&target.publisher, frame) {
+                let result = send_frame(&target.publisher, frame).and_then(|receivers| {
+                    // iceoryx2 reports success without delivering when a subscriber exists but
+                    // has not connected to this publisher yet and the connection's buffer is
+                    // full (`NoConnectedReceiverAndBufferIsFull` is swallowed). Compare with
+                    // the registered subscribers to catch that, and retry like a full buffer.
+                    let subscribers = target.inbox.dynamic_config().number_of_subscribers();
+                    if receivers < subscribers {
+                        Err(SendError::UnableToDeliver)
+                    } else {
+                        Ok(receivers)
+                    }
+                });
+                match result {
                     Ok(receivers) => {
                         if receivers == 0 {
-                            tracing::debug!(from = %self.endpoint, to = %to, "iceoryx2: no inbox connected, message lost");
+                            tracing::debug!(from = %self.endpoint, to = %to, "iceoryx2: no inbox for endpoint, message lost");
                         } else {
                             tracing::debug!(from = %self.endpoint, to = %to, bytes = frame.len() - HEADER_LEN, "iceoryx2: sent");
                         }
                         target.pending.pop_front();
                         target.stalled_since = None;
                         sent += 1;
+                        if receivers > 0 {
+                            self.last_delivery = Some(now);
+                        }
                     }
                     Err(e) => {
                         let since = *target.stalled_since.get_or_insert(now);
@@ -849,7 +963,10 @@ impl Io {
     }
 }
 
-fn send_frame(publisher: &Publisher<ipc::Service, [u8], ()>, frame: &[u8]) -> Result<usize, SendError> {
+fn send_frame(
+    publisher: &Publisher<ipc::Service, [u8], ()>,
+    frame: &[u8],
+) -> Result<usize, SendError> {
     let sample = publisher.loan_slice_uninit(frame.len())?;
     sample.write_from_slice(frame).send()
 }

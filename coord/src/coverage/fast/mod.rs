@@ -74,7 +74,7 @@ pub enum FsmState {
 
 /// Something worth recording in a run's trace, reported by a node (the host adds rank and time).
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(tag = "event", rename_all = "snake_case")]
+#[serde(rename_all = "snake_case")]
 pub enum FastEvent {
     /// The monitor accepted the token and so began a new iteration.
     RoundStarted {

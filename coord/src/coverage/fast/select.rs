@@ -12,7 +12,6 @@
 //! compared by cross-multiplying squares without any floating point.
 
 use std::cmp::Ordering;
-use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
 
@@ -46,34 +45,52 @@ impl PreferredDirection {
     }
 }
 
-/// Shortest-path step counts from `from` to every cell reachable over known-free cells.
-pub fn path_lengths(map: &CoverageMap, from: Cell) -> BTreeMap<Cell, u32> {
+/// Breadth-first search over known-free cells from `from`, returning the step count of every
+/// cell reached (`u32::MAX` for the rest), stopping after the first layer in which `stop` holds
+/// for some cell. Hand-written rather than `pathfinding`'s generic searches: on a dense grid a
+/// flat distance array with early exit is an order of magnitude faster, and this runs in every
+/// critical section.
+pub fn path_lengths(map: &CoverageMap, from: Cell, stop: impl Fn(Cell) -> bool) -> Vec<u32> {
     let size = map.size();
-    let passable = |c: Cell| map.state(c).is_known_free() || c == from;
-    let reached = pathfinding::directed::dijkstra::dijkstra_all(&from, |&cell| {
-        size.steps(cell, &passable).map(|next| (next, 1u32)).collect::<Vec<_>>()
-    });
-    let mut lengths: BTreeMap<Cell, u32> = reached.into_iter().map(|(cell, (_, cost))| (cell, cost)).collect();
-    lengths.insert(from, 0);
+    let mut lengths = vec![u32::MAX; size.cell_count()];
+    if !size.contains(from) {
+        return lengths;
+    }
+    let passable = |c: Cell| c == from || map.state(c).is_known_free();
+    lengths[size.index(from)] = 0;
+    let mut layer = vec![from];
+    let mut depth = 0;
+    while !layer.is_empty() {
+        if layer.iter().any(|c| stop(*c)) {
+            break;
+        }
+        depth += 1;
+        let mut next_layer = Vec::new();
+        for cell in layer {
+            for next in size.steps(cell, &passable) {
+                let idx = size.index(next);
+                if lengths[idx] == u32::MAX {
+                    lengths[idx] = depth;
+                    next_layer.push(next);
+                }
+            }
+        }
+        layer = next_layer;
+    }
     lengths
 }
 
 /// Algorithm 5.3: the closest unallotted frontier whose direction deviates least from
 /// `preferred`, or `None` when no unallotted frontier is reachable.
 pub fn select_next_target(map: &CoverageMap, at: Cell, preferred: PreferredDirection) -> Option<Cell> {
-    let lengths = path_lengths(map, at);
-    // Line 1: the list L of closest unallotted frontiers (BTreeMap order makes L row-major).
-    let closest = lengths
-        .iter()
-        .filter(|(cell, _)| map.state(**cell) == CellState::Frontier)
-        .map(|(_, len)| *len)
-        .min()?;
-    let list = lengths
-        .iter()
-        .filter(|(cell, len)| **len == closest && map.state(**cell) == CellState::Frontier)
-        .map(|(cell, _)| *cell);
+    let size = map.size();
+    let is_frontier = |c: Cell| map.state(c) == CellState::Frontier;
+    let lengths = path_lengths(map, at, is_frontier);
+    // Line 1: the list L of closest unallotted frontiers, in row-major order.
+    let closest = map.frontiers().filter_map(|c| Some(lengths[size.index(c)]).filter(|l| *l != u32::MAX)).min()?;
+    let list = map.frontiers().filter(|c| lengths[size.index(*c)] == closest);
     // Lines 2-6: least deviation from the preferred direction; ties to the smallest cell, which
-    // `min_by` keeps because L is already in row-major order.
+    // `min_by` keeps because L is in row-major order.
     list.min_by(|a, b| compare_deviation(at, *a, *b, preferred))
 }
 
@@ -112,12 +129,13 @@ pub fn next_step(map: &CoverageMap, at: Cell, target: Cell) -> Option<Cell> {
     }
     // Lengths from the target; the stepping rule is symmetric, so they are lengths to it.
     let size = map.size();
-    let from_target = path_lengths(map, target);
-    let here = *from_target.get(&at)?;
+    let from_target = path_lengths(map, target, |c| c == at);
+    let here = *from_target.get(size.index(at))?;
+    if here == u32::MAX {
+        return None;
+    }
     let passable = |c: Cell| map.state(c).is_known_free() || c == target;
-    size.steps(at, &passable)
-        .filter(|next| from_target.get(next).is_some_and(|len| len + 1 == here))
-        .min()
+    size.steps(at, &passable).filter(|next| from_target[size.index(*next)].wrapping_add(1) == here).min()
 }
 
 #[cfg(test)]
@@ -151,8 +169,10 @@ mod tests {
     fn equal_deviation_ties_go_to_the_smallest_cell() {
         let size = GridSize { height: 5, width: 5 };
         let at = Cell::new(2, 2);
-        // North-east and north-west deviate equally from north.
-        let map = open_map(size, &[at], &[Cell::new(1, 1), Cell::new(1, 3)]);
+        // North-east and north-west deviate equally from north; the orthogonal cells are known,
+        // so the diagonal steps do not cut unknown corners.
+        let known = [at, Cell::new(1, 2), Cell::new(2, 1), Cell::new(2, 3)];
+        let map = open_map(size, &known, &[Cell::new(1, 1), Cell::new(1, 3)]);
         assert_eq!(select_next_target(&map, at, PreferredDirection::North), Some(Cell::new(1, 1)));
     }
 

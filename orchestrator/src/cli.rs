@@ -1,0 +1,118 @@
+//! The command line: `run`, `simulate` and `demo`.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use anyhow::Context;
+use clap::{Parser, Subcommand};
+use sim_host::Kill;
+
+use crate::config::{self, ConfigFile, Overrides, Resolved};
+use crate::metrics::{self, Metrics};
+
+/// Launches multi-robot fleets and collects their metrics.
+#[derive(Debug, Parser)]
+#[command(name = "orchestrator", version = env!("CARGO_PKG_VERSION"))]
+pub struct Cli {
+    /// What to do.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// Subcommands.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Run a live fleet: one world-server and one robot-node process per robot.
+    Run {
+        /// A TOML config (optional; every setting has a default).
+        config: Option<PathBuf>,
+        /// Overrides.
+        #[command(flatten)]
+        flags: Overrides,
+    },
+    /// Run the same nodes in one process on the deterministic simulated host.
+    Simulate {
+        /// A TOML config (optional).
+        config: Option<PathBuf>,
+        /// Overrides.
+        #[command(flatten)]
+        flags: Overrides,
+    },
+    /// The demo: four robot processes cover the office map with FAST; one is killed part way.
+    Demo {
+        /// Overrides.
+        #[command(flatten)]
+        flags: Overrides,
+    },
+}
+
+/// Runs the command line and returns the process exit code.
+pub fn main(cli: Cli) -> ExitCode {
+    match execute(cli) {
+        Ok(code) => code,
+        Err(error) => {
+            eprintln!("orchestrator: error: {error:#}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+fn execute(cli: Cli) -> anyhow::Result<ExitCode> {
+    let (live, config_path, mut flags, default_out) = match cli.command {
+        Command::Run { config, flags } => (true, config, flags, "runs/latest"),
+        Command::Simulate { config, flags } => (false, config, flags, "runs/simulated"),
+        Command::Demo { flags } => (true, None, flags, "runs/demo"),
+    };
+    let demo = default_out == "runs/demo";
+    let (file, base_dir) = match &config_path {
+        Some(path) => (config::read_file(path)?, path.parent().map(Path::to_path_buf).unwrap_or_default()),
+        None => (ConfigFile::default(), PathBuf::from(".")),
+    };
+    if demo && flags.kills.is_empty() && !flags.no_faults {
+        // The demo's own fault: robot 2 dies a third of the way through the office map.
+        flags.kills.push("2@150".into());
+    }
+    let json = flags.json;
+    let mut resolved = config::resolve(file, &flags, &base_dir, default_out)?;
+    let terrain = crate::maps::load(&resolved.map).with_context(|| format!("loading map {}", resolved.map))?;
+    let starts = crate::maps::choose_starts(&terrain, usize::from(resolved.robots), &resolved.starts, resolved.seed)?;
+    resolved.starts = starts.iter().map(|c| [c.row, c.col]).collect();
+    std::fs::create_dir_all(&resolved.out).with_context(|| format!("creating {}", resolved.out.display()))?;
+    metrics::write_resolved(&resolved.out, &resolved)?;
+    if !json {
+        println!("{} {} on {} with {} robots, seed {}{}", if live { "running" } else { "simulating" }, resolved.algorithm, resolved.map, resolved.robots, resolved.seed, describe_faults(&resolved));
+    }
+    let metrics = if live {
+        let runtime = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().context("starting the async runtime")?;
+        runtime.block_on(crate::live::run(&resolved, json))?
+    } else {
+        crate::simulate::simulate(&resolved)?
+    };
+    Ok(report(&metrics, &resolved, json))
+}
+
+fn describe_faults(resolved: &Resolved) -> String {
+    let kills: Vec<String> = resolved.faults.kills.iter().map(|k: &Kill| format!("robot {} at iteration {}{}", k.rank, k.at_iteration, if k.while_holding_token { " (holding the token)" } else { "" })).collect();
+    let mut parts = kills;
+    if let Some(every) = resolved.faults.every {
+        parts.push(format!("a random robot every {} iterations", every.iterations));
+    }
+    if parts.is_empty() { String::new() } else { format!("; kills {}", parts.join(", ")) }
+}
+
+fn report(metrics: &Metrics, resolved: &Resolved, json: bool) -> ExitCode {
+    if json {
+        match serde_json::to_string(metrics) {
+            Ok(line) => println!("{line}"),
+            Err(error) => eprintln!("orchestrator: cannot print metrics: {error}"),
+        }
+    } else {
+        println!("{}", metrics::summary(metrics, &resolved.out));
+    }
+    if metrics.completed {
+        ExitCode::SUCCESS
+    } else {
+        eprintln!("orchestrator: mission did not complete: {} ({} cells unvisited)", metrics.end_reason, metrics.cells_unvisited);
+        ExitCode::FAILURE
+    }
+}

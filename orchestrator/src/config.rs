@@ -1,0 +1,393 @@
+//! Run configuration: the TOML file, the command-line flags that override it, and the resolved
+//! settings a run actually uses (written back as `config.resolved.toml`).
+//!
+//! Every setting has a default, so the file is optional. Unknown keys and wrong types are errors
+//! that name the key. Flags override the file; `--kill` replaces the file's fault schedule and
+//! `--no-faults` clears it.
+
+use std::path::{Path, PathBuf};
+
+use coord::coverage::fast::{FastTiming, PreferredDirection};
+use coord::coverage::Rank;
+use coord::grid::Cell;
+use serde::{Deserialize, Serialize};
+use sim_host::{FaultSchedule, Kill, KillEvery};
+use wire::transport::TransportKind;
+
+/// Why a configuration is unusable.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// The file could not be read.
+    #[error("cannot read config {path}: {source}")]
+    Read {
+        /// The file.
+        path: PathBuf,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// The file is not valid TOML for this schema (unknown key, wrong type, ...).
+    #[error("invalid config {path}: {message}")]
+    Parse {
+        /// The file.
+        path: PathBuf,
+        /// The parser's explanation, naming the key.
+        message: String,
+    },
+    /// A value is out of range or inconsistent.
+    #[error("invalid setting: {0}")]
+    Invalid(String),
+}
+
+/// The config file's schema. Every key is optional.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ConfigFile {
+    /// `coverage` (the only mission so far).
+    pub mission: Option<String>,
+    /// `fast` (the only coverage algorithm so far).
+    pub algorithm: Option<String>,
+    /// A shipped map's name (`office`, `outdoor`, `free-world`, `tiny-rooms`) or a `.map` path,
+    /// relative to the config file.
+    pub map: Option<String>,
+    /// Team size.
+    pub robots: Option<u16>,
+    /// Seeds the start cells.
+    pub seed: Option<u64>,
+    /// Start cells `[[row, col], ...]`, one per rank; drawn from the seed when absent.
+    pub starts: Option<Vec<[u16; 2]>>,
+    /// `iceoryx2` or `tcp` (live runs only).
+    pub transport: Option<TransportKind>,
+    /// TCP listen address for the processes started here (default 127.0.0.1).
+    pub bind: Option<String>,
+    /// θ_P: `north`, `south`, `east` or `west`.
+    pub preferred_direction: Option<PreferredDirection>,
+    /// Stop (incomplete) after this many iterations.
+    pub max_iterations: Option<u64>,
+    /// Stop (incomplete) after this many seconds (wall clock live, virtual when simulated).
+    pub timeout_s: Option<u64>,
+    /// Output directory.
+    pub out: Option<PathBuf>,
+    /// Timing of moves, tokens and timeouts.
+    pub timing: Option<TimingFile>,
+    /// The fault schedule.
+    pub faults: Option<FaultsFile>,
+    /// Per-rank overrides, e.g. `{ rank = 3, remote = true }`.
+    pub nodes: Option<Vec<NodeFile>>,
+}
+
+/// `[timing]`: thesis 5.9.2's components of τ1 and τ2, and the host's pacing.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TimingFile {
+    /// Duration of one step.
+    pub move_ms: Option<u64>,
+    /// How long a robot holds the token (its critical-section time).
+    pub token_hold_ms: Option<u64>,
+    /// One-way message delay on the simulated host.
+    pub message_latency_ms: Option<u64>,
+    /// t1: a token round.
+    pub t1_ms: Option<f64>,
+    /// t2: one move.
+    pub t2_ms: Option<f64>,
+    /// t3: a message round trip.
+    pub t3_ms: Option<f64>,
+    /// t4: ring re-formation time.
+    pub t4_ms: Option<f64>,
+    /// Floor under τ1.
+    pub token_timeout_floor_ms: Option<u64>,
+    /// Floor under τ2.
+    pub beacon_timeout_floor_ms: Option<u64>,
+}
+
+/// `[faults]`.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FaultsFile {
+    /// `[[faults.kill]]` entries.
+    pub kill: Option<Vec<Kill>>,
+    /// Kill a random robot every this many iterations (thesis 5.9.1: 250).
+    pub kill_every: Option<u64>,
+}
+
+/// `[[nodes]]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NodeFile {
+    /// The rank.
+    pub rank: u16,
+    /// Started by hand on another host instead of by the orchestrator.
+    #[serde(default)]
+    pub remote: bool,
+}
+
+/// Flags that override the file (see the CLI).
+#[derive(Debug, Clone, Default, clap::Args)]
+pub struct Overrides {
+    /// Mission: `coverage`.
+    #[arg(long)]
+    pub mission: Option<String>,
+    /// Algorithm: `fast`.
+    #[arg(long)]
+    pub algorithm: Option<String>,
+    /// A shipped map's name or a `.map` file path.
+    #[arg(long)]
+    pub map: Option<String>,
+    /// Team size.
+    #[arg(long)]
+    pub robots: Option<u16>,
+    /// Seed for the start cells.
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// `iceoryx2` or `tcp`.
+    #[arg(long)]
+    pub transport: Option<TransportKind>,
+    /// SIGKILL rank R when iteration I begins: `R@I`; `R@I:token` kills it while it holds the
+    /// token. Repeatable; replaces the config's faults.
+    #[arg(long = "kill", value_name = "RANK@ITERATION")]
+    pub kills: Vec<String>,
+    /// Clear the fault schedule.
+    #[arg(long)]
+    pub no_faults: bool,
+    /// Stop (incomplete) after this many iterations.
+    #[arg(long)]
+    pub max_iterations: Option<u64>,
+    /// Stop (incomplete) after this many seconds.
+    #[arg(long = "timeout", value_name = "SECONDS")]
+    pub timeout_s: Option<u64>,
+    /// Output directory (created if missing).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// TCP listen address for the processes started here.
+    #[arg(long)]
+    pub bind: Option<String>,
+    /// Duration of one step in milliseconds.
+    #[arg(long)]
+    pub move_ms: Option<u64>,
+    /// Print the metrics object as the last line of stdout.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Every setting of a run, as used.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Resolved {
+    /// The project version and commit that ran.
+    pub version: String,
+    /// Mission.
+    pub mission: String,
+    /// Algorithm.
+    pub algorithm: String,
+    /// The map as given (name or path).
+    pub map: String,
+    /// Team size.
+    pub robots: u16,
+    /// Seed.
+    pub seed: u64,
+    /// Start cells `[row, col]` by rank.
+    pub starts: Vec<[u16; 2]>,
+    /// Transport (live runs).
+    pub transport: TransportKind,
+    /// TCP listen address.
+    pub bind: String,
+    /// θ_P.
+    pub preferred_direction: PreferredDirection,
+    /// Iteration cap.
+    pub max_iterations: u64,
+    /// Time cap in seconds.
+    pub timeout_s: u64,
+    /// Output directory.
+    pub out: PathBuf,
+    /// Step duration.
+    pub move_ms: u64,
+    /// Token hold time.
+    pub token_hold_ms: u64,
+    /// Simulated one-way message delay.
+    pub message_latency_ms: u64,
+    /// τ1 (eq. 5.4, floored).
+    pub token_timeout_ms: u64,
+    /// τ2 (eq. 5.5, floored).
+    pub beacon_timeout_ms: u64,
+    /// Faults.
+    pub faults: FaultSchedule,
+    /// Ranks started by hand elsewhere.
+    pub remote_ranks: Vec<u16>,
+}
+
+impl Resolved {
+    /// τ1 and τ2.
+    pub fn timing(&self) -> FastTiming {
+        FastTiming { token_timeout_ms: self.token_timeout_ms, beacon_timeout_ms: self.beacon_timeout_ms }
+    }
+
+    /// Start cells.
+    pub fn start_cells(&self) -> Vec<Cell> {
+        self.starts.iter().map(|[r, c]| Cell::new(*r, *c)).collect()
+    }
+}
+
+/// Reads a config file.
+pub fn read_file(path: &Path) -> Result<ConfigFile, ConfigError> {
+    let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read { path: path.to_owned(), source })?;
+    toml::from_str(&text).map_err(|e| ConfigError::Parse { path: path.to_owned(), message: e.to_string().trim().to_owned() })
+}
+
+/// Parses `R@I` or `R@I:token`.
+pub fn parse_kill(text: &str) -> Result<Kill, ConfigError> {
+    let bad = || ConfigError::Invalid(format!("--kill {text:?}: expected RANK@ITERATION or RANK@ITERATION:token"));
+    let (spec, holding) = match text.split_once(':') {
+        Some((spec, "token")) => (spec, true),
+        Some(_) => return Err(bad()),
+        None => (text, false),
+    };
+    let (rank, iteration) = spec.split_once('@').ok_or_else(bad)?;
+    Ok(Kill {
+        rank: Rank(rank.trim().parse().map_err(|_| bad())?),
+        at_iteration: iteration.trim().parse().map_err(|_| bad())?,
+        while_holding_token: holding,
+    })
+}
+
+/// Merges file and flags into the settings of a run; `starts` are filled in later, once the map
+/// is known. `base_dir` resolves relative map paths in the file.
+pub fn resolve(file: ConfigFile, flags: &Overrides, base_dir: &Path, default_out: &str) -> Result<Resolved, ConfigError> {
+    let mission = flags.mission.clone().or(file.mission).unwrap_or_else(|| "coverage".into());
+    if mission != "coverage" {
+        return Err(ConfigError::Invalid(format!("mission {mission:?} is not available yet: only \"coverage\"")));
+    }
+    let algorithm = flags.algorithm.clone().or(file.algorithm).unwrap_or_else(|| "fast".into());
+    if algorithm != "fast" {
+        return Err(ConfigError::Invalid(format!("algorithm {algorithm:?} is not available yet: only \"fast\"")));
+    }
+    let map = match (&flags.map, file.map) {
+        (Some(flag), _) => flag.clone(),
+        (None, Some(from_file)) if crate::maps::is_shipped(&from_file) => from_file,
+        (None, Some(from_file)) => base_dir.join(from_file).display().to_string(),
+        (None, None) => "office".into(),
+    };
+    let robots = flags.robots.or(file.robots).unwrap_or(4);
+    if robots == 0 {
+        return Err(ConfigError::Invalid("robots must be at least 1".into()));
+    }
+    let timing = file.timing.unwrap_or_default();
+    let move_ms = flags.move_ms.or(timing.move_ms).unwrap_or(5);
+    let token_hold_ms = timing.token_hold_ms.unwrap_or(0);
+    // Eq. 5.4 and 5.5 with this host's defaults: a token round is N holds plus N hops of about
+    // 2 ms; a round trip about 2 ms; a re-formation about 20 ms. The floors dominate on purpose:
+    // a 2-core machine running tests in parallel can stall a process for a second.
+    let n = f64::from(robots);
+    let t1 = timing.t1_ms.unwrap_or(n * (token_hold_ms as f64 + 2.0));
+    let t2 = timing.t2_ms.unwrap_or(move_ms as f64);
+    let t3 = timing.t3_ms.unwrap_or(2.0);
+    let t4 = timing.t4_ms.unwrap_or(20.0);
+    let floors = FastTiming {
+        token_timeout_ms: timing.token_timeout_floor_ms.unwrap_or(1500),
+        beacon_timeout_ms: timing.beacon_timeout_floor_ms.unwrap_or(500),
+    };
+    let taus = FastTiming::from_measurements(t1, t2, t3, t4, floors);
+
+    let mut faults = FaultSchedule::default();
+    if let Some(f) = file.faults {
+        faults.kills = f.kill.unwrap_or_default();
+        faults.every = f.kill_every.map(|iterations| KillEvery { iterations, seed: 0 });
+    }
+    if !flags.kills.is_empty() {
+        faults = FaultSchedule { kills: flags.kills.iter().map(|k| parse_kill(k)).collect::<Result<_, _>>()?, every: None };
+    }
+    if flags.no_faults {
+        faults = FaultSchedule::default();
+    }
+    let seed = flags.seed.or(file.seed).unwrap_or(1);
+    if let Some(every) = &mut faults.every {
+        every.seed = seed;
+    }
+    for kill in &faults.kills {
+        if kill.rank.0 >= robots {
+            return Err(ConfigError::Invalid(format!("a fault kills rank {}, but the team has ranks 0..{}", kill.rank.0, robots - 1)));
+        }
+    }
+    let mut remote_ranks = Vec::new();
+    for node in file.nodes.unwrap_or_default() {
+        if node.rank >= robots {
+            return Err(ConfigError::Invalid(format!("[[nodes]] names rank {}, but the team has ranks 0..{}", node.rank, robots - 1)));
+        }
+        if node.remote {
+            remote_ranks.push(node.rank);
+        }
+    }
+    if let Some(starts) = &file.starts {
+        if starts.len() != usize::from(robots) {
+            return Err(ConfigError::Invalid(format!("starts lists {} cells for {robots} robots", starts.len())));
+        }
+    }
+    Ok(Resolved {
+        version: crate::version(),
+        mission,
+        algorithm,
+        map,
+        robots,
+        seed,
+        starts: file.starts.unwrap_or_default(),
+        transport: flags.transport.or(file.transport).unwrap_or(TransportKind::Iceoryx2),
+        bind: flags.bind.clone().or(file.bind).unwrap_or_else(|| "127.0.0.1".into()),
+        preferred_direction: file.preferred_direction.unwrap_or_default(),
+        max_iterations: flags.max_iterations.or(file.max_iterations).unwrap_or(20_000),
+        timeout_s: flags.timeout_s.or(file.timeout_s).unwrap_or(300),
+        out: flags.out.clone().or(file.out).unwrap_or_else(|| PathBuf::from(default_out)),
+        move_ms,
+        token_hold_ms,
+        message_latency_ms: timing.message_latency_ms.unwrap_or(1),
+        token_timeout_ms: taus.token_timeout_ms,
+        beacon_timeout_ms: taus.beacon_timeout_ms,
+        faults,
+        remote_ranks,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(text: &str) -> Result<ConfigFile, String> {
+        toml::from_str(text).map_err(|e: toml::de::Error| e.to_string())
+    }
+
+    #[test]
+    fn unknown_keys_and_wrong_types_name_the_key() {
+        let err = parse("robts = 4").unwrap_err();
+        assert!(err.contains("robts"), "{err}");
+        let err = parse("robots = \"four\"").unwrap_err();
+        assert!(err.contains("robots"), "{err}");
+        let err = parse("[timing]\nmove = 3").unwrap_err();
+        assert!(err.contains("move"), "{err}");
+    }
+
+    #[test]
+    fn flags_override_the_file_and_kill_replaces_faults() {
+        let file = parse("robots = 3\nseed = 9\n[faults]\nkill_every = 250\n[[faults.kill]]\nrank = 1\nat_iteration = 5").unwrap();
+        let flags = Overrides { robots: Some(5), kills: vec!["2@10:token".into()], ..Overrides::default() };
+        let resolved = resolve(file, &flags, Path::new("."), "runs/x").unwrap();
+        assert_eq!(resolved.robots, 5);
+        assert_eq!(resolved.seed, 9);
+        assert_eq!(resolved.faults.kills, vec![Kill { rank: Rank(2), at_iteration: 10, while_holding_token: true }]);
+        assert!(resolved.faults.every.is_none());
+        let cleared = resolve(ConfigFile::default(), &Overrides { no_faults: true, kills: vec!["1@1".into()], ..Overrides::default() }, Path::new("."), "o").unwrap();
+        assert!(cleared.faults.is_empty());
+    }
+
+    #[test]
+    fn bad_values_are_refused() {
+        assert!(parse_kill("x@1").is_err());
+        assert!(parse_kill("1@2:later").is_err());
+        let zero = resolve(ConfigFile { robots: Some(0), ..ConfigFile::default() }, &Overrides::default(), Path::new("."), "o");
+        assert!(zero.unwrap_err().to_string().contains("at least 1"));
+        let out_of_team = resolve(ConfigFile::default(), &Overrides { robots: Some(2), kills: vec!["5@1".into()], ..Overrides::default() }, Path::new("."), "o");
+        assert!(out_of_team.unwrap_err().to_string().contains("rank 5"));
+    }
+
+    #[test]
+    fn thesis_timing_defaults_are_floored() {
+        let resolved = resolve(ConfigFile::default(), &Overrides::default(), Path::new("."), "o").unwrap();
+        assert_eq!(resolved.token_timeout_ms, 1500);
+        assert_eq!(resolved.beacon_timeout_ms, 500);
+    }
+}

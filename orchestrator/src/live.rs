@@ -1,0 +1,508 @@
+//! `orchestrator run`: a real fleet, one world-server process and one robot-node process per
+//! robot, talking over iceoryx2 or TCP.
+//!
+//! The orchestrator opens its own inbox, starts the world and the robots (binaries found beside
+//! its own executable), writes `fleet.json` at once, waits for every process to report ready,
+//! sends `Start` (the network set-up of thesis 5.7.1), and then follows the run: every robot
+//! event and every world step goes to `trace.jsonl`, the fault schedule is applied (SIGKILL, then
+//! waitpid so no zombie keeps iceoryx2 resources alive, then a note to the world so the body
+//! stops), and the world's ground truth decides completion. At the end, or on Ctrl-C / SIGTERM,
+//! every process it started is stopped, reaped and its iceoryx2 resources cleaned, and the
+//! artifacts are written whatever happened.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::io::Write;
+use std::net::{IpAddr, SocketAddr};
+use std::path::{Path, PathBuf};
+use std::process::Stdio;
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, Context};
+use coord::coverage::fast::FastEvent;
+use coord::coverage::Rank;
+use coord::trace::{HostEvent, TraceEvent, TraceRecord};
+use serde::Serialize;
+use tokio::process::{Child, Command};
+use wire::host::iceoryx2_sizing;
+use wire::messages::orchestrator_to_robot::{self, Start};
+use wire::messages::world_to_orchestrator::TruthReport;
+use wire::messages::{orchestrator_to_world, robot_to_orchestrator, world_to_orchestrator, Message};
+use wire::transport::{format_tcp_addresses, Directory, Mailbox, TransportKind};
+use wire::Endpoint;
+
+use crate::config::Resolved;
+use crate::metrics::{self, Metrics, Truth};
+
+/// How long processes get to come up and report ready.
+const STARTUP_PATIENCE: Duration = Duration::from_secs(30);
+/// How long a stopped process gets to exit before it is killed.
+const STOP_PATIENCE: Duration = Duration::from_secs(3);
+
+/// One line of `fleet.json`.
+#[derive(Debug, Clone, Serialize)]
+struct FleetEntry {
+    rank: Option<u16>,
+    pid: u32,
+    role: &'static str,
+}
+
+struct Spawned {
+    child: Child,
+    pid: u32,
+    reaped: bool,
+}
+
+/// The fleet's processes and the orchestrator's inbox.
+struct Fleet {
+    mailbox: Mailbox,
+    world: Spawned,
+    robots: BTreeMap<Rank, Spawned>,
+    remote_pids: BTreeMap<Rank, u32>,
+    transport: TransportKind,
+}
+
+/// Locates a fleet binary beside the orchestrator's own executable.
+pub fn sibling_binary(name: &str) -> anyhow::Result<PathBuf> {
+    let me = std::env::current_exe().context("locating the orchestrator executable")?;
+    let dir = me.parent().context("the orchestrator executable has no parent directory")?;
+    let path = dir.join(name);
+    if !path.is_file() {
+        bail!(
+            "{name} not found beside the orchestrator (looked for {}); build the whole fleet first with `cargo build --release` (or `cargo build --workspace` for debug builds)",
+            path.display()
+        );
+    }
+    Ok(path)
+}
+
+/// Runs the resolved configuration as a live fleet. Returns the metrics, also when the mission
+/// did not complete; an `Err` means the fleet could not be run at all.
+pub async fn run(resolved: &Resolved, quiet: bool) -> anyhow::Result<Metrics> {
+    let started = Instant::now();
+    let out = &resolved.out;
+    let logs = out.join("logs");
+    std::fs::create_dir_all(&logs).with_context(|| format!("creating {}", logs.display()))?;
+    let world_bin = sibling_binary("world-server")?;
+    let robot_bin = sibling_binary("robot-node")?;
+    let terrain = crate::maps::load(&resolved.map).with_context(|| format!("loading map {}", resolved.map))?;
+    let map_path = out.join("map.map");
+    std::fs::write(&map_path, terrain.to_moving_ai()).with_context(|| format!("writing {}", map_path.display()))?;
+    let full_map_bytes = terrain.size().cell_count() * 4 + 1024;
+
+    let fleet_processes = usize::from(resolved.robots) + 2;
+    let mut transport_args: Vec<String> = vec!["--transport".into(), resolved.transport.to_string()];
+    let directory = match resolved.transport {
+        TransportKind::Iceoryx2 => {
+            let fleet = format!("mrc-{}-{}", std::process::id(), started.elapsed().as_nanos() ^ u128::from(std::process::id()) << 20);
+            transport_args.extend(["--fleet".into(), fleet.clone(), "--fleet-processes".into(), fleet_processes.to_string(), "--max-message-bytes".into(), full_map_bytes.to_string()]);
+            if let Err(error) = wire::transport::iceoryx2::cleanup_dead_nodes() {
+                tracing::warn!(%error, "iceoryx2 dead-node cleanup failed");
+            }
+            Directory::Iceoryx2 { fleet, sizing: iceoryx2_sizing(fleet_processes, full_map_bytes) }
+        }
+        TransportKind::Tcp => {
+            let ip: IpAddr = resolved.bind.parse().with_context(|| format!("--bind {:?} is not an IP address", resolved.bind))?;
+            let mut addresses = BTreeMap::new();
+            let mut endpoints = vec![Endpoint::World, Endpoint::Orchestrator];
+            endpoints.extend((0..resolved.robots).map(|r| Endpoint::Robot(Rank(r))));
+            for endpoint in endpoints {
+                addresses.insert(endpoint, free_port(ip).with_context(|| format!("reserving a TCP port on {ip}"))?);
+            }
+            transport_args.extend(["--peers".into(), format_tcp_addresses(&addresses)]);
+            Directory::Tcp { addresses, bind: None }
+        }
+    };
+    let mailbox = Mailbox::open(Endpoint::Orchestrator, &directory).await.context("opening the orchestrator's inbox")?;
+
+    let mut world_cmd = Command::new(&world_bin);
+    world_cmd
+        .arg("--map")
+        .arg(&map_path)
+        .arg("--starts")
+        .arg(world_server::server::format_cells(&resolved.start_cells()))
+        .arg("--move-ms")
+        .arg(resolved.move_ms.to_string())
+        .args(&transport_args);
+    let world = spawn(world_cmd, &logs.join("world-server.log")).context("starting world-server")?;
+    let mut fleet = Fleet { mailbox, world, robots: BTreeMap::new(), remote_pids: BTreeMap::new(), transport: resolved.transport };
+    for r in 0..resolved.robots {
+        if resolved.remote_ranks.contains(&r) {
+            if !quiet {
+                println!(
+                    "waiting for remote robot {r}; start it on its host with:\n  robot-node --rank {r} {}",
+                    transport_args.iter().map(|a| shell_quote(a)).collect::<Vec<_>>().join(" ")
+                );
+            }
+            continue;
+        }
+        let mut cmd = Command::new(&robot_bin);
+        cmd.arg("--rank").arg(r.to_string()).args(&transport_args);
+        match spawn(cmd, &logs.join(format!("robot-{r}.log"))) {
+            Ok(spawned) => {
+                fleet.robots.insert(Rank(r), spawned);
+            }
+            Err(error) => {
+                fleet.shutdown().await;
+                return Err(error.context(format!("starting robot-node {r}")));
+            }
+        }
+    }
+    fleet.write_fleet_json(out)?;
+    if !quiet {
+        println!("fleet up: world-server pid {}; robot-node pids {}", fleet.world.pid, fleet.robot_pids_text());
+        println!("kill a robot by hand with `kill -9 PID`; the pids are also in {}", out.join("fleet.json").display());
+    }
+
+    let result = follow(&mut fleet, resolved, started, quiet).await;
+    fleet.shutdown().await;
+    let followed = result?;
+    let wall_ms = started.elapsed().as_millis() as u64;
+    let truth = followed.truth.unwrap_or_default();
+    let truth = Truth {
+        free_cells: truth.free_cells,
+        visited_cells: truth.visited_cells,
+        cells_unreachable: truth.cells_unreachable,
+        total_moves: truth.total_moves,
+        redundant_moves: truth.redundant_moves,
+        completed_at_round: truth.completed_at_round,
+    };
+    let metrics = metrics::assemble(resolved, "processes", &resolved.transport.to_string(), truth, followed.last_round, &followed.end_reason, wall_ms, wall_ms, &followed.trace);
+    metrics::write_metrics(out, &metrics)?;
+    Ok(metrics)
+}
+
+struct Followed {
+    truth: Option<TruthReport>,
+    last_round: u64,
+    end_reason: String,
+    trace: Vec<TraceRecord>,
+}
+
+/// Start-up handshake, then the run itself until completion, a cap, or an interruption.
+async fn follow(fleet: &mut Fleet, resolved: &Resolved, started: Instant, quiet: bool) -> anyhow::Result<Followed> {
+    let mut trace = TraceSink::create(&resolved.out.join("trace.jsonl"), started)?;
+
+    // Start-up: every process reports ready.
+    let mut ready: BTreeSet<Endpoint> = BTreeSet::new();
+    let team: Vec<Rank> = (0..resolved.robots).map(Rank).collect();
+    let deadline = tokio::time::Instant::now() + STARTUP_PATIENCE.max(Duration::from_secs(if resolved.remote_ranks.is_empty() { 0 } else { resolved.timeout_s }));
+    while ready.len() < team.len() + 1 {
+        tokio::select! {
+            received = fleet.mailbox.recv() => match received {
+                Some(Ok(envelope)) => match envelope.message {
+                    Message::WorldToOrchestrator(world_to_orchestrator::Message::Ready { .. }) => { ready.insert(Endpoint::World); }
+                    Message::RobotToOrchestrator(robot_to_orchestrator::Message::Ready { rank, pid }) => {
+                        if ready.insert(Endpoint::Robot(rank)) && resolved.remote_ranks.contains(&rank.0) {
+                            fleet.remote_pids.insert(rank, pid);
+                            fleet.write_fleet_json(&resolved.out)?;
+                        }
+                    }
+                    other => tracing::debug!(?other, "ignored during start-up"),
+                },
+                Some(Err(error)) => tracing::warn!(%error, "dropping a malformed frame"),
+                None => bail!("the orchestrator's inbox closed during start-up"),
+            },
+            _ = tokio::time::sleep(Duration::from_millis(200)) => {
+                if let Some(which) = fleet.exited_early() {
+                    bail!("{which} exited during start-up; see {}", resolved.out.join("logs").display());
+                }
+            }
+            _ = tokio::time::sleep_until(deadline) => {
+                let missing: Vec<String> = std::iter::once(Endpoint::World).chain(team.iter().map(|r| Endpoint::Robot(*r))).filter(|e| !ready.contains(e)).map(|e| e.name()).collect();
+                bail!("processes did not report ready within {} s: {}", STARTUP_PATIENCE.as_secs(), missing.join(", "));
+            }
+        }
+    }
+    let start = Start {
+        team: team.clone(),
+        size: crate::maps::load(&resolved.map).map(|t| t.size()).context("reloading the map")?,
+        preferred_direction: resolved.preferred_direction,
+        timing: resolved.timing(),
+        token_hold_ms: resolved.token_hold_ms,
+    };
+    for rank in &team {
+        fleet.send(Endpoint::Robot(*rank), Message::OrchestratorToRobot(orchestrator_to_robot::Message::Start(start.clone())));
+    }
+
+    let mut alive: BTreeSet<Rank> = team.iter().copied().collect();
+    let mut killed: BTreeSet<Rank> = BTreeSet::new();
+    let mut round = 0u64;
+    let mut visited_estimate = 0u64;
+    let mut truth = None;
+    let mut progress = tokio::time::interval(Duration::from_secs(1));
+    progress.tick().await;
+    let run_deadline = tokio::time::Instant::now() + Duration::from_secs(resolved.timeout_s);
+    let mut terminate = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).context("installing the SIGTERM handler")?;
+    let free_cells = crate::maps::load(&resolved.map).ok().and_then(|t| world_server::World::new(t, &resolved.start_cells()).ok()).map(|w| w.ground_truth().free_cells as u64).unwrap_or(1).max(1);
+    let mut last_reformation: Option<(u64, u64)> = None;
+    let end_reason = loop {
+        if round > resolved.max_iterations {
+            break "max_iterations".to_owned();
+        }
+        tokio::select! {
+            received = fleet.mailbox.recv() => {
+                let envelope = match received {
+                    Some(Ok(envelope)) => envelope,
+                    Some(Err(error)) => { tracing::warn!(%error, "dropping a malformed frame"); continue; }
+                    None => bail!("the orchestrator's inbox closed"),
+                };
+                match envelope.message {
+                    Message::RobotToOrchestrator(robot_to_orchestrator::Message::Event { rank, event }) => {
+                        let mut victims = Vec::new();
+                        match &event {
+                            FastEvent::RoundStarted { round: r } => {
+                                round = round.max(*r);
+                                victims = resolved.faults.victims_at_round_start(*r, &alive, &killed);
+                            }
+                            FastEvent::TokenAccepted { round: r, .. } => {
+                                if resolved.faults.kills_on_token(rank, *r, &killed) && alive.len() > 1 && alive.contains(&rank) {
+                                    victims.push(rank);
+                                }
+                            }
+                            FastEvent::RingFormed { epoch, .. } => {
+                                last_reformation = Some((*epoch, started.elapsed().as_millis() as u64));
+                            }
+                            _ => {}
+                        }
+                        trace.record(Some(rank), TraceEvent::Fast(event));
+                        for victim in victims {
+                            if alive.len() <= 1 || !alive.contains(&victim) {
+                                continue;
+                            }
+                            let cell = fleet.kill(victim).await;
+                            alive.remove(&victim);
+                            killed.insert(victim);
+                            trace.record(Some(victim), TraceEvent::Host(HostEvent::Killed { round, cell: None }));
+                            if !quiet {
+                                println!("killed robot {victim} ({cell}) at iteration {round}");
+                            }
+                        }
+                    }
+                    Message::WorldToOrchestrator(world_to_orchestrator::Message::Moved { rank, from, to, round: r, redundant }) => {
+                        if !redundant { visited_estimate += 1; }
+                        trace.record(Some(rank), TraceEvent::Host(HostEvent::Moved { from, to, round: r, redundant }));
+                    }
+                    Message::WorldToOrchestrator(world_to_orchestrator::Message::CoverageComplete(report)) => {
+                        trace.record(None, TraceEvent::Host(HostEvent::CoverageComplete { round: report.completed_at_round.unwrap_or(round) }));
+                        truth = Some(report);
+                        break "completed".to_owned();
+                    }
+                    Message::WorldToOrchestrator(world_to_orchestrator::Message::Refused { rank, reason }) => {
+                        tracing::error!(%rank, %reason, "the world refused a robot's command");
+                    }
+                    Message::RobotToOrchestrator(robot_to_orchestrator::Message::Ready { .. }) => {}
+                    other => tracing::debug!(?other, "unexpected message"),
+                }
+            }
+            _ = progress.tick() => {
+                if !quiet {
+                    let coverage = 100.0 * (visited_estimate + u64::from(resolved.robots)).min(free_cells) as f64 / free_cells as f64;
+                    let mut line = format!("iteration {round} | coverage ~{coverage:.1}% | robots alive {} | kills {}", alive.len(), killed.len());
+                    if let Some((epoch, at)) = last_reformation {
+                        line.push_str(&format!(" | ring re-formed (epoch {epoch}) at {:.1} s", at as f64 / 1000.0));
+                    }
+                    println!("{line}");
+                }
+                for rank in fleet.crashed_robots(&killed) {
+                    if alive.remove(&rank) {
+                        tracing::warn!(%rank, "a robot process exited on its own");
+                        trace.record(Some(rank), TraceEvent::Host(HostEvent::Killed { round, cell: None }));
+                        killed.insert(rank);
+                    }
+                }
+                trace.flush();
+                if alive.is_empty() {
+                    break "stalled".to_owned();
+                }
+            }
+            _ = tokio::time::sleep_until(run_deadline) => break "timeout".to_owned(),
+            _ = tokio::signal::ctrl_c() => break "interrupted".to_owned(),
+            _ = terminate.recv() => break "interrupted".to_owned(),
+        }
+    };
+    trace.flush();
+    // Ask the world for its final ground truth (it also answers when coverage did not complete).
+    fleet.send(Endpoint::World, Message::OrchestratorToWorld(orchestrator_to_world::Message::Stop));
+    let final_deadline = tokio::time::Instant::now() + Duration::from_secs(2);
+    loop {
+        tokio::select! {
+            received = fleet.mailbox.recv() => match received {
+                Some(Ok(envelope)) => {
+                    if let Message::WorldToOrchestrator(world_to_orchestrator::Message::Final(report)) = envelope.message {
+                        truth = Some(report);
+                        break;
+                    }
+                }
+                Some(Err(_)) => {}
+                None => break,
+            },
+            _ = tokio::time::sleep_until(final_deadline) => break,
+        }
+    }
+    Ok(Followed { truth, last_round: round, end_reason, trace: trace.records })
+}
+
+/// `trace.jsonl`, written as events arrive and flushed every second, so an interrupted run keeps
+/// what it produced; the records are also kept for the metrics.
+struct TraceSink {
+    writer: std::io::BufWriter<std::fs::File>,
+    records: Vec<TraceRecord>,
+    started: Instant,
+}
+
+impl TraceSink {
+    fn create(path: &Path, started: Instant) -> anyhow::Result<TraceSink> {
+        let file = std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
+        Ok(TraceSink { writer: std::io::BufWriter::new(file), records: Vec::new(), started })
+    }
+
+    fn record(&mut self, rank: Option<Rank>, event: TraceEvent) {
+        let record = TraceRecord { t_ms: self.started.elapsed().as_millis() as u64, rank, event };
+        if serde_json::to_writer(&mut self.writer, &record).is_ok() {
+            let _ = self.writer.write_all(b"\n");
+        }
+        self.records.push(record);
+    }
+
+    fn flush(&mut self) {
+        if let Err(error) = self.writer.flush() {
+            tracing::warn!(%error, "writing trace.jsonl failed");
+        }
+    }
+}
+
+impl Fleet {
+    fn send(&self, to: Endpoint, message: Message) {
+        if let Err(error) = self.mailbox.send(to, &message) {
+            tracing::warn!(%to, %error, "send failed");
+        }
+    }
+
+    fn robot_pids_text(&self) -> String {
+        self.robots.iter().map(|(r, s)| format!("{r}={}", s.pid)).collect::<Vec<_>>().join(" ")
+    }
+
+    fn write_fleet_json(&self, out: &Path) -> anyhow::Result<()> {
+        let mut entries = vec![FleetEntry { rank: None, pid: self.world.pid, role: "world-server" }];
+        for (rank, spawned) in &self.robots {
+            entries.push(FleetEntry { rank: Some(rank.0), pid: spawned.pid, role: "robot-node" });
+        }
+        for (rank, pid) in &self.remote_pids {
+            entries.push(FleetEntry { rank: Some(rank.0), pid: *pid, role: "robot-node (remote)" });
+        }
+        let path = out.join("fleet.json");
+        let text = serde_json::to_string_pretty(&entries).context("serialising fleet.json")?;
+        std::fs::write(&path, text + "\n").with_context(|| format!("writing {}", path.display()))
+    }
+
+    /// The first process that has already exited, if any.
+    fn exited_early(&mut self) -> Option<String> {
+        if matches!(self.world.child.try_wait(), Ok(Some(_))) {
+            self.world.reaped = true;
+            return Some("world-server".into());
+        }
+        for (rank, spawned) in &mut self.robots {
+            if matches!(spawned.child.try_wait(), Ok(Some(_))) {
+                spawned.reaped = true;
+                return Some(format!("robot-node {rank}"));
+            }
+        }
+        None
+    }
+
+    /// Robots whose process exited without being killed by the schedule (killed by hand, crashed).
+    fn crashed_robots(&mut self, killed: &BTreeSet<Rank>) -> Vec<Rank> {
+        let mut gone = Vec::new();
+        for (rank, spawned) in &mut self.robots {
+            if killed.contains(rank) || spawned.reaped {
+                continue;
+            }
+            if let Ok(Some(status)) = spawned.child.try_wait() {
+                spawned.reaped = true;
+                tracing::warn!(%rank, %status, "robot-node exited");
+                gone.push(*rank);
+            }
+        }
+        if !gone.is_empty() {
+            self.send(Endpoint::World, Message::OrchestratorToWorld(orchestrator_to_world::Message::Killed { rank: gone[0] }));
+            for rank in gone.iter().skip(1) {
+                self.send(Endpoint::World, Message::OrchestratorToWorld(orchestrator_to_world::Message::Killed { rank: *rank }));
+            }
+        }
+        gone
+    }
+
+    /// SIGKILLs a robot, reaps it, and tells the world. Returns a description for the log.
+    async fn kill(&mut self, rank: Rank) -> String {
+        let description = match self.robots.get_mut(&rank) {
+            Some(spawned) => {
+                let pid = spawned.pid;
+                let _ = spawned.child.start_kill();
+                // Reap at once: a zombie keeps its pid and file locks, and iceoryx2 would not see
+                // the node as dead.
+                let _ = tokio::time::timeout(STOP_PATIENCE, spawned.child.wait()).await;
+                spawned.reaped = true;
+                format!("pid {pid}")
+            }
+            None => "remote; not killable from here".to_owned(),
+        };
+        self.send(Endpoint::World, Message::OrchestratorToWorld(orchestrator_to_world::Message::Killed { rank }));
+        if self.transport == TransportKind::Iceoryx2 {
+            if let Err(error) = wire::transport::iceoryx2::cleanup_dead_nodes() {
+                tracing::warn!(%error, "iceoryx2 dead-node cleanup failed");
+            }
+        }
+        description
+    }
+
+    /// Stops every process started here: a polite `Stop`, then SIGKILL after a grace period,
+    /// always followed by waitpid; then cleans iceoryx2 resources of dead nodes.
+    async fn shutdown(&mut self) {
+        for rank in self.robots.keys().copied().collect::<Vec<_>>() {
+            self.send(Endpoint::Robot(rank), Message::OrchestratorToRobot(orchestrator_to_robot::Message::Stop));
+        }
+        for rank in self.remote_pids.keys().copied().collect::<Vec<_>>() {
+            self.send(Endpoint::Robot(rank), Message::OrchestratorToRobot(orchestrator_to_robot::Message::Stop));
+        }
+        self.send(Endpoint::World, Message::OrchestratorToWorld(orchestrator_to_world::Message::Stop));
+        let mut all: Vec<&mut Spawned> = self.robots.values_mut().collect();
+        all.push(&mut self.world);
+        for spawned in all {
+            if spawned.reaped {
+                continue;
+            }
+            if tokio::time::timeout(STOP_PATIENCE, spawned.child.wait()).await.is_err() {
+                let _ = spawned.child.start_kill();
+                let _ = tokio::time::timeout(STOP_PATIENCE, spawned.child.wait()).await;
+            }
+            spawned.reaped = true;
+        }
+        if self.transport == TransportKind::Iceoryx2 {
+            if let Err(error) = wire::transport::iceoryx2::cleanup_dead_nodes() {
+                tracing::warn!(%error, "iceoryx2 dead-node cleanup failed");
+            }
+        }
+    }
+}
+
+fn spawn(mut cmd: Command, log: &Path) -> anyhow::Result<Spawned> {
+    let file = std::fs::File::create(log).with_context(|| format!("creating {}", log.display()))?;
+    let stderr = file.try_clone().with_context(|| format!("duplicating {}", log.display()))?;
+    cmd.stdin(Stdio::null()).stdout(Stdio::from(file)).stderr(Stdio::from(stderr)).kill_on_drop(true);
+    let child = cmd.spawn().context("spawning the process")?;
+    let pid = child.id().context("the process exited before its pid could be read")?;
+    Ok(Spawned { child, pid, reaped: false })
+}
+
+fn free_port(ip: IpAddr) -> std::io::Result<SocketAddr> {
+    let listener = std::net::TcpListener::bind(SocketAddr::new(ip, 0))?;
+    listener.local_addr()
+}
+
+fn shell_quote(arg: &str) -> String {
+    if arg.chars().all(|c| c.is_ascii_alphanumeric() || "-_.,:=/@".contains(c)) {
+        arg.to_owned()
+    } else {
+        format!("'{}'", arg.replace('\'', "'\\''"))
+    }
+}

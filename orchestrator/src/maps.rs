@@ -1,0 +1,119 @@
+//! Maps: the shipped ones (compiled in from `configs/maps/`, so `--map office` works from any
+//! directory) and files given by path; and the choice of start cells.
+
+use std::path::Path;
+
+use coord::grid::Cell;
+use rand::seq::SliceRandom;
+use rand::SeedableRng;
+use world_server::{Terrain, TerrainError};
+
+/// The shipped maps: the thesis's three 50x50 maps (5.9.1) and a small test map.
+const SHIPPED: [(&str, &str); 4] = [
+    ("free-world", include_str!("../../configs/maps/free-world.map")),
+    ("outdoor", include_str!("../../configs/maps/outdoor.map")),
+    ("office", include_str!("../../configs/maps/office.map")),
+    ("tiny-rooms", include_str!("../../configs/maps/tiny-rooms.map")),
+];
+
+/// Whether `name` is a shipped map's name.
+pub fn is_shipped(name: &str) -> bool {
+    SHIPPED.iter().any(|(n, _)| *n == name)
+}
+
+/// The names of the shipped maps.
+pub fn shipped_names() -> Vec<&'static str> {
+    SHIPPED.iter().map(|(n, _)| *n).collect()
+}
+
+/// Loads a shipped map by name, or a `.map` file by path.
+pub fn load(name_or_path: &str) -> Result<Terrain, TerrainError> {
+    match SHIPPED.iter().find(|(n, _)| *n == name_or_path) {
+        Some((name, text)) => Terrain::parse_moving_ai(name, text),
+        None => Terrain::load(Path::new(name_or_path)),
+    }
+}
+
+/// Why start cells cannot be chosen.
+#[derive(Debug, thiserror::Error)]
+pub enum StartError {
+    /// More robots than free cells in the component they start in.
+    #[error("{robots} robots do not fit on the {free} free cells of the map's largest connected region")]
+    TooManyRobots {
+        /// Team size.
+        robots: usize,
+        /// Free cells available.
+        free: usize,
+    },
+    /// A configured start cell is blocked or off the map.
+    #[error("start cell ({row}, {col}) of rank {rank} is not a free cell of the map")]
+    NotFree {
+        /// The rank.
+        rank: usize,
+        /// Row.
+        row: u16,
+        /// Column.
+        col: u16,
+    },
+    /// The map has no free cell at all.
+    #[error("the map has no free cell")]
+    NoFreeSpace,
+}
+
+/// Checks configured starts, or draws `robots` distinct cells from the largest component with a
+/// seeded ChaCha8 generator (stable across platforms and releases of `rand_chacha`).
+pub fn choose_starts(terrain: &Terrain, robots: usize, configured: &[[u16; 2]], seed: u64) -> Result<Vec<Cell>, StartError> {
+    if !configured.is_empty() {
+        return configured
+            .iter()
+            .enumerate()
+            .map(|(rank, [row, col])| {
+                let cell = Cell::new(*row, *col);
+                if terrain.is_free(cell) { Ok(cell) } else { Err(StartError::NotFree { rank, row: *row, col: *col }) }
+            })
+            .collect();
+    }
+    let components = terrain.components();
+    let largest = components.first().ok_or(StartError::NoFreeSpace)?;
+    if robots > largest.len() {
+        return Err(StartError::TooManyRobots { robots, free: largest.len() });
+    }
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let mut cells = largest.clone();
+    cells.shuffle(&mut rng);
+    cells.truncate(robots);
+    Ok(cells)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_shipped_map_loads() {
+        for name in shipped_names() {
+            let terrain = load(name).unwrap();
+            assert!(terrain.free_cell_count() > 0, "{name}");
+        }
+    }
+
+    #[test]
+    fn starts_are_seeded_distinct_and_checked() {
+        let terrain = load("office").unwrap();
+        let a = choose_starts(&terrain, 8, &[], 3).unwrap();
+        assert_eq!(a, choose_starts(&terrain, 8, &[], 3).unwrap());
+        let mut sorted = a.clone();
+        sorted.sort();
+        sorted.dedup();
+        assert_eq!(sorted.len(), 8);
+        let tiny = load("tiny-rooms").unwrap();
+        let err = choose_starts(&tiny, 10_000, &[], 1).unwrap_err();
+        assert!(err.to_string().contains("do not fit"), "{err}");
+        let blocked = (0..tiny.size().height)
+            .flat_map(|r| (0..tiny.size().width).map(move |c| (r, c)))
+            .find(|(r, c)| !tiny.is_free(Cell::new(*r, *c)))
+            .unwrap();
+        let err = choose_starts(&tiny, 1, &[[blocked.0, blocked.1]], 1).unwrap_err();
+        assert!(err.to_string().contains("not a free cell"), "{err}");
+    }
+}

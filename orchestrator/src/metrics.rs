@@ -1,0 +1,184 @@
+//! `metrics.json` and the artifacts every run writes, for either host.
+//!
+//! Definitions (also in docs/interface.md):
+//! - `free_cells`: free cells reachable from the start cells;
+//! - an iteration is one token round (every live robot makes at most one move); `iterations`
+//!   is the iteration in which the last reachable free cell was first visited, or the last
+//!   iteration begun if coverage did not complete;
+//! - a move is a change of cell; `redundant_moves` counts moves into an already-visited cell
+//!   (thesis 4.9.2 (b)); `redundancy_pct = 100 * redundant_moves / free_cells`;
+//! - `thesis_redundancy_pct` is eq. 5.3 as printed, `[(X + ΔX) / X] * 100` with X the free cells
+//!   and X + ΔX the total moves, i.e. `100 * total_moves / free_cells`;
+//! - `recovery_ms`: per failure, from the kill to the first token a survivor accepts in a ring
+//!   that excludes the dead robot (null when coverage completed before any recovery was needed).
+
+use std::io::Write;
+use std::path::Path;
+
+use anyhow::Context;
+use coord::trace::TraceRecord;
+use serde::{Deserialize, Serialize};
+use sim_host::Failure;
+
+use crate::config::Resolved;
+
+/// The metrics object: `metrics.json`, and the last stdout line with `--json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Metrics {
+    /// The algorithm.
+    pub algorithm: String,
+    /// The map as given.
+    pub map: String,
+    /// Team size.
+    pub robots: u16,
+    /// Seed.
+    pub seed: u64,
+    /// `processes` or `simulated`.
+    pub host: String,
+    /// `iceoryx2`, `tcp`, or `none` on the simulated host.
+    pub transport: String,
+    /// Whether every reachable free cell was visited.
+    pub completed: bool,
+    /// Why the run ended: `completed`, `max_iterations`, `timeout`, `stalled`, `interrupted`, `error`.
+    pub end_reason: String,
+    /// See the module doc.
+    pub iterations: u64,
+    /// Moves made.
+    pub total_moves: u64,
+    /// Moves into already-visited cells.
+    pub redundant_moves: u64,
+    /// Reachable free cells.
+    pub free_cells: u64,
+    /// Reachable free cells never visited.
+    pub cells_unvisited: u64,
+    /// Free cells unreachable from the starts.
+    pub cells_unreachable: u64,
+    /// `100 * redundant_moves / free_cells`.
+    pub redundancy_pct: f64,
+    /// Eq. 5.3 as printed: `100 * total_moves / free_cells`.
+    pub thesis_redundancy_pct: f64,
+    /// Wall-clock duration of the run.
+    pub wall_ms: u64,
+    /// Virtual duration (simulated host), or the same as `wall_ms` live.
+    pub mission_ms: u64,
+    /// τ1 used.
+    pub token_timeout_ms: u64,
+    /// τ2 used.
+    pub beacon_timeout_ms: u64,
+    /// Every kill.
+    pub failures: Vec<Failure>,
+    /// One per failure, see the module doc.
+    pub recovery_ms: Vec<Option<u64>>,
+}
+
+/// Ground-truth numbers a host hands over.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Truth {
+    /// Reachable free cells.
+    pub free_cells: u64,
+    /// Of those, visited.
+    pub visited_cells: u64,
+    /// Unreachable free cells.
+    pub cells_unreachable: u64,
+    /// Moves.
+    pub total_moves: u64,
+    /// Redundant moves.
+    pub redundant_moves: u64,
+    /// Completion iteration.
+    pub completed_at_round: Option<u64>,
+}
+
+/// Assembles the metrics object.
+pub fn assemble(resolved: &Resolved, host: &str, transport: &str, truth: Truth, last_round: u64, end_reason: &str, wall_ms: u64, mission_ms: u64, trace: &[TraceRecord]) -> Metrics {
+    let (failures, recovery_ms) = sim_host::recovery_times(trace);
+    let free = truth.free_cells.max(1) as f64;
+    let completed = truth.free_cells == truth.visited_cells;
+    Metrics {
+        algorithm: resolved.algorithm.clone(),
+        map: resolved.map.clone(),
+        robots: resolved.robots,
+        seed: resolved.seed,
+        host: host.to_owned(),
+        transport: transport.to_owned(),
+        completed,
+        end_reason: end_reason.to_owned(),
+        iterations: truth.completed_at_round.unwrap_or(last_round),
+        total_moves: truth.total_moves,
+        redundant_moves: truth.redundant_moves,
+        free_cells: truth.free_cells,
+        cells_unvisited: truth.free_cells - truth.visited_cells.min(truth.free_cells),
+        cells_unreachable: truth.cells_unreachable,
+        redundancy_pct: round2(100.0 * truth.redundant_moves as f64 / free),
+        thesis_redundancy_pct: round2(100.0 * truth.total_moves as f64 / free),
+        wall_ms,
+        mission_ms,
+        token_timeout_ms: resolved.token_timeout_ms,
+        beacon_timeout_ms: resolved.beacon_timeout_ms,
+        failures,
+        recovery_ms,
+    }
+}
+
+fn round2(x: f64) -> f64 {
+    (x * 100.0).round() / 100.0
+}
+
+/// Writes `config.resolved.toml`.
+pub fn write_resolved(out: &Path, resolved: &Resolved) -> anyhow::Result<()> {
+    let path = out.join("config.resolved.toml");
+    let text = toml::to_string_pretty(resolved).context("serialising the resolved config")?;
+    std::fs::write(&path, text).with_context(|| format!("writing {}", path.display()))
+}
+
+/// Writes `metrics.json`.
+pub fn write_metrics(out: &Path, metrics: &Metrics) -> anyhow::Result<()> {
+    let path = out.join("metrics.json");
+    let text = serde_json::to_string_pretty(metrics).context("serialising metrics")?;
+    std::fs::write(&path, text + "\n").with_context(|| format!("writing {}", path.display()))
+}
+
+/// Writes a whole trace as `trace.jsonl`.
+pub fn write_trace(out: &Path, trace: &[TraceRecord]) -> anyhow::Result<()> {
+    let path = out.join("trace.jsonl");
+    let file = std::fs::File::create(&path).with_context(|| format!("creating {}", path.display()))?;
+    let mut writer = std::io::BufWriter::new(file);
+    for record in trace {
+        serde_json::to_writer(&mut writer, record).context("serialising a trace record")?;
+        writer.write_all(b"\n").with_context(|| format!("writing {}", path.display()))?;
+    }
+    writer.flush().with_context(|| format!("writing {}", path.display()))
+}
+
+/// The human summary printed at the end of a run.
+pub fn summary(metrics: &Metrics, out: &Path) -> String {
+    let mut text = format!(
+        "{} on {} with {} robots ({} host{}): {} after {} iterations; {} moves, {} redundant ({:.2}% redundancy, eq. 5.3: {:.2}%); {} of {} free cells unvisited",
+        metrics.algorithm,
+        metrics.map,
+        metrics.robots,
+        metrics.host,
+        if metrics.host == "processes" { format!(", {}", metrics.transport) } else { String::new() },
+        if metrics.completed { "coverage complete" } else { "coverage INCOMPLETE" },
+        metrics.iterations,
+        metrics.total_moves,
+        metrics.redundant_moves,
+        metrics.redundancy_pct,
+        metrics.thesis_redundancy_pct,
+        metrics.cells_unvisited,
+        metrics.free_cells,
+    );
+    if !metrics.failures.is_empty() {
+        let failures: Vec<String> = metrics
+            .failures
+            .iter()
+            .zip(&metrics.recovery_ms)
+            .map(|(f, r)| match r {
+                Some(ms) => format!("robot {} at iteration {} (ring re-formed, token back in {ms} ms)", f.rank, f.at_iteration),
+                None => format!("robot {} at iteration {} (no recovery needed)", f.rank, f.at_iteration),
+            })
+            .collect();
+        text.push_str(&format!("\nfailures: {}", failures.join("; ")));
+    }
+    text.push_str(&format!("\nartifacts: {}", out.display()));
+    text
+}

@@ -1,0 +1,48 @@
+//! `orchestrator simulate`: the same FAST nodes and world on the simulated host.
+
+use std::time::Instant;
+
+use anyhow::Context;
+use sim_host::{EndReason, SimulationSetup};
+
+use crate::config::Resolved;
+use crate::metrics::{self, Metrics, Truth};
+
+/// Runs the resolved configuration on the simulated host and writes the artifacts.
+pub fn simulate(resolved: &Resolved) -> anyhow::Result<Metrics> {
+    let terrain = crate::maps::load(&resolved.map).with_context(|| format!("loading map {}", resolved.map))?;
+    let setup = SimulationSetup {
+        terrain,
+        starts: resolved.start_cells(),
+        preferred_direction: resolved.preferred_direction,
+        timing: resolved.timing(),
+        message_latency_ms: resolved.message_latency_ms,
+        move_ms: resolved.move_ms,
+        token_hold_ms: resolved.token_hold_ms,
+        faults: resolved.faults.clone(),
+        max_iterations: resolved.max_iterations,
+        max_virtual_ms: resolved.timeout_s.saturating_mul(1000),
+    };
+    let started = Instant::now();
+    let outcome = sim_host::simulate(&setup).context("simulating the fleet")?;
+    let wall_ms = started.elapsed().as_millis() as u64;
+    let truth = outcome.truth;
+    let end = match outcome.end {
+        EndReason::Completed => "completed",
+        EndReason::MaxIterations => "max_iterations",
+        EndReason::Timeout => "timeout",
+        EndReason::Stalled => "stalled",
+    };
+    let truth = Truth {
+        free_cells: truth.free_cells as u64,
+        visited_cells: truth.visited_cells as u64,
+        cells_unreachable: truth.cells_unreachable as u64,
+        total_moves: truth.total_moves,
+        redundant_moves: truth.redundant_moves,
+        completed_at_round: truth.completed_at_round,
+    };
+    let metrics = metrics::assemble(resolved, "simulated", "none", truth, outcome.last_round, end, wall_ms, outcome.virtual_ms, &outcome.trace);
+    metrics::write_trace(&resolved.out, &outcome.trace)?;
+    metrics::write_metrics(&resolved.out, &metrics)?;
+    Ok(metrics)
+}

@@ -1,0 +1,73 @@
+//! What every fleet process does the same way: choose its transport from the command line, and
+//! die with the orchestrator that started it.
+
+use std::net::SocketAddr;
+
+use crate::endpoint::Endpoint;
+use crate::transport::iceoryx2::Iceoryx2Sizing;
+use crate::transport::{parse_tcp_addresses, Directory, TransportKind};
+
+/// Transport flags shared by `world-server` and `robot-node`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct TransportArgs {
+    /// `iceoryx2` (same host) or `tcp` (across hosts).
+    #[arg(long, default_value = "iceoryx2")]
+    pub transport: TransportKind,
+    /// iceoryx2: the fleet's service prefix, unique per run.
+    #[arg(long, default_value = "fleet")]
+    pub fleet: String,
+    /// iceoryx2: processes in the fleet (robots + world + orchestrator), for service sizing.
+    #[arg(long, default_value_t = 16)]
+    pub fleet_processes: usize,
+    /// iceoryx2: largest message in bytes (a full-map token), for service sizing.
+    #[arg(long, default_value_t = 65536)]
+    pub max_message_bytes: usize,
+    /// tcp: every endpoint's address, `world=HOST:PORT,orchestrator=HOST:PORT,robot-0=HOST:PORT,...`.
+    #[arg(long, default_value = "")]
+    pub peers: String,
+    /// tcp: listen here instead of on this endpoint's address in `--peers`.
+    #[arg(long)]
+    pub bind: Option<SocketAddr>,
+}
+
+impl TransportArgs {
+    /// The directory these flags describe, checked for `me`.
+    pub fn directory(&self, me: Endpoint) -> Result<Directory, String> {
+        match self.transport {
+            TransportKind::Iceoryx2 => Ok(Directory::Iceoryx2 { fleet: self.fleet.clone(), sizing: iceoryx2_sizing(self.fleet_processes, self.max_message_bytes) }),
+            TransportKind::Tcp => {
+                let addresses = parse_tcp_addresses(&self.peers).map_err(|e| format!("--peers: {e}"))?;
+                if !addresses.contains_key(&me) && self.bind.is_none() {
+                    return Err(format!("--peers has no address for {me} and no --bind was given"));
+                }
+                Ok(Directory::Tcp { addresses, bind: self.bind })
+            }
+        }
+    }
+}
+
+/// The sizing every process of a fleet derives from the same two numbers.
+pub fn iceoryx2_sizing(fleet_processes: usize, max_message_bytes: usize) -> Iceoryx2Sizing {
+    Iceoryx2Sizing {
+        max_processes: fleet_processes,
+        max_payload_bytes: max_message_bytes,
+        // Every other process may answer at once (beacon acknowledgements), with room to spare.
+        subscriber_buffer: (fleet_processes * 4).max(64),
+    }
+}
+
+/// Asks the kernel to SIGKILL this process when its parent dies, so a fleet never outlives the
+/// orchestrator that started it. Returns false where unsupported.
+#[allow(unsafe_code)]
+pub fn die_with_parent() -> bool {
+    #[cfg(target_os = "linux")]
+    {
+        // SAFETY: prctl(PR_SET_PDEATHSIG, sig) takes plain integers and touches no memory of ours.
+        let rc = unsafe { libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL as libc::c_ulong, 0, 0, 0) };
+        rc == 0
+    }
+    #[cfg(not(target_os = "linux"))]
+    {
+        false
+    }
+}

@@ -1,0 +1,16 @@
+//! The orchestrator to the world-server.
+
+use coord::coverage::Rank;
+use serde::{Deserialize, Serialize};
+
+/// An orchestrator command.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Message {
+    /// This robot's process was killed: stop its body where it is.
+    Killed {
+        /// The robot.
+        rank: Rank,
+    },
+    /// Report the final ground truth and exit.
+    Stop,
+}
