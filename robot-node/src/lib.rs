@@ -14,7 +14,7 @@
 use std::time::Duration;
 
 use anyhow::Context;
-use coord::coverage::fast::{FastConfig, FastMessage, FastRobot, Output};
+use coord::coverage::fast::{FastConfig, FastEvent, FastRobot, Output};
 use coord::coverage::{BodyCommand, Rank};
 use coord::time::Millis;
 use tokio::time::Instant;
@@ -133,17 +133,12 @@ impl NodeHost {
         }
     }
 
-    /// Carries out everything the node asked for. A token waits `hold` before it leaves: the
-    /// emulated computing time of a real robot's critical section.
+    /// Carries out everything the node asked for. After accepting the token the node pauses for
+    /// `hold`: the emulated computing time of a real robot's critical section.
     async fn pump(&self, robot: &mut FastRobot, hold: Duration) {
         while let Some(output) = robot.poll_output() {
             match output {
-                Output::Send { to, message } => {
-                    if matches!(message, FastMessage::Token(_)) && !hold.is_zero() {
-                        tokio::time::sleep(hold).await;
-                    }
-                    self.send(Endpoint::Robot(to), Message::RobotToRobot(message));
-                }
+                Output::Send { to, message } => self.send(Endpoint::Robot(to), Message::RobotToRobot(message)),
                 Output::Body(BodyCommand::Sense) => {
                     self.send(Endpoint::World, Message::RobotToWorld(robot_to_world::Message::Sense { rank: self.rank }));
                 }
@@ -152,7 +147,13 @@ impl NodeHost {
                 }
                 Output::Event(event) => {
                     tracing::debug!(t_ms = self.now().0, ?event, "event");
+                    let accepted = matches!(event, FastEvent::TokenAccepted { .. });
                     self.send(Endpoint::Orchestrator, Message::RobotToOrchestrator(robot_to_orchestrator::Message::Event { rank: self.rank, event }));
+                    if accepted && !hold.is_zero() {
+                        // The critical section's computing time: the token is held, and a
+                        // process killed now dies holding it.
+                        tokio::time::sleep(hold).await;
+                    }
                 }
             }
         }

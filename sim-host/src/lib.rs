@@ -10,6 +10,7 @@
 //!
 //! This crate is for tests and sweeps; it is not a place for algorithm logic.
 
+pub mod checks;
 pub mod faults;
 pub mod recovery;
 

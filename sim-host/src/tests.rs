@@ -1,4 +1,6 @@
 use super::*;
+use checks::{check_mutual_exclusion, check_token_bound};
+use proptest::prelude::*;
 
 fn setup(rows: &[&str], starts: &[Cell]) -> SimulationSetup {
     SimulationSetup {
@@ -17,11 +19,16 @@ fn setup(rows: &[&str], starts: &[Cell]) -> SimulationSetup {
 
 const ROOMS: [&str; 8] = ["..........", "..........", "....@.....", "....@.....", "....@.....", "....@.....", "..........", ".........."];
 
+fn count(trace: &[TraceRecord], pred: impl Fn(&TraceEvent) -> bool) -> usize {
+    trace.iter().filter(|r| pred(&r.event)).count()
+}
+
 #[test]
 fn a_single_robot_covers_a_small_map() {
     let outcome = simulate(&setup(&ROOMS, &[Cell::new(7, 0)])).unwrap();
     assert_eq!(outcome.end, EndReason::Completed);
     assert_eq!(outcome.truth.cells_unvisited(), 0);
+    // 76 free cells, one robot, one new cell per iteration at best.
     assert!(outcome.truth.completed_at_round.unwrap() >= 75);
 }
 
@@ -32,6 +39,29 @@ fn a_team_covers_and_is_deterministic() {
     let b = simulate(&s).unwrap();
     assert_eq!(a.end, EndReason::Completed);
     assert_eq!(a.trace, b.trace);
+    check_mutual_exclusion(&a.trace).unwrap();
+    check_token_bound(&a.trace, 3).unwrap();
+}
+
+#[test]
+fn the_token_stays_within_nine_cells_per_robot_on_a_large_map() {
+    let rows: Vec<String> = (0..40).map(|r| (0..40).map(|c| if (r * 7 + c * 3) % 23 == 0 { '@' } else { '.' }).collect()).collect();
+    let rows: Vec<&str> = rows.iter().map(String::as_str).collect();
+    let starts = [Cell::new(1, 1), Cell::new(38, 38), Cell::new(1, 38), Cell::new(38, 2), Cell::new(20, 20), Cell::new(10, 30)];
+    let outcome = simulate(&setup(&rows, &starts)).unwrap();
+    assert_eq!(outcome.end, EndReason::Completed);
+    check_token_bound(&outcome.trace, starts.len()).unwrap();
+    // The bound is about content, not map size: the largest token is far below the map's 1600 cells.
+    let largest = outcome
+        .trace
+        .iter()
+        .filter_map(|r| match &r.event {
+            TraceEvent::Fast(FastEvent::TokenReleased { updates, full_map: false, .. }) => Some(*updates),
+            _ => None,
+        })
+        .max()
+        .unwrap();
+    assert!(largest <= 9 * starts.len() + 9, "largest token carried {largest} updates");
 }
 
 #[test]
@@ -46,4 +76,70 @@ fn killing_robots_still_completes() {
     let (failures, recoveries) = recovery_times(&outcome.trace);
     assert_eq!(failures.len(), 2);
     assert!(recoveries.iter().all(Option::is_some), "{recoveries:?}");
+    check_mutual_exclusion(&outcome.trace).unwrap();
+    // The monitor died, so some survivor formed a ring without it.
+    assert!(count(&outcome.trace, |e| matches!(e, TraceEvent::Fast(FastEvent::RingFormed { ring, .. }) if !ring.contains(&Rank(0)))) >= 1);
+}
+
+#[test]
+fn all_but_one_robot_can_die() {
+    let mut s = setup(&ROOMS, &[Cell::new(7, 0), Cell::new(0, 9), Cell::new(3, 3), Cell::new(7, 9)]);
+    s.faults.kills = (0..3).map(|r| Kill { rank: Rank(r), at_iteration: 2, while_holding_token: false }).collect();
+    let outcome = simulate(&s).unwrap();
+    assert_eq!(outcome.end, EndReason::Completed);
+    assert_eq!(count(&outcome.trace, |e| matches!(e, TraceEvent::Host(HostEvent::Killed { .. }))), 3);
+}
+
+#[test]
+fn spurious_beacons_while_everyone_lives_change_nothing() {
+    let starts = [Cell::new(7, 0), Cell::new(0, 9), Cell::new(3, 3)];
+    let calm = simulate(&setup(&ROOMS, &starts)).unwrap();
+    // τ1 shorter than a token hop: robots time out although nobody failed.
+    let mut jumpy = setup(&ROOMS, &starts);
+    jumpy.timing = FastTiming { token_timeout_ms: 1, beacon_timeout_ms: 50 };
+    let spurious = simulate(&jumpy).unwrap();
+    assert!(count(&spurious.trace, |e| matches!(e, TraceEvent::Fast(FastEvent::BeaconIssued { .. }))) > 0);
+    assert_eq!(spurious.end, EndReason::Completed);
+    assert_eq!(spurious.truth.completed_at_round, calm.truth.completed_at_round);
+    assert_eq!(spurious.truth.total_moves, calm.truth.total_moves);
+    check_mutual_exclusion(&spurious.trace).unwrap();
+}
+
+#[test]
+fn the_failure_experiment_schedule_kills_until_one_is_left() {
+    let rows: Vec<String> = (0..30).map(|_| ".".repeat(30)).collect();
+    let rows: Vec<&str> = rows.iter().map(String::as_str).collect();
+    let mut s = setup(&rows, &[Cell::new(0, 0), Cell::new(29, 29), Cell::new(0, 29), Cell::new(29, 0)]);
+    s.faults.every = Some(KillEvery { iterations: 40, seed: 7 });
+    let outcome = simulate(&s).unwrap();
+    assert_eq!(outcome.end, EndReason::Completed);
+    let kills = count(&outcome.trace, |e| matches!(e, TraceEvent::Host(HostEvent::Killed { .. })));
+    assert_eq!(kills, 3, "one robot every 40 iterations until one is left");
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 24, ..ProptestConfig::default() })]
+
+    /// Whatever the starts, the team size and the kills, coverage completes, no two robots hold
+    /// the same frontier, and the same setup replays identically.
+    #[test]
+    fn coverage_completes_with_mutual_exclusion(
+        starts in proptest::collection::vec((0u16..8, 0u16..10), 1..6),
+        kills in proptest::collection::vec((0u16..6, 1u64..30, any::<bool>()), 0..3),
+    ) {
+        let starts: Vec<Cell> = starts.into_iter().map(|(r, c)| Cell::new(r, c)).filter(|c| !(2..6).contains(&c.row) || c.col != 4).collect();
+        prop_assume!(!starts.is_empty());
+        let mut s = setup(&ROOMS, &starts);
+        s.faults.kills = kills
+            .into_iter()
+            .filter(|(r, _, _)| usize::from(*r) < starts.len())
+            .map(|(r, at, holding)| Kill { rank: Rank(r), at_iteration: at, while_holding_token: holding })
+            .collect();
+        let outcome = simulate(&s).unwrap();
+        prop_assert_eq!(outcome.end, EndReason::Completed);
+        prop_assert_eq!(outcome.truth.cells_unvisited(), 0);
+        prop_assert!(check_mutual_exclusion(&outcome.trace).is_ok(), "{:?}", check_mutual_exclusion(&outcome.trace));
+        let again = simulate(&s).unwrap();
+        prop_assert_eq!(again.trace, outcome.trace);
+    }
 }

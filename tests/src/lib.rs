@@ -1,1 +1,119 @@
-//! End-to-end tests live in tests/.
+//! Helpers for the end-to-end tests in `tests/`: find the fleet's binaries, run the orchestrator
+//! with a bounded wait, read its artifacts, and check that nothing it started is left running.
+//!
+//! Fleet tests take [`fleet_lock`] so that only one fleet runs at a time on a 2-core machine.
+//! This is test support: a panic here is how a test fails, hence the allowances below.
+#![allow(clippy::expect_used, clippy::unwrap_used, clippy::panic)]
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+use std::sync::atomic::{AtomicU32, Ordering};
+use std::sync::{Mutex, MutexGuard};
+use std::time::{Duration, Instant};
+
+use coord::trace::TraceRecord;
+
+static FLEET_LOCK: Mutex<()> = Mutex::new(());
+static NEXT_DIR: AtomicU32 = AtomicU32::new(0);
+
+/// Serialises fleets within one test binary (cargo runs test binaries one after another).
+pub fn fleet_lock() -> MutexGuard<'static, ()> {
+    FLEET_LOCK.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// The directory holding the workspace's binaries (`target/debug` for `cargo test`).
+pub fn bin_dir() -> PathBuf {
+    // Test executables live in target/<profile>/deps.
+    let exe = std::env::current_exe().expect("test executable path");
+    exe.parent().and_then(Path::parent).expect("target/<profile>").to_path_buf()
+}
+
+/// A fleet binary, with a clear message when it has not been built.
+pub fn bin(name: &str) -> PathBuf {
+    let path = bin_dir().join(name);
+    assert!(path.is_file(), "{} is missing: run `cargo build --workspace` (cargo test --workspace builds it)", path.display());
+    path
+}
+
+/// A fresh output directory under the system's temp dir.
+pub fn fresh_out(label: &str) -> PathBuf {
+    let n = NEXT_DIR.fetch_add(1, Ordering::SeqCst);
+    let dir = std::env::temp_dir().join(format!("fleet-tests-{}-{label}-{n}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    dir
+}
+
+/// The path of a map in the shared benchmark folder beside the checkout.
+pub fn shared_map(name: &str) -> PathBuf {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/maps").join(name);
+    assert!(path.is_file(), "shared benchmark map {} is missing", path.display());
+    path
+}
+
+/// Runs `orchestrator ARGS`, killing it if it outlives `limit`.
+pub fn orchestrator(args: &[&str], limit: Duration) -> Output {
+    run_bounded(Command::new(bin("orchestrator")).args(args), limit)
+}
+
+/// Runs a command to completion with a bounded wait; on time-out kills exactly that child.
+pub fn run_bounded(cmd: &mut Command, limit: Duration) -> Output {
+    let mut child = cmd.stdin(Stdio::null()).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().expect("spawn");
+    let started = Instant::now();
+    loop {
+        if child.try_wait().expect("try_wait").is_some() {
+            return child.wait_with_output().expect("output");
+        }
+        if started.elapsed() > limit {
+            let _ = child.kill();
+            let output = child.wait_with_output().expect("output");
+            panic!(
+                "command did not finish within {limit:?}\nstdout:\n{}\nstderr:\n{}",
+                String::from_utf8_lossy(&output.stdout),
+                String::from_utf8_lossy(&output.stderr)
+            );
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// The metrics object: the last stdout line of a `--json` run.
+pub fn metrics_of(output: &Output) -> serde_json::Value {
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    let last = stdout.lines().last().unwrap_or_default();
+    serde_json::from_str(last).unwrap_or_else(|e| {
+        panic!("last stdout line is not metrics JSON ({e}):\nstdout:\n{stdout}\nstderr:\n{}", String::from_utf8_lossy(&output.stderr))
+    })
+}
+
+/// Reads `trace.jsonl`.
+pub fn read_trace(out: &Path) -> Vec<TraceRecord> {
+    let text = std::fs::read_to_string(out.join("trace.jsonl")).expect("trace.jsonl");
+    text.lines().map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("bad trace line {l}: {e}"))).collect()
+}
+
+/// The pids in `fleet.json`.
+pub fn fleet_pids(out: &Path) -> Vec<u32> {
+    let text = std::fs::read_to_string(out.join("fleet.json")).expect("fleet.json");
+    let entries: serde_json::Value = serde_json::from_str(&text).expect("fleet.json is JSON");
+    entries.as_array().expect("fleet.json is an array").iter().map(|e| e["pid"].as_u64().expect("pid") as u32).collect()
+}
+
+/// Whether a process with this pid exists (zombies count as existing).
+pub fn process_exists(pid: u32) -> bool {
+    Path::new(&format!("/proc/{pid}")).exists()
+}
+
+/// Asserts that no process of the fleet in `out` is left, waiting briefly for the kernel.
+pub fn assert_fleet_gone(out: &Path) {
+    let pids = fleet_pids(out);
+    assert!(!pids.is_empty());
+    let deadline = Instant::now() + Duration::from_secs(5);
+    loop {
+        let left: Vec<u32> = pids.iter().copied().filter(|p| process_exists(*p)).collect();
+        if left.is_empty() {
+            return;
+        }
+        assert!(Instant::now() < deadline, "processes left behind: {left:?}");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}

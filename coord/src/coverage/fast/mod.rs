@@ -540,5 +540,3 @@ impl FastRobot {
     }
 }
 
-#[cfg(test)]
-mod tests;

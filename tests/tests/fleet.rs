@@ -1,0 +1,167 @@
+//! Live fleets of real processes, on both transports, against the simulated host.
+
+use std::time::Duration;
+
+use fleet_tests::*;
+use sim_host::checks::check_mutual_exclusion;
+
+const LIMIT: Duration = Duration::from_secs(120);
+
+fn live(map: &str, robots: u16, transport: &str, extra: &[&str], label: &str) -> (serde_json::Value, std::path::PathBuf, bool) {
+    let out = fresh_out(label);
+    let robots = robots.to_string();
+    let out_s = out.display().to_string();
+    let mut args = vec!["run", "--map", map, "--robots", &robots, "--transport", transport, "--seed", "3", "--move-ms", "2", "--out", &out_s, "--json"];
+    args.extend_from_slice(extra);
+    let output = orchestrator(&args, LIMIT);
+    let metrics = metrics_of(&output);
+    (metrics, out, output.status.success())
+}
+
+fn simulated(map: &str, robots: u16, extra: &[&str], label: &str) -> serde_json::Value {
+    let out = fresh_out(label);
+    let robots = robots.to_string();
+    let out_s = out.display().to_string();
+    let mut args = vec!["simulate", "--map", map, "--robots", &robots, "--seed", "3", "--move-ms", "2", "--out", &out_s, "--json"];
+    args.extend_from_slice(extra);
+    let output = orchestrator(&args, LIMIT);
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    let _ = std::fs::remove_dir_all(&out);
+    metrics_of(&output)
+}
+
+#[test]
+fn live_fleets_cover_on_both_transports_and_match_the_simulated_host() {
+    let _guard = fleet_lock();
+    let map = shared_map("room-32-32-4.map");
+    let map = map.to_str().unwrap();
+    for transport in ["iceoryx2", "tcp"] {
+        for robots in [2u16, 4, 8] {
+            let label = format!("{transport}-{robots}");
+            let (metrics, out, ok) = live(map, robots, transport, &[], &label);
+            assert!(ok, "{label}: {metrics}");
+            assert_eq!(metrics["completed"], true, "{label}");
+            assert_eq!(metrics["cells_unvisited"], 0, "{label}");
+            assert_eq!(metrics["host"], "processes");
+            assert_eq!(metrics["transport"], transport);
+            let sim = simulated(map, robots, &[], &format!("sim-{label}"));
+            assert_eq!(metrics["iterations"], sim["iterations"], "{label}: live and simulated iterations differ");
+            assert_eq!(metrics["total_moves"], sim["total_moves"], "{label}: live and simulated moves differ");
+            check_mutual_exclusion(&read_trace(&out)).unwrap();
+            assert_fleet_gone(&out);
+            let _ = std::fs::remove_dir_all(&out);
+        }
+    }
+}
+
+#[test]
+fn killed_robots_do_not_stop_the_mission() {
+    let _guard = fleet_lock();
+    let map = shared_map("room-32-32-4.map");
+    let map = map.to_str().unwrap();
+    // One robot; two at once; the monitor (rank 0).
+    let cases: [(&str, &[&str]); 3] = [
+        ("one", &["--kill", "1@10"]),
+        ("two-at-once", &["--kill", "1@10", "--kill", "2@10"]),
+        ("monitor", &["--kill", "0@10"]),
+    ];
+    for (label, kills) in cases {
+        for transport in ["iceoryx2", "tcp"] {
+            let (metrics, out, ok) = live(map, 4, transport, kills, label);
+            assert!(ok, "{label} over {transport}: {metrics}");
+            assert_eq!(metrics["cells_unvisited"], 0, "{label}");
+            let failures = metrics["failures"].as_array().unwrap();
+            assert_eq!(failures.len(), kills.len() / 2, "{label}: {metrics}");
+            assert!(metrics["recovery_ms"].as_array().unwrap().iter().all(|r| r.as_u64().is_some()), "{label}: {metrics}");
+            check_mutual_exclusion(&read_trace(&out)).unwrap();
+            assert_fleet_gone(&out);
+            let _ = std::fs::remove_dir_all(&out);
+        }
+    }
+}
+
+#[test]
+fn a_robot_killed_while_it_holds_the_token_is_recovered_from() {
+    let _guard = fleet_lock();
+    // Each robot holds the token 150 ms (a real robot's critical-section time), so the kill that
+    // follows its token_accepted event lands while it still holds the token.
+    let config = fresh_out("hold-config");
+    std::fs::create_dir_all(&config).unwrap();
+    let config_file = config.join("hold.toml");
+    std::fs::write(&config_file, "map = \"tiny-rooms\"\nrobots = 3\n[timing]\ntoken_hold_ms = 150\n").unwrap();
+    let out = fresh_out("holding");
+    let output = orchestrator(
+        &["run", config_file.to_str().unwrap(), "--kill", "1@3:token", "--out", out.to_str().unwrap(), "--json"],
+        LIMIT,
+    );
+    let metrics = metrics_of(&output);
+    assert!(output.status.success(), "{metrics}");
+    assert_eq!(metrics["cells_unvisited"], 0);
+    let trace = read_trace(&out);
+    // The victim's last words: it accepted the token and never released it.
+    let victim: Vec<_> = trace.iter().filter(|r| r.rank == Some(coord::coverage::Rank(1))).collect();
+    let last_fast = victim.iter().rev().find(|r| matches!(r.event, coord::trace::TraceEvent::Fast(_))).unwrap();
+    assert!(
+        matches!(last_fast.event, coord::trace::TraceEvent::Fast(coord::coverage::fast::FastEvent::TokenAccepted { .. })),
+        "robot 1 was not killed while holding the token: {last_fast:?}"
+    );
+    check_mutual_exclusion(&trace).unwrap();
+    assert_fleet_gone(&out);
+    let _ = std::fs::remove_dir_all(&out);
+    let _ = std::fs::remove_dir_all(&config);
+}
+
+#[test]
+fn a_robot_killed_by_hand_is_survived() {
+    let _guard = fleet_lock();
+    let out = fresh_out("by-hand");
+    let mut child = std::process::Command::new(bin("orchestrator"))
+        .args(["run", "--map", "office", "--robots", "3", "--move-ms", "10", "--out", out.to_str().unwrap(), "--json"])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    // Wait for fleet.json, then SIGKILL robot 2 as a user would with `kill -9 PID`.
+    let deadline = std::time::Instant::now() + Duration::from_secs(30);
+    let victim = loop {
+        if let Ok(text) = std::fs::read_to_string(out.join("fleet.json")) {
+            if let Ok(entries) = serde_json::from_str::<serde_json::Value>(&text) {
+                if let Some(e) = entries.as_array().and_then(|a| a.iter().find(|e| e["rank"] == 2)) {
+                    break e["pid"].as_u64().unwrap() as i32;
+                }
+            }
+        }
+        assert!(std::time::Instant::now() < deadline, "fleet.json never appeared");
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    std::thread::sleep(Duration::from_millis(1500));
+    #[allow(unsafe_code)]
+    // SAFETY: kill(2) with a pid read from fleet.json, a child of the orchestrator this test started.
+    unsafe {
+        libc::kill(victim, libc::SIGKILL);
+    }
+    let output = run_wait(child.id(), &mut child);
+    let metrics = metrics_of(&output);
+    assert!(output.status.success(), "{metrics}");
+    assert_eq!(metrics["cells_unvisited"], 0);
+    assert_eq!(metrics["failures"].as_array().unwrap().len(), 1, "{metrics}");
+    assert_fleet_gone(&out);
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+fn run_wait(_pid: u32, child: &mut std::process::Child) -> std::process::Output {
+    let deadline = std::time::Instant::now() + LIMIT;
+    while child.try_wait().unwrap().is_none() {
+        if std::time::Instant::now() > deadline {
+            let _ = child.kill();
+            panic!("orchestrator did not finish");
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let mut stdout = Vec::new();
+    if let Some(mut s) = child.stdout.take() {
+        use std::io::Read;
+        let _ = s.read_to_end(&mut stdout);
+    }
+    std::process::Output { status: child.wait().unwrap(), stdout, stderr: Vec::new() }
+}
