@@ -118,6 +118,9 @@ pub struct NodeFile {
     /// Started by hand on another host instead of by the orchestrator.
     #[serde(default)]
     pub remote: bool,
+    /// TCP address (`HOST:PORT`) at which the others reach this node; for a remote node, an
+    /// address of its host. Default: the `bind` address with a free port.
+    pub address: Option<String>,
 }
 
 /// Flags that override the file (see the CLI).
@@ -211,6 +214,8 @@ pub struct Resolved {
     pub faults: FaultSchedule,
     /// Ranks started by hand elsewhere.
     pub remote_ranks: Vec<u16>,
+    /// Fixed TCP addresses of nodes, `[rank, "HOST:PORT"]`.
+    pub node_addresses: Vec<(u16, String)>,
 }
 
 impl Resolved {
@@ -306,7 +311,14 @@ pub fn resolve(file: ConfigFile, flags: &Overrides, base_dir: &Path, default_out
         }
     }
     let mut remote_ranks = Vec::new();
+    let mut node_addresses = Vec::new();
     for node in file.nodes.unwrap_or_default() {
+        if let Some(address) = &node.address {
+            if address.parse::<std::net::SocketAddr>().is_err() {
+                return Err(ConfigError::Invalid(format!("[[nodes]] rank {}: address {address:?} is not HOST:PORT", node.rank)));
+            }
+            node_addresses.push((node.rank, address.clone()));
+        }
         if node.rank >= robots {
             return Err(ConfigError::Invalid(format!("[[nodes]] names rank {}, but the team has ranks 0..{}", node.rank, robots - 1)));
         }
@@ -340,6 +352,7 @@ pub fn resolve(file: ConfigFile, flags: &Overrides, base_dir: &Path, default_out
         beacon_timeout_ms: taus.beacon_timeout_ms,
         faults,
         remote_ranks,
+        node_addresses,
     })
 }
 

@@ -106,7 +106,15 @@ pub async fn run(resolved: &Resolved, quiet: bool) -> anyhow::Result<Metrics> {
             let mut endpoints = vec![Endpoint::World, Endpoint::Orchestrator];
             endpoints.extend((0..resolved.robots).map(|r| Endpoint::Robot(Rank(r))));
             for endpoint in endpoints {
-                addresses.insert(endpoint, free_port(ip).with_context(|| format!("reserving a TCP port on {ip}"))?);
+                let fixed = match endpoint {
+                    Endpoint::Robot(rank) => resolved.node_addresses.iter().find(|(r, _)| *r == rank.0).and_then(|(_, a)| a.parse().ok()),
+                    _ => None,
+                };
+                let addr = match fixed {
+                    Some(addr) => addr,
+                    None => free_port(ip).with_context(|| format!("reserving a TCP port on {ip}"))?,
+                };
+                addresses.insert(endpoint, addr);
             }
             transport_args.extend(["--peers".into(), format_tcp_addresses(&addresses)]);
             Directory::Tcp { addresses, bind: None }
@@ -127,12 +135,11 @@ pub async fn run(resolved: &Resolved, quiet: bool) -> anyhow::Result<Metrics> {
     let mut fleet = Fleet { mailbox, world, robots: BTreeMap::new(), remote_pids: BTreeMap::new(), transport: resolved.transport };
     for r in 0..resolved.robots {
         if resolved.remote_ranks.contains(&r) {
-            if !quiet {
-                println!(
-                    "waiting for remote robot {r}; start it on its host with:\n  robot-node --rank {r} {}",
-                    transport_args.iter().map(|a| shell_quote(a)).collect::<Vec<_>>().join(" ")
-                );
-            }
+            // On stderr, so it is seen with --json too.
+            eprintln!(
+                "waiting for remote robot {r}; start it on its host with:\n  robot-node --rank {r} {}",
+                transport_args.iter().map(|a| shell_quote(a)).collect::<Vec<_>>().join(" ")
+            );
             continue;
         }
         let mut cmd = Command::new(&robot_bin);
@@ -297,7 +304,7 @@ async fn follow(fleet: &mut Fleet, resolved: &Resolved, started: Instant, quiet:
             _ = progress.tick() => {
                 if !quiet {
                     let coverage = 100.0 * (visited_estimate + u64::from(resolved.robots)).min(free_cells) as f64 / free_cells as f64;
-                    let mut line = format!("iteration {round} | coverage ~{coverage:.1}% | robots alive {} | kills {}", alive.len(), killed.len());
+                    let mut line = format!("iteration {round} | coverage {coverage:.1}% | robots alive {} | kills {}", alive.len(), killed.len());
                     if let Some((epoch, at)) = last_reformation {
                         line.push_str(&format!(" | ring re-formed (epoch {epoch}) at {:.1} s", at as f64 / 1000.0));
                     }

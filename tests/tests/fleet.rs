@@ -165,3 +165,50 @@ fn run_wait(_pid: u32, child: &mut std::process::Child) -> std::process::Output 
     }
     std::process::Output { status: child.wait().unwrap(), stdout, stderr: Vec::new() }
 }
+
+#[test]
+fn a_remote_rank_started_by_hand_joins_the_fleet() {
+    let _guard = fleet_lock();
+    let config = fresh_out("remote-config");
+    std::fs::create_dir_all(&config).unwrap();
+    let config_file = config.join("remote.toml");
+    std::fs::write(&config_file, "map = \"tiny-rooms\"\nrobots = 3\ntransport = \"tcp\"\n[[nodes]]\nrank = 2\nremote = true\n").unwrap();
+    let out = fresh_out("remote");
+    let mut orchestrator = std::process::Command::new(bin("orchestrator"))
+        .args(["run", config_file.to_str().unwrap(), "--out", out.to_str().unwrap(), "--json"])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // The orchestrator prints the command line for the remote node; run it as a user would.
+    let stderr = orchestrator.stderr.take().unwrap();
+    let mut lines = std::io::BufRead::lines(std::io::BufReader::new(stderr));
+    let command = loop {
+        let line = lines.next().expect("orchestrator ended before printing the remote command").unwrap();
+        if let Some(rest) = line.trim().strip_prefix("robot-node ") {
+            break rest.to_owned();
+        }
+    };
+    // Keep draining the orchestrator's stderr so it never blocks on a full pipe.
+    std::thread::spawn(move || lines.for_each(drop));
+    let args: Vec<String> = command.split_whitespace().map(|a| a.trim_matches('\'').to_owned()).collect();
+    let mut remote = std::process::Command::new(bin("robot-node")).args(&args).stderr(std::process::Stdio::null()).spawn().unwrap();
+    let output = run_wait(orchestrator.id(), &mut orchestrator);
+    let metrics = metrics_of(&output);
+    assert!(output.status.success(), "{metrics}");
+    assert_eq!(metrics["cells_unvisited"], 0);
+    // The orchestrator told the remote node to stop; it must exit on its own.
+    let deadline = std::time::Instant::now() + Duration::from_secs(10);
+    while remote.try_wait().unwrap().is_none() {
+        if std::time::Instant::now() > deadline {
+            let _ = remote.kill();
+            let _ = remote.wait();
+            panic!("the remote robot-node did not stop");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let fleet = std::fs::read_to_string(out.join("fleet.json")).unwrap();
+    assert!(fleet.contains("robot-node (remote)"), "{fleet}");
+    let _ = std::fs::remove_dir_all(&out);
+    let _ = std::fs::remove_dir_all(&config);
+}
