@@ -1,0 +1,597 @@
+//! Property tests of the frame codec (`wire::frame`).
+//!
+//! - Every [`Message`] of every direction, sent by every kind of [`Endpoint`], survives
+//!   `decode(encode(..))` unchanged.
+//! - `decode` (and `check_header`) never panic, whatever the bytes: random bytes, a valid header
+//!   followed by random bytes, a valid frame with one byte corrupted.
+//! - A frame whose version bytes name another version is rejected as `VersionMismatch` with that
+//!   version.
+//! - Every strict prefix of a valid frame is an error.
+//!
+//! Case counts are kept small so the file runs in a few seconds.
+
+use coord::coverage::fast::{
+    Acknowledgement, BeaconId, Epoch, FastEvent, FastMessage, FastTiming, PreferredDirection,
+    RingConfig, Token, TokenStamp,
+};
+use coord::coverage::map::{CellState, CellUpdate};
+use coord::coverage::{Rank, SenseReading};
+use coord::grid::{Cell, GridSize};
+use proptest::collection::vec;
+use proptest::option;
+use proptest::prelude::*;
+use wire::frame::{check_header, MAGIC, MAX_FRAME_BYTES};
+use wire::messages::{
+    orchestrator_to_robot, orchestrator_to_world, robot_to_orchestrator, robot_to_robot,
+    robot_to_world, world_to_orchestrator, world_to_robot,
+};
+use wire::{decode, encode, Endpoint, Envelope, FrameError, Message, PROTOCOL_VERSION};
+
+const CASES: u32 = 256;
+
+// ---------------------------------------------------------------------------------------------
+// Strategies for the payload types of `coord`.
+// ---------------------------------------------------------------------------------------------
+
+fn rank() -> impl Strategy<Value = Rank> {
+    any::<u16>().prop_map(Rank)
+}
+
+fn ranks() -> impl Strategy<Value = Vec<Rank>> {
+    vec(rank(), 0..12)
+}
+
+fn cell() -> impl Strategy<Value = Cell> {
+    (any::<u16>(), any::<u16>()).prop_map(|(row, col)| Cell { row, col })
+}
+
+fn grid_size() -> impl Strategy<Value = GridSize> {
+    (any::<u16>(), any::<u16>()).prop_map(|(height, width)| GridSize { height, width })
+}
+
+/// Any text, including multi-byte characters.
+fn text() -> impl Strategy<Value = String> {
+    "\\PC{0,40}"
+}
+
+fn cell_state() -> impl Strategy<Value = CellState> {
+    prop_oneof![
+        Just(CellState::Unknown),
+        Just(CellState::Occupied),
+        Just(CellState::Frontier),
+        rank().prop_map(CellState::Flagged),
+        Just(CellState::Visited),
+    ]
+}
+
+fn cell_update() -> impl Strategy<Value = CellUpdate> {
+    (cell(), cell_state()).prop_map(|(cell, state)| CellUpdate { cell, state })
+}
+
+fn epoch() -> impl Strategy<Value = Epoch> {
+    (any::<u64>(), rank()).prop_map(|(number, monitor)| Epoch { number, monitor })
+}
+
+fn token_stamp() -> impl Strategy<Value = TokenStamp> {
+    (any::<u64>(), any::<u64>()).prop_map(|(seq, round)| TokenStamp { seq, round })
+}
+
+fn beacon_id() -> impl Strategy<Value = BeaconId> {
+    (rank(), any::<u32>()).prop_map(|(from, attempt)| BeaconId { from, attempt })
+}
+
+fn sense_reading() -> impl Strategy<Value = SenseReading> {
+    (cell(), proptest::array::uniform8(option::of(any::<bool>())))
+        .prop_map(|(at, neighbours)| SenseReading { at, neighbours })
+}
+
+fn preferred_direction() -> impl Strategy<Value = PreferredDirection> {
+    prop_oneof![
+        Just(PreferredDirection::North),
+        Just(PreferredDirection::South),
+        Just(PreferredDirection::East),
+        Just(PreferredDirection::West),
+    ]
+}
+
+fn fast_timing() -> impl Strategy<Value = FastTiming> {
+    (any::<u64>(), any::<u64>()).prop_map(|(token_timeout_ms, beacon_timeout_ms)| FastTiming {
+        token_timeout_ms,
+        beacon_timeout_ms,
+    })
+}
+
+fn token() -> impl Strategy<Value = Token> {
+    (
+        any::<u64>(),
+        epoch(),
+        any::<u64>(),
+        rank(),
+        rank(),
+        vec(cell_update(), 0..20),
+        option::of(vec(cell_state(), 0..100)),
+        option::of(rank()),
+    )
+        .prop_map(
+            |(seq, epoch, round, from, to, updates, full_map, complete_by)| Token {
+                seq,
+                epoch,
+                round,
+                from,
+                to,
+                updates,
+                full_map,
+                complete_by,
+            },
+        )
+}
+
+fn acknowledgement() -> impl Strategy<Value = Acknowledgement> {
+    (
+        beacon_id(),
+        rank(),
+        token_stamp(),
+        option::of(cell()),
+        epoch(),
+    )
+        .prop_map(
+            |(beacon, rank, last_released, target, epoch)| Acknowledgement {
+                beacon,
+                rank,
+                last_released,
+                target,
+                epoch,
+            },
+        )
+}
+
+fn ring_config() -> impl Strategy<Value = RingConfig> {
+    (
+        epoch(),
+        ranks(),
+        rank(),
+        token_stamp(),
+        vec((rank(), cell()), 0..12),
+    )
+        .prop_map(|(epoch, ring, resume_from, resume, flags)| RingConfig {
+            epoch,
+            ring,
+            resume_from,
+            resume,
+            flags,
+        })
+}
+
+fn fast_message() -> impl Strategy<Value = FastMessage> {
+    prop_oneof![
+        token().prop_map(FastMessage::Token),
+        beacon_id().prop_map(|beacon| FastMessage::Beacon { beacon }),
+        acknowledgement().prop_map(FastMessage::Acknowledgement),
+        (beacon_id(), vec(acknowledgement(), 0..8)).prop_map(|(beacon, acknowledgements)| {
+            FastMessage::BeaconResults {
+                beacon,
+                acknowledgements,
+            }
+        }),
+        ring_config().prop_map(FastMessage::RingConfig),
+    ]
+}
+
+fn fast_event() -> BoxedStrategy<FastEvent> {
+    prop_oneof![
+        any::<u64>().prop_map(|round| FastEvent::RoundStarted { round }),
+        (any::<u64>(), any::<u64>(), any::<u64>(), rank()).prop_map(|(seq, round, epoch, from)| {
+            FastEvent::TokenAccepted {
+                seq,
+                round,
+                epoch,
+                from,
+            }
+        }),
+        (option::of(cell()), any::<u64>())
+            .prop_map(|(cell, seq)| FastEvent::TargetSelected { cell, seq }),
+        (any::<u64>(), rank(), any::<usize>(), any::<bool>()).prop_map(
+            |(seq, to, updates, full_map)| FastEvent::TokenReleased {
+                seq,
+                to,
+                updates,
+                full_map
+            }
+        ),
+        (any::<u64>(), text()).prop_map(|(seq, reason)| FastEvent::TokenDropped { seq, reason }),
+        beacon_id().prop_map(|beacon| FastEvent::BeaconIssued { beacon }),
+        beacon_id().prop_map(|beacon| FastEvent::BeaconAcknowledged { beacon }),
+        (any::<u64>(), ranks(), ranks(), rank()).prop_map(|(epoch, ring, removed, resume_from)| {
+            FastEvent::RingFormed {
+                epoch,
+                ring,
+                removed,
+                resume_from,
+            }
+        }),
+        (any::<u64>(), rank(), any::<usize>()).prop_map(|(epoch, monitor, cleared_flags)| {
+            FastEvent::RingAdopted {
+                epoch,
+                monitor,
+                cleared_flags,
+            }
+        }),
+        any::<u64>().prop_map(|round| FastEvent::Finished { round }),
+    ]
+    .boxed()
+}
+
+fn truth_report() -> impl Strategy<Value = world_to_orchestrator::TruthReport> {
+    (
+        any::<u64>(),
+        any::<u64>(),
+        any::<u64>(),
+        any::<u64>(),
+        any::<u64>(),
+        option::of(any::<u64>()),
+    )
+        .prop_map(
+            |(
+                free_cells,
+                visited_cells,
+                cells_unreachable,
+                total_moves,
+                redundant_moves,
+                completed_at_round,
+            )| world_to_orchestrator::TruthReport {
+                free_cells,
+                visited_cells,
+                cells_unreachable,
+                total_moves,
+                redundant_moves,
+                completed_at_round,
+            },
+        )
+}
+
+// ---------------------------------------------------------------------------------------------
+// Strategies for each direction, the whole `Message` and `Endpoint`.
+// ---------------------------------------------------------------------------------------------
+
+fn robot_to_robot_message() -> impl Strategy<Value = robot_to_robot::Message> {
+    fast_message()
+}
+
+fn robot_to_world_message() -> impl Strategy<Value = robot_to_world::Message> {
+    prop_oneof![
+        rank().prop_map(|rank| robot_to_world::Message::Sense { rank }),
+        (rank(), cell(), any::<u64>())
+            .prop_map(|(rank, cell, round)| robot_to_world::Message::MoveTo { rank, cell, round }),
+    ]
+}
+
+fn world_to_robot_message() -> impl Strategy<Value = world_to_robot::Message> {
+    prop_oneof![
+        sense_reading().prop_map(world_to_robot::Message::Sensed),
+        text().prop_map(|reason| world_to_robot::Message::Refused { reason }),
+    ]
+}
+
+fn robot_to_orchestrator_message() -> impl Strategy<Value = robot_to_orchestrator::Message> {
+    prop_oneof![
+        (rank(), any::<u32>())
+            .prop_map(|(rank, pid)| robot_to_orchestrator::Message::Ready { rank, pid }),
+        (rank(), fast_event())
+            .prop_map(|(rank, event)| robot_to_orchestrator::Message::Event { rank, event }),
+    ]
+}
+
+fn orchestrator_to_robot_message() -> impl Strategy<Value = orchestrator_to_robot::Message> {
+    prop_oneof![
+        (
+            ranks(),
+            grid_size(),
+            preferred_direction(),
+            fast_timing(),
+            any::<u64>()
+        )
+            .prop_map(|(team, size, preferred_direction, timing, token_hold_ms)| {
+                orchestrator_to_robot::Message::Start(orchestrator_to_robot::Start {
+                    team,
+                    size,
+                    preferred_direction,
+                    timing,
+                    token_hold_ms,
+                })
+            }),
+        Just(orchestrator_to_robot::Message::Stop),
+    ]
+}
+
+fn orchestrator_to_world_message() -> impl Strategy<Value = orchestrator_to_world::Message> {
+    prop_oneof![
+        rank().prop_map(|rank| orchestrator_to_world::Message::Killed { rank }),
+        Just(orchestrator_to_world::Message::Stop),
+    ]
+}
+
+fn world_to_orchestrator_message() -> impl Strategy<Value = world_to_orchestrator::Message> {
+    prop_oneof![
+        any::<u32>().prop_map(|pid| world_to_orchestrator::Message::Ready { pid }),
+        (rank(), cell(), cell(), any::<u64>(), any::<bool>()).prop_map(
+            |(rank, from, to, round, redundant)| world_to_orchestrator::Message::Moved {
+                rank,
+                from,
+                to,
+                round,
+                redundant,
+            }
+        ),
+        truth_report().prop_map(world_to_orchestrator::Message::CoverageComplete),
+        truth_report().prop_map(world_to_orchestrator::Message::Final),
+        (rank(), text())
+            .prop_map(|(rank, reason)| world_to_orchestrator::Message::Refused { rank, reason }),
+    ]
+}
+
+fn message() -> BoxedStrategy<Message> {
+    prop_oneof![
+        robot_to_robot_message().prop_map(Message::RobotToRobot),
+        robot_to_world_message().prop_map(Message::RobotToWorld),
+        world_to_robot_message().prop_map(Message::WorldToRobot),
+        robot_to_orchestrator_message().prop_map(Message::RobotToOrchestrator),
+        orchestrator_to_robot_message().prop_map(Message::OrchestratorToRobot),
+        orchestrator_to_world_message().prop_map(Message::OrchestratorToWorld),
+        world_to_orchestrator_message().prop_map(Message::WorldToOrchestrator),
+    ]
+    .boxed()
+}
+
+fn endpoint() -> impl Strategy<Value = Endpoint> {
+    prop_oneof![
+        Just(Endpoint::World),
+        Just(Endpoint::Orchestrator),
+        rank().prop_map(Endpoint::Robot),
+    ]
+}
+
+/// Fails to compile when a variant is added anywhere in [`Message`] (or [`Endpoint`]), as a
+/// reminder to extend the strategies above; it has no wildcard arm on purpose.
+#[allow(dead_code)]
+fn every_variant_has_a_strategy(from: Endpoint, message: &Message) {
+    match from {
+        Endpoint::World | Endpoint::Orchestrator | Endpoint::Robot(_) => {}
+    }
+    match message {
+        Message::RobotToRobot(m) => match m {
+            FastMessage::Token(_)
+            | FastMessage::Beacon { .. }
+            | FastMessage::Acknowledgement(_)
+            | FastMessage::BeaconResults { .. }
+            | FastMessage::RingConfig(_) => {}
+        },
+        Message::RobotToWorld(m) => match m {
+            robot_to_world::Message::Sense { .. } | robot_to_world::Message::MoveTo { .. } => {}
+        },
+        Message::WorldToRobot(m) => match m {
+            world_to_robot::Message::Sensed(_) | world_to_robot::Message::Refused { .. } => {}
+        },
+        Message::RobotToOrchestrator(m) => match m {
+            robot_to_orchestrator::Message::Ready { .. } => {}
+            robot_to_orchestrator::Message::Event { event, .. } => match event {
+                FastEvent::RoundStarted { .. }
+                | FastEvent::TokenAccepted { .. }
+                | FastEvent::TargetSelected { .. }
+                | FastEvent::TokenReleased { .. }
+                | FastEvent::TokenDropped { .. }
+                | FastEvent::BeaconIssued { .. }
+                | FastEvent::BeaconAcknowledged { .. }
+                | FastEvent::RingFormed { .. }
+                | FastEvent::RingAdopted { .. }
+                | FastEvent::Finished { .. } => {}
+            },
+        },
+        Message::OrchestratorToRobot(m) => match m {
+            orchestrator_to_robot::Message::Start(_) | orchestrator_to_robot::Message::Stop => {}
+        },
+        Message::OrchestratorToWorld(m) => match m {
+            orchestrator_to_world::Message::Killed { .. }
+            | orchestrator_to_world::Message::Stop => {}
+        },
+        Message::WorldToOrchestrator(m) => match m {
+            world_to_orchestrator::Message::Ready { .. }
+            | world_to_orchestrator::Message::Moved { .. }
+            | world_to_orchestrator::Message::CoverageComplete(_)
+            | world_to_orchestrator::Message::Final(_)
+            | world_to_orchestrator::Message::Refused { .. } => {}
+        },
+    }
+}
+
+/// A valid frame.
+fn frame() -> impl Strategy<Value = Vec<u8>> {
+    (endpoint(), message())
+        .prop_filter_map("every generated message fits a frame", |(from, message)| {
+            encode(from, &message).ok()
+        })
+}
+
+/// Encodes, decodes, and checks nothing was lost.
+fn assert_round_trip(from: Endpoint, message: Message) -> Result<(), TestCaseError> {
+    let bytes = encode(from, &message).map_err(|e| TestCaseError::fail(e.to_string()))?;
+    prop_assert_eq!(&bytes[..4], &MAGIC[..]);
+    prop_assert_eq!(&bytes[4..6], &PROTOCOL_VERSION.to_le_bytes()[..]);
+    prop_assert_eq!(check_header(&bytes), Ok(()));
+    prop_assert_eq!(decode(&bytes), Ok(Envelope { from, message }));
+    Ok(())
+}
+
+// ---------------------------------------------------------------------------------------------
+// (a) Round trips, one property per direction so every inner variant is exercised, plus one
+//     over the whole enum.
+// ---------------------------------------------------------------------------------------------
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: CASES, ..ProptestConfig::default() })]
+
+    #[test]
+    fn round_trips_any_message(from in endpoint(), message in message()) {
+        assert_round_trip(from, message)?;
+    }
+
+    #[test]
+    fn round_trips_robot_to_robot(from in endpoint(), m in robot_to_robot_message()) {
+        assert_round_trip(from, Message::RobotToRobot(m))?;
+    }
+
+    #[test]
+    fn round_trips_robot_to_world(from in endpoint(), m in robot_to_world_message()) {
+        assert_round_trip(from, Message::RobotToWorld(m))?;
+    }
+
+    #[test]
+    fn round_trips_world_to_robot(from in endpoint(), m in world_to_robot_message()) {
+        assert_round_trip(from, Message::WorldToRobot(m))?;
+    }
+
+    #[test]
+    fn round_trips_robot_to_orchestrator(from in endpoint(), m in robot_to_orchestrator_message()) {
+        assert_round_trip(from, Message::RobotToOrchestrator(m))?;
+    }
+
+    #[test]
+    fn round_trips_every_fast_event(from in endpoint(), rank in rank(), event in fast_event()) {
+        let m = robot_to_orchestrator::Message::Event { rank, event };
+        assert_round_trip(from, Message::RobotToOrchestrator(m))?;
+    }
+
+    #[test]
+    fn round_trips_orchestrator_to_robot(from in endpoint(), m in orchestrator_to_robot_message()) {
+        assert_round_trip(from, Message::OrchestratorToRobot(m))?;
+    }
+
+    #[test]
+    fn round_trips_orchestrator_to_world(from in endpoint(), m in orchestrator_to_world_message()) {
+        assert_round_trip(from, Message::OrchestratorToWorld(m))?;
+    }
+
+    #[test]
+    fn round_trips_world_to_orchestrator(from in endpoint(), m in world_to_orchestrator_message()) {
+        assert_round_trip(from, Message::WorldToOrchestrator(m))?;
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// (b) No panics on arbitrary bytes; (c) version mismatches; (d) truncation.
+// ---------------------------------------------------------------------------------------------
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: CASES, ..ProptestConfig::default() })]
+
+    /// Arbitrary bytes: `decode` returns, and agrees with `check_header` on the header.
+    #[test]
+    fn decode_never_panics_on_arbitrary_bytes(bytes in vec(any::<u8>(), 0..2048)) {
+        let header = check_header(&bytes);
+        let decoded = decode(&bytes);
+        if let Err(e) = header {
+            prop_assert_eq!(decoded, Err(e));
+        }
+    }
+
+    /// A valid header followed by arbitrary bytes: `decode` returns, and any error is a body error.
+    #[test]
+    fn decode_never_panics_after_a_valid_header(body in vec(any::<u8>(), 0..2048)) {
+        let mut bytes = Vec::with_capacity(6 + body.len());
+        bytes.extend_from_slice(&MAGIC);
+        bytes.extend_from_slice(&PROTOCOL_VERSION.to_le_bytes());
+        bytes.extend_from_slice(&body);
+        prop_assert_eq!(check_header(&bytes), Ok(()));
+        match decode(&bytes) {
+            Ok(_) | Err(FrameError::Body(_)) => {}
+            Err(other) => prop_assert!(false, "unexpected error {:?}", other),
+        }
+    }
+
+    /// A valid frame with one byte of its body replaced: `decode` returns (Ok or Err).
+    #[test]
+    fn decode_never_panics_on_a_corrupted_frame(
+        frame in frame(),
+        at in any::<prop::sample::Index>(),
+        byte in any::<u8>(),
+    ) {
+        let mut bytes = frame;
+        let i = 6 + at.index(bytes.len() - 6);
+        bytes[i] = byte;
+        prop_assert_eq!(check_header(&bytes), Ok(()));
+        let _ = decode(&bytes);
+    }
+
+    /// Any other version in the header is a `VersionMismatch` naming it, from both entry points.
+    #[test]
+    fn other_versions_are_rejected(
+        frame in frame(),
+        theirs in any::<u16>().prop_filter("another version", |v| *v != PROTOCOL_VERSION),
+    ) {
+        let mut bytes = frame;
+        bytes[4..6].copy_from_slice(&theirs.to_le_bytes());
+        let expected = FrameError::VersionMismatch { theirs, ours: PROTOCOL_VERSION };
+        prop_assert_eq!(check_header(&bytes), Err(expected.clone()));
+        let err = decode(&bytes).unwrap_err();
+        let needle = format!("version {}", theirs);
+        prop_assert!(err.to_string().contains(&needle), "message {:?} lacks {:?}", err.to_string(), needle);
+        prop_assert_eq!(err, expected);
+    }
+
+    /// Every strict prefix of a valid frame is an error: too short below 6 bytes, a body error
+    /// from there on.
+    #[test]
+    fn truncated_frames_are_errors(frame in frame(), at in any::<prop::sample::Index>()) {
+        let len = at.index(frame.len());
+        let truncated = &frame[..len];
+        match decode(truncated) {
+            Err(FrameError::TooShort(n)) => {
+                prop_assert!(len < 6);
+                prop_assert_eq!(n, len);
+            }
+            Err(FrameError::BadMagic(_)) => prop_assert!(false, "a prefix of the magic is not bad magic"),
+            Err(FrameError::Body(_)) => prop_assert!(len >= 6),
+            Err(other) => prop_assert!(false, "unexpected error {:?}", other),
+            Ok(envelope) => prop_assert!(false, "prefix of {} bytes decoded as {:?}", len, envelope),
+        }
+    }
+
+    /// Every prefix, not just a sampled one, for smaller frames.
+    #[test]
+    fn every_prefix_of_a_frame_is_an_error(frame in frame()) {
+        for len in 0..frame.len() {
+            prop_assert!(decode(&frame[..len]).is_err(), "prefix of {} bytes decoded", len);
+        }
+        prop_assert!(decode(&frame).is_ok());
+    }
+}
+
+#[test]
+fn oversized_input_is_too_large() {
+    let mut bytes = vec![0u8; MAX_FRAME_BYTES + 1];
+    bytes[..4].copy_from_slice(&MAGIC);
+    bytes[4..6].copy_from_slice(&PROTOCOL_VERSION.to_le_bytes());
+    assert_eq!(
+        decode(&bytes),
+        Err(FrameError::TooLarge(MAX_FRAME_BYTES + 1))
+    );
+}
+
+#[test]
+fn an_oversized_message_is_not_encoded() {
+    // A full map of 5 million cells (one byte each) exceeds the 4 MiB limit.
+    let token = Token {
+        seq: 1,
+        epoch: Epoch::INITIAL,
+        round: 1,
+        from: Rank(0),
+        to: Rank(1),
+        updates: Vec::new(),
+        full_map: Some(vec![CellState::Visited; 5_000_000]),
+        complete_by: None,
+    };
+    let message = Message::RobotToRobot(FastMessage::Token(token));
+    assert!(matches!(
+        encode(Endpoint::Robot(Rank(0)), &message),
+        Err(FrameError::TooLarge(_))
+    ));
+}
