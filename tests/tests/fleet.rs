@@ -212,3 +212,46 @@ fn a_remote_rank_started_by_hand_joins_the_fleet() {
     let _ = std::fs::remove_dir_all(&out);
     let _ = std::fs::remove_dir_all(&config);
 }
+
+#[test]
+fn a_capped_live_run_exits_non_zero_and_leaves_nothing_behind() {
+    let _guard = fleet_lock();
+    let (metrics, out, ok) = live("office", 3, "iceoryx2", &["--max-iterations", "30"], "capped");
+    assert!(!ok);
+    assert_eq!(metrics["completed"], false);
+    assert_eq!(metrics["end_reason"], "max_iterations");
+    assert!(out.join("trace.jsonl").is_file());
+    assert_fleet_gone(&out);
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
+fn sigterm_stops_the_fleet_cleanly_and_keeps_partial_artifacts() {
+    let _guard = fleet_lock();
+    let out = fresh_out("sigterm");
+    let mut child = std::process::Command::new(bin("orchestrator"))
+        .args(["run", "--map", "office", "--robots", "3", "--move-ms", "20", "--out", out.to_str().unwrap(), "--json"])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let deadline = std::time::Instant::now() + Duration::from_secs(30);
+    while !out.join("fleet.json").is_file() {
+        assert!(std::time::Instant::now() < deadline, "fleet.json never appeared");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    std::thread::sleep(Duration::from_millis(1000));
+    #[allow(unsafe_code)]
+    // SAFETY: kill(2) on the orchestrator this test started.
+    unsafe {
+        libc::kill(child.id() as i32, libc::SIGTERM);
+    }
+    let output = run_wait(child.id(), &mut child);
+    assert_eq!(output.status.code(), Some(1));
+    let metrics = metrics_of(&output);
+    assert_eq!(metrics["end_reason"], "interrupted");
+    assert!(out.join("metrics.json").is_file());
+    assert!(!read_trace(&out).is_empty());
+    assert_fleet_gone(&out);
+    let _ = std::fs::remove_dir_all(&out);
+}
