@@ -31,7 +31,7 @@ use wire::transport::{format_tcp_addresses, Directory, Mailbox, TransportKind};
 use wire::Endpoint;
 
 use crate::config::Resolved;
-use crate::metrics::{self, Metrics, Truth};
+use crate::metrics::{self, Metrics, RunOutcome};
 
 /// How long processes get to come up and report ready.
 const STARTUP_PATIENCE: Duration = Duration::from_secs(30);
@@ -164,16 +164,19 @@ pub async fn run(resolved: &Resolved, quiet: bool) -> anyhow::Result<Metrics> {
     fleet.shutdown().await;
     let followed = result?;
     let wall_ms = started.elapsed().as_millis() as u64;
-    let truth = followed.truth.unwrap_or_default();
-    let truth = Truth {
-        free_cells: truth.free_cells,
-        visited_cells: truth.visited_cells,
-        cells_unreachable: truth.cells_unreachable,
-        total_moves: truth.total_moves,
-        redundant_moves: truth.redundant_moves,
-        completed_at_round: truth.completed_at_round,
-    };
-    let metrics = metrics::assemble(resolved, "processes", &resolved.transport.to_string(), truth, followed.last_round, &followed.end_reason, wall_ms, wall_ms, &followed.trace);
+    let metrics = metrics::assemble(
+        resolved,
+        &RunOutcome {
+            host: "processes",
+            transport: resolved.transport.to_string(),
+            truth: followed.truth.unwrap_or_default(),
+            last_round: followed.last_round,
+            end_reason: &followed.end_reason,
+            wall_ms,
+            mission_ms: wall_ms,
+            trace: &followed.trace,
+        },
+    );
     metrics::write_metrics(out, &metrics)?;
     Ok(metrics)
 }
@@ -261,10 +264,10 @@ async fn follow(fleet: &mut Fleet, resolved: &Resolved, started: Instant, quiet:
                                 round = round.max(*r);
                                 victims = resolved.faults.victims_at_round_start(*r, &alive, &killed);
                             }
-                            FastEvent::TokenAccepted { round: r, .. } => {
-                                if resolved.faults.kills_on_token(rank, *r, &killed) && alive.len() > 1 && alive.contains(&rank) {
-                                    victims.push(rank);
-                                }
+                            FastEvent::TokenAccepted { round: r, .. }
+                                if resolved.faults.kills_on_token(rank, *r, &killed) && alive.len() > 1 && alive.contains(&rank) =>
+                            {
+                                victims.push(rank);
                             }
                             FastEvent::RingFormed { epoch, .. } => {
                                 last_reformation = Some((*epoch, started.elapsed().as_millis() as u64));

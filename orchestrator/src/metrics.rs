@@ -19,6 +19,7 @@ use anyhow::Context;
 use coord::trace::TraceRecord;
 use serde::{Deserialize, Serialize};
 use sim_host::Failure;
+use wire::messages::world_to_orchestrator::TruthReport;
 
 use crate::config::Resolved;
 
@@ -71,38 +72,42 @@ pub struct Metrics {
     pub recovery_ms: Vec<Option<u64>>,
 }
 
-/// Ground-truth numbers a host hands over.
-#[derive(Debug, Clone, Copy, Default)]
-pub struct Truth {
-    /// Reachable free cells.
-    pub free_cells: u64,
-    /// Of those, visited.
-    pub visited_cells: u64,
-    /// Unreachable free cells.
-    pub cells_unreachable: u64,
-    /// Moves.
-    pub total_moves: u64,
-    /// Redundant moves.
-    pub redundant_moves: u64,
-    /// Completion iteration.
-    pub completed_at_round: Option<u64>,
+/// How a run went, as a host reports it.
+#[derive(Debug, Clone)]
+pub struct RunOutcome<'a> {
+    /// `processes` or `simulated`.
+    pub host: &'a str,
+    /// The transport's name, or `none`.
+    pub transport: String,
+    /// The world's ground truth at the end.
+    pub truth: TruthReport,
+    /// The last iteration begun.
+    pub last_round: u64,
+    /// Why the run ended.
+    pub end_reason: &'a str,
+    /// Wall-clock duration.
+    pub wall_ms: u64,
+    /// Mission duration (virtual on the simulated host).
+    pub mission_ms: u64,
+    /// The trace.
+    pub trace: &'a [TraceRecord],
 }
 
 /// Assembles the metrics object.
-pub fn assemble(resolved: &Resolved, host: &str, transport: &str, truth: Truth, last_round: u64, end_reason: &str, wall_ms: u64, mission_ms: u64, trace: &[TraceRecord]) -> Metrics {
-    let (failures, recovery_ms) = sim_host::recovery_times(trace);
+pub fn assemble(resolved: &Resolved, run: &RunOutcome<'_>) -> Metrics {
+    let truth = run.truth;
+    let (failures, recovery_ms) = sim_host::recovery_times(run.trace);
     let free = truth.free_cells.max(1) as f64;
-    let completed = truth.free_cells == truth.visited_cells;
     Metrics {
         algorithm: resolved.algorithm.clone(),
         map: resolved.map.clone(),
         robots: resolved.robots,
         seed: resolved.seed,
-        host: host.to_owned(),
-        transport: transport.to_owned(),
-        completed,
-        end_reason: end_reason.to_owned(),
-        iterations: truth.completed_at_round.unwrap_or(last_round),
+        host: run.host.to_owned(),
+        transport: run.transport.clone(),
+        completed: truth.free_cells == truth.visited_cells,
+        end_reason: run.end_reason.to_owned(),
+        iterations: truth.completed_at_round.unwrap_or(run.last_round),
         total_moves: truth.total_moves,
         redundant_moves: truth.redundant_moves,
         free_cells: truth.free_cells,
@@ -110,8 +115,8 @@ pub fn assemble(resolved: &Resolved, host: &str, transport: &str, truth: Truth, 
         cells_unreachable: truth.cells_unreachable,
         redundancy_pct: round2(100.0 * truth.redundant_moves as f64 / free),
         thesis_redundancy_pct: round2(100.0 * truth.total_moves as f64 / free),
-        wall_ms,
-        mission_ms,
+        wall_ms: run.wall_ms,
+        mission_ms: run.mission_ms,
         token_timeout_ms: resolved.token_timeout_ms,
         beacon_timeout_ms: resolved.beacon_timeout_ms,
         failures,

@@ -6,7 +6,7 @@ use anyhow::Context;
 use sim_host::{EndReason, SimulationSetup};
 
 use crate::config::Resolved;
-use crate::metrics::{self, Metrics, Truth};
+use crate::metrics::{self, Metrics, RunOutcome};
 
 /// Runs the resolved configuration on the simulated host and writes the artifacts.
 pub fn simulate(resolved: &Resolved) -> anyhow::Result<Metrics> {
@@ -26,22 +26,25 @@ pub fn simulate(resolved: &Resolved) -> anyhow::Result<Metrics> {
     let started = Instant::now();
     let outcome = sim_host::simulate(&setup).context("simulating the fleet")?;
     let wall_ms = started.elapsed().as_millis() as u64;
-    let truth = outcome.truth;
     let end = match outcome.end {
         EndReason::Completed => "completed",
         EndReason::MaxIterations => "max_iterations",
         EndReason::Timeout => "timeout",
         EndReason::Stalled => "stalled",
     };
-    let truth = Truth {
-        free_cells: truth.free_cells as u64,
-        visited_cells: truth.visited_cells as u64,
-        cells_unreachable: truth.cells_unreachable as u64,
-        total_moves: truth.total_moves,
-        redundant_moves: truth.redundant_moves,
-        completed_at_round: truth.completed_at_round,
-    };
-    let metrics = metrics::assemble(resolved, "simulated", "none", truth, outcome.last_round, end, wall_ms, outcome.virtual_ms, &outcome.trace);
+    let metrics = metrics::assemble(
+        resolved,
+        &RunOutcome {
+            host: "simulated",
+            transport: "none".into(),
+            truth: world_server::server::truth_report(outcome.truth),
+            last_round: outcome.last_round,
+            end_reason: end,
+            wall_ms,
+            mission_ms: outcome.virtual_ms,
+            trace: &outcome.trace,
+        },
+    );
     metrics::write_trace(&resolved.out, &outcome.trace)?;
     metrics::write_metrics(&resolved.out, &metrics)?;
     Ok(metrics)

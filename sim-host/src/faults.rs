@@ -58,7 +58,7 @@ impl FaultSchedule {
             .map(|k| k.rank)
             .collect();
         if let Some(every) = self.every {
-            if every.iterations > 0 && round > 0 && round % every.iterations == 0 {
+            if every.iterations > 0 && round > 0 && round.is_multiple_of(every.iterations) {
                 let candidates: Vec<Rank> = alive.iter().copied().filter(|r| !victims.contains(r)).collect();
                 if candidates.len() > 1 {
                     let pick = splitmix64(every.seed ^ round.wrapping_mul(0x9E37_79B9_7F4A_7C15)) % candidates.len() as u64;

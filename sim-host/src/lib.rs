@@ -293,12 +293,10 @@ impl<'a> Simulation<'a> {
                             self.round = self.round.max(*round);
                             deferred_kills.extend(self.setup.faults.victims_at_round_start(*round, &self.alive, &self.killed));
                         }
-                        FastEvent::TokenAccepted { round, .. } => {
-                            if self.setup.faults.kills_on_token(rank, *round, &self.killed) && self.alive.len() > 1 {
-                                self.record(Some(rank), TraceEvent::Fast(event));
-                                self.kill(rank);
-                                return Ok(());
-                            }
+                        FastEvent::TokenAccepted { round, .. } if self.setup.faults.kills_on_token(rank, *round, &self.killed) && self.alive.len() > 1 => {
+                            self.record(Some(rank), TraceEvent::Fast(event));
+                            self.kill(rank);
+                            return Ok(());
                         }
                         _ => {}
                     }

@@ -1,4 +1,6 @@
 //! Bad input gets a clear error and a non-zero exit, never a panic.
+// Test code: a panic is how a test fails.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use std::io::Write;
 use std::net::TcpStream;

@@ -1,4 +1,6 @@
 //! Live fleets of real processes, on both transports, against the simulated host.
+// Test code: a panic is how a test fails.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use std::time::Duration;
 

@@ -1,4 +1,6 @@
 //! `orchestrator simulate` on the shipped configs and on public benchmark maps.
+// Test code: a panic is how a test fails.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use std::time::Duration;
 

@@ -76,6 +76,22 @@ pub fn decode(bytes: &[u8]) -> Result<Envelope, FrameError> {
     postcard::from_bytes(&bytes[6..]).map_err(|e| FrameError::Body(e.to_string()))
 }
 
+/// Checks a frame's magic and version without decoding its body.
+pub fn check_header(bytes: &[u8]) -> Result<(), FrameError> {
+    if bytes.len() < 6 {
+        return Err(FrameError::TooShort(bytes.len()));
+    }
+    let magic = [bytes[0], bytes[1], bytes[2], bytes[3]];
+    if magic != MAGIC {
+        return Err(FrameError::BadMagic(magic));
+    }
+    let theirs = u16::from_le_bytes([bytes[4], bytes[5]]);
+    if theirs != PROTOCOL_VERSION {
+        return Err(FrameError::VersionMismatch { theirs, ours: PROTOCOL_VERSION });
+    }
+    Ok(())
+}
+
 #[derive(Serialize)]
 struct EnvelopeRef<'a> {
     from: Endpoint,
@@ -109,20 +125,4 @@ mod tests {
         truncated.truncate(6);
         assert!(matches!(decode(&truncated), Err(FrameError::Body(_))));
     }
-}
-
-/// Checks a frame's magic and version without decoding its body.
-pub fn check_header(bytes: &[u8]) -> Result<(), FrameError> {
-    if bytes.len() < 6 {
-        return Err(FrameError::TooShort(bytes.len()));
-    }
-    let magic = [bytes[0], bytes[1], bytes[2], bytes[3]];
-    if magic != MAGIC {
-        return Err(FrameError::BadMagic(magic));
-    }
-    let theirs = u16::from_le_bytes([bytes[4], bytes[5]]);
-    if theirs != PROTOCOL_VERSION {
-        return Err(FrameError::VersionMismatch { theirs, ours: PROTOCOL_VERSION });
-    }
-    Ok(())
 }

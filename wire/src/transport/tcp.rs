@@ -106,7 +106,7 @@ async fn read_frames(mut stream: TcpStream, peer: SocketAddr, tx: mpsc::Unbounde
             return;
         }
         let len = u32::from_le_bytes(len) as usize;
-        if len > MAX_FRAME_BYTES || len < 6 {
+        if !(6..=MAX_FRAME_BYTES).contains(&len) {
             tracing::warn!(%peer, len, "dropping connection: length prefix is not a plausible frame (garbage or another protocol)");
             return;
         }

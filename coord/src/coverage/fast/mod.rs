@@ -422,10 +422,10 @@ impl FastRobot {
             Some(format!("addressed to {}", token.to))
         } else if token.epoch < self.epoch {
             Some(format!("stale configuration {}", token.epoch.number))
-        } else if let Some(seen) = self.last_accepted_seq.filter(|seen| token.seq <= *seen) {
-            Some(format!("stale sequence number (accepted {seen} already)"))
         } else {
-            None
+            self.last_accepted_seq
+                .filter(|seen| token.seq <= *seen)
+                .map(|seen| format!("stale sequence number (accepted {seen} already)"))
         };
         if let Some(reason) = drop_reason {
             self.event(FastEvent::TokenDropped { seq: token.seq, reason });
