@@ -93,7 +93,9 @@ pub async fn run(resolved: &Resolved, quiet: bool) -> anyhow::Result<Metrics> {
     let mut transport_args: Vec<String> = vec!["--transport".into(), resolved.transport.to_string()];
     let directory = match resolved.transport {
         TransportKind::Iceoryx2 => {
-            let fleet = format!("mrc-{}-{}", std::process::id(), started.elapsed().as_nanos() ^ u128::from(std::process::id()) << 20);
+            // Unique per run: the pid alone could be reused by a later run while stale resources remain.
+            let stamp = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_nanos()).unwrap_or_default();
+            let fleet = format!("mrc-{}-{stamp:x}", std::process::id());
             transport_args.extend(["--fleet".into(), fleet.clone(), "--fleet-processes".into(), fleet_processes.to_string(), "--max-message-bytes".into(), full_map_bytes.to_string()]);
             if let Err(error) = wire::transport::iceoryx2::cleanup_dead_nodes() {
                 tracing::warn!(%error, "iceoryx2 dead-node cleanup failed");
@@ -244,7 +246,9 @@ async fn follow(fleet: &mut Fleet, resolved: &Resolved, started: Instant, quiet:
     let run_deadline = tokio::time::Instant::now() + Duration::from_secs(resolved.timeout_s);
     let mut terminate = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).context("installing the SIGTERM handler")?;
     let free_cells = crate::maps::load(&resolved.map).ok().and_then(|t| world_server::World::new(t, &resolved.start_cells()).ok()).map(|w| w.ground_truth().free_cells as u64).unwrap_or(1).max(1);
+    // (configuration number, ms from the latest kill to its formation), for the progress line.
     let mut last_reformation: Option<(u64, u64)> = None;
+    let mut last_kill_ms: Option<u64> = None;
     let end_reason = loop {
         if round > resolved.max_iterations {
             break "max_iterations".to_owned();
@@ -270,7 +274,8 @@ async fn follow(fleet: &mut Fleet, resolved: &Resolved, started: Instant, quiet:
                                 victims.push(rank);
                             }
                             FastEvent::RingFormed { epoch, .. } => {
-                                last_reformation = Some((*epoch, started.elapsed().as_millis() as u64));
+                                let now_ms = started.elapsed().as_millis() as u64;
+                                last_reformation = Some((*epoch, now_ms.saturating_sub(last_kill_ms.unwrap_or(now_ms))));
                             }
                             _ => {}
                         }
@@ -280,6 +285,7 @@ async fn follow(fleet: &mut Fleet, resolved: &Resolved, started: Instant, quiet:
                                 continue;
                             }
                             let cell = fleet.kill(victim).await;
+                            last_kill_ms = Some(started.elapsed().as_millis() as u64);
                             alive.remove(&victim);
                             killed.insert(victim);
                             trace.record(Some(victim), TraceEvent::Host(HostEvent::Killed { round, cell: None }));
@@ -309,12 +315,13 @@ async fn follow(fleet: &mut Fleet, resolved: &Resolved, started: Instant, quiet:
                     let coverage = 100.0 * (visited_estimate + u64::from(resolved.robots)).min(free_cells) as f64 / free_cells as f64;
                     let mut line = format!("iteration {round} | coverage {coverage:.1}% | robots alive {} | kills {}", alive.len(), killed.len());
                     if let Some((epoch, at)) = last_reformation {
-                        line.push_str(&format!(" | ring re-formed (epoch {epoch}) at {:.1} s", at as f64 / 1000.0));
+                        line.push_str(&format!(" | ring re-formed (configuration {epoch}) {at} ms after the kill"));
                     }
                     println!("{line}");
                 }
                 for rank in fleet.crashed_robots(&killed) {
                     if alive.remove(&rank) {
+                        last_kill_ms = Some(started.elapsed().as_millis() as u64);
                         tracing::warn!(%rank, "a robot process exited on its own");
                         trace.record(Some(rank), TraceEvent::Host(HostEvent::Killed { round, cell: None }));
                         killed.insert(rank);

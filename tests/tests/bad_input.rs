@@ -115,3 +115,16 @@ fn garbage_and_other_protocol_versions_on_a_tcp_port_are_dropped() {
     assert!(stderr.contains("dropping connection"), "{stderr}");
     assert!(stderr.contains("protocol version mismatch: peer speaks version 999"), "{stderr}");
 }
+
+#[test]
+fn a_run_without_the_fleet_binaries_names_the_build_command() {
+    let dir = fresh_out("lonely");
+    std::fs::create_dir_all(&dir).unwrap();
+    let lonely = dir.join("orchestrator");
+    std::fs::copy(bin("orchestrator"), &lonely).unwrap();
+    let output = run_bounded(std::process::Command::new(&lonely).args(["run", "--out", dir.join("out").to_str().unwrap()]), LIMIT);
+    assert_eq!(output.status.code(), Some(2));
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(stderr.contains("world-server not found beside the orchestrator") && stderr.contains("cargo build --release"), "{stderr}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -453,10 +453,13 @@ impl FastRobot {
         match &token.full_map {
             Some(cells) => match CoverageMap::from_cells(self.config.size, cells.clone()) {
                 Some(map) => self.map = map,
-                None => self.event(FastEvent::TokenDropped {
-                    seq: token.seq,
-                    reason: "full map of the wrong size; updates applied without it".to_owned(),
-                }),
+                None => {
+                    self.event(FastEvent::TokenDropped {
+                        seq: token.seq,
+                        reason: "full map of the wrong size; its updates were applied without it".to_owned(),
+                    });
+                    self.map.apply(&token.updates);
+                }
             },
             None => self.map.apply(&token.updates),
         }
@@ -540,3 +543,6 @@ impl FastRobot {
     }
 }
 
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,134 @@
+//! Driving single FAST nodes by hand: the figure 5.2 state machine, the token discipline, and
+//! bad peer input. Whole-fleet scenarios live in sim-host.
+
+use super::*;
+use crate::coverage::map::CellUpdate;
+
+const TIMING: FastTiming = FastTiming { token_timeout_ms: 100, beacon_timeout_ms: 40 };
+
+fn robot(rank: u16, team: u16) -> FastRobot {
+    FastRobot::new(FastConfig {
+        rank: Rank(rank),
+        team: (0..team).map(Rank).collect(),
+        size: GridSize { height: 5, width: 5 },
+        preferred_direction: PreferredDirection::North,
+        timing: TIMING,
+    })
+}
+
+/// An open 5x5 reading: every neighbour free.
+fn reading(at: Cell) -> SenseReading {
+    let size = GridSize { height: 5, width: 5 };
+    let mut neighbours = [None; 8];
+    for (slot, offset) in neighbours.iter_mut().zip(crate::grid::NEIGHBOUR_OFFSETS) {
+        *slot = size.offset(at, offset).map(|_| true);
+    }
+    SenseReading { at, neighbours }
+}
+
+fn drain(robot: &mut FastRobot) -> Vec<Output> {
+    std::iter::from_fn(|| robot.poll_output()).collect()
+}
+
+fn sent_token(outputs: &[Output]) -> Option<Token> {
+    outputs.iter().find_map(|o| match o {
+        Output::Send { message: FastMessage::Token(t), .. } => Some(t.clone()),
+        _ => None,
+    })
+}
+
+#[test]
+fn the_robot_walks_through_the_states_of_figure_5_2() {
+    let mut monitor = robot(0, 2);
+    monitor.handle_start(Millis(0));
+    assert_eq!(drain(&mut monitor), vec![Output::Body(BodyCommand::Sense)]);
+    assert_eq!(monitor.fsm_state(), FsmState::SenseNeighbouringCells);
+
+    // Sensing done: the monitor generates the token, runs its critical section, moves.
+    monitor.handle_body_report(Millis(1), reading(Cell::new(2, 2)));
+    let outputs = drain(&mut monitor);
+    let token = sent_token(&outputs).expect("the monitor releases the token");
+    assert_eq!((token.seq, token.round, token.to), (1, 1, Rank(1)));
+    assert!(outputs.contains(&Output::Body(BodyCommand::MoveTo { cell: Cell::new(1, 2), round: 1 })), "north first: {outputs:?}");
+    assert_eq!(monitor.fsm_state(), FsmState::MoveTowardsTarget);
+    assert_eq!(monitor.poll_timeout(), None, "no token timer while moving");
+
+    // Step done: back to waiting, token timer τ1 armed.
+    monitor.handle_body_report(Millis(10), reading(Cell::new(1, 2)));
+    assert_eq!(monitor.fsm_state(), FsmState::WaitForToken);
+    assert_eq!(monitor.poll_timeout(), Some(Millis(10 + TIMING.token_timeout_ms)));
+
+    // No token in time: handle the timeout with a beacon to the team.
+    monitor.handle_timeout(Millis(110));
+    let outputs = drain(&mut monitor);
+    assert!(outputs.iter().any(|o| matches!(o, Output::Send { to: Rank(1), message: FastMessage::Beacon { .. } })), "{outputs:?}");
+    assert_eq!(monitor.fsm_state(), FsmState::HandleTimeout);
+}
+
+#[test]
+fn a_token_waits_until_the_move_and_sensing_are_done() {
+    let mut monitor = robot(0, 2);
+    let mut other = robot(1, 2);
+    monitor.handle_start(Millis(0));
+    other.handle_start(Millis(0));
+    monitor.handle_body_report(Millis(1), reading(Cell::new(4, 0)));
+    let token = sent_token(&drain(&mut monitor)).unwrap();
+    drain(&mut other);
+    // Robot 1 is still sensing its start cell when the token arrives.
+    other.handle_peer_message(Millis(2), Rank(0), FastMessage::Token(token));
+    assert!(sent_token(&drain(&mut other)).is_none(), "accepted the token before sensing finished");
+    other.handle_body_report(Millis(3), reading(Cell::new(0, 4)));
+    let released = sent_token(&drain(&mut other)).expect("accepted once sensing was done");
+    assert_eq!((released.seq, released.to), (2, Rank(0)));
+}
+
+#[test]
+fn stale_tokens_are_dropped() {
+    let mut monitor = robot(0, 2);
+    let mut other = robot(1, 2);
+    monitor.handle_start(Millis(0));
+    other.handle_start(Millis(0));
+    other.handle_body_report(Millis(1), reading(Cell::new(0, 4)));
+    monitor.handle_body_report(Millis(1), reading(Cell::new(4, 0)));
+    let token = sent_token(&drain(&mut monitor)).unwrap();
+    drain(&mut other);
+    other.handle_peer_message(Millis(2), Rank(0), FastMessage::Token(token.clone()));
+    assert!(sent_token(&drain(&mut other)).is_some());
+    // The same token again: a duplicate.
+    other.handle_peer_message(Millis(3), Rank(0), FastMessage::Token(token.clone()));
+    let outputs = drain(&mut other);
+    assert!(sent_token(&outputs).is_none());
+    assert!(outputs.iter().any(|o| matches!(o, Output::Event(FastEvent::TokenDropped { .. }))));
+}
+
+#[test]
+fn bad_peer_input_does_not_panic() {
+    let mut monitor = robot(0, 2);
+    let mut other = robot(1, 2);
+    monitor.handle_start(Millis(0));
+    other.handle_start(Millis(0));
+    other.handle_body_report(Millis(1), reading(Cell::new(0, 4)));
+    drain(&mut other);
+    let mut token = Token {
+        seq: 7,
+        epoch: Epoch::INITIAL,
+        round: 1,
+        from: Rank(0),
+        to: Rank(1),
+        updates: vec![CellUpdate { cell: Cell::new(900, 900), state: CellState::Visited }],
+        full_map: Some(vec![CellState::Visited; 3]),
+        complete_by: None,
+    };
+    other.handle_peer_message(Millis(2), Rank(0), FastMessage::Token(token.clone()));
+    let outputs = drain(&mut other);
+    assert!(outputs.iter().any(|o| matches!(o, Output::Event(FastEvent::TokenDropped { reason, .. }) if reason.contains("wrong size"))), "{outputs:?}");
+    token.to = Rank(9);
+    other.handle_peer_message(Millis(3), Rank(0), FastMessage::Token(token));
+    other.handle_peer_message(Millis(4), Rank(5), FastMessage::BeaconResults { beacon: BeaconId { from: Rank(5), attempt: 1 }, acknowledgements: vec![] });
+    other.handle_peer_message(
+        Millis(5),
+        Rank(5),
+        FastMessage::RingConfig(RingConfig { epoch: Epoch { number: 3, monitor: Rank(5) }, ring: vec![], resume_from: Rank(5), resume: TokenStamp::default(), flags: vec![] }),
+    );
+    drain(&mut other);
+}
