@@ -117,3 +117,53 @@ pub fn assert_fleet_gone(out: &Path) {
         std::thread::sleep(Duration::from_millis(50));
     }
 }
+
+/// Starts `orchestrator ARGS` in the background (stdout captured for the metrics line).
+pub fn spawn_orchestrator(args: &[&str]) -> std::process::Child {
+    Command::new(bin("orchestrator")).args(args).stdin(Stdio::null()).stdout(Stdio::piped()).stderr(Stdio::null()).spawn().expect("spawn orchestrator")
+}
+
+/// Waits (bounded) until `fleet.json` in `out` lists `rank` (`None`: the world-server), and
+/// returns that process's pid.
+pub fn wait_for_pid(out: &Path, rank: Option<u16>) -> u32 {
+    let deadline = Instant::now() + Duration::from_secs(30);
+    loop {
+        if let Ok(text) = std::fs::read_to_string(out.join("fleet.json")) {
+            if let Ok(entries) = serde_json::from_str::<serde_json::Value>(&text) {
+                let wanted = rank.map_or(serde_json::Value::Null, serde_json::Value::from);
+                if let Some(e) = entries.as_array().and_then(|a| a.iter().find(|e| e["rank"] == wanted)) {
+                    return e["pid"].as_u64().expect("pid") as u32;
+                }
+            }
+        }
+        assert!(Instant::now() < deadline, "fleet.json in {} never listed {rank:?}", out.display());
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// Waits (bounded) for a background orchestrator and collects its stdout; on time-out kills
+/// exactly that child.
+pub fn wait_output(child: &mut std::process::Child, limit: Duration) -> Output {
+    let deadline = Instant::now() + limit;
+    while child.try_wait().expect("try_wait").is_none() {
+        if Instant::now() > deadline {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!("orchestrator did not finish within {limit:?}");
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let mut stdout = Vec::new();
+    if let Some(mut pipe) = child.stdout.take() {
+        let _ = std::io::Read::read_to_end(&mut pipe, &mut stdout);
+    }
+    Output { status: child.wait().expect("wait"), stdout, stderr: Vec::new() }
+}
+
+/// Sends `signal` to `pid`, a process this test started (or one of its children).
+#[allow(unsafe_code)]
+pub fn send_signal(pid: u32, signal: i32) {
+    // SAFETY: kill(2) takes plain integers; the pid comes from a process the test started.
+    let rc = unsafe { libc::kill(pid as i32, signal) };
+    assert_eq!(rc, 0, "kill({pid}, {signal}) failed");
+}

@@ -117,55 +117,18 @@ fn a_robot_killed_while_it_holds_the_token_is_recovered_from() {
 fn a_robot_killed_by_hand_is_survived() {
     let _guard = fleet_lock();
     let out = fresh_out("by-hand");
-    let mut child = std::process::Command::new(bin("orchestrator"))
-        .args(["run", "--map", "office", "--robots", "3", "--move-ms", "10", "--out", out.to_str().unwrap(), "--json"])
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .unwrap();
-    // Wait for fleet.json, then SIGKILL robot 2 as a user would with `kill -9 PID`.
-    let deadline = std::time::Instant::now() + Duration::from_secs(30);
-    let victim = loop {
-        if let Ok(text) = std::fs::read_to_string(out.join("fleet.json")) {
-            if let Ok(entries) = serde_json::from_str::<serde_json::Value>(&text) {
-                if let Some(e) = entries.as_array().and_then(|a| a.iter().find(|e| e["rank"] == 2)) {
-                    break e["pid"].as_u64().unwrap() as i32;
-                }
-            }
-        }
-        assert!(std::time::Instant::now() < deadline, "fleet.json never appeared");
-        std::thread::sleep(Duration::from_millis(20));
-    };
+    let mut child = spawn_orchestrator(&["run", "--map", "office", "--robots", "3", "--move-ms", "10", "--out", out.to_str().unwrap(), "--json"]);
+    // SIGKILL robot 2 part way, as a user would with `kill -9 PID` from fleet.json.
+    let victim = wait_for_pid(&out, Some(2));
     std::thread::sleep(Duration::from_millis(1500));
-    #[allow(unsafe_code)]
-    // SAFETY: kill(2) with a pid read from fleet.json, a child of the orchestrator this test started.
-    unsafe {
-        libc::kill(victim, libc::SIGKILL);
-    }
-    let output = run_wait(child.id(), &mut child);
+    send_signal(victim, libc::SIGKILL);
+    let output = wait_output(&mut child, LIMIT);
     let metrics = metrics_of(&output);
     assert!(output.status.success(), "{metrics}");
     assert_eq!(metrics["cells_unvisited"], 0);
     assert_eq!(metrics["failures"].as_array().unwrap().len(), 1, "{metrics}");
     assert_fleet_gone(&out);
     let _ = std::fs::remove_dir_all(&out);
-}
-
-fn run_wait(_pid: u32, child: &mut std::process::Child) -> std::process::Output {
-    let deadline = std::time::Instant::now() + LIMIT;
-    while child.try_wait().unwrap().is_none() {
-        if std::time::Instant::now() > deadline {
-            let _ = child.kill();
-            panic!("orchestrator did not finish");
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    }
-    let mut stdout = Vec::new();
-    if let Some(mut s) = child.stdout.take() {
-        use std::io::Read;
-        let _ = s.read_to_end(&mut stdout);
-    }
-    std::process::Output { status: child.wait().unwrap(), stdout, stderr: Vec::new() }
 }
 
 #[test]
@@ -195,7 +158,7 @@ fn a_remote_rank_started_by_hand_joins_the_fleet() {
     std::thread::spawn(move || lines.for_each(drop));
     let args: Vec<String> = command.split_whitespace().map(|a| a.trim_matches('\'').to_owned()).collect();
     let mut remote = std::process::Command::new(bin("robot-node")).args(&args).stderr(std::process::Stdio::null()).spawn().unwrap();
-    let output = run_wait(orchestrator.id(), &mut orchestrator);
+    let output = wait_output(&mut orchestrator, LIMIT);
     let metrics = metrics_of(&output);
     assert!(output.status.success(), "{metrics}");
     assert_eq!(metrics["cells_unvisited"], 0);
@@ -231,24 +194,11 @@ fn a_capped_live_run_exits_non_zero_and_leaves_nothing_behind() {
 fn sigterm_stops_the_fleet_cleanly_and_keeps_partial_artifacts() {
     let _guard = fleet_lock();
     let out = fresh_out("sigterm");
-    let mut child = std::process::Command::new(bin("orchestrator"))
-        .args(["run", "--map", "office", "--robots", "3", "--move-ms", "20", "--out", out.to_str().unwrap(), "--json"])
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .unwrap();
-    let deadline = std::time::Instant::now() + Duration::from_secs(30);
-    while !out.join("fleet.json").is_file() {
-        assert!(std::time::Instant::now() < deadline, "fleet.json never appeared");
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    let mut child = spawn_orchestrator(&["run", "--map", "office", "--robots", "3", "--move-ms", "20", "--out", out.to_str().unwrap(), "--json"]);
+    wait_for_pid(&out, None);
     std::thread::sleep(Duration::from_millis(1000));
-    #[allow(unsafe_code)]
-    // SAFETY: kill(2) on the orchestrator this test started.
-    unsafe {
-        libc::kill(child.id() as i32, libc::SIGTERM);
-    }
-    let output = run_wait(child.id(), &mut child);
+    send_signal(child.id(), libc::SIGTERM);
+    let output = wait_output(&mut child, LIMIT);
     assert_eq!(output.status.code(), Some(1));
     let metrics = metrics_of(&output);
     assert_eq!(metrics["end_reason"], "interrupted");

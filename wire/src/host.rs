@@ -1,5 +1,6 @@
-//! What every fleet process does the same way: choose its transport from the command line, and
-//! die with the orchestrator that started it.
+//! What every fleet process does the same way: choose its transport from the command line, die
+//! with the orchestrator that started it, log to stderr under `RUST_LOG`, and turn its result
+//! into an exit code.
 
 use std::net::SocketAddr;
 
@@ -69,5 +70,34 @@ pub fn die_with_parent() -> bool {
     #[cfg(not(target_os = "linux"))]
     {
         false
+    }
+}
+
+/// The body of a fleet process's `main`: dies with its parent, installs a stderr log subscriber
+/// (`RUST_LOG`, default `info`), runs `body` on a current-thread tokio runtime, and prints an
+/// error as one line prefixed with `name` before exiting non-zero.
+pub fn run_process<F, E>(name: &str, body: F) -> std::process::ExitCode
+where
+    F: std::future::Future<Output = Result<(), E>>,
+    E: std::fmt::Display,
+{
+    die_with_parent();
+    tracing_subscriber::fmt()
+        .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()))
+        .with_writer(std::io::stderr)
+        .init();
+    let runtime = match tokio::runtime::Builder::new_current_thread().enable_all().build() {
+        Ok(runtime) => runtime,
+        Err(error) => {
+            eprintln!("{name}: cannot start the async runtime: {error}");
+            return std::process::ExitCode::FAILURE;
+        }
+    };
+    match runtime.block_on(body) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(error) => {
+            eprintln!("{name}: {error:#}");
+            std::process::ExitCode::FAILURE
+        }
     }
 }
