@@ -20,6 +20,7 @@ pub fn simulate(resolved: &Resolved) -> anyhow::Result<Metrics> {
         move_ms: resolved.move_ms,
         token_hold_ms: resolved.token_hold_ms,
         faults: resolved.faults.clone(),
+        delays: Vec::new(),
         max_iterations: resolved.max_iterations,
         max_virtual_ms: resolved.timeout_s.saturating_mul(1000),
     };

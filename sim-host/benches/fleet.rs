@@ -26,6 +26,7 @@ fn setup(terrain: Terrain, robots: u16, faults: FaultSchedule) -> SimulationSetu
         move_ms: 5,
         token_hold_ms: 0,
         faults,
+        delays: Vec::new(),
         max_iterations: 1_000_000,
         max_virtual_ms: u64::MAX / 2,
     }

@@ -45,10 +45,23 @@ pub struct SimulationSetup {
     pub token_hold_ms: u64,
     /// Who dies when.
     pub faults: FaultSchedule,
+    /// Extra delays for messages sent within time windows (a congested or flaky network).
+    pub delays: Vec<DelayWindow>,
     /// Stop (incomplete) after this many iterations.
     pub max_iterations: u64,
     /// Stop (incomplete) after this much virtual time.
     pub max_virtual_ms: u64,
+}
+
+/// Every message sent in `[from_ms, until_ms)` of virtual time takes `extra_ms` longer.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct DelayWindow {
+    /// Start of the window.
+    pub from_ms: u64,
+    /// End of the window (exclusive).
+    pub until_ms: u64,
+    /// Added delay.
+    pub extra_ms: u64,
 }
 
 /// Why a simulated run ended.
@@ -275,7 +288,9 @@ impl<'a> Simulation<'a> {
             match output {
                 Output::Send { to, message } => {
                     let hold = if matches!(message, FastMessage::Token(_)) { self.setup.token_hold_ms } else { 0 };
-                    self.schedule(self.setup.message_latency_ms + hold, Scheduled::Deliver { to, from: rank, message });
+                    let now = self.now.0;
+                    let extra: u64 = self.setup.delays.iter().filter(|w| (w.from_ms..w.until_ms).contains(&now)).map(|w| w.extra_ms).sum();
+                    self.schedule(self.setup.message_latency_ms + hold + extra, Scheduled::Deliver { to, from: rank, message });
                 }
                 Output::Body(BodyCommand::Sense) => {
                     self.schedule(self.setup.message_latency_ms, Scheduled::BodyDone { rank });

@@ -12,6 +12,7 @@ fn setup(rows: &[&str], starts: &[Cell]) -> SimulationSetup {
         move_ms: 10,
         token_hold_ms: 0,
         faults: FaultSchedule::default(),
+        delays: Vec::new(),
         max_iterations: 10_000,
         max_virtual_ms: 10_000_000,
     }
@@ -93,9 +94,13 @@ fn all_but_one_robot_can_die() {
 #[test]
 fn spurious_beacons_while_everyone_lives_change_nothing() {
     let starts = [Cell::new(7, 0), Cell::new(0, 9), Cell::new(3, 3)];
-    let calm = simulate(&setup(&ROOMS, &starts)).unwrap();
-    // τ1 shorter than a token hop: robots time out although nobody failed.
+    let mut calm = setup(&ROOMS, &starts);
+    calm.message_latency_ms = 2;
+    let calm = simulate(&calm).unwrap();
+    // τ1 shorter than a token hop (latency 2 ms): robots time out although nobody failed, until
+    // the false alarms have raised τ1 enough.
     let mut jumpy = setup(&ROOMS, &starts);
+    jumpy.message_latency_ms = 2;
     jumpy.timing = FastTiming { token_timeout_ms: 1, beacon_timeout_ms: 50 };
     let spurious = simulate(&jumpy).unwrap();
     assert!(count(&spurious.trace, |e| matches!(e, TraceEvent::Fast(FastEvent::BeaconIssued { .. }))) > 0);
@@ -115,6 +120,48 @@ fn the_failure_experiment_schedule_kills_until_one_is_left() {
     assert_eq!(outcome.end, EndReason::Completed);
     let kills = count(&outcome.trace, |e| matches!(e, TraceEvent::Host(HostEvent::Killed { .. })));
     assert_eq!(kills, 3, "one robot every 40 iterations until one is left");
+}
+
+#[test]
+fn delays_beyond_tau2_during_recovery_heal_and_shorter_ones_keep_mutual_exclusion() {
+    // Robot 2 dies holding the token; then, for one millisecond somewhere in the recovery, every
+    // message is delayed. Beyond τ2 the survivors may take each other for dead and form rings
+    // apart (two tokens for a while: FAST, like any protocol without a quorum, cannot tell a
+    // partition from a death); they must merge again and complete. Below τ2 nothing of the
+    // kind may happen.
+    let rows: Vec<String> = (0..30).map(|_| ".".repeat(30)).collect();
+    let rows: Vec<&str> = rows.iter().map(String::as_str).collect();
+    let base = || {
+        let mut s = setup(&rows, &[Cell::new(29, 0), Cell::new(0, 29), Cell::new(15, 15)]);
+        s.timing = FastTiming { token_timeout_ms: 500, beacon_timeout_ms: 100 };
+        s.faults.kills = vec![Kill { rank: Rank(2), at_iteration: 5, while_holding_token: true }];
+        s
+    };
+    let calm = simulate(&base()).unwrap();
+    let mut splits = 0;
+    for window_start in 480..760 {
+        for (extra_ms, must_exclude) in [(150, false), (60, true)] {
+            let mut s = base();
+            s.delays = vec![DelayWindow { from_ms: window_start, until_ms: window_start + 1, extra_ms }];
+            let outcome = simulate(&s).unwrap();
+            assert_eq!(outcome.end, EndReason::Completed, "window at {window_start} ms, +{extra_ms} ms");
+            let rounds = outcome.truth.completed_at_round.unwrap();
+            assert!(rounds <= 2 * calm.truth.completed_at_round.unwrap(), "window at {window_start} ms: {rounds} iterations");
+            // The last configuration formed holds both survivors: any split has healed.
+            let last_ring = outcome.trace.iter().rev().find_map(|r| match &r.event {
+                TraceEvent::Fast(FastEvent::RingFormed { ring, .. }) => Some(ring.clone()),
+                _ => None,
+            });
+            assert_eq!(last_ring, Some(vec![Rank(0), Rank(1)]), "window at {window_start} ms, +{extra_ms} ms: the fleet stayed split");
+            match check_mutual_exclusion(&outcome.trace) {
+                Err(violation) if must_exclude => panic!("window at {window_start} ms, +{extra_ms} ms: {violation}"),
+                Err(_) => splits += 1,
+                Ok(()) => {}
+            }
+        }
+    }
+    // Not an assertion on the protocol, a record of how often the long delay split the fleet.
+    println!("{splits} of 280 long-delay windows split the fleet for a while");
 }
 
 proptest! {

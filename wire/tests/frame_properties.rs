@@ -152,13 +152,15 @@ fn ring_config() -> impl Strategy<Value = RingConfig> {
         rank(),
         token_stamp(),
         vec((rank(), cell()), 0..12),
+        (any::<u64>(), any::<u64>()),
     )
-        .prop_map(|(epoch, ring, resume_from, resume, flags)| RingConfig {
+        .prop_map(|(epoch, ring, resume_from, resume, flags, (tau1, tau2))| RingConfig {
             epoch,
             ring,
             resume_from,
             resume,
             flags,
+            timing: FastTiming { token_timeout_ms: tau1, beacon_timeout_ms: tau2 },
         })
 }
 

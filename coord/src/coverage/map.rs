@@ -136,9 +136,39 @@ impl CoverageMap {
         cleared
     }
 
-    /// Whether any frontier, allotted or not, remains (the loop condition of Algorithm 5.2).
+    /// Whether any frontier, allotted or not, remains.
     pub fn has_open_frontiers(&self) -> bool {
         self.cells.iter().any(|s| matches!(s, CellState::Frontier | CellState::Flagged(_)))
+    }
+
+    /// The loop condition of Algorithm 5.2: whether some frontier is still allotted, or some
+    /// unallotted frontier can be reached from a visited cell over known-free cells.
+    ///
+    /// Every free cell that a visited cell can truly reach has a reachable frontier on the way
+    /// (the first unvisited cell of the path is a sensed neighbour of a visited one), so once
+    /// this is false nothing reachable is left, even though unreachable frontiers may remain.
+    pub fn has_reachable_frontiers(&self) -> bool {
+        if self.cells.iter().any(|s| matches!(s, CellState::Flagged(_))) {
+            return true;
+        }
+        let size = self.size;
+        let passable = |c: Cell| self.state(c).is_known_free();
+        let mut seen: Vec<bool> = self.cells.iter().map(|s| *s == CellState::Visited).collect();
+        let mut stack: Vec<Cell> = (0..self.cells.len()).filter(|i| seen[*i]).map(|i| size.cell_at(i)).collect();
+        while let Some(cell) = stack.pop() {
+            for next in size.steps(cell, &passable) {
+                let idx = size.index(next);
+                if seen[idx] {
+                    continue;
+                }
+                if self.cells[idx] == CellState::Frontier {
+                    return true;
+                }
+                seen[idx] = true;
+                stack.push(next);
+            }
+        }
+        false
     }
 
     /// All unallotted frontier cells, in row-major order.
@@ -191,6 +221,29 @@ mod tests {
         let mut replayed = before.clone();
         replayed.apply(&diff);
         assert_eq!(replayed, after);
+    }
+
+    #[test]
+    fn a_frontier_touched_only_diagonally_between_obstacles_is_not_reachable() {
+        // The centre (1,1) is free but its four orthogonal neighbours are obstacles: sensed from
+        // a corner, it is a frontier nobody can step to.
+        let size = GridSize { height: 3, width: 3 };
+        let mut map = CoverageMap::new(size);
+        for c in [Cell::new(0, 1), Cell::new(1, 0), Cell::new(1, 2), Cell::new(2, 1)] {
+            map.set(c, CellState::Occupied);
+        }
+        for c in [Cell::new(0, 0), Cell::new(0, 2), Cell::new(2, 0), Cell::new(2, 2)] {
+            map.set(c, CellState::Visited);
+        }
+        map.set(Cell::new(1, 1), CellState::Frontier);
+        assert!(map.has_open_frontiers());
+        assert!(!map.has_reachable_frontiers());
+        // A reachable frontier, or any flag, keeps the mission going.
+        map.set(Cell::new(1, 2), CellState::Frontier);
+        assert!(map.has_reachable_frontiers());
+        map.set(Cell::new(1, 2), CellState::Occupied);
+        map.set(Cell::new(1, 1), CellState::Flagged(Rank(0)));
+        assert!(map.has_reachable_frontiers());
     }
 
     #[test]

@@ -23,7 +23,10 @@
 
 use std::collections::BTreeMap;
 
-use super::{Acknowledgement, BeaconId, Epoch, FastEvent, FastMessage, FastRobot, Protocol, RingConfig, Token};
+use super::{Acknowledgement, BeaconId, Epoch, FastEvent, FastMessage, FastRobot, FastTiming, Protocol, RingConfig, Token};
+
+/// How far τ1 and τ2 may grow above their configured values after false alarms.
+const MAX_TIMEOUT_GROWTH: u64 = 64;
 use crate::coverage::{CellState, Rank};
 use crate::time::Millis;
 
@@ -35,7 +38,7 @@ impl FastRobot {
         self.timers.token = None;
         self.timers.beacon = None;
         self.timers.backoff = None;
-        self.timers.gather = Some(now.plus(self.config.timing.beacon_timeout_ms));
+        self.timers.gather = Some(now.plus(self.timing.beacon_timeout_ms));
         self.protocol = Protocol::Gathering { beacon, acknowledgements: BTreeMap::new() };
         self.event(FastEvent::BeaconIssued { beacon });
         let me = self.config.rank;
@@ -44,7 +47,7 @@ impl FastRobot {
         for rank in &team {
             self.send(*rank, FastMessage::Beacon { beacon });
         }
-        if self.all_ring_members_answered() {
+        if self.whole_team_answered() {
             self.timers.gather = None;
             self.finish_gathering(now);
         }
@@ -61,7 +64,7 @@ impl FastRobot {
         self.timers.token = None;
         self.timers.gather = None;
         self.timers.backoff = None;
-        self.timers.beacon = Some(now.plus(self.config.timing.beacon_timeout_ms));
+        self.timers.beacon = Some(now.plus(self.timing.beacon_timeout_ms));
         self.protocol = Protocol::AwaitingRing;
         let ack = self.own_acknowledgement(beacon);
         self.event(FastEvent::BeaconAcknowledged { beacon });
@@ -69,25 +72,43 @@ impl FastRobot {
     }
 
     pub(super) fn receive_acknowledgement(&mut self, now: Millis, ack: Acknowledgement) {
-        let Protocol::Gathering { beacon, acknowledgements } = &mut self.protocol else {
-            return;
-        };
-        if ack.beacon != *beacon {
+        let gathering_this = matches!(&self.protocol, Protocol::Gathering { beacon, .. } if *beacon == ack.beacon);
+        if !gathering_this {
+            if ack.beacon.from == self.config.rank {
+                self.late_acknowledgement(now, ack);
+            }
             return;
         }
-        acknowledgements.insert(ack.rank, ack);
-        if self.all_ring_members_answered() {
+        if let Protocol::Gathering { acknowledgements, .. } = &mut self.protocol {
+            acknowledgements.insert(ack.rank, ack);
+        }
+        if self.whole_team_answered() {
             self.timers.gather = None;
             self.finish_gathering(now);
         }
     }
 
-    fn all_ring_members_answered(&self) -> bool {
+    /// An answer to one of our beacons arrived after we stopped gathering: τ2 is too short for
+    /// this network, so it is doubled (up to 64 times the configured value). If the late robot
+    /// is alive outside our ring, a fresh beacon brings it in, so two groups that formed rings
+    /// apart (each missing the other's answers) merge again instead of running two tokens.
+    fn late_acknowledgement(&mut self, now: Millis, ack: Acknowledgement) {
+        let cap = self.config.timing.beacon_timeout_ms.saturating_mul(MAX_TIMEOUT_GROWTH);
+        self.timing.beacon_timeout_ms = self.timing.beacon_timeout_ms.saturating_mul(2).min(cap).max(self.timing.beacon_timeout_ms);
+        if self.protocol == Protocol::Running && !self.ring.contains(&ack.rank) {
+            self.issue_beacon(now);
+        }
+    }
+
+    /// Early end of gathering: every robot of the team has answered. Waiting for the whole team
+    /// rather than the current ring means a robot outside the ring (left out of an earlier
+    /// configuration) always gets the full τ2 to answer.
+    fn whole_team_answered(&self) -> bool {
         let Protocol::Gathering { acknowledgements, .. } = &self.protocol else {
             return false;
         };
         let me = self.config.rank;
-        self.ring.iter().all(|r| *r == me || acknowledgements.contains_key(r))
+        self.config.team.iter().all(|r| *r == me || acknowledgements.contains_key(r))
     }
 
     /// Algorithm 5.4, lines 3-15: hand the results to a living monitor, or become the monitor.
@@ -102,7 +123,7 @@ impl FastRobot {
         let monitor = newest.monitor;
         let monitor_alive = acks.iter().any(|a| a.rank == monitor);
         if monitor_alive && monitor != self.config.rank {
-            self.timers.beacon = Some(now.plus(self.config.timing.beacon_timeout_ms));
+            self.timers.beacon = Some(now.plus(self.timing.beacon_timeout_ms));
             self.send(monitor, FastMessage::BeaconResults { beacon, acknowledgements: acks });
         } else {
             self.form_ring(now, acks);
@@ -112,7 +133,9 @@ impl FastRobot {
     pub(super) fn receive_beacon_results(&mut self, now: Millis, _from: Rank, beacon: BeaconId, mut acks: Vec<Acknowledgement>) {
         let me = self.config.rank;
         let newest = acks.iter().map(|a| a.epoch).max().unwrap_or(self.epoch);
-        if newest.monitor != me {
+        // Results gathered under an older configuration than ours are stale: we have re-formed
+        // since, and forming again from them could issue a second configuration.
+        if newest.monitor != me || newest < self.epoch {
             return;
         }
         if !acks.iter().any(|a| a.rank == me) {
@@ -124,7 +147,7 @@ impl FastRobot {
     /// As monitor, set up the network of the living robots (Algorithm 5.4, line 14).
     fn form_ring(&mut self, now: Millis, acks: Vec<Acknowledgement>) {
         let me = self.config.rank;
-        let number = acks.iter().map(|a| a.epoch.number).max().unwrap_or(self.epoch.number) + 1;
+        let number = acks.iter().map(|a| a.epoch.number).max().unwrap_or(0).max(self.epoch.number).saturating_add(1);
         let mut ring: Vec<Rank> = acks.iter().map(|a| a.rank).collect();
         ring.sort();
         ring.dedup();
@@ -134,14 +157,24 @@ impl FastRobot {
             .max_by(|a, b| a.last_released.seq.cmp(&b.last_released.seq).then_with(|| b.rank.cmp(&a.rank)))
             .map(|a| (a.rank, a.last_released))
             .unwrap_or((me, self.last_released));
+        let removed: Vec<Rank> = self.ring.iter().copied().filter(|r| !ring.contains(r)).collect();
+        // A re-formation that found everyone of the old ring alive was a false alarm: τ1 is too
+        // short for this fleet, so the new configuration doubles it (up to 64 times the
+        // configured value). The thesis sets τ1 empirically (5.9.2); this keeps an
+        // underestimate from livelocking the fleet in endless re-formations.
+        let mut timing = self.timing;
+        if removed.is_empty() {
+            let cap = self.config.timing.token_timeout_ms.saturating_mul(MAX_TIMEOUT_GROWTH);
+            timing.token_timeout_ms = timing.token_timeout_ms.saturating_mul(2).min(cap).max(timing.token_timeout_ms);
+        }
         let config = RingConfig {
             epoch: Epoch { number, monitor: me },
             ring: ring.clone(),
             resume_from: freshest.0,
             resume: freshest.1,
             flags: acks.iter().filter_map(|a| Some((a.rank, a.target?))).collect(),
+            timing,
         };
-        let removed: Vec<Rank> = self.ring.iter().copied().filter(|r| !ring.contains(r)).collect();
         self.event(FastEvent::RingFormed { epoch: number, ring: ring.clone(), removed, resume_from: freshest.0 });
         for rank in ring.iter().copied().filter(|r| *r != me) {
             self.send(rank, FastMessage::RingConfig(config.clone()));
@@ -157,6 +190,11 @@ impl FastRobot {
         }
         self.epoch = config.epoch;
         self.ring = config.ring.clone();
+        // Never below the configured values, whatever a peer says.
+        self.timing = FastTiming {
+            token_timeout_ms: config.timing.token_timeout_ms.max(self.config.timing.token_timeout_ms),
+            beacon_timeout_ms: config.timing.beacon_timeout_ms.max(self.config.timing.beacon_timeout_ms),
+        };
         self.protocol = Protocol::Running;
         self.timers.gather = None;
         self.timers.beacon = None;
@@ -174,7 +212,7 @@ impl FastRobot {
             self.held_token = None;
         }
         if config.resume_from == me {
-            let seq = config.resume.seq.max(self.last_released.seq).max(self.last_accepted_seq.unwrap_or(0)) + 1;
+            let seq = config.resume.seq.max(self.last_released.seq).max(self.last_accepted_seq.unwrap_or(0)).saturating_add(1);
             let to = self.downstream();
             let token = Token {
                 seq,
@@ -197,7 +235,7 @@ impl FastRobot {
             return;
         }
         self.protocol = Protocol::BackingOff;
-        let wait = u64::from(self.config.rank.0) * self.config.timing.beacon_timeout_ms / 2;
+        let wait = u64::from(self.config.rank.0) * self.timing.beacon_timeout_ms / 2;
         if wait == 0 {
             self.issue_beacon(now);
         } else {

@@ -6,6 +6,7 @@ use std::cmp::Ordering;
 
 use serde::{Deserialize, Serialize};
 
+use super::FastTiming;
 use crate::coverage::map::{CellState, CellUpdate};
 use crate::coverage::Rank;
 use crate::grid::Cell;
@@ -109,6 +110,8 @@ pub struct RingConfig {
     /// The frontiers the members reported holding, re-asserted so a flag set just before a
     /// failure is not lost.
     pub flags: Vec<(Rank, Cell)>,
+    /// τ1 and τ2 for the new configuration.
+    pub timing: FastTiming,
 }
 
 /// Every message a FAST robot sends to another.
@@ -132,4 +135,21 @@ pub enum FastMessage {
     },
     /// A new ring configuration.
     RingConfig(RingConfig),
+}
+
+/// Counters beyond this come from a broken or hostile peer: at one token hop per microsecond a
+/// real fleet would need nine years to reach it. Rejecting them keeps every `+ 1` safe.
+pub const MAX_PLAUSIBLE_COUNTER: u64 = 1 << 48;
+
+/// Whether every counter in `message` is below [`MAX_PLAUSIBLE_COUNTER`].
+pub fn is_plausible(message: &FastMessage) -> bool {
+    let ok = |n: u64| n < MAX_PLAUSIBLE_COUNTER;
+    let ack_ok = |a: &Acknowledgement| ok(a.epoch.number) && ok(a.last_released.seq) && ok(a.last_released.round);
+    match message {
+        FastMessage::Token(t) => ok(t.seq) && ok(t.round) && ok(t.epoch.number),
+        FastMessage::Beacon { .. } => true,
+        FastMessage::Acknowledgement(a) => ack_ok(a),
+        FastMessage::BeaconResults { acknowledgements, .. } => acknowledgements.iter().all(ack_ok),
+        FastMessage::RingConfig(c) => ok(c.epoch.number) && ok(c.resume.seq) && ok(c.resume.round),
+    }
 }

@@ -232,6 +232,9 @@ pub struct FastRobot {
     /// Whether the initial monitor has generated the first token.
     token_generated: bool,
     beacon_attempts: u32,
+    /// τ1 and τ2 in force: the configured ones, raised by re-formations that found nobody dead
+    /// (see [`fault`]).
+    timing: FastTiming,
     timers: Timers,
     outputs: VecDeque<Output>,
 }
@@ -243,6 +246,7 @@ impl FastRobot {
         ring.sort();
         ring.dedup();
         let map = CoverageMap::new(config.size);
+        // The lowest rank is the initial monitor (rank 0 in a full team, thesis 5.6.2).
         let epoch = Epoch { number: 0, monitor: ring.first().copied().unwrap_or(config.rank) };
         Self {
             released_map: map.clone(),
@@ -259,6 +263,7 @@ impl FastRobot {
             held_token: None,
             token_generated: false,
             beacon_attempts: 0,
+            timing: config.timing,
             timers: Timers::default(),
             outputs: VecDeque::new(),
             config,
@@ -321,7 +326,7 @@ impl FastRobot {
             return;
         }
         // The initial monitor creates the token once it has sensed its start cell (5.6.2).
-        if !self.token_generated && self.epoch == Epoch::INITIAL && self.config.rank == self.epoch.monitor && self.last_accepted_seq.is_none() {
+        if !self.token_generated && self.epoch.number == 0 && self.config.rank == self.epoch.monitor && self.last_accepted_seq.is_none() {
             self.token_generated = true;
             let me = self.config.rank;
             self.held_token = Some(Token {
@@ -341,6 +346,10 @@ impl FastRobot {
     /// A message from a peer.
     pub fn handle_peer_message(&mut self, now: Millis, from: Rank, message: FastMessage) {
         if self.protocol == Protocol::Finished {
+            return;
+        }
+        if !messages::is_plausible(&message) {
+            self.event(FastEvent::TokenDropped { seq: 0, reason: format!("implausible counters in a message from {from}") });
             return;
         }
         match message {
@@ -414,7 +423,7 @@ impl FastRobot {
                 self.held_token = Some(token);
             }
         }
-        self.timers.token = Some(now.plus(self.config.timing.token_timeout_ms));
+        self.timers.token = Some(now.plus(self.timing.token_timeout_ms));
     }
 
     fn receive_token(&mut self, now: Millis, token: Token) {
@@ -442,7 +451,7 @@ impl FastRobot {
     fn critical_section(&mut self, now: Millis, token: Token) {
         self.timers.token = None;
         let me = self.config.rank;
-        let round = if me == self.epoch.monitor { token.round + 1 } else { token.round };
+        let round = if me == self.epoch.monitor { token.round.saturating_add(1) } else { token.round };
         if me == self.epoch.monitor {
             self.event(FastEvent::RoundStarted { round });
         }
@@ -469,7 +478,7 @@ impl FastRobot {
 
         // Line 15: the sequence number.
         self.last_accepted_seq = Some(token.seq);
-        let seq = token.seq + 1;
+        let seq = token.seq.saturating_add(1);
 
         if let Some(origin) = token.complete_by {
             self.finish(round);
@@ -495,8 +504,10 @@ impl FastRobot {
         }
 
         let next = self.downstream();
-        if !self.map.has_open_frontiers() {
-            // Line 20: nothing left to cover. One last lap tells everyone.
+        if !self.map.has_reachable_frontiers() {
+            // Line 20: nothing left to cover (a frontier no visited cell can reach, e.g. a free
+            // cell touched only diagonally between obstacles, does not count). One last lap
+            // tells everyone.
             self.finish(round);
             if next != me {
                 self.release(Token { seq, round, from: me, to: next, updates: self.map.diff_since(&self.released_map), full_map: None, complete_by: Some(me), epoch: self.epoch });

@@ -128,7 +128,58 @@ fn bad_peer_input_does_not_panic() {
     other.handle_peer_message(
         Millis(5),
         Rank(5),
-        FastMessage::RingConfig(RingConfig { epoch: Epoch { number: 3, monitor: Rank(5) }, ring: vec![], resume_from: Rank(5), resume: TokenStamp::default(), flags: vec![] }),
+        FastMessage::RingConfig(RingConfig { epoch: Epoch { number: 3, monitor: Rank(5) }, ring: vec![], resume_from: Rank(5), resume: TokenStamp::default(), flags: vec![], timing: TIMING }),
     );
     drain(&mut other);
+}
+
+#[test]
+fn counters_near_overflow_are_rejected_not_wrapped() {
+    let mut other = robot(1, 2);
+    other.handle_start(Millis(0));
+    other.handle_body_report(Millis(1), reading(Cell::new(0, 4)));
+    drain(&mut other);
+    let token = Token {
+        seq: u64::MAX,
+        epoch: Epoch::INITIAL,
+        round: u64::MAX,
+        from: Rank(0),
+        to: Rank(1),
+        updates: vec![],
+        full_map: None,
+        complete_by: None,
+    };
+    other.handle_peer_message(Millis(2), Rank(0), FastMessage::Token(token));
+    let outputs = drain(&mut other);
+    assert!(sent_token(&outputs).is_none());
+    assert!(outputs.iter().any(|o| matches!(o, Output::Event(FastEvent::TokenDropped { reason, .. }) if reason.contains("implausible"))));
+    let config = RingConfig {
+        epoch: Epoch { number: u64::MAX, monitor: Rank(0) },
+        ring: vec![Rank(0), Rank(1)],
+        resume_from: Rank(1),
+        resume: TokenStamp { seq: u64::MAX, round: 1 },
+        flags: vec![],
+        timing: TIMING,
+    };
+    other.handle_peer_message(Millis(3), Rank(0), FastMessage::RingConfig(config));
+    assert!(sent_token(&drain(&mut other)).is_none());
+    assert_eq!(other.monitor(), Rank(0));
+    assert_eq!(other.ring(), &[Rank(0), Rank(1)]);
+}
+
+#[test]
+fn a_team_without_rank_zero_starts_from_its_lowest_rank() {
+    let config = |rank| FastConfig {
+        rank: Rank(rank),
+        team: vec![Rank(3), Rank(5)],
+        size: GridSize { height: 5, width: 5 },
+        preferred_direction: PreferredDirection::North,
+        timing: TIMING,
+    };
+    let mut lowest = FastRobot::new(config(3));
+    assert_eq!(lowest.monitor(), Rank(3));
+    lowest.handle_start(Millis(0));
+    lowest.handle_body_report(Millis(1), reading(Cell::new(2, 2)));
+    let token = sent_token(&drain(&mut lowest)).expect("the lowest rank generates the token");
+    assert_eq!(token.to, Rank(5));
 }
