@@ -1,6 +1,7 @@
 //! Benchmarks of the simulated host: how long one whole FAST mission takes, and how that grows
 //! with the map. Run with `cargo bench -p sim-host`; docs/results/benchmarks.md reports ratios
 //! taken in one run.
+#![allow(clippy::expect_used)]
 
 use coord::coverage::fast::{FastTiming, PreferredDirection};
 use coord::grid::Cell;
