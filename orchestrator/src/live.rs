@@ -107,16 +107,14 @@ pub async fn run(resolved: &Resolved, quiet: bool) -> anyhow::Result<Metrics> {
             let mut addresses = BTreeMap::new();
             let mut endpoints = vec![Endpoint::World, Endpoint::Orchestrator];
             endpoints.extend((0..resolved.robots).map(|r| Endpoint::Robot(Rank(r))));
+            let mut ports = free_ports(ip, endpoints.len()).with_context(|| format!("reserving TCP ports on {ip}"))?.into_iter();
             for endpoint in endpoints {
                 let fixed = match endpoint {
                     Endpoint::Robot(rank) => resolved.node_addresses.iter().find(|(r, _)| *r == rank.0).and_then(|(_, a)| a.parse().ok()),
                     _ => None,
                 };
-                let addr = match fixed {
-                    Some(addr) => addr,
-                    None => free_port(ip).with_context(|| format!("reserving a TCP port on {ip}"))?,
-                };
-                addresses.insert(endpoint, addr);
+                let port = ports.next().context("ran out of reserved ports")?;
+                addresses.insert(endpoint, fixed.unwrap_or(port));
             }
             transport_args.extend(["--peers".into(), format_tcp_addresses(&addresses)]);
             Directory::Tcp { addresses, bind: None }
@@ -511,9 +509,46 @@ fn spawn(mut cmd: Command, log: &Path) -> anyhow::Result<Spawned> {
     Ok(Spawned { child, pid, reaped: false })
 }
 
-fn free_port(ip: IpAddr) -> std::io::Result<SocketAddr> {
-    let listener = std::net::TcpListener::bind(SocketAddr::new(ip, 0))?;
-    listener.local_addr()
+/// Chooses `count` distinct TCP ports that can be bound on `ip` now, for the listeners of the
+/// processes about to start.
+///
+/// They come from below the kernel's ephemeral port range: ports handed out by `bind(:0)` lie in
+/// that range, and an outgoing connection of any process could take one between this choice and
+/// the child's own bind (it happened: "address already in use"). Below the range only another
+/// listener can take a port in that window.
+fn free_ports(ip: IpAddr, count: usize) -> std::io::Result<Vec<SocketAddr>> {
+    let ephemeral_low = std::fs::read_to_string("/proc/sys/net/ipv4/ip_local_port_range")
+        .ok()
+        .and_then(|text| text.split_whitespace().next().and_then(|low| low.parse::<u16>().ok()))
+        .unwrap_or(32768);
+    let (low, high) = (10_000u16, ephemeral_low.min(32_768));
+    let mut chosen: Vec<SocketAddr> = Vec::with_capacity(count);
+    if high > low + 1000 {
+        let stamp = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_nanos() as u64).unwrap_or_default();
+        let mut state = stamp ^ u64::from(std::process::id()).rotate_left(32);
+        let span = u64::from(high - low);
+        for _ in 0..count * 50 {
+            if chosen.len() == count {
+                break;
+            }
+            // A small xorshift: the choice only needs to differ between concurrent runs.
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            let addr = SocketAddr::new(ip, low + (state % span) as u16);
+            if !chosen.contains(&addr) && std::net::TcpListener::bind(addr).is_ok() {
+                chosen.push(addr);
+            }
+        }
+    }
+    while chosen.len() < count {
+        // Fall back to whatever the kernel offers.
+        let addr = std::net::TcpListener::bind(SocketAddr::new(ip, 0))?.local_addr()?;
+        if !chosen.contains(&addr) {
+            chosen.push(addr);
+        }
+    }
+    Ok(chosen)
 }
 
 fn shell_quote(arg: &str) -> String {

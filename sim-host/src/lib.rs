@@ -97,14 +97,14 @@ pub struct SimulationOutcome {
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum SimulationError {
     /// The world rejected a body command.
-    #[error("robot {rank} at {at_ms} ms: {source}")]
+    #[error("robot {rank} at {at_ms} ms: {refusal}")]
     World {
         /// The robot.
         rank: Rank,
         /// Virtual time.
         at_ms: u64,
         /// The refusal.
-        source: WorldError,
+        refusal: WorldError,
     },
     /// The setup cannot be simulated.
     #[error("invalid setup: {0}")]
@@ -142,7 +142,7 @@ impl<'a> Simulation<'a> {
             return Err(SimulationError::Setup("a fleet needs at least one robot".into()));
         }
         let world = World::new(setup.terrain.clone(), &setup.starts)
-            .map_err(|source| SimulationError::World { rank: Rank(0), at_ms: 0, source })?;
+            .map_err(|source| SimulationError::World { rank: Rank(0), at_ms: 0, refusal: source })?;
         let team: Vec<Rank> = (0..setup.starts.len()).map(|i| Rank(i as u16)).collect();
         let robots = team
             .iter()
@@ -249,7 +249,7 @@ impl<'a> Simulation<'a> {
                     return Ok(());
                 }
                 let at_ms = self.now.0;
-                let world_error = |source| SimulationError::World { rank, at_ms, source };
+                let world_error = |refusal| SimulationError::World { rank, at_ms, refusal };
                 let stepping = self.world.bodies().get(&rank).and_then(|b| b.stepping_to);
                 let reading = match stepping {
                     Some((to, round)) => {
@@ -299,7 +299,7 @@ impl<'a> Simulation<'a> {
                     let at_ms = self.now.0;
                     self.world
                         .begin_step(rank, cell, round)
-                        .map_err(|source| SimulationError::World { rank, at_ms, source })?;
+                        .map_err(|refusal| SimulationError::World { rank, at_ms, refusal })?;
                     self.schedule(self.setup.move_ms, Scheduled::BodyDone { rank });
                 }
                 Output::Event(event) => {

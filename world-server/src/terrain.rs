@@ -49,22 +49,20 @@ pub struct Terrain {
 #[derive(Debug, thiserror::Error)]
 pub enum TerrainError {
     /// The map file could not be read.
-    #[error("cannot read map file {}: {source}", path.display())]
+    #[error("cannot read map file {}: {cause}", path.display())]
     Io {
         /// The file that was being read.
         path: PathBuf,
         /// The underlying IO error.
-        #[source]
-        source: std::io::Error,
+        cause: std::io::Error,
     },
     /// The map file was read but its contents are malformed.
-    #[error("map file {}: {source}", path.display())]
+    #[error("map file {}: {problem}", path.display())]
     InFile {
         /// The file that was being parsed.
         path: PathBuf,
         /// What was wrong with it.
-        #[source]
-        source: Box<TerrainError>,
+        problem: Box<TerrainError>,
     },
     /// A header line before `map` is not `type`, `height`, `width` or `map`.
     #[error(
@@ -330,9 +328,9 @@ impl Terrain {
     ///
     /// Every error names `path`.
     pub fn load(path: &Path) -> Result<Terrain, TerrainError> {
-        let text = std::fs::read_to_string(path).map_err(|source| TerrainError::Io {
+        let text = std::fs::read_to_string(path).map_err(|cause| TerrainError::Io {
             path: path.to_owned(),
-            source,
+            cause,
         })?;
         let name = path
             .file_stem()
@@ -340,7 +338,7 @@ impl Terrain {
             .unwrap_or_default();
         Self::parse_moving_ai(&name, &text).map_err(|e| TerrainError::InFile {
             path: path.to_owned(),
-            source: Box::new(e),
+            problem: Box::new(e),
         })
     }
 

@@ -75,16 +75,16 @@ pub enum Directory {
 #[derive(Debug, thiserror::Error)]
 pub enum TransportError {
     /// The iceoryx2 transport failed.
-    #[error("iceoryx2 transport: {0}")]
+    #[error(transparent)]
     Iceoryx2(#[from] Iceoryx2Error),
     /// The TCP transport failed.
-    #[error("tcp transport: {0}")]
+    #[error(transparent)]
     Tcp(#[from] TcpError),
     /// The directory has no address for an endpoint.
     #[error("no address known for endpoint {0}")]
     UnknownEndpoint(Endpoint),
     /// A message could not be encoded.
-    #[error("encoding failed: {0}")]
+    #[error(transparent)]
     Encode(#[from] FrameError),
 }
 

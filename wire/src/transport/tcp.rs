@@ -25,12 +25,12 @@ const CONNECT_PATIENCE: Duration = Duration::from_secs(5);
 #[derive(Debug, thiserror::Error)]
 pub enum TcpError {
     /// The listener could not bind.
-    #[error("cannot listen on {addr}: {source}")]
+    #[error("cannot listen on {addr}: {cause}")]
     Bind {
         /// The address.
         addr: SocketAddr,
         /// The cause.
-        source: std::io::Error,
+        cause: std::io::Error,
     },
 }
 
@@ -45,8 +45,8 @@ pub struct TcpMailbox {
 impl TcpMailbox {
     /// Listens on `bind` and starts accepting peers. Must be called inside a tokio runtime.
     pub async fn open(bind: SocketAddr) -> Result<TcpMailbox, TcpError> {
-        let listener = TcpListener::bind(bind).await.map_err(|source| TcpError::Bind { addr: bind, source })?;
-        let local = listener.local_addr().map_err(|source| TcpError::Bind { addr: bind, source })?;
+        let listener = TcpListener::bind(bind).await.map_err(|cause| TcpError::Bind { addr: bind, cause })?;
+        let local = listener.local_addr().map_err(|cause| TcpError::Bind { addr: bind, cause })?;
         let (tx, inbound) = mpsc::unbounded_channel();
         tokio::spawn(accept_loop(listener, tx));
         Ok(TcpMailbox { local, inbound, outgoing: Mutex::new(BTreeMap::new()) })
