@@ -235,6 +235,8 @@ async fn follow(fleet: &mut Fleet, resolved: &Resolved, started: Instant, quiet:
     }
 
     let mut alive: BTreeSet<Rank> = team.iter().copied().collect();
+    // Where each body stands, from the start cells and the world's steps, for the kill records.
+    let mut positions: BTreeMap<Rank, coord::grid::Cell> = team.iter().copied().zip(resolved.start_cells()).collect();
     let mut killed: BTreeSet<Rank> = BTreeSet::new();
     let mut round = 0u64;
     let mut visited_estimate = 0u64;
@@ -286,13 +288,14 @@ async fn follow(fleet: &mut Fleet, resolved: &Resolved, started: Instant, quiet:
                             last_kill_ms = Some(started.elapsed().as_millis() as u64);
                             alive.remove(&victim);
                             killed.insert(victim);
-                            trace.record(Some(victim), TraceEvent::Host(HostEvent::Killed { round, cell: None }));
+                            trace.record(Some(victim), TraceEvent::Host(HostEvent::Killed { round, cell: positions.get(&victim).copied() }));
                             if !quiet {
                                 println!("killed robot {victim} ({cell}) at iteration {round}");
                             }
                         }
                     }
                     Message::WorldToOrchestrator(world_to_orchestrator::Message::Moved { rank, from, to, round: r, redundant }) => {
+                        positions.insert(rank, to);
                         if !redundant { visited_estimate += 1; }
                         trace.record(Some(rank), TraceEvent::Host(HostEvent::Moved { from, to, round: r, redundant }));
                     }
@@ -321,7 +324,7 @@ async fn follow(fleet: &mut Fleet, resolved: &Resolved, started: Instant, quiet:
                     if alive.remove(&rank) {
                         last_kill_ms = Some(started.elapsed().as_millis() as u64);
                         tracing::warn!(%rank, "a robot process exited on its own");
-                        trace.record(Some(rank), TraceEvent::Host(HostEvent::Killed { round, cell: None }));
+                        trace.record(Some(rank), TraceEvent::Host(HostEvent::Killed { round, cell: positions.get(&rank).copied() }));
                         killed.insert(rank);
                     }
                 }
