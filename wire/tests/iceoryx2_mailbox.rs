@@ -221,35 +221,18 @@ fn open_rejects_invalid_names() {
     assert!(Iceoryx2Mailbox::open(&fleet_name(), &"x".repeat(300), SIZING).is_err());
 }
 
-const CHILD_FLEET_ENV: &str = "WIRE_IOX2_TEST_CHILD_FLEET";
-
-/// Not a test of its own: the body of the child process of
-/// `sigkilled_receiver_does_not_block_senders`. Does nothing unless started by it.
-#[test]
-fn child_process_helper() {
-    let Ok(fleet) = std::env::var(CHILD_FLEET_ENV) else {
-        return;
-    };
-    let victim = open(&fleet, "victim");
-    victim.send("parent", b"ready".to_vec()).unwrap();
-    // Never read the inbox; wait to be killed (bounded, in case the parent dies first).
-    std::thread::sleep(Duration::from_secs(60));
-    drop(victim);
-}
-
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn sigkilled_receiver_does_not_block_senders() {
     let fleet = fleet_name();
     let mut parent = open(&fleet, "parent");
+    // The victim is the `iceoryx2_victim` example, which `cargo test` builds beside the tests
+    // (target/<profile>/examples).
     let exe = std::env::current_exe().unwrap();
-    let mut child = std::process::Command::new(exe)
-        .args([
-            "--exact",
-            "child_process_helper",
-            "--nocapture",
-            "--test-threads=1",
-        ])
-        .env(CHILD_FLEET_ENV, &fleet)
+    let examples = exe.parent().and_then(|deps| deps.parent()).unwrap().join("examples");
+    let victim = examples.join("iceoryx2_victim");
+    assert!(victim.is_file(), "{} is missing: cargo test builds it", victim.display());
+    let mut child = std::process::Command::new(victim)
+        .arg(&fleet)
         .stdout(std::process::Stdio::null())
         .spawn()
         .unwrap();
