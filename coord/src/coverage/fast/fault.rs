@@ -64,7 +64,9 @@ impl FastRobot {
         self.timers.token = None;
         self.timers.gather = None;
         self.timers.backoff = None;
-        self.timers.beacon = Some(now.plus(self.timing.beacon_timeout_ms));
+        // τ2 for the beacon sender to gather, and τ2 again for the new configuration to arrive:
+        // with one τ2 the timer would expire just as a timely configuration reaches us.
+        self.timers.beacon = Some(now.plus(self.timing.beacon_timeout_ms.saturating_mul(2)));
         self.protocol = Protocol::AwaitingRing;
         let ack = self.own_acknowledgement(beacon);
         self.event(FastEvent::BeaconAcknowledged { beacon });
@@ -88,13 +90,11 @@ impl FastRobot {
         }
     }
 
-    /// An answer to one of our beacons arrived after we stopped gathering: τ2 is too short for
-    /// this network, so it is doubled (up to 64 times the configured value). If the late robot
-    /// is alive outside our ring, a fresh beacon brings it in, so two groups that formed rings
-    /// apart (each missing the other's answers) merge again instead of running two tokens.
+    /// An answer to one of our beacons arrived after we stopped gathering (or after a ring was
+    /// formed from someone else's results). If the late robot is alive outside our ring, a fresh
+    /// beacon brings it in, so two groups that formed rings apart (each missing the other's
+    /// answers) merge again instead of running two tokens.
     fn late_acknowledgement(&mut self, now: Millis, ack: Acknowledgement) {
-        let cap = self.config.timing.beacon_timeout_ms.saturating_mul(MAX_TIMEOUT_GROWTH);
-        self.timing.beacon_timeout_ms = self.timing.beacon_timeout_ms.saturating_mul(2).min(cap).max(self.timing.beacon_timeout_ms);
         if self.protocol == Protocol::Running && !self.ring.contains(&ack.rank) {
             self.issue_beacon(now);
         }
@@ -123,7 +123,7 @@ impl FastRobot {
         let monitor = newest.monitor;
         let monitor_alive = acks.iter().any(|a| a.rank == monitor);
         if monitor_alive && monitor != self.config.rank {
-            self.timers.beacon = Some(now.plus(self.timing.beacon_timeout_ms));
+            self.timers.beacon = Some(now.plus(self.timing.beacon_timeout_ms.saturating_mul(2)));
             self.send(monitor, FastMessage::BeaconResults { beacon, acknowledgements: acks });
         } else {
             self.form_ring(now, acks);

@@ -232,8 +232,8 @@ pub struct FastRobot {
     /// Whether the initial monitor has generated the first token.
     token_generated: bool,
     beacon_attempts: u32,
-    /// τ1 and τ2 in force: the configured ones, raised by re-formations that found nobody dead
-    /// (see [`fault`]).
+    /// τ1 and τ2 in force: the configured ones, τ1 raised by re-formations that found nobody
+    /// dead (see [`fault`]).
     timing: FastTiming,
     timers: Timers,
     outputs: VecDeque<Output>,
