@@ -189,4 +189,34 @@ proptest! {
         let again = simulate(&s).unwrap();
         prop_assert_eq!(again.trace, outcome.trace);
     }
+
+    /// The same with random message latency, step time and token hold, and τ1/τ2 chosen as
+    /// eqs. 5.4 and 5.5 intend (τ1 at least a token lap plus a move, τ2 above a round trip).
+    #[test]
+    fn coverage_completes_with_mutual_exclusion_under_any_sane_timing(
+        starts in proptest::collection::vec((0u16..8, 0u16..10), 1..6),
+        kills in proptest::collection::vec((0u16..6, 1u64..30, any::<bool>()), 0..4),
+        latency in 1u64..6,
+        move_ms in 1u64..30,
+        hold in 0u64..5,
+        slack in 0u64..200,
+    ) {
+        let starts: Vec<Cell> = starts.into_iter().map(|(r, c)| Cell::new(r, c)).filter(|c| !(2..6).contains(&c.row) || c.col != 4).collect();
+        prop_assume!(!starts.is_empty());
+        let mut s = setup(&ROOMS, &starts);
+        s.message_latency_ms = latency;
+        s.move_ms = move_ms;
+        s.token_hold_ms = hold;
+        let lap = starts.len() as u64 * (latency + hold) + move_ms;
+        let tau2 = 2 * latency + 1 + slack % 20;
+        s.timing = FastTiming { token_timeout_ms: lap + slack + 2 * tau2, beacon_timeout_ms: tau2 };
+        s.faults.kills = kills
+            .into_iter()
+            .filter(|(r, _, _)| usize::from(*r) < starts.len())
+            .map(|(r, at, holding)| Kill { rank: Rank(r), at_iteration: at, while_holding_token: holding })
+            .collect();
+        let outcome = simulate(&s).unwrap();
+        prop_assert_eq!(outcome.end, EndReason::Completed);
+        prop_assert!(check_mutual_exclusion(&outcome.trace).is_ok(), "{:?}", check_mutual_exclusion(&outcome.trace));
+    }
 }
