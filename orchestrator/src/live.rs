@@ -88,6 +88,12 @@ pub async fn run(resolved: &Resolved, quiet: bool) -> anyhow::Result<Metrics> {
     let map_path = out.join("map.map");
     std::fs::write(&map_path, terrain.to_moving_ai()).with_context(|| format!("writing {}", map_path.display()))?;
     let full_map_bytes = terrain.size().cell_count() * 4 + 1024;
+    let size = terrain.size();
+    // Reachable free cells, for the progress line; the world-server reports the same at the end.
+    let free_cells = world_server::World::new(terrain.clone(), &resolved.start_cells())
+        .map(|w| w.ground_truth().free_cells as u64)
+        .context("placing the robots on the map")?
+        .max(1);
 
     let fleet_processes = usize::from(resolved.robots) + 2;
     let mut transport_args: Vec<String> = vec!["--transport".into(), resolved.transport.to_string()];
@@ -160,7 +166,7 @@ pub async fn run(resolved: &Resolved, quiet: bool) -> anyhow::Result<Metrics> {
         println!("kill a robot by hand with `kill -9 PID`; the pids are also in {}", out.join("fleet.json").display());
     }
 
-    let result = follow(&mut fleet, resolved, started, quiet).await;
+    let result = follow(&mut fleet, resolved, size, free_cells, started, quiet).await;
     fleet.shutdown().await;
     let followed = result?;
     let wall_ms = started.elapsed().as_millis() as u64;
@@ -189,7 +195,7 @@ struct Followed {
 }
 
 /// Start-up handshake, then the run itself until completion, a cap, or an interruption.
-async fn follow(fleet: &mut Fleet, resolved: &Resolved, started: Instant, quiet: bool) -> anyhow::Result<Followed> {
+async fn follow(fleet: &mut Fleet, resolved: &Resolved, size: coord::grid::GridSize, free_cells: u64, started: Instant, quiet: bool) -> anyhow::Result<Followed> {
     let mut trace = TraceSink::create(&resolved.out.join("trace.jsonl"), started)?;
 
     // Start-up: every process reports ready.
@@ -225,7 +231,7 @@ async fn follow(fleet: &mut Fleet, resolved: &Resolved, started: Instant, quiet:
     }
     let start = Start {
         team: team.clone(),
-        size: crate::maps::load(&resolved.map).map(|t| t.size()).context("reloading the map")?,
+        size,
         preferred_direction: resolved.preferred_direction,
         timing: resolved.timing(),
         token_hold_ms: resolved.token_hold_ms,
@@ -245,7 +251,6 @@ async fn follow(fleet: &mut Fleet, resolved: &Resolved, started: Instant, quiet:
     progress.tick().await;
     let run_deadline = tokio::time::Instant::now() + Duration::from_secs(resolved.timeout_s);
     let mut terminate = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).context("installing the SIGTERM handler")?;
-    let free_cells = crate::maps::load(&resolved.map).ok().and_then(|t| world_server::World::new(t, &resolved.start_cells()).ok()).map(|w| w.ground_truth().free_cells as u64).unwrap_or(1).max(1);
     // (configuration number, ms from the latest kill to its formation), for the progress line.
     let mut last_reformation: Option<(u64, u64)> = None;
     let mut last_kill_ms: Option<u64> = None;
@@ -441,11 +446,8 @@ impl Fleet {
                 gone.push(*rank);
             }
         }
-        if !gone.is_empty() {
-            self.send(Endpoint::World, Message::OrchestratorToWorld(orchestrator_to_world::Message::Killed { rank: gone[0] }));
-            for rank in gone.iter().skip(1) {
-                self.send(Endpoint::World, Message::OrchestratorToWorld(orchestrator_to_world::Message::Killed { rank: *rank }));
-            }
+        for rank in &gone {
+            self.send(Endpoint::World, Message::OrchestratorToWorld(orchestrator_to_world::Message::Killed { rank: *rank }));
         }
         gone
     }

@@ -164,6 +164,22 @@ fn delays_beyond_tau2_during_recovery_heal_and_shorter_ones_keep_mutual_exclusio
     println!("{splits} of 280 long-delay windows split the fleet for a while");
 }
 
+/// A ROOMS setup from generated start cells (those on the wall dropped) and kills (those of
+/// ranks beyond the team dropped); `None` if no start cell is left.
+fn rooms_with(starts: &[(u16, u16)], kills: &[(u16, u64, bool)]) -> Option<SimulationSetup> {
+    let starts: Vec<Cell> = starts.iter().map(|(r, c)| Cell::new(*r, *c)).filter(|c| !(2..6).contains(&c.row) || c.col != 4).collect();
+    if starts.is_empty() {
+        return None;
+    }
+    let mut s = setup(&ROOMS, &starts);
+    s.faults.kills = kills
+        .iter()
+        .filter(|(r, _, _)| usize::from(*r) < starts.len())
+        .map(|(r, at, holding)| Kill { rank: Rank(*r), at_iteration: *at, while_holding_token: *holding })
+        .collect();
+    Some(s)
+}
+
 proptest! {
     #![proptest_config(ProptestConfig { cases: 24, ..ProptestConfig::default() })]
 
@@ -174,14 +190,9 @@ proptest! {
         starts in proptest::collection::vec((0u16..8, 0u16..10), 1..6),
         kills in proptest::collection::vec((0u16..6, 1u64..30, any::<bool>()), 0..3),
     ) {
-        let starts: Vec<Cell> = starts.into_iter().map(|(r, c)| Cell::new(r, c)).filter(|c| !(2..6).contains(&c.row) || c.col != 4).collect();
-        prop_assume!(!starts.is_empty());
-        let mut s = setup(&ROOMS, &starts);
-        s.faults.kills = kills
-            .into_iter()
-            .filter(|(r, _, _)| usize::from(*r) < starts.len())
-            .map(|(r, at, holding)| Kill { rank: Rank(r), at_iteration: at, while_holding_token: holding })
-            .collect();
+        let Some(mut s) = rooms_with(&starts, &kills) else {
+            return Err(proptest::test_runner::TestCaseError::reject("every start cell was on the wall"));
+        };
         let outcome = simulate(&s).unwrap();
         prop_assert_eq!(outcome.end, EndReason::Completed);
         prop_assert_eq!(outcome.truth.cells_unvisited(), 0);
@@ -201,20 +212,15 @@ proptest! {
         hold in 0u64..5,
         slack in 0u64..200,
     ) {
-        let starts: Vec<Cell> = starts.into_iter().map(|(r, c)| Cell::new(r, c)).filter(|c| !(2..6).contains(&c.row) || c.col != 4).collect();
-        prop_assume!(!starts.is_empty());
-        let mut s = setup(&ROOMS, &starts);
+        let Some(mut s) = rooms_with(&starts, &kills) else {
+            return Err(proptest::test_runner::TestCaseError::reject("every start cell was on the wall"));
+        };
         s.message_latency_ms = latency;
         s.move_ms = move_ms;
         s.token_hold_ms = hold;
-        let lap = starts.len() as u64 * (latency + hold) + move_ms;
+        let lap = s.starts.len() as u64 * (latency + hold) + move_ms;
         let tau2 = 2 * latency + 1 + slack % 20;
         s.timing = FastTiming { token_timeout_ms: lap + slack + 2 * tau2, beacon_timeout_ms: tau2 };
-        s.faults.kills = kills
-            .into_iter()
-            .filter(|(r, _, _)| usize::from(*r) < starts.len())
-            .map(|(r, at, holding)| Kill { rank: Rank(r), at_iteration: at, while_holding_token: holding })
-            .collect();
         let outcome = simulate(&s).unwrap();
         prop_assert_eq!(outcome.end, EndReason::Completed);
         prop_assert!(check_mutual_exclusion(&outcome.trace).is_ok(), "{:?}", check_mutual_exclusion(&outcome.trace));

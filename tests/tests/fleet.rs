@@ -9,27 +9,29 @@ use sim_host::checks::check_mutual_exclusion;
 
 const LIMIT: Duration = Duration::from_secs(120);
 
-fn live(map: &str, robots: u16, transport: &str, extra: &[&str], label: &str) -> (serde_json::Value, std::path::PathBuf, bool) {
+/// Runs `orchestrator COMMAND` on `map` with seed 3 and 2 ms steps plus `extra` flags; returns
+/// the metrics, the output directory and whether it exited 0.
+fn orchestrate(command: &str, map: &str, robots: u16, extra: &[&str], label: &str) -> (serde_json::Value, std::path::PathBuf, bool) {
     let out = fresh_out(label);
     let robots = robots.to_string();
     let out_s = out.display().to_string();
-    let mut args = vec!["run", "--map", map, "--robots", &robots, "--transport", transport, "--seed", "3", "--move-ms", "2", "--out", &out_s, "--json"];
+    let mut args = vec![command, "--map", map, "--robots", &robots, "--seed", "3", "--move-ms", "2", "--out", &out_s, "--json"];
     args.extend_from_slice(extra);
     let output = orchestrator(&args, LIMIT);
-    let metrics = metrics_of(&output);
-    (metrics, out, output.status.success())
+    (metrics_of(&output), out, output.status.success())
 }
 
-fn simulated(map: &str, robots: u16, extra: &[&str], label: &str) -> serde_json::Value {
-    let out = fresh_out(label);
-    let robots = robots.to_string();
-    let out_s = out.display().to_string();
-    let mut args = vec!["simulate", "--map", map, "--robots", &robots, "--seed", "3", "--move-ms", "2", "--out", &out_s, "--json"];
-    args.extend_from_slice(extra);
-    let output = orchestrator(&args, LIMIT);
-    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+fn live(map: &str, robots: u16, transport: &str, extra: &[&str], label: &str) -> (serde_json::Value, std::path::PathBuf, bool) {
+    let mut flags = vec!["--transport", transport];
+    flags.extend_from_slice(extra);
+    orchestrate("run", map, robots, &flags, label)
+}
+
+fn simulated(map: &str, robots: u16, label: &str) -> serde_json::Value {
+    let (metrics, out, ok) = orchestrate("simulate", map, robots, &[], label);
+    assert!(ok, "simulate failed: {metrics}");
     let _ = std::fs::remove_dir_all(&out);
-    metrics_of(&output)
+    metrics
 }
 
 #[test]
@@ -46,7 +48,7 @@ fn live_fleets_cover_on_both_transports_and_match_the_simulated_host() {
             assert_eq!(metrics["cells_unvisited"], 0, "{label}");
             assert_eq!(metrics["host"], "processes");
             assert_eq!(metrics["transport"], transport);
-            let sim = simulated(map, robots, &[], &format!("sim-{label}"));
+            let sim = simulated(map, robots, &format!("sim-{label}"));
             assert_eq!(metrics["iterations"], sim["iterations"], "{label}: live and simulated iterations differ");
             assert_eq!(metrics["total_moves"], sim["total_moves"], "{label}: live and simulated moves differ");
             check_mutual_exclusion(&read_trace(&out)).unwrap();
