@@ -190,7 +190,7 @@ proptest! {
         starts in proptest::collection::vec((0u16..8, 0u16..10), 1..6),
         kills in proptest::collection::vec((0u16..6, 1u64..30, any::<bool>()), 0..3),
     ) {
-        let Some(mut s) = rooms_with(&starts, &kills) else {
+        let Some(s) = rooms_with(&starts, &kills) else {
             return Err(proptest::test_runner::TestCaseError::reject("every start cell was on the wall"));
         };
         let outcome = simulate(&s).unwrap();
