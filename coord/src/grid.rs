@@ -48,8 +48,7 @@ impl std::fmt::Display for Cell {
 /// The eight compass offsets (row delta, column delta), in a fixed order: N, NE, E, SE, S, SW, W, NW.
 ///
 /// Sensing readings are reported in this order.
-pub const NEIGHBOUR_OFFSETS: [(i32, i32); 8] =
-    [(-1, 0), (-1, 1), (0, 1), (1, 1), (1, 0), (1, -1), (0, -1), (-1, -1)];
+pub const NEIGHBOUR_OFFSETS: [(i32, i32); 8] = [(-1, 0), (-1, 1), (0, 1), (1, 1), (1, 0), (1, -1), (0, -1), (-1, -1)];
 
 /// The dimensions of a rectangular grid.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]

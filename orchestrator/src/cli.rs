@@ -80,10 +80,19 @@ fn execute(cli: Cli) -> anyhow::Result<ExitCode> {
     std::fs::create_dir_all(&resolved.out).with_context(|| format!("creating {}", resolved.out.display()))?;
     metrics::write_resolved(&resolved.out, &resolved)?;
     if !json {
-        println!("{} {} on {} with {} robots, seed {}{}", if live { "running" } else { "simulating" }, resolved.algorithm, resolved.map, resolved.robots, resolved.seed, describe_faults(&resolved));
+        println!(
+            "{} {} on {} with {} robots, seed {}{}",
+            if live { "running" } else { "simulating" },
+            resolved.algorithm,
+            resolved.map,
+            resolved.robots,
+            resolved.seed,
+            describe_faults(&resolved)
+        );
     }
     let metrics = if live {
-        let runtime = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().context("starting the async runtime")?;
+        let runtime =
+            tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().context("starting the async runtime")?;
         runtime.block_on(crate::live::run(&resolved, json))?
     } else {
         crate::simulate::simulate(&resolved)?
@@ -92,12 +101,23 @@ fn execute(cli: Cli) -> anyhow::Result<ExitCode> {
 }
 
 fn describe_faults(resolved: &Resolved) -> String {
-    let kills: Vec<String> = resolved.faults.kills.iter().map(|k: &Kill| format!("robot {} at iteration {}{}", k.rank, k.at_iteration, if k.while_holding_token { " (holding the token)" } else { "" })).collect();
+    let kills: Vec<String> = resolved
+        .faults
+        .kills
+        .iter()
+        .map(|k: &Kill| {
+            format!("robot {} at iteration {}{}", k.rank, k.at_iteration, if k.while_holding_token { " (holding the token)" } else { "" })
+        })
+        .collect();
     let mut parts = kills;
     if let Some(every) = resolved.faults.every {
         parts.push(format!("a random robot every {} iterations", every.iterations));
     }
-    if parts.is_empty() { String::new() } else { format!("; kills {}", parts.join(", ")) }
+    if parts.is_empty() {
+        String::new()
+    } else {
+        format!("; kills {}", parts.join(", "))
+    }
 }
 
 fn report(metrics: &Metrics, resolved: &Resolved, json: bool) -> ExitCode {

@@ -383,7 +383,13 @@ mod tests {
         assert_eq!(resolved.seed, 9);
         assert_eq!(resolved.faults.kills, vec![Kill { rank: Rank(2), at_iteration: 10, while_holding_token: true }]);
         assert!(resolved.faults.every.is_none());
-        let cleared = resolve(ConfigFile::default(), &Overrides { no_faults: true, kills: vec!["1@1".into()], ..Overrides::default() }, Path::new("."), "o").unwrap();
+        let cleared = resolve(
+            ConfigFile::default(),
+            &Overrides { no_faults: true, kills: vec!["1@1".into()], ..Overrides::default() },
+            Path::new("."),
+            "o",
+        )
+        .unwrap();
         assert!(cleared.faults.is_empty());
     }
 
@@ -393,7 +399,12 @@ mod tests {
         assert!(parse_kill("1@2:later").is_err());
         let zero = resolve(ConfigFile { robots: Some(0), ..ConfigFile::default() }, &Overrides::default(), Path::new("."), "o");
         assert!(zero.unwrap_err().to_string().contains("at least 1"));
-        let out_of_team = resolve(ConfigFile::default(), &Overrides { robots: Some(2), kills: vec!["5@1".into()], ..Overrides::default() }, Path::new("."), "o");
+        let out_of_team = resolve(
+            ConfigFile::default(),
+            &Overrides { robots: Some(2), kills: vec!["5@1".into()], ..Overrides::default() },
+            Path::new("."),
+            "o",
+        );
         assert!(out_of_team.unwrap_err().to_string().contains("rank 5"));
     }
 

@@ -102,7 +102,14 @@ pub async fn run(resolved: &Resolved, quiet: bool) -> anyhow::Result<Metrics> {
             // Unique per run: the pid alone could be reused by a later run while stale resources remain.
             let stamp = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_nanos()).unwrap_or_default();
             let fleet = format!("mrc-{}-{stamp:x}", std::process::id());
-            transport_args.extend(["--fleet".into(), fleet.clone(), "--fleet-processes".into(), fleet_processes.to_string(), "--max-message-bytes".into(), full_map_bytes.to_string()]);
+            transport_args.extend([
+                "--fleet".into(),
+                fleet.clone(),
+                "--fleet-processes".into(),
+                fleet_processes.to_string(),
+                "--max-message-bytes".into(),
+                full_map_bytes.to_string(),
+            ]);
             if let Err(error) = wire::transport::iceoryx2::cleanup_dead_nodes() {
                 tracing::warn!(%error, "iceoryx2 dead-node cleanup failed");
             }
@@ -195,13 +202,21 @@ struct Followed {
 }
 
 /// Start-up handshake, then the run itself until completion, a cap, or an interruption.
-async fn follow(fleet: &mut Fleet, resolved: &Resolved, size: coord::grid::GridSize, free_cells: u64, started: Instant, quiet: bool) -> anyhow::Result<Followed> {
+async fn follow(
+    fleet: &mut Fleet,
+    resolved: &Resolved,
+    size: coord::grid::GridSize,
+    free_cells: u64,
+    started: Instant,
+    quiet: bool,
+) -> anyhow::Result<Followed> {
     let mut trace = TraceSink::create(&resolved.out.join("trace.jsonl"), started)?;
 
     // Start-up: every process reports ready.
     let mut ready: BTreeSet<Endpoint> = BTreeSet::new();
     let team: Vec<Rank> = (0..resolved.robots).map(Rank).collect();
-    let deadline = tokio::time::Instant::now() + STARTUP_PATIENCE.max(Duration::from_secs(if resolved.remote_ranks.is_empty() { 0 } else { resolved.timeout_s }));
+    let deadline = tokio::time::Instant::now()
+        + STARTUP_PATIENCE.max(Duration::from_secs(if resolved.remote_ranks.is_empty() { 0 } else { resolved.timeout_s }));
     while ready.len() < team.len() + 1 {
         tokio::select! {
             received = fleet.mailbox.recv() => match received {
@@ -250,7 +265,8 @@ async fn follow(fleet: &mut Fleet, resolved: &Resolved, size: coord::grid::GridS
     let mut progress = tokio::time::interval(Duration::from_secs(1));
     progress.tick().await;
     let run_deadline = tokio::time::Instant::now() + Duration::from_secs(resolved.timeout_s);
-    let mut terminate = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).context("installing the SIGTERM handler")?;
+    let mut terminate =
+        tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).context("installing the SIGTERM handler")?;
     // (configuration number, ms from the latest kill to its formation), for the progress line.
     let mut last_reformation: Option<(u64, u64)> = None;
     let mut last_kill_ms: Option<u64> = None;

@@ -69,7 +69,11 @@ pub fn choose_starts(terrain: &Terrain, robots: usize, configured: &[[u16; 2]], 
             .enumerate()
             .map(|(rank, [row, col])| {
                 let cell = Cell::new(*row, *col);
-                if terrain.is_free(cell) { Ok(cell) } else { Err(StartError::NotFree { rank, row: *row, col: *col }) }
+                if terrain.is_free(cell) {
+                    Ok(cell)
+                } else {
+                    Err(StartError::NotFree { rank, row: *row, col: *col })
+                }
             })
             .collect();
     }

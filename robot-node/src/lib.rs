@@ -64,7 +64,8 @@ impl NodeHost {
     }
 
     async fn serve(mut self) -> anyhow::Result<()> {
-        let mut terminate = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).context("installing the SIGTERM handler")?;
+        let mut terminate =
+            tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).context("installing the SIGTERM handler")?;
         let Some(start) = self.await_start(&mut terminate).await? else {
             return Ok(());
         };
@@ -148,7 +149,10 @@ impl NodeHost {
                 Output::Event(event) => {
                     tracing::debug!(t_ms = self.now().0, ?event, "event");
                     let accepted = matches!(event, FastEvent::TokenAccepted { .. });
-                    self.send(Endpoint::Orchestrator, Message::RobotToOrchestrator(robot_to_orchestrator::Message::Event { rank: self.rank, event }));
+                    self.send(
+                        Endpoint::Orchestrator,
+                        Message::RobotToOrchestrator(robot_to_orchestrator::Message::Event { rank: self.rank, event }),
+                    );
                     if accepted && !hold.is_zero() {
                         // The critical section's computing time: the token is held, and a
                         // process killed now dies holding it.

@@ -26,7 +26,10 @@ pub fn check_mutual_exclusion(trace: &[TraceRecord]) -> Result<(), String> {
                 holding.remove(&rank);
                 if let Some(cell) = cell {
                     if let Some((other, _)) = holding.iter().find(|(_, c)| *c == cell) {
-                        return Err(format!("at {} ms robot {rank} selected {cell} (token {seq}) while robot {other} held it", record.t_ms));
+                        return Err(format!(
+                            "at {} ms robot {rank} selected {cell} (token {seq}) while robot {other} held it",
+                            record.t_ms
+                        ));
                     }
                     holding.insert(rank, *cell);
                 }

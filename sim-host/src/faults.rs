@@ -77,9 +77,7 @@ impl FaultSchedule {
 
     /// Whether `rank`, accepting the token in iteration `round`, must die now.
     pub fn kills_on_token(&self, rank: Rank, round: u64, already_killed: &BTreeSet<Rank>) -> bool {
-        self.kills
-            .iter()
-            .any(|k| k.while_holding_token && k.rank == rank && k.at_iteration <= round && !already_killed.contains(&rank))
+        self.kills.iter().any(|k| k.while_holding_token && k.rank == rank && k.at_iteration <= round && !already_killed.contains(&rank))
     }
 }
 

@@ -141,8 +141,11 @@ impl<'a> Simulation<'a> {
         if setup.starts.is_empty() {
             return Err(SimulationError::Setup("a fleet needs at least one robot".into()));
         }
-        let world = World::new(setup.terrain.clone(), &setup.starts)
-            .map_err(|source| SimulationError::World { rank: Rank(0), at_ms: 0, refusal: source })?;
+        let world = World::new(setup.terrain.clone(), &setup.starts).map_err(|source| SimulationError::World {
+            rank: Rank(0),
+            at_ms: 0,
+            refusal: source,
+        })?;
         let team: Vec<Rank> = (0..setup.starts.len()).map(|i| Rank(i as u16)).collect();
         let robots = team
             .iter()
@@ -215,13 +218,7 @@ impl<'a> Simulation<'a> {
                 }
             }
         };
-        Ok(SimulationOutcome {
-            end,
-            truth: self.world.ground_truth(),
-            trace: self.trace,
-            last_round: self.round,
-            virtual_ms: self.now.0,
-        })
+        Ok(SimulationOutcome { end, truth: self.world.ground_truth(), trace: self.trace, last_round: self.round, virtual_ms: self.now.0 })
     }
 
     fn schedule(&mut self, delay_ms: u64, event: Scheduled) {
@@ -297,9 +294,7 @@ impl<'a> Simulation<'a> {
                 }
                 Output::Body(BodyCommand::MoveTo { cell, round }) => {
                     let at_ms = self.now.0;
-                    self.world
-                        .begin_step(rank, cell, round)
-                        .map_err(|refusal| SimulationError::World { rank, at_ms, refusal })?;
+                    self.world.begin_step(rank, cell, round).map_err(|refusal| SimulationError::World { rank, at_ms, refusal })?;
                     self.schedule(self.setup.move_ms, Scheduled::BodyDone { rank });
                 }
                 Output::Event(event) => {
@@ -308,7 +303,9 @@ impl<'a> Simulation<'a> {
                             self.round = self.round.max(*round);
                             deferred_kills.extend(self.setup.faults.victims_at_round_start(*round, &self.alive, &self.killed));
                         }
-                        FastEvent::TokenAccepted { round, .. } if self.setup.faults.kills_on_token(rank, *round, &self.killed) && self.alive.len() > 1 => {
+                        FastEvent::TokenAccepted { round, .. }
+                            if self.setup.faults.kills_on_token(rank, *round, &self.killed) && self.alive.len() > 1 =>
+                        {
                             self.record(Some(rank), TraceEvent::Fast(event));
                             self.kill(rank);
                             return Ok(());

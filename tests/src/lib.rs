@@ -120,7 +120,13 @@ pub fn assert_fleet_gone(out: &Path) {
 
 /// Starts `orchestrator ARGS` in the background (stdout captured for the metrics line).
 pub fn spawn_orchestrator(args: &[&str]) -> std::process::Child {
-    Command::new(bin("orchestrator")).args(args).stdin(Stdio::null()).stdout(Stdio::piped()).stderr(Stdio::null()).spawn().expect("spawn orchestrator")
+    Command::new(bin("orchestrator"))
+        .args(args)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("spawn orchestrator")
 }
 
 /// Waits (bounded) until `fleet.json` in `out` lists `rank` (`None`: the world-server), and

@@ -64,11 +64,8 @@ fn killed_robots_do_not_stop_the_mission() {
     let map = shared_map("room-32-32-4.map");
     let map = map.to_str().unwrap();
     // One robot; two at once; the monitor (rank 0).
-    let cases: [(&str, &[&str]); 3] = [
-        ("one", &["--kill", "1@10"]),
-        ("two-at-once", &["--kill", "1@10", "--kill", "2@10"]),
-        ("monitor", &["--kill", "0@10"]),
-    ];
+    let cases: [(&str, &[&str]); 3] =
+        [("one", &["--kill", "1@10"]), ("two-at-once", &["--kill", "1@10", "--kill", "2@10"]), ("monitor", &["--kill", "0@10"])];
     for (label, kills) in cases {
         for transport in ["iceoryx2", "tcp"] {
             let (metrics, out, ok) = live(map, 4, transport, kills, label);
@@ -94,10 +91,8 @@ fn a_robot_killed_while_it_holds_the_token_is_recovered_from() {
     let config_file = config.join("hold.toml");
     std::fs::write(&config_file, "map = \"tiny-rooms\"\nrobots = 3\n[timing]\ntoken_hold_ms = 150\n").unwrap();
     let out = fresh_out("holding");
-    let output = orchestrator(
-        &["run", config_file.to_str().unwrap(), "--kill", "1@3:token", "--out", out.to_str().unwrap(), "--json"],
-        LIMIT,
-    );
+    let output =
+        orchestrator(&["run", config_file.to_str().unwrap(), "--kill", "1@3:token", "--out", out.to_str().unwrap(), "--json"], LIMIT);
     let metrics = metrics_of(&output);
     assert!(output.status.success(), "{metrics}");
     assert_eq!(metrics["cells_unvisited"], 0);
@@ -119,7 +114,8 @@ fn a_robot_killed_while_it_holds_the_token_is_recovered_from() {
 fn a_robot_killed_by_hand_is_survived() {
     let _guard = fleet_lock();
     let out = fresh_out("by-hand");
-    let mut child = spawn_orchestrator(&["run", "--map", "office", "--robots", "3", "--move-ms", "10", "--out", out.to_str().unwrap(), "--json"]);
+    let mut child =
+        spawn_orchestrator(&["run", "--map", "office", "--robots", "3", "--move-ms", "10", "--out", out.to_str().unwrap(), "--json"]);
     // SIGKILL robot 2 part way, as a user would with `kill -9 PID` from fleet.json.
     let victim = wait_for_pid(&out, Some(2));
     std::thread::sleep(Duration::from_millis(1500));
@@ -196,7 +192,8 @@ fn a_capped_live_run_exits_non_zero_and_leaves_nothing_behind() {
 fn sigterm_stops_the_fleet_cleanly_and_keeps_partial_artifacts() {
     let _guard = fleet_lock();
     let out = fresh_out("sigterm");
-    let mut child = spawn_orchestrator(&["run", "--map", "office", "--robots", "3", "--move-ms", "20", "--out", out.to_str().unwrap(), "--json"]);
+    let mut child =
+        spawn_orchestrator(&["run", "--map", "office", "--robots", "3", "--move-ms", "20", "--out", out.to_str().unwrap(), "--json"]);
     wait_for_pid(&out, None);
     std::thread::sleep(Duration::from_millis(1000));
     send_signal(child.id(), libc::SIGTERM);

@@ -35,7 +35,9 @@ impl TransportArgs {
     /// The directory these flags describe, checked for `me`.
     pub fn directory(&self, me: Endpoint) -> Result<Directory, String> {
         match self.transport {
-            TransportKind::Iceoryx2 => Ok(Directory::Iceoryx2 { fleet: self.fleet.clone(), sizing: iceoryx2_sizing(self.fleet_processes, self.max_message_bytes) }),
+            TransportKind::Iceoryx2 => {
+                Ok(Directory::Iceoryx2 { fleet: self.fleet.clone(), sizing: iceoryx2_sizing(self.fleet_processes, self.max_message_bytes) })
+            }
             TransportKind::Tcp => {
                 let addresses = parse_tcp_addresses(&self.peers).map_err(|e| format!("--peers: {e}"))?;
                 if !addresses.contains_key(&me) && self.bind.is_none() {

@@ -11,8 +11,7 @@
 //! Case counts are kept small so the file runs in a few seconds.
 
 use coord::coverage::fast::{
-    Acknowledgement, BeaconId, Epoch, FastEvent, FastMessage, FastTiming, PreferredDirection,
-    RingConfig, Token, TokenStamp,
+    Acknowledgement, BeaconId, Epoch, FastEvent, FastMessage, FastTiming, PreferredDirection, RingConfig, Token, TokenStamp,
 };
 use coord::coverage::map::{CellState, CellUpdate};
 use coord::coverage::{Rank, SenseReading};
@@ -22,8 +21,8 @@ use proptest::option;
 use proptest::prelude::*;
 use wire::frame::{check_header, MAGIC, MAX_FRAME_BYTES};
 use wire::messages::{
-    orchestrator_to_robot, orchestrator_to_world, robot_to_orchestrator, robot_to_robot,
-    robot_to_world, world_to_orchestrator, world_to_robot,
+    orchestrator_to_robot, orchestrator_to_world, robot_to_orchestrator, robot_to_robot, robot_to_world, world_to_orchestrator,
+    world_to_robot,
 };
 use wire::{decode, encode, Endpoint, Envelope, FrameError, Message, PROTOCOL_VERSION};
 
@@ -81,8 +80,7 @@ fn beacon_id() -> impl Strategy<Value = BeaconId> {
 }
 
 fn sense_reading() -> impl Strategy<Value = SenseReading> {
-    (cell(), proptest::array::uniform8(option::of(any::<bool>())))
-        .prop_map(|(at, neighbours)| SenseReading { at, neighbours })
+    (cell(), proptest::array::uniform8(option::of(any::<bool>()))).prop_map(|(at, neighbours)| SenseReading { at, neighbours })
 }
 
 fn preferred_direction() -> impl Strategy<Value = PreferredDirection> {
@@ -95,10 +93,7 @@ fn preferred_direction() -> impl Strategy<Value = PreferredDirection> {
 }
 
 fn fast_timing() -> impl Strategy<Value = FastTiming> {
-    (any::<u64>(), any::<u64>()).prop_map(|(token_timeout_ms, beacon_timeout_ms)| FastTiming {
-        token_timeout_ms,
-        beacon_timeout_ms,
-    })
+    (any::<u64>(), any::<u64>()).prop_map(|(token_timeout_ms, beacon_timeout_ms)| FastTiming { token_timeout_ms, beacon_timeout_ms })
 }
 
 fn token() -> impl Strategy<Value = Token> {
@@ -112,56 +107,34 @@ fn token() -> impl Strategy<Value = Token> {
         option::of(vec(cell_state(), 0..100)),
         option::of(rank()),
     )
-        .prop_map(
-            |(seq, epoch, round, from, to, updates, full_map, complete_by)| Token {
-                seq,
-                epoch,
-                round,
-                from,
-                to,
-                updates,
-                full_map,
-                complete_by,
-            },
-        )
+        .prop_map(|(seq, epoch, round, from, to, updates, full_map, complete_by)| Token {
+            seq,
+            epoch,
+            round,
+            from,
+            to,
+            updates,
+            full_map,
+            complete_by,
+        })
 }
 
 fn acknowledgement() -> impl Strategy<Value = Acknowledgement> {
-    (
-        beacon_id(),
-        rank(),
-        token_stamp(),
-        option::of(cell()),
-        epoch(),
-    )
-        .prop_map(
-            |(beacon, rank, last_released, target, epoch)| Acknowledgement {
-                beacon,
-                rank,
-                last_released,
-                target,
-                epoch,
-            },
-        )
+    (beacon_id(), rank(), token_stamp(), option::of(cell()), epoch())
+        .prop_map(|(beacon, rank, last_released, target, epoch)| Acknowledgement { beacon, rank, last_released, target, epoch })
 }
 
 fn ring_config() -> impl Strategy<Value = RingConfig> {
-    (
-        epoch(),
-        ranks(),
-        rank(),
-        token_stamp(),
-        vec((rank(), cell()), 0..12),
-        (any::<u64>(), any::<u64>()),
-    )
-        .prop_map(|(epoch, ring, resume_from, resume, flags, (tau1, tau2))| RingConfig {
+    (epoch(), ranks(), rank(), token_stamp(), vec((rank(), cell()), 0..12), (any::<u64>(), any::<u64>())).prop_map(
+        |(epoch, ring, resume_from, resume, flags, (tau1, tau2))| RingConfig {
             epoch,
             ring,
             resume_from,
             resume,
             flags,
             timing: FastTiming { token_timeout_ms: tau1, beacon_timeout_ms: tau2 },
-        })
+        },
+    )
 }
 
 fn fast_message() -> impl Strategy<Value = FastMessage> {
@@ -169,12 +142,8 @@ fn fast_message() -> impl Strategy<Value = FastMessage> {
         token().prop_map(FastMessage::Token),
         beacon_id().prop_map(|beacon| FastMessage::Beacon { beacon }),
         acknowledgement().prop_map(FastMessage::Acknowledgement),
-        (beacon_id(), vec(acknowledgement(), 0..8)).prop_map(|(beacon, acknowledgements)| {
-            FastMessage::BeaconResults {
-                beacon,
-                acknowledgements,
-            }
-        }),
+        (beacon_id(), vec(acknowledgement(), 0..8))
+            .prop_map(|(beacon, acknowledgements)| { FastMessage::BeaconResults { beacon, acknowledgements } }),
         ring_config().prop_map(FastMessage::RingConfig),
     ]
 }
@@ -182,73 +151,40 @@ fn fast_message() -> impl Strategy<Value = FastMessage> {
 fn fast_event() -> BoxedStrategy<FastEvent> {
     prop_oneof![
         any::<u64>().prop_map(|round| FastEvent::RoundStarted { round }),
-        (any::<u64>(), any::<u64>(), any::<u64>(), rank()).prop_map(|(seq, round, epoch, from)| {
-            FastEvent::TokenAccepted {
-                seq,
-                round,
-                epoch,
-                from,
-            }
+        (any::<u64>(), any::<u64>(), any::<u64>(), rank())
+            .prop_map(|(seq, round, epoch, from)| { FastEvent::TokenAccepted { seq, round, epoch, from } }),
+        (option::of(cell()), any::<u64>()).prop_map(|(cell, seq)| FastEvent::TargetSelected { cell, seq }),
+        (any::<u64>(), rank(), any::<usize>(), any::<bool>()).prop_map(|(seq, to, updates, full_map)| FastEvent::TokenReleased {
+            seq,
+            to,
+            updates,
+            full_map
         }),
-        (option::of(cell()), any::<u64>())
-            .prop_map(|(cell, seq)| FastEvent::TargetSelected { cell, seq }),
-        (any::<u64>(), rank(), any::<usize>(), any::<bool>()).prop_map(
-            |(seq, to, updates, full_map)| FastEvent::TokenReleased {
-                seq,
-                to,
-                updates,
-                full_map
-            }
-        ),
         (any::<u64>(), text()).prop_map(|(seq, reason)| FastEvent::TokenDropped { seq, reason }),
         beacon_id().prop_map(|beacon| FastEvent::BeaconIssued { beacon }),
         beacon_id().prop_map(|beacon| FastEvent::BeaconAcknowledged { beacon }),
-        (any::<u64>(), ranks(), ranks(), rank()).prop_map(|(epoch, ring, removed, resume_from)| {
-            FastEvent::RingFormed {
-                epoch,
-                ring,
-                removed,
-                resume_from,
-            }
-        }),
-        (any::<u64>(), rank(), any::<usize>()).prop_map(|(epoch, monitor, cleared_flags)| {
-            FastEvent::RingAdopted {
-                epoch,
-                monitor,
-                cleared_flags,
-            }
-        }),
+        (any::<u64>(), ranks(), ranks(), rank())
+            .prop_map(|(epoch, ring, removed, resume_from)| { FastEvent::RingFormed { epoch, ring, removed, resume_from } }),
+        (any::<u64>(), rank(), any::<usize>())
+            .prop_map(|(epoch, monitor, cleared_flags)| { FastEvent::RingAdopted { epoch, monitor, cleared_flags } }),
         any::<u64>().prop_map(|round| FastEvent::Finished { round }),
     ]
     .boxed()
 }
 
 fn truth_report() -> impl Strategy<Value = world_to_orchestrator::TruthReport> {
-    (
-        any::<u64>(),
-        any::<u64>(),
-        any::<u64>(),
-        any::<u64>(),
-        any::<u64>(),
-        option::of(any::<u64>()),
+    (any::<u64>(), any::<u64>(), any::<u64>(), any::<u64>(), any::<u64>(), option::of(any::<u64>())).prop_map(
+        |(free_cells, visited_cells, cells_unreachable, total_moves, redundant_moves, completed_at_round)| {
+            world_to_orchestrator::TruthReport {
+                free_cells,
+                visited_cells,
+                cells_unreachable,
+                total_moves,
+                redundant_moves,
+                completed_at_round,
+            }
+        },
     )
-        .prop_map(
-            |(
-                free_cells,
-                visited_cells,
-                cells_unreachable,
-                total_moves,
-                redundant_moves,
-                completed_at_round,
-            )| world_to_orchestrator::TruthReport {
-                free_cells,
-                visited_cells,
-                cells_unreachable,
-                total_moves,
-                redundant_moves,
-                completed_at_round,
-            },
-        )
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -262,8 +198,7 @@ fn robot_to_robot_message() -> impl Strategy<Value = robot_to_robot::Message> {
 fn robot_to_world_message() -> impl Strategy<Value = robot_to_world::Message> {
     prop_oneof![
         rank().prop_map(|rank| robot_to_world::Message::Sense { rank }),
-        (rank(), cell(), any::<u64>())
-            .prop_map(|(rank, cell, round)| robot_to_world::Message::MoveTo { rank, cell, round }),
+        (rank(), cell(), any::<u64>()).prop_map(|(rank, cell, round)| robot_to_world::Message::MoveTo { rank, cell, round }),
     ]
 }
 
@@ -276,23 +211,15 @@ fn world_to_robot_message() -> impl Strategy<Value = world_to_robot::Message> {
 
 fn robot_to_orchestrator_message() -> impl Strategy<Value = robot_to_orchestrator::Message> {
     prop_oneof![
-        (rank(), any::<u32>())
-            .prop_map(|(rank, pid)| robot_to_orchestrator::Message::Ready { rank, pid }),
-        (rank(), fast_event())
-            .prop_map(|(rank, event)| robot_to_orchestrator::Message::Event { rank, event }),
+        (rank(), any::<u32>()).prop_map(|(rank, pid)| robot_to_orchestrator::Message::Ready { rank, pid }),
+        (rank(), fast_event()).prop_map(|(rank, event)| robot_to_orchestrator::Message::Event { rank, event }),
     ]
 }
 
 fn orchestrator_to_robot_message() -> impl Strategy<Value = orchestrator_to_robot::Message> {
     prop_oneof![
-        (
-            ranks(),
-            grid_size(),
-            preferred_direction(),
-            fast_timing(),
-            any::<u64>()
-        )
-            .prop_map(|(team, size, preferred_direction, timing, token_hold_ms)| {
+        (ranks(), grid_size(), preferred_direction(), fast_timing(), any::<u64>()).prop_map(
+            |(team, size, preferred_direction, timing, token_hold_ms)| {
                 orchestrator_to_robot::Message::Start(orchestrator_to_robot::Start {
                     team,
                     size,
@@ -300,34 +227,24 @@ fn orchestrator_to_robot_message() -> impl Strategy<Value = orchestrator_to_robo
                     timing,
                     token_hold_ms,
                 })
-            }),
+            }
+        ),
         Just(orchestrator_to_robot::Message::Stop),
     ]
 }
 
 fn orchestrator_to_world_message() -> impl Strategy<Value = orchestrator_to_world::Message> {
-    prop_oneof![
-        rank().prop_map(|rank| orchestrator_to_world::Message::Killed { rank }),
-        Just(orchestrator_to_world::Message::Stop),
-    ]
+    prop_oneof![rank().prop_map(|rank| orchestrator_to_world::Message::Killed { rank }), Just(orchestrator_to_world::Message::Stop),]
 }
 
 fn world_to_orchestrator_message() -> impl Strategy<Value = world_to_orchestrator::Message> {
     prop_oneof![
         any::<u32>().prop_map(|pid| world_to_orchestrator::Message::Ready { pid }),
-        (rank(), cell(), cell(), any::<u64>(), any::<bool>()).prop_map(
-            |(rank, from, to, round, redundant)| world_to_orchestrator::Message::Moved {
-                rank,
-                from,
-                to,
-                round,
-                redundant,
-            }
-        ),
+        (rank(), cell(), cell(), any::<u64>(), any::<bool>())
+            .prop_map(|(rank, from, to, round, redundant)| world_to_orchestrator::Message::Moved { rank, from, to, round, redundant }),
         truth_report().prop_map(world_to_orchestrator::Message::CoverageComplete),
         truth_report().prop_map(world_to_orchestrator::Message::Final),
-        (rank(), text())
-            .prop_map(|(rank, reason)| world_to_orchestrator::Message::Refused { rank, reason }),
+        (rank(), text()).prop_map(|(rank, reason)| world_to_orchestrator::Message::Refused { rank, reason }),
     ]
 }
 
@@ -345,11 +262,7 @@ fn message() -> BoxedStrategy<Message> {
 }
 
 fn endpoint() -> impl Strategy<Value = Endpoint> {
-    prop_oneof![
-        Just(Endpoint::World),
-        Just(Endpoint::Orchestrator),
-        rank().prop_map(Endpoint::Robot),
-    ]
+    prop_oneof![Just(Endpoint::World), Just(Endpoint::Orchestrator), rank().prop_map(Endpoint::Robot),]
 }
 
 /// Fails to compile when a variant is added anywhere in [`Message`] (or [`Endpoint`]), as a
@@ -392,8 +305,7 @@ fn every_variant_has_a_strategy(from: Endpoint, message: &Message) {
             orchestrator_to_robot::Message::Start(_) | orchestrator_to_robot::Message::Stop => {}
         },
         Message::OrchestratorToWorld(m) => match m {
-            orchestrator_to_world::Message::Killed { .. }
-            | orchestrator_to_world::Message::Stop => {}
+            orchestrator_to_world::Message::Killed { .. } | orchestrator_to_world::Message::Stop => {}
         },
         Message::WorldToOrchestrator(m) => match m {
             world_to_orchestrator::Message::Ready { .. }
@@ -407,10 +319,7 @@ fn every_variant_has_a_strategy(from: Endpoint, message: &Message) {
 
 /// A valid frame.
 fn frame() -> impl Strategy<Value = Vec<u8>> {
-    (endpoint(), message())
-        .prop_filter_map("every generated message fits a frame", |(from, message)| {
-            encode(from, &message).ok()
-        })
+    (endpoint(), message()).prop_filter_map("every generated message fits a frame", |(from, message)| encode(from, &message).ok())
 }
 
 /// Encodes, decodes, and checks nothing was lost.
@@ -572,10 +481,7 @@ fn oversized_input_is_too_large() {
     let mut bytes = vec![0u8; MAX_FRAME_BYTES + 1];
     bytes[..4].copy_from_slice(&MAGIC);
     bytes[4..6].copy_from_slice(&PROTOCOL_VERSION.to_le_bytes());
-    assert_eq!(
-        decode(&bytes),
-        Err(FrameError::TooLarge(MAX_FRAME_BYTES + 1))
-    );
+    assert_eq!(decode(&bytes), Err(FrameError::TooLarge(MAX_FRAME_BYTES + 1)));
 }
 
 #[test]
@@ -592,8 +498,5 @@ fn an_oversized_message_is_not_encoded() {
         complete_by: None,
     };
     let message = Message::RobotToRobot(FastMessage::Token(token));
-    assert!(matches!(
-        encode(Endpoint::Robot(Rank(0)), &message),
-        Err(FrameError::TooLarge(_))
-    ));
+    assert!(matches!(encode(Endpoint::Robot(Rank(0)), &message), Err(FrameError::TooLarge(_))));
 }

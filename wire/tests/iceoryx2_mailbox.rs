@@ -10,21 +10,13 @@ use std::time::{Duration, Instant};
 use tokio::time::timeout;
 use wire::transport::iceoryx2::{cleanup_dead_nodes, Iceoryx2Mailbox, Iceoryx2Sizing};
 
-const SIZING: Iceoryx2Sizing = Iceoryx2Sizing {
-    max_processes: 12,
-    max_payload_bytes: 64 * 1024,
-    subscriber_buffer: 12,
-};
+const SIZING: Iceoryx2Sizing = Iceoryx2Sizing { max_processes: 12, max_payload_bytes: 64 * 1024, subscriber_buffer: 12 };
 
 const WAIT: Duration = Duration::from_secs(10);
 
 fn fleet_name() -> String {
     static COUNTER: AtomicUsize = AtomicUsize::new(0);
-    format!(
-        "wire-test-{}-{}",
-        std::process::id(),
-        COUNTER.fetch_add(1, Ordering::Relaxed)
-    )
+    format!("wire-test-{}-{}", std::process::id(), COUNTER.fetch_add(1, Ordering::Relaxed))
 }
 
 fn open(fleet: &str, endpoint: &str) -> Iceoryx2Mailbox {
@@ -84,9 +76,7 @@ async fn eight_simultaneous_senders_and_a_large_payload_lose_nothing() {
     let fleet = fleet_name();
     let mut inbox = open(&fleet, "orchestrator");
 
-    let senders: Vec<Iceoryx2Mailbox> = (0..SENDERS)
-        .map(|i| open(&fleet, &format!("robot-{i}")))
-        .collect();
+    let senders: Vec<Iceoryx2Mailbox> = (0..SENDERS).map(|i| open(&fleet, &format!("robot-{i}"))).collect();
     // Open the publishers first, so the burst below really is simultaneous.
     for sender in &senders {
         sender.send("orchestrator", b"hello".to_vec()).unwrap();
@@ -106,9 +96,7 @@ async fn eight_simultaneous_senders_and_a_large_payload_lose_nothing() {
             std::thread::spawn(move || {
                 barrier.wait();
                 for n in 0..PER_SENDER {
-                    sender
-                        .send("orchestrator", format!("{i}:{n}").into_bytes())
-                        .unwrap();
+                    sender.send("orchestrator", format!("{i}:{n}").into_bytes()).unwrap();
                 }
                 if i == 0 {
                     sender.send("orchestrator", large).unwrap();
@@ -126,10 +114,7 @@ async fn eight_simultaneous_senders_and_a_large_payload_lose_nothing() {
         let payload = recv(&mut inbox).await;
         if payload.len() > 1000 {
             assert_eq!(payload, large, "large payload corrupted");
-            assert_eq!(
-                next[0], PER_SENDER,
-                "large payload overtook sender 0's messages"
-            );
+            assert_eq!(next[0], PER_SENDER, "large payload overtook sender 0's messages");
             got_large = true;
             continue;
         }
@@ -182,9 +167,7 @@ async fn sending_to_a_missing_endpoint_neither_hangs_nor_panics() {
     let result = timeout(
         WAIT,
         tokio::task::spawn_blocking(move || {
-            let results: Vec<_> = (0..50)
-                .map(|n| mailbox.send("robot-404", vec![n; 100]))
-                .collect();
+            let results: Vec<_> = (0..50).map(|n| mailbox.send("robot-404", vec![n; 100])).collect();
             (mailbox, results)
         }),
     )
@@ -231,11 +214,7 @@ async fn sigkilled_receiver_does_not_block_senders() {
     let examples = exe.parent().and_then(|deps| deps.parent()).unwrap().join("examples");
     let victim = examples.join("iceoryx2_victim");
     assert!(victim.is_file(), "{} is missing: cargo test builds it", victim.display());
-    let mut child = std::process::Command::new(victim)
-        .arg(&fleet)
-        .stdout(std::process::Stdio::null())
-        .spawn()
-        .unwrap();
+    let mut child = std::process::Command::new(victim).arg(&fleet).stdout(std::process::Stdio::null()).spawn().unwrap();
     assert_eq!(recv(&mut parent).await, b"ready");
 
     // Open the parent's own publisher now: opening services later would let iceoryx2 clean up
@@ -258,10 +237,7 @@ async fn sigkilled_receiver_does_not_block_senders() {
     for n in 0..100u8 {
         let _ = parent.send("victim", vec![n]);
     }
-    assert!(
-        started.elapsed() < Duration::from_secs(2),
-        "send blocked on a dead receiver"
-    );
+    assert!(started.elapsed() < Duration::from_secs(2), "send blocked on a dead receiver");
     let until = Instant::now() + Duration::from_millis(1500);
     while Instant::now() < until {
         parent.send("parent", b"self".to_vec()).unwrap();
@@ -283,10 +259,7 @@ async fn sigkilled_receiver_does_not_block_senders() {
             Ok(None) => panic!("victim mailbox closed"),
             Err(_) => {}
         }
-        assert!(
-            Instant::now() < deadline,
-            "new incarnation never received a message"
-        );
+        assert!(Instant::now() < deadline, "new incarnation never received a message");
     }
     victim.send("parent", b"back".to_vec()).unwrap();
     assert_eq!(recv(&mut parent).await, b"back");

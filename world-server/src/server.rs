@@ -92,7 +92,8 @@ pub async fn serve(mut world: World, mut mailbox: Mailbox, move_time: Duration) 
     let mut steps: BTreeMap<(Instant, u64), Rank> = BTreeMap::new();
     let mut step_id = 0u64;
     let mut completion_reported = false;
-    let mut terminate = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).context("installing the SIGTERM handler")?;
+    let mut terminate =
+        tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).context("installing the SIGTERM handler")?;
     loop {
         let next_step = steps.keys().next().map(|(at, _)| *at);
         tokio::select! {

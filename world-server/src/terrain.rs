@@ -65,9 +65,7 @@ pub enum TerrainError {
         problem: Box<TerrainError>,
     },
     /// A header line before `map` is not `type`, `height`, `width` or `map`.
-    #[error(
-        "line {line}: unknown header line `{text}` (expected `type`, `height`, `width` or `map`)"
-    )]
+    #[error("line {line}: unknown header line `{text}` (expected `type`, `height`, `width` or `map`)")]
     UnknownHeader {
         /// Line number.
         line: usize,
@@ -178,29 +176,14 @@ fn dimension(line: usize, key: &'static str, value: u64) -> Result<u16, TerrainE
 }
 
 /// Parses one grid row into `blocked`, checking its length and characters.
-fn parse_row(
-    line: usize,
-    row: usize,
-    text: &str,
-    width: usize,
-    blocked: &mut Vec<bool>,
-) -> Result<(), TerrainError> {
+fn parse_row(line: usize, row: usize, text: &str, width: usize, blocked: &mut Vec<bool>) -> Result<(), TerrainError> {
     let text = text.trim_end();
     let found = text.chars().count();
     if found != width {
-        return Err(TerrainError::RowLength {
-            line,
-            row: row + 1,
-            expected: width,
-            found,
-        });
+        return Err(TerrainError::RowLength { line, row: row + 1, expected: width, found });
     }
     for (i, ch) in text.chars().enumerate() {
-        let b = blocked_char(ch).ok_or(TerrainError::UnknownChar {
-            line,
-            column: i + 1,
-            ch,
-        })?;
+        let b = blocked_char(ch).ok_or(TerrainError::UnknownChar { line, column: i + 1, ch })?;
         blocked.push(b);
     }
     Ok(())
@@ -233,63 +216,34 @@ impl Terrain {
                 }
                 "type" => {
                     if let Some(first) = type_line {
-                        return Err(TerrainError::DuplicateHeader {
-                            line,
-                            key: "type",
-                            first,
-                        });
+                        return Err(TerrainError::DuplicateHeader { line, key: "type", first });
                     }
                     type_line = Some(line);
                 }
                 "height" | "width" => {
                     let key: &'static str = if key == "height" { "height" } else { "width" };
-                    let slot = if key == "height" {
-                        &mut height
-                    } else {
-                        &mut width
-                    };
+                    let slot = if key == "height" { &mut height } else { &mut width };
                     if let Some((first, _)) = *slot {
                         return Err(TerrainError::DuplicateHeader { line, key, first });
                     }
-                    let parsed: u64 =
-                        value.parse().map_err(|_| TerrainError::InvalidDimension {
-                            line,
-                            key,
-                            value: value.to_owned(),
-                        })?;
+                    let parsed: u64 = value.parse().map_err(|_| TerrainError::InvalidDimension { line, key, value: value.to_owned() })?;
                     *slot = Some((line, dimension(line, key, parsed)?));
                 }
-                _ => {
-                    return Err(TerrainError::UnknownHeader {
-                        line,
-                        text: trimmed.to_owned(),
-                    })
-                }
+                _ => return Err(TerrainError::UnknownHeader { line, text: trimmed.to_owned() }),
             }
         }
 
         let Some(map_line) = map_line else {
-            return Err(TerrainError::MissingMapLine {
-                line: last_line + 1,
-            });
+            return Err(TerrainError::MissingMapLine { line: last_line + 1 });
         };
         if type_line.is_none() {
-            return Err(TerrainError::MissingHeader {
-                line: map_line,
-                key: "type",
-            });
+            return Err(TerrainError::MissingHeader { line: map_line, key: "type" });
         }
         let Some((_, height)) = height else {
-            return Err(TerrainError::MissingHeader {
-                line: map_line,
-                key: "height",
-            });
+            return Err(TerrainError::MissingHeader { line: map_line, key: "height" });
         };
         let Some((_, width)) = width else {
-            return Err(TerrainError::MissingHeader {
-                line: map_line,
-                key: "width",
-            });
+            return Err(TerrainError::MissingHeader { line: map_line, key: "width" });
         };
 
         let size = GridSize { height, width };
@@ -305,41 +259,21 @@ impl Terrain {
             }
         }
         if rows < usize::from(height) {
-            return Err(TerrainError::MissingRows {
-                line: last_line + 1,
-                expected: usize::from(height),
-                found: rows,
-            });
+            return Err(TerrainError::MissingRows { line: last_line + 1, expected: usize::from(height), found: rows });
         }
         if let Some((line, _)) = lines.find(|(_, l)| !l.trim().is_empty()) {
-            return Err(TerrainError::ExtraRow {
-                line,
-                height: usize::from(height),
-            });
+            return Err(TerrainError::ExtraRow { line, height: usize::from(height) });
         }
-        Ok(Terrain {
-            size,
-            blocked,
-            name: name.to_owned(),
-        })
+        Ok(Terrain { size, blocked, name: name.to_owned() })
     }
 
     /// Reads and parses a Moving AI `.map` file; the terrain is named after the file stem.
     ///
     /// Every error names `path`.
     pub fn load(path: &Path) -> Result<Terrain, TerrainError> {
-        let text = std::fs::read_to_string(path).map_err(|cause| TerrainError::Io {
-            path: path.to_owned(),
-            cause,
-        })?;
-        let name = path
-            .file_stem()
-            .map(|s| s.to_string_lossy().into_owned())
-            .unwrap_or_default();
-        Self::parse_moving_ai(&name, &text).map_err(|e| TerrainError::InFile {
-            path: path.to_owned(),
-            problem: Box::new(e),
-        })
+        let text = std::fs::read_to_string(path).map_err(|cause| TerrainError::Io { path: path.to_owned(), cause })?;
+        let name = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+        Self::parse_moving_ai(&name, &text).map_err(|e| TerrainError::InFile { path: path.to_owned(), problem: Box::new(e) })
     }
 
     /// Builds terrain from grid rows alone (no header), using the `.map` character codes.
@@ -347,21 +281,14 @@ impl Terrain {
     /// Errors number rows from 1 as "lines". An empty slice or empty rows are out of range.
     pub fn from_rows(name: &str, rows: &[&str]) -> Result<Terrain, TerrainError> {
         let height = dimension(1, "height", rows.len() as u64)?;
-        let first = rows
-            .first()
-            .map(|r| r.trim_end().chars().count())
-            .unwrap_or(0);
+        let first = rows.first().map(|r| r.trim_end().chars().count()).unwrap_or(0);
         let width = dimension(1, "width", first as u64)?;
         let size = GridSize { height, width };
         let mut blocked = Vec::with_capacity(size.cell_count());
         for (i, row) in rows.iter().enumerate() {
             parse_row(i + 1, i, row, usize::from(width), &mut blocked)?;
         }
-        Ok(Terrain {
-            size,
-            blocked,
-            name: name.to_owned(),
-        })
+        Ok(Terrain { size, blocked, name: name.to_owned() })
     }
 
     /// The terrain's label (the file stem for [`Terrain::load`]).
@@ -428,10 +355,7 @@ impl Terrain {
     /// blocked cells as `@`). Parsing the output gives back an equal terrain.
     pub fn to_moving_ai(&self) -> String {
         let w = usize::from(self.size.width);
-        let mut out = format!(
-            "type octile\nheight {}\nwidth {}\nmap\n",
-            self.size.height, self.size.width
-        );
+        let mut out = format!("type octile\nheight {}\nwidth {}\nmap\n", self.size.height, self.size.width);
         out.reserve(self.blocked.len() + usize::from(self.size.height));
         for row in self.blocked.chunks(w) {
             out.extend(row.iter().map(|b| if *b { '@' } else { '.' }));
@@ -459,13 +383,7 @@ mod tests {
     fn parses_a_small_map() {
         let t = Terrain::parse_moving_ai("small", SMALL).unwrap();
         assert_eq!(t.name(), "small");
-        assert_eq!(
-            t.size(),
-            GridSize {
-                height: 3,
-                width: 4
-            }
-        );
+        assert_eq!(t.size(), GridSize { height: 3, width: 4 });
         assert!(t.is_free(Cell::new(0, 0)));
         assert!(!t.is_free(Cell::new(0, 2)));
         assert!(!t.is_free(Cell::new(1, 1)));
@@ -481,13 +399,7 @@ mod tests {
     fn header_order_blank_lines_and_crlf() {
         let crlf = "height 2\r\ntype octile\r\nwidth 3\r\n\r\nmap\r\n.@.  \r\n...\r\n\r\n  \r\n";
         let t = Terrain::parse_moving_ai("crlf", crlf).unwrap();
-        assert_eq!(
-            t.size(),
-            GridSize {
-                height: 2,
-                width: 3
-            }
-        );
+        assert_eq!(t.size(), GridSize { height: 2, width: 3 });
         assert_eq!(t.free_cell_count(), 5);
         // No trailing newline at all is fine too.
         let t2 = Terrain::parse_moving_ai("x", "type octile\nheight 1\nwidth 2\nmap\n.@").unwrap();
@@ -497,45 +409,18 @@ mod tests {
     #[test]
     fn malformed_maps_report_line_numbers() {
         let cases: &[(&str, &[&str])] = &[
-            (
-                "type octile\nheight 2\nwidth 2\nmap\n..\n.\n",
-                &["line 6", "expected 2", "1"],
-            ),
-            (
-                "type octile\nheight 2\nwidth 2\nmap\n..\n.x\n",
-                &["line 6", "column 2", "'x'"],
-            ),
-            (
-                "type octile\nheight 3\nwidth 2\nmap\n..\n..\n",
-                &["line 7", "expected 3", "only 2"],
-            ),
-            (
-                "type octile\nheight two\nwidth 2\nmap\n..\n",
-                &["line 2", "invalid height", "two"],
-            ),
+            ("type octile\nheight 2\nwidth 2\nmap\n..\n.\n", &["line 6", "expected 2", "1"]),
+            ("type octile\nheight 2\nwidth 2\nmap\n..\n.x\n", &["line 6", "column 2", "'x'"]),
+            ("type octile\nheight 3\nwidth 2\nmap\n..\n..\n", &["line 7", "expected 3", "only 2"]),
+            ("type octile\nheight two\nwidth 2\nmap\n..\n", &["line 2", "invalid height", "two"]),
             ("type octile\nwidth 2\nmap\n..\n", &["line 3", "height"]),
             ("height 1\nwidth 2\nmap\n..\n", &["line 3", "type"]),
             ("type octile\nheight 1\nwidth 2\n", &["line 4", "`map`"]),
-            (
-                "type octile\nheight 0\nwidth 2\nmap\n",
-                &["line 2", "out of range"],
-            ),
-            (
-                "type octile\nheight 1\nwidth 65536\nmap\n",
-                &["line 3", "65536", "out of range"],
-            ),
-            (
-                "type octile\nheight 1\nwidth 2\nheight 1\nmap\n..\n",
-                &["line 4", "duplicate", "line 2"],
-            ),
-            (
-                "type octile\nheigth 1\nwidth 2\nmap\n..\n",
-                &["line 2", "unknown header"],
-            ),
-            (
-                "type octile\nheight 1\nwidth 2\nmap\n..\n\n..\n",
-                &["line 7", "after the last"],
-            ),
+            ("type octile\nheight 0\nwidth 2\nmap\n", &["line 2", "out of range"]),
+            ("type octile\nheight 1\nwidth 65536\nmap\n", &["line 3", "65536", "out of range"]),
+            ("type octile\nheight 1\nwidth 2\nheight 1\nmap\n..\n", &["line 4", "duplicate", "line 2"]),
+            ("type octile\nheigth 1\nwidth 2\nmap\n..\n", &["line 2", "unknown header"]),
+            ("type octile\nheight 1\nwidth 2\nmap\n..\n\n..\n", &["line 7", "after the last"]),
         ];
         for (text, needles) in cases {
             let msg = err_of(text);
@@ -548,24 +433,11 @@ mod tests {
     #[test]
     fn from_rows_builds_and_validates() {
         let t = Terrain::from_rows("r", &["..@", "O.T", "..."]).unwrap();
-        assert_eq!(
-            t.size(),
-            GridSize {
-                height: 3,
-                width: 3
-            }
-        );
+        assert_eq!(t.size(), GridSize { height: 3, width: 3 });
         assert_eq!(t.free_cell_count(), 6);
-        let msg = Terrain::from_rows("r", &["...", ".."])
-            .unwrap_err()
-            .to_string();
-        assert!(
-            msg.contains("line 2") && msg.contains("expected 3"),
-            "{msg}"
-        );
-        let msg = Terrain::from_rows("r", &["...", ".?."])
-            .unwrap_err()
-            .to_string();
+        let msg = Terrain::from_rows("r", &["...", ".."]).unwrap_err().to_string();
+        assert!(msg.contains("line 2") && msg.contains("expected 3"), "{msg}");
+        let msg = Terrain::from_rows("r", &["...", ".?."]).unwrap_err().to_string();
         assert!(msg.contains("line 2") && msg.contains("column 2"), "{msg}");
         assert!(Terrain::from_rows("r", &[]).is_err());
         assert!(Terrain::from_rows("r", &[""]).is_err());
@@ -595,20 +467,9 @@ mod tests {
         )
         .unwrap();
         let comps = t.components();
-        assert_eq!(
-            comps.iter().map(Vec::len).collect::<Vec<_>>(),
-            vec![6, 4, 1]
-        );
+        assert_eq!(comps.iter().map(Vec::len).collect::<Vec<_>>(), vec![6, 4, 1]);
         assert_eq!(comps[0][0], Cell::new(0, 3));
-        assert_eq!(
-            comps[1],
-            vec![
-                Cell::new(0, 0),
-                Cell::new(0, 1),
-                Cell::new(1, 0),
-                Cell::new(1, 1)
-            ]
-        );
+        assert_eq!(comps[1], vec![Cell::new(0, 0), Cell::new(0, 1), Cell::new(1, 0), Cell::new(1, 1)]);
         let mask = t.component_of(Cell::new(1, 1));
         assert_eq!(mask.iter().filter(|m| **m).count(), 4);
         assert!(mask[t.size().index(Cell::new(0, 0))]);
@@ -624,15 +485,7 @@ mod tests {
     fn ties_break_by_smallest_cell() {
         let t = Terrain::from_rows("tie", &["..@..", "@@@@@", "..@.."]).unwrap();
         let firsts: Vec<Cell> = t.components().iter().map(|c| c[0]).collect();
-        assert_eq!(
-            firsts,
-            vec![
-                Cell::new(0, 0),
-                Cell::new(0, 3),
-                Cell::new(2, 0),
-                Cell::new(2, 3)
-            ]
-        );
+        assert_eq!(firsts, vec![Cell::new(0, 0), Cell::new(0, 3), Cell::new(2, 0), Cell::new(2, 3)]);
     }
 
     #[test]
@@ -643,12 +496,8 @@ mod tests {
     }
 
     fn map_files(dir: &Path) -> Vec<PathBuf> {
-        let entries = std::fs::read_dir(dir)
-            .unwrap_or_else(|e| panic!("map directory {} is missing: {e}", dir.display()));
-        let mut files: Vec<PathBuf> = entries
-            .map(|e| e.unwrap().path())
-            .filter(|p| p.extension().is_some_and(|x| x == "map"))
-            .collect();
+        let entries = std::fs::read_dir(dir).unwrap_or_else(|e| panic!("map directory {} is missing: {e}", dir.display()));
+        let mut files: Vec<PathBuf> = entries.map(|e| e.unwrap().path()).filter(|p| p.extension().is_some_and(|x| x == "map")).collect();
         files.sort();
         files
     }
@@ -660,17 +509,9 @@ mod tests {
         assert!(!files.is_empty(), "no .map files in {}", dir.display());
         for path in files {
             let t = Terrain::load(&path).unwrap_or_else(|e| panic!("{e}"));
-            assert!(
-                t.free_cell_count() > 1,
-                "{} has {} free cells",
-                path.display(),
-                t.free_cell_count()
-            );
+            assert!(t.free_cell_count() > 1, "{} has {} free cells", path.display(), t.free_cell_count());
             let comps = t.components();
-            assert_eq!(
-                comps.iter().map(Vec::len).sum::<usize>(),
-                t.free_cell_count()
-            );
+            assert_eq!(comps.iter().map(Vec::len).sum::<usize>(), t.free_cell_count());
             eprintln!(
                 "{}: {}x{} (w x h), {} free cells, {} components, largest {}",
                 t.name(),
@@ -691,40 +532,19 @@ mod tests {
         for name in ["free-world", "outdoor", "office"] {
             let path = dir.join(format!("{name}.map"));
             let t = Terrain::load(&path).unwrap_or_else(|e| panic!("{e}"));
-            assert_eq!(
-                t.size(),
-                GridSize {
-                    height: 50,
-                    width: 50
-                },
-                "{name}"
-            );
+            assert_eq!(t.size(), GridSize { height: 50, width: 50 }, "{name}");
             let comps = t.components();
-            assert_eq!(
-                comps.len(),
-                1,
-                "{name}: free space has {} components",
-                comps.len()
-            );
+            assert_eq!(comps.len(), 1, "{name}: free space has {} components", comps.len());
             assert_eq!(comps[0].len(), t.free_cell_count());
         }
         let tiny = Terrain::load(&dir.join("tiny-rooms.map")).unwrap_or_else(|e| panic!("{e}"));
-        assert_eq!(
-            tiny.size(),
-            GridSize {
-                height: 12,
-                width: 12
-            }
-        );
+        assert_eq!(tiny.size(), GridSize { height: 12, width: 12 });
         assert_eq!(tiny.components().len(), 1);
     }
 
     #[test]
     fn free_world_has_no_obstacles() {
-        let path = Path::new(concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/../configs/maps/free-world.map"
-        ));
+        let path = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../configs/maps/free-world.map"));
         let t = Terrain::load(path).unwrap_or_else(|e| panic!("{e}"));
         assert_eq!(t.free_cell_count(), 2500);
     }

@@ -130,11 +130,7 @@ impl World {
         }
         let free_cells = reachable.iter().filter(|r| **r).count();
         let mut world = World {
-            truth: GroundTruth {
-                free_cells,
-                cells_unreachable: terrain.free_cell_count() - free_cells,
-                ..GroundTruth::default()
-            },
+            truth: GroundTruth { free_cells, cells_unreachable: terrain.free_cell_count() - free_cells, ..GroundTruth::default() },
             visited: vec![false; size.cell_count()],
             reachable,
             bodies,

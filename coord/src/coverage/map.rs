@@ -173,11 +173,7 @@ impl CoverageMap {
 
     /// All unallotted frontier cells, in row-major order.
     pub fn frontiers(&self) -> impl Iterator<Item = Cell> + '_ {
-        self.cells
-            .iter()
-            .enumerate()
-            .filter(|(_, s)| **s == CellState::Frontier)
-            .map(|(idx, _)| self.size.cell_at(idx))
+        self.cells.iter().enumerate().filter(|(_, s)| **s == CellState::Frontier).map(|(idx, _)| self.size.cell_at(idx))
     }
 }
 

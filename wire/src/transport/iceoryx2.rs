@@ -53,8 +53,7 @@ use ::iceoryx2::port::publisher::Publisher;
 use ::iceoryx2::port::subscriber::Subscriber;
 use ::iceoryx2::port::{BackpressureAction, BackpressureInfo, SendError};
 use ::iceoryx2::prelude::{
-    ipc, AllocationStrategy, CallbackProgression, LogLevel, NodeName, PortFactory as _,
-    ServiceName, SignalHandlingMode, WaitSetBuilder,
+    ipc, AllocationStrategy, CallbackProgression, LogLevel, NodeName, PortFactory as _, ServiceName, SignalHandlingMode, WaitSetBuilder,
 };
 use ::iceoryx2::service::port_factory::event::PortFactory as EventFactory;
 use ::iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
@@ -210,18 +209,12 @@ fn init_iceoryx2_logging() {
 }
 
 fn service_name(name: &str) -> Result<ServiceName, Iceoryx2Error> {
-    ServiceName::new(name).map_err(|e| Iceoryx2Error::InvalidName {
-        name: name.to_owned(),
-        reason: format!("{e:?}"),
-    })
+    ServiceName::new(name).map_err(|e| Iceoryx2Error::InvalidName { name: name.to_owned(), reason: format!("{e:?}") })
 }
 
 fn check_component(kind: &str, value: &str) -> Result<(), Iceoryx2Error> {
     if value.is_empty() {
-        return Err(Iceoryx2Error::InvalidName {
-            name: value.to_owned(),
-            reason: format!("{kind} must not be empty"),
-        });
+        return Err(Iceoryx2Error::InvalidName { name: value.to_owned(), reason: format!("{kind} must not be empty") });
     }
     Ok(())
 }
@@ -266,15 +259,9 @@ pub fn cleanup_dead_nodes() -> Result<usize, Iceoryx2Error> {
         }
         CallbackProgression::Continue
     })
-    .map_err(|e| Iceoryx2Error::Cleanup {
-        reason: format!("{e:?}"),
-    })?;
+    .map_err(|e| Iceoryx2Error::Cleanup { reason: format!("{e:?}") })?;
     if cleaned > 0 {
-        tracing::info!(
-            cleaned,
-            dead,
-            "iceoryx2: removed stale resources of dead nodes"
-        );
+        tracing::info!(cleaned, dead, "iceoryx2: removed stale resources of dead nodes");
     }
     Ok(cleaned)
 }
@@ -282,10 +269,7 @@ pub fn cleanup_dead_nodes() -> Result<usize, Iceoryx2Error> {
 /// Commands from the public side to the IO thread.
 enum Command {
     /// Open publisher + notifier for an endpoint (first use); reply with the outcome.
-    Open {
-        to: String,
-        reply: std_mpsc::SyncSender<Result<(), Iceoryx2Error>>,
-    },
+    Open { to: String, reply: std_mpsc::SyncSender<Result<(), Iceoryx2Error>> },
     /// Queue a payload for an endpoint.
     Send { to: String, payload: Vec<u8> },
 }
@@ -309,10 +293,7 @@ impl std::fmt::Debug for Iceoryx2Mailbox {
             .field("fleet", &self.fleet)
             .field("endpoint", &self.endpoint)
             .field("sizing", &self.sizing)
-            .field(
-                "running",
-                &self.thread.as_ref().is_some_and(|t| !t.is_finished()),
-            )
+            .field("running", &self.thread.as_ref().is_some_and(|t| !t.is_finished()))
             .finish()
     }
 }
@@ -325,11 +306,7 @@ const _: fn() = || {
 
 impl Iceoryx2Mailbox {
     /// Opens this endpoint's inbox (creating the services if needed) and starts its IO thread.
-    pub fn open(
-        fleet: &str,
-        endpoint: &str,
-        sizing: Iceoryx2Sizing,
-    ) -> Result<Self, Iceoryx2Error> {
+    pub fn open(fleet: &str, endpoint: &str, sizing: Iceoryx2Sizing) -> Result<Self, Iceoryx2Error> {
         init_iceoryx2_logging();
         check_component("fleet", fleet)?;
         check_component("endpoint", endpoint)?;
@@ -361,9 +338,7 @@ impl Iceoryx2Mailbox {
                     }
                     io.run(&listener, commands_rx, inbound_tx, &stop);
                 })
-                .map_err(|e| Iceoryx2Error::Startup {
-                    reason: e.to_string(),
-                })?
+                .map_err(|e| Iceoryx2Error::Startup { reason: e.to_string() })?
         };
 
         match ready_rx.recv_timeout(STARTUP_TIMEOUT) {
@@ -376,9 +351,7 @@ impl Iceoryx2Mailbox {
                 // Do not join: the thread may be stuck inside iceoryx2; it exits on its own
                 // once it notices the stop flag (or its result cannot be delivered).
                 stop.store(true, Ordering::Relaxed);
-                return Err(Iceoryx2Error::Startup {
-                    reason: format!("io thread did not report readiness: {e}"),
-                });
+                return Err(Iceoryx2Error::Startup { reason: format!("io thread did not report readiness: {e}") });
             }
         }
         tracing::debug!(fleet, endpoint, "iceoryx2 mailbox opened");
@@ -413,10 +386,7 @@ impl Iceoryx2Mailbox {
     pub fn send(&self, to: &str, payload: Vec<u8>) -> Result<(), Iceoryx2Error> {
         let limit = self.sizing.max_payload_bytes.max(1);
         if payload.len() > limit {
-            return Err(Iceoryx2Error::PayloadTooLarge {
-                size: payload.len(),
-                limit,
-            });
+            return Err(Iceoryx2Error::PayloadTooLarge { size: payload.len(), limit });
         }
         let known = {
             let targets = self.known_targets.lock().unwrap_or_else(|p| p.into_inner());
@@ -425,12 +395,7 @@ impl Iceoryx2Mailbox {
         if !known {
             self.open_target(to)?;
         }
-        self.commands
-            .send(Command::Send {
-                to: to.to_owned(),
-                payload,
-            })
-            .map_err(|_| Iceoryx2Error::Closed)
+        self.commands.send(Command::Send { to: to.to_owned(), payload }).map_err(|_| Iceoryx2Error::Closed)
     }
 
     fn open_target(&self, to: &str) -> Result<(), Iceoryx2Error> {
@@ -438,12 +403,7 @@ impl Iceoryx2Mailbox {
         service_name(&inbox_service(&self.fleet, to))?;
         service_name(&wake_service(&self.fleet, to))?;
         let (reply_tx, reply_rx) = std_mpsc::sync_channel(1);
-        self.commands
-            .send(Command::Open {
-                to: to.to_owned(),
-                reply: reply_tx,
-            })
-            .map_err(|_| Iceoryx2Error::Closed)?;
+        self.commands.send(Command::Open { to: to.to_owned(), reply: reply_tx }).map_err(|_| Iceoryx2Error::Closed)?;
         match reply_rx.recv_timeout(OPEN_TARGET_TIMEOUT) {
             Ok(Ok(())) => {
                 let mut targets = self.known_targets.lock().unwrap_or_else(|p| p.into_inner());
@@ -541,11 +501,7 @@ fn create_node(endpoint: &str) -> Result<Node<ipc::Service>, Iceoryx2Error> {
     if let Ok(name) = NodeName::new(&short) {
         builder = builder.name(&name);
     }
-    builder
-        .create::<ipc::Service>()
-        .map_err(|e| Iceoryx2Error::NodeCreation {
-            reason: format!("{e:?}"),
-        })
+    builder.create::<ipc::Service>().map_err(|e| Iceoryx2Error::NodeCreation { reason: format!("{e:?}") })
 }
 
 fn open_inbox_service(
@@ -563,35 +519,22 @@ fn open_inbox_service(
         .max_subscribers(MAX_RECEIVERS)
         .max_nodes(sizing.max_nodes())
         .open_or_create()
-        .map_err(|e| Iceoryx2Error::Service {
-            service: name.to_owned(),
-            reason: format!("{e:?}"),
-        })
+        .map_err(|e| Iceoryx2Error::Service { service: name.to_owned(), reason: format!("{e:?}") })
 }
 
-fn open_wake_service(
-    node: &Node<ipc::Service>,
-    name: &str,
-    sizing: &Iceoryx2Sizing,
-) -> Result<EventFactory<ipc::Service>, Iceoryx2Error> {
+fn open_wake_service(node: &Node<ipc::Service>, name: &str, sizing: &Iceoryx2Sizing) -> Result<EventFactory<ipc::Service>, Iceoryx2Error> {
     node.service_builder(&service_name(name)?)
         .event()
         .max_notifiers(sizing.max_ports())
         .max_listeners(MAX_RECEIVERS)
         .max_nodes(sizing.max_nodes())
         .open_or_create()
-        .map_err(|e| Iceoryx2Error::Service {
-            service: name.to_owned(),
-            reason: format!("{e:?}"),
-        })
+        .map_err(|e| Iceoryx2Error::Service { service: name.to_owned(), reason: format!("{e:?}") })
 }
 
 /// Runs `f` up to `OPEN_ATTEMPTS` times, cleaning up dead nodes (whose stale ports may occupy
 /// the service's slots) between attempts.
-fn with_cleanup_retry<T>(
-    what: &str,
-    mut f: impl FnMut() -> Result<T, Iceoryx2Error>,
-) -> Result<T, Iceoryx2Error> {
+fn with_cleanup_retry<T>(what: &str, mut f: impl FnMut() -> Result<T, Iceoryx2Error>) -> Result<T, Iceoryx2Error> {
     let mut attempt = 1;
     loop {
         match f() {
@@ -612,11 +555,7 @@ fn with_cleanup_retry<T>(
 impl Io {
     /// Creates the node, the own inbox (subscriber) and wake event (listener, returned separately
     /// because the wait set in [`Io::run`] borrows it).
-    fn open(
-        fleet: &str,
-        endpoint: &str,
-        sizing: Iceoryx2Sizing,
-    ) -> Result<(Self, Listener<ipc::Service>), Iceoryx2Error> {
+    fn open(fleet: &str, endpoint: &str, sizing: Iceoryx2Sizing) -> Result<(Self, Listener<ipc::Service>), Iceoryx2Error> {
         // iceoryx2 also cleans dead nodes on node creation by default, but that can be turned off
         // by a config file; stale inboxes of a SIGKILLed predecessor must not block us.
         if let Err(e) = cleanup_dead_nodes() {
@@ -632,11 +571,7 @@ impl Io {
                 .subscriber_builder()
                 .buffer_size(sizing.subscriber_buffer())
                 .create()
-                .map_err(|e| Iceoryx2Error::Port {
-                    port: "subscriber",
-                    service: inbox_name.clone(),
-                    reason: format!("{e:?}"),
-                })?;
+                .map_err(|e| Iceoryx2Error::Port { port: "subscriber", service: inbox_name.clone(), reason: format!("{e:?}") })?;
             Ok((inbox, subscriber))
         })?;
         let subscribers = inbox.dynamic_config().number_of_subscribers();
@@ -649,14 +584,11 @@ impl Io {
         }
         let (wake, listener) = with_cleanup_retry(&wake_name, || {
             let wake = open_wake_service(&node, &wake_name, &sizing)?;
-            let listener = wake
-                .listener_builder()
-                .create()
-                .map_err(|e| Iceoryx2Error::Port {
-                    port: "listener",
-                    service: wake_name.clone(),
-                    reason: format!("{e:?}"),
-                })?;
+            let listener = wake.listener_builder().create().map_err(|e| Iceoryx2Error::Port {
+                port: "listener",
+                service: wake_name.clone(),
+                reason: format!("{e:?}"),
+            })?;
             Ok((wake, listener))
         })?;
 
@@ -691,27 +623,18 @@ impl Io {
                 .max_loaned_samples(1)
                 // Never block the IO thread on a full receiver: fail right away, the message
                 // stays queued and is retried on the next loop iteration.
-                .set_backpressure_handler(|_: &BackpressureInfo| {
-                    BackpressureAction::DiscardDataAndFail
-                })
+                .set_backpressure_handler(|_: &BackpressureInfo| BackpressureAction::DiscardDataAndFail)
                 .create()
-                .map_err(|e| Iceoryx2Error::Port {
-                    port: "publisher",
-                    service: inbox_name.clone(),
-                    reason: format!("{e:?}"),
-                })?;
+                .map_err(|e| Iceoryx2Error::Port { port: "publisher", service: inbox_name.clone(), reason: format!("{e:?}") })?;
             Ok((inbox, publisher))
         })?;
         let (wake, notifier) = with_cleanup_retry(&wake_name, || {
             let wake = open_wake_service(&self.node, &wake_name, &sizing)?;
-            let notifier = wake
-                .notifier_builder()
-                .create()
-                .map_err(|e| Iceoryx2Error::Port {
-                    port: "notifier",
-                    service: wake_name.clone(),
-                    reason: format!("{e:?}"),
-                })?;
+            let notifier = wake.notifier_builder().create().map_err(|e| Iceoryx2Error::Port {
+                port: "notifier",
+                service: wake_name.clone(),
+                reason: format!("{e:?}"),
+            })?;
             Ok((wake, notifier))
         })?;
         tracing::debug!(from = %self.endpoint, to, "iceoryx2: opened publisher");
@@ -736,9 +659,7 @@ impl Io {
     ) {
         // `Listener::timed_wait` (unix datagram socket receive timeout) has a granularity of
         // several milliseconds (a 1 ms wait takes ~8 ms); a WaitSet (select/epoll) is accurate.
-        let waitset = WaitSetBuilder::new()
-            .signal_handling_mode(SignalHandlingMode::Disabled)
-            .create::<ipc::Service>();
+        let waitset = WaitSetBuilder::new().signal_handling_mode(SignalHandlingMode::Disabled).create::<ipc::Service>();
         let waitset = match waitset {
             Ok(ws) => Some(ws),
             Err(e) => {
@@ -761,11 +682,7 @@ impl Io {
                 break;
             }
             let pending = self.flush(Instant::now());
-            self.wait_for_wake(
-                waitset,
-                listener,
-                if pending { BUSY_WAIT } else { IDLE_WAIT },
-            );
+            self.wait_for_wake(waitset, listener, if pending { BUSY_WAIT } else { IDLE_WAIT });
             self.receive(&inbound);
         }
 
@@ -790,27 +707,14 @@ impl Io {
     }
 
     /// Waits (at most `timeout`) for a notification on the own wake event and consumes it.
-    fn wait_for_wake(
-        &mut self,
-        waitset: Option<&WaitSet<ipc::Service>>,
-        listener: &Listener<ipc::Service>,
-        timeout: Duration,
-    ) {
+    fn wait_for_wake(&mut self, waitset: Option<&WaitSet<ipc::Service>>, listener: &Listener<ipc::Service>, timeout: Duration) {
         let result = match waitset {
             Some(ws) => ws
                 .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, timeout)
                 .map(|_| ())
                 .map_err(|e| format!("{e:?}"))
-                .and_then(|()| {
-                    listener
-                        .try_wait(|_| {})
-                        .map(|_| ())
-                        .map_err(|e| format!("{e:?}"))
-                }),
-            None => listener
-                .timed_wait(|_| {}, timeout)
-                .map(|_| ())
-                .map_err(|e| format!("{e:?}")),
+                .and_then(|()| listener.try_wait(|_| {}).map(|_| ()).map_err(|e| format!("{e:?}"))),
+            None => listener.timed_wait(|_| {}, timeout).map(|_| ()).map_err(|e| format!("{e:?}")),
         };
         if let Err(e) = result {
             if self.wait_warn.ready() {
@@ -963,10 +867,7 @@ impl Io {
     }
 }
 
-fn send_frame(
-    publisher: &Publisher<ipc::Service, [u8], ()>,
-    frame: &[u8],
-) -> Result<usize, SendError> {
+fn send_frame(publisher: &Publisher<ipc::Service, [u8], ()>, frame: &[u8]) -> Result<usize, SendError> {
     let sample = publisher.loan_slice_uninit(frame.len())?;
     sample.write_from_slice(frame).send()
 }
@@ -977,11 +878,7 @@ fn split_frame(frame: &[u8]) -> Option<(u64, u64, &[u8])> {
     }
     let (header, body) = frame.split_at(HEADER_LEN);
     let (sender, seq) = header.split_at(8);
-    Some((
-        u64::from_le_bytes(sender.try_into().ok()?),
-        u64::from_le_bytes(seq.try_into().ok()?),
-        body,
-    ))
+    Some((u64::from_le_bytes(sender.try_into().ok()?), u64::from_le_bytes(seq.try_into().ok()?), body))
 }
 
 #[cfg(test)]

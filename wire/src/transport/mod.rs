@@ -15,11 +15,11 @@ use std::net::SocketAddr;
 
 use serde::{Deserialize, Serialize};
 
+use self::iceoryx2::{Iceoryx2Error, Iceoryx2Mailbox, Iceoryx2Sizing};
+use self::tcp::{TcpError, TcpMailbox};
 use crate::endpoint::Endpoint;
 use crate::frame::{self, Envelope, FrameError};
 use crate::messages::Message;
-use self::iceoryx2::{Iceoryx2Error, Iceoryx2Mailbox, Iceoryx2Sizing};
-use self::tcp::{TcpError, TcpMailbox};
 
 /// Which transport a fleet uses.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]

@@ -244,12 +244,6 @@ impl FastRobot {
     }
 
     fn own_acknowledgement(&self, beacon: BeaconId) -> Acknowledgement {
-        Acknowledgement {
-            beacon,
-            rank: self.config.rank,
-            last_released: self.last_released,
-            target: self.target,
-            epoch: self.epoch,
-        }
+        Acknowledgement { beacon, rank: self.config.rank, last_released: self.last_released, target: self.target, epoch: self.epoch }
     }
 }

@@ -356,9 +356,7 @@ impl FastRobot {
             FastMessage::Token(token) => self.receive_token(now, token),
             FastMessage::Beacon { beacon } => self.acknowledge_beacon(now, beacon),
             FastMessage::Acknowledgement(ack) => self.receive_acknowledgement(now, ack),
-            FastMessage::BeaconResults { beacon, acknowledgements } => {
-                self.receive_beacon_results(now, from, beacon, acknowledgements)
-            }
+            FastMessage::BeaconResults { beacon, acknowledgements } => self.receive_beacon_results(now, from, beacon, acknowledgements),
             FastMessage::RingConfig(config) => self.adopt_ring(now, config),
         }
     }
@@ -432,9 +430,7 @@ impl FastRobot {
         } else if token.epoch < self.epoch {
             Some(format!("stale configuration {}", token.epoch.number))
         } else {
-            self.last_accepted_seq
-                .filter(|seen| token.seq <= *seen)
-                .map(|seen| format!("stale sequence number (accepted {seen} already)"))
+            self.last_accepted_seq.filter(|seen| token.seq <= *seen).map(|seen| format!("stale sequence number (accepted {seen} already)"))
         };
         if let Some(reason) = drop_reason {
             self.event(FastEvent::TokenDropped { seq: token.seq, reason });
@@ -510,7 +506,16 @@ impl FastRobot {
             // tells everyone.
             self.finish(round);
             if next != me {
-                self.release(Token { seq, round, from: me, to: next, updates: self.map.diff_since(&self.released_map), full_map: None, complete_by: Some(me), epoch: self.epoch });
+                self.release(Token {
+                    seq,
+                    round,
+                    from: me,
+                    to: next,
+                    updates: self.map.diff_since(&self.released_map),
+                    full_map: None,
+                    complete_by: Some(me),
+                    epoch: self.epoch,
+                });
             }
             return;
         }
@@ -553,7 +558,6 @@ impl FastRobot {
         self.event(FastEvent::Finished { round });
     }
 }
-
 
 #[cfg(test)]
 mod tests;

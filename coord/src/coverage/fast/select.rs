@@ -115,7 +115,11 @@ fn compare_deviation(at: Cell, a: Cell, b: Cell, preferred: PreferredDirection) 
             // Same sign: compare dot^2 / norm, reversing the order for negative dots.
             let lhs = (dot_a * dot_a) as i128 * norm_b as i128;
             let rhs = (dot_b * dot_b) as i128 * norm_a as i128;
-            if sign >= 0 { lhs.cmp(&rhs) } else { rhs.cmp(&lhs) }
+            if sign >= 0 {
+                lhs.cmp(&rhs)
+            } else {
+                rhs.cmp(&lhs)
+            }
         }
     };
     cos_order.reverse()

@@ -121,14 +121,28 @@ fn bad_peer_input_does_not_panic() {
     };
     other.handle_peer_message(Millis(2), Rank(0), FastMessage::Token(token.clone()));
     let outputs = drain(&mut other);
-    assert!(outputs.iter().any(|o| matches!(o, Output::Event(FastEvent::TokenDropped { reason, .. }) if reason.contains("wrong size"))), "{outputs:?}");
+    assert!(
+        outputs.iter().any(|o| matches!(o, Output::Event(FastEvent::TokenDropped { reason, .. }) if reason.contains("wrong size"))),
+        "{outputs:?}"
+    );
     token.to = Rank(9);
     other.handle_peer_message(Millis(3), Rank(0), FastMessage::Token(token));
-    other.handle_peer_message(Millis(4), Rank(5), FastMessage::BeaconResults { beacon: BeaconId { from: Rank(5), attempt: 1 }, acknowledgements: vec![] });
+    other.handle_peer_message(
+        Millis(4),
+        Rank(5),
+        FastMessage::BeaconResults { beacon: BeaconId { from: Rank(5), attempt: 1 }, acknowledgements: vec![] },
+    );
     other.handle_peer_message(
         Millis(5),
         Rank(5),
-        FastMessage::RingConfig(RingConfig { epoch: Epoch { number: 3, monitor: Rank(5) }, ring: vec![], resume_from: Rank(5), resume: TokenStamp::default(), flags: vec![], timing: TIMING }),
+        FastMessage::RingConfig(RingConfig {
+            epoch: Epoch { number: 3, monitor: Rank(5) },
+            ring: vec![],
+            resume_from: Rank(5),
+            resume: TokenStamp::default(),
+            flags: vec![],
+            timing: TIMING,
+        }),
     );
     drain(&mut other);
 }
