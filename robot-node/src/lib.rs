@@ -9,7 +9,10 @@
 //!
 //! Start-up follows thesis 5.7.1: the node opens its inbox, reports `Ready` to the orchestrator
 //! (repeatedly, so a node started by hand before the orchestrator is fine), and receives the
-//! team and timing in `Start`.
+//! team and timing in `Start`. Peers that got their `Start` first may already be talking (the
+//! monitor's first token can overtake this node's `Start` on another connection): their messages
+//! are kept, up to [`EARLY_PEER_MESSAGES`], and handed to the node once it has started. Dropping
+//! them would cost a token-loss recovery and make the live run diverge from the simulated one.
 
 use std::time::Duration;
 
@@ -23,6 +26,10 @@ use wire::messages::orchestrator_to_robot::{self, Start};
 use wire::messages::{robot_to_orchestrator, robot_to_world, world_to_robot, Message};
 use wire::transport::Mailbox;
 use wire::Endpoint;
+
+/// How many peer messages that arrive before `Start` are kept; more are dropped (with a warning)
+/// so that a misbehaving peer cannot grow the buffer without bound.
+pub const EARLY_PEER_MESSAGES: usize = 1024;
 
 /// The robot node's command line.
 #[derive(Debug, clap::Parser)]
@@ -66,7 +73,8 @@ impl NodeHost {
     async fn serve(mut self) -> anyhow::Result<()> {
         let mut terminate =
             tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).context("installing the SIGTERM handler")?;
-        let Some(start) = self.await_start(&mut terminate).await? else {
+        let mut early = Vec::new();
+        let Some(start) = self.await_start(&mut terminate, &mut early).await? else {
             return Ok(());
         };
         tracing::info!(team = start.team.len(), "mission started");
@@ -79,6 +87,9 @@ impl NodeHost {
             timing: start.timing,
         });
         robot.handle_start(self.now());
+        for (from, message) in early {
+            robot.handle_peer_message(self.now(), from, message);
+        }
         self.pump(&mut robot, hold).await;
         loop {
             let deadline = robot.poll_timeout().map(|t| self.epoch + Duration::from_millis(t.0));
@@ -113,8 +124,13 @@ impl NodeHost {
         }
     }
 
-    /// Reports `Ready` every half second until `Start` arrives. `None`: told to stop first.
-    async fn await_start(&mut self, terminate: &mut tokio::signal::unix::Signal) -> anyhow::Result<Option<Start>> {
+    /// Reports `Ready` every half second until `Start` arrives, keeping peer messages in `early`.
+    /// `None`: told to stop first.
+    async fn await_start(
+        &mut self,
+        terminate: &mut tokio::signal::unix::Signal,
+        early: &mut Vec<(Rank, coord::coverage::fast::FastMessage)>,
+    ) -> anyhow::Result<Option<Start>> {
         let ready = Message::RobotToOrchestrator(robot_to_orchestrator::Message::Ready { rank: self.rank, pid: std::process::id() });
         let mut ticker = tokio::time::interval(Duration::from_millis(500));
         loop {
@@ -123,10 +139,13 @@ impl NodeHost {
                 received = self.mailbox.recv() => match received {
                     None => anyhow::bail!("robot {}'s inbox closed before the mission started", self.rank),
                     Some(Err(error)) => tracing::warn!(%error, "dropping a malformed frame"),
-                    Some(Ok(envelope)) => match envelope.message {
-                        Message::OrchestratorToRobot(orchestrator_to_robot::Message::Start(start)) => return Ok(Some(start)),
-                        Message::OrchestratorToRobot(orchestrator_to_robot::Message::Stop) => return Ok(None),
-                        other => tracing::debug!(?other, "ignored before start"),
+                    Some(Ok(envelope)) => match (envelope.from, envelope.message) {
+                        (_, Message::OrchestratorToRobot(orchestrator_to_robot::Message::Start(start))) => return Ok(Some(start)),
+                        (_, Message::OrchestratorToRobot(orchestrator_to_robot::Message::Stop)) => return Ok(None),
+                        (Endpoint::Robot(from), Message::RobotToRobot(message)) if early.len() < EARLY_PEER_MESSAGES => {
+                            early.push((from, message));
+                        }
+                        (from, other) => tracing::warn!(%from, ?other, "dropped before start"),
                     },
                 },
                 _ = terminate.recv() => return Ok(None),

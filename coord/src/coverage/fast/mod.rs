@@ -408,7 +408,9 @@ impl FastRobot {
 
     /// Entry section (Algorithm 5.2, line 3): take a waiting token, or arm the token timer.
     fn enter_entry_section(&mut self, now: Millis) {
-        if self.protocol != Protocol::Running || self.body_busy {
+        // Without a first sensing the robot does not know where it stands: a token that came
+        // before the start waits for it.
+        if self.protocol != Protocol::Running || self.body_busy || self.position.is_none() {
             return;
         }
         if let Some(token) = self.held_token.take() {

@@ -83,6 +83,25 @@ fn a_token_waits_until_the_move_and_sensing_are_done() {
 }
 
 #[test]
+fn a_token_that_overtakes_the_start_waits_for_the_first_sensing() {
+    let mut monitor = robot(0, 2);
+    let mut other = robot(1, 2);
+    monitor.handle_start(Millis(0));
+    monitor.handle_body_report(Millis(1), reading(Cell::new(4, 0)));
+    let token = sent_token(&drain(&mut monitor)).unwrap();
+    // Robot 1's host hands it the token before the start: it must not select from nowhere.
+    other.handle_peer_message(Millis(2), Rank(0), FastMessage::Token(token));
+    let outputs = drain(&mut other);
+    assert!(sent_token(&outputs).is_none(), "accepted the token before knowing its position: {outputs:?}");
+    assert!(!outputs.iter().any(|o| matches!(o, Output::Body(BodyCommand::MoveTo { .. }))), "{outputs:?}");
+    other.handle_start(Millis(3));
+    assert_eq!(drain(&mut other), vec![Output::Body(BodyCommand::Sense)]);
+    other.handle_body_report(Millis(4), reading(Cell::new(0, 4)));
+    let released = sent_token(&drain(&mut other)).expect("accepted once the start cell was sensed");
+    assert_eq!((released.seq, released.to), (2, Rank(0)));
+}
+
+#[test]
 fn stale_tokens_are_dropped() {
     let mut monitor = robot(0, 2);
     let mut other = robot(1, 2);
