@@ -4,6 +4,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::coverage::fast::FastEvent;
+use crate::coverage::node::CoverageEvent;
 use crate::coverage::Rank;
 use crate::grid::Cell;
 
@@ -26,6 +27,8 @@ pub enum TraceEvent {
     Fast(FastEvent),
     /// Reported by a host or the world.
     Host(HostEvent),
+    /// Reported by a node of any other coverage algorithm.
+    Coverage(CoverageEvent),
 }
 
 /// Events that hosts and the world report.

@@ -9,6 +9,7 @@ use std::path::{Path, PathBuf};
 
 use coord::coverage::fast::{FastTiming, PreferredDirection};
 use coord::coverage::Rank;
+use coord::coverage::node::{Algorithm, AlgorithmParams};
 use coord::grid::Cell;
 use serde::{Deserialize, Serialize};
 use sim_host::{FaultSchedule, Kill, KillEvery};
@@ -44,8 +45,11 @@ pub enum ConfigError {
 pub struct ConfigFile {
     /// `coverage` (the only mission so far).
     pub mission: Option<String>,
-    /// `fast` (the only coverage algorithm so far).
+    /// `yamauchi`, `burgard`, `puig`, `cac`, `bsa`, `bsa-cm`, `bsa-cmi` or `fast`.
     pub algorithm: Option<String>,
+    /// Parameters the thesis leaves open, per algorithm: `[params.burgard]`, `[params.cac]`, ...
+    /// (see docs/algorithms.md).
+    pub params: Option<AlgorithmParams>,
     /// A shipped map's name (`office`, `outdoor`, `free-world`, `tiny-rooms`) or a `.map` path,
     /// relative to the config file.
     pub map: Option<String>,
@@ -129,7 +133,7 @@ pub struct Overrides {
     /// Mission: `coverage`.
     #[arg(long)]
     pub mission: Option<String>,
-    /// Algorithm: `fast`.
+    /// Algorithm: yamauchi, burgard, puig, cac, bsa, bsa-cm, bsa-cmi or fast.
     #[arg(long)]
     pub algorithm: Option<String>,
     /// A shipped map's name or a `.map` file path.
@@ -179,7 +183,9 @@ pub struct Resolved {
     /// Mission.
     pub mission: String,
     /// Algorithm.
-    pub algorithm: String,
+    pub algorithm: Algorithm,
+    /// Its parameters.
+    pub params: AlgorithmParams,
     /// The map as given (name or path).
     pub map: String,
     /// Team size.
@@ -259,10 +265,11 @@ pub fn resolve(file: ConfigFile, flags: &Overrides, base_dir: &Path, default_out
     if mission != "coverage" {
         return Err(ConfigError::Invalid(format!("mission {mission:?} is not available yet: only \"coverage\"")));
     }
-    let algorithm = flags.algorithm.clone().or(file.algorithm).unwrap_or_else(|| "fast".into());
-    if algorithm != "fast" {
-        return Err(ConfigError::Invalid(format!("algorithm {algorithm:?} is not available yet: only \"fast\"")));
-    }
+    let algorithm_name = flags.algorithm.clone().or(file.algorithm).unwrap_or_else(|| "fast".into());
+    let algorithm = Algorithm::parse(&algorithm_name).ok_or_else(|| {
+        let known: Vec<&str> = Algorithm::ALL.iter().map(|a| a.name()).collect();
+        ConfigError::Invalid(format!("unknown algorithm {algorithm_name:?}: expected one of {}", known.join(", ")))
+    })?;
     let map = match (&flags.map, file.map) {
         (Some(flag), _) => flag.clone(),
         (None, Some(from_file)) if crate::maps::is_shipped(&from_file) => from_file,
@@ -335,6 +342,7 @@ pub fn resolve(file: ConfigFile, flags: &Overrides, base_dir: &Path, default_out
         version: crate::version(),
         mission,
         algorithm,
+        params: file.params.unwrap_or_default(),
         map,
         robots,
         seed,

@@ -99,7 +99,7 @@ pub fn assemble(resolved: &Resolved, run: &RunOutcome<'_>) -> Metrics {
     let (failures, recovery_ms) = sim_host::recovery_times(run.trace);
     let free = truth.free_cells.max(1) as f64;
     Metrics {
-        algorithm: resolved.algorithm.clone(),
+        algorithm: resolved.algorithm.to_string(),
         map: resolved.map.clone(),
         robots: resolved.robots,
         seed: resolved.seed,

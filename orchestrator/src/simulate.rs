@@ -1,4 +1,4 @@
-//! `orchestrator simulate`: the same FAST nodes and world on the simulated host.
+//! `orchestrator simulate`: the same coverage nodes and world on the simulated host.
 
 use std::time::Instant;
 
@@ -12,6 +12,9 @@ use crate::metrics::{self, Metrics, RunOutcome};
 pub fn simulate(resolved: &Resolved) -> anyhow::Result<Metrics> {
     let terrain = crate::maps::load(&resolved.map).with_context(|| format!("loading map {}", resolved.map))?;
     let setup = SimulationSetup {
+        algorithm: resolved.algorithm,
+        params: resolved.params.clone(),
+        seed: resolved.seed,
         terrain,
         starts: resolved.start_cells(),
         preferred_direction: resolved.preferred_direction,

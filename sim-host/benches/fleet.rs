@@ -19,6 +19,9 @@ fn setup(terrain: Terrain, robots: u16, faults: FaultSchedule) -> SimulationSetu
     let side = terrain.size().width;
     let starts = (0..robots).map(|i| Cell::new(side - 1, i * (side / robots))).collect();
     SimulationSetup {
+        algorithm: Algorithm::Fast,
+        params: AlgorithmParams::default(),
+        seed: 1,
         terrain,
         starts,
         preferred_direction: PreferredDirection::North,

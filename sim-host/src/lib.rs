@@ -1,9 +1,12 @@
-//! The simulated host: a whole FAST fleet and its world in one process, driven by an event
-//! queue in virtual time.
+//! The simulated host: a whole coverage fleet (robots, and the planner or station of the
+//! algorithms that have one) and its world in one process, driven by an event queue in virtual
+//! time.
 //!
-//! It runs the very same [`coord::coverage::fast::FastRobot`] nodes and the very same
+//! It runs the very same [`coord::coverage::node::CoverageNode`]s and the very same
 //! [`world_server::World`] as the live fleet; only the delivery of messages, the passing of time
-//! and the kills are simulated. Events are ordered by (virtual time, insertion number), so a
+//! and the kills are simulated. Moves tagged [`WORLD_COUNTS_ROUND`] (every algorithm but FAST)
+//! are counted by the world's step clock: a step starting at `t` belongs to iteration
+//! `t / move_ms + 1`. Events are ordered by (virtual time, insertion number), so a
 //! configuration reproduces a run bit for bit. Messages take `message_latency_ms`, a step takes
 //! `move_ms`, and a token is held for `token_hold_ms` before it leaves (the time a real robot
 //! spends in its critical section; thesis 5.9.2 measured 0.654 s).
@@ -16,7 +19,11 @@ pub mod recovery;
 
 use std::collections::{BTreeMap, BTreeSet};
 
-use coord::coverage::fast::{FastConfig, FastEvent, FastMessage, FastRobot, FastTiming, Output, PreferredDirection};
+use coord::coverage::fast::{FastEvent, FastMessage, FastTiming, PreferredDirection};
+use coord::coverage::node::{
+    planner_node, robot_node, Algorithm, AlgorithmParams, CoverageMessage, CoverageNode, NodeEvent, NodeOutput, Peer, PlannerSetup,
+    RobotSetup, WORLD_COUNTS_ROUND,
+};
 use coord::coverage::{BodyCommand, Rank};
 use coord::grid::Cell;
 use coord::time::Millis;
@@ -29,6 +36,12 @@ pub use recovery::{recovery_times, Failure};
 /// Everything a simulated run needs.
 #[derive(Debug, Clone)]
 pub struct SimulationSetup {
+    /// The coverage algorithm.
+    pub algorithm: Algorithm,
+    /// Its parameters.
+    pub params: AlgorithmParams,
+    /// Seed handed to the nodes' random number generators.
+    pub seed: u64,
     /// The terrain.
     pub terrain: Terrain,
     /// Start cell of each rank.
@@ -51,6 +64,30 @@ pub struct SimulationSetup {
     pub max_iterations: u64,
     /// Stop (incomplete) after this much virtual time.
     pub max_virtual_ms: u64,
+}
+
+impl SimulationSetup {
+    /// A setup with the defaults of `orchestrator simulate`: 1 ms messages, 5 ms steps, τ1 and
+    /// τ2 from the default floors, no faults, caps of 100 000 iterations and an hour of virtual
+    /// time.
+    pub fn for_algorithm(algorithm: Algorithm, terrain: Terrain, starts: Vec<Cell>) -> Self {
+        Self {
+            algorithm,
+            params: AlgorithmParams::default(),
+            seed: 1,
+            terrain,
+            starts,
+            preferred_direction: PreferredDirection::North,
+            timing: FastTiming { token_timeout_ms: 1500, beacon_timeout_ms: 500 },
+            message_latency_ms: 1,
+            move_ms: 5,
+            token_hold_ms: 0,
+            faults: FaultSchedule::default(),
+            delays: Vec::new(),
+            max_iterations: 100_000,
+            max_virtual_ms: 3_600_000,
+        }
+    }
 }
 
 /// Every message sent in `[from_ms, until_ms)` of virtual time takes `extra_ms` longer.
@@ -113,7 +150,7 @@ pub enum SimulationError {
 
 #[derive(Debug, Clone)]
 enum Scheduled {
-    Deliver { to: Rank, from: Rank, message: FastMessage },
+    Deliver { to: Peer, from: Peer, message: CoverageMessage },
     BodyDone { rank: Rank },
 }
 
@@ -127,7 +164,8 @@ struct Simulation<'a> {
     now: Millis,
     queue: BTreeMap<(Millis, u64), Scheduled>,
     next_id: u64,
-    robots: BTreeMap<Rank, FastRobot>,
+    /// Robots and the planner.
+    nodes: BTreeMap<Peer, Box<dyn CoverageNode>>,
     alive: BTreeSet<Rank>,
     killed: BTreeSet<Rank>,
     world: World,
@@ -147,25 +185,31 @@ impl<'a> Simulation<'a> {
             refusal: source,
         })?;
         let team: Vec<Rank> = (0..setup.starts.len()).map(|i| Rank(i as u16)).collect();
-        let robots = team
+        let mut nodes: BTreeMap<Peer, Box<dyn CoverageNode>> = team
             .iter()
             .map(|rank| {
-                let config = FastConfig {
+                let robot = RobotSetup {
                     rank: *rank,
                     team: team.clone(),
                     size: setup.terrain.size(),
                     preferred_direction: setup.preferred_direction,
-                    timing: setup.timing,
+                    fast_timing: setup.timing,
+                    seed: setup.seed,
+                    params: setup.params.clone(),
                 };
-                (*rank, FastRobot::new(config))
+                (Peer::Robot(*rank), robot_node(setup.algorithm, &robot))
             })
             .collect();
+        let planner = PlannerSetup { team: team.clone(), size: setup.terrain.size(), seed: setup.seed, params: setup.params.clone() };
+        if let Some(planner) = planner_node(setup.algorithm, &planner) {
+            nodes.insert(Peer::Planner, planner);
+        }
         Ok(Self {
             setup,
             now: Millis(0),
             queue: BTreeMap::new(),
             next_id: 0,
-            robots,
+            nodes,
             alive: team.iter().copied().collect(),
             killed: BTreeSet::new(),
             world,
@@ -176,12 +220,13 @@ impl<'a> Simulation<'a> {
     }
 
     fn run(mut self) -> Result<SimulationOutcome, SimulationError> {
-        let ranks: Vec<Rank> = self.robots.keys().copied().collect();
-        for rank in ranks {
-            if let Some(robot) = self.robots.get_mut(&rank) {
-                robot.handle_start(self.now);
+        // The planner first, so that it is ready when the robots' first reports come.
+        let peers: Vec<Peer> = self.nodes.keys().copied().rev().collect();
+        for peer in peers {
+            if let Some(node) = self.nodes.get_mut(&peer) {
+                node.handle_start(self.now);
             }
-            self.pump(rank)?;
+            self.pump(peer)?;
         }
         let end = loop {
             if self.world.ground_truth().is_complete() {
@@ -191,7 +236,7 @@ impl<'a> Simulation<'a> {
                 break EndReason::MaxIterations;
             }
             let next_event = self.queue.keys().next().map(|(t, _)| *t);
-            let next_timer = self.alive.iter().filter_map(|r| self.robots.get(r)?.poll_timeout()).min();
+            let next_timer = self.running().filter_map(|p| self.nodes.get(&p)?.poll_timeout()).min();
             let Some(next) = [next_event, next_timer].into_iter().flatten().min() else {
                 break EndReason::Stalled;
             };
@@ -204,21 +249,38 @@ impl<'a> Simulation<'a> {
                     self.dispatch(event)?;
                 }
             } else {
-                let due: Vec<Rank> = self
-                    .alive
-                    .iter()
-                    .copied()
-                    .filter(|r| self.robots.get(r).and_then(FastRobot::poll_timeout).is_some_and(|t| t <= self.now))
-                    .collect();
-                for rank in due {
-                    if let Some(robot) = self.robots.get_mut(&rank) {
-                        robot.handle_timeout(self.now);
+                let now = self.now;
+                let due: Vec<Peer> =
+                    self.running().filter(|p| self.nodes.get(p).and_then(|n| n.poll_timeout()).is_some_and(|t| t <= now)).collect();
+                for peer in due {
+                    if let Some(node) = self.nodes.get_mut(&peer) {
+                        node.handle_timeout(self.now);
                     }
-                    self.pump(rank)?;
+                    self.pump(peer)?;
                 }
             }
         };
         Ok(SimulationOutcome { end, truth: self.world.ground_truth(), trace: self.trace, last_round: self.round, virtual_ms: self.now.0 })
+    }
+
+    /// The nodes still running: live robots and the planner.
+    fn running(&self) -> impl Iterator<Item = Peer> + '_ {
+        self.nodes.keys().copied().filter(|p| match p {
+            Peer::Robot(rank) => self.alive.contains(rank),
+            Peer::Planner => true,
+        })
+    }
+
+    fn is_running(&self, peer: Peer) -> bool {
+        match peer {
+            Peer::Robot(rank) => self.alive.contains(&rank),
+            Peer::Planner => self.nodes.contains_key(&Peer::Planner),
+        }
+    }
+
+    /// The iteration the world's step clock is in (for moves tagged [`WORLD_COUNTS_ROUND`]).
+    fn clock_round(&self) -> u64 {
+        self.now.0 / self.setup.move_ms.max(1) + 1
     }
 
     fn schedule(&mut self, delay_ms: u64, event: Scheduled) {
@@ -233,11 +295,11 @@ impl<'a> Simulation<'a> {
     fn dispatch(&mut self, event: Scheduled) -> Result<(), SimulationError> {
         match event {
             Scheduled::Deliver { to, from, message } => {
-                if !self.alive.contains(&to) {
+                if !self.is_running(to) {
                     return Ok(());
                 }
-                if let Some(robot) = self.robots.get_mut(&to) {
-                    robot.handle_peer_message(self.now, from, message);
+                if let Some(node) = self.nodes.get_mut(&to) {
+                    node.handle_message(self.now, from, message);
                 }
                 self.pump(to)
             }
@@ -262,10 +324,10 @@ impl<'a> Simulation<'a> {
                     self.complete_logged = true;
                     self.record(None, TraceEvent::Host(HostEvent::CoverageComplete { round }));
                 }
-                if let Some(robot) = self.robots.get_mut(&rank) {
-                    robot.handle_body_report(self.now, reading);
+                if let Some(node) = self.nodes.get_mut(&Peer::Robot(rank)) {
+                    node.handle_body_report(self.now, reading);
                 }
-                self.pump(rank)
+                self.pump(Peer::Robot(rank))
             }
         }
     }
@@ -273,31 +335,47 @@ impl<'a> Simulation<'a> {
     /// Carries out a node's outputs. Kills triggered at the start of an iteration take effect
     /// once the node's outputs are out, as on the live host where the kill follows the event;
     /// a kill of the token holder takes effect at once, so the token dies with it.
-    fn pump(&mut self, rank: Rank) -> Result<(), SimulationError> {
+    fn pump(&mut self, peer: Peer) -> Result<(), SimulationError> {
         let mut deferred_kills = Vec::new();
         loop {
-            if !self.alive.contains(&rank) {
+            if !self.is_running(peer) {
                 return Ok(());
             }
-            let Some(output) = self.robots.get_mut(&rank).and_then(FastRobot::poll_output) else {
+            let Some(output) = self.nodes.get_mut(&peer).and_then(|n| n.poll_output()) else {
                 break;
             };
             match output {
-                Output::Send { to, message } => {
-                    let hold = if matches!(message, FastMessage::Token(_)) { self.setup.token_hold_ms } else { 0 };
+                NodeOutput::Send { to, message } => {
+                    let hold = if matches!(message, CoverageMessage::Fast(FastMessage::Token(_))) { self.setup.token_hold_ms } else { 0 };
                     let now = self.now.0;
                     let extra: u64 = self.setup.delays.iter().filter(|w| (w.from_ms..w.until_ms).contains(&now)).map(|w| w.extra_ms).sum();
-                    self.schedule(self.setup.message_latency_ms + hold + extra, Scheduled::Deliver { to, from: rank, message });
+                    self.schedule(self.setup.message_latency_ms + hold + extra, Scheduled::Deliver { to, from: peer, message });
                 }
-                Output::Body(BodyCommand::Sense) => {
-                    self.schedule(self.setup.message_latency_ms, Scheduled::BodyDone { rank });
+                NodeOutput::Body(command) => {
+                    let Peer::Robot(rank) = peer else {
+                        return Err(SimulationError::Setup(format!("the planner of {} sent a body command", self.setup.algorithm)));
+                    };
+                    match command {
+                        BodyCommand::Sense => self.schedule(self.setup.message_latency_ms, Scheduled::BodyDone { rank }),
+                        BodyCommand::MoveTo { cell, round } => {
+                            let round = if round == WORLD_COUNTS_ROUND {
+                                let round = self.clock_round();
+                                deferred_kills.extend(self.advance_clock_rounds(round));
+                                round
+                            } else {
+                                round
+                            };
+                            let at_ms = self.now.0;
+                            self.world.begin_step(rank, cell, round).map_err(|refusal| SimulationError::World { rank, at_ms, refusal })?;
+                            self.schedule(self.setup.move_ms, Scheduled::BodyDone { rank });
+                        }
+                    }
                 }
-                Output::Body(BodyCommand::MoveTo { cell, round }) => {
-                    let at_ms = self.now.0;
-                    self.world.begin_step(rank, cell, round).map_err(|refusal| SimulationError::World { rank, at_ms, refusal })?;
-                    self.schedule(self.setup.move_ms, Scheduled::BodyDone { rank });
-                }
-                Output::Event(event) => {
+                NodeOutput::Event(NodeEvent::Fast(event)) => {
+                    let rank = match peer {
+                        Peer::Robot(rank) => rank,
+                        Peer::Planner => Rank(u16::MAX),
+                    };
                     match &event {
                         FastEvent::RoundStarted { round } => {
                             self.round = self.round.max(*round);
@@ -314,6 +392,13 @@ impl<'a> Simulation<'a> {
                     }
                     self.record(Some(rank), TraceEvent::Fast(event));
                 }
+                NodeOutput::Event(NodeEvent::Coverage(event)) => {
+                    let rank = match peer {
+                        Peer::Robot(rank) => Some(rank),
+                        Peer::Planner => None,
+                    };
+                    self.record(rank, TraceEvent::Coverage(event));
+                }
             }
         }
         for victim in deferred_kills {
@@ -322,6 +407,21 @@ impl<'a> Simulation<'a> {
             }
         }
         Ok(())
+    }
+
+    /// Moves the step clock's iteration count forward to `round`, returning whom the fault
+    /// schedule kills at the iterations begun.
+    fn advance_clock_rounds(&mut self, round: u64) -> Vec<Rank> {
+        let mut victims = Vec::new();
+        while self.round < round {
+            self.round += 1;
+            for victim in self.setup.faults.victims_at_round_start(self.round, &self.alive, &self.killed) {
+                if !victims.contains(&victim) {
+                    victims.push(victim);
+                }
+            }
+        }
+        victims
     }
 
     fn kill(&mut self, rank: Rank) {

@@ -4,6 +4,9 @@ use proptest::prelude::*;
 
 fn setup(rows: &[&str], starts: &[Cell]) -> SimulationSetup {
     SimulationSetup {
+        algorithm: Algorithm::Fast,
+        params: AlgorithmParams::default(),
+        seed: 1,
         terrain: Terrain::from_rows("test", rows).unwrap(),
         starts: starts.to_vec(),
         preferred_direction: PreferredDirection::North,

@@ -4,8 +4,15 @@
 //! senses (thesis 5.4: obstacles within one cell), what a node asks its body to do, and the local
 //! occupancy map each robot keeps (thesis 5.6.4).
 
+pub mod bsa;
+pub mod burgard;
+pub mod cac;
 pub mod fast;
 pub mod map;
+pub mod node;
+pub mod paths;
+pub mod puig;
+pub mod yamauchi;
 
 use serde::{Deserialize, Serialize};
 

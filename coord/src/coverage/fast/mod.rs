@@ -528,7 +528,7 @@ impl FastRobot {
 
         // Line 19: one step closer to the target. Without one the robot stays, and waits again.
         let step = match (self.position, self.target) {
-            (Some(at), Some(target)) => select::next_step(&self.map, at, target),
+            (Some(at), Some(target)) => crate::coverage::paths::next_step(&self.map, at, target),
             _ => None,
         };
         match step {

@@ -1,0 +1,311 @@
+//! One interface for every coverage algorithm (thesis chapters 4 and 5), so that one host runs
+//! them all.
+//!
+//! A [`CoverageNode`] is a robot's decision maker, or the central planner/station of the
+//! algorithms that have one (Puig's clustering 4.3.3, CAC's planner 4.5-4.8, BSA-CMI's station
+//! 5.8). Hosts feed it a start, body reports, peer messages and timer expiries, and drain its
+//! [`NodeOutput`]s. Nothing in here does IO: randomness comes from [`RobotSetup::seed`].
+//!
+//! Iterations. FAST tags each move with its token round. The asynchronous algorithms tag their
+//! moves with round 0, which asks the world to count the iteration by its own step clock: a move
+//! starting at `t` belongs to iteration `t / move_ms + 1`. A body's steps never overlap, so every
+//! robot makes at most one move per iteration, which is the definition the thesis's comparison
+//! needs (an iteration is one step in which every live robot moves at most once).
+
+use serde::{Deserialize, Serialize};
+
+use crate::coverage::fast::{FastConfig, FastEvent, FastMessage, FastRobot, FastTiming, Output as FastOutput, PreferredDirection};
+use crate::coverage::{bsa, burgard, cac, puig, yamauchi, BodyCommand, Rank, SenseReading};
+use crate::grid::{Cell, GridSize};
+use crate::time::Millis;
+
+/// The round a move is tagged with when the world should count its iteration by the step clock.
+pub const WORLD_COUNTS_ROUND: u64 = 0;
+
+/// Who a node talks to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+pub enum Peer {
+    /// The robot node of this rank.
+    Robot(Rank),
+    /// The central planner or station.
+    Planner,
+}
+
+impl std::fmt::Display for Peer {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Peer::Robot(rank) => write!(f, "robot {rank}"),
+            Peer::Planner => f.write_str("the planner"),
+        }
+    }
+}
+
+/// The coverage algorithms, as `--algorithm` names them.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Algorithm {
+    /// Yamauchi 1998, nearest frontier (4.3.1).
+    Yamauchi,
+    /// Burgard et al. 2005, coordinated utility/cost frontier assignment (4.3.2).
+    Burgard,
+    /// Puig et al. 2011, K-means dispersion (4.3.3).
+    Puig,
+    /// Clustering, Assignment and Coverage (4.5-4.8).
+    Cac,
+    /// Backtracking spiral, each robot for itself on a shared map (5.3.1).
+    Bsa,
+    /// BSA with auctions for backtracking points (5.3.2).
+    BsaCm,
+    /// BSA-CM improved: a central station holds the backtracking list (5.8).
+    BsaCmi,
+    /// Frontier Allocation Synchronized by Token passing (5.4-5.7).
+    Fast,
+}
+
+impl Algorithm {
+    /// Every algorithm, in the order the thesis introduces them.
+    pub const ALL: [Algorithm; 8] = [
+        Algorithm::Yamauchi,
+        Algorithm::Burgard,
+        Algorithm::Puig,
+        Algorithm::Cac,
+        Algorithm::Bsa,
+        Algorithm::BsaCm,
+        Algorithm::BsaCmi,
+        Algorithm::Fast,
+    ];
+
+    /// The name `--algorithm` takes.
+    pub fn name(self) -> &'static str {
+        match self {
+            Algorithm::Yamauchi => "yamauchi",
+            Algorithm::Burgard => "burgard",
+            Algorithm::Puig => "puig",
+            Algorithm::Cac => "cac",
+            Algorithm::Bsa => "bsa",
+            Algorithm::BsaCm => "bsa-cm",
+            Algorithm::BsaCmi => "bsa-cmi",
+            Algorithm::Fast => "fast",
+        }
+    }
+
+    /// Parses a name produced by [`Algorithm::name`].
+    pub fn parse(name: &str) -> Option<Algorithm> {
+        Algorithm::ALL.into_iter().find(|a| a.name() == name)
+    }
+
+    /// Whether the algorithm runs a central planner or station beside the robots.
+    pub fn has_planner(self) -> bool {
+        matches!(self, Algorithm::Puig | Algorithm::Cac | Algorithm::BsaCmi)
+    }
+}
+
+impl std::fmt::Display for Algorithm {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// A message between coverage nodes: one variant per algorithm family.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum CoverageMessage {
+    /// FAST's token ring.
+    Fast(FastMessage),
+    /// Yamauchi's map broadcasts.
+    Yamauchi(yamauchi::Message),
+    /// Burgard's coordination.
+    Burgard(burgard::Message),
+    /// Puig's planner and robots.
+    Puig(puig::Message),
+    /// CAC's planner and robots.
+    Cac(cac::Message),
+    /// BSA, BSA-CM and BSA-CMI.
+    Bsa(bsa::Message),
+}
+
+/// Progress that the non-FAST algorithms report for the trace.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CoverageEvent {
+    /// The robot's goal changed (None: it has none and waits).
+    GoalSet {
+        /// The new goal.
+        cell: Option<Cell>,
+    },
+    /// A planner computed an allocation.
+    PlanComputed {
+        /// How many regions or clusters it made.
+        clusters: usize,
+        /// How many robots it assigned.
+        robots: usize,
+    },
+    /// Something algorithm-specific worth a trace line (an auction won, a reservation).
+    Note {
+        /// What happened.
+        what: String,
+    },
+    /// The node sees nothing left to cover and stops.
+    Done,
+}
+
+/// A trace event from any coverage node.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub enum NodeEvent {
+    /// From a FAST node.
+    Fast(FastEvent),
+    /// From any other algorithm.
+    Coverage(CoverageEvent),
+}
+
+/// What a node asks its host to do.
+#[derive(Debug, Clone, PartialEq)]
+pub enum NodeOutput {
+    /// Send a message (a broadcast is one `Send` per receiver).
+    Send {
+        /// The receiver.
+        to: Peer,
+        /// The message.
+        message: CoverageMessage,
+    },
+    /// Command this robot's body. Planners never do.
+    Body(BodyCommand),
+    /// Record an event in the trace.
+    Event(NodeEvent),
+}
+
+/// A coverage robot or planner, hosted by a process or by the simulated host.
+///
+/// Every `handle_*` call may queue outputs; drain [`CoverageNode::poll_output`] after each, and
+/// call [`CoverageNode::handle_timeout`] once [`CoverageNode::poll_timeout`]'s instant has come.
+pub trait CoverageNode: Send {
+    /// The team is set up. A robot senses its start cell; a planner may plan.
+    fn handle_start(&mut self, now: Millis);
+    /// The body finished sensing, after the start or after a step.
+    fn handle_body_report(&mut self, now: Millis, reading: SenseReading);
+    /// A message from a peer.
+    fn handle_message(&mut self, now: Millis, from: Peer, message: CoverageMessage);
+    /// Fires every timer due at or before `now`.
+    fn handle_timeout(&mut self, now: Millis);
+    /// The next output, if any.
+    fn poll_output(&mut self) -> Option<NodeOutput>;
+    /// The earliest instant the node wants [`CoverageNode::handle_timeout`] called.
+    fn poll_timeout(&self) -> Option<Millis>;
+    /// Whether the node sees coverage as complete and has stopped.
+    fn is_finished(&self) -> bool;
+}
+
+/// Tuning of the algorithms whose thesis description leaves a parameter open. Each struct's
+/// fields name the thesis section they come from; docs/algorithms.md gives the values chosen.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct AlgorithmParams {
+    /// Yamauchi (4.3.1).
+    pub yamauchi: yamauchi::Params,
+    /// Burgard (4.3.2).
+    pub burgard: burgard::Params,
+    /// Puig (4.3.3).
+    pub puig: puig::Params,
+    /// CAC (4.5-4.8).
+    pub cac: cac::Params,
+    /// BSA, BSA-CM, BSA-CMI (5.3, 5.8).
+    pub bsa: bsa::Params,
+}
+
+/// Everything a robot node is configured with at start-up.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RobotSetup {
+    /// This robot's rank.
+    pub rank: Rank,
+    /// Every robot of the team at start-up, including this one.
+    pub team: Vec<Rank>,
+    /// The grid's dimensions (its content is discovered by sensing).
+    pub size: GridSize,
+    /// θ_P (FAST 5.6.3; BSA's spiral also starts from it).
+    pub preferred_direction: PreferredDirection,
+    /// FAST's τ1 and τ2.
+    pub fast_timing: FastTiming,
+    /// Seed for the node's own random number generator.
+    pub seed: u64,
+    /// Algorithm parameters.
+    pub params: AlgorithmParams,
+}
+
+/// Everything a planner or station is configured with at start-up.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlannerSetup {
+    /// The robots it serves.
+    pub team: Vec<Rank>,
+    /// The grid's dimensions.
+    pub size: GridSize,
+    /// Seed for the planner's random number generator (K-means initialisation).
+    pub seed: u64,
+    /// Algorithm parameters.
+    pub params: AlgorithmParams,
+}
+
+/// The robot node of `algorithm`.
+pub fn robot_node(algorithm: Algorithm, setup: &RobotSetup) -> Box<dyn CoverageNode> {
+    match algorithm {
+        Algorithm::Fast => Box::new(FastNode(FastRobot::new(FastConfig {
+            rank: setup.rank,
+            team: setup.team.clone(),
+            size: setup.size,
+            preferred_direction: setup.preferred_direction,
+            timing: setup.fast_timing,
+        }))),
+        Algorithm::Yamauchi => Box::new(yamauchi::Robot::new(setup)),
+        Algorithm::Burgard => Box::new(burgard::Robot::new(setup)),
+        Algorithm::Puig => Box::new(puig::Robot::new(setup)),
+        Algorithm::Cac => Box::new(cac::Robot::new(setup)),
+        Algorithm::Bsa | Algorithm::BsaCm | Algorithm::BsaCmi => Box::new(bsa::Robot::new(algorithm, setup)),
+    }
+}
+
+/// The planner or station of `algorithm`, if it has one.
+pub fn planner_node(algorithm: Algorithm, setup: &PlannerSetup) -> Option<Box<dyn CoverageNode>> {
+    match algorithm {
+        Algorithm::Puig => Some(Box::new(puig::Planner::new(setup))),
+        Algorithm::Cac => Some(Box::new(cac::Planner::new(setup))),
+        Algorithm::BsaCmi => Some(Box::new(bsa::Station::new(setup))),
+        _ => None,
+    }
+}
+
+/// FAST behind the common interface. Messages of other families are ignored.
+struct FastNode(FastRobot);
+
+impl CoverageNode for FastNode {
+    fn handle_start(&mut self, now: Millis) {
+        self.0.handle_start(now);
+    }
+
+    fn handle_body_report(&mut self, now: Millis, reading: SenseReading) {
+        self.0.handle_body_report(now, reading);
+    }
+
+    fn handle_message(&mut self, now: Millis, from: Peer, message: CoverageMessage) {
+        if let (Peer::Robot(from), CoverageMessage::Fast(message)) = (from, message) {
+            self.0.handle_peer_message(now, from, message);
+        }
+    }
+
+    fn handle_timeout(&mut self, now: Millis) {
+        self.0.handle_timeout(now);
+    }
+
+    fn poll_output(&mut self) -> Option<NodeOutput> {
+        Some(match self.0.poll_output()? {
+            FastOutput::Send { to, message } => NodeOutput::Send { to: Peer::Robot(to), message: CoverageMessage::Fast(message) },
+            FastOutput::Body(command) => NodeOutput::Body(command),
+            FastOutput::Event(event) => NodeOutput::Event(NodeEvent::Fast(event)),
+        })
+    }
+
+    fn poll_timeout(&self) -> Option<Millis> {
+        self.0.poll_timeout()
+    }
+
+    fn is_finished(&self) -> bool {
+        self.0.is_finished()
+    }
+}
