@@ -9,5 +9,7 @@ fn main() {
         .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_owned())
         .unwrap_or_default();
     println!("cargo:rustc-env=MRC_GIT_COMMIT={commit}");
+    // HEAD names the branch; a commit on it changes the branch's ref, not HEAD.
     println!("cargo:rerun-if-changed=../.git/HEAD");
+    println!("cargo:rerun-if-changed=../.git/refs/heads");
 }

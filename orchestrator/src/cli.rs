@@ -1,4 +1,4 @@
-//! The command line: `run`, `simulate` and `demo`.
+//! The command line: `run`, `simulate`, `demo` and `sweep`.
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -44,6 +44,14 @@ pub enum Command {
         #[command(flatten)]
         flags: Overrides,
     },
+    /// Many simulated runs (maps x algorithms x team sizes x seeds) in parallel, and their report.
+    Sweep {
+        /// An experiment TOML (optional; its axes are also flags).
+        experiment: Option<PathBuf>,
+        /// Axes and output.
+        #[command(flatten)]
+        flags: crate::sweep::run::SweepFlags,
+    },
 }
 
 /// Runs the command line and returns the process exit code.
@@ -62,6 +70,7 @@ fn execute(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Run { config, flags } => (true, config, flags, "runs/latest"),
         Command::Simulate { config, flags } => (false, config, flags, "runs/simulated"),
         Command::Demo { flags } => (true, None, flags, "runs/demo"),
+        Command::Sweep { experiment, flags } => return sweep(experiment.as_deref(), &flags),
     };
     let demo = default_out == "runs/demo";
     let (file, base_dir) = match &config_path {
@@ -74,7 +83,7 @@ fn execute(cli: Cli) -> anyhow::Result<ExitCode> {
     }
     let json = flags.json;
     let mut resolved = config::resolve(file, &flags, &base_dir, default_out)?;
-    let terrain = crate::maps::load(&resolved.map).with_context(|| format!("loading map {}", resolved.map))?;
+    let terrain = crate::maps::load(&resolved.map, resolved.cell_size).with_context(|| format!("loading map {}", resolved.map))?;
     let starts = crate::maps::choose_starts(&terrain, usize::from(resolved.robots), &resolved.starts, resolved.seed)?;
     resolved.starts = starts.iter().map(|c| [c.row, c.col]).collect();
     std::fs::create_dir_all(&resolved.out).with_context(|| format!("creating {}", resolved.out.display()))?;
@@ -98,6 +107,41 @@ fn execute(cli: Cli) -> anyhow::Result<ExitCode> {
         crate::simulate::simulate(&resolved)?
     };
     Ok(report(&metrics, &resolved, json))
+}
+
+fn sweep(experiment: Option<&Path>, flags: &crate::sweep::run::SweepFlags) -> anyhow::Result<ExitCode> {
+    use crate::sweep::run;
+    let file = match experiment {
+        Some(path) => {
+            let text = std::fs::read_to_string(path).with_context(|| format!("cannot read experiment {}", path.display()))?;
+            let file: run::ExperimentFile =
+                toml::from_str(&text).map_err(|e| anyhow::anyhow!("invalid experiment {}: {}", path.display(), e.to_string().trim()))?;
+            Some((path, file))
+        }
+        None => None,
+    };
+    let experiment = run::resolve(file, flags)?;
+    let runs = experiment.maps.len() * experiment.algorithms.len() * experiment.robots.len() * experiment.seeds as usize;
+    println!("sweep: {runs} simulated runs on {} threads into {}", experiment.jobs, experiment.out.display());
+    let started = std::time::Instant::now();
+    let outcome = run::run(&experiment)?;
+    let seconds = started.elapsed().as_secs_f64();
+    println!(
+        "{} runs in {seconds:.1} s; wrote runs.csv, report.md, summary.json and plots/ in {}",
+        outcome.rows.len(),
+        experiment.out.display()
+    );
+    if outcome.problems.is_empty() {
+        return Ok(ExitCode::SUCCESS);
+    }
+    eprintln!("orchestrator: {} of {} runs failed or did not complete:", outcome.problems.len(), outcome.rows.len());
+    for problem in outcome.problems.iter().take(20) {
+        eprintln!("  {problem}");
+    }
+    if outcome.problems.len() > 20 {
+        eprintln!("  ... and {} more (all in {})", outcome.problems.len() - 20, experiment.out.join("problems.txt").display());
+    }
+    Ok(ExitCode::FAILURE)
 }
 
 fn describe_faults(resolved: &Resolved) -> String {

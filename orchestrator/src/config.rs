@@ -53,6 +53,9 @@ pub struct ConfigFile {
     /// A shipped map's name (`office`, `outdoor`, `free-world`, `tiny-rooms`) or a `.map` path,
     /// relative to the config file.
     pub map: Option<String>,
+    /// Downsamples the map to robot-footprint cells: metres per cell for a ROS map_server
+    /// `.yaml`, map cells per side (a whole number) for a `.map`.
+    pub cell_size: Option<f64>,
     /// Team size.
     pub robots: Option<u16>,
     /// Seeds the start cells.
@@ -136,9 +139,12 @@ pub struct Overrides {
     /// Algorithm: yamauchi, burgard, puig, cac, bsa, bsa-cm, bsa-cmi or fast.
     #[arg(long)]
     pub algorithm: Option<String>,
-    /// A shipped map's name or a `.map` file path.
+    /// A shipped map's name, a Moving AI `.map` path or a ROS map_server `.yaml` path.
     #[arg(long)]
     pub map: Option<String>,
+    /// Downsample the map: metres per cell (ROS maps) or map cells per side (`.map`).
+    #[arg(long)]
+    pub cell_size: Option<f64>,
     /// Team size.
     #[arg(long)]
     pub robots: Option<u16>,
@@ -188,6 +194,8 @@ pub struct Resolved {
     pub params: AlgorithmParams,
     /// The map as given (name or path).
     pub map: String,
+    /// The map's downsampling, if any.
+    pub cell_size: Option<f64>,
     /// Team size.
     pub robots: u16,
     /// Seed.
@@ -344,6 +352,7 @@ pub fn resolve(file: ConfigFile, flags: &Overrides, base_dir: &Path, default_out
         algorithm,
         params: file.params.unwrap_or_default(),
         map,
+        cell_size: flags.cell_size.or(file.cell_size),
         robots,
         seed,
         starts: file.starts.unwrap_or_default(),

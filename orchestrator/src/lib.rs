@@ -10,6 +10,7 @@ pub mod live;
 pub mod maps;
 pub mod metrics;
 pub mod simulate;
+pub mod sweep;
 
 /// The project version and, when built from a git checkout, the commit.
 pub fn version() -> String {

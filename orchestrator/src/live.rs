@@ -1,5 +1,6 @@
-//! `orchestrator run`: a real fleet, one world-server process and one robot-node process per
-//! robot, talking over iceoryx2 or TCP.
+//! `orchestrator run`: a real fleet, one world-server process, one robot-node process per
+//! robot and, for the algorithms that have one, a coverage-planner process, talking over iceoryx2
+//! or TCP.
 //!
 //! The orchestrator opens its own inbox, starts the world and the robots (binaries found beside
 //! its own executable), writes `fleet.json` at once, waits for every process to report ready,
@@ -19,6 +20,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context};
 use coord::coverage::fast::FastEvent;
+use coord::coverage::node::{NodeEvent, Peer};
 use coord::coverage::Rank;
 use coord::trace::{HostEvent, TraceEvent, TraceRecord};
 use serde::Serialize;
@@ -56,6 +58,7 @@ struct Spawned {
 struct Fleet {
     mailbox: Mailbox,
     world: Spawned,
+    planner: Option<Spawned>,
     robots: BTreeMap<Rank, Spawned>,
     remote_pids: BTreeMap<Rank, u32>,
     transport: TransportKind,
@@ -84,7 +87,8 @@ pub async fn run(resolved: &Resolved, quiet: bool) -> anyhow::Result<Metrics> {
     std::fs::create_dir_all(&logs).with_context(|| format!("creating {}", logs.display()))?;
     let world_bin = sibling_binary("world-server")?;
     let robot_bin = sibling_binary("robot-node")?;
-    let terrain = crate::maps::load(&resolved.map).with_context(|| format!("loading map {}", resolved.map))?;
+    let planner_bin = if resolved.algorithm.has_planner() { Some(sibling_binary("coverage-planner")?) } else { None };
+    let terrain = crate::maps::load(&resolved.map, resolved.cell_size).with_context(|| format!("loading map {}", resolved.map))?;
     let map_path = out.join("map.map");
     std::fs::write(&map_path, terrain.to_moving_ai()).with_context(|| format!("writing {}", map_path.display()))?;
     let full_map_bytes = terrain.size().cell_count() * 4 + 1024;
@@ -95,7 +99,7 @@ pub async fn run(resolved: &Resolved, quiet: bool) -> anyhow::Result<Metrics> {
         .context("placing the robots on the map")?
         .max(1);
 
-    let fleet_processes = usize::from(resolved.robots) + 2;
+    let fleet_processes = usize::from(resolved.robots) + 2 + usize::from(planner_bin.is_some());
     let mut transport_args: Vec<String> = vec!["--transport".into(), resolved.transport.to_string()];
     let directory = match resolved.transport {
         TransportKind::Iceoryx2 => {
@@ -120,6 +124,9 @@ pub async fn run(resolved: &Resolved, quiet: bool) -> anyhow::Result<Metrics> {
             let mut addresses = BTreeMap::new();
             let mut endpoints = vec![Endpoint::World, Endpoint::Orchestrator];
             endpoints.extend((0..resolved.robots).map(|r| Endpoint::Robot(Rank(r))));
+            if planner_bin.is_some() {
+                endpoints.push(Endpoint::Planner);
+            }
             let mut ports = free_ports(ip, endpoints.len()).with_context(|| format!("reserving TCP ports on {ip}"))?.into_iter();
             for endpoint in endpoints {
                 let fixed = match endpoint {
@@ -145,7 +152,18 @@ pub async fn run(resolved: &Resolved, quiet: bool) -> anyhow::Result<Metrics> {
         .arg(resolved.move_ms.to_string())
         .args(&transport_args);
     let world = spawn(world_cmd, &logs.join("world-server.log")).context("starting world-server")?;
-    let mut fleet = Fleet { mailbox, world, robots: BTreeMap::new(), remote_pids: BTreeMap::new(), transport: resolved.transport };
+    let mut fleet = Fleet { mailbox, world, planner: None, robots: BTreeMap::new(), remote_pids: BTreeMap::new(), transport: resolved.transport };
+    if let Some(planner_bin) = &planner_bin {
+        let mut cmd = Command::new(planner_bin);
+        cmd.args(&transport_args);
+        match spawn(cmd, &logs.join("coverage-planner.log")) {
+            Ok(spawned) => fleet.planner = Some(spawned),
+            Err(error) => {
+                fleet.shutdown().await;
+                return Err(error.context("starting coverage-planner"));
+            }
+        }
+    }
     for r in 0..resolved.robots {
         if resolved.remote_ranks.contains(&r) {
             // On stderr, so it is seen with --json too.
@@ -169,7 +187,8 @@ pub async fn run(resolved: &Resolved, quiet: bool) -> anyhow::Result<Metrics> {
     }
     fleet.write_fleet_json(out)?;
     if !quiet {
-        println!("fleet up: world-server pid {}; robot-node pids {}", fleet.world.pid, fleet.robot_pids_text());
+        let planner = fleet.planner.as_ref().map(|p| format!("; coverage-planner pid {}", p.pid)).unwrap_or_default();
+        println!("fleet up: world-server pid {}; robot-node pids {}{planner}", fleet.world.pid, fleet.robot_pids_text());
         println!("kill a robot by hand with `kill -9 PID`; the pids are also in {}", out.join("fleet.json").display());
     }
 
@@ -215,17 +234,25 @@ async fn follow(
     // Start-up: every process reports ready.
     let mut ready: BTreeSet<Endpoint> = BTreeSet::new();
     let team: Vec<Rank> = (0..resolved.robots).map(Rank).collect();
+    let mut expected: BTreeSet<Endpoint> = std::iter::once(Endpoint::World).chain(team.iter().map(|r| Endpoint::Robot(*r))).collect();
+    if fleet.planner.is_some() {
+        expected.insert(Endpoint::Planner);
+    }
     let deadline = tokio::time::Instant::now()
         + STARTUP_PATIENCE.max(Duration::from_secs(if resolved.remote_ranks.is_empty() { 0 } else { resolved.timeout_s }));
-    while ready.len() < team.len() + 1 {
+    while ready.len() < expected.len() {
         tokio::select! {
             received = fleet.mailbox.recv() => match received {
                 Some(Ok(envelope)) => match envelope.message {
                     Message::WorldToOrchestrator(world_to_orchestrator::Message::Ready { .. }) => { ready.insert(Endpoint::World); }
-                    Message::RobotToOrchestrator(robot_to_orchestrator::Message::Ready { rank, pid }) => {
-                        if ready.insert(Endpoint::Robot(rank)) && resolved.remote_ranks.contains(&rank.0) {
-                            fleet.remote_pids.insert(rank, pid);
-                            fleet.write_fleet_json(&resolved.out)?;
+                    Message::RobotToOrchestrator(robot_to_orchestrator::Message::Ready { node, pid }) => {
+                        if ready.insert(Endpoint::from(node)) {
+                            if let Peer::Robot(rank) = node {
+                                if resolved.remote_ranks.contains(&rank.0) {
+                                    fleet.remote_pids.insert(rank, pid);
+                                    fleet.write_fleet_json(&resolved.out)?;
+                                }
+                            }
                         }
                     }
                     other => tracing::debug!(?other, "ignored during start-up"),
@@ -239,18 +266,25 @@ async fn follow(
                 }
             }
             _ = tokio::time::sleep_until(deadline) => {
-                let missing: Vec<String> = std::iter::once(Endpoint::World).chain(team.iter().map(|r| Endpoint::Robot(*r))).filter(|e| !ready.contains(e)).map(|e| e.name()).collect();
+                let missing: Vec<String> = expected.iter().filter(|e| !ready.contains(e)).map(|e| e.name()).collect();
                 bail!("processes did not report ready within {} s: {}", STARTUP_PATIENCE.as_secs(), missing.join(", "));
             }
         }
     }
     let start = Start {
+        algorithm: resolved.algorithm,
+        params: resolved.params.clone(),
+        seed: resolved.seed,
         team: team.clone(),
         size,
         preferred_direction: resolved.preferred_direction,
         timing: resolved.timing(),
         token_hold_ms: resolved.token_hold_ms,
     };
+    // The planner first, so that it is up when the robots' first reports arrive.
+    if fleet.planner.is_some() {
+        fleet.send(Endpoint::Planner, Message::OrchestratorToRobot(orchestrator_to_robot::Message::Start(start.clone())));
+    }
     for rank in &team {
         fleet.send(Endpoint::Robot(*rank), Message::OrchestratorToRobot(orchestrator_to_robot::Message::Start(start.clone())));
     }
@@ -260,6 +294,9 @@ async fn follow(
     let mut positions: BTreeMap<Rank, coord::grid::Cell> = team.iter().copied().zip(resolved.start_cells()).collect();
     let mut killed: BTreeSet<Rank> = BTreeSet::new();
     let mut round = 0u64;
+    // Every algorithm but FAST has its iterations counted by the world's step clock.
+    let clock_rounds = resolved.algorithm != coord::coverage::node::Algorithm::Fast;
+    let mut victims_to_kill: Vec<Rank> = Vec::new();
     let mut visited_estimate = 0u64;
     let mut truth = None;
     let mut progress = tokio::time::interval(Duration::from_secs(1));
@@ -282,7 +319,11 @@ async fn follow(
                     None => bail!("the orchestrator's inbox closed"),
                 };
                 match envelope.message {
-                    Message::RobotToOrchestrator(robot_to_orchestrator::Message::Event { rank, event }) => {
+                    Message::RobotToOrchestrator(robot_to_orchestrator::Message::Event { node, event: NodeEvent::Coverage(event) }) => {
+                        let rank = match node { Peer::Robot(rank) => Some(rank), Peer::Planner => None };
+                        trace.record(rank, TraceEvent::Coverage(event));
+                    }
+                    Message::RobotToOrchestrator(robot_to_orchestrator::Message::Event { node: Peer::Robot(rank), event: NodeEvent::Fast(event) }) => {
                         let mut victims = Vec::new();
                         match &event {
                             FastEvent::RoundStarted { round: r } => {
@@ -301,24 +342,22 @@ async fn follow(
                             _ => {}
                         }
                         trace.record(Some(rank), TraceEvent::Fast(event));
-                        for victim in victims {
-                            if alive.len() <= 1 || !alive.contains(&victim) {
-                                continue;
-                            }
-                            let cell = fleet.kill(victim).await;
-                            last_kill_ms = Some(started.elapsed().as_millis() as u64);
-                            alive.remove(&victim);
-                            killed.insert(victim);
-                            trace.record(Some(victim), TraceEvent::Host(HostEvent::Killed { round, cell: positions.get(&victim).copied() }));
-                            if !quiet {
-                                println!("killed robot {victim} ({cell}) at iteration {round}");
-                            }
-                        }
+                        victims_to_kill.extend(victims);
                     }
                     Message::WorldToOrchestrator(world_to_orchestrator::Message::Moved { rank, from, to, round: r, redundant }) => {
                         positions.insert(rank, to);
                         if !redundant { visited_estimate += 1; }
                         trace.record(Some(rank), TraceEvent::Host(HostEvent::Moved { from, to, round: r, redundant }));
+                        // Iterations counted by the world's step clock: the schedule fires at
+                        // every iteration begun, as on the simulated host.
+                        while clock_rounds && round < r {
+                            round += 1;
+                            for victim in resolved.faults.victims_at_round_start(round, &alive, &killed) {
+                                if !victims_to_kill.contains(&victim) {
+                                    victims_to_kill.push(victim);
+                                }
+                            }
+                        }
                     }
                     Message::WorldToOrchestrator(world_to_orchestrator::Message::CoverageComplete(report)) => {
                         trace.record(None, TraceEvent::Host(HostEvent::CoverageComplete { round: report.completed_at_round.unwrap_or(round) }));
@@ -330,6 +369,19 @@ async fn follow(
                     }
                     Message::RobotToOrchestrator(robot_to_orchestrator::Message::Ready { .. }) => {}
                     other => tracing::debug!(?other, "unexpected message"),
+                }
+                for victim in std::mem::take(&mut victims_to_kill) {
+                    if alive.len() <= 1 || !alive.contains(&victim) {
+                        continue;
+                    }
+                    let cell = fleet.kill(victim).await;
+                    last_kill_ms = Some(started.elapsed().as_millis() as u64);
+                    alive.remove(&victim);
+                    killed.insert(victim);
+                    trace.record(Some(victim), TraceEvent::Host(HostEvent::Killed { round, cell: positions.get(&victim).copied() }));
+                    if !quiet {
+                        println!("killed robot {victim} ({cell}) at iteration {round}");
+                    }
                 }
             }
             _ = progress.tick() => {
@@ -423,6 +475,9 @@ impl Fleet {
 
     fn write_fleet_json(&self, out: &Path) -> anyhow::Result<()> {
         let mut entries = vec![FleetEntry { rank: None, pid: self.world.pid, role: "world-server" }];
+        if let Some(planner) = &self.planner {
+            entries.push(FleetEntry { rank: None, pid: planner.pid, role: "coverage-planner" });
+        }
         for (rank, spawned) in &self.robots {
             entries.push(FleetEntry { rank: Some(rank.0), pid: spawned.pid, role: "robot-node" });
         }
@@ -439,6 +494,12 @@ impl Fleet {
         if matches!(self.world.child.try_wait(), Ok(Some(_))) {
             self.world.reaped = true;
             return Some("world-server".into());
+        }
+        if let Some(planner) = &mut self.planner {
+            if matches!(planner.child.try_wait(), Ok(Some(_))) {
+                planner.reaped = true;
+                return Some("coverage-planner".into());
+            }
         }
         for (rank, spawned) in &mut self.robots {
             if matches!(spawned.child.try_wait(), Ok(Some(_))) {
@@ -500,8 +561,12 @@ impl Fleet {
         for rank in self.remote_pids.keys().copied().collect::<Vec<_>>() {
             self.send(Endpoint::Robot(rank), Message::OrchestratorToRobot(orchestrator_to_robot::Message::Stop));
         }
+        if self.planner.is_some() {
+            self.send(Endpoint::Planner, Message::OrchestratorToRobot(orchestrator_to_robot::Message::Stop));
+        }
         self.send(Endpoint::World, Message::OrchestratorToWorld(orchestrator_to_world::Message::Stop));
         let mut all: Vec<&mut Spawned> = self.robots.values_mut().collect();
+        all.extend(self.planner.as_mut());
         all.push(&mut self.world);
         for spawned in all {
             if spawned.reaped {

@@ -8,12 +8,16 @@ use rand::seq::SliceRandom;
 use rand::SeedableRng;
 use world_server::{Terrain, TerrainError};
 
-/// The shipped maps: the thesis's three 50x50 maps (5.9.1) and a small test map.
-const SHIPPED: [(&str, &str); 4] = [
+/// The shipped maps: the thesis's three 50x50 maps (5.9.1), its three 10x10 test-bed maps
+/// (4.9.3, 5.9.2; drawn to their names, see docs/maps.md) and a small test map.
+const SHIPPED: [(&str, &str); 7] = [
     ("free-world", include_str!("../../configs/maps/free-world.map")),
     ("outdoor", include_str!("../../configs/maps/outdoor.map")),
     ("office", include_str!("../../configs/maps/office.map")),
     ("tiny-rooms", include_str!("../../configs/maps/tiny-rooms.map")),
+    ("circular-maze", include_str!("../../configs/maps/circular-maze.map")),
+    ("bar-maze", include_str!("../../configs/maps/bar-maze.map")),
+    ("living-room", include_str!("../../configs/maps/living-room.map")),
 ];
 
 /// Whether `name` is a shipped map's name.
@@ -26,11 +30,19 @@ pub fn shipped_names() -> Vec<&'static str> {
     SHIPPED.iter().map(|(n, _)| *n).collect()
 }
 
-/// Loads a shipped map by name, or a `.map` file by path.
-pub fn load(name_or_path: &str) -> Result<Terrain, TerrainError> {
+/// Loads a shipped map by name, or a map file by path: Moving AI `.map`, or a ROS map_server
+/// `.yaml` (with its image beside it). `cell_size` downsamples to robot-footprint cells: metres
+/// per cell for a ROS map, map cells per side for a `.map` (see docs/maps.md).
+pub fn load(name_or_path: &str, cell_size: Option<f64>) -> Result<Terrain, TerrainError> {
     match SHIPPED.iter().find(|(n, _)| *n == name_or_path) {
-        Some((name, text)) => Terrain::parse_moving_ai(name, text),
-        None => Terrain::load(Path::new(name_or_path)),
+        Some((name, text)) => {
+            let terrain = Terrain::parse_moving_ai(name, text)?;
+            match cell_size {
+                Some(size) => terrain.downsample_by(size),
+                None => Ok(terrain),
+            }
+        }
+        None => Terrain::load_with_cell_size(Path::new(name_or_path), cell_size),
     }
 }
 
@@ -96,21 +108,21 @@ mod tests {
     #[test]
     fn every_shipped_map_loads() {
         for name in shipped_names() {
-            let terrain = load(name).unwrap();
+            let terrain = load(name, None).unwrap();
             assert!(terrain.free_cell_count() > 0, "{name}");
         }
     }
 
     #[test]
     fn starts_are_seeded_distinct_and_checked() {
-        let terrain = load("office").unwrap();
+        let terrain = load("office", None).unwrap();
         let a = choose_starts(&terrain, 8, &[], 3).unwrap();
         assert_eq!(a, choose_starts(&terrain, 8, &[], 3).unwrap());
         let mut sorted = a.clone();
         sorted.sort();
         sorted.dedup();
         assert_eq!(sorted.len(), 8);
-        let tiny = load("tiny-rooms").unwrap();
+        let tiny = load("tiny-rooms", None).unwrap();
         let err = choose_starts(&tiny, 10_000, &[], 1).unwrap_err();
         assert!(err.to_string().contains("do not fit"), "{err}");
         let blocked = (0..tiny.size().height)

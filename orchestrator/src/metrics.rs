@@ -2,13 +2,18 @@
 //!
 //! Definitions (also in docs/interface.md):
 //! - `free_cells`: free cells reachable from the start cells;
-//! - an iteration is one token round (every live robot makes at most one move); `iterations`
+//! - an iteration is one step in which every live robot makes at most one move: FAST's token
+//!   round, or for every other algorithm the world's step clock (`move_ms` per iteration); `iterations`
 //!   is the iteration in which the last reachable free cell was first visited, or the last
 //!   iteration begun if coverage did not complete;
 //! - a move is a change of cell; `redundant_moves` counts moves into an already-visited cell
 //!   (thesis 4.9.2 (b)); `redundancy_pct = 100 * redundant_moves / free_cells`;
 //! - `thesis_redundancy_pct` is eq. 5.3 as printed, `[(X + ΔX) / X] * 100` with X the free cells
 //!   and X + ΔX the total moves, i.e. `100 * total_moves / free_cells`;
+//! - `largest_region_pct_25`, `_50`, `_75`: when the visited cells first reach 25, 50 and 75% of
+//!   the free cells, the share (in %) of them that lie in the largest connected visited region,
+//!   regions joined by the robots' own 8-neighbour steps (thesis 5.7.3's claim that FAST leaves
+//!   structured, usable coverage, figures 5.5-5.7); null where coverage never got there;
 //! - `recovery_ms`: per failure, from the kill to the first token a survivor accepts in a ring
 //!   that excludes the dead robot (null when coverage completed before any recovery was needed).
 
@@ -16,7 +21,10 @@ use std::io::Write;
 use std::path::Path;
 
 use anyhow::Context;
-use coord::trace::TraceRecord;
+use std::collections::BTreeSet;
+
+use coord::grid::Cell;
+use coord::trace::{HostEvent, TraceEvent, TraceRecord};
 use serde::{Deserialize, Serialize};
 use sim_host::Failure;
 use wire::messages::world_to_orchestrator::TruthReport;
@@ -70,6 +78,12 @@ pub struct Metrics {
     pub failures: Vec<Failure>,
     /// One per failure, see the module doc.
     pub recovery_ms: Vec<Option<u64>>,
+    /// Share of visited cells in the largest visited region at 25% coverage.
+    pub largest_region_pct_25: Option<f64>,
+    /// The same at 50%.
+    pub largest_region_pct_50: Option<f64>,
+    /// The same at 75%.
+    pub largest_region_pct_75: Option<f64>,
 }
 
 /// How a run went, as a host reports it.
@@ -98,6 +112,8 @@ pub fn assemble(resolved: &Resolved, run: &RunOutcome<'_>) -> Metrics {
     let truth = run.truth;
     let (failures, recovery_ms) = sim_host::recovery_times(run.trace);
     let free = truth.free_cells.max(1) as f64;
+    let [largest_region_pct_25, largest_region_pct_50, largest_region_pct_75] =
+        largest_region_shares(&resolved.start_cells(), run.trace, truth.free_cells, [25, 50, 75]);
     Metrics {
         algorithm: resolved.algorithm.to_string(),
         map: resolved.map.clone(),
@@ -121,7 +137,63 @@ pub fn assemble(resolved: &Resolved, run: &RunOutcome<'_>) -> Metrics {
         beacon_timeout_ms: resolved.beacon_timeout_ms,
         failures,
         recovery_ms,
+        largest_region_pct_25,
+        largest_region_pct_50,
+        largest_region_pct_75,
     }
+}
+
+/// For each coverage level (in %), the share in % of the visited cells that lie in the largest
+/// 8-connected region of visited cells at the moment the visited count first reaches that level.
+pub fn largest_region_shares<const N: usize>(starts: &[Cell], trace: &[TraceRecord], free_cells: u64, levels_pct: [u64; N]) -> [Option<f64>; N] {
+    let mut shares = [None; N];
+    let mut visited: BTreeSet<Cell> = starts.iter().copied().collect();
+    let firsts = trace.iter().filter_map(|record| match &record.event {
+        TraceEvent::Host(HostEvent::Moved { to, redundant: false, .. }) => Some(*to),
+        _ => None,
+    });
+    let mut pending = levels_pct.iter().enumerate().peekable();
+    let mut check = |visited: &BTreeSet<Cell>, shares: &mut [Option<f64>; N]| {
+        while let Some((i, level)) = pending.peek() {
+            if (visited.len() as u64) * 100 < *level * free_cells.max(1) {
+                break;
+            }
+            shares[*i] = Some(round2(100.0 * largest_region(visited) as f64 / visited.len().max(1) as f64));
+            pending.next();
+        }
+    };
+    check(&visited, &mut shares);
+    for cell in firsts {
+        if visited.insert(cell) {
+            check(&visited, &mut shares);
+        }
+    }
+    shares
+}
+
+fn largest_region(cells: &BTreeSet<Cell>) -> usize {
+    let mut seen: BTreeSet<Cell> = BTreeSet::new();
+    let mut best = 0;
+    for start in cells {
+        if !seen.insert(*start) {
+            continue;
+        }
+        let mut size = 0;
+        let mut stack = vec![*start];
+        while let Some(cell) = stack.pop() {
+            size += 1;
+            for (dr, dc) in coord::grid::NEIGHBOUR_OFFSETS {
+                let (row, col) = (i32::from(cell.row) + dr, i32::from(cell.col) + dc);
+                let (Ok(row), Ok(col)) = (u16::try_from(row), u16::try_from(col)) else { continue };
+                let next = Cell::new(row, col);
+                if cells.contains(&next) && seen.insert(next) {
+                    stack.push(next);
+                }
+            }
+        }
+        best = best.max(size);
+    }
+    best
 }
 
 fn round2(x: f64) -> f64 {

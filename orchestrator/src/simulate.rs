@@ -3,14 +3,25 @@
 use std::time::Instant;
 
 use anyhow::Context;
+use coord::trace::TraceRecord;
 use sim_host::{EndReason, SimulationSetup};
+use world_server::Terrain;
 
 use crate::config::Resolved;
 use crate::metrics::{self, Metrics, RunOutcome};
 
 /// Runs the resolved configuration on the simulated host and writes the artifacts.
 pub fn simulate(resolved: &Resolved) -> anyhow::Result<Metrics> {
-    let terrain = crate::maps::load(&resolved.map).with_context(|| format!("loading map {}", resolved.map))?;
+    let terrain = crate::maps::load(&resolved.map, resolved.cell_size).with_context(|| format!("loading map {}", resolved.map))?;
+    let (metrics, trace) = simulate_on(resolved, terrain)?;
+    metrics::write_trace(&resolved.out, &trace)?;
+    metrics::write_metrics(&resolved.out, &metrics)?;
+    Ok(metrics)
+}
+
+/// Runs the resolved configuration on `terrain` (its map, already loaded) and returns the metrics
+/// and the trace without writing anything; sweeps call this once per run.
+pub fn simulate_on(resolved: &Resolved, terrain: Terrain) -> anyhow::Result<(Metrics, Vec<TraceRecord>)> {
     let setup = SimulationSetup {
         algorithm: resolved.algorithm,
         params: resolved.params.clone(),
@@ -49,7 +60,5 @@ pub fn simulate(resolved: &Resolved) -> anyhow::Result<Metrics> {
             trace: &outcome.trace,
         },
     );
-    metrics::write_trace(&resolved.out, &outcome.trace)?;
-    metrics::write_metrics(&resolved.out, &metrics)?;
-    Ok(metrics)
+    Ok((metrics, outcome.trace))
 }

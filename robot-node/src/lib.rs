@@ -1,7 +1,9 @@
 //! The robot node, the thesis's "Vrobot" (3.6.2.2): one robot's coordination node, its transport
-//! to its peers, and its body client.
+//! to its peers, and its body client; and, in the same host code, the central planner or station
+//! of the coverage algorithms that have one (CAC 4.5-4.8, Puig 4.3.3, BSA-CMI 5.8), which runs as
+//! its own process, `coverage-planner`.
 //!
-//! This process is a host and nothing more: it pumps a [`coord::coverage::fast::FastRobot`],
+//! This process is a host and nothing more: it pumps a [`coord::coverage::node::CoverageNode`],
 //! turning the node's outputs into messages (to peers, to the body in the world, to the
 //! orchestrator as telemetry) and incoming messages and timer expiries into the node's inputs.
 //! The body is the simulated one served by world-server; a real robot bridge would answer the same
@@ -9,15 +11,17 @@
 //!
 //! Start-up follows thesis 5.7.1: the node opens its inbox, reports `Ready` to the orchestrator
 //! (repeatedly, so a node started by hand before the orchestrator is fine), and receives the
-//! team and timing in `Start`. Peers that got their `Start` first may already be talking (the
-//! monitor's first token can overtake this node's `Start` on another connection): their messages
-//! are kept, up to [`EARLY_PEER_MESSAGES`], and handed to the node once it has started. Dropping
-//! them would cost a token-loss recovery and make the live run diverge from the simulated one.
+//! algorithm, team and timing in `Start`. Peers that got their `Start` first may already be
+//! talking (the monitor's first token can overtake this node's `Start` on another connection):
+//! their messages are kept, up to [`EARLY_PEER_MESSAGES`], and handed to the node once it has
+//! started. Dropping them would cost a token-loss recovery and make the live run diverge from the
+//! simulated one.
 
 use std::time::Duration;
 
 use anyhow::Context;
-use coord::coverage::fast::{FastConfig, FastEvent, FastRobot, Output};
+use coord::coverage::fast::FastEvent;
+use coord::coverage::node::{planner_node, robot_node, CoverageMessage, CoverageNode, NodeEvent, NodeOutput, Peer, PlannerSetup, RobotSetup};
 use coord::coverage::{BodyCommand, Rank};
 use coord::time::Millis;
 use tokio::time::Instant;
@@ -43,19 +47,39 @@ pub struct Args {
     pub transport: wire::host::TransportArgs,
 }
 
-/// Runs the node until the orchestrator stops it.
+/// The planner's command line.
+#[derive(Debug, clap::Parser)]
+#[command(name = "coverage-planner", about = "The central planner or station of a coverage fleet (CAC, Puig, BSA-CMI)")]
+pub struct PlannerArgs {
+    /// How the fleet talks.
+    #[command(flatten)]
+    pub transport: wire::host::TransportArgs,
+}
+
+/// Runs a robot node until the orchestrator stops it.
 pub async fn run(args: Args) -> anyhow::Result<()> {
-    let rank = Rank(args.rank);
-    let me = Endpoint::Robot(rank);
-    let directory = args.transport.directory(me).map_err(anyhow::Error::msg)?;
-    let mailbox = Mailbox::open(me, &directory).await.with_context(|| format!("opening the inbox of robot {rank}"))?;
-    let span = tracing::info_span!("robot", rank = rank.0);
-    NodeHost { mailbox, rank, epoch: Instant::now() }.serve().instrument(span).await
+    host(Peer::Robot(Rank(args.rank)), &args.transport).await
+}
+
+/// Runs the planner until the orchestrator stops it.
+pub async fn run_planner(args: PlannerArgs) -> anyhow::Result<()> {
+    host(Peer::Planner, &args.transport).await
+}
+
+async fn host(me: Peer, transport: &wire::host::TransportArgs) -> anyhow::Result<()> {
+    let endpoint = Endpoint::from(me);
+    let directory = transport.directory(endpoint).map_err(anyhow::Error::msg)?;
+    let mailbox = Mailbox::open(endpoint, &directory).await.with_context(|| format!("opening the inbox of {me}"))?;
+    let span = match me {
+        Peer::Robot(rank) => tracing::info_span!("robot", rank = rank.0),
+        Peer::Planner => tracing::info_span!("planner"),
+    };
+    NodeHost { mailbox, me, epoch: Instant::now() }.serve().instrument(span).await
 }
 
 struct NodeHost {
     mailbox: Mailbox,
-    rank: Rank,
+    me: Peer,
     epoch: Instant,
 }
 
@@ -70,6 +94,27 @@ impl NodeHost {
         }
     }
 
+    fn build(&self, start: Start) -> anyhow::Result<Box<dyn CoverageNode>> {
+        match self.me {
+            Peer::Robot(rank) => Ok(robot_node(
+                start.algorithm,
+                &RobotSetup {
+                    rank,
+                    team: start.team,
+                    size: start.size,
+                    preferred_direction: start.preferred_direction,
+                    fast_timing: start.timing,
+                    seed: start.seed,
+                    params: start.params,
+                },
+            )),
+            Peer::Planner => {
+                let setup = PlannerSetup { team: start.team, size: start.size, seed: start.seed, params: start.params };
+                planner_node(start.algorithm, &setup).with_context(|| format!("{} has no planner", start.algorithm))
+            }
+        }
+    }
+
     async fn serve(mut self) -> anyhow::Result<()> {
         let mut terminate =
             tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).context("installing the SIGTERM handler")?;
@@ -77,50 +122,44 @@ impl NodeHost {
         let Some(start) = self.await_start(&mut terminate, &mut early).await? else {
             return Ok(());
         };
-        tracing::info!(team = start.team.len(), "mission started");
+        tracing::info!(team = start.team.len(), algorithm = %start.algorithm, "mission started");
         let hold = Duration::from_millis(start.token_hold_ms);
-        let mut robot = FastRobot::new(FastConfig {
-            rank: self.rank,
-            team: start.team,
-            size: start.size,
-            preferred_direction: start.preferred_direction,
-            timing: start.timing,
-        });
-        robot.handle_start(self.now());
+        let mut node = self.build(start)?;
+        node.handle_start(self.now());
         for (from, message) in early {
-            robot.handle_peer_message(self.now(), from, message);
+            node.handle_message(self.now(), from, message);
         }
-        self.pump(&mut robot, hold).await;
+        self.pump(node.as_mut(), hold).await;
         loop {
-            let deadline = robot.poll_timeout().map(|t| self.epoch + Duration::from_millis(t.0));
+            let deadline = node.poll_timeout().map(|t| self.epoch + Duration::from_millis(t.0));
             tokio::select! {
                 received = self.mailbox.recv() => {
-                    let Some(received) = received else { anyhow::bail!("robot {}'s inbox closed", self.rank) };
+                    let Some(received) = received else { anyhow::bail!("the inbox of {} closed", self.me) };
                     let envelope = match received {
                         Ok(envelope) => envelope,
                         Err(error) => { tracing::warn!(%error, "dropping a malformed frame"); continue; }
                     };
                     let now = self.now();
-                    match (envelope.from, envelope.message) {
-                        (Endpoint::Robot(from), Message::RobotToRobot(message)) => robot.handle_peer_message(now, from, message),
-                        (_, Message::WorldToRobot(world_to_robot::Message::Sensed(reading))) => robot.handle_body_report(now, reading),
+                    match (envelope.from.as_peer(), envelope.message) {
+                        (Some(from), Message::RobotToRobot(message)) => node.handle_message(now, from, message),
+                        (_, Message::WorldToRobot(world_to_robot::Message::Sensed(reading))) => node.handle_body_report(now, reading),
                         (_, Message::WorldToRobot(world_to_robot::Message::Refused { reason })) => {
-                            anyhow::bail!("the world refused robot {}'s body command: {reason}", self.rank);
+                            anyhow::bail!("the world refused {}'s body command: {reason}", self.me);
                         }
                         (_, Message::OrchestratorToRobot(orchestrator_to_robot::Message::Stop)) => {
                             tracing::info!("stopped by the orchestrator");
                             return Ok(());
                         }
-                        (from, other) => tracing::warn!(%from, ?other, "unexpected message"),
+                        (_, other) => tracing::warn!(from = %envelope.from, ?other, "unexpected message"),
                     }
                 }
-                _ = sleep_until(deadline) => robot.handle_timeout(self.now()),
+                _ = sleep_until(deadline) => node.handle_timeout(self.now()),
                 _ = terminate.recv() => {
                     tracing::info!("SIGTERM: exiting");
                     return Ok(());
                 }
             }
-            self.pump(&mut robot, hold).await;
+            self.pump(node.as_mut(), hold).await;
         }
     }
 
@@ -129,23 +168,23 @@ impl NodeHost {
     async fn await_start(
         &mut self,
         terminate: &mut tokio::signal::unix::Signal,
-        early: &mut Vec<(Rank, coord::coverage::fast::FastMessage)>,
+        early: &mut Vec<(Peer, CoverageMessage)>,
     ) -> anyhow::Result<Option<Start>> {
-        let ready = Message::RobotToOrchestrator(robot_to_orchestrator::Message::Ready { rank: self.rank, pid: std::process::id() });
+        let ready = Message::RobotToOrchestrator(robot_to_orchestrator::Message::Ready { node: self.me, pid: std::process::id() });
         let mut ticker = tokio::time::interval(Duration::from_millis(500));
         loop {
             tokio::select! {
                 _ = ticker.tick() => self.send(Endpoint::Orchestrator, ready.clone()),
                 received = self.mailbox.recv() => match received {
-                    None => anyhow::bail!("robot {}'s inbox closed before the mission started", self.rank),
+                    None => anyhow::bail!("the inbox of {} closed before the mission started", self.me),
                     Some(Err(error)) => tracing::warn!(%error, "dropping a malformed frame"),
-                    Some(Ok(envelope)) => match (envelope.from, envelope.message) {
+                    Some(Ok(envelope)) => match (envelope.from.as_peer(), envelope.message) {
                         (_, Message::OrchestratorToRobot(orchestrator_to_robot::Message::Start(start))) => return Ok(Some(start)),
                         (_, Message::OrchestratorToRobot(orchestrator_to_robot::Message::Stop)) => return Ok(None),
-                        (Endpoint::Robot(from), Message::RobotToRobot(message)) if early.len() < EARLY_PEER_MESSAGES => {
+                        (Some(from), Message::RobotToRobot(message)) if early.len() < EARLY_PEER_MESSAGES => {
                             early.push((from, message));
                         }
-                        (from, other) => tracing::warn!(%from, ?other, "dropped before start"),
+                        (_, other) => tracing::warn!(from = %envelope.from, ?other, "dropped before start"),
                     },
                 },
                 _ = terminate.recv() => return Ok(None),
@@ -153,24 +192,29 @@ impl NodeHost {
         }
     }
 
-    /// Carries out everything the node asked for. After accepting the token the node pauses for
-    /// `hold`: the emulated computing time of a real robot's critical section.
-    async fn pump(&self, robot: &mut FastRobot, hold: Duration) {
-        while let Some(output) = robot.poll_output() {
+    /// Carries out everything the node asked for. After accepting the FAST token the node pauses
+    /// for `hold`: the emulated computing time of a real robot's critical section.
+    async fn pump(&self, node: &mut dyn CoverageNode, hold: Duration) {
+        while let Some(output) = node.poll_output() {
             match output {
-                Output::Send { to, message } => self.send(Endpoint::Robot(to), Message::RobotToRobot(message)),
-                Output::Body(BodyCommand::Sense) => {
-                    self.send(Endpoint::World, Message::RobotToWorld(robot_to_world::Message::Sense { rank: self.rank }));
+                NodeOutput::Send { to, message } => self.send(Endpoint::from(to), Message::RobotToRobot(message)),
+                NodeOutput::Body(command) => {
+                    let Peer::Robot(rank) = self.me else {
+                        tracing::error!(?command, "a planner asked for a body command; ignored");
+                        continue;
+                    };
+                    let message = match command {
+                        BodyCommand::Sense => robot_to_world::Message::Sense { rank },
+                        BodyCommand::MoveTo { cell, round } => robot_to_world::Message::MoveTo { rank, cell, round },
+                    };
+                    self.send(Endpoint::World, Message::RobotToWorld(message));
                 }
-                Output::Body(BodyCommand::MoveTo { cell, round }) => {
-                    self.send(Endpoint::World, Message::RobotToWorld(robot_to_world::Message::MoveTo { rank: self.rank, cell, round }));
-                }
-                Output::Event(event) => {
+                NodeOutput::Event(event) => {
                     tracing::debug!(t_ms = self.now().0, ?event, "event");
-                    let accepted = matches!(event, FastEvent::TokenAccepted { .. });
+                    let accepted = matches!(event, NodeEvent::Fast(FastEvent::TokenAccepted { .. }));
                     self.send(
                         Endpoint::Orchestrator,
-                        Message::RobotToOrchestrator(robot_to_orchestrator::Message::Event { rank: self.rank, event }),
+                        Message::RobotToOrchestrator(robot_to_orchestrator::Message::Event { node: self.me, event }),
                     );
                     if accepted && !hold.is_zero() {
                         // The critical section's computing time: the token is held, and a

@@ -4,6 +4,7 @@
 #![allow(clippy::expect_used)]
 
 use coord::coverage::fast::{FastTiming, PreferredDirection};
+use coord::coverage::node::{Algorithm, AlgorithmParams};
 use coord::grid::Cell;
 use criterion::{criterion_group, criterion_main, Criterion};
 use sim_host::{simulate, FaultSchedule, Kill, SimulationSetup};

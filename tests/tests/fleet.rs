@@ -49,7 +49,14 @@ fn live_fleets_cover_on_both_transports_and_match_the_simulated_host() {
             assert_eq!(metrics["host"], "processes");
             assert_eq!(metrics["transport"], transport);
             let sim = simulated(map, robots, &format!("sim-{label}"));
-            assert_eq!(metrics["iterations"], sim["iterations"], "{label}: live and simulated iterations differ");
+            // On a mismatch, say whether token timeouts (a stalled process) were involved.
+            let beacons = read_trace(&out).iter().filter(|r| format!("{:?}", r.event).contains("Beacon")).count();
+            assert_eq!(
+                metrics["iterations"],
+                sim["iterations"],
+                "{label}: live and simulated iterations differ ({beacons} beacon events; trace kept in {})",
+                out.display()
+            );
             assert_eq!(metrics["total_moves"], sim["total_moves"], "{label}: live and simulated moves differ");
             check_mutual_exclusion(&read_trace(&out)).unwrap();
             assert_fleet_gone(&out);

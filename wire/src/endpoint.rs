@@ -1,9 +1,10 @@
 //! Names of the processes of a fleet.
 
+use coord::coverage::node::Peer;
 use coord::coverage::Rank;
 use serde::{Deserialize, Serialize};
 
-/// One process of a fleet: the world, the orchestrator, or a robot node.
+/// One process of a fleet: the world, the orchestrator, a robot node, or the coverage planner.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
 pub enum Endpoint {
     /// The world-server.
@@ -12,6 +13,8 @@ pub enum Endpoint {
     Orchestrator,
     /// The robot node of this rank.
     Robot(Rank),
+    /// The central planner or station of the algorithms that have one.
+    Planner,
 }
 
 impl Endpoint {
@@ -21,6 +24,7 @@ impl Endpoint {
             Endpoint::World => "world".to_owned(),
             Endpoint::Orchestrator => "orchestrator".to_owned(),
             Endpoint::Robot(rank) => format!("robot-{}", rank.0),
+            Endpoint::Planner => "planner".to_owned(),
         }
     }
 
@@ -29,7 +33,28 @@ impl Endpoint {
         match name {
             "world" => Some(Endpoint::World),
             "orchestrator" => Some(Endpoint::Orchestrator),
+            "planner" => Some(Endpoint::Planner),
             _ => name.strip_prefix("robot-")?.parse().ok().map(|r| Endpoint::Robot(Rank(r))),
+        }
+    }
+}
+
+impl Endpoint {
+    /// The coverage node behind this endpoint, if it is one.
+    pub fn as_peer(self) -> Option<Peer> {
+        match self {
+            Endpoint::Robot(rank) => Some(Peer::Robot(rank)),
+            Endpoint::Planner => Some(Peer::Planner),
+            Endpoint::World | Endpoint::Orchestrator => None,
+        }
+    }
+}
+
+impl From<Peer> for Endpoint {
+    fn from(peer: Peer) -> Self {
+        match peer {
+            Peer::Robot(rank) => Endpoint::Robot(rank),
+            Peer::Planner => Endpoint::Planner,
         }
     }
 }

@@ -14,6 +14,7 @@ use coord::coverage::fast::{
     Acknowledgement, BeaconId, Epoch, FastEvent, FastMessage, FastTiming, PreferredDirection, RingConfig, Token, TokenStamp,
 };
 use coord::coverage::map::{CellState, CellUpdate};
+use coord::coverage::node::{Algorithm, AlgorithmParams, CoverageEvent, CoverageMessage, NodeEvent, Peer};
 use coord::coverage::{Rank, SenseReading};
 use coord::grid::{Cell, GridSize};
 use proptest::collection::vec;
@@ -191,8 +192,24 @@ fn truth_report() -> impl Strategy<Value = world_to_orchestrator::TruthReport> {
 // Strategies for each direction, the whole `Message` and `Endpoint`.
 // ---------------------------------------------------------------------------------------------
 
+/// FAST's messages; the other families' messages are covered by the decoder's no-panic property
+/// on arbitrary bytes only.
 fn robot_to_robot_message() -> impl Strategy<Value = robot_to_robot::Message> {
-    fast_message()
+    fast_message().prop_map(CoverageMessage::Fast)
+}
+
+fn peer() -> impl Strategy<Value = Peer> {
+    prop_oneof![rank().prop_map(Peer::Robot), Just(Peer::Planner)]
+}
+
+fn node_event() -> impl Strategy<Value = NodeEvent> {
+    prop_oneof![
+        fast_event().prop_map(NodeEvent::Fast),
+        option::of(cell()).prop_map(|cell| NodeEvent::Coverage(CoverageEvent::GoalSet { cell })),
+        (any::<usize>(), any::<usize>()).prop_map(|(clusters, robots)| NodeEvent::Coverage(CoverageEvent::PlanComputed { clusters, robots })),
+        text().prop_map(|what| NodeEvent::Coverage(CoverageEvent::Note { what })),
+        Just(NodeEvent::Coverage(CoverageEvent::Done)),
+    ]
 }
 
 fn robot_to_world_message() -> impl Strategy<Value = robot_to_world::Message> {
@@ -211,16 +228,19 @@ fn world_to_robot_message() -> impl Strategy<Value = world_to_robot::Message> {
 
 fn robot_to_orchestrator_message() -> impl Strategy<Value = robot_to_orchestrator::Message> {
     prop_oneof![
-        (rank(), any::<u32>()).prop_map(|(rank, pid)| robot_to_orchestrator::Message::Ready { rank, pid }),
-        (rank(), fast_event()).prop_map(|(rank, event)| robot_to_orchestrator::Message::Event { rank, event }),
+        (peer(), any::<u32>()).prop_map(|(node, pid)| robot_to_orchestrator::Message::Ready { node, pid }),
+        (peer(), node_event()).prop_map(|(node, event)| robot_to_orchestrator::Message::Event { node, event }),
     ]
 }
 
 fn orchestrator_to_robot_message() -> impl Strategy<Value = orchestrator_to_robot::Message> {
     prop_oneof![
-        (ranks(), grid_size(), preferred_direction(), fast_timing(), any::<u64>()).prop_map(
-            |(team, size, preferred_direction, timing, token_hold_ms)| {
+        (proptest::sample::select(Algorithm::ALL.to_vec()), any::<u64>(), ranks(), grid_size(), preferred_direction(), fast_timing(), any::<u64>()).prop_map(
+            |(algorithm, seed, team, size, preferred_direction, timing, token_hold_ms)| {
                 orchestrator_to_robot::Message::Start(orchestrator_to_robot::Start {
+                    algorithm,
+                    params: AlgorithmParams::default(),
+                    seed,
                     team,
                     size,
                     preferred_direction,
@@ -262,7 +282,7 @@ fn message() -> BoxedStrategy<Message> {
 }
 
 fn endpoint() -> impl Strategy<Value = Endpoint> {
-    prop_oneof![Just(Endpoint::World), Just(Endpoint::Orchestrator), rank().prop_map(Endpoint::Robot),]
+    prop_oneof![Just(Endpoint::World), Just(Endpoint::Orchestrator), Just(Endpoint::Planner), rank().prop_map(Endpoint::Robot),]
 }
 
 /// Fails to compile when a variant is added anywhere in [`Message`] (or [`Endpoint`]), as a
@@ -270,15 +290,22 @@ fn endpoint() -> impl Strategy<Value = Endpoint> {
 #[allow(dead_code)]
 fn every_variant_has_a_strategy(from: Endpoint, message: &Message) {
     match from {
-        Endpoint::World | Endpoint::Orchestrator | Endpoint::Robot(_) => {}
+        Endpoint::World | Endpoint::Orchestrator | Endpoint::Planner | Endpoint::Robot(_) => {}
     }
     match message {
         Message::RobotToRobot(m) => match m {
-            FastMessage::Token(_)
-            | FastMessage::Beacon { .. }
-            | FastMessage::Acknowledgement(_)
-            | FastMessage::BeaconResults { .. }
-            | FastMessage::RingConfig(_) => {}
+            CoverageMessage::Fast(
+                FastMessage::Token(_)
+                | FastMessage::Beacon { .. }
+                | FastMessage::Acknowledgement(_)
+                | FastMessage::BeaconResults { .. }
+                | FastMessage::RingConfig(_),
+            ) => {}
+            CoverageMessage::Yamauchi(_)
+            | CoverageMessage::Burgard(_)
+            | CoverageMessage::Puig(_)
+            | CoverageMessage::Cac(_)
+            | CoverageMessage::Bsa(_) => {}
         },
         Message::RobotToWorld(m) => match m {
             robot_to_world::Message::Sense { .. } | robot_to_world::Message::MoveTo { .. } => {}
@@ -288,7 +315,8 @@ fn every_variant_has_a_strategy(from: Endpoint, message: &Message) {
         },
         Message::RobotToOrchestrator(m) => match m {
             robot_to_orchestrator::Message::Ready { .. } => {}
-            robot_to_orchestrator::Message::Event { event, .. } => match event {
+            robot_to_orchestrator::Message::Event { event: NodeEvent::Coverage(_), .. } => {}
+            robot_to_orchestrator::Message::Event { event: NodeEvent::Fast(event), .. } => match event {
                 FastEvent::RoundStarted { .. }
                 | FastEvent::TokenAccepted { .. }
                 | FastEvent::TargetSelected { .. }
@@ -367,7 +395,7 @@ proptest! {
 
     #[test]
     fn round_trips_every_fast_event(from in endpoint(), rank in rank(), event in fast_event()) {
-        let m = robot_to_orchestrator::Message::Event { rank, event };
+        let m = robot_to_orchestrator::Message::Event { node: Peer::Robot(rank), event: NodeEvent::Fast(event) };
         assert_round_trip(from, Message::RobotToOrchestrator(m))?;
     }
 
@@ -497,6 +525,6 @@ fn an_oversized_message_is_not_encoded() {
         full_map: Some(vec![CellState::Visited; 5_000_000]),
         complete_by: None,
     };
-    let message = Message::RobotToRobot(FastMessage::Token(token));
+    let message = Message::RobotToRobot(CoverageMessage::Fast(FastMessage::Token(token)));
     assert!(matches!(encode(Endpoint::Robot(Rank(0)), &message), Err(FrameError::TooLarge(_))));
 }

@@ -12,6 +12,7 @@ use std::time::Duration;
 
 use anyhow::Context;
 use coord::coverage::Rank;
+use coord::coverage::node::WORLD_COUNTS_ROUND;
 use coord::grid::Cell;
 use tokio::time::Instant;
 use wire::messages::world_to_orchestrator::TruthReport;
@@ -92,6 +93,9 @@ pub async fn serve(mut world: World, mut mailbox: Mailbox, move_time: Duration) 
     let mut steps: BTreeMap<(Instant, u64), Rank> = BTreeMap::new();
     let mut step_id = 0u64;
     let mut completion_reported = false;
+    // The step clock of moves tagged WORLD_COUNTS_ROUND starts with the first body command, which
+    // the robots send when the mission starts.
+    let mut clock_epoch: Option<Instant> = None;
     let mut terminate =
         tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).context("installing the SIGTERM handler")?;
     loop {
@@ -103,6 +107,9 @@ pub async fn serve(mut world: World, mut mailbox: Mailbox, move_time: Duration) 
                     Ok(envelope) => envelope,
                     Err(error) => { tracing::warn!(%error, "dropping a malformed frame"); continue; }
                 };
+                if matches!(envelope.message, Message::RobotToWorld(_)) {
+                    clock_epoch.get_or_insert_with(Instant::now);
+                }
                 match envelope.message {
                     Message::RobotToWorld(robot_to_world::Message::Sense { rank }) => {
                         let reply = match world.sense(rank) {
@@ -112,6 +119,12 @@ pub async fn serve(mut world: World, mut mailbox: Mailbox, move_time: Duration) 
                         send(&mailbox, Endpoint::Robot(rank), Message::WorldToRobot(reply));
                     }
                     Message::RobotToWorld(robot_to_world::Message::MoveTo { rank, cell, round }) => {
+                        let round = if round == WORLD_COUNTS_ROUND {
+                            let elapsed = clock_epoch.map(|epoch| epoch.elapsed()).unwrap_or_default();
+                            (elapsed.as_millis() / move_time.as_millis().max(1)) as u64 + 1
+                        } else {
+                            round
+                        };
                         match world.begin_step(rank, cell, round) {
                             Ok(()) => {
                                 step_id += 1;

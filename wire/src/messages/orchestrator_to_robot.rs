@@ -1,13 +1,20 @@
 //! The orchestrator to a robot node: the network set-up of thesis 5.7.1, and shutdown.
 
 use coord::coverage::fast::{FastTiming, PreferredDirection};
+use coord::coverage::node::{Algorithm, AlgorithmParams};
 use coord::coverage::Rank;
 use coord::grid::GridSize;
 use serde::{Deserialize, Serialize};
 
 /// Everything a node needs to start the algorithm.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Start {
+    /// The coverage algorithm.
+    pub algorithm: Algorithm,
+    /// Its parameters.
+    pub params: AlgorithmParams,
+    /// Seed for the nodes' random number generators.
+    pub seed: u64,
     /// Every rank of the team.
     pub team: Vec<Rank>,
     /// The map's dimensions.
@@ -21,7 +28,7 @@ pub struct Start {
 }
 
 /// An orchestrator command.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub enum Message {
     /// Start the mission.
     Start(Start),

@@ -1,7 +1,6 @@
 //! Robot node to the orchestrator: readiness and the node's trace events.
 
-use coord::coverage::fast::FastEvent;
-use coord::coverage::Rank;
+use coord::coverage::node::{NodeEvent, Peer};
 use serde::{Deserialize, Serialize};
 
 /// A node report.
@@ -9,16 +8,16 @@ use serde::{Deserialize, Serialize};
 pub enum Message {
     /// The node's inbox is open; it waits for `Start`.
     Ready {
-        /// The node's rank.
-        rank: Rank,
+        /// Which node: a robot or the planner.
+        node: Peer,
         /// Its process id, for `fleet.json` (remote nodes report theirs too).
         pid: u32,
     },
     /// An event the node's algorithm reported.
     Event {
-        /// The node's rank.
-        rank: Rank,
+        /// Which node.
+        node: Peer,
         /// The event.
-        event: FastEvent,
+        event: NodeEvent,
     },
 }

@@ -1,4 +1,6 @@
-//! Robot node to robot node: the coordination algorithm's own messages.
+//! Between coverage nodes (robot nodes and the planner): the coordination algorithm's own
+//! messages, one variant per algorithm family.
 
-/// FAST's token, beacons, acknowledgements and ring configurations (thesis 5.6-5.7).
-pub type Message = coord::coverage::fast::FastMessage;
+/// FAST's token ring, the frontier baselines' broadcasts, the planners' allocations, BSA's
+/// auctions (thesis chapters 4 and 5).
+pub type Message = coord::coverage::node::CoverageMessage;

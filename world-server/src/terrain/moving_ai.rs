@@ -1,162 +1,12 @@
-//! The true static terrain of the grid world: which cells are free and which are blocked.
-//!
-//! The world server owns this ground truth; robots only learn it cell by cell through sensing
-//! (thesis 5.4: the environment is a grid of square cells, each either free or occupied by an
-//! obstacle). Terrain is loaded from the Moving AI `.map` benchmark format, the format of the
-//! three evaluation maps of thesis 5.9.1 (Free World, Outdoor, Office; 50x50 cells, free space a
-//! single connected component) shipped in `configs/maps/`, and of the public benchmark maps
-//! used in tests.
-//!
-//! # Format
-//!
-//! ```text
-//! type octile
-//! height 3
-//! width 4
-//! map
-//! ..@.
-//! .T..
-//! ....
-//! ```
-//!
-//! Header lines `type <anything>`, `height <H>` and `width <W>` (each exactly once, any order,
-//! blank lines ignored) precede a line `map`, followed by exactly `H` rows of exactly `W`
-//! characters. `.`, `G` and `S` are free; `@`, `O`, `T` and `W` (water) are blocked; any other
-//! character is an error. CRLF line endings, trailing whitespace and blank trailing lines are
-//! accepted. Both dimensions must lie in `1..=65535`. Every error carries the 1-based line number
-//! it was found on.
-//!
-//! Connectivity follows [`GridSize::steps`]: 8-neighbour moves without corner cutting, so the
-//! components computed here are exactly the regions a robot can reach.
+//! The Moving AI `.map` format (the parent module's docs give the grammar): the parser, the
+//! writer, and the file loader. The thesis's evaluation maps and the public benchmark maps use
+//! it; this module knows nothing about downsampling or the ROS format.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
-use coord::grid::{Cell, GridSize};
+use coord::grid::GridSize;
 
-/// The static terrain of a rectangular grid world.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct Terrain {
-    size: GridSize,
-    /// Row-major: `blocked[size.index(cell)]` is true for an obstacle cell.
-    blocked: Vec<bool>,
-    name: String,
-}
-
-/// Why a map could not be read or parsed.
-///
-/// Line numbers are 1-based lines of the map text (for [`Terrain::from_rows`], 1-based row
-/// numbers); columns are 1-based characters within the line.
-#[derive(Debug, thiserror::Error)]
-pub enum TerrainError {
-    /// The map file could not be read.
-    #[error("cannot read map file {}: {cause}", path.display())]
-    Io {
-        /// The file that was being read.
-        path: PathBuf,
-        /// The underlying IO error.
-        cause: std::io::Error,
-    },
-    /// The map file was read but its contents are malformed.
-    #[error("map file {}: {problem}", path.display())]
-    InFile {
-        /// The file that was being parsed.
-        path: PathBuf,
-        /// What was wrong with it.
-        problem: Box<TerrainError>,
-    },
-    /// A header line before `map` is not `type`, `height`, `width` or `map`.
-    #[error("line {line}: unknown header line `{text}` (expected `type`, `height`, `width` or `map`)")]
-    UnknownHeader {
-        /// Line number.
-        line: usize,
-        /// The offending line, trimmed.
-        text: String,
-    },
-    /// A header key appears twice.
-    #[error("line {line}: duplicate `{key}` header (first given on line {first})")]
-    DuplicateHeader {
-        /// Line number of the repetition.
-        line: usize,
-        /// The repeated key.
-        key: &'static str,
-        /// Line number of the first occurrence.
-        first: usize,
-    },
-    /// A `height` or `width` value is not a non-negative integer.
-    #[error("line {line}: invalid {key} `{value}`: expected a whole number")]
-    InvalidDimension {
-        /// Line number.
-        line: usize,
-        /// `height` or `width`.
-        key: &'static str,
-        /// The value as written.
-        value: String,
-    },
-    /// A `height` or `width` is zero or larger than 65535.
-    #[error("line {line}: {key} {value} is out of range (must be 1..=65535)")]
-    DimensionOutOfRange {
-        /// Line number (for [`Terrain::from_rows`], 1).
-        line: usize,
-        /// `height` or `width`.
-        key: &'static str,
-        /// The value given.
-        value: u64,
-    },
-    /// The `map` line was reached (or the text ended) without a required header key.
-    #[error("line {line}: missing `{key}` header before the `map` line")]
-    MissingHeader {
-        /// Line number of the `map` line, or of the end of the text.
-        line: usize,
-        /// The missing key.
-        key: &'static str,
-    },
-    /// The text ended before the `map` line.
-    #[error("line {line}: text ended before the `map` line")]
-    MissingMapLine {
-        /// The line number just past the last line.
-        line: usize,
-    },
-    /// A grid row does not have exactly `width` characters.
-    #[error("line {line}: row {row} has {found} cells, expected {expected}")]
-    RowLength {
-        /// Line number.
-        line: usize,
-        /// 1-based grid row.
-        row: usize,
-        /// The declared width.
-        expected: usize,
-        /// The number of characters found (after trimming trailing whitespace).
-        found: usize,
-    },
-    /// A grid row contains a character that is neither a free nor a blocked terrain code.
-    #[error("line {line}, column {column}: unknown terrain character {ch:?} (free: . G S; blocked: @ O T W)")]
-    UnknownChar {
-        /// Line number.
-        line: usize,
-        /// 1-based column.
-        column: usize,
-        /// The character found.
-        ch: char,
-    },
-    /// The text ended before `height` rows were read.
-    #[error("line {line}: expected {expected} rows, found only {found}")]
-    MissingRows {
-        /// The line number just past the last line.
-        line: usize,
-        /// The declared height.
-        expected: usize,
-        /// Rows actually present.
-        found: usize,
-    },
-    /// A non-blank line follows the last declared row.
-    #[error("line {line}: unexpected text after the last of {height} rows")]
-    ExtraRow {
-        /// Line number.
-        line: usize,
-        /// The declared height.
-        height: usize,
-    },
-}
+use super::{Terrain, TerrainError};
 
 /// Classifies one terrain character: `Some(true)` blocked, `Some(false)` free, `None` unknown.
 fn blocked_char(ch: char) -> Option<bool> {
@@ -187,6 +37,14 @@ fn parse_row(line: usize, row: usize, text: &str, width: usize, blocked: &mut Ve
         blocked.push(b);
     }
     Ok(())
+}
+
+/// Reads and parses a Moving AI `.map` file; the terrain is named after the file stem. Every
+/// error names `path`.
+pub(super) fn load(path: &Path) -> Result<Terrain, TerrainError> {
+    let text = std::fs::read_to_string(path).map_err(|cause| TerrainError::Io { path: path.to_owned(), cause })?;
+    let name = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    Terrain::parse_moving_ai(&name, &text).map_err(|e| TerrainError::InFile { path: path.to_owned(), problem: Box::new(e) })
 }
 
 impl Terrain {
@@ -267,15 +125,6 @@ impl Terrain {
         Ok(Terrain { size, blocked, name: name.to_owned() })
     }
 
-    /// Reads and parses a Moving AI `.map` file; the terrain is named after the file stem.
-    ///
-    /// Every error names `path`.
-    pub fn load(path: &Path) -> Result<Terrain, TerrainError> {
-        let text = std::fs::read_to_string(path).map_err(|cause| TerrainError::Io { path: path.to_owned(), cause })?;
-        let name = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
-        Self::parse_moving_ai(&name, &text).map_err(|e| TerrainError::InFile { path: path.to_owned(), problem: Box::new(e) })
-    }
-
     /// Builds terrain from grid rows alone (no header), using the `.map` character codes.
     ///
     /// Errors number rows from 1 as "lines". An empty slice or empty rows are out of range.
@@ -289,66 +138,6 @@ impl Terrain {
             parse_row(i + 1, i, row, usize::from(width), &mut blocked)?;
         }
         Ok(Terrain { size, blocked, name: name.to_owned() })
-    }
-
-    /// The terrain's label (the file stem for [`Terrain::load`]).
-    pub fn name(&self) -> &str {
-        &self.name
-    }
-
-    /// The grid dimensions.
-    pub fn size(&self) -> GridSize {
-        self.size
-    }
-
-    /// Whether `cell` is inside the grid and free of obstacles.
-    pub fn is_free(&self, cell: Cell) -> bool {
-        self.size.contains(cell) && !self.blocked[self.size.index(cell)]
-    }
-
-    /// The number of free cells.
-    pub fn free_cell_count(&self) -> usize {
-        self.blocked.iter().filter(|b| !**b).count()
-    }
-
-    /// Connected components of free space under the stepping rule, largest first (ties: the one
-    /// containing the smallest cell first); each a sorted `Vec<Cell>`.
-    pub fn components(&self) -> Vec<Vec<Cell>> {
-        let size = self.size;
-        let passable = |c: Cell| self.is_free(c);
-        let mut seen = vec![false; size.cell_count()];
-        let mut components = Vec::new();
-        let mut stack = Vec::new();
-        // Scanning in row-major order discovers components in order of their smallest cell.
-        for start in 0..size.cell_count() {
-            if seen[start] || self.blocked[start] {
-                continue;
-            }
-            seen[start] = true;
-            stack.push(size.cell_at(start));
-            let mut members = Vec::new();
-            while let Some(cell) = stack.pop() {
-                members.push(cell);
-                for next in size.steps(cell, &passable) {
-                    let idx = size.index(next);
-                    if !seen[idx] {
-                        seen[idx] = true;
-                        stack.push(next);
-                    }
-                }
-            }
-            members.sort_unstable();
-            components.push(members);
-        }
-        // Stable: equal sizes keep discovery (smallest-cell) order.
-        components.sort_by_key(|c| std::cmp::Reverse(c.len()));
-        components
-    }
-
-    /// Row-major membership mask of the component containing `cell` (all false if `cell` is
-    /// blocked or outside the grid).
-    pub fn component_of(&self, cell: Cell) -> Vec<bool> {
-        self.size.component(cell, &|c: Cell| self.is_free(c))
     }
 
     /// Writes the terrain in Moving AI `.map` format (`\n` line endings, free cells as `.`,
@@ -368,6 +157,10 @@ impl Terrain {
 #[cfg(test)]
 #[allow(clippy::unwrap_used, clippy::expect_used)]
 mod tests {
+    use std::path::{Path, PathBuf};
+
+    use coord::grid::{Cell, GridSize};
+
     use super::*;
 
     const SMALL: &str = "type octile\nheight 3\nwidth 4\nmap\n..@.\n.T..\nGS.W\n";
@@ -451,41 +244,6 @@ mod tests {
         let back = Terrain::parse_moving_ai("small", &text).unwrap();
         assert_eq!(back, t);
         assert_eq!(back.to_moving_ai(), text);
-    }
-
-    #[test]
-    fn components_largest_first_and_no_corner_cutting() {
-        // Left region 2x2 = 4 cells, right region 3x2 = 6 cells, and an isolated single cell.
-        let t = Terrain::from_rows(
-            "two",
-            &[
-                "..@...", //
-                "..@...", //
-                "@@@@@@", //
-                "@@@@@.", //
-            ],
-        )
-        .unwrap();
-        let comps = t.components();
-        assert_eq!(comps.iter().map(Vec::len).collect::<Vec<_>>(), vec![6, 4, 1]);
-        assert_eq!(comps[0][0], Cell::new(0, 3));
-        assert_eq!(comps[1], vec![Cell::new(0, 0), Cell::new(0, 1), Cell::new(1, 0), Cell::new(1, 1)]);
-        let mask = t.component_of(Cell::new(1, 1));
-        assert_eq!(mask.iter().filter(|m| **m).count(), 4);
-        assert!(mask[t.size().index(Cell::new(0, 0))]);
-        assert!(!mask[t.size().index(Cell::new(0, 3))]);
-        assert!(t.component_of(Cell::new(0, 2)).iter().all(|m| !m));
-        assert!(t.component_of(Cell::new(9, 9)).iter().all(|m| !m));
-        // Two free cells meeting only at a corner are not connected.
-        let diag = Terrain::from_rows("d", &[".@", "@."]).unwrap();
-        assert_eq!(diag.components().len(), 2);
-    }
-
-    #[test]
-    fn ties_break_by_smallest_cell() {
-        let t = Terrain::from_rows("tie", &["..@..", "@@@@@", "..@.."]).unwrap();
-        let firsts: Vec<Cell> = t.components().iter().map(|c| c[0]).collect();
-        assert_eq!(firsts, vec![Cell::new(0, 0), Cell::new(0, 3), Cell::new(2, 0), Cell::new(2, 3)]);
     }
 
     #[test]

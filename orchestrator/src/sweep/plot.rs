@@ -1,0 +1,531 @@
+//! SVG line plots of a sweep, in the manner of the thesis's result figures.
+//!
+//! Figures 4.13-4.18 (section 4.9.2) and 5.8-5.13 (section 5.9.1) plot, for each map, completion
+//! time and percentage redundancy against the number of robots, one line with markers per
+//! algorithm. [`sweep_plots`] draws the same two plots per map from a sweep's runs, adding the
+//! sample standard deviation as an error bar, which the thesis does not show.
+//!
+//! The SVG is written by hand: a few lines, markers and labels do not justify a plotting crate,
+//! and plain text output keeps the plots byte-for-byte reproducible from the same rows. This module
+//! only builds strings; the caller writes the files.
+
+use std::fmt::Write as _;
+
+use super::report::RunRow;
+use super::stats::{mean, sample_sd};
+
+const WIDTH: f64 = 720.0;
+const HEIGHT: f64 = 450.0;
+const LEFT: f64 = 80.0;
+/// Room on the right for the legend.
+const RIGHT: f64 = 550.0;
+const TOP: f64 = 50.0;
+const BOTTOM: f64 = 385.0;
+const MARKER: f64 = 4.5;
+/// Distinguishable colours (the "category10" palette); markers differ too, so the plots survive
+/// greyscale printing.
+const COLOURS: [&str; 8] = ["#1f77b4", "#d62728", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f"];
+
+/// A point of a series: (x, mean, sd).
+pub type Point = (f64, f64, f64);
+
+/// A named series of points, drawn as one line.
+pub type Series = (String, Vec<Point>);
+
+/// A point after cleaning: the error bar only where it can be drawn.
+type Cleaned<'a> = (&'a str, Vec<(f64, f64, Option<f64>)>);
+
+/// A line plot of `series`, each a name and its points `(x, mean, sd)`, the sd drawn as an error
+/// bar of ±sd. Points with a non-finite x or mean are left out; a non-finite or non-positive sd
+/// draws no bar. The axes span the data (with error bars) rounded out to tick steps, and a
+/// single point or a zero range is widened so that nothing divides by zero.
+pub fn line_plot_svg(title: &str, x_label: &str, y_label: &str, series: &[Series]) -> String {
+    let cleaned: Vec<Cleaned<'_>> = series
+        .iter()
+        .map(|(name, points)| {
+            let mut kept: Vec<(f64, f64, Option<f64>)> = points
+                .iter()
+                .filter(|(x, y, _)| x.is_finite() && y.is_finite())
+                .map(|(x, y, sd)| (*x, *y, if sd.is_finite() && *sd > 0.0 { Some(*sd) } else { None }))
+                .collect();
+            kept.sort_by(|a, b| a.0.total_cmp(&b.0));
+            (name.as_str(), kept)
+        })
+        .collect();
+
+    let xs: Vec<f64> = cleaned.iter().flat_map(|(_, points)| points.iter().map(|(x, _, _)| *x)).collect();
+    let ys: Vec<f64> = cleaned
+        .iter()
+        .flat_map(|(_, points)| points.iter().flat_map(|(_, y, sd)| [*y - sd.unwrap_or(0.0), *y + sd.unwrap_or(0.0)]))
+        .collect();
+    let x_axis = Axis::for_x(&xs);
+    let y_axis = Axis::for_values(&ys);
+    let to_x = |x: f64| LEFT + (x - x_axis.low) / (x_axis.high - x_axis.low) * (RIGHT - LEFT);
+    let to_y = |y: f64| BOTTOM - (y - y_axis.low) / (y_axis.high - y_axis.low) * (BOTTOM - TOP);
+
+    let mut svg = String::new();
+    // `write!` into a String cannot fail; its Result is discarded throughout.
+    let _ = writeln!(svg, r#"<?xml version="1.0" encoding="UTF-8"?>"#);
+    let _ = writeln!(
+        svg,
+        r#"<svg xmlns="http://www.w3.org/2000/svg" width="{WIDTH}" height="{HEIGHT}" viewBox="0 0 {WIDTH} {HEIGHT}" font-family="sans-serif" font-size="12">"#
+    );
+    let _ = writeln!(svg, r#"<rect x="0" y="0" width="{WIDTH}" height="{HEIGHT}" fill="white"/>"#);
+    let _ = writeln!(
+        svg,
+        r#"<text x="{:.1}" y="28" text-anchor="middle" font-size="15" font-weight="bold">{}</text>"#,
+        (LEFT + RIGHT) / 2.0,
+        escape(title)
+    );
+
+    // Grid and ticks first, so that the data is drawn over them.
+    for tick in &y_axis.ticks {
+        let y = to_y(*tick);
+        let _ = writeln!(svg, r##"<line x1="{LEFT}" y1="{y:.2}" x2="{RIGHT}" y2="{y:.2}" stroke="#dddddd"/>"##);
+        let _ = writeln!(svg, r#"<text x="{:.1}" y="{:.2}" text-anchor="end">{}</text>"#, LEFT - 6.0, y + 4.0, y_axis.label(*tick));
+    }
+    for tick in &x_axis.ticks {
+        let x = to_x(*tick);
+        let _ = writeln!(svg, r#"<line x1="{x:.2}" y1="{BOTTOM}" x2="{x:.2}" y2="{:.1}" stroke="black"/>"#, BOTTOM + 5.0);
+        let _ = writeln!(svg, r#"<text x="{x:.2}" y="{:.1}" text-anchor="middle">{}</text>"#, BOTTOM + 18.0, x_axis.label(*tick));
+    }
+    let _ = writeln!(svg, r#"<polyline points="{LEFT},{TOP} {LEFT},{BOTTOM} {RIGHT},{BOTTOM}" fill="none" stroke="black" class="axes"/>"#);
+    let _ =
+        writeln!(svg, r#"<text x="{:.1}" y="{:.1}" text-anchor="middle">{}</text>"#, (LEFT + RIGHT) / 2.0, BOTTOM + 40.0, escape(x_label));
+    let _ = writeln!(
+        svg,
+        r#"<text x="20" y="{middle:.1}" text-anchor="middle" transform="rotate(-90 20 {middle:.1})">{}</text>"#,
+        escape(y_label),
+        middle = (TOP + BOTTOM) / 2.0
+    );
+
+    for (index, (name, points)) in cleaned.iter().enumerate() {
+        let colour = COLOURS[index % COLOURS.len()];
+        let _ = writeln!(svg, r#"<g class="series" stroke="{colour}" fill="{colour}">"#);
+        let _ = writeln!(svg, "<title>{}</title>", escape(name));
+        for (x, y, sd) in points {
+            if let Some(sd) = sd {
+                let (px, low, high) = (to_x(*x), to_y(y - sd), to_y(y + sd));
+                let _ = writeln!(svg, r#"<line x1="{px:.2}" y1="{low:.2}" x2="{px:.2}" y2="{high:.2}"/>"#);
+                for end in [low, high] {
+                    let _ = writeln!(svg, r#"<line x1="{:.2}" y1="{end:.2}" x2="{:.2}" y2="{end:.2}"/>"#, px - 4.0, px + 4.0);
+                }
+            }
+        }
+        let coordinates: Vec<String> = points.iter().map(|(x, y, _)| format!("{:.2},{:.2}", to_x(*x), to_y(*y))).collect();
+        let _ = writeln!(svg, r#"<polyline points="{}" fill="none" stroke-width="2"/>"#, coordinates.join(" "));
+        for (x, y, _) in points {
+            let _ = writeln!(svg, "{}", marker(index, to_x(*x), to_y(*y)));
+        }
+        let _ = writeln!(svg, "</g>");
+    }
+
+    // The legend, one entry per series in the given order, beside the plot as in the thesis.
+    for (index, (name, _)) in cleaned.iter().enumerate() {
+        let colour = COLOURS[index % COLOURS.len()];
+        let y = TOP + 10.0 + 22.0 * index as f64;
+        let (start, end) = (RIGHT + 20.0, RIGHT + 50.0);
+        let _ = writeln!(svg, r#"<g class="legend" stroke="{colour}" fill="{colour}">"#);
+        let _ = writeln!(svg, r#"<line x1="{start}" y1="{y:.1}" x2="{end}" y2="{y:.1}" stroke-width="2"/>"#);
+        let _ = writeln!(svg, "{}", marker(index, (start + end) / 2.0, y));
+        let _ = writeln!(svg, r#"<text x="{:.1}" y="{:.1}" stroke="none" fill="black">{}</text>"#, end + 8.0, y + 4.0, escape(name));
+        let _ = writeln!(svg, "</g>");
+    }
+    let _ = writeln!(svg, "</svg>");
+    svg
+}
+
+/// Per map, in first-seen order, a completion-time plot and a redundancy plot against the number
+/// of robots, one series per algorithm (first-seen order) over its completed runs: the pairs
+/// (file name, SVG), file names like `office-iterations.svg`.
+pub fn sweep_plots(rows: &[RunRow]) -> Vec<(String, String)> {
+    let mut plots = Vec::new();
+    let mut used_stems: Vec<String> = Vec::new();
+    let algorithms = first_seen(rows.iter().map(|row| row.algorithm.as_str()));
+    for map in first_seen(rows.iter().map(|row| row.map.as_str())) {
+        let stem = unique_stem(&file_stem(map), &used_stems);
+        used_stems.push(stem.clone());
+        let in_map: Vec<&RunRow> = rows.iter().filter(|row| row.map == map).collect();
+        let plotted = [
+            ("iterations", "Completion time measured in the", "Completion time (iterations)", metric_iterations as fn(&RunRow) -> f64),
+            ("redundancy", "Percentage redundancy measured in the", "Redundancy (%)", metric_redundancy),
+        ];
+        for (suffix, caption, y_label, value) in plotted {
+            let series: Vec<Series> = algorithms
+                .iter()
+                .filter(|algorithm| in_map.iter().any(|row| row.algorithm == **algorithm))
+                .map(|algorithm| (algorithm.to_string(), points(&in_map, algorithm, value)))
+                .collect();
+            let svg = line_plot_svg(&format!("{caption} {} map", display_name(map)), "Number of robots", y_label, &series);
+            plots.push((format!("{stem}-{suffix}.svg"), svg));
+        }
+    }
+    plots
+}
+
+fn metric_iterations(row: &RunRow) -> f64 {
+    row.iterations as f64
+}
+
+fn metric_redundancy(row: &RunRow) -> f64 {
+    row.redundancy_pct
+}
+
+/// (robots, mean, sd) per team size, ascending, over the completed runs; team sizes where no run
+/// completed are left out rather than drawn at zero.
+fn points(rows: &[&RunRow], algorithm: &str, value: fn(&RunRow) -> f64) -> Vec<Point> {
+    let mut sizes: Vec<u16> = rows.iter().filter(|row| row.algorithm == algorithm).map(|row| row.robots).collect();
+    sizes.sort_unstable();
+    sizes.dedup();
+    sizes
+        .into_iter()
+        .filter_map(|robots| {
+            let values: Vec<f64> = rows
+                .iter()
+                .filter(|row| row.algorithm == algorithm && row.robots == robots && row.succeeded())
+                .map(|row| value(row))
+                .collect();
+            let centre = mean(&values)?;
+            Some((f64::from(robots), centre, sample_sd(&values).unwrap_or(0.0)))
+        })
+        .collect()
+}
+
+/// A map is named as given, possibly a path such as `maps/office.map`; a title wants only `office`.
+fn display_name(map: &str) -> &str {
+    let last = map.rsplit(['/', '\\']).next().unwrap_or(map);
+    last.strip_suffix(".map").unwrap_or(last)
+}
+
+/// The display name restricted to characters that are safe in a file name everywhere.
+fn file_stem(map: &str) -> String {
+    let stem: String = display_name(map).chars().map(|c| if c.is_ascii_alphanumeric() || c == '-' || c == '_' { c } else { '_' }).collect();
+    if stem.is_empty() {
+        "map".to_owned()
+    } else {
+        stem
+    }
+}
+
+/// Two maps in different folders may share a stem; the later one gets a numeric suffix rather
+/// than overwriting the earlier one's plots.
+fn unique_stem(stem: &str, used: &[String]) -> String {
+    if !used.iter().any(|taken| taken == stem) {
+        return stem.to_owned();
+    }
+    // Among len + 1 candidates at least one is free, since `used` holds only len names.
+    (2..=used.len() + 2).map(|k| format!("{stem}-{k}")).find(|candidate| !used.contains(candidate)).unwrap_or_else(|| stem.to_owned())
+}
+
+fn first_seen<'a>(names: impl Iterator<Item = &'a str>) -> Vec<&'a str> {
+    let mut seen: Vec<&str> = Vec::new();
+    for name in names {
+        if !seen.contains(&name) {
+            seen.push(name);
+        }
+    }
+    seen
+}
+
+/// A filled marker whose shape cycles with the series, like the spreadsheet charts in the thesis.
+fn marker(index: usize, x: f64, y: f64) -> String {
+    let r = MARKER;
+    match index % 4 {
+        0 => format!(r#"<circle cx="{x:.2}" cy="{y:.2}" r="{r}"/>"#),
+        1 => format!(r#"<rect x="{:.2}" y="{:.2}" width="{:.1}" height="{:.1}"/>"#, x - r, y - r, 2.0 * r, 2.0 * r),
+        2 => format!(r#"<polygon points="{x:.2},{:.2} {:.2},{:.2} {:.2},{:.2}"/>"#, y - r, x - r, y + r, x + r, y + r),
+        _ => format!(r#"<polygon points="{x:.2},{:.2} {:.2},{y:.2} {x:.2},{:.2} {:.2},{y:.2}"/>"#, y - r, x + r, y + r, x - r),
+    }
+}
+
+/// An axis range and its ticks.
+struct Axis {
+    low: f64,
+    high: f64,
+    ticks: Vec<f64>,
+    /// Decimals needed to tell the ticks apart.
+    decimals: usize,
+}
+
+impl Axis {
+    /// The thesis's x axes are team sizes, a handful of integers: tick every one of them. Other
+    /// data gets round ticks. Either way the range is padded so that no marker sits on an axis.
+    fn for_x(values: &[f64]) -> Axis {
+        let mut distinct: Vec<f64> = values.to_vec();
+        distinct.sort_by(f64::total_cmp);
+        distinct.dedup();
+        if distinct.len() >= 2 && distinct.len() <= 12 && distinct.iter().all(|x| x.fract() == 0.0) {
+            let (low, high) = (distinct[0], distinct[distinct.len() - 1]);
+            let pad = (high - low) * 0.05;
+            return Axis { low: low - pad, high: high + pad, ticks: distinct, decimals: 0 };
+        }
+        if let [only] = distinct.as_slice() {
+            return Axis { low: only - 1.0, high: only + 1.0, ticks: vec![*only], decimals: decimals_of(*only) };
+        }
+        Axis::for_values(values)
+    }
+
+    /// Round ticks (steps of 1, 2 or 5 times a power of ten, about five of them) enclosing the values.
+    fn for_values(values: &[f64]) -> Axis {
+        let finite = values.iter().copied().filter(|v| v.is_finite());
+        let (mut low, mut high) = finite.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| (lo.min(v), hi.max(v)));
+        if low > high {
+            (low, high) = (0.0, 1.0);
+        }
+        if high - low <= f64::EPSILON * low.abs().max(high.abs()).max(1.0) {
+            let widen = (low.abs() * 0.1).max(1.0);
+            (low, high) = (low - widen, high + widen);
+        }
+        let step = nice_step((high - low) / 5.0);
+        let first = (low / step).floor();
+        let last = (high / step).ceil();
+        let ticks: Vec<f64> = (0..=((last - first) as usize)).map(|k| (first + k as f64) * step).collect();
+        let decimals = if step >= 1.0 { 0 } else { (-step.log10().floor()) as usize };
+        Axis { low: first * step, high: last * step, ticks, decimals }
+    }
+
+    fn label(&self, value: f64) -> String {
+        // Rounding may leave -0.0 near zero, which would print as "-0".
+        let value = if value.abs() < 1e-12 { 0.0 } else { value };
+        format!("{value:.*}", self.decimals)
+    }
+}
+
+fn decimals_of(value: f64) -> usize {
+    if value.fract() == 0.0 {
+        0
+    } else {
+        2
+    }
+}
+
+/// The smallest of 1, 2, 5 or 10 times a power of ten that is at least `rough`.
+fn nice_step(rough: f64) -> f64 {
+    let magnitude = 10f64.powf(rough.log10().floor());
+    let fraction = rough / magnitude;
+    let nice = if fraction <= 1.0 {
+        1.0
+    } else if fraction <= 2.0 {
+        2.0
+    } else if fraction <= 5.0 {
+        5.0
+    } else {
+        10.0
+    };
+    nice * magnitude
+}
+
+/// Text and attribute values may contain the five XML special characters.
+fn escape(text: &str) -> String {
+    let mut escaped = String::with_capacity(text.len());
+    for c in text.chars() {
+        match c {
+            '&' => escaped.push_str("&amp;"),
+            '<' => escaped.push_str("&lt;"),
+            '>' => escaped.push_str("&gt;"),
+            '"' => escaped.push_str("&quot;"),
+            '\'' => escaped.push_str("&apos;"),
+            // Control characters other than tab and newline are not allowed in XML 1.0 at all.
+            c if c.is_control() && c != '\t' && c != '\n' => escaped.push(' '),
+            c => escaped.push(c),
+        }
+    }
+    escaped
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::expect_used)]
+mod tests {
+    use super::*;
+
+    /// A small well-formedness check: one root, tags balance, attributes are quoted, text and
+    /// attribute values contain no raw `<` and only the five predefined entities.
+    fn assert_well_formed(svg: &str) {
+        let mut rest = svg.trim_start();
+        if let Some(after) = rest.strip_prefix("<?xml") {
+            rest = &after[after.find("?>").expect("unterminated declaration") + 2..];
+        }
+        let mut open: Vec<&str> = Vec::new();
+        let mut roots = 0;
+        while let Some(start) = rest.find('<') {
+            check_text(&rest[..start]);
+            assert!(!open.is_empty() || rest[..start].trim().is_empty(), "text outside the root");
+            let end = start + rest[start..].find('>').expect("unterminated tag");
+            let tag = &rest[start + 1..end];
+            rest = &rest[end + 1..];
+            if let Some(name) = tag.strip_prefix('/') {
+                assert_eq!(open.pop(), Some(name.trim()), "mismatched </{name}>");
+                continue;
+            }
+            let self_closing = tag.ends_with('/');
+            let body = tag.trim_end_matches('/');
+            let name = body.split_whitespace().next().expect("empty tag");
+            assert!(name.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == ':'), "bad tag name {name:?}");
+            check_attributes(&body[name.len()..]);
+            if open.is_empty() {
+                roots += 1;
+            }
+            if !self_closing {
+                open.push(name);
+            }
+        }
+        check_text(rest);
+        assert!(rest.trim().is_empty(), "text after the root");
+        assert!(open.is_empty(), "unclosed {open:?}");
+        assert_eq!(roots, 1);
+    }
+
+    fn check_attributes(mut attributes: &str) {
+        loop {
+            attributes = attributes.trim_start();
+            if attributes.is_empty() {
+                return;
+            }
+            let equals = attributes.find("=\"").expect("attribute without a quoted value");
+            let name = &attributes[..equals];
+            assert!(name.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == ':'), "bad attribute name {name:?}");
+            let value_start = equals + 2;
+            let value_end = value_start + attributes[value_start..].find('"').expect("unterminated attribute");
+            check_text(&attributes[value_start..value_end]);
+            attributes = &attributes[value_end + 1..];
+        }
+    }
+
+    fn check_text(text: &str) {
+        assert!(!text.contains('<'), "raw < in {text:?}");
+        for (index, _) in text.match_indices('&') {
+            let entity = &text[index..];
+            assert!(["&amp;", "&lt;", "&gt;", "&quot;", "&apos;"].iter().any(|known| entity.starts_with(known)), "raw & in {text:?}");
+        }
+    }
+
+    fn assert_no_non_numbers(svg: &str) {
+        for bad in ["NaN", "inf"] {
+            assert!(!svg.contains(bad), "{bad} in\n{svg}");
+        }
+    }
+
+    fn series(name: &str, points: &[Point]) -> Series {
+        (name.to_owned(), points.to_vec())
+    }
+
+    #[test]
+    fn plot_is_well_formed_with_one_polyline_per_series_and_a_legend() {
+        let data = [
+            series("FAST", &[(2.0, 600.0, 20.0), (4.0, 320.0, 15.0), (6.0, 230.0, 9.0), (8.0, 180.0, 7.0), (10.0, 150.0, 5.0)]),
+            series("CAC", &[(2.0, 700.0, 25.0), (4.0, 400.0, 18.0), (6.0, 300.0, 0.0), (8.0, 240.0, 8.0), (10.0, 190.0, 6.0)]),
+            series("BSA-CM", &[(2.0, 650.0, 22.0), (4.0, 370.0, 10.0)]),
+        ];
+        let svg = line_plot_svg("Completion time measured in the office map", "Number of robots", "Iterations", &data);
+        assert_well_formed(&svg);
+        assert_no_non_numbers(&svg);
+        // One data polyline per series, plus the axes.
+        assert_eq!(svg.matches("<polyline").count(), data.len() + 1);
+        assert_eq!(svg.matches(r#"class="legend""#).count(), data.len());
+        // Every team size is a tick label.
+        for robots in ["2", "4", "6", "8", "10"] {
+            assert!(svg.contains(&format!(">{robots}</text>")), "tick {robots}");
+        }
+        // Error bars: a vertical line and two caps for each point with sd > 0 (11 of 12 points).
+        assert_eq!(svg.matches("<line").count() - svg.matches("stroke=\"#dddddd\"").count(), 5 + 3 * 11 + 3);
+    }
+
+    #[test]
+    fn text_is_escaped() {
+        let svg = line_plot_svg("a <map> & \"b\"", "x's", "y", &[series("BSA<CM> & co", &[(1.0, 2.0, 0.5), (2.0, 3.0, 0.5)])]);
+        assert_well_formed(&svg);
+        assert!(svg.contains("a &lt;map&gt; &amp; &quot;b&quot;"));
+        assert!(svg.contains("BSA&lt;CM&gt; &amp; co"));
+        assert!(svg.contains("x&apos;s"));
+    }
+
+    #[test]
+    fn single_point_zero_range_and_empty_input_produce_no_nan() {
+        let cases = [
+            vec![series("one", &[(4.0, 100.0, 0.0)])],
+            vec![series("flat", &[(2.0, 5.0, 0.0), (4.0, 5.0, 0.0), (6.0, 5.0, 0.0)])],
+            vec![series("zero", &[(2.0, 0.0, 0.0), (4.0, 0.0, 0.0)])],
+            vec![series("empty", &[])],
+            vec![series("junk", &[(f64::NAN, 1.0, 1.0), (2.0, f64::INFINITY, 0.0), (3.0, 1.0, f64::NAN)])],
+            vec![],
+        ];
+        for data in cases {
+            let svg = line_plot_svg("t", "x", "y", &data);
+            assert_well_formed(&svg);
+            assert_no_non_numbers(&svg);
+            assert_eq!(svg.matches("<polyline").count(), data.len() + 1);
+        }
+    }
+
+    #[test]
+    fn round_ticks_enclose_the_data() {
+        let axis = Axis::for_values(&[12.3, 47.9]);
+        assert_eq!(axis.ticks, vec![10.0, 20.0, 30.0, 40.0, 50.0]);
+        assert_eq!((axis.low, axis.high, axis.decimals), (10.0, 50.0, 0));
+        let small = Axis::for_values(&[0.11, 0.19]);
+        assert_eq!(small.decimals, 2);
+        assert!(small.low <= 0.11 && small.high >= 0.19);
+        assert_eq!(Axis::for_values(&[-0.2, 0.2]).label(-1e-17), "0.0");
+    }
+
+    fn row(map: &str, algorithm: &str, robots: u16, seed: u64, iterations: u64) -> RunRow {
+        RunRow {
+            map: map.to_owned(),
+            algorithm: algorithm.to_owned(),
+            robots,
+            seed,
+            completed: true,
+            iterations,
+            redundancy_pct: iterations as f64 / 10.0,
+            largest_region_pct: [None; 3],
+            failed: None,
+        }
+    }
+
+    #[test]
+    fn sweep_plots_gives_two_plots_per_map_named_after_it() {
+        let mut incomplete = row("maps/office.map", "cac", 8, 1, 9999);
+        incomplete.completed = false;
+        let rows = vec![
+            row("maps/office.map", "fast", 2, 1, 100),
+            row("maps/office.map", "fast", 2, 2, 110),
+            row("maps/office.map", "fast", 4, 1, 60),
+            row("maps/office.map", "cac", 2, 1, 120),
+            incomplete,
+            row("free", "fast", 2, 1, 80),
+            row("other/office.map", "fast", 2, 1, 90),
+        ];
+        let plots = sweep_plots(&rows);
+        let names: Vec<&str> = plots.iter().map(|(name, _)| name.as_str()).collect();
+        assert_eq!(
+            names,
+            [
+                "office-iterations.svg",
+                "office-redundancy.svg",
+                "free-iterations.svg",
+                "free-redundancy.svg",
+                "office-2-iterations.svg",
+                "office-2-redundancy.svg"
+            ]
+        );
+        let office = &plots[0].1;
+        assert_well_formed(office);
+        assert_no_non_numbers(office);
+        assert!(office.contains("Completion time measured in the office map"));
+        assert_eq!(office.matches("<polyline").count(), 3);
+        // The incomplete 8-robot run is not drawn at its iteration cap.
+        assert!(!office.contains(">8</text>"));
+        assert!(plots[1].1.contains("Percentage redundancy measured in the office map"));
+    }
+
+    #[test]
+    fn points_average_completed_runs_per_team_size() {
+        let rows = [row("m", "fast", 4, 1, 60), row("m", "fast", 2, 1, 100), row("m", "fast", 2, 2, 110)];
+        let refs: Vec<&RunRow> = rows.iter().collect();
+        let got = points(&refs, "fast", metric_iterations);
+        assert_eq!(got.len(), 2);
+        assert_eq!((got[0].0, got[0].1), (2.0, 105.0));
+        assert!((got[0].2 - 50f64.sqrt()).abs() < 1e-12);
+        assert_eq!(got[1], (4.0, 60.0, 0.0));
+    }
+}

@@ -1,0 +1,448 @@
+//! Running a sweep: the experiment's axes, the runs in parallel on the simulated host, and the
+//! files they add up to (`runs.csv`, `report.md`, `summary.json`, `plots/*.svg`).
+//!
+//! Every run is a full `orchestrator simulate` of one (map, algorithm, team size, seed), with the
+//! start cells drawn from the seed alone, so that the runs of two algorithms with the same seed
+//! start from the same cells and can be paired (thesis 4.9.1 and 5.9.1 average 25 runs with random
+//! starts; pairing is what makes the Wilcoxon signed-rank test applicable). A run that fails or
+//! does not complete is still a row; the sweep writes everything and then reports them.
+
+use std::collections::BTreeMap;
+use std::io::Write as _;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Mutex;
+
+use anyhow::{bail, Context};
+use coord::coverage::node::{Algorithm, AlgorithmParams};
+use serde::{Deserialize, Serialize};
+use world_server::Terrain;
+
+use super::report::{self, RunRow};
+use crate::config::{self, ConfigFile, FaultsFile, Overrides, TimingFile};
+use crate::metrics::Metrics;
+
+/// An experiment file: every key optional; flags override it.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ExperimentFile {
+    /// The report's title.
+    pub title: Option<String>,
+    /// `coverage` (default) or `failure` (thesis 5.9.1's failure experiment: FAST, Burgard and
+    /// Yamauchi with one random robot killed every 250 iterations, unless set otherwise).
+    pub kind: Option<String>,
+    /// Shipped map names or map file paths (relative to the experiment file).
+    pub maps: Option<Vec<String>>,
+    /// Algorithm names as `--algorithm` takes them.
+    pub algorithms: Option<Vec<String>>,
+    /// Team sizes.
+    pub robots: Option<Vec<u16>>,
+    /// Seeds 1..=seeds.
+    pub seeds: Option<u64>,
+    /// Comparisons `a:b` (is a lower than b?).
+    pub compare: Option<Vec<String>>,
+    /// `kill-every:K`, or `none`.
+    pub failures: Option<String>,
+    /// Algorithm parameters, as in a run config.
+    pub params: Option<AlgorithmParams>,
+    /// Timing, as in a run config.
+    pub timing: Option<TimingFile>,
+    /// Iteration cap per run.
+    pub max_iterations: Option<u64>,
+    /// Map downsampling, as in a run config.
+    pub cell_size: Option<f64>,
+}
+
+/// `orchestrator sweep`'s flags.
+#[derive(Debug, Clone, Default, clap::Args)]
+pub struct SweepFlags {
+    /// Maps: shipped names or file paths, comma-separated.
+    #[arg(long, value_delimiter = ',')]
+    pub maps: Option<Vec<String>>,
+    /// Algorithms, comma-separated.
+    #[arg(long, value_delimiter = ',')]
+    pub algorithms: Option<Vec<String>>,
+    /// Team sizes, comma-separated.
+    #[arg(long, value_delimiter = ',')]
+    pub robots: Option<Vec<u16>>,
+    /// Seeds 1..=N.
+    #[arg(long)]
+    pub seeds: Option<u64>,
+    /// A comparison `a:b` (repeatable): improvement of a over b, and whether a is lower.
+    #[arg(long)]
+    pub compare: Vec<String>,
+    /// `kill-every:K` (a random robot every K iterations until one is left) or `none`.
+    #[arg(long)]
+    pub failures: Option<String>,
+    /// Output directory.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Worker threads (default: the available cores).
+    #[arg(long)]
+    pub jobs: Option<usize>,
+}
+
+/// The resolved axes of a sweep.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Experiment {
+    /// Report title.
+    pub title: String,
+    /// Maps as given.
+    pub maps: Vec<String>,
+    /// Algorithms.
+    pub algorithms: Vec<Algorithm>,
+    /// Team sizes.
+    pub robots: Vec<u16>,
+    /// Number of seeds.
+    pub seeds: u64,
+    /// Comparisons.
+    pub compare: Vec<(Algorithm, Algorithm)>,
+    /// Kill a random robot every this many iterations.
+    pub kill_every: Option<u64>,
+    /// Output directory.
+    pub out: PathBuf,
+    /// Worker threads.
+    pub jobs: usize,
+    #[serde(skip)]
+    params: AlgorithmParams,
+    #[serde(skip)]
+    timing: Option<TimingFile>,
+    max_iterations: Option<u64>,
+    cell_size: Option<f64>,
+}
+
+fn parse_algorithm(name: &str, context: &str) -> anyhow::Result<Algorithm> {
+    Algorithm::parse(name.trim()).with_context(|| {
+        let known: Vec<&str> = Algorithm::ALL.iter().map(|a| a.name()).collect();
+        format!("{context}: unknown algorithm {name:?}: expected one of {}", known.join(", "))
+    })
+}
+
+/// Merges an experiment file (if any) and flags, and checks every axis.
+pub fn resolve(file: Option<(&Path, ExperimentFile)>, flags: &SweepFlags) -> anyhow::Result<Experiment> {
+    let (base, file) = match file {
+        Some((path, file)) => (path.parent().map(Path::to_path_buf).unwrap_or_default(), file),
+        None => (PathBuf::from("."), ExperimentFile::default()),
+    };
+    let failure_kind = match file.kind.as_deref() {
+        None | Some("coverage") => false,
+        Some("failure") => true,
+        Some(other) => bail!("experiment kind {other:?}: expected \"coverage\" or \"failure\""),
+    };
+    let default_algorithms: Vec<String> = if failure_kind {
+        ["fast", "burgard", "yamauchi"].map(String::from).to_vec()
+    } else {
+        Algorithm::ALL.iter().map(|a| a.name().to_owned()).collect()
+    };
+    let maps = match (&flags.maps, file.maps) {
+        (Some(maps), _) => maps.clone(),
+        (None, Some(maps)) => maps.into_iter().map(|m| if crate::maps::is_shipped(&m) { m } else { base.join(m).display().to_string() }).collect(),
+        (None, None) => vec!["free-world".into(), "outdoor".into(), "office".into()],
+    };
+    let algorithms = flags.algorithms.clone().or(file.algorithms).unwrap_or(default_algorithms);
+    let robots = flags.robots.clone().or(file.robots).unwrap_or_else(|| vec![2, 4, 6, 8, 10]);
+    let seeds = flags.seeds.or(file.seeds).unwrap_or(25);
+    for (axis, empty) in [("maps", maps.is_empty()), ("algorithms", algorithms.is_empty()), ("robots", robots.is_empty())] {
+        if empty {
+            bail!("the sweep's {axis} axis is empty: give at least one value");
+        }
+    }
+    if seeds == 0 {
+        bail!("the sweep's seeds axis is empty: --seeds must be at least 1");
+    }
+    if let Some(zero) = robots.iter().find(|r| **r == 0) {
+        bail!("the sweep's robots axis has a team size of {zero}: every team needs at least 1 robot");
+    }
+    let algorithms = algorithms.iter().map(|a| parse_algorithm(a, "the algorithms axis")).collect::<anyhow::Result<Vec<_>>>()?;
+    let compare_texts = if flags.compare.is_empty() { file.compare.unwrap_or_default() } else { flags.compare.clone() };
+    let mut compare = Vec::new();
+    for text in &compare_texts {
+        let (a, b) = text.split_once(':').with_context(|| format!("--compare {text:?}: expected A:B, e.g. fast:cac"))?;
+        let (a, b) = (parse_algorithm(a, "--compare")?, parse_algorithm(b, "--compare")?);
+        for side in [a, b] {
+            if !algorithms.contains(&side) {
+                bail!("--compare {text:?}: {side} is not on the algorithms axis");
+            }
+        }
+        compare.push((a, b));
+    }
+    let failures = flags.failures.clone().or(file.failures).or_else(|| failure_kind.then(|| "kill-every:250".to_owned()));
+    let kill_every = match failures.as_deref() {
+        None | Some("none") => None,
+        Some(text) => {
+            let k = text.strip_prefix("kill-every:").and_then(|k| k.parse::<u64>().ok()).filter(|k| *k > 0);
+            Some(k.with_context(|| format!("--failures {text:?}: expected kill-every:K with K >= 1, or none"))?)
+        }
+    };
+    let jobs = flags.jobs.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)).max(1);
+    let default_title = if failure_kind { "Failure experiment" } else { "Coverage sweep" };
+    Ok(Experiment {
+        title: file.title.unwrap_or_else(|| default_title.to_owned()),
+        maps,
+        algorithms,
+        robots,
+        seeds,
+        compare,
+        kill_every,
+        out: flags.out.clone().unwrap_or_else(|| PathBuf::from("runs/sweep")),
+        jobs,
+        params: file.params.unwrap_or_default(),
+        timing: file.timing,
+        max_iterations: file.max_iterations,
+        cell_size: file.cell_size,
+    })
+}
+
+/// One run of the product.
+#[derive(Debug, Clone)]
+struct Job {
+    map: String,
+    algorithm: Algorithm,
+    robots: u16,
+    seed: u64,
+}
+
+/// What a sweep produced.
+#[derive(Debug)]
+pub struct SweepOutcome {
+    /// One row per run.
+    pub rows: Vec<RunRow>,
+    /// The comparisons.
+    pub comparisons: Vec<report::Comparison>,
+    /// Runs that failed or did not complete, described.
+    pub problems: Vec<String>,
+}
+
+/// Runs the sweep and writes its files into `experiment.out`.
+pub fn run(experiment: &Experiment) -> anyhow::Result<SweepOutcome> {
+    std::fs::create_dir_all(&experiment.out).with_context(|| format!("creating {}", experiment.out.display()))?;
+    // Load every map first: a bad map is an error of the sweep, not of each of its runs.
+    let mut terrains: BTreeMap<String, Terrain> = BTreeMap::new();
+    for map in &experiment.maps {
+        let terrain = crate::maps::load(map, experiment.cell_size).with_context(|| format!("loading map {map}"))?;
+        if terrain.free_cell_count() == 0 {
+            bail!("map {map} has no free cell to cover");
+        }
+        terrains.insert(map.clone(), terrain);
+    }
+    let mut jobs = Vec::new();
+    for map in &experiment.maps {
+        for robots in &experiment.robots {
+            for seed in 1..=experiment.seeds {
+                for algorithm in &experiment.algorithms {
+                    jobs.push(Job { map: map.clone(), algorithm: *algorithm, robots: *robots, seed });
+                }
+            }
+        }
+    }
+    let bar = indicatif::ProgressBar::new(jobs.len() as u64);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{elapsed_precise} [{bar:40}] {pos}/{len} runs ({per_sec}, eta {eta}) {msg}")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    let next = AtomicUsize::new(0);
+    let results: Mutex<Vec<Option<Result<Metrics, String>>>> = Mutex::new(vec![None; jobs.len()]);
+    std::thread::scope(|scope| {
+        for _ in 0..experiment.jobs.min(jobs.len()) {
+            scope.spawn(|| loop {
+                let index = next.fetch_add(1, Ordering::Relaxed);
+                let Some(job) = jobs.get(index) else { break };
+                let result = run_one(experiment, job, &terrains[&job.map]).map_err(|e| format!("{e:#}"));
+                if let Ok(mut results) = results.lock() {
+                    results[index] = Some(result);
+                }
+                bar.inc(1);
+            });
+        }
+    });
+    bar.finish_and_clear();
+    let results = results.into_inner().map_err(|_| anyhow::anyhow!("a sweep worker panicked"))?;
+
+    let mut rows = Vec::with_capacity(jobs.len());
+    let mut metrics_rows = Vec::with_capacity(jobs.len());
+    let mut problems = Vec::new();
+    for (job, result) in jobs.iter().zip(results) {
+        let label = format!("{} on {} with {} robots, seed {}", job.algorithm, job.map, job.robots, job.seed);
+        match result {
+            Some(Ok(metrics)) => {
+                if !metrics.completed {
+                    problems.push(format!("{label}: did not complete ({}, {} cells unvisited)", metrics.end_reason, metrics.cells_unvisited));
+                }
+                rows.push(row_of(job, Some(&metrics), None));
+                metrics_rows.push((job.clone(), Some(metrics), None));
+            }
+            Some(Err(error)) => {
+                problems.push(format!("{label}: failed: {error}"));
+                rows.push(row_of(job, None, Some(error.clone())));
+                metrics_rows.push((job.clone(), None, Some(error)));
+            }
+            None => {
+                problems.push(format!("{label}: never ran"));
+                rows.push(row_of(job, None, Some("never ran".into())));
+                metrics_rows.push((job.clone(), None, Some("never ran".into())));
+            }
+        }
+    }
+    let pairs: Vec<(String, String)> = experiment.compare.iter().map(|(a, b)| (a.to_string(), b.to_string())).collect();
+    let comparisons = report::compare(&rows, &pairs);
+    write_outputs(experiment, &rows, &metrics_rows, &comparisons, &problems)?;
+    Ok(SweepOutcome { rows, comparisons, problems })
+}
+
+fn run_one(experiment: &Experiment, job: &Job, terrain: &Terrain) -> anyhow::Result<Metrics> {
+    let file = ConfigFile {
+        algorithm: Some(job.algorithm.name().to_owned()),
+        params: Some(experiment.params.clone()),
+        robots: Some(job.robots),
+        seed: Some(job.seed),
+        timing: experiment.timing.clone(),
+        max_iterations: experiment.max_iterations,
+        cell_size: experiment.cell_size,
+        faults: experiment.kill_every.map(|k| FaultsFile { kill: None, kill_every: Some(k) }),
+        ..ConfigFile::default()
+    };
+    let flags = Overrides { map: Some(job.map.clone()), ..Overrides::default() };
+    let mut resolved = config::resolve(file, &flags, Path::new("."), &experiment.out.display().to_string())?;
+    let starts = crate::maps::choose_starts(terrain, usize::from(job.robots), &[], job.seed)?;
+    resolved.starts = starts.iter().map(|c| [c.row, c.col]).collect();
+    let (metrics, _trace) = crate::simulate::simulate_on(&resolved, terrain.clone())?;
+    Ok(metrics)
+}
+
+fn row_of(job: &Job, metrics: Option<&Metrics>, failed: Option<String>) -> RunRow {
+    RunRow {
+        map: job.map.clone(),
+        algorithm: job.algorithm.to_string(),
+        robots: job.robots,
+        seed: job.seed,
+        completed: metrics.is_some_and(|m| m.completed),
+        iterations: metrics.map_or(0, |m| m.iterations),
+        redundancy_pct: metrics.map_or(f64::NAN, |m| m.redundancy_pct),
+        largest_region_pct: metrics.map_or([None; 3], |m| [m.largest_region_pct_25, m.largest_region_pct_50, m.largest_region_pct_75]),
+        failed,
+    }
+}
+
+fn write_outputs(
+    experiment: &Experiment,
+    rows: &[RunRow],
+    metrics: &[(Job, Option<Metrics>, Option<String>)],
+    comparisons: &[report::Comparison],
+    problems: &[String],
+) -> anyhow::Result<()> {
+    let out = &experiment.out;
+    let write = |name: &str, text: &str| -> anyhow::Result<()> {
+        let path = out.join(name);
+        std::fs::write(&path, text).with_context(|| format!("writing {}", path.display()))
+    };
+    write("runs.csv", &runs_csv(metrics))?;
+    write("summary.json", &(serde_json::to_string_pretty(comparisons).context("serialising summary.json")? + "\n"))?;
+    let mut markdown = report::render_markdown(rows, comparisons, &experiment.title);
+    markdown.push_str(&format!(
+        "\n## Settings\n\n- maps: {}\n- algorithms: {}\n- robots: {}\n- seeds: 1..{}\n- failures: {}\n- version: {}\n",
+        experiment.maps.join(", "),
+        experiment.algorithms.iter().map(|a| a.name()).collect::<Vec<_>>().join(", "),
+        experiment.robots.iter().map(|r| r.to_string()).collect::<Vec<_>>().join(", "),
+        experiment.seeds,
+        experiment.kill_every.map_or("none".to_owned(), |k| format!("a random robot killed every {k} iterations until one is left")),
+        crate::version(),
+    ));
+    write("report.md", &markdown)?;
+    let plots = out.join("plots");
+    std::fs::create_dir_all(&plots).with_context(|| format!("creating {}", plots.display()))?;
+    for (name, svg) in super::plot::sweep_plots(rows) {
+        let path = plots.join(&name);
+        std::fs::write(&path, svg).with_context(|| format!("writing {}", path.display()))?;
+    }
+    if !problems.is_empty() {
+        let mut file = std::fs::File::create(out.join("problems.txt")).context("writing problems.txt")?;
+        for problem in problems {
+            writeln!(file, "{problem}").context("writing problems.txt")?;
+        }
+    }
+    Ok(())
+}
+
+/// `runs.csv`: one row per run, every scalar field of metrics.json as a column (in its order),
+/// plus `error` for runs that failed.
+fn runs_csv(runs: &[(Job, Option<Metrics>, Option<String>)]) -> String {
+    let mut columns: Vec<String> = Vec::new();
+    let mut records: Vec<BTreeMap<String, String>> = Vec::new();
+    for (job, metrics, error) in runs {
+        let mut record = BTreeMap::new();
+        let value = metrics.as_ref().and_then(|m| serde_json::to_value(m).ok());
+        let base = serde_json::json!({ "algorithm": job.algorithm.name(), "map": job.map, "robots": job.robots, "seed": job.seed });
+        for source in [Some(&base), value.as_ref()].into_iter().flatten() {
+            if let Some(object) = source.as_object() {
+                for (key, field) in object {
+                    let text = match field {
+                        serde_json::Value::String(s) => s.clone(),
+                        serde_json::Value::Number(n) => n.to_string(),
+                        serde_json::Value::Bool(b) => b.to_string(),
+                        serde_json::Value::Null => String::new(),
+                        _ => continue,
+                    };
+                    if !columns.contains(key) {
+                        columns.push(key.clone());
+                    }
+                    record.insert(key.clone(), text);
+                }
+            }
+        }
+        record.insert("error".into(), error.clone().unwrap_or_default());
+        records.push(record);
+    }
+    columns.push("error".into());
+    let mut text = columns.iter().map(|c| csv_field(c)).collect::<Vec<_>>().join(",") + "\n";
+    for record in records {
+        let line: Vec<String> = columns.iter().map(|c| csv_field(record.get(c).map(String::as_str).unwrap_or(""))).collect();
+        text.push_str(&line.join(","));
+        text.push('\n');
+    }
+    text
+}
+
+fn csv_field(text: &str) -> String {
+    if text.contains([',', '"', '\n', '\r']) {
+        format!("\"{}\"", text.replace('"', "\"\""))
+    } else {
+        text.to_owned()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used, clippy::expect_used)]
+    use super::*;
+
+    #[test]
+    fn empty_axes_and_bad_names_are_refused_by_name() {
+        let empty = SweepFlags { robots: Some(vec![]), ..SweepFlags::default() };
+        assert!(resolve(None, &empty).unwrap_err().to_string().contains("robots axis is empty"));
+        let file = ExperimentFile { algorithms: Some(vec![]), ..ExperimentFile::default() };
+        assert!(resolve(Some((Path::new("x.toml"), file)), &SweepFlags::default()).unwrap_err().to_string().contains("algorithms axis"));
+        let bad = SweepFlags { algorithms: Some(vec!["fats".into()]), ..SweepFlags::default() };
+        assert!(resolve(None, &bad).unwrap_err().to_string().contains("\"fats\""));
+        let zero = SweepFlags { robots: Some(vec![2, 0]), ..SweepFlags::default() };
+        assert!(resolve(None, &zero).unwrap_err().to_string().contains("team size of 0"));
+        let off_axis = SweepFlags { algorithms: Some(vec!["fast".into()]), compare: vec!["fast:cac".into()], ..SweepFlags::default() };
+        assert!(resolve(None, &off_axis).unwrap_err().to_string().contains("not on the algorithms axis"));
+        let failures = SweepFlags { failures: Some("kill-every:0".into()), ..SweepFlags::default() };
+        assert!(resolve(None, &failures).is_err());
+    }
+
+    #[test]
+    fn the_failure_kind_defaults_to_the_thesis_experiment() {
+        let file = ExperimentFile { kind: Some("failure".into()), ..ExperimentFile::default() };
+        let experiment = resolve(Some((Path::new("f.toml"), file)), &SweepFlags::default()).unwrap();
+        assert_eq!(experiment.algorithms, vec![Algorithm::Fast, Algorithm::Burgard, Algorithm::Yamauchi]);
+        assert_eq!(experiment.kill_every, Some(250));
+    }
+
+    #[test]
+    fn csv_quotes_what_needs_quoting() {
+        assert_eq!(csv_field("plain"), "plain");
+        assert_eq!(csv_field("a,b"), "\"a,b\"");
+        assert_eq!(csv_field("say \"hi\""), "\"say \"\"hi\"\"\"");
+    }
+}
