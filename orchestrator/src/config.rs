@@ -8,8 +8,8 @@
 use std::path::{Path, PathBuf};
 
 use coord::coverage::fast::{FastTiming, PreferredDirection};
-use coord::coverage::Rank;
 use coord::coverage::node::{Algorithm, AlgorithmParams};
+use coord::coverage::Rank;
 use coord::grid::Cell;
 use serde::{Deserialize, Serialize};
 use sim_host::{FaultSchedule, Kill, KillEvery};

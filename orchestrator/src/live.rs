@@ -152,7 +152,8 @@ pub async fn run(resolved: &Resolved, quiet: bool) -> anyhow::Result<Metrics> {
         .arg(resolved.move_ms.to_string())
         .args(&transport_args);
     let world = spawn(world_cmd, &logs.join("world-server.log")).context("starting world-server")?;
-    let mut fleet = Fleet { mailbox, world, planner: None, robots: BTreeMap::new(), remote_pids: BTreeMap::new(), transport: resolved.transport };
+    let mut fleet =
+        Fleet { mailbox, world, planner: None, robots: BTreeMap::new(), remote_pids: BTreeMap::new(), transport: resolved.transport };
     if let Some(planner_bin) = &planner_bin {
         let mut cmd = Command::new(planner_bin);
         cmd.args(&transport_args);
@@ -283,10 +284,10 @@ async fn follow(
     };
     // The planner first, so that it is up when the robots' first reports arrive.
     if fleet.planner.is_some() {
-        fleet.send(Endpoint::Planner, Message::OrchestratorToRobot(orchestrator_to_robot::Message::Start(start.clone())));
+        fleet.send(Endpoint::Planner, Message::OrchestratorToRobot(orchestrator_to_robot::Message::Start(Box::new(start.clone()))));
     }
     for rank in &team {
-        fleet.send(Endpoint::Robot(*rank), Message::OrchestratorToRobot(orchestrator_to_robot::Message::Start(start.clone())));
+        fleet.send(Endpoint::Robot(*rank), Message::OrchestratorToRobot(orchestrator_to_robot::Message::Start(Box::new(start.clone()))));
     }
 
     let mut alive: BTreeSet<Rank> = team.iter().copied().collect();

@@ -145,7 +145,12 @@ pub fn assemble(resolved: &Resolved, run: &RunOutcome<'_>) -> Metrics {
 
 /// For each coverage level (in %), the share in % of the visited cells that lie in the largest
 /// 8-connected region of visited cells at the moment the visited count first reaches that level.
-pub fn largest_region_shares<const N: usize>(starts: &[Cell], trace: &[TraceRecord], free_cells: u64, levels_pct: [u64; N]) -> [Option<f64>; N] {
+pub fn largest_region_shares<const N: usize>(
+    starts: &[Cell],
+    trace: &[TraceRecord],
+    free_cells: u64,
+    levels_pct: [u64; N],
+) -> [Option<f64>; N] {
     let mut shares = [None; N];
     let mut visited: BTreeSet<Cell> = starts.iter().copied().collect();
     let firsts = trace.iter().filter_map(|record| match &record.event {

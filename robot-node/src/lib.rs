@@ -21,7 +21,9 @@ use std::time::Duration;
 
 use anyhow::Context;
 use coord::coverage::fast::FastEvent;
-use coord::coverage::node::{planner_node, robot_node, CoverageMessage, CoverageNode, NodeEvent, NodeOutput, Peer, PlannerSetup, RobotSetup};
+use coord::coverage::node::{
+    planner_node, robot_node, CoverageMessage, CoverageNode, NodeEvent, NodeOutput, Peer, PlannerSetup, RobotSetup,
+};
 use coord::coverage::{BodyCommand, Rank};
 use coord::time::Millis;
 use tokio::time::Instant;
@@ -179,7 +181,7 @@ impl NodeHost {
                     None => anyhow::bail!("the inbox of {} closed before the mission started", self.me),
                     Some(Err(error)) => tracing::warn!(%error, "dropping a malformed frame"),
                     Some(Ok(envelope)) => match (envelope.from.as_peer(), envelope.message) {
-                        (_, Message::OrchestratorToRobot(orchestrator_to_robot::Message::Start(start))) => return Ok(Some(start)),
+                        (_, Message::OrchestratorToRobot(orchestrator_to_robot::Message::Start(start))) => return Ok(Some(*start)),
                         (_, Message::OrchestratorToRobot(orchestrator_to_robot::Message::Stop)) => return Ok(None),
                         (Some(from), Message::RobotToRobot(message)) if early.len() < EARLY_PEER_MESSAGES => {
                             early.push((from, message));

@@ -128,3 +128,23 @@ fn a_run_without_the_fleet_binaries_names_the_build_command() {
     assert!(stderr.contains("world-server not found beside the orchestrator") && stderr.contains("cargo build --release"), "{stderr}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn coverage_suite_inputs_are_checked() {
+    fails_with(&["simulate", "--algorithm", "fats"], "unknown algorithm \"fats\"");
+    fails_with(&["simulate", "--robots", "0"], "at least 1");
+    fails_with(&["sweep", "--robots", "4,0", "--seeds", "1"], "team size of 0");
+    fails_with(&["sweep", "--algorithms", "fast,nope", "--seeds", "1"], "unknown algorithm \"nope\"");
+    let dir = fresh_out("walls");
+    std::fs::create_dir_all(&dir).unwrap();
+    let walls = dir.join("walls.map");
+    std::fs::write(&walls, "type octile\nheight 2\nwidth 3\nmap\n@@@\n@@@\n").unwrap();
+    fails_with(&["simulate", "--map", walls.to_str().unwrap()], "no free cell");
+    fails_with(&["sweep", "--maps", walls.to_str().unwrap(), "--seeds", "1", "--out", dir.join("s").to_str().unwrap()], "no free cell");
+    let empty_axis = config_file("empty-axis", "maps = []\n");
+    fails_with(&["sweep", empty_axis.to_str().unwrap()], "maps axis is empty");
+    let unknown_key = config_file("experiment-key", "robot = [2]\n");
+    fails_with(&["sweep", unknown_key.to_str().unwrap()], "robot");
+    let bad_cell = config_file("cell-size", "cell_size = 1.5\n");
+    fails_with(&["simulate", bad_cell.to_str().unwrap()], "cell size");
+}

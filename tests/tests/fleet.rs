@@ -213,3 +213,24 @@ fn sigterm_stops_the_fleet_cleanly_and_keeps_partial_artifacts() {
     assert_fleet_gone(&out);
     let _ = std::fs::remove_dir_all(&out);
 }
+
+#[test]
+fn every_coverage_algorithm_runs_as_a_live_fleet_of_processes() {
+    let _guard = fleet_lock();
+    // FAST has its own tests above; each other algorithm once, alternating the transports.
+    let algorithms = ["yamauchi", "burgard", "puig", "cac", "bsa", "bsa-cm", "bsa-cmi"];
+    for (i, algorithm) in algorithms.iter().enumerate() {
+        let transport = if i % 2 == 0 { "tcp" } else { "iceoryx2" };
+        let label = format!("live-{algorithm}");
+        let (metrics, out, ok) = live("tiny-rooms", 3, transport, &["--algorithm", algorithm], &label);
+        assert!(ok, "{label} over {transport}: {metrics}");
+        assert_eq!(metrics["algorithm"], *algorithm);
+        assert_eq!(metrics["cells_unvisited"], 0, "{label}");
+        let fleet: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("fleet.json")).unwrap()).unwrap();
+        let planners = fleet.as_array().unwrap().iter().filter(|e| e["role"] == "coverage-planner").count();
+        let expected = usize::from(matches!(*algorithm, "puig" | "cac" | "bsa-cmi"));
+        assert_eq!(planners, expected, "{label}: planner processes in fleet.json: {fleet}");
+        assert_fleet_gone(&out);
+        let _ = std::fs::remove_dir_all(&out);
+    }
+}

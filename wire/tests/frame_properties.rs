@@ -206,7 +206,8 @@ fn node_event() -> impl Strategy<Value = NodeEvent> {
     prop_oneof![
         fast_event().prop_map(NodeEvent::Fast),
         option::of(cell()).prop_map(|cell| NodeEvent::Coverage(CoverageEvent::GoalSet { cell })),
-        (any::<usize>(), any::<usize>()).prop_map(|(clusters, robots)| NodeEvent::Coverage(CoverageEvent::PlanComputed { clusters, robots })),
+        (any::<usize>(), any::<usize>())
+            .prop_map(|(clusters, robots)| NodeEvent::Coverage(CoverageEvent::PlanComputed { clusters, robots })),
         text().prop_map(|what| NodeEvent::Coverage(CoverageEvent::Note { what })),
         Just(NodeEvent::Coverage(CoverageEvent::Done)),
     ]
@@ -235,9 +236,17 @@ fn robot_to_orchestrator_message() -> impl Strategy<Value = robot_to_orchestrato
 
 fn orchestrator_to_robot_message() -> impl Strategy<Value = orchestrator_to_robot::Message> {
     prop_oneof![
-        (proptest::sample::select(Algorithm::ALL.to_vec()), any::<u64>(), ranks(), grid_size(), preferred_direction(), fast_timing(), any::<u64>()).prop_map(
-            |(algorithm, seed, team, size, preferred_direction, timing, token_hold_ms)| {
-                orchestrator_to_robot::Message::Start(orchestrator_to_robot::Start {
+        (
+            proptest::sample::select(Algorithm::ALL.to_vec()),
+            any::<u64>(),
+            ranks(),
+            grid_size(),
+            preferred_direction(),
+            fast_timing(),
+            any::<u64>()
+        )
+            .prop_map(|(algorithm, seed, team, size, preferred_direction, timing, token_hold_ms)| {
+                orchestrator_to_robot::Message::Start(Box::new(orchestrator_to_robot::Start {
                     algorithm,
                     params: AlgorithmParams::default(),
                     seed,
@@ -246,9 +255,8 @@ fn orchestrator_to_robot_message() -> impl Strategy<Value = orchestrator_to_robo
                     preferred_direction,
                     timing,
                     token_hold_ms,
-                })
-            }
-        ),
+                }))
+            }),
         Just(orchestrator_to_robot::Message::Stop),
     ]
 }

@@ -11,8 +11,8 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 use anyhow::Context;
-use coord::coverage::Rank;
 use coord::coverage::node::WORLD_COUNTS_ROUND;
+use coord::coverage::Rank;
 use coord::grid::Cell;
 use tokio::time::Instant;
 use wire::messages::world_to_orchestrator::TruthReport;

@@ -7,5 +7,5 @@
 
 pub mod plot;
 pub mod report;
-pub mod stats;
 pub mod run;
+pub mod stats;

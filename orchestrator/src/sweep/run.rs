@@ -136,7 +136,9 @@ pub fn resolve(file: Option<(&Path, ExperimentFile)>, flags: &SweepFlags) -> any
     };
     let maps = match (&flags.maps, file.maps) {
         (Some(maps), _) => maps.clone(),
-        (None, Some(maps)) => maps.into_iter().map(|m| if crate::maps::is_shipped(&m) { m } else { base.join(m).display().to_string() }).collect(),
+        (None, Some(maps)) => {
+            maps.into_iter().map(|m| if crate::maps::is_shipped(&m) { m } else { base.join(m).display().to_string() }).collect()
+        }
         (None, None) => vec!["free-world".into(), "outdoor".into(), "office".into()],
     };
     let algorithms = flags.algorithms.clone().or(file.algorithms).unwrap_or(default_algorithms);
@@ -266,7 +268,8 @@ pub fn run(experiment: &Experiment) -> anyhow::Result<SweepOutcome> {
         match result {
             Some(Ok(metrics)) => {
                 if !metrics.completed {
-                    problems.push(format!("{label}: did not complete ({}, {} cells unvisited)", metrics.end_reason, metrics.cells_unvisited));
+                    problems
+                        .push(format!("{label}: did not complete ({}, {} cells unvisited)", metrics.end_reason, metrics.cells_unvisited));
                 }
                 rows.push(row_of(job, Some(&metrics), None));
                 metrics_rows.push((job.clone(), Some(metrics), None));

@@ -31,7 +31,7 @@ pub struct Start {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub enum Message {
     /// Start the mission.
-    Start(Start),
+    Start(Box<Start>),
     /// Stop and exit.
     Stop,
 }
