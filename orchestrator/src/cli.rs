@@ -127,8 +127,10 @@ fn sweep(experiment: Option<&Path>, flags: &crate::sweep::run::SweepFlags) -> an
     let outcome = run::run(&experiment)?;
     let seconds = started.elapsed().as_secs_f64();
     println!(
-        "{} runs in {seconds:.1} s; wrote runs.csv, report.md, summary.json and plots/ in {}",
+        "{} runs in {seconds:.1} s ({} moves, {:.0} moves/s); wrote runs.csv, report.md, summary.json and plots/ in {}",
         outcome.rows.len(),
+        outcome.total_moves,
+        outcome.total_moves as f64 / seconds.max(1e-9),
         experiment.out.display()
     );
     if outcome.problems.is_empty() {

@@ -213,6 +213,8 @@ pub struct SweepOutcome {
     pub comparisons: Vec<report::Comparison>,
     /// Runs that failed or did not complete, described.
     pub problems: Vec<String>,
+    /// Moves made over all runs (for the moves-per-second figure of the benchmark).
+    pub total_moves: u64,
 }
 
 /// Runs the sweep and writes its files into `experiment.out`.
@@ -288,8 +290,9 @@ pub fn run(experiment: &Experiment) -> anyhow::Result<SweepOutcome> {
     }
     let pairs: Vec<(String, String)> = experiment.compare.iter().map(|(a, b)| (a.to_string(), b.to_string())).collect();
     let comparisons = report::compare(&rows, &pairs);
+    let total_moves = metrics_rows.iter().filter_map(|(_, m, _)| m.as_ref()).map(|m| m.total_moves).sum();
     write_outputs(experiment, &rows, &metrics_rows, &comparisons, &problems)?;
-    Ok(SweepOutcome { rows, comparisons, problems })
+    Ok(SweepOutcome { rows, comparisons, problems, total_moves })
 }
 
 fn run_one(experiment: &Experiment, job: &Job, terrain: &Terrain) -> anyhow::Result<Metrics> {
