@@ -11,11 +11,20 @@ const LIMIT: Duration = Duration::from_secs(120);
 
 /// Runs `orchestrator COMMAND` on `map` with seed 3 and 2 ms steps plus `extra` flags; returns
 /// the metrics, the output directory and whether it exited 0.
-fn orchestrate(command: &str, map: &str, robots: u16, extra: &[&str], label: &str) -> (serde_json::Value, std::path::PathBuf, bool) {
+fn orchestrate(
+    command: &str,
+    map: &str,
+    robots: u16,
+    extra: &[&str],
+    label: &str,
+    config: Option<&str>,
+) -> (serde_json::Value, std::path::PathBuf, bool) {
     let out = fresh_out(label);
     let robots = robots.to_string();
     let out_s = out.display().to_string();
-    let mut args = vec![command, "--map", map, "--robots", &robots, "--seed", "3", "--move-ms", "2", "--out", &out_s, "--json"];
+    let mut args = vec![command];
+    args.extend(config);
+    args.extend(["--map", map, "--robots", &robots, "--seed", "3", "--move-ms", "2", "--out", &out_s, "--json"]);
     args.extend_from_slice(extra);
     let output = orchestrator(&args, LIMIT);
     (metrics_of(&output), out, output.status.success())
@@ -24,14 +33,18 @@ fn orchestrate(command: &str, map: &str, robots: u16, extra: &[&str], label: &st
 fn live(map: &str, robots: u16, transport: &str, extra: &[&str], label: &str) -> (serde_json::Value, std::path::PathBuf, bool) {
     let mut flags = vec!["--transport", transport];
     flags.extend_from_slice(extra);
-    orchestrate("run", map, robots, &flags, label)
+    orchestrate("run", map, robots, &flags, label, None)
 }
 
-fn simulated(map: &str, robots: u16, label: &str) -> serde_json::Value {
-    let (metrics, out, ok) = orchestrate("simulate", map, robots, &[], label);
-    assert!(ok, "simulate failed: {metrics}");
-    let _ = std::fs::remove_dir_all(&out);
-    metrics
+/// A config with τ1 and τ2 floors far above any stall a loaded machine produces: this test is
+/// about identical decisions, and a token timeout taken for a failure would change them (the
+/// fault tests below exercise recovery).
+fn patient_config() -> std::path::PathBuf {
+    let dir = fresh_out("patient-config");
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("patient.toml");
+    std::fs::write(&path, "[timing]\ntoken_timeout_floor_ms = 15000\nbeacon_timeout_floor_ms = 5000\n").unwrap();
+    path
 }
 
 #[test]
@@ -39,16 +52,21 @@ fn live_fleets_cover_on_both_transports_and_match_the_simulated_host() {
     let _guard = fleet_lock();
     let map = shared_map("room-32-32-4.map");
     let map = map.to_str().unwrap();
+    let config = patient_config();
+    let config = config.to_str().unwrap();
     for transport in ["iceoryx2", "tcp"] {
         for robots in [2u16, 4, 8] {
             let label = format!("{transport}-{robots}");
-            let (metrics, out, ok) = live(map, robots, transport, &[], &label);
+            let (metrics, out, ok) = orchestrate("run", map, robots, &["--transport", transport], &label, Some(config));
             assert!(ok, "{label}: {metrics}");
             assert_eq!(metrics["completed"], true, "{label}");
             assert_eq!(metrics["cells_unvisited"], 0, "{label}");
             assert_eq!(metrics["host"], "processes");
             assert_eq!(metrics["transport"], transport);
-            let sim = simulated(map, robots, &format!("sim-{label}"));
+            assert_eq!(metrics["token_timeout_ms"], 15000, "{label}: the patient τ1 was not applied");
+            let (sim, sim_out, sim_ok) = orchestrate("simulate", map, robots, &[], &format!("sim-{label}"), Some(config));
+            assert!(sim_ok, "simulate failed: {sim}");
+            let _ = std::fs::remove_dir_all(&sim_out);
             // On a mismatch, say whether token timeouts (a stalled process) were involved.
             let beacons = read_trace(&out).iter().filter(|r| format!("{:?}", r.event).contains("Beacon")).count();
             assert_eq!(
