@@ -11,4 +11,7 @@ shared=../shared/maps
 maps="free-world,outdoor,office,tiny-rooms,circular-maze,bar-maze,living-room"
 for m in room-32-32-4 maze-32-32-2 random-32-32-10 den312d room-64-64-16; do maps="$maps,$shared/$m.map"; done
 "$bin" sweep --maps "$maps" --robots 1,2,3,4,5,6,7,8,9,10 --seeds 3 --out "$out/all"
-"$bin" sweep --maps "$shared/Berlin_1_256.map" --algorithms fast --robots 1,4,10 --seeds 1 --out "$out/berlin"
+# 47 540 free cells: one robot needs more than the default cap of 20 000 iterations.
+mkdir -p "$out"
+printf 'max_iterations = 200000\n' > "$out/berlin.toml"
+"$bin" sweep "$out/berlin.toml" --maps "$(realpath "$shared/Berlin_1_256.map")" --algorithms fast --robots 1,4,10 --seeds 1 --out "$out/berlin"
