@@ -60,3 +60,94 @@ fn an_incomplete_run_exits_non_zero_with_partial_metrics() {
     assert!(stderr.contains("did not complete"), "{stderr}");
     let _ = std::fs::remove_dir_all(&out);
 }
+
+#[test]
+fn a_sweep_writes_its_tables_comparisons_and_plots() {
+    let out = fresh_out("sweep-cli");
+    let out_s = out.to_str().unwrap();
+    let args = [
+        "sweep",
+        "--maps",
+        "tiny-rooms,bar-maze",
+        "--algorithms",
+        "fast,cac,bsa-cmi",
+        "--robots",
+        "2,3",
+        "--seeds",
+        "3",
+        "--compare",
+        "fast:cac",
+        "--compare",
+        "bsa-cmi:fast",
+        "--out",
+        out_s,
+    ];
+    let output = orchestrator(&args, LIMIT);
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    let csv = std::fs::read_to_string(out.join("runs.csv")).unwrap();
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    for column in ["algorithm", "map", "robots", "seed", "iterations", "redundancy_pct", "largest_region_pct_50", "error"] {
+        assert!(header.contains(&column), "runs.csv lacks {column}: {header:?}");
+    }
+    assert_eq!(lines.count(), 2 * 3 * 2 * 3, "one row per run");
+    let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let entries = summary.as_array().unwrap();
+    // 2 maps x 2 team sizes x 2 metrics x 2 comparisons.
+    assert_eq!(entries.len(), 16, "{summary}");
+    for entry in entries {
+        for key in ["map", "robots", "metric", "a", "b", "mean_a", "mean_b", "improvement_pct", "p_value", "n"] {
+            assert!(entry.get(key).is_some(), "summary entry lacks {key}: {entry}");
+        }
+        assert_eq!(entry["n"], 3);
+        let (a, b) = (entry["mean_a"].as_f64().unwrap(), entry["mean_b"].as_f64().unwrap());
+        let improvement = entry["improvement_pct"].as_f64().unwrap();
+        assert!((improvement - 100.0 * (b - a) / b).abs() < 1e-9, "{entry}");
+    }
+    let report = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(report.contains("fast vs. cac") && report.contains("bsa-cmi vs. fast"), "{report}");
+    for plot in ["tiny-rooms-iterations.svg", "tiny-rooms-redundancy.svg", "bar-maze-iterations.svg"] {
+        let svg = std::fs::read_to_string(out.join("plots").join(plot)).unwrap();
+        assert!(svg.starts_with("<svg") || svg.starts_with("<?xml"), "{plot}");
+    }
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
+fn a_failure_sweep_kills_robots_until_one_is_left() {
+    let out = fresh_out("sweep-failures");
+    let args = [
+        "sweep",
+        "--maps",
+        "office",
+        "--algorithms",
+        "fast,burgard,yamauchi",
+        "--robots",
+        "4",
+        "--seeds",
+        "2",
+        "--failures",
+        "kill-every:100",
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    let output = orchestrator(&args, LIMIT);
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    let csv = std::fs::read_to_string(out.join("runs.csv")).unwrap();
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let iterations = header.iter().position(|c| *c == "iterations").unwrap();
+    let failures = header.iter().position(|c| *c == "failures_count").unwrap();
+    let mut runs = 0;
+    for line in lines {
+        let fields: Vec<&str> = line.split(',').collect();
+        // Kills at iterations 100, 200 and 300 leave one of the four robots alive; every run on
+        // office lasts longer than that, so each saw exactly three failures.
+        let its: u64 = fields[iterations].parse().unwrap();
+        assert!(its > 300, "{line}");
+        assert_eq!(fields[failures], "3", "{line}");
+        runs += 1;
+    }
+    assert_eq!(runs, 6);
+    let _ = std::fs::remove_dir_all(&out);
+}

@@ -370,7 +370,8 @@ fn write_outputs(
 }
 
 /// `runs.csv`: one row per run, every scalar field of metrics.json as a column (in its order),
-/// plus `error` for runs that failed.
+/// each list field as its length (`failures_count`, `recovery_ms_count`), plus `error` for runs
+/// that failed.
 fn runs_csv(runs: &[(Job, Option<Metrics>, Option<String>)]) -> String {
     let mut columns: Vec<String> = Vec::new();
     let mut records: Vec<BTreeMap<String, String>> = Vec::new();
@@ -381,6 +382,14 @@ fn runs_csv(runs: &[(Job, Option<Metrics>, Option<String>)]) -> String {
         for source in [Some(&base), value.as_ref()].into_iter().flatten() {
             if let Some(object) = source.as_object() {
                 for (key, field) in object {
+                    if let serde_json::Value::Array(items) = field {
+                        let column = format!("{key}_count");
+                        if !columns.contains(&column) {
+                            columns.push(column.clone());
+                        }
+                        record.insert(column, items.len().to_string());
+                        continue;
+                    }
                     let text = match field {
                         serde_json::Value::String(s) => s.clone(),
                         serde_json::Value::Number(n) => n.to_string(),
