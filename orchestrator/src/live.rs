@@ -297,7 +297,15 @@ async fn follow(
     let mut round = 0u64;
     // Every algorithm but FAST has its iterations counted by the world's step clock.
     let clock_rounds = resolved.algorithm != coord::coverage::node::Algorithm::Fast;
-    let mut victims_to_kill: Vec<Rank> = Vec::new();
+    // The orchestrator's copy of that clock, started with the mission like the world's, so the
+    // fault schedule fires when an iteration begins whether or not anyone moves then (as on the
+    // simulated host).
+    let mission_start = tokio::time::Instant::now();
+    let move_ms = u128::from(resolved.move_ms.max(1));
+    let mut step_clock = tokio::time::interval(Duration::from_millis(resolved.move_ms.max(1)));
+    step_clock.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    // (victim, the iteration that kills it).
+    let mut victims_to_kill: Vec<(Rank, u64)> = Vec::new();
     let mut visited_estimate = 0u64;
     let mut truth = None;
     let mut progress = tokio::time::interval(Duration::from_secs(1));
@@ -343,22 +351,12 @@ async fn follow(
                             _ => {}
                         }
                         trace.record(Some(rank), TraceEvent::Fast(event));
-                        victims_to_kill.extend(victims);
+                        victims_to_kill.extend(victims.into_iter().map(|victim| (victim, round)));
                     }
                     Message::WorldToOrchestrator(world_to_orchestrator::Message::Moved { rank, from, to, round: r, redundant }) => {
                         positions.insert(rank, to);
                         if !redundant { visited_estimate += 1; }
                         trace.record(Some(rank), TraceEvent::Host(HostEvent::Moved { from, to, round: r, redundant }));
-                        // Iterations counted by the world's step clock: the schedule fires at
-                        // every iteration begun, as on the simulated host.
-                        while clock_rounds && round < r {
-                            round += 1;
-                            for victim in resolved.faults.victims_at_round_start(round, &alive, &killed) {
-                                if !victims_to_kill.contains(&victim) {
-                                    victims_to_kill.push(victim);
-                                }
-                            }
-                        }
                     }
                     Message::WorldToOrchestrator(world_to_orchestrator::Message::CoverageComplete(report)) => {
                         trace.record(None, TraceEvent::Host(HostEvent::CoverageComplete { round: report.completed_at_round.unwrap_or(round) }));
@@ -370,19 +368,6 @@ async fn follow(
                     }
                     Message::RobotToOrchestrator(robot_to_orchestrator::Message::Ready { .. }) => {}
                     other => tracing::debug!(?other, "unexpected message"),
-                }
-                for victim in std::mem::take(&mut victims_to_kill) {
-                    if alive.len() <= 1 || !alive.contains(&victim) {
-                        continue;
-                    }
-                    let cell = fleet.kill(victim).await;
-                    last_kill_ms = Some(started.elapsed().as_millis() as u64);
-                    alive.remove(&victim);
-                    killed.insert(victim);
-                    trace.record(Some(victim), TraceEvent::Host(HostEvent::Killed { round, cell: positions.get(&victim).copied() }));
-                    if !quiet {
-                        println!("killed robot {victim} ({cell}) at iteration {round}");
-                    }
                 }
             }
             _ = progress.tick() => {
@@ -407,9 +392,27 @@ async fn follow(
                     break "stalled".to_owned();
                 }
             }
+            _ = step_clock.tick(), if clock_rounds => {
+                let now_round = (mission_start.elapsed().as_millis() / move_ms) as u64 + 1;
+                victims_to_kill.extend(resolved.faults.victims_in_rounds(round, now_round, &alive, &killed));
+                round = round.max(now_round);
+            }
             _ = tokio::time::sleep_until(run_deadline) => break "timeout".to_owned(),
             _ = tokio::signal::ctrl_c() => break "interrupted".to_owned(),
             _ = terminate.recv() => break "interrupted".to_owned(),
+        }
+        for (victim, at) in std::mem::take(&mut victims_to_kill) {
+            if alive.len() <= 1 || !alive.contains(&victim) {
+                continue;
+            }
+            let cell = fleet.kill(victim).await;
+            last_kill_ms = Some(started.elapsed().as_millis() as u64);
+            alive.remove(&victim);
+            killed.insert(victim);
+            trace.record(Some(victim), TraceEvent::Host(HostEvent::Killed { round: at, cell: positions.get(&victim).copied() }));
+            if !quiet {
+                println!("killed robot {victim} ({cell}) at iteration {at}");
+            }
         }
     };
     trace.flush();

@@ -75,6 +75,25 @@ impl FaultSchedule {
         victims
     }
 
+    /// Robots to kill because iterations `after + 1 ..= upto` began, each with the iteration
+    /// that killed it, applying each iteration's victims before drawing the next one's (so a
+    /// robot is never picked twice and the last survivor is never killed). Hosts whose
+    /// iterations come from a step clock call this when the clock has moved on by several
+    /// iterations at once.
+    pub fn victims_in_rounds(&self, after: u64, upto: u64, alive: &BTreeSet<Rank>, already_killed: &BTreeSet<Rank>) -> Vec<(Rank, u64)> {
+        let mut alive = alive.clone();
+        let mut killed = already_killed.clone();
+        let mut victims = Vec::new();
+        for round in after.saturating_add(1)..=upto {
+            for victim in self.victims_at_round_start(round, &alive, &killed) {
+                alive.remove(&victim);
+                killed.insert(victim);
+                victims.push((victim, round));
+            }
+        }
+        victims
+    }
+
     /// Whether `rank`, accepting the token in iteration `round`, must die now.
     pub fn kills_on_token(&self, rank: Rank, round: u64, already_killed: &BTreeSet<Rank>) -> bool {
         self.kills.iter().any(|k| k.while_holding_token && k.rank == rank && k.at_iteration <= round && !already_killed.contains(&rank))
@@ -109,5 +128,15 @@ mod tests {
         assert!(schedule.victims_at_round_start(4, &alive, &BTreeSet::new()).is_empty());
         assert_eq!(schedule.victims_at_round_start(5, &alive, &BTreeSet::new()), vec![Rank(1)]);
         assert!(schedule.victims_at_round_start(6, &alive, &[Rank(1)].into()).is_empty());
+    }
+
+    #[test]
+    fn several_iterations_at_once_kill_once_per_iteration_and_never_the_last() {
+        let schedule = FaultSchedule { kills: Vec::new(), every: Some(KillEvery { iterations: 10, seed: 2 }) };
+        let alive: BTreeSet<Rank> = (0..3).map(Rank).collect();
+        // Iterations 1..=45 in one go: kills at 10 and 20, then only one robot is left.
+        let victims = schedule.victims_in_rounds(0, 45, &alive, &BTreeSet::new());
+        assert_eq!(victims.iter().map(|(_, round)| *round).collect::<Vec<_>>(), vec![10, 20]);
+        assert_ne!(victims[0].0, victims[1].0);
     }
 }

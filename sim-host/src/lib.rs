@@ -171,6 +171,8 @@ struct Simulation<'a> {
     world: World,
     trace: Vec<TraceRecord>,
     round: u64,
+    /// Whether iterations come from the step clock (every algorithm but FAST).
+    clock_counted: bool,
     complete_logged: bool,
 }
 
@@ -215,6 +217,7 @@ impl<'a> Simulation<'a> {
             world,
             trace: Vec::new(),
             round: 0,
+            clock_counted: setup.algorithm != Algorithm::Fast,
             complete_logged: false,
         })
     }
@@ -237,13 +240,28 @@ impl<'a> Simulation<'a> {
             }
             let next_event = self.queue.keys().next().map(|(t, _)| *t);
             let next_timer = self.running().filter_map(|p| self.nodes.get(&p)?.poll_timeout()).min();
+            // With a step clock and a fault schedule, every iteration's start is a moment at which
+            // someone may die, whether or not a robot moves then.
+            let next_iteration = (self.clock_counted && !self.setup.faults.is_empty() && self.alive.len() > 1)
+                .then(|| Millis(self.round.saturating_mul(self.setup.move_ms.max(1))));
             let Some(next) = [next_event, next_timer].into_iter().flatten().min() else {
                 break EndReason::Stalled;
             };
+            let next = next_iteration.map_or(next, |at| at.min(next));
+            if self.clock_counted && next_iteration == Some(next) && next_event != Some(next) && next_timer != Some(next) {
+                self.now = self.now.max(next);
+                let round = self.clock_round();
+                self.advance_clock_rounds(round);
+                continue;
+            }
             if next.0 > self.setup.max_virtual_ms {
                 break EndReason::Timeout;
             }
             self.now = self.now.max(next);
+            if self.clock_counted {
+                let round = self.clock_round();
+                self.advance_clock_rounds(round);
+            }
             if next_event == Some(next) {
                 if let Some((_, event)) = self.queue.pop_first() {
                     self.dispatch(event)?;
@@ -358,13 +376,7 @@ impl<'a> Simulation<'a> {
                     match command {
                         BodyCommand::Sense => self.schedule(self.setup.message_latency_ms, Scheduled::BodyDone { rank }),
                         BodyCommand::MoveTo { cell, round } => {
-                            let round = if round == WORLD_COUNTS_ROUND {
-                                let round = self.clock_round();
-                                deferred_kills.extend(self.advance_clock_rounds(round));
-                                round
-                            } else {
-                                round
-                            };
+                            let round = if round == WORLD_COUNTS_ROUND { self.clock_round() } else { round };
                             let at_ms = self.now.0;
                             self.world.begin_step(rank, cell, round).map_err(|refusal| SimulationError::World { rank, at_ms, refusal })?;
                             self.schedule(self.setup.move_ms, Scheduled::BodyDone { rank });
@@ -409,28 +421,30 @@ impl<'a> Simulation<'a> {
         Ok(())
     }
 
-    /// Moves the step clock's iteration count forward to `round`, returning whom the fault
-    /// schedule kills at the iterations begun.
-    fn advance_clock_rounds(&mut self, round: u64) -> Vec<Rank> {
-        let mut victims = Vec::new();
-        while self.round < round {
-            self.round += 1;
-            for victim in self.setup.faults.victims_at_round_start(self.round, &self.alive, &self.killed) {
-                if !victims.contains(&victim) {
-                    victims.push(victim);
-                }
-            }
+    /// Moves the step clock's iteration count forward to `round` and kills whom the fault
+    /// schedule names for the iterations begun, each recorded at its own iteration.
+    fn advance_clock_rounds(&mut self, round: u64) {
+        if round <= self.round {
+            return;
         }
-        victims
+        let victims = self.setup.faults.victims_in_rounds(self.round, round, &self.alive, &self.killed);
+        self.round = round;
+        for (victim, at) in victims {
+            self.kill_at(victim, at);
+        }
     }
 
     fn kill(&mut self, rank: Rank) {
+        self.kill_at(rank, self.round);
+    }
+
+    fn kill_at(&mut self, rank: Rank, round: u64) {
         if !self.alive.remove(&rank) {
             return;
         }
         self.killed.insert(rank);
         let cell = self.world.kill(rank).ok();
-        self.record(Some(rank), TraceEvent::Host(HostEvent::Killed { round: self.round, cell }));
+        self.record(Some(rank), TraceEvent::Host(HostEvent::Killed { round, cell }));
     }
 }
 

@@ -227,6 +227,10 @@ pub fn run(experiment: &Experiment) -> anyhow::Result<SweepOutcome> {
         if terrain.free_cell_count() == 0 {
             bail!("map {map} has no free cell to cover");
         }
+        // A team that cannot be placed fails every run the same way: an error of the sweep.
+        if let Some(largest) = experiment.robots.iter().max() {
+            crate::maps::choose_starts(&terrain, usize::from(*largest), &[], 1).with_context(|| format!("map {map}, {largest} robots"))?;
+        }
         terrains.insert(map.clone(), terrain);
     }
     let mut jobs = Vec::new();
@@ -370,8 +374,8 @@ fn write_outputs(
 }
 
 /// `runs.csv`: one row per run, every scalar field of metrics.json as a column (in its order),
-/// each list field as its length (`failures_count`, `recovery_ms_count`), plus `error` for runs
-/// that failed.
+/// each list field as the number of its non-null entries (`failures_count`; `recovery_ms_count`,
+/// the failures recovered from), plus `error` for runs that failed.
 fn runs_csv(runs: &[(Job, Option<Metrics>, Option<String>)]) -> String {
     let mut columns: Vec<String> = Vec::new();
     let mut records: Vec<BTreeMap<String, String>> = Vec::new();
@@ -387,7 +391,7 @@ fn runs_csv(runs: &[(Job, Option<Metrics>, Option<String>)]) -> String {
                         if !columns.contains(&column) {
                             columns.push(column.clone());
                         }
-                        record.insert(column, items.len().to_string());
+                        record.insert(column, items.iter().filter(|item| !item.is_null()).count().to_string());
                         continue;
                     }
                     let text = match field {
