@@ -12,6 +12,7 @@
 //!   sections 5.4-5.7).
 
 pub mod coverage;
+pub mod formation;
 pub mod grid;
 pub mod time;
 pub mod trace;
