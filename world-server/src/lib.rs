@@ -4,6 +4,7 @@
 //! The simulated host uses [`world::World`] in-process; the `world-server` binary wraps the same
 //! type in a transport loop ([`server`]).
 
+pub mod floor;
 pub mod server;
 pub mod terrain;
 pub mod world;
