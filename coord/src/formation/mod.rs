@@ -3,5 +3,10 @@
 //! (3.5.4). The algorithms themselves (STATE, DK, the leader and token variants) and the
 //! continuous world are still to come (issue 4).
 
+pub mod dk;
 pub mod geometry;
+#[cfg(test)]
+pub(crate) mod harness;
+pub mod node;
 pub mod philosophers;
+pub mod state;
