@@ -32,7 +32,7 @@ use wire::messages::world_to_orchestrator::TruthReport;
 use crate::config::Resolved;
 
 /// The metrics object: `metrics.json`, and the last stdout line with `--json`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct Metrics {
     /// The algorithm.
     pub algorithm: String,

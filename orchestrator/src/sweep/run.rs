@@ -377,7 +377,17 @@ fn write_outputs(
 /// each list field as the number of its non-null entries (`failures_count`; `recovery_ms_count`,
 /// the failures recovered from), plus `error` for runs that failed.
 fn runs_csv(runs: &[(Job, Option<Metrics>, Option<String>)]) -> String {
-    let mut columns: Vec<String> = Vec::new();
+    // The columns come from the metrics type itself, so the header is the same whether or not any
+    // run succeeded.
+    let mut columns: Vec<String> = ["algorithm", "map", "robots", "seed"].map(String::from).to_vec();
+    if let Some(object) = serde_json::to_value(Metrics::default()).ok().as_ref().and_then(|v| v.as_object()) {
+        for (key, field) in object {
+            let column = if field.is_array() { format!("{key}_count") } else { key.clone() };
+            if !columns.contains(&column) {
+                columns.push(column);
+            }
+        }
+    }
     let mut records: Vec<BTreeMap<String, String>> = Vec::new();
     for (job, metrics, error) in runs {
         let mut record = BTreeMap::new();
