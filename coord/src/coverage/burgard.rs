@@ -408,14 +408,8 @@ impl CoverageNode for Robot {
         }
     }
 
-    fn handle_timeout(&mut self, _now: Millis) {}
-
     fn poll_output(&mut self) -> Option<NodeOutput> {
         self.outputs.pop_front()
-    }
-
-    fn poll_timeout(&self) -> Option<Millis> {
-        None
     }
 
     fn is_finished(&self) -> bool {
@@ -426,43 +420,8 @@ impl CoverageNode for Robot {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::coverage::fast::{FastTiming, PreferredDirection};
-    use crate::coverage::node::AlgorithmParams;
-    use crate::grid::{GridSize, NEIGHBOUR_OFFSETS};
-
-    fn setup(rank: u16, team: u16, size: GridSize) -> RobotSetup {
-        RobotSetup {
-            rank: Rank(rank),
-            team: (0..team).map(Rank).collect(),
-            size,
-            preferred_direction: PreferredDirection::North,
-            fast_timing: FastTiming { token_timeout_ms: 1500, beacon_timeout_ms: 500 },
-            seed: 1,
-            params: AlgorithmParams::default(),
-        }
-    }
-
-    fn open_reading(size: GridSize, at: Cell) -> SenseReading {
-        let mut neighbours = [None; 8];
-        for (slot, offset) in neighbours.iter_mut().zip(NEIGHBOUR_OFFSETS) {
-            *slot = size.offset(at, offset).map(|_| true);
-        }
-        SenseReading { at, neighbours }
-    }
-
-    fn drain(robot: &mut Robot) -> Vec<NodeOutput> {
-        std::iter::from_fn(|| robot.poll_output()).collect()
-    }
-
-    fn moves(outputs: &[NodeOutput]) -> Vec<Cell> {
-        outputs
-            .iter()
-            .filter_map(|o| match o {
-                NodeOutput::Body(BodyCommand::MoveTo { cell, .. }) => Some(*cell),
-                _ => None,
-            })
-            .collect()
-    }
+    use crate::coverage::testing::{drain, moves, open_reading, robot_setup as setup};
+    use crate::grid::GridSize;
 
     /// A 3x7 map, all visited but two frontiers (1,0) and (1,6), each 3 steps from (1,3).
     fn two_frontier_map() -> CoverageMap {

@@ -12,6 +12,8 @@ pub mod map;
 pub mod node;
 pub mod paths;
 pub mod puig;
+#[cfg(test)]
+pub(crate) mod testing;
 pub mod yamauchi;
 
 use serde::{Deserialize, Serialize};

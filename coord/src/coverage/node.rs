@@ -184,12 +184,15 @@ pub trait CoverageNode: Send {
     fn handle_body_report(&mut self, now: Millis, reading: SenseReading);
     /// A message from a peer.
     fn handle_message(&mut self, now: Millis, from: Peer, message: CoverageMessage);
-    /// Fires every timer due at or before `now`.
-    fn handle_timeout(&mut self, now: Millis);
+    /// Fires every timer due at or before `now`. Nodes without timers keep the default.
+    fn handle_timeout(&mut self, _now: Millis) {}
     /// The next output, if any.
     fn poll_output(&mut self) -> Option<NodeOutput>;
-    /// The earliest instant the node wants [`CoverageNode::handle_timeout`] called.
-    fn poll_timeout(&self) -> Option<Millis>;
+    /// The earliest instant the node wants [`CoverageNode::handle_timeout`] called (never, by
+    /// default).
+    fn poll_timeout(&self) -> Option<Millis> {
+        None
+    }
     /// Whether the node sees coverage as complete and has stopped.
     fn is_finished(&self) -> bool;
 }

@@ -266,14 +266,8 @@ impl CoverageNode for Robot {
         self.received.push(reading);
     }
 
-    fn handle_timeout(&mut self, _now: Millis) {}
-
     fn poll_output(&mut self) -> Option<NodeOutput> {
         self.outputs.pop_front()
-    }
-
-    fn poll_timeout(&self) -> Option<Millis> {
-        None
     }
 
     fn is_finished(&self) -> bool {
@@ -284,46 +278,14 @@ impl CoverageNode for Robot {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::coverage::fast::{FastTiming, PreferredDirection};
-    use crate::coverage::node::AlgorithmParams;
-    use crate::grid::{GridSize, NEIGHBOUR_OFFSETS};
+    use crate::coverage::testing::{drain, moves, open_reading, robot_setup};
+    use crate::grid::GridSize;
 
     /// A robot setup with the smallest-cell tie-break, so expected cells are easy to state.
     fn setup(rank: u16, team: u16, size: GridSize) -> RobotSetup {
-        let mut params = AlgorithmParams::default();
-        params.yamauchi.tie_break = TieBreak::Smallest;
-        RobotSetup {
-            rank: Rank(rank),
-            team: (0..team).map(Rank).collect(),
-            size,
-            preferred_direction: PreferredDirection::North,
-            fast_timing: FastTiming { token_timeout_ms: 1500, beacon_timeout_ms: 500 },
-            seed: 1,
-            params,
-        }
-    }
-
-    /// The reading at `at` of an obstacle-free grid of `size`.
-    fn open_reading(size: GridSize, at: Cell) -> SenseReading {
-        let mut neighbours = [None; 8];
-        for (slot, offset) in neighbours.iter_mut().zip(NEIGHBOUR_OFFSETS) {
-            *slot = size.offset(at, offset).map(|_| true);
-        }
-        SenseReading { at, neighbours }
-    }
-
-    fn drain(robot: &mut Robot) -> Vec<NodeOutput> {
-        std::iter::from_fn(|| robot.poll_output()).collect()
-    }
-
-    fn moves(outputs: &[NodeOutput]) -> Vec<Cell> {
-        outputs
-            .iter()
-            .filter_map(|o| match o {
-                NodeOutput::Body(BodyCommand::MoveTo { cell, .. }) => Some(*cell),
-                _ => None,
-            })
-            .collect()
+        let mut setup = robot_setup(rank, team, size);
+        setup.params.yamauchi.tie_break = TieBreak::Smallest;
+        setup
     }
 
     fn observation(reading: SenseReading) -> CoverageMessage {

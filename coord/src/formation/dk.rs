@@ -307,14 +307,8 @@ impl FormationNode for DkRobot {
         // Nothing to do: the next view no longer shows the robot.
     }
 
-    fn handle_timeout(&mut self, _now: Millis) {}
-
     fn poll_output(&mut self) -> Option<FormationOutput> {
         self.outputs.pop_front()
-    }
-
-    fn poll_timeout(&self) -> Option<Millis> {
-        None
     }
 }
 
@@ -411,14 +405,8 @@ impl FormationNode for DkClock {
         }
     }
 
-    fn handle_timeout(&mut self, _now: Millis) {}
-
     fn poll_output(&mut self) -> Option<FormationOutput> {
         self.outputs.pop_front()
-    }
-
-    fn poll_timeout(&self) -> Option<Millis> {
-        None
     }
 }
 

@@ -132,12 +132,15 @@ pub trait FormationNode: Send {
     fn handle_message(&mut self, now: Millis, from: FormationPeer, message: FormationMessage);
     /// A peer is gone (its process died): neighbours regenerate forks, the clock stops waiting.
     fn handle_peer_removed(&mut self, now: Millis, peer: RobotId);
-    /// Fires the timers due at or before `now`.
-    fn handle_timeout(&mut self, now: Millis);
+    /// Fires the timers due at or before `now`. Nodes without timers keep the default.
+    fn handle_timeout(&mut self, _now: Millis) {}
     /// The next output, if any.
     fn poll_output(&mut self) -> Option<FormationOutput>;
-    /// The earliest instant the node wants [`FormationNode::handle_timeout`] called.
-    fn poll_timeout(&self) -> Option<Millis>;
+    /// The earliest instant the node wants [`FormationNode::handle_timeout`] called (never, by
+    /// default).
+    fn poll_timeout(&self) -> Option<Millis> {
+        None
+    }
 }
 
 /// Everything a formation robot is configured with.

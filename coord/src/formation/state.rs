@@ -315,14 +315,8 @@ impl FormationNode for StateRobot {
         }
     }
 
-    fn handle_timeout(&mut self, _now: Millis) {}
-
     fn poll_output(&mut self) -> Option<FormationOutput> {
         self.outputs.pop_front()
-    }
-
-    fn poll_timeout(&self) -> Option<Millis> {
-        None
     }
 }
 

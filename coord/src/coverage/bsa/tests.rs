@@ -5,8 +5,9 @@
 use std::collections::{BTreeMap, BTreeSet};
 
 use super::*;
-use crate::coverage::fast::{FastTiming, PreferredDirection};
+use crate::coverage::fast::FastTiming;
 use crate::coverage::node::{planner_node, robot_node, AlgorithmParams, PlannerSetup};
+use crate::coverage::testing::{drain, moves, robot_setup};
 
 // ----- a tiny world ------------------------------------------------------------------------
 
@@ -98,13 +99,9 @@ const ROOMS: [&str; 14] = [
 
 fn setup(algorithm_params: Params, rank: u16, team: u16, size: GridSize) -> RobotSetup {
     RobotSetup {
-        rank: Rank(rank),
-        team: (0..team).map(Rank).collect(),
-        size,
-        preferred_direction: PreferredDirection::North,
         fast_timing: FastTiming { token_timeout_ms: 100, beacon_timeout_ms: 40 },
-        seed: 1,
         params: AlgorithmParams { bsa: algorithm_params, ..AlgorithmParams::default() },
+        ..robot_setup(rank, team, size)
     }
 }
 
@@ -302,20 +299,6 @@ fn free_starts(terrain: &Terrain, count: usize) -> Vec<Cell> {
 }
 
 // ----- the spiral ----------------------------------------------------------------------------
-
-fn drain(node: &mut dyn CoverageNode) -> Vec<NodeOutput> {
-    std::iter::from_fn(|| node.poll_output()).collect()
-}
-
-fn moves(outputs: &[NodeOutput]) -> Vec<Cell> {
-    outputs
-        .iter()
-        .filter_map(|o| match o {
-            NodeOutput::Body(BodyCommand::MoveTo { cell, .. }) => Some(*cell),
-            _ => None,
-        })
-        .collect()
-}
 
 /// Walks one robot alone on `terrain` from `start` until it stops moving, returning its path.
 fn walk(algorithm: Algorithm, terrain: &Terrain, start: Cell) -> (Robot, Vec<Cell>, Vec<NodeOutput>) {

@@ -47,7 +47,7 @@ mod planner;
 mod robot;
 
 #[cfg(test)]
-pub(crate) mod tests;
+mod tests;
 
 use serde::{Deserialize, Serialize};
 

@@ -18,12 +18,7 @@ fn robot(rank: u16, team: u16) -> FastRobot {
 
 /// An open 5x5 reading: every neighbour free.
 fn reading(at: Cell) -> SenseReading {
-    let size = GridSize { height: 5, width: 5 };
-    let mut neighbours = [None; 8];
-    for (slot, offset) in neighbours.iter_mut().zip(crate::grid::NEIGHBOUR_OFFSETS) {
-        *slot = size.offset(at, offset).map(|_| true);
-    }
-    SenseReading { at, neighbours }
+    crate::coverage::testing::open_reading(GridSize { height: 5, width: 5 }, at)
 }
 
 fn drain(robot: &mut FastRobot) -> Vec<Output> {

@@ -290,14 +290,8 @@ impl CoverageNode for Robot {
         }
     }
 
-    fn handle_timeout(&mut self, _now: Millis) {}
-
     fn poll_output(&mut self) -> Option<NodeOutput> {
         self.outputs.pop_front()
-    }
-
-    fn poll_timeout(&self) -> Option<Millis> {
-        None
     }
 
     fn is_finished(&self) -> bool {

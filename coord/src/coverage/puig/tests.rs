@@ -2,8 +2,8 @@
 //! failures.
 
 use super::*;
-use crate::coverage::cac::tests::{drain, moves, planner_setup, robot_setup, Truth};
 use crate::coverage::node::{CoverageEvent, CoverageMessage, CoverageNode, NodeEvent, NodeOutput, Peer};
+use crate::coverage::testing::{drain, moves, planner_setup, robot_setup, Truth};
 use crate::time::Millis;
 
 fn puig(message: Message) -> CoverageMessage {
