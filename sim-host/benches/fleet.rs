@@ -3,8 +3,7 @@
 //! taken in one run.
 #![allow(clippy::expect_used)]
 
-use coord::coverage::fast::{FastTiming, PreferredDirection};
-use coord::coverage::node::{Algorithm, AlgorithmParams};
+use coord::coverage::node::Algorithm;
 use coord::grid::Cell;
 use criterion::{criterion_group, criterion_main, Criterion};
 use sim_host::{simulate, FaultSchedule, Kill, SimulationSetup};
@@ -19,22 +18,11 @@ fn open_terrain(side: usize) -> Terrain {
 fn setup(terrain: Terrain, robots: u16, faults: FaultSchedule) -> SimulationSetup {
     let side = terrain.size().width;
     let starts = (0..robots).map(|i| Cell::new(side - 1, i * (side / robots))).collect();
-    SimulationSetup {
-        algorithm: Algorithm::Fast,
-        params: AlgorithmParams::default(),
-        seed: 1,
-        terrain,
-        starts,
-        preferred_direction: PreferredDirection::North,
-        timing: FastTiming { token_timeout_ms: 1500, beacon_timeout_ms: 500 },
-        message_latency_ms: 1,
-        move_ms: 5,
-        token_hold_ms: 0,
-        faults,
-        delays: Vec::new(),
-        max_iterations: 1_000_000,
-        max_virtual_ms: u64::MAX / 2,
-    }
+    let mut setup = SimulationSetup::for_algorithm(Algorithm::Fast, terrain, starts);
+    setup.faults = faults;
+    setup.max_iterations = 1_000_000;
+    setup.max_virtual_ms = u64::MAX / 2;
+    setup
 }
 
 fn missions(c: &mut Criterion) {

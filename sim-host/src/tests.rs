@@ -4,20 +4,11 @@ use proptest::prelude::*;
 
 fn setup(rows: &[&str], starts: &[Cell]) -> SimulationSetup {
     SimulationSetup {
-        algorithm: Algorithm::Fast,
-        params: AlgorithmParams::default(),
-        seed: 1,
-        terrain: Terrain::from_rows("test", rows).unwrap(),
-        starts: starts.to_vec(),
-        preferred_direction: PreferredDirection::North,
         timing: FastTiming { token_timeout_ms: 500, beacon_timeout_ms: 100 },
-        message_latency_ms: 1,
         move_ms: 10,
-        token_hold_ms: 0,
-        faults: FaultSchedule::default(),
-        delays: Vec::new(),
         max_iterations: 10_000,
         max_virtual_ms: 10_000_000,
+        ..SimulationSetup::for_algorithm(Algorithm::Fast, Terrain::from_rows("test", rows).unwrap(), starts.to_vec())
     }
 }
 

@@ -5,56 +5,18 @@
 // A test crate: a failed expectation in a helper is a failed test.
 #![allow(clippy::expect_used)]
 
-use std::path::Path;
+mod common;
 
 use coord::coverage::node::{Algorithm, CoverageEvent};
 use coord::coverage::Rank;
 use coord::grid::Cell;
 use coord::trace::{HostEvent, TraceEvent};
-use sim_host::{simulate, EndReason, FaultSchedule, Kill, SimulationOutcome, SimulationSetup};
+use sim_host::{FaultSchedule, Kill, SimulationSetup};
 use world_server::Terrain;
 
+use common::{office, open_10x10, room_32, run_to_completion as run, starts};
+
 const ALGORITHMS: [Algorithm; 3] = [Algorithm::Bsa, Algorithm::BsaCm, Algorithm::BsaCmi];
-
-fn open_10x10() -> Terrain {
-    let rows = vec![".........."; 10];
-    Terrain::from_rows("open-10x10", &rows).expect("a valid open map")
-}
-
-fn office() -> Terrain {
-    Terrain::load(Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../configs/maps/office.map"))).expect("office.map loads")
-}
-
-/// The room map of the shared benchmark set, if this checkout has it.
-fn room_32() -> Option<Terrain> {
-    let path = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../../shared/maps/room-32-32-4.map"));
-    path.exists().then(|| Terrain::load(path).expect("room-32-32-4.map loads"))
-}
-
-/// `count` distinct start cells spread evenly over the largest connected component.
-fn starts(terrain: &Terrain, count: usize) -> Vec<Cell> {
-    let components = terrain.components();
-    let largest = components.iter().max_by_key(|c| c.len()).expect("the map has free cells");
-    assert!(largest.len() >= count, "not enough free cells");
-    (0..count).map(|i| largest[i * largest.len() / count]).collect()
-}
-
-fn run(setup: &SimulationSetup) -> SimulationOutcome {
-    let outcome = simulate(setup).expect("the world accepts every command");
-    assert_eq!(
-        outcome.end,
-        EndReason::Completed,
-        "{} on {} with {} robots ended {:?} with {} of {} cells visited",
-        setup.algorithm,
-        setup.terrain.name(),
-        setup.starts.len(),
-        outcome.end,
-        outcome.truth.visited_cells,
-        outcome.truth.free_cells
-    );
-    assert_eq!(outcome.truth.visited_cells, outcome.truth.free_cells);
-    outcome
-}
 
 fn covers(terrain: &Terrain) {
     for algorithm in ALGORITHMS {

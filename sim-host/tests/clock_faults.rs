@@ -3,16 +3,15 @@
 // Test code: a panic is how a test fails.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use std::path::Path;
+mod common;
 
 use coord::coverage::node::Algorithm;
 use coord::grid::Cell;
 use sim_host::{simulate, EndReason, FaultSchedule, KillEvery, SimulationSetup};
-use world_server::Terrain;
 
 #[test]
 fn kill_every_k_iterations_fires_at_each_multiple_of_k_for_clock_counted_algorithms() {
-    let terrain = Terrain::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/maps/office.map")).unwrap();
+    let terrain = common::office();
     let starts: Vec<Cell> = (0..8).map(|i| Cell::new(25, 3 + 5 * i)).collect();
     assert!(starts.iter().all(|c| terrain.is_free(*c)), "start cells must be free on office.map");
     // CAC robots wait for their planner between activation cycles, so some iterations pass

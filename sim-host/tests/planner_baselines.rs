@@ -5,34 +5,14 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use std::path::Path;
+mod common;
 
 use coord::coverage::node::Algorithm;
 use coord::coverage::Rank;
-use coord::grid::Cell;
 use sim_host::{simulate, DelayWindow, EndReason, FaultSchedule, Kill, SimulationOutcome, SimulationSetup};
 use world_server::Terrain;
 
-fn open_10x10() -> Terrain {
-    Terrain::from_rows("open-10x10", &[".........."; 10]).unwrap()
-}
-
-fn office() -> Terrain {
-    Terrain::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/maps/office.map")).unwrap()
-}
-
-fn room_32() -> Option<Terrain> {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/maps/room-32-32-4.map");
-    path.exists().then(|| Terrain::load(&path).unwrap())
-}
-
-/// `n` distinct start cells spread over the largest connected component, in row-major order.
-fn starts(terrain: &Terrain, n: usize) -> Vec<Cell> {
-    let component = terrain.components().into_iter().max_by_key(|c| c.len()).unwrap();
-    let mut cells = component.clone();
-    cells.sort();
-    (0..n).map(|i| cells[i * cells.len() / n]).collect()
-}
+use common::{office, open_10x10, room_32, starts};
 
 fn run(algorithm: Algorithm, terrain: Terrain, robots: usize, faults: FaultSchedule) -> SimulationOutcome {
     let name = terrain.name().to_string();

@@ -1,0 +1,53 @@
+//! Fixtures shared by the end-to-end tests of the coverage algorithms on the simulated host.
+
+// Not every test file uses every fixture.
+#![allow(dead_code, clippy::expect_used)]
+
+use std::path::Path;
+
+use coord::grid::Cell;
+use sim_host::{simulate, EndReason, SimulationOutcome, SimulationSetup};
+use world_server::Terrain;
+
+/// A 10x10 room without obstacles.
+pub fn open_10x10() -> Terrain {
+    Terrain::from_rows("open-10x10", &[".........."; 10]).expect("a valid open map")
+}
+
+/// The shipped office map.
+pub fn office() -> Terrain {
+    Terrain::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/maps/office.map")).expect("office.map loads")
+}
+
+/// The room map of the shared benchmark set, if this checkout has it beside it.
+pub fn room_32() -> Option<Terrain> {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/maps/room-32-32-4.map");
+    path.exists().then(|| Terrain::load(&path).expect("room-32-32-4.map loads"))
+}
+
+/// `count` distinct start cells spread evenly, in row-major order, over the largest connected
+/// component.
+pub fn starts(terrain: &Terrain, count: usize) -> Vec<Cell> {
+    let mut cells = terrain.components().into_iter().max_by_key(|c| c.len()).expect("the map has free cells");
+    assert!(cells.len() >= count, "not enough free cells");
+    cells.sort();
+    (0..count).map(|i| cells[i * cells.len() / count]).collect()
+}
+
+/// Simulates `setup` and checks that every reachable cell was visited.
+pub fn run_to_completion(setup: &SimulationSetup) -> SimulationOutcome {
+    let outcome = simulate(setup).expect("the world accepts every command");
+    assert_eq!(
+        outcome.end,
+        EndReason::Completed,
+        "{} on {} with {} robots ended {:?} with {} of {} cells visited",
+        setup.algorithm,
+        setup.terrain.name(),
+        setup.starts.len(),
+        outcome.end,
+        outcome.truth.visited_cells,
+        outcome.truth.free_cells
+    );
+    assert_eq!(outcome.truth.visited_cells, outcome.truth.free_cells);
+    outcome
+}
