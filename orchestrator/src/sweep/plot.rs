@@ -11,7 +11,7 @@
 
 use std::fmt::Write as _;
 
-use super::report::RunRow;
+use super::report::{first_seen, RunRow};
 use super::stats::{mean, sample_sd};
 
 const WIDTH: f64 = 720.0;
@@ -215,16 +215,6 @@ fn unique_stem(stem: &str, used: &[String]) -> String {
     }
     // Among len + 1 candidates at least one is free, since `used` holds only len names.
     (2..=used.len() + 2).map(|k| format!("{stem}-{k}")).find(|candidate| !used.contains(candidate)).unwrap_or_else(|| stem.to_owned())
-}
-
-fn first_seen<'a>(names: impl Iterator<Item = &'a str>) -> Vec<&'a str> {
-    let mut seen: Vec<&str> = Vec::new();
-    for name in names {
-        if !seen.contains(&name) {
-            seen.push(name);
-        }
-    }
-    seen
 }
 
 /// A filled marker whose shape cycles with the series, like the spreadsheet charts in the thesis.

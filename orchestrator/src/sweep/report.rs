@@ -342,7 +342,8 @@ fn single_line(text: &str) -> String {
     text.split_whitespace().collect::<Vec<_>>().join(" ")
 }
 
-fn first_seen<'a>(names: impl Iterator<Item = &'a str>) -> Vec<&'a str> {
+/// The distinct names in the order they first appear (the reports' and plots' ordering).
+pub(crate) fn first_seen<'a>(names: impl Iterator<Item = &'a str>) -> Vec<&'a str> {
     let mut seen: Vec<&str> = Vec::new();
     for name in names {
         if !seen.contains(&name) {
