@@ -88,6 +88,9 @@ pub fn run(
     let mut active: BTreeMap<RobotId, bool> = starts.keys().map(|id| (*id, false)).collect();
     let mut activations: BTreeMap<RobotId, u64> = starts.keys().map(|id| (*id, 0)).collect();
     let mut overlaps = Vec::new();
+    // Positions change only on arrival; the (SEC-computing) uniformity check runs only then, or
+    // when the last active robot ends its activation.
+    let mut check_uniform = true;
     let view_of = |id: RobotId, positions: &BTreeMap<RobotId, Point>| LocalView {
         me: id,
         robots: positions.iter().map(|(r, p)| (*r, frames[&id].to_local(p))).collect(),
@@ -144,9 +147,13 @@ pub fn run(
                 }
             }
         }
-        let all: Vec<Point> = positions.values().copied().collect();
-        if is_uniform(&all, 0.02, 0.01) && active.values().all(|a| !a) {
-            return HarnessOutcome { converged: true, activations, positions, time_ms: now, overlaps };
+        let idle = active.values().all(|a| !a);
+        if check_uniform && idle {
+            check_uniform = false;
+            let all: Vec<Point> = positions.values().copied().collect();
+            if is_uniform(&all, 0.02, 0.01) {
+                return HarnessOutcome { converged: true, activations, positions, time_ms: now, overlaps };
+            }
         }
         let next_timer = robots.values().filter_map(|r| r.poll_timeout()).chain(clock.iter().filter_map(|c| c.poll_timeout())).min();
         let next_event = queue.keys().next().map(|(t, _)| *t);
@@ -172,6 +179,7 @@ pub fn run(
                 }
                 Event::Arrive { id, at } => {
                     positions.insert(id, at);
+                    check_uniform = true;
                     let ids: Vec<RobotId> = robots.keys().copied().collect();
                     for other in ids {
                         let view = view_of(other, &positions);
