@@ -224,16 +224,59 @@ impl Fleet {
         all
     }
 
+    fn start(&mut self) {
+        let peers: Vec<Peer> = self.nodes.keys().copied().collect();
+        for peer in peers {
+            if let Some(node) = self.nodes.get_mut(&peer) {
+                node.handle_start(Millis(0));
+            }
+            self.pump(peer);
+        }
+    }
+
+    /// The earlier of the next scheduled event and the next node timer.
+    fn next_wake(&self, next_event: Option<u64>) -> Option<u64> {
+        let next_timer = self.nodes.values().filter_map(|n| n.poll_timeout()).map(|t| t.0).min();
+        [next_event, next_timer].into_iter().flatten().min()
+    }
+
+    /// Delivers the next scheduled event (`is_event`) or fires the timers due at `now`; false
+    /// when the queue unexpectedly ran dry.
+    fn handle_next(&mut self, is_event: bool, now: Millis) -> bool {
+        if !is_event {
+            let due: Vec<Peer> = self.nodes.iter().filter(|(_, n)| n.poll_timeout().is_some_and(|t| t <= now)).map(|(p, _)| *p).collect();
+            for peer in due {
+                if let Some(node) = self.nodes.get_mut(&peer) {
+                    node.handle_timeout(now);
+                }
+                self.pump(peer);
+            }
+            return true;
+        }
+        let Some((_, what)) = self.queue.pop_first() else { return false };
+        match what {
+            Scheduled::Deliver { to, from, message } => {
+                if let Some(node) = self.nodes.get_mut(&to) {
+                    node.handle_message(now, from, message);
+                    self.pump(to);
+                }
+            }
+            Scheduled::BodyDone { rank } => {
+                self.busy.remove(&rank);
+                let reading = self.terrain.reading(self.at[&rank]);
+                if let Some(node) = self.nodes.get_mut(&Peer::Robot(rank)) {
+                    node.handle_body_report(now, reading);
+                    self.pump(Peer::Robot(rank));
+                }
+            }
+        }
+        true
+    }
+
     fn run(mut self, kills: &[(u64, Rank)], limit_ms: u64) -> Outcome {
         let reachable = self.reachable();
         self.outcome.free_cells = reachable.iter().filter(|r| **r).count();
-        let peers: Vec<Peer> = self.nodes.keys().copied().collect();
-        for peer in &peers {
-            if let Some(node) = self.nodes.get_mut(peer) {
-                node.handle_start(Millis(0));
-            }
-            self.pump(*peer);
-        }
+        self.start();
         let mut kills: Vec<(u64, Rank)> = kills.to_vec();
         loop {
             let visited = reachable.iter().zip(&self.visited).filter(|(r, v)| **r && **v).count();
@@ -243,8 +286,7 @@ impl Fleet {
                 break;
             }
             let next_event = self.queue.keys().next().map(|(t, _)| *t);
-            let next_timer = self.nodes.values().filter_map(|n| n.poll_timeout()).map(|t| t.0).min();
-            let Some(next) = [next_event, next_timer].into_iter().flatten().min() else { break };
+            let Some(next) = self.next_wake(next_event) else { break };
             if next > limit_ms {
                 break;
             }
@@ -258,33 +300,8 @@ impl Fleet {
                     true
                 }
             });
-            if next_event == Some(next) {
-                let Some((_, what)) = self.queue.pop_first() else { break };
-                match what {
-                    Scheduled::Deliver { to, from, message } => {
-                        if let Some(node) = self.nodes.get_mut(&to) {
-                            node.handle_message(now, from, message);
-                            self.pump(to);
-                        }
-                    }
-                    Scheduled::BodyDone { rank } => {
-                        self.busy.remove(&rank);
-                        let reading = self.terrain.reading(self.at[&rank]);
-                        if let Some(node) = self.nodes.get_mut(&Peer::Robot(rank)) {
-                            node.handle_body_report(now, reading);
-                            self.pump(Peer::Robot(rank));
-                        }
-                    }
-                }
-            } else {
-                let due: Vec<Peer> =
-                    self.nodes.iter().filter(|(_, n)| n.poll_timeout().is_some_and(|t| t <= now)).map(|(p, _)| *p).collect();
-                for peer in due {
-                    if let Some(node) = self.nodes.get_mut(&peer) {
-                        node.handle_timeout(now);
-                    }
-                    self.pump(peer);
-                }
+            if !self.handle_next(next_event == Some(next), now) {
+                break;
             }
         }
         self.outcome.end_ms = self.now;
@@ -800,49 +817,17 @@ fn every_robot_reports_done_when_nothing_is_left() {
 impl Fleet {
     /// Runs until nothing is scheduled any more (every robot stopped), ignoring completion.
     fn run_to_quiet(mut self, limit_ms: u64) -> Outcome {
-        let peers: Vec<Peer> = self.nodes.keys().copied().collect();
-        for peer in &peers {
-            if let Some(node) = self.nodes.get_mut(peer) {
-                node.handle_start(Millis(0));
-            }
-            self.pump(*peer);
-        }
+        self.start();
         loop {
             let next_event = self.queue.keys().next().map(|(t, _)| *t);
-            let next_timer = self.nodes.values().filter_map(|n| n.poll_timeout()).map(|t| t.0).min();
-            let Some(next) = [next_event, next_timer].into_iter().flatten().min() else { break };
+            let Some(next) = self.next_wake(next_event) else { break };
             if next > limit_ms {
                 break;
             }
             self.now = self.now.max(next);
             let now = Millis(self.now);
-            if next_event == Some(next) {
-                let Some((_, what)) = self.queue.pop_first() else { break };
-                match what {
-                    Scheduled::Deliver { to, from, message } => {
-                        if let Some(node) = self.nodes.get_mut(&to) {
-                            node.handle_message(now, from, message);
-                            self.pump(to);
-                        }
-                    }
-                    Scheduled::BodyDone { rank } => {
-                        self.busy.remove(&rank);
-                        let reading = self.terrain.reading(self.at[&rank]);
-                        if let Some(node) = self.nodes.get_mut(&Peer::Robot(rank)) {
-                            node.handle_body_report(now, reading);
-                            self.pump(Peer::Robot(rank));
-                        }
-                    }
-                }
-            } else {
-                let due: Vec<Peer> =
-                    self.nodes.iter().filter(|(_, n)| n.poll_timeout().is_some_and(|t| t <= now)).map(|(p, _)| *p).collect();
-                for peer in due {
-                    if let Some(node) = self.nodes.get_mut(&peer) {
-                        node.handle_timeout(now);
-                    }
-                    self.pump(peer);
-                }
+            if !self.handle_next(next_event == Some(next), now) {
+                break;
             }
         }
         self.outcome.visited = self.visited.iter().filter(|v| **v).count();
