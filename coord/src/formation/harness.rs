@@ -9,7 +9,8 @@ use std::collections::BTreeMap;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use crate::formation::geometry::{smallest_enclosing_circle, Frame, Point};
+use crate::formation::convergence;
+use crate::formation::geometry::{Frame, Point};
 use crate::formation::node::{FormationEvent, FormationNode, FormationOutput, FormationPeer, LocalView, RobotId};
 use crate::time::Millis;
 
@@ -38,28 +39,11 @@ enum Event {
     Arrive { id: RobotId, at: Point },
 }
 
-/// Whether `positions` are uniform on one circle: all on the smallest enclosing circle within
-/// `radius_tol` (a fraction of the radius) and every angular gap 2π/N within `angle_tol`.
+/// Whether `positions` are uniform on one circle within `angle_tol` (rad) and `radius_tol` (a
+/// fraction of the radius): [`convergence::check`] without a leader.
 pub fn is_uniform(positions: &[Point], angle_tol: f64, radius_tol: f64) -> bool {
-    let n = positions.len();
-    if n < 2 {
-        return true;
-    }
-    let mut rng = ChaCha8Rng::seed_from_u64(0);
-    let Ok(sec) = smallest_enclosing_circle(positions, &mut rng) else { return false };
-    if sec.radius <= 0.0 {
-        return false;
-    }
-    if positions.iter().any(|p| ((p - sec.center).norm() - sec.radius).abs() > radius_tol * sec.radius) {
-        return false;
-    }
-    let mut angles: Vec<f64> = positions.iter().map(|p| (p.y - sec.center.y).atan2(p.x - sec.center.x)).collect();
-    angles.sort_by(f64::total_cmp);
-    let gap = std::f64::consts::TAU / n as f64;
-    (0..n).all(|i| {
-        let next = if i + 1 == n { angles[0] + std::f64::consts::TAU } else { angles[i + 1] };
-        (next - angles[i] - gap).abs() <= angle_tol
-    })
+    let tolerance = convergence::Tolerance { angle_rad: angle_tol, radius_fraction: radius_tol };
+    positions.len() < 2 || convergence::check(positions, None, &tolerance).is_some_and(|c| c.converged)
 }
 
 /// Runs `robots` (and the optional DK `clock`) from `starts` until uniform or `max_ms` of virtual

@@ -5,6 +5,7 @@
 //! host (the simulated host and processes with the continuous floor of
 //! `world_server::floor`); until then the algorithms are tested on a kinematic harness.
 
+pub mod convergence;
 pub mod dk;
 pub mod geometry;
 #[cfg(test)]

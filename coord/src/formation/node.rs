@@ -155,3 +155,60 @@ pub struct FormationSetup {
     /// Angles within this are equal (rad) in the algorithm's decisions.
     pub angle_tolerance_rad: f64,
 }
+
+/// The formation algorithms a fleet can run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FormationAlgorithm {
+    /// STATE (3.5) under the order-preserving schedule.
+    State,
+    /// DK (3.4.1) under the clock's probabilistic schedule.
+    Dk,
+}
+
+impl FormationAlgorithm {
+    /// Every algorithm, in the order reports list them.
+    pub const ALL: [FormationAlgorithm; 2] = [FormationAlgorithm::State, FormationAlgorithm::Dk];
+
+    /// The name used on the command line and in reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            FormationAlgorithm::State => "state",
+            FormationAlgorithm::Dk => "dk",
+        }
+    }
+
+    /// Parses a name produced by [`FormationAlgorithm::name`].
+    pub fn parse(name: &str) -> Option<FormationAlgorithm> {
+        FormationAlgorithm::ALL.into_iter().find(|a| a.name() == name)
+    }
+
+    /// Whether the fleet has a clock node (DK's global clock).
+    pub fn has_clock(self) -> bool {
+        matches!(self, FormationAlgorithm::Dk)
+    }
+
+    /// The leader of `team` for the leader-follower variants, which is not part of the pattern;
+    /// `None` for the algorithms where every robot is.
+    pub fn leader(self, _team: &[RobotId]) -> Option<RobotId> {
+        None
+    }
+}
+
+/// The formation node of robot `setup.me` for `algorithm`.
+pub fn formation_robot(algorithm: FormationAlgorithm, setup: &FormationSetup) -> Box<dyn FormationNode> {
+    match algorithm {
+        FormationAlgorithm::State => Box::new(crate::formation::state::StateRobot::new(setup)),
+        FormationAlgorithm::Dk => Box::new(crate::formation::dk::DkRobot::new(setup)),
+    }
+}
+
+/// The clock node of `team`, for the algorithms that have one ([`FormationAlgorithm::has_clock`]).
+pub fn formation_clock(
+    algorithm: FormationAlgorithm,
+    team: &[RobotId],
+    activation_probability: f64,
+    seed: u64,
+) -> Option<Box<dyn FormationNode>> {
+    algorithm.has_clock().then(|| Box::new(crate::formation::dk::DkClock::new(team, activation_probability, seed)) as Box<dyn FormationNode>)
+}
