@@ -5,6 +5,7 @@
 //! type in a transport loop ([`server`]).
 
 pub mod floor;
+pub mod stage;
 pub mod server;
 pub mod terrain;
 pub mod world;

@@ -12,4 +12,5 @@ pub mod geometry;
 pub(crate) mod harness;
 pub mod node;
 pub mod philosophers;
+pub mod placement;
 pub mod state;
