@@ -81,6 +81,9 @@ fn execute(cli: Cli) -> anyhow::Result<ExitCode> {
         // The demo's own fault: robot 2 dies a third of the way through the office map.
         flags.kills.push("2@150".into());
     }
+    if flags.mission.as_deref().or(file.mission.as_deref()) == Some("formation") {
+        return crate::formation::execute(live, file, &flags, if live { "runs/latest" } else { "runs/simulated" });
+    }
     let json = flags.json;
     let mut resolved = config::resolve(file, &flags, &base_dir, default_out)?;
     let terrain = crate::maps::load(&resolved.map, resolved.cell_size).with_context(|| format!("loading map {}", resolved.map))?;

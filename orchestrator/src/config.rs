@@ -43,7 +43,7 @@ pub enum ConfigError {
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ConfigFile {
-    /// `coverage` (the only mission so far).
+    /// `coverage` (the default) or `formation` (thesis chapter 3; its keys are in `[formation]`).
     pub mission: Option<String>,
     /// `yamauchi`, `burgard`, `puig`, `cac`, `bsa`, `bsa-cm`, `bsa-cmi` or `fast`.
     pub algorithm: Option<String>,
@@ -80,6 +80,8 @@ pub struct ConfigFile {
     pub faults: Option<FaultsFile>,
     /// Per-rank overrides, e.g. `{ rank = 3, remote = true }`.
     pub nodes: Option<Vec<NodeFile>>,
+    /// `[formation]`: the formation mission's settings (see `formation::config`).
+    pub formation: Option<crate::formation::config::FormationFile>,
 }
 
 /// `[timing]`: thesis 5.9.2's components of τ1 and τ2, and the host's pacing.
@@ -133,10 +135,11 @@ pub struct NodeFile {
 /// Flags that override the file (see the CLI).
 #[derive(Debug, Clone, Default, clap::Args)]
 pub struct Overrides {
-    /// Mission: `coverage`.
+    /// Mission: `coverage` (the default) or `formation`.
     #[arg(long)]
     pub mission: Option<String>,
-    /// Algorithm: yamauchi, burgard, puig, cac, bsa, bsa-cm, bsa-cmi or fast.
+    /// Algorithm: yamauchi, burgard, puig, cac, bsa, bsa-cm, bsa-cmi or fast (coverage); state,
+    /// dk, leader or token (formation).
     #[arg(long)]
     pub algorithm: Option<String>,
     /// A shipped map's name, a Moving AI `.map` path or a ROS map_server `.yaml` path.
@@ -179,6 +182,21 @@ pub struct Overrides {
     /// Print the metrics object as the last line of stdout.
     #[arg(long)]
     pub json: bool,
+    /// Formation: DK's activation probability P_r (0 means one robot per tick).
+    #[arg(long)]
+    pub activation_probability: Option<f64>,
+    /// Formation: `best`, `random`, `worst` or `scattered`.
+    #[arg(long)]
+    pub placement: Option<String>,
+    /// Formation: the placement circle's diameter in metres.
+    #[arg(long, value_name = "METRES")]
+    pub diameter: Option<f64>,
+    /// Formation, live: world seconds per wall-clock second.
+    #[arg(long)]
+    pub speedup: Option<f64>,
+    /// Formation: stop (not converged) after this many activations.
+    #[arg(long)]
+    pub max_activations: Option<u64>,
 }
 
 /// Every setting of a run, as used.
@@ -271,7 +289,18 @@ pub fn parse_kill(text: &str) -> Result<Kill, ConfigError> {
 pub fn resolve(file: ConfigFile, flags: &Overrides, base_dir: &Path, default_out: &str) -> Result<Resolved, ConfigError> {
     let mission = flags.mission.clone().or(file.mission).unwrap_or_else(|| "coverage".into());
     if mission != "coverage" {
-        return Err(ConfigError::Invalid(format!("mission {mission:?} is not available yet: only \"coverage\"")));
+        return Err(ConfigError::Invalid(format!("unknown mission {mission:?}: expected coverage or formation")));
+    }
+    let formation_only = [
+        ("[formation]", file.formation.is_some()),
+        ("--activation-probability", flags.activation_probability.is_some()),
+        ("--placement", flags.placement.is_some()),
+        ("--diameter", flags.diameter.is_some()),
+        ("--speedup", flags.speedup.is_some()),
+        ("--max-activations", flags.max_activations.is_some()),
+    ];
+    if let Some((key, _)) = formation_only.iter().find(|(_, set)| *set) {
+        return Err(ConfigError::Invalid(format!("{key} is a formation setting; add --mission formation")));
     }
     let algorithm_name = flags.algorithm.clone().or(file.algorithm).unwrap_or_else(|| "fast".into());
     let algorithm = Algorithm::parse(&algorithm_name).ok_or_else(|| {

@@ -6,6 +6,7 @@
 
 pub mod cli;
 pub mod config;
+pub mod formation;
 pub mod live;
 pub mod maps;
 pub mod metrics;

@@ -15,6 +15,7 @@
 
 pub mod checks;
 pub mod faults;
+pub mod formation;
 pub mod recovery;
 
 use std::collections::{BTreeMap, BTreeSet};

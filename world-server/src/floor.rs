@@ -41,9 +41,10 @@ use coord::coverage::Rank;
 use coord::formation::geometry::{normalize_angle, signed_angle_difference, Circle, Point, Vector};
 
 /// A body is considered arrived when its centre is within this distance of its goal and it can
-/// stop within the step (2 mm: well under the 7 cm body, and far above the controller's final
-/// error, which is a fraction of a millimetre).
-pub const ARRIVAL_TOLERANCE_M: f64 = 0.002;
+/// stop within the step (0.5 mm: well under the 7 cm body, and above the controller's final
+/// error. A formation on a 1 m circle must place robots within 0.02 rad, 1 cm, of their arc
+/// points; a coarser tolerance would eat half of that).
+pub const ARRIVAL_TOLERANCE_M: f64 = 0.0005;
 
 /// A robot with a goal that has not come [`BLOCKED_PROGRESS_M`] closer to it than its best for
 /// this long is reported [`FloorEvent::Blocked`]. Two seconds is several times the longest turn

@@ -5,8 +5,8 @@
 //! type in a transport loop ([`server`]).
 
 pub mod floor;
-pub mod stage;
 pub mod server;
+pub mod stage;
 pub mod terrain;
 pub mod world;
 

@@ -59,8 +59,7 @@ pub fn check(pattern: &[Point], leader: Option<Point>, tolerance: &Tolerance) ->
     if sec.radius <= 0.0 {
         return None;
     }
-    let mut max_radius_error =
-        pattern.iter().map(|p| ((p - sec.center).norm() - sec.radius).abs() / sec.radius).fold(0.0, f64::max);
+    let mut max_radius_error = pattern.iter().map(|p| ((p - sec.center).norm() - sec.radius).abs() / sec.radius).fold(0.0, f64::max);
     if let Some(leader) = leader {
         max_radius_error = max_radius_error.max((leader - sec.center).norm() / sec.radius);
     }
@@ -78,6 +77,7 @@ pub fn check(pattern: &[Point], leader: Option<Point>, tolerance: &Tolerance) ->
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::expect_used)]
 mod tests {
     use super::*;
 

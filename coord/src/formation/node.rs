@@ -210,5 +210,7 @@ pub fn formation_clock(
     activation_probability: f64,
     seed: u64,
 ) -> Option<Box<dyn FormationNode>> {
-    algorithm.has_clock().then(|| Box::new(crate::formation::dk::DkClock::new(team, activation_probability, seed)) as Box<dyn FormationNode>)
+    algorithm
+        .has_clock()
+        .then(|| Box::new(crate::formation::dk::DkClock::new(team, activation_probability, seed)) as Box<dyn FormationNode>)
 }

@@ -24,7 +24,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::coverage::Rank;
-use crate::formation::geometry::Point;
+use crate::formation::geometry::{Frame, Point};
 use crate::formation::node::RobotId;
 
 /// The least distance between two robots' centres at the start: two e-puck diameters.
@@ -153,11 +153,7 @@ pub fn place(placement: Placement, robots: usize, diameter_m: f64, seed: u64) ->
         }
         Placement::Scattered => return scattered(&mut rng, robots, r, offset).ok_or(too_small),
     };
-    Ok(angles
-        .iter()
-        .enumerate()
-        .map(|(i, a)| (Rank(i as u16), Point::new(r * (a + offset).cos(), r * (a + offset).sin())))
-        .collect())
+    Ok(angles.iter().enumerate().map(|(i, a)| (Rank(i as u16), Point::new(r * (a + offset).cos(), r * (a + offset).sin()))).collect())
 }
 
 /// The first of up to 10 000 draws whose robots are `delta` apart and leave no gap over π.
@@ -210,7 +206,19 @@ fn scattered(rng: &mut ChaCha8Rng, n: usize, r: f64, offset: f64) -> Option<Vec<
     Some(points.into_iter().enumerate().map(|(i, p)| (Rank(i as u16), p)).collect())
 }
 
+/// Robot `id`'s local frame for a run of `seed` (thesis 3.5.1: no agreement on origin, axes or
+/// unit, but the same handedness): a random origin within 5 m, rotation and a scale in
+/// `[0.2, 5)`. Both hosts draw it here, so a robot sees the same view in either.
+pub fn robot_frame(seed: u64, id: RobotId) -> Frame {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5eed_f4a3_e000_0000);
+    rng.set_stream(u64::from(id.0) + 1);
+    let origin = Point::new(rng.random_range(-5.0..5.0), rng.random_range(-5.0..5.0));
+    // The scale is at least 0.2, so the frame is valid.
+    Frame::new(origin, rng.random_range(0.0..TAU), rng.random_range(0.2..5.0)).unwrap_or_else(|_| Frame::identity())
+}
+
 #[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::expect_used)]
 mod tests {
     use super::*;
     use crate::formation::convergence::{check, Tolerance};

@@ -1,0 +1,297 @@
+//! The formation mission's settings: the keys of the config file and flags that apply to it, and
+//! the resolved settings a run uses (written back as `config.resolved.toml`).
+//!
+//! The rules are the coverage mission's: every setting has a default, the file is optional,
+//! flags override it, unknown keys are errors. Keys that belong to the other mission (a map, a
+//! FAST timing, ...) are errors naming the key rather than silently ignored.
+
+use std::path::PathBuf;
+
+use coord::coverage::Rank;
+use coord::formation::convergence::Tolerance;
+use coord::formation::geometry::Point;
+use coord::formation::node::{FormationAlgorithm, RobotId};
+use coord::formation::placement::{place, Placement};
+use serde::{Deserialize, Serialize};
+use sim_host::formation::{Removal, RemovalTime, NODE_ANGLE_TOLERANCE_RAD};
+use wire::transport::TransportKind;
+
+use crate::config::{ConfigError, ConfigFile, Overrides};
+
+/// Every setting of a formation run, as used.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FormationResolved {
+    /// The project version and commit that ran.
+    pub version: String,
+    /// Always `formation`.
+    pub mission: String,
+    /// `state`, `dk`, `leader` or `token`.
+    pub algorithm: FormationAlgorithm,
+    /// DK's P_r (0: one robot per tick).
+    pub activation_probability: f64,
+    /// Team size.
+    pub robots: u16,
+    /// How the starts were drawn, or `given` for explicit positions.
+    pub placement: String,
+    /// The diameter of the placement circle, in metres.
+    pub diameter_m: f64,
+    /// Seeds the placement, the robots' frames and DK's draws.
+    pub seed: u64,
+    /// The start positions `[x, y]` in metres, by robot id.
+    pub positions: Vec<[f64; 2]>,
+    /// Transport (live runs).
+    pub transport: TransportKind,
+    /// TCP listen address.
+    pub bind: String,
+    /// Live runs: world seconds per wall-clock second.
+    pub speedup: f64,
+    /// The convergence test on the true poses.
+    pub tolerance: Tolerance,
+    /// The nodes' own angle tolerance.
+    pub node_angle_tolerance_rad: f64,
+    /// Stop (not converged) after this many activations.
+    pub max_activations: u64,
+    /// Stop (not converged) after this many world seconds.
+    pub max_time_s: f64,
+    /// Live runs: stop (not converged) after this many wall-clock seconds.
+    pub timeout_s: u64,
+    /// Simulated one-way message delay.
+    pub message_latency_ms: u64,
+    /// Robots removed during the run (`ROBOT@converged` or `ROBOT@SECONDSs`).
+    pub removals: Vec<String>,
+    /// Output directory.
+    pub out: PathBuf,
+}
+
+impl FormationResolved {
+    /// The start positions as points with ids.
+    pub fn starts(&self) -> Vec<(RobotId, Point)> {
+        self.positions.iter().enumerate().map(|(i, [x, y])| (Rank(i as u16), Point::new(*x, *y))).collect()
+    }
+
+    /// The removals, parsed (they were checked when resolving).
+    pub fn removal_schedule(&self) -> Vec<Removal> {
+        self.removals.iter().filter_map(|r| parse_removal(r).ok()).collect()
+    }
+}
+
+/// Parses `R@converged` or `R@Ts` (world seconds, e.g. `2@12.5s`).
+pub fn parse_removal(text: &str) -> Result<Removal, ConfigError> {
+    let bad = || ConfigError::Invalid(format!("--kill {text:?}: for a formation, expected ROBOT@converged or ROBOT@SECONDSs"));
+    let (robot, when) = text.split_once('@').ok_or_else(bad)?;
+    let robot = Rank(robot.trim().parse().map_err(|_| bad())?);
+    let when = match when.trim() {
+        "converged" => RemovalTime::AfterConvergence,
+        other => {
+            let seconds: f64 = other.strip_suffix('s').ok_or_else(bad)?.parse().map_err(|_| bad())?;
+            if !(seconds.is_finite() && seconds >= 0.0) {
+                return Err(bad());
+            }
+            RemovalTime::AtSecond(seconds)
+        }
+    };
+    Ok(Removal { robot, when })
+}
+
+/// Merges file and flags into the settings of a formation run and draws the starts.
+pub fn resolve(file: ConfigFile, flags: &Overrides, default_out: &str) -> Result<FormationResolved, ConfigError> {
+    let coverage_only = [
+        ("map", file.map.is_some() || flags.map.is_some()),
+        ("cell_size", file.cell_size.is_some() || flags.cell_size.is_some()),
+        ("starts", file.starts.is_some()),
+        ("preferred_direction", file.preferred_direction.is_some()),
+        ("max_iterations", file.max_iterations.is_some() || flags.max_iterations.is_some()),
+        ("timing", file.timing.is_some() || flags.move_ms.is_some()),
+        ("faults", file.faults.is_some()),
+        ("params", file.params.is_some()),
+        ("nodes", file.nodes.is_some()),
+    ];
+    if let Some((key, _)) = coverage_only.iter().find(|(_, set)| *set) {
+        return Err(ConfigError::Invalid(format!("{key} is a coverage setting; the formation mission does not use it")));
+    }
+    let formation = file.formation.unwrap_or_default();
+    let algorithm_name = flags.algorithm.clone().or(file.algorithm).unwrap_or_else(|| "state".into());
+    let algorithm = FormationAlgorithm::parse(&algorithm_name).ok_or_else(|| {
+        let known: Vec<&str> = FormationAlgorithm::ALL.iter().map(|a| a.name()).collect();
+        ConfigError::Invalid(format!("unknown formation algorithm {algorithm_name:?}: expected one of {}", known.join(", ")))
+    })?;
+    let activation_probability = flags.activation_probability.or(formation.activation_probability).unwrap_or(0.5);
+    if !(0.0..=1.0).contains(&activation_probability) {
+        return Err(ConfigError::Invalid(format!("activation probability {activation_probability} is not in [0, 1]")));
+    }
+    let seed = flags.seed.or(file.seed).unwrap_or(1);
+    let diameter_m = flags.diameter.or(formation.diameter).unwrap_or(1.0);
+    if !(diameter_m.is_finite() && diameter_m > 0.0) {
+        return Err(ConfigError::Invalid(format!("diameter {diameter_m} m must be a positive number of metres")));
+    }
+    let (placement, positions) = match (&formation.positions, flags.placement.clone().or(formation.placement)) {
+        (Some(_), Some(placement)) => {
+            return Err(ConfigError::Invalid(format!("both positions and placement {placement:?} are given: choose one")));
+        }
+        (Some(positions), None) => {
+            if let Some(robots) = flags.robots.or(file.robots) {
+                if usize::from(robots) != positions.len() {
+                    return Err(ConfigError::Invalid(format!("positions lists {} robots, but robots is {robots}", positions.len())));
+                }
+            }
+            check_distinct(positions)?;
+            ("given".to_owned(), positions.clone())
+        }
+        (None, name) => {
+            let name = name.unwrap_or_else(|| "random".into());
+            let placement = Placement::parse(&name).ok_or_else(|| {
+                let known: Vec<&str> = Placement::ALL.iter().map(|p| p.name()).collect();
+                ConfigError::Invalid(format!("unknown placement {name:?}: expected one of {}", known.join(", ")))
+            })?;
+            let robots = flags.robots.or(file.robots).unwrap_or(5);
+            let starts = place(placement, usize::from(robots), diameter_m, seed).map_err(|e| ConfigError::Invalid(e.to_string()))?;
+            (name, starts.iter().map(|(_, p)| [p.x, p.y]).collect())
+        }
+    };
+    let robots = positions.len();
+    if robots < 2 {
+        return Err(ConfigError::Invalid(format!("a formation needs at least 2 robots, got {robots}")));
+    }
+    let robots = u16::try_from(robots).map_err(|_| ConfigError::Invalid(format!("{robots} robots is too many")))?;
+    let tolerance = Tolerance {
+        angle_rad: formation.angle_tolerance_rad.unwrap_or(Tolerance::default().angle_rad),
+        radius_fraction: formation.radius_tolerance.unwrap_or(Tolerance::default().radius_fraction),
+    };
+    if !(tolerance.angle_rad > 0.0 && tolerance.radius_fraction > 0.0) {
+        return Err(ConfigError::Invalid("the convergence tolerances must be positive".into()));
+    }
+    let speedup = flags.speedup.or(formation.speedup).unwrap_or(20.0);
+    if !(speedup.is_finite() && speedup > 0.0) {
+        return Err(ConfigError::Invalid(format!("speedup {speedup} must be a positive number")));
+    }
+    let removals: Vec<String> = if flags.kills.is_empty() { formation.kill.unwrap_or_default() } else { flags.kills.clone() };
+    let removals = if flags.no_faults { Vec::new() } else { removals };
+    for text in &removals {
+        let removal = parse_removal(text)?;
+        if removal.robot.0 >= robots {
+            return Err(ConfigError::Invalid(format!(
+                "--kill {text:?} names robot {}, but the team has 0..{}",
+                removal.robot.0,
+                robots - 1
+            )));
+        }
+    }
+    Ok(FormationResolved {
+        version: crate::version(),
+        mission: "formation".into(),
+        algorithm,
+        activation_probability,
+        robots,
+        placement,
+        diameter_m,
+        seed,
+        positions,
+        transport: flags.transport.or(file.transport).unwrap_or(TransportKind::Iceoryx2),
+        bind: flags.bind.clone().or(file.bind).unwrap_or_else(|| "127.0.0.1".into()),
+        speedup,
+        tolerance,
+        node_angle_tolerance_rad: formation.node_angle_tolerance_rad.unwrap_or(NODE_ANGLE_TOLERANCE_RAD),
+        max_activations: flags.max_activations.or(formation.max_activations).unwrap_or(100_000),
+        max_time_s: formation.max_time_s.unwrap_or(20_000.0),
+        timeout_s: flags.timeout_s.or(file.timeout_s).unwrap_or(300),
+        message_latency_ms: 1,
+        removals,
+        out: flags.out.clone().or(file.out).unwrap_or_else(|| PathBuf::from(default_out)),
+    })
+}
+
+/// Positions must be finite and pairwise distinct (thesis 3.5.1: robots are points at distinct
+/// places); bodies that merely overlap are refused later by the floor, with their distance.
+fn check_distinct(positions: &[[f64; 2]]) -> Result<(), ConfigError> {
+    for (i, [x, y]) in positions.iter().enumerate() {
+        if !(x.is_finite() && y.is_finite()) {
+            return Err(ConfigError::Invalid(format!("position of robot {i} is not finite")));
+        }
+        if let Some(j) = positions[..i].iter().position(|q| q == &[*x, *y]) {
+            return Err(ConfigError::Invalid(format!("robots {j} and {i} start at the same point ({x}, {y}): positions must be distinct")));
+        }
+    }
+    Ok(())
+}
+
+/// `[formation]` in the config file.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FormationFile {
+    /// DK's P_r.
+    pub activation_probability: Option<f64>,
+    /// `best`, `random`, `worst` or `scattered`.
+    pub placement: Option<String>,
+    /// The placement circle's diameter, in metres.
+    pub diameter: Option<f64>,
+    /// Explicit start positions `[[x, y], ...]` in metres, instead of a placement.
+    pub positions: Option<Vec<[f64; 2]>>,
+    /// Live runs: world seconds per wall-clock second.
+    pub speedup: Option<f64>,
+    /// Convergence: the largest error of an angular gap (rad).
+    pub angle_tolerance_rad: Option<f64>,
+    /// Convergence: the largest distance from the circle, as a fraction of its radius.
+    pub radius_tolerance: Option<f64>,
+    /// The nodes' own angle tolerance (rad).
+    pub node_angle_tolerance_rad: Option<f64>,
+    /// Activation cap.
+    pub max_activations: Option<u64>,
+    /// World-time cap, in seconds.
+    pub max_time_s: Option<f64>,
+    /// Removals, `ROBOT@converged` or `ROBOT@SECONDSs`.
+    pub kill: Option<Vec<String>>,
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::expect_used)]
+mod tests {
+    use super::*;
+
+    fn flags() -> Overrides {
+        Overrides { mission: Some("formation".into()), ..Overrides::default() }
+    }
+
+    #[test]
+    fn defaults_draw_five_robots_on_a_one_metre_circle() {
+        let resolved = resolve(ConfigFile::default(), &flags(), "o").unwrap();
+        assert_eq!(resolved.robots, 5);
+        assert_eq!(resolved.algorithm, FormationAlgorithm::State);
+        assert_eq!(resolved.placement, "random");
+        for [x, y] in &resolved.positions {
+            assert!(((x * x + y * y).sqrt() - 0.5).abs() < 1e-9);
+        }
+    }
+
+    #[test]
+    fn coincident_positions_are_an_error_naming_both_robots() {
+        let file = ConfigFile {
+            formation: Some(FormationFile { positions: Some(vec![[0.0, 0.0], [1.0, 0.0], [0.0, 0.0]]), ..FormationFile::default() }),
+            ..ConfigFile::default()
+        };
+        let err = resolve(file, &flags(), "o").unwrap_err().to_string();
+        assert!(err.contains("robots 0 and 2 start at the same point"), "{err}");
+    }
+
+    #[test]
+    fn coverage_keys_and_bad_values_are_refused() {
+        let err = resolve(ConfigFile { map: Some("office".into()), ..ConfigFile::default() }, &flags(), "o").unwrap_err();
+        assert!(err.to_string().contains("map is a coverage setting"), "{err}");
+        let bad = Overrides { activation_probability: Some(1.5), ..flags() };
+        assert!(resolve(ConfigFile::default(), &bad, "o").unwrap_err().to_string().contains("activation probability"));
+        let bad = Overrides { placement: Some("sideways".into()), ..flags() };
+        assert!(resolve(ConfigFile::default(), &bad, "o").unwrap_err().to_string().contains("unknown placement"));
+        let bad = Overrides { algorithm: Some("fast".into()), ..flags() };
+        assert!(resolve(ConfigFile::default(), &bad, "o").unwrap_err().to_string().contains("unknown formation algorithm"));
+        let bad = Overrides { robots: Some(40), ..flags() };
+        assert!(resolve(ConfigFile::default(), &bad, "o").unwrap_err().to_string().contains("do not fit"));
+        let bad = Overrides { kills: vec!["1@later".into()], ..flags() };
+        assert!(resolve(ConfigFile::default(), &bad, "o").unwrap_err().to_string().contains("ROBOT@converged"));
+    }
+
+    #[test]
+    fn removals_parse() {
+        assert_eq!(parse_removal("3@converged").unwrap(), Removal { robot: Rank(3), when: RemovalTime::AfterConvergence });
+        assert_eq!(parse_removal("1@2.5s").unwrap(), Removal { robot: Rank(1), when: RemovalTime::AtSecond(2.5) });
+        assert!(parse_removal("1@-2s").is_err());
+    }
+}

@@ -1,0 +1,147 @@
+//! The formation mission (thesis chapter 3) in the orchestrator: its settings ([`config`]), its
+//! metrics and trace ([`metrics`]), and the simulated host's run ([`simulate`]); live fleets are
+//! launched by [`live`].
+
+pub mod config;
+pub mod live;
+pub mod metrics;
+
+use std::collections::BTreeSet;
+use std::path::Path;
+use std::process::ExitCode;
+use std::time::Instant;
+
+use anyhow::Context;
+use coord::formation::node::{LocalView, RobotId};
+use coord::formation::state::{initial_ring, ring_neighbours};
+use sim_host::formation::{overlapping_pairs, simulate_formation, ActivationSpan, FormationEnd, FormationRun, FormationSimulation};
+
+use crate::config::{ConfigFile, Overrides};
+use config::FormationResolved;
+use metrics::{FormationMetrics, FormationOutcome, FormationTraceLine};
+
+/// `orchestrator run|simulate --mission formation`: resolves, runs, writes the artifacts and
+/// returns the exit code (0 converged, 1 not).
+pub fn execute(live: bool, file: ConfigFile, flags: &Overrides, default_out: &str) -> anyhow::Result<ExitCode> {
+    let resolved = config::resolve(file, flags, default_out)?;
+    std::fs::create_dir_all(&resolved.out).with_context(|| format!("creating {}", resolved.out.display()))?;
+    metrics::write_resolved(&resolved.out, &resolved)?;
+    if !flags.json {
+        println!(
+            "{} {} formation of {} robots ({} placement, {} m circle), seed {}",
+            if live { "running" } else { "simulating" },
+            resolved.algorithm.name(),
+            resolved.robots,
+            resolved.placement,
+            resolved.diameter_m,
+            resolved.seed
+        );
+    }
+    let (metrics, trace) = if live {
+        let runtime =
+            tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().context("starting the async runtime")?;
+        runtime.block_on(live::run(&resolved, flags.json))?
+    } else {
+        let (metrics, run) = simulate(&resolved, true)?;
+        (metrics, trace_of(&run))
+    };
+    metrics::write_trace(&resolved.out, &trace)?;
+    metrics::write_metrics(&resolved.out, &metrics)?;
+    Ok(report(&metrics, &resolved.out, flags.json))
+}
+
+/// Runs `resolved` on the simulated host; `record_trajectory` keeps the positions after every
+/// change (for the trace and plots). Sweeps call this once per run.
+pub fn simulate(resolved: &FormationResolved, record_trajectory: bool) -> anyhow::Result<(FormationMetrics, FormationRun)> {
+    let mut setup = FormationSimulation::new(resolved.algorithm, resolved.starts());
+    setup.activation_probability = resolved.activation_probability;
+    setup.seed = resolved.seed;
+    setup.node_angle_tolerance_rad = resolved.node_angle_tolerance_rad;
+    setup.tolerance = resolved.tolerance;
+    setup.message_latency_ms = resolved.message_latency_ms;
+    setup.removals = resolved.removal_schedule();
+    setup.max_activations = resolved.max_activations;
+    setup.max_time_s = resolved.max_time_s;
+    setup.record_trajectory = record_trajectory;
+    let started = Instant::now();
+    let run = simulate_formation(&setup).context("simulating the formation")?;
+    let wall_ms = started.elapsed().as_millis() as u64;
+    let end = match run.end {
+        FormationEnd::Converged => "converged",
+        FormationEnd::MaxActivations => "max_activations",
+        FormationEnd::Timeout => "timeout",
+        FormationEnd::Stalled => "stalled",
+    };
+    let team: Vec<RobotId> = resolved.starts().iter().map(|(id, _)| *id).collect();
+    let metrics = metrics::assemble(
+        resolved,
+        &FormationOutcome {
+            host: "simulated",
+            transport: "none".into(),
+            end_reason: end,
+            activations: team.iter().map(|id| run.activations.get(id).copied().unwrap_or(0)).collect(),
+            max_time_s: run.time_s,
+            first_converged_s: run.first_converged_s,
+            check: run.check,
+            final_positions: &run.final_positions,
+            removed: &run.removed,
+            neighbour_overlaps: neighbour_overlaps(resolved, &run.spans),
+            wall_ms,
+        },
+    );
+    Ok((metrics, run))
+}
+
+/// Pairs of neighbours on the start's ring (angular order around the starts' SEC) whose
+/// activation cycles overlapped.
+pub fn neighbour_overlaps(resolved: &FormationResolved, spans: &[ActivationSpan]) -> u64 {
+    let view = LocalView { me: coord::coverage::Rank(0), robots: resolved.starts() };
+    let ring = initial_ring(&view, resolved.node_angle_tolerance_rad);
+    let neighbours: BTreeSet<(RobotId, RobotId)> = ring
+        .iter()
+        .filter_map(|id| ring_neighbours(&ring, *id).map(|(_, next)| ((*id).min(next), (*id).max(next))))
+        .filter(|(a, b)| a != b)
+        .collect();
+    overlapping_pairs(spans).intersection(&neighbours).count() as u64
+}
+
+/// The trace of a simulated run: activations, removals and positions, in time order.
+pub fn trace_of(run: &FormationRun) -> Vec<FormationTraceLine> {
+    let mut lines: Vec<(f64, u8, FormationTraceLine)> = Vec::new();
+    for span in &run.spans {
+        lines.push((span.start_s, 1, FormationTraceLine::ActivationStarted { t_s: span.start_s, robot: span.robot.0 }));
+        if let Some(end) = span.end_s {
+            lines.push((end, 0, FormationTraceLine::ActivationEnded { t_s: end, robot: span.robot.0, moved: span.moved }));
+        }
+    }
+    for (robot, t_s) in &run.removed {
+        lines.push((*t_s, 0, FormationTraceLine::Removed { t_s: *t_s, robot: robot.0 }));
+    }
+    for (t_s, positions) in &run.trajectory {
+        lines.push((
+            *t_s,
+            0,
+            FormationTraceLine::Positions { t_s: *t_s, robots: positions.iter().map(|(id, p)| (id.0, p.x, p.y)).collect() },
+        ));
+    }
+    // Ends before starts at one instant, so a trace never shows a false overlap.
+    lines.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+    lines.into_iter().map(|(_, _, line)| line).collect()
+}
+
+fn report(metrics: &FormationMetrics, out: &Path, json: bool) -> ExitCode {
+    if json {
+        match serde_json::to_string(metrics) {
+            Ok(line) => println!("{line}"),
+            Err(error) => eprintln!("orchestrator: cannot print metrics: {error}"),
+        }
+    } else {
+        println!("{}", metrics::summary(metrics, out));
+    }
+    if metrics.converged {
+        ExitCode::SUCCESS
+    } else {
+        eprintln!("orchestrator: the formation did not converge: {}", metrics.end_reason);
+        ExitCode::FAILURE
+    }
+}

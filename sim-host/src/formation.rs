@@ -1,0 +1,495 @@
+//! The simulated host of the formation mission (thesis chapter 3): the same
+//! [`FormationNode`]s as the live fleet, on the same [`Stage`] (the e-puck floor and its
+//! published CSC), in virtual time.
+//!
+//! Messages take `message_latency_ms`; physics steps every `physics_dt_ms` while any body moves
+//! (and not at all while every body rests, when virtual time jumps to the next event). After
+//! every change of the published CSC each robot gets it in its own frame
+//! ([`coord::formation::placement::robot_frame`]). A run ends when the true poses are uniform
+//! (checked whenever every body is at rest and no activation is under way) or at a cap.
+//!
+//! Removal (thesis 1.5 (d)): a robot removed at some instant stops existing at once (its node
+//! receives nothing more, its body leaves the floor and the CSC), and every surviving node and
+//! the clock learn of it `failure_detection_ms` later, the time the live fleet's heartbeat
+//! takes to declare a peer dead.
+
+use std::collections::{BTreeMap, BTreeSet};
+
+use coord::formation::convergence::{check, Check, Tolerance};
+use coord::formation::geometry::Point;
+use coord::formation::node::{
+    formation_clock, formation_robot, FormationAlgorithm, FormationEvent, FormationMessage, FormationNode, FormationOutput, FormationPeer,
+    FormationSetup, LocalView, RobotId,
+};
+use coord::formation::placement::robot_frame;
+use coord::time::Millis;
+use world_server::floor::FloorError;
+use world_server::stage::{Stage, StageEvent};
+
+/// When a robot is removed.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum RemovalTime {
+    /// As soon as the team has first converged.
+    AfterConvergence,
+    /// At this world time, in seconds (mid-formation, beyond the thesis).
+    AtSecond(f64),
+}
+
+/// A robot removed during a run.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Removal {
+    /// Who.
+    pub robot: RobotId,
+    /// When.
+    pub when: RemovalTime,
+}
+
+/// Everything a simulated formation run needs.
+#[derive(Debug, Clone)]
+pub struct FormationSimulation {
+    /// The algorithm.
+    pub algorithm: FormationAlgorithm,
+    /// DK's P_r (0 meaning one robot per tick); ignored by the others.
+    pub activation_probability: f64,
+    /// Start positions in the global frame.
+    pub starts: Vec<(RobotId, Point)>,
+    /// Seeds the nodes' generators and the robots' frames.
+    pub seed: u64,
+    /// The angle tolerance of the nodes' own decisions (rad).
+    pub node_angle_tolerance_rad: f64,
+    /// The convergence test on the true poses.
+    pub tolerance: Tolerance,
+    /// One-way message delay.
+    pub message_latency_ms: u64,
+    /// Physics step.
+    pub physics_dt_ms: u64,
+    /// From a robot's death to its peers' `handle_peer_removed`.
+    pub failure_detection_ms: u64,
+    /// Robots removed during the run.
+    pub removals: Vec<Removal>,
+    /// Stop (not converged) after this many activations in all.
+    pub max_activations: u64,
+    /// Stop (not converged) after this much world time.
+    pub max_time_s: f64,
+    /// Keep the true positions at every change of the CSC (for trajectory plots).
+    pub record_trajectory: bool,
+}
+
+/// The default angle tolerance of the nodes: half the convergence test's 0.02 rad, and well
+/// above what the floor's 2 mm arrival precision does to an angle on a 1 m circle (0.004 rad), so
+/// a robot never chases a correction its body cannot make.
+pub const NODE_ANGLE_TOLERANCE_RAD: f64 = 0.001;
+
+impl FormationSimulation {
+    /// A run of `algorithm` from `starts` with the defaults of `orchestrator simulate`: 1 ms
+    /// messages, 20 ms physics steps, 500 ms failure detection, the default tolerance, caps of
+    /// 100 000 activations and 20 000 world seconds.
+    pub fn new(algorithm: FormationAlgorithm, starts: Vec<(RobotId, Point)>) -> Self {
+        FormationSimulation {
+            algorithm,
+            activation_probability: 0.5,
+            starts,
+            seed: 1,
+            node_angle_tolerance_rad: NODE_ANGLE_TOLERANCE_RAD,
+            tolerance: Tolerance::default(),
+            message_latency_ms: 1,
+            physics_dt_ms: 20,
+            failure_detection_ms: 500,
+            removals: Vec::new(),
+            max_activations: 100_000,
+            max_time_s: 20_000.0,
+            record_trajectory: false,
+        }
+    }
+}
+
+/// Why a run ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FormationEnd {
+    /// The true poses are uniform (after every removal).
+    Converged,
+    /// The activation cap.
+    MaxActivations,
+    /// The world-time cap.
+    Timeout,
+    /// Nothing left to happen: every node idle, no message in flight, not uniform.
+    Stalled,
+}
+
+/// One robot's activation cycle, for exclusion checks.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ActivationSpan {
+    /// The robot.
+    pub robot: RobotId,
+    /// When it looked (world seconds).
+    pub start_s: f64,
+    /// When it ended (`None` if it was still active at the end).
+    pub end_s: Option<f64>,
+    /// Whether it moved.
+    pub moved: bool,
+}
+
+/// What a simulated formation run produced.
+#[derive(Debug, Clone)]
+pub struct FormationRun {
+    /// Why it ended.
+    pub end: FormationEnd,
+    /// Activation cycles per robot (silent ones included), removed robots too.
+    pub activations: BTreeMap<RobotId, u64>,
+    /// World seconds at the end.
+    pub time_s: f64,
+    /// World seconds of the first convergence, if any.
+    pub first_converged_s: Option<f64>,
+    /// The convergence test on the final true poses.
+    pub check: Option<Check>,
+    /// Final true positions of the robots on the floor.
+    pub final_positions: Vec<(RobotId, Point)>,
+    /// `(world seconds, true positions)` at the start and after every change of the CSC.
+    pub trajectory: Vec<(f64, Vec<(RobotId, Point)>)>,
+    /// Every activation cycle, in start order.
+    pub spans: Vec<ActivationSpan>,
+    /// `(robot, world seconds)` of every removal.
+    pub removed: Vec<(RobotId, f64)>,
+}
+
+impl FormationRun {
+    /// Whether it ended converged.
+    pub fn converged(&self) -> bool {
+        self.end == FormationEnd::Converged
+    }
+
+    /// Activations of all robots.
+    pub fn total_activations(&self) -> u64 {
+        self.activations.values().sum()
+    }
+}
+
+/// Why a run could not start.
+#[derive(Debug, thiserror::Error)]
+pub enum FormationSimError {
+    /// The floor refused the starts (two robots at one point, overlapping bodies, ...).
+    #[error("invalid start positions: {0}")]
+    Starts(#[from] FloorError),
+    /// Fewer than two robots.
+    #[error("a formation needs at least 2 robots, got {0}")]
+    TooFewRobots(usize),
+    /// A removal names a robot that is not in the team.
+    #[error("a removal names robot {0}, who is not in the team")]
+    UnknownRemoval(RobotId),
+}
+
+enum Event {
+    Deliver { to: FormationPeer, from: FormationPeer, message: FormationMessage },
+    PeerRemoved { robot: RobotId },
+}
+
+struct Host {
+    robots: BTreeMap<RobotId, Box<dyn FormationNode>>,
+    clock: Option<Box<dyn FormationNode>>,
+    stage: Stage,
+    seed: u64,
+    now_ms: u64,
+    seq: u64,
+    latency_ms: u64,
+    queue: BTreeMap<(u64, u64), Event>,
+    activations: BTreeMap<RobotId, u64>,
+    open_spans: BTreeMap<RobotId, usize>,
+    spans: Vec<ActivationSpan>,
+}
+
+impl Host {
+    fn view_of(&self, id: RobotId) -> LocalView {
+        let frame = robot_frame(self.seed, id);
+        LocalView { me: id, robots: self.stage.published().iter().map(|(r, p)| (*r, frame.to_local(p))).collect() }
+    }
+
+    fn schedule(&mut self, at_ms: u64, event: Event) {
+        self.seq += 1;
+        self.queue.insert((at_ms, self.seq), event);
+    }
+
+    fn now_s(&self) -> f64 {
+        self.now_ms as f64 / 1000.0
+    }
+
+    /// Drains every node's outputs until none has more.
+    fn drain(&mut self) {
+        loop {
+            let mut progressed = false;
+            let ids: Vec<RobotId> = self.robots.keys().copied().collect();
+            for id in ids {
+                while let Some(output) = self.robots.get_mut(&id).and_then(|r| r.poll_output()) {
+                    progressed = true;
+                    self.apply(FormationPeer::Robot(id), output);
+                }
+            }
+            while let Some(output) = self.clock.as_mut().and_then(|c| c.poll_output()) {
+                progressed = true;
+                self.apply(FormationPeer::Clock, output);
+            }
+            if !progressed {
+                return;
+            }
+        }
+    }
+
+    fn apply(&mut self, from: FormationPeer, output: FormationOutput) {
+        let now = self.now_ms;
+        match (from, output) {
+            (_, FormationOutput::Send { to, message }) => self.schedule(now + self.latency_ms, Event::Deliver { to, from, message }),
+            (FormationPeer::Robot(id), FormationOutput::MoveTo(local)) => {
+                let goal = robot_frame(self.seed, id).to_global(&local);
+                if self.stage.set_goal(id, goal).is_err() {
+                    // A goal off the floor (or not finite): the body stays, and the activation
+                    // ends as an arrival where it stands.
+                    tracing::warn!(robot = id.0, ?goal, "goal refused by the floor; the body stays");
+                    if let Some(robot) = self.robots.get_mut(&id) {
+                        robot.handle_arrived(Millis(now));
+                    }
+                }
+            }
+            (FormationPeer::Robot(id), FormationOutput::Event(FormationEvent::ActivationStarted)) => {
+                *self.activations.entry(id).or_default() += 1;
+                self.open_spans.insert(id, self.spans.len());
+                self.spans.push(ActivationSpan { robot: id, start_s: self.now_s(), end_s: None, moved: false });
+            }
+            (FormationPeer::Robot(id), FormationOutput::Event(FormationEvent::ActivationEnded { moved })) => {
+                if let Some(index) = self.open_spans.remove(&id) {
+                    self.spans[index].end_s = Some(self.now_s());
+                    self.spans[index].moved = moved;
+                }
+            }
+            (_, FormationOutput::Event(_)) | (FormationPeer::Clock, FormationOutput::MoveTo(_)) => {}
+        }
+    }
+
+    fn publish(&mut self) {
+        let ids: Vec<RobotId> = self.robots.keys().copied().collect();
+        for id in ids {
+            let view = self.view_of(id);
+            if let Some(robot) = self.robots.get_mut(&id) {
+                robot.handle_view(Millis(self.now_ms), view);
+            }
+        }
+    }
+
+    fn remove(&mut self, robot: RobotId, detection_ms: u64) {
+        if self.robots.remove(&robot).is_none() {
+            return;
+        }
+        let _ = self.stage.remove(robot);
+        if let Some(index) = self.open_spans.remove(&robot) {
+            self.spans[index].end_s = Some(self.now_s());
+        }
+        self.publish();
+        self.schedule(self.now_ms + detection_ms, Event::PeerRemoved { robot });
+    }
+}
+
+/// Runs a formation on the simulated host.
+///
+/// # Errors
+/// Invalid starts (see [`FormationSimError`]).
+pub fn simulate_formation(setup: &FormationSimulation) -> Result<FormationRun, FormationSimError> {
+    if setup.starts.len() < 2 {
+        return Err(FormationSimError::TooFewRobots(setup.starts.len()));
+    }
+    let team: Vec<RobotId> = setup.starts.iter().map(|(id, _)| *id).collect();
+    if let Some(removal) = setup.removals.iter().find(|r| !team.contains(&r.robot)) {
+        return Err(FormationSimError::UnknownRemoval(removal.robot));
+    }
+    let stage = Stage::new(&setup.starts)?;
+    let robots = team
+        .iter()
+        .map(|id| {
+            let node_setup =
+                FormationSetup { me: *id, team: team.clone(), seed: setup.seed, angle_tolerance_rad: setup.node_angle_tolerance_rad };
+            (*id, formation_robot(setup.algorithm, &node_setup))
+        })
+        .collect();
+    let clock = formation_clock(setup.algorithm, &team, setup.activation_probability, setup.seed);
+    let mut host = Host {
+        robots,
+        clock,
+        stage,
+        seed: setup.seed,
+        now_ms: 0,
+        seq: 0,
+        latency_ms: setup.message_latency_ms,
+        queue: BTreeMap::new(),
+        activations: team.iter().map(|id| (*id, 0)).collect(),
+        open_spans: BTreeMap::new(),
+        spans: Vec::new(),
+    };
+    let leader = setup.algorithm.leader(&team);
+    let mut trajectory = Vec::new();
+    if setup.record_trajectory {
+        trajectory.push((0.0, host.stage.true_positions()));
+    }
+    let ids: Vec<RobotId> = host.robots.keys().copied().collect();
+    for id in ids {
+        let view = host.view_of(id);
+        if let Some(robot) = host.robots.get_mut(&id) {
+            robot.handle_start(Millis(0), view);
+        }
+    }
+    if let Some(clock) = host.clock.as_mut() {
+        clock.handle_start(Millis(0), LocalView { me: coord::coverage::Rank(u16::MAX), robots: Vec::new() });
+    }
+    let mut pending_removals: Vec<Removal> = setup.removals.clone();
+    let mut removed = Vec::new();
+    let mut first_converged_s = None;
+    let mut dirty = true;
+    let dt_ms = setup.physics_dt_ms.max(1);
+    let max_ms = (setup.max_time_s * 1000.0) as u64;
+    let end = loop {
+        host.drain();
+        let total: u64 = host.activations.values().sum();
+        if total >= setup.max_activations {
+            break FormationEnd::MaxActivations;
+        }
+        let idle = !host.stage.is_moving() && host.open_spans.is_empty();
+        if dirty && idle {
+            dirty = false;
+            if formation_check(&host.stage, leader, &setup.tolerance).is_some_and(|c| c.converged) {
+                first_converged_s.get_or_insert(host.now_s());
+                let due: Vec<Removal> =
+                    pending_removals.iter().copied().filter(|r| matches!(r.when, RemovalTime::AfterConvergence)).collect();
+                if due.is_empty() && pending_removals.is_empty() {
+                    break FormationEnd::Converged;
+                }
+                pending_removals.retain(|r| !matches!(r.when, RemovalTime::AfterConvergence));
+                for removal in due {
+                    removed.push((removal.robot, host.now_s()));
+                    host.remove(removal.robot, setup.failure_detection_ms);
+                    dirty = true;
+                }
+                continue;
+            }
+        }
+        // The next thing to happen: a message, a timer, a timed removal, or a physics step.
+        let next_event = host.queue.keys().next().map(|(t, _)| *t);
+        let next_timer = host
+            .robots
+            .values()
+            .filter_map(|r| r.poll_timeout())
+            .chain(host.clock.iter().filter_map(|c| c.poll_timeout()))
+            .map(|t| t.0)
+            .min();
+        let next_removal = pending_removals
+            .iter()
+            .filter_map(|r| match r.when {
+                RemovalTime::AtSecond(s) => Some((s * 1000.0).max(0.0) as u64),
+                RemovalTime::AfterConvergence => None,
+            })
+            .min();
+        let next_physics = host.stage.is_moving().then_some(host.now_ms + dt_ms);
+        let Some(next) = [next_event, next_timer, next_removal, next_physics].into_iter().flatten().min() else {
+            break FormationEnd::Stalled;
+        };
+        if next > max_ms {
+            break FormationEnd::Timeout;
+        }
+        let next = next.max(host.now_ms);
+        if next_physics.is_some_and(|t| t <= next) {
+            let events = host.stage.step((next - host.now_ms) as f64 / 1000.0);
+            host.now_ms = next;
+            if events.is_empty() {
+                continue;
+            }
+            dirty = true;
+            if setup.record_trajectory {
+                trajectory.push((host.now_s(), host.stage.true_positions()));
+            }
+            host.publish();
+            for StageEvent::Arrived { id, .. } in events {
+                if let Some(robot) = host.robots.get_mut(&id) {
+                    robot.handle_arrived(Millis(next));
+                }
+            }
+            continue;
+        }
+        // Physics does not advance across this jump: no body is moving.
+        host.now_ms = next;
+        if next_removal == Some(next) {
+            let due: Vec<Removal> = pending_removals
+                .iter()
+                .copied()
+                .filter(|r| matches!(r.when, RemovalTime::AtSecond(s) if (s * 1000.0).max(0.0) as u64 <= next))
+                .collect();
+            pending_removals.retain(|r| !due.contains(r));
+            for removal in due {
+                removed.push((removal.robot, host.now_s()));
+                host.remove(removal.robot, setup.failure_detection_ms);
+            }
+            dirty = true;
+            continue;
+        }
+        if next_event == Some(next) {
+            let Some((_, event)) = host.queue.pop_first() else { continue };
+            match event {
+                Event::Deliver { to: FormationPeer::Robot(id), from, message } => {
+                    if let Some(robot) = host.robots.get_mut(&id) {
+                        robot.handle_message(Millis(next), from, message);
+                    }
+                }
+                Event::Deliver { to: FormationPeer::Clock, from, message } => {
+                    if let Some(clock) = host.clock.as_mut() {
+                        clock.handle_message(Millis(next), from, message);
+                    }
+                }
+                Event::PeerRemoved { robot } => {
+                    for node in host.robots.values_mut().chain(host.clock.iter_mut()) {
+                        node.handle_peer_removed(Millis(next), robot);
+                    }
+                    dirty = true;
+                }
+            }
+            continue;
+        }
+        for node in host.robots.values_mut().chain(host.clock.iter_mut()) {
+            if node.poll_timeout().is_some_and(|t| t.0 <= next) {
+                node.handle_timeout(Millis(next));
+            }
+        }
+    };
+    let check = formation_check(&host.stage, leader, &setup.tolerance);
+    Ok(FormationRun {
+        end,
+        activations: host.activations,
+        time_s: host.now_ms as f64 / 1000.0,
+        first_converged_s,
+        check,
+        final_positions: host.stage.true_positions(),
+        trajectory,
+        spans: host.spans,
+        removed,
+    })
+}
+
+/// The convergence test on the stage's true poses: the pattern is every robot but the leader.
+pub fn formation_check(stage: &Stage, leader: Option<RobotId>, tolerance: &Tolerance) -> Option<Check> {
+    let positions = stage.true_positions();
+    let leader_position = leader.and_then(|l| positions.iter().find(|(id, _)| *id == l).map(|(_, p)| *p));
+    let pattern: Vec<Point> = positions.iter().filter(|(id, _)| Some(*id) != leader).map(|(_, p)| *p).collect();
+    check(&pattern, leader_position, tolerance)
+}
+
+/// Pairs of robots whose activation cycles overlapped in time, as `(a, b)` with `a < b`.
+pub fn overlapping_pairs(spans: &[ActivationSpan]) -> BTreeSet<(RobotId, RobotId)> {
+    let mut pairs = BTreeSet::new();
+    for (i, a) in spans.iter().enumerate() {
+        let a_end = a.end_s.unwrap_or(f64::INFINITY);
+        for b in &spans[i + 1..] {
+            // Spans are in start order: none later can overlap `a` either.
+            if b.start_s >= a_end {
+                break;
+            }
+            let b_end = b.end_s.unwrap_or(f64::INFINITY);
+            if a.robot != b.robot && b.start_s < a_end && a.start_s < b_end {
+                pairs.insert((a.robot.min(b.robot), a.robot.max(b.robot)));
+            }
+        }
+    }
+    pairs
+}
