@@ -36,9 +36,9 @@ use crate::config::Resolved;
 use crate::metrics::{self, Metrics, RunOutcome};
 
 /// How long processes get to come up and report ready.
-const STARTUP_PATIENCE: Duration = Duration::from_secs(30);
+pub(crate) const STARTUP_PATIENCE: Duration = Duration::from_secs(30);
 /// How long a stopped process gets to exit before it is killed.
-const STOP_PATIENCE: Duration = Duration::from_secs(3);
+pub(crate) const STOP_PATIENCE: Duration = Duration::from_secs(3);
 
 /// One line of `fleet.json`.
 #[derive(Debug, Clone, Serialize)]
@@ -48,10 +48,10 @@ struct FleetEntry {
     role: &'static str,
 }
 
-struct Spawned {
-    child: Child,
-    pid: u32,
-    reaped: bool,
+pub(crate) struct Spawned {
+    pub(crate) child: Child,
+    pub(crate) pid: u32,
+    pub(crate) reaped: bool,
 }
 
 /// The fleet's processes and the orchestrator's inbox.
@@ -590,7 +590,7 @@ impl Fleet {
     }
 }
 
-fn spawn(mut cmd: Command, log: &Path) -> anyhow::Result<Spawned> {
+pub(crate) fn spawn(mut cmd: Command, log: &Path) -> anyhow::Result<Spawned> {
     let file = std::fs::File::create(log).with_context(|| format!("creating {}", log.display()))?;
     let stderr = file.try_clone().with_context(|| format!("duplicating {}", log.display()))?;
     cmd.stdin(Stdio::null()).stdout(Stdio::from(file)).stderr(Stdio::from(stderr)).kill_on_drop(true);
@@ -606,7 +606,7 @@ fn spawn(mut cmd: Command, log: &Path) -> anyhow::Result<Spawned> {
 /// that range, and an outgoing connection of any process could take one between this choice and
 /// the child's own bind (it happened: "address already in use"). Below the range only another
 /// listener can take a port in that window.
-fn free_ports(ip: IpAddr, count: usize) -> std::io::Result<Vec<SocketAddr>> {
+pub(crate) fn free_ports(ip: IpAddr, count: usize) -> std::io::Result<Vec<SocketAddr>> {
     let ephemeral_low = std::fs::read_to_string("/proc/sys/net/ipv4/ip_local_port_range")
         .ok()
         .and_then(|text| text.split_whitespace().next().and_then(|low| low.parse::<u16>().ok()))

@@ -17,6 +17,8 @@
 //! started. Dropping them would cost a token-loss recovery and make the live run diverge from the
 //! simulated one.
 
+mod formation;
+
 use std::time::Duration;
 
 use anyhow::Context;
@@ -79,6 +81,12 @@ async fn host(me: Peer, transport: &wire::host::TransportArgs) -> anyhow::Result
     NodeHost { mailbox, me, epoch: Instant::now() }.serve().instrument(span).await
 }
 
+/// What the orchestrator started: a coverage or a formation mission.
+enum Begin {
+    Coverage(Start),
+    Formation(Box<wire::messages::orchestrator_to_robot::FormationStart>),
+}
+
 struct NodeHost {
     mailbox: Mailbox,
     me: Peer,
@@ -121,8 +129,14 @@ impl NodeHost {
         let mut terminate =
             tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).context("installing the SIGTERM handler")?;
         let mut early = Vec::new();
-        let Some(start) = self.await_start(&mut terminate, &mut early).await? else {
-            return Ok(());
+        let mut early_formation = formation::Early::default();
+        let start = match self.await_start(&mut terminate, &mut early, &mut early_formation).await? {
+            None => return Ok(()),
+            Some(Begin::Coverage(start)) => start,
+            Some(Begin::Formation(start)) => {
+                let NodeHost { mailbox, me, epoch: _ } = self;
+                return formation::FormationHost::new(mailbox, me, *start)?.serve(early_formation, &mut terminate).await;
+            }
         };
         tracing::info!(team = start.team.len(), algorithm = %start.algorithm, "mission started");
         let hold = Duration::from_millis(start.token_hold_ms);
@@ -171,7 +185,8 @@ impl NodeHost {
         &mut self,
         terminate: &mut tokio::signal::unix::Signal,
         early: &mut Vec<(Peer, CoverageMessage)>,
-    ) -> anyhow::Result<Option<Start>> {
+        early_formation: &mut formation::Early,
+    ) -> anyhow::Result<Option<Begin>> {
         let ready = Message::RobotToOrchestrator(robot_to_orchestrator::Message::Ready { node: self.me, pid: std::process::id() });
         let mut ticker = tokio::time::interval(Duration::from_millis(500));
         loop {
@@ -181,7 +196,18 @@ impl NodeHost {
                     None => anyhow::bail!("the inbox of {} closed before the mission started", self.me),
                     Some(Err(error)) => tracing::warn!(%error, "dropping a malformed frame"),
                     Some(Ok(envelope)) => match (envelope.from.as_peer(), envelope.message) {
-                        (_, Message::OrchestratorToRobot(orchestrator_to_robot::Message::Start(start))) => return Ok(Some(*start)),
+                        (_, Message::OrchestratorToRobot(orchestrator_to_robot::Message::Start(start))) => {
+                            return Ok(Some(Begin::Coverage(*start)));
+                        }
+                        (_, Message::OrchestratorToRobot(orchestrator_to_robot::Message::StartFormation(start))) => {
+                            return Ok(Some(Begin::Formation(start)));
+                        }
+                        (_, Message::WorldToRobot(world_to_robot::Message::Csc { time_s, robots })) => {
+                            early_formation.csc = Some((time_s, robots));
+                        }
+                        (_, Message::FormationPeer(message)) if early_formation.messages.len() < EARLY_PEER_MESSAGES => {
+                            early_formation.messages.push((envelope.from, message));
+                        }
                         (_, Message::OrchestratorToRobot(orchestrator_to_robot::Message::Stop)) => return Ok(None),
                         (Some(from), Message::RobotToRobot(message)) if early.len() < EARLY_PEER_MESSAGES => {
                             early.push((from, message));

@@ -321,7 +321,6 @@ pub fn simulate_formation(setup: &FormationSimulation) -> Result<FormationRun, F
         open_spans: BTreeMap::new(),
         spans: Vec::new(),
     };
-    let leader = setup.algorithm.leader(&team);
     let mut trajectory = Vec::new();
     if setup.record_trajectory {
         trajectory.push((0.0, host.stage.true_positions()));
@@ -351,7 +350,7 @@ pub fn simulate_formation(setup: &FormationSimulation) -> Result<FormationRun, F
         let idle = !host.stage.is_moving() && host.open_spans.is_empty();
         if dirty && idle {
             dirty = false;
-            if formation_check(&host.stage, leader, &setup.tolerance).is_some_and(|c| c.converged) {
+            if formation_check(&host.stage, setup.algorithm, &setup.tolerance).is_some_and(|c| c.converged) {
                 first_converged_s.get_or_insert(host.now_s());
                 let due: Vec<Removal> =
                     pending_removals.iter().copied().filter(|r| matches!(r.when, RemovalTime::AfterConvergence)).collect();
@@ -453,7 +452,7 @@ pub fn simulate_formation(setup: &FormationSimulation) -> Result<FormationRun, F
             }
         }
     };
-    let check = formation_check(&host.stage, leader, &setup.tolerance);
+    let check = formation_check(&host.stage, setup.algorithm, &setup.tolerance);
     Ok(FormationRun {
         end,
         activations: host.activations,
@@ -467,9 +466,16 @@ pub fn simulate_formation(setup: &FormationSimulation) -> Result<FormationRun, F
     })
 }
 
-/// The convergence test on the stage's true poses: the pattern is every robot but the leader.
-pub fn formation_check(stage: &Stage, leader: Option<RobotId>, tolerance: &Tolerance) -> Option<Check> {
+/// The convergence test on the stage's true poses: the pattern is every robot but the leader
+/// (of the robots still on the floor: a dead leader is succeeded).
+pub fn formation_check(stage: &Stage, algorithm: FormationAlgorithm, tolerance: &Tolerance) -> Option<Check> {
     let positions = stage.true_positions();
+    let live: Vec<RobotId> = positions.iter().map(|(id, _)| *id).collect();
+    formation_check_of(&positions, algorithm.leader(&live), tolerance)
+}
+
+/// The convergence test on `positions`: the pattern is every robot but the leader.
+pub fn formation_check_of(positions: &[(RobotId, Point)], leader: Option<RobotId>, tolerance: &Tolerance) -> Option<Check> {
     let leader_position = leader.and_then(|l| positions.iter().find(|(id, _)| *id == l).map(|(_, p)| *p));
     let pattern: Vec<Point> = positions.iter().filter(|(id, _)| Some(*id) != leader).map(|(_, p)| *p).collect();
     check(&pattern, leader_position, tolerance)

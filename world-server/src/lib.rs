@@ -5,6 +5,7 @@
 //! type in a transport loop ([`server`]).
 
 pub mod floor;
+pub mod floor_server;
 pub mod server;
 pub mod stage;
 pub mod terrain;

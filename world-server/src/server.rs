@@ -27,12 +27,22 @@ use crate::world::{GroundTruth, World};
 #[derive(Debug, clap::Parser)]
 #[command(name = "world-server", about = "Serves the grid world (physics, sensing, ground truth) to a fleet")]
 pub struct Args {
-    /// The map, in Moving AI `.map` format.
-    #[arg(long)]
-    pub map: PathBuf,
-    /// Start cells in rank order, `ROW,COL;ROW,COL;...`.
-    #[arg(long)]
-    pub starts: String,
+    /// Coverage: the map, in Moving AI `.map` format.
+    #[arg(long, required_unless_present = "floor")]
+    pub map: Option<PathBuf>,
+    /// Coverage: start cells in rank order, `ROW,COL;ROW,COL;...`.
+    #[arg(long, required_unless_present = "floor")]
+    pub starts: Option<String>,
+    /// Formation: serve the continuous floor instead, with robots at `X,Y;X,Y;...` (metres,
+    /// in id order).
+    #[arg(long, conflicts_with_all = ["map", "starts"])]
+    pub floor: Option<String>,
+    /// Formation: world seconds per wall-clock second.
+    #[arg(long, default_value_t = 20.0)]
+    pub speedup: f64,
+    /// Formation: a robot silent for this long (wall ms) is dead and its body leaves the floor.
+    #[arg(long, default_value_t = 3000)]
+    pub failure_timeout_ms: u64,
     /// Wall-clock duration of one step, in milliseconds.
     #[arg(long, default_value_t = 5)]
     pub move_ms: u64,
@@ -74,8 +84,12 @@ pub fn truth_report(truth: GroundTruth) -> TruthReport {
 
 /// Runs the world-server until the orchestrator stops it.
 pub async fn run(args: Args) -> anyhow::Result<()> {
-    let terrain = Terrain::load(&args.map).with_context(|| format!("loading map {}", args.map.display()))?;
-    let starts = parse_cells(&args.starts).map_err(anyhow::Error::msg).context("parsing --starts")?;
+    if let Some(floor) = &args.floor {
+        return crate::floor_server::run(floor, args.speedup, Duration::from_millis(args.failure_timeout_ms), &args.transport).await;
+    }
+    let (Some(map), Some(starts)) = (&args.map, &args.starts) else { anyhow::bail!("--map and --starts are required without --floor") };
+    let terrain = Terrain::load(map).with_context(|| format!("loading map {}", map.display()))?;
+    let starts = parse_cells(starts).map_err(anyhow::Error::msg).context("parsing --starts")?;
     let world = World::new(terrain, &starts).context("placing the robots")?;
     let directory = args.transport.directory(Endpoint::World).map_err(anyhow::Error::msg)?;
     let mailbox = Mailbox::open(Endpoint::World, &directory).await.context("opening the world's inbox")?;

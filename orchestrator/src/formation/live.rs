@@ -1,9 +1,483 @@
-//! Live formation fleets: not written yet.
+//! `orchestrator run --mission formation`: a live formation fleet (thesis chapter 3, 3.6): one
+//! world-server serving the e-puck floor, one robot-node per robot, and for DK one
+//! formation-clock, talking over iceoryx2 or TCP.
+//!
+//! The orchestrator starts them (binaries beside its own executable), writes `fleet.json`, waits
+//! for every process to report ready, sends `StartFormation` to the nodes and then to the world
+//! (whose clock starts then), and follows the run: the nodes' activation events (counted, and
+//! written to `trace.jsonl` with their wall-clock stamps), the world's true poses (convergence is
+//! checked whenever every body rests, on the robots still alive) and removals. Robots are
+//! killed as scheduled (SIGKILL, then waitpid): at the first convergence (`R@converged`) or at a
+//! world time (`R@Ts`). Nobody is told: the survivors and the world notice by the heartbeat's
+//! silence, the world takes the body off the floor, and the run goes on until the survivors are
+//! uniform. Every process is stopped and reaped at the end, on a cap, or on Ctrl-C / SIGTERM.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::net::IpAddr;
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, Context};
+use coord::coverage::Rank;
+use coord::formation::geometry::Point;
+use coord::formation::node::{FormationEvent, RobotId};
+use serde::Serialize;
+use sim_host::formation::{formation_check_of, ActivationSpan, RemovalTime};
+use tokio::process::Command;
+use wire::host::iceoryx2_sizing;
+use wire::messages::orchestrator_to_robot::{self, FormationStart};
+use wire::messages::{orchestrator_to_world, robot_to_orchestrator, world_to_orchestrator, Message};
+use wire::transport::{format_tcp_addresses, Directory, Mailbox, TransportKind};
+use wire::Endpoint;
 
 use crate::formation::config::FormationResolved;
-use crate::formation::metrics::{FormationMetrics, FormationTraceLine};
+use crate::formation::metrics::{self, FormationMetrics, FormationOutcome, FormationTraceLine};
+use crate::live::{free_ports, sibling_binary, spawn, Spawned, STARTUP_PATIENCE, STOP_PATIENCE};
 
-/// Launches a live formation fleet.
-pub async fn run(_resolved: &FormationResolved, _json: bool) -> anyhow::Result<(FormationMetrics, Vec<FormationTraceLine>)> {
-    anyhow::bail!("live formation fleets are not available yet; use `orchestrator simulate --mission formation`")
+/// How often a node sends its heartbeat (wall ms).
+pub const HEARTBEAT_MS: u64 = 200;
+/// Silence after which a peer is dead (wall ms): long enough that a loaded 2-core machine does
+/// not stall a live process past it.
+pub const FAILURE_TIMEOUT_MS: u64 = 3000;
+
+#[derive(Debug, Clone, Serialize)]
+struct FleetEntry {
+    rank: Option<u16>,
+    pid: u32,
+    role: &'static str,
+}
+
+struct Fleet {
+    mailbox: Mailbox,
+    world: Spawned,
+    clock: Option<Spawned>,
+    robots: BTreeMap<Rank, Spawned>,
+    transport: TransportKind,
+}
+
+/// Runs a live formation fleet. Returns the metrics and the trace, also when the formation did
+/// not converge; an `Err` means the fleet could not be run at all.
+pub async fn run(resolved: &FormationResolved, quiet: bool) -> anyhow::Result<(FormationMetrics, Vec<FormationTraceLine>)> {
+    let started = Instant::now();
+    let out = &resolved.out;
+    let logs = out.join("logs");
+    std::fs::create_dir_all(&logs).with_context(|| format!("creating {}", logs.display()))?;
+    let world_bin = sibling_binary("world-server")?;
+    let robot_bin = sibling_binary("robot-node")?;
+    let clock_bin = if resolved.algorithm.has_clock() { Some(sibling_binary("formation-clock")?) } else { None };
+    let team: Vec<Rank> = (0..resolved.robots).map(Rank).collect();
+    // A CSC of N robots and the largest node message fit easily.
+    let max_message_bytes = 64 * 1024 + usize::from(resolved.robots) * 64;
+    let fleet_processes = usize::from(resolved.robots) + 2 + usize::from(clock_bin.is_some());
+    let mut transport_args: Vec<String> = vec!["--transport".into(), resolved.transport.to_string()];
+    let directory = match resolved.transport {
+        TransportKind::Iceoryx2 => {
+            let stamp = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_nanos()).unwrap_or_default();
+            let fleet = format!("mrf-{}-{stamp:x}", std::process::id());
+            transport_args.extend([
+                "--fleet".into(),
+                fleet.clone(),
+                "--fleet-processes".into(),
+                fleet_processes.to_string(),
+                "--max-message-bytes".into(),
+                max_message_bytes.to_string(),
+            ]);
+            if let Err(error) = wire::transport::iceoryx2::cleanup_dead_nodes() {
+                tracing::warn!(%error, "iceoryx2 dead-node cleanup failed");
+            }
+            Directory::Iceoryx2 { fleet, sizing: iceoryx2_sizing(fleet_processes, max_message_bytes) }
+        }
+        TransportKind::Tcp => {
+            let ip: IpAddr = resolved.bind.parse().with_context(|| format!("--bind {:?} is not an IP address", resolved.bind))?;
+            let mut endpoints = vec![Endpoint::World, Endpoint::Orchestrator];
+            endpoints.extend(team.iter().map(|r| Endpoint::Robot(*r)));
+            if clock_bin.is_some() {
+                endpoints.push(Endpoint::Planner);
+            }
+            let ports = free_ports(ip, endpoints.len()).with_context(|| format!("reserving TCP ports on {ip}"))?;
+            let addresses: BTreeMap<Endpoint, std::net::SocketAddr> = endpoints.into_iter().zip(ports).collect();
+            transport_args.extend(["--peers".into(), format_tcp_addresses(&addresses)]);
+            Directory::Tcp { addresses, bind: None }
+        }
+    };
+    let mailbox = Mailbox::open(Endpoint::Orchestrator, &directory).await.context("opening the orchestrator's inbox")?;
+    let starts: Vec<Point> = resolved.starts().iter().map(|(_, p)| *p).collect();
+    let mut world_cmd = Command::new(&world_bin);
+    world_cmd
+        .arg("--floor")
+        .arg(world_server::floor_server::format_points(&starts))
+        .arg("--speedup")
+        .arg(resolved.speedup.to_string())
+        .arg("--failure-timeout-ms")
+        .arg(FAILURE_TIMEOUT_MS.to_string())
+        .args(&transport_args);
+    let world = spawn(world_cmd, &logs.join("world-server.log")).context("starting world-server")?;
+    let mut fleet = Fleet { mailbox, world, clock: None, robots: BTreeMap::new(), transport: resolved.transport };
+    if let Some(clock_bin) = &clock_bin {
+        let mut cmd = Command::new(clock_bin);
+        cmd.args(&transport_args);
+        match spawn(cmd, &logs.join("formation-clock.log")) {
+            Ok(spawned) => fleet.clock = Some(spawned),
+            Err(error) => {
+                fleet.shutdown().await;
+                return Err(error.context("starting formation-clock"));
+            }
+        }
+    }
+    for rank in &team {
+        let mut cmd = Command::new(&robot_bin);
+        cmd.arg("--rank").arg(rank.0.to_string()).args(&transport_args);
+        match spawn(cmd, &logs.join(format!("robot-{}.log", rank.0))) {
+            Ok(spawned) => {
+                fleet.robots.insert(*rank, spawned);
+            }
+            Err(error) => {
+                fleet.shutdown().await;
+                return Err(error.context(format!("starting robot-node {rank}")));
+            }
+        }
+    }
+    fleet.write_fleet_json(out)?;
+    if !quiet {
+        let clock = fleet.clock.as_ref().map(|c| format!("; formation-clock pid {}", c.pid)).unwrap_or_default();
+        let robots: Vec<String> = fleet.robots.iter().map(|(r, s)| format!("{r}={}", s.pid)).collect();
+        println!("fleet up: world-server pid {}; robot-node pids {}{clock}", fleet.world.pid, robots.join(" "));
+        println!("kill a robot by hand with `kill -9 PID`; the pids are also in {}", out.join("fleet.json").display());
+    }
+    let result = follow(&mut fleet, resolved, &team, quiet).await;
+    fleet.shutdown().await;
+    let followed = result?;
+    let wall_ms = started.elapsed().as_millis() as u64;
+    let final_positions: Vec<(RobotId, Point)> = followed.poses.clone();
+    let survivors: Vec<RobotId> = final_positions.iter().map(|(id, _)| *id).collect();
+    let check = formation_check_of(&final_positions, resolved.algorithm.leader(&survivors), &resolved.tolerance);
+    let spans = spans_of(&followed.trace);
+    let metrics = metrics::assemble(
+        resolved,
+        &FormationOutcome {
+            host: "live",
+            transport: resolved.transport.to_string(),
+            end_reason: followed.end_reason,
+            activations: team.iter().map(|r| followed.activations.get(r).copied().unwrap_or(0)).collect(),
+            max_time_s: followed.max_time_s,
+            first_converged_s: followed.first_converged_s,
+            check,
+            final_positions: &final_positions,
+            removed: &followed.removed,
+            neighbour_overlaps: crate::formation::neighbour_overlaps(resolved, &spans),
+            wall_ms,
+        },
+    );
+    Ok((metrics, followed.trace))
+}
+
+/// Activation spans from a live trace, timed by the nodes' wall-clock stamps.
+fn spans_of(trace: &[FormationTraceLine]) -> Vec<ActivationSpan> {
+    let mut open: BTreeMap<u16, usize> = BTreeMap::new();
+    let mut spans = Vec::new();
+    let mut lines: Vec<&FormationTraceLine> = trace.iter().collect();
+    // Ends before starts at one stamp: a fork is released before it is used.
+    let key = |line: &FormationTraceLine| match line {
+        FormationTraceLine::ActivationStarted { wall_us, .. } => (wall_us.unwrap_or(0), 1),
+        FormationTraceLine::ActivationEnded { wall_us, .. } => (wall_us.unwrap_or(0), 0),
+        _ => (u64::MAX, 2),
+    };
+    lines.sort_by_key(|line| key(line));
+    for line in lines {
+        match line {
+            FormationTraceLine::ActivationStarted { robot, wall_us, .. } => {
+                open.insert(*robot, spans.len());
+                let t = wall_us.unwrap_or(0) as f64 / 1e6;
+                spans.push(ActivationSpan { robot: Rank(*robot), start_s: t, end_s: None, moved: false });
+            }
+            FormationTraceLine::ActivationEnded { robot, moved, wall_us, .. } => {
+                if let Some(index) = open.remove(robot) {
+                    spans[index].end_s = Some(wall_us.unwrap_or(0) as f64 / 1e6);
+                    spans[index].moved = *moved;
+                }
+            }
+            _ => {}
+        }
+    }
+    spans
+}
+
+struct Followed {
+    end_reason: &'static str,
+    activations: BTreeMap<Rank, u64>,
+    max_time_s: f64,
+    first_converged_s: Option<f64>,
+    poses: Vec<(RobotId, Point)>,
+    removed: Vec<(RobotId, f64)>,
+    trace: Vec<FormationTraceLine>,
+}
+
+async fn follow(fleet: &mut Fleet, resolved: &FormationResolved, team: &[Rank], quiet: bool) -> anyhow::Result<Followed> {
+    // Start-up: every process reports ready.
+    let mut expected: BTreeSet<Endpoint> = std::iter::once(Endpoint::World).chain(team.iter().map(|r| Endpoint::Robot(*r))).collect();
+    if fleet.clock.is_some() {
+        expected.insert(Endpoint::Planner);
+    }
+    let mut ready: BTreeSet<Endpoint> = BTreeSet::new();
+    let deadline = tokio::time::Instant::now() + STARTUP_PATIENCE;
+    while ready.len() < expected.len() {
+        tokio::select! {
+            received = fleet.mailbox.recv() => match received {
+                Some(Ok(envelope)) => match envelope.message {
+                    Message::WorldToOrchestrator(world_to_orchestrator::Message::Ready { .. }) => { ready.insert(Endpoint::World); }
+                    Message::RobotToOrchestrator(robot_to_orchestrator::Message::Ready { node, .. }) => { ready.insert(Endpoint::from(node)); }
+                    other => tracing::debug!(?other, "ignored during start-up"),
+                },
+                Some(Err(error)) => tracing::warn!(%error, "dropping a malformed frame"),
+                None => bail!("the orchestrator's inbox closed during start-up"),
+            },
+            _ = tokio::time::sleep(Duration::from_millis(200)) => {
+                if let Some(which) = fleet.exited_early() {
+                    bail!("{which} exited during start-up; see {}", resolved.out.join("logs").display());
+                }
+            }
+            _ = tokio::time::sleep_until(deadline) => {
+                let missing: Vec<String> = expected.iter().filter(|e| !ready.contains(e)).map(|e| e.name()).collect();
+                bail!("processes did not report ready within {} s: {}", STARTUP_PATIENCE.as_secs(), missing.join(", "));
+            }
+        }
+    }
+    let start = FormationStart {
+        algorithm: resolved.algorithm,
+        activation_probability: resolved.activation_probability,
+        team: team.to_vec(),
+        seed: resolved.seed,
+        angle_tolerance_rad: resolved.node_angle_tolerance_rad,
+        heartbeat_ms: HEARTBEAT_MS,
+        failure_timeout_ms: FAILURE_TIMEOUT_MS,
+    };
+    let begin = Message::OrchestratorToRobot(orchestrator_to_robot::Message::StartFormation(Box::new(start)));
+    // The clock and the robots first, so they are up when the first CSC comes.
+    if fleet.clock.is_some() {
+        fleet.send(Endpoint::Planner, begin.clone());
+    }
+    for rank in team {
+        fleet.send(Endpoint::Robot(*rank), begin.clone());
+    }
+    fleet.send(Endpoint::World, Message::OrchestratorToWorld(orchestrator_to_world::Message::StartFormation));
+    let mut removals = resolved.removal_schedule();
+    let mut alive: BTreeSet<Rank> = team.iter().copied().collect();
+    let mut activations: BTreeMap<Rank, u64> = BTreeMap::new();
+    let mut trace: Vec<FormationTraceLine> = Vec::new();
+    let mut poses: Vec<(RobotId, Point)> = resolved.starts();
+    let mut world_s = 0.0f64;
+    let mut first_converged_s = None;
+    let mut removed: Vec<(RobotId, f64)> = Vec::new();
+    // Node events carry wall stamps; their `t_s` is the world time they correspond to, at the
+    // world's pace (the world's clock starts a moment later, with its StartFormation).
+    let mission_start_us = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_micros() as u64).unwrap_or(0);
+    let run_deadline = tokio::time::Instant::now() + Duration::from_secs(resolved.timeout_s);
+    let mut terminate =
+        tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).context("installing the SIGTERM handler")?;
+    let mut progress = tokio::time::interval(Duration::from_secs(1));
+    progress.tick().await;
+    let end_reason = loop {
+        let total: u64 = activations.values().sum();
+        if total >= resolved.max_activations {
+            break "max_activations";
+        }
+        if world_s > resolved.max_time_s {
+            break "timeout";
+        }
+        let mut kill_now: Vec<Rank> = Vec::new();
+        tokio::select! {
+            received = fleet.mailbox.recv() => {
+                let envelope = match received {
+                    Some(Ok(envelope)) => envelope,
+                    Some(Err(error)) => { tracing::warn!(%error, "dropping a malformed frame"); continue; }
+                    None => bail!("the orchestrator's inbox closed"),
+                };
+                match envelope.message {
+                    Message::RobotToOrchestrator(robot_to_orchestrator::Message::Formation { robot: Some(robot), event, wall_us }) => {
+                        let t_s = wall_us.saturating_sub(mission_start_us) as f64 / 1e6 * resolved.speedup;
+                        match event {
+                            FormationEvent::ActivationStarted => {
+                                *activations.entry(robot).or_default() += 1;
+                                trace.push(FormationTraceLine::ActivationStarted { t_s, robot: robot.0, wall_us: Some(wall_us) });
+                            }
+                            FormationEvent::ActivationEnded { moved } => {
+                                trace.push(FormationTraceLine::ActivationEnded { t_s, robot: robot.0, moved, wall_us: Some(wall_us) });
+                            }
+                            _ => {}
+                        }
+                    }
+                    Message::RobotToOrchestrator(robot_to_orchestrator::Message::Formation { robot: None, .. }) => {}
+                    Message::WorldToOrchestrator(world_to_orchestrator::Message::Poses { time_s, at_rest, robots }) => {
+                        world_s = world_s.max(time_s);
+                        let changed = robots.iter().map(|(id, [x, y])| (*id, Point::new(*x, *y))).collect::<Vec<_>>();
+                        let on_floor: BTreeSet<Rank> = changed.iter().map(|(id, _)| *id).collect();
+                        if changed != poses {
+                            trace.push(FormationTraceLine::Positions { t_s: time_s, robots: changed.iter().map(|(id, p)| (id.0, p.x, p.y)).collect() });
+                        }
+                        poses = changed;
+                        // Convergence counts only once the world's floor holds exactly the live robots.
+                        if at_rest && on_floor == alive {
+                            let leader = resolved.algorithm.leader(&alive.iter().copied().collect::<Vec<_>>());
+                            let converged = formation_check_of(&poses, leader, &resolved.tolerance).is_some_and(|c| c.converged);
+                            if converged {
+                                first_converged_s.get_or_insert(time_s);
+                                let due: Vec<Rank> = removals.iter().filter(|r| r.when == RemovalTime::AfterConvergence).map(|r| r.robot).collect();
+                                removals.retain(|r| r.when != RemovalTime::AfterConvergence);
+                                if due.is_empty() && removals.is_empty() {
+                                    world_s = time_s;
+                                    break "converged";
+                                }
+                                kill_now.extend(due);
+                            }
+                        }
+                        let due: Vec<Rank> = removals.iter().filter(|r| matches!(r.when, RemovalTime::AtSecond(s) if s <= time_s)).map(|r| r.robot).collect();
+                        removals.retain(|r| !matches!(r.when, RemovalTime::AtSecond(s) if s <= time_s));
+                        kill_now.extend(due);
+                    }
+                    Message::WorldToOrchestrator(world_to_orchestrator::Message::Removed { rank, time_s }) => {
+                        trace.push(FormationTraceLine::Removed { t_s: time_s, robot: rank.0 });
+                        removed.push((rank, time_s));
+                        if !quiet {
+                            println!("the world removed robot {rank}'s body at {time_s:.1} world s");
+                        }
+                    }
+                    Message::RobotToOrchestrator(robot_to_orchestrator::Message::Ready { .. }) => {}
+                    other => tracing::debug!(?other, "unexpected message"),
+                }
+            }
+            _ = progress.tick() => {
+                if !quiet {
+                    let total: u64 = activations.values().sum();
+                    println!("world {world_s:.1} s | activations {total} | robots alive {}", alive.len());
+                }
+                for rank in fleet.crashed_robots() {
+                    tracing::warn!(%rank, "a robot process exited on its own");
+                    alive.remove(&rank);
+                }
+            }
+            _ = tokio::time::sleep_until(run_deadline) => break "timeout",
+            _ = tokio::signal::ctrl_c() => break "interrupted",
+            _ = terminate.recv() => break "interrupted",
+        }
+        for rank in kill_now {
+            if alive.len() <= 2 || !alive.remove(&rank) {
+                continue;
+            }
+            let pid = fleet.kill(rank).await;
+            trace.push(FormationTraceLine::Killed { t_s: world_s, robot: rank.0 });
+            if !quiet {
+                println!("killed robot {rank} (pid {pid}) at {world_s:.1} world s");
+            }
+        }
+    };
+    Ok(Followed {
+        end_reason,
+        activations,
+        max_time_s: world_s,
+        first_converged_s,
+        poses,
+        // The world's removals, or the kills if the world never got to remove them.
+        removed,
+        trace,
+    })
+}
+
+impl Fleet {
+    fn send(&self, to: Endpoint, message: Message) {
+        if let Err(error) = self.mailbox.send(to, &message) {
+            tracing::warn!(%to, %error, "send failed");
+        }
+    }
+
+    fn write_fleet_json(&self, out: &Path) -> anyhow::Result<()> {
+        let mut entries = vec![FleetEntry { rank: None, pid: self.world.pid, role: "world-server" }];
+        if let Some(clock) = &self.clock {
+            entries.push(FleetEntry { rank: None, pid: clock.pid, role: "formation-clock" });
+        }
+        for (rank, spawned) in &self.robots {
+            entries.push(FleetEntry { rank: Some(rank.0), pid: spawned.pid, role: "robot-node" });
+        }
+        let path = out.join("fleet.json");
+        let text = serde_json::to_string_pretty(&entries).context("serialising fleet.json")?;
+        std::fs::write(&path, text + "\n").with_context(|| format!("writing {}", path.display()))
+    }
+
+    fn exited_early(&mut self) -> Option<String> {
+        if matches!(self.world.child.try_wait(), Ok(Some(_))) {
+            self.world.reaped = true;
+            return Some("world-server".into());
+        }
+        if let Some(clock) = &mut self.clock {
+            if matches!(clock.child.try_wait(), Ok(Some(_))) {
+                clock.reaped = true;
+                return Some("formation-clock".into());
+            }
+        }
+        for (rank, spawned) in &mut self.robots {
+            if matches!(spawned.child.try_wait(), Ok(Some(_))) {
+                spawned.reaped = true;
+                return Some(format!("robot-node {rank}"));
+            }
+        }
+        None
+    }
+
+    fn crashed_robots(&mut self) -> Vec<Rank> {
+        let mut gone = Vec::new();
+        for (rank, spawned) in &mut self.robots {
+            if spawned.reaped {
+                continue;
+            }
+            if let Ok(Some(status)) = spawned.child.try_wait() {
+                spawned.reaped = true;
+                tracing::warn!(%rank, %status, "robot-node exited");
+                gone.push(*rank);
+            }
+        }
+        gone
+    }
+
+    /// SIGKILLs a robot and reaps it; nobody is told. Returns its pid.
+    async fn kill(&mut self, rank: Rank) -> u32 {
+        let Some(spawned) = self.robots.get_mut(&rank) else { return 0 };
+        let _ = spawned.child.start_kill();
+        // Reap at once: a zombie keeps its pid, and iceoryx2 would not see the node as dead.
+        let _ = tokio::time::timeout(STOP_PATIENCE, spawned.child.wait()).await;
+        spawned.reaped = true;
+        if self.transport == TransportKind::Iceoryx2 {
+            if let Err(error) = wire::transport::iceoryx2::cleanup_dead_nodes() {
+                tracing::warn!(%error, "iceoryx2 dead-node cleanup failed");
+            }
+        }
+        spawned.pid
+    }
+
+    async fn shutdown(&mut self) {
+        let stop = Message::OrchestratorToRobot(orchestrator_to_robot::Message::Stop);
+        for rank in self.robots.keys().copied().collect::<Vec<_>>() {
+            self.send(Endpoint::Robot(rank), stop.clone());
+        }
+        if self.clock.is_some() {
+            self.send(Endpoint::Planner, stop.clone());
+        }
+        self.send(Endpoint::World, Message::OrchestratorToWorld(orchestrator_to_world::Message::Stop));
+        let mut all: Vec<&mut Spawned> = self.robots.values_mut().collect();
+        all.extend(self.clock.as_mut());
+        all.push(&mut self.world);
+        for spawned in all {
+            if spawned.reaped {
+                continue;
+            }
+            if tokio::time::timeout(STOP_PATIENCE, spawned.child.wait()).await.is_err() {
+                let _ = spawned.child.start_kill();
+                let _ = tokio::time::timeout(STOP_PATIENCE, spawned.child.wait()).await;
+            }
+            spawned.reaped = true;
+        }
+        if self.transport == TransportKind::Iceoryx2 {
+            if let Err(error) = wire::transport::iceoryx2::cleanup_dead_nodes() {
+                tracing::warn!(%error, "iceoryx2 dead-node cleanup failed");
+            }
+        }
+    }
 }

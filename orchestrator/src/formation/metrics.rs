@@ -179,6 +179,10 @@ pub enum FormationTraceLine {
         t_s: f64,
         /// The robot.
         robot: u16,
+        /// Live runs: the node's wall-clock stamp (µs since the Unix epoch), which orders events
+        /// across processes on one host.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        wall_us: Option<u64>,
     },
     /// A robot ended one.
     ActivationEnded {
@@ -188,8 +192,18 @@ pub enum FormationTraceLine {
         robot: u16,
         /// Whether it moved.
         moved: bool,
+        /// As for `activation_started`.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        wall_us: Option<u64>,
     },
-    /// A robot was removed.
+    /// Live runs: the orchestrator killed a robot's process.
+    Killed {
+        /// World seconds.
+        t_s: f64,
+        /// The robot.
+        robot: u16,
+    },
+    /// A robot's body left the floor (it died).
     Removed {
         /// World seconds.
         t_s: f64,

@@ -109,9 +109,9 @@ pub fn neighbour_overlaps(resolved: &FormationResolved, spans: &[ActivationSpan]
 pub fn trace_of(run: &FormationRun) -> Vec<FormationTraceLine> {
     let mut lines: Vec<(f64, u8, FormationTraceLine)> = Vec::new();
     for span in &run.spans {
-        lines.push((span.start_s, 1, FormationTraceLine::ActivationStarted { t_s: span.start_s, robot: span.robot.0 }));
+        lines.push((span.start_s, 1, FormationTraceLine::ActivationStarted { t_s: span.start_s, robot: span.robot.0, wall_us: None }));
         if let Some(end) = span.end_s {
-            lines.push((end, 0, FormationTraceLine::ActivationEnded { t_s: end, robot: span.robot.0, moved: span.moved }));
+            lines.push((end, 0, FormationTraceLine::ActivationEnded { t_s: end, robot: span.robot.0, moved: span.moved, wall_us: None }));
         }
     }
     for (robot, t_s) in &run.removed {

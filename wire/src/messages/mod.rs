@@ -1,6 +1,7 @@
 //! Every message of the fleet, one module per direction (sender_to_receiver), gathered in one
 //! closed enum so each process's main loop matches on a single type.
 
+pub mod formation_peers;
 pub mod orchestrator_to_robot;
 pub mod orchestrator_to_world;
 pub mod robot_to_orchestrator;
@@ -16,6 +17,8 @@ use serde::{Deserialize, Serialize};
 pub enum Message {
     /// Between robot nodes.
     RobotToRobot(robot_to_robot::Message),
+    /// Between formation nodes (robots and DK's clock).
+    FormationPeer(formation_peers::Message),
     /// A node to its (simulated) body.
     RobotToWorld(robot_to_world::Message),
     /// A body's reports to its node.

@@ -28,10 +28,31 @@ pub struct Start {
 }
 
 /// An orchestrator command.
+/// The formation mission's start-up configuration (thesis chapter 3).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FormationStart {
+    /// The algorithm.
+    pub algorithm: coord::formation::node::FormationAlgorithm,
+    /// DK's P_r (0: one robot per tick).
+    pub activation_probability: f64,
+    /// Every robot.
+    pub team: Vec<Rank>,
+    /// Seeds the nodes' generators and the robots' local frames.
+    pub seed: u64,
+    /// The nodes' own angle tolerance (rad).
+    pub angle_tolerance_rad: f64,
+    /// How often a node tells its peers and the world it is alive (wall ms).
+    pub heartbeat_ms: u64,
+    /// Silence after which a peer is declared dead (wall ms).
+    pub failure_timeout_ms: u64,
+}
+
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub enum Message {
     /// Start the mission.
     Start(Box<Start>),
+    /// The formation mission starts with this configuration.
+    StartFormation(Box<FormationStart>),
     /// Stop and exit.
     Stop,
 }

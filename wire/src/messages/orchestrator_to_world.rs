@@ -13,4 +13,6 @@ pub enum Message {
     },
     /// Report the final ground truth and exit.
     Stop,
+    /// Formation: start the world clock and publish the first CSC.
+    StartFormation,
 }

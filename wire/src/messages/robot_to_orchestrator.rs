@@ -4,7 +4,7 @@ use coord::coverage::node::{NodeEvent, Peer};
 use serde::{Deserialize, Serialize};
 
 /// A node report.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub enum Message {
     /// The node's inbox is open; it waits for `Start`.
     Ready {
@@ -19,5 +19,16 @@ pub enum Message {
         node: Peer,
         /// The event.
         event: NodeEvent,
+    },
+    /// Formation: a node's trace event, stamped with the wall clock (microseconds since the
+    /// Unix epoch) at the input that caused it, so that on one host a neighbour's later event
+    /// always has a later stamp.
+    Formation {
+        /// The robot, or `None` for DK's clock.
+        robot: Option<coord::coverage::Rank>,
+        /// The event.
+        event: coord::formation::node::FormationEvent,
+        /// The stamp.
+        wall_us: u64,
     },
 }

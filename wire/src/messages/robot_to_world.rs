@@ -5,7 +5,7 @@ use coord::grid::Cell;
 use serde::{Deserialize, Serialize};
 
 /// A body command.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub enum Message {
     /// Sense where the body stands.
     Sense {
@@ -20,5 +20,18 @@ pub enum Message {
         cell: Cell,
         /// The iteration in which the step was decided.
         round: u64,
+    },
+    /// Formation: drive the body to `[x, y]`, in the world's frame (metres). The node converts
+    /// from its own local frame; the world answers `Arrived` when the body stops there.
+    GoTo {
+        /// The robot.
+        rank: Rank,
+        /// The goal.
+        goal: [f64; 2],
+    },
+    /// Formation: this robot's process is alive (see `formation_peers::Message::Heartbeat`).
+    Heartbeat {
+        /// The robot.
+        rank: Rank,
     },
 }

@@ -22,7 +22,7 @@ pub struct TruthReport {
 }
 
 /// A world report.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub enum Message {
     /// The world's inbox is open.
     Ready {
@@ -52,5 +52,22 @@ pub enum Message {
         rank: Rank,
         /// Why.
         reason: String,
+    },
+    /// Formation: the bodies' true positions, after every change of the CSC and every quarter
+    /// second.
+    Poses {
+        /// World seconds.
+        time_s: f64,
+        /// Whether every body is at rest.
+        at_rest: bool,
+        /// `(id, [x, y])` of every robot on the floor, by id.
+        robots: Vec<(Rank, [f64; 2])>,
+    },
+    /// Formation: a robot fell silent for the failure timeout and its body left the floor.
+    Removed {
+        /// The robot.
+        rank: Rank,
+        /// World seconds.
+        time_s: f64,
     },
 }

@@ -1,0 +1,216 @@
+//! The world-server process for the formation mission (thesis chapter 3): serves a [`Stage`]
+//! (the e-puck floor and the overhead camera's published CSC) over `wire`.
+//!
+//! Physics is paced against the wall clock: world time runs at `speedup` world seconds per wall
+//! second from the orchestrator's `StartFormation`, and the floor is stepped every
+//! [`WALL_TICK`] by the world time that passed, while any body moves. After every change of the
+//! published configuration each live robot gets the CSC (in the world's frame: the node turns
+//! it into its own) and each arrived robot an `Arrived`; the orchestrator gets the true poses
+//! then and every [`POSES_EVERY`].
+//!
+//! Death: every robot node sends a heartbeat; a robot silent for the failure timeout is dead,
+//! its body leaves the floor and the CSC is published without it (thesis 1.5 (d)). Goals the
+//! floor refuses (off the floor, not finite) are logged and answered with `Arrived` where the
+//! body stands, so no activation waits for ever; nothing a peer sends can panic the process.
+
+use std::collections::BTreeMap;
+use std::time::Duration;
+
+use anyhow::Context;
+use coord::coverage::Rank;
+use coord::formation::geometry::Point;
+use tokio::time::Instant;
+use wire::messages::{orchestrator_to_world, robot_to_world, world_to_orchestrator, world_to_robot, Message};
+use wire::transport::Mailbox;
+use wire::Endpoint;
+
+use crate::stage::{Stage, StageEvent};
+
+/// How often physics is stepped (wall clock).
+pub const WALL_TICK: Duration = Duration::from_millis(5);
+/// How often the orchestrator gets the poses even without a change.
+pub const POSES_EVERY: Duration = Duration::from_millis(250);
+/// The longest world time one wall tick may advance physics, so a stalled process does not make
+/// bodies jump.
+pub const MAX_STEP_S: f64 = 0.5;
+
+/// Parses `X,Y;X,Y;...`.
+pub fn parse_points(text: &str) -> Result<Vec<Point>, String> {
+    text.split(';')
+        .map(str::trim)
+        .filter(|s| !s.is_empty())
+        .map(|pair| {
+            let (x, y) = pair.split_once(',').ok_or_else(|| format!("{pair:?} is not X,Y"))?;
+            let x: f64 = x.trim().parse().map_err(|_| format!("{x:?} is not a number"))?;
+            let y: f64 = y.trim().parse().map_err(|_| format!("{y:?} is not a number"))?;
+            Ok(Point::new(x, y))
+        })
+        .collect()
+}
+
+/// Formats points for [`parse_points`], exactly (Rust prints the shortest round-tripping form).
+pub fn format_points(points: &[Point]) -> String {
+    points.iter().map(|p| format!("{},{}", p.x, p.y)).collect::<Vec<_>>().join(";")
+}
+
+/// Runs the floor world until the orchestrator stops it.
+pub async fn run(floor: &str, speedup: f64, failure_timeout: Duration, transport: &wire::host::TransportArgs) -> anyhow::Result<()> {
+    if !(speedup.is_finite() && speedup > 0.0) {
+        anyhow::bail!("--speedup {speedup} must be a positive number");
+    }
+    let points = parse_points(floor).map_err(anyhow::Error::msg).context("parsing --floor")?;
+    let starts: Vec<(Rank, Point)> = points.iter().enumerate().map(|(i, p)| (Rank(i as u16), *p)).collect();
+    let stage = Stage::new(&starts).context("placing the robots on the floor")?;
+    let directory = transport.directory(Endpoint::World).map_err(anyhow::Error::msg)?;
+    let mailbox = Mailbox::open(Endpoint::World, &directory).await.context("opening the world's inbox")?;
+    FloorServer { stage, mailbox, speedup, failure_timeout, last_heard: BTreeMap::new(), started: None, world_s: 0.0 }.serve().await
+}
+
+struct FloorServer {
+    stage: Stage,
+    mailbox: Mailbox,
+    speedup: f64,
+    failure_timeout: Duration,
+    last_heard: BTreeMap<Rank, Instant>,
+    /// The wall instant of `StartFormation` and the world time then.
+    started: Option<Instant>,
+    world_s: f64,
+}
+
+fn to_wire(points: &[(Rank, Point)]) -> Vec<(Rank, [f64; 2])> {
+    points.iter().map(|(id, p)| (*id, [p.x, p.y])).collect()
+}
+
+impl FloorServer {
+    fn send(&self, to: Endpoint, message: Message) {
+        if let Err(error) = self.mailbox.send(to, &message) {
+            tracing::warn!(%to, %error, "send failed");
+        }
+    }
+
+    fn publish(&self) {
+        let csc = to_wire(&self.stage.published());
+        for (id, _) in &csc {
+            self.send(Endpoint::Robot(*id), Message::WorldToRobot(world_to_robot::Message::Csc { time_s: self.world_s, robots: csc.clone() }));
+        }
+        self.send_poses();
+    }
+
+    fn send_poses(&self) {
+        let poses = world_to_orchestrator::Message::Poses {
+            time_s: self.world_s,
+            at_rest: !self.stage.is_moving(),
+            robots: to_wire(&self.stage.true_positions()),
+        };
+        self.send(Endpoint::Orchestrator, Message::WorldToOrchestrator(poses));
+    }
+
+    fn arrived(&self, id: Rank) {
+        self.send(Endpoint::Robot(id), Message::WorldToRobot(world_to_robot::Message::Arrived { time_s: self.world_s }));
+    }
+
+    async fn serve(mut self) -> anyhow::Result<()> {
+        self.send(Endpoint::Orchestrator, Message::WorldToOrchestrator(world_to_orchestrator::Message::Ready { pid: std::process::id() }));
+        let mut terminate =
+            tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).context("installing the SIGTERM handler")?;
+        let mut tick = tokio::time::interval(WALL_TICK);
+        tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+        let mut poses = tokio::time::interval(POSES_EVERY);
+        let mut last_tick = Instant::now();
+        loop {
+            tokio::select! {
+                received = self.mailbox.recv() => {
+                    let Some(received) = received else { anyhow::bail!("the world's inbox closed") };
+                    let envelope = match received {
+                        Ok(envelope) => envelope,
+                        Err(error) => { tracing::warn!(%error, "dropping a malformed frame"); continue; }
+                    };
+                    if let Endpoint::Robot(rank) = envelope.from {
+                        if self.stage.published().iter().any(|(id, _)| *id == rank) {
+                            self.last_heard.insert(rank, Instant::now());
+                        }
+                    }
+                    match envelope.message {
+                        Message::RobotToWorld(robot_to_world::Message::GoTo { rank, goal }) => {
+                            if let Err(error) = self.stage.set_goal(rank, Point::new(goal[0], goal[1])) {
+                                tracing::warn!(%rank, %error, "goal refused; the body stays");
+                                self.arrived(rank);
+                            }
+                        }
+                        Message::RobotToWorld(robot_to_world::Message::Heartbeat { .. }) => {}
+                        Message::OrchestratorToWorld(orchestrator_to_world::Message::StartFormation) => {
+                            if self.started.is_none() {
+                                let now = Instant::now();
+                                self.started = Some(now);
+                                last_tick = now;
+                                // Every robot counts as heard now: its failure timeout starts with the mission.
+                                for (id, _) in self.stage.published() {
+                                    self.last_heard.insert(id, now);
+                                }
+                                self.publish();
+                            }
+                        }
+                        Message::OrchestratorToWorld(orchestrator_to_world::Message::Stop) => {
+                            self.send_poses();
+                            tokio::time::sleep(Duration::from_millis(100)).await;
+                            return Ok(());
+                        }
+                        other => tracing::warn!(from = %envelope.from, ?other, "unexpected message"),
+                    }
+                }
+                _ = tick.tick() => {
+                    let now = Instant::now();
+                    let wall = now.duration_since(last_tick);
+                    last_tick = now;
+                    if self.started.is_none() {
+                        continue;
+                    }
+                    let dt = (wall.as_secs_f64() * self.speedup).min(MAX_STEP_S);
+                    self.world_s += dt;
+                    if self.stage.is_moving() {
+                        let events = self.stage.step(dt);
+                        if !events.is_empty() {
+                            self.publish();
+                            for StageEvent::Arrived { id, .. } in events {
+                                self.arrived(id);
+                            }
+                        }
+                    }
+                    self.remove_silent(now);
+                }
+                _ = poses.tick() => if self.started.is_some() { self.send_poses() },
+                _ = terminate.recv() => {
+                    tracing::info!("SIGTERM: exiting");
+                    return Ok(());
+                }
+            }
+        }
+    }
+
+    fn remove_silent(&mut self, now: Instant) {
+        let dead: Vec<Rank> =
+            self.last_heard.iter().filter(|(_, heard)| now.duration_since(**heard) > self.failure_timeout).map(|(id, _)| *id).collect();
+        for rank in dead {
+            self.last_heard.remove(&rank);
+            if self.stage.remove(rank).is_ok() {
+                tracing::warn!(%rank, "robot silent for the failure timeout: its body leaves the floor");
+                self.send(Endpoint::Orchestrator, Message::WorldToOrchestrator(world_to_orchestrator::Message::Removed { rank, time_s: self.world_s }));
+                self.publish();
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn points_round_trip_exactly() {
+        let points = vec![Point::new(0.1, -2.0 / 3.0), Point::new(1e-9, 12345.678)];
+        assert_eq!(parse_points(&format_points(&points)).unwrap(), points);
+        assert!(parse_points("1,2;3").unwrap_err().contains("X,Y"));
+        assert!(parse_points("a,2").unwrap_err().contains("not a number"));
+    }
+}
