@@ -83,6 +83,73 @@ pub enum FormationMessage {
         /// Whether the robot activated in this tick.
         activated: bool,
     },
+    /// Leader and token variants (3.3): the leader places the receiver on slot `slot` of
+    /// `slots` uniform positions on the SEC of the followers (every live robot but the sender),
+    /// slot `k` lying `2πk/slots` counter-clockwise of `first_follower` around the SEC's centre.
+    /// An angle, not coordinates, so that each robot converts it in its own frame.
+    LeaderAssign {
+        /// The leader's planning round (stale rounds are ignored).
+        round: u32,
+        /// The reference robot, on the SEC, which holds slot 0.
+        first_follower: RobotId,
+        /// The receiver's slot.
+        slot: u32,
+        /// The number of slots: the number of followers.
+        slots: u32,
+    },
+    /// Leader and token variants: a follower is idle, having reached (or already standing on)
+    /// its slot of `round`, or telling a new leader that it is not moving.
+    FollowerDone {
+        /// The last round the follower was placed in.
+        round: u32,
+    },
+    /// Token variant (3.3.3): the leader opens the bidding for `followers.len()` slots, laid out
+    /// as in [`FormationMessage::LeaderAssign`]; `first_follower` holds slot 0.
+    TokenPlan {
+        /// The leader's planning round.
+        round: u32,
+        /// The reference robot, on the SEC.
+        first_follower: RobotId,
+        /// Every follower of the round, sorted by id.
+        followers: Vec<RobotId>,
+    },
+    /// Token variant: a follower's greedy claim in `stage` of the bidding; `None` from a
+    /// follower that does not bid (inside half the SEC radius).
+    TokenClaim {
+        /// The leader's planning round.
+        round: u32,
+        /// The bidding stage, from 0.
+        stage: u32,
+        /// The slot claimed.
+        slot: Option<u32>,
+    },
+    /// Token variant: the token going round the ring of the claimants of `slot`, carrying the
+    /// lowest bid so far.
+    Token {
+        /// The leader's planning round.
+        round: u32,
+        /// The bidding stage.
+        stage: u32,
+        /// The contested slot.
+        slot: u32,
+        /// The claimants, sorted by id; the first started the token and announces the winner.
+        ring: Vec<RobotId>,
+        /// Who bid lowest so far.
+        best: RobotId,
+        /// That bid: a distance to the slot, in radii of the SEC (frame-independent).
+        bid: f64,
+    },
+    /// Token variant: `winner` bid lowest for `slot` in `stage`.
+    TokenWon {
+        /// The leader's planning round.
+        round: u32,
+        /// The bidding stage.
+        stage: u32,
+        /// The slot.
+        slot: u32,
+        /// Its new holder.
+        winner: RobotId,
+    },
 }
 
 /// Trace events of formation nodes.
@@ -164,17 +231,24 @@ pub enum FormationAlgorithm {
     State,
     /// DK (3.4.1) under the clock's probabilistic schedule.
     Dk,
+    /// The centralized leader-follower algorithm (3.3.2): the leader assigns every slot.
+    Leader,
+    /// The weakly centralized token-passing variant (3.3.3): followers bid for their slots.
+    Token,
 }
 
 impl FormationAlgorithm {
     /// Every algorithm, in the order reports list them.
-    pub const ALL: [FormationAlgorithm; 2] = [FormationAlgorithm::State, FormationAlgorithm::Dk];
+    pub const ALL: [FormationAlgorithm; 4] =
+        [FormationAlgorithm::State, FormationAlgorithm::Dk, FormationAlgorithm::Leader, FormationAlgorithm::Token];
 
     /// The name used on the command line and in reports.
     pub fn name(self) -> &'static str {
         match self {
             FormationAlgorithm::State => "state",
             FormationAlgorithm::Dk => "dk",
+            FormationAlgorithm::Leader => "leader",
+            FormationAlgorithm::Token => "token",
         }
     }
 
@@ -188,10 +262,16 @@ impl FormationAlgorithm {
         matches!(self, FormationAlgorithm::Dk)
     }
 
-    /// The leader of `team` for the leader-follower variants, which is not part of the pattern;
-    /// `None` for the algorithms where every robot is.
-    pub fn leader(self, _team: &[RobotId]) -> Option<RobotId> {
-        None
+    /// The leader of `team` for the leader-follower variants, which is not part of the pattern
+    /// (it ends at the centre of the followers' circle): the lowest id, as the nodes elect it.
+    /// The nodes re-elect among the live robots when the leader dies, so a host testing a team
+    /// after removals should pass the live team. `None` for the algorithms where every robot is
+    /// part of the pattern.
+    pub fn leader(self, team: &[RobotId]) -> Option<RobotId> {
+        match self {
+            FormationAlgorithm::Leader | FormationAlgorithm::Token => team.iter().min().copied(),
+            FormationAlgorithm::State | FormationAlgorithm::Dk => None,
+        }
     }
 }
 
@@ -200,6 +280,8 @@ pub fn formation_robot(algorithm: FormationAlgorithm, setup: &FormationSetup) ->
     match algorithm {
         FormationAlgorithm::State => Box::new(crate::formation::state::StateRobot::new(setup)),
         FormationAlgorithm::Dk => Box::new(crate::formation::dk::DkRobot::new(setup)),
+        FormationAlgorithm::Leader => Box::new(crate::formation::leader::LeaderRobot::new(setup)),
+        FormationAlgorithm::Token => Box::new(crate::formation::token::TokenRobot::new(setup)),
     }
 }
 
