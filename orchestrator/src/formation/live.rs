@@ -104,8 +104,8 @@ pub async fn run(resolved: &FormationResolved, quiet: bool) -> anyhow::Result<(F
     let starts: Vec<Point> = resolved.starts().iter().map(|(_, p)| *p).collect();
     let mut world_cmd = Command::new(&world_bin);
     world_cmd
-        .arg("--floor")
-        .arg(world_server::floor_server::format_points(&starts))
+        // `=`: the first coordinate may be negative, which would read as a flag.
+        .arg(format!("--floor={}", world_server::floor_server::format_points(&starts)))
         .arg("--speedup")
         .arg(resolved.speedup.to_string())
         .arg("--failure-timeout-ms")
@@ -171,19 +171,13 @@ pub async fn run(resolved: &FormationResolved, quiet: bool) -> anyhow::Result<(F
     Ok((metrics, followed.trace))
 }
 
-/// Activation spans from a live trace, timed by the nodes' wall-clock stamps.
+/// Activation spans from a live trace, timed by the nodes' wall-clock stamps. Each robot's
+/// events arrive in the order it emitted them (one channel per sender), so its spans are paired
+/// in arrival order; a silent activation starts and ends at one stamp.
 fn spans_of(trace: &[FormationTraceLine]) -> Vec<ActivationSpan> {
     let mut open: BTreeMap<u16, usize> = BTreeMap::new();
     let mut spans = Vec::new();
-    let mut lines: Vec<&FormationTraceLine> = trace.iter().collect();
-    // Ends before starts at one stamp: a fork is released before it is used.
-    let key = |line: &FormationTraceLine| match line {
-        FormationTraceLine::ActivationStarted { wall_us, .. } => (wall_us.unwrap_or(0), 1),
-        FormationTraceLine::ActivationEnded { wall_us, .. } => (wall_us.unwrap_or(0), 0),
-        _ => (u64::MAX, 2),
-    };
-    lines.sort_by_key(|line| key(line));
-    for line in lines {
+    for line in trace {
         match line {
             FormationTraceLine::ActivationStarted { robot, wall_us, .. } => {
                 open.insert(*robot, spans.len());
@@ -196,9 +190,17 @@ fn spans_of(trace: &[FormationTraceLine]) -> Vec<ActivationSpan> {
                     spans[index].moved = *moved;
                 }
             }
+            // A robot killed mid-activation is active no longer.
+            FormationTraceLine::Killed { robot, wall_us, .. } => {
+                if let Some(index) = open.remove(robot) {
+                    spans[index].end_s = Some(*wall_us as f64 / 1e6);
+                }
+            }
             _ => {}
         }
     }
+    // `overlapping_pairs` wants start order.
+    spans.sort_by(|a: &ActivationSpan, b: &ActivationSpan| a.start_s.total_cmp(&b.start_s));
     spans
 }
 
@@ -364,7 +366,8 @@ async fn follow(fleet: &mut Fleet, resolved: &FormationResolved, team: &[Rank], 
                 continue;
             }
             let pid = fleet.kill(rank).await;
-            trace.push(FormationTraceLine::Killed { t_s: world_s, robot: rank.0 });
+            let wall_us = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_micros() as u64).unwrap_or(0);
+            trace.push(FormationTraceLine::Killed { t_s: world_s, robot: rank.0, wall_us });
             if !quiet {
                 println!("killed robot {rank} (pid {pid}) at {world_s:.1} world s");
             }

@@ -202,6 +202,8 @@ pub enum FormationTraceLine {
         t_s: f64,
         /// The robot.
         robot: u16,
+        /// The orchestrator's wall-clock stamp of the kill (µs since the Unix epoch).
+        wall_us: u64,
     },
     /// A robot's body left the floor (it died).
     Removed {
