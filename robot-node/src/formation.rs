@@ -35,10 +35,13 @@ use wire::messages::{formation_peers, robot_to_orchestrator, robot_to_world, wor
 use wire::transport::Mailbox;
 use wire::Endpoint;
 
+/// A published CSC as the wire carries it: `(id, [x, y])` in the world's frame.
+pub(crate) type Csc = Vec<(Rank, [f64; 2])>;
+
 /// What arrived before `StartFormation`: the latest CSC and peer messages.
 #[derive(Debug, Default)]
 pub(crate) struct Early {
-    pub(crate) csc: Option<(f64, Vec<(Rank, [f64; 2])>)>,
+    pub(crate) csc: Option<Csc>,
     pub(crate) messages: Vec<(Endpoint, formation_peers::Message)>,
 }
 
@@ -189,7 +192,7 @@ impl FormationHost {
 
     pub(crate) async fn serve(mut self, early: Early, terminate: &mut tokio::signal::unix::Signal) -> anyhow::Result<()> {
         tracing::info!(algorithm = self.start.algorithm.name(), team = self.start.team.len(), "formation started");
-        let mut csc = early.csc.map(|(_, robots)| robots);
+        let mut csc = early.csc;
         let mut started = false;
         let mut pending = early.messages;
         let mut heartbeat = tokio::time::interval(Duration::from_millis(self.start.heartbeat_ms.max(10)));

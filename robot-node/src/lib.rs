@@ -83,7 +83,7 @@ async fn host(me: Peer, transport: &wire::host::TransportArgs) -> anyhow::Result
 
 /// What the orchestrator started: a coverage or a formation mission.
 enum Begin {
-    Coverage(Start),
+    Coverage(Box<Start>),
     Formation(Box<wire::messages::orchestrator_to_robot::FormationStart>),
 }
 
@@ -132,7 +132,7 @@ impl NodeHost {
         let mut early_formation = formation::Early::default();
         let start = match self.await_start(&mut terminate, &mut early, &mut early_formation).await? {
             None => return Ok(()),
-            Some(Begin::Coverage(start)) => start,
+            Some(Begin::Coverage(start)) => *start,
             Some(Begin::Formation(start)) => {
                 let NodeHost { mailbox, me, epoch: _ } = self;
                 return formation::FormationHost::new(mailbox, me, *start)?.serve(early_formation, &mut terminate).await;
@@ -197,13 +197,13 @@ impl NodeHost {
                     Some(Err(error)) => tracing::warn!(%error, "dropping a malformed frame"),
                     Some(Ok(envelope)) => match (envelope.from.as_peer(), envelope.message) {
                         (_, Message::OrchestratorToRobot(orchestrator_to_robot::Message::Start(start))) => {
-                            return Ok(Some(Begin::Coverage(*start)));
+                            return Ok(Some(Begin::Coverage(start)));
                         }
                         (_, Message::OrchestratorToRobot(orchestrator_to_robot::Message::StartFormation(start))) => {
                             return Ok(Some(Begin::Formation(start)));
                         }
-                        (_, Message::WorldToRobot(world_to_robot::Message::Csc { time_s, robots })) => {
-                            early_formation.csc = Some((time_s, robots));
+                        (_, Message::WorldToRobot(world_to_robot::Message::Csc { robots, .. })) => {
+                            early_formation.csc = Some(robots);
                         }
                         (_, Message::FormationPeer(message)) if early_formation.messages.len() < EARLY_PEER_MESSAGES => {
                             early_formation.messages.push((envelope.from, message));

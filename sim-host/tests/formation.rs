@@ -99,7 +99,11 @@ fn degenerate_starts_converge_or_are_refused() {
         for starts in [&two_define, &collinear] {
             let outcome = run(algorithm, 0.5, starts.clone(), 5);
             assert!(outcome.converged(), "{algorithm:?} from {starts:?}: {:?} {:?}", outcome.end, outcome.check);
-            assert!((outcome.check.unwrap().sec.radius - 1.0).abs() < 0.05);
+            // STATE and DK keep the starts' SEC; the leader variants form their followers' SEC,
+            // and here the leader (robot 0) is one of the two robots that define the starts' SEC.
+            if algorithm.leader(&[Rank(0)]).is_none() {
+                assert!((outcome.check.unwrap().sec.radius - 1.0).abs() < 0.05);
+            }
         }
     }
     let same_point = given(&[(0.0, 0.0), (1.0, 0.0), (0.0, 0.0)]);

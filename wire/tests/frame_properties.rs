@@ -16,14 +16,16 @@ use coord::coverage::fast::{
 use coord::coverage::map::{CellState, CellUpdate};
 use coord::coverage::node::{Algorithm, AlgorithmParams, CoverageEvent, CoverageMessage, NodeEvent, Peer};
 use coord::coverage::{Rank, SenseReading};
+use coord::formation::node::{FormationAlgorithm, FormationEvent, FormationMessage, TickActivation};
+use coord::formation::philosophers::PhilosopherMessage;
 use coord::grid::{Cell, GridSize};
 use proptest::collection::vec;
 use proptest::option;
 use proptest::prelude::*;
 use wire::frame::{check_header, MAGIC, MAX_FRAME_BYTES};
 use wire::messages::{
-    orchestrator_to_robot, orchestrator_to_world, robot_to_orchestrator, robot_to_robot, robot_to_world, world_to_orchestrator,
-    world_to_robot,
+    formation_peers, orchestrator_to_robot, orchestrator_to_world, robot_to_orchestrator, robot_to_robot, robot_to_world,
+    world_to_orchestrator, world_to_robot,
 };
 use wire::{decode, encode, Endpoint, Envelope, FrameError, Message, PROTOCOL_VERSION};
 
@@ -217,6 +219,65 @@ fn robot_to_world_message() -> impl Strategy<Value = robot_to_world::Message> {
     prop_oneof![
         rank().prop_map(|rank| robot_to_world::Message::Sense { rank }),
         (rank(), cell(), any::<u64>()).prop_map(|(rank, cell, round)| robot_to_world::Message::MoveTo { rank, cell, round }),
+        (rank(), point()).prop_map(|(rank, goal)| robot_to_world::Message::GoTo { rank, goal }),
+        rank().prop_map(|rank| robot_to_world::Message::Heartbeat { rank }),
+    ]
+}
+
+/// Finite coordinates, so that a round trip compares equal.
+fn point() -> impl Strategy<Value = [f64; 2]> {
+    (-1e3f64..1e3, -1e3f64..1e3).prop_map(|(x, y)| [x, y])
+}
+
+fn csc() -> impl Strategy<Value = Vec<(Rank, [f64; 2])>> {
+    vec((rank(), point()), 0..12)
+}
+
+fn formation_message() -> BoxedStrategy<FormationMessage> {
+    let philosopher = prop_oneof![
+        Just(PhilosopherMessage::RequestFork),
+        (any::<u64>(), any::<bool>()).prop_map(|(meal_clock, dirty)| PhilosopherMessage::Fork { meal_clock, dirty }),
+        any::<u64>().prop_map(|meal_clock| PhilosopherMessage::NewEdge { meal_clock }),
+    ];
+    let activation = prop_oneof![(0.0f64..=1.0).prop_map(TickActivation::Probability), rank().prop_map(TickActivation::Only)];
+    prop_oneof![
+        philosopher.prop_map(FormationMessage::Philosopher),
+        (any::<u64>(), activation).prop_map(|(number, activation)| FormationMessage::Tick { number, activation }),
+        (any::<u64>(), any::<bool>()).prop_map(|(number, activated)| FormationMessage::TickDone { number, activated }),
+        (any::<u32>(), rank(), any::<u32>(), any::<u32>())
+            .prop_map(|(round, first_follower, slot, slots)| FormationMessage::LeaderAssign { round, first_follower, slot, slots }),
+        any::<u32>().prop_map(|round| FormationMessage::FollowerDone { round }),
+        (any::<u32>(), rank(), ranks()).prop_map(|(round, first_follower, followers)| FormationMessage::TokenPlan {
+            round,
+            first_follower,
+            followers
+        }),
+        (any::<u32>(), any::<u32>(), option::of(any::<u32>())).prop_map(|(round, stage, slot)| FormationMessage::TokenClaim {
+            round,
+            stage,
+            slot
+        }),
+        (any::<u32>(), any::<u32>(), any::<u32>(), ranks(), rank(), 0.0f64..10.0)
+            .prop_map(|(round, stage, slot, ring, best, bid)| FormationMessage::Token { round, stage, slot, ring, best, bid }),
+        (any::<u32>(), any::<u32>(), any::<u32>(), rank()).prop_map(|(round, stage, slot, winner)| FormationMessage::TokenWon {
+            round,
+            stage,
+            slot,
+            winner
+        }),
+    ]
+    .boxed()
+}
+
+fn formation_peers_message() -> impl Strategy<Value = formation_peers::Message> {
+    prop_oneof![formation_message().prop_map(formation_peers::Message::Node), Just(formation_peers::Message::Heartbeat)]
+}
+
+fn formation_event() -> impl Strategy<Value = FormationEvent> {
+    prop_oneof![
+        Just(FormationEvent::ActivationStarted),
+        any::<bool>().prop_map(|moved| FormationEvent::ActivationEnded { moved }),
+        any::<u64>().prop_map(|number| FormationEvent::TickSent { number }),
     ]
 }
 
@@ -224,6 +285,8 @@ fn world_to_robot_message() -> impl Strategy<Value = world_to_robot::Message> {
     prop_oneof![
         sense_reading().prop_map(world_to_robot::Message::Sensed),
         text().prop_map(|reason| world_to_robot::Message::Refused { reason }),
+        (0.0f64..1e6, csc()).prop_map(|(time_s, robots)| world_to_robot::Message::Csc { time_s, robots }),
+        (0.0f64..1e6).prop_map(|time_s| world_to_robot::Message::Arrived { time_s }),
     ]
 }
 
@@ -231,6 +294,8 @@ fn robot_to_orchestrator_message() -> impl Strategy<Value = robot_to_orchestrato
     prop_oneof![
         (peer(), any::<u32>()).prop_map(|(node, pid)| robot_to_orchestrator::Message::Ready { node, pid }),
         (peer(), node_event()).prop_map(|(node, event)| robot_to_orchestrator::Message::Event { node, event }),
+        (option::of(rank()), formation_event(), any::<u64>())
+            .prop_map(|(robot, event, wall_us)| robot_to_orchestrator::Message::Formation { robot, event, wall_us }),
     ]
 }
 
@@ -258,11 +323,28 @@ fn orchestrator_to_robot_message() -> impl Strategy<Value = orchestrator_to_robo
                 }))
             }),
         Just(orchestrator_to_robot::Message::Stop),
+        (proptest::sample::select(FormationAlgorithm::ALL.to_vec()), 0.0f64..=1.0, ranks(), any::<u64>(), any::<u64>()).prop_map(
+            |(algorithm, activation_probability, team, seed, heartbeat_ms)| {
+                orchestrator_to_robot::Message::StartFormation(Box::new(orchestrator_to_robot::FormationStart {
+                    algorithm,
+                    activation_probability,
+                    team,
+                    seed,
+                    angle_tolerance_rad: 1e-3,
+                    heartbeat_ms,
+                    failure_timeout_ms: heartbeat_ms / 2,
+                }))
+            }
+        ),
     ]
 }
 
 fn orchestrator_to_world_message() -> impl Strategy<Value = orchestrator_to_world::Message> {
-    prop_oneof![rank().prop_map(|rank| orchestrator_to_world::Message::Killed { rank }), Just(orchestrator_to_world::Message::Stop),]
+    prop_oneof![
+        rank().prop_map(|rank| orchestrator_to_world::Message::Killed { rank }),
+        Just(orchestrator_to_world::Message::Stop),
+        Just(orchestrator_to_world::Message::StartFormation),
+    ]
 }
 
 fn world_to_orchestrator_message() -> impl Strategy<Value = world_to_orchestrator::Message> {
@@ -273,12 +355,19 @@ fn world_to_orchestrator_message() -> impl Strategy<Value = world_to_orchestrato
         truth_report().prop_map(world_to_orchestrator::Message::CoverageComplete),
         truth_report().prop_map(world_to_orchestrator::Message::Final),
         (rank(), text()).prop_map(|(rank, reason)| world_to_orchestrator::Message::Refused { rank, reason }),
+        (0.0f64..1e6, any::<bool>(), csc()).prop_map(|(time_s, at_rest, robots)| world_to_orchestrator::Message::Poses {
+            time_s,
+            at_rest,
+            robots
+        }),
+        (rank(), 0.0f64..1e6).prop_map(|(rank, time_s)| world_to_orchestrator::Message::Removed { rank, time_s }),
     ]
 }
 
 fn message() -> BoxedStrategy<Message> {
     prop_oneof![
         robot_to_robot_message().prop_map(Message::RobotToRobot),
+        formation_peers_message().prop_map(Message::FormationPeer),
         robot_to_world_message().prop_map(Message::RobotToWorld),
         world_to_robot_message().prop_map(Message::WorldToRobot),
         robot_to_orchestrator_message().prop_map(Message::RobotToOrchestrator),
@@ -316,13 +405,22 @@ fn every_variant_has_a_strategy(from: Endpoint, message: &Message) {
             | CoverageMessage::Bsa(_) => {}
         },
         Message::RobotToWorld(m) => match m {
-            robot_to_world::Message::Sense { .. } | robot_to_world::Message::MoveTo { .. } => {}
+            robot_to_world::Message::Sense { .. }
+            | robot_to_world::Message::MoveTo { .. }
+            | robot_to_world::Message::GoTo { .. }
+            | robot_to_world::Message::Heartbeat { .. } => {}
         },
         Message::WorldToRobot(m) => match m {
-            world_to_robot::Message::Sensed(_) | world_to_robot::Message::Refused { .. } => {}
+            world_to_robot::Message::Sensed(_)
+            | world_to_robot::Message::Refused { .. }
+            | world_to_robot::Message::Csc { .. }
+            | world_to_robot::Message::Arrived { .. } => {}
         },
         Message::RobotToOrchestrator(m) => match m {
             robot_to_orchestrator::Message::Ready { .. } => {}
+            robot_to_orchestrator::Message::Formation { event, .. } => match event {
+                FormationEvent::ActivationStarted | FormationEvent::ActivationEnded { .. } | FormationEvent::TickSent { .. } => {}
+            },
             robot_to_orchestrator::Message::Event { event: NodeEvent::Coverage(_), .. } => {}
             robot_to_orchestrator::Message::Event { event: NodeEvent::Fast(event), .. } => match event {
                 FastEvent::RoundStarted { .. }
@@ -338,17 +436,37 @@ fn every_variant_has_a_strategy(from: Endpoint, message: &Message) {
             },
         },
         Message::OrchestratorToRobot(m) => match m {
-            orchestrator_to_robot::Message::Start(_) | orchestrator_to_robot::Message::Stop => {}
+            orchestrator_to_robot::Message::Start(_)
+            | orchestrator_to_robot::Message::Stop
+            | orchestrator_to_robot::Message::StartFormation(_) => {}
         },
         Message::OrchestratorToWorld(m) => match m {
-            orchestrator_to_world::Message::Killed { .. } | orchestrator_to_world::Message::Stop => {}
+            orchestrator_to_world::Message::Killed { .. }
+            | orchestrator_to_world::Message::Stop
+            | orchestrator_to_world::Message::StartFormation => {}
         },
         Message::WorldToOrchestrator(m) => match m {
             world_to_orchestrator::Message::Ready { .. }
             | world_to_orchestrator::Message::Moved { .. }
             | world_to_orchestrator::Message::CoverageComplete(_)
             | world_to_orchestrator::Message::Final(_)
-            | world_to_orchestrator::Message::Refused { .. } => {}
+            | world_to_orchestrator::Message::Refused { .. }
+            | world_to_orchestrator::Message::Poses { .. }
+            | world_to_orchestrator::Message::Removed { .. } => {}
+        },
+        Message::FormationPeer(m) => match m {
+            formation_peers::Message::Heartbeat => {}
+            formation_peers::Message::Node(
+                FormationMessage::Philosopher(_)
+                | FormationMessage::Tick { .. }
+                | FormationMessage::TickDone { .. }
+                | FormationMessage::LeaderAssign { .. }
+                | FormationMessage::FollowerDone { .. }
+                | FormationMessage::TokenPlan { .. }
+                | FormationMessage::TokenClaim { .. }
+                | FormationMessage::Token { .. }
+                | FormationMessage::TokenWon { .. },
+            ) => {}
         },
     }
 }

@@ -91,7 +91,10 @@ impl FloorServer {
     fn publish(&self) {
         let csc = to_wire(&self.stage.published());
         for (id, _) in &csc {
-            self.send(Endpoint::Robot(*id), Message::WorldToRobot(world_to_robot::Message::Csc { time_s: self.world_s, robots: csc.clone() }));
+            self.send(
+                Endpoint::Robot(*id),
+                Message::WorldToRobot(world_to_robot::Message::Csc { time_s: self.world_s, robots: csc.clone() }),
+            );
         }
         self.send_poses();
     }
@@ -194,7 +197,10 @@ impl FloorServer {
             self.last_heard.remove(&rank);
             if self.stage.remove(rank).is_ok() {
                 tracing::warn!(%rank, "robot silent for the failure timeout: its body leaves the floor");
-                self.send(Endpoint::Orchestrator, Message::WorldToOrchestrator(world_to_orchestrator::Message::Removed { rank, time_s: self.world_s }));
+                self.send(
+                    Endpoint::Orchestrator,
+                    Message::WorldToOrchestrator(world_to_orchestrator::Message::Removed { rank, time_s: self.world_s }),
+                );
                 self.publish();
             }
         }

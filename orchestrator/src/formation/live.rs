@@ -265,6 +265,8 @@ async fn follow(fleet: &mut Fleet, resolved: &FormationResolved, team: &[Rank], 
     let mut removals = resolved.removal_schedule();
     let mut alive: BTreeSet<Rank> = team.iter().copied().collect();
     let mut activations: BTreeMap<Rank, u64> = BTreeMap::new();
+    // Robots whose activation has started and not yet ended, as far as their events have come.
+    let mut open: BTreeSet<Rank> = BTreeSet::new();
     let mut trace: Vec<FormationTraceLine> = Vec::new();
     let mut poses: Vec<(RobotId, Point)> = resolved.starts();
     let mut world_s = 0.0f64;
@@ -299,10 +301,12 @@ async fn follow(fleet: &mut Fleet, resolved: &FormationResolved, team: &[Rank], 
                         let t_s = wall_us.saturating_sub(mission_start_us) as f64 / 1e6 * resolved.speedup;
                         match event {
                             FormationEvent::ActivationStarted => {
+                                open.insert(robot);
                                 *activations.entry(robot).or_default() += 1;
                                 trace.push(FormationTraceLine::ActivationStarted { t_s, robot: robot.0, wall_us: Some(wall_us) });
                             }
                             FormationEvent::ActivationEnded { moved } => {
+                                open.remove(&robot);
                                 trace.push(FormationTraceLine::ActivationEnded { t_s, robot: robot.0, moved, wall_us: Some(wall_us) });
                             }
                             _ => {}
@@ -373,6 +377,32 @@ async fn follow(fleet: &mut Fleet, resolved: &FormationResolved, team: &[Rank], 
             }
         }
     };
+    // The ends of activations under way at the end are still on their way (a robot's last
+    // arrival and the world's poses travel on different channels): wait briefly for them, so the
+    // trace pairs every start. Activations that start now are past the end and not counted.
+    let grace = tokio::time::Instant::now() + Duration::from_millis(500);
+    while !open.is_empty() {
+        tokio::select! {
+            received = fleet.mailbox.recv() => match received {
+                Some(Ok(envelope)) => {
+                    if let Message::RobotToOrchestrator(robot_to_orchestrator::Message::Formation {
+                        robot: Some(robot),
+                        event: FormationEvent::ActivationEnded { moved },
+                        wall_us,
+                    }) = envelope.message
+                    {
+                        if open.remove(&robot) {
+                            let t_s = wall_us.saturating_sub(mission_start_us) as f64 / 1e6 * resolved.speedup;
+                            trace.push(FormationTraceLine::ActivationEnded { t_s, robot: robot.0, moved, wall_us: Some(wall_us) });
+                        }
+                    }
+                }
+                Some(Err(_)) => {}
+                None => break,
+            },
+            _ = tokio::time::sleep_until(grace) => break,
+        }
+    }
     Ok(Followed {
         end_reason,
         activations,

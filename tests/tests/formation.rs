@@ -1,0 +1,206 @@
+//! Live formation fleets (thesis chapter 3): world-server serving the e-puck floor, one
+//! robot-node per robot, DK's formation-clock; the robots talk only by messages.
+// Test code: a panic is how a test fails.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::time::Duration;
+
+use fleet_tests::*;
+
+const LIMIT: Duration = Duration::from_secs(150);
+
+fn formation(command: &str, args: &[&str], label: &str) -> (serde_json::Value, std::path::PathBuf, bool) {
+    let out = fresh_out(label);
+    let out_s = out.display().to_string();
+    let mut all = vec![command, "--mission", "formation", "--out", &out_s, "--json"];
+    all.extend_from_slice(args);
+    let output = orchestrator(&all, LIMIT);
+    if !output.status.success() {
+        eprintln!("{}", String::from_utf8_lossy(&output.stderr));
+    }
+    (metrics_of(&output), out, output.status.success())
+}
+
+/// Activation spans `(robot, start_us, end_us)` read back from a live `trace.jsonl`, paired per
+/// robot in the order its events arrived; and the ring of the start positions (angular order).
+/// `(robot, start_us, end_us)`.
+type Span = (u64, u64, u64);
+
+fn trace_spans(out: &std::path::Path) -> (Vec<Span>, BTreeSet<(u64, u64)>) {
+    let text = std::fs::read_to_string(out.join("trace.jsonl")).unwrap();
+    let lines: Vec<serde_json::Value> = text.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    let mut open: BTreeMap<u64, u64> = BTreeMap::new();
+    let mut spans = Vec::new();
+    let mut ring = BTreeSet::new();
+    for line in &lines {
+        let robot = line["robot"].as_u64();
+        match line["event"].as_str().unwrap() {
+            "activation_started" => {
+                open.insert(robot.unwrap(), line["wall_us"].as_u64().expect("live events carry wall stamps"));
+            }
+            "activation_ended" => {
+                let start = open.remove(&robot.unwrap()).expect("an end follows its start");
+                spans.push((robot.unwrap(), start, line["wall_us"].as_u64().unwrap()));
+            }
+            "positions" if ring.is_empty() => {
+                let mut by_angle: Vec<(f64, u64)> = line["robots"]
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .map(|r| (r[2].as_f64().unwrap().atan2(r[1].as_f64().unwrap()), r[0].as_u64().unwrap()))
+                    .collect();
+                by_angle.sort_by(|a, b| a.0.total_cmp(&b.0));
+                let n = by_angle.len();
+                ring = (0..n).map(|i| (by_angle[i].1.min(by_angle[(i + 1) % n].1), by_angle[i].1.max(by_angle[(i + 1) % n].1))).collect();
+            }
+            _ => {}
+        }
+    }
+    (spans, ring)
+}
+
+#[test]
+fn every_formation_algorithm_converges_live_with_5_and_12_robots() {
+    let _lock = fleet_lock();
+    let mut transports = ["iceoryx2", "tcp"].into_iter().cycle();
+    for algorithm in ["state", "dk", "leader", "token"] {
+        for (robots, diameter) in [("5", "1"), ("12", "2")] {
+            let transport = transports.next().unwrap();
+            let label = format!("formation-{algorithm}-{robots}");
+            let args = [
+                "--algorithm",
+                algorithm,
+                "--robots",
+                robots,
+                "--diameter",
+                diameter,
+                "--placement",
+                "random",
+                "--seed",
+                "4",
+                "--transport",
+                transport,
+            ];
+            let (metrics, out, ok) = formation("run", &args, &label);
+            let reproduce = format!("orchestrator run --mission formation {}", args.join(" "));
+            assert!(ok, "did not converge: {reproduce}\n{metrics}");
+            assert_eq!(metrics["host"], "live");
+            assert_eq!(metrics["converged"], true);
+            assert!(metrics["max_angle_error_rad"].as_f64().unwrap() <= 0.02, "{reproduce}");
+            assert_eq!(metrics["final_positions"].as_array().unwrap().len(), robots.parse::<usize>().unwrap());
+            let activations: u64 = metrics["activations"].as_array().unwrap().iter().map(|a| a.as_u64().unwrap()).sum();
+            assert_eq!(activations, metrics["total_activations"].as_u64().unwrap());
+            assert!(metrics["max_time_s"].as_f64().unwrap() > 0.0);
+            let roles: Vec<String> = serde_json::from_str::<serde_json::Value>(&std::fs::read_to_string(out.join("fleet.json")).unwrap())
+                .unwrap()
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|e| e["role"].as_str().unwrap().to_owned())
+                .collect();
+            assert_eq!(roles.iter().any(|r| r == "formation-clock"), algorithm == "dk", "{roles:?}");
+            if algorithm == "state" {
+                // The trace, read back independently: no two ring neighbours were ever active at once.
+                let (spans, ring) = trace_spans(&out);
+                assert_eq!(spans.len() as u64, activations, "every activation is in the trace, start and end");
+                for (i, a) in spans.iter().enumerate() {
+                    for b in &spans[i + 1..] {
+                        let pair = (a.0.min(b.0), a.0.max(b.0));
+                        let overlap = a.1 < b.2 && b.1 < a.2;
+                        assert!(!(overlap && ring.contains(&pair)), "{reproduce}: neighbours {pair:?} active together: {a:?} {b:?}");
+                    }
+                }
+                assert_eq!(metrics["neighbour_overlaps"], 0);
+            }
+            assert_fleet_gone(&out);
+        }
+    }
+}
+
+#[test]
+fn a_robot_killed_once_the_circle_stands_leaves_a_uniform_circle_of_the_rest() {
+    let _lock = fleet_lock();
+    for (algorithm, transport) in [("state", "tcp"), ("dk", "iceoryx2")] {
+        let args = [
+            "--algorithm",
+            algorithm,
+            "--robots",
+            "6",
+            "--diameter",
+            "2",
+            "--seed",
+            "2",
+            "--kill",
+            "2@converged",
+            "--transport",
+            transport,
+        ];
+        let (metrics, out, ok) = formation("run", &args, &format!("formation-kill-{algorithm}"));
+        assert!(ok, "{algorithm}: {metrics}");
+        let first = metrics["first_converged_s"].as_f64().unwrap();
+        let removed = metrics["removed"].as_array().unwrap();
+        assert_eq!(removed.len(), 1, "the world removed the dead robot's body: {metrics}");
+        assert_eq!(removed[0]["robot"], 2);
+        assert!(removed[0]["at_s"].as_f64().unwrap() > first);
+        assert_eq!(metrics["final_ids"], serde_json::json!([0, 1, 3, 4, 5]));
+        assert!(metrics["max_angle_error_rad"].as_f64().unwrap() <= 0.02);
+        assert!(metrics["max_time_s"].as_f64().unwrap() > removed[0]["at_s"].as_f64().unwrap());
+        assert_fleet_gone(&out);
+    }
+}
+
+#[test]
+fn formation_bad_input_is_a_named_error() {
+    let dir = fresh_out("formation-bad");
+    std::fs::create_dir_all(&dir).unwrap();
+    let config = dir.join("same-point.toml");
+    std::fs::write(&config, "mission = \"formation\"\n[formation]\npositions = [[0.0, 0.0], [1.0, 0.0], [0.0, 0.0]]\n").unwrap();
+    let out = orchestrator(&["simulate", config.to_str().unwrap()], LIMIT);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("robots 0 and 2 start at the same point"));
+    for (args, needle) in [
+        (vec!["simulate", "--mission", "formation", "--placement", "diagonal"], "unknown placement"),
+        (vec!["simulate", "--mission", "formation", "--map", "office"], "map is a coverage setting"),
+        (vec!["simulate", "--mission", "formation", "--robots", "60"], "do not fit"),
+        (vec!["simulate", "--placement", "best"], "--placement is a formation setting"),
+        (vec!["run", "--mission", "formation", "--kill", "1@soon"], "ROBOT@converged"),
+    ] {
+        let out = orchestrator(&args, LIMIT);
+        assert_eq!(out.status.code(), Some(2), "{args:?}");
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(stderr.contains(needle), "{args:?}: {stderr}");
+    }
+}
+
+#[test]
+fn simulated_formation_writes_metrics_and_a_trace() {
+    let (metrics, out, ok) = formation(
+        "simulate",
+        &["--algorithm", "dk", "--activation-probability", "0", "--robots", "7", "--placement", "scattered", "--diameter", "2"],
+        "formation-sim",
+    );
+    assert!(ok);
+    for key in [
+        "algorithm",
+        "robots",
+        "placement",
+        "diameter_m",
+        "seed",
+        "host",
+        "converged",
+        "total_activations",
+        "activations",
+        "max_time_s",
+        "max_angle_error_rad",
+        "sec",
+        "final_positions",
+    ] {
+        assert!(metrics.get(key).is_some(), "metrics.json lacks {key}");
+    }
+    assert_eq!(metrics["host"], "simulated");
+    assert!((metrics["sec"]["radius"].as_f64().unwrap() - 1.0).abs() < 0.01);
+    let trace = std::fs::read_to_string(out.join("trace.jsonl")).unwrap();
+    assert!(trace.lines().any(|l| l.contains("\"positions\"")));
+    assert!(out.join("config.resolved.toml").is_file());
+}
