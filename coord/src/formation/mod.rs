@@ -2,9 +2,10 @@
 //! dining-philosophers synchronisation of STATE's order-preserving schedule ([`philosophers`],
 //! 3.5.4), the Look-Compute-Move node interface ([`node`]), and four algorithms: [`state`] (3.5,
 //! Algorithm 3.1), [`dk`] (3.4.1), and the leader-follower initial attempts of 3.3, [`leader`]
-//! (centralized, 3.3.2) and [`token`] (token-passing bids, 3.3.3). Not here: a host (the
-//! simulated host and processes with the continuous floor of `world_server::floor`); inside this
-//! crate the algorithms are tested on a kinematic harness.
+//! (centralized, 3.3.2) and [`token`] (token-passing bids, 3.3.3); the convergence test on true
+//! poses ([`convergence`]) and the seeded starts and local frames ([`placement`]). The hosts are
+//! elsewhere (`sim_host::formation`, and robot-node with `world_server::floor_server`); inside
+//! this crate the algorithms are tested on a kinematic harness.
 
 pub mod convergence;
 pub mod dk;
