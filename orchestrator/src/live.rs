@@ -54,14 +54,17 @@ pub(crate) struct Spawned {
     pub(crate) reaped: bool,
 }
 
-/// The fleet's processes and the orchestrator's inbox.
-struct Fleet {
-    mailbox: Mailbox,
-    world: Spawned,
-    planner: Option<Spawned>,
-    robots: BTreeMap<Rank, Spawned>,
-    remote_pids: BTreeMap<Rank, u32>,
-    transport: TransportKind,
+/// The fleet's processes and the orchestrator's inbox; shared by both missions.
+pub(crate) struct Fleet {
+    pub(crate) mailbox: Mailbox,
+    pub(crate) world: Spawned,
+    /// The central process (the `planner` endpoint): a coverage planner or DK's clock.
+    pub(crate) planner: Option<Spawned>,
+    /// Its name in `fleet.json` and messages.
+    pub(crate) planner_role: &'static str,
+    pub(crate) robots: BTreeMap<Rank, Spawned>,
+    pub(crate) remote_pids: BTreeMap<Rank, u32>,
+    pub(crate) transport: TransportKind,
 }
 
 /// Locates a fleet binary beside the orchestrator's own executable.
@@ -76,6 +79,50 @@ pub fn sibling_binary(name: &str) -> anyhow::Result<PathBuf> {
         );
     }
     Ok(path)
+}
+
+/// The directory and the transport flags of a fleet of `endpoints`: a fresh iceoryx2 fleet name,
+/// or TCP ports reserved on `bind` (with `fixed` addresses where given).
+pub(crate) fn fleet_transport(
+    kind: TransportKind,
+    bind: &str,
+    endpoints: &[Endpoint],
+    fixed: &BTreeMap<Endpoint, SocketAddr>,
+    fleet_processes: usize,
+    max_message_bytes: usize,
+) -> anyhow::Result<(Directory, Vec<String>)> {
+    let mut transport_args: Vec<String> = vec!["--transport".into(), kind.to_string()];
+    let directory = match kind {
+        TransportKind::Iceoryx2 => {
+            // Unique per run: the pid alone could be reused by a later run while stale resources remain.
+            let stamp = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_nanos()).unwrap_or_default();
+            let fleet = format!("mrc-{}-{stamp:x}", std::process::id());
+            transport_args.extend([
+                "--fleet".into(),
+                fleet.clone(),
+                "--fleet-processes".into(),
+                fleet_processes.to_string(),
+                "--max-message-bytes".into(),
+                max_message_bytes.to_string(),
+            ]);
+            if let Err(error) = wire::transport::iceoryx2::cleanup_dead_nodes() {
+                tracing::warn!(%error, "iceoryx2 dead-node cleanup failed");
+            }
+            Directory::Iceoryx2 { fleet, sizing: iceoryx2_sizing(fleet_processes, max_message_bytes) }
+        }
+        TransportKind::Tcp => {
+            let ip: IpAddr = bind.parse().with_context(|| format!("--bind {bind:?} is not an IP address"))?;
+            let mut ports = free_ports(ip, endpoints.len()).with_context(|| format!("reserving TCP ports on {ip}"))?.into_iter();
+            let mut addresses = BTreeMap::new();
+            for endpoint in endpoints {
+                let port = ports.next().context("ran out of reserved ports")?;
+                addresses.insert(*endpoint, fixed.get(endpoint).copied().unwrap_or(port));
+            }
+            transport_args.extend(["--peers".into(), format_tcp_addresses(&addresses)]);
+            Directory::Tcp { addresses, bind: None }
+        }
+    };
+    Ok((directory, transport_args))
 }
 
 /// Runs the resolved configuration as a live fleet. Returns the metrics, also when the mission
@@ -100,46 +147,15 @@ pub async fn run(resolved: &Resolved, quiet: bool) -> anyhow::Result<Metrics> {
         .max(1);
 
     let fleet_processes = usize::from(resolved.robots) + 2 + usize::from(planner_bin.is_some());
-    let mut transport_args: Vec<String> = vec!["--transport".into(), resolved.transport.to_string()];
-    let directory = match resolved.transport {
-        TransportKind::Iceoryx2 => {
-            // Unique per run: the pid alone could be reused by a later run while stale resources remain.
-            let stamp = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_nanos()).unwrap_or_default();
-            let fleet = format!("mrc-{}-{stamp:x}", std::process::id());
-            transport_args.extend([
-                "--fleet".into(),
-                fleet.clone(),
-                "--fleet-processes".into(),
-                fleet_processes.to_string(),
-                "--max-message-bytes".into(),
-                full_map_bytes.to_string(),
-            ]);
-            if let Err(error) = wire::transport::iceoryx2::cleanup_dead_nodes() {
-                tracing::warn!(%error, "iceoryx2 dead-node cleanup failed");
-            }
-            Directory::Iceoryx2 { fleet, sizing: iceoryx2_sizing(fleet_processes, full_map_bytes) }
-        }
-        TransportKind::Tcp => {
-            let ip: IpAddr = resolved.bind.parse().with_context(|| format!("--bind {:?} is not an IP address", resolved.bind))?;
-            let mut addresses = BTreeMap::new();
-            let mut endpoints = vec![Endpoint::World, Endpoint::Orchestrator];
-            endpoints.extend((0..resolved.robots).map(|r| Endpoint::Robot(Rank(r))));
-            if planner_bin.is_some() {
-                endpoints.push(Endpoint::Planner);
-            }
-            let mut ports = free_ports(ip, endpoints.len()).with_context(|| format!("reserving TCP ports on {ip}"))?.into_iter();
-            for endpoint in endpoints {
-                let fixed = match endpoint {
-                    Endpoint::Robot(rank) => resolved.node_addresses.iter().find(|(r, _)| *r == rank.0).and_then(|(_, a)| a.parse().ok()),
-                    _ => None,
-                };
-                let port = ports.next().context("ran out of reserved ports")?;
-                addresses.insert(endpoint, fixed.unwrap_or(port));
-            }
-            transport_args.extend(["--peers".into(), format_tcp_addresses(&addresses)]);
-            Directory::Tcp { addresses, bind: None }
-        }
-    };
+    let mut endpoints = vec![Endpoint::World, Endpoint::Orchestrator];
+    endpoints.extend((0..resolved.robots).map(|r| Endpoint::Robot(Rank(r))));
+    if planner_bin.is_some() {
+        endpoints.push(Endpoint::Planner);
+    }
+    let fixed: BTreeMap<Endpoint, SocketAddr> =
+        resolved.node_addresses.iter().filter_map(|(rank, address)| Some((Endpoint::Robot(Rank(*rank)), address.parse().ok()?))).collect();
+    let (directory, transport_args) =
+        fleet_transport(resolved.transport, &resolved.bind, &endpoints, &fixed, fleet_processes, full_map_bytes)?;
     let mailbox = Mailbox::open(Endpoint::Orchestrator, &directory).await.context("opening the orchestrator's inbox")?;
 
     let mut world_cmd = Command::new(&world_bin);
@@ -152,8 +168,7 @@ pub async fn run(resolved: &Resolved, quiet: bool) -> anyhow::Result<Metrics> {
         .arg(resolved.move_ms.to_string())
         .args(&transport_args);
     let world = spawn(world_cmd, &logs.join("world-server.log")).context("starting world-server")?;
-    let mut fleet =
-        Fleet { mailbox, world, planner: None, robots: BTreeMap::new(), remote_pids: BTreeMap::new(), transport: resolved.transport };
+    let mut fleet = Fleet::new(mailbox, world, resolved.transport, "coverage-planner");
     if let Some(planner_bin) = &planner_bin {
         let mut cmd = Command::new(planner_bin);
         cmd.args(&transport_args);
@@ -467,20 +482,25 @@ impl TraceSink {
 }
 
 impl Fleet {
-    fn send(&self, to: Endpoint, message: Message) {
+    /// A fleet of the world alone, so far.
+    pub(crate) fn new(mailbox: Mailbox, world: Spawned, transport: TransportKind, planner_role: &'static str) -> Fleet {
+        Fleet { mailbox, world, planner: None, planner_role, robots: BTreeMap::new(), remote_pids: BTreeMap::new(), transport }
+    }
+
+    pub(crate) fn send(&self, to: Endpoint, message: Message) {
         if let Err(error) = self.mailbox.send(to, &message) {
             tracing::warn!(%to, %error, "send failed");
         }
     }
 
-    fn robot_pids_text(&self) -> String {
+    pub(crate) fn robot_pids_text(&self) -> String {
         self.robots.iter().map(|(r, s)| format!("{r}={}", s.pid)).collect::<Vec<_>>().join(" ")
     }
 
-    fn write_fleet_json(&self, out: &Path) -> anyhow::Result<()> {
+    pub(crate) fn write_fleet_json(&self, out: &Path) -> anyhow::Result<()> {
         let mut entries = vec![FleetEntry { rank: None, pid: self.world.pid, role: "world-server" }];
         if let Some(planner) = &self.planner {
-            entries.push(FleetEntry { rank: None, pid: planner.pid, role: "coverage-planner" });
+            entries.push(FleetEntry { rank: None, pid: planner.pid, role: self.planner_role });
         }
         for (rank, spawned) in &self.robots {
             entries.push(FleetEntry { rank: Some(rank.0), pid: spawned.pid, role: "robot-node" });
@@ -494,7 +514,7 @@ impl Fleet {
     }
 
     /// The first process that has already exited, if any.
-    fn exited_early(&mut self) -> Option<String> {
+    pub(crate) fn exited_early(&mut self) -> Option<String> {
         if matches!(self.world.child.try_wait(), Ok(Some(_))) {
             self.world.reaped = true;
             return Some("world-server".into());
@@ -502,7 +522,7 @@ impl Fleet {
         if let Some(planner) = &mut self.planner {
             if matches!(planner.child.try_wait(), Ok(Some(_))) {
                 planner.reaped = true;
-                return Some("coverage-planner".into());
+                return Some(self.planner_role.into());
             }
         }
         for (rank, spawned) in &mut self.robots {
@@ -515,7 +535,7 @@ impl Fleet {
     }
 
     /// Robots whose process exited without being killed by the schedule (killed by hand, crashed).
-    fn crashed_robots(&mut self, killed: &BTreeSet<Rank>) -> Vec<Rank> {
+    pub(crate) fn crashed_robots(&mut self, killed: &BTreeSet<Rank>) -> Vec<Rank> {
         let mut gone = Vec::new();
         for (rank, spawned) in &mut self.robots {
             if killed.contains(rank) || spawned.reaped {
@@ -534,7 +554,7 @@ impl Fleet {
     }
 
     /// SIGKILLs a robot, reaps it, and tells the world. Returns a description for the log.
-    async fn kill(&mut self, rank: Rank) -> String {
+    pub(crate) async fn kill(&mut self, rank: Rank) -> String {
         let description = match self.robots.get_mut(&rank) {
             Some(spawned) => {
                 let pid = spawned.pid;
@@ -558,7 +578,7 @@ impl Fleet {
 
     /// Stops every process started here: a polite `Stop`, then SIGKILL after a grace period,
     /// always followed by waitpid; then cleans iceoryx2 resources of dead nodes.
-    async fn shutdown(&mut self) {
+    pub(crate) async fn shutdown(&mut self) {
         for rank in self.robots.keys().copied().collect::<Vec<_>>() {
             self.send(Endpoint::Robot(rank), Message::OrchestratorToRobot(orchestrator_to_robot::Message::Stop));
         }

@@ -143,9 +143,11 @@ impl FormationHost {
                 FormationOutput::MoveTo(local) => {
                     let Peer::Robot(rank) = self.me else { continue };
                     let goal = self.frame.to_global(&local);
+                    tracing::debug!(?goal, "move to");
                     self.send(Endpoint::World, Message::RobotToWorld(robot_to_world::Message::GoTo { rank, goal: [goal.x, goal.y] }));
                 }
                 FormationOutput::Event(event) => {
+                    tracing::debug!(?event, stamp, "event");
                     let robot = match self.me {
                         Peer::Robot(rank) => Some(rank),
                         Peer::Planner => None,
@@ -233,7 +235,8 @@ impl FormationHost {
                             }
                             csc = Some(robots);
                         }
-                        Message::WorldToRobot(world_to_robot::Message::Arrived { .. }) if started => {
+                        Message::WorldToRobot(world_to_robot::Message::Arrived { time_s }) if started => {
+                            tracing::debug!(time_s, "arrived");
                             let now = self.now();
                             self.node.handle_arrived(now);
                         }

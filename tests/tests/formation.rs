@@ -63,10 +63,10 @@ fn trace_spans(out: &std::path::Path) -> (Vec<Span>, BTreeSet<(u64, u64)>) {
 #[test]
 fn every_formation_algorithm_converges_live_with_5_and_12_robots() {
     let _lock = fleet_lock();
-    let mut transports = ["iceoryx2", "tcp"].into_iter().cycle();
-    for algorithm in ["state", "dk", "leader", "token"] {
-        for (robots, diameter) in [("5", "1"), ("12", "2")] {
-            let transport = transports.next().unwrap();
+    for (a, algorithm) in ["state", "dk", "leader", "token"].into_iter().enumerate() {
+        for (s, (robots, diameter)) in [("5", "1"), ("12", "2")].into_iter().enumerate() {
+            // Each transport carries each team size for two of the algorithms.
+            let transport = if (a + s) % 2 == 0 { "iceoryx2" } else { "tcp" };
             let label = format!("formation-{algorithm}-{robots}");
             let args = [
                 "--algorithm",

@@ -153,6 +153,11 @@ impl FloorServer {
                                 self.publish();
                             }
                         }
+                        // Deaths are found by the heartbeat's silence, as a real floor would
+                            // (the robots' own failure detection is what is under test).
+                        Message::OrchestratorToWorld(orchestrator_to_world::Message::Killed { rank }) => {
+                            tracing::info!(%rank, "the orchestrator killed a robot; its body leaves when its heartbeat stops");
+                        }
                         Message::OrchestratorToWorld(orchestrator_to_world::Message::Stop) => {
                             self.send_poses();
                             tokio::time::sleep(Duration::from_millis(100)).await;

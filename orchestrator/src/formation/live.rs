@@ -8,52 +8,33 @@
 //! written to `trace.jsonl` with their wall-clock stamps), the world's true poses (convergence is
 //! checked whenever every body rests, on the robots still alive) and removals. Robots are
 //! killed as scheduled (SIGKILL, then waitpid): at the first convergence (`R@converged`) or at a
-//! world time (`R@Ts`). Nobody is told: the survivors and the world notice by the heartbeat's
-//! silence, the world takes the body off the floor, and the run goes on until the survivors are
-//! uniform. Every process is stopped and reaped at the end, on a cap, or on Ctrl-C / SIGTERM.
+//! world time (`R@Ts`). The survivors and the world notice by the heartbeat's silence (the
+//! world-server ignores the orchestrator's note of the kill), the world takes the body off the
+//! floor, and the run goes on until the survivors are uniform. Every process is stopped and reaped at the end, on a cap, or on Ctrl-C / SIGTERM.
 
 use std::collections::{BTreeMap, BTreeSet};
-use std::net::IpAddr;
-use std::path::Path;
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context};
 use coord::coverage::Rank;
 use coord::formation::geometry::Point;
 use coord::formation::node::{FormationEvent, RobotId};
-use serde::Serialize;
 use sim_host::formation::{formation_check_of, ActivationSpan, RemovalTime};
 use tokio::process::Command;
-use wire::host::iceoryx2_sizing;
 use wire::messages::orchestrator_to_robot::{self, FormationStart};
 use wire::messages::{orchestrator_to_world, robot_to_orchestrator, world_to_orchestrator, Message};
-use wire::transport::{format_tcp_addresses, Directory, Mailbox, TransportKind};
+use wire::transport::Mailbox;
 use wire::Endpoint;
 
 use crate::formation::config::FormationResolved;
 use crate::formation::metrics::{self, FormationMetrics, FormationOutcome, FormationTraceLine};
-use crate::live::{free_ports, sibling_binary, spawn, Spawned, STARTUP_PATIENCE, STOP_PATIENCE};
+use crate::live::{fleet_transport, sibling_binary, spawn, Fleet, STARTUP_PATIENCE};
 
 /// How often a node sends its heartbeat (wall ms).
 pub const HEARTBEAT_MS: u64 = 200;
 /// Silence after which a peer is dead (wall ms): long enough that a loaded 2-core machine does
 /// not stall a live process past it.
 pub const FAILURE_TIMEOUT_MS: u64 = 3000;
-
-#[derive(Debug, Clone, Serialize)]
-struct FleetEntry {
-    rank: Option<u16>,
-    pid: u32,
-    role: &'static str,
-}
-
-struct Fleet {
-    mailbox: Mailbox,
-    world: Spawned,
-    clock: Option<Spawned>,
-    robots: BTreeMap<Rank, Spawned>,
-    transport: TransportKind,
-}
 
 /// Runs a live formation fleet. Returns the metrics and the trace, also when the formation did
 /// not converge; an `Err` means the fleet could not be run at all.
@@ -69,37 +50,13 @@ pub async fn run(resolved: &FormationResolved, quiet: bool) -> anyhow::Result<(F
     // A CSC of N robots and the largest node message fit easily.
     let max_message_bytes = 64 * 1024 + usize::from(resolved.robots) * 64;
     let fleet_processes = usize::from(resolved.robots) + 2 + usize::from(clock_bin.is_some());
-    let mut transport_args: Vec<String> = vec!["--transport".into(), resolved.transport.to_string()];
-    let directory = match resolved.transport {
-        TransportKind::Iceoryx2 => {
-            let stamp = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_nanos()).unwrap_or_default();
-            let fleet = format!("mrf-{}-{stamp:x}", std::process::id());
-            transport_args.extend([
-                "--fleet".into(),
-                fleet.clone(),
-                "--fleet-processes".into(),
-                fleet_processes.to_string(),
-                "--max-message-bytes".into(),
-                max_message_bytes.to_string(),
-            ]);
-            if let Err(error) = wire::transport::iceoryx2::cleanup_dead_nodes() {
-                tracing::warn!(%error, "iceoryx2 dead-node cleanup failed");
-            }
-            Directory::Iceoryx2 { fleet, sizing: iceoryx2_sizing(fleet_processes, max_message_bytes) }
-        }
-        TransportKind::Tcp => {
-            let ip: IpAddr = resolved.bind.parse().with_context(|| format!("--bind {:?} is not an IP address", resolved.bind))?;
-            let mut endpoints = vec![Endpoint::World, Endpoint::Orchestrator];
-            endpoints.extend(team.iter().map(|r| Endpoint::Robot(*r)));
-            if clock_bin.is_some() {
-                endpoints.push(Endpoint::Planner);
-            }
-            let ports = free_ports(ip, endpoints.len()).with_context(|| format!("reserving TCP ports on {ip}"))?;
-            let addresses: BTreeMap<Endpoint, std::net::SocketAddr> = endpoints.into_iter().zip(ports).collect();
-            transport_args.extend(["--peers".into(), format_tcp_addresses(&addresses)]);
-            Directory::Tcp { addresses, bind: None }
-        }
-    };
+    let mut endpoints = vec![Endpoint::World, Endpoint::Orchestrator];
+    endpoints.extend(team.iter().map(|r| Endpoint::Robot(*r)));
+    if clock_bin.is_some() {
+        endpoints.push(Endpoint::Planner);
+    }
+    let (directory, transport_args) =
+        fleet_transport(resolved.transport, &resolved.bind, &endpoints, &BTreeMap::new(), fleet_processes, max_message_bytes)?;
     let mailbox = Mailbox::open(Endpoint::Orchestrator, &directory).await.context("opening the orchestrator's inbox")?;
     let starts: Vec<Point> = resolved.starts().iter().map(|(_, p)| *p).collect();
     let mut world_cmd = Command::new(&world_bin);
@@ -112,12 +69,12 @@ pub async fn run(resolved: &FormationResolved, quiet: bool) -> anyhow::Result<(F
         .arg(FAILURE_TIMEOUT_MS.to_string())
         .args(&transport_args);
     let world = spawn(world_cmd, &logs.join("world-server.log")).context("starting world-server")?;
-    let mut fleet = Fleet { mailbox, world, clock: None, robots: BTreeMap::new(), transport: resolved.transport };
+    let mut fleet = Fleet::new(mailbox, world, resolved.transport, "formation-clock");
     if let Some(clock_bin) = &clock_bin {
         let mut cmd = Command::new(clock_bin);
         cmd.args(&transport_args);
         match spawn(cmd, &logs.join("formation-clock.log")) {
-            Ok(spawned) => fleet.clock = Some(spawned),
+            Ok(spawned) => fleet.planner = Some(spawned),
             Err(error) => {
                 fleet.shutdown().await;
                 return Err(error.context("starting formation-clock"));
@@ -139,9 +96,8 @@ pub async fn run(resolved: &FormationResolved, quiet: bool) -> anyhow::Result<(F
     }
     fleet.write_fleet_json(out)?;
     if !quiet {
-        let clock = fleet.clock.as_ref().map(|c| format!("; formation-clock pid {}", c.pid)).unwrap_or_default();
-        let robots: Vec<String> = fleet.robots.iter().map(|(r, s)| format!("{r}={}", s.pid)).collect();
-        println!("fleet up: world-server pid {}; robot-node pids {}{clock}", fleet.world.pid, robots.join(" "));
+        let clock = fleet.planner.as_ref().map(|c| format!("; formation-clock pid {}", c.pid)).unwrap_or_default();
+        println!("fleet up: world-server pid {}; robot-node pids {}{clock}", fleet.world.pid, fleet.robot_pids_text());
         println!("kill a robot by hand with `kill -9 PID`; the pids are also in {}", out.join("fleet.json").display());
     }
     let result = follow(&mut fleet, resolved, &team, quiet).await;
@@ -217,7 +173,7 @@ struct Followed {
 async fn follow(fleet: &mut Fleet, resolved: &FormationResolved, team: &[Rank], quiet: bool) -> anyhow::Result<Followed> {
     // Start-up: every process reports ready.
     let mut expected: BTreeSet<Endpoint> = std::iter::once(Endpoint::World).chain(team.iter().map(|r| Endpoint::Robot(*r))).collect();
-    if fleet.clock.is_some() {
+    if fleet.planner.is_some() {
         expected.insert(Endpoint::Planner);
     }
     let mut ready: BTreeSet<Endpoint> = BTreeSet::new();
@@ -255,7 +211,7 @@ async fn follow(fleet: &mut Fleet, resolved: &FormationResolved, team: &[Rank], 
     };
     let begin = Message::OrchestratorToRobot(orchestrator_to_robot::Message::StartFormation(Box::new(start)));
     // The clock and the robots first, so they are up when the first CSC comes.
-    if fleet.clock.is_some() {
+    if fleet.planner.is_some() {
         fleet.send(Endpoint::Planner, begin.clone());
     }
     for rank in team {
@@ -264,6 +220,7 @@ async fn follow(fleet: &mut Fleet, resolved: &FormationResolved, team: &[Rank], 
     fleet.send(Endpoint::World, Message::OrchestratorToWorld(orchestrator_to_world::Message::StartFormation));
     let mut removals = resolved.removal_schedule();
     let mut alive: BTreeSet<Rank> = team.iter().copied().collect();
+    let mut killed: BTreeSet<Rank> = BTreeSet::new();
     let mut activations: BTreeMap<Rank, u64> = BTreeMap::new();
     // Robots whose activation has started and not yet ended, as far as their events have come.
     let mut open: BTreeSet<Rank> = BTreeSet::new();
@@ -356,7 +313,7 @@ async fn follow(fleet: &mut Fleet, resolved: &FormationResolved, team: &[Rank], 
                     let total: u64 = activations.values().sum();
                     println!("world {world_s:.1} s | activations {total} | robots alive {}", alive.len());
                 }
-                for rank in fleet.crashed_robots() {
+                for rank in fleet.crashed_robots(&killed) {
                     tracing::warn!(%rank, "a robot process exited on its own");
                     alive.remove(&rank);
                 }
@@ -369,11 +326,12 @@ async fn follow(fleet: &mut Fleet, resolved: &FormationResolved, team: &[Rank], 
             if alive.len() <= 2 || !alive.remove(&rank) {
                 continue;
             }
+            killed.insert(rank);
             let pid = fleet.kill(rank).await;
             let wall_us = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_micros() as u64).unwrap_or(0);
             trace.push(FormationTraceLine::Killed { t_s: world_s, robot: rank.0, wall_us });
             if !quiet {
-                println!("killed robot {rank} (pid {pid}) at {world_s:.1} world s");
+                println!("killed robot {rank} ({pid}) at {world_s:.1} world s");
             }
         }
     };
@@ -413,104 +371,4 @@ async fn follow(fleet: &mut Fleet, resolved: &FormationResolved, team: &[Rank], 
         removed,
         trace,
     })
-}
-
-impl Fleet {
-    fn send(&self, to: Endpoint, message: Message) {
-        if let Err(error) = self.mailbox.send(to, &message) {
-            tracing::warn!(%to, %error, "send failed");
-        }
-    }
-
-    fn write_fleet_json(&self, out: &Path) -> anyhow::Result<()> {
-        let mut entries = vec![FleetEntry { rank: None, pid: self.world.pid, role: "world-server" }];
-        if let Some(clock) = &self.clock {
-            entries.push(FleetEntry { rank: None, pid: clock.pid, role: "formation-clock" });
-        }
-        for (rank, spawned) in &self.robots {
-            entries.push(FleetEntry { rank: Some(rank.0), pid: spawned.pid, role: "robot-node" });
-        }
-        let path = out.join("fleet.json");
-        let text = serde_json::to_string_pretty(&entries).context("serialising fleet.json")?;
-        std::fs::write(&path, text + "\n").with_context(|| format!("writing {}", path.display()))
-    }
-
-    fn exited_early(&mut self) -> Option<String> {
-        if matches!(self.world.child.try_wait(), Ok(Some(_))) {
-            self.world.reaped = true;
-            return Some("world-server".into());
-        }
-        if let Some(clock) = &mut self.clock {
-            if matches!(clock.child.try_wait(), Ok(Some(_))) {
-                clock.reaped = true;
-                return Some("formation-clock".into());
-            }
-        }
-        for (rank, spawned) in &mut self.robots {
-            if matches!(spawned.child.try_wait(), Ok(Some(_))) {
-                spawned.reaped = true;
-                return Some(format!("robot-node {rank}"));
-            }
-        }
-        None
-    }
-
-    fn crashed_robots(&mut self) -> Vec<Rank> {
-        let mut gone = Vec::new();
-        for (rank, spawned) in &mut self.robots {
-            if spawned.reaped {
-                continue;
-            }
-            if let Ok(Some(status)) = spawned.child.try_wait() {
-                spawned.reaped = true;
-                tracing::warn!(%rank, %status, "robot-node exited");
-                gone.push(*rank);
-            }
-        }
-        gone
-    }
-
-    /// SIGKILLs a robot and reaps it; nobody is told. Returns its pid.
-    async fn kill(&mut self, rank: Rank) -> u32 {
-        let Some(spawned) = self.robots.get_mut(&rank) else { return 0 };
-        let _ = spawned.child.start_kill();
-        // Reap at once: a zombie keeps its pid, and iceoryx2 would not see the node as dead.
-        let _ = tokio::time::timeout(STOP_PATIENCE, spawned.child.wait()).await;
-        spawned.reaped = true;
-        if self.transport == TransportKind::Iceoryx2 {
-            if let Err(error) = wire::transport::iceoryx2::cleanup_dead_nodes() {
-                tracing::warn!(%error, "iceoryx2 dead-node cleanup failed");
-            }
-        }
-        spawned.pid
-    }
-
-    async fn shutdown(&mut self) {
-        let stop = Message::OrchestratorToRobot(orchestrator_to_robot::Message::Stop);
-        for rank in self.robots.keys().copied().collect::<Vec<_>>() {
-            self.send(Endpoint::Robot(rank), stop.clone());
-        }
-        if self.clock.is_some() {
-            self.send(Endpoint::Planner, stop.clone());
-        }
-        self.send(Endpoint::World, Message::OrchestratorToWorld(orchestrator_to_world::Message::Stop));
-        let mut all: Vec<&mut Spawned> = self.robots.values_mut().collect();
-        all.extend(self.clock.as_mut());
-        all.push(&mut self.world);
-        for spawned in all {
-            if spawned.reaped {
-                continue;
-            }
-            if tokio::time::timeout(STOP_PATIENCE, spawned.child.wait()).await.is_err() {
-                let _ = spawned.child.start_kill();
-                let _ = tokio::time::timeout(STOP_PATIENCE, spawned.child.wait()).await;
-            }
-            spawned.reaped = true;
-        }
-        if self.transport == TransportKind::Iceoryx2 {
-            if let Err(error) = wire::transport::iceoryx2::cleanup_dead_nodes() {
-                tracing::warn!(%error, "iceoryx2 dead-node cleanup failed");
-            }
-        }
-    }
 }
