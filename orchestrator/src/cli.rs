@@ -44,7 +44,8 @@ pub enum Command {
         #[command(flatten)]
         flags: Overrides,
     },
-    /// Many simulated runs (maps x algorithms x team sizes x seeds) in parallel, and their report.
+    /// Many simulated runs (coverage: maps x algorithms x team sizes x seeds; formation:
+    /// diameters x placements x team sizes x algorithms/P_r x seeds) in parallel, and their report.
     Sweep {
         /// An experiment TOML (optional; its axes are also flags).
         experiment: Option<PathBuf>,
@@ -123,6 +124,9 @@ fn sweep(experiment: Option<&Path>, flags: &crate::sweep::run::SweepFlags) -> an
         }
         None => None,
     };
+    if run::mission(file.as_ref().map(|(_, f)| f), flags)? == run::Mission::Formation {
+        return formation_sweep(file, flags);
+    }
     let experiment = run::resolve(file, flags)?;
     let runs = experiment.maps.len() * experiment.algorithms.len() * experiment.robots.len() * experiment.seeds as usize;
     println!("sweep: {runs} simulated runs on {} threads into {}", experiment.jobs, experiment.out.display());
@@ -140,6 +144,35 @@ fn sweep(experiment: Option<&Path>, flags: &crate::sweep::run::SweepFlags) -> an
         return Ok(ExitCode::SUCCESS);
     }
     eprintln!("orchestrator: {} of {} runs failed or did not complete:", outcome.problems.len(), outcome.rows.len());
+    for problem in outcome.problems.iter().take(20) {
+        eprintln!("  {problem}");
+    }
+    if outcome.problems.len() > 20 {
+        eprintln!("  ... and {} more (all in {})", outcome.problems.len() - 20, experiment.out.join("problems.txt").display());
+    }
+    Ok(ExitCode::FAILURE)
+}
+
+fn formation_sweep(
+    file: Option<(&Path, crate::sweep::run::ExperimentFile)>,
+    flags: &crate::sweep::run::SweepFlags,
+) -> anyhow::Result<ExitCode> {
+    use crate::sweep::formation;
+    let experiment = formation::resolve(file, flags)?;
+    println!("sweep: {} simulated formation runs on {} threads into {}", experiment.run_count(), experiment.jobs, experiment.out.display());
+    let started = std::time::Instant::now();
+    let outcome = formation::run(&experiment)?;
+    let seconds = started.elapsed().as_secs_f64();
+    println!(
+        "{} runs in {seconds:.1} s ({} activations); wrote runs.csv, report.md, summary.json and plots/ in {}",
+        outcome.rows.len(),
+        outcome.total_activations,
+        experiment.out.display()
+    );
+    if outcome.problems.is_empty() {
+        return Ok(ExitCode::SUCCESS);
+    }
+    eprintln!("orchestrator: {} of {} runs failed or did not converge:", outcome.problems.len(), outcome.rows.len());
     for problem in outcome.problems.iter().take(20) {
         eprintln!("  {problem}");
     }

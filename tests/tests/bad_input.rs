@@ -148,3 +148,26 @@ fn coverage_suite_inputs_are_checked() {
     let bad_cell = config_file("cell-size", "cell_size = 1.5\n");
     fails_with(&["simulate", bad_cell.to_str().unwrap()], "cell size");
 }
+
+#[test]
+fn formation_sweep_inputs_are_checked_with_exit_2() {
+    let fails_2 = |args: &[&str], needle: &str| {
+        let output = orchestrator(args, LIMIT);
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        assert_eq!(output.status.code(), Some(2), "{args:?}:\n{stderr}");
+        assert!(!stderr.contains("panicked"), "{args:?} panicked:\n{stderr}");
+        assert!(stderr.contains(needle), "{args:?}: expected {needle:?} in:\n{stderr}");
+    };
+    fails_2(&["sweep", "--mission", "formation", "--maps", "office"], "--maps is a coverage sweep setting");
+    fails_2(&["sweep", "--mission", "formation", "--compare", "state:dk"], "--compare is a coverage sweep setting");
+    fails_2(&["sweep", "--diameters", "1,2"], "--diameters is a formation sweep setting");
+    fails_2(&["sweep", "--mission", "formation", "--algorithms", "state,fast"], "unknown formation algorithm \"fast\"");
+    fails_2(&["sweep", "--mission", "formation", "--placements", "best,sideways"], "unknown placement \"sideways\"");
+    fails_2(&["sweep", "--mission", "formation", "--activation-probabilities", "0.5,2"], "in [0, 1]");
+    fails_2(&["sweep", "--mission", "formation", "--robots", "40", "--diameters", "1"], "do not fit");
+    fails_2(&["sweep", "--mission", "patrol"], "expected \"coverage\" or \"formation\"");
+    let coverage_key = config_file("formation-experiment", "mission = \"formation\"\nmax_iterations = 10\n");
+    fails_2(&["sweep", coverage_key.to_str().unwrap()], "max_iterations is a coverage sweep setting");
+    let clash = config_file("formation-teams", "mission = \"formation\"\n[[teams]]\nrobots = 10\ndiameters = [1.5]\n");
+    fails_2(&["sweep", clash.to_str().unwrap(), "--robots", "5"], "drop --robots");
+}

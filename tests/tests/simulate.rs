@@ -151,3 +151,67 @@ fn a_failure_sweep_kills_robots_until_one_is_left() {
     assert_eq!(runs, 6);
     let _ = std::fs::remove_dir_all(&out);
 }
+
+#[test]
+fn a_formation_sweep_writes_the_thesis_tables_and_plots() {
+    let out = fresh_out("formation-sweep");
+    let args = ["sweep", "--mission", "formation", "--robots", "4", "--diameters", "1", "--seeds", "2", "--out", out.to_str().unwrap()];
+    let output = orchestrator(&args, LIMIT);
+    assert_eq!(output.status.code(), Some(0), "{}", String::from_utf8_lossy(&output.stderr));
+    let csv = std::fs::read_to_string(out.join("runs.csv")).unwrap();
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    for column in ["algorithm", "activation_probability", "placement", "diameter_m", "seed", "converged", "total_activations", "max_time_s"]
+    {
+        assert!(header.contains(&column), "runs.csv lacks {column}: {header:?}");
+    }
+    // 3 placements x 2 seeds x (STATE + DK at 4 P_r).
+    let rows: Vec<&str> = lines.collect();
+    assert_eq!(rows.len(), 3 * 2 * 5, "{csv}");
+    assert_eq!(rows.iter().filter(|r| r.starts_with("state,,")).count(), 6, "STATE runs once per placement and seed, without a P_r");
+    let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["cells"].as_array().unwrap().len(), 3 * 5, "{summary}");
+    let comparisons = summary["comparisons"].as_array().unwrap();
+    // 3 placements x 4 P_r x 2 metrics.
+    assert_eq!(comparisons.len(), 24, "{summary}");
+    for comparison in comparisons {
+        assert_eq!((comparison["a"].as_str(), comparison["b"].as_str(), comparison["n"].as_u64()), (Some("state"), Some("dk"), Some(2)));
+        let (a, b) = (comparison["mean_a"].as_f64().unwrap(), comparison["mean_b"].as_f64().unwrap());
+        assert!((comparison["improvement_pct"].as_f64().unwrap() - 100.0 * (b - a) / b).abs() < 1e-9, "{comparison}");
+    }
+    let report = std::fs::read_to_string(out.join("report.md")).unwrap();
+    for needle in [
+        "## (a) Total_activations and MAX_TIME per configuration",
+        "(the form of Tables 3.1-3.3)",
+        "| Placement | dk P_r=0 activations | dk P_r=0 time |",
+        "### Activations (Table 3.4 form)",
+        "### Time (Table 3.5 form)",
+        "## (d) Failed or unconverged runs\n\nNone.",
+    ] {
+        assert!(report.contains(needle), "report.md lacks {needle:?}:\n{report}");
+    }
+    for plot in ["activations-n4-d1m.svg", "time-n4-d1m.svg", "trajectory-state-worst-n4-d1m.svg", "trajectory-dk-p0.5-worst-n4-d1m.svg"] {
+        let svg = std::fs::read_to_string(out.join("plots").join(plot)).unwrap();
+        assert!(svg.starts_with("<?xml") && svg.trim_end().ends_with("</svg>"), "{plot}");
+    }
+    assert!(!out.join("problems.txt").exists());
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
+fn an_unconverged_formation_sweep_exits_1_naming_the_runs_and_their_commands() {
+    let out = fresh_out("formation-sweep-capped");
+    let experiment = out.with_extension("toml");
+    std::fs::create_dir_all(out.parent().unwrap()).unwrap();
+    std::fs::write(&experiment, "mission = \"formation\"\nalgorithms = [\"dk\"]\nactivation_probabilities = [1]\nplacements = [\"worst\"]\nrobots = [5]\ndiameters = [1]\nseeds = 1\nmax_activations = 5\n").unwrap();
+    let output = orchestrator(&["sweep", experiment.to_str().unwrap(), "--out", out.to_str().unwrap()], LIMIT);
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(1), "{stderr}");
+    let command = "orchestrator simulate --mission formation --algorithm dk --activation-probability 1 --robots 5 --placement worst --diameter 1 --seed 1 --max-activations 5";
+    assert!(stderr.contains("did not converge (max_activations") && stderr.contains(command), "{stderr}");
+    let problems = std::fs::read_to_string(out.join("problems.txt")).unwrap();
+    assert_eq!(problems.lines().count(), 1, "{problems}");
+    assert!(std::fs::read_to_string(out.join("report.md")).unwrap().contains(command));
+    let _ = std::fs::remove_dir_all(&out);
+    let _ = std::fs::remove_file(&experiment);
+}

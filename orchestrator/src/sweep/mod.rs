@@ -3,8 +3,10 @@
 //! 5.8-5.16).
 //!
 //! [`stats`] holds the Wilcoxon signed-rank test, [`report`] the comparisons and report.md,
-//! [`plot`] the SVG figures; the runner itself is in [`run`].
+//! [`plot`] the SVG figures; the runner itself is in [`run`]. [`formation`] is the sweep of the
+//! formation mission (thesis 3.7: Tables 3.1-3.5, figures 3.19-3.24) on the same pieces.
 
+pub mod formation;
 pub mod plot;
 pub mod report;
 pub mod run;

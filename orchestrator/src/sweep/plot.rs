@@ -1,9 +1,14 @@
-//! SVG line plots of a sweep, in the manner of the thesis's result figures.
+//! SVG plots of a sweep, in the manner of the thesis's result figures.
 //!
 //! Figures 4.13-4.18 (section 4.9.2) and 5.8-5.13 (section 5.9.1) plot, for each map, completion
 //! time and percentage redundancy against the number of robots, one line with markers per
 //! algorithm. [`sweep_plots`] draws the same two plots per map from a sweep's runs, adding the
 //! sample standard deviation as an error bar, which the thesis does not show.
+//!
+//! Figures 3.19-3.24 (section 3.7) are grouped bar charts, one bar per algorithm in each
+//! placement: [`bar_chart_svg`] draws them (with ±sd error bars). [`trajectory_svg`] draws the
+//! paths of a formation run on the floor, to equal scale on both axes. The formation sweep
+//! (`super::formation`) chooses what goes into both.
 //!
 //! The SVG is written by hand: a few lines, markers and labels do not justify a plotting crate,
 //! and plain text output keeps the plots byte-for-byte reproducible from the same rows. This module
@@ -63,20 +68,8 @@ pub fn line_plot_svg(title: &str, x_label: &str, y_label: &str, series: &[Series
     let to_x = |x: f64| LEFT + (x - x_axis.low) / (x_axis.high - x_axis.low) * (RIGHT - LEFT);
     let to_y = |y: f64| BOTTOM - (y - y_axis.low) / (y_axis.high - y_axis.low) * (BOTTOM - TOP);
 
-    let mut svg = String::new();
     // `write!` into a String cannot fail; its Result is discarded throughout.
-    let _ = writeln!(svg, r#"<?xml version="1.0" encoding="UTF-8"?>"#);
-    let _ = writeln!(
-        svg,
-        r#"<svg xmlns="http://www.w3.org/2000/svg" width="{WIDTH}" height="{HEIGHT}" viewBox="0 0 {WIDTH} {HEIGHT}" font-family="sans-serif" font-size="12">"#
-    );
-    let _ = writeln!(svg, r#"<rect x="0" y="0" width="{WIDTH}" height="{HEIGHT}" fill="white"/>"#);
-    let _ = writeln!(
-        svg,
-        r#"<text x="{:.1}" y="28" text-anchor="middle" font-size="15" font-weight="bold">{}</text>"#,
-        (LEFT + RIGHT) / 2.0,
-        escape(title)
-    );
+    let mut svg = svg_header(title);
 
     // Grid and ticks first, so that the data is drawn over them.
     for tick in &y_axis.ticks {
@@ -89,15 +82,7 @@ pub fn line_plot_svg(title: &str, x_label: &str, y_label: &str, series: &[Series
         let _ = writeln!(svg, r#"<line x1="{x:.2}" y1="{BOTTOM}" x2="{x:.2}" y2="{:.1}" stroke="black"/>"#, BOTTOM + 5.0);
         let _ = writeln!(svg, r#"<text x="{x:.2}" y="{:.1}" text-anchor="middle">{}</text>"#, BOTTOM + 18.0, x_axis.label(*tick));
     }
-    let _ = writeln!(svg, r#"<polyline points="{LEFT},{TOP} {LEFT},{BOTTOM} {RIGHT},{BOTTOM}" fill="none" stroke="black" class="axes"/>"#);
-    let _ =
-        writeln!(svg, r#"<text x="{:.1}" y="{:.1}" text-anchor="middle">{}</text>"#, (LEFT + RIGHT) / 2.0, BOTTOM + 40.0, escape(x_label));
-    let _ = writeln!(
-        svg,
-        r#"<text x="20" y="{middle:.1}" text-anchor="middle" transform="rotate(-90 20 {middle:.1})">{}</text>"#,
-        escape(y_label),
-        middle = (TOP + BOTTOM) / 2.0
-    );
+    axes_and_labels(&mut svg, x_label, y_label);
 
     for (index, (name, points)) in cleaned.iter().enumerate() {
         let colour = COLOURS[index % COLOURS.len()];
@@ -133,6 +118,209 @@ pub fn line_plot_svg(title: &str, x_label: &str, y_label: &str, series: &[Series
     }
     let _ = writeln!(svg, "</svg>");
     svg
+}
+
+/// One bar series: its name and, per group, `(mean, sd)` or `None` where there is no value.
+pub type BarSeries = (String, Vec<Option<(f64, f64)>>);
+
+/// A grouped bar chart: along x one group per entry of `groups`, in each group one bar per
+/// series (in order, with the legend on the right), a ±sd error bar where the sd is positive.
+/// The y axis starts at 0. Missing or non-finite values draw no bar; the bar's place stays empty.
+pub fn bar_chart_svg(title: &str, x_label: &str, y_label: &str, groups: &[String], series: &[BarSeries]) -> String {
+    let value = |entry: &Option<(f64, f64)>| entry.filter(|(mean, _)| mean.is_finite());
+    let mut ys = vec![0.0];
+    for (_, values) in series {
+        for (mean, sd) in values.iter().filter_map(value) {
+            ys.push(mean + if sd.is_finite() && sd > 0.0 { sd } else { 0.0 });
+        }
+    }
+    let y_axis = Axis::for_values(&ys);
+    let to_y = |y: f64| BOTTOM - (y - y_axis.low) / (y_axis.high - y_axis.low) * (BOTTOM - TOP);
+    let group_width = (RIGHT - LEFT) / groups.len().max(1) as f64;
+    let bar_width = 0.8 * group_width / series.len().max(1) as f64;
+
+    let mut svg = svg_header(title);
+    for tick in &y_axis.ticks {
+        let y = to_y(*tick);
+        let _ = writeln!(svg, r##"<line x1="{LEFT}" y1="{y:.2}" x2="{RIGHT}" y2="{y:.2}" stroke="#dddddd"/>"##);
+        let _ = writeln!(svg, r#"<text x="{:.1}" y="{:.2}" text-anchor="end">{}</text>"#, LEFT - 6.0, y + 4.0, y_axis.label(*tick));
+    }
+    for (index, group) in groups.iter().enumerate() {
+        let centre = LEFT + group_width * (index as f64 + 0.5);
+        let _ = writeln!(svg, r#"<text x="{centre:.2}" y="{:.1}" text-anchor="middle">{}</text>"#, BOTTOM + 18.0, escape(group));
+    }
+    axes_and_labels(&mut svg, x_label, y_label);
+    for (index, (name, values)) in series.iter().enumerate() {
+        let colour = COLOURS[index % COLOURS.len()];
+        let _ = writeln!(svg, r#"<g class="series" stroke="{colour}" fill="{colour}">"#);
+        let _ = writeln!(svg, "<title>{}</title>", escape(name));
+        for (group, entry) in values.iter().enumerate().take(groups.len()) {
+            let Some((mean, sd)) = value(entry) else { continue };
+            let x = LEFT + group_width * (group as f64 + 0.1) + bar_width * index as f64;
+            let (top, base) = (to_y(mean.max(0.0)), to_y(0.0));
+            let _ = writeln!(
+                svg,
+                r#"<rect x="{x:.2}" y="{top:.2}" width="{:.2}" height="{:.2}" fill-opacity="0.85"/>"#,
+                bar_width * 0.9,
+                (base - top).max(0.0)
+            );
+            if sd.is_finite() && sd > 0.0 {
+                let px = x + bar_width * 0.45;
+                let (low, high) = (to_y((mean - sd).max(0.0)), to_y(mean + sd));
+                let _ = writeln!(svg, r#"<line x1="{px:.2}" y1="{low:.2}" x2="{px:.2}" y2="{high:.2}" stroke="black"/>"#);
+                for end in [low, high] {
+                    let _ =
+                        writeln!(svg, r#"<line x1="{:.2}" y1="{end:.2}" x2="{:.2}" y2="{end:.2}" stroke="black"/>"#, px - 3.0, px + 3.0);
+                }
+            }
+        }
+        let _ = writeln!(svg, "</g>");
+    }
+    for (index, (name, _)) in series.iter().enumerate() {
+        let colour = COLOURS[index % COLOURS.len()];
+        let y = TOP + 10.0 + 22.0 * index as f64;
+        let _ = writeln!(svg, r#"<g class="legend" stroke="{colour}" fill="{colour}">"#);
+        let _ = writeln!(svg, r#"<rect x="{}" y="{:.1}" width="24" height="12"/>"#, RIGHT + 20.0, y - 6.0);
+        let _ = writeln!(svg, r#"<text x="{:.1}" y="{:.1}" stroke="none" fill="black">{}</text>"#, RIGHT + 52.0, y + 4.0, escape(name));
+        let _ = writeln!(svg, "</g>");
+    }
+    let _ = writeln!(svg, "</svg>");
+    svg
+}
+
+/// A circle to draw on a trajectory plot: centre `(x, y)` and radius, in metres.
+pub type Circle = (f64, f64, f64);
+
+/// The paths of robots on the floor, to scale: each path (metres, in time order) as a line, its
+/// start as a hollow disc and its end as a filled disc of the body's radius, and `circle` (the
+/// final smallest enclosing circle) dashed. Robots are numbered at their end when there are at
+/// most 12 of them. `subtitle` goes under the title. Non-finite points are left out.
+pub fn trajectory_svg(title: &str, subtitle: &str, paths: &[Vec<(f64, f64)>], circle: Option<Circle>, body_radius_m: f64) -> String {
+    let paths: Vec<Vec<(f64, f64)>> =
+        paths.iter().map(|path| path.iter().copied().filter(|(x, y)| x.is_finite() && y.is_finite()).collect()).collect();
+    let circle = circle.filter(|(x, y, r)| x.is_finite() && y.is_finite() && r.is_finite() && *r >= 0.0);
+    let body = if body_radius_m.is_finite() && body_radius_m > 0.0 { body_radius_m } else { 0.0 };
+    let (mut low_x, mut high_x, mut low_y, mut high_y) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+    let mut extend = |x: f64, y: f64, margin: f64| {
+        (low_x, high_x, low_y, high_y) = (low_x.min(x - margin), high_x.max(x + margin), low_y.min(y - margin), high_y.max(y + margin));
+    };
+    for (x, y) in paths.iter().flatten() {
+        extend(*x, *y, body);
+    }
+    if let Some((x, y, r)) = circle {
+        extend(x, y, r);
+    }
+    if low_x > high_x {
+        (low_x, high_x, low_y, high_y) = (-1.0, 1.0, -1.0, 1.0);
+    }
+    let span = (high_x - low_x).max(high_y - low_y).max(1e-6) * 1.08;
+    let (centre_x, centre_y) = ((low_x + high_x) / 2.0, (low_y + high_y) / 2.0);
+    // A square plot area left of the legend; y grows upwards on the floor, downwards in SVG.
+    let side = BOTTOM - TOP - 8.0;
+    let (area_left, area_top) = (LEFT + (RIGHT - LEFT - side) / 2.0, TOP + 8.0);
+    let scale = side / span;
+    let to_px = |x: f64, y: f64| (area_left + side / 2.0 + (x - centre_x) * scale, area_top + side / 2.0 - (y - centre_y) * scale);
+    let radius_px = (body * scale).max(2.5);
+
+    let mut svg = svg_header(title);
+    let _ = writeln!(svg, r#"<text x="{:.1}" y="46" text-anchor="middle">{}</text>"#, (LEFT + RIGHT) / 2.0, escape(subtitle));
+    let _ = writeln!(
+        svg,
+        r##"<rect x="{area_left:.2}" y="{area_top:.2}" width="{side:.2}" height="{side:.2}" fill="none" stroke="#999999"/>"##
+    );
+    // A scale bar of a round length, about a fifth of the area.
+    let bar = nice_step(span / 5.0);
+    let bar_px = bar * scale;
+    let _ = writeln!(
+        svg,
+        r#"<line x1="{area_left:.2}" y1="{:.1}" x2="{:.2}" y2="{:.1}" stroke="black" stroke-width="2" class="scale"/>"#,
+        BOTTOM + 15.0,
+        area_left + bar_px,
+        BOTTOM + 15.0
+    );
+    let _ = writeln!(svg, r#"<text x="{:.2}" y="{:.1}">{bar} m</text>"#, area_left + bar_px + 6.0, BOTTOM + 19.0);
+    if let Some((x, y, r)) = circle {
+        let (px, py) = to_px(x, y);
+        let _ = writeln!(
+            svg,
+            r##"<circle cx="{px:.2}" cy="{py:.2}" r="{:.2}" fill="none" stroke="#555555" stroke-dasharray="6 4" class="circle"/>"##,
+            r * scale
+        );
+    }
+    for (index, path) in paths.iter().enumerate() {
+        let colour = COLOURS[index % COLOURS.len()];
+        let (Some(first), Some(last)) = (path.first(), path.last()) else { continue };
+        let _ = writeln!(svg, r#"<g class="robot" stroke="{colour}" fill="{colour}">"#);
+        let coordinates: Vec<String> = path
+            .iter()
+            .map(|(x, y)| {
+                let (px, py) = to_px(*x, *y);
+                format!("{px:.2},{py:.2}")
+            })
+            .collect();
+        let _ = writeln!(svg, r#"<polyline points="{}" fill="none" stroke-width="1.5"/>"#, coordinates.join(" "));
+        let (sx, sy) = to_px(first.0, first.1);
+        let _ = writeln!(svg, r#"<circle cx="{sx:.2}" cy="{sy:.2}" r="{radius_px:.2}" fill="white" stroke-width="1.5" class="start"/>"#);
+        let (ex, ey) = to_px(last.0, last.1);
+        let _ = writeln!(svg, r#"<circle cx="{ex:.2}" cy="{ey:.2}" r="{radius_px:.2}" class="end"/>"#);
+        if paths.len() <= 12 {
+            let _ = writeln!(
+                svg,
+                r#"<text x="{:.2}" y="{:.2}" stroke="none" fill="black" font-size="10">{index}</text>"#,
+                ex + radius_px + 2.0,
+                ey - radius_px - 2.0
+            );
+        }
+        let _ = writeln!(svg, "</g>");
+    }
+    let legend = [
+        (r##"<circle cx="{x}" cy="{y}" r="5" fill="white" stroke="#333333" stroke-width="1.5"/>"##, "start"),
+        (r##"<circle cx="{x}" cy="{y}" r="5" fill="#333333"/>"##, "end"),
+        (r##"<line x1="{x0}" y1="{y}" x2="{x1}" y2="{y}" stroke="#555555" stroke-dasharray="6 4"/>"##, "final SEC"),
+    ];
+    for (index, (shape, name)) in legend.iter().enumerate() {
+        let y = TOP + 10.0 + 22.0 * index as f64;
+        let x = RIGHT + 35.0;
+        let shape = shape
+            .replace("{x0}", &format!("{:.1}", x - 12.0))
+            .replace("{x1}", &format!("{:.1}", x + 12.0))
+            .replace("{x}", &format!("{x:.1}"))
+            .replace("{y}", &format!("{y:.1}"));
+        let _ = writeln!(svg, r#"<g class="legend">{shape}<text x="{:.1}" y="{:.1}">{}</text></g>"#, RIGHT + 55.0, y + 4.0, escape(name));
+    }
+    let _ = writeln!(svg, "</svg>");
+    svg
+}
+
+/// The XML declaration, the root element with the canvas size, a white background and the title.
+fn svg_header(title: &str) -> String {
+    let mut svg = String::new();
+    let _ = writeln!(svg, r#"<?xml version="1.0" encoding="UTF-8"?>"#);
+    let _ = writeln!(
+        svg,
+        r#"<svg xmlns="http://www.w3.org/2000/svg" width="{WIDTH}" height="{HEIGHT}" viewBox="0 0 {WIDTH} {HEIGHT}" font-family="sans-serif" font-size="12">"#
+    );
+    let _ = writeln!(svg, r#"<rect x="0" y="0" width="{WIDTH}" height="{HEIGHT}" fill="white"/>"#);
+    let _ = writeln!(
+        svg,
+        r#"<text x="{:.1}" y="28" text-anchor="middle" font-size="15" font-weight="bold">{}</text>"#,
+        (LEFT + RIGHT) / 2.0,
+        escape(title)
+    );
+    svg
+}
+
+/// The two axis lines and their labels.
+fn axes_and_labels(svg: &mut String, x_label: &str, y_label: &str) {
+    let _ = writeln!(svg, r#"<polyline points="{LEFT},{TOP} {LEFT},{BOTTOM} {RIGHT},{BOTTOM}" fill="none" stroke="black" class="axes"/>"#);
+    let _ =
+        writeln!(svg, r#"<text x="{:.1}" y="{:.1}" text-anchor="middle">{}</text>"#, (LEFT + RIGHT) / 2.0, BOTTOM + 40.0, escape(x_label));
+    let _ = writeln!(
+        svg,
+        r#"<text x="20" y="{middle:.1}" text-anchor="middle" transform="rotate(-90 20 {middle:.1})">{}</text>"#,
+        escape(y_label),
+        middle = (TOP + BOTTOM) / 2.0
+    );
 }
 
 /// Per map, in first-seen order, a completion-time plot and a redundancy plot against the number
@@ -456,6 +644,45 @@ mod tests {
         assert_eq!(small.decimals, 2);
         assert!(small.low <= 0.11 && small.high >= 0.19);
         assert_eq!(Axis::for_values(&[-0.2, 0.2]).label(-1e-17), "0.0");
+    }
+
+    #[test]
+    fn bar_chart_has_one_bar_per_value_and_skips_missing_ones() {
+        let groups: Vec<String> = ["best", "random", "worst"].map(String::from).to_vec();
+        let series: Vec<BarSeries> = vec![
+            ("state".into(), vec![Some((10.0, 2.0)), Some((12.0, 0.0)), Some((20.0, 5.0))]),
+            ("dk P_r=0.5".into(), vec![Some((30.0, 3.0)), None, Some((f64::NAN, 1.0))]),
+        ];
+        let svg = bar_chart_svg("Average of <Total_activations>", "Placement", "Total_activations", &groups, &series);
+        assert_well_formed(&svg);
+        assert_no_non_numbers(&svg);
+        // Background + 4 bars + 2 legend swatches.
+        assert_eq!(svg.matches("<rect").count(), 1 + 4 + 2);
+        assert!(svg.contains("&lt;Total_activations&gt;"));
+        for group in &groups {
+            assert!(svg.contains(&format!(">{group}</text>")), "{group}");
+        }
+        // Error bars (a line and two caps) for the three bars with sd > 0.
+        assert_eq!(svg.matches(r#"stroke="black"/>"#).count(), 3 * 3);
+        let empty = bar_chart_svg("t", "x", "y", &[], &[]);
+        assert_well_formed(&empty);
+        assert_no_non_numbers(&empty);
+    }
+
+    #[test]
+    fn trajectory_plot_draws_each_path_with_its_ends_and_the_circle() {
+        let paths = vec![vec![(0.5, 0.0), (0.3, 0.4), (0.0, 0.5)], vec![(-0.5, 0.0)], vec![(f64::NAN, 1.0), (0.0, -0.5)]];
+        let svg = trajectory_svg("state & dk", "converged", &paths, Some((0.0, 0.0, 0.5)), 0.035);
+        assert_well_formed(&svg);
+        assert_no_non_numbers(&svg);
+        assert_eq!(svg.matches(r#"class="start""#).count(), 3);
+        assert_eq!(svg.matches(r#"class="end""#).count(), 3);
+        assert_eq!(svg.matches(r#"class="circle""#).count(), 1);
+        assert!(svg.contains("state &amp; dk"));
+        // Equal scale on both axes: the circle's 0.5 m radius is the paths' reach from the centre.
+        let empty = trajectory_svg("t", "", &[], None, 0.0);
+        assert_well_formed(&empty);
+        assert_no_non_numbers(&empty);
     }
 
     fn row(map: &str, algorithm: &str, robots: u16, seed: u64, iterations: u64) -> RunRow {

@@ -158,7 +158,9 @@ pub fn compare(rows: &[RunRow], pairs: &[(String, String)]) -> Vec<Comparison> {
     comparisons
 }
 
-fn improvement_pct(mean_a: f64, mean_b: f64) -> f64 {
+/// `100 * (mean_b - mean_a) / mean_b`, the thesis's percentage improvement of `a` over `b`; 0 when
+/// both means are 0, NaN when only `mean_b` is.
+pub(crate) fn improvement_pct(mean_a: f64, mean_b: f64) -> f64 {
     if mean_b == 0.0 {
         if mean_a == 0.0 {
             0.0
@@ -316,7 +318,7 @@ fn improvement_cell(comparison: &Comparison) -> String {
 
 /// Three decimals as the thesis-style tables want, switching to scientific notation below 0.001 so
 /// that a very small p-value does not print as zero.
-fn p_text(p_value: Option<f64>) -> String {
+pub(crate) fn p_text(p_value: Option<f64>) -> String {
     match p_value {
         None => "n/a".to_owned(),
         Some(p) if p >= 0.001 => format!("{p:.3}"),
@@ -324,7 +326,8 @@ fn p_text(p_value: Option<f64>) -> String {
     }
 }
 
-fn mean_sd(sample: &[f64], decimals: usize) -> String {
+/// `mean ± sd` with `decimals` decimals, the mean alone for one value, a dash for none.
+pub(crate) fn mean_sd(sample: &[f64], decimals: usize) -> String {
     match (mean(sample), sample_sd(sample)) {
         (None, _) => "—".to_owned(),
         (Some(centre), None) => format!("{centre:.decimals$}"),
@@ -333,18 +336,19 @@ fn mean_sd(sample: &[f64], decimals: usize) -> String {
 }
 
 /// Text for a table cell: a `|` would end the cell and a newline the row.
-fn cell(text: &str) -> String {
+pub(crate) fn cell(text: &str) -> String {
     single_line(text).replace('|', "\\|")
 }
 
 /// Error messages and names may span lines; a report line must not.
-fn single_line(text: &str) -> String {
+pub(crate) fn single_line(text: &str) -> String {
     text.split_whitespace().collect::<Vec<_>>().join(" ")
 }
 
-/// The distinct names in the order they first appear (the reports' and plots' ordering).
-pub(crate) fn first_seen<'a>(names: impl Iterator<Item = &'a str>) -> Vec<&'a str> {
-    let mut seen: Vec<&str> = Vec::new();
+/// The distinct names (or other values) in the order they first appear (the reports' and plots'
+/// ordering).
+pub(crate) fn first_seen<T: PartialEq>(names: impl Iterator<Item = T>) -> Vec<T> {
+    let mut seen: Vec<T> = Vec::new();
     for name in names {
         if !seen.contains(&name) {
             seen.push(name);

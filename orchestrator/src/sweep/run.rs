@@ -26,6 +26,8 @@ use crate::metrics::Metrics;
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ExperimentFile {
+    /// `coverage` (default) or `formation` (thesis 3.7; see [`super::formation`]).
+    pub mission: Option<String>,
     /// The report's title.
     pub title: Option<String>,
     /// `coverage` (default) or `failure` (thesis 5.9.1's failure experiment: FAST, Burgard and
@@ -51,11 +53,34 @@ pub struct ExperimentFile {
     pub max_iterations: Option<u64>,
     /// Map downsampling, as in a run config.
     pub cell_size: Option<f64>,
+    /// Formation: placement-circle diameters in metres.
+    pub diameters: Option<Vec<f64>>,
+    /// Formation: `best`, `random`, `worst`, `scattered`.
+    pub placements: Option<Vec<String>>,
+    /// Formation: DK's P_r values.
+    pub activation_probabilities: Option<Vec<f64>>,
+    /// Formation: explicit (team size, diameters) pairs instead of the product robots x diameters.
+    pub teams: Option<Vec<TeamFile>>,
+    /// Formation: the activation cap of each run.
+    pub max_activations: Option<u64>,
+}
+
+/// One `[[teams]]` entry of a formation experiment: a team size and the diameters it runs on.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TeamFile {
+    /// Team size.
+    pub robots: u16,
+    /// Diameters in metres for this team size.
+    pub diameters: Vec<f64>,
 }
 
 /// `orchestrator sweep`'s flags.
 #[derive(Debug, Clone, Default, clap::Args)]
 pub struct SweepFlags {
+    /// `coverage` (default) or `formation`.
+    #[arg(long)]
+    pub mission: Option<String>,
     /// Maps: shipped names or file paths, comma-separated.
     #[arg(long, value_delimiter = ',')]
     pub maps: Option<Vec<String>>,
@@ -80,6 +105,42 @@ pub struct SweepFlags {
     /// Worker threads (default: the available cores).
     #[arg(long)]
     pub jobs: Option<usize>,
+    /// Formation: placement-circle diameters in metres, comma-separated.
+    #[arg(long, value_delimiter = ',', value_name = "METRES")]
+    pub diameters: Option<Vec<f64>>,
+    /// Formation: start placements, comma-separated.
+    #[arg(long, value_delimiter = ',')]
+    pub placements: Option<Vec<String>>,
+    /// Formation: DK's activation probabilities P_r, comma-separated.
+    #[arg(long, value_delimiter = ',')]
+    pub activation_probabilities: Option<Vec<f64>>,
+}
+
+/// The mission a sweep runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Mission {
+    /// Coverage (chapters 4 and 5): [`resolve`] and [`run`].
+    Coverage,
+    /// Uniform circle formation (chapter 3): [`super::formation`].
+    Formation,
+}
+
+/// The mission of a sweep: the flag, else the experiment's `mission` key, else coverage.
+pub fn mission(file: Option<&ExperimentFile>, flags: &SweepFlags) -> anyhow::Result<Mission> {
+    match flags.mission.as_deref().or(file.and_then(|f| f.mission.as_deref())) {
+        None | Some("coverage") => Ok(Mission::Coverage),
+        Some("formation") => Ok(Mission::Formation),
+        Some(other) => bail!("mission {other:?}: expected \"coverage\" or \"formation\""),
+    }
+}
+
+/// Refuses the first setting that is given but belongs to the other mission: `settings` pairs a
+/// flag or key name with whether it was given.
+pub(crate) fn refuse_other_mission(settings: &[(&str, bool)], other: &str, this: &str) -> anyhow::Result<()> {
+    if let Some((name, _)) = settings.iter().find(|(_, given)| *given) {
+        bail!("{name} is a {other} sweep setting; a {this} sweep does not use it");
+    }
+    Ok(())
 }
 
 /// The resolved axes of a sweep.
@@ -124,6 +185,23 @@ pub fn resolve(file: Option<(&Path, ExperimentFile)>, flags: &SweepFlags) -> any
         Some((path, file)) => (path.parent().map(Path::to_path_buf).unwrap_or_default(), file),
         None => (PathBuf::from("."), ExperimentFile::default()),
     };
+    if mission(Some(&file), flags)? != Mission::Coverage {
+        bail!("this is a formation sweep: resolve it with sweep::formation::resolve");
+    }
+    refuse_other_mission(
+        &[
+            ("--diameters", flags.diameters.is_some()),
+            ("--placements", flags.placements.is_some()),
+            ("--activation-probabilities", flags.activation_probabilities.is_some()),
+            ("diameters", file.diameters.is_some()),
+            ("placements", file.placements.is_some()),
+            ("activation_probabilities", file.activation_probabilities.is_some()),
+            ("teams", file.teams.is_some()),
+            ("max_activations", file.max_activations.is_some()),
+        ],
+        "formation",
+        "coverage",
+    )?;
     let failure_kind = match file.kind.as_deref() {
         None | Some("coverage") => false,
         Some("failure") => true,
@@ -243,28 +321,7 @@ pub fn run(experiment: &Experiment) -> anyhow::Result<SweepOutcome> {
             }
         }
     }
-    let bar = indicatif::ProgressBar::new(jobs.len() as u64);
-    bar.set_style(
-        indicatif::ProgressStyle::with_template("{elapsed_precise} [{bar:40}] {pos}/{len} runs ({per_sec}, eta {eta}) {msg}")
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-    );
-    let next = AtomicUsize::new(0);
-    let results: Mutex<Vec<Option<Result<Metrics, String>>>> = Mutex::new(vec![None; jobs.len()]);
-    std::thread::scope(|scope| {
-        for _ in 0..experiment.jobs.min(jobs.len()) {
-            scope.spawn(|| loop {
-                let index = next.fetch_add(1, Ordering::Relaxed);
-                let Some(job) = jobs.get(index) else { break };
-                let result = run_one(experiment, job, &terrains[&job.map]).map_err(|e| format!("{e:#}"));
-                if let Ok(mut results) = results.lock() {
-                    results[index] = Some(result);
-                }
-                bar.inc(1);
-            });
-        }
-    });
-    bar.finish_and_clear();
-    let results = results.into_inner().map_err(|_| anyhow::anyhow!("a sweep worker panicked"))?;
+    let results = run_parallel(&jobs, experiment.jobs, |job| run_one(experiment, job, &terrains[&job.map]).map_err(|e| format!("{e:#}")))?;
 
     let mut rows = Vec::with_capacity(jobs.len());
     let mut metrics_rows = Vec::with_capacity(jobs.len());
@@ -297,6 +354,33 @@ pub fn run(experiment: &Experiment) -> anyhow::Result<SweepOutcome> {
     let total_moves = metrics_rows.iter().filter_map(|(_, m, _)| m.as_ref()).map(|m| m.total_moves).sum();
     write_outputs(experiment, &rows, &metrics_rows, &comparisons, &problems)?;
     Ok(SweepOutcome { rows, comparisons, problems, total_moves })
+}
+
+/// Runs `work` on every job in up to `threads` worker threads, with a progress bar, and returns
+/// the results in job order; `None` marks a job that never ran. Both sweeps run through here.
+pub(crate) fn run_parallel<J: Sync, R: Send>(jobs: &[J], threads: usize, work: impl Fn(&J) -> R + Sync) -> anyhow::Result<Vec<Option<R>>> {
+    let bar = indicatif::ProgressBar::new(jobs.len() as u64);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{elapsed_precise} [{bar:40}] {pos}/{len} runs ({per_sec}, eta {eta}) {msg}")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    let next = AtomicUsize::new(0);
+    let results: Mutex<Vec<Option<R>>> = Mutex::new(jobs.iter().map(|_| None).collect());
+    std::thread::scope(|scope| {
+        for _ in 0..threads.max(1).min(jobs.len()) {
+            scope.spawn(|| loop {
+                let index = next.fetch_add(1, Ordering::Relaxed);
+                let Some(job) = jobs.get(index) else { break };
+                let result = work(job);
+                if let Ok(mut results) = results.lock() {
+                    results[index] = Some(result);
+                }
+                bar.inc(1);
+            });
+        }
+    });
+    bar.finish_and_clear();
+    results.into_inner().map_err(|_| anyhow::anyhow!("a sweep worker panicked"))
 }
 
 fn run_one(experiment: &Experiment, job: &Job, terrain: &Terrain) -> anyhow::Result<Metrics> {
@@ -431,7 +515,8 @@ fn runs_csv(runs: &[(Job, Option<Metrics>, Option<String>)]) -> String {
     text
 }
 
-fn csv_field(text: &str) -> String {
+/// A CSV field, quoted when it holds a comma, a quote or a line break.
+pub(crate) fn csv_field(text: &str) -> String {
     if text.contains([',', '"', '\n', '\r']) {
         format!("\"{}\"", text.replace('"', "\"\""))
     } else {
