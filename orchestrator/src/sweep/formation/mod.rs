@@ -273,7 +273,6 @@ impl Job {
             diameter: Some(self.team.diameter_m),
             seed: Some(self.seed),
             max_activations: experiment.max_activations,
-            out: Some(experiment.out.join("reproduce")),
             ..Overrides::default()
         }
     }
@@ -640,6 +639,23 @@ mod tests {
         assert_eq!(got, vec![(10, 1.5), (25, 3.0), (25, 4.0)]);
         let clash = SweepFlags { robots: Some(vec![5]), ..SweepFlags::default() };
         assert!(resolve(Some((Path::new("e.toml"), file)), &clash).unwrap_err().to_string().contains("drop --robots"));
+    }
+
+    #[test]
+    fn the_shipped_experiments_resolve() {
+        let read = |text: &str| -> ExperimentFile { toml::from_str(text).unwrap() };
+        let ch3 = read(include_str!("../../../../configs/experiments/thesis-ch3.toml"));
+        let ch3 = resolve(Some((Path::new("thesis-ch3.toml"), ch3)), &SweepFlags::default()).unwrap();
+        assert_eq!(ch3.run_count(), 1125);
+        let scale = read(include_str!("../../../../configs/experiments/formation-scale.toml"));
+        let scale = resolve(Some((Path::new("formation-scale.toml"), scale)), &SweepFlags::default()).unwrap();
+        let teams: Vec<(u16, f64)> = scale.teams.iter().map(|t| (t.robots, t.diameter_m)).collect();
+        assert_eq!(teams, vec![(10, 1.5), (25, 3.0), (100, 9.0)]);
+        // Three body widths between uniform neighbours: the arc 2πr/N is at least 4 x 0.07 m.
+        for team in &scale.teams {
+            assert!(std::f64::consts::PI * team.diameter_m / f64::from(team.robots) >= 4.0 * 0.07, "{team:?}");
+        }
+        assert_eq!(scale.run_count(), 3 * 3 * 5 * 3);
     }
 
     #[test]
