@@ -75,22 +75,35 @@ pub struct FormationSimulation {
     pub record_trajectory: bool,
 }
 
-/// The default angle tolerance of the nodes: half the convergence test's 0.02 rad, and well
-/// above what the floor's 2 mm arrival precision does to an angle on a 1 m circle (0.004 rad), so
-/// a robot never chases a correction its body cannot make.
+/// The largest default angle tolerance of the nodes (rad).
 pub const NODE_ANGLE_TOLERANCE_RAD: f64 = 0.001;
+
+/// The nodes' default angle tolerance for `robots` robots: [`NODE_ANGLE_TOLERANCE_RAD`], or the
+/// convergence test's angle tolerance over `robots` when that is smaller.
+///
+/// Why it shrinks with the team: a robot stops correcting once its own error is within the
+/// tolerance, a local rule, while the test is global. Errors just under the tolerance at every
+/// robot can add up along the ring into a slow wave of gaps, about `N · tolerance / 2` from the
+/// longest to the shortest gap, which with 0.001 rad passes the test's 0.02 rad from 25 robots
+/// (seen in the scale experiment: 42 of 135 runs of 25 and 100 robots stalled or ran into the cap).
+/// The bound stays above what the floor's 0.5 mm arrival precision does to an angle on the
+/// circles such teams need (0.0002 rad for 100 robots is 0.9 mm on a 9 m circle).
+pub fn default_node_tolerance(robots: usize, tolerance: &Tolerance) -> f64 {
+    NODE_ANGLE_TOLERANCE_RAD.min(tolerance.angle_rad / robots.max(1) as f64)
+}
 
 impl FormationSimulation {
     /// A run of `algorithm` from `starts` with the defaults of `orchestrator simulate`: 1 ms
-    /// messages, 20 ms physics steps, 500 ms failure detection, the default tolerance, caps of
+    /// messages, 20 ms physics steps, 500 ms failure detection, the default tolerances, caps of
     /// 100 000 activations and 20 000 world seconds.
     pub fn new(algorithm: FormationAlgorithm, starts: Vec<(RobotId, Point)>) -> Self {
+        let node_angle_tolerance_rad = default_node_tolerance(starts.len(), &Tolerance::default());
         FormationSimulation {
             algorithm,
             activation_probability: 0.5,
             starts,
             seed: 1,
-            node_angle_tolerance_rad: NODE_ANGLE_TOLERANCE_RAD,
+            node_angle_tolerance_rad,
             tolerance: Tolerance::default(),
             message_latency_ms: 1,
             physics_dt_ms: 20,
