@@ -248,45 +248,19 @@ async fn follow(
     let mut trace = TraceSink::create(&resolved.out.join("trace.jsonl"), started)?;
 
     // Start-up: every process reports ready.
-    let mut ready: BTreeSet<Endpoint> = BTreeSet::new();
     let team: Vec<Rank> = (0..resolved.robots).map(Rank).collect();
-    let mut expected: BTreeSet<Endpoint> = std::iter::once(Endpoint::World).chain(team.iter().map(|r| Endpoint::Robot(*r))).collect();
-    if fleet.planner.is_some() {
-        expected.insert(Endpoint::Planner);
-    }
-    let deadline = tokio::time::Instant::now()
-        + STARTUP_PATIENCE.max(Duration::from_secs(if resolved.remote_ranks.is_empty() { 0 } else { resolved.timeout_s }));
-    while ready.len() < expected.len() {
-        tokio::select! {
-            received = fleet.mailbox.recv() => match received {
-                Some(Ok(envelope)) => match envelope.message {
-                    Message::WorldToOrchestrator(world_to_orchestrator::Message::Ready { .. }) => { ready.insert(Endpoint::World); }
-                    Message::RobotToOrchestrator(robot_to_orchestrator::Message::Ready { node, pid }) => {
-                        if ready.insert(Endpoint::from(node)) {
-                            if let Peer::Robot(rank) = node {
-                                if resolved.remote_ranks.contains(&rank.0) {
-                                    fleet.remote_pids.insert(rank, pid);
-                                    fleet.write_fleet_json(&resolved.out)?;
-                                }
-                            }
-                        }
-                    }
-                    other => tracing::debug!(?other, "ignored during start-up"),
-                },
-                Some(Err(error)) => tracing::warn!(%error, "dropping a malformed frame"),
-                None => bail!("the orchestrator's inbox closed during start-up"),
-            },
-            _ = tokio::time::sleep(Duration::from_millis(200)) => {
-                if let Some(which) = fleet.exited_early() {
-                    bail!("{which} exited during start-up; see {}", resolved.out.join("logs").display());
+    let patience = STARTUP_PATIENCE.max(Duration::from_secs(if resolved.remote_ranks.is_empty() { 0 } else { resolved.timeout_s }));
+    fleet
+        .await_ready(&team, patience, &resolved.out.join("logs"), |fleet, node, pid| {
+            if let Peer::Robot(rank) = node {
+                if resolved.remote_ranks.contains(&rank.0) {
+                    fleet.remote_pids.insert(rank, pid);
+                    fleet.write_fleet_json(&resolved.out)?;
                 }
             }
-            _ = tokio::time::sleep_until(deadline) => {
-                let missing: Vec<String> = expected.iter().filter(|e| !ready.contains(e)).map(|e| e.name()).collect();
-                bail!("processes did not report ready within {} s: {}", STARTUP_PATIENCE.as_secs(), missing.join(", "));
-            }
-        }
-    }
+            Ok(())
+        })
+        .await?;
     let start = Start {
         algorithm: resolved.algorithm,
         params: resolved.params.clone(),
@@ -511,6 +485,51 @@ impl Fleet {
         let path = out.join("fleet.json");
         let text = serde_json::to_string_pretty(&entries).context("serialising fleet.json")?;
         std::fs::write(&path, text + "\n").with_context(|| format!("writing {}", path.display()))
+    }
+
+    /// Waits until the world, every robot of `team` and the planner (if any) have reported
+    /// ready; `on_node_ready` is called once per node as it does. Fails if a process exits or
+    /// `patience` runs out first, naming who is missing; `logs` is where to look.
+    pub(crate) async fn await_ready(
+        &mut self,
+        team: &[Rank],
+        patience: Duration,
+        logs: &Path,
+        mut on_node_ready: impl FnMut(&mut Fleet, Peer, u32) -> anyhow::Result<()>,
+    ) -> anyhow::Result<()> {
+        let mut expected: BTreeSet<Endpoint> = std::iter::once(Endpoint::World).chain(team.iter().map(|r| Endpoint::Robot(*r))).collect();
+        if self.planner.is_some() {
+            expected.insert(Endpoint::Planner);
+        }
+        let mut ready: BTreeSet<Endpoint> = BTreeSet::new();
+        let deadline = tokio::time::Instant::now() + patience;
+        while ready.len() < expected.len() {
+            tokio::select! {
+                received = self.mailbox.recv() => match received {
+                    Some(Ok(envelope)) => match envelope.message {
+                        Message::WorldToOrchestrator(world_to_orchestrator::Message::Ready { .. }) => { ready.insert(Endpoint::World); }
+                        Message::RobotToOrchestrator(robot_to_orchestrator::Message::Ready { node, pid }) => {
+                            if ready.insert(Endpoint::from(node)) {
+                                on_node_ready(self, node, pid)?;
+                            }
+                        }
+                        other => tracing::debug!(?other, "ignored during start-up"),
+                    },
+                    Some(Err(error)) => tracing::warn!(%error, "dropping a malformed frame"),
+                    None => bail!("the orchestrator's inbox closed during start-up"),
+                },
+                _ = tokio::time::sleep(Duration::from_millis(200)) => {
+                    if let Some(which) = self.exited_early() {
+                        bail!("{which} exited during start-up; see {}", logs.display());
+                    }
+                }
+                _ = tokio::time::sleep_until(deadline) => {
+                    let missing: Vec<String> = expected.iter().filter(|e| !ready.contains(e)).map(|e| e.name()).collect();
+                    bail!("processes did not report ready within {} s: {}", patience.as_secs(), missing.join(", "));
+                }
+            }
+        }
+        Ok(())
     }
 
     /// The first process that has already exited, if any.

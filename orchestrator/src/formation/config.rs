@@ -190,7 +190,9 @@ pub fn resolve(file: ConfigFile, flags: &Overrides, default_out: &str) -> Result
         bind: flags.bind.clone().or(file.bind).unwrap_or_else(|| "127.0.0.1".into()),
         speedup,
         tolerance,
-        node_angle_tolerance_rad: formation.node_angle_tolerance_rad.unwrap_or_else(|| default_node_tolerance(usize::from(robots), &tolerance)),
+        node_angle_tolerance_rad: formation
+            .node_angle_tolerance_rad
+            .unwrap_or_else(|| default_node_tolerance(usize::from(robots), &tolerance)),
         max_activations: flags.max_activations.or(formation.max_activations).unwrap_or(100_000),
         max_time_s: formation.max_time_s.unwrap_or(20_000.0),
         timeout_s: flags.timeout_s.or(file.timeout_s).unwrap_or(300),

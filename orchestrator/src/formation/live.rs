@@ -172,34 +172,7 @@ struct Followed {
 
 async fn follow(fleet: &mut Fleet, resolved: &FormationResolved, team: &[Rank], quiet: bool) -> anyhow::Result<Followed> {
     // Start-up: every process reports ready.
-    let mut expected: BTreeSet<Endpoint> = std::iter::once(Endpoint::World).chain(team.iter().map(|r| Endpoint::Robot(*r))).collect();
-    if fleet.planner.is_some() {
-        expected.insert(Endpoint::Planner);
-    }
-    let mut ready: BTreeSet<Endpoint> = BTreeSet::new();
-    let deadline = tokio::time::Instant::now() + STARTUP_PATIENCE;
-    while ready.len() < expected.len() {
-        tokio::select! {
-            received = fleet.mailbox.recv() => match received {
-                Some(Ok(envelope)) => match envelope.message {
-                    Message::WorldToOrchestrator(world_to_orchestrator::Message::Ready { .. }) => { ready.insert(Endpoint::World); }
-                    Message::RobotToOrchestrator(robot_to_orchestrator::Message::Ready { node, .. }) => { ready.insert(Endpoint::from(node)); }
-                    other => tracing::debug!(?other, "ignored during start-up"),
-                },
-                Some(Err(error)) => tracing::warn!(%error, "dropping a malformed frame"),
-                None => bail!("the orchestrator's inbox closed during start-up"),
-            },
-            _ = tokio::time::sleep(Duration::from_millis(200)) => {
-                if let Some(which) = fleet.exited_early() {
-                    bail!("{which} exited during start-up; see {}", resolved.out.join("logs").display());
-                }
-            }
-            _ = tokio::time::sleep_until(deadline) => {
-                let missing: Vec<String> = expected.iter().filter(|e| !ready.contains(e)).map(|e| e.name()).collect();
-                bail!("processes did not report ready within {} s: {}", STARTUP_PATIENCE.as_secs(), missing.join(", "));
-            }
-        }
-    }
+    fleet.await_ready(team, STARTUP_PATIENCE, &resolved.out.join("logs"), |_, _, _| Ok(())).await?;
     let start = FormationStart {
         algorithm: resolved.algorithm,
         activation_probability: resolved.activation_probability,
