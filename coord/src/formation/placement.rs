@@ -13,6 +13,9 @@
 //!   robots packed 1.1 separations apart, at random angles;
 //! - `scattered`: as described above.
 //!
+//! Two robots, whatever the placement, stand at the ends of a diameter (the only way two points
+//! have the circle as their SEC).
+//!
 //! Bodies are 7 cm e-pucks; every placement keeps at least [`MIN_SEPARATION_M`] between centres
 //! (a body width of clearance), drawing uniformly among such placements (angles: the spacing
 //! transform of sorted uniform draws; scattered: rejection sampling).
@@ -107,6 +110,8 @@ pub fn place(placement: Placement, robots: usize, diameter_m: f64, seed: u64) ->
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let offset = rng.random_range(0.0..TAU);
     let angles: Vec<f64> = match placement {
+        // Two robots are on their SEC only at the ends of a diameter, whatever the placement.
+        _ if robots == 2 => vec![0.0, PI],
         Placement::Best => {
             let gap = TAU / n;
             let mut angles: Vec<f64> = (0..robots).map(|i| gap * i as f64).collect();
@@ -261,6 +266,14 @@ mod tests {
         assert!(gaps(&best) < 1.5 * TAU / 10.0);
         let worst = place(Placement::Worst, 9, 2.0, 3).unwrap();
         assert!(gaps(&worst) > TAU * 0.2, "clusters leave long empty arcs");
+    }
+
+    #[test]
+    fn two_robots_are_placed_on_a_diameter() {
+        for placement in Placement::ALL {
+            let points = place(placement, 2, 1.0, 7).unwrap();
+            assert!((points[0].1 + points[1].1.coords).coords.norm() < 1e-9, "{placement:?}: {points:?}");
+        }
     }
 
     #[test]

@@ -153,6 +153,12 @@ pub fn resolve(file: ConfigFile, flags: &Overrides, default_out: &str) -> Result
         return Err(ConfigError::Invalid(format!("a formation needs at least 2 robots, got {robots}")));
     }
     let robots = u16::try_from(robots).map_err(|_| ConfigError::Invalid(format!("{robots} robots is too many")))?;
+    if algorithm.leader(&[Rank(0)]).is_some() && robots < 3 {
+        return Err(ConfigError::Invalid(format!(
+            "{} needs at least 3 robots (a leader and two followers to form a circle), got {robots}",
+            algorithm.name()
+        )));
+    }
     let tolerance = Tolerance {
         angle_rad: formation.angle_tolerance_rad.unwrap_or(Tolerance::default().angle_rad),
         radius_fraction: formation.radius_tolerance.unwrap_or(Tolerance::default().radius_fraction),
@@ -286,6 +292,10 @@ mod tests {
         assert!(resolve(ConfigFile::default(), &bad, "o").unwrap_err().to_string().contains("unknown formation algorithm"));
         let bad = Overrides { robots: Some(40), ..flags() };
         assert!(resolve(ConfigFile::default(), &bad, "o").unwrap_err().to_string().contains("do not fit"));
+        let bad = Overrides { algorithm: Some("leader".into()), robots: Some(2), ..flags() };
+        assert!(resolve(ConfigFile::default(), &bad, "o").unwrap_err().to_string().contains("at least 3 robots"));
+        let two = Overrides { algorithm: Some("dk".into()), robots: Some(2), ..flags() };
+        assert_eq!(resolve(ConfigFile::default(), &two, "o").unwrap().positions.len(), 2);
         let bad = Overrides { kills: vec!["1@later".into()], ..flags() };
         assert!(resolve(ConfigFile::default(), &bad, "o").unwrap_err().to_string().contains("ROBOT@converged"));
     }
