@@ -126,6 +126,15 @@ fn a_robot_removed_after_convergence_leaves_a_uniform_circle_of_the_rest() {
             let removed_at = outcome.removed[0].1;
             assert!(outcome.first_converged_s.is_some_and(|t| t <= removed_at));
             assert!(outcome.time_s > removed_at, "the survivors moved again after the removal");
+            if algorithm == FormationAlgorithm::State {
+                // Once the survivors know (the detection delay), the ring of N-1 excludes its new
+                // neighbours too: robot 2's two neighbours are now adjacent.
+                let survivors: Vec<(Rank, Point)> = setup.starts.iter().copied().filter(|(id, _)| *id != Rank(2)).collect();
+                let after: Vec<_> = outcome.spans.iter().copied().filter(|s| s.start_s >= removed_at + 0.5).collect();
+                assert!(after.iter().any(|s| s.moved), "n={n}: the survivors moved");
+                let overlapping = overlapping_pairs(&after);
+                assert!(overlapping.is_disjoint(&ring_pairs(&survivors)), "n={n}: new neighbours active together: {overlapping:?}");
+            }
         }
     }
 }
