@@ -170,15 +170,7 @@ pub async fn run(resolved: &Resolved, quiet: bool) -> anyhow::Result<Metrics> {
     let world = spawn(world_cmd, &logs.join("world-server.log")).context("starting world-server")?;
     let mut fleet = Fleet::new(mailbox, world, resolved.transport, "coverage-planner");
     if let Some(planner_bin) = &planner_bin {
-        let mut cmd = Command::new(planner_bin);
-        cmd.args(&transport_args);
-        match spawn(cmd, &logs.join("coverage-planner.log")) {
-            Ok(spawned) => fleet.planner = Some(spawned),
-            Err(error) => {
-                fleet.shutdown().await;
-                return Err(error.context("starting coverage-planner"));
-            }
-        }
+        fleet.start_planner(planner_bin, &transport_args, &logs).await?;
     }
     for r in 0..resolved.robots {
         if resolved.remote_ranks.contains(&r) {
@@ -189,17 +181,7 @@ pub async fn run(resolved: &Resolved, quiet: bool) -> anyhow::Result<Metrics> {
             );
             continue;
         }
-        let mut cmd = Command::new(&robot_bin);
-        cmd.arg("--rank").arg(r.to_string()).args(&transport_args);
-        match spawn(cmd, &logs.join(format!("robot-{r}.log"))) {
-            Ok(spawned) => {
-                fleet.robots.insert(Rank(r), spawned);
-            }
-            Err(error) => {
-                fleet.shutdown().await;
-                return Err(error.context(format!("starting robot-node {r}")));
-            }
-        }
+        fleet.start_robot(&robot_bin, Rank(r), &transport_args, &logs).await?;
     }
     fleet.write_fleet_json(out)?;
     if !quiet {
@@ -459,6 +441,39 @@ impl Fleet {
     /// A fleet of the world alone, so far.
     pub(crate) fn new(mailbox: Mailbox, world: Spawned, transport: TransportKind, planner_role: &'static str) -> Fleet {
         Fleet { mailbox, world, planner: None, planner_role, robots: BTreeMap::new(), remote_pids: BTreeMap::new(), transport }
+    }
+
+    /// Starts the central process (`bin`, logging to `logs/<role>.log`); on failure stops the
+    /// fleet started so far.
+    pub(crate) async fn start_planner(&mut self, bin: &Path, transport_args: &[String], logs: &Path) -> anyhow::Result<()> {
+        let mut cmd = Command::new(bin);
+        cmd.args(transport_args);
+        match spawn(cmd, &logs.join(format!("{}.log", self.planner_role))) {
+            Ok(spawned) => {
+                self.planner = Some(spawned);
+                Ok(())
+            }
+            Err(error) => {
+                self.shutdown().await;
+                Err(error.context(format!("starting {}", self.planner_role)))
+            }
+        }
+    }
+
+    /// Starts robot `rank`'s node; on failure stops the fleet started so far.
+    pub(crate) async fn start_robot(&mut self, bin: &Path, rank: Rank, transport_args: &[String], logs: &Path) -> anyhow::Result<()> {
+        let mut cmd = Command::new(bin);
+        cmd.arg("--rank").arg(rank.0.to_string()).args(transport_args);
+        match spawn(cmd, &logs.join(format!("robot-{}.log", rank.0))) {
+            Ok(spawned) => {
+                self.robots.insert(rank, spawned);
+                Ok(())
+            }
+            Err(error) => {
+                self.shutdown().await;
+                Err(error.context(format!("starting robot-node {rank}")))
+            }
+        }
     }
 
     pub(crate) fn send(&self, to: Endpoint, message: Message) {

@@ -71,28 +71,10 @@ pub async fn run(resolved: &FormationResolved, quiet: bool) -> anyhow::Result<(F
     let world = spawn(world_cmd, &logs.join("world-server.log")).context("starting world-server")?;
     let mut fleet = Fleet::new(mailbox, world, resolved.transport, "formation-clock");
     if let Some(clock_bin) = &clock_bin {
-        let mut cmd = Command::new(clock_bin);
-        cmd.args(&transport_args);
-        match spawn(cmd, &logs.join("formation-clock.log")) {
-            Ok(spawned) => fleet.planner = Some(spawned),
-            Err(error) => {
-                fleet.shutdown().await;
-                return Err(error.context("starting formation-clock"));
-            }
-        }
+        fleet.start_planner(clock_bin, &transport_args, &logs).await?;
     }
     for rank in &team {
-        let mut cmd = Command::new(&robot_bin);
-        cmd.arg("--rank").arg(rank.0.to_string()).args(&transport_args);
-        match spawn(cmd, &logs.join(format!("robot-{}.log", rank.0))) {
-            Ok(spawned) => {
-                fleet.robots.insert(*rank, spawned);
-            }
-            Err(error) => {
-                fleet.shutdown().await;
-                return Err(error.context(format!("starting robot-node {rank}")));
-            }
-        }
+        fleet.start_robot(&robot_bin, *rank, &transport_args, &logs).await?;
     }
     fleet.write_fleet_json(out)?;
     if !quiet {
