@@ -22,42 +22,75 @@ fn formation(command: &str, args: &[&str], label: &str) -> (serde_json::Value, s
     (metrics_of(&output), out, output.status.success())
 }
 
-/// Activation spans `(robot, start_us, end_us)` read back from a live `trace.jsonl`, paired per
-/// robot in the order its events arrived; and the ring of the start positions (angular order).
+/// What a live `trace.jsonl` shows, read back independently of the orchestrator's own checks.
+struct LiveTrace {
+    /// `(robot, start_us, end_us)` of every activation, paired per robot in the order its events
+    /// arrived.
+    spans: Vec<Span>,
+    /// The robots in angular order around the origin at the start (the placement circle's centre).
+    ring: Vec<u64>,
+    /// The orchestrator's wall stamp of the first removal, if any.
+    removed_us: Option<u64>,
+}
+
 /// `(robot, start_us, end_us)`.
 type Span = (u64, u64, u64);
 
-fn trace_spans(out: &std::path::Path) -> (Vec<Span>, BTreeSet<(u64, u64)>) {
-    let text = std::fs::read_to_string(out.join("trace.jsonl")).unwrap();
-    let lines: Vec<serde_json::Value> = text.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
-    let mut open: BTreeMap<u64, u64> = BTreeMap::new();
-    let mut spans = Vec::new();
-    let mut ring = BTreeSet::new();
-    for line in &lines {
-        let robot = line["robot"].as_u64();
-        match line["event"].as_str().unwrap() {
-            "activation_started" => {
-                open.insert(robot.unwrap(), line["wall_us"].as_u64().expect("live events carry wall stamps"));
+impl LiveTrace {
+    fn read(out: &std::path::Path) -> LiveTrace {
+        let text = std::fs::read_to_string(out.join("trace.jsonl")).unwrap();
+        let lines: Vec<serde_json::Value> = text.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+        let mut open: BTreeMap<u64, u64> = BTreeMap::new();
+        let mut trace = LiveTrace { spans: Vec::new(), ring: Vec::new(), removed_us: None };
+        for line in &lines {
+            let robot = line["robot"].as_u64();
+            match line["event"].as_str().unwrap() {
+                "activation_started" => {
+                    open.insert(robot.unwrap(), line["wall_us"].as_u64().expect("live events carry wall stamps"));
+                }
+                "activation_ended" => {
+                    let start = open.remove(&robot.unwrap()).expect("an end follows its start");
+                    trace.spans.push((robot.unwrap(), start, line["wall_us"].as_u64().unwrap()));
+                }
+                "positions" if trace.ring.is_empty() => {
+                    let mut by_angle: Vec<(f64, u64)> = line["robots"]
+                        .as_array()
+                        .unwrap()
+                        .iter()
+                        .map(|r| (r[2].as_f64().unwrap().atan2(r[1].as_f64().unwrap()), r[0].as_u64().unwrap()))
+                        .collect();
+                    by_angle.sort_by(|a, b| a.0.total_cmp(&b.0));
+                    trace.ring = by_angle.into_iter().map(|(_, id)| id).collect();
+                }
+                "removed" if trace.removed_us.is_none() => trace.removed_us = line["wall_us"].as_u64(),
+                _ => {}
             }
-            "activation_ended" => {
-                let start = open.remove(&robot.unwrap()).expect("an end follows its start");
-                spans.push((robot.unwrap(), start, line["wall_us"].as_u64().unwrap()));
-            }
-            "positions" if ring.is_empty() => {
-                let mut by_angle: Vec<(f64, u64)> = line["robots"]
-                    .as_array()
-                    .unwrap()
-                    .iter()
-                    .map(|r| (r[2].as_f64().unwrap().atan2(r[1].as_f64().unwrap()), r[0].as_u64().unwrap()))
-                    .collect();
-                by_angle.sort_by(|a, b| a.0.total_cmp(&b.0));
-                let n = by_angle.len();
-                ring = (0..n).map(|i| (by_angle[i].1.min(by_angle[(i + 1) % n].1), by_angle[i].1.max(by_angle[(i + 1) % n].1))).collect();
-            }
-            _ => {}
         }
+        trace
     }
-    (spans, ring)
+
+    /// Neighbour pairs of the start's ring without `gone`.
+    fn ring_pairs(&self, gone: &[u64]) -> BTreeSet<(u64, u64)> {
+        let ring: Vec<u64> = self.ring.iter().copied().filter(|id| !gone.contains(id)).collect();
+        let n = ring.len();
+        (0..n).map(|i| (ring[i].min(ring[(i + 1) % n]), ring[i].max(ring[(i + 1) % n]))).collect()
+    }
+
+    /// Pairs of `neighbours` whose activations overlapped, among spans starting at or after
+    /// `from_us`.
+    fn neighbour_overlaps(&self, neighbours: &BTreeSet<(u64, u64)>, from_us: u64) -> Vec<(Span, Span)> {
+        let spans: Vec<&Span> = self.spans.iter().filter(|s| s.1 >= from_us).collect();
+        let mut found = Vec::new();
+        for (i, a) in spans.iter().enumerate() {
+            for b in &spans[i + 1..] {
+                let pair = (a.0.min(b.0), a.0.max(b.0));
+                if a.1 < b.2 && b.1 < a.2 && neighbours.contains(&pair) {
+                    found.push((**a, **b));
+                }
+            }
+        }
+        found
+    }
 }
 
 #[test]
@@ -102,15 +135,10 @@ fn every_formation_algorithm_converges_live_with_5_and_12_robots() {
             assert_eq!(roles.iter().any(|r| r == "formation-clock"), algorithm == "dk", "{roles:?}");
             if algorithm == "state" {
                 // The trace, read back independently: no two ring neighbours were ever active at once.
-                let (spans, ring) = trace_spans(&out);
-                assert_eq!(spans.len() as u64, activations, "every activation is in the trace, start and end");
-                for (i, a) in spans.iter().enumerate() {
-                    for b in &spans[i + 1..] {
-                        let pair = (a.0.min(b.0), a.0.max(b.0));
-                        let overlap = a.1 < b.2 && b.1 < a.2;
-                        assert!(!(overlap && ring.contains(&pair)), "{reproduce}: neighbours {pair:?} active together: {a:?} {b:?}");
-                    }
-                }
+                let trace = LiveTrace::read(&out);
+                assert_eq!(trace.spans.len() as u64, activations, "every activation is in the trace, start and end");
+                let overlaps = trace.neighbour_overlaps(&trace.ring_pairs(&[]), 0);
+                assert!(overlaps.is_empty(), "{reproduce}: ring neighbours active together: {overlaps:?}");
                 assert_eq!(metrics["neighbour_overlaps"], 0);
             }
             assert_fleet_gone(&out);
@@ -146,6 +174,15 @@ fn a_robot_killed_once_the_circle_stands_leaves_a_uniform_circle_of_the_rest() {
         assert_eq!(metrics["final_ids"], serde_json::json!([0, 1, 3, 4, 5]));
         assert!(metrics["max_angle_error_rad"].as_f64().unwrap() <= 0.02);
         assert!(metrics["max_time_s"].as_f64().unwrap() > removed[0]["at_s"].as_f64().unwrap());
+        if algorithm == "state" {
+            // A second after the world noticed (the survivors' own timeouts are as long), the
+            // ring of five excludes its new neighbours, robot 2's two, as well.
+            let trace = LiveTrace::read(&out);
+            let from = trace.removed_us.expect("the removal is stamped") + 1_000_000;
+            assert!(trace.spans.iter().any(|s| s.1 >= from), "the survivors were active after the removal");
+            let overlaps = trace.neighbour_overlaps(&trace.ring_pairs(&[2]), from);
+            assert!(overlaps.is_empty(), "new ring neighbours active together: {overlaps:?}");
+        }
         assert_fleet_gone(&out);
     }
 }

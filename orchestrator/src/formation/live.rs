@@ -253,7 +253,8 @@ async fn follow(fleet: &mut Fleet, resolved: &FormationResolved, team: &[Rank], 
                         kill_now.extend(due);
                     }
                     Message::WorldToOrchestrator(world_to_orchestrator::Message::Removed { rank, time_s }) => {
-                        trace.push(FormationTraceLine::Removed { t_s: time_s, robot: rank.0 });
+                        let wall_us = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_micros() as u64).ok();
+                        trace.push(FormationTraceLine::Removed { t_s: time_s, robot: rank.0, wall_us });
                         removed.push((rank, time_s));
                         if !quiet {
                             println!("the world removed robot {rank}'s body at {time_s:.1} world s");

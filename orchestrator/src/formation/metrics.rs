@@ -211,6 +211,10 @@ pub enum FormationTraceLine {
         t_s: f64,
         /// The robot.
         robot: u16,
+        /// Live runs: the orchestrator's wall-clock stamp when it learnt of the removal (µs since
+        /// the Unix epoch).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        wall_us: Option<u64>,
     },
     /// The true positions after a change of the CSC.
     Positions {

@@ -115,7 +115,7 @@ pub fn trace_of(run: &FormationRun) -> Vec<FormationTraceLine> {
         }
     }
     for (robot, t_s) in &run.removed {
-        lines.push((*t_s, 0, FormationTraceLine::Removed { t_s: *t_s, robot: robot.0 }));
+        lines.push((*t_s, 0, FormationTraceLine::Removed { t_s: *t_s, robot: robot.0, wall_us: None }));
     }
     for (t_s, positions) in &run.trajectory {
         lines.push((
