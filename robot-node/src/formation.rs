@@ -184,6 +184,12 @@ impl FormationHost {
             match peer {
                 Some(rank) => {
                     tracing::warn!(%rank, "peer silent for the failure timeout: dead");
+                    let robot = match self.me {
+                        Peer::Robot(me) => Some(me),
+                        Peer::Planner => None,
+                    };
+                    let report = robot_to_orchestrator::Message::FormationPeerDead { robot, peer: rank, wall_us: wall_us() };
+                    self.send(Endpoint::Orchestrator, Message::RobotToOrchestrator(report));
                     let now = self.now();
                     self.node.handle_peer_removed(now, rank);
                 }

@@ -31,6 +31,8 @@ struct LiveTrace {
     ring: Vec<u64>,
     /// The orchestrator's wall stamp of the first removal, if any.
     removed_us: Option<u64>,
+    /// `(node, dead peer, wall stamp)` of every death a robot node declared.
+    deaths: Vec<(u64, u64, u64)>,
 }
 
 /// `(robot, start_us, end_us)`.
@@ -41,7 +43,7 @@ impl LiveTrace {
         let text = std::fs::read_to_string(out.join("trace.jsonl")).unwrap();
         let lines: Vec<serde_json::Value> = text.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
         let mut open: BTreeMap<u64, u64> = BTreeMap::new();
-        let mut trace = LiveTrace { spans: Vec::new(), ring: Vec::new(), removed_us: None };
+        let mut trace = LiveTrace { spans: Vec::new(), ring: Vec::new(), removed_us: None, deaths: Vec::new() };
         for line in &lines {
             let robot = line["robot"].as_u64();
             match line["event"].as_str().unwrap() {
@@ -63,6 +65,11 @@ impl LiveTrace {
                     trace.ring = by_angle.into_iter().map(|(_, id)| id).collect();
                 }
                 "removed" if trace.removed_us.is_none() => trace.removed_us = line["wall_us"].as_u64(),
+                "peer_dead" => {
+                    if let Some(node) = robot {
+                        trace.deaths.push((node, line["peer"].as_u64().unwrap(), line["wall_us"].as_u64().unwrap()));
+                    }
+                }
                 _ => {}
             }
         }
@@ -174,12 +181,20 @@ fn a_robot_killed_once_the_circle_stands_leaves_a_uniform_circle_of_the_rest() {
         assert_eq!(metrics["final_ids"], serde_json::json!([0, 1, 3, 4, 5]));
         assert!(metrics["max_angle_error_rad"].as_f64().unwrap() <= 0.02);
         assert!(metrics["max_time_s"].as_f64().unwrap() > removed[0]["at_s"].as_f64().unwrap());
+        let trace = LiveTrace::read(&out);
+        let removed_us = trace.removed_us.expect("the removal is stamped");
+        assert!(trace.spans.iter().any(|s| s.1 >= removed_us), "the survivors were active after the removal");
+        // Every survivor noticed the death itself, by the silence of robot 2's heartbeat.
+        let noticed: BTreeSet<u64> = trace.deaths.iter().filter(|(_, peer, _)| *peer == 2).map(|(node, _, _)| *node).collect();
+        assert_eq!(noticed, [0, 1, 3, 4, 5].into_iter().collect(), "{:?}", trace.deaths);
         if algorithm == "state" {
-            // A second after the world noticed (the survivors' own timeouts are as long), the
-            // ring of five excludes its new neighbours, robot 2's two, as well.
-            let trace = LiveTrace::read(&out);
-            let from = trace.removed_us.expect("the removal is stamped") + 1_000_000;
-            assert!(trace.spans.iter().any(|s| s.1 >= from), "the survivors were active after the removal");
+            // Once both of robot 2's neighbours have noticed, they are neighbours of each other,
+            // and the ring of five excludes them too.
+            let ring = &trace.ring;
+            let at = ring.iter().position(|id| *id == 2).unwrap();
+            let neighbours = [ring[(at + ring.len() - 1) % ring.len()], ring[(at + 1) % ring.len()]];
+            let from =
+                trace.deaths.iter().filter(|(node, peer, _)| *peer == 2 && neighbours.contains(node)).map(|(_, _, t)| *t).max().unwrap();
             let overlaps = trace.neighbour_overlaps(&trace.ring_pairs(&[2]), from);
             assert!(overlaps.is_empty(), "new ring neighbours active together: {overlaps:?}");
         }

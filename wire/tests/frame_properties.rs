@@ -296,6 +296,11 @@ fn robot_to_orchestrator_message() -> impl Strategy<Value = robot_to_orchestrato
         (peer(), node_event()).prop_map(|(node, event)| robot_to_orchestrator::Message::Event { node, event }),
         (option::of(rank()), formation_event(), any::<u64>())
             .prop_map(|(robot, event, wall_us)| robot_to_orchestrator::Message::Formation { robot, event, wall_us }),
+        (option::of(rank()), rank(), any::<u64>()).prop_map(|(robot, peer, wall_us)| robot_to_orchestrator::Message::FormationPeerDead {
+            robot,
+            peer,
+            wall_us
+        }),
     ]
 }
 
@@ -417,7 +422,7 @@ fn every_variant_has_a_strategy(from: Endpoint, message: &Message) {
             | world_to_robot::Message::Arrived { .. } => {}
         },
         Message::RobotToOrchestrator(m) => match m {
-            robot_to_orchestrator::Message::Ready { .. } => {}
+            robot_to_orchestrator::Message::Ready { .. } | robot_to_orchestrator::Message::FormationPeerDead { .. } => {}
             robot_to_orchestrator::Message::Formation { event, .. } => match event {
                 FormationEvent::ActivationStarted | FormationEvent::ActivationEnded { .. } | FormationEvent::TickSent { .. } => {}
             },

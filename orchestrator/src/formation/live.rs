@@ -225,6 +225,10 @@ async fn follow(fleet: &mut Fleet, resolved: &FormationResolved, team: &[Rank], 
                         }
                     }
                     Message::RobotToOrchestrator(robot_to_orchestrator::Message::Formation { robot: None, .. }) => {}
+                    Message::RobotToOrchestrator(robot_to_orchestrator::Message::FormationPeerDead { robot, peer, wall_us }) => {
+                        let t_s = wall_us.saturating_sub(mission_start_us) as f64 / 1e6 * resolved.speedup;
+                        trace.push(FormationTraceLine::PeerDead { t_s, robot: robot.map(|r| r.0), peer: peer.0, wall_us });
+                    }
                     Message::WorldToOrchestrator(world_to_orchestrator::Message::Poses { time_s, at_rest, robots }) => {
                         world_s = world_s.max(time_s);
                         let changed = robots.iter().map(|(id, [x, y])| (*id, Point::new(*x, *y))).collect::<Vec<_>>();

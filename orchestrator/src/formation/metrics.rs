@@ -205,6 +205,17 @@ pub enum FormationTraceLine {
         /// The orchestrator's wall-clock stamp of the kill (µs since the Unix epoch).
         wall_us: u64,
     },
+    /// Live runs: a node declared a peer dead (its heartbeat fell silent).
+    PeerDead {
+        /// World seconds (from the node's wall stamp).
+        t_s: f64,
+        /// The node that noticed (`None`: DK's clock).
+        robot: Option<u16>,
+        /// The dead peer.
+        peer: u16,
+        /// The node's wall-clock stamp (µs since the Unix epoch).
+        wall_us: u64,
+    },
     /// A robot's body left the floor (it died).
     Removed {
         /// World seconds.

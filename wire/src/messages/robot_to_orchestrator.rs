@@ -31,4 +31,14 @@ pub enum Message {
         /// The stamp.
         wall_us: u64,
     },
+    /// Formation: this node declared a peer dead (silent for the failure timeout), with the
+    /// wall stamp (µs since the Unix epoch) at which it did.
+    FormationPeerDead {
+        /// The node, or `None` for DK's clock.
+        robot: Option<coord::coverage::Rank>,
+        /// The dead peer.
+        peer: coord::coverage::Rank,
+        /// The stamp.
+        wall_us: u64,
+    },
 }
