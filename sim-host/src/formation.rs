@@ -16,7 +16,7 @@
 use std::collections::{BTreeMap, BTreeSet};
 
 use coord::formation::convergence::{check, Check, Tolerance};
-use coord::formation::geometry::Point;
+use coord::formation::geometry::{Frame, Point};
 use coord::formation::node::{
     formation_clock, formation_robot, FormationAlgorithm, FormationEvent, FormationMessage, FormationNode, FormationOutput, FormationPeer,
     FormationSetup, LocalView, RobotId,
@@ -200,7 +200,6 @@ struct Host {
     robots: BTreeMap<RobotId, Box<dyn FormationNode>>,
     clock: Option<Box<dyn FormationNode>>,
     stage: Stage,
-    seed: u64,
     now_ms: u64,
     seq: u64,
     latency_ms: u64,
@@ -208,12 +207,15 @@ struct Host {
     activations: BTreeMap<RobotId, u64>,
     open_spans: BTreeMap<RobotId, usize>,
     spans: Vec<ActivationSpan>,
+    /// Each robot's local frame, drawn once.
+    frames: BTreeMap<RobotId, Frame>,
 }
 
 impl Host {
-    fn view_of(&self, id: RobotId) -> LocalView {
-        let frame = robot_frame(self.seed, id);
-        LocalView { me: id, robots: self.stage.published().iter().map(|(r, p)| (*r, frame.to_local(p))).collect() }
+    /// Robot `id`'s view of the published CSC `csc`.
+    fn view_of(&self, id: RobotId, csc: &[(RobotId, Point)]) -> LocalView {
+        let frame = self.frames.get(&id).copied().unwrap_or_else(Frame::identity);
+        LocalView { me: id, robots: csc.iter().map(|(r, p)| (*r, frame.to_local(p))).collect() }
     }
 
     fn schedule(&mut self, at_ms: u64, event: Event) {
@@ -251,7 +253,7 @@ impl Host {
         match (from, output) {
             (_, FormationOutput::Send { to, message }) => self.schedule(now + self.latency_ms, Event::Deliver { to, from, message }),
             (FormationPeer::Robot(id), FormationOutput::MoveTo(local)) => {
-                let goal = robot_frame(self.seed, id).to_global(&local);
+                let goal = self.frames.get(&id).copied().unwrap_or_else(Frame::identity).to_global(&local);
                 if self.stage.set_goal(id, goal).is_err() {
                     // A goal off the floor (or not finite): the body stays, and the activation
                     // ends as an arrival where it stands.
@@ -277,9 +279,10 @@ impl Host {
     }
 
     fn publish(&mut self) {
+        let csc = self.stage.published();
         let ids: Vec<RobotId> = self.robots.keys().copied().collect();
         for id in ids {
-            let view = self.view_of(id);
+            let view = self.view_of(id, &csc);
             if let Some(robot) = self.robots.get_mut(&id) {
                 robot.handle_view(Millis(self.now_ms), view);
             }
@@ -325,7 +328,6 @@ pub fn simulate_formation(setup: &FormationSimulation) -> Result<FormationRun, F
         robots,
         clock,
         stage,
-        seed: setup.seed,
         now_ms: 0,
         seq: 0,
         latency_ms: setup.message_latency_ms,
@@ -333,14 +335,16 @@ pub fn simulate_formation(setup: &FormationSimulation) -> Result<FormationRun, F
         activations: team.iter().map(|id| (*id, 0)).collect(),
         open_spans: BTreeMap::new(),
         spans: Vec::new(),
+        frames: team.iter().map(|id| (*id, robot_frame(setup.seed, *id))).collect(),
     };
     let mut trajectory = Vec::new();
     if setup.record_trajectory {
         trajectory.push((0.0, host.stage.true_positions()));
     }
+    let csc = host.stage.published();
     let ids: Vec<RobotId> = host.robots.keys().copied().collect();
     for id in ids {
-        let view = host.view_of(id);
+        let view = host.view_of(id, &csc);
         if let Some(robot) = host.robots.get_mut(&id) {
             robot.handle_start(Millis(0), view);
         }
