@@ -109,6 +109,11 @@ pub async fn run(resolved: &FormationResolved, quiet: bool) -> anyhow::Result<(F
     Ok((metrics, followed.trace))
 }
 
+/// The wall clock in µs since the Unix epoch, the unit of the nodes' event stamps.
+fn now_wall_us() -> u64 {
+    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_micros() as u64).unwrap_or(0)
+}
+
 /// Activation spans from a live trace, timed by the nodes' wall-clock stamps. Each robot's
 /// events arrive in the order it emitted them (one channel per sender), so its spans are paired
 /// in arrival order; a silent activation starts and ends at one stamp.
@@ -186,7 +191,8 @@ async fn follow(fleet: &mut Fleet, resolved: &FormationResolved, team: &[Rank], 
     let mut removed: Vec<(RobotId, f64)> = Vec::new();
     // Node events carry wall stamps; their `t_s` is the world time they correspond to, at the
     // world's pace (the world's clock starts a moment later, with its StartFormation).
-    let mission_start_us = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_micros() as u64).unwrap_or(0);
+    let mission_start_us = now_wall_us();
+    let world_of = |wall_us: u64| wall_us.saturating_sub(mission_start_us) as f64 / 1e6 * resolved.speedup;
     let run_deadline = tokio::time::Instant::now() + Duration::from_secs(resolved.timeout_s);
     let mut terminate =
         tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).context("installing the SIGTERM handler")?;
@@ -210,7 +216,7 @@ async fn follow(fleet: &mut Fleet, resolved: &FormationResolved, team: &[Rank], 
                 };
                 match envelope.message {
                     Message::RobotToOrchestrator(robot_to_orchestrator::Message::Formation { robot: Some(robot), event, wall_us }) => {
-                        let t_s = wall_us.saturating_sub(mission_start_us) as f64 / 1e6 * resolved.speedup;
+                        let t_s = world_of(wall_us);
                         match event {
                             FormationEvent::ActivationStarted => {
                                 open.insert(robot);
@@ -226,7 +232,7 @@ async fn follow(fleet: &mut Fleet, resolved: &FormationResolved, team: &[Rank], 
                     }
                     Message::RobotToOrchestrator(robot_to_orchestrator::Message::Formation { robot: None, .. }) => {}
                     Message::RobotToOrchestrator(robot_to_orchestrator::Message::FormationPeerDead { robot, peer, wall_us }) => {
-                        let t_s = wall_us.saturating_sub(mission_start_us) as f64 / 1e6 * resolved.speedup;
+                        let t_s = world_of(wall_us);
                         trace.push(FormationTraceLine::PeerDead { t_s, robot: robot.map(|r| r.0), peer: peer.0, wall_us });
                     }
                     Message::WorldToOrchestrator(world_to_orchestrator::Message::Poses { time_s, at_rest, robots }) => {
@@ -257,7 +263,7 @@ async fn follow(fleet: &mut Fleet, resolved: &FormationResolved, team: &[Rank], 
                         kill_now.extend(due);
                     }
                     Message::WorldToOrchestrator(world_to_orchestrator::Message::Removed { rank, time_s }) => {
-                        let wall_us = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_micros() as u64).ok();
+                        let wall_us = Some(now_wall_us());
                         trace.push(FormationTraceLine::Removed { t_s: time_s, robot: rank.0, wall_us });
                         removed.push((rank, time_s));
                         if !quiet {
@@ -288,7 +294,7 @@ async fn follow(fleet: &mut Fleet, resolved: &FormationResolved, team: &[Rank], 
             }
             killed.insert(rank);
             let pid = fleet.kill(rank).await;
-            let wall_us = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_micros() as u64).unwrap_or(0);
+            let wall_us = now_wall_us();
             trace.push(FormationTraceLine::Killed { t_s: world_s, robot: rank.0, wall_us });
             if !quiet {
                 println!("killed robot {rank} ({pid}) at {world_s:.1} world s");
@@ -310,7 +316,7 @@ async fn follow(fleet: &mut Fleet, resolved: &FormationResolved, team: &[Rank], 
                     }) = envelope.message
                     {
                         if open.remove(&robot) {
-                            let t_s = wall_us.saturating_sub(mission_start_us) as f64 / 1e6 * resolved.speedup;
+                            let t_s = world_of(wall_us);
                             trace.push(FormationTraceLine::ActivationEnded { t_s, robot: robot.0, moved, wall_us: Some(wall_us) });
                         }
                     }
