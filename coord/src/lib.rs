@@ -14,6 +14,7 @@
 pub mod coverage;
 pub mod formation;
 pub mod grid;
+pub mod host;
 pub mod time;
 pub mod trace;
 

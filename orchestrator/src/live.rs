@@ -22,6 +22,9 @@ use anyhow::{bail, Context};
 use coord::coverage::fast::FastEvent;
 use coord::coverage::node::{NodeEvent, Peer};
 use coord::coverage::Rank;
+use coord::host::faults::FaultPlan;
+use coord::host::{Milestone, StepClock};
+use coord::time::Millis;
 use coord::trace::{HostEvent, TraceEvent, TraceRecord};
 use serde::Serialize;
 use tokio::process::{Child, Command};
@@ -251,28 +254,29 @@ async fn follow(
         size,
         preferred_direction: resolved.preferred_direction,
         timing: resolved.timing(),
+        token_trap: None,
         token_hold_ms: resolved.token_hold_ms,
     };
+    // The same bookkeeping of the fault schedule as on the simulated host.
+    let mut faults = FaultPlan::new(resolved.faults.clone(), team.iter().copied());
     // The planner first, so that it is up when the robots' first reports arrive.
     if fleet.planner.is_some() {
         fleet.send(Endpoint::Planner, Message::OrchestratorToRobot(orchestrator_to_robot::Message::Start(Box::new(start.clone()))));
     }
     for rank in &team {
-        fleet.send(Endpoint::Robot(*rank), Message::OrchestratorToRobot(orchestrator_to_robot::Message::Start(Box::new(start.clone()))));
+        let start = Start { token_trap: faults.token_trap(*rank), ..start.clone() };
+        fleet.send(Endpoint::Robot(*rank), Message::OrchestratorToRobot(orchestrator_to_robot::Message::Start(Box::new(start))));
     }
 
-    let mut alive: BTreeSet<Rank> = team.iter().copied().collect();
     // Where each body stands, from the start cells and the world's steps, for the kill records.
     let mut positions: BTreeMap<Rank, coord::grid::Cell> = team.iter().copied().zip(resolved.start_cells()).collect();
-    let mut killed: BTreeSet<Rank> = BTreeSet::new();
-    let mut round = 0u64;
     // Every algorithm but FAST has its iterations counted by the world's step clock.
     let clock_rounds = resolved.algorithm != coord::coverage::node::Algorithm::Fast;
     // The orchestrator's copy of that clock, started with the mission like the world's, so the
     // fault schedule fires when an iteration begins whether or not anyone moves then (as on the
     // simulated host).
     let mission_start = tokio::time::Instant::now();
-    let move_ms = u128::from(resolved.move_ms.max(1));
+    let clock = StepClock::new(resolved.move_ms);
     let mut step_clock = tokio::time::interval(Duration::from_millis(resolved.move_ms.max(1)));
     step_clock.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     // (victim, the iteration that kills it).
@@ -288,7 +292,7 @@ async fn follow(
     let mut last_reformation: Option<(u64, u64)> = None;
     let mut last_kill_ms: Option<u64> = None;
     let end_reason = loop {
-        if round > resolved.max_iterations {
+        if faults.round() > resolved.max_iterations {
             break "max_iterations".to_owned();
         }
         tokio::select! {
@@ -300,29 +304,27 @@ async fn follow(
                 };
                 match envelope.message {
                     Message::RobotToOrchestrator(robot_to_orchestrator::Message::Event { node, event: NodeEvent::Coverage(event) }) => {
-                        let rank = match node { Peer::Robot(rank) => Some(rank), Peer::Planner => None };
+                        let rank = match node { Peer::Robot(rank) => Some(rank), Peer::Central => None };
                         trace.record(rank, TraceEvent::Coverage(event));
                     }
                     Message::RobotToOrchestrator(robot_to_orchestrator::Message::Event { node: Peer::Robot(rank), event: NodeEvent::Fast(event) }) => {
-                        let mut victims = Vec::new();
-                        match &event {
-                            FastEvent::RoundStarted { round: r } => {
-                                round = round.max(*r);
-                                victims = resolved.faults.victims_at_round_start(*r, &alive, &killed);
+                        if let Some(milestone) = NodeEvent::Fast(event.clone()).milestone() {
+                            let victims = faults.on_milestone(rank, milestone);
+                            if let Milestone::TokenTaken(r) = milestone {
+                                // Its driver stopped it holding the token; if it is not to die (the
+                                // last robot alive), it goes on.
+                                let trap_closed = faults.token_trap(rank).is_some_and(|from| r >= from);
+                                if trap_closed && !victims.iter().any(|(victim, _)| *victim == rank) {
+                                    fleet.send(Endpoint::Robot(rank), Message::OrchestratorToRobot(orchestrator_to_robot::Message::ReleaseTrap));
+                                }
                             }
-                            FastEvent::TokenAccepted { round: r, .. }
-                                if resolved.faults.kills_on_token(rank, *r, &killed) && alive.len() > 1 && alive.contains(&rank) =>
-                            {
-                                victims.push(rank);
-                            }
-                            FastEvent::RingFormed { epoch, .. } => {
-                                let now_ms = started.elapsed().as_millis() as u64;
-                                last_reformation = Some((*epoch, now_ms.saturating_sub(last_kill_ms.unwrap_or(now_ms))));
-                            }
-                            _ => {}
+                            victims_to_kill.extend(victims);
+                        }
+                        if let FastEvent::RingFormed { epoch, .. } = &event {
+                            let now_ms = started.elapsed().as_millis() as u64;
+                            last_reformation = Some((*epoch, now_ms.saturating_sub(last_kill_ms.unwrap_or(now_ms))));
                         }
                         trace.record(Some(rank), TraceEvent::Fast(event));
-                        victims_to_kill.extend(victims.into_iter().map(|victim| (victim, round)));
                     }
                     Message::WorldToOrchestrator(world_to_orchestrator::Message::Moved { rank, from, to, round: r, redundant }) => {
                         positions.insert(rank, to);
@@ -330,7 +332,7 @@ async fn follow(
                         trace.record(Some(rank), TraceEvent::Host(HostEvent::Moved { from, to, round: r, redundant }));
                     }
                     Message::WorldToOrchestrator(world_to_orchestrator::Message::CoverageComplete(report)) => {
-                        trace.record(None, TraceEvent::Host(HostEvent::CoverageComplete { round: report.completed_at_round.unwrap_or(round) }));
+                        trace.record(None, TraceEvent::Host(HostEvent::CoverageComplete { round: report.completed_at_round.unwrap_or(faults.round()) }));
                         truth = Some(report);
                         break "completed".to_owned();
                     }
@@ -344,42 +346,39 @@ async fn follow(
             _ = progress.tick() => {
                 if !quiet {
                     let coverage = 100.0 * (visited_estimate + u64::from(resolved.robots)).min(free_cells) as f64 / free_cells as f64;
-                    let mut line = format!("iteration {round} | coverage {coverage:.1}% | robots alive {} | kills {}", alive.len(), killed.len());
+                    let mut line = format!("iteration {} | coverage {coverage:.1}% | robots alive {} | kills {}", faults.round(), faults.alive().len(), faults.killed().len());
                     if let Some((epoch, at)) = last_reformation {
                         line.push_str(&format!(" | ring re-formed (configuration {epoch}) {at} ms after the kill"));
                     }
                     println!("{line}");
                 }
-                for rank in fleet.crashed_robots(&killed) {
-                    if alive.remove(&rank) {
+                for rank in fleet.crashed_robots(faults.killed()) {
+                    if faults.record_death(rank) {
                         last_kill_ms = Some(started.elapsed().as_millis() as u64);
                         tracing::warn!(%rank, "a robot process exited on its own");
-                        trace.record(Some(rank), TraceEvent::Host(HostEvent::Killed { round, cell: positions.get(&rank).copied() }));
-                        killed.insert(rank);
+                        trace.record(Some(rank), TraceEvent::Host(HostEvent::Killed { round: faults.round(), cell: positions.get(&rank).copied() }));
                     }
                 }
                 trace.flush();
-                if alive.is_empty() {
+                if faults.alive().is_empty() {
                     break "stalled".to_owned();
                 }
             }
             _ = step_clock.tick(), if clock_rounds => {
-                let now_round = (mission_start.elapsed().as_millis() / move_ms) as u64 + 1;
-                victims_to_kill.extend(resolved.faults.victims_in_rounds(round, now_round, &alive, &killed));
-                round = round.max(now_round);
+                let now_round = clock.round_at(Millis(mission_start.elapsed().as_millis() as u64));
+                victims_to_kill.extend(faults.on_clock(now_round));
             }
             _ = tokio::time::sleep_until(run_deadline) => break "timeout".to_owned(),
             _ = tokio::signal::ctrl_c() => break "interrupted".to_owned(),
             _ = terminate.recv() => break "interrupted".to_owned(),
         }
         for (victim, at) in std::mem::take(&mut victims_to_kill) {
-            if alive.len() <= 1 || !alive.contains(&victim) {
+            if !faults.may_kill(victim) {
                 continue;
             }
             let cell = fleet.kill(victim).await;
             last_kill_ms = Some(started.elapsed().as_millis() as u64);
-            alive.remove(&victim);
-            killed.insert(victim);
+            faults.record_death(victim);
             trace.record(Some(victim), TraceEvent::Host(HostEvent::Killed { round: at, cell: positions.get(&victim).copied() }));
             if !quiet {
                 println!("killed robot {victim} ({cell}) at iteration {at}");
@@ -405,7 +404,7 @@ async fn follow(
             _ = tokio::time::sleep_until(final_deadline) => break,
         }
     }
-    Ok(Followed { truth, last_round: round, end_reason, trace: trace.records })
+    Ok(Followed { truth, last_round: faults.round(), end_reason, trace: trace.records })
 }
 
 /// `trace.jsonl`, written as events arrive and flushed every second, so an interrupted run keeps

@@ -14,19 +14,22 @@
 //!   by a neighbour's message always has a later stamp than the neighbour's event that preceded
 //!   the message: the trace orders a fork's release before its next use.
 //!
-//! Failure detection is a heartbeat: every `heartbeat_ms` the node sends `Heartbeat` to every
-//! live peer (the other robots, the clock, the world); a peer silent for `failure_timeout_ms`
-//! is dead and the node gets `handle_peer_removed` (STATE's neighbours regenerate the fork
-//! between them, the clock stops waiting). It works the same over iceoryx2 and TCP.
+//! Inputs, effects and the failure detector are [`coord::host`]'s, the same code the simulated
+//! host runs. Failure detection ([`coord::host::FailureDetector`]): every `heartbeat_ms` the node
+//! sends `Heartbeat` to every watched peer (the other robots, the clock) and to the world; a peer
+//! silent for `failure_timeout_ms` is dead and the node gets `PeerDown` (STATE's neighbours
+//! regenerate the fork between them, the clock stops waiting). It works the same over iceoryx2
+//! and TCP.
 
-use std::collections::BTreeMap;
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 use anyhow::Context;
 use coord::coverage::node::Peer;
 use coord::coverage::Rank;
 use coord::formation::geometry::{Frame, Point};
-use coord::formation::node::{formation_clock, formation_robot, FormationNode, FormationOutput, FormationPeer, FormationSetup, LocalView};
+use coord::formation::node::{formation_clock, formation_robot, FormationNode, FormationSetup, LocalView};
+use coord::host::early::EarlyInputs;
+use coord::host::{Driver, Effect, FailureDetector, FormationFamily, FormationObservation, Input, NodeId};
 use coord::formation::placement::robot_frame;
 use coord::time::Millis;
 use tokio::time::Instant;
@@ -42,7 +45,7 @@ pub(crate) type Csc = Vec<(Rank, [f64; 2])>;
 #[derive(Debug, Default)]
 pub(crate) struct Early {
     pub(crate) csc: Option<Csc>,
-    pub(crate) messages: Vec<(Endpoint, formation_peers::Message)>,
+    pub(crate) messages: EarlyInputs<(Endpoint, formation_peers::Message)>,
 }
 
 pub(crate) struct FormationHost {
@@ -50,10 +53,9 @@ pub(crate) struct FormationHost {
     me: Peer,
     start: FormationStart,
     frame: Frame,
-    node: Box<dyn FormationNode>,
+    driver: Driver<FormationFamily, Box<dyn FormationNode>>,
     epoch: Instant,
-    /// Live peers (robots, and the clock as `None`) and when each was last heard.
-    last_heard: BTreeMap<Option<Rank>, Instant>,
+    detector: FailureDetector,
 }
 
 fn wall_us() -> u64 {
@@ -71,20 +73,19 @@ impl FormationHost {
                     FormationSetup { me: rank, team: start.team.clone(), seed: start.seed, angle_tolerance_rad: start.angle_tolerance_rad };
                 formation_robot(start.algorithm, &setup)
             }
-            Peer::Planner => formation_clock(start.algorithm, &start.team, start.activation_probability, start.seed)
+            Peer::Central => formation_clock(start.algorithm, &start.team, start.activation_probability, start.seed)
                 .with_context(|| format!("{} has no clock", start.algorithm.name()))?,
         };
         let frame = match me {
             Peer::Robot(rank) => robot_frame(start.seed, rank),
-            Peer::Planner => Frame::identity(),
+            Peer::Central => Frame::identity(),
         };
-        let now = Instant::now();
-        let mut last_heard: BTreeMap<Option<Rank>, Instant> =
-            start.team.iter().filter(|r| Peer::Robot(**r) != me).map(|r| (Some(*r), now)).collect();
-        if start.algorithm.has_clock() && me != Peer::Planner {
-            last_heard.insert(None, now);
+        let mut watched: Vec<NodeId> = start.team.iter().map(|r| NodeId::Robot(*r)).filter(|p| *p != me).collect();
+        if start.algorithm.has_clock() && me != Peer::Central {
+            watched.push(NodeId::Central);
         }
-        Ok(FormationHost { mailbox, me, start, frame, node, epoch: now, last_heard })
+        let detector = FailureDetector::new(start.heartbeat_ms.max(10), start.failure_timeout_ms, watched, Millis(0));
+        Ok(FormationHost { mailbox, me, start, frame, driver: Driver::new(node), epoch: Instant::now(), detector })
     }
 
     fn now(&self) -> Millis {
@@ -100,101 +101,79 @@ impl FormationHost {
     fn view(&self, robots: &[(Rank, [f64; 2])]) -> LocalView {
         let me = match self.me {
             Peer::Robot(rank) => rank,
-            Peer::Planner => Rank(u16::MAX),
+            Peer::Central => Rank(u16::MAX),
         };
         LocalView { me, robots: robots.iter().map(|(id, [x, y])| (*id, self.frame.to_local(&Point::new(*x, *y)))).collect() }
     }
 
     fn heard(&mut self, from: Endpoint) {
-        let key = match from {
-            Endpoint::Robot(rank) => Some(rank),
-            Endpoint::Planner => None,
-            Endpoint::World | Endpoint::Orchestrator => return,
-        };
-        if let Some(heard) = self.last_heard.get_mut(&key) {
-            *heard = Instant::now();
+        if let Some(peer) = from.as_peer() {
+            let now = self.now();
+            self.detector.heard(peer, now);
         }
     }
 
     fn handle_peer(&mut self, from: Endpoint, message: formation_peers::Message) {
         self.heard(from);
-        let peer = match from {
-            Endpoint::Robot(rank) => FormationPeer::Robot(rank),
-            Endpoint::Planner => FormationPeer::Clock,
-            Endpoint::World | Endpoint::Orchestrator => return,
-        };
+        let Some(peer) = from.as_peer() else { return };
+        if self.detector.is_declared(peer) {
+            // That incarnation was declared dead; the others have moved on without it.
+            return;
+        }
         if let formation_peers::Message::Node(message) = message {
             let now = self.now();
-            self.node.handle_message(now, peer, message);
+            self.driver.handle(now, Input::Message { from: peer, message });
         }
     }
 
-    /// Carries out the node's outputs; `stamp` is the wall time of the input that caused them.
-    fn pump(&mut self, stamp: u64) {
-        while let Some(output) = self.node.poll_output() {
-            match output {
-                FormationOutput::Send { to, message } => {
-                    let to = match to {
-                        FormationPeer::Robot(rank) => Endpoint::Robot(rank),
-                        FormationPeer::Clock => Endpoint::Planner,
-                    };
-                    self.send(to, Message::FormationPeer(formation_peers::Message::Node(message)));
+    fn carry_out(&mut self, stamp: u64) {
+        while let Some(effect) = self.driver.poll_effect() {
+            match effect {
+                Effect::Send { to, message } => {
+                    self.send(Endpoint::from(to), Message::FormationPeer(formation_peers::Message::Node(message)));
                 }
-                FormationOutput::MoveTo(local) => {
+                Effect::Command(local) => {
                     let Peer::Robot(rank) = self.me else { continue };
                     let goal = self.frame.to_global(&local);
                     tracing::debug!(?goal, "move to");
                     self.send(Endpoint::World, Message::RobotToWorld(robot_to_world::Message::GoTo { rank, goal: [goal.x, goal.y] }));
                 }
-                FormationOutput::Event(event) => {
+                Effect::Event(event) => {
                     tracing::debug!(?event, stamp, "event");
-                    let robot = match self.me {
-                        Peer::Robot(rank) => Some(rank),
-                        Peer::Planner => None,
-                    };
                     self.send(
                         Endpoint::Orchestrator,
-                        Message::RobotToOrchestrator(robot_to_orchestrator::Message::Formation { robot, event, wall_us: stamp }),
+                        Message::RobotToOrchestrator(robot_to_orchestrator::Message::Formation { robot: self.me.rank(), event, wall_us: stamp }),
                     );
                 }
+                Effect::Trapped => {}
             }
         }
     }
 
-    fn heartbeat(&self) {
-        for peer in self.last_heard.keys() {
-            let to = match peer {
-                Some(rank) => Endpoint::Robot(*rank),
-                None => Endpoint::Planner,
-            };
-            self.send(to, Message::FormationPeer(formation_peers::Message::Heartbeat));
+    /// Sends heartbeats if due and hands the peers the detector declared dead to the node.
+    fn watch(&mut self, started: bool) {
+        let now = self.now();
+        if self.detector.handle_timeout(now) {
+            for peer in self.detector.watched() {
+                self.send(Endpoint::from(peer), Message::FormationPeer(formation_peers::Message::Heartbeat));
+            }
+            if let Peer::Robot(rank) = self.me {
+                self.send(Endpoint::World, Message::RobotToWorld(robot_to_world::Message::Heartbeat { rank }));
+            }
         }
-        if let Peer::Robot(rank) = self.me {
-            self.send(Endpoint::World, Message::RobotToWorld(robot_to_world::Message::Heartbeat { rank }));
+        if !started {
+            return;
         }
-    }
-
-    /// Declares silent peers dead.
-    fn detect_failures(&mut self) {
-        let timeout = Duration::from_millis(self.start.failure_timeout_ms);
-        let now = Instant::now();
-        let dead: Vec<Option<Rank>> = self.last_heard.iter().filter(|(_, t)| now.duration_since(**t) > timeout).map(|(p, _)| *p).collect();
-        for peer in dead {
-            self.last_heard.remove(&peer);
+        while let Some(peer) = self.detector.poll_down() {
             match peer {
-                Some(rank) => {
-                    tracing::warn!(%rank, "peer silent for the failure timeout: dead");
-                    let robot = match self.me {
-                        Peer::Robot(me) => Some(me),
-                        Peer::Planner => None,
-                    };
-                    let report = robot_to_orchestrator::Message::FormationPeerDead { robot, peer: rank, wall_us: wall_us() };
+                NodeId::Robot(rank) => {
+                    tracing::warn!(%rank, "peer declared dead");
+                    let report = robot_to_orchestrator::Message::FormationPeerDead { robot: self.me.rank(), peer: rank, wall_us: wall_us() };
                     self.send(Endpoint::Orchestrator, Message::RobotToOrchestrator(report));
-                    let now = self.now();
-                    self.node.handle_peer_removed(now, rank);
                 }
-                None => tracing::warn!("the clock is silent: no more ticks will come"),
+                NodeId::Central => tracing::warn!("the clock is silent: no more ticks will come"),
             }
+            self.driver.handle(now, Input::PeerDown(peer));
         }
     }
 
@@ -203,22 +182,22 @@ impl FormationHost {
         let mut csc = early.csc;
         let mut started = false;
         let mut pending = early.messages;
-        let mut heartbeat = tokio::time::interval(Duration::from_millis(self.start.heartbeat_ms.max(10)));
-        heartbeat.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
         loop {
             // A robot starts with its first view; the clock at once.
-            if !started && (self.me == Peer::Planner || csc.is_some()) {
+            if !started && (self.me == Peer::Central || csc.is_some()) {
                 started = true;
                 let stamp = wall_us();
                 let view = self.view(csc.as_deref().unwrap_or_default());
                 let now = self.now();
-                self.node.handle_start(now, view);
-                for (from, message) in std::mem::take(&mut pending) {
+                self.driver.handle(now, Input::Start(view));
+                for (from, message) in pending.take() {
                     self.handle_peer(from, message);
                 }
-                self.pump(stamp);
+                self.carry_out(stamp);
             }
-            let deadline = self.node.poll_timeout().map(|t| self.epoch + Duration::from_millis(t.0));
+            let node_deadline = self.driver.next_wakeup();
+            let watch_deadline = self.detector.poll_timeout();
+            let deadline = |t: Option<Millis>| t.map(|t| self.epoch + Duration::from_millis(t.0));
             tokio::select! {
                 received = self.mailbox.recv() => {
                     let stamp = wall_us();
@@ -230,21 +209,21 @@ impl FormationHost {
                     match envelope.message {
                         Message::FormationPeer(message) if !started => {
                             self.heard(envelope.from);
-                            pending.push((envelope.from, message));
+                            pending.keep((envelope.from, message));
                         }
                         Message::FormationPeer(message) => self.handle_peer(envelope.from, message),
                         Message::WorldToRobot(world_to_robot::Message::Csc { robots, .. }) => {
                             if started {
                                 let view = self.view(&robots);
                                 let now = self.now();
-                                self.node.handle_view(now, view);
+                                self.driver.handle(now, Input::Observation(FormationObservation::View(view)));
                             }
                             csc = Some(robots);
                         }
                         Message::WorldToRobot(world_to_robot::Message::Arrived { time_s }) if started => {
                             tracing::debug!(time_s, "arrived");
                             let now = self.now();
-                            self.node.handle_arrived(now);
+                            self.driver.handle(now, Input::Observation(FormationObservation::Arrived));
                         }
                         Message::OrchestratorToRobot(orchestrator_to_robot::Message::Stop) => {
                             tracing::info!("stopped by the orchestrator");
@@ -252,21 +231,18 @@ impl FormationHost {
                         }
                         other => tracing::warn!(from = %envelope.from, ?other, "unexpected message"),
                     }
-                    self.pump(stamp);
+                    self.carry_out(stamp);
                 }
-                _ = heartbeat.tick() => {
-                    self.heartbeat();
-                    if started {
-                        let stamp = wall_us();
-                        self.detect_failures();
-                        self.pump(stamp);
-                    }
+                _ = crate::sleep_until(deadline(watch_deadline)) => {
+                    let stamp = wall_us();
+                    self.watch(started);
+                    self.carry_out(stamp);
                 }
-                _ = crate::sleep_until(deadline) => {
+                _ = crate::sleep_until(deadline(node_deadline)) => {
                     let stamp = wall_us();
                     let now = self.now();
-                    self.node.handle_timeout(now);
-                    self.pump(stamp);
+                    self.driver.wake(now);
+                    self.carry_out(stamp);
                 }
                 _ = terminate.recv() => {
                     tracing::info!("SIGTERM: exiting");

@@ -11,22 +11,22 @@
 //!
 //! Start-up follows thesis 5.7.1: the node opens its inbox, reports `Ready` to the orchestrator
 //! (repeatedly, so a node started by hand before the orchestrator is fine), and receives the
-//! algorithm, team and timing in `Start`. Peers that got their `Start` first may already be
-//! talking (the monitor's first token can overtake this node's `Start` on another connection):
-//! their messages are kept, up to [`EARLY_PEER_MESSAGES`], and handed to the node once it has
-//! started. Dropping them would cost a token-loss recovery and make the live run diverge from the
-//! simulated one.
+//! algorithm, team and timing in `Start`. Peer messages that arrive first are kept
+//! ([`coord::host::early`]) and handed to the node once it has started.
+//!
+//! Everything between inputs and effects is [`coord::host::Driver`], the same code the simulated
+//! host runs: the critical-section hold, the token trap of a `:token` kill. This file only turns
+//! messages into inputs, the driver's wake-up into a tokio timer, and effects into messages.
 
 mod formation;
 
 use std::time::Duration;
 
 use anyhow::Context;
-use coord::coverage::fast::FastEvent;
-use coord::coverage::node::{
-    planner_node, robot_node, CoverageMessage, CoverageNode, NodeEvent, NodeOutput, Peer, PlannerSetup, RobotSetup,
-};
+use coord::coverage::node::{planner_node, robot_node, CoverageMessage, CoverageNode, Peer, PlannerSetup, RobotSetup};
 use coord::coverage::{BodyCommand, Rank};
+use coord::host::early::EarlyInputs;
+use coord::host::{CoverageFamily, Driver, Effect, Input};
 use coord::time::Millis;
 use tokio::time::Instant;
 use tracing::Instrument;
@@ -34,10 +34,6 @@ use wire::messages::orchestrator_to_robot::{self, Start};
 use wire::messages::{robot_to_orchestrator, robot_to_world, world_to_robot, Message};
 use wire::transport::Mailbox;
 use wire::Endpoint;
-
-/// How many peer messages that arrive before `Start` are kept; more are dropped (with a warning)
-/// so that a misbehaving peer cannot grow the buffer without bound.
-pub const EARLY_PEER_MESSAGES: usize = 1024;
 
 /// The robot node's command line.
 #[derive(Debug, clap::Parser)]
@@ -67,7 +63,7 @@ pub async fn run(args: Args) -> anyhow::Result<()> {
 
 /// Runs the planner until the orchestrator stops it.
 pub async fn run_planner(args: PlannerArgs) -> anyhow::Result<()> {
-    host(Peer::Planner, &args.transport).await
+    host(Peer::Central, &args.transport).await
 }
 
 async fn host(me: Peer, transport: &wire::host::TransportArgs) -> anyhow::Result<()> {
@@ -76,7 +72,7 @@ async fn host(me: Peer, transport: &wire::host::TransportArgs) -> anyhow::Result
     let mailbox = Mailbox::open(endpoint, &directory).await.with_context(|| format!("opening the inbox of {me}"))?;
     let span = match me {
         Peer::Robot(rank) => tracing::info_span!("robot", rank = rank.0),
-        Peer::Planner => tracing::info_span!("planner"),
+        Peer::Central => tracing::info_span!("planner"),
     };
     NodeHost { mailbox, me, epoch: Instant::now() }.serve().instrument(span).await
 }
@@ -116,9 +112,10 @@ impl NodeHost {
                     fast_timing: start.timing,
                     seed: start.seed,
                     params: start.params,
+                    token_hold_ms: start.token_hold_ms,
                 },
             )),
-            Peer::Planner => {
+            Peer::Central => {
                 let setup = PlannerSetup { team: start.team, size: start.size, seed: start.seed, params: start.params };
                 planner_node(start.algorithm, &setup).with_context(|| format!("{} has no planner", start.algorithm))
             }
@@ -128,7 +125,7 @@ impl NodeHost {
     async fn serve(mut self) -> anyhow::Result<()> {
         let mut terminate =
             tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).context("installing the SIGTERM handler")?;
-        let mut early = Vec::new();
+        let mut early = EarlyInputs::default();
         let mut early_formation = formation::Early::default();
         let start = match self.await_start(&mut terminate, &mut early, &mut early_formation).await? {
             None => return Ok(()),
@@ -139,15 +136,21 @@ impl NodeHost {
             }
         };
         tracing::info!(team = start.team.len(), algorithm = %start.algorithm, "mission started");
-        let hold = Duration::from_millis(start.token_hold_ms);
-        let mut node = self.build(start)?;
-        node.handle_start(self.now());
-        for (from, message) in early {
-            node.handle_message(self.now(), from, message);
+        let trap = start.token_trap;
+        let mut driver = Driver::new(self.build(start)?);
+        if let Some(round) = trap {
+            driver.trap_token_from(round);
         }
-        self.pump(node.as_mut(), hold).await;
+        if early.dropped() > 0 {
+            tracing::warn!(dropped = early.dropped(), "peer messages dropped before the start");
+        }
+        driver.handle(self.now(), Input::Start(()));
+        for (from, message) in early.take() {
+            driver.handle(self.now(), Input::Message { from, message });
+        }
+        self.carry_out(&mut driver);
         loop {
-            let deadline = node.poll_timeout().map(|t| self.epoch + Duration::from_millis(t.0));
+            let deadline = driver.next_wakeup().map(|t| self.epoch + Duration::from_millis(t.0));
             tokio::select! {
                 received = self.mailbox.recv() => {
                     let Some(received) = received else { anyhow::bail!("the inbox of {} closed", self.me) };
@@ -157,11 +160,12 @@ impl NodeHost {
                     };
                     let now = self.now();
                     match (envelope.from.as_peer(), envelope.message) {
-                        (Some(from), Message::RobotToRobot(message)) => node.handle_message(now, from, message),
-                        (_, Message::WorldToRobot(world_to_robot::Message::Sensed(reading))) => node.handle_body_report(now, reading),
+                        (Some(from), Message::RobotToRobot(message)) => driver.handle(now, Input::Message { from, message }),
+                        (_, Message::WorldToRobot(world_to_robot::Message::Sensed(reading))) => driver.handle(now, Input::Observation(reading)),
                         (_, Message::WorldToRobot(world_to_robot::Message::Refused { reason })) => {
                             anyhow::bail!("the world refused {}'s body command: {reason}", self.me);
                         }
+                        (_, Message::OrchestratorToRobot(orchestrator_to_robot::Message::ReleaseTrap)) => driver.release_trap(now),
                         (_, Message::OrchestratorToRobot(orchestrator_to_robot::Message::Stop)) => {
                             tracing::info!("stopped by the orchestrator");
                             return Ok(());
@@ -169,13 +173,13 @@ impl NodeHost {
                         (_, other) => tracing::warn!(from = %envelope.from, ?other, "unexpected message"),
                     }
                 }
-                _ = sleep_until(deadline) => node.handle_timeout(self.now()),
+                _ = sleep_until(deadline) => driver.wake(self.now()),
                 _ = terminate.recv() => {
                     tracing::info!("SIGTERM: exiting");
                     return Ok(());
                 }
             }
-            self.pump(node.as_mut(), hold).await;
+            self.carry_out(&mut driver);
         }
     }
 
@@ -184,7 +188,7 @@ impl NodeHost {
     async fn await_start(
         &mut self,
         terminate: &mut tokio::signal::unix::Signal,
-        early: &mut Vec<(Peer, CoverageMessage)>,
+        early: &mut EarlyInputs<(Peer, CoverageMessage)>,
         early_formation: &mut formation::Early,
     ) -> anyhow::Result<Option<Begin>> {
         let ready = Message::RobotToOrchestrator(robot_to_orchestrator::Message::Ready { node: self.me, pid: std::process::id() });
@@ -205,12 +209,12 @@ impl NodeHost {
                         (_, Message::WorldToRobot(world_to_robot::Message::Csc { robots, .. })) => {
                             early_formation.csc = Some(robots);
                         }
-                        (_, Message::FormationPeer(message)) if early_formation.messages.len() < EARLY_PEER_MESSAGES => {
-                            early_formation.messages.push((envelope.from, message));
+                        (_, Message::FormationPeer(message)) => {
+                            early_formation.messages.keep((envelope.from, message));
                         }
                         (_, Message::OrchestratorToRobot(orchestrator_to_robot::Message::Stop)) => return Ok(None),
-                        (Some(from), Message::RobotToRobot(message)) if early.len() < EARLY_PEER_MESSAGES => {
-                            early.push((from, message));
+                        (Some(from), Message::RobotToRobot(message)) => {
+                            early.keep((from, message));
                         }
                         (_, other) => tracing::warn!(from = %envelope.from, ?other, "dropped before start"),
                     },
@@ -220,15 +224,16 @@ impl NodeHost {
         }
     }
 
-    /// Carries out everything the node asked for. After accepting the FAST token the node pauses
-    /// for `hold`: the emulated computing time of a real robot's critical section.
-    async fn pump(&self, node: &mut dyn CoverageNode, hold: Duration) {
-        while let Some(output) = node.poll_output() {
-            match output {
-                NodeOutput::Send { to, message } => self.send(Endpoint::from(to), Message::RobotToRobot(message)),
-                NodeOutput::Body(command) => {
+    /// Carries out the driver's effects: messages to peers, body commands to the world, events
+    /// to the orchestrator. A closed token trap leaves the node silent until the orchestrator's
+    /// SIGKILL (or its `ReleaseTrap`).
+    fn carry_out(&self, driver: &mut Driver<CoverageFamily, Box<dyn CoverageNode>>) {
+        while let Some(effect) = driver.poll_effect() {
+            match effect {
+                Effect::Send { to, message } => self.send(Endpoint::from(to), Message::RobotToRobot(message)),
+                Effect::Command(command) => {
                     let Peer::Robot(rank) = self.me else {
-                        tracing::error!(?command, "a planner asked for a body command; ignored");
+                        tracing::error!(?command, "the central node asked for a body command; ignored");
                         continue;
                     };
                     let message = match command {
@@ -237,19 +242,14 @@ impl NodeHost {
                     };
                     self.send(Endpoint::World, Message::RobotToWorld(message));
                 }
-                NodeOutput::Event(event) => {
+                Effect::Event(event) => {
                     tracing::debug!(t_ms = self.now().0, ?event, "event");
-                    let accepted = matches!(event, NodeEvent::Fast(FastEvent::TokenAccepted { .. }));
                     self.send(
                         Endpoint::Orchestrator,
                         Message::RobotToOrchestrator(robot_to_orchestrator::Message::Event { node: self.me, event }),
                     );
-                    if accepted && !hold.is_zero() {
-                        // The critical section's computing time: the token is held, and a
-                        // process killed now dies holding it.
-                        tokio::time::sleep(hold).await;
-                    }
                 }
+                Effect::Trapped => tracing::info!("token trap closed: holding the token until the orchestrator's kill"),
             }
         }
     }

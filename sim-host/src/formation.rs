@@ -240,7 +240,7 @@ impl Host {
             }
             while let Some(output) = self.clock.as_mut().and_then(|c| c.poll_output()) {
                 progressed = true;
-                self.apply(FormationPeer::Clock, output);
+                self.apply(FormationPeer::Central, output);
             }
             if !progressed {
                 return;
@@ -274,7 +274,7 @@ impl Host {
                     self.spans[index].moved = moved;
                 }
             }
-            (_, FormationOutput::Event(_)) | (FormationPeer::Clock, FormationOutput::MoveTo(_)) => {}
+            (_, FormationOutput::Event(_)) | (FormationPeer::Central, FormationOutput::MoveTo(_)) => {}
         }
     }
 
@@ -449,7 +449,7 @@ pub fn simulate_formation(setup: &FormationSimulation) -> Result<FormationRun, F
                         robot.handle_message(Millis(next), from, message);
                     }
                 }
-                Event::Deliver { to: FormationPeer::Clock, from, message } => {
+                Event::Deliver { to: FormationPeer::Central, from, message } => {
                     if let Some(clock) = host.clock.as_mut() {
                         clock.handle_message(Millis(next), from, message);
                     }

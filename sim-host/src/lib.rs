@@ -14,24 +14,23 @@
 //! This crate is for tests and sweeps; it is not a place for algorithm logic.
 
 pub mod checks;
-pub mod faults;
 pub mod formation;
 pub mod recovery;
 
-use std::collections::{BTreeMap, BTreeSet};
+use std::collections::BTreeMap;
 
-use coord::coverage::fast::{FastEvent, FastMessage, FastTiming, PreferredDirection};
+use coord::coverage::fast::{FastTiming, PreferredDirection};
 use coord::coverage::node::{
-    planner_node, robot_node, Algorithm, AlgorithmParams, CoverageMessage, CoverageNode, NodeEvent, NodeOutput, Peer, PlannerSetup,
-    RobotSetup, WORLD_COUNTS_ROUND,
+    planner_node, robot_node, Algorithm, AlgorithmParams, CoverageMessage, CoverageNode, NodeEvent, Peer, PlannerSetup, RobotSetup,
 };
+use coord::host::{CoverageFamily, Driver, Effect, Family, Input, StepClock};
 use coord::coverage::{BodyCommand, Rank};
 use coord::grid::Cell;
 use coord::time::Millis;
 use coord::trace::{HostEvent, TraceEvent, TraceRecord};
 use world_server::{GroundTruth, Terrain, World, WorldError};
 
-pub use faults::{FaultSchedule, Kill, KillEvery};
+pub use coord::host::faults::{FaultPlan, FaultSchedule, Kill, KillEvery};
 pub use recovery::{recovery_times, Failure};
 
 /// Everything a simulated run needs.
@@ -160,18 +159,20 @@ pub fn simulate(setup: &SimulationSetup) -> Result<SimulationOutcome, Simulation
     Simulation::new(setup)?.run()
 }
 
+/// A coverage node and the host protocol around it.
+type Hosted = Driver<CoverageFamily, Box<dyn CoverageNode>>;
+
 struct Simulation<'a> {
     setup: &'a SimulationSetup,
     now: Millis,
     queue: BTreeMap<(Millis, u64), Scheduled>,
     next_id: u64,
-    /// Robots and the planner.
-    nodes: BTreeMap<Peer, Box<dyn CoverageNode>>,
-    alive: BTreeSet<Rank>,
-    killed: BTreeSet<Rank>,
+    /// Robots and the central node.
+    nodes: BTreeMap<Peer, Hosted>,
+    faults: FaultPlan,
     world: World,
+    clock: StepClock,
     trace: Vec<TraceRecord>,
-    round: u64,
     /// Whether iterations come from the step clock (every algorithm but FAST).
     clock_counted: bool,
     complete_logged: bool,
@@ -188,7 +189,8 @@ impl<'a> Simulation<'a> {
             refusal: source,
         })?;
         let team: Vec<Rank> = (0..setup.starts.len()).map(|i| Rank(i as u16)).collect();
-        let mut nodes: BTreeMap<Peer, Box<dyn CoverageNode>> = team
+        let faults = FaultPlan::new(setup.faults.clone(), team.iter().copied());
+        let mut nodes: BTreeMap<Peer, Hosted> = team
             .iter()
             .map(|rank| {
                 let robot = RobotSetup {
@@ -199,13 +201,18 @@ impl<'a> Simulation<'a> {
                     fast_timing: setup.timing,
                     seed: setup.seed,
                     params: setup.params.clone(),
+                    token_hold_ms: setup.token_hold_ms,
                 };
-                (Peer::Robot(*rank), robot_node(setup.algorithm, &robot))
+                let mut driver = Driver::new(robot_node(setup.algorithm, &robot));
+                if let Some(round) = faults.token_trap(*rank) {
+                    driver.trap_token_from(round);
+                }
+                (Peer::Robot(*rank), driver)
             })
             .collect();
         let planner = PlannerSetup { team: team.clone(), size: setup.terrain.size(), seed: setup.seed, params: setup.params.clone() };
         if let Some(planner) = planner_node(setup.algorithm, &planner) {
-            nodes.insert(Peer::Planner, planner);
+            nodes.insert(Peer::Central, Driver::new(planner));
         }
         Ok(Self {
             setup,
@@ -213,22 +220,21 @@ impl<'a> Simulation<'a> {
             queue: BTreeMap::new(),
             next_id: 0,
             nodes,
-            alive: team.iter().copied().collect(),
-            killed: BTreeSet::new(),
+            faults,
             world,
+            clock: StepClock::new(setup.move_ms),
             trace: Vec::new(),
-            round: 0,
             clock_counted: setup.algorithm != Algorithm::Fast,
             complete_logged: false,
         })
     }
 
     fn run(mut self) -> Result<SimulationOutcome, SimulationError> {
-        // The planner first, so that it is ready when the robots' first reports come.
+        // The central node first, so that it is ready when the robots' first reports come.
         let peers: Vec<Peer> = self.nodes.keys().copied().rev().collect();
         for peer in peers {
             if let Some(node) = self.nodes.get_mut(&peer) {
-                node.handle_start(self.now);
+                node.handle(self.now, Input::Start(()));
             }
             self.pump(peer)?;
         }
@@ -236,23 +242,22 @@ impl<'a> Simulation<'a> {
             if self.world.ground_truth().is_complete() {
                 break EndReason::Completed;
             }
-            if self.round > self.setup.max_iterations {
+            if self.faults.round() > self.setup.max_iterations {
                 break EndReason::MaxIterations;
             }
             let next_event = self.queue.keys().next().map(|(t, _)| *t);
-            let next_timer = self.running().filter_map(|p| self.nodes.get(&p)?.poll_timeout()).min();
+            let next_timer = self.running().filter_map(|p| self.nodes.get(&p)?.next_wakeup()).min();
             // With a step clock and a fault schedule, every iteration's start is a moment at which
             // someone may die, whether or not a robot moves then.
-            let next_iteration = (self.clock_counted && !self.setup.faults.is_empty() && self.alive.len() > 1)
-                .then(|| Millis(self.round.saturating_mul(self.setup.move_ms.max(1))));
+            let next_iteration = (self.clock_counted && !self.setup.faults.is_empty() && self.faults.alive().len() > 1)
+                .then(|| self.clock.start_of_round_after(self.faults.round()));
             let Some(next) = [next_event, next_timer].into_iter().flatten().min() else {
                 break EndReason::Stalled;
             };
             let next = next_iteration.map_or(next, |at| at.min(next));
             if self.clock_counted && next_iteration == Some(next) && next_event != Some(next) && next_timer != Some(next) {
                 self.now = self.now.max(next);
-                let round = self.clock_round();
-                self.advance_clock_rounds(round);
+                self.advance_clock_rounds();
                 continue;
             }
             if next.0 > self.setup.max_virtual_ms {
@@ -260,8 +265,7 @@ impl<'a> Simulation<'a> {
             }
             self.now = self.now.max(next);
             if self.clock_counted {
-                let round = self.clock_round();
-                self.advance_clock_rounds(round);
+                self.advance_clock_rounds();
             }
             if next_event == Some(next) {
                 if let Some((_, event)) = self.queue.pop_first() {
@@ -270,36 +274,34 @@ impl<'a> Simulation<'a> {
             } else {
                 let now = self.now;
                 let due: Vec<Peer> =
-                    self.running().filter(|p| self.nodes.get(p).and_then(|n| n.poll_timeout()).is_some_and(|t| t <= now)).collect();
+                    self.running().filter(|p| self.nodes.get(p).and_then(|n| n.next_wakeup()).is_some_and(|t| t <= now)).collect();
                 for peer in due {
                     if let Some(node) = self.nodes.get_mut(&peer) {
-                        node.handle_timeout(self.now);
+                        node.wake(self.now);
                     }
                     self.pump(peer)?;
                 }
             }
         };
-        Ok(SimulationOutcome { end, truth: self.world.ground_truth(), trace: self.trace, last_round: self.round, virtual_ms: self.now.0 })
+        Ok(SimulationOutcome {
+            end,
+            truth: self.world.ground_truth(),
+            trace: self.trace,
+            last_round: self.faults.round(),
+            virtual_ms: self.now.0,
+        })
     }
 
-    /// The nodes still running: live robots and the planner.
+    /// The nodes still running: live robots and the central node.
     fn running(&self) -> impl Iterator<Item = Peer> + '_ {
-        self.nodes.keys().copied().filter(|p| match p {
-            Peer::Robot(rank) => self.alive.contains(rank),
-            Peer::Planner => true,
-        })
+        self.nodes.keys().copied().filter(|p| self.is_running(*p))
     }
 
     fn is_running(&self, peer: Peer) -> bool {
         match peer {
-            Peer::Robot(rank) => self.alive.contains(&rank),
-            Peer::Planner => self.nodes.contains_key(&Peer::Planner),
+            Peer::Robot(rank) => self.faults.alive().contains(&rank),
+            Peer::Central => self.nodes.contains_key(&Peer::Central),
         }
-    }
-
-    /// The iteration the world's step clock is in (for moves tagged [`WORLD_COUNTS_ROUND`]).
-    fn clock_round(&self) -> u64 {
-        self.now.0 / self.setup.move_ms.max(1) + 1
     }
 
     fn schedule(&mut self, delay_ms: u64, event: Scheduled) {
@@ -318,12 +320,12 @@ impl<'a> Simulation<'a> {
                     return Ok(());
                 }
                 if let Some(node) = self.nodes.get_mut(&to) {
-                    node.handle_message(self.now, from, message);
+                    node.handle(self.now, Input::Message { from, message });
                 }
                 self.pump(to)
             }
             Scheduled::BodyDone { rank } => {
-                if !self.alive.contains(&rank) {
+                if !self.faults.alive().contains(&rank) {
                     return Ok(());
                 }
                 let at_ms = self.now.0;
@@ -344,108 +346,96 @@ impl<'a> Simulation<'a> {
                     self.record(None, TraceEvent::Host(HostEvent::CoverageComplete { round }));
                 }
                 if let Some(node) = self.nodes.get_mut(&Peer::Robot(rank)) {
-                    node.handle_body_report(self.now, reading);
+                    node.handle(self.now, Input::Observation(reading));
                 }
                 self.pump(Peer::Robot(rank))
             }
         }
     }
 
-    /// Carries out a node's outputs. Kills triggered at the start of an iteration take effect
-    /// once the node's outputs are out, as on the live host where the kill follows the event;
-    /// a kill of the token holder takes effect at once, so the token dies with it.
+    /// Carries out a node's effects. Kills triggered at the start of an iteration take effect
+    /// once the node's effects are out, as on the live host where the kill follows the event;
+    /// a robot caught by its token trap is killed at once, so the token dies with it.
     fn pump(&mut self, peer: Peer) -> Result<(), SimulationError> {
         let mut deferred_kills = Vec::new();
         loop {
             if !self.is_running(peer) {
                 return Ok(());
             }
-            let Some(output) = self.nodes.get_mut(&peer).and_then(|n| n.poll_output()) else {
+            let Some(effect) = self.nodes.get_mut(&peer).and_then(|n| n.poll_effect()) else {
                 break;
             };
-            match output {
-                NodeOutput::Send { to, message } => {
-                    let hold = if matches!(message, CoverageMessage::Fast(FastMessage::Token(_))) { self.setup.token_hold_ms } else { 0 };
+            match effect {
+                Effect::Send { to, message } => {
                     let now = self.now.0;
                     let extra: u64 = self.setup.delays.iter().filter(|w| (w.from_ms..w.until_ms).contains(&now)).map(|w| w.extra_ms).sum();
-                    self.schedule(self.setup.message_latency_ms + hold + extra, Scheduled::Deliver { to, from: peer, message });
+                    self.schedule(self.setup.message_latency_ms + extra, Scheduled::Deliver { to, from: peer, message });
                 }
-                NodeOutput::Body(command) => {
+                Effect::Command(command) => {
                     let Peer::Robot(rank) = peer else {
-                        return Err(SimulationError::Setup(format!("the planner of {} sent a body command", self.setup.algorithm)));
+                        return Err(SimulationError::Setup(format!("the central node of {} sent a body command", self.setup.algorithm)));
                     };
                     match command {
                         BodyCommand::Sense => self.schedule(self.setup.message_latency_ms, Scheduled::BodyDone { rank }),
                         BodyCommand::MoveTo { cell, round } => {
-                            let round = if round == WORLD_COUNTS_ROUND { self.clock_round() } else { round };
+                            let round = self.clock.stamp(round, self.now);
                             let at_ms = self.now.0;
                             self.world.begin_step(rank, cell, round).map_err(|refusal| SimulationError::World { rank, at_ms, refusal })?;
                             self.schedule(self.setup.move_ms, Scheduled::BodyDone { rank });
                         }
                     }
                 }
-                NodeOutput::Event(NodeEvent::Fast(event)) => {
-                    let rank = match peer {
-                        Peer::Robot(rank) => rank,
-                        Peer::Planner => Rank(u16::MAX),
-                    };
-                    match &event {
-                        FastEvent::RoundStarted { round } => {
-                            self.round = self.round.max(*round);
-                            deferred_kills.extend(self.setup.faults.victims_at_round_start(*round, &self.alive, &self.killed));
-                        }
-                        FastEvent::TokenAccepted { round, .. }
-                            if self.setup.faults.kills_on_token(rank, *round, &self.killed) && self.alive.len() > 1 =>
-                        {
-                            self.record(Some(rank), TraceEvent::Fast(event));
-                            self.kill(rank);
-                            return Ok(());
-                        }
-                        _ => {}
+                Effect::Event(event) => {
+                    if let (Some(milestone), Peer::Robot(rank)) = (CoverageFamily::milestone(&event), peer) {
+                        deferred_kills.extend(self.faults.on_milestone(rank, milestone));
                     }
-                    self.record(Some(rank), TraceEvent::Fast(event));
+                    self.record(peer.rank(), trace_event(event));
                 }
-                NodeOutput::Event(NodeEvent::Coverage(event)) => {
-                    let rank = match peer {
-                        Peer::Robot(rank) => Some(rank),
-                        Peer::Planner => None,
-                    };
-                    self.record(rank, TraceEvent::Coverage(event));
+                Effect::Trapped => {
+                    let Peer::Robot(rank) = peer else { continue };
+                    if self.faults.may_kill(rank) {
+                        deferred_kills.retain(|(victim, _)| *victim != rank);
+                        let round = self.faults.round();
+                        self.kill_at(rank, round);
+                        break;
+                    }
+                    if let Some(node) = self.nodes.get_mut(&peer) {
+                        node.release_trap(self.now);
+                    }
                 }
             }
         }
-        for victim in deferred_kills {
-            if self.alive.len() > 1 {
-                self.kill(victim);
+        for (victim, at) in deferred_kills {
+            if self.faults.may_kill(victim) {
+                self.kill_at(victim, at);
             }
         }
         Ok(())
     }
 
-    /// Moves the step clock's iteration count forward to `round` and kills whom the fault
-    /// schedule names for the iterations begun, each recorded at its own iteration.
-    fn advance_clock_rounds(&mut self, round: u64) {
-        if round <= self.round {
-            return;
-        }
-        let victims = self.setup.faults.victims_in_rounds(self.round, round, &self.alive, &self.killed);
-        self.round = round;
-        for (victim, at) in victims {
+    /// Moves the step clock's iteration count forward to now and kills whom the fault schedule
+    /// names for the iterations begun, each recorded at its own iteration.
+    fn advance_clock_rounds(&mut self) {
+        let round = self.clock.round_at(self.now);
+        for (victim, at) in self.faults.on_clock(round) {
             self.kill_at(victim, at);
         }
     }
 
-    fn kill(&mut self, rank: Rank) {
-        self.kill_at(rank, self.round);
-    }
-
     fn kill_at(&mut self, rank: Rank, round: u64) {
-        if !self.alive.remove(&rank) {
+        if !self.faults.record_death(rank) {
             return;
         }
-        self.killed.insert(rank);
         let cell = self.world.kill(rank).ok();
         self.record(Some(rank), TraceEvent::Host(HostEvent::Killed { round, cell }));
+    }
+}
+
+/// A coverage node's event as the trace records it.
+fn trace_event(event: NodeEvent) -> TraceEvent {
+    match event {
+        NodeEvent::Fast(event) => TraceEvent::Fast(event),
+        NodeEvent::Coverage(event) => TraceEvent::Coverage(event),
     }
 }
 

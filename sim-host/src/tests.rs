@@ -1,4 +1,5 @@
 use super::*;
+use coord::coverage::fast::FastEvent;
 use checks::{check_mutual_exclusion, check_token_bound};
 use proptest::prelude::*;
 

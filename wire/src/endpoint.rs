@@ -44,7 +44,7 @@ impl Endpoint {
     pub fn as_peer(self) -> Option<Peer> {
         match self {
             Endpoint::Robot(rank) => Some(Peer::Robot(rank)),
-            Endpoint::Planner => Some(Peer::Planner),
+            Endpoint::Planner => Some(Peer::Central),
             Endpoint::World | Endpoint::Orchestrator => None,
         }
     }
@@ -54,7 +54,7 @@ impl From<Peer> for Endpoint {
     fn from(peer: Peer) -> Self {
         match peer {
             Peer::Robot(rank) => Endpoint::Robot(rank),
-            Peer::Planner => Endpoint::Planner,
+            Peer::Central => Endpoint::Planner,
         }
     }
 }

@@ -201,7 +201,7 @@ fn robot_to_robot_message() -> impl Strategy<Value = robot_to_robot::Message> {
 }
 
 fn peer() -> impl Strategy<Value = Peer> {
-    prop_oneof![rank().prop_map(Peer::Robot), Just(Peer::Planner)]
+    prop_oneof![rank().prop_map(Peer::Robot), Just(Peer::Central)]
 }
 
 fn node_event() -> impl Strategy<Value = NodeEvent> {
@@ -313,9 +313,10 @@ fn orchestrator_to_robot_message() -> impl Strategy<Value = orchestrator_to_robo
             grid_size(),
             preferred_direction(),
             fast_timing(),
-            any::<u64>()
+            any::<u64>(),
+            proptest::option::of(any::<u64>())
         )
-            .prop_map(|(algorithm, seed, team, size, preferred_direction, timing, token_hold_ms)| {
+            .prop_map(|(algorithm, seed, team, size, preferred_direction, timing, token_hold_ms, token_trap)| {
                 orchestrator_to_robot::Message::Start(Box::new(orchestrator_to_robot::Start {
                     algorithm,
                     params: AlgorithmParams::default(),
@@ -324,10 +325,12 @@ fn orchestrator_to_robot_message() -> impl Strategy<Value = orchestrator_to_robo
                     size,
                     preferred_direction,
                     timing,
+                    token_trap,
                     token_hold_ms,
                 }))
             }),
         Just(orchestrator_to_robot::Message::Stop),
+        Just(orchestrator_to_robot::Message::ReleaseTrap),
         (proptest::sample::select(FormationAlgorithm::ALL.to_vec()), 0.0f64..=1.0, ranks(), any::<u64>(), any::<u64>()).prop_map(
             |(algorithm, activation_probability, team, seed, heartbeat_ms)| {
                 orchestrator_to_robot::Message::StartFormation(Box::new(orchestrator_to_robot::FormationStart {
@@ -443,6 +446,7 @@ fn every_variant_has_a_strategy(from: Endpoint, message: &Message) {
         Message::OrchestratorToRobot(m) => match m {
             orchestrator_to_robot::Message::Start(_)
             | orchestrator_to_robot::Message::Stop
+            | orchestrator_to_robot::Message::ReleaseTrap
             | orchestrator_to_robot::Message::StartFormation(_) => {}
         },
         Message::OrchestratorToWorld(m) => match m {

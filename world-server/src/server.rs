@@ -11,7 +11,8 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 use anyhow::Context;
-use coord::coverage::node::WORLD_COUNTS_ROUND;
+use coord::host::StepClock;
+use coord::time::Millis;
 use coord::coverage::Rank;
 use coord::grid::Cell;
 use tokio::time::Instant;
@@ -106,6 +107,7 @@ pub async fn serve(mut world: World, mut mailbox: Mailbox, move_time: Duration) 
     send(&mailbox, Endpoint::Orchestrator, Message::WorldToOrchestrator(world_to_orchestrator::Message::Ready { pid: std::process::id() }));
     let mut steps: BTreeMap<(Instant, u64), Rank> = BTreeMap::new();
     let mut step_id = 0u64;
+    let step_clock = StepClock::new(move_time.as_millis() as u64);
     let mut completion_reported = false;
     // The step clock of moves tagged WORLD_COUNTS_ROUND starts with the first body command, which
     // the robots send when the mission starts.
@@ -133,12 +135,8 @@ pub async fn serve(mut world: World, mut mailbox: Mailbox, move_time: Duration) 
                         send(&mailbox, Endpoint::Robot(rank), Message::WorldToRobot(reply));
                     }
                     Message::RobotToWorld(robot_to_world::Message::MoveTo { rank, cell, round }) => {
-                        let round = if round == WORLD_COUNTS_ROUND {
-                            let elapsed = clock_epoch.map(|epoch| epoch.elapsed()).unwrap_or_default();
-                            (elapsed.as_millis() / move_time.as_millis().max(1)) as u64 + 1
-                        } else {
-                            round
-                        };
+                        let elapsed = clock_epoch.map(|epoch| epoch.elapsed()).unwrap_or_default();
+                        let round = step_clock.stamp(round, Millis(elapsed.as_millis() as u64));
                         match world.begin_step(rank, cell, round) {
                             Ok(()) => {
                                 step_id += 1;

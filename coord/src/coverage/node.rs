@@ -22,23 +22,8 @@ use crate::time::Millis;
 /// The round a move is tagged with when the world should count its iteration by the step clock.
 pub const WORLD_COUNTS_ROUND: u64 = 0;
 
-/// Who a node talks to.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
-pub enum Peer {
-    /// The robot node of this rank.
-    Robot(Rank),
-    /// The central planner or station.
-    Planner,
-}
-
-impl std::fmt::Display for Peer {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        match self {
-            Peer::Robot(rank) => write!(f, "robot {rank}"),
-            Peer::Planner => f.write_str("the planner"),
-        }
-    }
-}
+/// Who a node talks to: a robot or the central node ([`crate::host::NodeId`]).
+pub type Peer = crate::host::NodeId;
 
 /// The coverage algorithms, as `--algorithm` names them.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
@@ -157,6 +142,19 @@ pub enum NodeEvent {
     Coverage(CoverageEvent),
 }
 
+impl NodeEvent {
+    /// What the event means to the fault schedule (5.9.1): FAST's `round_started` begins an
+    /// iteration, its `token_accepted` takes the token. Every other event is none of the host's
+    /// business.
+    pub fn milestone(&self) -> Option<crate::host::Milestone> {
+        match self {
+            NodeEvent::Fast(FastEvent::RoundStarted { round }) => Some(crate::host::Milestone::IterationBegan(*round)),
+            NodeEvent::Fast(FastEvent::TokenAccepted { round, .. }) => Some(crate::host::Milestone::TokenTaken(*round)),
+            _ => None,
+        }
+    }
+}
+
 /// What a node asks its host to do.
 #[derive(Debug, Clone, PartialEq)]
 pub enum NodeOutput {
@@ -171,6 +169,12 @@ pub enum NodeOutput {
     Body(BodyCommand),
     /// Record an event in the trace.
     Event(NodeEvent),
+    /// The node is busy for `ms` before its later outputs (FAST's critical section on a real
+    /// robot, 5.9.2: [`RobotSetup::token_hold_ms`]); see [`crate::host::Output::Hold`].
+    Hold {
+        /// How long.
+        ms: u64,
+    },
 }
 
 /// A coverage robot or planner, hosted by a process or by the simulated host.
@@ -186,6 +190,10 @@ pub trait CoverageNode: Send {
     fn handle_message(&mut self, now: Millis, from: Peer, message: CoverageMessage);
     /// Fires every timer due at or before `now`. Nodes without timers keep the default.
     fn handle_timeout(&mut self, _now: Millis) {}
+    /// The host's failure detector declared `peer` dead (a closed connection, a dead iceoryx2
+    /// node, a silent heartbeat). Algorithms that do not use it ignore it; FAST starts its
+    /// beacon round at once instead of waiting for its token timeout.
+    fn handle_peer_down(&mut self, _now: Millis, _peer: Peer) {}
     /// The next output, if any.
     fn poll_output(&mut self) -> Option<NodeOutput>;
     /// The earliest instant the node wants [`CoverageNode::handle_timeout`] called (never, by
@@ -231,6 +239,10 @@ pub struct RobotSetup {
     pub seed: u64,
     /// Algorithm parameters.
     pub params: AlgorithmParams,
+    /// How long FAST holds the token after accepting it: the emulated computing time of a real
+    /// robot's critical section (5.9.2 measured 0.654 s; 0 by default). The node says so with a
+    /// [`NodeOutput::Hold`] right after its `token_accepted` event.
+    pub token_hold_ms: u64,
 }
 
 /// Everything a planner or station is configured with at start-up.
@@ -249,13 +261,17 @@ pub struct PlannerSetup {
 /// The robot node of `algorithm`.
 pub fn robot_node(algorithm: Algorithm, setup: &RobotSetup) -> Box<dyn CoverageNode> {
     match algorithm {
-        Algorithm::Fast => Box::new(FastNode(FastRobot::new(FastConfig {
-            rank: setup.rank,
-            team: setup.team.clone(),
-            size: setup.size,
-            preferred_direction: setup.preferred_direction,
-            timing: setup.fast_timing,
-        }))),
+        Algorithm::Fast => Box::new(FastNode {
+            robot: FastRobot::new(FastConfig {
+                rank: setup.rank,
+                team: setup.team.clone(),
+                size: setup.size,
+                preferred_direction: setup.preferred_direction,
+                timing: setup.fast_timing,
+            }),
+            token_hold_ms: setup.token_hold_ms,
+            hold_next: false,
+        }),
         Algorithm::Yamauchi => Box::new(yamauchi::Robot::new(setup)),
         Algorithm::Burgard => Box::new(burgard::Robot::new(setup)),
         Algorithm::Puig => Box::new(puig::Robot::new(setup)),
@@ -275,40 +291,57 @@ pub fn planner_node(algorithm: Algorithm, setup: &PlannerSetup) -> Option<Box<dy
 }
 
 /// FAST behind the common interface. Messages of other families are ignored.
-struct FastNode(FastRobot);
+struct FastNode {
+    robot: FastRobot,
+    token_hold_ms: u64,
+    /// The last output was `token_accepted`: the hold comes next.
+    hold_next: bool,
+}
 
 impl CoverageNode for FastNode {
     fn handle_start(&mut self, now: Millis) {
-        self.0.handle_start(now);
+        self.robot.handle_start(now);
     }
 
     fn handle_body_report(&mut self, now: Millis, reading: SenseReading) {
-        self.0.handle_body_report(now, reading);
+        self.robot.handle_body_report(now, reading);
     }
 
     fn handle_message(&mut self, now: Millis, from: Peer, message: CoverageMessage) {
         if let (Peer::Robot(from), CoverageMessage::Fast(message)) = (from, message) {
-            self.0.handle_peer_message(now, from, message);
+            self.robot.handle_peer_message(now, from, message);
         }
     }
 
     fn handle_timeout(&mut self, now: Millis) {
-        self.0.handle_timeout(now);
+        self.robot.handle_timeout(now);
+    }
+
+    fn handle_peer_down(&mut self, now: Millis, peer: Peer) {
+        if let Peer::Robot(rank) = peer {
+            self.robot.handle_peer_down(now, rank);
+        }
     }
 
     fn poll_output(&mut self) -> Option<NodeOutput> {
-        Some(match self.0.poll_output()? {
+        if std::mem::take(&mut self.hold_next) {
+            return Some(NodeOutput::Hold { ms: self.token_hold_ms });
+        }
+        Some(match self.robot.poll_output()? {
             FastOutput::Send { to, message } => NodeOutput::Send { to: Peer::Robot(to), message: CoverageMessage::Fast(message) },
             FastOutput::Body(command) => NodeOutput::Body(command),
-            FastOutput::Event(event) => NodeOutput::Event(NodeEvent::Fast(event)),
+            FastOutput::Event(event) => {
+                self.hold_next = self.token_hold_ms > 0 && matches!(event, FastEvent::TokenAccepted { .. });
+                NodeOutput::Event(NodeEvent::Fast(event))
+            }
         })
     }
 
     fn poll_timeout(&self) -> Option<Millis> {
-        self.0.poll_timeout()
+        self.robot.poll_timeout()
     }
 
     fn is_finished(&self) -> bool {
-        self.0.is_finished()
+        self.robot.is_finished()
     }
 }

@@ -37,6 +37,7 @@ pub(crate) fn robot_setup(rank: u16, team: u16, size: GridSize) -> RobotSetup {
         fast_timing: FastTiming { token_timeout_ms: 1500, beacon_timeout_ms: 500 },
         seed: 1,
         params: AlgorithmParams::default(),
+        token_hold_ms: 0,
     }
 }
 

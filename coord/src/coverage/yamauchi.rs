@@ -407,7 +407,7 @@ mod tests {
         let mut robot = Robot::new(&setup(0, 2, size));
         let outside = SenseReading { at: Cell::new(5, 5), neighbours: [Some(true); 8] };
         robot.handle_message(Millis(0), Peer::Robot(Rank(1)), observation(outside));
-        robot.handle_message(Millis(0), Peer::Planner, observation(open_reading(size, Cell::new(0, 0))));
+        robot.handle_message(Millis(0), Peer::Central, observation(open_reading(size, Cell::new(0, 0))));
         assert_eq!(robot.stored_observations(), 0);
     }
 }

@@ -272,7 +272,7 @@ impl DkRobot {
     fn answer(&mut self, number: u64, activated: bool) {
         self.last_answered = Some(number);
         self.outputs
-            .push_back(FormationOutput::Send { to: FormationPeer::Clock, message: FormationMessage::TickDone { number, activated } });
+            .push_back(FormationOutput::Send { to: FormationPeer::Central, message: FormationMessage::TickDone { number, activated } });
     }
 }
 
@@ -298,7 +298,7 @@ impl FormationNode for DkRobot {
 
     fn handle_message(&mut self, _now: Millis, from: FormationPeer, message: FormationMessage) {
         // Only the clock talks to DK robots; anything else is ignored.
-        if let (FormationPeer::Clock, FormationMessage::Tick { number, activation }) = (from, message) {
+        if let (FormationPeer::Central, FormationMessage::Tick { number, activation }) = (from, message) {
             self.handle_tick(number, activation);
         }
     }
@@ -567,7 +567,7 @@ mod tests {
         clock.handle_message(Millis(1), FormationPeer::Robot(Rank(2)), done(0));
         clock.handle_message(Millis(1), FormationPeer::Robot(Rank(2)), done(2));
         clock.handle_message(Millis(1), FormationPeer::Robot(Rank(9)), done(1));
-        clock.handle_message(Millis(1), FormationPeer::Clock, done(1));
+        clock.handle_message(Millis(1), FormationPeer::Central, done(1));
         clock.handle_message(
             Millis(1),
             FormationPeer::Robot(Rank(1)),
@@ -688,10 +688,10 @@ mod tests {
         let team: Vec<RobotId> = (0..5).map(Rank).collect();
         let mut robot = DkRobot::new(&setup(4, &team, 0));
         robot.handle_start(Millis(0), view(4, &square_with_one_inside()));
-        robot.handle_message(Millis(1), FormationPeer::Clock, tick(1, TickActivation::Only(Rank(2))));
-        robot.handle_message(Millis(1), FormationPeer::Clock, tick(2, TickActivation::Probability(0.0)));
+        robot.handle_message(Millis(1), FormationPeer::Central, tick(1, TickActivation::Only(Rank(2))));
+        robot.handle_message(Millis(1), FormationPeer::Central, tick(2, TickActivation::Probability(0.0)));
         let expected = [1, 2].map(|number| FormationOutput::Send {
-            to: FormationPeer::Clock,
+            to: FormationPeer::Central,
             message: FormationMessage::TickDone { number, activated: false },
         });
         assert_eq!(drain(&mut robot), expected.to_vec());
@@ -702,7 +702,7 @@ mod tests {
         let team: Vec<RobotId> = (0..5).map(Rank).collect();
         let mut robot = DkRobot::new(&setup(4, &team, 0));
         robot.handle_start(Millis(0), view(4, &square_with_one_inside()));
-        robot.handle_message(Millis(1), FormationPeer::Clock, tick(1, TickActivation::Only(Rank(4))));
+        robot.handle_message(Millis(1), FormationPeer::Central, tick(1, TickActivation::Only(Rank(4))));
         let outputs = drain(&mut robot);
         assert_eq!(outputs.len(), 2, "{outputs:?}");
         assert_eq!(outputs[0], FormationOutput::Event(FormationEvent::ActivationStarted));
@@ -711,17 +711,17 @@ mod tests {
         let expected = Point::new(0.3, 0.3) / 0.18f64.sqrt();
         assert!(distance(&target, &expected) < 1e-9, "{target:?}");
         // A repeated tick, a tick from a robot and a tick during the move change nothing now.
-        robot.handle_message(Millis(2), FormationPeer::Clock, tick(1, TickActivation::Only(Rank(4))));
+        robot.handle_message(Millis(2), FormationPeer::Central, tick(1, TickActivation::Only(Rank(4))));
         robot.handle_message(Millis(2), FormationPeer::Robot(Rank(0)), tick(7, TickActivation::Only(Rank(4))));
-        robot.handle_message(Millis(2), FormationPeer::Clock, tick(2, TickActivation::Only(Rank(4))));
+        robot.handle_message(Millis(2), FormationPeer::Central, tick(2, TickActivation::Only(Rank(4))));
         assert!(drain(&mut robot).is_empty());
         robot.handle_arrived(Millis(3));
         assert_eq!(
             drain(&mut robot),
             vec![
                 FormationOutput::Event(FormationEvent::ActivationEnded { moved: true }),
-                FormationOutput::Send { to: FormationPeer::Clock, message: FormationMessage::TickDone { number: 1, activated: true } },
-                FormationOutput::Send { to: FormationPeer::Clock, message: FormationMessage::TickDone { number: 2, activated: false } },
+                FormationOutput::Send { to: FormationPeer::Central, message: FormationMessage::TickDone { number: 1, activated: true } },
+                FormationOutput::Send { to: FormationPeer::Central, message: FormationMessage::TickDone { number: 2, activated: false } },
             ]
         );
         robot.handle_arrived(Millis(4));
@@ -733,13 +733,13 @@ mod tests {
         let team: Vec<RobotId> = (0..5).map(Rank).collect();
         let mut robot = DkRobot::new(&setup(0, &team, 0));
         robot.handle_start(Millis(0), view(0, &square_with_one_inside()));
-        robot.handle_message(Millis(1), FormationPeer::Clock, tick(1, TickActivation::Probability(1.0)));
+        robot.handle_message(Millis(1), FormationPeer::Central, tick(1, TickActivation::Probability(1.0)));
         assert_eq!(
             drain(&mut robot),
             vec![
                 FormationOutput::Event(FormationEvent::ActivationStarted),
                 FormationOutput::Event(FormationEvent::ActivationEnded { moved: false }),
-                FormationOutput::Send { to: FormationPeer::Clock, message: FormationMessage::TickDone { number: 1, activated: true } },
+                FormationOutput::Send { to: FormationPeer::Central, message: FormationMessage::TickDone { number: 1, activated: true } },
             ]
         );
     }
@@ -751,7 +751,7 @@ mod tests {
             let mut robot = DkRobot::new(&setup(me, &team, seed));
             (1..=2000u64)
                 .map(|number| {
-                    robot.handle_message(Millis(0), FormationPeer::Clock, tick(number, TickActivation::Probability(0.25)));
+                    robot.handle_message(Millis(0), FormationPeer::Central, tick(number, TickActivation::Probability(0.25)));
                     let activated =
                         drain(&mut robot).iter().any(|o| matches!(o, FormationOutput::Event(FormationEvent::ActivationStarted)));
                     activated

@@ -126,7 +126,7 @@ pub fn run(
                     progressed = true;
                     if let FormationOutput::Send { to, message } = output {
                         seq += 1;
-                        queue.insert((now + LATENCY_MS, seq), Event::Deliver { to, from: FormationPeer::Clock, message });
+                        queue.insert((now + LATENCY_MS, seq), Event::Deliver { to, from: FormationPeer::Central, message });
                     }
                 }
             }
@@ -156,7 +156,7 @@ pub fn run(
                         robot.handle_message(Millis(now), from, message);
                     }
                 }
-                Event::Deliver { to: FormationPeer::Clock, from, message } => {
+                Event::Deliver { to: FormationPeer::Central, from, message } => {
                     if let Some(clock) = clock.as_mut() {
                         clock.handle_message(Millis(now), from, message);
                     }

@@ -1242,7 +1242,7 @@ pub(crate) mod tests {
         let assign = FormationMessage::LeaderAssign { round: 1, first_follower: Rank(1), slot: 0, slots: 3 };
         robot.handle_message(Millis(1), FormationPeer::Robot(Rank(3)), assign.clone());
         robot.handle_message(Millis(1), FormationPeer::Robot(Rank(7)), assign.clone());
-        robot.handle_message(Millis(1), FormationPeer::Clock, assign.clone());
+        robot.handle_message(Millis(1), FormationPeer::Central, assign.clone());
         assert!(robot.poll_output().is_none());
         // Slot 0 of 3 from robot 1's place (angle 0) is (1, 0): robot 2 drives there.
         robot.handle_message(Millis(1), FormationPeer::Robot(Rank(0)), assign.clone());

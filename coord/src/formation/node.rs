@@ -8,7 +8,7 @@
 //! activation ends when the body reports arrival (or at once, for a robot that decides to stay:
 //! a silent activation, which still counts). Schedules are messages: STATE's neighbours
 //! synchronise by the dining philosophers ([`super::philosophers`]); DK's robots answer the ticks
-//! of a clock node ([`FormationPeer::Clock`]).
+//! of a clock node ([`FormationPeer::Central`]).
 //!
 //! Nothing in here does IO; time is [`Millis`] of the host's clock (virtual on the simulated
 //! host), and randomness comes from a seed in the setup.
@@ -45,14 +45,9 @@ impl LocalView {
     }
 }
 
-/// Who a formation node talks to.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
-pub enum FormationPeer {
-    /// The robot node with this id.
-    Robot(RobotId),
-    /// DK's clock node, which sends the probabilistic schedule's ticks (3.5.4 (a)).
-    Clock,
-}
+/// Who a formation node talks to: a robot or the central node, DK's clock, which sends the
+/// probabilistic schedule's ticks (3.5.4 (a)) ([`crate::host::NodeId`]).
+pub type FormationPeer = crate::host::NodeId;
 
 /// Who a DK tick activates.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

@@ -754,7 +754,7 @@ mod tests {
         let mut robot = StateRobot::new(&setup(0, 4));
         robot.handle_start(Millis(0), global_view(&starts));
         while robot.poll_output().is_some() {}
-        robot.handle_message(Millis(1), FormationPeer::Clock, FormationMessage::Philosopher(PhilosopherMessage::RequestFork));
+        robot.handle_message(Millis(1), FormationPeer::Central, FormationMessage::Philosopher(PhilosopherMessage::RequestFork));
         robot.handle_message(Millis(1), FormationPeer::Robot(Rank(77)), FormationMessage::Philosopher(PhilosopherMessage::RequestFork));
         robot.handle_message(Millis(1), FormationPeer::Robot(Rank(1)), FormationMessage::TickDone { number: 1, activated: true });
         robot.handle_arrived(Millis(2));

@@ -23,6 +23,9 @@ pub struct Start {
     pub preferred_direction: PreferredDirection,
     /// τ1 and τ2.
     pub timing: FastTiming,
+    /// A `:token` kill of this robot: from this iteration on, its driver stops it when it takes
+    /// the token, and the orchestrator kills it then ([`coord::host::Driver::trap_token_from`]).
+    pub token_trap: Option<u64>,
     /// How long to hold the token before releasing it (emulates a robot's critical section time).
     pub token_hold_ms: u64,
 }
@@ -53,6 +56,8 @@ pub enum Message {
     Start(Box<Start>),
     /// The formation mission starts with this configuration.
     StartFormation(Box<FormationStart>),
+    /// The token trap closed but the robot is not to be killed (it is the last one alive): go on.
+    ReleaseTrap,
     /// Stop and exit.
     Stop,
 }

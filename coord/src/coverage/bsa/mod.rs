@@ -512,7 +512,7 @@ impl Robot {
             Variant::Cm => self.start_auction(now),
             Variant::Cmi => {
                 let Some(at) = self.at else { return };
-                self.send(Peer::Planner, Message::Request { at });
+                self.send(Peer::Central, Message::Request { at });
                 self.mode = Mode::Requesting { deadline: now.plus(self.params.station_timeout_ms) };
             }
         }
@@ -723,7 +723,7 @@ impl Robot {
     /// map says is uncovered and reachable, else the nearest frontier, and releases the lock.
     fn handle_grant(&mut self, now: Millis, grant: u64, mut points: Vec<GrantedPoint>) {
         let (Mode::Requesting { .. }, Some(at)) = (&self.mode, self.at) else {
-            self.send(Peer::Planner, Message::Release { grant, picked: None });
+            self.send(Peer::Central, Message::Release { grant, picked: None });
             return;
         };
         points.truncate(MAX_POINTS_READ);
@@ -749,7 +749,7 @@ impl Robot {
             Some((point, lengths)) if self.adopt(point, &lengths) => Some(point),
             _ => None,
         };
-        self.send(Peer::Planner, Message::Release { grant, picked });
+        self.send(Peer::Central, Message::Release { grant, picked });
         if picked.is_none() {
             self.idle(now, at);
         }
@@ -846,7 +846,7 @@ impl CoverageNode for Robot {
         }
         if self.variant == Variant::Cmi {
             let message = Message::Progress { at: reading.at, found: std::mem::take(&mut self.found) };
-            reports.push(NodeOutput::Send { to: Peer::Planner, message: CoverageMessage::Bsa(message) });
+            reports.push(NodeOutput::Send { to: Peer::Central, message: CoverageMessage::Bsa(message) });
         }
         for (offset, report) in reports.into_iter().enumerate() {
             self.outputs.insert(mark + offset, report);
@@ -857,7 +857,7 @@ impl CoverageNode for Robot {
         let CoverageMessage::Bsa(message) = message else { return };
         match from {
             Peer::Robot(rank) if rank != self.rank => self.handle_robot_message(now, rank, message),
-            Peer::Planner => {
+            Peer::Central => {
                 if let Message::Grant { grant, points } = message {
                     if self.variant == Variant::Cmi {
                         self.handle_grant(now, grant, points);

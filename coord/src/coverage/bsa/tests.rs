@@ -158,7 +158,7 @@ impl Fleet {
             params: AlgorithmParams { bsa: params, ..AlgorithmParams::default() },
         };
         if let Some(station) = planner_node(algorithm, &planner) {
-            nodes.insert(Peer::Planner, station);
+            nodes.insert(Peer::Central, station);
         }
         let mut visited = vec![false; terrain.size.cell_count()];
         for start in starts {
@@ -178,6 +178,7 @@ impl Fleet {
             let Some(output) = node.poll_output() else { return };
             match output {
                 NodeOutput::Send { to, message } => self.schedule(1, Scheduled::Deliver { to, from: peer, message }),
+                NodeOutput::Hold { .. } => panic!("BSA never holds"),
                 NodeOutput::Body(command) => {
                     let Peer::Robot(rank) = peer else { panic!("the station commanded a body") };
                     assert!(self.busy.insert(rank), "robot {rank} commanded its body before the last report");
@@ -449,7 +450,7 @@ fn malformed_input_is_ignored() {
     ] {
         robot.handle_message(Millis(2), Peer::Robot(Rank(1)), CoverageMessage::Bsa(message.clone()));
         robot.handle_message(Millis(2), Peer::Robot(Rank(9)), CoverageMessage::Bsa(message.clone()));
-        robot.handle_message(Millis(2), Peer::Planner, CoverageMessage::Bsa(message));
+        robot.handle_message(Millis(2), Peer::Central, CoverageMessage::Bsa(message));
     }
     let mut station = Station::new(&PlannerSetup { team: vec![Rank(0)], size, seed: 0, params: AlgorithmParams::default() });
     for message in [
@@ -740,7 +741,7 @@ fn a_cmi_robot_reports_its_points_and_picks_by_manhattan_plus_penalty() {
     robot.handle_body_report(Millis(1), terrain.reading(Cell::new(2, 2)));
     let outputs = drain(&mut robot);
     let progress = outputs.iter().find_map(|o| match o {
-        NodeOutput::Send { to: Peer::Planner, message: CoverageMessage::Bsa(Message::Progress { at, found }) } => {
+        NodeOutput::Send { to: Peer::Central, message: CoverageMessage::Bsa(Message::Progress { at, found }) } => {
             Some((*at, found.clone()))
         }
         _ => None,
@@ -756,17 +757,17 @@ fn a_cmi_robot_reports_its_points_and_picks_by_manhattan_plus_penalty() {
     }
     robot.handle_body_report(Millis(1), terrain.reading(Cell::new(2, 2)));
     let outputs = drain(&mut robot);
-    assert!(outputs.iter().any(|o| matches!(o, NodeOutput::Send { to: Peer::Planner, message: CoverageMessage::Bsa(Message::Request { at }) } if *at == Cell::new(2, 2))));
+    assert!(outputs.iter().any(|o| matches!(o, NodeOutput::Send { to: Peer::Central, message: CoverageMessage::Bsa(Message::Request { at }) } if *at == Cell::new(2, 2))));
     // (0,2) is 2 away with a penalty, (1,4) is 3 away without: (1,4) costs less.
     let points = vec![GrantedPoint { cell: Cell::new(0, 2), penalty: 100 }, GrantedPoint { cell: Cell::new(1, 4), penalty: 0 }];
-    robot.handle_message(Millis(2), Peer::Planner, bsa(Message::Grant { grant: 7, points }));
+    robot.handle_message(Millis(2), Peer::Central, bsa(Message::Grant { grant: 7, points }));
     let outputs = drain(&mut robot);
     assert!(outputs
-        .contains(&NodeOutput::Send { to: Peer::Planner, message: bsa(Message::Release { grant: 7, picked: Some(Cell::new(1, 4)) }) }));
+        .contains(&NodeOutput::Send { to: Peer::Central, message: bsa(Message::Release { grant: 7, picked: Some(Cell::new(1, 4)) }) }));
     assert_eq!(robot.target(), Some(Cell::new(1, 4)));
     // A grant it no longer waits for is released at once.
-    robot.handle_message(Millis(3), Peer::Planner, bsa(Message::Grant { grant: 8, points: vec![] }));
-    assert!(drain(&mut robot).contains(&NodeOutput::Send { to: Peer::Planner, message: bsa(Message::Release { grant: 8, picked: None }) }));
+    robot.handle_message(Millis(3), Peer::Central, bsa(Message::Grant { grant: 8, points: vec![] }));
+    assert!(drain(&mut robot).contains(&NodeOutput::Send { to: Peer::Central, message: bsa(Message::Release { grant: 8, picked: None }) }));
 }
 
 // ----- whole fleets --------------------------------------------------------------------------

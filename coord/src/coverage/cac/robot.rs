@@ -150,7 +150,7 @@ impl Robot {
     }
 
     fn send(&mut self, message: Message) {
-        self.outputs.push_back(NodeOutput::Send { to: Peer::Planner, message: CoverageMessage::Cac(message) });
+        self.outputs.push_back(NodeOutput::Send { to: Peer::Central, message: CoverageMessage::Cac(message) });
     }
 
     fn event(&mut self, event: CoverageEvent) {
@@ -424,7 +424,7 @@ impl CoverageNode for Robot {
     }
 
     fn handle_message(&mut self, now: Millis, from: Peer, message: CoverageMessage) {
-        let (Peer::Planner, CoverageMessage::Cac(message)) = (from, message) else { return };
+        let (Peer::Central, CoverageMessage::Cac(message)) = (from, message) else { return };
         match message {
             Message::Allocation { activation, allotted, map } => self.adopt_allocation(now, activation, &allotted, map),
             Message::EndActivation { activation } => self.end_activation(now, activation),

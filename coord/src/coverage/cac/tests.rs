@@ -54,7 +54,7 @@ fn a_robot_covers_its_cluster_then_the_extended_list_then_reports_and_takes_bonu
     assert_eq!(drain(&mut robot), vec![NodeOutput::Body(BodyCommand::Sense)]);
     robot.handle_body_report(Millis(1), truth.reading(Cell::new(2, 0)));
     let first = sent(&drain(&mut robot));
-    assert!(matches!(first.as_slice(), [(Peer::Planner, Message::MapReport { activation: 0, at, .. })] if *at == Cell::new(2, 0)));
+    assert!(matches!(first.as_slice(), [(Peer::Central, Message::MapReport { activation: 0, at, .. })] if *at == Cell::new(2, 0)));
 
     // The planner knows row 2 (as if it had been explored) and allots its east end.
     let mut global = robot.map().clone();
@@ -63,7 +63,7 @@ fn a_robot_covers_its_cluster_then_the_extended_list_then_reports_and_takes_bonu
     }
     global.set(Cell::new(2, 9), CellState::Frontier);
     let allotted = vec![Cell::new(2, 9)];
-    robot.handle_message(Millis(2), Peer::Planner, cac(Message::Allocation { activation: 1, allotted, map: global.cells().to_vec() }));
+    robot.handle_message(Millis(2), Peer::Central, cac(Message::Allocation { activation: 1, allotted, map: global.cells().to_vec() }));
     let outputs = drain(&mut robot);
     assert_eq!(moves(&outputs), vec![Cell::new(2, 1)]);
 
@@ -91,13 +91,13 @@ fn a_robot_covers_its_cluster_then_the_extended_list_then_reports_and_takes_bonu
 
     // endActivation during that move: the map goes out once the move's sensing is in (lines
     // 34-36, 48), and the robot then waits.
-    robot.handle_message(Millis(100), Peer::Planner, cac(Message::EndActivation { activation: 1 }));
+    robot.handle_message(Millis(100), Peer::Central, cac(Message::EndActivation { activation: 1 }));
     assert!(drain(&mut robot).is_empty());
     robot.handle_body_report(Millis(101), truth.reading(Cell::new(4, 8)));
     let outputs = drain(&mut robot);
     assert!(moves(&outputs).is_empty());
     match sent(&outputs).as_slice() {
-        [(Peer::Planner, Message::MapReport { activation: 1, at, map: MapDelta::Changes(updates) })] => {
+        [(Peer::Central, Message::MapReport { activation: 1, at, map: MapDelta::Changes(updates) })] => {
             assert_eq!(*at, Cell::new(4, 8));
             // Only what the planner's map lacks: row 2 was in it already.
             assert!(updates.iter().all(|u| u.cell.row != 2 || u.cell.col == 9));
@@ -106,7 +106,7 @@ fn a_robot_covers_its_cluster_then_the_extended_list_then_reports_and_takes_bonu
         other => panic!("expected one map report, got {other:?}"),
     }
     // A duplicate endActivation is not answered twice.
-    robot.handle_message(Millis(102), Peer::Planner, cac(Message::EndActivation { activation: 1 }));
+    robot.handle_message(Millis(102), Peer::Central, cac(Message::EndActivation { activation: 1 }));
     assert!(sent(&drain(&mut robot)).is_empty());
 }
 
@@ -118,12 +118,12 @@ fn an_empty_allocation_completes_at_once_and_termination_finishes() {
     robot.handle_body_report(Millis(1), truth.reading(Cell::new(1, 1)));
     drain(&mut robot);
     let map = robot.map().cells().to_vec();
-    robot.handle_message(Millis(2), Peer::Planner, cac(Message::Allocation { activation: 1, allotted: vec![], map }));
+    robot.handle_message(Millis(2), Peer::Central, cac(Message::Allocation { activation: 1, allotted: vec![], map }));
     let outputs = drain(&mut robot);
     assert!(sent(&outputs).iter().any(|(_, m)| matches!(m, Message::Completion { activation: 1, .. })));
     // No bonus cell: the nearest visible frontier (line 39), (0, 0) first in row-major order.
     assert_eq!(moves(&outputs), vec![Cell::new(0, 0)]);
-    robot.handle_message(Millis(3), Peer::Planner, cac(Message::Terminate));
+    robot.handle_message(Millis(3), Peer::Central, cac(Message::Terminate));
     let outputs = drain(&mut robot);
     assert!(outputs.contains(&NodeOutput::Event(NodeEvent::Coverage(CoverageEvent::Done))));
     assert!(robot.is_finished());
@@ -275,7 +275,7 @@ fn malformed_messages_are_ignored() {
     // A map of the wrong size, and a message from a robot rather than the planner.
     robot.handle_message(
         Millis(2),
-        Peer::Planner,
+        Peer::Central,
         cac(Message::Allocation { activation: 1, allotted: vec![Cell::new(0, 0)], map: vec![] }),
     );
     robot.handle_message(Millis(2), Peer::Robot(Rank(3)), cac(Message::Terminate));

@@ -382,6 +382,22 @@ impl FastRobot {
         }
     }
 
+    /// The host's failure detector declared `peer` dead. This is an addition to Algorithms
+    /// 5.4-5.5, which notice a death only by the token timeout τ1: if the dead robot is this
+    /// robot's Nearest Downstream Neighbour (so the token it passes on would be lost) and this
+    /// robot is waiting for the token, its token timer expires now and it beacons at once. The
+    /// other survivors keep their timers, so one beacon starts the round rather than N-1
+    /// concurrent ones; τ1 stays the fallback for a death no detector reports.
+    pub fn handle_peer_down(&mut self, now: Millis, peer: Rank) {
+        if peer == self.config.rank || !self.ring.contains(&peer) || self.downstream() != peer {
+            return;
+        }
+        if self.timers.token.is_some_and(|deadline| deadline > now) {
+            self.timers.token = Some(now);
+            self.handle_timeout(now);
+        }
+    }
+
     /// The earliest instant at which [`FastRobot::handle_timeout`] should be called.
     pub fn poll_timeout(&self) -> Option<Millis> {
         self.timers.earliest()

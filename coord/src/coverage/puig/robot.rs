@@ -116,7 +116,7 @@ impl Robot {
                 self.outputs.push_back(NodeOutput::Send { to: Peer::Robot(*peer), message: CoverageMessage::Puig(message.clone()) });
             }
         }
-        self.outputs.push_back(NodeOutput::Send { to: Peer::Planner, message: CoverageMessage::Puig(message) });
+        self.outputs.push_back(NodeOutput::Send { to: Peer::Central, message: CoverageMessage::Puig(message) });
     }
 
     fn event(&mut self, event: CoverageEvent) {
@@ -281,7 +281,7 @@ impl CoverageNode for Robot {
                     None => self.peer_targets.remove(&rank),
                 };
             }
-            (Peer::Planner, Message::Regions { epoch, centroids, assignment }) => self.adopt_regions(epoch, &centroids, &assignment),
+            (Peer::Central, Message::Regions { epoch, centroids, assignment }) => self.adopt_regions(epoch, &centroids, &assignment),
             _ => return,
         }
         // An idle robot reconsiders at once; a moving one at its next sensing.

@@ -100,7 +100,7 @@ fn eq_4_9_prefers_frontiers_in_the_robots_region_and_avoids_those_taken() {
     ];
     robot.handle_message(
         Millis(0),
-        Peer::Planner,
+        Peer::Central,
         puig(Message::Regions { epoch: 1, centroids: vec![Cell::new(3, 0), Cell::new(3, 14)], assignment }),
     );
     // Robot 1 has already chosen (2, 8).
@@ -122,7 +122,7 @@ fn eq_4_9_prefers_frontiers_in_the_robots_region_and_avoids_those_taken() {
             _ => None,
         })
         .collect();
-    assert_eq!(sensed, vec![Peer::Robot(Rank(1)), Peer::Planner]);
+    assert_eq!(sensed, vec![Peer::Robot(Rank(1)), Peer::Central]);
 }
 
 #[test]
@@ -193,7 +193,7 @@ fn malformed_messages_are_ignored() {
     robot.handle_message(Millis(2), Peer::Robot(Rank(1)), puig(Message::Sensed { reading: far, target: None }));
     robot.handle_message(
         Millis(2),
-        Peer::Planner,
+        Peer::Central,
         puig(Message::Regions {
             epoch: 1,
             centroids: vec![],

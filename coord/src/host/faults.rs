@@ -9,7 +9,8 @@
 
 use std::collections::BTreeSet;
 
-use coord::coverage::Rank;
+use crate::coverage::Rank;
+use crate::host::node::Milestone;
 use serde::{Deserialize, Serialize};
 
 /// One scheduled kill of a named robot.
@@ -97,6 +98,91 @@ impl FaultSchedule {
     /// Whether `rank`, accepting the token in iteration `round`, must die now.
     pub fn kills_on_token(&self, rank: Rank, round: u64, already_killed: &BTreeSet<Rank>) -> bool {
         self.kills.iter().any(|k| k.while_holding_token && k.rank == rank && k.at_iteration <= round && !already_killed.contains(&rank))
+    }
+}
+
+/// The fault schedule's bookkeeping during a run: who is alive, who has been killed, which
+/// iteration has begun. The orchestrator and the simulated host both feed it the run's
+/// milestones and step-clock iterations and kill whom it names, so a kill fires at the same
+/// moment of a run on both hosts.
+#[derive(Debug, Clone)]
+pub struct FaultPlan {
+    schedule: FaultSchedule,
+    alive: BTreeSet<Rank>,
+    killed: BTreeSet<Rank>,
+    round: u64,
+}
+
+impl FaultPlan {
+    /// The plan of `schedule` for a fleet of `team`.
+    pub fn new(schedule: FaultSchedule, team: impl IntoIterator<Item = Rank>) -> FaultPlan {
+        FaultPlan { schedule, alive: team.into_iter().collect(), killed: BTreeSet::new(), round: 0 }
+    }
+
+    /// The schedule.
+    pub fn schedule(&self) -> &FaultSchedule {
+        &self.schedule
+    }
+
+    /// The highest iteration begun.
+    pub fn round(&self) -> u64 {
+        self.round
+    }
+
+    /// The robots still alive.
+    pub fn alive(&self) -> &BTreeSet<Rank> {
+        &self.alive
+    }
+
+    /// The robots killed (or found dead) so far.
+    pub fn killed(&self) -> &BTreeSet<Rank> {
+        &self.killed
+    }
+
+    /// The iteration from which `rank` must be stopped when it takes the token (a `:token` kill),
+    /// for its driver's token trap ([`crate::host::Driver::trap_token_from`]).
+    pub fn token_trap(&self, rank: Rank) -> Option<u64> {
+        self.schedule.kills.iter().filter(|k| k.while_holding_token && k.rank == rank).map(|k| k.at_iteration).min()
+    }
+
+    /// `rank` reported `milestone`: the victims it makes, each with the iteration it dies in.
+    pub fn on_milestone(&mut self, rank: Rank, milestone: Milestone) -> Vec<(Rank, u64)> {
+        match milestone {
+            Milestone::IterationBegan(round) => {
+                self.round = self.round.max(round);
+                self.schedule.victims_at_round_start(round, &self.alive, &self.killed).into_iter().map(|v| (v, self.round)).collect()
+            }
+            Milestone::TokenTaken(round) => {
+                if self.schedule.kills_on_token(rank, round, &self.killed) && self.alive.len() > 1 && self.alive.contains(&rank) {
+                    vec![(rank, self.round)]
+                } else {
+                    Vec::new()
+                }
+            }
+        }
+    }
+
+    /// The step clock reached iteration `round` (algorithms counted by the world's clock): the
+    /// victims of every iteration begun since the last call.
+    pub fn on_clock(&mut self, round: u64) -> Vec<(Rank, u64)> {
+        if round <= self.round {
+            return Vec::new();
+        }
+        let victims = self.schedule.victims_in_rounds(self.round, round, &self.alive, &self.killed);
+        self.round = round;
+        victims
+    }
+
+    /// Whether `rank` may be killed now: it is alive and not the last robot.
+    pub fn may_kill(&self, rank: Rank) -> bool {
+        self.alive.len() > 1 && self.alive.contains(&rank)
+    }
+
+    /// `rank` died (killed by the host, or found dead); returns whether it was alive.
+    pub fn record_death(&mut self, rank: Rank) -> bool {
+        let was_alive = self.alive.remove(&rank);
+        self.killed.insert(rank);
+        was_alive
     }
 }
 

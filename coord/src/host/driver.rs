@@ -1,0 +1,288 @@
+//! [`Driver`]: the one loop body every host runs around a node.
+//!
+//! A host owns a driver per node and does three things with it: hands it inputs
+//! ([`Driver::handle`]), wakes it at [`Driver::next_wakeup`] ([`Driver::wake`]), and carries
+//! out what [`Driver::poll_effect`] returns (send, command the body, record an event). Two rules
+//! of the host protocol live here and nowhere else:
+//!
+//! - **The hold.** A node that outputs [`Output::Hold`] is busy for that long (FAST's critical
+//!   section on a real robot, 5.9.2): its later outputs are released when the hold ends, and
+//!   inputs that arrive meanwhile wait in order (bounded by [`MAX_INPUTS_DURING_HOLD`]) and are
+//!   handed over then. Both environments therefore delay the same things: everything the node
+//!   does after accepting the token, the move and the token's departure included.
+//! - **The token trap.** A `:token` kill (thesis 5.9.1's failure inside a critical section) must
+//!   find the robot holding the token. With [`Driver::trap_token_from`] set, the driver stops the
+//!   node the moment it reports taking the token in that iteration or later: the event goes out,
+//!   then [`Effect::Trapped`], and nothing more (the token never leaves). The host then kills
+//!   the robot: the simulated host at once, the orchestrator on seeing the event. Without the
+//!   trap, a live robot would pass the token on before its SIGKILL arrived.
+
+use std::collections::VecDeque;
+
+use super::node::{Family, HostedNode, Input, Milestone, NodeId, Output};
+use crate::time::Millis;
+
+/// Inputs kept while a node holds; more are dropped with a warning (a hold is milliseconds to
+/// seconds long, and a robot's inbox gets a few messages per iteration).
+pub const MAX_INPUTS_DURING_HOLD: usize = 4096;
+
+/// What the host must carry out for a node.
+#[derive(Debug, Clone)]
+pub enum Effect<F: Family> {
+    /// Send `message` to `to`.
+    Send {
+        /// The receiver.
+        to: NodeId,
+        /// The message.
+        message: F::Message,
+    },
+    /// Command the node's body.
+    Command(F::Command),
+    /// Record the node's event.
+    Event(F::Event),
+    /// The token trap closed: the node holds the token and does nothing more. Kill it.
+    Trapped,
+}
+
+/// One node and the host protocol around it.
+#[derive(Debug)]
+pub struct Driver<F: Family, N> {
+    node: N,
+    /// The end of a hold in progress.
+    busy_until: Option<Millis>,
+    /// Inputs that arrived during the hold, in order.
+    waiting: VecDeque<Input<F>>,
+    effects: VecDeque<Effect<F>>,
+    /// Stop the node when it takes the token in this iteration or later.
+    trap_from: Option<u64>,
+    trapped: bool,
+    /// Inputs dropped because a hold's queue was full.
+    dropped: u64,
+}
+
+impl<F: Family, N: HostedNode<F>> Driver<F, N> {
+    /// A driver for `node`, which has not started yet.
+    pub fn new(node: N) -> Self {
+        Driver {
+            node,
+            busy_until: None,
+            waiting: VecDeque::new(),
+            effects: VecDeque::new(),
+            trap_from: None,
+            trapped: false,
+            dropped: 0,
+        }
+    }
+
+    /// Arms the token trap: the node stops when it takes the token in iteration `round` or later.
+    pub fn trap_token_from(&mut self, round: u64) {
+        self.trap_from = Some(round);
+    }
+
+    /// The node.
+    pub fn node(&self) -> &N {
+        &self.node
+    }
+
+    /// Whether the token trap has closed (the node is stopped for good).
+    pub fn is_trapped(&self) -> bool {
+        self.trapped
+    }
+
+    /// Whether a hold is in progress.
+    pub fn is_holding(&self) -> bool {
+        self.busy_until.is_some()
+    }
+
+    /// Inputs dropped so far because a hold's queue was full.
+    pub fn dropped_inputs(&self) -> u64 {
+        self.dropped
+    }
+
+    /// Hands `input` to the node at `now` (or keeps it until a hold ends).
+    pub fn handle(&mut self, now: Millis, input: Input<F>) {
+        if self.trapped {
+            return;
+        }
+        if self.busy_until.is_some() {
+            if self.waiting.len() < MAX_INPUTS_DURING_HOLD {
+                self.waiting.push_back(input);
+            } else {
+                self.dropped += 1;
+                tracing::warn!(dropped = self.dropped, "input dropped: the queue of a holding node is full");
+            }
+            return;
+        }
+        self.node.handle(now, input);
+        self.drain(now);
+    }
+
+    /// The next instant the driver wants [`Driver::wake`]: the end of a hold, else the node's own
+    /// timer. `None` once trapped.
+    pub fn next_wakeup(&self) -> Option<Millis> {
+        if self.trapped {
+            return None;
+        }
+        self.busy_until.or_else(|| self.node.poll_timeout())
+    }
+
+    /// Wakes the driver at `now`: ends a hold that is over (releasing the node's later outputs,
+    /// then its waiting inputs) or fires the node's timer if it is due.
+    pub fn wake(&mut self, now: Millis) {
+        if self.trapped {
+            return;
+        }
+        match self.busy_until {
+            Some(until) if until <= now => {
+                self.busy_until = None;
+                self.drain(now);
+                while self.busy_until.is_none() && !self.trapped {
+                    let Some(input) = self.waiting.pop_front() else { break };
+                    self.node.handle(now, input);
+                    self.drain(now);
+                }
+            }
+            Some(_) => {}
+            None => {
+                if self.node.poll_timeout().is_some_and(|at| at <= now) {
+                    self.node.handle(now, Input::Timeout);
+                    self.drain(now);
+                }
+            }
+        }
+    }
+
+    /// Opens a closed token trap again (the host may not kill the node after all: it is the last
+    /// robot alive), releasing what the node does next.
+    pub fn release_trap(&mut self, now: Millis) {
+        if self.trapped {
+            self.trapped = false;
+            self.trap_from = None;
+            self.drain(now);
+        }
+    }
+
+    /// The next effect to carry out.
+    pub fn poll_effect(&mut self) -> Option<Effect<F>> {
+        self.effects.pop_front()
+    }
+
+    fn drain(&mut self, now: Millis) {
+        while self.busy_until.is_none() && !self.trapped {
+            let Some(output) = self.node.poll_output() else { break };
+            match output {
+                Output::Send { to, message } => self.effects.push_back(Effect::Send { to, message }),
+                Output::Command(command) => self.effects.push_back(Effect::Command(command)),
+                Output::Hold { ms } => {
+                    if ms > 0 {
+                        self.busy_until = Some(now.plus(ms));
+                    }
+                }
+                Output::Event(event) => {
+                    let trapped = matches!(
+                        (F::milestone(&event), self.trap_from),
+                        (Some(Milestone::TokenTaken(round)), Some(from)) if round >= from
+                    );
+                    self.effects.push_back(Effect::Event(event));
+                    if trapped {
+                        self.trapped = true;
+                        self.waiting.clear();
+                        self.effects.push_back(Effect::Trapped);
+                    }
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::host::node::Milestone;
+
+    /// A family of plain numbers: a message `n` makes the toy node hold for `n` ms, then echo.
+    #[derive(Debug)]
+    enum Toy {}
+    impl Family for Toy {
+        type Start = ();
+        type Message = u64;
+        type Observation = ();
+        type Command = u64;
+        type Event = u64;
+        fn milestone(event: &u64) -> Option<Milestone> {
+            Some(Milestone::TokenTaken(*event))
+        }
+    }
+
+    #[derive(Debug, Default)]
+    struct Echo {
+        outputs: VecDeque<Output<Toy>>,
+        timer: Option<Millis>,
+    }
+    impl HostedNode<Toy> for Echo {
+        fn handle(&mut self, now: Millis, input: Input<Toy>) {
+            match input {
+                Input::Message { from, message } => {
+                    self.outputs.push_back(Output::Event(message));
+                    self.outputs.push_back(Output::Hold { ms: message });
+                    self.outputs.push_back(Output::Command(now.0));
+                    self.outputs.push_back(Output::Send { to: from, message });
+                }
+                Input::Timeout => self.outputs.push_back(Output::Command(now.0)),
+                _ => {}
+            }
+        }
+        fn poll_output(&mut self) -> Option<Output<Toy>> {
+            self.outputs.pop_front()
+        }
+        fn poll_timeout(&self) -> Option<Millis> {
+            self.timer
+        }
+    }
+
+    fn drained(driver: &mut Driver<Toy, Echo>) -> Vec<String> {
+        std::iter::from_fn(|| driver.poll_effect()).map(|e| format!("{e:?}")).collect()
+    }
+
+    #[test]
+    fn a_hold_delays_the_later_outputs_and_the_inputs_that_arrive_meanwhile() {
+        let mut driver = Driver::new(Echo::default());
+        driver.handle(Millis(10), Input::Message { from: NodeId::Central, message: 5 });
+        assert_eq!(drained(&mut driver), vec!["Event(5)"]);
+        assert_eq!(driver.next_wakeup(), Some(Millis(15)));
+        driver.handle(Millis(12), Input::Message { from: NodeId::Central, message: 0 });
+        driver.wake(Millis(14));
+        assert!(drained(&mut driver).is_empty(), "nothing leaves before the hold ends");
+        driver.wake(Millis(15));
+        // The held outputs first, stamped with the input's time; then the waiting input's.
+        assert_eq!(
+            drained(&mut driver),
+            vec!["Command(10)", "Send { to: Central, message: 5 }", "Event(0)", "Command(15)", "Send { to: Central, message: 0 }"]
+        );
+        assert_eq!(driver.next_wakeup(), None);
+    }
+
+    #[test]
+    fn the_token_trap_stops_the_node_after_the_event() {
+        let mut driver = Driver::new(Echo::default());
+        driver.trap_token_from(3);
+        driver.handle(Millis(0), Input::Message { from: NodeId::Central, message: 0 });
+        assert_eq!(drained(&mut driver).len(), 3, "iteration 0 is before the trap");
+        driver.handle(Millis(1), Input::Message { from: NodeId::Central, message: 4 });
+        assert_eq!(drained(&mut driver), vec!["Event(4)", "Trapped"]);
+        driver.handle(Millis(2), Input::Message { from: NodeId::Central, message: 0 });
+        driver.wake(Millis(100));
+        assert!(drained(&mut driver).is_empty());
+        assert!(driver.is_trapped());
+        assert_eq!(driver.next_wakeup(), None);
+    }
+
+    #[test]
+    fn a_due_timer_fires_once() {
+        let mut driver = Driver::new(Echo { timer: Some(Millis(7)), ..Echo::default() });
+        driver.wake(Millis(6));
+        assert!(drained(&mut driver).is_empty());
+        driver.wake(Millis(7));
+        assert_eq!(drained(&mut driver), vec!["Command(7)"]);
+    }
+}
