@@ -18,9 +18,10 @@ use std::collections::{BTreeMap, BTreeSet};
 use coord::formation::convergence::{check, Check, Tolerance};
 use coord::formation::geometry::{Frame, Point};
 use coord::formation::node::{
-    formation_clock, formation_robot, FormationAlgorithm, FormationEvent, FormationMessage, FormationNode, FormationOutput, FormationPeer,
-    FormationSetup, LocalView, RobotId,
+    formation_clock, formation_robot, FormationAlgorithm, FormationEvent, FormationMessage, FormationNode, FormationPeer, FormationSetup,
+    LocalView, RobotId,
 };
+use coord::host::{Driver, Effect, FormationFamily, FormationObservation, Input, NodeId};
 use coord::formation::placement::robot_frame;
 use coord::time::Millis;
 use world_server::floor::FloorError;
@@ -196,9 +197,12 @@ enum Event {
     PeerRemoved { robot: RobotId },
 }
 
+/// A formation node and the host protocol around it.
+type Hosted = Driver<FormationFamily, Box<dyn FormationNode>>;
+
 struct Host {
-    robots: BTreeMap<RobotId, Box<dyn FormationNode>>,
-    clock: Option<Box<dyn FormationNode>>,
+    robots: BTreeMap<RobotId, Hosted>,
+    clock: Option<Hosted>,
     stage: Stage,
     now_ms: u64,
     seq: u64,
@@ -233,12 +237,12 @@ impl Host {
             let mut progressed = false;
             let ids: Vec<RobotId> = self.robots.keys().copied().collect();
             for id in ids {
-                while let Some(output) = self.robots.get_mut(&id).and_then(|r| r.poll_output()) {
+                while let Some(output) = self.robots.get_mut(&id).and_then(|r| r.poll_effect()) {
                     progressed = true;
                     self.apply(FormationPeer::Robot(id), output);
                 }
             }
-            while let Some(output) = self.clock.as_mut().and_then(|c| c.poll_output()) {
+            while let Some(output) = self.clock.as_mut().and_then(|c| c.poll_effect()) {
                 progressed = true;
                 self.apply(FormationPeer::Central, output);
             }
@@ -248,33 +252,33 @@ impl Host {
         }
     }
 
-    fn apply(&mut self, from: FormationPeer, output: FormationOutput) {
+    fn apply(&mut self, from: FormationPeer, output: Effect<FormationFamily>) {
         let now = self.now_ms;
         match (from, output) {
-            (_, FormationOutput::Send { to, message }) => self.schedule(now + self.latency_ms, Event::Deliver { to, from, message }),
-            (FormationPeer::Robot(id), FormationOutput::MoveTo(local)) => {
+            (_, Effect::Send { to, message }) => self.schedule(now + self.latency_ms, Event::Deliver { to, from, message }),
+            (FormationPeer::Robot(id), Effect::Command(local)) => {
                 let goal = self.frames.get(&id).copied().unwrap_or_else(Frame::identity).to_global(&local);
                 if self.stage.set_goal(id, goal).is_err() {
                     // A goal off the floor (or not finite): the body stays, and the activation
                     // ends as an arrival where it stands.
                     tracing::warn!(robot = id.0, ?goal, "goal refused by the floor; the body stays");
                     if let Some(robot) = self.robots.get_mut(&id) {
-                        robot.handle_arrived(Millis(now));
+                        robot.handle(Millis(now), Input::Observation(FormationObservation::Arrived));
                     }
                 }
             }
-            (FormationPeer::Robot(id), FormationOutput::Event(FormationEvent::ActivationStarted)) => {
+            (FormationPeer::Robot(id), Effect::Event(FormationEvent::ActivationStarted)) => {
                 *self.activations.entry(id).or_default() += 1;
                 self.open_spans.insert(id, self.spans.len());
                 self.spans.push(ActivationSpan { robot: id, start_s: self.now_s(), end_s: None, moved: false });
             }
-            (FormationPeer::Robot(id), FormationOutput::Event(FormationEvent::ActivationEnded { moved })) => {
+            (FormationPeer::Robot(id), Effect::Event(FormationEvent::ActivationEnded { moved })) => {
                 if let Some(index) = self.open_spans.remove(&id) {
                     self.spans[index].end_s = Some(self.now_s());
                     self.spans[index].moved = moved;
                 }
             }
-            (_, FormationOutput::Event(_)) | (FormationPeer::Central, FormationOutput::MoveTo(_)) => {}
+            (_, Effect::Event(_)) | (FormationPeer::Central, Effect::Command(_)) | (_, Effect::Trapped) => {}
         }
     }
 
@@ -284,7 +288,7 @@ impl Host {
         for id in ids {
             let view = self.view_of(id, &csc);
             if let Some(robot) = self.robots.get_mut(&id) {
-                robot.handle_view(Millis(self.now_ms), view);
+                robot.handle(Millis(self.now_ms), Input::Observation(FormationObservation::View(view)));
             }
         }
     }
@@ -320,10 +324,10 @@ pub fn simulate_formation(setup: &FormationSimulation) -> Result<FormationRun, F
         .map(|id| {
             let node_setup =
                 FormationSetup { me: *id, team: team.clone(), seed: setup.seed, angle_tolerance_rad: setup.node_angle_tolerance_rad };
-            (*id, formation_robot(setup.algorithm, &node_setup))
+            (*id, Driver::new(formation_robot(setup.algorithm, &node_setup)))
         })
         .collect();
-    let clock = formation_clock(setup.algorithm, &team, setup.activation_probability, setup.seed);
+    let clock = formation_clock(setup.algorithm, &team, setup.activation_probability, setup.seed).map(Driver::new);
     let mut host = Host {
         robots,
         clock,
@@ -346,11 +350,11 @@ pub fn simulate_formation(setup: &FormationSimulation) -> Result<FormationRun, F
     for id in ids {
         let view = host.view_of(id, &csc);
         if let Some(robot) = host.robots.get_mut(&id) {
-            robot.handle_start(Millis(0), view);
+            robot.handle(Millis(0), Input::Start(view));
         }
     }
     if let Some(clock) = host.clock.as_mut() {
-        clock.handle_start(Millis(0), LocalView { me: coord::coverage::Rank(u16::MAX), robots: Vec::new() });
+        clock.handle(Millis(0), Input::Start(LocalView { me: coord::coverage::Rank(u16::MAX), robots: Vec::new() }));
     }
     let mut pending_removals: Vec<Removal> = setup.removals.clone();
     let mut removed = Vec::new();
@@ -388,8 +392,8 @@ pub fn simulate_formation(setup: &FormationSimulation) -> Result<FormationRun, F
         let next_timer = host
             .robots
             .values()
-            .filter_map(|r| r.poll_timeout())
-            .chain(host.clock.iter().filter_map(|c| c.poll_timeout()))
+            .filter_map(|r| r.next_wakeup())
+            .chain(host.clock.iter().filter_map(|c| c.next_wakeup()))
             .map(|t| t.0)
             .min();
         let next_removal = pending_removals
@@ -420,7 +424,7 @@ pub fn simulate_formation(setup: &FormationSimulation) -> Result<FormationRun, F
             host.publish();
             for StageEvent::Arrived { id, .. } in events {
                 if let Some(robot) = host.robots.get_mut(&id) {
-                    robot.handle_arrived(Millis(next));
+                    robot.handle(Millis(next), Input::Observation(FormationObservation::Arrived));
                 }
             }
             continue;
@@ -446,17 +450,17 @@ pub fn simulate_formation(setup: &FormationSimulation) -> Result<FormationRun, F
             match event {
                 Event::Deliver { to: FormationPeer::Robot(id), from, message } => {
                     if let Some(robot) = host.robots.get_mut(&id) {
-                        robot.handle_message(Millis(next), from, message);
+                        robot.handle(Millis(next), Input::Message { from, message });
                     }
                 }
                 Event::Deliver { to: FormationPeer::Central, from, message } => {
                     if let Some(clock) = host.clock.as_mut() {
-                        clock.handle_message(Millis(next), from, message);
+                        clock.handle(Millis(next), Input::Message { from, message });
                     }
                 }
                 Event::PeerRemoved { robot } => {
                     for node in host.robots.values_mut().chain(host.clock.iter_mut()) {
-                        node.handle_peer_removed(Millis(next), robot);
+                        node.handle(Millis(next), Input::PeerDown(NodeId::Robot(robot)));
                     }
                     dirty = true;
                 }
@@ -464,9 +468,7 @@ pub fn simulate_formation(setup: &FormationSimulation) -> Result<FormationRun, F
             continue;
         }
         for node in host.robots.values_mut().chain(host.clock.iter_mut()) {
-            if node.poll_timeout().is_some_and(|t| t.0 <= next) {
-                node.handle_timeout(Millis(next));
-            }
+            node.wake(Millis(next));
         }
     };
     let check = formation_check(&host.stage, setup.algorithm, &setup.tolerance);
