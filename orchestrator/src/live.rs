@@ -25,10 +25,10 @@ use coord::coverage::Rank;
 use coord::trace::{HostEvent, TraceEvent, TraceRecord};
 use serde::Serialize;
 use tokio::process::{Child, Command};
-use wire::host::iceoryx2_sizing;
 use wire::messages::orchestrator_to_robot::{self, Start};
 use wire::messages::world_to_orchestrator::TruthReport;
 use wire::messages::{orchestrator_to_world, robot_to_orchestrator, world_to_orchestrator, Message};
+use wire::transport::iceoryx2::Iceoryx2Sizing;
 use wire::transport::{format_tcp_addresses, Directory, Mailbox, TransportKind};
 use wire::Endpoint;
 
@@ -108,7 +108,7 @@ pub(crate) fn fleet_transport(
             if let Err(error) = wire::transport::iceoryx2::cleanup_dead_nodes() {
                 tracing::warn!(%error, "iceoryx2 dead-node cleanup failed");
             }
-            Directory::Iceoryx2 { fleet, sizing: iceoryx2_sizing(fleet_processes, max_message_bytes) }
+            Directory::Iceoryx2 { fleet, sizing: Iceoryx2Sizing::for_fleet(fleet_processes, max_message_bytes) }
         }
         TransportKind::Tcp => {
             let ip: IpAddr = bind.parse().with_context(|| format!("--bind {bind:?} is not an IP address"))?;
@@ -141,7 +141,7 @@ pub async fn run(resolved: &Resolved, quiet: bool) -> anyhow::Result<Metrics> {
     let full_map_bytes = terrain.size().cell_count() * 4 + 1024;
     let size = terrain.size();
     // Reachable free cells, for the progress line; the world-server reports the same at the end.
-    let free_cells = world_server::World::new(terrain.clone(), &resolved.start_cells())
+    let free_cells = world::World::new(terrain.clone(), &resolved.start_cells())
         .map(|w| w.ground_truth().free_cells as u64)
         .context("placing the robots on the map")?
         .max(1);

@@ -3,9 +3,6 @@
 use clap::Parser;
 
 fn main() -> std::process::ExitCode {
-    tracing_subscriber::fmt()
-        .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "warn".into()))
-        .with_writer(std::io::stderr)
-        .init();
+    fleet_process::init_logging("warn");
     orchestrator::cli::main(orchestrator::cli::Cli::parse())
 }

@@ -6,7 +6,7 @@ use std::path::Path;
 use coord::grid::Cell;
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
-use world_server::{Terrain, TerrainError};
+use world::{Terrain, TerrainError};
 
 /// The shipped maps: the thesis's three 50x50 maps (5.9.1), its three 10x10 test-bed maps
 /// (4.9.3, 5.9.2; drawn to their names, see docs/maps.md) and a small test map.

@@ -5,7 +5,7 @@ use std::time::Instant;
 use anyhow::Context;
 use coord::trace::TraceRecord;
 use sim_host::{EndReason, SimulationSetup};
-use world_server::Terrain;
+use world::Terrain;
 
 use crate::config::Resolved;
 use crate::metrics::{self, Metrics, RunOutcome};

@@ -48,7 +48,7 @@ pub struct Args {
     pub rank: u16,
     /// How the fleet talks.
     #[command(flatten)]
-    pub transport: wire::host::TransportArgs,
+    pub transport: fleet_process::TransportArgs,
 }
 
 /// The planner's command line.
@@ -57,7 +57,7 @@ pub struct Args {
 pub struct PlannerArgs {
     /// How the fleet talks.
     #[command(flatten)]
-    pub transport: wire::host::TransportArgs,
+    pub transport: fleet_process::TransportArgs,
 }
 
 /// Runs a robot node until the orchestrator stops it.
@@ -70,7 +70,7 @@ pub async fn run_planner(args: PlannerArgs) -> anyhow::Result<()> {
     host(Peer::Planner, &args.transport).await
 }
 
-async fn host(me: Peer, transport: &wire::host::TransportArgs) -> anyhow::Result<()> {
+async fn host(me: Peer, transport: &fleet_process::TransportArgs) -> anyhow::Result<()> {
     let endpoint = Endpoint::from(me);
     let directory = transport.directory(endpoint).map_err(anyhow::Error::msg)?;
     let mailbox = Mailbox::open(endpoint, &directory).await.with_context(|| format!("opening the inbox of {me}"))?;

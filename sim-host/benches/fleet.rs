@@ -7,7 +7,7 @@ use coord::coverage::node::Algorithm;
 use coord::grid::Cell;
 use criterion::{criterion_group, criterion_main, Criterion};
 use sim_host::{simulate, FaultSchedule, Kill, SimulationSetup};
-use world_server::Terrain;
+use world::Terrain;
 
 fn open_terrain(side: usize) -> Terrain {
     let rows: Vec<String> = (0..side).map(|_| ".".repeat(side)).collect();

@@ -23,8 +23,8 @@ use coord::formation::node::{
 };
 use coord::formation::placement::robot_frame;
 use coord::time::Millis;
-use world_server::floor::FloorError;
-use world_server::stage::{Stage, StageEvent};
+use world::floor::FloorError;
+use world::stage::{Stage, StageEvent};
 
 /// When a robot is removed.
 #[derive(Debug, Clone, Copy, PartialEq)]

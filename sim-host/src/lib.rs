@@ -3,7 +3,7 @@
 //! time.
 //!
 //! It runs the very same [`coord::coverage::node::CoverageNode`]s and the very same
-//! [`world_server::World`] as the live fleet; only the delivery of messages, the passing of time
+//! [`world::World`] as the live fleet; only the delivery of messages, the passing of time
 //! and the kills are simulated. Moves tagged [`WORLD_COUNTS_ROUND`] (every algorithm but FAST)
 //! are counted by the world's step clock: a step starting at `t` belongs to iteration
 //! `t / move_ms + 1`. Events are ordered by (virtual time, insertion number), so a
@@ -29,7 +29,7 @@ use coord::coverage::{BodyCommand, Rank};
 use coord::grid::Cell;
 use coord::time::Millis;
 use coord::trace::{HostEvent, TraceEvent, TraceRecord};
-use world_server::{GroundTruth, Terrain, World, WorldError};
+use world::{GroundTruth, Terrain, World, WorldError};
 
 pub use faults::{FaultSchedule, Kill, KillEvery};
 pub use recovery::{recovery_times, Failure};

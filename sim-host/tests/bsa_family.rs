@@ -12,7 +12,7 @@ use coord::coverage::Rank;
 use coord::grid::Cell;
 use coord::trace::{HostEvent, TraceEvent};
 use sim_host::{FaultSchedule, Kill, SimulationSetup};
-use world_server::Terrain;
+use world::Terrain;
 
 use common::{office, open_10x10, room_32, run_to_completion as run, starts};
 

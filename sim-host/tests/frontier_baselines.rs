@@ -11,7 +11,7 @@ use coord::coverage::node::{Algorithm, CoverageEvent};
 use coord::coverage::Rank;
 use coord::trace::TraceEvent;
 use sim_host::{FaultSchedule, Kill, KillEvery, SimulationSetup};
-use world_server::Terrain;
+use world::Terrain;
 
 use common::{office, open_10x10, room_32, run_to_completion as run, starts};
 

@@ -10,7 +10,7 @@ mod common;
 use coord::coverage::node::Algorithm;
 use coord::coverage::Rank;
 use sim_host::{simulate, DelayWindow, EndReason, FaultSchedule, Kill, SimulationOutcome, SimulationSetup};
-use world_server::Terrain;
+use world::Terrain;
 
 use common::{office, open_10x10, room_32, starts};
 

@@ -7,11 +7,12 @@
 //! - [`transport`]: a [`transport::Mailbox`] per process, over iceoryx2 (same host) or TCP
 //!   (across hosts), behind one interface.
 //!
-//! Nothing here decides anything: coordination logic lives in `coord`.
+//! Nothing here decides anything: coordination logic lives in `coord`. Nor does anything here
+//! start a process: the command-line flags, logging and exit codes of the fleet's binaries are in
+//! `fleet-process`, so `wire` has no clap or log subscriber (`tests/tests/architecture.rs`).
 
 pub mod endpoint;
 pub mod frame;
-pub mod host;
 pub mod messages;
 pub mod transport;
 

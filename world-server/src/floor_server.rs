@@ -24,7 +24,7 @@ use wire::messages::{orchestrator_to_world, robot_to_world, world_to_orchestrato
 use wire::transport::Mailbox;
 use wire::Endpoint;
 
-use crate::stage::{Stage, StageEvent};
+use world::stage::{Stage, StageEvent};
 
 /// How often physics is stepped (wall clock).
 pub const WALL_TICK: Duration = Duration::from_millis(5);
@@ -54,7 +54,7 @@ pub fn format_points(points: &[Point]) -> String {
 }
 
 /// Runs the floor world until the orchestrator stops it.
-pub async fn run(floor: &str, speedup: f64, failure_timeout: Duration, transport: &wire::host::TransportArgs) -> anyhow::Result<()> {
+pub async fn run(floor: &str, speedup: f64, failure_timeout: Duration, transport: &fleet_process::TransportArgs) -> anyhow::Result<()> {
     if !(speedup.is_finite() && speedup > 0.0) {
         anyhow::bail!("--speedup {speedup} must be a positive number");
     }

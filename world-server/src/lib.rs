@@ -1,15 +1,14 @@
-//! The grid world: terrain, robot bodies, sensing and ground truth (thesis 5.4, 5.9.1), plus
-//! the pieces of the world-server process that serves it over `wire`.
+//! The world-server process: serves the `world` crate's worlds to a live fleet over `wire`.
 //!
-//! The simulated host uses [`world::World`] in-process; the `world-server` binary wraps the same
-//! type in a transport loop ([`server`]).
+//! - [`server`]: the coverage mission, a [`world::World`] behind a [`wire::transport::Mailbox`],
+//!   steps completed after `move_ms` of wall-clock time; also the `--starts` argument format and
+//!   the conversion of the world's ground truth into the wire's `TruthReport`.
+//! - [`floor_server`]: the formation mission, a [`world::stage::Stage`] paced against the wall
+//!   clock.
+//!
+//! The worlds themselves (terrain, bodies, sensing, the floor) are in `world`, which has no IO,
+//! so the simulated host runs them without tokio or a transport. This crate is the IO around
+//! them; the binary only parses arguments.
 
-pub mod floor;
 pub mod floor_server;
 pub mod server;
-pub mod stage;
-pub mod terrain;
-pub mod world;
-
-pub use terrain::{Terrain, TerrainError};
-pub use world::{GroundTruth, World, WorldError};

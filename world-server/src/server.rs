@@ -20,8 +20,8 @@ use wire::messages::{orchestrator_to_world, robot_to_world, world_to_orchestrato
 use wire::transport::Mailbox;
 use wire::Endpoint;
 
-use crate::terrain::Terrain;
-use crate::world::{GroundTruth, World};
+use world::terrain::Terrain;
+use world::world::{GroundTruth, World};
 
 /// The world-server's command line.
 #[derive(Debug, clap::Parser)]
@@ -48,7 +48,7 @@ pub struct Args {
     pub move_ms: u64,
     /// How the fleet talks.
     #[command(flatten)]
-    pub transport: wire::host::TransportArgs,
+    pub transport: fleet_process::TransportArgs,
 }
 
 /// Parses `ROW,COL;ROW,COL;...`.

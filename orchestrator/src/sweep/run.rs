@@ -16,7 +16,7 @@ use std::sync::Mutex;
 use anyhow::{bail, Context};
 use coord::coverage::node::{Algorithm, AlgorithmParams};
 use serde::{Deserialize, Serialize};
-use world_server::Terrain;
+use world::Terrain;
 
 use super::report::{self, RunRow};
 use crate::config::{self, ConfigFile, FaultsFile, Overrides, TimingFile};

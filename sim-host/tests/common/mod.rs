@@ -7,7 +7,7 @@ use std::path::Path;
 
 use coord::grid::Cell;
 use sim_host::{simulate, EndReason, SimulationOutcome, SimulationSetup};
-use world_server::Terrain;
+use world::Terrain;
 
 /// A 10x10 room without obstacles.
 pub fn open_10x10() -> Terrain {

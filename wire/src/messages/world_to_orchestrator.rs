@@ -4,7 +4,7 @@ use coord::coverage::Rank;
 use coord::grid::Cell;
 use serde::{Deserialize, Serialize};
 
-/// Ground-truth counters as the world reports them (see `world_server::GroundTruth`).
+/// Ground-truth counters as the world reports them (see `world::GroundTruth`; `world_server::server::truth_report` converts it).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 pub struct TruthReport {
     /// Free cells reachable from the starts.

@@ -102,6 +102,18 @@ pub struct Iceoryx2Sizing {
 }
 
 impl Iceoryx2Sizing {
+    /// The sizing every process of a fleet derives from the same two numbers: the processes in
+    /// the fleet and the largest message in bytes. The orchestrator and every process it starts
+    /// call this with the same arguments, so their services agree.
+    pub fn for_fleet(fleet_processes: usize, max_message_bytes: usize) -> Self {
+        Iceoryx2Sizing {
+            max_processes: fleet_processes,
+            max_payload_bytes: max_message_bytes,
+            // Every other process may answer at once (beacon acknowledgements), with room to spare.
+            subscriber_buffer: (fleet_processes * 4).max(64),
+        }
+    }
+
     fn max_processes(&self) -> usize {
         self.max_processes.max(1)
     }

@@ -1,12 +1,18 @@
-//! What every fleet process does the same way: choose its transport from the command line, die
-//! with the orchestrator that started it, log to stderr under `RUST_LOG`, and turn its result
-//! into an exit code.
+//! What every fleet process does the same way at start-up: choose its transport from the command
+//! line, die with the orchestrator that started it, log to stderr under `RUST_LOG`, and turn its
+//! result into an exit code.
+//!
+//! This is process plumbing, not protocol: it lives here rather than in `wire` so that `wire`
+//! (messages, frames, transports) carries no command-line parser, log subscriber or `prctl`, and
+//! a library that only speaks the protocol does not pull them in. Used by the `world-server`,
+//! `robot-node`, `coverage-planner` and `formation-clock` binaries, and by the orchestrator for
+//! its logging.
 
 use std::net::SocketAddr;
 
-use crate::endpoint::Endpoint;
-use crate::transport::iceoryx2::Iceoryx2Sizing;
-use crate::transport::{parse_tcp_addresses, Directory, TransportKind};
+use wire::transport::iceoryx2::Iceoryx2Sizing;
+use wire::transport::{parse_tcp_addresses, Directory, TransportKind};
+use wire::Endpoint;
 
 /// Transport flags shared by `world-server` and `robot-node`.
 #[derive(Debug, Clone, clap::Args)]
@@ -35,9 +41,10 @@ impl TransportArgs {
     /// The directory these flags describe, checked for `me`.
     pub fn directory(&self, me: Endpoint) -> Result<Directory, String> {
         match self.transport {
-            TransportKind::Iceoryx2 => {
-                Ok(Directory::Iceoryx2 { fleet: self.fleet.clone(), sizing: iceoryx2_sizing(self.fleet_processes, self.max_message_bytes) })
-            }
+            TransportKind::Iceoryx2 => Ok(Directory::Iceoryx2 {
+                fleet: self.fleet.clone(),
+                sizing: Iceoryx2Sizing::for_fleet(self.fleet_processes, self.max_message_bytes),
+            }),
             TransportKind::Tcp => {
                 let addresses = parse_tcp_addresses(&self.peers).map_err(|e| format!("--peers: {e}"))?;
                 if !addresses.contains_key(&me) && self.bind.is_none() {
@@ -46,16 +53,6 @@ impl TransportArgs {
                 Ok(Directory::Tcp { addresses, bind: self.bind })
             }
         }
-    }
-}
-
-/// The sizing every process of a fleet derives from the same two numbers.
-pub fn iceoryx2_sizing(fleet_processes: usize, max_message_bytes: usize) -> Iceoryx2Sizing {
-    Iceoryx2Sizing {
-        max_processes: fleet_processes,
-        max_payload_bytes: max_message_bytes,
-        // Every other process may answer at once (beacon acknowledgements), with room to spare.
-        subscriber_buffer: (fleet_processes * 4).max(64),
     }
 }
 
@@ -75,6 +72,17 @@ pub fn die_with_parent() -> bool {
     }
 }
 
+/// Installs the process's log subscriber: to stderr, filtered by `RUST_LOG`, or by
+/// `default_filter` when `RUST_LOG` is unset or unreadable. Call once, first thing in `main`.
+pub fn init_logging(default_filter: &str) {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(default_filter)),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+}
+
 /// The body of a fleet process's `main`: dies with its parent, installs a stderr log subscriber
 /// (`RUST_LOG`, default `info`), runs `body` on a current-thread tokio runtime, and prints an
 /// error as one line prefixed with `name` before exiting non-zero.
@@ -84,10 +92,7 @@ where
     E: std::fmt::Display,
 {
     die_with_parent();
-    tracing_subscriber::fmt()
-        .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()))
-        .with_writer(std::io::stderr)
-        .init();
+    init_logging("info");
     let runtime = match tokio::runtime::Builder::new_current_thread().enable_all().build() {
         Ok(runtime) => runtime,
         Err(error) => {

@@ -8,8 +8,8 @@
 use std::path::{Path, PathBuf};
 
 use coord::grid::{Cell, GridSize};
-use world_server::terrain::{MapMode, Occupancy, RosMap};
-use world_server::{Terrain, TerrainError};
+use world::terrain::{MapMode, Occupancy, RosMap};
+use world::{Terrain, TerrainError};
 
 const WHITE: u8 = 255;
 const BLACK: u8 = 0;

@@ -1,0 +1,152 @@
+//! The dependency invariants of ARCHITECTURE.md, checked on the resolved dependency graph.
+//!
+//! `cargo metadata` gives the graph cargo would build (every platform, every feature the
+//! workspace enables); this test walks its normal edges (`dep_kinds[].kind == null`: not dev, not
+//! build) from a crate and fails, naming the whole path, when a crate it must not link is reached:
+//!
+//! - `coord`, `world` and `sim-host` are IO-free: no tokio, iceoryx2, mio or clap, however deep;
+//! - `wire` holds messages, frames and transports only: no clap or tracing-subscriber (process
+//!   start-up is `fleet-process`'s).
+//!
+//! Each check first asserts that the crate is in the workspace, and a control check asserts the
+//! walk does find what is really there (world-server reaches tokio through wire, sim-host reaches
+//! the image decoder through world), so an empty or misread graph cannot pass.
+#![allow(clippy::expect_used, clippy::unwrap_used, clippy::panic)]
+
+use std::collections::{BTreeMap, VecDeque};
+use std::path::Path;
+use std::process::Command;
+use std::sync::OnceLock;
+
+use serde_json::Value;
+
+/// The workspace's resolved graph: package names by id, and each package's normal dependencies.
+#[derive(Debug)]
+struct Graph {
+    /// Package id -> package name.
+    names: BTreeMap<String, String>,
+    /// Package id -> ids of its normal (not dev, not build) dependencies.
+    normal_deps: BTreeMap<String, Vec<String>>,
+    /// Workspace member name -> package id.
+    members: BTreeMap<String, String>,
+}
+
+impl Graph {
+    /// Runs `cargo metadata` on this workspace once per test binary.
+    fn get() -> &'static Graph {
+        static GRAPH: OnceLock<Graph> = OnceLock::new();
+        GRAPH.get_or_init(Graph::load)
+    }
+
+    fn load() -> Graph {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).parent().expect("tests/ has a parent: the workspace root");
+        let output = Command::new(env!("CARGO"))
+            .args(["metadata", "--format-version", "1", "--manifest-path"])
+            .arg(root.join("Cargo.toml"))
+            .output()
+            .expect("running cargo metadata");
+        assert!(output.status.success(), "cargo metadata failed: {}", String::from_utf8_lossy(&output.stderr));
+        let metadata: Value = serde_json::from_slice(&output.stdout).expect("cargo metadata prints JSON");
+
+        let names: BTreeMap<String, String> = metadata["packages"]
+            .as_array()
+            .expect("metadata.packages")
+            .iter()
+            .map(|p| (p["id"].as_str().unwrap().to_owned(), p["name"].as_str().unwrap().to_owned()))
+            .collect();
+        let members = metadata["workspace_members"]
+            .as_array()
+            .expect("metadata.workspace_members")
+            .iter()
+            .map(|id| {
+                let id = id.as_str().unwrap().to_owned();
+                (names[&id].clone(), id)
+            })
+            .collect();
+        let mut normal_deps = BTreeMap::new();
+        for node in metadata["resolve"]["nodes"].as_array().expect("metadata.resolve.nodes: cargo metadata ran without --no-deps") {
+            let deps = node["deps"]
+                .as_array()
+                .expect("resolve.nodes[].deps")
+                .iter()
+                .filter(|dep| dep["dep_kinds"].as_array().expect("deps[].dep_kinds").iter().any(|kind| kind["kind"].is_null()))
+                .map(|dep| dep["pkg"].as_str().unwrap().to_owned())
+                .collect();
+            normal_deps.insert(node["id"].as_str().unwrap().to_owned(), deps);
+        }
+        Graph { names, normal_deps, members }
+    }
+
+    /// The shortest normal-dependency path from workspace member `from` to a package named `to`,
+    /// as package names, if there is one. Panics if `from` is not a workspace member.
+    fn path(&self, from: &str, to: &str) -> Option<Vec<String>> {
+        let start = self.members.get(from).unwrap_or_else(|| panic!("{from} is not a workspace member: {:?}", self.members.keys()));
+        let mut parent: BTreeMap<&str, &str> = BTreeMap::new();
+        let mut queue = VecDeque::from([start.as_str()]);
+        parent.insert(start, start);
+        while let Some(id) = queue.pop_front() {
+            if self.names[id] == to {
+                let mut path = vec![self.names[id].clone()];
+                let mut at = id;
+                while parent[at] != at {
+                    at = parent[at];
+                    path.push(self.names[at].clone());
+                }
+                path.reverse();
+                return Some(path);
+            }
+            for dep in self.normal_deps.get(id).map(Vec::as_slice).unwrap_or_default() {
+                if !parent.contains_key(dep.as_str()) {
+                    parent.insert(dep, id);
+                    queue.push_back(dep);
+                }
+            }
+        }
+        None
+    }
+
+    /// Fails with every forbidden package `crate_name` reaches, each with its path.
+    fn assert_free_of(&self, crate_name: &str, forbidden: &[&str], why: &str) {
+        let found: Vec<String> = forbidden.iter().filter_map(|bad| self.path(crate_name, bad)).map(|path| path.join(" -> ")).collect();
+        assert!(found.is_empty(), "{crate_name} must not depend on {forbidden:?} ({why}), but:\n  {}", found.join("\n  "));
+    }
+}
+
+/// The async runtime, the shared-memory transport, the poller under both, the argument parser.
+const IO_CRATES: [&str; 4] = ["tokio", "iceoryx2", "mio", "clap"];
+
+#[test]
+fn coord_is_io_free() {
+    Graph::get().assert_free_of("coord", &IO_CRATES, "the algorithms never do IO");
+}
+
+#[test]
+fn world_is_io_free() {
+    Graph::get().assert_free_of("world", &IO_CRATES, "the simulated host runs the world unchanged");
+}
+
+#[test]
+fn sim_host_is_io_free() {
+    Graph::get().assert_free_of("sim-host", &IO_CRATES, "the simulated host has virtual time and simulated delivery only");
+}
+
+#[test]
+fn wire_has_no_process_start_up() {
+    Graph::get().assert_free_of("wire", &["clap", "tracing-subscriber"], "flags and logging set-up belong to fleet-process");
+}
+
+/// The walk finds real transitive dependencies, so the checks above cannot pass on an empty or
+/// misread graph.
+#[test]
+fn the_walk_finds_what_is_there() {
+    let graph = Graph::get();
+    let to_tokio = graph.path("world-server", "tokio").expect("world-server reaches tokio");
+    assert_eq!(to_tokio.first().map(String::as_str), Some("world-server"));
+    assert_eq!(to_tokio.last().map(String::as_str), Some("tokio"));
+    assert!(graph.path("wire", "iceoryx2").is_some(), "wire reaches iceoryx2");
+    // Two edges deep: sim-host -> world -> image.
+    assert_eq!(graph.path("sim-host", "image").expect("sim-host reaches image through world"), ["sim-host", "world", "image"]);
+    // Dev-dependencies are not followed: world's tests use tempfile, its library does not.
+    assert!(graph.path("world", "tempfile").is_none(), "dev-dependencies are not normal edges");
+    assert!(graph.path("fleet-process", "clap").is_some(), "fleet-process carries the argument parser");
+}
