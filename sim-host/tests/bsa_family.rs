@@ -38,9 +38,7 @@ fn all_three_cover_the_office_map() {
 
 #[test]
 fn all_three_cover_the_room_map() {
-    if let Some(terrain) = room_32() {
-        covers(&terrain);
-    }
+    covers(&room_32());
 }
 
 #[test]
@@ -69,7 +67,7 @@ fn survivors_finish_after_a_kill() {
 
 #[test]
 fn survivors_finish_after_several_kills_on_the_room_map() {
-    let Some(terrain) = room_32() else { return };
+    let terrain = room_32();
     for algorithm in ALGORITHMS {
         let mut setup = SimulationSetup::for_algorithm(algorithm, terrain.clone(), starts(&terrain, 6));
         setup.faults = FaultSchedule {

@@ -38,9 +38,7 @@ fn both_cover_the_office_map() {
 
 #[test]
 fn both_cover_the_room_map() {
-    if let Some(terrain) = room_32() {
-        covers(&terrain);
-    }
+    covers(&room_32());
 }
 
 #[test]

@@ -37,9 +37,7 @@ fn covers_every_map(algorithm: Algorithm) {
     for robots in [1, 3, 8] {
         assert_complete(&run(algorithm, open_10x10(), robots, FaultSchedule::default()));
         assert_complete(&run(algorithm, office(), robots, FaultSchedule::default()));
-        if let Some(room) = room_32() {
-            assert_complete(&run(algorithm, room, robots, FaultSchedule::default()));
-        }
+        assert_complete(&run(algorithm, room_32(), robots, FaultSchedule::default()));
     }
 }
 

@@ -43,10 +43,11 @@ pub fn fresh_out(label: &str) -> PathBuf {
     dir
 }
 
-/// The path of a map in the shared benchmark folder beside the checkout.
-pub fn shared_map(name: &str) -> PathBuf {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/maps").join(name);
-    assert!(path.is_file(), "shared benchmark map {} is missing", path.display());
+/// The path of a map in the repository's test maps (`tests/data/maps/`: the Moving AI benchmark
+/// maps and the project's own ROS floor plan; see the README there).
+pub fn test_map(name: &str) -> PathBuf {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("data/maps").join(name);
+    assert!(path.is_file(), "test map {} is missing", path.display());
     path
 }
 

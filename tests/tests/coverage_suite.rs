@@ -1,7 +1,7 @@
-//! Every coverage algorithm completes on every shipped map and every map in ../shared/maps, on
-//! the simulated host (issue 3's "must hold"). This is the sample that keeps `cargo test` to
-//! minutes: team sizes 1, 4 and 10 with one seed; the 256x256 Berlin map and a ROS floor plan
-//! with FAST only. The full matrix is `scripts/coverage-matrix.sh` (docs/results/coverage.md).
+//! Every coverage algorithm completes on every shipped map and every benchmark map in
+//! `tests/data/maps/`, on the simulated host (issue 3's "must hold"). This is the sample that
+//! keeps `cargo test` to minutes: team sizes 1, 4 and 10 with one seed; the 256x256 Berlin map
+//! and the project's ROS floor plan with FAST only. The full matrix is `scripts/coverage-matrix.sh` (docs/results/coverage.md).
 // Test code: a panic is how a test fails.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
@@ -48,7 +48,7 @@ fn every_algorithm_completes_on_every_shipped_map() {
 fn every_algorithm_completes_on_the_public_benchmark_maps() {
     let maps: Vec<String> = ["room-32-32-4.map", "maze-32-32-2.map", "random-32-32-10.map", "den312d.map", "room-64-64-16.map"]
         .iter()
-        .map(|m| shared_map(m).display().to_string())
+        .map(|m| test_map(m).display().to_string())
         .collect();
     let outcome = sweep(maps.clone(), &ALL, vec![1, 4, 10], None, "suite-public");
     assert_all_complete(&outcome, maps.len() * ALL.len() * 3);
@@ -56,9 +56,15 @@ fn every_algorithm_completes_on_the_public_benchmark_maps() {
 
 #[test]
 fn fast_covers_the_berlin_city_map_and_a_ros_floor_plan() {
-    let berlin = sweep(vec![shared_map("Berlin_1_256.map").display().to_string()], &["fast"], vec![10], None, "suite-berlin");
+    let berlin = sweep(vec![test_map("Berlin_1_256.map").display().to_string()], &["fast"], vec![10], None, "suite-berlin");
     assert_all_complete(&berlin, 1);
-    // The lab floor plan at 0.05 m per pixel, in 0.5 m robot-footprint cells.
-    let lab = sweep(vec![shared_map("ipa/lab_ipa.yaml").display().to_string()], &["fast"], vec![4], Some(0.5), "suite-ros");
-    assert_all_complete(&lab, 1);
+    // The project's floor plan (ROS map_server YAML + PNG) at 0.05 m per pixel, in 0.5 m
+    // robot-footprint cells: the loader classifies free, unknown and occupied pixels, and the
+    // downsampling must keep every door passable for the run to complete.
+    let plan = test_map("floor_plan.yaml");
+    let cells = orchestrator::maps::load(&plan.display().to_string(), Some(0.5)).unwrap();
+    assert_eq!((cells.size().width, cells.size().height), (42, 30), "10x10-pixel cells of the 420x300 plan");
+    assert_eq!(cells.components().len(), 1, "every room reachable through its doors at 0.5 m cells");
+    let ros = sweep(vec![plan.display().to_string()], &["fast"], vec![4], Some(0.5), "suite-ros");
+    assert_all_complete(&ros, 1);
 }

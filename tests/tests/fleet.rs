@@ -50,7 +50,7 @@ fn patient_config() -> std::path::PathBuf {
 #[test]
 fn live_fleets_cover_on_both_transports_and_match_the_simulated_host() {
     let _guard = fleet_lock();
-    let map = shared_map("room-32-32-4.map");
+    let map = test_map("room-32-32-4.map");
     let map = map.to_str().unwrap();
     let config = patient_config();
     let config = config.to_str().unwrap();
@@ -86,7 +86,7 @@ fn live_fleets_cover_on_both_transports_and_match_the_simulated_host() {
 #[test]
 fn killed_robots_do_not_stop_the_mission() {
     let _guard = fleet_lock();
-    let map = shared_map("room-32-32-4.map");
+    let map = test_map("room-32-32-4.map");
     let map = map.to_str().unwrap();
     // One robot; two at once; the monitor (rank 0).
     let cases: [(&str, &[&str]); 3] =

@@ -34,7 +34,7 @@ fn every_shipped_config_completes_on_the_simulated_host() {
 #[test]
 fn a_map_with_two_regions_covers_the_one_the_robots_start_in() {
     // room-64-64-16 has two free regions, of 3190 and 458 cells.
-    let map = shared_map("room-64-64-16.map");
+    let map = test_map("room-64-64-16.map");
     let out = fresh_out("two-regions");
     let output =
         orchestrator(&["simulate", "--map", map.to_str().unwrap(), "--robots", "4", "--out", out.to_str().unwrap(), "--json"], LIMIT);

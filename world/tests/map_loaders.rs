@@ -259,3 +259,37 @@ fn test_bed_maps_are_10x10_and_connected() {
         assert!(t.free_cell_count() >= 50, "{name}");
     }
 }
+
+/// The project's own floor plan (`tests/data/maps/floor_plan.yaml`, drawn by the script beside
+/// it; coordinates below are the script's metres over 0.05 m pixels): a PNG with all three
+/// classes of pixel, loaded through the YAML and coarsened to 0.5 m cells with every door kept.
+#[test]
+fn the_project_floor_plan_loads_and_coarsens_with_its_doors() {
+    let yaml = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../tests/data/maps/floor_plan.yaml"));
+    let map = RosMap::load(yaml).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!((map.width(), map.height()), (420, 300));
+    // Outside the building is unknown; the outer wall (from 0.5 m) occupied; an office free;
+    // the cupboard at (6.5..7.5, 2..3) m unknown.
+    assert_eq!(map.occupancy(0, 0), Some(Occupancy::Unknown));
+    assert_eq!(map.occupancy(10, 100), Some(Occupancy::Occupied));
+    assert_eq!(map.occupancy(100, 60), Some(Occupancy::Free));
+    assert_eq!(map.occupancy(50, 140), Some(Occupancy::Unknown));
+
+    let k = map.cells_per_side(0.5).unwrap();
+    assert_eq!(k, 10);
+    let cells = map.to_terrain(k).unwrap();
+    assert_eq!(cells.size(), GridSize { height: 30, width: 42 });
+    // Unknown is not free: neither outside the building nor the cupboard.
+    assert!(!cells.is_free(Cell::new(0, 0)));
+    assert!(!cells.is_free(Cell::new(5, 14)));
+    // The door between the second and third offices (the wall at x = 10.5 m, open for
+    // y = 2.0..3.2 m) leaves coarse cells (4, 21) and (5, 21) free, the wall above and below it
+    // blocked.
+    assert!(cells.is_free(Cell::new(4, 21)) && cells.is_free(Cell::new(5, 21)));
+    assert!(!cells.is_free(Cell::new(3, 21)) && !cells.is_free(Cell::new(6, 21)));
+    // Every room is reachable: one component holds every free cell.
+    let components = cells.components();
+    assert_eq!(components.len(), 1, "free space has {} components", components.len());
+    assert_eq!(components[0].len(), cells.free_cell_count());
+    assert_eq!(Terrain::load_with_cell_size(yaml, Some(0.5)).unwrap(), cells);
+}

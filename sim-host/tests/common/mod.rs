@@ -19,10 +19,9 @@ pub fn office() -> Terrain {
     Terrain::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/maps/office.map")).expect("office.map loads")
 }
 
-/// The room map of the shared benchmark set, if this checkout has it beside it.
-pub fn room_32() -> Option<Terrain> {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/maps/room-32-32-4.map");
-    path.exists().then(|| Terrain::load(&path).expect("room-32-32-4.map loads"))
+/// The Moving AI room map (64 rooms of 3x3 cells), from the repository's test maps.
+pub fn room_32() -> Terrain {
+    Terrain::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/data/maps/room-32-32-4.map")).expect("room-32-32-4.map loads")
 }
 
 /// `count` distinct start cells spread evenly, in row-major order, over the largest connected

@@ -261,10 +261,11 @@ mod tests {
     }
 
     #[test]
-    fn loads_every_shared_benchmark_map() {
-        let dir = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../../shared/maps"));
+    fn loads_every_benchmark_map() {
+        // The Moving AI benchmark maps the tests use, kept in the repository (see the README there).
+        let dir = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../tests/data/maps"));
         let files = map_files(dir);
-        assert!(!files.is_empty(), "no .map files in {}", dir.display());
+        assert!(files.len() >= 6, "expected the 6 benchmark maps in {}, found {files:?}", dir.display());
         for path in files {
             let t = Terrain::load(&path).unwrap_or_else(|e| panic!("{e}"));
             assert!(t.free_cell_count() > 1, "{} has {} free cells", path.display(), t.free_cell_count());
