@@ -16,10 +16,32 @@
 //!
 //! # Threading
 //!
-//! iceoryx2 ports of `ipc::Service` are neither `Send` nor `Sync`, so the node and all ports of a
-//! mailbox live inside one dedicated std thread. The public [`Iceoryx2Mailbox`] talks to it
-//! through channels: an outbound `std::sync::mpsc` queue of commands and an inbound
-//! `tokio::sync::mpsc` unbounded channel of received payloads.
+//! All iceoryx2 ports of a mailbox live on one dedicated std thread, the IO thread, so the
+//! retry of a full receiver never runs on the caller's (tokio) thread. The services are of the
+//! `ipc_threadsafe` flavour (the same shared-memory layout as `ipc`, with mutex-protected
+//! internals) for one reason: the public [`Iceoryx2Mailbox`] keeps a thread-safe `Notifier` on
+//! its *own* wake event. `send` appends the message to the destination's queue and notifies
+//! that event, which wakes the IO thread's `WaitSet` at once; there is no polling interval on
+//! the message path. The IO thread's timed waits are only a fallback: [`BUSY_WAIT`] while it
+//! retries a full receiver (or its own inbound channel is full), [`IDLE_WAIT`] otherwise.
+//!
+//! Nothing on the caller's side blocks: `send` takes one short mutex and never waits for the
+//! IO thread; the first send to an endpoint only creates its queue, and the IO thread opens the
+//! publisher itself. [`Iceoryx2Mailbox::open_async`] awaits the IO thread's readiness on a
+//! tokio oneshot channel.
+//!
+//! # Queues and what happens when they are full
+//!
+//! * Outbound, per destination: at most [`OUTBOUND_CAPACITY`] messages wait (for the IO thread,
+//!   or for a full receiver). A [`Delivery::Reliable`] message to a full queue is refused with
+//!   [`Iceoryx2Error::QueueFull`] (back-pressure: the caller decides, e.g. the token holder
+//!   retries later); a [`Delivery::DropOldest`] message to a full queue evicts the oldest
+//!   droppable message of that queue, or is itself dropped if every queued message is
+//!   reliable (a heartbeat is never worth an error).
+//! * Inbound: at most [`INBOUND_CAPACITY`] received messages wait for [`Iceoryx2Mailbox::recv`].
+//!   When that channel is full the IO thread stops draining its iceoryx2 subscriber, so the
+//!   subscriber buffer fills and the senders' publishers fail (`DiscardDataAndFail`) and retry:
+//!   a slow consumer pushes back on its senders instead of growing memory.
 //!
 //! # Delivery guarantees
 //!
@@ -36,40 +58,64 @@
 //! * Messages sent to an endpoint that has no inbox (never opened, or the process died and was
 //!   cleaned up) are lost silently; iceoryx2 history is deliberately not used, so a restarted
 //!   endpoint never receives messages meant for its previous incarnation.
+//! * If the IO thread cannot open an endpoint's services at all (e.g. a service of the same
+//!   name with an incompatible configuration), the messages queued for it are dropped with a
+//!   warning and `send` to it fails with [`Iceoryx2Error::SendFailed`] for
+//!   [`OPEN_RETRY_AFTER`]; the next send after that tries again.
 
-use std::collections::{HashMap, HashSet, VecDeque};
+use std::collections::{HashMap, VecDeque};
 use std::hash::{BuildHasher, Hasher};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc as std_mpsc;
-use std::sync::{Arc, Mutex, Once};
+use std::sync::{Arc, Mutex, MutexGuard, Once};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use ::iceoryx2::config::Config;
-use ::iceoryx2::node::{Node, NodeBuilder, NodeState};
+use ::iceoryx2::node::{Node, NodeBuilder, NodeState, NodeView as _};
 use ::iceoryx2::port::listener::Listener;
 use ::iceoryx2::port::notifier::Notifier;
 use ::iceoryx2::port::publisher::Publisher;
 use ::iceoryx2::port::subscriber::Subscriber;
 use ::iceoryx2::port::{BackpressureAction, BackpressureInfo, SendError};
 use ::iceoryx2::prelude::{
-    ipc, AllocationStrategy, CallbackProgression, LogLevel, NodeName, PortFactory as _, ServiceName, SignalHandlingMode, WaitSetBuilder,
+    ipc_threadsafe, AllocationStrategy, CallbackProgression, LogLevel, NodeName, PortFactory as _, ServiceName, SignalHandlingMode,
+    WaitSetBuilder,
 };
 use ::iceoryx2::service::port_factory::event::PortFactory as EventFactory;
 use ::iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
 use ::iceoryx2::waitset::WaitSet;
 use tokio::sync::mpsc as tokio_mpsc;
+use tokio::sync::oneshot;
+
+pub use super::Delivery;
+
+/// The iceoryx2 service flavour of every port here: `ipc` with thread-safe internals, so the
+/// public side can hold a `Notifier` on its own wake event (see the module docs). It shares
+/// `ipc`'s shared-memory layout, so dead-node listing with `ipc` sees the same nodes.
+type Svc = ipc_threadsafe::Service;
 
 /// Extra publishers/notifiers/nodes per service on top of `max_processes` (restarted processes
 /// whose dead predecessors are not yet cleaned up, tools, tests).
 const MARGIN: usize = 4;
 /// Subscribers / listeners per inbox: the owner plus one stale or restarting predecessor.
 const MAX_RECEIVERS: usize = 2;
-/// Timed wait on the own wake event when nothing is pending. It also bounds the latency of
-/// outbound messages, which are only picked up between waits.
-const IDLE_WAIT: Duration = Duration::from_millis(2);
-/// Timed wait on the own wake event while outbound messages wait for a full receiver.
-const BUSY_WAIT: Duration = Duration::from_millis(1);
+/// Timed wait on the own wake event when nothing is pending. Every queued message and every
+/// received one notifies the event, so this is only a safety net (e.g. a lost notification);
+/// it is not on the message path.
+pub const IDLE_WAIT: Duration = Duration::from_millis(100);
+/// Timed wait on the own wake event while outbound messages wait for a full receiver, or
+/// received ones for room in the inbound channel (neither side notifies when room appears).
+pub const BUSY_WAIT: Duration = Duration::from_millis(1);
+/// Messages that may wait per destination (see "Queues" in the module docs). A few thousand:
+/// far above any burst of the algorithms (one message per peer per step), small enough that a
+/// receiver that stops reading costs at most a few MiB per sender.
+pub const OUTBOUND_CAPACITY: usize = 4096;
+/// Received messages that may wait for [`Iceoryx2Mailbox::recv`].
+pub const INBOUND_CAPACITY: usize = 4096;
+/// How long `send` to an endpoint whose services could not be opened fails before the IO
+/// thread tries to open them again.
+pub const OPEN_RETRY_AFTER: Duration = Duration::from_secs(1);
 /// How long the IO thread keeps its publishers alive after the last delivery when the mailbox
 /// is dropped. A sample is only readable while its publisher exists *or* after the subscriber
 /// has connected to it; receivers connect on their next poll (woken by the notification), so a
@@ -81,8 +127,6 @@ pub const GIVE_UP_AFTER: Duration = Duration::from_secs(1);
 const FINAL_FLUSH: Duration = Duration::from_millis(250);
 /// How long `open` waits for the IO thread to set up its node and services.
 const STARTUP_TIMEOUT: Duration = Duration::from_secs(10);
-/// How long `send` waits for the IO thread to open the publisher for a new endpoint.
-const OPEN_TARGET_TIMEOUT: Duration = Duration::from_secs(5);
 /// Attempts to create the node / inbox (with dead-node cleanup in between).
 const OPEN_ATTEMPTS: usize = 3;
 /// Minimum interval between repeated warnings of the same kind.
@@ -171,6 +215,15 @@ pub enum Iceoryx2Error {
         /// Configured limit.
         limit: usize,
     },
+    /// The endpoint's outbound queue holds [`OUTBOUND_CAPACITY`] messages already; a reliable
+    /// message is refused rather than queued without bound (the receiver is slow or stuck).
+    #[error("outbound queue to endpoint {endpoint:?} is full ({capacity} messages)")]
+    QueueFull {
+        /// The destination endpoint.
+        endpoint: String,
+        /// The queue's capacity.
+        capacity: usize,
+    },
     /// Listing or cleaning up dead nodes failed.
     #[error("iceoryx2 dead node cleanup failed: {reason}")]
     Cleanup {
@@ -246,7 +299,7 @@ pub fn cleanup_dead_nodes() -> Result<usize, Iceoryx2Error> {
     init_iceoryx2_logging();
     let mut cleaned = 0usize;
     let mut dead = 0usize;
-    Node::<ipc::Service>::list(Config::global_config(), |state| {
+    Node::<Svc>::list(Config::global_config(), |state| {
         if let NodeState::Dead(view) = state {
             dead += 1;
             match view.try_remove_stale_resources() {
@@ -266,24 +319,58 @@ pub fn cleanup_dead_nodes() -> Result<usize, Iceoryx2Error> {
     Ok(cleaned)
 }
 
-/// Commands from the public side to the IO thread.
-enum Command {
-    /// Open publisher + notifier for an endpoint (first use); reply with the outcome.
-    Open { to: String, reply: std_mpsc::SyncSender<Result<(), Iceoryx2Error>> },
-    /// Queue a payload for an endpoint.
-    Send { to: String, payload: Vec<u8> },
+/// One message waiting in a destination's queue.
+struct Outgoing {
+    /// Header (sender id, sequence number) followed by the payload. The sequence number is
+    /// written by the IO thread on the first delivery attempt (see [`Lane`]).
+    frame: Vec<u8>,
+    delivery: Delivery,
+    /// Whether the IO thread has written the sequence number (and so possibly delivered it to
+    /// some subscriber); a retry must reuse that number so receivers can drop the duplicate.
+    sequenced: bool,
 }
+
+/// The queue towards one destination, shared by the public side (appends) and the IO thread
+/// (delivers). Its length is what [`OUTBOUND_CAPACITY`] bounds.
+#[derive(Default)]
+struct Lane {
+    queue: VecDeque<Outgoing>,
+    /// Set by the IO thread when it cannot open the destination's services: until then `send`
+    /// fails fast instead of queueing messages that would only be dropped.
+    unreachable_until: Option<Instant>,
+}
+
+/// State shared between the public side and the IO thread.
+#[derive(Default)]
+struct Shared {
+    lanes: Mutex<HashMap<String, Lane>>,
+    stop: AtomicBool,
+    /// Set by the IO thread when it stopped draining its subscriber because the inbound channel
+    /// was full; `recv` then wakes it as soon as it has made room.
+    inbound_full: AtomicBool,
+}
+
+impl Shared {
+    fn lanes(&self) -> MutexGuard<'_, HashMap<String, Lane>> {
+        // A poisoned lock means another thread panicked while holding it; every operation on
+        // the map leaves it consistent, so carrying on is safe.
+        self.lanes.lock().unwrap_or_else(|p| p.into_inner())
+    }
+}
+
+/// What the IO thread hands to the public side once its node and inbox exist.
+type Ready = Result<Notifier<Svc>, Iceoryx2Error>;
 
 /// One endpoint's inbox (receiving side) plus an IO thread that also sends to other inboxes.
 pub struct Iceoryx2Mailbox {
     fleet: String,
     endpoint: String,
     sizing: Iceoryx2Sizing,
-    commands: std_mpsc::Sender<Command>,
-    inbound: tokio_mpsc::UnboundedReceiver<Vec<u8>>,
-    /// Endpoints the IO thread has a publisher for (so `send` does not need a round trip).
-    known_targets: Mutex<HashSet<String>>,
-    stop: Arc<AtomicBool>,
+    sender_id: u64,
+    shared: Arc<Shared>,
+    /// Notifies this mailbox's own wake event, i.e. wakes its IO thread. `None` only during drop.
+    waker: Option<Notifier<Svc>>,
+    inbound: tokio_mpsc::Receiver<Vec<u8>>,
     thread: Option<JoinHandle<()>>,
 }
 
@@ -298,74 +385,119 @@ impl std::fmt::Debug for Iceoryx2Mailbox {
     }
 }
 
-// The mailbox must be movable into tokio tasks.
+// The mailbox must be movable into tokio tasks and shareable by reference across them.
 const _: fn() = || {
-    fn assert_send<T: Send>() {}
-    assert_send::<Iceoryx2Mailbox>();
+    fn assert_send_sync<T: Send + Sync>() {}
+    assert_send_sync::<Iceoryx2Mailbox>();
 };
 
-impl Iceoryx2Mailbox {
-    /// Opens this endpoint's inbox (creating the services if needed) and starts its IO thread.
-    pub fn open(fleet: &str, endpoint: &str, sizing: Iceoryx2Sizing) -> Result<Self, Iceoryx2Error> {
+/// A mailbox whose IO thread is starting: everything but the readiness report.
+struct Starting {
+    fleet: String,
+    endpoint: String,
+    sizing: Iceoryx2Sizing,
+    sender_id: u64,
+    shared: Arc<Shared>,
+    inbound: tokio_mpsc::Receiver<Vec<u8>>,
+    thread: JoinHandle<()>,
+}
+
+impl Starting {
+    /// Starts the IO thread; it reports its readiness through `report` (which returns false
+    /// if nobody waits for it any more).
+    fn spawn(
+        fleet: &str,
+        endpoint: &str,
+        sizing: Iceoryx2Sizing,
+        report: impl FnOnce(Ready) -> bool + Send + 'static,
+    ) -> Result<Starting, Iceoryx2Error> {
         init_iceoryx2_logging();
         check_component("fleet", fleet)?;
         check_component("endpoint", endpoint)?;
         service_name(&inbox_service(fleet, endpoint))?;
         service_name(&wake_service(fleet, endpoint))?;
 
-        let (commands_tx, commands_rx) = std_mpsc::channel::<Command>();
-        let (inbound_tx, inbound_rx) = tokio_mpsc::unbounded_channel::<Vec<u8>>();
-        let (ready_tx, ready_rx) = std_mpsc::sync_channel::<Result<(), Iceoryx2Error>>(1);
-        let stop = Arc::new(AtomicBool::new(false));
-
+        let (inbound_tx, inbound_rx) = tokio_mpsc::channel::<Vec<u8>>(INBOUND_CAPACITY);
+        let shared = Arc::new(Shared::default());
+        let sender_id = new_sender_id();
         let thread = {
             let fleet = fleet.to_owned();
             let endpoint = endpoint.to_owned();
-            let stop = Arc::clone(&stop);
+            let shared = Arc::clone(&shared);
             std::thread::Builder::new()
                 .name(format!("iox2-{endpoint}"))
                 .spawn(move || {
-                    let (io, listener) = match Io::open(&fleet, &endpoint, sizing) {
+                    let (io, listener, waker) = match Io::open(&fleet, &endpoint, sizing) {
                         Ok(v) => v,
                         Err(e) => {
-                            let _ = ready_tx.send(Err(e));
+                            report(Err(e));
                             return;
                         }
                     };
-                    if ready_tx.send(Ok(())).is_err() {
+                    if !report(Ok(waker)) {
                         // `open` gave up waiting; nobody will ever use this mailbox.
                         return;
                     }
-                    io.run(&listener, commands_rx, inbound_tx, &stop);
+                    io.run(&listener, &inbound_tx, &shared);
                 })
                 .map_err(|e| Iceoryx2Error::Startup { reason: e.to_string() })?
         };
+        Ok(Starting { fleet: fleet.to_owned(), endpoint: endpoint.to_owned(), sizing, sender_id, shared, inbound: inbound_rx, thread })
+    }
 
-        match ready_rx.recv_timeout(STARTUP_TIMEOUT) {
-            Ok(Ok(())) => {}
-            Ok(Err(e)) => {
-                let _ = thread.join();
-                return Err(e);
+    /// The mailbox, once the IO thread reported `ready`.
+    fn finish(self, ready: Result<Ready, String>) -> Result<Iceoryx2Mailbox, Iceoryx2Error> {
+        match ready {
+            Ok(Ok(waker)) => {
+                tracing::debug!(fleet = %self.fleet, endpoint = %self.endpoint, "iceoryx2 mailbox opened");
+                Ok(Iceoryx2Mailbox {
+                    fleet: self.fleet,
+                    endpoint: self.endpoint,
+                    sizing: self.sizing,
+                    sender_id: self.sender_id,
+                    shared: self.shared,
+                    waker: Some(waker),
+                    inbound: self.inbound,
+                    thread: Some(self.thread),
+                })
             }
-            Err(e) => {
+            Ok(Err(e)) => {
+                // The thread returns right after reporting an error.
+                let _ = self.thread.join();
+                Err(e)
+            }
+            Err(reason) => {
                 // Do not join: the thread may be stuck inside iceoryx2; it exits on its own
-                // once it notices the stop flag (or its result cannot be delivered).
-                stop.store(true, Ordering::Relaxed);
-                return Err(Iceoryx2Error::Startup { reason: format!("io thread did not report readiness: {e}") });
+                // once its readiness report finds nobody waiting, or it sees the stop flag.
+                self.shared.stop.store(true, Ordering::Relaxed);
+                Err(Iceoryx2Error::Startup { reason: format!("io thread did not report readiness: {reason}") })
             }
         }
-        tracing::debug!(fleet, endpoint, "iceoryx2 mailbox opened");
+    }
+}
 
-        Ok(Self {
-            fleet: fleet.to_owned(),
-            endpoint: endpoint.to_owned(),
-            sizing,
-            commands: commands_tx,
-            inbound: inbound_rx,
-            known_targets: Mutex::new(HashSet::new()),
-            stop,
-            thread: Some(thread),
-        })
+impl Iceoryx2Mailbox {
+    /// Opens this endpoint's inbox (creating the services if needed) and starts its IO thread,
+    /// blocking the calling thread until the IO thread is ready. In async code use
+    /// [`Iceoryx2Mailbox::open_async`].
+    pub fn open(fleet: &str, endpoint: &str, sizing: Iceoryx2Sizing) -> Result<Self, Iceoryx2Error> {
+        let (ready_tx, ready_rx) = std_mpsc::sync_channel::<Ready>(1);
+        let starting = Starting::spawn(fleet, endpoint, sizing, move |ready| ready_tx.send(ready).is_ok())?;
+        let ready = ready_rx.recv_timeout(STARTUP_TIMEOUT).map_err(|e| e.to_string());
+        starting.finish(ready)
+    }
+
+    /// Like [`Iceoryx2Mailbox::open`], but awaits the IO thread's readiness without blocking the
+    /// runtime thread.
+    pub async fn open_async(fleet: &str, endpoint: &str, sizing: Iceoryx2Sizing) -> Result<Self, Iceoryx2Error> {
+        let (ready_tx, ready_rx) = oneshot::channel::<Ready>();
+        let starting = Starting::spawn(fleet, endpoint, sizing, move |ready| ready_tx.send(ready).is_ok())?;
+        let ready = match tokio::time::timeout(STARTUP_TIMEOUT, ready_rx).await {
+            Ok(Ok(ready)) => Ok(ready),
+            Ok(Err(_)) => Err("the io thread exited".to_owned()),
+            Err(_) => Err(format!("timed out after {STARTUP_TIMEOUT:?}")),
+        };
+        starting.finish(ready)
     }
 
     /// The fleet prefix this mailbox belongs to.
@@ -378,44 +510,77 @@ impl Iceoryx2Mailbox {
         &self.endpoint
     }
 
-    /// Queues `payload` for `to`'s inbox (opening a publisher for it on first use). Does not block on the receiver.
-    /// Sending to an endpoint whose process has died or never existed must not hang or panic; it may succeed silently (the message is lost) or return an error.
-    ///
-    /// The first send to an endpoint waits (bounded) for the IO thread to open the endpoint's
-    /// services; later sends only enqueue.
+    /// Queues `payload` for `to`'s inbox as a [`Delivery::Reliable`] message; see
+    /// [`Iceoryx2Mailbox::send_with`].
     pub fn send(&self, to: &str, payload: Vec<u8>) -> Result<(), Iceoryx2Error> {
+        self.send_with(to, payload, Delivery::Reliable)
+    }
+
+    /// Queues `payload` for `to`'s inbox and wakes the IO thread. Never blocks: the first send
+    /// to an endpoint only creates its queue (the IO thread opens the publisher).
+    ///
+    /// Sending to an endpoint whose process has died or never existed does not hang or panic;
+    /// the message is lost (see the module docs). Errors: [`Iceoryx2Error::PayloadTooLarge`],
+    /// [`Iceoryx2Error::InvalidName`], [`Iceoryx2Error::QueueFull`] (reliable messages only),
+    /// [`Iceoryx2Error::SendFailed`] (the endpoint's services could not be opened recently),
+    /// [`Iceoryx2Error::Closed`].
+    pub fn send_with(&self, to: &str, payload: Vec<u8>, delivery: Delivery) -> Result<(), Iceoryx2Error> {
         let limit = self.sizing.max_payload_bytes.max(1);
         if payload.len() > limit {
             return Err(Iceoryx2Error::PayloadTooLarge { size: payload.len(), limit });
         }
-        let known = {
-            let targets = self.known_targets.lock().unwrap_or_else(|p| p.into_inner());
-            targets.contains(to)
-        };
-        if !known {
-            self.open_target(to)?;
+        if self.thread.as_ref().is_none_or(|t| t.is_finished()) {
+            return Err(Iceoryx2Error::Closed);
         }
-        self.commands.send(Command::Send { to: to.to_owned(), payload }).map_err(|_| Iceoryx2Error::Closed)
+        let mut frame = Vec::with_capacity(HEADER_LEN + payload.len());
+        frame.extend_from_slice(&self.sender_id.to_le_bytes());
+        frame.extend_from_slice(&0u64.to_le_bytes());
+        frame.extend_from_slice(&payload);
+        {
+            let mut lanes = self.shared.lanes();
+            if !lanes.contains_key(to) {
+                check_component("endpoint", to)?;
+                service_name(&inbox_service(&self.fleet, to))?;
+                service_name(&wake_service(&self.fleet, to))?;
+            }
+            let lane = lanes.entry(to.to_owned()).or_default();
+            if let Some(until) = lane.unreachable_until {
+                if Instant::now() < until {
+                    return Err(Iceoryx2Error::SendFailed {
+                        endpoint: to.to_owned(),
+                        reason: "its services could not be opened; retrying shortly".to_owned(),
+                    });
+                }
+                lane.unreachable_until = None;
+            }
+            if lane.queue.len() >= OUTBOUND_CAPACITY {
+                match delivery {
+                    Delivery::Reliable => return Err(Iceoryx2Error::QueueFull { endpoint: to.to_owned(), capacity: OUTBOUND_CAPACITY }),
+                    Delivery::DropOldest => match lane.queue.iter().position(|m| m.delivery == Delivery::DropOldest) {
+                        Some(oldest) => {
+                            lane.queue.remove(oldest);
+                            tracing::debug!(from = %self.endpoint, to, "iceoryx2: queue full, dropped the oldest droppable message");
+                        }
+                        None => {
+                            tracing::debug!(from = %self.endpoint, to, "iceoryx2: queue full of reliable messages, droppable message dropped");
+                            return Ok(());
+                        }
+                    },
+                }
+            }
+            lane.queue.push_back(Outgoing { frame, delivery, sequenced: false });
+        }
+        self.wake();
+        Ok(())
     }
 
-    fn open_target(&self, to: &str) -> Result<(), Iceoryx2Error> {
-        check_component("endpoint", to)?;
-        service_name(&inbox_service(&self.fleet, to))?;
-        service_name(&wake_service(&self.fleet, to))?;
-        let (reply_tx, reply_rx) = std_mpsc::sync_channel(1);
-        self.commands.send(Command::Open { to: to.to_owned(), reply: reply_tx }).map_err(|_| Iceoryx2Error::Closed)?;
-        match reply_rx.recv_timeout(OPEN_TARGET_TIMEOUT) {
-            Ok(Ok(())) => {
-                let mut targets = self.known_targets.lock().unwrap_or_else(|p| p.into_inner());
-                targets.insert(to.to_owned());
-                Ok(())
+    /// Wakes the IO thread. A failed notification only delays the message until the IO
+    /// thread's next timed wait ends, so it is logged, not returned.
+    fn wake(&self) {
+        if let Some(waker) = &self.waker {
+            if let Err(e) = waker.notify() {
+                tracing::debug!(endpoint = %self.endpoint, error = ?e, "iceoryx2: waking the io thread failed");
             }
-            Ok(Err(e)) => Err(e),
-            Err(std_mpsc::RecvTimeoutError::Disconnected) => Err(Iceoryx2Error::Closed),
-            Err(std_mpsc::RecvTimeoutError::Timeout) => Err(Iceoryx2Error::SendFailed {
-                endpoint: to.to_owned(),
-                reason: format!("opening the endpoint took longer than {OPEN_TARGET_TIMEOUT:?}"),
-            }),
         }
     }
 
@@ -423,23 +588,58 @@ impl Iceoryx2Mailbox {
     ///
     /// Cancel safe (usable in `tokio::select!`): no message is lost if the future is dropped.
     pub async fn recv(&mut self) -> Option<Vec<u8>> {
-        self.inbound.recv().await
+        let payload = self.inbound.recv().await;
+        self.made_room();
+        payload
     }
 
     /// A payload already delivered to this inbox, without waiting.
     pub fn try_recv(&mut self) -> Option<Vec<u8>> {
-        self.inbound.try_recv().ok()
+        let payload = self.inbound.try_recv().ok();
+        self.made_room();
+        payload
+    }
+
+    fn made_room(&self) {
+        if self.shared.inbound_full.swap(false, Ordering::AcqRel) {
+            self.wake();
+        }
+    }
+
+    /// Whether `endpoint`'s inbox is owned by a process that died without closing it (its
+    /// iceoryx2 node is listed as dead, e.g. after SIGKILL) and has not been cleaned up yet.
+    /// False for live endpoints, for endpoints that never existed, and once the stale node has
+    /// been removed (by [`cleanup_dead_nodes`], which any mailbox of the fleet may run).
+    ///
+    /// The node name of a mailbox is its endpoint name, so this cannot tell two fleets apart.
+    pub fn endpoint_is_dead(endpoint: &str) -> Result<bool, Iceoryx2Error> {
+        init_iceoryx2_logging();
+        let mut dead = false;
+        Node::<Svc>::list(Config::global_config(), |state| {
+            if let NodeState::Dead(view) = state {
+                if view.details().as_ref().is_some_and(|d| d.name().as_str() == endpoint) {
+                    dead = true;
+                    return CallbackProgression::Stop;
+                }
+            }
+            CallbackProgression::Continue
+        })
+        .map_err(|e| Iceoryx2Error::Cleanup { reason: format!("{e:?}") })?;
+        Ok(dead)
     }
 }
 
 impl Drop for Iceoryx2Mailbox {
     fn drop(&mut self) {
-        self.stop.store(true, Ordering::Relaxed);
+        self.shared.stop.store(true, Ordering::Release);
+        self.wake();
         if let Some(thread) = self.thread.take() {
             if thread.join().is_err() {
                 tracing::warn!(endpoint = %self.endpoint, "iceoryx2 mailbox io thread panicked");
             }
         }
+        // The waker is a port of the IO thread's node; drop it after the thread is done.
+        self.waker = None;
         tracing::debug!(fleet = %self.fleet, endpoint = %self.endpoint, "iceoryx2 mailbox closed");
     }
 }
@@ -463,12 +663,10 @@ impl Throttle {
 
 /// Sending side towards one endpoint, owned by the IO thread.
 struct Target {
-    publisher: Publisher<ipc::Service, [u8], ()>,
-    notifier: Notifier<ipc::Service>,
-    inbox: PubSubFactory<ipc::Service, [u8], ()>,
-    _wake: EventFactory<ipc::Service>,
-    /// Framed messages not yet delivered, oldest first.
-    pending: VecDeque<Vec<u8>>,
+    publisher: Publisher<Svc, [u8], ()>,
+    notifier: Notifier<Svc>,
+    inbox: PubSubFactory<Svc, [u8], ()>,
+    _wake: EventFactory<Svc>,
     next_seq: u64,
     /// When the front message first failed to be delivered.
     stalled_since: Option<Instant>,
@@ -481,34 +679,33 @@ struct Io {
     fleet: String,
     endpoint: String,
     sizing: Iceoryx2Sizing,
-    sender_id: u64,
     targets: HashMap<String, Target>,
-    subscriber: Subscriber<ipc::Service, [u8], ()>,
-    _inbox: PubSubFactory<ipc::Service, [u8], ()>,
-    _wake: EventFactory<ipc::Service>,
+    subscriber: Subscriber<Svc, [u8], ()>,
+    _inbox: PubSubFactory<Svc, [u8], ()>,
+    _wake: EventFactory<Svc>,
     /// Highest sequence number seen per sender id (duplicate suppression).
     last_seq: HashMap<u64, u64>,
     receive_warn: Throttle,
     wait_warn: Throttle,
     /// Last time a message was handed to at least one receiver.
     last_delivery: Option<Instant>,
-    node: Node<ipc::Service>,
+    node: Node<Svc>,
 }
 
-fn create_node(endpoint: &str) -> Result<Node<ipc::Service>, Iceoryx2Error> {
+fn create_node(endpoint: &str) -> Result<Node<Svc>, Iceoryx2Error> {
     let mut builder = NodeBuilder::new().signal_handling_mode(SignalHandlingMode::Disabled);
     let short: String = endpoint.chars().take(100).collect();
     if let Ok(name) = NodeName::new(&short) {
         builder = builder.name(&name);
     }
-    builder.create::<ipc::Service>().map_err(|e| Iceoryx2Error::NodeCreation { reason: format!("{e:?}") })
+    builder.create::<Svc>().map_err(|e| Iceoryx2Error::NodeCreation { reason: format!("{e:?}") })
 }
 
 fn open_inbox_service(
-    node: &Node<ipc::Service>,
+    node: &Node<Svc>,
     name: &str,
     sizing: &Iceoryx2Sizing,
-) -> Result<PubSubFactory<ipc::Service, [u8], ()>, Iceoryx2Error> {
+) -> Result<PubSubFactory<Svc, [u8], ()>, Iceoryx2Error> {
     node.service_builder(&service_name(name)?)
         .publish_subscribe::<[u8]>()
         .enable_safe_overflow(false)
@@ -522,7 +719,7 @@ fn open_inbox_service(
         .map_err(|e| Iceoryx2Error::Service { service: name.to_owned(), reason: format!("{e:?}") })
 }
 
-fn open_wake_service(node: &Node<ipc::Service>, name: &str, sizing: &Iceoryx2Sizing) -> Result<EventFactory<ipc::Service>, Iceoryx2Error> {
+fn open_wake_service(node: &Node<Svc>, name: &str, sizing: &Iceoryx2Sizing) -> Result<EventFactory<Svc>, Iceoryx2Error> {
     node.service_builder(&service_name(name)?)
         .event()
         .max_notifiers(sizing.max_ports())
@@ -555,7 +752,8 @@ fn with_cleanup_retry<T>(what: &str, mut f: impl FnMut() -> Result<T, Iceoryx2Er
 impl Io {
     /// Creates the node, the own inbox (subscriber) and wake event (listener, returned separately
     /// because the wait set in [`Io::run`] borrows it).
-    fn open(fleet: &str, endpoint: &str, sizing: Iceoryx2Sizing) -> Result<(Self, Listener<ipc::Service>), Iceoryx2Error> {
+    /// Also returns a notifier on the own wake event, for the public side (see the module docs).
+    fn open(fleet: &str, endpoint: &str, sizing: Iceoryx2Sizing) -> Result<(Self, Listener<Svc>, Notifier<Svc>), Iceoryx2Error> {
         // iceoryx2 also cleans dead nodes on node creation by default, but that can be turned off
         // by a config file; stale inboxes of a SIGKILLed predecessor must not block us.
         if let Err(e) = cleanup_dead_nodes() {
@@ -591,12 +789,15 @@ impl Io {
             })?;
             Ok((wake, listener))
         })?;
+        let waker = wake
+            .notifier_builder()
+            .create()
+            .map_err(|e| Iceoryx2Error::Port { port: "notifier", service: wake_name.clone(), reason: format!("{e:?}") })?;
 
         let io = Self {
             fleet: fleet.to_owned(),
             endpoint: endpoint.to_owned(),
             sizing,
-            sender_id: new_sender_id(),
             targets: HashMap::new(),
             subscriber,
             _inbox: inbox,
@@ -607,7 +808,7 @@ impl Io {
             last_delivery: None,
             node,
         };
-        Ok((io, listener))
+        Ok((io, listener, waker))
     }
 
     fn open_target(&self, to: &str) -> Result<Target, Iceoryx2Error> {
@@ -643,23 +844,16 @@ impl Io {
             notifier,
             inbox,
             _wake: wake,
-            pending: VecDeque::new(),
             next_seq: 1,
             stalled_since: None,
             warn: Throttle::default(),
         })
     }
 
-    fn run(
-        mut self,
-        listener: &Listener<ipc::Service>,
-        commands: std_mpsc::Receiver<Command>,
-        inbound: tokio_mpsc::UnboundedSender<Vec<u8>>,
-        stop: &AtomicBool,
-    ) {
+    fn run(mut self, listener: &Listener<Svc>, inbound: &tokio_mpsc::Sender<Vec<u8>>, shared: &Shared) {
         // `Listener::timed_wait` (unix datagram socket receive timeout) has a granularity of
         // several milliseconds (a 1 ms wait takes ~8 ms); a WaitSet (select/epoll) is accurate.
-        let waitset = WaitSetBuilder::new().signal_handling_mode(SignalHandlingMode::Disabled).create::<ipc::Service>();
+        let waitset = WaitSetBuilder::new().signal_handling_mode(SignalHandlingMode::Disabled).create::<Svc>();
         let waitset = match waitset {
             Ok(ws) => Some(ws),
             Err(e) => {
@@ -677,19 +871,26 @@ impl Io {
         let waitset = waitset.as_ref().filter(|_| guard.is_some());
 
         loop {
-            let disconnected = self.drain_commands(&commands);
-            if stop.load(Ordering::Relaxed) || disconnected || inbound.is_closed() {
+            if shared.stop.load(Ordering::Acquire) || inbound.is_closed() {
                 break;
             }
-            let pending = self.flush(Instant::now());
-            self.wait_for_wake(waitset, listener, if pending { BUSY_WAIT } else { IDLE_WAIT });
-            self.receive(&inbound);
+            let now = Instant::now();
+            self.open_new_targets(shared, now);
+            let pending = self.flush(shared, now);
+            let inbound_full = self.receive(inbound, shared);
+            // Every new message (queued here or published to us) notifies the wake event, so
+            // only a retry needs a short timeout; see the module docs.
+            self.wait_for_wake(waitset, listener, if pending || inbound_full { BUSY_WAIT } else { IDLE_WAIT });
         }
 
         // Final flush: deliver what was sent before the mailbox was dropped (bounded).
-        self.drain_commands(&commands);
         let deadline = Instant::now() + FINAL_FLUSH;
-        while self.flush(Instant::now()) && Instant::now() < deadline {
+        loop {
+            let now = Instant::now();
+            self.open_new_targets(shared, now);
+            if !self.flush(shared, now) || now >= deadline {
+                break;
+            }
             std::thread::sleep(BUSY_WAIT);
         }
         if let Some(last) = self.last_delivery {
@@ -699,7 +900,7 @@ impl Io {
                 std::thread::sleep(linger_until - now);
             }
         }
-        let lost: usize = self.targets.values().map(|t| t.pending.len()).sum();
+        let lost: usize = shared.lanes().values().map(|lane| lane.queue.len()).sum();
         if lost > 0 {
             tracing::warn!(endpoint = %self.endpoint, lost, "iceoryx2 mailbox closed with undelivered messages");
         }
@@ -707,7 +908,7 @@ impl Io {
     }
 
     /// Waits (at most `timeout`) for a notification on the own wake event and consumes it.
-    fn wait_for_wake(&mut self, waitset: Option<&WaitSet<ipc::Service>>, listener: &Listener<ipc::Service>, timeout: Duration) {
+    fn wait_for_wake(&mut self, waitset: Option<&WaitSet<Svc>>, listener: &Listener<Svc>, timeout: Duration) {
         let result = match waitset {
             Some(ws) => ws
                 .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, timeout)
@@ -724,50 +925,49 @@ impl Io {
         }
     }
 
-    /// Moves all queued commands into the per-target queues. Returns true if the public side is gone.
-    fn drain_commands(&mut self, commands: &std_mpsc::Receiver<Command>) -> bool {
-        loop {
-            match commands.try_recv() {
-                Ok(Command::Open { to, reply }) => {
-                    let result = if self.targets.contains_key(&to) {
-                        Ok(())
-                    } else {
-                        self.open_target(&to).map(|target| {
-                            self.targets.insert(to.clone(), target);
-                        })
-                    };
-                    if let Err(e) = &result {
-                        tracing::warn!(from = %self.endpoint, to = %to, error = %e, "iceoryx2: cannot open endpoint");
-                    }
-                    let _ = reply.send(result);
+    /// Opens publisher and notifier for every destination that has messages queued but no
+    /// target yet. On failure its queued messages are dropped and `send` to it fails for
+    /// [`OPEN_RETRY_AFTER`], so a bad destination cannot make this thread retry in a loop.
+    fn open_new_targets(&mut self, shared: &Shared, now: Instant) {
+        let new: Vec<String> = shared
+            .lanes()
+            .iter()
+            .filter(|(to, lane)| !lane.queue.is_empty() && !self.targets.contains_key(*to))
+            .map(|(to, _)| to.clone())
+            .collect();
+        for to in new {
+            match self.open_target(&to) {
+                Ok(target) => {
+                    self.targets.insert(to, target);
                 }
-                Ok(Command::Send { to, payload }) => {
-                    let Some(target) = self.targets.get_mut(&to) else {
-                        // Cannot happen: `send` opens the target first (through this queue).
-                        tracing::warn!(from = %self.endpoint, to = %to, "iceoryx2: message for an unopened endpoint dropped");
-                        continue;
-                    };
-                    let mut frame = Vec::with_capacity(HEADER_LEN + payload.len());
-                    frame.extend_from_slice(&self.sender_id.to_le_bytes());
-                    frame.extend_from_slice(&target.next_seq.to_le_bytes());
-                    frame.extend_from_slice(&payload);
-                    target.next_seq += 1;
-                    target.pending.push_back(frame);
+                Err(e) => {
+                    let mut lanes = shared.lanes();
+                    let lane = lanes.entry(to.clone()).or_default();
+                    let dropped = lane.queue.len();
+                    lane.queue.clear();
+                    lane.unreachable_until = Some(now + OPEN_RETRY_AFTER);
+                    tracing::warn!(from = %self.endpoint, to = %to, dropped, error = %e, "iceoryx2: cannot open endpoint, dropping its messages");
                 }
-                Err(std_mpsc::TryRecvError::Empty) => return false,
-                Err(std_mpsc::TryRecvError::Disconnected) => return true,
             }
         }
     }
 
     /// Tries to deliver all queued messages. Returns true if messages are still pending.
-    fn flush(&mut self, now: Instant) -> bool {
+    fn flush(&mut self, shared: &Shared, now: Instant) -> bool {
         let mut any_pending = false;
         let mut need_cleanup = false;
         for (to, target) in &mut self.targets {
             let mut sent = 0usize;
-            while let Some(frame) = target.pending.front() {
-                let result = send_frame(&target.publisher, frame).and_then(|receivers| {
+            loop {
+                // Take the front message out under the lock and deliver it without the lock,
+                // so a sender never waits for iceoryx2; it goes back to the front on failure.
+                let Some(mut message) = shared.lanes().get_mut(to).and_then(|lane| lane.queue.pop_front()) else { break };
+                if !message.sequenced {
+                    message.frame[8..HEADER_LEN].copy_from_slice(&target.next_seq.to_le_bytes());
+                    target.next_seq += 1;
+                    message.sequenced = true;
+                }
+                let result = send_frame(&target.publisher, &message.frame).and_then(|receivers| {
                     // iceoryx2 reports success without delivering when a subscriber exists but
                     // has not connected to this publisher yet and the connection's buffer is
                     // full (`NoConnectedReceiverAndBufferIsFull` is swallowed). Compare with
@@ -784,30 +984,33 @@ impl Io {
                         if receivers == 0 {
                             tracing::debug!(from = %self.endpoint, to = %to, "iceoryx2: no inbox for endpoint, message lost");
                         } else {
-                            tracing::debug!(from = %self.endpoint, to = %to, bytes = frame.len() - HEADER_LEN, "iceoryx2: sent");
-                        }
-                        target.pending.pop_front();
-                        target.stalled_since = None;
-                        sent += 1;
-                        if receivers > 0 {
+                            tracing::trace!(from = %self.endpoint, to = %to, bytes = message.frame.len() - HEADER_LEN, "iceoryx2: sent");
                             self.last_delivery = Some(now);
                         }
+                        target.stalled_since = None;
+                        sent += 1;
                     }
                     Err(e) => {
                         let since = *target.stalled_since.get_or_insert(now);
+                        let mut lanes = shared.lanes();
+                        let lane = lanes.entry(to.clone()).or_default();
                         if now.duration_since(since) >= GIVE_UP_AFTER {
                             tracing::warn!(
                                 from = %self.endpoint,
                                 to = %to,
-                                dropped = target.pending.len(),
+                                dropped = lane.queue.len() + 1,
                                 error = ?e,
                                 "iceoryx2: receiver made no progress for {GIVE_UP_AFTER:?}, dropping queued messages"
                             );
-                            target.pending.clear();
+                            lane.queue.clear();
                             target.stalled_since = None;
                             need_cleanup = true;
-                        } else if !matches!(e, SendError::UnableToDeliver) && target.warn.ready() {
-                            tracing::warn!(from = %self.endpoint, to = %to, error = ?e, "iceoryx2: send failed, retrying");
+                        } else {
+                            lane.queue.push_front(message);
+                            any_pending = true;
+                            if !matches!(e, SendError::UnableToDeliver) && target.warn.ready() {
+                                tracing::warn!(from = %self.endpoint, to = %to, error = ?e, "iceoryx2: send failed, retrying");
+                            }
                         }
                         break;
                     }
@@ -820,7 +1023,6 @@ impl Io {
                     }
                 }
             }
-            any_pending |= !target.pending.is_empty();
         }
         if need_cleanup {
             // A receiver that is stuck for a second is most likely dead: remove its stale ports
@@ -832,9 +1034,21 @@ impl Io {
         any_pending
     }
 
-    /// Moves all received samples into the inbound channel.
-    fn receive(&mut self, inbound: &tokio_mpsc::UnboundedSender<Vec<u8>>) {
+    /// Moves received samples into the inbound channel while it has room. Returns true if it
+    /// stopped because the channel is full (the samples stay in the subscriber's buffer, which
+    /// pushes back on the senders).
+    fn receive(&mut self, inbound: &tokio_mpsc::Sender<Vec<u8>>, shared: &Shared) -> bool {
         loop {
+            let permit = match inbound.try_reserve() {
+                Ok(permit) => permit,
+                Err(tokio_mpsc::error::TrySendError::Full(())) => {
+                    shared.inbound_full.store(true, Ordering::Release);
+                    // `recv` may have made room between the failed reservation and the flag;
+                    // the caller's short timed wait covers that window.
+                    return true;
+                }
+                Err(tokio_mpsc::error::TrySendError::Closed(())) => return false,
+            };
             match self.subscriber.receive() {
                 Ok(Some(sample)) => {
                     let frame = sample.payload();
@@ -850,24 +1064,22 @@ impl Io {
                         continue;
                     }
                     *last = seq;
-                    tracing::debug!(endpoint = %self.endpoint, bytes = body.len(), "iceoryx2: received");
-                    if inbound.send(body.to_vec()).is_err() {
-                        return;
-                    }
+                    tracing::trace!(endpoint = %self.endpoint, bytes = body.len(), "iceoryx2: received");
+                    permit.send(body.to_vec());
                 }
-                Ok(None) => return,
+                Ok(None) => return false,
                 Err(e) => {
                     if self.receive_warn.ready() {
                         tracing::warn!(endpoint = %self.endpoint, error = ?e, "iceoryx2: receive failed");
                     }
-                    return;
+                    return false;
                 }
             }
         }
     }
 }
 
-fn send_frame(publisher: &Publisher<ipc::Service, [u8], ()>, frame: &[u8]) -> Result<usize, SendError> {
+fn send_frame(publisher: &Publisher<Svc, [u8], ()>, frame: &[u8]) -> Result<usize, SendError> {
     let sample = publisher.loan_slice_uninit(frame.len())?;
     sample.write_from_slice(frame).send()
 }

@@ -6,6 +6,17 @@
 //!
 //! The configuration picks one with `transport = "iceoryx2" | "tcp"`. Either way a process sees
 //! the same thing: `send(endpoint, message)` and `recv() -> Envelope`.
+//!
+//! Both transports share one contract (each module documents its details):
+//!
+//! - `send` never blocks the caller (a tokio runtime thread): it appends to a per-destination
+//!   queue and wakes the transport's IO thread or task; the first send to an endpoint does not
+//!   wait for a connection or a publisher.
+//! - Every queue is bounded. A full outbound queue refuses a [`Delivery::Reliable`] message
+//!   with an error ([`TransportError::is_queue_full`]); a [`Delivery::DropOldest`] message
+//!   evicts the oldest droppable message instead. A full inbound queue stops the transport from
+//!   reading, which pushes back on the senders.
+//! - Messages between one pair of endpoints arrive in send order, or not at all.
 
 pub mod iceoryx2;
 pub mod tcp;
@@ -51,6 +62,18 @@ impl std::fmt::Display for TransportKind {
     }
 }
 
+/// What a transport may do with a message whose destination queue is full.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Delivery {
+    /// Refuse it with an error: the caller learns the receiver is not keeping up (back-pressure).
+    /// For messages that must not be lost silently, such as the token or a map update.
+    Reliable,
+    /// Make room by dropping the oldest droppable message of that queue (or this message, if
+    /// the queue holds only reliable ones); never an error. For periodic messages whose newest
+    /// copy supersedes the older ones, such as heartbeats.
+    DropOldest,
+}
+
 /// Where every endpoint of a fleet can be reached.
 #[derive(Debug, Clone)]
 pub enum Directory {
@@ -88,6 +111,18 @@ pub enum TransportError {
     Encode(#[from] FrameError),
 }
 
+impl TransportError {
+    /// Whether the destination's outbound queue was full (a reliable message was refused).
+    pub fn is_queue_full(&self) -> bool {
+        matches!(self, TransportError::Iceoryx2(Iceoryx2Error::QueueFull { .. }) | TransportError::Tcp(TcpError::QueueFull { .. }))
+    }
+
+    /// Whether the destination is known down (TCP: its connection closed or was refused).
+    pub fn is_peer_down(&self) -> bool {
+        matches!(self, TransportError::Tcp(TcpError::PeerDown { .. }))
+    }
+}
+
 #[derive(Debug)]
 enum Inner {
     Tcp(TcpMailbox, BTreeMap<Endpoint, SocketAddr>),
@@ -102,14 +137,15 @@ pub struct Mailbox {
 }
 
 impl Mailbox {
-    /// Opens `me`'s inbox. Must be called inside a tokio runtime.
+    /// Opens `me`'s inbox. Must be called inside a tokio runtime; it never blocks the runtime
+    /// thread (the iceoryx2 IO thread's readiness is awaited).
     pub async fn open(me: Endpoint, directory: &Directory) -> Result<Mailbox, TransportError> {
         let inner = match directory {
             Directory::Tcp { addresses, bind } => {
                 let addr = bind.or_else(|| addresses.get(&me).copied()).ok_or(TransportError::UnknownEndpoint(me))?;
                 Inner::Tcp(TcpMailbox::open(addr).await?, addresses.clone())
             }
-            Directory::Iceoryx2 { fleet, sizing } => Inner::Iceoryx2(Iceoryx2Mailbox::open(fleet, &me.name(), *sizing)?),
+            Directory::Iceoryx2 { fleet, sizing } => Inner::Iceoryx2(Iceoryx2Mailbox::open_async(fleet, &me.name(), *sizing).await?),
         };
         Ok(Mailbox { me, inner })
     }
@@ -127,16 +163,57 @@ impl Mailbox {
         }
     }
 
-    /// Sends `message` to `to`. Does not wait for delivery.
+    /// Sends `message` to `to` as a [`Delivery::Reliable`] message. Never blocks and does not
+    /// wait for delivery; fails if `to`'s outbound queue is full or (TCP) `to` is known down.
     pub fn send(&self, to: Endpoint, message: &Message) -> Result<(), TransportError> {
+        self.send_with(to, message, Delivery::Reliable)
+    }
+
+    /// Sends `message` to `to` as a [`Delivery::DropOldest`] message (heartbeats and other
+    /// periodic messages): a full queue drops the oldest such message instead of failing.
+    pub fn send_droppable(&self, to: Endpoint, message: &Message) -> Result<(), TransportError> {
+        self.send_with(to, message, Delivery::DropOldest)
+    }
+
+    /// Sends `message` to `to` with the given policy for a full queue. Never blocks.
+    pub fn send_with(&self, to: Endpoint, message: &Message, delivery: Delivery) -> Result<(), TransportError> {
         let bytes = frame::encode(self.me, message)?;
         match &self.inner {
             Inner::Tcp(mailbox, addresses) => {
                 let addr = addresses.get(&to).copied().ok_or(TransportError::UnknownEndpoint(to))?;
-                mailbox.send(addr, bytes);
-                Ok(())
+                Ok(mailbox.send_with(addr, bytes, delivery)?)
             }
-            Inner::Iceoryx2(mailbox) => Ok(mailbox.send(&to.name(), bytes)?),
+            Inner::Iceoryx2(mailbox) => Ok(mailbox.send_with(&to.name(), bytes, delivery)?),
+        }
+    }
+
+    /// The next endpoint whose transport connection went down since the last call, if the
+    /// transport can tell. TCP: a peer this process had a connection to, whose connection the
+    /// peer's kernel closed (its process died or exited) or that failed or refused a
+    /// reconnection; one report per transition. iceoryx2: always `None` (shared memory has no
+    /// connection to lose; ask [`Mailbox::endpoint_is_dead`]). A report means "the transport
+    /// lost the peer", not "the peer is dead for good": a restarted process may come back.
+    pub fn poll_peer_down(&self) -> Option<Endpoint> {
+        match &self.inner {
+            Inner::Tcp(mailbox, addresses) => loop {
+                let addr = mailbox.poll_peer_down()?;
+                // Several endpoints may share an address only in a broken directory; report the first.
+                if let Some((endpoint, _)) = addresses.iter().find(|(_, a)| **a == addr) {
+                    return Some(*endpoint);
+                }
+            },
+            Inner::Iceoryx2(_) => None,
+        }
+    }
+
+    /// Whether the transport knows `endpoint`'s process died. iceoryx2: its node is listed as
+    /// dead and not yet cleaned up (see [`Iceoryx2Mailbox::endpoint_is_dead`]); this lists the
+    /// fleet's nodes, so call it on suspicion, not per message. TCP: `endpoint` is currently
+    /// marked down is not tracked here; use [`Mailbox::poll_peer_down`]. `None` if unknown.
+    pub fn endpoint_is_dead(&self, endpoint: Endpoint) -> Option<bool> {
+        match &self.inner {
+            Inner::Tcp(..) => None,
+            Inner::Iceoryx2(_) => Iceoryx2Mailbox::endpoint_is_dead(&endpoint.name()).ok(),
         }
     }
 

@@ -2,24 +2,70 @@
 //!
 //! Each frame travels with a 4-byte little-endian length prefix. A connection that sends
 //! something that is not a frame of our protocol (garbage, another protocol version, an
-//! oversized length) is logged and dropped; the process keeps running. Outgoing connections are
-//! opened on first use and retried for a bounded time, which covers peers still starting up;
-//! messages to a peer that stays unreachable (a dead robot) are dropped with a warning, which is
-//! the "sender can detect the receiver is unreachable" of thesis 5.4.
+//! oversized length) is logged and dropped; the process keeps running. Connections carry data
+//! one way only: a process writes on the connections it opened and reads on those it accepted.
+//! `TCP_NODELAY` is set on both ends, since every message here is small and latency-bound.
+//!
+//! # Queues and what happens when they are full
+//!
+//! * Outbound, per peer: at most [`OUTBOUND_CAPACITY`] messages wait for the peer's writer
+//!   task. A [`Delivery::Reliable`] message to a full queue is refused with
+//!   [`TcpError::QueueFull`]; a [`Delivery::DropOldest`] message evicts the oldest droppable
+//!   message of that queue, or is itself dropped if all queued messages are reliable.
+//! * Inbound: at most [`INBOUND_CAPACITY`] received frames wait for [`TcpMailbox::recv`]. When
+//!   the channel is full the reader tasks stop reading their sockets, so TCP flow control
+//!   pushes back on the senders.
+//!
+//! # Dead peers
+//!
+//! A peer never reached yet is given [`CONNECT_PATIENCE`] to start listening (fleet startup).
+//! After that, a peer is marked *down* as soon as the connection is known closed: the peer
+//! closed it (a killed process's sockets are closed by its kernel, which our writer sees as
+//! end-of-file even while idle), a write failed (reset, broken pipe), or a connection attempt
+//! was refused or timed out. Marking a peer down drops its queued messages with one warning.
+//! While it is down, `send` to it fails at once with [`TcpError::PeerDown`]; the first send
+//! after a backoff ([`RECONNECT_BACKOFF_MIN`], doubling up to [`RECONNECT_BACKOFF_MAX`]) is
+//! queued and triggers one connection attempt, because a restarted process may come back at
+//! the same address. This is the "sender can detect the receiver is unreachable" of thesis 5.4.
+//! Each peer has its own writer task, so a dead peer never delays messages to live ones.
+//!
+//! [`TcpMailbox::poll_peer_down`] reports each transition of a peer that had been connected to
+//! *down* (not peers that were never reached).
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, VecDeque};
 use std::net::SocketAddr;
-use std::sync::Mutex;
+use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::Duration;
 
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::{TcpListener, TcpStream};
-use tokio::sync::mpsc;
+use tokio::sync::{mpsc, Notify};
+use tokio::time::Instant;
 
+use super::Delivery;
 use crate::frame::MAX_FRAME_BYTES;
 
-/// How long a sender keeps trying to connect to a peer before dropping what it queued.
-const CONNECT_PATIENCE: Duration = Duration::from_secs(5);
+/// How long a sender keeps trying to connect to a peer it has never reached (it may still be
+/// starting up) before marking it down.
+pub const CONNECT_PATIENCE: Duration = Duration::from_secs(5);
+/// How long one connection attempt to a peer that was reached before may take (a host that
+/// vanished does not answer at all; a dead process on a live host refuses at once).
+pub const CONNECT_TIMEOUT: Duration = Duration::from_secs(1);
+/// First backoff after a peer is marked down; doubled on every failed reconnection.
+pub const RECONNECT_BACKOFF_MIN: Duration = Duration::from_millis(50);
+/// Longest backoff between reconnection attempts.
+pub const RECONNECT_BACKOFF_MAX: Duration = Duration::from_secs(1);
+/// Messages that may wait per peer (see the module docs).
+pub const OUTBOUND_CAPACITY: usize = 4096;
+/// Received frames that may wait for [`TcpMailbox::recv`].
+pub const INBOUND_CAPACITY: usize = 4096;
+/// Down transitions kept for [`TcpMailbox::poll_peer_down`]; older ones are forgotten.
+const DOWN_EVENTS_CAPACITY: usize = 1024;
+/// A writer coalesces queued frames into one write of at most this many bytes (fewer system
+/// calls and packets under bursts, without delaying a lone message).
+const COALESCE_BYTES: usize = 64 * 1024;
+/// Pause between connection attempts to a peer not yet listening.
+const CONNECT_RETRY: Duration = Duration::from_millis(25);
 
 /// Why the TCP transport failed.
 #[derive(Debug, thiserror::Error)]
@@ -32,14 +78,72 @@ pub enum TcpError {
         /// The cause.
         cause: std::io::Error,
     },
+    /// The peer's outbound queue holds [`OUTBOUND_CAPACITY`] messages already; a reliable
+    /// message is refused rather than queued without bound.
+    #[error("outbound queue to {addr} is full ({capacity} messages)")]
+    QueueFull {
+        /// The peer.
+        addr: SocketAddr,
+        /// The queue's capacity.
+        capacity: usize,
+    },
+    /// The peer's connection is known closed (it died or restarts); the message was not queued.
+    /// A later send retries the connection after a backoff.
+    #[error("peer {addr} is down (connection closed or refused)")]
+    PeerDown {
+        /// The peer.
+        addr: SocketAddr,
+    },
+    /// The mailbox's runtime is gone, so no writer can run.
+    #[error("tcp mailbox closed")]
+    Closed,
 }
+
+/// Where a peer's connection stands, as the writer last saw it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Link {
+    /// Never connected: the writer waits up to [`CONNECT_PATIENCE`] for it.
+    New,
+    /// Connected (or about to reconnect after a send following a backoff).
+    Up,
+    /// Known closed; `send` fails until `retry_at`.
+    Down { retry_at: Instant, backoff: Duration },
+}
+
+/// The state of one peer shared by `send` and the peer's writer task.
+#[derive(Debug)]
+struct PeerQueue {
+    queue: VecDeque<(Vec<u8>, Delivery)>,
+    link: Link,
+    /// Set when the mailbox is dropped: the writer flushes what is queued and exits.
+    closed: bool,
+}
+
+#[derive(Debug)]
+struct Peer {
+    state: Mutex<PeerQueue>,
+    /// Wakes the writer: a message was queued or the mailbox closed.
+    wake: Notify,
+}
+
+impl Peer {
+    fn state(&self) -> MutexGuard<'_, PeerQueue> {
+        // A poisoned lock means a thread panicked while holding it; every update leaves the
+        // queue consistent, so carrying on is safe.
+        self.state.lock().unwrap_or_else(|p| p.into_inner())
+    }
+}
+
+type DownEvents = Arc<Mutex<VecDeque<SocketAddr>>>;
 
 /// A process's TCP inbox and its outgoing connections.
 #[derive(Debug)]
 pub struct TcpMailbox {
     local: SocketAddr,
-    inbound: mpsc::UnboundedReceiver<Vec<u8>>,
-    outgoing: Mutex<BTreeMap<SocketAddr, mpsc::UnboundedSender<Vec<u8>>>>,
+    runtime: tokio::runtime::Handle,
+    inbound: mpsc::Receiver<Vec<u8>>,
+    peers: Mutex<BTreeMap<SocketAddr, Arc<Peer>>>,
+    down_events: DownEvents,
 }
 
 impl TcpMailbox {
@@ -47,9 +151,15 @@ impl TcpMailbox {
     pub async fn open(bind: SocketAddr) -> Result<TcpMailbox, TcpError> {
         let listener = TcpListener::bind(bind).await.map_err(|cause| TcpError::Bind { addr: bind, cause })?;
         let local = listener.local_addr().map_err(|cause| TcpError::Bind { addr: bind, cause })?;
-        let (tx, inbound) = mpsc::unbounded_channel();
+        let (tx, inbound) = mpsc::channel(INBOUND_CAPACITY);
         tokio::spawn(accept_loop(listener, tx));
-        Ok(TcpMailbox { local, inbound, outgoing: Mutex::new(BTreeMap::new()) })
+        Ok(TcpMailbox {
+            local,
+            runtime: tokio::runtime::Handle::current(),
+            inbound,
+            peers: Mutex::new(BTreeMap::new()),
+            down_events: Arc::new(Mutex::new(VecDeque::new())),
+        })
     }
 
     /// The address actually bound (useful when binding port 0).
@@ -57,49 +167,100 @@ impl TcpMailbox {
         self.local
     }
 
-    /// Queues a frame for `to`. Never blocks.
-    pub fn send(&self, to: SocketAddr, frame: Vec<u8>) {
-        // A poisoned lock only means another sender panicked mid-insert; the map is still usable.
-        let mut outgoing = self.outgoing.lock().unwrap_or_else(|e| e.into_inner());
-        let sender = outgoing.entry(to).or_insert_with(|| {
-            let (tx, rx) = mpsc::unbounded_channel();
-            tokio::spawn(writer(to, rx));
-            tx
-        });
-        if let Err(mpsc::error::SendError(frame)) = sender.send(frame) {
-            // The writer gave up on this peer earlier; start a fresh one.
-            let (tx, rx) = mpsc::unbounded_channel();
-            tokio::spawn(writer(to, rx));
-            let _ = tx.send(frame);
-            *sender = tx;
+    /// Queues a frame for `to` as a reliable message. Never blocks; see [`TcpMailbox::send_with`].
+    pub fn send(&self, to: SocketAddr, frame: Vec<u8>) -> Result<(), TcpError> {
+        self.send_with(to, frame, Delivery::Reliable)
+    }
+
+    /// Queues a frame for `to`. Never blocks: it takes two short mutexes and wakes the peer's
+    /// writer task (started on first use). Errors: [`TcpError::PeerDown`] while the peer is
+    /// known down, [`TcpError::QueueFull`] for a reliable message to a full queue.
+    pub fn send_with(&self, to: SocketAddr, frame: Vec<u8>, delivery: Delivery) -> Result<(), TcpError> {
+        let peer = {
+            // See `Peer::state` on poisoning.
+            let mut peers = self.peers.lock().unwrap_or_else(|p| p.into_inner());
+            match peers.get(&to) {
+                Some(peer) => Arc::clone(peer),
+                None => {
+                    let peer = Arc::new(Peer {
+                        state: Mutex::new(PeerQueue { queue: VecDeque::new(), link: Link::New, closed: false }),
+                        wake: Notify::new(),
+                    });
+                    self.runtime.spawn(writer(to, Arc::clone(&peer), Arc::clone(&self.down_events)));
+                    peers.insert(to, Arc::clone(&peer));
+                    peer
+                }
+            }
+        };
+        {
+            let mut state = peer.state();
+            if let Link::Down { retry_at, .. } = state.link {
+                if Instant::now() < retry_at {
+                    return Err(TcpError::PeerDown { addr: to });
+                }
+                // The writer makes one connection attempt for this message.
+            }
+            if state.queue.len() >= OUTBOUND_CAPACITY {
+                match delivery {
+                    Delivery::Reliable => return Err(TcpError::QueueFull { addr: to, capacity: OUTBOUND_CAPACITY }),
+                    Delivery::DropOldest => match state.queue.iter().position(|(_, d)| *d == Delivery::DropOldest) {
+                        Some(oldest) => {
+                            state.queue.remove(oldest);
+                        }
+                        None => return Ok(()),
+                    },
+                }
+            }
+            state.queue.push_back((frame, delivery));
         }
+        peer.wake.notify_one();
+        Ok(())
     }
 
     /// The next frame received from any peer.
     pub async fn recv(&mut self) -> Option<Vec<u8>> {
         self.inbound.recv().await
     }
+
+    /// The next peer that went down since the last call: a peer this mailbox had a connection
+    /// to, whose connection closed or failed, or which refused a reconnection. Peers never
+    /// reached are not reported. A peer that flaps is reported once per transition.
+    pub fn poll_peer_down(&self) -> Option<SocketAddr> {
+        // See `Peer::state` on poisoning.
+        self.down_events.lock().unwrap_or_else(|p| p.into_inner()).pop_front()
+    }
 }
 
-async fn accept_loop(listener: TcpListener, tx: mpsc::UnboundedSender<Vec<u8>>) {
-    loop {
-        match listener.accept().await {
-            Ok((stream, peer)) => {
-                let _ = stream.set_nodelay(true);
-                tokio::spawn(read_frames(stream, peer, tx.clone()));
-            }
-            Err(error) => {
-                tracing::warn!(%error, "accepting a connection failed");
-                tokio::time::sleep(Duration::from_millis(50)).await;
-            }
-        }
-        if tx.is_closed() {
-            return;
+impl Drop for TcpMailbox {
+    fn drop(&mut self) {
+        // Writers flush what is queued (to connected peers) and exit.
+        let peers = self.peers.lock().unwrap_or_else(|p| p.into_inner());
+        for peer in peers.values() {
+            peer.state().closed = true;
+            peer.wake.notify_one();
         }
     }
 }
 
-async fn read_frames(mut stream: TcpStream, peer: SocketAddr, tx: mpsc::UnboundedSender<Vec<u8>>) {
+async fn accept_loop(listener: TcpListener, tx: mpsc::Sender<Vec<u8>>) {
+    loop {
+        tokio::select! {
+            accepted = listener.accept() => match accepted {
+                Ok((stream, peer)) => {
+                    let _ = stream.set_nodelay(true);
+                    tokio::spawn(read_frames(stream, peer, tx.clone()));
+                }
+                Err(error) => {
+                    tracing::warn!(%error, "accepting a connection failed");
+                    tokio::time::sleep(Duration::from_millis(50)).await;
+                }
+            },
+            () = tx.closed() => return,
+        }
+    }
+}
+
+async fn read_frames(mut stream: TcpStream, peer: SocketAddr, tx: mpsc::Sender<Vec<u8>>) {
     loop {
         let mut len = [0u8; 4];
         if stream.read_exact(&mut len).await.is_err() {
@@ -120,53 +281,146 @@ async fn read_frames(mut stream: TcpStream, peer: SocketAddr, tx: mpsc::Unbounde
             tracing::warn!(%peer, %error, "dropping connection");
             return;
         }
-        if tx.send(frame).is_err() {
+        // Waiting here when the inbox is full stops reading the socket: back-pressure.
+        if tx.send(frame).await.is_err() {
             return;
         }
     }
 }
 
-async fn writer(to: SocketAddr, mut rx: mpsc::UnboundedReceiver<Vec<u8>>) {
+/// What the writer took from the queue: a batch of length-prefixed frames.
+fn take_batch(state: &mut PeerQueue) -> Vec<u8> {
+    let mut batch = Vec::new();
+    while let Some((frame, _)) = state.queue.front() {
+        if !batch.is_empty() && batch.len() + frame.len() + 4 > COALESCE_BYTES {
+            break;
+        }
+        let Some((frame, _)) = state.queue.pop_front() else { break };
+        batch.extend_from_slice(&(frame.len() as u32).to_le_bytes());
+        batch.extend_from_slice(&frame);
+    }
+    batch
+}
+
+/// Marks the peer down, drops its queue, and reports the transition if it had been up.
+fn mark_down(to: SocketAddr, peer: &Peer, down_events: &DownEvents, why: &str, lost_in_flight: bool) {
+    let mut state = peer.state();
+    let backoff = match state.link {
+        Link::Down { backoff, .. } => (backoff * 2).min(RECONNECT_BACKOFF_MAX),
+        Link::New | Link::Up => RECONNECT_BACKOFF_MIN,
+    };
+    let was_up = state.link == Link::Up;
+    state.link = Link::Down { retry_at: Instant::now() + backoff, backoff };
+    let dropped = state.queue.len() + usize::from(lost_in_flight);
+    state.queue.clear();
+    drop(state);
+    if dropped > 0 {
+        tracing::warn!(%to, dropped, why, "peer down; dropping its queued messages");
+    } else {
+        tracing::debug!(%to, why, "peer down");
+    }
+    if was_up {
+        // See `Peer::state` on poisoning.
+        let mut events = down_events.lock().unwrap_or_else(|p| p.into_inner());
+        if events.len() >= DOWN_EVENTS_CAPACITY {
+            events.pop_front();
+        }
+        events.push_back(to);
+    }
+}
+
+async fn writer(to: SocketAddr, peer: Arc<Peer>, down_events: DownEvents) {
     let mut stream: Option<TcpStream> = None;
-    while let Some(frame) = rx.recv().await {
-        let mut attempts = 0;
-        loop {
-            if stream.is_none() {
-                stream = connect(to).await;
-                if stream.is_none() {
-                    tracing::warn!(%to, "peer unreachable; dropping a message");
-                    break;
-                }
+    let mut scratch = [0u8; 64];
+    loop {
+        // Wait for work; while idle, watch the connection so a dead peer is noticed at once.
+        let batch = {
+            let mut state = peer.state();
+            let batch = take_batch(&mut state);
+            if batch.is_empty() && state.closed {
+                return;
             }
-            let Some(s) = stream.as_mut() else { break };
-            let mut bytes = Vec::with_capacity(frame.len() + 4);
-            bytes.extend_from_slice(&(frame.len() as u32).to_le_bytes());
-            bytes.extend_from_slice(&frame);
-            match s.write_all(&bytes).await {
-                Ok(()) => break,
-                Err(error) => {
-                    stream = None;
-                    attempts += 1;
-                    if attempts > 1 {
-                        tracing::warn!(%to, %error, "peer unreachable; dropping a message");
-                        break;
+            batch
+        };
+        if batch.is_empty() {
+            match stream.as_mut() {
+                Some(s) => {
+                    tokio::select! {
+                        () = peer.wake.notified() => {}
+                        read = s.read(&mut scratch) => {
+                            // Peers never write on this connection: data is a protocol error,
+                            // end-of-file or an error means the peer closed it.
+                            stream = None;
+                            let why = match read {
+                                Ok(0) => "connection closed by the peer",
+                                Ok(_) => "peer wrote on a send-only connection",
+                                Err(_) => "connection reset",
+                            };
+                            mark_down(to, &peer, &down_events, why, false);
+                        }
                     }
                 }
+                None => peer.wake.notified().await,
+            }
+            continue;
+        }
+
+        if stream.is_none() {
+            let link = peer.state().link;
+            stream = match link {
+                Link::New => connect_patiently(to).await,
+                Link::Up | Link::Down { .. } => connect_once(to).await,
+            };
+            match &stream {
+                Some(_) => peer.state().link = Link::Up,
+                None => {
+                    mark_down(to, &peer, &down_events, "connection failed", true);
+                    continue;
+                }
+            }
+        }
+        let Some(s) = stream.as_mut() else { continue };
+        if let Err(error) = s.write_all(&batch).await {
+            tracing::debug!(%to, %error, "write failed; reconnecting once");
+            // The old connection is gone; the peer may have restarted at the same address.
+            stream = connect_once(to).await;
+            let retried = match stream.as_mut() {
+                Some(s) => s.write_all(&batch).await.is_ok(),
+                None => false,
+            };
+            if !retried {
+                stream = None;
+                mark_down(to, &peer, &down_events, "write failed", true);
             }
         }
     }
 }
 
-async fn connect(to: SocketAddr) -> Option<TcpStream> {
-    let deadline = tokio::time::Instant::now() + CONNECT_PATIENCE;
+/// Connects, retrying while the peer is not yet listening, for up to [`CONNECT_PATIENCE`].
+async fn connect_patiently(to: SocketAddr) -> Option<TcpStream> {
+    let deadline = Instant::now() + CONNECT_PATIENCE;
     loop {
-        match TcpStream::connect(to).await {
-            Ok(stream) => {
-                let _ = stream.set_nodelay(true);
-                return Some(stream);
-            }
-            Err(_) if tokio::time::Instant::now() < deadline => tokio::time::sleep(Duration::from_millis(25)).await,
-            Err(_) => return None,
+        if let Some(stream) = connect_once(to).await {
+            return Some(stream);
         }
+        if Instant::now() >= deadline {
+            return None;
+        }
+        tokio::time::sleep(CONNECT_RETRY).await;
+    }
+}
+
+/// One connection attempt, bounded by [`CONNECT_TIMEOUT`].
+async fn connect_once(to: SocketAddr) -> Option<TcpStream> {
+    match tokio::time::timeout(CONNECT_TIMEOUT, TcpStream::connect(to)).await {
+        Ok(Ok(stream)) => {
+            let _ = stream.set_nodelay(true);
+            Some(stream)
+        }
+        Ok(Err(error)) => {
+            tracing::debug!(%to, %error, "connect failed");
+            None
+        }
+        Err(_) => None,
     }
 }
