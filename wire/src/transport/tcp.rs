@@ -260,7 +260,17 @@ async fn accept_loop(listener: TcpListener, tx: mpsc::Sender<Vec<u8>>) {
     }
 }
 
-async fn read_frames(mut stream: TcpStream, peer: SocketAddr, tx: mpsc::Sender<Vec<u8>>) {
+/// Reads frames from one accepted connection until it closes, misbehaves, or the mailbox is
+/// dropped; in the last case the connection is closed at once, so the peer's writer sees the
+/// same end-of-file as when this process dies.
+async fn read_frames(stream: TcpStream, peer: SocketAddr, tx: mpsc::Sender<Vec<u8>>) {
+    tokio::select! {
+        () = read_frames_until_closed(stream, peer, &tx) => {}
+        () = tx.closed() => {}
+    }
+}
+
+async fn read_frames_until_closed(mut stream: TcpStream, peer: SocketAddr, tx: &mpsc::Sender<Vec<u8>>) {
     loop {
         let mut len = [0u8; 4];
         if stream.read_exact(&mut len).await.is_err() {
@@ -334,15 +344,14 @@ async fn writer(to: SocketAddr, peer: Arc<Peer>, down_events: DownEvents) {
     let mut scratch = [0u8; 64];
     loop {
         // Wait for work; while idle, watch the connection so a dead peer is noticed at once.
-        let batch = {
-            let mut state = peer.state();
-            let batch = take_batch(&mut state);
-            if batch.is_empty() && state.closed {
+        let (idle, closed) = {
+            let state = peer.state();
+            (state.queue.is_empty(), state.closed)
+        };
+        if idle {
+            if closed {
                 return;
             }
-            batch
-        };
-        if batch.is_empty() {
             match stream.as_mut() {
                 Some(s) => {
                     tokio::select! {
@@ -365,6 +374,8 @@ async fn writer(to: SocketAddr, peer: Arc<Peer>, down_events: DownEvents) {
             continue;
         }
 
+        // Connect before taking messages out of the queue, so they stay counted against its
+        // capacity (and can still be evicted) while the peer is starting up.
         if stream.is_none() {
             let link = peer.state().link;
             stream = match link {
@@ -374,11 +385,12 @@ async fn writer(to: SocketAddr, peer: Arc<Peer>, down_events: DownEvents) {
             match &stream {
                 Some(_) => peer.state().link = Link::Up,
                 None => {
-                    mark_down(to, &peer, &down_events, "connection failed", true);
+                    mark_down(to, &peer, &down_events, "connection failed", false);
                     continue;
                 }
             }
         }
+        let batch = take_batch(&mut peer.state());
         let Some(s) = stream.as_mut() else { continue };
         if let Err(error) = s.write_all(&batch).await {
             tracing::debug!(%to, %error, "write failed; reconnecting once");
