@@ -1,4 +1,4 @@
-//! The command line: `run`, `simulate`, `demo` and `sweep`.
+//! The command line: `run`, `simulate`, `demo`, `sweep` and `bench`.
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -53,6 +53,12 @@ pub enum Command {
         #[command(flatten)]
         flags: crate::sweep::run::SweepFlags,
     },
+    /// Measure this machine: transport round trips, FAST token hops, ring recovery after a kill
+    /// and a formation's reaction to one; writes DIR/bench.json.
+    Bench(crate::bench::BenchFlags),
+    /// The echo peer `bench` starts (internal).
+    #[command(hide = true)]
+    BenchEcho(crate::bench::floor::EchoFlags),
 }
 
 /// Runs the command line and returns the process exit code.
@@ -72,6 +78,8 @@ fn execute(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Simulate { config, flags } => (false, config, flags, "runs/simulated"),
         Command::Demo { flags } => (true, None, flags, "runs/demo"),
         Command::Sweep { experiment, flags } => return sweep(experiment.as_deref(), &flags),
+        Command::Bench(flags) => return crate::bench::execute(&flags),
+        Command::BenchEcho(flags) => return crate::bench::floor::echo_main(&flags).map(|()| ExitCode::SUCCESS),
     };
     let demo = default_out == "runs/demo";
     let (file, base_dir) = match &config_path {

@@ -4,6 +4,7 @@
 //! The command line is a contract other tools script against; it is documented in
 //! docs/interface.md.
 
+pub mod bench;
 pub mod cli;
 pub mod config;
 pub mod formation;

@@ -1,0 +1,323 @@
+//! `orchestrator bench`: what coordination costs on this machine, measured through the same
+//! code paths a fleet uses, and written to `DIR/bench.json`.
+//!
+//! Four sections (schema in docs/interface.md, numbers in docs/results/benchmarks.md):
+//! 1. `floor`: a ping-pong through `wire::transport::Mailbox` between this process and a copy of
+//!    the orchestrator started as the hidden `orchestrator bench-echo` ([`floor`]), per
+//!    transport, plus a bare-socket TCP ping-pong;
+//! 2. `token_hop`: a fault-free live FAST fleet (office, 4 robots, `move_ms = 0`), the time from
+//!    one `token_accepted` to the next and each holder's critical section;
+//! 3. `ring`: FAST fleets of 2 to 32 robot processes, the ring round before a kill and the time
+//!    from the kill until the survivors' ring has the token back;
+//! 4. `formation`: a live STATE formation of 6 whose robot 2 is killed at convergence, the time
+//!    until each survivor declares it dead.
+//!
+//! Nothing here asserts a timing: it measures and reports. It fails (non-zero exit) only when a
+//! fleet or a peer cannot be run or does not produce the events a measurement needs. Fleets run
+//! one at a time through the ordinary live hosts, which stop and reap every process and clean
+//! iceoryx2's resources; every iceoryx2 fleet gets a fresh name.
+
+pub mod fleets;
+pub mod floor;
+pub mod stats;
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::Instant;
+
+use anyhow::Context;
+use serde::Serialize;
+use wire::transport::TransportKind;
+
+use fleets::{FormationResult, HopResult, RingResult};
+use floor::FloorResult;
+
+/// The version of the `bench.json` layout.
+pub const SCHEMA: &str = "mrc-bench/1";
+
+/// `orchestrator bench` flags.
+#[derive(Debug, Clone, clap::Args)]
+pub struct BenchFlags {
+    /// The smoke-test variant (under ~2 minutes on 2 cores): fewer round trips, capped fleets,
+    /// rings of 2 (iceoryx2) and 4 (TCP) only, a formation fleet on iceoryx2 only.
+    #[arg(long)]
+    pub quick: bool,
+    /// Where `bench.json` and every fleet's artifacts (`fleets/<name>/`) go.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Print the bench.json object as the last stdout line.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// What the bench measured: `bench.json`.
+#[derive(Debug, Clone, Serialize)]
+pub struct BenchReport {
+    /// [`SCHEMA`].
+    pub schema: String,
+    /// Whether `--quick` ran.
+    pub quick: bool,
+    /// The orchestrator's version (with its build commit when known).
+    pub version: String,
+    /// `git rev-parse HEAD` of the working directory, if it is a checkout.
+    pub commit: Option<String>,
+    /// `release` or `debug`: how the orchestrator was compiled.
+    pub build: String,
+    /// The machine.
+    pub machine: Machine,
+    /// Wall time of the whole bench, s.
+    pub wall_s: f64,
+    /// Section 1.
+    pub floor: Vec<FloorResult>,
+    /// Section 2.
+    pub token_hop: Vec<HopResult>,
+    /// Section 3.
+    pub ring: Vec<RingResult>,
+    /// Section 4.
+    pub formation: Vec<FormationResult>,
+    /// Dimensionless comparisons of the above.
+    pub ratios: Vec<Ratio>,
+}
+
+/// Facts about the machine the numbers come from.
+#[derive(Debug, Clone, Serialize)]
+pub struct Machine {
+    /// Logical CPUs available to this process (`nproc`).
+    pub nproc: usize,
+    /// `model name` from /proc/cpuinfo.
+    pub cpu_model: Option<String>,
+    /// `uname -r` (from /proc/sys/kernel/osrelease).
+    pub kernel: Option<String>,
+    /// The 1-minute load average when the bench started (other work on the machine).
+    pub load_average_1m: Option<f64>,
+}
+
+/// One comparison: `numerator / denominator`, both named.
+#[derive(Debug, Clone, Serialize)]
+pub struct Ratio {
+    /// What is compared.
+    pub name: String,
+    /// The quotient.
+    pub value: f64,
+    /// How it was computed.
+    pub definition: String,
+}
+
+/// Runs the bench and returns the exit code.
+pub fn execute(flags: &BenchFlags) -> anyhow::Result<ExitCode> {
+    let started = Instant::now();
+    let out = &flags.out;
+    let logs = out.join("logs");
+    std::fs::create_dir_all(&logs).with_context(|| format!("creating {}", logs.display()))?;
+    let fleets_dir = out.join("fleets");
+    let machine = machine();
+    let say = |line: String| {
+        if !flags.json {
+            println!("{line}");
+        }
+    };
+    say(format!(
+        "bench{}: {} CPUs ({}), artifacts in {}",
+        if flags.quick { " --quick" } else { "" },
+        machine.nproc,
+        machine.cpu_model.as_deref().unwrap_or("unknown CPU"),
+        out.display()
+    ));
+    let plan = Plan::new(flags.quick);
+
+    // Section 1 first, without fleets running: the bare socket without the async runtime.
+    let mut floor_results = vec![floor::bare_tcp_floor(plan.round_trips, &logs)?];
+    let runtime =
+        tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().context("starting the async runtime")?;
+    let (token_hop, ring, formation) = runtime.block_on(async {
+        for kind in [TransportKind::Iceoryx2, TransportKind::Tcp] {
+            say(format!("floor: {kind} Mailbox ping-pong, {} round trips per payload", plan.round_trips));
+            floor_results.extend(floor::mailbox_floor(kind, plan.round_trips, &logs).await?);
+        }
+        let mut hops = Vec::new();
+        for kind in [TransportKind::Iceoryx2, TransportKind::Tcp] {
+            say(format!("token hop: FAST on {} with {} robots over {kind}", plan.map, 4));
+            let dir = fleets_dir.join(format!("hop-{kind}-{}-4", plan.map));
+            hops.push(fleets::token_hop(kind, plan.map, 4, plan.hop_iterations, &dir).await?);
+        }
+        let mut rings = Vec::new();
+        for (kind, robots) in &plan.rings {
+            say(format!("ring: FAST on {} with {robots} robots over {kind}, rank 1 killed at iteration {}", plan.map, plan.kill_at));
+            let dir = fleets_dir.join(format!("ring-{kind}-{}-{robots}", plan.map));
+            rings.push(fleets::ring(*kind, plan.map, *robots, plan.kill_at, plan.after_kill, &dir).await?);
+        }
+        let mut formations = Vec::new();
+        for kind in &plan.formation_transports {
+            say(format!("formation: STATE with 6 robots over {kind}, robot 2 killed at convergence"));
+            let dir = fleets_dir.join(format!("formation-{kind}-state-6"));
+            formations.push(fleets::formation(*kind, 6, &dir).await?);
+        }
+        anyhow::Ok((hops, rings, formations))
+    })?;
+    drop(runtime);
+    let ratios = ratios(&floor_results, &token_hop);
+    let report = BenchReport {
+        schema: SCHEMA.into(),
+        quick: flags.quick,
+        version: crate::version(),
+        commit: commit(),
+        build: if cfg!(debug_assertions) { "debug" } else { "release" }.into(),
+        machine,
+        wall_s: (started.elapsed().as_secs_f64() * 10.0).round() / 10.0,
+        floor: floor_results,
+        token_hop,
+        ring,
+        formation,
+        ratios,
+    };
+    let path = out.join("bench.json");
+    let text = serde_json::to_string_pretty(&report).context("serialising bench.json")?;
+    std::fs::write(&path, text + "\n").with_context(|| format!("writing {}", path.display()))?;
+    if flags.json {
+        println!("{}", serde_json::to_string(&report).context("serialising bench.json")?);
+    } else {
+        println!("{}", summary(&report, &path));
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// What one variant runs.
+struct Plan {
+    round_trips: usize,
+    map: &'static str,
+    /// `None`: run the hop fleets to completion.
+    hop_iterations: Option<u64>,
+    rings: Vec<(TransportKind, u16)>,
+    kill_at: u64,
+    after_kill: u64,
+    formation_transports: Vec<TransportKind>,
+}
+
+impl Plan {
+    fn new(quick: bool) -> Plan {
+        use TransportKind::{Iceoryx2, Tcp};
+        // The office map (50x50, 2196 free cells) holds 32 robots' start cells and, with the kill
+        // at iteration 30, cannot be covered before it (32 robots make at most 960 moves by then).
+        if quick {
+            Plan {
+                round_trips: 300,
+                map: "office",
+                hop_iterations: Some(60),
+                rings: vec![(Iceoryx2, 2), (Tcp, 4)],
+                kill_at: 12,
+                after_kill: 5,
+                formation_transports: vec![Iceoryx2],
+            }
+        } else {
+            let sizes = [2u16, 4, 8, 16, 32];
+            Plan {
+                round_trips: 5000,
+                map: "office",
+                hop_iterations: None,
+                rings: [Iceoryx2, Tcp].iter().flat_map(|k| sizes.iter().map(move |n| (*k, *n))).collect(),
+                kill_at: 30,
+                after_kill: 10,
+                formation_transports: vec![Iceoryx2, Tcp],
+            }
+        }
+    }
+}
+
+fn ratios(floor: &[FloorResult], hops: &[HopResult]) -> Vec<Ratio> {
+    let mut ratios = Vec::new();
+    let mailbox = |transport: &str, payload: &str| {
+        floor.iter().find(|f| f.transport == transport && f.path == "mailbox" && f.payload == payload).map(|f| f.round_trip.p50_ms())
+    };
+    let hop = |transport: &str| hops.iter().find(|h| h.transport == transport).map(|h| h.hop.mean);
+    for transport in ["iceoryx2", "tcp"] {
+        if let (Some(h), Some(f)) = (hop(transport), mailbox(transport, "fast-token")) {
+            ratios.push(Ratio {
+                name: format!("hop_vs_floor_{transport}"),
+                // A hop is one way; the floor is a round trip.
+                value: round2(h / (f / 2.0).max(1e-9)),
+                definition: format!("token_hop mean / half the Mailbox fast-token round-trip p50 (one way), both {transport}"),
+            });
+        }
+    }
+    if let (Some(i), Some(t)) = (hop("iceoryx2"), hop("tcp")) {
+        ratios.push(Ratio {
+            name: "hop_iceoryx2_vs_tcp".into(),
+            value: round2(i / t.max(1e-9)),
+            definition: "token_hop mean, iceoryx2 / tcp".into(),
+        });
+    }
+    if let (Some(i), Some(t)) = (mailbox("iceoryx2", "256-byte"), mailbox("tcp", "256-byte")) {
+        ratios.push(Ratio {
+            name: "floor_iceoryx2_vs_tcp".into(),
+            value: round2(i / t.max(1e-9)),
+            definition: "Mailbox 256-byte round-trip p50, iceoryx2 / tcp".into(),
+        });
+    }
+    let bare = floor.iter().find(|f| f.path == "bare-socket").map(|f| f.round_trip.p50_ms());
+    if let (Some(m), Some(b)) = (mailbox("tcp", "256-byte"), bare) {
+        ratios.push(Ratio {
+            name: "mailbox_vs_bare_tcp".into(),
+            value: round2(m / b.max(1e-9)),
+            definition: "Mailbox 256-byte round-trip p50 / bare-socket 256-byte round-trip p50, tcp".into(),
+        });
+    }
+    ratios
+}
+
+fn round2(x: f64) -> f64 {
+    (x * 100.0).round() / 100.0
+}
+
+fn machine() -> Machine {
+    let cpuinfo = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();
+    let cpu_model = cpuinfo
+        .lines()
+        .find_map(|line| line.strip_prefix("model name").and_then(|rest| rest.split_once(':')).map(|(_, model)| model.trim().to_owned()));
+    Machine {
+        nproc: std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1),
+        cpu_model,
+        kernel: std::fs::read_to_string("/proc/sys/kernel/osrelease").ok().map(|s| s.trim().to_owned()),
+        load_average_1m: std::fs::read_to_string("/proc/loadavg").ok().and_then(|s| s.split_whitespace().next()?.parse().ok()),
+    }
+}
+
+fn commit() -> Option<String> {
+    let output = std::process::Command::new("git").args(["rev-parse", "HEAD"]).stderr(std::process::Stdio::null()).output().ok()?;
+    let text = String::from_utf8(output.stdout).ok()?;
+    (output.status.success() && !text.trim().is_empty()).then(|| text.trim().to_owned())
+}
+
+/// The human summary table.
+pub fn summary(report: &BenchReport, path: &Path) -> String {
+    let mut lines = vec![format!(
+        "bench ({} build, {} CPUs, {}) in {:.1} s",
+        report.build,
+        report.machine.nproc,
+        report.machine.cpu_model.as_deref().unwrap_or("unknown CPU"),
+        report.wall_s
+    )];
+    lines.push(format!("{:<48} {:>7} {:>10} {:>10} {:>10}", "measurement", "samples", "p50", "p99", "mean"));
+    let row = |name: String, s: &stats::Summary| {
+        format!("{name:<48} {:>7} {:>7.3} {:<2} {:>7.3} {:<2} {:>7.3} {:<2}", s.samples, s.p50, s.unit, s.p99, s.unit, s.mean, s.unit)
+    };
+    for f in &report.floor {
+        lines.push(row(format!("floor {} {} {} ({} B)", f.transport, f.path, f.payload, f.frame_bytes), &f.round_trip));
+    }
+    for h in &report.token_hop {
+        lines.push(row(format!("token hop {} {} robots ({})", h.transport, h.robots, h.end_reason), &h.hop));
+        lines.push(row(format!("critical section {} {} robots", h.transport, h.robots), &h.critical_section));
+    }
+    for r in &report.ring {
+        lines.push(row(format!("ring round {} {} robots", r.transport, r.robots), &r.ring_round));
+        lines.push(row(format!("kill to token back {} {} robots", r.transport, r.robots), &r.kill_to_token_back));
+    }
+    for f in &report.formation {
+        lines.push(row(format!("formation {} {}: kill to a survivor's notice", f.transport, f.robots), &f.kill_to_survivor_notice));
+        lines.push(row(format!("formation {} {}: kill to all noticed", f.transport, f.robots), &f.kill_to_all_noticed));
+    }
+    for r in &report.ratios {
+        lines.push(format!("ratio {:<42} {:>8.2}  ({})", r.name, r.value, r.definition));
+    }
+    lines.push(format!("wrote {}", path.display()));
+    lines.join("\n")
+}

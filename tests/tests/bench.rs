@@ -1,0 +1,68 @@
+//! `orchestrator bench --quick`: the smoke test of the bench. It checks that every section was
+//! measured (positive sample counts) and that the fleets it started are gone; it never checks a
+//! timing value, which depends on the machine.
+// Test code: a panic is how a test fails.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::time::Duration;
+
+use fleet_tests::*;
+
+#[test]
+fn quick_bench_measures_every_section_and_leaves_no_process() {
+    let _guard = fleet_lock();
+    let out = fresh_out("bench-quick");
+    let out_s = out.display().to_string();
+    let output = orchestrator(&["bench", "--quick", "--out", &out_s, "--json"], Duration::from_secs(300));
+    assert!(output.status.success(), "bench failed:\n{}", String::from_utf8_lossy(&output.stderr));
+    let report = metrics_of(&output);
+    let on_disk: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("bench.json")).unwrap()).unwrap();
+    assert_eq!(report, on_disk, "the --json line is bench.json");
+    assert_eq!(report["schema"], "mrc-bench/1");
+    assert!(report["machine"]["nproc"].as_u64().unwrap() >= 1);
+    let samples = |value: &serde_json::Value, what: &str| {
+        let n = value["samples"].as_u64().unwrap_or_else(|| panic!("{what} has no sample count: {value}"));
+        assert!(n > 0, "{what} has no samples");
+        assert!(value["unit"].is_string(), "{what} has no unit");
+        for key in ["p50", "p99", "mean"] {
+            assert!(value[key].is_number(), "{what} has no {key}");
+        }
+    };
+    let section = |name: &str| {
+        let items = report[name].as_array().unwrap_or_else(|| panic!("no {name} section"));
+        assert!(!items.is_empty(), "the {name} section is empty");
+        items.clone()
+    };
+    let floor = section("floor");
+    for (transport, path) in [("iceoryx2", "mailbox"), ("tcp", "mailbox"), ("tcp", "bare-socket")] {
+        let entry = floor
+            .iter()
+            .find(|f| f["transport"] == transport && f["path"] == path)
+            .unwrap_or_else(|| panic!("no {transport} {path} floor"));
+        samples(&entry["round_trip"], &format!("floor {transport} {path}"));
+    }
+    let hops = section("token_hop");
+    for transport in ["iceoryx2", "tcp"] {
+        let hop = hops.iter().find(|h| h["transport"] == transport).unwrap_or_else(|| panic!("no {transport} token hop"));
+        samples(&hop["hop"], "token hop");
+        samples(&hop["critical_section"], "critical section");
+    }
+    for ring in section("ring") {
+        for key in ["ring_round", "kill_to_ring_formed", "kill_to_token_back"] {
+            samples(&ring[key], key);
+        }
+    }
+    for formation in section("formation") {
+        samples(&formation["kill_to_survivor_notice"], "formation notice");
+        samples(&formation["kill_to_all_noticed"], "formation all noticed");
+    }
+    assert!(!section("ratios").is_empty());
+    // Every fleet the bench started is gone.
+    let fleets = std::fs::read_dir(out.join("fleets")).unwrap();
+    let mut checked = 0;
+    for fleet in fleets {
+        assert_fleet_gone(&fleet.unwrap().path());
+        checked += 1;
+    }
+    assert!(checked >= 5, "expected hop, ring and formation fleets, found {checked}");
+}
