@@ -162,6 +162,14 @@ pub struct RingResult {
     /// From the kill to the first `token_accepted` in the new ring, ms (one sample; the same
     /// definition as metrics.json's `recovery_ms`).
     pub kill_to_token_back: Summary,
+    /// Members of the first ring formed after the kill (a loaded transport can make survivors
+    /// miss the beacon, and the first ring then leaves some out).
+    pub first_ring_members: usize,
+    /// How many rings were formed after the kill.
+    pub rings_formed_after_kill: usize,
+    /// From the kill to the first `token_accepted` in a ring of every survivor, ms (one
+    /// sample; the same as `kill_to_token_back` unless the first ring left survivors out).
+    pub kill_to_full_ring_token_back: Option<Summary>,
     /// metrics.json's `recovery_ms` of the kill, for comparison.
     pub recovery_ms: Option<u64>,
     /// `completed` or `max_iterations`.
@@ -211,6 +219,22 @@ pub async fn ring(transport: TransportKind, map: &str, robots: u16, kill_at: u64
             _ => None,
         })
         .with_context(|| format!("fleet {label}: no token was accepted in the new ring; see {}", out.display()))?;
+    let formed: Vec<(u64, u64, usize)> = trace
+        .iter()
+        .filter_map(|r| match &r.event {
+            TraceEvent::Fast(FastEvent::RingFormed { epoch, ring, .. }) if *epoch >= 1 && r.t_ms >= killed_ms => {
+                Some((r.t_ms, *epoch, ring.len()))
+            }
+            _ => None,
+        })
+        .collect();
+    let survivors = usize::from(robots) - 1;
+    let full_ring_back_ms = formed.iter().find(|(_, _, members)| *members == survivors).and_then(|(at, full_epoch, _)| {
+        trace.iter().find_map(|r| match r.event {
+            TraceEvent::Fast(FastEvent::TokenAccepted { epoch, .. }) if epoch >= *full_epoch && r.t_ms >= *at => Some(r.t_ms),
+            _ => None,
+        })
+    });
     let single = |ms: u64| Summary::of(&[ms as f64], "ms", 1.0).context("one sample");
     Ok(RingResult {
         transport: transport.to_string(),
@@ -222,6 +246,9 @@ pub async fn ring(transport: TransportKind, map: &str, robots: u16, kill_at: u64
         ring_round,
         kill_to_ring_formed: single(formed_ms - killed_ms)?,
         kill_to_token_back: single(back_ms - killed_ms)?,
+        first_ring_members: formed.first().map_or(0, |(_, _, members)| *members),
+        rings_formed_after_kill: formed.len(),
+        kill_to_full_ring_token_back: full_ring_back_ms.and_then(|ms| Summary::of(&[(ms - killed_ms) as f64], "ms", 1.0)),
         recovery_ms: metrics.recovery_ms.first().copied().flatten(),
         end_reason: metrics.end_reason,
         out: out.to_path_buf(),

@@ -310,6 +310,15 @@ pub fn summary(report: &BenchReport, path: &Path) -> String {
     for r in &report.ring {
         lines.push(row(format!("ring round {} {} robots", r.transport, r.robots), &r.ring_round));
         lines.push(row(format!("kill to token back {} {} robots", r.transport, r.robots), &r.kill_to_token_back));
+        if r.first_ring_members != usize::from(r.robots) - 1 {
+            let full = r.kill_to_full_ring_token_back.as_ref().map_or("never".to_owned(), |s| format!("{:.0} ms", s.mean));
+            lines.push(format!(
+                "  (the first ring had {} of {} survivors; {} rings formed; token back in a ring of all survivors: {full})",
+                r.first_ring_members,
+                r.robots - 1,
+                r.rings_formed_after_kill
+            ));
+        }
     }
     for f in &report.formation {
         lines.push(row(format!("formation {} {}: kill to a survivor's notice", f.transport, f.robots), &f.kill_to_survivor_notice));
