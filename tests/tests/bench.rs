@@ -57,6 +57,8 @@ fn quick_bench_measures_every_section_and_leaves_no_process() {
         samples(&formation["kill_to_all_noticed"], "formation all noticed");
     }
     assert!(!section("ratios").is_empty());
+    // Listed, not asserted empty: another developer's fleet may hold /dev/shm entries meanwhile.
+    assert!(report["dev_shm_new_entries"].is_array());
     // Every fleet the bench started is gone.
     let fleets = std::fs::read_dir(out.join("fleets")).unwrap();
     let mut checked = 0;

@@ -77,6 +77,9 @@ pub struct BenchReport {
     pub formation: Vec<FormationResult>,
     /// Dimensionless comparisons of the above.
     pub ratios: Vec<Ratio>,
+    /// Entries of /dev/shm present after the bench that were not before it: iceoryx2 resources
+    /// a fleet failed to clean (or another user's, on a shared machine). Expected empty.
+    pub dev_shm_new_entries: Vec<String>,
 }
 
 /// Facts about the machine the numbers come from.
@@ -124,6 +127,7 @@ pub fn execute(flags: &BenchFlags) -> anyhow::Result<ExitCode> {
         out.display()
     ));
     let plan = Plan::new(flags.quick);
+    let shm_before = dev_shm();
 
     // Section 1 first, without fleets running: the bare socket without the async runtime.
     let mut floor_results = vec![floor::bare_tcp_floor(plan.round_trips, &logs)?];
@@ -169,7 +173,11 @@ pub fn execute(flags: &BenchFlags) -> anyhow::Result<ExitCode> {
         ring,
         formation,
         ratios,
+        dev_shm_new_entries: dev_shm().difference(&shm_before).cloned().collect(),
     };
+    if !report.dev_shm_new_entries.is_empty() {
+        eprintln!("orchestrator: warning: new entries in /dev/shm after the bench: {}", report.dev_shm_new_entries.join(", "));
+    }
     let path = out.join("bench.json");
     let text = serde_json::to_string_pretty(&report).context("serialising bench.json")?;
     std::fs::write(&path, text + "\n").with_context(|| format!("writing {}", path.display()))?;
@@ -279,6 +287,13 @@ fn machine() -> Machine {
         kernel: std::fs::read_to_string("/proc/sys/kernel/osrelease").ok().map(|s| s.trim().to_owned()),
         load_average_1m: std::fs::read_to_string("/proc/loadavg").ok().and_then(|s| s.split_whitespace().next()?.parse().ok()),
     }
+}
+
+/// The names in /dev/shm (empty where it cannot be read).
+fn dev_shm() -> std::collections::BTreeSet<String> {
+    std::fs::read_dir("/dev/shm")
+        .map(|entries| entries.filter_map(|e| e.ok().map(|e| e.file_name().to_string_lossy().into_owned())).collect())
+        .unwrap_or_default()
 }
 
 fn commit() -> Option<String> {
