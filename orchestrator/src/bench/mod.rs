@@ -224,7 +224,9 @@ impl Plan {
                 hop_iterations: None,
                 rings: [Iceoryx2, Tcp].iter().flat_map(|k| sizes.iter().map(move |n| (*k, *n))).collect(),
                 kill_at: 30,
-                after_kill: 10,
+                // Long enough for the survivors a first ring left out to be readmitted (a ring of one
+                // runs ten iterations in a few tens of milliseconds).
+                after_kill: 100,
                 formation_transports: vec![Iceoryx2, Tcp],
             }
         }
