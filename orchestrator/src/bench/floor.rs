@@ -24,7 +24,7 @@ use coord::coverage::Rank;
 use coord::grid::Cell;
 use serde::Serialize;
 use tokio::process::Command;
-use wire::host::TransportArgs;
+use fleet_process::TransportArgs;
 use wire::messages::{orchestrator_to_robot, robot_to_orchestrator, Message};
 use wire::transport::{Mailbox, TransportKind};
 use wire::Endpoint;
@@ -70,7 +70,7 @@ pub struct FloorResult {
 
 /// The peer's main: echoes every message back to its sender until told to stop.
 pub fn echo_main(flags: &EchoFlags) -> anyhow::Result<()> {
-    wire::host::die_with_parent();
+    fleet_process::die_with_parent();
     if let Some(address) = flags.bare_tcp {
         return bare_echo(address, flags.bytes);
     }
