@@ -150,3 +150,28 @@ fn the_walk_finds_what_is_there() {
     assert!(graph.path("world", "tempfile").is_none(), "dev-dependencies are not normal edges");
     assert!(graph.path("fleet-process", "clap").is_some(), "fleet-process carries the argument parser");
 }
+
+/// Hosts carry an algorithm's messages and events without looking inside them: the rules that
+/// depend on what an event means (the hold, the token trap, the fault schedule's milestones) are
+/// `coord::host`'s and the families'. The host sources (not their tests) must not name FAST's or
+/// any other algorithm's message or event types.
+#[test]
+fn hosts_do_not_look_inside_algorithms() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).parent().expect("tests/ has a parent: the workspace root");
+    let hosts = ["robot-node/src/lib.rs", "robot-node/src/formation.rs", "sim-host/src/lib.rs", "sim-host/src/formation.rs", "world-server/src/server.rs"];
+    let forbidden = ["FastEvent", "FastMessage", "PhilosopherMessage", "FormationMessage::"];
+    let mut read = 0;
+    for host in hosts {
+        let text = std::fs::read_to_string(root.join(host)).unwrap_or_else(|e| panic!("reading {host}: {e}"));
+        read += 1;
+        // Only the host code, not a `#[cfg(test)] mod tests` at its end.
+        let code = text.split("#[cfg(test)]").next().unwrap_or_default();
+        for name in forbidden {
+            assert!(!code.contains(name), "{host} names `{name}`: a host must not look inside an algorithm's messages or events");
+        }
+    }
+    assert_eq!(read, hosts.len());
+    // The check can fail: the module that owns the rules does name them.
+    let owner = std::fs::read_to_string(root.join("coord/src/coverage/node.rs")).expect("reading coord/src/coverage/node.rs");
+    assert!(owner.contains("FastEvent"), "the family that classifies events names them");
+}
