@@ -581,9 +581,24 @@ impl Fleet {
             }
         }
         for rank in &gone {
-            self.send(Endpoint::World, Message::OrchestratorToWorld(orchestrator_to_world::Message::Killed { rank: *rank }));
+            self.announce_down(*rank);
         }
         gone
+    }
+
+    /// Tells the world and every other node that `rank`'s process is gone, as soon as this
+    /// supervisor knows (it reaped the child): the failure detector's fastest signal, the same
+    /// on both transports. The nodes' own timeouts and heartbeats stay as the fallback for what no
+    /// supervisor sees (a frozen process, a cut link, a robot started by hand elsewhere).
+    pub(crate) fn announce_down(&self, rank: Rank) {
+        self.send(Endpoint::World, Message::OrchestratorToWorld(orchestrator_to_world::Message::Killed { rank }));
+        let down = Message::OrchestratorToRobot(orchestrator_to_robot::Message::PeerDown { peer: Peer::Robot(rank) });
+        for other in self.robots.keys().chain(self.remote_pids.keys()).filter(|r| **r != rank) {
+            self.send(Endpoint::Robot(*other), down.clone());
+        }
+        if self.planner.is_some() {
+            self.send(Endpoint::Planner, down);
+        }
     }
 
     /// SIGKILLs a robot, reaps it, and tells the world. Returns a description for the log.
@@ -600,7 +615,7 @@ impl Fleet {
             }
             None => "remote; not killable from here".to_owned(),
         };
-        self.send(Endpoint::World, Message::OrchestratorToWorld(orchestrator_to_world::Message::Killed { rank }));
+        self.announce_down(rank);
         if self.transport == TransportKind::Iceoryx2 {
             if let Err(error) = wire::transport::iceoryx2::cleanup_dead_nodes() {
                 tracing::warn!(%error, "iceoryx2 dead-node cleanup failed");

@@ -98,6 +98,14 @@ impl FormationHost {
         }
     }
 
+    /// Heartbeats may be dropped, oldest first, when a receiver's queue is full: a newer one
+    /// says the same.
+    fn send_heartbeat(&self, to: Endpoint, message: Message) {
+        if let Err(error) = self.mailbox.send_droppable(to, &message) {
+            tracing::debug!(%to, %error, "heartbeat not sent");
+        }
+    }
+
     fn view(&self, robots: &[(Rank, [f64; 2])]) -> LocalView {
         let me = match self.me {
             Peer::Robot(rank) => rank,
@@ -155,10 +163,10 @@ impl FormationHost {
         let now = self.now();
         if self.detector.handle_timeout(now) {
             for peer in self.detector.watched() {
-                self.send(Endpoint::from(peer), Message::FormationPeer(formation_peers::Message::Heartbeat));
+                self.send_heartbeat(Endpoint::from(peer), Message::FormationPeer(formation_peers::Message::Heartbeat));
             }
             if let Peer::Robot(rank) = self.me {
-                self.send(Endpoint::World, Message::RobotToWorld(robot_to_world::Message::Heartbeat { rank }));
+                self.send_heartbeat(Endpoint::World, Message::RobotToWorld(robot_to_world::Message::Heartbeat { rank }));
             }
         }
         if !started {
@@ -224,6 +232,10 @@ impl FormationHost {
                             tracing::debug!(time_s, "arrived");
                             let now = self.now();
                             self.driver.handle(now, Input::Observation(FormationObservation::Arrived));
+                        }
+                        Message::OrchestratorToRobot(orchestrator_to_robot::Message::PeerDown { peer }) => {
+                            self.detector.transport_closed(peer);
+                            self.watch(started);
                         }
                         Message::OrchestratorToRobot(orchestrator_to_robot::Message::Stop) => {
                             tracing::info!("stopped by the orchestrator");

@@ -166,6 +166,12 @@ impl NodeHost {
                             anyhow::bail!("the world refused {}'s body command: {reason}", self.me);
                         }
                         (_, Message::OrchestratorToRobot(orchestrator_to_robot::Message::ReleaseTrap)) => driver.release_trap(now),
+                        (_, Message::OrchestratorToRobot(orchestrator_to_robot::Message::PeerDown { peer })) => {
+                            if peer != self.me {
+                                tracing::info!(%peer, "the supervisor reports a peer down");
+                                driver.handle(now, Input::PeerDown(peer));
+                            }
+                        }
                         (_, Message::OrchestratorToRobot(orchestrator_to_robot::Message::Stop)) => {
                             tracing::info!("stopped by the orchestrator");
                             return Ok(());

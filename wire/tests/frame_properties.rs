@@ -331,6 +331,7 @@ fn orchestrator_to_robot_message() -> impl Strategy<Value = orchestrator_to_robo
             }),
         Just(orchestrator_to_robot::Message::Stop),
         Just(orchestrator_to_robot::Message::ReleaseTrap),
+        rank().prop_map(|r| orchestrator_to_robot::Message::PeerDown { peer: coord::host::NodeId::Robot(r) }),
         (proptest::sample::select(FormationAlgorithm::ALL.to_vec()), 0.0f64..=1.0, ranks(), any::<u64>(), any::<u64>()).prop_map(
             |(algorithm, activation_probability, team, seed, heartbeat_ms)| {
                 orchestrator_to_robot::Message::StartFormation(Box::new(orchestrator_to_robot::FormationStart {
@@ -447,6 +448,7 @@ fn every_variant_has_a_strategy(from: Endpoint, message: &Message) {
             orchestrator_to_robot::Message::Start(_)
             | orchestrator_to_robot::Message::Stop
             | orchestrator_to_robot::Message::ReleaseTrap
+            | orchestrator_to_robot::Message::PeerDown { .. }
             | orchestrator_to_robot::Message::StartFormation(_) => {}
         },
         Message::OrchestratorToWorld(m) => match m {

@@ -8,17 +8,20 @@
 //! it into its own) and each arrived robot an `Arrived`; the orchestrator gets the true poses
 //! then and every [`POSES_EVERY`].
 //!
-//! Death: every robot node sends a heartbeat; a robot silent for the failure timeout is dead,
-//! its body leaves the floor and the CSC is published without it (thesis 1.5 (d)). Goals the
+//! Death ([`coord::host::FailureDetector`], the detector every host uses): a robot whose process
+//! the orchestrator saw end (its `Killed` note) is dead at once; every robot node also sends a
+//! heartbeat, and one silent for the failure timeout is dead too (a frozen process, a cut link).
+//! Its body leaves the floor and the CSC is published without it (thesis 1.5 (d)). Goals the
 //! floor refuses (off the floor, not finite) are logged and answered with `Arrived` where the
 //! body stands, so no activation waits for ever; nothing a peer sends can panic the process.
 
-use std::collections::BTreeMap;
 use std::time::Duration;
 
 use anyhow::Context;
 use coord::coverage::Rank;
 use coord::formation::geometry::Point;
+use coord::host::{FailureDetector, NodeId};
+use coord::time::Millis;
 use tokio::time::Instant;
 use wire::messages::{orchestrator_to_world, robot_to_world, world_to_orchestrator, world_to_robot, Message};
 use wire::transport::Mailbox;
@@ -63,7 +66,7 @@ pub async fn run(floor: &str, speedup: f64, failure_timeout: Duration, transport
     let stage = Stage::new(&starts).context("placing the robots on the floor")?;
     let directory = transport.directory(Endpoint::World).map_err(anyhow::Error::msg)?;
     let mailbox = Mailbox::open(Endpoint::World, &directory).await.context("opening the world's inbox")?;
-    FloorServer { stage, mailbox, speedup, failure_timeout, last_heard: BTreeMap::new(), started: None, world_s: 0.0 }.serve().await
+    FloorServer { stage, mailbox, speedup, failure_timeout, detector: None, started: None, world_s: 0.0 }.serve().await
 }
 
 struct FloorServer {
@@ -71,7 +74,8 @@ struct FloorServer {
     mailbox: Mailbox,
     speedup: f64,
     failure_timeout: Duration,
-    last_heard: BTreeMap<Rank, Instant>,
+    /// Who is alive, from the mission's start on.
+    detector: Option<FailureDetector>,
     /// The wall instant of `StartFormation` and the world time then.
     started: Option<Instant>,
     world_s: f64,
@@ -128,9 +132,10 @@ impl FloorServer {
                         Ok(envelope) => envelope,
                         Err(error) => { tracing::warn!(%error, "dropping a malformed frame"); continue; }
                     };
-                    if let Endpoint::Robot(rank) = envelope.from {
-                        if self.stage.published().iter().any(|(id, _)| *id == rank) {
-                            self.last_heard.insert(rank, Instant::now());
+                    if let (Endpoint::Robot(rank), Some(started)) = (envelope.from, self.started) {
+                        let now = Millis(started.elapsed().as_millis() as u64);
+                        if let Some(detector) = self.detector.as_mut() {
+                            detector.heard(NodeId::Robot(rank), now);
                         }
                     }
                     match envelope.message {
@@ -147,16 +152,18 @@ impl FloorServer {
                                 self.started = Some(now);
                                 last_tick = now;
                                 // Every robot counts as heard now: its failure timeout starts with the mission.
-                                for (id, _) in self.stage.published() {
-                                    self.last_heard.insert(id, now);
-                                }
+                                let robots = self.stage.published().into_iter().map(|(id, _)| NodeId::Robot(id));
+                                let timeout_ms = self.failure_timeout.as_millis() as u64;
+                                self.detector = Some(FailureDetector::new(timeout_ms, timeout_ms, robots, Millis(0)));
                                 self.publish();
                             }
                         }
-                        // Deaths are found by the heartbeat's silence, as a real floor would
-                            // (the robots' own failure detection is what is under test).
                         Message::OrchestratorToWorld(orchestrator_to_world::Message::Killed { rank }) => {
-                            tracing::info!(%rank, "the orchestrator killed a robot; its body leaves when its heartbeat stops");
+                            tracing::info!(%rank, "the orchestrator reports a robot's process gone");
+                            if let Some(detector) = self.detector.as_mut() {
+                                detector.transport_closed(NodeId::Robot(rank));
+                            }
+                            self.remove_dead();
                         }
                         Message::OrchestratorToWorld(orchestrator_to_world::Message::Stop) => {
                             self.send_poses();
@@ -184,7 +191,7 @@ impl FloorServer {
                             }
                         }
                     }
-                    self.remove_silent(now);
+                    self.remove_dead();
                 }
                 _ = poses.tick() => if self.started.is_some() { self.send_poses() },
                 _ = terminate.recv() => {
@@ -195,13 +202,17 @@ impl FloorServer {
         }
     }
 
-    fn remove_silent(&mut self, now: Instant) {
-        let dead: Vec<Rank> =
-            self.last_heard.iter().filter(|(_, heard)| now.duration_since(**heard) > self.failure_timeout).map(|(id, _)| *id).collect();
+    /// Takes the bodies of the robots the detector declared dead off the floor.
+    fn remove_dead(&mut self) {
+        let (Some(detector), Some(started)) = (self.detector.as_mut(), self.started) else { return };
+        detector.handle_timeout(Millis(started.elapsed().as_millis() as u64));
+        let mut dead = Vec::new();
+        while let Some(peer) = detector.poll_down() {
+            dead.extend(peer.rank());
+        }
         for rank in dead {
-            self.last_heard.remove(&rank);
             if self.stage.remove(rank).is_ok() {
-                tracing::warn!(%rank, "robot silent for the failure timeout: its body leaves the floor");
+                tracing::warn!(%rank, "robot dead: its body leaves the floor");
                 self.send(
                     Endpoint::Orchestrator,
                     Message::WorldToOrchestrator(world_to_orchestrator::Message::Removed { rank, time_s: self.world_s }),

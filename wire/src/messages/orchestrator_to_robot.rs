@@ -56,6 +56,13 @@ pub enum Message {
     Start(Box<Start>),
     /// The formation mission starts with this configuration.
     StartFormation(Box<FormationStart>),
+    /// The fleet's supervisor saw this peer's process end (it reaped the child, or the peer's
+    /// connection to it closed): the failure detector's fastest signal, handed to the node as
+    /// `PeerDown` ([`coord::host::FailureDetector::transport_closed`]).
+    PeerDown {
+        /// Who died.
+        peer: coord::host::NodeId,
+    },
     /// The token trap closed but the robot is not to be killed (it is the last one alive): go on.
     ReleaseTrap,
     /// Stop and exit.

@@ -103,12 +103,13 @@ impl FastRobot {
     /// Early end of gathering: every robot of the team has answered. Waiting for the whole team
     /// rather than the current ring means a robot outside the ring (left out of an earlier
     /// configuration) always gets the full τ2 to answer.
-    fn whole_team_answered(&self) -> bool {
+    /// Robots the host reported dead are not waited for ([`FastRobot::handle_peer_down`]).
+    pub(super) fn whole_team_answered(&self) -> bool {
         let Protocol::Gathering { acknowledgements, .. } = &self.protocol else {
             return false;
         };
         let me = self.config.rank;
-        self.config.team.iter().all(|r| *r == me || acknowledgements.contains_key(r))
+        self.config.team.iter().all(|r| *r == me || acknowledgements.contains_key(r) || self.reported_down.contains(r))
     }
 
     /// Algorithm 5.4, lines 3-15: hand the results to a living monitor, or become the monitor.

@@ -232,6 +232,9 @@ pub struct FastRobot {
     /// Whether the initial monitor has generated the first token.
     token_generated: bool,
     beacon_attempts: u32,
+    /// Peers the host's failure detector reported dead ([`FastRobot::handle_peer_down`]): not
+    /// waited for when gathering acknowledgements, and their later messages are ignored.
+    reported_down: std::collections::BTreeSet<Rank>,
     /// τ1 and τ2 in force: the configured ones, τ1 raised by re-formations that found nobody
     /// dead (see [`fault`]).
     timing: FastTiming,
@@ -263,6 +266,7 @@ impl FastRobot {
             held_token: None,
             token_generated: false,
             beacon_attempts: 0,
+            reported_down: std::collections::BTreeSet::new(),
             timing: config.timing,
             timers: Timers::default(),
             outputs: VecDeque::new(),
@@ -345,7 +349,7 @@ impl FastRobot {
 
     /// A message from a peer.
     pub fn handle_peer_message(&mut self, now: Millis, from: Rank, message: FastMessage) {
-        if self.protocol == Protocol::Finished {
+        if self.protocol == Protocol::Finished || self.reported_down.contains(&from) {
             return;
         }
         if !messages::is_plausible(&message) {
@@ -383,16 +387,29 @@ impl FastRobot {
     }
 
     /// The host's failure detector declared `peer` dead. This is an addition to Algorithms
-    /// 5.4-5.5, which notice a death only by the token timeout τ1: if the dead robot is this
-    /// robot's Nearest Downstream Neighbour (so the token it passes on would be lost) and this
-    /// robot is waiting for the token, its token timer expires now and it beacons at once. The
-    /// other survivors keep their timers, so one beacon starts the round rather than N-1
-    /// concurrent ones; τ1 stays the fallback for a death no detector reports.
+    /// 5.4-5.5, which notice a death only by the token timeout τ1 and wait the whole τ2 for
+    /// acknowledgements that will never come:
+    /// - if the dead robot is this robot's Nearest Downstream Neighbour (so the token it passes
+    ///   on would be lost) and this robot is waiting for the token, its token timer expires now
+    ///   and it beacons at once; the other survivors keep their timers, so one beacon starts the
+    ///   round rather than N-1 concurrent ones;
+    /// - a beacon's gathering ends as soon as every robot of the team not reported down has
+    ///   answered, instead of at τ2;
+    /// - that incarnation is excluded for good: its later messages are ignored, so a process that
+    ///   was only stalled cannot bring a stale token or configuration back.
+    ///
+    /// τ1 and τ2 stay the fallback for a death no detector reports. A host without a detector
+    /// (the simulated host today) never calls this, and the node behaves exactly as printed.
     pub fn handle_peer_down(&mut self, now: Millis, peer: Rank) {
-        if peer == self.config.rank || !self.ring.contains(&peer) || self.downstream() != peer {
+        if peer == self.config.rank || self.protocol == Protocol::Finished || !self.reported_down.insert(peer) {
             return;
         }
-        if self.timers.token.is_some_and(|deadline| deadline > now) {
+        if self.whole_team_answered() {
+            self.timers.gather = None;
+            self.finish_gathering(now);
+            return;
+        }
+        if self.ring.contains(&peer) && self.downstream() == peer && self.timers.token.is_some_and(|deadline| deadline > now) {
             self.timers.token = Some(now);
             self.handle_timeout(now);
         }
