@@ -35,6 +35,9 @@ pub fn simulate_on(resolved: &Resolved, terrain: Terrain) -> anyhow::Result<(Met
         token_hold_ms: resolved.token_hold_ms,
         faults: resolved.faults.clone(),
         delays: Vec::new(),
+        // The thesis's experiments (and so the sweeps) have no failure detector: deaths are
+        // found by FAST's own timeouts. A live fleet also gets its supervisor's signal.
+        peer_down_after_ms: None,
         max_iterations: resolved.max_iterations,
         max_virtual_ms: resolved.timeout_s.saturating_mul(1000),
     };

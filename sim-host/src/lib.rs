@@ -60,6 +60,11 @@ pub struct SimulationSetup {
     pub faults: FaultSchedule,
     /// Extra delays for messages sent within time windows (a congested or flaky network).
     pub delays: Vec<DelayWindow>,
+    /// The supervisor's death signal: every surviving node gets `PeerDown` this long after a kill,
+    /// as a live fleet's nodes get it from the orchestrator that reaped the process. `None`, the
+    /// thesis's setting and the sweeps' (5.9.1 has no failure detector), leaves deaths to the
+    /// algorithms' own timeouts.
+    pub peer_down_after_ms: Option<u64>,
     /// Stop (incomplete) after this many iterations.
     pub max_iterations: u64,
     /// Stop (incomplete) after this much virtual time.
@@ -84,6 +89,7 @@ impl SimulationSetup {
             token_hold_ms: 0,
             faults: FaultSchedule::default(),
             delays: Vec::new(),
+            peer_down_after_ms: None,
             max_iterations: 100_000,
             max_virtual_ms: 3_600_000,
         }
@@ -151,6 +157,7 @@ pub enum SimulationError {
 #[derive(Debug, Clone)]
 enum Scheduled {
     Deliver { to: Peer, from: Peer, message: CoverageMessage },
+    PeerDown { to: Peer, peer: Peer },
     BodyDone { rank: Rank },
 }
 
@@ -324,6 +331,15 @@ impl<'a> Simulation<'a> {
                 }
                 self.pump(to)
             }
+            Scheduled::PeerDown { to, peer } => {
+                if !self.is_running(to) {
+                    return Ok(());
+                }
+                if let Some(node) = self.nodes.get_mut(&to) {
+                    node.handle(self.now, Input::PeerDown(peer));
+                }
+                self.pump(to)
+            }
             Scheduled::BodyDone { rank } => {
                 if !self.faults.alive().contains(&rank) {
                     return Ok(());
@@ -428,6 +444,12 @@ impl<'a> Simulation<'a> {
         }
         let cell = self.world.kill(rank).ok();
         self.record(Some(rank), TraceEvent::Host(HostEvent::Killed { round, cell }));
+        if let Some(delay) = self.setup.peer_down_after_ms {
+            let survivors: Vec<Peer> = self.running().collect();
+            for to in survivors {
+                self.schedule(delay, Scheduled::PeerDown { to, peer: Peer::Robot(rank) });
+            }
+        }
     }
 }
 

@@ -78,6 +78,33 @@ fn killing_robots_still_completes() {
 }
 
 #[test]
+fn the_supervisor_signal_recovers_within_milliseconds_and_decides_the_same() {
+    let mut s = setup(&ROOMS, &[Cell::new(7, 0), Cell::new(0, 9), Cell::new(3, 3), Cell::new(7, 9)]);
+    s.faults.kills = vec![
+        Kill { rank: Rank(0), at_iteration: 3, while_holding_token: false },
+        Kill { rank: Rank(2), at_iteration: 5, while_holding_token: true },
+    ];
+    let timeouts_only = simulate(&s).unwrap();
+    s.peer_down_after_ms = Some(1);
+    let signalled = simulate(&s).unwrap();
+    assert_eq!(signalled.end, EndReason::Completed, "{:?}", signalled.truth);
+    check_mutual_exclusion(&signalled.trace).unwrap();
+    let (_, slow) = recovery_times(&timeouts_only.trace);
+    let (failures, fast) = recovery_times(&signalled.trace);
+    assert_eq!(failures.len(), 2);
+    for (slow, fast) in slow.iter().zip(&fast) {
+        let (Some(slow), Some(fast)) = (slow, fast) else { panic!("a failure without recovery: {slow:?} {fast:?}") };
+        // τ1 is 500 ms here; with the signal a recovery is a beacon round of 1 ms messages.
+        assert!(*fast < 50, "recovery took {fast} ms with the signal ({slow} ms without)");
+        assert!(*slow >= 100, "without the signal the token timeout is waited for ({slow} ms)");
+    }
+    // The signal changes when the ring re-forms, not what the robots decide.
+    assert_eq!(signalled.truth.total_moves, timeouts_only.truth.total_moves);
+    assert_eq!(signalled.truth.redundant_moves, timeouts_only.truth.redundant_moves);
+    assert_eq!(signalled.truth.completed_at_round, timeouts_only.truth.completed_at_round);
+}
+
+#[test]
 fn all_but_one_robot_can_die() {
     let mut s = setup(&ROOMS, &[Cell::new(7, 0), Cell::new(0, 9), Cell::new(3, 3), Cell::new(7, 9)]);
     s.faults.kills = (0..3).map(|r| Kill { rank: Rank(r), at_iteration: 2, while_holding_token: false }).collect();

@@ -391,8 +391,9 @@ impl FastRobot {
     /// acknowledgements that will never come:
     /// - if the dead robot is this robot's Nearest Downstream Neighbour (so the token it passes
     ///   on would be lost) and this robot is waiting for the token, its token timer expires now
-    ///   and it beacons at once; the other survivors keep their timers, so one beacon starts the
-    ///   round rather than N-1 concurrent ones;
+    ///   and it beacons at once (if it is busy in its remainder section, it beacons when it next
+    ///   waits for the token instead of arming τ1); the other survivors keep their timers, so one
+    ///   beacon starts the round rather than N-1 concurrent ones;
     /// - a beacon's gathering ends as soon as every robot of the team not reported down has
     ///   answered, instead of at τ2;
     /// - that incarnation is excluded for good: its later messages are ignored, so a process that
@@ -455,6 +456,12 @@ impl FastRobot {
                 // Its configuration has not reached us yet; keep it for when it does.
                 self.held_token = Some(token);
             }
+        }
+        if self.reported_down.contains(&self.downstream()) {
+            // The token went (or would go) to a robot reported dead: it is lost, and waiting τ1
+            // for it would only delay the beacon (see `handle_peer_down`).
+            self.issue_beacon(now);
+            return;
         }
         self.timers.token = Some(now.plus(self.timing.token_timeout_ms));
     }
