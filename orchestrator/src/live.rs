@@ -40,6 +40,9 @@ use crate::metrics::{self, Metrics, RunOutcome};
 
 /// How long processes get to come up and report ready.
 pub(crate) const STARTUP_PATIENCE: Duration = Duration::from_secs(30);
+/// How often the supervisor looks for robot processes that ended on their own (a `kill -9` by
+/// hand, a crash): `waitpid(WNOHANG)` per child, cheap; the survivors hear of it at most this late.
+pub(crate) const REAP_EVERY: Duration = Duration::from_millis(10);
 /// How long a stopped process gets to exit before it is killed.
 pub(crate) const STOP_PATIENCE: Duration = Duration::from_secs(3);
 
@@ -285,6 +288,8 @@ async fn follow(
     let mut truth = None;
     let mut progress = tokio::time::interval(Duration::from_secs(1));
     progress.tick().await;
+    let mut reap = tokio::time::interval(REAP_EVERY);
+    reap.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     let run_deadline = tokio::time::Instant::now() + Duration::from_secs(resolved.timeout_s);
     let mut terminate =
         tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).context("installing the SIGTERM handler")?;
@@ -352,6 +357,9 @@ async fn follow(
                     }
                     println!("{line}");
                 }
+                trace.flush();
+            }
+            _ = reap.tick() => {
                 for rank in fleet.crashed_robots(faults.killed()) {
                     if faults.record_death(rank) {
                         last_kill_ms = Some(started.elapsed().as_millis() as u64);
@@ -359,7 +367,6 @@ async fn follow(
                         trace.record(Some(rank), TraceEvent::Host(HostEvent::Killed { round: faults.round(), cell: positions.get(&rank).copied() }));
                     }
                 }
-                trace.flush();
                 if faults.alive().is_empty() {
                     break "stalled".to_owned();
                 }

@@ -135,6 +135,35 @@ fn a_robot_killed_while_it_holds_the_token_is_recovered_from() {
     let _ = std::fs::remove_dir_all(&config);
 }
 
+/// Without a hold the token leaves a robot within microseconds, far sooner than a SIGKILL could
+/// follow the orchestrator's reading of its event: the robot's driver stops it holding the token
+/// (the token trap, `coord::host::Driver::trap_token_from`), so the kill still finds the token.
+#[test]
+fn a_token_kill_finds_the_token_even_without_a_hold() {
+    let _guard = fleet_lock();
+    for transport in ["iceoryx2", "tcp"] {
+        let out = fresh_out(&format!("trap-{transport}"));
+        let output = orchestrator(
+            &["run", "--map", "tiny-rooms", "--robots", "3", "--transport", transport, "--kill", "1@3:token", "--out", out.to_str().unwrap(), "--json"],
+            LIMIT,
+        );
+        let metrics = metrics_of(&output);
+        assert!(output.status.success(), "{transport}: {metrics}");
+        assert_eq!(metrics["cells_unvisited"], 0, "{transport}");
+        let trace = read_trace(&out);
+        let victim: Vec<_> = trace.iter().filter(|r| r.rank == Some(coord::coverage::Rank(1))).collect();
+        let last_fast = victim.iter().rev().find(|r| matches!(r.event, coord::trace::TraceEvent::Fast(_))).unwrap();
+        assert!(
+            matches!(last_fast.event, coord::trace::TraceEvent::Fast(coord::coverage::fast::FastEvent::TokenAccepted { .. })),
+            "{transport}: robot 1 was not killed while holding the token: {last_fast:?}"
+        );
+        // Nobody accepted a token robot 1 released after its fatal acceptance.
+        check_mutual_exclusion(&trace).unwrap();
+        assert_fleet_gone(&out);
+        let _ = std::fs::remove_dir_all(&out);
+    }
+}
+
 #[test]
 fn a_robot_killed_by_hand_is_survived() {
     let _guard = fleet_lock();

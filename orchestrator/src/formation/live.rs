@@ -198,6 +198,8 @@ async fn follow(fleet: &mut Fleet, resolved: &FormationResolved, team: &[Rank], 
         tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).context("installing the SIGTERM handler")?;
     let mut progress = tokio::time::interval(Duration::from_secs(1));
     progress.tick().await;
+    let mut reap = tokio::time::interval(crate::live::REAP_EVERY);
+    reap.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     let end_reason = loop {
         let total: u64 = activations.values().sum();
         if total >= resolved.max_activations {
@@ -279,6 +281,8 @@ async fn follow(fleet: &mut Fleet, resolved: &FormationResolved, team: &[Rank], 
                     let total: u64 = activations.values().sum();
                     println!("world {world_s:.1} s | activations {total} | robots alive {}", alive.len());
                 }
+            }
+            _ = reap.tick() => {
                 for rank in fleet.crashed_robots(&killed) {
                     tracing::warn!(%rank, "a robot process exited on its own");
                     alive.remove(&rank);
