@@ -624,9 +624,13 @@ impl Fleet {
         };
         self.announce_down(rank);
         if self.transport == TransportKind::Iceoryx2 {
-            if let Err(error) = wire::transport::iceoryx2::cleanup_dead_nodes() {
-                tracing::warn!(%error, "iceoryx2 dead-node cleanup failed");
-            }
+            // Listing and removing a dead node's resources takes tens to hundreds of ms: off the
+            // runtime thread, so the supervisor keeps reading the fleet meanwhile.
+            tokio::task::spawn_blocking(|| {
+                if let Err(error) = wire::transport::iceoryx2::cleanup_dead_nodes() {
+                    tracing::warn!(%error, "iceoryx2 dead-node cleanup failed");
+                }
+            });
         }
         description
     }

@@ -136,6 +136,12 @@ impl NodeHost {
             }
         };
         tracing::info!(team = start.team.len(), algorithm = %start.algorithm, "mission started");
+        let mut routes: Vec<Endpoint> = start.team.iter().map(|r| Endpoint::Robot(*r)).collect();
+        routes.push(Endpoint::World);
+        if start.algorithm.has_planner() {
+            routes.push(Endpoint::Planner);
+        }
+        prepare_routes(&self.mailbox, self.me, routes);
         let trap = start.token_trap;
         let mut driver = Driver::new(self.build(start)?);
         if let Some(round) = trap {
@@ -257,6 +263,19 @@ impl NodeHost {
                 }
                 Effect::Trapped => tracing::info!("token trap closed: holding the token until the orchestrator's kill"),
             }
+        }
+    }
+}
+
+/// Opens the transport's way to every node this one may talk to, before the first message needs
+/// it, so a beacon to the whole team (FAST 5.4) or a first heartbeat does not pay for it.
+pub(crate) fn prepare_routes(mailbox: &Mailbox, me: Peer, routes: impl IntoIterator<Item = Endpoint>) {
+    for to in routes {
+        if to.as_peer() == Some(me) {
+            continue;
+        }
+        if let Err(error) = mailbox.prepare(to) {
+            tracing::warn!(%to, %error, "cannot prepare the route");
         }
     }
 }

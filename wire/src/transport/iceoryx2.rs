@@ -350,6 +350,9 @@ struct Lane {
     /// Set by the IO thread when it cannot open the destination's services: until then `send`
     /// fails fast instead of queueing messages that would only be dropped.
     unreachable_until: Option<Instant>,
+    /// Asked for by [`Iceoryx2Mailbox::prepare`]: open the destination's publisher now, before
+    /// its first message.
+    prepare: bool,
 }
 
 /// State shared between the public side and the IO thread.
@@ -581,6 +584,25 @@ impl Iceoryx2Mailbox {
                 }
             }
             lane.queue.push_back(Outgoing { frame, delivery, sequenced: false });
+        }
+        self.wake();
+        Ok(())
+    }
+
+    /// Opens the publisher for `to` in the background, so that its first message does not pay
+    /// for it: creating an iceoryx2 publisher and notifier takes 10-30 ms on this machine, which
+    /// a beacon to the whole team would otherwise pay once per peer, in series (a ring only ever
+    /// talks to its next neighbour, so the other publishers do not exist when a robot dies).
+    /// Never blocks; an endpoint that cannot be opened is retried on its first real send.
+    pub fn prepare(&self, to: &str) -> Result<(), Iceoryx2Error> {
+        {
+            let mut lanes = self.shared.lanes();
+            if !lanes.contains_key(to) {
+                check_component("endpoint", to)?;
+                service_name(&inbox_service(&self.fleet, to))?;
+                service_name(&wake_service(&self.fleet, to))?;
+            }
+            lanes.entry(to.to_owned()).or_default().prepare = true;
         }
         self.wake();
         Ok(())
@@ -944,10 +966,13 @@ impl Io {
         let new: Vec<String> = shared
             .lanes()
             .iter()
-            .filter(|(to, lane)| !lane.queue.is_empty() && !self.targets.contains_key(*to))
+            .filter(|(to, lane)| (lane.prepare || !lane.queue.is_empty()) && !self.targets.contains_key(*to))
             .map(|(to, _)| to.clone())
             .collect();
         for to in new {
+            if let Some(lane) = shared.lanes().get_mut(&to) {
+                lane.prepare = false;
+            }
             match self.open_target(&to) {
                 Ok(target) => {
                     self.targets.insert(to, target);

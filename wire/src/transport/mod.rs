@@ -187,6 +187,16 @@ impl Mailbox {
         }
     }
 
+    /// Gets ready to send to `to`, without sending: iceoryx2 opens its publisher in the
+    /// background ([`Iceoryx2Mailbox::prepare`]); TCP does nothing (it connects on the first
+    /// send, which costs a loopback round trip).
+    pub fn prepare(&self, to: Endpoint) -> Result<(), TransportError> {
+        match &self.inner {
+            Inner::Tcp(..) => Ok(()),
+            Inner::Iceoryx2(mailbox) => Ok(mailbox.prepare(&to.name())?),
+        }
+    }
+
     /// The next endpoint whose transport connection went down since the last call, if the
     /// transport can tell. TCP: a peer this process had a connection to, whose connection the
     /// peer's kernel closed (its process died or exited) or that failed or refused a
