@@ -177,14 +177,16 @@ fn a_robot_killed_once_the_circle_stands_leaves_a_uniform_circle_of_the_rest() {
         let removed = metrics["removed"].as_array().unwrap();
         assert_eq!(removed.len(), 1, "the world removed the dead robot's body: {metrics}");
         assert_eq!(removed[0]["robot"], 2);
-        assert!(removed[0]["at_s"].as_f64().unwrap() > first);
+        // The orchestrator reports the death to the world at once now, so the body may leave in the
+        // very tick the circle was found standing.
+        assert!(removed[0]["at_s"].as_f64().unwrap() >= first);
         assert_eq!(metrics["final_ids"], serde_json::json!([0, 1, 3, 4, 5]));
         assert!(metrics["max_angle_error_rad"].as_f64().unwrap() <= 0.02);
         assert!(metrics["max_time_s"].as_f64().unwrap() > removed[0]["at_s"].as_f64().unwrap());
         let trace = LiveTrace::read(&out);
         let removed_us = trace.removed_us.expect("the removal is stamped");
         assert!(trace.spans.iter().any(|s| s.1 >= removed_us), "the survivors were active after the removal");
-        // Every survivor noticed the death itself, by the silence of robot 2's heartbeat.
+        // Every survivor noticed the death (the supervisor's report, or robot 2's silent heartbeat).
         let noticed: BTreeSet<u64> = trace.deaths.iter().filter(|(_, peer, _)| *peer == 2).map(|(node, _, _)| *node).collect();
         assert_eq!(noticed, [0, 1, 3, 4, 5].into_iter().collect(), "{:?}", trace.deaths);
         if algorithm == "state" {
