@@ -8,6 +8,9 @@
 //! The ratio mailbox/bare per transport is the transport's overhead. Run with
 //! `cargo bench -p wire --bench pingpong`; results are in docs/results/benchmarks.md.
 
+// A benchmark is test code: a failed setup should stop it loudly.
+#![allow(clippy::expect_used)]
+
 use std::hint::black_box;
 use std::io::{Read, Write};
 use std::net::{SocketAddr, TcpListener, TcpStream};

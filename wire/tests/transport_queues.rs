@@ -6,6 +6,9 @@
 //! uses its own fleet name; mailboxes are dropped at the end of each test, which removes their
 //! shared-memory files.
 
+// Test helpers: a failed setup should stop the test loudly.
+#![allow(clippy::expect_used)]
+
 use std::collections::BTreeMap;
 use std::net::SocketAddr;
 use std::sync::atomic::{AtomicUsize, Ordering};

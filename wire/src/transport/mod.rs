@@ -126,7 +126,8 @@ impl TransportError {
 #[derive(Debug)]
 enum Inner {
     Tcp(TcpMailbox, BTreeMap<Endpoint, SocketAddr>),
-    Iceoryx2(Iceoryx2Mailbox),
+    // Boxed: the iceoryx2 mailbox is several times larger than the TCP one.
+    Iceoryx2(Box<Iceoryx2Mailbox>),
 }
 
 /// One process's inbox plus its way of reaching the others.
@@ -145,7 +146,7 @@ impl Mailbox {
                 let addr = bind.or_else(|| addresses.get(&me).copied()).ok_or(TransportError::UnknownEndpoint(me))?;
                 Inner::Tcp(TcpMailbox::open(addr).await?, addresses.clone())
             }
-            Directory::Iceoryx2 { fleet, sizing } => Inner::Iceoryx2(Iceoryx2Mailbox::open_async(fleet, &me.name(), *sizing).await?),
+            Directory::Iceoryx2 { fleet, sizing } => Inner::Iceoryx2(Box::new(Iceoryx2Mailbox::open_async(fleet, &me.name(), *sizing).await?)),
         };
         Ok(Mailbox { me, inner })
     }
@@ -206,10 +207,10 @@ impl Mailbox {
         }
     }
 
-    /// Whether the transport knows `endpoint`'s process died. iceoryx2: its node is listed as
-    /// dead and not yet cleaned up (see [`Iceoryx2Mailbox::endpoint_is_dead`]); this lists the
-    /// fleet's nodes, so call it on suspicion, not per message. TCP: `endpoint` is currently
-    /// marked down is not tracked here; use [`Mailbox::poll_peer_down`]. `None` if unknown.
+    /// Whether the transport knows `endpoint`'s process died. iceoryx2: `Some(true)` if its node
+    /// is listed as dead and not yet cleaned up (see [`Iceoryx2Mailbox::endpoint_is_dead`]);
+    /// this lists every node on the host, so call it on suspicion, not per message. TCP: `None`
+    /// (use [`Mailbox::poll_peer_down`]); also `None` if the node listing failed.
     pub fn endpoint_is_dead(&self, endpoint: Endpoint) -> Option<bool> {
         match &self.inner {
             Inner::Tcp(..) => None,
