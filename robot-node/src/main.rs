@@ -4,5 +4,5 @@ use clap::Parser;
 
 fn main() -> std::process::ExitCode {
     let args = robot_node::Args::parse();
-    fleet_process::run_process("robot-node", robot_node::run(args))
+    fleet_process::run_process("robot-node", args.transport.transport, robot_node::run(args))
 }

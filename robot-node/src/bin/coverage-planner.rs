@@ -5,5 +5,5 @@ use clap::Parser;
 
 fn main() -> std::process::ExitCode {
     let args = robot_node::PlannerArgs::parse();
-    fleet_process::run_process("coverage-planner", robot_node::run_planner(args))
+    fleet_process::run_process("coverage-planner", args.transport.transport, robot_node::run_planner(args))
 }

@@ -6,5 +6,5 @@ use clap::Parser;
 
 fn main() -> std::process::ExitCode {
     let args = robot_node::PlannerArgs::parse();
-    fleet_process::run_process("formation-clock", robot_node::run_planner(args))
+    fleet_process::run_process("formation-clock", args.transport.transport, robot_node::run_planner(args))
 }

@@ -4,5 +4,5 @@ use clap::Parser;
 
 fn main() -> std::process::ExitCode {
     let args = world_server::server::Args::parse();
-    fleet_process::run_process("world-server", world_server::server::run(args))
+    fleet_process::run_process("world-server", args.transport.transport, world_server::server::run(args))
 }
