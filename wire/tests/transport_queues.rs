@@ -287,3 +287,31 @@ async fn tcp_restarted_peer_at_the_same_address_is_reached_again() {
         assert!(n < 100 + 200, "the restarted peer was never reached");
     }
 }
+
+/// Publishers start with room for small frames and grow for larger ones (a full-map token):
+/// frames of every size up to the limit arrive whole and in order, small ones after large ones
+/// too, from a prepared route and from one opened by the first send.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn frames_larger_than_a_publishers_first_samples_arrive_whole() {
+    let fleet = fleet_name();
+    let mut receiver = open_iceoryx2(&fleet, "big-receiver");
+    let prepared = open_iceoryx2(&fleet, "big-prepared");
+    let unprepared = open_iceoryx2(&fleet, "big-unprepared");
+    prepared.prepare("big-receiver").expect("prepare");
+    let sizes = [1usize, 4000, 4097, 9000, 33_000, 64 * 1024, 10, 64 * 1024 - 1, 3];
+    for sender in [&prepared, &unprepared] {
+        for (i, size) in sizes.iter().enumerate() {
+            let payload: Vec<u8> = (0..*size).map(|b| (b + i) as u8).collect();
+            sender.send("big-receiver", payload).expect("send");
+        }
+        for (i, size) in sizes.iter().enumerate() {
+            let got = match timeout(WAIT, receiver.recv()).await {
+                Ok(Some(payload)) => payload,
+                other => panic!("frame {i} ({size} bytes) did not arrive: {other:?}"),
+            };
+            assert_eq!(got.len(), *size, "frame {i}");
+            assert!(got.iter().enumerate().all(|(b, v)| *v == (b + i) as u8), "frame {i} corrupted");
+        }
+    }
+    assert!(matches!(prepared.send("big-receiver", vec![0; 64 * 1024 + 1]), Err(Iceoryx2Error::PayloadTooLarge { .. })));
+}

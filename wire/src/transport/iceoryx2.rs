@@ -131,6 +131,14 @@ const STARTUP_TIMEOUT: Duration = Duration::from_secs(10);
 const OPEN_ATTEMPTS: usize = 3;
 /// Minimum interval between repeated warnings of the same kind.
 const WARN_INTERVAL: Duration = Duration::from_secs(1);
+/// The pause between two routes opened for `prepare`: a fleet's processes all prepare their whole
+/// team at the start, and opened back to back (a thousand publishers at once for 32 robots), or
+/// even 20 ms apart, they slowed the first token rounds past τ1 (9 to 16 spurious beacons in a
+/// 32-robot fleet with `--move-ms 0`; none at 200 ms). A team of N is fully prepared after
+/// about N x 0.2 s.
+const PREPARE_SPACING: Duration = Duration::from_millis(200);
+/// Samples a publisher starts with room for (bytes); larger frames grow its data segment.
+const INITIAL_SLICE_LEN: usize = 4096;
 /// Frame header: sender id (u64 LE) + sequence number (u64 LE).
 const HEADER_LEN: usize = 16;
 
@@ -723,6 +731,8 @@ struct Io {
     wait_warn: Throttle,
     /// Last time a message was handed to at least one receiver.
     last_delivery: Option<Instant>,
+    /// When the next route asked for by `prepare` may be opened ([`PREPARE_SPACING`]).
+    next_prepare: Instant,
     node: Node<Svc>,
 }
 
@@ -840,6 +850,7 @@ impl Io {
             receive_warn: Throttle::default(),
             wait_warn: Throttle::default(),
             last_delivery: None,
+            next_prepare: Instant::now(),
             node,
         };
         Ok((io, listener, waker))
@@ -853,8 +864,11 @@ impl Io {
             let inbox = open_inbox_service(&self.node, &inbox_name, &sizing)?;
             let publisher = inbox
                 .publisher_builder()
-                .initial_max_slice_len(sizing.max_slice_len())
-                .allocation_strategy(AllocationStrategy::Static)
+                // Sized for an ordinary message and grown (powers of two) when a larger one, a
+                // full-map token, is sent: a publisher whose every sample had room for the
+                // largest message took 10-30 ms to create and megabytes of shared memory each.
+                .initial_max_slice_len(INITIAL_SLICE_LEN.min(sizing.max_slice_len()))
+                .allocation_strategy(AllocationStrategy::PowerOfTwo)
                 .max_loaned_samples(1)
                 // Never block the IO thread on a full receiver: fail right away, the message
                 // stays queued and is retried on the next loop iteration.
@@ -909,19 +923,21 @@ impl Io {
                 break;
             }
             let now = Instant::now();
-            self.open_new_targets(shared, now);
+            let next_prepare = self.open_new_targets(shared, now);
             let pending = self.flush(shared, now);
             let inbound_full = self.receive(inbound, shared);
             // Every new message (queued here or published to us) notifies the wake event, so
-            // only a retry needs a short timeout; see the module docs.
-            self.wait_for_wake(waitset, listener, if pending || inbound_full { BUSY_WAIT } else { IDLE_WAIT });
+            // only a retry needs a short timeout, and routes still to prepare their spacing; see
+            // the module docs.
+            let idle = next_prepare.map_or(IDLE_WAIT, |at| at.saturating_duration_since(Instant::now()).clamp(BUSY_WAIT, IDLE_WAIT));
+            self.wait_for_wake(waitset, listener, if pending || inbound_full { BUSY_WAIT } else { idle });
         }
 
         // Final flush: deliver what was sent before the mailbox was dropped (bounded).
         let deadline = Instant::now() + FINAL_FLUSH;
         loop {
             let now = Instant::now();
-            self.open_new_targets(shared, now);
+            let _ = self.open_new_targets(shared, now);
             if !self.flush(shared, now) || now >= deadline {
                 break;
             }
@@ -962,13 +978,23 @@ impl Io {
     /// Opens publisher and notifier for every destination that has messages queued but no
     /// target yet. On failure its queued messages are dropped and `send` to it fails for
     /// [`OPEN_RETRY_AFTER`], so a bad destination cannot make this thread retry in a loop.
-    fn open_new_targets(&mut self, shared: &Shared, now: Instant) {
-        let new: Vec<String> = shared
-            .lanes()
-            .iter()
-            .filter(|(to, lane)| (lane.prepare || !lane.queue.is_empty()) && !self.targets.contains_key(*to))
-            .map(|(to, _)| to.clone())
-            .collect();
+    fn open_new_targets(&mut self, shared: &Shared, now: Instant) -> Option<Instant> {
+        // Destinations with messages waiting first, all of them; destinations only asked for by
+        // `prepare` one at a time, [`PREPARE_SPACING`] apart, so opening a whole team's
+        // publishers never holds up delivery for long. Returns when to open the next prepared one.
+        let (mut new, prepared): (Vec<String>, Vec<String>) = {
+            let lanes = shared.lanes();
+            let urgent = lanes.iter().filter(|(to, lane)| !lane.queue.is_empty() && !self.targets.contains_key(*to)).map(|(to, _)| to.clone());
+            let prepared =
+                lanes.iter().filter(|(to, lane)| lane.prepare && lane.queue.is_empty() && !self.targets.contains_key(*to)).map(|(to, _)| to.clone());
+            (urgent.collect(), prepared.collect())
+        };
+        let due = now >= self.next_prepare;
+        let more_prepared = prepared.len() > usize::from(due);
+        if due && !prepared.is_empty() {
+            self.next_prepare = now + PREPARE_SPACING;
+            new.extend(prepared.into_iter().take(1));
+        }
         for to in new {
             if let Some(lane) = shared.lanes().get_mut(&to) {
                 lane.prepare = false;
@@ -987,6 +1013,7 @@ impl Io {
                 }
             }
         }
+        more_prepared.then_some(self.next_prepare)
     }
 
     /// Tries to deliver all queued messages. Returns true if messages are still pending.
