@@ -308,11 +308,10 @@ async fn follow(
                     None => bail!("the orchestrator's inbox closed"),
                 };
                 match envelope.message {
-                    Message::RobotToOrchestrator(robot_to_orchestrator::Message::Event { node, event: NodeEvent::Coverage(event) }) => {
-                        let rank = match node { Peer::Robot(rank) => Some(rank), Peer::Central => None };
-                        trace.record(rank, TraceEvent::Coverage(event));
+                    Message::RobotToOrchestrator(robot_to_orchestrator::Message::Event { node, event: NodeEvent::Coverage(event), wall_us }) => {
+                        trace.record_stamped(node.rank(), TraceEvent::Coverage(event), wall_us);
                     }
-                    Message::RobotToOrchestrator(robot_to_orchestrator::Message::Event { node: Peer::Robot(rank), event: NodeEvent::Fast(event) }) => {
+                    Message::RobotToOrchestrator(robot_to_orchestrator::Message::Event { node: Peer::Robot(rank), event: NodeEvent::Fast(event), wall_us }) => {
                         if let Some(milestone) = NodeEvent::Fast(event.clone()).milestone() {
                             let victims = faults.on_milestone(rank, milestone);
                             if let Milestone::TokenTaken(r) = milestone {
@@ -329,7 +328,7 @@ async fn follow(
                             let now_ms = started.elapsed().as_millis() as u64;
                             last_reformation = Some((*epoch, now_ms.saturating_sub(last_kill_ms.unwrap_or(now_ms))));
                         }
-                        trace.record(Some(rank), TraceEvent::Fast(event));
+                        trace.record_stamped(Some(rank), TraceEvent::Fast(event), wall_us);
                     }
                     Message::WorldToOrchestrator(world_to_orchestrator::Message::Moved { rank, from, to, round: r, redundant }) => {
                         positions.insert(rank, to);
@@ -420,16 +419,46 @@ struct TraceSink {
     writer: std::io::BufWriter<std::fs::File>,
     records: Vec<TraceRecord>,
     started: Instant,
+    /// `started` on the wall clock, microseconds since the Unix epoch.
+    started_wall_us: u64,
 }
+
+/// How far before its receipt a node's own stamp may lie and still be used (a clock of another
+/// host that is off by more, or an event read that late, is stamped at its receipt instead).
+const STAMP_TRUST_MS: u64 = 5_000;
 
 impl TraceSink {
     fn create(path: &Path, started: Instant) -> anyhow::Result<TraceSink> {
         let file = std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
-        Ok(TraceSink { writer: std::io::BufWriter::new(file), records: Vec::new(), started })
+        let started_wall_us = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map(|d| d.as_micros() as u64)
+            .unwrap_or_default()
+            .saturating_sub(started.elapsed().as_micros() as u64);
+        Ok(TraceSink { writer: std::io::BufWriter::new(file), records: Vec::new(), started, started_wall_us })
     }
 
+    /// Records an event at its receipt.
     fn record(&mut self, rank: Option<Rank>, event: TraceEvent) {
-        let record = TraceRecord { t_ms: self.started.elapsed().as_millis() as u64, rank, event };
+        let t_ms = self.started.elapsed().as_millis() as u64;
+        self.write(TraceRecord { t_ms, rank, event });
+    }
+
+    /// Records a node's event at the node's own stamp (`wall_us`), so the trace's times are the
+    /// fleet's, not the moments this process got round to reading them; at its receipt if the
+    /// stamp is missing or not to be trusted (later than the receipt, or [`STAMP_TRUST_MS`]
+    /// before it).
+    fn record_stamped(&mut self, rank: Option<Rank>, event: TraceEvent, wall_us: u64) {
+        let received_ms = self.started.elapsed().as_millis() as u64;
+        let stamped_ms = wall_us.checked_sub(self.started_wall_us).map(|us| us / 1000);
+        let t_ms = match stamped_ms {
+            Some(t) if wall_us > 0 && t <= received_ms && received_ms - t <= STAMP_TRUST_MS => t,
+            _ => received_ms,
+        };
+        self.write(TraceRecord { t_ms, rank, event });
+    }
+
+    fn write(&mut self, record: TraceRecord) {
         if serde_json::to_writer(&mut self.writer, &record).is_ok() {
             let _ = self.writer.write_all(b"\n");
         }

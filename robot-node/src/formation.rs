@@ -21,7 +21,7 @@
 //! regenerate the fork between them, the clock stops waiting). It works the same over iceoryx2
 //! and TCP.
 
-use std::time::{Duration, SystemTime, UNIX_EPOCH};
+use std::time::Duration;
 
 use anyhow::Context;
 use coord::coverage::node::Peer;
@@ -58,9 +58,7 @@ pub(crate) struct FormationHost {
     detector: FailureDetector,
 }
 
-fn wall_us() -> u64 {
-    SystemTime::now().duration_since(UNIX_EPOCH).map(|d| d.as_micros() as u64).unwrap_or_default()
-}
+use crate::wall_us;
 
 impl FormationHost {
     pub(crate) fn new(mailbox: Mailbox, me: Peer, start: FormationStart) -> anyhow::Result<FormationHost> {

@@ -96,13 +96,16 @@ pub async fn token_hop(
     let label = format!("hop {transport} {map} {robots} robots");
     let flags = Overrides { max_iterations, ..fast_overrides(transport, map, robots, out) };
     let (metrics, trace) = run_fast(&label, &flags).await?;
-    let accepted: Vec<(u64, Rank)> = trace
+    let mut accepted: Vec<(u64, Rank)> = trace
         .iter()
         .filter_map(|r| match (&r.event, r.rank) {
             (TraceEvent::Fast(FastEvent::TokenAccepted { .. }), Some(rank)) => Some((r.t_ms, rank)),
             _ => None,
         })
         .collect();
+    // The trace is in the orchestrator's order of receipt (each robot's connection apart); the
+    // stamps are the robots' own, and the token is one at a time: its order is the stamps'.
+    accepted.sort_by_key(|(t_ms, _)| *t_ms);
     let hops: Vec<f64> = accepted.windows(2).map(|w| w[1].0.saturating_sub(w[0].0) as f64).collect();
     let hop = Summary::of(&hops, "ms", 1.0).with_context(|| format!("fleet {label}: fewer than two token_accepted events"))?;
     let critical_section =

@@ -128,6 +128,7 @@ fn payloads() -> anyhow::Result<Vec<(&'static str, Message)>> {
         Message::RobotToOrchestrator(robot_to_orchestrator::Message::Event {
             node: Peer::Robot(Rank(0)),
             event: NodeEvent::Coverage(CoverageEvent::Note { what: "x".repeat(length) }),
+            wall_us: 0,
         })
     };
     let frame_len = |message: &Message| wire::frame::encode(Endpoint::Orchestrator, message).map(|b| b.len());

@@ -19,6 +19,10 @@ pub enum Message {
         node: Peer,
         /// The event.
         event: NodeEvent,
+        /// When the node produced it: microseconds since the Unix epoch on the node's clock
+        /// (0: unknown). The trace uses it, so a late reading by the orchestrator does not
+        /// stretch a hop or a recovery.
+        wall_us: u64,
     },
     /// Formation: a node's trace event, stamped with the wall clock (microseconds since the
     /// Unix epoch) at the input that caused it, so that on one host a neighbour's later event

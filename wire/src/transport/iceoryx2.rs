@@ -131,12 +131,14 @@ const STARTUP_TIMEOUT: Duration = Duration::from_secs(10);
 const OPEN_ATTEMPTS: usize = 3;
 /// Minimum interval between repeated warnings of the same kind.
 const WARN_INTERVAL: Duration = Duration::from_secs(1);
-/// The pause between two routes opened for `prepare`: a fleet's processes all prepare their whole
-/// team at the start, and opened back to back (a thousand publishers at once for 32 robots), or
-/// even 20 ms apart, they slowed the first token rounds past τ1 (9 to 16 spurious beacons in a
-/// 32-robot fleet with `--move-ms 0`; none at 200 ms). A team of N is fully prepared after
-/// about N x 0.2 s.
-const PREPARE_SPACING: Duration = Duration::from_millis(200);
+/// The pause between two routes opened for `prepare`, per process of the fleet: every process
+/// prepares its whole team at the start, and the fleet as a whole should open no more than
+/// about one publisher per this long. Opened back to back (a thousand publishers at once for 32
+/// robots), or 20 ms apart, they slowed a 32-robot fleet's first token rounds past τ1 (9 to 16
+/// spurious beacons with `--move-ms 0`); at 6 ms per process one run in three still had them,
+/// at 12 ms none of six. A team of N is fully prepared after about N x N x 12 ms (1 s for 8
+/// robots, 13 s for 32).
+const PREPARE_SPACING_PER_PROCESS: Duration = Duration::from_millis(12);
 /// Samples a publisher starts with room for (bytes); larger frames grow its data segment.
 const INITIAL_SLICE_LEN: usize = 4096;
 /// Frame header: sender id (u64 LE) + sequence number (u64 LE).
@@ -731,7 +733,7 @@ struct Io {
     wait_warn: Throttle,
     /// Last time a message was handed to at least one receiver.
     last_delivery: Option<Instant>,
-    /// When the next route asked for by `prepare` may be opened ([`PREPARE_SPACING`]).
+    /// When the next route asked for by `prepare` may be opened ([`PREPARE_SPACING_PER_PROCESS`]).
     next_prepare: Instant,
     node: Node<Svc>,
 }
@@ -980,7 +982,7 @@ impl Io {
     /// [`OPEN_RETRY_AFTER`], so a bad destination cannot make this thread retry in a loop.
     fn open_new_targets(&mut self, shared: &Shared, now: Instant) -> Option<Instant> {
         // Destinations with messages waiting first, all of them; destinations only asked for by
-        // `prepare` one at a time, [`PREPARE_SPACING`] apart, so opening a whole team's
+        // `prepare` one at a time, [`PREPARE_SPACING_PER_PROCESS`] x the fleet apart, so opening a whole team's
         // publishers never holds up delivery for long. Returns when to open the next prepared one.
         let (mut new, prepared): (Vec<String>, Vec<String>) = {
             let lanes = shared.lanes();
@@ -992,7 +994,7 @@ impl Io {
         let due = now >= self.next_prepare;
         let more_prepared = prepared.len() > usize::from(due);
         if due && !prepared.is_empty() {
-            self.next_prepare = now + PREPARE_SPACING;
+            self.next_prepare = now + PREPARE_SPACING_PER_PROCESS * self.sizing.max_processes().max(1) as u32;
             new.extend(prepared.into_iter().take(1));
         }
         for to in new {
