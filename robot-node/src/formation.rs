@@ -28,9 +28,9 @@ use coord::coverage::node::Peer;
 use coord::coverage::Rank;
 use coord::formation::geometry::{Frame, Point};
 use coord::formation::node::{formation_clock, formation_robot, FormationNode, FormationSetup, LocalView};
+use coord::formation::placement::robot_frame;
 use coord::host::early::EarlyInputs;
 use coord::host::{Driver, Effect, FailureDetector, FormationFamily, FormationObservation, Input, NodeId};
-use coord::formation::placement::robot_frame;
 use coord::time::Millis;
 use tokio::time::Instant;
 use wire::messages::orchestrator_to_robot::{self, FormationStart};
@@ -148,7 +148,11 @@ impl FormationHost {
                     tracing::debug!(?event, stamp, "event");
                     self.send(
                         Endpoint::Orchestrator,
-                        Message::RobotToOrchestrator(robot_to_orchestrator::Message::Formation { robot: self.me.rank(), event, wall_us: stamp }),
+                        Message::RobotToOrchestrator(robot_to_orchestrator::Message::Formation {
+                            robot: self.me.rank(),
+                            event,
+                            wall_us: stamp,
+                        }),
                     );
                 }
                 Effect::Trapped => {}
@@ -174,7 +178,8 @@ impl FormationHost {
             match peer {
                 NodeId::Robot(rank) => {
                     tracing::warn!(%rank, "peer declared dead");
-                    let report = robot_to_orchestrator::Message::FormationPeerDead { robot: self.me.rank(), peer: rank, wall_us: wall_us() };
+                    let report =
+                        robot_to_orchestrator::Message::FormationPeerDead { robot: self.me.rank(), peer: rank, wall_us: wall_us() };
                     self.send(Endpoint::Orchestrator, Message::RobotToOrchestrator(report));
                 }
                 NodeId::Central => tracing::warn!("the clock is silent: no more ticks will come"),

@@ -21,8 +21,8 @@ use coord::formation::node::{
     formation_clock, formation_robot, FormationAlgorithm, FormationEvent, FormationMessage, FormationNode, FormationPeer, FormationSetup,
     LocalView, RobotId,
 };
-use coord::host::{Driver, Effect, FormationFamily, FormationObservation, Input, NodeId};
 use coord::formation::placement::robot_frame;
+use coord::host::{Driver, Effect, FormationFamily, FormationObservation, Input, NodeId};
 use coord::time::Millis;
 use world::floor::FloorError;
 use world::stage::{Stage, StageEvent};

@@ -23,9 +23,9 @@ use coord::coverage::fast::{FastTiming, PreferredDirection};
 use coord::coverage::node::{
     planner_node, robot_node, Algorithm, AlgorithmParams, CoverageMessage, CoverageNode, NodeEvent, Peer, PlannerSetup, RobotSetup,
 };
-use coord::host::{CoverageFamily, Driver, Effect, Family, Input, StepClock};
 use coord::coverage::{BodyCommand, Rank};
 use coord::grid::Cell;
+use coord::host::{CoverageFamily, Driver, Effect, Family, Input, StepClock};
 use coord::time::Millis;
 use coord::trace::{HostEvent, TraceEvent, TraceRecord};
 use world::{GroundTruth, Terrain, World, WorldError};

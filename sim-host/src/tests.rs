@@ -1,6 +1,6 @@
 use super::*;
-use coord::coverage::fast::FastEvent;
 use checks::{check_mutual_exclusion, check_token_bound};
+use coord::coverage::fast::FastEvent;
 use proptest::prelude::*;
 
 fn setup(rows: &[&str], starts: &[Cell]) -> SimulationSetup {

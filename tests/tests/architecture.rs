@@ -158,7 +158,13 @@ fn the_walk_finds_what_is_there() {
 #[test]
 fn hosts_do_not_look_inside_algorithms() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).parent().expect("tests/ has a parent: the workspace root");
-    let hosts = ["robot-node/src/lib.rs", "robot-node/src/formation.rs", "sim-host/src/lib.rs", "sim-host/src/formation.rs", "world-server/src/server.rs"];
+    let hosts = [
+        "robot-node/src/lib.rs",
+        "robot-node/src/formation.rs",
+        "sim-host/src/lib.rs",
+        "sim-host/src/formation.rs",
+        "world-server/src/server.rs",
+    ];
     let forbidden = ["FastEvent", "FastMessage", "PhilosopherMessage", "FormationMessage::"];
     let mut read = 0;
     for host in hosts {

@@ -144,7 +144,20 @@ fn a_token_kill_finds_the_token_even_without_a_hold() {
     for transport in ["iceoryx2", "tcp"] {
         let out = fresh_out(&format!("trap-{transport}"));
         let output = orchestrator(
-            &["run", "--map", "tiny-rooms", "--robots", "3", "--transport", transport, "--kill", "1@3:token", "--out", out.to_str().unwrap(), "--json"],
+            &[
+                "run",
+                "--map",
+                "tiny-rooms",
+                "--robots",
+                "3",
+                "--transport",
+                transport,
+                "--kill",
+                "1@3:token",
+                "--out",
+                out.to_str().unwrap(),
+                "--json",
+            ],
             LIMIT,
         );
         let metrics = metrics_of(&output);

@@ -293,7 +293,11 @@ fn world_to_robot_message() -> impl Strategy<Value = world_to_robot::Message> {
 fn robot_to_orchestrator_message() -> impl Strategy<Value = robot_to_orchestrator::Message> {
     prop_oneof![
         (peer(), any::<u32>()).prop_map(|(node, pid)| robot_to_orchestrator::Message::Ready { node, pid }),
-        (peer(), node_event(), any::<u64>()).prop_map(|(node, event, wall_us)| robot_to_orchestrator::Message::Event { node, event, wall_us }),
+        (peer(), node_event(), any::<u64>()).prop_map(|(node, event, wall_us)| robot_to_orchestrator::Message::Event {
+            node,
+            event,
+            wall_us
+        }),
         (option::of(rank()), formation_event(), any::<u64>())
             .prop_map(|(robot, event, wall_us)| robot_to_orchestrator::Message::Formation { robot, event, wall_us }),
         (option::of(rank()), rank(), any::<u64>()).prop_map(|(robot, peer, wall_us)| robot_to_orchestrator::Message::FormationPeerDead {

@@ -11,10 +11,10 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 use anyhow::Context;
-use coord::host::StepClock;
-use coord::time::Millis;
 use coord::coverage::Rank;
 use coord::grid::Cell;
+use coord::host::StepClock;
+use coord::time::Millis;
 use tokio::time::Instant;
 use wire::messages::world_to_orchestrator::TruthReport;
 use wire::messages::{orchestrator_to_world, robot_to_world, world_to_orchestrator, world_to_robot, Message};

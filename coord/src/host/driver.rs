@@ -63,15 +63,7 @@ pub struct Driver<F: Family, N> {
 impl<F: Family, N: HostedNode<F>> Driver<F, N> {
     /// A driver for `node`, which has not started yet.
     pub fn new(node: N) -> Self {
-        Driver {
-            node,
-            busy_until: None,
-            waiting: VecDeque::new(),
-            effects: VecDeque::new(),
-            trap_from: None,
-            trapped: false,
-            dropped: 0,
-        }
+        Driver { node, busy_until: None, waiting: VecDeque::new(), effects: VecDeque::new(), trap_from: None, trapped: false, dropped: 0 }
     }
 
     /// Arms the token trap: the node stops when it takes the token in iteration `round` or later.

@@ -747,11 +747,7 @@ fn create_node(endpoint: &str) -> Result<Node<Svc>, Iceoryx2Error> {
     builder.create::<Svc>().map_err(|e| Iceoryx2Error::NodeCreation { reason: format!("{e:?}") })
 }
 
-fn open_inbox_service(
-    node: &Node<Svc>,
-    name: &str,
-    sizing: &Iceoryx2Sizing,
-) -> Result<PubSubFactory<Svc, [u8], ()>, Iceoryx2Error> {
+fn open_inbox_service(node: &Node<Svc>, name: &str, sizing: &Iceoryx2Sizing) -> Result<PubSubFactory<Svc, [u8], ()>, Iceoryx2Error> {
     node.service_builder(&service_name(name)?)
         .publish_subscribe::<[u8]>()
         .enable_safe_overflow(false)
@@ -835,10 +831,11 @@ impl Io {
             })?;
             Ok((wake, listener))
         })?;
-        let waker = wake
-            .notifier_builder()
-            .create()
-            .map_err(|e| Iceoryx2Error::Port { port: "notifier", service: wake_name.clone(), reason: format!("{e:?}") })?;
+        let waker = wake.notifier_builder().create().map_err(|e| Iceoryx2Error::Port {
+            port: "notifier",
+            service: wake_name.clone(),
+            reason: format!("{e:?}"),
+        })?;
 
         let io = Self {
             fleet: fleet.to_owned(),
@@ -889,15 +886,7 @@ impl Io {
             Ok((wake, notifier))
         })?;
         tracing::debug!(from = %self.endpoint, to, "iceoryx2: opened publisher");
-        Ok(Target {
-            publisher,
-            notifier,
-            inbox,
-            _wake: wake,
-            next_seq: 1,
-            stalled_since: None,
-            warn: Throttle::default(),
-        })
+        Ok(Target { publisher, notifier, inbox, _wake: wake, next_seq: 1, stalled_since: None, warn: Throttle::default() })
     }
 
     fn run(mut self, listener: &Listener<Svc>, inbound: &tokio_mpsc::Sender<Vec<u8>>, shared: &Shared) {
@@ -986,9 +975,12 @@ impl Io {
         // publishers never holds up delivery for long. Returns when to open the next prepared one.
         let (mut new, prepared): (Vec<String>, Vec<String>) = {
             let lanes = shared.lanes();
-            let urgent = lanes.iter().filter(|(to, lane)| !lane.queue.is_empty() && !self.targets.contains_key(*to)).map(|(to, _)| to.clone());
-            let prepared =
-                lanes.iter().filter(|(to, lane)| lane.prepare && lane.queue.is_empty() && !self.targets.contains_key(*to)).map(|(to, _)| to.clone());
+            let urgent =
+                lanes.iter().filter(|(to, lane)| !lane.queue.is_empty() && !self.targets.contains_key(*to)).map(|(to, _)| to.clone());
+            let prepared = lanes
+                .iter()
+                .filter(|(to, lane)| lane.prepare && lane.queue.is_empty() && !self.targets.contains_key(*to))
+                .map(|(to, _)| to.clone());
             (urgent.collect(), prepared.collect())
         };
         let due = now >= self.next_prepare;

@@ -146,7 +146,9 @@ impl Mailbox {
                 let addr = bind.or_else(|| addresses.get(&me).copied()).ok_or(TransportError::UnknownEndpoint(me))?;
                 Inner::Tcp(TcpMailbox::open(addr).await?, addresses.clone())
             }
-            Directory::Iceoryx2 { fleet, sizing } => Inner::Iceoryx2(Box::new(Iceoryx2Mailbox::open_async(fleet, &me.name(), *sizing).await?)),
+            Directory::Iceoryx2 { fleet, sizing } => {
+                Inner::Iceoryx2(Box::new(Iceoryx2Mailbox::open_async(fleet, &me.name(), *sizing).await?))
+            }
         };
         Ok(Mailbox { me, inner })
     }
