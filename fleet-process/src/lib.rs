@@ -90,6 +90,13 @@ const HARD_EXIT_CODE: i32 = 3;
 /// Set from the SIGTERM / SIGINT handler; read by the watchdog thread.
 static EXIT_SIGNALLED: AtomicBool = AtomicBool::new(false);
 
+/// The wall clock in microseconds since the Unix epoch (0 if the clock is set before it): the
+/// unit of the stamps fleet processes put on their events, so that the orchestrator can place
+/// them on its own timeline.
+pub fn wall_us() -> u64 {
+    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_micros() as u64).unwrap_or_default()
+}
+
 /// Asks the kernel to send this process SIGTERM when its parent dies, so a fleet never outlives
 /// the orchestrator that started it, and exits through its destructors (see the module docs; the
 /// process must handle SIGTERM, as [`run_process`] does). Returns false where unsupported.

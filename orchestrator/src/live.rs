@@ -23,7 +23,7 @@ use coord::coverage::fast::FastEvent;
 use coord::coverage::node::{NodeEvent, Peer};
 use coord::coverage::Rank;
 use coord::host::faults::FaultPlan;
-use coord::host::{Milestone, StepClock};
+use coord::host::StepClock;
 use coord::time::Millis;
 use coord::trace::{HostEvent, TraceEvent, TraceRecord};
 use serde::Serialize;
@@ -312,15 +312,12 @@ async fn follow(
                         trace.record_stamped(node.rank(), TraceEvent::Coverage(event), wall_us);
                     }
                     Message::RobotToOrchestrator(robot_to_orchestrator::Message::Event { node: Peer::Robot(rank), event: NodeEvent::Fast(event), wall_us }) => {
-                        if let Some(milestone) = NodeEvent::Fast(event.clone()).milestone() {
+                        if let Some(milestone) = event.milestone() {
                             let victims = faults.on_milestone(rank, milestone);
-                            if let Milestone::TokenTaken(r) = milestone {
-                                // Its driver stopped it holding the token; if it is not to die (the
-                                // last robot alive), it goes on.
-                                let trap_closed = faults.token_trap(rank).is_some_and(|from| r >= from);
-                                if trap_closed && !victims.iter().any(|(victim, _)| *victim == rank) {
-                                    fleet.send(Endpoint::Robot(rank), Message::OrchestratorToRobot(orchestrator_to_robot::Message::ReleaseTrap));
-                                }
+                            // Its driver stopped it holding the token; if it is not to die (the
+                            // last robot alive), it goes on.
+                            if faults.trap_closes(rank, milestone) && !victims.iter().any(|(victim, _)| *victim == rank) {
+                                fleet.send(Endpoint::Robot(rank), Message::OrchestratorToRobot(orchestrator_to_robot::Message::ReleaseTrap));
                             }
                             victims_to_kill.extend(victims);
                         }
@@ -430,11 +427,7 @@ const STAMP_TRUST_MS: u64 = 5_000;
 impl TraceSink {
     fn create(path: &Path, started: Instant) -> anyhow::Result<TraceSink> {
         let file = std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
-        let started_wall_us = std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map(|d| d.as_micros() as u64)
-            .unwrap_or_default()
-            .saturating_sub(started.elapsed().as_micros() as u64);
+        let started_wall_us = fleet_process::wall_us().saturating_sub(started.elapsed().as_micros() as u64);
         Ok(TraceSink { writer: std::io::BufWriter::new(file), records: Vec::new(), started, started_wall_us })
     }
 

@@ -58,7 +58,7 @@ pub(crate) struct FormationHost {
     detector: FailureDetector,
 }
 
-use crate::wall_us;
+use fleet_process::wall_us;
 
 impl FormationHost {
     pub(crate) fn new(mailbox: Mailbox, me: Peer, start: FormationStart) -> anyhow::Result<FormationHost> {

@@ -258,18 +258,17 @@ impl NodeHost {
                     tracing::debug!(t_ms = self.now().0, ?event, "event");
                     self.send(
                         Endpoint::Orchestrator,
-                        Message::RobotToOrchestrator(robot_to_orchestrator::Message::Event { node: self.me, event, wall_us: wall_us() }),
+                        Message::RobotToOrchestrator(robot_to_orchestrator::Message::Event {
+                            node: self.me,
+                            event,
+                            wall_us: fleet_process::wall_us(),
+                        }),
                     );
                 }
                 Effect::Trapped => tracing::info!("token trap closed: holding the token until the orchestrator's kill"),
             }
         }
     }
-}
-
-/// Microseconds since the Unix epoch (0 if the clock is before it).
-pub(crate) fn wall_us() -> u64 {
-    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_micros() as u64).unwrap_or_default()
 }
 
 /// Opens the transport's way to every node this one may talk to, before the first message needs

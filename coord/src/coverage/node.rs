@@ -148,9 +148,8 @@ impl NodeEvent {
     /// business.
     pub fn milestone(&self) -> Option<crate::host::Milestone> {
         match self {
-            NodeEvent::Fast(FastEvent::RoundStarted { round }) => Some(crate::host::Milestone::IterationBegan(*round)),
-            NodeEvent::Fast(FastEvent::TokenAccepted { round, .. }) => Some(crate::host::Milestone::TokenTaken(*round)),
-            _ => None,
+            NodeEvent::Fast(event) => event.milestone(),
+            NodeEvent::Coverage(_) => None,
         }
     }
 }

@@ -145,6 +145,13 @@ impl FaultPlan {
         self.schedule.kills.iter().filter(|k| k.while_holding_token && k.rank == rank).map(|k| k.at_iteration).min()
     }
 
+    /// Whether `milestone`, reported by `rank`, closes its token trap: the same rule as the
+    /// robot's driver applies ([`crate::host::Driver::trap_token_from`]), for the host that must
+    /// then kill it or let it go.
+    pub fn trap_closes(&self, rank: Rank, milestone: Milestone) -> bool {
+        matches!(milestone, Milestone::TokenTaken(round) if self.token_trap(rank).is_some_and(|from| round >= from))
+    }
+
     /// `rank` reported `milestone`: the victims it makes, each with the iteration it dies in.
     pub fn on_milestone(&mut self, rank: Rank, milestone: Milestone) -> Vec<(Rank, u64)> {
         match milestone {

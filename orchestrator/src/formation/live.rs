@@ -109,11 +109,6 @@ pub async fn run(resolved: &FormationResolved, quiet: bool) -> anyhow::Result<(F
     Ok((metrics, followed.trace))
 }
 
-/// The wall clock in µs since the Unix epoch, the unit of the nodes' event stamps.
-fn now_wall_us() -> u64 {
-    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_micros() as u64).unwrap_or(0)
-}
-
 /// Activation spans from a live trace, timed by the nodes' wall-clock stamps. Each robot's
 /// events arrive in the order it emitted them (one channel per sender), so its spans are paired
 /// in arrival order; a silent activation starts and ends at one stamp.
@@ -191,7 +186,7 @@ async fn follow(fleet: &mut Fleet, resolved: &FormationResolved, team: &[Rank], 
     let mut removed: Vec<(RobotId, f64)> = Vec::new();
     // Node events carry wall stamps; their `t_s` is the world time they correspond to, at the
     // world's pace (the world's clock starts a moment later, with its StartFormation).
-    let mission_start_us = now_wall_us();
+    let mission_start_us = fleet_process::wall_us();
     let world_of = |wall_us: u64| wall_us.saturating_sub(mission_start_us) as f64 / 1e6 * resolved.speedup;
     let run_deadline = tokio::time::Instant::now() + Duration::from_secs(resolved.timeout_s);
     let mut terminate =
@@ -265,7 +260,7 @@ async fn follow(fleet: &mut Fleet, resolved: &FormationResolved, team: &[Rank], 
                         kill_now.extend(due);
                     }
                     Message::WorldToOrchestrator(world_to_orchestrator::Message::Removed { rank, time_s }) => {
-                        let wall_us = Some(now_wall_us());
+                        let wall_us = Some(fleet_process::wall_us());
                         trace.push(FormationTraceLine::Removed { t_s: time_s, robot: rank.0, wall_us });
                         removed.push((rank, time_s));
                         if !quiet {
@@ -298,7 +293,7 @@ async fn follow(fleet: &mut Fleet, resolved: &FormationResolved, team: &[Rank], 
             }
             killed.insert(rank);
             let pid = fleet.kill(rank).await;
-            let wall_us = now_wall_us();
+            let wall_us = fleet_process::wall_us();
             trace.push(FormationTraceLine::Killed { t_s: world_s, robot: rank.0, wall_us });
             if !quiet {
                 println!("killed robot {rank} ({pid}) at {world_s:.1} world s");

@@ -154,6 +154,18 @@ pub enum FastEvent {
     },
 }
 
+impl FastEvent {
+    /// What the event means to the fault schedule (5.9.1): `round_started` begins an iteration,
+    /// `token_accepted` takes the token; every other event is none of the host's business.
+    pub fn milestone(&self) -> Option<crate::host::Milestone> {
+        match self {
+            FastEvent::RoundStarted { round } => Some(crate::host::Milestone::IterationBegan(*round)),
+            FastEvent::TokenAccepted { round, .. } => Some(crate::host::Milestone::TokenTaken(*round)),
+            _ => None,
+        }
+    }
+}
+
 /// What a [`FastRobot`] asks its host to do.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum Output {
