@@ -190,12 +190,7 @@ impl FormationHost {
 
     pub(crate) async fn serve(mut self, early: Early, terminate: &mut tokio::signal::unix::Signal) -> anyhow::Result<()> {
         tracing::info!(algorithm = self.start.algorithm.name(), team = self.start.team.len(), "formation started");
-        let mut routes: Vec<Endpoint> = self.start.team.iter().map(|r| Endpoint::Robot(*r)).collect();
-        routes.push(Endpoint::World);
-        if self.start.algorithm.has_clock() {
-            routes.push(Endpoint::Planner);
-        }
-        crate::prepare_routes(&self.mailbox, self.me, routes);
+        crate::prepare_routes(&self.mailbox, self.me, &self.start.team, self.start.algorithm.has_clock());
         let mut csc = early.csc;
         let mut started = false;
         let mut pending = early.messages;

@@ -136,12 +136,7 @@ impl NodeHost {
             }
         };
         tracing::info!(team = start.team.len(), algorithm = %start.algorithm, "mission started");
-        let mut routes: Vec<Endpoint> = start.team.iter().map(|r| Endpoint::Robot(*r)).collect();
-        routes.push(Endpoint::World);
-        if start.algorithm.has_planner() {
-            routes.push(Endpoint::Planner);
-        }
-        prepare_routes(&self.mailbox, self.me, routes);
+        prepare_routes(&self.mailbox, self.me, &start.team, start.algorithm.has_planner());
         let trap = start.token_trap;
         let mut driver = Driver::new(self.build(start)?);
         if let Some(round) = trap {
@@ -271,10 +266,12 @@ impl NodeHost {
     }
 }
 
-/// Opens the transport's way to every node this one may talk to, before the first message needs
-/// it, so a beacon to the whole team (FAST 5.4) or a first heartbeat does not pay for it.
-pub(crate) fn prepare_routes(mailbox: &Mailbox, me: Peer, routes: impl IntoIterator<Item = Endpoint>) {
-    for to in routes {
+/// Opens the transport's way to every node this one may talk to (the team, the world, the central
+/// node if the algorithm has one), before the first message needs it, so a beacon to the whole
+/// team (FAST 5.4) or a first heartbeat does not pay for it.
+pub(crate) fn prepare_routes(mailbox: &Mailbox, me: Peer, team: &[Rank], has_central: bool) {
+    let central = has_central.then_some(Endpoint::Planner);
+    for to in team.iter().map(|r| Endpoint::Robot(*r)).chain([Endpoint::World]).chain(central) {
         if to.as_peer() == Some(me) {
             continue;
         }
