@@ -10,11 +10,15 @@
 //! Families, named as in the thesis:
 //! - [`coverage::fast`]: FAST, token-ring frontier allocation with fault tolerance (chapter 5,
 //!   sections 5.4-5.7).
+//! - [`partition`]: balanced partitioning of an unknown region (chapter 6): the KH baseline's
+//!   Voronoi cells and auctions, Thrun's critical lines, the topological graph and its
+//!   maximally balanced connected partitioning.
 
 pub mod coverage;
 pub mod formation;
 pub mod grid;
 pub mod host;
+pub mod partition;
 pub mod time;
 pub mod trace;
 
