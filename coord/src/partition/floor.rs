@@ -168,6 +168,34 @@ impl Floor {
         (labels, sizes)
     }
 
+    /// The 4-connected components of free cells that share a nonzero `key` (cells with key 0
+    /// are left out): the pieces a labelling falls into, e.g. the reachable and unreachable
+    /// portions of each robot's Voronoi cell. Numbered and sized as [`Floor::components`].
+    pub fn components_by_key(&self, key: &[u32]) -> (Vec<u32>, Vec<usize>) {
+        let mut labels = vec![0u32; self.len()];
+        let mut sizes = Vec::new();
+        let mut queue = VecDeque::new();
+        for start in 0..self.len() {
+            if labels[start] != 0 || !self.free[start] || key[start] == 0 {
+                continue;
+            }
+            sizes.push(0);
+            let label = sizes.len() as u32;
+            labels[start] = label;
+            queue.push_back(start);
+            while let Some(cell) = queue.pop_front() {
+                sizes[label as usize - 1] += 1;
+                for next in self.neighbours4(cell) {
+                    if labels[next] == 0 && self.free[next] && key[next] == key[cell] {
+                        labels[next] = label;
+                        queue.push_back(next);
+                    }
+                }
+            }
+        }
+        (labels, sizes)
+    }
+
     /// The largest 4-connected free component (the first in row-major order among equals) as a
     /// floor of the same size where every other cell is blocked, and the number of free cells
     /// left out. The pipeline partitions this component and reports the rest as unreachable.
@@ -246,6 +274,16 @@ mod tests {
         let (largest, left_out) = floor.largest_component().unwrap();
         assert_eq!(largest.free_count(), 4);
         assert_eq!(left_out, 2);
+    }
+
+    #[test]
+    fn components_by_key_split_a_label_cut_by_a_wall() {
+        let floor = Floor::from_ascii(&[".#.", "..."], 1.0).unwrap();
+        // Key 1 on both top cells (cut apart by the wall) and key 2 on the bottom row.
+        let (labels, sizes) = floor.components_by_key(&[1, 0, 1, 2, 2, 2]);
+        assert_eq!(sizes, vec![1, 1, 3]);
+        assert_ne!(labels[0], labels[2]);
+        assert_eq!(labels[3], labels[5]);
     }
 
     #[test]

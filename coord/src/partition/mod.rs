@@ -60,6 +60,9 @@ pub enum PartitionError {
         /// Free cells of the component being partitioned.
         free_cells: usize,
     },
+    /// A pipeline stage asked for before the one it needs (a host bug, named).
+    #[error("pipeline stage out of order: {0}")]
+    StageOrder(&'static str),
     /// A parameter outside its allowed range.
     #[error("parameter {name}: {reason}")]
     InvalidParameter {
