@@ -14,6 +14,9 @@
 //! free only if every fine cell inside it is free, because the robot must fit in it. This module
 //! is not a world model: bodies, sensing and ground truth live in `world`.
 //!
+//! Beside the terrain, `rooms.rs` reads ground-truth room images (ipa_room_segmentation's
+//! `*_gt_segmentation.png`) into room labels for scoring partitions ([`load_room_labels`]).
+//!
 //! # Moving AI format
 //!
 //! ```text
@@ -45,12 +48,14 @@
 //! components computed here are exactly the regions a robot can reach.
 
 mod moving_ai;
+mod rooms;
 mod ros;
 
 use std::path::{Path, PathBuf};
 
 use coord::grid::{Cell, GridSize};
 
+pub use rooms::{load_room_labels, RoomLabels, ROOM_MIN_PIXELS_ABOVE, ROOM_PIXEL_ABOVE};
 pub use ros::{MapMode, Occupancy, RosMap, RosMapYaml};
 
 /// The static terrain of a rectangular grid world.

@@ -159,8 +159,9 @@ pub struct RosMap {
 ///
 /// The mean is over all channels, alpha included: `map_server` averages alpha in with the colour
 /// channels in trinary mode, and a grey-and-alpha image counts its grey three times (it is
-/// expanded to RGBA first), which `to_rgba8` reproduces.
-fn read_image(image: &Path) -> Result<(usize, usize, Vec<f64>), TerrainError> {
+/// expanded to RGBA first), which `to_rgba8` reproduces. The ground-truth room images of
+/// `rooms.rs` are decoded here too, so both readers agree on what a pixel's value is.
+pub(super) fn read_image(image: &Path) -> Result<(usize, usize, Vec<f64>), TerrainError> {
     let unreadable = |reason: String| TerrainError::ImageUnreadable { image: image.to_owned(), reason };
     let bytes = std::fs::read(image).map_err(|e| match e.kind() {
         std::io::ErrorKind::NotFound => TerrainError::ImageNotFound { image: image.to_owned() },
