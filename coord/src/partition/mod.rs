@@ -16,6 +16,7 @@
 //! stages). Connectivity is 4-connected throughout ([`floor`]).
 
 pub mod floor;
+pub mod score;
 
 pub use floor::{CellIndex, Floor};
 
