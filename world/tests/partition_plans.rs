@@ -2,7 +2,8 @@
 //! Banquet Hall; drawn by `draw_plans.py` there): each loads with the ROS map loader at its own
 //! resolution as one connected building of about the free area the thesis gives (6.8.1), and its
 //! ground-truth image holds the rooms the drawing has, each lying on free floor. Also the room
-//! reader's refusals, and that an RGB copy of a ground truth reads the same as the grey one.
+//! reader's refusals, that an RGB copy of a ground truth reads the same as the grey one, and that
+//! its labels feed `coord::partition::score` directly.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
@@ -87,4 +88,23 @@ fn room_reader_errors_name_the_file() {
     let err = load_room_labels(&garbage).unwrap_err();
     assert!(matches!(&err, TerrainError::ImageUnreadable { image, .. } if *image == garbage), "{err:?}");
     assert!(err.to_string().contains("garbage_gt_segmentation.png"), "{err}");
+}
+
+#[test]
+fn ground_truth_feeds_the_partition_scores() {
+    use coord::partition::score::{rooms_cut, segmentation_scores};
+    let labels = load_room_labels(&plan_dir().join("office_gt_segmentation.png")).unwrap();
+    let s = segmentation_scores(&labels.labels, &labels.labels).unwrap();
+    assert_eq!((s.recall, s.precision, s.f1_iou, s.matched, s.rooms), (1.0, 1.0, 1.0, 21, 21));
+    assert_eq!(rooms_cut(&labels.labels, &labels.labels).unwrap(), 0);
+    // Cutting the corridor (the largest region) in two halves cuts exactly one room.
+    let sizes = labels.room_sizes();
+    let corridor = 1 + (0..sizes.len()).max_by_key(|&i| sizes[i]).unwrap() as u32;
+    let parts: Vec<u32> = labels
+        .labels
+        .iter()
+        .enumerate()
+        .map(|(i, &l)| if l == corridor && i % labels.width >= labels.width / 2 { 100 } else { l })
+        .collect();
+    assert_eq!(rooms_cut(&parts, &labels.labels).unwrap(), 1);
 }
