@@ -17,6 +17,7 @@
 
 pub mod dispersion;
 pub mod floor;
+pub mod kh;
 
 pub use floor::{CellIndex, Floor};
 
