@@ -19,6 +19,13 @@
 //! - [`disperse`] is the whole fleet on the simulated host: it calls the two sides in lockstep
 //!   until the fleet is at rest.
 //!
+//! A potential field has local minima, and doors are one: pushes fade beyond the sensor range
+//! and a narrow door's jambs push a robot back, so robots that start packed inside a room
+//! spread over that room and rarely leave it. On the rooms floor of the KH tests
+//! (`kh_imbalance_on_a_floor_of_rooms`) five robots started in a random cell end with a
+//! territory area CV near 1.75 (the worst possible for five is 2), against about 0.6 for robots
+//! placed at random. The thesis's KH figures use random placements (6.8.2).
+//!
 //! It is not the partitioning itself: the robots' final cells are the Voronoi generators of step
 //! 2 ([`super::kh`]).
 //!
