@@ -15,7 +15,9 @@
 //! a [`Floor`], randomness from a seed, and nothing reads a clock (the orchestrator times the
 //! stages). Connectivity is 4-connected throughout ([`floor`]).
 
+pub mod dispersion;
 pub mod floor;
+pub mod kh;
 pub mod score;
 
 pub use floor::{CellIndex, Floor};
