@@ -15,9 +15,15 @@
 //! a [`Floor`], randomness from a seed, and nothing reads a clock (the orchestrator times the
 //! stages). Connectivity is 4-connected throughout ([`floor`]).
 
+pub mod clearance;
+pub mod critical;
 pub mod floor;
+pub mod regions;
+pub mod segment;
+pub mod voronoi;
 
 pub use floor::{CellIndex, Floor};
+pub use segment::{segment, SegmentParams, Segmentation};
 
 /// What can go wrong when partitioning: bad floors and bad requests, each named.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
