@@ -15,12 +15,18 @@
 //! a [`Floor`], randomness from a seed, and nothing reads a clock (the orchestrator times the
 //! stages). Connectivity is 4-connected throughout ([`floor`]).
 
+pub mod clearance;
+pub mod critical;
 pub mod dispersion;
 pub mod floor;
 pub mod kh;
+pub mod regions;
 pub mod score;
+pub mod segment;
+pub mod voronoi;
 
 pub use floor::{CellIndex, Floor};
+pub use segment::{segment, SegmentParams, Segmentation};
 
 /// What can go wrong when partitioning: bad floors and bad requests, each named.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
