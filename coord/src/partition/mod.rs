@@ -15,9 +15,14 @@
 //! a [`Floor`], randomness from a seed, and nothing reads a clock (the orchestrator times the
 //! stages). Connectivity is 4-connected throughout ([`floor`]).
 
+pub mod assign;
 pub mod floor;
+pub mod mbcp;
+pub mod topology;
 
 pub use floor::{CellIndex, Floor};
+pub use mbcp::{GaParams, GraphPartition};
+pub use topology::TopologicalGraph;
 
 /// What can go wrong when partitioning: bad floors and bad requests, each named.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -67,6 +72,22 @@ pub enum PartitionError {
         name: &'static str,
         /// Why the value is refused.
         reason: String,
+    },
+    /// More robots than simple regions: a graph partition gives every robot at least one
+    /// region, so the regions must be split further (step 8) first.
+    #[error("{robots} robots but only {regions} simple regions to share")]
+    TooFewRegions {
+        /// Robots asked for.
+        robots: usize,
+        /// Vertices of the topological graph.
+        regions: usize,
+    },
+    /// The topological graph is not connected, so no partition of it into connected parts
+    /// can reach every region from one start (the pipeline partitions one free component).
+    #[error("the topological graph has {components} components, not one")]
+    DisconnectedGraph {
+        /// Its number of connected components.
+        components: usize,
     },
 }
 
