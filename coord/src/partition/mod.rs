@@ -15,18 +15,23 @@
 //! a [`Floor`], randomness from a seed, and nothing reads a clock (the orchestrator times the
 //! stages). Connectivity is 4-connected throughout ([`floor`]).
 
+pub mod assign;
 pub mod clearance;
 pub mod critical;
 pub mod dispersion;
 pub mod floor;
 pub mod kh;
+pub mod mbcp;
 pub mod regions;
 pub mod score;
 pub mod segment;
+pub mod topology;
 pub mod voronoi;
 
 pub use floor::{CellIndex, Floor};
+pub use mbcp::{GaParams, GraphPartition};
 pub use segment::{segment, SegmentParams, Segmentation};
+pub use topology::TopologicalGraph;
 
 /// What can go wrong when partitioning: bad floors and bad requests, each named.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -79,6 +84,22 @@ pub enum PartitionError {
         name: &'static str,
         /// Why the value is refused.
         reason: String,
+    },
+    /// More robots than simple regions: a graph partition gives every robot at least one
+    /// region, so the regions must be split further (step 8) first.
+    #[error("{robots} robots but only {regions} simple regions to share")]
+    TooFewRegions {
+        /// Robots asked for.
+        robots: usize,
+        /// Vertices of the topological graph.
+        regions: usize,
+    },
+    /// The topological graph is not connected, so no partition of it into connected parts
+    /// can reach every region from one start (the pipeline partitions one free component).
+    #[error("the topological graph has {components} components, not one")]
+    DisconnectedGraph {
+        /// Its number of connected components.
+        components: usize,
     },
 }
 
