@@ -223,8 +223,8 @@ impl Floor {
         for row in 0..height {
             for col in 0..width {
                 let whole = (row + 1) * k <= self.height && (col + 1) * k <= self.width;
-                free[row * width + col] = whole
-                    && (row * k..(row + 1) * k).all(|r| (col * k..(col + 1) * k).all(|c| self.free[r * self.width + c]));
+                free[row * width + col] =
+                    whole && (row * k..(row + 1) * k).all(|r| (col * k..(col + 1) * k).all(|c| self.free[r * self.width + c]));
             }
         }
         Floor { height, width, free, cell_m: self.cell_m * k as f64 }

@@ -15,6 +15,7 @@
 //! a [`Floor`], randomness from a seed, and nothing reads a clock (the orchestrator times the
 //! stages). Connectivity is 4-connected throughout ([`floor`]).
 
+pub mod darp;
 pub mod floor;
 
 pub use floor::{CellIndex, Floor};

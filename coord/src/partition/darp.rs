@@ -1,0 +1,999 @@
+//! DARP, the Divide Areas algorithm of Kapoutsis, Chatzichristofis and Kosmatopoulos (J. Intell.
+//! Robot. Syst. 2017): a baseline for chapter 6's balanced partitioning (thesis 6.8), from
+//! outside the thesis.
+//!
+//! What DARP does, in our words. Every robot `i` keeps an evaluation value `E_i(x)` for every
+//! free cell `x`, at first its distance to the cell; each cell belongs to the robot with the
+//! least value (a Voronoi partition). Then it iterates: a robot with more cells than the fair
+//! share `f = free / n` has all its values scaled up by `m_i > 1`, a robot with fewer scaled
+//! down, so cells drift from crowded to starved robots along the boundaries; and a robot whose
+//! region has fallen apart has its values scaled cell by cell by a correction `C_i` that is
+//! smaller near the piece holding the robot and larger near the stray pieces, so the stray
+//! pieces go to neighbours and the robot's own piece grows. It stops when every region is
+//! 4-connected and every count is within `tolerance_cells` of the fair share.
+//!
+//! What this module adds to the paper, each a decision of ours:
+//! - **Coarse grid.** DARP's cost is `n` values per cell per iteration, so it runs on a grid of
+//!   `cell_m` (default 0.25 m) cells, `k = round(cell_m / floor.cell_m)` floor cells per side. A
+//!   coarse cell is free if *any* of its floor cells is free, so every free floor cell has a
+//!   coarse owner and nothing is lost. Two coarse cells are neighbours (for DARP's
+//!   connectivity and the geodesic metric) only when a free floor cell of one is 4-adjacent to
+//!   a free floor cell of the other, so a wall along their shared side keeps them apart; a
+//!   coarse cell whose floor cells a wall splits inside it is left to the repair below.
+//! - **Weights.** A coarse cell along a wall holds fewer free floor cells than one in the open,
+//!   so by default (`weigh_by_floor_cells`) DARP balances free floor cells: `k_i` and `f` count
+//!   the free floor cells of the coarse cells, and the tolerance is `tolerance_cells` whole
+//!   coarse cells (`tolerance_cells * k * k` floor cells). Turned off, it is the paper's plain
+//!   cell count on the coarse grid.
+//! - **Robots on the coarse grid.** A robot sits on the coarse cell holding its floor cell. When
+//!   an earlier robot (lower index) already has that coarse cell, the later one takes the
+//!   nearest free coarse cell no robot has (breadth-first from its own, neighbours in north,
+//!   west, east, south order). A robot's coarse cell is pinned to it throughout.
+//! - **The update.** The paper scales by `m_i = 1 + c (k_i - f)`; we divide the difference by
+//!   `f`, `m_i = 1 + c (k_i - f) / f`, so one value of `c` suits every grid size (the boundary
+//!   moves by about `c (k_i - f)` cells per iteration whatever `f` is). `0 < c < 1` keeps
+//!   `m_i` positive. The connectivity correction of a robot with stray pieces is
+//!   `d_R(x)/max d_R - d_Q(x)/max d_Q` (distance to the robot's piece minus distance to the
+//!   strays, each normalised to [0, 1]), mapped linearly onto
+//!   `[1 - connectivity_variation, 1 + connectivity_variation]`. As in the authors' reference
+//!   implementation, each value is also multiplied by a seeded random factor in
+//!   `[1 - random_level, 1 + random_level]`, which breaks ties and cycles (a SplitMix64
+//!   stream keyed by one draw per iteration of a ChaCha8 generator seeded with `seed`).
+//! - **Distances.** [`DarpMetric::Euclidean`] (the paper's default, and ours) uses straight-line
+//!   distances that ignore walls, both for the initial `E_i` and for the correction (an exact
+//!   Euclidean distance transform); [`DarpMetric::Geodesic`] uses 4-connected step counts inside
+//!   the free coarse cells (over the neighbour relation above) for both.
+//! - **Stopping.** At most `max_iterations` updates, with no restart: the paper's authors relax
+//!   the tolerance and restart when the budget runs out, we instead return the best assignment
+//!   seen (fewest disconnected regions, then the smallest largest `|k_i - f|`) and say
+//!   `converged: false`.
+//! - **Back to the floor.** Each free floor cell takes its coarse cell's part. A robot whose
+//!   floor cell landed in another robot's coarse cell (two robots in one coarse cell) gets the
+//!   shortest 4-connected floor path from its cell to its own part, avoiding the other robots'
+//!   cells. Then every part keeps the 4-connected piece holding its robot and every other piece
+//!   goes to the neighbouring part it shares the longest border with (ties to the lower part),
+//!   merging with that part's pieces it touches, until every part is one piece. Each hand-over
+//!   lowers the number of pieces on the floor by at least one and the robots' pieces never move,
+//!   so the repair ends after fewer hand-overs than there were pieces.
+//!
+//! Not for: the thesis's own pipeline ([`super`]); DARP here only divides, it plans no
+//! coverage paths (the paper's spanning-tree coverage of each region is left out).
+
+use std::collections::{BTreeMap, VecDeque};
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use super::{CellIndex, Floor, PartitionError};
+
+/// Which distance DARP's evaluation values and connectivity correction use.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DarpMetric {
+    /// Straight-line distance between coarse cell centres, through walls (the paper's choice).
+    Euclidean,
+    /// 4-connected step count inside the free coarse cells, around walls.
+    Geodesic,
+}
+
+/// DARP's parameters (see the module docs for what each rule is).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct DarpParams {
+    /// Side of a coarse cell in metres; rounded to a whole number of floor cells (at least one).
+    /// Default 0.25.
+    pub cell_m: f64,
+    /// Gain of the balancing update `m_i = 1 + c (k_i - f) / f`, strictly between 0 and 1.
+    /// Default 0.1.
+    pub c: f64,
+    /// Half-width of the connectivity correction's range `[1 - v, 1 + v]`, in [0, 1).
+    /// Default 0.01 (the reference implementation's value).
+    pub connectivity_variation: f64,
+    /// Half-width of the random factor `[1 - r, 1 + r]` per value and iteration, in [0, 1); 0
+    /// turns it off. Default 0.0001 (the reference implementation's value).
+    pub random_level: f64,
+    /// The largest `|k_i - f|`, in coarse cells, that counts as balanced. Default 1, which any
+    /// fair share can meet (`f` lies within one cell of a whole number).
+    pub tolerance_cells: usize,
+    /// Updates at most. Default 10000.
+    pub max_iterations: usize,
+    /// Distance used for the evaluation values and the correction. Default Euclidean.
+    pub metric: DarpMetric,
+    /// Balance free floor cells (a block weighs its free floor cells, the tolerance is
+    /// `tolerance_cells` whole blocks of floor cells) rather than blocks. Default true.
+    pub weigh_by_floor_cells: bool,
+    /// Seed of the random factor.
+    pub seed: u64,
+}
+
+impl Default for DarpParams {
+    fn default() -> Self {
+        DarpParams {
+            cell_m: 0.25,
+            c: 0.1,
+            connectivity_variation: 0.01,
+            random_level: 1e-4,
+            tolerance_cells: 1,
+            max_iterations: 10_000,
+            metric: DarpMetric::Euclidean,
+            weigh_by_floor_cells: true,
+            seed: 0,
+        }
+    }
+}
+
+/// What DARP found.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DarpOutcome {
+    /// The part (1..=n, robot `i` owns part `i + 1`) of every floor cell, 0 for blocked cells;
+    /// every part is 4-connected and holds its robot's cell.
+    pub part_of_cell: Vec<u32>,
+    /// Updates performed on the coarse grid.
+    pub iterations: usize,
+    /// Whether the coarse assignment met the stopping rule (every region connected, every count
+    /// within the tolerance) before the iteration budget ran out.
+    pub converged: bool,
+    /// Coarse cells of each robot's region in the returned coarse assignment.
+    pub coarse_counts: Vec<usize>,
+    /// Floor cells of each part after the repair.
+    pub part_sizes: Vec<usize>,
+    /// Floor cells per coarse cell side.
+    pub coarse_cells_per_side: usize,
+}
+
+/// Divides the free cells of `floor` (one 4-connected component) among the robots standing on
+/// the floor cells `robots` by DARP on a coarse grid, then maps the result back to the floor
+/// and repairs its connectivity (module docs).
+pub fn darp(floor: &Floor, robots: &[CellIndex], params: &DarpParams) -> Result<DarpOutcome, PartitionError> {
+    validate(params)?;
+    if robots.is_empty() {
+        return Err(PartitionError::ZeroRobots);
+    }
+    for (i, &robot) in robots.iter().enumerate() {
+        if !floor.is_free(robot) {
+            return Err(PartitionError::InvalidParameter {
+                name: "robots",
+                reason: format!("robot {i} is on cell {robot}, which is blocked or off the floor"),
+            });
+        }
+        if let Some(j) = robots[..i].iter().position(|&other| other == robot) {
+            return Err(PartitionError::InvalidParameter { name: "robots", reason: format!("robots {j} and {i} share cell {robot}") });
+        }
+    }
+    let (_, sizes) = floor.components();
+    if sizes.len() != 1 {
+        return Err(PartitionError::InvalidParameter {
+            name: "floor",
+            reason: format!("DARP needs one 4-connected free component, the floor has {}", sizes.len()),
+        });
+    }
+
+    let k = ((params.cell_m / floor.cell_m()).round() as usize).max(1);
+    let coarse = CoarseGrid::new(floor, k);
+    if robots.len() > coarse.cells.len() {
+        return Err(PartitionError::TooManyRobots { robots: robots.len(), free_cells: coarse.cells.len() });
+    }
+    let coarse_robots = place_robots(&coarse, robots.iter().map(|&r| coarse.dense_of_floor(floor, r)));
+    let run = divide_areas(&coarse, &coarse_robots, params);
+
+    let mut part_of_cell: Vec<u32> =
+        (0..floor.len()).map(|cell| if floor.is_free(cell) { run.owner[coarse.dense_of_floor(floor, cell)] + 1 } else { 0 }).collect();
+    connect_displaced_robots(floor, &mut part_of_cell, robots);
+    repair_connectivity(floor, &mut part_of_cell, robots);
+    let mut part_sizes = vec![0usize; robots.len()];
+    for &p in &part_of_cell {
+        if p > 0 {
+            part_sizes[p as usize - 1] += 1;
+        }
+    }
+    tracing::debug!(iterations = run.iterations, converged = run.converged, k, "darp done");
+    Ok(DarpOutcome {
+        part_of_cell,
+        iterations: run.iterations,
+        converged: run.converged,
+        coarse_counts: run.counts,
+        part_sizes,
+        coarse_cells_per_side: k,
+    })
+}
+
+fn validate(params: &DarpParams) -> Result<(), PartitionError> {
+    let invalid = |name, reason: &str| Err(PartitionError::InvalidParameter { name, reason: reason.to_string() });
+    if !(params.cell_m.is_finite() && params.cell_m > 0.0) {
+        return invalid("cell_m", "must be a positive number of metres");
+    }
+    if !(params.c > 0.0 && params.c < 1.0) {
+        return invalid("c", "must lie strictly between 0 and 1");
+    }
+    if !(0.0..1.0).contains(&params.connectivity_variation) {
+        return invalid("connectivity_variation", "must lie in [0, 1)");
+    }
+    if !(0.0..1.0).contains(&params.random_level) {
+        return invalid("random_level", "must lie in [0, 1)");
+    }
+    Ok(())
+}
+
+/// No cell: the end of a neighbour list.
+const NONE: u32 = u32::MAX;
+
+/// The coarse grid: `k` x `k` blocks of the floor (partial blocks along the south and east
+/// edges), a block free if any of its floor cells is. DARP works on the free blocks numbered
+/// densely; two blocks are neighbours when a free floor cell of one is 4-adjacent to a free
+/// floor cell of the other, so a wall along their shared side separates them.
+#[derive(Debug)]
+struct CoarseGrid {
+    /// Floor cells per block side.
+    k: usize,
+    /// The blocks as a floor (rows and columns, and the free mask the distance transform needs).
+    grid: Floor,
+    /// The grid index of every free block.
+    cells: Vec<CellIndex>,
+    /// The dense number of every grid index, `NONE` for blocked blocks.
+    dense: Vec<u32>,
+    /// Up to four neighbours of every free block, `NONE`-padded.
+    neighbours: Vec<[u32; 4]>,
+    /// Free floor cells in every free block.
+    weight: Vec<usize>,
+}
+
+impl CoarseGrid {
+    fn new(floor: &Floor, k: usize) -> CoarseGrid {
+        let height = floor.height().div_ceil(k);
+        let width = floor.width().div_ceil(k);
+        let block_of = |cell: CellIndex| {
+            let (row, col) = floor.row_col(cell);
+            (row / k) * width + col / k
+        };
+        let mut free = vec![false; height * width];
+        for cell in (0..floor.len()).filter(|&c| floor.is_free(c)) {
+            free[block_of(cell)] = true;
+        }
+        let cells: Vec<CellIndex> = (0..free.len()).filter(|&b| free[b]).collect();
+        let mut dense = vec![NONE; free.len()];
+        for (d, &block) in cells.iter().enumerate() {
+            dense[block] = d as u32;
+        }
+        let mut weight = vec![0usize; cells.len()];
+        let mut neighbours = vec![[NONE; 4]; cells.len()];
+        for cell in (0..floor.len()).filter(|&c| floor.is_free(c)) {
+            let a = dense[block_of(cell)];
+            weight[a as usize] += 1;
+            for next in floor.neighbours4(cell) {
+                let b = dense[block_of(next)];
+                if floor.is_free(next) && a != b {
+                    let list = &mut neighbours[a as usize];
+                    if !list.contains(&b) {
+                        // A block has at most four neighbouring blocks, so a free slot exists.
+                        if let Some(slot) = list.iter_mut().find(|s| **s == NONE) {
+                            *slot = b;
+                        }
+                    }
+                }
+            }
+        }
+        // Keep the neighbour lists in a fixed order, whatever order the floor cells came in.
+        for list in &mut neighbours {
+            list.sort_unstable();
+        }
+        // `height` and `width` are at least one because the floor has cells, `free` is built to
+        // size and the cell size is positive, so construction cannot fail; the fallback is
+        // never taken.
+        let grid = Floor::new(height, width, free, floor.cell_m() * k as f64).unwrap_or_else(|_| floor.clone());
+        CoarseGrid { k, grid, cells, dense, neighbours, weight }
+    }
+
+    /// The dense number of the block holding the free floor cell `cell`.
+    fn dense_of_floor(&self, floor: &Floor, cell: CellIndex) -> usize {
+        let (row, col) = floor.row_col(cell);
+        self.dense[self.grid.index(row / self.k, col / self.k)] as usize
+    }
+}
+
+/// Each robot's block (dense numbers); a robot whose block an earlier robot holds takes the
+/// nearest free one nobody holds (module docs). The caller has checked there are enough blocks.
+fn place_robots(coarse: &CoarseGrid, wanted: impl Iterator<Item = usize>) -> Vec<usize> {
+    let mut taken = vec![false; coarse.cells.len()];
+    let mut placed = Vec::new();
+    for start in wanted {
+        let mut chosen = start;
+        if taken[start] {
+            let mut seen = vec![false; coarse.cells.len()];
+            let mut queue = VecDeque::from([start]);
+            seen[start] = true;
+            while let Some(x) = queue.pop_front() {
+                if !taken[x] {
+                    chosen = x;
+                    break;
+                }
+                for &next in coarse.neighbours[x].iter().filter(|&&b| b != NONE) {
+                    if !seen[next as usize] {
+                        seen[next as usize] = true;
+                        queue.push_back(next as usize);
+                    }
+                }
+            }
+        }
+        taken[chosen] = true;
+        placed.push(chosen);
+    }
+    placed
+}
+
+/// The result of DARP proper on the coarse grid.
+struct CoarseRun {
+    /// The robot (0-based) of every free block, dense.
+    owner: Vec<u32>,
+    iterations: usize,
+    converged: bool,
+    counts: Vec<usize>,
+}
+
+/// DARP's iteration on the coarse grid (the paper's algorithm; written here because it is the
+/// baseline under study). Works on the free cells only, numbered densely.
+fn divide_areas(coarse: &CoarseGrid, robot_dense: &[usize], params: &DarpParams) -> CoarseRun {
+    let n = robot_dense.len();
+    let cells = &coarse.cells;
+    let neighbours = &coarse.neighbours;
+    let size = cells.len();
+
+    // The evaluation values, robot-major: value[i * size + x].
+    let mut value = vec![0.0f64; n * size];
+    for (i, &robot) in robot_dense.iter().enumerate() {
+        let row = &mut value[i * size..(i + 1) * size];
+        match params.metric {
+            DarpMetric::Euclidean => {
+                let (rr, rc) = coarse.grid.row_col(cells[robot]);
+                for (x, &cell) in cells.iter().enumerate() {
+                    let (r, c) = coarse.grid.row_col(cell);
+                    let (dr, dc) = (r as f64 - rr as f64, c as f64 - rc as f64);
+                    row[x] = (dr * dr + dc * dc).sqrt();
+                }
+            }
+            DarpMetric::Geodesic => row.copy_from_slice(&dense_bfs(neighbours, |x| x == robot)),
+        }
+    }
+
+    // What is balanced: free floor cells, or blocks (module docs).
+    let weight: Vec<f64> = coarse.weight.iter().map(|&w| if params.weigh_by_floor_cells { w as f64 } else { 1.0 }).collect();
+    let unit = if params.weigh_by_floor_cells { (coarse.k * coarse.k) as f64 } else { 1.0 };
+    let fair = weight.iter().sum::<f64>() / n as f64;
+    let tolerance = params.tolerance_cells as f64 * unit;
+    let mut load = vec![0.0f64; n];
+    let mut rng = ChaCha8Rng::seed_from_u64(params.seed);
+    let mut owner = vec![0u32; size];
+    let mut component = vec![0u32; size];
+    let mut counts = vec![0usize; n];
+    let mut queue = VecDeque::new();
+    // The best assignment so far: fewest broken regions, then least worst imbalance.
+    let mut best: Option<(usize, f64)> = None;
+    let mut best_owner = Vec::new();
+    let mut best_counts = Vec::new();
+    let mut iterations = 0;
+    let mut converged = false;
+
+    loop {
+        assign(&value, n, size, robot_dense, &mut owner, &mut counts);
+        load.fill(0.0);
+        for (x, &o) in owner.iter().enumerate() {
+            load[o as usize] += weight[x];
+        }
+        let own_piece = label_pieces(neighbours, &owner, robot_dense, &mut component, &mut queue);
+        let disconnected: Vec<bool> = (0..n).map(|i| own_piece[i] < counts[i]).collect();
+        let broken = disconnected.iter().filter(|d| **d).count();
+        let worst = load.iter().map(|&l| (l - fair).abs()).fold(0.0, f64::max);
+        if best.is_none_or(|(b, w)| broken < b || (broken == b && worst < w)) {
+            best = Some((broken, worst));
+            best_owner.clone_from(&owner);
+            best_counts.clone_from(&counts);
+        }
+        if broken == 0 && worst <= tolerance {
+            converged = true;
+            break;
+        }
+        if iterations >= params.max_iterations {
+            break;
+        }
+        iterations += 1;
+
+        // One ChaCha8 draw per iteration keys a SplitMix64 stream for the per-value factors:
+        // the factors need no cryptographic quality, and a ChaCha8 draw per value would cost
+        // more than the rest of the iteration (rand_chacha is unoptimised in test builds).
+        let mut stream = SplitMix64(rng.random::<u64>());
+        for i in 0..n {
+            let scale = 1.0 + params.c * (load[i] - fair) / fair;
+            let correction = if disconnected[i] && params.connectivity_variation > 0.0 {
+                Some(connectivity_correction(coarse, neighbours, i as u32, &owner, &component, component[robot_dense[i]], params))
+            } else {
+                None
+            };
+            let row = &mut value[i * size..(i + 1) * size];
+            for (x, v) in row.iter_mut().enumerate() {
+                let mut factor = scale;
+                if let Some(correction) = &correction {
+                    factor *= correction[x];
+                }
+                if params.random_level > 0.0 {
+                    factor *= 1.0 - params.random_level + 2.0 * params.random_level * stream.next_unit();
+                }
+                *v *= factor;
+            }
+        }
+    }
+
+    // The first pass through the loop set the best assignment.
+    CoarseRun { owner: best_owner, iterations, converged, counts: best_counts }
+}
+
+/// Sebastiano Vigna's SplitMix64, a tiny seeded generator for the random factors.
+struct SplitMix64(u64);
+
+impl SplitMix64 {
+    /// A uniform number in [0, 1) from the top 53 bits of the next output.
+    fn next_unit(&mut self) -> f64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^= z >> 31;
+        (z >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
+    }
+}
+
+/// Each cell to the robot with the least value (ties to the lower robot), robots' own cells
+/// pinned to them; fills `counts`.
+fn assign(value: &[f64], n: usize, size: usize, robots: &[usize], owner: &mut [u32], counts: &mut [usize]) {
+    for (x, slot) in owner.iter_mut().enumerate() {
+        let mut best = 0;
+        let mut best_value = value[x];
+        for i in 1..n {
+            let v = value[i * size + x];
+            if v < best_value {
+                best = i;
+                best_value = v;
+            }
+        }
+        *slot = best as u32;
+    }
+    for (i, &r) in robots.iter().enumerate() {
+        owner[r] = i as u32;
+    }
+    counts.fill(0);
+    for &o in owner.iter() {
+        counts[o as usize] += 1;
+    }
+}
+
+/// Labels the 4-connected pieces of every robot's region (`component`, numbered from 0) and
+/// returns the size of the piece holding each robot.
+fn label_pieces(
+    neighbours: &[[u32; 4]],
+    owner: &[u32],
+    robots: &[usize],
+    component: &mut [u32],
+    queue: &mut VecDeque<usize>,
+) -> Vec<usize> {
+    component.fill(NONE);
+    let mut sizes = Vec::new();
+    for start in 0..owner.len() {
+        if component[start] != NONE {
+            continue;
+        }
+        let label = sizes.len() as u32;
+        let mut piece = 0;
+        component[start] = label;
+        queue.push_back(start);
+        while let Some(x) = queue.pop_front() {
+            piece += 1;
+            for &next in &neighbours[x] {
+                if next != NONE && component[next as usize] == NONE && owner[next as usize] == owner[x] {
+                    component[next as usize] = label;
+                    queue.push_back(next as usize);
+                }
+            }
+        }
+        sizes.push(piece);
+    }
+    robots.iter().map(|&r| sizes[component[r] as usize]).collect()
+}
+
+/// The paper's connectivity correction `C_i` for a robot whose region is in pieces: per free
+/// cell, in `[1 - v, 1 + v]`, low near the robot's piece and high near its stray pieces.
+#[allow(clippy::too_many_arguments)]
+fn connectivity_correction(
+    coarse: &CoarseGrid,
+    neighbours: &[[u32; 4]],
+    robot: u32,
+    owner: &[u32],
+    component: &[u32],
+    own_piece: u32,
+    params: &DarpParams,
+) -> Vec<f64> {
+    let in_own = |x: usize| component[x] == own_piece;
+    let in_stray = |x: usize| owner[x] == robot && component[x] != own_piece;
+    let (to_own, to_stray) = match params.metric {
+        DarpMetric::Euclidean => {
+            (euclidean_distances(&coarse.grid, &coarse.cells, in_own), euclidean_distances(&coarse.grid, &coarse.cells, in_stray))
+        }
+        DarpMetric::Geodesic => (dense_bfs(neighbours, in_own), dense_bfs(neighbours, in_stray)),
+    };
+    let max_own = to_own.iter().copied().fold(0.0, f64::max).max(f64::MIN_POSITIVE);
+    let max_stray = to_stray.iter().copied().fold(0.0, f64::max).max(f64::MIN_POSITIVE);
+    let raw: Vec<f64> = to_own.iter().zip(&to_stray).map(|(a, b)| a / max_own - b / max_stray).collect();
+    let low = raw.iter().copied().fold(f64::INFINITY, f64::min);
+    let high = raw.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    let v = params.connectivity_variation;
+    if high - low <= 0.0 {
+        return vec![1.0; raw.len()];
+    }
+    raw.iter().map(|r| 1.0 - v + 2.0 * v * (r - low) / (high - low)).collect()
+}
+
+/// 4-connected step counts over the dense free cells from the cells where `source` holds.
+fn dense_bfs(neighbours: &[[u32; 4]], source: impl Fn(usize) -> bool) -> Vec<f64> {
+    let mut distance = vec![u32::MAX; neighbours.len()];
+    let mut queue = VecDeque::new();
+    for (x, d) in distance.iter_mut().enumerate() {
+        if source(x) {
+            *d = 0;
+            queue.push_back(x);
+        }
+    }
+    while let Some(x) = queue.pop_front() {
+        for &next in &neighbours[x] {
+            if next != NONE && distance[next as usize] == u32::MAX {
+                distance[next as usize] = distance[x] + 1;
+                queue.push_back(next as usize);
+            }
+        }
+    }
+    // The free coarse cells are one component, so every cell is reached.
+    distance.into_iter().map(f64::from).collect()
+}
+
+/// Straight-line distance (through walls) from every dense free cell to the nearest cell where
+/// `source` holds, by the exact two-pass Euclidean distance transform of Felzenszwalb and
+/// Huttenlocher (2012) over the whole coarse grid. Hand-written: no dependency of `coord`
+/// offers one, and it is thirty lines.
+fn euclidean_distances(coarse: &Floor, cells: &[CellIndex], source: impl Fn(usize) -> bool) -> Vec<f64> {
+    let (height, width) = (coarse.height(), coarse.width());
+    // A finite stand-in for infinity: far above any squared distance on a grid that fits in
+    // memory, far enough below 2^53 that adding a squared index stays exact.
+    const FAR: f64 = 1e15;
+    let mut grid = vec![FAR; height * width];
+    for (x, &cell) in cells.iter().enumerate() {
+        if source(x) {
+            grid[cell] = 0.0;
+        }
+    }
+    let longest = height.max(width);
+    let mut line = vec![0.0; longest];
+    let mut out = vec![0.0; longest];
+    let mut hull = vec![0usize; longest];
+    let mut bounds = vec![0.0; longest + 1];
+    for col in 0..width {
+        for row in 0..height {
+            line[row] = grid[row * width + col];
+        }
+        squared_distance_1d(&line[..height], &mut out[..height], &mut hull, &mut bounds);
+        for row in 0..height {
+            grid[row * width + col] = out[row];
+        }
+    }
+    for row in 0..height {
+        line[..width].copy_from_slice(&grid[row * width..(row + 1) * width]);
+        squared_distance_1d(&line[..width], &mut out[..width], &mut hull, &mut bounds);
+        grid[row * width..(row + 1) * width].copy_from_slice(&out[..width]);
+    }
+    cells.iter().map(|&cell| grid[cell].sqrt()).collect()
+}
+
+/// One dimension of the distance transform: `out[q] = min_p (q - p)^2 + f[p]`, by the lower
+/// envelope of the parabolas rooted at every `p`.
+fn squared_distance_1d(f: &[f64], out: &mut [f64], hull: &mut [usize], bounds: &mut [f64]) {
+    let n = f.len();
+    if n == 0 {
+        return;
+    }
+    let mut k = 0;
+    hull[0] = 0;
+    bounds[0] = f64::NEG_INFINITY;
+    bounds[1] = f64::INFINITY;
+    for q in 1..n {
+        let qf = q as f64;
+        let cut = |p: usize| {
+            let pf = p as f64;
+            ((f[q] + qf * qf) - (f[p] + pf * pf)) / (2.0 * (qf - pf))
+        };
+        let mut s = cut(hull[k]);
+        // `bounds[0]` is minus infinity and `s` finite, so this stops at the first parabola.
+        while s <= bounds[k] {
+            k -= 1;
+            s = cut(hull[k]);
+        }
+        k += 1;
+        hull[k] = q;
+        bounds[k] = s;
+        bounds[k + 1] = f64::INFINITY;
+    }
+    k = 0;
+    for (q, o) in out.iter_mut().enumerate() {
+        let qf = q as f64;
+        while bounds[k + 1] < qf {
+            k += 1;
+        }
+        let p = hull[k] as f64;
+        *o = (qf - p) * (qf - p) + f[hull[k]];
+    }
+}
+
+/// Gives a robot whose floor cell lies outside its part (it shared a coarse cell with an earlier
+/// robot) the shortest floor path to its part, avoiding the other robots' cells; without such a
+/// path it gets its own cell alone. Every robot's cell ends in its own part.
+fn connect_displaced_robots(floor: &Floor, part: &mut [u32], robots: &[CellIndex]) {
+    let mut is_robot = vec![false; floor.len()];
+    for &r in robots {
+        is_robot[r] = true;
+    }
+    for (i, &start) in robots.iter().enumerate() {
+        let own = i as u32 + 1;
+        if part[start] == own {
+            continue;
+        }
+        let mut parent = vec![usize::MAX; floor.len()];
+        parent[start] = start;
+        let mut queue = VecDeque::from([start]);
+        let mut reached = None;
+        while let Some(cell) = queue.pop_front() {
+            if part[cell] == own {
+                reached = Some(cell);
+                break;
+            }
+            for next in floor.neighbours4(cell) {
+                if parent[next] == usize::MAX && floor.is_free(next) && !is_robot[next] {
+                    parent[next] = cell;
+                    queue.push_back(next);
+                }
+            }
+        }
+        if let Some(mut cell) = reached {
+            while cell != start {
+                part[cell] = own;
+                cell = parent[cell];
+            }
+        }
+        part[start] = own;
+    }
+}
+
+/// Makes every part one 4-connected piece: the piece holding the part's robot stays, every
+/// other piece goes to the neighbouring part with the longest shared border (ties to the lower
+/// part) and merges with the pieces of that part it touches (module docs: why this ends).
+/// Every robot's cell must already be in its own part.
+fn repair_connectivity(floor: &Floor, part: &mut [u32], robots: &[CellIndex]) {
+    // Pieces: 4-connected sets of floor cells of one part.
+    let mut piece = vec![NONE; floor.len()];
+    let mut piece_part: Vec<u32> = Vec::new();
+    let mut queue = VecDeque::new();
+    for start in 0..floor.len() {
+        if !floor.is_free(start) || piece[start] != NONE {
+            continue;
+        }
+        let label = piece_part.len() as u32;
+        piece_part.push(part[start]);
+        piece[start] = label;
+        queue.push_back(start);
+        while let Some(cell) = queue.pop_front() {
+            for next in floor.neighbours4(cell) {
+                if floor.is_free(next) && piece[next] == NONE && part[next] == part[start] {
+                    piece[next] = label;
+                    queue.push_back(next);
+                }
+            }
+        }
+    }
+    let count = piece_part.len();
+    if count == robots.len() {
+        return;
+    }
+    let mut anchored = vec![false; count];
+    for &r in robots {
+        anchored[piece[r] as usize] = true;
+    }
+    // Shared border lengths between pieces; keys may name pieces since merged away, so they
+    // are read through `find`.
+    let mut border: Vec<BTreeMap<u32, usize>> = vec![BTreeMap::new(); count];
+    for cell in 0..floor.len() {
+        if !floor.is_free(cell) {
+            continue;
+        }
+        let (row, col) = floor.row_col(cell);
+        let east = (col + 1 < floor.width()).then(|| cell + 1);
+        let south = (row + 1 < floor.height()).then(|| cell + floor.width());
+        for next in [east, south].into_iter().flatten() {
+            let (a, b) = (piece[cell], piece[next]);
+            if floor.is_free(next) && a != b {
+                *border[a as usize].entry(b).or_default() += 1;
+                *border[b as usize].entry(a).or_default() += 1;
+            }
+        }
+    }
+    let mut parent: Vec<u32> = (0..count as u32).collect();
+    fn find(parent: &mut [u32], mut x: u32) -> u32 {
+        while parent[x as usize] != x {
+            let up = parent[parent[x as usize] as usize];
+            parent[x as usize] = up;
+            x = up;
+        }
+        x
+    }
+
+    let mut orphans: VecDeque<u32> = (0..count as u32).filter(|&p| !anchored[p as usize]).collect();
+    while let Some(orphan) = orphans.pop_front() {
+        if find(&mut parent, orphan) != orphan || anchored[orphan as usize] {
+            continue;
+        }
+        // Border length with each other part.
+        let mut by_part: BTreeMap<u32, usize> = BTreeMap::new();
+        let mut touching: Vec<u32> = Vec::new();
+        let keys: Vec<(u32, usize)> = border[orphan as usize].iter().map(|(&k, &v)| (k, v)).collect();
+        for (key, length) in keys {
+            let other = find(&mut parent, key);
+            if other == orphan {
+                continue;
+            }
+            *by_part.entry(piece_part[other as usize]).or_default() += length;
+            touching.push(other);
+        }
+        // Pieces of one part never touch, so every neighbour is of another part; the floor is
+        // one component and holds at least one anchored piece besides this one, so there is a
+        // neighbour. Without one (impossible) the piece is left as it is.
+        let Some((&target, _)) = by_part.iter().max_by(|a, b| a.1.cmp(b.1).then(b.0.cmp(a.0))) else {
+            continue;
+        };
+        let mut root = orphan;
+        piece_part[orphan as usize] = target;
+        touching.sort_unstable();
+        touching.dedup();
+        for other in touching {
+            if piece_part[other as usize] != target {
+                continue;
+            }
+            let other = find(&mut parent, other);
+            if other == root {
+                continue;
+            }
+            // Merge the smaller border map into the larger.
+            let (keep, gone) = if border[root as usize].len() >= border[other as usize].len() { (root, other) } else { (other, root) };
+            let moved = std::mem::take(&mut border[gone as usize]);
+            for (key, length) in moved {
+                *border[keep as usize].entry(key).or_default() += length;
+            }
+            parent[gone as usize] = keep;
+            anchored[keep as usize] |= anchored[gone as usize];
+            piece_part[keep as usize] = target;
+            root = keep;
+        }
+        if !anchored[root as usize] {
+            orphans.push_back(root);
+        }
+    }
+    for cell in 0..floor.len() {
+        if floor.is_free(cell) {
+            let root = find(&mut parent, piece[cell]);
+            part[cell] = piece_part[root as usize];
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// An open `height` x `width` floor at 0.05 m.
+    fn open(height: usize, width: usize) -> Floor {
+        Floor::new(height, width, vec![true; height * width], 0.05).unwrap()
+    }
+
+    /// A floor with a grid of rooms: outer wall, inner walls `wall` cells thick every
+    /// `room` cells, and a door `door` cells wide in the middle of every wall segment.
+    fn rooms(height: usize, width: usize, room: usize, wall: usize, door: usize) -> Floor {
+        let mut free = vec![true; height * width];
+        for row in 0..height {
+            for col in 0..width {
+                let outer = row < wall || col < wall || row + wall >= height || col + wall >= width;
+                let in_row_wall = row % room < wall;
+                let in_col_wall = col % room < wall;
+                // Doors: the middle of each wall segment between two wall crossings.
+                let door_in_row_wall = in_row_wall && (col % room).abs_diff(room / 2) < door / 2;
+                let door_in_col_wall = in_col_wall && (row % room).abs_diff(room / 2) < door / 2;
+                let blocked = outer || (in_row_wall && !door_in_row_wall) || (in_col_wall && !door_in_col_wall);
+                free[row * width + col] = !blocked;
+            }
+        }
+        Floor::new(height, width, free, 0.05).unwrap().largest_component().unwrap().0
+    }
+
+    /// The `count` free cells nearest, in row-major order, to evenly spread points.
+    fn spread_robots(floor: &Floor, count: usize) -> Vec<CellIndex> {
+        let free: Vec<CellIndex> = (0..floor.len()).filter(|&c| floor.is_free(c)).collect();
+        (0..count).map(|i| free[(2 * i + 1) * free.len() / (2 * count)]).collect()
+    }
+
+    /// Every free cell in a part 1..=n, blocked cells 0, each part one 4-connected piece holding
+    /// its robot. Returns the part sizes.
+    fn assert_valid(floor: &Floor, robots: &[CellIndex], outcome: &DarpOutcome) -> Vec<usize> {
+        let n = robots.len() as u32;
+        assert_eq!(outcome.part_of_cell.len(), floor.len());
+        for (cell, &p) in outcome.part_of_cell.iter().enumerate() {
+            if floor.is_free(cell) {
+                assert!((1..=n).contains(&p), "free cell {cell} in part {p}");
+            } else {
+                assert_eq!(p, 0, "blocked cell {cell} in part {p}");
+            }
+        }
+        let mut sizes = Vec::new();
+        for (i, &robot) in robots.iter().enumerate() {
+            let p = i as u32 + 1;
+            assert_eq!(outcome.part_of_cell[robot], p, "robot {i} outside its part");
+            let (_, pieces) = floor.components_of(|c| outcome.part_of_cell[c] == p);
+            assert_eq!(pieces.len(), 1, "part {p} in {} pieces", pieces.len());
+            sizes.push(pieces[0]);
+        }
+        assert_eq!(sizes.iter().sum::<usize>(), floor.free_count());
+        sizes
+    }
+
+    #[test]
+    fn open_square_converges_within_tolerance() {
+        let floor = open(100, 100);
+        let robots = [floor.index(5, 5), floor.index(10, 90), floor.index(90, 50), floor.index(50, 52)];
+        let params = DarpParams::default();
+        let outcome = darp(&floor, &robots, &params).unwrap();
+        assert!(outcome.converged, "{outcome:?}");
+        assert_eq!(outcome.coarse_cells_per_side, 5);
+        let fair = 400.0 / 4.0;
+        for &count in &outcome.coarse_counts {
+            assert!((count as f64 - fair).abs() <= 1.0, "{:?}", outcome.coarse_counts);
+        }
+        assert!(outcome.iterations > 0);
+        let sizes = assert_valid(&floor, &robots, &outcome);
+        // On an open floor with whole coarse blocks, the floor parts are the coarse ones.
+        for (size, count) in sizes.iter().zip(&outcome.coarse_counts) {
+            assert_eq!(*size, count * 25);
+        }
+    }
+
+    #[test]
+    fn geodesic_metric_converges_on_rooms() {
+        let floor = rooms(125, 200, 40, 3, 20);
+        let robots = spread_robots(&floor, 5);
+        let params = DarpParams { metric: DarpMetric::Geodesic, ..DarpParams::default() };
+        let outcome = darp(&floor, &robots, &params).unwrap();
+        assert!(outcome.converged, "{outcome:?}");
+        let sizes = assert_valid(&floor, &robots, &outcome);
+        let fair = floor.free_count() as f64 / 5.0;
+        for size in sizes {
+            assert!((size as f64 - fair).abs() < 0.1 * fair, "part of {size} cells, fair share {fair}");
+        }
+    }
+
+    #[test]
+    fn euclidean_metric_on_rooms_gives_connected_parts() {
+        let floor = rooms(125, 200, 40, 3, 20);
+        for n in [4, 7] {
+            let robots = spread_robots(&floor, n);
+            let outcome = darp(&floor, &robots, &DarpParams::default()).unwrap();
+            assert_valid(&floor, &robots, &outcome);
+        }
+    }
+
+    #[test]
+    fn robots_sharing_a_coarse_cell_each_get_a_connected_part() {
+        let floor = rooms(60, 60, 30, 2, 10);
+        // Three robots within one 5x5 block, a fourth far away.
+        let robots = [floor.index(11, 11), floor.index(12, 12), floor.index(13, 11), floor.index(50, 50)];
+        let outcome = darp(&floor, &robots, &DarpParams::default()).unwrap();
+        assert_valid(&floor, &robots, &outcome);
+    }
+
+    #[test]
+    fn repair_hands_stray_pieces_to_the_longest_border() {
+        // Part 1 (robot at 0) has a stray cell at the far right, bordering part 2 on two sides
+        // and part 3 on one.
+        let floor = Floor::from_ascii(&["....", "....", "...."], 1.0).unwrap();
+        let mut part = vec![1, 1, 2, 1, 1, 2, 2, 2, 3, 3, 3, 3];
+        repair_connectivity(&floor, &mut part, &[0, 6, 8]);
+        assert_eq!(part, vec![1, 1, 2, 2, 1, 2, 2, 2, 3, 3, 3, 3]);
+    }
+
+    #[test]
+    fn distance_transform_is_exact() {
+        let floor = Floor::from_ascii(&[".....", ".....", "....."], 1.0).unwrap();
+        let cells: Vec<CellIndex> = (0..floor.len()).collect();
+        let d = euclidean_distances(&floor, &cells, |x| x == 0 || x == 14);
+        for (x, &got) in d.iter().enumerate() {
+            let (r, c) = floor.row_col(x);
+            let to = |(a, b): (usize, usize)| ((r as f64 - a as f64).powi(2) + (c as f64 - b as f64).powi(2)).sqrt();
+            assert!((got - to((0, 0)).min(to((2, 4)))).abs() < 1e-9, "cell {x}");
+        }
+    }
+
+    #[test]
+    fn same_seed_same_result() {
+        let floor = rooms(80, 120, 40, 3, 14);
+        let robots = spread_robots(&floor, 4);
+        let params = DarpParams { seed: 7, ..DarpParams::default() };
+        let a = darp(&floor, &robots, &params).unwrap();
+        let b = darp(&floor, &robots, &params).unwrap();
+        assert_eq!(a, b);
+    }
+
+    #[test]
+    fn one_robot_takes_everything() {
+        let floor = rooms(60, 60, 30, 2, 10);
+        let robots = spread_robots(&floor, 1);
+        let outcome = darp(&floor, &robots, &DarpParams::default()).unwrap();
+        assert!(outcome.converged);
+        assert_eq!(outcome.iterations, 0);
+        assert_valid(&floor, &robots, &outcome);
+    }
+
+    #[test]
+    fn bad_requests_are_named_errors() {
+        let floor = Floor::from_ascii(&["....#", ".....", "....."], 0.05).unwrap();
+        let params = DarpParams::default();
+        assert_eq!(darp(&floor, &[], &params), Err(PartitionError::ZeroRobots));
+        assert!(matches!(darp(&floor, &[4], &params), Err(PartitionError::InvalidParameter { name: "robots", .. })));
+        assert!(matches!(darp(&floor, &[99], &params), Err(PartitionError::InvalidParameter { name: "robots", .. })));
+        assert!(matches!(darp(&floor, &[1, 1], &params), Err(PartitionError::InvalidParameter { name: "robots", .. })));
+        // At 0.25 m the whole 3x5 floor is one coarse cell.
+        assert_eq!(darp(&floor, &[0, 1], &params), Err(PartitionError::TooManyRobots { robots: 2, free_cells: 1 }));
+        let bad_c = DarpParams { c: 1.0, ..DarpParams::default() };
+        assert!(matches!(darp(&floor, &[0], &bad_c), Err(PartitionError::InvalidParameter { name: "c", .. })));
+        let bad_cell = DarpParams { cell_m: 0.0, ..DarpParams::default() };
+        assert!(matches!(darp(&floor, &[0], &bad_cell), Err(PartitionError::InvalidParameter { name: "cell_m", .. })));
+        let split = Floor::from_ascii(&["..#..", "..#.."], 0.05).unwrap();
+        assert!(matches!(darp(&split, &[0], &params), Err(PartitionError::InvalidParameter { name: "floor", .. })));
+    }
+
+    #[test]
+    fn params_refuse_unknown_keys() {
+        use serde::de::value::{Error, MapDeserializer};
+        use serde::Deserialize;
+        let read = |entries: Vec<(&'static str, f64)>| DarpParams::deserialize(MapDeserializer::<_, Error>::new(entries.into_iter()));
+        let params = read(vec![("c", 0.2)]).unwrap();
+        assert_eq!(params, DarpParams { c: 0.2, ..DarpParams::default() });
+        assert!(read(vec![("gain", 0.2)]).is_err());
+    }
+
+    /// The measurement of the report: a 800 x 500 floor (40 m x 25 m at 0.05 m) with rooms and
+    /// 4 to 7 robots. Full size in release builds, a quarter of each side in the dev profile so
+    /// the default test run stays fast. Prints; asserts only validity.
+    #[test]
+    fn rooms_floor_measurement() {
+        let (height, width, room) = if cfg!(debug_assertions) { (125, 200, 40) } else { (500, 800, 100) };
+        let floor = rooms(height, width, room, 3, 20);
+        for metric in [DarpMetric::Euclidean, DarpMetric::Geodesic] {
+            for n in 4..=7 {
+                let robots = spread_robots(&floor, n);
+                let params = DarpParams { metric, ..DarpParams::default() };
+                let started = std::time::Instant::now();
+                let outcome = darp(&floor, &robots, &params).unwrap();
+                let elapsed = started.elapsed();
+                let sizes = assert_valid(&floor, &robots, &outcome);
+                let fair = floor.free_count() as f64 / n as f64;
+                let spread = sizes.iter().map(|&s| (s as f64 - fair).abs() / fair).fold(0.0, f64::max);
+                println!(
+                    "darp {height}x{width} {metric:?} n={n}: {} iterations, converged {}, {:.1} ms, coarse {:?}, \
+                     worst floor part off fair share by {:.1}%",
+                    outcome.iterations,
+                    outcome.converged,
+                    elapsed.as_secs_f64() * 1e3,
+                    outcome.coarse_counts,
+                    spread * 100.0
+                );
+            }
+        }
+    }
+}
