@@ -18,6 +18,7 @@
 pub mod assign;
 pub mod clearance;
 pub mod critical;
+pub mod darp;
 pub mod dispersion;
 pub mod floor;
 pub mod kh;
@@ -26,6 +27,7 @@ pub mod regions;
 pub mod score;
 pub mod segment;
 pub mod topology;
+pub mod pipeline;
 pub mod voronoi;
 
 pub use floor::{CellIndex, Floor};
