@@ -1,0 +1,433 @@
+//! The whole partitioning pipeline of thesis 6.6 (figure 6.6) and its two baselines as one
+//! stage machine: a host creates a [`Pipeline`], calls [`Pipeline::run_next_stage`] until it
+//! returns `None` (timing each stage if it likes: `coord` reads no clock), then takes the
+//! [`PartitionOutcome`].
+//!
+//! The three methods:
+//! - `mbcp`, the thesis's method: the robots gather at a compact start (the `n` free cells
+//!   nearest a start point), disperse (step 1), take Voronoi cells and auction what they cannot
+//!   reach (steps 2-4, which in the thesis is how the robots come to know the whole map); then
+//!   the merged map is segmented (steps 5-8), turned into the topological graph (step 9),
+//!   partitioned by the genetic algorithm (step 10) and the parts assigned to the robots where
+//!   they stand (step 11). The parts depend only on the map, `n` and the GA's seed, never on
+//!   where the robots started; only the assignment does.
+//! - `kh`, the KH baseline (Hungerford 2016; thesis 6.3): steps 2-4 only, from `n` random free
+//!   cells drawn from the seed, as the thesis ran it (100 random placements per case); its
+//!   parts are the robots' final territories.
+//! - `darp`, the DARP baseline (Kapoutsis 2017, from outside the thesis), from the same random
+//!   cells as `kh` for the same seed.
+//!
+//! Free space in several components: the largest is partitioned and the rest reported as
+//! unreachable. Parts are numbered 1..=n in row-major order of their first cell, so a label
+//! image does not depend on the internal numbering of a method.
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use super::darp::{darp, DarpParams};
+use super::dispersion::{compact_start, disperse, DispersionParams};
+use super::kh::kh;
+use super::mbcp::{partition_ga, GaParams};
+use super::clearance::Clearance;
+use super::critical::{critical_lines, critical_points};
+use super::regions::{boundaries, simple_regions, split_large_regions};
+use super::segment::SegmentParams;
+use super::voronoi::voronoi_graph;
+use super::topology::TopologicalGraph;
+use super::{assign, Boundary, BoundaryKind, CellIndex, Floor, PartitionError};
+
+/// A partitioning method.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Method {
+    /// The thesis's maximally balanced connected partitioning (6.6-6.7).
+    Mbcp,
+    /// The KH baseline: Voronoi cells and auctions only.
+    Kh,
+    /// The DARP baseline.
+    Darp,
+}
+
+impl Method {
+    /// Every method, in the order the sweep reports them.
+    pub const ALL: [Method; 3] = [Method::Mbcp, Method::Kh, Method::Darp];
+
+    /// The method's name on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Method::Mbcp => "mbcp",
+            Method::Kh => "kh",
+            Method::Darp => "darp",
+        }
+    }
+
+    /// The method called `name`, if any.
+    pub fn parse(name: &str) -> Option<Method> {
+        Method::ALL.into_iter().find(|m| m.name() == name)
+    }
+
+    /// The stages the method runs, in order.
+    pub fn stages(self) -> &'static [Stage] {
+        match self {
+            Method::Mbcp => &[
+                Stage::Dispersion,
+                Stage::Territories,
+                Stage::Clearance,
+                Stage::VoronoiGraph,
+                Stage::CriticalLines,
+                Stage::Regions,
+                Stage::Topology,
+                Stage::Balancing,
+                Stage::Assignment,
+            ],
+            Method::Kh => &[Stage::Territories],
+            Method::Darp => &[Stage::Darp],
+        }
+    }
+}
+
+/// One stage of the pipeline.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Stage {
+    /// Step 1: the potential-field dispersion from the compact start.
+    Dispersion,
+    /// Steps 2-4: Voronoi cells, reachable portions and auctions.
+    Territories,
+    /// Step 5, first half: the Euclidean distance transform (clearance and basis points).
+    Clearance,
+    /// Step 5: Thrun's Voronoi graph.
+    VoronoiGraph,
+    /// Steps 6-7 and the Cline rule of step 8: critical points and critical lines.
+    CriticalLines,
+    /// Step 8: simple regions, the splits of large regions, and their boundaries.
+    Regions,
+    /// Step 9: the topological graph.
+    Topology,
+    /// Step 10: the genetic algorithm.
+    Balancing,
+    /// Step 11: the Hungarian assignment.
+    Assignment,
+    /// The DARP baseline.
+    Darp,
+}
+
+impl Stage {
+    /// The stage's name in metrics.
+    pub fn name(self) -> &'static str {
+        match self {
+            Stage::Dispersion => "dispersion",
+            Stage::Territories => "territories",
+            Stage::Clearance => "clearance",
+            Stage::VoronoiGraph => "voronoi_graph",
+            Stage::CriticalLines => "critical_lines",
+            Stage::Regions => "regions",
+            Stage::Topology => "topology",
+            Stage::Balancing => "balancing",
+            Stage::Assignment => "assignment",
+            Stage::Darp => "darp",
+        }
+    }
+}
+
+/// The tunables of every stage.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct PipelineParams {
+    /// The compact start's point (mbcp); drawn from the seed when `None`.
+    pub start: Option<CellIndex>,
+    /// Step 1.
+    pub dispersion: DispersionParams,
+    /// Steps 5-8.
+    pub segment: SegmentParams,
+    /// Step 10.
+    pub ga: GaParams,
+    /// DARP.
+    pub darp: DarpParams,
+}
+
+/// What a method says about its own run, for metrics.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct MethodReport {
+    /// Dispersion steps until the robots came to rest (mbcp).
+    pub dispersion_steps: Option<usize>,
+    /// Auctions held (mbcp, kh).
+    pub auctions: Option<usize>,
+    /// Cells each robot walked while following boundaries (mbcp, kh).
+    pub walked_cells: Option<Vec<usize>>,
+    /// Simple regions cut by the critical lines, before step 8's splits (mbcp).
+    pub simple_regions: Option<usize>,
+    /// Regions after the splits: the topological graph's vertices (mbcp).
+    pub regions: Option<usize>,
+    /// Critical points kept (mbcp).
+    pub critical_points: Option<usize>,
+    /// Regions split by step 8 (mbcp).
+    pub splits: Option<usize>,
+    /// The GA's generations (mbcp).
+    pub generations: Option<usize>,
+    /// The topological graph's balancing factor as the GA reached it, on region weights (mbcp).
+    pub graph_balancing_factor: Option<f64>,
+    /// DARP's iterations and whether it met its tolerance (darp).
+    pub darp_iterations: Option<usize>,
+    /// See `darp_iterations`.
+    pub darp_converged: Option<bool>,
+}
+
+/// The result of a run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PartitionOutcome {
+    /// The method.
+    pub method: Method,
+    /// Part of each cell: 1..=parts for every cell of the partitioned component, 0 elsewhere.
+    pub parts: Vec<u32>,
+    /// Region of each cell, the same cells as `parts`: mbcp's simple regions; kh's auctioned
+    /// units (each robot's reachable portion and every portion it auctioned); darp's parts.
+    pub regions: Vec<u32>,
+    /// Cells per part (`part_cells[p - 1]`).
+    pub part_cells: Vec<usize>,
+    /// The robot (index into the team) each part is assigned to.
+    pub part_robot: Vec<usize>,
+    /// The regions of each part, ascending.
+    pub part_regions: Vec<Vec<u32>>,
+    /// Cells per region.
+    pub region_cells: Vec<usize>,
+    /// The boundaries between regions (the topological graph's edges, for mbcp).
+    pub boundaries: Vec<Boundary>,
+    /// Doors (critical lines) whose two regions are in different parts (mbcp).
+    pub doors_cut: Option<usize>,
+    /// Where each robot started.
+    pub start_cells: Vec<CellIndex>,
+    /// Where each robot is when the parts are assigned.
+    pub robot_cells: Vec<CellIndex>,
+    /// Free cells outside the partitioned component.
+    pub unreachable_cells: usize,
+    /// The method's own figures.
+    pub report: MethodReport,
+}
+
+/// The stage machine: see the module doc.
+#[derive(Debug)]
+pub struct Pipeline {
+    floor: Floor,
+    unreachable_cells: usize,
+    method: Method,
+    robots: usize,
+    seed: u64,
+    params: PipelineParams,
+    next: usize,
+    start_cells: Vec<CellIndex>,
+    robot_cells: Vec<CellIndex>,
+    /// Labels of each cell per robot index + 1 (territories, DARP parts, or GA parts).
+    owner: Vec<u32>,
+    regions: Vec<u32>,
+    boundaries: Vec<Boundary>,
+    clearance: Option<Clearance>,
+    voronoi_graph: Vec<CellIndex>,
+    critical_lines: Vec<Vec<CellIndex>>,
+    region_areas: Vec<usize>,
+    graph: Option<TopologicalGraph>,
+    part_of_region: Vec<usize>,
+    part_robot: Vec<usize>,
+    report: MethodReport,
+}
+
+impl Pipeline {
+    /// Prepares a run of `method` for `robots` robots on the largest free component of
+    /// `map`. Fails with a named error for zero robots, a map with no free cell or more robots
+    /// than free cells in that component.
+    pub fn new(map: &Floor, method: Method, robots: usize, seed: u64, params: PipelineParams) -> Result<Pipeline, PartitionError> {
+        if robots == 0 {
+            return Err(PartitionError::ZeroRobots);
+        }
+        let (floor, unreachable_cells) = map.largest_component()?;
+        let free_cells = floor.free_count();
+        if robots > free_cells {
+            return Err(PartitionError::TooManyRobots { robots, free_cells });
+        }
+        let start_cells = match method {
+            Method::Mbcp => compact_start(&floor, robots, params.start, seed)?,
+            Method::Kh | Method::Darp => random_cells(&floor, robots, seed),
+        };
+        Ok(Pipeline {
+            robot_cells: start_cells.clone(),
+            start_cells,
+            floor,
+            unreachable_cells,
+            method,
+            robots,
+            seed,
+            params,
+            next: 0,
+            owner: Vec::new(),
+            regions: Vec::new(),
+            boundaries: Vec::new(),
+            clearance: None,
+            voronoi_graph: Vec::new(),
+            critical_lines: Vec::new(),
+            region_areas: Vec::new(),
+            graph: None,
+            part_of_region: Vec::new(),
+            part_robot: Vec::new(),
+            report: MethodReport::default(),
+        })
+    }
+
+    /// The partitioned component (the map with every other free cell blocked).
+    pub fn floor(&self) -> &Floor {
+        &self.floor
+    }
+
+    /// Runs the next stage and returns it, or `None` when every stage has run.
+    pub fn run_next_stage(&mut self) -> Result<Option<Stage>, PartitionError> {
+        let Some(&stage) = self.method.stages().get(self.next) else { return Ok(None) };
+        self.next += 1;
+        match stage {
+            Stage::Dispersion => {
+                let dispersion = disperse(&self.floor, &self.start_cells, &self.params.dispersion)?;
+                self.report.dispersion_steps = Some(dispersion.steps);
+                self.robot_cells = dispersion.cells;
+            }
+            Stage::Territories => {
+                let outcome = kh(&self.floor, &self.robot_cells, &[])?;
+                self.report.auctions = Some(outcome.auctions.len());
+                self.report.walked_cells = Some(outcome.walked_cells.clone());
+                self.owner = outcome.territory;
+                if self.method == Method::Kh {
+                    // KH's regions are the units it deals in: the pieces of each robot's
+                    // Voronoi cell that walls cut apart (its reachable piece and each portion).
+                    self.regions = self.floor.components_by_key(&outcome.voronoi).0;
+                    self.part_robot = (0..self.robots).collect();
+                }
+            }
+            Stage::Clearance => {
+                self.params.segment.validate()?;
+                self.clearance = Some(Clearance::compute(&self.floor));
+            }
+            Stage::VoronoiGraph => {
+                let clearance = self.clearance.as_ref().ok_or(PartitionError::StageOrder("voronoi graph before clearance"))?;
+                self.voronoi_graph = voronoi_graph(&self.floor, clearance);
+            }
+            Stage::CriticalLines => {
+                let clearance = self.clearance.as_ref().ok_or(PartitionError::StageOrder("critical lines before clearance"))?;
+                let critical = self.params.segment.critical_params(&self.floor);
+                let (_, kept) = critical_points(&self.floor, clearance, &self.voronoi_graph, &critical);
+                self.report.critical_points = Some(kept.len());
+                self.critical_lines = critical_lines(&self.floor, clearance, &kept).into_iter().map(|l| l.cells).collect();
+            }
+            Stage::Regions => {
+                let simple = simple_regions(&self.floor, &self.critical_lines, self.params.segment.min_region_cells(&self.floor));
+                self.report.simple_regions = Some(simple.count());
+                let (regions, splits) = split_large_regions(&self.floor, &simple, self.robots, self.params.segment.max_splits);
+                self.report.splits = Some(splits);
+                self.report.regions = Some(regions.count());
+                self.boundaries = boundaries(&self.floor, &regions.labels, &simple.labels);
+                self.regions = regions.labels;
+                self.region_areas = regions.areas;
+            }
+            Stage::Topology => {
+                if self.region_areas.is_empty() {
+                    return Err(PartitionError::StageOrder("topology before regions"));
+                }
+                self.graph = Some(TopologicalGraph::new(&self.region_areas, &self.boundaries)?);
+            }
+            Stage::Balancing => {
+                let graph = self.graph.as_ref().ok_or(PartitionError::StageOrder("balancing before topology"))?;
+                let partition = partition_ga(graph, self.robots, &self.params.ga, self.seed)?;
+                self.report.generations = Some(partition.generations_run);
+                self.report.graph_balancing_factor = Some(partition.balancing_factor);
+                self.part_of_region = partition.part_of;
+                self.owner = self.regions.iter().map(|&r| if r == 0 { 0 } else { self.part_of_region[r as usize - 1] as u32 + 1 }).collect();
+            }
+            Stage::Assignment => {
+                self.part_robot = assign::assign_parts(&self.floor, &self.owner, &self.robot_cells)?;
+            }
+            Stage::Darp => {
+                let outcome = darp(&self.floor, &self.robot_cells, &self.params.darp)?;
+                self.report.darp_iterations = Some(outcome.iterations);
+                self.report.darp_converged = Some(outcome.converged);
+                self.owner = outcome.part_of_cell;
+                self.regions = self.owner.clone();
+                self.part_robot = (0..self.robots).collect();
+            }
+        }
+        Ok(Some(stage))
+    }
+
+    /// The outcome, once every stage has run: parts renumbered 1..=n in row-major order of
+    /// their first cell, with their robots, regions and areas.
+    pub fn finish(self) -> Result<PartitionOutcome, PartitionError> {
+        if self.next < self.method.stages().len() {
+            return Err(PartitionError::StageOrder("finish before the last stage"));
+        }
+        // `owner` numbers parts by the method's own index + 1 (a robot for kh and darp, a GA part
+        // for mbcp); `part_robot` maps that index to a robot.
+        let mut renumber = vec![0u32; self.owner.iter().copied().max().unwrap_or(0) as usize + 1];
+        let mut next = 0u32;
+        for &o in &self.owner {
+            if o > 0 && renumber[o as usize] == 0 {
+                next += 1;
+                renumber[o as usize] = next;
+            }
+        }
+        let parts: Vec<u32> = self.owner.iter().map(|&o| renumber[o as usize]).collect();
+        let count = next as usize;
+        let mut part_cells = vec![0usize; count];
+        let mut part_robot = vec![0usize; count];
+        for (old, &new) in renumber.iter().enumerate().skip(1) {
+            if new > 0 {
+                part_robot[new as usize - 1] = self.part_robot.get(old - 1).copied().unwrap_or(old - 1);
+            }
+        }
+        let region_count = self.regions.iter().copied().max().unwrap_or(0) as usize;
+        let mut region_cells = vec![0usize; region_count];
+        let mut part_regions = vec![Vec::new(); count];
+        for (i, &p) in parts.iter().enumerate() {
+            if p > 0 {
+                part_cells[p as usize - 1] += 1;
+                let r = self.regions[i];
+                if r > 0 {
+                    region_cells[r as usize - 1] += 1;
+                    part_regions[p as usize - 1].push(r);
+                }
+            }
+        }
+        for list in &mut part_regions {
+            list.sort_unstable();
+            list.dedup();
+        }
+        let doors_cut = (self.method == Method::Mbcp).then(|| {
+            self.boundaries
+                .iter()
+                .filter(|b| b.kind == BoundaryKind::CriticalLine && self.part_of_region[b.a as usize - 1] != self.part_of_region[b.b as usize - 1])
+                .count()
+        });
+        Ok(PartitionOutcome {
+            method: self.method,
+            parts,
+            regions: self.regions,
+            part_cells,
+            part_robot,
+            part_regions,
+            region_cells,
+            boundaries: self.boundaries,
+            doors_cut,
+            start_cells: self.start_cells,
+            robot_cells: self.robot_cells,
+            unreachable_cells: self.unreachable_cells,
+            report: self.report,
+        })
+    }
+}
+
+/// `n` distinct free cells drawn uniformly from the seed (KH's and DARP's random placements).
+fn random_cells(floor: &Floor, n: usize, seed: u64) -> Vec<CellIndex> {
+    let mut free: Vec<CellIndex> = (0..floor.len()).filter(|&i| floor.is_free(i)).collect();
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    // A partial Fisher-Yates shuffle: the first `n` entries become a uniform draw without
+    // replacement (the caller has checked that `n` does not exceed the free cells).
+    for i in 0..n.min(free.len()) {
+        let j = rng.random_range(i..free.len());
+        free.swap(i, j);
+    }
+    free.truncate(n);
+    free
+}
