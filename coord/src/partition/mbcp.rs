@@ -79,9 +79,11 @@ use super::{BoundaryKind, PartitionError};
 const UNASSIGNED: usize = usize::MAX;
 
 /// Parameters of [`partition_ga`]. The thesis gives none (it cites Cincotti et al. 2002); the
-/// defaults are small because the local search does most of the work: on graphs of up to a few
-/// hundred regions they reach the optimum of every small test graph (see the tests) in well under
-/// a second.
+/// defaults are small because the local search does most of the work. Measured with them (release
+/// build, on a shared machine): a 100-region graph with 260 edges split for 7 robots takes about
+/// 0.13 s; on random graphs of up to 32 regions the heaviest part matched the exact optimum in all
+/// but a few dense cases (within 1.3%), while the number of doors cut, a tie-break, was often one
+/// to a few doors above the optimum on graphs of more than 20 regions.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct GaParams {
@@ -808,7 +810,9 @@ fn local_search(graph: &TopologicalGraph, n: usize, part_of: &mut [usize], scrat
 /// vertices containing the lowest unassigned one, so every partition is met exactly once. It
 /// prunes on the heaviest part so far, an equal share of what is left, the doors and splits
 /// already certain to be cut, and on a remainder with more components than parts left. Cost
-/// grows with the number of connected vertex sets, so keep `limit` near 20.
+/// grows with the number of connected vertex sets: measured in a release build on random sparse
+/// graphs, up to 20 vertices take at most about 0.1 s, 24 vertices 0.15 s, 28 vertices up to 3 s
+/// and 32 vertices up to minutes, so keep `limit` near 20-24.
 pub fn exact_partition(graph: &TopologicalGraph, n: usize, limit: usize) -> Option<GraphPartition> {
     let m = graph.vertex_count();
     if m > limit.min(64) || check_request(graph, n).is_err() {
