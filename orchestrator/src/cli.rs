@@ -90,6 +90,9 @@ fn execute(cli: Cli) -> anyhow::Result<ExitCode> {
         // The demo's own fault: robot 2 dies a third of the way through the office map.
         flags.kills.push("2@150".into());
     }
+    if flags.mission.as_deref().or(file.mission.as_deref()) == Some("partition") {
+        return crate::partition::execute(live, file, &base_dir, &flags, if live { "runs/latest" } else { "runs/simulated" });
+    }
     if flags.mission.as_deref().or(file.mission.as_deref()) == Some("formation") {
         return crate::formation::execute(live, file, &flags, if live { "runs/latest" } else { "runs/simulated" });
     }
@@ -132,8 +135,10 @@ fn sweep(experiment: Option<&Path>, flags: &crate::sweep::run::SweepFlags) -> an
         }
         None => None,
     };
-    if run::mission(file.as_ref().map(|(_, f)| f), flags)? == run::Mission::Formation {
-        return formation_sweep(file, flags);
+    match run::mission(file.as_ref().map(|(_, f)| f), flags)? {
+        run::Mission::Formation => return formation_sweep(file, flags),
+        run::Mission::Partition => return partition_sweep(file, flags),
+        run::Mission::Coverage => {}
     }
     let experiment = run::resolve(file, flags)?;
     let runs = experiment.maps.len() * experiment.algorithms.len() * experiment.robots.len() * experiment.seeds as usize;
@@ -186,6 +191,30 @@ fn formation_sweep(
     }
     if outcome.problems.len() > 20 {
         eprintln!("  ... and {} more (all in {})", outcome.problems.len() - 20, experiment.out.join("problems.txt").display());
+    }
+    Ok(ExitCode::FAILURE)
+}
+
+fn partition_sweep(
+    file: Option<(&Path, crate::sweep::run::ExperimentFile)>,
+    flags: &crate::sweep::run::SweepFlags,
+) -> anyhow::Result<ExitCode> {
+    use crate::sweep::partition;
+    let experiment = partition::resolve(file, flags)?;
+    let started = std::time::Instant::now();
+    let outcome = partition::run(&experiment)?;
+    println!(
+        "{} runs in {:.1} s; wrote runs.csv, report.md and summary.json in {}",
+        outcome.rows.len(),
+        started.elapsed().as_secs_f64(),
+        experiment.out.display()
+    );
+    if outcome.problems.is_empty() {
+        return Ok(ExitCode::SUCCESS);
+    }
+    eprintln!("orchestrator: {} runs failed:", outcome.problems.len());
+    for problem in outcome.problems.iter().take(20) {
+        eprintln!("  {problem}");
     }
     Ok(ExitCode::FAILURE)
 }

@@ -43,7 +43,8 @@ pub enum ConfigError {
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ConfigFile {
-    /// `coverage` (the default) or `formation` (thesis chapter 3; its keys are in `[formation]`).
+    /// `coverage` (the default), `formation` (thesis chapter 3; its keys are in `[formation]`) or
+    /// `partition` (chapter 6; its keys are in `[partition]`).
     pub mission: Option<String>,
     /// `yamauchi`, `burgard`, `puig`, `cac`, `bsa`, `bsa-cm`, `bsa-cmi` or `fast`.
     pub algorithm: Option<String>,
@@ -82,6 +83,8 @@ pub struct ConfigFile {
     pub nodes: Option<Vec<NodeFile>>,
     /// `[formation]`: the formation mission's settings (see `formation::config`).
     pub formation: Option<crate::formation::config::FormationFile>,
+    /// `[partition]`: the partition mission's settings (see `partition::config`).
+    pub partition: Option<crate::partition::config::PartitionFile>,
 }
 
 /// `[timing]`: thesis 5.9.2's components of τ1 and τ2, and the host's pacing.
@@ -135,7 +138,7 @@ pub struct NodeFile {
 /// Flags that override the file (see the CLI).
 #[derive(Debug, Clone, Default, clap::Args)]
 pub struct Overrides {
-    /// Mission: `coverage` (the default) or `formation`.
+    /// Mission: `coverage` (the default), `formation` or `partition`.
     #[arg(long)]
     pub mission: Option<String>,
     /// Algorithm: yamauchi, burgard, puig, cac, bsa, bsa-cm, bsa-cmi or fast (coverage); state,
@@ -289,10 +292,11 @@ pub fn parse_kill(text: &str) -> Result<Kill, ConfigError> {
 pub fn resolve(file: ConfigFile, flags: &Overrides, base_dir: &Path, default_out: &str) -> Result<Resolved, ConfigError> {
     let mission = flags.mission.clone().or(file.mission).unwrap_or_else(|| "coverage".into());
     if mission != "coverage" {
-        return Err(ConfigError::Invalid(format!("unknown mission {mission:?}: expected coverage or formation")));
+        return Err(ConfigError::Invalid(format!("unknown mission {mission:?}: expected coverage, formation or partition")));
     }
     let formation_only = [
         ("[formation]", file.formation.is_some()),
+        ("[partition]", file.partition.is_some()),
         ("--activation-probability", flags.activation_probability.is_some()),
         ("--placement", flags.placement.is_some()),
         ("--diameter", flags.diameter.is_some()),

@@ -11,6 +11,7 @@ pub mod formation;
 pub mod live;
 pub mod maps;
 pub mod metrics;
+pub mod partition;
 pub mod simulate;
 pub mod sweep;
 

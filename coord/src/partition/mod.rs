@@ -23,11 +23,11 @@ pub mod dispersion;
 pub mod floor;
 pub mod kh;
 pub mod mbcp;
+pub mod pipeline;
 pub mod regions;
 pub mod score;
 pub mod segment;
 pub mod topology;
-pub mod pipeline;
 pub mod voronoi;
 
 pub use floor::{CellIndex, Floor};

@@ -25,16 +25,16 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
+use super::clearance::Clearance;
+use super::critical::{critical_lines, critical_points};
 use super::darp::{darp, DarpParams};
 use super::dispersion::{compact_start, disperse, DispersionParams};
 use super::kh::kh;
 use super::mbcp::{partition_ga, GaParams};
-use super::clearance::Clearance;
-use super::critical::{critical_lines, critical_points};
 use super::regions::{boundaries, simple_regions, split_large_regions};
 use super::segment::SegmentParams;
-use super::voronoi::voronoi_graph;
 use super::topology::TopologicalGraph;
+use super::voronoi::voronoi_graph;
 use super::{assign, Boundary, BoundaryKind, CellIndex, Floor, PartitionError};
 
 /// A partitioning method.
@@ -335,7 +335,8 @@ impl Pipeline {
                 self.report.generations = Some(partition.generations_run);
                 self.report.graph_balancing_factor = Some(partition.balancing_factor);
                 self.part_of_region = partition.part_of;
-                self.owner = self.regions.iter().map(|&r| if r == 0 { 0 } else { self.part_of_region[r as usize - 1] as u32 + 1 }).collect();
+                self.owner =
+                    self.regions.iter().map(|&r| if r == 0 { 0 } else { self.part_of_region[r as usize - 1] as u32 + 1 }).collect();
             }
             Stage::Assignment => {
                 self.part_robot = assign::assign_parts(&self.floor, &self.owner, &self.robot_cells)?;
@@ -397,7 +398,9 @@ impl Pipeline {
         let doors_cut = (self.method == Method::Mbcp).then(|| {
             self.boundaries
                 .iter()
-                .filter(|b| b.kind == BoundaryKind::CriticalLine && self.part_of_region[b.a as usize - 1] != self.part_of_region[b.b as usize - 1])
+                .filter(|b| {
+                    b.kind == BoundaryKind::CriticalLine && self.part_of_region[b.a as usize - 1] != self.part_of_region[b.b as usize - 1]
+                })
                 .count()
         });
         Ok(PartitionOutcome {

@@ -188,7 +188,7 @@ pub fn rooms_cut(parts: &[u32], rooms: &[u32]) -> Result<usize, PartitionError> 
 }
 
 /// How well a segmentation matches the ground-truth rooms (see the module docs).
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct SegmentationScores {
     /// Average over rooms of the share of the room held by its most-overlapping segment (the
     /// evaluator's `recall_micro`). Lowered by oversegmentation.

@@ -17,7 +17,7 @@ use super::{Boundary, CellIndex, Floor, PartitionError};
 
 /// Every tunable of steps 5-8, in metres where it is a length, so one config fits every cell
 /// size. Unknown keys are refused; missing keys take the defaults below.
-#[derive(Debug, Clone, PartialEq, serde::Deserialize)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct SegmentParams {
     /// How far along the Voronoi graph a critical point must be the clearance minimum, in metres

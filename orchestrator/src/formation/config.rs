@@ -105,6 +105,7 @@ pub fn resolve(file: ConfigFile, flags: &Overrides, default_out: &str) -> Result
         ("faults", file.faults.is_some()),
         ("params", file.params.is_some()),
         ("nodes", file.nodes.is_some()),
+        ("[partition]", file.partition.is_some()),
     ];
     if let Some((key, _)) = coverage_only.iter().find(|(_, set)| *set) {
         return Err(ConfigError::Invalid(format!("{key} is a coverage setting; the formation mission does not use it")));

@@ -78,7 +78,7 @@ pub struct TeamFile {
 /// `orchestrator sweep`'s flags.
 #[derive(Debug, Clone, Default, clap::Args)]
 pub struct SweepFlags {
-    /// `coverage` (default) or `formation`.
+    /// `coverage` (default), `formation` or `partition`.
     #[arg(long)]
     pub mission: Option<String>,
     /// Maps: shipped names or file paths, comma-separated.
@@ -123,6 +123,8 @@ pub enum Mission {
     Coverage,
     /// Uniform circle formation (chapter 3): [`super::formation`].
     Formation,
+    /// Balanced partitioning (chapter 6): [`super::partition`].
+    Partition,
 }
 
 /// The mission of a sweep: the flag, else the experiment's `mission` key, else coverage.
@@ -130,7 +132,8 @@ pub fn mission(file: Option<&ExperimentFile>, flags: &SweepFlags) -> anyhow::Res
     match flags.mission.as_deref().or(file.and_then(|f| f.mission.as_deref())) {
         None | Some("coverage") => Ok(Mission::Coverage),
         Some("formation") => Ok(Mission::Formation),
-        Some(other) => bail!("mission {other:?}: expected \"coverage\" or \"formation\""),
+        Some("partition") => Ok(Mission::Partition),
+        Some(other) => bail!("mission {other:?}: expected \"coverage\", \"formation\" or \"partition\""),
     }
 }
 

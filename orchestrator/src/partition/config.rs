@@ -1,0 +1,146 @@
+//! The partition mission's settings (thesis chapter 6): the `[partition]` keys of the config
+//! file, the flags that apply to it, and the resolved settings a run uses (written back as
+//! `config.resolved.toml`).
+//!
+//! The rules are the other missions': every setting has a default, the file is optional, flags
+//! override it, unknown keys are errors, and keys that belong to another mission are errors
+//! naming the key.
+
+use std::path::{Path, PathBuf};
+
+use coord::partition::darp::DarpParams;
+use coord::partition::dispersion::DispersionParams;
+use coord::partition::mbcp::GaParams;
+use coord::partition::pipeline::Method;
+use coord::partition::segment::SegmentParams;
+use serde::{Deserialize, Serialize};
+
+use crate::config::{ConfigError, ConfigFile, Overrides};
+
+/// `[partition]`: every key optional.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PartitionFile {
+    /// The point `[row, col]` the compact start of the proposed method gathers around (its `n`
+    /// free cells nearest to it); drawn from the seed when absent.
+    pub start: Option<[usize; 2]>,
+    /// Metres per cell of a Moving AI `.map` (which has no scale of its own; default 1). A ROS
+    /// map is read at its own resolution and refuses this key.
+    pub cell_m: Option<f64>,
+    /// A ground-truth room image (`*_gt_segmentation.png`, the ipa_room_segmentation
+    /// convention) for `rooms_cut` and the segmentation scores; default: the map's
+    /// `<stem>_gt_segmentation.png` beside it, when there is one.
+    pub ground_truth: Option<PathBuf>,
+    /// `[partition.dispersion]`: step 1's potential field.
+    pub dispersion: Option<DispersionParams>,
+    /// `[partition.segment]`: steps 5-8.
+    pub segment: Option<SegmentParams>,
+    /// `[partition.ga]`: step 10's genetic algorithm.
+    pub ga: Option<GaParams>,
+    /// `[partition.darp]`: the DARP baseline.
+    pub darp: Option<DarpParams>,
+}
+
+/// Every setting of a partition run, as used.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PartitionResolved {
+    /// The project version and commit that ran.
+    pub version: String,
+    /// Always `partition`.
+    pub mission: String,
+    /// `mbcp` (the thesis's method), `kh` or `darp`.
+    pub algorithm: Method,
+    /// The map as given (a shipped plan's name or a path).
+    pub map: String,
+    /// Team size.
+    pub robots: u16,
+    /// Draws the compact start (mbcp) or the random positions (kh, darp), and seeds the GA.
+    pub seed: u64,
+    /// See [`PartitionFile::start`].
+    pub start: Option<[usize; 2]>,
+    /// See [`PartitionFile::cell_m`].
+    pub cell_m: Option<f64>,
+    /// The ground-truth room image used, if any.
+    pub ground_truth: Option<PathBuf>,
+    /// Step 1.
+    pub dispersion: DispersionParams,
+    /// Steps 5-8.
+    pub segment: SegmentParams,
+    /// Step 10.
+    pub ga: GaParams,
+    /// DARP.
+    pub darp: DarpParams,
+    /// Output directory.
+    pub out: PathBuf,
+}
+
+/// The shipped floor plans of chapter 6 (drawn to the thesis's descriptions; see
+/// configs/maps/partition/README.md), by name.
+pub const SHIPPED_PLANS: [&str; 3] = ["hospital", "office", "banquet_hall"];
+
+/// The folder the shipped plans live in: beside this crate in the repository.
+pub fn shipped_plan_dir() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/maps/partition")
+}
+
+/// Merges file and flags into the settings of a partition run. `base_dir` resolves relative
+/// paths in the file.
+pub fn resolve(file: ConfigFile, flags: &Overrides, base_dir: &Path, default_out: &str) -> Result<PartitionResolved, ConfigError> {
+    let other_missions = [
+        ("cell_size (use [partition] cell_m for a .map)", file.cell_size.is_some() || flags.cell_size.is_some()),
+        ("starts", file.starts.is_some()),
+        ("preferred_direction", file.preferred_direction.is_some()),
+        ("max_iterations", file.max_iterations.is_some() || flags.max_iterations.is_some()),
+        ("timing", file.timing.is_some() || flags.move_ms.is_some()),
+        ("faults", file.faults.is_some() || !flags.kills.is_empty()),
+        ("params", file.params.is_some()),
+        ("nodes", file.nodes.is_some()),
+        ("[formation]", file.formation.is_some()),
+        ("--activation-probability", flags.activation_probability.is_some()),
+        ("--placement", flags.placement.is_some()),
+        ("--diameter", flags.diameter.is_some()),
+        ("--speedup", flags.speedup.is_some()),
+        ("--max-activations", flags.max_activations.is_some()),
+    ];
+    if let Some((key, _)) = other_missions.iter().find(|(_, set)| *set) {
+        return Err(ConfigError::Invalid(format!("{key} is not a partition setting")));
+    }
+    let partition = file.partition.unwrap_or_default();
+    let algorithm_name = flags.algorithm.clone().or(file.algorithm).unwrap_or_else(|| "mbcp".into());
+    let algorithm = Method::parse(&algorithm_name).ok_or_else(|| {
+        let known: Vec<&str> = Method::ALL.iter().map(|m| m.name()).collect();
+        ConfigError::Invalid(format!("unknown partition algorithm {algorithm_name:?}: expected one of {}", known.join(", ")))
+    })?;
+    let map = match (&flags.map, file.map) {
+        (Some(flag), _) => flag.clone(),
+        (None, Some(from_file)) if SHIPPED_PLANS.contains(&from_file.as_str()) => from_file,
+        (None, Some(from_file)) => base_dir.join(from_file).display().to_string(),
+        (None, None) => "office".into(),
+    };
+    let robots = flags.robots.or(file.robots).unwrap_or(5);
+    if robots == 0 {
+        return Err(ConfigError::Invalid("robots must be at least 1".into()));
+    }
+    if let Some(cell_m) = partition.cell_m {
+        if !(cell_m.is_finite() && cell_m > 0.0) {
+            return Err(ConfigError::Invalid(format!("[partition] cell_m must be a positive number of metres, got {cell_m}")));
+        }
+    }
+    let ground_truth = partition.ground_truth.map(|p| base_dir.join(p));
+    Ok(PartitionResolved {
+        version: crate::version(),
+        mission: "partition".into(),
+        algorithm,
+        map,
+        robots,
+        seed: flags.seed.or(file.seed).unwrap_or(1),
+        start: partition.start,
+        cell_m: partition.cell_m,
+        ground_truth,
+        dispersion: partition.dispersion.unwrap_or_default(),
+        segment: partition.segment.unwrap_or_default(),
+        ga: partition.ga.unwrap_or_default(),
+        darp: partition.darp.unwrap_or_default(),
+        out: flags.out.clone().or(file.out).unwrap_or_else(|| PathBuf::from(default_out)),
+    })
+}

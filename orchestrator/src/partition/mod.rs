@@ -1,0 +1,209 @@
+//! The partition mission (thesis chapter 6) in the orchestrator: its settings ([`config`]), its
+//! metrics ([`metrics`]) and pictures ([`render`]), and the run: the floor plan is loaded, the
+//! IO-free pipeline of `coord::partition::pipeline` is pumped one stage at a time (each stage
+//! timed here, since `coord` reads no clock), and the artifacts are written.
+//!
+//! Only the simulated host exists for this mission so far: `run --mission partition` is refused
+//! with a clear error rather than silently simulated (steps 1-4 as robot-node processes are
+//! still to be built).
+
+pub mod config;
+pub mod metrics;
+pub mod render;
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::Instant;
+
+use anyhow::Context;
+use coord::partition::pipeline::{PartitionOutcome, Pipeline, PipelineParams};
+use coord::partition::score::{rooms_cut, segmentation_scores, BalanceStats};
+use coord::partition::Floor;
+use world::terrain::load_room_labels;
+use world::Terrain;
+
+use crate::config::{ConfigFile, Overrides};
+use config::PartitionResolved;
+use metrics::{PartMetrics, PartitionMetrics, StageTime};
+
+/// `orchestrator run|simulate --mission partition`: resolves, runs, writes the artifacts and
+/// returns the exit code (0 on success).
+pub fn execute(live: bool, file: ConfigFile, base_dir: &Path, flags: &Overrides, default_out: &str) -> anyhow::Result<ExitCode> {
+    if live {
+        anyhow::bail!(
+            "the partition mission has no live host yet (its robots' steps 1-4 as robot-node processes are not built); use `orchestrator simulate --mission partition`"
+        );
+    }
+    let resolved = config::resolve(file, flags, base_dir, default_out)?;
+    let (floor, ground_truth) = load_plan(&resolved)?;
+    let resolved = PartitionResolved { ground_truth: ground_truth.clone(), ..resolved };
+    std::fs::create_dir_all(&resolved.out).with_context(|| format!("creating {}", resolved.out.display()))?;
+    write_resolved(&resolved.out, &resolved)?;
+    if !flags.json {
+        println!(
+            "simulating {} partitioning of {} ({}x{} cells at {} m) among {} robots, seed {}",
+            resolved.algorithm.name(),
+            resolved.map,
+            floor.width(),
+            floor.height(),
+            floor.cell_m(),
+            resolved.robots,
+            resolved.seed
+        );
+    }
+    let (outcome, metrics) = simulate(&resolved, &floor, ground_truth.as_deref())?;
+    write_artifacts(&resolved.out, &floor, &outcome, &metrics)?;
+    if flags.json {
+        println!("{}", serde_json::to_string(&metrics).context("serialising metrics")?);
+    } else {
+        println!("{}", metrics::summary(&metrics, &resolved.out));
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Loads the floor plan at its own resolution (a ROS map) or at `cell_m` metres per cell (a
+/// Moving AI map), and finds its ground-truth room image: the configured one, or
+/// `<stem>_gt_segmentation.png` beside a ROS map when it exists.
+pub fn load_plan(resolved: &PartitionResolved) -> anyhow::Result<(Floor, Option<PathBuf>)> {
+    let path = if config::SHIPPED_PLANS.contains(&resolved.map.as_str()) {
+        config::shipped_plan_dir().join(format!("{}.yaml", resolved.map))
+    } else {
+        PathBuf::from(&resolved.map)
+    };
+    let (terrain, cell_m, beside) = if is_ros_yaml(&path) {
+        if resolved.cell_m.is_some() {
+            anyhow::bail!("[partition] cell_m is for Moving AI maps; the ROS map {} has its own resolution", path.display());
+        }
+        let map = world::terrain::RosMap::load(&path).with_context(|| format!("loading map {}", resolved.map))?;
+        let terrain = map.to_terrain(1).with_context(|| format!("loading map {}", resolved.map))?;
+        let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+        let beside = path.with_file_name(format!("{stem}_gt_segmentation.png"));
+        (terrain, map.yaml().resolution, beside.exists().then_some(beside))
+    } else {
+        let terrain = crate::maps::load(&resolved.map, None).with_context(|| format!("loading map {}", resolved.map))?;
+        (terrain, resolved.cell_m.unwrap_or(1.0), None)
+    };
+    Ok((floor_of(&terrain, cell_m)?, resolved.ground_truth.clone().or(beside)))
+}
+
+fn is_ros_yaml(path: &Path) -> bool {
+    matches!(path.extension().and_then(|e| e.to_str()), Some("yaml" | "yml"))
+}
+
+/// The terrain as a partition floor.
+pub fn floor_of(terrain: &Terrain, cell_m: f64) -> anyhow::Result<Floor> {
+    let size = terrain.size();
+    let (h, w) = (usize::from(size.height), usize::from(size.width));
+    let free = (0..h * w).map(|i| terrain.is_free(coord::Cell::new((i / w) as u16, (i % w) as u16))).collect();
+    Ok(Floor::new(h, w, free, cell_m)?)
+}
+
+/// Runs the pipeline on `floor`, timing each stage, and computes the metrics. Sweeps call this
+/// once per run.
+pub fn simulate(
+    resolved: &PartitionResolved,
+    floor: &Floor,
+    ground_truth: Option<&Path>,
+) -> anyhow::Result<(PartitionOutcome, PartitionMetrics)> {
+    let params = PipelineParams {
+        start: resolved.start.map(|[r, c]| floor.index(r.min(floor.height() - 1), c.min(floor.width() - 1))),
+        dispersion: resolved.dispersion.clone(),
+        segment: resolved.segment.clone(),
+        ga: resolved.ga.clone(),
+        darp: resolved.darp.clone(),
+    };
+    let started = Instant::now();
+    let mut pipeline = Pipeline::new(floor, resolved.algorithm, usize::from(resolved.robots), resolved.seed, params)?;
+    let mut stage_ms = Vec::new();
+    loop {
+        let before = Instant::now();
+        let Some(stage) = pipeline.run_next_stage()? else { break };
+        stage_ms.push(StageTime { stage: stage.name().into(), ms: before.elapsed().as_secs_f64() * 1e3 });
+    }
+    let outcome = pipeline.finish()?;
+    let wall_ms = started.elapsed().as_secs_f64() * 1e3;
+
+    let cell_area = floor.cell_area_m2();
+    let part_areas: Vec<f64> = outcome.part_cells.iter().map(|&c| c as f64 * cell_area).collect();
+    let (rooms, cut, scores) = match ground_truth {
+        Some(path) => {
+            let rooms = load_room_labels(path).with_context(|| format!("loading ground-truth rooms {}", path.display()))?;
+            if (rooms.height, rooms.width) != (floor.height(), floor.width()) {
+                anyhow::bail!(
+                    "ground-truth image {} is {}x{} pixels but the map is {}x{}",
+                    path.display(),
+                    rooms.width,
+                    rooms.height,
+                    floor.width(),
+                    floor.height()
+                );
+            }
+            let cut = rooms_cut(&outcome.parts, &rooms.labels).context("counting the rooms cut")?;
+            let scores = segmentation_scores(&outcome.regions, &rooms.labels).context("scoring the simple regions")?;
+            (Some(rooms.rooms), Some(cut), Some(scores))
+        }
+        None => (None, None, None),
+    };
+    let mut metrics = PartitionMetrics {
+        mission: "partition".into(),
+        algorithm: resolved.algorithm.name().into(),
+        map: resolved.map.clone(),
+        robots: resolved.robots,
+        seed: resolved.seed,
+        host: "simulated".into(),
+        cell_m: floor.cell_m(),
+        free_m2: outcome.parts.iter().filter(|&&p| p > 0).count() as f64 * cell_area,
+        unreachable_m2: outcome.unreachable_cells as f64 * cell_area,
+        part_count: outcome.part_cells.len(),
+        sd_m2: 0.0,
+        cv: 0.0,
+        max_area_m2: 0.0,
+        min_area_m2: 0.0,
+        max_minus_min_m2: 0.0,
+        balancing_factor: 0.0,
+        rooms_cut: cut,
+        ground_truth_rooms: rooms,
+        segmentation: scores,
+        doors_cut: outcome.doors_cut,
+        parts: (0..outcome.part_cells.len())
+            .map(|p| PartMetrics {
+                id: p as u32 + 1,
+                robot: outcome.part_robot[p],
+                area_m2: part_areas[p],
+                regions: outcome.part_regions[p].clone(),
+            })
+            .collect(),
+        region_areas_m2: outcome.region_cells.iter().map(|&c| c as f64 * cell_area).collect(),
+        method: serde_json::to_value(&outcome.report).context("serialising the method's report")?,
+        stage_ms,
+        wall_ms,
+    };
+    metrics.set_balance(&BalanceStats::of(&part_areas).context("the parts' areas")?);
+    Ok((outcome, metrics))
+}
+
+/// Writes metrics.json, parts.png, regions.png, partition.png and partition.svg.
+pub fn write_artifacts(out: &Path, floor: &Floor, outcome: &PartitionOutcome, metrics: &PartitionMetrics) -> anyhow::Result<()> {
+    metrics::write_metrics(out, metrics)?;
+    render::write_label_png(&out.join("parts.png"), floor.height(), floor.width(), &outcome.parts)?;
+    render::write_label_png(&out.join("regions.png"), floor.height(), floor.width(), &outcome.regions)?;
+    let robots: Vec<(usize, usize)> = outcome.robot_cells.iter().map(|&c| floor.row_col(c)).collect();
+    let edges: Vec<(u32, u32, bool)> =
+        outcome.boundaries.iter().map(|b| (b.a, b.b, b.kind == coord::partition::BoundaryKind::CriticalLine)).collect();
+    let picture = render::Picture {
+        height: floor.height(),
+        width: floor.width(),
+        free: floor.free_mask(),
+        parts: &outcome.parts,
+        regions: &outcome.regions,
+        edges: &edges,
+        robots: &robots,
+    };
+    render::write_partition_pictures(out, &picture)
+}
+
+fn write_resolved(out: &Path, resolved: &PartitionResolved) -> anyhow::Result<()> {
+    let path = out.join("config.resolved.toml");
+    let text = toml::to_string_pretty(resolved).context("serialising the resolved config")?;
+    std::fs::write(&path, text).with_context(|| format!("writing {}", path.display()))
+}
