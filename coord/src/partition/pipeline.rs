@@ -204,8 +204,9 @@ pub struct PartitionOutcome {
     pub report: MethodReport,
 }
 
-/// The stage machine: see the module doc.
-#[derive(Debug)]
+/// The stage machine: see the module doc. Cloning it after some stages lets a benchmark time
+/// one stage on its own.
+#[derive(Debug, Clone)]
 pub struct Pipeline {
     floor: Floor,
     unreachable_cells: usize,
