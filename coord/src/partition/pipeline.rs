@@ -29,7 +29,7 @@ use super::clearance::Clearance;
 use super::critical::{critical_lines, critical_points};
 use super::darp::{darp, DarpParams};
 use super::dispersion::{compact_start, disperse, DispersionParams};
-use super::kh::kh;
+use super::kh::{kh, Death, DeathStage};
 use super::mbcp::{partition_ga, GaParams};
 use super::regions::{boundaries, simple_regions, split_large_regions};
 use super::segment::SegmentParams;
@@ -143,6 +143,8 @@ pub struct PipelineParams {
     pub ga: GaParams,
     /// DARP.
     pub darp: DarpParams,
+    /// Robots that fail, and when (see [`Pipeline::new`] for the rule).
+    pub deaths: Vec<Death>,
 }
 
 /// What a method says about its own run, for metrics.
@@ -233,11 +235,27 @@ pub struct Pipeline {
 
 impl Pipeline {
     /// Prepares a run of `method` for `robots` robots on the largest free component of
-    /// `map`. Fails with a named error for zero robots, a map with no free cell or more robots
-    /// than free cells in that component.
+    /// `map`. Fails with a named error for zero robots, a map with no free cell, more robots
+    /// than free cells in that component, or a death that names no robot of the team.
+    ///
+    /// Deaths (`params.deaths`): the survivors finish with one part each. A robot that fails
+    /// during dispersion is left out of the simulated dispersion from its start and is no
+    /// Voronoi generator; one that fails during its wall following or the auctions had a
+    /// Voronoi cell, which the survivors auction between them (`kh::DeathStage`). For mbcp the
+    /// graph is then partitioned into as many parts as there are survivors and assigned to
+    /// them; DARP runs with the survivors from the start.
     pub fn new(map: &Floor, method: Method, robots: usize, seed: u64, params: PipelineParams) -> Result<Pipeline, PartitionError> {
         if robots == 0 {
             return Err(PartitionError::ZeroRobots);
+        }
+        if let Some(death) = params.deaths.iter().find(|d| d.robot >= robots) {
+            return Err(PartitionError::InvalidParameter {
+                name: "kill",
+                reason: format!("robot {} is not in the team of {robots} (ranks 0..{})", death.robot, robots - 1),
+            });
+        }
+        if params.deaths.iter().map(|d| d.robot).collect::<std::collections::BTreeSet<_>>().len() >= robots {
+            return Err(PartitionError::InvalidParameter { name: "kill", reason: "every robot of the team would die".into() });
         }
         let (floor, unreachable_cells) = map.largest_component()?;
         let free_cells = floor.free_count();
@@ -272,6 +290,16 @@ impl Pipeline {
         })
     }
 
+    /// Whether robot `r` fails at `stage` or earlier.
+    fn dies_at(&self, r: usize, stage: DeathStage) -> bool {
+        self.params.deaths.iter().any(|d| d.robot == r && d.stage <= stage)
+    }
+
+    /// The robots that finish, by rank.
+    fn survivors(&self) -> Vec<usize> {
+        (0..self.robots).filter(|&r| !self.params.deaths.iter().any(|d| d.robot == r)).collect()
+    }
+
     /// The partitioned component (the map with every other free cell blocked).
     pub fn floor(&self) -> &Floor {
         &self.floor
@@ -283,12 +311,16 @@ impl Pipeline {
         self.next += 1;
         match stage {
             Stage::Dispersion => {
-                let dispersion = disperse(&self.floor, &self.start_cells, &self.params.dispersion)?;
+                let moving: Vec<usize> = (0..self.robots).filter(|&r| !self.dies_at(r, DeathStage::BeforeVoronoi)).collect();
+                let starts: Vec<CellIndex> = moving.iter().map(|&r| self.start_cells[r]).collect();
+                let dispersion = disperse(&self.floor, &starts, &self.params.dispersion)?;
                 self.report.dispersion_steps = Some(dispersion.steps);
-                self.robot_cells = dispersion.cells;
+                for (&r, &cell) in moving.iter().zip(&dispersion.cells) {
+                    self.robot_cells[r] = cell;
+                }
             }
             Stage::Territories => {
-                let outcome = kh(&self.floor, &self.robot_cells, &[])?;
+                let outcome = kh(&self.floor, &self.robot_cells, &self.params.deaths)?;
                 self.report.auctions = Some(outcome.auctions.len());
                 self.report.walked_cells = Some(outcome.walked_cells.clone());
                 self.owner = outcome.territory;
@@ -317,7 +349,8 @@ impl Pipeline {
             Stage::Regions => {
                 let simple = simple_regions(&self.floor, &self.critical_lines, self.params.segment.min_region_cells(&self.floor));
                 self.report.simple_regions = Some(simple.count());
-                let (regions, splits) = split_large_regions(&self.floor, &simple, self.robots, self.params.segment.max_splits);
+                // Deaths happen in steps 1-4, so step 8 already knows how many robots will share the floor.
+                let (regions, splits) = split_large_regions(&self.floor, &simple, self.survivors().len(), self.params.segment.max_splits);
                 self.report.splits = Some(splits);
                 self.report.regions = Some(regions.count());
                 self.boundaries = boundaries(&self.floor, &regions.labels, &simple.labels);
@@ -332,7 +365,7 @@ impl Pipeline {
             }
             Stage::Balancing => {
                 let graph = self.graph.as_ref().ok_or(PartitionError::StageOrder("balancing before topology"))?;
-                let partition = partition_ga(graph, self.robots, &self.params.ga, self.seed)?;
+                let partition = partition_ga(graph, self.survivors().len(), &self.params.ga, self.seed)?;
                 self.report.generations = Some(partition.generations_run);
                 self.report.graph_balancing_factor = Some(partition.balancing_factor);
                 self.part_of_region = partition.part_of;
@@ -340,15 +373,19 @@ impl Pipeline {
                     self.regions.iter().map(|&r| if r == 0 { 0 } else { self.part_of_region[r as usize - 1] as u32 + 1 }).collect();
             }
             Stage::Assignment => {
-                self.part_robot = assign::assign_parts(&self.floor, &self.owner, &self.robot_cells)?;
+                let survivors = self.survivors();
+                let cells: Vec<CellIndex> = survivors.iter().map(|&r| self.robot_cells[r]).collect();
+                self.part_robot = assign::assign_parts(&self.floor, &self.owner, &cells)?.into_iter().map(|i| survivors[i]).collect();
             }
             Stage::Darp => {
-                let outcome = darp(&self.floor, &self.robot_cells, &self.params.darp)?;
+                let survivors = self.survivors();
+                let cells: Vec<CellIndex> = survivors.iter().map(|&r| self.robot_cells[r]).collect();
+                let outcome = darp(&self.floor, &cells, &self.params.darp)?;
                 self.report.darp_iterations = Some(outcome.iterations);
                 self.report.darp_converged = Some(outcome.converged);
                 self.owner = outcome.part_of_cell;
                 self.regions = self.owner.clone();
-                self.part_robot = (0..self.robots).collect();
+                self.part_robot = survivors;
             }
         }
         Ok(Some(stage))

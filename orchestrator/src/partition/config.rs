@@ -10,6 +10,7 @@ use std::path::{Path, PathBuf};
 
 use coord::partition::darp::DarpParams;
 use coord::partition::dispersion::DispersionParams;
+use coord::partition::kh::{Death, DeathStage};
 use coord::partition::mbcp::GaParams;
 use coord::partition::pipeline::Method;
 use coord::partition::segment::SegmentParams;
@@ -31,6 +32,9 @@ pub struct PartitionFile {
     /// convention) for `rooms_cut` and the segmentation scores; default: the map's
     /// `<stem>_gt_segmentation.png` beside it, when there is one.
     pub ground_truth: Option<PathBuf>,
+    /// Robots that fail: `R@dispersion`, `R@walls` (during its boundary walk) or `R@auction`
+    /// (see [`parse_kill`]).
+    pub kill: Option<Vec<String>>,
     /// `[partition.dispersion]`: step 1's potential field.
     pub dispersion: Option<DispersionParams>,
     /// `[partition.segment]`: steps 5-8.
@@ -62,6 +66,8 @@ pub struct PartitionResolved {
     pub cell_m: Option<f64>,
     /// The ground-truth room image used, if any.
     pub ground_truth: Option<PathBuf>,
+    /// Robots that fail (`R@dispersion`, `R@walls`, `R@auction`).
+    pub kills: Vec<String>,
     /// Step 1.
     pub dispersion: DispersionParams,
     /// Steps 5-8.
@@ -83,6 +89,22 @@ pub fn shipped_plan_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/maps/partition")
 }
 
+/// Parses a partition fault: `R@dispersion` (the robot fails while the team disperses),
+/// `R@walls` (during its boundary walk, once its Voronoi cell is known) or `R@auction` (during
+/// the auctions). The simulated pipeline treats `walls` and `auction` alike: the robot's cell is
+/// auctioned by the survivors and it holds nothing at the end.
+pub fn parse_kill(text: &str) -> Result<Death, ConfigError> {
+    let bad = || ConfigError::Invalid(format!("--kill {text:?}: for a partition, expected ROBOT@dispersion, ROBOT@walls or ROBOT@auction"));
+    let (robot, when) = text.split_once('@').ok_or_else(bad)?;
+    let robot: usize = robot.trim().parse().map_err(|_| bad())?;
+    let stage = match when.trim() {
+        "dispersion" => DeathStage::BeforeVoronoi,
+        "walls" | "auction" => DeathStage::AfterCellKnown,
+        _ => return Err(bad()),
+    };
+    Ok(Death { robot, stage })
+}
+
 /// Merges file and flags into the settings of a partition run. `base_dir` resolves relative
 /// paths in the file.
 pub fn resolve(file: ConfigFile, flags: &Overrides, base_dir: &Path, default_out: &str) -> Result<PartitionResolved, ConfigError> {
@@ -92,7 +114,7 @@ pub fn resolve(file: ConfigFile, flags: &Overrides, base_dir: &Path, default_out
         ("preferred_direction", file.preferred_direction.is_some()),
         ("max_iterations", file.max_iterations.is_some() || flags.max_iterations.is_some()),
         ("timing", file.timing.is_some() || flags.move_ms.is_some()),
-        ("faults", file.faults.is_some() || !flags.kills.is_empty()),
+        ("faults (use [partition] kill or --kill R@dispersion|walls|auction)", file.faults.is_some()),
         ("params", file.params.is_some()),
         ("nodes", file.nodes.is_some()),
         ("[formation]", file.formation.is_some()),
@@ -127,6 +149,18 @@ pub fn resolve(file: ConfigFile, flags: &Overrides, base_dir: &Path, default_out
         }
     }
     let ground_truth = partition.ground_truth.map(|p| base_dir.join(p));
+    let kills = if flags.kills.is_empty() { partition.kill.unwrap_or_default() } else { flags.kills.clone() };
+    let kills = if flags.no_faults { Vec::new() } else { kills };
+    for kill in &kills {
+        let death = parse_kill(kill)?;
+        if death.robot >= usize::from(robots) {
+            return Err(ConfigError::Invalid(format!(
+                "--kill {kill:?} names robot {}, but the team has ranks 0..{}",
+                death.robot,
+                robots - 1
+            )));
+        }
+    }
     Ok(PartitionResolved {
         version: crate::version(),
         mission: "partition".into(),
@@ -137,6 +171,7 @@ pub fn resolve(file: ConfigFile, flags: &Overrides, base_dir: &Path, default_out
         start: partition.start,
         cell_m: partition.cell_m,
         ground_truth,
+        kills,
         dispersion: partition.dispersion.unwrap_or_default(),
         segment: partition.segment.unwrap_or_default(),
         ga: partition.ga.unwrap_or_default(),

@@ -61,6 +61,8 @@ pub struct PartitionMetrics {
     pub free_m2: f64,
     /// See the module doc.
     pub unreachable_m2: f64,
+    /// Robots killed, as given (`R@dispersion`, `R@walls`, `R@auction`).
+    pub kills: Vec<String>,
     /// Number of parts (the robots alive at the end).
     pub part_count: usize,
     /// See the module doc.

@@ -41,14 +41,15 @@ pub fn execute(live: bool, file: ConfigFile, base_dir: &Path, flags: &Overrides,
     write_resolved(&resolved.out, &resolved)?;
     if !flags.json {
         println!(
-            "simulating {} partitioning of {} ({}x{} cells at {} m) among {} robots, seed {}",
+            "simulating {} partitioning of {} ({}x{} cells at {} m) among {} robots, seed {}{}",
             resolved.algorithm.name(),
             resolved.map,
             floor.width(),
             floor.height(),
             floor.cell_m(),
             resolved.robots,
-            resolved.seed
+            resolved.seed,
+            if resolved.kills.is_empty() { String::new() } else { format!(", killing {}", resolved.kills.join(", ")) }
         );
     }
     let (outcome, metrics) = simulate(&resolved, &floor, ground_truth.as_deref())?;
@@ -111,6 +112,7 @@ pub fn simulate(
         segment: resolved.segment.clone(),
         ga: resolved.ga.clone(),
         darp: resolved.darp.clone(),
+        deaths: resolved.kills.iter().map(|k| config::parse_kill(k)).collect::<Result<_, _>>()?,
     };
     let started = Instant::now();
     let mut pipeline = Pipeline::new(floor, resolved.algorithm, usize::from(resolved.robots), resolved.seed, params)?;
@@ -154,6 +156,7 @@ pub fn simulate(
         cell_m: floor.cell_m(),
         free_m2: outcome.parts.iter().filter(|&&p| p > 0).count() as f64 * cell_area,
         unreachable_m2: outcome.unreachable_cells as f64 * cell_area,
+        kills: resolved.kills.clone(),
         part_count: outcome.part_cells.len(),
         sd_m2: 0.0,
         cv: 0.0,
