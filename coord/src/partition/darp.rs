@@ -39,14 +39,18 @@
 //!   implementation, each value is also multiplied by a seeded random factor in
 //!   `[1 - random_level, 1 + random_level]`, which breaks ties and cycles (a SplitMix64
 //!   stream keyed by one draw per iteration of a ChaCha8 generator seeded with `seed`).
-//! - **Distances.** [`DarpMetric::Euclidean`] (the paper's default, and ours) uses straight-line
-//!   distances that ignore walls, both for the initial `E_i` and for the correction (an exact
-//!   Euclidean distance transform); [`DarpMetric::Geodesic`] uses 4-connected step counts inside
-//!   the free coarse cells (over the neighbour relation above) for both.
-//! - **Stopping.** At most `max_iterations` updates, with no restart: the paper's authors relax
-//!   the tolerance and restart when the budget runs out, we instead return the best assignment
-//!   seen (fewest disconnected regions, then the smallest largest `|k_i - f|`) and say
-//!   `converged: false`.
+//! - **Distances.** [`DarpMetric::Euclidean`] is the paper's: straight-line distances that
+//!   ignore walls, both for the initial `E_i` and for the correction (an exact Euclidean
+//!   distance transform). [`DarpMetric::Geodesic`], our default, uses 4-connected step counts
+//!   over the coarse neighbour relation above for both. On floors with rooms the Euclidean
+//!   regions keep leaking through walls into rooms they cannot reach and the correction fights
+//!   the balancing: on a 40 m x 25 m floor of 5 m rooms with 4-7 robots (the test
+//!   `rooms_floor_measurement` in a release build), Euclidean runs took 130-7000 iterations
+//!   and one of twelve did not converge in 10000, geodesic runs all converged within 530.
+//! - **Stopping.** At most `max_iterations` updates, with no restart: the authors' reference
+//!   implementation relaxes the tolerance and restarts when the budget runs out, we instead
+//!   return the best assignment seen and say `converged: false`. "Best" is the least worst
+//!   `|k_i - f|` plus the weight of all stray pieces (which the repair will hand to others).
 //! - **Back to the floor.** Each free floor cell takes its coarse cell's part. A robot whose
 //!   floor cell landed in another robot's coarse cell (two robots in one coarse cell) gets the
 //!   shortest 4-connected floor path from its cell to its own part, avoiding the other robots'
@@ -84,7 +88,8 @@ pub struct DarpParams {
     /// Default 0.25.
     pub cell_m: f64,
     /// Gain of the balancing update `m_i = 1 + c (k_i - f) / f`, strictly between 0 and 1.
-    /// Default 0.1.
+    /// Default 0.05: on floors with rooms and 4-7 robots, 0.1 and more sometimes oscillate
+    /// around the fair share without meeting the tolerance, 0.02 converges but more slowly.
     pub c: f64,
     /// Half-width of the connectivity correction's range `[1 - v, 1 + v]`, in [0, 1).
     /// Default 0.01 (the reference implementation's value).
@@ -97,7 +102,8 @@ pub struct DarpParams {
     pub tolerance_cells: usize,
     /// Updates at most. Default 10000.
     pub max_iterations: usize,
-    /// Distance used for the evaluation values and the correction. Default Euclidean.
+    /// Distance used for the evaluation values and the correction. Default geodesic (module
+    /// docs: why not the paper's Euclidean).
     pub metric: DarpMetric,
     /// Balance free floor cells (a block weighs its free floor cells, the tolerance is
     /// `tolerance_cells` whole blocks of floor cells) rather than blocks. Default true.
@@ -110,12 +116,12 @@ impl Default for DarpParams {
     fn default() -> Self {
         DarpParams {
             cell_m: 0.25,
-            c: 0.1,
+            c: 0.05,
             connectivity_variation: 0.01,
             random_level: 1e-4,
             tolerance_cells: 1,
             max_iterations: 10_000,
-            metric: DarpMetric::Euclidean,
+            metric: DarpMetric::Geodesic,
             weigh_by_floor_cells: true,
             seed: 0,
         }
@@ -365,8 +371,8 @@ fn divide_areas(coarse: &CoarseGrid, robot_dense: &[usize], params: &DarpParams)
     let mut component = vec![0u32; size];
     let mut counts = vec![0usize; n];
     let mut queue = VecDeque::new();
-    // The best assignment so far: fewest broken regions, then least worst imbalance.
-    let mut best: Option<(usize, f64)> = None;
+    // The best assignment so far (least score, below) and its counts.
+    let mut best: Option<f64> = None;
     let mut best_owner = Vec::new();
     let mut best_counts = Vec::new();
     let mut iterations = 0;
@@ -378,12 +384,16 @@ fn divide_areas(coarse: &CoarseGrid, robot_dense: &[usize], params: &DarpParams)
         for (x, &o) in owner.iter().enumerate() {
             load[o as usize] += weight[x];
         }
-        let own_piece = label_pieces(neighbours, &owner, robot_dense, &mut component, &mut queue);
-        let disconnected: Vec<bool> = (0..n).map(|i| own_piece[i] < counts[i]).collect();
+        let own_piece = label_pieces(neighbours, &owner, &weight, robot_dense, &mut component, &mut queue);
+        let disconnected: Vec<bool> = (0..n).map(|i| own_piece[i] < load[i]).collect();
         let broken = disconnected.iter().filter(|d| **d).count();
         let worst = load.iter().map(|&l| (l - fair).abs()).fold(0.0, f64::max);
-        if best.is_none_or(|(b, w)| broken < b || (broken == b && worst < w)) {
-            best = Some((broken, worst));
+        // The repair on the floor will hand the stray pieces to neighbours, so an assignment is
+        // as good as its worst imbalance plus what its stray pieces weigh.
+        let stray: f64 = (0..n).map(|i| load[i] - own_piece[i]).sum();
+        let score = worst + stray;
+        if best.is_none_or(|b| score < b) {
+            best = Some(score);
             best_owner.clone_from(&owner);
             best_counts.clone_from(&counts);
         }
@@ -465,14 +475,15 @@ fn assign(value: &[f64], n: usize, size: usize, robots: &[usize], owner: &mut [u
 }
 
 /// Labels the 4-connected pieces of every robot's region (`component`, numbered from 0) and
-/// returns the size of the piece holding each robot.
+/// returns the weight of the piece holding each robot.
 fn label_pieces(
     neighbours: &[[u32; 4]],
     owner: &[u32],
+    weight: &[f64],
     robots: &[usize],
     component: &mut [u32],
     queue: &mut VecDeque<usize>,
-) -> Vec<usize> {
+) -> Vec<f64> {
     component.fill(NONE);
     let mut sizes = Vec::new();
     for start in 0..owner.len() {
@@ -480,11 +491,11 @@ fn label_pieces(
             continue;
         }
         let label = sizes.len() as u32;
-        let mut piece = 0;
+        let mut piece = 0.0;
         component[start] = label;
         queue.push_back(start);
         while let Some(x) = queue.pop_front() {
-            piece += 1;
+            piece += weight[x];
             for &next in &neighbours[x] {
                 if next != NONE && component[next as usize] == NONE && owner[next as usize] == owner[x] {
                     component[next as usize] = label;
@@ -820,6 +831,20 @@ mod tests {
         (0..count).map(|i| free[(2 * i + 1) * free.len() / (2 * count)]).collect()
     }
 
+    /// `count` distinct free cells drawn with a seeded generator.
+    fn random_robots(floor: &Floor, count: usize, seed: u64) -> Vec<CellIndex> {
+        let free: Vec<CellIndex> = (0..floor.len()).filter(|&c| floor.is_free(c)).collect();
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut robots: Vec<CellIndex> = Vec::new();
+        while robots.len() < count {
+            let cell = free[rng.random_range(0..free.len())];
+            if !robots.contains(&cell) {
+                robots.push(cell);
+            }
+        }
+        robots
+    }
+
     /// Every free cell in a part 1..=n, blocked cells 0, each part one 4-connected piece holding
     /// its robot. Returns the part sizes.
     fn assert_valid(floor: &Floor, robots: &[CellIndex], outcome: &DarpOutcome) -> Vec<usize> {
@@ -899,12 +924,73 @@ mod tests {
 
     #[test]
     fn repair_hands_stray_pieces_to_the_longest_border() {
-        // Part 1 (robot at 0) has a stray cell at the far right, bordering part 2 on two sides
-        // and part 3 on one.
-        let floor = Floor::from_ascii(&["....", "....", "...."], 1.0).unwrap();
-        let mut part = vec![1, 1, 2, 1, 1, 2, 2, 2, 3, 3, 3, 3];
-        repair_connectivity(&floor, &mut part, &[0, 6, 8]);
-        assert_eq!(part, vec![1, 1, 2, 2, 1, 2, 2, 2, 3, 3, 3, 3]);
+        // Part 1 (robot at cell 0) has a stray column at the east edge, bordering part 2 along
+        // two cell sides and part 3 along three.
+        let floor = Floor::from_ascii(&["....", "....", "....", "....", "...."], 1.0).unwrap();
+        #[rustfmt::skip]
+        let mut part = vec![
+            1, 1, 2, 2,
+            1, 2, 2, 1,
+            3, 3, 3, 1,
+            3, 3, 3, 1,
+            3, 3, 3, 1,
+        ];
+        repair_connectivity(&floor, &mut part, &[0, 5, 8]);
+        #[rustfmt::skip]
+        let expected = vec![
+            1, 1, 2, 2,
+            1, 2, 2, 3,
+            3, 3, 3, 3,
+            3, 3, 3, 3,
+            3, 3, 3, 3,
+        ];
+        assert_eq!(part, expected);
+        // One row fewer, the borders tie at two and the lower part wins.
+        let floor = Floor::from_ascii(&["....", "....", "....", "...."], 1.0).unwrap();
+        let mut part = vec![1, 1, 2, 2, 1, 2, 2, 1, 3, 3, 3, 1, 3, 3, 3, 1];
+        repair_connectivity(&floor, &mut part, &[0, 5, 8]);
+        assert_eq!(part, vec![1, 1, 2, 2, 1, 2, 2, 2, 3, 3, 3, 2, 3, 3, 3, 2]);
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(24))]
+
+        /// On random cluttered floors (the largest component of random blocked 2x2 squares)
+        /// with random robots, the parts are valid whatever the coarse run did.
+        #[test]
+        fn parts_are_connected_and_cover_on_random_floors(
+            blocked in proptest::collection::vec(proptest::prelude::any::<bool>(), 15 * 15),
+            picks in proptest::collection::vec(0usize..10_000, 1..6),
+            geodesic in proptest::prelude::any::<bool>(),
+        ) {
+            let (height, width) = (30, 30);
+            let mut free = vec![true; height * width];
+            for (b, &wall) in blocked.iter().enumerate() {
+                // About one square in four is blocked.
+                if wall && b % 2 == 0 {
+                    let (r, c) = (2 * (b / 15), 2 * (b % 15));
+                    for (dr, dc) in [(0, 0), (0, 1), (1, 0), (1, 1)] {
+                        free[(r + dr) * width + c + dc] = false;
+                    }
+                }
+            }
+            let floor = Floor::new(height, width, free, 0.05).unwrap().largest_component().unwrap().0;
+            let cells: Vec<CellIndex> = (0..floor.len()).filter(|&c| floor.is_free(c)).collect();
+            let mut robots: Vec<CellIndex> = picks.iter().map(|p| cells[p % cells.len()]).collect();
+            robots.dedup();
+            robots.sort_unstable();
+            robots.dedup();
+            let metric = if geodesic { DarpMetric::Geodesic } else { DarpMetric::Euclidean };
+            let params = DarpParams { cell_m: 0.15, max_iterations: 300, metric, ..DarpParams::default() };
+            match darp(&floor, &robots, &params) {
+                Ok(outcome) => {
+                    assert_valid(&floor, &robots, &outcome);
+                    proptest::prop_assert_eq!(outcome.part_sizes.iter().sum::<usize>(), floor.free_count());
+                }
+                Err(PartitionError::TooManyRobots { .. }) => {}
+                Err(other) => proptest::prop_assert!(false, "unexpected error {other:?}"),
+            }
+        }
     }
 
     #[test]
@@ -975,8 +1061,8 @@ mod tests {
         let (height, width, room) = if cfg!(debug_assertions) { (125, 200, 40) } else { (500, 800, 100) };
         let floor = rooms(height, width, room, 3, 20);
         for metric in [DarpMetric::Euclidean, DarpMetric::Geodesic] {
-            for n in 4..=7 {
-                let robots = spread_robots(&floor, n);
+            for (n, placement) in (4..=7).flat_map(|n| (0..3).map(move |p| (n, p))) {
+                let robots = if placement == 0 { spread_robots(&floor, n) } else { random_robots(&floor, n, placement) };
                 let params = DarpParams { metric, ..DarpParams::default() };
                 let started = std::time::Instant::now();
                 let outcome = darp(&floor, &robots, &params).unwrap();
@@ -985,8 +1071,8 @@ mod tests {
                 let fair = floor.free_count() as f64 / n as f64;
                 let spread = sizes.iter().map(|&s| (s as f64 - fair).abs() / fair).fold(0.0, f64::max);
                 println!(
-                    "darp {height}x{width} {metric:?} n={n}: {} iterations, converged {}, {:.1} ms, coarse {:?}, \
-                     worst floor part off fair share by {:.1}%",
+                    "darp {height}x{width} {metric:?} n={n} placement {placement}: {} iterations, converged {}, {:.1} ms, coarse {:?}, \
+                     worst floor part off fair share by {:.2}%",
                     outcome.iterations,
                     outcome.converged,
                     elapsed.as_secs_f64() * 1e3,
