@@ -25,16 +25,14 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use super::clearance::Clearance;
-use super::critical::{critical_lines, critical_points};
 use super::darp::{darp, DarpParams};
 use super::dispersion::{compact_start, disperse, DispersionParams};
 use super::kh::{kh, Death, DeathStage};
 use super::mbcp::{partition_ga, GaParams};
-use super::regions::{boundaries, simple_regions, split_large_regions};
-use super::segment::SegmentParams;
+
+use super::segment::{SegmentParams, SegmentStage, Segmenter};
 use super::topology::TopologicalGraph;
-use super::voronoi::voronoi_graph;
+
 use super::{assign, Boundary, BoundaryKind, CellIndex, Floor, PartitionError};
 
 /// A partitioning method.
@@ -223,10 +221,7 @@ pub struct Pipeline {
     owner: Vec<u32>,
     regions: Vec<u32>,
     boundaries: Vec<Boundary>,
-    clearance: Option<Clearance>,
-    voronoi_graph: Vec<CellIndex>,
-    critical_lines: Vec<Vec<CellIndex>>,
-    region_areas: Vec<usize>,
+    segmenter: Option<Segmenter>,
     graph: Option<TopologicalGraph>,
     part_of_region: Vec<usize>,
     part_robot: Vec<usize>,
@@ -279,10 +274,7 @@ impl Pipeline {
             owner: Vec::new(),
             regions: Vec::new(),
             boundaries: Vec::new(),
-            clearance: None,
-            voronoi_graph: Vec::new(),
-            critical_lines: Vec::new(),
-            region_areas: Vec::new(),
+            segmenter: None,
             graph: None,
             part_of_region: Vec::new(),
             part_robot: Vec::new(),
@@ -331,37 +323,33 @@ impl Pipeline {
                     self.part_robot = (0..self.robots).collect();
                 }
             }
-            Stage::Clearance => {
-                self.params.segment.validate()?;
-                self.clearance = Some(Clearance::compute(&self.floor));
-            }
-            Stage::VoronoiGraph => {
-                let clearance = self.clearance.as_ref().ok_or(PartitionError::StageOrder("voronoi graph before clearance"))?;
-                self.voronoi_graph = voronoi_graph(&self.floor, clearance);
-            }
-            Stage::CriticalLines => {
-                let clearance = self.clearance.as_ref().ok_or(PartitionError::StageOrder("critical lines before clearance"))?;
-                let critical = self.params.segment.critical_params(&self.floor);
-                let (_, kept) = critical_points(&self.floor, clearance, &self.voronoi_graph, &critical);
-                self.report.critical_points = Some(kept.len());
-                self.critical_lines = critical_lines(&self.floor, clearance, &kept).into_iter().map(|l| l.cells).collect();
-            }
-            Stage::Regions => {
-                let simple = simple_regions(&self.floor, &self.critical_lines, self.params.segment.min_region_cells(&self.floor));
-                self.report.simple_regions = Some(simple.count());
-                // Deaths happen in steps 1-4, so step 8 already knows how many robots will share the floor.
-                let (regions, splits) = split_large_regions(&self.floor, &simple, self.survivors().len(), self.params.segment.max_splits);
-                self.report.splits = Some(splits);
-                self.report.regions = Some(regions.count());
-                self.boundaries = boundaries(&self.floor, &regions.labels, &simple.labels);
-                self.regions = regions.labels;
-                self.region_areas = regions.areas;
+            Stage::Clearance | Stage::VoronoiGraph | Stage::CriticalLines | Stage::Regions => {
+                let step = match stage {
+                    Stage::Clearance => SegmentStage::Clearance,
+                    Stage::VoronoiGraph => SegmentStage::VoronoiGraph,
+                    Stage::CriticalLines => SegmentStage::CriticalLines,
+                    _ => SegmentStage::Regions,
+                };
+                if step == SegmentStage::Clearance {
+                    // Deaths happen in steps 1-4, so step 8 already knows how many robots will
+                    // share the floor.
+                    self.segmenter = Some(Segmenter::new(&self.floor, self.survivors().len(), &self.params.segment)?);
+                }
+                let segmenter = self.segmenter.as_mut().ok_or(PartitionError::StageOrder("segmentation before clearance"))?;
+                segmenter.run(&self.floor, step)?;
+                if let Some(segmentation) = segmenter.segmentation() {
+                    self.report.simple_regions = Some(segmenter.simple_region_count());
+                    self.report.regions = Some(segmentation.region_count());
+                    self.report.critical_points = Some(segmentation.critical_points.len());
+                    self.report.splits = Some(segmentation.splits);
+                    self.regions = segmentation.labels.clone();
+                    self.boundaries = segmentation.boundaries.clone();
+                }
             }
             Stage::Topology => {
-                if self.region_areas.is_empty() {
-                    return Err(PartitionError::StageOrder("topology before regions"));
-                }
-                self.graph = Some(TopologicalGraph::new(&self.region_areas, &self.boundaries)?);
+                let segmentation = self.segmenter.as_ref().and_then(Segmenter::segmentation);
+                let segmentation = segmentation.ok_or(PartitionError::StageOrder("topology before regions"))?;
+                self.graph = Some(TopologicalGraph::new(&segmentation.region_areas, &segmentation.boundaries)?);
             }
             Stage::Balancing => {
                 let graph = self.graph.as_ref().ok_or(PartitionError::StageOrder("balancing before topology"))?;

@@ -114,34 +114,126 @@ impl Segmentation {
     }
 }
 
+/// The four stages of steps 5-8, in the order they run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SegmentStage {
+    /// Step 5, first half: the distance transform (clearance and basis points).
+    Clearance,
+    /// Step 5: Thrun's Voronoi graph.
+    VoronoiGraph,
+    /// Steps 6-7 and the Cline rule of step 8: critical points and critical lines.
+    CriticalLines,
+    /// Step 8: simple regions, the splits of large regions, and the boundaries between them.
+    Regions,
+}
+
+impl SegmentStage {
+    /// Every stage, in order.
+    pub const ALL: [SegmentStage; 4] =
+        [SegmentStage::Clearance, SegmentStage::VoronoiGraph, SegmentStage::CriticalLines, SegmentStage::Regions];
+}
+
+/// Steps 5-8 one stage at a time, so a host can time each ([`segment`] runs them all). The
+/// floor is passed to every call rather than held, so the segmenter can live beside it.
+#[derive(Debug, Clone)]
+pub struct Segmenter {
+    robots: usize,
+    params: SegmentParams,
+    clearance: Option<Clearance>,
+    graph: Vec<CellIndex>,
+    critical_points: Vec<CellIndex>,
+    critical_lines: Vec<Vec<CellIndex>>,
+    segmentation: Option<Segmentation>,
+    simple_regions: usize,
+}
+
+impl Segmenter {
+    /// Checks the request: at least one robot, valid parameters, a free cell.
+    pub fn new(floor: &Floor, robots: usize, params: &SegmentParams) -> Result<Segmenter, PartitionError> {
+        if robots == 0 {
+            return Err(PartitionError::ZeroRobots);
+        }
+        params.validate()?;
+        if floor.free_count() == 0 {
+            return Err(PartitionError::NoFreeCell);
+        }
+        Ok(Segmenter {
+            robots,
+            params: params.clone(),
+            clearance: None,
+            graph: Vec::new(),
+            critical_points: Vec::new(),
+            critical_lines: Vec::new(),
+            segmentation: None,
+            simple_regions: 0,
+        })
+    }
+
+    /// Runs `stage` on `floor` (the floor given to [`Segmenter::new`]); stages must come in
+    /// the order of [`SegmentStage::ALL`].
+    pub fn run(&mut self, floor: &Floor, stage: SegmentStage) -> Result<(), PartitionError> {
+        match stage {
+            SegmentStage::Clearance => self.clearance = Some(Clearance::compute(floor)),
+            SegmentStage::VoronoiGraph => {
+                let clearance = self.clearance.as_ref().ok_or(PartitionError::StageOrder("voronoi graph before clearance"))?;
+                self.graph = voronoi_graph(floor, clearance);
+            }
+            SegmentStage::CriticalLines => {
+                let clearance = self.clearance.as_ref().ok_or(PartitionError::StageOrder("critical lines before clearance"))?;
+                let (_, kept) = critical_points(floor, clearance, &self.graph, &self.params.critical_params(floor));
+                self.critical_lines = critical_lines(floor, clearance, &kept).into_iter().map(|l| l.cells).collect();
+                self.critical_points = kept;
+            }
+            SegmentStage::Regions => {
+                if self.clearance.is_none() {
+                    return Err(PartitionError::StageOrder("regions before clearance"));
+                }
+                let simple = simple_regions(floor, &self.critical_lines, self.params.min_region_cells(floor));
+                self.simple_regions = simple.count();
+                let (regions, splits) = split_large_regions(floor, &simple, self.robots, self.params.max_splits);
+                let boundaries = boundaries(floor, &regions.labels, &simple.labels);
+                tracing::debug!(
+                    graph = self.graph.len(),
+                    critical = self.critical_points.len(),
+                    simple = simple.count(),
+                    regions = regions.count(),
+                    splits,
+                    "segmented"
+                );
+                self.segmentation = Some(Segmentation {
+                    labels: regions.labels,
+                    region_areas: regions.areas,
+                    boundaries,
+                    critical_points: std::mem::take(&mut self.critical_points),
+                    critical_lines: std::mem::take(&mut self.critical_lines),
+                    voronoi_graph: std::mem::take(&mut self.graph),
+                    splits,
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// The number of simple regions the critical lines cut, before step 8's splits (known once
+    /// [`SegmentStage::Regions`] has run).
+    pub fn simple_region_count(&self) -> usize {
+        self.simple_regions
+    }
+
+    /// The segmentation, once every stage has run.
+    pub fn segmentation(&self) -> Option<&Segmentation> {
+        self.segmentation.as_ref()
+    }
+}
+
 /// Steps 5-8 on `floor` for `robots` robots. The pipeline passes one connected component; on a
 /// floor with several, each is segmented all the same and every free cell is labelled.
 pub fn segment(floor: &Floor, robots: usize, params: &SegmentParams) -> Result<Segmentation, PartitionError> {
-    if robots == 0 {
-        return Err(PartitionError::ZeroRobots);
+    let mut segmenter = Segmenter::new(floor, robots, params)?;
+    for stage in SegmentStage::ALL {
+        segmenter.run(floor, stage)?;
     }
-    params.validate()?;
-    if floor.free_count() == 0 {
-        return Err(PartitionError::NoFreeCell);
-    }
-    let clearance = Clearance::compute(floor);
-    let graph = voronoi_graph(floor, &clearance);
-    let (_, kept) = critical_points(floor, &clearance, &graph, &params.critical_params(floor));
-    let lines = critical_lines(floor, &clearance, &kept);
-    let line_cells: Vec<Vec<CellIndex>> = lines.iter().map(|l| l.cells.clone()).collect();
-    let simple = simple_regions(floor, &line_cells, params.min_region_cells(floor));
-    let (regions, splits) = split_large_regions(floor, &simple, robots, params.max_splits);
-    let boundaries = boundaries(floor, &regions.labels, &simple.labels);
-    tracing::debug!(graph = graph.len(), critical = kept.len(), simple = simple.count(), regions = regions.count(), splits, "segmented");
-    Ok(Segmentation {
-        labels: regions.labels,
-        region_areas: regions.areas,
-        boundaries,
-        critical_points: kept,
-        critical_lines: line_cells,
-        voronoi_graph: graph,
-        splits,
-    })
+    segmenter.segmentation.ok_or(PartitionError::StageOrder("segmentation unfinished"))
 }
 
 #[cfg(test)]
