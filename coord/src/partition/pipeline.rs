@@ -28,12 +28,16 @@ use serde::{Deserialize, Serialize};
 use super::darp::{darp, DarpParams};
 use super::dispersion::{compact_start, disperse, DispersionParams};
 use super::kh::{kh, Death, DeathStage};
-use super::mbcp::{partition_ga, GaParams};
+use super::mbcp::{exact_partition, partition_ga, tree_partition, GaParams};
 
 use super::segment::{SegmentParams, SegmentStage, Segmenter};
 use super::topology::TopologicalGraph;
 
 use super::{assign, Boundary, BoundaryKind, CellIndex, Floor, PartitionError};
+
+/// The largest topological graph whose optimum the pipeline also computes exactly, to report
+/// beside the GA's result (the branch and bound takes about 0.1 s at 20 vertices).
+pub const EXACT_LIMIT: usize = 20;
 
 /// A partitioning method.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -166,6 +170,13 @@ pub struct MethodReport {
     pub generations: Option<usize>,
     /// The topological graph's balancing factor as the GA reached it, on region weights (mbcp).
     pub graph_balancing_factor: Option<f64>,
+    /// The graph's optimal balancing factor, where it can be found exactly: by branch and bound
+    /// on graphs of at most [`EXACT_LIMIT`] regions, or by the tree algorithm on a tree (mbcp).
+    pub optimum_balancing_factor: Option<f64>,
+    /// The topological graph's vertices and edges (mbcp).
+    pub graph_vertices: Option<usize>,
+    /// See `graph_vertices`.
+    pub graph_edges: Option<usize>,
     /// DARP's iterations and whether it met its tolerance (darp).
     pub darp_iterations: Option<usize>,
     /// See `darp_iterations`.
@@ -356,6 +367,11 @@ impl Pipeline {
                 let partition = partition_ga(graph, self.survivors().len(), &self.params.ga, self.seed)?;
                 self.report.generations = Some(partition.generations_run);
                 self.report.graph_balancing_factor = Some(partition.balancing_factor);
+                self.report.graph_vertices = Some(graph.vertex_count());
+                self.report.graph_edges = Some(graph.edge_count());
+                let n = self.survivors().len();
+                let optimum = tree_partition(graph, n).or_else(|| exact_partition(graph, n, EXACT_LIMIT));
+                self.report.optimum_balancing_factor = optimum.map(|o| o.balancing_factor);
                 self.part_of_region = partition.part_of;
                 self.owner =
                     self.regions.iter().map(|&r| if r == 0 { 0 } else { self.part_of_region[r as usize - 1] as u32 + 1 }).collect();
