@@ -68,6 +68,8 @@ pub struct PartitionRow {
     pub balancing_factor: f64,
     /// Rooms split between parts (empty without ground truth).
     pub rooms_cut: Option<usize>,
+    /// mbcp: the topological graph's exact optimum, where the pipeline could compute it.
+    pub optimum_balancing_factor: Option<f64>,
     /// Partitioned area, m².
     pub free_m2: f64,
     /// Pipeline wall time, ms.
@@ -213,6 +215,7 @@ pub fn run(experiment: &PartitionExperiment) -> anyhow::Result<PartitionSweepOut
                 cv: m.cv,
                 balancing_factor: m.balancing_factor,
                 rooms_cut: m.rooms_cut,
+                optimum_balancing_factor: m.method.get("optimum_balancing_factor").and_then(serde_json::Value::as_f64),
                 free_m2: m.free_m2,
                 wall_ms: m.wall_ms,
                 reproduce: reproduce(job),
@@ -237,11 +240,14 @@ pub fn run(experiment: &PartitionExperiment) -> anyhow::Result<PartitionSweepOut
 
 fn write_csv(path: &Path, rows: &[PartitionRow]) -> anyhow::Result<()> {
     let mut out = std::io::BufWriter::new(std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?);
-    writeln!(out, "map,algorithm,robots,seed,parts,sd_m2,max_area_m2,min_area_m2,max_minus_min_m2,cv,balancing_factor,rooms_cut,free_m2,wall_ms,reproduce")?;
+    writeln!(
+        out,
+        "map,algorithm,robots,seed,parts,sd_m2,max_area_m2,min_area_m2,max_minus_min_m2,cv,balancing_factor,rooms_cut,optimum_balancing_factor,free_m2,wall_ms,reproduce"
+    )?;
     for r in rows {
         writeln!(
             out,
-            "{},{},{},{},{},{:.3},{:.3},{:.3},{:.3},{:.5},{:.5},{},{:.3},{:.1},\"{}\"",
+            "{},{},{},{},{},{:.3},{:.3},{:.3},{:.3},{:.5},{:.5},{},{},{:.3},{:.1},\"{}\"",
             r.map,
             r.algorithm,
             r.robots,
@@ -254,6 +260,7 @@ fn write_csv(path: &Path, rows: &[PartitionRow]) -> anyhow::Result<()> {
             r.cv,
             r.balancing_factor,
             r.rooms_cut.map(|c| c.to_string()).unwrap_or_default(),
+            r.optimum_balancing_factor.map(|b| format!("{b:.5}")).unwrap_or_default(),
             r.free_m2,
             r.wall_ms,
             r.reproduce
@@ -291,6 +298,8 @@ pub struct CaseSummary {
     pub balancing_factor: f64,
     /// Mean of max/min part area.
     pub max_over_min: f64,
+    /// Mean of the graph's exact optimum balancing factor (mbcp, where computed).
+    pub optimum_balancing_factor: Option<f64>,
     /// Mean rooms cut, when the map has ground truth.
     pub rooms_cut: Option<f64>,
     /// Mean pipeline wall time, ms.
@@ -324,6 +333,10 @@ fn summarise(experiment: &PartitionExperiment, rows: &[PartitionRow]) -> Vec<Cas
                     cv_sd: sample_sd(&cvs).unwrap_or(0.0),
                     balancing_factor: avg(&|r| r.balancing_factor),
                     max_over_min: avg(&|r| if r.min_area_m2 > 0.0 { r.max_area_m2 / r.min_area_m2 } else { f64::INFINITY }),
+                    optimum_balancing_factor: {
+                        let optima: Vec<f64> = case.iter().filter_map(|r| r.optimum_balancing_factor).collect();
+                        (optima.len() == case.len()).then(|| mean(&optima).unwrap_or(f64::NAN))
+                    },
                     rooms_cut: (rooms.len() == case.len()).then(|| mean(&rooms).unwrap_or(0.0)),
                     wall_ms: avg(&|r| r.wall_ms),
                 });
@@ -343,13 +356,16 @@ fn report(experiment: &PartitionExperiment, summary: &[CaseSummary]) -> String {
         experiment.seeds
     );
     type Figure = (&'static str, fn(&CaseSummary) -> String);
-    let figures: [Figure; 8] = [
+    let figures: [Figure; 9] = [
         ("SD of part areas, m² (Tables 6.1-6.4, 6.7)", |c| format!("{:.1}", c.sd_m2)),
         ("Largest part, m² (Tables 6.1-6.3, 6.5)", |c| format!("{:.1}", c.max_area_m2)),
         ("Smallest part, m² (Tables 6.1-6.3, 6.6)", |c| format!("{:.1}", c.min_area_m2)),
         ("Largest minus smallest, m² (Table 6.8)", |c| format!("{:.1}", c.max_minus_min_m2)),
         ("CV (SD / mean)", |c| if c.runs > 1 { format!("{:.3} ± {:.3}", c.cv, c.cv_sd) } else { format!("{:.3}", c.cv) }),
         ("Balancing factor (eq. 6.1)", |c| format!("{:.3}", c.balancing_factor)),
+        ("The topological graph's exact optimum balancing factor (mbcp, graphs of at most 20 regions or trees)", |c| {
+            c.optimum_balancing_factor.map(|b| format!("{b:.3}")).unwrap_or_else(|| "-".into())
+        }),
         ("Largest / smallest part", |c| format!("{:.2}", c.max_over_min)),
         ("Rooms cut", |c| c.rooms_cut.map(|r| format!("{r:.2}")).unwrap_or_else(|| "-".into())),
     ];
