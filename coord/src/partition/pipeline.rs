@@ -320,10 +320,27 @@ impl Pipeline {
                 }
             }
             Stage::Territories => {
-                let outcome = kh(&self.floor, &self.robot_cells, &self.params.deaths)?;
+                // Only the robots that reach step 2 are handed to KH, their ranks mapped back
+                // after. A robot that failed in step 1 is no generator, and the simulated
+                // dispersion does not treat it as an obstacle, so a survivor may have come to
+                // rest on its cell, which KH would refuse as two robots on one cell.
+                let generators: Vec<usize> = (0..self.robots).filter(|&r| !self.dies_at(r, DeathStage::BeforeVoronoi)).collect();
+                let cells: Vec<CellIndex> = generators.iter().map(|&r| self.robot_cells[r]).collect();
+                let deaths: Vec<Death> = self
+                    .params
+                    .deaths
+                    .iter()
+                    .filter_map(|d| generators.iter().position(|&g| g == d.robot).map(|robot| Death { robot, stage: d.stage }))
+                    .collect();
+                let outcome = kh(&self.floor, &cells, &deaths)?;
+                let rank_label = |label: &u32| if *label == 0 { 0 } else { generators[*label as usize - 1] as u32 + 1 };
+                let mut walked_cells = vec![0; self.robots];
+                for (&rank, &walked) in generators.iter().zip(&outcome.walked_cells) {
+                    walked_cells[rank] = walked;
+                }
                 self.report.auctions = Some(outcome.auctions.len());
-                self.report.walked_cells = Some(outcome.walked_cells.clone());
-                self.owner = outcome.territory;
+                self.report.walked_cells = Some(walked_cells);
+                self.owner = outcome.territory.iter().map(rank_label).collect();
                 if self.method == Method::Kh {
                     // KH's regions are the units it deals in: the pieces of each robot's
                     // Voronoi cell that walls cut apart (its reachable piece and each portion).
@@ -416,13 +433,16 @@ impl Pipeline {
                 part_robot[new as usize - 1] = self.part_robot.get(old - 1).copied().unwrap_or(old - 1);
             }
         }
-        let region_count = self.regions.iter().copied().max().unwrap_or(0) as usize;
+        // DARP's regions are its parts, so they take the parts' row-major numbering too (its
+        // `regions` still number them by robot); every other method's regions already are.
+        let regions = if self.method == Method::Darp { parts.clone() } else { self.regions };
+        let region_count = regions.iter().copied().max().unwrap_or(0) as usize;
         let mut region_cells = vec![0usize; region_count];
         let mut part_regions = vec![Vec::new(); count];
         for (i, &p) in parts.iter().enumerate() {
             if p > 0 {
                 part_cells[p as usize - 1] += 1;
-                let r = self.regions[i];
+                let r = regions[i];
                 if r > 0 {
                     region_cells[r as usize - 1] += 1;
                     part_regions[p as usize - 1].push(r);
@@ -444,7 +464,7 @@ impl Pipeline {
         Ok(PartitionOutcome {
             method: self.method,
             parts,
-            regions: self.regions,
+            regions,
             part_cells,
             part_robot,
             part_regions,
