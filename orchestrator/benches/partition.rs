@@ -45,11 +45,11 @@ fn pipeline(floor: &Floor, method: Method, robots: usize, params: PipelineParams
 
 /// DARP with its updates capped at `iterations`. On this plan DARP does not meet its tolerance
 /// within its default 10 000 updates, so a full run is 10 000 updates of the same cost: about
-/// a minute at 5 robots and two at 7 on the 2-core machine, too long for ten criterion samples.
-/// Two caps give the fixed cost and the cost per update, from which a full run follows (and
-/// docs/results/benchmarks.md checks that against one full run). Coarsening the floor to
-/// 0.1 m does not help: DARP works on its own 0.25 m blocks whatever the floor's cell, and
-/// the updates, not the floor, are what cost.
+/// a minute at 5 robots and a minute and a half at 7 on the 2-core machine, too long for ten
+/// criterion samples. Two caps give the fixed cost and the cost per update, from which a full
+/// run follows (docs/results/benchmarks.md checks that against one full run). Coarsening the
+/// floor to 0.1 m does not help: DARP works on its own 0.25 m blocks whatever the floor's
+/// cell, and the updates, not the floor, are what cost.
 fn darp_capped(iterations: usize) -> PipelineParams {
     let mut params = PipelineParams::default();
     params.darp.max_iterations = iterations;
