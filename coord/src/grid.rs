@@ -145,9 +145,51 @@ impl GridSize {
     }
 }
 
+/// The cells of the Bresenham line from `from` to `to`, both ends included, in order; cells are
+/// `(row, col)` and may lie off any grid (the caller decides what a cell outside means). The one
+/// line rasteriser of the crate: Puig's line of sight (thesis 4.3.3) and chapter 6's critical
+/// lines (6.6 step 7) both walk it.
+pub fn bresenham(from: (i32, i32), to: (i32, i32)) -> impl Iterator<Item = (i32, i32)> {
+    let (dr, dc) = ((to.0 - from.0).abs(), -(to.1 - from.1).abs());
+    let (sr, sc) = ((to.0 - from.0).signum(), (to.1 - from.1).signum());
+    let mut next = Some(from);
+    let mut err = dr + dc;
+    std::iter::from_fn(move || {
+        let (r, c) = next?;
+        next = if (r, c) == to {
+            None
+        } else {
+            let (mut r2, mut c2) = (r, c);
+            let e2 = 2 * err;
+            if e2 >= dc {
+                err += dc;
+                r2 += sr;
+            }
+            if e2 <= dr {
+                err += dr;
+                c2 += sc;
+            }
+            Some((r2, c2))
+        };
+        Some((r, c))
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn bresenham_lines_include_both_ends_and_step_to_neighbours() {
+        let line: Vec<(i32, i32)> = bresenham((0, 0), (2, 4)).collect();
+        // Half-way rows round away from the start (row 0.5 at column 1 is row 1).
+        assert_eq!(line, vec![(0, 0), (1, 1), (1, 2), (2, 3), (2, 4)]);
+        assert_eq!(bresenham((3, -1), (3, -1)).collect::<Vec<_>>(), vec![(3, -1)]);
+        let back: Vec<(i32, i32)> = bresenham((5, 2), (-3, 7)).collect();
+        assert_eq!((back[0], back[back.len() - 1]), ((5, 2), (-3, 7)));
+        assert!(back.windows(2).all(|w| (w[0].0 - w[1].0).abs() <= 1 && (w[0].1 - w[1].1).abs() <= 1));
+        assert_eq!(back.len(), 9, "one cell per step of the longer axis");
+    }
 
     #[test]
     fn diagonal_step_needs_both_orthogonal_cells() {

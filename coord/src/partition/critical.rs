@@ -224,30 +224,10 @@ fn opposite_basis(floor: &Floor, clearance: &Clearance, p: CellIndex, first: Bas
 /// The free cells of the Bresenham segment from `from` (a free cell, included) towards `to`,
 /// up to the first blocked or outside cell.
 fn ray(floor: &Floor, from: (i32, i32), to: BasisPoint) -> Vec<CellIndex> {
-    let (mut r, mut c) = from;
-    let (dr, dc) = ((to.row - r).abs(), -(to.col - c).abs());
-    let (sr, sc) = ((to.row - r).signum(), (to.col - c).signum());
-    let mut err = dr + dc;
-    let mut cells = Vec::new();
-    loop {
-        if !floor.is_free_at(r as isize, c as isize) {
-            break;
-        }
-        cells.push(floor.index(r as usize, c as usize));
-        if (r, c) == (to.row, to.col) {
-            break;
-        }
-        let e2 = 2 * err;
-        if e2 >= dc {
-            err += dc;
-            r += sr;
-        }
-        if e2 <= dr {
-            err += dr;
-            c += sc;
-        }
-    }
-    cells
+    crate::grid::bresenham(from, (to.row, to.col))
+        .take_while(|&(r, c)| floor.is_free_at(r as isize, c as isize))
+        .map(|(r, c)| floor.index(r as usize, c as usize))
+        .collect()
 }
 
 /// The run member nearest the run's centroid, ties to the lower index (`run` is sorted).

@@ -144,39 +144,28 @@ impl Floor {
     /// [`Floor::components`] restricted to the cells for which `inside` holds (and that are
     /// free): the components of one Voronoi cell, one region or one part.
     pub fn components_of(&self, inside: impl Fn(CellIndex) -> bool) -> (Vec<u32>, Vec<usize>) {
-        let mut labels = vec![0u32; self.len()];
-        let mut sizes = Vec::new();
-        let mut queue = VecDeque::new();
-        for start in 0..self.len() {
-            if labels[start] != 0 || !self.free[start] || !inside(start) {
-                continue;
-            }
-            sizes.push(0);
-            let label = sizes.len() as u32;
-            labels[start] = label;
-            queue.push_back(start);
-            while let Some(cell) = queue.pop_front() {
-                sizes[label as usize - 1] += 1;
-                for next in self.neighbours4(cell) {
-                    if labels[next] == 0 && self.free[next] && inside(next) {
-                        labels[next] = label;
-                        queue.push_back(next);
-                    }
-                }
-            }
-        }
-        (labels, sizes)
+        self.label_components(|cell| inside(cell), |_, _| true)
     }
 
     /// The 4-connected components of free cells that share a nonzero `key` (cells with key 0
     /// are left out): the pieces a labelling falls into, e.g. the reachable and unreachable
     /// portions of each robot's Voronoi cell. Numbered and sized as [`Floor::components`].
     pub fn components_by_key(&self, key: &[u32]) -> (Vec<u32>, Vec<usize>) {
+        self.label_components(|cell| key[cell] != 0, |cell, next| key[next] == key[cell])
+    }
+
+    /// Breadth-first labelling of the free cells for which `include` holds, a step from `cell`
+    /// to its 4-neighbour `next` allowed when `joins(cell, next)` holds too.
+    fn label_components(
+        &self,
+        include: impl Fn(CellIndex) -> bool,
+        joins: impl Fn(CellIndex, CellIndex) -> bool,
+    ) -> (Vec<u32>, Vec<usize>) {
         let mut labels = vec![0u32; self.len()];
         let mut sizes = Vec::new();
         let mut queue = VecDeque::new();
         for start in 0..self.len() {
-            if labels[start] != 0 || !self.free[start] || key[start] == 0 {
+            if labels[start] != 0 || !self.free[start] || !include(start) {
                 continue;
             }
             sizes.push(0);
@@ -186,7 +175,7 @@ impl Floor {
             while let Some(cell) = queue.pop_front() {
                 sizes[label as usize - 1] += 1;
                 for next in self.neighbours4(cell) {
-                    if labels[next] == 0 && self.free[next] && key[next] == key[cell] {
+                    if labels[next] == 0 && self.free[next] && include(next) && joins(cell, next) {
                         labels[next] = label;
                         queue.push_back(next);
                     }

@@ -154,32 +154,9 @@ fn tenths(a: Cell, b: Cell) -> u64 {
 
 /// Whether a known obstacle lies on the Bresenham line from `a` to `b`, endpoints excluded.
 fn line_blocked(map: &CoverageMap, a: Cell, b: Cell) -> bool {
-    let (mut r, mut c) = (i32::from(a.row), i32::from(a.col));
-    let (r1, c1) = (i32::from(b.row), i32::from(b.col));
-    let dr = (r1 - r).abs();
-    let dc = -(c1 - c).abs();
-    let sr = if r < r1 { 1 } else { -1 };
-    let sc = if c < c1 { 1 } else { -1 };
-    let mut err = dr + dc;
-    loop {
-        if (r, c) == (r1, c1) {
-            return false;
-        }
-        let e2 = 2 * err;
-        if e2 >= dc {
-            err += dc;
-            r += sr;
-        }
-        if e2 <= dr {
-            err += dr;
-            c += sc;
-        }
-        if (r, c) == (r1, c1) {
-            return false;
-        }
+    let (from, to) = ((i32::from(a.row), i32::from(a.col)), (i32::from(b.row), i32::from(b.col)));
+    crate::grid::bresenham(from, to)
+        .filter(|&p| p != from && p != to)
         // Inside the grid: the line runs between two cells of it.
-        if map.state(Cell::new(r as u16, c as u16)) == CellState::Occupied {
-            return true;
-        }
-    }
+        .any(|(r, c)| map.state(Cell::new(r as u16, c as u16)) == CellState::Occupied)
 }
