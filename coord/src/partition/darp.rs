@@ -134,16 +134,21 @@ pub struct DarpOutcome {
     /// The part (1..=n, robot `i` owns part `i + 1`) of every floor cell, 0 for blocked cells;
     /// every part is 4-connected and holds its robot's cell.
     pub part_of_cell: Vec<u32>,
-    /// Updates performed on the coarse grid.
+    /// Updates performed on the piece graph.
     pub iterations: usize,
-    /// Whether the coarse assignment met the stopping rule (every region connected, every count
-    /// within the tolerance) before the iteration budget ran out.
+    /// Whether the assignment of pieces met the stopping rule (every region connected, every
+    /// load within the tolerance) before the iteration budget ran out.
     pub converged: bool,
-    /// Coarse cells of each robot's region in the returned coarse assignment.
-    pub coarse_counts: Vec<usize>,
+    /// Pieces of each robot's region in the returned assignment of pieces.
+    pub piece_counts: Vec<usize>,
+    /// Pieces in all (DARP's nodes).
+    pub pieces: usize,
     /// Floor cells of each part after the repair.
     pub part_sizes: Vec<usize>,
-    /// Floor cells per coarse cell side.
+    /// Free floor cells whose part the repair changed (a robot sharing a piece with another,
+    /// or a region DARP left in pieces); 0 when DARP converged with one robot per piece.
+    pub repaired_cells: usize,
+    /// Floor cells per block side.
     pub coarse_cells_per_side: usize,
 }
 
@@ -175,30 +180,36 @@ pub fn darp(floor: &Floor, robots: &[CellIndex], params: &DarpParams) -> Result<
     }
 
     let k = ((params.cell_m / floor.cell_m()).round() as usize).max(1);
-    let coarse = CoarseGrid::new(floor, k);
-    if robots.len() > coarse.cells.len() {
-        return Err(PartitionError::TooManyRobots { robots: robots.len(), free_cells: coarse.cells.len() });
+    let graph = PieceGraph::new(floor, k);
+    if robots.len() > graph.len() {
+        return Err(PartitionError::TooManyRobots { robots: robots.len(), free_cells: graph.len() });
     }
-    let coarse_robots = place_robots(&coarse, robots.iter().map(|&r| coarse.dense_of_floor(floor, r)));
-    let run = divide_areas(&coarse, &coarse_robots, params);
+    let robot_pieces = place_robots(&graph, robots.iter().map(|&r| graph.piece_of_cell[r] as usize));
+    let run = divide_areas(&graph, &robot_pieces, params);
 
-    let mut part_of_cell: Vec<u32> =
-        (0..floor.len()).map(|cell| if floor.is_free(cell) { run.owner[coarse.dense_of_floor(floor, cell)] + 1 } else { 0 }).collect();
-    connect_displaced_robots(floor, &mut part_of_cell, robots);
-    repair_connectivity(floor, &mut part_of_cell, robots);
+    // Every free floor cell lies in exactly one piece, so this is exact.
+    let part_of_cell: Vec<u32> =
+        graph.piece_of_cell.iter().map(|&p| if p == NONE { 0 } else { run.owner[p as usize] + 1 }).collect();
+    let mut repaired = part_of_cell.clone();
+    connect_displaced_robots(floor, &mut repaired, robots);
+    repair_connectivity(floor, &mut repaired, robots);
+    let repaired_cells = repaired.iter().zip(&part_of_cell).filter(|(a, b)| a != b).count();
+    let part_of_cell = repaired;
     let mut part_sizes = vec![0usize; robots.len()];
     for &p in &part_of_cell {
         if p > 0 {
             part_sizes[p as usize - 1] += 1;
         }
     }
-    tracing::debug!(iterations = run.iterations, converged = run.converged, k, "darp done");
+    tracing::debug!(iterations = run.iterations, converged = run.converged, k, pieces = graph.len(), repaired_cells, "darp done");
     Ok(DarpOutcome {
         part_of_cell,
         iterations: run.iterations,
         converged: run.converged,
-        coarse_counts: run.counts,
+        piece_counts: run.counts,
+        pieces: graph.len(),
         part_sizes,
+        repaired_cells,
         coarse_cells_per_side: k,
     })
 }
@@ -220,91 +231,161 @@ fn validate(params: &DarpParams) -> Result<(), PartitionError> {
     Ok(())
 }
 
-/// No cell: the end of a neighbour list.
+/// No piece: the end of a list, or a cell without a piece.
 const NONE: u32 = u32::MAX;
 
-/// The coarse grid: `k` x `k` blocks of the floor (partial blocks along the south and east
-/// edges), a block free if any of its floor cells is. DARP works on the free blocks numbered
-/// densely; two blocks are neighbours when a free floor cell of one is 4-adjacent to a free
-/// floor cell of the other, so a wall along their shared side separates them.
+/// DARP's nodes (module docs, "Pieces"): every `k` x `k` block of the floor (partial blocks
+/// along the south and east edges) split into the 4-connected pieces of its free floor cells.
+/// Two pieces are neighbours when a free floor cell of one is 4-adjacent to a free floor cell
+/// of the other, so a region of pieces is 4-connected in this graph exactly when its floor
+/// cells are 4-connected on the floor.
 #[derive(Debug)]
-struct CoarseGrid {
+struct PieceGraph {
     /// Floor cells per block side.
     k: usize,
-    /// The blocks as a floor (rows and columns, and the free mask the distance transform needs).
+    /// The piece of every floor cell, `NONE` for blocked cells.
+    piece_of_cell: Vec<u32>,
+    /// Free floor cells of every piece.
+    weight: Vec<usize>,
+    /// The centroid of every piece's floor cells (row, column), in blocks.
+    centroid: Vec<(f64, f64)>,
+    /// The neighbours of piece `p` are `adjacency[offsets[p]..offsets[p + 1]]`, ascending.
+    offsets: Vec<usize>,
+    /// See `offsets`.
+    adjacency: Vec<u32>,
+    /// The blocks as a floor, a block free when it holds a piece (for the distance transform).
     grid: Floor,
     /// The grid index of every free block.
-    cells: Vec<CellIndex>,
-    /// The dense number of every grid index, `NONE` for blocked blocks.
-    dense: Vec<u32>,
-    /// Up to four neighbours of every free block, `NONE`-padded.
-    neighbours: Vec<[u32; 4]>,
-    /// Free floor cells in every free block.
-    weight: Vec<usize>,
+    blocks: Vec<CellIndex>,
+    /// The dense number (index into `blocks`) of every piece's block.
+    block_of_piece: Vec<u32>,
 }
 
-impl CoarseGrid {
-    fn new(floor: &Floor, k: usize) -> CoarseGrid {
+impl PieceGraph {
+    fn new(floor: &Floor, k: usize) -> PieceGraph {
         let height = floor.height().div_ceil(k);
         let width = floor.width().div_ceil(k);
         let block_of = |cell: CellIndex| {
             let (row, col) = floor.row_col(cell);
             (row / k) * width + col / k
         };
-        let mut free = vec![false; height * width];
-        for cell in (0..floor.len()).filter(|&c| floor.is_free(c)) {
-            free[block_of(cell)] = true;
-        }
-        let cells: Vec<CellIndex> = (0..free.len()).filter(|&b| free[b]).collect();
-        let mut dense = vec![NONE; free.len()];
-        for (d, &block) in cells.iter().enumerate() {
-            dense[block] = d as u32;
-        }
-        let mut weight = vec![0usize; cells.len()];
-        let mut neighbours = vec![[NONE; 4]; cells.len()];
-        for cell in (0..floor.len()).filter(|&c| floor.is_free(c)) {
-            let a = dense[block_of(cell)];
-            weight[a as usize] += 1;
-            for next in floor.neighbours4(cell) {
-                let b = dense[block_of(next)];
-                if floor.is_free(next) && a != b {
-                    let list = &mut neighbours[a as usize];
-                    if !list.contains(&b) {
-                        // A block has at most four neighbouring blocks, so a free slot exists.
-                        if let Some(slot) = list.iter_mut().find(|s| **s == NONE) {
-                            *slot = b;
-                        }
-                    }
+        // Pieces are the components of the free cells keyed by their block, numbered in
+        // row-major order of their first floor cell.
+        let key: Vec<u32> = (0..floor.len()).map(|c| if floor.is_free(c) { block_of(c) as u32 + 1 } else { 0 }).collect();
+        let (labels, weight) = floor.components_by_key(&key);
+        let piece_of_cell: Vec<u32> = labels.iter().map(|&l| if l == 0 { NONE } else { l - 1 }).collect();
+        let count = weight.len();
+
+        let mut sums = vec![(0usize, 0usize); count];
+        let mut block_grid = vec![NONE; height * width];
+        let mut piece_block = vec![0usize; count];
+        let mut edges: Vec<(u32, u32)> = Vec::new();
+        for cell in 0..floor.len() {
+            let a = piece_of_cell[cell];
+            if a == NONE {
+                continue;
+            }
+            let (row, col) = floor.row_col(cell);
+            sums[a as usize].0 += row;
+            sums[a as usize].1 += col;
+            piece_block[a as usize] = block_of(cell);
+            block_grid[block_of(cell)] = 0;
+            let east = (col + 1 < floor.width()).then(|| cell + 1);
+            let south = (row + 1 < floor.height()).then(|| cell + floor.width());
+            for next in [east, south].into_iter().flatten() {
+                let b = piece_of_cell[next];
+                if b != NONE && b != a {
+                    edges.push((a, b));
+                    edges.push((b, a));
                 }
             }
         }
-        // Keep the neighbour lists in a fixed order, whatever order the floor cells came in.
-        for list in &mut neighbours {
-            list.sort_unstable();
+        edges.sort_unstable();
+        edges.dedup();
+        let mut offsets = vec![0usize; count + 1];
+        for &(a, _) in &edges {
+            offsets[a as usize + 1] += 1;
         }
+        for p in 0..count {
+            offsets[p + 1] += offsets[p];
+        }
+        let adjacency = edges.iter().map(|&(_, b)| b).collect();
+        let centroid = sums
+            .iter()
+            .zip(&weight)
+            .map(|(&(r, c), &w)| ((r as f64 / w as f64 + 0.5) / k as f64, (c as f64 / w as f64 + 0.5) / k as f64))
+            .collect();
+        let blocks: Vec<CellIndex> = (0..block_grid.len()).filter(|&b| block_grid[b] != NONE).collect();
+        for (d, &b) in blocks.iter().enumerate() {
+            block_grid[b] = d as u32;
+        }
+        let block_of_piece = piece_block.iter().map(|&b| block_grid[b]).collect();
+        let free: Vec<bool> = block_grid.iter().map(|&d| d != NONE).collect();
         // `height` and `width` are at least one because the floor has cells, `free` is built to
         // size and the cell size is positive, so construction cannot fail; the fallback is
         // never taken.
         let grid = Floor::new(height, width, free, floor.cell_m() * k as f64).unwrap_or_else(|_| floor.clone());
-        CoarseGrid { k, grid, cells, dense, neighbours, weight }
+        PieceGraph { k, piece_of_cell, weight, centroid, offsets, adjacency, grid, blocks, block_of_piece }
     }
 
-    /// The dense number of the block holding the free floor cell `cell`.
-    fn dense_of_floor(&self, floor: &Floor, cell: CellIndex) -> usize {
-        let (row, col) = floor.row_col(cell);
-        self.dense[self.grid.index(row / self.k, col / self.k)] as usize
+    /// How many pieces there are.
+    fn len(&self) -> usize {
+        self.weight.len()
+    }
+
+    /// The neighbours of piece `p`.
+    fn neighbours(&self, p: usize) -> &[u32] {
+        &self.adjacency[self.offsets[p]..self.offsets[p + 1]]
+    }
+
+    /// Breadth-first step counts over the piece graph from the pieces where `source` holds,
+    /// into `distance` (reused between calls); `queue` is scratch space.
+    fn hops(&self, source: impl Fn(usize) -> bool, distance: &mut [f64], queue: &mut VecDeque<usize>) {
+        distance.fill(f64::INFINITY);
+        for (x, d) in distance.iter_mut().enumerate() {
+            if source(x) {
+                *d = 0.0;
+                queue.push_back(x);
+            }
+        }
+        while let Some(x) = queue.pop_front() {
+            let next_distance = distance[x] + 1.0;
+            for &next in self.neighbours(x) {
+                if distance[next as usize] == f64::INFINITY {
+                    distance[next as usize] = next_distance;
+                    queue.push_back(next as usize);
+                }
+            }
+        }
+        // The floor is one component, so every piece is reached.
+    }
+
+    /// Straight-line distance, in blocks, from every piece's block to the nearest block
+    /// holding a piece where `source` holds (module docs, "Distances").
+    fn straight(&self, source: impl Fn(usize) -> bool, distance: &mut [f64]) {
+        let mut is_source = vec![false; self.blocks.len()];
+        for (x, &b) in self.block_of_piece.iter().enumerate() {
+            if source(x) {
+                is_source[b as usize] = true;
+            }
+        }
+        let by_block = euclidean_distances(&self.grid, &self.blocks, |b| is_source[b]);
+        for (d, &b) in distance.iter_mut().zip(&self.block_of_piece) {
+            *d = by_block[b as usize];
+        }
     }
 }
 
-/// Each robot's block (dense numbers); a robot whose block an earlier robot holds takes the
-/// nearest free one nobody holds (module docs). The caller has checked there are enough blocks.
-fn place_robots(coarse: &CoarseGrid, wanted: impl Iterator<Item = usize>) -> Vec<usize> {
-    let mut taken = vec![false; coarse.cells.len()];
+/// Each robot's piece; a robot whose piece an earlier robot holds takes the nearest piece
+/// nobody holds, breadth-first over the piece graph (module docs). The caller has checked there
+/// are enough pieces.
+fn place_robots(graph: &PieceGraph, wanted: impl Iterator<Item = usize>) -> Vec<usize> {
+    let mut taken = vec![false; graph.len()];
     let mut placed = Vec::new();
     for start in wanted {
         let mut chosen = start;
         if taken[start] {
-            let mut seen = vec![false; coarse.cells.len()];
+            let mut seen = vec![false; graph.len()];
             let mut queue = VecDeque::from([start]);
             seen[start] = true;
             while let Some(x) = queue.pop_front() {
@@ -312,7 +393,7 @@ fn place_robots(coarse: &CoarseGrid, wanted: impl Iterator<Item = usize>) -> Vec
                     chosen = x;
                     break;
                 }
-                for &next in coarse.neighbours[x].iter().filter(|&&b| b != NONE) {
+                for &next in graph.neighbours(x) {
                     if !seen[next as usize] {
                         seen[next as usize] = true;
                         queue.push_back(next as usize);
@@ -326,51 +407,60 @@ fn place_robots(coarse: &CoarseGrid, wanted: impl Iterator<Item = usize>) -> Vec
     placed
 }
 
-/// The result of DARP proper on the coarse grid.
-struct CoarseRun {
-    /// The robot (0-based) of every free block, dense.
+/// The result of DARP proper on the piece graph.
+struct PieceRun {
+    /// The robot (0-based) of every piece.
     owner: Vec<u32>,
     iterations: usize,
     converged: bool,
+    /// Pieces of each robot's region.
     counts: Vec<usize>,
 }
 
-/// DARP's iteration on the coarse grid (the paper's algorithm; written here because it is the
-/// baseline under study). Works on the free cells only, numbered densely.
-fn divide_areas(coarse: &CoarseGrid, robot_dense: &[usize], params: &DarpParams) -> CoarseRun {
-    let n = robot_dense.len();
-    let cells = &coarse.cells;
-    let neighbours = &coarse.neighbours;
-    let size = cells.len();
+/// DARP's iteration on the piece graph (the paper's algorithm; written here because it is the
+/// baseline under study).
+fn divide_areas(graph: &PieceGraph, robot_piece: &[usize], params: &DarpParams) -> PieceRun {
+    let n = robot_piece.len();
+    let size = graph.len();
+    let mut distance = vec![0.0f64; size];
+    let mut queue = VecDeque::new();
 
-    // The evaluation values, robot-major: value[i * size + x].
+    // The evaluation values, piece-major (`value[x * n + i]`) so that the assignment reads each
+    // piece's values together.
     let mut value = vec![0.0f64; n * size];
-    for (i, &robot) in robot_dense.iter().enumerate() {
-        let row = &mut value[i * size..(i + 1) * size];
+    for (i, &robot) in robot_piece.iter().enumerate() {
         match params.metric {
             DarpMetric::Euclidean => {
-                let (rr, rc) = coarse.grid.row_col(cells[robot]);
-                for (x, &cell) in cells.iter().enumerate() {
-                    let (r, c) = coarse.grid.row_col(cell);
-                    let (dr, dc) = (r as f64 - rr as f64, c as f64 - rc as f64);
-                    row[x] = (dr * dr + dc * dc).sqrt();
+                let (rr, rc) = graph.centroid[robot];
+                for (d, &(r, c)) in distance.iter_mut().zip(&graph.centroid) {
+                    *d = ((r - rr) * (r - rr) + (c - rc) * (c - rc)).sqrt();
                 }
             }
-            DarpMetric::Geodesic => row.copy_from_slice(&dense_bfs(neighbours, |x| x == robot)),
+            DarpMetric::Geodesic => graph.hops(|x| x == robot, &mut distance, &mut queue),
+        }
+        for (x, &d) in distance.iter().enumerate() {
+            value[x * n + i] = d;
         }
     }
 
-    // What is balanced: free floor cells, or blocks (module docs).
-    let weight: Vec<f64> = coarse.weight.iter().map(|&w| if params.weigh_by_floor_cells { w as f64 } else { 1.0 }).collect();
-    let unit = if params.weigh_by_floor_cells { (coarse.k * coarse.k) as f64 } else { 1.0 };
+    // What is balanced: free floor cells, or pieces (module docs).
+    let weight: Vec<f64> = graph.weight.iter().map(|&w| if params.weigh_by_floor_cells { w as f64 } else { 1.0 }).collect();
+    let unit = if params.weigh_by_floor_cells { (graph.k * graph.k) as f64 } else { 1.0 };
     let fair = weight.iter().sum::<f64>() / n as f64;
     let tolerance = params.tolerance_cells as f64 * unit;
-    let mut load = vec![0.0f64; n];
+    let mut is_robot = vec![false; size];
+    for &r in robot_piece {
+        is_robot[r] = true;
+    }
     let mut rng = ChaCha8Rng::seed_from_u64(params.seed);
     let mut owner = vec![0u32; size];
     let mut component = vec![0u32; size];
+    let mut load = vec![0.0f64; n];
     let mut counts = vec![0usize; n];
-    let mut queue = VecDeque::new();
+    let mut own_piece = vec![0.0f64; n];
+    // Per robot, its correction this iteration (only robots whose region is in pieces).
+    let mut correction: Vec<Option<Vec<f64>>> = vec![None; n];
+    let mut to_stray = vec![0.0f64; size];
     // The best assignment so far (least score, below) and its counts.
     let mut best: Option<f64> = None;
     let mut best_owner = Vec::new();
@@ -379,12 +469,14 @@ fn divide_areas(coarse: &CoarseGrid, robot_dense: &[usize], params: &DarpParams)
     let mut converged = false;
 
     loop {
-        assign(&value, n, size, robot_dense, &mut owner, &mut counts);
+        assign(&value, n, robot_piece, &is_robot, &mut owner);
         load.fill(0.0);
+        counts.fill(0);
         for (x, &o) in owner.iter().enumerate() {
             load[o as usize] += weight[x];
+            counts[o as usize] += 1;
         }
-        let own_piece = label_pieces(neighbours, &owner, &weight, robot_dense, &mut component, &mut queue);
+        label_regions(graph, &owner, &weight, robot_piece, &mut component, &mut own_piece, &mut queue);
         let disconnected: Vec<bool> = (0..n).map(|i| own_piece[i] < load[i]).collect();
         let broken = disconnected.iter().filter(|d| **d).count();
         let worst = load.iter().map(|&l| (l - fair).abs()).fold(0.0, f64::max);
@@ -406,24 +498,28 @@ fn divide_areas(coarse: &CoarseGrid, robot_dense: &[usize], params: &DarpParams)
         }
         iterations += 1;
 
+        for i in 0..n {
+            correction[i] = None;
+            if disconnected[i] && params.connectivity_variation > 0.0 {
+                let mut to_own = vec![0.0f64; size];
+                let own = component[robot_piece[i]];
+                connectivity_correction(graph, i as u32, &owner, &component, own, params, &mut to_own, &mut to_stray, &mut queue);
+                correction[i] = Some(to_own);
+            }
+        }
+        let scale: Vec<f64> = load.iter().map(|&l| 1.0 + params.c * (l - fair) / fair).collect();
         // One ChaCha8 draw per iteration keys a SplitMix64 stream for the per-value factors:
         // the factors need no cryptographic quality, and a ChaCha8 draw per value would cost
         // more than the rest of the iteration (rand_chacha is unoptimised in test builds).
         let mut stream = SplitMix64(rng.random::<u64>());
-        for i in 0..n {
-            let scale = 1.0 + params.c * (load[i] - fair) / fair;
-            let correction = if disconnected[i] && params.connectivity_variation > 0.0 {
-                Some(connectivity_correction(coarse, neighbours, i as u32, &owner, &component, component[robot_dense[i]], params))
-            } else {
-                None
-            };
-            let row = &mut value[i * size..(i + 1) * size];
-            for (x, v) in row.iter_mut().enumerate() {
-                let mut factor = scale;
-                if let Some(correction) = &correction {
-                    factor *= correction[x];
+        let noisy = params.random_level > 0.0;
+        for (x, values) in value.chunks_exact_mut(n).enumerate() {
+            for (i, v) in values.iter_mut().enumerate() {
+                let mut factor = scale[i];
+                if let Some(c) = &correction[i] {
+                    factor *= c[x];
                 }
-                if params.random_level > 0.0 {
+                if noisy {
                     factor *= 1.0 - params.random_level + 2.0 * params.random_level * stream.next_unit();
                 }
                 *v *= factor;
@@ -432,7 +528,7 @@ fn divide_areas(coarse: &CoarseGrid, robot_dense: &[usize], params: &DarpParams)
     }
 
     // The first pass through the loop set the best assignment.
-    CoarseRun { owner: best_owner, iterations, converged, counts: best_counts }
+    PieceRun { owner: best_owner, iterations, converged, counts: best_counts }
 }
 
 /// Sebastiano Vigna's SplitMix64, a tiny seeded generator for the random factors.
@@ -450,14 +546,16 @@ impl SplitMix64 {
     }
 }
 
-/// Each cell to the robot with the least value (ties to the lower robot), robots' own cells
-/// pinned to them; fills `counts`.
-fn assign(value: &[f64], n: usize, size: usize, robots: &[usize], owner: &mut [u32], counts: &mut [usize]) {
-    for (x, slot) in owner.iter_mut().enumerate() {
+/// Each piece to the robot with the least value (ties to the lower robot), the robots' own
+/// pieces pinned to them.
+fn assign(value: &[f64], n: usize, robots: &[usize], is_robot: &[bool], owner: &mut [u32]) {
+    for (x, (slot, values)) in owner.iter_mut().zip(value.chunks_exact(n)).enumerate() {
+        if is_robot[x] {
+            continue;
+        }
         let mut best = 0;
-        let mut best_value = value[x];
-        for i in 1..n {
-            let v = value[i * size + x];
+        let mut best_value = values[0];
+        for (i, &v) in values.iter().enumerate().skip(1) {
             if v < best_value {
                 best = i;
                 best_value = v;
@@ -468,22 +566,19 @@ fn assign(value: &[f64], n: usize, size: usize, robots: &[usize], owner: &mut [u
     for (i, &r) in robots.iter().enumerate() {
         owner[r] = i as u32;
     }
-    counts.fill(0);
-    for &o in owner.iter() {
-        counts[o as usize] += 1;
-    }
 }
 
-/// Labels the 4-connected pieces of every robot's region (`component`, numbered from 0) and
-/// returns the weight of the piece holding each robot.
-fn label_pieces(
-    neighbours: &[[u32; 4]],
+/// Labels the connected pieces of every robot's region in the piece graph (`component`,
+/// numbered from 0) and writes the weight of the one holding each robot into `own_piece`.
+fn label_regions(
+    graph: &PieceGraph,
     owner: &[u32],
     weight: &[f64],
     robots: &[usize],
     component: &mut [u32],
+    own_piece: &mut [f64],
     queue: &mut VecDeque<usize>,
-) -> Vec<f64> {
+) {
     component.fill(NONE);
     let mut sizes = Vec::new();
     for start in 0..owner.len() {
@@ -491,75 +586,69 @@ fn label_pieces(
             continue;
         }
         let label = sizes.len() as u32;
-        let mut piece = 0.0;
+        let mut total = 0.0;
         component[start] = label;
         queue.push_back(start);
         while let Some(x) = queue.pop_front() {
-            piece += weight[x];
-            for &next in &neighbours[x] {
-                if next != NONE && component[next as usize] == NONE && owner[next as usize] == owner[x] {
+            total += weight[x];
+            for &next in graph.neighbours(x) {
+                if component[next as usize] == NONE && owner[next as usize] == owner[x] {
                     component[next as usize] = label;
                     queue.push_back(next as usize);
                 }
             }
         }
-        sizes.push(piece);
+        sizes.push(total);
     }
-    robots.iter().map(|&r| sizes[component[r] as usize]).collect()
+    for (slot, &r) in own_piece.iter_mut().zip(robots) {
+        *slot = sizes[component[r] as usize];
+    }
 }
 
-/// The paper's connectivity correction `C_i` for a robot whose region is in pieces: per free
-/// cell, in `[1 - v, 1 + v]`, low near the robot's piece and high near its stray pieces.
+/// The paper's connectivity correction `C_i` for a robot whose region is in pieces: per piece,
+/// in `[1 - v, 1 + v]`, low near the robot's connected part and high near its strays. Written
+/// into `out`; `to_stray` and `queue` are scratch space.
 #[allow(clippy::too_many_arguments)]
 fn connectivity_correction(
-    coarse: &CoarseGrid,
-    neighbours: &[[u32; 4]],
+    graph: &PieceGraph,
     robot: u32,
     owner: &[u32],
     component: &[u32],
-    own_piece: u32,
+    own: u32,
     params: &DarpParams,
-) -> Vec<f64> {
-    let in_own = |x: usize| component[x] == own_piece;
-    let in_stray = |x: usize| owner[x] == robot && component[x] != own_piece;
-    let (to_own, to_stray) = match params.metric {
+    out: &mut [f64],
+    to_stray: &mut [f64],
+    queue: &mut VecDeque<usize>,
+) {
+    let in_own = |x: usize| component[x] == own;
+    let in_stray = |x: usize| owner[x] == robot && component[x] != own;
+    match params.metric {
         DarpMetric::Euclidean => {
-            (euclidean_distances(&coarse.grid, &coarse.cells, in_own), euclidean_distances(&coarse.grid, &coarse.cells, in_stray))
+            graph.straight(in_own, out);
+            graph.straight(in_stray, to_stray);
         }
-        DarpMetric::Geodesic => (dense_bfs(neighbours, in_own), dense_bfs(neighbours, in_stray)),
-    };
-    let max_own = to_own.iter().copied().fold(0.0, f64::max).max(f64::MIN_POSITIVE);
+        DarpMetric::Geodesic => {
+            graph.hops(in_own, out, queue);
+            graph.hops(in_stray, to_stray, queue);
+        }
+    }
+    let max_own = out.iter().copied().fold(0.0, f64::max).max(f64::MIN_POSITIVE);
     let max_stray = to_stray.iter().copied().fold(0.0, f64::max).max(f64::MIN_POSITIVE);
-    let raw: Vec<f64> = to_own.iter().zip(&to_stray).map(|(a, b)| a / max_own - b / max_stray).collect();
-    let low = raw.iter().copied().fold(f64::INFINITY, f64::min);
-    let high = raw.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    let mut low = f64::INFINITY;
+    let mut high = f64::NEG_INFINITY;
+    for (a, b) in out.iter_mut().zip(to_stray.iter()) {
+        *a = *a / max_own - b / max_stray;
+        low = low.min(*a);
+        high = high.max(*a);
+    }
     let v = params.connectivity_variation;
     if high - low <= 0.0 {
-        return vec![1.0; raw.len()];
+        out.fill(1.0);
+        return;
     }
-    raw.iter().map(|r| 1.0 - v + 2.0 * v * (r - low) / (high - low)).collect()
-}
-
-/// 4-connected step counts over the dense free cells from the cells where `source` holds.
-fn dense_bfs(neighbours: &[[u32; 4]], source: impl Fn(usize) -> bool) -> Vec<f64> {
-    let mut distance = vec![u32::MAX; neighbours.len()];
-    let mut queue = VecDeque::new();
-    for (x, d) in distance.iter_mut().enumerate() {
-        if source(x) {
-            *d = 0;
-            queue.push_back(x);
-        }
+    for r in out.iter_mut() {
+        *r = 1.0 - v + 2.0 * v * (*r - low) / (high - low);
     }
-    while let Some(x) = queue.pop_front() {
-        for &next in &neighbours[x] {
-            if next != NONE && distance[next as usize] == u32::MAX {
-                distance[next as usize] = distance[x] + 1;
-                queue.push_back(next as usize);
-            }
-        }
-    }
-    // The free coarse cells are one component, so every cell is reached.
-    distance.into_iter().map(f64::from).collect()
 }
 
 /// Straight-line distance (through walls) from every dense free cell to the nearest cell where
@@ -878,13 +967,13 @@ mod tests {
         assert!(outcome.converged, "{outcome:?}");
         assert_eq!(outcome.coarse_cells_per_side, 5);
         let fair = 400.0 / 4.0;
-        for &count in &outcome.coarse_counts {
-            assert!((count as f64 - fair).abs() <= 1.0, "{:?}", outcome.coarse_counts);
+        for &count in &outcome.piece_counts {
+            assert!((count as f64 - fair).abs() <= 1.0, "{:?}", outcome.piece_counts);
         }
         assert!(outcome.iterations > 0);
         let sizes = assert_valid(&floor, &robots, &outcome);
         // On an open floor with whole coarse blocks, the floor parts are the coarse ones.
-        for (size, count) in sizes.iter().zip(&outcome.coarse_counts) {
+        for (size, count) in sizes.iter().zip(&outcome.piece_counts) {
             assert_eq!(*size, count * 25);
         }
     }
@@ -1076,7 +1165,7 @@ mod tests {
                     outcome.iterations,
                     outcome.converged,
                     elapsed.as_secs_f64() * 1e3,
-                    outcome.coarse_counts,
+                    outcome.piece_counts,
                     spread * 100.0
                 );
             }
