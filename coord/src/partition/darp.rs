@@ -992,6 +992,52 @@ mod tests {
         }
     }
 
+    /// A 12 m x 9 m floor at 0.05 m whose 0.15 m walls (3 cells) lie at offsets that are not
+    /// multiples of the 5-cell block: three of the four walls start one cell into a block, so
+    /// the blocks along them hold floor cells of two rooms. Doors 1 m wide.
+    fn misaligned_rooms() -> Floor {
+        let (height, width) = (180, 240);
+        let walls_at_col = [56, 117, 181];
+        let wall_at_row = 86;
+        let mut free = vec![true; height * width];
+        for row in 0..height {
+            for col in 0..width {
+                let outer = row < 3 || col < 3 || row + 3 >= height || col + 3 >= width;
+                let in_col_wall = walls_at_col.iter().any(|&w| (w..w + 3).contains(&col));
+                let in_row_wall = (wall_at_row..wall_at_row + 3).contains(&row);
+                // One door in each column wall's northern and southern half, one per room on
+                // the row wall.
+                let col_door = (31..51).contains(&row) || (123..143).contains(&row);
+                let row_door = [17, 78, 141, 203].iter().any(|&d| (d..d + 20).contains(&col));
+                let blocked = outer || (in_col_wall && !col_door) || (in_row_wall && !row_door && !in_col_wall);
+                free[row * width + col] = !blocked;
+            }
+        }
+        Floor::new(height, width, free, 0.05).unwrap().largest_component().unwrap().0
+    }
+
+    #[test]
+    fn walls_off_the_block_grid_give_fair_parts_on_the_floor() {
+        let floor = misaligned_rooms();
+        let params = DarpParams::default();
+        // The blocks along three walls hold floor cells of two rooms (two pieces).
+        let graph = PieceGraph::new(&floor, 5);
+        let blocks = graph.blocks.len();
+        assert!(graph.len() > blocks + 80, "{} pieces in {blocks} blocks", graph.len());
+        for (n, seed) in [(4, 1), (5, 2), (6, 3)] {
+            let robots = random_robots(&floor, n, seed);
+            let outcome = darp(&floor, &robots, &params).unwrap();
+            assert!(outcome.converged, "n={n}: {outcome:?}");
+            assert_eq!(outcome.repaired_cells, 0);
+            let sizes = assert_valid(&floor, &robots, &outcome);
+            // Converged: every part within one block's floor cells of the fair share.
+            let fair = floor.free_count() as f64 / n as f64;
+            for size in sizes {
+                assert!((size as f64 - fair).abs() <= 25.0, "n={n}: part of {size} cells, fair share {fair:.1}");
+            }
+        }
+    }
+
     #[test]
     fn euclidean_metric_on_rooms_gives_connected_parts() {
         let floor = rooms(125, 200, 40, 3, 20);
