@@ -301,8 +301,16 @@ fn bad_requests_are_named_errors() {
     let closet = PipelineParams { start: Some(floor.index(37, 2)), ..params() };
     assert!(matches!(
         Pipeline::new(&floor, Method::Mbcp, 2, 1, closet).map(|_| ()).unwrap_err(),
+        PartitionError::InvalidParameter { name: "start", ref reason } if reason.contains("largest free component")
+    ));
+    let on_wall = PipelineParams { start: Some(floor.index(0, 0)), ..params() };
+    assert!(matches!(
+        Pipeline::new(&floor, Method::Mbcp, 2, 1, on_wall).map(|_| ()).unwrap_err(),
         PartitionError::InvalidParameter { name: "start", .. }
     ));
+    // kh and darp draw their own cells and ignore the start.
+    let closet = PipelineParams { start: Some(floor.index(37, 2)), ..params() };
+    assert!(Pipeline::new(&floor, Method::Kh, 2, 1, closet).is_ok());
     // Finishing early is a named host bug, not a panic.
     let pipeline = Pipeline::new(&floor, Method::Mbcp, 2, 1, params()).unwrap();
     assert!(matches!(pipeline.finish().unwrap_err(), PartitionError::StageOrder(_)));

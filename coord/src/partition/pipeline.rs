@@ -236,7 +236,8 @@ pub struct Pipeline {
 impl Pipeline {
     /// Prepares a run of `method` for `robots` robots on the largest free component of
     /// `map`. Fails with a named error for zero robots, a map with no free cell, more robots
-    /// than free cells in that component, or a death that names no robot of the team.
+    /// than free cells in that component, a death that names no robot of the team, every robot
+    /// dying, or (mbcp) a start that is not a free cell of that component.
     ///
     /// Deaths (`params.deaths`): the survivors finish with one part each. A robot that fails
     /// during dispersion is left out of the simulated dispersion from its start and is no
@@ -258,6 +259,14 @@ impl Pipeline {
             return Err(PartitionError::InvalidParameter { name: "kill", reason: "every robot of the team would die".into() });
         }
         let (floor, unreachable_cells) = map.largest_component()?;
+        if let Some(start) = params.start.filter(|&s| method == Method::Mbcp && map.is_free(s) && !floor.is_free(s)) {
+            // compact_start would call it "not a free cell", which is true of the partitioned
+            // floor but puzzling to whoever drew the map.
+            return Err(PartitionError::InvalidParameter {
+                name: "start",
+                reason: format!("cell {start} is free but not in the largest free component, the one partitioned"),
+            });
+        }
         let free_cells = floor.free_count();
         if robots > free_cells {
             return Err(PartitionError::TooManyRobots { robots, free_cells });

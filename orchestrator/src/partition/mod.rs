@@ -106,8 +106,17 @@ pub fn simulate(
     floor: &Floor,
     ground_truth: Option<&Path>,
 ) -> anyhow::Result<(PartitionOutcome, PartitionMetrics)> {
+    let start = match resolved.start {
+        Some([row, col]) if row < floor.height() && col < floor.width() => Some(floor.index(row, col)),
+        Some([row, col]) => anyhow::bail!(
+            "[partition] start = [{row}, {col}] is outside the map ({} rows, {} columns; start is [row, column] from 0)",
+            floor.height(),
+            floor.width()
+        ),
+        None => None,
+    };
     let params = PipelineParams {
-        start: resolved.start.map(|[r, c]| floor.index(r.min(floor.height() - 1), c.min(floor.width() - 1))),
+        start,
         dispersion: resolved.dispersion.clone(),
         segment: resolved.segment.clone(),
         ga: resolved.ga.clone(),
