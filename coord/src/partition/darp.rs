@@ -188,8 +188,7 @@ pub fn darp(floor: &Floor, robots: &[CellIndex], params: &DarpParams) -> Result<
     let run = divide_areas(&graph, &robot_pieces, params);
 
     // Every free floor cell lies in exactly one piece, so this is exact.
-    let part_of_cell: Vec<u32> =
-        graph.piece_of_cell.iter().map(|&p| if p == NONE { 0 } else { run.owner[p as usize] + 1 }).collect();
+    let part_of_cell: Vec<u32> = graph.piece_of_cell.iter().map(|&p| if p == NONE { 0 } else { run.owner[p as usize] + 1 }).collect();
     let mut repaired = part_of_cell.clone();
     connect_displaced_robots(floor, &mut repaired, robots);
     repair_connectivity(floor, &mut repaired, robots);

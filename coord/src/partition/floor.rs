@@ -144,7 +144,7 @@ impl Floor {
     /// [`Floor::components`] restricted to the cells for which `inside` holds (and that are
     /// free): the components of one Voronoi cell, one region or one part.
     pub fn components_of(&self, inside: impl Fn(CellIndex) -> bool) -> (Vec<u32>, Vec<usize>) {
-        self.label_components(|cell| inside(cell), |_, _| true)
+        self.label_components(inside, |_, _| true)
     }
 
     /// The 4-connected components of free cells that share a nonzero `key` (cells with key 0

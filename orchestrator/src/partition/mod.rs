@@ -37,8 +37,6 @@ pub fn execute(live: bool, file: ConfigFile, base_dir: &Path, flags: &Overrides,
     let resolved = config::resolve(file, flags, base_dir, default_out)?;
     let (floor, ground_truth) = load_plan(&resolved)?;
     let resolved = PartitionResolved { ground_truth: ground_truth.clone(), ..resolved };
-    std::fs::create_dir_all(&resolved.out).with_context(|| format!("creating {}", resolved.out.display()))?;
-    write_resolved(&resolved.out, &resolved)?;
     if !flags.json {
         println!(
             "simulating {} partitioning of {} ({}x{} cells at {} m) among {} robots, seed {}{}",
@@ -52,7 +50,11 @@ pub fn execute(live: bool, file: ConfigFile, base_dir: &Path, flags: &Overrides,
             if resolved.kills.is_empty() { String::new() } else { format!(", killing {}", resolved.kills.join(", ")) }
         );
     }
+    // The run comes first: a request the pipeline refuses (too many robots, say) leaves no
+    // output directory behind.
     let (outcome, metrics) = simulate(&resolved, &floor, ground_truth.as_deref())?;
+    std::fs::create_dir_all(&resolved.out).with_context(|| format!("creating {}", resolved.out.display()))?;
+    write_resolved(&resolved.out, &resolved)?;
     write_artifacts(&resolved.out, &floor, &outcome, &metrics)?;
     if flags.json {
         println!("{}", serde_json::to_string(&metrics).context("serialising metrics")?);

@@ -385,7 +385,7 @@ fn report(experiment: &PartitionExperiment, summary: &[CaseSummary]) -> String {
                         summary
                             .iter()
                             .find(|c| &c.map == map && c.algorithm == algorithm.name() && c.robots == r)
-                            .map_or_else(|| "-".into(), |c| value(c))
+                            .map_or_else(|| "-".into(), value)
                     })
                     .collect();
                 let _ = writeln!(md, "| {} | {} |", algorithm.name(), cells.join(" | "));
