@@ -13,22 +13,26 @@
 //! 4-connected and every count is within `tolerance_cells` of the fair share.
 //!
 //! What this module adds to the paper, each a decision of ours:
-//! - **Coarse grid.** DARP's cost is `n` values per cell per iteration, so it runs on a grid of
-//!   `cell_m` (default 0.25 m) cells, `k = round(cell_m / floor.cell_m)` floor cells per side. A
-//!   coarse cell is free if *any* of its floor cells is free, so every free floor cell has a
-//!   coarse owner and nothing is lost. Two coarse cells are neighbours (for DARP's
-//!   connectivity and the geodesic metric) only when a free floor cell of one is 4-adjacent to
-//!   a free floor cell of the other, so a wall along their shared side keeps them apart; a
-//!   coarse cell whose floor cells a wall splits inside it is left to the repair below.
-//! - **Weights.** A coarse cell along a wall holds fewer free floor cells than one in the open,
-//!   so by default (`weigh_by_floor_cells`) DARP balances free floor cells: `k_i` and `f` count
-//!   the free floor cells of the coarse cells, and the tolerance is `tolerance_cells` whole
-//!   coarse cells (`tolerance_cells * k * k` floor cells). Turned off, it is the paper's plain
-//!   cell count on the coarse grid.
-//! - **Robots on the coarse grid.** A robot sits on the coarse cell holding its floor cell. When
-//!   an earlier robot (lower index) already has that coarse cell, the later one takes the
-//!   nearest free coarse cell no robot has (breadth-first from its own, neighbours in north,
-//!   west, east, south order). A robot's coarse cell is pinned to it throughout.
+//! - **Pieces.** DARP's cost is `n` values per node per iteration, so it does not run on floor
+//!   cells but on blocks of `cell_m` (default 0.25 m), `k = round(cell_m / floor.cell_m)` floor
+//!   cells per side, each block split into the 4-connected pieces of its free floor cells
+//!   (within the block). A piece is DARP's node, weighted by its floor cells; two pieces are
+//!   neighbours when a floor cell of one is 4-adjacent to a floor cell of the other. Blocks
+//!   alone are not enough on real plans: walls 0.15-0.2 m thick at positions off the 0.25 m
+//!   grid leave blocks holding floor of two rooms, such a block joins the rooms in DARP's graph
+//!   though no robot can cross there, and once it is mapped back the far side has to be handed
+//!   to whoever borders it (on the shipped office plan with 5 robots, parts of 228, 306, 151,
+//!   34 and 32 m² from a run DARP called converged). With pieces a region is connected in the
+//!   graph exactly when its floor cells are connected on the floor, and mapping back is exact.
+//! - **Weights.** A piece along a wall holds fewer floor cells than a whole block, so by
+//!   default (`weigh_by_floor_cells`) DARP balances floor cells: `k_i` and `f` count the floor
+//!   cells of the pieces, and the tolerance is `tolerance_cells` whole blocks
+//!   (`tolerance_cells * k * k` floor cells). Turned off, it is the paper's plain count of
+//!   nodes (pieces).
+//! - **Robots on pieces.** A robot sits on the piece holding its floor cell. When an earlier
+//!   robot (lower index) already has that piece, the later one takes the nearest piece no robot
+//!   has (breadth-first over the piece graph, neighbours in ascending piece order). A robot's
+//!   piece is pinned to it throughout.
 //! - **The update.** The paper scales by `m_i = 1 + c (k_i - f)`; we divide the difference by
 //!   `f`, `m_i = 1 + c (k_i - f) / f`, so one value of `c` suits every grid size (the boundary
 //!   moves by about `c (k_i - f)` cells per iteration whatever `f` is). `0 < c < 1` keeps
@@ -40,25 +44,44 @@
 //!   `[1 - random_level, 1 + random_level]`, which breaks ties and cycles (a SplitMix64
 //!   stream keyed by one draw per iteration of a ChaCha8 generator seeded with `seed`).
 //! - **Distances.** [`DarpMetric::Euclidean`] is the paper's: straight-line distances that
-//!   ignore walls, both for the initial `E_i` and for the correction (an exact Euclidean
-//!   distance transform). [`DarpMetric::Geodesic`], our default, uses 4-connected step counts
-//!   over the coarse neighbour relation above for both. On floors with rooms the Euclidean
-//!   regions keep leaking through walls into rooms they cannot reach and the correction fights
-//!   the balancing: on a 40 m x 25 m floor of 5 m rooms with 4-7 robots (the test
+//!   ignore walls. The initial `E_i` uses the distance between the centroids of the robot's
+//!   piece and each piece; the correction uses an exact Euclidean distance transform over the
+//!   blocks, a block being a source when one of its pieces is, and every piece reading its
+//!   block's value (the pieces of one block are within a block of each other, and this metric
+//!   ignores walls anyway). [`DarpMetric::Geodesic`], our default, uses breadth-first step
+//!   counts over the piece graph for both. On floors with rooms the Euclidean regions keep
+//!   leaking through walls into rooms they cannot reach and the correction fights the
+//!   balancing: on a 40 m x 25 m floor of 5 m rooms with 4-7 robots (the test
 //!   `rooms_floor_measurement` in a release build), Euclidean runs took 130-7000 iterations
 //!   and one of twelve did not converge in 10000, geodesic runs all converged within 530.
 //! - **Stopping.** At most `max_iterations` updates, with no restart: the authors' reference
 //!   implementation relaxes the tolerance and restarts when the budget runs out, we instead
 //!   return the best assignment seen and say `converged: false`. "Best" is the least worst
 //!   `|k_i - f|` plus the weight of all stray pieces (which the repair will hand to others).
-//! - **Back to the floor.** Each free floor cell takes its coarse cell's part. A robot whose
-//!   floor cell landed in another robot's coarse cell (two robots in one coarse cell) gets the
-//!   shortest 4-connected floor path from its cell to its own part, avoiding the other robots'
-//!   cells. Then every part keeps the 4-connected piece holding its robot and every other piece
-//!   goes to the neighbouring part it shares the longest border with (ties to the lower part),
-//!   merging with that part's pieces it touches, until every part is one piece. Each hand-over
-//!   lowers the number of pieces on the floor by at least one and the robots' pieces never move,
-//!   so the repair ends after fewer hand-overs than there were pieces.
+//! - **Back to the floor.** Each free floor cell takes its piece's part. A robot whose floor
+//!   cell landed in another robot's piece (two robots in one piece) gets the shortest
+//!   4-connected floor path from its cell to its own part, avoiding the other robots' cells.
+//!   Then every part keeps the 4-connected piece of floor holding its robot and every other
+//!   piece of floor goes to the neighbouring part it shares the longest border with (ties to
+//!   the lower part), merging with that part's pieces it touches, until every part is one
+//!   piece. Each hand-over lowers the number of pieces on the floor by at least one and the
+//!   robots' pieces never move, so the repair ends after fewer hand-overs than there were
+//!   pieces. After a converged run with one robot per piece it changes nothing
+//!   ([`DarpOutcome::repaired_cells`] is 0).
+//! - **Convergence on the shipped plans.** On the chapter 6 plans (`configs/maps/partition`)
+//!   the paper's update often does not settle: on the hospital with 5 robots (seed 1), from
+//!   iteration 250 to 2000 the worst `|k_i - f|` stays between 28 000 and 33 000 floor cells
+//!   and 50 000-78 000 floor cells lie in stray pieces, three to five regions being in pieces
+//!   (`c` 0.02 or 0.05 with `connectivity_variation` 0.01, 0.1 or 0.3 all behave alike). Two
+//!   things drive it. A multiplicative factor on geodesic distances changes the ratio
+//!   `E_i / E_j` least far away, so a favoured robot's region reaches past its neighbours into
+//!   whatever lies behind them, and the small correction cannot pull it back before the
+//!   balance moves again. And a dead-end room is reached through its door by everyone, so
+//!   much of it flips between two robots at once. An additive update (the paper's update
+//!   applied to `exp(d_i)`, which keeps geodesic regions connected) was tried and rejected:
+//!   it makes every dead-end room indivisible, and the loads jumped between whole rooms. So
+//!   DARP is kept as published, and a run that does not converge returns the best assignment
+//!   seen ("Stopping" above).
 //!
 //! Not for: the thesis's own pipeline ([`super`]); DARP here only divides, it plans no
 //! coverage paths (the paper's spanning-tree coverage of each region is left out).
@@ -74,9 +97,9 @@ use super::{CellIndex, Floor, PartitionError};
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum DarpMetric {
-    /// Straight-line distance between coarse cell centres, through walls (the paper's choice).
+    /// Straight-line distance between piece centroids, through walls (the paper's choice).
     Euclidean,
-    /// 4-connected step count inside the free coarse cells, around walls.
+    /// Breadth-first step count over the piece graph, around walls.
     Geodesic,
 }
 
@@ -84,7 +107,7 @@ pub enum DarpMetric {
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct DarpParams {
-    /// Side of a coarse cell in metres; rounded to a whole number of floor cells (at least one).
+    /// Side of a block in metres; rounded to a whole number of floor cells (at least one).
     /// Default 0.25.
     pub cell_m: f64,
     /// Gain of the balancing update `m_i = 1 + c (k_i - f) / f`, strictly between 0 and 1.
@@ -97,16 +120,16 @@ pub struct DarpParams {
     /// Half-width of the random factor `[1 - r, 1 + r]` per value and iteration, in [0, 1); 0
     /// turns it off. Default 0.0001 (the reference implementation's value).
     pub random_level: f64,
-    /// The largest `|k_i - f|`, in coarse cells, that counts as balanced. Default 1, which any
-    /// fair share can meet (`f` lies within one cell of a whole number).
+    /// The largest `|k_i - f|`, in whole blocks of floor cells, that counts as balanced.
+    /// Default 1.
     pub tolerance_cells: usize,
     /// Updates at most. Default 10000.
     pub max_iterations: usize,
     /// Distance used for the evaluation values and the correction. Default geodesic (module
     /// docs: why not the paper's Euclidean).
     pub metric: DarpMetric,
-    /// Balance free floor cells (a block weighs its free floor cells, the tolerance is
-    /// `tolerance_cells` whole blocks of floor cells) rather than blocks. Default true.
+    /// Balance free floor cells (a piece weighs its floor cells, the tolerance is
+    /// `tolerance_cells` whole blocks of floor cells) rather than pieces. Default true.
     pub weigh_by_floor_cells: bool,
     /// Seed of the random factor.
     pub seed: u64,
@@ -153,8 +176,8 @@ pub struct DarpOutcome {
 }
 
 /// Divides the free cells of `floor` (one 4-connected component) among the robots standing on
-/// the floor cells `robots` by DARP on a coarse grid, then maps the result back to the floor
-/// and repairs its connectivity (module docs).
+/// the floor cells `robots` by DARP on the pieces of a block grid, then maps the result back to
+/// the floor and repairs what is left unconnected (module docs).
 pub fn darp(floor: &Floor, robots: &[CellIndex], params: &DarpParams) -> Result<DarpOutcome, PartitionError> {
     validate(params)?;
     if robots.is_empty() {
@@ -188,8 +211,7 @@ pub fn darp(floor: &Floor, robots: &[CellIndex], params: &DarpParams) -> Result<
     let run = divide_areas(&graph, &robot_pieces, params);
 
     // Every free floor cell lies in exactly one piece, so this is exact.
-    let part_of_cell: Vec<u32> =
-        graph.piece_of_cell.iter().map(|&p| if p == NONE { 0 } else { run.owner[p as usize] + 1 }).collect();
+    let part_of_cell: Vec<u32> = graph.piece_of_cell.iter().map(|&p| if p == NONE { 0 } else { run.owner[p as usize] + 1 }).collect();
     let mut repaired = part_of_cell.clone();
     connect_displaced_robots(floor, &mut repaired, robots);
     repair_connectivity(floor, &mut repaired, robots);
@@ -653,7 +675,7 @@ fn connectivity_correction(
 
 /// Straight-line distance (through walls) from every dense free cell to the nearest cell where
 /// `source` holds, by the exact two-pass Euclidean distance transform of Felzenszwalb and
-/// Huttenlocher (2012) over the whole coarse grid. Hand-written: no dependency of `coord`
+/// Huttenlocher (2012) over the whole block grid. Hand-written: no dependency of `coord`
 /// offers one, and it is thirty lines.
 fn euclidean_distances(coarse: &Floor, cells: &[CellIndex], source: impl Fn(usize) -> bool) -> Vec<f64> {
     let (height, width) = (coarse.height(), coarse.width());
@@ -727,7 +749,7 @@ fn squared_distance_1d(f: &[f64], out: &mut [f64], hull: &mut [usize], bounds: &
     }
 }
 
-/// Gives a robot whose floor cell lies outside its part (it shared a coarse cell with an earlier
+/// Gives a robot whose floor cell lies outside its part (it shared a piece with an earlier
 /// robot) the shortest floor path to its part, avoiding the other robots' cells; without such a
 /// path it gets its own cell alone. Every robot's cell ends in its own part.
 fn connect_displaced_robots(floor: &Floor, part: &mut [u32], robots: &[CellIndex]) {
@@ -972,7 +994,7 @@ mod tests {
         }
         assert!(outcome.iterations > 0);
         let sizes = assert_valid(&floor, &robots, &outcome);
-        // On an open floor with whole coarse blocks, the floor parts are the coarse ones.
+        // On an open floor every block is one whole piece, and the floor parts are DARP's regions.
         for (size, count) in sizes.iter().zip(&outcome.piece_counts) {
             assert_eq!(*size, count * 25);
         }
@@ -1049,7 +1071,7 @@ mod tests {
     }
 
     #[test]
-    fn robots_sharing_a_coarse_cell_each_get_a_connected_part() {
+    fn robots_sharing_a_piece_each_get_a_connected_part() {
         let floor = rooms(60, 60, 30, 2, 10);
         // Three robots within one 5x5 block, a fourth far away.
         let robots = [floor.index(11, 11), floor.index(12, 12), floor.index(13, 11), floor.index(50, 50)];
@@ -1091,7 +1113,7 @@ mod tests {
         #![proptest_config(proptest::prelude::ProptestConfig::with_cases(24))]
 
         /// On random cluttered floors (the largest component of random blocked 2x2 squares)
-        /// with random robots, the parts are valid whatever the coarse run did.
+        /// with random robots, the parts are valid whatever DARP did.
         #[test]
         fn parts_are_connected_and_cover_on_random_floors(
             blocked in proptest::collection::vec(proptest::prelude::any::<bool>(), 15 * 15),
@@ -1168,7 +1190,7 @@ mod tests {
         assert!(matches!(darp(&floor, &[4], &params), Err(PartitionError::InvalidParameter { name: "robots", .. })));
         assert!(matches!(darp(&floor, &[99], &params), Err(PartitionError::InvalidParameter { name: "robots", .. })));
         assert!(matches!(darp(&floor, &[1, 1], &params), Err(PartitionError::InvalidParameter { name: "robots", .. })));
-        // At 0.25 m the whole 3x5 floor is one coarse cell.
+        // At 0.25 m the whole 3x5 floor is one piece.
         assert_eq!(darp(&floor, &[0, 1], &params), Err(PartitionError::TooManyRobots { robots: 2, free_cells: 1 }));
         let bad_c = DarpParams { c: 1.0, ..DarpParams::default() };
         assert!(matches!(darp(&floor, &[0], &bad_c), Err(PartitionError::InvalidParameter { name: "c", .. })));
@@ -1206,7 +1228,7 @@ mod tests {
                 let fair = floor.free_count() as f64 / n as f64;
                 let spread = sizes.iter().map(|&s| (s as f64 - fair).abs() / fair).fold(0.0, f64::max);
                 println!(
-                    "darp {height}x{width} {metric:?} n={n} placement {placement}: {} iterations, converged {}, {:.1} ms, coarse {:?}, \
+                    "darp {height}x{width} {metric:?} n={n} placement {placement}: {} iterations, converged {}, {:.1} ms, pieces {:?}, \
                      worst floor part off fair share by {:.2}%",
                     outcome.iterations,
                     outcome.converged,
