@@ -165,7 +165,7 @@ fn formation_sweep_inputs_are_checked_with_exit_2() {
     fails_2(&["sweep", "--mission", "formation", "--placements", "best,sideways"], "unknown placement \"sideways\"");
     fails_2(&["sweep", "--mission", "formation", "--activation-probabilities", "0.5,2"], "in [0, 1]");
     fails_2(&["sweep", "--mission", "formation", "--robots", "40", "--diameters", "1"], "do not fit");
-    fails_2(&["sweep", "--mission", "patrol"], "expected \"coverage\" or \"formation\"");
+    fails_2(&["sweep", "--mission", "patrol"], "expected \"coverage\", \"formation\" or \"partition\"");
     let coverage_key = config_file("formation-experiment", "mission = \"formation\"\nmax_iterations = 10\n");
     fails_2(&["sweep", coverage_key.to_str().unwrap()], "max_iterations is a coverage sweep setting");
     let clash = config_file("formation-teams", "mission = \"formation\"\n[[teams]]\nrobots = 10\ndiameters = [1.5]\n");
