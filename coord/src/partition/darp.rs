@@ -1210,9 +1210,10 @@ mod tests {
         assert!(read(vec![("gain", 0.2)]).is_err());
     }
 
-    /// The measurement of the report: a 800 x 500 floor (40 m x 25 m at 0.05 m) with rooms and
-    /// 4 to 7 robots. Full size in release builds, a quarter of each side in the dev profile so
-    /// the default test run stays fast. Prints; asserts only validity.
+    /// A 800 x 500 floor (40 m x 25 m at 0.05 m) with rooms and 4 to 7 robots: full size in
+    /// release builds, a quarter of each side in the dev profile so the default test run stays
+    /// fast. Asserts validity and prints iterations and balance (times are the criterion
+    /// bench's job: `coord` reads no clock, not even in its tests).
     #[test]
     fn rooms_floor_measurement() {
         let (height, width, room) = if cfg!(debug_assertions) { (125, 200, 40) } else { (500, 800, 100) };
@@ -1221,18 +1222,15 @@ mod tests {
             for (n, placement) in (4..=7).flat_map(|n| (0..3).map(move |p| (n, p))) {
                 let robots = if placement == 0 { spread_robots(&floor, n) } else { random_robots(&floor, n, placement) };
                 let params = DarpParams { metric, ..DarpParams::default() };
-                let started = std::time::Instant::now();
                 let outcome = darp(&floor, &robots, &params).unwrap();
-                let elapsed = started.elapsed();
                 let sizes = assert_valid(&floor, &robots, &outcome);
                 let fair = floor.free_count() as f64 / n as f64;
                 let spread = sizes.iter().map(|&s| (s as f64 - fair).abs() / fair).fold(0.0, f64::max);
                 println!(
-                    "darp {height}x{width} {metric:?} n={n} placement {placement}: {} iterations, converged {}, {:.1} ms, pieces {:?}, \
+                    "darp {height}x{width} {metric:?} n={n} placement {placement}: {} iterations, converged {}, pieces {:?}, \
                      worst floor part off fair share by {:.2}%",
                     outcome.iterations,
                     outcome.converged,
-                    elapsed.as_secs_f64() * 1e3,
                     outcome.piece_counts,
                     spread * 100.0
                 );

@@ -1370,17 +1370,15 @@ mod tests {
         assert!(parse("populaton").is_err());
     }
 
-    /// Not a timing assertion: prints the GA's time on the size the pipeline meets (a hundred
-    /// regions, seven robots) and checks the result is valid and within the thesis's t.
+    /// The size the pipeline meets (a hundred regions, seven robots): the result is valid and
+    /// within the thesis's t (its time is measured by the criterion bench, not here).
     #[test]
     fn a_hundred_regions_for_seven_robots() {
         let graph = random_graph(42, 100, 0.03);
-        let start = std::time::Instant::now();
         let p = partition_ga(&graph, 7, &GaParams::default(), 7).unwrap();
-        let elapsed = start.elapsed();
         assert_valid(&graph, 7, &p);
         println!(
-            "GA, 100 vertices / {} edges, n = 7: {elapsed:?}, {} generations, balancing factor {:.4}, doors {}, lower bound {:.4}",
+            "GA, 100 vertices / {} edges, n = 7: {} generations, balancing factor {:.4}, doors {}, lower bound {:.4}",
             graph.edge_count(),
             p.generations_run,
             p.balancing_factor,
