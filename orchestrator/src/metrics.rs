@@ -206,14 +206,14 @@ fn round2(x: f64) -> f64 {
 }
 
 /// Writes `config.resolved.toml`.
-pub fn write_resolved(out: &Path, resolved: &Resolved) -> anyhow::Result<()> {
+pub fn write_resolved(out: &Path, resolved: &impl Serialize) -> anyhow::Result<()> {
     let path = out.join("config.resolved.toml");
     let text = toml::to_string_pretty(resolved).context("serialising the resolved config")?;
     std::fs::write(&path, text).with_context(|| format!("writing {}", path.display()))
 }
 
 /// Writes `metrics.json`.
-pub fn write_metrics(out: &Path, metrics: &Metrics) -> anyhow::Result<()> {
+pub fn write_metrics(out: &Path, metrics: &impl Serialize) -> anyhow::Result<()> {
     let path = out.join("metrics.json");
     let text = serde_json::to_string_pretty(metrics).context("serialising metrics")?;
     std::fs::write(&path, text + "\n").with_context(|| format!("writing {}", path.display()))

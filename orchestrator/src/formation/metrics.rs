@@ -155,20 +155,6 @@ pub fn assemble(resolved: &FormationResolved, outcome: &FormationOutcome<'_>) ->
     }
 }
 
-/// Writes `metrics.json`.
-pub fn write_metrics(out: &Path, metrics: &FormationMetrics) -> anyhow::Result<()> {
-    let path = out.join("metrics.json");
-    let text = serde_json::to_string_pretty(metrics).context("serialising metrics")?;
-    std::fs::write(&path, text + "\n").with_context(|| format!("writing {}", path.display()))
-}
-
-/// Writes `config.resolved.toml`.
-pub fn write_resolved(out: &Path, resolved: &FormationResolved) -> anyhow::Result<()> {
-    let path = out.join("config.resolved.toml");
-    let text = toml::to_string_pretty(resolved).context("serialising the resolved config")?;
-    std::fs::write(&path, text).with_context(|| format!("writing {}", path.display()))
-}
-
 /// One line of a formation `trace.jsonl`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "event", rename_all = "snake_case")]

@@ -25,7 +25,7 @@ use metrics::{FormationMetrics, FormationOutcome, FormationTraceLine};
 pub fn execute(live: bool, file: ConfigFile, flags: &Overrides, default_out: &str) -> anyhow::Result<ExitCode> {
     let resolved = config::resolve(file, flags, default_out)?;
     std::fs::create_dir_all(&resolved.out).with_context(|| format!("creating {}", resolved.out.display()))?;
-    metrics::write_resolved(&resolved.out, &resolved)?;
+    crate::metrics::write_resolved(&resolved.out, &resolved)?;
     if !flags.json {
         println!(
             "{} {} formation of {} robots ({} placement, {} m circle), seed {}",
@@ -46,7 +46,7 @@ pub fn execute(live: bool, file: ConfigFile, flags: &Overrides, default_out: &st
         (metrics, trace_of(&run))
     };
     metrics::write_trace(&resolved.out, &trace)?;
-    metrics::write_metrics(&resolved.out, &metrics)?;
+    crate::metrics::write_metrics(&resolved.out, &metrics)?;
     Ok(report(&metrics, &resolved.out, flags.json))
 }
 

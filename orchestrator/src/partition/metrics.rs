@@ -14,7 +14,6 @@
 
 use std::path::Path;
 
-use anyhow::Context;
 use coord::partition::score::{BalanceStats, SegmentationScores};
 use serde::{Deserialize, Serialize};
 
@@ -108,13 +107,6 @@ impl PartitionMetrics {
         self.max_minus_min_m2 = stats.range;
         self.balancing_factor = stats.balancing_factor;
     }
-}
-
-/// Writes `metrics.json`.
-pub fn write_metrics(out: &Path, metrics: &PartitionMetrics) -> anyhow::Result<()> {
-    let path = out.join("metrics.json");
-    let text = serde_json::to_string_pretty(metrics).context("serialising metrics")?;
-    std::fs::write(&path, text + "\n").with_context(|| format!("writing {}", path.display()))
 }
 
 /// The one-paragraph summary printed after a run.

@@ -54,7 +54,7 @@ pub fn execute(live: bool, file: ConfigFile, base_dir: &Path, flags: &Overrides,
     // output directory behind.
     let (outcome, metrics) = simulate(&resolved, &floor, ground_truth.as_deref())?;
     std::fs::create_dir_all(&resolved.out).with_context(|| format!("creating {}", resolved.out.display()))?;
-    write_resolved(&resolved.out, &resolved)?;
+    crate::metrics::write_resolved(&resolved.out, &resolved)?;
     write_artifacts(&resolved.out, &floor, &outcome, &metrics)?;
     if flags.json {
         println!("{}", serde_json::to_string(&metrics).context("serialising metrics")?);
@@ -73,7 +73,7 @@ pub fn load_plan(resolved: &PartitionResolved) -> anyhow::Result<(Floor, Option<
     } else {
         PathBuf::from(&resolved.map)
     };
-    let (terrain, cell_m, beside) = if is_ros_yaml(&path) {
+    let (terrain, cell_m, beside) = if world::terrain::is_ros_yaml(&path) {
         if resolved.cell_m.is_some() {
             anyhow::bail!("[partition] cell_m is for Moving AI maps; the ROS map {} has its own resolution", path.display());
         }
@@ -87,10 +87,6 @@ pub fn load_plan(resolved: &PartitionResolved) -> anyhow::Result<(Floor, Option<
         (terrain, resolved.cell_m.unwrap_or(1.0), None)
     };
     Ok((floor_of(&terrain, cell_m)?, resolved.ground_truth.clone().or(beside)))
-}
-
-fn is_ros_yaml(path: &Path) -> bool {
-    matches!(path.extension().and_then(|e| e.to_str()), Some("yaml" | "yml"))
 }
 
 /// The terrain as a partition floor.
@@ -198,7 +194,7 @@ pub fn simulate(
 
 /// Writes metrics.json, parts.png, regions.png, partition.png and partition.svg.
 pub fn write_artifacts(out: &Path, floor: &Floor, outcome: &PartitionOutcome, metrics: &PartitionMetrics) -> anyhow::Result<()> {
-    metrics::write_metrics(out, metrics)?;
+    crate::metrics::write_metrics(out, metrics)?;
     render::write_label_png(&out.join("parts.png"), floor.height(), floor.width(), &outcome.parts)?;
     render::write_label_png(&out.join("regions.png"), floor.height(), floor.width(), &outcome.regions)?;
     let robots: Vec<(usize, usize)> = outcome.robot_cells.iter().map(|&c| floor.row_col(c)).collect();
@@ -214,10 +210,4 @@ pub fn write_artifacts(out: &Path, floor: &Floor, outcome: &PartitionOutcome, me
         robots: &robots,
     };
     render::write_partition_pictures(out, &picture)
-}
-
-fn write_resolved(out: &Path, resolved: &PartitionResolved) -> anyhow::Result<()> {
-    let path = out.join("config.resolved.toml");
-    let text = toml::to_string_pretty(resolved).context("serialising the resolved config")?;
-    std::fs::write(&path, text).with_context(|| format!("writing {}", path.display()))
 }

@@ -289,7 +289,9 @@ fn coarsen(height: usize, width: usize, blocked: &[bool], k: usize) -> (usize, u
 }
 
 /// Whether `path` names a ROS map YAML file (extension `.yaml` or `.yml`, any case).
-fn is_ros_yaml(path: &Path) -> bool {
+/// Whether `path` names a ROS `map_server` YAML (`.yaml` / `.yml`, any case) rather than a
+/// Moving AI map: the one rule every loader uses to choose the format.
+pub fn is_ros_yaml(path: &Path) -> bool {
     path.extension().and_then(|e| e.to_str()).is_some_and(|e| e.eq_ignore_ascii_case("yaml") || e.eq_ignore_ascii_case("yml"))
 }
 
