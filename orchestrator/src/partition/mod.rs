@@ -19,7 +19,7 @@ use anyhow::Context;
 use coord::partition::pipeline::{PartitionOutcome, Pipeline, PipelineParams};
 use coord::partition::score::{rooms_cut, segmentation_scores, BalanceStats};
 use coord::partition::Floor;
-use world::terrain::load_room_labels;
+use world::terrain::{load_room_labels, RoomLabels};
 use world::Terrain;
 
 use crate::config::{ConfigFile, Overrides};
@@ -35,8 +35,9 @@ pub fn execute(live: bool, file: ConfigFile, base_dir: &Path, flags: &Overrides,
         );
     }
     let resolved = config::resolve(file, flags, base_dir, default_out)?;
-    let (floor, ground_truth) = load_plan(&resolved)?;
-    let resolved = PartitionResolved { ground_truth: ground_truth.clone(), ..resolved };
+    let plan = load_plan(&resolved)?;
+    let resolved = PartitionResolved { ground_truth: plan.ground_truth.clone(), ..resolved };
+    let floor = &plan.floor;
     if !flags.json {
         println!(
             "simulating {} partitioning of {} ({}x{} cells at {} m) among {} robots, seed {}{}",
@@ -52,10 +53,10 @@ pub fn execute(live: bool, file: ConfigFile, base_dir: &Path, flags: &Overrides,
     }
     // The run comes first: a request the pipeline refuses (too many robots, say) leaves no
     // output directory behind.
-    let (outcome, metrics) = simulate(&resolved, &floor, ground_truth.as_deref())?;
+    let (outcome, metrics) = simulate(&resolved, &plan)?;
     std::fs::create_dir_all(&resolved.out).with_context(|| format!("creating {}", resolved.out.display()))?;
     crate::metrics::write_resolved(&resolved.out, &resolved)?;
-    write_artifacts(&resolved.out, &floor, &outcome, &metrics)?;
+    write_artifacts(&resolved.out, floor, &outcome, &metrics)?;
     if flags.json {
         println!("{}", serde_json::to_string(&metrics).context("serialising metrics")?);
     } else {
@@ -64,10 +65,23 @@ pub fn execute(live: bool, file: ConfigFile, base_dir: &Path, flags: &Overrides,
     Ok(ExitCode::SUCCESS)
 }
 
+/// A floor plan as a run uses it: the floor and, when there is one, its ground-truth rooms.
+/// A sweep loads each plan once and shares it between its runs.
+#[derive(Debug)]
+pub struct Plan {
+    /// The floor at the plan's own cell size.
+    pub floor: Floor,
+    /// The ground-truth room image, if any.
+    pub ground_truth: Option<PathBuf>,
+    /// Its rooms, read as ipa_room_segmentation's evaluator reads them, checked to be the
+    /// floor's size.
+    pub rooms: Option<RoomLabels>,
+}
+
 /// Loads the floor plan at its own resolution (a ROS map) or at `cell_m` metres per cell (a
-/// Moving AI map), and finds its ground-truth room image: the configured one, or
+/// Moving AI map), and its ground-truth rooms: the configured image, or
 /// `<stem>_gt_segmentation.png` beside a ROS map when it exists.
-pub fn load_plan(resolved: &PartitionResolved) -> anyhow::Result<(Floor, Option<PathBuf>)> {
+pub fn load_plan(resolved: &PartitionResolved) -> anyhow::Result<Plan> {
     let path = if config::SHIPPED_PLANS.contains(&resolved.map.as_str()) {
         config::shipped_plan_dir().join(format!("{}.yaml", resolved.map))
     } else {
@@ -86,7 +100,26 @@ pub fn load_plan(resolved: &PartitionResolved) -> anyhow::Result<(Floor, Option<
         let terrain = crate::maps::load(&resolved.map, None).with_context(|| format!("loading map {}", resolved.map))?;
         (terrain, resolved.cell_m.unwrap_or(1.0), None)
     };
-    Ok((floor_of(&terrain, cell_m)?, resolved.ground_truth.clone().or(beside)))
+    let floor = floor_of(&terrain, cell_m)?;
+    let ground_truth = resolved.ground_truth.clone().or(beside);
+    let rooms = match &ground_truth {
+        Some(path) => {
+            let rooms = load_room_labels(path).with_context(|| format!("loading ground-truth rooms {}", path.display()))?;
+            if (rooms.height, rooms.width) != (floor.height(), floor.width()) {
+                anyhow::bail!(
+                    "ground-truth image {} is {}x{} pixels but the map is {}x{}",
+                    path.display(),
+                    rooms.width,
+                    rooms.height,
+                    floor.width(),
+                    floor.height()
+                );
+            }
+            Some(rooms)
+        }
+        None => None,
+    };
+    Ok(Plan { floor, ground_truth, rooms })
 }
 
 /// The terrain as a partition floor.
@@ -99,11 +132,8 @@ pub fn floor_of(terrain: &Terrain, cell_m: f64) -> anyhow::Result<Floor> {
 
 /// Runs the pipeline on `floor`, timing each stage, and computes the metrics. Sweeps call this
 /// once per run.
-pub fn simulate(
-    resolved: &PartitionResolved,
-    floor: &Floor,
-    ground_truth: Option<&Path>,
-) -> anyhow::Result<(PartitionOutcome, PartitionMetrics)> {
+pub fn simulate(resolved: &PartitionResolved, plan: &Plan) -> anyhow::Result<(PartitionOutcome, PartitionMetrics)> {
+    let (floor, rooms) = (&plan.floor, plan.rooms.as_ref());
     let start = match resolved.start {
         Some([row, col]) if row < floor.height() && col < floor.width() => Some(floor.index(row, col)),
         Some([row, col]) => anyhow::bail!(
@@ -134,19 +164,8 @@ pub fn simulate(
 
     let cell_area = floor.cell_area_m2();
     let part_areas: Vec<f64> = outcome.part_cells.iter().map(|&c| c as f64 * cell_area).collect();
-    let (rooms, cut, scores) = match ground_truth {
-        Some(path) => {
-            let rooms = load_room_labels(path).with_context(|| format!("loading ground-truth rooms {}", path.display()))?;
-            if (rooms.height, rooms.width) != (floor.height(), floor.width()) {
-                anyhow::bail!(
-                    "ground-truth image {} is {}x{} pixels but the map is {}x{}",
-                    path.display(),
-                    rooms.width,
-                    rooms.height,
-                    floor.width(),
-                    floor.height()
-                );
-            }
+    let (rooms, cut, scores) = match rooms {
+        Some(rooms) => {
             let cut = rooms_cut(&outcome.parts, &rooms.labels).context("counting the rooms cut")?;
             let scores = segmentation_scores(&outcome.regions, &rooms.labels).context("scoring the simple regions")?;
             (Some(rooms.rooms), Some(cut), Some(scores))

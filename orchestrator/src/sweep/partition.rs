@@ -186,7 +186,8 @@ pub fn run(experiment: &PartitionExperiment) -> anyhow::Result<PartitionSweepOut
             }
         }
     }
-    // Each map is loaded once; a map that does not load fails the sweep before any run.
+    // Each plan (floor and ground-truth rooms) is loaded once; a plan that does not load fails
+    // the sweep before any run.
     let mut floors = BTreeMap::new();
     for map in &experiment.maps {
         let probe = resolved_for(experiment, &Job { map: map.clone(), algorithm: Method::Mbcp, robots: 1, seed: 1 })?;
@@ -195,8 +196,7 @@ pub fn run(experiment: &PartitionExperiment) -> anyhow::Result<PartitionSweepOut
     println!("sweep: {} simulated partition runs on {} threads into {}", jobs.len(), experiment.jobs, experiment.out.display());
     let results = run_parallel(&jobs, experiment.jobs, |job| -> anyhow::Result<PartitionMetrics> {
         let resolved = resolved_for(experiment, job)?;
-        let (floor, truth) = &floors[&job.map];
-        Ok(crate::partition::simulate(&resolved, floor, truth.as_deref())?.1)
+        Ok(crate::partition::simulate(&resolved, &floors[&job.map])?.1)
     })?;
     let mut rows = Vec::new();
     let mut problems = Vec::new();
