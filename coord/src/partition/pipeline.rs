@@ -33,7 +33,7 @@ use super::mbcp::{exact_partition, partition_ga, tree_partition, GaParams};
 use super::segment::{SegmentParams, SegmentStage, Segmenter};
 use super::topology::TopologicalGraph;
 
-use super::{assign, Boundary, BoundaryKind, CellIndex, Floor, PartitionError};
+use super::{assign, Boundary, CellIndex, Floor, PartitionError};
 
 /// The largest topological graph whose optimum the pipeline also computes exactly, to report
 /// beside the GA's result (the branch and bound takes about 0.1 s at 20 vertices).
@@ -81,6 +81,7 @@ impl Method {
                 Stage::Regions,
                 Stage::Topology,
                 Stage::Balancing,
+                Stage::OptimumCheck,
                 Stage::Assignment,
             ],
             Method::Kh => &[Stage::Territories],
@@ -108,6 +109,10 @@ pub enum Stage {
     Topology,
     /// Step 10: the genetic algorithm.
     Balancing,
+    /// Not the thesis's: the topological graph's exact optimum where it can be found (a tree, or
+    /// at most [`EXACT_LIMIT`] regions), reported beside the GA's result. A stage of its own so
+    /// that `balancing`'s time is the GA's alone.
+    OptimumCheck,
     /// Step 11: the Hungarian assignment.
     Assignment,
     /// The DARP baseline.
@@ -126,6 +131,7 @@ impl Stage {
             Stage::Regions => "regions",
             Stage::Topology => "topology",
             Stage::Balancing => "balancing",
+            Stage::OptimumCheck => "optimum_check",
             Stage::Assignment => "assignment",
             Stage::Darp => "darp",
         }
@@ -234,7 +240,7 @@ pub struct Pipeline {
     boundaries: Vec<Boundary>,
     segmenter: Option<Segmenter>,
     graph: Option<TopologicalGraph>,
-    part_of_region: Vec<usize>,
+    doors_cut: Option<usize>,
     part_robot: Vec<usize>,
     report: MethodReport,
 }
@@ -296,7 +302,7 @@ impl Pipeline {
             boundaries: Vec::new(),
             segmenter: None,
             graph: None,
-            part_of_region: Vec::new(),
+            doors_cut: None,
             part_robot: Vec::new(),
             report: MethodReport::default(),
         })
@@ -395,12 +401,15 @@ impl Pipeline {
                 self.report.graph_balancing_factor = Some(partition.balancing_factor);
                 self.report.graph_vertices = Some(graph.vertex_count());
                 self.report.graph_edges = Some(graph.edge_count());
+                self.doors_cut = Some(partition.doors_cut);
+                let part_of_region = partition.part_of;
+                self.owner = self.regions.iter().map(|&r| if r == 0 { 0 } else { part_of_region[r as usize - 1] as u32 + 1 }).collect();
+            }
+            Stage::OptimumCheck => {
+                let graph = self.graph.as_ref().ok_or(PartitionError::StageOrder("optimum check before topology"))?;
                 let n = self.survivors().len();
                 let optimum = tree_partition(graph, n).or_else(|| exact_partition(graph, n, EXACT_LIMIT));
                 self.report.optimum_balancing_factor = optimum.map(|o| o.balancing_factor);
-                self.part_of_region = partition.part_of;
-                self.owner =
-                    self.regions.iter().map(|&r| if r == 0 { 0 } else { self.part_of_region[r as usize - 1] as u32 + 1 }).collect();
             }
             Stage::Assignment => {
                 let survivors = self.survivors();
@@ -414,7 +423,6 @@ impl Pipeline {
                 self.report.darp_iterations = Some(outcome.iterations);
                 self.report.darp_converged = Some(outcome.converged);
                 self.owner = outcome.part_of_cell;
-                self.regions = self.owner.clone();
                 self.part_robot = survivors;
             }
         }
@@ -446,8 +454,7 @@ impl Pipeline {
                 part_robot[new as usize - 1] = self.part_robot.get(old - 1).copied().unwrap_or(old - 1);
             }
         }
-        // DARP's regions are its parts, so they take the parts' row-major numbering too (its
-        // `regions` still number them by robot); every other method's regions already are.
+        // DARP deals in no regions of its own: its regions are its parts, with their numbering.
         let regions = if self.method == Method::Darp { parts.clone() } else { self.regions };
         let region_count = regions.iter().copied().max().unwrap_or(0) as usize;
         let mut region_cells = vec![0usize; region_count];
@@ -466,14 +473,7 @@ impl Pipeline {
             list.sort_unstable();
             list.dedup();
         }
-        let doors_cut = (self.method == Method::Mbcp).then(|| {
-            self.boundaries
-                .iter()
-                .filter(|b| {
-                    b.kind == BoundaryKind::CriticalLine && self.part_of_region[b.a as usize - 1] != self.part_of_region[b.b as usize - 1]
-                })
-                .count()
-        });
+
         Ok(PartitionOutcome {
             method: self.method,
             parts,
@@ -483,7 +483,7 @@ impl Pipeline {
             part_regions,
             region_cells,
             boundaries: self.boundaries,
-            doors_cut,
+            doors_cut: self.doors_cut,
             start_cells: self.start_cells,
             robot_cells: self.robot_cells,
             unreachable_cells: self.unreachable_cells,
