@@ -23,8 +23,8 @@
 //! and a narrow door's jambs push a robot back, so robots that start packed inside a room
 //! spread over that room and rarely leave it. On the rooms floor of the KH tests
 //! (`kh_imbalance_on_a_floor_of_rooms`) five robots started in a random cell end with a
-//! territory area CV near 1.75 (the worst possible for five is 2), against about 0.6 for robots
-//! placed at random. The thesis's KH figures use random placements (6.8.2).
+//! territory area CV near 1.96 (sample SD; the worst possible for five is √5 ≈ 2.24), against
+//! about 0.66 for robots placed at random. The thesis's KH figures use random placements (6.8.2).
 //!
 //! It is not the partitioning itself: the robots' final cells are the Voronoi generators of step
 //! 2 ([`super::kh`]).

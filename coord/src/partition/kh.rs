@@ -432,21 +432,5 @@ pub fn kh(floor: &Floor, robots: &[CellIndex], deaths: &[Death]) -> Result<KhOut
     Ok(KhOutcome { voronoi, territory, auctions, walked_cells })
 }
 
-/// The coefficient of variation (standard deviation over mean) of `areas`, the imbalance
-/// measure of the chapter's comparison (thesis 6.8.2 reports the standard deviation; the CV
-/// makes maps of different sizes comparable). 0 for no areas or a zero mean.
-pub fn coefficient_of_variation(areas: &[usize]) -> f64 {
-    if areas.is_empty() {
-        return 0.0;
-    }
-    let n = areas.len() as f64;
-    let mean = areas.iter().sum::<usize>() as f64 / n;
-    if mean == 0.0 {
-        return 0.0;
-    }
-    let variance = areas.iter().map(|&a| (a as f64 - mean).powi(2)).sum::<f64>() / n;
-    variance.sqrt() / mean
-}
-
 #[cfg(test)]
 mod tests;

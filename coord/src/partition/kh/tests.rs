@@ -4,6 +4,7 @@ use rand_chacha::ChaCha8Rng;
 
 use super::*;
 use crate::partition::dispersion::{compact_start, disperse, DispersionParams};
+use crate::partition::score::BalanceStats;
 
 /// The wall-cut case of the thesis's figure 6.5: robot 0 stands west of a wall that reaches down
 /// from the north edge and turns east at its foot, and its Voronoi cell reaches past the wall.
@@ -337,7 +338,8 @@ fn kh_imbalance_on_a_floor_of_rooms() {
     let cv_of = |robots: &[CellIndex], into: &mut Vec<f64>| {
         let outcome = kh(&floor, robots, &[]).unwrap();
         assert_partition(&floor, &outcome, &(0..n).collect::<Vec<_>>());
-        into.push(coefficient_of_variation(&outcome.areas()));
+        let areas: Vec<f64> = outcome.areas().iter().map(|&a| a as f64).collect();
+        into.push(BalanceStats::of(&areas).unwrap().cv);
     };
     for seed in 0..runs {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
@@ -368,17 +370,11 @@ fn kh_imbalance_on_a_floor_of_rooms() {
         mean(&random),
         max(&random)
     );
-    // The CV of n areas is at most sqrt(n - 1), reached when one robot holds everything.
+    // The CV of n areas (sample SD, as everywhere in the chapter) is at most sqrt(n), reached
+    // when one robot holds everything.
     for cv in anywhere.iter().chain(&in_corridor).chain(&random) {
-        assert!(cv.is_finite() && *cv >= 0.0 && *cv <= ((n - 1) as f64).sqrt() + 1e-9, "{cv}");
+        assert!(cv.is_finite() && *cv >= 0.0 && *cv <= (n as f64).sqrt() + 1e-9, "{cv}");
     }
     // Voronoi cells of scattered robots are never all equal on this floor.
     assert!(mean(&random) > 0.0);
-}
-
-#[test]
-fn coefficient_of_variation_of_known_areas() {
-    assert_eq!(coefficient_of_variation(&[]), 0.0);
-    assert_eq!(coefficient_of_variation(&[4, 4, 4]), 0.0);
-    assert!((coefficient_of_variation(&[1, 3]) - 0.5).abs() < 1e-12);
 }
