@@ -93,6 +93,7 @@ impl Clearance {
         let mut f = vec![0f64; pw];
         let mut v = vec![0usize; pw];
         let mut z = vec![0f64; pw + 1];
+        let mut nearest_col = vec![0usize; pw];
         for pr in 1..=height {
             for (pc, fq) in f.iter_mut().enumerate() {
                 let d = pr as f64 - f64::from(nearest_row[pr * pw + pc]);
@@ -101,34 +102,8 @@ impl Clearance {
             // Integers below ~1e7 and their quotients: f64 compares the intersections exactly
             // enough (two distinct quotients with denominators below 2*pw differ by far more
             // than an ulp), so the envelope equals the integer one.
-            let mut k = 0usize;
-            v[0] = 0;
-            z[0] = f64::NEG_INFINITY;
-            z[1] = f64::INFINITY;
-            for q in 1..pw {
-                let fq = f[q] + (q * q) as f64;
-                let mut s;
-                loop {
-                    let p = v[k];
-                    s = (fq - (f[p] + (p * p) as f64)) / (2.0 * (q as f64 - p as f64));
-                    if s <= z[k] {
-                        // z[0] is -inf, so k > 0 here.
-                        k -= 1;
-                    } else {
-                        break;
-                    }
-                }
-                k += 1;
-                v[k] = q;
-                z[k] = s;
-                z[k + 1] = f64::INFINITY;
-            }
-            k = 0;
-            for q in 1..=width {
-                while z[k + 1] < q as f64 {
-                    k += 1;
-                }
-                let p = v[k];
+            lower_envelope(&f, &mut v, &mut z, &mut nearest_col);
+            for (q, &p) in nearest_col.iter().enumerate().take(width + 1).skip(1) {
                 let index = (pr - 1) * width + (q - 1);
                 let dq = q as i64 - p as i64;
                 squared[index] = (dq * dq) as u32 + f[p] as u32;
@@ -167,6 +142,47 @@ impl Clearance {
     /// Columns of the floor this was computed on.
     pub fn width(&self) -> usize {
         self.width
+    }
+}
+
+/// One dimension of Felzenszwalb and Huttenlocher's distance transform: for every `q`, the `p`
+/// that minimises `(q - p)² + f[p]`, written to `argmin[q]`, found by the lower envelope of the
+/// parabolas rooted at every `p` (on exact ties the earlier parabola is kept). `hull` and
+/// `bounds` are scratch space of at least `f.len()` and `f.len() + 1` entries. The one
+/// envelope of the crate: the clearance here and DARP's Euclidean distances both use it.
+pub(super) fn lower_envelope(f: &[f64], hull: &mut [usize], bounds: &mut [f64], argmin: &mut [usize]) {
+    let n = f.len();
+    if n == 0 {
+        return;
+    }
+    let mut k = 0usize;
+    hull[0] = 0;
+    bounds[0] = f64::NEG_INFINITY;
+    bounds[1] = f64::INFINITY;
+    for q in 1..n {
+        let fq = f[q] + (q * q) as f64;
+        let mut s;
+        loop {
+            let p = hull[k];
+            s = (fq - (f[p] + (p * p) as f64)) / (2.0 * (q as f64 - p as f64));
+            if s <= bounds[k] {
+                // bounds[0] is minus infinity and `s` finite, so k > 0 here.
+                k -= 1;
+            } else {
+                break;
+            }
+        }
+        k += 1;
+        hull[k] = q;
+        bounds[k] = s;
+        bounds[k + 1] = f64::INFINITY;
+    }
+    k = 0;
+    for (q, slot) in argmin.iter_mut().enumerate().take(n) {
+        while bounds[k + 1] < q as f64 {
+            k += 1;
+        }
+        *slot = hull[k];
     }
 }
 

@@ -675,8 +675,8 @@ fn connectivity_correction(
 
 /// Straight-line distance (through walls) from every dense free cell to the nearest cell where
 /// `source` holds, by the exact two-pass Euclidean distance transform of Felzenszwalb and
-/// Huttenlocher (2012) over the whole block grid. Hand-written: no dependency of `coord`
-/// offers one, and it is thirty lines.
+/// Huttenlocher (2012) over the whole block grid, on the envelope that the clearance of step 5
+/// uses too ([`super::clearance::lower_envelope`]).
 fn euclidean_distances(coarse: &Floor, cells: &[CellIndex], source: impl Fn(usize) -> bool) -> Vec<f64> {
     let (height, width) = (coarse.height(), coarse.width());
     // A finite stand-in for infinity: far above any squared distance on a grid that fits in
@@ -693,59 +693,31 @@ fn euclidean_distances(coarse: &Floor, cells: &[CellIndex], source: impl Fn(usiz
     let mut out = vec![0.0; longest];
     let mut hull = vec![0usize; longest];
     let mut bounds = vec![0.0; longest + 1];
+    let mut argmin = vec![0usize; longest];
     for col in 0..width {
         for row in 0..height {
             line[row] = grid[row * width + col];
         }
-        squared_distance_1d(&line[..height], &mut out[..height], &mut hull, &mut bounds);
+        squared_distance_1d(&line[..height], &mut out[..height], &mut hull, &mut bounds, &mut argmin);
         for row in 0..height {
             grid[row * width + col] = out[row];
         }
     }
     for row in 0..height {
         line[..width].copy_from_slice(&grid[row * width..(row + 1) * width]);
-        squared_distance_1d(&line[..width], &mut out[..width], &mut hull, &mut bounds);
+        squared_distance_1d(&line[..width], &mut out[..width], &mut hull, &mut bounds, &mut argmin);
         grid[row * width..(row + 1) * width].copy_from_slice(&out[..width]);
     }
     cells.iter().map(|&cell| grid[cell].sqrt()).collect()
 }
 
-/// One dimension of the distance transform: `out[q] = min_p (q - p)^2 + f[p]`, by the lower
-/// envelope of the parabolas rooted at every `p`.
-fn squared_distance_1d(f: &[f64], out: &mut [f64], hull: &mut [usize], bounds: &mut [f64]) {
-    let n = f.len();
-    if n == 0 {
-        return;
-    }
-    let mut k = 0;
-    hull[0] = 0;
-    bounds[0] = f64::NEG_INFINITY;
-    bounds[1] = f64::INFINITY;
-    for q in 1..n {
-        let qf = q as f64;
-        let cut = |p: usize| {
-            let pf = p as f64;
-            ((f[q] + qf * qf) - (f[p] + pf * pf)) / (2.0 * (qf - pf))
-        };
-        let mut s = cut(hull[k]);
-        // `bounds[0]` is minus infinity and `s` finite, so this stops at the first parabola.
-        while s <= bounds[k] {
-            k -= 1;
-            s = cut(hull[k]);
-        }
-        k += 1;
-        hull[k] = q;
-        bounds[k] = s;
-        bounds[k + 1] = f64::INFINITY;
-    }
-    k = 0;
+/// One dimension of the distance transform: `out[q] = min_p (q - p)^2 + f[p]`.
+fn squared_distance_1d(f: &[f64], out: &mut [f64], hull: &mut [usize], bounds: &mut [f64], argmin: &mut [usize]) {
+    super::clearance::lower_envelope(f, hull, bounds, argmin);
     for (q, o) in out.iter_mut().enumerate() {
-        let qf = q as f64;
-        while bounds[k + 1] < qf {
-            k += 1;
-        }
-        let p = hull[k] as f64;
-        *o = (qf - p) * (qf - p) + f[hull[k]];
+        let p = argmin[q];
+        let d = q as f64 - p as f64;
+        *o = d * d + f[p];
     }
 }
 
