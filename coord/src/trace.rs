@@ -53,6 +53,14 @@ pub enum HostEvent {
         /// Where its body stopped.
         cell: Option<Cell>,
     },
+    /// The host removed a robot that the others took for dead and that learned it was left out
+    /// ([`crate::host::Milestone::LeftTeam`]); live, its process was killed (fenced).
+    Excluded {
+        /// The iteration during which it was removed.
+        round: u64,
+        /// Where its body stopped.
+        cell: Option<Cell>,
+    },
     /// Every reachable free cell has been visited.
     CoverageComplete {
         /// The iteration of the last first visit.

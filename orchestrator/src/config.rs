@@ -7,7 +7,7 @@
 
 use std::path::{Path, PathBuf};
 
-use coord::coverage::fast::{FastTiming, PreferredDirection};
+use coord::coverage::fast::{FastTiming, PreferredDirection, TimingBasis, TimingComponents};
 use coord::coverage::node::{Algorithm, AlgorithmParams};
 use coord::coverage::Rank;
 use coord::grid::Cell;
@@ -105,6 +105,8 @@ pub struct TimingFile {
     pub t3_ms: Option<f64>,
     /// t4: ring re-formation time.
     pub t4_ms: Option<f64>,
+    /// The scheduling allowance added to τ1 and τ2.
+    pub scheduling_slack_ms: Option<f64>,
     /// Floor under τ1.
     pub token_timeout_floor_ms: Option<u64>,
     /// Floor under τ2.
@@ -241,10 +243,8 @@ pub struct Resolved {
     pub token_hold_ms: u64,
     /// Simulated one-way message delay.
     pub message_latency_ms: u64,
-    /// τ1 (eq. 5.4, floored).
-    pub token_timeout_ms: u64,
-    /// τ2 (eq. 5.5, floored).
-    pub beacon_timeout_ms: u64,
+    /// What τ1 and τ2 are computed from (eqs. 5.4-5.5); the hop time comes from the host.
+    pub timing_basis: TimingBasis,
     /// Faults.
     pub faults: FaultSchedule,
     /// Ranks started by hand elsewhere.
@@ -254,9 +254,14 @@ pub struct Resolved {
 }
 
 impl Resolved {
-    /// τ1 and τ2.
-    pub fn timing(&self) -> FastTiming {
-        FastTiming { token_timeout_ms: self.token_timeout_ms, beacon_timeout_ms: self.beacon_timeout_ms }
+    /// τ1 and τ2 for a fleet whose messages take `hop_ms` between two nodes.
+    pub fn timing(&self, hop_ms: f64) -> FastTiming {
+        self.timing_basis.timing(hop_ms)
+    }
+
+    /// τ1 and τ2 on the simulated host, whose hop is its configured latency.
+    pub fn simulated_timing(&self) -> FastTiming {
+        self.timing(self.message_latency_ms as f64)
     }
 
     /// Start cells.
@@ -264,6 +269,12 @@ impl Resolved {
         self.starts.iter().map(|[r, c]| Cell::new(*r, *c)).collect()
     }
 }
+
+/// The scheduling allowance added to τ1 and τ2 unless `[timing] scheduling_slack_ms` says
+/// otherwise: on a 2-core machine busy with other processes a node can be descheduled for tens of
+/// milliseconds, rarely for a few hundred; a robot silent for that long is suspected, and one
+/// whose process died is reported by the supervisor at once anyway.
+pub const DEFAULT_SCHEDULING_SLACK_MS: f64 = 200.0;
 
 /// Reads a config file.
 pub fn read_file(path: &Path) -> Result<ConfigFile, ConfigError> {
@@ -324,19 +335,34 @@ pub fn resolve(file: ConfigFile, flags: &Overrides, base_dir: &Path, default_out
     let timing = file.timing.unwrap_or_default();
     let move_ms = flags.move_ms.or(timing.move_ms).unwrap_or(5);
     let token_hold_ms = timing.token_hold_ms.unwrap_or(0);
-    // Eq. 5.4 and 5.5 with this host's defaults: a token round is N holds plus N hops of about
-    // 2 ms; a round trip about 2 ms; a re-formation about 20 ms. The floors dominate on purpose:
-    // a 2-core machine running tests in parallel can stall a process for a second.
-    let n = f64::from(robots);
-    let t1 = timing.t1_ms.unwrap_or(n * (token_hold_ms as f64 + 2.0));
-    let t2 = timing.t2_ms.unwrap_or(move_ms as f64);
-    let t3 = timing.t3_ms.unwrap_or(2.0);
-    let t4 = timing.t4_ms.unwrap_or(20.0);
-    let floors = FastTiming {
-        token_timeout_ms: timing.token_timeout_floor_ms.unwrap_or(1500),
-        beacon_timeout_ms: timing.beacon_timeout_floor_ms.unwrap_or(500),
+    // Eqs. 5.4 and 5.5 from the team, the step, the hold and (given by the host at start) the hop
+    // time; the scheduling allowance is what a loaded 2-core machine may deschedule a process
+    // for without it being taken for dead (docs/algorithms.md, FAST item 15b).
+    let slack_ms = timing.scheduling_slack_ms.unwrap_or(DEFAULT_SCHEDULING_SLACK_MS);
+    for (key, value) in [
+        ("scheduling_slack_ms", Some(slack_ms)),
+        ("t1_ms", timing.t1_ms),
+        ("t2_ms", timing.t2_ms),
+        ("t3_ms", timing.t3_ms),
+        ("t4_ms", timing.t4_ms),
+    ] {
+        if let Some(v) = value {
+            if !v.is_finite() || v < 0.0 {
+                return Err(ConfigError::Invalid(format!("[timing] {key} = {v}: expected a non-negative number of milliseconds")));
+            }
+        }
+    }
+    let timing_basis = TimingBasis {
+        team_size: robots,
+        move_ms: move_ms as f64,
+        hold_ms: token_hold_ms as f64,
+        slack_ms,
+        given: TimingComponents { t1_ms: timing.t1_ms, t2_ms: timing.t2_ms, t3_ms: timing.t3_ms, t4_ms: timing.t4_ms },
+        floors: FastTiming {
+            token_timeout_ms: timing.token_timeout_floor_ms.unwrap_or(0),
+            beacon_timeout_ms: timing.beacon_timeout_floor_ms.unwrap_or(0),
+        },
     };
-    let taus = FastTiming::from_measurements(t1, t2, t3, t4, floors);
 
     let mut faults = FaultSchedule::default();
     if let Some(f) = file.faults {
@@ -398,8 +424,7 @@ pub fn resolve(file: ConfigFile, flags: &Overrides, base_dir: &Path, default_out
         move_ms,
         token_hold_ms,
         message_latency_ms: timing.message_latency_ms.unwrap_or(1),
-        token_timeout_ms: taus.token_timeout_ms,
-        beacon_timeout_ms: taus.beacon_timeout_ms,
+        timing_basis,
         faults,
         remote_ranks,
         node_addresses,
@@ -459,9 +484,18 @@ mod tests {
     }
 
     #[test]
-    fn thesis_timing_defaults_are_floored() {
+    fn timeouts_follow_the_fleet_without_a_second_scale_floor() {
         let resolved = resolve(ConfigFile::default(), &Overrides::default(), Path::new("."), "o").unwrap();
-        assert_eq!(resolved.token_timeout_ms, 1500);
-        assert_eq!(resolved.beacon_timeout_ms, 500);
+        // 4 robots, 5 ms steps, no hold, the simulated 1 ms hop: t1 = 4, t2 = 5, t3 = 2, t4 = 6.
+        assert_eq!(resolved.simulated_timing(), FastTiming { token_timeout_ms: 4 + 5 + 200, beacon_timeout_ms: 2 + 6 + 200 });
+        let file = parse("[timing]\nmove_ms = 6000\nscheduling_slack_ms = 0\n").unwrap();
+        let slow = resolve(file, &Overrides::default(), Path::new("."), "o").unwrap();
+        assert_eq!(slow.timing(0.5), FastTiming { token_timeout_ms: 6002, beacon_timeout_ms: 4 });
+        let floored = parse("[timing]\ntoken_timeout_floor_ms = 1500\nbeacon_timeout_floor_ms = 500\n").unwrap();
+        let floored = resolve(floored, &Overrides::default(), Path::new("."), "o").unwrap();
+        assert_eq!(floored.timing(0.1), FastTiming { token_timeout_ms: 1500, beacon_timeout_ms: 500 });
+        let negative = parse("[timing]\nt1_ms = -3.0\n").unwrap();
+        let err = resolve(negative, &Overrides::default(), Path::new("."), "o").unwrap_err().to_string();
+        assert!(err.contains("t1_ms"), "{err}");
     }
 }

@@ -38,6 +38,9 @@ use wire::Endpoint;
 use crate::config::Resolved;
 use crate::metrics::{self, Metrics, RunOutcome};
 
+/// Ping rounds timed during the ready handshake ([`Fleet::measure_hop`]).
+const HOP_ROUNDS: u32 = 8;
+
 /// How long processes get to come up and report ready.
 pub(crate) const STARTUP_PATIENCE: Duration = Duration::from_secs(30);
 /// How often the supervisor looks for robot processes that ended on their own (a `kill -9` by
@@ -211,6 +214,8 @@ pub async fn run(resolved: &Resolved, quiet: bool) -> anyhow::Result<Metrics> {
             wall_ms,
             mission_ms: wall_ms,
             trace: &followed.trace,
+            timing: followed.timing,
+            hop_ms: followed.hop_ms,
         },
     );
     metrics::write_metrics(out, &metrics)?;
@@ -222,6 +227,8 @@ struct Followed {
     last_round: u64,
     end_reason: String,
     trace: Vec<TraceRecord>,
+    timing: coord::coverage::fast::FastTiming,
+    hop_ms: f64,
 }
 
 /// Start-up handshake, then the run itself until completion, a cap, or an interruption.
@@ -249,6 +256,9 @@ async fn follow(
             Ok(())
         })
         .await?;
+    let hop_ms = fleet.measure_hop(&team).await?;
+    let timing = resolved.timing(hop_ms);
+    tracing::info!(hop_ms, ?timing, "measured the fleet's hop time");
     let start = Start {
         algorithm: resolved.algorithm,
         params: resolved.params.clone(),
@@ -256,7 +266,7 @@ async fn follow(
         team: team.clone(),
         size,
         preferred_direction: resolved.preferred_direction,
-        timing: resolved.timing(),
+        timing,
         token_trap: None,
         token_hold_ms: resolved.token_hold_ms,
     };
@@ -313,6 +323,16 @@ async fn follow(
                     }
                     Message::RobotToOrchestrator(robot_to_orchestrator::Message::Event { node: Peer::Robot(rank), event: NodeEvent::Fast(event), wall_us }) => {
                         if let Some(milestone) = event.milestone() {
+                            if let Some(at) = faults.fences(rank, milestone) {
+                                // The others took it for dead; make sure it is (fencing).
+                                let cell = fleet.kill(rank).await;
+                                trace.record_stamped(Some(rank), TraceEvent::Fast(event), wall_us);
+                                trace.record(Some(rank), TraceEvent::Host(HostEvent::Excluded { round: at, cell: positions.get(&rank).copied() }));
+                                if !quiet {
+                                    println!("robot {rank} ({cell}) was taken for dead by the others and left the team at iteration {at}");
+                                }
+                                continue;
+                            }
                             let victims = faults.on_milestone(rank, milestone);
                             // Its driver stopped it holding the token; if it is not to die (the
                             // last robot alive), it goes on.
@@ -407,7 +427,7 @@ async fn follow(
             _ = tokio::time::sleep_until(final_deadline) => break,
         }
     }
-    Ok(Followed { truth, last_round: faults.round(), end_reason, trace: trace.records })
+    Ok(Followed { truth, last_round: faults.round(), end_reason, trace: trace.records, timing, hop_ms })
 }
 
 /// `trace.jsonl`, written as events arrive and flushed every second, so an interrupted run keeps
@@ -575,6 +595,49 @@ impl Fleet {
         Ok(())
     }
 
+    /// Times [`HOP_ROUNDS`] rounds of `Ping`/`Pong` with every node of `team` (and the planner)
+    /// and returns the fleet's hop time in milliseconds: the largest half round trip after the
+    /// first round, which opens the routes and is not counted. A node that does not answer within
+    /// a second fails the start, naming it.
+    pub(crate) async fn measure_hop(&mut self, team: &[Rank]) -> anyhow::Result<f64> {
+        let mut nodes: Vec<Endpoint> = team.iter().map(|r| Endpoint::Robot(*r)).collect();
+        if self.planner.is_some() {
+            nodes.push(Endpoint::Planner);
+        }
+        let mut worst_ms = 0.0f64;
+        for seq in 0..HOP_ROUNDS {
+            let mut sent: BTreeMap<Endpoint, Instant> = BTreeMap::new();
+            for node in &nodes {
+                sent.insert(*node, Instant::now());
+                self.send(*node, Message::OrchestratorToRobot(orchestrator_to_robot::Message::Ping { seq }));
+            }
+            let deadline = tokio::time::Instant::now() + Duration::from_secs(1);
+            while !sent.is_empty() {
+                tokio::select! {
+                    received = self.mailbox.recv() => match received {
+                        Some(Ok(envelope)) => match envelope.message {
+                            Message::RobotToOrchestrator(robot_to_orchestrator::Message::Pong { node, seq: answered }) if answered == seq => {
+                                if let Some(at) = sent.remove(&Endpoint::from(node)) {
+                                    if seq > 0 {
+                                        worst_ms = worst_ms.max(at.elapsed().as_secs_f64() * 1000.0 / 2.0);
+                                    }
+                                }
+                            }
+                            other => tracing::debug!(?other, "ignored while timing the hop"),
+                        },
+                        Some(Err(error)) => tracing::warn!(%error, "dropping a malformed frame"),
+                        None => bail!("the orchestrator's inbox closed during start-up"),
+                    },
+                    _ = tokio::time::sleep_until(deadline) => {
+                        let silent: Vec<String> = sent.keys().map(|e| e.name()).collect();
+                        bail!("no answer to the start-up ping within 1 s from {}", silent.join(", "));
+                    }
+                }
+            }
+        }
+        Ok(worst_ms)
+    }
+
     /// The first process that has already exited, if any.
     pub(crate) fn exited_early(&mut self) -> Option<String> {
         if matches!(self.world.child.try_wait(), Ok(Some(_))) {
@@ -596,7 +659,8 @@ impl Fleet {
         None
     }
 
-    /// Robots whose process exited without being killed by the schedule (killed by hand, crashed).
+    /// Robots whose process exited without being killed by the schedule (killed by hand, crashed),
+    /// and remote robots whose TCP connection closed.
     pub(crate) fn crashed_robots(&mut self, killed: &BTreeSet<Rank>) -> Vec<Rank> {
         let mut gone = Vec::new();
         for (rank, spawned) in &mut self.robots {
@@ -607,6 +671,17 @@ impl Fleet {
                 spawned.reaped = true;
                 tracing::warn!(%rank, %status, "robot-node exited");
                 gone.push(*rank);
+            }
+        }
+        // A robot started by hand elsewhere is no child of ours: over TCP its death shows as our
+        // connection to it closing (its kernel closes the socket). A report for a local child is
+        // left to the reaping above, which is certain; iceoryx2 has no connection to lose.
+        while let Some(endpoint) = self.mailbox.poll_peer_down() {
+            if let Endpoint::Robot(rank) = endpoint {
+                if self.remote_pids.contains_key(&rank) && !killed.contains(&rank) && !gone.contains(&rank) {
+                    tracing::warn!(%rank, "the connection to a remote robot-node closed");
+                    gone.push(rank);
+                }
             }
         }
         for rank in &gone {

@@ -74,10 +74,16 @@ pub struct Metrics {
     pub token_timeout_ms: u64,
     /// τ2 used.
     pub beacon_timeout_ms: u64,
+    /// The hop time τ1 and τ2 were computed from: measured during the ready handshake live, the
+    /// configured message latency on the simulated host.
+    pub hop_ms: f64,
     /// Every kill.
     pub failures: Vec<Failure>,
     /// One per failure, see the module doc.
     pub recovery_ms: Vec<Option<u64>>,
+    /// Robots the others took for dead while they were alive (stalled past τ1 + τ2), which the
+    /// host then removed ([`coord::host::Milestone::LeftTeam`]).
+    pub excluded: Vec<Failure>,
     /// Share of visited cells in the largest visited region at 25% coverage.
     pub largest_region_pct_25: Option<f64>,
     /// The same at 50%.
@@ -105,6 +111,10 @@ pub struct RunOutcome<'a> {
     pub mission_ms: u64,
     /// The trace.
     pub trace: &'a [TraceRecord],
+    /// τ1 and τ2 the nodes were started with.
+    pub timing: coord::coverage::fast::FastTiming,
+    /// The hop time they were computed from.
+    pub hop_ms: f64,
 }
 
 /// Assembles the metrics object.
@@ -133,10 +143,12 @@ pub fn assemble(resolved: &Resolved, run: &RunOutcome<'_>) -> Metrics {
         thesis_redundancy_pct: round2(100.0 * truth.total_moves as f64 / free),
         wall_ms: run.wall_ms,
         mission_ms: run.mission_ms,
-        token_timeout_ms: resolved.token_timeout_ms,
-        beacon_timeout_ms: resolved.beacon_timeout_ms,
+        token_timeout_ms: run.timing.token_timeout_ms,
+        beacon_timeout_ms: run.timing.beacon_timeout_ms,
+        hop_ms: (run.hop_ms * 1000.0).round() / 1000.0,
         failures,
         recovery_ms,
+        excluded: sim_host::exclusions(run.trace),
         largest_region_pct_25,
         largest_region_pct_50,
         largest_region_pct_75,

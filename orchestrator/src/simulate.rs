@@ -29,7 +29,7 @@ pub fn simulate_on(resolved: &Resolved, terrain: Terrain) -> anyhow::Result<(Met
         terrain,
         starts: resolved.start_cells(),
         preferred_direction: resolved.preferred_direction,
-        timing: resolved.timing(),
+        timing: resolved.simulated_timing(),
         message_latency_ms: resolved.message_latency_ms,
         move_ms: resolved.move_ms,
         token_hold_ms: resolved.token_hold_ms,
@@ -61,6 +61,8 @@ pub fn simulate_on(resolved: &Resolved, terrain: Terrain) -> anyhow::Result<(Met
             wall_ms,
             mission_ms: outcome.virtual_ms,
             trace: &outcome.trace,
+            timing: setup.timing,
+            hop_ms: resolved.message_latency_ms as f64,
         },
     );
     Ok((metrics, outcome.trace))

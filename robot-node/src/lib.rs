@@ -220,6 +220,9 @@ impl NodeHost {
                             early_formation.messages.keep((envelope.from, message));
                         }
                         (_, Message::OrchestratorToRobot(orchestrator_to_robot::Message::Stop)) => return Ok(None),
+                        (_, Message::OrchestratorToRobot(orchestrator_to_robot::Message::Ping { seq })) => {
+                            self.send(Endpoint::Orchestrator, Message::RobotToOrchestrator(robot_to_orchestrator::Message::Pong { node: self.me, seq }));
+                        }
                         (Some(from), Message::RobotToRobot(message)) => {
                             early.keep((from, message));
                         }

@@ -34,9 +34,17 @@ pub fn check_mutual_exclusion(trace: &[TraceRecord]) -> Result<(), String> {
                     holding.insert(rank, *cell);
                 }
             }
-            TraceEvent::Host(HostEvent::Killed { .. }) => {
+            TraceEvent::Host(HostEvent::Killed { .. } | HostEvent::Excluded { .. }) => {
                 holding.remove(&rank);
                 dead.insert(rank);
+            }
+            // A configuration without them takes them for dead: their flags are cleared and
+            // whatever they do later no longer counts (they stop when they hear of it).
+            TraceEvent::Fast(FastEvent::RingFormed { removed, .. }) => {
+                for gone in removed {
+                    holding.remove(gone);
+                    dead.insert(*gone);
+                }
             }
             _ => {}
         }

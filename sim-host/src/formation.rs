@@ -10,8 +10,11 @@
 //!
 //! Removal (thesis 1.5 (d)): a robot removed at some instant stops existing at once (its node
 //! receives nothing more, its body leaves the floor and the CSC), and every surviving node and
-//! the clock learn of it `failure_detection_ms` later, the time the live fleet's heartbeat
-//! takes to declare a peer dead.
+//! the clock learn of it `peer_down_after_ms` later: by default one message latency, as the live
+//! fleet's supervisor reaps the dead process and sends `PeerDown` at once
+//! ([`coord::host::FailureDetector::transport_closed`]; measured live: 0.4-2.4 ms from the kill
+//! to the last survivor's reaction, docs/results/benchmarks.md). A larger value models a death no
+//! supervisor sees, found by the live nodes' 3 s heartbeat timeout.
 
 use std::collections::{BTreeMap, BTreeSet};
 
@@ -64,8 +67,8 @@ pub struct FormationSimulation {
     pub message_latency_ms: u64,
     /// Physics step.
     pub physics_dt_ms: u64,
-    /// From a robot's death to its peers' `handle_peer_removed`.
-    pub failure_detection_ms: u64,
+    /// From a robot's death to its peers' `handle_peer_removed` (the failure detector's delay).
+    pub peer_down_after_ms: u64,
     /// Robots removed during the run.
     pub removals: Vec<Removal>,
     /// Stop (not converged) after this many activations in all.
@@ -95,7 +98,8 @@ pub fn default_node_tolerance(robots: usize, tolerance: &Tolerance) -> f64 {
 
 impl FormationSimulation {
     /// A run of `algorithm` from `starts` with the defaults of `orchestrator simulate`: 1 ms
-    /// messages, 20 ms physics steps, 500 ms failure detection, the default tolerances, caps of
+    /// messages, 20 ms physics steps, deaths reported one message later (the supervisor's
+    /// signal), the default tolerances, caps of
     /// 100 000 activations and 20 000 world seconds.
     pub fn new(algorithm: FormationAlgorithm, starts: Vec<(RobotId, Point)>) -> Self {
         let node_angle_tolerance_rad = default_node_tolerance(starts.len(), &Tolerance::default());
@@ -108,7 +112,7 @@ impl FormationSimulation {
             tolerance: Tolerance::default(),
             message_latency_ms: 1,
             physics_dt_ms: 20,
-            failure_detection_ms: 500,
+            peer_down_after_ms: 1,
             removals: Vec::new(),
             max_activations: 100_000,
             max_time_s: 20_000.0,
@@ -381,7 +385,7 @@ pub fn simulate_formation(setup: &FormationSimulation) -> Result<FormationRun, F
                 pending_removals.retain(|r| !matches!(r.when, RemovalTime::AfterConvergence));
                 for removal in due {
                     removed.push((removal.robot, host.now_s()));
-                    host.remove(removal.robot, setup.failure_detection_ms);
+                    host.remove(removal.robot, setup.peer_down_after_ms);
                     dirty = true;
                 }
                 continue;
@@ -440,7 +444,7 @@ pub fn simulate_formation(setup: &FormationSimulation) -> Result<FormationRun, F
             pending_removals.retain(|r| !due.contains(r));
             for removal in due {
                 removed.push((removal.robot, host.now_s()));
-                host.remove(removal.robot, setup.failure_detection_ms);
+                host.remove(removal.robot, setup.peer_down_after_ms);
             }
             dirty = true;
             continue;

@@ -31,7 +31,7 @@ use coord::trace::{HostEvent, TraceEvent, TraceRecord};
 use world::{GroundTruth, Terrain, World, WorldError};
 
 pub use coord::host::faults::{FaultPlan, FaultSchedule, Kill, KillEvery};
-pub use recovery::{recovery_times, Failure};
+pub use recovery::{exclusions, recovery_times, Failure};
 
 /// Everything a simulated run needs.
 #[derive(Debug, Clone)]
@@ -402,10 +402,16 @@ impl<'a> Simulation<'a> {
                     }
                 }
                 Effect::Event(event) => {
+                    let mut fenced = None;
                     if let (Some(milestone), Peer::Robot(rank)) = (CoverageFamily::milestone(&event), peer) {
                         deferred_kills.extend(self.faults.on_milestone(rank, milestone));
+                        fenced = self.faults.fences(rank, milestone).map(|round| (rank, round));
                     }
                     self.record(peer.rank(), trace_event(event));
+                    if let Some((rank, round)) = fenced {
+                        self.remove(rank, round, true);
+                        break;
+                    }
                 }
                 Effect::Trapped => {
                     let Peer::Robot(rank) = peer else { continue };
@@ -442,8 +448,16 @@ impl<'a> Simulation<'a> {
         if !self.faults.record_death(rank) {
             return;
         }
+        self.remove(rank, round, false);
+    }
+
+    /// Takes a robot the fault plan has recorded dead out of the run: its body leaves the world,
+    /// the trace records a kill or (`fenced`) an exclusion, and the survivors hear of it after
+    /// the failure detector's delay, if the run models one.
+    fn remove(&mut self, rank: Rank, round: u64, fenced: bool) {
         let cell = self.world.kill(rank).ok();
-        self.record(Some(rank), TraceEvent::Host(HostEvent::Killed { round, cell }));
+        let event = if fenced { HostEvent::Excluded { round, cell } } else { HostEvent::Killed { round, cell } };
+        self.record(Some(rank), TraceEvent::Host(event));
         if let Some(delay) = self.setup.peer_down_after_ms {
             let survivors: Vec<Peer> = self.running().collect();
             for to in survivors {

@@ -46,3 +46,15 @@ pub fn recovery_times(trace: &[TraceRecord]) -> (Vec<Failure>, Vec<Option<u64>>)
     }
     (failures, recoveries)
 }
+
+/// The robots the host removed because the others took them for dead (`excluded` in
+/// metrics.json), with the iteration of each removal.
+pub fn exclusions(trace: &[TraceRecord]) -> Vec<Failure> {
+    trace
+        .iter()
+        .filter_map(|record| match (record.rank, &record.event) {
+            (Some(rank), TraceEvent::Host(HostEvent::Excluded { round, .. })) => Some(Failure { rank, at_iteration: *round }),
+            _ => None,
+        })
+        .collect()
+}

@@ -145,12 +145,12 @@ fn the_failure_experiment_schedule_kills_until_one_is_left() {
 }
 
 #[test]
-fn delays_beyond_tau2_during_recovery_heal_and_shorter_ones_keep_mutual_exclusion() {
+fn delays_beyond_tau2_during_recovery_exclude_one_side_and_shorter_ones_change_nothing() {
     // Robot 2 dies holding the token; then, for one millisecond somewhere in the recovery, every
     // message is delayed. Beyond τ2 the survivors may take each other for dead and form rings
-    // apart (two tokens for a while: FAST, like any protocol without a quorum, cannot tell a
-    // partition from a death); they must merge again and complete. Below τ2 nothing of the
-    // kind may happen.
+    // apart (FAST, like any protocol without a quorum, cannot tell a partition from a death):
+    // then the side of the newer configuration goes on, the other learns it was left out, stops,
+    // and is removed, and coverage completes. Below τ2 nobody may be taken for dead.
     let rows: Vec<String> = (0..30).map(|_| ".".repeat(30)).collect();
     let rows: Vec<&str> = rows.iter().map(String::as_str).collect();
     let base = || {
@@ -162,28 +162,52 @@ fn delays_beyond_tau2_during_recovery_heal_and_shorter_ones_keep_mutual_exclusio
     let calm = simulate(&base()).unwrap();
     let mut splits = 0;
     for window_start in 480..760 {
-        for (extra_ms, must_exclude) in [(150, false), (60, true)] {
+        for (extra_ms, may_split) in [(150, true), (60, false)] {
             let mut s = base();
             s.delays = vec![DelayWindow { from_ms: window_start, until_ms: window_start + 1, extra_ms }];
             let outcome = simulate(&s).unwrap();
-            assert_eq!(outcome.end, EndReason::Completed, "window at {window_start} ms, +{extra_ms} ms");
+            let label = format!("window at {window_start} ms, +{extra_ms} ms");
+            assert_eq!(outcome.end, EndReason::Completed, "{label}");
+            assert_eq!(outcome.truth.cells_unvisited(), 0, "{label}");
             let rounds = outcome.truth.completed_at_round.unwrap();
-            assert!(rounds <= 2 * calm.truth.completed_at_round.unwrap(), "window at {window_start} ms: {rounds} iterations");
-            // The last configuration formed holds both survivors: any split has healed.
+            assert!(rounds <= 2 * calm.truth.completed_at_round.unwrap(), "{label}: {rounds} iterations");
+            let excluded = excluded_at(&outcome.trace);
             let last_ring = outcome.trace.iter().rev().find_map(|r| match &r.event {
                 TraceEvent::Fast(FastEvent::RingFormed { ring, .. }) => Some(ring.clone()),
                 _ => None,
             });
-            assert_eq!(last_ring, Some(vec![Rank(0), Rank(1)]), "window at {window_start} ms, +{extra_ms} ms: the fleet stayed split");
-            match check_mutual_exclusion(&outcome.trace) {
-                Err(violation) if must_exclude => panic!("window at {window_start} ms, +{extra_ms} ms: {violation}"),
-                Err(_) => splits += 1,
-                Ok(()) => {}
+            match excluded.as_slice() {
+                [] => {
+                    assert_eq!(last_ring, Some(vec![Rank(0), Rank(1)]), "{label}");
+                    check_mutual_exclusion(&outcome.trace).unwrap_or_else(|v| panic!("{label}: {v}"));
+                }
+                [(gone, at_ms)] if may_split => {
+                    splits += 1;
+                    let survivor = if *gone == Rank(0) { Rank(1) } else { Rank(0) };
+                    assert_eq!(last_ring, Some(vec![survivor]), "{label}: the survivor's ring");
+                    // After its removal nothing of the excluded robot happens any more.
+                    assert!(
+                        !outcome.trace.iter().any(|r| r.t_ms > *at_ms && r.rank == Some(*gone) && matches!(r.event, TraceEvent::Fast(_))),
+                        "{label}: robot {gone} acted after it was removed"
+                    );
+                }
+                other => panic!("{label}: unexpected exclusions {other:?}"),
             }
         }
     }
     // Not an assertion on the protocol, a record of how often the long delay split the fleet.
-    println!("{splits} of 280 long-delay windows split the fleet for a while");
+    println!("{splits} of 280 long-delay windows split the fleet; one side went on each time");
+}
+
+/// (robot, virtual ms) of every removal of a robot the others took for dead.
+fn excluded_at(trace: &[TraceRecord]) -> Vec<(Rank, u64)> {
+    trace
+        .iter()
+        .filter_map(|r| match (r.rank, &r.event) {
+            (Some(rank), TraceEvent::Host(HostEvent::Excluded { .. })) => Some((rank, r.t_ms)),
+            _ => None,
+        })
+        .collect()
 }
 
 /// A ROOMS setup from generated start cells (those on the wall dropped) and kills (those of

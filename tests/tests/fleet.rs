@@ -197,20 +197,76 @@ fn a_robot_killed_by_hand_is_survived() {
 }
 
 #[test]
-fn a_remote_rank_started_by_hand_joins_the_fleet() {
+fn a_robot_stalled_past_its_timeouts_is_excluded_for_good_and_fenced() {
     let _guard = fleet_lock();
-    let config = fresh_out("remote-config");
+    for transport in ["iceoryx2", "tcp"] {
+        let out = fresh_out(&format!("stalled-{transport}"));
+        std::fs::create_dir_all(&out).unwrap();
+        // τ1 and τ2 from the fleet with a 250 ms scheduling allowance: about half a second from
+        // a lost token to a ring without the stalled robot, well inside its 1.5 s stop.
+        let config = out.join("stall.toml");
+        std::fs::write(&config, "[timing]\nscheduling_slack_ms = 250\n").unwrap();
+        let args = [
+            "run",
+            config.to_str().unwrap(),
+            "--map",
+            "office",
+            "--robots",
+            "3",
+            "--move-ms",
+            "10",
+            "--transport",
+            transport,
+            "--out",
+            out.to_str().unwrap(),
+            "--json",
+        ];
+        let mut child = spawn_orchestrator(&args);
+        let stalled = wait_for_pid(&out, Some(2));
+        std::thread::sleep(Duration::from_millis(1500));
+        send_signal(stalled, libc::SIGSTOP);
+        std::thread::sleep(Duration::from_millis(1500));
+        send_signal(stalled, libc::SIGCONT);
+        let output = wait_output(&mut child, LIMIT);
+        let metrics = metrics_of(&output);
+        assert!(output.status.success(), "{transport}: {metrics}");
+        assert_eq!(metrics["cells_unvisited"], 0, "{transport}: {metrics}");
+        assert_eq!(metrics["failures"].as_array().unwrap().len(), 0, "{transport}: nobody was killed: {metrics}");
+        let excluded: Vec<u64> = metrics["excluded"].as_array().unwrap().iter().map(|f| f["rank"].as_u64().unwrap()).collect();
+        assert_eq!(excluded, vec![2], "{transport}: the stalled robot, and only it, left the team: {metrics}");
+        // Once it ran again it heard it was out and stopped: no token of it was accepted after the
+        // ring that left it out, and the orchestrator fenced its process.
+        let trace = read_trace(&out);
+        let ring_without = trace
+            .iter()
+            .position(|r| matches!(&r.event, coord::trace::TraceEvent::Fast(coord::coverage::fast::FastEvent::RingFormed { removed, .. }) if removed.contains(&coord::coverage::Rank(2))))
+            .expect("a ring without robot 2 was formed");
+        assert!(
+            !trace[ring_without..].iter().any(|r| matches!(&r.event, coord::trace::TraceEvent::Fast(coord::coverage::fast::FastEvent::TokenAccepted { from, .. }) if *from == coord::coverage::Rank(2))),
+            "{transport}: a token from the excluded robot was accepted"
+        );
+        check_mutual_exclusion(&trace).unwrap();
+        assert!(!process_exists(stalled), "{transport}: the excluded robot's process was not fenced");
+        assert_fleet_gone(&out);
+        let _ = std::fs::remove_dir_all(&out);
+    }
+}
+
+/// Starts `orchestrator run CONFIG` whose config names a remote rank, then that rank's
+/// robot-node by hand from the command line the orchestrator prints, as a user would; returns
+/// both children and the output directory.
+fn start_with_a_remote_rank(label: &str, config_text: &str) -> (std::process::Child, std::process::Child, std::path::PathBuf) {
+    let config = fresh_out(&format!("{label}-config"));
     std::fs::create_dir_all(&config).unwrap();
     let config_file = config.join("remote.toml");
-    std::fs::write(&config_file, "map = \"tiny-rooms\"\nrobots = 3\ntransport = \"tcp\"\n[[nodes]]\nrank = 2\nremote = true\n").unwrap();
-    let out = fresh_out("remote");
+    std::fs::write(&config_file, config_text).unwrap();
+    let out = fresh_out(label);
     let mut orchestrator = std::process::Command::new(bin("orchestrator"))
         .args(["run", config_file.to_str().unwrap(), "--out", out.to_str().unwrap(), "--json"])
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::piped())
         .spawn()
         .unwrap();
-    // The orchestrator prints the command line for the remote node; run it as a user would.
     let stderr = orchestrator.stderr.take().unwrap();
     let mut lines = std::io::BufRead::lines(std::io::BufReader::new(stderr));
     let command = loop {
@@ -222,7 +278,16 @@ fn a_remote_rank_started_by_hand_joins_the_fleet() {
     // Keep draining the orchestrator's stderr so it never blocks on a full pipe.
     std::thread::spawn(move || lines.for_each(drop));
     let args: Vec<String> = command.split_whitespace().map(|a| a.trim_matches('\'').to_owned()).collect();
-    let mut remote = std::process::Command::new(bin("robot-node")).args(&args).stderr(std::process::Stdio::null()).spawn().unwrap();
+    let remote = std::process::Command::new(bin("robot-node")).args(&args).stderr(std::process::Stdio::null()).spawn().unwrap();
+    let _ = std::fs::remove_dir_all(&config);
+    (orchestrator, remote, out)
+}
+
+#[test]
+fn a_remote_rank_started_by_hand_joins_the_fleet() {
+    let _guard = fleet_lock();
+    let (mut orchestrator, mut remote, out) =
+        start_with_a_remote_rank("remote", "map = \"tiny-rooms\"\nrobots = 3\ntransport = \"tcp\"\n[[nodes]]\nrank = 2\nremote = true\n");
     let output = wait_output(&mut orchestrator, LIMIT);
     let metrics = metrics_of(&output);
     assert!(output.status.success(), "{metrics}");
@@ -240,7 +305,29 @@ fn a_remote_rank_started_by_hand_joins_the_fleet() {
     let fleet = std::fs::read_to_string(out.join("fleet.json")).unwrap();
     assert!(fleet.contains("robot-node (remote)"), "{fleet}");
     let _ = std::fs::remove_dir_all(&out);
-    let _ = std::fs::remove_dir_all(&config);
+}
+
+#[test]
+fn a_remote_rank_that_dies_is_noticed_by_its_closed_connection() {
+    let _guard = fleet_lock();
+    // τ1 and τ2 of 100 s: if the closed connection were not noticed, the survivors would wait
+    // far beyond this test's limit before beaconing.
+    let config = "map = \"office\"\nrobots = 3\ntransport = \"tcp\"\n[timing]\nmove_ms = 10\n\
+                  token_timeout_floor_ms = 100000\nbeacon_timeout_floor_ms = 100000\n[[nodes]]\nrank = 2\nremote = true\n";
+    let (mut orchestrator, mut remote, out) = start_with_a_remote_rank("remote-dies", config);
+    let _ = wait_for_pid(&out, Some(2));
+    std::thread::sleep(Duration::from_millis(1500));
+    remote.kill().unwrap();
+    remote.wait().unwrap();
+    let output = wait_output(&mut orchestrator, LIMIT);
+    let metrics = metrics_of(&output);
+    assert!(output.status.success(), "{metrics}");
+    assert_eq!(metrics["cells_unvisited"], 0, "{metrics}");
+    let failures: Vec<u64> = metrics["failures"].as_array().unwrap().iter().map(|f| f["rank"].as_u64().unwrap()).collect();
+    assert_eq!(failures, vec![2], "{metrics}");
+    assert!(metrics["recovery_ms"][0].as_u64().is_some(), "the survivors re-formed: {metrics}");
+    assert_fleet_gone(&out);
+    let _ = std::fs::remove_dir_all(&out);
 }
 
 #[test]

@@ -171,6 +171,7 @@ fn fast_event() -> BoxedStrategy<FastEvent> {
         (any::<u64>(), rank(), any::<usize>())
             .prop_map(|(epoch, monitor, cleared_flags)| { FastEvent::RingAdopted { epoch, monitor, cleared_flags } }),
         any::<u64>().prop_map(|round| FastEvent::Finished { round }),
+        (any::<u64>(), rank()).prop_map(|(epoch, monitor)| FastEvent::Excluded { epoch, monitor }),
     ]
     .boxed()
 }
@@ -293,6 +294,7 @@ fn world_to_robot_message() -> impl Strategy<Value = world_to_robot::Message> {
 fn robot_to_orchestrator_message() -> impl Strategy<Value = robot_to_orchestrator::Message> {
     prop_oneof![
         (peer(), any::<u32>()).prop_map(|(node, pid)| robot_to_orchestrator::Message::Ready { node, pid }),
+        (peer(), any::<u32>()).prop_map(|(node, seq)| robot_to_orchestrator::Message::Pong { node, seq }),
         (peer(), node_event(), any::<u64>()).prop_map(|(node, event, wall_us)| robot_to_orchestrator::Message::Event {
             node,
             event,
@@ -335,6 +337,7 @@ fn orchestrator_to_robot_message() -> impl Strategy<Value = orchestrator_to_robo
             }),
         Just(orchestrator_to_robot::Message::Stop),
         Just(orchestrator_to_robot::Message::ReleaseTrap),
+        any::<u32>().prop_map(|seq| orchestrator_to_robot::Message::Ping { seq }),
         rank().prop_map(|r| orchestrator_to_robot::Message::PeerDown { peer: coord::host::NodeId::Robot(r) }),
         (proptest::sample::select(FormationAlgorithm::ALL.to_vec()), 0.0f64..=1.0, ranks(), any::<u64>(), any::<u64>()).prop_map(
             |(algorithm, activation_probability, team, seed, heartbeat_ms)| {
@@ -430,7 +433,9 @@ fn every_variant_has_a_strategy(from: Endpoint, message: &Message) {
             | world_to_robot::Message::Arrived { .. } => {}
         },
         Message::RobotToOrchestrator(m) => match m {
-            robot_to_orchestrator::Message::Ready { .. } | robot_to_orchestrator::Message::FormationPeerDead { .. } => {}
+            robot_to_orchestrator::Message::Ready { .. }
+            | robot_to_orchestrator::Message::Pong { .. }
+            | robot_to_orchestrator::Message::FormationPeerDead { .. } => {}
             robot_to_orchestrator::Message::Formation { event, .. } => match event {
                 FormationEvent::ActivationStarted | FormationEvent::ActivationEnded { .. } | FormationEvent::TickSent { .. } => {}
             },
@@ -445,13 +450,15 @@ fn every_variant_has_a_strategy(from: Endpoint, message: &Message) {
                 | FastEvent::BeaconAcknowledged { .. }
                 | FastEvent::RingFormed { .. }
                 | FastEvent::RingAdopted { .. }
-                | FastEvent::Finished { .. } => {}
+                | FastEvent::Finished { .. }
+                | FastEvent::Excluded { .. } => {}
             },
         },
         Message::OrchestratorToRobot(m) => match m {
             orchestrator_to_robot::Message::Start(_)
             | orchestrator_to_robot::Message::Stop
             | orchestrator_to_robot::Message::ReleaseTrap
+            | orchestrator_to_robot::Message::Ping { .. }
             | orchestrator_to_robot::Message::PeerDown { .. }
             | orchestrator_to_robot::Message::StartFormation(_) => {}
         },

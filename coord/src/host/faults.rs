@@ -166,7 +166,16 @@ impl FaultPlan {
                     Vec::new()
                 }
             }
+            Milestone::LeftTeam => Vec::new(),
         }
+    }
+
+    /// Whether `milestone`, reported by `rank`, means the host must remove `rank` from the mission
+    /// because the others took it for dead ([`Milestone::LeftTeam`]); if so it is recorded dead
+    /// here and the iteration is returned. The host then fences it: the simulated host drops the
+    /// node and its body, the live host kills its process and tells the world, as for a kill.
+    pub fn fences(&mut self, rank: Rank, milestone: Milestone) -> Option<u64> {
+        (milestone == Milestone::LeftTeam && self.record_death(rank)).then_some(self.round)
     }
 
     /// The step clock reached iteration `round` (algorithms counted by the world's clock): the

@@ -55,6 +55,10 @@ pub enum Milestone {
     IterationBegan(u64),
     /// This node took the token in iteration `round`.
     TokenTaken(u64),
+    /// The others took this node for dead and formed a team without it (FAST: a newer ring
+    /// configuration left it out); it has stopped, and the host removes it from the mission
+    /// ([`crate::host::FaultPlan::fences`]).
+    LeftTeam,
 }
 
 /// The types a family of algorithms talks in.

@@ -63,6 +63,12 @@ pub enum Message {
         /// Who died.
         peer: coord::host::NodeId,
     },
+    /// Answer with `Pong` at once: the live host times these during its ready handshake to learn
+    /// the fleet's hop time, from which τ1 and τ2 are computed (eqs. 5.4-5.5).
+    Ping {
+        /// Echoed in the answer.
+        seq: u32,
+    },
     /// The token trap closed but the robot is not to be killed (it is the last one alive): go on.
     ReleaseTrap,
     /// Stop and exit.

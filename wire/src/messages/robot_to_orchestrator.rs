@@ -45,4 +45,11 @@ pub enum Message {
         /// The stamp.
         wall_us: u64,
     },
+    /// The answer to the orchestrator's `Ping` during the ready handshake.
+    Pong {
+        /// Which node.
+        node: Peer,
+        /// The ping's number.
+        seq: u32,
+    },
 }

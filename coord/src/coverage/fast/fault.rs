@@ -16,8 +16,16 @@
 //! - When a beacon sender's wait for the new ring times out, Algorithm 5.4 goes back to gathering;
 //!   here it backs off and issues a fresh beacon, exactly as a responder does in Algorithm 5.5,
 //!   since acknowledgements are only sent in answer to a beacon.
-//! - A configuration that leaves this robot out (its acknowledgement came too late) is ignored:
-//!   its beacon timer runs out and its own beacon brings it back into the ring.
+//! - Being left out of a configuration is final for that incarnation (an addition, in
+//!   docs/algorithms.md): every member of the new ring excludes the robots of its old ring that
+//!   the new one lacks and ignores their later messages, answering any of them with the
+//!   configuration that left the sender out; a left-out robot that receives a newer
+//!   configuration without itself stops ([`FastEvent::Excluded`]) and its host removes it as it
+//!   would a dead robot. The monitor also sends the new configuration to the robots it removed,
+//!   so one that was only stalled learns it as soon as it runs again. So a process that stalls
+//!   past τ1 + τ2 cannot come back with a stale token, and two groups that formed rings apart
+//!   (each missing the other's answers) do not merge: the group of the newer configuration
+//!   goes on and the other stops as soon as it hears of it.
 //! - Tokens of an older configuration are dropped; a token of a newer one is kept until that
 //!   configuration arrives. The highest sequence number therefore wins, as 5.7.2 requires.
 
@@ -42,8 +50,8 @@ impl FastRobot {
         self.protocol = Protocol::Gathering { beacon, acknowledgements: BTreeMap::new() };
         self.event(FastEvent::BeaconIssued { beacon });
         let me = self.config.rank;
-        // The whole team hears the beacon, so a robot left out of the last ring can rejoin.
-        let team: Vec<Rank> = self.config.team.iter().copied().filter(|r| *r != me).collect();
+        // Every robot of the team not taken for dead hears the beacon.
+        let team: Vec<Rank> = self.config.team.iter().copied().filter(|r| *r != me && !self.excluded.contains(r)).collect();
         for rank in &team {
             self.send(*rank, FastMessage::Beacon { beacon });
         }
@@ -76,9 +84,7 @@ impl FastRobot {
     pub(super) fn receive_acknowledgement(&mut self, now: Millis, ack: Acknowledgement) {
         let gathering_this = matches!(&self.protocol, Protocol::Gathering { beacon, .. } if *beacon == ack.beacon);
         if !gathering_this {
-            if ack.beacon.from == self.config.rank {
-                self.late_acknowledgement(now, ack);
-            }
+            // Too late: the beacon's ring was formed without it, and a robot left out is out.
             return;
         }
         if let Protocol::Gathering { acknowledgements, .. } = &mut self.protocol {
@@ -90,26 +96,28 @@ impl FastRobot {
         }
     }
 
-    /// An answer to one of our beacons arrived after we stopped gathering (or after a ring was
-    /// formed from someone else's results). If the late robot is alive outside our ring, a fresh
-    /// beacon brings it in, so two groups that formed rings apart (each missing the other's
-    /// answers) merge again instead of running two tokens.
-    fn late_acknowledgement(&mut self, now: Millis, ack: Acknowledgement) {
-        if self.protocol == Protocol::Running && !self.ring.contains(&ack.rank) {
-            self.issue_beacon(now);
+    /// A robot taken for dead sent `message`: it is ignored, and if this robot knows a
+    /// configuration that leaves the sender out, the sender gets it, so a stalled incarnation
+    /// learns at its first message that it is out and stops.
+    pub(super) fn answer_excluded(&mut self, from: Rank, message: &FastMessage) {
+        if matches!(message, FastMessage::RingConfig(_)) {
+            return;
+        }
+        if let Some(config) = self.last_config.as_ref().filter(|c| !c.ring.contains(&from)) {
+            let config = config.clone();
+            self.send(from, FastMessage::RingConfig(config));
         }
     }
 
-    /// Early end of gathering: every robot of the team has answered. Waiting for the whole team
-    /// rather than the current ring means a robot outside the ring (left out of an earlier
-    /// configuration) always gets the full τ2 to answer.
-    /// Robots the host reported dead are not waited for ([`FastRobot::handle_peer_down`]).
+    /// Early end of gathering: every robot of the team not taken for dead has answered.
+    /// Robots the host reported dead or left out of a configuration are not waited for
+    /// ([`FastRobot::handle_peer_down`]).
     pub(super) fn whole_team_answered(&self) -> bool {
         let Protocol::Gathering { acknowledgements, .. } = &self.protocol else {
             return false;
         };
         let me = self.config.rank;
-        self.config.team.iter().all(|r| *r == me || acknowledgements.contains_key(r) || self.reported_down.contains(r))
+        self.config.team.iter().all(|r| *r == me || acknowledgements.contains_key(r) || self.excluded.contains(r))
     }
 
     /// Algorithm 5.4, lines 3-15: hand the results to a living monitor, or become the monitor.
@@ -176,19 +184,27 @@ impl FastRobot {
             flags: acks.iter().filter_map(|a| Some((a.rank, a.target?))).collect(),
             timing,
         };
-        self.event(FastEvent::RingFormed { epoch: number, ring: ring.clone(), removed, resume_from: freshest.0 });
-        for rank in ring.iter().copied().filter(|r| *r != me) {
+        self.event(FastEvent::RingFormed { epoch: number, ring: ring.clone(), removed: removed.clone(), resume_from: freshest.0 });
+        // The removed robots hear it too: one that was only stalled learns that it is out.
+        for rank in ring.iter().copied().filter(|r| *r != me).chain(removed.iter().copied()) {
             self.send(rank, FastMessage::RingConfig(config.clone()));
         }
         self.adopt_ring(now, config);
     }
 
-    /// Join a new configuration; the freshest survivor sends its map on as the next token.
+    /// Join a new configuration; the freshest survivor sends its map on as the next token. A newer
+    /// configuration without this robot means the others took it for dead: it stops.
     pub(super) fn adopt_ring(&mut self, now: Millis, config: RingConfig) {
         let me = self.config.rank;
-        if config.epoch <= self.epoch || !config.ring.contains(&me) {
+        if config.epoch <= self.epoch {
             return;
         }
+        if !config.ring.contains(&me) {
+            self.leave_team(config.epoch);
+            return;
+        }
+        self.excluded.extend(self.ring.iter().copied().filter(|r| !config.ring.contains(r)));
+        self.last_config = Some(config.clone());
         self.epoch = config.epoch;
         self.ring = config.ring.clone();
         // Never below the configured values, whatever a peer says.
@@ -228,6 +244,14 @@ impl FastRobot {
             self.release(token);
         }
         self.enter_entry_section(now);
+    }
+
+    /// Left out of configuration `epoch`: stop for good.
+    fn leave_team(&mut self, epoch: Epoch) {
+        self.protocol = Protocol::Excluded;
+        self.timers = super::Timers::default();
+        self.held_token = None;
+        self.event(FastEvent::Excluded { epoch: epoch.number, monitor: epoch.monitor });
     }
 
     /// Algorithm 5.5, lines 5-7: the ring was not set up in time; wait rank x τ2 / 2, then beacon.

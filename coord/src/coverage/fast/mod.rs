@@ -38,7 +38,7 @@ use crate::time::Millis;
 
 pub use messages::{Acknowledgement, BeaconId, Epoch, FastMessage, RingConfig, Token, TokenStamp};
 pub use select::PreferredDirection;
-pub use timing::FastTiming;
+pub use timing::{Components as TimingComponents, FastTiming, TimingBasis};
 
 /// Everything a FAST robot is configured with at network set-up (thesis 5.7.1).
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
@@ -152,15 +152,26 @@ pub enum FastEvent {
         /// The iteration in which it learned so.
         round: u64,
     },
+    /// A newer configuration left this robot out: the others took it for dead (it answered a
+    /// beacon too late, or not at all while it was stalled). It stops for good, and its host
+    /// removes it from the mission as it would a dead robot ([`FastRobot::handle_peer_down`]).
+    Excluded {
+        /// The configuration number that left it out.
+        epoch: u64,
+        /// That configuration's monitor.
+        monitor: Rank,
+    },
 }
 
 impl FastEvent {
-    /// What the event means to the fault schedule (5.9.1): `round_started` begins an iteration,
-    /// `token_accepted` takes the token; every other event is none of the host's business.
+    /// What the event means to the host: `round_started` begins an iteration and
+    /// `token_accepted` takes the token (the fault schedule of 5.9.1 counts both); `excluded`
+    /// means the node left the team. Every other event is none of the host's business.
     pub fn milestone(&self) -> Option<crate::host::Milestone> {
         match self {
             FastEvent::RoundStarted { round } => Some(crate::host::Milestone::IterationBegan(*round)),
             FastEvent::TokenAccepted { round, .. } => Some(crate::host::Milestone::TokenTaken(*round)),
+            FastEvent::Excluded { .. } => Some(crate::host::Milestone::LeftTeam),
             _ => None,
         }
     }
@@ -197,6 +208,8 @@ enum Protocol {
     BackingOff,
     /// Coverage complete.
     Finished,
+    /// Left out of a newer configuration: stopped for good ([`FastEvent::Excluded`]).
+    Excluded,
 }
 
 /// The armed deadlines. Each kind is armed at most once; re-arming replaces the deadline.
@@ -244,9 +257,14 @@ pub struct FastRobot {
     /// Whether the initial monitor has generated the first token.
     token_generated: bool,
     beacon_attempts: u32,
-    /// Peers the host's failure detector reported dead ([`FastRobot::handle_peer_down`]): not
-    /// waited for when gathering acknowledgements, and their later messages are ignored.
-    reported_down: std::collections::BTreeSet<Rank>,
+    /// Peers taken for dead: reported by the host's failure detector
+    /// ([`FastRobot::handle_peer_down`]) or left out of a configuration this robot adopted. They
+    /// are not waited for when gathering acknowledgements and their later messages are ignored
+    /// (a beacon is answered with the configuration that left its sender out), so a process that
+    /// was only stalled cannot bring a stale token or configuration back.
+    excluded: std::collections::BTreeSet<Rank>,
+    /// The configuration this robot adopted last (none before the first re-formation).
+    last_config: Option<RingConfig>,
     /// τ1 and τ2 in force: the configured ones, τ1 raised by re-formations that found nobody
     /// dead (see [`fault`]).
     timing: FastTiming,
@@ -278,7 +296,8 @@ impl FastRobot {
             held_token: None,
             token_generated: false,
             beacon_attempts: 0,
-            reported_down: std::collections::BTreeSet::new(),
+            excluded: std::collections::BTreeSet::new(),
+            last_config: None,
             timing: config.timing,
             timers: Timers::default(),
             outputs: VecDeque::new(),
@@ -316,10 +335,20 @@ impl FastRobot {
         self.protocol == Protocol::Finished
     }
 
+    /// Whether a newer configuration left this robot out, so it has stopped for good.
+    pub fn is_excluded(&self) -> bool {
+        self.protocol == Protocol::Excluded
+    }
+
+    /// Whether the robot has stopped taking part: coverage complete, or excluded.
+    fn has_stopped(&self) -> bool {
+        matches!(self.protocol, Protocol::Finished | Protocol::Excluded)
+    }
+
     /// The state of figure 5.2 the robot is in.
     pub fn fsm_state(&self) -> FsmState {
         match self.protocol {
-            Protocol::Finished => FsmState::Finished,
+            Protocol::Finished | Protocol::Excluded => FsmState::Finished,
             Protocol::Gathering { .. } | Protocol::AwaitingRing | Protocol::BackingOff => FsmState::HandleTimeout,
             Protocol::Running if self.body_busy && self.position.is_none() => FsmState::SenseNeighbouringCells,
             Protocol::Running if self.body_busy => FsmState::MoveTowardsTarget,
@@ -361,7 +390,11 @@ impl FastRobot {
 
     /// A message from a peer.
     pub fn handle_peer_message(&mut self, now: Millis, from: Rank, message: FastMessage) {
-        if self.protocol == Protocol::Finished || self.reported_down.contains(&from) {
+        if self.has_stopped() {
+            return;
+        }
+        if self.excluded.contains(&from) {
+            self.answer_excluded(from, &message);
             return;
         }
         if !messages::is_plausible(&message) {
@@ -414,7 +447,7 @@ impl FastRobot {
     /// τ1 and τ2 stay the fallback for a death no detector reports. A host without a detector
     /// (the simulated host today) never calls this, and the node behaves exactly as printed.
     pub fn handle_peer_down(&mut self, now: Millis, peer: Rank) {
-        if peer == self.config.rank || self.protocol == Protocol::Finished || !self.reported_down.insert(peer) {
+        if peer == self.config.rank || self.has_stopped() || !self.excluded.insert(peer) {
             return;
         }
         if self.whole_team_answered() {
@@ -469,7 +502,7 @@ impl FastRobot {
                 self.held_token = Some(token);
             }
         }
-        if self.reported_down.contains(&self.downstream()) {
+        if self.excluded.contains(&self.downstream()) {
             // The token went (or would go) to a robot reported dead: it is lost, and waiting τ1
             // for it would only delay the beacon (see `handle_peer_down`).
             self.issue_beacon(now);
