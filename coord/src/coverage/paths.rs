@@ -61,7 +61,7 @@ pub fn next_step(map: &CoverageMap, at: Cell, target: Cell) -> Option<Cell> {
 /// and resets only the cells the previous run reached, so a short search on a large grid costs
 /// only what it explores. [`path_lengths`] allocates and fills a whole grid per call, which
 /// dominates runs on 256 x 256 maps; the frontier baselines search with this instead.
-#[derive(Debug, Default)]
+#[derive(Debug, Default, Clone)]
 pub struct FlatSearch {
     /// Step counts of the last run (u32::MAX where it did not reach).
     lengths: Vec<u32>,

@@ -23,6 +23,7 @@
 //! after every input and wake the node at [`FastRobot::poll_timeout`].
 
 pub mod fault;
+pub mod local_map;
 pub mod messages;
 pub mod select;
 pub mod timing;
@@ -35,6 +36,7 @@ use crate::coverage::map::{CellState, CoverageMap};
 use crate::coverage::{BodyCommand, Rank, SenseReading};
 use crate::grid::{Cell, GridSize};
 use crate::time::Millis;
+use local_map::LocalMap;
 
 pub use messages::{Acknowledgement, BeaconId, Epoch, FastMessage, RingConfig, Token, TokenStamp};
 pub use select::PreferredDirection;
@@ -222,10 +224,11 @@ impl Timers {
 #[derive(Debug, Clone)]
 pub struct FastRobot {
     config: FastConfig,
-    /// The local map, M_i (5.6.4).
-    map: CoverageMap,
-    /// The map as it was when this robot last released the token, M_i^{t-1} in eq. 5.2.
-    released_map: CoverageMap,
+    /// The local map, M_i (5.6.4), with the changes since the last release (eq. 5.2) and its
+    /// frontier and flag sets kept as cells change.
+    map: LocalMap,
+    /// SelectNextTarget's and the move's searches, with buffers kept between critical sections.
+    search: select::TargetSearch,
     position: Option<Cell>,
     /// Sensings not yet written into the map; they are integrated in the critical section (5.6.5).
     pending_sensings: Vec<SenseReading>,
@@ -260,12 +263,12 @@ impl FastRobot {
         let mut ring = config.team.clone();
         ring.sort();
         ring.dedup();
-        let map = CoverageMap::new(config.size);
+        let map = LocalMap::new(config.size);
         // The lowest rank is the initial monitor (rank 0 in a full team, thesis 5.6.2).
         let epoch = Epoch { number: 0, monitor: ring.first().copied().unwrap_or(config.rank) };
         Self {
-            released_map: map.clone(),
             map,
+            search: select::TargetSearch::default(),
             position: None,
             pending_sensings: Vec::new(),
             target: None,
@@ -293,7 +296,7 @@ impl FastRobot {
 
     /// The robot's local map.
     pub fn map(&self) -> &CoverageMap {
-        &self.map
+        self.map.coverage_map()
     }
 
     /// The current ring members, in rank order.
@@ -510,16 +513,15 @@ impl FastRobot {
         // Line 14: read the token and update the map (5.6.5): others' changes first, then ours,
         // which are newer.
         match &token.full_map {
-            Some(cells) => match CoverageMap::from_cells(self.config.size, cells.clone()) {
-                Some(map) => self.map = map,
-                None => {
+            Some(cells) => {
+                if !self.map.replace_with(cells) {
                     self.event(FastEvent::TokenDropped {
                         seq: token.seq,
                         reason: "full map of the wrong size; its updates were applied without it".to_owned(),
                     });
                     self.map.apply(&token.updates);
                 }
-            },
+            }
             None => self.map.apply(&token.updates),
         }
         for reading in std::mem::take(&mut self.pending_sensings) {
@@ -543,7 +545,12 @@ impl FastRobot {
         let still_ours = self.target.is_some_and(|cell| self.map.state(cell) == CellState::Flagged(me));
         if !still_ours {
             let at = self.position.unwrap_or(Cell::new(0, 0));
-            let selected = select::select_next_target(&self.map, at, self.config.preferred_direction);
+            // With no unallotted frontier anywhere there is nothing to search for.
+            let selected = if self.map.frontier_indices().is_empty() {
+                None
+            } else {
+                self.search.select_next_target(self.map.coverage_map(), at, self.config.preferred_direction)
+            };
             if let Some(cell) = selected {
                 self.map.set(cell, CellState::Flagged(me));
             }
@@ -565,7 +572,7 @@ impl FastRobot {
                     round,
                     from: me,
                     to: next,
-                    updates: self.map.diff_since(&self.released_map),
+                    updates: self.map.changes_since_release(),
                     full_map: None,
                     complete_by: Some(me),
                     epoch: self.epoch,
@@ -575,12 +582,12 @@ impl FastRobot {
         }
 
         // Line 18: release the token with the exclusive-or of our map (eq. 5.2).
-        let updates = self.map.diff_since(&self.released_map);
+        let updates = self.map.changes_since_release();
         self.release(Token { seq, epoch: self.epoch, round, from: me, to: next, updates, full_map: None, complete_by: None });
 
         // Line 19: one step closer to the target. Without one the robot stays, and waits again.
         let step = match (self.position, self.target) {
-            (Some(at), Some(target)) => crate::coverage::paths::next_step(&self.map, at, target),
+            (Some(at), Some(target)) => self.search.first_step(self.map.coverage_map(), at, target),
             _ => None,
         };
         match step {
@@ -593,7 +600,7 @@ impl FastRobot {
     }
 
     fn release(&mut self, token: Token) {
-        self.released_map = self.map.clone();
+        self.map.mark_released();
         self.last_released = TokenStamp { seq: token.seq, round: token.round };
         self.event(FastEvent::TokenReleased {
             seq: token.seq,

@@ -2,7 +2,9 @@
 //! section (Algorithm 5.2, line 19).
 //!
 //! Distances are shortest-path lengths over cells known to be free (eq. 5.1), under the grid's
-//! stepping rule, computed by breadth-first search from the `pathfinding` crate. Among the closest
+//! stepping rule, computed by a breadth-first search ([`FlatSearch`]) that stops after the first
+//! layer holding an unallotted frontier and keeps its buffers between calls: a selection costs
+//! the cells no farther than the closest frontier, however large the map. Among the closest
 //! unallotted frontiers the one whose direction from the robot deviates least from the global
 //! preferred direction wins. The thesis breaks the remaining ties arbitrarily; here they go to the
 //! smallest cell in (row, column) order, so a seed reproduces a run exactly.
@@ -16,7 +18,7 @@ use std::cmp::Ordering;
 use serde::{Deserialize, Serialize};
 
 use crate::coverage::map::{CellState, CoverageMap};
-use crate::coverage::paths::path_lengths;
+use crate::coverage::paths::FlatSearch;
 use crate::grid::Cell;
 
 /// The global preferred direction θ_P (thesis 5.6.3). North is the direction of decreasing rows.
@@ -47,17 +49,53 @@ impl PreferredDirection {
 }
 
 /// Algorithm 5.3: the closest unallotted frontier whose direction deviates least from
-/// `preferred`, or `None` when no unallotted frontier is reachable.
+/// `preferred`, or `None` when no unallotted frontier is reachable. A one-off search; a robot
+/// keeps a [`TargetSearch`] instead, which gives the same answer without allocating the grid.
 pub fn select_next_target(map: &CoverageMap, at: Cell, preferred: PreferredDirection) -> Option<Cell> {
-    let size = map.size();
-    let is_frontier = |c: Cell| map.state(c) == CellState::Frontier;
-    let lengths = path_lengths(map, at, is_frontier);
-    // Line 1: the list L of closest unallotted frontiers, in row-major order.
-    let closest = map.frontiers().filter_map(|c| Some(lengths[size.index(c)]).filter(|l| *l != u32::MAX)).min()?;
-    let list = map.frontiers().filter(|c| lengths[size.index(*c)] == closest);
-    // Lines 2-6: least deviation from the preferred direction; ties to the smallest cell, which
-    // `min_by` keeps because L is in row-major order.
-    list.min_by(|a, b| compare_deviation(at, *a, *b, preferred))
+    TargetSearch::default().select_next_target(map, at, preferred)
+}
+
+/// The searches of one FAST robot, with their buffers kept from one critical section to the
+/// next, so a search costs the cells it reaches rather than the grid ([`FlatSearch`]).
+#[derive(Debug, Default, Clone)]
+pub struct TargetSearch {
+    search: FlatSearch,
+    /// The closest unallotted frontiers of the last selection, reused between calls.
+    closest: Vec<usize>,
+}
+
+impl TargetSearch {
+    /// Algorithm 5.3, as [`select_next_target`]. The breadth-first search from `at` stops after
+    /// the first layer that holds an unallotted frontier, so it reaches only the cells no farther
+    /// than the closest frontier; that layer's frontiers are the list L of line 1.
+    pub fn select_next_target(&mut self, map: &CoverageMap, at: Cell, preferred: PreferredDirection) -> Option<Cell> {
+        let size = map.size();
+        if !size.contains(at) {
+            return None;
+        }
+        let from = size.index(at);
+        let states = map.cells();
+        // The robot's own cell is always passable, whatever its state in the map.
+        let free = |idx: usize| idx == from || states.get(idx).is_some_and(|s| s.is_known_free());
+        let is_frontier = |idx: usize| states.get(idx) == Some(&CellState::Frontier);
+        self.search.run(size, from, u32::MAX, &free, &is_frontier);
+        let lengths = self.search.lengths();
+        // Cells come in order of depth and the search stopped after the first layer holding a
+        // frontier, so only the deepest layer can hold one.
+        let deepest = lengths[*self.search.order().last()?];
+        self.closest.clear();
+        self.closest.extend(self.search.order().iter().rev().take_while(|idx| lengths[**idx] == deepest).filter(|idx| is_frontier(**idx)));
+        // Line 1: L in row-major order. Lines 2-6: least deviation from the preferred direction;
+        // ties to the smallest cell, which `min_by` keeps because L is in row-major order.
+        self.closest.sort_unstable();
+        self.closest.iter().map(|idx| size.cell_at(*idx)).min_by(|a, b| compare_deviation(at, *a, *b, preferred))
+    }
+
+    /// The first step of a shortest path from `at` to `target` over known-free cells, ties to the
+    /// smallest cell (Algorithm 5.2, line 19): [`crate::coverage::paths::next_step`]'s answer.
+    pub fn first_step(&mut self, map: &CoverageMap, at: Cell, target: Cell) -> Option<Cell> {
+        self.search.first_step(map, at, target)
+    }
 }
 
 /// Orders two cells by how far their direction from `at` deviates from `preferred` (smaller first).
@@ -140,6 +178,47 @@ mod tests {
         assert_eq!(select_next_target(&map, at, PreferredDirection::North), Some(Cell::new(1, 2)));
         map.set(Cell::new(1, 2), CellState::Flagged(Rank(1)));
         assert_eq!(select_next_target(&map, at, PreferredDirection::North), None);
+    }
+
+    /// Algorithm 5.3 as first written: a whole-grid search, then every frontier of the map
+    /// scanned for the closest. The bounded search must agree with it everywhere.
+    fn select_by_scanning_the_map(map: &CoverageMap, at: Cell, preferred: PreferredDirection) -> Option<Cell> {
+        let size = map.size();
+        let lengths = crate::coverage::paths::path_lengths(map, at, |c| map.state(c) == CellState::Frontier);
+        let closest = map.frontiers().filter_map(|c| Some(lengths[size.index(c)]).filter(|l| *l != u32::MAX)).min()?;
+        map.frontiers().filter(|c| lengths[size.index(*c)] == closest).min_by(|a, b| compare_deviation(at, *a, *b, preferred))
+    }
+
+    proptest::proptest! {
+        #[test]
+        fn the_bounded_search_selects_what_the_whole_map_scan_selects(
+            states in proptest::collection::vec(0u8..8, 100),
+            at in 0usize..100,
+            direction in 0u8..4,
+        ) {
+            let size = GridSize { height: 10, width: 10 };
+            let cells = states
+                .iter()
+                .map(|s| match s {
+                    0 => CellState::Unknown,
+                    1 => CellState::Occupied,
+                    2 | 3 => CellState::Frontier,
+                    4 => CellState::Flagged(Rank(1)),
+                    _ => CellState::Visited,
+                })
+                .collect();
+            let map = CoverageMap::from_cells(size, cells).unwrap();
+            let preferred = [PreferredDirection::North, PreferredDirection::South, PreferredDirection::East, PreferredDirection::West][usize::from(direction)];
+            let at = size.cell_at(at);
+            let mut search = TargetSearch::default();
+            // Twice with the same buffers: the second search must not see the first one's cells.
+            for _ in 0..2 {
+                proptest::prop_assert_eq!(search.select_next_target(&map, at, preferred), select_by_scanning_the_map(&map, at, preferred));
+            }
+            if let Some(target) = select_by_scanning_the_map(&map, at, preferred) {
+                proptest::prop_assert_eq!(search.first_step(&map, at, target), next_step(&map, at, target));
+            }
+        }
     }
 
     #[test]
