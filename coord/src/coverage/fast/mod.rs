@@ -19,6 +19,23 @@
 //! - The first robot to see no frontier left marks the token complete; it makes one more lap so
 //!   every robot stops, instead of robots dropping out of the ring one by one.
 //!
+//! A critical section costs what the token carries, not what the map holds (5.6.4 argues the
+//! token is independent of the map; the bookkeeping here makes the computation so too):
+//! - The exclusive-or of eq. 5.2 is kept as cells change ([`local_map`]): each write remembers
+//!   the state its cell had at the last release, and the release reads the remembered cells that
+//!   differ, in row-major order. That is the same list, in the same order, as comparing a copy of
+//!   the map taken at the last release with the map now, without the copy or the comparison.
+//! - The unallotted frontiers and the flagged cells are kept as sets. SelectNextTarget (5.6.3,
+//!   [`select`]) searches breadth-first only as far as the first layer holding an unallotted
+//!   frontier, with buffers kept from one call to the next, and is skipped when there is no
+//!   unallotted frontier at all; the one-cell move searches from the target only as far as the
+//!   robot. Both cost the cells within the distance to the target.
+//! - The loop condition (Algorithm 5.2, line 20) is true at once while any cell is flagged; with
+//!   no flag it looks at the neighbours of each unallotted frontier for a visited cell one step
+//!   away (see [`local_map::LocalMap::has_reachable_frontiers`] for why that is the same answer).
+//! - Only a re-formation (5.7.2) still costs the whole map: the resuming survivor sends its whole
+//!   map, and the receiver takes it cell by cell.
+//!
 //! This module is not a host: it never sends anything itself. Drain [`FastRobot::poll_output`]
 //! after every input and wake the node at [`FastRobot::poll_timeout`].
 
