@@ -4,7 +4,8 @@
 //! workspace enables); this test walks its normal edges (`dep_kinds[].kind == null`: not dev, not
 //! build) from a crate and fails, naming the whole path, when a crate it must not link is reached:
 //!
-//! - `coord`, `world` and `sim-host` are IO-free: no tokio, iceoryx2, mio or clap, however deep;
+//! - `coord`, `world`, `sim-host` and `localizer` are IO-free: no tokio, iceoryx2, mio or clap,
+//!   however deep (the `localizer` binary is the separate package `localizer-cli`);
 //! - `wire` holds messages, frames and transports only: no clap or tracing-subscriber (process
 //!   start-up is `fleet-process`'s).
 //!
@@ -131,6 +132,11 @@ fn sim_host_is_io_free() {
 }
 
 #[test]
+fn localizer_is_io_free() {
+    Graph::get().assert_free_of("localizer", &IO_CRATES, "the world-server renders with it and any host decodes with it; the command line is localizer-cli's");
+}
+
+#[test]
 fn wire_has_no_process_start_up() {
     Graph::get().assert_free_of("wire", &["clap", "tracing-subscriber"], "flags and logging set-up belong to fleet-process");
 }
@@ -149,6 +155,8 @@ fn the_walk_finds_what_is_there() {
     // Dev-dependencies are not followed: world's tests use tempfile, its library does not.
     assert!(graph.path("world", "tempfile").is_none(), "dev-dependencies are not normal edges");
     assert!(graph.path("fleet-process", "clap").is_some(), "fleet-process carries the argument parser");
+    assert_eq!(graph.path("localizer-cli", "localizer").expect("the binary uses the library"), ["localizer-cli", "localizer"]);
+    assert!(graph.path("localizer-cli", "clap").is_some(), "the localizer's argument parser is in its binary package");
 }
 
 /// Hosts carry an algorithm's messages and events without looking inside them: the rules that
