@@ -97,26 +97,37 @@ impl Default for ColourModel {
     /// grey (at least [`DEFAULT_CHROMA_SIGMA`]), so at distance 3 a colour reaches 60% of the way
     /// to grey and never the floor.
     fn default() -> Self {
-        let grey = 1.0 / 3.0;
         let classes = std::iter::once(MarkerColour::Cyan)
             .chain(IDENTITY_COLOURS)
             .map(|colour| {
                 let mean = chroma_brightness(colour.rgb().map(f64::from)).0;
-                let (dx, dy) = (grey - mean[0], grey - mean[1]);
-                let to_grey = dx.hypot(dy);
-                let (ux, uy) = (dx / to_grey, dy / to_grey);
-                let along = (0.2 * to_grey).max(DEFAULT_CHROMA_SIGMA).powi(2);
-                let across = DEFAULT_CHROMA_SIGMA.powi(2);
-                // Σ = along·u uᵀ + across·(I − u uᵀ).
-                let cov = [
-                    [across + (along - across) * ux * ux, (along - across) * ux * uy],
-                    [(along - across) * ux * uy, across + (along - across) * uy * uy],
-                ];
-                ColourClassModel { colour, chroma_mean: mean, chroma_cov: cov, min_brightness: DEFAULT_MIN_BRIGHTNESS }
+                ColourClassModel {
+                    colour,
+                    chroma_mean: mean,
+                    chroma_cov: mixing_covariance(mean, DEFAULT_CHROMA_SIGMA),
+                    min_brightness: DEFAULT_MIN_BRIGHTNESS,
+                }
             })
             .collect();
         ColourModel { classes, max_distance: 3.0 }
     }
+}
+
+/// A covariance `across` wide in every direction and longer along the line from `mean` to grey
+/// (1/3, 1/3), where mixing with the neutral card moves an ink's pixels: there the spread is a
+/// fifth of the distance to grey, if that is more.
+pub fn mixing_covariance(mean: [f64; 2], across: f64) -> [[f64; 2]; 2] {
+    let grey = 1.0 / 3.0;
+    let (dx, dy) = (grey - mean[0], grey - mean[1]);
+    let to_grey = dx.hypot(dy);
+    if to_grey < 1e-9 {
+        return [[across * across, 0.0], [0.0, across * across]];
+    }
+    let (ux, uy) = (dx / to_grey, dy / to_grey);
+    let along = (0.2 * to_grey).max(across).powi(2);
+    let across = across * across;
+    // Σ = along·u uᵀ + across·(I − u uᵀ).
+    [[across + (along - across) * ux * ux, (along - across) * ux * uy], [(along - across) * ux * uy, across + (along - across) * uy * uy]]
 }
 
 /// Errors of colour models.
@@ -141,8 +152,8 @@ pub enum ColourError {
 /// of the strips, but the strip's edge pixels mix the ink with the neutral card (and blur mixes
 /// all of them), which pulls their chromaticity towards grey; without this floor a flat ink (a
 /// rendered one, a well-lit print) would claim its middle only and its blobs would shrink or
-/// break. 0.025 at distance 3 reaches 0.075 from the mean, a third of the way to the nearest
-/// other ink.
+/// break. 0.025 at distance 3 reaches 0.075 from the mean across (a third of the way to the
+/// nearest other ink), and further towards grey as [`mixing_covariance`] says.
 pub const LEARNED_SIGMA_FLOOR: f64 = 0.025;
 
 /// The least samples of a colour [`ColourModel::fit`] accepts.
@@ -160,8 +171,8 @@ impl ColourClassModel {
         Some((d * x * x - (b + c) * x * y + a * y * y) / det)
     }
 
-    /// Fits a colour to RGB samples of it: mean and covariance of their chromaticity (plus
-    /// [`LEARNED_SIGMA_FLOOR`]² on the diagonal), and
+    /// Fits a colour to RGB samples of it: mean and covariance of their chromaticity (plus the
+    /// [`mixing_covariance`] of [`LEARNED_SIGMA_FLOOR`]), and
     /// 60% of their 2nd-percentile brightness as the least brightness.
     ///
     /// # Errors
@@ -182,8 +193,12 @@ impl ColourClassModel {
                 }
             }
         }
-        cov[0][0] += LEARNED_SIGMA_FLOOR * LEARNED_SIGMA_FLOOR;
-        cov[1][1] += LEARNED_SIGMA_FLOOR * LEARNED_SIGMA_FLOOR;
+        let floor = mixing_covariance(mean, LEARNED_SIGMA_FLOOR);
+        for r in 0..2 {
+            for k in 0..2 {
+                cov[r][k] += floor[r][k];
+            }
+        }
         let mut brightness: Vec<f64> = points.iter().map(|(_, b)| *b).collect();
         brightness.sort_by(f64::total_cmp);
         let low = brightness[(brightness.len() - 1) / 50];

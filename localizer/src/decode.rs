@@ -343,8 +343,8 @@ impl Localizer {
             let to_large = (large.floor.0 - cyan.floor.0, large.floor.1 - cyan.floor.1);
             let to_small = (small.floor.0 - cyan.floor.0, small.floor.1 - cyan.floor.1);
             let cos = (to_large.0 * to_small.0 + to_large.1 * to_small.1) / (to_large.0.hypot(to_large.1) * to_small.0.hypot(to_small.1));
-            // Written so that a NaN (a strip on the centre) fails too.
-            if !(cos <= max_cos) {
+            // A NaN (a strip centroid on the centre's) fails too.
+            if cos.is_nan() || cos > max_cos {
                 unidentified.push(unknown(Unidentified::BadGeometry));
                 continue;
             }
