@@ -5,6 +5,8 @@
 //! `imageproc`'s labelling would need; with `--features imageproc` that labelling is measured
 //! too (`imageproc_components`: class image then `connected_components`).
 //!
+//! `render_1280x720_9_robots` times the renderer, clean and `all`.
+//!
 //! `cargo bench -p localizer --bench decode [--features imageproc]`. The target is 300 frames
 //! per second (3.3 ms a frame).
 #![allow(clippy::unwrap_used, clippy::expect_used)]
@@ -64,5 +66,20 @@ fn decode(c: &mut Criterion) {
     }
 }
 
-criterion_group!(benches, decode);
+/// The world-server's side: rendering a 1280x720 frame of nine robots (not a target of the
+/// issue, but what decides the frame rate a camera run can sustain).
+fn render_frames(c: &mut Criterion) {
+    let arena = Arena { x0: 0.0, y0: 0.0, width_m: 3.2, height_m: 1.8 };
+    let poses = scatter(&arena, 9, 0.05, 1).unwrap();
+    let mut group = c.benchmark_group("render_1280x720_9_robots");
+    group.sample_size(20);
+    for preset in ["clean", "all"] {
+        let mut camera = CameraModel::new(1280, 720, arena);
+        camera.realism = Realism::preset(preset, 1).unwrap();
+        group.bench_function(preset, |b| b.iter(|| render(&camera, std::hint::black_box(&poses), 0, 0).unwrap()));
+    }
+    group.finish();
+}
+
+criterion_group!(benches, decode, render_frames);
 criterion_main!(benches);

@@ -10,14 +10,14 @@
 //! of the arena, and markers on them, fall out of frame; finally the lens bends the ideal pixel
 //! radially ([`RadialLens`]). Markers are drawn by 4x4 supersampling of each pixel their card can
 //! touch. Then, in this order: uneven lighting (a gain from 1 down to `1 − lighting`: half a
-//! linear gradient in a direction drawn from the seed, half vignetting), Gaussian blur, Gaussian
-//! sensor noise, rounding to RGB8.
+//! linear gradient in a direction drawn from the seed, half vignetting), Gaussian blur (of the
+//! marker boxes only: see `blur_markers`), Gaussian sensor noise, rounding to RGB8.
 //!
 //! Randomness: the lighting direction comes from `ChaCha8Rng::seed_from_u64(seed)` (the same for
 //! every frame of a camera, as a lamp does not move), the noise from the same seed on stream
 //! `sequence + 1`, so a frame is a function of (camera, poses, sequence) and nothing else.
 
-use rand::{Rng, SeedableRng};
+use rand::{Rng, RngCore, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 use serde::{Deserialize, Serialize};
@@ -279,6 +279,8 @@ pub fn render_into(camera: &CameraModel, markers: &[MarkerPose], frame: &mut Fra
     let lens = camera.lens();
     let card = CARD_RGB.map(f64::from);
     let geometry = &camera.marker;
+    // The pixel boxes markers were drawn in: the only places with edges to blur.
+    let mut drawn: Vec<(usize, usize, usize, usize)> = Vec::with_capacity(parts.len());
     for (pose, colours) in &parts {
         let (sin, cos) = pose.heading_rad.sin_cos();
         // The card's corners bound its pixels (the lens bends edges by well under the margin).
@@ -292,6 +294,9 @@ pub fn render_into(camera: &CameraModel, markers: &[MarkerPose], frame: &mut Fra
         let clamp = |v: f64, n: usize| v.clamp(0.0, n as f64) as usize;
         let (x0, y0) = (clamp(bbox.0.floor() - 2.0, w), clamp(bbox.1.floor() - 2.0, h));
         let (x1, y1) = (clamp(bbox.2.ceil() + 2.0, w), clamp(bbox.3.ceil() + 2.0, h));
+        if x0 < x1 && y0 < y1 {
+            drawn.push((x0, y0, x1, y1));
+        }
         for py in y0..y1 {
             for px in x0..x1 {
                 let mut sum = [0.0; 3];
@@ -349,24 +354,73 @@ pub fn render_into(camera: &CameraModel, markers: &[MarkerPose], frame: &mut Fra
         }
     }
     if realism.blur_sigma_px > 0.0 {
-        let buffer = image::Rgb32FImage::from_raw(camera.width, camera.height, image)
-            .ok_or(RenderError::Invalid("the frame buffer has the wrong size"))?;
-        image = image::imageops::blur(&buffer, realism.blur_sigma_px as f32).into_raw();
+        image = blur_markers(image, camera.width, camera.height, &drawn, realism.blur_sigma_px)?;
     }
     let sequence = frame.header().sequence;
     let pixels = frame.pixels_mut();
+    // Rounding half up by truncation after clamping: `f32::round` is a library call per value
+    // and costs more than everything else here.
+    let quantise = |v: f32| (v.clamp(0.0, 255.0) + 0.5) as u8;
     if realism.noise_sigma > 0.0 {
         let mut rng = ChaCha8Rng::seed_from_u64(realism.seed);
         // Stream 0 draws the lighting; frame k's noise is stream k + 1.
         rng.set_stream(sequence.wrapping_add(1));
-        let normal = Normal::new(0.0f32, realism.noise_sigma as f32).map_err(|_| RenderError::Invalid("the noise sigma"))?;
-        for (out, value) in pixels.iter_mut().zip(&image) {
-            *out = (value + normal.sample(&mut rng)).round().clamp(0.0, 255.0) as u8;
+        let table = noise_table(&mut rng, realism.noise_sigma as f32)?;
+        for chunk in pixels.chunks_mut(4).zip(image.chunks(4)) {
+            // One 64-bit draw picks four samples of the table.
+            let bits = rng.next_u64();
+            for (k, (out, value)) in chunk.0.iter_mut().zip(chunk.1).enumerate() {
+                *out = quantise(value + table[((bits >> (16 * k)) & 0xffff) as usize]);
+            }
         }
     } else {
         for (out, value) in pixels.iter_mut().zip(&image) {
-            *out = value.round().clamp(0.0, 255.0) as u8;
+            *out = quantise(*value);
         }
     }
     Ok(())
+}
+
+/// Gaussian blur of the marker boxes only. Outside them the frame is the floor under a lighting
+/// gain that varies over hundreds of pixels, which a blur of a few pixels leaves unchanged
+/// (to far below one 8-bit level), so blurring the whole frame would spend nearly all its time
+/// on pixels it does not change. Each box is cut out with a margin of 3σ + 1 pixels from the
+/// unblurred frame, blurred (`image::imageops::blur`), and its inner part written back; boxes
+/// that overlap write the same values where they overlap, up to the kernel's truncation.
+fn blur_markers(
+    image: Vec<f32>,
+    width: u32,
+    height: u32,
+    boxes: &[(usize, usize, usize, usize)],
+    sigma: f64,
+) -> Result<Vec<f32>, RenderError> {
+    let (w, h) = (width as usize, height as usize);
+    let margin = (3.0 * sigma).ceil() as usize + 1;
+    let mut out = image.clone();
+    for &(x0, y0, x1, y1) in boxes {
+        let (ox0, oy0) = (x0.saturating_sub(margin), y0.saturating_sub(margin));
+        let (ox1, oy1) = ((x1 + margin).min(w), (y1 + margin).min(h));
+        let (cw, ch) = (ox1 - ox0, oy1 - oy0);
+        let mut crop = Vec::with_capacity(cw * ch * 3);
+        for y in oy0..oy1 {
+            crop.extend_from_slice(&image[(y * w + ox0) * 3..(y * w + ox1) * 3]);
+        }
+        let buffer =
+            image::Rgb32FImage::from_raw(cw as u32, ch as u32, crop).ok_or(RenderError::Invalid("a blur box has the wrong size"))?;
+        let blurred = image::imageops::blur(&buffer, sigma as f32).into_raw();
+        for y in y0..y1 {
+            let from = ((y - oy0) * cw + (x0 - ox0)) * 3;
+            out[(y * w + x0) * 3..(y * w + x1) * 3].copy_from_slice(&blurred[from..from + (x1 - x0) * 3]);
+        }
+    }
+    Ok(out)
+}
+
+/// 65 536 draws of N(0, σ²), drawn per frame: sampling it at a uniform 16-bit index is a draw
+/// from the empirical distribution of the table, Gaussian to well within what 8-bit rounding
+/// keeps (its tails end near 4.3σ), at the cost of a quarter of a random word per sample instead of
+/// a ziggurat draw per sample, which made noise the most expensive step of a frame.
+fn noise_table(rng: &mut ChaCha8Rng, sigma: f32) -> Result<Vec<f32>, RenderError> {
+    let normal = Normal::new(0.0f32, sigma).map_err(|_| RenderError::Invalid("the noise sigma"))?;
+    Ok((0..1 << 16).map(|_| normal.sample(rng)).collect())
 }
