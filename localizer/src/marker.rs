@@ -99,8 +99,24 @@ pub enum MarkerError {
 
 /// Which identity colours are in use: `c` of them give `c²` ids.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(try_from = "MarkerSetFile")]
 pub struct MarkerSet {
+    /// Invariant: 1 to `IDENTITY_COLOURS.len()` (checked on construction and when read).
     colours: u8,
+}
+
+/// A marker set as a file holds it, before its check.
+#[derive(Deserialize)]
+struct MarkerSetFile {
+    colours: u8,
+}
+
+impl TryFrom<MarkerSetFile> for MarkerSet {
+    type Error = MarkerError;
+
+    fn try_from(file: MarkerSetFile) -> Result<MarkerSet, MarkerError> {
+        MarkerSet::new(file.colours)
+    }
 }
 
 impl Default for MarkerSet {
@@ -392,5 +408,12 @@ mod tests {
         assert!(svg.contains("large green strip faces forward"));
         assert!(svg.contains("rgb(35,65,200)"), "the small strip is blue");
         assert!(marker_svg(&MarkerSet::default(), &MarkerGeometry::default(), MarkerId(9)).is_err());
+    }
+
+    #[test]
+    fn a_marker_set_is_checked_when_read() {
+        assert_eq!(serde_json::from_str::<MarkerSet>(r#"{"colours":4}"#).unwrap(), MarkerSet::new(4).unwrap());
+        assert!(serde_json::from_str::<MarkerSet>(r#"{"colours":9}"#).is_err());
+        assert!(serde_json::from_str::<MarkerSet>(r#"{"colours":0}"#).is_err());
     }
 }
