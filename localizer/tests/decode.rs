@@ -6,8 +6,8 @@
 //! antialiased edges a centroid is good to a fraction of a pixel, so every setting must keep
 //! the mean position error under 0.4 px (1 mm) and its 95th percentile under 1 px (2.5 mm), and
 //! the heading's 95th percentile under 3° (two centroids each 0.3 px off across 16 px are 1.5°
-//! off at worst; 3° leaves room for blur, noise and a lens). Measured values (clean p95 about
-//! 0.5 mm and 1°; all switches at once about 1.2 mm and 1.6°) are in docs/results/localizer.md.
+//! off at worst; 3° leaves room for blur, noise and a lens). Measured values (clean p95 0.45 mm
+//! and 0.75°; all switches at once 1.0 mm and 1.1°) are in docs/results/localizer.md.
 //! No setting may produce an identity error; only markers cut by the frame's edge may be missed.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
