@@ -104,12 +104,10 @@ impl FormationHost {
         }
     }
 
-    fn view(&self, robots: &[(Rank, [f64; 2])]) -> LocalView {
-        let me = match self.me {
-            Peer::Robot(rank) => rank,
-            Peer::Central => Rank(u16::MAX),
-        };
-        LocalView { me, robots: robots.iter().map(|(id, [x, y])| (*id, self.frame.to_local(&Point::new(*x, *y)))).collect() }
+    /// `robots` in this robot's frame; the central node (DK's clock) has no view.
+    fn view(&self, robots: &[(Rank, [f64; 2])]) -> Option<LocalView> {
+        let Peer::Robot(me) = self.me else { return None };
+        Some(LocalView { me, robots: robots.iter().map(|(id, [x, y])| (*id, self.frame.to_local(&Point::new(*x, *y)))).collect() })
     }
 
     fn heard(&mut self, from: Endpoint) {
@@ -225,8 +223,7 @@ impl FormationHost {
                         }
                         Message::FormationPeer(message) => self.handle_peer(envelope.from, message),
                         Message::WorldToRobot(world_to_robot::Message::Csc { robots, .. }) => {
-                            if started {
-                                let view = self.view(&robots);
+                            if let Some(view) = self.view(&robots).filter(|_| started) {
                                 let now = self.now();
                                 self.driver.handle(now, Input::Observation(FormationObservation::View(view)));
                             }

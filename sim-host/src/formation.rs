@@ -354,11 +354,11 @@ pub fn simulate_formation(setup: &FormationSimulation) -> Result<FormationRun, F
     for id in ids {
         let view = host.view_of(id, &csc);
         if let Some(robot) = host.robots.get_mut(&id) {
-            robot.handle(Millis(0), Input::Start(view));
+            robot.handle(Millis(0), Input::Start(Some(view)));
         }
     }
     if let Some(clock) = host.clock.as_mut() {
-        clock.handle(Millis(0), Input::Start(LocalView { me: coord::coverage::Rank(u16::MAX), robots: Vec::new() }));
+        clock.handle(Millis(0), Input::Start(None));
     }
     let mut pending_removals: Vec<Removal> = setup.removals.clone();
     let mut removed = Vec::new();

@@ -133,7 +133,11 @@ fn sim_host_is_io_free() {
 
 #[test]
 fn localizer_is_io_free() {
-    Graph::get().assert_free_of("localizer", &IO_CRATES, "the world-server renders with it and any host decodes with it; the command line is localizer-cli's");
+    Graph::get().assert_free_of(
+        "localizer",
+        &IO_CRATES,
+        "the world-server renders with it and any host decodes with it; the command line is localizer-cli's",
+    );
 }
 
 #[test]

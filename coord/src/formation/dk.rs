@@ -380,7 +380,11 @@ impl DkClock {
 }
 
 impl FormationNode for DkClock {
-    fn handle_start(&mut self, _now: Millis, _view: LocalView) {
+    fn handle_start(&mut self, now: Millis, _view: LocalView) {
+        self.handle_central_start(now);
+    }
+
+    fn handle_central_start(&mut self, _now: Millis) {
         if self.tick == 0 {
             self.send_next_tick();
         }
@@ -557,7 +561,7 @@ mod tests {
         let team = [Rank(0), Rank(1), Rank(2)];
         let mut clock = DkClock::new(&team, 0.5, 1);
         assert!(drain(&mut clock).is_empty(), "nothing before the start");
-        clock.handle_start(Millis(0), LocalView { me: Rank(u16::MAX), robots: Vec::new() });
+        clock.handle_central_start(Millis(0));
         let (sent, events) = ticks(&drain(&mut clock));
         assert_eq!(sent, team.iter().map(|id| (*id, 1, TickActivation::Probability(0.5))).collect::<Vec<_>>());
         assert_eq!(events, vec![1]);
@@ -579,7 +583,7 @@ mod tests {
         let (sent, events) = ticks(&drain(&mut clock));
         assert_eq!(sent.iter().map(|s| (s.0, s.1)).collect::<Vec<_>>(), vec![(Rank(0), 2), (Rank(1), 2), (Rank(2), 2)]);
         assert_eq!(events, vec![2]);
-        clock.handle_start(Millis(3), LocalView { me: Rank(u16::MAX), robots: Vec::new() });
+        clock.handle_central_start(Millis(3));
         assert!(drain(&mut clock).is_empty(), "a second start does not restart the ticks");
     }
 
@@ -589,7 +593,7 @@ mod tests {
         for probability in [0.0, 0.5] {
             let team: Vec<RobotId> = (0..6).map(Rank).collect();
             let mut clock = DkClock::new(&team, probability, 8);
-            clock.handle_start(Millis(0), LocalView { me: Rank(u16::MAX), robots: Vec::new() });
+            clock.handle_central_start(Millis(0));
             let (sent, _) = ticks(&drain(&mut clock));
             let mut current = 1u64;
             let mut unanswered: BTreeSet<RobotId> = sent.iter().map(|s| s.0).collect();
@@ -625,7 +629,7 @@ mod tests {
         let team: Vec<RobotId> = (0..4).map(Rank).collect();
         for probability in [0.0, -1.0, f64::NAN] {
             let mut clock = DkClock::new(&team, probability, 5);
-            clock.handle_start(Millis(0), LocalView { me: Rank(u16::MAX), robots: Vec::new() });
+            clock.handle_central_start(Millis(0));
             let mut counts: BTreeMap<RobotId, u32> = BTreeMap::new();
             for _ in 0..4000 {
                 let (sent, _) = ticks(&drain(&mut clock));
@@ -644,7 +648,7 @@ mod tests {
     #[test]
     fn clock_clamps_probabilities_above_one() {
         let mut clock = DkClock::new(&[Rank(0)], 3.0, 0);
-        clock.handle_start(Millis(0), LocalView { me: Rank(u16::MAX), robots: Vec::new() });
+        clock.handle_central_start(Millis(0));
         let (sent, _) = ticks(&drain(&mut clock));
         assert_eq!(sent, vec![(Rank(0), 1, TickActivation::Probability(1.0))]);
     }
@@ -653,7 +657,7 @@ mod tests {
     fn clock_stops_waiting_for_a_removed_robot() {
         let team = [Rank(0), Rank(1), Rank(2)];
         let mut clock = DkClock::new(&team, 0.0, 2);
-        clock.handle_start(Millis(0), LocalView { me: Rank(u16::MAX), robots: Vec::new() });
+        clock.handle_central_start(Millis(0));
         drain(&mut clock);
         clock.handle_message(Millis(1), FormationPeer::Robot(Rank(0)), done(1));
         clock.handle_message(Millis(1), FormationPeer::Robot(Rank(1)), done(1));

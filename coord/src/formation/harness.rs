@@ -11,7 +11,8 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::formation::convergence;
 use crate::formation::geometry::{Frame, Point};
-use crate::formation::node::{FormationEvent, FormationNode, FormationOutput, FormationPeer, LocalView, RobotId};
+use crate::formation::node::{FormationEvent, FormationMessage, FormationNode, LocalView, RobotId};
+use crate::host::{Driver, Effect, FormationFamily, FormationObservation, Input, NodeId};
 use crate::time::Millis;
 
 /// Body speed (m/s), the e-puck's wheel limit.
@@ -35,7 +36,7 @@ pub struct HarnessOutcome {
 }
 
 enum Event {
-    Deliver { to: FormationPeer, from: FormationPeer, message: crate::formation::node::FormationMessage },
+    Deliver { to: NodeId, from: NodeId, message: FormationMessage },
     Arrive { id: RobotId, at: Point },
 }
 
@@ -46,11 +47,14 @@ pub fn is_uniform(positions: &[Point], angle_tol: f64, radius_tol: f64) -> bool 
     positions.len() < 2 || convergence::check(positions, None, &tolerance).is_some_and(|c| c.converged)
 }
 
+type Hosted = Driver<FormationFamily, Box<dyn FormationNode>>;
+
 /// Runs `robots` (and the optional DK `clock`) from `starts` until uniform or `max_ms` of virtual
-/// time. `frames_seed` draws each robot's local frame.
+/// time. `frames_seed` draws each robot's local frame. Every node is pumped through
+/// [`Driver`], the host protocol the process and the simulated host use.
 pub fn run(
-    mut robots: BTreeMap<RobotId, Box<dyn FormationNode>>,
-    mut clock: Option<Box<dyn FormationNode>>,
+    robots: BTreeMap<RobotId, Box<dyn FormationNode>>,
+    clock: Option<Box<dyn FormationNode>>,
     starts: &BTreeMap<RobotId, Point>,
     frames_seed: u64,
     max_ms: u64,
@@ -65,6 +69,8 @@ pub fn run(
             (*id, frame)
         })
         .collect();
+    let mut robots: BTreeMap<RobotId, Hosted> = robots.into_iter().map(|(id, node)| (id, Driver::new(node))).collect();
+    let mut clock: Option<Hosted> = clock.map(Driver::new);
     let mut positions = starts.clone();
     let mut queue: BTreeMap<(u64, u64), Event> = BTreeMap::new();
     let mut seq = 0u64;
@@ -80,32 +86,32 @@ pub fn run(
         robots: positions.iter().map(|(r, p)| (*r, frames[&id].to_local(p))).collect(),
     };
     for (id, robot) in robots.iter_mut() {
-        robot.handle_start(Millis(0), view_of(*id, &positions));
+        robot.handle(Millis(0), Input::Start(Some(view_of(*id, &positions))));
     }
     if let Some(clock) = clock.as_mut() {
-        clock.handle_start(Millis(0), LocalView { me: RobotId::default_clock(), robots: Vec::new() });
+        clock.handle(Millis(0), Input::Start(None));
     }
     loop {
-        // Drain every node's outputs.
+        // Carry out every node's effects.
         let mut progressed = true;
         while progressed {
             progressed = false;
             let ids: Vec<RobotId> = robots.keys().copied().collect();
             for id in ids {
-                while let Some(output) = robots.get_mut(&id).and_then(|r| r.poll_output()) {
+                while let Some(effect) = robots.get_mut(&id).and_then(|r| r.poll_effect()) {
                     progressed = true;
-                    match output {
-                        FormationOutput::Send { to, message } => {
+                    match effect {
+                        Effect::Send { to, message } => {
                             seq += 1;
-                            queue.insert((now + LATENCY_MS, seq), Event::Deliver { to, from: FormationPeer::Robot(id), message });
+                            queue.insert((now + LATENCY_MS, seq), Event::Deliver { to, from: NodeId::Robot(id), message });
                         }
-                        FormationOutput::MoveTo(local) => {
+                        Effect::Command(local) => {
                             let target = frames[&id].to_global(&local);
                             let travel = ((target - positions[&id]).norm() / SPEED_MPS * 1000.0).ceil() as u64;
                             seq += 1;
                             queue.insert((now + travel.max(1), seq), Event::Arrive { id, at: target });
                         }
-                        FormationOutput::Event(FormationEvent::ActivationStarted) => {
+                        Effect::Event(FormationEvent::ActivationStarted) => {
                             *activations.entry(id).or_default() += 1;
                             for (other, on) in &active {
                                 if *on && *other != id {
@@ -114,19 +120,19 @@ pub fn run(
                             }
                             active.insert(id, true);
                         }
-                        FormationOutput::Event(FormationEvent::ActivationEnded { .. }) => {
+                        Effect::Event(FormationEvent::ActivationEnded { .. }) => {
                             active.insert(id, false);
                         }
-                        FormationOutput::Event(_) => {}
+                        Effect::Event(_) | Effect::Trapped => {}
                     }
                 }
             }
             if let Some(clock) = clock.as_mut() {
-                while let Some(output) = clock.poll_output() {
+                while let Some(effect) = clock.poll_effect() {
                     progressed = true;
-                    if let FormationOutput::Send { to, message } = output {
+                    if let Effect::Send { to, message } = effect {
                         seq += 1;
-                        queue.insert((now + LATENCY_MS, seq), Event::Deliver { to, from: FormationPeer::Central, message });
+                        queue.insert((now + LATENCY_MS, seq), Event::Deliver { to, from: NodeId::Central, message });
                     }
                 }
             }
@@ -139,7 +145,7 @@ pub fn run(
                 return HarnessOutcome { converged: true, activations, positions, time_ms: now, overlaps };
             }
         }
-        let next_timer = robots.values().filter_map(|r| r.poll_timeout()).chain(clock.iter().filter_map(|c| c.poll_timeout())).min();
+        let next_timer = robots.values().filter_map(|r| r.next_wakeup()).chain(clock.iter().filter_map(|c| c.next_wakeup())).min();
         let next_event = queue.keys().next().map(|(t, _)| *t);
         let Some(next) = [next_event, next_timer.map(|t| t.0)].into_iter().flatten().min() else {
             return HarnessOutcome { converged: false, activations, positions, time_ms: now, overlaps };
@@ -151,14 +157,14 @@ pub fn run(
         if next_event == Some(next) {
             let Some((_, event)) = queue.pop_first() else { continue };
             match event {
-                Event::Deliver { to: FormationPeer::Robot(id), from, message } => {
+                Event::Deliver { to: NodeId::Robot(id), from, message } => {
                     if let Some(robot) = robots.get_mut(&id) {
-                        robot.handle_message(Millis(now), from, message);
+                        robot.handle(Millis(now), Input::Message { from, message });
                     }
                 }
-                Event::Deliver { to: FormationPeer::Central, from, message } => {
+                Event::Deliver { to: NodeId::Central, from, message } => {
                     if let Some(clock) = clock.as_mut() {
-                        clock.handle_message(Millis(now), from, message);
+                        clock.handle(Millis(now), Input::Message { from, message });
                     }
                 }
                 Event::Arrive { id, at } => {
@@ -168,37 +174,21 @@ pub fn run(
                     for other in ids {
                         let view = view_of(other, &positions);
                         if let Some(robot) = robots.get_mut(&other) {
-                            robot.handle_view(Millis(now), view);
+                            robot.handle(Millis(now), Input::Observation(FormationObservation::View(view)));
                         }
                     }
                     if let Some(robot) = robots.get_mut(&id) {
-                        robot.handle_arrived(Millis(now));
+                        robot.handle(Millis(now), Input::Observation(FormationObservation::Arrived));
                     }
                 }
             }
         } else {
-            for robot in robots.values_mut() {
-                if robot.poll_timeout().is_some_and(|t| t.0 <= now) {
-                    robot.handle_timeout(Millis(now));
-                }
-            }
-            if let Some(clock) = clock.as_mut() {
-                if clock.poll_timeout().is_some_and(|t| t.0 <= now) {
-                    clock.handle_timeout(Millis(now));
+            for robot in robots.values_mut().chain(clock.as_mut()) {
+                if robot.next_wakeup().is_some_and(|t| t.0 <= now) {
+                    robot.wake(Millis(now));
                 }
             }
         }
-    }
-}
-
-trait ClockId {
-    fn default_clock() -> Self;
-}
-
-impl ClockId for RobotId {
-    /// The clock has no robot id; its (empty) view names this one.
-    fn default_clock() -> Self {
-        crate::coverage::Rank(u16::MAX)
     }
 }
 

@@ -184,8 +184,11 @@ pub enum FormationOutput {
 
 /// A formation robot or the DK clock, hosted by a process or by the simulated host.
 pub trait FormationNode: Send {
-    /// The team is set up; `view` is the first CSC the robot sees (the clock gets an empty one).
+    /// The team is set up; `view` is the first CSC the robot sees.
     fn handle_start(&mut self, now: Millis, view: LocalView);
+    /// The team is set up, for the central node (DK's clock), which sees no configuration. A robot
+    /// has nothing to do until its first view.
+    fn handle_central_start(&mut self, _now: Millis) {}
     /// A new CSC was published (after any body moved, or a robot was removed).
     fn handle_view(&mut self, now: Millis, view: LocalView);
     /// The body reached the point of the last [`FormationOutput::MoveTo`].

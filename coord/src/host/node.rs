@@ -185,7 +185,9 @@ pub enum FormationObservation {
 }
 
 impl Family for FormationFamily {
-    type Start = LocalView;
+    /// A robot starts with its first view of the configuration; the central node (DK's clock)
+    /// sees none and starts with `None`.
+    type Start = Option<LocalView>;
     type Message = FormationMessage;
     type Observation = FormationObservation;
     type Command = Point;
@@ -199,7 +201,8 @@ impl Family for FormationFamily {
 impl HostedNode<FormationFamily> for Box<dyn FormationNode> {
     fn handle(&mut self, now: Millis, input: Input<FormationFamily>) {
         match input {
-            Input::Start(view) => self.handle_start(now, view),
+            Input::Start(Some(view)) => self.handle_start(now, view),
+            Input::Start(None) => self.handle_central_start(now),
             Input::Message { from, message } => self.handle_message(now, from, message),
             Input::Observation(FormationObservation::View(view)) => self.handle_view(now, view),
             Input::Observation(FormationObservation::Arrived) => self.handle_arrived(now),

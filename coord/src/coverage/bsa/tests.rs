@@ -8,6 +8,7 @@ use super::*;
 use crate::coverage::fast::FastTiming;
 use crate::coverage::node::{planner_node, robot_node, AlgorithmParams, PlannerSetup};
 use crate::coverage::testing::{drain, moves, robot_setup};
+use crate::host::{CoverageFamily, Driver, Effect, Input};
 
 // ----- a tiny world ------------------------------------------------------------------------
 
@@ -131,7 +132,8 @@ struct Outcome {
 /// second command may precede a body's report.
 struct Fleet {
     terrain: Terrain,
-    nodes: BTreeMap<Peer, Box<dyn CoverageNode>>,
+    /// Every node behind the host protocol the process and the simulated host use.
+    nodes: BTreeMap<Peer, Driver<CoverageFamily, Box<dyn CoverageNode>>>,
     at: BTreeMap<Rank, Cell>,
     busy: BTreeSet<Rank>,
     visited: Vec<bool>,
@@ -144,11 +146,11 @@ struct Fleet {
 impl Fleet {
     fn new(algorithm: Algorithm, terrain: Terrain, starts: &[Cell], params: Params) -> Fleet {
         let team = starts.len() as u16;
-        let mut nodes: BTreeMap<Peer, Box<dyn CoverageNode>> = BTreeMap::new();
+        let mut nodes: BTreeMap<Peer, Driver<CoverageFamily, Box<dyn CoverageNode>>> = BTreeMap::new();
         let mut at = BTreeMap::new();
         for (i, start) in starts.iter().enumerate() {
             let rank = Rank(i as u16);
-            nodes.insert(Peer::Robot(rank), robot_node(algorithm, &setup(params.clone(), i as u16, team, terrain.size)));
+            nodes.insert(Peer::Robot(rank), Driver::new(robot_node(algorithm, &setup(params.clone(), i as u16, team, terrain.size))));
             at.insert(rank, *start);
         }
         let planner = PlannerSetup {
@@ -158,7 +160,7 @@ impl Fleet {
             params: AlgorithmParams { bsa: params, ..AlgorithmParams::default() },
         };
         if let Some(station) = planner_node(algorithm, &planner) {
-            nodes.insert(Peer::Central, station);
+            nodes.insert(Peer::Central, Driver::new(station));
         }
         let mut visited = vec![false; terrain.size.cell_count()];
         for start in starts {
@@ -175,11 +177,12 @@ impl Fleet {
     fn pump(&mut self, peer: Peer) {
         loop {
             let Some(node) = self.nodes.get_mut(&peer) else { return };
-            let Some(output) = node.poll_output() else { return };
-            match output {
-                NodeOutput::Send { to, message } => self.schedule(1, Scheduled::Deliver { to, from: peer, message }),
-                NodeOutput::Hold { .. } => panic!("BSA never holds"),
-                NodeOutput::Body(command) => {
+            assert!(!node.is_holding(), "BSA never holds");
+            let Some(effect) = node.poll_effect() else { return };
+            match effect {
+                Effect::Send { to, message } => self.schedule(1, Scheduled::Deliver { to, from: peer, message }),
+                Effect::Trapped => panic!("no token trap is set"),
+                Effect::Command(command) => {
                     let Peer::Robot(rank) = peer else { panic!("the station commanded a body") };
                     assert!(self.busy.insert(rank), "robot {rank} commanded its body before the last report");
                     match command {
@@ -203,13 +206,13 @@ impl Fleet {
                         }
                     }
                 }
-                NodeOutput::Event(NodeEvent::Coverage(CoverageEvent::Note { what })) => self.outcome.notes.push(what),
-                NodeOutput::Event(NodeEvent::Coverage(CoverageEvent::Done)) => {
+                Effect::Event(NodeEvent::Coverage(CoverageEvent::Note { what })) => self.outcome.notes.push(what),
+                Effect::Event(NodeEvent::Coverage(CoverageEvent::Done)) => {
                     if let Peer::Robot(rank) = peer {
                         assert!(self.outcome.done.insert(rank), "robot {rank} reported done twice");
                     }
                 }
-                NodeOutput::Event(_) => {}
+                Effect::Event(_) => {}
             }
         }
     }
@@ -229,7 +232,7 @@ impl Fleet {
         let peers: Vec<Peer> = self.nodes.keys().copied().collect();
         for peer in peers {
             if let Some(node) = self.nodes.get_mut(&peer) {
-                node.handle_start(Millis(0));
+                node.handle(Millis(0), Input::Start(()));
             }
             self.pump(peer);
         }
@@ -237,7 +240,7 @@ impl Fleet {
 
     /// The earlier of the next scheduled event and the next node timer.
     fn next_wake(&self, next_event: Option<u64>) -> Option<u64> {
-        let next_timer = self.nodes.values().filter_map(|n| n.poll_timeout()).map(|t| t.0).min();
+        let next_timer = self.nodes.values().filter_map(|n| n.next_wakeup()).map(|t| t.0).min();
         [next_event, next_timer].into_iter().flatten().min()
     }
 
@@ -245,10 +248,10 @@ impl Fleet {
     /// when the queue unexpectedly ran dry.
     fn handle_next(&mut self, is_event: bool, now: Millis) -> bool {
         if !is_event {
-            let due: Vec<Peer> = self.nodes.iter().filter(|(_, n)| n.poll_timeout().is_some_and(|t| t <= now)).map(|(p, _)| *p).collect();
+            let due: Vec<Peer> = self.nodes.iter().filter(|(_, n)| n.next_wakeup().is_some_and(|t| t <= now)).map(|(p, _)| *p).collect();
             for peer in due {
                 if let Some(node) = self.nodes.get_mut(&peer) {
-                    node.handle_timeout(now);
+                    node.wake(now);
                 }
                 self.pump(peer);
             }
@@ -258,7 +261,7 @@ impl Fleet {
         match what {
             Scheduled::Deliver { to, from, message } => {
                 if let Some(node) = self.nodes.get_mut(&to) {
-                    node.handle_message(now, from, message);
+                    node.handle(now, Input::Message { from, message });
                     self.pump(to);
                 }
             }
@@ -266,7 +269,7 @@ impl Fleet {
                 self.busy.remove(&rank);
                 let reading = self.terrain.reading(self.at[&rank]);
                 if let Some(node) = self.nodes.get_mut(&Peer::Robot(rank)) {
-                    node.handle_body_report(now, reading);
+                    node.handle(now, Input::Observation(reading));
                     self.pump(Peer::Robot(rank));
                 }
             }
