@@ -193,8 +193,12 @@ pub async fn serve(mut world: World, mut mailbox: Mailbox, move_time: Duration) 
     }
 }
 
+/// Waits until `deadline`; at once if it has passed. tokio's timer rounds a deadline up to its
+/// next millisecond tick, so a step of `--move-ms 0` (due the moment it begins) waited 0-2 ms
+/// for the tick, and with it the robot's sensing and, often, the token it was to accept.
 async fn sleep_until(deadline: Option<Instant>) {
     match deadline {
+        Some(at) if at <= Instant::now() => {}
         Some(at) => tokio::time::sleep_until(at).await,
         None => std::future::pending().await,
     }
