@@ -17,6 +17,27 @@
 //! Everything between inputs and effects is [`coord::host::Driver`], the same code the simulated
 //! host runs: the critical-section hold, the token trap of a `:token` kill. This file only turns
 //! messages into inputs, the driver's wake-up into a tokio timer, and effects into messages.
+//!
+//! # Effects leave in the order the next node needs them
+//!
+//! The effects of one input are carried out messages to peers first, then body commands, then
+//! events for the orchestrator. Each class goes to its own destinations (peers, the world, the
+//! orchestrator), so the order a destination sees is the driver's; what changes is only which
+//! destination is served first. A FAST holder's outputs are `token_accepted`, `target_selected`,
+//! `token_released`, the token, the move: sent in that order, the token waited behind three
+//! telemetry messages (on iceoryx2 each one a publish and a wake-up of the orchestrator), and the
+//! orchestrator and the world were woken before the next holder, all competing for the same cores.
+//!
+//! # Event stamps
+//!
+//! Every event carries this process's wall clock (`wall_us`), which the trace uses. A
+//! [milestone](coord::host::Milestone) (an iteration began, the token was taken) is stamped when
+//! the node was handed the input that caused it; every other event when the node's messages
+//! and commands for that input have been handed to the transport. So for a FAST holder
+//! `token_accepted` to `token_released` is its critical section as this host runs it (the map
+//! update and target selection, plus handing the token and the move over), and from one
+//! holder's `token_accepted` to the next one's is that plus the transport. The simulated host
+//! stamps both with the same virtual instant.
 
 mod formation;
 
@@ -26,7 +47,7 @@ use anyhow::Context;
 use coord::coverage::node::{planner_node, robot_node, CoverageMessage, CoverageNode, Peer, PlannerSetup, RobotSetup};
 use coord::coverage::{BodyCommand, Rank};
 use coord::host::early::EarlyInputs;
-use coord::host::{CoverageFamily, Driver, Effect, Input};
+use coord::host::{CoverageFamily, Driver, Effect, Family, Input};
 use coord::time::Millis;
 use tokio::time::Instant;
 use tracing::Instrument;
@@ -74,7 +95,7 @@ async fn host(me: Peer, transport: &fleet_process::TransportArgs) -> anyhow::Res
         Peer::Robot(rank) => tracing::info_span!("robot", rank = rank.0),
         Peer::Central => tracing::info_span!("planner"),
     };
-    NodeHost { mailbox, me, epoch: Instant::now() }.serve().instrument(span).await
+    NodeHost { mailbox, me, epoch: Instant::now(), commands: Vec::new(), events: Vec::new() }.serve().instrument(span).await
 }
 
 /// What the orchestrator started: a coverage or a formation mission.
@@ -87,6 +108,10 @@ struct NodeHost {
     mailbox: Mailbox,
     me: Peer,
     epoch: Instant,
+    /// Body commands and events of the effects being carried out, kept between calls so
+    /// carrying out allocates nothing in the steady state (see the module docs on the order).
+    commands: Vec<BodyCommand>,
+    events: Vec<coord::coverage::node::NodeEvent>,
 }
 
 impl NodeHost {
@@ -131,7 +156,7 @@ impl NodeHost {
             None => return Ok(()),
             Some(Begin::Coverage(start)) => *start,
             Some(Begin::Formation(start)) => {
-                let NodeHost { mailbox, me, epoch: _ } = self;
+                let NodeHost { mailbox, me, .. } = self;
                 return formation::FormationHost::new(mailbox, me, *start)?.serve(early_formation, &mut terminate).await;
             }
         };
@@ -145,15 +170,19 @@ impl NodeHost {
         if early.dropped() > 0 {
             tracing::warn!(dropped = early.dropped(), "peer messages dropped before the start");
         }
+        let taken_us = fleet_process::wall_us();
         driver.handle(self.now(), Input::Start(()));
         for (from, message) in early.take() {
             driver.handle(self.now(), Input::Message { from, message });
         }
-        self.carry_out(&mut driver);
+        self.carry_out(&mut driver, taken_us);
         loop {
             let deadline = driver.next_wakeup().map(|t| self.epoch + Duration::from_millis(t.0));
+            // When the input below is handed to the driver (see the module docs on stamps).
+            let taken_us;
             tokio::select! {
                 received = self.mailbox.recv() => {
+                    taken_us = fleet_process::wall_us();
                     let Some(received) = received else { anyhow::bail!("the inbox of {} closed", self.me) };
                     let envelope = match received {
                         Ok(envelope) => envelope,
@@ -180,13 +209,16 @@ impl NodeHost {
                         (_, other) => tracing::warn!(from = %envelope.from, ?other, "unexpected message"),
                     }
                 }
-                _ = sleep_until(deadline) => driver.wake(self.now()),
+                _ = sleep_until(deadline) => {
+                    taken_us = fleet_process::wall_us();
+                    driver.wake(self.now());
+                }
                 _ = terminate.recv() => {
                     tracing::info!("SIGTERM: exiting");
                     return Ok(());
                 }
             }
-            self.carry_out(&mut driver);
+            self.carry_out(&mut driver, taken_us);
         }
     }
 
@@ -231,38 +263,45 @@ impl NodeHost {
         }
     }
 
-    /// Carries out the driver's effects: messages to peers, body commands to the world, events
-    /// to the orchestrator. A closed token trap leaves the node silent until the orchestrator's
-    /// SIGKILL (or its `ReleaseTrap`).
-    fn carry_out(&self, driver: &mut Driver<CoverageFamily, Box<dyn CoverageNode>>) {
+    /// Carries out the driver's effects: messages to peers, then body commands to the world,
+    /// then events to the orchestrator (see the module docs on the order and on the stamps;
+    /// `taken_us` is when the driver was handed the input). A closed token trap leaves the node
+    /// silent until the orchestrator's SIGKILL (or its `ReleaseTrap`).
+    fn carry_out(&mut self, driver: &mut Driver<CoverageFamily, Box<dyn CoverageNode>>, taken_us: u64) {
+        let mut commands = std::mem::take(&mut self.commands);
+        let mut events = std::mem::take(&mut self.events);
         while let Some(effect) = driver.poll_effect() {
             match effect {
                 Effect::Send { to, message } => self.send(Endpoint::from(to), Message::RobotToRobot(message)),
-                Effect::Command(command) => {
-                    let Peer::Robot(rank) = self.me else {
-                        tracing::error!(?command, "the central node asked for a body command; ignored");
-                        continue;
-                    };
-                    let message = match command {
-                        BodyCommand::Sense => robot_to_world::Message::Sense { rank },
-                        BodyCommand::MoveTo { cell, round } => robot_to_world::Message::MoveTo { rank, cell, round },
-                    };
-                    self.send(Endpoint::World, Message::RobotToWorld(message));
-                }
-                Effect::Event(event) => {
-                    tracing::debug!(t_ms = self.now().0, ?event, "event");
-                    self.send(
-                        Endpoint::Orchestrator,
-                        Message::RobotToOrchestrator(robot_to_orchestrator::Message::Event {
-                            node: self.me,
-                            event,
-                            wall_us: fleet_process::wall_us(),
-                        }),
-                    );
-                }
+                Effect::Command(command) => commands.push(command),
+                Effect::Event(event) => events.push(event),
                 Effect::Trapped => tracing::info!("token trap closed: holding the token until the orchestrator's kill"),
             }
         }
+        for command in commands.drain(..) {
+            let Peer::Robot(rank) = self.me else {
+                tracing::error!(?command, "the central node asked for a body command; ignored");
+                continue;
+            };
+            let message = match command {
+                BodyCommand::Sense => robot_to_world::Message::Sense { rank },
+                BodyCommand::MoveTo { cell, round } => robot_to_world::Message::MoveTo { rank, cell, round },
+            };
+            self.send(Endpoint::World, Message::RobotToWorld(message));
+        }
+        if !events.is_empty() {
+            let done_us = fleet_process::wall_us();
+            for event in events.drain(..) {
+                tracing::debug!(t_ms = self.now().0, ?event, "event");
+                let wall_us = if CoverageFamily::milestone(&event).is_some() { taken_us } else { done_us };
+                self.send(
+                    Endpoint::Orchestrator,
+                    Message::RobotToOrchestrator(robot_to_orchestrator::Message::Event { node: self.me, event, wall_us }),
+                );
+            }
+        }
+        self.commands = commands;
+        self.events = events;
     }
 }
 
