@@ -32,12 +32,13 @@
 //!
 //! Every event carries this process's wall clock (`wall_us`), which the trace uses. A
 //! [milestone](coord::host::Milestone) (an iteration began, the token was taken) is stamped when
-//! the node was handed the input that caused it; every other event when the node's messages
-//! and commands for that input have been handed to the transport. So for a FAST holder
-//! `token_accepted` to `token_released` is its critical section as this host runs it (the map
-//! update and target selection, plus handing the token and the move over), and from one
-//! holder's `token_accepted` to the next one's is that plus the transport. The simulated host
-//! stamps both with the same virtual instant.
+//! the node was handed the input that caused it; every other event when the node had finished
+//! with that input (the driver returned its effects), before any effect is carried out. So for
+//! a FAST holder `token_accepted` to `token_released` is its critical section (reading the token,
+//! updating the map, selecting a target, building the next token), and the rest of the time
+//! from one holder's `token_accepted` to the next one's is the hand-over: encoding, the
+//! transport, and the next holder's wake-up and decoding. The simulated host stamps both with
+//! the same virtual instant.
 
 mod formation;
 
@@ -265,9 +266,10 @@ impl NodeHost {
 
     /// Carries out the driver's effects: messages to peers, then body commands to the world,
     /// then events to the orchestrator (see the module docs on the order and on the stamps;
-    /// `taken_us` is when the driver was handed the input). A closed token trap leaves the node
+    /// `taken_us` is when the driver was handed the input, and the driver has already run it). A closed token trap leaves the node
     /// silent until the orchestrator's SIGKILL (or its `ReleaseTrap`).
     fn carry_out(&mut self, driver: &mut Driver<CoverageFamily, Box<dyn CoverageNode>>, taken_us: u64) {
+        let done_us = fleet_process::wall_us();
         let mut commands = std::mem::take(&mut self.commands);
         let mut events = std::mem::take(&mut self.events);
         while let Some(effect) = driver.poll_effect() {
@@ -289,16 +291,13 @@ impl NodeHost {
             };
             self.send(Endpoint::World, Message::RobotToWorld(message));
         }
-        if !events.is_empty() {
-            let done_us = fleet_process::wall_us();
-            for event in events.drain(..) {
-                tracing::debug!(t_ms = self.now().0, ?event, "event");
-                let wall_us = if CoverageFamily::milestone(&event).is_some() { taken_us } else { done_us };
-                self.send(
-                    Endpoint::Orchestrator,
-                    Message::RobotToOrchestrator(robot_to_orchestrator::Message::Event { node: self.me, event, wall_us }),
-                );
-            }
+        for event in events.drain(..) {
+            tracing::debug!(t_ms = self.now().0, ?event, "event");
+            let wall_us = if CoverageFamily::milestone(&event).is_some() { taken_us } else { done_us };
+            self.send(
+                Endpoint::Orchestrator,
+                Message::RobotToOrchestrator(robot_to_orchestrator::Message::Event { node: self.me, event, wall_us }),
+            );
         }
         self.commands = commands;
         self.events = events;

@@ -110,6 +110,39 @@ async fn iceoryx2_first_send_to_an_unknown_endpoint_returns_at_once_and_delivers
     }
 }
 
+/// Once a route is open, `send` publishes on the caller's thread while nothing is queued, and
+/// queues behind a backlog (a full receiver) for the IO thread: bursts far larger than the
+/// receiver's buffer, sent while it reads, switch between the two paths many times, and every
+/// message still arrives once and in order.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn iceoryx2_direct_and_queued_sends_keep_the_send_order() {
+    const BURST: u32 = 2_000;
+    let fleet = fleet_name();
+    let sender = open_iceoryx2(&fleet, "robot-0");
+    let mut receiver = open_iceoryx2(&fleet, "robot-1");
+    // The first message opens the route (on the IO thread); the rest can go direct.
+    sender.send("robot-1", 0u32.to_le_bytes().to_vec()).expect("first send");
+    assert_eq!(recv_iceoryx2(&mut receiver).await, 0);
+    let mut next = 1u32;
+    for _ in 0..5 {
+        let first = next;
+        for n in first..first + BURST {
+            sender.send("robot-1", n.to_le_bytes().to_vec()).expect("send");
+        }
+        // Read half, then send the next burst while the rest may still be queued.
+        for n in first..first + BURST / 2 {
+            assert_eq!(recv_iceoryx2(&mut receiver).await, n);
+        }
+        for n in first + BURST..first + 2 * BURST {
+            sender.send("robot-1", n.to_le_bytes().to_vec()).expect("send");
+        }
+        for n in first + BURST / 2..first + 2 * BURST {
+            assert_eq!(recv_iceoryx2(&mut receiver).await, n);
+        }
+        next = first + 2 * BURST;
+    }
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn iceoryx2_full_queue_refuses_reliable_messages_and_loses_none_it_accepted() {
     let fleet = fleet_name();

@@ -239,6 +239,7 @@ fn ratios(floor: &[FloorResult], hops: &[HopResult]) -> Vec<Ratio> {
         floor.iter().find(|f| f.transport == transport && f.path == "mailbox" && f.payload == payload).map(|f| f.round_trip.p50_ms())
     };
     let hop = |transport: &str| hops.iter().find(|h| h.transport == transport).map(|h| h.hop.mean);
+    let critical = |transport: &str| hops.iter().find(|h| h.transport == transport).map(|h| h.critical_section.mean);
     for transport in ["iceoryx2", "tcp"] {
         if let (Some(h), Some(f)) = (hop(transport), mailbox(transport, "fast-token")) {
             ratios.push(Ratio {
@@ -247,6 +248,16 @@ fn ratios(floor: &[FloorResult], hops: &[HopResult]) -> Vec<Ratio> {
                 value: round2(h / (f / 2.0).max(1e-9)),
                 definition: format!("token_hop mean / half the Mailbox fast-token round-trip p50 (one way), both {transport}"),
             });
+            if let Some(c) = critical(transport) {
+                ratios.push(Ratio {
+                    name: format!("hop_transport_vs_floor_{transport}"),
+                    value: round2((h - c).max(0.0) / (f / 2.0).max(1e-9)),
+                    definition: format!(
+                        "(token_hop mean - critical_section mean) / half the Mailbox fast-token round-trip p50, both {transport}: \
+                         the hand-over part of a hop against the transport's one-way floor"
+                    ),
+                });
+            }
         }
     }
     if let (Some(i), Some(t)) = (hop("iceoryx2"), hop("tcp")) {

@@ -16,19 +16,27 @@
 //!
 //! # Threading
 //!
-//! All iceoryx2 ports of a mailbox live on one dedicated std thread, the IO thread, so the
-//! retry of a full receiver never runs on the caller's (tokio) thread. The services are of the
-//! `ipc_threadsafe` flavour (the same shared-memory layout as `ipc`, with mutex-protected
-//! internals) for one reason: the public [`Iceoryx2Mailbox`] keeps a thread-safe `Notifier` on
-//! its *own* wake event. `send` appends the message to the destination's queue and notifies
-//! that event, which wakes the IO thread's `WaitSet` at once; there is no polling interval on
-//! the message path. The IO thread's timed waits are only a fallback: [`BUSY_WAIT`] while it
+//! Each mailbox has a dedicated std thread, the IO thread, which owns its node, its inbox and
+//! the slow or waiting work: opening a destination's publisher (10-30 ms), retrying a full
+//! receiver, cleaning up dead nodes. The services are of the `ipc_threadsafe` flavour (the same
+//! shared-memory layout as `ipc`, with mutex-protected internals), so the ports towards a
+//! destination, once the IO thread has opened them, can be used from the caller's thread too.
+//!
+//! `send` publishes from the caller's thread when it can: if the destination's route is open
+//! and nothing is queued for it, it publishes and notifies the receiver's wake event right
+//! there (a few microseconds, never waiting: a full receiver fails at once). Otherwise (no
+//! route yet, a backlog, a full receiver) it appends the message to the destination's queue and
+//! notifies the mailbox's *own* wake event, which wakes the IO thread's `WaitSet` at once. Both
+//! sides deliver only while holding the destination's queue lock, so a direct publish never
+//! overtakes a queued message. Publishing on the caller's thread saves the hand-off to the IO
+//! thread (a wake-up and a context switch, tens of microseconds on a loaded 2-core machine) on
+//! every message. The IO thread's timed waits are only a fallback: [`BUSY_WAIT`] while it
 //! retries a full receiver (or its own inbound channel is full), [`IDLE_WAIT`] otherwise.
 //!
-//! Nothing on the caller's side blocks: `send` takes one short mutex and never waits for the
-//! IO thread; the first send to an endpoint only creates its queue, and the IO thread opens the
-//! publisher itself. [`Iceoryx2Mailbox::open_async`] awaits the IO thread's readiness on a
-//! tokio oneshot channel.
+//! Nothing on the caller's side waits: `send` takes one short mutex, publishes at most one
+//! sample without blocking, and never waits for the IO thread; the first send to an endpoint
+//! only creates its queue, and the IO thread opens the publisher itself.
+//! [`Iceoryx2Mailbox::open_async`] awaits the IO thread's readiness on a tokio oneshot channel.
 //!
 //! # Queues and what happens when they are full
 //!
@@ -363,6 +371,9 @@ struct Lane {
     /// Asked for by [`Iceoryx2Mailbox::prepare`]: open the destination's publisher now, before
     /// its first message.
     prepare: bool,
+    /// The destination's ports, once the IO thread has opened them. Used by whichever side
+    /// holds the lock: `send` while the queue is empty, the IO thread to drain the queue.
+    target: Option<Target>,
 }
 
 /// State shared between the public side and the IO thread.
@@ -373,6 +384,9 @@ struct Shared {
     /// Set by the IO thread when it stopped draining its subscriber because the inbound channel
     /// was full; `recv` then wakes it as soon as it has made room.
     inbound_full: AtomicBool,
+    /// The last time a message was handed to at least one receiver, by either side (the IO
+    /// thread lingers after it when the mailbox closes, see [`LINGER`]).
+    last_delivery: Mutex<Option<Instant>>,
 }
 
 impl Shared {
@@ -380,6 +394,15 @@ impl Shared {
         // A poisoned lock means another thread panicked while holding it; every operation on
         // the map leaves it consistent, so carrying on is safe.
         self.lanes.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    fn delivered(&self, at: Instant) {
+        // See `lanes` on poisoning.
+        *self.last_delivery.lock().unwrap_or_else(|p| p.into_inner()) = Some(at);
+    }
+
+    fn last_delivery(&self) -> Option<Instant> {
+        *self.last_delivery.lock().unwrap_or_else(|p| p.into_inner())
     }
 }
 
@@ -578,6 +601,24 @@ impl Iceoryx2Mailbox {
                 }
                 lane.unreachable_until = None;
             }
+            let mut message = Outgoing { frame, delivery, sequenced: false };
+            if lane.queue.is_empty() {
+                if let Some(target) = lane.target.as_mut() {
+                    // The route is open and nothing waits before this message: publish it here.
+                    // If the receiver is full it is queued below (sequenced, so a retry that
+                    // reaches a second subscriber is dropped there as a duplicate).
+                    if let Ok(receivers) = deliver(target, &mut message) {
+                        target.notify(&self.endpoint, to);
+                        drop(lanes);
+                        if receivers == 0 {
+                            tracing::debug!(from = %self.endpoint, to, "iceoryx2: no inbox for endpoint, message lost");
+                        } else {
+                            self.shared.delivered(Instant::now());
+                        }
+                        return Ok(());
+                    }
+                }
+            }
             if lane.queue.len() >= OUTBOUND_CAPACITY {
                 match delivery {
                     Delivery::Reliable => return Err(Iceoryx2Error::QueueFull { endpoint: to.to_owned(), capacity: OUTBOUND_CAPACITY }),
@@ -593,7 +634,7 @@ impl Iceoryx2Mailbox {
                     },
                 }
             }
-            lane.queue.push_back(Outgoing { frame, delivery, sequenced: false });
+            lane.queue.push_back(message);
         }
         self.wake();
         Ok(())
@@ -717,13 +758,45 @@ struct Target {
     warn: Throttle,
 }
 
-/// Everything iceoryx2 of one mailbox; lives on the IO thread only.
+impl Target {
+    /// Wakes the receiver after one or more samples were published to it. A failed notification
+    /// only delays them until the receiver's next timed wait, so it is logged, not returned.
+    fn notify(&mut self, from: &str, to: &str) {
+        if let Err(e) = self.notifier.notify() {
+            if self.warn.ready() {
+                tracing::warn!(from, to, error = ?e, "iceoryx2: wake notification failed");
+            }
+        }
+    }
+}
+
+/// Publishes `message` on `target` (writing its sequence number on the first attempt) and
+/// returns the receivers it reached. An error leaves the message to be retried as it is.
+fn deliver(target: &mut Target, message: &mut Outgoing) -> Result<usize, SendError> {
+    if !message.sequenced {
+        message.frame[8..HEADER_LEN].copy_from_slice(&target.next_seq.to_le_bytes());
+        target.next_seq += 1;
+        message.sequenced = true;
+    }
+    let receivers = send_frame(&target.publisher, &message.frame)?;
+    // iceoryx2 reports success without delivering when a subscriber exists but has not
+    // connected to this publisher yet and the connection's buffer is full
+    // (`NoConnectedReceiverAndBufferIsFull` is swallowed). Compare with the registered
+    // subscribers to catch that, and retry like a full buffer.
+    if receivers < target.inbox.dynamic_config().number_of_subscribers() {
+        return Err(SendError::UnableToDeliver);
+    }
+    target.stalled_since = None;
+    Ok(receivers)
+}
+
+/// Everything iceoryx2 of one mailbox that only the IO thread touches (the routes to other
+/// endpoints are in [`Shared`]'s lanes, see the module docs).
 /// Field order matters: ports are dropped before the services and the node.
 struct Io {
     fleet: String,
     endpoint: String,
     sizing: Iceoryx2Sizing,
-    targets: HashMap<String, Target>,
     subscriber: Subscriber<Svc, [u8], ()>,
     _inbox: PubSubFactory<Svc, [u8], ()>,
     _wake: EventFactory<Svc>,
@@ -731,8 +804,6 @@ struct Io {
     last_seq: HashMap<u64, u64>,
     receive_warn: Throttle,
     wait_warn: Throttle,
-    /// Last time a message was handed to at least one receiver.
-    last_delivery: Option<Instant>,
     /// When the next route asked for by `prepare` may be opened ([`PREPARE_SPACING_PER_PROCESS`]).
     next_prepare: Instant,
     node: Node<Svc>,
@@ -841,14 +912,12 @@ impl Io {
             fleet: fleet.to_owned(),
             endpoint: endpoint.to_owned(),
             sizing,
-            targets: HashMap::new(),
             subscriber,
             _inbox: inbox,
             _wake: wake,
             last_seq: HashMap::new(),
             receive_warn: Throttle::default(),
             wait_warn: Throttle::default(),
-            last_delivery: None,
             next_prepare: Instant::now(),
             node,
         };
@@ -934,14 +1003,21 @@ impl Io {
             }
             std::thread::sleep(BUSY_WAIT);
         }
-        if let Some(last) = self.last_delivery {
+        if let Some(last) = shared.last_delivery() {
             let linger_until = last + LINGER;
             let now = Instant::now();
             if linger_until > now {
                 std::thread::sleep(linger_until - now);
             }
         }
-        let lost: usize = shared.lanes().values().map(|lane| lane.queue.len()).sum();
+        let lost: usize = {
+            let mut lanes = shared.lanes();
+            // The routes are ports of this thread's node: close them before it.
+            for lane in lanes.values_mut() {
+                lane.target = None;
+            }
+            lanes.values().map(|lane| lane.queue.len()).sum()
+        };
         if lost > 0 {
             tracing::warn!(endpoint = %self.endpoint, lost, "iceoryx2 mailbox closed with undelivered messages");
         }
@@ -975,12 +1051,9 @@ impl Io {
         // publishers never holds up delivery for long. Returns when to open the next prepared one.
         let (mut new, prepared): (Vec<String>, Vec<String>) = {
             let lanes = shared.lanes();
-            let urgent =
-                lanes.iter().filter(|(to, lane)| !lane.queue.is_empty() && !self.targets.contains_key(*to)).map(|(to, _)| to.clone());
-            let prepared = lanes
-                .iter()
-                .filter(|(to, lane)| lane.prepare && lane.queue.is_empty() && !self.targets.contains_key(*to))
-                .map(|(to, _)| to.clone());
+            let urgent = lanes.iter().filter(|(_, lane)| !lane.queue.is_empty() && lane.target.is_none()).map(|(to, _)| to.clone());
+            let prepared =
+                lanes.iter().filter(|(_, lane)| lane.prepare && lane.queue.is_empty() && lane.target.is_none()).map(|(to, _)| to.clone());
             (urgent.collect(), prepared.collect())
         };
         let due = now >= self.next_prepare;
@@ -995,7 +1068,7 @@ impl Io {
             }
             match self.open_target(&to) {
                 Ok(target) => {
-                    self.targets.insert(to, target);
+                    shared.lanes().entry(to).or_default().target = Some(target);
                 }
                 Err(e) => {
                     let mut lanes = shared.lanes();
@@ -1011,52 +1084,38 @@ impl Io {
     }
 
     /// Tries to deliver all queued messages. Returns true if messages are still pending.
+    ///
+    /// Delivers while holding the lanes' lock, so a `send` on the caller's thread, which
+    /// publishes directly only into an empty queue, can never overtake a message in flight here.
+    /// The lock is held for the publishes only (microseconds each, never a wait: a full receiver
+    /// fails at once).
     fn flush(&mut self, shared: &Shared, now: Instant) -> bool {
         let mut any_pending = false;
         let mut need_cleanup = false;
-        for (to, target) in &mut self.targets {
+        let mut delivered = false;
+        let mut lanes = shared.lanes();
+        for (to, lane) in lanes.iter_mut() {
+            let Some(target) = lane.target.as_mut() else { continue };
             let mut sent = 0usize;
-            loop {
-                // Take the front message out under the lock and deliver it without the lock,
-                // so a sender never waits for iceoryx2; it goes back to the front on failure.
-                let Some(mut message) = shared.lanes().get_mut(to).and_then(|lane| lane.queue.pop_front()) else { break };
-                if !message.sequenced {
-                    message.frame[8..HEADER_LEN].copy_from_slice(&target.next_seq.to_le_bytes());
-                    target.next_seq += 1;
-                    message.sequenced = true;
-                }
-                let result = send_frame(&target.publisher, &message.frame).and_then(|receivers| {
-                    // iceoryx2 reports success without delivering when a subscriber exists but
-                    // has not connected to this publisher yet and the connection's buffer is
-                    // full (`NoConnectedReceiverAndBufferIsFull` is swallowed). Compare with
-                    // the registered subscribers to catch that, and retry like a full buffer.
-                    let subscribers = target.inbox.dynamic_config().number_of_subscribers();
-                    if receivers < subscribers {
-                        Err(SendError::UnableToDeliver)
-                    } else {
-                        Ok(receivers)
-                    }
-                });
-                match result {
+            while let Some(message) = lane.queue.front_mut() {
+                match deliver(target, message) {
                     Ok(receivers) => {
                         if receivers == 0 {
                             tracing::debug!(from = %self.endpoint, to = %to, "iceoryx2: no inbox for endpoint, message lost");
                         } else {
                             tracing::trace!(from = %self.endpoint, to = %to, bytes = message.frame.len() - HEADER_LEN, "iceoryx2: sent");
-                            self.last_delivery = Some(now);
+                            delivered = true;
                         }
-                        target.stalled_since = None;
+                        lane.queue.pop_front();
                         sent += 1;
                     }
                     Err(e) => {
                         let since = *target.stalled_since.get_or_insert(now);
-                        let mut lanes = shared.lanes();
-                        let lane = lanes.entry(to.clone()).or_default();
                         if now.duration_since(since) >= GIVE_UP_AFTER {
                             tracing::warn!(
                                 from = %self.endpoint,
                                 to = %to,
-                                dropped = lane.queue.len() + 1,
+                                dropped = lane.queue.len(),
                                 error = ?e,
                                 "iceoryx2: receiver made no progress for {GIVE_UP_AFTER:?}, dropping queued messages"
                             );
@@ -1064,7 +1123,6 @@ impl Io {
                             target.stalled_since = None;
                             need_cleanup = true;
                         } else {
-                            lane.queue.push_front(message);
                             any_pending = true;
                             if !matches!(e, SendError::UnableToDeliver) && target.warn.ready() {
                                 tracing::warn!(from = %self.endpoint, to = %to, error = ?e, "iceoryx2: send failed, retrying");
@@ -1075,12 +1133,12 @@ impl Io {
                 }
             }
             if sent > 0 {
-                if let Err(e) = target.notifier.notify() {
-                    if target.warn.ready() {
-                        tracing::warn!(from = %self.endpoint, to = %to, error = ?e, "iceoryx2: wake notification failed");
-                    }
-                }
+                target.notify(&self.endpoint, to);
             }
+        }
+        drop(lanes);
+        if delivered {
+            shared.delivered(now);
         }
         if need_cleanup {
             // A receiver that is stuck for a second is most likely dead: remove its stale ports
