@@ -20,13 +20,19 @@
 //!
 //! # Effects leave in the order the next node needs them
 //!
-//! The effects of one input are carried out messages to peers first, then body commands, then
-//! events for the orchestrator. Each class goes to its own destinations (peers, the world, the
+//! The effects of one input are carried out body commands first, then messages to peers, then
+//! events for the orchestrator. Each class goes to its own destinations (the world, peers, the
 //! orchestrator), so the order a destination sees is the driver's; what changes is only which
 //! destination is served first. A FAST holder's outputs are `token_accepted`, `target_selected`,
 //! `token_released`, the token, the move: sent in that order, the token waited behind three
 //! telemetry messages (on iceoryx2 each one a publish and a wake-up of the orchestrator), and the
-//! orchestrator and the world were woken before the next holder, all competing for the same cores.
+//! orchestrator was woken before the next holder, competing for the same cores. The move goes
+//! before the token, though: once the token is out, the next holder's move can reach the world
+//! within microseconds, and the world must see a robot's move before the moves it made
+//! possible, or two overlapping steps complete in the other order than on the simulated host
+//! (and with them the iteration that completes coverage; a live run then reports one iteration
+//! fewer). The world sees messages from different senders in the order they reach it, so the
+//! move must be in its inbox before the token leaves.
 //!
 //! # Event stamps
 //!
@@ -96,7 +102,10 @@ async fn host(me: Peer, transport: &fleet_process::TransportArgs) -> anyhow::Res
         Peer::Robot(rank) => tracing::info_span!("robot", rank = rank.0),
         Peer::Central => tracing::info_span!("planner"),
     };
-    NodeHost { mailbox, me, epoch: Instant::now(), commands: Vec::new(), events: Vec::new() }.serve().instrument(span).await
+    NodeHost { mailbox, me, epoch: Instant::now(), commands: Vec::new(), sends: Vec::new(), events: Vec::new() }
+        .serve()
+        .instrument(span)
+        .await
 }
 
 /// What the orchestrator started: a coverage or a formation mission.
@@ -112,6 +121,7 @@ struct NodeHost {
     /// Body commands and events of the effects being carried out, kept between calls so
     /// carrying out allocates nothing in the steady state (see the module docs on the order).
     commands: Vec<BodyCommand>,
+    sends: Vec<(Peer, CoverageMessage)>,
     events: Vec<coord::coverage::node::NodeEvent>,
 }
 
@@ -264,7 +274,7 @@ impl NodeHost {
         }
     }
 
-    /// Carries out the driver's effects: messages to peers, then body commands to the world,
+    /// Carries out the driver's effects: body commands to the world, then messages to peers,
     /// then events to the orchestrator (see the module docs on the order and on the stamps;
     /// `taken_us` is when the driver was handed the input, and the driver has already run it). A closed token trap leaves the node
     /// silent until the orchestrator's SIGKILL (or its `ReleaseTrap`).
@@ -272,9 +282,10 @@ impl NodeHost {
         let done_us = fleet_process::wall_us();
         let mut commands = std::mem::take(&mut self.commands);
         let mut events = std::mem::take(&mut self.events);
+        let mut sends = std::mem::take(&mut self.sends);
         while let Some(effect) = driver.poll_effect() {
             match effect {
-                Effect::Send { to, message } => self.send(Endpoint::from(to), Message::RobotToRobot(message)),
+                Effect::Send { to, message } => sends.push((to, message)),
                 Effect::Command(command) => commands.push(command),
                 Effect::Event(event) => events.push(event),
                 Effect::Trapped => tracing::info!("token trap closed: holding the token until the orchestrator's kill"),
@@ -291,6 +302,9 @@ impl NodeHost {
             };
             self.send(Endpoint::World, Message::RobotToWorld(message));
         }
+        for (to, message) in sends.drain(..) {
+            self.send(Endpoint::from(to), Message::RobotToRobot(message));
+        }
         for event in events.drain(..) {
             tracing::debug!(t_ms = self.now().0, ?event, "event");
             let wall_us = if CoverageFamily::milestone(&event).is_some() { taken_us } else { done_us };
@@ -300,6 +314,7 @@ impl NodeHost {
             );
         }
         self.commands = commands;
+        self.sends = sends;
         self.events = events;
     }
 }
