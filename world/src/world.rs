@@ -82,8 +82,14 @@ pub struct GroundTruth {
     pub total_moves: u64,
     /// Steps into a cell that had already been visited (thesis 4.9.2 (b)).
     pub redundant_moves: u64,
-    /// The iteration in which the last reachable cell was first visited.
+    /// Once every reachable cell is visited, the latest iteration in which one was first
+    /// visited. The latest in iteration order, not the iteration of the step that happened to
+    /// complete last: two robots' steps of consecutive iterations overlap in time, and a live
+    /// world may see them complete in either order (the rare live-versus-simulated 508/509
+    /// mismatch); iterations never decrease along a robot's run, so both hosts agree on this.
     pub completed_at_round: Option<u64>,
+    /// The latest iteration in which a reachable cell was first visited so far.
+    pub latest_first_visit_round: u64,
     /// The highest iteration seen in any step so far.
     pub last_round: u64,
 }
@@ -242,8 +248,9 @@ impl World {
         self.visited[idx] = true;
         if self.reachable[idx] {
             self.truth.visited_cells += 1;
+            self.truth.latest_first_visit_round = self.truth.latest_first_visit_round.max(round);
             if self.truth.is_complete() && self.truth.completed_at_round.is_none() {
-                self.truth.completed_at_round = Some(round);
+                self.truth.completed_at_round = Some(self.truth.latest_first_visit_round);
             }
         }
     }
@@ -300,5 +307,21 @@ mod tests {
         world.complete_step(Rank(0)).unwrap();
         assert_eq!(world.ground_truth().completed_at_round, Some(7));
         assert!(world.ground_truth().is_complete());
+    }
+
+    #[test]
+    fn completion_does_not_depend_on_the_order_overlapping_steps_complete_in() {
+        // Two robots' last steps, of iterations 508 and 509, overlap; either may complete last.
+        for later_completes_first in [false, true] {
+            let terrain = Terrain::from_rows("four", &["...."]).unwrap();
+            let mut world = World::new(terrain, &[Cell::new(0, 0), Cell::new(0, 3)]).unwrap();
+            world.begin_step(Rank(0), Cell::new(0, 1), 508).unwrap();
+            world.begin_step(Rank(1), Cell::new(0, 2), 509).unwrap();
+            let order = if later_completes_first { [Rank(1), Rank(0)] } else { [Rank(0), Rank(1)] };
+            for rank in order {
+                world.complete_step(rank).unwrap();
+            }
+            assert_eq!(world.ground_truth().completed_at_round, Some(509), "iteration 509 completed first: {later_completes_first}");
+        }
     }
 }
