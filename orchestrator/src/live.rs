@@ -592,6 +592,48 @@ impl Fleet {
                 }
             }
         }
+        self.open_routes(team, patience, logs).await
+    }
+
+    /// Has every node of `team` (and the central node) open its routes to the others now, while
+    /// the fleet is not running (`OpenRoutes`), and waits until each says they are open, so no
+    /// message of the mission pays for opening one: on iceoryx2 a publisher costs 10-30 ms, and a
+    /// beacon to the whole team early in a run would otherwise open one per peer while the
+    /// acknowledgements wait. On TCP nodes answer at once.
+    async fn open_routes(&mut self, team: &[Rank], patience: Duration, logs: &Path) -> anyhow::Result<()> {
+        let has_central = self.planner.is_some();
+        let mut waiting: BTreeSet<Endpoint> = team.iter().map(|r| Endpoint::Robot(*r)).collect();
+        if has_central {
+            waiting.insert(Endpoint::Planner);
+        }
+        let ask = Message::OrchestratorToRobot(orchestrator_to_robot::Message::OpenRoutes { team: team.to_vec(), has_central });
+        for node in &waiting {
+            self.send(*node, ask.clone());
+        }
+        let deadline = tokio::time::Instant::now() + patience;
+        while !waiting.is_empty() {
+            tokio::select! {
+                received = self.mailbox.recv() => match received {
+                    Some(Ok(envelope)) => match envelope.message {
+                        Message::RobotToOrchestrator(robot_to_orchestrator::Message::RoutesOpen { node }) => {
+                            waiting.remove(&Endpoint::from(node));
+                        }
+                        other => tracing::debug!(?other, "ignored while the routes open"),
+                    },
+                    Some(Err(error)) => tracing::warn!(%error, "dropping a malformed frame"),
+                    None => bail!("the orchestrator's inbox closed during start-up"),
+                },
+                _ = tokio::time::sleep(Duration::from_millis(200)) => {
+                    if let Some(which) = self.exited_early() {
+                        bail!("{which} exited during start-up; see {}", logs.display());
+                    }
+                }
+                _ = tokio::time::sleep_until(deadline) => {
+                    let missing: Vec<String> = waiting.iter().map(|e| e.name()).collect();
+                    bail!("routes were not open within {} s at: {}", patience.as_secs(), missing.join(", "));
+                }
+            }
+        }
         Ok(())
     }
 

@@ -188,7 +188,7 @@ impl FormationHost {
 
     pub(crate) async fn serve(mut self, early: Early, terminate: &mut tokio::signal::unix::Signal) -> anyhow::Result<()> {
         tracing::info!(algorithm = self.start.algorithm.name(), team = self.start.team.len(), "formation started");
-        crate::prepare_routes(&self.mailbox, self.me, &self.start.team, self.start.algorithm.has_clock());
+        crate::prepare_routes(&self.mailbox, self.me, &self.start.team, self.start.algorithm.has_clock(), false);
         let mut csc = early.csc;
         let mut started = false;
         let mut pending = early.messages;

@@ -172,7 +172,7 @@ impl NodeHost {
             }
         };
         tracing::info!(team = start.team.len(), algorithm = %start.algorithm, "mission started");
-        prepare_routes(&self.mailbox, self.me, &start.team, start.algorithm.has_planner());
+        prepare_routes(&self.mailbox, self.me, &start.team, start.algorithm.has_planner(), false);
         let trap = start.token_trap;
         let mut driver = Driver::new(self.build(start)?);
         if let Some(round) = trap {
@@ -243,9 +243,19 @@ impl NodeHost {
     ) -> anyhow::Result<Option<Begin>> {
         let ready = Message::RobotToOrchestrator(robot_to_orchestrator::Message::Ready { node: self.me, pid: std::process::id() });
         let mut ticker = tokio::time::interval(Duration::from_millis(500));
+        // While routes asked for by `OpenRoutes` are being opened: check every few ms and answer
+        // `RoutesOpen` when they are.
+        let mut opening = false;
+        let mut route_check = tokio::time::interval(Duration::from_millis(2));
         loop {
             tokio::select! {
                 _ = ticker.tick() => self.send(Endpoint::Orchestrator, ready.clone()),
+                _ = route_check.tick(), if opening => {
+                    if self.mailbox.routes_being_prepared() == 0 {
+                        opening = false;
+                        self.send(Endpoint::Orchestrator, Message::RobotToOrchestrator(robot_to_orchestrator::Message::RoutesOpen { node: self.me }));
+                    }
+                }
                 received = self.mailbox.recv() => match received {
                     None => anyhow::bail!("the inbox of {} closed before the mission started", self.me),
                     Some(Err(error)) => tracing::warn!(%error, "dropping a malformed frame"),
@@ -263,6 +273,10 @@ impl NodeHost {
                             early_formation.messages.keep((envelope.from, message));
                         }
                         (_, Message::OrchestratorToRobot(orchestrator_to_robot::Message::Stop)) => return Ok(None),
+                        (_, Message::OrchestratorToRobot(orchestrator_to_robot::Message::OpenRoutes { team, has_central })) => {
+                            prepare_routes(&self.mailbox, self.me, &team, has_central, true);
+                            opening = true;
+                        }
                         (_, Message::OrchestratorToRobot(orchestrator_to_robot::Message::Ping { seq })) => {
                             self.send(Endpoint::Orchestrator, Message::RobotToOrchestrator(robot_to_orchestrator::Message::Pong { node: self.me, seq }));
                         }
@@ -324,14 +338,15 @@ impl NodeHost {
 
 /// Opens the transport's way to every node this one may talk to (the team, the world, the central
 /// node if the algorithm has one), before the first message needs it, so a beacon to the whole
-/// team (FAST 5.4) or a first heartbeat does not pay for it.
-pub(crate) fn prepare_routes(mailbox: &Mailbox, me: Peer, team: &[Rank], has_central: bool) {
+/// team (FAST 5.4) or a first heartbeat does not pay for it. `now`: at once (the fleet is not
+/// running yet), else spaced out in the background.
+pub(crate) fn prepare_routes(mailbox: &Mailbox, me: Peer, team: &[Rank], has_central: bool, now: bool) {
     let central = has_central.then_some(Endpoint::Planner);
     for to in team.iter().map(|r| Endpoint::Robot(*r)).chain([Endpoint::World]).chain(central) {
         if to.as_peer() == Some(me) {
             continue;
         }
-        if let Err(error) = mailbox.prepare(to) {
+        if let Err(error) = mailbox.prepare(to, now) {
             tracing::warn!(%to, %error, "cannot prepare the route");
         }
     }

@@ -295,6 +295,7 @@ fn robot_to_orchestrator_message() -> impl Strategy<Value = robot_to_orchestrato
     prop_oneof![
         (peer(), any::<u32>()).prop_map(|(node, pid)| robot_to_orchestrator::Message::Ready { node, pid }),
         (peer(), any::<u32>()).prop_map(|(node, seq)| robot_to_orchestrator::Message::Pong { node, seq }),
+        peer().prop_map(|node| robot_to_orchestrator::Message::RoutesOpen { node }),
         (peer(), node_event(), any::<u64>()).prop_map(|(node, event, wall_us)| robot_to_orchestrator::Message::Event {
             node,
             event,
@@ -338,6 +339,8 @@ fn orchestrator_to_robot_message() -> impl Strategy<Value = orchestrator_to_robo
         Just(orchestrator_to_robot::Message::Stop),
         Just(orchestrator_to_robot::Message::ReleaseTrap),
         any::<u32>().prop_map(|seq| orchestrator_to_robot::Message::Ping { seq }),
+        (proptest::collection::vec(rank(), 0..8), any::<bool>())
+            .prop_map(|(team, has_central)| orchestrator_to_robot::Message::OpenRoutes { team, has_central }),
         rank().prop_map(|r| orchestrator_to_robot::Message::PeerDown { peer: coord::host::NodeId::Robot(r) }),
         (proptest::sample::select(FormationAlgorithm::ALL.to_vec()), 0.0f64..=1.0, ranks(), any::<u64>(), any::<u64>()).prop_map(
             |(algorithm, activation_probability, team, seed, heartbeat_ms)| {
@@ -435,6 +438,7 @@ fn every_variant_has_a_strategy(from: Endpoint, message: &Message) {
         Message::RobotToOrchestrator(m) => match m {
             robot_to_orchestrator::Message::Ready { .. }
             | robot_to_orchestrator::Message::Pong { .. }
+            | robot_to_orchestrator::Message::RoutesOpen { .. }
             | robot_to_orchestrator::Message::FormationPeerDead { .. } => {}
             robot_to_orchestrator::Message::Formation { event, .. } => match event {
                 FormationEvent::ActivationStarted | FormationEvent::ActivationEnded { .. } | FormationEvent::TickSent { .. } => {}
@@ -459,6 +463,7 @@ fn every_variant_has_a_strategy(from: Endpoint, message: &Message) {
             | orchestrator_to_robot::Message::Stop
             | orchestrator_to_robot::Message::ReleaseTrap
             | orchestrator_to_robot::Message::Ping { .. }
+            | orchestrator_to_robot::Message::OpenRoutes { .. }
             | orchestrator_to_robot::Message::PeerDown { .. }
             | orchestrator_to_robot::Message::StartFormation(_) => {}
         },

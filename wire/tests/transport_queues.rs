@@ -330,7 +330,7 @@ async fn frames_larger_than_a_publishers_first_samples_arrive_whole() {
     let mut receiver = open_iceoryx2(&fleet, "big-receiver");
     let prepared = open_iceoryx2(&fleet, "big-prepared");
     let unprepared = open_iceoryx2(&fleet, "big-unprepared");
-    prepared.prepare("big-receiver").expect("prepare");
+    prepared.prepare("big-receiver", false).expect("prepare");
     let sizes = [1usize, 4000, 4097, 9000, 33_000, 64 * 1024, 10, 64 * 1024 - 1, 3];
     for sender in [&prepared, &unprepared] {
         for (i, size) in sizes.iter().enumerate() {

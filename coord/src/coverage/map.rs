@@ -89,16 +89,10 @@ impl CoverageMap {
         }
     }
 
-    /// Records a sensing: the robot's own cell becomes visited, free unknown neighbours become
-    /// frontiers and blocked neighbours become occupied (thesis 5.6.5, the robot's own updates).
+    /// Records a sensing ([`sensing_writes`]).
     pub fn integrate_sensing(&mut self, reading: &SenseReading) {
-        self.set(reading.at, CellState::Visited);
-        for (cell, free) in self.size.neighbours_with_reading(reading) {
-            match (free, self.state(cell)) {
-                (true, CellState::Unknown) => self.set(cell, CellState::Frontier),
-                (false, _) => self.set(cell, CellState::Occupied),
-                _ => {}
-            }
+        for (cell, state) in sensing_writes(self.size, reading, |cell| self.state(cell)) {
+            self.set(cell, state);
         }
     }
 
@@ -186,6 +180,22 @@ impl GridSize {
             .zip(reading.neighbours)
             .filter_map(move |(offset, free)| Some((self.offset(at, offset)?, free?)))
     }
+}
+
+/// What a sensing writes into a map whose cells read `state` (thesis 5.6.5, the robot's own
+/// updates): the robot's own cell becomes visited, free unknown neighbours become frontiers and
+/// blocked neighbours become occupied. The one statement of the rule, for [`CoverageMap`] and for
+/// FAST's change-tracking map.
+pub fn sensing_writes(size: GridSize, reading: &SenseReading, state: impl Fn(Cell) -> CellState) -> Vec<(Cell, CellState)> {
+    let mut writes = vec![(reading.at, CellState::Visited)];
+    for (cell, free) in size.neighbours_with_reading(reading) {
+        match (free, state(cell)) {
+            (true, CellState::Unknown) => writes.push((cell, CellState::Frontier)),
+            (false, _) => writes.push((cell, CellState::Occupied)),
+            _ => {}
+        }
+    }
+    writes
 }
 
 #[cfg(test)]

@@ -63,6 +63,16 @@ pub enum Message {
         /// Who died.
         peer: coord::host::NodeId,
     },
+    /// Open the routes to these nodes now, before the mission starts, and answer `RoutesOpen`
+    /// once they are open: a fleet that starts with every route open pays nothing for one later
+    /// (a beacon to the whole team on iceoryx2 would otherwise open a publisher per peer while
+    /// the others wait for its acknowledgements).
+    OpenRoutes {
+        /// The team.
+        team: Vec<coord::coverage::Rank>,
+        /// Whether the fleet has a central node (planner, station, DK's clock).
+        has_central: bool,
+    },
     /// Answer with `Pong` at once: the live host times these during its ready handshake to learn
     /// the fleet's hop time, from which τ1 and τ2 are computed (eqs. 5.4-5.5).
     Ping {

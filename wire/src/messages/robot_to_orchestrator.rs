@@ -45,6 +45,11 @@ pub enum Message {
         /// The stamp.
         wall_us: u64,
     },
+    /// Every route `OpenRoutes` asked for is open.
+    RoutesOpen {
+        /// Which node.
+        node: Peer,
+    },
     /// The answer to the orchestrator's `Ping` during the ready handshake.
     Pong {
         /// Which node.

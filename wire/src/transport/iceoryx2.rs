@@ -371,6 +371,9 @@ struct Lane {
     /// Asked for by [`Iceoryx2Mailbox::prepare`]: open the destination's publisher now, before
     /// its first message.
     prepare: bool,
+    /// Asked for by `prepare(to, true)`: open it at once, like a destination with messages waiting,
+    /// not spaced with the other prepared routes.
+    prepare_now: bool,
     /// The destination's ports, once the IO thread has opened them. Used by whichever side
     /// holds the lock: `send` while the queue is empty, the IO thread to drain the queue.
     target: Option<Target>,
@@ -645,7 +648,10 @@ impl Iceoryx2Mailbox {
     /// a beacon to the whole team would otherwise pay once per peer, in series (a ring only ever
     /// talks to its next neighbour, so the other publishers do not exist when a robot dies).
     /// Never blocks; an endpoint that cannot be opened is retried on its first real send.
-    pub fn prepare(&self, to: &str) -> Result<(), Iceoryx2Error> {
+    ///
+    /// `now`: open it without the spacing ([`PREPARE_SPACING_PER_PROCESS`]), for a fleet that is
+    /// not running yet (the orchestrator's start-up handshake), where nothing waits behind it.
+    pub fn prepare(&self, to: &str, now: bool) -> Result<(), Iceoryx2Error> {
         {
             let mut lanes = self.shared.lanes();
             if !lanes.contains_key(to) {
@@ -653,10 +659,18 @@ impl Iceoryx2Mailbox {
                 service_name(&inbox_service(&self.fleet, to))?;
                 service_name(&wake_service(&self.fleet, to))?;
             }
-            lanes.entry(to.to_owned()).or_default().prepare = true;
+            let lane = lanes.entry(to.to_owned()).or_default();
+            lane.prepare = true;
+            lane.prepare_now |= now;
         }
         self.wake();
         Ok(())
+    }
+
+    /// How many routes asked for by [`Iceoryx2Mailbox::prepare`] are not open yet (a route that
+    /// could not be opened is not counted: it is retried on its first real send).
+    pub fn routes_being_prepared(&self) -> usize {
+        self.shared.lanes().values().filter(|lane| lane.prepare && lane.target.is_none()).count()
     }
 
     /// Wakes the IO thread. A failed notification only delays the message until the IO
@@ -1051,9 +1065,14 @@ impl Io {
         // publishers never holds up delivery for long. Returns when to open the next prepared one.
         let (mut new, prepared): (Vec<String>, Vec<String>) = {
             let lanes = shared.lanes();
-            let urgent = lanes.iter().filter(|(_, lane)| !lane.queue.is_empty() && lane.target.is_none()).map(|(to, _)| to.clone());
-            let prepared =
-                lanes.iter().filter(|(_, lane)| lane.prepare && lane.queue.is_empty() && lane.target.is_none()).map(|(to, _)| to.clone());
+            let urgent = lanes
+                .iter()
+                .filter(|(_, lane)| (!lane.queue.is_empty() || lane.prepare_now) && lane.target.is_none())
+                .map(|(to, _)| to.clone());
+            let prepared = lanes
+                .iter()
+                .filter(|(_, lane)| lane.prepare && !lane.prepare_now && lane.queue.is_empty() && lane.target.is_none())
+                .map(|(to, _)| to.clone());
             (urgent.collect(), prepared.collect())
         };
         let due = now >= self.next_prepare;
@@ -1065,6 +1084,7 @@ impl Io {
         for to in new {
             if let Some(lane) = shared.lanes().get_mut(&to) {
                 lane.prepare = false;
+                lane.prepare_now = false;
             }
             match self.open_target(&to) {
                 Ok(target) => {

@@ -193,10 +193,19 @@ impl Mailbox {
     /// Gets ready to send to `to`, without sending: iceoryx2 opens its publisher in the
     /// background ([`Iceoryx2Mailbox::prepare`]); TCP does nothing (it connects on the first
     /// send, which costs a loopback round trip).
-    pub fn prepare(&self, to: Endpoint) -> Result<(), TransportError> {
+    /// `now`: at once rather than spaced out with the others (for a fleet not running yet).
+    pub fn prepare(&self, to: Endpoint, now: bool) -> Result<(), TransportError> {
         match &self.inner {
             Inner::Tcp(..) => Ok(()),
-            Inner::Iceoryx2(mailbox) => Ok(mailbox.prepare(&to.name())?),
+            Inner::Iceoryx2(mailbox) => Ok(mailbox.prepare(&to.name(), now)?),
+        }
+    }
+
+    /// How many routes asked for by [`Mailbox::prepare`] are not open yet (always 0 on TCP).
+    pub fn routes_being_prepared(&self) -> usize {
+        match &self.inner {
+            Inner::Tcp(..) => 0,
+            Inner::Iceoryx2(mailbox) => mailbox.routes_being_prepared(),
         }
     }
 

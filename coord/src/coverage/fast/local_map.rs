@@ -109,13 +109,8 @@ impl LocalMap {
 
     /// Records a sensing, as [`CoverageMap::integrate_sensing`] does (thesis 5.6.5).
     pub fn integrate_sensing(&mut self, reading: &SenseReading) {
-        self.set(reading.at, CellState::Visited);
-        for (cell, free) in self.map.size().neighbours_with_reading(reading) {
-            match (free, self.state(cell)) {
-                (true, CellState::Unknown) => self.set(cell, CellState::Frontier),
-                (false, _) => self.set(cell, CellState::Occupied),
-                _ => {}
-            }
+        for (cell, state) in crate::coverage::map::sensing_writes(self.map.size(), reading, |cell| self.state(cell)) {
+            self.set(cell, state);
         }
     }
 
