@@ -256,7 +256,7 @@ async fn follow(
             Ok(())
         })
         .await?;
-    let hop_ms = fleet.measure_hop(&team).await?;
+    let hop_ms = fleet.measure_hop(&team, &resolved.out.join("logs")).await?;
     let timing = resolved.timing(hop_ms);
     tracing::info!(hop_ms, ?timing, "measured the fleet's hop time");
     let start = Start {
@@ -567,17 +567,32 @@ impl Fleet {
         let mut ready: BTreeSet<Endpoint> = BTreeSet::new();
         let deadline = tokio::time::Instant::now() + patience;
         while ready.len() < expected.len() {
+            let Some(message) = self.startup_message(deadline, logs).await? else {
+                let missing: Vec<String> = expected.iter().filter(|e| !ready.contains(e)).map(|e| e.name()).collect();
+                bail!("processes did not report ready within {} s: {}", patience.as_secs(), missing.join(", "));
+            };
+            match message {
+                Message::WorldToOrchestrator(world_to_orchestrator::Message::Ready { .. }) => {
+                    ready.insert(Endpoint::World);
+                }
+                Message::RobotToOrchestrator(robot_to_orchestrator::Message::Ready { node, pid }) => {
+                    if ready.insert(Endpoint::from(node)) {
+                        on_node_ready(self, node, pid)?;
+                    }
+                }
+                other => tracing::debug!(?other, "ignored during start-up"),
+            }
+        }
+        self.open_routes(team, patience, logs).await
+    }
+
+    /// The next message during start-up, or `None` once `deadline` has passed; fails if the
+    /// inbox closed or a process exited (its log is in `logs`). Malformed frames are skipped.
+    async fn startup_message(&mut self, deadline: tokio::time::Instant, logs: &Path) -> anyhow::Result<Option<Message>> {
+        loop {
             tokio::select! {
                 received = self.mailbox.recv() => match received {
-                    Some(Ok(envelope)) => match envelope.message {
-                        Message::WorldToOrchestrator(world_to_orchestrator::Message::Ready { .. }) => { ready.insert(Endpoint::World); }
-                        Message::RobotToOrchestrator(robot_to_orchestrator::Message::Ready { node, pid }) => {
-                            if ready.insert(Endpoint::from(node)) {
-                                on_node_ready(self, node, pid)?;
-                            }
-                        }
-                        other => tracing::debug!(?other, "ignored during start-up"),
-                    },
+                    Some(Ok(envelope)) => return Ok(Some(envelope.message)),
                     Some(Err(error)) => tracing::warn!(%error, "dropping a malformed frame"),
                     None => bail!("the orchestrator's inbox closed during start-up"),
                 },
@@ -586,13 +601,9 @@ impl Fleet {
                         bail!("{which} exited during start-up; see {}", logs.display());
                     }
                 }
-                _ = tokio::time::sleep_until(deadline) => {
-                    let missing: Vec<String> = expected.iter().filter(|e| !ready.contains(e)).map(|e| e.name()).collect();
-                    bail!("processes did not report ready within {} s: {}", patience.as_secs(), missing.join(", "));
-                }
+                _ = tokio::time::sleep_until(deadline) => return Ok(None),
             }
         }
-        self.open_routes(team, patience, logs).await
     }
 
     /// Has every node of `team` (and the central node) open its routes to the others now, while
@@ -612,26 +623,15 @@ impl Fleet {
         }
         let deadline = tokio::time::Instant::now() + patience;
         while !waiting.is_empty() {
-            tokio::select! {
-                received = self.mailbox.recv() => match received {
-                    Some(Ok(envelope)) => match envelope.message {
-                        Message::RobotToOrchestrator(robot_to_orchestrator::Message::RoutesOpen { node }) => {
-                            waiting.remove(&Endpoint::from(node));
-                        }
-                        other => tracing::debug!(?other, "ignored while the routes open"),
-                    },
-                    Some(Err(error)) => tracing::warn!(%error, "dropping a malformed frame"),
-                    None => bail!("the orchestrator's inbox closed during start-up"),
-                },
-                _ = tokio::time::sleep(Duration::from_millis(200)) => {
-                    if let Some(which) = self.exited_early() {
-                        bail!("{which} exited during start-up; see {}", logs.display());
-                    }
+            let Some(message) = self.startup_message(deadline, logs).await? else {
+                let missing: Vec<String> = waiting.iter().map(|e| e.name()).collect();
+                bail!("routes were not open within {} s at: {}", patience.as_secs(), missing.join(", "));
+            };
+            match message {
+                Message::RobotToOrchestrator(robot_to_orchestrator::Message::RoutesOpen { node }) => {
+                    waiting.remove(&Endpoint::from(node));
                 }
-                _ = tokio::time::sleep_until(deadline) => {
-                    let missing: Vec<String> = waiting.iter().map(|e| e.name()).collect();
-                    bail!("routes were not open within {} s at: {}", patience.as_secs(), missing.join(", "));
-                }
+                other => tracing::debug!(?other, "ignored while the routes open"),
             }
         }
         Ok(())
@@ -639,9 +639,9 @@ impl Fleet {
 
     /// Times [`HOP_ROUNDS`] rounds of `Ping`/`Pong` with every node of `team` (and the planner)
     /// and returns the fleet's hop time in milliseconds: the largest half round trip after the
-    /// first round, which opens the routes and is not counted. A node that does not answer within
-    /// a second fails the start, naming it.
-    pub(crate) async fn measure_hop(&mut self, team: &[Rank]) -> anyhow::Result<f64> {
+    /// first round, which is not counted. A node that does not answer within [`STARTUP_PATIENCE`]
+    /// fails the start, naming it.
+    pub(crate) async fn measure_hop(&mut self, team: &[Rank], logs: &Path) -> anyhow::Result<f64> {
         let mut nodes: Vec<Endpoint> = team.iter().map(|r| Endpoint::Robot(*r)).collect();
         if self.planner.is_some() {
             nodes.push(Endpoint::Planner);
@@ -653,27 +653,23 @@ impl Fleet {
                 sent.insert(*node, Instant::now());
                 self.send(*node, Message::OrchestratorToRobot(orchestrator_to_robot::Message::Ping { seq }));
             }
-            let deadline = tokio::time::Instant::now() + Duration::from_secs(1);
+            // As patient as start-up: a loaded machine can stall a process for seconds (the hop
+            // measured then is long, and so are the timeouts, which is what such a machine needs).
+            let deadline = tokio::time::Instant::now() + STARTUP_PATIENCE;
             while !sent.is_empty() {
-                tokio::select! {
-                    received = self.mailbox.recv() => match received {
-                        Some(Ok(envelope)) => match envelope.message {
-                            Message::RobotToOrchestrator(robot_to_orchestrator::Message::Pong { node, seq: answered }) if answered == seq => {
-                                if let Some(at) = sent.remove(&Endpoint::from(node)) {
-                                    if seq > 0 {
-                                        worst_ms = worst_ms.max(at.elapsed().as_secs_f64() * 1000.0 / 2.0);
-                                    }
-                                }
+                let Some(message) = self.startup_message(deadline, logs).await? else {
+                    let silent: Vec<String> = sent.keys().map(|e| e.name()).collect();
+                    bail!("no answer to the start-up ping within {} s from {}", STARTUP_PATIENCE.as_secs(), silent.join(", "));
+                };
+                match message {
+                    Message::RobotToOrchestrator(robot_to_orchestrator::Message::Pong { node, seq: answered }) if answered == seq => {
+                        if let Some(at) = sent.remove(&Endpoint::from(node)) {
+                            if seq > 0 {
+                                worst_ms = worst_ms.max(at.elapsed().as_secs_f64() * 1000.0 / 2.0);
                             }
-                            other => tracing::debug!(?other, "ignored while timing the hop"),
-                        },
-                        Some(Err(error)) => tracing::warn!(%error, "dropping a malformed frame"),
-                        None => bail!("the orchestrator's inbox closed during start-up"),
-                    },
-                    _ = tokio::time::sleep_until(deadline) => {
-                        let silent: Vec<String> = sent.keys().map(|e| e.name()).collect();
-                        bail!("no answer to the start-up ping within 1 s from {}", silent.join(", "));
+                        }
                     }
+                    other => tracing::debug!(?other, "ignored while timing the hop"),
                 }
             }
         }
