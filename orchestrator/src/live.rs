@@ -560,10 +560,7 @@ impl Fleet {
         logs: &Path,
         mut on_node_ready: impl FnMut(&mut Fleet, Peer, u32) -> anyhow::Result<()>,
     ) -> anyhow::Result<()> {
-        let mut expected: BTreeSet<Endpoint> = std::iter::once(Endpoint::World).chain(team.iter().map(|r| Endpoint::Robot(*r))).collect();
-        if self.planner.is_some() {
-            expected.insert(Endpoint::Planner);
-        }
+        let expected: BTreeSet<Endpoint> = std::iter::once(Endpoint::World).chain(self.nodes(team)).collect();
         let mut ready: BTreeSet<Endpoint> = BTreeSet::new();
         let deadline = tokio::time::Instant::now() + patience;
         while ready.len() < expected.len() {
@@ -584,6 +581,12 @@ impl Fleet {
             }
         }
         self.open_routes(team, patience, logs).await
+    }
+
+    /// The nodes of the fleet: the robots of `team`, and the central node if there is one.
+    fn nodes<'a>(&self, team: &'a [Rank]) -> impl Iterator<Item = Endpoint> + 'a {
+        let central = self.planner.is_some().then_some(Endpoint::Planner);
+        team.iter().map(|r| Endpoint::Robot(*r)).chain(central)
     }
 
     /// The next message during start-up, or `None` once `deadline` has passed; fails if the
@@ -613,10 +616,7 @@ impl Fleet {
     /// acknowledgements wait. On TCP nodes answer at once.
     async fn open_routes(&mut self, team: &[Rank], patience: Duration, logs: &Path) -> anyhow::Result<()> {
         let has_central = self.planner.is_some();
-        let mut waiting: BTreeSet<Endpoint> = team.iter().map(|r| Endpoint::Robot(*r)).collect();
-        if has_central {
-            waiting.insert(Endpoint::Planner);
-        }
+        let mut waiting: BTreeSet<Endpoint> = self.nodes(team).collect();
         let ask = Message::OrchestratorToRobot(orchestrator_to_robot::Message::OpenRoutes { team: team.to_vec(), has_central });
         for node in &waiting {
             self.send(*node, ask.clone());
@@ -642,10 +642,7 @@ impl Fleet {
     /// first round, which is not counted. A node that does not answer within [`STARTUP_PATIENCE`]
     /// fails the start, naming it.
     pub(crate) async fn measure_hop(&mut self, team: &[Rank], logs: &Path) -> anyhow::Result<f64> {
-        let mut nodes: Vec<Endpoint> = team.iter().map(|r| Endpoint::Robot(*r)).collect();
-        if self.planner.is_some() {
-            nodes.push(Endpoint::Planner);
-        }
+        let nodes: Vec<Endpoint> = self.nodes(team).collect();
         let mut worst_ms = 0.0f64;
         for seq in 0..HOP_ROUNDS {
             let mut sent: BTreeMap<Endpoint, Instant> = BTreeMap::new();
