@@ -15,6 +15,7 @@
 
 pub mod checks;
 pub mod formation;
+pub mod partition;
 pub mod recovery;
 
 use std::collections::BTreeMap;

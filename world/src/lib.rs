@@ -7,6 +7,7 @@
 //! - [`world`]: the grid world ([`World`]): bodies, one-cell steps, sensing, ground truth.
 //! - [`floor`]: the e-puck floor (discs, a differential-drive controller, contacts).
 //! - [`stage`]: the floor plus the published configuration (the overhead camera's CSC).
+//! - [`partition`]: the partition mission's floor plan, bodies, sensors and walks (chapter 6).
 //!
 //! This crate is what the simulated host (`sim-host`) runs in-process and what the
 //! `world-server` process serves over `wire`; it knows nothing of either. It has no transport,
@@ -14,6 +15,7 @@
 //! and a simulated run (`tests/tests/architecture.rs` checks its dependencies).
 
 pub mod floor;
+pub mod partition;
 pub mod stage;
 pub mod terrain;
 pub mod world;

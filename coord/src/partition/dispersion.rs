@@ -364,41 +364,135 @@ pub fn compact_start(floor: &Floor, n: usize, start: Option<CellIndex>, seed: u6
 ///
 /// Errors: invalid parameters, no robots, or a start that is not a free cell or is shared.
 pub fn disperse(floor: &Floor, starts: &[CellIndex], params: &DispersionParams) -> Result<Dispersion, PartitionError> {
-    params.validate()?;
-    if starts.is_empty() {
-        return Err(PartitionError::ZeroRobots);
+    let mut lockstep = Lockstep::new(floor, starts, params)?;
+    let ranks: Vec<usize> = (0..starts.len()).collect();
+    while !lockstep.is_over() {
+        let commands: Vec<Displacement> =
+            ranks.iter().map(|&rank| dispersion_step(rank, lockstep.velocity(rank), &lockstep.sensing(floor, rank), params)).collect();
+        lockstep.apply(floor, &commands);
     }
-    let mut seen = vec![false; floor.len()];
-    for &cell in starts {
-        if !floor.is_free(cell) || seen[cell] {
-            return Err(PartitionError::InvalidParameter {
-                name: "starts",
-                reason: format!("cell {cell} is not a free cell or holds two robots"),
-            });
+    Ok(Dispersion { cells: lockstep.cells(floor), positions: lockstep.positions, steps: lockstep.steps })
+}
+
+/// The world's side of a dispersion, one step at a time: where the bodies are, how fast each
+/// moved in the last step (its odometry), and the stopping rule. [`disperse`] drives it with
+/// every robot's rule in one loop; a live world-server drives the same type with the velocities
+/// its robot nodes command, so both hosts move the bodies by the same arithmetic in the same
+/// order and a seed gives the same cells on both.
+///
+/// The stopping rule is the fleet's, so the world applies it (a robot alone cannot know that
+/// the others have come to rest): the dispersion is over once every live robot has been slower
+/// than `stop_speed_m_s` for `stop_steps` consecutive steps, or after `max_steps`.
+#[derive(Debug, Clone)]
+pub struct Lockstep {
+    params: DispersionParams,
+    positions: Vec<Position>,
+    velocities: Vec<Displacement>,
+    /// Robots taken off the floor (their process died); they are neither sensed nor moved.
+    removed: Vec<bool>,
+    calm_steps: usize,
+    steps: usize,
+}
+
+impl Lockstep {
+    /// Bodies at the centres of `starts`, in rank order, at rest.
+    ///
+    /// Errors: invalid parameters, no robots, or a start that is not a free cell or holds two
+    /// robots.
+    pub fn new(floor: &Floor, starts: &[CellIndex], params: &DispersionParams) -> Result<Lockstep, PartitionError> {
+        params.validate()?;
+        if starts.is_empty() {
+            return Err(PartitionError::ZeroRobots);
         }
-        seen[cell] = true;
+        let mut seen = vec![false; floor.len()];
+        for &cell in starts {
+            if !floor.is_free(cell) || seen[cell] {
+                return Err(PartitionError::InvalidParameter {
+                    name: "starts",
+                    reason: format!("cell {cell} is not a free cell or holds two robots"),
+                });
+            }
+            seen[cell] = true;
+        }
+        Ok(Lockstep {
+            params: params.clone(),
+            positions: starts.iter().map(|&c| cell_centre(floor, c)).collect(),
+            velocities: vec![Displacement::zeros(); starts.len()],
+            removed: vec![false; starts.len()],
+            calm_steps: 0,
+            steps: 0,
+        })
     }
-    let mut positions: Vec<Position> = starts.iter().map(|&c| cell_centre(floor, c)).collect();
-    let mut velocities = vec![Displacement::zeros(); starts.len()];
-    let mut calm_steps = 0;
-    let mut steps = 0;
-    while steps < params.max_steps && calm_steps < params.stop_steps {
-        let sensings: Vec<Sensing> = (0..positions.len()).map(|me| sense(floor, &positions, me, params)).collect();
-        for (rank, sensing) in sensings.iter().enumerate() {
-            let commanded = dispersion_step(rank, velocities[rank], sensing, params);
-            let reached = clip_move(floor, positions[rank], positions[rank] + commanded * params.dt_s);
-            velocities[rank] = (reached - positions[rank]) / params.dt_s;
-            positions[rank] = reached;
+
+    /// Whether the stopping rule holds.
+    pub fn is_over(&self) -> bool {
+        self.steps >= self.params.max_steps || self.calm_steps >= self.params.stop_steps
+    }
+
+    /// Steps taken so far.
+    pub fn steps(&self) -> usize {
+        self.steps
+    }
+
+    /// The robots still on the floor, by rank.
+    pub fn present(&self) -> impl Iterator<Item = usize> + '_ {
+        (0..self.positions.len()).filter(|&r| !self.removed[r])
+    }
+
+    /// What robot `rank` senses now: the walls, and the other robots on the floor.
+    pub fn sensing(&self, floor: &Floor, rank: usize) -> Sensing {
+        let mut sensing = sense(floor, &self.positions, rank, &self.params);
+        sensing.peers.retain(|peer| !self.removed[peer.rank]);
+        sensing
+    }
+
+    /// How fast robot `rank` moved in the last step (zero before the first).
+    pub fn velocity(&self, rank: usize) -> Displacement {
+        self.velocities[rank]
+    }
+
+    /// Robot `rank`'s position.
+    pub fn position(&self, rank: usize) -> Position {
+        self.positions[rank]
+    }
+
+    /// Takes robot `rank` off the floor (out of range: ignored).
+    pub fn remove(&mut self, rank: usize) {
+        if let Some(slot) = self.removed.get_mut(rank) {
+            *slot = true;
         }
-        steps += 1;
-        if velocities.iter().all(|v| v.norm() < params.stop_speed_m_s) {
-            calm_steps += 1;
+    }
+
+    /// One step: every robot on the floor moves by its commanded velocity (`commanded[rank]`,
+    /// sensed from where the fleet stood before this step) times dt, clipped at walls, in rank
+    /// order; its velocity becomes what it actually moved over dt. Removed robots' entries are
+    /// ignored, as are ranks past the end of `commanded` (they stand still).
+    pub fn apply(&mut self, floor: &Floor, commanded: &[Displacement]) {
+        let dt = self.params.dt_s;
+        for rank in 0..self.positions.len() {
+            if self.removed[rank] {
+                continue;
+            }
+            let velocity = commanded.get(rank).copied().unwrap_or_else(Displacement::zeros);
+            let from = self.positions[rank];
+            let reached = clip_move(floor, from, from + velocity * dt);
+            self.velocities[rank] = (reached - from) / dt;
+            self.positions[rank] = reached;
+        }
+        self.steps += 1;
+        let stop = self.params.stop_speed_m_s;
+        if self.present().all(|r| self.velocities[r].norm() < stop) {
+            self.calm_steps += 1;
         } else {
-            calm_steps = 0;
+            self.calm_steps = 0;
         }
     }
-    let cells = distinct_cells(floor, &positions);
-    Ok(Dispersion { positions, cells, steps })
+
+    /// The distinct cells the robots end in (rank order; removed robots included, so ranks
+    /// keep their places): see [`Dispersion::cells`].
+    pub fn cells(&self, floor: &Floor) -> Vec<CellIndex> {
+        distinct_cells(floor, &self.positions)
+    }
 }
 
 /// Each position's cell, made distinct by rank: see [`Dispersion::cells`].

@@ -25,6 +25,7 @@ pub mod kh;
 pub mod mbcp;
 pub mod pipeline;
 pub mod regions;
+pub mod robot;
 pub mod score;
 pub mod segment;
 pub mod topology;

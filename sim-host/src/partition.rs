@@ -1,0 +1,158 @@
+//! The partition mission's robots (thesis 6.6, steps 1-4) on the virtual environment: one
+//! [`PartitionRobot`] per robot, each driven through [`coord::host::Driver`] as robot-node drives
+//! it live, and the [`PartitionWorld`] the world-server serves, called in-process.
+//!
+//! Delivery keeps what the transports promise and nothing more: messages from one sender to one
+//! receiver arrive in order; between channels the order is first-sent-first-delivered, or, with
+//! a delivery seed, drawn at random, which is how the tests show that the robots' result does not
+//! depend on timing. World time is not simulated (the world's reply delays only pace a live run
+//! and change no decision).
+//!
+//! The simulated pipeline (`coord::partition::pipeline`) computes steps 1-4 with the fleet-wide
+//! functions `disperse` and `kh`; this fleet must come to exactly their result, which
+//! `sim-host/tests/partition_robots.rs` checks on several floors and team sizes.
+
+use std::collections::{BTreeMap, VecDeque};
+
+use coord::coverage::Rank;
+use coord::host::{Driver, Effect, Input, NodeId};
+use coord::partition::dispersion::DispersionParams;
+use coord::partition::robot::{PartitionEvent, PartitionFamily, PartitionRobot, PartitionSetup};
+use coord::partition::{CellIndex, Floor, PartitionError};
+use coord::time::Millis;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use world::partition::{PartitionWorld, PartitionWorldError};
+
+/// What the robots came to in steps 1-4.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RobotStages {
+    /// Where each robot came to rest after step 1 (its Voronoi generator), by rank.
+    pub placed: Vec<CellIndex>,
+    /// Each cell's owner, `rank + 1` (0: nobody's).
+    pub territory: Vec<u32>,
+    /// Cell sides each robot walked in steps 3-4, by rank.
+    pub walked_cells: Vec<usize>,
+    /// Dispersion steps.
+    pub dispersion_steps: usize,
+    /// Auctions that placed a portion (sold, or kept by the no-progress rule).
+    pub auctions: usize,
+}
+
+/// Why the in-process fleet could not finish.
+#[derive(Debug, thiserror::Error)]
+pub enum RobotStagesError {
+    /// A robot or the world refused its setup.
+    #[error(transparent)]
+    Partition(#[from] PartitionError),
+    /// The world refused a command.
+    #[error(transparent)]
+    World(#[from] PartitionWorldError),
+    /// Nothing is left to deliver and some robot has not finished.
+    #[error("the robots stopped before finishing: ranks {0:?} never finished")]
+    Stalled(Vec<usize>),
+    /// More deliveries than any run of this size needs.
+    #[error("more than {0} deliveries: the robots do not converge")]
+    Runaway(u64),
+}
+
+/// Where a delivery comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+enum Source {
+    World,
+    Robot(usize),
+}
+
+/// Runs steps 1-4 with robots starting at `starts` (rank order) on `floor`: with dispersion
+/// (`Some(params)`, the thesis's method) or from the starts (`None`, KH). `delivery_seed`:
+/// between channels, deliver in a seeded random order instead of first-sent-first.
+pub fn robot_stages(
+    floor: &Floor,
+    starts: &[CellIndex],
+    dispersion: Option<&DispersionParams>,
+    delivery_seed: Option<u64>,
+) -> Result<RobotStages, RobotStagesError> {
+    let team = starts.len();
+    let mut world = PartitionWorld::new(floor.clone(), starts, dispersion)?;
+    let params = dispersion.cloned().unwrap_or_default();
+    let mut drivers = (0..team)
+        .map(|rank| {
+            let setup = PartitionSetup { rank, team, height: floor.height(), width: floor.width(), dispersion: params.clone() };
+            PartitionRobot::new(setup).map(Driver::<PartitionFamily, PartitionRobot>::new)
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    // Channels (source, receiver) with their deliveries, each stamped with a global sequence.
+    let mut channels: BTreeMap<(Source, usize), VecDeque<(u64, Input<PartitionFamily>)>> = BTreeMap::new();
+    let mut sequence = 0u64;
+    let mut post = |channels: &mut BTreeMap<(Source, usize), VecDeque<(u64, Input<PartitionFamily>)>>, from: Source, to: usize, input| {
+        sequence += 1;
+        channels.entry((from, to)).or_default().push_back((sequence, input));
+    };
+    let mut rng = delivery_seed.map(ChaCha8Rng::seed_from_u64);
+    let mut finished: Vec<Option<(Vec<CellIndex>, u64, u32)>> = vec![None; team];
+    let mut auctions = 0usize;
+    for driver in &mut drivers {
+        driver.handle(Millis(0), Input::Start(()));
+    }
+    for reply in world.begin() {
+        post(&mut channels, Source::World, reply.rank, Input::Observation(reply.observation));
+    }
+    let limit = 1_000_000 + 10_000 * (team as u64) * (params.max_steps as u64 + floor.len() as u64 / 16);
+    let mut deliveries = 0u64;
+    loop {
+        // Carry out every effect before the next delivery.
+        for rank in 0..team {
+            while let Some(effect) = drivers[rank].poll_effect() {
+                match effect {
+                    Effect::Send { to: NodeId::Robot(Rank(to)), message } => post(
+                        &mut channels,
+                        Source::Robot(rank),
+                        usize::from(to),
+                        Input::Message { from: NodeId::Robot(Rank(rank as u16)), message },
+                    ),
+                    Effect::Send { to: NodeId::Central, .. } | Effect::Trapped => {}
+                    Effect::Command(command) => {
+                        for reply in world.command(rank, command)? {
+                            post(&mut channels, Source::World, reply.rank, Input::Observation(reply.observation));
+                        }
+                    }
+                    Effect::Event(PartitionEvent::AuctionHeld { winner: Some(_), .. }) => auctions += 1,
+                    Effect::Event(PartitionEvent::Finished { territory, walked_cells, kept_unsold }) => {
+                        finished[rank] = Some((territory.cells().collect(), walked_cells, kept_unsold));
+                    }
+                    Effect::Event(_) => {}
+                }
+            }
+        }
+        let heads: Vec<(Source, usize)> = channels.iter().filter(|(_, q)| !q.is_empty()).map(|(k, _)| *k).collect();
+        let Some(&first) = heads.first() else { break };
+        let chosen = match rng.as_mut() {
+            Some(rng) => heads[rng.random_range(0..heads.len())],
+            None => *heads.iter().min_by_key(|k| channels[*k].front().map_or(u64::MAX, |(s, _)| *s)).unwrap_or(&first),
+        };
+        let Some((_, input)) = channels.get_mut(&chosen).and_then(VecDeque::pop_front) else { continue };
+        deliveries += 1;
+        if deliveries > limit {
+            return Err(RobotStagesError::Runaway(limit));
+        }
+        drivers[chosen.1].handle(Millis(0), input);
+    }
+    let unfinished: Vec<usize> = (0..team).filter(|&r| finished[r].is_none()).collect();
+    if !unfinished.is_empty() {
+        return Err(RobotStagesError::Stalled(unfinished));
+    }
+    let mut territory = vec![0u32; floor.len()];
+    let mut walked_cells = vec![0usize; team];
+    for (rank, done) in finished.into_iter().enumerate() {
+        let Some((cells, walked, kept)) = done else { continue };
+        for cell in cells {
+            if let Some(slot) = territory.get_mut(cell) {
+                *slot = rank as u32 + 1;
+            }
+        }
+        walked_cells[rank] = walked as usize;
+        auctions += kept as usize;
+    }
+    let placed = world.placed_cells().to_vec();
+    Ok(RobotStages { placed, territory, walked_cells, dispersion_steps: world.dispersion_steps(), auctions })
+}
