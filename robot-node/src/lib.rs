@@ -47,6 +47,7 @@
 //! the same virtual instant.
 
 mod formation;
+mod partition;
 
 use std::time::Duration;
 
@@ -112,6 +113,7 @@ async fn host(me: Peer, transport: &fleet_process::TransportArgs) -> anyhow::Res
 enum Begin {
     Coverage(Box<Start>),
     Formation(Box<wire::messages::orchestrator_to_robot::FormationStart>),
+    Partition(Box<wire::messages::orchestrator_to_robot::PartitionStart>),
 }
 
 struct NodeHost {
@@ -163,12 +165,17 @@ impl NodeHost {
             tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).context("installing the SIGTERM handler")?;
         let mut early = EarlyInputs::default();
         let mut early_formation = formation::Early::default();
-        let start = match self.await_start(&mut terminate, &mut early, &mut early_formation).await? {
+        let mut early_partition = partition::Early::default();
+        let start = match self.await_start(&mut terminate, &mut early, &mut early_formation, &mut early_partition).await? {
             None => return Ok(()),
             Some(Begin::Coverage(start)) => *start,
             Some(Begin::Formation(start)) => {
                 let NodeHost { mailbox, me, .. } = self;
                 return formation::FormationHost::new(mailbox, me, *start)?.serve(early_formation, &mut terminate).await;
+            }
+            Some(Begin::Partition(start)) => {
+                let NodeHost { mailbox, me, .. } = self;
+                return partition::PartitionHost::new(mailbox, me, &start)?.serve(early_partition, &mut terminate).await;
             }
         };
         tracing::info!(team = start.team.len(), algorithm = %start.algorithm, "mission started");
@@ -240,6 +247,7 @@ impl NodeHost {
         terminate: &mut tokio::signal::unix::Signal,
         early: &mut EarlyInputs<(Peer, CoverageMessage)>,
         early_formation: &mut formation::Early,
+        early_partition: &mut partition::Early,
     ) -> anyhow::Result<Option<Begin>> {
         let ready = Message::RobotToOrchestrator(robot_to_orchestrator::Message::Ready { node: self.me, pid: std::process::id() });
         let mut ticker = tokio::time::interval(Duration::from_millis(500));
@@ -265,6 +273,12 @@ impl NodeHost {
                         }
                         (_, Message::OrchestratorToRobot(orchestrator_to_robot::Message::StartFormation(start))) => {
                             return Ok(Some(Begin::Formation(start)));
+                        }
+                        (_, Message::OrchestratorToRobot(orchestrator_to_robot::Message::StartPartition(start))) => {
+                            return Ok(Some(Begin::Partition(start)));
+                        }
+                        (_, Message::Partition(message)) => {
+                            early_partition.inputs.keep((envelope.from, message));
                         }
                         (_, Message::WorldToRobot(world_to_robot::Message::Csc { robots, .. })) => {
                             early_formation.csc = Some(robots);

@@ -17,27 +17,13 @@ use std::collections::{BTreeMap, VecDeque};
 use coord::coverage::Rank;
 use coord::host::{Driver, Effect, Input, NodeId};
 use coord::partition::dispersion::DispersionParams;
-use coord::partition::robot::{PartitionEvent, PartitionFamily, PartitionRobot, PartitionSetup};
+use coord::partition::pipeline::RobotStages;
+use coord::partition::robot::{PartitionFamily, PartitionRobot, PartitionSetup, RobotReports};
 use coord::partition::{CellIndex, Floor, PartitionError};
 use coord::time::Millis;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use world::partition::{PartitionWorld, PartitionWorldError};
-
-/// What the robots came to in steps 1-4.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct RobotStages {
-    /// Where each robot came to rest after step 1 (its Voronoi generator), by rank.
-    pub placed: Vec<CellIndex>,
-    /// Each cell's owner, `rank + 1` (0: nobody's).
-    pub territory: Vec<u32>,
-    /// Cell sides each robot walked in steps 3-4, by rank.
-    pub walked_cells: Vec<usize>,
-    /// Dispersion steps.
-    pub dispersion_steps: usize,
-    /// Auctions that placed a portion (sold, or kept by the no-progress rule).
-    pub auctions: usize,
-}
 
 /// Why the in-process fleet could not finish.
 #[derive(Debug, thiserror::Error)]
@@ -55,6 +41,9 @@ pub enum RobotStagesError {
     #[error("more than {0} deliveries: the robots do not converge")]
     Runaway(u64),
 }
+
+/// Deliveries waiting on each channel (sender, receiver), each stamped with a global sequence.
+type Channels = BTreeMap<(Source, usize), VecDeque<(u64, Input<PartitionFamily>)>>;
 
 /// Where a delivery comes from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
@@ -81,16 +70,14 @@ pub fn robot_stages(
             PartitionRobot::new(setup).map(Driver::<PartitionFamily, PartitionRobot>::new)
         })
         .collect::<Result<Vec<_>, _>>()?;
-    // Channels (source, receiver) with their deliveries, each stamped with a global sequence.
-    let mut channels: BTreeMap<(Source, usize), VecDeque<(u64, Input<PartitionFamily>)>> = BTreeMap::new();
+    let mut channels: Channels = BTreeMap::new();
     let mut sequence = 0u64;
-    let mut post = |channels: &mut BTreeMap<(Source, usize), VecDeque<(u64, Input<PartitionFamily>)>>, from: Source, to: usize, input| {
+    let mut post = |channels: &mut Channels, from: Source, to: usize, input| {
         sequence += 1;
         channels.entry((from, to)).or_default().push_back((sequence, input));
     };
     let mut rng = delivery_seed.map(ChaCha8Rng::seed_from_u64);
-    let mut finished: Vec<Option<(Vec<CellIndex>, u64, u32)>> = vec![None; team];
-    let mut auctions = 0usize;
+    let mut reports = RobotReports::new(team);
     for driver in &mut drivers {
         driver.handle(Millis(0), Input::Start(()));
     }
@@ -101,8 +88,8 @@ pub fn robot_stages(
     let mut deliveries = 0u64;
     loop {
         // Carry out every effect before the next delivery.
-        for rank in 0..team {
-            while let Some(effect) = drivers[rank].poll_effect() {
+        for (rank, driver) in drivers.iter_mut().enumerate() {
+            while let Some(effect) = driver.poll_effect() {
                 match effect {
                     Effect::Send { to: NodeId::Robot(Rank(to)), message } => post(
                         &mut channels,
@@ -116,11 +103,7 @@ pub fn robot_stages(
                             post(&mut channels, Source::World, reply.rank, Input::Observation(reply.observation));
                         }
                     }
-                    Effect::Event(PartitionEvent::AuctionHeld { winner: Some(_), .. }) => auctions += 1,
-                    Effect::Event(PartitionEvent::Finished { territory, walked_cells, kept_unsold }) => {
-                        finished[rank] = Some((territory.cells().collect(), walked_cells, kept_unsold));
-                    }
-                    Effect::Event(_) => {}
+                    Effect::Event(event) => reports.record(rank, &event),
                 }
             }
         }
@@ -137,22 +120,5 @@ pub fn robot_stages(
         }
         drivers[chosen.1].handle(Millis(0), input);
     }
-    let unfinished: Vec<usize> = (0..team).filter(|&r| finished[r].is_none()).collect();
-    if !unfinished.is_empty() {
-        return Err(RobotStagesError::Stalled(unfinished));
-    }
-    let mut territory = vec![0u32; floor.len()];
-    let mut walked_cells = vec![0usize; team];
-    for (rank, done) in finished.into_iter().enumerate() {
-        let Some((cells, walked, kept)) = done else { continue };
-        for cell in cells {
-            if let Some(slot) = territory.get_mut(cell) {
-                *slot = rank as u32 + 1;
-            }
-        }
-        walked_cells[rank] = walked as usize;
-        auctions += kept as usize;
-    }
-    let placed = world.placed_cells().to_vec();
-    Ok(RobotStages { placed, territory, walked_cells, dispersion_steps: world.dispersion_steps(), auctions })
+    reports.stages(floor.len()).ok_or_else(|| RobotStagesError::Stalled(reports.unfinished()))
 }

@@ -3,6 +3,9 @@
 //! same cells after dispersion, the same territories, the same walks; and the result does not
 //! depend on the order in which messages from different senders arrive.
 
+// Test code: a panic is how a test fails.
+#![allow(clippy::unwrap_used)]
+
 use coord::partition::dispersion::{compact_start, disperse, DispersionParams};
 use coord::partition::kh::kh;
 use coord::partition::{CellIndex, Floor};

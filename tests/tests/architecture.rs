@@ -173,11 +173,22 @@ fn hosts_do_not_look_inside_algorithms() {
     let hosts = [
         "robot-node/src/lib.rs",
         "robot-node/src/formation.rs",
+        "robot-node/src/partition.rs",
         "sim-host/src/lib.rs",
         "sim-host/src/formation.rs",
+        "sim-host/src/partition.rs",
         "world-server/src/server.rs",
+        "world-server/src/partition_server.rs",
     ];
-    let forbidden = ["FastEvent", "FastMessage", "PhilosopherMessage", "FormationMessage::"];
+    let forbidden = [
+        "FastEvent",
+        "FastMessage",
+        "PhilosopherMessage",
+        "FormationMessage::",
+        "PartitionMessage::",
+        "PartitionEvent::",
+        "PartitionObservation::",
+    ];
     let mut read = 0;
     for host in hosts {
         let text = std::fs::read_to_string(root.join(host)).unwrap_or_else(|e| panic!("reading {host}: {e}"));

@@ -1,5 +1,5 @@
-//! `orchestrator simulate --mission partition` end to end (thesis chapter 6): the shipped floor
-//! plans through the orchestrator binary, checked from what a user gets, `parts.png`,
+//! `orchestrator simulate|run --mission partition` end to end (thesis chapter 6): the shipped
+//! floor plans through the orchestrator binary, simulated and by a live fleet, checked from what a user gets, `parts.png`,
 //! `regions.png` and `metrics.json`; and bad input, which must exit with code 2 and name the
 //! problem without a panic.
 //!
@@ -345,15 +345,67 @@ fn bad_partition_input_exits_2_and_names_the_problem() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// The live fleet (a world-server and one robot-node per robot) gives the same partition as the
+/// simulated pipeline for the same seed, over both transports: byte-identical `parts.png` and
+/// `regions.png`, the same walks, auctions and dispersion steps; and it leaves no process behind.
 #[test]
-fn a_live_partition_is_refused() {
+fn a_live_partition_equals_the_simulated_one_on_both_transports() {
+    let _fleet = fleet_lock();
+    let plan = downsampled_plan("office");
+    for algorithm in ["mbcp", "kh"] {
+        let (simulated, expected) = partition(&plan, algorithm, 4, 5, &[]);
+        for transport in ["iceoryx2", "tcp"] {
+            let out = fresh_out(&format!("live-{algorithm}-{transport}"));
+            let args = [
+                "run",
+                plan.config.to_str().unwrap(),
+                "--algorithm",
+                algorithm,
+                "--map",
+                plan.yaml.to_str().unwrap(),
+                "--robots",
+                "4",
+                "--seed",
+                "5",
+                "--transport",
+                transport,
+                "--speedup",
+                "5000",
+                "--out",
+                out.to_str().unwrap(),
+                "--json",
+            ];
+            let output = orchestrator(&args, LIMIT);
+            assert!(output.status.success(), "{args:?} failed:\n{}", String::from_utf8_lossy(&output.stderr));
+            let live = metrics_of(&output);
+            assert_eq!(live["host"], "live");
+            for image in ["parts.png", "regions.png"] {
+                let (a, b) = (std::fs::read(simulated.join(image)).unwrap(), std::fs::read(out.join(image)).unwrap());
+                assert!(a == b, "{algorithm} over {transport}: {image} differs from the simulated run's");
+            }
+            for key in ["walked_cells", "auctions", "dispersion_steps"] {
+                assert_eq!(live["method"][key], expected["method"][key], "{algorithm} over {transport}: {key}");
+            }
+            assert_eq!(live["parts"], expected["parts"], "{algorithm} over {transport}");
+            assert!(live["stage_ms"].as_array().unwrap().iter().any(|s| s["stage"] == "robots"));
+            check_run(&plan, &out, &live, 4, &[]);
+            assert_fleet_gone(&out);
+            let _ = std::fs::remove_dir_all(&out);
+        }
+        let _ = std::fs::remove_dir_all(&simulated);
+    }
+    let _ = std::fs::remove_dir_all(plan.yaml.parent().unwrap());
+}
+
+#[test]
+fn what_a_live_partition_cannot_do_yet_is_refused_before_anything_starts() {
     let out = fresh_out("partition-live");
-    fails_with(&["run", "--mission", "partition", "--out", out.to_str().unwrap()], "no live host");
-    let config = fresh_out("partition-live-config");
-    std::fs::create_dir_all(&config).unwrap();
-    let path = config.join("partition.toml");
-    std::fs::write(&path, "mission = \"partition\"\nrobots = 3\n").unwrap();
-    fails_with(&["run", path.to_str().unwrap(), "--out", out.to_str().unwrap()], "no live host");
-    assert!(!out.exists(), "a refused live run wrote {}", out.display());
-    let _ = std::fs::remove_dir_all(&config);
+    let out_text = out.to_str().unwrap();
+    fails_with(
+        &["run", "--mission", "partition", "--robots", "3", "--kill", "1@walls", "--out", out_text],
+        "not supported by a live partition",
+    );
+    fails_with(&["run", "--mission", "partition", "--algorithm", "darp", "--out", out_text], "darp has no robot behaviour");
+    assert!(!out.join("fleet.json").exists(), "a refused live run started a fleet in {}", out.display());
+    let _ = std::fs::remove_dir_all(&out);
 }

@@ -19,12 +19,14 @@ use coord::coverage::{Rank, SenseReading};
 use coord::formation::node::{FormationAlgorithm, FormationEvent, FormationMessage, TickActivation};
 use coord::formation::philosophers::PhilosopherMessage;
 use coord::grid::{Cell, GridSize};
+use coord::partition::dispersion::{DispersionParams, Displacement, SENSOR_COUNT};
+use coord::partition::robot::{sensing_from_parts, CellRuns, PartitionCommand, PartitionEvent, PartitionMessage, PartitionObservation};
 use proptest::collection::vec;
 use proptest::option;
 use proptest::prelude::*;
 use wire::frame::{check_header, MAGIC, MAX_FRAME_BYTES};
 use wire::messages::{
-    formation_peers, orchestrator_to_robot, orchestrator_to_world, robot_to_orchestrator, robot_to_robot, robot_to_world,
+    formation_peers, orchestrator_to_robot, orchestrator_to_world, partition, robot_to_orchestrator, robot_to_robot, robot_to_world,
     world_to_orchestrator, world_to_robot,
 };
 use wire::{decode, encode, Endpoint, Envelope, FrameError, Message, PROTOCOL_VERSION};
@@ -308,6 +310,11 @@ fn robot_to_orchestrator_message() -> impl Strategy<Value = robot_to_orchestrato
             peer,
             wall_us
         }),
+        (rank(), partition_event(), any::<u64>()).prop_map(|(robot, event, wall_us)| robot_to_orchestrator::Message::Partition {
+            robot,
+            event,
+            wall_us
+        }),
     ]
 }
 
@@ -355,6 +362,14 @@ fn orchestrator_to_robot_message() -> impl Strategy<Value = orchestrator_to_robo
                 }))
             }
         ),
+        (1u16..8, 1u32..100, 1u32..100).prop_map(|(team, height, width)| {
+            orchestrator_to_robot::Message::StartPartition(Box::new(orchestrator_to_robot::PartitionStart {
+                team,
+                height,
+                width,
+                dispersion: DispersionParams::default(),
+            }))
+        }),
     ]
 }
 
@@ -363,6 +378,7 @@ fn orchestrator_to_world_message() -> impl Strategy<Value = orchestrator_to_worl
         rank().prop_map(|rank| orchestrator_to_world::Message::Killed { rank }),
         Just(orchestrator_to_world::Message::Stop),
         Just(orchestrator_to_world::Message::StartFormation),
+        Just(orchestrator_to_world::Message::StartPartition),
     ]
 }
 
@@ -383,6 +399,74 @@ fn world_to_orchestrator_message() -> impl Strategy<Value = world_to_orchestrato
     ]
 }
 
+fn cell_runs() -> impl Strategy<Value = CellRuns> {
+    vec((any::<u32>(), any::<u32>()), 0..6).prop_map(CellRuns)
+}
+
+fn displacement() -> impl Strategy<Value = Displacement> {
+    (-10.0f64..10.0, -10.0f64..10.0).prop_map(|(x, y)| Displacement::new(x, y))
+}
+
+fn partition_peer_message() -> impl Strategy<Value = PartitionMessage> {
+    prop_oneof![
+        any::<u32>().prop_map(|cell| PartitionMessage::Generator { cell }),
+        (any::<u32>(), cell_runs(), any::<u32>()).prop_map(|(auction, portion, awards_to_you)| PartitionMessage::Call {
+            auction,
+            portion,
+            awards_to_you
+        }),
+        (any::<u32>(), option::of(any::<u64>())).prop_map(|(auction, held)| PartitionMessage::Bid { auction, held }),
+        (any::<u32>(), cell_runs()).prop_map(|(auction, portion)| PartitionMessage::Award { auction, portion }),
+        (any::<u32>(), any::<bool>(), any::<bool>(), vec(any::<u32>(), 0..8))
+            .prop_map(|(round, sold, pending, awards)| PartitionMessage::Gavel { round, sold, pending, awards }),
+        (any::<bool>(), any::<u32>()).prop_map(|(keep_unsold, awards_to_you)| PartitionMessage::Finish { keep_unsold, awards_to_you }),
+    ]
+}
+
+fn partition_observation() -> impl Strategy<Value = PartitionObservation> {
+    prop_oneof![
+        (any::<u32>(), vec(option::of(0.0f64..3.0), SENSOR_COUNT), vec((any::<u16>(), -3.0f64..3.0, -3.0f64..3.0), 0..4), displacement())
+            .prop_map(|(step, ranges, peers, velocity)| {
+                let ranges: [Option<f64>; SENSOR_COUNT] = std::array::from_fn(|k| ranges[k]);
+                let peers: Vec<(u16, [f64; 2])> = peers.into_iter().map(|(r, x, y)| (r, [x, y])).collect();
+                PartitionObservation::Sensed { step, sensing: sensing_from_parts(ranges, &peers), velocity }
+            }),
+        (any::<u32>(), any::<u32>()).prop_map(|(cell, steps)| PartitionObservation::Placed { cell, steps }),
+        (cell_runs(), vec(cell_runs(), 0..4)).prop_map(|(territory, portions)| PartitionObservation::Discovered { territory, portions }),
+        any::<u64>().prop_map(|cells| PartitionObservation::Walked { cells }),
+    ]
+}
+
+fn partition_command() -> impl Strategy<Value = PartitionCommand> {
+    prop_oneof![
+        (any::<u32>(), displacement()).prop_map(|(step, velocity)| PartitionCommand::Velocity { step, velocity }),
+        vec(any::<u32>(), 0..8).prop_map(|generators| PartitionCommand::Discover { generators }),
+        cell_runs().prop_map(|added| PartitionCommand::Walk { added }),
+    ]
+}
+
+fn partition_event() -> impl Strategy<Value = PartitionEvent> {
+    prop_oneof![
+        (any::<u32>(), any::<u32>()).prop_map(|(cell, steps)| PartitionEvent::Placed { cell, steps }),
+        (any::<usize>(), any::<usize>()).prop_map(|(territory_cells, portions)| PartitionEvent::Discovered { territory_cells, portions }),
+        (any::<u32>(), any::<usize>(), vec((any::<u16>(), any::<u64>()), 0..4), option::of(any::<u16>()))
+            .prop_map(|(round, portion_cells, bids, winner)| PartitionEvent::AuctionHeld { round, portion_cells, bids, winner }),
+        (cell_runs(), any::<u64>(), any::<u32>()).prop_map(|(territory, walked_cells, kept_unsold)| PartitionEvent::Finished {
+            territory,
+            walked_cells,
+            kept_unsold
+        }),
+    ]
+}
+
+fn partition_message() -> impl Strategy<Value = partition::Message> {
+    prop_oneof![
+        partition_peer_message().prop_map(partition::Message::Peer),
+        (rank(), partition_command()).prop_map(|(rank, command)| partition::Message::ToWorld { rank, command }),
+        partition_observation().prop_map(partition::Message::FromWorld),
+    ]
+}
+
 fn message() -> BoxedStrategy<Message> {
     prop_oneof![
         robot_to_robot_message().prop_map(Message::RobotToRobot),
@@ -393,6 +477,7 @@ fn message() -> BoxedStrategy<Message> {
         orchestrator_to_robot_message().prop_map(Message::OrchestratorToRobot),
         orchestrator_to_world_message().prop_map(Message::OrchestratorToWorld),
         world_to_orchestrator_message().prop_map(Message::WorldToOrchestrator),
+        partition_message().prop_map(Message::Partition),
     ]
     .boxed()
 }
@@ -409,6 +494,25 @@ fn every_variant_has_a_strategy(from: Endpoint, message: &Message) {
         Endpoint::World | Endpoint::Orchestrator | Endpoint::Planner | Endpoint::Robot(_) => {}
     }
     match message {
+        Message::Partition(m) => match m {
+            partition::Message::Peer(
+                PartitionMessage::Generator { .. }
+                | PartitionMessage::Call { .. }
+                | PartitionMessage::Bid { .. }
+                | PartitionMessage::Award { .. }
+                | PartitionMessage::Gavel { .. }
+                | PartitionMessage::Finish { .. },
+            ) => {}
+            partition::Message::ToWorld { command, .. } => match command {
+                PartitionCommand::Velocity { .. } | PartitionCommand::Discover { .. } | PartitionCommand::Walk { .. } => {}
+            },
+            partition::Message::FromWorld(
+                PartitionObservation::Sensed { .. }
+                | PartitionObservation::Placed { .. }
+                | PartitionObservation::Discovered { .. }
+                | PartitionObservation::Walked { .. },
+            ) => {}
+        },
         Message::RobotToRobot(m) => match m {
             CoverageMessage::Fast(
                 FastMessage::Token(_)
@@ -440,6 +544,12 @@ fn every_variant_has_a_strategy(from: Endpoint, message: &Message) {
             | robot_to_orchestrator::Message::Pong { .. }
             | robot_to_orchestrator::Message::RoutesOpen { .. }
             | robot_to_orchestrator::Message::FormationPeerDead { .. } => {}
+            robot_to_orchestrator::Message::Partition { event, .. } => match event {
+                PartitionEvent::Placed { .. }
+                | PartitionEvent::Discovered { .. }
+                | PartitionEvent::AuctionHeld { .. }
+                | PartitionEvent::Finished { .. } => {}
+            },
             robot_to_orchestrator::Message::Formation { event, .. } => match event {
                 FormationEvent::ActivationStarted | FormationEvent::ActivationEnded { .. } | FormationEvent::TickSent { .. } => {}
             },
@@ -465,12 +575,14 @@ fn every_variant_has_a_strategy(from: Endpoint, message: &Message) {
             | orchestrator_to_robot::Message::Ping { .. }
             | orchestrator_to_robot::Message::OpenRoutes { .. }
             | orchestrator_to_robot::Message::PeerDown { .. }
-            | orchestrator_to_robot::Message::StartFormation(_) => {}
+            | orchestrator_to_robot::Message::StartFormation(_)
+            | orchestrator_to_robot::Message::StartPartition(_) => {}
         },
         Message::OrchestratorToWorld(m) => match m {
             orchestrator_to_world::Message::Killed { .. }
             | orchestrator_to_world::Message::Stop
-            | orchestrator_to_world::Message::StartFormation => {}
+            | orchestrator_to_world::Message::StartFormation
+            | orchestrator_to_world::Message::StartPartition => {}
         },
         Message::WorldToOrchestrator(m) => match m {
             world_to_orchestrator::Message::Ready { .. }

@@ -29,16 +29,20 @@ use world::world::{GroundTruth, World};
 #[command(name = "world-server", about = "Serves the grid world (physics, sensing, ground truth) to a fleet")]
 pub struct Args {
     /// Coverage: the map, in Moving AI `.map` format.
-    #[arg(long, required_unless_present = "floor")]
+    #[arg(long, required_unless_present_any = ["floor", "partition"])]
     pub map: Option<PathBuf>,
     /// Coverage: start cells in rank order, `ROW,COL;ROW,COL;...`.
-    #[arg(long, required_unless_present = "floor")]
+    #[arg(long, required_unless_present_any = ["floor", "partition"])]
     pub starts: Option<String>,
     /// Formation: serve the continuous floor instead, with robots at `X,Y;X,Y;...` (metres,
     /// in id order).
-    #[arg(long, conflicts_with_all = ["map", "starts"])]
+    #[arg(long, conflicts_with_all = ["map", "starts", "partition"])]
     pub floor: Option<String>,
-    /// Formation: world seconds per wall-clock second.
+    /// Partition: serve the partition world described by this JSON file
+    /// ([`crate::partition_server::WorldSetup`], written by the orchestrator).
+    #[arg(long, conflicts_with_all = ["map", "starts"])]
+    pub partition: Option<PathBuf>,
+    /// Formation and partition: world seconds per wall-clock second.
     #[arg(long, default_value_t = 20.0)]
     pub speedup: f64,
     /// Formation: a robot silent for this long (wall ms) is dead and its body leaves the floor.
@@ -85,6 +89,9 @@ pub fn truth_report(truth: GroundTruth) -> TruthReport {
 
 /// Runs the world-server until the orchestrator stops it.
 pub async fn run(args: Args) -> anyhow::Result<()> {
+    if let Some(setup) = &args.partition {
+        return crate::partition_server::run(setup, args.speedup, &args.transport).await;
+    }
     if let Some(floor) = &args.floor {
         return crate::floor_server::run(floor, args.speedup, Duration::from_millis(args.failure_timeout_ms), &args.transport).await;
     }

@@ -31,6 +31,9 @@ pub struct Reply {
     pub observation: PartitionObservation,
     /// World seconds until it is observed.
     pub after_s: f64,
+    /// The reply ends a motion that occupies the body (a walk): the body's next such motion
+    /// starts only after it, so a host that paces replies queues them per robot.
+    pub occupies_body: bool,
 }
 
 /// A command the world refuses: the robot-node and the world disagree, which no run of a
@@ -171,7 +174,7 @@ impl PartitionWorld {
                     territory: CellRuns::from_sorted(&discovery.territory),
                     portions: discovery.portions.iter().map(|p| CellRuns::from_sorted(p)).collect(),
                 };
-                Ok(vec![Reply { rank, observation, after_s: 0.0 }])
+                Ok(vec![Reply { rank, observation, after_s: 0.0, occupies_body: false }])
             }
             PartitionCommand::Walk { added } => {
                 let label = rank as u32 + 1;
@@ -188,7 +191,7 @@ impl PartitionWorld {
                 }
                 let cells = path.len().saturating_sub(1) as u64;
                 let after_s = cells as f64 * self.floor.cell_m() / self.walk_speed_m_s;
-                Ok(vec![Reply { rank, observation: PartitionObservation::Walked { cells }, after_s }])
+                Ok(vec![Reply { rank, observation: PartitionObservation::Walked { cells }, after_s, occupies_body: true }])
             }
         }
     }
@@ -223,6 +226,7 @@ impl PartitionWorld {
                     velocity: lockstep.velocity(rank),
                 },
                 after_s,
+                occupies_body: false,
             })
             .collect()
     }
@@ -233,9 +237,15 @@ impl PartitionWorld {
             self.standing = lockstep.cells(&self.floor);
         }
         self.placed_cells = self.standing.clone();
+        let steps = self.dispersion_steps() as u32;
         (0..self.present.len())
             .filter(|&r| self.present[r])
-            .map(|rank| Reply { rank, observation: PartitionObservation::Placed { cell: self.standing[rank] as u32 }, after_s: 0.0 })
+            .map(|rank| Reply {
+                rank,
+                observation: PartitionObservation::Placed { cell: self.standing[rank] as u32, steps },
+                after_s: 0.0,
+                occupies_body: false,
+            })
             .collect()
     }
 }

@@ -147,7 +147,7 @@ impl DispersionParams {
 }
 
 /// Another robot as one robot senses it.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Peer {
     /// The other robot's rank (its index in the fleet).
     pub rank: usize,
@@ -156,7 +156,7 @@ pub struct Peer {
 }
 
 /// What one robot senses at one instant.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Sensing {
     /// Sensor k's reading: the distance in metres along the ray at `k·30°` to the nearest
     /// blocked cell or the grid's edge; `None` when nothing is within range.

@@ -27,7 +27,7 @@ use serde::{Deserialize, Serialize};
 
 use super::darp::{darp, DarpParams};
 use super::dispersion::{compact_start, disperse, DispersionParams};
-use super::kh::{kh, Death, DeathStage};
+use super::kh::{kh, voronoi_cells, Death, DeathStage};
 use super::mbcp::{exact_partition, partition_ga, tree_partition, GaParams};
 
 use super::segment::{SegmentParams, SegmentStage, Segmenter};
@@ -221,6 +221,22 @@ pub struct PartitionOutcome {
     pub report: MethodReport,
 }
 
+/// What robots that ran steps 1-4 themselves (the partitioning robots of
+/// [`super::robot`], live or on the simulated host's in-process fleet) hand to the pipeline.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RobotStages {
+    /// Where each robot came to rest after step 1 (its Voronoi generator), by rank.
+    pub placed: Vec<CellIndex>,
+    /// Each cell's owner, `rank + 1` (0: nobody's).
+    pub territory: Vec<u32>,
+    /// Cell sides each robot walked in steps 3-4, by rank.
+    pub walked_cells: Vec<usize>,
+    /// Dispersion steps (0 without dispersion).
+    pub dispersion_steps: usize,
+    /// Auctions that placed a portion (sold, or kept by the no-progress rule).
+    pub auctions: usize,
+}
+
 /// The stage machine: see the module doc. Cloning it after some stages lets a benchmark time
 /// one stage on its own.
 #[derive(Debug, Clone)]
@@ -321,6 +337,54 @@ impl Pipeline {
     /// The partitioned component (the map with every other free cell blocked).
     pub fn floor(&self) -> &Floor {
         &self.floor
+    }
+
+    /// Where each robot starts (the compact start for mbcp, random cells for kh and darp).
+    pub fn start_cells(&self) -> &[CellIndex] {
+        &self.start_cells
+    }
+
+    /// Takes steps 1-4 from robots that ran them (a live fleet) instead of running them here:
+    /// the next stage is then the first after `territories`. The territories must cover every
+    /// free cell of the partitioned component and nothing else (the merged map of 6.6 is then
+    /// exactly the floor), with one placed cell per robot.
+    ///
+    /// Errors: a method without robot stages (darp), stages already run, robot deaths
+    /// configured (the robots' own death rule is not built), or territories that do not cover
+    /// the floor.
+    pub fn adopt_robot_stages(&mut self, stages: RobotStages) -> Result<(), PartitionError> {
+        if self.method == Method::Darp || self.next != 0 {
+            return Err(PartitionError::StageOrder("robot stages adopted by darp or after a stage ran"));
+        }
+        if !self.params.deaths.is_empty() {
+            return Err(PartitionError::InvalidParameter {
+                name: "kill",
+                reason: "robots that run steps 1-4 themselves have no death rule yet".into(),
+            });
+        }
+        let covered = stages.territory.len() == self.floor.len()
+            && (0..self.floor.len()).all(|c| (stages.territory[c] > 0) == self.floor.is_free(c))
+            && stages.territory.iter().all(|&label| label as usize <= self.robots);
+        if !covered || stages.placed.len() != self.robots || stages.walked_cells.len() != self.robots {
+            return Err(PartitionError::InvalidParameter {
+                name: "territories",
+                reason: "the robots' territories do not cover exactly the free cells of the floor, one label per robot".into(),
+            });
+        }
+        self.robot_cells = stages.placed;
+        self.report.auctions = Some(stages.auctions);
+        self.report.walked_cells = Some(stages.walked_cells);
+        if self.method == Method::Mbcp {
+            self.report.dispersion_steps = Some(stages.dispersion_steps);
+        }
+        if self.method == Method::Kh {
+            let voronoi = voronoi_cells(&self.floor, &self.robot_cells);
+            self.regions = self.floor.components_by_key(&voronoi).0;
+            self.part_robot = (0..self.robots).collect();
+        }
+        self.owner = stages.territory;
+        self.next = self.method.stages().iter().position(|&s| s == Stage::Territories).map_or(0, |i| i + 1);
+        Ok(())
     }
 
     /// Runs the next stage and returns it, or `None` when every stage has run.

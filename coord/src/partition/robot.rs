@@ -51,6 +51,7 @@ use serde::{Deserialize, Serialize};
 
 use super::dispersion::{dispersion_step, DispersionParams, Displacement, Peer, Sensing, SENSOR_COUNT};
 use super::kh::{auction_winner, bid};
+use super::pipeline::RobotStages;
 use super::{CellIndex, Floor, PartitionError};
 use crate::coverage::Rank;
 use crate::host::node::{Family, HostedNode, Input, Milestone, NodeId, Output};
@@ -167,7 +168,7 @@ pub enum PartitionMessage {
 }
 
 /// What the world reports to a partitioning robot.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub enum PartitionObservation {
     /// Step 1: the sensors at the start of dispersion step `step` and the body's velocity over
     /// the last step.
@@ -183,6 +184,8 @@ pub enum PartitionObservation {
     Placed {
         /// The cell.
         cell: u32,
+        /// Dispersion steps the fleet took (0 without dispersion).
+        steps: u32,
     },
     /// Step 3: the robot's territory and the portions of its cell it cannot reach.
     Discovered {
@@ -199,7 +202,7 @@ pub enum PartitionObservation {
 }
 
 /// What a partitioning robot asks of its body.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub enum PartitionCommand {
     /// Step 1: move at `velocity` (m/s) during step `step`.
     Velocity {
@@ -222,12 +225,14 @@ pub enum PartitionCommand {
 
 /// A partitioning robot's trace event.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "kind", rename_all = "snake_case")]
+#[serde(rename_all = "snake_case")]
 pub enum PartitionEvent {
     /// Step 1 ended with the robot in `cell`.
     Placed {
         /// The cell.
         cell: u32,
+        /// Dispersion steps the fleet took.
+        steps: u32,
     },
     /// Step 3: the robot found its territory and its cell's other portions.
     Discovered {
@@ -393,12 +398,12 @@ impl PartitionRobot {
         self.outputs.push_back(Output::Command(PartitionCommand::Velocity { step, velocity }));
     }
 
-    fn on_placed(&mut self, cell: u32) {
+    fn on_placed(&mut self, cell: u32, steps: u32) {
         if self.placed {
             return;
         }
         self.placed = true;
-        self.outputs.push_back(Output::Event(PartitionEvent::Placed { cell }));
+        self.outputs.push_back(Output::Event(PartitionEvent::Placed { cell, steps }));
         let me = self.me();
         self.generators[me] = Some(cell);
         for to in self.others().collect::<Vec<_>>() {
@@ -668,7 +673,7 @@ impl HostedNode<PartitionFamily> for PartitionRobot {
             }
             Input::Message { .. } => {}
             Input::Observation(PartitionObservation::Sensed { step, sensing, velocity }) => self.on_sensed(step, &sensing, velocity),
-            Input::Observation(PartitionObservation::Placed { cell }) => self.on_placed(cell),
+            Input::Observation(PartitionObservation::Placed { cell, steps }) => self.on_placed(cell, steps),
             Input::Observation(PartitionObservation::Discovered { territory, portions }) => self.on_discovered(territory, portions),
             Input::Observation(PartitionObservation::Walked { cells }) => {
                 self.walks_outstanding = self.walks_outstanding.saturating_sub(1);
@@ -685,6 +690,66 @@ impl HostedNode<PartitionFamily> for PartitionRobot {
 
     fn poll_timeout(&self) -> Option<Millis> {
         None
+    }
+}
+
+/// What a supervisor (the orchestrator of a live fleet, the simulated host's in-process fleet)
+/// gathers from the robots' events: where each came to rest, its final territory and walks, and
+/// the auctions that placed a portion. Both hosts read the events through this one type.
+#[derive(Debug, Clone, Default)]
+pub struct RobotReports {
+    placed: Vec<Option<CellIndex>>,
+    finished: Vec<Option<(CellRuns, u64)>>,
+    auctions: usize,
+    dispersion_steps: usize,
+}
+
+impl RobotReports {
+    /// Reports of a team of `team` robots, none in yet.
+    pub fn new(team: usize) -> RobotReports {
+        RobotReports { placed: vec![None; team], finished: vec![None; team], auctions: 0, dispersion_steps: 0 }
+    }
+
+    /// Takes robot `rank`'s event (ranks outside the team are ignored).
+    pub fn record(&mut self, rank: usize, event: &PartitionEvent) {
+        if rank >= self.placed.len() {
+            return;
+        }
+        match event {
+            PartitionEvent::Placed { cell, steps } => {
+                self.placed[rank] = Some(*cell as CellIndex);
+                self.dispersion_steps = self.dispersion_steps.max(*steps as usize);
+            }
+            PartitionEvent::AuctionHeld { winner: Some(_), .. } => self.auctions += 1,
+            PartitionEvent::Finished { territory, walked_cells, kept_unsold } => {
+                self.finished[rank] = Some((territory.clone(), *walked_cells));
+                self.auctions += *kept_unsold as usize;
+            }
+            PartitionEvent::AuctionHeld { winner: None, .. } | PartitionEvent::Discovered { .. } => {}
+        }
+    }
+
+    /// The ranks that have not reported their final territory.
+    pub fn unfinished(&self) -> Vec<usize> {
+        (0..self.finished.len()).filter(|&r| self.finished[r].is_none()).collect()
+    }
+
+    /// The pipeline's view of steps 1-4 on a floor of `cells` cells, once every robot has
+    /// finished; `None` before.
+    pub fn stages(&self, cells: usize) -> Option<RobotStages> {
+        let placed = self.placed.iter().copied().collect::<Option<Vec<_>>>()?;
+        let mut territory = vec![0u32; cells];
+        let mut walked_cells = Vec::with_capacity(self.finished.len());
+        for (rank, done) in self.finished.iter().enumerate() {
+            let (runs, walked) = done.as_ref()?;
+            for cell in runs.cells() {
+                if let Some(slot) = territory.get_mut(cell) {
+                    *slot = rank as u32 + 1;
+                }
+            }
+            walked_cells.push(*walked as usize);
+        }
+        Some(RobotStages { placed, territory, walked_cells, dispersion_steps: self.dispersion_steps, auctions: self.auctions })
     }
 }
 

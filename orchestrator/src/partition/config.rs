@@ -15,6 +15,7 @@ use coord::partition::mbcp::GaParams;
 use coord::partition::pipeline::Method;
 use coord::partition::segment::SegmentParams;
 use serde::{Deserialize, Serialize};
+use wire::transport::TransportKind;
 
 use crate::config::{ConfigError, ConfigFile, Overrides};
 
@@ -43,7 +44,17 @@ pub struct PartitionFile {
     pub ga: Option<GaParams>,
     /// `[partition.darp]`: the DARP baseline.
     pub darp: Option<DarpParams>,
+    /// Live runs: world seconds per wall-clock second (default [`DEFAULT_SPEEDUP`]).
+    pub speedup: Option<f64>,
 }
+
+/// The default speed-up of a live partition run: the robots move at their configured speed
+/// (the dispersion's `max_speed_m_s`, 0.5 m/s) in world time, 50 times faster than the wall
+/// clock, so a 500-750 m² plan takes seconds (dispersion) plus the longest robot's walks.
+pub const DEFAULT_SPEEDUP: f64 = 50.0;
+
+/// The default wall-clock limit of a live partition run, in seconds.
+pub const DEFAULT_TIMEOUT_S: u64 = 300;
 
 /// Every setting of a partition run, as used.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -76,6 +87,14 @@ pub struct PartitionResolved {
     pub ga: GaParams,
     /// DARP.
     pub darp: DarpParams,
+    /// Live runs: `iceoryx2` or `tcp`.
+    pub transport: TransportKind,
+    /// Live runs over TCP: the address the processes listen on.
+    pub bind: String,
+    /// Live runs: world seconds per wall-clock second.
+    pub speedup: f64,
+    /// Live runs: the wall-clock limit in seconds.
+    pub timeout_s: u64,
     /// Output directory.
     pub out: PathBuf,
 }
@@ -121,7 +140,6 @@ pub fn resolve(file: ConfigFile, flags: &Overrides, base_dir: &Path, default_out
         ("--activation-probability", flags.activation_probability.is_some()),
         ("--placement", flags.placement.is_some()),
         ("--diameter", flags.diameter.is_some()),
-        ("--speedup", flags.speedup.is_some()),
         ("--max-activations", flags.max_activations.is_some()),
     ];
     if let Some((key, _)) = other_missions.iter().find(|(_, set)| *set) {
@@ -161,6 +179,10 @@ pub fn resolve(file: ConfigFile, flags: &Overrides, base_dir: &Path, default_out
             )));
         }
     }
+    let speedup = flags.speedup.or(partition.speedup).unwrap_or(DEFAULT_SPEEDUP);
+    if !(speedup.is_finite() && speedup > 0.0) {
+        return Err(ConfigError::Invalid(format!("speedup must be a positive number, got {speedup}")));
+    }
     Ok(PartitionResolved {
         version: crate::version(),
         mission: "partition".into(),
@@ -176,6 +198,10 @@ pub fn resolve(file: ConfigFile, flags: &Overrides, base_dir: &Path, default_out
         segment: partition.segment.unwrap_or_default(),
         ga: partition.ga.unwrap_or_default(),
         darp: partition.darp.unwrap_or_default(),
+        transport: flags.transport.or(file.transport).unwrap_or(TransportKind::Iceoryx2),
+        bind: flags.bind.clone().or(file.bind).unwrap_or_else(|| "127.0.0.1".into()),
+        speedup,
+        timeout_s: flags.timeout_s.or(file.timeout_s).unwrap_or(DEFAULT_TIMEOUT_S),
         out: flags.out.clone().or(file.out).unwrap_or_else(|| PathBuf::from(default_out)),
     })
 }

@@ -52,7 +52,7 @@ pub struct PartitionMetrics {
     pub robots: u16,
     /// Seed.
     pub seed: u64,
-    /// `simulated` (the live host is not built yet for this mission).
+    /// `simulated`, or `live` when a fleet ran steps 1-4.
     pub host: String,
     /// Metres per cell.
     pub cell_m: f64,

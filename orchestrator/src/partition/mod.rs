@@ -3,11 +3,13 @@
 //! IO-free pipeline of `coord::partition::pipeline` is pumped one stage at a time (each stage
 //! timed here, since `coord` reads no clock), and the artifacts are written.
 //!
-//! Only the simulated host exists for this mission so far: `run --mission partition` is refused
-//! with a clear error rather than silently simulated (steps 1-4 as robot-node processes are
-//! still to be built).
+//! `simulate` computes steps 1-4 with the pipeline's fleet-wide functions; `run` has a live
+//! fleet do them ([`live`]: a world-server and one robot-node per robot) and hands their
+//! territories to the pipeline for steps 5-11. The robots' own code equals the fleet-wide
+//! functions (sim-host's `partition_robots` tests), so both give the same parts for a seed.
 
 pub mod config;
+pub mod live;
 pub mod metrics;
 pub mod render;
 
@@ -16,7 +18,7 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 use anyhow::Context;
-use coord::partition::pipeline::{PartitionOutcome, Pipeline, PipelineParams};
+use coord::partition::pipeline::{PartitionOutcome, Pipeline, PipelineParams, RobotStages};
 use coord::partition::score::{rooms_cut, segmentation_scores, BalanceStats};
 use coord::partition::Floor;
 use world::terrain::{load_room_labels, RoomLabels};
@@ -29,18 +31,17 @@ use metrics::{PartMetrics, PartitionMetrics, StageTime};
 /// `orchestrator run|simulate --mission partition`: resolves, runs, writes the artifacts and
 /// returns the exit code (0 on success).
 pub fn execute(live: bool, file: ConfigFile, base_dir: &Path, flags: &Overrides, default_out: &str) -> anyhow::Result<ExitCode> {
-    if live {
-        anyhow::bail!(
-            "the partition mission has no live host yet (its robots' steps 1-4 as robot-node processes are not built); use `orchestrator simulate --mission partition`"
-        );
-    }
     let resolved = config::resolve(file, flags, base_dir, default_out)?;
+    if live {
+        live::refuse_unsupported(&resolved)?;
+    }
     let plan = load_plan(&resolved)?;
     let resolved = PartitionResolved { ground_truth: plan.ground_truth.clone(), ..resolved };
     let floor = &plan.floor;
     if !flags.json {
         println!(
-            "simulating {} partitioning of {} ({}x{} cells at {} m) among {} robots, seed {}{}",
+            "{} {} partitioning of {} ({}x{} cells at {} m) among {} robots, seed {}{}",
+            if live { "running" } else { "simulating" },
             resolved.algorithm.name(),
             resolved.map,
             floor.width(),
@@ -53,7 +54,16 @@ pub fn execute(live: bool, file: ConfigFile, base_dir: &Path, flags: &Overrides,
     }
     // The run comes first: a request the pipeline refuses (too many robots, say) leaves no
     // output directory behind.
-    let (outcome, metrics) = simulate(&resolved, &plan)?;
+    let (outcome, metrics) = if live {
+        std::fs::create_dir_all(&resolved.out).with_context(|| format!("creating {}", resolved.out.display()))?;
+        let runtime =
+            tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().context("starting the async runtime")?;
+        run_pipeline(&resolved, &plan, "live", |pipeline| {
+            runtime.block_on(live::run_robot_stages(&resolved, pipeline, flags.json)).map(Some)
+        })?
+    } else {
+        simulate(&resolved, &plan)?
+    };
     std::fs::create_dir_all(&resolved.out).with_context(|| format!("creating {}", resolved.out.display()))?;
     crate::metrics::write_resolved(&resolved.out, &resolved)?;
     write_artifacts(&resolved.out, floor, &outcome, &metrics)?;
@@ -133,6 +143,17 @@ pub fn floor_of(terrain: &Terrain, cell_m: f64) -> anyhow::Result<Floor> {
 /// Runs the pipeline on `floor`, timing each stage, and computes the metrics. Sweeps call this
 /// once per run.
 pub fn simulate(resolved: &PartitionResolved, plan: &Plan) -> anyhow::Result<(PartitionOutcome, PartitionMetrics)> {
+    run_pipeline(resolved, plan, "simulated", |_| Ok(None))
+}
+
+/// Runs the pipeline, with steps 1-4 from `robot_stages` when it returns them (a live fleet's
+/// territories and its wall time in ms, reported as the stage `robots`), else computed here.
+fn run_pipeline(
+    resolved: &PartitionResolved,
+    plan: &Plan,
+    host: &str,
+    robot_stages: impl FnOnce(&Pipeline) -> anyhow::Result<Option<(RobotStages, f64)>>,
+) -> anyhow::Result<(PartitionOutcome, PartitionMetrics)> {
     let (floor, rooms) = (&plan.floor, plan.rooms.as_ref());
     let start = match resolved.start {
         Some([row, col]) if row < floor.height() && col < floor.width() => Some(floor.index(row, col)),
@@ -154,6 +175,10 @@ pub fn simulate(resolved: &PartitionResolved, plan: &Plan) -> anyhow::Result<(Pa
     let started = Instant::now();
     let mut pipeline = Pipeline::new(floor, resolved.algorithm, usize::from(resolved.robots), resolved.seed, params)?;
     let mut stage_ms = Vec::new();
+    if let Some((stages, ms)) = robot_stages(&pipeline)? {
+        pipeline.adopt_robot_stages(stages).context("taking the robots' territories")?;
+        stage_ms.push(StageTime { stage: "robots".into(), ms });
+    }
     loop {
         let before = Instant::now();
         let Some(stage) = pipeline.run_next_stage()? else { break };
@@ -178,7 +203,7 @@ pub fn simulate(resolved: &PartitionResolved, plan: &Plan) -> anyhow::Result<(Pa
         map: resolved.map.clone(),
         robots: resolved.robots,
         seed: resolved.seed,
-        host: "simulated".into(),
+        host: host.into(),
         cell_m: floor.cell_m(),
         free_m2: outcome.parts.iter().filter(|&&p| p > 0).count() as f64 * cell_area,
         unreachable_m2: outcome.unreachable_cells as f64 * cell_area,

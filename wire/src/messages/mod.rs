@@ -4,6 +4,7 @@
 pub mod formation_peers;
 pub mod orchestrator_to_robot;
 pub mod orchestrator_to_world;
+pub mod partition;
 pub mod robot_to_orchestrator;
 pub mod robot_to_robot;
 pub mod robot_to_world;
@@ -19,6 +20,8 @@ pub enum Message {
     RobotToRobot(robot_to_robot::Message),
     /// Between formation nodes (robots and DK's clock).
     FormationPeer(formation_peers::Message),
+    /// The partition mission, between its robots and with their bodies.
+    Partition(partition::Message),
     /// A node to its (simulated) body.
     RobotToWorld(robot_to_world::Message),
     /// A body's reports to its node.

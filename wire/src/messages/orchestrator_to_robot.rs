@@ -50,12 +50,27 @@ pub struct FormationStart {
     pub failure_timeout_ms: u64,
 }
 
+/// The partition mission's start-up configuration (thesis chapter 6, steps 1-4).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PartitionStart {
+    /// The team's size (ranks `0..team`).
+    pub team: u16,
+    /// The floor's extent in cells (the robots do not know its walls).
+    pub height: u32,
+    /// See `height`.
+    pub width: u32,
+    /// Step 1's potential field.
+    pub dispersion: coord::partition::dispersion::DispersionParams,
+}
+
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub enum Message {
     /// Start the mission.
     Start(Box<Start>),
     /// The formation mission starts with this configuration.
     StartFormation(Box<FormationStart>),
+    /// The partition mission starts with this configuration.
+    StartPartition(Box<PartitionStart>),
     /// The fleet's supervisor saw this peer's process end (it reaped the child, or the peer's
     /// connection to it closed): the failure detector's fastest signal, handed to the node as
     /// `PeerDown` ([`coord::host::FailureDetector::transport_closed`]).

@@ -15,4 +15,6 @@ pub enum Message {
     Stop,
     /// Formation: start the world clock and publish the first CSC.
     StartFormation,
+    /// Partition: start step 1 (or, without dispersion, place the robots).
+    StartPartition,
 }

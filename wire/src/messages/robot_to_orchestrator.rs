@@ -45,6 +45,15 @@ pub enum Message {
         /// The stamp.
         wall_us: u64,
     },
+    /// Partition: a robot's trace event, stamped with the wall clock (µs since the Unix epoch).
+    Partition {
+        /// The robot.
+        robot: coord::coverage::Rank,
+        /// The event.
+        event: coord::partition::robot::PartitionEvent,
+        /// The stamp.
+        wall_us: u64,
+    },
     /// Every route `OpenRoutes` asked for is open.
     RoutesOpen {
         /// Which node.

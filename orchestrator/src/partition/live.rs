@@ -1,0 +1,177 @@
+//! `orchestrator run --mission partition`: steps 1-4 of thesis 6.6 by a live fleet, one
+//! world-server serving the partition world (`world_server::partition_server`) and one
+//! robot-node per robot running `coord::partition::robot::PartitionRobot`, over iceoryx2 or TCP;
+//! then steps 5-11 here, on the merged map the robots' territories make up.
+//!
+//! The orchestrator writes the world's setup (`partition-world.json`: the partitioned
+//! component and the start cells the seed drew), starts the processes, waits for them to be
+//! ready and their routes open, sends `StartPartition` to the robots and then to the world, and
+//! follows their trace events into `trace.jsonl` until every robot has reported its final
+//! territory. A robot process that exits fails the run (the robots have no death rule yet), as
+//! does the wall-clock limit (`timeout_s`).
+
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, Context};
+use coord::coverage::Rank;
+use coord::partition::pipeline::{Method, Pipeline, RobotStages};
+use coord::partition::robot::{CellRuns, PartitionEvent, RobotReports};
+use serde::Serialize;
+use tokio::process::Command;
+use wire::messages::orchestrator_to_robot::{self, PartitionStart};
+use wire::messages::{orchestrator_to_world, robot_to_orchestrator, Message};
+use wire::transport::Mailbox;
+use wire::Endpoint;
+use world_server::partition_server::WorldSetup;
+
+use super::config::PartitionResolved;
+use crate::live::{fleet_transport, sibling_binary, spawn, Fleet, STARTUP_PATIENCE};
+
+/// One line of a live partition run's `trace.jsonl`.
+#[derive(Debug, Serialize)]
+struct TraceLine<'a> {
+    /// Milliseconds since the robots were started, by their stamps.
+    t_ms: f64,
+    robot: u16,
+    event: &'a PartitionEvent,
+}
+
+/// Refuses what a live partition run cannot do yet, before anything is started or written:
+/// DARP (no robot behaviour) and robot deaths (no death rule for the live robots).
+pub fn refuse_unsupported(resolved: &PartitionResolved) -> anyhow::Result<()> {
+    if resolved.algorithm == Method::Darp {
+        bail!("darp has no robot behaviour to run live (it is computed centrally); use `orchestrator simulate --mission partition --algorithm darp`");
+    }
+    if !resolved.kills.is_empty() {
+        bail!(
+            "--kill is not supported by a live partition run yet (the robots have no death rule); `orchestrator simulate --mission partition` has one"
+        );
+    }
+    Ok(())
+}
+
+/// Runs steps 1-4 on a live fleet for `pipeline` (which has run no stage yet) and returns what
+/// the robots came to, and the wall time it took in milliseconds.
+pub async fn run_robot_stages(resolved: &PartitionResolved, pipeline: &Pipeline, quiet: bool) -> anyhow::Result<(RobotStages, f64)> {
+    refuse_unsupported(resolved)?;
+    let out = &resolved.out;
+    let logs = out.join("logs");
+    std::fs::create_dir_all(&logs).with_context(|| format!("creating {}", logs.display()))?;
+    let floor = pipeline.floor();
+    let robots = usize::from(resolved.robots);
+    let free: Vec<usize> = (0..floor.len()).filter(|&c| floor.is_free(c)).collect();
+    let free = CellRuns::from_sorted(&free);
+    let setup = WorldSetup {
+        height: floor.height(),
+        width: floor.width(),
+        cell_m: floor.cell_m(),
+        starts: pipeline.start_cells().to_vec(),
+        dispersion: (resolved.algorithm == Method::Mbcp).then(|| resolved.dispersion.clone()),
+        free,
+    };
+    // The largest message is a territory or a portion as runs of cells: at most the free runs,
+    // each cut by every robot's cell boundary once per row.
+    let max_message_bytes = ((setup.free.0.len() + floor.height() * robots) * 8 + 4096).clamp(64 * 1024, wire::frame::MAX_FRAME_BYTES);
+    let setup_path = out.join("partition-world.json");
+    std::fs::write(&setup_path, serde_json::to_string(&setup).context("serialising the world's setup")?)
+        .with_context(|| format!("writing {}", setup_path.display()))?;
+
+    let world_bin = sibling_binary("world-server")?;
+    let robot_bin = sibling_binary("robot-node")?;
+    let team: Vec<Rank> = (0..resolved.robots).map(Rank).collect();
+    let mut endpoints = vec![Endpoint::World, Endpoint::Orchestrator];
+    endpoints.extend(team.iter().map(|r| Endpoint::Robot(*r)));
+    let (directory, transport_args) =
+        fleet_transport(resolved.transport, &resolved.bind, &endpoints, &BTreeMap::new(), robots + 2, max_message_bytes)?;
+    let mailbox = Mailbox::open(Endpoint::Orchestrator, &directory).await.context("opening the orchestrator's inbox")?;
+    let mut world_cmd = Command::new(&world_bin);
+    world_cmd.arg("--partition").arg(&setup_path).arg("--speedup").arg(resolved.speedup.to_string()).args(&transport_args);
+    let world = spawn(world_cmd, &logs.join("world-server.log")).context("starting world-server")?;
+    let mut fleet = Fleet::new(mailbox, world, resolved.transport, "none");
+    for rank in &team {
+        fleet.start_robot(&robot_bin, *rank, &transport_args, &logs).await?;
+    }
+    fleet.write_fleet_json(out)?;
+    if !quiet {
+        println!("fleet up: world-server pid {}; robot-node pids {}", fleet.world.pid, fleet.robot_pids_text());
+    }
+    let started = Instant::now();
+    let result = follow(&mut fleet, resolved, &team, floor, &logs).await;
+    fleet.shutdown().await;
+    let stages = result?;
+    Ok((stages, started.elapsed().as_secs_f64() * 1e3))
+}
+
+async fn follow(
+    fleet: &mut Fleet,
+    resolved: &PartitionResolved,
+    team: &[Rank],
+    floor: &coord::partition::Floor,
+    logs: &std::path::Path,
+) -> anyhow::Result<RobotStages> {
+    fleet.await_ready(team, STARTUP_PATIENCE, logs, |_, _, _| Ok(())).await?;
+    let start = PartitionStart {
+        team: resolved.robots,
+        height: floor.height() as u32,
+        width: floor.width() as u32,
+        dispersion: resolved.dispersion.clone(),
+    };
+    let begin = Message::OrchestratorToRobot(orchestrator_to_robot::Message::StartPartition(Box::new(start)));
+    for rank in team {
+        fleet.send(Endpoint::Robot(*rank), begin.clone());
+    }
+    fleet.send(Endpoint::World, Message::OrchestratorToWorld(orchestrator_to_world::Message::StartPartition));
+    let trace_path = resolved.out.join("trace.jsonl");
+    let mut trace =
+        std::io::BufWriter::new(std::fs::File::create(&trace_path).with_context(|| format!("creating {}", trace_path.display()))?);
+    let mission_start_us = fleet_process::wall_us();
+    let robots = team.len();
+    let mut reports = RobotReports::new(robots);
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(resolved.timeout_s);
+    let mut terminate =
+        tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).context("installing the SIGTERM handler")?;
+    let mut reap = tokio::time::interval(crate::live::REAP_EVERY);
+    reap.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    let killed = std::collections::BTreeSet::new();
+    while !reports.unfinished().is_empty() {
+        tokio::select! {
+            received = fleet.mailbox.recv() => {
+                let envelope = match received {
+                    Some(Ok(envelope)) => envelope,
+                    Some(Err(error)) => { tracing::warn!(%error, "dropping a malformed frame"); continue; }
+                    None => bail!("the orchestrator's inbox closed"),
+                };
+                let Message::RobotToOrchestrator(robot_to_orchestrator::Message::Partition { robot, event, wall_us }) = envelope.message else {
+                    continue;
+                };
+                let slot = usize::from(robot.0);
+                if slot >= robots {
+                    continue;
+                }
+                let line = TraceLine { t_ms: wall_us.saturating_sub(mission_start_us) as f64 / 1e3, robot: robot.0, event: &event };
+                if serde_json::to_writer(&mut trace, &line).is_ok() {
+                    let _ = trace.write_all(b"\n");
+                }
+                reports.record(slot, &event);
+            }
+            _ = reap.tick() => {
+                let gone = fleet.crashed_robots(&killed);
+                if !gone.is_empty() {
+                    bail!("robot-node {} exited during the run (the partition robots have no death rule yet); see {}", gone.iter().map(|r| r.to_string()).collect::<Vec<_>>().join(", "), logs.display());
+                }
+                if fleet.exited_early().is_some_and(|which| which == "world-server") {
+                    bail!("world-server exited during the run; see {}", logs.display());
+                }
+            }
+            _ = tokio::time::sleep_until(deadline) => {
+                let waiting: Vec<String> = reports.unfinished().iter().map(|r| r.to_string()).collect();
+                bail!("the robots did not finish within timeout_s = {} s (waiting for ranks {})", resolved.timeout_s, waiting.join(", "));
+            }
+            _ = terminate.recv() => bail!("SIGTERM: the run was stopped"),
+        }
+    }
+    trace.flush().with_context(|| format!("writing {}", trace_path.display()))?;
+    reports.stages(floor.len()).context("a robot finished without reporting where it came to rest")
+}
