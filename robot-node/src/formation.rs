@@ -5,7 +5,9 @@
 //! What it translates:
 //! - the world's published CSC (world frame) into the robot's [`LocalView`], through the
 //!   robot's own frame ([`robot_frame`]: rotation, translation and scale, same handedness, drawn
-//!   from the mission seed, so a simulated run shows the robot the same view);
+//!   from the mission seed, so a simulated run shows the robot the same view). The view is a
+//!   [`LocalView::published`] of the host's [`PublishedCsc`], converted only when the node looks,
+//!   and a CSC that changes no position is not handed on (as on the simulated host);
 //! - `MoveTo` in the local frame into a `GoTo` in the world frame, and the world's `Arrived`
 //!   into `handle_arrived`;
 //! - the algorithm's messages to and from peers;
@@ -27,7 +29,7 @@ use anyhow::Context;
 use coord::coverage::node::Peer;
 use coord::coverage::Rank;
 use coord::formation::geometry::{Frame, Point};
-use coord::formation::node::{formation_clock, formation_robot, FormationNode, FormationSetup, LocalView};
+use coord::formation::node::{formation_clock, formation_robot, FormationNode, FormationSetup, LocalView, PublishedCsc};
 use coord::formation::placement::robot_frame;
 use coord::host::early::EarlyInputs;
 use coord::host::{Driver, Effect, FailureDetector, FormationFamily, FormationObservation, Input, NodeId};
@@ -56,6 +58,8 @@ pub(crate) struct FormationHost {
     driver: Driver<FormationFamily, Box<dyn FormationNode>>,
     epoch: Instant,
     detector: FailureDetector,
+    /// The CSC last handed to the node, in the world's frame.
+    published: PublishedCsc,
 }
 
 use fleet_process::wall_us;
@@ -83,7 +87,16 @@ impl FormationHost {
             watched.push(NodeId::Central);
         }
         let detector = FailureDetector::new(start.heartbeat_ms.max(10), start.failure_timeout_ms, watched, Millis(0));
-        Ok(FormationHost { mailbox, me, start, frame, driver: Driver::new(node), epoch: Instant::now(), detector })
+        Ok(FormationHost {
+            mailbox,
+            me,
+            start,
+            frame,
+            driver: Driver::new(node),
+            epoch: Instant::now(),
+            detector,
+            published: PublishedCsc::new(Vec::new()),
+        })
     }
 
     fn now(&self) -> Millis {
@@ -104,10 +117,16 @@ impl FormationHost {
         }
     }
 
-    /// `robots` in this robot's frame; the central node (DK's clock) has no view.
-    fn view(&self, robots: &[(Rank, [f64; 2])]) -> Option<LocalView> {
+    /// Publishes `robots` (world frame) to the node's side; returns whether any position changed.
+    fn publish(&mut self, robots: &[(Rank, [f64; 2])]) -> bool {
+        self.published.update(robots.iter().map(|(id, [x, y])| (*id, Point::new(*x, *y))).collect())
+    }
+
+    /// The node's view of the last publication, converted into its frame when it looks; the
+    /// central node (DK's clock) has no view.
+    fn view(&self) -> Option<LocalView> {
         let Peer::Robot(me) = self.me else { return None };
-        Some(LocalView { me, robots: robots.iter().map(|(id, [x, y])| (*id, self.frame.to_local(&Point::new(*x, *y)))).collect() })
+        Some(LocalView::published(me, self.frame, &self.published))
     }
 
     fn heard(&mut self, from: Endpoint) {
@@ -197,7 +216,8 @@ impl FormationHost {
             if !started && (self.me == Peer::Central || csc.is_some()) {
                 started = true;
                 let stamp = wall_us();
-                let view = self.view(csc.as_deref().unwrap_or_default());
+                self.publish(csc.as_deref().unwrap_or_default());
+                let view = self.view();
                 let now = self.now();
                 self.driver.handle(now, Input::Start(view));
                 for (from, message) in pending.take() {
@@ -223,9 +243,13 @@ impl FormationHost {
                         }
                         Message::FormationPeer(message) => self.handle_peer(envelope.from, message),
                         Message::WorldToRobot(world_to_robot::Message::Csc { robots, .. }) => {
-                            if let Some(view) = self.view(&robots).filter(|_| started) {
-                                let now = self.now();
-                                self.driver.handle(now, Input::Observation(FormationObservation::View(view)));
+                            // A CSC that changes no position is not handed on (as on the
+                            // simulated host); the node keeps its last view.
+                            if started && self.publish(&robots) {
+                                if let Some(view) = self.view() {
+                                    let now = self.now();
+                                    self.driver.handle(now, Input::Observation(FormationObservation::View(view)));
+                                }
                             }
                             csc = Some(robots);
                         }

@@ -4,8 +4,11 @@
 //!
 //! Messages take `message_latency_ms`; physics steps every `physics_dt_ms` while any body moves
 //! (and not at all while every body rests, when virtual time jumps to the next event). After
-//! every change of the published CSC each robot gets it in its own frame
-//! ([`coord::formation::placement::robot_frame`]). A run ends when the true poses are uniform
+//! every change of the published CSC each robot gets a view of it in its own frame
+//! ([`coord::formation::placement::robot_frame`]): a [`LocalView::published`], which shares the
+//! one published copy and is converted into the robot's frame only when the robot looks (thesis
+//! 3.6.2.2: a robot pulls the configuration when it is activated). A publication that changes no
+//! position is not handed out at all. A run ends when the true poses are uniform
 //! (checked whenever every body is at rest and no activation is under way) or at a cap.
 //!
 //! Removal (thesis 1.5 (d)): a robot removed at some instant stops existing at once (its node
@@ -17,12 +20,13 @@
 //! supervisor sees, found by the live nodes' 3 s heartbeat timeout.
 
 use std::collections::{BTreeMap, BTreeSet};
+use std::ops::Bound;
 
 use coord::formation::convergence::{check, Check, Tolerance};
 use coord::formation::geometry::{Frame, Point};
 use coord::formation::node::{
     formation_clock, formation_robot, FormationAlgorithm, FormationEvent, FormationMessage, FormationNode, FormationPeer, FormationSetup,
-    LocalView, RobotId,
+    LocalView, PublishedCsc, RobotId,
 };
 use coord::formation::placement::robot_frame;
 use coord::host::{Driver, Effect, FormationFamily, FormationObservation, Input, NodeId};
@@ -217,13 +221,37 @@ struct Host {
     spans: Vec<ActivationSpan>,
     /// Each robot's local frame, drawn once.
     frames: BTreeMap<RobotId, Frame>,
+    /// The CSC the robots last got.
+    csc: PublishedCsc,
+    /// Robots handed an input since their outputs were last drained: the only ones that can have
+    /// outputs, so a drain visits them alone instead of every robot (the host's cost per event
+    /// would otherwise grow with the team).
+    touched: BTreeSet<RobotId>,
+    /// Each robot's next wake-up, as it was when the robot was last drained; a wake-up changes
+    /// only when the robot takes an input, and every input is followed by a drain.
+    wakeups: BTreeMap<RobotId, Millis>,
+    /// The sum of `activations`.
+    total_activations: u64,
 }
 
 impl Host {
-    /// Robot `id`'s view of the published CSC `csc`.
-    fn view_of(&self, id: RobotId, csc: &[(RobotId, Point)]) -> LocalView {
+    /// Robot `id`'s view of the current publication (converted when the robot looks).
+    fn view_of(&self, id: RobotId) -> LocalView {
         let frame = self.frames.get(&id).copied().unwrap_or_else(Frame::identity);
-        LocalView { me: id, robots: csc.iter().map(|(r, p)| (*r, frame.to_local(p))).collect() }
+        LocalView::published(id, frame, &self.csc)
+    }
+
+    /// Hands robot `id` an input (nothing if it is gone).
+    fn handle_robot(&mut self, id: RobotId, now: Millis, input: Input<FormationFamily>) {
+        if let Some(robot) = self.robots.get_mut(&id) {
+            robot.handle(now, input);
+            self.touched.insert(id);
+        }
+    }
+
+    /// The earliest wake-up any node asked for.
+    fn next_wakeup(&self) -> Option<Millis> {
+        self.wakeups.values().copied().chain(self.clock.iter().filter_map(|c| c.next_wakeup())).min()
     }
 
     fn schedule(&mut self, at_ms: u64, event: Event) {
@@ -235,16 +263,30 @@ impl Host {
         self.now_ms as f64 / 1000.0
     }
 
-    /// Drains every node's outputs until none has more.
+    /// Drains every node's outputs until none has more: in passes over the robots in id order,
+    /// then the clock, as long as a pass found something. Only touched robots are visited; a
+    /// robot touched during a pass is visited in that pass if its id comes later, else in the
+    /// next, which is the order a pass over every robot would take.
     fn drain(&mut self) {
         loop {
             let mut progressed = false;
-            let ids: Vec<RobotId> = self.robots.keys().copied().collect();
-            for id in ids {
+            let mut cursor: Option<RobotId> = None;
+            loop {
+                let next = match cursor {
+                    None => self.touched.first().copied(),
+                    Some(after) => self.touched.range((Bound::Excluded(after), Bound::Unbounded)).next().copied(),
+                };
+                let Some(id) = next else { break };
                 while let Some(output) = self.robots.get_mut(&id).and_then(|r| r.poll_effect()) {
                     progressed = true;
                     self.apply(FormationPeer::Robot(id), output);
                 }
+                self.touched.remove(&id);
+                match self.robots.get(&id).and_then(|r| r.next_wakeup()) {
+                    Some(at) => self.wakeups.insert(id, at),
+                    None => self.wakeups.remove(&id),
+                };
+                cursor = Some(id);
             }
             while let Some(output) = self.clock.as_mut().and_then(|c| c.poll_effect()) {
                 progressed = true;
@@ -266,13 +308,12 @@ impl Host {
                     // A goal off the floor (or not finite): the body stays, and the activation
                     // ends as an arrival where it stands.
                     tracing::warn!(robot = id.0, ?goal, "goal refused by the floor; the body stays");
-                    if let Some(robot) = self.robots.get_mut(&id) {
-                        robot.handle(Millis(now), Input::Observation(FormationObservation::Arrived));
-                    }
+                    self.handle_robot(id, Millis(now), Input::Observation(FormationObservation::Arrived));
                 }
             }
             (FormationPeer::Robot(id), Effect::Event(FormationEvent::ActivationStarted)) => {
                 *self.activations.entry(id).or_default() += 1;
+                self.total_activations += 1;
                 self.open_spans.insert(id, self.spans.len());
                 self.spans.push(ActivationSpan { robot: id, start_s: self.now_s(), end_s: None, moved: false });
             }
@@ -287,13 +328,14 @@ impl Host {
     }
 
     fn publish(&mut self) {
-        let csc = self.stage.published();
+        // Nodes keep the last view they got, so an unchanged publication would tell them nothing.
+        if !self.csc.update(self.stage.published()) {
+            return;
+        }
         let ids: Vec<RobotId> = self.robots.keys().copied().collect();
         for id in ids {
-            let view = self.view_of(id, &csc);
-            if let Some(robot) = self.robots.get_mut(&id) {
-                robot.handle(Millis(self.now_ms), Input::Observation(FormationObservation::View(view)));
-            }
+            let view = self.view_of(id);
+            self.handle_robot(id, Millis(self.now_ms), Input::Observation(FormationObservation::View(view)));
         }
     }
 
@@ -301,6 +343,8 @@ impl Host {
         if self.robots.remove(&robot).is_none() {
             return;
         }
+        self.touched.remove(&robot);
+        self.wakeups.remove(&robot);
         let _ = self.stage.remove(robot);
         if let Some(index) = self.open_spans.remove(&robot) {
             self.spans[index].end_s = Some(self.now_s());
@@ -323,6 +367,7 @@ pub fn simulate_formation(setup: &FormationSimulation) -> Result<FormationRun, F
         return Err(FormationSimError::UnknownRemoval(removal.robot));
     }
     let stage = Stage::new(&setup.starts)?;
+    let stage_csc = stage.published();
     let robots = team
         .iter()
         .map(|id| {
@@ -344,18 +389,19 @@ pub fn simulate_formation(setup: &FormationSimulation) -> Result<FormationRun, F
         open_spans: BTreeMap::new(),
         spans: Vec::new(),
         frames: team.iter().map(|id| (*id, robot_frame(setup.seed, *id))).collect(),
+        csc: PublishedCsc::new(stage_csc),
+        touched: BTreeSet::new(),
+        wakeups: BTreeMap::new(),
+        total_activations: 0,
     };
     let mut trajectory = Vec::new();
     if setup.record_trajectory {
         trajectory.push((0.0, host.stage.true_positions()));
     }
-    let csc = host.stage.published();
     let ids: Vec<RobotId> = host.robots.keys().copied().collect();
     for id in ids {
-        let view = host.view_of(id, &csc);
-        if let Some(robot) = host.robots.get_mut(&id) {
-            robot.handle(Millis(0), Input::Start(Some(view)));
-        }
+        let view = host.view_of(id);
+        host.handle_robot(id, Millis(0), Input::Start(Some(view)));
     }
     if let Some(clock) = host.clock.as_mut() {
         clock.handle(Millis(0), Input::Start(None));
@@ -368,11 +414,12 @@ pub fn simulate_formation(setup: &FormationSimulation) -> Result<FormationRun, F
     let max_ms = (setup.max_time_s * 1000.0) as u64;
     let end = loop {
         host.drain();
-        let total: u64 = host.activations.values().sum();
-        if total >= setup.max_activations {
+        if host.total_activations >= setup.max_activations {
             break FormationEnd::MaxActivations;
         }
-        let idle = !host.stage.is_moving() && host.open_spans.is_empty();
+        // Whether a body moves is a scan of the floor; nothing below changes it before it is used.
+        let moving = host.stage.is_moving();
+        let idle = !moving && host.open_spans.is_empty();
         if dirty && idle {
             dirty = false;
             if formation_check(&host.stage, setup.algorithm, &setup.tolerance).is_some_and(|c| c.converged) {
@@ -393,13 +440,7 @@ pub fn simulate_formation(setup: &FormationSimulation) -> Result<FormationRun, F
         }
         // The next thing to happen: a message, a timer, a timed removal, or a physics step.
         let next_event = host.queue.keys().next().map(|(t, _)| *t);
-        let next_timer = host
-            .robots
-            .values()
-            .filter_map(|r| r.next_wakeup())
-            .chain(host.clock.iter().filter_map(|c| c.next_wakeup()))
-            .map(|t| t.0)
-            .min();
+        let next_timer = host.next_wakeup().map(|t| t.0);
         let next_removal = pending_removals
             .iter()
             .filter_map(|r| match r.when {
@@ -407,7 +448,7 @@ pub fn simulate_formation(setup: &FormationSimulation) -> Result<FormationRun, F
                 RemovalTime::AfterConvergence => None,
             })
             .min();
-        let next_physics = host.stage.is_moving().then_some(host.now_ms + dt_ms);
+        let next_physics = moving.then_some(host.now_ms + dt_ms);
         let Some(next) = [next_event, next_timer, next_removal, next_physics].into_iter().flatten().min() else {
             break FormationEnd::Stalled;
         };
@@ -427,9 +468,7 @@ pub fn simulate_formation(setup: &FormationSimulation) -> Result<FormationRun, F
             }
             host.publish();
             for StageEvent::Arrived { id, .. } in events {
-                if let Some(robot) = host.robots.get_mut(&id) {
-                    robot.handle(Millis(next), Input::Observation(FormationObservation::Arrived));
-                }
+                host.handle_robot(id, Millis(next), Input::Observation(FormationObservation::Arrived));
             }
             continue;
         }
@@ -453,9 +492,7 @@ pub fn simulate_formation(setup: &FormationSimulation) -> Result<FormationRun, F
             let Some((_, event)) = host.queue.pop_first() else { continue };
             match event {
                 Event::Deliver { to: FormationPeer::Robot(id), from, message } => {
-                    if let Some(robot) = host.robots.get_mut(&id) {
-                        robot.handle(Millis(next), Input::Message { from, message });
-                    }
+                    host.handle_robot(id, Millis(next), Input::Message { from, message });
                 }
                 Event::Deliver { to: FormationPeer::Central, from, message } => {
                     if let Some(clock) = host.clock.as_mut() {
@@ -463,16 +500,29 @@ pub fn simulate_formation(setup: &FormationSimulation) -> Result<FormationRun, F
                     }
                 }
                 Event::PeerRemoved { robot } => {
-                    for node in host.robots.values_mut().chain(host.clock.iter_mut()) {
-                        node.handle(Millis(next), Input::PeerDown(NodeId::Robot(robot)));
+                    let ids: Vec<RobotId> = host.robots.keys().copied().collect();
+                    for id in ids {
+                        host.handle_robot(id, Millis(next), Input::PeerDown(NodeId::Robot(robot)));
+                    }
+                    if let Some(clock) = host.clock.as_mut() {
+                        clock.handle(Millis(next), Input::PeerDown(NodeId::Robot(robot)));
                     }
                     dirty = true;
                 }
             }
             continue;
         }
-        for node in host.robots.values_mut().chain(host.clock.iter_mut()) {
-            node.wake(Millis(next));
+        // Waking a node that is not due does nothing, so only the due ones are woken (in id order,
+        // then the clock, as before).
+        let due: Vec<RobotId> = host.wakeups.iter().filter(|(_, at)| at.0 <= next).map(|(id, _)| *id).collect();
+        for id in due {
+            if let Some(robot) = host.robots.get_mut(&id) {
+                robot.wake(Millis(next));
+                host.touched.insert(id);
+            }
+        }
+        if let Some(clock) = host.clock.as_mut() {
+            clock.wake(Millis(next));
         }
     };
     let check = formation_check(&host.stage, setup.algorithm, &setup.tolerance);

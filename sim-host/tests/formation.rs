@@ -56,7 +56,7 @@ fn every_algorithm_converges_for_3_to_12_robots_from_every_placement() {
 }
 
 fn ring_pairs(starts: &[(Rank, Point)]) -> std::collections::BTreeSet<(Rank, Rank)> {
-    let ring = initial_ring(&LocalView { me: Rank(0), robots: starts.to_vec() }, 1e-3);
+    let ring = initial_ring(&LocalView::new(Rank(0), starts.to_vec()), 1e-3);
     (0..ring.len()).map(|i| (ring[i], ring[(i + 1) % ring.len()])).map(|(a, b)| (a.min(b), a.max(b))).collect()
 }
 

@@ -97,8 +97,8 @@ pub const VERTEX_APPROACH: f64 = 0.9;
 /// `angle_tolerance_rad` decides "on the SEC" (as a fraction of the radius) and "too small a
 /// move to make".
 pub fn dk_target(view: &LocalView, angle_tolerance_rad: f64) -> Option<Point> {
-    let me = view.robots.iter().position(|(id, _)| *id == view.me)?;
-    let points: Vec<Point> = view.robots.iter().map(|(_, p)| *p).collect();
+    let me = view.robots().iter().position(|(id, _)| *id == view.me)?;
+    let points: Vec<Point> = view.robots().iter().map(|(_, p)| *p).collect();
     if points.len() < 2 {
         return None;
     }
@@ -442,7 +442,7 @@ mod tests {
     }
 
     fn view(me: u16, points: &[Point]) -> LocalView {
-        LocalView { me: Rank(me), robots: points.iter().enumerate().map(|(i, p)| (Rank(i as u16), *p)).collect() }
+        LocalView::new(Rank(me), points.iter().enumerate().map(|(i, p)| (Rank(i as u16), *p)).collect())
     }
 
     /// Every placement of the thesis (3.7) plus scattered starts, N = 3..12, diameters 1-3 m,

@@ -81,9 +81,8 @@ pub fn run(
     // Positions change only on arrival; the (SEC-computing) uniformity check runs only then, or
     // when the last active robot ends its activation.
     let mut check_uniform = true;
-    let view_of = |id: RobotId, positions: &BTreeMap<RobotId, Point>| LocalView {
-        me: id,
-        robots: positions.iter().map(|(r, p)| (*r, frames[&id].to_local(p))).collect(),
+    let view_of = |id: RobotId, positions: &BTreeMap<RobotId, Point>| {
+        LocalView::new(id, positions.iter().map(|(r, p)| (*r, frames[&id].to_local(p))).collect())
     };
     for (id, robot) in robots.iter_mut() {
         robot.handle(Millis(0), Input::Start(Some(view_of(*id, &positions))));

@@ -153,7 +153,7 @@ impl Followers {
     /// The robots of `view` for which `member` holds, or `None` if fewer than two of them or
     /// they are all at one point (no circle to form).
     pub fn of(view: &LocalView, member: impl Fn(RobotId) -> bool) -> Option<Followers> {
-        let mut robots: Vec<(RobotId, Point)> = view.robots.iter().filter(|(id, _)| member(*id)).copied().collect();
+        let mut robots: Vec<(RobotId, Point)> = view.robots().iter().filter(|(id, _)| member(*id)).copied().collect();
         robots.sort_by_key(|(id, _)| *id);
         robots.dedup_by_key(|(id, _)| *id);
         if robots.len() < 2 {
@@ -940,7 +940,7 @@ pub(crate) mod tests {
                 rng.random_range(0.2..5.0),
             )
             .unwrap();
-            let view = LocalView { me: Rank(3), robots: global.iter().map(|(id, p)| (*id, frame.to_local(p))).collect() };
+            let view = LocalView::new(Rank(3), global.iter().map(|(id, p)| (*id, frame.to_local(p))).collect());
             let followers = Followers::of(&view, |id| id != leader).unwrap();
             let first = followers.first_follower(TOL).unwrap();
             let slots: Vec<Point> = followers.slots(first).unwrap().iter().map(|p| frame.to_global(p)).collect();
@@ -1031,7 +1031,7 @@ pub(crate) mod tests {
         }
 
         fn view_of(&self, id: RobotId) -> LocalView {
-            LocalView { me: id, robots: self.positions.iter().map(|(r, p)| (*r, self.frames[&id].to_local(p))).collect() }
+            LocalView::new(id, self.positions.iter().map(|(r, p)| (*r, self.frames[&id].to_local(p))).collect())
         }
 
         fn drain(&mut self) {
@@ -1228,15 +1228,15 @@ pub(crate) mod tests {
     fn messages_from_strangers_and_repeats_change_nothing() {
         let team = [0, 1, 2, 3];
         let mut robot = LeaderRobot::new(&setup(2, &team));
-        let view = LocalView {
-            me: Rank(2),
-            robots: vec![
+        let view = LocalView::new(
+            Rank(2),
+            vec![
                 (Rank(0), Point::new(0.0, 0.0)),
                 (Rank(1), Point::new(1.0, 0.0)),
                 (Rank(2), Point::new(-1.0, 0.0)),
                 (Rank(3), Point::new(0.0, 0.5)),
             ],
-        };
+        );
         robot.handle_start(Millis(0), view);
         assert!(robot.poll_output().is_none(), "a follower waits");
         let assign = FormationMessage::LeaderAssign { round: 1, first_follower: Rank(1), slot: 0, slots: 3 };

@@ -13,27 +13,127 @@
 //! Nothing in here does IO; time is [`Millis`] of the host's clock (virtual on the simulated
 //! host), and randomness comes from a seed in the setup.
 
+use std::sync::{Arc, OnceLock};
+
 use serde::{Deserialize, Serialize};
 
 use crate::coverage::Rank;
-use crate::formation::geometry::Point;
+use crate::formation::geometry::{Frame, Point};
 use crate::formation::philosophers::PhilosopherMessage;
 use crate::time::Millis;
 
 /// A robot's unique id (thesis 3.5.1: robots are distinguishable).
 pub type RobotId = Rank;
 
+/// The published CSC in the world's frame, as a host holds it: shared by every robot's
+/// [`LocalView`] of it, and stamped with a version that changes exactly when the positions do.
+///
+/// Why it exists (thesis 3.6.2.2): a robot pulls the configuration when it is activated; it does
+/// not need the CSC in its frame every time a body arrives. A host therefore hands each node a
+/// view that shares this one copy, and a node pays for the conversion into its frame only when
+/// it looks ([`LocalView::robots`]). Without it, every publication cost `N` conversions of `N`
+/// positions.
+#[derive(Debug, Clone)]
+pub struct PublishedCsc {
+    version: u64,
+    robots: Arc<[(RobotId, Point)]>,
+}
+
+impl PublishedCsc {
+    /// The first publication: `robots` in the world's frame, sorted by id.
+    pub fn new(robots: Vec<(RobotId, Point)>) -> Self {
+        PublishedCsc { version: 0, robots: robots.into() }
+    }
+
+    /// Publishes `robots`; returns whether anything differs from the current publication. The
+    /// version is bumped only then, so two views of one version show the same positions.
+    pub fn update(&mut self, robots: Vec<(RobotId, Point)>) -> bool {
+        if *self.robots == *robots {
+            return false;
+        }
+        self.version += 1;
+        self.robots = robots.into();
+        true
+    }
+
+    /// The positions, in the world's frame.
+    pub fn robots(&self) -> &[(RobotId, Point)] {
+        &self.robots
+    }
+
+    /// The version: bumped by every [`PublishedCsc::update`] that changed something.
+    pub fn version(&self) -> u64 {
+        self.version
+    }
+}
+
 /// The CSC as one robot sees it: every live robot's position in this robot's local frame, its
 /// own included, sorted by id.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+///
+/// Either given directly in the local frame ([`LocalView::new`]), or a published CSC with the
+/// robot's frame ([`LocalView::published`]), converted the first time the positions are asked
+/// for and then kept (clones share the conversion).
+#[derive(Debug, Clone)]
 pub struct LocalView {
     /// Who is looking.
     pub me: RobotId,
-    /// `(id, position)` of every live robot, in `me`'s frame.
-    pub robots: Vec<(RobotId, Point)>,
+    inner: Arc<ViewInner>,
+}
+
+#[derive(Debug)]
+struct ViewInner {
+    /// The publication and the frame it is converted with; `None` for a view given locally.
+    source: Option<(PublishedCsc, Frame)>,
+    robots: OnceLock<Vec<(RobotId, Point)>>,
 }
 
 impl LocalView {
+    /// A view of `robots`, already in `me`'s frame.
+    pub fn new(me: RobotId, robots: Vec<(RobotId, Point)>) -> Self {
+        LocalView { me, inner: Arc::new(ViewInner { source: None, robots: OnceLock::from(robots) }) }
+    }
+
+    /// `me`'s view of `csc`, through `frame` (`me`'s frame in the world's coordinates); nothing
+    /// is converted until the positions are asked for.
+    pub fn published(me: RobotId, frame: Frame, csc: &PublishedCsc) -> Self {
+        LocalView { me, inner: Arc::new(ViewInner { source: Some((csc.clone(), frame)), robots: OnceLock::new() }) }
+    }
+
+    /// `(id, position)` of every live robot, in `me`'s frame (the Look of 3.5.1).
+    pub fn robots(&self) -> &[(RobotId, Point)] {
+        self.inner.robots.get_or_init(|| match &self.inner.source {
+            Some((csc, frame)) => csc.robots().iter().map(|(id, p)| (*id, frame.to_local(p))).collect(),
+            // A local view is created with its positions set; an empty one is the safe reading.
+            None => Vec::new(),
+        })
+    }
+
+    /// Whether this view shows the same positions as `earlier`. Two views of the same
+    /// [`PublishedCsc`] (one host's, updated in place) through the same frame compare by
+    /// version, without converting anything; any other pair compares positions.
+    ///
+    /// Comparing versions compares the positions in the world's frame, of which the positions
+    /// in a robot's frame are a function: equal world positions give equal local ones. Different
+    /// world positions could in principle round to equal local ones, but a body that moves
+    /// moves by far more than the rounding of a coordinate.
+    pub fn same_positions_as(&self, earlier: &LocalView) -> bool {
+        if Arc::ptr_eq(&self.inner, &earlier.inner) {
+            return true;
+        }
+        match (&self.inner.source, &earlier.inner.source) {
+            (Some((csc, frame)), Some((earlier_csc, earlier_frame))) if frame == earlier_frame => {
+                Arc::ptr_eq(&csc.robots, &earlier_csc.robots)
+                    || (csc.version() == earlier_csc.version() && csc.robots() == earlier_csc.robots())
+            }
+            _ => self.robots() == earlier.robots(),
+        }
+    }
+
+    /// The version of the publication this view shows, if it is one.
+    pub fn version(&self) -> Option<u64> {
+        self.inner.source.as_ref().map(|(csc, _)| csc.version())
+    }
+
     /// This robot's own position in its frame.
     pub fn my_position(&self) -> Option<Point> {
         self.position_of(self.me)
@@ -41,7 +141,13 @@ impl LocalView {
 
     /// A robot's position in this frame.
     pub fn position_of(&self, id: RobotId) -> Option<Point> {
-        self.robots.iter().find(|(r, _)| *r == id).map(|(_, p)| *p)
+        self.robots().iter().find(|(r, _)| *r == id).map(|(_, p)| *p)
+    }
+}
+
+impl PartialEq for LocalView {
+    fn eq(&self, other: &LocalView) -> bool {
+        self.me == other.me && self.robots() == other.robots()
     }
 }
 
@@ -293,4 +399,49 @@ pub fn formation_clock(
     algorithm
         .has_clock()
         .then(|| Box::new(crate::formation::dk::DkClock::new(team, activation_probability, seed)) as Box<dyn FormationNode>)
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::expect_used)]
+mod tests {
+    use super::*;
+    use crate::coverage::Rank;
+
+    fn csc(xs: &[f64]) -> Vec<(RobotId, Point)> {
+        xs.iter().enumerate().map(|(i, x)| (Rank(i as u16), Point::new(*x, 1.0))).collect()
+    }
+
+    #[test]
+    fn a_published_view_converts_like_an_eager_one() {
+        let frame = Frame::new(Point::new(0.3, -2.0), 1.1, 0.7).unwrap();
+        let published = PublishedCsc::new(csc(&[0.0, 1.0, 2.5]));
+        let lazy = LocalView::published(Rank(1), frame, &published);
+        let eager = LocalView::new(Rank(1), published.robots().iter().map(|(id, p)| (*id, frame.to_local(p))).collect());
+        assert_eq!(lazy.robots(), eager.robots());
+        assert_eq!(lazy.my_position(), Some(frame.to_local(&Point::new(1.0, 1.0))));
+        assert_eq!(lazy, eager);
+    }
+
+    #[test]
+    fn the_version_changes_exactly_when_a_position_does() {
+        let frame = Frame::new(Point::new(1.0, 0.0), 0.4, 2.0).unwrap();
+        let mut published = PublishedCsc::new(csc(&[0.0, 1.0]));
+        let first = LocalView::published(Rank(0), frame, &published);
+        assert!(!published.update(csc(&[0.0, 1.0])));
+        assert_eq!(published.version(), 0);
+        let same = LocalView::published(Rank(0), frame, &published);
+        assert!(same.same_positions_as(&first));
+        assert!(published.update(csc(&[0.0, 1.5])));
+        assert_eq!(published.version(), 1);
+        let moved = LocalView::published(Rank(0), frame, &published);
+        assert!(!moved.same_positions_as(&first));
+        // Views of separate publications of equal positions compare by the positions.
+        let again = LocalView::published(Rank(0), frame, &PublishedCsc::new(csc(&[0.0, 1.0])));
+        assert!(again.same_positions_as(&first));
+        let other = LocalView::published(Rank(0), frame, &PublishedCsc::new(csc(&[0.0, 1.25])));
+        assert!(!other.same_positions_as(&first));
+        // And a view given locally against a published one, by the positions in the frame.
+        let local = LocalView::new(Rank(0), first.robots().to_vec());
+        assert!(local.same_positions_as(&first) && first.same_positions_as(&local));
+    }
 }

@@ -176,7 +176,7 @@ pub struct StateRobot {
     moving: bool,
     /// After a silent activation: the positions it looked at. The robot becomes hungry again
     /// when the view differs.
-    idle_since_look: Option<Vec<(RobotId, Point)>>,
+    idle_since_look: Option<LocalView>,
     outputs: VecDeque<FormationOutput>,
 }
 
@@ -234,7 +234,7 @@ impl StateRobot {
             }
             StateDecision::Stay(_) => {
                 self.outputs.push_back(FormationOutput::Event(FormationEvent::ActivationEnded { moved: false }));
-                self.idle_since_look = Some(self.view.as_ref().map(|v| v.robots.clone()).unwrap_or_default());
+                self.idle_since_look = Some(self.view.clone().unwrap_or_else(|| LocalView::new(self.me, Vec::new())));
                 self.philosopher.finish_eating();
             }
         }
@@ -269,7 +269,7 @@ impl FormationNode for StateRobot {
         if view.me != self.me {
             return;
         }
-        let changed = self.idle_since_look.as_ref().is_some_and(|looked| *looked != view.robots);
+        let changed = self.idle_since_look.as_ref().is_some_and(|looked| !view.same_positions_as(looked));
         self.view = Some(view);
         if changed && self.started {
             self.become_hungry();
@@ -336,14 +336,14 @@ pub fn ring_neighbours(ring: &[RobotId], me: RobotId) -> Option<(RobotId, RobotI
 /// SEC's centre. Frame-independent: the cyclic order starts in the middle of the largest gap, far
 /// from any robot, so no run of robots on one ray is split differently in different frames.
 pub fn initial_ring(view: &LocalView, angle_tolerance_rad: f64) -> Vec<RobotId> {
-    let mut ids: Vec<RobotId> = view.robots.iter().map(|(id, _)| *id).collect();
+    let mut ids: Vec<RobotId> = view.robots().iter().map(|(id, _)| *id).collect();
     ids.sort();
     ids.dedup();
-    let points: Vec<Point> = view.robots.iter().map(|(_, p)| *p).collect();
+    let points: Vec<Point> = view.robots().iter().map(|(_, p)| *p).collect();
     let Ok(sec) = smallest_enclosing_circle(&points, &mut ChaCha8Rng::seed_from_u64(SEC_SHUFFLE_SEED)) else {
         return ids;
     };
-    let (centre, around): (Vec<_>, Vec<_>) = view.robots.iter().partition(|(_, p)| at_centre(&sec, p));
+    let (centre, around): (Vec<_>, Vec<_>) = view.robots().iter().partition(|(_, p)| at_centre(&sec, p));
     if around.is_empty() {
         return ids;
     }
@@ -376,7 +376,7 @@ pub fn initial_ring(view: &LocalView, angle_tolerance_rad: f64) -> Vec<RobotId> 
     let mut centre_ids: Vec<RobotId> = centre.iter().map(|(id, _)| *id).collect();
     centre_ids.sort();
     let lowest = around.iter().map(|(id, _)| *id).min();
-    let mut ring = Vec::with_capacity(view.robots.len());
+    let mut ring = Vec::with_capacity(view.robots().len());
     for run in runs {
         if run.iter().any(|key| Some(key.2) == lowest) {
             ring.append(&mut centre_ids);
@@ -398,10 +398,10 @@ fn at_centre(sec: &Circle, p: &Point) -> bool {
 /// The decision of an activation of `view.me` (3.5.5), in its frame. `ring` is the schedule's
 /// clockwise ring; it is used only to place a robot that starts at the centre.
 pub fn state_decision(view: &LocalView, ring: &[RobotId], angle_tolerance_rad: f64) -> StateDecision {
-    let Some(me) = view.robots.iter().position(|(id, _)| *id == view.me) else {
+    let Some(me) = view.robots().iter().position(|(id, _)| *id == view.me) else {
         return StateDecision::Stay(StayReason::NoGeometry);
     };
-    let points: Vec<Point> = view.robots.iter().map(|(_, p)| *p).collect();
+    let points: Vec<Point> = view.robots().iter().map(|(_, p)| *p).collect();
     let Ok(sec) = smallest_enclosing_circle(&points, &mut ChaCha8Rng::seed_from_u64(SEC_SHUFFLE_SEED)) else {
         return StateDecision::Stay(StayReason::NoGeometry);
     };
@@ -428,7 +428,7 @@ pub fn state_decision(view: &LocalView, ring: &[RobotId], angle_tolerance_rad: f
 fn join_sec(view: &LocalView, points: &[Point], me: usize, sec: &Circle, tolerance: f64) -> StateDecision {
     let centre = sec.center;
     let my_angle = angle_around(&centre, &points[me]);
-    let rank = |i: usize| (distance(&centre, &points[i]), view.robots[i].0);
+    let rank = |i: usize| (distance(&centre, &points[i]), view.robots()[i].0);
     let ray: Vec<usize> = (0..points.len())
         .filter(|&i| i != me && !at_centre(sec, &points[i]))
         .filter(|&i| angles_equal(angle_around(&centre, &points[i]), my_angle, tolerance))
@@ -576,7 +576,7 @@ mod tests {
     }
 
     fn global_view(starts: &BTreeMap<RobotId, Point>) -> LocalView {
-        LocalView { me: *starts.keys().next().unwrap(), robots: starts.iter().map(|(id, p)| (*id, *p)).collect() }
+        LocalView::new(*starts.keys().next().unwrap(), starts.iter().map(|(id, p)| (*id, *p)).collect())
     }
 
     fn ring_pairs(ring: &[RobotId]) -> BTreeSet<(RobotId, RobotId)> {
@@ -689,7 +689,7 @@ mod tests {
             let frame =
                 crate::formation::geometry::Frame::new(Point::new(k as f64 - 3.0, 0.7 * k as f64), 0.37 * k as f64, 0.3 + 0.2 * k as f64)
                     .unwrap();
-            let view = LocalView { me: Rank(0), robots: starts.iter().map(|(id, p)| (*id, frame.to_local(p))).collect() };
+            let view = LocalView::new(Rank(0), starts.iter().map(|(id, p)| (*id, frame.to_local(p))).collect());
             assert_eq!(rotate(&initial_ring(&view, TOL)), expected, "frame {k}");
         }
         // The centre robot (2) sits just anticlockwise of the ray of robot 0, the innermost of a
@@ -780,14 +780,14 @@ mod tests {
     // robot given one does not panic, which `state_decision` on a duplicate shows.
     #[test]
     fn coincident_positions_do_not_panic() {
-        let view = LocalView {
-            me: Rank(1),
-            robots: vec![(Rank(0), Point::new(0.0, 0.0)), (Rank(1), Point::new(0.0, 0.0)), (Rank(2), Point::new(1.0, 0.0))],
-        };
+        let view = LocalView::new(
+            Rank(1),
+            vec![(Rank(0), Point::new(0.0, 0.0)), (Rank(1), Point::new(0.0, 0.0)), (Rank(2), Point::new(1.0, 0.0))],
+        );
         let ring = initial_ring(&view, TOL);
         assert_eq!(ring.len(), 3);
         let _ = state_decision(&view, &ring, TOL);
-        let alone = LocalView { me: Rank(0), robots: vec![(Rank(0), Point::new(0.0, 0.0))] };
+        let alone = LocalView::new(Rank(0), vec![(Rank(0), Point::new(0.0, 0.0))]);
         assert_eq!(state_decision(&alone, &[Rank(0)], TOL), StateDecision::Stay(StayReason::NoGeometry));
     }
 }

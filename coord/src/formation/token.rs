@@ -392,7 +392,7 @@ mod tests {
         let mut rng = ChaCha8Rng::seed_from_u64(frames_seed);
         let leader = Rank(0);
         let ids: Vec<RobotId> = global.keys().copied().filter(|id| *id != leader).collect();
-        let global_view = LocalView { me: leader, robots: global.iter().map(|(id, p)| (*id, *p)).collect() };
+        let global_view = LocalView::new(leader, global.iter().map(|(id, p)| (*id, *p)).collect());
         let first = Followers::of(&global_view, |id| id != leader).unwrap().first_follower(1e-9).unwrap();
         let mut slots_global = Vec::new();
         let mut auctions: BTreeMap<RobotId, Auction> = global
@@ -404,7 +404,7 @@ mod tests {
                     rng.random_range(0.2..5.0),
                 )
                 .unwrap();
-                let view = LocalView { me: *me, robots: global.iter().map(|(id, p)| (*id, frame.to_local(p))).collect() };
+                let view = LocalView::new(*me, global.iter().map(|(id, p)| (*id, frame.to_local(p))).collect());
                 let followers = Followers::of(&view, |id| id != leader).unwrap();
                 let slots = followers.slots(first).unwrap();
                 slots_global = slots.iter().map(|p| frame.to_global(p)).collect();

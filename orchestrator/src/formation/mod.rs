@@ -95,7 +95,7 @@ pub fn simulate(resolved: &FormationResolved, record_trajectory: bool) -> anyhow
 /// Pairs of neighbours on the start's ring (angular order around the starts' SEC) whose
 /// activation cycles overlapped.
 pub fn neighbour_overlaps(resolved: &FormationResolved, spans: &[ActivationSpan]) -> u64 {
-    let view = LocalView { me: coord::coverage::Rank(0), robots: resolved.starts() };
+    let view = LocalView::new(coord::coverage::Rank(0), resolved.starts());
     let ring = initial_ring(&view, resolved.node_angle_tolerance_rad);
     let neighbours: BTreeSet<(RobotId, RobotId)> = ring
         .iter()
