@@ -572,3 +572,46 @@ pub fn overlapping_pairs(spans: &[ActivationSpan]) -> BTreeSet<(RobotId, RobotId
     }
     pairs
 }
+
+/// Which of the pairs `candidates` (each `(a, b)` with `a < b`) had overlapping activation
+/// cycles: the same answer as `overlapping_pairs(spans)` intersected with `candidates`, without
+/// listing every overlapping pair. With hundreds of robots active at once that list holds most
+/// pairs of the team; checking the ring's neighbours alone costs a binary search per span.
+pub fn overlapping_pairs_among(spans: &[ActivationSpan], candidates: &BTreeSet<(RobotId, RobotId)>) -> BTreeSet<(RobotId, RobotId)> {
+    /// One robot's spans as `(start, end)` sorted by start, and the latest end among the first
+    /// `k + 1` of them at `k`.
+    struct Cycles {
+        spans: Vec<(f64, f64)>,
+        latest_ends: Vec<f64>,
+    }
+    let mut by_robot: BTreeMap<RobotId, Vec<(f64, f64)>> = BTreeMap::new();
+    for span in spans {
+        by_robot.entry(span.robot).or_default().push((span.start_s, span.end_s.unwrap_or(f64::INFINITY)));
+    }
+    let cycles: BTreeMap<RobotId, Cycles> = by_robot
+        .into_iter()
+        .map(|(robot, mut spans)| {
+            spans.sort_by(|a, b| a.0.total_cmp(&b.0));
+            let mut latest = f64::NEG_INFINITY;
+            let latest_ends = spans
+                .iter()
+                .map(|(_, end)| {
+                    latest = latest.max(*end);
+                    latest
+                })
+                .collect();
+            (robot, Cycles { spans, latest_ends })
+        })
+        .collect();
+    let overlap = |a: RobotId, b: RobotId| {
+        let (Some(a), Some(b)) = (cycles.get(&a), cycles.get(&b)) else { return false };
+        // A span [s, e) of `a` meets one of `b` iff some span of `b` that starts before `e` ends
+        // after `s`, i.e. the latest end among those spans is after `s` (the test of
+        // `overlapping_pairs`, strict on both sides).
+        a.spans.iter().any(|&(start, end)| {
+            let starting_before_end = b.spans.partition_point(|(s, _)| *s < end);
+            starting_before_end > 0 && b.latest_ends[starting_before_end - 1] > start
+        })
+    };
+    candidates.iter().copied().filter(|&(a, b)| a != b && overlap(a, b)).collect()
+}

@@ -4,12 +4,16 @@
 // Test code: a panic is how a test fails.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+use std::collections::BTreeSet;
+
 use coord::coverage::Rank;
 use coord::formation::geometry::Point;
 use coord::formation::node::{FormationAlgorithm, LocalView};
 use coord::formation::placement::{place, Placement};
 use coord::formation::state::initial_ring;
-use sim_host::formation::{overlapping_pairs, simulate_formation, FormationRun, FormationSimulation, Removal, RemovalTime};
+use sim_host::formation::{
+    overlapping_pairs, overlapping_pairs_among, simulate_formation, ActivationSpan, FormationRun, FormationSimulation, Removal, RemovalTime,
+};
 
 fn run(algorithm: FormationAlgorithm, probability: f64, starts: Vec<(Rank, Point)>, seed: u64) -> FormationRun {
     let mut setup = FormationSimulation::new(algorithm, starts);
@@ -84,6 +88,24 @@ fn dk_with_every_robot_activated_does_run_neighbours_together() {
     let outcome = run(FormationAlgorithm::Dk, 1.0, starts.clone(), 1);
     assert!(outcome.converged());
     assert!(!overlapping_pairs(&outcome.spans).is_disjoint(&ring_pairs(&starts)), "the exclusion check sees DK's overlaps");
+}
+
+#[test]
+fn overlaps_among_candidates_agree_with_every_overlap() {
+    let all_pairs = |n: u16| (0..n).flat_map(|a| (a + 1..n).map(move |b| (Rank(a), Rank(b)))).collect::<BTreeSet<_>>();
+    for (algorithm, probability) in [(FormationAlgorithm::Dk, 1.0), (FormationAlgorithm::Dk, 0.5), (FormationAlgorithm::State, 0.0)] {
+        let outcome = run(algorithm, probability, place(Placement::Random, 8, 2.0, 4).unwrap(), 2);
+        let every = overlapping_pairs(&outcome.spans);
+        assert!(!every.is_empty(), "{algorithm:?}: no concurrency to compare");
+        assert_eq!(overlapping_pairs_among(&outcome.spans, &all_pairs(8)), every, "{algorithm:?}");
+    }
+    // Touching cycles do not overlap; an open cycle overlaps everything after its start.
+    let span = |robot: u16, start_s: f64, end_s: Option<f64>| ActivationSpan { robot: Rank(robot), start_s, end_s, moved: true };
+    // In start order, as a run records them.
+    let spans = [span(0, 0.0, Some(1.0)), span(3, 0.5, Some(0.6)), span(1, 1.0, Some(2.0)), span(2, 1.5, None), span(0, 3.0, Some(4.0))];
+    let expected = overlapping_pairs(&spans);
+    assert_eq!(expected, [(Rank(0), Rank(2)), (Rank(0), Rank(3)), (Rank(1), Rank(2))].into_iter().collect());
+    assert_eq!(overlapping_pairs_among(&spans, &all_pairs(5)), expected);
 }
 
 fn given(points: &[(f64, f64)]) -> Vec<(Rank, Point)> {

@@ -177,15 +177,16 @@ pub fn clockwise_order(center: &Point, points: &[Point]) -> Vec<usize> {
     let mut keyed: Vec<(f64, f64, usize)> =
         points.iter().enumerate().map(|(index, p)| (normalize_angle(-angle_around(center, p)), distance(center, p), index)).collect();
     // Exact keys here: a comparator with a tolerance would not be a total order, and the
-    // standard sort may panic on one that is not.
-    keyed.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.2.cmp(&b.2)));
+    // standard sort may panic on one that is not. The index makes every key distinct, so an
+    // unstable sort gives the one order a stable sort would, faster.
+    keyed.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.2.cmp(&b.2)));
     let mut order = Vec::with_capacity(keyed.len());
     let mut start = 0;
     while start < keyed.len() {
         let run_angle = keyed[start].0;
         let end = keyed[start..].iter().position(|k| k.0 - run_angle > ANGLE_TOLERANCE_RAD).map_or(keyed.len(), |offset| start + offset);
         let run = &mut keyed[start..end];
-        run.sort_by(|a, b| a.1.total_cmp(&b.1).then(a.2.cmp(&b.2)));
+        run.sort_unstable_by(|a, b| a.1.total_cmp(&b.1).then(a.2.cmp(&b.2)));
         order.extend(run.iter().map(|k| k.2));
         start = end;
     }
@@ -511,7 +512,8 @@ impl Frame {
 ///
 /// The cell is computed directly, by clipping the square with the half-plane of the
 /// perpendicular bisector of every other generator (Sutherland–Hodgman), in `O(N)` per cell and
-/// `O(N²)` for all of them. This is preferred to a Delaunay triangulation (such as the `spade`
+/// `O(N²)` for all of them; a generator farther than twice the cell's reach from the site cannot
+/// cut it and costs one distance. This is preferred to a Delaunay triangulation (such as the `spade`
 /// crate's) because formations are small (N ≤ 100, so the quadratic cost is negligible), and
 /// because the inputs formations produce are exactly a triangulation's degenerate cases: one or
 /// two robots, collinear robots (no triangles at all), and robots cocircular on the SEC (every
@@ -541,6 +543,13 @@ pub fn voronoi_cell(points: &[Point], i: usize, bound: &Circle) -> Result<Vec<Po
         center + Vector::new(half_side, half_side),
         center + Vector::new(-half_side, half_side),
     ];
+    // How far the cell reaches from the site. A generator whose bisector lies beyond that, with
+    // room to spare for rounding, leaves every vertex inside its half-plane, and clipping by it
+    // would return the very same polygon; it is skipped, so a far robot costs one distance, not a
+    // pass over the cell. The generators are still taken in index order, the order the cell's
+    // vertices are computed in, so the cell is the same to the last bit as without the skip.
+    let reach_of = |cell: &[Point]| cell.iter().map(|v| distance(v, &site)).fold(0.0, f64::max);
+    let mut cell_reach = reach_of(&cell);
     for (j, other) in points.iter().enumerate() {
         if j == i {
             continue;
@@ -551,10 +560,14 @@ pub fn voronoi_cell(points: &[Point], i: usize, bound: &Circle) -> Result<Vec<Po
         if !distinct {
             continue;
         }
+        if length / 2.0 > cell_reach + 2.0 * tolerance {
+            continue;
+        }
         cell = clip_by_half_plane(&cell, &nalgebra::center(&site, other), &(normal / length), tolerance);
         if cell.len() < 2 {
             break;
         }
+        cell_reach = reach_of(&cell);
     }
     Ok(cell)
 }
@@ -1150,7 +1163,72 @@ mod tests {
             .prop_map(|(x, y, angle, scale)| Frame::new(pt(x, y), angle, scale).unwrap())
     }
 
+    /// [`voronoi_cell`] without its skip of far generators: every bisector clips.
+    fn voronoi_cell_clipping_every_bisector(points: &[Point], i: usize, bound: &Circle) -> Vec<Point> {
+        let site = points[i];
+        let reach = points.iter().map(|p| (p - bound.center).amax()).fold(bound.radius, f64::max);
+        let half_side = VORONOI_BOUND_FACTOR * reach;
+        let center = bound.center;
+        if half_side <= 0.0 {
+            return vec![center];
+        }
+        let tolerance = CELL_RELATIVE_EPSILON * half_side.max(center.coords.amax());
+        let mut cell = vec![
+            center + Vector::new(-half_side, -half_side),
+            center + Vector::new(half_side, -half_side),
+            center + Vector::new(half_side, half_side),
+            center + Vector::new(-half_side, half_side),
+        ];
+        for (j, other) in points.iter().enumerate() {
+            let normal = other - site;
+            let length = normal.norm();
+            if j == i || length <= tolerance {
+                continue;
+            }
+            cell = clip_by_half_plane(&cell, &nalgebra::center(&site, other), &(normal / length), tolerance);
+            if cell.len() < 2 {
+                break;
+            }
+        }
+        cell
+    }
+
+    #[test]
+    fn skipping_far_generators_gives_the_same_cell_to_the_bit() {
+        // Teams of up to 400 robots scattered in a disc, and on a circle with a few inside: most
+        // generators are far from any one cell.
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let mut skipped_somewhere = false;
+        for n in [3usize, 10, 50, 400] {
+            for layout in 0..2 {
+                let points: Vec<Point> = (0..n)
+                    .map(|k| {
+                        let angle = rng.random::<f64>() * TAU;
+                        let radius = if layout == 0 || k % 7 == 0 { rng.random::<f64>().sqrt() } else { 1.0 };
+                        pt(3.0 + 10.0 * radius * angle.cos(), -2.0 + 10.0 * radius * angle.sin())
+                    })
+                    .collect();
+                let sec = smallest_enclosing_circle(&points, &mut ChaCha8Rng::seed_from_u64(1)).unwrap();
+                for i in 0..n {
+                    let cell = voronoi_cell(&points, i, &sec).unwrap();
+                    assert_eq!(cell, voronoi_cell_clipping_every_bisector(&points, i, &sec), "n = {n}, layout {layout}, cell {i}");
+                    let reach = cell.iter().map(|v| distance(v, &points[i])).fold(0.0, f64::max);
+                    skipped_somewhere |= points.iter().any(|q| distance(q, &points[i]) / 2.0 > 2.0 * reach);
+                }
+            }
+        }
+        assert!(skipped_somewhere, "no generator was far enough to be skipped");
+    }
+
     proptest! {
+        #[test]
+        fn voronoi_skip_is_exact(points in distinct_point_sets()) {
+            let sec = smallest_enclosing_circle(&points, &mut ChaCha8Rng::seed_from_u64(3)).unwrap();
+            for i in 0..points.len() {
+                prop_assert_eq!(voronoi_cell(&points, i, &sec).unwrap(), voronoi_cell_clipping_every_bisector(&points, i, &sec));
+            }
+        }
+
         #[test]
         fn sec_matches_brute_force(points in point_sets(), seed in any::<u64>()) {
             let circle = smallest_enclosing_circle(&points, &mut ChaCha8Rng::seed_from_u64(seed)).unwrap();

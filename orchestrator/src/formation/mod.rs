@@ -14,7 +14,7 @@ use std::time::Instant;
 use anyhow::Context;
 use coord::formation::node::{LocalView, RobotId};
 use coord::formation::state::{initial_ring, ring_neighbours};
-use sim_host::formation::{overlapping_pairs, simulate_formation, ActivationSpan, FormationEnd, FormationRun, FormationSimulation};
+use sim_host::formation::{overlapping_pairs_among, simulate_formation, ActivationSpan, FormationEnd, FormationRun, FormationSimulation};
 
 use crate::config::{ConfigFile, Overrides};
 use config::FormationResolved;
@@ -102,7 +102,7 @@ pub fn neighbour_overlaps(resolved: &FormationResolved, spans: &[ActivationSpan]
         .filter_map(|id| ring_neighbours(&ring, *id).map(|(_, next)| ((*id).min(next), (*id).max(next))))
         .filter(|(a, b)| a != b)
         .collect();
-    overlapping_pairs(spans).intersection(&neighbours).count() as u64
+    overlapping_pairs_among(spans, &neighbours).len() as u64
 }
 
 /// The trace of a simulated run: activations, removals and positions, in time order.
