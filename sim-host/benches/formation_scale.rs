@@ -3,10 +3,13 @@
 //! ones included), so that a cost per activation that grows with the team shows up as a rate
 //! that falls with it.
 //!
-//! Each team starts from the seeded random placement on a circle of `0.09 m` per robot (three
+//! Each team starts from a seeded placement on a circle of `0.09 m` of diameter per robot (three
 //! body widths between neighbours once uniform, as in configs/experiments/formation-scale.toml;
-//! 90 m for 1000 robots). Teams from 300 robots up are capped by activations, so that a sample
-//! stays within seconds; the cap keeps them in the phase where robots join the SEC. Run with
+//! 90 m for 1000 robots): STATE from the random placement (robots on the circle), DK from the
+//! scattered one (robots inside the disc, so that `phi_circle` and the Voronoi cells are
+//! exercised: from the random placement, a large DK team passes the convergence test at once,
+//! since the test's 0.02 rad exceeds the uniform gap of 1000 robots). Teams from 300 robots up
+//! are capped by activations, so that a sample stays within seconds. Run with
 //! `cargo bench -p sim-host --bench formation_scale`; docs/results/benchmarks.md ("Formation at
 //! scale") has the numbers.
 #![allow(clippy::expect_used)]
@@ -18,11 +21,13 @@ use coord::formation::placement::{place, Placement};
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use sim_host::formation::{simulate_formation, FormationSimulation};
 
-/// Team sizes, each with its activation cap (`None`: until converged).
-const TEAMS: [(usize, Option<u64>); 5] = [(10, None), (30, None), (100, None), (300, Some(20_000)), (1000, Some(20_000))];
+/// Team sizes, each with its activation cap (`None`: until converged), for STATE and for DK.
+const TEAMS: [(usize, Option<u64>, Option<u64>); 5] =
+    [(10, None, None), (30, None, None), (100, None, None), (300, Some(20_000), None), (1000, Some(20_000), Some(5_000))];
 
 fn setup(algorithm: FormationAlgorithm, robots: usize, cap: Option<u64>) -> FormationSimulation {
-    let starts = place(Placement::Random, robots, 0.09 * robots as f64, 1).expect("the circle has room for the team");
+    let placement = if algorithm == FormationAlgorithm::Dk { Placement::Scattered } else { Placement::Random };
+    let starts = place(placement, robots, 0.09 * robots as f64, 1).expect("the circle has room for the team");
     let mut setup = FormationSimulation::new(algorithm, starts);
     setup.activation_probability = 0.5;
     setup.max_activations = cap.unwrap_or(5_000_000);
@@ -34,7 +39,8 @@ fn missions(c: &mut Criterion) {
     let mut group = c.benchmark_group("formation_scale");
     group.sample_size(10).warm_up_time(Duration::from_secs(1)).measurement_time(Duration::from_secs(5));
     for algorithm in [FormationAlgorithm::State, FormationAlgorithm::Dk] {
-        for (robots, cap) in TEAMS {
+        for (robots, state_cap, dk_cap) in TEAMS {
+            let cap = if algorithm == FormationAlgorithm::Dk { dk_cap } else { state_cap };
             let s = setup(algorithm, robots, cap);
             // One run outside the timing, for the activation count the throughput is taken over.
             let activations = simulate_formation(&s).expect("simulation runs").total_activations();
