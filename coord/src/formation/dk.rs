@@ -68,7 +68,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crate::formation::geometry::{
-    angle_around, cell_arc_target, cell_point_nearest_circumference, clockwise_order, counter_clockwise_angle, distance,
+    angle_around, cell_arc_target, cell_point_nearest_circumference, clockwise_neighbours, counter_clockwise_angle, distance,
     signed_angle_difference, smallest_enclosing_circle, voronoi_cell, Circle, Point,
 };
 use crate::formation::node::{
@@ -177,11 +177,10 @@ fn inset_arc_end(points: &[Point], i: usize, sec: &Circle, target: &Point, angle
 /// `phi_uniform` (3.4.1) for `points[i]`, every robot being on `sec`.
 fn phi_uniform(points: &[Point], i: usize, sec: &Circle, angle_tolerance_rad: f64) -> Option<Point> {
     let center = sec.center;
-    let order = clockwise_order(&center, points);
-    let n = order.len();
-    let position = order.iter().position(|&k| k == i)?;
-    let next = order[(position + 1) % n];
-    let previous = order[(position + n - 1) % n];
+    // One neighbour on each side of the clockwise order, without ordering the whole team.
+    let &[previous, _, next] = clockwise_neighbours(&center, points, i, 1).as_slice() else {
+        return None;
+    };
     // The arc from the clockwise neighbour, counter-clockwise through this robot, to the
     // counter-clockwise neighbour; with two robots both neighbours are the other one, and the arc
     // is the whole circle.

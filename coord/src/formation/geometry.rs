@@ -32,7 +32,7 @@
 //! coordinates' magnitude), because rounding errors scale with the coordinates, not with the
 //! radius alone.
 
-use std::f64::consts::{PI, TAU};
+use std::f64::consts::{FRAC_PI_4, PI, TAU};
 
 use nalgebra::{Point2, Rotation2, Vector2};
 use rand::seq::SliceRandom;
@@ -191,6 +191,146 @@ pub fn clockwise_order(center: &Point, points: &[Point]) -> Vec<usize> {
         start = end;
     }
     order
+}
+
+/// The robots around `points[me]` in [`clockwise_order`]: the indices at offsets `-reach` to
+/// `reach` from `me` (cyclically, so with fewer than `2 reach + 1` points some repeat), the same
+/// indices `clockwise_order(center, points)` has there, found without ordering the whole team.
+///
+/// Why (issue 14, "formation at scale"): `phi_main` and `phi_uniform` look at two neighbours on
+/// each side at most, and sorting `N` angles (`N` `atan2`s and a sort) was a quarter of a
+/// 1000-robot activation. The order is the thesis's cyclic order of 3.5.5; how it is found here
+/// (a window of directions around `me`, widened until it decides) is this crate's own.
+///
+/// The answer is exact, not approximate: inside a window of directions around `me`, every point
+/// is keyed exactly as [`clockwise_order`] keys it, and the runs of near-equal directions are
+/// rebuilt only from a point where a run certainly starts (after a gap wider than
+/// [`ANGLE_TOLERANCE_RAD`], or at the start of the order) and only while the window holds the
+/// whole run. A window that cannot decide is doubled; a team of at most
+/// [`WINDOWED_ORDER_MIN_POINTS`] points, a non-finite point, or a window of more than `π/4` on
+/// either side falls back to the full order.
+pub fn clockwise_neighbours(center: &Point, points: &[Point], me: usize, reach: usize) -> Vec<usize> {
+    let n = points.len();
+    if me >= n {
+        return Vec::new();
+    }
+    // A robot at the centre has no direction to centre a window on.
+    let has_direction = distance(center, &points[me]) > 0.0;
+    if n > WINDOWED_ORDER_MIN_POINTS && has_direction && is_finite(center) && points.iter().all(is_finite) {
+        // About `reach + 3` robots on each side if they were spread evenly, so that a window
+        // usually decides at the first try.
+        let mut half_width = 2.0 * (reach as f64 + 3.0) * TAU / n as f64;
+        while half_width <= FRAC_PI_4 {
+            if let Some(found) = clockwise_window(center, points, me, reach, half_width) {
+                return found;
+            }
+            half_width *= 2.0;
+        }
+    }
+    let order = clockwise_order(center, points);
+    let Some(k) = order.iter().position(|&i| i == me) else {
+        return Vec::new();
+    };
+    let reach = reach as isize;
+    (-reach..=reach).map(|offset| order[(k as isize + offset).rem_euclid(n as isize) as usize]).collect()
+}
+
+/// Teams up to this size are ordered in full by [`clockwise_neighbours`]: a window saves nothing
+/// there, and the thesis's teams (at most 12 robots) keep the plain path.
+pub const WINDOWED_ORDER_MIN_POINTS: usize = 64;
+
+/// [`clockwise_neighbours`] from the points whose directions lie within `half_width` of `me`'s,
+/// or `None` if that window does not decide.
+fn clockwise_window(center: &Point, points: &[Point], me: usize, reach: usize, half_width: f64) -> Option<Vec<usize>> {
+    // The key [`clockwise_order`] sorts by, computed the same way to the bit.
+    let key = |i: usize| (normalize_angle(-angle_around(center, &points[i])), distance(center, &points[i]), i);
+    let mine = key(me);
+    let u = points[me] - center;
+    let u_length = u.norm();
+    if !(u_length > 0.0) {
+        return None;
+    }
+    // A cheap, generous first cut (twice the window, by the cosine of the angle between the
+    // directions), then the exact one on the keys. A point at the centre passes the cut (its
+    // dot product is zero and the cosine of at most π/2 is not negative) and is placed by its
+    // key, as the full order places it.
+    let cut = (2.0 * half_width).cos();
+    let low = mine.0 - half_width;
+    let high = mine.0 + half_width;
+    let wraps = low < 0.0 || high >= TAU;
+    // `after_wrap`: keys at the start of the order (small angles) when the window crosses angle 0.
+    let mut before_wrap: Vec<(f64, f64, usize)> = Vec::new();
+    let mut after_wrap: Vec<(f64, f64, usize)> = Vec::new();
+    for (i, p) in points.iter().enumerate() {
+        let v = p - center;
+        if u.dot(&v) < cut * u_length * v.norm() {
+            continue;
+        }
+        let k = key(i);
+        let difference = (k.0 - mine.0).abs();
+        if difference.min(TAU - difference) > half_width {
+            continue;
+        }
+        if wraps && k.0 <= PI {
+            after_wrap.push(k);
+        } else {
+            before_wrap.push(k);
+        }
+    }
+    if before_wrap.len() + after_wrap.len() >= points.len() {
+        return None;
+    }
+    let by_angle = |a: &(f64, f64, usize), b: &(f64, f64, usize)| a.0.total_cmp(&b.0).then(a.2.cmp(&b.2));
+    before_wrap.sort_unstable_by(by_angle);
+    after_wrap.sort_unstable_by(by_angle);
+    // Where each part's known runs end: the window's far edge (less a margin) unless the part
+    // ends the whole order (the part before the wrap, when the window crosses angle 0).
+    let margin = 2.0 * ANGLE_TOLERANCE_RAD;
+    let mut sequence: Vec<usize> = Vec::new();
+    if wraps {
+        // The part before the wrap ends the order; its runs are known from a certain start on.
+        if let Some(start) = certain_run_start(&before_wrap) {
+            sequence = ordered_runs(&mut before_wrap[start..], f64::INFINITY)?;
+        }
+        if !after_wrap.is_empty() {
+            // The first key after the wrap starts the order, so a run starts there; the part
+            // before the wrap, if decided, was decided to its end, so the two join.
+            let edge = if high >= TAU { high - TAU } else { high };
+            sequence.extend(ordered_runs(&mut after_wrap, edge - margin)?);
+        }
+    } else {
+        let start = certain_run_start(&before_wrap)?;
+        sequence = ordered_runs(&mut before_wrap[start..], high - margin)?;
+    }
+    let k = sequence.iter().position(|&i| i == me)?;
+    (k >= reach && k + reach < sequence.len()).then(|| sequence[k - reach..=k + reach].to_vec())
+}
+
+/// The first position of `keyed` (sorted by angle) where a run of [`clockwise_order`] certainly
+/// starts: after a gap wider than [`ANGLE_TOLERANCE_RAD`]. (The gap exceeds the tolerance measured
+/// from any earlier start, as rounding of a subtraction is monotone.)
+fn certain_run_start(keyed: &[(f64, f64, usize)]) -> Option<usize> {
+    (1..keyed.len()).find(|&j| keyed[j].0 - keyed[j - 1].0 > ANGLE_TOLERANCE_RAD)
+}
+
+/// The indices of `keyed` (sorted by angle, starting with a run) in [`clockwise_order`]'s order,
+/// run by run, as far as the runs are known: a run that starts at or beyond `edge` (past which
+/// keys may be missing) and every run after it are left out. `None` if no run is known.
+fn ordered_runs(keyed: &mut [(f64, f64, usize)], edge: f64) -> Option<Vec<usize>> {
+    let mut order = Vec::with_capacity(keyed.len());
+    let mut start = 0;
+    while start < keyed.len() {
+        let run_angle = keyed[start].0;
+        if !(run_angle + ANGLE_TOLERANCE_RAD < edge) {
+            break;
+        }
+        let end = keyed[start..].iter().position(|k| k.0 - run_angle > ANGLE_TOLERANCE_RAD).map_or(keyed.len(), |offset| start + offset);
+        let run = &mut keyed[start..end];
+        run.sort_unstable_by(|a, b| a.1.total_cmp(&b.1).then(a.2.cmp(&b.2)));
+        order.extend(run.iter().map(|k| k.2));
+        start = end;
+    }
+    (!order.is_empty()).then_some(order)
 }
 
 fn is_finite(p: &Point) -> bool {
@@ -1130,6 +1270,77 @@ mod tests {
         assert_eq!(cell_arc_target(&square, &point_circle, &pt(0.5, 0.5)), Some(pt(0.0, 0.0)));
     }
 
+    /// `clockwise_neighbours` from the full order, as the callers computed it before.
+    fn neighbours_from_full_order(order: &[usize], me: usize, reach: usize) -> Vec<usize> {
+        let n = order.len() as isize;
+        let k = order.iter().position(|&i| i == me).unwrap() as isize;
+        (-(reach as isize)..=reach as isize).map(|offset| order[(k + offset).rem_euclid(n) as usize]).collect()
+    }
+
+    /// Teams of 65 to 1000 points laid out as formations are (evenly and unevenly on a circle,
+    /// clustered on a short arc, scattered in the disc), with the cases the runs of
+    /// `clockwise_order` exist for: several points on one ray, directions closer than the
+    /// tolerance, directions on either side of angle 0, and points at the centre.
+    fn layouts(rng: &mut ChaCha8Rng) -> Vec<(Point, Vec<Point>)> {
+        let mut sets = Vec::new();
+        for n in [65usize, 100, 300, 1000] {
+            for layout in 0..6 {
+                let center = pt(rng.random_range(-5.0..5.0), rng.random_range(-5.0..5.0));
+                let radius = 0.045 * n as f64;
+                let mut points: Vec<Point> = (0..n)
+                    .map(|k| {
+                        let (angle, r) = match layout {
+                            0 => (TAU * k as f64 / n as f64, radius),
+                            1 => (rng.random::<f64>() * TAU, radius),
+                            2 => (rng.random::<f64>() * 0.8, radius),
+                            3 => (rng.random::<f64>() * TAU, radius * rng.random::<f64>().sqrt()),
+                            // Directions on a coarse grid of 64, so rays hold several points.
+                            4 => (TAU * f64::from(rng.random_range(0..64u32)) / 64.0, radius * rng.random_range(0.5..1.0)),
+                            // Clusters within the tolerance, some straddling angle 0.
+                            _ => {
+                                let base = if k % 3 == 0 { 0.0 } else { TAU * f64::from(rng.random_range(0..40u32)) / 40.0 };
+                                (base + rng.random_range(-2.0..2.0) * ANGLE_TOLERANCE_RAD, radius)
+                            }
+                        };
+                        center + Vector::new(r * angle.cos(), r * angle.sin())
+                    })
+                    .collect();
+                if layout >= 3 {
+                    points[n / 2] = center;
+                    points[n / 3] = center;
+                }
+                sets.push((center, points));
+            }
+        }
+        sets
+    }
+
+    #[test]
+    fn clockwise_neighbours_are_those_of_the_full_order() {
+        let mut rng = ChaCha8Rng::seed_from_u64(21);
+        let mut decided_by_a_window = 0usize;
+        for (center, points) in layouts(&mut rng) {
+            let order = clockwise_order(&center, &points);
+            let first_width = |reach: usize| 2.0 * (reach as f64 + 3.0) * TAU / points.len() as f64;
+            for me in 0..points.len() {
+                for reach in [1, 2] {
+                    let expected = neighbours_from_full_order(&order, me, reach);
+                    assert_eq!(clockwise_neighbours(&center, &points, me, reach), expected, "n = {}, me = {me}", points.len());
+                    // And every window that decides decides right, from the first width up.
+                    let mut width = first_width(reach);
+                    while width <= FRAC_PI_4 {
+                        if let Some(found) = clockwise_window(&center, &points, me, reach, width) {
+                            assert_eq!(found, expected, "n = {}, me = {me}, width {width}", points.len());
+                            decided_by_a_window += 1;
+                        }
+                        width *= 2.0;
+                    }
+                }
+            }
+        }
+        assert!(decided_by_a_window > 10_000, "windows decided only {decided_by_a_window} times");
+    }
+
     // --- properties ---
 
     /// Point sets of 1 to 11 points: spread out, on a small integer grid (many duplicates,
@@ -1221,6 +1432,28 @@ mod tests {
     }
 
     proptest! {
+        #[test]
+        fn clockwise_neighbours_match_the_full_order(
+            angles in prop::collection::vec((0u32..500, -3i32..=3, 0.2..1.0f64), 65..160),
+            cx in -3.0..3.0f64,
+            cy in -3.0..3.0f64,
+        ) {
+            // Directions on a grid of 500 with offsets of a fraction of the tolerance: rays with
+            // several points, runs cut by the tolerance, and runs across angle 0.
+            let center = pt(cx, cy);
+            let points: Vec<Point> = angles
+                .iter()
+                .map(|&(step, offset, r)| {
+                    let angle = TAU * f64::from(step) / 500.0 + f64::from(offset) * 0.4 * ANGLE_TOLERANCE_RAD;
+                    center + Vector::new(r * angle.cos(), r * angle.sin())
+                })
+                .collect();
+            let order = clockwise_order(&center, &points);
+            for me in 0..points.len() {
+                prop_assert_eq!(clockwise_neighbours(&center, &points, me, 2), neighbours_from_full_order(&order, me, 2));
+            }
+        }
+
         #[test]
         fn voronoi_skip_is_exact(points in distinct_point_sets()) {
             let sec = smallest_enclosing_circle(&points, &mut ChaCha8Rng::seed_from_u64(3)).unwrap();

@@ -113,7 +113,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 use crate::formation::geometry::{
-    angle_around, angles_equal, clockwise_angle, clockwise_order, distance, normalize_angle, smallest_enclosing_circle, Circle, Point,
+    angle_around, angles_equal, clockwise_angle, clockwise_neighbours, distance, normalize_angle, smallest_enclosing_circle, Circle, Point,
 };
 use crate::formation::node::{
     FormationEvent, FormationMessage, FormationNode, FormationOutput, FormationPeer, FormationSetup, LocalView, RobotId,
@@ -488,12 +488,11 @@ fn phi_state(points: &[Point], me: usize, sec: &Circle, tolerance: f64) -> State
         // One robot, or two on the SEC, which are then its diameter: uniform.
         return StateDecision::Stay(StayReason::Converged);
     }
-    let order = clockwise_order(&sec.center, points);
-    let Some(k) = order.iter().position(|&i| i == me) else {
+    // Two neighbours on each side of the clockwise order, without ordering the whole team.
+    let &[prev_prev, prev, mine, next, next_next] = clockwise_neighbours(&sec.center, points, me, 2).as_slice() else {
         return StateDecision::Stay(StayReason::NoGeometry);
     };
-    let at = |offset: isize| points[order[(k as isize + offset).rem_euclid(n as isize) as usize]];
-    let (prev_prev, prev, mine, next, next_next) = (at(-2), at(-1), at(0), at(1), at(2));
+    let (prev_prev, prev, mine, next, next_next) = (points[prev_prev], points[prev], points[mine], points[next], points[next_next]);
     let gaps = MainGaps {
         before: clockwise_angle(&sec.center, &prev, &mine),
         after: clockwise_angle(&sec.center, &mine, &next),
