@@ -247,7 +247,8 @@ fn clockwise_window(center: &Point, points: &[Point], me: usize, reach: usize, h
     let mine = key(me);
     let u = points[me] - center;
     let u_length = u.norm();
-    if !(u_length > 0.0) {
+    // Written so that a NaN length gives `None` too.
+    if u_length.is_nan() || u_length <= 0.0 {
         return None;
     }
     // A cheap, generous first cut (twice the window, by the cosine of the angle between the
@@ -321,7 +322,8 @@ fn ordered_runs(keyed: &mut [(f64, f64, usize)], edge: f64) -> Option<Vec<usize>
     let mut start = 0;
     while start < keyed.len() {
         let run_angle = keyed[start].0;
-        if !(run_angle + ANGLE_TOLERANCE_RAD < edge) {
+        let limit = run_angle + ANGLE_TOLERANCE_RAD;
+        if limit.is_nan() || limit >= edge {
             break;
         }
         let end = keyed[start..].iter().position(|k| k.0 - run_angle > ANGLE_TOLERANCE_RAD).map_or(keyed.len(), |offset| start + offset);
