@@ -208,12 +208,19 @@ pub async fn ring(transport: TransportKind, map: &str, robots: u16, kill_at: u64
     let round_times: Vec<f64> = rounds.windows(2).map(|w| w[1].saturating_sub(w[0]) as f64).collect();
     let ring_round =
         Summary::of(&round_times, "ms", 1.0).with_context(|| format!("fleet {label}: fewer than two rounds before the kill"))?;
+    // A ring formed without the victim, however its stamp compares with the kill's: the kill is
+    // stamped when the orchestrator has carried it out (its receipt clock), the ring with the
+    // survivor's own clock, and on a loaded machine a survivor told of the death at once can
+    // stamp its ring a few milliseconds before the kill's record. The fleet has no other fault,
+    // so such a ring is the kill's.
+    let victim = Rank(1);
+    let after_kill = |r: &TraceRecord| match &r.event {
+        TraceEvent::Fast(FastEvent::RingFormed { epoch, ring, .. }) => *epoch >= 1 && !ring.contains(&victim),
+        _ => false,
+    };
     let formed_ms = trace
         .iter()
-        .find_map(|r| match r.event {
-            TraceEvent::Fast(FastEvent::RingFormed { epoch, .. }) if epoch >= 1 && r.t_ms >= killed_ms => Some(r.t_ms),
-            _ => None,
-        })
+        .find_map(|r| after_kill(r).then_some(r.t_ms))
         .with_context(|| format!("fleet {label}: the survivors never formed a new ring; see {}", out.display()))?;
     let back_ms = trace
         .iter()
@@ -225,9 +232,7 @@ pub async fn ring(transport: TransportKind, map: &str, robots: u16, kill_at: u64
     let formed: Vec<(u64, u64, usize)> = trace
         .iter()
         .filter_map(|r| match &r.event {
-            TraceEvent::Fast(FastEvent::RingFormed { epoch, ring, .. }) if *epoch >= 1 && r.t_ms >= killed_ms => {
-                Some((r.t_ms, *epoch, ring.len()))
-            }
+            TraceEvent::Fast(FastEvent::RingFormed { epoch, ring, .. }) if after_kill(r) => Some((r.t_ms, *epoch, ring.len())),
             _ => None,
         })
         .collect();
@@ -247,11 +252,11 @@ pub async fn ring(transport: TransportKind, map: &str, robots: u16, kill_at: u64
         token_timeout_ms: metrics.token_timeout_ms,
         beacon_timeout_ms: metrics.beacon_timeout_ms,
         ring_round,
-        kill_to_ring_formed: single(formed_ms - killed_ms)?,
-        kill_to_token_back: single(back_ms - killed_ms)?,
+        kill_to_ring_formed: single(formed_ms.saturating_sub(killed_ms))?,
+        kill_to_token_back: single(back_ms.saturating_sub(killed_ms))?,
         first_ring_members: formed.first().map_or(0, |(_, _, members)| *members),
         rings_formed_after_kill: formed.len(),
-        kill_to_full_ring_token_back: full_ring_back_ms.and_then(|ms| Summary::of(&[(ms - killed_ms) as f64], "ms", 1.0)),
+        kill_to_full_ring_token_back: full_ring_back_ms.and_then(|ms| Summary::of(&[ms.saturating_sub(killed_ms) as f64], "ms", 1.0)),
         recovery_ms: metrics.recovery_ms.first().copied().flatten(),
         end_reason: metrics.end_reason,
         out: out.to_path_buf(),
