@@ -34,6 +34,14 @@
 //! fewer). The world sees messages from different senders in the order they reach it, so the
 //! move must be in its inbox before the token leaves.
 //!
+//! Being in an inbox is not being woken, though: the move and the events go out with
+//! [`Mailbox::send_deferred`] and their receivers are woken ([`Mailbox::wake_deferred`]) only
+//! after the token has left, so on iceoryx2 the next holder is the first process woken and the
+//! orchestrator is woken once for the three events, not three times (on two cores a woken
+//! process took the sender's core; the move's and the token's sends cost 33 and 52 µs of a
+//! 170 µs hop, the move's now 5 µs). Over TCP the writer tasks run in send order once this
+//! task yields, as before.
+//!
 //! # Event stamps
 //!
 //! Every event carries this process's wall clock (`wall_us`), which the trace uses. A
@@ -132,6 +140,14 @@ impl NodeHost {
 
     fn send(&self, to: Endpoint, message: Message) {
         if let Err(error) = self.mailbox.send(to, &message) {
+            tracing::warn!(%to, %error, "send failed");
+        }
+    }
+
+    /// Like [`NodeHost::send`], but the receiver is woken only by the next
+    /// [`Mailbox::wake_deferred`] (see the module docs on the order).
+    fn send_deferred(&self, to: Endpoint, message: Message) {
+        if let Err(error) = self.mailbox.send_deferred(to, &message) {
             tracing::warn!(%to, %error, "send failed");
         }
     }
@@ -317,7 +333,7 @@ impl NodeHost {
                 BodyCommand::Sense => robot_to_world::Message::Sense { rank },
                 BodyCommand::MoveTo { cell, round } => robot_to_world::Message::MoveTo { rank, cell, round },
             };
-            self.send(Endpoint::World, Message::RobotToWorld(message));
+            self.send_deferred(Endpoint::World, Message::RobotToWorld(message));
         }
         for (to, message) in sends.drain(..) {
             self.send(Endpoint::from(to), Message::RobotToRobot(message));
@@ -325,11 +341,12 @@ impl NodeHost {
         for event in events.drain(..) {
             tracing::debug!(t_ms = self.now().0, ?event, "event");
             let wall_us = if CoverageFamily::milestone(&event).is_some() { taken_us } else { done_us };
-            self.send(
+            self.send_deferred(
                 Endpoint::Orchestrator,
                 Message::RobotToOrchestrator(robot_to_orchestrator::Message::Event { node: self.me, event, wall_us }),
             );
         }
+        self.mailbox.wake_deferred();
         self.commands = commands;
         self.sends = sends;
         self.events = events;

@@ -12,26 +12,36 @@
 //!   inbox holds the (only) subscriber, every sender holds one publisher. Safe overflow is
 //!   disabled, so a full subscriber buffer never silently overwrites old messages.
 //! * `{fleet}/wake/{endpoint}`: event service. Senders notify it after publishing so the owner's
-//!   IO thread wakes up immediately instead of at the end of its (short) timed wait.
+//!   receiving task wakes up at once.
 //!
 //! # Threading
 //!
-//! Each mailbox has a dedicated std thread, the IO thread, which owns its node, its inbox and
-//! the slow or waiting work: opening a destination's publisher (10-30 ms), retrying a full
-//! receiver, cleaning up dead nodes. The services are of the `ipc_threadsafe` flavour (the same
-//! shared-memory layout as `ipc`, with mutex-protected internals), so the ports towards a
-//! destination, once the IO thread has opened them, can be used from the caller's thread too.
+//! Each mailbox has a dedicated std thread, the IO thread, which owns its node and the slow or
+//! waiting work: opening a destination's publisher (10-30 ms), retrying a full receiver,
+//! cleaning up dead nodes. The services are of the `ipc_threadsafe` flavour (the same
+//! shared-memory layout as `ipc`, with mutex-protected internals), so ports the IO thread
+//! created can be used from the caller's thread too.
+//!
+//! Receiving happens on the caller's thread: [`Iceoryx2Mailbox::recv`] registers the own wake
+//! event's descriptor (a unix datagram socket) with tokio's reactor, so a sender's notification
+//! wakes the receiving task directly, which then takes the sample from the subscriber. Before,
+//! the IO thread waited on the event and handed each message to the task through a channel: two
+//! wake-ups and context switches per message instead of one, about 60 µs of a FAST token hop's
+//! 170 µs on the 2-core development machine. The IO thread still drains the subscriber when it
+//! wakes on its own (see "Queues"), so a consumer that does not read for a while does not make
+//! its senders give up.
 //!
 //! `send` publishes from the caller's thread when it can: if the destination's route is open
 //! and nothing is queued for it, it publishes and notifies the receiver's wake event right
 //! there (a few microseconds, never waiting: a full receiver fails at once). Otherwise (no
 //! route yet, a backlog, a full receiver) it appends the message to the destination's queue and
-//! notifies the mailbox's *own* wake event, which wakes the IO thread's `WaitSet` at once. Both
-//! sides deliver only while holding the destination's queue lock, so a direct publish never
-//! overtakes a queued message. Publishing on the caller's thread saves the hand-off to the IO
-//! thread (a wake-up and a context switch, tens of microseconds on a loaded 2-core machine) on
-//! every message. The IO thread's timed waits are only a fallback: [`BUSY_WAIT`] while it
-//! retries a full receiver (or its own inbound channel is full), [`IDLE_WAIT`] otherwise.
+//! unparks the IO thread. Both sides deliver only while holding the destination's queue lock,
+//! so a direct publish never overtakes a queued message.
+//! [`Iceoryx2Mailbox::send_deferred`] publishes the same way but leaves the receiver's wake-up
+//! for [`Iceoryx2Mailbox::wake_deferred`]: a burst of messages to several receivers can wake
+//! the one that matters first (on two cores a woken receiver takes the sender's core), and a
+//! receiver of several messages once. The IO thread's timed waits are only a fallback:
+//! [`BUSY_WAIT`] while it retries a full receiver, [`IDLE_WAIT`] otherwise.
 //!
 //! Nothing on the caller's side waits: `send` takes one short mutex, publishes at most one
 //! sample without blocking, and never waits for the IO thread; the first send to an endpoint
@@ -46,10 +56,13 @@
 //!   retries later); a [`Delivery::DropOldest`] message to a full queue evicts the oldest
 //!   droppable message of that queue, or is itself dropped if every queued message is
 //!   reliable (a heartbeat is never worth an error).
-//! * Inbound: at most [`INBOUND_CAPACITY`] received messages wait for [`Iceoryx2Mailbox::recv`].
-//!   When that channel is full the IO thread stops draining its iceoryx2 subscriber, so the
-//!   subscriber buffer fills and the senders' publishers fail (`DiscardDataAndFail`) and retry:
-//!   a slow consumer pushes back on its senders instead of growing memory.
+//! * Inbound: messages wait in the subscriber's buffer ([`Iceoryx2Sizing::subscriber_buffer`]
+//!   samples) until [`Iceoryx2Mailbox::recv`] takes them. The IO thread moves them into a queue
+//!   of at most [`INBOUND_CAPACITY`] messages when it wakes on its own (every 20 ms at most),
+//!   so a consumer busy for longer than a sender's [`GIVE_UP_AFTER`] loses nothing; once
+//!   that queue is full the subscriber buffer fills and the senders' publishers fail
+//!   (`DiscardDataAndFail`) and retry: a slow consumer pushes back on its senders instead of
+//!   growing memory.
 //!
 //! # Delivery guarantees
 //!
@@ -88,12 +101,9 @@ use ::iceoryx2::port::subscriber::Subscriber;
 use ::iceoryx2::port::{BackpressureAction, BackpressureInfo, SendError};
 use ::iceoryx2::prelude::{
     ipc_threadsafe, AllocationStrategy, CallbackProgression, LogLevel, NodeName, PortFactory as _, ServiceName, SignalHandlingMode,
-    WaitSetBuilder,
 };
 use ::iceoryx2::service::port_factory::event::PortFactory as EventFactory;
 use ::iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
-use ::iceoryx2::waitset::WaitSet;
-use tokio::sync::mpsc as tokio_mpsc;
 use tokio::sync::oneshot;
 
 pub use super::Delivery;
@@ -108,26 +118,33 @@ type Svc = ipc_threadsafe::Service;
 const MARGIN: usize = 4;
 /// Subscribers / listeners per inbox: the owner plus one stale or restarting predecessor.
 const MAX_RECEIVERS: usize = 2;
-/// Timed wait on the own wake event when nothing is pending. Every queued message and every
-/// received one notifies the event, so this is only a safety net (e.g. a lost notification);
-/// it is not on the message path.
+/// The IO thread's park when nothing is pending. Every queued message unparks it, so this is
+/// only a safety net (and the cadence of its fallback drain of the inbox, see `Inbox`); it is
+/// not on the message path.
 pub const IDLE_WAIT: Duration = Duration::from_millis(100);
-/// Timed wait on the own wake event while outbound messages wait for a full receiver, or
-/// received ones for room in the inbound channel (neither side notifies when room appears).
+/// The IO thread's park while outbound messages wait for a full receiver (which does not
+/// notify when room appears).
 pub const BUSY_WAIT: Duration = Duration::from_millis(1);
 /// Messages that may wait per destination (see "Queues" in the module docs). A few thousand:
 /// far above any burst of the algorithms (one message per peer per step), small enough that a
 /// receiver that stops reading costs at most a few MiB per sender.
 pub const OUTBOUND_CAPACITY: usize = 4096;
-/// Received messages that may wait for [`Iceoryx2Mailbox::recv`].
+/// Received messages the IO thread's fallback drain keeps for [`Iceoryx2Mailbox::recv`]
+/// (beyond the subscriber's own buffer).
 pub const INBOUND_CAPACITY: usize = 4096;
 /// How long `send` to an endpoint whose services could not be opened fails before the IO
 /// thread tries to open them again.
 pub const OPEN_RETRY_AFTER: Duration = Duration::from_secs(1);
+/// How often at most the IO thread drains its own subscriber when nothing else wakes it (see
+/// `Inbox`). Shorter than [`LINGER`]: a sample of a publisher that is about to go is readable
+/// only once the subscriber has connected to it, which happens on a receive, and the consumer
+/// may not be receiving while the sender lingers.
+const DRAIN_EVERY: Duration = Duration::from_millis(20);
 /// How long the IO thread keeps its publishers alive after the last delivery when the mailbox
 /// is dropped. A sample is only readable while its publisher exists *or* after the subscriber
 /// has connected to it; receivers connect on their next poll (woken by the notification), so a
-/// short linger makes "send, then drop the mailbox" reliable.
+/// short linger makes "send, then drop the mailbox" reliable (the receiver's IO thread drains
+/// its subscriber every [`DRAIN_EVERY`] even when its consumer is not receiving).
 const LINGER: Duration = Duration::from_millis(50);
 /// How long a message may wait for a full (or dead) receiver before it is dropped.
 pub const GIVE_UP_AFTER: Duration = Duration::from_secs(1);
@@ -377,6 +394,10 @@ struct Lane {
     /// The destination's ports, once the IO thread has opened them. Used by whichever side
     /// holds the lock: `send` while the queue is empty, the IO thread to drain the queue.
     target: Option<Target>,
+    /// A message was published here by [`Iceoryx2Mailbox::send_deferred`] and the receiver has
+    /// not been woken for it yet ([`Iceoryx2Mailbox::wake_deferred`], or the IO thread's next
+    /// loop as a safety net).
+    wake_deferred: bool,
 }
 
 /// State shared between the public side and the IO thread.
@@ -384,9 +405,6 @@ struct Lane {
 struct Shared {
     lanes: Mutex<HashMap<String, Lane>>,
     stop: AtomicBool,
-    /// Set by the IO thread when it stopped draining its subscriber because the inbound channel
-    /// was full; `recv` then wakes it as soon as it has made room.
-    inbound_full: AtomicBool,
     /// The last time a message was handed to at least one receiver, by either side (the IO
     /// thread lingers after it when the mailbox closes, see [`LINGER`]).
     last_delivery: Mutex<Option<Instant>>,
@@ -409,8 +427,118 @@ impl Shared {
     }
 }
 
-/// What the IO thread hands to the public side once its node and inbox exist.
-type Ready = Result<Notifier<Svc>, Iceoryx2Error>;
+/// What the IO thread hands to the public side once its node and inbox exist: the inbox (shared
+/// with the IO thread, which drains it only as a fallback) and the listener of the own wake event.
+type Ready = Result<(Arc<Inbox>, Listener<Svc>), Iceoryx2Error>;
+
+/// The receiving side of a mailbox: its subscriber, the messages already taken from it, and the
+/// duplicate filter. [`Iceoryx2Mailbox::recv`] receives on the caller's thread; the IO thread
+/// drains the subscriber into `pending` only when it wakes on its own (every [`DRAIN_EVERY`]
+/// at most), so a consumer that does not read for a while (a busy orchestrator) does not
+/// make its senders give up ([`GIVE_UP_AFTER`]). Both take samples only while holding the lock,
+/// so `pending` followed by the subscriber is always the arrival order.
+struct Inbox {
+    state: Mutex<InboxState>,
+}
+
+struct InboxState {
+    /// Messages the IO thread took from the subscriber, oldest first; at most
+    /// [`INBOUND_CAPACITY`].
+    pending: VecDeque<Vec<u8>>,
+    subscriber: Subscriber<Svc, [u8], ()>,
+    /// Highest sequence number seen per sender id (duplicate suppression).
+    last_seq: HashMap<u64, u64>,
+    warn: Throttle,
+}
+
+impl Inbox {
+    fn state(&self) -> MutexGuard<'_, InboxState> {
+        // See `Shared::lanes` on poisoning.
+        self.state.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    /// The oldest message not yet returned: from `pending`, else straight from the subscriber.
+    fn take(&self, endpoint: &str) -> Option<Vec<u8>> {
+        let mut state = self.state();
+        if let Some(payload) = state.pending.pop_front() {
+            return Some(payload);
+        }
+        state.receive_one(endpoint)
+    }
+
+    /// Moves what the subscriber holds into `pending` while it has room (the IO thread's
+    /// fallback drain). A full `pending` leaves the rest in the subscriber's buffer, which
+    /// pushes back on the senders.
+    fn drain(&self, endpoint: &str) {
+        let mut state = self.state();
+        while state.pending.len() < INBOUND_CAPACITY {
+            let Some(payload) = state.receive_one(endpoint) else { break };
+            state.pending.push_back(payload);
+        }
+    }
+}
+
+impl InboxState {
+    /// The next new message in the subscriber (malformed frames and duplicates skipped).
+    fn receive_one(&mut self, endpoint: &str) -> Option<Vec<u8>> {
+        loop {
+            match self.subscriber.receive() {
+                Ok(Some(sample)) => {
+                    let frame = sample.payload();
+                    let Some((sender, seq, body)) = split_frame(frame) else {
+                        if self.warn.ready() {
+                            tracing::warn!(endpoint, bytes = frame.len(), "iceoryx2: malformed frame dropped");
+                        }
+                        continue;
+                    };
+                    let last = self.last_seq.entry(sender).or_insert(0);
+                    if seq <= *last {
+                        tracing::debug!(endpoint, sender, seq, "iceoryx2: duplicate dropped");
+                        continue;
+                    }
+                    *last = seq;
+                    tracing::trace!(endpoint, bytes = body.len(), "iceoryx2: received");
+                    return Some(body.to_vec());
+                }
+                Ok(None) => return None,
+                Err(e) => {
+                    if self.warn.ready() {
+                        tracing::warn!(endpoint, error = ?e, "iceoryx2: receive failed");
+                    }
+                    return None;
+                }
+            }
+        }
+    }
+}
+
+/// The raw descriptor of the own wake event's listener, for tokio's reactor: a notification
+/// (a datagram on a unix socket) makes it readable.
+struct WakeFd(std::os::fd::RawFd);
+
+impl std::os::fd::AsRawFd for WakeFd {
+    fn as_raw_fd(&self) -> std::os::fd::RawFd {
+        self.0
+    }
+}
+
+/// Registers the listener's descriptor with the current tokio runtime's reactor.
+///
+/// The only `unsafe` code of the crate (the workspace denies it elsewhere): iceoryx2 hands the
+/// descriptor out through an `unsafe` accessor whose contract is "never close it, and do not use
+/// the number after the listener is gone", and tokio's registration of a borrowed descriptor
+/// asks the same (it stays open and is not replaced while registered). [`Iceoryx2Mailbox`]
+/// keeps the returned `AsyncFd` in a field dropped before the listener's (see its field order),
+/// and nothing here closes the descriptor: the `AsyncFd` only deregisters it.
+#[allow(unsafe_code)]
+fn register_wake_fd(listener: &Listener<Svc>) -> std::io::Result<tokio::io::unix::AsyncFd<WakeFd>> {
+    use ::iceoryx2::prelude::FileDescriptorBased as _;
+    // SAFETY: see the function's doc.
+    let fd = WakeFd(unsafe { listener.file_descriptor().native_handle() });
+    // SAFETY: see the function's doc.
+    unsafe { tokio::io::unix::AsyncFd::register_with_interest(fd, tokio::io::Interest::READABLE) }
+        .map_err(|e| std::io::Error::other(e.to_string()))
+}
 
 /// One endpoint's inbox (receiving side) plus an IO thread that also sends to other inboxes.
 pub struct Iceoryx2Mailbox {
@@ -419,9 +547,15 @@ pub struct Iceoryx2Mailbox {
     sizing: Iceoryx2Sizing,
     sender_id: u64,
     shared: Arc<Shared>,
-    /// Notifies this mailbox's own wake event, i.e. wakes its IO thread. `None` only during drop.
-    waker: Option<Notifier<Svc>>,
-    inbound: tokio_mpsc::Receiver<Vec<u8>>,
+    /// The own wake event's descriptor in tokio's reactor, registered by the first `recv` (or
+    /// `open_async`). Declared before `listener`, so it is deregistered before the listener
+    /// closes the descriptor.
+    readiness: Option<tokio::io::unix::AsyncFd<WakeFd>>,
+    /// Set when the descriptor could not be registered: `recv` then polls (see `recv`).
+    readiness_failed: bool,
+    /// Listens on the own wake event, which every sender notifies after publishing.
+    listener: Listener<Svc>,
+    inbox: Arc<Inbox>,
     thread: Option<JoinHandle<()>>,
 }
 
@@ -449,7 +583,6 @@ struct Starting {
     sizing: Iceoryx2Sizing,
     sender_id: u64,
     shared: Arc<Shared>,
-    inbound: tokio_mpsc::Receiver<Vec<u8>>,
     thread: JoinHandle<()>,
 }
 
@@ -468,7 +601,6 @@ impl Starting {
         service_name(&inbox_service(fleet, endpoint))?;
         service_name(&wake_service(fleet, endpoint))?;
 
-        let (inbound_tx, inbound_rx) = tokio_mpsc::channel::<Vec<u8>>(INBOUND_CAPACITY);
         let shared = Arc::new(Shared::default());
         let sender_id = new_sender_id();
         let thread = {
@@ -478,28 +610,28 @@ impl Starting {
             std::thread::Builder::new()
                 .name(format!("iox2-{endpoint}"))
                 .spawn(move || {
-                    let (io, listener, waker) = match Io::open(&fleet, &endpoint, sizing) {
+                    let (io, inbox, listener) = match Io::open(&fleet, &endpoint, sizing) {
                         Ok(v) => v,
                         Err(e) => {
                             report(Err(e));
                             return;
                         }
                     };
-                    if !report(Ok(waker)) {
+                    if !report(Ok((Arc::clone(&inbox), listener))) {
                         // `open` gave up waiting; nobody will ever use this mailbox.
                         return;
                     }
-                    io.run(&listener, &inbound_tx, &shared);
+                    io.run(&inbox, &shared);
                 })
                 .map_err(|e| Iceoryx2Error::Startup { reason: e.to_string() })?
         };
-        Ok(Starting { fleet: fleet.to_owned(), endpoint: endpoint.to_owned(), sizing, sender_id, shared, inbound: inbound_rx, thread })
+        Ok(Starting { fleet: fleet.to_owned(), endpoint: endpoint.to_owned(), sizing, sender_id, shared, thread })
     }
 
     /// The mailbox, once the IO thread reported `ready`.
     fn finish(self, ready: Result<Ready, String>) -> Result<Iceoryx2Mailbox, Iceoryx2Error> {
         match ready {
-            Ok(Ok(waker)) => {
+            Ok(Ok((inbox, listener))) => {
                 tracing::debug!(fleet = %self.fleet, endpoint = %self.endpoint, "iceoryx2 mailbox opened");
                 Ok(Iceoryx2Mailbox {
                     fleet: self.fleet,
@@ -507,8 +639,10 @@ impl Starting {
                     sizing: self.sizing,
                     sender_id: self.sender_id,
                     shared: self.shared,
-                    waker: Some(waker),
-                    inbound: self.inbound,
+                    readiness: None,
+                    readiness_failed: false,
+                    listener,
+                    inbox,
                     thread: Some(self.thread),
                 })
             }
@@ -548,7 +682,12 @@ impl Iceoryx2Mailbox {
             Ok(Err(_)) => Err("the io thread exited".to_owned()),
             Err(_) => Err(format!("timed out after {STARTUP_TIMEOUT:?}")),
         };
-        starting.finish(ready)
+        let mut mailbox = starting.finish(ready)?;
+        mailbox.readiness = Some(
+            register_wake_fd(&mailbox.listener)
+                .map_err(|e| Iceoryx2Error::Startup { reason: format!("registering the wake event with the async runtime: {e}") })?,
+        );
+        Ok(mailbox)
     }
 
     /// The fleet prefix this mailbox belongs to.
@@ -576,6 +715,32 @@ impl Iceoryx2Mailbox {
     /// [`Iceoryx2Error::SendFailed`] (the endpoint's services could not be opened recently),
     /// [`Iceoryx2Error::Closed`].
     pub fn send_with(&self, to: &str, payload: Vec<u8>, delivery: Delivery) -> Result<(), Iceoryx2Error> {
+        self.send_inner(to, payload, delivery, false)
+    }
+
+    /// Like [`Iceoryx2Mailbox::send_with`], but a message published on the caller's thread does
+    /// not wake its receiver yet: [`Iceoryx2Mailbox::wake_deferred`] does, for every receiver
+    /// left unwoken this way (the IO thread's next loop also does, as a safety net). The message
+    /// is in the receiver's inbox at once, so the order a receiver sees is unchanged; what
+    /// changes is who is woken first. A host sends a burst (a body command, the token, three
+    /// events) with only the token's receiver woken at once, and then the others, once each.
+    /// Messages that wait in the queue are delivered and woken by the IO thread as usual.
+    pub fn send_deferred(&self, to: &str, payload: Vec<u8>, delivery: Delivery) -> Result<(), Iceoryx2Error> {
+        self.send_inner(to, payload, delivery, true)
+    }
+
+    /// Wakes every receiver that [`Iceoryx2Mailbox::send_deferred`] left unwoken.
+    pub fn wake_deferred(&self) {
+        let mut lanes = self.shared.lanes();
+        for (to, lane) in lanes.iter_mut().filter(|(_, lane)| lane.wake_deferred) {
+            lane.wake_deferred = false;
+            if let Some(target) = lane.target.as_mut() {
+                target.notify(&self.endpoint, to);
+            }
+        }
+    }
+
+    fn send_inner(&self, to: &str, payload: Vec<u8>, delivery: Delivery, defer_wake: bool) -> Result<(), Iceoryx2Error> {
         let limit = self.sizing.max_payload_bytes.max(1);
         if payload.len() > limit {
             return Err(Iceoryx2Error::PayloadTooLarge { size: payload.len(), limit });
@@ -611,7 +776,11 @@ impl Iceoryx2Mailbox {
                     // If the receiver is full it is queued below (sequenced, so a retry that
                     // reaches a second subscriber is dropped there as a duplicate).
                     if let Ok(receivers) = deliver(target, &mut message) {
-                        target.notify(&self.endpoint, to);
+                        if defer_wake {
+                            lane.wake_deferred = true;
+                        } else {
+                            target.notify(&self.endpoint, to);
+                        }
                         drop(lanes);
                         if receivers == 0 {
                             tracing::debug!(from = %self.endpoint, to, "iceoryx2: no inbox for endpoint, message lost");
@@ -673,36 +842,68 @@ impl Iceoryx2Mailbox {
         self.shared.lanes().values().filter(|lane| lane.prepare && lane.target.is_none()).count()
     }
 
-    /// Wakes the IO thread. A failed notification only delays the message until the IO
-    /// thread's next timed wait ends, so it is logged, not returned.
+    /// Wakes the IO thread (it parks between its loops).
     fn wake(&self) {
-        if let Some(waker) = &self.waker {
-            if let Err(e) = waker.notify() {
-                tracing::debug!(endpoint = %self.endpoint, error = ?e, "iceoryx2: waking the io thread failed");
+        if let Some(thread) = &self.thread {
+            thread.thread().unpark();
+        }
+    }
+
+    /// The next payload delivered to this inbox, from any sender; None once the IO thread has
+    /// stopped.
+    ///
+    /// Receives on the caller's thread: the own wake event's descriptor is in tokio's reactor,
+    /// so a sender's notification wakes this task directly, not an IO thread that then wakes
+    /// the task (one wake-up per message instead of two). Must be called inside a tokio
+    /// runtime with IO enabled; if the descriptor cannot be registered there, this logs an
+    /// error once and looks for messages every [`BUSY_WAIT`] instead.
+    ///
+    /// Cancel safe (usable in `tokio::select!`): a message is taken only when it is returned.
+    pub async fn recv(&mut self) -> Option<Vec<u8>> {
+        loop {
+            // Take before waiting: a message may have arrived (or been drained by the IO thread)
+            // since the last notification was consumed.
+            if let Some(payload) = self.try_recv() {
+                return Some(payload);
+            }
+            if self.thread.as_ref().is_none_or(|t| t.is_finished()) {
+                return None;
+            }
+            if self.readiness.is_none() && !self.readiness_failed {
+                match register_wake_fd(&self.listener) {
+                    Ok(fd) => self.readiness = Some(fd),
+                    Err(error) => {
+                        tracing::error!(endpoint = %self.endpoint, %error, "iceoryx2: cannot register the wake event with the async runtime; polling");
+                        self.readiness_failed = true;
+                    }
+                }
+            }
+            match &self.readiness {
+                Some(fd) => match fd.readable().await {
+                    Ok(mut guard) => {
+                        // Consume the notifications, then forget the readiness: the next
+                        // loop takes every message they announced (each was published before
+                        // its notification), and a notification that arrives after this
+                        // point makes the descriptor ready again.
+                        if let Err(e) = self.listener.try_wait(|_| {}) {
+                            tracing::debug!(endpoint = %self.endpoint, error = ?e, "iceoryx2: consuming notifications failed");
+                        }
+                        guard.clear_ready();
+                    }
+                    Err(error) => {
+                        tracing::error!(endpoint = %self.endpoint, %error, "iceoryx2: waiting for the wake event failed; polling");
+                        self.readiness = None;
+                        self.readiness_failed = true;
+                    }
+                },
+                None => tokio::time::sleep(BUSY_WAIT).await,
             }
         }
     }
 
-    /// The next payload delivered to this inbox, from any sender; None once the IO thread has stopped.
-    ///
-    /// Cancel safe (usable in `tokio::select!`): no message is lost if the future is dropped.
-    pub async fn recv(&mut self) -> Option<Vec<u8>> {
-        let payload = self.inbound.recv().await;
-        self.made_room();
-        payload
-    }
-
     /// A payload already delivered to this inbox, without waiting.
     pub fn try_recv(&mut self) -> Option<Vec<u8>> {
-        let payload = self.inbound.try_recv().ok();
-        self.made_room();
-        payload
-    }
-
-    fn made_room(&self) {
-        if self.shared.inbound_full.swap(false, Ordering::AcqRel) {
-            self.wake();
-        }
+        self.inbox.take(&self.endpoint)
     }
 
     /// Whether `endpoint`'s inbox is owned by a process that died without closing it (its
@@ -737,8 +938,8 @@ impl Drop for Iceoryx2Mailbox {
                 tracing::warn!(endpoint = %self.endpoint, "iceoryx2 mailbox io thread panicked");
             }
         }
-        // The waker is a port of the IO thread's node; drop it after the thread is done.
-        self.waker = None;
+        // The subscriber and the listener are ports of the IO thread's node; they are dropped
+        // after the thread is done (with the fields, `readiness` first).
         tracing::debug!(fleet = %self.fleet, endpoint = %self.endpoint, "iceoryx2 mailbox closed");
     }
 }
@@ -811,13 +1012,8 @@ struct Io {
     fleet: String,
     endpoint: String,
     sizing: Iceoryx2Sizing,
-    subscriber: Subscriber<Svc, [u8], ()>,
     _inbox: PubSubFactory<Svc, [u8], ()>,
     _wake: EventFactory<Svc>,
-    /// Highest sequence number seen per sender id (duplicate suppression).
-    last_seq: HashMap<u64, u64>,
-    receive_warn: Throttle,
-    wait_warn: Throttle,
     /// When the next route asked for by `prepare` may be opened ([`PREPARE_SPACING_PER_PROCESS`]).
     next_prepare: Instant,
     node: Node<Svc>,
@@ -877,10 +1073,9 @@ fn with_cleanup_retry<T>(what: &str, mut f: impl FnMut() -> Result<T, Iceoryx2Er
 }
 
 impl Io {
-    /// Creates the node, the own inbox (subscriber) and wake event (listener, returned separately
-    /// because the wait set in [`Io::run`] borrows it).
-    /// Also returns a notifier on the own wake event, for the public side (see the module docs).
-    fn open(fleet: &str, endpoint: &str, sizing: Iceoryx2Sizing) -> Result<(Self, Listener<Svc>, Notifier<Svc>), Iceoryx2Error> {
+    /// Creates the node, the own inbox (subscriber) and wake event (listener); the last two are
+    /// for the public side, which receives (see the module docs).
+    fn open(fleet: &str, endpoint: &str, sizing: Iceoryx2Sizing) -> Result<(Self, Arc<Inbox>, Listener<Svc>), Iceoryx2Error> {
         // iceoryx2 also cleans dead nodes on node creation by default, but that can be turned off
         // by a config file; stale inboxes of a SIGKILLed predecessor must not block us.
         if let Err(e) = cleanup_dead_nodes() {
@@ -916,26 +1111,17 @@ impl Io {
             })?;
             Ok((wake, listener))
         })?;
-        let waker = wake.notifier_builder().create().map_err(|e| Iceoryx2Error::Port {
-            port: "notifier",
-            service: wake_name.clone(),
-            reason: format!("{e:?}"),
-        })?;
-
         let io = Self {
             fleet: fleet.to_owned(),
             endpoint: endpoint.to_owned(),
             sizing,
-            subscriber,
             _inbox: inbox,
             _wake: wake,
-            last_seq: HashMap::new(),
-            receive_warn: Throttle::default(),
-            wait_warn: Throttle::default(),
             next_prepare: Instant::now(),
             node,
         };
-        Ok((io, listener, waker))
+        let state = InboxState { pending: VecDeque::new(), subscriber, last_seq: HashMap::new(), warn: Throttle::default() };
+        Ok((io, Arc::new(Inbox { state: Mutex::new(state) }), listener))
     }
 
     fn open_target(&self, to: &str) -> Result<Target, Iceoryx2Error> {
@@ -972,39 +1158,21 @@ impl Io {
         Ok(Target { publisher, notifier, inbox, _wake: wake, next_seq: 1, stalled_since: None, warn: Throttle::default() })
     }
 
-    fn run(mut self, listener: &Listener<Svc>, inbound: &tokio_mpsc::Sender<Vec<u8>>, shared: &Shared) {
-        // `Listener::timed_wait` (unix datagram socket receive timeout) has a granularity of
-        // several milliseconds (a 1 ms wait takes ~8 ms); a WaitSet (select/epoll) is accurate.
-        let waitset = WaitSetBuilder::new().signal_handling_mode(SignalHandlingMode::Disabled).create::<Svc>();
-        let waitset = match waitset {
-            Ok(ws) => Some(ws),
-            Err(e) => {
-                tracing::warn!(endpoint = %self.endpoint, error = ?e, "iceoryx2: waitset creation failed, falling back to listener waits");
-                None
-            }
-        };
-        let guard = waitset.as_ref().and_then(|ws| match ws.attach_notification(listener) {
-            Ok(guard) => Some(guard),
-            Err(e) => {
-                tracing::warn!(endpoint = %self.endpoint, error = ?e, "iceoryx2: waitset attach failed, falling back to listener waits");
-                None
-            }
-        });
-        let waitset = waitset.as_ref().filter(|_| guard.is_some());
-
+    fn run(mut self, inbox: &Inbox, shared: &Shared) {
         loop {
-            if shared.stop.load(Ordering::Acquire) || inbound.is_closed() {
+            if shared.stop.load(Ordering::Acquire) {
                 break;
             }
             let now = Instant::now();
             let next_prepare = self.open_new_targets(shared, now);
             let pending = self.flush(shared, now);
-            let inbound_full = self.receive(inbound, shared);
-            // Every new message (queued here or published to us) notifies the wake event, so
-            // only a retry needs a short timeout, and routes still to prepare their spacing; see
-            // the module docs.
+            // The consumer receives on its own thread; this only keeps senders from giving up
+            // on a consumer that has not read for a while (see `Inbox`).
+            inbox.drain(&self.endpoint);
+            // Every queued message unparks this thread, so only a retry needs a short timeout,
+            // and routes still to prepare their spacing; see the module docs.
             let idle = next_prepare.map_or(IDLE_WAIT, |at| at.saturating_duration_since(Instant::now()).clamp(BUSY_WAIT, IDLE_WAIT));
-            self.wait_for_wake(waitset, listener, if pending || inbound_full { BUSY_WAIT } else { idle });
+            std::thread::park_timeout(if pending { BUSY_WAIT } else { idle.min(DRAIN_EVERY) });
         }
 
         // Final flush: deliver what was sent before the mailbox was dropped (bounded).
@@ -1036,24 +1204,6 @@ impl Io {
             tracing::warn!(endpoint = %self.endpoint, lost, "iceoryx2 mailbox closed with undelivered messages");
         }
         tracing::debug!(endpoint = %self.endpoint, "iceoryx2 mailbox io thread stopped");
-    }
-
-    /// Waits (at most `timeout`) for a notification on the own wake event and consumes it.
-    fn wait_for_wake(&mut self, waitset: Option<&WaitSet<Svc>>, listener: &Listener<Svc>, timeout: Duration) {
-        let result = match waitset {
-            Some(ws) => ws
-                .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, timeout)
-                .map(|_| ())
-                .map_err(|e| format!("{e:?}"))
-                .and_then(|()| listener.try_wait(|_| {}).map(|_| ()).map_err(|e| format!("{e:?}"))),
-            None => listener.timed_wait(|_| {}, timeout).map(|_| ()).map_err(|e| format!("{e:?}")),
-        };
-        if let Err(e) = result {
-            if self.wait_warn.ready() {
-                tracing::warn!(endpoint = %self.endpoint, error = %e, "iceoryx2: waiting for the wake event failed");
-            }
-            std::thread::sleep(timeout);
-        }
     }
 
     /// Opens publisher and notifier for every destination that has messages queued but no
@@ -1152,7 +1302,8 @@ impl Io {
                     }
                 }
             }
-            if sent > 0 {
+            if sent > 0 || lane.wake_deferred {
+                lane.wake_deferred = false;
                 target.notify(&self.endpoint, to);
             }
         }
@@ -1168,50 +1319,6 @@ impl Io {
             }
         }
         any_pending
-    }
-
-    /// Moves received samples into the inbound channel while it has room. Returns true if it
-    /// stopped because the channel is full (the samples stay in the subscriber's buffer, which
-    /// pushes back on the senders).
-    fn receive(&mut self, inbound: &tokio_mpsc::Sender<Vec<u8>>, shared: &Shared) -> bool {
-        loop {
-            let permit = match inbound.try_reserve() {
-                Ok(permit) => permit,
-                Err(tokio_mpsc::error::TrySendError::Full(())) => {
-                    shared.inbound_full.store(true, Ordering::Release);
-                    // `recv` may have made room between the failed reservation and the flag;
-                    // the caller's short timed wait covers that window.
-                    return true;
-                }
-                Err(tokio_mpsc::error::TrySendError::Closed(())) => return false,
-            };
-            match self.subscriber.receive() {
-                Ok(Some(sample)) => {
-                    let frame = sample.payload();
-                    let Some((sender, seq, body)) = split_frame(frame) else {
-                        if self.receive_warn.ready() {
-                            tracing::warn!(endpoint = %self.endpoint, bytes = frame.len(), "iceoryx2: malformed frame dropped");
-                        }
-                        continue;
-                    };
-                    let last = self.last_seq.entry(sender).or_insert(0);
-                    if seq <= *last {
-                        tracing::debug!(endpoint = %self.endpoint, sender, seq, "iceoryx2: duplicate dropped");
-                        continue;
-                    }
-                    *last = seq;
-                    tracing::trace!(endpoint = %self.endpoint, bytes = body.len(), "iceoryx2: received");
-                    permit.send(body.to_vec());
-                }
-                Ok(None) => return false,
-                Err(e) => {
-                    if self.receive_warn.ready() {
-                        tracing::warn!(endpoint = %self.endpoint, error = ?e, "iceoryx2: receive failed");
-                    }
-                    return false;
-                }
-            }
-        }
     }
 }
 

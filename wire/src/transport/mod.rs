@@ -9,9 +9,11 @@
 //!
 //! Both transports share one contract (each module documents its details):
 //!
-//! - `send` never blocks the caller (a tokio runtime thread): it appends to a per-destination
-//!   queue and wakes the transport's IO thread or task; the first send to an endpoint does not
-//!   wait for a connection or a publisher.
+//! - `send` never blocks the caller (a tokio runtime thread): it publishes at once (iceoryx2,
+//!   once the route is open) or appends to a per-destination queue and wakes the transport's IO
+//!   thread or task; the first send to an endpoint does not wait for a connection or a
+//!   publisher. `recv` waits on the runtime's reactor: the receiving task is woken by the
+//!   sender's notification or the socket itself, not by another thread of this process.
 //! - Every queue is bounded. A full outbound queue refuses a [`Delivery::Reliable`] message
 //!   with an error ([`TransportError::is_queue_full`]); a [`Delivery::DropOldest`] message
 //!   evicts the oldest droppable message instead. A full inbound queue stops the transport from
@@ -187,6 +189,33 @@ impl Mailbox {
                 Ok(mailbox.send_with(addr, bytes, delivery)?)
             }
             Inner::Iceoryx2(mailbox) => Ok(mailbox.send_with(&to.name(), bytes, delivery)?),
+        }
+    }
+
+    /// Sends `message` to `to` as a [`Delivery::Reliable`] message whose receiver need not be
+    /// woken at once: it is woken by the next [`Mailbox::wake_deferred`], which the caller must
+    /// make before it next waits. The message is in the receiver's inbox (iceoryx2) or queue
+    /// (TCP) when this returns, so every receiver still sees each sender's messages in send
+    /// order and a message sent before another is in its inbox first; only the order of the
+    /// wake-ups changes. A host uses it to wake the token's receiver before the world and the
+    /// orchestrator (see robot-node). TCP: the same as [`Mailbox::send`] (its writer tasks run
+    /// once the caller yields, in send order).
+    pub fn send_deferred(&self, to: Endpoint, message: &Message) -> Result<(), TransportError> {
+        let bytes = frame::encode(self.me, message)?;
+        match &self.inner {
+            Inner::Tcp(mailbox, addresses) => {
+                let addr = addresses.get(&to).copied().ok_or(TransportError::UnknownEndpoint(to))?;
+                Ok(mailbox.send_with(addr, bytes, Delivery::Reliable)?)
+            }
+            Inner::Iceoryx2(mailbox) => Ok(mailbox.send_deferred(&to.name(), bytes, Delivery::Reliable)?),
+        }
+    }
+
+    /// Wakes every receiver that [`Mailbox::send_deferred`] has not woken yet (TCP: nothing to do).
+    pub fn wake_deferred(&self) {
+        match &self.inner {
+            Inner::Tcp(..) => {}
+            Inner::Iceoryx2(mailbox) => mailbox.wake_deferred(),
         }
     }
 
