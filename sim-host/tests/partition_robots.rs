@@ -14,19 +14,29 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use sim_host::partition::robot_stages;
 
-/// Rooms along a corridor with doors, walls that cut Voronoi cells apart (31 x 49 cells).
+/// Six rooms on two sides of a corridor, one door each, and a wall stub in the corridor: walls
+/// cut most Voronoi cells apart, so step 4 has portions to sell.
 fn rooms_floor() -> Floor {
-    let (height, width) = (31, 49);
-    let mut free = vec![false; height * width];
-    for row in 1..height - 1 {
-        for col in 1..width - 1 {
-            let wall_row = row == 12 || row == 18;
-            let wall_col = col % 8 == 0 && !(13..=17).contains(&row);
-            let door = wall_row && (col % 8 == 3 || col % 8 == 4);
-            free[row * width + col] = (!wall_row && !wall_col) || door;
-        }
-    }
-    Floor::new(height, width, free, 0.5).unwrap()
+    Floor::from_ascii(
+        &[
+            "##############################",
+            "#........#.........#.........#",
+            "#........#.........#.........#",
+            "#........#.........#.........#",
+            "#........#.........#.........#",
+            "####..########..########..####",
+            "#............................#",
+            "#..............#.............#",
+            "####..########..########..####",
+            "#........#.........#.........#",
+            "#........#.........#.........#",
+            "#........#.........#.........#",
+            "#........#.........#.........#",
+            "##############################",
+        ],
+        0.5,
+    )
+    .unwrap()
 }
 
 /// A floor where a wall leaves a pocket no robot's territory touches at first.
