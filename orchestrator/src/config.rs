@@ -450,6 +450,30 @@ mod tests {
     }
 
     #[test]
+    fn the_fidelity_switches_parse_and_their_misspellings_are_named() {
+        use coord::coverage::{burgard, fast, yamauchi};
+        let file = parse(
+            "[params.burgard]\nutility = \"printed\"\n[params.yamauchi]\ntarget = \"centroid\"\n[params.fast]\nreselect = \"every-section\"\n",
+        )
+        .unwrap();
+        let params = file.params.unwrap();
+        assert_eq!(params.burgard.utility, burgard::Utility::Printed);
+        assert_eq!(params.yamauchi.target, yamauchi::Target::Centroid);
+        assert_eq!(params.fast.reselect, fast::Reselect::EverySection);
+        // The defaults are the behaviour before the switches existed.
+        let defaults = coord::coverage::node::AlgorithmParams::default();
+        assert_eq!(defaults.burgard.utility, burgard::Utility::Burgard2005);
+        assert_eq!(defaults.yamauchi.target, yamauchi::Target::Cell);
+        assert_eq!(defaults.fast.reselect, fast::Reselect::OnArrival);
+        let err = parse("[params.fast]\nreselct = \"every-section\"").unwrap_err();
+        assert!(err.contains("reselct"), "{err}");
+        let err = parse("[params.fast]\nreselect = \"always\"").unwrap_err();
+        assert!(err.contains("always") || err.contains("every-section"), "{err}");
+        let err = parse("[params.burgard]\nutility = \"printd\"").unwrap_err();
+        assert!(err.contains("printd") || err.contains("printed"), "{err}");
+    }
+
+    #[test]
     fn flags_override_the_file_and_kill_replaces_faults() {
         let file = parse("robots = 3\nseed = 9\n[faults]\nkill_every = 250\n[[faults.kill]]\nrank = 1\nat_iteration = 5").unwrap();
         let flags = Overrides { robots: Some(5), kills: vec!["2@10:token".into()], ..Overrides::default() };

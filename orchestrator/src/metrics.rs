@@ -15,7 +15,19 @@
 //!   regions joined by the robots' own 8-neighbour steps (thesis 5.7.3's claim that FAST leaves
 //!   structured, usable coverage, figures 5.5-5.7); null where coverage never got there;
 //! - `recovery_ms`: per failure, from the kill to the first token a survivor accepts in a ring
-//!   that excludes the dead robot (null when coverage completed before any recovery was needed).
+//!   that excludes the dead robot (null when coverage completed before any recovery was needed);
+//! - `step_clock_iterations`: the completion time on the world's step clock for every algorithm,
+//!   FAST included: the step-clock iteration (`t / move_ms + 1`) in which the step that visited
+//!   the last reachable free cell began; null if coverage did not complete. For the algorithms
+//!   the world already counts by this clock it equals `iterations`; for FAST it also charges the
+//!   time the token spends between robots and every ring re-formation, which token rounds do not
+//!   (thesis 5.9.1's failure experiment compares FAST's rounds with the others' steps);
+//! - `recovery_ms_total`: the sum of `recovery_ms` (0 without a recovery): with `move_ms` it
+//!   says how many steps' worth of time FAST's re-formations took, which token rounds do not
+//!   count;
+//! - `token_updates_mean`, `token_updates_max`: FAST only (null otherwise), the cell updates
+//!   carried per released token, over every token that carried updates rather than a whole map
+//!   (thesis 5.6.4 bounds them by 9 per robot after the first iteration).
 
 use std::io::Write;
 use std::path::Path;
@@ -90,6 +102,14 @@ pub struct Metrics {
     pub largest_region_pct_50: Option<f64>,
     /// The same at 75%.
     pub largest_region_pct_75: Option<f64>,
+    /// Completion time on the world's step clock, see the module doc.
+    pub step_clock_iterations: Option<u64>,
+    /// The sum of `recovery_ms`, see the module doc.
+    pub recovery_ms_total: u64,
+    /// FAST: mean cell updates per token, see the module doc.
+    pub token_updates_mean: Option<f64>,
+    /// FAST: most cell updates in one token.
+    pub token_updates_max: Option<u64>,
 }
 
 /// How a run went, as a host reports it.
@@ -124,6 +144,8 @@ pub fn assemble(resolved: &Resolved, run: &RunOutcome<'_>) -> Metrics {
     let free = truth.free_cells.max(1) as f64;
     let [largest_region_pct_25, largest_region_pct_50, largest_region_pct_75] =
         largest_region_shares(&resolved.start_cells(), run.trace, truth.free_cells, [25, 50, 75]);
+    let token_updates = token_update_sizes(run.trace);
+    let recovery_ms_total = recovery_ms.iter().flatten().sum();
     Metrics {
         algorithm: resolved.algorithm.to_string(),
         map: resolved.map.clone(),
@@ -152,7 +174,44 @@ pub fn assemble(resolved: &Resolved, run: &RunOutcome<'_>) -> Metrics {
         largest_region_pct_25,
         largest_region_pct_50,
         largest_region_pct_75,
+        step_clock_iterations: completion_step(&resolved.start_cells(), run.trace, truth.free_cells, resolved.move_ms),
+        recovery_ms_total,
+        token_updates_mean: token_updates.map(|(mean, _)| mean),
+        token_updates_max: token_updates.map(|(_, max)| max),
     }
+}
+
+/// The mean (to 2 decimals) and the largest number of cell updates per released FAST token
+/// that carried updates, not a whole map; None if no such token was released.
+pub fn token_update_sizes(trace: &[TraceRecord]) -> Option<(f64, u64)> {
+    let sizes: Vec<u64> = trace
+        .iter()
+        .filter_map(|record| match &record.event {
+            TraceEvent::Fast(coord::coverage::fast::FastEvent::TokenReleased { updates, full_map: false, .. }) => Some(*updates as u64),
+            _ => None,
+        })
+        .collect();
+    let max = *sizes.iter().max()?;
+    Some((round2(sizes.iter().sum::<u64>() as f64 / sizes.len() as f64), max))
+}
+
+/// The step-clock iteration in which the step that first brought the visited cells to
+/// `free_cells` began, or None if they never got there. A `moved` record is written when its
+/// step ends, `move_ms` after it began.
+pub fn completion_step(starts: &[Cell], trace: &[TraceRecord], free_cells: u64, move_ms: u64) -> Option<u64> {
+    let clock = coord::host::clock::StepClock::new(move_ms);
+    let mut visited: BTreeSet<Cell> = starts.iter().copied().collect();
+    if visited.len() as u64 >= free_cells {
+        return Some(clock.round_at(coord::time::Millis(0)));
+    }
+    for record in trace {
+        if let TraceEvent::Host(HostEvent::Moved { to, redundant: false, .. }) = &record.event {
+            if visited.insert(*to) && visited.len() as u64 >= free_cells {
+                return Some(clock.round_at(coord::time::Millis(record.t_ms.saturating_sub(move_ms))));
+            }
+        }
+    }
+    None
 }
 
 /// For each coverage level (in %), the share in % of the visited cells that lie in the largest
@@ -275,4 +334,44 @@ pub fn summary(metrics: &Metrics, out: &Path) -> String {
     }
     text.push_str(&format!("\nartifacts: {}", out.display()));
     text
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn moved(t_ms: u64, to: Cell, redundant: bool) -> TraceRecord {
+        TraceRecord { t_ms, rank: None, event: TraceEvent::Host(HostEvent::Moved { from: Cell::new(0, 0), to, round: 1, redundant }) }
+    }
+
+    #[test]
+    fn the_step_clock_counts_the_step_that_visited_the_last_cell() {
+        let starts = [Cell::new(0, 0)];
+        // Three free cells; steps of 5 ms. The last new cell is reached by the step that ended at
+        // 42 ms, so began at 37 ms: step-clock iteration 37 / 5 + 1 = 8, whatever happened later.
+        let trace = [
+            moved(5, Cell::new(0, 1), false),
+            moved(10, Cell::new(0, 0), true),
+            moved(42, Cell::new(0, 2), false),
+            moved(99, Cell::new(0, 1), true),
+        ];
+        assert_eq!(completion_step(&starts, &trace, 3, 5), Some(8));
+        // A fourth free cell that nobody visits: no completion.
+        assert_eq!(completion_step(&starts, &trace, 4, 5), None);
+        // Covered by the start cells alone: iteration 1.
+        assert_eq!(completion_step(&starts, &[], 1, 5), Some(1));
+    }
+
+    #[test]
+    fn token_sizes_leave_out_whole_maps() {
+        use coord::coverage::fast::FastEvent;
+        use coord::coverage::Rank;
+        let released = |updates, full_map| TraceRecord {
+            t_ms: 0,
+            rank: Some(Rank(0)),
+            event: TraceEvent::Fast(FastEvent::TokenReleased { seq: 1, to: Rank(1), updates, full_map }),
+        };
+        assert_eq!(token_update_sizes(&[]), None);
+        assert_eq!(token_update_sizes(&[released(4, false), released(2500, true), released(9, false)]), Some((6.5, 9)));
+    }
 }

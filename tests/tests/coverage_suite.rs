@@ -1,5 +1,5 @@
 //! Every coverage algorithm completes on every shipped map and every benchmark map in
-//! `tests/data/maps/`, on the simulated host (issue 3's "must hold"). This is the sample that
+//! `tests/data/maps/`, on the simulated host. This is the sample that
 //! keeps `cargo test` to minutes: team sizes 1, 4 and 10 with one seed; the 256x256 Berlin map
 //! and the project's ROS floor plan with FAST only. The full matrix is `scripts/coverage-matrix.sh` (docs/results/coverage.md).
 // Test code: a panic is how a test fails.

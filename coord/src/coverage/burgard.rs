@@ -51,6 +51,14 @@
 //!   ever biases a choice and never forbids a frontier, so completion never depends on it.
 //! - A robot is done when no frontier is reachable from its cell; since every cell it marks
 //!   visited came with its sensing, this means its component is covered.
+//!
+//! **The printed utility, as a switch.** [`Params::utility`] = [`Utility::Printed`] computes
+//! eqs. 4.3-4.4 literally instead: U_t = Σ d(t, t_j) / λ over the other robots' targets t_j with
+//! d < λ (0 when none is that close), with the same cost, β and distance. A frontier beside a
+//! teammate's target then scores higher than a lone one, so robots bunch up, which is what the
+//! thesis's account of its Burgard runs describes (4.9.2: robots "come close to each other and
+//! do not spread out further"). It exists to measure how much of the thesis's chapter 4 ranking
+//! that reading explains (docs/results/coverage.md); the default stays Burgard 2005's rule.
 
 use std::collections::{BTreeMap, VecDeque};
 
@@ -93,12 +101,28 @@ pub struct Params {
     /// How many of its own moves a robot keeps discounting a silent teammate's last announced
     /// target (fault tolerance; not in the thesis). Default 10.
     pub announcement_expiry_moves: u64,
+    /// Which utility a frontier gets from the other robots' targets. Default
+    /// [`Utility::Burgard2005`].
+    pub utility: Utility,
 }
 
 impl Default for Params {
     fn default() -> Self {
-        Self { lambda: 3.0, beta: 1.0, announcement_expiry_moves: 10 }
+        Self { lambda: 3.0, beta: 1.0, announcement_expiry_moves: 10, utility: Utility::Burgard2005 }
     }
+}
+
+/// The utility of a frontier t given the other robots' targets t_j (`[params.burgard] utility`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Utility {
+    /// Burgard 2005: U_t = 1 - Σ (1 - d(t, t_j)/λ) over the t_j with d < λ; largest far from
+    /// every other target.
+    #[default]
+    Burgard2005,
+    /// Eqs. 4.3-4.4 as printed: U_t = Σ d(t, t_j)/λ over the t_j with d < λ; largest just inside
+    /// λ of other targets, so it draws robots together.
+    Printed,
 }
 
 /// What a robot last heard from a teammate.
@@ -313,7 +337,9 @@ impl Scratch {
         // U <= 1 and V at least as large, and equality is a tie that the smaller cell wins. The
         // farthest frontier, and so the full search, are only needed when all the nearest ones
         // are discounted; the full computation below would give the same answer, only slower.
-        if params.beta > 0.0 {
+        // The printed utility has no such bound (a farther frontier may gain utility), so it
+        // always takes the full computation.
+        if params.beta > 0.0 && params.utility == Utility::Burgard2005 {
             if let Some(&idx) = nearest.iter().find(|idx| self.discount[**idx] <= 0.0) {
                 return Some(idx);
             }
@@ -330,7 +356,11 @@ impl Scratch {
         let mut best: Option<(f64, usize)> = None;
         for idx in frontiers {
             let cost = f64::from(lengths[idx]) / f64::from(farthest);
-            let benefit = (1.0 - self.discount[idx]) - params.beta * cost;
+            let utility = match params.utility {
+                Utility::Burgard2005 => 1.0 - self.discount[idx],
+                Utility::Printed => self.discount[idx],
+            };
+            let benefit = utility - params.beta * cost;
             if best.is_none_or(|(b, _)| benefit > b) {
                 best = Some((benefit, idx));
             }
@@ -338,8 +368,9 @@ impl Scratch {
         best.map(|(_, idx)| idx)
     }
 
-    /// Adds P(d) = 1 - d/λ to `discount` for every cell within d < λ steps of an assigned
-    /// target over known-free cells (Burgard 2005's utility reduction).
+    /// Adds P(d) to `discount` for every cell within d < λ steps of an assigned target over
+    /// known-free cells: 1 - d/λ, Burgard 2005's utility reduction, or d/λ, eq. 4.4's term as
+    /// printed ([`Utility::Printed`]).
     fn add_discounts(&mut self, size: GridSize, free: &impl Fn(usize) -> bool, assigned: &[Cell], params: &Params) {
         if !(params.lambda > 0.0 && params.lambda.is_finite()) {
             return;
@@ -356,10 +387,15 @@ impl Scratch {
             for &idx in self.around_target.order() {
                 let d = f64::from(lengths[idx]);
                 if d < params.lambda {
+                    // A cell may be pushed twice when its term is 0 (d = 0, printed); the reset
+                    // only writes 0 again.
                     if self.discount[idx] <= 0.0 {
                         self.discounted.push(idx);
                     }
-                    self.discount[idx] += 1.0 - d / params.lambda;
+                    self.discount[idx] += match params.utility {
+                        Utility::Burgard2005 => 1.0 - d / params.lambda,
+                        Utility::Printed => d / params.lambda,
+                    };
                 }
             }
         }
@@ -451,6 +487,19 @@ mod tests {
     }
 
     #[test]
+    fn the_printed_utility_prefers_the_frontier_near_another_robots_target() {
+        let map = two_frontier_map();
+        let at = Cell::new(1, 3);
+        let printed = Params { utility: Utility::Printed, ..Params::default() };
+        // A teammate's target two steps from (1,6): Burgard 2005 sends this robot the other way,
+        // the printed eqs. 4.3-4.4 send it after the teammate.
+        assert_eq!(select_target(&map, at, &[Cell::new(1, 4)], &Params::default()), Some(Cell::new(1, 0)));
+        assert_eq!(select_target(&map, at, &[Cell::new(1, 4)], &printed), Some(Cell::new(1, 6)));
+        // A target on the frontier itself contributes d/λ = 0, so the tie-break decides.
+        assert_eq!(select_target(&map, at, &[Cell::new(1, 6)], &printed), Some(Cell::new(1, 0)));
+    }
+
+    #[test]
     fn discount_falls_linearly_to_nothing_at_lambda() {
         let map = two_frontier_map();
         let size = map.size();
@@ -507,9 +556,12 @@ mod tests {
         let around: Vec<Vec<u32>> = assigned.iter().map(|a| path_lengths(map, *a, |_| false)).collect();
         let mut best: Option<(f64, usize)> = None;
         for idx in frontiers {
-            let discount: f64 =
-                around.iter().map(|d| f64::from(d[idx])).filter(|d| *d < params.lambda).map(|d| 1.0 - d / params.lambda).sum();
-            let benefit = (1.0 - discount) - params.beta * f64::from(lengths[idx]) / f64::from(farthest);
+            let near = around.iter().map(|d| f64::from(d[idx])).filter(|d| *d < params.lambda);
+            let utility = match params.utility {
+                Utility::Burgard2005 => 1.0 - near.map(|d| 1.0 - d / params.lambda).sum::<f64>(),
+                Utility::Printed => near.map(|d| d / params.lambda).sum::<f64>(),
+            };
+            let benefit = utility - params.beta * f64::from(lengths[idx]) / f64::from(farthest);
             if best.is_none_or(|(b, _)| benefit > b + 1e-12) {
                 best = Some((benefit, idx));
             }
@@ -543,9 +595,14 @@ mod tests {
             map.set(at, CellState::Visited);
             let assigned: Vec<Cell> = (0..next() % 5).map(|_| size.cell_at((next() % size.cell_count() as u64) as usize)).collect();
             let assigned: Vec<Cell> = assigned.into_iter().filter(|c| map.state(*c).is_known_free()).collect();
-            for params in
-                [Params::default(), Params { lambda: 5.5, beta: 0.3, ..Params::default() }, Params { beta: 0.0, ..Params::default() }]
-            {
+            let printed = Params { utility: Utility::Printed, ..Params::default() };
+            for params in [
+                Params::default(),
+                Params { lambda: 5.5, beta: 0.3, ..Params::default() },
+                Params { beta: 0.0, ..Params::default() },
+                printed.clone(),
+                Params { lambda: 5.5, beta: 0.3, ..printed },
+            ] {
                 assert_eq!(
                     select_target(&map, at, &assigned, &params),
                     reference_choice(&map, at, &assigned, &params),
@@ -554,7 +611,7 @@ mod tests {
                 checked += 1;
             }
         }
-        assert_eq!(checked, 900);
+        assert_eq!(checked, 1500);
     }
 
     #[test]

@@ -219,6 +219,8 @@ pub struct AlgorithmParams {
     pub cac: cac::Params,
     /// BSA, BSA-CM, BSA-CMI (5.3, 5.8).
     pub bsa: bsa::Params,
+    /// FAST (5.4-5.7).
+    pub fast: crate::coverage::fast::Params,
 }
 
 /// Everything a robot node is configured with at start-up.
@@ -267,6 +269,7 @@ pub fn robot_node(algorithm: Algorithm, setup: &RobotSetup) -> Box<dyn CoverageN
                 size: setup.size,
                 preferred_direction: setup.preferred_direction,
                 timing: setup.fast_timing,
+                reselect: setup.params.fast.reselect,
             }),
             token_hold_ms: setup.token_hold_ms,
             hold_next: false,

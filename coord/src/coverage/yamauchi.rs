@@ -11,9 +11,17 @@
 //! the algorithm's source of redundancy in the thesis's comparison (4.9.2), and it is kept.
 //!
 //! Choices where the thesis is silent (also in docs/algorithms.md):
-//! - Targets are single frontier cells. With one-cell sensing, Yamauchi's clustering of frontier
-//!   cells into sequences whose midpoints are the targets, and the dropping of short sequences,
-//!   would leave cells uncovered; every frontier cell is a candidate instead.
+//! - Targets are single frontier cells ([`Target::Cell`]). With one-cell sensing, Yamauchi's
+//!   clustering of frontier cells into sequences whose midpoints are the targets, and the
+//!   dropping of short sequences, would leave cells uncovered; every frontier cell is a candidate
+//!   instead. [`Params::target`] = [`Target::Centroid`] keeps the clustering without the
+//!   dropping: frontier cells are grouped into 8-connected regions, each region's target is its
+//!   member nearest (Euclidean) to the region's mean (the centroid itself may be an unknown or
+//!   blocked cell, and a target must be a frontier for arrival to be defined), and the robot
+//!   heads for the nearest such target by path length. Regions of one cell are kept, and a robot
+//!   that can reach no region's target but some frontier cell heads for the nearest frontier cell
+//!   (a region joined only diagonally may have its target beyond a corner the robot cannot cut),
+//!   so nothing reachable is left uncovered.
 //! - Path lengths are breadth-first step counts under the 8-connected, no-corner-cutting rule,
 //!   over cells known free (Dijkstra on unit weights). Ties between first steps go to the
 //!   smallest (row, column).
@@ -66,6 +74,20 @@ pub struct Params {
     /// How a robot breaks ties between equally near frontiers (eq. 4.1 does not say).
     /// Default [`TieBreak::Seeded`].
     pub tie_break: TieBreak,
+    /// Which frontier cells are candidate targets. Default [`Target::Cell`].
+    pub target: Target,
+}
+
+/// Which frontier cells a robot may choose as its target (`[params.yamauchi] target`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Target {
+    /// Every frontier cell.
+    #[default]
+    Cell,
+    /// One cell per 8-connected frontier region: the member nearest to the region's mean
+    /// (Yamauchi 1998's region centroids).
+    Centroid,
 }
 
 /// How ties between equally near frontiers are broken.
@@ -105,6 +127,7 @@ pub struct Robot {
     received: Vec<SenseReading>,
     phase: Phase,
     tie_break: TieBreak,
+    target: Target,
     rng: ChaCha8Rng,
     /// Search buffers reused between steps.
     search: FlatSearch,
@@ -126,6 +149,7 @@ impl Robot {
             received: Vec::new(),
             phase: Phase::Starting,
             tie_break: setup.params.yamauchi.tie_break,
+            target: setup.params.yamauchi.target,
             // Each robot its own stream: the same seed must not make teammates pick alike.
             rng: ChaCha8Rng::seed_from_u64(setup.seed ^ u64::from(setup.rank.0).wrapping_mul(0x9E37_79B9_7F4A_7C15)),
             search: FlatSearch::default(),
@@ -181,10 +205,30 @@ impl Robot {
         let states = self.map.cells();
         let free = |idx: usize| idx == from || states.get(idx).is_some_and(|s| s.is_known_free());
         let is_frontier = |idx: usize| states.get(idx) == Some(&CellState::Frontier);
-        self.search.run(size, from, u32::MAX, &free, &is_frontier);
-        // The search stopped after the first layer holding a frontier, so the frontiers it
-        // reached all lie at the minimum length.
-        let mut nearest: Vec<usize> = self.search.order().iter().copied().filter(|idx| is_frontier(*idx)).collect();
+        let mut nearest: Vec<usize> = match self.target {
+            Target::Cell => {
+                self.search.run(size, from, u32::MAX, &free, &is_frontier);
+                // The search stopped after the first layer holding a frontier, so the frontiers
+                // it reached all lie at the minimum length.
+                self.search.order().iter().copied().filter(|idx| is_frontier(*idx)).collect()
+            }
+            Target::Centroid => {
+                let targets = region_targets(&self.map);
+                let is_target = |idx: usize| targets.binary_search(&idx).is_ok();
+                self.search.run(size, from, u32::MAX, &free, &is_target);
+                let reached: Vec<usize> = self.search.order().iter().copied().filter(|idx| is_target(*idx)).collect();
+                if reached.is_empty() {
+                    // Every region's target is out of reach, but a member of some region may not
+                    // be: frontier cells touching only diagonally form one region, yet the
+                    // no-corner-cutting rule can forbid that step. Fall back to the nearest
+                    // frontier cell so no reachable frontier is left unvisited.
+                    self.search.run(size, from, u32::MAX, &free, &is_frontier);
+                    self.search.order().iter().copied().filter(|idx| is_frontier(*idx)).collect()
+                } else {
+                    reached
+                }
+            }
+        };
         nearest.sort_unstable();
         let nearest: Vec<Cell> = nearest.into_iter().map(|idx| size.cell_at(idx)).collect();
         match self.tie_break {
@@ -236,6 +280,55 @@ impl Robot {
             self.event(CoverageEvent::Done);
         }
     }
+}
+
+/// The target of every 8-connected region of frontier cells on `map`: the member with the
+/// smallest squared Euclidean distance to the region's mean, ties to the smallest cell. Sorted
+/// row-major indices. Hand-written: a flood fill over one cell state is shorter than adapting a
+/// graph crate to the grid.
+pub fn region_targets(map: &CoverageMap) -> Vec<usize> {
+    let size = map.size();
+    let states = map.cells();
+    let mut seen = vec![false; size.cell_count()];
+    let mut targets = Vec::new();
+    let mut region = Vec::new();
+    for start in 0..size.cell_count() {
+        if seen[start] || states[start] != CellState::Frontier {
+            continue;
+        }
+        seen[start] = true;
+        region.clear();
+        region.push(start);
+        let mut head = 0;
+        while let Some(&idx) = region.get(head) {
+            head += 1;
+            for next in size.neighbours(size.cell_at(idx)) {
+                let next = size.index(next);
+                if !seen[next] && states[next] == CellState::Frontier {
+                    seen[next] = true;
+                    region.push(next);
+                }
+            }
+        }
+        let count = region.len() as f64;
+        let (rows, cols) =
+            region.iter().map(|idx| size.cell_at(*idx)).fold((0.0, 0.0), |(r, c), cell| (r + f64::from(cell.row), c + f64::from(cell.col)));
+        let mean = (rows / count, cols / count);
+        let distance = |idx: usize| {
+            let cell = size.cell_at(idx);
+            (f64::from(cell.row) - mean.0).powi(2) + (f64::from(cell.col) - mean.1).powi(2)
+        };
+        // The region is never empty (it holds `start`); a strict comparison keeps the smallest.
+        let mut best = start;
+        for &idx in &region {
+            if distance(idx) < distance(best) || (distance(idx) == distance(best) && idx < best) {
+                best = idx;
+            }
+        }
+        targets.push(best);
+    }
+    targets.sort_unstable();
+    targets
 }
 
 impl CoverageNode for Robot {
@@ -399,6 +492,70 @@ mod tests {
         assert!(moves(&out).is_empty());
         assert!(out.contains(&NodeOutput::Event(NodeEvent::Coverage(CoverageEvent::Done))));
         assert!(robot.is_finished());
+    }
+
+    #[test]
+    fn centroid_targets_send_the_robot_to_the_middle_of_a_frontier_region() {
+        // A 1x9 corridor, all visited but the frontier run (0,4)..(0,8); the robot at (0,0).
+        let size = GridSize { height: 1, width: 9 };
+        let mut map = CoverageMap::new(size);
+        for col in 0..9 {
+            map.set(Cell::new(0, col), if col < 4 { CellState::Visited } else { CellState::Frontier });
+        }
+        assert_eq!(region_targets(&map), vec![6]);
+        let chosen = |target: Target| {
+            let mut setup = setup(0, 1, size);
+            setup.params.yamauchi.target = target;
+            let mut robot = Robot::new(&setup);
+            robot.map = map.clone();
+            robot.nearest_frontier(Cell::new(0, 0))
+        };
+        assert_eq!(chosen(Target::Cell), Some(Cell::new(0, 4)));
+        assert_eq!(chosen(Target::Centroid), Some(Cell::new(0, 6)));
+    }
+
+    #[test]
+    fn a_robot_that_can_reach_no_region_target_heads_for_a_frontier_cell() {
+        // 3x3, '#' occupied, 'F' frontier, '.' visited; the robot at (2,0):
+        //   # F #
+        //   F # #
+        //   . . .
+        // The two frontiers touch diagonally, so they form one region, whose target is the
+        // smaller of the two equally central cells, (0,1); no step reaches it (the diagonal from
+        // (1,0) would cut the corners (0,0) and (1,1)). (1,0) is one step away.
+        let size = GridSize { height: 3, width: 3 };
+        let mut map = CoverageMap::new(size);
+        for (row, line) in ["#F#", "F##", "..."].iter().enumerate() {
+            for (col, ch) in line.chars().enumerate() {
+                let state = match ch {
+                    '#' => CellState::Occupied,
+                    'F' => CellState::Frontier,
+                    _ => CellState::Visited,
+                };
+                map.set(Cell::new(row as u16, col as u16), state);
+            }
+        }
+        assert_eq!(region_targets(&map), vec![size.index(Cell::new(0, 1))]);
+        let mut setup = setup(0, 1, size);
+        setup.params.yamauchi.target = Target::Centroid;
+        let mut robot = Robot::new(&setup);
+        robot.map = map;
+        assert_eq!(robot.nearest_frontier(Cell::new(2, 0)), Some(Cell::new(1, 0)));
+    }
+
+    #[test]
+    fn every_frontier_region_gets_one_target() {
+        // Two regions on a 3x3 map: the corner (0,0) alone, and the L of (0,2), (1,2), (2,2),
+        // (2,1); the L's mean is (1.25, 1.75), nearest to (1,2).
+        let size = GridSize { height: 3, width: 3 };
+        let mut map = CoverageMap::new(size);
+        for idx in 0..size.cell_count() {
+            map.set(size.cell_at(idx), CellState::Visited);
+        }
+        for cell in [Cell::new(0, 0), Cell::new(0, 2), Cell::new(1, 2), Cell::new(2, 2), Cell::new(2, 1)] {
+            map.set(cell, CellState::Frontier);
+        }
+        assert_eq!(region_targets(&map), vec![size.index(Cell::new(0, 0)), size.index(Cell::new(1, 2))]);
     }
 
     #[test]

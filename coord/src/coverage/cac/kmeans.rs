@@ -8,8 +8,11 @@
 //!   chosen centre reaches is picked before any reachable one, so separate components get
 //!   their own centre when k allows.
 //! - The update moves a centroid to the member closest (Euclidean) to the cluster's mean, ties
-//!   to the smallest cell. A true geodesic medoid would need a search from every member; this
-//!   needs none, and the assignment step, which is what shapes the clusters, stays geodesic.
+//!   to the smallest cell ([`CentreRule::MeanNearest`]). A true geodesic medoid would need a
+//!   search from every member; this needs none, and the assignment step, which is what shapes
+//!   the clusters, stays geodesic. [`CentreRule::Medoid`] is the medoid under the metric in use
+//!   (the member with the least sum of squared distances to its cluster, ties to the smallest
+//!   cell), one search per member and iteration; under [`Geodesic`] it is the geodesic medoid.
 //! - A fixed number of restarts, each iterating until the centroids stop moving or an iteration
 //!   cap; the restart with the least sum of squared distances wins (ties: the first).
 //! - A cell no centroid reaches is put with the Euclidean-nearest centroid and costs
@@ -152,6 +155,18 @@ pub struct KMeansConfig {
     pub restarts: u32,
     /// Update/assign rounds per run, at most.
     pub iterations: u32,
+    /// Where a cluster's centroid moves in the update step.
+    pub centre: CentreRule,
+}
+
+/// Where the update step of K-means puts a cluster's centroid (always one of its members).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum CentreRule {
+    /// The member nearest (Euclidean) to the members' mean.
+    #[default]
+    MeanNearest,
+    /// The member with the least sum of squared distances, under the metric, to the others.
+    Medoid,
 }
 
 /// The outcome of K-means.
@@ -196,7 +211,7 @@ pub fn kmeans<M: Metric, R: Rng>(points: &[Cell], k: usize, metric: &M, config: 
     }
     let mut best: Option<Clustering> = None;
     for _ in 0..config.restarts.max(1) {
-        let run = one_run(&points, k, metric, config.iterations, rng);
+        let run = one_run(&points, k, metric, config.iterations, config.centre, rng);
         if best.as_ref().is_none_or(|b| run.cost < b.cost) {
             best = Some(run);
         }
@@ -204,7 +219,7 @@ pub fn kmeans<M: Metric, R: Rng>(points: &[Cell], k: usize, metric: &M, config: 
     best
 }
 
-fn one_run<M: Metric, R: Rng>(points: &[Cell], k: usize, metric: &M, iterations: u32, rng: &mut R) -> Clustering {
+fn one_run<M: Metric, R: Rng>(points: &[Cell], k: usize, metric: &M, iterations: u32, centre: CentreRule, rng: &mut R) -> Clustering {
     // k-means++: the first centre uniformly, each next one with probability proportional to its
     // squared distance from the nearest centre chosen so far.
     let mut centres: Vec<usize> = vec![rng.random_range(0..points.len())];
@@ -249,7 +264,10 @@ fn one_run<M: Metric, R: Rng>(points: &[Cell], k: usize, metric: &M, iterations:
     }
     let (mut labels, mut cost) = assign_points(points, &centres, &rows);
     for _ in 0..iterations {
-        let moved = update_centres(points, &centres, &labels);
+        let moved = match centre {
+            CentreRule::MeanNearest => update_centres(points, &centres, &labels),
+            CentreRule::Medoid => medoids(points, &centres, &labels, metric),
+        };
         if moved == centres {
             break;
         }
@@ -315,6 +333,29 @@ fn update_centres(points: &[Cell], centres: &[usize], labels: &[usize]) -> Vec<u
     best.iter().zip(centres).map(|(b, c)| b.map(|(_, i)| i).unwrap_or(*c)).collect()
 }
 
+/// Moves each centre to its cluster's medoid under `metric`: the member whose squared distances
+/// to the members add up least (an unreachable member costs [`UNREACHABLE_COST`]), ties to the
+/// smaller index, i.e. the smaller cell. The old centre is a member, so no cluster empties.
+fn medoids<M: Metric>(points: &[Cell], centres: &[usize], labels: &[usize], metric: &M) -> Vec<usize> {
+    centres
+        .iter()
+        .enumerate()
+        .map(|(cluster, old)| {
+            let members: Vec<usize> = (0..points.len()).filter(|i| labels[*i] == cluster).collect();
+            let cells: Vec<Cell> = members.iter().map(|i| points[*i]).collect();
+            let mut best: Option<(u64, usize)> = None;
+            for &member in &members {
+                let total =
+                    metric.costs(points[member], &cells).iter().fold(0u64, |sum, c| sum.saturating_add(c.unwrap_or(UNREACHABLE_COST)));
+                if best.is_none_or(|(b, _)| total < b) {
+                    best = Some((total, member));
+                }
+            }
+            best.map_or(*old, |(_, member)| member)
+        })
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use rand::SeedableRng;
@@ -336,7 +377,36 @@ mod tests {
         map
     }
 
-    const CONFIG: KMeansConfig = KMeansConfig { restarts: 3, iterations: 20 };
+    const CONFIG: KMeansConfig = KMeansConfig { restarts: 3, iterations: 20, centre: CentreRule::MeanNearest };
+
+    #[test]
+    fn the_geodesic_medoid_sits_at_the_bend_where_the_mean_falls_beside_the_wall() {
+        // A U of 21 cells around a wall: the mean (row 1, column 4.8) lies in the wall and its
+        // nearest member is half-way along one arm; the geodesic medoid is the middle of the
+        // walk, the bend's middle cell (1,9).
+        let map = known(&[
+            "..........", //
+            "#########.",
+            "..........",
+        ]);
+        let mut points: Vec<Cell> = map.frontiers().collect();
+        points.sort();
+        let labels = vec![0; points.len()];
+        let at = |c: Cell| points.iter().position(|p| *p == c).unwrap();
+        let start = vec![at(Cell::new(0, 0))];
+        let mean_nearest = points[update_centres(&points, &start, &labels)[0]];
+        assert_eq!(mean_nearest.col, 5, "{mean_nearest}");
+        assert_ne!(mean_nearest.row, 1);
+        assert_eq!(points[medoids(&points, &start, &labels, &Geodesic::new(&map))[0]], Cell::new(1, 9));
+        // Under the Euclidean metric the medoid is a cell of an arm again.
+        assert_ne!(points[medoids(&points, &start, &labels, &Euclidean)[0]], Cell::new(1, 9));
+        // And through the public entry point, with one cluster: the rule decides the centroid.
+        let medoid = KMeansConfig { centre: CentreRule::Medoid, ..CONFIG };
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        assert_eq!(kmeans(&points, 1, &Geodesic::new(&map), medoid, &mut rng).unwrap().centroids, vec![Cell::new(1, 9)]);
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        assert_eq!(kmeans(&points, 1, &Geodesic::new(&map), CONFIG, &mut rng).unwrap().centroids, vec![mean_nearest]);
+    }
 
     #[test]
     fn two_rooms_joined_by_a_door_split_at_the_door() {

@@ -165,6 +165,22 @@ pub struct Params {
     /// A robot that has sent its map waits this long for the next allocation (Algorithm 4.2
     /// line 4) before roaming to the nearest frontier of its own map. Default 300.
     pub planner_timeout_ms: u64,
+    /// Where K-means moves a cluster's centroid in its update step (4.6 does not say).
+    /// Default [`Centre::MeanNearest`].
+    pub centre: Centre,
+}
+
+/// Where CAC's K-means puts a cluster's centroid (`[params.cac] centre`); eq. 4.10's cost is
+/// measured from it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Centre {
+    /// The member nearest (Euclidean) to the cluster's mean.
+    #[default]
+    MeanNearest,
+    /// The geodesic medoid: the member whose squared path lengths to the other members add up
+    /// least.
+    GeodesicMedoid,
 }
 
 impl Default for Params {
@@ -176,6 +192,7 @@ impl Default for Params {
             robot_timeout_ms: 250,
             map_timeout_ms: 100,
             planner_timeout_ms: 300,
+            centre: Centre::MeanNearest,
         }
     }
 }

@@ -6,7 +6,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 use crate::coverage::cac::assignment::assign;
-use crate::coverage::cac::kmeans::{kmeans, Geodesic, KMeansConfig};
+use crate::coverage::cac::kmeans::{kmeans, CentreRule, Geodesic, KMeansConfig};
 use crate::coverage::cac::{MapDelta, Message, Params};
 use crate::coverage::map::{CellState, CoverageMap};
 use crate::coverage::node::{CoverageEvent, CoverageMessage, CoverageNode, NodeEvent, NodeOutput, Peer, PlannerSetup};
@@ -153,7 +153,11 @@ impl Planner {
         // Lines 3-8: k is the number of robots, or of frontier cells when fewer.
         let k = live.len().min(frontiers.len());
         let metric = Geodesic::new(&self.map);
-        let config = KMeansConfig { restarts: self.params.kmeans_restarts, iterations: self.params.kmeans_iterations };
+        let centre = match self.params.centre {
+            super::Centre::MeanNearest => CentreRule::MeanNearest,
+            super::Centre::GeodesicMedoid => CentreRule::Medoid,
+        };
+        let config = KMeansConfig { restarts: self.params.kmeans_restarts, iterations: self.params.kmeans_iterations, centre };
         let Some(clustering) = kmeans(&frontiers, k, &metric, config, &mut self.rng) else {
             self.stage = Stage::Idle;
             return;

@@ -15,7 +15,11 @@
 //! Choices where the thesis is silent, also listed in docs/algorithms.md:
 //! - A robot keeps its allotted frontier until someone visits it or it is cleared; it only calls
 //!   SelectNextTarget when it holds none. This keeps the token's updates within nine cells per
-//!   robot (5.6.4: seven new frontiers, one flag, one visit).
+//!   robot (5.6.4: seven new frontiers, one flag, one visit). Algorithm 5.2 line 16 as printed
+//!   calls SelectNextTarget in every critical section; [`Params::reselect`] =
+//!   [`Reselect::EverySection`] does that: the robot unflags its target, selects again from the
+//!   map it now holds (the old target included) and flags the result, so a target can move to a
+//!   nearer frontier that sensing uncovered meanwhile.
 //! - The first robot to see no frontier left marks the token complete; it makes one more lap so
 //!   every robot stops, instead of robots dropping out of the ring one by one.
 //!
@@ -72,6 +76,29 @@ pub struct FastConfig {
     pub preferred_direction: PreferredDirection,
     /// τ1 and τ2.
     pub timing: FastTiming,
+    /// When SelectNextTarget runs ([`Params::reselect`]).
+    pub reselect: Reselect,
+}
+
+/// Parameters of FAST that the thesis leaves open or that switch a deviation from its printed
+/// algorithms back (`[params.fast]`).
+#[derive(Debug, Clone, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Params {
+    /// When a robot calls SelectNextTarget. Default [`Reselect::OnArrival`].
+    pub reselect: Reselect,
+}
+
+/// When a FAST robot calls SelectNextTarget (Algorithm 5.2, line 16).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Reselect {
+    /// Only when it holds no allotted frontier: its target was visited, reached or cleared.
+    #[default]
+    OnArrival,
+    /// In every critical section, as Algorithm 5.2 prints it: the held target is released and
+    /// the selection made again.
+    EverySection,
 }
 
 /// The states of the robot FSM of thesis figure 5.2.
@@ -592,7 +619,16 @@ impl FastRobot {
         }
 
         // Lines 16-17: keep the allotted frontier while it is still ours, else select and flag.
-        let still_ours = self.target.is_some_and(|cell| self.map.state(cell) == CellState::Flagged(me));
+        // Re-selecting every section first hands the held target back to the unallotted set, so
+        // the selection sees the map as if this robot held nothing; choosing the same cell again
+        // leaves no trace in the token (the exclusive-or of eq. 5.2 compares with the release).
+        let mut still_ours = self.target.is_some_and(|cell| self.map.state(cell) == CellState::Flagged(me));
+        if still_ours && self.config.reselect == Reselect::EverySection {
+            if let Some(cell) = self.target {
+                self.map.set(cell, CellState::Frontier);
+            }
+            still_ours = false;
+        }
         if !still_ours {
             let at = self.position.unwrap_or(Cell::new(0, 0));
             // With no unallotted frontier anywhere there is nothing to search for.

@@ -13,6 +13,7 @@ fn robot(rank: u16, team: u16) -> FastRobot {
         size: GridSize { height: 5, width: 5 },
         preferred_direction: PreferredDirection::North,
         timing: TIMING,
+        reselect: Reselect::OnArrival,
     })
 }
 
@@ -203,6 +204,7 @@ fn a_team_without_rank_zero_starts_from_its_lowest_rank() {
         size: GridSize { height: 5, width: 5 },
         preferred_direction: PreferredDirection::North,
         timing: TIMING,
+        reselect: Reselect::OnArrival,
     };
     let mut lowest = FastRobot::new(config(3));
     assert_eq!(lowest.monitor(), Rank(3));
@@ -210,4 +212,58 @@ fn a_team_without_rank_zero_starts_from_its_lowest_rank() {
     lowest.handle_body_report(Millis(1), reading(Cell::new(2, 2)));
     let token = sent_token(&drain(&mut lowest)).expect("the lowest rank generates the token");
     assert_eq!(token.to, Rank(5));
+}
+
+/// Robot 1 of two at (0,0) on the 5x5 grid, after a first token whose updates leave one
+/// frontier, (0,4), four steps away; it has flagged (0,4) and stepped to (0,1). Then a second
+/// token reports a new frontier (2,0), two steps from (0,1) against three to (0,4).
+fn robot_offered_a_nearer_frontier(reselect: Reselect) -> FastRobot {
+    let mut robot = FastRobot::new(FastConfig {
+        rank: Rank(1),
+        team: vec![Rank(0), Rank(1)],
+        size: GridSize { height: 5, width: 5 },
+        preferred_direction: PreferredDirection::North,
+        timing: TIMING,
+        reselect,
+    });
+    robot.handle_start(Millis(0));
+    robot.handle_body_report(Millis(1), reading(Cell::new(0, 0)));
+    drain(&mut robot);
+    let updates = (0..2)
+        .flat_map(|row| (0..5).map(move |col| Cell::new(row, col)))
+        .map(|cell| CellUpdate { cell, state: if cell == Cell::new(0, 4) { CellState::Frontier } else { CellState::Visited } })
+        .collect();
+    let token = |seq, round, updates| Token {
+        seq,
+        epoch: Epoch::INITIAL,
+        round,
+        from: Rank(0),
+        to: Rank(1),
+        updates,
+        full_map: None,
+        complete_by: None,
+    };
+    robot.handle_peer_message(Millis(2), Rank(0), FastMessage::Token(token(1, 1, updates)));
+    let outputs = drain(&mut robot);
+    assert!(outputs.contains(&Output::Body(BodyCommand::MoveTo { cell: Cell::new(0, 1), round: 1 })), "{outputs:?}");
+    assert_eq!(robot.target(), Some(Cell::new(0, 4)));
+    robot.handle_body_report(Millis(3), reading(Cell::new(0, 1)));
+    drain(&mut robot);
+    let nearer = vec![CellUpdate { cell: Cell::new(2, 0), state: CellState::Frontier }];
+    robot.handle_peer_message(Millis(4), Rank(0), FastMessage::Token(token(3, 2, nearer)));
+    drain(&mut robot);
+    robot
+}
+
+#[test]
+fn re_selecting_every_section_moves_the_target_to_a_nearer_frontier() {
+    // Keeping the target until arrival (the default) ignores the nearer frontier.
+    let keeps = robot_offered_a_nearer_frontier(Reselect::OnArrival);
+    assert_eq!(keeps.target(), Some(Cell::new(0, 4)));
+    assert_eq!(keeps.map().state(Cell::new(2, 0)), CellState::Frontier);
+    // Algorithm 5.2 line 16 as printed selects again and hands (0,4) back.
+    let moves = robot_offered_a_nearer_frontier(Reselect::EverySection);
+    assert_eq!(moves.target(), Some(Cell::new(2, 0)));
+    assert_eq!(moves.map().state(Cell::new(2, 0)), CellState::Flagged(Rank(1)));
+    assert_eq!(moves.map().state(Cell::new(0, 4)), CellState::Frontier);
 }

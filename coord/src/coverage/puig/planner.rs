@@ -6,7 +6,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 use crate::coverage::cac::assignment::assign;
-use crate::coverage::cac::kmeans::{kmeans, squared_euclidean, Clustering, Euclidean, KMeansConfig};
+use crate::coverage::cac::kmeans::{kmeans, squared_euclidean, CentreRule, Clustering, Euclidean, KMeansConfig};
 use crate::coverage::map::{CellState, CoverageMap};
 use crate::coverage::node::{CoverageEvent, CoverageMessage, CoverageNode, NodeEvent, NodeOutput, Peer, PlannerSetup};
 use crate::coverage::paths::path_lengths;
@@ -150,7 +150,11 @@ impl Planner {
         }
         let unknown: Vec<Cell> =
             self.map.cells().iter().enumerate().filter(|(_, s)| **s == CellState::Unknown).map(|(i, _)| self.size.cell_at(i)).collect();
-        let config = KMeansConfig { restarts: self.params.kmeans_restarts, iterations: self.params.kmeans_iterations };
+        let config = KMeansConfig {
+            restarts: self.params.kmeans_restarts,
+            iterations: self.params.kmeans_iterations,
+            centre: CentreRule::MeanNearest,
+        };
         let clustering = kmeans(&unknown, live.len(), &Euclidean, config, &mut self.rng);
         let (centroids, assignment) = match &clustering {
             Some(clustering) => {

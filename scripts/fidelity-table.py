@@ -1,0 +1,161 @@
+#!/usr/bin/env python3
+"""Tables of docs/results/coverage.md, "What moves CAC's improvement" and the two FAST sections
+after it, from sweep directories (runs.csv and summary.json as `orchestrator sweep` writes them).
+
+    scripts/fidelity-table.py ch4 DEFAULT_DIR NAME=DIR ...    CAC's improvement per switch
+    scripts/fidelity-table.py effect ALGORITHM DEFAULT_DIR NAME=DIR ...
+                                                             the switch's effect on the algorithm
+    scripts/fidelity-table.py fast DEFAULT_DIR SWITCH_DIR     FAST re-selection, per map and team
+    scripts/fidelity-table.py clock FAILURE_DIR CH5_DIR       FAST on the step clock
+
+Improvement is the thesis's, 100 (mean_b - mean_a) / mean_b over runs paired by seed. The
+p-values of the "effect" table are two-sided Wilcoxon signed-rank tests over every pair (normal
+approximation with tie correction, zero differences dropped), computed here so the script needs
+nothing beyond the standard library.
+"""
+
+import csv
+import json
+import math
+import sys
+from collections import defaultdict
+
+MAPS = ["free-world", "outdoor", "office"]
+
+
+def rows(directory):
+    with open(f"{directory}/runs.csv") as f:
+        return list(csv.DictReader(f))
+
+
+def summary(directory):
+    with open(f"{directory}/summary.json") as f:
+        return json.load(f)
+
+
+def wilcoxon_two_sided(differences):
+    d = [x for x in differences if x != 0]
+    n = len(d)
+    if n == 0:
+        return 1.0
+    order = sorted(range(n), key=lambda i: abs(d[i]))
+    ranks = [0.0] * n
+    i = 0
+    tie_term = 0.0
+    while i < n:
+        j = i
+        while j + 1 < n and abs(d[order[j + 1]]) == abs(d[order[i]]):
+            j += 1
+        rank = (i + j) / 2 + 1
+        for k in range(i, j + 1):
+            ranks[order[k]] = rank
+        t = j - i + 1
+        tie_term += t ** 3 - t
+        i = j + 1
+    w_plus = sum(r for r, x in zip(ranks, d) if x > 0)
+    mean = n * (n + 1) / 4
+    var = n * (n + 1) * (2 * n + 1) / 24 - tie_term / 48
+    if var <= 0:
+        return 1.0
+    z = (abs(w_plus - mean) - 0.5) / math.sqrt(var)
+    return max(0.0, min(1.0, math.erfc(max(z, 0.0) / math.sqrt(2))))
+
+
+def fmt_p(p):
+    return f"{p:.2g}" if p >= 1e-4 else f"{p:.0e}"
+
+
+def ch4(default_dir, named):
+    baselines = ["burgard", "puig", "yamauchi"]
+    print("| setting | " + " | ".join(f"CAC vs {b}: mean improvement (range)" for b in baselines)
+          + " | " + " | ".join(f"cells CAC faster at p<0.05 / worse at p>0.95 ({b})" for b in baselines) + " |")
+    print("|---|" + "---:|" * (2 * len(baselines)))
+    for name, directory in [("default", default_dir)] + named:
+        comps = [c for c in summary(directory) if c["metric"] == "iterations" and c["a"] == "cac"]
+        means, counts = [], []
+        for b in baselines:
+            imp = [c["improvement_pct"] for c in comps if c["b"] == b]
+            better = sum(1 for c in comps if c["b"] == b and c["p_value"] < 0.05)
+            worse = sum(1 for c in comps if c["b"] == b and c["p_value"] > 0.95)
+            means.append(f"{sum(imp) / len(imp):+.1f}% ({min(imp):+.1f} to {max(imp):+.1f})")
+            counts.append(f"{better} / {worse} of {len(imp)}")
+        print(f"| {name} | " + " | ".join(means) + " | " + " | ".join(counts) + " |")
+
+
+def paired(default_rows, switch_rows, algorithm, column):
+    key = lambda r: (r["map"], r["robots"], r["seed"])
+    base = {key(r): float(r[column]) for r in default_rows if r["algorithm"] == algorithm and r["completed"] == "true"}
+    new = {key(r): float(r[column]) for r in switch_rows if r["algorithm"] == algorithm and r["completed"] == "true"}
+    keys = sorted(set(base) & set(new))
+    return [base[k] for k in keys], [new[k] for k in keys]
+
+
+def effect(algorithm, default_dir, named):
+    default_rows = rows(default_dir)
+    print(f"| setting | {algorithm} runs completed | mean iterations: default → setting (p) | mean redundancy_pct: default → setting (p) |")
+    print("|---|---:|---:|---:|")
+    for name, directory in named:
+        switch_rows = rows(directory)
+        done = sum(1 for r in switch_rows if r["algorithm"] == algorithm and r["completed"] == "true")
+        total = sum(1 for r in switch_rows if r["algorithm"] == algorithm)
+        cells = []
+        for column in ["iterations", "redundancy_pct"]:
+            a, b = paired(default_rows, switch_rows, algorithm, column)
+            p = wilcoxon_two_sided([y - x for x, y in zip(a, b)])
+            cells.append(f"{sum(a) / len(a):.0f} → {sum(b) / len(b):.0f} (p={fmt_p(p)})" if column == "iterations"
+                         else f"{sum(a) / len(a):.1f}% → {sum(b) / len(b):.1f}% (p={fmt_p(p)})")
+        print(f"| {name} | {done} of {total} | " + " | ".join(cells) + " |")
+
+
+def mean(values):
+    return sum(values) / len(values) if values else float("nan")
+
+
+def fast(default_dir, switch_dir):
+    d, s = rows(default_dir), rows(switch_dir)
+    print("| map | robots | iterations: on-arrival → every-section | redundancy_pct | mean updates per token | most updates in a token (9N) |")
+    print("|---|---:|---:|---:|---:|---:|")
+    for m in MAPS:
+        for n in ["2", "4", "6", "8", "10"]:
+            pick = lambda rs, c: [float(r[c]) for r in rs if r["algorithm"] == "fast" and r["map"] == m and r["robots"] == n and r[c] != ""]
+            cells = []
+            for c, f in [("iterations", "{:.0f}"), ("redundancy_pct", "{:.1f}%"), ("token_updates_mean", "{:.1f}")]:
+                cells.append(f"{f.format(mean(pick(d, c)))} → {f.format(mean(pick(s, c)))}")
+            cells.append(f"{max(pick(d, 'token_updates_max')):.0f} → {max(pick(s, 'token_updates_max')):.0f} ({9 * int(n)})")
+            print(f"| {m} | {n} | " + " | ".join(cells) + " |")
+    for c in ["iterations", "redundancy_pct"]:
+        a, b = paired(d, s, "fast", c)
+        print(f"\nall {len(a)} pairs, {c}: {mean(a):.2f} → {mean(b):.2f}, two-sided Wilcoxon p={fmt_p(wilcoxon_two_sided([y - x for x, y in zip(a, b)]))}")
+
+
+def clock(failure_dir, ch5_dir):
+    f, c5 = rows(failure_dir), rows(ch5_dir)
+    print("| map | robots | FAST rounds | FAST step clock | Burgard | Yamauchi | FAST vs Burgard: rounds / step clock | FAST vs Yamauchi: rounds / step clock | no failures: FAST rounds / step clock |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+    for m in MAPS:
+        for n in ["2", "4", "6", "8", "10"]:
+            sel = lambda rs, a, c: [float(r[c]) for r in rs if r["algorithm"] == a and r["map"] == m and r["robots"] == n and r["completed"] == "true"]
+            rounds, steps = mean(sel(f, "fast", "iterations")), mean(sel(f, "fast", "step_clock_iterations"))
+            bur, yam = mean(sel(f, "burgard", "iterations")), mean(sel(f, "yamauchi", "iterations"))
+            imp = lambda a, b: 100 * (b - a) / b
+            calm_r, calm_s = mean(sel(c5, "fast", "iterations")), mean(sel(c5, "fast", "step_clock_iterations"))
+            print(f"| {m} | {n} | {rounds:.0f} | {steps:.0f} | {bur:.0f} | {yam:.0f} | {imp(rounds, bur):+.1f}% / {imp(steps, bur):+.1f}% "
+                  f"| {imp(rounds, yam):+.1f}% / {imp(steps, yam):+.1f}% | {calm_r:.0f} / {calm_s:.0f} |")
+
+
+def named_dirs(args):
+    return [tuple(a.rsplit("=", 1)) for a in args]
+
+
+if __name__ == "__main__":
+    command, args = sys.argv[1], sys.argv[2:]
+    if command == "ch4":
+        ch4(args[0], named_dirs(args[1:]))
+    elif command == "effect":
+        effect(args[0], args[1], named_dirs(args[2:]))
+    elif command == "fast":
+        fast(args[0], args[1])
+    elif command == "clock":
+        clock(args[0], args[1])
+    else:
+        sys.exit(f"unknown command {command!r}: expected ch4, effect, fast or clock")
