@@ -66,8 +66,8 @@ fn decode(c: &mut Criterion) {
     }
 }
 
-/// The world-server's side: rendering a 1280x720 frame of nine robots (not a target of the
-/// issue, but what decides the frame rate a camera run can sustain).
+/// The world-server's side: rendering a 1280x720 frame of nine robots (no speed target is set
+/// for it, but it decides the frame rate a camera run can sustain).
 fn render_frames(c: &mut Criterion) {
     let arena = Arena { x0: 0.0, y0: 0.0, width_m: 3.2, height_m: 1.8 };
     let poses = scatter(&arena, 9, 0.05, 1).unwrap();

@@ -197,7 +197,7 @@ pub fn clockwise_order(center: &Point, points: &[Point]) -> Vec<usize> {
 /// `reach` from `me` (cyclically, so with fewer than `2 reach + 1` points some repeat), the same
 /// indices `clockwise_order(center, points)` has there, found without ordering the whole team.
 ///
-/// Why (issue 14, "formation at scale"): `phi_main` and `phi_uniform` look at two neighbours on
+/// Why (formation at scale): `phi_main` and `phi_uniform` look at two neighbours on
 /// each side at most, and sorting `N` angles (`N` `atan2`s and a sort) was a quarter of a
 /// 1000-robot activation. The order is the thesis's cyclic order of 3.5.5; how it is found here
 /// (a window of directions around `me`, widened until it decides) is this crate's own.
