@@ -311,12 +311,8 @@ async fn follow(
             break "max_iterations".to_owned();
         }
         tokio::select! {
-            received = fleet.mailbox.recv() => {
-                let envelope = match received {
-                    Some(Ok(envelope)) => envelope,
-                    Some(Err(error)) => { tracing::warn!(%error, "dropping a malformed frame"); continue; }
-                    None => bail!("the orchestrator's inbox closed"),
-                };
+            received = fleet.mailbox.recv_envelope() => {
+                let Some(envelope) = received else { bail!("the orchestrator's inbox closed") };
                 match envelope.message {
                     Message::RobotToOrchestrator(robot_to_orchestrator::Message::Event { node, event: NodeEvent::Coverage(event), wall_us }) => {
                         trace.record_stamped(node.rank(), TraceEvent::Coverage(event), wall_us);
@@ -414,14 +410,13 @@ async fn follow(
     let final_deadline = tokio::time::Instant::now() + Duration::from_secs(2);
     loop {
         tokio::select! {
-            received = fleet.mailbox.recv() => match received {
-                Some(Ok(envelope)) => {
+            received = fleet.mailbox.recv_envelope() => match received {
+                Some(envelope) => {
                     if let Message::WorldToOrchestrator(world_to_orchestrator::Message::Final(report)) = envelope.message {
                         truth = Some(report);
                         break;
                     }
                 }
-                Some(Err(_)) => {}
                 None => break,
             },
             _ = tokio::time::sleep_until(final_deadline) => break,
@@ -594,9 +589,8 @@ impl Fleet {
     async fn startup_message(&mut self, deadline: tokio::time::Instant, logs: &Path) -> anyhow::Result<Option<Message>> {
         loop {
             tokio::select! {
-                received = self.mailbox.recv() => match received {
-                    Some(Ok(envelope)) => return Ok(Some(envelope.message)),
-                    Some(Err(error)) => tracing::warn!(%error, "dropping a malformed frame"),
+                received = self.mailbox.recv_envelope() => match received {
+                    Some(envelope) => return Ok(Some(envelope.message)),
                     None => bail!("the orchestrator's inbox closed during start-up"),
                 },
                 _ = tokio::time::sleep(Duration::from_millis(200)) => {

@@ -229,13 +229,9 @@ impl FormationHost {
             let watch_deadline = self.detector.poll_timeout();
             let deadline = |t: Option<Millis>| t.map(|t| self.epoch + Duration::from_millis(t.0));
             tokio::select! {
-                received = self.mailbox.recv() => {
+                received = self.mailbox.recv_envelope() => {
                     let stamp = wall_us();
-                    let Some(received) = received else { anyhow::bail!("the inbox of {} closed", self.me) };
-                    let envelope = match received {
-                        Ok(envelope) => envelope,
-                        Err(error) => { tracing::warn!(%error, "dropping a malformed frame"); continue; }
-                    };
+                    let Some(envelope) = received else { anyhow::bail!("the inbox of {} closed", self.me) };
                     match envelope.message {
                         Message::FormationPeer(message) if !started => {
                             self.heard(envelope.from);

@@ -215,13 +215,9 @@ impl NodeHost {
             // When the input below is handed to the driver (see the module docs on stamps).
             let taken_us;
             tokio::select! {
-                received = self.mailbox.recv() => {
+                received = self.mailbox.recv_envelope() => {
                     taken_us = fleet_process::wall_us();
-                    let Some(received) = received else { anyhow::bail!("the inbox of {} closed", self.me) };
-                    let envelope = match received {
-                        Ok(envelope) => envelope,
-                        Err(error) => { tracing::warn!(%error, "dropping a malformed frame"); continue; }
-                    };
+                    let Some(envelope) = received else { anyhow::bail!("the inbox of {} closed", self.me) };
                     let now = self.now();
                     match (envelope.from.as_peer(), envelope.message) {
                         (Some(from), Message::RobotToRobot(message)) => driver.handle(now, Input::Message { from, message }),
@@ -280,10 +276,9 @@ impl NodeHost {
                         self.send(Endpoint::Orchestrator, Message::RobotToOrchestrator(robot_to_orchestrator::Message::RoutesOpen { node: self.me }));
                     }
                 }
-                received = self.mailbox.recv() => match received {
+                received = self.mailbox.recv_envelope() => match received {
                     None => anyhow::bail!("the inbox of {} closed before the mission started", self.me),
-                    Some(Err(error)) => tracing::warn!(%error, "dropping a malformed frame"),
-                    Some(Ok(envelope)) => match (envelope.from.as_peer(), envelope.message) {
+                    Some(envelope) => match (envelope.from.as_peer(), envelope.message) {
                         (_, Message::OrchestratorToRobot(orchestrator_to_robot::Message::Start(start))) => {
                             return Ok(Some(Begin::Coverage(start)));
                         }

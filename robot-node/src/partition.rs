@@ -106,12 +106,8 @@ impl PartitionHost {
         self.carry_out();
         loop {
             tokio::select! {
-                received = self.mailbox.recv() => {
-                    let Some(received) = received else { anyhow::bail!("the inbox of robot {} closed", self.rank) };
-                    let envelope = match received {
-                        Ok(envelope) => envelope,
-                        Err(error) => { tracing::warn!(%error, "dropping a malformed frame"); continue; }
-                    };
+                received = self.mailbox.recv_envelope() => {
+                    let Some(envelope) = received else { anyhow::bail!("the inbox of robot {} closed", self.rank) };
                     match envelope.message {
                         Message::Partition(message) => self.handle(envelope.from, message),
                         Message::OrchestratorToRobot(orchestrator_to_robot::Message::PeerDown { peer }) => {

@@ -126,12 +126,8 @@ impl FloorServer {
         let mut last_tick = Instant::now();
         loop {
             tokio::select! {
-                received = self.mailbox.recv() => {
-                    let Some(received) = received else { anyhow::bail!("the world's inbox closed") };
-                    let envelope = match received {
-                        Ok(envelope) => envelope,
-                        Err(error) => { tracing::warn!(%error, "dropping a malformed frame"); continue; }
-                    };
+                received = self.mailbox.recv_envelope() => {
+                    let Some(envelope) = received else { anyhow::bail!("the world's inbox closed") };
                     if let (Endpoint::Robot(rank), Some(started)) = (envelope.from, self.started) {
                         let now = Millis(started.elapsed().as_millis() as u64);
                         if let Some(detector) = self.detector.as_mut() {

@@ -127,12 +127,8 @@ impl PartitionServer {
         loop {
             let next_due = self.due.keys().next().map(|(at, _)| *at);
             tokio::select! {
-                received = self.mailbox.recv() => {
-                    let Some(received) = received else { anyhow::bail!("the world's inbox closed") };
-                    let envelope = match received {
-                        Ok(envelope) => envelope,
-                        Err(error) => { tracing::warn!(%error, "dropping a malformed frame"); continue; }
-                    };
+                received = self.mailbox.recv_envelope() => {
+                    let Some(envelope) = received else { anyhow::bail!("the world's inbox closed") };
                     match envelope.message {
                         Message::Partition(partition::Message::ToWorld { rank, command }) => {
                             // A robot speaks for itself only.

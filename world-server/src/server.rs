@@ -124,12 +124,8 @@ pub async fn serve(mut world: World, mut mailbox: Mailbox, move_time: Duration) 
     loop {
         let next_step = steps.keys().next().map(|(at, _)| *at);
         tokio::select! {
-            received = mailbox.recv() => {
-                let Some(received) = received else { anyhow::bail!("the world's inbox closed") };
-                let envelope = match received {
-                    Ok(envelope) => envelope,
-                    Err(error) => { tracing::warn!(%error, "dropping a malformed frame"); continue; }
-                };
+            received = mailbox.recv_envelope() => {
+                let Some(envelope) = received else { anyhow::bail!("the world's inbox closed") };
                 if matches!(envelope.message, Message::RobotToWorld(_)) {
                     clock_epoch.get_or_insert_with(Instant::now);
                 }

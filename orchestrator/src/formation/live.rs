@@ -205,12 +205,8 @@ async fn follow(fleet: &mut Fleet, resolved: &FormationResolved, team: &[Rank], 
         }
         let mut kill_now: Vec<Rank> = Vec::new();
         tokio::select! {
-            received = fleet.mailbox.recv() => {
-                let envelope = match received {
-                    Some(Ok(envelope)) => envelope,
-                    Some(Err(error)) => { tracing::warn!(%error, "dropping a malformed frame"); continue; }
-                    None => bail!("the orchestrator's inbox closed"),
-                };
+            received = fleet.mailbox.recv_envelope() => {
+                let Some(envelope) = received else { bail!("the orchestrator's inbox closed") };
                 match envelope.message {
                     Message::RobotToOrchestrator(robot_to_orchestrator::Message::Formation { robot: Some(robot), event, wall_us }) => {
                         let t_s = world_of(wall_us);
@@ -306,8 +302,8 @@ async fn follow(fleet: &mut Fleet, resolved: &FormationResolved, team: &[Rank], 
     let grace = tokio::time::Instant::now() + Duration::from_millis(500);
     while !open.is_empty() {
         tokio::select! {
-            received = fleet.mailbox.recv() => match received {
-                Some(Ok(envelope)) => {
+            received = fleet.mailbox.recv_envelope() => match received {
+                Some(envelope) => {
                     if let Message::RobotToOrchestrator(robot_to_orchestrator::Message::Formation {
                         robot: Some(robot),
                         event: FormationEvent::ActivationEnded { moved },
@@ -320,7 +316,6 @@ async fn follow(fleet: &mut Fleet, resolved: &FormationResolved, team: &[Rank], 
                         }
                     }
                 }
-                Some(Err(_)) => {}
                 None => break,
             },
             _ = tokio::time::sleep_until(grace) => break,

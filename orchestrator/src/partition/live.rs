@@ -137,12 +137,8 @@ async fn follow(
     let killed = std::collections::BTreeSet::new();
     while !reports.unfinished().is_empty() {
         tokio::select! {
-            received = fleet.mailbox.recv() => {
-                let envelope = match received {
-                    Some(Ok(envelope)) => envelope,
-                    Some(Err(error)) => { tracing::warn!(%error, "dropping a malformed frame"); continue; }
-                    None => bail!("the orchestrator's inbox closed"),
-                };
+            received = fleet.mailbox.recv_envelope() => {
+                let Some(envelope) = received else { bail!("the orchestrator's inbox closed") };
                 let Message::RobotToOrchestrator(robot_to_orchestrator::Message::Partition { robot, event, wall_us }) = envelope.message else {
                     continue;
                 };

@@ -277,6 +277,19 @@ impl Mailbox {
         };
         Some(frame::decode(&bytes))
     }
+
+    /// The next well-formed message, or `None` once the inbox has closed. A frame that does not
+    /// decode (another protocol version, a corrupt body) is logged and skipped, so no process
+    /// stops for one bad frame. Cancel-safe as [`Mailbox::recv`] is: a call cancelled after it
+    /// took a malformed frame loses only that frame.
+    pub async fn recv_envelope(&mut self) -> Option<Envelope> {
+        loop {
+            match self.recv().await? {
+                Ok(envelope) => return Some(envelope),
+                Err(error) => tracing::warn!(%error, "dropping a malformed frame"),
+            }
+        }
+    }
 }
 
 /// Parses `name=host:port,name=host:port` (names as [`Endpoint::name`] writes them).
