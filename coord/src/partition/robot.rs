@@ -429,12 +429,8 @@ impl PartitionRobot {
             return;
         }
         self.discovered = true;
-        for cell in territory.cells() {
-            if let Some(slot) = self.owned.get_mut(cell) {
-                *slot = true;
-            }
-        }
-        self.area = territory.len();
+        let cells: Vec<CellIndex> = territory.cells().collect();
+        self.own(&cells);
         self.outputs.push_back(Output::Event(PartitionEvent::Discovered { territory_cells: self.area, portions: portions.len() }));
         self.pending = portions.iter().map(|p| p.cells().collect()).collect();
         self.walk(territory);
@@ -449,19 +445,21 @@ impl PartitionRobot {
         self.outputs.push_back(Output::Command(PartitionCommand::Walk { added }));
     }
 
-    fn take(&mut self, portion: &[CellIndex]) {
+    /// Adds `portion` (ascending, as every portion here is: they come from [`CellRuns`]) to the
+    /// territory.
+    fn own(&mut self, portion: &[CellIndex]) {
         for &cell in portion {
             if let Some(slot) = self.owned.get_mut(cell) {
                 *slot = true;
             }
         }
         self.area += portion.len();
-        let sorted = {
-            let mut cells = portion.to_vec();
-            cells.sort_unstable();
-            cells
-        };
-        self.walk(CellRuns::from_sorted(&sorted));
+    }
+
+    /// Wins `portion`: owns it and walks the new bounds.
+    fn take(&mut self, portion: &[CellIndex]) {
+        self.own(portion);
+        self.walk(CellRuns::from_sorted(portion));
     }
 
     fn my_bid(&self, portion: &[CellIndex]) -> Option<u64> {
@@ -504,16 +502,16 @@ impl PartitionRobot {
 
     fn next_auction(&mut self) {
         let me = self.me();
-        let Some(turn) = self.turn.as_mut() else { return };
-        let Some(portion) = turn.queue.pop_front() else {
+        let Some(portion) = self.turn.as_mut().and_then(|turn| turn.queue.pop_front()) else {
             self.end_turn();
             return;
         };
         let id = self.auctions_held;
         self.auctions_held += 1;
         let mut answers = vec![None; self.setup.team];
-        answers[me] = Some(bid(&self.plane, &portion, |c| self.owned.get(c) == Some(&true), self.area).map(|b| b as u64));
+        answers[me] = Some(self.my_bid(&portion));
         let runs = CellRuns::from_sorted(&portion);
+        let Some(turn) = self.turn.as_mut() else { return };
         let awards = turn.awards.clone();
         turn.open = Some(OpenAuction { id, portion, answers });
         for to in self.others().collect::<Vec<_>>() {
@@ -619,12 +617,7 @@ impl PartitionRobot {
             // The no-progress rule of `kh`: unsold portions stay with their auctioneer, unwalked.
             for portion in std::mem::take(&mut self.pending) {
                 kept_unsold += 1;
-                for cell in portion {
-                    if let Some(slot) = self.owned.get_mut(cell) {
-                        *slot = true;
-                    }
-                    self.area += 1;
-                }
+                self.own(&portion);
             }
         }
         self.done = true;
