@@ -126,15 +126,22 @@ fn parent_pid() -> libc::pid_t {
 }
 
 /// Routes SIGTERM and SIGINT to [`EXIT_SIGNALLED`] instead of their default action (which would
-/// end the process without running a destructor). Returns false if a handler could not be
+/// end the process without running a destructor). [`run_process`] calls it; a blocking loop
+/// outside it that must clean up before it exits (`orchestrator bridge emulate` removes its
+/// link) calls it and polls [`exit_signalled`]. Returns false if a handler could not be
 /// installed.
 #[allow(unsafe_code)]
-fn catch_exit_signals() -> bool {
+pub fn catch_exit_signals() -> bool {
     [libc::SIGTERM, libc::SIGINT].into_iter().all(|signal| {
         // SAFETY: the action only stores to an atomic, which is async-signal-safe; registry
         // handlers are chained, so tokio's own SIGTERM handling in the body still sees it.
         unsafe { signal_hook_registry::register(signal, || EXIT_SIGNALLED.store(true, Ordering::SeqCst)) }.is_ok()
     })
+}
+
+/// Whether SIGTERM or SIGINT has arrived since [`catch_exit_signals`].
+pub fn exit_signalled() -> bool {
+    EXIT_SIGNALLED.load(Ordering::SeqCst)
 }
 
 /// Why a process was asked to exit.

@@ -56,6 +56,9 @@ pub enum Command {
     /// Measure this machine: transport round trips, FAST token hops, ring recovery after a kill
     /// and a formation's reaction to one; writes DIR/bench.json.
     Bench(crate::bench::BenchFlags),
+    /// The real robot bridge: emulate an e-puck on a pseudo-terminal, or probe a robot's port.
+    #[command(subcommand)]
+    Bridge(crate::bridge::BridgeCommand),
     /// The echo peer `bench` starts (internal).
     #[command(hide = true)]
     BenchEcho(crate::bench::floor::EchoFlags),
@@ -79,6 +82,7 @@ fn execute(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Demo { flags } => (true, None, flags, "runs/demo"),
         Command::Sweep { experiment, flags } => return sweep(experiment.as_deref(), &flags),
         Command::Bench(flags) => return crate::bench::execute(&flags),
+        Command::Bridge(command) => return crate::bridge::execute(&command),
         Command::BenchEcho(flags) => return crate::bench::floor::echo_main(&flags).map(|()| ExitCode::SUCCESS),
     };
     let demo = default_out == "runs/demo";

@@ -135,6 +135,60 @@ pub struct NodeFile {
     /// TCP address (`HOST:PORT`) at which the others reach this node; for a remote node, an
     /// address of its host. Default: the `bind` address with a free port.
     pub address: Option<String>,
+    /// The robot's body, when it is not the world's: `{ kind = "epuck", port = "/dev/rfcomm0" }`
+    /// (docs/bridge.md). `simulate` simulates it as an ordinary body.
+    pub body: Option<BodyFile>,
+}
+
+/// A body other than the one the world-server simulates.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum BodyFile {
+    /// The world's simulated body (the default).
+    World,
+    /// An e-puck (version 1, stock SerCom firmware) on a serial port.
+    Epuck {
+        /// The serial port (`/dev/rfcomm0`, `/dev/ttyUSB0`, an emulator's link), relative to
+        /// the config file.
+        port: PathBuf,
+        /// The marker it wears for the overhead camera; unused in grid missions, which have no
+        /// camera: their pose comes from the robot's step counters.
+        marker_id: Option<u16>,
+        /// Side of a grid cell on the floor, metres (default 0.1).
+        cell_m: Option<f64>,
+        /// The controller's period, milliseconds (default 20).
+        control_ms: Option<u64>,
+        /// A move not finished within this many milliseconds fails the robot (default 30000).
+        move_limit_ms: Option<u64>,
+    },
+    /// A robot with its own controller behind the TCP bridge protocol (not built yet: refused).
+    Bridge {
+        /// Its address.
+        address: String,
+    },
+}
+
+impl BodyFile {
+    /// The robot-node flags that select this body.
+    pub fn robot_node_args(&self) -> Vec<String> {
+        match self {
+            BodyFile::World | BodyFile::Bridge { .. } => Vec::new(),
+            BodyFile::Epuck { port, cell_m, control_ms, move_limit_ms, .. } => {
+                let mut args = vec!["--epuck".to_owned(), port.display().to_string()];
+                let options = [
+                    ("--cell-m", cell_m.map(|v| v.to_string())),
+                    ("--control-ms", control_ms.map(|v| v.to_string())),
+                    ("--move-limit-ms", move_limit_ms.map(|v| v.to_string())),
+                ];
+                for (flag, value) in options {
+                    if let Some(value) = value {
+                        args.extend([flag.to_owned(), value]);
+                    }
+                }
+                args
+            }
+        }
+    }
 }
 
 /// Flags that override the file (see the CLI).
@@ -251,6 +305,10 @@ pub struct Resolved {
     pub remote_ranks: Vec<u16>,
     /// Fixed TCP addresses of nodes, `[rank, "HOST:PORT"]`.
     pub node_addresses: Vec<(u16, String)>,
+    /// Ranks whose body is not the world's (live runs; `simulate` simulates them as ordinary
+    /// bodies), ports resolved against the config file's folder.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub bodies: Vec<(u16, BodyFile)>,
 }
 
 impl Resolved {
@@ -386,6 +444,7 @@ pub fn resolve(file: ConfigFile, flags: &Overrides, base_dir: &Path, default_out
     }
     let mut remote_ranks = Vec::new();
     let mut node_addresses = Vec::new();
+    let mut bodies = Vec::new();
     for node in file.nodes.unwrap_or_default() {
         if let Some(address) = &node.address {
             if address.parse::<std::net::SocketAddr>().is_err() {
@@ -398,6 +457,28 @@ pub fn resolve(file: ConfigFile, flags: &Overrides, base_dir: &Path, default_out
         }
         if node.remote {
             remote_ranks.push(node.rank);
+        }
+        match node.body {
+            None | Some(BodyFile::World) => {}
+            Some(BodyFile::Bridge { .. }) => {
+                return Err(ConfigError::Invalid(format!(
+                    "[[nodes]] rank {}: body kind \"bridge\" (the TCP robot bridge protocol) is not built yet; use kind = \"epuck\"",
+                    node.rank
+                )))
+            }
+            Some(BodyFile::Epuck { .. }) if node.remote => {
+                return Err(ConfigError::Invalid(format!(
+                    "[[nodes]] rank {}: a remote node's body is set on its own host (robot-node --epuck PORT)",
+                    node.rank
+                )))
+            }
+            Some(BodyFile::Epuck { port, marker_id, cell_m, control_ms, move_limit_ms }) => {
+                if cell_m.is_some_and(|side| !(side.is_finite() && side > 0.0)) {
+                    return Err(ConfigError::Invalid(format!("[[nodes]] rank {}: cell_m must be a positive length", node.rank)));
+                }
+                let port = if port.is_relative() { base_dir.join(port) } else { port };
+                bodies.push((node.rank, BodyFile::Epuck { port, marker_id, cell_m, control_ms, move_limit_ms }));
+            }
         }
     }
     if let Some(starts) = &file.starts {
@@ -428,6 +509,7 @@ pub fn resolve(file: ConfigFile, flags: &Overrides, base_dir: &Path, default_out
         faults,
         remote_ranks,
         node_addresses,
+        bodies,
     })
 }
 
@@ -471,6 +553,32 @@ mod tests {
         assert!(err.contains("always") || err.contains("every-section"), "{err}");
         let err = parse("[params.burgard]\nutility = \"printd\"").unwrap_err();
         assert!(err.contains("printd") || err.contains("printed"), "{err}");
+    }
+
+    #[test]
+    fn an_epuck_body_becomes_robot_node_flags_and_what_is_not_built_is_refused() {
+        let resolve_text = |text: &str| resolve(parse(text).unwrap(), &Overrides::default(), Path::new("/lab"), "out");
+        let resolved = resolve_text(
+            "robots = 3\n[[nodes]]\nrank = 2\nbody = { kind = \"epuck\", port = \"pts/epuck\", marker_id = 5, cell_m = 0.05 }\n",
+        )
+        .unwrap();
+        let [(rank, body)] = &resolved.bodies[..] else { panic!("{:?}", resolved.bodies) };
+        assert_eq!(*rank, 2);
+        // A relative port is the config file's neighbour.
+        assert_eq!(body.robot_node_args(), ["--epuck", "/lab/pts/epuck", "--cell-m", "0.05"]);
+        assert!(resolve_text("robots = 3\n[[nodes]]\nrank = 1\nbody = { kind = \"world\" }\n").unwrap().bodies.is_empty());
+        let refused = |text: &str| match resolve_text(text) {
+            Err(ConfigError::Invalid(message)) => message,
+            other => panic!("{other:?}"),
+        };
+        assert!(refused("robots = 3\n[[nodes]]\nrank = 1\nbody = { kind = \"bridge\", address = \"10.0.0.12:7400\" }\n")
+            .contains("not built yet"));
+        assert!(refused("robots = 3\n[[nodes]]\nrank = 1\nremote = true\nbody = { kind = \"epuck\", port = \"x\" }\n").contains("own host"));
+        assert!(refused("robots = 3\n[[nodes]]\nrank = 1\nbody = { kind = \"epuck\", port = \"x\", cell_m = -1.0 }\n").contains("cell_m"));
+        let err = parse("[[nodes]]\nrank = 1\nbody = { kind = \"epuck\", prt = \"x\" }\n").unwrap_err();
+        assert!(err.contains("prt"), "{err}");
+        let err = parse("[[nodes]]\nrank = 1\nbody = { kind = \"roomba\" }\n").unwrap_err();
+        assert!(err.contains("roomba"), "{err}");
     }
 
     #[test]

@@ -5,6 +5,7 @@
 //! docs/interface.md.
 
 pub mod bench;
+pub mod bridge;
 pub mod cli;
 pub mod config;
 pub mod formation;

@@ -74,6 +74,9 @@ pub(crate) struct Fleet {
     pub(crate) robots: BTreeMap<Rank, Spawned>,
     pub(crate) remote_pids: BTreeMap<Rank, u32>,
     pub(crate) transport: TransportKind,
+    /// Serial ports of the real robots driven by local robot-nodes: when such a node dies the
+    /// supervisor stops its robot, which a stock e-puck would not do by itself.
+    pub(crate) real_bodies: BTreeMap<Rank, PathBuf>,
 }
 
 /// Locates a fleet binary beside the orchestrator's own executable.
@@ -190,7 +193,14 @@ pub async fn run(resolved: &Resolved, quiet: bool) -> anyhow::Result<Metrics> {
             );
             continue;
         }
-        fleet.start_robot(&robot_bin, Rank(r), &transport_args, &logs).await?;
+        let mut args = transport_args.clone();
+        if let Some((_, body)) = resolved.bodies.iter().find(|(rank, _)| *rank == r) {
+            args.extend(body.robot_node_args());
+            if let crate::config::BodyFile::Epuck { port, .. } = body {
+                fleet.real_bodies.insert(Rank(r), port.clone());
+            }
+        }
+        fleet.start_robot(&robot_bin, Rank(r), &args, &logs).await?;
     }
     fleet.write_fleet_json(out)?;
     if !quiet {
@@ -483,7 +493,16 @@ impl TraceSink {
 impl Fleet {
     /// A fleet of the world alone, so far.
     pub(crate) fn new(mailbox: Mailbox, world: Spawned, transport: TransportKind, planner_role: &'static str) -> Fleet {
-        Fleet { mailbox, world, planner: None, planner_role, robots: BTreeMap::new(), remote_pids: BTreeMap::new(), transport }
+        Fleet {
+            mailbox,
+            world,
+            planner: None,
+            planner_role,
+            robots: BTreeMap::new(),
+            remote_pids: BTreeMap::new(),
+            transport,
+            real_bodies: BTreeMap::new(),
+        }
     }
 
     /// Starts the central process (`bin`, logging to `logs/<role>.log`); on failure stops the
@@ -731,6 +750,26 @@ impl Fleet {
         }
         if self.planner.is_some() {
             self.send(Endpoint::Planner, down);
+        }
+        self.stop_real_body(rank);
+    }
+
+    /// Sends `S` to `rank`'s real robot, if it has one: its node is dead and a stock e-puck drives
+    /// on at its last wheel speed. On a thread of its own (opening a serial port and waiting for
+    /// the reply may take a while); the time from here to the robot's acknowledgement is logged.
+    fn stop_real_body(&self, rank: Rank) {
+        let Some(port) = self.real_bodies.get(&rank).cloned() else { return };
+        let since = std::time::Instant::now();
+        let stopping = std::thread::Builder::new().name(format!("stop-epuck-{}", rank.0)).spawn(move || {
+            let result = bridge_serial::open(&port, Duration::from_millis(500)).and_then(|mut link| link.stop());
+            let ms = since.elapsed().as_secs_f64() * 1000.0;
+            match result {
+                Ok(()) => tracing::warn!(%rank, port = %port.display(), stop_ms = ms, "stopped the e-puck of a dead robot-node"),
+                Err(error) => tracing::error!(%rank, %error, "could not stop the e-puck of a dead robot-node: stop it by hand"),
+            }
+        });
+        if let Err(error) = stopping {
+            tracing::error!(%rank, %error, "could not start the thread that stops a dead robot-node's e-puck: stop it by hand");
         }
     }
 

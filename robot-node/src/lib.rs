@@ -6,8 +6,8 @@
 //! This process is a host and nothing more: it pumps a [`coord::coverage::node::CoverageNode`],
 //! turning the node's outputs into messages (to peers, to the body in the world, to the
 //! orchestrator as telemetry) and incoming messages and timer expiries into the node's inputs.
-//! The body is the simulated one served by world-server; a real robot bridge would answer the same
-//! `robot_to_world` commands.
+//! The body is the simulated one served by world-server, or with `--epuck PORT` a real e-puck
+//! ([`body`]: the robot drives each move, then the world hears of it as an ordinary `MoveTo`).
 //!
 //! Start-up follows thesis 5.7.1: the node opens its inbox, reports `Ready` to the orchestrator
 //! (repeatedly, so a node started by hand before the orchestrator is fine), and receives the
@@ -54,6 +54,7 @@
 //! transport, and the next holder's wake-up and decoding. The simulated host stamps both with
 //! the same virtual instant.
 
+pub mod body;
 mod formation;
 mod partition;
 
@@ -82,6 +83,9 @@ pub struct Args {
     /// How the fleet talks.
     #[command(flatten)]
     pub transport: fleet_process::TransportArgs,
+    /// A real robot in place of the world's body (coverage missions).
+    #[command(flatten)]
+    pub body: body::EpuckArgs,
 }
 
 /// The planner's command line.
@@ -95,15 +99,22 @@ pub struct PlannerArgs {
 
 /// Runs a robot node until the orchestrator stops it.
 pub async fn run(args: Args) -> anyhow::Result<()> {
-    host(Peer::Robot(Rank(args.rank)), &args.transport).await
+    let epuck = match &args.body.epuck {
+        Some(port) => Some(
+            body::EpuckBody::open(&args.body, port.clone())
+                .with_context(|| format!("robot {}: the e-puck on {}", args.rank, port.display()))?,
+        ),
+        None => None,
+    };
+    host(Peer::Robot(Rank(args.rank)), &args.transport, epuck).await
 }
 
 /// Runs the planner until the orchestrator stops it.
 pub async fn run_planner(args: PlannerArgs) -> anyhow::Result<()> {
-    host(Peer::Central, &args.transport).await
+    host(Peer::Central, &args.transport, None).await
 }
 
-async fn host(me: Peer, transport: &fleet_process::TransportArgs) -> anyhow::Result<()> {
+async fn host(me: Peer, transport: &fleet_process::TransportArgs, epuck: Option<body::EpuckBody>) -> anyhow::Result<()> {
     let endpoint = Endpoint::from(me);
     let directory = transport.directory(endpoint).map_err(anyhow::Error::msg)?;
     let mailbox = Mailbox::open(endpoint, &directory).await.with_context(|| format!("opening the inbox of {me}"))?;
@@ -111,7 +122,7 @@ async fn host(me: Peer, transport: &fleet_process::TransportArgs) -> anyhow::Res
         Peer::Robot(rank) => tracing::info_span!("robot", rank = rank.0),
         Peer::Central => tracing::info_span!("planner"),
     };
-    NodeHost { mailbox, me, epoch: Instant::now(), commands: Vec::new(), sends: Vec::new(), events: Vec::new() }
+    NodeHost { mailbox, me, epuck, epoch: Instant::now(), commands: Vec::new(), sends: Vec::new(), events: Vec::new() }
         .serve()
         .instrument(span)
         .await
@@ -127,6 +138,8 @@ enum Begin {
 struct NodeHost {
     mailbox: Mailbox,
     me: Peer,
+    /// A real robot driven from here instead of the world's body ([`body`]).
+    epuck: Option<body::EpuckBody>,
     epoch: Instant,
     /// Body commands and events of the effects being carried out, kept between calls so
     /// carrying out allocates nothing in the steady state (see the module docs on the order).
@@ -221,7 +234,12 @@ impl NodeHost {
                     let now = self.now();
                     match (envelope.from.as_peer(), envelope.message) {
                         (Some(from), Message::RobotToRobot(message)) => driver.handle(now, Input::Message { from, message }),
-                        (_, Message::WorldToRobot(world_to_robot::Message::Sensed(reading))) => driver.handle(now, Input::Observation(reading)),
+                        (_, Message::WorldToRobot(world_to_robot::Message::Sensed(reading))) => {
+                            if let Some(epuck) = self.epuck.as_mut() {
+                                epuck.sensed(reading.at);
+                            }
+                            driver.handle(now, Input::Observation(reading));
+                        }
                         (_, Message::WorldToRobot(world_to_robot::Message::Refused { reason })) => {
                             anyhow::bail!("the world refused {}'s body command: {reason}", self.me);
                         }
@@ -242,6 +260,17 @@ impl NodeHost {
                 _ = sleep_until(deadline) => {
                     taken_us = fleet_process::wall_us();
                     driver.wake(self.now());
+                }
+                report = next_body_report(self.epuck.as_mut()) => {
+                    match report {
+                        // The robot is where the node sent it: now the world moves its body there.
+                        body::BodyReport::Arrived { cell, round } => {
+                            let Peer::Robot(rank) = self.me else { anyhow::bail!("the central node has no body") };
+                            self.send(Endpoint::World, Message::RobotToWorld(robot_to_world::Message::MoveTo { rank, cell, round }));
+                        }
+                        body::BodyReport::Failed(reason) => anyhow::bail!("{}'s e-puck failed and was stopped: {reason}", self.me),
+                    }
+                    continue;
                 }
                 _ = terminate.recv() => {
                     tracing::info!("SIGTERM: exiting");
@@ -338,9 +367,14 @@ impl NodeHost {
                 tracing::error!(?command, "the central node asked for a body command; ignored");
                 continue;
             };
-            let message = match command {
-                BodyCommand::Sense => robot_to_world::Message::Sense { rank },
-                BodyCommand::MoveTo { cell, round } => robot_to_world::Message::MoveTo { rank, cell, round },
+            let message = match (command, self.epuck.as_mut()) {
+                (BodyCommand::Sense, _) => robot_to_world::Message::Sense { rank },
+                (BodyCommand::MoveTo { cell, round }, Some(epuck)) => {
+                    // The real robot drives first; the world hears of the move on arrival.
+                    epuck.move_to(cell, round);
+                    continue;
+                }
+                (BodyCommand::MoveTo { cell, round }, None) => robot_to_world::Message::MoveTo { rank, cell, round },
             };
             self.send_deferred(Endpoint::World, Message::RobotToWorld(message));
         }
@@ -375,6 +409,14 @@ pub(crate) fn prepare_routes(mailbox: &Mailbox, me: Peer, team: &[Rank], has_cen
         if let Err(error) = mailbox.prepare(to, now) {
             tracing::warn!(%to, %error, "cannot prepare the route");
         }
+    }
+}
+
+/// The e-puck's next report, or never without one.
+async fn next_body_report(epuck: Option<&mut body::EpuckBody>) -> body::BodyReport {
+    match epuck {
+        Some(epuck) => epuck.next_report().await,
+        None => std::future::pending().await,
     }
 }
 

@@ -6,6 +6,8 @@
 //!
 //! - `coord`, `world`, `sim-host` and `localizer` are IO-free: no tokio, iceoryx2, mio or clap,
 //!   however deep (the `localizer` binary is the separate package `localizer-cli`);
+//! - `bridge` (the robot bridge's protocol, odometry, controller and emulated firmware) is
+//!   IO-free too, and has no serial port (that is `bridge-serial`);
 //! - `wire` holds messages, frames and transports only: no clap or tracing-subscriber (process
 //!   start-up is `fleet-process`'s).
 //!
@@ -137,6 +139,17 @@ fn localizer_is_io_free() {
         "localizer",
         &IO_CRATES,
         "the world-server renders with it and any host decodes with it; the command line is localizer-cli's",
+    );
+}
+
+#[test]
+fn bridge_is_io_free() {
+    let mut forbidden = IO_CRATES.to_vec();
+    forbidden.push("serialport");
+    Graph::get().assert_free_of(
+        "bridge",
+        &forbidden,
+        "the e-puck's protocol, odometry, controller and emulated firmware are IO-free; the serial port is bridge-serial's",
     );
 }
 

@@ -1,0 +1,29 @@
+//! `orchestrator bridge`: the process side of the real robot bridge. `emulate` serves an
+//! emulated e-puck on a pseudo-terminal; `probe` checks a robot (real or emulated) over its
+//! serial port through `bridge_serial`, the SerCom link robot-node's e-puck body uses too: the
+//! code a real e-puck meets. The protocol, odometry, controller and firmware model are IO-free,
+//! in the `bridge` crate.
+//!
+//! Not built yet: the robot-node body that drives a bridged robot in a mission, the TCP bridge
+//! protocol, and the sim-to-real check (docs/bridge.md says what exists).
+
+pub mod emulate;
+pub mod probe;
+
+/// `orchestrator bridge` subcommands.
+#[derive(Debug, clap::Subcommand)]
+pub enum BridgeCommand {
+    /// Emulate an e-puck (stock SerCom firmware) on a pseudo-terminal linked at --link.
+    Emulate(emulate::EmulateFlags),
+    /// Check a robot over its serial port: version, proximity, a nudge of the wheels.
+    Probe(probe::ProbeFlags),
+}
+
+/// Runs a `bridge` subcommand.
+pub fn execute(command: &BridgeCommand) -> anyhow::Result<std::process::ExitCode> {
+    match command {
+        BridgeCommand::Emulate(flags) => emulate::execute(flags)?,
+        BridgeCommand::Probe(flags) => probe::execute(flags)?,
+    }
+    Ok(std::process::ExitCode::SUCCESS)
+}

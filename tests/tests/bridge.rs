@@ -1,0 +1,212 @@
+//! The real robot bridge against its emulator: `orchestrator bridge emulate` serves an e-puck's
+//! stock SerCom firmware on a pseudo-terminal, and the same serial code a real robot meets
+//! (`orchestrator bridge probe`, robot-node's e-puck body) talks to it.
+// Test code: a panic is how a test fails.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use fleet_tests::*;
+
+const LIMIT: Duration = Duration::from_secs(120);
+
+/// An emulator started by this test, stopped (SIGTERM) and reaped when dropped.
+struct Emulator {
+    child: Option<Child>,
+    link: PathBuf,
+}
+
+impl Emulator {
+    fn start(link: &Path, extra: &[&str]) -> Emulator {
+        let mut child = Command::new(bin("orchestrator"))
+            .args(["bridge", "emulate", "--link"])
+            .arg(link)
+            .args(extra)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("starting the emulator");
+        let deadline = Instant::now() + Duration::from_secs(10);
+        while std::fs::symlink_metadata(link).is_err() {
+            if Instant::now() > deadline || child.try_wait().unwrap().is_some() {
+                let _ = child.kill();
+                let _ = child.wait();
+                panic!("the emulator did not create {}", link.display());
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        Emulator { child: Some(child), link: link.to_owned() }
+    }
+
+    /// Stops the emulator and returns the true final pose it printed.
+    fn stop(mut self) -> serde_json::Value {
+        let mut child = self.child.take().unwrap();
+        send_signal(child.id(), libc::SIGTERM);
+        let output = wait_output(&mut child, Duration::from_secs(10));
+        assert!(output.status.success(), "the emulator failed: {output:?}");
+        assert!(std::fs::symlink_metadata(&self.link).is_err(), "the emulator left its link behind");
+        let text = String::from_utf8(output.stdout).unwrap();
+        let last = text.lines().last().expect("the emulator printed its final pose");
+        serde_json::from_str::<serde_json::Value>(last).unwrap()["stopped"].clone()
+    }
+}
+
+impl Drop for Emulator {
+    fn drop(&mut self) {
+        if let Some(mut child) = self.child.take() {
+            let _ = child.kill();
+            let _ = child.wait();
+        }
+    }
+}
+
+#[test]
+fn a_probe_reads_the_emulated_robot_and_its_wheels_move_when_nudged() {
+    let dir = fresh_out("bridge-probe");
+    std::fs::create_dir_all(&dir).unwrap();
+    let link = dir.join("epuck");
+    let emulator = Emulator::start(&link, &[]);
+    let output = orchestrator(&["bridge", "probe", link.to_str().unwrap(), "--json", "--nudge-ms", "200", "--nudge-speed", "300"], LIMIT);
+    assert!(output.status.success(), "probe failed: {}", String::from_utf8_lossy(&output.stderr));
+    let report: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
+    assert!(report["version"].as_str().unwrap().contains("Version"), "{report}");
+    assert_eq!(report["proximity"].as_array().unwrap().len(), 8, "{report}");
+    // 300 steps/s for about 200 ms, plus the time between the D and the S requests.
+    for wheel in report["nudge_steps"].as_array().unwrap() {
+        let steps = wheel.as_i64().unwrap();
+        assert!((50..=200).contains(&steps), "a wheel moved {steps} steps: {report}");
+    }
+    let pose = emulator.stop();
+    assert!(pose["y_m"].as_f64().unwrap() > 0.005, "the nudge drove the robot north: {pose}");
+}
+
+#[test]
+fn a_port_that_does_not_answer_or_does_not_exist_is_a_named_error() {
+    let dir = fresh_out("bridge-bad-port");
+    std::fs::create_dir_all(&dir).unwrap();
+    let missing = dir.join("no-such-port");
+    let output = orchestrator(&["bridge", "probe", missing.to_str().unwrap()], LIMIT);
+    assert_eq!(output.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&output.stderr).contains("cannot open the serial port"), "{output:?}");
+    // A plain file is no serial port either.
+    let file = dir.join("not-a-tty");
+    std::fs::write(&file, "").unwrap();
+    let output = orchestrator(&["bridge", "probe", file.to_str().unwrap(), "--reply-ms", "200"], LIMIT);
+    assert_eq!(output.status.code(), Some(2), "{output:?}");
+    // A serial port that never answers: a robot that is off, or not running SerCom. Neither
+    // the probe nor a robot-node starts on it.
+    let (_master, silent) = serialport::TTYPort::pair().unwrap();
+    let silent_path = serialport::SerialPort::name(&silent).unwrap();
+    let output = orchestrator(&["bridge", "probe", &silent_path, "--reply-ms", "200"], LIMIT);
+    assert_eq!(output.status.code(), Some(2), "{output:?}");
+    assert!(String::from_utf8_lossy(&output.stderr).contains("no answer to 'V' within 200ms"), "{output:?}");
+    let output = run_bounded(
+        Command::new(bin("robot-node")).args([
+            "--rank",
+            "0",
+            "--fleet",
+            "bridge-silent-test",
+            "--epuck",
+            &silent_path,
+            "--reply-ms",
+            "200",
+        ]),
+        LIMIT,
+    );
+    assert!(!output.status.success());
+    assert!(String::from_utf8_lossy(&output.stderr).contains("no answer to 'V' within 200ms"), "{output:?}");
+    let emulate_over_a_file = orchestrator(&["bridge", "emulate", "--link", file.to_str().unwrap()], LIMIT);
+    assert_eq!(emulate_over_a_file.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&emulate_over_a_file.stderr).contains("is not a symbolic link"), "{emulate_over_a_file:?}");
+}
+
+/// The centre of a trace cell in the e-puck body's floor frame (robot-node/src/body.rs).
+fn centre(cell: &serde_json::Value, cell_m: f64) -> [f64; 2] {
+    let (row, col) = (cell["row"].as_f64().unwrap(), cell["col"].as_f64().unwrap());
+    [(col + 0.5) * cell_m, -(row + 0.5) * cell_m]
+}
+
+#[test]
+fn a_fast_fleet_with_an_emulated_epuck_decides_as_the_simulated_one_and_the_robot_ends_where_the_world_says() {
+    let _guard = fleet_lock();
+    for transport in ["iceoryx2", "tcp"] {
+        let dir = fresh_out(&format!("bridge-fleet-{transport}"));
+        std::fs::create_dir_all(&dir).unwrap();
+        let link = dir.join("epuck1");
+        let config = dir.join("fleet.toml");
+        std::fs::write(
+            &config,
+            format!(
+                "algorithm = \"fast\"\nmap = \"tiny-rooms\"\nrobots = 3\nseed = 1\n\n[[nodes]]\nrank = 1\nbody = {{ kind = \"epuck\", port = \"{}\", control_ms = 2 }}\n",
+                link.display()
+            ),
+        )
+        .unwrap();
+        let emulator = Emulator::start(&link, &["--speedup", "20"]);
+        let live_out = dir.join("live");
+        let output = orchestrator(
+            &["run", config.to_str().unwrap(), "--transport", transport, "--out", live_out.to_str().unwrap(), "--json"],
+            LIMIT,
+        );
+        let live = metrics_of(&output);
+        assert!(output.status.success(), "{transport}: {}", String::from_utf8_lossy(&output.stderr));
+        let pose = emulator.stop();
+        assert_fleet_gone(&live_out);
+        let sim_out = dir.join("sim");
+        let output = orchestrator(&["simulate", config.to_str().unwrap(), "--out", sim_out.to_str().unwrap(), "--json"], LIMIT);
+        let simulated = metrics_of(&output);
+        for key in ["completed", "iterations", "total_moves", "redundant_moves"] {
+            assert_eq!(live[key], simulated[key], "{transport}: {key}");
+        }
+        assert_eq!(live["completed"], true);
+        // Where the world put robot 1's body, against where the emulated robot truly stopped
+        // (the emulator starts at its origin, the body at its start cell's centre).
+        let moves: Vec<serde_json::Value> = std::fs::read_to_string(live_out.join("trace.jsonl"))
+            .unwrap()
+            .lines()
+            .map(|line| serde_json::from_str::<serde_json::Value>(line).unwrap())
+            .filter(|record| record["rank"] == 1 && record["event"]["moved"].is_object())
+            .map(|record| record["event"]["moved"].clone())
+            .collect();
+        assert!(moves.len() > 5, "{transport}: robot 1 moved {} times", moves.len());
+        let [start_x, start_y] = centre(&moves[0]["from"], 0.1);
+        let [end_x, end_y] = centre(&moves[moves.len() - 1]["to"], 0.1);
+        let (x, y) = (pose["x_m"].as_f64().unwrap(), pose["y_m"].as_f64().unwrap());
+        let miss = (x - (end_x - start_x)).hypot(y - (end_y - start_y));
+        assert!(miss < 0.01, "{transport}: the robot stopped {miss} m from its last cell's centre ({pose})");
+    }
+}
+
+#[test]
+fn a_killed_bridged_node_has_its_robot_stopped_by_the_supervisor_and_the_others_finish() {
+    let _guard = fleet_lock();
+    let dir = fresh_out("bridge-kill");
+    std::fs::create_dir_all(&dir).unwrap();
+    let link = dir.join("epuck1");
+    let config = dir.join("fleet.toml");
+    std::fs::write(
+        &config,
+        format!(
+            "algorithm = \"fast\"\nmap = \"tiny-rooms\"\nrobots = 3\nseed = 1\n\n[[nodes]]\nrank = 1\nbody = {{ kind = \"epuck\", port = \"{}\", control_ms = 2 }}\n",
+            link.display()
+        ),
+    )
+    .unwrap();
+    // The stock firmware has no watchdog: without the supervisor's S the robot would drive on.
+    let emulator = Emulator::start(&link, &["--speedup", "20"]);
+    let out = dir.join("live");
+    let output = orchestrator(&["run", config.to_str().unwrap(), "--kill", "1@20", "--out", out.to_str().unwrap(), "--json"], LIMIT);
+    let metrics = metrics_of(&output);
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    assert_eq!(metrics["completed"], true);
+    assert_eq!(metrics["cells_unvisited"], 0);
+    // Give the stopping thread its moment if the run ended right after the kill.
+    std::thread::sleep(Duration::from_millis(300));
+    let pose = emulator.stop();
+    assert_eq!(pose["wheel_speeds"], serde_json::json!([0, 0]), "{pose}");
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(stderr.contains("stopped the e-puck of a dead robot-node"), "{stderr}");
+    assert_fleet_gone(&out);
+}
