@@ -10,6 +10,8 @@
 //!   a pose by differential-drive dead reckoning.
 //! - [`controller`]: a go-to-goal controller that turns a motion goal and a pose feed into wheel
 //!   speeds, with an arrival tolerance, a time limit and a stop on a stale pose.
+//! - [`protocol`]: the robot bridge protocol, JSON lines over TCP, for robots that run their own
+//!   controller (docs/bridge-protocol.md).
 //! - [`firmware`]: the stock firmware as a state machine (request lines in, reply lines out,
 //!   wheels moved by an explicit time step), which `orchestrator bridge emulate` serves on a
 //!   pseudo-terminal.
@@ -20,6 +22,7 @@
 pub mod controller;
 pub mod firmware;
 pub mod odometry;
+pub mod protocol;
 pub mod sercom;
 
 /// A robot's pose on the floor: metres in the arena's frame, heading in radians counter-clockwise

@@ -161,10 +161,15 @@ pub enum BodyFile {
         /// A move not finished within this many milliseconds fails the robot (default 30000).
         move_limit_ms: Option<u64>,
     },
-    /// A robot with its own controller behind the TCP bridge protocol (not built yet: refused).
+    /// A robot with its own controller behind the robot bridge protocol
+    /// (docs/bridge-protocol.md), reached over TCP.
     Bridge {
-        /// Its address.
+        /// Its adapter's address, `HOST:PORT`.
         address: String,
+        /// Side of a grid cell on the floor, metres (default 0.1).
+        cell_m: Option<f64>,
+        /// A move not finished within this many milliseconds fails the robot (default 30000).
+        move_limit_ms: Option<u64>,
     },
 }
 
@@ -172,7 +177,17 @@ impl BodyFile {
     /// The robot-node flags that select this body.
     pub fn robot_node_args(&self) -> Vec<String> {
         match self {
-            BodyFile::World | BodyFile::Bridge { .. } => Vec::new(),
+            BodyFile::World => Vec::new(),
+            BodyFile::Bridge { address, cell_m, move_limit_ms } => {
+                let mut args = vec!["--bridge".to_owned(), address.clone()];
+                let options = [("--cell-m", cell_m.map(|v| v.to_string())), ("--move-limit-ms", move_limit_ms.map(|v| v.to_string()))];
+                for (flag, value) in options {
+                    if let Some(value) = value {
+                        args.extend([flag.to_owned(), value]);
+                    }
+                }
+                args
+            }
             BodyFile::Epuck { port, cell_m, control_ms, move_limit_ms, .. } => {
                 let mut args = vec!["--epuck".to_owned(), port.display().to_string()];
                 let options = [
@@ -460,13 +475,7 @@ pub fn resolve(file: ConfigFile, flags: &Overrides, base_dir: &Path, default_out
         }
         match node.body {
             None | Some(BodyFile::World) => {}
-            Some(BodyFile::Bridge { .. }) => {
-                return Err(ConfigError::Invalid(format!(
-                    "[[nodes]] rank {}: body kind \"bridge\" (the TCP robot bridge protocol) is not built yet; use kind = \"epuck\"",
-                    node.rank
-                )))
-            }
-            Some(BodyFile::Epuck { .. }) if node.remote => {
+            Some(BodyFile::Epuck { .. } | BodyFile::Bridge { .. }) if node.remote => {
                 return Err(ConfigError::Invalid(format!(
                     "[[nodes]] rank {}: a remote node's body is set on its own host (robot-node --epuck PORT)",
                     node.rank
@@ -478,6 +487,15 @@ pub fn resolve(file: ConfigFile, flags: &Overrides, base_dir: &Path, default_out
                 }
                 let port = if port.is_relative() { base_dir.join(port) } else { port };
                 bodies.push((node.rank, BodyFile::Epuck { port, marker_id, cell_m, control_ms, move_limit_ms }));
+            }
+            Some(BodyFile::Bridge { address, cell_m, move_limit_ms }) => {
+                if address.parse::<std::net::SocketAddr>().is_err() {
+                    return Err(ConfigError::Invalid(format!("[[nodes]] rank {}: bridge address {address:?} is not IP:PORT", node.rank)));
+                }
+                if cell_m.is_some_and(|side| !(side.is_finite() && side > 0.0)) {
+                    return Err(ConfigError::Invalid(format!("[[nodes]] rank {}: cell_m must be a positive length", node.rank)));
+                }
+                bodies.push((node.rank, BodyFile::Bridge { address, cell_m, move_limit_ms }));
             }
         }
     }
@@ -571,8 +589,10 @@ mod tests {
             Err(ConfigError::Invalid(message)) => message,
             other => panic!("{other:?}"),
         };
-        assert!(refused("robots = 3\n[[nodes]]\nrank = 1\nbody = { kind = \"bridge\", address = \"10.0.0.12:7400\" }\n")
-            .contains("not built yet"));
+        let bridged =
+            resolve_text("robots = 3\n[[nodes]]\nrank = 1\nbody = { kind = \"bridge\", address = \"10.0.0.12:7400\" }\n").unwrap();
+        assert_eq!(bridged.bodies[0].1.robot_node_args(), ["--bridge", "10.0.0.12:7400"]);
+        assert!(refused("robots = 3\n[[nodes]]\nrank = 1\nbody = { kind = \"bridge\", address = \"robot-3\" }\n").contains("IP:PORT"));
         assert!(refused("robots = 3\n[[nodes]]\nrank = 1\nremote = true\nbody = { kind = \"epuck\", port = \"x\" }\n").contains("own host"));
         assert!(refused("robots = 3\n[[nodes]]\nrank = 1\nbody = { kind = \"epuck\", port = \"x\", cell_m = -1.0 }\n").contains("cell_m"));
         let err = parse("[[nodes]]\nrank = 1\nbody = { kind = \"epuck\", prt = \"x\" }\n").unwrap_err();

@@ -6,8 +6,9 @@
 //! This process is a host and nothing more: it pumps a [`coord::coverage::node::CoverageNode`],
 //! turning the node's outputs into messages (to peers, to the body in the world, to the
 //! orchestrator as telemetry) and incoming messages and timer expiries into the node's inputs.
-//! The body is the simulated one served by world-server, or with `--epuck PORT` a real e-puck
-//! ([`body`]: the robot drives each move, then the world hears of it as an ordinary `MoveTo`).
+//! The body is the simulated one served by world-server, or a real robot (`--epuck PORT`, or
+//! `--bridge ADDR` for the robot bridge protocol; [`body`]: the robot drives each move, then the
+//! world hears of it as an ordinary `MoveTo`).
 //!
 //! Start-up follows thesis 5.7.1: the node opens its inbox, reports `Ready` to the orchestrator
 //! (repeatedly, so a node started by hand before the orchestrator is fine), and receives the
@@ -85,7 +86,7 @@ pub struct Args {
     pub transport: fleet_process::TransportArgs,
     /// A real robot in place of the world's body (coverage missions).
     #[command(flatten)]
-    pub body: body::EpuckArgs,
+    pub body: body::BodyArgs,
 }
 
 /// The planner's command line.
@@ -99,14 +100,8 @@ pub struct PlannerArgs {
 
 /// Runs a robot node until the orchestrator stops it.
 pub async fn run(args: Args) -> anyhow::Result<()> {
-    let epuck = match &args.body.epuck {
-        Some(port) => Some(
-            body::EpuckBody::open(&args.body, port.clone())
-                .with_context(|| format!("robot {}: the e-puck on {}", args.rank, port.display()))?,
-        ),
-        None => None,
-    };
-    host(Peer::Robot(Rank(args.rank)), &args.transport, epuck).await
+    let body = body::RealBody::open(&args.body, args.rank).await.with_context(|| format!("robot {}: its real body", args.rank))?;
+    host(Peer::Robot(Rank(args.rank)), &args.transport, body).await
 }
 
 /// Runs the planner until the orchestrator stops it.
@@ -114,7 +109,7 @@ pub async fn run_planner(args: PlannerArgs) -> anyhow::Result<()> {
     host(Peer::Central, &args.transport, None).await
 }
 
-async fn host(me: Peer, transport: &fleet_process::TransportArgs, epuck: Option<body::EpuckBody>) -> anyhow::Result<()> {
+async fn host(me: Peer, transport: &fleet_process::TransportArgs, real_body: Option<body::RealBody>) -> anyhow::Result<()> {
     let endpoint = Endpoint::from(me);
     let directory = transport.directory(endpoint).map_err(anyhow::Error::msg)?;
     let mailbox = Mailbox::open(endpoint, &directory).await.with_context(|| format!("opening the inbox of {me}"))?;
@@ -122,7 +117,7 @@ async fn host(me: Peer, transport: &fleet_process::TransportArgs, epuck: Option<
         Peer::Robot(rank) => tracing::info_span!("robot", rank = rank.0),
         Peer::Central => tracing::info_span!("planner"),
     };
-    NodeHost { mailbox, me, epuck, epoch: Instant::now(), commands: Vec::new(), sends: Vec::new(), events: Vec::new() }
+    NodeHost { mailbox, me, real_body, epoch: Instant::now(), commands: Vec::new(), sends: Vec::new(), events: Vec::new() }
         .serve()
         .instrument(span)
         .await
@@ -139,7 +134,7 @@ struct NodeHost {
     mailbox: Mailbox,
     me: Peer,
     /// A real robot driven from here instead of the world's body ([`body`]).
-    epuck: Option<body::EpuckBody>,
+    real_body: Option<body::RealBody>,
     epoch: Instant,
     /// Body commands and events of the effects being carried out, kept between calls so
     /// carrying out allocates nothing in the steady state (see the module docs on the order).
@@ -235,8 +230,8 @@ impl NodeHost {
                     match (envelope.from.as_peer(), envelope.message) {
                         (Some(from), Message::RobotToRobot(message)) => driver.handle(now, Input::Message { from, message }),
                         (_, Message::WorldToRobot(world_to_robot::Message::Sensed(reading))) => {
-                            if let Some(epuck) = self.epuck.as_mut() {
-                                epuck.sensed(reading.at);
+                            if let Some(real_body) = self.real_body.as_mut() {
+                                real_body.sensed(reading.at);
                             }
                             driver.handle(now, Input::Observation(reading));
                         }
@@ -261,14 +256,14 @@ impl NodeHost {
                     taken_us = fleet_process::wall_us();
                     driver.wake(self.now());
                 }
-                report = next_body_report(self.epuck.as_mut()) => {
+                report = next_body_report(self.real_body.as_mut()) => {
                     match report {
                         // The robot is where the node sent it: now the world moves its body there.
                         body::BodyReport::Arrived { cell, round } => {
                             let Peer::Robot(rank) = self.me else { anyhow::bail!("the central node has no body") };
                             self.send(Endpoint::World, Message::RobotToWorld(robot_to_world::Message::MoveTo { rank, cell, round }));
                         }
-                        body::BodyReport::Failed(reason) => anyhow::bail!("{}'s e-puck failed and was stopped: {reason}", self.me),
+                        body::BodyReport::Failed(reason) => anyhow::bail!("{}'s real body failed and was stopped: {reason}", self.me),
                     }
                     continue;
                 }
@@ -367,11 +362,11 @@ impl NodeHost {
                 tracing::error!(?command, "the central node asked for a body command; ignored");
                 continue;
             };
-            let message = match (command, self.epuck.as_mut()) {
+            let message = match (command, self.real_body.as_mut()) {
                 (BodyCommand::Sense, _) => robot_to_world::Message::Sense { rank },
-                (BodyCommand::MoveTo { cell, round }, Some(epuck)) => {
+                (BodyCommand::MoveTo { cell, round }, Some(real_body)) => {
                     // The real robot drives first; the world hears of the move on arrival.
-                    epuck.move_to(cell, round);
+                    real_body.move_to(cell, round);
                     continue;
                 }
                 (BodyCommand::MoveTo { cell, round }, None) => robot_to_world::Message::MoveTo { rank, cell, round },
@@ -412,10 +407,10 @@ pub(crate) fn prepare_routes(mailbox: &Mailbox, me: Peer, team: &[Rank], has_cen
     }
 }
 
-/// The e-puck's next report, or never without one.
-async fn next_body_report(epuck: Option<&mut body::EpuckBody>) -> body::BodyReport {
-    match epuck {
-        Some(epuck) => epuck.next_report().await,
+/// The real body's next report, or never without one.
+async fn next_body_report(real_body: Option<&mut body::RealBody>) -> body::BodyReport {
+    match real_body {
+        Some(real_body) => real_body.next_report().await,
         None => std::future::pending().await,
     }
 }

@@ -210,3 +210,173 @@ fn a_killed_bridged_node_has_its_robot_stopped_by_the_supervisor_and_the_others_
     assert!(stderr.contains("stopped the e-puck of a dead robot-node"), "{stderr}");
     assert_fleet_gone(&out);
 }
+
+/// A robot adapter of the bridge protocol started by this test (an example client), its stdout
+/// read line by line on a thread; killed and reaped when dropped.
+struct Adapter {
+    child: Child,
+    lines: std::sync::mpsc::Receiver<String>,
+    address: String,
+}
+
+impl Adapter {
+    fn start(command: &mut Command) -> Adapter {
+        let mut child = command
+            .arg("--listen")
+            .arg("127.0.0.1:0")
+            .arg("--speedup")
+            .arg("20")
+            .stdout(Stdio::piped())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("starting the adapter");
+        let stdout = child.stdout.take().unwrap();
+        let (tx, lines) = std::sync::mpsc::channel();
+        std::thread::spawn(move || {
+            use std::io::BufRead;
+            for line in std::io::BufReader::new(stdout).lines().map_while(Result::ok) {
+                if tx.send(line).is_err() {
+                    break;
+                }
+            }
+        });
+        let first = match lines.recv_timeout(Duration::from_secs(20)) {
+            Ok(line) => line,
+            Err(error) => {
+                let _ = child.kill();
+                let _ = child.wait();
+                panic!("the adapter did not say where it listens: {error}");
+            }
+        };
+        let address = first.strip_prefix("listening on ").unwrap_or_else(|| panic!("{first:?}")).to_owned();
+        Adapter { child, lines, address }
+    }
+
+    /// Kills the adapter and returns the arrivals it printed.
+    fn stop(mut self) -> Vec<serde_json::Value> {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+        let mut arrivals = Vec::new();
+        while let Ok(line) = self.lines.recv_timeout(Duration::from_secs(2)) {
+            arrivals.push(serde_json::from_str(&line).unwrap());
+        }
+        arrivals
+    }
+}
+
+impl Drop for Adapter {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// FAST on tiny-rooms with 3 robots, rank 1 behind the bridge protocol served by `adapter`:
+/// the same decisions as the simulated run, and the adapter's robot ends at the centre of the
+/// last cell the world recorded for rank 1.
+fn bridged_run_matches_the_simulated_one(adapter: Adapter, label: &str) {
+    let dir = fresh_out(label);
+    std::fs::create_dir_all(&dir).unwrap();
+    let config = dir.join("fleet.toml");
+    std::fs::write(
+        &config,
+        format!(
+            "algorithm = \"fast\"\nmap = \"tiny-rooms\"\nrobots = 3\nseed = 1\n\n[[nodes]]\nrank = 1\nbody = {{ kind = \"bridge\", address = \"{}\" }}\n",
+            adapter.address
+        ),
+    )
+    .unwrap();
+    let live_out = dir.join("live");
+    let output = orchestrator(&["run", config.to_str().unwrap(), "--out", live_out.to_str().unwrap(), "--json"], LIMIT);
+    let live = metrics_of(&output);
+    assert!(output.status.success(), "{label}: {}", String::from_utf8_lossy(&output.stderr));
+    assert_fleet_gone(&live_out);
+    let arrivals = adapter.stop();
+    let sim_out = dir.join("sim");
+    let simulated = metrics_of(&orchestrator(&["simulate", config.to_str().unwrap(), "--out", sim_out.to_str().unwrap(), "--json"], LIMIT));
+    for key in ["completed", "iterations", "total_moves", "redundant_moves"] {
+        assert_eq!(live[key], simulated[key], "{label}: {key}");
+    }
+    let moves: Vec<serde_json::Value> = std::fs::read_to_string(live_out.join("trace.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|line| serde_json::from_str::<serde_json::Value>(line).unwrap())
+        .filter(|record| record["rank"] == 1 && record["event"]["moved"].is_object())
+        .map(|record| record["event"]["moved"].clone())
+        .collect();
+    assert_eq!(arrivals.len(), moves.len(), "{label}: one arrival per move the world recorded");
+    let [x, y] = centre(&moves[moves.len() - 1]["to"], 0.1);
+    let last = &arrivals[arrivals.len() - 1];
+    let miss = (last["x_m"].as_f64().unwrap() - x).hypot(last["y_m"].as_f64().unwrap() - y);
+    assert!(miss < 1e-9, "{label}: the adapter's robot ended {miss} m from the last cell's centre");
+}
+
+#[test]
+fn the_rust_example_adapter_drives_a_bridged_robot_that_decides_as_the_simulated_one() {
+    let _guard = fleet_lock();
+    let example = bin_dir().join("examples/robot_adapter");
+    assert!(example.is_file(), "{} is missing: `cargo test --workspace` builds the examples", example.display());
+    bridged_run_matches_the_simulated_one(Adapter::start(&mut Command::new(example)), "bridge-rust-adapter");
+}
+
+#[test]
+fn the_python_example_adapter_drives_a_bridged_robot_that_decides_as_the_simulated_one() {
+    let _guard = fleet_lock();
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../bridge/examples/robot_adapter.py");
+    let mut command = Command::new("python3");
+    command.arg("-u").arg(script);
+    bridged_run_matches_the_simulated_one(Adapter::start(&mut command), "bridge-python-adapter");
+}
+
+#[test]
+fn a_bridged_robot_whose_adapter_dies_is_a_failed_robot_and_the_others_finish() {
+    let _guard = fleet_lock();
+    let example = bin_dir().join("examples/robot_adapter");
+    assert!(example.is_file(), "{} is missing: `cargo test --workspace` builds the examples", example.display());
+    let adapter = Adapter::start(&mut Command::new(example));
+    let dir = fresh_out("bridge-adapter-dies");
+    std::fs::create_dir_all(&dir).unwrap();
+    let config = dir.join("fleet.toml");
+    std::fs::write(
+        &config,
+        format!(
+            "algorithm = \"fast\"\nmap = \"tiny-rooms\"\nrobots = 3\nseed = 1\n\n[[nodes]]\nrank = 1\nbody = {{ kind = \"bridge\", address = \"{}\" }}\n",
+            adapter.address
+        ),
+    )
+    .unwrap();
+    let out = dir.join("live");
+    let mut run = spawn_orchestrator(&["run", config.to_str().unwrap(), "--out", out.to_str().unwrap(), "--json"]);
+    // Once the robot has arrived somewhere, its adapter dies.
+    let first = adapter.lines.recv_timeout(Duration::from_secs(60)).expect("the bridged robot arrived somewhere");
+    assert!(first.contains("arrived"), "{first}");
+    drop(adapter);
+    let output = wait_output(&mut run, LIMIT);
+    let metrics = metrics_of(&output);
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    assert_eq!(metrics["completed"], true);
+    assert_eq!(metrics["cells_unvisited"], 0);
+    let failed: Vec<u64> = metrics["failures"].as_array().unwrap().iter().map(|f| f["rank"].as_u64().unwrap()).collect();
+    assert_eq!(failed, [1], "{metrics}");
+    let log = std::fs::read_to_string(out.join("logs/robot-1.log")).unwrap();
+    assert!(log.contains("closed the connection"), "{log}");
+    assert_fleet_gone(&out);
+}
+
+#[test]
+fn a_bridge_that_speaks_another_version_is_refused_at_start() {
+    let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let address = listener.local_addr().unwrap().to_string();
+    let server = std::thread::spawn(move || {
+        use std::io::Write;
+        let (mut stream, _) = listener.accept().unwrap();
+        stream.write_all(b"{\"hello\":{\"protocol\":\"mrc-bridge\",\"version\":9,\"robot\":\"from the future\"}}\n").unwrap();
+        std::thread::sleep(Duration::from_millis(500));
+    });
+    let output =
+        run_bounded(Command::new(bin("robot-node")).args(["--rank", "1", "--fleet", "bridge-version-test", "--bridge", &address]), LIMIT);
+    server.join().unwrap();
+    assert!(!output.status.success());
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(stderr.contains("version 9") && stderr.contains("version 1"), "{stderr}");
+}

@@ -1,28 +1,12 @@
-//! A real robot as a grid robot's body: an e-puck over its serial port, in place of the body the
-//! world-server simulates. The algorithm in the node does not change; only where its body
-//! commands go does.
-//!
-//! - `Sense` still goes to the world: an e-puck's infrared sensors reach a few centimetres, far
-//!   less than a grid cell's neighbours, so the 8-neighbour reading comes from the known map (a
-//!   lab would use the overhead camera or a survey of the arena; docs/bridge.md).
-//! - `MoveTo { cell }` drives the robot to the centre of `cell` with the go-to-goal controller
-//!   ([`bridge::controller`]) on the pose from its own step counters ([`bridge::odometry`]),
-//!   never from world truth. Once it has arrived the node sends the world the ordinary
-//!   `MoveTo`, which moves the simulated body to the cell the robot reached, so the world's
-//!   sensing, ground truth and metrics work as for a simulated body.
-//! - Any failure (no version reply at start, a bad or missing reply, a goal not reached within
-//!   its limit) stops the wheels and ends the node with an error, which the orchestrator handles
-//!   as that robot's failure.
-//!
-//! The grid in the arena (defaults, overridable by flags): square cells of `--cell-m` (0.1 m),
-//! x east and y north, the origin at the north-west corner of cell (0, 0), so the centre of cell
-//! (row, col) is ((col + ½)·s, −(row + ½)·s); the robot starts at its start cell's centre facing
-//! north. The start cell is the one in the world's first reading.
+//! An e-puck over its serial port as a grid robot's body: each move is driven on the robot with
+//! the go-to-goal controller ([`bridge::controller`]) on the pose from its own step counters
+//! ([`bridge::odometry`]), never from world truth.
 //!
 //! The serial link blocks, so it lives on a thread of its own, which the node talks to through
-//! two bounded channels (room for the start cell and one move; one report). When the node drops the body
-//! (any exit short of SIGKILL) the thread stops the wheels. A SIGKILLed node cannot: a stock
-//! e-puck then drives on at its last speed (docs/bridge.md).
+//! two bounded channels (room for the start cell and one move; one report). When the node drops
+//! the body (any exit short of SIGKILL) the thread stops the wheels. A SIGKILLed node cannot: a
+//! stock e-puck then drives on at its last speed, and the orchestrator sends the `S`
+//! (docs/bridge.md).
 
 use std::path::PathBuf;
 use std::sync::mpsc::{Receiver, RecvTimeoutError, SyncSender, TryRecvError};
@@ -34,39 +18,7 @@ use bridge::sercom::{Reply, Request};
 use bridge::Pose;
 use coord::grid::Cell;
 
-/// How a robot-node reaches a real robot (its command-line flags).
-#[derive(Debug, Clone, clap::Args)]
-pub struct EpuckArgs {
-    /// Drive an e-puck on this serial port instead of a body in the world.
-    #[arg(long)]
-    pub epuck: Option<PathBuf>,
-    /// Side of a grid cell on the floor, metres.
-    #[arg(long, default_value_t = 0.1)]
-    pub cell_m: f64,
-    /// A move not finished within this many milliseconds fails the robot.
-    #[arg(long, default_value_t = 30_000)]
-    pub move_limit_ms: u64,
-    /// The controller's period, milliseconds (a request and reply each way per period).
-    #[arg(long, default_value_t = 20)]
-    pub control_ms: u64,
-    /// How long to wait for each reply from the robot, milliseconds.
-    #[arg(long, default_value_t = 500)]
-    pub reply_ms: u64,
-}
-
-/// What the robot's thread reports.
-#[derive(Debug, Clone, PartialEq)]
-pub enum BodyReport {
-    /// The robot reached the centre of `cell`, moving in iteration `round`.
-    Arrived {
-        /// The cell.
-        cell: Cell,
-        /// The iteration of the move.
-        round: u64,
-    },
-    /// The robot was stopped: it cannot go on.
-    Failed(String),
-}
+use super::{cell_centre, BodyArgs, BodyReport};
 
 #[derive(Debug, Clone, Copy)]
 enum Goal {
@@ -92,10 +44,7 @@ pub struct EpuckBody {
 impl EpuckBody {
     /// Opens the port and checks that an e-puck answers it (its version), then starts the
     /// robot's thread.
-    pub fn open(args: &EpuckArgs, port: PathBuf) -> anyhow::Result<EpuckBody> {
-        if !(args.cell_m.is_finite() && args.cell_m > 0.0) {
-            anyhow::bail!("--cell-m must be a positive length in metres, got {}", args.cell_m);
-        }
+    pub fn open(args: &BodyArgs, port: PathBuf) -> anyhow::Result<EpuckBody> {
         let mut link = bridge_serial::open(&port, Duration::from_millis(args.reply_ms))?;
         match link.request(Request::Version)? {
             Reply::Version(version) => tracing::info!(port = %port.display(), %version, "e-puck answered"),
@@ -167,9 +116,8 @@ struct Settings {
 }
 
 impl Settings {
-    /// The centre of `cell` on the floor (module docs).
     fn centre(&self, cell: Cell) -> [f64; 2] {
-        [(f64::from(cell.col) + 0.5) * self.cell_m, -(f64::from(cell.row) + 0.5) * self.cell_m]
+        cell_centre(cell, self.cell_m)
     }
 }
 
