@@ -60,6 +60,33 @@ impl Default for ControllerConfig {
     }
 }
 
+impl ControllerConfig {
+    /// An upper bound on how long this controller takes to drive `distance_m` from a standstill
+    /// facing away from the goal: a half turn on the spot at the top turn rate, the distance at
+    /// the top speed, the two proportional tails (the turn slowing from its saturation angle to
+    /// the drive threshold; the drive slowing from its saturation distance to the arrival
+    /// tolerance, each an exponential approach at its gain), plus one control period per phase
+    /// change and half a second of margin for the link. FAST's t2 (eq. 5.4) for a bridged
+    /// e-puck is this bound for a diagonal cell step (checked against the emulated firmware in
+    /// the tests).
+    pub fn move_time_bound(&self, distance_m: f64, control_period: Duration) -> Duration {
+        let top_speed = f64::from(self.max_wheel_speed.clamp(1, MAX_WHEEL_SPEED)) * self.wheels.metres_per_step();
+        let top_turn = 2.0 * top_speed / self.wheels.axle_m;
+        let turn = std::f64::consts::PI / top_turn;
+        let drive = distance_m.max(0.0) / top_speed;
+        let tail = |saturated_at: f64, stop_at: f64, gain: f64| {
+            if saturated_at > stop_at && gain > 0.0 {
+                (saturated_at / stop_at).ln() / gain
+            } else {
+                0.0
+            }
+        };
+        let turn_tail = tail(top_turn / self.bearing_gain, self.turn_in_place_rad, self.bearing_gain);
+        let drive_tail = tail(top_speed / self.distance_gain, self.arrival_tolerance_m, self.distance_gain);
+        Duration::from_secs_f64(turn + drive + turn_tail + drive_tail + 0.5) + control_period * 4
+    }
+}
+
 /// What to do with the wheels now.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Drive {
@@ -223,6 +250,18 @@ mod tests {
                 assert!(miss <= 0.005, "case {i}, goal {goal:?}: missed by {miss}");
                 assert!(took < Duration::from_secs(10), "case {i}, goal {goal:?}: took {took:?}");
             }
+        }
+    }
+
+    #[test]
+    fn the_move_time_bound_holds_for_a_diagonal_step_from_every_heading() {
+        let config = ControllerConfig::default();
+        let bound = config.move_time_bound(0.1 * std::f64::consts::SQRT_2, Duration::from_millis(20));
+        for heading in (0..16).map(|k| f64::from(k) * std::f64::consts::TAU / 16.0) {
+            let (_, took) = drive_to(Pose::new(0.0, 0.0, heading), [0.1, 0.1]);
+            assert!(took <= bound, "heading {heading}: took {took:?}, bound {bound:?}");
+            // Not a vacuous bound: within a few times the real worst case.
+            assert!(bound < took * 4, "heading {heading}: took {took:?}, bound {bound:?}");
         }
     }
 

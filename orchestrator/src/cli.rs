@@ -56,6 +56,15 @@ pub enum Command {
     /// Measure this machine: transport round trips, FAST token hops, ring recovery after a kill
     /// and a formation's reaction to one; writes DIR/bench.json.
     Bench(crate::bench::BenchFlags),
+    /// The sim-to-real gate: refuse a config whose bridged robots would be asked for more than
+    /// they can do (exit 2, with the reasons); `run` does it first for such a fleet.
+    Check {
+        /// A TOML config (optional).
+        config: Option<PathBuf>,
+        /// Overrides.
+        #[command(flatten)]
+        flags: Overrides,
+    },
     /// The real robot bridge: emulate an e-puck on a pseudo-terminal, or probe a robot's port.
     #[command(subcommand)]
     Bridge(crate::bridge::BridgeCommand),
@@ -80,6 +89,7 @@ fn execute(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Run { config, flags } => (true, config, flags, "runs/latest"),
         Command::Simulate { config, flags } => (false, config, flags, "runs/simulated"),
         Command::Demo { flags } => (true, None, flags, "runs/demo"),
+        Command::Check { config, flags } => (false, config, flags, "runs/check"),
         Command::Sweep { experiment, flags } => return sweep(experiment.as_deref(), &flags),
         Command::Bench(flags) => return crate::bench::execute(&flags),
         Command::Bridge(command) => return crate::bridge::execute(&command),
@@ -105,6 +115,22 @@ fn execute(cli: Cli) -> anyhow::Result<ExitCode> {
     let terrain = crate::maps::load(&resolved.map, resolved.cell_size).with_context(|| format!("loading map {}", resolved.map))?;
     let starts = crate::maps::choose_starts(&terrain, usize::from(resolved.robots), &resolved.starts, resolved.seed)?;
     resolved.starts = starts.iter().map(|c| [c.row, c.col]).collect();
+    if default_out == "runs/check" || (live && !resolved.bodies.is_empty() && !flags.no_check) {
+        let findings = crate::bridge::check::check(&resolved, terrain.clone())?;
+        use crate::bridge::check::{report, ReportTo};
+        let to = match (default_out == "runs/check", json) {
+            (true, true) => ReportTo::Json,
+            (true, false) => ReportTo::Stdout,
+            (false, _) => ReportTo::Stderr,
+        };
+        let passed = report(&findings, to);
+        if !passed {
+            anyhow::bail!("the sim-to-real check refused this config (above); fix it, or skip the check with --no-check");
+        }
+        if default_out == "runs/check" {
+            return Ok(ExitCode::SUCCESS);
+        }
+    }
     std::fs::create_dir_all(&resolved.out).with_context(|| format!("creating {}", resolved.out.display()))?;
     metrics::write_resolved(&resolved.out, &resolved)?;
     if !json {

@@ -173,6 +173,13 @@ pub enum BodyFile {
     },
 }
 
+/// How long an e-puck may take for one diagonal step of a `cell_m` grid under the bridge's
+/// default controller, milliseconds ([`bridge::controller::ControllerConfig::move_time_bound`]).
+pub fn epuck_step_bound_ms(cell_m: f64, control_ms: u64) -> f64 {
+    let config = bridge::controller::ControllerConfig::default();
+    config.move_time_bound(cell_m * std::f64::consts::SQRT_2, std::time::Duration::from_millis(control_ms)).as_secs_f64() * 1000.0
+}
+
 impl BodyFile {
     /// The robot-node flags that select this body.
     pub fn robot_node_args(&self) -> Vec<String> {
@@ -238,6 +245,9 @@ pub struct Overrides {
     /// Clear the fault schedule.
     #[arg(long)]
     pub no_faults: bool,
+    /// run: skip the sim-to-real check of bridged robots (`orchestrator check`).
+    #[arg(long)]
+    pub no_check: bool,
     /// Stop (incomplete) after this many iterations.
     #[arg(long)]
     pub max_iterations: Option<u64>,
@@ -425,7 +435,7 @@ pub fn resolve(file: ConfigFile, flags: &Overrides, base_dir: &Path, default_out
             }
         }
     }
-    let timing_basis = TimingBasis {
+    let mut timing_basis = TimingBasis {
         team_size: robots,
         move_ms: move_ms as f64,
         hold_ms: token_hold_ms as f64,
@@ -497,6 +507,21 @@ pub fn resolve(file: ConfigFile, flags: &Overrides, base_dir: &Path, default_out
                 }
                 bodies.push((node.rank, BodyFile::Bridge { address, cell_m, move_limit_ms }));
             }
+        }
+    }
+    // A real e-puck's move takes seconds, not the world's `move_ms`: FAST's t2 (eq. 5.4) is the
+    // slowest bridged e-puck's bound for a diagonal step, unless given outright, so no survivor
+    // takes its driving for a failure (docs/bridge.md).
+    if timing_basis.given.t2_ms.is_none() {
+        let slowest = bodies
+            .iter()
+            .filter_map(|(_, body)| match body {
+                BodyFile::Epuck { cell_m, control_ms, .. } => Some(epuck_step_bound_ms(cell_m.unwrap_or(0.1), control_ms.unwrap_or(20))),
+                _ => None,
+            })
+            .fold(None, |slowest: Option<f64>, ms| Some(slowest.map_or(ms, |s| s.max(ms))));
+        if let Some(ms) = slowest {
+            timing_basis.given.t2_ms = Some(ms.max(move_ms as f64));
         }
     }
     if let Some(starts) = &file.starts {
@@ -582,6 +607,13 @@ mod tests {
         .unwrap();
         let [(rank, body)] = &resolved.bodies[..] else { panic!("{:?}", resolved.bodies) };
         assert_eq!(*rank, 2);
+        // FAST's t2 is the e-puck's step, seconds rather than the world's milliseconds.
+        let t2 = resolved.timing_basis.given.t2_ms.unwrap();
+        assert_eq!(t2, epuck_step_bound_ms(0.05, 20));
+        assert!(t2 > 1000.0, "{t2}");
+        let given =
+            resolve_text("robots = 3\n[timing]\nt2_ms = 7.0\n[[nodes]]\nrank = 2\nbody = { kind = \"epuck\", port = \"p\" }\n").unwrap();
+        assert_eq!(given.timing_basis.given.t2_ms, Some(7.0));
         // A relative port is the config file's neighbour.
         assert_eq!(body.robot_node_args(), ["--epuck", "/lab/pts/epuck", "--cell-m", "0.05"]);
         assert!(resolve_text("robots = 3\n[[nodes]]\nrank = 1\nbody = { kind = \"world\" }\n").unwrap().bodies.is_empty());

@@ -380,3 +380,42 @@ fn a_bridge_that_speaks_another_version_is_refused_at_start() {
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert!(stderr.contains("version 9") && stderr.contains("version 1"), "{stderr}");
 }
+
+#[test]
+fn the_sim_to_real_check_passes_a_sound_config_and_refuses_one_that_asks_too_much_of_the_robot() {
+    let dir = fresh_out("bridge-check");
+    std::fs::create_dir_all(&dir).unwrap();
+    let write = |name: &str, body: &str, timing: &str| {
+        let path = dir.join(name);
+        std::fs::write(
+            &path,
+            format!("algorithm = \"fast\"\nmap = \"tiny-rooms\"\nrobots = 3\nseed = 1\n{timing}\n[[nodes]]\nrank = 1\nbody = {body}\n"),
+        )
+        .unwrap();
+        path
+    };
+    let sound = write("sound.toml", "{ kind = \"epuck\", port = \"nowhere\" }", "");
+    let output = orchestrator(&["check", sound.to_str().unwrap(), "--json"], LIMIT);
+    assert!(output.status.success(), "{output:?}");
+    let findings: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
+    assert!(findings["refused"].as_array().unwrap().is_empty(), "{findings}");
+    let notes = findings["notes"].to_string();
+    assert!(notes.contains("moves in the simulated run"), "{notes}");
+    // Cells smaller than the robot, a move limit shorter than a step, and a t2 that would make
+    // the others take its driving for a failure: each named.
+    let greedy =
+        write("greedy.toml", "{ kind = \"epuck\", port = \"nowhere\", cell_m = 0.05, move_limit_ms = 500 }", "[timing]\nt2_ms = 5.0\n");
+    let output = orchestrator(&["check", greedy.to_str().unwrap(), "--json"], LIMIT);
+    assert_eq!(output.status.code(), Some(2), "{output:?}");
+    let findings: serde_json::Value = serde_json::from_str(String::from_utf8_lossy(&output.stdout).lines().next().unwrap()).unwrap();
+    let refused = findings["refused"].to_string();
+    for reason in ["narrower than an e-puck", "move limit", "t2_ms"] {
+        assert!(refused.contains(reason), "{reason}: {refused}");
+    }
+    // `run` performs the check first and starts nothing when it refuses.
+    let out = dir.join("refused-run");
+    let output = orchestrator(&["run", greedy.to_str().unwrap(), "--out", out.to_str().unwrap()], LIMIT);
+    assert_eq!(output.status.code(), Some(2), "{output:?}");
+    assert!(String::from_utf8_lossy(&output.stderr).contains("sim-to-real check refused"), "{output:?}");
+    assert!(!out.exists(), "a refused run wrote {}", out.display());
+}

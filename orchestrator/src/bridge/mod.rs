@@ -4,9 +4,10 @@
 //! code a real e-puck meets. The protocol, odometry, controller and firmware model are IO-free,
 //! in the `bridge` crate.
 //!
-//! Not built yet: the robot-node body that drives a bridged robot in a mission, the TCP bridge
-//! protocol, and the sim-to-real check (docs/bridge.md says what exists).
+//! [`check`] is the sim-to-real gate (`orchestrator check`, and `run` before a fleet with a
+//! bridged robot). docs/bridge.md says what exists and what does not.
 
+pub mod check;
 pub mod emulate;
 pub mod probe;
 
