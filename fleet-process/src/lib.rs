@@ -58,6 +58,10 @@ pub struct TransportArgs {
     /// tcp: listen here instead of on this endpoint's address in `--peers`.
     #[arg(long)]
     pub bind: Option<SocketAddr>,
+    /// tcp: authenticate every connection with the fleet secret in this file (mode 0600); every
+    /// process of the fleet needs the same one.
+    #[arg(long)]
+    pub fleet_key_file: Option<std::path::PathBuf>,
 }
 
 impl TransportArgs {
@@ -73,7 +77,13 @@ impl TransportArgs {
                 if !addresses.contains_key(&me) && self.bind.is_none() {
                     return Err(format!("--peers has no address for {me} and no --bind was given"));
                 }
-                Ok(Directory::Tcp { addresses, bind: self.bind })
+                let key = match &self.fleet_key_file {
+                    Some(path) => Some(std::sync::Arc::new(
+                        wire::transport::auth::FleetKey::from_file(path).map_err(|e| format!("--fleet-key-file: {e}"))?,
+                    )),
+                    None => None,
+                };
+                Ok(Directory::Tcp { addresses, bind: self.bind, key })
             }
         }
     }

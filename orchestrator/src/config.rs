@@ -67,6 +67,10 @@ pub struct ConfigFile {
     pub transport: Option<TransportKind>,
     /// TCP listen address for the processes started here (default 127.0.0.1).
     pub bind: Option<String>,
+    /// The fleet secret (a file of mode 0600) every TCP connection is authenticated with;
+    /// required when the fleet is reachable beyond this host (docs/reliability.md, security).
+    /// Relative to the config file. Only its path is recorded, never its contents.
+    pub fleet_key_file: Option<PathBuf>,
     /// θ_P: `north`, `south`, `east` or `west`.
     pub preferred_direction: Option<PreferredDirection>,
     /// Stop (incomplete) after this many iterations.
@@ -248,6 +252,10 @@ pub struct Overrides {
     /// run: skip the sim-to-real check of bridged robots (`orchestrator check`).
     #[arg(long)]
     pub no_check: bool,
+    /// TCP: the fleet secret (a file of mode 0600); required for a fleet reachable beyond this
+    /// host.
+    #[arg(long)]
+    pub fleet_key_file: Option<PathBuf>,
     /// Stop (incomplete) after this many iterations.
     #[arg(long)]
     pub max_iterations: Option<u64>,
@@ -330,6 +338,9 @@ pub struct Resolved {
     pub remote_ranks: Vec<u16>,
     /// Fixed TCP addresses of nodes, `[rank, "HOST:PORT"]`.
     pub node_addresses: Vec<(u16, String)>,
+    /// The fleet secret's file (its path; the secret never leaves the file).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fleet_key_file: Option<PathBuf>,
     /// Ranks whose body is not the world's (live runs; `simulate` simulates them as ordinary
     /// bodies), ports resolved against the config file's folder.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
@@ -552,6 +563,10 @@ pub fn resolve(file: ConfigFile, flags: &Overrides, base_dir: &Path, default_out
         faults,
         remote_ranks,
         node_addresses,
+        fleet_key_file: flags
+            .fleet_key_file
+            .clone()
+            .or_else(|| file.fleet_key_file.map(|path| if path.is_relative() { base_dir.join(path) } else { path })),
         bodies,
     })
 }

@@ -95,6 +95,12 @@ pub fn sibling_binary(name: &str) -> anyhow::Result<PathBuf> {
 
 /// The directory and the transport flags of a fleet of `endpoints`: a fresh iceoryx2 fleet name,
 /// or TCP ports reserved on `bind` (with `fixed` addresses where given).
+///
+/// A TCP fleet that listens or is reached beyond this host (a `bind` or a fixed address that is
+/// not loopback; the wildcard `0.0.0.0` counts) needs a fleet secret, `fleet_key`: without one it
+/// is refused here, before anything starts. With one, every connection of every process is
+/// authenticated (wire/src/transport/auth.rs). iceoryx2 stays on this host and relies on the
+/// operating system's user permissions; a key given for it is not used.
 pub(crate) fn fleet_transport(
     kind: TransportKind,
     bind: &str,
@@ -102,6 +108,7 @@ pub(crate) fn fleet_transport(
     fixed: &BTreeMap<Endpoint, SocketAddr>,
     fleet_processes: usize,
     max_message_bytes: usize,
+    fleet_key: Option<&Path>,
 ) -> anyhow::Result<(Directory, Vec<String>)> {
     let mut transport_args: Vec<String> = vec!["--transport".into(), kind.to_string()];
     let directory = match kind {
@@ -124,6 +131,19 @@ pub(crate) fn fleet_transport(
         }
         TransportKind::Tcp => {
             let ip: IpAddr = bind.parse().with_context(|| format!("--bind {bind:?} is not an IP address"))?;
+            let beyond_this_host = !ip.is_loopback() || fixed.values().any(|address| !address.ip().is_loopback());
+            let key = match fleet_key {
+                Some(path) => Some(std::sync::Arc::new(
+                    wire::transport::auth::FleetKey::from_file(path).map_err(|error| anyhow::anyhow!("--fleet-key-file: {error}"))?,
+                )),
+                None if beyond_this_host => bail!(
+                    "a TCP fleet reachable beyond this host (bind {bind}) needs a fleet secret: give --fleet-key-file FILE (mode 0600, the same file on every host)"
+                ),
+                None => None,
+            };
+            if let Some(path) = fleet_key {
+                transport_args.extend(["--fleet-key-file".into(), path.display().to_string()]);
+            }
             let mut ports = free_ports(ip, endpoints.len()).with_context(|| format!("reserving TCP ports on {ip}"))?.into_iter();
             let mut addresses = BTreeMap::new();
             for endpoint in endpoints {
@@ -131,7 +151,7 @@ pub(crate) fn fleet_transport(
                 addresses.insert(*endpoint, fixed.get(endpoint).copied().unwrap_or(port));
             }
             transport_args.extend(["--peers".into(), format_tcp_addresses(&addresses)]);
-            Directory::Tcp { addresses, bind: None }
+            Directory::Tcp { addresses, bind: None, key }
         }
     };
     Ok((directory, transport_args))
@@ -166,8 +186,15 @@ pub async fn run(resolved: &Resolved, quiet: bool) -> anyhow::Result<Metrics> {
     }
     let fixed: BTreeMap<Endpoint, SocketAddr> =
         resolved.node_addresses.iter().filter_map(|(rank, address)| Some((Endpoint::Robot(Rank(*rank)), address.parse().ok()?))).collect();
-    let (directory, transport_args) =
-        fleet_transport(resolved.transport, &resolved.bind, &endpoints, &fixed, fleet_processes, full_map_bytes)?;
+    let (directory, transport_args) = fleet_transport(
+        resolved.transport,
+        &resolved.bind,
+        &endpoints,
+        &fixed,
+        fleet_processes,
+        full_map_bytes,
+        resolved.fleet_key_file.as_deref(),
+    )?;
     let mailbox = Mailbox::open(Endpoint::Orchestrator, &directory).await.context("opening the orchestrator's inbox")?;
 
     let mut world_cmd = Command::new(&world_bin);

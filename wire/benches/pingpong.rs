@@ -145,7 +145,7 @@ fn tcp_mailbox(c: &mut Criterion) {
     let echo = std::thread::spawn(move || {
         let runtime = current_thread_runtime();
         runtime.block_on(async {
-            let mut pong = TcpMailbox::open("127.0.0.1:0".parse().expect("address")).await.expect("open pong");
+            let mut pong = TcpMailbox::open("127.0.0.1:0".parse().expect("address"), None).await.expect("open pong");
             let _ = addr_tx.send(pong.local_addr());
             let ping = ping_rx.recv().expect("ping address");
             while let Some(frame) = pong.recv().await {
@@ -157,7 +157,7 @@ fn tcp_mailbox(c: &mut Criterion) {
         });
     });
     let runtime = current_thread_runtime();
-    let mut ping = runtime.block_on(TcpMailbox::open("127.0.0.1:0".parse().expect("address"))).expect("open ping");
+    let mut ping = runtime.block_on(TcpMailbox::open("127.0.0.1:0".parse().expect("address"), None)).expect("open ping");
     let pong = addr_rx.recv().expect("pong address");
     let _ = ping_tx.send(ping.local_addr());
     let payload = frame(PAYLOAD);

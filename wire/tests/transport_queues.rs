@@ -73,7 +73,7 @@ fn free_addresses(n: usize) -> Vec<SocketAddr> {
 
 fn tcp_directory(endpoints: &[Endpoint]) -> Directory {
     let addresses: BTreeMap<Endpoint, SocketAddr> = endpoints.iter().copied().zip(free_addresses(endpoints.len())).collect();
-    Directory::Tcp { addresses, bind: None }
+    Directory::Tcp { addresses, bind: None, key: None }
 }
 
 async fn open_tcp(me: Endpoint, directory: &Directory) -> Mailbox {

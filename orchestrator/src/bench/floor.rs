@@ -147,7 +147,8 @@ fn payloads() -> anyhow::Result<Vec<(&'static str, Message)>> {
 pub async fn mailbox_floor(kind: TransportKind, samples: usize, logs: &Path) -> anyhow::Result<Vec<FloorResult>> {
     let payloads = payloads()?;
     let max_bytes = 64 * 1024;
-    let (directory, transport_args) = fleet_transport(kind, "127.0.0.1", &[Endpoint::Orchestrator, PEER], &BTreeMap::new(), 2, max_bytes)?;
+    let (directory, transport_args) =
+        fleet_transport(kind, "127.0.0.1", &[Endpoint::Orchestrator, PEER], &BTreeMap::new(), 2, max_bytes, None)?;
     let mut mailbox = Mailbox::open(Endpoint::Orchestrator, &directory).await.context("opening the bench's inbox")?;
     let me = std::env::current_exe().context("locating the orchestrator executable")?;
     let mut cmd = Command::new(me);

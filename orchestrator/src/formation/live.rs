@@ -56,7 +56,7 @@ pub async fn run(resolved: &FormationResolved, quiet: bool) -> anyhow::Result<(F
         endpoints.push(Endpoint::Planner);
     }
     let (directory, transport_args) =
-        fleet_transport(resolved.transport, &resolved.bind, &endpoints, &BTreeMap::new(), fleet_processes, max_message_bytes)?;
+        fleet_transport(resolved.transport, &resolved.bind, &endpoints, &BTreeMap::new(), fleet_processes, max_message_bytes, None)?;
     let mailbox = Mailbox::open(Endpoint::Orchestrator, &directory).await.context("opening the orchestrator's inbox")?;
     let starts: Vec<Point> = resolved.starts().iter().map(|(_, p)| *p).collect();
     let mut world_cmd = Command::new(&world_bin);

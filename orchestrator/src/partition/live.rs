@@ -84,7 +84,7 @@ pub async fn run_robot_stages(resolved: &PartitionResolved, pipeline: &Pipeline,
     let mut endpoints = vec![Endpoint::World, Endpoint::Orchestrator];
     endpoints.extend(team.iter().map(|r| Endpoint::Robot(*r)));
     let (directory, transport_args) =
-        fleet_transport(resolved.transport, &resolved.bind, &endpoints, &BTreeMap::new(), robots + 2, max_message_bytes)?;
+        fleet_transport(resolved.transport, &resolved.bind, &endpoints, &BTreeMap::new(), robots + 2, max_message_bytes, None)?;
     let mailbox = Mailbox::open(Endpoint::Orchestrator, &directory).await.context("opening the orchestrator's inbox")?;
     let mut world_cmd = Command::new(&world_bin);
     world_cmd.arg("--partition").arg(&setup_path).arg("--speedup").arg(resolved.speedup.to_string()).args(&transport_args);

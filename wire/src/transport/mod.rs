@@ -20,6 +20,7 @@
 //!   reading, which pushes back on the senders.
 //! - Messages between one pair of endpoints arrive in send order, or not at all.
 
+pub mod auth;
 pub mod iceoryx2;
 pub mod tcp;
 
@@ -86,6 +87,8 @@ pub enum Directory {
         addresses: BTreeMap<Endpoint, SocketAddr>,
         /// Local listen address, if not the advertised one.
         bind: Option<SocketAddr>,
+        /// The fleet secret every connection is authenticated with (`auth`), if any.
+        key: Option<std::sync::Arc<auth::FleetKey>>,
     },
     /// A fleet name, unique per run, that prefixes every iceoryx2 service.
     Iceoryx2 {
@@ -144,9 +147,9 @@ impl Mailbox {
     /// thread (the iceoryx2 IO thread's readiness is awaited).
     pub async fn open(me: Endpoint, directory: &Directory) -> Result<Mailbox, TransportError> {
         let inner = match directory {
-            Directory::Tcp { addresses, bind } => {
+            Directory::Tcp { addresses, bind, key } => {
                 let addr = bind.or_else(|| addresses.get(&me).copied()).ok_or(TransportError::UnknownEndpoint(me))?;
-                Inner::Tcp(TcpMailbox::open(addr).await?, addresses.clone())
+                Inner::Tcp(TcpMailbox::open(addr, key.clone()).await?, addresses.clone())
             }
             Directory::Iceoryx2 { fleet, sizing } => {
                 Inner::Iceoryx2(Box::new(Iceoryx2Mailbox::open_async(fleet, &me.name(), *sizing).await?))

@@ -42,6 +42,7 @@ use tokio::net::{TcpListener, TcpStream};
 use tokio::sync::{mpsc, Notify};
 use tokio::time::Instant;
 
+use super::auth::{self, FleetKey, Opener, Sealer, FRAME_TAG};
 use super::Delivery;
 use crate::frame::MAX_FRAME_BYTES;
 
@@ -66,6 +67,8 @@ const DOWN_EVENTS_CAPACITY: usize = 1024;
 const COALESCE_BYTES: usize = 64 * 1024;
 /// Pause between connection attempts to a peer not yet listening.
 const CONNECT_RETRY: Duration = Duration::from_millis(25);
+/// How long the fleet handshake of one connection may take (transport/auth.rs).
+pub const HANDSHAKE_TIMEOUT: Duration = Duration::from_secs(2);
 
 /// Why the TCP transport failed.
 #[derive(Debug, thiserror::Error)]
@@ -144,21 +147,25 @@ pub struct TcpMailbox {
     inbound: mpsc::Receiver<Vec<u8>>,
     peers: Mutex<BTreeMap<SocketAddr, Arc<Peer>>>,
     down_events: DownEvents,
+    key: Option<Arc<FleetKey>>,
 }
 
 impl TcpMailbox {
     /// Listens on `bind` and starts accepting peers. Must be called inside a tokio runtime.
-    pub async fn open(bind: SocketAddr) -> Result<TcpMailbox, TcpError> {
+    /// With a `key`, every connection, accepted or opened, is authenticated and its frames tagged
+    /// (transport/auth.rs); a peer without the key is refused.
+    pub async fn open(bind: SocketAddr, key: Option<Arc<FleetKey>>) -> Result<TcpMailbox, TcpError> {
         let listener = TcpListener::bind(bind).await.map_err(|cause| TcpError::Bind { addr: bind, cause })?;
         let local = listener.local_addr().map_err(|cause| TcpError::Bind { addr: bind, cause })?;
         let (tx, inbound) = mpsc::channel(INBOUND_CAPACITY);
-        tokio::spawn(accept_loop(listener, tx));
+        tokio::spawn(accept_loop(listener, tx, key.clone()));
         Ok(TcpMailbox {
             local,
             runtime: tokio::runtime::Handle::current(),
             inbound,
             peers: Mutex::new(BTreeMap::new()),
             down_events: Arc::new(Mutex::new(VecDeque::new())),
+            key,
         })
     }
 
@@ -186,7 +193,7 @@ impl TcpMailbox {
                         state: Mutex::new(PeerQueue { queue: VecDeque::new(), link: Link::New, closed: false }),
                         wake: Notify::new(),
                     });
-                    self.runtime.spawn(writer(to, Arc::clone(&peer), Arc::clone(&self.down_events)));
+                    self.runtime.spawn(writer(to, Arc::clone(&peer), Arc::clone(&self.down_events), self.key.clone()));
                     peers.insert(to, Arc::clone(&peer));
                     peer
                 }
@@ -242,13 +249,13 @@ impl Drop for TcpMailbox {
     }
 }
 
-async fn accept_loop(listener: TcpListener, tx: mpsc::Sender<Vec<u8>>) {
+async fn accept_loop(listener: TcpListener, tx: mpsc::Sender<Vec<u8>>, key: Option<Arc<FleetKey>>) {
     loop {
         tokio::select! {
             accepted = listener.accept() => match accepted {
                 Ok((stream, peer)) => {
                     let _ = stream.set_nodelay(true);
-                    tokio::spawn(read_frames(stream, peer, tx.clone()));
+                    tokio::spawn(read_frames(stream, peer, tx.clone(), key.clone()));
                 }
                 Err(error) => {
                     tracing::warn!(%error, "accepting a connection failed");
@@ -263,14 +270,28 @@ async fn accept_loop(listener: TcpListener, tx: mpsc::Sender<Vec<u8>>) {
 /// Reads frames from one accepted connection until it closes, misbehaves, or the mailbox is
 /// dropped; in the last case the connection is closed at once, so the peer's writer sees the
 /// same end-of-file as when this process dies.
-async fn read_frames(stream: TcpStream, peer: SocketAddr, tx: mpsc::Sender<Vec<u8>>) {
+async fn read_frames(stream: TcpStream, peer: SocketAddr, tx: mpsc::Sender<Vec<u8>>, key: Option<Arc<FleetKey>>) {
     tokio::select! {
-        () = read_frames_until_closed(stream, peer, &tx) => {}
+        () = read_frames_until_closed(stream, peer, &tx, key.as_deref()) => {}
         () = tx.closed() => {}
     }
 }
 
-async fn read_frames_until_closed(mut stream: TcpStream, peer: SocketAddr, tx: &mpsc::Sender<Vec<u8>>) {
+async fn read_frames_until_closed(mut stream: TcpStream, peer: SocketAddr, tx: &mpsc::Sender<Vec<u8>>, key: Option<&FleetKey>) {
+    let mut opener: Option<Opener> = None;
+    if let Some(key) = key {
+        match tokio::time::timeout(HANDSHAKE_TIMEOUT, auth::accept(&mut stream, key)).await {
+            Ok(Ok(checked)) => opener = Some(checked),
+            Ok(Err(error)) => {
+                tracing::warn!(%peer, %error, "refused a connection: it failed the fleet handshake");
+                return;
+            }
+            Err(_) => {
+                tracing::warn!(%peer, "refused a connection: no fleet handshake within {HANDSHAKE_TIMEOUT:?}");
+                return;
+            }
+        }
+    }
     loop {
         let mut len = [0u8; 4];
         if stream.read_exact(&mut len).await.is_err() {
@@ -286,6 +307,17 @@ async fn read_frames_until_closed(mut stream: TcpStream, peer: SocketAddr, tx: &
             tracing::warn!(%peer, "dropping connection: it closed in the middle of a frame");
             return;
         }
+        if let Some(opener) = opener.as_mut() {
+            let mut tag = [0u8; FRAME_TAG];
+            if stream.read_exact(&mut tag).await.is_err() {
+                tracing::warn!(%peer, "dropping connection: it closed before a frame's tag");
+                return;
+            }
+            if !opener.open(&frame, &tag) {
+                tracing::warn!(%peer, "dropping connection: a frame failed its authentication tag (forged, replayed or reordered)");
+                return;
+            }
+        }
         // Check the header here so a bad peer is cut off at once; the receiver decodes the body.
         if let Err(error) = crate::frame::check_header(&frame) {
             tracing::warn!(%peer, %error, "dropping connection");
@@ -298,18 +330,34 @@ async fn read_frames_until_closed(mut stream: TcpStream, peer: SocketAddr, tx: &
     }
 }
 
-/// What the writer took from the queue: a batch of length-prefixed frames.
-fn take_batch(state: &mut PeerQueue) -> Vec<u8> {
+/// What the writer took from the queue: frames of at most [`COALESCE_BYTES`] in all (or one).
+fn take_batch(state: &mut PeerQueue) -> Vec<Vec<u8>> {
     let mut batch = Vec::new();
+    let mut bytes = 0;
     while let Some((frame, _)) = state.queue.front() {
-        if !batch.is_empty() && batch.len() + frame.len() + 4 > COALESCE_BYTES {
+        if !batch.is_empty() && bytes + frame.len() + 4 > COALESCE_BYTES {
             break;
         }
         let Some((frame, _)) = state.queue.pop_front() else { break };
-        batch.extend_from_slice(&(frame.len() as u32).to_le_bytes());
-        batch.extend_from_slice(&frame);
+        bytes += frame.len() + 4;
+        batch.push(frame);
     }
     batch
+}
+
+/// The bytes of `frames` as they travel on a connection: each length-prefixed, and tagged when
+/// the connection is authenticated.
+fn encode_batch(frames: &[Vec<u8>], sealer: Option<&mut Sealer>, out: &mut Vec<u8>) {
+    out.clear();
+    match sealer {
+        Some(sealer) => frames.iter().for_each(|frame| sealer.seal(frame, out)),
+        None => {
+            for frame in frames {
+                out.extend_from_slice(&(frame.len() as u32).to_le_bytes());
+                out.extend_from_slice(frame);
+            }
+        }
+    }
 }
 
 /// Marks the peer down, drops its queue, and reports the transition if it had been up.
@@ -339,8 +387,11 @@ fn mark_down(to: SocketAddr, peer: &Peer, down_events: &DownEvents, why: &str, l
     }
 }
 
-async fn writer(to: SocketAddr, peer: Arc<Peer>, down_events: DownEvents) {
-    let mut stream: Option<TcpStream> = None;
+async fn writer(to: SocketAddr, peer: Arc<Peer>, down_events: DownEvents, key: Option<Arc<FleetKey>>) {
+    let key = key.as_deref();
+    // The connection and, when authenticated, the tagger of its frames.
+    let mut stream: Option<(TcpStream, Option<Sealer>)> = None;
+    let mut bytes = Vec::new();
     let mut scratch = [0u8; 64];
     loop {
         // Wait for work; while idle, watch the connection so a dead peer is noticed at once.
@@ -353,7 +404,7 @@ async fn writer(to: SocketAddr, peer: Arc<Peer>, down_events: DownEvents) {
                 return;
             }
             match stream.as_mut() {
-                Some(s) => {
+                Some((s, _)) => {
                     tokio::select! {
                         () = peer.wake.notified() => {}
                         read = s.read(&mut scratch) => {
@@ -379,8 +430,8 @@ async fn writer(to: SocketAddr, peer: Arc<Peer>, down_events: DownEvents) {
         if stream.is_none() {
             let link = peer.state().link;
             stream = match link {
-                Link::New => connect_patiently(to).await,
-                Link::Up | Link::Down { .. } => connect_once(to).await,
+                Link::New => connect_patiently(to, key).await,
+                Link::Up | Link::Down { .. } => connect_once(to, key).await,
             };
             match &stream {
                 Some(_) => peer.state().link = Link::Up,
@@ -391,13 +442,18 @@ async fn writer(to: SocketAddr, peer: Arc<Peer>, down_events: DownEvents) {
             }
         }
         let batch = take_batch(&mut peer.state());
-        let Some(s) = stream.as_mut() else { continue };
-        if let Err(error) = s.write_all(&batch).await {
+        let Some((s, sealer)) = stream.as_mut() else { continue };
+        encode_batch(&batch, sealer.as_mut(), &mut bytes);
+        if let Err(error) = s.write_all(&bytes).await {
             tracing::debug!(%to, %error, "write failed; reconnecting once");
-            // The old connection is gone; the peer may have restarted at the same address.
-            stream = connect_once(to).await;
+            // The old connection is gone; the peer may have restarted at the same address. A new
+            // connection has a new session: the batch is tagged again for it.
+            stream = connect_once(to, key).await;
             let retried = match stream.as_mut() {
-                Some(s) => s.write_all(&batch).await.is_ok(),
+                Some((s, sealer)) => {
+                    encode_batch(&batch, sealer.as_mut(), &mut bytes);
+                    s.write_all(&bytes).await.is_ok()
+                }
                 None => false,
             };
             if !retried {
@@ -409,10 +465,10 @@ async fn writer(to: SocketAddr, peer: Arc<Peer>, down_events: DownEvents) {
 }
 
 /// Connects, retrying while the peer is not yet listening, for up to [`CONNECT_PATIENCE`].
-async fn connect_patiently(to: SocketAddr) -> Option<TcpStream> {
+async fn connect_patiently(to: SocketAddr, key: Option<&FleetKey>) -> Option<(TcpStream, Option<Sealer>)> {
     let deadline = Instant::now() + CONNECT_PATIENCE;
     loop {
-        if let Some(stream) = connect_once(to).await {
+        if let Some(stream) = connect_once(to, key).await {
             return Some(stream);
         }
         if Instant::now() >= deadline {
@@ -422,12 +478,24 @@ async fn connect_patiently(to: SocketAddr) -> Option<TcpStream> {
     }
 }
 
-/// One connection attempt, bounded by [`CONNECT_TIMEOUT`].
-async fn connect_once(to: SocketAddr) -> Option<TcpStream> {
+/// One connection attempt, bounded by [`CONNECT_TIMEOUT`], and with a key its handshake,
+/// bounded by [`HANDSHAKE_TIMEOUT`].
+async fn connect_once(to: SocketAddr, key: Option<&FleetKey>) -> Option<(TcpStream, Option<Sealer>)> {
     match tokio::time::timeout(CONNECT_TIMEOUT, TcpStream::connect(to)).await {
-        Ok(Ok(stream)) => {
+        Ok(Ok(mut stream)) => {
             let _ = stream.set_nodelay(true);
-            Some(stream)
+            let Some(key) = key else { return Some((stream, None)) };
+            match tokio::time::timeout(HANDSHAKE_TIMEOUT, auth::connect(&mut stream, key)).await {
+                Ok(Ok(sealer)) => Some((stream, Some(sealer))),
+                Ok(Err(error)) => {
+                    tracing::warn!(%to, %error, "the peer failed the fleet handshake; not sending to it");
+                    None
+                }
+                Err(_) => {
+                    tracing::warn!(%to, "no fleet handshake from the peer within {HANDSHAKE_TIMEOUT:?}");
+                    None
+                }
+            }
         }
         Ok(Err(error)) => {
             tracing::debug!(%to, %error, "connect failed");
