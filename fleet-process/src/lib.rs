@@ -220,11 +220,15 @@ fn hard_exit() -> ! {
 
 /// Installs the process's log subscriber: to stderr, filtered by `RUST_LOG`, or by
 /// `default_filter` when `RUST_LOG` is unset or unreadable. Call once, first thing in `main`.
+/// Colour codes only when stderr is a terminal: a fleet process's stderr is its log file
+/// (`DIR/logs/*.log`), which must hold plain text for `orchestrator logs` and for people.
 pub fn init_logging(default_filter: &str) {
+    use std::io::IsTerminal;
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(default_filter)),
         )
+        .with_ansi(std::io::stderr().is_terminal())
         .with_writer(std::io::stderr)
         .init();
 }

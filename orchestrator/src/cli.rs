@@ -29,6 +29,9 @@ pub enum Command {
         /// Overrides.
         #[command(flatten)]
         flags: Overrides,
+        /// The live view.
+        #[command(flatten)]
+        view: crate::view::ViewFlags,
     },
     /// Run the same nodes in one process on the deterministic simulated host.
     Simulate {
@@ -43,6 +46,9 @@ pub enum Command {
         /// Overrides.
         #[command(flatten)]
         flags: Overrides,
+        /// The live view.
+        #[command(flatten)]
+        view: crate::view::ViewFlags,
     },
     /// Many simulated runs (coverage: maps x algorithms x team sizes x seeds; formation:
     /// diameters x placements x team sizes x algorithms/P_r x seeds) in parallel, and their report.
@@ -56,6 +62,9 @@ pub enum Command {
     /// Measure this machine: transport round trips, FAST token hops, ring recovery after a kill
     /// and a formation's reaction to one; writes DIR/bench.json.
     Bench(crate::bench::BenchFlags),
+    /// Talk to a live run: status, kill, stop, logs.
+    #[command(flatten)]
+    Control(crate::control::client::ControlVerb),
     /// The echo peer `bench` starts (internal).
     #[command(hide = true)]
     BenchEcho(crate::bench::floor::EchoFlags),
@@ -73,10 +82,18 @@ pub fn main(cli: Cli) -> ExitCode {
 }
 
 fn execute(cli: Cli) -> anyhow::Result<ExitCode> {
+    let mut view = crate::view::ViewFlags::default();
     let (live, config_path, mut flags, default_out) = match cli.command {
-        Command::Run { config, flags } => (true, config, flags, "runs/latest"),
+        Command::Run { config, flags, view: asked } => {
+            view = asked;
+            (true, config, flags, "runs/latest")
+        }
         Command::Simulate { config, flags } => (false, config, flags, "runs/simulated"),
-        Command::Demo { flags } => (true, None, flags, "runs/demo"),
+        Command::Demo { flags, view: asked } => {
+            view = asked;
+            (true, None, flags, "runs/demo")
+        }
+        Command::Control(verb) => return crate::control::client::execute(&verb),
         Command::Sweep { experiment, flags } => return sweep(experiment.as_deref(), &flags),
         Command::Bench(flags) => return crate::bench::execute(&flags),
         Command::BenchEcho(flags) => return crate::bench::floor::echo_main(&flags).map(|()| ExitCode::SUCCESS),
@@ -90,6 +107,10 @@ fn execute(cli: Cli) -> anyhow::Result<ExitCode> {
         // The demo's own fault: robot 2 dies a third of the way through the office map.
         flags.kills.push("2@150".into());
     }
+    let mission = flags.mission.as_deref().or(file.mission.as_deref()).unwrap_or("coverage");
+    if view.view && mission != "coverage" {
+        anyhow::bail!("--view shows the coverage mission only, not {mission}");
+    }
     if flags.mission.as_deref().or(file.mission.as_deref()) == Some("partition") {
         return crate::partition::execute(live, file, &base_dir, &flags, if live { "runs/latest" } else { "runs/simulated" });
     }
@@ -97,6 +118,7 @@ fn execute(cli: Cli) -> anyhow::Result<ExitCode> {
         return crate::formation::execute(live, file, &flags, if live { "runs/latest" } else { "runs/simulated" });
     }
     let json = flags.json;
+    let surface = crate::control::SurfaceOptions { view: view.address()? };
     let mut resolved = config::resolve(file, &flags, &base_dir, default_out)?;
     let terrain = crate::maps::load(&resolved.map, resolved.cell_size).with_context(|| format!("loading map {}", resolved.map))?;
     let starts = crate::maps::choose_starts(&terrain, usize::from(resolved.robots), &resolved.starts, resolved.seed)?;
@@ -117,7 +139,7 @@ fn execute(cli: Cli) -> anyhow::Result<ExitCode> {
     let metrics = if live {
         let runtime =
             tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().context("starting the async runtime")?;
-        runtime.block_on(crate::live::run(&resolved, json))?
+        runtime.block_on(crate::live::run_with(&resolved, json, Some(&surface)))?
     } else {
         crate::simulate::simulate(&resolved)?
     };

@@ -7,6 +7,7 @@
 pub mod bench;
 pub mod cli;
 pub mod config;
+pub mod control;
 pub mod formation;
 pub mod live;
 pub mod maps;
@@ -14,6 +15,7 @@ pub mod metrics;
 pub mod partition;
 pub mod simulate;
 pub mod sweep;
+pub mod view;
 
 /// The project version and, when built from a git checkout, the commit.
 pub fn version() -> String {

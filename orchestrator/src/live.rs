@@ -36,7 +36,9 @@ use wire::transport::{format_tcp_addresses, Directory, Mailbox, TransportKind};
 use wire::Endpoint;
 
 use crate::config::Resolved;
+use crate::control::{self, Surface, SurfaceOptions};
 use crate::metrics::{self, Metrics, RunOutcome};
+use crate::view::state::ViewState;
 
 /// Ping rounds timed during the ready handshake ([`Fleet::measure_hop`]).
 const HOP_ROUNDS: u32 = 8;
@@ -137,6 +139,12 @@ pub(crate) fn fleet_transport(
 /// Runs the resolved configuration as a live fleet. Returns the metrics, also when the mission
 /// did not complete; an `Err` means the fleet could not be run at all.
 pub async fn run(resolved: &Resolved, quiet: bool) -> anyhow::Result<Metrics> {
+    run_with(resolved, quiet, None).await
+}
+
+/// [`run`], with the control socket (and the live view, if `surface.view`) of
+/// [`crate::control`] open while the fleet runs.
+pub async fn run_with(resolved: &Resolved, quiet: bool, surface: Option<&SurfaceOptions>) -> anyhow::Result<Metrics> {
     let started = Instant::now();
     let out = &resolved.out;
     let logs = out.join("logs");
@@ -198,8 +206,18 @@ pub async fn run(resolved: &Resolved, quiet: bool) -> anyhow::Result<Metrics> {
         println!("fleet up: world-server pid {}; robot-node pids {}{planner}", fleet.world.pid, fleet.robot_pids_text());
         println!("kill a robot by hand with `kill -9 PID`; the pids are also in {}", out.join("fleet.json").display());
     }
+    let mut surface = match surface {
+        Some(options) => match open_surface(options, resolved, &terrain, free_cells, quiet).await {
+            Ok(surface) => Some(surface),
+            Err(error) => {
+                fleet.shutdown().await;
+                return Err(error);
+            }
+        },
+        None => None,
+    };
 
-    let result = follow(&mut fleet, resolved, size, free_cells, started, quiet).await;
+    let result = follow(&mut fleet, resolved, size, free_cells, started, quiet, surface.as_mut()).await;
     fleet.shutdown().await;
     let followed = result?;
     let wall_ms = started.elapsed().as_millis() as u64;
@@ -219,7 +237,35 @@ pub async fn run(resolved: &Resolved, quiet: bool) -> anyhow::Result<Metrics> {
         },
     );
     metrics::write_metrics(out, &metrics)?;
+    if let Some(surface) = &mut surface {
+        surface.finish(&metrics.end_reason).await;
+    }
     Ok(metrics)
+}
+
+/// The control socket and, if asked for, the live view, with the view's picture of the run
+/// before its first move; prints the view's URL.
+async fn open_surface(
+    options: &SurfaceOptions,
+    resolved: &Resolved,
+    terrain: &world::terrain::Terrain,
+    free_cells: u64,
+    quiet: bool,
+) -> anyhow::Result<Surface> {
+    let size = terrain.size();
+    let blocked: Vec<bool> = (0..size.cell_count()).map(|i| !terrain.is_free(size.cell_at(i))).collect();
+    let fast = resolved.algorithm == coord::coverage::node::Algorithm::Fast;
+    let state = ViewState::new(resolved.algorithm.to_string(), size, &blocked, free_cells, &resolved.start_cells(), fast);
+    let surface = Surface::open(&resolved.out, options, state, &resolved.map).await?;
+    if let Some(url) = surface.view_url() {
+        // On stderr with --json, whose stdout is the metrics line.
+        if quiet {
+            eprintln!("live view: {url}");
+        } else {
+            println!("live view: {url}");
+        }
+    }
+    Ok(surface)
 }
 
 struct Followed {
@@ -239,8 +285,12 @@ async fn follow(
     free_cells: u64,
     started: Instant,
     quiet: bool,
+    mut surface: Option<&mut Surface>,
 ) -> anyhow::Result<Followed> {
     let mut trace = TraceSink::create(&resolved.out.join("trace.jsonl"), started)?;
+    trace.tap = surface.as_ref().map(|s| s.tap());
+    // Kills asked for through the control socket, answered once applied.
+    let mut control_kills = Vec::new();
 
     // Start-up: every process reports ready.
     let team: Vec<Rank> = (0..resolved.robots).map(Rank).collect();
@@ -387,6 +437,11 @@ async fn follow(
                 let now_round = clock.round_at(Millis(mission_start.elapsed().as_millis() as u64));
                 victims_to_kill.extend(faults.on_clock(now_round));
             }
+            command = control::next_command(&mut surface) => {
+                if control::answer(command, fleet, &faults, &mut victims_to_kill, &mut control_kills) == control::Act::Stop {
+                    break "stopped".to_owned();
+                }
+            }
             _ = tokio::time::sleep_until(run_deadline) => break "timeout".to_owned(),
             _ = tokio::signal::ctrl_c() => break "interrupted".to_owned(),
             _ = terminate.recv() => break "interrupted".to_owned(),
@@ -403,6 +458,7 @@ async fn follow(
                 println!("killed robot {victim} ({cell}) at iteration {at}");
             }
         }
+        control::settle_kills(&mut control_kills, &faults);
     };
     trace.flush();
     // Ask the world for its final ground truth (it also answers when coverage did not complete).
@@ -433,6 +489,8 @@ struct TraceSink {
     started: Instant,
     /// `started` on the wall clock, microseconds since the Unix epoch.
     started_wall_us: u64,
+    /// The control surface's picture of the run, fed every record.
+    tap: Option<control::Tap>,
 }
 
 /// How far before its receipt a node's own stamp may lie and still be used (a clock of another
@@ -443,7 +501,7 @@ impl TraceSink {
     fn create(path: &Path, started: Instant) -> anyhow::Result<TraceSink> {
         let file = std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
         let started_wall_us = fleet_process::wall_us().saturating_sub(started.elapsed().as_micros() as u64);
-        Ok(TraceSink { writer: std::io::BufWriter::new(file), records: Vec::new(), started, started_wall_us })
+        Ok(TraceSink { writer: std::io::BufWriter::new(file), records: Vec::new(), started, started_wall_us, tap: None })
     }
 
     /// Records an event at its receipt.
@@ -469,6 +527,9 @@ impl TraceSink {
     fn write(&mut self, record: TraceRecord) {
         if serde_json::to_writer(&mut self.writer, &record).is_ok() {
             let _ = self.writer.write_all(b"\n");
+        }
+        if let Some(tap) = &self.tap {
+            tap.record(&record);
         }
         self.records.push(record);
     }

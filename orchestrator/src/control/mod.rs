@@ -1,0 +1,528 @@
+//! The control surface of a live coverage run: a loopback TCP socket that answers `status`,
+//! `kill` and `stop` while `orchestrator run|demo` goes on, the command-line verbs that talk to
+//! it ([`client`]), and the shared picture of the run that the live view draws
+//! ([`crate::view`]).
+//!
+//! The socket is not a second way of running the fleet: every request becomes a [`Command`] that
+//! the run's own follow loop (`live::follow`) takes from a bounded queue between two events, and
+//! a kill goes through the same path as a `--kill` of the fault schedule (`FaultPlan::may_kill`,
+//! `Fleet::kill`, a `killed` trace record), so metrics.json lists it under `failures` like any
+//! other kill. The follow loop never waits for the socket: requests are answered from what it
+//! already knows.
+//!
+//! The protocol (docs/interface.md, "Control socket") is one JSON object per line each way:
+//! `{"token": T, "verb": "ping"|"status"|"kill"|"stop", "rank": R}` in, [`Response`] out. The
+//! address and a per-run secret token are in `DIR/control.json` (mode 0600), which exists only
+//! while the run goes on. Pause and resume are not offered: see docs/interface.md for why
+//! stopping every process with SIGSTOP would read as a failure to FAST.
+
+pub mod client;
+mod server;
+
+use std::collections::BTreeSet;
+use std::io::Write;
+use std::net::SocketAddr;
+use std::os::unix::fs::OpenOptionsExt;
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex, MutexGuard};
+use std::time::Duration;
+
+use anyhow::Context;
+use coord::coverage::Rank;
+use coord::host::faults::FaultPlan;
+use coord::trace::TraceRecord;
+use serde::{Deserialize, Serialize};
+use tokio::sync::{mpsc, oneshot};
+
+use crate::live::Fleet;
+use crate::view::state::ViewState;
+
+/// The control file's name in the run directory.
+pub const CONTROL_FILE: &str = "control.json";
+/// The view's address file's name in the run directory.
+pub const VIEW_URL_FILE: &str = "view.url";
+/// The longest request line accepted, newline included.
+pub const MAX_LINE: usize = 4096;
+/// Requests waiting for the follow loop; one more is refused as busy.
+pub const COMMAND_QUEUE: usize = 16;
+/// Connections served at once; one more gets an error line and is closed.
+pub const MAX_CONNECTIONS: usize = 16;
+/// A connection silent this long is closed.
+pub const IDLE: Duration = Duration::from_secs(30);
+/// How long a request waits for the follow loop's answer (it is busy only while it kills a
+/// process or the fleet starts up).
+pub const ANSWER_PATIENCE: Duration = Duration::from_secs(10);
+
+/// `DIR/control.json`.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ControlFile {
+    /// The socket's loopback address.
+    pub addr: SocketAddr,
+    /// The per-run secret every request carries.
+    pub token: String,
+    /// The orchestrator's pid.
+    pub pid: u32,
+}
+
+/// One request line.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Request {
+    /// The token from `control.json`.
+    pub token: String,
+    /// `ping`, `status`, `kill` or `stop`.
+    pub verb: String,
+    /// The robot to kill (`kill` only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rank: Option<u16>,
+}
+
+/// What a request asks for, once checked.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Verb {
+    /// Is the run there?
+    Ping,
+    /// Processes, iteration, coverage.
+    Status,
+    /// Kill this robot now.
+    Kill(Rank),
+    /// End the run in order.
+    Stop,
+}
+
+impl Request {
+    /// The verb, or why the request is not one.
+    pub fn verb(&self) -> Result<Verb, String> {
+        match (self.verb.as_str(), self.rank) {
+            ("ping", None) => Ok(Verb::Ping),
+            ("status", None) => Ok(Verb::Status),
+            ("stop", None) => Ok(Verb::Stop),
+            ("kill", Some(rank)) => Ok(Verb::Kill(Rank(rank))),
+            ("kill", None) => Err("kill needs a rank".into()),
+            ("ping" | "status" | "stop", Some(_)) => Err(format!("{} takes no rank", self.verb)),
+            (other, _) => Err(format!("unknown verb {other:?} (ping, status, kill, stop)")),
+        }
+    }
+}
+
+/// Why a request failed, for scripts (the `error` text is for people).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ErrorCode {
+    /// Not a request line (bad JSON, too long, unknown verb); the connection is closed.
+    Malformed,
+    /// The token does not match this run's; the connection is closed.
+    Token,
+    /// Too many connections or queued requests; try again.
+    Busy,
+    /// The run refused it (e.g. killing a dead robot or the last one alive).
+    Refused,
+    /// The run is ending and no longer takes requests.
+    Ending,
+}
+
+/// One response line.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Response {
+    /// Whether the request was carried out.
+    pub ok: bool,
+    /// Why not.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub error: Option<String>,
+    /// The kind of failure.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub code: Option<ErrorCode>,
+    /// `status`'s answer.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub status: Option<FleetStatus>,
+    /// `kill`'s answer.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub killed: Option<Killed>,
+}
+
+impl Response {
+    fn done() -> Response {
+        Response { ok: true, error: None, code: None, status: None, killed: None }
+    }
+
+    /// A failure.
+    pub fn failed(code: ErrorCode, error: impl Into<String>) -> Response {
+        Response { ok: false, error: Some(error.into()), code: Some(code), status: None, killed: None }
+    }
+}
+
+/// A live run as `status` shows it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FleetStatus {
+    /// The orchestrator's pid.
+    pub orchestrator_pid: u32,
+    /// The algorithm.
+    pub algorithm: String,
+    /// The map as given.
+    pub map: String,
+    /// The highest iteration begun (the fault schedule's count).
+    pub iteration: u64,
+    /// Visited cells, starts included, from the trace.
+    pub visited: u64,
+    /// Reachable free cells.
+    pub free_cells: u64,
+    /// `100 * visited / free_cells`.
+    pub coverage_pct: f64,
+    /// Robots alive.
+    pub robots_alive: usize,
+    /// Every process of the fleet.
+    pub processes: Vec<ProcessStatus>,
+}
+
+/// One process of the fleet.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ProcessStatus {
+    /// `world-server`, `coverage-planner`, `robot-node` or `robot-node (remote)`.
+    pub role: String,
+    /// The robot's rank.
+    pub rank: Option<u16>,
+    /// The process id (for a remote robot, on its own host).
+    pub pid: u32,
+    /// For a robot: not killed and not found dead; for the others: not reaped.
+    pub alive: bool,
+}
+
+/// `kill`'s answer.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Killed {
+    /// The robot.
+    pub rank: u16,
+    /// Its process (none for a remote robot).
+    pub pid: Option<u32>,
+    /// The iteration recorded for the kill.
+    pub iteration: u64,
+}
+
+/// A request handed to the run's follow loop.
+#[derive(Debug)]
+pub(crate) enum Command {
+    Status(oneshot::Sender<FleetStatus>),
+    Kill { rank: Rank, reply: oneshot::Sender<Result<Killed, String>> },
+    Stop(oneshot::Sender<()>),
+}
+
+/// What the follow loop does after a command.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Act {
+    Continue,
+    Stop,
+}
+
+/// A kill the follow loop has scheduled and will answer once it is done.
+#[derive(Debug)]
+pub(crate) struct PendingKill {
+    rank: Rank,
+    pid: Option<u32>,
+    reply: oneshot::Sender<Result<Killed, String>>,
+}
+
+/// The follow loop's side of a command: answers `status` at once, schedules a kill through
+/// `victims` (the same list the fault schedule fills) or refuses it, and says whether to stop.
+pub(crate) fn answer(
+    command: Command,
+    fleet: &Fleet,
+    faults: &FaultPlan,
+    victims: &mut Vec<(Rank, u64)>,
+    pending: &mut Vec<PendingKill>,
+) -> Act {
+    match command {
+        Command::Status(reply) => {
+            let _ = reply.send(status_of(fleet, faults));
+            Act::Continue
+        }
+        Command::Kill { rank, reply } => {
+            let known = fleet.robots.contains_key(&rank) || fleet.remote_pids.contains_key(&rank);
+            if !known {
+                let _ = reply.send(Err(format!("robot {} is not in the team", rank.0)));
+            } else if !faults.alive().contains(&rank) {
+                let _ = reply.send(Err(format!("robot {} is already dead", rank.0)));
+            } else if !faults.may_kill(rank) {
+                let _ = reply.send(Err(format!("robot {} is the last one alive", rank.0)));
+            } else {
+                victims.push((rank, faults.round()));
+                pending.push(PendingKill { rank, pid: fleet.robots.get(&rank).map(|s| s.pid), reply });
+            }
+            Act::Continue
+        }
+        Command::Stop(reply) => {
+            let _ = reply.send(());
+            Act::Stop
+        }
+    }
+}
+
+/// Answers the kills of [`answer`] once the follow loop has applied them.
+pub(crate) fn settle_kills(pending: &mut Vec<PendingKill>, faults: &FaultPlan) {
+    for kill in pending.drain(..) {
+        let result = if faults.killed().contains(&kill.rank) {
+            Ok(Killed { rank: kill.rank.0, pid: kill.pid, iteration: faults.round() })
+        } else {
+            Err(format!("robot {} was not killed (the fault schedule's rules refused it)", kill.rank.0))
+        };
+        let _ = kill.reply.send(result);
+    }
+}
+
+fn status_of(fleet: &Fleet, faults: &FaultPlan) -> FleetStatus {
+    let mut processes = vec![ProcessStatus { role: "world-server".into(), rank: None, pid: fleet.world.pid, alive: !fleet.world.reaped }];
+    if let Some(planner) = &fleet.planner {
+        processes.push(ProcessStatus { role: fleet.planner_role.into(), rank: None, pid: planner.pid, alive: !planner.reaped });
+    }
+    let alive: &BTreeSet<Rank> = faults.alive();
+    for (rank, spawned) in &fleet.robots {
+        processes.push(ProcessStatus {
+            role: "robot-node".into(),
+            rank: Some(rank.0),
+            pid: spawned.pid,
+            alive: alive.contains(rank) && !spawned.reaped,
+        });
+    }
+    for (rank, pid) in &fleet.remote_pids {
+        processes.push(ProcessStatus { role: "robot-node (remote)".into(), rank: Some(rank.0), pid: *pid, alive: alive.contains(rank) });
+    }
+    FleetStatus {
+        orchestrator_pid: std::process::id(),
+        algorithm: String::new(),
+        map: String::new(),
+        iteration: faults.round(),
+        visited: 0,
+        free_cells: 0,
+        coverage_pct: 0.0,
+        robots_alive: alive.len(),
+        processes,
+    }
+}
+
+/// The run's picture, shared between the follow loop (the only writer, one short lock per trace
+/// record) and the readers (status, the view's streams).
+#[derive(Debug, Clone)]
+pub(crate) struct SharedState(Arc<Mutex<ViewState>>);
+
+impl SharedState {
+    /// The state, also after a reader panicked while holding it (the state is a plain value that
+    /// every method leaves whole).
+    pub(crate) fn lock(&self) -> MutexGuard<'_, ViewState> {
+        self.0.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
+    }
+}
+
+/// The trace sink's tap into the shared state.
+#[derive(Debug, Clone)]
+pub(crate) struct Tap(SharedState);
+
+impl Tap {
+    /// Folds a trace record into the shared state.
+    pub(crate) fn record(&self, record: &TraceRecord) {
+        self.0.lock().record(record);
+    }
+}
+
+/// What the socket and the view serve with: the way into the follow loop, the token, the state.
+#[derive(Debug, Clone)]
+pub(crate) struct Handle {
+    commands: mpsc::Sender<Command>,
+    token: Arc<str>,
+    state: SharedState,
+    algorithm: Arc<str>,
+    map: Arc<str>,
+}
+
+impl Handle {
+    /// Whether `token` is this run's (compared in time independent of where they differ).
+    pub(crate) fn token_matches(&self, token: &str) -> bool {
+        let (a, b) = (self.token.as_bytes(), token.as_bytes());
+        a.len() == b.len() && a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
+    }
+
+    /// The run's token, for the view's URL.
+    pub(crate) fn token(&self) -> &str {
+        &self.token
+    }
+
+    pub(crate) fn state(&self) -> &SharedState {
+        &self.state
+    }
+
+    async fn ask<T>(&self, make: impl FnOnce(oneshot::Sender<T>) -> Command) -> Result<T, Response> {
+        let (reply, answer) = oneshot::channel();
+        self.commands.try_send(make(reply)).map_err(|error| match error {
+            mpsc::error::TrySendError::Full(_) => Response::failed(ErrorCode::Busy, "the run has too many requests waiting; try again"),
+            mpsc::error::TrySendError::Closed(_) => Response::failed(ErrorCode::Ending, "the run is ending"),
+        })?;
+        match tokio::time::timeout(ANSWER_PATIENCE, answer).await {
+            Ok(Ok(value)) => Ok(value),
+            Ok(Err(_)) => Err(Response::failed(ErrorCode::Ending, "the run is ending")),
+            Err(_) => Err(Response::failed(ErrorCode::Busy, "the run did not answer in time (still starting up?)")),
+        }
+    }
+
+    /// Carries out a checked request.
+    pub(crate) async fn execute(&self, verb: Verb) -> Response {
+        match verb {
+            Verb::Ping => Response::done(),
+            Verb::Status => match self.ask(Command::Status).await {
+                Ok(mut status) => {
+                    let state = self.state.lock();
+                    status.algorithm = self.algorithm.to_string();
+                    status.map = self.map.to_string();
+                    status.visited = state.visited();
+                    status.free_cells = state.init().free_cells;
+                    status.coverage_pct = state.coverage_pct();
+                    Response { status: Some(status), ..Response::done() }
+                }
+                Err(failed) => failed,
+            },
+            Verb::Kill(rank) => match self.ask(|reply| Command::Kill { rank, reply }).await {
+                Ok(Ok(killed)) => Response { killed: Some(killed), ..Response::done() },
+                Ok(Err(refused)) => Response::failed(ErrorCode::Refused, refused),
+                Err(failed) => failed,
+            },
+            Verb::Stop => match self.ask(Command::Stop).await {
+                Ok(()) => Response::done(),
+                Err(failed) => failed,
+            },
+        }
+    }
+}
+
+/// What `run`/`demo` ask for beyond the control socket.
+#[derive(Debug, Clone, Default)]
+pub struct SurfaceOptions {
+    /// Serve the live view on this loopback address.
+    pub view: Option<SocketAddr>,
+}
+
+/// The control socket (and the view, if asked for) of one live run. Dropping it removes
+/// `control.json` and `view.url` and stops both servers.
+#[derive(Debug)]
+pub struct Surface {
+    commands: mpsc::Receiver<Command>,
+    handle: Handle,
+    out: PathBuf,
+    control_task: tokio::task::JoinHandle<()>,
+    view: Option<crate::view::ViewServer>,
+}
+
+impl Surface {
+    /// Opens the control socket on an ephemeral loopback port, writes `out/control.json`, and
+    /// with `options.view` starts the live view and writes `out/view.url`.
+    pub(crate) async fn open(out: &Path, options: &SurfaceOptions, state: ViewState, map: &str) -> anyhow::Result<Surface> {
+        let token = fresh_token();
+        let algorithm: Arc<str> = state.init().algorithm.clone().into();
+        let (sender, commands) = mpsc::channel(COMMAND_QUEUE);
+        let handle = Handle {
+            commands: sender,
+            token: token.clone().into(),
+            state: SharedState(Arc::new(Mutex::new(state))),
+            algorithm,
+            map: map.into(),
+        };
+        let listener = tokio::net::TcpListener::bind((std::net::Ipv4Addr::LOCALHOST, 0)).await.context("opening the control socket")?;
+        let addr = listener.local_addr().context("reading the control socket's address")?;
+        let control_task = tokio::spawn(server::serve(listener, handle.clone()));
+        let file = ControlFile { addr, token: token.clone(), pid: std::process::id() };
+        let text = serde_json::to_string_pretty(&file).context("serialising control.json")?;
+        write_private(&out.join(CONTROL_FILE), &(text + "\n"))?;
+        let view = match options.view {
+            Some(addr) => {
+                let server = crate::view::serve(addr, handle.clone()).await?;
+                write_private(&out.join(VIEW_URL_FILE), &format!("{}\n", server.url))?;
+                Some(server)
+            }
+            None => None,
+        };
+        Ok(Surface { commands, handle, out: out.to_path_buf(), control_task, view })
+    }
+
+    /// The view's URL, token included, if the view is served.
+    pub fn view_url(&self) -> Option<&str> {
+        self.view.as_ref().map(|v| v.url.as_str())
+    }
+
+    /// The trace sink's tap.
+    pub(crate) fn tap(&self) -> Tap {
+        Tap(self.handle.state.clone())
+    }
+
+    /// Marks the run ended (`reason`) so the view's streams send a last frame and close, and
+    /// gives them up to [`crate::view::FINAL_FRAME_PATIENCE`] to do so.
+    pub(crate) async fn finish(&mut self, reason: &str) {
+        self.commands.close();
+        self.handle.state.lock().end(reason);
+        if let Some(view) = &self.view {
+            view.drain().await;
+        }
+    }
+}
+
+/// The next command for the follow loop; never resolves without a surface.
+pub(crate) async fn next_command(surface: &mut Option<&mut Surface>) -> Command {
+    match surface {
+        Some(surface) => match surface.commands.recv().await {
+            Some(command) => command,
+            None => std::future::pending().await,
+        },
+        None => std::future::pending().await,
+    }
+}
+
+impl Drop for Surface {
+    fn drop(&mut self) {
+        self.control_task.abort();
+        for name in [CONTROL_FILE, VIEW_URL_FILE] {
+            let _ = std::fs::remove_file(self.out.join(name));
+        }
+    }
+}
+
+/// 128 random bits from the operating system's generator, in hex.
+fn fresh_token() -> String {
+    let bytes: [u8; 16] = rand::random();
+    bytes.iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// Writes `text` to `path` readable by its owner only, through a temporary file and a rename so
+/// that a reader never sees half a file.
+fn write_private(path: &Path, text: &str) -> anyhow::Result<()> {
+    let tmp = path.with_extension("tmp");
+    let _ = std::fs::remove_file(&tmp);
+    let mut file = std::fs::OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .mode(0o600)
+        .open(&tmp)
+        .with_context(|| format!("creating {}", tmp.display()))?;
+    file.write_all(text.as_bytes()).with_context(|| format!("writing {}", tmp.display()))?;
+    std::fs::rename(&tmp, path).with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn requests_parse_into_verbs_or_say_why_not() {
+        let parse = |line: &str| serde_json::from_str::<Request>(line).map_err(|e| e.to_string()).and_then(|r| r.verb());
+        assert_eq!(parse(r#"{"token":"t","verb":"kill","rank":3}"#), Ok(Verb::Kill(Rank(3))));
+        assert_eq!(parse(r#"{"token":"t","verb":"status"}"#), Ok(Verb::Status));
+        assert!(parse(r#"{"token":"t","verb":"kill"}"#).unwrap_err().contains("rank"));
+        assert!(parse(r#"{"token":"t","verb":"pause"}"#).unwrap_err().contains("unknown verb"));
+        assert!(parse(r#"{"token":"t","verb":"stop","extra":1}"#).is_err());
+        assert!(parse(r#"{"verb":"stop"}"#).is_err());
+        assert!(parse("not json").is_err());
+    }
+
+    #[test]
+    fn tokens_are_fresh_hex() {
+        let (a, b) = (fresh_token(), fresh_token());
+        assert_eq!(a.len(), 32);
+        assert!(a.chars().all(|c| c.is_ascii_hexdigit()));
+        assert_ne!(a, b);
+    }
+}

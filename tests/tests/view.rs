@@ -1,0 +1,310 @@
+//! The control socket and the live view of a running fleet, over plain HTTP/1 and the control
+//! protocol: the guards (token, Host, Origin), the event stream against the run's trace, kill
+//! and stop through the control path, logs, and the error cases of the verbs (exit 2).
+// Test code: a panic is how a test fails.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+use std::collections::BTreeSet;
+use std::io::{BufRead, BufReader, Read, Write};
+use std::net::TcpStream;
+use std::os::unix::fs::PermissionsExt;
+use std::path::Path;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use coord::grid::Cell;
+use coord::trace::{HostEvent, TraceEvent};
+use fleet_tests::*;
+
+const LIMIT: Duration = Duration::from_secs(120);
+
+/// Waits (bounded) for a file the run writes, and returns its text.
+fn wait_for_file(path: &Path) -> String {
+    let deadline = Instant::now() + Duration::from_secs(30);
+    loop {
+        if let Ok(text) = std::fs::read_to_string(path) {
+            if !text.is_empty() {
+                return text;
+            }
+        }
+        assert!(Instant::now() < deadline, "{} never appeared", path.display());
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// `http://127.0.0.1:PORT/?token=T` into (`127.0.0.1:PORT`, `T`).
+fn split_url(url: &str) -> (String, String) {
+    let rest = url.trim().strip_prefix("http://").expect("an http URL");
+    let (authority, query) = rest.split_once("/?token=").expect("a token in the URL");
+    (authority.to_owned(), query.to_owned())
+}
+
+/// One HTTP/1.0 request (so the answer ends with the connection); returns the status code and
+/// the body.
+fn http(authority: &str, method: &str, target: &str, headers: &[(&str, &str)]) -> (u16, String) {
+    let mut stream = TcpStream::connect(authority).unwrap();
+    stream.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+    let mut request = format!("{method} {target} HTTP/1.0\r\n");
+    if !headers.iter().any(|(k, _)| k.eq_ignore_ascii_case("host")) {
+        request.push_str(&format!("Host: {authority}\r\n"));
+    }
+    for (k, v) in headers {
+        request.push_str(&format!("{k}: {v}\r\n"));
+    }
+    request.push_str("Content-Length: 0\r\n\r\n");
+    stream.write_all(request.as_bytes()).unwrap();
+    let mut answer = String::new();
+    let _ = stream.read_to_string(&mut answer);
+    let status = answer.split_whitespace().nth(1).and_then(|s| s.parse().ok()).unwrap_or(0);
+    let body = answer.split_once("\r\n\r\n").map(|(_, b)| b.to_owned()).unwrap_or_default();
+    (status, body)
+}
+
+/// Reads the event stream in a thread, keeping the init event, the number of frames and the last one.
+#[derive(Debug, Default)]
+struct Seen {
+    init: Option<serde_json::Value>,
+    frames: usize,
+    last: Option<serde_json::Value>,
+}
+
+fn watch(authority: &str, token: &str) -> (Arc<Mutex<Seen>>, std::thread::JoinHandle<()>) {
+    let seen = Arc::new(Mutex::new(Seen::default()));
+    let mut stream = TcpStream::connect(authority).unwrap();
+    stream.set_read_timeout(Some(Duration::from_secs(60))).unwrap();
+    write!(stream, "GET /events?token={token} HTTP/1.0\r\nHost: {authority}\r\n\r\n").unwrap();
+    let shared = Arc::clone(&seen);
+    let reader = std::thread::spawn(move || {
+        let mut event = String::new();
+        for line in BufReader::new(stream).lines() {
+            let Ok(line) = line else { break };
+            if let Some(name) = line.strip_prefix("event: ") {
+                event = name.to_owned();
+            } else if let Some(data) = line.strip_prefix("data: ") {
+                let value: serde_json::Value = serde_json::from_str(data).unwrap();
+                let mut seen = shared.lock().unwrap();
+                if event == "init" {
+                    seen.init = Some(value);
+                } else {
+                    seen.frames += 1;
+                    seen.last = Some(value);
+                }
+            }
+        }
+    });
+    (seen, reader)
+}
+
+/// `orchestrator VERB ARGS` with a bounded wait.
+fn verb(args: &[&str]) -> std::process::Output {
+    orchestrator(args, Duration::from_secs(90))
+}
+
+fn stderr(output: &std::process::Output) -> String {
+    String::from_utf8_lossy(&output.stderr).into_owned()
+}
+
+#[test]
+fn the_view_streams_the_trace_and_the_control_socket_kills_through_the_fault_path() {
+    let _guard = fleet_lock();
+    let out = fresh_out("view");
+    let out_s = out.to_str().unwrap().to_owned();
+    let mut child = spawn_orchestrator(&[
+        "run",
+        "--map",
+        "office",
+        "--robots",
+        "4",
+        "--move-ms",
+        "15",
+        "--seed",
+        "3",
+        "--out",
+        &out_s,
+        "--json",
+        "--view",
+    ]);
+    let url = wait_for_file(&out.join("view.url"));
+    let control = wait_for_file(&out.join("control.json"));
+    for file in ["view.url", "control.json"] {
+        let mode = std::fs::metadata(out.join(file)).unwrap().permissions().mode() & 0o777;
+        assert_eq!(mode, 0o600, "{file} must be private to its owner");
+    }
+    let (authority, token) = split_url(&url);
+    let port = authority.rsplit(':').next().unwrap().to_owned();
+    let with_token = format!("/?token={token}");
+
+    // The guards.
+    assert_eq!(http(&authority, "GET", "/", &[]).0, 401, "no token");
+    assert_eq!(http(&authority, "GET", "/?token=0000", &[]).0, 401, "a wrong token");
+    assert_eq!(http(&authority, "GET", &format!("/events?token=bad{token}"), &[]).0, 401);
+    let foreign_host = format!("evil.example:{port}");
+    assert_eq!(http(&authority, "GET", &with_token, &[("Host", &foreign_host)]).0, 403, "a foreign Host");
+    assert_eq!(http(&authority, "GET", &with_token, &[("Origin", "http://evil.example")]).0, 403, "a foreign Origin");
+    let foreign_kill = format!("/api/kill?token={token}&rank=0");
+    assert_eq!(http(&authority, "POST", &foreign_kill, &[("Origin", "http://localhost:1")]).0, 403, "a kill from another page");
+    let (code, page) = http(&authority, "GET", &with_token, &[("Origin", &format!("http://{authority}"))]);
+    assert_eq!(code, 200);
+    assert!(page.contains("<canvas") && page.contains("EventSource"), "the page is served");
+    assert!(!page.contains("https://") && !page.contains("src=\"http"), "the page fetches nothing from elsewhere");
+
+    let (seen, reader) = watch(&authority, &token);
+
+    // Status, then a kill through the control socket.
+    let status = verb(&["status", &out_s, "--json"]);
+    assert!(status.status.success(), "{}", stderr(&status));
+    let status: serde_json::Value = serde_json::from_slice(&status.stdout).unwrap();
+    let robots: Vec<&serde_json::Value> = status["processes"].as_array().unwrap().iter().filter(|p| p["role"] == "robot-node").collect();
+    assert_eq!(robots.len(), 4);
+    assert!(robots.iter().all(|p| p["alive"] == true));
+    let victim_pid = robots.iter().find(|p| p["rank"] == 1).unwrap()["pid"].as_u64().unwrap() as u32;
+    assert_eq!(victim_pid, wait_for_pid(&out, Some(1)), "status and fleet.json agree");
+
+    // A control file from another run (same address, other token) is refused.
+    let foreign = fresh_out("view-foreign");
+    std::fs::create_dir_all(&foreign).unwrap();
+    let mut tampered: serde_json::Value = serde_json::from_str(&control).unwrap();
+    tampered["token"] = serde_json::Value::from("f".repeat(32));
+    std::fs::write(foreign.join("control.json"), tampered.to_string()).unwrap();
+    let refused = verb(&["kill", "1", foreign.to_str().unwrap()]);
+    assert_eq!(refused.status.code(), Some(2));
+    assert!(stderr(&refused).contains("token mismatch"), "{}", stderr(&refused));
+    let _ = std::fs::remove_dir_all(&foreign);
+
+    std::thread::sleep(Duration::from_millis(800));
+    let killed = verb(&["kill", "1", &out_s]);
+    assert!(killed.status.success(), "{}", stderr(&killed));
+    assert!(String::from_utf8_lossy(&killed.stdout).contains(&format!("killed robot 1 (pid {victim_pid})")));
+    assert!(!process_exists(victim_pid), "the kill reaps the robot's process before it answers");
+    let again = verb(&["kill", "1", &out_s]);
+    assert_eq!(again.status.code(), Some(2));
+    assert!(stderr(&again).contains("already dead"), "{}", stderr(&again));
+    let unknown = verb(&["kill", "9", &out_s]);
+    assert_eq!(unknown.status.code(), Some(2));
+
+    let logs = verb(&["logs", &out_s, "--rank", "0"]);
+    assert!(logs.status.success(), "{}", stderr(&logs));
+    let text = String::from_utf8_lossy(&logs.stdout);
+    assert!(text.lines().count() > 0 && text.lines().all(|l| l.starts_with("robot-0 | ")), "{text}");
+    assert!(!text.contains('\u{1b}'), "log files hold plain text");
+    let merged = verb(&["logs", &out_s]);
+    assert!(String::from_utf8_lossy(&merged.stdout).contains("world-server | "));
+
+    let output = wait_output(&mut child, LIMIT);
+    let metrics = metrics_of(&output);
+    assert!(output.status.success(), "{metrics}");
+    assert_eq!(metrics["cells_unvisited"], 0);
+    let failures = metrics["failures"].as_array().unwrap();
+    assert_eq!(failures.len(), 1, "{metrics}");
+    assert_eq!(failures[0]["rank"], 1, "the control kill is listed like a scheduled one");
+    reader.join().unwrap();
+
+    // The stream's last frame is the trace's picture of the run.
+    let seen = seen.lock().unwrap();
+    let init = seen.init.as_ref().expect("an init event");
+    let last = seen.last.as_ref().expect("frames");
+    assert!(seen.frames >= 3, "frames arrive steadily, got {}", seen.frames);
+    assert_eq!(init["starts"].as_array().unwrap().len(), 4);
+    assert_eq!(init["free_cells"], metrics["free_cells"]);
+    assert_eq!(last["ended"], "completed");
+    let trace = read_trace(&out);
+    let mut visited: BTreeSet<Cell> = init["starts"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| Cell::new(s[0].as_u64().unwrap() as u16, s[1].as_u64().unwrap() as u16))
+        .collect();
+    let mut moves = 0u64;
+    for record in &trace {
+        if let TraceEvent::Host(HostEvent::Moved { to, .. }) = &record.event {
+            visited.insert(*to);
+            moves += 1;
+        }
+    }
+    assert_eq!(last["robots"].as_array().unwrap().len(), 4);
+    assert_eq!(last["moves"], moves, "every move of the trace reached the view");
+    assert_eq!(last["visited"], visited.len() as u64);
+    assert_eq!(last["alive"], 3);
+    assert_eq!(last["robots"][1]["state"], "killed");
+    let free = metrics["free_cells"].as_f64().unwrap();
+    assert!((last["coverage_pct"].as_f64().unwrap() - 100.0 * visited.len() as f64 / free).abs() < 1e-9);
+    assert!((last["coverage_pct"].as_f64().unwrap() - 100.0).abs() < 1e-9);
+
+    // The run is over: its control files are gone and the verbs say so.
+    assert!(!out.join("control.json").exists() && !out.join("view.url").exists());
+    let after = verb(&["status", &out_s]);
+    assert_eq!(after.status.code(), Some(2));
+    assert!(stderr(&after).contains("no running fleet"), "{}", stderr(&after));
+    assert_fleet_gone(&out);
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
+fn stop_through_the_control_socket_ends_the_run_in_order() {
+    let _guard = fleet_lock();
+    let out = fresh_out("stop");
+    let out_s = out.to_str().unwrap().to_owned();
+    let mut child = spawn_orchestrator(&["run", "--map", "office", "--robots", "3", "--move-ms", "40", "--out", &out_s, "--json"]);
+    wait_for_file(&out.join("control.json"));
+    assert!(!out.join("view.url").exists(), "no view unless asked for");
+    std::thread::sleep(Duration::from_millis(500));
+    let stopped = verb(&["stop", &out_s]);
+    assert!(stopped.status.success(), "{}", stderr(&stopped));
+    let output = wait_output(&mut child, LIMIT);
+    assert_eq!(output.status.code(), Some(1), "a stopped run did not complete");
+    let metrics = metrics_of(&output);
+    assert_eq!(metrics["end_reason"], "stopped");
+    assert!(out.join("metrics.json").is_file() && out.join("trace.jsonl").is_file());
+    assert_fleet_gone(&out);
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
+fn the_verbs_fail_with_exit_2_without_a_running_fleet() {
+    // No fleet is started here, so no lock.
+    let empty = fresh_out("no-fleet");
+    std::fs::create_dir_all(&empty).unwrap();
+    let dir = empty.to_str().unwrap();
+    for args in [vec!["status", dir], vec!["kill", "0", dir], vec!["stop", dir], vec!["logs", dir], vec!["logs", dir, "--follow"]] {
+        let output = verb(&args);
+        assert_eq!(output.status.code(), Some(2), "{args:?}");
+        assert!(stderr(&output).contains("no running fleet"), "{args:?}: {}", stderr(&output));
+    }
+
+    // A stale file: nothing listens at its address any more, and its pid is gone.
+    let closed = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap();
+    let stale = format!(r#"{{"addr":"{closed}","token":"{}","pid":4194304}}"#, "a".repeat(32));
+    std::fs::write(empty.join("control.json"), &stale).unwrap();
+    for args in [vec!["status", dir], vec!["kill", "0", dir], vec!["stop", dir], vec!["logs", dir]] {
+        let output = verb(&args);
+        assert_eq!(output.status.code(), Some(2), "{args:?}");
+        assert!(stderr(&output).contains("stale control file"), "{args:?}: {}", stderr(&output));
+    }
+
+    // A foreign process at the address: it accepts and answers something else.
+    let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let addr = listener.local_addr().unwrap();
+    let server = std::thread::spawn(move || {
+        for _ in 0..2 {
+            let (mut stream, _) = listener.accept().unwrap();
+            let mut line = String::new();
+            let _ = BufReader::new(stream.try_clone().unwrap()).read_line(&mut line);
+            let _ = stream.write_all(b"SSH-2.0-OpenSSH_9.2\r\n");
+        }
+    });
+    let foreign = format!(r#"{{"addr":"{addr}","token":"{}","pid":{}}}"#, "a".repeat(32), std::process::id());
+    std::fs::write(empty.join("control.json"), &foreign).unwrap();
+    for args in [vec!["status", dir], vec!["stop", dir]] {
+        let output = verb(&args);
+        assert_eq!(output.status.code(), Some(2), "{args:?}");
+        assert!(stderr(&output).contains("not an orchestrator's control socket"), "{args:?}: {}", stderr(&output));
+    }
+    server.join().unwrap();
+
+    // Not a control file at all.
+    std::fs::write(empty.join("control.json"), "{").unwrap();
+    let output = verb(&["status", dir]);
+    assert_eq!(output.status.code(), Some(2));
+    assert!(stderr(&output).contains("is not a control file"), "{}", stderr(&output));
+    let _ = std::fs::remove_dir_all(&empty);
+}
