@@ -188,7 +188,12 @@ fn the_view_streams_the_trace_and_the_control_socket_kills_through_the_fault_pat
     assert!(text.lines().count() > 0 && text.lines().all(|l| l.starts_with("robot-0 | ")), "{text}");
     assert!(!text.contains('\u{1b}'), "log files hold plain text");
     let merged = verb(&["logs", &out_s]);
-    assert!(String::from_utf8_lossy(&merged.stdout).contains("world-server | "));
+    assert!(merged.status.success(), "{}", stderr(&merged));
+    let merged = String::from_utf8_lossy(&merged.stdout).into_owned();
+    let labels: BTreeSet<&str> = merged.lines().filter_map(|l| l.split(" | ").next()).map(str::trim).collect();
+    assert!(labels.len() >= 4, "every robot's log is merged in: {labels:?}");
+    let stamps: Vec<&str> = merged.lines().filter_map(|l| l.split(" | ").nth(1)?.split_whitespace().next()).collect();
+    assert!(stamps.windows(2).all(|w| w[0] <= w[1]), "merged in time order:\n{merged}");
 
     let output = wait_output(&mut child, LIMIT);
     let metrics = metrics_of(&output);
