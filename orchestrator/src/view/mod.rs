@@ -30,6 +30,7 @@ use axum::response::sse::{Event, Sse};
 use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post};
 use axum::Router;
+use tokio::sync::Notify;
 
 use crate::control::{Handle, Verb};
 use state::{Cursor, FRAME_VISITS_CAP};
@@ -77,11 +78,14 @@ pub(crate) struct ViewServer {
     pub(crate) url: String,
     task: tokio::task::JoinHandle<()>,
     streams: Arc<AtomicUsize>,
+    ended: Arc<Notify>,
 }
 
 impl ViewServer {
-    /// Waits (at most [`FINAL_FRAME_PATIENCE`]) until every open stream has sent its last frame.
+    /// Wakes every open stream for its last frame (the run has been marked ended) and waits, at
+    /// most [`FINAL_FRAME_PATIENCE`], until each has sent it.
     pub(crate) async fn drain(&self) {
+        self.ended.notify_waiters();
         let deadline = tokio::time::Instant::now() + FINAL_FRAME_PATIENCE;
         while self.streams.load(Ordering::SeqCst) > 0 && tokio::time::Instant::now() < deadline {
             tokio::time::sleep(Duration::from_millis(10)).await;
@@ -100,6 +104,7 @@ struct Ctx {
     handle: Handle,
     port: u16,
     streams: Arc<AtomicUsize>,
+    ended: Arc<Notify>,
 }
 
 /// Binds `addr` and serves the view on the current runtime.
@@ -107,7 +112,8 @@ pub(crate) async fn serve(addr: SocketAddr, handle: Handle) -> anyhow::Result<Vi
     let listener = tokio::net::TcpListener::bind(addr).await.with_context(|| format!("binding the view on {addr}"))?;
     let local = listener.local_addr().context("reading the view's address")?;
     let streams = Arc::new(AtomicUsize::new(0));
-    let ctx = Ctx { handle: handle.clone(), port: local.port(), streams: Arc::clone(&streams) };
+    let ended = Arc::new(Notify::new());
+    let ctx = Ctx { handle: handle.clone(), port: local.port(), streams: Arc::clone(&streams), ended: Arc::clone(&ended) };
     let router = Router::new()
         .route("/", get(index))
         .route("/events", get(events))
@@ -121,7 +127,7 @@ pub(crate) async fn serve(addr: SocketAddr, handle: Handle) -> anyhow::Result<Vi
     });
     let host = if local.is_ipv6() { format!("[{}]", local.ip()) } else { local.ip().to_string() };
     let url = format!("http://{host}:{}/?token={}", local.port(), handle.token());
-    Ok(ViewServer { url, task, streams })
+    Ok(ViewServer { url, task, streams, ended })
 }
 
 /// The value of `key` in a query string (tokens and ranks need no percent-decoding).
@@ -216,6 +222,7 @@ struct Stream {
     handle: Handle,
     cursor: Cursor,
     ticks: tokio::time::Interval,
+    ended: Arc<Notify>,
     sent_init: bool,
     done: bool,
     _slot: StreamSlot,
@@ -235,6 +242,7 @@ async fn events(State(ctx): State<Ctx>, headers: HeaderMap, RawQuery(query): Raw
         handle: ctx.handle.clone(),
         cursor: Cursor::default(),
         ticks,
+        ended: Arc::clone(&ctx.ended),
         sent_init: false,
         done: false,
         _slot: StreamSlot(Arc::clone(&ctx.streams)),
@@ -248,7 +256,12 @@ async fn events(State(ctx): State<Ctx>, headers: HeaderMap, RawQuery(query): Raw
             let init = serde_json::to_string(stream.handle.state().lock().init()).unwrap_or_default();
             return Some((Ok::<Event, Infallible>(Event::default().event("init").data(init)), stream));
         }
-        stream.ticks.tick().await;
+        // The next tick, or at once when the run ends (a stream not waiting then sees the end
+        // at its next tick).
+        tokio::select! {
+            _ = stream.ticks.tick() => {}
+            _ = stream.ended.notified() => {}
+        }
         let (frame, ended) = {
             let state = stream.handle.state().lock();
             (state.frame(&mut stream.cursor), state.ended())
