@@ -228,6 +228,7 @@ fn the_view_streams_the_trace_and_the_control_socket_kills_through_the_fault_pat
     }
     assert_eq!(last["robots"].as_array().unwrap().len(), 4);
     assert_eq!(last["moves"], moves, "every move of the trace reached the view");
+    assert_eq!(last["records"], trace.len() as u64, "every trace record reached the view");
     assert_eq!(last["visited"], visited.len() as u64);
     assert_eq!(last["alive"], 3);
     assert_eq!(last["robots"][1]["state"], "killed");

@@ -79,6 +79,7 @@ pub struct ViewState {
     events: VecDeque<ViewEvent>,
     events_total: u64,
     ended: Option<String>,
+    records: u64,
 }
 
 /// One reader's position in the append-only parts of a [`ViewState`].
@@ -141,6 +142,9 @@ pub struct Frame {
     pub events: Vec<ViewEvent>,
     /// Why the run ended, once it has.
     pub ended: Option<String>,
+    /// Trace records folded in: the frame is the picture of the first `records` lines of
+    /// `trace.jsonl`.
+    pub records: u64,
 }
 
 impl ViewState {
@@ -171,6 +175,7 @@ impl ViewState {
             events: VecDeque::new(),
             events_total: 0,
             ended: None,
+            records: 0,
         };
         for (rank, cell) in starts.iter().enumerate() {
             state.visit(*cell, rank as u16);
@@ -207,6 +212,7 @@ impl ViewState {
 
     /// Folds one trace record in. Records of unknown robots are ignored.
     pub fn record(&mut self, record: &TraceRecord) {
+        self.records += 1;
         let rank = record.rank.map(|r| r.0);
         match &record.event {
             TraceEvent::Host(HostEvent::Moved { to, round, redundant, .. }) => {
@@ -358,6 +364,7 @@ impl ViewState {
             visits,
             events,
             ended: self.ended.clone(),
+            records: self.records,
         }
     }
 }

@@ -1,0 +1,323 @@
+//! The live view in a real browser: headless Chromium (Debian's `chromium` and
+//! `chromium-driver`, which .ci/run installs when missing) driven over the W3C WebDriver
+//! protocol through `chromedriver`. One test reads what the page displays and checks it against
+//! the run's trace; the other clicks a robot's kill button and checks that its process is gone
+//! and the run still completes.
+//!
+//! The WebDriver client is the few calls these tests make (new session, navigate, execute a
+//! script, find and click an element, screenshot, delete the session) over HTTP/1.1 with std's
+//! `TcpStream`, rather than fantoccini: it keeps a WebDriver crate's dependency tree (hyper's
+//! client, url, time, icu) out of the workspace build for six JSON requests.
+// Test code: a panic is how a test fails.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+use std::collections::BTreeSet;
+use std::io::{BufRead, BufReader, Read, Write};
+use std::net::TcpStream;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use base64::Engine;
+use coord::coverage::fast::FastEvent;
+use coord::grid::Cell;
+use coord::trace::{HostEvent, TraceEvent, TraceRecord};
+use fleet_tests::*;
+use serde_json::{json, Value};
+
+const LIMIT: Duration = Duration::from_secs(180);
+const CHROMIUM: &str = "/usr/bin/chromium";
+const CHROMEDRIVER: &str = "/usr/bin/chromedriver";
+
+/// One HTTP/1.1 request; the JSON body of the answer, read by its `Content-Length` (chromedriver
+/// keeps the connection open whatever the request says) or, chunked, to its last chunk.
+fn http_json(port: u16, method: &str, path: &str, body: Option<&Value>) -> Value {
+    let mut stream = TcpStream::connect(("127.0.0.1", port)).unwrap();
+    stream.set_read_timeout(Some(Duration::from_secs(60))).unwrap();
+    let body = body.map(|b| b.to_string()).unwrap_or_default();
+    write!(
+        stream,
+        "{method} {path} HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nConnection: close\r\nContent-Type: application/json\r\nContent-Length: {}\r\n\r\n{body}",
+        body.len()
+    )
+    .unwrap();
+    let mut reader = BufReader::new(stream);
+    let mut head = String::new();
+    loop {
+        let mut line = String::new();
+        if reader.read_line(&mut line).unwrap() == 0 || line == "\r\n" {
+            break;
+        }
+        head.push_str(&line);
+    }
+    let lower = head.to_ascii_lowercase();
+    let length = lower.lines().find_map(|l| l.strip_prefix("content-length:")).map(|v| v.trim().parse::<usize>().unwrap());
+    let payload = match length {
+        Some(length) => {
+            let mut bytes = vec![0; length];
+            reader.read_exact(&mut bytes).unwrap();
+            String::from_utf8(bytes).unwrap()
+        }
+        None if lower.contains("transfer-encoding: chunked") => {
+            let mut out = Vec::new();
+            loop {
+                let mut size = String::new();
+                reader.read_line(&mut size).unwrap();
+                let size = usize::from_str_radix(size.trim(), 16).unwrap();
+                let mut chunk = vec![0; size + 2];
+                reader.read_exact(&mut chunk).unwrap();
+                if size == 0 {
+                    break;
+                }
+                out.extend_from_slice(&chunk[..size]);
+            }
+            String::from_utf8(out).unwrap()
+        }
+        None => {
+            let mut rest = String::new();
+            let _ = reader.read_to_string(&mut rest);
+            rest
+        }
+    };
+    serde_json::from_str(&payload).unwrap_or_else(|e| panic!("chromedriver answered {head}\n{payload}\n({e})"))
+}
+
+/// A chromedriver this test started, with one headless Chromium session; both end on drop.
+struct Browser {
+    driver: Child,
+    port: u16,
+    session: String,
+    profile: PathBuf,
+}
+
+impl Browser {
+    fn start(label: &str) -> Browser {
+        for path in [CHROMIUM, CHROMEDRIVER] {
+            assert!(Path::new(path).is_file(), "{path} is missing: install Debian's chromium and chromium-driver (.ci/run does)");
+        }
+        let started = Instant::now();
+        let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+        let driver = Command::new(CHROMEDRIVER)
+            .arg(format!("--port={port}"))
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("start chromedriver");
+        let deadline = Instant::now() + Duration::from_secs(20);
+        while TcpStream::connect(("127.0.0.1", port)).is_err() {
+            assert!(Instant::now() < deadline, "chromedriver did not listen on {port}");
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        let profile = fresh_out(&format!("chromium-{label}"));
+        std::fs::create_dir_all(&profile).unwrap();
+        let args = [
+            "--headless".to_owned(),
+            "--no-sandbox".to_owned(),
+            "--disable-gpu".to_owned(),
+            "--disable-background-networking".to_owned(),
+            "--disable-component-update".to_owned(),
+            "--no-first-run".to_owned(),
+            "--window-size=1400,1000".to_owned(),
+            format!("--user-data-dir={}", profile.display()),
+        ];
+        let caps = json!({"capabilities": {"alwaysMatch": {"goog:chromeOptions": {"binary": CHROMIUM, "args": args}}}});
+        let answer = http_json(port, "POST", "/session", Some(&caps));
+        let session = answer["value"]["sessionId"].as_str().unwrap_or_else(|| panic!("no session: {answer}")).to_owned();
+        eprintln!("chromium session {session} up after {:?}", started.elapsed());
+        Browser { driver, port, session, profile }
+    }
+
+    fn call(&self, method: &str, path: &str, body: Option<Value>) -> Value {
+        let answer = http_json(self.port, method, &format!("/session/{}{path}", self.session), body.as_ref());
+        assert!(answer["value"].get("error").is_none(), "WebDriver {method} {path}: {answer}");
+        answer["value"].clone()
+    }
+
+    fn goto(&self, url: &str) {
+        self.call("POST", "/url", Some(json!({ "url": url })));
+    }
+
+    fn script(&self, body: &str) -> Value {
+        self.call("POST", "/execute/sync", Some(json!({ "script": body, "args": [] })))
+    }
+
+    fn click(&self, css: &str) {
+        let element = self.call("POST", "/element", Some(json!({ "using": "css selector", "value": css })));
+        let id = element.as_object().and_then(|o| o.values().next()).and_then(Value::as_str).unwrap().to_owned();
+        self.call("POST", &format!("/element/{id}/click"), Some(json!({})));
+    }
+
+    fn screenshot(&self) -> Vec<u8> {
+        let data = self.call("GET", "/screenshot", None);
+        base64::engine::general_purpose::STANDARD.decode(data.as_str().unwrap()).unwrap()
+    }
+}
+
+impl Drop for Browser {
+    fn drop(&mut self) {
+        // The session first, so that chromedriver closes its Chromium; then the driver itself.
+        let _ = std::panic::catch_unwind(|| http_json(self.port, "DELETE", &format!("/session/{}", self.session), None));
+        let _ = self.driver.kill();
+        let _ = self.driver.wait();
+        let _ = std::fs::remove_dir_all(&self.profile);
+    }
+}
+
+/// What the page shows, read in one script so that every field is of the same frame.
+const READ_PAGE: &str = r#"
+const t = id => document.getElementById(id).textContent;
+return { rows: document.querySelectorAll('#robots tr').length, iteration: t('iteration'), coverage: t('coverage'),
+         token: t('token'), ring: t('ring'), records: t('records'), alive: t('alive'), message: t('message') };
+"#;
+
+fn start_run(label: &str) -> (Child, PathBuf, String) {
+    let out = fresh_out(label);
+    let child = spawn_orchestrator(&[
+        "run",
+        "--map",
+        "office",
+        "--robots",
+        "4",
+        "--move-ms",
+        "20",
+        "--seed",
+        "5",
+        "--out",
+        out.to_str().unwrap(),
+        "--json",
+        "--view",
+    ]);
+    let deadline = Instant::now() + Duration::from_secs(30);
+    let url = loop {
+        if let Ok(url) = std::fs::read_to_string(out.join("view.url")) {
+            if !url.is_empty() {
+                break url.trim().to_owned();
+            }
+        }
+        assert!(Instant::now() < deadline, "no view.url in {}", out.display());
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    (child, out, url)
+}
+
+/// Waits (bounded) until `ready` holds for what the page shows, and returns that.
+fn wait_for_page(browser: &Browser, what: &str, ready: impl Fn(&Value) -> bool) -> Value {
+    let deadline = Instant::now() + Duration::from_secs(40);
+    loop {
+        let page = browser.script(READ_PAGE);
+        if ready(&page) {
+            return page;
+        }
+        assert!(Instant::now() < deadline, "the page never showed {what}: {page}");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
+
+/// The trace's picture after its first `n` records, by the page's rules: iteration, visited
+/// cells, and the token as the page words it.
+fn picture(trace: &[TraceRecord], n: usize, starts: &[Cell]) -> (u64, usize, String) {
+    let mut visited: BTreeSet<Cell> = starts.iter().copied().collect();
+    let (mut iteration, mut holder, mut to) = (0u64, None::<u16>, None::<u16>);
+    for record in &trace[..n] {
+        let rank = record.rank.map(|r| r.0);
+        match &record.event {
+            TraceEvent::Host(HostEvent::Moved { to: cell, round, .. }) => {
+                visited.insert(*cell);
+                iteration = iteration.max(*round);
+            }
+            TraceEvent::Host(HostEvent::Killed { .. } | HostEvent::Excluded { .. }) if holder == rank => holder = None,
+            TraceEvent::Fast(FastEvent::RoundStarted { round }) => iteration = iteration.max(*round),
+            TraceEvent::Fast(FastEvent::TokenAccepted { .. }) => (holder, to) = (rank, None),
+            TraceEvent::Fast(FastEvent::TokenReleased { to: next, .. }) => {
+                if holder == rank {
+                    holder = None;
+                }
+                to = Some(next.0);
+            }
+            _ => {}
+        }
+    }
+    let token = match (holder, to) {
+        (Some(r), _) => format!("robot {r}"),
+        (None, Some(r)) => format!("in flight to robot {r}"),
+        (None, None) => "-".to_owned(),
+    };
+    (iteration, visited.len(), token)
+}
+
+fn starts_of(out: &Path) -> Vec<Cell> {
+    let text = std::fs::read_to_string(out.join("config.resolved.toml")).unwrap();
+    // `starts = [\n    [R, C],\n ...\n]`: everything up to the closing bracket at a line's start.
+    let from = text.find("\nstarts = [").expect("starts in config.resolved.toml");
+    let list = &text[from + "\nstarts = [".len()..];
+    let list = &list[..list.find("\n]\n").expect("the end of starts")];
+    let numbers: Vec<u16> = list.split(|c: char| !c.is_ascii_digit()).filter(|s| !s.is_empty()).map(|s| s.parse().unwrap()).collect();
+    numbers.chunks(2).map(|p| Cell::new(p[0], p[1])).collect()
+}
+
+#[test]
+fn chromium_shows_the_robots_coverage_and_token_holder_of_the_trace() {
+    let _guard = fleet_lock();
+    // The browser first: Chromium can take long to start on a loaded machine, and the run must
+    // still be going when the page loads.
+    let browser = Browser::start("shows");
+    let (mut child, out, url) = start_run("browser-shows");
+    browser.goto(&url);
+    let page = wait_for_page(&browser, "a run under way", |p| {
+        p["rows"] == 4
+            && p["records"].as_str().and_then(|r| r.parse::<u64>().ok()).is_some_and(|r| r > 0)
+            && p["iteration"].as_str().and_then(|i| i.parse::<u64>().ok()).is_some_and(|i| i >= 20)
+    });
+    let shot = browser.screenshot();
+    assert!(shot.starts_with(b"\x89PNG"), "a PNG screenshot");
+    let artifact = Path::new(env!("CARGO_TARGET_TMPDIR")).join("view-screenshot.png");
+    std::fs::write(&artifact, &shot).unwrap();
+    println!("screenshot of the live view: {}", artifact.display());
+    drop(browser);
+
+    let output = wait_output(&mut child, LIMIT);
+    let metrics = metrics_of(&output);
+    assert!(output.status.success(), "{metrics}");
+    let trace = read_trace(&out);
+    let records: usize = page["records"].as_str().unwrap().parse().unwrap();
+    assert!(records <= trace.len());
+    let (iteration, visited, token) = picture(&trace, records, &starts_of(&out));
+    let free = metrics["free_cells"].as_u64().unwrap();
+    assert_eq!(page["iteration"], iteration.to_string(), "the displayed iteration is the trace's after {records} records");
+    let coverage = format!("{:.1}% ({visited} of {free})", 100.0 * visited as f64 / free as f64);
+    assert_eq!(page["coverage"], coverage, "the displayed coverage is the trace's at that iteration");
+    assert_eq!(page["token"], token, "the displayed token holder is the trace's");
+    assert_eq!(page["alive"], "4 of 4");
+    assert!(page["ring"].as_str().unwrap().starts_with("0 → 1 → 2 → 3"), "{page}");
+    assert_fleet_gone(&out);
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
+fn the_kill_button_kills_the_robot_and_the_run_still_completes() {
+    let _guard = fleet_lock();
+    let browser = Browser::start("kill");
+    let (mut child, out, url) = start_run("browser-kill");
+    let victim = wait_for_pid(&out, Some(2));
+    browser.goto(&url);
+    wait_for_page(&browser, "four robots", |p| {
+        p["rows"] == 4 && p["iteration"].as_str().and_then(|i| i.parse::<u64>().ok()).is_some_and(|i| i >= 10)
+    });
+    browser.click("#robots tr:nth-child(3) button");
+    let page = wait_for_page(&browser, "the kill's answer", |p| p["message"].as_str().is_some_and(|m| !m.is_empty()));
+    assert_eq!(page["message"], "killed robot 2", "{page}");
+    assert!(!process_exists(victim), "robot 2's process (pid {victim}) is gone once the kill is answered");
+    wait_for_page(&browser, "robot 2 down", |p| p["alive"] == "3 of 4");
+    drop(browser);
+
+    let output = wait_output(&mut child, LIMIT);
+    let metrics = metrics_of(&output);
+    assert!(output.status.success(), "{metrics}");
+    assert_eq!(metrics["cells_unvisited"], 0);
+    let failures = metrics["failures"].as_array().unwrap();
+    assert_eq!(failures.len(), 1, "{metrics}");
+    assert_eq!(failures[0]["rank"], 2);
+    assert_fleet_gone(&out);
+    let _ = std::fs::remove_dir_all(&out);
+}
