@@ -150,6 +150,23 @@ fn the_view_streams_the_trace_and_the_control_socket_kills_through_the_fault_pat
 
     let (seen, reader) = watch(&authority, &token);
 
+    // Malformed input on the control socket: one error line, then the connection is closed.
+    let file: serde_json::Value = serde_json::from_str(&control).unwrap();
+    let control_addr = file["addr"].as_str().unwrap().to_owned();
+    let long = format!("{{\"token\":\"{}\"}}\n", "x".repeat(5000));
+    for bad in ["not json\n", "{\"token\":\"t\",\"verb\":\"status\"}\n", "{\"verb\":\"kill\"}\n", long.as_str()] {
+        let mut stream = TcpStream::connect(&control_addr).unwrap();
+        stream.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+        stream.write_all(bad.as_bytes()).unwrap();
+        let mut answer = String::new();
+        let _ = stream.read_to_string(&mut answer);
+        let lines: Vec<&str> = answer.lines().collect();
+        assert_eq!(lines.len(), 1, "one error line, then closed: {answer:?}");
+        let response: serde_json::Value = serde_json::from_str(lines[0]).unwrap();
+        assert_eq!(response["ok"], false);
+        assert!(["malformed", "token"].contains(&response["code"].as_str().unwrap()), "{response}");
+    }
+
     // Status, then a kill through the control socket.
     let status = verb(&["status", &out_s, "--json"]);
     assert!(status.status.success(), "{}", stderr(&status));
@@ -254,8 +271,22 @@ fn stop_through_the_control_socket_ends_the_run_in_order() {
     wait_for_file(&out.join("control.json"));
     assert!(!out.join("view.url").exists(), "no view unless asked for");
     std::thread::sleep(Duration::from_millis(500));
+    // `logs --follow` prints as the run goes and returns once it has ended.
+    let mut follow = std::process::Command::new(bin("orchestrator"))
+        .args(["logs", &out_s, "--follow"])
+        .stdin(std::process::Stdio::null())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(300));
     let stopped = verb(&["stop", &out_s]);
     assert!(stopped.status.success(), "{}", stderr(&stopped));
+    let followed = wait_output(&mut follow, Duration::from_secs(30));
+    assert!(followed.status.success(), "{}", stderr(&followed));
+    let followed = String::from_utf8_lossy(&followed.stdout).into_owned();
+    assert!(followed.lines().any(|l| l.starts_with("robot-0 ") && l.contains(" | ")), "{followed}");
+    assert!(followed.contains("stopped by the orchestrator"), "the last read takes in the end of the run:\n{followed}");
     let output = wait_output(&mut child, LIMIT);
     assert_eq!(output.status.code(), Some(1), "a stopped run did not complete");
     let metrics = metrics_of(&output);

@@ -238,6 +238,9 @@ fn logs(run: &Run, dir: &Path, rank: Option<u16>, follow: bool) -> anyhow::Resul
     let width = files.iter().map(|f| f.label.len()).max().unwrap_or(0);
     let mut out = std::io::stdout().lock();
     loop {
+        // Whether the run is still there, asked before reading, so that the last read after it
+        // has gone takes in everything its processes wrote.
+        let going = follow && run.ask("ping", None).is_ok();
         let mut batch = Vec::new();
         for file in &mut files {
             batch.extend(read_new(file)?);
@@ -248,7 +251,7 @@ fn logs(run: &Run, dir: &Path, rank: Option<u16>, follow: bool) -> anyhow::Resul
             }
         }
         let _ = out.flush();
-        if !follow || run.ask("ping", None).is_err() {
+        if !going {
             return Ok(());
         }
         std::thread::sleep(FOLLOW_EVERY);
