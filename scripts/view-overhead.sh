@@ -31,7 +31,10 @@ for i in $(seq 1 "$runs"); do
   t1=$(now_ms); viewed+=($((t1 - t0)))
   wait "$client" || true
   frames=$(grep -c '^event: frame' "$out/events.txt" || true)
-  echo "run $i: without --view ${plain[-1]} ms, with --view and one client ${viewed[-1]} ms ($frames frames)"
+  # What each run did: its iterations and how many token timeouts (beacons) it took, which a
+  # stalled process causes and which cost a ring re-formation.
+  said() { python3 -c 'import json,sys; m=json.load(open(sys.argv[1]+"/metrics.json")); b=sum("beacon_issued" in l for l in open(sys.argv[1]+"/trace.jsonl")); print("%d iterations, %d beacons, hop %.2f ms" % (m["iterations"], b, m["hop_ms"]))' "$1"; }
+  echo "run $i: without --view ${plain[-1]} ms ($(said "$out/plain")), with --view and one client ${viewed[-1]} ms ($(said "$out/viewed"), $frames frames)"
 done
 median() { printf '%s\n' "$@" | sort -n | awk '{a[NR]=$1} END {print (NR % 2) ? a[(NR+1)/2] : (a[NR/2] + a[NR/2+1]) / 2}'; }
 p=$(median "${plain[@]}"); v=$(median "${viewed[@]}")
