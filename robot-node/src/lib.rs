@@ -321,7 +321,10 @@ impl NodeHost {
                         (_, Message::FormationPeer(message)) => {
                             early_formation.messages.keep((envelope.from, message));
                         }
-                        (_, Message::OrchestratorToRobot(orchestrator_to_robot::Message::Stop)) => return Ok(None),
+                        (_, Message::OrchestratorToRobot(orchestrator_to_robot::Message::Stop)) => {
+                            tracing::info!("stopped by the orchestrator before the mission started");
+                            return Ok(None);
+                        }
                         (_, Message::OrchestratorToRobot(orchestrator_to_robot::Message::OpenRoutes { team, has_central })) => {
                             prepare_routes(&self.mailbox, self.me, &team, has_central, true);
                             opening = true;

@@ -48,8 +48,8 @@ fn a_fleet_reachable_beyond_this_host_needs_a_private_fleet_key_before_anything_
 
 /// Runs FAST on tiny-rooms with 3 robots over loopback TCP, robot 1 at a fixed port, while a
 /// stranger keeps connecting to that port and sending it the orchestrator's `Stop`. Returns the
-/// metrics and the output directory.
-fn run_with_a_stranger(dir: &Path, key: Option<&Path>) -> (serde_json::Value, std::path::PathBuf) {
+/// metrics (`None`: the run did not get as far as printing them), and the output directory.
+fn run_with_a_stranger(dir: &Path, key: Option<&Path>) -> (Option<serde_json::Value>, std::path::PathBuf, String) {
     let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap();
     let config = dir.join("fleet.toml");
     let key_line = key.map(|k| format!("fleet_key_file = \"{}\"\n", k.display())).unwrap_or_default();
@@ -84,7 +84,8 @@ fn run_with_a_stranger(dir: &Path, key: Option<&Path>) -> (serde_json::Value, st
     let attempts = stranger.join().unwrap();
     assert!(attempts > 0, "the stranger never reached robot 1's port");
     assert_fleet_gone(&out);
-    (metrics_of(&output), out)
+    let metrics = String::from_utf8_lossy(&output.stdout).lines().last().and_then(|line| serde_json::from_str(line).ok());
+    (metrics, out, String::from_utf8_lossy(&output.stderr).into_owned())
 }
 
 #[test]
@@ -92,19 +93,26 @@ fn a_stranger_cannot_stop_a_robot_of_a_keyed_fleet_and_can_of_an_open_one() {
     let _guard = fleet_lock();
     let dir = fresh_out("security-stranger");
     std::fs::create_dir_all(&dir).unwrap();
-    // The control: without a key, the stranger's Stop is obeyed, and robot 1 leaves the run.
+    // The control: without a key, the stranger's Stop is obeyed and robot 1 leaves the run
+    // (during start-up, which ends the run, or during the mission, which is then its failure).
     let open_dir = dir.join("open");
     std::fs::create_dir_all(&open_dir).unwrap();
-    let (open, open_out) = run_with_a_stranger(&open_dir, None);
+    let (open, open_out, stderr) = run_with_a_stranger(&open_dir, None);
     let log = std::fs::read_to_string(open_out.join("logs/robot-1.log")).unwrap();
-    assert!(log.contains("stopped by the orchestrator"), "the control attack did not work: {log}");
-    assert!(!open["failures"].as_array().unwrap().is_empty(), "{open}");
+    match open {
+        Some(open) => {
+            assert!(log.contains("stopped by the orchestrator"), "the control attack did not work: {log}");
+            assert!(!open["failures"].as_array().unwrap().is_empty(), "{open}");
+        }
+        None => assert!(stderr.contains("robot-node 1 exited during start-up"), "the control attack did not work: {stderr}"),
+    }
     // With the key, the same stranger is refused at every connection, and the run is the
     // simulated one.
     let keyed_dir = dir.join("keyed");
     std::fs::create_dir_all(&keyed_dir).unwrap();
     let key = key_file(&keyed_dir, 0o600);
-    let (keyed, out) = run_with_a_stranger(&keyed_dir, Some(&key));
+    let (keyed, out, _) = run_with_a_stranger(&keyed_dir, Some(&key));
+    let keyed = keyed.expect("the keyed run printed its metrics");
     assert_eq!(keyed["completed"], true, "{keyed}");
     assert!(keyed["failures"].as_array().unwrap().is_empty(), "{keyed}");
     let simulated = metrics_of(&orchestrator(
