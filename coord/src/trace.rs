@@ -53,6 +53,21 @@ pub enum HostEvent {
         /// Where its body stopped.
         cell: Option<Cell>,
     },
+    /// The fault schedule froze a robot (live: SIGSTOP; simulated: its inputs wait, its timers
+    /// do not fire); it resumes `duration_ms` later with what it held.
+    Frozen {
+        /// The iteration during which it froze.
+        round: u64,
+        /// How long it stays frozen.
+        duration_ms: u64,
+        /// Whether it froze holding the token (a `:token` freeze).
+        holding_token: bool,
+    },
+    /// A frozen robot resumed.
+    Thawed {
+        /// The iteration during which it resumed.
+        round: u64,
+    },
     /// The host removed a robot that the others took for dead and that learned it was left out
     /// ([`crate::host::Milestone::LeftTeam`]); live, its process was killed (fenced).
     Excluded {

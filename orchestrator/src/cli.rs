@@ -56,6 +56,9 @@ pub enum Command {
     /// Measure this machine: transport round trips, FAST token hops, ring recovery after a kill
     /// and a formation's reaction to one; writes DIR/bench.json.
     Bench(crate::bench::BenchFlags),
+    /// The deterministic fault search: random small maps, teams and fault schedules on the
+    /// simulated host, each run checked against the invariants of docs/reliability.md.
+    FuzzFaults(crate::fuzz::FuzzFlags),
     /// The echo peer `bench` starts (internal).
     #[command(hide = true)]
     BenchEcho(crate::bench::floor::EchoFlags),
@@ -80,6 +83,7 @@ fn execute(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Sweep { experiment, flags } => return sweep(experiment.as_deref(), &flags),
         Command::Bench(flags) => return crate::bench::execute(&flags),
         Command::BenchEcho(flags) => return crate::bench::floor::echo_main(&flags).map(|()| ExitCode::SUCCESS),
+        Command::FuzzFaults(flags) => return crate::fuzz::execute(&flags),
     };
     let demo = default_out == "runs/demo";
     let (file, base_dir) = match &config_path {
@@ -114,14 +118,52 @@ fn execute(cli: Cli) -> anyhow::Result<ExitCode> {
             describe_faults(&resolved)
         );
     }
+    if live && !resolved.network.is_empty() {
+        anyhow::bail!("[faults.network] is simulated-host only: a live transport's delivery cannot be bent from the orchestrator (use `orchestrator simulate`)");
+    }
+    let mut violations = Vec::new();
     let metrics = if live {
         let runtime =
             tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().context("starting the async runtime")?;
         runtime.block_on(crate::live::run(&resolved, json))?
     } else {
-        crate::simulate::simulate(&resolved)?
+        let (metrics, broken) = crate::simulate::simulate(&resolved)?;
+        violations = broken;
+        metrics
     };
-    Ok(report(&metrics, &resolved, json))
+    let code = report(&metrics, &resolved, json);
+    for violation in &violations {
+        eprintln!("orchestrator: invariant {} violated: {}", violation.invariant, violation.detail);
+    }
+    if code != ExitCode::SUCCESS || !violations.is_empty() {
+        eprintln!("orchestrator: replay with: {}", replay_command(resolved.seed));
+        return Ok(ExitCode::FAILURE);
+    }
+    Ok(code)
+}
+
+/// The command line of this process with the seed made explicit: what replays a failing run
+/// (exactly on the simulated host; with the same settings on a live fleet).
+fn replay_command(seed: u64) -> String {
+    let mut args: Vec<String> = std::env::args().collect();
+    if let Some(first) = args.first_mut() {
+        *first = "orchestrator".into();
+    }
+    let has_seed = args.iter().any(|a| a == "--seed" || a.starts_with("--seed="));
+    if !has_seed {
+        args.push("--seed".into());
+        args.push(seed.to_string());
+    }
+    args.iter().map(|a| shell_quote(a)).collect::<Vec<_>>().join(" ")
+}
+
+/// `text` quoted for a POSIX shell when it needs it.
+pub(crate) fn shell_quote(text: &str) -> String {
+    if !text.is_empty() && text.chars().all(|c| c.is_ascii_alphanumeric() || "-_./:@+=,".contains(c)) {
+        text.to_owned()
+    } else {
+        format!("'{}'", text.replace('\'', "'\\''"))
+    }
 }
 
 fn sweep(experiment: Option<&Path>, flags: &crate::sweep::run::SweepFlags) -> anyhow::Result<ExitCode> {
@@ -229,14 +271,26 @@ fn describe_faults(resolved: &Resolved) -> String {
         })
         .collect();
     let mut parts = kills;
+    parts.extend(resolved.faults.timed_kills.iter().map(|k| format!("robot {} at {} ms", k.rank, k.at_ms)));
     if let Some(every) = resolved.faults.every {
         parts.push(format!("a random robot every {} iterations", every.iterations));
     }
-    if parts.is_empty() {
-        String::new()
-    } else {
-        format!("; kills {}", parts.join(", "))
+    let freezes: Vec<String> = resolved
+        .faults
+        .freezes
+        .iter()
+        .map(|f| {
+            format!("robot {} at {} for {} ms{}", f.rank, f.at, f.duration_ms, if f.while_holding_token { " (holding the token)" } else { "" })
+        })
+        .collect();
+    let mut text = if parts.is_empty() { String::new() } else { format!("; kills {}", parts.join(", ")) };
+    if !freezes.is_empty() {
+        text.push_str(&format!("; freezes {}", freezes.join(", ")));
     }
+    if !resolved.network.is_empty() {
+        text.push_str(&format!("; {} network fault windows", resolved.network.windows.len()));
+    }
+    text
 }
 
 fn report(metrics: &Metrics, resolved: &Resolved, json: bool) -> ExitCode {

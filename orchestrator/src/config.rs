@@ -9,10 +9,10 @@ use std::path::{Path, PathBuf};
 
 use coord::coverage::fast::{FastTiming, PreferredDirection, TimingBasis, TimingComponents};
 use coord::coverage::node::{Algorithm, AlgorithmParams};
-use coord::coverage::Rank;
 use coord::grid::Cell;
 use serde::{Deserialize, Serialize};
-use sim_host::{FaultSchedule, Kill, KillEvery};
+use coord::host::faults::{self as fault_grammar, FaultSpecError};
+use sim_host::{FaultSchedule, Kill, KillEvery, NetworkFaults};
 use wire::transport::TransportKind;
 
 /// Why a configuration is unusable.
@@ -37,6 +37,9 @@ pub enum ConfigError {
     /// A value is out of range or inconsistent.
     #[error("invalid setting: {0}")]
     Invalid(String),
+    /// A fault flag or `[faults]` entry does not follow the fault grammar (docs/interface.md).
+    #[error("invalid fault: {0}")]
+    Fault(#[from] FaultSpecError),
 }
 
 /// The config file's schema. Every key is optional.
@@ -121,6 +124,16 @@ pub struct FaultsFile {
     pub kill: Option<Vec<Kill>>,
     /// Kill a random robot every this many iterations (thesis 5.9.1: 250).
     pub kill_every: Option<u64>,
+    /// Kills in the `--kill` grammar, `R@MOMENT[:token]` (an iteration or `Ts` world seconds).
+    pub kill_at: Option<Vec<String>>,
+    /// Freezes in the `--freeze` grammar, `R@MOMENT+MS` or `R@I:token+MS`.
+    pub freeze: Option<Vec<String>>,
+    /// `[faults.network]`: delay, duplication, reordering, loss and cuts in time windows
+    /// (simulated host only).
+    pub network: Option<NetworkFaults>,
+    /// `simulate` checks the fault search's invariants on the run and fails (exit 1) naming the
+    /// first broken one (the replay configs of `fuzz-faults` set it).
+    pub check_invariants: Option<bool>,
 }
 
 /// `[[nodes]]`.
@@ -163,9 +176,18 @@ pub struct Overrides {
     #[arg(long)]
     pub transport: Option<TransportKind>,
     /// SIGKILL rank R when iteration I begins: `R@I`; `R@I:token` kills it while it holds the
-    /// token. Repeatable; replaces the config's faults.
-    #[arg(long = "kill", value_name = "RANK@ITERATION")]
+    /// token; `R@Ts` at world time T seconds (`2.5s`); formation: `R@converged`. Repeatable;
+    /// with --freeze and --kill-every, replaces the config's faults.
+    #[arg(long = "kill", value_name = "RANK@MOMENT")]
     pub kills: Vec<String>,
+    /// Freeze rank R at MOMENT for MS milliseconds (live: SIGSTOP, then SIGCONT): `R@I+MS`,
+    /// `R@Ts+MS`, or `R@I:token+MS` (frozen holding the token). Repeatable.
+    #[arg(long = "freeze", value_name = "RANK@MOMENT+MS")]
+    pub freezes: Vec<String>,
+    /// Kill a pseudo-random robot every K iterations, never the last (thesis 5.9.1);
+    /// `kill-every:K` is the same.
+    #[arg(long = "kill-every", value_name = "K")]
+    pub kill_every: Option<String>,
     /// Clear the fault schedule.
     #[arg(long)]
     pub no_faults: bool,
@@ -247,6 +269,12 @@ pub struct Resolved {
     pub timing_basis: TimingBasis,
     /// Faults.
     pub faults: FaultSchedule,
+    /// Network faults (simulated host only).
+    #[serde(default, skip_serializing_if = "NetworkFaults::is_empty")]
+    pub network: NetworkFaults,
+    /// Check the fault search's invariants after a simulated run.
+    #[serde(default)]
+    pub check_invariants: bool,
     /// Ranks started by hand elsewhere.
     pub remote_ranks: Vec<u16>,
     /// Fixed TCP addresses of nodes, `[rank, "HOST:PORT"]`.
@@ -282,20 +310,28 @@ pub fn read_file(path: &Path) -> Result<ConfigFile, ConfigError> {
     toml::from_str(&text).map_err(|e| ConfigError::Parse { path: path.to_owned(), message: e.to_string().trim().to_owned() })
 }
 
-/// Parses `R@I` or `R@I:token`.
+/// Parses `R@I` or `R@I:token` (the iteration kills; [`fault_schedule`] takes every moment).
 pub fn parse_kill(text: &str) -> Result<Kill, ConfigError> {
-    let bad = || ConfigError::Invalid(format!("--kill {text:?}: expected RANK@ITERATION or RANK@ITERATION:token"));
-    let (spec, holding) = match text.split_once(':') {
-        Some((spec, "token")) => (spec, true),
-        Some(_) => return Err(bad()),
-        None => (text, false),
-    };
-    let (rank, iteration) = spec.split_once('@').ok_or_else(bad)?;
-    Ok(Kill {
-        rank: Rank(rank.trim().parse().map_err(|_| bad())?),
-        at_iteration: iteration.trim().parse().map_err(|_| bad())?,
-        while_holding_token: holding,
-    })
+    let spec = fault_grammar::parse_fault(text)?;
+    let mut schedule = FaultSchedule::default();
+    schedule.add_kill(text, spec)?;
+    schedule.kills.pop().ok_or_else(|| ConfigError::Invalid(format!("--kill {text:?}: this kill needs an iteration moment")))
+}
+
+/// The coverage fault schedule of kill texts (`R@MOMENT[:token]`), freeze texts
+/// (`R@MOMENT+MS`) and a kill period (`K` or `kill-every:K`), parsed by the one fault grammar.
+pub fn fault_schedule(kills: &[String], freezes: &[String], kill_every: Option<&str>) -> Result<FaultSchedule, ConfigError> {
+    let mut schedule = FaultSchedule::default();
+    for text in kills {
+        schedule.add_kill(text, fault_grammar::parse_fault(text)?)?;
+    }
+    for text in freezes {
+        schedule.freezes.push(fault_grammar::parse_freeze(text)?);
+    }
+    if let Some(text) = kill_every {
+        schedule.every = Some(KillEvery { iterations: fault_grammar::parse_kill_every(text)?, seed: 0 });
+    }
+    Ok(schedule)
 }
 
 /// Merges file and flags into the settings of a run; `starts` are filled in later, once the map
@@ -365,25 +401,33 @@ pub fn resolve(file: ConfigFile, flags: &Overrides, base_dir: &Path, default_out
     };
 
     let mut faults = FaultSchedule::default();
+    let mut network = NetworkFaults::default();
+    let mut check_invariants = false;
     if let Some(f) = file.faults {
-        faults.kills = f.kill.unwrap_or_default();
+        faults = fault_schedule(&f.kill_at.unwrap_or_default(), &f.freeze.unwrap_or_default(), None)?;
+        faults.kills.splice(0..0, f.kill.unwrap_or_default());
         faults.every = f.kill_every.map(|iterations| KillEvery { iterations, seed: 0 });
+        network = f.network.unwrap_or_default();
+        check_invariants = f.check_invariants.unwrap_or(false);
     }
-    if !flags.kills.is_empty() {
-        faults = FaultSchedule { kills: flags.kills.iter().map(|k| parse_kill(k)).collect::<Result<_, _>>()?, every: None };
+    if !flags.kills.is_empty() || !flags.freezes.is_empty() || flags.kill_every.is_some() {
+        faults = fault_schedule(&flags.kills, &flags.freezes, flags.kill_every.as_deref())?;
     }
     if flags.no_faults {
         faults = FaultSchedule::default();
+        network = NetworkFaults::default();
     }
     let seed = flags.seed.or(file.seed).unwrap_or(1);
     if let Some(every) = &mut faults.every {
         every.seed = seed;
     }
-    for kill in &faults.kills {
-        if kill.rank.0 >= robots {
-            return Err(ConfigError::Invalid(format!("a fault kills rank {}, but the team has ranks 0..{}", kill.rank.0, robots - 1)));
-        }
+    if let Some(rank) = faults.ranks().find(|rank| rank.0 >= robots) {
+        return Err(ConfigError::Invalid(format!("a fault names rank {}, but the team has ranks 0..{}", rank.0, robots - 1)));
     }
+    if let Some(rank) = faults.doubly_trapped_rank() {
+        return Err(ConfigError::Invalid(format!("rank {} has two :token faults; a robot's token trap fires once", rank.0)));
+    }
+    network.validate(robots).map_err(|e| ConfigError::Invalid(e.to_string()))?;
     let mut remote_ranks = Vec::new();
     let mut node_addresses = Vec::new();
     for node in file.nodes.unwrap_or_default() {
@@ -426,6 +470,8 @@ pub fn resolve(file: ConfigFile, flags: &Overrides, base_dir: &Path, default_out
         message_latency_ms: timing.message_latency_ms.unwrap_or(1),
         timing_basis,
         faults,
+        network,
+        check_invariants,
         remote_ranks,
         node_addresses,
     })
@@ -434,6 +480,7 @@ pub fn resolve(file: ConfigFile, flags: &Overrides, base_dir: &Path, default_out
 #[cfg(test)]
 mod tests {
     use super::*;
+    use coord::coverage::Rank;
 
     fn parse(text: &str) -> Result<ConfigFile, String> {
         toml::from_str(text).map_err(|e: toml::de::Error| e.to_string())

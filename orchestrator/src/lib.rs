@@ -8,6 +8,7 @@ pub mod bench;
 pub mod cli;
 pub mod config;
 pub mod formation;
+pub mod fuzz;
 pub mod live;
 pub mod maps;
 pub mod metrics;

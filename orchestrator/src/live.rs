@@ -22,7 +22,7 @@ use anyhow::{bail, Context};
 use coord::coverage::fast::FastEvent;
 use coord::coverage::node::{NodeEvent, Peer};
 use coord::coverage::Rank;
-use coord::host::faults::FaultPlan;
+use coord::host::faults::{FaultPlan, TrapAction};
 use coord::host::StepClock;
 use coord::time::Millis;
 use coord::trace::{HostEvent, TraceEvent, TraceRecord};
@@ -216,6 +216,7 @@ pub async fn run(resolved: &Resolved, quiet: bool) -> anyhow::Result<Metrics> {
             trace: &followed.trace,
             timing: followed.timing,
             hop_ms: followed.hop_ms,
+            network: &[],
         },
     );
     metrics::write_metrics(out, &metrics)?;
@@ -306,7 +307,14 @@ async fn follow(
     // (configuration number, ms from the latest kill to its formation), for the progress line.
     let mut last_reformation: Option<(u64, u64)> = None;
     let mut last_kill_ms: Option<u64> = None;
+    // Frozen robots (SIGSTOPped): when each is to get SIGCONT, and whether its token trap is then
+    // to be released (a `:token` freeze).
+    let mut thaws: BTreeMap<Rank, (tokio::time::Instant, bool)> = BTreeMap::new();
+    // Freezes whose moment came (rank, ms, holding the token), carried out with the kills below.
+    let mut freezes_to_start: Vec<(Rank, u64, bool)> = Vec::new();
     let end_reason = loop {
+        let next_timed = faults.next_timed_ms().map(|ms| mission_start + Duration::from_millis(ms));
+        let next_thaw = thaws.values().map(|(at, _)| *at).min();
         if faults.round() > resolved.max_iterations {
             break "max_iterations".to_owned();
         }
@@ -330,12 +338,20 @@ async fn follow(
                                 continue;
                             }
                             let victims = faults.on_milestone(rank, milestone);
-                            // Its driver stopped it holding the token; if it is not to die (the
-                            // last robot alive), it goes on.
+                            // Its driver stopped it holding the token: the one trap rule says
+                            // whether it dies (then it is among the victims), freezes, or goes on
+                            // (the last robot alive).
                             if faults.trap_closes(rank, milestone) && !victims.iter().any(|(victim, _)| *victim == rank) {
-                                fleet.send(Endpoint::Robot(rank), Message::OrchestratorToRobot(orchestrator_to_robot::Message::ReleaseTrap));
+                                match faults.on_trapped(rank) {
+                                    TrapAction::Freeze(ms) => freezes_to_start.push((rank, ms, true)),
+                                    TrapAction::Kill | TrapAction::Release => {
+                                        fleet.send(Endpoint::Robot(rank), Message::OrchestratorToRobot(orchestrator_to_robot::Message::ReleaseTrap));
+                                    }
+                                }
                             }
                             victims_to_kill.extend(victims);
+                            let now_ms = mission_start.elapsed().as_millis() as u64;
+                            freezes_to_start.extend(faults.freezes_due(now_ms).into_iter().map(|(r, ms)| (r, ms, false)));
                         }
                         if let FastEvent::RingFormed { epoch, .. } = &event {
                             let now_ms = started.elapsed().as_millis() as u64;
@@ -384,8 +400,33 @@ async fn follow(
                 }
             }
             _ = step_clock.tick(), if clock_rounds => {
-                let now_round = clock.round_at(Millis(mission_start.elapsed().as_millis() as u64));
+                let now_ms = mission_start.elapsed().as_millis() as u64;
+                let now_round = clock.round_at(Millis(now_ms));
                 victims_to_kill.extend(faults.on_clock(now_round));
+                freezes_to_start.extend(faults.freezes_due(now_ms).into_iter().map(|(r, ms)| (r, ms, false)));
+            }
+            _ = tokio::time::sleep_until(next_timed.unwrap_or(run_deadline)), if next_timed.is_some() => {
+                let now_ms = mission_start.elapsed().as_millis() as u64;
+                victims_to_kill.extend(faults.on_time(now_ms));
+                freezes_to_start.extend(faults.freezes_due(now_ms).into_iter().map(|(r, ms)| (r, ms, false)));
+            }
+            _ = tokio::time::sleep_until(next_thaw.unwrap_or(run_deadline)), if next_thaw.is_some() => {
+                let now = tokio::time::Instant::now();
+                let due: Vec<(Rank, bool)> = thaws.iter().filter(|(_, (at, _))| *at <= now).map(|(r, (_, release))| (*r, *release)).collect();
+                for (rank, release) in due {
+                    thaws.remove(&rank);
+                    if !faults.alive().contains(&rank) {
+                        continue;
+                    }
+                    fleet.signal(rank, libc::SIGCONT);
+                    trace.record(Some(rank), TraceEvent::Host(HostEvent::Thawed { round: faults.round() }));
+                    if release {
+                        fleet.send(Endpoint::Robot(rank), Message::OrchestratorToRobot(orchestrator_to_robot::Message::ReleaseTrap));
+                    }
+                    if !quiet {
+                        println!("robot {rank} resumed at iteration {}", faults.round());
+                    }
+                }
             }
             _ = tokio::time::sleep_until(run_deadline) => break "timeout".to_owned(),
             _ = tokio::signal::ctrl_c() => break "interrupted".to_owned(),
@@ -403,7 +444,25 @@ async fn follow(
                 println!("killed robot {victim} ({cell}) at iteration {at}");
             }
         }
+        for (rank, ms, holding_token) in std::mem::take(&mut freezes_to_start) {
+            if !faults.alive().contains(&rank) {
+                continue;
+            }
+            fleet.signal(rank, libc::SIGSTOP);
+            let until = tokio::time::Instant::now() + Duration::from_millis(ms);
+            let entry = thaws.entry(rank).or_insert((until, false));
+            entry.0 = entry.0.max(until);
+            entry.1 |= holding_token;
+            trace.record(Some(rank), TraceEvent::Host(HostEvent::Frozen { round: faults.round(), duration_ms: ms, holding_token }));
+            if !quiet {
+                println!("froze robot {rank} for {ms} ms at iteration {}", faults.round());
+            }
+        }
     };
+    // A stopped process cannot obey the orderly stop that follows.
+    for rank in thaws.keys() {
+        fleet.signal(*rank, libc::SIGCONT);
+    }
     trace.flush();
     // Ask the world for its final ground truth (it also answers when coverage did not complete).
     fleet.send(Endpoint::World, Message::OrchestratorToWorld(orchestrator_to_world::Message::Stop));
@@ -731,6 +790,23 @@ impl Fleet {
         }
         if self.planner.is_some() {
             self.send(Endpoint::Planner, down);
+        }
+    }
+
+    /// Sends `signal` (SIGSTOP or SIGCONT for a freeze) to a robot process started here; a remote
+    /// robot is out of reach and is logged.
+    #[allow(unsafe_code)]
+    pub(crate) fn signal(&self, rank: Rank, signal: libc::c_int) {
+        match self.robots.get(&rank) {
+            Some(spawned) if !spawned.reaped => {
+                // The pid is our own unreaped child's, so it cannot have been reused.
+                let pid = spawned.pid as libc::pid_t;
+                // SAFETY: kill(2) with a valid signal number has no memory-safety preconditions.
+                if unsafe { libc::kill(pid, signal) } != 0 {
+                    tracing::warn!(%rank, pid, signal, "could not signal a robot process");
+                }
+            }
+            _ => tracing::warn!(%rank, signal, "a freeze names a robot not started here; ignored"),
         }
     }
 

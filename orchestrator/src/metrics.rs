@@ -25,6 +25,11 @@
 //! - `recovery_ms_total`: the sum of `recovery_ms` (0 without a recovery): with `move_ms` it
 //!   says how many steps' worth of time FAST's re-formations took, which token rounds do not
 //!   count;
+//! - `faults`: every fault the host actually applied, in order: `{kind: "kill", rank,
+//!   at_iteration, at_ms}` per kill (scheduled, by hand or a crash: the same as `failures`),
+//!   `{kind: "freeze", rank, at_iteration, at_ms, duration_ms, holding_token}` per freeze, and
+//!   one entry per network window that touched a message, `{kind: "network", at_ms (its start),
+//!   until_ms, messages, delayed, duplicated, reordered, lost, cut}`;
 //! - `token_updates_mean`, `token_updates_max`: FAST only (null otherwise), the cell updates
 //!   carried per released token, over every token that carried updates rather than a whole map
 //!   (thesis 5.6.4 bounds them by 9 per robot after the first iteration).
@@ -38,6 +43,7 @@ use std::collections::BTreeSet;
 use coord::grid::Cell;
 use coord::trace::{HostEvent, TraceEvent, TraceRecord};
 use serde::{Deserialize, Serialize};
+use coord::host::network::{NetworkWindow, WindowEffect};
 use sim_host::Failure;
 use wire::messages::world_to_orchestrator::TruthReport;
 
@@ -91,6 +97,8 @@ pub struct Metrics {
     pub hop_ms: f64,
     /// Every kill.
     pub failures: Vec<Failure>,
+    /// Every fault applied (kills, freezes, network windows), see the module doc.
+    pub faults: Vec<AppliedFault>,
     /// One per failure, see the module doc.
     pub recovery_ms: Vec<Option<u64>>,
     /// Robots the others took for dead while they were alive (stalled past τ1 + τ2), which the
@@ -135,6 +143,70 @@ pub struct RunOutcome<'a> {
     pub timing: coord::coverage::fast::FastTiming,
     /// The hop time they were computed from.
     pub hop_ms: f64,
+    /// The network windows and what each did (simulated host; empty live).
+    pub network: &'a [(NetworkWindow, WindowEffect)],
+}
+
+/// One applied fault in metrics.json's `faults` (see the module doc).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct AppliedFault {
+    /// `kill`, `freeze` or `network`.
+    pub kind: String,
+    /// The robot (none for a network window).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rank: Option<coord::coverage::Rank>,
+    /// The iteration during which it was applied (kills and freezes).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub at_iteration: Option<u64>,
+    /// When it was applied, in the trace's milliseconds (a window: its start).
+    pub at_ms: u64,
+    /// A freeze's length.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub duration_ms: Option<u64>,
+    /// A freeze taken holding the token.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub holding_token: Option<bool>,
+    /// A network window's end.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub until_ms: Option<u64>,
+    /// A network window's tally.
+    #[serde(default, skip_serializing_if = "Option::is_none", flatten)]
+    pub effect: Option<WindowEffect>,
+}
+
+/// The faults applied during a run: kills and freezes from the trace, then the network windows
+/// that touched a message.
+pub fn applied_faults(trace: &[TraceRecord], network: &[(NetworkWindow, WindowEffect)]) -> Vec<AppliedFault> {
+    let mut faults: Vec<AppliedFault> = trace
+        .iter()
+        .filter_map(|record| match &record.event {
+            TraceEvent::Host(HostEvent::Killed { round, .. }) => Some(AppliedFault {
+                kind: "kill".into(),
+                rank: record.rank,
+                at_iteration: Some(*round),
+                at_ms: record.t_ms,
+                ..AppliedFault::default()
+            }),
+            TraceEvent::Host(HostEvent::Frozen { round, duration_ms, holding_token }) => Some(AppliedFault {
+                kind: "freeze".into(),
+                rank: record.rank,
+                at_iteration: Some(*round),
+                at_ms: record.t_ms,
+                duration_ms: Some(*duration_ms),
+                holding_token: Some(*holding_token),
+                ..AppliedFault::default()
+            }),
+            _ => None,
+        })
+        .collect();
+    faults.extend(network.iter().filter(|(_, effect)| effect.messages > 0).map(|(window, effect)| AppliedFault {
+        kind: "network".into(),
+        at_ms: window.from_ms,
+        until_ms: Some(window.until_ms),
+        effect: Some(*effect),
+        ..AppliedFault::default()
+    }));
+    faults
 }
 
 /// Assembles the metrics object.
@@ -169,6 +241,7 @@ pub fn assemble(resolved: &Resolved, run: &RunOutcome<'_>) -> Metrics {
         beacon_timeout_ms: run.timing.beacon_timeout_ms,
         hop_ms: (run.hop_ms * 1000.0).round() / 1000.0,
         failures,
+        faults: applied_faults(run.trace, run.network),
         recovery_ms,
         excluded: sim_host::exclusions(run.trace),
         largest_region_pct_25,

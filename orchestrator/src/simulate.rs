@@ -4,6 +4,7 @@ use std::time::Instant;
 
 use anyhow::Context;
 use coord::trace::TraceRecord;
+use sim_host::search::{check_outcome, Violation};
 use sim_host::{EndReason, SimulationSetup};
 use world::Terrain;
 
@@ -11,17 +12,23 @@ use crate::config::Resolved;
 use crate::metrics::{self, Metrics, RunOutcome};
 
 /// Runs the resolved configuration on the simulated host and writes the artifacts.
-pub fn simulate(resolved: &Resolved) -> anyhow::Result<Metrics> {
+pub fn simulate(resolved: &Resolved) -> anyhow::Result<(Metrics, Vec<Violation>)> {
     let terrain = crate::maps::load(&resolved.map, resolved.cell_size).with_context(|| format!("loading map {}", resolved.map))?;
-    let (metrics, trace) = simulate_on(resolved, terrain)?;
+    let (metrics, trace, violations) = simulate_checked(resolved, terrain)?;
     metrics::write_trace(&resolved.out, &trace)?;
     metrics::write_metrics(&resolved.out, &metrics)?;
-    Ok(metrics)
+    Ok((metrics, violations))
 }
 
 /// Runs the resolved configuration on `terrain` (its map, already loaded) and returns the metrics
 /// and the trace without writing anything; sweeps call this once per run.
 pub fn simulate_on(resolved: &Resolved, terrain: Terrain) -> anyhow::Result<(Metrics, Vec<TraceRecord>)> {
+    simulate_checked(resolved, terrain).map(|(metrics, trace, _)| (metrics, trace))
+}
+
+/// [`simulate_on`], and with `[faults] check_invariants` the fault search's invariants checked
+/// on the run (`sim_host::search::check_outcome`): the broken ones are returned.
+pub fn simulate_checked(resolved: &Resolved, terrain: Terrain) -> anyhow::Result<(Metrics, Vec<TraceRecord>, Vec<Violation>)> {
     let setup = SimulationSetup {
         algorithm: resolved.algorithm,
         params: resolved.params.clone(),
@@ -35,6 +42,8 @@ pub fn simulate_on(resolved: &Resolved, terrain: Terrain) -> anyhow::Result<(Met
         token_hold_ms: resolved.token_hold_ms,
         faults: resolved.faults.clone(),
         delays: Vec::new(),
+        network: resolved.network.clone(),
+        watch_knowledge: resolved.check_invariants,
         // The thesis's experiments (and so the sweeps) have no failure detector: deaths are
         // found by FAST's own timeouts. A live fleet also gets its supervisor's signal.
         peer_down_after_ms: None,
@@ -63,7 +72,9 @@ pub fn simulate_on(resolved: &Resolved, terrain: Terrain) -> anyhow::Result<(Met
             trace: &outcome.trace,
             timing: setup.timing,
             hop_ms: resolved.message_latency_ms as f64,
+            network: &outcome.network,
         },
     );
-    Ok((metrics, outcome.trace))
+    let violations = if resolved.check_invariants { check_outcome(setup.starts.len(), &outcome) } else { Vec::new() };
+    Ok((metrics, outcome.trace, violations))
 }

@@ -11,27 +11,39 @@
 //! `move_ms`, and a token is held for `token_hold_ms` before it leaves (the time a real robot
 //! spends in its critical section; thesis 5.9.2 measured 0.654 s).
 //!
+//! Faults come from [`coord::host::faults::FaultPlan`] (kills and freezes, by iteration, world
+//! time or token) and [`coord::host::network::NetworkModel`] (delay, duplication, reordering,
+//! loss and cuts in time windows), the rules the live orchestrator shares. A frozen robot
+//! neither receives nor fires timers: every input for it waits (in order) until it thaws, its
+//! body's step in progress completes in the world as a real body's would, and its reading waits
+//! too. [`search`] is the deterministic fault search built on this host.
+//!
 //! This crate is for tests and sweeps; it is not a place for algorithm logic.
 
 pub mod checks;
 pub mod formation;
 pub mod partition;
 pub mod recovery;
+pub mod search;
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 
 use coord::coverage::fast::{FastTiming, PreferredDirection};
 use coord::coverage::node::{
     planner_node, robot_node, Algorithm, AlgorithmParams, CoverageMessage, CoverageNode, NodeEvent, Peer, PlannerSetup, RobotSetup,
 };
-use coord::coverage::{BodyCommand, Rank};
+use coord::coverage::map::CellState;
+use coord::coverage::{BodyCommand, Rank, SenseReading};
 use coord::grid::Cell;
+use coord::host::faults::TrapAction;
+use coord::host::network::{NetworkModel, NetworkWindow, WindowEffect};
 use coord::host::{CoverageFamily, Driver, Effect, Family, Input, StepClock};
 use coord::time::Millis;
 use coord::trace::{HostEvent, TraceEvent, TraceRecord};
 use world::{GroundTruth, Terrain, World, WorldError};
 
-pub use coord::host::faults::{FaultPlan, FaultSchedule, Kill, KillEvery};
+pub use coord::host::faults::{FaultPlan, FaultSchedule, Freeze, Kill, KillEvery, Moment, TimedKill};
+pub use coord::host::network::NetworkFaults;
 pub use recovery::{exclusions, recovery_times, Failure};
 
 /// Everything a simulated run needs.
@@ -61,6 +73,11 @@ pub struct SimulationSetup {
     pub faults: FaultSchedule,
     /// Extra delays for messages sent within time windows (a congested or flaky network).
     pub delays: Vec<DelayWindow>,
+    /// Network faults (`[faults.network]`): delay, duplication, reordering, loss and cuts.
+    pub network: NetworkFaults,
+    /// Check after every step of a FAST robot that its map has forgotten no visited cell (the
+    /// fault search's invariant; it costs a pass over the map per input, so sweeps leave it off).
+    pub watch_knowledge: bool,
     /// The supervisor's death signal: every surviving node gets `PeerDown` this long after a kill,
     /// as a live fleet's nodes get it from the orchestrator that reaped the process. `None`, the
     /// thesis's setting and the sweeps' (5.9.1 has no failure detector), leaves deaths to the
@@ -90,6 +107,8 @@ impl SimulationSetup {
             token_hold_ms: 0,
             faults: FaultSchedule::default(),
             delays: Vec::new(),
+            network: NetworkFaults::default(),
+            watch_knowledge: false,
             peer_down_after_ms: None,
             max_iterations: 100_000,
             max_virtual_ms: 3_600_000,
@@ -135,6 +154,14 @@ pub struct SimulationOutcome {
     pub last_round: u64,
     /// Virtual time at the end.
     pub virtual_ms: u64,
+    /// Each network window and what it did.
+    pub network: Vec<(NetworkWindow, WindowEffect)>,
+    /// With [`SimulationSetup::watch_knowledge`]: every time a robot's map lost a visited cell.
+    pub forgotten: Vec<String>,
+    /// Free cells a surviving robot could still reach from where it stands that nobody visited
+    /// (0 when coverage completed); with robots dead or left out, the cells only they could
+    /// reach are not counted.
+    pub unvisited_within_reach: usize,
 }
 
 /// A robot did something the world refused: a bug in a node, reported rather than hidden.
@@ -160,6 +187,8 @@ enum Scheduled {
     Deliver { to: Peer, from: Peer, message: CoverageMessage },
     PeerDown { to: Peer, peer: Peer },
     BodyDone { rank: Rank },
+    /// A body's reading held back while its robot was frozen.
+    Observe { rank: Rank, reading: SenseReading },
 }
 
 /// Runs a fleet to completion (or a cap) and returns its outcome.
@@ -184,6 +213,12 @@ struct Simulation<'a> {
     /// Whether iterations come from the step clock (every algorithm but FAST).
     clock_counted: bool,
     complete_logged: bool,
+    /// Frozen robots: until when, and whether the token trap is to be released at the thaw.
+    frozen: BTreeMap<Rank, (Millis, bool)>,
+    network: NetworkModel,
+    /// With `watch_knowledge`: each FAST robot's visited cells at its latest input.
+    knowledge: BTreeMap<Rank, BTreeSet<usize>>,
+    forgotten: Vec<String>,
 }
 
 impl<'a> Simulation<'a> {
@@ -234,6 +269,10 @@ impl<'a> Simulation<'a> {
             trace: Vec::new(),
             clock_counted: setup.algorithm != Algorithm::Fast,
             complete_logged: false,
+            frozen: BTreeMap::new(),
+            network: NetworkModel::new(&setup.network, setup.seed),
+            knowledge: BTreeMap::new(),
+            forgotten: Vec::new(),
         })
     }
 
@@ -254,16 +293,25 @@ impl<'a> Simulation<'a> {
                 break EndReason::MaxIterations;
             }
             let next_event = self.queue.keys().next().map(|(t, _)| *t);
-            let next_timer = self.running().filter_map(|p| self.nodes.get(&p)?.next_wakeup()).min();
+            let next_timer = self.running().filter(|p| !self.is_frozen(*p)).filter_map(|p| self.nodes.get(&p)?.next_wakeup()).min();
+            // A thaw, or a fault due at a world time, is a moment of its own.
+            let next_thaw = self.frozen.values().map(|(until, _)| *until).min();
+            let next_fault = self.faults.next_timed_ms().map(|ms| Millis(ms).max(self.now));
+            let next_host = [next_thaw, next_fault].into_iter().flatten().min();
             // With a step clock and a fault schedule, every iteration's start is a moment at which
             // someone may die, whether or not a robot moves then.
             let next_iteration = (self.clock_counted && !self.setup.faults.is_empty() && self.faults.alive().len() > 1)
                 .then(|| self.clock.start_of_round_after(self.faults.round()));
-            let Some(next) = [next_event, next_timer].into_iter().flatten().min() else {
+            let Some(next) = [next_event, next_timer, next_host].into_iter().flatten().min() else {
                 break EndReason::Stalled;
             };
             let next = next_iteration.map_or(next, |at| at.min(next));
-            if self.clock_counted && next_iteration == Some(next) && next_event != Some(next) && next_timer != Some(next) {
+            if self.clock_counted
+                && next_iteration == Some(next)
+                && next_event != Some(next)
+                && next_timer != Some(next)
+                && next_host != Some(next)
+            {
                 self.now = self.now.max(next);
                 self.advance_clock_rounds();
                 continue;
@@ -275,14 +323,20 @@ impl<'a> Simulation<'a> {
             if self.clock_counted {
                 self.advance_clock_rounds();
             }
+            if next_host == Some(next) {
+                self.host_faults()?;
+                continue;
+            }
             if next_event == Some(next) {
                 if let Some((_, event)) = self.queue.pop_first() {
                     self.dispatch(event)?;
                 }
             } else {
                 let now = self.now;
-                let due: Vec<Peer> =
-                    self.running().filter(|p| self.nodes.get(p).and_then(|n| n.next_wakeup()).is_some_and(|t| t <= now)).collect();
+                let due: Vec<Peer> = self
+                    .running()
+                    .filter(|p| !self.is_frozen(*p) && self.nodes.get(p).and_then(|n| n.next_wakeup()).is_some_and(|t| t <= now))
+                    .collect();
                 for peer in due {
                     if let Some(node) = self.nodes.get_mut(&peer) {
                         node.wake(self.now);
@@ -291,12 +345,16 @@ impl<'a> Simulation<'a> {
                 }
             }
         };
+        let unvisited_within_reach = self.unvisited_within_reach();
         Ok(SimulationOutcome {
+            unvisited_within_reach,
             end,
             truth: self.world.ground_truth(),
             trace: self.trace,
             last_round: self.faults.round(),
             virtual_ms: self.now.0,
+            network: self.network.effects().map(|(w, e)| (w.clone(), *e)).collect(),
+            forgotten: self.forgotten,
         })
     }
 
@@ -310,6 +368,101 @@ impl<'a> Simulation<'a> {
             Peer::Robot(rank) => self.faults.alive().contains(&rank),
             Peer::Central => self.nodes.contains_key(&Peer::Central),
         }
+    }
+
+    /// Free cells in the components of the surviving bodies that were never visited.
+    fn unvisited_within_reach(&self) -> usize {
+        let terrain = self.world.terrain();
+        let mut within = vec![false; terrain.size().cell_count()];
+        let mut seen = BTreeSet::new();
+        for body in self.world.bodies().values().filter(|b| b.alive) {
+            if !seen.insert(body.cell) || within[terrain.size().index(body.cell)] {
+                continue;
+            }
+            for (slot, member) in within.iter_mut().zip(terrain.component_of(body.cell)) {
+                *slot |= member;
+            }
+        }
+        within.iter().enumerate().filter(|(i, w)| **w && !self.world.is_visited(terrain.size().cell_at(*i))).count()
+    }
+
+    fn is_frozen(&self, peer: Peer) -> bool {
+        matches!(peer, Peer::Robot(rank) if self.frozen.contains_key(&rank))
+    }
+
+    /// Thaws the robots whose freeze is over (their waiting inputs are already queued for this
+    /// moment), then fires the faults due at this world time.
+    fn host_faults(&mut self) -> Result<(), SimulationError> {
+        let now = self.now;
+        let thawed: Vec<(Rank, bool)> =
+            self.frozen.iter().filter(|(_, (until, _))| *until <= now).map(|(rank, (_, release))| (*rank, *release)).collect();
+        for (rank, release) in thawed {
+            self.frozen.remove(&rank);
+            if !self.faults.alive().contains(&rank) {
+                continue;
+            }
+            let round = self.faults.round();
+            self.record(Some(rank), TraceEvent::Host(HostEvent::Thawed { round }));
+            if let Some(node) = self.nodes.get_mut(&Peer::Robot(rank)) {
+                if release {
+                    node.release_trap(now);
+                }
+                // A hold that ended while frozen ends now.
+                node.wake(now);
+            }
+            self.pump(Peer::Robot(rank))?;
+        }
+        for (victim, at) in self.faults.on_time(now.0) {
+            self.kill_at(victim, at);
+        }
+        self.start_due_freezes();
+        Ok(())
+    }
+
+    /// Freezes whom the fault plan names now.
+    fn start_due_freezes(&mut self) {
+        for (rank, duration_ms) in self.faults.freezes_due(self.now.0) {
+            self.freeze(rank, duration_ms, false);
+        }
+    }
+
+    fn freeze(&mut self, rank: Rank, duration_ms: u64, holding_token: bool) {
+        let until = self.now.plus(duration_ms);
+        let entry = self.frozen.entry(rank).or_insert((until, false));
+        entry.0 = entry.0.max(until);
+        entry.1 |= holding_token;
+        let round = self.faults.round();
+        self.record(Some(rank), TraceEvent::Host(HostEvent::Frozen { round, duration_ms, holding_token }));
+    }
+
+    /// An input for a frozen robot waits until it thaws (inserted after everything already
+    /// waiting, so the order is kept).
+    fn hold_for_thaw(&mut self, rank: Rank, event: Scheduled) -> bool {
+        let Some((until, _)) = self.frozen.get(&rank).copied() else { return false };
+        self.next_id += 1;
+        self.queue.insert((until, self.next_id), event);
+        true
+    }
+
+    /// With `watch_knowledge`: records a violation if `rank`'s map lost a visited cell.
+    fn watch(&mut self, rank: Rank) {
+        if !self.setup.watch_knowledge || !self.faults.alive().contains(&rank) {
+            return;
+        }
+        let Some(map) = self.nodes.get(&Peer::Robot(rank)).and_then(|n| n.node().coverage_map()) else { return };
+        let visited: BTreeSet<usize> =
+            map.cells().iter().enumerate().filter(|(_, state)| **state == CellState::Visited).map(|(i, _)| i).collect();
+        let before = self.knowledge.entry(rank).or_default();
+        if let Some(lost) = before.difference(&visited).next() {
+            let width = usize::from(map.size().width.max(1));
+            self.forgotten.push(format!(
+                "at {} ms robot {rank} forgot that cell ({}, {}) was visited",
+                self.now.0,
+                lost / width,
+                lost % width
+            ));
+        }
+        *before = visited;
     }
 
     fn schedule(&mut self, delay_ms: u64, event: Scheduled) {
@@ -327,6 +480,12 @@ impl<'a> Simulation<'a> {
                 if !self.is_running(to) {
                     return Ok(());
                 }
+                if let Peer::Robot(rank) = to {
+                    if self.frozen.contains_key(&rank) {
+                        self.hold_for_thaw(rank, Scheduled::Deliver { to, from, message });
+                        return Ok(());
+                    }
+                }
                 if let Some(node) = self.nodes.get_mut(&to) {
                     node.handle(self.now, Input::Message { from, message });
                 }
@@ -335,6 +494,11 @@ impl<'a> Simulation<'a> {
             Scheduled::PeerDown { to, peer } => {
                 if !self.is_running(to) {
                     return Ok(());
+                }
+                if let Peer::Robot(rank) = to {
+                    if self.hold_for_thaw(rank, Scheduled::PeerDown { to, peer }) {
+                        return Ok(());
+                    }
                 }
                 if let Some(node) = self.nodes.get_mut(&to) {
                     node.handle(self.now, Input::PeerDown(peer));
@@ -362,6 +526,23 @@ impl<'a> Simulation<'a> {
                     self.complete_logged = true;
                     self.record(None, TraceEvent::Host(HostEvent::CoverageComplete { round }));
                 }
+                if self.frozen.contains_key(&rank) {
+                    self.hold_for_thaw(rank, Scheduled::Observe { rank, reading });
+                    return Ok(());
+                }
+                if let Some(node) = self.nodes.get_mut(&Peer::Robot(rank)) {
+                    node.handle(self.now, Input::Observation(reading));
+                }
+                self.pump(Peer::Robot(rank))
+            }
+            Scheduled::Observe { rank, reading } => {
+                if !self.faults.alive().contains(&rank) {
+                    return Ok(());
+                }
+                if self.frozen.contains_key(&rank) {
+                    self.hold_for_thaw(rank, Scheduled::Observe { rank, reading });
+                    return Ok(());
+                }
                 if let Some(node) = self.nodes.get_mut(&Peer::Robot(rank)) {
                     node.handle(self.now, Input::Observation(reading));
                 }
@@ -375,9 +556,14 @@ impl<'a> Simulation<'a> {
     /// a robot caught by its token trap is killed at once, so the token dies with it.
     fn pump(&mut self, peer: Peer) -> Result<(), SimulationError> {
         let mut deferred_kills = Vec::new();
+        let mut freezes_may_be_due = false;
         loop {
             if !self.is_running(peer) {
                 return Ok(());
+            }
+            // A frozen robot's later effects wait in its driver until it thaws.
+            if self.is_frozen(peer) {
+                break;
             }
             let Some(effect) = self.nodes.get_mut(&peer).and_then(|n| n.poll_effect()) else {
                 break;
@@ -386,7 +572,14 @@ impl<'a> Simulation<'a> {
                 Effect::Send { to, message } => {
                     let now = self.now.0;
                     let extra: u64 = self.setup.delays.iter().filter(|w| (w.from_ms..w.until_ms).contains(&now)).map(|w| w.extra_ms).sum();
-                    self.schedule(self.setup.message_latency_ms + extra, Scheduled::Deliver { to, from: peer, message });
+                    let mut copies = self.network.deliveries(self.now, peer, to);
+                    let last = copies.pop();
+                    for copy in copies {
+                        self.schedule(self.setup.message_latency_ms + extra + copy, Scheduled::Deliver { to, from: peer, message: message.clone() });
+                    }
+                    if let Some(copy) = last {
+                        self.schedule(self.setup.message_latency_ms + extra + copy, Scheduled::Deliver { to, from: peer, message });
+                    }
                 }
                 Effect::Command(command) => {
                     let Peer::Robot(rank) = peer else {
@@ -406,6 +599,7 @@ impl<'a> Simulation<'a> {
                     let mut fenced = None;
                     if let (Some(milestone), Peer::Robot(rank)) = (CoverageFamily::milestone(&event), peer) {
                         deferred_kills.extend(self.faults.on_milestone(rank, milestone));
+                        freezes_may_be_due = true;
                         fenced = self.faults.fences(rank, milestone).map(|round| (rank, round));
                     }
                     self.record(peer.rank(), trace_event(event));
@@ -416,14 +610,22 @@ impl<'a> Simulation<'a> {
                 }
                 Effect::Trapped => {
                     let Peer::Robot(rank) = peer else { continue };
-                    if self.faults.may_kill(rank) {
-                        deferred_kills.retain(|(victim, _)| *victim != rank);
-                        let round = self.faults.round();
-                        self.kill_at(rank, round);
-                        break;
-                    }
-                    if let Some(node) = self.nodes.get_mut(&peer) {
-                        node.release_trap(self.now);
+                    match self.faults.on_trapped(rank) {
+                        TrapAction::Kill => {
+                            deferred_kills.retain(|(victim, _)| *victim != rank);
+                            let round = self.faults.round();
+                            self.kill_at(rank, round);
+                            break;
+                        }
+                        TrapAction::Freeze(duration_ms) => {
+                            self.freeze(rank, duration_ms, true);
+                            break;
+                        }
+                        TrapAction::Release => {
+                            if let Some(node) = self.nodes.get_mut(&peer) {
+                                node.release_trap(self.now);
+                            }
+                        }
                     }
                 }
             }
@@ -432,6 +634,12 @@ impl<'a> Simulation<'a> {
             if self.faults.may_kill(victim) {
                 self.kill_at(victim, at);
             }
+        }
+        if freezes_may_be_due {
+            self.start_due_freezes();
+        }
+        if let Peer::Robot(rank) = peer {
+            self.watch(rank);
         }
         Ok(())
     }
@@ -443,6 +651,7 @@ impl<'a> Simulation<'a> {
         for (victim, at) in self.faults.on_clock(round) {
             self.kill_at(victim, at);
         }
+        self.start_due_freezes();
     }
 
     fn kill_at(&mut self, rank: Rank, round: u64) {
@@ -456,6 +665,8 @@ impl<'a> Simulation<'a> {
     /// the trace records a kill or (`fenced`) an exclusion, and the survivors hear of it after
     /// the failure detector's delay, if the run models one.
     fn remove(&mut self, rank: Rank, round: u64, fenced: bool) {
+        self.frozen.remove(&rank);
+        self.knowledge.remove(&rank);
         let cell = self.world.kill(rank).ok();
         let event = if fenced { HostEvent::Excluded { round, cell } } else { HostEvent::Killed { round, cell } };
         self.record(Some(rank), TraceEvent::Host(event));

@@ -20,7 +20,7 @@ fn kill_every_k_iterations_fires_at_each_multiple_of_k_for_clock_counted_algorit
         for seed in 1..=4 {
             let mut setup = SimulationSetup::for_algorithm(algorithm, terrain.clone(), starts.clone());
             setup.seed = seed;
-            setup.faults = FaultSchedule { kills: Vec::new(), every: Some(KillEvery { iterations: 10, seed }) };
+            setup.faults = FaultSchedule { kills: Vec::new(), every: Some(KillEvery { iterations: 10, seed }), ..FaultSchedule::default() };
             let outcome = simulate(&setup).unwrap();
             assert_eq!(outcome.end, EndReason::Completed, "{algorithm} seed {seed}");
             let (failures, _) = sim_host::recovery_times(&outcome.trace);

@@ -42,7 +42,7 @@ fn covers_every_map(algorithm: Algorithm) {
 }
 
 fn survives_a_kill(algorithm: Algorithm) {
-    let faults = FaultSchedule { kills: vec![Kill { rank: Rank(1), at_iteration: 20, while_holding_token: false }], every: None };
+    let faults = FaultSchedule { kills: vec![Kill { rank: Rank(1), at_iteration: 20, while_holding_token: false }], every: None, ..FaultSchedule::default() };
     let outcome = run(algorithm, office(), 4, faults.clone());
     assert_complete(&outcome);
     let faults = FaultSchedule {
@@ -51,6 +51,7 @@ fn survives_a_kill(algorithm: Algorithm) {
             Kill { rank: Rank(2), at_iteration: 60, while_holding_token: false },
         ],
         every: None,
+        ..FaultSchedule::default()
     };
     assert_complete(&run(algorithm, office(), 3, faults));
 }

@@ -202,6 +202,11 @@ pub trait CoverageNode: Send {
     }
     /// Whether the node sees coverage as complete and has stopped.
     fn is_finished(&self) -> bool;
+    /// The node's map of the terrain, if it keeps one the host may read (FAST's local map); the
+    /// fault search checks with it that nothing visited is forgotten. `None` by default.
+    fn coverage_map(&self) -> Option<&crate::coverage::map::CoverageMap> {
+        None
+    }
 }
 
 /// Tuning of the algorithms whose thesis description leaves a parameter open. Each struct's
@@ -345,5 +350,9 @@ impl CoverageNode for FastNode {
 
     fn is_finished(&self) -> bool {
         self.robot.is_finished()
+    }
+
+    fn coverage_map(&self) -> Option<&crate::coverage::map::CoverageMap> {
+        Some(self.robot.map())
     }
 }

@@ -1,4 +1,4 @@
-//! The fault schedule: which robots die when, with the same meaning on both hosts.
+//! The fault schedule: which robots die or freeze when, with the same meaning on both hosts.
 //!
 //! A kill fires when an iteration begins (the monitor accepts the token, which both hosts see as
 //! a `round_started` event), or, for `while_holding_token`, the moment the named robot accepts the
@@ -6,6 +6,14 @@
 //! The failure experiment of thesis 5.9.1 kills one random robot every 250 iterations until one
 //! is left: [`FaultSchedule::every`] picks that robot with a small seeded generator (SplitMix64,
 //! written here because it is six lines and must give the same choice on both hosts).
+//!
+//! Beyond the thesis (which only stops robots, 5.9.1-5.9.2) a fault can fire at a world time
+//! ([`Moment::WorldMs`]) and a robot can *freeze* ([`Freeze`]): it stops for a while and then
+//! goes on with whatever it held, the case of a descheduled process or a robot whose radio
+//! dropped out (live: SIGSTOP, then SIGCONT; simulated: its inputs wait and its timers do not
+//! fire). The grammar of every fault flag is parsed here ([`parse_fault`], [`parse_freeze`],
+//! [`parse_kill_every`]), so `run`, `simulate` and `sweep` of both missions read one language.
+//! Network faults (delay, duplication, reordering, loss, cuts) are in [`super::network`].
 
 use std::collections::BTreeSet;
 
@@ -34,6 +42,193 @@ pub struct KillEvery {
     pub seed: u64,
 }
 
+/// When a fault fires: the grammar's `MOMENT`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Moment {
+    /// `I`: when iteration I begins (FAST: the monitor accepts the token; every other
+    /// algorithm: the world's step clock).
+    Iteration(u64),
+    /// `Ts`: at world time T seconds since the fleet was started (`2.5s`), kept in milliseconds.
+    WorldMs(u64),
+    /// `converged`: once the team has first converged (the formation mission only).
+    Converged,
+}
+
+impl std::fmt::Display for Moment {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Moment::Iteration(i) => write!(f, "{i}"),
+            Moment::WorldMs(ms) if ms % 1000 == 0 => write!(f, "{}s", ms / 1000),
+            Moment::WorldMs(ms) => write!(f, "{}s", *ms as f64 / 1000.0),
+            Moment::Converged => f.write_str("converged"),
+        }
+    }
+}
+
+/// One fault as a flag names it: `R@MOMENT[:token]`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct FaultSpec {
+    /// The robot.
+    pub rank: Rank,
+    /// When.
+    pub at: Moment,
+    /// `:token`: at the first token it accepts at or after the moment (iteration moments only).
+    pub on_token: bool,
+}
+
+/// A fault flag that does not follow the grammar; every variant names the offending token.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum FaultSpecError {
+    /// The text has no `@` between rank and moment.
+    #[error("{flag} {text:?}: no '@' between rank and moment; expected {expected}")]
+    MissingAt {
+        /// The flag (`--kill`, `--freeze`, ...).
+        flag: &'static str,
+        /// The whole value.
+        text: String,
+        /// The grammar.
+        expected: &'static str,
+    },
+    /// A token is not what its place in the grammar needs.
+    #[error("{flag} {text:?}: {token:?} is not {what}; expected {expected}")]
+    BadToken {
+        /// The flag.
+        flag: &'static str,
+        /// The whole value.
+        text: String,
+        /// The offending part.
+        token: String,
+        /// What was needed there.
+        what: &'static str,
+        /// The grammar.
+        expected: &'static str,
+    },
+    /// The value parses but this mission or fault cannot use it.
+    #[error("{flag} {text:?}: {token:?} {reason}")]
+    Unsupported {
+        /// The flag.
+        flag: &'static str,
+        /// The whole value.
+        text: String,
+        /// The offending part.
+        token: String,
+        /// Why.
+        reason: &'static str,
+    },
+}
+
+const KILL_GRAMMAR: &str = "RANK@MOMENT or RANK@MOMENT:token, MOMENT = ITERATION | SECONDSs | converged";
+const FREEZE_GRAMMAR: &str = "RANK@MOMENT+MS or RANK@ITERATION:token+MS, MOMENT = ITERATION | SECONDSs";
+const KILL_EVERY_GRAMMAR: &str = "K or kill-every:K with K >= 1 iterations";
+
+fn bad_token(flag: &'static str, text: &str, token: &str, what: &'static str, expected: &'static str) -> FaultSpecError {
+    FaultSpecError::BadToken { flag, text: text.to_owned(), token: token.to_owned(), what, expected }
+}
+
+/// Parses a `MOMENT`: `I` (an iteration), `Ts` (world seconds, e.g. `2.5s`, rounded to the
+/// millisecond) or `converged`.
+pub fn parse_moment(flag: &'static str, text: &str, token: &str, expected: &'static str) -> Result<Moment, FaultSpecError> {
+    let token = token.trim();
+    if token == "converged" {
+        return Ok(Moment::Converged);
+    }
+    if let Some(seconds) = token.strip_suffix('s') {
+        let value: f64 = seconds.parse().map_err(|_| bad_token(flag, text, token, "a number of seconds", expected))?;
+        if !(value.is_finite() && value >= 0.0) {
+            return Err(bad_token(flag, text, token, "a non-negative number of seconds", expected));
+        }
+        return Ok(Moment::WorldMs((value * 1000.0).round() as u64));
+    }
+    token.parse().map(Moment::Iteration).map_err(|_| bad_token(flag, text, token, "an iteration, SECONDSs or converged", expected))
+}
+
+fn parse_spec(flag: &'static str, text: &str, spec: &str, expected: &'static str) -> Result<FaultSpec, FaultSpecError> {
+    let (rank, rest) =
+        spec.split_once('@').ok_or_else(|| FaultSpecError::MissingAt { flag, text: text.to_owned(), expected })?;
+    let rank = Rank(rank.trim().parse().map_err(|_| bad_token(flag, text, rank.trim(), "a rank", expected))?);
+    let (moment, on_token) = match rest.split_once(':') {
+        Some((moment, "token")) => (moment, true),
+        Some((_, suffix)) => return Err(bad_token(flag, text, suffix, "the suffix token", expected)),
+        None => (rest, false),
+    };
+    let at = parse_moment(flag, text, moment, expected)?;
+    if on_token && !matches!(at, Moment::Iteration(_)) {
+        return Err(FaultSpecError::Unsupported {
+            flag,
+            text: text.to_owned(),
+            token: moment.trim().to_owned(),
+            reason: "cannot take :token (the token trap counts iterations); give an iteration",
+        });
+    }
+    Ok(FaultSpec { rank, at, on_token })
+}
+
+/// Parses `--kill R@MOMENT[:token]`. Whether the mission can use the moment is the caller's
+/// question ([`FaultSchedule::add_kill`] refuses `converged` for coverage).
+pub fn parse_fault(text: &str) -> Result<FaultSpec, FaultSpecError> {
+    parse_spec("--kill", text, text, KILL_GRAMMAR)
+}
+
+/// Parses `--freeze R@MOMENT+MS` (or `R@I:token+MS`, frozen the moment it takes the token).
+pub fn parse_freeze(text: &str) -> Result<Freeze, FaultSpecError> {
+    let flag = "--freeze";
+    let (spec, ms) = text.rsplit_once('+').ok_or_else(|| bad_token(flag, text, text, "a freeze with a duration", FREEZE_GRAMMAR))?;
+    let duration_ms: u64 = ms.trim().parse().map_err(|_| bad_token(flag, text, ms.trim(), "a duration in milliseconds", FREEZE_GRAMMAR))?;
+    let spec = parse_spec(flag, text, spec, FREEZE_GRAMMAR)?;
+    if spec.at == Moment::Converged {
+        return Err(FaultSpecError::Unsupported {
+            flag,
+            text: text.to_owned(),
+            token: "converged".into(),
+            reason: "is not a coverage moment; freezes are for the coverage mission",
+        });
+    }
+    Ok(Freeze { rank: spec.rank, at: spec.at, while_holding_token: spec.on_token, duration_ms })
+}
+
+/// Parses `--kill-every K`, also written `kill-every:K` (the sweep's `--failures` value).
+pub fn parse_kill_every(text: &str) -> Result<u64, FaultSpecError> {
+    let flag = "--kill-every";
+    let value = text.trim().strip_prefix("kill-every:").unwrap_or(text.trim());
+    value.parse::<u64>().ok().filter(|k| *k > 0).ok_or_else(|| bad_token(flag, text, value, "a period of at least 1", KILL_EVERY_GRAMMAR))
+}
+
+/// A kill at a world time rather than an iteration (`--kill R@Ts`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct TimedKill {
+    /// The robot to kill.
+    pub rank: Rank,
+    /// World milliseconds since the fleet was started.
+    pub at_ms: u64,
+}
+
+/// A robot stops for `duration_ms`, then goes on with what it held (`--freeze R@MOMENT+MS`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Freeze {
+    /// The robot.
+    pub rank: Rank,
+    /// When it freezes (an iteration or a world time).
+    pub at: Moment,
+    /// Freeze it the moment it takes the token at or after the iteration, inside its critical
+    /// section, so it comes back holding a token the others may have replaced.
+    #[serde(default)]
+    pub while_holding_token: bool,
+    /// How long it stays frozen.
+    pub duration_ms: u64,
+}
+
+/// What a host does with a robot its token trap stopped ([`FaultPlan::on_trapped`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TrapAction {
+    /// Kill it: it dies holding the token.
+    Kill,
+    /// Freeze it for this long, then release the trap.
+    Freeze(u64),
+    /// Let it go on (it is the last robot alive).
+    Release,
+}
+
 /// All faults of a run.
 #[derive(Debug, Clone, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct FaultSchedule {
@@ -41,12 +236,70 @@ pub struct FaultSchedule {
     pub kills: Vec<Kill>,
     /// A periodic random kill.
     pub every: Option<KillEvery>,
+    /// Kills at world times.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub timed_kills: Vec<TimedKill>,
+    /// Freezes.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub freezes: Vec<Freeze>,
 }
 
 impl FaultSchedule {
     /// Whether the schedule kills nobody.
     pub fn is_empty(&self) -> bool {
-        self.kills.is_empty() && self.every.is_none()
+        self.kills.is_empty() && self.every.is_none() && self.timed_kills.is_empty() && self.freezes.is_empty()
+    }
+
+    /// A schedule of named kills only (the shape before freezes and timed kills existed).
+    pub fn of_kills(kills: Vec<Kill>) -> FaultSchedule {
+        FaultSchedule { kills, ..FaultSchedule::default() }
+    }
+
+    /// Adds a parsed `--kill` of the coverage mission: an iteration moment to [`Self::kills`], a
+    /// world time to [`Self::timed_kills`]; `converged` is refused (coverage has no such moment).
+    pub fn add_kill(&mut self, text: &str, spec: FaultSpec) -> Result<(), FaultSpecError> {
+        match spec.at {
+            Moment::Iteration(at_iteration) => {
+                self.kills.push(Kill { rank: spec.rank, at_iteration, while_holding_token: spec.on_token });
+            }
+            Moment::WorldMs(at_ms) => self.timed_kills.push(TimedKill { rank: spec.rank, at_ms }),
+            Moment::Converged => {
+                return Err(FaultSpecError::Unsupported {
+                    flag: "--kill",
+                    text: text.to_owned(),
+                    token: "converged".into(),
+                    reason: "is a formation moment; a coverage kill takes an ITERATION or SECONDSs",
+                })
+            }
+        }
+        Ok(())
+    }
+
+    /// Every robot the schedule names, for range checks against the team.
+    pub fn ranks(&self) -> impl Iterator<Item = Rank> + '_ {
+        self.kills
+            .iter()
+            .map(|k| k.rank)
+            .chain(self.timed_kills.iter().map(|k| k.rank))
+            .chain(self.freezes.iter().map(|f| f.rank))
+    }
+
+    /// A rank with two `:token` faults: the token trap is armed once per robot, so the second
+    /// could never fire (refused rather than silently ignored).
+    pub fn doubly_trapped_rank(&self) -> Option<Rank> {
+        let mut seen = BTreeSet::new();
+        let trapped = self
+            .kills
+            .iter()
+            .filter(|k| k.while_holding_token)
+            .map(|k| k.rank)
+            .chain(self.freezes.iter().filter(|f| f.while_holding_token).map(|f| f.rank));
+        for rank in trapped {
+            if !seen.insert(rank) {
+                return Some(rank);
+            }
+        }
+        None
     }
 
     /// Robots to kill because iteration `round` began, given who is still alive and who has
@@ -111,12 +364,23 @@ pub struct FaultPlan {
     alive: BTreeSet<Rank>,
     killed: BTreeSet<Rank>,
     round: u64,
+    /// Indices into `schedule.timed_kills` that have fired.
+    fired_timed_kills: BTreeSet<usize>,
+    /// Indices into `schedule.freezes` that have fired.
+    fired_freezes: BTreeSet<usize>,
 }
 
 impl FaultPlan {
     /// The plan of `schedule` for a fleet of `team`.
     pub fn new(schedule: FaultSchedule, team: impl IntoIterator<Item = Rank>) -> FaultPlan {
-        FaultPlan { schedule, alive: team.into_iter().collect(), killed: BTreeSet::new(), round: 0 }
+        FaultPlan {
+            schedule,
+            alive: team.into_iter().collect(),
+            killed: BTreeSet::new(),
+            round: 0,
+            fired_timed_kills: BTreeSet::new(),
+            fired_freezes: BTreeSet::new(),
+        }
     }
 
     /// The schedule.
@@ -142,7 +406,92 @@ impl FaultPlan {
     /// The iteration from which `rank` must be stopped when it takes the token (a `:token` kill),
     /// for its driver's token trap ([`crate::host::Driver::trap_token_from`]).
     pub fn token_trap(&self, rank: Rank) -> Option<u64> {
-        self.schedule.kills.iter().filter(|k| k.while_holding_token && k.rank == rank).map(|k| k.at_iteration).min()
+        let kills = self.schedule.kills.iter().filter(|k| k.while_holding_token && k.rank == rank).map(|k| k.at_iteration);
+        let freezes = self.schedule.freezes.iter().filter(|f| f.while_holding_token && f.rank == rank).filter_map(|f| match f.at {
+            Moment::Iteration(i) => Some(i),
+            Moment::WorldMs(_) | Moment::Converged => None,
+        });
+        kills.chain(freezes).min()
+    }
+
+    /// `rank`'s token trap closed: kill it (a `:token` kill, unless it is the last robot), freeze
+    /// it (a `:token` freeze, recorded as fired) or let it go on. Both hosts ask this one rule.
+    pub fn on_trapped(&mut self, rank: Rank) -> TrapAction {
+        let freeze = self
+            .schedule
+            .freezes
+            .iter()
+            .enumerate()
+            .find(|(i, f)| f.while_holding_token && f.rank == rank && !self.fired_freezes.contains(i))
+            .map(|(i, f)| (i, f.duration_ms));
+        if let Some((index, duration_ms)) = freeze {
+            self.fired_freezes.insert(index);
+            return TrapAction::Freeze(duration_ms);
+        }
+        let killing = self.schedule.kills.iter().any(|k| k.while_holding_token && k.rank == rank);
+        if killing && self.may_kill(rank) {
+            TrapAction::Kill
+        } else {
+            TrapAction::Release
+        }
+    }
+
+    /// World time `now_ms` has come: the timed kills due (each once, never the last robot),
+    /// with the iteration they die in.
+    pub fn on_time(&mut self, now_ms: u64) -> Vec<(Rank, u64)> {
+        let mut victims = Vec::new();
+        for (index, kill) in self.schedule.timed_kills.iter().enumerate() {
+            if kill.at_ms > now_ms || self.fired_timed_kills.contains(&index) {
+                continue;
+            }
+            self.fired_timed_kills.insert(index);
+            let alive_after = self.alive.len() - victims.len();
+            if self.alive.contains(&kill.rank) && alive_after > 1 && !victims.iter().any(|(v, _)| *v == kill.rank) {
+                victims.push((kill.rank, self.round));
+            }
+        }
+        victims
+    }
+
+    /// The freezes (not `:token` ones) whose moment has come by iteration [`Self::round`] and
+    /// world time `now_ms`, each `(rank, duration_ms)`, each once; a freeze of a dead robot is
+    /// dropped. Hosts call it after every milestone, step-clock advance and timed wake-up.
+    pub fn freezes_due(&mut self, now_ms: u64) -> Vec<(Rank, u64)> {
+        let mut due = Vec::new();
+        for (index, freeze) in self.schedule.freezes.iter().enumerate() {
+            if freeze.while_holding_token || self.fired_freezes.contains(&index) {
+                continue;
+            }
+            let come = match freeze.at {
+                Moment::Iteration(i) => i <= self.round,
+                Moment::WorldMs(t) => t <= now_ms,
+                Moment::Converged => false,
+            };
+            if come {
+                self.fired_freezes.insert(index);
+                if self.alive.contains(&freeze.rank) {
+                    due.push((freeze.rank, freeze.duration_ms));
+                }
+            }
+        }
+        due
+    }
+
+    /// The earliest world time at which a timed kill or freeze is still to fire, for the host's
+    /// next wake-up.
+    pub fn next_timed_ms(&self) -> Option<u64> {
+        let kills = self.schedule.timed_kills.iter().enumerate().filter(|(i, _)| !self.fired_timed_kills.contains(i)).map(|(_, k)| k.at_ms);
+        let freezes = self
+            .schedule
+            .freezes
+            .iter()
+            .enumerate()
+            .filter(|(i, f)| !f.while_holding_token && !self.fired_freezes.contains(i))
+            .filter_map(|(_, f)| match f.at {
+                Moment::WorldMs(t) => Some(t),
+                Moment::Iteration(_) | Moment::Converged => None,
+            });
+        kills.chain(freezes).min()
     }
 
     /// Whether `milestone`, reported by `rank`, closes its token trap: the same rule as the
@@ -215,7 +564,7 @@ mod tests {
 
     #[test]
     fn never_kills_the_last_robot() {
-        let schedule = FaultSchedule { kills: vec![], every: Some(KillEvery { iterations: 10, seed: 3 }) };
+        let schedule = FaultSchedule { kills: vec![], every: Some(KillEvery { iterations: 10, seed: 3 }), ..FaultSchedule::default() };
         let alive: BTreeSet<Rank> = [Rank(2)].into();
         assert!(schedule.victims_at_round_start(10, &alive, &BTreeSet::new()).is_empty());
         let alive: BTreeSet<Rank> = [Rank(0), Rank(1), Rank(2)].into();
@@ -224,8 +573,76 @@ mod tests {
     }
 
     #[test]
+    fn the_grammar_reads_every_moment_and_names_the_bad_token() {
+        assert_eq!(parse_fault("2@150").unwrap(), FaultSpec { rank: Rank(2), at: Moment::Iteration(150), on_token: false });
+        assert_eq!(parse_fault("1@7:token").unwrap(), FaultSpec { rank: Rank(1), at: Moment::Iteration(7), on_token: true });
+        assert_eq!(parse_fault("0@2.5s").unwrap().at, Moment::WorldMs(2500));
+        assert_eq!(parse_fault("3@converged").unwrap().at, Moment::Converged);
+        assert_eq!(
+            parse_freeze("1@30+400").unwrap(),
+            Freeze { rank: Rank(1), at: Moment::Iteration(30), while_holding_token: false, duration_ms: 400 }
+        );
+        assert!(parse_freeze("1@30:token+400").unwrap().while_holding_token);
+        assert_eq!(parse_freeze("2@1.5s+20").unwrap().at, Moment::WorldMs(1500));
+        assert_eq!(parse_kill_every("250").unwrap(), 250);
+        assert_eq!(parse_kill_every("kill-every:40").unwrap(), 40);
+        for (text, token) in [("x@1", "\"x\""), ("1@later", "\"later\""), ("1@2:later", "\"later\""), ("1@-3s", "\"-3s\"")] {
+            let error = parse_fault(text).unwrap_err().to_string();
+            assert!(error.contains(token), "{text}: {error}");
+        }
+        assert!(matches!(parse_fault("12"), Err(FaultSpecError::MissingAt { .. })));
+        assert!(parse_fault("1@2.5s:token").unwrap_err().to_string().contains(":token"));
+        assert!(parse_freeze("1@5").unwrap_err().to_string().contains("duration"));
+        assert!(parse_freeze("1@5+soon").unwrap_err().to_string().contains("\"soon\""));
+        assert!(parse_freeze("1@converged+5").is_err());
+        assert!(parse_kill_every("kill-every:0").unwrap_err().to_string().contains("\"0\""));
+        let mut schedule = FaultSchedule::default();
+        assert!(schedule.add_kill("1@converged", parse_fault("1@converged").unwrap()).is_err());
+        schedule.add_kill("1@2s", parse_fault("1@2s").unwrap()).unwrap();
+        assert_eq!(schedule.timed_kills, vec![TimedKill { rank: Rank(1), at_ms: 2000 }]);
+    }
+
+    #[test]
+    fn timed_faults_fire_once_at_their_time_and_token_freezes_take_the_trap() {
+        let schedule = FaultSchedule {
+            timed_kills: vec![TimedKill { rank: Rank(0), at_ms: 100 }, TimedKill { rank: Rank(1), at_ms: 100 }],
+            freezes: vec![
+                Freeze { rank: Rank(2), at: Moment::WorldMs(50), while_holding_token: false, duration_ms: 9 },
+                Freeze { rank: Rank(1), at: Moment::Iteration(3), while_holding_token: true, duration_ms: 7 },
+            ],
+            ..FaultSchedule::default()
+        };
+        let mut plan = FaultPlan::new(schedule, (0..3).map(Rank));
+        assert_eq!(plan.next_timed_ms(), Some(50));
+        assert!(plan.freezes_due(49).is_empty());
+        assert_eq!(plan.freezes_due(50), vec![(Rank(2), 9)]);
+        assert!(plan.freezes_due(60).is_empty());
+        assert_eq!(plan.next_timed_ms(), Some(100));
+        assert_eq!(plan.token_trap(Rank(1)), Some(3));
+        assert_eq!(plan.on_trapped(Rank(1)), TrapAction::Freeze(7));
+        assert_eq!(plan.on_trapped(Rank(1)), TrapAction::Release);
+        let victims = plan.on_time(100);
+        assert_eq!(victims.len(), 2);
+        for (victim, _) in &victims {
+            plan.record_death(*victim);
+        }
+        assert!(plan.on_time(200).is_empty());
+        assert_eq!(plan.next_timed_ms(), None);
+    }
+
+    #[test]
+    fn a_timed_kill_never_takes_the_last_robot() {
+        let schedule = FaultSchedule {
+            timed_kills: vec![TimedKill { rank: Rank(0), at_ms: 5 }, TimedKill { rank: Rank(1), at_ms: 5 }],
+            ..FaultSchedule::default()
+        };
+        let mut plan = FaultPlan::new(schedule, (0..2).map(Rank));
+        assert_eq!(plan.on_time(5), vec![(Rank(0), 0)]);
+    }
+
+    #[test]
     fn named_kills_fire_once() {
-        let schedule = FaultSchedule { kills: vec![Kill { rank: Rank(1), at_iteration: 5, while_holding_token: false }], every: None };
+        let schedule = FaultSchedule { kills: vec![Kill { rank: Rank(1), at_iteration: 5, while_holding_token: false }], every: None, ..FaultSchedule::default() };
         let alive: BTreeSet<Rank> = [Rank(0), Rank(1)].into();
         assert!(schedule.victims_at_round_start(4, &alive, &BTreeSet::new()).is_empty());
         assert_eq!(schedule.victims_at_round_start(5, &alive, &BTreeSet::new()), vec![Rank(1)]);
@@ -234,7 +651,7 @@ mod tests {
 
     #[test]
     fn several_iterations_at_once_kill_once_per_iteration_and_never_the_last() {
-        let schedule = FaultSchedule { kills: Vec::new(), every: Some(KillEvery { iterations: 10, seed: 2 }) };
+        let schedule = FaultSchedule { kills: Vec::new(), every: Some(KillEvery { iterations: 10, seed: 2 }), ..FaultSchedule::default() };
         let alive: BTreeSet<Rank> = (0..3).map(Rank).collect();
         // Iterations 1..=45 in one go: kills at 10 and 20, then only one robot is left.
         let victims = schedule.victims_in_rounds(0, 45, &alive, &BTreeSet::new());

@@ -20,6 +20,8 @@
 //! - [`faults`]: the fault schedule (kills by iteration, `:token`, every K iterations; thesis
 //!   5.9.1) and [`faults::FaultPlan`], its bookkeeping, applied by the orchestrator and by the
 //!   simulated host alike.
+//! - [`network`]: network faults (delay, duplication, reordering, loss, cuts in time windows),
+//!   the rule the simulated host applies to every message sent.
 //! - [`failure`]: the failure detector both missions use (a transport's own death signal, and
 //!   heartbeats for a peer that is frozen or cut off).
 //! - [`early`]: the bounded buffer of inputs that arrive before a node has started.
@@ -29,6 +31,7 @@ pub mod driver;
 pub mod early;
 pub mod failure;
 pub mod faults;
+pub mod network;
 pub mod node;
 
 pub use clock::StepClock;

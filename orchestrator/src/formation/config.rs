@@ -75,22 +75,18 @@ impl FormationResolved {
     }
 }
 
-/// Parses `R@converged` or `R@Ts` (world seconds, e.g. `2@12.5s`).
+/// Parses `R@converged` or `R@Ts` (world seconds, e.g. `2@12.5s`) with the one fault grammar
+/// (`coord::host::faults`); an iteration moment or `:token` is refused, a formation has neither.
 pub fn parse_removal(text: &str) -> Result<Removal, ConfigError> {
+    use coord::host::faults::{parse_fault, Moment};
     let bad = || ConfigError::Invalid(format!("--kill {text:?}: for a formation, expected ROBOT@converged or ROBOT@SECONDSs"));
-    let (robot, when) = text.split_once('@').ok_or_else(bad)?;
-    let robot = Rank(robot.trim().parse().map_err(|_| bad())?);
-    let when = match when.trim() {
-        "converged" => RemovalTime::AfterConvergence,
-        other => {
-            let seconds: f64 = other.strip_suffix('s').ok_or_else(bad)?.parse().map_err(|_| bad())?;
-            if !(seconds.is_finite() && seconds >= 0.0) {
-                return Err(bad());
-            }
-            RemovalTime::AtSecond(seconds)
-        }
+    let spec = parse_fault(text).map_err(|e| ConfigError::Invalid(format!("{e} (a formation takes ROBOT@converged or ROBOT@SECONDSs)")))?;
+    let when = match (spec.at, spec.on_token) {
+        (Moment::Converged, false) => RemovalTime::AfterConvergence,
+        (Moment::WorldMs(ms), false) => RemovalTime::AtSecond(ms as f64 / 1000.0),
+        _ => return Err(bad()),
     };
-    Ok(Removal { robot, when })
+    Ok(Removal { robot: spec.rank, when })
 }
 
 /// Merges file and flags into the settings of a formation run and draws the starts.
@@ -103,6 +99,8 @@ pub fn resolve(file: ConfigFile, flags: &Overrides, default_out: &str) -> Result
         ("max_iterations", file.max_iterations.is_some() || flags.max_iterations.is_some()),
         ("timing", file.timing.is_some() || flags.move_ms.is_some()),
         ("faults", file.faults.is_some()),
+        ("--freeze", !flags.freezes.is_empty()),
+        ("--kill-every", flags.kill_every.is_some()),
         ("params", file.params.is_some()),
         ("nodes", file.nodes.is_some()),
         ("[partition]", file.partition.is_some()),

@@ -134,6 +134,8 @@ pub fn resolve(file: ConfigFile, flags: &Overrides, base_dir: &Path, default_out
         ("max_iterations", file.max_iterations.is_some() || flags.max_iterations.is_some()),
         ("timing", file.timing.is_some() || flags.move_ms.is_some()),
         ("faults (use [partition] kill or --kill R@dispersion|walls|auction)", file.faults.is_some()),
+        ("--freeze", !flags.freezes.is_empty()),
+        ("--kill-every", flags.kill_every.is_some()),
         ("params", file.params.is_some()),
         ("nodes", file.nodes.is_some()),
         ("[formation]", file.formation.is_some()),

@@ -252,10 +252,11 @@ pub fn resolve(file: Option<(&Path, ExperimentFile)>, flags: &SweepFlags) -> any
     let failures = flags.failures.clone().or(file.failures).or_else(|| failure_kind.then(|| "kill-every:250".to_owned()));
     let kill_every = match failures.as_deref() {
         None | Some("none") => None,
-        Some(text) => {
-            let k = text.strip_prefix("kill-every:").and_then(|k| k.parse::<u64>().ok()).filter(|k| *k > 0);
-            Some(k.with_context(|| format!("--failures {text:?}: expected kill-every:K with K >= 1, or none"))?)
-        }
+        // The fault grammar's `--kill-every` value (`kill-every:K`, or `K` alone), read by the
+        // one parser every run uses.
+        Some(text) => Some(
+            coord::host::faults::parse_kill_every(text).map_err(|e| anyhow::anyhow!("--failures {text:?}: {e}; or none"))?,
+        ),
     };
     let jobs = flags.jobs.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)).max(1);
     let default_title = if failure_kind { "Failure experiment" } else { "Coverage sweep" };
@@ -395,7 +396,7 @@ fn run_one(experiment: &Experiment, job: &Job, terrain: &Terrain) -> anyhow::Res
         timing: experiment.timing.clone(),
         max_iterations: experiment.max_iterations,
         cell_size: experiment.cell_size,
-        faults: experiment.kill_every.map(|k| FaultsFile { kill: None, kill_every: Some(k) }),
+        faults: experiment.kill_every.map(|k| FaultsFile { kill_every: Some(k), ..FaultsFile::default() }),
         ..ConfigFile::default()
     };
     let flags = Overrides { map: Some(job.map.clone()), ..Overrides::default() };

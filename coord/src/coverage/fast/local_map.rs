@@ -163,6 +163,11 @@ impl LocalMap {
         self.released_states.clear();
     }
 
+    /// Whether some frontier is allotted to a robot.
+    pub fn has_flags(&self) -> bool {
+        !self.flags.is_empty()
+    }
+
     /// The loop condition of Algorithm 5.2, the same answer as
     /// [`CoverageMap::has_reachable_frontiers`]: whether some frontier is allotted, or some
     /// unallotted frontier can be reached from a visited cell over known-free cells.

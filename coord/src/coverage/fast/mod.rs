@@ -647,10 +647,17 @@ impl FastRobot {
         }
 
         let next = self.downstream();
-        if !self.map.has_reachable_frontiers() {
-            // Line 20: nothing left to cover (a frontier no visited cell can reach, e.g. a free
-            // cell touched only diagonally between obstacles, does not count). One last lap
-            // tells everyone.
+        // Line 20: nothing left to cover (a frontier no visited cell can reach, e.g. a free cell
+        // touched only diagonally between obstacles, does not count), or nothing left that a
+        // living robot can reach: no robot holds a flag and this one found nothing to select,
+        // so every frontier left lies beyond the reach of every survivor (it was sensed by a
+        // robot that died where no one else can follow; a frontier is always reachable by the
+        // robot that sensed it, which flags it in its next critical section). Never in the
+        // first iteration, whose token has not yet carried every robot's first sensing: a
+        // monitor boxed in at its start would otherwise end the mission for everyone (both found
+        // by the fault search, docs/algorithms.md FAST item 5). One last lap tells everyone.
+        let out_of_reach = self.target.is_none() && !self.map.has_flags();
+        if round >= 2 && (out_of_reach || !self.map.has_reachable_frontiers()) {
             self.finish(round);
             if next != me {
                 self.release(Token {

@@ -1,0 +1,219 @@
+//! `orchestrator fuzz-faults`: the deterministic fault search (`sim_host::search`) run for a
+//! wall-clock budget on every core, with each violation written out as a config and a map that
+//! `orchestrator simulate` replays exactly (docs/reliability.md).
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+use serde::Serialize;
+use sim_host::search::{run_case, SearchCase, SearchSummary};
+
+use crate::config::{ConfigFile, FaultsFile, TimingFile};
+
+/// `fuzz-faults` flags.
+#[derive(Debug, Clone, clap::Args)]
+pub struct FuzzFlags {
+    /// Wall-clock budget in minutes.
+    #[arg(long, default_value_t = 1.0)]
+    pub minutes: f64,
+    /// The first seed; runs take seeds SEED, SEED + 1, ...
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Stop after this many runs even if time is left.
+    #[arg(long)]
+    pub runs: Option<u64>,
+    /// Print one JSON object `{runs, faults, violations}` instead of the text report.
+    #[arg(long)]
+    pub json: bool,
+    /// Where the replay configs of violations go (default runs/fuzz-faults).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Worker threads (default: available cores).
+    #[arg(long)]
+    pub jobs: Option<usize>,
+}
+
+/// One violation as `--json` prints it.
+#[derive(Debug, Clone, Serialize)]
+pub struct ViolationReport {
+    /// The case's seed.
+    pub seed: u64,
+    /// The invariant broken.
+    pub invariant: String,
+    /// What happened.
+    pub detail: String,
+    /// The command that replays it exactly.
+    pub replay: String,
+}
+
+/// The `--json` object.
+#[derive(Debug, Clone, Serialize)]
+pub struct FuzzReport {
+    /// Runs made.
+    pub runs: u64,
+    /// Faults applied, by kind.
+    pub faults: BTreeMap<String, u64>,
+    /// Every violation found.
+    pub violations: Vec<ViolationReport>,
+    /// The first seed.
+    pub first_seed: u64,
+    /// Wall-clock seconds spent.
+    pub seconds: f64,
+}
+
+/// Runs the search and reports it; exit 1 if any invariant broke.
+pub fn execute(flags: &FuzzFlags) -> anyhow::Result<ExitCode> {
+    if !(flags.minutes.is_finite() && flags.minutes > 0.0) {
+        anyhow::bail!("--minutes {}: expected a positive number", flags.minutes);
+    }
+    let out = flags.out.clone().unwrap_or_else(|| PathBuf::from("runs/fuzz-faults"));
+    let jobs = flags.jobs.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)).max(1);
+    let started = Instant::now();
+    let deadline = started + Duration::from_secs_f64(flags.minutes * 60.0);
+    let next = AtomicU64::new(0);
+    let summary = Mutex::new(SearchSummary::default());
+    std::thread::scope(|scope| {
+        for _ in 0..jobs {
+            scope.spawn(|| loop {
+                if Instant::now() >= deadline {
+                    break;
+                }
+                let index = next.fetch_add(1, Ordering::Relaxed);
+                if flags.runs.is_some_and(|runs| index >= runs) {
+                    break;
+                }
+                let result = run_case(&SearchCase::generate(flags.seed.wrapping_add(index)));
+                match summary.lock() {
+                    Ok(mut summary) => summary.add(result),
+                    Err(_) => break,
+                }
+            });
+        }
+    });
+    let seconds = started.elapsed().as_secs_f64();
+    let mut summary = summary.into_inner().map_err(|_| anyhow::anyhow!("a search thread panicked"))?;
+    summary.failures.sort_by_key(|f| f.case.seed);
+    let mut violations = Vec::new();
+    for failure in &summary.failures {
+        let dir = out.join(format!("seed-{}", failure.case.seed));
+        let config = write_case(&failure.case, &dir)?;
+        for violation in &failure.violations {
+            violations.push(ViolationReport {
+                seed: failure.case.seed,
+                invariant: violation.invariant.to_owned(),
+                detail: violation.detail.clone(),
+                replay: format!("orchestrator simulate {}", crate::cli::shell_quote(&config.display().to_string())),
+            });
+        }
+    }
+    let report = FuzzReport {
+        runs: summary.runs,
+        faults: summary.faults.iter().map(|(k, v)| ((*k).to_owned(), *v)).collect(),
+        violations,
+        first_seed: flags.seed,
+        seconds,
+    };
+    if flags.json {
+        println!("{}", serde_json::to_string(&report).context("printing the report")?);
+    } else {
+        println!(
+            "fuzz-faults: {} runs in {seconds:.1} s from seed {} ({:.0} runs/minute) on {jobs} threads",
+            report.runs,
+            flags.seed,
+            report.runs as f64 / (seconds / 60.0).max(1e-9)
+        );
+        let faults: Vec<String> = report.faults.iter().map(|(k, v)| format!("{k} {v}")).collect();
+        println!("faults applied: {}", if faults.is_empty() { "none".to_owned() } else { faults.join(", ") });
+        println!("violations: {}", report.violations.len());
+        for violation in &report.violations {
+            println!("  seed {} {}: {}\n    replay: {}", violation.seed, violation.invariant, violation.detail, violation.replay);
+        }
+    }
+    Ok(if report.violations.is_empty() { ExitCode::SUCCESS } else { ExitCode::FAILURE })
+}
+
+/// Writes `case` as `DIR/map.map` and `DIR/case.toml`, a config `orchestrator simulate` replays
+/// bit for bit (with `[faults] check_invariants`); returns the config's path.
+pub fn write_case(case: &SearchCase, dir: &Path) -> anyhow::Result<PathBuf> {
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let terrain = case.terrain()?;
+    std::fs::write(dir.join("map.map"), terrain.to_moving_ai()).with_context(|| format!("writing {}/map.map", dir.display()))?;
+    let path = dir.join("case.toml");
+    let text = format!(
+        "# fuzz-faults case {} ({:?} map): replay with `orchestrator simulate {}`\n{}",
+        case.seed,
+        case.map_kind,
+        path.display(),
+        case_config(case)?
+    );
+    std::fs::write(&path, text).with_context(|| format!("writing {}", path.display()))?;
+    Ok(path)
+}
+
+/// The config of `case`, its map at `map.map` beside it.
+pub fn case_config(case: &SearchCase) -> anyhow::Result<String> {
+    let kill_at: Vec<String> =
+        case.faults.timed_kills.iter().map(|k| format!("{}@{}", k.rank, sim_host::Moment::WorldMs(k.at_ms))).collect();
+    let freeze: Vec<String> = case
+        .faults
+        .freezes
+        .iter()
+        .map(|f| format!("{}@{}{}+{}", f.rank, f.at, if f.while_holding_token { ":token" } else { "" }, f.duration_ms))
+        .collect();
+    let file = ConfigFile {
+        algorithm: Some(case.algorithm.name().to_owned()),
+        map: Some("map.map".into()),
+        robots: Some(case.starts.len() as u16),
+        seed: Some(case.seed),
+        starts: Some(case.starts.iter().map(|c| [c.row, c.col]).collect()),
+        max_iterations: Some(case.max_iterations),
+        timeout_s: Some(case.max_virtual_ms / 1000),
+        timing: Some(TimingFile {
+            move_ms: Some(case.move_ms),
+            token_hold_ms: Some(case.token_hold_ms),
+            message_latency_ms: Some(case.message_latency_ms),
+            scheduling_slack_ms: Some(case.slack_ms as f64),
+            ..TimingFile::default()
+        }),
+        faults: Some(FaultsFile {
+            kill: (!case.faults.kills.is_empty()).then(|| case.faults.kills.clone()),
+            kill_every: case.faults.every.map(|every| every.iterations),
+            kill_at: (!kill_at.is_empty()).then_some(kill_at),
+            freeze: (!freeze.is_empty()).then_some(freeze),
+            network: (!case.network.is_empty()).then(|| case.network.clone()),
+            check_invariants: Some(true),
+        }),
+        ..ConfigFile::default()
+    };
+    toml::to_string(&file).context("writing the case's config")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A case written out and read back through the config resolves to the very run the search
+    /// made: same trace, same invariants.
+    #[test]
+    fn a_written_case_replays_exactly_through_simulate() {
+        let dir = std::env::temp_dir().join(format!("fuzz-replay-{}", std::process::id()));
+        for seed in [3, 17, 29] {
+            let case = SearchCase::generate(seed);
+            let config = write_case(&case, &dir).unwrap();
+            let file = crate::config::read_file(&config).unwrap();
+            let resolved = crate::config::resolve(file, &crate::config::Overrides::default(), &dir, "o").unwrap();
+            assert!(resolved.check_invariants);
+            let terrain = crate::maps::load(&resolved.map, resolved.cell_size).unwrap();
+            let (_, trace, violations) = crate::simulate::simulate_checked(&resolved, terrain).unwrap();
+            let direct = sim_host::simulate(&case.setup().unwrap()).unwrap();
+            assert_eq!(trace, direct.trace, "seed {seed}");
+            assert_eq!(violations, sim_host::search::check_outcome(case.starts.len(), &direct), "seed {seed}");
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}

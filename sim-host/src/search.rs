@@ -1,0 +1,486 @@
+//! The deterministic fault search, in the spirit of TigerBeetle's VOPR and FoundationDB's
+//! simulation testing: from a seed, a random small world, team and fault schedule, run on the
+//! simulated host within a bounded budget, and the invariants checked on its trace.
+//!
+//! Everything here is a function of the seed ([`SearchCase::generate`]), so a violation is
+//! replayed by its seed alone, or (outside this crate) by `orchestrator simulate` with the case
+//! written out as a config and a map. The generator draws:
+//! - a map of 8x8 to 24x24 cells: open, rooms (walls with doorways) or random obstacles;
+//! - 2 to 8 robots on distinct free cells, FAST (the algorithm with a fault protocol, thesis 5.7);
+//! - pacing (step 5-20 ms, message latency 1-3 ms, a token hold of 0-3 ms) and a scheduling
+//!   allowance of 0-200 ms, from which τ1 and τ2 follow by eqs. 5.4-5.5 as in every run;
+//! - up to five faults: kills at an iteration, at a world time, while holding the token, of the
+//!   monitor (rank 0), of several robots in the same iteration; freezes short (below τ2: nothing
+//!   may change) and long (past τ1 + τ2: the robot is left out for good, thesis 5.7 with the
+//!   "left out means out" rule of docs/algorithms.md), at an iteration, a time or holding the
+//!   token; network windows of extra delay, duplication and reordering.
+//!
+//! Loss and cuts are left out of the search (the vocabulary and the simulated host have them):
+//! FAST assumes reliable delivery (5.4) and has no retransmission, so a lost token or beacon
+//! answer is read as a death and a live robot is left out for good; that is the documented
+//! design, not a violation, and a search that produced it at every turn would hide real ones.
+//!
+//! Invariants ([`check_outcome`]): no two robots hold the same target at once; at most one token
+//! acted on per sequence number within a configuration (the sequence numbers accepted in a
+//! configuration strictly increase); every reachable free cell visited while at least one robot
+//! lives (precisely: every free cell a survivor can reach from where it ends; a pocket reachable
+//! only from where a dead robot stood is beyond anyone); no robot's map forgets a visited cell;
+//! the run ends within its budget.
+
+use std::collections::{BTreeMap, BTreeSet};
+
+use coord::coverage::fast::{FastEvent, FastTiming, PreferredDirection, TimingBasis, TimingComponents};
+use coord::coverage::node::{Algorithm, AlgorithmParams};
+use coord::coverage::Rank;
+use coord::grid::Cell;
+use coord::host::network::{NetworkFaults, NetworkWindow};
+use coord::trace::{HostEvent, TraceEvent, TraceRecord};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use world::Terrain;
+
+use crate::checks::check_mutual_exclusion;
+use crate::{simulate, EndReason, FaultSchedule, Freeze, Kill, KillEvery, Moment, SimulationError, SimulationOutcome, SimulationSetup, TimedKill};
+
+/// The shape of a generated map.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum MapKind {
+    /// No obstacle.
+    Open,
+    /// Walls across the map with doorways.
+    Rooms,
+    /// Random obstacle cells.
+    Obstacles,
+}
+
+/// One generated run: everything [`SearchCase::setup`] needs, and what a replay config names.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SearchCase {
+    /// The seed it was generated from (also the run's seed).
+    pub seed: u64,
+    /// The map's shape.
+    pub map_kind: MapKind,
+    /// The map, `.` free and `@` blocked.
+    pub rows: Vec<String>,
+    /// Start cells by rank.
+    pub starts: Vec<Cell>,
+    /// The algorithm.
+    pub algorithm: Algorithm,
+    /// Duration of a step.
+    pub move_ms: u64,
+    /// One-way message latency.
+    pub message_latency_ms: u64,
+    /// Critical-section hold.
+    pub token_hold_ms: u64,
+    /// The scheduling allowance added to τ1 and τ2.
+    pub slack_ms: u64,
+    /// Kills and freezes.
+    pub faults: FaultSchedule,
+    /// Network windows.
+    pub network: NetworkFaults,
+    /// The iteration budget.
+    pub max_iterations: u64,
+    /// The virtual-time budget.
+    pub max_virtual_ms: u64,
+}
+
+/// A broken invariant.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Violation {
+    /// Which invariant: `mutual_exclusion`, `one_token`, `coverage`, `forgotten`,
+    /// `termination` or `world_refused`.
+    pub invariant: &'static str,
+    /// What happened, with the virtual time.
+    pub detail: String,
+}
+
+/// A run of the search.
+#[derive(Debug, Clone)]
+pub struct CaseResult {
+    /// The case.
+    pub case: SearchCase,
+    /// How it ended (`None`: the world refused a command).
+    pub end: Option<EndReason>,
+    /// Faults applied, by kind (`kill`, `freeze`, `excluded`, and per network window kind).
+    pub faults: BTreeMap<&'static str, u64>,
+    /// The invariants it broke.
+    pub violations: Vec<Violation>,
+}
+
+impl SearchCase {
+    /// The case of `seed`.
+    pub fn generate(seed: u64) -> SearchCase {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5EA5_C4F0_0D15_EA5E);
+        let height = rng.random_range(8..=24usize);
+        let width = rng.random_range(8..=24usize);
+        let map_kind = match rng.random_range(0..3) {
+            0 => MapKind::Open,
+            1 => MapKind::Rooms,
+            _ => MapKind::Obstacles,
+        };
+        let rows = draw_map(&mut rng, map_kind, height, width);
+        let free: Vec<Cell> = rows
+            .iter()
+            .enumerate()
+            .flat_map(|(r, row)| row.chars().enumerate().filter(|(_, c)| *c == '.').map(move |(c, _)| Cell::new(r as u16, c as u16)))
+            .collect();
+        let team = rng.random_range(2..=8usize).min(free.len());
+        let mut starts = Vec::with_capacity(team);
+        while starts.len() < team {
+            let cell = free[rng.random_range(0..free.len())];
+            if !starts.contains(&cell) {
+                starts.push(cell);
+            }
+        }
+        let move_ms = [5, 10, 20][rng.random_range(0..3)];
+        let message_latency_ms = rng.random_range(1..=3);
+        let token_hold_ms = rng.random_range(0..=3);
+        let slack_ms = [0, 20, 50, 200][rng.random_range(0..4)];
+        let mut case = SearchCase {
+            seed,
+            map_kind,
+            rows,
+            starts,
+            algorithm: Algorithm::Fast,
+            move_ms,
+            message_latency_ms,
+            token_hold_ms,
+            slack_ms,
+            faults: FaultSchedule::default(),
+            network: NetworkFaults::default(),
+            max_iterations: 40 * free.len() as u64 + 200,
+            max_virtual_ms: 600_000,
+        };
+        let timing = case.timing();
+        // Iterations and time a fault-free run needs, roughly, so faults fall inside the run.
+        let iterations = (free.len() / team).max(4) as u64 + 4;
+        let lap_ms = team as u64 * (message_latency_ms + token_hold_ms) + move_ms;
+        let span_ms = iterations * lap_ms;
+        let (mut faults, mut network) = (FaultSchedule::default(), NetworkFaults::default());
+        let mut trapped = BTreeSet::new();
+        for _ in 0..rng.random_range(0..=5) {
+            let rank = Rank(rng.random_range(0..team as u16));
+            let at_iteration = rng.random_range(1..=iterations);
+            let at_ms = rng.random_range(1..=span_ms.max(2));
+            let short_ms = rng.random_range(1..=(timing.beacon_timeout_ms / 2).max(1));
+            let long_ms = timing.token_timeout_ms + timing.beacon_timeout_ms * rng.random_range(2..=4);
+            match rng.random_range(0..12) {
+                0 | 1 => faults.kills.push(Kill { rank, at_iteration, while_holding_token: false }),
+                2 if trapped.insert(rank) => faults.kills.push(Kill { rank, at_iteration, while_holding_token: true }),
+                3 => faults.kills.push(Kill { rank: Rank(0), at_iteration, while_holding_token: false }),
+                4 => {
+                    let other = Rank((rank.0 + 1) % team as u16);
+                    faults.kills.push(Kill { rank, at_iteration, while_holding_token: false });
+                    faults.kills.push(Kill { rank: other, at_iteration, while_holding_token: false });
+                }
+                5 => faults.timed_kills.push(TimedKill { rank, at_ms }),
+                6 => faults.freezes.push(Freeze { rank, at: Moment::Iteration(at_iteration), while_holding_token: false, duration_ms: short_ms }),
+                7 => faults.freezes.push(Freeze { rank, at: Moment::WorldMs(at_ms), while_holding_token: false, duration_ms: long_ms }),
+                8 if trapped.insert(rank) => {
+                    let duration_ms = if rng.random_bool(0.5) { short_ms } else { long_ms };
+                    faults.freezes.push(Freeze { rank, at: Moment::Iteration(at_iteration), while_holding_token: true, duration_ms });
+                }
+                9 => network.windows.push(NetworkWindow {
+                    from_ms: at_ms,
+                    until_ms: at_ms + rng.random_range(1..=span_ms.max(2)),
+                    delay_ms: rng.random_range(1..=2 * timing.beacon_timeout_ms.max(1)),
+                    ..NetworkWindow::default()
+                }),
+                10 => network.windows.push(NetworkWindow {
+                    from_ms: at_ms,
+                    until_ms: at_ms + rng.random_range(1..=span_ms.max(2)),
+                    duplicate: rng.random_range(0.05..0.5),
+                    ..NetworkWindow::default()
+                }),
+                11 => network.windows.push(NetworkWindow {
+                    from_ms: at_ms,
+                    until_ms: at_ms + rng.random_range(1..=span_ms.max(2)),
+                    reorder_ms: rng.random_range(1..=4 * message_latency_ms),
+                    ..NetworkWindow::default()
+                }),
+                _ => faults.every = Some(KillEvery { iterations: (iterations / 3).max(2), seed }),
+            }
+        }
+        case.faults = faults;
+        case.network = network;
+        case
+    }
+
+    /// τ1 and τ2 as a run of this case's pacing computes them (eqs. 5.4-5.5, the hop being the
+    /// message latency): the same rule `orchestrator simulate` applies to its `[timing]`.
+    pub fn timing(&self) -> FastTiming {
+        TimingBasis {
+            team_size: self.starts.len() as u16,
+            move_ms: self.move_ms as f64,
+            hold_ms: self.token_hold_ms as f64,
+            slack_ms: self.slack_ms as f64,
+            given: TimingComponents::default(),
+            floors: FastTiming { token_timeout_ms: 0, beacon_timeout_ms: 0 },
+        }
+        .timing(self.message_latency_ms as f64)
+    }
+
+    /// The map as terrain (an error only if the rows were edited into an invalid map).
+    pub fn terrain(&self) -> Result<Terrain, SimulationError> {
+        let rows: Vec<&str> = self.rows.iter().map(String::as_str).collect();
+        Terrain::from_rows(&format!("search-{}", self.seed), &rows).map_err(|e| SimulationError::Setup(e.to_string()))
+    }
+
+    /// The simulated run of this case.
+    pub fn setup(&self) -> Result<SimulationSetup, SimulationError> {
+        Ok(SimulationSetup {
+            algorithm: self.algorithm,
+            params: AlgorithmParams::default(),
+            seed: self.seed,
+            terrain: self.terrain()?,
+            starts: self.starts.clone(),
+            preferred_direction: PreferredDirection::North,
+            timing: self.timing(),
+            message_latency_ms: self.message_latency_ms,
+            move_ms: self.move_ms,
+            token_hold_ms: self.token_hold_ms,
+            faults: self.faults.clone(),
+            delays: Vec::new(),
+            network: self.network.clone(),
+            watch_knowledge: true,
+            peer_down_after_ms: None,
+            max_iterations: self.max_iterations,
+            max_virtual_ms: self.max_virtual_ms,
+        })
+    }
+}
+
+fn draw_map(rng: &mut ChaCha8Rng, kind: MapKind, height: usize, width: usize) -> Vec<String> {
+    let mut grid = vec![vec!['.'; width]; height];
+    match kind {
+        MapKind::Open => {}
+        MapKind::Rooms => {
+            // One wall across each way, each with one or two doorways.
+            let col = rng.random_range(2..width - 2);
+            let row = rng.random_range(2..height - 2);
+            for line in grid.iter_mut() {
+                line[col] = '@';
+            }
+            for cell in grid[row].iter_mut() {
+                *cell = '@';
+            }
+            for _ in 0..rng.random_range(1..=2) {
+                let r = rng.random_range(0..height);
+                grid[r][col] = '.';
+                let c = rng.random_range(0..width);
+                grid[row][c] = '.';
+            }
+            // Doorways on both halves of each wall, so every room is reachable.
+            grid[rng.random_range(0..row)][col] = '.';
+            grid[rng.random_range(row + 1..height)][col] = '.';
+            grid[row][rng.random_range(0..col)] = '.';
+            grid[row][rng.random_range(col + 1..width)] = '.';
+        }
+        MapKind::Obstacles => {
+            let density = rng.random_range(0.05..0.25);
+            for line in grid.iter_mut() {
+                for cell in line.iter_mut() {
+                    if rng.random_bool(density) {
+                        *cell = '@';
+                    }
+                }
+            }
+        }
+    }
+    grid.into_iter().map(|line| line.into_iter().collect()).collect()
+}
+
+/// Runs `case` and checks every invariant.
+pub fn run_case(case: &SearchCase) -> CaseResult {
+    match case.setup().and_then(|setup| simulate(&setup).map(|outcome| (setup, outcome))) {
+        Ok((setup, outcome)) => {
+            let violations = check_outcome(setup.starts.len(), &outcome);
+            CaseResult { case: case.clone(), end: Some(outcome.end), faults: faults_applied(&outcome), violations }
+        }
+        Err(error) => CaseResult {
+            case: case.clone(),
+            end: None,
+            faults: BTreeMap::new(),
+            violations: vec![Violation { invariant: "world_refused", detail: error.to_string() }],
+        },
+    }
+}
+
+/// The faults a run actually applied, by kind.
+pub fn faults_applied(outcome: &SimulationOutcome) -> BTreeMap<&'static str, u64> {
+    let mut counts = BTreeMap::new();
+    for record in &outcome.trace {
+        let kind = match &record.event {
+            TraceEvent::Host(HostEvent::Killed { .. }) => "kill",
+            TraceEvent::Host(HostEvent::Frozen { holding_token: true, .. }) => "freeze_holding_token",
+            TraceEvent::Host(HostEvent::Frozen { .. }) => "freeze",
+            TraceEvent::Host(HostEvent::Excluded { .. }) => "excluded",
+            _ => continue,
+        };
+        *counts.entry(kind).or_insert(0) += 1;
+    }
+    for (_, effect) in &outcome.network {
+        for (kind, n) in [
+            ("delayed_messages", effect.delayed),
+            ("duplicated_messages", effect.duplicated),
+            ("reordered_messages", effect.reordered),
+            ("lost_messages", effect.lost),
+            ("cut_messages", effect.cut),
+        ] {
+            if n > 0 {
+                *counts.entry(kind).or_insert(0) += n;
+            }
+        }
+    }
+    counts
+}
+
+/// Every invariant of the search, checked on a finished run of a team of `team`.
+pub fn check_outcome(team: usize, outcome: &SimulationOutcome) -> Vec<Violation> {
+    let mut violations = Vec::new();
+    if let Err(detail) = check_mutual_exclusion(&outcome.trace) {
+        violations.push(Violation { invariant: "mutual_exclusion", detail });
+    }
+    if let Err(detail) = check_one_token(&outcome.trace) {
+        violations.push(Violation { invariant: "one_token", detail });
+    }
+    for detail in outcome.forgotten.iter().take(1) {
+        violations.push(Violation { invariant: "forgotten", detail: detail.clone() });
+    }
+    let gone: BTreeSet<Rank> = outcome
+        .trace
+        .iter()
+        .filter(|r| matches!(r.event, TraceEvent::Host(HostEvent::Killed { .. } | HostEvent::Excluded { .. })))
+        .filter_map(|r| r.rank)
+        .collect();
+    let survivors = team.saturating_sub(gone.len());
+    match outcome.end {
+        EndReason::Completed => {}
+        // Every robot gone (the last one left out by a configuration whose members then died):
+        // nobody is left to cover, which is not the protocol's to prevent.
+        _ if survivors == 0 => {}
+        // The fleet stopped with every cell a survivor can reach visited: what is left could only
+        // be reached by robots that died (a walled-in pocket of the map).
+        EndReason::Stalled if outcome.unvisited_within_reach == 0 => {}
+        EndReason::Stalled => violations.push(Violation {
+            invariant: "coverage",
+            detail: format!(
+                "stalled at {} ms with {} cells unvisited that {survivors} surviving robots could reach",
+                outcome.virtual_ms, outcome.unvisited_within_reach
+            ),
+        }),
+        EndReason::MaxIterations | EndReason::Timeout => violations.push(Violation {
+            invariant: "termination",
+            detail: format!(
+                "{:?} at {} ms (iteration {}) with {} cells unvisited and {survivors} robots alive",
+                outcome.end,
+                outcome.virtual_ms,
+                outcome.last_round,
+                outcome.truth.cells_unvisited()
+            ),
+        }),
+    }
+    violations
+}
+
+/// At most one token acted on per sequence number within a ring configuration: in every
+/// configuration, the sequence numbers of the tokens accepted strictly increase in the order they
+/// were accepted, so no token was accepted twice and no second token circulated beside the first.
+/// Robots dead, excluded or left out of a newer ring no longer count (as in
+/// [`check_mutual_exclusion`]).
+pub fn check_one_token(trace: &[TraceRecord]) -> Result<(), String> {
+    let mut last: BTreeMap<u64, (u64, Rank)> = BTreeMap::new();
+    let mut out: BTreeSet<Rank> = BTreeSet::new();
+    for record in trace {
+        match (&record.event, record.rank) {
+            (TraceEvent::Host(HostEvent::Killed { .. } | HostEvent::Excluded { .. }), Some(rank)) => {
+                out.insert(rank);
+            }
+            (TraceEvent::Fast(FastEvent::RingFormed { removed, .. }), _) => out.extend(removed.iter().copied()),
+            (TraceEvent::Fast(FastEvent::TokenAccepted { seq, epoch, .. }), Some(rank)) if !out.contains(&rank) => {
+                if let Some((previous, by)) = last.get(epoch) {
+                    if seq <= previous {
+                        return Err(format!(
+                            "at {} ms robot {rank} accepted token {seq} of configuration {epoch} after robot {by} accepted token {previous}",
+                            record.t_ms
+                        ));
+                    }
+                }
+                last.insert(*epoch, (*seq, rank));
+            }
+            _ => {}
+        }
+    }
+    Ok(())
+}
+
+/// What a search found.
+#[derive(Debug, Clone, Default)]
+pub struct SearchSummary {
+    /// Runs made.
+    pub runs: u64,
+    /// Faults applied, by kind, over every run.
+    pub faults: BTreeMap<&'static str, u64>,
+    /// Runs that broke an invariant.
+    pub failures: Vec<CaseResult>,
+}
+
+impl SearchSummary {
+    /// Adds one run's result.
+    pub fn add(&mut self, result: CaseResult) {
+        self.runs += 1;
+        for (kind, n) in &result.faults {
+            *self.faults.entry(kind).or_insert(0) += n;
+        }
+        if !result.violations.is_empty() {
+            self.failures.push(result);
+        }
+    }
+}
+
+/// Runs the cases of seeds `first .. first + runs`, one after another (a CI-sized search).
+pub fn search(first: u64, runs: u64) -> SearchSummary {
+    let mut summary = SearchSummary::default();
+    for seed in first..first.saturating_add(runs) {
+        summary.add(run_case(&SearchCase::generate(seed)));
+    }
+    summary
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_case_is_a_function_of_its_seed() {
+        assert_eq!(SearchCase::generate(11), SearchCase::generate(11));
+        assert_ne!(SearchCase::generate(11), SearchCase::generate(12));
+        let case = SearchCase::generate(11);
+        assert!((2..=8).contains(&case.starts.len()));
+        assert!((8..=24).contains(&case.rows.len()));
+    }
+
+    #[test]
+    fn the_one_token_check_catches_a_second_token_in_a_configuration() {
+        let accepted = |t_ms, rank, seq, epoch| TraceRecord {
+            t_ms,
+            rank: Some(Rank(rank)),
+            event: TraceEvent::Fast(FastEvent::TokenAccepted { seq, round: 1, epoch, from: Rank(0) }),
+        };
+        assert!(check_one_token(&[accepted(1, 0, 1, 0), accepted(2, 1, 2, 0), accepted(3, 0, 2, 1)]).is_ok());
+        let error = check_one_token(&[accepted(1, 0, 1, 0), accepted(2, 1, 2, 0), accepted(3, 2, 2, 0)]).unwrap_err();
+        assert!(error.contains("token 2 of configuration 0"), "{error}");
+    }
+
+    /// The CI-sized search: fixed seeds, a few seconds; every seed it ever failed on is also a
+    /// regression test below.
+    #[test]
+    fn a_ci_sized_search_finds_no_violation() {
+        let summary = search(1, 60);
+        let report: Vec<String> =
+            summary.failures.iter().map(|f| format!("seed {}: {:?}", f.case.seed, f.violations)).collect();
+        assert!(report.is_empty(), "{}", report.join("\n"));
+        assert!(summary.faults.get("kill").copied().unwrap_or(0) > 0, "{:?}", summary.faults);
+        assert!(summary.faults.get("freeze").copied().unwrap_or(0) > 0, "{:?}", summary.faults);
+    }
+}
