@@ -540,6 +540,43 @@ mod tests {
     }
 
     #[test]
+    fn the_fault_grammar_reaches_the_schedule_from_flags_and_file() {
+        let flags = Overrides {
+            kills: vec!["1@2.5s".into(), "2@7:token".into()],
+            freezes: vec!["0@3+400".into(), "3@1.5s+20".into()],
+            kill_every: Some("kill-every:40".into()),
+            seed: Some(5),
+            ..Overrides::default()
+        };
+        let resolved = resolve(ConfigFile::default(), &flags, Path::new("."), "o").unwrap();
+        let faults = &resolved.faults;
+        assert_eq!(faults.timed_kills, vec![sim_host::TimedKill { rank: Rank(1), at_ms: 2500 }]);
+        assert_eq!(faults.kills, vec![Kill { rank: Rank(2), at_iteration: 7, while_holding_token: true }]);
+        assert_eq!(faults.freezes.len(), 2);
+        assert_eq!(faults.freezes[1].at, sim_host::Moment::WorldMs(1500));
+        assert_eq!(faults.every, Some(KillEvery { iterations: 40, seed: 5 }));
+        let file = parse(
+            "[faults]\nkill_at = [\"1@0.5s\"]\nfreeze = [\"2@4:token+30\"]\ncheck_invariants = true\n\
+             [[faults.network.window]]\nfrom_ms = 10\nuntil_ms = 90\nduplicate = 0.2\ncut = [[0, 1]]\n",
+        )
+        .unwrap();
+        let resolved = resolve(file, &Overrides::default(), Path::new("."), "o").unwrap();
+        assert!(resolved.check_invariants);
+        assert_eq!(resolved.faults.timed_kills.len(), 1);
+        assert!(resolved.faults.freezes[0].while_holding_token);
+        assert_eq!(resolved.network.windows[0].cut, vec![[0, 1]]);
+        let bad = |flags: Overrides| resolve(ConfigFile::default(), &flags, Path::new("."), "o").unwrap_err().to_string();
+        assert!(bad(Overrides { freezes: vec!["1@3+x".into()], ..Overrides::default() }).contains("\"x\""));
+        assert!(bad(Overrides { kills: vec!["1@converged".into()], ..Overrides::default() }).contains("converged"));
+        assert!(bad(Overrides { kill_every: Some("0".into()), ..Overrides::default() }).contains("\"0\""));
+        assert!(bad(Overrides { freezes: vec!["9@3+5".into()], ..Overrides::default() }).contains("rank 9"));
+        assert!(bad(Overrides { kills: vec!["1@3:token".into()], freezes: vec!["1@5:token+9".into()], ..Overrides::default() })
+            .contains("two :token faults"));
+        let cut = parse("[[faults.network.window]]\nfrom_ms = 10\nuntil_ms = 90\ncut = [[0, 7]]\n").unwrap();
+        assert!(resolve(cut, &Overrides::default(), Path::new("."), "o").unwrap_err().to_string().contains("rank 7"));
+    }
+
+    #[test]
     fn bad_values_are_refused() {
         assert!(parse_kill("x@1").is_err());
         assert!(parse_kill("1@2:later").is_err());

@@ -483,4 +483,16 @@ mod tests {
         assert!(summary.faults.get("kill").copied().unwrap_or(0) > 0, "{:?}", summary.faults);
         assert!(summary.faults.get("freeze").copied().unwrap_or(0) > 0, "{:?}", summary.faults);
     }
+
+    /// Seeds the search once failed on (of this generator), each fixed since: a monitor boxed
+    /// in at its start ended the mission in iteration 1 (733, 992, 1340, 2602, 2763, 3301); a
+    /// lone survivor walled in circled the token until the iteration cap (908, 1849, 2377,
+    /// 2578, 2829, 3350). Run on their own so a change of the generator shows here first.
+    #[test]
+    fn the_seeds_once_found_failing_pass() {
+        for seed in [733, 992, 1340, 2602, 2763, 3301, 908, 1849, 2377, 2578, 2829, 3350] {
+            let result = run_case(&SearchCase::generate(seed));
+            assert!(result.violations.is_empty(), "seed {seed}: {:?}", result.violations);
+        }
+    }
 }

@@ -272,3 +272,120 @@ proptest! {
         prop_assert!(check_mutual_exclusion(&outcome.trace).is_ok(), "{:?}", check_mutual_exclusion(&outcome.trace));
     }
 }
+
+/// A freeze of `ms` of robot 1 at iteration 4, holding the token or not.
+fn frozen(ms: u64, holding_token: bool) -> SimulationOutcome {
+    frozen_on(&ROOMS, ms, holding_token)
+}
+
+fn frozen_on(rows: &[&str], ms: u64, holding_token: bool) -> SimulationOutcome {
+    let mut s = setup(rows, &[Cell::new(7, 0), Cell::new(0, 9), Cell::new(3, 3)]);
+    s.faults.freezes = vec![Freeze { rank: Rank(1), at: Moment::Iteration(4), while_holding_token: holding_token, duration_ms: ms }];
+    simulate(&s).unwrap()
+}
+
+#[test]
+fn a_freeze_shorter_than_the_timeouts_changes_no_decision() {
+    let calm = simulate(&setup(&ROOMS, &[Cell::new(7, 0), Cell::new(0, 9), Cell::new(3, 3)])).unwrap();
+    for holding in [false, true] {
+        // τ1 = 500 ms, τ2 = 100 ms here: 60 ms frozen is a slow robot, not a dead one.
+        let outcome = frozen(60, holding);
+        assert_eq!(outcome.end, EndReason::Completed);
+        let froze = count(&outcome.trace, |e| matches!(e, TraceEvent::Host(HostEvent::Frozen { holding_token, .. }) if *holding_token == holding));
+        assert_eq!(froze, 1, "holding {holding}");
+        assert_eq!(count(&outcome.trace, |e| matches!(e, TraceEvent::Host(HostEvent::Thawed { .. }))), 1);
+        assert_eq!(count(&outcome.trace, |e| matches!(e, TraceEvent::Fast(FastEvent::BeaconIssued { .. }))), 0, "holding {holding}");
+        assert_eq!(outcome.truth.total_moves, calm.truth.total_moves, "holding {holding}");
+        assert_eq!(outcome.truth.completed_at_round, calm.truth.completed_at_round, "holding {holding}");
+        let targets = |o: &SimulationOutcome| {
+            o.trace.iter().filter(|r| matches!(r.event, TraceEvent::Fast(FastEvent::TargetSelected { .. }))).map(|r| (r.rank, r.event.clone())).collect::<Vec<_>>()
+        };
+        assert_eq!(targets(&outcome), targets(&calm), "holding {holding}: the same targets in the same order");
+        // Time moved on by the freeze, nothing else did.
+        assert!(outcome.virtual_ms > calm.virtual_ms);
+    }
+}
+
+#[test]
+fn a_robot_frozen_past_the_timeouts_comes_back_left_out_and_corrupts_nothing() {
+    for holding in [false, true] {
+        // Frozen 900 ms against τ1 + τ2 = 600 ms: the others re-form without it; when it thaws
+        // (before the 400 cells are covered) it learns it was left out (a newer configuration
+        // without it), stops and is removed.
+        let rows: Vec<String> = (0..20).map(|_| ".".repeat(20)).collect();
+        let rows: Vec<&str> = rows.iter().map(String::as_str).collect();
+        let outcome = frozen_on(&rows, 900, holding);
+        assert_eq!(outcome.end, EndReason::Completed, "holding {holding}");
+        assert_eq!(outcome.truth.cells_unvisited(), 0);
+        let excluded = excluded_at(&outcome.trace);
+        assert_eq!(excluded.iter().map(|(r, _)| *r).collect::<Vec<_>>(), vec![Rank(1)], "holding {holding}");
+        check_mutual_exclusion(&outcome.trace).unwrap();
+        search::check_one_token(&outcome.trace).unwrap();
+        let ring_without = outcome
+            .trace
+            .iter()
+            .position(|r| matches!(&r.event, TraceEvent::Fast(FastEvent::RingFormed { removed, .. }) if removed.contains(&Rank(1))))
+            .expect("a ring without robot 1");
+        assert!(
+            !outcome.trace[ring_without..]
+                .iter()
+                .any(|r| matches!(&r.event, TraceEvent::Fast(FastEvent::TokenAccepted { from, .. }) if *from == Rank(1))),
+            "holding {holding}: a token of the frozen robot was accepted after the ring that left it out"
+        );
+        let thawed = outcome.trace.iter().position(|r| matches!(r.event, TraceEvent::Host(HostEvent::Thawed { .. }))).unwrap();
+        assert!(thawed > ring_without, "it thawed after the others had re-formed");
+    }
+}
+
+#[test]
+fn a_frozen_robots_inputs_wait_and_its_body_finishes_its_step() {
+    // Frozen right after it starts a step: the world completes the step at its time, the reading
+    // waits for the thaw, and the run completes as if the robot had been slow.
+    let outcome = frozen(60, false);
+    let frozen_at = outcome.trace.iter().find(|r| matches!(r.event, TraceEvent::Host(HostEvent::Frozen { .. }))).unwrap().t_ms;
+    let thawed_at = outcome.trace.iter().find(|r| matches!(r.event, TraceEvent::Host(HostEvent::Thawed { .. }))).unwrap().t_ms;
+    assert_eq!(thawed_at, frozen_at + 60);
+    assert!(!outcome.trace.iter().any(|r| r.rank == Some(Rank(1)) && r.t_ms > frozen_at && r.t_ms < thawed_at && matches!(r.event, TraceEvent::Fast(_))));
+}
+
+#[test]
+fn timed_kills_and_network_windows_apply_on_the_simulated_host() {
+    use coord::host::network::NetworkWindow;
+    let mut s = setup(&ROOMS, &[Cell::new(7, 0), Cell::new(0, 9), Cell::new(3, 3)]);
+    s.faults.timed_kills = vec![TimedKill { rank: Rank(2), at_ms: 150 }];
+    s.network.windows = vec![NetworkWindow { from_ms: 50, until_ms: 400, duplicate: 0.5, reorder_ms: 3, delay_ms: 2, ..NetworkWindow::default() }];
+    let outcome = simulate(&s).unwrap();
+    assert_eq!(outcome.end, EndReason::Completed);
+    let kill = outcome.trace.iter().find(|r| matches!(r.event, TraceEvent::Host(HostEvent::Killed { .. }))).unwrap();
+    assert_eq!((kill.rank, kill.t_ms), (Some(Rank(2)), 150));
+    let effect = outcome.network[0].1;
+    assert!(effect.messages > 0 && effect.duplicated > 0 && effect.reordered == effect.messages, "{effect:?}");
+    check_mutual_exclusion(&outcome.trace).unwrap();
+    search::check_one_token(&outcome.trace).unwrap();
+    assert_eq!(simulate(&s).unwrap().trace, outcome.trace, "seeded: the same run again");
+}
+
+#[test]
+fn a_monitor_boxed_in_at_its_start_does_not_end_the_mission_in_the_first_iteration() {
+    // Found by the fault search (seed 733): rank 0's start cell has no legal step (its only free
+    // neighbour is diagonal past two walls), so in iteration 1, before the token had carried the
+    // others' first sensing, it saw no reachable frontier and declared coverage complete.
+    let rows = [".@....", "@.....", "......", "......"];
+    let outcome = simulate(&setup(&rows, &[Cell::new(0, 0), Cell::new(3, 5), Cell::new(2, 2)])).unwrap();
+    assert_eq!(outcome.end, EndReason::Completed, "{:?}", outcome.truth);
+    assert!(outcome.last_round >= 2);
+}
+
+#[test]
+fn a_lone_survivor_walled_in_ends_instead_of_circling_forever() {
+    // Found by the fault search (seed 908): the survivor's pocket is covered, the rest of the map
+    // could only be reached by the robot that died; the old rule saw frontiers reachable from
+    // the dead robot's visited cells and passed the token to itself until the iteration cap.
+    let rows = ["......@..", "......@..", "......@..", "......@..", "......@.."];
+    let mut s = setup(&rows, &[Cell::new(0, 8), Cell::new(2, 2)]);
+    s.faults.kills = vec![Kill { rank: Rank(1), at_iteration: 3, while_holding_token: false }];
+    let outcome = simulate(&s).unwrap();
+    assert_eq!(outcome.end, EndReason::Stalled, "{:?}", outcome.truth);
+    assert_eq!(outcome.unvisited_within_reach, 0);
+    assert!(outcome.last_round < 100, "finished at iteration {}", outcome.last_round);
+}
