@@ -280,7 +280,13 @@ fn describe_faults(resolved: &Resolved) -> String {
         .freezes
         .iter()
         .map(|f| {
-            format!("robot {} at {} for {} ms{}", f.rank, f.at, f.duration_ms, if f.while_holding_token { " (holding the token)" } else { "" })
+            format!(
+                "robot {} at {} for {} ms{}",
+                f.rank,
+                f.at,
+                f.duration_ms,
+                if f.while_holding_token { " (holding the token)" } else { "" }
+            )
         })
         .collect();
     let mut text = if parts.is_empty() { String::new() } else { format!("; kills {}", parts.join(", ")) };

@@ -10,8 +10,8 @@ use std::path::{Path, PathBuf};
 use coord::coverage::fast::{FastTiming, PreferredDirection, TimingBasis, TimingComponents};
 use coord::coverage::node::{Algorithm, AlgorithmParams};
 use coord::grid::Cell;
-use serde::{Deserialize, Serialize};
 use coord::host::faults::{self as fault_grammar, FaultSpecError};
+use serde::{Deserialize, Serialize};
 use sim_host::{FaultSchedule, Kill, KillEvery, NetworkFaults};
 use wire::transport::TransportKind;
 

@@ -41,9 +41,9 @@ use anyhow::Context;
 use std::collections::BTreeSet;
 
 use coord::grid::Cell;
+use coord::host::network::{NetworkWindow, WindowEffect};
 use coord::trace::{HostEvent, TraceEvent, TraceRecord};
 use serde::{Deserialize, Serialize};
-use coord::host::network::{NetworkWindow, WindowEffect};
 use sim_host::Failure;
 use wire::messages::world_to_orchestrator::TruthReport;
 

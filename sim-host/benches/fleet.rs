@@ -35,7 +35,11 @@ fn missions(c: &mut Criterion) {
     let with_kill = setup(
         open_terrain(50),
         4,
-        FaultSchedule { kills: vec![Kill { rank: coord::coverage::Rank(1), at_iteration: 100, while_holding_token: false }], every: None, ..FaultSchedule::default() },
+        FaultSchedule {
+            kills: vec![Kill { rank: coord::coverage::Rank(1), at_iteration: 100, while_holding_token: false }],
+            every: None,
+            ..FaultSchedule::default()
+        },
     );
     group.bench_function("open_50x50_4_robots_one_kill", |b| b.iter(|| simulate(&with_kill).expect("simulation runs")));
     group.finish();

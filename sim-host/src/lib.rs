@@ -29,10 +29,10 @@ pub mod search;
 use std::collections::{BTreeMap, BTreeSet};
 
 use coord::coverage::fast::{FastTiming, PreferredDirection};
+use coord::coverage::map::CellState;
 use coord::coverage::node::{
     planner_node, robot_node, Algorithm, AlgorithmParams, CoverageMessage, CoverageNode, NodeEvent, Peer, PlannerSetup, RobotSetup,
 };
-use coord::coverage::map::CellState;
 use coord::coverage::{BodyCommand, Rank, SenseReading};
 use coord::grid::Cell;
 use coord::host::faults::TrapAction;
@@ -184,11 +184,23 @@ pub enum SimulationError {
 
 #[derive(Debug, Clone)]
 enum Scheduled {
-    Deliver { to: Peer, from: Peer, message: CoverageMessage },
-    PeerDown { to: Peer, peer: Peer },
-    BodyDone { rank: Rank },
+    Deliver {
+        to: Peer,
+        from: Peer,
+        message: CoverageMessage,
+    },
+    PeerDown {
+        to: Peer,
+        peer: Peer,
+    },
+    BodyDone {
+        rank: Rank,
+    },
     /// A body's reading held back while its robot was frozen.
-    Observe { rank: Rank, reading: SenseReading },
+    Observe {
+        rank: Rank,
+        reading: SenseReading,
+    },
 }
 
 /// Runs a fleet to completion (or a cap) and returns its outcome.
@@ -575,7 +587,10 @@ impl<'a> Simulation<'a> {
                     let mut copies = self.network.deliveries(self.now, peer, to);
                     let last = copies.pop();
                     for copy in copies {
-                        self.schedule(self.setup.message_latency_ms + extra + copy, Scheduled::Deliver { to, from: peer, message: message.clone() });
+                        self.schedule(
+                            self.setup.message_latency_ms + extra + copy,
+                            Scheduled::Deliver { to, from: peer, message: message.clone() },
+                        );
                     }
                     if let Some(copy) = last {
                         self.schedule(self.setup.message_latency_ms + extra + copy, Scheduled::Deliver { to, from: peer, message });

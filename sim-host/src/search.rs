@@ -40,7 +40,9 @@ use rand_chacha::ChaCha8Rng;
 use world::Terrain;
 
 use crate::checks::check_mutual_exclusion;
-use crate::{simulate, EndReason, FaultSchedule, Freeze, Kill, KillEvery, Moment, SimulationError, SimulationOutcome, SimulationSetup, TimedKill};
+use crate::{
+    simulate, EndReason, FaultSchedule, Freeze, Kill, KillEvery, Moment, SimulationError, SimulationOutcome, SimulationSetup, TimedKill,
+};
 
 /// The shape of a generated map.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -174,7 +176,12 @@ impl SearchCase {
                     faults.kills.push(Kill { rank: other, at_iteration, while_holding_token: false });
                 }
                 5 => faults.timed_kills.push(TimedKill { rank, at_ms }),
-                6 => faults.freezes.push(Freeze { rank, at: Moment::Iteration(at_iteration), while_holding_token: false, duration_ms: short_ms }),
+                6 => faults.freezes.push(Freeze {
+                    rank,
+                    at: Moment::Iteration(at_iteration),
+                    while_holding_token: false,
+                    duration_ms: short_ms,
+                }),
                 7 => faults.freezes.push(Freeze { rank, at: Moment::WorldMs(at_ms), while_holding_token: false, duration_ms: long_ms }),
                 8 if trapped.insert(rank) => {
                     let duration_ms = if rng.random_bool(0.5) { short_ms } else { long_ms };
@@ -477,8 +484,7 @@ mod tests {
     #[test]
     fn a_ci_sized_search_finds_no_violation() {
         let summary = search(1, 60);
-        let report: Vec<String> =
-            summary.failures.iter().map(|f| format!("seed {}: {:?}", f.case.seed, f.violations)).collect();
+        let report: Vec<String> = summary.failures.iter().map(|f| format!("seed {}: {:?}", f.case.seed, f.violations)).collect();
         assert!(report.is_empty(), "{}", report.join("\n"));
         assert!(summary.faults.get("kill").copied().unwrap_or(0) > 0, "{:?}", summary.faults);
         assert!(summary.faults.get("freeze").copied().unwrap_or(0) > 0, "{:?}", summary.faults);

@@ -291,14 +291,19 @@ fn a_freeze_shorter_than_the_timeouts_changes_no_decision() {
         // τ1 = 500 ms, τ2 = 100 ms here: 60 ms frozen is a slow robot, not a dead one.
         let outcome = frozen(60, holding);
         assert_eq!(outcome.end, EndReason::Completed);
-        let froze = count(&outcome.trace, |e| matches!(e, TraceEvent::Host(HostEvent::Frozen { holding_token, .. }) if *holding_token == holding));
+        let froze =
+            count(&outcome.trace, |e| matches!(e, TraceEvent::Host(HostEvent::Frozen { holding_token, .. }) if *holding_token == holding));
         assert_eq!(froze, 1, "holding {holding}");
         assert_eq!(count(&outcome.trace, |e| matches!(e, TraceEvent::Host(HostEvent::Thawed { .. }))), 1);
         assert_eq!(count(&outcome.trace, |e| matches!(e, TraceEvent::Fast(FastEvent::BeaconIssued { .. }))), 0, "holding {holding}");
         assert_eq!(outcome.truth.total_moves, calm.truth.total_moves, "holding {holding}");
         assert_eq!(outcome.truth.completed_at_round, calm.truth.completed_at_round, "holding {holding}");
         let targets = |o: &SimulationOutcome| {
-            o.trace.iter().filter(|r| matches!(r.event, TraceEvent::Fast(FastEvent::TargetSelected { .. }))).map(|r| (r.rank, r.event.clone())).collect::<Vec<_>>()
+            o.trace
+                .iter()
+                .filter(|r| matches!(r.event, TraceEvent::Fast(FastEvent::TargetSelected { .. })))
+                .map(|r| (r.rank, r.event.clone()))
+                .collect::<Vec<_>>()
         };
         assert_eq!(targets(&outcome), targets(&calm), "holding {holding}: the same targets in the same order");
         // Time moved on by the freeze, nothing else did.
@@ -345,7 +350,10 @@ fn a_frozen_robots_inputs_wait_and_its_body_finishes_its_step() {
     let frozen_at = outcome.trace.iter().find(|r| matches!(r.event, TraceEvent::Host(HostEvent::Frozen { .. }))).unwrap().t_ms;
     let thawed_at = outcome.trace.iter().find(|r| matches!(r.event, TraceEvent::Host(HostEvent::Thawed { .. }))).unwrap().t_ms;
     assert_eq!(thawed_at, frozen_at + 60);
-    assert!(!outcome.trace.iter().any(|r| r.rank == Some(Rank(1)) && r.t_ms > frozen_at && r.t_ms < thawed_at && matches!(r.event, TraceEvent::Fast(_))));
+    assert!(!outcome
+        .trace
+        .iter()
+        .any(|r| r.rank == Some(Rank(1)) && r.t_ms > frozen_at && r.t_ms < thawed_at && matches!(r.event, TraceEvent::Fast(_))));
 }
 
 #[test]
@@ -353,7 +361,8 @@ fn timed_kills_and_network_windows_apply_on_the_simulated_host() {
     use coord::host::network::NetworkWindow;
     let mut s = setup(&ROOMS, &[Cell::new(7, 0), Cell::new(0, 9), Cell::new(3, 3)]);
     s.faults.timed_kills = vec![TimedKill { rank: Rank(2), at_ms: 150 }];
-    s.network.windows = vec![NetworkWindow { from_ms: 50, until_ms: 400, duplicate: 0.5, reorder_ms: 3, delay_ms: 2, ..NetworkWindow::default() }];
+    s.network.windows =
+        vec![NetworkWindow { from_ms: 50, until_ms: 400, duplicate: 0.5, reorder_ms: 3, delay_ms: 2, ..NetworkWindow::default() }];
     let outcome = simulate(&s).unwrap();
     assert_eq!(outcome.end, EndReason::Completed);
     let kill = outcome.trace.iter().find(|r| matches!(r.event, TraceEvent::Host(HostEvent::Killed { .. }))).unwrap();

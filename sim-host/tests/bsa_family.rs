@@ -56,7 +56,11 @@ fn survivors_finish_after_a_kill() {
     for algorithm in ALGORITHMS {
         for terrain in [office(), open_10x10()] {
             let mut setup = SimulationSetup::for_algorithm(algorithm, terrain.clone(), starts(&terrain, 3));
-            setup.faults = FaultSchedule { kills: vec![Kill { rank: Rank(1), at_iteration: 20, while_holding_token: false }], every: None, ..FaultSchedule::default() };
+            setup.faults = FaultSchedule {
+                kills: vec![Kill { rank: Rank(1), at_iteration: 20, while_holding_token: false }],
+                every: None,
+                ..FaultSchedule::default()
+            };
             let outcome = run(&setup);
             let killed =
                 outcome.trace.iter().any(|r| matches!(r.event, TraceEvent::Host(HostEvent::Killed { .. })) && r.rank == Some(Rank(1)));

@@ -56,7 +56,11 @@ fn a_killed_robot_does_not_stop_the_others() {
     let terrain = office();
     for algorithm in ALGORITHMS {
         let mut setup = SimulationSetup::for_algorithm(algorithm, terrain.clone(), starts(&terrain, 3));
-        setup.faults = FaultSchedule { kills: vec![Kill { rank: Rank(1), at_iteration: 20, while_holding_token: false }], every: None, ..FaultSchedule::default() };
+        setup.faults = FaultSchedule {
+            kills: vec![Kill { rank: Rank(1), at_iteration: 20, while_holding_token: false }],
+            every: None,
+            ..FaultSchedule::default()
+        };
         let outcome = run(&setup);
         let killed = outcome.trace.iter().filter(|r| matches!(r.event, TraceEvent::Host(coord::trace::HostEvent::Killed { .. }))).count();
         assert_eq!(killed, 1, "{algorithm}: the kill happened");

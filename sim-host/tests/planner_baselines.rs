@@ -42,7 +42,11 @@ fn covers_every_map(algorithm: Algorithm) {
 }
 
 fn survives_a_kill(algorithm: Algorithm) {
-    let faults = FaultSchedule { kills: vec![Kill { rank: Rank(1), at_iteration: 20, while_holding_token: false }], every: None, ..FaultSchedule::default() };
+    let faults = FaultSchedule {
+        kills: vec![Kill { rank: Rank(1), at_iteration: 20, while_holding_token: false }],
+        every: None,
+        ..FaultSchedule::default()
+    };
     let outcome = run(algorithm, office(), 4, faults.clone());
     assert_complete(&outcome);
     let faults = FaultSchedule {

@@ -16,14 +16,32 @@ const LIMIT: Duration = Duration::from_secs(120);
 
 /// `orchestrator run` of office with 3 robots, `slack_ms` of scheduling allowance and `extra`
 /// flags; returns the output, its metrics and the output directory.
-fn run_frozen(label: &str, slack_ms: u64, transport: &str, extra: &[&str]) -> (std::process::Output, serde_json::Value, std::path::PathBuf) {
+fn run_frozen(
+    label: &str,
+    slack_ms: u64,
+    transport: &str,
+    extra: &[&str],
+) -> (std::process::Output, serde_json::Value, std::path::PathBuf) {
     let out = fresh_out(label);
     std::fs::create_dir_all(&out).unwrap();
     let config = out.join("freeze.toml");
     std::fs::write(&config, format!("[timing]\nscheduling_slack_ms = {slack_ms}\n")).unwrap();
     let out_s = out.join("run").display().to_string();
-    let mut args =
-        vec!["run", config.to_str().unwrap(), "--map", "office", "--robots", "3", "--move-ms", "10", "--transport", transport, "--out", &out_s, "--json"];
+    let mut args = vec![
+        "run",
+        config.to_str().unwrap(),
+        "--map",
+        "office",
+        "--robots",
+        "3",
+        "--move-ms",
+        "10",
+        "--transport",
+        transport,
+        "--out",
+        &out_s,
+        "--json",
+    ];
     args.extend_from_slice(extra);
     let output = orchestrator(&args, LIMIT);
     let metrics = metrics_of(&output);
@@ -40,13 +58,18 @@ fn a_short_freeze_resumes_and_a_long_one_is_left_out_and_both_missions_complete(
     assert_eq!(metrics["excluded"].as_array().unwrap().len(), 0, "{metrics}");
     let faults = metrics["faults"].as_array().unwrap();
     assert_eq!(faults.len(), 1, "{metrics}");
-    assert_eq!((faults[0]["kind"].as_str(), faults[0]["rank"].as_u64(), faults[0]["duration_ms"].as_u64()), (Some("freeze"), Some(1), Some(300)));
+    assert_eq!(
+        (faults[0]["kind"].as_str(), faults[0]["rank"].as_u64(), faults[0]["duration_ms"].as_u64()),
+        (Some("freeze"), Some(1), Some(300))
+    );
     let trace = read_trace(&out.join("run"));
     let frozen = trace.iter().position(|r| matches!(r.event, TraceEvent::Host(HostEvent::Frozen { .. }))).expect("a frozen record");
     let thawed = trace.iter().position(|r| matches!(r.event, TraceEvent::Host(HostEvent::Thawed { .. }))).expect("a thawed record");
     assert!(thawed > frozen);
     // It went on after it resumed: it took the token again.
-    assert!(trace[thawed..].iter().any(|r| r.rank == Some(Rank(1)) && matches!(r.event, TraceEvent::Fast(FastEvent::TokenAccepted { .. }))));
+    assert!(trace[thawed..]
+        .iter()
+        .any(|r| r.rank == Some(Rank(1)) && matches!(r.event, TraceEvent::Fast(FastEvent::TokenAccepted { .. }))));
     check_mutual_exclusion(&trace).unwrap();
     assert_fleet_gone(&out.join("run"));
     let _ = std::fs::remove_dir_all(&out);

@@ -144,8 +144,7 @@ pub fn parse_moment(flag: &'static str, text: &str, token: &str, expected: &'sta
 }
 
 fn parse_spec(flag: &'static str, text: &str, spec: &str, expected: &'static str) -> Result<FaultSpec, FaultSpecError> {
-    let (rank, rest) =
-        spec.split_once('@').ok_or_else(|| FaultSpecError::MissingAt { flag, text: text.to_owned(), expected })?;
+    let (rank, rest) = spec.split_once('@').ok_or_else(|| FaultSpecError::MissingAt { flag, text: text.to_owned(), expected })?;
     let rank = Rank(rank.trim().parse().map_err(|_| bad_token(flag, text, rank.trim(), "a rank", expected))?);
     let (moment, on_token) = match rest.split_once(':') {
         Some((moment, "token")) => (moment, true),
@@ -277,29 +276,20 @@ impl FaultSchedule {
 
     /// Every robot the schedule names, for range checks against the team.
     pub fn ranks(&self) -> impl Iterator<Item = Rank> + '_ {
-        self.kills
-            .iter()
-            .map(|k| k.rank)
-            .chain(self.timed_kills.iter().map(|k| k.rank))
-            .chain(self.freezes.iter().map(|f| f.rank))
+        self.kills.iter().map(|k| k.rank).chain(self.timed_kills.iter().map(|k| k.rank)).chain(self.freezes.iter().map(|f| f.rank))
     }
 
     /// A rank with two `:token` faults: the token trap is armed once per robot, so the second
     /// could never fire (refused rather than silently ignored).
     pub fn doubly_trapped_rank(&self) -> Option<Rank> {
         let mut seen = BTreeSet::new();
-        let trapped = self
+        let mut trapped = self
             .kills
             .iter()
             .filter(|k| k.while_holding_token)
             .map(|k| k.rank)
             .chain(self.freezes.iter().filter(|f| f.while_holding_token).map(|f| f.rank));
-        for rank in trapped {
-            if !seen.insert(rank) {
-                return Some(rank);
-            }
-        }
-        None
+        trapped.find(|rank| !seen.insert(*rank))
     }
 
     /// Robots to kill because iteration `round` began, given who is still alive and who has
@@ -481,16 +471,13 @@ impl FaultPlan {
     /// next wake-up.
     pub fn next_timed_ms(&self) -> Option<u64> {
         let kills = self.schedule.timed_kills.iter().enumerate().filter(|(i, _)| !self.fired_timed_kills.contains(i)).map(|(_, k)| k.at_ms);
-        let freezes = self
-            .schedule
-            .freezes
-            .iter()
-            .enumerate()
-            .filter(|(i, f)| !f.while_holding_token && !self.fired_freezes.contains(i))
-            .filter_map(|(_, f)| match f.at {
-                Moment::WorldMs(t) => Some(t),
-                Moment::Iteration(_) | Moment::Converged => None,
-            });
+        let freezes =
+            self.schedule.freezes.iter().enumerate().filter(|(i, f)| !f.while_holding_token && !self.fired_freezes.contains(i)).filter_map(
+                |(_, f)| match f.at {
+                    Moment::WorldMs(t) => Some(t),
+                    Moment::Iteration(_) | Moment::Converged => None,
+                },
+            );
         kills.chain(freezes).min()
     }
 
@@ -642,7 +629,11 @@ mod tests {
 
     #[test]
     fn named_kills_fire_once() {
-        let schedule = FaultSchedule { kills: vec![Kill { rank: Rank(1), at_iteration: 5, while_holding_token: false }], every: None, ..FaultSchedule::default() };
+        let schedule = FaultSchedule {
+            kills: vec![Kill { rank: Rank(1), at_iteration: 5, while_holding_token: false }],
+            every: None,
+            ..FaultSchedule::default()
+        };
         let alive: BTreeSet<Rank> = [Rank(0), Rank(1)].into();
         assert!(schedule.victims_at_round_start(4, &alive, &BTreeSet::new()).is_empty());
         assert_eq!(schedule.victims_at_round_start(5, &alive, &BTreeSet::new()), vec![Rank(1)]);

@@ -228,7 +228,8 @@ mod tests {
 
     #[test]
     fn duplication_and_reordering_are_seeded() {
-        let faults = NetworkFaults { seed: Some(7), windows: vec![NetworkWindow { duplicate: 0.5, reorder_ms: 9, delay_ms: 2, ..window() }] };
+        let faults =
+            NetworkFaults { seed: Some(7), windows: vec![NetworkWindow { duplicate: 0.5, reorder_ms: 9, delay_ms: 2, ..window() }] };
         let draw = || {
             let mut model = NetworkModel::new(&faults, 0);
             (0..50).map(|_| model.deliveries(Millis(12), NodeId::Robot(Rank(0)), NodeId::Central)).collect::<Vec<_>>()

@@ -254,9 +254,7 @@ pub fn resolve(file: Option<(&Path, ExperimentFile)>, flags: &SweepFlags) -> any
         None | Some("none") => None,
         // The fault grammar's `--kill-every` value (`kill-every:K`, or `K` alone), read by the
         // one parser every run uses.
-        Some(text) => Some(
-            coord::host::faults::parse_kill_every(text).map_err(|e| anyhow::anyhow!("--failures {text:?}: {e}; or none"))?,
-        ),
+        Some(text) => Some(coord::host::faults::parse_kill_every(text).map_err(|e| anyhow::anyhow!("--failures {text:?}: {e}; or none"))?),
     };
     let jobs = flags.jobs.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)).max(1);
     let default_title = if failure_kind { "Failure experiment" } else { "Coverage sweep" };
