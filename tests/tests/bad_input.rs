@@ -54,7 +54,7 @@ fn impossible_teams_are_refused() {
     let on_wall = config_file("on-wall", "map = \"tiny-rooms\"\nrobots = 1\nstarts = [[0, 6]]\n");
     fails_with(&["simulate", on_wall.to_str().unwrap()], "not a free cell");
     fails_with(&["simulate", "--kill", "9@1", "--robots", "2"], "rank 9");
-    fails_with(&["simulate", "--kill", "one@two"], "RANK@ITERATION");
+    fails_with(&["simulate", "--kill", "one@two"], "\"one\" is not a rank");
     fails_with(&["run", "--transport", "carrier-pigeon"], "carrier-pigeon");
 }
 
