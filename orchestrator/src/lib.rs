@@ -10,6 +10,7 @@ pub mod cli;
 pub mod config;
 pub mod control;
 pub mod formation;
+pub mod fuzz;
 pub mod live;
 pub mod maps;
 pub mod metrics;

@@ -248,6 +248,15 @@ impl ViewState {
             TraceEvent::Host(HostEvent::CoverageComplete { round }) => {
                 self.note(record.t_ms, format!("coverage complete at iteration {round}"));
             }
+            TraceEvent::Host(HostEvent::Frozen { round, duration_ms, holding_token }) => {
+                let Some(r) = rank else { return };
+                let token = if *holding_token { " holding the token" } else { "" };
+                self.note(record.t_ms, format!("robot {r} frozen for {duration_ms} ms{token} at iteration {round}"));
+            }
+            TraceEvent::Host(HostEvent::Thawed { round }) => {
+                let Some(r) = rank else { return };
+                self.note(record.t_ms, format!("robot {r} resumed at iteration {round}"));
+            }
             TraceEvent::Fast(event) => self.fast(record.t_ms, rank, event),
             TraceEvent::Coverage(_) => {}
         }
