@@ -23,6 +23,42 @@ pub struct FrameHeader {
     pub height: u32,
 }
 
+impl FrameHeader {
+    /// The header's size in a shared-memory sample: its four fields, little-endian, in
+    /// declaration order (the `#[repr(C)]` layout on the little-endian hosts this runs on,
+    /// written field by field so no `unsafe` is needed).
+    pub const BYTES: usize = 24;
+
+    /// The header as the first [`FrameHeader::BYTES`] bytes of a sample.
+    pub fn to_bytes(&self) -> [u8; FrameHeader::BYTES] {
+        let mut out = [0u8; FrameHeader::BYTES];
+        out[0..8].copy_from_slice(&self.sequence.to_le_bytes());
+        out[8..16].copy_from_slice(&self.capture_time_ns.to_le_bytes());
+        out[16..20].copy_from_slice(&self.width.to_le_bytes());
+        out[20..24].copy_from_slice(&self.height.to_le_bytes());
+        out
+    }
+
+    /// Reads a header from the first bytes of a sample; `None` if there are too few.
+    pub fn from_bytes(bytes: &[u8]) -> Option<FrameHeader> {
+        let field = |range: std::ops::Range<usize>| bytes.get(range);
+        Some(FrameHeader {
+            sequence: u64::from_le_bytes(field(0..8)?.try_into().ok()?),
+            capture_time_ns: u64::from_le_bytes(field(8..16)?.try_into().ok()?),
+            width: u32::from_le_bytes(field(16..20)?.try_into().ok()?),
+            height: u32::from_le_bytes(field(20..24)?.try_into().ok()?),
+        })
+    }
+}
+
+/// The length of a shared-memory sample of a `width x height` frame: header and pixels.
+///
+/// # Errors
+/// [`FrameError::BadSize`].
+pub fn sample_len(width: u32, height: u32) -> Result<usize, FrameError> {
+    Ok(FrameHeader::BYTES + frame_len(width, height)?)
+}
+
 /// Errors of frames.
 #[derive(Debug, thiserror::Error)]
 pub enum FrameError {
@@ -89,6 +125,22 @@ impl<'a> FrameRef<'a> {
             return Err(FrameError::WrongLength { width: header.width, height: header.height, expected, got: pixels.len() });
         }
         Ok(FrameRef { header, pixels })
+    }
+
+    /// A view of a shared-memory sample: a header ([`FrameHeader::to_bytes`]) and then exactly
+    /// the pixels it announces.
+    ///
+    /// # Errors
+    /// [`FrameError::WrongLength`] for a sample shorter than a header or of the wrong length,
+    /// [`FrameError::BadSize`] for a header of an impossible size.
+    pub fn from_sample(sample: &'a [u8]) -> Result<FrameRef<'a>, FrameError> {
+        let header = FrameHeader::from_bytes(sample).ok_or(FrameError::WrongLength {
+            width: 0,
+            height: 0,
+            expected: FrameHeader::BYTES,
+            got: sample.len(),
+        })?;
+        FrameRef::new(header, &sample[FrameHeader::BYTES..])
     }
 
     /// The header.
@@ -201,6 +253,19 @@ mod tests {
         assert!(matches!(Frame::from_image_bytes(&png[..png.len() / 2], 0, 0), Err(FrameError::Image(_))));
         assert!(matches!(Frame::from_image_bytes(b"not an image", 0, 0), Err(FrameError::Image(_))));
         assert!(matches!(Frame::from_image_bytes(&[], 0, 0), Err(FrameError::Image(_))));
+    }
+
+    #[test]
+    fn a_sample_round_trips_and_a_short_one_is_an_error() {
+        let header = FrameHeader { sequence: 9, capture_time_ns: u64::MAX - 1, width: 2, height: 3 };
+        let mut sample = header.to_bytes().to_vec();
+        sample.extend((0..18).map(|i| i as u8));
+        assert_eq!(sample.len(), sample_len(2, 3).unwrap());
+        let frame = FrameRef::from_sample(&sample).unwrap();
+        assert_eq!(frame.header(), header);
+        assert_eq!(frame.pixels()[17], 17);
+        assert!(matches!(FrameRef::from_sample(&sample[..10]), Err(FrameError::WrongLength { .. })));
+        assert!(matches!(FrameRef::from_sample(&sample[..30]), Err(FrameError::WrongLength { expected: 18, got: 6, .. })));
     }
 
     #[test]

@@ -202,6 +202,14 @@ pub struct Overrides {
     /// Formation: stop (not converged) after this many activations.
     #[arg(long)]
     pub max_activations: Option<u64>,
+    /// Formation: where robots' views come from, `truth` (the world's poses, the default) or
+    /// `camera` (only the overhead-camera localizer's decoded frames).
+    #[arg(long)]
+    pub localization: Option<String>,
+    /// Formation, camera runs: write every rendered frame as PNG, with the true poses as JSON
+    /// beside it, into this directory.
+    #[arg(long, value_name = "DIR")]
+    pub save_frames: Option<PathBuf>,
 }
 
 /// Every setting of a run, as used.

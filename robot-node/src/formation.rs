@@ -22,6 +22,13 @@
 //! silent for `failure_timeout_ms` is dead and the node gets `PeerDown` (STATE's neighbours
 //! regenerate the fork between them, the clock stops waiting). It works the same over iceoryx2
 //! and TCP.
+//!
+//! A camera run (`FormationStart::camera_max_age_ms`): the world's CSC is ignored; views come
+//! only from the localizer's `Configuration`s, whose arrival is the notification to pull the
+//! latest (3.6.2.2), under the rule of `coord::formation::localization` (the host calls its
+//! [`CameraGate`]): the robot starts on the first configuration that shows the whole team, the
+//! world's `Arrived` is handed to the node once a configuration captured at or after it came,
+//! and a configuration older than the age limit is replaced by an empty view.
 
 use std::time::Duration;
 
@@ -29,6 +36,7 @@ use anyhow::Context;
 use coord::coverage::node::Peer;
 use coord::coverage::Rank;
 use coord::formation::geometry::{Frame, Point};
+use coord::formation::localization::{shows_team, CameraGate, CameraRule};
 use coord::formation::node::{formation_clock, formation_robot, FormationNode, FormationSetup, LocalView, PublishedCsc};
 use coord::formation::placement::robot_frame;
 use coord::host::early::EarlyInputs;
@@ -36,7 +44,7 @@ use coord::host::{Driver, Effect, FailureDetector, FormationFamily, FormationObs
 use coord::time::Millis;
 use tokio::time::Instant;
 use wire::messages::orchestrator_to_robot::{self, FormationStart};
-use wire::messages::{formation_peers, robot_to_orchestrator, robot_to_world, world_to_robot, Message};
+use wire::messages::{formation_peers, localizer_to_robot, robot_to_orchestrator, robot_to_world, world_to_robot, Message};
 use wire::transport::Mailbox;
 use wire::Endpoint;
 
@@ -60,6 +68,8 @@ pub(crate) struct FormationHost {
     detector: FailureDetector,
     /// The CSC last handed to the node, in the world's frame.
     published: PublishedCsc,
+    /// A camera run's rule; `None` when views come from the world.
+    camera: Option<CameraGate>,
 }
 
 use fleet_process::wall_us;
@@ -87,7 +97,9 @@ impl FormationHost {
             watched.push(NodeId::Central);
         }
         let detector = FailureDetector::new(start.heartbeat_ms.max(10), start.failure_timeout_ms, watched, Millis(0));
+        let camera = start.camera_max_age_ms.map(|max_age_ms| CameraGate::new(CameraRule { max_age_ms }));
         Ok(FormationHost {
+            camera,
             mailbox,
             me,
             start,
@@ -227,6 +239,7 @@ impl FormationHost {
             }
             let node_deadline = self.driver.next_wakeup();
             let watch_deadline = self.detector.poll_timeout();
+            let stale_deadline = self.camera.as_ref().and_then(CameraGate::poll_timeout);
             let deadline = |t: Option<Millis>| t.map(|t| self.epoch + Duration::from_millis(t.0));
             tokio::select! {
                 received = self.mailbox.recv_envelope() => {
@@ -238,6 +251,29 @@ impl FormationHost {
                             pending.keep((envelope.from, message));
                         }
                         Message::FormationPeer(message) => self.handle_peer(envelope.from, message),
+                        Message::WorldToRobot(world_to_robot::Message::Csc { .. }) if self.camera.is_some() => {}
+                        Message::LocalizerToRobot(localizer_to_robot::Message::Configuration(configuration)) if self.camera.is_some() => {
+                            let robots: Csc = configuration.robots.iter().map(|fix| (fix.id, [fix.x_m, fix.y_m])).collect();
+                            if started {
+                                let now = self.now();
+                                let captured_ms = configuration.capture_time_ns / 1_000_000;
+                                let release = self.camera.as_mut().is_some_and(|gate| gate.handle_configuration(now, captured_ms));
+                                if self.publish(&robots) {
+                                    if let Some(view) = self.view() {
+                                        self.driver.handle(now, Input::Observation(FormationObservation::View(view)));
+                                    }
+                                }
+                                if release {
+                                    self.driver.handle(now, Input::Observation(FormationObservation::Arrived));
+                                }
+                            } else if shows_team(&robots.iter().map(|(id, _)| *id).collect::<Vec<_>>(), &self.start.team) {
+                                let now = self.now();
+                                if let Some(gate) = self.camera.as_mut() {
+                                    gate.handle_configuration(now, configuration.capture_time_ns / 1_000_000);
+                                }
+                                csc = Some(robots);
+                            }
+                        }
                         Message::WorldToRobot(world_to_robot::Message::Csc { robots, .. }) => {
                             // A CSC that changes no position is not handed on (as on the
                             // simulated host); the node keeps its last view.
@@ -252,7 +288,10 @@ impl FormationHost {
                         Message::WorldToRobot(world_to_robot::Message::Arrived { time_s }) if started => {
                             tracing::debug!(time_s, "arrived");
                             let now = self.now();
-                            self.driver.handle(now, Input::Observation(FormationObservation::Arrived));
+                            let report = self.camera.as_mut().is_none_or(|gate| gate.handle_arrived((time_s * 1000.0) as u64));
+                            if report {
+                                self.driver.handle(now, Input::Observation(FormationObservation::Arrived));
+                            }
                         }
                         Message::OrchestratorToRobot(orchestrator_to_robot::Message::PeerDown { peer }) => {
                             self.detector.transport_closed(peer);
@@ -269,6 +308,19 @@ impl FormationHost {
                 _ = crate::sleep_until(deadline(watch_deadline)) => {
                     let stamp = wall_us();
                     self.watch(started);
+                    self.carry_out(stamp);
+                }
+                _ = crate::sleep_until(deadline(stale_deadline)) => {
+                    let stamp = wall_us();
+                    let now = self.now();
+                    if self.camera.as_mut().is_some_and(|gate| gate.handle_timeout(now)) && started {
+                        tracing::warn!("the configuration is stale: an empty view until the next one");
+                        if self.publish(&[]) {
+                            if let Some(view) = self.view() {
+                                self.driver.handle(now, Input::Observation(FormationObservation::View(view)));
+                            }
+                        }
+                    }
                     self.carry_out(stamp);
                 }
                 _ = crate::sleep_until(deadline(node_deadline)) => {

@@ -18,12 +18,26 @@
 //! ([`coord::host::FailureDetector::transport_closed`]; measured live: 0.4-2.4 ms from the kill
 //! to the last survivor's reaction, docs/results/benchmarks.md). A larger value models a death no
 //! supervisor sees, found by the live nodes' 3 s heartbeat timeout.
+//!
+//! With [`Localization::Camera`] the robots' views come only from the overhead camera
+//! ([`crate::camera`]): at every frame instant `k / fps` of world time at which something can
+//! have changed (a body moved or was removed since the last frame, or an arrival waits to be
+//! seen) the true poses are rendered (`localizer::render`, frame `k`, so a seed renders the same
+//! frames) and decoded (`Localizer::decode`), and the decoded configuration becomes the
+//! published CSC every view is built from. Physics is stepped up to the frame instant first, so
+//! a frame shows the bodies where they are, mid-move included. Frames of a floor unchanged since
+//! the last frame are not rendered: they would show the same scene (for a noisy camera they
+//! would differ only by noise, which this host does not model between changes). The rule of
+//! `coord::formation::localization` applies: the team starts on frame 0, which must show every
+//! robot; an arrival is reported once a frame captured at or after it has been handed out. The
+//! age limit never applies here (the simulated camera never stops).
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::ops::Bound;
 
 use coord::formation::convergence::{check, Check, Tolerance};
 use coord::formation::geometry::{Frame, Point};
+use coord::formation::localization::{shows_team, CameraGate, CameraRule, Localization};
 use coord::formation::node::{
     formation_clock, formation_robot, FormationAlgorithm, FormationEvent, FormationMessage, FormationNode, FormationPeer, FormationSetup,
     LocalView, PublishedCsc, RobotId,
@@ -31,8 +45,11 @@ use coord::formation::node::{
 use coord::formation::placement::robot_frame;
 use coord::host::{Driver, Effect, FormationFamily, FormationObservation, Input, NodeId};
 use coord::time::Millis;
+use localizer::{CameraModel, Localizer, MarkerPose};
 use world::floor::FloorError;
 use world::stage::{Stage, StageEvent};
+
+use crate::camera::{camera_model, configuration_csc, marker_of, CameraError, CameraSettings, CameraStats, Shot};
 
 /// When a robot is removed.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -81,6 +98,10 @@ pub struct FormationSimulation {
     pub max_time_s: f64,
     /// Keep the true positions at every change of the CSC (for trajectory plots).
     pub record_trajectory: bool,
+    /// Where the robots' views come from.
+    pub localization: Localization,
+    /// The camera, for [`Localization::Camera`].
+    pub camera: CameraSettings,
 }
 
 /// The largest default angle tolerance of the nodes (rad).
@@ -121,6 +142,8 @@ impl FormationSimulation {
             max_activations: 100_000,
             max_time_s: 20_000.0,
             record_trajectory: false,
+            localization: Localization::Truth,
+            camera: CameraSettings::default(),
         }
     }
 }
@@ -172,6 +195,8 @@ pub struct FormationRun {
     pub spans: Vec<ActivationSpan>,
     /// `(robot, world seconds)` of every removal.
     pub removed: Vec<(RobotId, f64)>,
+    /// What the camera did, for a camera run.
+    pub camera: Option<CameraStats>,
 }
 
 impl FormationRun {
@@ -198,6 +223,9 @@ pub enum FormationSimError {
     /// A removal names a robot that is not in the team.
     #[error("a removal names robot {0}, who is not in the team")]
     UnknownRemoval(RobotId),
+    /// The camera of a camera run.
+    #[error(transparent)]
+    Camera(#[from] CameraError),
 }
 
 enum Event {
@@ -207,6 +235,32 @@ enum Event {
 
 /// A formation node and the host protocol around it.
 type Hosted = Driver<FormationFamily, Box<dyn FormationNode>>;
+
+/// The camera of a camera run, and each robot's side of the camera rule.
+struct SimCamera {
+    model: CameraModel,
+    localizer: Localizer,
+    period_ms: u64,
+    /// The last frame rendered.
+    last_sequence: Option<u64>,
+    /// A body moved or was removed since the last frame.
+    scene_changed: bool,
+    gates: BTreeMap<RobotId, CameraGate>,
+    stats: CameraStats,
+}
+
+impl SimCamera {
+    /// The next frame instant to render at, at or after `now_ms`, if something can have changed.
+    fn next_frame(&self, now_ms: u64, moving: bool) -> Option<u64> {
+        let holds = self.gates.values().any(CameraGate::holds_arrival);
+        if !(moving || self.scene_changed || holds || self.last_sequence.is_none()) {
+            return None;
+        }
+        let after_last = self.last_sequence.map_or(0, |k| k + 1);
+        let k = now_ms.div_ceil(self.period_ms).max(after_last);
+        Some(k * self.period_ms)
+    }
+}
 
 struct Host {
     robots: BTreeMap<RobotId, Hosted>,
@@ -232,6 +286,8 @@ struct Host {
     wakeups: BTreeMap<RobotId, Millis>,
     /// The sum of `activations`.
     total_activations: u64,
+    /// The camera of a camera run.
+    camera: Option<SimCamera>,
 }
 
 impl Host {
@@ -308,7 +364,7 @@ impl Host {
                     // A goal off the floor (or not finite): the body stays, and the activation
                     // ends as an arrival where it stands.
                     tracing::warn!(robot = id.0, ?goal, "goal refused by the floor; the body stays");
-                    self.handle_robot(id, Millis(now), Input::Observation(FormationObservation::Arrived));
+                    self.arrive(id);
                 }
             }
             (FormationPeer::Robot(id), Effect::Event(FormationEvent::ActivationStarted)) => {
@@ -328,8 +384,19 @@ impl Host {
     }
 
     fn publish(&mut self) {
+        if let Some(camera) = self.camera.as_mut() {
+            // Views come from frames only; the floor changed, so the next frame is due.
+            camera.scene_changed = true;
+            return;
+        }
+        let csc = self.stage.published();
+        self.hand_out(csc);
+    }
+
+    /// Publishes `csc` (world frame) and hands every robot its view, if any position changed.
+    fn hand_out(&mut self, csc: Vec<(RobotId, Point)>) {
         // Nodes keep the last view they got, so an unchanged publication would tell them nothing.
-        if !self.csc.update(self.stage.published()) {
+        if !self.csc.update(csc) {
             return;
         }
         let ids: Vec<RobotId> = self.robots.keys().copied().collect();
@@ -339,12 +406,58 @@ impl Host {
         }
     }
 
+    /// Robot `id`'s body arrived now: reported at once, or, in a camera run, once a frame
+    /// captured at or after now has been handed out.
+    fn arrive(&mut self, id: RobotId) {
+        let now = self.now_ms;
+        if let Some(gate) = self.camera.as_mut().and_then(|c| c.gates.get_mut(&id)) {
+            if !gate.handle_arrived(now) {
+                return;
+            }
+        }
+        self.handle_robot(id, Millis(now), Input::Observation(FormationObservation::Arrived));
+    }
+
+    /// Renders and decodes the frame of this instant and hands out its configuration; then
+    /// reports the arrivals it shows. Returns the configuration's CSC.
+    fn capture(&mut self, observer: &mut dyn FnMut(&Shot<'_>)) -> Result<Vec<(RobotId, Point)>, CameraError> {
+        let now = self.now_ms;
+        let Some(camera) = self.camera.as_mut() else { return Ok(Vec::new()) };
+        let sequence = now / camera.period_ms;
+        let truth: Vec<MarkerPose> = self.stage.floor().csc().iter().map(|pose| marker_of(pose.id, pose.position, pose.heading)).collect();
+        let frame =
+            localizer::render(&camera.model, &truth, sequence, now * 1_000_000).map_err(|e| CameraError::Localizer(e.to_string()))?;
+        let configuration = camera.localizer.decode(&frame).map_err(|e| CameraError::Localizer(e.to_string()))?;
+        camera.last_sequence = Some(sequence);
+        camera.scene_changed = false;
+        camera.stats.add(&truth, &configuration);
+        observer(&Shot { frame: &frame, truth: &truth, configuration: &configuration });
+        let csc = configuration_csc(&configuration);
+        let captured_ms = configuration.capture_time_ns / 1_000_000;
+        self.hand_out(csc.clone());
+        let released: Vec<RobotId> = match self.camera.as_mut() {
+            Some(camera) => camera
+                .gates
+                .iter_mut()
+                .filter_map(|(id, gate)| gate.handle_configuration(Millis(now), captured_ms).then_some(*id))
+                .collect(),
+            None => Vec::new(),
+        };
+        for id in released {
+            self.handle_robot(id, Millis(now), Input::Observation(FormationObservation::Arrived));
+        }
+        Ok(csc)
+    }
+
     fn remove(&mut self, robot: RobotId, detection_ms: u64) {
         if self.robots.remove(&robot).is_none() {
             return;
         }
         self.touched.remove(&robot);
         self.wakeups.remove(&robot);
+        if let Some(camera) = self.camera.as_mut() {
+            camera.gates.remove(&robot);
+        }
         let _ = self.stage.remove(robot);
         if let Some(index) = self.open_spans.remove(&robot) {
             self.spans[index].end_s = Some(self.now_s());
@@ -359,6 +472,18 @@ impl Host {
 /// # Errors
 /// Invalid starts (see [`FormationSimError`]).
 pub fn simulate_formation(setup: &FormationSimulation) -> Result<FormationRun, FormationSimError> {
+    simulate_formation_observed(setup, &mut |_| {})
+}
+
+/// [`simulate_formation`], showing `observer` every frame of a camera run (to save them).
+///
+/// # Errors
+/// As [`simulate_formation`], and a camera that cannot be set up or does not see the team at
+/// the start.
+pub fn simulate_formation_observed(
+    setup: &FormationSimulation,
+    observer: &mut dyn FnMut(&Shot<'_>),
+) -> Result<FormationRun, FormationSimError> {
     if setup.starts.len() < 2 {
         return Err(FormationSimError::TooFewRobots(setup.starts.len()));
     }
@@ -368,6 +493,25 @@ pub fn simulate_formation(setup: &FormationSimulation) -> Result<FormationRun, F
     }
     let stage = Stage::new(&setup.starts)?;
     let stage_csc = stage.published();
+    let camera = match setup.localization {
+        Localization::Truth => None,
+        Localization::Camera => {
+            let model = camera_model(&setup.camera, &setup.starts, setup.seed)?;
+            let localizer =
+                Localizer::new(localizer::Calibration::from_camera(&model)).map_err(|e| CameraError::Localizer(e.to_string()))?;
+            // The simulated camera never stops, so the age limit is never reached (module docs).
+            let rule = CameraRule { max_age_ms: u64::MAX / 4 };
+            Some(SimCamera {
+                model,
+                localizer,
+                period_ms: setup.camera.period_ms(),
+                last_sequence: None,
+                scene_changed: true,
+                gates: team.iter().map(|id| (*id, CameraGate::new(rule))).collect(),
+                stats: CameraStats::default(),
+            })
+        }
+    };
     let robots = team
         .iter()
         .map(|id| {
@@ -393,10 +537,21 @@ pub fn simulate_formation(setup: &FormationSimulation) -> Result<FormationRun, F
         touched: BTreeSet::new(),
         wakeups: BTreeMap::new(),
         total_activations: 0,
+        camera,
     };
     let mut trajectory = Vec::new();
     if setup.record_trajectory {
         trajectory.push((0.0, host.stage.true_positions()));
+    }
+    if host.camera.is_some() {
+        // Rule 1: the team starts on a frame that shows all of it; nothing moves before the
+        // start, so if frame 0 does not, no later frame would.
+        let csc = host.capture(observer)?;
+        let seen: Vec<RobotId> = csc.iter().map(|(id, _)| *id).collect();
+        if !shows_team(&seen, &team) {
+            let missing = team.iter().filter(|id| !seen.contains(id)).map(|id| id.0).collect();
+            return Err(CameraError::NotSeen(missing).into());
+        }
     }
     let ids: Vec<RobotId> = host.robots.keys().copied().collect();
     for id in ids {
@@ -449,27 +604,40 @@ pub fn simulate_formation(setup: &FormationSimulation) -> Result<FormationRun, F
             })
             .min();
         let next_physics = moving.then_some(host.now_ms + dt_ms);
-        let Some(next) = [next_event, next_timer, next_removal, next_physics].into_iter().flatten().min() else {
+        let next_frame = host.camera.as_ref().and_then(|c| c.next_frame(host.now_ms, moving));
+        let Some(next) = [next_event, next_timer, next_removal, next_physics, next_frame].into_iter().flatten().min() else {
             break FormationEnd::Stalled;
         };
         if next > max_ms {
             break FormationEnd::Timeout;
         }
         let next = next.max(host.now_ms);
-        if next_physics.is_some_and(|t| t <= next) {
+        // A frame shows the bodies where they are: physics is stepped up to its instant.
+        let frame_now = next_frame == Some(next);
+        if next_physics.is_some_and(|t| t <= next) || (frame_now && moving && next > host.now_ms) {
             let events = host.stage.step((next - host.now_ms) as f64 / 1000.0);
             host.now_ms = next;
-            if events.is_empty() {
+            if let Some(camera) = host.camera.as_mut() {
+                camera.scene_changed = true;
+            }
+            if !events.is_empty() {
+                dirty = true;
+                if setup.record_trajectory {
+                    trajectory.push((host.now_s(), host.stage.true_positions()));
+                }
+                host.publish();
+                for StageEvent::Arrived { id, .. } in events {
+                    host.arrive(id);
+                }
+            }
+            if !frame_now {
                 continue;
             }
+        }
+        if frame_now {
+            host.now_ms = next;
+            host.capture(observer)?;
             dirty = true;
-            if setup.record_trajectory {
-                trajectory.push((host.now_s(), host.stage.true_positions()));
-            }
-            host.publish();
-            for StageEvent::Arrived { id, .. } in events {
-                host.handle_robot(id, Millis(next), Input::Observation(FormationObservation::Arrived));
-            }
             continue;
         }
         // Physics does not advance across this jump: no body is moving.
@@ -536,6 +704,7 @@ pub fn simulate_formation(setup: &FormationSimulation) -> Result<FormationRun, F
         trajectory,
         spans: host.spans,
         removed,
+        camera: host.camera.map(|c| c.stats),
     })
 }
 

@@ -13,6 +13,7 @@
 //!
 //! This crate is for tests and sweeps; it is not a place for algorithm logic.
 
+pub mod camera;
 pub mod checks;
 pub mod formation;
 pub mod partition;

@@ -161,6 +161,8 @@ fn the_walk_finds_what_is_there() {
     assert!(graph.path("fleet-process", "clap").is_some(), "fleet-process carries the argument parser");
     assert_eq!(graph.path("localizer-cli", "localizer").expect("the binary uses the library"), ["localizer-cli", "localizer"]);
     assert!(graph.path("localizer-cli", "clap").is_some(), "the localizer's argument parser is in its binary package");
+    // The simulated host renders and decodes camera frames with the IO-free library itself.
+    assert_eq!(graph.path("sim-host", "localizer").expect("sim-host uses the localizer"), ["sim-host", "localizer"]);
 }
 
 /// Hosts carry an algorithm's messages and events without looking inside them: the rules that
@@ -176,6 +178,9 @@ fn hosts_do_not_look_inside_algorithms() {
         "robot-node/src/partition.rs",
         "sim-host/src/lib.rs",
         "sim-host/src/formation.rs",
+        "sim-host/src/camera.rs",
+        "world-server/src/floor_server.rs",
+        "localizer/cli/src/serve.rs",
         "sim-host/src/partition.rs",
         "world-server/src/server.rs",
         "world-server/src/partition_server.rs",

@@ -15,6 +15,8 @@ pub enum Endpoint {
     Robot(Rank),
     /// The central planner or station of the algorithms that have one.
     Planner,
+    /// The overhead-camera localizer of a camera run (`localizer serve`).
+    Localizer,
 }
 
 impl Endpoint {
@@ -25,6 +27,7 @@ impl Endpoint {
             Endpoint::Orchestrator => "orchestrator".to_owned(),
             Endpoint::Robot(rank) => format!("robot-{}", rank.0),
             Endpoint::Planner => "planner".to_owned(),
+            Endpoint::Localizer => "localizer".to_owned(),
         }
     }
 
@@ -34,6 +37,7 @@ impl Endpoint {
             "world" => Some(Endpoint::World),
             "orchestrator" => Some(Endpoint::Orchestrator),
             "planner" => Some(Endpoint::Planner),
+            "localizer" => Some(Endpoint::Localizer),
             _ => name.strip_prefix("robot-")?.parse().ok().map(|r| Endpoint::Robot(Rank(r))),
         }
     }
@@ -45,7 +49,7 @@ impl Endpoint {
         match self {
             Endpoint::Robot(rank) => Some(Peer::Robot(rank)),
             Endpoint::Planner => Some(Peer::Central),
-            Endpoint::World | Endpoint::Orchestrator => None,
+            Endpoint::World | Endpoint::Orchestrator | Endpoint::Localizer => None,
         }
     }
 }

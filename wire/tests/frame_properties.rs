@@ -26,8 +26,8 @@ use proptest::option;
 use proptest::prelude::*;
 use wire::frame::{check_header, MAGIC, MAX_FRAME_BYTES};
 use wire::messages::{
-    formation_peers, orchestrator_to_robot, orchestrator_to_world, partition, robot_to_orchestrator, robot_to_robot, robot_to_world,
-    world_to_orchestrator, world_to_robot,
+    formation_peers, localizer_to_robot, orchestrator_to_robot, orchestrator_to_world, partition, robot_to_orchestrator, robot_to_robot,
+    robot_to_world, world_to_orchestrator, world_to_robot,
 };
 use wire::{decode, encode, Endpoint, Envelope, FrameError, Message, PROTOCOL_VERSION};
 
@@ -359,6 +359,7 @@ fn orchestrator_to_robot_message() -> impl Strategy<Value = orchestrator_to_robo
                     angle_tolerance_rad: 1e-3,
                     heartbeat_ms,
                     failure_timeout_ms: heartbeat_ms / 2,
+                    camera_max_age_ms: (seed % 3 == 0).then_some(heartbeat_ms),
                 }))
             }
         ),
@@ -467,6 +468,14 @@ fn partition_message() -> impl Strategy<Value = partition::Message> {
     ]
 }
 
+fn localizer_to_robot_message() -> impl Strategy<Value = localizer_to_robot::Message> {
+    let fix = (rank(), -10.0f64..10.0, -10.0f64..10.0, 0.0f64..std::f64::consts::TAU)
+        .prop_map(|(id, x_m, y_m, heading_rad)| localizer_to_robot::Fix { id, x_m, y_m, heading_rad });
+    (any::<u64>(), any::<u64>(), vec(fix, 0..10), vec(point(), 0..4)).prop_map(|(sequence, capture_time_ns, robots, unidentified)| {
+        localizer_to_robot::Message::Configuration(localizer_to_robot::Configuration { sequence, capture_time_ns, robots, unidentified })
+    })
+}
+
 fn message() -> BoxedStrategy<Message> {
     prop_oneof![
         robot_to_robot_message().prop_map(Message::RobotToRobot),
@@ -478,12 +487,19 @@ fn message() -> BoxedStrategy<Message> {
         orchestrator_to_world_message().prop_map(Message::OrchestratorToWorld),
         world_to_orchestrator_message().prop_map(Message::WorldToOrchestrator),
         partition_message().prop_map(Message::Partition),
+        localizer_to_robot_message().prop_map(Message::LocalizerToRobot),
     ]
     .boxed()
 }
 
 fn endpoint() -> impl Strategy<Value = Endpoint> {
-    prop_oneof![Just(Endpoint::World), Just(Endpoint::Orchestrator), Just(Endpoint::Planner), rank().prop_map(Endpoint::Robot),]
+    prop_oneof![
+        Just(Endpoint::World),
+        Just(Endpoint::Orchestrator),
+        Just(Endpoint::Planner),
+        Just(Endpoint::Localizer),
+        rank().prop_map(Endpoint::Robot),
+    ]
 }
 
 /// Fails to compile when a variant is added anywhere in [`Message`] (or [`Endpoint`]), as a
@@ -491,9 +507,10 @@ fn endpoint() -> impl Strategy<Value = Endpoint> {
 #[allow(dead_code)]
 fn every_variant_has_a_strategy(from: Endpoint, message: &Message) {
     match from {
-        Endpoint::World | Endpoint::Orchestrator | Endpoint::Planner | Endpoint::Robot(_) => {}
+        Endpoint::World | Endpoint::Orchestrator | Endpoint::Planner | Endpoint::Localizer | Endpoint::Robot(_) => {}
     }
     match message {
+        Message::LocalizerToRobot(localizer_to_robot::Message::Configuration(_)) => {}
         Message::Partition(m) => match m {
             partition::Message::Peer(
                 PartitionMessage::Generator { .. }

@@ -14,6 +14,14 @@
 //! Its body leaves the floor and the CSC is published without it (thesis 1.5 (d)). Goals the
 //! floor refuses (off the floor, not finite) are logged and answered with `Arrived` where the
 //! body stands, so no activation waits for ever; nothing a peer sends can panic the process.
+//!
+//! A camera run (`--camera`, `--localization camera`): the robots get no CSC from here. Instead,
+//! at every frame instant `k / fps` of world time (after that tick's physics), the floor's true
+//! poses are rendered (`localizer::render`, frame `k`; rank `r` wears marker `r`) and published
+//! as one fixed-size shared-memory sample, header and RGB8 pixels (`localizer::frame`), on the
+//! iceoryx2 stream `PREFIX/camera` ([`wire::transport::samples`]), whatever transport the fleet
+//! uses; the localizer process decodes it. A frame instant missed by a stalled tick is skipped
+//! (the sequence jumps), as a camera drops frames it cannot deliver.
 
 use std::time::Duration;
 
@@ -56,8 +64,85 @@ pub fn format_points(points: &[Point]) -> String {
     points.iter().map(|p| format!("{},{}", p.x, p.y)).collect::<Vec<_>>().join(";")
 }
 
+/// The overhead camera of a camera run.
+#[derive(Debug, Clone)]
+pub struct CameraArgs {
+    /// What the camera sees and how.
+    pub model: localizer::CameraModel,
+    /// Frames per world second.
+    pub fps: f64,
+    /// The frame stream's iceoryx2 prefix.
+    pub stream: String,
+}
+
+/// The camera and its stream.
+struct FloorCamera {
+    model: localizer::CameraModel,
+    period_s: f64,
+    publisher: wire::transport::samples::SamplePublisher,
+    sample_len: usize,
+    /// The next frame's number.
+    next: u64,
+}
+
+impl FloorCamera {
+    fn open(args: CameraArgs) -> anyhow::Result<FloorCamera> {
+        if !(args.fps.is_finite() && args.fps > 0.0) {
+            anyhow::bail!("--camera-fps {} must be a positive number", args.fps);
+        }
+        let sample_len = localizer::frame::sample_len(args.model.width, args.model.height).context("the camera's frame size")?;
+        let publisher = wire::transport::samples::SamplePublisher::open(&args.stream, "camera", sample_len)
+            .with_context(|| format!("opening the frame stream {}/camera", args.stream))?;
+        Ok(FloorCamera { model: args.model, period_s: 1.0 / args.fps, publisher, sample_len, next: 0 })
+    }
+
+    /// Renders and publishes the frame of world time `world_s` if one is due.
+    fn film(&mut self, stage: &Stage, world_s: f64) {
+        let due = (world_s / self.period_s + 1e-9).floor() as u64;
+        if due < self.next {
+            return;
+        }
+        self.next = due + 1;
+        let poses: Vec<localizer::MarkerPose> = stage
+            .floor()
+            .csc()
+            .iter()
+            .map(|p| localizer::MarkerPose {
+                id: localizer::MarkerId(u32::from(p.id.0)),
+                x_m: p.position.x,
+                y_m: p.position.y,
+                heading_rad: p.heading,
+            })
+            .collect();
+        // Stamped with the instant the poses are of, which a stalled tick can put after the
+        // frame instant.
+        let capture_time_ns = (world_s * 1e9) as u64;
+        let frame = match localizer::render(&self.model, &poses, due, capture_time_ns) {
+            Ok(frame) => frame,
+            Err(error) => {
+                tracing::warn!(%error, "cannot render the camera frame");
+                return;
+            }
+        };
+        let header = frame.header().to_bytes();
+        let published = self.publisher.publish(self.sample_len, |sample| {
+            sample[..header.len()].copy_from_slice(&header);
+            sample[header.len()..].copy_from_slice(frame.pixels());
+        });
+        if let Err(error) = published {
+            tracing::warn!(%error, sequence = due, "cannot publish the camera frame");
+        }
+    }
+}
+
 /// Runs the floor world until the orchestrator stops it.
-pub async fn run(floor: &str, speedup: f64, failure_timeout: Duration, transport: &fleet_process::TransportArgs) -> anyhow::Result<()> {
+pub async fn run(
+    floor: &str,
+    speedup: f64,
+    failure_timeout: Duration,
+    transport: &fleet_process::TransportArgs,
+    camera: Option<CameraArgs>,
+) -> anyhow::Result<()> {
     if !(speedup.is_finite() && speedup > 0.0) {
         anyhow::bail!("--speedup {speedup} must be a positive number");
     }
@@ -66,7 +151,8 @@ pub async fn run(floor: &str, speedup: f64, failure_timeout: Duration, transport
     let stage = Stage::new(&starts).context("placing the robots on the floor")?;
     let directory = transport.directory(Endpoint::World).map_err(anyhow::Error::msg)?;
     let mailbox = Mailbox::open(Endpoint::World, &directory).await.context("opening the world's inbox")?;
-    FloorServer { stage, mailbox, speedup, failure_timeout, detector: None, started: None, world_s: 0.0 }.serve().await
+    let camera = camera.map(FloorCamera::open).transpose()?;
+    FloorServer { stage, mailbox, speedup, failure_timeout, detector: None, started: None, world_s: 0.0, camera }.serve().await
 }
 
 struct FloorServer {
@@ -79,6 +165,8 @@ struct FloorServer {
     /// The wall instant of `StartFormation` and the world time then.
     started: Option<Instant>,
     world_s: f64,
+    /// A camera run's camera; the robots then get no CSC from the world.
+    camera: Option<FloorCamera>,
 }
 
 fn to_wire(points: &[(Rank, Point)]) -> Vec<(Rank, [f64; 2])> {
@@ -92,7 +180,13 @@ impl FloorServer {
         }
     }
 
-    fn publish(&self) {
+    fn publish(&mut self) {
+        if let Some(camera) = self.camera.as_mut() {
+            // The change is in the next frame; the orchestrator still gets the truth.
+            camera.film(&self.stage, self.world_s);
+            self.send_poses();
+            return;
+        }
         let csc = to_wire(&self.stage.published());
         for (id, _) in &csc {
             self.send(
@@ -186,6 +280,10 @@ impl FloorServer {
                                 self.arrived(id);
                             }
                         }
+                    }
+                    let world_s = self.world_s;
+                    if let Some(camera) = self.camera.as_mut() {
+                        camera.film(&self.stage, world_s);
                     }
                     self.remove_dead();
                 }

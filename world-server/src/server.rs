@@ -51,6 +51,16 @@ pub struct Args {
     /// Wall-clock duration of one step, in milliseconds.
     #[arg(long, default_value_t = 5)]
     pub move_ms: u64,
+    /// Formation, camera runs: render the overhead camera described by this JSON file (a
+    /// `localizer::CameraModel`, written by the orchestrator) instead of sending robots the CSC.
+    #[arg(long, requires_all = ["floor", "camera_stream"])]
+    pub camera: Option<PathBuf>,
+    /// Camera runs: frames per world second.
+    #[arg(long, default_value_t = 10.0)]
+    pub camera_fps: f64,
+    /// Camera runs: the iceoryx2 prefix of the frame stream (`PREFIX/camera/samples`).
+    #[arg(long)]
+    pub camera_stream: Option<String>,
     /// How the fleet talks.
     #[command(flatten)]
     pub transport: fleet_process::TransportArgs,
@@ -93,7 +103,16 @@ pub async fn run(args: Args) -> anyhow::Result<()> {
         return crate::partition_server::run(setup, args.speedup, &args.transport).await;
     }
     if let Some(floor) = &args.floor {
-        return crate::floor_server::run(floor, args.speedup, Duration::from_millis(args.failure_timeout_ms), &args.transport).await;
+        let camera = match (&args.camera, &args.camera_stream) {
+            (Some(path), Some(stream)) => {
+                let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+                let model = serde_json::from_str(&text).with_context(|| format!("parsing the camera model {}", path.display()))?;
+                Some(crate::floor_server::CameraArgs { model, fps: args.camera_fps, stream: stream.clone() })
+            }
+            _ => None,
+        };
+        return crate::floor_server::run(floor, args.speedup, Duration::from_millis(args.failure_timeout_ms), &args.transport, camera)
+            .await;
     }
     let (Some(map), Some(starts)) = (&args.map, &args.starts) else { anyhow::bail!("--map and --starts are required without --floor") };
     let terrain = Terrain::load(map).with_context(|| format!("loading map {}", map.display()))?;

@@ -6,6 +6,8 @@
 //! unreadable or undecodable image, a truncated raw frame on stdin, a frame whose size is not
 //! the calibration's.
 
+pub mod serve;
+
 use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
 
@@ -35,6 +37,9 @@ enum Command {
     Calibrate(CalibrateArgs),
     /// Render a frame of markers (for tests and docs) as PNG, with its poses beside it.
     Render(RenderArgs),
+    /// The localizer process of a live camera run: decode the world-server's frames from
+    /// shared memory and send each configuration to the robots (started by the orchestrator).
+    Serve(serve::ServeArgs),
 }
 
 #[derive(Debug, Args)]
@@ -146,6 +151,15 @@ pub fn run(cli: Cli) -> Result<()> {
         }
         Command::Calibrate(args) => calibrate(args),
         Command::Render(args) => render_command(args),
+        Command::Serve(args) => {
+            let kind = args.transport.transport;
+            // `run_process` prints its own error line and picks the exit code.
+            let code = fleet_process::run_process("localizer", kind, serve::serve(args));
+            if code != std::process::ExitCode::SUCCESS {
+                std::process::exit(1);
+            }
+            Ok(())
+        }
     }
 }
 

@@ -10,9 +10,11 @@ use std::path::PathBuf;
 use coord::coverage::Rank;
 use coord::formation::convergence::Tolerance;
 use coord::formation::geometry::Point;
+use coord::formation::localization::Localization;
 use coord::formation::node::{FormationAlgorithm, RobotId};
 use coord::formation::placement::{place, Placement};
 use serde::{Deserialize, Serialize};
+use sim_host::camera::{camera_model, camera_node_tolerance, CameraSettings};
 use sim_host::formation::{default_node_tolerance, Removal, RemovalTime};
 use wire::transport::TransportKind;
 
@@ -61,6 +63,15 @@ pub struct FormationResolved {
     pub removals: Vec<String>,
     /// Output directory.
     pub out: PathBuf,
+    /// Where robots' views come from.
+    #[serde(default)]
+    pub localization: Localization,
+    /// The camera of a camera run.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub camera: Option<CameraSettings>,
+    /// Camera runs: where rendered frames are saved, if anywhere.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub save_frames: Option<PathBuf>,
 }
 
 impl FormationResolved {
@@ -167,7 +178,11 @@ pub fn resolve(file: ConfigFile, flags: &Overrides, default_out: &str) -> Result
     if !(tolerance.angle_rad > 0.0 && tolerance.radius_fraction > 0.0) {
         return Err(ConfigError::Invalid("the convergence tolerances must be positive".into()));
     }
-    let speedup = flags.speedup.or(formation.speedup).unwrap_or(20.0);
+    // Camera runs render and decode a frame every 1/fps world seconds: at 20 world seconds per
+    // wall second that is 200 frames a wall second, more than a 2-core machine shares with a
+    // fleet; 5 is 50 (docs/results/localizer.md).
+    let camera_run = flags.localization.as_deref().or(formation.localization.as_deref()) == Some("camera");
+    let speedup = flags.speedup.or(formation.speedup).unwrap_or(if camera_run { 5.0 } else { 20.0 });
     if !(speedup.is_finite() && speedup > 0.0) {
         return Err(ConfigError::Invalid(format!("speedup {speedup} must be a positive number")));
     }
@@ -183,6 +198,43 @@ pub fn resolve(file: ConfigFile, flags: &Overrides, default_out: &str) -> Result
             )));
         }
     }
+    let localization_name = flags.localization.clone().or(formation.localization.clone()).unwrap_or_else(|| "truth".into());
+    let localization = Localization::parse(&localization_name)
+        .ok_or_else(|| ConfigError::Invalid(format!("unknown localization {localization_name:?}: expected truth or camera")))?;
+    let camera_keys = formation.camera_width.is_some()
+        || formation.camera_height.is_some()
+        || formation.camera_fps.is_some()
+        || formation.camera_realism.is_some()
+        || formation.camera_max_age_s.is_some();
+    let camera = match localization {
+        Localization::Truth => {
+            if camera_keys || flags.save_frames.is_some() {
+                return Err(ConfigError::Invalid("camera settings and --save-frames need localization = \"camera\"".into()));
+            }
+            None
+        }
+        Localization::Camera => {
+            let defaults = CameraSettings::default();
+            let settings = CameraSettings {
+                width: formation.camera_width.unwrap_or(defaults.width),
+                height: formation.camera_height.unwrap_or(defaults.height),
+                fps: formation.camera_fps.unwrap_or(defaults.fps),
+                realism: formation.camera_realism.clone().unwrap_or(defaults.realism),
+                max_age_s: formation.camera_max_age_s.unwrap_or(defaults.max_age_s),
+            };
+            settings.validate().map_err(|e| ConfigError::Invalid(e.to_string()))?;
+            Some(settings)
+        }
+    };
+    let starts: Vec<(RobotId, Point)> = positions.iter().enumerate().map(|(i, [x, y])| (Rank(i as u16), Point::new(*x, *y))).collect();
+    let node_angle_tolerance_rad = match (&camera, formation.node_angle_tolerance_rad) {
+        (_, Some(given)) => given,
+        (Some(settings), None) => {
+            let model = camera_model(settings, &starts, seed).map_err(|e| ConfigError::Invalid(e.to_string()))?;
+            camera_node_tolerance(&model, &starts, &tolerance)
+        }
+        (None, None) => default_node_tolerance(usize::from(robots), &tolerance),
+    };
     Ok(FormationResolved {
         version: crate::version(),
         mission: "formation".into(),
@@ -197,15 +249,16 @@ pub fn resolve(file: ConfigFile, flags: &Overrides, default_out: &str) -> Result
         bind: flags.bind.clone().or(file.bind).unwrap_or_else(|| "127.0.0.1".into()),
         speedup,
         tolerance,
-        node_angle_tolerance_rad: formation
-            .node_angle_tolerance_rad
-            .unwrap_or_else(|| default_node_tolerance(usize::from(robots), &tolerance)),
+        node_angle_tolerance_rad,
         max_activations: flags.max_activations.or(formation.max_activations).unwrap_or(100_000),
         max_time_s: formation.max_time_s.unwrap_or(20_000.0),
         timeout_s: flags.timeout_s.or(file.timeout_s).unwrap_or(300),
         message_latency_ms: 1,
         removals,
         out: flags.out.clone().or(file.out).unwrap_or_else(|| PathBuf::from(default_out)),
+        localization,
+        camera,
+        save_frames: flags.save_frames.clone(),
     })
 }
 
@@ -249,6 +302,19 @@ pub struct FormationFile {
     pub max_time_s: Option<f64>,
     /// Removals, `ROBOT@converged` or `ROBOT@SECONDSs`.
     pub kill: Option<Vec<String>>,
+    /// `truth` (default) or `camera`.
+    pub localization: Option<String>,
+    /// Camera runs: frame width in pixels.
+    pub camera_width: Option<u32>,
+    /// Camera runs: frame height in pixels.
+    pub camera_height: Option<u32>,
+    /// Camera runs: frames per world second.
+    pub camera_fps: Option<f64>,
+    /// Camera runs: a realism preset (`clean`, `noise`, `blur`, `lighting`, `tilt`, `lens`,
+    /// `crop`, `all`).
+    pub camera_realism: Option<String>,
+    /// Camera runs: the age limit of a configuration, world seconds.
+    pub camera_max_age_s: Option<f64>,
 }
 
 #[cfg(test)]

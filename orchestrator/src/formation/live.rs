@@ -11,6 +11,15 @@
 //! world time (`R@Ts`). The survivors and the world notice by the heartbeat's silence (the
 //! world-server ignores the orchestrator's note of the kill), the world takes the body off the
 //! floor, and the run goes on until the survivors are uniform. Every process is stopped and reaped at the end, on a cap, or on Ctrl-C / SIGTERM.
+//!
+//! A camera run (`--localization camera`) adds one process, `localizer serve` (role
+//! `localizer` in `fleet.json`, `logs/localizer.log`), started before the world and the robots:
+//! the orchestrator writes the camera model (`camera.json`, `sim_host::camera::camera_model`,
+//! the simulated host's camera) and its exact calibration (`calibration.json`), the world-server
+//! renders frames into the iceoryx2 stream `FLEET/camera` (the fleet's own service prefix, or a
+//! fresh one on TCP), and the localizer sends each decoded configuration to the robots. If the
+//! localizer process ends before the run does, the robots stop (their configuration goes stale)
+//! and the run ends with `end_reason = "localizer_lost"`.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::time::{Duration, Instant};
@@ -28,13 +37,23 @@ use wire::Endpoint;
 
 use crate::formation::config::FormationResolved;
 use crate::formation::metrics::{self, FormationMetrics, FormationOutcome, FormationTraceLine};
-use crate::live::{fleet_transport, sibling_binary, spawn, Fleet, STARTUP_PATIENCE};
+use crate::live::{fleet_transport, sibling_binary, spawn, Fleet, Spawned, STARTUP_PATIENCE};
 
 /// How often a node sends its heartbeat (wall ms).
 pub const HEARTBEAT_MS: u64 = 200;
 /// Silence after which a peer is dead (wall ms): long enough that a loaded 2-core machine does
 /// not stall a live process past it.
 pub const FAILURE_TIMEOUT_MS: u64 = 3000;
+
+/// The age limit of a configuration on the robots' wall clocks: `max_age_s` world seconds at the
+/// speed-up, but at least [`MIN_CAMERA_AGE_MS`].
+pub fn camera_max_age_wall_ms(max_age_s: f64, speedup: f64) -> u64 {
+    ((max_age_s / speedup * 1000.0) as u64).max(MIN_CAMERA_AGE_MS)
+}
+
+/// The shortest age limit live (wall ms): a loaded 2-core machine can hold a process back for a
+/// few hundred milliseconds, which must not blank every robot's view.
+pub const MIN_CAMERA_AGE_MS: u64 = 500;
 
 /// Runs a live formation fleet. Returns the metrics and the trace, also when the formation did
 /// not converge; an `Err` means the fleet could not be run at all.
@@ -55,9 +74,17 @@ pub async fn run(resolved: &FormationResolved, quiet: bool) -> anyhow::Result<(F
     if clock_bin.is_some() {
         endpoints.push(Endpoint::Planner);
     }
+    if resolved.camera.is_some() {
+        endpoints.push(Endpoint::Localizer);
+    }
+    let fleet_processes = fleet_processes + usize::from(resolved.camera.is_some());
     let (directory, transport_args) =
         fleet_transport(resolved.transport, &resolved.bind, &endpoints, &BTreeMap::new(), fleet_processes, max_message_bytes)?;
     let mailbox = Mailbox::open(Endpoint::Orchestrator, &directory).await.context("opening the orchestrator's inbox")?;
+    let mut localizer = match &resolved.camera {
+        Some(settings) => Some(start_localizer(resolved, settings, &directory, &transport_args, &logs)?),
+        None => None,
+    };
     let starts: Vec<Point> = resolved.starts().iter().map(|(_, p)| *p).collect();
     let mut world_cmd = Command::new(&world_bin);
     world_cmd
@@ -68,6 +95,15 @@ pub async fn run(resolved: &FormationResolved, quiet: bool) -> anyhow::Result<(F
         .arg("--failure-timeout-ms")
         .arg(FAILURE_TIMEOUT_MS.to_string())
         .args(&transport_args);
+    if let (Some(settings), Some(camera)) = (&resolved.camera, &localizer) {
+        world_cmd
+            .arg("--camera")
+            .arg(out.join("camera.json"))
+            .arg("--camera-fps")
+            .arg(settings.fps.to_string())
+            .arg("--camera-stream")
+            .arg(&camera.stream);
+    }
     let world = spawn(world_cmd, &logs.join("world-server.log")).context("starting world-server")?;
     let mut fleet = Fleet::new(mailbox, world, resolved.transport, "formation-clock");
     if let Some(clock_bin) = &clock_bin {
@@ -77,12 +113,19 @@ pub async fn run(resolved: &FormationResolved, quiet: bool) -> anyhow::Result<(F
         fleet.start_robot(&robot_bin, *rank, &transport_args, &logs).await?;
     }
     fleet.write_fleet_json(out)?;
+    if let Some(camera) = &localizer {
+        add_to_fleet_json(out, camera.process.pid)?;
+    }
     if !quiet {
         let clock = fleet.planner.as_ref().map(|c| format!("; formation-clock pid {}", c.pid)).unwrap_or_default();
         println!("fleet up: world-server pid {}; robot-node pids {}{clock}", fleet.world.pid, fleet.robot_pids_text());
         println!("kill a robot by hand with `kill -9 PID`; the pids are also in {}", out.join("fleet.json").display());
     }
-    let result = follow(&mut fleet, resolved, &team, quiet).await;
+    let result = follow(&mut fleet, resolved, &team, quiet, localizer.as_mut().map(|c| &mut c.process)).await;
+    if let Some(camera) = localizer.as_mut() {
+        fleet.send(Endpoint::Localizer, Message::OrchestratorToRobot(orchestrator_to_robot::Message::Stop));
+        stop_process(&mut camera.process).await;
+    }
     fleet.shutdown().await;
     let followed = result?;
     let wall_ms = started.elapsed().as_millis() as u64;
@@ -152,7 +195,77 @@ struct Followed {
     trace: Vec<FormationTraceLine>,
 }
 
-async fn follow(fleet: &mut Fleet, resolved: &FormationResolved, team: &[Rank], quiet: bool) -> anyhow::Result<Followed> {
+/// The localizer process of a camera run and its frame stream's prefix.
+struct CameraProcess {
+    process: Spawned,
+    stream: String,
+}
+
+/// Writes the camera model and its calibration into the output directory and starts
+/// `localizer serve`.
+fn start_localizer(
+    resolved: &FormationResolved,
+    settings: &sim_host::camera::CameraSettings,
+    directory: &wire::transport::Directory,
+    transport_args: &[String],
+    logs: &std::path::Path,
+) -> anyhow::Result<CameraProcess> {
+    let model = sim_host::camera::camera_model(settings, &resolved.starts(), resolved.seed)?;
+    let camera_path = resolved.out.join("camera.json");
+    std::fs::write(&camera_path, serde_json::to_string_pretty(&model)?).with_context(|| format!("writing {}", camera_path.display()))?;
+    let calibration_path = resolved.out.join("calibration.json");
+    let calibration = localizer::Calibration::from_camera(&model).to_json();
+    std::fs::write(&calibration_path, calibration).with_context(|| format!("writing {}", calibration_path.display()))?;
+    // The fleet's own iceoryx2 prefix, so the stream is as unique as the fleet; TCP fleets have
+    // none, and get one made the same way.
+    let stream = match directory {
+        wire::transport::Directory::Iceoryx2 { fleet, .. } => fleet.clone(),
+        _ => {
+            let stamp = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_nanos()).unwrap_or_default();
+            format!("mrc-{}-{stamp:x}", std::process::id())
+        }
+    };
+    let mut cmd = Command::new(sibling_binary("localizer")?);
+    cmd.arg("serve")
+        .arg("--calibration")
+        .arg(&calibration_path)
+        .arg("--stream")
+        .arg(&stream)
+        .arg("--team")
+        .arg(resolved.robots.to_string())
+        .args(transport_args);
+    let process = spawn(cmd, &logs.join("localizer.log")).context("starting the localizer")?;
+    Ok(CameraProcess { process, stream })
+}
+
+/// Adds the localizer to `fleet.json`.
+fn add_to_fleet_json(out: &std::path::Path, pid: u32) -> anyhow::Result<()> {
+    let path = out.join("fleet.json");
+    let text = std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
+    let mut entries: Vec<serde_json::Value> = serde_json::from_str(&text).with_context(|| format!("parsing {}", path.display()))?;
+    entries.push(serde_json::json!({ "rank": null, "pid": pid, "role": "localizer" }));
+    std::fs::write(&path, serde_json::to_string_pretty(&entries)? + "\n").with_context(|| format!("writing {}", path.display()))
+}
+
+/// Waits for a process told to stop; kills it if it does not.
+async fn stop_process(process: &mut Spawned) {
+    if process.reaped {
+        return;
+    }
+    if tokio::time::timeout(crate::live::STOP_PATIENCE, process.child.wait()).await.is_err() {
+        let _ = process.child.start_kill();
+        let _ = tokio::time::timeout(crate::live::STOP_PATIENCE, process.child.wait()).await;
+    }
+    process.reaped = true;
+}
+
+async fn follow(
+    fleet: &mut Fleet,
+    resolved: &FormationResolved,
+    team: &[Rank],
+    quiet: bool,
+    mut localizer: Option<&mut Spawned>,
+) -> anyhow::Result<Followed> {
     // Start-up: every process reports ready.
     fleet.await_ready(team, STARTUP_PATIENCE, &resolved.out.join("logs"), |_, _, _| Ok(())).await?;
     let start = FormationStart {
@@ -163,6 +276,7 @@ async fn follow(fleet: &mut Fleet, resolved: &FormationResolved, team: &[Rank], 
         angle_tolerance_rad: resolved.node_angle_tolerance_rad,
         heartbeat_ms: HEARTBEAT_MS,
         failure_timeout_ms: FAILURE_TIMEOUT_MS,
+        camera_max_age_ms: resolved.camera.as_ref().map(|c| camera_max_age_wall_ms(c.max_age_s, resolved.speedup)),
     };
     let begin = Message::OrchestratorToRobot(orchestrator_to_robot::Message::StartFormation(Box::new(start)));
     // The clock and the robots first, so they are up when the first CSC comes.
@@ -277,6 +391,16 @@ async fn follow(fleet: &mut Fleet, resolved: &FormationResolved, team: &[Rank], 
                 for rank in fleet.crashed_robots(&killed) {
                     tracing::warn!(%rank, "a robot process exited on its own");
                     alive.remove(&rank);
+                }
+                if let Some(process) = localizer.as_deref_mut() {
+                    if let Ok(Some(status)) = process.child.try_wait() {
+                        process.reaped = true;
+                        tracing::warn!(%status, "the localizer process ended: the robots' configuration goes stale");
+                        if !quiet {
+                            println!("the localizer ({}) is gone at {world_s:.1} world s: localizer_lost", process.pid);
+                        }
+                        break "localizer_lost";
+                    }
                 }
             }
             _ = tokio::time::sleep_until(run_deadline) => break "timeout",

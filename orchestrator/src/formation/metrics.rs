@@ -94,6 +94,9 @@ pub struct FormationMetrics {
     pub radius_tolerance: f64,
     /// Wall-clock milliseconds the run took.
     pub wall_ms: u64,
+    /// A camera run (`--localization camera`): what the camera did; absent with `truth`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub camera: Option<sim_host::camera::CameraStats>,
 }
 
 /// What a host measured, before it is written.
@@ -152,6 +155,7 @@ pub fn assemble(resolved: &FormationResolved, outcome: &FormationOutcome<'_>) ->
         angle_tolerance_rad: resolved.tolerance.angle_rad,
         radius_tolerance: resolved.tolerance.radius_fraction,
         wall_ms: outcome.wall_ms,
+        camera: None,
     }
 }
 

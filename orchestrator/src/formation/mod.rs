@@ -14,7 +14,9 @@ use std::time::Instant;
 use anyhow::Context;
 use coord::formation::node::{LocalView, RobotId};
 use coord::formation::state::{initial_ring, ring_neighbours};
-use sim_host::formation::{overlapping_pairs_among, simulate_formation, ActivationSpan, FormationEnd, FormationRun, FormationSimulation};
+use sim_host::formation::{
+    overlapping_pairs_among, simulate_formation_observed, ActivationSpan, FormationEnd, FormationRun, FormationSimulation,
+};
 
 use crate::config::{ConfigFile, Overrides};
 use config::FormationResolved;
@@ -63,8 +65,22 @@ pub fn simulate(resolved: &FormationResolved, record_trajectory: bool) -> anyhow
     setup.max_activations = resolved.max_activations;
     setup.max_time_s = resolved.max_time_s;
     setup.record_trajectory = record_trajectory;
+    setup.localization = resolved.localization;
+    if let Some(camera) = &resolved.camera {
+        setup.camera = camera.clone();
+    }
     let started = Instant::now();
-    let run = simulate_formation(&setup).context("simulating the formation")?;
+    let mut saver = resolved.save_frames.as_deref().map(FrameSaver::new).transpose()?;
+    let mut save_error = None;
+    let run = simulate_formation_observed(&setup, &mut |shot| {
+        if let (Some(saver), None) = (saver.as_mut(), &save_error) {
+            save_error = saver.save(shot.frame, shot.truth).err();
+        }
+    })
+    .context("simulating the formation")?;
+    if let Some(error) = save_error {
+        return Err(error);
+    }
     let wall_ms = started.elapsed().as_millis() as u64;
     let end = match run.end {
         FormationEnd::Converged => "converged",
@@ -89,7 +105,45 @@ pub fn simulate(resolved: &FormationResolved, record_trajectory: bool) -> anyhow
             wall_ms,
         },
     );
+    let metrics = FormationMetrics { camera: run.camera, ..metrics };
     Ok((metrics, run))
+}
+
+/// `--save-frames DIR`: every rendered frame as `frame-SEQUENCE.png`, with the true poses it
+/// shows as `frame-SEQUENCE.json` (a list of `{id, x_m, y_m, heading_rad}`) beside it.
+#[derive(Debug)]
+pub struct FrameSaver {
+    dir: std::path::PathBuf,
+}
+
+impl FrameSaver {
+    /// Creates the directory.
+    ///
+    /// # Errors
+    /// The directory cannot be created.
+    pub fn new(dir: &Path) -> anyhow::Result<FrameSaver> {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        Ok(FrameSaver { dir: dir.to_owned() })
+    }
+
+    /// Writes one frame and its poses.
+    ///
+    /// # Errors
+    /// Encoding or writing failed (naming the file).
+    pub fn save(&mut self, frame: &localizer::Frame, truth: &[localizer::MarkerPose]) -> anyhow::Result<()> {
+        let stem = format!("frame-{:06}", frame.header().sequence);
+        let png = self.dir.join(format!("{stem}.png"));
+        let bytes = frame.to_png().with_context(|| format!("encoding {}", png.display()))?;
+        std::fs::write(&png, bytes).with_context(|| format!("writing {}", png.display()))?;
+        let json = self.dir.join(format!("{stem}.json"));
+        let text = serde_json::to_string_pretty(&serde_json::json!({
+            "frame": frame.header().sequence,
+            "capture_time_ns": frame.header().capture_time_ns,
+            "robots": truth,
+        }))?;
+        std::fs::write(&json, text).with_context(|| format!("writing {}", json.display()))?;
+        Ok(())
+    }
 }
 
 /// Pairs of neighbours on the start's ring (angular order around the starts' SEC) whose

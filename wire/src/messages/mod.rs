@@ -2,6 +2,7 @@
 //! closed enum so each process's main loop matches on a single type.
 
 pub mod formation_peers;
+pub mod localizer_to_robot;
 pub mod orchestrator_to_robot;
 pub mod orchestrator_to_world;
 pub mod partition;
@@ -34,4 +35,6 @@ pub enum Message {
     WorldToOrchestrator(world_to_orchestrator::Message),
     /// Kills and shutdown.
     OrchestratorToWorld(orchestrator_to_world::Message),
+    /// The overhead-camera localizer's decoded configurations.
+    LocalizerToRobot(localizer_to_robot::Message),
 }

@@ -48,6 +48,9 @@ pub struct FormationStart {
     pub heartbeat_ms: u64,
     /// Silence after which a peer is declared dead (wall ms).
     pub failure_timeout_ms: u64,
+    /// `Some(age limit, wall ms)`: views come only from the localizer's configurations
+    /// (`--localization camera`, `coord::formation::localization`); `None`: from the world's CSC.
+    pub camera_max_age_ms: Option<u64>,
 }
 
 /// The partition mission's start-up configuration (thesis chapter 6, steps 1-4).

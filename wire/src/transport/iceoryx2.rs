@@ -291,7 +291,7 @@ pub enum Iceoryx2Error {
 /// iceoryx2 logs to the console (stderr) at `info` level by default. Set its level to `error`
 /// (unless `IOX2_LOG_LEVEL` is set, e.g. `IOX2_LOG_LEVEL=warn`) once per process, before
 /// iceoryx2 loads its global config.
-fn init_iceoryx2_logging() {
+pub(crate) fn init_iceoryx2_logging() {
     static INIT: Once = Once::new();
     INIT.call_once(|| {
         if std::env::var_os("IOX2_LOG_LEVEL").is_some() {
@@ -308,7 +308,7 @@ fn init_iceoryx2_logging() {
     });
 }
 
-fn service_name(name: &str) -> Result<ServiceName, Iceoryx2Error> {
+pub(crate) fn service_name(name: &str) -> Result<ServiceName, Iceoryx2Error> {
     ServiceName::new(name).map_err(|e| Iceoryx2Error::InvalidName { name: name.to_owned(), reason: format!("{e:?}") })
 }
 
@@ -1019,7 +1019,7 @@ struct Io {
     node: Node<Svc>,
 }
 
-fn create_node(endpoint: &str) -> Result<Node<Svc>, Iceoryx2Error> {
+pub(crate) fn create_node(endpoint: &str) -> Result<Node<Svc>, Iceoryx2Error> {
     let mut builder = NodeBuilder::new().signal_handling_mode(SignalHandlingMode::Disabled);
     let short: String = endpoint.chars().take(100).collect();
     if let Ok(name) = NodeName::new(&short) {

@@ -21,6 +21,7 @@
 //! - Messages between one pair of endpoints arrive in send order, or not at all.
 
 pub mod iceoryx2;
+pub mod samples;
 pub mod tcp;
 
 use std::collections::BTreeMap;
