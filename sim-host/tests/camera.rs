@@ -1,6 +1,8 @@
 //! Formation runs whose robots see only the overhead camera (`Localization::Camera`): STATE and
 //! DK converge on a 2 m circle by the default test on the true poses, and a seed renders the
 //! same frames.
+// Test code: a panic is how a test fails.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use coord::formation::convergence::Tolerance;
 use coord::formation::localization::Localization;
@@ -25,10 +27,9 @@ fn camera_run(algorithm: FormationAlgorithm, robots: usize, seed: u64) -> Format
     setup
 }
 
-#[test]
-fn state_and_dk_converge_on_camera_views() {
+fn converge_on_camera_views(robots: usize) {
     for algorithm in [FormationAlgorithm::State, FormationAlgorithm::Dk] {
-        let setup = camera_run(algorithm, 5, 3);
+        let setup = camera_run(algorithm, robots, 3);
         let run = simulate_formation(&setup).unwrap();
         let check = run.check.unwrap();
         let camera = run.camera.unwrap();
@@ -42,9 +43,21 @@ fn state_and_dk_converge_on_camera_views() {
         let default = Tolerance::default();
         assert!(check.max_angle_error_rad <= default.angle_rad && check.max_radius_error <= default.radius_fraction);
         assert!(camera.frames > 10, "the robots saw frames");
-        assert_eq!(camera.identity_errors, 0);
-        assert_eq!(camera.missed, 0);
+        assert_eq!(camera.identity_errors, 0, "never a wrong id");
+        // Markers that touch while robots pass each other can go unidentified for a frame (they
+        // are listed, not guessed); the robot then stays until it is seen again.
+        assert!(camera.missed * 100 <= camera.fixes, "{} of {} fixes missed", camera.missed, camera.fixes);
     }
+}
+
+#[test]
+fn state_and_dk_converge_on_camera_views_with_5_robots() {
+    converge_on_camera_views(5);
+}
+
+#[test]
+fn state_and_dk_converge_on_camera_views_with_9_robots() {
+    converge_on_camera_views(9);
 }
 
 #[test]

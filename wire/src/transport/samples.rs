@@ -38,7 +38,10 @@ fn wake_service(fleet: &str, stream: &str) -> String {
     format!("{fleet}/{stream}/wake")
 }
 
-fn open_services(node: &Node<Svc>, fleet: &str, stream: &str) -> Result<(PubSubFactory<Svc, [u8], ()>, EventFactory<Svc>), Iceoryx2Error> {
+/// A stream's two services: the samples and their wake event.
+type Services = (PubSubFactory<Svc, [u8], ()>, EventFactory<Svc>);
+
+fn open_services(node: &Node<Svc>, fleet: &str, stream: &str) -> Result<Services, Iceoryx2Error> {
     let name = samples_service(fleet, stream);
     let samples = node
         .service_builder(&service_name(&name)?)
