@@ -154,8 +154,11 @@ fn the_walk_finds_what_is_there() {
     assert_eq!(to_tokio.first().map(String::as_str), Some("world-server"));
     assert_eq!(to_tokio.last().map(String::as_str), Some("tokio"));
     assert!(graph.path("wire", "iceoryx2").is_some(), "wire reaches iceoryx2");
-    // Two edges deep: sim-host -> world -> image.
-    assert_eq!(graph.path("sim-host", "image").expect("sim-host reaches image through world"), ["sim-host", "world", "image"]);
+    // Two edges deep: sim-host -> world -> image (or, as short, through localizer).
+    let to_image = graph.path("sim-host", "image").expect("sim-host reaches image through world or localizer");
+    assert_eq!(to_image.len(), 3, "{to_image:?}");
+    assert!(to_image[1] == "world" || to_image[1] == "localizer", "{to_image:?}");
+    assert_eq!(graph.path("world", "image").expect("world reads images"), ["world", "image"]);
     // Dev-dependencies are not followed: world's tests use tempfile, its library does not.
     assert!(graph.path("world", "tempfile").is_none(), "dev-dependencies are not normal edges");
     assert!(graph.path("fleet-process", "clap").is_some(), "fleet-process carries the argument parser");
