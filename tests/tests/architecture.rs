@@ -167,13 +167,18 @@ fn the_walk_finds_what_is_there() {
     assert_eq!(to_tokio.first().map(String::as_str), Some("world-server"));
     assert_eq!(to_tokio.last().map(String::as_str), Some("tokio"));
     assert!(graph.path("wire", "iceoryx2").is_some(), "wire reaches iceoryx2");
-    // Two edges deep: sim-host -> world -> image.
-    assert_eq!(graph.path("sim-host", "image").expect("sim-host reaches image through world"), ["sim-host", "world", "image"]);
+    // Two edges deep: sim-host -> world -> image (or, as short, through localizer).
+    let to_image = graph.path("sim-host", "image").expect("sim-host reaches image through world or localizer");
+    assert_eq!(to_image.len(), 3, "{to_image:?}");
+    assert!(to_image[1] == "world" || to_image[1] == "localizer", "{to_image:?}");
+    assert_eq!(graph.path("world", "image").expect("world reads images"), ["world", "image"]);
     // Dev-dependencies are not followed: world's tests use tempfile, its library does not.
     assert!(graph.path("world", "tempfile").is_none(), "dev-dependencies are not normal edges");
     assert!(graph.path("fleet-process", "clap").is_some(), "fleet-process carries the argument parser");
     assert_eq!(graph.path("localizer-cli", "localizer").expect("the binary uses the library"), ["localizer-cli", "localizer"]);
     assert!(graph.path("localizer-cli", "clap").is_some(), "the localizer's argument parser is in its binary package");
+    // The simulated host renders and decodes camera frames with the IO-free library itself.
+    assert_eq!(graph.path("sim-host", "localizer").expect("sim-host uses the localizer"), ["sim-host", "localizer"]);
 }
 
 /// Hosts carry an algorithm's messages and events without looking inside them: the rules that
@@ -189,6 +194,9 @@ fn hosts_do_not_look_inside_algorithms() {
         "robot-node/src/partition.rs",
         "sim-host/src/lib.rs",
         "sim-host/src/formation.rs",
+        "sim-host/src/camera.rs",
+        "world-server/src/floor_server.rs",
+        "localizer/cli/src/serve.rs",
         "sim-host/src/partition.rs",
         "world-server/src/server.rs",
         "world-server/src/partition_server.rs",

@@ -22,6 +22,7 @@
 
 pub mod auth;
 pub mod iceoryx2;
+pub mod samples;
 pub mod tcp;
 
 use std::collections::BTreeMap;
