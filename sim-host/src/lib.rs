@@ -539,27 +539,13 @@ impl<'a> Simulation<'a> {
                     self.complete_logged = true;
                     self.record(None, TraceEvent::Host(HostEvent::CoverageComplete { round }));
                 }
-                if self.frozen.contains_key(&rank) {
-                    self.hold_for_thaw(rank, Scheduled::Observe { rank, reading });
-                    return Ok(());
-                }
-                if let Some(node) = self.nodes.get_mut(&Peer::Robot(rank)) {
-                    node.handle(self.now, Input::Observation(reading));
-                }
-                self.pump(Peer::Robot(rank))
+                self.observe(rank, reading)
             }
             Scheduled::Observe { rank, reading } => {
                 if !self.faults.alive().contains(&rank) {
                     return Ok(());
                 }
-                if self.frozen.contains_key(&rank) {
-                    self.hold_for_thaw(rank, Scheduled::Observe { rank, reading });
-                    return Ok(());
-                }
-                if let Some(node) = self.nodes.get_mut(&Peer::Robot(rank)) {
-                    node.handle(self.now, Input::Observation(reading));
-                }
-                self.pump(Peer::Robot(rank))
+                self.observe(rank, reading)
             }
         }
     }
@@ -567,6 +553,18 @@ impl<'a> Simulation<'a> {
     /// Carries out a node's effects. Kills triggered at the start of an iteration take effect
     /// once the node's effects are out, as on the live host where the kill follows the event;
     /// a robot caught by its token trap is killed at once, so the token dies with it.
+    /// Hands a robot its body's reading, or keeps it for the thaw while the robot is frozen.
+    fn observe(&mut self, rank: Rank, reading: SenseReading) -> Result<(), SimulationError> {
+        if self.frozen.contains_key(&rank) {
+            self.hold_for_thaw(rank, Scheduled::Observe { rank, reading });
+            return Ok(());
+        }
+        if let Some(node) = self.nodes.get_mut(&Peer::Robot(rank)) {
+            node.handle(self.now, Input::Observation(reading));
+        }
+        self.pump(Peer::Robot(rank))
+    }
+
     fn pump(&mut self, peer: Peer) -> Result<(), SimulationError> {
         let mut deferred_kills = Vec::new();
         let mut freezes_may_be_due = false;

@@ -62,6 +62,18 @@ impl Drop for Emulator {
     }
 }
 
+/// Writes `DIR/fleet.toml`: FAST on tiny-rooms with 3 robots, seed 1, rank 1's body `body` (a
+/// TOML inline table).
+fn fleet_config(dir: &Path, body: &str) -> PathBuf {
+    let config = dir.join("fleet.toml");
+    std::fs::write(
+        &config,
+        format!("algorithm = \"fast\"\nmap = \"tiny-rooms\"\nrobots = 3\nseed = 1\n\n[[nodes]]\nrank = 1\nbody = {body}\n"),
+    )
+    .unwrap();
+    config
+}
+
 #[test]
 fn a_probe_reads_the_emulated_robot_and_its_wheels_move_when_nudged() {
     let dir = fresh_out("bridge-probe");
@@ -135,15 +147,7 @@ fn a_fast_fleet_with_an_emulated_epuck_decides_as_the_simulated_one_and_the_robo
         let dir = fresh_out(&format!("bridge-fleet-{transport}"));
         std::fs::create_dir_all(&dir).unwrap();
         let link = dir.join("epuck1");
-        let config = dir.join("fleet.toml");
-        std::fs::write(
-            &config,
-            format!(
-                "algorithm = \"fast\"\nmap = \"tiny-rooms\"\nrobots = 3\nseed = 1\n\n[[nodes]]\nrank = 1\nbody = {{ kind = \"epuck\", port = \"{}\", control_ms = 2 }}\n",
-                link.display()
-            ),
-        )
-        .unwrap();
+        let config = fleet_config(&dir, &format!("{{ kind = \"epuck\", port = \"{}\", control_ms = 2 }}", link.display()));
         let emulator = Emulator::start(&link, &["--speedup", "20"]);
         let live_out = dir.join("live");
         let output = orchestrator(
@@ -185,15 +189,7 @@ fn a_killed_bridged_node_has_its_robot_stopped_by_the_supervisor_and_the_others_
     let dir = fresh_out("bridge-kill");
     std::fs::create_dir_all(&dir).unwrap();
     let link = dir.join("epuck1");
-    let config = dir.join("fleet.toml");
-    std::fs::write(
-        &config,
-        format!(
-            "algorithm = \"fast\"\nmap = \"tiny-rooms\"\nrobots = 3\nseed = 1\n\n[[nodes]]\nrank = 1\nbody = {{ kind = \"epuck\", port = \"{}\", control_ms = 2 }}\n",
-            link.display()
-        ),
-    )
-    .unwrap();
+    let config = fleet_config(&dir, &format!("{{ kind = \"epuck\", port = \"{}\", control_ms = 2 }}", link.display()));
     // The stock firmware has no watchdog: without the supervisor's S the robot would drive on.
     let emulator = Emulator::start(&link, &["--speedup", "20"]);
     let out = dir.join("live");
@@ -277,15 +273,7 @@ impl Drop for Adapter {
 fn bridged_run_matches_the_simulated_one(adapter: Adapter, label: &str) {
     let dir = fresh_out(label);
     std::fs::create_dir_all(&dir).unwrap();
-    let config = dir.join("fleet.toml");
-    std::fs::write(
-        &config,
-        format!(
-            "algorithm = \"fast\"\nmap = \"tiny-rooms\"\nrobots = 3\nseed = 1\n\n[[nodes]]\nrank = 1\nbody = {{ kind = \"bridge\", address = \"{}\" }}\n",
-            adapter.address
-        ),
-    )
-    .unwrap();
+    let config = fleet_config(&dir, &format!("{{ kind = \"bridge\", address = \"{}\" }}", adapter.address));
     let live_out = dir.join("live");
     let output = orchestrator(&["run", config.to_str().unwrap(), "--out", live_out.to_str().unwrap(), "--json"], LIMIT);
     let live = metrics_of(&output);
@@ -336,15 +324,7 @@ fn a_bridged_robot_whose_adapter_dies_is_a_failed_robot_and_the_others_finish() 
     let adapter = Adapter::start(&mut Command::new(example));
     let dir = fresh_out("bridge-adapter-dies");
     std::fs::create_dir_all(&dir).unwrap();
-    let config = dir.join("fleet.toml");
-    std::fs::write(
-        &config,
-        format!(
-            "algorithm = \"fast\"\nmap = \"tiny-rooms\"\nrobots = 3\nseed = 1\n\n[[nodes]]\nrank = 1\nbody = {{ kind = \"bridge\", address = \"{}\" }}\n",
-            adapter.address
-        ),
-    )
-    .unwrap();
+    let config = fleet_config(&dir, &format!("{{ kind = \"bridge\", address = \"{}\" }}", adapter.address));
     let out = dir.join("live");
     let mut run = spawn_orchestrator(&["run", config.to_str().unwrap(), "--out", out.to_str().unwrap(), "--json"]);
     // Once the robot has arrived somewhere, its adapter dies.
