@@ -115,10 +115,11 @@ mod tests {
     fn rejects_other_versions_and_garbage() {
         let message = Message::OrchestratorToRobot(orchestrator_to_robot::Message::Stop);
         let mut bytes = encode(Endpoint::Orchestrator, &message).unwrap();
-        bytes[4..6].copy_from_slice(&7u16.to_le_bytes());
+        let other = PROTOCOL_VERSION + 1;
+        bytes[4..6].copy_from_slice(&other.to_le_bytes());
         let err = decode(&bytes).unwrap_err();
-        assert_eq!(err, FrameError::VersionMismatch { theirs: 7, ours: PROTOCOL_VERSION });
-        assert!(err.to_string().contains("version 7"));
+        assert_eq!(err, FrameError::VersionMismatch { theirs: other, ours: PROTOCOL_VERSION });
+        assert!(err.to_string().contains(&format!("version {other}")));
         assert!(matches!(decode(b"GET / HTTP/1.1\r\n"), Err(FrameError::BadMagic(_))));
         assert!(matches!(decode(b"MR"), Err(FrameError::TooShort(2))));
         let mut truncated = encode(Endpoint::World, &message).unwrap();
