@@ -134,6 +134,17 @@ fn a_port_that_does_not_answer_or_does_not_exist_is_a_named_error() {
     assert!(String::from_utf8_lossy(&emulate_over_a_file.stderr).contains("is not a symbolic link"), "{emulate_over_a_file:?}");
 }
 
+/// The `moved` events of `rank` in the run's `trace.jsonl`, in order.
+fn moves_of(out: &Path, rank: u64) -> Vec<serde_json::Value> {
+    std::fs::read_to_string(out.join("trace.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|line| serde_json::from_str::<serde_json::Value>(line).unwrap())
+        .filter(|record| record["rank"] == rank && record["event"]["moved"].is_object())
+        .map(|record| record["event"]["moved"].clone())
+        .collect()
+}
+
 /// The centre of a trace cell in the e-puck body's floor frame (robot-node/src/body.rs).
 fn centre(cell: &serde_json::Value, cell_m: f64) -> [f64; 2] {
     let (row, col) = (cell["row"].as_f64().unwrap(), cell["col"].as_f64().unwrap());
@@ -167,13 +178,7 @@ fn a_fast_fleet_with_an_emulated_epuck_decides_as_the_simulated_one_and_the_robo
         assert_eq!(live["completed"], true);
         // Where the world put robot 1's body, against where the emulated robot truly stopped
         // (the emulator starts at its origin, the body at its start cell's centre).
-        let moves: Vec<serde_json::Value> = std::fs::read_to_string(live_out.join("trace.jsonl"))
-            .unwrap()
-            .lines()
-            .map(|line| serde_json::from_str::<serde_json::Value>(line).unwrap())
-            .filter(|record| record["rank"] == 1 && record["event"]["moved"].is_object())
-            .map(|record| record["event"]["moved"].clone())
-            .collect();
+        let moves: Vec<serde_json::Value> = moves_of(&live_out, 1);
         assert!(moves.len() > 5, "{transport}: robot 1 moved {} times", moves.len());
         let [start_x, start_y] = centre(&moves[0]["from"], 0.1);
         let [end_x, end_y] = centre(&moves[moves.len() - 1]["to"], 0.1);
@@ -285,13 +290,7 @@ fn bridged_run_matches_the_simulated_one(adapter: Adapter, label: &str) {
     for key in ["completed", "iterations", "total_moves", "redundant_moves"] {
         assert_eq!(live[key], simulated[key], "{label}: {key}");
     }
-    let moves: Vec<serde_json::Value> = std::fs::read_to_string(live_out.join("trace.jsonl"))
-        .unwrap()
-        .lines()
-        .map(|line| serde_json::from_str::<serde_json::Value>(line).unwrap())
-        .filter(|record| record["rank"] == 1 && record["event"]["moved"].is_object())
-        .map(|record| record["event"]["moved"].clone())
-        .collect();
+    let moves: Vec<serde_json::Value> = moves_of(&live_out, 1);
     assert_eq!(arrivals.len(), moves.len(), "{label}: one arrival per move the world recorded");
     let [x, y] = centre(&moves[moves.len() - 1]["to"], 0.1);
     let last = &arrivals[arrivals.len() - 1];
