@@ -21,13 +21,18 @@ pub struct FrameHeader {
     pub width: u32,
     /// Height in pixels.
     pub height: u32,
+    /// When the frame entered its stream, on the publishing host's wall clock (nanoseconds since
+    /// the Unix epoch; 0 when unknown: simulated runs, image files). The localizer copies it into
+    /// the configuration, so a receiver on the same host can tell how old the pixels behind its
+    /// view are (the render-to-Look latency of a live camera run).
+    pub wall_time_ns: u64,
 }
 
 impl FrameHeader {
-    /// The header's size in a shared-memory sample: its four fields, little-endian, in
+    /// The header's size in a shared-memory sample: its five fields, little-endian, in
     /// declaration order (the `#[repr(C)]` layout on the little-endian hosts this runs on,
     /// written field by field so no `unsafe` is needed).
-    pub const BYTES: usize = 24;
+    pub const BYTES: usize = 32;
 
     /// The header as the first [`FrameHeader::BYTES`] bytes of a sample.
     pub fn to_bytes(&self) -> [u8; FrameHeader::BYTES] {
@@ -36,6 +41,7 @@ impl FrameHeader {
         out[8..16].copy_from_slice(&self.capture_time_ns.to_le_bytes());
         out[16..20].copy_from_slice(&self.width.to_le_bytes());
         out[20..24].copy_from_slice(&self.height.to_le_bytes());
+        out[24..32].copy_from_slice(&self.wall_time_ns.to_le_bytes());
         out
     }
 
@@ -47,6 +53,7 @@ impl FrameHeader {
             capture_time_ns: u64::from_le_bytes(field(8..16)?.try_into().ok()?),
             width: u32::from_le_bytes(field(16..20)?.try_into().ok()?),
             height: u32::from_le_bytes(field(20..24)?.try_into().ok()?),
+            wall_time_ns: u64::from_le_bytes(field(24..32)?.try_into().ok()?),
         })
     }
 }
@@ -181,7 +188,7 @@ impl Frame {
     /// [`FrameError::BadSize`].
     pub fn from_image_bytes(bytes: &[u8], sequence: u64, capture_time_ns: u64) -> Result<Frame, FrameError> {
         let image = image::load_from_memory(bytes)?.into_rgb8();
-        let header = FrameHeader { sequence, capture_time_ns, width: image.width(), height: image.height() };
+        let header = FrameHeader { sequence, capture_time_ns, width: image.width(), height: image.height(), wall_time_ns: 0 };
         Frame::from_pixels(header, image.into_raw())
     }
 
@@ -210,6 +217,11 @@ impl Frame {
     pub fn set_stamp(&mut self, sequence: u64, capture_time_ns: u64) {
         self.header.sequence = sequence;
         self.header.capture_time_ns = capture_time_ns;
+    }
+
+    /// Sets the wall-clock stamp a publisher gives the frame as it enters its stream.
+    pub fn set_wall_time_ns(&mut self, wall_time_ns: u64) {
+        self.header.wall_time_ns = wall_time_ns;
     }
 
     /// The width in pixels.
@@ -244,7 +256,7 @@ mod tests {
 
     #[test]
     fn png_round_trips_and_truncation_is_an_error() {
-        let header = FrameHeader { sequence: 3, capture_time_ns: 7, width: 5, height: 4 };
+        let header = FrameHeader { sequence: 3, capture_time_ns: 7, width: 5, height: 4, wall_time_ns: 0 };
         let pixels: Vec<u8> = (0..60).map(|i| (i * 4) as u8).collect();
         let frame = Frame::from_pixels(header, pixels).unwrap();
         let png = frame.to_png().unwrap();
@@ -257,7 +269,7 @@ mod tests {
 
     #[test]
     fn a_sample_round_trips_and_a_short_one_is_an_error() {
-        let header = FrameHeader { sequence: 9, capture_time_ns: u64::MAX - 1, width: 2, height: 3 };
+        let header = FrameHeader { sequence: 9, capture_time_ns: u64::MAX - 1, width: 2, height: 3, wall_time_ns: u64::MAX };
         let mut sample = header.to_bytes().to_vec();
         sample.extend((0..18).map(|i| i as u8));
         assert_eq!(sample.len(), sample_len(2, 3).unwrap());
@@ -265,7 +277,7 @@ mod tests {
         assert_eq!(frame.header(), header);
         assert_eq!(frame.pixels()[17], 17);
         assert!(matches!(FrameRef::from_sample(&sample[..10]), Err(FrameError::WrongLength { .. })));
-        assert!(matches!(FrameRef::from_sample(&sample[..30]), Err(FrameError::WrongLength { expected: 18, got: 6, .. })));
+        assert!(matches!(FrameRef::from_sample(&sample[..38]), Err(FrameError::WrongLength { expected: 18, got: 6, .. })));
     }
 
     #[test]

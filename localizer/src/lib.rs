@@ -34,4 +34,4 @@ pub use calibrate::{learn, Calibration, CalibrationError, CalibrationReport, Kno
 pub use decode::{Configuration, DecodeError, DecodeParams, Localizer, RobotFix, Unidentified, UnidentifiedMarker};
 pub use frame::{Frame, FrameError, FrameHeader, FrameRef};
 pub use marker::{marker_svg, MarkerColour, MarkerGeometry, MarkerId, MarkerSet};
-pub use render::{render, render_into, Arena, CameraModel, MarkerPose, Realism, RenderError};
+pub use render::{render, render_into, saved_frame_files, Arena, CameraModel, MarkerPose, Realism, RenderError};

@@ -111,6 +111,27 @@ pub struct MarkerPose {
     pub heading_rad: f64,
 }
 
+/// `--save-frames`: the two files one rendered frame is saved as, `(name, bytes)`:
+/// `frame-SEQUENCE.png` (the pixels) and `frame-SEQUENCE.json` (`{frame, capture_time_ns,
+/// robots}`, the true poses it shows). One format for the simulated host and the world-server;
+/// writing them is the caller's business.
+///
+/// # Errors
+/// The PNG could not be encoded.
+pub fn saved_frame_files(frame: &crate::Frame, truth: &[MarkerPose]) -> Result<[(String, Vec<u8>); 2], crate::FrameError> {
+    let header = frame.header();
+    let stem = format!("frame-{:06}", header.sequence);
+    let png = frame.to_png()?;
+    let json = serde_json::to_vec_pretty(&serde_json::json!({
+        "frame": header.sequence,
+        "capture_time_ns": header.capture_time_ns,
+        "robots": truth,
+    }))
+    // Writing a `serde_json::Value` into memory cannot fail.
+    .unwrap_or_default();
+    Ok([(format!("{stem}.png"), png), (format!("{stem}.json"), json)])
+}
+
 /// Errors of rendering.
 #[derive(Debug, thiserror::Error)]
 pub enum RenderError {
@@ -241,7 +262,7 @@ impl CameraModel {
 /// [`RenderError`] for an id outside the camera's marker set, a non-finite pose, a bad frame
 /// size or realism out of range.
 pub fn render(camera: &CameraModel, markers: &[MarkerPose], sequence: u64, capture_time_ns: u64) -> Result<Frame, RenderError> {
-    let mut frame = Frame::black(FrameHeader { sequence, capture_time_ns, width: camera.width, height: camera.height })?;
+    let mut frame = Frame::black(FrameHeader { sequence, capture_time_ns, width: camera.width, height: camera.height, wall_time_ns: 0 })?;
     render_into(camera, markers, &mut frame)?;
     Ok(frame)
 }

@@ -70,6 +70,9 @@ pub(crate) struct FormationHost {
     published: PublishedCsc,
     /// A camera run's rule; `None` when views come from the world.
     camera: Option<CameraGate>,
+    /// A camera run: the frame behind the latest configuration, sent with every trace event so
+    /// the orchestrator can tell how old a view was when the robot looked.
+    view_stamp: Option<robot_to_orchestrator::ViewStamp>,
 }
 
 use fleet_process::wall_us;
@@ -108,6 +111,7 @@ impl FormationHost {
             epoch: Instant::now(),
             detector,
             published: PublishedCsc::new(Vec::new()),
+            view_stamp: None,
         })
     }
 
@@ -181,6 +185,7 @@ impl FormationHost {
                             robot: self.me.rank(),
                             event,
                             wall_us: stamp,
+                            view: self.view_stamp,
                         }),
                     );
                 }
@@ -254,7 +259,13 @@ impl FormationHost {
                         Message::WorldToRobot(world_to_robot::Message::Csc { .. }) if self.camera.is_some() => {}
                         Message::LocalizerToRobot(localizer_to_robot::Message::Configuration(configuration)) if self.camera.is_some() => {
                             let robots: Csc = configuration.robots.iter().map(|fix| (fix.id, [fix.x_m, fix.y_m])).collect();
+                            let view_stamp = robot_to_orchestrator::ViewStamp {
+                                frame: configuration.sequence,
+                                frame_wall_us: configuration.frame_wall_time_ns / 1000,
+                                received_wall_us: stamp,
+                            };
                             if started {
+                                self.view_stamp = Some(view_stamp);
                                 let now = self.now();
                                 let captured_ms = configuration.capture_time_ns / 1_000_000;
                                 let release = self.camera.as_mut().is_some_and(|gate| gate.handle_configuration(now, captured_ms));
@@ -271,6 +282,7 @@ impl FormationHost {
                                 if let Some(gate) = self.camera.as_mut() {
                                     gate.handle_configuration(now, configuration.capture_time_ns / 1_000_000);
                                 }
+                                self.view_stamp = Some(view_stamp);
                                 csc = Some(robots);
                             }
                         }

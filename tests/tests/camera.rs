@@ -14,12 +14,16 @@ const LIMIT: Duration = Duration::from_secs(120);
 
 /// A camera run's config: STATE (or `algorithm`), 5 robots on a 2 m circle, small frames.
 fn camera_config(out: &Path, algorithm: &str) -> std::path::PathBuf {
+    camera_config_over(out, algorithm, "iceoryx2")
+}
+
+fn camera_config_over(out: &Path, algorithm: &str, transport: &str) -> std::path::PathBuf {
     std::fs::create_dir_all(out).unwrap();
     let path = out.join("camera.toml");
     std::fs::write(
         &path,
         format!(
-            "mission = \"formation\"\nalgorithm = \"{algorithm}\"\nrobots = 5\nseed = 3\ntransport = \"iceoryx2\"\n\
+            "mission = \"formation\"\nalgorithm = \"{algorithm}\"\nrobots = 5\nseed = 3\ntransport = \"{transport}\"\n\
              [formation]\ndiameter = 2.0\nlocalization = \"camera\"\ncamera_width = 640\ncamera_height = 480\ncamera_fps = 10.0\n"
         ),
     )
@@ -46,25 +50,59 @@ fn localizer_entries(out: &Path) -> Vec<serde_json::Value> {
     entries.as_array().unwrap().iter().filter(|e| e["role"] == "localizer").cloned().collect()
 }
 
-#[test]
-fn live_state_converges_on_camera_views_alone() {
+/// A live STATE camera run over `transport` converges on the true poses, reports its latency
+/// from frame to Look, and (`--save-frames`) leaves the frames it rendered with their truth.
+fn state_converges_on_camera_views_alone(transport: &str) {
     let _lock = fleet_lock();
-    let out = fresh_out("camera-state");
-    let config = camera_config(&out, "state");
+    let out = fresh_out(&format!("camera-state-{transport}"));
+    let config = camera_config_over(&out, "state", transport);
     let out_s = out.display().to_string();
-    let output = orchestrator(&["run", config.to_str().unwrap(), "--out", &out_s, "--json"], LIMIT);
+    let frames = out.join("frames");
+    let frames_s = frames.display().to_string();
+    let output = orchestrator(&["run", config.to_str().unwrap(), "--out", &out_s, "--save-frames", &frames_s, "--json"], LIMIT);
     let metrics = metrics_of(&output);
     assert!(output.status.success(), "{metrics}");
     assert_eq!(metrics["end_reason"], "converged");
+    assert_eq!(metrics["transport"], transport);
     // The default test on the true poses.
     assert!(metrics["max_angle_error_rad"].as_f64().unwrap() <= 0.02);
     assert!(metrics["max_radius_error"].as_f64().unwrap() <= 0.01);
+    // Every Look of a robot had a camera view, so every activation is a latency sample; a
+    // configuration reaches a robot before the robot can look at it.
+    let latency = &metrics["camera_latency"];
+    assert_eq!(latency["looks"], metrics["total_activations"], "{latency}");
+    let ms = |what: &str, stat: &str| latency[what][stat].as_f64().unwrap();
+    assert!(ms("render_to_robot_ms", "p50") > 0.0, "{latency}");
+    assert!(ms("render_to_robot_ms", "p50") <= ms("render_to_robot_ms", "max"), "{latency}");
+    assert!(ms("render_to_robot_ms", "mean") <= ms("render_to_look_ms", "mean"), "{latency}");
     assert_eq!(localizer_entries(&out).len(), 1, "the localizer is in fleet.json");
     assert!(out.join("logs/localizer.log").is_file());
     let resolved = std::fs::read_to_string(out.join("config.resolved.toml")).unwrap();
     assert!(resolved.contains("localization = \"camera\""), "{resolved}");
     assert_fleet_gone(&out);
     assert_no_shm_of(&fleet_prefix(&out));
+    // --save-frames: frame 0 (taken before anything moved) shows the five robots at their
+    // starts, and its PNG has the camera's size.
+    let truth: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(frames.join("frame-000000.json")).unwrap()).unwrap();
+    assert_eq!(truth["frame"], 0);
+    let ids: Vec<u64> = truth["robots"].as_array().unwrap().iter().map(|r| r["id"].as_u64().unwrap()).collect();
+    assert_eq!(ids, vec![0, 1, 2, 3, 4]);
+    let png = image::open(frames.join("frame-000000.png")).unwrap();
+    assert_eq!((png.width(), png.height()), (640, 480));
+    let saved = std::fs::read_dir(&frames).unwrap().filter(|e| e.as_ref().unwrap().path().extension().is_some_and(|x| x == "png")).count();
+    assert!(saved > 10, "only {saved} frames saved");
+}
+
+#[test]
+fn live_state_converges_on_camera_views_alone() {
+    state_converges_on_camera_views_alone("iceoryx2");
+}
+
+/// Frames still travel by shared memory on the camera's host; the configurations travel over
+/// the fleet's TCP connections.
+#[test]
+fn live_state_converges_on_camera_views_over_tcp() {
+    state_converges_on_camera_views_alone("tcp");
 }
 
 #[test]

@@ -303,8 +303,18 @@ fn robot_to_orchestrator_message() -> impl Strategy<Value = robot_to_orchestrato
             event,
             wall_us
         }),
-        (option::of(rank()), formation_event(), any::<u64>())
-            .prop_map(|(robot, event, wall_us)| robot_to_orchestrator::Message::Formation { robot, event, wall_us }),
+        (option::of(rank()), formation_event(), any::<u64>(), option::of((any::<u64>(), any::<u64>(), any::<u64>()))).prop_map(
+            |(robot, event, wall_us, view)| robot_to_orchestrator::Message::Formation {
+                robot,
+                event,
+                wall_us,
+                view: view.map(|(frame, frame_wall_us, received_wall_us)| robot_to_orchestrator::ViewStamp {
+                    frame,
+                    frame_wall_us,
+                    received_wall_us
+                }),
+            }
+        ),
         (option::of(rank()), rank(), any::<u64>()).prop_map(|(robot, peer, wall_us)| robot_to_orchestrator::Message::FormationPeerDead {
             robot,
             peer,
@@ -471,9 +481,17 @@ fn partition_message() -> impl Strategy<Value = partition::Message> {
 fn localizer_to_robot_message() -> impl Strategy<Value = localizer_to_robot::Message> {
     let fix = (rank(), -10.0f64..10.0, -10.0f64..10.0, 0.0f64..std::f64::consts::TAU)
         .prop_map(|(id, x_m, y_m, heading_rad)| localizer_to_robot::Fix { id, x_m, y_m, heading_rad });
-    (any::<u64>(), any::<u64>(), vec(fix, 0..10), vec(point(), 0..4)).prop_map(|(sequence, capture_time_ns, robots, unidentified)| {
-        localizer_to_robot::Message::Configuration(localizer_to_robot::Configuration { sequence, capture_time_ns, robots, unidentified })
-    })
+    (any::<u64>(), any::<u64>(), any::<u64>(), vec(fix, 0..10), vec(point(), 0..4)).prop_map(
+        |(sequence, capture_time_ns, frame_wall_time_ns, robots, unidentified)| {
+            localizer_to_robot::Message::Configuration(localizer_to_robot::Configuration {
+                sequence,
+                capture_time_ns,
+                frame_wall_time_ns,
+                robots,
+                unidentified,
+            })
+        },
+    )
 }
 
 fn message() -> BoxedStrategy<Message> {

@@ -21,7 +21,11 @@
 //! as one fixed-size shared-memory sample, header and RGB8 pixels (`localizer::frame`), on the
 //! iceoryx2 stream `PREFIX/camera` ([`wire::transport::samples`]), whatever transport the fleet
 //! uses; the localizer process decodes it. A frame instant missed by a stalled tick is skipped
-//! (the sequence jumps), as a camera drops frames it cannot deliver.
+//! (the sequence jumps), as a camera drops frames it cannot deliver. Each frame is stamped with
+//! the wall clock as it enters the stream (`FrameHeader::wall_time_ns`), which the localizer
+//! passes on, so the orchestrator can measure how old a robot's view is when it looks.
+//! `--save-frames DIR` also writes every frame as PNG with its true poses
+//! (`localizer::saved_frame_files`, the simulated host's format), on a thread of its own.
 
 use std::time::Duration;
 
@@ -73,6 +77,8 @@ pub struct CameraArgs {
     pub fps: f64,
     /// The frame stream's iceoryx2 prefix.
     pub stream: String,
+    /// `--save-frames`: where every rendered frame is also written.
+    pub save_frames: Option<std::path::PathBuf>,
 }
 
 /// The camera and its stream.
@@ -83,6 +89,68 @@ struct FloorCamera {
     sample_len: usize,
     /// The next frame's number.
     next: u64,
+    /// `--save-frames`.
+    saver: Option<FrameWriter>,
+}
+
+/// `--save-frames` on a thread of its own, so encoding PNGs never delays the world's clock. Its
+/// queue holds [`FrameWriter::QUEUE`] frames; a frame that finds it full is not saved, and the
+/// count of those is logged (a camera that cannot keep up drops frames too). Dropping the writer
+/// waits for the queued frames to be written.
+struct FrameWriter {
+    queue: Option<std::sync::mpsc::SyncSender<(localizer::Frame, Vec<localizer::MarkerPose>)>>,
+    thread: Option<std::thread::JoinHandle<()>>,
+    dropped: u64,
+}
+
+impl FrameWriter {
+    const QUEUE: usize = 16;
+
+    fn start(dir: &std::path::Path) -> anyhow::Result<FrameWriter> {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        let dir = dir.to_owned();
+        let (queue, frames) = std::sync::mpsc::sync_channel::<(localizer::Frame, Vec<localizer::MarkerPose>)>(Self::QUEUE);
+        let thread = std::thread::Builder::new()
+            .name("save-frames".into())
+            .spawn(move || {
+                for (frame, truth) in frames {
+                    let files = match localizer::saved_frame_files(&frame, &truth) {
+                        Ok(files) => files,
+                        Err(error) => {
+                            tracing::warn!(%error, sequence = frame.header().sequence, "cannot encode a saved frame");
+                            continue;
+                        }
+                    };
+                    for (name, bytes) in files {
+                        let path = dir.join(name);
+                        if let Err(error) = std::fs::write(&path, bytes) {
+                            tracing::warn!(%error, path = %path.display(), "cannot save a frame");
+                        }
+                    }
+                }
+            })
+            .context("starting the frame writer")?;
+        Ok(FrameWriter { queue: Some(queue), thread: Some(thread), dropped: 0 })
+    }
+
+    fn save(&mut self, frame: localizer::Frame, truth: Vec<localizer::MarkerPose>) {
+        let Some(queue) = &self.queue else { return };
+        if queue.try_send((frame, truth)).is_err() {
+            self.dropped += 1;
+        }
+    }
+}
+
+impl Drop for FrameWriter {
+    fn drop(&mut self) {
+        self.queue = None;
+        if let Some(thread) = self.thread.take() {
+            let _ = thread.join();
+        }
+        if self.dropped > 0 {
+            tracing::warn!(dropped = self.dropped, "--save-frames could not keep up: frames not saved");
+        }
+    }
 }
 
 impl FloorCamera {
@@ -93,7 +161,8 @@ impl FloorCamera {
         let sample_len = localizer::frame::sample_len(args.model.width, args.model.height).context("the camera's frame size")?;
         let publisher = wire::transport::samples::SamplePublisher::open(&args.stream, "camera", sample_len)
             .with_context(|| format!("opening the frame stream {}/camera", args.stream))?;
-        Ok(FloorCamera { model: args.model, period_s: 1.0 / args.fps, publisher, sample_len, next: 0 })
+        let saver = args.save_frames.as_deref().map(FrameWriter::start).transpose()?;
+        Ok(FloorCamera { model: args.model, period_s: 1.0 / args.fps, publisher, sample_len, next: 0, saver })
     }
 
     /// Renders and publishes the frame of world time `world_s` if one is due.
@@ -117,13 +186,14 @@ impl FloorCamera {
         // Stamped with the instant the poses are of, which a stalled tick can put after the
         // frame instant.
         let capture_time_ns = (world_s * 1e9) as u64;
-        let frame = match localizer::render(&self.model, &poses, due, capture_time_ns) {
+        let mut frame = match localizer::render(&self.model, &poses, due, capture_time_ns) {
             Ok(frame) => frame,
             Err(error) => {
                 tracing::warn!(%error, "cannot render the camera frame");
                 return;
             }
         };
+        frame.set_wall_time_ns(fleet_process::wall_us().saturating_mul(1000));
         let header = frame.header().to_bytes();
         let published = self.publisher.publish(self.sample_len, |sample| {
             sample[..header.len()].copy_from_slice(&header);
@@ -131,6 +201,9 @@ impl FloorCamera {
         });
         if let Err(error) = published {
             tracing::warn!(%error, sequence = due, "cannot publish the camera frame");
+        }
+        if let Some(saver) = self.saver.as_mut() {
+            saver.save(frame, poses);
         }
     }
 }

@@ -61,6 +61,10 @@ pub struct Args {
     /// Camera runs: the iceoryx2 prefix of the frame stream (`PREFIX/camera/samples`).
     #[arg(long)]
     pub camera_stream: Option<String>,
+    /// Camera runs: also write every rendered frame into this directory as
+    /// `frame-SEQUENCE.png`, with the true poses it shows as `frame-SEQUENCE.json`.
+    #[arg(long, requires = "camera")]
+    pub save_frames: Option<PathBuf>,
     /// How the fleet talks.
     #[command(flatten)]
     pub transport: fleet_process::TransportArgs,
@@ -107,7 +111,12 @@ pub async fn run(args: Args) -> anyhow::Result<()> {
             (Some(path), Some(stream)) => {
                 let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
                 let model = serde_json::from_str(&text).with_context(|| format!("parsing the camera model {}", path.display()))?;
-                Some(crate::floor_server::CameraArgs { model, fps: args.camera_fps, stream: stream.clone() })
+                Some(crate::floor_server::CameraArgs {
+                    model,
+                    fps: args.camera_fps,
+                    stream: stream.clone(),
+                    save_frames: args.save_frames.clone(),
+                })
             }
             _ => None,
         };

@@ -225,7 +225,7 @@ fn decode(args: DecodeArgs) -> Result<()> {
                     }
                     // A raw stream from a camera has no capture time of its own: the time it was read.
                     let now = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos() as u64);
-                    let frame = FrameRef::new(FrameHeader { sequence, capture_time_ns: now, width, height }, &buffer)?;
+                    let frame = FrameRef::new(FrameHeader { sequence, capture_time_ns: now, width, height, wall_time_ns: now }, &buffer)?;
                     let config = localizer.decode_ref(frame).with_context(|| format!("stdin frame {sequence}"))?;
                     print(&mut out, &config, args.json)?;
                     sequence += 1;

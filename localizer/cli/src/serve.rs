@@ -71,13 +71,14 @@ pub async fn serve(args: ServeArgs) -> Result<()> {
                     let frame = FrameRef::from_sample(sample).map_err(|e| e.to_string())?;
                     let configuration = localizer.decode_ref(frame).map_err(|e| e.to_string())?;
                     tracing::debug!(sequence = configuration.sequence, decode_us = started.elapsed().as_micros() as u64, "decoded");
-                    Ok::<_, String>(configuration)
+                    Ok::<_, String>((configuration, frame.header().wall_time_ns))
                 });
                 match decoded {
-                    Ok(Some(Ok(configuration))) => {
+                    Ok(Some(Ok((configuration, frame_wall_time_ns)))) => {
                         let message = localizer_to_robot::Configuration {
                             sequence: configuration.sequence,
                             capture_time_ns: configuration.capture_time_ns,
+                            frame_wall_time_ns,
                             robots: configuration
                                 .robots
                                 .iter()

@@ -36,7 +36,7 @@ use wire::transport::Mailbox;
 use wire::Endpoint;
 
 use crate::formation::config::FormationResolved;
-use crate::formation::metrics::{self, FormationMetrics, FormationOutcome, FormationTraceLine};
+use crate::formation::metrics::{self, CameraLatency, FormationMetrics, FormationOutcome, FormationTraceLine, LatencySummary};
 use crate::live::{fleet_transport, sibling_binary, spawn, Fleet, Spawned, STARTUP_PATIENCE};
 
 /// How often a node sends its heartbeat (wall ms).
@@ -103,6 +103,11 @@ pub async fn run(resolved: &FormationResolved, quiet: bool) -> anyhow::Result<(F
             .arg(settings.fps.to_string())
             .arg("--camera-stream")
             .arg(&camera.stream);
+        if let Some(dir) = &resolved.save_frames {
+            std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+            let dir = dir.canonicalize().with_context(|| format!("resolving {}", dir.display()))?;
+            world_cmd.arg("--save-frames").arg(dir);
+        }
     }
     let world = spawn(world_cmd, &logs.join("world-server.log")).context("starting world-server")?;
     let mut fleet = Fleet::new(mailbox, world, resolved.transport, "formation-clock");
@@ -149,6 +154,7 @@ pub async fn run(resolved: &FormationResolved, quiet: bool) -> anyhow::Result<(F
             wall_ms,
         },
     );
+    let metrics = FormationMetrics { camera_latency: followed.camera_latency, ..metrics };
     Ok((metrics, followed.trace))
 }
 
@@ -193,6 +199,35 @@ struct Followed {
     poses: Vec<(RobotId, Point)>,
     removed: Vec<(RobotId, f64)>,
     trace: Vec<FormationTraceLine>,
+    camera_latency: Option<CameraLatency>,
+}
+
+/// A camera run's latencies, one sample per Look (`ActivationStarted`) of a robot holding a
+/// camera view: from the frame entering the camera's stream to the robot node receiving its
+/// configuration, and to the Look. Both stamps are the one host's wall clock (camera, localizer
+/// and robots run on one host in a live camera run).
+#[derive(Debug, Default)]
+struct CameraLatencySamples {
+    to_robot_us: Vec<u64>,
+    to_look_us: Vec<u64>,
+}
+
+impl CameraLatencySamples {
+    fn look(&mut self, view: &robot_to_orchestrator::ViewStamp, look_wall_us: u64) {
+        if view.frame_wall_us == 0 {
+            return;
+        }
+        self.to_robot_us.push(view.received_wall_us.saturating_sub(view.frame_wall_us));
+        self.to_look_us.push(look_wall_us.saturating_sub(view.frame_wall_us));
+    }
+
+    fn summary(mut self) -> CameraLatency {
+        CameraLatency {
+            looks: self.to_look_us.len() as u64,
+            render_to_robot_ms: LatencySummary::of(&mut self.to_robot_us),
+            render_to_look_ms: LatencySummary::of(&mut self.to_look_us),
+        }
+    }
 }
 
 /// The localizer process of a camera run and its frame stream's prefix.
@@ -298,6 +333,7 @@ async fn follow(
     let mut world_s = 0.0f64;
     let mut first_converged_s = None;
     let mut removed: Vec<(RobotId, f64)> = Vec::new();
+    let mut latency = CameraLatencySamples::default();
     // Node events carry wall stamps; their `t_s` is the world time they correspond to, at the
     // world's pace (the world's clock starts a moment later, with its StartFormation).
     let mission_start_us = fleet_process::wall_us();
@@ -322,10 +358,13 @@ async fn follow(
             received = fleet.mailbox.recv_envelope() => {
                 let Some(envelope) = received else { bail!("the orchestrator's inbox closed") };
                 match envelope.message {
-                    Message::RobotToOrchestrator(robot_to_orchestrator::Message::Formation { robot: Some(robot), event, wall_us }) => {
+                    Message::RobotToOrchestrator(robot_to_orchestrator::Message::Formation { robot: Some(robot), event, wall_us, view }) => {
                         let t_s = world_of(wall_us);
                         match event {
                             FormationEvent::ActivationStarted => {
+                                if let Some(view) = view {
+                                    latency.look(&view, wall_us);
+                                }
                                 open.insert(robot);
                                 *activations.entry(robot).or_default() += 1;
                                 trace.push(FormationTraceLine::ActivationStarted { t_s, robot: robot.0, wall_us: Some(wall_us) });
@@ -432,6 +471,7 @@ async fn follow(
                         robot: Some(robot),
                         event: FormationEvent::ActivationEnded { moved },
                         wall_us,
+                        ..
                     }) = envelope.message
                     {
                         if open.remove(&robot) {
@@ -454,5 +494,6 @@ async fn follow(
         // The world's removals, or the kills if the world never got to remove them.
         removed,
         trace,
+        camera_latency: resolved.camera.as_ref().map(|_| latency.summary()),
     })
 }

@@ -97,6 +97,55 @@ pub struct FormationMetrics {
     /// A camera run (`--localization camera`): what the camera did; absent with `truth`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub camera: Option<sim_host::camera::CameraStats>,
+    /// A live camera run: how old the pixels behind a robot's view were (see [`CameraLatency`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub camera_latency: Option<CameraLatency>,
+}
+
+/// A live camera run's end-to-end latency, over every Look of a robot that held a camera view.
+/// A frame's clock starts when the world-server hands it to the frame stream (after rendering);
+/// `render_to_robot_ms` ends when the robot node received the configuration decoded from it,
+/// `render_to_look_ms` when the robot looked at it (its activation began). The second includes
+/// the time a configuration waits for the robot to activate, which the first does not.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct CameraLatency {
+    /// Looks measured.
+    pub looks: u64,
+    /// Frame published to configuration received.
+    pub render_to_robot_ms: LatencySummary,
+    /// Frame published to the Look.
+    pub render_to_look_ms: LatencySummary,
+}
+
+/// Mean, median, 95th percentile and largest of a set of durations, milliseconds (all 0 for none).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct LatencySummary {
+    /// Mean.
+    pub mean: f64,
+    /// Median (nearest rank).
+    pub p50: f64,
+    /// 95th percentile (nearest rank).
+    pub p95: f64,
+    /// Largest.
+    pub max: f64,
+}
+
+impl LatencySummary {
+    /// Summarises durations in microseconds (sorted in place).
+    pub fn of(samples_us: &mut [u64]) -> LatencySummary {
+        if samples_us.is_empty() {
+            return LatencySummary::default();
+        }
+        samples_us.sort_unstable();
+        let ms = |us: u64| us as f64 / 1000.0;
+        let rank = |q: f64| samples_us[((q * samples_us.len() as f64).ceil() as usize).clamp(1, samples_us.len()) - 1];
+        LatencySummary {
+            mean: samples_us.iter().map(|&us| ms(us)).sum::<f64>() / samples_us.len() as f64,
+            p50: ms(rank(0.5)),
+            p95: ms(rank(0.95)),
+            max: ms(*samples_us.last().unwrap_or(&0)),
+        }
+    }
 }
 
 /// What a host measured, before it is written.
@@ -156,6 +205,7 @@ pub fn assemble(resolved: &FormationResolved, outcome: &FormationOutcome<'_>) ->
         radius_tolerance: resolved.tolerance.radius_fraction,
         wall_ms: outcome.wall_ms,
         camera: None,
+        camera_latency: None,
     }
 }
 

@@ -131,17 +131,11 @@ impl FrameSaver {
     /// # Errors
     /// Encoding or writing failed (naming the file).
     pub fn save(&mut self, frame: &localizer::Frame, truth: &[localizer::MarkerPose]) -> anyhow::Result<()> {
-        let stem = format!("frame-{:06}", frame.header().sequence);
-        let png = self.dir.join(format!("{stem}.png"));
-        let bytes = frame.to_png().with_context(|| format!("encoding {}", png.display()))?;
-        std::fs::write(&png, bytes).with_context(|| format!("writing {}", png.display()))?;
-        let json = self.dir.join(format!("{stem}.json"));
-        let text = serde_json::to_string_pretty(&serde_json::json!({
-            "frame": frame.header().sequence,
-            "capture_time_ns": frame.header().capture_time_ns,
-            "robots": truth,
-        }))?;
-        std::fs::write(&json, text).with_context(|| format!("writing {}", json.display()))?;
+        let files = localizer::saved_frame_files(frame, truth).with_context(|| format!("encoding frame {}", frame.header().sequence))?;
+        for (name, bytes) in files {
+            let path = self.dir.join(name);
+            std::fs::write(&path, bytes).with_context(|| format!("writing {}", path.display()))?;
+        }
         Ok(())
     }
 }

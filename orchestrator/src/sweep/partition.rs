@@ -96,6 +96,8 @@ pub fn resolve(file: Option<(&Path, ExperimentFile)>, flags: &SweepFlags) -> any
         ("cell_size", file.cell_size.is_some()),
         ("teams", file.teams.is_some()),
         ("max_activations", file.max_activations.is_some()),
+        ("--localization", flags.localization.is_some() || file.localization.is_some()),
+        ("camera_realism", file.camera_realism.is_some()),
         ("kind", file.kind.is_some()),
     ];
     if let Some((name, _)) = coverage_or_formation.iter().find(|(_, given)| *given) {

@@ -63,6 +63,11 @@ pub struct ExperimentFile {
     pub teams: Option<Vec<TeamFile>>,
     /// Formation: the activation cap of each run.
     pub max_activations: Option<u64>,
+    /// Formation: `truth` (default) or `camera`: every run's views from the simulated overhead
+    /// camera (`orchestrator simulate --localization camera`).
+    pub localization: Option<String>,
+    /// Formation camera sweeps: the camera's realism preset (`clean` by default).
+    pub camera_realism: Option<String>,
 }
 
 /// One `[[teams]]` entry of a formation experiment: a team size and the diameters it runs on.
@@ -114,6 +119,10 @@ pub struct SweepFlags {
     /// Formation: DK's activation probabilities P_r, comma-separated.
     #[arg(long, value_delimiter = ',')]
     pub activation_probabilities: Option<Vec<f64>>,
+    /// Formation: `truth` (default) or `camera` (every run localizes by the simulated overhead
+    /// camera).
+    #[arg(long)]
+    pub localization: Option<String>,
 }
 
 /// The mission a sweep runs.
@@ -196,11 +205,14 @@ pub fn resolve(file: Option<(&Path, ExperimentFile)>, flags: &SweepFlags) -> any
             ("--diameters", flags.diameters.is_some()),
             ("--placements", flags.placements.is_some()),
             ("--activation-probabilities", flags.activation_probabilities.is_some()),
+            ("--localization", flags.localization.is_some()),
             ("diameters", file.diameters.is_some()),
             ("placements", file.placements.is_some()),
             ("activation_probabilities", file.activation_probabilities.is_some()),
             ("teams", file.teams.is_some()),
             ("max_activations", file.max_activations.is_some()),
+            ("localization", file.localization.is_some()),
+            ("camera_realism", file.camera_realism.is_some()),
         ],
         "formation",
         "coverage",

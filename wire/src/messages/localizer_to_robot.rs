@@ -25,6 +25,9 @@ pub struct Configuration {
     pub sequence: u64,
     /// The frame's capture time, world nanoseconds.
     pub capture_time_ns: u64,
+    /// When the frame entered the camera's stream, on the camera host's wall clock (ns since the
+    /// Unix epoch; 0 unknown): a robot on the same host measures how old its view is from it.
+    pub frame_wall_time_ns: u64,
     /// The robots identified, by id.
     pub robots: Vec<Fix>,
     /// Marker centres not identified, `[x, y]` metres: listed, never guessed.

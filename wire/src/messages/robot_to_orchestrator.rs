@@ -3,6 +3,19 @@
 use coord::coverage::node::{NodeEvent, Peer};
 use serde::{Deserialize, Serialize};
 
+/// Formation, camera runs: where a robot's view came from, on the wall clock of the host that
+/// runs both the camera and the robot (µs since the Unix epoch). With the event's own stamp it
+/// gives the render-to-Look latency: `wall_us - frame_wall_us` at an `ActivationStarted`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ViewStamp {
+    /// The frame's sequence number.
+    pub frame: u64,
+    /// When the frame entered the camera's stream (0: unknown).
+    pub frame_wall_us: u64,
+    /// When the robot node received the configuration decoded from it.
+    pub received_wall_us: u64,
+}
+
 /// A node report.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub enum Message {
@@ -34,6 +47,8 @@ pub enum Message {
         event: coord::formation::node::FormationEvent,
         /// The stamp.
         wall_us: u64,
+        /// A camera run: the frame behind the configuration the node held at the event.
+        view: Option<ViewStamp>,
     },
     /// Formation: this node declared a peer dead (silent for the failure timeout), with the
     /// wall stamp (µs since the Unix epoch) at which it did.

@@ -67,6 +67,10 @@ pub struct FormationExperiment {
     pub seeds: u64,
     /// Activation cap per run (`None`: `orchestrator simulate`'s default).
     pub max_activations: Option<u64>,
+    /// Camera sweeps (`localization = "camera"`): the camera's realism preset; every run's views
+    /// come from the simulated overhead camera. `None`: the world's exact poses (`truth`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub camera_realism: Option<String>,
     /// Output directory.
     pub out: PathBuf,
     /// Worker threads.
@@ -238,6 +242,21 @@ pub fn resolve(file: Option<(&Path, ExperimentFile)>, flags: &SweepFlags) -> any
     if file.max_activations == Some(0) {
         bail!("max_activations must be at least 1");
     }
+    let localization = flags.localization.clone().or(file.localization).unwrap_or_else(|| "truth".to_owned());
+    let camera_realism = match localization.trim() {
+        "truth" => {
+            if file.camera_realism.is_some() {
+                bail!("camera_realism needs localization = \"camera\"");
+            }
+            None
+        }
+        "camera" => {
+            let realism = file.camera_realism.unwrap_or_else(|| "clean".to_owned());
+            localizer::Realism::preset(&realism, 0).with_context(|| format!("camera_realism: unknown realism preset {realism:?}"))?;
+            Some(realism)
+        }
+        other => bail!("unknown localization {other:?}: expected truth or camera"),
+    };
     let jobs = flags.jobs.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)).max(1);
     Ok(FormationExperiment {
         title: file.title.unwrap_or_else(|| "Formation sweep".to_owned()),
@@ -247,6 +266,7 @@ pub fn resolve(file: Option<(&Path, ExperimentFile)>, flags: &SweepFlags) -> any
         placements,
         seeds,
         max_activations: file.max_activations,
+        camera_realism,
         out: flags.out.clone().unwrap_or_else(|| PathBuf::from("runs/sweep-formation")),
         jobs,
     })
@@ -273,12 +293,20 @@ impl Job {
             diameter: Some(self.team.diameter_m),
             seed: Some(self.seed),
             max_activations: experiment.max_activations,
+            localization: experiment.camera_realism.as_ref().map(|_| "camera".to_owned()),
             ..Overrides::default()
         }
     }
 
     fn resolved(&self, experiment: &FormationExperiment) -> anyhow::Result<FormationResolved> {
-        Ok(resolve_run(ConfigFile::default(), &self.overrides(experiment), "runs/reproduce")?)
+        let file = ConfigFile {
+            formation: experiment
+                .camera_realism
+                .as_ref()
+                .map(|realism| crate::formation::config::FormationFile { camera_realism: Some(realism.clone()), ..Default::default() }),
+            ..ConfigFile::default()
+        };
+        Ok(resolve_run(file, &self.overrides(experiment), "runs/reproduce")?)
     }
 
     fn row(&self, metrics: Option<&FormationMetrics>, error: Option<String>) -> FormationRow {
@@ -340,7 +368,13 @@ pub fn run(experiment: &FormationExperiment) -> anyhow::Result<FormationSweepOut
     let problems: Vec<String> = rows
         .iter()
         .filter(|row| !row.succeeded())
-        .map(|row| format!("{}; reproduce: {}", report::describe_problem(row), report::reproduce_command(row, experiment.max_activations)))
+        .map(|row| {
+            format!(
+                "{}; reproduce: {}",
+                report::describe_problem(row),
+                report::reproduce_command(row, experiment.max_activations, experiment.camera_realism.as_deref())
+            )
+        })
         .collect();
     let comparisons = report::compare(&rows);
     let total_activations = rows.iter().map(|row| row.total_activations).sum();
@@ -379,7 +413,8 @@ fn write_outputs(
         comparisons,
     };
     write("summary.json", &(serde_json::to_string_pretty(&summary).context("serialising summary.json")? + "\n"))?;
-    let mut markdown = report::render_markdown(rows, comparisons, &experiment.title, experiment.max_activations);
+    let mut markdown =
+        report::render_markdown(rows, comparisons, &experiment.title, experiment.max_activations, experiment.camera_realism.as_deref());
     let teams: Vec<String> = experiment.teams.iter().map(|t| format!("{} robots on {} m", t.robots, t.diameter_m)).collect();
     markdown.push_str(&format!(
         "\n## Settings\n\n- algorithms: {}\n- DK's P_r: {}\n- teams: {}\n- placements: {}\n- seeds: 1..{}\n- activation cap: {}\n- version: {}\n",
@@ -391,6 +426,9 @@ fn write_outputs(
         experiment.max_activations.map_or_else(|| "the simulate default (100000)".to_owned(), |cap| cap.to_string()),
         crate::version(),
     ));
+    if let Some(realism) = &experiment.camera_realism {
+        markdown.push_str(&format!("- localization: camera (simulated overhead camera, realism `{realism}`)\n"));
+    }
     write("report.md", &markdown)?;
     let plots = out.join("plots");
     std::fs::create_dir_all(&plots).with_context(|| format!("creating {}", plots.display()))?;
@@ -607,6 +645,36 @@ mod tests {
     }
 
     #[test]
+    fn a_camera_sweep_runs_every_run_on_the_camera_and_says_so() {
+        let camera = resolve(None, &SweepFlags { localization: Some("camera".into()), ..flags() }).unwrap();
+        assert_eq!(camera.camera_realism.as_deref(), Some("clean"));
+        let job = Job { team: camera.teams[0], placement: camera.placements[0], seed: 1, variant: camera.variants()[0] };
+        let resolved = job.resolved(&camera).unwrap();
+        assert_eq!(resolved.localization, coord::formation::localization::Localization::Camera);
+        assert_eq!(resolved.camera.as_ref().map(|c| c.realism.as_str()), Some("clean"));
+        let truth = resolve(None, &flags()).unwrap();
+        assert_eq!(truth.camera_realism, None);
+        assert_eq!(job.resolved(&truth).unwrap().localization, coord::formation::localization::Localization::Truth);
+        // The truth sweep's summary.json is as before: no camera key.
+        assert!(!serde_json::to_string(&truth).unwrap().contains("camera"));
+        let file = ExperimentFile {
+            mission: Some("formation".into()),
+            localization: Some("camera".into()),
+            camera_realism: Some("all".into()),
+            ..ExperimentFile::default()
+        };
+        let all = resolve(Some((Path::new("e.toml"), file)), &SweepFlags::default()).unwrap();
+        assert_eq!(all.camera_realism.as_deref(), Some("all"));
+        let bad = |file: ExperimentFile| format!("{:#}", resolve(Some((Path::new("e.toml"), file)), &SweepFlags::default()).unwrap_err());
+        let base = ExperimentFile { mission: Some("formation".into()), ..ExperimentFile::default() };
+        assert!(bad(ExperimentFile { camera_realism: Some("all".into()), ..base.clone() }).contains("needs localization"));
+        assert!(bad(ExperimentFile { localization: Some("sonar".into()), ..base.clone() }).contains("unknown localization"));
+        assert!(bad(ExperimentFile { localization: Some("camera".into()), camera_realism: Some("fog".into()), ..base }).contains("fog"));
+        let coverage = SweepFlags { localization: Some("camera".into()), ..SweepFlags::default() };
+        assert!(crate::sweep::run::resolve(None, &coverage).unwrap_err().to_string().contains("--localization"));
+    }
+
+    #[test]
     fn the_other_missions_settings_and_bad_axes_are_refused_by_name() {
         let err = |flags: SweepFlags| format!("{:#}", resolve(None, &flags).unwrap_err());
         assert!(err(SweepFlags { maps: Some(vec!["office".into()]), ..flags() }).contains("--maps is a coverage sweep setting"));
@@ -656,6 +724,15 @@ mod tests {
             assert!(std::f64::consts::PI * team.diameter_m / f64::from(team.robots) >= 4.0 * 0.07, "{team:?}");
         }
         assert_eq!(scale.run_count(), 3 * 3 * 5 * 3);
+        let camera = read(include_str!("../../../../configs/experiments/formation-camera.toml"));
+        let camera = resolve(Some((Path::new("formation-camera.toml"), camera)), &SweepFlags::default()).unwrap();
+        assert_eq!((camera.camera_realism.as_deref(), camera.run_count()), (Some("clean"), 60));
+        let all = read(include_str!("../../../../configs/experiments/formation-camera-all.toml"));
+        let all = resolve(Some((Path::new("formation-camera-all.toml"), all)), &SweepFlags::default()).unwrap();
+        assert_eq!((all.camera_realism.as_deref(), all.run_count()), (Some("all"), 60));
+        let truth = SweepFlags { localization: Some("truth".into()), ..SweepFlags::default() };
+        let camera = read(include_str!("../../../../configs/experiments/formation-camera.toml"));
+        assert_eq!(resolve(Some((Path::new("formation-camera.toml"), camera)), &truth).unwrap().camera_realism, None);
     }
 
     #[test]

@@ -305,7 +305,10 @@ pub fn compare(rows: &[FormationRow]) -> Vec<FormationComparison> {
 }
 
 /// The command that reproduces one run by itself.
-pub fn reproduce_command(row: &FormationRow, max_activations: Option<u64>) -> String {
+///
+/// A camera sweep's runs add `--localization camera`; a realism other than `clean` is a
+/// `[formation] camera_realism` key, which no flag sets, so the command says to add it.
+pub fn reproduce_command(row: &FormationRow, max_activations: Option<u64>, camera_realism: Option<&str>) -> String {
     let mut command = format!("orchestrator simulate --mission formation --algorithm {}", row.algorithm);
     if let Some(p) = row.activation_probability {
         let _ = write!(command, " --activation-probability {p}");
@@ -314,7 +317,13 @@ pub fn reproduce_command(row: &FormationRow, max_activations: Option<u64>) -> St
     if let Some(cap) = max_activations {
         let _ = write!(command, " --max-activations {cap}");
     }
+    if camera_realism.is_some() {
+        command.push_str(" --localization camera");
+    }
     command.push_str(" --out runs/reproduce --json");
+    if let Some(realism) = camera_realism.filter(|r| *r != "clean") {
+        let _ = write!(command, " (with camera_realism = \"{realism}\" under [formation] in a config file)");
+    }
     command
 }
 
@@ -343,7 +352,13 @@ pub fn describe_problem(row: &FormationRow) -> String {
 /// report.md: (a) means ± sd per configuration and variant; (b) the improvement tables in the
 /// form of Tables 3.1-3.3; (c) the p-value tables in the form of Tables 3.4-3.5; (d) the runs that
 /// went wrong, each with the command that reproduces it.
-pub fn render_markdown(rows: &[FormationRow], comparisons: &[FormationComparison], title: &str, max_activations: Option<u64>) -> String {
+pub fn render_markdown(
+    rows: &[FormationRow],
+    comparisons: &[FormationComparison],
+    title: &str,
+    max_activations: Option<u64>,
+    camera_realism: Option<&str>,
+) -> String {
     let mut out = String::new();
     let converged = rows.iter().filter(|row| row.succeeded()).count();
     let failed = rows.iter().filter(|row| row.error.is_some()).count();
@@ -366,7 +381,7 @@ pub fn render_markdown(rows: &[FormationRow], comparisons: &[FormationComparison
     render_cells(&mut out, rows);
     render_improvements(&mut out, rows, comparisons);
     render_p_values(&mut out, rows, comparisons);
-    render_problems(&mut out, rows, max_activations);
+    render_problems(&mut out, rows, max_activations, camera_realism);
     out
 }
 
@@ -513,7 +528,7 @@ fn p_cell(comparison: &FormationComparison, seeds: usize) -> String {
     }
 }
 
-fn render_problems(out: &mut String, rows: &[FormationRow], max_activations: Option<u64>) {
+fn render_problems(out: &mut String, rows: &[FormationRow], max_activations: Option<u64>, camera_realism: Option<&str>) {
     let _ = writeln!(out, "## (d) Failed or unconverged runs\n");
     let problems: Vec<&FormationRow> = rows.iter().filter(|row| !row.succeeded()).collect();
     if problems.is_empty() {
@@ -521,7 +536,7 @@ fn render_problems(out: &mut String, rows: &[FormationRow], max_activations: Opt
         return;
     }
     for row in problems {
-        let _ = writeln!(out, "- {}; reproduce: `{}`", describe_problem(row), reproduce_command(row, max_activations));
+        let _ = writeln!(out, "- {}; reproduce: `{}`", describe_problem(row), reproduce_command(row, max_activations, camera_realism));
     }
 }
 
@@ -652,7 +667,7 @@ mod tests {
         stuck.max_angle_error_rad = Some(0.0219);
         rows.push(stuck);
         let comparisons = compare(&rows);
-        let report = render_markdown(&rows, &comparisons, "Chapter 3", Some(200_000));
+        let report = render_markdown(&rows, &comparisons, "Chapter 3", Some(200_000), None);
         assert!(report.starts_with("# Chapter 3\n\n37 runs: 36 converged, 0 failed, 1 did not converge."), "{report}");
         assert!(report.contains("| best | state | 6/6 | 8.5 ± 1.9 | 11.50 ± 1.87 |"), "{report}");
         assert!(report.contains("| Placement | dk P_r=0 activations | dk P_r=0 time | dk P_r=1 activations | dk P_r=1 time |"), "{report}");
@@ -676,14 +691,23 @@ mod tests {
     fn without_state_there_are_no_tables_and_problems_say_none() {
         let rows = vec![row("dk", Some(0.5), "best", 1.0, 1, 20, 2.0)];
         assert!(compare(&rows).is_empty());
-        let report = render_markdown(&rows, &[], "t", None);
+        let report = render_markdown(&rows, &[], "t", None, None);
         assert!(report.contains("No comparison"), "{report}");
         assert!(report.ends_with("## (d) Failed or unconverged runs\n\nNone.\n"), "{report}");
     }
 
     #[test]
+    fn a_camera_run_reproduces_on_the_camera() {
+        let row = row("dk", Some(0.5), "best", 2.0, 4, 9, 1.0);
+        let clean = reproduce_command(&row, None, Some("clean"));
+        assert!(clean.ends_with("--seed 4 --localization camera --out runs/reproduce --json"), "{clean}");
+        let all = reproduce_command(&row, None, Some("all"));
+        assert!(all.contains("--localization camera") && all.contains("camera_realism = \"all\""), "{all}");
+    }
+
+    #[test]
     fn state_reproduces_without_a_probability() {
-        let command = reproduce_command(&row("state", None, "random", 1.5, 3, 1, 1.0), None);
+        let command = reproduce_command(&row("state", None, "random", 1.5, 3, 1, 1.0), None, None);
         assert_eq!(command, "orchestrator simulate --mission formation --algorithm state --robots 5 --placement random --diameter 1.5 --seed 3 --out runs/reproduce --json");
     }
 }
