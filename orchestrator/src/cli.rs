@@ -138,6 +138,11 @@ fn execute(cli: Cli) -> anyhow::Result<ExitCode> {
     let json = flags.json;
     let surface = crate::control::SurfaceOptions { view: view.address()? };
     let mut resolved = config::resolve(file, &flags, &base_dir, default_out)?;
+    if live && resolved.params.cac.central_latency_ms().is_some() && resolved.algorithm == coord::coverage::node::Algorithm::Cac {
+        anyhow::bail!(
+            "[params.cac] planner_latency = \"zero\" idealises the planner's link: simulated host only (`orchestrator simulate`)"
+        );
+    }
     let terrain = crate::maps::load(&resolved.map, resolved.cell_size).with_context(|| format!("loading map {}", resolved.map))?;
     let starts = crate::maps::choose_starts(&terrain, usize::from(resolved.robots), &resolved.starts, resolved.seed)?;
     resolved.starts = starts.iter().map(|c| [c.row, c.col]).collect();

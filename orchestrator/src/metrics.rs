@@ -22,6 +22,20 @@
 //!   the world already counts by this clock it equals `iterations`; for FAST it also charges the
 //!   time the token spends between robots and every ring re-formation, which token rounds do not
 //!   (thesis 5.9.1's failure experiment compares FAST's rounds with the others' steps);
+//! - `completion_ms`: the completion time in the host's milliseconds (virtual on the simulated
+//!   host, wall-clock from the start live): the instant the step that visited the last reachable
+//!   free cell ended; 0 if the start cells cover everything, null if coverage did not complete.
+//!   It is the test-bed's completion time (thesis 5.9.2: "as soon as the last robot ... finishes
+//!   its coverage task"), whatever the algorithm counts as an iteration;
+//! - `cac_cycles` and `cac_idle_steps_*`: CAC only (null otherwise, and when coverage did not
+//!   complete), from the robots' cycle stages in the trace up to `completion_ms`: the activation
+//!   cycles planned, and per barrier of a cycle the time a robot stood still there, in steps
+//!   (`move_ms`) per robot, summed over the cycles: `completion` from its own completion message
+//!   to the last robot's (the others still covering), `end_activation` from there to hearing
+//!   endActivation (two messages), `slowest_step` from sending its map to the last robot's map
+//!   (that robot finishing the step it was in), `map_report` from there to the planner's
+//!   allocation (the map's trip and the planning), `allocation` from there to adopting its
+//!   allocation (its trip). The first sensing's report (cycle 0) counts in the last three;
 //! - `recovery_ms_total`: the sum of `recovery_ms` (0 without a recovery): with `move_ms` it
 //!   says how many steps' worth of time FAST's re-formations took, which token rounds do not
 //!   count;
@@ -112,6 +126,20 @@ pub struct Metrics {
     pub largest_region_pct_75: Option<f64>,
     /// Completion time on the world's step clock, see the module doc.
     pub step_clock_iterations: Option<u64>,
+    /// Completion time in the host's milliseconds, see the module doc.
+    pub completion_ms: Option<u64>,
+    /// CAC: activation cycles planned before completion, see the module doc.
+    pub cac_cycles: Option<u64>,
+    /// CAC: steps per robot idle waiting for the other robots' completions.
+    pub cac_idle_steps_completion: Option<f64>,
+    /// CAC: steps per robot idle for the completion and endActivation messages.
+    pub cac_idle_steps_end_activation: Option<f64>,
+    /// CAC: steps per robot idle while the slowest robot finished its step.
+    pub cac_idle_steps_slowest_step: Option<f64>,
+    /// CAC: steps per robot idle for the last map report and the planning.
+    pub cac_idle_steps_map_report: Option<f64>,
+    /// CAC: steps per robot idle for the allocation message.
+    pub cac_idle_steps_allocation: Option<f64>,
     /// The sum of `recovery_ms`, see the module doc.
     pub recovery_ms_total: u64,
     /// FAST: mean cell updates per token, see the module doc.
@@ -218,6 +246,11 @@ pub fn assemble(resolved: &Resolved, run: &RunOutcome<'_>) -> Metrics {
         largest_region_shares(&resolved.start_cells(), run.trace, truth.free_cells, [25, 50, 75]);
     let token_updates = token_update_sizes(run.trace);
     let recovery_ms_total = recovery_ms.iter().flatten().sum();
+    let completion_ms = completion_instant(&resolved.start_cells(), run.trace, truth.free_cells);
+    let cac = match (resolved.algorithm, completion_ms) {
+        (coord::coverage::node::Algorithm::Cac, Some(end_ms)) => Some(cac_idle(run.trace, resolved.move_ms, resolved.robots, end_ms)),
+        _ => None,
+    };
     Metrics {
         algorithm: resolved.algorithm.to_string(),
         map: resolved.map.clone(),
@@ -247,7 +280,14 @@ pub fn assemble(resolved: &Resolved, run: &RunOutcome<'_>) -> Metrics {
         largest_region_pct_25,
         largest_region_pct_50,
         largest_region_pct_75,
-        step_clock_iterations: completion_step(&resolved.start_cells(), run.trace, truth.free_cells, resolved.move_ms),
+        step_clock_iterations: completion_ms.map(|t| completion_step(t, resolved.move_ms)),
+        completion_ms,
+        cac_cycles: cac.map(|c| c.cycles),
+        cac_idle_steps_completion: cac.map(|c| c.steps[0]),
+        cac_idle_steps_end_activation: cac.map(|c| c.steps[1]),
+        cac_idle_steps_slowest_step: cac.map(|c| c.steps[2]),
+        cac_idle_steps_map_report: cac.map(|c| c.steps[3]),
+        cac_idle_steps_allocation: cac.map(|c| c.steps[4]),
         recovery_ms_total,
         token_updates_mean: token_updates.map(|(mean, _)| mean),
         token_updates_max: token_updates.map(|(_, max)| max),
@@ -268,23 +308,110 @@ pub fn token_update_sizes(trace: &[TraceRecord]) -> Option<(f64, u64)> {
     Some((round2(sizes.iter().sum::<u64>() as f64 / sizes.len() as f64), max))
 }
 
-/// The step-clock iteration in which the step that first brought the visited cells to
-/// `free_cells` began, or None if they never got there. A `moved` record is written when its
-/// step ends, `move_ms` after it began.
-pub fn completion_step(starts: &[Cell], trace: &[TraceRecord], free_cells: u64, move_ms: u64) -> Option<u64> {
-    let clock = coord::host::clock::StepClock::new(move_ms);
+/// The instant (the trace's `t_ms`) at which the step that first brought the visited cells to
+/// `free_cells` ended: 0 if the start cells already cover them, None if they never got there.
+pub fn completion_instant(starts: &[Cell], trace: &[TraceRecord], free_cells: u64) -> Option<u64> {
     let mut visited: BTreeSet<Cell> = starts.iter().copied().collect();
     if visited.len() as u64 >= free_cells {
-        return Some(clock.round_at(coord::time::Millis(0)));
+        return Some(0);
     }
+    trace.iter().find_map(|record| match &record.event {
+        TraceEvent::Host(HostEvent::Moved { to, redundant: false, .. }) if visited.insert(*to) && visited.len() as u64 >= free_cells => {
+            Some(record.t_ms)
+        }
+        _ => None,
+    })
+}
+
+/// The step-clock iteration in which a step that ended at `completed_ms` began (a `moved` record
+/// is written when its step ends, `move_ms` after it began); coverage by the start cells alone
+/// (`completed_ms` 0) is iteration 1.
+pub fn completion_step(completed_ms: u64, move_ms: u64) -> u64 {
+    let clock = coord::host::clock::StepClock::new(move_ms);
+    clock.round_at(coord::time::Millis(completed_ms.saturating_sub(move_ms)))
+}
+
+/// CAC's cycles and idle time up to coverage (see the module doc).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CacIdle {
+    /// Allocations the planner computed before `end_ms`.
+    pub cycles: u64,
+    /// Steps per robot idle at each barrier: completion, endActivation, slowest step, map
+    /// report, allocation (to 2 decimals).
+    pub steps: [f64; 5],
+}
+
+/// CAC's activation cycles and the idle time at each barrier before `end_ms`, from the robots'
+/// [`coord::coverage::cac::CycleStage`] events, the planner's `plan_computed` events and the
+/// robots' steps (a `moved` record ends a step that began `move_ms` earlier; a robot in a step is
+/// not idle).
+pub fn cac_idle(trace: &[TraceRecord], move_ms: u64, robots: u16, end_ms: u64) -> CacIdle {
+    use coord::coverage::cac::CycleStage;
+    use coord::coverage::node::CoverageEvent;
+    use std::collections::BTreeMap;
+    type Stages = BTreeMap<coord::coverage::Rank, [Option<u64>; 4]>;
+    let stage_index = |stage: CycleStage| match stage {
+        CycleStage::Completed => 0,
+        CycleStage::EndHeard => 1,
+        CycleStage::MapSent => 2,
+        CycleStage::Allocated => 3,
+    };
+    let mut stages: BTreeMap<u64, Stages> = BTreeMap::new();
+    let mut plans: Vec<u64> = Vec::new();
+    let mut steps: BTreeMap<coord::coverage::Rank, Vec<(u64, u64)>> = BTreeMap::new();
     for record in trace {
-        if let TraceEvent::Host(HostEvent::Moved { to, redundant: false, .. }) = &record.event {
-            if visited.insert(*to) && visited.len() as u64 >= free_cells {
-                return Some(clock.round_at(coord::time::Millis(record.t_ms.saturating_sub(move_ms))));
+        match (&record.event, record.rank) {
+            (TraceEvent::Coverage(CoverageEvent::Cycle { activation, stage }), Some(rank)) => {
+                let slot = &mut stages.entry(*activation).or_default().entry(rank).or_default()[stage_index(*stage)];
+                slot.get_or_insert(record.t_ms);
+            }
+            (TraceEvent::Coverage(CoverageEvent::PlanComputed { .. }), None) => plans.push(record.t_ms),
+            (TraceEvent::Host(HostEvent::Moved { .. }), Some(rank)) => {
+                steps.entry(rank).or_default().push((record.t_ms.saturating_sub(move_ms), record.t_ms));
+            }
+            _ => {}
+        }
+    }
+    // Time in [from, until), cut at `end_ms`, that `rank` spent outside its steps.
+    let idle = |rank, from: u64, until: u64| -> u64 {
+        let until = until.min(end_ms);
+        if until <= from {
+            return 0;
+        }
+        let moving: u64 =
+            steps.get(&rank).map_or(0, |spans| spans.iter().map(|(a, b)| (*b).min(until).saturating_sub((*a).max(from))).sum());
+        (until - from).saturating_sub(moving)
+    };
+    let mut idle_ms = [0u64; 5];
+    let empty = Stages::new();
+    for (activation, ranks) in &stages {
+        let last_of = |index: usize| ranks.values().filter_map(|times| times[index]).max();
+        if let Some(last_completed) = last_of(0) {
+            for (rank, times) in ranks {
+                if let Some(completed) = times[0] {
+                    idle_ms[0] += idle(*rank, completed, last_completed);
+                    if let Some(heard) = times[1] {
+                        idle_ms[1] += idle(*rank, last_completed, heard);
+                    }
+                }
+            }
+        }
+        let Some(last_map) = last_of(2) else { continue };
+        let plan = plans.iter().copied().find(|t| *t >= last_map);
+        let next = stages.get(&(activation + 1)).unwrap_or(&empty);
+        for (rank, times) in ranks {
+            let Some(sent) = times[2] else { continue };
+            idle_ms[2] += idle(*rank, sent, last_map);
+            if let Some(plan) = plan {
+                idle_ms[3] += idle(*rank, last_map, plan);
+                if let Some(adopted) = next.get(rank).and_then(|times| times[3]) {
+                    idle_ms[4] += idle(*rank, plan, adopted);
+                }
             }
         }
     }
-    None
+    let per_robot_step = f64::from(robots.max(1)) * move_ms.max(1) as f64;
+    CacIdle { cycles: plans.iter().filter(|t| **t <= end_ms).count() as u64, steps: idle_ms.map(|ms| round2(ms as f64 / per_robot_step)) }
 }
 
 /// For each coverage level (in %), the share in % of the visited cells that lie in the largest
@@ -428,11 +555,60 @@ mod tests {
             moved(42, Cell::new(0, 2), false),
             moved(99, Cell::new(0, 1), true),
         ];
-        assert_eq!(completion_step(&starts, &trace, 3, 5), Some(8));
+        assert_eq!(completion_instant(&starts, &trace, 3), Some(42));
+        assert_eq!(completion_step(42, 5), 8);
         // A fourth free cell that nobody visits: no completion.
-        assert_eq!(completion_step(&starts, &trace, 4, 5), None);
-        // Covered by the start cells alone: iteration 1.
-        assert_eq!(completion_step(&starts, &[], 1, 5), Some(1));
+        assert_eq!(completion_instant(&starts, &trace, 4), None);
+        // Covered by the start cells alone: at once, in iteration 1.
+        assert_eq!(completion_instant(&starts, &[], 1), Some(0));
+        assert_eq!(completion_step(0, 5), 1);
+    }
+
+    #[test]
+    fn cac_idle_time_is_split_by_barrier_and_leaves_out_steps() {
+        use coord::coverage::cac::CycleStage;
+        use coord::coverage::node::CoverageEvent;
+        use coord::coverage::Rank;
+        let stage = |t_ms, rank, activation, stage| TraceRecord {
+            t_ms,
+            rank: Some(Rank(rank)),
+            event: TraceEvent::Coverage(CoverageEvent::Cycle { activation, stage }),
+        };
+        let plan =
+            |t_ms| TraceRecord { t_ms, rank: None, event: TraceEvent::Coverage(CoverageEvent::PlanComputed { clusters: 2, robots: 2 }) };
+        let step = |t_ms, rank| TraceRecord { t_ms, rank: Some(Rank(rank)), ..moved(t_ms, Cell::new(0, 1), false) };
+        // Two robots, 10 ms steps. Robot 0 completes at 20 and stands still; robot 1 completes
+        // at 50; endActivation reaches both at 52; robot 1 is in a step until 60 and sends its
+        // map then, robot 0 at 52; the plan comes at 62 and both adopt it at 64. Robot 0's
+        // bonus step from 30 to 40 is not idle time.
+        let trace = [
+            stage(0, 0, 0, CycleStage::MapSent),
+            stage(0, 1, 0, CycleStage::MapSent),
+            plan(1),
+            stage(2, 0, 1, CycleStage::Allocated),
+            stage(2, 1, 1, CycleStage::Allocated),
+            stage(20, 0, 1, CycleStage::Completed),
+            step(40, 0),
+            stage(50, 1, 1, CycleStage::Completed),
+            stage(52, 0, 1, CycleStage::EndHeard),
+            stage(52, 0, 1, CycleStage::MapSent),
+            stage(52, 1, 1, CycleStage::EndHeard),
+            step(60, 1),
+            stage(60, 1, 1, CycleStage::MapSent),
+            plan(62),
+            stage(64, 0, 2, CycleStage::Allocated),
+            stage(64, 1, 2, CycleStage::Allocated),
+        ];
+        let idle = cac_idle(&trace, 10, 2, 1000);
+        assert_eq!(idle.cycles, 2);
+        // ms over both robots, per robot per 10 ms step: completion (30 - 10) = 20 -> 1.0;
+        // endActivation 2 (robot 1 is in a step from 50) -> 0.1; slowest step 8 -> 0.4; map
+        // report (1 + 1 at start-up, 2 + 2 later) = 6 -> 0.3; allocation (1 + 1, 2 + 2) -> 0.3.
+        assert_eq!(idle.steps, [1.0, 0.1, 0.4, 0.3, 0.3]);
+        // Cut at completion: nothing after 55 counts, and the second plan is not a cycle.
+        let cut = cac_idle(&trace, 10, 2, 55);
+        assert_eq!(cut.cycles, 1);
+        assert_eq!(cut.steps, [1.0, 0.1, 0.15, 0.1, 0.1]);
     }
 
     #[test]

@@ -3,6 +3,7 @@
 use std::time::Instant;
 
 use anyhow::Context;
+use coord::coverage::node::Algorithm;
 use coord::trace::TraceRecord;
 use sim_host::search::{check_outcome, Violation};
 use sim_host::{EndReason, SimulationSetup};
@@ -38,6 +39,11 @@ pub fn simulate_checked(resolved: &Resolved, terrain: Terrain) -> anyhow::Result
         preferred_direction: resolved.preferred_direction,
         timing: resolved.simulated_timing(),
         message_latency_ms: resolved.message_latency_ms,
+        // CAC's `planner_latency = "zero"`: the one algorithm switch that idealises a link.
+        central_latency_ms: match resolved.algorithm {
+            Algorithm::Cac => resolved.params.cac.central_latency_ms(),
+            _ => None,
+        },
         move_ms: resolved.move_ms,
         token_hold_ms: resolved.token_hold_ms,
         faults: resolved.faults.clone(),

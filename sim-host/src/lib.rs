@@ -66,6 +66,10 @@ pub struct SimulationSetup {
     pub timing: FastTiming,
     /// One-way message delay.
     pub message_latency_ms: u64,
+    /// One-way delay of the messages to and from the central node (a planner, a station), when
+    /// it differs from `message_latency_ms`: an idealised link such as CAC's
+    /// `planner_latency = "zero"` ([`coord::coverage::cac::Params::central_latency_ms`]).
+    pub central_latency_ms: Option<u64>,
     /// Duration of one step.
     pub move_ms: u64,
     /// Time a robot holds the token before releasing it.
@@ -104,6 +108,7 @@ impl SimulationSetup {
             preferred_direction: PreferredDirection::North,
             timing: FastTiming { token_timeout_ms: 1500, beacon_timeout_ms: 500 },
             message_latency_ms: 1,
+            central_latency_ms: None,
             move_ms: 5,
             token_hold_ms: 0,
             faults: FaultSchedule::default(),
@@ -583,16 +588,17 @@ impl<'a> Simulation<'a> {
                 Effect::Send { to, message } => {
                     let now = self.now.0;
                     let extra: u64 = self.setup.delays.iter().filter(|w| (w.from_ms..w.until_ms).contains(&now)).map(|w| w.extra_ms).sum();
+                    let latency = match self.setup.central_latency_ms {
+                        Some(central) if peer == Peer::Central || to == Peer::Central => central,
+                        _ => self.setup.message_latency_ms,
+                    };
                     let mut copies = self.network.deliveries(self.now, peer, to);
                     let last = copies.pop();
                     for copy in copies {
-                        self.schedule(
-                            self.setup.message_latency_ms + extra + copy,
-                            Scheduled::Deliver { to, from: peer, message: message.clone() },
-                        );
+                        self.schedule(latency + extra + copy, Scheduled::Deliver { to, from: peer, message: message.clone() });
                     }
                     if let Some(copy) = last {
-                        self.schedule(self.setup.message_latency_ms + extra + copy, Scheduled::Deliver { to, from: peer, message });
+                        self.schedule(latency + extra + copy, Scheduled::Deliver { to, from: peer, message });
                     }
                 }
                 Effect::Command(command) => {

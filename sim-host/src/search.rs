@@ -244,6 +244,7 @@ impl SearchCase {
             preferred_direction: PreferredDirection::North,
             timing: self.timing(),
             message_latency_ms: self.message_latency_ms,
+            central_latency_ms: None,
             move_ms: self.move_ms,
             token_hold_ms: self.token_hold_ms,
             faults: self.faults.clone(),

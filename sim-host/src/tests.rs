@@ -398,3 +398,52 @@ fn a_lone_survivor_walled_in_ends_instead_of_circling_forever() {
     assert_eq!(outcome.unvisited_within_reach, 0);
     assert!(outcome.last_round < 100, "finished at iteration {}", outcome.last_round);
 }
+
+/// CAC's `planner_latency = "zero"` (its central link without delay): every allocation is
+/// computed the instant the last map report is sent and adopted the instant it is computed,
+/// where with the host's latency each of those costs one message delay.
+#[test]
+fn a_zero_latency_planner_link_costs_cac_no_time_between_cycles() {
+    use coord::coverage::cac::CycleStage;
+    use coord::coverage::node::CoverageEvent;
+    let run = |central_latency_ms| {
+        let setup = SimulationSetup {
+            algorithm: Algorithm::Cac,
+            message_latency_ms: 3,
+            central_latency_ms,
+            ..setup(&ROOMS, &[Cell::new(7, 0), Cell::new(0, 9)])
+        };
+        let outcome = simulate(&setup).unwrap();
+        assert_eq!(outcome.end, EndReason::Completed);
+        let at = |want: CycleStage| -> Vec<(u64, u64)> {
+            outcome
+                .trace
+                .iter()
+                .filter_map(|r| match &r.event {
+                    TraceEvent::Coverage(CoverageEvent::Cycle { activation, stage }) if *stage == want => Some((*activation, r.t_ms)),
+                    _ => None,
+                })
+                .collect()
+        };
+        let plans: Vec<u64> = outcome
+            .trace
+            .iter()
+            .filter(|r| matches!(r.event, TraceEvent::Coverage(CoverageEvent::PlanComputed { .. })))
+            .map(|r| r.t_ms)
+            .collect();
+        // For each cycle after the first: the delay from the last map report to the plan, and
+        // from the plan to the last robot adopting it.
+        let (maps, adopted) = (at(CycleStage::MapSent), at(CycleStage::Allocated));
+        let mut gaps = Vec::new();
+        for (index, plan) in plans.iter().enumerate() {
+            let activation = index as u64 + 1;
+            let last_map = maps.iter().filter(|(a, _)| *a + 1 == activation).map(|(_, t)| *t).max().unwrap();
+            let last_adopted = adopted.iter().filter(|(a, _)| *a == activation).map(|(_, t)| *t).max().unwrap();
+            gaps.push((plan - last_map, last_adopted - plan));
+        }
+        assert!(gaps.len() >= 2, "several cycles: {gaps:?}");
+        gaps
+    };
+    assert!(run(Some(0)).iter().all(|gap| *gap == (0, 0)));
+    assert!(run(None).iter().all(|gap| *gap == (3, 3)));
+}

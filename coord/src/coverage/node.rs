@@ -131,6 +131,14 @@ pub enum CoverageEvent {
     },
     /// The node sees nothing left to cover and stops.
     Done,
+    /// A CAC robot passed a stage of its activation cycle (Algorithm 4.2): what the idle-time
+    /// counts of docs/results/coverage.md are computed from.
+    Cycle {
+        /// The activation cycle the stage belongs to (0: start-up).
+        activation: u64,
+        /// Which stage.
+        stage: cac::CycleStage,
+    },
 }
 
 /// A trace event from any coverage node.

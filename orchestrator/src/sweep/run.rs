@@ -51,6 +51,9 @@ pub struct ExperimentFile {
     pub timing: Option<TimingFile>,
     /// Iteration cap per run.
     pub max_iterations: Option<u64>,
+    /// Cap on each run's (virtual) duration in seconds, as a run config's `timeout_s` (default
+    /// 300): an experiment with the test-bed's 6 s moves needs more.
+    pub timeout_s: Option<u64>,
     /// Map downsampling, as in a run config.
     pub cell_size: Option<f64>,
     /// Formation: placement-circle diameters in metres.
@@ -172,6 +175,7 @@ pub struct Experiment {
     #[serde(skip)]
     timing: Option<TimingFile>,
     max_iterations: Option<u64>,
+    timeout_s: Option<u64>,
     cell_size: Option<f64>,
 }
 
@@ -271,6 +275,7 @@ pub fn resolve(file: Option<(&Path, ExperimentFile)>, flags: &SweepFlags) -> any
         params: file.params.unwrap_or_default(),
         timing: file.timing,
         max_iterations: file.max_iterations,
+        timeout_s: file.timeout_s,
         cell_size: file.cell_size,
     })
 }
@@ -393,6 +398,7 @@ fn run_one(experiment: &Experiment, job: &Job, terrain: &Terrain) -> anyhow::Res
         seed: Some(job.seed),
         timing: experiment.timing.clone(),
         max_iterations: experiment.max_iterations,
+        timeout_s: experiment.timeout_s,
         cell_size: experiment.cell_size,
         faults: experiment.kill_every.map(|k| FaultsFile { kill_every: Some(k), ..FaultsFile::default() }),
         ..ConfigFile::default()

@@ -168,6 +168,52 @@ pub struct Params {
     /// Where K-means moves a cluster's centroid in its update step (4.6 does not say).
     /// Default [`Centre::MeanNearest`].
     pub centre: Centre,
+    /// What a cycle's barrier, map reports and allocation cost in time. Default
+    /// [`PlannerLatency::Host`].
+    pub planner_latency: PlannerLatency,
+}
+
+/// What the messages between CAC's planner and its robots cost (`[params.cac]
+/// planner_latency`): the thesis's simulations (4.9.2) count iterations as a synchronous
+/// simulator would, where the planner's work between two steps takes no step at all.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PlannerLatency {
+    /// Every message takes what the host's messages take (on the simulated host
+    /// `message_latency_ms`, live whatever the network takes).
+    #[default]
+    Host,
+    /// Completion, endActivation, map reports and allocations arrive at the instant they are
+    /// sent, so the next cycle starts as soon as the last robot's step has ended. The robots'
+    /// own work is unchanged: a robot still finishes the step it is in before it sends its map.
+    /// Simulated host only.
+    Zero,
+}
+
+impl Params {
+    /// The one-way delay of messages between the planner and its robots, when the switch fixes
+    /// it: `Some(0)` with [`PlannerLatency::Zero`], else `None` (the host's own latency).
+    pub fn central_latency_ms(&self) -> Option<u64> {
+        match self.planner_latency {
+            PlannerLatency::Host => None,
+            PlannerLatency::Zero => Some(0),
+        }
+    }
+}
+
+/// The stages of a robot's activation cycle (Algorithm 4.2) that it reports as
+/// [`crate::coverage::node::CoverageEvent::Cycle`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CycleStage {
+    /// Line 27: the allotted and extended lists are covered; completion sent.
+    Completed,
+    /// Line 34 or 42: endActivation heard (the map goes out once the step in progress ends).
+    EndHeard,
+    /// Line 48: map sent (activation 0: the first sensing).
+    MapSent,
+    /// Lines 1-4: an allocation adopted; `activation` is the new cycle.
+    Allocated,
 }
 
 /// Where CAC's K-means puts a cluster's centroid (`[params.cac] centre`); eq. 4.10's cost is
@@ -193,6 +239,7 @@ impl Default for Params {
             map_timeout_ms: 100,
             planner_timeout_ms: 300,
             centre: Centre::MeanNearest,
+            planner_latency: PlannerLatency::Host,
         }
     }
 }

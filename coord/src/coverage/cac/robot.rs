@@ -2,7 +2,7 @@
 
 use std::collections::VecDeque;
 
-use crate::coverage::cac::{merge_map, MapDelta, Message, Params};
+use crate::coverage::cac::{merge_map, CycleStage, MapDelta, Message, Params};
 use crate::coverage::map::{CellState, CoverageMap};
 use crate::coverage::node::{CoverageEvent, CoverageMessage, CoverageNode, NodeEvent, NodeOutput, Peer, RobotSetup, WORLD_COUNTS_ROUND};
 use crate::coverage::paths::next_step;
@@ -157,6 +157,10 @@ impl Robot {
         self.outputs.push_back(NodeOutput::Event(NodeEvent::Coverage(event)));
     }
 
+    fn stage(&mut self, activation: u64, stage: CycleStage) {
+        self.event(CoverageEvent::Cycle { activation, stage });
+    }
+
     fn set_goal(&mut self, goal: Option<Cell>) {
         if self.goal != goal {
             self.goal = goal;
@@ -295,6 +299,7 @@ impl Robot {
     fn complete(&mut self, _now: Millis) {
         if let Some(at) = self.at {
             self.send(Message::Completion { activation: self.activation, at });
+            self.stage(self.activation, CycleStage::Completed);
         }
         self.phase = Phase::Bonus;
         self.heartbeat_due = None;
@@ -306,6 +311,7 @@ impl Robot {
         let map = MapDelta::between(&self.map, &self.baseline);
         self.baseline = self.map.clone();
         self.send(Message::MapReport { activation, at, map });
+        self.stage(activation, CycleStage::MapSent);
         self.reported = Some(activation);
         if self.phase != Phase::Terminated {
             self.phase = Phase::AwaitingAllocation { roaming: false };
@@ -337,6 +343,7 @@ impl Robot {
             self.phase = Phase::Allotted;
         }
         self.heartbeat_due = Some(now.plus(self.params.heartbeat_ms));
+        self.stage(activation, CycleStage::Allocated);
         self.decide(now);
     }
 
@@ -344,6 +351,7 @@ impl Robot {
         if self.phase == Phase::Starting || self.reported.is_some_and(|r| r >= activation) {
             return;
         }
+        self.stage(activation, CycleStage::EndHeard);
         if self.moving {
             self.end_requested = Some(activation);
         } else {
@@ -388,6 +396,7 @@ impl CoverageNode for Robot {
                 let map = MapDelta::between(&self.map, &self.baseline);
                 self.baseline = self.map.clone();
                 self.send(Message::MapReport { activation: 0, at: reading.at, map });
+                self.stage(0, CycleStage::MapSent);
                 self.reported = Some(0);
                 if self.activation > 0 {
                     self.phase = Phase::Allotted;

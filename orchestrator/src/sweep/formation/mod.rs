@@ -127,6 +127,7 @@ pub fn resolve(file: Option<(&Path, ExperimentFile)>, flags: &SweepFlags) -> any
             ("params", file.params.is_some()),
             ("timing", file.timing.is_some()),
             ("max_iterations", file.max_iterations.is_some()),
+            ("timeout_s", file.timeout_s.is_some()),
             ("cell_size", file.cell_size.is_some()),
         ],
         "coverage",
