@@ -7,6 +7,10 @@ after it, from sweep directories (runs.csv and summary.json as `orchestrator swe
                                                              the switch's effect on the algorithm
     scripts/fidelity-table.py fast DEFAULT_DIR SWITCH_DIR     FAST re-selection, per map and team
     scripts/fidelity-table.py clock FAILURE_DIR CH5_DIR       FAST on the step clock
+    scripts/fidelity-table.py cac-switch DEFAULT_DIR SWITCH_DIR
+                                     CAC's improvement with SWITCH_DIR's CAC rows against
+                                     DEFAULT_DIR's baselines (a switch that changes only CAC)
+    scripts/fidelity-table.py idle NAME=DIR ...              CAC's cycles and idle steps per team
 
 Improvement is the thesis's, 100 (mean_b - mean_a) / mean_b over runs paired by seed. The
 p-values of the "effect" table are two-sided Wilcoxon signed-rank tests over every pair (normal
@@ -143,6 +147,62 @@ def clock(failure_dir, ch5_dir):
                   f"| {imp(rounds, yam):+.1f}% / {imp(steps, yam):+.1f}% | {calm_r:.0f} / {calm_s:.0f} |")
 
 
+def one_tailed_less(pairs):
+    """p for "a < b" over (a, b) pairs: Wilcoxon signed-rank, normal approximation."""
+    d = [a - b for a, b in pairs if a != b]
+    if not d:
+        return 1.0
+    two = wilcoxon_two_sided(d)
+    # The two-sided p halves towards the side the ranks lean to.
+    n = len(d)
+    order = sorted(range(n), key=lambda i: abs(d[i]))
+    ranks, i = [0.0] * n, 0
+    while i < n:
+        j = i
+        while j + 1 < n and abs(d[order[j + 1]]) == abs(d[order[i]]):
+            j += 1
+        for k in range(i, j + 1):
+            ranks[order[k]] = (i + j) / 2 + 1
+        i = j + 1
+    w_minus = sum(r for r, x in zip(ranks, d) if x < 0)
+    return two / 2 if w_minus > n * (n + 1) / 4 else 1 - two / 2
+
+
+def cac_switch(default_dir, switch_dir):
+    d, s = rows(default_dir), rows(switch_dir)
+    key = lambda r: (r["map"], r["robots"], r["seed"])
+    cac = {key(r): float(r["iterations"]) for r in s if r["algorithm"] == "cac" and r["completed"] == "true"}
+    cells = []
+    for b in ["burgard", "puig", "yamauchi"]:
+        base = {key(r): float(r["iterations"]) for r in d if r["algorithm"] == b and r["completed"] == "true"}
+        imps, better, worse = [], 0, 0
+        for m in MAPS:
+            for n in ["2", "4", "6", "8", "10"]:
+                ks = [k for k in sorted(cac) if k[0] == m and k[1] == n and k in base]
+                pa, pb = [cac[k] for k in ks], [base[k] for k in ks]
+                imps.append(100 * (mean(pb) - mean(pa)) / mean(pb))
+                p = one_tailed_less(list(zip(pa, pb)))
+                better += p < 0.05
+                worse += p > 0.95
+        cells.append((b, mean(imps), min(imps), max(imps), better, worse))
+    print(" | ".join(f"CAC vs {b}: {m:+.1f}% ({lo:+.1f} to {hi:+.1f}), {bt} / {wr} cells" for b, m, lo, hi, bt, wr in cells))
+
+
+IDLE = ["completion", "end_activation", "slowest_step", "map_report", "allocation"]
+
+
+def idle(named):
+    print("| setting | robots | cycles | iterations | idle steps per robot: " + " | ".join(IDLE) + " | total idle |")
+    print("|---|---:|---:|---:|" + "---:|" * (len(IDLE) + 1))
+    for name, directory in named:
+        rs = [r for r in rows(directory) if r["algorithm"] == "cac" and r["completed"] == "true" and r["cac_cycles"] != ""]
+        for n in ["2", "4", "6", "8", "10"]:
+            sel = [r for r in rs if r["robots"] == n]
+            parts = [mean([float(r[f"cac_idle_steps_{c}"]) for r in sel]) for c in IDLE]
+            print(f"| {name} | {n} | {mean([float(r['cac_cycles']) for r in sel]):.1f} | {mean([float(r['iterations']) for r in sel]):.0f} | "
+                  + " | ".join(f"{x:.1f}" for x in parts) + f" | {sum(parts):.1f} |")
+
+
 def named_dirs(args):
     return [tuple(a.rsplit("=", 1)) for a in args]
 
@@ -157,5 +217,9 @@ if __name__ == "__main__":
         fast(args[0], args[1])
     elif command == "clock":
         clock(args[0], args[1])
+    elif command == "cac-switch":
+        cac_switch(args[0], args[1])
+    elif command == "idle":
+        idle(named_dirs(args))
     else:
-        sys.exit(f"unknown command {command!r}: expected ch4, effect, fast or clock")
+        sys.exit(f"unknown command {command!r}: expected ch4, effect, fast, clock, cac-switch or idle")
