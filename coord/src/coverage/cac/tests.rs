@@ -91,11 +91,16 @@ fn a_robot_covers_its_cluster_then_the_extended_list_then_reports_and_takes_bonu
 
     // endActivation during that move: the map goes out once the move's sensing is in (lines
     // 34-36, 48), and the robot then waits.
+    // The robot only records that it heard it (the stage the idle-time counts start from).
     robot.handle_message(Millis(100), Peer::Central, cac(Message::EndActivation { activation: 1 }));
-    assert!(drain(&mut robot).is_empty());
+    assert_eq!(
+        drain(&mut robot),
+        vec![NodeOutput::Event(NodeEvent::Coverage(CoverageEvent::Cycle { activation: 1, stage: CycleStage::EndHeard }))]
+    );
     robot.handle_body_report(Millis(101), truth.reading(Cell::new(4, 8)));
     let outputs = drain(&mut robot);
     assert!(moves(&outputs).is_empty());
+    assert!(outputs.contains(&NodeOutput::Event(NodeEvent::Coverage(CoverageEvent::Cycle { activation: 1, stage: CycleStage::MapSent }))));
     match sent(&outputs).as_slice() {
         [(Peer::Central, Message::MapReport { activation: 1, at, map: MapDelta::Changes(updates) })] => {
             assert_eq!(*at, Cell::new(4, 8));
