@@ -215,12 +215,15 @@ fn node_event() -> impl Strategy<Value = NodeEvent> {
             .prop_map(|(clusters, robots)| NodeEvent::Coverage(CoverageEvent::PlanComputed { clusters, robots })),
         text().prop_map(|what| NodeEvent::Coverage(CoverageEvent::Note { what })),
         Just(NodeEvent::Coverage(CoverageEvent::Done)),
-        (any::<u64>(), prop_oneof![
-            Just(coord::coverage::cac::CycleStage::Completed),
-            Just(coord::coverage::cac::CycleStage::EndHeard),
-            Just(coord::coverage::cac::CycleStage::MapSent),
-            Just(coord::coverage::cac::CycleStage::Allocated),
-        ])
+        (
+            any::<u64>(),
+            prop_oneof![
+                Just(coord::coverage::cac::CycleStage::Completed),
+                Just(coord::coverage::cac::CycleStage::EndHeard),
+                Just(coord::coverage::cac::CycleStage::MapSent),
+                Just(coord::coverage::cac::CycleStage::Allocated),
+            ]
+        )
             .prop_map(|(activation, stage)| NodeEvent::Coverage(CoverageEvent::Cycle { activation, stage })),
     ]
 }
