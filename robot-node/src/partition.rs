@@ -6,15 +6,17 @@
 //! the world's observations, and its trace events to the orchestrator (stamped with the wall
 //! clock when the node finished with the input that caused them). The robot has no timers.
 //!
-//! A peer's death is not handled yet: the partition robots have no death rule (the orchestrator
-//! refuses `--kill` for a live partition run), so a robot that loses a peer waits until the
-//! orchestrator's run timeout stops the fleet.
+//! A peer's death comes from the orchestrator, which reaps the killed process (`PeerDown`), and
+//! goes to the robot as [`Input::PeerDown`]: the robot's death rule is
+//! `coord::partition::robot`'s. A robot the orchestrator will kill at `walls` or `auction`
+//! (`PartitionStart::death`) has its driver's milestone trap armed: it stops the moment it
+//! reports that milestone, whose event tells the orchestrator to kill it.
 
 use anyhow::Context;
 use coord::coverage::node::Peer;
 use coord::host::early::EarlyInputs;
 use coord::host::{Driver, Effect, Input, NodeId};
-use coord::partition::robot::{PartitionFamily, PartitionRobot, PartitionSetup};
+use coord::partition::robot::{death_milestone, PartitionFamily, PartitionRobot, PartitionSetup};
 use coord::time::Millis;
 use tokio::time::Instant;
 use wire::messages::orchestrator_to_robot::{self, PartitionStart};
@@ -46,7 +48,11 @@ impl PartitionHost {
             dispersion: start.dispersion.clone(),
         };
         let robot = PartitionRobot::new(setup).with_context(|| format!("setting up partitioning robot {rank}"))?;
-        Ok(PartitionHost { mailbox, rank, driver: Driver::new(robot), epoch: Instant::now() })
+        let mut driver = Driver::new(robot);
+        if let Some(milestone) = start.death.and_then(death_milestone) {
+            driver.trap_at(milestone);
+        }
+        Ok(PartitionHost { mailbox, rank, driver, epoch: Instant::now() })
     }
 
     fn now(&self) -> Millis {
@@ -90,7 +96,7 @@ impl PartitionHost {
                     let report = robot_to_orchestrator::Message::Partition { robot: self.rank, event, wall_us: stamp };
                     self.send(Endpoint::Orchestrator, Message::RobotToOrchestrator(report));
                 }
-                Effect::Trapped => {}
+                Effect::Trapped => tracing::warn!("stopped at the moment of this robot's kill; the orchestrator kills it now"),
             }
         }
     }
@@ -112,7 +118,7 @@ impl PartitionHost {
                         Message::Partition(message) => self.handle(envelope.from, message),
                         Message::OrchestratorToRobot(orchestrator_to_robot::Message::PeerDown { peer }) => {
                             let now = self.now();
-                            tracing::warn!(%peer, "a peer is down; the partition robots have no death rule yet");
+                            tracing::warn!(%peer, "a peer is down");
                             self.driver.handle(now, Input::PeerDown(peer));
                         }
                         Message::OrchestratorToRobot(orchestrator_to_robot::Message::Stop) => {

@@ -8,6 +8,14 @@
 //! depend on timing. World time is not simulated (the world's reply delays only pace a live run
 //! and change no decision).
 //!
+//! Deaths (`deaths`, the rule of `coord::partition::kh::DeathStage`) happen as on a live fleet:
+//! a robot killed at `dispersion` leaves before the mission starts; one killed at `walls` or
+//! `auction` is stopped by its driver's milestone trap the moment it reports that milestone
+//! (`coord::host::Driver::trap_at`), then taken off the floor, and every other robot gets
+//! `PeerDown`, as the orchestrator sends it, after whatever the dead robot had sent it (see
+//! `coord::partition::robot` on this assumption); what was still on its way to the dead robot is
+//! dropped.
+//!
 //! The simulated pipeline (`coord::partition::pipeline`) computes steps 1-4 with the fleet-wide
 //! functions `disperse` and `kh`; this fleet must come to exactly their result, which
 //! `sim-host/tests/partition_robots.rs` checks on several floors and team sizes.
@@ -17,8 +25,9 @@ use std::collections::{BTreeMap, VecDeque};
 use coord::coverage::Rank;
 use coord::host::{Driver, Effect, Input, NodeId};
 use coord::partition::dispersion::DispersionParams;
+use coord::partition::kh::{Death, DeathStage};
 use coord::partition::pipeline::RobotStages;
-use coord::partition::robot::{PartitionFamily, PartitionRobot, PartitionSetup, RobotReports};
+use coord::partition::robot::{death_milestone, PartitionFamily, PartitionRobot, PartitionSetup, RobotReports};
 use coord::partition::{CellIndex, Floor, PartitionError};
 use coord::time::Millis;
 use rand::{Rng, SeedableRng};
@@ -37,6 +46,9 @@ pub enum RobotStagesError {
     /// Nothing is left to deliver and some robot has not finished.
     #[error("the robots stopped before finishing: ranks {0:?} never finished")]
     Stalled(Vec<usize>),
+    /// Two robots finished claiming the same cells.
+    #[error("two robots claim the same {0} cells")]
+    Overlap(usize),
     /// More deliveries than any run of this size needs.
     #[error("more than {0} deliveries: the robots do not converge")]
     Runaway(u64),
@@ -49,17 +61,20 @@ type Channels = BTreeMap<(Source, usize), VecDeque<(u64, Input<PartitionFamily>)
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
 enum Source {
     World,
+    Supervisor,
     Robot(usize),
 }
 
 /// Runs steps 1-4 with robots starting at `starts` (rank order) on `floor`: with dispersion
 /// (`Some(params)`, the thesis's method) or from the starts (`None`, KH). `delivery_seed`:
-/// between channels, deliver in a seeded random order instead of first-sent-first.
+/// between channels, deliver in a seeded random order instead of first-sent-first. `deaths`:
+/// robots killed, and when (a robot named twice dies at the earlier moment).
 pub fn robot_stages(
     floor: &Floor,
     starts: &[CellIndex],
     dispersion: Option<&DispersionParams>,
     delivery_seed: Option<u64>,
+    deaths: &[Death],
 ) -> Result<RobotStages, RobotStagesError> {
     let team = starts.len();
     let mut world = PartitionWorld::new(floor.clone(), starts, dispersion)?;
@@ -78,8 +93,26 @@ pub fn robot_stages(
     };
     let mut rng = delivery_seed.map(ChaCha8Rng::seed_from_u64);
     let mut reports = RobotReports::new(team);
-    for driver in &mut drivers {
+    let mut dead = vec![false; team];
+    let mut first_death: Vec<Option<DeathStage>> = vec![None; team];
+    for death in deaths.iter().filter(|d| d.robot < team) {
+        let slot = &mut first_death[death.robot];
+        *slot = Some(slot.map_or(death.stage, |s| s.min(death.stage)));
+    }
+    for (rank, driver) in drivers.iter_mut().enumerate() {
         driver.handle(Millis(0), Input::Start(()));
+        if let Some(milestone) = first_death[rank].and_then(death_milestone) {
+            driver.trap_at(milestone);
+        }
+    }
+    for rank in (0..team).filter(|&r| first_death[r] == Some(DeathStage::BeforeVoronoi)) {
+        dead[rank] = true;
+        reports.record_death(rank);
+        // Before the mission starts: nothing is released.
+        let _ = world.remove(rank);
+        for other in (0..team).filter(|&o| o != rank) {
+            post(&mut channels, Source::Supervisor, other, Input::PeerDown(NodeId::Robot(Rank(rank as u16))));
+        }
     }
     for reply in world.begin() {
         post(&mut channels, Source::World, reply.rank, Input::Observation(reply.observation));
@@ -88,6 +121,7 @@ pub fn robot_stages(
     let mut deliveries = 0u64;
     loop {
         // Carry out every effect before the next delivery.
+        let mut trapped = Vec::new();
         for (rank, driver) in drivers.iter_mut().enumerate() {
             while let Some(effect) = driver.poll_effect() {
                 match effect {
@@ -97,7 +131,8 @@ pub fn robot_stages(
                         usize::from(to),
                         Input::Message { from: NodeId::Robot(Rank(rank as u16)), message },
                     ),
-                    Effect::Send { to: NodeId::Central, .. } | Effect::Trapped => {}
+                    Effect::Send { to: NodeId::Central, .. } => {}
+                    Effect::Trapped => trapped.push(rank),
                     Effect::Command(command) => {
                         for reply in world.command(rank, command)? {
                             post(&mut channels, Source::World, reply.rank, Input::Observation(reply.observation));
@@ -105,6 +140,19 @@ pub fn robot_stages(
                     }
                     Effect::Event(event) => reports.record(rank, &event),
                 }
+            }
+        }
+        // A trapped robot is killed: its body leaves the floor, the others are told.
+        for rank in trapped {
+            dead[rank] = true;
+            reports.record_death(rank);
+            for reply in world.remove(rank) {
+                post(&mut channels, Source::World, reply.rank, Input::Observation(reply.observation));
+            }
+            // On the dead robot's own channel: after whatever it sent before it died (the
+            // delivery assumption of `coord::partition::robot`).
+            for other in (0..team).filter(|&o| o != rank && !dead[o]) {
+                post(&mut channels, Source::Robot(rank), other, Input::PeerDown(NodeId::Robot(Rank(rank as u16))));
             }
         }
         let heads: Vec<(Source, usize)> = channels.iter().filter(|(_, q)| !q.is_empty()).map(|(k, _)| *k).collect();
@@ -118,7 +166,13 @@ pub fn robot_stages(
         if deliveries > limit {
             return Err(RobotStagesError::Runaway(limit));
         }
+        if dead[chosen.1] {
+            continue;
+        }
         drivers[chosen.1].handle(Millis(0), input);
     }
-    reports.stages(floor.len()).ok_or_else(|| RobotStagesError::Stalled(reports.unfinished()))
+    match reports.overlaps(floor.len()) {
+        0 => reports.stages(floor.len(), starts).ok_or_else(|| RobotStagesError::Stalled(reports.unfinished())),
+        cells => Err(RobotStagesError::Overlap(cells)),
+    }
 }

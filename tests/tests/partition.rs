@@ -397,14 +397,65 @@ fn a_live_partition_equals_the_simulated_one_on_both_transports() {
     let _ = std::fs::remove_dir_all(plan.yaml.parent().unwrap());
 }
 
+/// Robots killed in a live run, one at each moment (`dispersion`, `walls`, `auction`): the
+/// survivors finish with one part fewer, connected, disjoint and covering the floor, and the
+/// partition is the simulated run's for the same kill (byte-identical `parts.png`, the same walks
+/// and auctions); the killed process and the rest of the fleet are gone afterwards.
 #[test]
-fn what_a_live_partition_cannot_do_yet_is_refused_before_anything_starts() {
+fn a_live_partition_with_a_robot_killed_equals_the_simulated_one() {
+    let _fleet = fleet_lock();
+    let plan = downsampled_plan("office");
+    for (algorithm, kill, victim, transport) in
+        [("mbcp", "0@dispersion", 0, "iceoryx2"), ("kh", "2@walls", 2, "tcp"), ("mbcp", "1@auction", 1, "tcp")]
+    {
+        let (simulated, expected) = partition(&plan, algorithm, 4, 5, &["--kill", kill]);
+        assert_eq!(expected["part_count"], 3, "{algorithm} {kill}: the simulated kill did not happen");
+        let out = fresh_out(&format!("live-kill-{algorithm}-{transport}"));
+        let args = [
+            "run",
+            plan.config.to_str().unwrap(),
+            "--algorithm",
+            algorithm,
+            "--map",
+            plan.yaml.to_str().unwrap(),
+            "--robots",
+            "4",
+            "--seed",
+            "5",
+            "--kill",
+            kill,
+            "--transport",
+            transport,
+            "--speedup",
+            "5000",
+            "--out",
+            out.to_str().unwrap(),
+            "--json",
+        ];
+        let output = orchestrator(&args, LIMIT);
+        assert!(output.status.success(), "{args:?} failed:\n{}", String::from_utf8_lossy(&output.stderr));
+        let live = metrics_of(&output);
+        assert_eq!(live["host"], "live");
+        assert_eq!(live["kills"], serde_json::json!([kill]));
+        let (a, b) = (std::fs::read(simulated.join("parts.png")).unwrap(), std::fs::read(out.join("parts.png")).unwrap());
+        assert!(a == b, "{algorithm} {kill} over {transport}: parts.png differs from the simulated run's");
+        for key in ["walked_cells", "auctions", "dispersion_steps"] {
+            assert_eq!(live["method"][key], expected["method"][key], "{algorithm} {kill} over {transport}: {key}");
+        }
+        assert_eq!(live["parts"], expected["parts"], "{algorithm} {kill} over {transport}");
+        check_run(&plan, &out, &live, 4, &[victim]);
+        assert_fleet_gone(&out);
+        let _ = std::fs::remove_dir_all(&out);
+        let _ = std::fs::remove_dir_all(&simulated);
+    }
+    let _ = std::fs::remove_dir_all(plan.yaml.parent().unwrap());
+}
+
+#[test]
+fn what_a_live_partition_cannot_do_is_refused_before_anything_starts() {
     let out = fresh_out("partition-live");
     let out_text = out.to_str().unwrap();
-    fails_with(
-        &["run", "--mission", "partition", "--robots", "3", "--kill", "1@walls", "--out", out_text],
-        "not supported by a live partition",
-    );
+    fails_with(&["run", "--mission", "partition", "--robots", "3", "--kill", "1@lunch", "--out", out_text], "1@lunch");
     fails_with(&["run", "--mission", "partition", "--algorithm", "darp", "--out", out_text], "darp has no robot behaviour");
     assert!(!out.join("fleet.json").exists(), "a refused live run started a fleet in {}", out.display());
     let _ = std::fs::remove_dir_all(&out);

@@ -20,7 +20,9 @@ use coord::formation::node::{FormationAlgorithm, FormationEvent, FormationMessag
 use coord::formation::philosophers::PhilosopherMessage;
 use coord::grid::{Cell, GridSize};
 use coord::partition::dispersion::{DispersionParams, Displacement, SENSOR_COUNT};
-use coord::partition::robot::{sensing_from_parts, CellRuns, PartitionCommand, PartitionEvent, PartitionMessage, PartitionObservation};
+use coord::partition::robot::{
+    sensing_from_parts, CellRuns, Gavel, PartitionCommand, PartitionEvent, PartitionMessage, PartitionObservation,
+};
 use proptest::collection::vec;
 use proptest::option;
 use proptest::prelude::*;
@@ -369,6 +371,7 @@ fn orchestrator_to_robot_message() -> impl Strategy<Value = orchestrator_to_robo
                 height,
                 width,
                 dispersion: DispersionParams::default(),
+                death: (height % 3 == 0).then_some(coord::partition::kh::DeathStage::InAuction),
             }))
         }),
     ]
@@ -418,9 +421,28 @@ fn partition_peer_message() -> impl Strategy<Value = PartitionMessage> {
         }),
         (any::<u32>(), option::of(any::<u64>())).prop_map(|(auction, held)| PartitionMessage::Bid { auction, held }),
         (any::<u32>(), cell_runs()).prop_map(|(auction, portion)| PartitionMessage::Award { auction, portion }),
-        (any::<u32>(), any::<bool>(), any::<bool>(), vec(any::<u32>(), 0..8))
-            .prop_map(|(round, sold, pending, awards)| PartitionMessage::Gavel { round, sold, pending, awards }),
+        (
+            any::<u32>(),
+            any::<bool>(),
+            any::<bool>(),
+            vec(any::<u32>(), 0..8),
+            vec(any::<u16>(), 0..3),
+            vec(any::<u16>(), 0..3),
+            any::<bool>()
+        )
+            .prop_map(|(round, sold, pending, awards, dead, swept, sweep)| PartitionMessage::Gavel(Gavel {
+                round,
+                sold,
+                pending,
+                awards,
+                dead,
+                swept,
+                sweep
+            })),
         (any::<bool>(), any::<u32>()).prop_map(|(keep_unsold, awards_to_you)| PartitionMessage::Finish { keep_unsold, awards_to_you }),
+        Just(PartitionMessage::Ready),
+        any::<u32>().prop_map(|awards_to_you| PartitionMessage::Settle { awards_to_you }),
+        vec(cell_runs(), 0..3).prop_map(|pending| PartitionMessage::Settled { pending }),
     ]
 }
 
@@ -432,16 +454,22 @@ fn partition_observation() -> impl Strategy<Value = PartitionObservation> {
                 let peers: Vec<(u16, [f64; 2])> = peers.into_iter().map(|(r, x, y)| (r, [x, y])).collect();
                 PartitionObservation::Sensed { step, sensing: sensing_from_parts(ranges, &peers), velocity }
             }),
-        (any::<u32>(), any::<u32>()).prop_map(|(cell, steps)| PartitionObservation::Placed { cell, steps }),
+        (any::<u32>(), any::<u32>(), vec(any::<u16>(), 0..3)).prop_map(|(cell, steps, absent)| PartitionObservation::Placed {
+            cell,
+            steps,
+            absent
+        }),
         (cell_runs(), vec(cell_runs(), 0..4)).prop_map(|(territory, portions)| PartitionObservation::Discovered { territory, portions }),
         any::<u64>().prop_map(|cells| PartitionObservation::Walked { cells }),
+        cell_runs().prop_map(|cells| PartitionObservation::Unowned { cells }),
     ]
 }
 
 fn partition_command() -> impl Strategy<Value = PartitionCommand> {
     prop_oneof![
         (any::<u32>(), displacement()).prop_map(|(step, velocity)| PartitionCommand::Velocity { step, velocity }),
-        vec(any::<u32>(), 0..8).prop_map(|generators| PartitionCommand::Discover { generators }),
+        vec(option::of(any::<u32>()), 0..8).prop_map(|generators| PartitionCommand::Discover { generators }),
+        vec(any::<u16>(), 0..4).prop_map(|dead| PartitionCommand::Unowned { dead }),
         cell_runs().prop_map(|added| PartitionCommand::Walk { added }),
     ]
 }
@@ -457,6 +485,8 @@ fn partition_event() -> impl Strategy<Value = PartitionEvent> {
             walked_cells,
             kept_unsold
         }),
+        any::<u16>().prop_map(|auctioneer| PartitionEvent::FirstCall { auctioneer }),
+        (vec(any::<u16>(), 0..3), any::<usize>()).prop_map(|(dead, pieces)| PartitionEvent::Swept { dead, pieces }),
     ]
 }
 
@@ -517,16 +547,23 @@ fn every_variant_has_a_strategy(from: Endpoint, message: &Message) {
                 | PartitionMessage::Call { .. }
                 | PartitionMessage::Bid { .. }
                 | PartitionMessage::Award { .. }
-                | PartitionMessage::Gavel { .. }
+                | PartitionMessage::Gavel(_)
+                | PartitionMessage::Ready
+                | PartitionMessage::Settle { .. }
+                | PartitionMessage::Settled { .. }
                 | PartitionMessage::Finish { .. },
             ) => {}
             partition::Message::ToWorld { command, .. } => match command {
-                PartitionCommand::Velocity { .. } | PartitionCommand::Discover { .. } | PartitionCommand::Walk { .. } => {}
+                PartitionCommand::Velocity { .. }
+                | PartitionCommand::Discover { .. }
+                | PartitionCommand::Unowned { .. }
+                | PartitionCommand::Walk { .. } => {}
             },
             partition::Message::FromWorld(
                 PartitionObservation::Sensed { .. }
                 | PartitionObservation::Placed { .. }
                 | PartitionObservation::Discovered { .. }
+                | PartitionObservation::Unowned { .. }
                 | PartitionObservation::Walked { .. },
             ) => {}
         },
@@ -565,6 +602,8 @@ fn every_variant_has_a_strategy(from: Endpoint, message: &Message) {
                 PartitionEvent::Placed { .. }
                 | PartitionEvent::Discovered { .. }
                 | PartitionEvent::AuctionHeld { .. }
+                | PartitionEvent::FirstCall { .. }
+                | PartitionEvent::Swept { .. }
                 | PartitionEvent::Finished { .. } => {}
             },
             robot_to_orchestrator::Message::Formation { event, .. } => match event {

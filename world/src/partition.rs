@@ -13,12 +13,15 @@
 //! - Steps 3-4: `Walk` adds cells to the robot's territory and walks its bounds
 //!   ([`boundary_walk`], from where the last walk ended); the answer comes after the walk's
 //!   length at the walking speed.
+//! - Deaths: a robot whose process died leaves the floor ([`PartitionWorld::remove`]); the
+//!   survivors' sweep of its land asks `Unowned`, answered from the walks: the free cells whose
+//!   territory is nobody's or a dead robot's.
 //!
 //! The walking speed is the dispersion's top speed (`max_speed_m_s`, default 0.5 m/s): the thesis
 //! gives no figure for the wall following, and one speed for a body is the simplest reading.
 
 use coord::partition::dispersion::{DispersionParams, Displacement, Lockstep};
-use coord::partition::kh::{boundary_walk, discover_cell, voronoi_cells};
+use coord::partition::kh::{boundary_walk, discover_cell, voronoi_by_rank};
 use coord::partition::robot::{CellRuns, PartitionCommand, PartitionObservation};
 use coord::partition::{CellIndex, Floor, PartitionError};
 
@@ -164,16 +167,24 @@ impl PartitionWorld {
             }
             PartitionCommand::Discover { generators } => {
                 let team = self.present.len();
-                if generators.len() != team || generators.iter().any(|&g| g as usize >= self.floor.len()) {
+                if generators.len() != team || generators.iter().flatten().any(|&g| g as usize >= self.floor.len()) {
                     return Err(PartitionWorldError::BadGenerators { rank, got: generators.len(), team });
                 }
-                let cells: Vec<CellIndex> = generators.iter().map(|&g| g as CellIndex).collect();
-                let voronoi = voronoi_cells(&self.floor, &cells);
+                let cells: Vec<Option<CellIndex>> = generators.iter().map(|g| g.map(|g| g as CellIndex)).collect();
+                let voronoi = voronoi_by_rank(&self.floor, &cells);
                 let discovery = discover_cell(&self.floor, &voronoi, rank as u32 + 1, self.standing[rank]);
                 let observation = PartitionObservation::Discovered {
                     territory: CellRuns::from_sorted(&discovery.territory),
                     portions: discovery.portions.iter().map(|p| CellRuns::from_sorted(p)).collect(),
                 };
+                Ok(vec![Reply { rank, observation, after_s: 0.0, occupies_body: false }])
+            }
+            PartitionCommand::Unowned { dead } => {
+                let dead_label = |label: u32| label > 0 && dead.contains(&((label - 1) as u16));
+                let cells: Vec<CellIndex> = (0..self.floor.len())
+                    .filter(|&c| self.floor.is_free(c) && (self.labels[c] == 0 || dead_label(self.labels[c])))
+                    .collect();
+                let observation = PartitionObservation::Unowned { cells: CellRuns::from_sorted(&cells) };
                 Ok(vec![Reply { rank, observation, after_s: 0.0, occupies_body: false }])
             }
             PartitionCommand::Walk { added } => {
@@ -238,11 +249,12 @@ impl PartitionWorld {
         }
         self.placed_cells = self.standing.clone();
         let steps = self.dispersion_steps() as u32;
+        let absent: Vec<u16> = (0..self.present.len()).filter(|&r| !self.present[r]).map(|r| r as u16).collect();
         (0..self.present.len())
             .filter(|&r| self.present[r])
             .map(|rank| Reply {
                 rank,
-                observation: PartitionObservation::Placed { cell: self.standing[rank] as u32, steps },
+                observation: PartitionObservation::Placed { cell: self.standing[rank] as u32, steps, absent: absent.clone() },
                 after_s: 0.0,
                 occupies_body: false,
             })

@@ -55,6 +55,8 @@ pub struct Driver<F: Family, N> {
     effects: VecDeque<Effect<F>>,
     /// Stop the node when it takes the token in this iteration or later.
     trap_from: Option<u64>,
+    /// Stop the node at this milestone (a partition kill's moment).
+    trap_at: Option<Milestone>,
     trapped: bool,
     /// Inputs dropped because a hold's queue was full.
     dropped: u64,
@@ -63,12 +65,29 @@ pub struct Driver<F: Family, N> {
 impl<F: Family, N: HostedNode<F>> Driver<F, N> {
     /// A driver for `node`, which has not started yet.
     pub fn new(node: N) -> Self {
-        Driver { node, busy_until: None, waiting: VecDeque::new(), effects: VecDeque::new(), trap_from: None, trapped: false, dropped: 0 }
+        Driver {
+            node,
+            busy_until: None,
+            waiting: VecDeque::new(),
+            effects: VecDeque::new(),
+            trap_from: None,
+            trap_at: None,
+            trapped: false,
+            dropped: 0,
+        }
     }
 
     /// Arms the token trap: the node stops when it takes the token in iteration `round` or later.
     pub fn trap_token_from(&mut self, round: u64) {
         self.trap_from = Some(round);
+    }
+
+    /// Arms a milestone trap: the node stops the moment it reports `milestone` (its event goes
+    /// out, then [`Effect::Trapped`]), as the token trap does. A partition kill at `walls` or
+    /// `auction` uses it, so that the robot dies at that moment on both hosts whatever the
+    /// delivery delays.
+    pub fn trap_at(&mut self, milestone: Milestone) {
+        self.trap_at = Some(milestone);
     }
 
     /// The node.
@@ -150,6 +169,7 @@ impl<F: Family, N: HostedNode<F>> Driver<F, N> {
         if self.trapped {
             self.trapped = false;
             self.trap_from = None;
+            self.trap_at = None;
             self.drain(now);
         }
     }
@@ -171,10 +191,11 @@ impl<F: Family, N: HostedNode<F>> Driver<F, N> {
                     }
                 }
                 Output::Event(event) => {
+                    let milestone = F::milestone(&event);
                     let trapped = matches!(
-                        (F::milestone(&event), self.trap_from),
+                        (milestone, self.trap_from),
                         (Some(Milestone::TokenTaken(round)), Some(from)) if round >= from
-                    );
+                    ) || (milestone.is_some() && milestone == self.trap_at);
                     self.effects.push_back(Effect::Event(event));
                     if trapped {
                         self.trapped = true;

@@ -502,7 +502,7 @@ impl FaultPlan {
                     Vec::new()
                 }
             }
-            Milestone::LeftTeam => Vec::new(),
+            Milestone::LeftTeam | Milestone::CellKnown | Milestone::FirstCall => Vec::new(),
         }
     }
 

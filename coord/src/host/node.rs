@@ -59,6 +59,12 @@ pub enum Milestone {
     /// configuration left it out); it has stopped, and the host removes it from the mission
     /// ([`crate::host::FaultPlan::fences`]).
     LeftTeam,
+    /// A partitioning robot learned its Voronoi cell and begins following its walls (thesis 6.6
+    /// step 3): the `walls` moment of a partition kill.
+    CellKnown,
+    /// A partitioning robot was called for a bid for the first time (step 4): the `auction`
+    /// moment of a partition kill.
+    FirstCall,
 }
 
 /// The types a family of algorithms talks in.

@@ -489,17 +489,24 @@ impl Lockstep {
     }
 
     /// The distinct cells the robots end in (rank order; removed robots included, so ranks
-    /// keep their places): see [`Dispersion::cells`].
+    /// keep their places): see [`Dispersion::cells`]. A removed robot's entry is the cell it
+    /// stood in, which it does not take from the others: its body left the floor, so a fleet
+    /// that lost a robot rests where the same fleet without it would.
     pub fn cells(&self, floor: &Floor) -> Vec<CellIndex> {
-        distinct_cells(floor, &self.positions)
+        distinct_cells(floor, &self.positions, &self.removed)
     }
 }
 
-/// Each position's cell, made distinct by rank: see [`Dispersion::cells`].
-fn distinct_cells(floor: &Floor, positions: &[Position]) -> Vec<CellIndex> {
+/// Each position's cell, made distinct by rank (removed robots take none): see
+/// [`Dispersion::cells`].
+fn distinct_cells(floor: &Floor, positions: &[Position], removed: &[bool]) -> Vec<CellIndex> {
     let mut taken = vec![false; floor.len()];
     let mut cells = Vec::with_capacity(positions.len());
-    for &position in positions {
+    for (rank, &position) in positions.iter().enumerate() {
+        if removed.get(rank) == Some(&true) {
+            cells.push(cell_of(floor, position).unwrap_or(0));
+            continue;
+        }
         // A robot only ever moves through free cells (`clip_move`), so its position's cell is
         // free; the fallback to cell 0 cannot be taken.
         let own = cell_of(floor, position).unwrap_or(0);

@@ -248,16 +248,23 @@ pub fn auction_winner(bids: &[(usize, usize)]) -> Option<usize> {
 }
 
 /// When a robot fails (thesis 6.6 assumes none do; this is the rule the fleet runtime needs).
+/// Each moment is one the robots themselves can be stopped at (the live host's milestone trap,
+/// [`crate::host::Driver::trap_at`]), so a kill means the same on both hosts.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
 pub enum DeathStage {
-    /// During dispersion: the robot is no Voronoi generator, and the others' cells cover the
-    /// floor between them.
+    /// `dispersion`: before the robots move (live: before the mission starts). The robot is no
+    /// Voronoi generator, and the others' cells cover the floor between them.
     BeforeVoronoi,
-    /// During its wall following or the auctions, once the cells are cut: its cell was computed
-    /// with it as a generator, so its cell's components become orphaned portions auctioned by
-    /// the lowest surviving rank; it owns nothing, bids for nothing, and its walk is not
-    /// counted.
+    /// `walls`: the moment it learns its Voronoi cell, before its wall following. Its cell was
+    /// computed with it as a generator; it owns nothing, bids for nothing, walks nothing, and its
+    /// cell is nobody's until the sweep (see [`kh`]).
     AfterCellKnown,
+    /// `auction`: the moment it is first called for a bid by another robot, before it answers
+    /// (a bidder dying in the middle of an auction). What it held then (its territory and what
+    /// it had won) becomes nobody's, as do the portions it had not sold; what it had sold stays
+    /// with the buyers. A robot nobody ever calls (no other robot auctions anything) does not
+    /// die.
+    InAuction,
 }
 
 /// A robot that fails, and when.
@@ -267,6 +274,39 @@ pub struct Death {
     pub robot: usize,
     /// When it fails.
     pub stage: DeathStage,
+}
+
+/// Step 2 for a fleet some of whose robots are no generators (dead before step 2): every free
+/// cell labelled `rank + 1` of the Euclidean-nearest of the `Some` entries of `generators`
+/// (indexed by rank; ties to the lower rank), blocked cells 0.
+pub fn voronoi_by_rank(floor: &Floor, generators: &[Option<CellIndex>]) -> Vec<u32> {
+    let ranks: Vec<usize> = (0..generators.len()).filter(|&r| generators[r].is_some()).collect();
+    let cells: Vec<CellIndex> = generators.iter().flatten().copied().collect();
+    voronoi_cells(floor, &cells).into_iter().map(|g| if g == 0 { 0 } else { ranks[g as usize - 1] as u32 + 1 }).collect()
+}
+
+/// The sweep of a dead robot's land (the death rule of [`kh`]): the free cells in `unowned`
+/// that no pending portion holds, as 4-connected pieces listed by first cell, each ascending.
+/// `floor` only gives adjacency: a robot passes its plane (every cell free), the simulated
+/// pipeline the floor, and both give the same pieces of the same cells.
+pub fn orphan_pieces(floor: &Floor, unowned: &[bool], pending: &[&[CellIndex]]) -> Vec<Vec<CellIndex>> {
+    let mut orphan = unowned.to_vec();
+    for portion in pending {
+        for &cell in *portion {
+            if let Some(slot) = orphan.get_mut(cell) {
+                *slot = false;
+            }
+        }
+    }
+    let (components, sizes) = floor.components_of(|c| orphan.get(c) == Some(&true));
+    let mut pieces: Vec<Vec<CellIndex>> = vec![Vec::new(); sizes.len()];
+    for (cell, &component) in components.iter().enumerate() {
+        if component > 0 {
+            pieces[component as usize - 1].push(cell);
+        }
+    }
+    pieces.retain(|p| !p.is_empty());
+    pieces
 }
 
 /// One auction of step 4.
@@ -297,6 +337,9 @@ pub struct KhOutcome {
     /// Moves each robot made following walls and bounds (steps 3 and 4), by rank: one cell side
     /// per move. 0 for a robot that died.
     pub walked_cells: Vec<usize>,
+    /// The robots that died, ascending (a robot killed at [`DeathStage::InAuction`] whom nobody
+    /// called is not among them).
+    pub dead: Vec<usize>,
 }
 
 impl KhOutcome {
@@ -322,7 +365,15 @@ impl KhOutcome {
 /// goes to its auctioneer without bids and the auctions end, so the algorithm always
 /// terminates.
 ///
-/// Errors: no robots, or none surviving step 1; a robot on a blocked cell, off the floor or on
+/// The death rule ([`DeathStage`]): the survivors go on without the dead robot (it is called for
+/// no bid once dead and its turns are skipped). When the auctions would end (a round sold
+/// nothing or left nothing pending) and some robot has died since the last sweep, the lowest
+/// surviving rank sweeps instead: every free cell that no survivor holds or has pending (the
+/// dead robots' land) becomes a portion of its own, one per 4-connected piece, and the rounds go
+/// on, so the dead robot's land is auctioned among the survivors who can reach it. A robot dead
+/// before step 2 has no land and needs no sweep.
+///
+/// Errors: no robots, or none surviving; a robot on a blocked cell, off the floor or on
 /// another's cell; a death naming no robot.
 pub fn kh(floor: &Floor, robots: &[CellIndex], deaths: &[Death]) -> Result<KhOutcome, PartitionError> {
     let n = robots.len();
@@ -347,34 +398,26 @@ pub fn kh(floor: &Floor, robots: &[CellIndex], deaths: &[Death]) -> Result<KhOut
         // A robot that dies twice is dead from the earlier of the two.
         *slot = Some(slot.map_or(death.stage, |s| s.min(death.stage)));
     }
-    let generators: Vec<usize> = (0..n).filter(|&r| stage[r] != Some(DeathStage::BeforeVoronoi)).collect();
-    let alive: Vec<usize> = (0..n).filter(|&r| stage[r].is_none()).collect();
-    let Some(&orphan_auctioneer) = alive.first() else {
+    if stage.iter().all(Option::is_some) {
         return Err(PartitionError::ZeroRobots);
-    };
+    }
+    let is_generator = |r: usize| stage[r] != Some(DeathStage::BeforeVoronoi);
+    let mut dead: Vec<bool> = stage.iter().map(|s| matches!(s, Some(DeathStage::BeforeVoronoi | DeathStage::AfterCellKnown))).collect();
+    // Dead robots whose land has been swept (one dead before step 2 has none).
+    let mut swept: Vec<bool> = (0..n).map(|r| !is_generator(r)).collect();
 
-    // Step 2, relabelled from generator order to rank + 1.
-    let generator_cells: Vec<CellIndex> = generators.iter().map(|&r| robots[r]).collect();
-    let voronoi: Vec<u32> = voronoi_cells(floor, &generator_cells)
-        .into_iter()
-        .map(|g| if g == 0 { 0 } else { generators[g as usize - 1] as u32 + 1 })
-        .collect();
+    // Step 2.
+    let generator_cells: Vec<Option<CellIndex>> = (0..n).map(|r| is_generator(r).then_some(robots[r])).collect();
+    let voronoi = voronoi_by_rank(floor, &generator_cells);
 
     // Step 3.
     let mut territory = vec![0u32; floor.len()];
     let mut area = vec![0usize; n];
     // Pending portions: (auctioneer, cells).
     let mut pending: Vec<(usize, Vec<CellIndex>)> = Vec::new();
-    for &rank in &generators {
+    for rank in (0..n).filter(|&r| is_generator(r) && !dead[r]) {
         let label = rank as u32 + 1;
         let discovery = discover_cell(floor, &voronoi, label, robots[rank]);
-        if stage[rank].is_some() {
-            pending.extend(discovery.portions.into_iter().map(|p| (orphan_auctioneer, p)));
-            if !discovery.territory.is_empty() {
-                pending.push((orphan_auctioneer, discovery.territory));
-            }
-            continue;
-        }
         for &cell in &discovery.territory {
             territory[cell] = label;
         }
@@ -391,24 +434,45 @@ pub fn kh(floor: &Floor, robots: &[CellIndex], deaths: &[Death]) -> Result<KhOut
             standing[rank] = end;
         }
     };
-    for &rank in &alive {
+    for rank in (0..n).filter(|&r| !dead[r]) {
         walk(rank, &territory, &mut walked_cells, &mut standing);
     }
 
     // Step 4.
     let mut auctions = Vec::new();
     let mut round = 0;
-    while !pending.is_empty() {
+    loop {
+        if pending.is_empty() && !sweep(floor, &dead, &mut swept, &territory, &mut pending) {
+            break;
+        }
         round += 1;
         pending.sort_by(|a, b| a.0.cmp(&b.0).then(b.1.len().cmp(&a.1.len())).then(a.1.first().cmp(&b.1.first())));
         let mut unsold = Vec::new();
+        let mut sold_any = false;
         for (auctioneer, portion) in std::mem::take(&mut pending) {
-            let bids: Vec<(usize, usize)> =
-                alive.iter().filter_map(|&r| bid(floor, &portion, |c| territory[c] == r as u32 + 1, area[r]).map(|b| (r, b))).collect();
+            if dead[auctioneer] {
+                // It died earlier in this round: its portions are nobody's until the sweep.
+                continue;
+            }
+            // A robot to be killed in an auction dies when first called, before it bids.
+            let victims: Vec<usize> = (0..n).filter(|&r| r != auctioneer && !dead[r] && stage[r] == Some(DeathStage::InAuction)).collect();
+            for victim in victims {
+                dead[victim] = true;
+                walked_cells[victim] = 0;
+                area[victim] = 0;
+                for label in territory.iter_mut().filter(|l| **l == victim as u32 + 1) {
+                    *label = 0;
+                }
+            }
+            let bids: Vec<(usize, usize)> = (0..n)
+                .filter(|&r| !dead[r])
+                .filter_map(|r| bid(floor, &portion, |c| territory[c] == r as u32 + 1, area[r]).map(|b| (r, b)))
+                .collect();
             let Some(winner) = auction_winner(&bids) else {
                 unsold.push((auctioneer, portion));
                 continue;
             };
+            sold_any = true;
             for &cell in &portion {
                 territory[cell] = winner as u32 + 1;
             }
@@ -416,20 +480,41 @@ pub fn kh(floor: &Floor, robots: &[CellIndex], deaths: &[Death]) -> Result<KhOut
             walk(winner, &territory, &mut walked_cells, &mut standing);
             auctions.push(Auction { round, auctioneer, portion_cells: portion, bids, winner });
         }
-        let sold_any = auctions.last().is_some_and(|a| a.round == round);
-        if !sold_any {
-            for (auctioneer, portion) in unsold {
-                for &cell in &portion {
-                    territory[cell] = auctioneer as u32 + 1;
+        unsold.retain(|(auctioneer, _)| !dead[*auctioneer]);
+        let over = !sold_any || unsold.is_empty();
+        pending = unsold;
+        if over && !sweep(floor, &dead, &mut swept, &territory, &mut pending) {
+            if !sold_any {
+                for (auctioneer, portion) in std::mem::take(&mut pending) {
+                    for &cell in &portion {
+                        territory[cell] = auctioneer as u32 + 1;
+                    }
+                    area[auctioneer] += portion.len();
+                    auctions.push(Auction { round, auctioneer, portion_cells: portion, bids: Vec::new(), winner: auctioneer });
                 }
-                area[auctioneer] += portion.len();
-                auctions.push(Auction { round, auctioneer, portion_cells: portion, bids: Vec::new(), winner: auctioneer });
             }
             break;
         }
-        pending = unsold;
     }
-    Ok(KhOutcome { voronoi, territory, auctions, walked_cells })
+    let dead = (0..n).filter(|&r| dead[r]).collect();
+    Ok(KhOutcome { voronoi, territory, auctions, walked_cells, dead })
+}
+
+/// The sweep of [`kh`]'s death rule, if some robot died since the last one: the free cells no
+/// survivor holds or has pending go to the lowest survivor as portions, and it returns true.
+fn sweep(floor: &Floor, dead: &[bool], swept: &mut [bool], territory: &[u32], pending: &mut Vec<(usize, Vec<CellIndex>)>) -> bool {
+    if (0..dead.len()).all(|r| !dead[r] || swept[r]) {
+        return false;
+    }
+    for r in 0..dead.len() {
+        swept[r] |= dead[r];
+    }
+    let Some(sweeper) = (0..dead.len()).find(|&r| !dead[r]) else { return false };
+    let unowned: Vec<bool> = (0..floor.len()).map(|c| floor.is_free(c) && territory[c] == 0).collect();
+    let held: Vec<&[CellIndex]> = pending.iter().map(|(_, p)| p.as_slice()).collect();
+    let pieces = orphan_pieces(floor, &unowned, &held);
+    pending.extend(pieces.into_iter().map(|p| (sweeper, p)));
+    true
 }
 
 #[cfg(test)]

@@ -27,7 +27,7 @@ use serde::{Deserialize, Serialize};
 
 use super::darp::{darp, DarpParams};
 use super::dispersion::{compact_start, disperse, DispersionParams};
-use super::kh::{kh, voronoi_cells, Death, DeathStage};
+use super::kh::{kh, voronoi_by_rank, Death, DeathStage};
 use super::mbcp::{exact_partition, partition_ga, tree_partition, GaParams};
 
 use super::segment::{SegmentParams, SegmentStage, Segmenter};
@@ -235,6 +235,9 @@ pub struct RobotStages {
     pub dispersion_steps: usize,
     /// Auctions that placed a portion (sold, or kept by the no-progress rule).
     pub auctions: usize,
+    /// The robots that died, ascending (they own nothing; their `placed` entry is where they
+    /// started if they died before coming to rest).
+    pub dead: Vec<usize>,
 }
 
 /// The stage machine: see the module doc. Cloning it after some stages lets a benchmark time
@@ -259,6 +262,9 @@ pub struct Pipeline {
     doors_cut: Option<usize>,
     part_robot: Vec<usize>,
     report: MethodReport,
+    /// The robots that died in steps 1-4, once they have run (`None` before: then the deaths
+    /// configured are taken as they are).
+    dead: Option<Vec<usize>>,
 }
 
 impl Pipeline {
@@ -269,10 +275,11 @@ impl Pipeline {
     ///
     /// Deaths (`params.deaths`): the survivors finish with one part each. A robot that fails
     /// during dispersion is left out of the simulated dispersion from its start and is no
-    /// Voronoi generator; one that fails during its wall following or the auctions had a
-    /// Voronoi cell, which the survivors auction between them (`kh::DeathStage`). For mbcp the
-    /// graph is then partitioned into as many parts as there are survivors and assigned to
-    /// them; DARP runs with the survivors from the start.
+    /// Voronoi generator; one that fails when it learns its cell or when it is first called for
+    /// a bid had a Voronoi cell, and the survivors sweep its land and auction it between them
+    /// (the rule of `kh::kh`, which the robots of `super::robot` follow too). For mbcp the graph
+    /// is then partitioned into as many parts as there are survivors and assigned to them; DARP
+    /// runs with the survivors from the start.
     pub fn new(map: &Floor, method: Method, robots: usize, seed: u64, params: PipelineParams) -> Result<Pipeline, PartitionError> {
         if robots == 0 {
             return Err(PartitionError::ZeroRobots);
@@ -321,6 +328,7 @@ impl Pipeline {
             doors_cut: None,
             part_robot: Vec::new(),
             report: MethodReport::default(),
+            dead: None,
         })
     }
 
@@ -329,9 +337,13 @@ impl Pipeline {
         self.params.deaths.iter().any(|d| d.robot == r && d.stage <= stage)
     }
 
-    /// The robots that finish, by rank.
+    /// The robots that finish, by rank: those that did not die in steps 1-4 once they have run
+    /// (a robot killed in an auction nobody called it to survives), else those no death names.
     fn survivors(&self) -> Vec<usize> {
-        (0..self.robots).filter(|&r| !self.params.deaths.iter().any(|d| d.robot == r)).collect()
+        match &self.dead {
+            Some(dead) => (0..self.robots).filter(|r| !dead.contains(r)).collect(),
+            None => (0..self.robots).filter(|&r| !self.params.deaths.iter().any(|d| d.robot == r)).collect(),
+        }
     }
 
     /// The partitioned component (the map with every other free cell blocked).
@@ -349,22 +361,19 @@ impl Pipeline {
     /// free cell of the partitioned component and nothing else (the merged map of 6.6 is then
     /// exactly the floor), with one placed cell per robot.
     ///
-    /// Errors: a method without robot stages (darp), stages already run, robot deaths
-    /// configured (the robots' own death rule is not built), or territories that do not cover
-    /// the floor.
+    /// Robots that died (`stages.dead`) own nothing; the survivors share the floor.
+    ///
+    /// Errors: a method without robot stages (darp), stages already run, territories that do
+    /// not cover the floor or that a dead robot holds, or no survivor.
     pub fn adopt_robot_stages(&mut self, stages: RobotStages) -> Result<(), PartitionError> {
         if self.method == Method::Darp || self.next != 0 {
             return Err(PartitionError::StageOrder("robot stages adopted by darp or after a stage ran"));
         }
-        if !self.params.deaths.is_empty() {
-            return Err(PartitionError::InvalidParameter {
-                name: "kill",
-                reason: "robots that run steps 1-4 themselves have no death rule yet".into(),
-            });
-        }
+        let dead_label = |label: u32| label > 0 && stages.dead.contains(&(label as usize - 1));
         let covered = stages.territory.len() == self.floor.len()
             && (0..self.floor.len()).all(|c| (stages.territory[c] > 0) == self.floor.is_free(c))
-            && stages.territory.iter().all(|&label| label as usize <= self.robots);
+            && stages.territory.iter().all(|&label| label as usize <= self.robots && !dead_label(label))
+            && stages.dead.len() < self.robots;
         if !covered || stages.placed.len() != self.robots || stages.walked_cells.len() != self.robots {
             return Err(PartitionError::InvalidParameter {
                 name: "territories",
@@ -378,10 +387,14 @@ impl Pipeline {
             self.report.dispersion_steps = Some(stages.dispersion_steps);
         }
         if self.method == Method::Kh {
-            let voronoi = voronoi_cells(&self.floor, &self.robot_cells);
+            // The Voronoi cells had a generator for every robot alive at step 2.
+            let generators: Vec<Option<CellIndex>> =
+                (0..self.robots).map(|r| (!self.dies_at(r, DeathStage::BeforeVoronoi)).then_some(self.robot_cells[r])).collect();
+            let voronoi = voronoi_by_rank(&self.floor, &generators);
             self.regions = self.floor.components_by_key(&voronoi).0;
             self.part_robot = (0..self.robots).collect();
         }
+        self.dead = Some(stages.dead);
         self.owner = stages.territory;
         self.next = self.method.stages().iter().position(|&s| s == Stage::Territories).map_or(0, |i| i + 1);
         Ok(())
@@ -416,6 +429,10 @@ impl Pipeline {
                     .collect();
                 let outcome = kh(&self.floor, &cells, &deaths)?;
                 let rank_label = |label: &u32| if *label == 0 { 0 } else { generators[*label as usize - 1] as u32 + 1 };
+                let mut dead: Vec<usize> = (0..self.robots).filter(|&r| self.dies_at(r, DeathStage::BeforeVoronoi)).collect();
+                dead.extend(outcome.dead.iter().map(|&g| generators[g]));
+                dead.sort_unstable();
+                self.dead = Some(dead);
                 let mut walked_cells = vec![0; self.robots];
                 for (&rank, &walked) in generators.iter().zip(&outcome.walked_cells) {
                     walked_cells[rank] = walked;

@@ -33,8 +33,8 @@ pub struct PartitionFile {
     /// convention) for `rooms_cut` and the segmentation scores; default: the map's
     /// `<stem>_gt_segmentation.png` beside it, when there is one.
     pub ground_truth: Option<PathBuf>,
-    /// Robots that fail: `R@dispersion`, `R@walls` (during its boundary walk) or `R@auction`
-    /// (see [`parse_kill`]).
+    /// Robots that fail: `R@dispersion` (before the team moves), `R@walls` (when it learns its
+    /// cell) or `R@auction` (when first called for a bid) (see [`parse_kill`]).
     pub kill: Option<Vec<String>>,
     /// `[partition.dispersion]`: step 1's potential field.
     pub dispersion: Option<DispersionParams>,
@@ -108,17 +108,18 @@ pub fn shipped_plan_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/maps/partition")
 }
 
-/// Parses a partition fault: `R@dispersion` (the robot fails while the team disperses),
-/// `R@walls` (during its boundary walk, once its Voronoi cell is known) or `R@auction` (during
-/// the auctions). The simulated pipeline treats `walls` and `auction` alike: the robot's cell is
-/// auctioned by the survivors and it holds nothing at the end.
+/// Parses a partition fault: `R@dispersion` (the robot fails before the team moves),
+/// `R@walls` (the moment it learns its Voronoi cell, before its boundary walk) or `R@auction`
+/// (the moment it is first called for a bid): the moments of
+/// `coord::partition::kh::DeathStage`, the same on both hosts.
 pub fn parse_kill(text: &str) -> Result<Death, ConfigError> {
     let bad = || ConfigError::Invalid(format!("--kill {text:?}: for a partition, expected ROBOT@dispersion, ROBOT@walls or ROBOT@auction"));
     let (robot, when) = text.split_once('@').ok_or_else(bad)?;
     let robot: usize = robot.trim().parse().map_err(|_| bad())?;
     let stage = match when.trim() {
         "dispersion" => DeathStage::BeforeVoronoi,
-        "walls" | "auction" => DeathStage::AfterCellKnown,
+        "walls" => DeathStage::AfterCellKnown,
+        "auction" => DeathStage::InAuction,
         _ => return Err(bad()),
     };
     Ok(Death { robot, stage })

@@ -6,8 +6,17 @@
 //! The orchestrator writes the world's setup (`partition-world.json`: the partitioned
 //! component and the start cells the seed drew), starts the processes, waits for them to be
 //! ready and their routes open, sends `StartPartition` to the robots and then to the world, and
-//! follows their trace events into `trace.jsonl` until every robot has reported its final
-//! territory. A robot process that exits fails the run (the robots have no death rule yet), as
+//! follows their trace events into `trace.jsonl` until every robot alive has reported its final
+//! territory.
+//!
+//! Kills (`--kill R@dispersion|walls|auction`, the moments of
+//! `coord::partition::kh::DeathStage`): a robot killed at `dispersion` is killed once the
+//! robots have their start and before the world's, so it never moves and is no generator; one
+//! killed at `walls` or `auction` has its driver's milestone trap armed (`PartitionStart::death`)
+//! and is killed when its event for that milestone arrives, having done nothing after it. Each
+//! kill is a SIGKILL, a reap, and `Killed` to the world and `PeerDown` to every other robot
+//! (`Fleet::kill`); the survivors' death rule does the rest. A robot process that exits
+//! otherwise fails the run (the death rule is defined at those moments, not at any instant), as
 //! does the wall-clock limit (`timeout_s`).
 
 use std::collections::BTreeMap;
@@ -16,8 +25,10 @@ use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context};
 use coord::coverage::Rank;
+use coord::host::Family;
+use coord::partition::kh::DeathStage;
 use coord::partition::pipeline::{Method, Pipeline, RobotStages};
-use coord::partition::robot::{CellRuns, PartitionEvent, RobotReports};
+use coord::partition::robot::{death_milestone, CellRuns, PartitionEvent, PartitionFamily, RobotReports};
 use serde::Serialize;
 use tokio::process::Command;
 use wire::messages::orchestrator_to_robot::{self, PartitionStart};
@@ -38,18 +49,25 @@ struct TraceLine<'a> {
     event: &'a PartitionEvent,
 }
 
-/// Refuses what a live partition run cannot do yet, before anything is started or written:
-/// DARP (no robot behaviour) and robot deaths (no death rule for the live robots).
+/// Refuses what a live partition run cannot do, before anything is started or written: DARP
+/// (no robot behaviour) and kills that do not parse.
 pub fn refuse_unsupported(resolved: &PartitionResolved) -> anyhow::Result<()> {
     if resolved.algorithm == Method::Darp {
         bail!("darp has no robot behaviour to run live (it is computed centrally); use `orchestrator simulate --mission partition --algorithm darp`");
     }
-    if !resolved.kills.is_empty() {
-        bail!(
-            "--kill is not supported by a live partition run yet (the robots have no death rule); `orchestrator simulate --mission partition` has one"
-        );
-    }
+    kill_moments(resolved)?;
     Ok(())
+}
+
+/// Each rank's kill moment (the earlier one if a rank is named twice).
+fn kill_moments(resolved: &PartitionResolved) -> anyhow::Result<Vec<Option<DeathStage>>> {
+    let mut moments = vec![None; usize::from(resolved.robots)];
+    for kill in &resolved.kills {
+        let death = super::config::parse_kill(kill)?;
+        let Some(slot) = moments.get_mut(death.robot) else { bail!("--kill {kill:?} names no robot of the team") };
+        *slot = Some(slot.map_or(death.stage, |s: DeathStage| s.min(death.stage)));
+    }
+    Ok(moments)
 }
 
 /// Runs steps 1-4 on a live fleet for `pipeline` (which has run no stage yet) and returns what
@@ -98,7 +116,7 @@ pub async fn run_robot_stages(resolved: &PartitionResolved, pipeline: &Pipeline,
         println!("fleet up: world-server pid {}; robot-node pids {}", fleet.world.pid, fleet.robot_pids_text());
     }
     let started = Instant::now();
-    let result = follow(&mut fleet, resolved, &team, floor, &logs).await;
+    let result = follow(&mut fleet, resolved, &team, pipeline, &logs, quiet).await;
     fleet.shutdown().await;
     let stages = result?;
     Ok((stages, started.elapsed().as_secs_f64() * 1e3))
@@ -108,33 +126,47 @@ async fn follow(
     fleet: &mut Fleet,
     resolved: &PartitionResolved,
     team: &[Rank],
-    floor: &coord::partition::Floor,
+    pipeline: &Pipeline,
     logs: &std::path::Path,
+    quiet: bool,
 ) -> anyhow::Result<RobotStages> {
+    let floor = pipeline.floor();
+    let moments = kill_moments(resolved)?;
     fleet.await_ready(team, STARTUP_PATIENCE, logs, |_, _, _| Ok(())).await?;
-    let start = PartitionStart {
-        team: resolved.robots,
-        height: floor.height() as u32,
-        width: floor.width() as u32,
-        dispersion: resolved.dispersion.clone(),
-    };
-    let begin = Message::OrchestratorToRobot(orchestrator_to_robot::Message::StartPartition(Box::new(start)));
     for rank in team {
-        fleet.send(Endpoint::Robot(*rank), begin.clone());
+        let start = PartitionStart {
+            team: resolved.robots,
+            height: floor.height() as u32,
+            width: floor.width() as u32,
+            dispersion: resolved.dispersion.clone(),
+            death: moments[usize::from(rank.0)].filter(|&m| m != DeathStage::BeforeVoronoi),
+        };
+        fleet.send(Endpoint::Robot(*rank), Message::OrchestratorToRobot(orchestrator_to_robot::Message::StartPartition(Box::new(start))));
+    }
+    let robots = team.len();
+    let mut reports = RobotReports::new(robots);
+    let mut killed = std::collections::BTreeSet::new();
+    // Deaths before the team moves: after the robots' start (so the `PeerDown` that follows it
+    // on the same route reaches a started robot) and before the world's (so the world begins
+    // without the body).
+    for rank in team.iter().copied().filter(|r| moments[usize::from(r.0)] == Some(DeathStage::BeforeVoronoi)) {
+        let how = fleet.kill(rank).await;
+        killed.insert(rank);
+        reports.record_death(usize::from(rank.0));
+        if !quiet {
+            println!("killed robot {rank} ({how}) at dispersion");
+        }
     }
     fleet.send(Endpoint::World, Message::OrchestratorToWorld(orchestrator_to_world::Message::StartPartition));
     let trace_path = resolved.out.join("trace.jsonl");
     let mut trace =
         std::io::BufWriter::new(std::fs::File::create(&trace_path).with_context(|| format!("creating {}", trace_path.display()))?);
     let mission_start_us = fleet_process::wall_us();
-    let robots = team.len();
-    let mut reports = RobotReports::new(robots);
     let deadline = tokio::time::Instant::now() + Duration::from_secs(resolved.timeout_s);
     let mut terminate =
         tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).context("installing the SIGTERM handler")?;
     let mut reap = tokio::time::interval(crate::live::REAP_EVERY);
     reap.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
-    let killed = std::collections::BTreeSet::new();
     while !reports.unfinished().is_empty() {
         tokio::select! {
             received = fleet.mailbox.recv_envelope() => {
@@ -151,11 +183,20 @@ async fn follow(
                     let _ = trace.write_all(b"\n");
                 }
                 reports.record(slot, &event);
+                let moment = moments[slot];
+                let due = moment.and_then(death_milestone).is_some_and(|m| PartitionFamily::milestone(&event) == Some(m));
+                if due && killed.insert(robot) {
+                    let how = fleet.kill(robot).await;
+                    reports.record_death(slot);
+                    if !quiet {
+                        println!("killed robot {robot} ({how}) at {}", if moment == Some(DeathStage::InAuction) { "auction" } else { "walls" });
+                    }
+                }
             }
             _ = reap.tick() => {
                 let gone = fleet.crashed_robots(&killed);
                 if !gone.is_empty() {
-                    bail!("robot-node {} exited during the run (the partition robots have no death rule yet); see {}", gone.iter().map(|r| r.to_string()).collect::<Vec<_>>().join(", "), logs.display());
+                    bail!("robot-node {} exited during the run, not at a kill's moment (the death rule is defined at dispersion, walls and auction only); see {}", gone.iter().map(|r| r.to_string()).collect::<Vec<_>>().join(", "), logs.display());
                 }
                 if fleet.exited_early().is_some_and(|which| which == "world-server") {
                     bail!("world-server exited during the run; see {}", logs.display());
@@ -169,5 +210,9 @@ async fn follow(
         }
     }
     trace.flush().with_context(|| format!("writing {}", trace_path.display()))?;
-    reports.stages(floor.len()).context("a robot finished without reporting where it came to rest")
+    let overlaps = reports.overlaps(floor.len());
+    if overlaps > 0 {
+        bail!("the robots finished with {overlaps} cells claimed twice");
+    }
+    reports.stages(floor.len(), pipeline.start_cells()).context("a robot finished without reporting where it came to rest")
 }

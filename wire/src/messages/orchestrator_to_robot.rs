@@ -64,6 +64,10 @@ pub struct PartitionStart {
     pub width: u32,
     /// Step 1's potential field.
     pub dispersion: coord::partition::dispersion::DispersionParams,
+    /// A kill of this robot at `walls` or `auction`: its driver stops it at that moment's
+    /// milestone (`coord::partition::robot::death_milestone`), and the orchestrator kills it on
+    /// seeing the milestone's event.
+    pub death: Option<coord::partition::kh::DeathStage>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

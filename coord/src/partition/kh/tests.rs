@@ -186,7 +186,9 @@ fn a_robot_dead_before_the_voronoi_step_is_no_generator() {
     assert!(!outcome.voronoi.contains(&2));
     assert_partition(&floor, &outcome, &[0, 2]);
     assert_eq!(outcome.walked_cells[1], 0);
-    assert_eq!(outcome, kh(&floor, &[robots[0], robots[2]], &[]).map(|o| relabel(o, &[0, 2])).unwrap());
+    let without = kh(&floor, &[robots[0], robots[2]], &[]).map(|o| relabel(o, &[0, 2])).unwrap();
+    assert_eq!(outcome.dead, vec![1]);
+    assert_eq!(outcome, KhOutcome { dead: vec![1], ..without });
 }
 
 /// An outcome of a fleet of `ranks.len()` robots seen as the ranks `ranks` of a larger fleet.
@@ -212,6 +214,7 @@ fn relabel(outcome: KhOutcome, ranks: &[usize]) -> KhOutcome {
             })
             .collect(),
         walked_cells,
+        dead: outcome.dead.into_iter().map(|r| ranks[r]).collect(),
     }
 }
 
@@ -223,9 +226,42 @@ fn a_robot_dead_once_its_cell_is_known_has_its_cell_auctioned() {
     assert!(outcome.voronoi.contains(&1));
     assert_partition(&floor, &outcome, &[1, 2]);
     assert_eq!(outcome.walked_cells[0], 0);
-    // Robot 0's two components are orphans, auctioned by the lowest survivor.
-    assert!(outcome.auctions.iter().all(|a| a.auctioneer == 1));
-    assert!(outcome.auctions.len() >= 2);
+    assert_eq!(outcome.dead, vec![0]);
+    // Robot 0's cell is swept once the survivors' own auctions are over: its pieces are
+    // auctioned by the lowest survivor, after every auction of the survivors' own portions.
+    let cell0: Vec<CellIndex> = (0..floor.len()).filter(|&c| outcome.voronoi[c] == 1).collect();
+    let swept: Vec<&Auction> = outcome.auctions.iter().filter(|a| a.portion_cells.iter().all(|c| cell0.contains(c))).collect();
+    assert!(swept.len() >= 2, "{:?}", outcome.auctions);
+    assert!(swept.iter().all(|a| a.auctioneer == 1));
+    assert_eq!(swept.iter().map(|a| a.portion_cells.len()).sum::<usize>(), cell0.len());
+    let first_swept = outcome.auctions.iter().position(|a| a.portion_cells.iter().all(|c| cell0.contains(c))).unwrap();
+    assert!(outcome.auctions[first_swept..].iter().all(|a| a.portion_cells.iter().all(|c| cell0.contains(c))));
+}
+
+#[test]
+fn a_robot_dead_in_an_auction_loses_what_it_held_and_keeps_no_bid() {
+    let floor = Floor::from_ascii(&WALL_CUT, 1.0).unwrap();
+    let robots = [floor.index(1, 5), floor.index(6, 10), floor.index(1, 12)];
+    let alive = kh(&floor, &robots, &[]).unwrap();
+    let first = alive.auctions.first().expect("the floor has portions to sell").clone();
+    for victim in 0..3 {
+        let outcome = kh(&floor, &robots, &[Death { robot: victim, stage: DeathStage::InAuction }]).unwrap();
+        if outcome.dead.is_empty() {
+            // Nobody else ever auctioned: the victim was never called.
+            assert!(alive.auctions.iter().all(|a| a.auctioneer == victim));
+            continue;
+        }
+        assert_eq!(outcome.dead, vec![victim]);
+        let survivors: Vec<usize> = (0..3).filter(|&r| r != victim).collect();
+        assert_partition(&floor, &outcome, &survivors);
+        assert_eq!(outcome.walked_cells[victim], 0);
+        // It never bid once called: the first auction by another robot has no bid from it.
+        let called = outcome.auctions.iter().find(|a| a.auctioneer != victim).unwrap();
+        assert!(called.bids.iter().all(|&(r, _)| r != victim));
+        if first.auctioneer != victim {
+            assert_eq!(called.portion_cells, first.portion_cells);
+        }
+    }
 }
 
 #[test]
@@ -276,17 +312,21 @@ proptest! {
         mask in proptest::collection::vec(proptest::bool::weighted(0.75), 12 * 16),
         picks in proptest::collection::vec(0usize..1000, 2..7),
         victim in 0usize..7,
-        late in proptest::bool::ANY,
+        late in 0usize..3,
     ) {
         let floor = random_floor(12, 16, &mask);
         let robots = pick_robots(&floor, &picks);
         prop_assume!(robots.len() >= 2);
         let victim = victim % robots.len();
-        let stage = if late { DeathStage::AfterCellKnown } else { DeathStage::BeforeVoronoi };
+        let stage = [DeathStage::BeforeVoronoi, DeathStage::AfterCellKnown, DeathStage::InAuction][late];
         let outcome = kh(&floor, &robots, &[Death { robot: victim, stage }]).unwrap();
-        let survivors: Vec<usize> = (0..robots.len()).filter(|&r| r != victim).collect();
+        // An auction victim nobody called survives.
+        prop_assert!(outcome.dead == vec![victim] || (stage == DeathStage::InAuction && outcome.dead.is_empty()));
+        let survivors: Vec<usize> = (0..robots.len()).filter(|r| !outcome.dead.contains(r)).collect();
         assert_partition(&floor, &outcome, &survivors);
-        prop_assert_eq!(outcome.walked_cells[victim], 0);
+        if !outcome.dead.is_empty() {
+            prop_assert_eq!(outcome.walked_cells[victim], 0);
+        }
     }
 
     #[test]

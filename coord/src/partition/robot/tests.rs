@@ -36,7 +36,7 @@ fn a_call_for_bids_waits_for_the_awards_sent_before_it() {
     // Robot 1 of 3 owns cell 0 (row 0, col 0); robot 2 calls for cell 2 and says robot 1 must
     // first take one award (robot 0's award of cell 1, still in flight).
     let mut robot = PartitionRobot::new(setup(1, 3)).unwrap();
-    robot.handle(Millis(0), Input::Observation(PartitionObservation::Placed { cell: 0, steps: 0 }));
+    robot.handle(Millis(0), Input::Observation(PartitionObservation::Placed { cell: 0, steps: 0, absent: Vec::new() }));
     for (rank, cell) in [(0, 6), (2, 8)] {
         robot.handle(Millis(0), Input::Message { from: NodeId::Robot(Rank(rank)), message: PartitionMessage::Generator { cell } });
     }
