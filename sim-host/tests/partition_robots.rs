@@ -170,8 +170,8 @@ fn a_robot_killed_during_dispersion_is_left_out_of_it() {
 /// The survivors' territories: each 4-connected, together exactly the free cells, none the
 /// dead's; one per survivor.
 fn check_territories(floor: &Floor, territory: &[u32], n: usize, dead: &[usize], case: &str) {
-    for cell in 0..floor.len() {
-        assert_eq!(floor.is_free(cell), territory[cell] != 0, "{case}: cell {cell}");
+    for (cell, &label) in territory.iter().enumerate() {
+        assert_eq!(floor.is_free(cell), label != 0, "{case}: cell {cell}");
     }
     for rank in 0..n {
         let label = rank as u32 + 1;
