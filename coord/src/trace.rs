@@ -82,3 +82,112 @@ pub enum HostEvent {
         round: u64,
     },
 }
+
+/// How much of a run's trace is written (`--trace`, `trace = "..."` in a run config).
+///
+/// The level decides only what reaches `trace.jsonl`: hosts tally their metrics from every
+/// record as it happens, so `metrics.json` is the same at every level.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TraceLevel {
+    /// Every record (the default).
+    #[default]
+    Full,
+    /// Everything but the records every step makes ([`TraceRecord::is_per_step`]): kills,
+    /// freezes, exclusions, ring formations, dropped tokens, plans and completion.
+    Events,
+    /// No trace file.
+    None,
+}
+
+impl TraceLevel {
+    /// Whether a trace at this level holds `record`.
+    pub fn keeps(self, record: &TraceRecord) -> bool {
+        match self {
+            TraceLevel::Full => true,
+            TraceLevel::Events => !record.is_per_step(),
+            TraceLevel::None => false,
+        }
+    }
+
+    /// The level's name, as `--trace` takes it.
+    pub fn name(self) -> &'static str {
+        match self {
+            TraceLevel::Full => "full",
+            TraceLevel::Events => "events",
+            TraceLevel::None => "none",
+        }
+    }
+}
+
+/// A `--trace` value that is none of `full`, `events`, `none`.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("unknown trace level {0:?} (expected full, events or none)")]
+pub struct UnknownTraceLevel(pub String);
+
+impl std::str::FromStr for TraceLevel {
+    type Err = UnknownTraceLevel;
+
+    fn from_str(text: &str) -> Result<Self, Self::Err> {
+        match text {
+            "full" => Ok(TraceLevel::Full),
+            "events" => Ok(TraceLevel::Events),
+            "none" => Ok(TraceLevel::None),
+            other => Err(UnknownTraceLevel(other.to_owned())),
+        }
+    }
+}
+
+impl TraceRecord {
+    /// Whether this is one of the records a run makes at every step, whose number grows with
+    /// the map: moves, and FAST's token passes, target choices, iteration starts and beacons, or
+    /// another algorithm's goal changes. [`TraceLevel::Events`] leaves them out.
+    pub fn is_per_step(&self) -> bool {
+        match &self.event {
+            TraceEvent::Host(event) => matches!(event, HostEvent::Moved { .. }),
+            TraceEvent::Fast(event) => matches!(
+                event,
+                FastEvent::RoundStarted { .. }
+                    | FastEvent::TokenAccepted { .. }
+                    | FastEvent::TargetSelected { .. }
+                    | FastEvent::TokenReleased { .. }
+                    | FastEvent::BeaconIssued { .. }
+                    | FastEvent::BeaconAcknowledged { .. }
+            ),
+            TraceEvent::Coverage(event) => matches!(event, CoverageEvent::GoalSet { .. }),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn record(event: TraceEvent) -> TraceRecord {
+        TraceRecord { t_ms: 7, rank: Some(Rank(1)), event }
+    }
+
+    #[test]
+    fn events_leave_out_moves_and_token_passes_but_keep_kills_and_rings() {
+        let moved = record(TraceEvent::Host(HostEvent::Moved { from: Cell::new(0, 0), to: Cell::new(0, 1), round: 3, redundant: false }));
+        let accepted = record(TraceEvent::Fast(FastEvent::TokenAccepted { seq: 1, round: 3, epoch: 0, from: Rank(0) }));
+        let killed = record(TraceEvent::Host(HostEvent::Killed { round: 3, cell: None }));
+        let ring =
+            record(TraceEvent::Fast(FastEvent::RingFormed { epoch: 1, ring: vec![Rank(0)], removed: vec![Rank(1)], resume_from: Rank(0) }));
+        let done = record(TraceEvent::Coverage(CoverageEvent::Done));
+        for kept in [&killed, &ring, &done] {
+            assert!(TraceLevel::Events.keeps(kept) && TraceLevel::Full.keeps(kept) && !TraceLevel::None.keeps(kept), "{kept:?}");
+        }
+        for dropped in [&moved, &accepted] {
+            assert!(!TraceLevel::Events.keeps(dropped) && TraceLevel::Full.keeps(dropped), "{dropped:?}");
+        }
+    }
+
+    #[test]
+    fn levels_parse_by_name_and_refuse_others() {
+        for level in [TraceLevel::Full, TraceLevel::Events, TraceLevel::None] {
+            assert_eq!(level.name().parse::<TraceLevel>(), Ok(level));
+        }
+        assert_eq!("some".parse::<TraceLevel>(), Err(UnknownTraceLevel("some".into())));
+    }
+}

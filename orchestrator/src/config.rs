@@ -11,6 +11,7 @@ use coord::coverage::fast::{FastTiming, PreferredDirection, TimingBasis, TimingC
 use coord::coverage::node::{Algorithm, AlgorithmParams};
 use coord::grid::Cell;
 use coord::host::faults::{self as fault_grammar, FaultSpecError};
+use coord::trace::TraceLevel;
 use serde::{Deserialize, Serialize};
 use sim_host::{FaultSchedule, Kill, KillEvery, NetworkFaults};
 use wire::transport::TransportKind;
@@ -82,6 +83,8 @@ pub struct ConfigFile {
     pub timeout_s: Option<u64>,
     /// Output directory.
     pub out: Option<PathBuf>,
+    /// How much of the trace `trace.jsonl` holds: `full` (the default), `events` or `none`.
+    pub trace: Option<TraceLevel>,
     /// Timing of moves, tokens and timeouts.
     pub timing: Option<TimingFile>,
     /// The fault schedule.
@@ -287,6 +290,10 @@ pub struct Overrides {
     /// Output directory (created if missing).
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// What `trace.jsonl` holds: `full` (every record, the default), `events` (no per-step
+    /// records: kills, freezes, rings, completion) or `none` (no file); metrics are the same.
+    #[arg(long, value_name = "full|events|none")]
+    pub trace: Option<TraceLevel>,
     /// TCP listen address for the processes started here.
     #[arg(long)]
     pub bind: Option<String>,
@@ -354,6 +361,10 @@ pub struct Resolved {
     pub timeout_s: u64,
     /// Output directory.
     pub out: PathBuf,
+    /// What `trace.jsonl` holds (written only when not `full`, so the default config reads as
+    /// before).
+    #[serde(default, skip_serializing_if = "is_full_trace")]
+    pub trace: TraceLevel,
     /// Step duration.
     pub move_ms: u64,
     /// Token hold time.
@@ -398,6 +409,11 @@ impl Resolved {
     pub fn start_cells(&self) -> Vec<Cell> {
         self.starts.iter().map(|[r, c]| Cell::new(*r, *c)).collect()
     }
+}
+
+/// Whether `level` is the default, full trace (left out of `config.resolved.toml`).
+pub fn is_full_trace(level: &TraceLevel) -> bool {
+    *level == TraceLevel::Full
 }
 
 /// The scheduling allowance added to τ1 and τ2 unless `[timing] scheduling_slack_ms` says
@@ -608,6 +624,7 @@ pub fn resolve(file: ConfigFile, flags: &Overrides, base_dir: &Path, default_out
         max_iterations: flags.max_iterations.or(file.max_iterations).unwrap_or(20_000),
         timeout_s: flags.timeout_s.or(file.timeout_s).unwrap_or(300),
         out: flags.out.clone().or(file.out).unwrap_or_else(|| PathBuf::from(default_out)),
+        trace: flags.trace.or(file.trace).unwrap_or_default(),
         move_ms,
         token_hold_ms,
         message_latency_ms: timing.message_latency_ms.unwrap_or(1),

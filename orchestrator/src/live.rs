@@ -12,7 +12,6 @@
 //! artifacts are written whatever happened.
 
 use std::collections::{BTreeMap, BTreeSet};
-use std::io::Write;
 use std::net::{IpAddr, SocketAddr};
 use std::path::{Path, PathBuf};
 use std::process::Stdio;
@@ -25,7 +24,7 @@ use coord::coverage::Rank;
 use coord::host::faults::{FaultPlan, TrapAction};
 use coord::host::StepClock;
 use coord::time::Millis;
-use coord::trace::{HostEvent, TraceEvent, TraceRecord};
+use coord::trace::{HostEvent, TraceEvent, TraceLevel, TraceRecord};
 use serde::Serialize;
 use tokio::process::{Child, Command};
 use wire::messages::orchestrator_to_robot::{self, Start};
@@ -37,7 +36,7 @@ use wire::Endpoint;
 
 use crate::config::Resolved;
 use crate::control::{self, Surface, SurfaceOptions};
-use crate::metrics::{self, Metrics, RunOutcome};
+use crate::metrics::{self, Metrics, RunOutcome, TraceFile, TraceTally};
 use crate::view::state::ViewState;
 
 /// Ping rounds timed during the ready handshake ([`Fleet::measure_hop`]).
@@ -268,7 +267,7 @@ pub async fn run_with(resolved: &Resolved, quiet: bool, surface: Option<&Surface
             end_reason: &followed.end_reason,
             wall_ms,
             mission_ms: wall_ms,
-            trace: &followed.trace,
+            tally: &followed.tally,
             timing: followed.timing,
             hop_ms: followed.hop_ms,
             network: &[],
@@ -310,7 +309,7 @@ struct Followed {
     truth: Option<TruthReport>,
     last_round: u64,
     end_reason: String,
-    trace: Vec<TraceRecord>,
+    tally: TraceTally,
     timing: coord::coverage::fast::FastTiming,
     hop_ms: f64,
 }
@@ -325,7 +324,7 @@ async fn follow(
     quiet: bool,
     mut surface: Option<&mut Surface>,
 ) -> anyhow::Result<Followed> {
-    let mut trace = TraceSink::create(&resolved.out.join("trace.jsonl"), started)?;
+    let mut trace = TraceSink::create(&resolved.out, resolved.trace, started)?;
     trace.tap = surface.as_ref().map(|s| s.tap());
     // Kills asked for through the control socket, answered once applied.
     let mut control_kills = Vec::new();
@@ -574,14 +573,15 @@ async fn follow(
             _ = tokio::time::sleep_until(final_deadline) => break,
         }
     }
-    Ok(Followed { truth, last_round: faults.round(), end_reason, trace: trace.records, timing, hop_ms })
+    Ok(Followed { truth, last_round: faults.round(), end_reason, tally: trace.tally, timing, hop_ms })
 }
 
-/// `trace.jsonl`, written as events arrive and flushed every second, so an interrupted run keeps
-/// what it produced; the records are also kept for the metrics.
+/// `trace.jsonl`, written as events arrive (at the `--trace` level) and flushed every second, so
+/// an interrupted run keeps what it produced; every record is tallied for the metrics and shown
+/// to the control surface, none is kept.
 struct TraceSink {
-    writer: std::io::BufWriter<std::fs::File>,
-    records: Vec<TraceRecord>,
+    file: TraceFile,
+    tally: TraceTally,
     started: Instant,
     /// `started` on the wall clock, microseconds since the Unix epoch.
     started_wall_us: u64,
@@ -594,10 +594,10 @@ struct TraceSink {
 const STAMP_TRUST_MS: u64 = 5_000;
 
 impl TraceSink {
-    fn create(path: &Path, started: Instant) -> anyhow::Result<TraceSink> {
-        let file = std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
+    fn create(out: &Path, level: TraceLevel, started: Instant) -> anyhow::Result<TraceSink> {
+        let file = TraceFile::create(out, level)?;
         let started_wall_us = fleet_process::wall_us().saturating_sub(started.elapsed().as_micros() as u64);
-        Ok(TraceSink { writer: std::io::BufWriter::new(file), records: Vec::new(), started, started_wall_us, tap: None })
+        Ok(TraceSink { file, tally: TraceTally::default(), started, started_wall_us, tap: None })
     }
 
     /// Records an event at its receipt.
@@ -621,17 +621,15 @@ impl TraceSink {
     }
 
     fn write(&mut self, record: TraceRecord) {
-        if serde_json::to_writer(&mut self.writer, &record).is_ok() {
-            let _ = self.writer.write_all(b"\n");
-        }
+        self.file.write(&record);
         if let Some(tap) = &self.tap {
             tap.record(&record);
         }
-        self.records.push(record);
+        self.tally.observe(&record);
     }
 
     fn flush(&mut self) {
-        if let Err(error) = self.writer.flush() {
+        if let Err(error) = self.file.flush() {
             tracing::warn!(%error, "writing trace.jsonl failed");
         }
     }

@@ -42,7 +42,7 @@ use std::collections::BTreeSet;
 
 use coord::grid::Cell;
 use coord::host::network::{NetworkWindow, WindowEffect};
-use coord::trace::{HostEvent, TraceEvent, TraceRecord};
+use coord::trace::{HostEvent, TraceEvent, TraceLevel, TraceRecord};
 use serde::{Deserialize, Serialize};
 use sim_host::Failure;
 use wire::messages::world_to_orchestrator::TruthReport;
@@ -137,8 +137,8 @@ pub struct RunOutcome<'a> {
     pub wall_ms: u64,
     /// Mission duration (virtual on the simulated host).
     pub mission_ms: u64,
-    /// The trace.
-    pub trace: &'a [TraceRecord],
+    /// What the metrics read off the trace, tallied as the run went.
+    pub tally: &'a TraceTally,
     /// τ1 and τ2 the nodes were started with.
     pub timing: coord::coverage::fast::FastTiming,
     /// The hop time they were computed from.
@@ -174,49 +174,102 @@ pub struct AppliedFault {
     pub effect: Option<WindowEffect>,
 }
 
-/// The faults applied during a run: kills and freezes from the trace, then the network windows
-/// that touched a message.
-pub fn applied_faults(trace: &[TraceRecord], network: &[(NetworkWindow, WindowEffect)]) -> Vec<AppliedFault> {
-    let mut faults: Vec<AppliedFault> = trace
-        .iter()
-        .filter_map(|record| match &record.event {
-            TraceEvent::Host(HostEvent::Killed { round, .. }) => Some(AppliedFault {
-                kind: "kill".into(),
-                rank: record.rank,
-                at_iteration: Some(*round),
-                at_ms: record.t_ms,
-                ..AppliedFault::default()
-            }),
-            TraceEvent::Host(HostEvent::Frozen { round, duration_ms, holding_token }) => Some(AppliedFault {
-                kind: "freeze".into(),
-                rank: record.rank,
-                at_iteration: Some(*round),
-                at_ms: record.t_ms,
-                duration_ms: Some(*duration_ms),
-                holding_token: Some(*holding_token),
-                ..AppliedFault::default()
-            }),
-            _ => None,
-        })
-        .collect();
-    faults.extend(network.iter().filter(|(_, effect)| effect.messages > 0).map(|(window, effect)| AppliedFault {
+/// The kill or freeze `record` reports, as metrics.json's `faults` lists it.
+fn applied_fault(record: &TraceRecord) -> Option<AppliedFault> {
+    match &record.event {
+        TraceEvent::Host(HostEvent::Killed { round, .. }) => Some(AppliedFault {
+            kind: "kill".into(),
+            rank: record.rank,
+            at_iteration: Some(*round),
+            at_ms: record.t_ms,
+            ..AppliedFault::default()
+        }),
+        TraceEvent::Host(HostEvent::Frozen { round, duration_ms, holding_token }) => Some(AppliedFault {
+            kind: "freeze".into(),
+            rank: record.rank,
+            at_iteration: Some(*round),
+            at_ms: record.t_ms,
+            duration_ms: Some(*duration_ms),
+            holding_token: Some(*holding_token),
+            ..AppliedFault::default()
+        }),
+        _ => None,
+    }
+}
+
+/// The network windows that touched a message, as metrics.json's `faults` lists them (after
+/// the kills and freezes).
+fn applied_windows(network: &[(NetworkWindow, WindowEffect)]) -> impl Iterator<Item = AppliedFault> + '_ {
+    network.iter().filter(|(_, effect)| effect.messages > 0).map(|(window, effect)| AppliedFault {
         kind: "network".into(),
         at_ms: window.from_ms,
         until_ms: Some(window.until_ms),
         effect: Some(*effect),
         ..AppliedFault::default()
-    }));
-    faults
+    })
+}
+
+/// Everything the metrics read off a run's trace, tallied record by record as the host makes
+/// them, so that no host has to keep the trace (a mission on a large map makes millions of
+/// records): the kills and freezes, the recoveries, the exclusions, FAST's token sizes, and
+/// the first visits (the time and cell of every move into a cell not visited before), from
+/// which the coverage-level metrics are computed at the end. Every record is tallied whatever
+/// `--trace` writes.
+#[derive(Debug, Clone, Default)]
+pub struct TraceTally {
+    recovery: sim_host::RecoveryTally,
+    faults: Vec<AppliedFault>,
+    excluded: Vec<Failure>,
+    /// Over the released tokens that carried updates, not a whole map: how many, their
+    /// updates in all, the most in one.
+    token_updates: (u64, u64, u64),
+    first_visits: Vec<(u64, Cell)>,
+}
+
+impl TraceTally {
+    /// Takes the next record of the run.
+    pub fn observe(&mut self, record: &TraceRecord) {
+        self.recovery.observe(record);
+        self.faults.extend(applied_fault(record));
+        self.excluded.extend(sim_host::exclusion(record));
+        match &record.event {
+            TraceEvent::Fast(coord::coverage::fast::FastEvent::TokenReleased { updates, full_map: false, .. }) => {
+                let (count, sum, max) = &mut self.token_updates;
+                *count += 1;
+                *sum += *updates as u64;
+                *max = (*max).max(*updates as u64);
+            }
+            TraceEvent::Host(HostEvent::Moved { to, redundant: false, .. }) => self.first_visits.push((record.t_ms, *to)),
+            _ => {}
+        }
+    }
+
+    /// The tally of a whole trace.
+    pub fn of(trace: &[TraceRecord]) -> TraceTally {
+        let mut tally = TraceTally::default();
+        for record in trace {
+            tally.observe(record);
+        }
+        tally
+    }
+
+    /// The mean (to 2 decimals) and the largest number of cell updates per released FAST token
+    /// that carried updates, not a whole map; None if no such token was released.
+    pub fn token_update_sizes(&self) -> Option<(f64, u64)> {
+        let (count, sum, max) = self.token_updates;
+        (count > 0).then(|| (round2(sum as f64 / count as f64), max))
+    }
 }
 
 /// Assembles the metrics object.
 pub fn assemble(resolved: &Resolved, run: &RunOutcome<'_>) -> Metrics {
     let truth = run.truth;
-    let (failures, recovery_ms) = sim_host::recovery_times(run.trace);
+    let tally = run.tally;
+    let (failures, recovery_ms) = tally.recovery.clone().finish();
     let free = truth.free_cells.max(1) as f64;
     let [largest_region_pct_25, largest_region_pct_50, largest_region_pct_75] =
-        largest_region_shares(&resolved.start_cells(), run.trace, truth.free_cells, [25, 50, 75]);
-    let token_updates = token_update_sizes(run.trace);
+        largest_region_shares(&resolved.start_cells(), &tally.first_visits, truth.free_cells, [25, 50, 75]);
+    let token_updates = tally.token_update_sizes();
     let recovery_ms_total = recovery_ms.iter().flatten().sum();
     Metrics {
         algorithm: resolved.algorithm.to_string(),
@@ -241,66 +294,48 @@ pub fn assemble(resolved: &Resolved, run: &RunOutcome<'_>) -> Metrics {
         beacon_timeout_ms: run.timing.beacon_timeout_ms,
         hop_ms: (run.hop_ms * 1000.0).round() / 1000.0,
         failures,
-        faults: applied_faults(run.trace, run.network),
+        faults: tally.faults.iter().cloned().chain(applied_windows(run.network)).collect(),
         recovery_ms,
-        excluded: sim_host::exclusions(run.trace),
+        excluded: tally.excluded.clone(),
         largest_region_pct_25,
         largest_region_pct_50,
         largest_region_pct_75,
-        step_clock_iterations: completion_step(&resolved.start_cells(), run.trace, truth.free_cells, resolved.move_ms),
+        step_clock_iterations: completion_step(&resolved.start_cells(), &tally.first_visits, truth.free_cells, resolved.move_ms),
         recovery_ms_total,
         token_updates_mean: token_updates.map(|(mean, _)| mean),
         token_updates_max: token_updates.map(|(_, max)| max),
     }
 }
 
-/// The mean (to 2 decimals) and the largest number of cell updates per released FAST token
-/// that carried updates, not a whole map; None if no such token was released.
-pub fn token_update_sizes(trace: &[TraceRecord]) -> Option<(f64, u64)> {
-    let sizes: Vec<u64> = trace
-        .iter()
-        .filter_map(|record| match &record.event {
-            TraceEvent::Fast(coord::coverage::fast::FastEvent::TokenReleased { updates, full_map: false, .. }) => Some(*updates as u64),
-            _ => None,
-        })
-        .collect();
-    let max = *sizes.iter().max()?;
-    Some((round2(sizes.iter().sum::<u64>() as f64 / sizes.len() as f64), max))
-}
-
 /// The step-clock iteration in which the step that first brought the visited cells to
-/// `free_cells` began, or None if they never got there. A `moved` record is written when its
-/// step ends, `move_ms` after it began.
-pub fn completion_step(starts: &[Cell], trace: &[TraceRecord], free_cells: u64, move_ms: u64) -> Option<u64> {
+/// `free_cells` began, or None if they never got there, from the first visits (time, cell) of
+/// [`TraceTally`]. A `moved` record is written when its step ends, `move_ms` after it began.
+pub fn completion_step(starts: &[Cell], first_visits: &[(u64, Cell)], free_cells: u64, move_ms: u64) -> Option<u64> {
     let clock = coord::host::clock::StepClock::new(move_ms);
     let mut visited: BTreeSet<Cell> = starts.iter().copied().collect();
     if visited.len() as u64 >= free_cells {
         return Some(clock.round_at(coord::time::Millis(0)));
     }
-    for record in trace {
-        if let TraceEvent::Host(HostEvent::Moved { to, redundant: false, .. }) = &record.event {
-            if visited.insert(*to) && visited.len() as u64 >= free_cells {
-                return Some(clock.round_at(coord::time::Millis(record.t_ms.saturating_sub(move_ms))));
-            }
+    for (t_ms, to) in first_visits {
+        if visited.insert(*to) && visited.len() as u64 >= free_cells {
+            return Some(clock.round_at(coord::time::Millis(t_ms.saturating_sub(move_ms))));
         }
     }
     None
 }
 
 /// For each coverage level (in %), the share in % of the visited cells that lie in the largest
-/// 8-connected region of visited cells at the moment the visited count first reaches that level.
+/// 8-connected region of visited cells at the moment the visited count first reaches that level,
+/// from the first visits of [`TraceTally`].
 pub fn largest_region_shares<const N: usize>(
     starts: &[Cell],
-    trace: &[TraceRecord],
+    first_visits: &[(u64, Cell)],
     free_cells: u64,
     levels_pct: [u64; N],
 ) -> [Option<f64>; N] {
     let mut shares = [None; N];
     let mut visited: BTreeSet<Cell> = starts.iter().copied().collect();
-    let firsts = trace.iter().filter_map(|record| match &record.event {
-        TraceEvent::Host(HostEvent::Moved { to, redundant: false, .. }) => Some(*to),
-        _ => None,
-    });
+    let firsts = first_visits.iter().map(|(_, cell)| *cell);
     let mut pending = levels_pct.iter().enumerate().peekable();
     let mut check = |visited: &BTreeSet<Cell>, shares: &mut [Option<f64>; N]| {
         while let Some((i, level)) = pending.peek() {
@@ -363,16 +398,61 @@ pub fn write_metrics(out: &Path, metrics: &impl Serialize) -> anyhow::Result<()>
     std::fs::write(&path, text + "\n").with_context(|| format!("writing {}", path.display()))
 }
 
-/// Writes a whole trace as `trace.jsonl`.
-pub fn write_trace(out: &Path, trace: &[TraceRecord]) -> anyhow::Result<()> {
-    let path = out.join("trace.jsonl");
-    let file = std::fs::File::create(&path).with_context(|| format!("creating {}", path.display()))?;
-    let mut writer = std::io::BufWriter::new(file);
-    for record in trace {
-        serde_json::to_writer(&mut writer, record).context("serialising a trace record")?;
-        writer.write_all(b"\n").with_context(|| format!("writing {}", path.display()))?;
+/// `trace.jsonl` written record by record as a run makes them, holding the records `level`
+/// keeps; at [`TraceLevel::None`] no file is created (and an old one is removed, so a directory
+/// never shows the trace of another run).
+#[derive(Debug)]
+pub struct TraceFile {
+    writer: Option<std::io::BufWriter<std::fs::File>>,
+    level: TraceLevel,
+    path: std::path::PathBuf,
+    /// The first write that failed; later records are not written.
+    failed: Option<std::io::Error>,
+}
+
+impl TraceFile {
+    /// Creates `out/trace.jsonl` (or, at [`TraceLevel::None`], makes sure there is none).
+    pub fn create(out: &Path, level: TraceLevel) -> anyhow::Result<TraceFile> {
+        let path = out.join("trace.jsonl");
+        let writer = match level {
+            TraceLevel::None => {
+                match std::fs::remove_file(&path) {
+                    Ok(()) => {}
+                    Err(error) if error.kind() == std::io::ErrorKind::NotFound => {}
+                    Err(error) => return Err(error).with_context(|| format!("removing {}", path.display())),
+                }
+                None
+            }
+            TraceLevel::Full | TraceLevel::Events => {
+                let file = std::fs::File::create(&path).with_context(|| format!("creating {}", path.display()))?;
+                Some(std::io::BufWriter::new(file))
+            }
+        };
+        Ok(TraceFile { writer, level, path, failed: None })
     }
-    writer.flush().with_context(|| format!("writing {}", path.display()))
+
+    /// Writes `record` if the level keeps it.
+    pub fn write(&mut self, record: &TraceRecord) {
+        if self.failed.is_some() || !self.level.keeps(record) {
+            return;
+        }
+        let Some(writer) = self.writer.as_mut() else { return };
+        let written = serde_json::to_writer(&mut *writer, record).map_err(std::io::Error::from).and_then(|()| writer.write_all(b"\n"));
+        if let Err(error) = written {
+            self.failed = Some(error);
+        }
+    }
+
+    /// Flushes what was written so far.
+    pub fn flush(&mut self) -> anyhow::Result<()> {
+        if let Some(error) = self.failed.take() {
+            return Err(error).with_context(|| format!("writing {}", self.path.display()));
+        }
+        match self.writer.as_mut() {
+            Some(writer) => writer.flush().with_context(|| format!("writing {}", self.path.display())),
+            None => Ok(()),
+        }
+    }
 }
 
 /// The human summary printed at the end of a run.
@@ -428,9 +508,10 @@ mod tests {
             moved(42, Cell::new(0, 2), false),
             moved(99, Cell::new(0, 1), true),
         ];
-        assert_eq!(completion_step(&starts, &trace, 3, 5), Some(8));
+        let firsts = TraceTally::of(&trace).first_visits;
+        assert_eq!(completion_step(&starts, &firsts, 3, 5), Some(8));
         // A fourth free cell that nobody visits: no completion.
-        assert_eq!(completion_step(&starts, &trace, 4, 5), None);
+        assert_eq!(completion_step(&starts, &firsts, 4, 5), None);
         // Covered by the start cells alone: iteration 1.
         assert_eq!(completion_step(&starts, &[], 1, 5), Some(1));
     }
@@ -444,7 +525,7 @@ mod tests {
             rank: Some(Rank(0)),
             event: TraceEvent::Fast(FastEvent::TokenReleased { seq: 1, to: Rank(1), updates, full_map }),
         };
-        assert_eq!(token_update_sizes(&[]), None);
-        assert_eq!(token_update_sizes(&[released(4, false), released(2500, true), released(9, false)]), Some((6.5, 9)));
+        assert_eq!(TraceTally::of(&[]).token_update_sizes(), None);
+        assert_eq!(TraceTally::of(&[released(4, false), released(2500, true), released(9, false)]).token_update_sizes(), Some((6.5, 9)));
     }
 }

@@ -1,34 +1,76 @@
 //! `orchestrator simulate`: the same coverage nodes and world on the simulated host.
+//!
+//! The trace is not kept: each record goes, as the run makes it, to the metrics' tally and (at
+//! the `--trace` level) to `trace.jsonl`, so a mission on a large map runs in memory that does
+//! not grow with its millions of records. Only the fault search's invariants
+//! (`[faults] check_invariants`) and callers that ask for the records keep them.
 
 use std::time::Instant;
 
 use anyhow::Context;
 use coord::trace::TraceRecord;
 use sim_host::search::{check_outcome, Violation};
-use sim_host::{EndReason, SimulationSetup};
+use sim_host::{EndReason, SimulationSetup, TraceSink};
 use world::Terrain;
 
 use crate::config::Resolved;
-use crate::metrics::{self, Metrics, RunOutcome};
+use crate::metrics::{self, Metrics, RunOutcome, TraceFile, TraceTally};
 
 /// Runs the resolved configuration on the simulated host and writes the artifacts.
 pub fn simulate(resolved: &Resolved) -> anyhow::Result<(Metrics, Vec<Violation>)> {
     let terrain = crate::maps::load(&resolved.map, resolved.cell_size).with_context(|| format!("loading map {}", resolved.map))?;
-    let (metrics, trace, violations) = simulate_checked(resolved, terrain)?;
-    metrics::write_trace(&resolved.out, &trace)?;
+    let mut file = TraceFile::create(&resolved.out, resolved.trace)?;
+    let (metrics, _, violations) = run(resolved, terrain, Some(&mut file), false)?;
+    file.flush()?;
     metrics::write_metrics(&resolved.out, &metrics)?;
     Ok((metrics, violations))
 }
 
 /// Runs the resolved configuration on `terrain` (its map, already loaded) and returns the metrics
-/// and the trace without writing anything; sweeps call this once per run.
+/// and the whole trace without writing anything.
 pub fn simulate_on(resolved: &Resolved, terrain: Terrain) -> anyhow::Result<(Metrics, Vec<TraceRecord>)> {
-    simulate_checked(resolved, terrain).map(|(metrics, trace, _)| (metrics, trace))
+    run(resolved, terrain, None, true).map(|(metrics, trace, _)| (metrics, trace))
+}
+
+/// The metrics alone, keeping no trace: what a sweep needs of each run.
+pub fn simulate_metrics(resolved: &Resolved, terrain: Terrain) -> anyhow::Result<Metrics> {
+    run(resolved, terrain, None, false).map(|(metrics, _, _)| metrics)
 }
 
 /// [`simulate_on`], and with `[faults] check_invariants` the fault search's invariants checked
 /// on the run (`sim_host::search::check_outcome`): the broken ones are returned.
 pub fn simulate_checked(resolved: &Resolved, terrain: Terrain) -> anyhow::Result<(Metrics, Vec<TraceRecord>, Vec<Violation>)> {
+    run(resolved, terrain, None, true)
+}
+
+/// Where the simulated host's records go: the tally always, the file if there is one, and a
+/// copy in memory when the caller or the invariant check needs the records.
+struct Recorder<'a> {
+    tally: TraceTally,
+    file: Option<&'a mut TraceFile>,
+    kept: Option<Vec<TraceRecord>>,
+}
+
+impl TraceSink for Recorder<'_> {
+    fn record(&mut self, record: TraceRecord) {
+        self.tally.observe(&record);
+        if let Some(file) = self.file.as_deref_mut() {
+            file.write(&record);
+        }
+        if let Some(kept) = &mut self.kept {
+            kept.push(record);
+        }
+    }
+}
+
+/// One simulated run: its metrics, its records if `keep_trace` (or the invariants need them),
+/// and the broken invariants.
+fn run(
+    resolved: &Resolved,
+    terrain: Terrain,
+    file: Option<&mut TraceFile>,
+    keep_trace: bool,
+) -> anyhow::Result<(Metrics, Vec<TraceRecord>, Vec<Violation>)> {
     let setup = SimulationSetup {
         algorithm: resolved.algorithm,
         params: resolved.params.clone(),
@@ -50,8 +92,9 @@ pub fn simulate_checked(resolved: &Resolved, terrain: Terrain) -> anyhow::Result
         max_iterations: resolved.max_iterations,
         max_virtual_ms: resolved.timeout_s.saturating_mul(1000),
     };
+    let mut recorder = Recorder { tally: TraceTally::default(), file, kept: (keep_trace || resolved.check_invariants).then(Vec::new) };
     let started = Instant::now();
-    let outcome = sim_host::simulate(&setup).context("simulating the fleet")?;
+    let mut outcome = sim_host::simulate_into(&setup, &mut recorder).context("simulating the fleet")?;
     let wall_ms = started.elapsed().as_millis() as u64;
     let end = match outcome.end {
         EndReason::Completed => "completed",
@@ -69,12 +112,13 @@ pub fn simulate_checked(resolved: &Resolved, terrain: Terrain) -> anyhow::Result
             end_reason: end,
             wall_ms,
             mission_ms: outcome.virtual_ms,
-            trace: &outcome.trace,
+            tally: &recorder.tally,
             timing: setup.timing,
             hop_ms: resolved.message_latency_ms as f64,
             network: &outcome.network,
         },
     );
+    outcome.trace = recorder.kept.unwrap_or_default();
     let violations = if resolved.check_invariants { check_outcome(setup.starts.len(), &outcome) } else { Vec::new() };
     Ok((metrics, outcome.trace, violations))
 }

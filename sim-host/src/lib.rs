@@ -45,7 +45,7 @@ use world::{GroundTruth, Terrain, World, WorldError};
 
 pub use coord::host::faults::{FaultPlan, FaultSchedule, Freeze, Kill, KillEvery, Moment, TimedKill};
 pub use coord::host::network::NetworkFaults;
-pub use recovery::{exclusions, recovery_times, Failure};
+pub use recovery::{exclusion, exclusions, recovery_times, Failure, RecoveryTally};
 
 /// Everything a simulated run needs.
 #[derive(Debug, Clone)]
@@ -149,7 +149,7 @@ pub struct SimulationOutcome {
     pub end: EndReason,
     /// The world's ground truth at the end.
     pub truth: GroundTruth,
-    /// Every event, in order.
+    /// Every event, in order ([`simulate`]; empty from [`simulate_into`], whose sink had them).
     pub trace: Vec<TraceRecord>,
     /// The highest iteration begun.
     pub last_round: u64,
@@ -204,9 +204,31 @@ enum Scheduled {
     },
 }
 
-/// Runs a fleet to completion (or a cap) and returns its outcome.
+/// Runs a fleet to completion (or a cap) and returns its outcome, the whole trace with it.
 pub fn simulate(setup: &SimulationSetup) -> Result<SimulationOutcome, SimulationError> {
-    Simulation::new(setup)?.run()
+    let mut trace = Vec::new();
+    let mut outcome = simulate_into(setup, &mut trace)?;
+    outcome.trace = trace;
+    Ok(outcome)
+}
+
+/// Runs a fleet like [`simulate`], handing each trace record to `sink` as it happens instead of
+/// keeping it: a long run on a large map need not hold its trace in memory. The outcome's
+/// `trace` is empty.
+pub fn simulate_into(setup: &SimulationSetup, sink: &mut dyn TraceSink) -> Result<SimulationOutcome, SimulationError> {
+    Simulation::new(setup, sink)?.run()
+}
+
+/// Where a simulated run's trace records go, in order, as they happen.
+pub trait TraceSink {
+    /// Takes the next record.
+    fn record(&mut self, record: TraceRecord);
+}
+
+impl TraceSink for Vec<TraceRecord> {
+    fn record(&mut self, record: TraceRecord) {
+        self.push(record);
+    }
 }
 
 /// A coverage node and the host protocol around it.
@@ -214,6 +236,8 @@ type Hosted = Driver<CoverageFamily, Box<dyn CoverageNode>>;
 
 struct Simulation<'a> {
     setup: &'a SimulationSetup,
+    /// Where the trace goes.
+    sink: &'a mut dyn TraceSink,
     now: Millis,
     queue: BTreeMap<(Millis, u64), Scheduled>,
     next_id: u64,
@@ -222,7 +246,6 @@ struct Simulation<'a> {
     faults: FaultPlan,
     world: World,
     clock: StepClock,
-    trace: Vec<TraceRecord>,
     /// Whether iterations come from the step clock (every algorithm but FAST).
     clock_counted: bool,
     complete_logged: bool,
@@ -235,7 +258,7 @@ struct Simulation<'a> {
 }
 
 impl<'a> Simulation<'a> {
-    fn new(setup: &'a SimulationSetup) -> Result<Self, SimulationError> {
+    fn new(setup: &'a SimulationSetup, sink: &'a mut dyn TraceSink) -> Result<Self, SimulationError> {
         if setup.starts.is_empty() {
             return Err(SimulationError::Setup("a fleet needs at least one robot".into()));
         }
@@ -272,6 +295,7 @@ impl<'a> Simulation<'a> {
         }
         Ok(Self {
             setup,
+            sink,
             now: Millis(0),
             queue: BTreeMap::new(),
             next_id: 0,
@@ -279,7 +303,6 @@ impl<'a> Simulation<'a> {
             faults,
             world,
             clock: StepClock::new(setup.move_ms),
-            trace: Vec::new(),
             clock_counted: setup.algorithm != Algorithm::Fast,
             complete_logged: false,
             frozen: BTreeMap::new(),
@@ -363,7 +386,7 @@ impl<'a> Simulation<'a> {
             unvisited_within_reach,
             end,
             truth: self.world.ground_truth(),
-            trace: self.trace,
+            trace: Vec::new(),
             last_round: self.faults.round(),
             virtual_ms: self.now.0,
             network: self.network.effects().map(|(w, e)| (w.clone(), *e)).collect(),
@@ -372,7 +395,7 @@ impl<'a> Simulation<'a> {
     }
 
     /// The nodes still running: live robots and the central node.
-    fn running(&self) -> impl Iterator<Item = Peer> + '_ {
+    fn running(&self) -> impl Iterator<Item = Peer> + use<'_, 'a> {
         self.nodes.keys().copied().filter(|p| self.is_running(*p))
     }
 
@@ -484,7 +507,7 @@ impl<'a> Simulation<'a> {
     }
 
     fn record(&mut self, rank: Option<Rank>, event: TraceEvent) {
-        self.trace.push(TraceRecord { t_ms: self.now.0, rank, event });
+        self.sink.record(TraceRecord { t_ms: self.now.0, rank, event });
     }
 
     fn dispatch(&mut self, event: Scheduled) -> Result<(), SimulationError> {

@@ -133,6 +133,7 @@ fn a_run_without_the_fleet_binaries_names_the_build_command() {
 fn coverage_suite_inputs_are_checked() {
     fails_with(&["simulate", "--algorithm", "fats"], "unknown algorithm \"fats\"");
     fails_with(&["simulate", "--robots", "0"], "at least 1");
+    fails_with(&["simulate", "--trace", "some"], "unknown trace level \"some\"");
     fails_with(&["sweep", "--robots", "4,0", "--seeds", "1"], "team size of 0");
     fails_with(&["sweep", "--algorithms", "fast,nope", "--seeds", "1"], "unknown algorithm \"nope\"");
     let dir = fresh_out("walls");

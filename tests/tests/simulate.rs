@@ -215,3 +215,75 @@ fn an_unconverged_formation_sweep_exits_1_naming_the_runs_and_their_commands() {
     let _ = std::fs::remove_dir_all(&out);
     let _ = std::fs::remove_file(&experiment);
 }
+
+/// `--trace` decides only what `trace.jsonl` holds: the metrics (tallied from every record as the
+/// run makes them) are the same at every level, `events` is the full trace without its per-step
+/// records, and `none` writes no file.
+#[test]
+fn the_trace_level_changes_the_file_and_never_the_metrics() {
+    let run = |level: &str| {
+        let out = fresh_out(&format!("trace-{level}"));
+        let args =
+            ["simulate", "--map", "office", "--robots", "4", "--kill", "1@40", "--trace", level, "--out", out.to_str().unwrap(), "--json"];
+        let output = orchestrator(&args, LIMIT);
+        assert!(output.status.success(), "{level}: {}", String::from_utf8_lossy(&output.stderr));
+        let mut metrics = metrics_of(&output);
+        metrics.as_object_mut().unwrap().remove("wall_ms");
+        (out, metrics)
+    };
+    let (full_out, full) = run("full");
+    assert_eq!(full["failures"].as_array().unwrap().len(), 1, "{full}");
+    assert!(full["recovery_ms"][0].as_u64().is_some(), "the kill is recovered from: {full}");
+    let full_trace = read_trace(&full_out);
+    let (events_out, events) = run("events");
+    assert_eq!(events, full);
+    let kept: Vec<_> = full_trace.iter().filter(|r| !r.is_per_step()).cloned().collect();
+    assert!(kept.len() < full_trace.len() / 10, "{} of {} records kept", kept.len(), full_trace.len());
+    assert_eq!(read_trace(&events_out), kept);
+    let (none_out, none) = run("none");
+    assert_eq!(none, full);
+    assert!(!none_out.join("trace.jsonl").exists());
+    assert!(none_out.join("metrics.json").is_file());
+    for out in [full_out, events_out, none_out] {
+        let _ = std::fs::remove_dir_all(&out);
+    }
+}
+
+/// A generated open 1000x1000 map (a million free cells) with a small team, capped: the mission
+/// sets up and runs its first iterations within seconds, its cost per step independent of the
+/// map. (The largest benchmark maps, Berlin_1_256 and den312d, are covered whole in
+/// `coverage_suite`.)
+#[test]
+fn a_million_cell_map_runs_capped_within_seconds() {
+    let out = fresh_out("open-1000");
+    std::fs::create_dir_all(&out).unwrap();
+    let map = out.join("open-1000.map");
+    let row = ".".repeat(1000);
+    let mut text = String::from("type octile\nheight 1000\nwidth 1000\nmap\n");
+    for _ in 0..1000 {
+        text.push_str(&row);
+        text.push('\n');
+    }
+    std::fs::write(&map, text).unwrap();
+    let args = [
+        "simulate",
+        "--map",
+        map.to_str().unwrap(),
+        "--robots",
+        "4",
+        "--max-iterations",
+        "30",
+        "--trace",
+        "events",
+        "--out",
+        out.to_str().unwrap(),
+        "--json",
+    ];
+    let output = orchestrator(&args, LIMIT);
+    assert_eq!(output.status.code(), Some(1), "capped, so incomplete: {}", String::from_utf8_lossy(&output.stderr));
+    let metrics = metrics_of(&output);
+    assert_eq!(metrics["end_reason"], "max_iterations");
+    assert_eq!(metrics["free_cells"], 1_000_000);
+    assert!(metrics["total_moves"].as_u64().unwrap() >= 4 * 25, "{metrics}");
+    let _ = std::fs::remove_dir_all(&out);
+}

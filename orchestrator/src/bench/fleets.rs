@@ -310,7 +310,7 @@ pub async fn formation(transport: TransportKind, robots: u16, out: &Path) -> any
     std::fs::create_dir_all(&resolved.out).with_context(|| format!("creating {}", resolved.out.display()))?;
     crate::metrics::write_resolved(&resolved.out, &resolved)?;
     let (metrics, trace) = crate::formation::live::run(&resolved, true).await.with_context(|| format!("fleet {label} failed"))?;
-    crate::formation::metrics::write_trace(&resolved.out, &trace)?;
+    crate::formation::metrics::write_trace(&resolved.out, &trace, resolved.trace)?;
     crate::metrics::write_metrics(&resolved.out, &metrics)?;
     let killed_us = trace
         .iter()

@@ -63,6 +63,10 @@ pub struct FormationResolved {
     pub removals: Vec<String>,
     /// Output directory.
     pub out: PathBuf,
+    /// What `trace.jsonl` holds: `full` (activations, removals and the positions at every change),
+    /// `events` (no positions: the trajectory is not even kept) or `none` (no file).
+    #[serde(default, skip_serializing_if = "crate::config::is_full_trace")]
+    pub trace: coord::trace::TraceLevel,
     /// Where robots' views come from.
     #[serde(default)]
     pub localization: Localization,
@@ -254,6 +258,7 @@ pub fn resolve(file: ConfigFile, flags: &Overrides, default_out: &str) -> Result
         message_latency_ms: 1,
         removals,
         out: flags.out.clone().or(file.out).unwrap_or_else(|| PathBuf::from(default_out)),
+        trace: flags.trace.or(file.trace).unwrap_or_default(),
         localization,
         camera,
         save_frames: flags.save_frames.clone(),

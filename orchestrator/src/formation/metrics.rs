@@ -19,6 +19,7 @@ use anyhow::Context;
 use coord::formation::convergence::Check;
 use coord::formation::geometry::Point;
 use coord::formation::node::RobotId;
+use coord::trace::TraceLevel;
 use serde::{Deserialize, Serialize};
 
 use crate::formation::config::FormationResolved;
@@ -226,12 +227,25 @@ pub enum FormationTraceLine {
     },
 }
 
-/// Writes `trace.jsonl`.
-pub fn write_trace(out: &Path, lines: &[FormationTraceLine]) -> anyhow::Result<()> {
+/// Writes `trace.jsonl`, the lines `level` keeps: every line at `full`, all but the positions at
+/// `events` (a line of N positions at every change of the CSC is nearly all of a large team's
+/// trace), no file at `none`.
+pub fn write_trace(out: &Path, lines: &[FormationTraceLine], level: TraceLevel) -> anyhow::Result<()> {
     let path = out.join("trace.jsonl");
+    if level == TraceLevel::None {
+        return match std::fs::remove_file(&path) {
+            Err(error) if error.kind() != std::io::ErrorKind::NotFound => {
+                Err(error).with_context(|| format!("removing {}", path.display()))
+            }
+            _ => Ok(()),
+        };
+    }
     let file = std::fs::File::create(&path).with_context(|| format!("creating {}", path.display()))?;
     let mut writer = std::io::BufWriter::new(file);
     for line in lines {
+        if level == TraceLevel::Events && matches!(line, FormationTraceLine::Positions { .. }) {
+            continue;
+        }
         serde_json::to_writer(&mut writer, line).context("serialising a trace line")?;
         writer.write_all(b"\n").with_context(|| format!("writing {}", path.display()))?;
     }

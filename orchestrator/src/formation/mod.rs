@@ -44,10 +44,11 @@ pub fn execute(live: bool, file: ConfigFile, flags: &Overrides, default_out: &st
             tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().context("starting the async runtime")?;
         runtime.block_on(live::run(&resolved, flags.json))?
     } else {
-        let (metrics, run) = simulate(&resolved, true)?;
+        // Only a full trace shows the positions, and only it needs the trajectory kept.
+        let (metrics, run) = simulate(&resolved, resolved.trace == coord::trace::TraceLevel::Full)?;
         (metrics, trace_of(&run))
     };
-    metrics::write_trace(&resolved.out, &trace)?;
+    metrics::write_trace(&resolved.out, &trace, resolved.trace)?;
     crate::metrics::write_metrics(&resolved.out, &metrics)?;
     Ok(report(&metrics, &resolved.out, flags.json))
 }

@@ -401,8 +401,7 @@ fn run_one(experiment: &Experiment, job: &Job, terrain: &Terrain) -> anyhow::Res
     let mut resolved = config::resolve(file, &flags, Path::new("."), &experiment.out.display().to_string())?;
     let starts = crate::maps::choose_starts(terrain, usize::from(job.robots), &[], job.seed)?;
     resolved.starts = starts.iter().map(|c| [c.row, c.col]).collect();
-    let (metrics, _trace) = crate::simulate::simulate_on(&resolved, terrain.clone())?;
-    Ok(metrics)
+    crate::simulate::simulate_metrics(&resolved, terrain.clone())
 }
 
 fn row_of(job: &Job, metrics: Option<&Metrics>, failed: Option<String>) -> RunRow {

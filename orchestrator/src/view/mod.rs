@@ -1,8 +1,9 @@
 //! The live view of a coverage run (`orchestrator run|demo --view`): one HTML page embedded in
 //! the binary, fed by server-sent events, served by axum on the run's own tokio runtime.
 //!
-//! What it draws comes only from the trace records the follow loop writes to `trace.jsonl`
-//! ([`state::ViewState`], folded through the trace sink's tap), so every coverage algorithm is
+//! What it draws comes only from the trace records the follow loop makes, every one of them
+//! whatever `--trace` writes to `trace.jsonl` ([`state::ViewState`], folded through the trace
+//! sink's tap), so every coverage algorithm is
 //! shown and the page never shows what the trace does not say. The follow loop pays one short
 //! mutex lock per record; each event stream reads the state at [`FRAME_EVERY`] and sends what is
 //! new for it. A browser that reads slowly is simply polled less often (its stream is not

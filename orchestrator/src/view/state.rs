@@ -1,5 +1,6 @@
 //! The view's picture of a live coverage run, folded from the same trace records that go to
-//! `trace.jsonl`, so the page shows what the trace says and nothing else.
+//! `trace.jsonl` (all of them, whatever `--trace` keeps in the file), so the page shows what the
+//! trace says and nothing else.
 //!
 //! Every piece is bounded: the visit grid and the first-visit log by the map's cell count, each
 //! robot's trail by [`TRAIL_CAP`], the recent events by [`EVENT_CAP`]. A [`Cursor`] is one
@@ -142,8 +143,8 @@ pub struct Frame {
     pub events: Vec<ViewEvent>,
     /// Why the run ended, once it has.
     pub ended: Option<String>,
-    /// Trace records folded in: the frame is the picture of the first `records` lines of
-    /// `trace.jsonl`.
+    /// Trace records folded in: the frame is the picture of the first `records` lines of a
+    /// full `trace.jsonl`.
     pub records: u64,
 }
 
