@@ -24,6 +24,8 @@ import math
 import sys
 from collections import defaultdict
 
+import signed_rank
+
 MAPS = ["free-world", "outdoor", "office"]
 
 
@@ -42,26 +44,12 @@ def wilcoxon_two_sided(differences):
     n = len(d)
     if n == 0:
         return 1.0
-    order = sorted(range(n), key=lambda i: abs(d[i]))
-    ranks = [0.0] * n
-    i = 0
-    tie_term = 0.0
-    while i < n:
-        j = i
-        while j + 1 < n and abs(d[order[j + 1]]) == abs(d[order[i]]):
-            j += 1
-        rank = (i + j) / 2 + 1
-        for k in range(i, j + 1):
-            ranks[order[k]] = rank
-        t = j - i + 1
-        tie_term += t ** 3 - t
-        i = j + 1
-    w_plus = sum(r for r, x in zip(ranks, d) if x > 0)
+    ranks, tie_term = signed_rank.ranks_of(d)
     mean = n * (n + 1) / 4
-    var = n * (n + 1) * (2 * n + 1) / 24 - tie_term / 48
+    var = signed_rank.variance(n, tie_term)
     if var <= 0:
         return 1.0
-    z = (abs(w_plus - mean) - 0.5) / math.sqrt(var)
+    z = (abs(signed_rank.w_plus(d, ranks) - mean) - 0.5) / math.sqrt(var)
     return max(0.0, min(1.0, math.erfc(max(z, 0.0) / math.sqrt(2))))
 
 
@@ -155,16 +143,8 @@ def one_tailed_less(pairs):
     two = wilcoxon_two_sided(d)
     # The two-sided p halves towards the side the ranks lean to.
     n = len(d)
-    order = sorted(range(n), key=lambda i: abs(d[i]))
-    ranks, i = [0.0] * n, 0
-    while i < n:
-        j = i
-        while j + 1 < n and abs(d[order[j + 1]]) == abs(d[order[i]]):
-            j += 1
-        for k in range(i, j + 1):
-            ranks[order[k]] = (i + j) / 2 + 1
-        i = j + 1
-    w_minus = sum(r for r, x in zip(ranks, d) if x < 0)
+    ranks, _ = signed_rank.ranks_of(d)
+    w_minus = signed_rank.w_minus(d, ranks)
     return two / 2 if w_minus > n * (n + 1) / 4 else 1 - two / 2
 
 

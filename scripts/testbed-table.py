@@ -22,6 +22,8 @@ import os
 import sys
 from collections import defaultdict
 
+import signed_rank
+
 HERE = os.path.dirname(os.path.abspath(__file__))
 
 
@@ -42,22 +44,10 @@ def wilcoxon_less(pairs):
     n = len(d)
     if n == 0:
         return None
-    order = sorted(range(n), key=lambda i: abs(d[i]))
-    ranks = [0.0] * n
-    tie_term = 0.0
-    i = 0
-    while i < n:
-        j = i
-        while j + 1 < n and abs(d[order[j + 1]]) == abs(d[order[i]]):
-            j += 1
-        for k in range(i, j + 1):
-            ranks[order[k]] = (i + j) / 2 + 1
-        t = j - i + 1
-        tie_term += t ** 3 - t
-        i = j + 1
-    w_minus = sum(r for r, x in zip(ranks, d) if x < 0)
+    ranks, tie_term = signed_rank.ranks_of(d)
+    w_minus = signed_rank.w_minus(d, ranks)
     mean = n * (n + 1) / 4
-    var = n * (n + 1) * (2 * n + 1) / 24 - tie_term / 48
+    var = signed_rank.variance(n, tie_term)
     if var <= 0:
         return None
     # Large W- (a below b) is evidence for "a lower"; continuity correction towards the mean.
