@@ -472,7 +472,6 @@ pub fn cac_idle(trace: &[TraceRecord], move_ms: u64, robots: u16, end_ms: u64) -
     CacIdle { cycles: plans.iter().filter(|t| **t <= end_ms).count() as u64, steps: idle_ms.map(|ms| round2(ms as f64 / per_robot_step)) }
 }
 
-
 /// For each coverage level (in %), the share in % of the visited cells that lie in the largest
 /// 8-connected region of visited cells at the moment the visited count first reaches that level,
 /// from the first visits of [`TraceTally`].

@@ -98,8 +98,11 @@ fn run(
         max_iterations: resolved.max_iterations,
         max_virtual_ms: resolved.timeout_s.saturating_mul(1000),
     };
-    let mut recorder =
-        Recorder { tally: TraceTally::for_algorithm(resolved.algorithm), file, kept: (keep_trace || resolved.check_invariants).then(Vec::new) };
+    let mut recorder = Recorder {
+        tally: TraceTally::for_algorithm(resolved.algorithm),
+        file,
+        kept: (keep_trace || resolved.check_invariants).then(Vec::new),
+    };
     let started = Instant::now();
     let mut outcome = sim_host::simulate_into(&setup, &mut recorder).context("simulating the fleet")?;
     let wall_ms = started.elapsed().as_millis() as u64;

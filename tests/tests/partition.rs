@@ -356,37 +356,9 @@ fn a_live_partition_equals_the_simulated_one_on_both_transports() {
         let (simulated, expected) = partition(&plan, algorithm, 4, 5, &[]);
         for transport in ["iceoryx2", "tcp"] {
             let out = fresh_out(&format!("live-{algorithm}-{transport}"));
-            let args = [
-                "run",
-                plan.config.to_str().unwrap(),
-                "--algorithm",
-                algorithm,
-                "--map",
-                plan.yaml.to_str().unwrap(),
-                "--robots",
-                "4",
-                "--seed",
-                "5",
-                "--transport",
-                transport,
-                "--speedup",
-                "5000",
-                "--out",
-                out.to_str().unwrap(),
-                "--json",
-            ];
-            let output = orchestrator(&args, LIMIT);
-            assert!(output.status.success(), "{args:?} failed:\n{}", String::from_utf8_lossy(&output.stderr));
-            let live = metrics_of(&output);
-            assert_eq!(live["host"], "live");
-            for image in ["parts.png", "regions.png"] {
-                let (a, b) = (std::fs::read(simulated.join(image)).unwrap(), std::fs::read(out.join(image)).unwrap());
-                assert!(a == b, "{algorithm} over {transport}: {image} differs from the simulated run's");
-            }
-            for key in ["walked_cells", "auctions", "dispersion_steps"] {
-                assert_eq!(live["method"][key], expected["method"][key], "{algorithm} over {transport}: {key}");
-            }
-            assert_eq!(live["parts"], expected["parts"], "{algorithm} over {transport}");
+            let what = format!("{algorithm} over {transport}");
+            let live = run_live(&plan, algorithm, transport, &[], &out);
+            assert_same_partition(&live, &expected, &simulated, &out, &["parts.png", "regions.png"], &what);
             assert!(live["stage_ms"].as_array().unwrap().iter().any(|s| s["stage"] == "robots"));
             check_run(&plan, &out, &live, 4, &[]);
             assert_fleet_gone(&out);
@@ -395,6 +367,56 @@ fn a_live_partition_equals_the_simulated_one_on_both_transports() {
         let _ = std::fs::remove_dir_all(&simulated);
     }
     let _ = std::fs::remove_dir_all(plan.yaml.parent().unwrap());
+}
+
+/// A live partition of `plan`'s downsampled floor by 4 robots, seed 5, over `transport` at a
+/// speed-up of 5000, with `extra` flags; its metrics (the run must succeed on the live host).
+fn run_live(plan: &Plan, algorithm: &str, transport: &str, extra: &[&str], out: &Path) -> serde_json::Value {
+    let mut args = vec![
+        "run",
+        plan.config.to_str().unwrap(),
+        "--algorithm",
+        algorithm,
+        "--map",
+        plan.yaml.to_str().unwrap(),
+        "--robots",
+        "4",
+        "--seed",
+        "5",
+        "--transport",
+        transport,
+        "--speedup",
+        "5000",
+        "--out",
+        out.to_str().unwrap(),
+        "--json",
+    ];
+    args.extend_from_slice(extra);
+    let output = orchestrator(&args, LIMIT);
+    assert!(output.status.success(), "{args:?} failed:\n{}", String::from_utf8_lossy(&output.stderr));
+    let live = metrics_of(&output);
+    assert_eq!(live["host"], "live");
+    live
+}
+
+/// The live run gave the simulated run's partition: the same `images`, byte for byte, and the
+/// same walks, auctions, dispersion steps and parts.
+fn assert_same_partition(
+    live: &serde_json::Value,
+    expected: &serde_json::Value,
+    simulated: &Path,
+    out: &Path,
+    images: &[&str],
+    what: &str,
+) {
+    for image in images {
+        let (a, b) = (std::fs::read(simulated.join(image)).unwrap(), std::fs::read(out.join(image)).unwrap());
+        assert!(a == b, "{what}: {image} differs from the simulated run's");
+    }
+    for key in ["walked_cells", "auctions", "dispersion_steps"] {
+        assert_eq!(live["method"][key], expected["method"][key], "{what}: {key}");
+    }
+    assert_eq!(live["parts"], expected["parts"], "{what}");
 }
 
 /// Robots killed in a live run, one at each moment (`dispersion`, `walls`, `auction`): the
@@ -411,38 +433,9 @@ fn a_live_partition_with_a_robot_killed_equals_the_simulated_one() {
         let (simulated, expected) = partition(&plan, algorithm, 4, 5, &["--kill", kill]);
         assert_eq!(expected["part_count"], 3, "{algorithm} {kill}: the simulated kill did not happen");
         let out = fresh_out(&format!("live-kill-{algorithm}-{transport}"));
-        let args = [
-            "run",
-            plan.config.to_str().unwrap(),
-            "--algorithm",
-            algorithm,
-            "--map",
-            plan.yaml.to_str().unwrap(),
-            "--robots",
-            "4",
-            "--seed",
-            "5",
-            "--kill",
-            kill,
-            "--transport",
-            transport,
-            "--speedup",
-            "5000",
-            "--out",
-            out.to_str().unwrap(),
-            "--json",
-        ];
-        let output = orchestrator(&args, LIMIT);
-        assert!(output.status.success(), "{args:?} failed:\n{}", String::from_utf8_lossy(&output.stderr));
-        let live = metrics_of(&output);
-        assert_eq!(live["host"], "live");
+        let live = run_live(&plan, algorithm, transport, &["--kill", kill], &out);
         assert_eq!(live["kills"], serde_json::json!([kill]));
-        let (a, b) = (std::fs::read(simulated.join("parts.png")).unwrap(), std::fs::read(out.join("parts.png")).unwrap());
-        assert!(a == b, "{algorithm} {kill} over {transport}: parts.png differs from the simulated run's");
-        for key in ["walked_cells", "auctions", "dispersion_steps"] {
-            assert_eq!(live["method"][key], expected["method"][key], "{algorithm} {kill} over {transport}: {key}");
-        }
-        assert_eq!(live["parts"], expected["parts"], "{algorithm} {kill} over {transport}");
+        assert_same_partition(&live, &expected, &simulated, &out, &["parts.png"], &format!("{algorithm} {kill} over {transport}"));
         check_run(&plan, &out, &live, 4, &[victim]);
         assert_fleet_gone(&out);
         let _ = std::fs::remove_dir_all(&out);
