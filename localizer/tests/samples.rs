@@ -13,7 +13,9 @@ fn decodes_or_refuses(bytes: &[u8]) -> Result<(), TestCaseError> {
         Ok(frame) => {
             let header = frame.header();
             prop_assert_eq!(bytes.len(), FrameHeader::BYTES + header.width as usize * header.height as usize * 3);
-            let config = Localizer::uncalibrated().decode_ref(frame).expect("an uncalibrated decoder accepts every frame size");
+            let decoded = Localizer::uncalibrated().decode_ref(frame);
+            prop_assert!(decoded.is_ok(), "an uncalibrated decoder refused a frame: {decoded:?}");
+            let Ok(config) = decoded else { return Ok(()) };
             prop_assert!(config.robots.iter().all(|r| (0.0..std::f64::consts::TAU).contains(&r.heading_rad)));
         }
         Err(FrameError::WrongLength { .. } | FrameError::BadSize { .. }) => {}
