@@ -82,10 +82,17 @@ fn downsampled_plan(name: &'static str) -> Plan {
 /// Runs a partition and returns its output directory, failing with stderr if it fails.
 fn partition(plan: &Plan, algorithm: &str, robots: usize, seed: u64, extra: &[&str]) -> (PathBuf, serde_json::Value) {
     let out = fresh_out(&format!("{}-{algorithm}-{robots}", plan.name));
+    let metrics = run_partition("simulate", plan, algorithm, robots, seed, extra, &out);
+    (out, metrics)
+}
+
+/// `orchestrator VERB` (`simulate` or `run`) of a partition of `plan` into `out`, with `extra`
+/// flags; its metrics, which must also be metrics.json's (the run must succeed).
+fn run_partition(verb: &str, plan: &Plan, algorithm: &str, robots: usize, seed: u64, extra: &[&str], out: &Path) -> serde_json::Value {
     let robots_text = robots.to_string();
     let seed_text = seed.to_string();
     let mut args = vec![
-        "simulate",
+        verb,
         plan.config.to_str().unwrap(),
         "--mission",
         "partition",
@@ -107,7 +114,7 @@ fn partition(plan: &Plan, algorithm: &str, robots: usize, seed: u64, extra: &[&s
     let metrics = metrics_of(&output);
     let on_disk: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("metrics.json")).unwrap()).unwrap();
     assert_eq!(metrics, on_disk, "the --json line and metrics.json differ");
-    (out, metrics)
+    metrics
 }
 
 /// A 16-bit label image as row-major labels, checked to be at the plan's size.
@@ -372,29 +379,9 @@ fn a_live_partition_equals_the_simulated_one_on_both_transports() {
 /// A live partition of `plan`'s downsampled floor by 4 robots, seed 5, over `transport` at a
 /// speed-up of 5000, with `extra` flags; its metrics (the run must succeed on the live host).
 fn run_live(plan: &Plan, algorithm: &str, transport: &str, extra: &[&str], out: &Path) -> serde_json::Value {
-    let mut args = vec![
-        "run",
-        plan.config.to_str().unwrap(),
-        "--algorithm",
-        algorithm,
-        "--map",
-        plan.yaml.to_str().unwrap(),
-        "--robots",
-        "4",
-        "--seed",
-        "5",
-        "--transport",
-        transport,
-        "--speedup",
-        "5000",
-        "--out",
-        out.to_str().unwrap(),
-        "--json",
-    ];
-    args.extend_from_slice(extra);
-    let output = orchestrator(&args, LIMIT);
-    assert!(output.status.success(), "{args:?} failed:\n{}", String::from_utf8_lossy(&output.stderr));
-    let live = metrics_of(&output);
+    let mut flags = vec!["--transport", transport, "--speedup", "5000"];
+    flags.extend_from_slice(extra);
+    let live = run_partition("run", plan, algorithm, 4, 5, &flags, out);
     assert_eq!(live["host"], "live");
     live
 }
