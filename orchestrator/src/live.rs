@@ -336,7 +336,7 @@ async fn follow(
         .await_ready(&team, patience, &resolved.out.join("logs"), |fleet, node, pid| {
             if let Peer::Robot(rank) = node {
                 if resolved.remote_ranks.contains(&rank.0) {
-                    fleet.remote_pids.insert(rank, pid);
+                    fleet.watch_remote(rank, pid);
                     fleet.write_fleet_json(&resolved.out)?;
                 }
             }
@@ -866,13 +866,14 @@ impl Fleet {
                 gone.push(*rank);
             }
         }
-        // A robot started by hand elsewhere is no child of ours: over TCP its death shows as our
-        // connection to it closing (its kernel closes the socket). A report for a local child is
-        // left to the reaping above, which is certain; iceoryx2 has no connection to lose.
+        // A robot started by hand is no child of ours: its death shows as the transport losing
+        // it (over TCP our connection to it closes, as its kernel closes the socket; over iceoryx2
+        // its node is listed dead, for the endpoints `watch_remote` named). A report for a local
+        // child is left to the reaping above, which is certain.
         while let Some(endpoint) = self.mailbox.poll_peer_down() {
             if let Endpoint::Robot(rank) = endpoint {
                 if self.remote_pids.contains_key(&rank) && !killed.contains(&rank) && !gone.contains(&rank) {
-                    tracing::warn!(%rank, "the connection to a remote robot-node closed");
+                    tracing::warn!(%rank, "the transport lost a remote robot-node (closed connection, or dead iceoryx2 node)");
                     gone.push(rank);
                 }
             }
@@ -881,6 +882,13 @@ impl Fleet {
             self.announce_down(*rank);
         }
         gone
+    }
+
+    /// Records a robot started by hand (`pid`, as it reported) and asks the transport to report
+    /// its death, which no reaping of ours can see.
+    pub(crate) fn watch_remote(&mut self, rank: Rank, pid: u32) {
+        self.remote_pids.insert(rank, pid);
+        self.mailbox.watch(Endpoint::Robot(rank));
     }
 
     /// Tells the world and every other node that `rank`'s process is gone, as soon as this

@@ -307,27 +307,42 @@ fn a_remote_rank_started_by_hand_joins_the_fleet() {
     let _ = std::fs::remove_dir_all(&out);
 }
 
-#[test]
-fn a_remote_rank_that_dies_is_noticed_by_its_closed_connection() {
+/// A robot started by hand is no child of the orchestrator, so only the transport can tell it
+/// died: over TCP the connection the robot's kernel closes, over iceoryx2 its node listed dead.
+/// τ1 and τ2 of 100 s: if the death were not noticed that way, the survivors would wait far
+/// beyond this test's limit before beaconing.
+fn a_remote_rank_that_dies_is_noticed_by_the_transport(transport: &str) {
     let _guard = fleet_lock();
-    // τ1 and τ2 of 100 s: if the closed connection were not noticed, the survivors would wait
-    // far beyond this test's limit before beaconing.
-    let config = "map = \"office\"\nrobots = 3\ntransport = \"tcp\"\n[timing]\nmove_ms = 10\n\
-                  token_timeout_floor_ms = 100000\nbeacon_timeout_floor_ms = 100000\n[[nodes]]\nrank = 2\nremote = true\n";
-    let (mut orchestrator, mut remote, out) = start_with_a_remote_rank("remote-dies", config);
+    let config = format!(
+        "map = \"office\"\nrobots = 3\ntransport = \"{transport}\"\n[timing]\nmove_ms = 10\n\
+         token_timeout_floor_ms = 100000\nbeacon_timeout_floor_ms = 100000\n[[nodes]]\nrank = 2\nremote = true\n"
+    );
+    let (mut orchestrator, mut remote, out) = start_with_a_remote_rank(&format!("remote-dies-{transport}"), &config);
     let _ = wait_for_pid(&out, Some(2));
     std::thread::sleep(Duration::from_millis(1500));
     remote.kill().unwrap();
     remote.wait().unwrap();
     let output = wait_output(&mut orchestrator, LIMIT);
     let metrics = metrics_of(&output);
-    assert!(output.status.success(), "{metrics}");
-    assert_eq!(metrics["cells_unvisited"], 0, "{metrics}");
+    assert!(output.status.success(), "{transport}: {metrics}");
+    assert_eq!(metrics["cells_unvisited"], 0, "{transport}: {metrics}");
     let failures: Vec<u64> = metrics["failures"].as_array().unwrap().iter().map(|f| f["rank"].as_u64().unwrap()).collect();
-    assert_eq!(failures, vec![2], "{metrics}");
-    assert!(metrics["recovery_ms"][0].as_u64().is_some(), "the survivors re-formed: {metrics}");
+    assert_eq!(failures, vec![2], "{transport}: {metrics}");
+    let recovery_ms = metrics["recovery_ms"][0].as_u64().unwrap_or_else(|| panic!("{transport}: the survivors never re-formed: {metrics}"));
+    // Below τ1 + τ2 (200 s): the ring re-formed on the transport's signal, not on the timeouts.
+    assert!(recovery_ms < 100_000, "{transport}: recovery took {recovery_ms} ms: {metrics}");
     assert_fleet_gone(&out);
     let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
+fn a_remote_rank_that_dies_is_noticed_by_its_closed_connection() {
+    a_remote_rank_that_dies_is_noticed_by_the_transport("tcp");
+}
+
+#[test]
+fn a_remote_rank_that_dies_is_noticed_by_iceoryx2_dead_node_detection() {
+    a_remote_rank_that_dies_is_noticed_by_the_transport("iceoryx2");
 }
 
 #[test]

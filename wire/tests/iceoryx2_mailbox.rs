@@ -264,3 +264,64 @@ async fn sigkilled_receiver_does_not_block_senders() {
     victim.send("parent", b"back".to_vec()).unwrap();
     assert_eq!(recv(&mut parent).await, b"back");
 }
+
+/// Polls `watcher`'s death reports until `deadline`; returns every endpoint reported.
+async fn reports_until(watcher: &Iceoryx2Mailbox, deadline: Instant) -> Vec<String> {
+    let mut reported = Vec::new();
+    while Instant::now() < deadline {
+        while let Some(endpoint) = watcher.poll_peer_down() {
+            reported.push(endpoint);
+        }
+        tokio::time::sleep(Duration::from_millis(5)).await;
+    }
+    reported
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_dead_node_watch_reports_a_sigkilled_endpoint_once_and_nothing_else() {
+    let fleet = fleet_name();
+    let other_fleet = fleet_name();
+    let mut parent = open(&fleet, "parent");
+    let bystander = open(&fleet, "bystander");
+    let exe = std::env::current_exe().unwrap();
+    let victim = exe.parent().and_then(|deps| deps.parent()).unwrap().join("examples").join("iceoryx2_victim");
+    assert!(victim.is_file(), "{} is missing: cargo test builds it", victim.display());
+    // The same endpoint name in another fleet, killed too: it must not be taken for ours.
+    let mut other_parent = open(&other_fleet, "parent");
+    let mut ours = std::process::Command::new(&victim).arg(&fleet).stdout(std::process::Stdio::null()).spawn().unwrap();
+    let mut theirs = std::process::Command::new(&victim).arg(&other_fleet).stdout(std::process::Stdio::null()).spawn().unwrap();
+    assert_eq!(recv(&mut parent).await, b"ready");
+    assert_eq!(recv(&mut other_parent).await, b"ready");
+    parent.watch("victim");
+    parent.watch("bystander");
+    parent.watch("never-opened");
+    // Let the watch see the victim alive, then kill the other fleet's victim first.
+    let quiet = reports_until(&parent, Instant::now() + Duration::from_millis(200)).await;
+    assert!(quiet.is_empty(), "nothing died yet, but the watch reported {quiet:?}");
+    theirs.kill().unwrap();
+    theirs.wait().unwrap();
+    let after_theirs = reports_until(&parent, Instant::now() + Duration::from_millis(300)).await;
+    assert!(after_theirs.is_empty(), "another fleet's death was reported as ours: {after_theirs:?}");
+    ours.kill().unwrap(); // SIGKILL
+    ours.wait().unwrap();
+    let killed_at = Instant::now();
+    let deadline = killed_at + WAIT;
+    let mut reported = Vec::new();
+    while reported.is_empty() && Instant::now() < deadline {
+        reported.extend(reports_until(&parent, Instant::now() + Duration::from_millis(5)).await);
+    }
+    eprintln!("the watch reported {reported:?} {:?} after the SIGKILL", killed_at.elapsed());
+    assert_eq!(reported, vec!["victim".to_owned()]);
+    // Reported once, and the live bystander and the endpoint that never existed never.
+    let later = reports_until(&parent, Instant::now() + Duration::from_millis(300)).await;
+    assert!(later.is_empty(), "{later:?}");
+    // A watched endpoint that closes its mailbox is gone too.
+    drop(bystander);
+    let deadline = Instant::now() + WAIT;
+    let mut closed = Vec::new();
+    while closed.is_empty() && Instant::now() < deadline {
+        closed.extend(reports_until(&parent, Instant::now() + Duration::from_millis(5)).await);
+    }
+    assert_eq!(closed, vec!["bystander".to_owned()]);
+    cleanup_dead_nodes().unwrap();
+}

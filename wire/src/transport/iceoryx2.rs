@@ -84,6 +84,15 @@
 //!   warning and `send` to it fails with [`Iceoryx2Error::SendFailed`] for
 //!   [`OPEN_RETRY_AFTER`]; the next send after that tries again.
 
+//!
+//! # Deaths
+//!
+//! Each mailbox's iceoryx2 node is named `{fleet}/{endpoint}`. A process that dies without
+//! closing its mailbox (SIGKILL) leaves its node listed as dead by iceoryx2 until someone removes
+//! its stale resources ([`cleanup_dead_nodes`]). [`Iceoryx2Mailbox::watch`] turns that into a
+//! peer-down report ([`NodeWatch`]) for endpoints no supervisor of ours started, the shared-memory
+//! counterpart of a TCP connection the dead peer's kernel closes.
+
 use std::collections::{HashMap, VecDeque};
 use std::hash::{BuildHasher, Hasher};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -557,6 +566,8 @@ pub struct Iceoryx2Mailbox {
     listener: Listener<Svc>,
     inbox: Arc<Inbox>,
     thread: Option<JoinHandle<()>>,
+    /// The dead-node watch, started by the first [`Iceoryx2Mailbox::watch`].
+    watch: Mutex<Option<NodeWatch>>,
 }
 
 impl std::fmt::Debug for Iceoryx2Mailbox {
@@ -644,6 +655,7 @@ impl Starting {
                     listener,
                     inbox,
                     thread: Some(self.thread),
+                    watch: Mutex::new(None),
                 })
             }
             Ok(Err(e)) => {
@@ -906,26 +918,149 @@ impl Iceoryx2Mailbox {
         self.inbox.take(&self.endpoint)
     }
 
-    /// Whether `endpoint`'s inbox is owned by a process that died without closing it (its
-    /// iceoryx2 node is listed as dead, e.g. after SIGKILL) and has not been cleaned up yet.
-    /// False for live endpoints, for endpoints that never existed, and once the stale node has
-    /// been removed (by [`cleanup_dead_nodes`], which any mailbox of the fleet may run).
-    ///
-    /// The node name of a mailbox is its endpoint name, so this cannot tell two fleets apart.
-    pub fn endpoint_is_dead(endpoint: &str) -> Result<bool, Iceoryx2Error> {
+    /// Asks this mailbox to report `endpoint`'s death through [`Iceoryx2Mailbox::poll_peer_down`]:
+    /// the transport's own signal for a process no supervisor of ours started (a robot-node
+    /// started by hand on this host). See [`NodeWatch`].
+    pub fn watch(&self, endpoint: &str) {
+        let mut watch = self.watch.lock().unwrap_or_else(|p| p.into_inner());
+        watch.get_or_insert_with(|| NodeWatch::start(&self.fleet)).add(endpoint);
+    }
+
+    /// The next watched endpoint whose process is gone since the last call (one report per
+    /// endpoint), if any.
+    pub fn poll_peer_down(&self) -> Option<String> {
+        self.watch.lock().unwrap_or_else(|p| p.into_inner()).as_ref()?.poll()
+    }
+}
+
+/// How often [`NodeWatch`] lists the host's iceoryx2 nodes. Listing reads one small file per
+/// node; at 10 ms a fleet of a few dozen nodes costs well under 1% of a core.
+pub const WATCH_EVERY: Duration = Duration::from_millis(10);
+/// Death reports [`NodeWatch`] keeps until they are polled; more are dropped with a warning
+/// (an endpoint is reported once, so this bounds a fleet of this many watched endpoints).
+pub const WATCH_REPORTS: usize = 256;
+
+/// The iceoryx2 node name of `endpoint` in `fleet`: fleet-qualified, so a dead node of another
+/// fleet on the same host (parallel test fleets all have a `robot-1`) is never taken for ours.
+fn node_name(fleet: &str, endpoint: &str) -> String {
+    format!("{fleet}/{endpoint}")
+}
+
+/// Watches chosen endpoints of one fleet for the death of their process, from iceoryx2's own
+/// dead-node detection (`Node::list`: a node whose owner process is gone is listed as dead, until
+/// someone removes its stale resources). A thread of its own lists the nodes every
+/// [`WATCH_EVERY`]; an endpoint is reported down once, when its node is listed dead, or is no
+/// longer listed at all after it had been seen alive (another process of the fleet cleaned the
+/// dead node up before this listing, or the process closed its mailbox and exited). A restarted
+/// process of the same endpoint is a new node: the endpoint is reported again only if it is
+/// watched again.
+///
+/// Shared memory has no connection whose loss the kernel reports, unlike TCP, so this polls; the
+/// listing is read-only and never removes anything.
+pub struct NodeWatch {
+    state: Arc<Mutex<WatchState>>,
+    stop: Arc<AtomicBool>,
+    thread: Option<JoinHandle<()>>,
+}
+
+#[derive(Default)]
+struct WatchState {
+    /// Watched endpoints and whether their node has been listed alive.
+    watched: HashMap<String, bool>,
+    down: VecDeque<String>,
+}
+
+impl std::fmt::Debug for NodeWatch {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let state = self.state.lock().unwrap_or_else(|p| p.into_inner());
+        f.debug_struct("NodeWatch").field("watched", &state.watched).field("unread_reports", &state.down.len()).finish()
+    }
+}
+
+impl NodeWatch {
+    /// Starts the listing thread for `fleet` (nothing watched yet).
+    pub fn start(fleet: &str) -> NodeWatch {
         init_iceoryx2_logging();
-        let mut dead = false;
-        Node::<Svc>::list(Config::global_config(), |state| {
-            if let NodeState::Dead(view) = state {
-                if view.details().as_ref().is_some_and(|d| d.name().as_str() == endpoint) {
-                    dead = true;
-                    return CallbackProgression::Stop;
-                }
+        let state = Arc::new(Mutex::new(WatchState::default()));
+        let stop = Arc::new(AtomicBool::new(false));
+        let prefix = node_name(fleet, "");
+        let thread = {
+            let (state, stop) = (state.clone(), stop.clone());
+            std::thread::Builder::new()
+                .name("iox2-watch".into())
+                .spawn(move || {
+                    let mut warned = Throttle::default();
+                    while !stop.load(Ordering::Acquire) {
+                        if let Err(error) = Self::list_once(&prefix, &state) {
+                            if warned.ready() {
+                                tracing::warn!(%error, "iceoryx2: listing the nodes for the dead-node watch failed");
+                            }
+                        }
+                        std::thread::sleep(WATCH_EVERY);
+                    }
+                })
+                .map_err(|error| tracing::error!(%error, "iceoryx2: could not start the dead-node watch; deaths are left to the timeouts"))
+                .ok()
+        };
+        NodeWatch { state, stop, thread }
+    }
+
+    /// Watches `endpoint` from now on.
+    pub fn add(&mut self, endpoint: &str) {
+        let mut state = self.state.lock().unwrap_or_else(|p| p.into_inner());
+        state.watched.insert(endpoint.to_owned(), false);
+    }
+
+    /// The next endpoint reported down, if any.
+    pub fn poll(&self) -> Option<String> {
+        self.state.lock().unwrap_or_else(|p| p.into_inner()).down.pop_front()
+    }
+
+    fn list_once(prefix: &str, state: &Mutex<WatchState>) -> Result<(), Iceoryx2Error> {
+        let mut alive = Vec::new();
+        let mut dead = Vec::new();
+        Node::<Svc>::list(Config::global_config(), |node| {
+            let (list, details) = match &node {
+                NodeState::Alive(view) => (&mut alive, view.details()),
+                NodeState::Dead(view) => (&mut dead, view.details()),
+                // A node being created or removed, or one of another user: not decided yet.
+                _ => return CallbackProgression::Continue,
+            };
+            if let Some(endpoint) = details.as_ref().and_then(|d| d.name().as_str().strip_prefix(prefix)) {
+                list.push(endpoint.to_owned());
             }
             CallbackProgression::Continue
         })
         .map_err(|e| Iceoryx2Error::Cleanup { reason: format!("{e:?}") })?;
-        Ok(dead)
+        let mut state = state.lock().unwrap_or_else(|p| p.into_inner());
+        let WatchState { watched, down } = &mut *state;
+        watched.retain(|endpoint, seen_alive| {
+            let is_dead = dead.contains(endpoint);
+            let is_alive = alive.contains(endpoint);
+            if is_alive && !is_dead {
+                *seen_alive = true;
+                return true;
+            }
+            if is_dead || *seen_alive {
+                if down.len() < WATCH_REPORTS {
+                    down.push_back(endpoint.clone());
+                } else {
+                    tracing::warn!(%endpoint, "iceoryx2: too many unread death reports; dropping one");
+                }
+                return false;
+            }
+            true
+        });
+        Ok(())
+    }
+}
+
+impl Drop for NodeWatch {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Release);
+        if let Some(thread) = self.thread.take() {
+            let _ = thread.join();
+        }
     }
 }
 
@@ -1081,7 +1216,7 @@ impl Io {
         if let Err(e) = cleanup_dead_nodes() {
             tracing::debug!(error = %e, "iceoryx2: dead node cleanup before open failed");
         }
-        let node = with_cleanup_retry("node", || create_node(endpoint))?;
+        let node = with_cleanup_retry("node", || create_node(&node_name(fleet, endpoint)))?;
 
         let inbox_name = inbox_service(fleet, endpoint);
         let wake_name = wake_service(fleet, endpoint);

@@ -242,12 +242,23 @@ impl Mailbox {
         }
     }
 
-    /// The next endpoint whose transport connection went down since the last call, if the
-    /// transport can tell. TCP: a peer this process had a connection to, whose connection the
-    /// peer's kernel closed (its process died or exited) or that failed or refused a
-    /// reconnection; one report per transition. iceoryx2: always `None` (shared memory has no
-    /// connection to lose; ask [`Mailbox::endpoint_is_dead`]). A report means "the transport
-    /// lost the peer", not "the peer is dead for good": a restarted process may come back.
+    /// Asks the transport to report `endpoint`'s death through [`Mailbox::poll_peer_down`]. TCP
+    /// reports every peer it had a connection to anyway (nothing to do); iceoryx2 starts its
+    /// dead-node watch ([`iceoryx2::NodeWatch`]) for it. For peers no supervisor of ours started:
+    /// a supervisor that reaps its children knows of their deaths sooner and for certain.
+    pub fn watch(&self, endpoint: Endpoint) {
+        match &self.inner {
+            Inner::Tcp(..) => {}
+            Inner::Iceoryx2(mailbox) => mailbox.watch(&endpoint.name()),
+        }
+    }
+
+    /// The next endpoint whose process the transport lost since the last call, if the transport
+    /// can tell; one report per transition. TCP: a peer this process had a connection to, whose
+    /// connection the peer's kernel closed (its process died or exited) or that failed or
+    /// refused a reconnection. iceoryx2: an endpoint given to [`Mailbox::watch`] whose node is
+    /// listed dead or has gone. A report means "the transport lost the peer", not "the peer is
+    /// dead for good": a restarted process may come back.
     pub fn poll_peer_down(&self) -> Option<Endpoint> {
         match &self.inner {
             Inner::Tcp(mailbox, addresses) => loop {
@@ -257,18 +268,12 @@ impl Mailbox {
                     return Some(*endpoint);
                 }
             },
-            Inner::Iceoryx2(_) => None,
-        }
-    }
-
-    /// Whether the transport knows `endpoint`'s process died. iceoryx2: `Some(true)` if its node
-    /// is listed as dead and not yet cleaned up (see [`Iceoryx2Mailbox::endpoint_is_dead`]);
-    /// this lists every node on the host, so call it on suspicion, not per message. TCP: `None`
-    /// (use [`Mailbox::poll_peer_down`]); also `None` if the node listing failed.
-    pub fn endpoint_is_dead(&self, endpoint: Endpoint) -> Option<bool> {
-        match &self.inner {
-            Inner::Tcp(..) => None,
-            Inner::Iceoryx2(_) => Iceoryx2Mailbox::endpoint_is_dead(&endpoint.name()).ok(),
+            Inner::Iceoryx2(mailbox) => loop {
+                // A name that does not parse was never given to `watch`; skip it.
+                if let Some(endpoint) = Endpoint::parse(&mailbox.poll_peer_down()?) {
+                    return Some(endpoint);
+                }
+            },
         }
     }
 
