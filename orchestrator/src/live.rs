@@ -22,7 +22,7 @@ use coord::coverage::fast::FastEvent;
 use coord::coverage::node::{NodeEvent, Peer};
 use coord::coverage::Rank;
 use coord::host::faults::{FaultPlan, TrapAction};
-use coord::host::StepClock;
+use coord::host::{Milestone, StepClock};
 use coord::time::Millis;
 use coord::trace::{HostEvent, TraceEvent, TraceLevel, TraceRecord};
 use serde::Serialize;
@@ -271,6 +271,7 @@ pub async fn run_with(resolved: &Resolved, quiet: bool, surface: Option<&Surface
             timing: followed.timing,
             hop_ms: followed.hop_ms,
             network: &[],
+            token_transport: followed.token_transport,
         },
     );
     metrics::write_metrics(out, &metrics)?;
@@ -312,6 +313,7 @@ struct Followed {
     tally: TraceTally,
     timing: coord::coverage::fast::FastTiming,
     hop_ms: f64,
+    token_transport: Option<crate::metrics::TokenTransport>,
 }
 
 /// Start-up handshake, then the run itself until completion, a cap, or an interruption.
@@ -328,6 +330,7 @@ async fn follow(
     trace.tap = surface.as_ref().map(|s| s.tap());
     // Kills asked for through the control socket, answered once applied.
     let mut control_kills = Vec::new();
+    let mut token_transport = crate::metrics::TokenTransportSamples::default();
 
     // Start-up: every process reports ready.
     let team: Vec<Rank> = (0..resolved.robots).map(Rank).collect();
@@ -408,11 +411,14 @@ async fn follow(
             received = fleet.mailbox.recv_envelope() => {
                 let Some(envelope) = received else { bail!("the orchestrator's inbox closed") };
                 match envelope.message {
-                    Message::RobotToOrchestrator(robot_to_orchestrator::Message::Event { node, event: NodeEvent::Coverage(event), wall_us }) => {
+                    Message::RobotToOrchestrator(robot_to_orchestrator::Message::Event { node, event: NodeEvent::Coverage(event), wall_us, .. }) => {
                         trace.record_stamped(node.rank(), TraceEvent::Coverage(event), wall_us);
                     }
-                    Message::RobotToOrchestrator(robot_to_orchestrator::Message::Event { node: Peer::Robot(rank), event: NodeEvent::Fast(event), wall_us }) => {
+                    Message::RobotToOrchestrator(robot_to_orchestrator::Message::Event { node: Peer::Robot(rank), event: NodeEvent::Fast(event), wall_us, input_sent_us }) => {
                         if let Some(milestone) = event.milestone() {
+                            if matches!(milestone, Milestone::TokenTaken(_)) && resolved.remote_ranks.is_empty() {
+                                token_transport.observe(wall_us, input_sent_us);
+                            }
                             if let Some(at) = faults.fences(rank, milestone) {
                                 // The others took it for dead; make sure it is (fencing).
                                 let cell = fleet.kill(rank).await;
@@ -573,7 +579,15 @@ async fn follow(
             _ = tokio::time::sleep_until(final_deadline) => break,
         }
     }
-    Ok(Followed { truth, last_round: faults.round(), end_reason, tally: trace.tally, timing, hop_ms })
+    Ok(Followed {
+        truth,
+        last_round: faults.round(),
+        end_reason,
+        tally: trace.tally,
+        timing,
+        hop_ms,
+        token_transport: token_transport.summary(),
+    })
 }
 
 /// `trace.jsonl`, written as events arrive (at the `--trace` level) and flushed every second, so

@@ -46,7 +46,9 @@
 //!   until_ms, messages, delayed, duplicated, reordered, lost, cut}`;
 //! - `token_updates_mean`, `token_updates_max`: FAST only (null otherwise), the cell updates
 //!   carried per released token, over every token that carried updates rather than a whole map
-//!   (thesis 5.6.4 bounds them by 9 per robot after the first iteration).
+//!   (thesis 5.6.4 bounds them by 9 per robot after the first iteration);
+//! - `token_transport` (live fleets on one host only, absent otherwise): `{tokens, ms: {mean,
+//!   p50, p95, max}}`, the transport part of the token hops ([`TokenTransport`]).
 
 use std::io::Write;
 use std::path::Path;
@@ -146,6 +148,80 @@ pub struct Metrics {
     pub token_updates_mean: Option<f64>,
     /// FAST: most cell updates in one token.
     pub token_updates_max: Option<u64>,
+    /// A live fleet on one host: the transport part of its token hops (see [`TokenTransport`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub token_transport: Option<TokenTransport>,
+}
+
+/// The transport part of a live fleet's token hops: for every token a node took
+/// ([`coord::host::Milestone::TokenTaken`]) from a peer's message, the time from the sender
+/// encoding that message ([`wire::frame::Envelope::sent_us`]) to the taker being handed it
+/// (encoding, the send, the flight, the receive, decoding). The rest of a hop is the critical
+/// section and the holder's other sends. Both stamps are wall clocks of two processes, so this
+/// is given only for a fleet on one host (no `remote` ranks); a sample whose stamps are out of
+/// order is left out.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct TokenTransport {
+    /// Tokens measured.
+    pub tokens: u64,
+    /// Their transport times.
+    pub ms: LatencySummary,
+}
+
+/// The samples behind a [`TokenTransport`], gathered as a run goes (at most [`Self::CAP`]).
+#[derive(Debug, Default)]
+pub struct TokenTransportSamples {
+    samples_us: Vec<u64>,
+}
+
+impl TokenTransportSamples {
+    /// Samples kept; a longer run is summarised over its first this many tokens.
+    pub const CAP: usize = 1 << 20;
+
+    /// A token taken at `taken_us` (the taker's clock) from a message its sender encoded at
+    /// `sent_us` (0: not from a message).
+    pub fn observe(&mut self, taken_us: u64, sent_us: u64) {
+        if sent_us > 0 && taken_us >= sent_us && self.samples_us.len() < Self::CAP {
+            self.samples_us.push(taken_us - sent_us);
+        }
+    }
+
+    /// The summary, or `None` without samples.
+    pub fn summary(mut self) -> Option<TokenTransport> {
+        (!self.samples_us.is_empty())
+            .then(|| TokenTransport { tokens: self.samples_us.len() as u64, ms: LatencySummary::of(&mut self.samples_us) })
+    }
+}
+
+/// Mean, median, 95th percentile and largest of a set of durations, milliseconds (all 0 for none).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct LatencySummary {
+    /// Mean.
+    pub mean: f64,
+    /// Median (nearest rank).
+    pub p50: f64,
+    /// 95th percentile (nearest rank).
+    pub p95: f64,
+    /// Largest.
+    pub max: f64,
+}
+
+impl LatencySummary {
+    /// Summarises durations in microseconds (sorted in place).
+    pub fn of(samples_us: &mut [u64]) -> LatencySummary {
+        if samples_us.is_empty() {
+            return LatencySummary::default();
+        }
+        samples_us.sort_unstable();
+        let ms = |us: u64| us as f64 / 1000.0;
+        let rank = |q: f64| samples_us[((q * samples_us.len() as f64).ceil() as usize).clamp(1, samples_us.len()) - 1];
+        LatencySummary {
+            mean: samples_us.iter().map(|&us| ms(us)).sum::<f64>() / samples_us.len() as f64,
+            p50: ms(rank(0.5)),
+            p95: ms(rank(0.95)),
+            max: ms(*samples_us.last().unwrap_or(&0)),
+        }
+    }
 }
 
 /// How a run went, as a host reports it.
@@ -173,6 +249,8 @@ pub struct RunOutcome<'a> {
     pub hop_ms: f64,
     /// The network windows and what each did (simulated host; empty live).
     pub network: &'a [(NetworkWindow, WindowEffect)],
+    /// Live, one host: the transport part of the token hops.
+    pub token_transport: Option<TokenTransport>,
 }
 
 /// One applied fault in metrics.json's `faults` (see the module doc).
@@ -367,6 +445,7 @@ pub fn assemble(resolved: &Resolved, run: &RunOutcome<'_>) -> Metrics {
         recovery_ms_total,
         token_updates_mean: token_updates.map(|(mean, _)| mean),
         token_updates_max: token_updates.map(|(_, max)| max),
+        token_transport: run.token_transport,
     }
 }
 
@@ -640,6 +719,21 @@ pub fn summary(metrics: &Metrics, out: &Path) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn token_transport_keeps_only_tokens_taken_from_a_message_with_ordered_stamps() {
+        let mut samples = TokenTransportSamples::default();
+        assert_eq!(TokenTransportSamples::default().summary(), None);
+        samples.observe(1_000_300, 1_000_000); // 300 µs
+        samples.observe(2_000_100, 2_000_000); // 100 µs
+        samples.observe(3_000_000, 0); // taken on another input: no message stamp
+        samples.observe(4_000_000, 4_000_050); // stamps out of order (another clock)
+        let summary = samples.summary().unwrap();
+        assert_eq!(summary.tokens, 2);
+        assert_eq!(summary.ms.p50, 0.1);
+        assert_eq!(summary.ms.max, 0.3);
+        assert!((summary.ms.mean - 0.2).abs() < 1e-12);
+    }
 
     fn moved(t_ms: u64, to: Cell, redundant: bool) -> TraceRecord {
         TraceRecord { t_ms, rank: None, event: TraceEvent::Host(HostEvent::Moved { from: Cell::new(0, 0), to, round: 1, redundant }) }

@@ -126,6 +126,7 @@ fn run(
             timing: setup.timing,
             hop_ms: resolved.message_latency_ms as f64,
             network: &outcome.network,
+            token_transport: None,
         },
     );
     outcome.trace = recorder.kept.unwrap_or_default();

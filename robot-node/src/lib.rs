@@ -217,18 +217,23 @@ impl NodeHost {
         for (from, message) in early.take() {
             driver.handle(self.now(), Input::Message { from, message });
         }
-        self.carry_out(&mut driver, taken_us);
+        self.carry_out(&mut driver, taken_us, 0);
         loop {
             let deadline = driver.next_wakeup().map(|t| self.epoch + Duration::from_millis(t.0));
-            // When the input below is handed to the driver (see the module docs on stamps).
+            // When the input below is handed to the driver (see the module docs on stamps), and,
+            // for a peer's message, when its sender encoded it.
             let taken_us;
+            let mut input_sent_us = 0;
             tokio::select! {
                 received = self.mailbox.recv_envelope() => {
                     taken_us = fleet_process::wall_us();
                     let Some(envelope) = received else { anyhow::bail!("the inbox of {} closed", self.me) };
                     let now = self.now();
                     match (envelope.from.as_peer(), envelope.message) {
-                        (Some(from), Message::RobotToRobot(message)) => driver.handle(now, Input::Message { from, message }),
+                        (Some(from), Message::RobotToRobot(message)) => {
+                            input_sent_us = envelope.sent_us;
+                            driver.handle(now, Input::Message { from, message });
+                        }
                         (_, Message::WorldToRobot(world_to_robot::Message::Sensed(reading))) => {
                             if let Some(real_body) = self.real_body.as_mut() {
                                 real_body.sensed(reading.at);
@@ -272,7 +277,7 @@ impl NodeHost {
                     return Ok(());
                 }
             }
-            self.carry_out(&mut driver, taken_us);
+            self.carry_out(&mut driver, taken_us, input_sent_us);
         }
     }
 
@@ -345,9 +350,10 @@ impl NodeHost {
 
     /// Carries out the driver's effects: body commands to the world, then messages to peers,
     /// then events to the orchestrator (see the module docs on the order and on the stamps;
-    /// `taken_us` is when the driver was handed the input, and the driver has already run it). A closed token trap leaves the node
-    /// silent until the orchestrator's SIGKILL (or its `ReleaseTrap`).
-    fn carry_out(&mut self, driver: &mut Driver<CoverageFamily, Box<dyn CoverageNode>>, taken_us: u64) {
+    /// `taken_us` is when the driver was handed the input, and the driver has already run it;
+    /// `input_sent_us` when a peer encoded the message that was the input, else 0). A closed
+    /// token trap leaves the node silent until the orchestrator's SIGKILL (or its `ReleaseTrap`).
+    fn carry_out(&mut self, driver: &mut Driver<CoverageFamily, Box<dyn CoverageNode>>, taken_us: u64, input_sent_us: u64) {
         let done_us = fleet_process::wall_us();
         let mut commands = std::mem::take(&mut self.commands);
         let mut events = std::mem::take(&mut self.events);
@@ -384,7 +390,7 @@ impl NodeHost {
             let wall_us = if CoverageFamily::milestone(&event).is_some() { taken_us } else { done_us };
             self.send_deferred(
                 Endpoint::Orchestrator,
-                Message::RobotToOrchestrator(robot_to_orchestrator::Message::Event { node: self.me, event, wall_us }),
+                Message::RobotToOrchestrator(robot_to_orchestrator::Message::Event { node: self.me, event, wall_us, input_sent_us }),
             );
         }
         self.mailbox.wake_deferred();

@@ -46,6 +46,11 @@ fn quick_bench_measures_every_section_and_leaves_no_process() {
         let hop = hops.iter().find(|h| h["transport"] == transport).unwrap_or_else(|| panic!("no {transport} token hop"));
         samples(&hop["hop"], "token hop");
         samples(&hop["critical_section"], "critical section");
+        // The transport part, from the two processes' microsecond stamps of each token.
+        let part = &hop["token_transport"];
+        assert!(part["tokens"].as_u64().is_some_and(|n| n > 0), "{transport}: no token transport samples: {hop}");
+        let ms = &part["ms"];
+        assert!(ms["p50"].as_f64().unwrap() <= ms["max"].as_f64().unwrap(), "{transport}: {part}");
     }
     for ring in section("ring") {
         for key in ["ring_round", "kill_to_ring_formed", "kill_to_token_back"] {
@@ -56,7 +61,10 @@ fn quick_bench_measures_every_section_and_leaves_no_process() {
         samples(&formation["kill_to_survivor_notice"], "formation notice");
         samples(&formation["kill_to_all_noticed"], "formation all noticed");
     }
-    assert!(!section("ratios").is_empty());
+    let ratios = section("ratios");
+    for name in ["token_transport_vs_floor_iceoryx2", "token_transport_vs_floor_tcp", "token_transport_vs_bare_tcp"] {
+        assert!(ratios.iter().any(|r| r["name"] == name && r["value"].as_f64().is_some_and(|v| v > 0.0)), "no ratio {name}: {ratios:?}");
+    }
     // Listed, not asserted empty: another developer's fleet may hold /dev/shm entries meanwhile.
     assert!(report["dev_shm_new_entries"].is_array());
     // Every fleet the bench started is gone.

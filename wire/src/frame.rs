@@ -14,7 +14,7 @@ use crate::messages::Message;
 pub const MAGIC: [u8; 4] = *b"MRCF";
 
 /// The protocol version this build speaks; bump it on any change to [`Message`].
-pub const PROTOCOL_VERSION: u16 = 10;
+pub const PROTOCOL_VERSION: u16 = 11;
 
 /// The largest frame accepted from a peer (a full-map token of a 1000x1000 map fits).
 pub const MAX_FRAME_BYTES: usize = 4 * 1024 * 1024;
@@ -24,6 +24,11 @@ pub const MAX_FRAME_BYTES: usize = 4 * 1024 * 1024;
 pub struct Envelope {
     /// Who sent it.
     pub from: Endpoint,
+    /// When the sender encoded it: microseconds since the Unix epoch on the sender's clock (0:
+    /// unknown). On one host, a receiver's clock minus this is the message's whole way through
+    /// the transport (encoding, sending, flight, receiving, decoding); across hosts it also holds
+    /// the clocks' offset.
+    pub sent_us: u64,
     /// What it says.
     pub message: Message,
 }
@@ -58,7 +63,7 @@ pub fn encode(from: Endpoint, message: &Message) -> Result<Vec<u8>, FrameError> 
     let mut bytes = Vec::with_capacity(64);
     bytes.extend_from_slice(&MAGIC);
     bytes.extend_from_slice(&PROTOCOL_VERSION.to_le_bytes());
-    let envelope = EnvelopeRef { from, message };
+    let envelope = EnvelopeRef { from, sent_us: wall_us(), message };
     let body = postcard::to_allocvec(&envelope).map_err(|e| FrameError::Body(e.to_string()))?;
     bytes.extend_from_slice(&body);
     if bytes.len() > MAX_FRAME_BYTES {
@@ -95,7 +100,13 @@ pub fn check_header(bytes: &[u8]) -> Result<(), FrameError> {
 #[derive(Serialize)]
 struct EnvelopeRef<'a> {
     from: Endpoint,
+    sent_us: u64,
     message: &'a Message,
+}
+
+/// Microseconds since the Unix epoch (0 if the clock is before it).
+fn wall_us() -> u64 {
+    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_micros() as u64)
 }
 
 #[cfg(test)]
@@ -106,9 +117,12 @@ mod tests {
     #[test]
     fn round_trips() {
         let message = Message::OrchestratorToRobot(orchestrator_to_robot::Message::Stop);
+        let before = wall_us();
         let bytes = encode(Endpoint::Orchestrator, &message).unwrap();
+        let after = wall_us();
         let envelope = decode(&bytes).unwrap();
-        assert_eq!(envelope, Envelope { from: Endpoint::Orchestrator, message });
+        assert!((before..=after).contains(&envelope.sent_us), "{} not in {before}..={after}", envelope.sent_us);
+        assert_eq!(envelope, Envelope { from: Endpoint::Orchestrator, sent_us: envelope.sent_us, message });
     }
 
     #[test]

@@ -310,10 +310,8 @@ fn robot_to_orchestrator_message() -> impl Strategy<Value = robot_to_orchestrato
         (peer(), any::<u32>()).prop_map(|(node, pid)| robot_to_orchestrator::Message::Ready { node, pid }),
         (peer(), any::<u32>()).prop_map(|(node, seq)| robot_to_orchestrator::Message::Pong { node, seq }),
         peer().prop_map(|node| robot_to_orchestrator::Message::RoutesOpen { node }),
-        (peer(), node_event(), any::<u64>()).prop_map(|(node, event, wall_us)| robot_to_orchestrator::Message::Event {
-            node,
-            event,
-            wall_us
+        (peer(), node_event(), any::<u64>(), any::<u64>()).prop_map(|(node, event, wall_us, input_sent_us)| {
+            robot_to_orchestrator::Message::Event { node, event, wall_us, input_sent_us }
         }),
         (option::of(rank()), formation_event(), any::<u64>(), option::of((any::<u64>(), any::<u64>(), any::<u64>()))).prop_map(
             |(robot, event, wall_us, view)| robot_to_orchestrator::Message::Formation {
@@ -705,7 +703,10 @@ fn assert_round_trip(from: Endpoint, message: Message) -> Result<(), TestCaseErr
     prop_assert_eq!(&bytes[..4], &MAGIC[..]);
     prop_assert_eq!(&bytes[4..6], &PROTOCOL_VERSION.to_le_bytes()[..]);
     prop_assert_eq!(check_header(&bytes), Ok(()));
-    prop_assert_eq!(decode(&bytes), Ok(Envelope { from, message }));
+    let decoded = decode(&bytes).map_err(|e| TestCaseError::fail(e.to_string()))?;
+    prop_assert!(decoded.sent_us > 0, "the sender's stamp is missing");
+    let sent_us = decoded.sent_us;
+    prop_assert_eq!(decoded, Envelope { from, sent_us, message });
     Ok(())
 }
 
@@ -744,7 +745,12 @@ proptest! {
 
     #[test]
     fn round_trips_every_fast_event(from in endpoint(), rank in rank(), event in fast_event()) {
-        let m = robot_to_orchestrator::Message::Event { node: Peer::Robot(rank), event: NodeEvent::Fast(event), wall_us: u64::MAX };
+        let m = robot_to_orchestrator::Message::Event {
+            node: Peer::Robot(rank),
+            event: NodeEvent::Fast(event),
+            wall_us: u64::MAX,
+            input_sent_us: u64::MAX,
+        };
         assert_round_trip(from, Message::RobotToOrchestrator(m))?;
     }
 

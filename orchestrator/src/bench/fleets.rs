@@ -81,6 +81,9 @@ pub struct HopResult {
     pub hop: Summary,
     /// From a holder's `token_accepted` to its `token_released`, ms.
     pub critical_section: Summary,
+    /// The transport part of a hop: from the holder encoding the token to the next holder
+    /// being handed it (metrics.json's `token_transport`, microsecond stamps), ms.
+    pub token_transport: Option<crate::metrics::TokenTransport>,
     /// The fleet's artifacts.
     pub out: PathBuf,
 }
@@ -118,6 +121,7 @@ pub async fn token_hop(
         iterations: metrics.iterations,
         hop,
         critical_section,
+        token_transport: metrics.token_transport,
         out: out.to_path_buf(),
     })
 }

@@ -129,6 +129,7 @@ fn payloads() -> anyhow::Result<Vec<(&'static str, Message)>> {
             node: Peer::Robot(Rank(0)),
             event: NodeEvent::Coverage(CoverageEvent::Note { what: "x".repeat(length) }),
             wall_us: 0,
+            input_sent_us: 0,
         })
     };
     let frame_len = |message: &Message| wire::frame::encode(Endpoint::Orchestrator, message).map(|b| b.len());

@@ -240,6 +240,7 @@ fn ratios(floor: &[FloorResult], hops: &[HopResult]) -> Vec<Ratio> {
     };
     let hop = |transport: &str| hops.iter().find(|h| h.transport == transport).map(|h| h.hop.mean);
     let critical = |transport: &str| hops.iter().find(|h| h.transport == transport).map(|h| h.critical_section.mean);
+    let transport_part = |transport: &str| hops.iter().find(|h| h.transport == transport).and_then(|h| h.token_transport).map(|t| t.ms);
     for transport in ["iceoryx2", "tcp"] {
         if let (Some(h), Some(f)) = (hop(transport), mailbox(transport, "fast-token")) {
             ratios.push(Ratio {
@@ -260,6 +261,27 @@ fn ratios(floor: &[FloorResult], hops: &[HopResult]) -> Vec<Ratio> {
             }
         }
     }
+    let bare = floor.iter().find(|f| f.path == "bare-socket").map(|f| f.round_trip.p50_ms());
+    for transport in ["iceoryx2", "tcp"] {
+        let Some(part) = transport_part(transport) else { continue };
+        if let Some(f) = mailbox(transport, "fast-token") {
+            ratios.push(Ratio {
+                name: format!("token_transport_vs_floor_{transport}"),
+                value: round2(part.p50 / (f / 2.0).max(1e-9)),
+                definition: format!(
+                    "token_transport p50 (holder encodes the token -> next holder is handed it) / half the Mailbox fast-token \
+                     round-trip p50, both {transport}: the transport part of a hop against the same path's one-way floor"
+                ),
+            });
+        }
+        if let (Some(b), "tcp") = (bare, transport) {
+            ratios.push(Ratio {
+                name: "token_transport_vs_bare_tcp".into(),
+                value: round2(part.p50 / (b / 2.0).max(1e-9)),
+                definition: "token_transport p50 / half the bare-socket 256-byte round-trip p50, tcp".into(),
+            });
+        }
+    }
     if let (Some(i), Some(t)) = (hop("iceoryx2"), hop("tcp")) {
         ratios.push(Ratio {
             name: "hop_iceoryx2_vs_tcp".into(),
@@ -274,7 +296,6 @@ fn ratios(floor: &[FloorResult], hops: &[HopResult]) -> Vec<Ratio> {
             definition: "Mailbox 256-byte round-trip p50, iceoryx2 / tcp".into(),
         });
     }
-    let bare = floor.iter().find(|f| f.path == "bare-socket").map(|f| f.round_trip.p50_ms());
     if let (Some(m), Some(b)) = (mailbox("tcp", "256-byte"), bare) {
         ratios.push(Ratio {
             name: "mailbox_vs_bare_tcp".into(),
@@ -334,6 +355,17 @@ pub fn summary(report: &BenchReport, path: &Path) -> String {
     for h in &report.token_hop {
         lines.push(row(format!("token hop {} {} robots ({})", h.transport, h.robots, h.end_reason), &h.hop));
         lines.push(row(format!("critical section {} {} robots", h.transport, h.robots), &h.critical_section));
+        if let Some(t) = &h.token_transport {
+            lines.push(format!(
+                "{:<44} mean {:.3} ms  p50 {:.3}  p95 {:.3}  max {:.3}  ({} tokens)",
+                format!("token transport {} {} robots", h.transport, h.robots),
+                t.ms.mean,
+                t.ms.p50,
+                t.ms.p95,
+                t.ms.max,
+                t.tokens
+            ));
+        }
     }
     for r in &report.ring {
         lines.push(row(format!("ring round {} {} robots", r.transport, r.robots), &r.ring_round));

@@ -22,6 +22,8 @@ use coord::formation::node::RobotId;
 use coord::trace::TraceLevel;
 use serde::{Deserialize, Serialize};
 
+pub use crate::metrics::LatencySummary;
+
 use crate::formation::config::FormationResolved;
 
 /// The smallest enclosing circle, as written.
@@ -116,37 +118,6 @@ pub struct CameraLatency {
     pub render_to_robot_ms: LatencySummary,
     /// Frame published to the Look.
     pub render_to_look_ms: LatencySummary,
-}
-
-/// Mean, median, 95th percentile and largest of a set of durations, milliseconds (all 0 for none).
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
-pub struct LatencySummary {
-    /// Mean.
-    pub mean: f64,
-    /// Median (nearest rank).
-    pub p50: f64,
-    /// 95th percentile (nearest rank).
-    pub p95: f64,
-    /// Largest.
-    pub max: f64,
-}
-
-impl LatencySummary {
-    /// Summarises durations in microseconds (sorted in place).
-    pub fn of(samples_us: &mut [u64]) -> LatencySummary {
-        if samples_us.is_empty() {
-            return LatencySummary::default();
-        }
-        samples_us.sort_unstable();
-        let ms = |us: u64| us as f64 / 1000.0;
-        let rank = |q: f64| samples_us[((q * samples_us.len() as f64).ceil() as usize).clamp(1, samples_us.len()) - 1];
-        LatencySummary {
-            mean: samples_us.iter().map(|&us| ms(us)).sum::<f64>() / samples_us.len() as f64,
-            p50: ms(rank(0.5)),
-            p95: ms(rank(0.95)),
-            max: ms(*samples_us.last().unwrap_or(&0)),
-        }
-    }
 }
 
 /// What a host measured, before it is written.

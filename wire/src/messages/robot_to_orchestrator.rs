@@ -36,6 +36,11 @@ pub enum Message {
         /// (0: unknown). The trace uses it, so a late reading by the orchestrator does not
         /// stretch a hop or a recovery.
         wall_us: u64,
+        /// If the input that caused it was a message from a peer node: that message's
+        /// [`crate::frame::Envelope::sent_us`] (0 otherwise). For a milestone, stamped when the
+        /// node took its input, `wall_us - input_sent_us` is the time that message spent in the
+        /// transport: for a token taken, the transport part of a hop.
+        input_sent_us: u64,
     },
     /// Formation: a node's trace event, stamped with the wall clock (microseconds since the
     /// Unix epoch) at the input that caused it, so that on one host a neighbour's later event
