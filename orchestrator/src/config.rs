@@ -326,6 +326,11 @@ pub struct Overrides {
     /// beside it, into this directory.
     #[arg(long, value_name = "DIR")]
     pub save_frames: Option<PathBuf>,
+    /// Formation, STATE, simulated: which `phi_main` the robots run: `corrected` (the default),
+    /// `printed` (Algorithm 3.1 as printed) or `printed-completed` (printed, plus the branch it
+    /// lacks); docs/algorithms.md.
+    #[arg(long)]
+    pub state_rule: Option<String>,
 }
 
 /// Every setting of a run, as used.
@@ -467,6 +472,7 @@ pub fn resolve(file: ConfigFile, flags: &Overrides, base_dir: &Path, default_out
         ("--diameter", flags.diameter.is_some()),
         ("--speedup", flags.speedup.is_some()),
         ("--max-activations", flags.max_activations.is_some()),
+        ("--state-rule", flags.state_rule.is_some()),
     ];
     if let Some((key, _)) = formation_only.iter().find(|(_, set)| *set) {
         return Err(ConfigError::Invalid(format!("{key} is a formation setting; add --mission formation")));

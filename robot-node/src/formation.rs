@@ -85,7 +85,14 @@ impl FormationHost {
                     anyhow::bail!("robot {rank} is not in the team {:?}", start.team);
                 }
                 let setup =
-                    FormationSetup { me: rank, team: start.team.clone(), seed: start.seed, angle_tolerance_rad: start.angle_tolerance_rad };
+                    // Live fleets run the default STATE rule; the printed ones are a simulated switch.
+                    FormationSetup {
+                        me: rank,
+                        team: start.team.clone(),
+                        seed: start.seed,
+                        angle_tolerance_rad: start.angle_tolerance_rad,
+                        state_rule: Default::default(),
+                    };
                 formation_robot(start.algorithm, &setup)
             }
             Peer::Central => formation_clock(start.algorithm, &start.team, start.activation_probability, start.seed)

@@ -43,6 +43,7 @@ use coord::formation::node::{
     LocalView, PublishedCsc, RobotId,
 };
 use coord::formation::placement::robot_frame;
+use coord::formation::state::StateRule;
 use coord::host::{Driver, Effect, FormationFamily, FormationObservation, Input, NodeId};
 use coord::time::Millis;
 use localizer::{CameraModel, Localizer, MarkerPose};
@@ -82,6 +83,8 @@ pub struct FormationSimulation {
     pub seed: u64,
     /// The angle tolerance of the nodes' own decisions (rad).
     pub node_angle_tolerance_rad: f64,
+    /// STATE's `phi_main` (the default is the corrected rule).
+    pub state_rule: StateRule,
     /// The convergence test on the true poses.
     pub tolerance: Tolerance,
     /// One-way message delay.
@@ -134,6 +137,7 @@ impl FormationSimulation {
             starts,
             seed: 1,
             node_angle_tolerance_rad,
+            state_rule: StateRule::default(),
             tolerance: Tolerance::default(),
             message_latency_ms: 1,
             physics_dt_ms: 20,
@@ -515,8 +519,13 @@ pub fn simulate_formation_observed(
     let robots = team
         .iter()
         .map(|id| {
-            let node_setup =
-                FormationSetup { me: *id, team: team.clone(), seed: setup.seed, angle_tolerance_rad: setup.node_angle_tolerance_rad };
+            let node_setup = FormationSetup {
+                me: *id,
+                team: team.clone(),
+                seed: setup.seed,
+                angle_tolerance_rad: setup.node_angle_tolerance_rad,
+                state_rule: setup.state_rule,
+            };
             (*id, Driver::new(formation_robot(setup.algorithm, &node_setup)))
         })
         .collect();

@@ -425,7 +425,7 @@ mod tests {
     const TOLERANCE: f64 = 1e-6;
 
     fn setup(me: u16, team: &[RobotId], seed: u64) -> FormationSetup {
-        FormationSetup { me: Rank(me), team: team.to_vec(), seed, angle_tolerance_rad: TOLERANCE }
+        FormationSetup { me: Rank(me), team: team.to_vec(), seed, angle_tolerance_rad: TOLERANCE, state_rule: Default::default() }
     }
 
     fn run(starts: &BTreeMap<RobotId, Point>, probability: f64, seed: u64) -> harness::HarnessOutcome {

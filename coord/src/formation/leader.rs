@@ -812,7 +812,13 @@ pub(crate) mod tests {
     pub(crate) const TOL: f64 = 1e-6;
 
     pub(crate) fn setup(me: u16, team: &[u16]) -> FormationSetup {
-        FormationSetup { me: Rank(me), team: team.iter().map(|i| Rank(*i)).collect(), seed: 3, angle_tolerance_rad: TOL }
+        FormationSetup {
+            me: Rank(me),
+            team: team.iter().map(|i| Rank(*i)).collect(),
+            seed: 3,
+            angle_tolerance_rad: TOL,
+            state_rule: Default::default(),
+        }
     }
 
     /// Whether `positions` are a finished leader formation: the followers uniform on their SEC

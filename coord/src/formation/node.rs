@@ -325,6 +325,8 @@ pub struct FormationSetup {
     pub seed: u64,
     /// Angles within this are equal (rad) in the algorithm's decisions.
     pub angle_tolerance_rad: f64,
+    /// STATE only: which `phi_main` it runs ([`crate::formation::state::StateRule`]).
+    pub state_rule: crate::formation::state::StateRule,
 }
 
 /// The formation algorithms a fleet can run.

@@ -45,6 +45,11 @@
 //!   every robot silent: a robot with unequal gaps moves unless `α < θ`, and if every robot with
 //!   unequal gaps had `α < θ`, the ends of any gap of at least `θ` would have equal gaps, which
 //!   spreads round the ring to all gaps equal.
+//! - The two corrections above are switches ([`StateRule`]), so the printed rule can be measured
+//!   beside them (docs/results/formation.md): `printed` runs lines 1-16 as they stand (exactly one
+//!   `λ` equal to `θ` returns nothing, so the robot stays; the 1-stable move is taken whenever a
+//!   branch gives one), `printed-completed` adds the missing branch only, `corrected` (the
+//!   default) adds the branch and the progress guard.
 //! - `α = θ` (within the tolerance) is treated like `α < θ`: the only point `θ` from a neighbour
 //!   is then the other neighbour's position.
 //! - `next`/`prev` of `phi_main` are the angular neighbours in the current view (what the robot
@@ -111,6 +116,7 @@ use std::f64::consts::{PI, TAU};
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
 
 use crate::formation::geometry::{
     angle_around, angles_equal, clockwise_angle, clockwise_neighbours, distance, normalize_angle, smallest_enclosing_circle, Circle, Point,
@@ -159,6 +165,54 @@ pub enum StayReason {
     AlreadyThere,
     /// The move would open a gap above `π` and break the SEC, and no part of it is allowed.
     SecInvariance,
+    /// [`StateRule::Printed`]: exactly one `λ` equals `θ`, where the printed `phi_main` has no
+    /// branch.
+    NoPrintedBranch,
+}
+
+/// Which `phi_main` a STATE robot runs (see the module doc).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum StateRule {
+    /// Algorithm 3.1 as printed: no branch for exactly one `λ` equal to `θ` (the robot stays),
+    /// the nearer 1-stable point whenever a branch gives one.
+    Printed,
+    /// The printed rule plus the branch for exactly one `λ` equal to `θ`.
+    PrintedCompleted,
+    /// The branch and the progress guard: no move raises the gaps' squared error.
+    #[default]
+    Corrected,
+}
+
+impl StateRule {
+    /// Every rule, in the order the docs list them.
+    pub const ALL: [StateRule; 3] = [StateRule::Printed, StateRule::PrintedCompleted, StateRule::Corrected];
+
+    /// The name used in configs and on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            StateRule::Printed => "printed",
+            StateRule::PrintedCompleted => "printed-completed",
+            StateRule::Corrected => "corrected",
+        }
+    }
+}
+
+impl std::fmt::Display for StateRule {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for StateRule {
+    type Err = String;
+
+    fn from_str(text: &str) -> Result<Self, Self::Err> {
+        StateRule::ALL
+            .into_iter()
+            .find(|rule| rule.name() == text)
+            .ok_or_else(|| format!("unknown STATE rule {text:?}; expected printed, printed-completed or corrected"))
+    }
 }
 
 /// A STATE robot: its ring, its philosopher and its activation cycle.
@@ -167,6 +221,7 @@ pub struct StateRobot {
     me: RobotId,
     team: Vec<RobotId>,
     angle_tolerance_rad: f64,
+    rule: StateRule,
     /// The live robots in clockwise order, fixed by the first view and shrunk by removals.
     ring: Vec<RobotId>,
     philosopher: Philosopher,
@@ -188,6 +243,7 @@ impl StateRobot {
             me: setup.me,
             team: setup.team.clone(),
             angle_tolerance_rad: setup.angle_tolerance_rad,
+            rule: setup.state_rule,
             ring: Vec::new(),
             philosopher: Philosopher::new(setup.me, &[]),
             started: false,
@@ -223,7 +279,7 @@ impl StateRobot {
     fn activate(&mut self) {
         self.outputs.push_back(FormationOutput::Event(FormationEvent::ActivationStarted));
         let decision = match &self.view {
-            Some(view) => state_decision(view, &self.ring, self.angle_tolerance_rad),
+            Some(view) => state_decision(view, &self.ring, self.angle_tolerance_rad, self.rule),
             None => StateDecision::Stay(StayReason::NoGeometry),
         };
         tracing::trace!(me = %self.me, ?decision, "STATE activation");
@@ -397,7 +453,7 @@ fn at_centre(sec: &Circle, p: &Point) -> bool {
 
 /// The decision of an activation of `view.me` (3.5.5), in its frame. `ring` is the schedule's
 /// clockwise ring; it is used only to place a robot that starts at the centre.
-pub fn state_decision(view: &LocalView, ring: &[RobotId], angle_tolerance_rad: f64) -> StateDecision {
+pub fn state_decision(view: &LocalView, ring: &[RobotId], angle_tolerance_rad: f64, rule: StateRule) -> StateDecision {
     let Some(me) = view.robots().iter().position(|(id, _)| *id == view.me) else {
         return StateDecision::Stay(StayReason::NoGeometry);
     };
@@ -420,7 +476,7 @@ pub fn state_decision(view: &LocalView, ring: &[RobotId], angle_tolerance_rad: f
     if !everyone_on_sec {
         return StateDecision::Stay(StayReason::WaitingForOthers);
     }
-    phi_state(&points, me, &sec, angle_tolerance_rad)
+    phi_state(&points, me, &sec, angle_tolerance_rad, rule)
 }
 
 /// Step 3 for a robot off the SEC and away from its centre: the nearest point of the
@@ -482,7 +538,7 @@ fn leave_centre(
 }
 
 /// `phi_STATE` (Algorithm 3.1) for `points[me]`, every robot being on the SEC.
-fn phi_state(points: &[Point], me: usize, sec: &Circle, tolerance: f64) -> StateDecision {
+fn phi_state(points: &[Point], me: usize, sec: &Circle, tolerance: f64, rule: StateRule) -> StateDecision {
     let n = points.len();
     if n < 3 {
         // One robot, or two on the SEC, which are then its diameter: uniform.
@@ -499,7 +555,7 @@ fn phi_state(points: &[Point], me: usize, sec: &Circle, tolerance: f64) -> State
         lambda1: clockwise_angle(&sec.center, &prev_prev, &prev),
         lambda2: clockwise_angle(&sec.center, &next, &next_next),
     };
-    match phi_main(&gaps, TAU / n as f64, tolerance) {
+    match phi_main(&gaps, TAU / n as f64, tolerance, rule) {
         Ok(gap_from_prev) => StateDecision::MoveTo(sec.point_at_angle(angle_around(&sec.center, &prev) - gap_from_prev)),
         Err(reason) => StateDecision::Stay(reason),
     }
@@ -517,7 +573,7 @@ struct MainGaps {
 
 /// `phi_STATE`'s loop condition, then `phi_main` (Algorithm 3.1), clamped by SEC invariance: the
 /// new clockwise gap from `prev` to the robot, or why it stays.
-fn phi_main(gaps: &MainGaps, theta: f64, tolerance: f64) -> Result<f64, StayReason> {
+fn phi_main(gaps: &MainGaps, theta: f64, tolerance: f64, rule: StateRule) -> Result<f64, StayReason> {
     let equal = |a: f64, b: f64| (a - b).abs() <= tolerance;
     if equal(gaps.before, theta) && equal(gaps.after, theta) {
         return Err(StayReason::Converged);
@@ -531,6 +587,8 @@ fn phi_main(gaps: &MainGaps, theta: f64, tolerance: f64) -> Result<f64, StayReas
         let p1 = theta;
         let p2 = alpha - theta;
         let one_stable = match (equal(gaps.lambda1, theta), equal(gaps.lambda2, theta)) {
+            // No branch of the printed algorithm returns a point here: the robot stays.
+            (true, false) | (false, true) if rule == StateRule::Printed => return Err(StayReason::NoPrintedBranch),
             // The branch the printed algorithm lacks: complete the neighbour that can be.
             (true, false) => p1,
             (false, true) => p2,
@@ -540,7 +598,7 @@ fn phi_main(gaps: &MainGaps, theta: f64, tolerance: f64) -> Result<f64, StayReas
         // The progress guard (see the module doc): the 1-stable move only when the two gaps
         // straddle θ, which is when it lowers the squared error of the gaps; else the mid-point.
         let straddle = !equal(gaps.before, theta) && !equal(gaps.after, theta) && (gaps.before - theta) * (gaps.after - theta) < 0.0;
-        if straddle {
+        if straddle || rule != StateRule::Corrected {
             one_stable
         } else {
             alpha / 2.0
@@ -571,7 +629,13 @@ mod tests {
     const TOL: f64 = 1e-6;
 
     fn setup(me: u16, n: usize) -> FormationSetup {
-        FormationSetup { me: Rank(me), team: (0..n as u16).map(Rank).collect(), seed: 7 + u64::from(me), angle_tolerance_rad: TOL }
+        FormationSetup {
+            me: Rank(me),
+            team: (0..n as u16).map(Rank).collect(),
+            seed: 7 + u64::from(me),
+            angle_tolerance_rad: TOL,
+            state_rule: StateRule::Corrected,
+        }
     }
 
     fn global_view(starts: &BTreeMap<RobotId, Point>) -> LocalView {
@@ -707,28 +771,66 @@ mod tests {
     fn phi_main_branches() {
         let theta = TAU / 6.0;
         // 2-stable.
-        assert_eq!(phi_main(&gaps(theta, theta, 0.3, 0.4), theta, TOL), Err(StayReason::Converged));
+        assert_eq!(phi_main(&gaps(theta, theta, 0.3, 0.4), theta, TOL, StateRule::Corrected), Err(StayReason::Converged));
         // α = 2θ: the mid-point.
-        assert!((phi_main(&gaps(0.3, 2.0 * theta - 0.3, 0.1, 0.1), theta, TOL).unwrap() - theta).abs() < 1e-12);
+        assert!((phi_main(&gaps(0.3, 2.0 * theta - 0.3, 0.1, 0.1), theta, TOL, StateRule::Corrected).unwrap() - theta).abs() < 1e-12);
         // α ≤ θ: stay.
-        assert_eq!(phi_main(&gaps(0.2, theta - 0.2, 1.0, 1.0), theta, TOL), Err(StayReason::AlreadyThere));
-        assert_eq!(phi_main(&gaps(0.2, theta - 0.2 + 1e-9, 1.0, 1.0), theta, TOL), Err(StayReason::AlreadyThere));
+        assert_eq!(phi_main(&gaps(0.2, theta - 0.2, 1.0, 1.0), theta, TOL, StateRule::Corrected), Err(StayReason::AlreadyThere));
+        assert_eq!(phi_main(&gaps(0.2, theta - 0.2 + 1e-9, 1.0, 1.0), theta, TOL, StateRule::Corrected), Err(StayReason::AlreadyThere));
         // Neither λ is θ: the nearer of p1 (θ from prev) and p2 (θ before next).
         let (before, after) = (0.3, 1.5 * theta - 0.3);
-        assert!((phi_main(&gaps(before, after, 0.5, 0.6), theta, TOL).unwrap() - 0.5 * theta).abs() < 1e-12);
+        assert!((phi_main(&gaps(before, after, 0.5, 0.6), theta, TOL, StateRule::Corrected).unwrap() - 0.5 * theta).abs() < 1e-12);
         let (before, after) = (1.2 * theta, 0.3 * theta);
-        assert!((phi_main(&gaps(before, after, 0.5, 0.6), theta, TOL).unwrap() - theta).abs() < 1e-12);
+        assert!((phi_main(&gaps(before, after, 0.5, 0.6), theta, TOL, StateRule::Corrected).unwrap() - theta).abs() < 1e-12);
         // Both λ are θ: the same rule.
-        assert!((phi_main(&gaps(0.3, 1.5 * theta - 0.3, theta, theta), theta, TOL).unwrap() - 0.5 * theta).abs() < 1e-12);
+        assert!(
+            (phi_main(&gaps(0.3, 1.5 * theta - 0.3, theta, theta), theta, TOL, StateRule::Corrected).unwrap() - 0.5 * theta).abs() < 1e-12
+        );
         // Exactly one λ is θ: that side, even when the other point is nearer.
-        assert!((phi_main(&gaps(0.3, 1.5 * theta - 0.3, theta, 0.6), theta, TOL).unwrap() - theta).abs() < 1e-12);
-        assert!((phi_main(&gaps(1.2 * theta, 0.3 * theta, 0.5, theta), theta, TOL).unwrap() - 0.5 * theta).abs() < 1e-12);
+        assert!((phi_main(&gaps(0.3, 1.5 * theta - 0.3, theta, 0.6), theta, TOL, StateRule::Corrected).unwrap() - theta).abs() < 1e-12);
+        assert!(
+            (phi_main(&gaps(1.2 * theta, 0.3 * theta, 0.5, theta), theta, TOL, StateRule::Corrected).unwrap() - 0.5 * theta).abs() < 1e-12
+        );
         // Gaps that do not straddle θ (both longer, or both shorter): the mid-point instead.
-        assert!((phi_main(&gaps(1.2 * theta, 1.3 * theta, theta, 0.6), theta, TOL).unwrap() - 1.25 * theta).abs() < 1e-12);
-        assert!((phi_main(&gaps(0.7 * theta, 0.8 * theta, 0.5, 0.6), theta, TOL).unwrap() - 0.75 * theta).abs() < 1e-12);
+        assert!(
+            (phi_main(&gaps(1.2 * theta, 1.3 * theta, theta, 0.6), theta, TOL, StateRule::Corrected).unwrap() - 1.25 * theta).abs() < 1e-12
+        );
+        assert!(
+            (phi_main(&gaps(0.7 * theta, 0.8 * theta, 0.5, 0.6), theta, TOL, StateRule::Corrected).unwrap() - 0.75 * theta).abs() < 1e-12
+        );
         // A 1-stable robot (one gap θ already) whose α is not 2θ: the mid-point, not a move that
         // only passes its error on.
-        assert!((phi_main(&gaps(theta, 0.9 * theta, 0.5, theta), theta, TOL).unwrap() - 0.95 * theta).abs() < 1e-12);
+        assert!((phi_main(&gaps(theta, 0.9 * theta, 0.5, theta), theta, TOL, StateRule::Corrected).unwrap() - 0.95 * theta).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_rule_switch_changes_exactly_the_decisions_it_names() {
+        let theta = TAU / 6.0;
+        let decide = |g: MainGaps, rule| phi_main(&g, theta, TOL, rule);
+        // Exactly one λ is θ: printed has no branch (stays); printed-completed and corrected
+        // complete that neighbour.
+        let one_lambda = gaps(0.3, 1.5 * theta - 0.3, theta, 0.6);
+        assert_eq!(decide(one_lambda, StateRule::Printed), Err(StayReason::NoPrintedBranch));
+        for rule in [StateRule::PrintedCompleted, StateRule::Corrected] {
+            assert!((decide(one_lambda, rule).unwrap() - theta).abs() < 1e-12, "{rule}");
+        }
+        // Gaps that do not straddle θ, no λ equal to θ: both printed rules take the nearer
+        // 1-stable point (θ after prev, 0.2θ away, against 0.3θ to θ before next), corrected the
+        // mid-point (1.25θ).
+        let both_long = gaps(1.2 * theta, 1.3 * theta, 0.5, 0.6);
+        for rule in [StateRule::Printed, StateRule::PrintedCompleted] {
+            assert!((decide(both_long, rule).unwrap() - theta).abs() < 1e-12, "{rule}");
+        }
+        assert!((decide(both_long, StateRule::Corrected).unwrap() - 1.25 * theta).abs() < 1e-12);
+        // Straddling gaps: all three agree.
+        let straddling = gaps(1.2 * theta, 0.3 * theta, 0.5, 0.6);
+        for rule in StateRule::ALL {
+            assert!((decide(straddling, rule).unwrap() - theta).abs() < 1e-12, "{rule}");
+        }
+        for rule in StateRule::ALL {
+            assert_eq!(rule.name().parse::<StateRule>(), Ok(rule));
+        }
+        assert!("as-printed".parse::<StateRule>().is_err());
     }
 
     #[test]
@@ -737,12 +839,12 @@ mod tests {
         // straddling 1-stable move both give gaps no longer than the longer old one.
         let theta = TAU / 6.0;
         for (before, after) in [(0.5, PI), (PI, PI - 0.1), (0.1, 3.0), (PI, 0.2)] {
-            let x = phi_main(&gaps(before, after, 1.0, 1.0), theta, TOL).unwrap();
+            let x = phi_main(&gaps(before, after, 1.0, 1.0), theta, TOL, StateRule::Corrected).unwrap();
             assert!(x <= PI + 1e-12 && before + after - x <= PI + 1e-12, "{before} {after} -> {x}");
         }
         // A gap above π (not an SEC any more, so only defensive): the move is clamped to the
         // point where the long gap is exactly π.
-        let x = phi_main(&gaps(0.5, 4.0, 1.0, 1.0), theta, TOL).unwrap();
+        let x = phi_main(&gaps(0.5, 4.0, 1.0, 1.0), theta, TOL, StateRule::Corrected).unwrap();
         assert!((x - (4.5 - PI)).abs() < 1e-12, "{x}");
     }
 
@@ -785,8 +887,8 @@ mod tests {
         );
         let ring = initial_ring(&view, TOL);
         assert_eq!(ring.len(), 3);
-        let _ = state_decision(&view, &ring, TOL);
+        let _ = state_decision(&view, &ring, TOL, StateRule::Corrected);
         let alone = LocalView::new(Rank(0), vec![(Rank(0), Point::new(0.0, 0.0))]);
-        assert_eq!(state_decision(&alone, &[Rank(0)], TOL), StateDecision::Stay(StayReason::NoGeometry));
+        assert_eq!(state_decision(&alone, &[Rank(0)], TOL, StateRule::Corrected), StateDecision::Stay(StayReason::NoGeometry));
     }
 }

@@ -13,6 +13,7 @@ use coord::formation::geometry::Point;
 use coord::formation::localization::Localization;
 use coord::formation::node::{FormationAlgorithm, RobotId};
 use coord::formation::placement::{place, Placement};
+use coord::formation::state::StateRule;
 use serde::{Deserialize, Serialize};
 use sim_host::camera::{camera_model, camera_node_tolerance, CameraSettings};
 use sim_host::formation::{default_node_tolerance, Removal, RemovalTime};
@@ -76,6 +77,13 @@ pub struct FormationResolved {
     /// Camera runs: where rendered frames are saved, if anywhere.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub save_frames: Option<PathBuf>,
+    /// STATE's `phi_main` (simulated runs; live fleets run the default).
+    #[serde(default, skip_serializing_if = "is_default_rule")]
+    pub state_rule: StateRule,
+}
+
+fn is_default_rule(rule: &StateRule) -> bool {
+    *rule == StateRule::default()
 }
 
 impl FormationResolved {
@@ -228,6 +236,16 @@ pub fn resolve(file: ConfigFile, flags: &Overrides, default_out: &str) -> Result
             Some(settings)
         }
     };
+    let state_rule = match flags.state_rule.as_deref().or(formation.state_rule.as_deref()) {
+        None => StateRule::default(),
+        Some(text) => {
+            let rule: StateRule = text.parse().map_err(ConfigError::Invalid)?;
+            if algorithm != FormationAlgorithm::State && rule != StateRule::default() {
+                return Err(ConfigError::Invalid(format!("--state-rule {rule} is a setting of STATE, not of {}", algorithm.name())));
+            }
+            rule
+        }
+    };
     let starts: Vec<(RobotId, Point)> = positions.iter().enumerate().map(|(i, [x, y])| (Rank(i as u16), Point::new(*x, *y))).collect();
     let node_angle_tolerance_rad = match (&camera, formation.node_angle_tolerance_rad) {
         (_, Some(given)) => given,
@@ -262,6 +280,7 @@ pub fn resolve(file: ConfigFile, flags: &Overrides, default_out: &str) -> Result
         localization,
         camera,
         save_frames: flags.save_frames.clone(),
+        state_rule,
     })
 }
 
@@ -318,6 +337,8 @@ pub struct FormationFile {
     pub camera_realism: Option<String>,
     /// Camera runs: the age limit of a configuration, world seconds.
     pub camera_max_age_s: Option<f64>,
+    /// STATE, simulated: `corrected` (default), `printed` or `printed-completed`.
+    pub state_rule: Option<String>,
 }
 
 #[cfg(test)]
@@ -327,6 +348,17 @@ mod tests {
 
     fn flags() -> Overrides {
         Overrides { mission: Some("formation".into()), ..Overrides::default() }
+    }
+
+    #[test]
+    fn the_state_rule_is_a_setting_of_state_and_named_when_unknown() {
+        assert_eq!(resolve(ConfigFile::default(), &flags(), "o").unwrap().state_rule, StateRule::Corrected);
+        let printed = Overrides { state_rule: Some("printed".into()), ..flags() };
+        assert_eq!(resolve(ConfigFile::default(), &printed, "o").unwrap().state_rule, StateRule::Printed);
+        let dk = Overrides { algorithm: Some("dk".into()), ..printed };
+        assert!(resolve(ConfigFile::default(), &dk, "o").unwrap_err().to_string().contains("setting of STATE"));
+        let unknown = Overrides { state_rule: Some("as-printed".into()), ..flags() };
+        assert!(resolve(ConfigFile::default(), &unknown, "o").unwrap_err().to_string().contains("unknown STATE rule \"as-printed\""));
     }
 
     #[test]

@@ -103,6 +103,9 @@ pub struct FormationMetrics {
     /// A live camera run: how old the pixels behind a robot's view were (see [`CameraLatency`]).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub camera_latency: Option<CameraLatency>,
+    /// STATE run with another `phi_main` than the default (`printed`, `printed-completed`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub state_rule: Option<String>,
 }
 
 /// A live camera run's end-to-end latency, over every Look of a robot that held a camera view.
@@ -178,6 +181,7 @@ pub fn assemble(resolved: &FormationResolved, outcome: &FormationOutcome<'_>) ->
         wall_ms: outcome.wall_ms,
         camera: None,
         camera_latency: None,
+        state_rule: (resolved.state_rule != coord::formation::state::StateRule::default()).then(|| resolved.state_rule.to_string()),
     }
 }
 

@@ -26,6 +26,13 @@ use metrics::{FormationMetrics, FormationOutcome, FormationTraceLine};
 /// returns the exit code (0 converged, 1 not).
 pub fn execute(live: bool, file: ConfigFile, flags: &Overrides, default_out: &str) -> anyhow::Result<ExitCode> {
     let resolved = config::resolve(file, flags, default_out)?;
+    if live && resolved.state_rule != coord::formation::state::StateRule::default() {
+        return Err(crate::config::ConfigError::Invalid(format!(
+            "--state-rule {} is for the simulated host (`orchestrator simulate`); live fleets run the corrected rule",
+            resolved.state_rule
+        ))
+        .into());
+    }
     std::fs::create_dir_all(&resolved.out).with_context(|| format!("creating {}", resolved.out.display()))?;
     crate::metrics::write_resolved(&resolved.out, &resolved)?;
     if !flags.json {
@@ -67,6 +74,7 @@ pub fn simulate(resolved: &FormationResolved, record_trajectory: bool) -> anyhow
     setup.max_time_s = resolved.max_time_s;
     setup.record_trajectory = record_trajectory;
     setup.localization = resolved.localization;
+    setup.state_rule = resolved.state_rule;
     if let Some(camera) = &resolved.camera {
         setup.camera = camera.clone();
     }

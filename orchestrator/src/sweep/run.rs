@@ -71,6 +71,8 @@ pub struct ExperimentFile {
     pub localization: Option<String>,
     /// Formation camera sweeps: the camera's realism preset (`clean` by default).
     pub camera_realism: Option<String>,
+    /// Formation: STATE's `phi_main` in every STATE run (`corrected` by default).
+    pub state_rule: Option<String>,
 }
 
 /// One `[[teams]]` entry of a formation experiment: a team size and the diameters it runs on.
@@ -126,6 +128,10 @@ pub struct SweepFlags {
     /// camera).
     #[arg(long)]
     pub localization: Option<String>,
+    /// Formation: STATE's `phi_main` in every STATE run: `corrected` (default), `printed` or
+    /// `printed-completed`.
+    #[arg(long)]
+    pub state_rule: Option<String>,
 }
 
 /// The mission a sweep runs.
@@ -210,6 +216,7 @@ pub fn resolve(file: Option<(&Path, ExperimentFile)>, flags: &SweepFlags) -> any
             ("--placements", flags.placements.is_some()),
             ("--activation-probabilities", flags.activation_probabilities.is_some()),
             ("--localization", flags.localization.is_some()),
+            ("--state-rule", flags.state_rule.is_some()),
             ("diameters", file.diameters.is_some()),
             ("placements", file.placements.is_some()),
             ("activation_probabilities", file.activation_probabilities.is_some()),
@@ -217,6 +224,7 @@ pub fn resolve(file: Option<(&Path, ExperimentFile)>, flags: &SweepFlags) -> any
             ("max_activations", file.max_activations.is_some()),
             ("localization", file.localization.is_some()),
             ("camera_realism", file.camera_realism.is_some()),
+            ("state_rule", file.state_rule.is_some()),
         ],
         "formation",
         "coverage",

@@ -20,6 +20,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Context};
 use coord::formation::node::FormationAlgorithm;
 use coord::formation::placement::{place, Placement};
+use coord::formation::state::StateRule;
 use serde::Serialize;
 
 use super::run::{mission, refuse_other_mission, run_parallel, ExperimentFile, Mission, SweepFlags};
@@ -71,6 +72,9 @@ pub struct FormationExperiment {
     /// come from the simulated overhead camera. `None`: the world's exact poses (`truth`).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub camera_realism: Option<String>,
+    /// STATE's `phi_main` in every STATE run (`None`: the default, `corrected`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub state_rule: Option<StateRule>,
     /// Output directory.
     pub out: PathBuf,
     /// Worker threads.
@@ -78,6 +82,15 @@ pub struct FormationExperiment {
 }
 
 impl FormationExperiment {
+    /// The sweep-wide settings every run's reproduce command repeats.
+    pub fn settings(&self) -> report::SweepSettings<'_> {
+        report::SweepSettings {
+            max_activations: self.max_activations,
+            camera_realism: self.camera_realism.as_deref(),
+            state_rule: self.state_rule,
+        }
+    }
+
     /// Every algorithm at every P_r it uses, in report order.
     pub fn variants(&self) -> Vec<RunVariant> {
         self.algorithms
@@ -258,6 +271,14 @@ pub fn resolve(file: Option<(&Path, ExperimentFile)>, flags: &SweepFlags) -> any
         }
         other => bail!("unknown localization {other:?}: expected truth or camera"),
     };
+    let state_rule = match flags.state_rule.clone().or(file.state_rule) {
+        None => None,
+        Some(text) => Some(text.parse::<StateRule>().map_err(anyhow::Error::msg).context("state_rule")?),
+    }
+    .filter(|rule| *rule != StateRule::default());
+    if state_rule.is_some() && !algorithms.contains(&FormationAlgorithm::State) {
+        bail!("state_rule is a setting of STATE, which this sweep does not run");
+    }
     let jobs = flags.jobs.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)).max(1);
     Ok(FormationExperiment {
         title: file.title.unwrap_or_else(|| "Formation sweep".to_owned()),
@@ -268,6 +289,7 @@ pub fn resolve(file: Option<(&Path, ExperimentFile)>, flags: &SweepFlags) -> any
         seeds,
         max_activations: file.max_activations,
         camera_realism,
+        state_rule,
         out: flags.out.clone().unwrap_or_else(|| PathBuf::from("runs/sweep-formation")),
         jobs,
     })
@@ -295,6 +317,7 @@ impl Job {
             seed: Some(self.seed),
             max_activations: experiment.max_activations,
             localization: experiment.camera_realism.as_ref().map(|_| "camera".to_owned()),
+            state_rule: experiment.state_rule.filter(|_| self.variant.algorithm == FormationAlgorithm::State).map(|rule| rule.to_string()),
             ..Overrides::default()
         }
     }
@@ -369,13 +392,7 @@ pub fn run(experiment: &FormationExperiment) -> anyhow::Result<FormationSweepOut
     let problems: Vec<String> = rows
         .iter()
         .filter(|row| !row.succeeded())
-        .map(|row| {
-            format!(
-                "{}; reproduce: {}",
-                report::describe_problem(row),
-                report::reproduce_command(row, experiment.max_activations, experiment.camera_realism.as_deref())
-            )
-        })
+        .map(|row| format!("{}; reproduce: {}", report::describe_problem(row), report::reproduce_command(row, &experiment.settings())))
         .collect();
     let comparisons = report::compare(&rows);
     let total_activations = rows.iter().map(|row| row.total_activations).sum();
@@ -414,8 +431,7 @@ fn write_outputs(
         comparisons,
     };
     write("summary.json", &(serde_json::to_string_pretty(&summary).context("serialising summary.json")? + "\n"))?;
-    let mut markdown =
-        report::render_markdown(rows, comparisons, &experiment.title, experiment.max_activations, experiment.camera_realism.as_deref());
+    let mut markdown = report::render_markdown(rows, comparisons, &experiment.title, &experiment.settings());
     let teams: Vec<String> = experiment.teams.iter().map(|t| format!("{} robots on {} m", t.robots, t.diameter_m)).collect();
     markdown.push_str(&format!(
         "\n## Settings\n\n- algorithms: {}\n- DK's P_r: {}\n- teams: {}\n- placements: {}\n- seeds: 1..{}\n- activation cap: {}\n- version: {}\n",
@@ -429,6 +445,9 @@ fn write_outputs(
     ));
     if let Some(realism) = &experiment.camera_realism {
         markdown.push_str(&format!("- localization: camera (simulated overhead camera, realism `{realism}`)\n"));
+    }
+    if let Some(rule) = experiment.state_rule {
+        markdown.push_str(&format!("- STATE rule: `{rule}` (docs/algorithms.md; the default is `corrected`)\n"));
     }
     write("report.md", &markdown)?;
     let plots = out.join("plots");

@@ -14,6 +14,8 @@
 
 use std::fmt::Write as _;
 
+use coord::formation::node::FormationAlgorithm;
+use coord::formation::state::StateRule;
 use serde::{Deserialize, Serialize};
 
 use crate::sweep::report::{cell, first_seen, improvement_pct, mean_sd, p_text, single_line};
@@ -304,11 +306,24 @@ pub fn compare(rows: &[FormationRow]) -> Vec<FormationComparison> {
     comparisons
 }
 
+/// The sweep-wide settings a run's reproduce command must repeat.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct SweepSettings<'a> {
+    /// The activation cap (`None`: `simulate`'s default).
+    pub max_activations: Option<u64>,
+    /// A camera sweep's realism preset.
+    pub camera_realism: Option<&'a str>,
+    /// STATE's rule, if not the default.
+    pub state_rule: Option<StateRule>,
+}
+
 /// The command that reproduces one run by itself.
 ///
 /// A camera sweep's runs add `--localization camera`; a realism other than `clean` is a
-/// `[formation] camera_realism` key, which no flag sets, so the command says to add it.
-pub fn reproduce_command(row: &FormationRow, max_activations: Option<u64>, camera_realism: Option<&str>) -> String {
+/// `[formation] camera_realism` key, which no flag sets, so the command says to add it. A
+/// STATE run of a sweep with another rule adds `--state-rule`.
+pub fn reproduce_command(row: &FormationRow, settings: &SweepSettings<'_>) -> String {
+    let SweepSettings { max_activations, camera_realism, state_rule } = *settings;
     let mut command = format!("orchestrator simulate --mission formation --algorithm {}", row.algorithm);
     if let Some(p) = row.activation_probability {
         let _ = write!(command, " --activation-probability {p}");
@@ -319,6 +334,9 @@ pub fn reproduce_command(row: &FormationRow, max_activations: Option<u64>, camer
     }
     if camera_realism.is_some() {
         command.push_str(" --localization camera");
+    }
+    if let Some(rule) = state_rule.filter(|_| row.algorithm == FormationAlgorithm::State.name()) {
+        let _ = write!(command, " --state-rule {rule}");
     }
     command.push_str(" --out runs/reproduce --json");
     if let Some(realism) = camera_realism.filter(|r| *r != "clean") {
@@ -352,13 +370,7 @@ pub fn describe_problem(row: &FormationRow) -> String {
 /// report.md: (a) means ± sd per configuration and variant; (b) the improvement tables in the
 /// form of Tables 3.1-3.3; (c) the p-value tables in the form of Tables 3.4-3.5; (d) the runs that
 /// went wrong, each with the command that reproduces it.
-pub fn render_markdown(
-    rows: &[FormationRow],
-    comparisons: &[FormationComparison],
-    title: &str,
-    max_activations: Option<u64>,
-    camera_realism: Option<&str>,
-) -> String {
+pub fn render_markdown(rows: &[FormationRow], comparisons: &[FormationComparison], title: &str, settings: &SweepSettings<'_>) -> String {
     let mut out = String::new();
     let converged = rows.iter().filter(|row| row.succeeded()).count();
     let failed = rows.iter().filter(|row| row.error.is_some()).count();
@@ -381,7 +393,7 @@ pub fn render_markdown(
     render_cells(&mut out, rows);
     render_improvements(&mut out, rows, comparisons);
     render_p_values(&mut out, rows, comparisons);
-    render_problems(&mut out, rows, max_activations, camera_realism);
+    render_problems(&mut out, rows, settings);
     out
 }
 
@@ -528,7 +540,7 @@ fn p_cell(comparison: &FormationComparison, seeds: usize) -> String {
     }
 }
 
-fn render_problems(out: &mut String, rows: &[FormationRow], max_activations: Option<u64>, camera_realism: Option<&str>) {
+fn render_problems(out: &mut String, rows: &[FormationRow], settings: &SweepSettings<'_>) {
     let _ = writeln!(out, "## (d) Failed or unconverged runs\n");
     let problems: Vec<&FormationRow> = rows.iter().filter(|row| !row.succeeded()).collect();
     if problems.is_empty() {
@@ -536,7 +548,7 @@ fn render_problems(out: &mut String, rows: &[FormationRow], max_activations: Opt
         return;
     }
     for row in problems {
-        let _ = writeln!(out, "- {}; reproduce: `{}`", describe_problem(row), reproduce_command(row, max_activations, camera_realism));
+        let _ = writeln!(out, "- {}; reproduce: `{}`", describe_problem(row), reproduce_command(row, settings));
     }
 }
 
@@ -667,7 +679,12 @@ mod tests {
         stuck.max_angle_error_rad = Some(0.0219);
         rows.push(stuck);
         let comparisons = compare(&rows);
-        let report = render_markdown(&rows, &comparisons, "Chapter 3", Some(200_000), None);
+        let report = render_markdown(
+            &rows,
+            &comparisons,
+            "Chapter 3",
+            &SweepSettings { max_activations: Some(200_000), ..SweepSettings::default() },
+        );
         assert!(report.starts_with("# Chapter 3\n\n37 runs: 36 converged, 0 failed, 1 did not converge."), "{report}");
         assert!(report.contains("| best | state | 6/6 | 8.5 ± 1.9 | 11.50 ± 1.87 |"), "{report}");
         assert!(report.contains("| Placement | dk P_r=0 activations | dk P_r=0 time | dk P_r=1 activations | dk P_r=1 time |"), "{report}");
@@ -691,7 +708,7 @@ mod tests {
     fn without_state_there_are_no_tables_and_problems_say_none() {
         let rows = vec![row("dk", Some(0.5), "best", 1.0, 1, 20, 2.0)];
         assert!(compare(&rows).is_empty());
-        let report = render_markdown(&rows, &[], "t", None, None);
+        let report = render_markdown(&rows, &[], "t", &SweepSettings::default());
         assert!(report.contains("No comparison"), "{report}");
         assert!(report.ends_with("## (d) Failed or unconverged runs\n\nNone.\n"), "{report}");
     }
@@ -699,15 +716,26 @@ mod tests {
     #[test]
     fn a_camera_run_reproduces_on_the_camera() {
         let row = row("dk", Some(0.5), "best", 2.0, 4, 9, 1.0);
-        let clean = reproduce_command(&row, None, Some("clean"));
+        let camera = |realism| SweepSettings { camera_realism: Some(realism), ..SweepSettings::default() };
+        let clean = reproduce_command(&row, &camera("clean"));
         assert!(clean.ends_with("--seed 4 --localization camera --out runs/reproduce --json"), "{clean}");
-        let all = reproduce_command(&row, None, Some("all"));
+        let all = reproduce_command(&row, &camera("all"));
         assert!(all.contains("--localization camera") && all.contains("camera_realism = \"all\""), "{all}");
     }
 
     #[test]
     fn state_reproduces_without_a_probability() {
-        let command = reproduce_command(&row("state", None, "random", 1.5, 3, 1, 1.0), None, None);
+        let command = reproduce_command(&row("state", None, "random", 1.5, 3, 1, 1.0), &SweepSettings::default());
         assert_eq!(command, "orchestrator simulate --mission formation --algorithm state --robots 5 --placement random --diameter 1.5 --seed 3 --out runs/reproduce --json");
+    }
+
+    #[test]
+    fn a_state_rule_sweep_reproduces_its_state_runs_with_the_rule() {
+        let printed = SweepSettings { state_rule: Some(StateRule::Printed), ..SweepSettings::default() };
+        let state = reproduce_command(&row("state", None, "worst", 1.0, 2, 1, 1.0), &printed);
+        assert!(state.ends_with("--seed 2 --state-rule printed --out runs/reproduce --json"), "{state}");
+        // DK runs of the same sweep have no rule to repeat.
+        let dk = reproduce_command(&row("dk", Some(0.5), "worst", 1.0, 2, 1, 1.0), &printed);
+        assert!(!dk.contains("--state-rule"), "{dk}");
     }
 }
