@@ -97,43 +97,56 @@ pub fn main(cli: Cli) -> ExitCode {
 }
 
 fn execute(cli: Cli) -> anyhow::Result<ExitCode> {
+    use crate::command_line::Verb;
     let mut view = crate::view::ViewFlags::default();
-    let (live, config_path, mut flags, default_out) = match cli.command {
+    let (verb, config_path, mut flags, default_out) = match cli.command {
         Command::Run { config, flags, view: asked } => {
             view = asked;
-            (true, config, flags, "runs/latest")
+            (Verb::Run, config, flags, "runs/latest")
         }
-        Command::Simulate { config, flags } => (false, config, flags, "runs/simulated"),
+        Command::Simulate { config, flags } => (Verb::Simulate, config, flags, "runs/simulated"),
         Command::Demo { flags, view: asked } => {
             view = asked;
-            (true, None, flags, "runs/demo")
+            (Verb::Demo, None, flags, "runs/demo")
         }
         Command::Control(verb) => return crate::control::client::execute(&verb),
-        Command::Check { config, flags } => (false, config, flags, "runs/check"),
+        Command::Check { config, flags } => (Verb::Check, config, flags, "runs/check"),
         Command::Sweep { experiment, flags } => return sweep(experiment.as_deref(), &flags),
         Command::Bench(flags) => return crate::bench::execute(&flags),
         Command::Bridge(command) => return crate::bridge::execute(&command),
         Command::BenchEcho(flags) => return crate::bench::floor::echo_main(&flags).map(|()| ExitCode::SUCCESS),
         Command::FuzzFaults(flags) => return crate::fuzz::execute(&flags),
     };
-    let demo = default_out == "runs/demo";
+    let live = verb.is_live();
     let (file, base_dir) = match &config_path {
-        Some(path) => (config::read_file(path)?, path.parent().map(Path::to_path_buf).unwrap_or_default()),
+        // A resolved config's paths are already resolved (as the run saw them): nothing is
+        // joined to its folder.
+        Some(path) => match config::read_run_file(path)? {
+            config::RunFile::Config(file) => (file, path.parent().map(Path::to_path_buf).unwrap_or_default()),
+            config::RunFile::Resolved(file) => (*file, PathBuf::new()),
+        },
         None => (ConfigFile::default(), PathBuf::from(".")),
     };
-    if demo && flags.kills.is_empty() && !flags.no_faults {
-        // The demo's own fault: robot 2 dies a third of the way through the office map.
-        flags.kills.push("2@150".into());
+    let mission = flags.mission.clone().or(file.mission.clone()).unwrap_or_else(|| "coverage".into());
+    crate::command_line::refuse_flags_that_do_not_apply(verb, &mission, &flags)?;
+    if verb == Verb::Demo && mission == "coverage" && flags.kills.is_empty() && !flags.no_faults {
+        // The demo's own fault: robot 2 dies a third of the way through the office map (the
+        // last rank of a smaller team; a lone robot is never killed). The formation and
+        // partition demos run without one unless asked.
+        match flags.robots.or(file.robots).unwrap_or(4) {
+            0 | 1 => {}
+            2 => flags.kills.push("1@150".into()),
+            _ => flags.kills.push("2@150".into()),
+        }
     }
-    let mission = flags.mission.as_deref().or(file.mission.as_deref()).unwrap_or("coverage");
     if view.view && mission != "coverage" {
         anyhow::bail!("--view shows the coverage mission only, not {mission}");
     }
-    if flags.mission.as_deref().or(file.mission.as_deref()) == Some("partition") {
-        return crate::partition::execute(live, file, &base_dir, &flags, if live { "runs/latest" } else { "runs/simulated" });
+    if mission == "partition" {
+        return crate::partition::execute(live, file, &base_dir, config_path.as_deref(), &flags, default_out);
     }
-    if flags.mission.as_deref().or(file.mission.as_deref()) == Some("formation") {
-        return crate::formation::execute(live, file, &flags, if live { "runs/latest" } else { "runs/simulated" });
+    if mission == "formation" {
+        return crate::formation::execute(live, file, config_path.as_deref(), &flags, default_out);
     }
     let json = flags.json;
     let surface = crate::control::SurfaceOptions { view: view.address()? };
@@ -143,7 +156,9 @@ fn execute(cli: Cli) -> anyhow::Result<ExitCode> {
             "[params.cac] planner_latency = \"zero\" idealises the planner's link: simulated host only (`orchestrator simulate`)"
         );
     }
-    let terrain = crate::maps::load(&resolved.map, resolved.cell_size).with_context(|| format!("loading map {}", resolved.map))?;
+    let (terrain, map_frame) =
+        crate::maps::load_framed(&resolved.map, resolved.cell_size).with_context(|| format!("loading map {}", resolved.map))?;
+    resolved.map_frame = map_frame;
     let starts = crate::maps::choose_starts(&terrain, usize::from(resolved.robots), &resolved.starts, resolved.seed)?;
     resolved.starts = starts.iter().map(|c| [c.row, c.col]).collect();
     if default_out == "runs/check" || (live && !resolved.bodies.is_empty() && !flags.no_check) {
@@ -162,7 +177,7 @@ fn execute(cli: Cli) -> anyhow::Result<ExitCode> {
             return Ok(ExitCode::SUCCESS);
         }
     }
-    std::fs::create_dir_all(&resolved.out).with_context(|| format!("creating {}", resolved.out.display()))?;
+    crate::command_line::replace_out_dir(&resolved.out, config_path.as_deref())?;
     metrics::write_resolved(&resolved.out, &resolved)?;
     if !json {
         println!(
@@ -240,7 +255,7 @@ fn sweep(experiment: Option<&Path>, flags: &crate::sweep::run::SweepFlags) -> an
         run::Mission::Coverage => {}
     }
     let experiment = run::resolve(file, flags)?;
-    let runs = experiment.maps.len() * experiment.algorithms.len() * experiment.robots.len() * experiment.seeds as usize;
+    let runs = experiment.maps.len() * experiment.algorithms.len() * experiment.robots.len() * experiment.seeds.len();
     println!("sweep: {runs} simulated runs on {} threads into {}", experiment.jobs, experiment.out.display());
     let started = std::time::Instant::now();
     let outcome = run::run(&experiment)?;

@@ -237,14 +237,14 @@ impl BodyFile {
 #[derive(Debug, Clone, Default, clap::Args)]
 pub struct Overrides {
     /// Mission: `coverage` (the default), `formation` or `partition`.
-    #[arg(long)]
+    #[arg(long, value_parser = crate::command_line::missions())]
     pub mission: Option<String>,
     /// Algorithm: yamauchi, burgard, puig, cac, bsa, bsa-cm, bsa-cmi or fast (coverage); state,
-    /// dk, leader or token (formation).
-    #[arg(long)]
+    /// dk, leader or token (formation); mbcp, kh or darp (partition).
+    #[arg(long, value_parser = crate::command_line::algorithms())]
     pub algorithm: Option<String>,
     /// A shipped map's name, a Moving AI `.map` path or a ROS map_server `.yaml` path.
-    #[arg(long)]
+    #[arg(long, help = crate::command_line::map_help())]
     pub map: Option<String>,
     /// Downsample the map: metres per cell (ROS maps) or map cells per side (`.map`).
     #[arg(long)]
@@ -255,8 +255,8 @@ pub struct Overrides {
     /// Seed for the start cells.
     #[arg(long)]
     pub seed: Option<u64>,
-    /// `iceoryx2` or `tcp`.
-    #[arg(long)]
+    /// Live runs (`run`, `demo`): `iceoryx2` or `tcp`.
+    #[arg(long, value_parser = crate::command_line::transports())]
     pub transport: Option<TransportKind>,
     /// SIGKILL rank R when iteration I begins: `R@I`; `R@I:token` kills it while it holds the
     /// token; `R@Ts` at world time T seconds (`2.5s`); formation: `R@converged`. Repeatable;
@@ -292,7 +292,7 @@ pub struct Overrides {
     pub out: Option<PathBuf>,
     /// What `trace.jsonl` holds: `full` (every record, the default), `events` (no per-step
     /// records: kills, freezes, rings, completion) or `none` (no file); metrics are the same.
-    #[arg(long, value_name = "full|events|none")]
+    #[arg(long, value_parser = crate::command_line::trace_levels())]
     pub trace: Option<TraceLevel>,
     /// TCP listen address for the processes started here.
     #[arg(long)]
@@ -307,7 +307,7 @@ pub struct Overrides {
     #[arg(long)]
     pub activation_probability: Option<f64>,
     /// Formation: `best`, `random`, `worst` or `scattered`.
-    #[arg(long)]
+    #[arg(long, value_parser = crate::command_line::placements())]
     pub placement: Option<String>,
     /// Formation: the placement circle's diameter in metres.
     #[arg(long, value_name = "METRES")]
@@ -320,7 +320,7 @@ pub struct Overrides {
     pub max_activations: Option<u64>,
     /// Formation: where robots' views come from, `truth` (the world's poses, the default) or
     /// `camera` (only the overhead-camera localizer's decoded frames).
-    #[arg(long)]
+    #[arg(long, value_parser = crate::command_line::localizations())]
     pub localization: Option<String>,
     /// Formation, camera runs: write every rendered frame as PNG, with the true poses as JSON
     /// beside it, into this directory.
@@ -392,6 +392,10 @@ pub struct Resolved {
     /// bodies), ports resolved against the config file's folder.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub bodies: Vec<(u16, BodyFile)>,
+    /// A ROS map's frame (filled in once the map is loaded, like `starts`; derived from the map,
+    /// so not written): metrics.json then also gives the start cells in metres.
+    #[serde(skip)]
+    pub map_frame: Option<crate::maps::MapFrame>,
 }
 
 impl Resolved {
@@ -408,6 +412,75 @@ impl Resolved {
     /// Start cells.
     pub fn start_cells(&self) -> Vec<Cell> {
         self.starts.iter().map(|[r, c]| Cell::new(*r, *c)).collect()
+    }
+
+    /// The config that resolves to these settings again (with an empty base folder, since every
+    /// path in them is already resolved): what `run|simulate DIR/config.resolved.toml` runs.
+    pub fn to_config_file(&self) -> ConfigFile {
+        use fault_grammar::Moment;
+        let faults = &self.faults;
+        let kill_at: Vec<String> = faults.timed_kills.iter().map(|k| format!("{}@{}", k.rank, Moment::WorldMs(k.at_ms))).collect();
+        let freeze: Vec<String> = faults
+            .freezes
+            .iter()
+            .map(|f| format!("{}@{}{}+{}", f.rank, f.at, if f.while_holding_token { ":token" } else { "" }, f.duration_ms))
+            .collect();
+        let mut ranks: Vec<u16> = self.remote_ranks.clone();
+        ranks.extend(self.node_addresses.iter().map(|(rank, _)| *rank));
+        ranks.extend(self.bodies.iter().map(|(rank, _)| *rank));
+        ranks.sort_unstable();
+        ranks.dedup();
+        let nodes: Vec<NodeFile> = ranks
+            .into_iter()
+            .map(|rank| NodeFile {
+                rank,
+                remote: self.remote_ranks.contains(&rank),
+                address: self.node_addresses.iter().find(|(r, _)| *r == rank).map(|(_, a)| a.clone()),
+                body: self.bodies.iter().find(|(r, _)| *r == rank).map(|(_, b)| b.clone()),
+            })
+            .collect();
+        let basis = &self.timing_basis;
+        ConfigFile {
+            mission: Some(self.mission.clone()),
+            algorithm: Some(self.algorithm.name().to_owned()),
+            params: Some(self.params.clone()),
+            map: Some(self.map.clone()),
+            cell_size: self.cell_size,
+            robots: Some(self.robots),
+            seed: Some(self.seed),
+            starts: (!self.starts.is_empty()).then(|| self.starts.clone()),
+            transport: Some(self.transport),
+            bind: Some(self.bind.clone()),
+            fleet_key_file: self.fleet_key_file.clone(),
+            preferred_direction: Some(self.preferred_direction),
+            max_iterations: Some(self.max_iterations),
+            timeout_s: Some(self.timeout_s),
+            out: Some(self.out.clone()),
+            trace: Some(self.trace),
+            timing: Some(TimingFile {
+                move_ms: Some(self.move_ms),
+                token_hold_ms: Some(self.token_hold_ms),
+                message_latency_ms: Some(self.message_latency_ms),
+                t1_ms: basis.given.t1_ms,
+                t2_ms: basis.given.t2_ms,
+                t3_ms: basis.given.t3_ms,
+                t4_ms: basis.given.t4_ms,
+                scheduling_slack_ms: Some(basis.slack_ms),
+                token_timeout_floor_ms: Some(basis.floors.token_timeout_ms),
+                beacon_timeout_floor_ms: Some(basis.floors.beacon_timeout_ms),
+            }),
+            faults: Some(FaultsFile {
+                kill: (!faults.kills.is_empty()).then(|| faults.kills.clone()),
+                kill_every: faults.every.map(|every| every.iterations),
+                kill_at: (!kill_at.is_empty()).then_some(kill_at),
+                freeze: (!freeze.is_empty()).then_some(freeze),
+                network: (!self.network.is_empty()).then(|| self.network.clone()),
+                check_invariants: Some(self.check_invariants),
+            }),
+            nodes: (!nodes.is_empty()).then_some(nodes),
+            formation: None,
+            partition: None,
+        }
     }
 }
 
@@ -426,6 +499,36 @@ pub const DEFAULT_SCHEDULING_SLACK_MS: f64 = 200.0;
 pub fn read_file(path: &Path) -> Result<ConfigFile, ConfigError> {
     let text = std::fs::read_to_string(path).map_err(|cause| ConfigError::Read { path: path.to_owned(), cause })?;
     toml::from_str(&text).map_err(|e| ConfigError::Parse { path: path.to_owned(), message: e.to_string().trim().to_owned() })
+}
+
+/// What a config file given to `run`, `simulate` or `check` turned out to be.
+#[derive(Debug, Clone, PartialEq)]
+pub enum RunFile {
+    /// A config written by hand (every key optional, paths relative to the file).
+    Config(ConfigFile),
+    /// A run's `config.resolved.toml` (recognised by its `version` key), turned back into the
+    /// config that resolves to the same settings; its paths are as the run saw them.
+    Resolved(Box<ConfigFile>),
+}
+
+/// Reads a config file: a hand-written one, or a run's `config.resolved.toml`, which reproduces
+/// the run it came from (the resolved settings of the mission named by its `mission` key).
+pub fn read_run_file(path: &Path) -> Result<RunFile, ConfigError> {
+    let text = std::fs::read_to_string(path).map_err(|cause| ConfigError::Read { path: path.to_owned(), cause })?;
+    let parse_error = |e: toml::de::Error| ConfigError::Parse { path: path.to_owned(), message: e.to_string().trim().to_owned() };
+    let table: toml::Table = toml::from_str(&text).map_err(parse_error)?;
+    let Some(version) = table.get("version") else {
+        return toml::from_str(&text).map(RunFile::Config).map_err(parse_error);
+    };
+    if version.as_str() != Some(crate::version().as_str()) {
+        tracing::warn!(path = %path.display(), resolved_by = %version, this = %crate::version(), "the config was resolved by another version");
+    }
+    let file = match table.get("mission").and_then(toml::Value::as_str).unwrap_or("coverage") {
+        "formation" => toml::from_str::<crate::formation::config::FormationResolved>(&text).map_err(parse_error)?.to_config_file(),
+        "partition" => toml::from_str::<crate::partition::config::PartitionResolved>(&text).map_err(parse_error)?.to_config_file(),
+        _ => toml::from_str::<Resolved>(&text).map_err(parse_error)?.to_config_file(),
+    };
+    Ok(RunFile::Resolved(Box::new(file)))
 }
 
 /// Parses `R@I` or `R@I:token` (the iteration kills; [`fault_schedule`] takes every moment).
@@ -639,11 +742,12 @@ pub fn resolve(file: ConfigFile, flags: &Overrides, base_dir: &Path, default_out
             .clone()
             .or_else(|| file.fleet_key_file.map(|path| if path.is_relative() { base_dir.join(path) } else { path })),
         bodies,
+        map_frame: None,
     })
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use coord::coverage::Rank;
 
@@ -774,6 +878,36 @@ mod tests {
             .contains("two :token faults"));
         let cut = parse("[[faults.network.window]]\nfrom_ms = 10\nuntil_ms = 90\ncut = [[0, 7]]\n").unwrap();
         assert!(resolve(cut, &Overrides::default(), Path::new("."), "o").unwrap_err().to_string().contains("rank 7"));
+    }
+
+    /// Writes `text` to a fresh file and reads it back as `run|simulate FILE` does.
+    pub(crate) fn read_back(label: &str, text: &str) -> RunFile {
+        let dir = std::env::temp_dir().join(format!("mrc-resolved-{label}-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("config.resolved.toml");
+        std::fs::write(&path, text).unwrap();
+        let file = read_run_file(&path).unwrap();
+        std::fs::remove_dir_all(&dir).unwrap();
+        file
+    }
+
+    #[test]
+    fn a_resolved_config_resolves_to_the_same_settings() {
+        let file = parse(
+            "robots = 3\nseed = 4\nalgorithm = \"fast\"\nstarts = [[1, 1], [2, 2], [3, 3]]\ntrace = \"events\"\n\
+             [timing]\nt1_ms = 9.5\nmove_ms = 7\n[params.fast]\nreselect = \"every-section\"\n\
+             [faults]\nkill_every = 40\nkill_at = [\"1@0.5s\", \"2@0.001s\"]\nfreeze = [\"2@4:token+30\", \"0@1.25s+9\"]\n\
+             [[faults.kill]]\nrank = 0\nat_iteration = 7\n[[faults.network.window]]\nfrom_ms = 10\nuntil_ms = 90\nduplicate = 0.2\n\
+             [[nodes]]\nrank = 1\nremote = true\naddress = \"10.0.0.2:7001\"\n",
+        )
+        .unwrap();
+        let resolved = resolve(file, &Overrides { kills: vec![], ..Overrides::default() }, Path::new("/lab"), "runs/x").unwrap();
+        let text = toml::to_string_pretty(&resolved).unwrap();
+        let RunFile::Resolved(again) = read_back("coverage", &text) else { panic!("not recognised as resolved:\n{text}") };
+        let again = resolve(*again, &Overrides::default(), Path::new(""), "elsewhere").unwrap();
+        assert_eq!(again, resolved);
+        // A hand-written config is read as before.
+        assert_eq!(read_back("plain", "robots = 2\n"), RunFile::Config(parse("robots = 2\n").unwrap()));
     }
 
     #[test]

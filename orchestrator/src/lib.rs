@@ -7,6 +7,7 @@
 pub mod bench;
 pub mod bridge;
 pub mod cli;
+pub mod command_line;
 pub mod config;
 pub mod control;
 pub mod formation;

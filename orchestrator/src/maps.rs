@@ -6,6 +6,7 @@ use std::path::Path;
 use coord::grid::Cell;
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
+use serde::{Deserialize, Serialize};
 use world::{Terrain, TerrainError};
 
 /// The shipped maps: the thesis's three 50x50 maps (5.9.1), its three 10x10 test-bed maps
@@ -44,6 +45,52 @@ pub fn load(name_or_path: &str, cell_size: Option<f64>) -> Result<Terrain, Terra
         }
         None => Terrain::load_with_cell_size(Path::new(name_or_path), cell_size),
     }
+}
+
+/// Where a ROS map_server map's cells lie in its `map` frame: the YAML's `origin` (the pose of
+/// the image's lower-left corner) and `resolution`, and the cell size the map was coarsened to.
+/// A Moving AI map has no frame (no scale, no origin), so it has none of this.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct MapFrame {
+    /// Metres per image pixel (the YAML's `resolution`).
+    pub resolution_m: f64,
+    /// Metres per grid cell side: `resolution_m` times the pixels per cell side.
+    pub cell_m: f64,
+    /// The YAML's `origin`: `[x, y, yaw]` of the image's lower-left pixel corner, metres and
+    /// radians.
+    pub origin: [f64; 3],
+    /// The image's height in pixels (row 0 is its top edge, the map frame's y grows upwards).
+    pub image_height_px: usize,
+}
+
+impl MapFrame {
+    /// The centre of grid cell `cell` in the map frame, metres: the cell covers image rows
+    /// `row*k..row*k+k` and columns `col*k..col*k+k` (`k = cell_m / resolution_m`), counted
+    /// from the image's top-left, while the frame's origin is its bottom-left, turned by yaw.
+    pub fn cell_centre(&self, cell: Cell) -> [f64; 2] {
+        let local_x = (f64::from(cell.col) + 0.5) * self.cell_m;
+        let local_y = self.image_height_px as f64 * self.resolution_m - (f64::from(cell.row) + 0.5) * self.cell_m;
+        let [x0, y0, yaw] = self.origin;
+        let (sin, cos) = yaw.sin_cos();
+        [x0 + cos * local_x - sin * local_y, y0 + sin * local_x + cos * local_y]
+    }
+}
+
+/// [`load`], and for a ROS map_server map the frame its cells lie in (read from the same file).
+pub fn load_framed(name_or_path: &str, cell_size: Option<f64>) -> Result<(Terrain, Option<MapFrame>), TerrainError> {
+    let path = Path::new(name_or_path);
+    if is_shipped(name_or_path) || !world::terrain::is_ros_yaml(path) {
+        return load(name_or_path, cell_size).map(|terrain| (terrain, None));
+    }
+    let map = world::terrain::RosMap::load(path)?;
+    let k = match cell_size {
+        Some(size) => map.cells_per_side(size)?,
+        None => 1,
+    };
+    let terrain = map.to_terrain(k)?;
+    let resolution_m = map.yaml().resolution;
+    let frame = MapFrame { resolution_m, cell_m: resolution_m * k as f64, origin: map.yaml().origin, image_height_px: map.height() };
+    Ok((terrain, Some(frame)))
 }
 
 /// Why start cells cannot be chosen.
@@ -104,6 +151,20 @@ pub fn choose_starts(terrain: &Terrain, robots: usize, configured: &[[u16; 2]], 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_cell_centre_is_measured_from_the_images_lower_left_corner() {
+        // A 10-pixel-high image at 0.05 m/px, 2 px per cell (0.1 m cells), origin (-1, 2).
+        let frame = MapFrame { resolution_m: 0.05, cell_m: 0.1, origin: [-1.0, 2.0, 0.0], image_height_px: 10 };
+        let [x, y] = frame.cell_centre(Cell::new(0, 0));
+        assert!((x - -0.95).abs() < 1e-12 && (y - 2.45).abs() < 1e-12, "({x}, {y})");
+        let [x, y] = frame.cell_centre(Cell::new(4, 3));
+        assert!((x - -0.65).abs() < 1e-12 && (y - 2.05).abs() < 1e-12, "({x}, {y})");
+        // A quarter turn about the origin: local (0.05, 0.45) becomes (-0.45, 0.05).
+        let turned = MapFrame { origin: [0.0, 0.0, std::f64::consts::FRAC_PI_2], ..frame };
+        let [x, y] = turned.cell_centre(Cell::new(0, 0));
+        assert!((x - -0.45).abs() < 1e-12 && (y - 0.05).abs() < 1e-12, "({x}, {y})");
+    }
 
     #[test]
     fn every_shipped_map_loads() {

@@ -146,6 +146,21 @@ pub struct Metrics {
     pub token_updates_mean: Option<f64>,
     /// FAST: most cell updates in one token.
     pub token_updates_max: Option<u64>,
+    /// A ROS map's `map` frame and the start cells' centres in it, metres (absent for a Moving
+    /// AI map, which has no frame): every cell of the trace converts with the same rule
+    /// ([`crate::maps::MapFrame::cell_centre`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub map_frame: Option<MapFrameMetrics>,
+}
+
+/// metrics.json's `map_frame`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MapFrameMetrics {
+    /// The frame.
+    #[serde(flatten)]
+    pub frame: crate::maps::MapFrame,
+    /// Each rank's start cell's centre, `[x, y]` metres in the map frame.
+    pub starts_m: Vec<[f64; 2]>,
 }
 
 /// How a run went, as a host reports it.
@@ -367,6 +382,9 @@ pub fn assemble(resolved: &Resolved, run: &RunOutcome<'_>) -> Metrics {
         recovery_ms_total,
         token_updates_mean: token_updates.map(|(mean, _)| mean),
         token_updates_max: token_updates.map(|(_, max)| max),
+        map_frame: resolved
+            .map_frame
+            .map(|frame| MapFrameMetrics { frame, starts_m: resolved.start_cells().into_iter().map(|c| frame.cell_centre(c)).collect() }),
     }
 }
 

@@ -15,7 +15,7 @@ fn sweep(maps: Vec<String>, algorithms: &[&str], robots: Vec<u16>, cell_size: Op
         maps: Some(maps),
         algorithms: Some(algorithms.iter().map(|a| a.to_string()).collect()),
         robots: Some(robots),
-        seeds: Some(1),
+        seeds: Some(orchestrator::command_line::Seeds::Count(1)),
         out: Some(out.clone()),
         ..SweepFlags::default()
     };

@@ -84,6 +84,46 @@ impl FormationResolved {
         self.positions.iter().enumerate().map(|(i, [x, y])| (Rank(i as u16), Point::new(*x, *y))).collect()
     }
 
+    /// The config that resolves to these settings again: what `run|simulate
+    /// DIR/config.resolved.toml` runs. A drawn placement is given by its name (the seed draws
+    /// the same positions, and metrics.json names the placement as before); explicit positions
+    /// as positions. `--save-frames` is a flag of the run, not a setting, and is not carried.
+    pub fn to_config_file(&self) -> ConfigFile {
+        let given = self.placement == "given";
+        let camera = self.camera.as_ref();
+        ConfigFile {
+            mission: Some(self.mission.clone()),
+            algorithm: Some(self.algorithm.name().to_owned()),
+            robots: Some(self.robots),
+            seed: Some(self.seed),
+            transport: Some(self.transport),
+            bind: Some(self.bind.clone()),
+            timeout_s: Some(self.timeout_s),
+            out: Some(self.out.clone()),
+            trace: Some(self.trace),
+            formation: Some(FormationFile {
+                activation_probability: Some(self.activation_probability),
+                placement: (!given).then(|| self.placement.clone()),
+                diameter: Some(self.diameter_m),
+                positions: given.then(|| self.positions.clone()),
+                speedup: Some(self.speedup),
+                angle_tolerance_rad: Some(self.tolerance.angle_rad),
+                radius_tolerance: Some(self.tolerance.radius_fraction),
+                node_angle_tolerance_rad: Some(self.node_angle_tolerance_rad),
+                max_activations: Some(self.max_activations),
+                max_time_s: Some(self.max_time_s),
+                kill: (!self.removals.is_empty()).then(|| self.removals.clone()),
+                localization: Some(self.localization.name().to_owned()),
+                camera_width: camera.map(|c| c.width),
+                camera_height: camera.map(|c| c.height),
+                camera_fps: camera.map(|c| c.fps),
+                camera_realism: camera.map(|c| c.realism.clone()),
+                camera_max_age_s: camera.map(|c| c.max_age_s),
+            }),
+            ..ConfigFile::default()
+        }
+    }
+
     /// The removals, parsed (they were checked when resolving).
     pub fn removal_schedule(&self) -> Vec<Removal> {
         self.removals.iter().filter_map(|r| parse_removal(r).ok()).collect()
@@ -368,6 +408,41 @@ mod tests {
         assert_eq!(resolve(ConfigFile::default(), &two, "o").unwrap().positions.len(), 2);
         let bad = Overrides { kills: vec!["1@later".into()], ..flags() };
         assert!(resolve(ConfigFile::default(), &bad, "o").unwrap_err().to_string().contains("ROBOT@converged"));
+    }
+
+    #[test]
+    fn a_resolved_formation_config_resolves_to_the_same_settings() {
+        use crate::config::RunFile;
+        for (label, file) in [
+            ("drawn", ConfigFile { seed: Some(7), ..ConfigFile::default() }),
+            (
+                "given",
+                ConfigFile {
+                    formation: Some(FormationFile {
+                        positions: Some(vec![[0.0, 0.0], [1.0, 0.1], [0.3, 0.9]]),
+                        kill: Some(vec!["1@converged".into()]),
+                        ..FormationFile::default()
+                    }),
+                    ..ConfigFile::default()
+                },
+            ),
+            (
+                "camera",
+                ConfigFile {
+                    formation: Some(FormationFile {
+                        localization: Some("camera".into()),
+                        camera_realism: Some("noise".into()),
+                        ..FormationFile::default()
+                    }),
+                    ..ConfigFile::default()
+                },
+            ),
+        ] {
+            let resolved = resolve(file, &flags(), "o").unwrap();
+            let text = toml::to_string_pretty(&resolved).unwrap();
+            let RunFile::Resolved(again) = crate::config::tests::read_back(label, &text) else { panic!("{label}: not resolved") };
+            assert_eq!(resolve(*again, &Overrides::default(), "elsewhere").unwrap(), resolved, "{label}");
+        }
     }
 
     #[test]

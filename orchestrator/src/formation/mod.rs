@@ -24,9 +24,11 @@ use metrics::{FormationMetrics, FormationOutcome, FormationTraceLine};
 
 /// `orchestrator run|simulate --mission formation`: resolves, runs, writes the artifacts and
 /// returns the exit code (0 converged, 1 not).
-pub fn execute(live: bool, file: ConfigFile, flags: &Overrides, default_out: &str) -> anyhow::Result<ExitCode> {
+/// `config` is the file being run, which the output directory must not hold
+/// ([`crate::command_line::replace_out_dir`]).
+pub fn execute(live: bool, file: ConfigFile, config: Option<&Path>, flags: &Overrides, default_out: &str) -> anyhow::Result<ExitCode> {
     let resolved = config::resolve(file, flags, default_out)?;
-    std::fs::create_dir_all(&resolved.out).with_context(|| format!("creating {}", resolved.out.display()))?;
+    crate::command_line::replace_out_dir(&resolved.out, config)?;
     crate::metrics::write_resolved(&resolved.out, &resolved)?;
     if !flags.json {
         println!(

@@ -99,6 +99,36 @@ pub struct PartitionResolved {
     pub out: PathBuf,
 }
 
+impl PartitionResolved {
+    /// The config that resolves to these settings again (with an empty base folder: every path
+    /// in them is already resolved): what `run|simulate DIR/config.resolved.toml` runs.
+    pub fn to_config_file(&self) -> ConfigFile {
+        ConfigFile {
+            mission: Some(self.mission.clone()),
+            algorithm: Some(self.algorithm.name().to_owned()),
+            map: Some(self.map.clone()),
+            robots: Some(self.robots),
+            seed: Some(self.seed),
+            transport: Some(self.transport),
+            bind: Some(self.bind.clone()),
+            timeout_s: Some(self.timeout_s),
+            out: Some(self.out.clone()),
+            partition: Some(PartitionFile {
+                start: self.start,
+                cell_m: self.cell_m,
+                ground_truth: self.ground_truth.clone(),
+                kill: (!self.kills.is_empty()).then(|| self.kills.clone()),
+                dispersion: Some(self.dispersion.clone()),
+                segment: Some(self.segment.clone()),
+                ga: Some(self.ga.clone()),
+                darp: Some(self.darp.clone()),
+                speedup: Some(self.speedup),
+            }),
+            ..ConfigFile::default()
+        }
+    }
+}
+
 /// The shipped floor plans of chapter 6 (drawn to the thesis's descriptions; see
 /// configs/maps/partition/README.md), by name.
 pub const SHIPPED_PLANS: [&str; 3] = ["hospital", "office", "banquet_hall"];
@@ -207,4 +237,31 @@ pub fn resolve(file: ConfigFile, flags: &Overrides, base_dir: &Path, default_out
         timeout_s: flags.timeout_s.or(file.timeout_s).unwrap_or(DEFAULT_TIMEOUT_S),
         out: flags.out.clone().or(file.out).unwrap_or_else(|| PathBuf::from(default_out)),
     })
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::expect_used)]
+mod tests {
+    use super::*;
+    use crate::config::RunFile;
+
+    #[test]
+    fn a_resolved_partition_config_resolves_to_the_same_settings() {
+        let flags = Overrides {
+            mission: Some("partition".into()),
+            algorithm: Some("kh".into()),
+            robots: Some(4),
+            seed: Some(3),
+            kills: vec!["1@walls".into()],
+            ..Overrides::default()
+        };
+        let file = ConfigFile {
+            partition: Some(PartitionFile { start: Some([3, 4]), ground_truth: Some("gt.png".into()), ..PartitionFile::default() }),
+            ..ConfigFile::default()
+        };
+        let resolved = resolve(file, &flags, Path::new("/plans"), "o").unwrap();
+        let text = toml::to_string_pretty(&resolved).unwrap();
+        let RunFile::Resolved(again) = crate::config::tests::read_back("partition", &text) else { panic!("not resolved:\n{text}") };
+        assert_eq!(resolve(*again, &Overrides::default(), Path::new(""), "elsewhere").unwrap(), resolved);
+    }
 }

@@ -30,7 +30,16 @@ use metrics::{PartMetrics, PartitionMetrics, StageTime};
 
 /// `orchestrator run|simulate --mission partition`: resolves, runs, writes the artifacts and
 /// returns the exit code (0 on success).
-pub fn execute(live: bool, file: ConfigFile, base_dir: &Path, flags: &Overrides, default_out: &str) -> anyhow::Result<ExitCode> {
+/// `config` is the file being run, which the output directory must not hold
+/// ([`crate::command_line::replace_out_dir`]).
+pub fn execute(
+    live: bool,
+    file: ConfigFile,
+    base_dir: &Path,
+    config: Option<&Path>,
+    flags: &Overrides,
+    default_out: &str,
+) -> anyhow::Result<ExitCode> {
     let resolved = config::resolve(file, flags, base_dir, default_out)?;
     if live {
         live::refuse_unsupported(&resolved)?;
@@ -55,7 +64,7 @@ pub fn execute(live: bool, file: ConfigFile, base_dir: &Path, flags: &Overrides,
     // The run comes first: a request the pipeline refuses (too many robots, say) leaves no
     // output directory behind.
     let (outcome, metrics) = if live {
-        std::fs::create_dir_all(&resolved.out).with_context(|| format!("creating {}", resolved.out.display()))?;
+        crate::command_line::replace_out_dir(&resolved.out, config)?;
         let runtime =
             tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().context("starting the async runtime")?;
         run_pipeline(&resolved, &plan, "live", |pipeline| {
@@ -64,7 +73,9 @@ pub fn execute(live: bool, file: ConfigFile, base_dir: &Path, flags: &Overrides,
     } else {
         simulate(&resolved, &plan)?
     };
-    std::fs::create_dir_all(&resolved.out).with_context(|| format!("creating {}", resolved.out.display()))?;
+    if !live {
+        crate::command_line::replace_out_dir(&resolved.out, config)?;
+    }
     crate::metrics::write_resolved(&resolved.out, &resolved)?;
     write_artifacts(&resolved.out, floor, &outcome, &metrics)?;
     if flags.json {

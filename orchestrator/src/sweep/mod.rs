@@ -11,5 +11,6 @@ pub mod formation;
 pub mod partition;
 pub mod plot;
 pub mod report;
+pub mod reproduce;
 pub mod run;
 pub mod stats;

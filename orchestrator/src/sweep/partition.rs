@@ -33,8 +33,8 @@ pub struct PartitionExperiment {
     pub algorithms: Vec<Method>,
     /// Team sizes.
     pub robots: Vec<u16>,
-    /// KH and DARP run seeds 1..=seeds.
-    pub seeds: u64,
+    /// KH and DARP run these seeds; mbcp the first of them.
+    pub seeds: crate::command_line::Seeds,
     /// Output directory.
     pub out: PathBuf,
     /// Worker threads.
@@ -121,10 +121,7 @@ pub fn resolve(file: Option<(&Path, ExperimentFile)>, flags: &SweepFlags) -> any
     if robots.contains(&0) {
         bail!("team sizes must be at least 1");
     }
-    let seeds = flags.seeds.or(file.seeds).unwrap_or(100);
-    if seeds == 0 {
-        bail!("--seeds must be at least 1");
-    }
+    let seeds = flags.seeds.clone().or(file.seeds).unwrap_or(crate::command_line::Seeds::Count(100));
     Ok(PartitionExperiment {
         title: file.title.unwrap_or_else(|| "Balanced partitioning (thesis 6.8.2)".into()),
         maps,
@@ -153,26 +150,24 @@ struct Job {
     seed: u64,
 }
 
-fn resolved_for(experiment: &PartitionExperiment, job: &Job) -> anyhow::Result<PartitionResolved> {
-    let flags = Overrides {
+/// The flags of the `orchestrator simulate` that is this run.
+fn overrides(job: &Job) -> Overrides {
+    Overrides {
         mission: Some("partition".into()),
         algorithm: Some(job.algorithm.name().into()),
         map: Some(job.map.clone()),
         robots: Some(job.robots),
         seed: Some(job.seed),
         ..Overrides::default()
-    };
-    Ok(resolve_run(ConfigFile::default(), &flags, Path::new("."), &experiment.out.display().to_string())?)
+    }
+}
+
+fn resolved_for(experiment: &PartitionExperiment, job: &Job) -> anyhow::Result<PartitionResolved> {
+    Ok(resolve_run(ConfigFile::default(), &overrides(job), Path::new("."), &experiment.out.display().to_string())?)
 }
 
 fn reproduce(job: &Job) -> String {
-    format!(
-        "orchestrator simulate --mission partition --algorithm {} --map {} --robots {} --seed {}",
-        job.algorithm.name(),
-        job.map,
-        job.robots,
-        job.seed
-    )
+    super::reproduce::command(None, &overrides(job))
 }
 
 /// Runs every job on `jobs` threads and writes the sweep's files.
@@ -182,8 +177,9 @@ pub fn run(experiment: &PartitionExperiment) -> anyhow::Result<PartitionSweepOut
     for map in &experiment.maps {
         for &robots in &experiment.robots {
             for &algorithm in &experiment.algorithms {
-                let seeds = if algorithm == Method::Mbcp { 1 } else { experiment.seeds };
-                for seed in 1..=seeds {
+                // The proposed method's parts do not depend on the seed (module doc): one run.
+                let seeds = if algorithm == Method::Mbcp { vec![experiment.seeds.first()] } else { experiment.seeds.values() };
+                for seed in seeds {
                     jobs.push(Job { map: map.clone(), algorithm, robots, seed });
                 }
             }
@@ -355,8 +351,11 @@ fn report(experiment: &PartitionExperiment, summary: &[CaseSummary]) -> String {
     let _ = writeln!(md, "# {}\n", experiment.title);
     let _ = writeln!(
         md,
-        "Simulated host. mbcp runs once per case (its parts do not depend on the start); kh and darp are the mean over seeds 1..={} (random placements). Areas in m². CV = SD/mean (sample SD, n-1); BF = balancing factor of eq. 6.1 (1 is perfect, the thesis's target 1.05).\n",
-        experiment.seeds
+        "Simulated host. mbcp runs once per case (its parts do not depend on the start); kh and darp are the mean over seeds {} (random placements). Areas in m². CV = SD/mean (sample SD, n-1); BF = balancing factor of eq. 6.1 (1 is perfect, the thesis's target 1.05).\n",
+        match &experiment.seeds {
+            crate::command_line::Seeds::Count(n) => format!("1..={n}"),
+            other => other.to_string(),
+        }
     );
     type Figure = (&'static str, fn(&CaseSummary) -> String);
     let figures: [Figure; 9] = [

@@ -19,7 +19,7 @@ use serde::{Deserialize, Serialize};
 use world::Terrain;
 
 use super::report::{self, RunRow};
-use crate::config::{self, ConfigFile, FaultsFile, Overrides, TimingFile};
+use crate::config::{self, ConfigFile, Overrides, TimingFile};
 use crate::metrics::Metrics;
 
 /// An experiment file: every key optional; flags override it.
@@ -39,8 +39,8 @@ pub struct ExperimentFile {
     pub algorithms: Option<Vec<String>>,
     /// Team sizes.
     pub robots: Option<Vec<u16>>,
-    /// Seeds 1..=seeds.
-    pub seeds: Option<u64>,
+    /// Seeds: `25` (1..=25), `"26..50"` or `[1, 4, 9]`.
+    pub seeds: Option<crate::command_line::Seeds>,
     /// Comparisons `a:b` (is a lower than b?).
     pub compare: Option<Vec<String>>,
     /// `kill-every:K`, or `none`.
@@ -87,20 +87,20 @@ pub struct TeamFile {
 #[derive(Debug, Clone, Default, clap::Args)]
 pub struct SweepFlags {
     /// `coverage` (default), `formation` or `partition`.
-    #[arg(long)]
+    #[arg(long, value_parser = crate::command_line::missions())]
     pub mission: Option<String>,
     /// Maps: shipped names or file paths, comma-separated.
-    #[arg(long, value_delimiter = ',')]
+    #[arg(long, value_delimiter = ',', help = crate::command_line::map_help())]
     pub maps: Option<Vec<String>>,
     /// Algorithms, comma-separated.
-    #[arg(long, value_delimiter = ',')]
+    #[arg(long, value_delimiter = ',', value_parser = crate::command_line::algorithms())]
     pub algorithms: Option<Vec<String>>,
     /// Team sizes, comma-separated.
     #[arg(long, value_delimiter = ',')]
     pub robots: Option<Vec<u16>>,
-    /// Seeds 1..=N.
-    #[arg(long)]
-    pub seeds: Option<u64>,
+    /// Seeds: a count N (seeds 1..N), a range FIRST..LAST (both included) or a list A,B,C.
+    #[arg(long, value_name = "N|FIRST..LAST|A,B,C")]
+    pub seeds: Option<crate::command_line::Seeds>,
     /// A comparison `a:b` (repeatable): improvement of a over b, and whether a is lower.
     #[arg(long)]
     pub compare: Vec<String>,
@@ -117,14 +117,14 @@ pub struct SweepFlags {
     #[arg(long, value_delimiter = ',', value_name = "METRES")]
     pub diameters: Option<Vec<f64>>,
     /// Formation: start placements, comma-separated.
-    #[arg(long, value_delimiter = ',')]
+    #[arg(long, value_delimiter = ',', value_parser = crate::command_line::placements())]
     pub placements: Option<Vec<String>>,
     /// Formation: DK's activation probabilities P_r, comma-separated.
     #[arg(long, value_delimiter = ',')]
     pub activation_probabilities: Option<Vec<f64>>,
     /// Formation: `truth` (default) or `camera` (every run localizes by the simulated overhead
     /// camera).
-    #[arg(long)]
+    #[arg(long, value_parser = crate::command_line::localizations())]
     pub localization: Option<String>,
 }
 
@@ -169,8 +169,8 @@ pub struct Experiment {
     pub algorithms: Vec<Algorithm>,
     /// Team sizes.
     pub robots: Vec<u16>,
-    /// Number of seeds.
-    pub seeds: u64,
+    /// The seeds.
+    pub seeds: crate::command_line::Seeds,
     /// Comparisons.
     pub compare: Vec<(Algorithm, Algorithm)>,
     /// Kill a random robot every this many iterations.
@@ -240,14 +240,11 @@ pub fn resolve(file: Option<(&Path, ExperimentFile)>, flags: &SweepFlags) -> any
     };
     let algorithms = flags.algorithms.clone().or(file.algorithms).unwrap_or(default_algorithms);
     let robots = flags.robots.clone().or(file.robots).unwrap_or_else(|| vec![2, 4, 6, 8, 10]);
-    let seeds = flags.seeds.or(file.seeds).unwrap_or(25);
+    let seeds = flags.seeds.clone().or(file.seeds).unwrap_or(crate::command_line::Seeds::Count(25));
     for (axis, empty) in [("maps", maps.is_empty()), ("algorithms", algorithms.is_empty()), ("robots", robots.is_empty())] {
         if empty {
             bail!("the sweep's {axis} axis is empty: give at least one value");
         }
-    }
-    if seeds == 0 {
-        bail!("the sweep's seeds axis is empty: --seeds must be at least 1");
     }
     if let Some(zero) = robots.iter().find(|r| **r == 0) {
         bail!("the sweep's robots axis has a team size of {zero}: every team needs at least 1 robot");
@@ -333,7 +330,7 @@ pub fn run(experiment: &Experiment) -> anyhow::Result<SweepOutcome> {
     let mut jobs = Vec::new();
     for map in &experiment.maps {
         for robots in &experiment.robots {
-            for seed in 1..=experiment.seeds {
+            for seed in experiment.seeds.values() {
                 for algorithm in &experiment.algorithms {
                     jobs.push(Job { map: map.clone(), algorithm: *algorithm, robots: *robots, seed });
                 }
@@ -347,22 +344,25 @@ pub fn run(experiment: &Experiment) -> anyhow::Result<SweepOutcome> {
     let mut problems = Vec::new();
     for (job, result) in jobs.iter().zip(results) {
         let label = format!("{} on {} with {} robots, seed {}", job.algorithm, job.map, job.robots, job.seed);
+        let command = reproduce(experiment, job);
         match result {
             Some(Ok(metrics)) => {
                 if !metrics.completed {
-                    problems
-                        .push(format!("{label}: did not complete ({}, {} cells unvisited)", metrics.end_reason, metrics.cells_unvisited));
+                    problems.push(format!(
+                        "{label}: did not complete ({}, {} cells unvisited); reproduce: {command}",
+                        metrics.end_reason, metrics.cells_unvisited
+                    ));
                 }
                 rows.push(row_of(job, Some(&metrics), None));
                 metrics_rows.push((job.clone(), Some(metrics), None));
             }
             Some(Err(error)) => {
-                problems.push(format!("{label}: failed: {error}"));
+                problems.push(format!("{label}: failed: {error}; reproduce: {command}"));
                 rows.push(row_of(job, None, Some(error.clone())));
                 metrics_rows.push((job.clone(), None, Some(error)));
             }
             None => {
-                problems.push(format!("{label}: never ran"));
+                problems.push(format!("{label}: never ran; reproduce: {command}"));
                 rows.push(row_of(job, None, Some("never ran".into())));
                 metrics_rows.push((job.clone(), None, Some("never ran".into())));
             }
@@ -371,6 +371,13 @@ pub fn run(experiment: &Experiment) -> anyhow::Result<SweepOutcome> {
     let pairs: Vec<(String, String)> = experiment.compare.iter().map(|(a, b)| (a.to_string(), b.to_string())).collect();
     let comparisons = report::compare(&rows, &pairs);
     let total_moves = metrics_rows.iter().filter_map(|(_, m, _)| m.as_ref()).map(|m| m.total_moves).sum();
+    let file = case_file(experiment);
+    if !problems.is_empty() && file != ConfigFile::default() {
+        let path = experiment.out.join("case.toml");
+        let text = toml::to_string(&file).context("writing case.toml")?;
+        std::fs::write(&path, format!("# The settings of this sweep's runs that have no flag; see problems.txt.\n{text}"))
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
     write_outputs(experiment, &rows, &metrics_rows, &comparisons, &problems)?;
     Ok(SweepOutcome { rows, comparisons, problems, total_moves })
 }
@@ -402,21 +409,41 @@ pub(crate) fn run_parallel<J: Sync, R: Send>(jobs: &[J], threads: usize, work: i
     results.into_inner().map_err(|_| anyhow::anyhow!("a sweep worker panicked"))
 }
 
-fn run_one(experiment: &Experiment, job: &Job, terrain: &Terrain) -> anyhow::Result<Metrics> {
-    let file = ConfigFile {
+/// The settings of a case that no flag sets (the algorithms' parameters and the timing): the
+/// config file its reproduce command names, written as `DIR/case.toml` when it is not empty.
+fn case_file(experiment: &Experiment) -> ConfigFile {
+    ConfigFile {
+        params: (experiment.params != AlgorithmParams::default()).then(|| experiment.params.clone()),
+        timing: experiment.timing.clone(),
+        ..ConfigFile::default()
+    }
+}
+
+/// The flags of the `orchestrator simulate` that is this case (with [`case_file`]).
+fn case_flags(experiment: &Experiment, job: &Job) -> Overrides {
+    Overrides {
         algorithm: Some(job.algorithm.name().to_owned()),
-        params: Some(experiment.params.clone()),
+        map: Some(job.map.clone()),
+        cell_size: experiment.cell_size,
         robots: Some(job.robots),
         seed: Some(job.seed),
-        timing: experiment.timing.clone(),
+        kill_every: experiment.kill_every.map(|k| k.to_string()),
         max_iterations: experiment.max_iterations,
         timeout_s: experiment.timeout_s,
-        cell_size: experiment.cell_size,
-        faults: experiment.kill_every.map(|k| FaultsFile { kill_every: Some(k), ..FaultsFile::default() }),
-        ..ConfigFile::default()
-    };
-    let flags = Overrides { map: Some(job.map.clone()), ..Overrides::default() };
-    let mut resolved = config::resolve(file, &flags, Path::new("."), &experiment.out.display().to_string())?;
+        ..Overrides::default()
+    }
+}
+
+/// The command that gives this case back, as every sweep's failing cases print it.
+fn reproduce(experiment: &Experiment, job: &Job) -> String {
+    let file = (case_file(experiment) != ConfigFile::default()).then(|| experiment.out.join("case.toml"));
+    let flags = Overrides { out: Some("runs/reproduce".into()), ..case_flags(experiment, job) };
+    super::reproduce::command(file.as_deref(), &flags)
+}
+
+fn run_one(experiment: &Experiment, job: &Job, terrain: &Terrain) -> anyhow::Result<Metrics> {
+    let mut resolved =
+        config::resolve(case_file(experiment), &case_flags(experiment, job), Path::new("."), &experiment.out.display().to_string())?;
     let starts = crate::maps::choose_starts(terrain, usize::from(job.robots), &[], job.seed)?;
     resolved.starts = starts.iter().map(|c| [c.row, c.col]).collect();
     crate::simulate::simulate_metrics(&resolved, terrain.clone())
@@ -452,7 +479,7 @@ fn write_outputs(
     write("summary.json", &(serde_json::to_string_pretty(comparisons).context("serialising summary.json")? + "\n"))?;
     let mut markdown = report::render_markdown(rows, comparisons, &experiment.title);
     markdown.push_str(&format!(
-        "\n## Settings\n\n- maps: {}\n- algorithms: {}\n- robots: {}\n- seeds: 1..{}\n- failures: {}\n- version: {}\n",
+        "\n## Settings\n\n- maps: {}\n- algorithms: {}\n- robots: {}\n- seeds: {}\n- failures: {}\n- version: {}\n",
         experiment.maps.join(", "),
         experiment.algorithms.iter().map(|a| a.name()).collect::<Vec<_>>().join(", "),
         experiment.robots.iter().map(|r| r.to_string()).collect::<Vec<_>>().join(", "),

@@ -63,8 +63,8 @@ pub struct FormationExperiment {
     pub teams: Vec<Team>,
     /// Start placements.
     pub placements: Vec<Placement>,
-    /// Seeds 1..=seeds.
-    pub seeds: u64,
+    /// The seeds (a count is written as a number in summary.json, as before).
+    pub seeds: crate::command_line::Seeds,
     /// Activation cap per run (`None`: `orchestrator simulate`'s default).
     pub max_activations: Option<u64>,
     /// Camera sweeps (`localization = "camera"`): the camera's realism preset; every run's views
@@ -92,7 +92,7 @@ impl FormationExperiment {
 
     /// The number of runs.
     pub fn run_count(&self) -> usize {
-        self.teams.len() * self.placements.len() * self.seeds as usize * self.variants().len()
+        self.teams.len() * self.placements.len() * self.seeds.len() * self.variants().len()
     }
 }
 
@@ -236,10 +236,7 @@ pub fn resolve(file: Option<(&Path, ExperimentFile)>, flags: &SweepFlags) -> any
         }
     }
 
-    let seeds = flags.seeds.or(file.seeds).unwrap_or(25);
-    if seeds == 0 {
-        bail!("the sweep's seeds axis is empty: --seeds must be at least 1");
-    }
+    let seeds = flags.seeds.clone().or(file.seeds).unwrap_or(crate::command_line::Seeds::Count(25));
     if file.max_activations == Some(0) {
         bail!("max_activations must be at least 1");
     }
@@ -347,7 +344,7 @@ pub fn run(experiment: &FormationExperiment) -> anyhow::Result<FormationSweepOut
     let mut jobs = Vec::with_capacity(experiment.run_count());
     for team in &experiment.teams {
         for placement in &experiment.placements {
-            for seed in 1..=experiment.seeds {
+            for seed in experiment.seeds.values() {
                 for variant in experiment.variants() {
                     jobs.push(Job { team: *team, placement: *placement, seed, variant });
                 }
@@ -418,7 +415,7 @@ fn write_outputs(
         report::render_markdown(rows, comparisons, &experiment.title, experiment.max_activations, experiment.camera_realism.as_deref());
     let teams: Vec<String> = experiment.teams.iter().map(|t| format!("{} robots on {} m", t.robots, t.diameter_m)).collect();
     markdown.push_str(&format!(
-        "\n## Settings\n\n- algorithms: {}\n- DK's P_r: {}\n- teams: {}\n- placements: {}\n- seeds: 1..{}\n- activation cap: {}\n- version: {}\n",
+        "\n## Settings\n\n- algorithms: {}\n- DK's P_r: {}\n- teams: {}\n- placements: {}\n- seeds: {}\n- activation cap: {}\n- version: {}\n",
         experiment.algorithms.iter().map(|a| a.name()).collect::<Vec<_>>().join(", "),
         experiment.activation_probabilities.iter().map(|p| p.to_string()).collect::<Vec<_>>().join(", "),
         teams.join(", "),
@@ -638,7 +635,7 @@ mod tests {
         assert_eq!(experiment.placements, vec![Placement::Best, Placement::Random, Placement::Worst]);
         let teams: Vec<(u16, f64)> = experiment.teams.iter().map(|t| (t.robots, t.diameter_m)).collect();
         assert_eq!(teams, vec![(5, 1.0), (5, 2.0), (5, 3.0)]);
-        assert_eq!(experiment.seeds, 25);
+        assert_eq!(experiment.seeds, crate::command_line::Seeds::Count(25));
         // STATE once, DK at each of the four P_r: 3 x 3 x 25 x 5.
         assert_eq!(experiment.variants().len(), 5);
         assert_eq!(experiment.variants()[0], RunVariant { algorithm: FormationAlgorithm::State, activation_probability: None });
@@ -687,7 +684,6 @@ mod tests {
         assert!(err(SweepFlags { diameters: Some(vec![1.0, 1.0]), ..flags() }).contains("twice"));
         assert!(err(SweepFlags { robots: Some(vec![1]), ..flags() }).contains("at least 2 robots"));
         assert!(err(SweepFlags { robots: Some(vec![40]), diameters: Some(vec![1.0]), ..flags() }).contains("do not fit"));
-        assert!(err(SweepFlags { seeds: Some(0), ..flags() }).contains("seeds"));
         let state_only = SweepFlags { algorithms: Some(vec!["state".into()]), activation_probabilities: Some(vec![0.5]), ..flags() };
         assert!(err(state_only).contains("apply only to dk"));
         let file = ExperimentFile { mission: Some("formation".into()), cell_size: Some(2.0), ..ExperimentFile::default() };

@@ -309,18 +309,21 @@ pub fn compare(rows: &[FormationRow]) -> Vec<FormationComparison> {
 /// A camera sweep's runs add `--localization camera`; a realism other than `clean` is a
 /// `[formation] camera_realism` key, which no flag sets, so the command says to add it.
 pub fn reproduce_command(row: &FormationRow, max_activations: Option<u64>, camera_realism: Option<&str>) -> String {
-    let mut command = format!("orchestrator simulate --mission formation --algorithm {}", row.algorithm);
-    if let Some(p) = row.activation_probability {
-        let _ = write!(command, " --activation-probability {p}");
-    }
-    let _ = write!(command, " --robots {} --placement {} --diameter {} --seed {}", row.robots, row.placement, row.diameter_m, row.seed);
-    if let Some(cap) = max_activations {
-        let _ = write!(command, " --max-activations {cap}");
-    }
-    if camera_realism.is_some() {
-        command.push_str(" --localization camera");
-    }
-    command.push_str(" --out runs/reproduce --json");
+    let flags = crate::config::Overrides {
+        mission: Some("formation".into()),
+        algorithm: Some(row.algorithm.clone()),
+        activation_probability: row.activation_probability,
+        robots: Some(row.robots),
+        placement: Some(row.placement.clone()),
+        diameter: Some(row.diameter_m),
+        seed: Some(row.seed),
+        max_activations,
+        localization: camera_realism.map(|_| "camera".to_owned()),
+        out: Some("runs/reproduce".into()),
+        json: true,
+        ..crate::config::Overrides::default()
+    };
+    let mut command = crate::sweep::reproduce::command(None, &flags);
     if let Some(realism) = camera_realism.filter(|r| *r != "clean") {
         let _ = write!(command, " (with camera_realism = \"{realism}\" under [formation] in a config file)");
     }
