@@ -52,7 +52,11 @@ pub enum Command {
     },
     /// Many simulated runs (coverage: maps x algorithms x team sizes x seeds; formation:
     /// diameters x placements x team sizes x algorithms/P_r x seeds) in parallel, and their report.
+    #[command(args_conflicts_with_subcommands = true)]
     Sweep {
+        /// `merge`: join the shards of a sweep run with `--shard K/N`.
+        #[command(subcommand)]
+        merge: Option<crate::sweep::shard::SweepCommand>,
         /// An experiment TOML (optional; its axes are also flags).
         experiment: Option<PathBuf>,
         /// Axes and output.
@@ -111,7 +115,8 @@ fn execute(cli: Cli) -> anyhow::Result<ExitCode> {
         }
         Command::Control(verb) => return crate::control::client::execute(&verb),
         Command::Check { config, flags } => (Verb::Check, config, flags, "runs/check"),
-        Command::Sweep { experiment, flags } => return sweep(experiment.as_deref(), &flags),
+        Command::Sweep { merge: Some(crate::sweep::shard::SweepCommand::Merge { shards, out }), .. } => return sweep_merge(&shards, &out),
+        Command::Sweep { merge: None, experiment, flags } => return sweep(experiment.as_deref(), &flags),
         Command::Bench(flags) => return crate::bench::execute(&flags),
         Command::Bridge(command) => return crate::bridge::execute(&command),
         Command::BenchEcho(flags) => return crate::bench::floor::echo_main(&flags).map(|()| ExitCode::SUCCESS),
@@ -249,16 +254,20 @@ fn sweep(experiment: Option<&Path>, flags: &crate::sweep::run::SweepFlags) -> an
         }
         None => None,
     };
+    let shard = flags.shard.map(|shard| crate::sweep::shard::ShardPlan {
+        shard,
+        inputs: crate::sweep::shard::SweepInputs::new(file.as_ref().map(|(path, file)| (*path, file)), flags),
+    });
     match run::mission(file.as_ref().map(|(_, f)| f), flags)? {
-        run::Mission::Formation => return formation_sweep(file, flags),
-        run::Mission::Partition => return partition_sweep(file, flags),
+        run::Mission::Formation => return formation_sweep(file, flags, shard.as_ref()),
+        run::Mission::Partition => return partition_sweep(file, flags, shard.as_ref()),
         run::Mission::Coverage => {}
     }
     let experiment = run::resolve(file, flags)?;
     let runs = experiment.maps.len() * experiment.algorithms.len() * experiment.robots.len() * experiment.seeds.len();
     println!("sweep: {runs} simulated runs on {} threads into {}", experiment.jobs, experiment.out.display());
     let started = std::time::Instant::now();
-    let outcome = run::run(&experiment)?;
+    let outcome = run::run_shard(&experiment, shard.as_ref())?;
     let seconds = started.elapsed().as_secs_f64();
     println!(
         "{} runs in {seconds:.1} s ({} moves, {:.0} moves/s); wrote runs.csv, report.md, summary.json and plots/ in {}",
@@ -283,12 +292,13 @@ fn sweep(experiment: Option<&Path>, flags: &crate::sweep::run::SweepFlags) -> an
 fn formation_sweep(
     file: Option<(&Path, crate::sweep::run::ExperimentFile)>,
     flags: &crate::sweep::run::SweepFlags,
+    shard: Option<&crate::sweep::shard::ShardPlan>,
 ) -> anyhow::Result<ExitCode> {
     use crate::sweep::formation;
     let experiment = formation::resolve(file, flags)?;
     println!("sweep: {} simulated formation runs on {} threads into {}", experiment.run_count(), experiment.jobs, experiment.out.display());
     let started = std::time::Instant::now();
-    let outcome = formation::run(&experiment)?;
+    let outcome = formation::run_shard(&experiment, shard)?;
     let seconds = started.elapsed().as_secs_f64();
     println!(
         "{} runs in {seconds:.1} s ({} activations); wrote runs.csv, report.md, summary.json and plots/ in {}",
@@ -312,11 +322,12 @@ fn formation_sweep(
 fn partition_sweep(
     file: Option<(&Path, crate::sweep::run::ExperimentFile)>,
     flags: &crate::sweep::run::SweepFlags,
+    shard: Option<&crate::sweep::shard::ShardPlan>,
 ) -> anyhow::Result<ExitCode> {
     use crate::sweep::partition;
     let experiment = partition::resolve(file, flags)?;
     let started = std::time::Instant::now();
-    let outcome = partition::run(&experiment)?;
+    let outcome = partition::run_shard(&experiment, shard)?;
     println!(
         "{} runs in {:.1} s; wrote runs.csv, report.md and summary.json in {}",
         outcome.rows.len(),
@@ -328,6 +339,31 @@ fn partition_sweep(
     }
     eprintln!("orchestrator: {} runs failed:", outcome.problems.len());
     for problem in outcome.problems.iter().take(20) {
+        eprintln!("  {problem}");
+    }
+    Ok(ExitCode::FAILURE)
+}
+
+/// `orchestrator sweep merge SHARD_DIR... --out DIR`: the sweep the shards are parts of,
+/// re-resolved from their inputs, written from their results (exit 0 if every case succeeded,
+/// 1 if some did not, 2 if the shards are not the parts of one sweep).
+fn sweep_merge(shards: &[PathBuf], out: &Path) -> anyhow::Result<ExitCode> {
+    use crate::sweep::{formation, partition, run, shard};
+    let header = shard::check_headers(shards)?;
+    let flags = run::SweepFlags { out: Some(out.to_owned()), jobs: Some(header.jobs), ..header.inputs.flags.clone() };
+    let path = header.inputs.experiment_path.clone().unwrap_or_default();
+    let file = header.inputs.experiment.clone().map(|file| (path.as_path(), file));
+    let problems = match header.mission.as_str() {
+        "formation" => formation::merge(&formation::resolve(file, &flags)?, shard::read_results(shards, header.cases)?)?.problems,
+        "partition" => partition::merge(&partition::resolve(file, &flags)?, shard::read_results(shards, header.cases)?)?.problems,
+        _ => run::merge(&run::resolve(file, &flags)?, shard::read_results(shards, header.cases)?)?.problems,
+    };
+    println!("merged {} shards ({} runs) into {}: runs.csv, report.md, summary.json", shards.len(), header.cases, out.display());
+    if problems.is_empty() {
+        return Ok(ExitCode::SUCCESS);
+    }
+    eprintln!("orchestrator: {} runs failed or did not finish:", problems.len());
+    for problem in problems.iter().take(20) {
         eprintln!("  {problem}");
     }
     Ok(ExitCode::FAILURE)

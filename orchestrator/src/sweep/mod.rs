@@ -13,4 +13,5 @@ pub mod plot;
 pub mod report;
 pub mod reproduce;
 pub mod run;
+pub mod shard;
 pub mod stats;

@@ -142,7 +142,7 @@ pub struct PartitionSweepOutcome {
     pub problems: Vec<String>,
 }
 
-#[derive(Debug)]
+#[derive(Debug, Clone)]
 struct Job {
     map: String,
     algorithm: Method,
@@ -172,7 +172,49 @@ fn reproduce(job: &Job) -> String {
 
 /// Runs every job on `jobs` threads and writes the sweep's files.
 pub fn run(experiment: &PartitionExperiment) -> anyhow::Result<PartitionSweepOutcome> {
+    run_shard(experiment, None)
+}
+
+/// Runs the cases of `shard` (every case without one) and writes their files, and for a shard
+/// `shard.json` ([`super::shard`]).
+pub fn run_shard(experiment: &PartitionExperiment, shard: Option<&super::shard::ShardPlan>) -> anyhow::Result<PartitionSweepOutcome> {
     std::fs::create_dir_all(&experiment.out).with_context(|| format!("creating {}", experiment.out.display()))?;
+    let jobs = jobs_of(experiment);
+    let cases = super::shard::cases_of(jobs.len(), shard.map(|plan| plan.shard));
+    let selected: Vec<Job> = cases.iter().map(|case| jobs[*case].clone()).collect();
+    // Each plan (floor and ground-truth rooms) is loaded once; a plan that does not load fails
+    // the sweep before any run.
+    let mut floors = BTreeMap::new();
+    for map in &experiment.maps {
+        let probe = resolved_for(experiment, &Job { map: map.clone(), algorithm: Method::Mbcp, robots: 1, seed: 1 })?;
+        floors.insert(map.clone(), crate::partition::load_plan(&probe)?);
+    }
+    println!("sweep: {} simulated partition runs on {} threads into {}", selected.len(), experiment.jobs, experiment.out.display());
+    let results = run_parallel(&selected, experiment.jobs, |job| -> Result<PartitionMetrics, String> {
+        let resolved = resolved_for(experiment, job).map_err(|e| format!("{e:#}"))?;
+        Ok(crate::partition::simulate(&resolved, &floors[&job.map]).map_err(|e| format!("{e:#}"))?.1)
+    })?;
+    if let Some(plan) = shard {
+        super::shard::write(&experiment.out, plan, "partition", experiment.jobs, jobs.len(), &cases, &results)?;
+    }
+    finish(experiment, &selected, results)
+}
+
+/// Writes the files of a sweep whose shards ran elsewhere, from their results in case order.
+pub fn merge(
+    experiment: &PartitionExperiment,
+    results: Vec<Option<Result<PartitionMetrics, String>>>,
+) -> anyhow::Result<PartitionSweepOutcome> {
+    std::fs::create_dir_all(&experiment.out).with_context(|| format!("creating {}", experiment.out.display()))?;
+    let jobs = jobs_of(experiment);
+    if results.len() != jobs.len() {
+        bail!("the shards hold {} cases but this sweep has {}", results.len(), jobs.len());
+    }
+    finish(experiment, &jobs, results)
+}
+
+/// The sweep's cases in their fixed order: maps, team sizes, methods, seeds.
+fn jobs_of(experiment: &PartitionExperiment) -> Vec<Job> {
     let mut jobs = Vec::new();
     for map in &experiment.maps {
         for &robots in &experiment.robots {
@@ -185,18 +227,15 @@ pub fn run(experiment: &PartitionExperiment) -> anyhow::Result<PartitionSweepOut
             }
         }
     }
-    // Each plan (floor and ground-truth rooms) is loaded once; a plan that does not load fails
-    // the sweep before any run.
-    let mut floors = BTreeMap::new();
-    for map in &experiment.maps {
-        let probe = resolved_for(experiment, &Job { map: map.clone(), algorithm: Method::Mbcp, robots: 1, seed: 1 })?;
-        floors.insert(map.clone(), crate::partition::load_plan(&probe)?);
-    }
-    println!("sweep: {} simulated partition runs on {} threads into {}", jobs.len(), experiment.jobs, experiment.out.display());
-    let results = run_parallel(&jobs, experiment.jobs, |job| -> anyhow::Result<PartitionMetrics> {
-        let resolved = resolved_for(experiment, job)?;
-        Ok(crate::partition::simulate(&resolved, &floors[&job.map])?.1)
-    })?;
+    jobs
+}
+
+/// The rows and problems of `jobs` and their results, and the sweep's files.
+fn finish(
+    experiment: &PartitionExperiment,
+    jobs: &[Job],
+    results: Vec<Option<Result<PartitionMetrics, String>>>,
+) -> anyhow::Result<PartitionSweepOutcome> {
     let mut rows = Vec::new();
     let mut problems = Vec::new();
     for (job, result) in jobs.iter().zip(results) {
@@ -219,7 +258,7 @@ pub fn run(experiment: &PartitionExperiment) -> anyhow::Result<PartitionSweepOut
                 wall_ms: m.wall_ms,
                 reproduce: reproduce(job),
             }),
-            Some(Err(error)) => problems.push(format!("{}: {error:#}", reproduce(job))),
+            Some(Err(error)) => problems.push(format!("{}: {error}", reproduce(job))),
             None => problems.push(format!("{}: the run did not finish", reproduce(job))),
         }
     }

@@ -84,7 +84,7 @@ pub struct TeamFile {
 }
 
 /// `orchestrator sweep`'s flags.
-#[derive(Debug, Clone, Default, clap::Args)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, clap::Args)]
 pub struct SweepFlags {
     /// `coverage` (default), `formation` or `partition`.
     #[arg(long, value_parser = crate::command_line::missions())]
@@ -113,6 +113,9 @@ pub struct SweepFlags {
     /// Worker threads (default: the available cores).
     #[arg(long)]
     pub jobs: Option<usize>,
+    /// Run only every N-th case, from the K-th (`K/N`), and write `shard.json` for `sweep merge`.
+    #[arg(long, value_name = "K/N")]
+    pub shard: Option<super::shard::Shard>,
     /// Formation: placement-circle diameters in metres, comma-separated.
     #[arg(long, value_delimiter = ',', value_name = "METRES")]
     pub diameters: Option<Vec<f64>>,
@@ -313,6 +316,12 @@ pub struct SweepOutcome {
 
 /// Runs the sweep and writes its files into `experiment.out`.
 pub fn run(experiment: &Experiment) -> anyhow::Result<SweepOutcome> {
+    run_shard(experiment, None)
+}
+
+/// Runs the cases of `shard` (every case without one) and writes their files, and for a shard
+/// `shard.json` ([`super::shard`]).
+pub fn run_shard(experiment: &Experiment, shard: Option<&super::shard::ShardPlan>) -> anyhow::Result<SweepOutcome> {
     std::fs::create_dir_all(&experiment.out).with_context(|| format!("creating {}", experiment.out.display()))?;
     // Load every map first: a bad map is an error of the sweep, not of each of its runs.
     let mut terrains: BTreeMap<String, Terrain> = BTreeMap::new();
@@ -327,6 +336,29 @@ pub fn run(experiment: &Experiment) -> anyhow::Result<SweepOutcome> {
         }
         terrains.insert(map.clone(), terrain);
     }
+    let jobs = jobs_of(experiment);
+    let cases = super::shard::cases_of(jobs.len(), shard.map(|plan| plan.shard));
+    let selected: Vec<Job> = cases.iter().map(|case| jobs[*case].clone()).collect();
+    let results =
+        run_parallel(&selected, experiment.jobs, |job| run_one(experiment, job, &terrains[&job.map]).map_err(|e| format!("{e:#}")))?;
+    if let Some(plan) = shard {
+        super::shard::write(&experiment.out, plan, "coverage", experiment.jobs, jobs.len(), &cases, &results)?;
+    }
+    finish(experiment, &selected, results)
+}
+
+/// Writes the files of a sweep whose shards ran elsewhere, from their results in case order.
+pub fn merge(experiment: &Experiment, results: Vec<Option<Result<Metrics, String>>>) -> anyhow::Result<SweepOutcome> {
+    std::fs::create_dir_all(&experiment.out).with_context(|| format!("creating {}", experiment.out.display()))?;
+    let jobs = jobs_of(experiment);
+    if results.len() != jobs.len() {
+        bail!("the shards hold {} cases but this sweep has {}", results.len(), jobs.len());
+    }
+    finish(experiment, &jobs, results)
+}
+
+/// The sweep's cases in their fixed order: maps, team sizes, seeds, algorithms.
+fn jobs_of(experiment: &Experiment) -> Vec<Job> {
     let mut jobs = Vec::new();
     for map in &experiment.maps {
         for robots in &experiment.robots {
@@ -337,8 +369,11 @@ pub fn run(experiment: &Experiment) -> anyhow::Result<SweepOutcome> {
             }
         }
     }
-    let results = run_parallel(&jobs, experiment.jobs, |job| run_one(experiment, job, &terrains[&job.map]).map_err(|e| format!("{e:#}")))?;
+    jobs
+}
 
+/// The rows, comparisons and problems of `jobs` and their results, and the sweep's files.
+fn finish(experiment: &Experiment, jobs: &[Job], results: Vec<Option<Result<Metrics, String>>>) -> anyhow::Result<SweepOutcome> {
     let mut rows = Vec::with_capacity(jobs.len());
     let mut metrics_rows = Vec::with_capacity(jobs.len());
     let mut problems = Vec::new();

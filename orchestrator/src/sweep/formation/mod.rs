@@ -340,7 +340,46 @@ pub struct FormationSweepOutcome {
 
 /// Runs the sweep and writes its files into `experiment.out`.
 pub fn run(experiment: &FormationExperiment) -> anyhow::Result<FormationSweepOutcome> {
+    run_shard(experiment, None)
+}
+
+/// Runs the cases of `shard` (every case without one) and writes their files, and for a shard
+/// `shard.json` ([`crate::sweep::shard`]).
+pub fn run_shard(
+    experiment: &FormationExperiment,
+    shard: Option<&crate::sweep::shard::ShardPlan>,
+) -> anyhow::Result<FormationSweepOutcome> {
     std::fs::create_dir_all(&experiment.out).with_context(|| format!("creating {}", experiment.out.display()))?;
+    let jobs = jobs_of(experiment);
+    let cases = crate::sweep::shard::cases_of(jobs.len(), shard.map(|plan| plan.shard));
+    let selected: Vec<Job> = cases.iter().map(|case| jobs[*case]).collect();
+    let results = run_parallel(&selected, experiment.jobs, |job| {
+        job.resolved(experiment)
+            .and_then(|resolved| crate::formation::simulate(&resolved, false))
+            .map(|(metrics, _)| metrics)
+            .map_err(|error| format!("{error:#}"))
+    })?;
+    if let Some(plan) = shard {
+        crate::sweep::shard::write(&experiment.out, plan, "formation", experiment.jobs, jobs.len(), &cases, &results)?;
+    }
+    finish(experiment, &selected, results)
+}
+
+/// Writes the files of a sweep whose shards ran elsewhere, from their results in case order.
+pub fn merge(
+    experiment: &FormationExperiment,
+    results: Vec<Option<Result<FormationMetrics, String>>>,
+) -> anyhow::Result<FormationSweepOutcome> {
+    std::fs::create_dir_all(&experiment.out).with_context(|| format!("creating {}", experiment.out.display()))?;
+    let jobs = jobs_of(experiment);
+    if results.len() != jobs.len() {
+        bail!("the shards hold {} cases but this sweep has {}", results.len(), jobs.len());
+    }
+    finish(experiment, &jobs, results)
+}
+
+/// The sweep's cases in their fixed order: teams, placements, seeds, variants.
+fn jobs_of(experiment: &FormationExperiment) -> Vec<Job> {
     let mut jobs = Vec::with_capacity(experiment.run_count());
     for team in &experiment.teams {
         for placement in &experiment.placements {
@@ -351,15 +390,21 @@ pub fn run(experiment: &FormationExperiment) -> anyhow::Result<FormationSweepOut
             }
         }
     }
-    let results = run_parallel(&jobs, experiment.jobs, |job| {
-        job.resolved(experiment).and_then(|resolved| crate::formation::simulate(&resolved, false)).map(|(metrics, _)| metrics)
-    })?;
+    jobs
+}
+
+/// The rows, comparisons and problems of `jobs` and their results, and the sweep's files.
+fn finish(
+    experiment: &FormationExperiment,
+    jobs: &[Job],
+    results: Vec<Option<Result<FormationMetrics, String>>>,
+) -> anyhow::Result<FormationSweepOutcome> {
     let rows: Vec<FormationRow> = jobs
         .iter()
         .zip(results)
         .map(|(job, result)| match result {
             Some(Ok(metrics)) => job.row(Some(&metrics), None),
-            Some(Err(error)) => job.row(None, Some(format!("{error:#}"))),
+            Some(Err(error)) => job.row(None, Some(error)),
             None => job.row(None, Some("never ran".into())),
         })
         .collect();

@@ -1,0 +1,172 @@
+//! The command line a new user meets: `--help` lists the closed value sets and the shipped maps,
+//! flags a verb would ignore are errors, a run's `config.resolved.toml` reproduces it, a run
+//! replaces an earlier run in its directory, the demo takes other team sizes and the formation
+//! mission, and a ROS map's frame reaches metrics.json.
+// Test code: a panic is how a test fails.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::path::Path;
+use std::time::Duration;
+
+use fleet_tests::*;
+
+const LIMIT: Duration = Duration::from_secs(180);
+
+fn stderr_of(output: &std::process::Output) -> String {
+    String::from_utf8_lossy(&output.stderr).into_owned()
+}
+
+fn exits_2_with(args: &[&str], needle: &str) {
+    let output = orchestrator(args, LIMIT);
+    let stderr = stderr_of(&output);
+    assert_eq!(output.status.code(), Some(2), "{args:?}: expected exit 2, stderr:\n{stderr}");
+    assert!(!stderr.contains("panicked"), "{args:?} panicked:\n{stderr}");
+    assert!(stderr.contains(needle), "{args:?}: expected {needle:?} in:\n{stderr}");
+}
+
+/// metrics.json without its wall-clock fields (`wall_ms`; a partition's `stage_ms` timings).
+fn metrics_without_wall_clock(out: &Path) -> serde_json::Value {
+    let text = std::fs::read_to_string(out.join("metrics.json")).unwrap_or_else(|e| panic!("{}: {e}", out.display()));
+    let mut metrics: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let object = metrics.as_object_mut().unwrap();
+    object.remove("wall_ms");
+    object.remove("stage_ms");
+    metrics
+}
+
+#[test]
+fn help_lists_the_closed_value_sets_and_every_shipped_map() {
+    let output = orchestrator(&["simulate", "--help"], LIMIT);
+    assert!(output.status.success());
+    let help = String::from_utf8_lossy(&output.stdout).replace('\n', " ");
+    let help: String = help.split_whitespace().collect::<Vec<_>>().join(" ");
+    for values in [
+        "coverage, formation, partition",
+        "yamauchi, burgard, puig, cac, bsa, bsa-cm, bsa-cmi, fast, state, dk, leader, token, mbcp, kh, darp",
+        "best, random, worst, scattered",
+        "truth, camera",
+        "full, events, none",
+    ] {
+        assert!(help.contains(values), "--help does not list {values:?}:\n{help}");
+    }
+    for map in orchestrator::maps::shipped_names() {
+        assert!(help.contains(map), "--help does not name the shipped map {map}");
+    }
+    let run = String::from_utf8_lossy(&orchestrator(&["run", "--help"], LIMIT).stdout).into_owned();
+    assert!(run.contains("iceoryx2, tcp"), "{run}");
+    let sweep = String::from_utf8_lossy(&orchestrator(&["sweep", "--help"], LIMIT).stdout).into_owned();
+    assert!(sweep.contains("FIRST..LAST"), "{sweep}");
+}
+
+#[test]
+fn flags_a_verb_would_ignore_and_bad_values_exit_2_naming_them() {
+    exits_2_with(&["simulate", "--transport", "tcp"], "--transport does not apply");
+    exits_2_with(&["simulate", "--bind", "0.0.0.0"], "--bind does not apply");
+    exits_2_with(&["simulate", "--mission", "formation", "--timeout", "5"], "--timeout does not apply");
+    exits_2_with(&["simulate", "--localization", "camera"], "--localization does not apply");
+    exits_2_with(&["simulate", "--mission", "partition", "--trace", "none"], "--trace does not apply");
+    exits_2_with(&["check", "--mission", "formation"], "`check` gates");
+    exits_2_with(&["simulate", "--mission", "patrol"], "patrol");
+    exits_2_with(&["simulate", "--algorithm", "fats"], "fats");
+    exits_2_with(&["simulate", "--mission", "formation", "--placement", "sideways"], "sideways");
+    exits_2_with(&["simulate", "--trace", "some"], "some");
+    for (seeds, needle) in [("0", "count of 0"), ("9..3", "9..3"), ("1,x", "\"x\""), ("2,2", "listed twice")] {
+        exits_2_with(&["sweep", "--seeds", seeds, "--out", fresh_out("bad-seeds").to_str().unwrap()], needle);
+    }
+}
+
+#[test]
+fn a_resolved_config_reproduces_the_run_it_came_from() {
+    let cases: [(&str, Vec<&str>); 3] = [
+        (
+            "coverage",
+            vec!["--map", "tiny-rooms", "--robots", "3", "--seed", "5", "--kill", "1@4", "--freeze", "2@0.05s+30", "--trace", "events"],
+        ),
+        ("formation", vec!["--mission", "formation", "--algorithm", "dk", "--robots", "4", "--seed", "3", "--kill", "1@converged"]),
+        ("partition", vec!["--mission", "partition", "--algorithm", "kh", "--map", "office", "--robots", "4", "--seed", "2"]),
+    ];
+    for (mission, flags) in cases {
+        let first = fresh_out(&format!("reproduce-{mission}"));
+        let mut args = vec!["simulate"];
+        args.extend(&flags);
+        args.extend(["--out", first.to_str().unwrap(), "--json"]);
+        let output = orchestrator(&args, LIMIT);
+        assert!(output.status.success(), "{mission}: {}", stderr_of(&output));
+        let resolved = first.join("config.resolved.toml");
+        let again = fresh_out(&format!("reproduced-{mission}"));
+        let output = orchestrator(&["simulate", resolved.to_str().unwrap(), "--out", again.to_str().unwrap(), "--json"], LIMIT);
+        assert!(output.status.success(), "{mission}: the resolved config did not run: {}", stderr_of(&output));
+        assert_eq!(metrics_without_wall_clock(&again), metrics_without_wall_clock(&first), "{mission}");
+        // The run it reproduces is not replaced by it.
+        exits_2_with(&["simulate", resolved.to_str().unwrap()], "--out NEW_DIR");
+        assert!(first.join("metrics.json").is_file());
+        let _ = std::fs::remove_dir_all(&first);
+        let _ = std::fs::remove_dir_all(&again);
+    }
+}
+
+#[test]
+fn a_run_replaces_an_earlier_run_and_refuses_a_directory_of_other_files() {
+    let out = fresh_out("replace");
+    let out_s = out.to_str().unwrap();
+    let output = orchestrator(&["simulate", "--map", "tiny-rooms", "--robots", "4", "--out", out_s], LIMIT);
+    assert!(output.status.success(), "{}", stderr_of(&output));
+    std::fs::create_dir_all(out.join("logs")).unwrap();
+    std::fs::write(out.join("logs/robot-3.log"), "an earlier run's log\n").unwrap();
+    let output = orchestrator(&["simulate", "--map", "tiny-rooms", "--robots", "2", "--trace", "none", "--out", out_s], LIMIT);
+    assert!(output.status.success(), "{}", stderr_of(&output));
+    assert!(!out.join("logs").exists(), "a stale log survived the new run");
+    assert!(!out.join("trace.jsonl").exists(), "the earlier run's trace survived a run that writes none");
+    assert_eq!(metrics_without_wall_clock(&out)["robots"], 2);
+    let mine = fresh_out("not-a-run");
+    std::fs::create_dir_all(&mine).unwrap();
+    std::fs::write(mine.join("notes.txt"), "mine\n").unwrap();
+    exits_2_with(&["simulate", "--map", "tiny-rooms", "--out", mine.to_str().unwrap()], "holds no earlier run");
+    assert_eq!(std::fs::read_to_string(mine.join("notes.txt")).unwrap(), "mine\n");
+    let _ = std::fs::remove_dir_all(&out);
+    let _ = std::fs::remove_dir_all(&mine);
+}
+
+#[test]
+fn a_ros_map_reports_its_frame_and_the_starts_in_metres() {
+    let plan = test_map("floor_plan.yaml");
+    let out = fresh_out("ros-frame");
+    let output =
+        orchestrator(&["simulate", "--map", plan.to_str().unwrap(), "--cell-size", "0.5", "--out", out.to_str().unwrap(), "--json"], LIMIT);
+    let metrics = metrics_of(&output);
+    assert!(output.status.success(), "{metrics}");
+    let frame = &metrics["map_frame"];
+    let yaml = std::fs::read_to_string(&plan).unwrap();
+    let resolution: f64 = yaml.lines().find_map(|l| l.strip_prefix("resolution:")).unwrap().trim().parse().unwrap();
+    assert_eq!(frame["resolution_m"].as_f64(), Some(resolution), "{frame}");
+    assert!((frame["cell_m"].as_f64().unwrap() - 0.5).abs() < resolution, "{frame}");
+    assert_eq!(frame["origin"].as_array().map(Vec::len), Some(3), "{frame}");
+    let starts = frame["starts_m"].as_array().unwrap();
+    assert_eq!(starts.len(), metrics["robots"].as_u64().unwrap() as usize);
+    // The existing fields are unchanged, and a Moving AI map, which has no frame, has none.
+    assert!(metrics["iterations"].as_u64().is_some());
+    let plain = fresh_out("no-frame");
+    let output = orchestrator(&["simulate", "--map", "tiny-rooms", "--out", plain.to_str().unwrap(), "--json"], LIMIT);
+    assert!(metrics_of(&output).get("map_frame").is_none());
+    let _ = std::fs::remove_dir_all(&out);
+    let _ = std::fs::remove_dir_all(&plain);
+}
+
+#[test]
+fn the_demo_takes_two_robots_and_the_formation_mission() {
+    let _lock = fleet_lock();
+    let out = fresh_out("demo-two");
+    let output = orchestrator(&["demo", "--robots", "2", "--out", out.to_str().unwrap(), "--json"], LIMIT);
+    let metrics = metrics_of(&output);
+    assert!(output.status.success(), "demo --robots 2: {metrics}\n{}", stderr_of(&output));
+    assert_eq!(metrics["robots"], 2);
+    // The demo's fault fits the team: the last rank of two.
+    assert_eq!(metrics["failures"][0]["rank"], 1, "{metrics}");
+    let formation = fresh_out("demo-formation");
+    let output = orchestrator(&["demo", "--mission", "formation", "--out", formation.to_str().unwrap(), "--json"], LIMIT);
+    let metrics = metrics_of(&output);
+    assert!(output.status.success(), "demo --mission formation: {metrics}\n{}", stderr_of(&output));
+    assert_eq!(metrics["converged"], true, "{metrics}");
+    let _ = std::fs::remove_dir_all(&out);
+    let _ = std::fs::remove_dir_all(&formation);
+}
