@@ -2,7 +2,7 @@
 //! lists them and a wrong value is refused by clap with exit 2), the one parser of seed sets
 //! (`--seeds 25`, `26..50`, `1,4,9`), and which flags a verb and a mission take, so a flag that
 //! would change nothing is an error rather than silently ignored (docs/interface.md, "Flags that
-//! do not apply").
+//! do not apply"), and how a run's output directory is made ready ([`replace_out_dir`]).
 //!
 //! The value sets are built from the enums that own the names (`coord`'s `Algorithm::ALL`,
 //! `FormationAlgorithm::ALL`, `Method::ALL`, `Placement::ALL`, `Localization::ALL`, the shipped
@@ -312,39 +312,61 @@ pub fn refuse_flags_that_do_not_apply(verb: Verb, mission: &str, flags: &Overrid
     Ok(())
 }
 
-/// Makes `out` ready for a run's artifacts: a directory that holds a previous run (its
-/// `config.resolved.toml`) is removed and made anew, so no file of the old run (a robot log of
-/// a bigger team, a trace the new run does not write) is left beside the new ones; an empty or
-/// missing directory is created; a directory with other files is refused, since the run would
-/// mix its artifacts with files it did not write. `config`, the file being run, must not be
-/// inside it: replacing that run would destroy what is being reproduced.
+/// Every file and folder a run of any mission writes into its output directory, on either host:
+/// what [`replace_out_dir`] removes before a new run. A new artifact is added here, or an
+/// earlier run's copy of it would be left beside the new run's files.
+pub const RUN_ARTIFACTS: [&str; 18] = [
+    "config.resolved.toml",
+    "metrics.json",
+    "trace.jsonl",
+    "map.map",
+    "fleet.json",
+    "logs",
+    crate::control::CONTROL_FILE,
+    crate::control::VIEW_URL_FILE,
+    "parts.png",
+    "regions.png",
+    "partition.png",
+    "partition.svg",
+    "partition-world.json",
+    "camera.json",
+    "calibration.json",
+    // The run's pictures and its per-iteration timeline.
+    "coverage.svg",
+    "coverage.png",
+    "timeline.csv",
+];
+
+/// Makes `out` ready for a run's artifacts: every artifact of an earlier run
+/// ([`RUN_ARTIFACTS`]) is removed, so none is left beside the new run's (a robot log of a bigger
+/// team, a trace the new run does not write); any other file (a config kept beside its runs, a
+/// user's notes) is left alone; a missing directory is created. `config`, the file being run,
+/// must not be that earlier run's `config.resolved.toml`: replacing the run would destroy what
+/// is being reproduced.
 pub fn replace_out_dir(out: &Path, config: Option<&Path>) -> anyhow::Result<()> {
     use anyhow::Context as _;
-    if out.exists() {
-        if !out.is_dir() {
-            anyhow::bail!("output directory {} is a file", out.display());
-        }
-        let mut entries = std::fs::read_dir(out).with_context(|| format!("reading {}", out.display()))?;
-        if entries.next().is_some() {
-            if !out.join("config.resolved.toml").is_file() {
+    if out.exists() && !out.is_dir() {
+        anyhow::bail!("output directory {} is a file", out.display());
+    }
+    if let Some(config) = config {
+        let earlier = out.join("config.resolved.toml");
+        if let (Ok(config), Ok(earlier)) = (config.canonicalize(), earlier.canonicalize()) {
+            if config == earlier {
                 anyhow::bail!(
-                    "output directory {} is not empty and holds no earlier run (no config.resolved.toml): choose another --out, or empty it",
+                    "the run would replace the run in {} whose config it reproduces: pass --out NEW_DIR to reproduce it elsewhere",
                     out.display()
                 );
             }
-            if let Some(config) = config {
-                if let (Ok(config), Ok(dir)) = (config.canonicalize(), out.canonicalize()) {
-                    if config.starts_with(&dir) {
-                        anyhow::bail!(
-                            "the run would replace {}, which holds the config being run ({}): pass --out NEW_DIR to reproduce it elsewhere",
-                            out.display(),
-                            config.display()
-                        );
-                    }
-                }
-            }
-            std::fs::remove_dir_all(out).with_context(|| format!("removing the earlier run in {}", out.display()))?;
         }
+    }
+    for name in RUN_ARTIFACTS {
+        let path = out.join(name);
+        let removed = match std::fs::symlink_metadata(&path) {
+            Err(_) => continue,
+            Ok(meta) if meta.is_dir() => std::fs::remove_dir_all(&path),
+            Ok(_) => std::fs::remove_file(&path),
+        };
+        removed.with_context(|| format!("removing the earlier run's {}", path.display()))?;
     }
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))
 }
@@ -426,18 +448,16 @@ mod tests {
         replace_out_dir(&out, None).unwrap();
         std::fs::create_dir_all(out.join("logs")).unwrap();
         std::fs::write(out.join("config.resolved.toml"), "robots = 8\n").unwrap();
+        std::fs::write(out.join("trace.jsonl"), "{}\n").unwrap();
         std::fs::write(out.join("logs/robot-7.log"), "old\n").unwrap();
-        replace_out_dir(&out, None).unwrap();
-        assert!(out.is_dir() && std::fs::read_dir(&out).unwrap().next().is_none(), "the old run is gone");
+        std::fs::write(out.join("fleet.toml"), "robots = 8\n").unwrap();
+        replace_out_dir(&out, Some(&out.join("fleet.toml"))).unwrap();
+        let left: Vec<String> = std::fs::read_dir(&out).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
+        assert_eq!(left, vec!["fleet.toml".to_owned()], "the earlier run's artifacts are gone, the config beside them is kept");
         std::fs::write(out.join("config.resolved.toml"), "robots = 8\n").unwrap();
         let err = replace_out_dir(&out, Some(&out.join("config.resolved.toml"))).unwrap_err().to_string();
         assert!(err.contains("--out NEW_DIR"), "{err}");
-        let other = dir.join("notes");
-        std::fs::create_dir_all(&other).unwrap();
-        std::fs::write(other.join("thesis.tex"), "mine\n").unwrap();
-        let err = replace_out_dir(&other, None).unwrap_err().to_string();
-        assert!(err.contains("holds no earlier run"), "{err}");
-        assert!(other.join("thesis.tex").is_file());
+        assert!(out.join("config.resolved.toml").is_file());
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

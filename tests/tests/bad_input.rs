@@ -131,11 +131,12 @@ fn a_run_without_the_fleet_binaries_names_the_build_command() {
 
 #[test]
 fn coverage_suite_inputs_are_checked() {
-    fails_with(&["simulate", "--algorithm", "fats"], "unknown algorithm \"fats\"");
+    // A closed value set is checked by the parser, which names the value and lists the allowed ones.
+    fails_with(&["simulate", "--algorithm", "fats"], "invalid value 'fats' for '--algorithm");
     fails_with(&["simulate", "--robots", "0"], "at least 1");
-    fails_with(&["simulate", "--trace", "some"], "unknown trace level \"some\"");
+    fails_with(&["simulate", "--trace", "some"], "invalid value 'some' for '--trace");
     fails_with(&["sweep", "--robots", "4,0", "--seeds", "1"], "team size of 0");
-    fails_with(&["sweep", "--algorithms", "fast,nope", "--seeds", "1"], "unknown algorithm \"nope\"");
+    fails_with(&["sweep", "--algorithms", "fast,nope", "--seeds", "1"], "invalid value 'nope' for '--algorithms");
     let dir = fresh_out("walls");
     std::fs::create_dir_all(&dir).unwrap();
     let walls = dir.join("walls.map");
@@ -163,10 +164,10 @@ fn formation_sweep_inputs_are_checked_with_exit_2() {
     fails_2(&["sweep", "--mission", "formation", "--compare", "state:dk"], "--compare is a coverage sweep setting");
     fails_2(&["sweep", "--diameters", "1,2"], "--diameters is a formation sweep setting");
     fails_2(&["sweep", "--mission", "formation", "--algorithms", "state,fast"], "unknown formation algorithm \"fast\"");
-    fails_2(&["sweep", "--mission", "formation", "--placements", "best,sideways"], "unknown placement \"sideways\"");
+    fails_2(&["sweep", "--mission", "formation", "--placements", "best,sideways"], "invalid value 'sideways' for '--placements");
     fails_2(&["sweep", "--mission", "formation", "--activation-probabilities", "0.5,2"], "in [0, 1]");
     fails_2(&["sweep", "--mission", "formation", "--robots", "40", "--diameters", "1"], "do not fit");
-    fails_2(&["sweep", "--mission", "patrol"], "expected \"coverage\", \"formation\" or \"partition\"");
+    fails_2(&["sweep", "--mission", "patrol"], "[possible values: coverage, formation, partition]");
     let coverage_key = config_file("formation-experiment", "mission = \"formation\"\nmax_iterations = 10\n");
     fails_2(&["sweep", coverage_key.to_str().unwrap()], "max_iterations is a coverage sweep setting");
     let clash = config_file("formation-teams", "mission = \"formation\"\n[[teams]]\nrobots = 10\ndiameters = [1.5]\n");

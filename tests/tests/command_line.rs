@@ -106,25 +106,21 @@ fn a_resolved_config_reproduces_the_run_it_came_from() {
 }
 
 #[test]
-fn a_run_replaces_an_earlier_run_and_refuses_a_directory_of_other_files() {
+fn a_run_replaces_an_earlier_run_and_keeps_other_files() {
     let out = fresh_out("replace");
     let out_s = out.to_str().unwrap();
     let output = orchestrator(&["simulate", "--map", "tiny-rooms", "--robots", "4", "--out", out_s], LIMIT);
-    assert!(output.status.success(), "{}", stderr_of(&output));
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
     std::fs::create_dir_all(out.join("logs")).unwrap();
     std::fs::write(out.join("logs/robot-3.log"), "an earlier run's log\n").unwrap();
+    std::fs::write(out.join("notes.txt"), "mine\n").unwrap();
     let output = orchestrator(&["simulate", "--map", "tiny-rooms", "--robots", "2", "--trace", "none", "--out", out_s], LIMIT);
-    assert!(output.status.success(), "{}", stderr_of(&output));
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
     assert!(!out.join("logs").exists(), "a stale log survived the new run");
     assert!(!out.join("trace.jsonl").exists(), "the earlier run's trace survived a run that writes none");
     assert_eq!(metrics_without_wall_clock(&out)["robots"], 2);
-    let mine = fresh_out("not-a-run");
-    std::fs::create_dir_all(&mine).unwrap();
-    std::fs::write(mine.join("notes.txt"), "mine\n").unwrap();
-    exits_2_with(&["simulate", "--map", "tiny-rooms", "--out", mine.to_str().unwrap()], "holds no earlier run");
-    assert_eq!(std::fs::read_to_string(mine.join("notes.txt")).unwrap(), "mine\n");
+    assert_eq!(std::fs::read_to_string(out.join("notes.txt")).unwrap(), "mine\n", "a file the run did not write was touched");
     let _ = std::fs::remove_dir_all(&out);
-    let _ = std::fs::remove_dir_all(&mine);
 }
 
 #[test]

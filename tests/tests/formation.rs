@@ -214,7 +214,7 @@ fn formation_bad_input_is_a_named_error() {
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("robots 0 and 2 start at the same point"));
     for (args, needle) in [
-        (vec!["simulate", "--mission", "formation", "--placement", "diagonal"], "unknown placement"),
+        (vec!["simulate", "--mission", "formation", "--placement", "diagonal"], "invalid value 'diagonal' for '--placement"),
         (vec!["simulate", "--mission", "formation", "--map", "office"], "map is a coverage setting"),
         (vec!["simulate", "--mission", "formation", "--robots", "60"], "do not fit"),
         (vec!["simulate", "--placement", "best"], "--placement is a formation setting"),
