@@ -127,8 +127,8 @@ fn execute(cli: Cli) -> anyhow::Result<ExitCode> {
         // A resolved config's paths are already resolved (as the run saw them): nothing is
         // joined to its folder.
         Some(path) => match config::read_run_file(path)? {
-            config::RunFile::Config(file) => (file, path.parent().map(Path::to_path_buf).unwrap_or_default()),
-            config::RunFile::Resolved(file) => (*file, PathBuf::new()),
+            config::RunFile { file, resolved: false } => (file, path.parent().map(Path::to_path_buf).unwrap_or_default()),
+            config::RunFile { file, resolved: true } => (file, PathBuf::new()),
         },
         None => (ConfigFile::default(), PathBuf::from(".")),
     };

@@ -501,14 +501,15 @@ pub fn read_file(path: &Path) -> Result<ConfigFile, ConfigError> {
     toml::from_str(&text).map_err(|e| ConfigError::Parse { path: path.to_owned(), message: e.to_string().trim().to_owned() })
 }
 
-/// What a config file given to `run`, `simulate` or `check` turned out to be.
+/// A config file given to `run`, `simulate` or `check`, read.
 #[derive(Debug, Clone, PartialEq)]
-pub enum RunFile {
-    /// A config written by hand (every key optional, paths relative to the file).
-    Config(ConfigFile),
-    /// A run's `config.resolved.toml` (recognised by its `version` key), turned back into the
-    /// config that resolves to the same settings; its paths are as the run saw them.
-    Resolved(Box<ConfigFile>),
+pub struct RunFile {
+    /// The config.
+    pub file: ConfigFile,
+    /// Whether it was a run's `config.resolved.toml` (recognised by its `version` key), turned
+    /// back into the config that resolves to the same settings: its paths are then as the run
+    /// saw them, not relative to the file.
+    pub resolved: bool,
 }
 
 /// Reads a config file: a hand-written one, or a run's `config.resolved.toml`, which reproduces
@@ -518,7 +519,7 @@ pub fn read_run_file(path: &Path) -> Result<RunFile, ConfigError> {
     let parse_error = |e: toml::de::Error| ConfigError::Parse { path: path.to_owned(), message: e.to_string().trim().to_owned() };
     let table: toml::Table = toml::from_str(&text).map_err(parse_error)?;
     let Some(version) = table.get("version") else {
-        return toml::from_str(&text).map(RunFile::Config).map_err(parse_error);
+        return toml::from_str(&text).map(|file| RunFile { file, resolved: false }).map_err(parse_error);
     };
     if version.as_str() != Some(crate::version().as_str()) {
         tracing::warn!(path = %path.display(), resolved_by = %version, this = %crate::version(), "the config was resolved by another version");
@@ -528,7 +529,7 @@ pub fn read_run_file(path: &Path) -> Result<RunFile, ConfigError> {
         "partition" => toml::from_str::<crate::partition::config::PartitionResolved>(&text).map_err(parse_error)?.to_config_file(),
         _ => toml::from_str::<Resolved>(&text).map_err(parse_error)?.to_config_file(),
     };
-    Ok(RunFile::Resolved(Box::new(file)))
+    Ok(RunFile { file, resolved: true })
 }
 
 /// Parses `R@I` or `R@I:token` (the iteration kills; [`fault_schedule`] takes every moment).
@@ -903,11 +904,12 @@ pub(crate) mod tests {
         .unwrap();
         let resolved = resolve(file, &Overrides { kills: vec![], ..Overrides::default() }, Path::new("/lab"), "runs/x").unwrap();
         let text = toml::to_string_pretty(&resolved).unwrap();
-        let RunFile::Resolved(again) = read_back("coverage", &text) else { panic!("not recognised as resolved:\n{text}") };
-        let again = resolve(*again, &Overrides::default(), Path::new(""), "elsewhere").unwrap();
+        let again = read_back("coverage", &text);
+        assert!(again.resolved, "not recognised as resolved:\n{text}");
+        let again = resolve(again.file, &Overrides::default(), Path::new(""), "elsewhere").unwrap();
         assert_eq!(again, resolved);
         // A hand-written config is read as before.
-        assert_eq!(read_back("plain", "robots = 2\n"), RunFile::Config(parse("robots = 2\n").unwrap()));
+        assert_eq!(read_back("plain", "robots = 2\n"), RunFile { file: parse("robots = 2\n").unwrap(), resolved: false });
     }
 
     #[test]

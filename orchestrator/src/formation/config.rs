@@ -412,7 +412,6 @@ mod tests {
 
     #[test]
     fn a_resolved_formation_config_resolves_to_the_same_settings() {
-        use crate::config::RunFile;
         for (label, file) in [
             ("drawn", ConfigFile { seed: Some(7), ..ConfigFile::default() }),
             (
@@ -440,8 +439,9 @@ mod tests {
         ] {
             let resolved = resolve(file, &flags(), "o").unwrap();
             let text = toml::to_string_pretty(&resolved).unwrap();
-            let RunFile::Resolved(again) = crate::config::tests::read_back(label, &text) else { panic!("{label}: not resolved") };
-            assert_eq!(resolve(*again, &Overrides::default(), "elsewhere").unwrap(), resolved, "{label}");
+            let again = crate::config::tests::read_back(label, &text);
+            assert!(again.resolved, "{label}: not resolved");
+            assert_eq!(resolve(again.file, &Overrides::default(), "elsewhere").unwrap(), resolved, "{label}");
         }
     }
 

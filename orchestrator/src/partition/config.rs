@@ -243,7 +243,6 @@ pub fn resolve(file: ConfigFile, flags: &Overrides, base_dir: &Path, default_out
 #[allow(clippy::unwrap_used, clippy::expect_used)]
 mod tests {
     use super::*;
-    use crate::config::RunFile;
 
     #[test]
     fn a_resolved_partition_config_resolves_to_the_same_settings() {
@@ -261,7 +260,8 @@ mod tests {
         };
         let resolved = resolve(file, &flags, Path::new("/plans"), "o").unwrap();
         let text = toml::to_string_pretty(&resolved).unwrap();
-        let RunFile::Resolved(again) = crate::config::tests::read_back("partition", &text) else { panic!("not resolved:\n{text}") };
-        assert_eq!(resolve(*again, &Overrides::default(), Path::new(""), "elsewhere").unwrap(), resolved);
+        let again = crate::config::tests::read_back("partition", &text);
+        assert!(again.resolved, "not resolved:\n{text}");
+        assert_eq!(resolve(again.file, &Overrides::default(), Path::new(""), "elsewhere").unwrap(), resolved);
     }
 }
