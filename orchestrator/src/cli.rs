@@ -52,7 +52,11 @@ pub enum Command {
     },
     /// Many simulated runs (coverage: maps x algorithms x team sizes x seeds; formation:
     /// diameters x placements x team sizes x algorithms/P_r x seeds) in parallel, and their report.
+    #[command(args_conflicts_with_subcommands = true)]
     Sweep {
+        /// `merge`: join the shards of a sweep run with `--shard K/N`.
+        #[command(subcommand)]
+        merge: Option<crate::sweep::shard::SweepCommand>,
         /// An experiment TOML (optional; its axes are also flags).
         experiment: Option<PathBuf>,
         /// Axes and output.
@@ -97,43 +101,57 @@ pub fn main(cli: Cli) -> ExitCode {
 }
 
 fn execute(cli: Cli) -> anyhow::Result<ExitCode> {
+    use crate::command_line::Verb;
     let mut view = crate::view::ViewFlags::default();
-    let (live, config_path, mut flags, default_out) = match cli.command {
+    let (verb, config_path, mut flags, default_out) = match cli.command {
         Command::Run { config, flags, view: asked } => {
             view = asked;
-            (true, config, flags, "runs/latest")
+            (Verb::Run, config, flags, "runs/latest")
         }
-        Command::Simulate { config, flags } => (false, config, flags, "runs/simulated"),
+        Command::Simulate { config, flags } => (Verb::Simulate, config, flags, "runs/simulated"),
         Command::Demo { flags, view: asked } => {
             view = asked;
-            (true, None, flags, "runs/demo")
+            (Verb::Demo, None, flags, "runs/demo")
         }
         Command::Control(verb) => return crate::control::client::execute(&verb),
-        Command::Check { config, flags } => (false, config, flags, "runs/check"),
-        Command::Sweep { experiment, flags } => return sweep(experiment.as_deref(), &flags),
+        Command::Check { config, flags } => (Verb::Check, config, flags, "runs/check"),
+        Command::Sweep { merge: Some(crate::sweep::shard::SweepCommand::Merge { shards, out }), .. } => return sweep_merge(&shards, &out),
+        Command::Sweep { merge: None, experiment, flags } => return sweep(experiment.as_deref(), &flags),
         Command::Bench(flags) => return crate::bench::execute(&flags),
         Command::Bridge(command) => return crate::bridge::execute(&command),
         Command::BenchEcho(flags) => return crate::bench::floor::echo_main(&flags).map(|()| ExitCode::SUCCESS),
         Command::FuzzFaults(flags) => return crate::fuzz::execute(&flags),
     };
-    let demo = default_out == "runs/demo";
+    let live = verb.is_live();
     let (file, base_dir) = match &config_path {
-        Some(path) => (config::read_file(path)?, path.parent().map(Path::to_path_buf).unwrap_or_default()),
+        // A resolved config's paths are already resolved (as the run saw them): nothing is
+        // joined to its folder.
+        Some(path) => match config::read_run_file(path)? {
+            config::RunFile { file, resolved: false } => (file, path.parent().map(Path::to_path_buf).unwrap_or_default()),
+            config::RunFile { file, resolved: true } => (file, PathBuf::new()),
+        },
         None => (ConfigFile::default(), PathBuf::from(".")),
     };
-    if demo && flags.kills.is_empty() && !flags.no_faults {
-        // The demo's own fault: robot 2 dies a third of the way through the office map.
-        flags.kills.push("2@150".into());
+    let mission = flags.mission.clone().or(file.mission.clone()).unwrap_or_else(|| "coverage".into());
+    crate::command_line::refuse_flags_that_do_not_apply(verb, &mission, &flags)?;
+    if verb == Verb::Demo && mission == "coverage" && flags.kills.is_empty() && !flags.no_faults {
+        // The demo's own fault: robot 2 dies a third of the way through the office map (the
+        // last rank of a smaller team; a lone robot is never killed). The formation and
+        // partition demos run without one unless asked.
+        match flags.robots.or(file.robots).unwrap_or(4) {
+            0 | 1 => {}
+            2 => flags.kills.push("1@150".into()),
+            _ => flags.kills.push("2@150".into()),
+        }
     }
-    let mission = flags.mission.as_deref().or(file.mission.as_deref()).unwrap_or("coverage");
     if view.view && mission != "coverage" {
         anyhow::bail!("--view shows the coverage mission only, not {mission}");
     }
-    if flags.mission.as_deref().or(file.mission.as_deref()) == Some("partition") {
-        return crate::partition::execute(live, file, &base_dir, &flags, if live { "runs/latest" } else { "runs/simulated" });
+    if mission == "partition" {
+        return crate::partition::execute(live, file, &base_dir, config_path.as_deref(), &flags, default_out);
     }
-    if flags.mission.as_deref().or(file.mission.as_deref()) == Some("formation") {
-        return crate::formation::execute(live, file, &flags, if live { "runs/latest" } else { "runs/simulated" });
+    if mission == "formation" {
+        return crate::formation::execute(live, file, config_path.as_deref(), &flags, default_out);
     }
     let json = flags.json;
     let surface = crate::control::SurfaceOptions { view: view.address()? };
@@ -143,7 +161,9 @@ fn execute(cli: Cli) -> anyhow::Result<ExitCode> {
             "[params.cac] planner_latency = \"zero\" idealises the planner's link: simulated host only (`orchestrator simulate`)"
         );
     }
-    let terrain = crate::maps::load(&resolved.map, resolved.cell_size).with_context(|| format!("loading map {}", resolved.map))?;
+    let (terrain, map_frame) =
+        crate::maps::load_framed(&resolved.map, resolved.cell_size).with_context(|| format!("loading map {}", resolved.map))?;
+    resolved.map_frame = map_frame;
     let starts = crate::maps::choose_starts(&terrain, usize::from(resolved.robots), &resolved.starts, resolved.seed)?;
     resolved.starts = starts.iter().map(|c| [c.row, c.col]).collect();
     if default_out == "runs/check" || (live && !resolved.bodies.is_empty() && !flags.no_check) {
@@ -162,7 +182,7 @@ fn execute(cli: Cli) -> anyhow::Result<ExitCode> {
             return Ok(ExitCode::SUCCESS);
         }
     }
-    std::fs::create_dir_all(&resolved.out).with_context(|| format!("creating {}", resolved.out.display()))?;
+    crate::command_line::replace_out_dir(&resolved.out, config_path.as_deref())?;
     metrics::write_resolved(&resolved.out, &resolved)?;
     if !json {
         println!(
@@ -234,16 +254,20 @@ fn sweep(experiment: Option<&Path>, flags: &crate::sweep::run::SweepFlags) -> an
         }
         None => None,
     };
+    let shard = flags.shard.map(|shard| crate::sweep::shard::ShardPlan {
+        shard,
+        inputs: crate::sweep::shard::SweepInputs::new(file.as_ref().map(|(path, file)| (*path, file)), flags),
+    });
     match run::mission(file.as_ref().map(|(_, f)| f), flags)? {
-        run::Mission::Formation => return formation_sweep(file, flags),
-        run::Mission::Partition => return partition_sweep(file, flags),
+        run::Mission::Formation => return formation_sweep(file, flags, shard.as_ref()),
+        run::Mission::Partition => return partition_sweep(file, flags, shard.as_ref()),
         run::Mission::Coverage => {}
     }
     let experiment = run::resolve(file, flags)?;
-    let runs = experiment.maps.len() * experiment.algorithms.len() * experiment.robots.len() * experiment.seeds as usize;
+    let runs = experiment.maps.len() * experiment.algorithms.len() * experiment.robots.len() * experiment.seeds.len();
     println!("sweep: {runs} simulated runs on {} threads into {}", experiment.jobs, experiment.out.display());
     let started = std::time::Instant::now();
-    let outcome = run::run(&experiment)?;
+    let outcome = run::run_shard(&experiment, shard.as_ref())?;
     let seconds = started.elapsed().as_secs_f64();
     println!(
         "{} runs in {seconds:.1} s ({} moves, {:.0} moves/s); wrote runs.csv, report.md, summary.json and plots/ in {}",
@@ -268,12 +292,13 @@ fn sweep(experiment: Option<&Path>, flags: &crate::sweep::run::SweepFlags) -> an
 fn formation_sweep(
     file: Option<(&Path, crate::sweep::run::ExperimentFile)>,
     flags: &crate::sweep::run::SweepFlags,
+    shard: Option<&crate::sweep::shard::ShardPlan>,
 ) -> anyhow::Result<ExitCode> {
     use crate::sweep::formation;
     let experiment = formation::resolve(file, flags)?;
     println!("sweep: {} simulated formation runs on {} threads into {}", experiment.run_count(), experiment.jobs, experiment.out.display());
     let started = std::time::Instant::now();
-    let outcome = formation::run(&experiment)?;
+    let outcome = formation::run_shard(&experiment, shard)?;
     let seconds = started.elapsed().as_secs_f64();
     println!(
         "{} runs in {seconds:.1} s ({} activations); wrote runs.csv, report.md, summary.json and plots/ in {}",
@@ -297,11 +322,12 @@ fn formation_sweep(
 fn partition_sweep(
     file: Option<(&Path, crate::sweep::run::ExperimentFile)>,
     flags: &crate::sweep::run::SweepFlags,
+    shard: Option<&crate::sweep::shard::ShardPlan>,
 ) -> anyhow::Result<ExitCode> {
     use crate::sweep::partition;
     let experiment = partition::resolve(file, flags)?;
     let started = std::time::Instant::now();
-    let outcome = partition::run(&experiment)?;
+    let outcome = partition::run_shard(&experiment, shard)?;
     println!(
         "{} runs in {:.1} s; wrote runs.csv, report.md and summary.json in {}",
         outcome.rows.len(),
@@ -313,6 +339,31 @@ fn partition_sweep(
     }
     eprintln!("orchestrator: {} runs failed:", outcome.problems.len());
     for problem in outcome.problems.iter().take(20) {
+        eprintln!("  {problem}");
+    }
+    Ok(ExitCode::FAILURE)
+}
+
+/// `orchestrator sweep merge SHARD_DIR... --out DIR`: the sweep the shards are parts of,
+/// re-resolved from their inputs, written from their results (exit 0 if every case succeeded,
+/// 1 if some did not, 2 if the shards are not the parts of one sweep).
+fn sweep_merge(shards: &[PathBuf], out: &Path) -> anyhow::Result<ExitCode> {
+    use crate::sweep::{formation, partition, run, shard};
+    let header = shard::check_headers(shards)?;
+    let flags = run::SweepFlags { out: Some(out.to_owned()), jobs: Some(header.jobs), ..header.inputs.flags.clone() };
+    let path = header.inputs.experiment_path.clone().unwrap_or_default();
+    let file = header.inputs.experiment.clone().map(|file| (path.as_path(), file));
+    let problems = match header.mission.as_str() {
+        "formation" => formation::merge(&formation::resolve(file, &flags)?, shard::read_results(shards, header.cases)?)?.problems,
+        "partition" => partition::merge(&partition::resolve(file, &flags)?, shard::read_results(shards, header.cases)?)?.problems,
+        _ => run::merge(&run::resolve(file, &flags)?, shard::read_results(shards, header.cases)?)?.problems,
+    };
+    println!("merged {} shards ({} runs) into {}: runs.csv, report.md, summary.json", shards.len(), header.cases, out.display());
+    if problems.is_empty() {
+        return Ok(ExitCode::SUCCESS);
+    }
+    eprintln!("orchestrator: {} runs failed or did not finish:", problems.len());
+    for problem in problems.iter().take(20) {
         eprintln!("  {problem}");
     }
     Ok(ExitCode::FAILURE)

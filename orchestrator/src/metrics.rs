@@ -151,6 +151,21 @@ pub struct Metrics {
     /// A live fleet on one host: the transport part of its token hops (see [`TokenTransport`]).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub token_transport: Option<TokenTransport>,
+    /// A ROS map's `map` frame and the start cells' centres in it, metres (absent for a Moving
+    /// AI map, which has no frame): every cell of the trace converts with the same rule
+    /// ([`crate::maps::MapFrame::cell_centre`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub map_frame: Option<MapFrameMetrics>,
+}
+
+/// metrics.json's `map_frame`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MapFrameMetrics {
+    /// The frame.
+    #[serde(flatten)]
+    pub frame: crate::maps::MapFrame,
+    /// Each rank's start cell's centre, `[x, y]` metres in the map frame.
+    pub starts_m: Vec<[f64; 2]>,
 }
 
 /// The transport part of a live fleet's token hops: for every token a node took
@@ -446,6 +461,9 @@ pub fn assemble(resolved: &Resolved, run: &RunOutcome<'_>) -> Metrics {
         token_updates_mean: token_updates.map(|(mean, _)| mean),
         token_updates_max: token_updates.map(|(_, max)| max),
         token_transport: run.token_transport,
+        map_frame: resolved
+            .map_frame
+            .map(|frame| MapFrameMetrics { frame, starts_m: resolved.start_cells().into_iter().map(|c| frame.cell_centre(c)).collect() }),
     }
 }
 

@@ -11,5 +11,7 @@ pub mod formation;
 pub mod partition;
 pub mod plot;
 pub mod report;
+pub mod reproduce;
 pub mod run;
+pub mod shard;
 pub mod stats;

@@ -33,8 +33,8 @@ pub struct PartitionExperiment {
     pub algorithms: Vec<Method>,
     /// Team sizes.
     pub robots: Vec<u16>,
-    /// KH and DARP run seeds 1..=seeds.
-    pub seeds: u64,
+    /// KH and DARP run these seeds; mbcp the first of them.
+    pub seeds: crate::command_line::Seeds,
     /// Output directory.
     pub out: PathBuf,
     /// Worker threads.
@@ -121,10 +121,7 @@ pub fn resolve(file: Option<(&Path, ExperimentFile)>, flags: &SweepFlags) -> any
     if robots.contains(&0) {
         bail!("team sizes must be at least 1");
     }
-    let seeds = flags.seeds.or(file.seeds).unwrap_or(100);
-    if seeds == 0 {
-        bail!("--seeds must be at least 1");
-    }
+    let seeds = flags.seeds.clone().or(file.seeds).unwrap_or(crate::command_line::Seeds::Count(100));
     Ok(PartitionExperiment {
         title: file.title.unwrap_or_else(|| "Balanced partitioning (thesis 6.8.2)".into()),
         maps,
@@ -145,7 +142,7 @@ pub struct PartitionSweepOutcome {
     pub problems: Vec<String>,
 }
 
-#[derive(Debug)]
+#[derive(Debug, Clone)]
 struct Job {
     map: String,
     algorithm: Method,
@@ -153,42 +150,38 @@ struct Job {
     seed: u64,
 }
 
-fn resolved_for(experiment: &PartitionExperiment, job: &Job) -> anyhow::Result<PartitionResolved> {
-    let flags = Overrides {
+/// The flags of the `orchestrator simulate` that is this run.
+fn overrides(job: &Job) -> Overrides {
+    Overrides {
         mission: Some("partition".into()),
         algorithm: Some(job.algorithm.name().into()),
         map: Some(job.map.clone()),
         robots: Some(job.robots),
         seed: Some(job.seed),
         ..Overrides::default()
-    };
-    Ok(resolve_run(ConfigFile::default(), &flags, Path::new("."), &experiment.out.display().to_string())?)
+    }
+}
+
+fn resolved_for(experiment: &PartitionExperiment, job: &Job) -> anyhow::Result<PartitionResolved> {
+    Ok(resolve_run(ConfigFile::default(), &overrides(job), Path::new("."), &experiment.out.display().to_string())?)
 }
 
 fn reproduce(job: &Job) -> String {
-    format!(
-        "orchestrator simulate --mission partition --algorithm {} --map {} --robots {} --seed {}",
-        job.algorithm.name(),
-        job.map,
-        job.robots,
-        job.seed
-    )
+    super::reproduce::command(None, &overrides(job))
 }
 
 /// Runs every job on `jobs` threads and writes the sweep's files.
 pub fn run(experiment: &PartitionExperiment) -> anyhow::Result<PartitionSweepOutcome> {
+    run_shard(experiment, None)
+}
+
+/// Runs the cases of `shard` (every case without one) and writes their files, and for a shard
+/// `shard.json` ([`super::shard`]).
+pub fn run_shard(experiment: &PartitionExperiment, shard: Option<&super::shard::ShardPlan>) -> anyhow::Result<PartitionSweepOutcome> {
     std::fs::create_dir_all(&experiment.out).with_context(|| format!("creating {}", experiment.out.display()))?;
-    let mut jobs = Vec::new();
-    for map in &experiment.maps {
-        for &robots in &experiment.robots {
-            for &algorithm in &experiment.algorithms {
-                let seeds = if algorithm == Method::Mbcp { 1 } else { experiment.seeds };
-                for seed in 1..=seeds {
-                    jobs.push(Job { map: map.clone(), algorithm, robots, seed });
-                }
-            }
-        }
-    }
+    let jobs = jobs_of(experiment);
+    let cases = super::shard::cases_of(jobs.len(), shard.map(|plan| plan.shard));
+    let selected: Vec<Job> = cases.iter().map(|case| jobs[*case].clone()).collect();
     // Each plan (floor and ground-truth rooms) is loaded once; a plan that does not load fails
     // the sweep before any run.
     let mut floors = BTreeMap::new();
@@ -196,11 +189,53 @@ pub fn run(experiment: &PartitionExperiment) -> anyhow::Result<PartitionSweepOut
         let probe = resolved_for(experiment, &Job { map: map.clone(), algorithm: Method::Mbcp, robots: 1, seed: 1 })?;
         floors.insert(map.clone(), crate::partition::load_plan(&probe)?);
     }
-    println!("sweep: {} simulated partition runs on {} threads into {}", jobs.len(), experiment.jobs, experiment.out.display());
-    let results = run_parallel(&jobs, experiment.jobs, |job| -> anyhow::Result<PartitionMetrics> {
-        let resolved = resolved_for(experiment, job)?;
-        Ok(crate::partition::simulate(&resolved, &floors[&job.map])?.1)
+    println!("sweep: {} simulated partition runs on {} threads into {}", selected.len(), experiment.jobs, experiment.out.display());
+    let results = run_parallel(&selected, experiment.jobs, |job| -> Result<PartitionMetrics, String> {
+        let resolved = resolved_for(experiment, job).map_err(|e| format!("{e:#}"))?;
+        Ok(crate::partition::simulate(&resolved, &floors[&job.map]).map_err(|e| format!("{e:#}"))?.1)
     })?;
+    if let Some(plan) = shard {
+        super::shard::write(&experiment.out, plan, "partition", experiment.jobs, jobs.len(), &cases, &results)?;
+    }
+    finish(experiment, &selected, results)
+}
+
+/// Writes the files of a sweep whose shards ran elsewhere, from their results in case order.
+pub fn merge(
+    experiment: &PartitionExperiment,
+    results: Vec<Option<Result<PartitionMetrics, String>>>,
+) -> anyhow::Result<PartitionSweepOutcome> {
+    std::fs::create_dir_all(&experiment.out).with_context(|| format!("creating {}", experiment.out.display()))?;
+    let jobs = jobs_of(experiment);
+    if results.len() != jobs.len() {
+        bail!("the shards hold {} cases but this sweep has {}", results.len(), jobs.len());
+    }
+    finish(experiment, &jobs, results)
+}
+
+/// The sweep's cases in their fixed order: maps, team sizes, methods, seeds.
+fn jobs_of(experiment: &PartitionExperiment) -> Vec<Job> {
+    let mut jobs = Vec::new();
+    for map in &experiment.maps {
+        for &robots in &experiment.robots {
+            for &algorithm in &experiment.algorithms {
+                // The proposed method's parts do not depend on the seed (module doc): one run.
+                let seeds = if algorithm == Method::Mbcp { vec![experiment.seeds.first()] } else { experiment.seeds.values() };
+                for seed in seeds {
+                    jobs.push(Job { map: map.clone(), algorithm, robots, seed });
+                }
+            }
+        }
+    }
+    jobs
+}
+
+/// The rows and problems of `jobs` and their results, and the sweep's files.
+fn finish(
+    experiment: &PartitionExperiment,
+    jobs: &[Job],
+    results: Vec<Option<Result<PartitionMetrics, String>>>,
+) -> anyhow::Result<PartitionSweepOutcome> {
     let mut rows = Vec::new();
     let mut problems = Vec::new();
     for (job, result) in jobs.iter().zip(results) {
@@ -223,7 +258,7 @@ pub fn run(experiment: &PartitionExperiment) -> anyhow::Result<PartitionSweepOut
                 wall_ms: m.wall_ms,
                 reproduce: reproduce(job),
             }),
-            Some(Err(error)) => problems.push(format!("{}: {error:#}", reproduce(job))),
+            Some(Err(error)) => problems.push(format!("{}: {error}", reproduce(job))),
             None => problems.push(format!("{}: the run did not finish", reproduce(job))),
         }
     }
@@ -355,8 +390,11 @@ fn report(experiment: &PartitionExperiment, summary: &[CaseSummary]) -> String {
     let _ = writeln!(md, "# {}\n", experiment.title);
     let _ = writeln!(
         md,
-        "Simulated host. mbcp runs once per case (its parts do not depend on the start); kh and darp are the mean over seeds 1..={} (random placements). Areas in m². CV = SD/mean (sample SD, n-1); BF = balancing factor of eq. 6.1 (1 is perfect, the thesis's target 1.05).\n",
-        experiment.seeds
+        "Simulated host. mbcp runs once per case (its parts do not depend on the start); kh and darp are the mean over seeds {} (random placements). Areas in m². CV = SD/mean (sample SD, n-1); BF = balancing factor of eq. 6.1 (1 is perfect, the thesis's target 1.05).\n",
+        match &experiment.seeds {
+            crate::command_line::Seeds::Count(n) => format!("1..={n}"),
+            other => other.to_string(),
+        }
     );
     type Figure = (&'static str, fn(&CaseSummary) -> String);
     let figures: [Figure; 9] = [

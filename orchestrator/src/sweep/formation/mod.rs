@@ -64,8 +64,8 @@ pub struct FormationExperiment {
     pub teams: Vec<Team>,
     /// Start placements.
     pub placements: Vec<Placement>,
-    /// Seeds 1..=seeds.
-    pub seeds: u64,
+    /// The seeds (a count is written as a number in summary.json, as before).
+    pub seeds: crate::command_line::Seeds,
     /// Activation cap per run (`None`: `orchestrator simulate`'s default).
     pub max_activations: Option<u64>,
     /// Camera sweeps (`localization = "camera"`): the camera's realism preset; every run's views
@@ -105,7 +105,7 @@ impl FormationExperiment {
 
     /// The number of runs.
     pub fn run_count(&self) -> usize {
-        self.teams.len() * self.placements.len() * self.seeds as usize * self.variants().len()
+        self.teams.len() * self.placements.len() * self.seeds.len() * self.variants().len()
     }
 }
 
@@ -249,10 +249,7 @@ pub fn resolve(file: Option<(&Path, ExperimentFile)>, flags: &SweepFlags) -> any
         }
     }
 
-    let seeds = flags.seeds.or(file.seeds).unwrap_or(25);
-    if seeds == 0 {
-        bail!("the sweep's seeds axis is empty: --seeds must be at least 1");
-    }
+    let seeds = flags.seeds.clone().or(file.seeds).unwrap_or(crate::command_line::Seeds::Count(25));
     if file.max_activations == Some(0) {
         bail!("max_activations must be at least 1");
     }
@@ -366,26 +363,71 @@ pub struct FormationSweepOutcome {
 
 /// Runs the sweep and writes its files into `experiment.out`.
 pub fn run(experiment: &FormationExperiment) -> anyhow::Result<FormationSweepOutcome> {
+    run_shard(experiment, None)
+}
+
+/// Runs the cases of `shard` (every case without one) and writes their files, and for a shard
+/// `shard.json` ([`crate::sweep::shard`]).
+pub fn run_shard(
+    experiment: &FormationExperiment,
+    shard: Option<&crate::sweep::shard::ShardPlan>,
+) -> anyhow::Result<FormationSweepOutcome> {
     std::fs::create_dir_all(&experiment.out).with_context(|| format!("creating {}", experiment.out.display()))?;
+    let jobs = jobs_of(experiment);
+    let cases = crate::sweep::shard::cases_of(jobs.len(), shard.map(|plan| plan.shard));
+    let selected: Vec<Job> = cases.iter().map(|case| jobs[*case]).collect();
+    let results = run_parallel(&selected, experiment.jobs, |job| {
+        job.resolved(experiment)
+            .and_then(|resolved| crate::formation::simulate(&resolved, false))
+            .map(|(metrics, _)| metrics)
+            .map_err(|error| format!("{error:#}"))
+    })?;
+    if let Some(plan) = shard {
+        crate::sweep::shard::write(&experiment.out, plan, "formation", experiment.jobs, jobs.len(), &cases, &results)?;
+    }
+    finish(experiment, &selected, results)
+}
+
+/// Writes the files of a sweep whose shards ran elsewhere, from their results in case order.
+pub fn merge(
+    experiment: &FormationExperiment,
+    results: Vec<Option<Result<FormationMetrics, String>>>,
+) -> anyhow::Result<FormationSweepOutcome> {
+    std::fs::create_dir_all(&experiment.out).with_context(|| format!("creating {}", experiment.out.display()))?;
+    let jobs = jobs_of(experiment);
+    if results.len() != jobs.len() {
+        bail!("the shards hold {} cases but this sweep has {}", results.len(), jobs.len());
+    }
+    finish(experiment, &jobs, results)
+}
+
+/// The sweep's cases in their fixed order: teams, placements, seeds, variants.
+fn jobs_of(experiment: &FormationExperiment) -> Vec<Job> {
     let mut jobs = Vec::with_capacity(experiment.run_count());
     for team in &experiment.teams {
         for placement in &experiment.placements {
-            for seed in 1..=experiment.seeds {
+            for seed in experiment.seeds.values() {
                 for variant in experiment.variants() {
                     jobs.push(Job { team: *team, placement: *placement, seed, variant });
                 }
             }
         }
     }
-    let results = run_parallel(&jobs, experiment.jobs, |job| {
-        job.resolved(experiment).and_then(|resolved| crate::formation::simulate(&resolved, false)).map(|(metrics, _)| metrics)
-    })?;
+    jobs
+}
+
+/// The rows, comparisons and problems of `jobs` and their results, and the sweep's files.
+fn finish(
+    experiment: &FormationExperiment,
+    jobs: &[Job],
+    results: Vec<Option<Result<FormationMetrics, String>>>,
+) -> anyhow::Result<FormationSweepOutcome> {
     let rows: Vec<FormationRow> = jobs
         .iter()
         .zip(results)
         .map(|(job, result)| match result {
             Some(Ok(metrics)) => job.row(Some(&metrics), None),
-            Some(Err(error)) => job.row(None, Some(format!("{error:#}"))),
+            Some(Err(error)) => job.row(None, Some(error)),
             None => job.row(None, Some("never ran".into())),
         })
         .collect();
@@ -434,7 +476,7 @@ fn write_outputs(
     let mut markdown = report::render_markdown(rows, comparisons, &experiment.title, &experiment.settings());
     let teams: Vec<String> = experiment.teams.iter().map(|t| format!("{} robots on {} m", t.robots, t.diameter_m)).collect();
     markdown.push_str(&format!(
-        "\n## Settings\n\n- algorithms: {}\n- DK's P_r: {}\n- teams: {}\n- placements: {}\n- seeds: 1..{}\n- activation cap: {}\n- version: {}\n",
+        "\n## Settings\n\n- algorithms: {}\n- DK's P_r: {}\n- teams: {}\n- placements: {}\n- seeds: {}\n- activation cap: {}\n- version: {}\n",
         experiment.algorithms.iter().map(|a| a.name()).collect::<Vec<_>>().join(", "),
         experiment.activation_probabilities.iter().map(|p| p.to_string()).collect::<Vec<_>>().join(", "),
         teams.join(", "),
@@ -657,7 +699,7 @@ mod tests {
         assert_eq!(experiment.placements, vec![Placement::Best, Placement::Random, Placement::Worst]);
         let teams: Vec<(u16, f64)> = experiment.teams.iter().map(|t| (t.robots, t.diameter_m)).collect();
         assert_eq!(teams, vec![(5, 1.0), (5, 2.0), (5, 3.0)]);
-        assert_eq!(experiment.seeds, 25);
+        assert_eq!(experiment.seeds, crate::command_line::Seeds::Count(25));
         // STATE once, DK at each of the four P_r: 3 x 3 x 25 x 5.
         assert_eq!(experiment.variants().len(), 5);
         assert_eq!(experiment.variants()[0], RunVariant { algorithm: FormationAlgorithm::State, activation_probability: None });
@@ -706,7 +748,6 @@ mod tests {
         assert!(err(SweepFlags { diameters: Some(vec![1.0, 1.0]), ..flags() }).contains("twice"));
         assert!(err(SweepFlags { robots: Some(vec![1]), ..flags() }).contains("at least 2 robots"));
         assert!(err(SweepFlags { robots: Some(vec![40]), diameters: Some(vec![1.0]), ..flags() }).contains("do not fit"));
-        assert!(err(SweepFlags { seeds: Some(0), ..flags() }).contains("seeds"));
         let state_only = SweepFlags { algorithms: Some(vec!["state".into()]), activation_probabilities: Some(vec![0.5]), ..flags() };
         assert!(err(state_only).contains("apply only to dk"));
         let file = ExperimentFile { mission: Some("formation".into()), cell_size: Some(2.0), ..ExperimentFile::default() };
