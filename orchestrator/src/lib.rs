@@ -4,6 +4,7 @@
 //! The command line is a contract other tools script against; it is documented in
 //! docs/interface.md.
 
+pub mod artefacts;
 pub mod bench;
 pub mod bridge;
 pub mod cli;

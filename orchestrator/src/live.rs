@@ -34,6 +34,7 @@ use wire::transport::iceoryx2::Iceoryx2Sizing;
 use wire::transport::{format_tcp_addresses, Directory, Mailbox, TransportKind};
 use wire::Endpoint;
 
+use crate::artefacts::RunArtefacts;
 use crate::config::Resolved;
 use crate::control::{self, Surface, SurfaceOptions};
 use crate::metrics::{self, Metrics, RunOutcome, TraceFile, TraceTally};
@@ -253,7 +254,8 @@ pub async fn run_with(resolved: &Resolved, quiet: bool, surface: Option<&Surface
         None => None,
     };
 
-    let result = follow(&mut fleet, resolved, size, free_cells, started, quiet, surface.as_mut()).await;
+    let artefacts = RunArtefacts::new(resolved, &terrain);
+    let result = follow(&mut fleet, resolved, size, free_cells, started, quiet, surface.as_mut(), artefacts).await;
     fleet.shutdown().await;
     let followed = result?;
     let wall_ms = started.elapsed().as_millis() as u64;
@@ -274,6 +276,7 @@ pub async fn run_with(resolved: &Resolved, quiet: bool, surface: Option<&Surface
         },
     );
     metrics::write_metrics(out, &metrics)?;
+    followed.artefacts.write(out)?;
     if let Some(surface) = &mut surface {
         surface.finish(&metrics.end_reason).await;
     }
@@ -310,6 +313,7 @@ struct Followed {
     last_round: u64,
     end_reason: String,
     tally: TraceTally,
+    artefacts: RunArtefacts,
     timing: coord::coverage::fast::FastTiming,
     hop_ms: f64,
 }
@@ -323,8 +327,9 @@ async fn follow(
     started: Instant,
     quiet: bool,
     mut surface: Option<&mut Surface>,
+    artefacts: RunArtefacts,
 ) -> anyhow::Result<Followed> {
-    let mut trace = TraceSink::create(&resolved.out, resolved.trace, resolved.algorithm, started)?;
+    let mut trace = TraceSink::create(&resolved.out, resolved.trace, resolved.algorithm, started, artefacts)?;
     trace.tap = surface.as_ref().map(|s| s.tap());
     // Kills asked for through the control socket, answered once applied.
     let mut control_kills = Vec::new();
@@ -573,15 +578,16 @@ async fn follow(
             _ = tokio::time::sleep_until(final_deadline) => break,
         }
     }
-    Ok(Followed { truth, last_round: faults.round(), end_reason, tally: trace.tally, timing, hop_ms })
+    Ok(Followed { truth, last_round: faults.round(), end_reason, tally: trace.tally, artefacts: trace.artefacts, timing, hop_ms })
 }
 
 /// `trace.jsonl`, written as events arrive (at the `--trace` level) and flushed every second, so
-/// an interrupted run keeps what it produced; every record is tallied for the metrics and shown
-/// to the control surface, none is kept.
+/// an interrupted run keeps what it produced; every record is tallied for the metrics, folded
+/// into the run's pictures and timeline and shown to the control surface, none is kept.
 struct TraceSink {
     file: TraceFile,
     tally: TraceTally,
+    artefacts: RunArtefacts,
     started: Instant,
     /// `started` on the wall clock, microseconds since the Unix epoch.
     started_wall_us: u64,
@@ -594,10 +600,16 @@ struct TraceSink {
 const STAMP_TRUST_MS: u64 = 5_000;
 
 impl TraceSink {
-    fn create(out: &Path, level: TraceLevel, algorithm: coord::coverage::node::Algorithm, started: Instant) -> anyhow::Result<TraceSink> {
+    fn create(
+        out: &Path,
+        level: TraceLevel,
+        algorithm: coord::coverage::node::Algorithm,
+        started: Instant,
+        artefacts: RunArtefacts,
+    ) -> anyhow::Result<TraceSink> {
         let file = TraceFile::create(out, level)?;
         let started_wall_us = fleet_process::wall_us().saturating_sub(started.elapsed().as_micros() as u64);
-        Ok(TraceSink { file, tally: TraceTally::for_algorithm(algorithm), started, started_wall_us, tap: None })
+        Ok(TraceSink { file, tally: TraceTally::for_algorithm(algorithm), artefacts, started, started_wall_us, tap: None })
     }
 
     /// Records an event at its receipt.
@@ -626,6 +638,7 @@ impl TraceSink {
             tap.record(&record);
         }
         self.tally.observe(&record);
+        self.artefacts.observe(&record);
     }
 
     fn flush(&mut self) {

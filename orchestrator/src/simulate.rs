@@ -1,5 +1,8 @@
 //! `orchestrator simulate`: the same coverage nodes and world on the simulated host.
 //!
+//! Beside metrics.json and the trace it writes the run's pictures and `timeline.csv`
+//! ([`crate::artefacts::RunArtefacts`], fed every record whatever `--trace` keeps).
+//!
 //! The trace is not kept: each record goes, as the run makes it, to the metrics' tally and (at
 //! the `--trace` level) to `trace.jsonl`, so a mission on a large map runs in memory that does
 //! not grow with its millions of records. Only the fault search's invariants
@@ -14,6 +17,7 @@ use sim_host::search::{check_outcome, Violation};
 use sim_host::{EndReason, SimulationSetup, TraceSink};
 use world::Terrain;
 
+use crate::artefacts::RunArtefacts;
 use crate::config::Resolved;
 use crate::metrics::{self, Metrics, RunOutcome, TraceFile, TraceTally};
 
@@ -21,34 +25,47 @@ use crate::metrics::{self, Metrics, RunOutcome, TraceFile, TraceTally};
 pub fn simulate(resolved: &Resolved) -> anyhow::Result<(Metrics, Vec<Violation>)> {
     let terrain = crate::maps::load(&resolved.map, resolved.cell_size).with_context(|| format!("loading map {}", resolved.map))?;
     let mut file = TraceFile::create(&resolved.out, resolved.trace)?;
-    let (metrics, _, violations) = run(resolved, terrain, Some(&mut file), false)?;
+    let mut artefacts = RunArtefacts::new(resolved, &terrain);
+    let (metrics, _, violations) = run(resolved, terrain, Some(&mut file), Some(&mut artefacts), false)?;
     file.flush()?;
     metrics::write_metrics(&resolved.out, &metrics)?;
+    artefacts.write(&resolved.out)?;
     Ok((metrics, violations))
+}
+
+/// The metrics, keeping no trace, with the run's pictures and timeline
+/// ([`crate::artefacts::RunArtefacts`]) written into `pictures`: a sweep's run with `--pictures`.
+pub fn simulate_with_pictures(resolved: &Resolved, terrain: Terrain, pictures: &std::path::Path) -> anyhow::Result<Metrics> {
+    let mut artefacts = RunArtefacts::new(resolved, &terrain);
+    let (metrics, _, _) = run(resolved, terrain, None, Some(&mut artefacts), false)?;
+    std::fs::create_dir_all(pictures).with_context(|| format!("creating {}", pictures.display()))?;
+    artefacts.write(pictures)?;
+    Ok(metrics)
 }
 
 /// Runs the resolved configuration on `terrain` (its map, already loaded) and returns the metrics
 /// and the whole trace without writing anything.
 pub fn simulate_on(resolved: &Resolved, terrain: Terrain) -> anyhow::Result<(Metrics, Vec<TraceRecord>)> {
-    run(resolved, terrain, None, true).map(|(metrics, trace, _)| (metrics, trace))
+    run(resolved, terrain, None, None, true).map(|(metrics, trace, _)| (metrics, trace))
 }
 
 /// The metrics alone, keeping no trace: what a sweep needs of each run.
 pub fn simulate_metrics(resolved: &Resolved, terrain: Terrain) -> anyhow::Result<Metrics> {
-    run(resolved, terrain, None, false).map(|(metrics, _, _)| metrics)
+    run(resolved, terrain, None, None, false).map(|(metrics, _, _)| metrics)
 }
 
 /// [`simulate_on`], and with `[faults] check_invariants` the fault search's invariants checked
 /// on the run (`sim_host::search::check_outcome`): the broken ones are returned.
 pub fn simulate_checked(resolved: &Resolved, terrain: Terrain) -> anyhow::Result<(Metrics, Vec<TraceRecord>, Vec<Violation>)> {
-    run(resolved, terrain, None, true)
+    run(resolved, terrain, None, None, true)
 }
 
-/// Where the simulated host's records go: the tally always, the file if there is one, and a
-/// copy in memory when the caller or the invariant check needs the records.
+/// Where the simulated host's records go: the tally always, the file and the pictures if there
+/// are, and a copy in memory when the caller or the invariant check needs the records.
 struct Recorder<'a> {
     tally: TraceTally,
     file: Option<&'a mut TraceFile>,
+    artefacts: Option<&'a mut RunArtefacts>,
     kept: Option<Vec<TraceRecord>>,
 }
 
@@ -57,6 +74,9 @@ impl TraceSink for Recorder<'_> {
         self.tally.observe(&record);
         if let Some(file) = self.file.as_deref_mut() {
             file.write(&record);
+        }
+        if let Some(artefacts) = self.artefacts.as_deref_mut() {
+            artefacts.observe(&record);
         }
         if let Some(kept) = &mut self.kept {
             kept.push(record);
@@ -70,6 +90,7 @@ fn run(
     resolved: &Resolved,
     terrain: Terrain,
     file: Option<&mut TraceFile>,
+    artefacts: Option<&mut RunArtefacts>,
     keep_trace: bool,
 ) -> anyhow::Result<(Metrics, Vec<TraceRecord>, Vec<Violation>)> {
     let setup = SimulationSetup {
@@ -101,6 +122,7 @@ fn run(
     let mut recorder = Recorder {
         tally: TraceTally::for_algorithm(resolved.algorithm),
         file,
+        artefacts,
         kept: (keep_trace || resolved.check_invariants).then(Vec::new),
     };
     let started = Instant::now();

@@ -44,12 +44,13 @@ pub fn execute(live: bool, file: ConfigFile, flags: &Overrides, default_out: &st
             tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().context("starting the async runtime")?;
         runtime.block_on(live::run(&resolved, flags.json))?
     } else {
-        // Only a full trace shows the positions, and only it needs the trajectory kept.
-        let (metrics, run) = simulate(&resolved, resolved.trace == coord::trace::TraceLevel::Full)?;
+        // The trajectory is kept whatever the trace level: the picture draws it.
+        let (metrics, run) = simulate(&resolved, true)?;
         (metrics, trace_of(&run))
     };
     metrics::write_trace(&resolved.out, &trace, resolved.trace)?;
     crate::metrics::write_metrics(&resolved.out, &metrics)?;
+    crate::artefacts::formation::write(&resolved.out, &resolved.starts(), &trace, &metrics)?;
     Ok(report(&metrics, &resolved.out, flags.json))
 }
 

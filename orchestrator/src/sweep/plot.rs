@@ -10,6 +10,10 @@
 //! paths of a formation run on the floor, to equal scale on both axes. The formation sweep
 //! (`super::formation`) chooses what goes into both.
 //!
+//! Beside every chart the sweep writes the CSV of the numbers it draws ([`line_plot_csv`],
+//! [`bar_chart_csv`], [`trajectory_csv`]), `NAME.csv` beside `NAME.svg`, so a user can replot
+//! it with another tool.
+//!
 //! The SVG is written by hand: a few lines, markers and labels do not justify a plotting crate,
 //! and plain text output keeps the plots byte-for-byte reproducible from the same rows. This module
 //! only builds strings; the caller writes the files.
@@ -292,6 +296,65 @@ pub fn trajectory_svg(title: &str, subtitle: &str, paths: &[Vec<(f64, f64)>], ci
     svg
 }
 
+/// A field for a CSV file, quoted when it holds a comma, a quote or a line break.
+fn csv_field(text: &str) -> String {
+    if text.contains([',', '"', '\n', '\r']) {
+        format!("\"{}\"", text.replace('"', "\"\""))
+    } else {
+        text.to_owned()
+    }
+}
+
+/// A number for a CSV file: empty when not finite.
+fn csv_number(value: f64) -> String {
+    if value.is_finite() {
+        value.to_string()
+    } else {
+        String::new()
+    }
+}
+
+/// The data of [`line_plot_svg`]: one row per point, `series,X_COLUMN,mean,sd`.
+pub fn line_plot_csv(x_column: &str, series: &[Series]) -> String {
+    let mut csv = format!("series,{},mean,sd\n", csv_field(x_column));
+    for (name, points) in series {
+        for (x, mean, sd) in points {
+            let _ = writeln!(csv, "{},{},{},{}", csv_field(name), csv_number(*x), csv_number(*mean), csv_number(*sd));
+        }
+    }
+    csv
+}
+
+/// The data of [`bar_chart_svg`]: one row per bar, `series,GROUP_COLUMN,mean,sd` (empty mean
+/// and sd where the chart leaves the bar's place empty).
+pub fn bar_chart_csv(group_column: &str, groups: &[String], series: &[BarSeries]) -> String {
+    let mut csv = format!("series,{},mean,sd\n", csv_field(group_column));
+    for (name, values) in series {
+        for (group, value) in groups.iter().zip(values) {
+            let (mean, sd) = value.map_or((String::new(), String::new()), |(m, s)| (csv_number(m), csv_number(s)));
+            let _ = writeln!(csv, "{},{},{mean},{sd}", csv_field(name), csv_field(group));
+        }
+    }
+    csv
+}
+
+/// The data of [`trajectory_svg`]: one row per point of each path, `robot,step,x_m,y_m`
+/// (robots numbered as the plot numbers them), then the circle as `circle,,x_m,y_m` of its
+/// centre and `radius,,r_m,` if there is one.
+pub fn trajectory_csv(paths: &[Vec<(f64, f64)>], circle: Option<Circle>) -> String {
+    let mut csv = String::from("robot,step,x_m,y_m\n");
+    for (index, path) in paths.iter().enumerate() {
+        for (step, (x, y)) in path.iter().enumerate() {
+            let _ = writeln!(csv, "{index},{step},{},{}", csv_number(*x), csv_number(*y));
+        }
+    }
+    if let Some((x, y, r)) = circle {
+        let _ = writeln!(csv, "circle,,{},{}", csv_number(x), csv_number(y));
+        let _ = writeln!(csv, "radius,,{},", csv_number(r));
+    }
+    csv
+}
+
 /// The XML declaration, the root element with the canvas size, a white background and the title.
 fn svg_header(title: &str) -> String {
     let mut svg = String::new();
@@ -325,8 +388,8 @@ fn axes_and_labels(svg: &mut String, x_label: &str, y_label: &str) {
 
 /// Per map, in first-seen order, a completion-time plot and a redundancy plot against the number
 /// of robots, one series per algorithm (first-seen order) over its completed runs: the pairs
-/// (file name, SVG), file names like `office-iterations.svg`.
-pub fn sweep_plots(rows: &[RunRow]) -> Vec<(String, String)> {
+/// (file name, SVG, CSV of its data), file names like `office-iterations.svg`.
+pub fn sweep_plots(rows: &[RunRow]) -> Vec<(String, String, String)> {
     let mut plots = Vec::new();
     let mut used_stems: Vec<String> = Vec::new();
     let algorithms = first_seen(rows.iter().map(|row| row.algorithm.as_str()));
@@ -345,7 +408,8 @@ pub fn sweep_plots(rows: &[RunRow]) -> Vec<(String, String)> {
                 .map(|algorithm| (algorithm.to_string(), points(&in_map, algorithm, value)))
                 .collect();
             let svg = line_plot_svg(&format!("{caption} {} map", display_name(map)), "Number of robots", y_label, &series);
-            plots.push((format!("{stem}-{suffix}.svg"), svg));
+            let csv = line_plot_csv("robots", &series);
+            plots.push((format!("{stem}-{suffix}.svg"), svg, csv));
         }
     }
     plots
@@ -386,7 +450,7 @@ fn display_name(map: &str) -> &str {
 }
 
 /// The display name restricted to characters that are safe in a file name everywhere.
-fn file_stem(map: &str) -> String {
+pub(crate) fn file_stem(map: &str) -> String {
     let stem: String = display_name(map).chars().map(|c| if c.is_ascii_alphanumeric() || c == '-' || c == '_' { c } else { '_' }).collect();
     if stem.is_empty() {
         "map".to_owned()
@@ -713,7 +777,7 @@ mod tests {
             row("other/office.map", "fast", 2, 1, 90),
         ];
         let plots = sweep_plots(&rows);
-        let names: Vec<&str> = plots.iter().map(|(name, _)| name.as_str()).collect();
+        let names: Vec<&str> = plots.iter().map(|(name, _, _)| name.as_str()).collect();
         assert_eq!(
             names,
             [

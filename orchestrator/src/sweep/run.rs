@@ -126,6 +126,11 @@ pub struct SweepFlags {
     /// camera).
     #[arg(long)]
     pub localization: Option<String>,
+    /// Write every run's pictures (coverage: `coverage*.svg|png` and `timeline.csv`;
+    /// formation: `formation.svg|png`) into OUT/pictures/RUN/; off by default, so sweeps stay
+    /// fast.
+    #[arg(long)]
+    pub pictures: bool,
 }
 
 /// The mission a sweep runs.
@@ -186,6 +191,9 @@ pub struct Experiment {
     max_iterations: Option<u64>,
     timeout_s: Option<u64>,
     cell_size: Option<f64>,
+    /// `--pictures`: every run's pictures under `out/pictures/`.
+    #[serde(skip)]
+    pub pictures: bool,
 }
 
 fn parse_algorithm(name: &str, context: &str) -> anyhow::Result<Algorithm> {
@@ -289,6 +297,7 @@ pub fn resolve(file: Option<(&Path, ExperimentFile)>, flags: &SweepFlags) -> any
         max_iterations: file.max_iterations,
         timeout_s: file.timeout_s,
         cell_size: file.cell_size,
+        pictures: flags.pictures,
     })
 }
 
@@ -419,6 +428,10 @@ fn run_one(experiment: &Experiment, job: &Job, terrain: &Terrain) -> anyhow::Res
     let mut resolved = config::resolve(file, &flags, Path::new("."), &experiment.out.display().to_string())?;
     let starts = crate::maps::choose_starts(terrain, usize::from(job.robots), &[], job.seed)?;
     resolved.starts = starts.iter().map(|c| [c.row, c.col]).collect();
+    if experiment.pictures {
+        let name = format!("{}-{}-n{}-s{}", super::plot::file_stem(&job.map), job.algorithm.name(), job.robots, job.seed);
+        return crate::simulate::simulate_with_pictures(&resolved, terrain.clone(), &experiment.out.join("pictures").join(name));
+    }
     crate::simulate::simulate_metrics(&resolved, terrain.clone())
 }
 
@@ -463,9 +476,11 @@ fn write_outputs(
     write("report.md", &markdown)?;
     let plots = out.join("plots");
     std::fs::create_dir_all(&plots).with_context(|| format!("creating {}", plots.display()))?;
-    for (name, svg) in super::plot::sweep_plots(rows) {
+    for (name, svg, csv) in super::plot::sweep_plots(rows) {
         let path = plots.join(&name);
         std::fs::write(&path, svg).with_context(|| format!("writing {}", path.display()))?;
+        let path = path.with_extension("csv");
+        std::fs::write(&path, csv).with_context(|| format!("writing {}", path.display()))?;
     }
     if !problems.is_empty() {
         let mut file = std::fs::File::create(out.join("problems.txt")).context("writing problems.txt")?;

@@ -75,6 +75,9 @@ pub struct FormationExperiment {
     pub out: PathBuf,
     /// Worker threads.
     pub jobs: usize,
+    /// `--pictures`: every run's `formation.svg|png` under `out/pictures/`.
+    #[serde(skip)]
+    pub pictures: bool,
 }
 
 impl FormationExperiment {
@@ -270,6 +273,7 @@ pub fn resolve(file: Option<(&Path, ExperimentFile)>, flags: &SweepFlags) -> any
         camera_realism,
         out: flags.out.clone().unwrap_or_else(|| PathBuf::from("runs/sweep-formation")),
         jobs,
+        pictures: flags.pictures,
     })
 }
 
@@ -354,9 +358,8 @@ pub fn run(experiment: &FormationExperiment) -> anyhow::Result<FormationSweepOut
             }
         }
     }
-    let results = run_parallel(&jobs, experiment.jobs, |job| {
-        job.resolved(experiment).and_then(|resolved| crate::formation::simulate(&resolved, false)).map(|(metrics, _)| metrics)
-    })?;
+    let results =
+        run_parallel(&jobs, experiment.jobs, |job| job.resolved(experiment).and_then(|resolved| run_one(experiment, job, &resolved)))?;
     let rows: Vec<FormationRow> = jobs
         .iter()
         .zip(results)
@@ -433,9 +436,11 @@ fn write_outputs(
     write("report.md", &markdown)?;
     let plots = out.join("plots");
     std::fs::create_dir_all(&plots).with_context(|| format!("creating {}", plots.display()))?;
-    for (name, svg) in bar_charts(rows) {
+    for (name, svg, csv) in bar_charts(rows) {
         let path = plots.join(&name);
         std::fs::write(&path, svg).with_context(|| format!("writing {}", path.display()))?;
+        let path = path.with_extension("csv");
+        std::fs::write(&path, csv).with_context(|| format!("writing {}", path.display()))?;
     }
     let path = out.join("problems.txt");
     if problems.is_empty() {
@@ -503,7 +508,7 @@ type CellValue = fn(&report::CellSummary) -> Option<(f64, f64)>;
 
 /// Per team (in order) two bar charts like figures 3.19-3.24: mean Total_activations and mean
 /// MAX_TIME per placement (groups) and variant (bars), over the converged runs, ±sd.
-fn bar_charts(rows: &[FormationRow]) -> Vec<(String, String)> {
+fn bar_charts(rows: &[FormationRow]) -> Vec<(String, String, String)> {
     let cells = report::cells(rows);
     let teams = super::report::first_seen(cells.iter().map(|c| (c.robots, c.diameter_m)));
     let placements: Vec<String> =
@@ -543,10 +548,39 @@ fn bar_charts(rows: &[FormationRow]) -> Vec<(String, String)> {
                 .collect();
             let title = format!("{caption}, {robots} robots, {diameter_m} m circle");
             let svg = super::plot::bar_chart_svg(&title, "Placement", y_label, &placements, &series);
-            plots.push((format!("{stem}-{}.svg", team_stem(robots, diameter_m)), svg));
+            let csv = super::plot::bar_chart_csv("placement", &placements, &series);
+            plots.push((format!("{stem}-{}.svg", team_stem(robots, diameter_m)), svg, csv));
         }
     }
     plots
+}
+
+/// One run of the sweep; with `--pictures` its trajectory is kept and drawn into
+/// `pictures/VARIANT-PLACEMENT-TEAM-sSEED/`.
+fn run_one(experiment: &FormationExperiment, job: &Job, resolved: &FormationResolved) -> anyhow::Result<FormationMetrics> {
+    if !experiment.pictures {
+        return crate::formation::simulate(resolved, false).map(|(metrics, _)| metrics);
+    }
+    let (metrics, run) = crate::formation::simulate(resolved, true)?;
+    let name = format!(
+        "{}-{}-{}-s{}",
+        variant_stem(&job.variant),
+        job.placement.name(),
+        team_stem(job.team.robots, job.team.diameter_m),
+        job.seed
+    );
+    let dir = experiment.out.join("pictures").join(name);
+    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    crate::artefacts::formation::write(&dir, &resolved.starts(), &crate::formation::trace_of(&run), &metrics)?;
+    Ok(metrics)
+}
+
+/// A file-name fragment for a variant: `dk-p0.5`, `state`.
+fn variant_stem(variant: &RunVariant) -> String {
+    match variant.activation_probability {
+        Some(p) => format!("{}-p{p}", variant.algorithm.name()),
+        None => variant.algorithm.name().to_owned(),
+    }
 }
 
 /// The example runs drawn as trajectories: seed 1 of every variant, on the first team with a 2 m
@@ -609,13 +643,13 @@ fn write_trajectories(experiment: &FormationExperiment) -> anyhow::Result<()> {
             metrics.max_time_s
         );
         let svg = super::plot::trajectory_svg(&title, &subtitle, &paths, circle, BODY_RADIUS_M);
-        let variant_stem = match job.variant.activation_probability {
-            Some(p) => format!("{}-p{p}", job.variant.algorithm.name()),
-            None => job.variant.algorithm.name().to_owned(),
-        };
+        let variant_stem = variant_stem(&job.variant);
         let name = format!("trajectory-{variant_stem}-{}-{}.svg", job.placement.name(), team_stem(job.team.robots, job.team.diameter_m));
         let path = experiment.out.join("plots").join(name);
         std::fs::write(&path, svg).with_context(|| format!("writing {}", path.display()))?;
+        let path = path.with_extension("csv");
+        let csv = super::plot::trajectory_csv(&paths, circle);
+        std::fs::write(&path, csv).with_context(|| format!("writing {}", path.display()))?;
     }
     Ok(())
 }
