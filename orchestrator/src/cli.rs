@@ -83,6 +83,20 @@ pub enum Command {
     /// The echo peer `bench` starts (internal).
     #[command(hide = true)]
     BenchEcho(crate::bench::floor::EchoFlags),
+    /// Recompute a coverage run's metrics.json from its trace.jsonl and fail (exit 1) listing
+    /// every field that differs (wall-clock fields aside).
+    Verify {
+        /// The run's output directory.
+        dir: PathBuf,
+    },
+    /// Export a finished coverage run as MCAP (map, robot poses, token events, kills).
+    Export {
+        /// The run's output directory.
+        dir: PathBuf,
+        /// The MCAP file to write.
+        #[arg(long, value_name = "FILE")]
+        mcap: PathBuf,
+    },
 }
 
 /// Runs the command line and returns the process exit code.
@@ -115,6 +129,8 @@ fn execute(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Bridge(command) => return crate::bridge::execute(&command),
         Command::BenchEcho(flags) => return crate::bench::floor::echo_main(&flags).map(|()| ExitCode::SUCCESS),
         Command::FuzzFaults(flags) => return crate::fuzz::execute(&flags),
+        Command::Verify { dir } => return crate::artefacts::verify::execute(&dir),
+        Command::Export { dir, mcap } => return crate::artefacts::export::execute(&dir, &mcap),
     };
     let demo = default_out == "runs/demo";
     let (file, base_dir) = match &config_path {
