@@ -254,8 +254,11 @@ pub async fn run_with(resolved: &Resolved, quiet: bool, surface: Option<&Surface
         None => None,
     };
 
-    let artefacts = RunArtefacts::new(resolved, &terrain);
-    let result = follow(&mut fleet, resolved, size, free_cells, started, quiet, surface.as_mut(), artefacts).await;
+    let result = match TraceSink::create(&resolved.out, resolved.trace, resolved.algorithm, started, RunArtefacts::new(resolved, &terrain))
+    {
+        Ok(trace) => follow(&mut fleet, resolved, size, free_cells, quiet, surface.as_mut(), trace).await,
+        Err(error) => Err(error),
+    };
     fleet.shutdown().await;
     let followed = result?;
     let wall_ms = started.elapsed().as_millis() as u64;
@@ -324,12 +327,12 @@ async fn follow(
     resolved: &Resolved,
     size: coord::grid::GridSize,
     free_cells: u64,
-    started: Instant,
     quiet: bool,
     mut surface: Option<&mut Surface>,
-    artefacts: RunArtefacts,
+    mut trace: TraceSink,
 ) -> anyhow::Result<Followed> {
-    let mut trace = TraceSink::create(&resolved.out, resolved.trace, resolved.algorithm, started, artefacts)?;
+    // The mission's clock: the trace's.
+    let started = trace.started;
     trace.tap = surface.as_ref().map(|s| s.tap());
     // Kills asked for through the control socket, answered once applied.
     let mut control_kills = Vec::new();
