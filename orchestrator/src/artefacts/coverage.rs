@@ -17,7 +17,6 @@
 //! trail cells, cut out of the final state when drawn.
 
 use std::fmt::Write as _;
-use std::io::Cursor;
 
 use anyhow::Context;
 use base64::Engine;
@@ -240,8 +239,7 @@ impl CoverageCanvas {
         let (left, top, legend_w) = (20.0, 60.0, 150.0);
         let (width, height) = (left + map_w + legend_w, top + map_h + 20.0);
         let raster = raster(cols, rows, cells)?;
-        let mut png = Vec::new();
-        raster.write_to(&mut Cursor::new(&mut png), image::ImageFormat::Png).context("encoding the map picture")?;
+        let png = encode_png(&raster).context("encoding the map picture")?;
         let encoded = base64::engine::general_purpose::STANDARD.encode(&png);
         let mut svg = String::new();
         // `write!` into a String cannot fail; its Result is discarded throughout.
@@ -382,9 +380,7 @@ impl CoverageCanvas {
                 }
             }
         }
-        let mut bytes = Vec::new();
-        image.write_to(&mut Cursor::new(&mut bytes), image::ImageFormat::Png).context("encoding the coverage picture")?;
-        Ok(bytes)
+        encode_png(&image).context("encoding the coverage picture")
     }
 }
 
@@ -394,6 +390,21 @@ struct Cut {
     visits: u32,
     trail_lengths: Vec<usize>,
     iteration: u64,
+}
+
+/// `image` as PNG bytes, compressed for speed: pictures of flat colours compress well anyway,
+/// and a sweep with `--pictures` writes five per run.
+pub fn encode_png(image: &RgbImage) -> image::ImageResult<Vec<u8>> {
+    use image::codecs::png::{CompressionType, FilterType, PngEncoder};
+    use image::ImageEncoder;
+    let mut bytes = Vec::new();
+    PngEncoder::new_with_quality(&mut bytes, CompressionType::Fast, FilterType::Adaptive).write_image(
+        image.as_raw(),
+        image.width(),
+        image.height(),
+        image::ExtendedColorType::Rgb8,
+    )?;
+    Ok(bytes)
 }
 
 /// The cells as an image of one pixel per cell.

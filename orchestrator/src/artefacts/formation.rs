@@ -9,7 +9,6 @@
 //! look alike.
 
 use std::collections::BTreeMap;
-use std::io::Cursor;
 use std::path::Path;
 
 use anyhow::Context;
@@ -137,9 +136,7 @@ fn png(paths: &[Vec<(f64, f64)>], circle: Option<(f64, f64, f64)>) -> anyhow::Re
             }
         }
     }
-    let mut bytes = Vec::new();
-    image.write_to(&mut Cursor::new(&mut bytes), image::ImageFormat::Png).context("encoding the formation picture")?;
-    Ok(bytes)
+    super::coverage::encode_png(&image).context("encoding the formation picture")
 }
 
 #[cfg(test)]
