@@ -22,7 +22,7 @@ use coord::coverage::fast::FastEvent;
 use coord::coverage::node::{NodeEvent, Peer};
 use coord::coverage::Rank;
 use coord::host::faults::{FaultPlan, TrapAction};
-use coord::host::StepClock;
+use coord::host::{Milestone, StepClock};
 use coord::time::Millis;
 use coord::trace::{HostEvent, TraceEvent, TraceLevel, TraceRecord};
 use serde::Serialize;
@@ -276,6 +276,7 @@ pub async fn run_with(resolved: &Resolved, quiet: bool, surface: Option<&Surface
             timing: followed.timing,
             hop_ms: followed.hop_ms,
             network: &[],
+            token_transport: followed.token_transport,
         },
     );
     metrics::write_metrics(out, &metrics)?;
@@ -319,6 +320,7 @@ struct Followed {
     artefacts: RunArtefacts,
     timing: coord::coverage::fast::FastTiming,
     hop_ms: f64,
+    token_transport: Option<crate::metrics::TokenTransport>,
 }
 
 /// Start-up handshake, then the run itself until completion, a cap, or an interruption.
@@ -336,6 +338,7 @@ async fn follow(
     trace.tap = surface.as_ref().map(|s| s.tap());
     // Kills asked for through the control socket, answered once applied.
     let mut control_kills = Vec::new();
+    let mut token_transport = crate::metrics::TokenTransportSamples::default();
 
     // Start-up: every process reports ready.
     let team: Vec<Rank> = (0..resolved.robots).map(Rank).collect();
@@ -344,7 +347,7 @@ async fn follow(
         .await_ready(&team, patience, &resolved.out.join("logs"), |fleet, node, pid| {
             if let Peer::Robot(rank) = node {
                 if resolved.remote_ranks.contains(&rank.0) {
-                    fleet.remote_pids.insert(rank, pid);
+                    fleet.watch_remote(rank, pid);
                     fleet.write_fleet_json(&resolved.out)?;
                 }
             }
@@ -416,11 +419,14 @@ async fn follow(
             received = fleet.mailbox.recv_envelope() => {
                 let Some(envelope) = received else { bail!("the orchestrator's inbox closed") };
                 match envelope.message {
-                    Message::RobotToOrchestrator(robot_to_orchestrator::Message::Event { node, event: NodeEvent::Coverage(event), wall_us }) => {
+                    Message::RobotToOrchestrator(robot_to_orchestrator::Message::Event { node, event: NodeEvent::Coverage(event), wall_us, .. }) => {
                         trace.record_stamped(node.rank(), TraceEvent::Coverage(event), wall_us);
                     }
-                    Message::RobotToOrchestrator(robot_to_orchestrator::Message::Event { node: Peer::Robot(rank), event: NodeEvent::Fast(event), wall_us }) => {
+                    Message::RobotToOrchestrator(robot_to_orchestrator::Message::Event { node: Peer::Robot(rank), event: NodeEvent::Fast(event), wall_us, input_sent_us }) => {
                         if let Some(milestone) = event.milestone() {
+                            if matches!(milestone, Milestone::TokenTaken(_)) && resolved.remote_ranks.is_empty() {
+                                token_transport.observe(wall_us, input_sent_us);
+                            }
                             if let Some(at) = faults.fences(rank, milestone) {
                                 // The others took it for dead; make sure it is (fencing).
                                 let cell = fleet.kill(rank).await;
@@ -581,7 +587,16 @@ async fn follow(
             _ = tokio::time::sleep_until(final_deadline) => break,
         }
     }
-    Ok(Followed { truth, last_round: faults.round(), end_reason, tally: trace.tally, artefacts: trace.artefacts, timing, hop_ms })
+    Ok(Followed {
+        truth,
+        last_round: faults.round(),
+        end_reason,
+        tally: trace.tally,
+        artefacts: trace.artefacts,
+        timing,
+        hop_ms,
+        token_transport: token_transport.summary(),
+    })
 }
 
 /// `trace.jsonl`, written as events arrive (at the `--trace` level) and flushed every second, so
@@ -882,13 +897,14 @@ impl Fleet {
                 gone.push(*rank);
             }
         }
-        // A robot started by hand elsewhere is no child of ours: over TCP its death shows as our
-        // connection to it closing (its kernel closes the socket). A report for a local child is
-        // left to the reaping above, which is certain; iceoryx2 has no connection to lose.
+        // A robot started by hand is no child of ours: its death shows as the transport losing
+        // it (over TCP our connection to it closes, as its kernel closes the socket; over iceoryx2
+        // its node is listed dead, for the endpoints `watch_remote` named). A report for a local
+        // child is left to the reaping above, which is certain.
         while let Some(endpoint) = self.mailbox.poll_peer_down() {
             if let Endpoint::Robot(rank) = endpoint {
                 if self.remote_pids.contains_key(&rank) && !killed.contains(&rank) && !gone.contains(&rank) {
-                    tracing::warn!(%rank, "the connection to a remote robot-node closed");
+                    tracing::warn!(%rank, "the transport lost a remote robot-node (closed connection, or dead iceoryx2 node)");
                     gone.push(rank);
                 }
             }
@@ -897,6 +913,13 @@ impl Fleet {
             self.announce_down(*rank);
         }
         gone
+    }
+
+    /// Records a robot started by hand (`pid`, as it reported) and asks the transport to report
+    /// its death, which no reaping of ours can see.
+    pub(crate) fn watch_remote(&mut self, rank: Rank, pid: u32) {
+        self.remote_pids.insert(rank, pid);
+        self.mailbox.watch(Endpoint::Robot(rank));
     }
 
     /// Tells the world and every other node that `rank`'s process is gone, as soon as this

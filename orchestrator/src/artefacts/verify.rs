@@ -9,7 +9,8 @@
 //! [`metrics::assemble`] builds the metrics object as the host did at the end of the run.
 //!
 //! A few fields are not in the trace and are taken from metrics.json as recorded ([`SKIPPED`]):
-//! the wall clock (`wall_ms`, `mission_ms`, and live the measured `hop_ms`), which host and
+//! the wall clock (`wall_ms`, `mission_ms`, live the measured `hop_ms` and `token_transport`,
+//! read off the frames' stamps), which host and
 //! transport ran it (`host`, `transport`), why a run that did not complete ended
 //! (`end_reason`; a completed run must say `completed`), the network windows of `faults` (the
 //! simulated host's delivery, not a trace record), and, for a run that did not complete with an
@@ -30,7 +31,7 @@ use crate::config::Resolved;
 use crate::metrics::{self, Metrics, RunOutcome, TraceTally};
 
 /// The metrics.json fields taken as recorded rather than recomputed (see the module doc).
-pub const SKIPPED: [&str; 5] = ["wall_ms", "mission_ms", "hop_ms", "host", "transport"];
+pub const SKIPPED: [&str; 6] = ["wall_ms", "mission_ms", "hop_ms", "host", "transport", "token_transport"];
 
 /// Why DIR cannot be verified: bad input, exit 2.
 #[derive(Debug, thiserror::Error)]
@@ -203,6 +204,9 @@ pub fn verify(dir: &Path) -> Result<Verdict, VerifyError> {
         ("host".into(), "not in the trace"),
         ("transport".into(), "not in the trace"),
     ];
+    if recorded_metrics.token_transport.is_some() {
+        skipped.push(("token_transport".into(), "the frames' wall-clock stamps, not in the trace"));
+    }
     let end_reason = if completed {
         "completed".to_owned()
     } else {
@@ -231,6 +235,7 @@ pub fn verify(dir: &Path) -> Result<Verdict, VerifyError> {
             timing,
             hop_ms: recorded_metrics.hop_ms,
             network: &[],
+            token_transport: recorded_metrics.token_transport.clone(),
         },
     );
     let mut recomputed =
