@@ -235,7 +235,7 @@ pub fn verify(dir: &Path) -> Result<Verdict, VerifyError> {
             timing,
             hop_ms: recorded_metrics.hop_ms,
             network: &[],
-            token_transport: recorded_metrics.token_transport.clone(),
+            token_transport: recorded_metrics.token_transport,
         },
     );
     let mut recomputed =
