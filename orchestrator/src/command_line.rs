@@ -324,7 +324,7 @@ pub fn refuse_flags_that_do_not_apply(verb: Verb, mission: &str, flags: &Overrid
 /// Every file and folder a run of any mission writes into its output directory, on either host:
 /// what [`replace_out_dir`] removes before a new run. A new artifact is added here, or an
 /// earlier run's copy of it would be left beside the new run's files.
-pub const RUN_ARTIFACTS: [&str; 18] = [
+pub const RUN_ARTIFACTS: [&str; 26] = [
     "config.resolved.toml",
     "metrics.json",
     "trace.jsonl",
@@ -343,6 +343,14 @@ pub const RUN_ARTIFACTS: [&str; 18] = [
     // The run's pictures and its per-iteration timeline.
     "coverage.svg",
     "coverage.png",
+    "coverage-25.svg",
+    "coverage-25.png",
+    "coverage-50.svg",
+    "coverage-50.png",
+    "coverage-75.svg",
+    "coverage-75.png",
+    "formation.svg",
+    "formation.png",
     "timeline.csv",
 ];
 

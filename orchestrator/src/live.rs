@@ -34,6 +34,7 @@ use wire::transport::iceoryx2::Iceoryx2Sizing;
 use wire::transport::{format_tcp_addresses, Directory, Mailbox, TransportKind};
 use wire::Endpoint;
 
+use crate::artefacts::RunArtefacts;
 use crate::config::Resolved;
 use crate::control::{self, Surface, SurfaceOptions};
 use crate::metrics::{self, Metrics, RunOutcome, TraceFile, TraceTally};
@@ -253,7 +254,11 @@ pub async fn run_with(resolved: &Resolved, quiet: bool, surface: Option<&Surface
         None => None,
     };
 
-    let result = follow(&mut fleet, resolved, size, free_cells, started, quiet, surface.as_mut()).await;
+    let result = match TraceSink::create(&resolved.out, resolved.trace, resolved.algorithm, started, RunArtefacts::new(resolved, &terrain))
+    {
+        Ok(trace) => follow(&mut fleet, resolved, size, free_cells, quiet, surface.as_mut(), trace).await,
+        Err(error) => Err(error),
+    };
     fleet.shutdown().await;
     let followed = result?;
     let wall_ms = started.elapsed().as_millis() as u64;
@@ -275,6 +280,7 @@ pub async fn run_with(resolved: &Resolved, quiet: bool, surface: Option<&Surface
         },
     );
     metrics::write_metrics(out, &metrics)?;
+    followed.artefacts.write(out)?;
     if let Some(surface) = &mut surface {
         surface.finish(&metrics.end_reason).await;
     }
@@ -311,6 +317,7 @@ struct Followed {
     last_round: u64,
     end_reason: String,
     tally: TraceTally,
+    artefacts: RunArtefacts,
     timing: coord::coverage::fast::FastTiming,
     hop_ms: f64,
     token_transport: Option<crate::metrics::TokenTransport>,
@@ -322,11 +329,12 @@ async fn follow(
     resolved: &Resolved,
     size: coord::grid::GridSize,
     free_cells: u64,
-    started: Instant,
     quiet: bool,
     mut surface: Option<&mut Surface>,
+    mut trace: TraceSink,
 ) -> anyhow::Result<Followed> {
-    let mut trace = TraceSink::create(&resolved.out, resolved.trace, resolved.algorithm, started)?;
+    // The mission's clock: the trace's.
+    let started = trace.started;
     trace.tap = surface.as_ref().map(|s| s.tap());
     // Kills asked for through the control socket, answered once applied.
     let mut control_kills = Vec::new();
@@ -584,6 +592,7 @@ async fn follow(
         last_round: faults.round(),
         end_reason,
         tally: trace.tally,
+        artefacts: trace.artefacts,
         timing,
         hop_ms,
         token_transport: token_transport.summary(),
@@ -591,11 +600,12 @@ async fn follow(
 }
 
 /// `trace.jsonl`, written as events arrive (at the `--trace` level) and flushed every second, so
-/// an interrupted run keeps what it produced; every record is tallied for the metrics and shown
-/// to the control surface, none is kept.
+/// an interrupted run keeps what it produced; every record is tallied for the metrics, folded
+/// into the run's pictures and timeline and shown to the control surface, none is kept.
 struct TraceSink {
     file: TraceFile,
     tally: TraceTally,
+    artefacts: RunArtefacts,
     started: Instant,
     /// `started` on the wall clock, microseconds since the Unix epoch.
     started_wall_us: u64,
@@ -608,10 +618,16 @@ struct TraceSink {
 const STAMP_TRUST_MS: u64 = 5_000;
 
 impl TraceSink {
-    fn create(out: &Path, level: TraceLevel, algorithm: coord::coverage::node::Algorithm, started: Instant) -> anyhow::Result<TraceSink> {
+    fn create(
+        out: &Path,
+        level: TraceLevel,
+        algorithm: coord::coverage::node::Algorithm,
+        started: Instant,
+        artefacts: RunArtefacts,
+    ) -> anyhow::Result<TraceSink> {
         let file = TraceFile::create(out, level)?;
         let started_wall_us = fleet_process::wall_us().saturating_sub(started.elapsed().as_micros() as u64);
-        Ok(TraceSink { file, tally: TraceTally::for_algorithm(algorithm), started, started_wall_us, tap: None })
+        Ok(TraceSink { file, tally: TraceTally::for_algorithm(algorithm), artefacts, started, started_wall_us, tap: None })
     }
 
     /// Records an event at its receipt.
@@ -640,6 +656,7 @@ impl TraceSink {
             tap.record(&record);
         }
         self.tally.observe(&record);
+        self.artefacts.observe(&record);
     }
 
     fn flush(&mut self) {
