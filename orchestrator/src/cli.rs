@@ -83,6 +83,9 @@ pub enum Command {
     /// The echo peer `bench` starts (internal).
     #[command(hide = true)]
     BenchEcho(crate::bench::floor::EchoFlags),
+    /// Replay a finished coverage run's trace.jsonl on the live view's page, with pause and
+    /// seek (`--speed X`: X times as fast as the run went).
+    Replay(crate::view::replay::ReplayFlags),
 }
 
 /// Runs the command line and returns the process exit code.
@@ -115,6 +118,7 @@ fn execute(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Bridge(command) => return crate::bridge::execute(&command),
         Command::BenchEcho(flags) => return crate::bench::floor::echo_main(&flags).map(|()| ExitCode::SUCCESS),
         Command::FuzzFaults(flags) => return crate::fuzz::execute(&flags),
+        Command::Replay(flags) => return crate::view::replay::execute(&flags),
     };
     let demo = default_out == "runs/demo";
     let (file, base_dir) = match &config_path {

@@ -375,7 +375,7 @@ async fn follow(
     // The orchestrator's copy of that clock, started with the mission like the world's, so the
     // fault schedule fires when an iteration begins whether or not anyone moves then (as on the
     // simulated host).
-    let mission_start = tokio::time::Instant::now();
+    let mut mission_start = tokio::time::Instant::now();
     let clock = StepClock::new(resolved.move_ms);
     let mut step_clock = tokio::time::interval(Duration::from_millis(resolved.move_ms.max(1)));
     step_clock.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
@@ -387,7 +387,10 @@ async fn follow(
     progress.tick().await;
     let mut reap = tokio::time::interval(REAP_EVERY);
     reap.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
-    let run_deadline = tokio::time::Instant::now() + Duration::from_secs(resolved.timeout_s);
+    let mut run_deadline = tokio::time::Instant::now() + Duration::from_secs(resolved.timeout_s);
+    // The operator's pause (control socket): while it lasts, none of this loop's own clocks
+    // (the step clock, timed faults, thaws, `--timeout`) runs, and at resume they move by it.
+    let mut pause = control::OperatorPause::default();
     let mut terminate =
         tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).context("installing the SIGTERM handler")?;
     // (configuration number, ms from the latest kill to its formation), for the progress line.
@@ -466,6 +469,9 @@ async fn follow(
                 if !quiet {
                     let coverage = 100.0 * (visited_estimate + u64::from(resolved.robots)).min(free_cells) as f64 / free_cells as f64;
                     let mut line = format!("iteration {} | coverage {coverage:.1}% | robots alive {} | kills {}", faults.round(), faults.alive().len(), faults.killed().len());
+                    if pause.is_paused() {
+                        line.push_str(" | paused");
+                    }
                     if let Some((epoch, at)) = last_reformation {
                         line.push_str(&format!(" | ring re-formed (configuration {epoch}) {at} ms after the kill"));
                     }
@@ -485,18 +491,18 @@ async fn follow(
                     break "stalled".to_owned();
                 }
             }
-            _ = step_clock.tick(), if clock_rounds => {
+            _ = step_clock.tick(), if clock_rounds && !pause.is_paused() => {
                 let now_ms = mission_start.elapsed().as_millis() as u64;
                 let now_round = clock.round_at(Millis(now_ms));
                 victims_to_kill.extend(faults.on_clock(now_round));
                 freezes_to_start.extend(faults.freezes_due(now_ms).into_iter().map(|(r, ms)| (r, ms, false)));
             }
-            _ = tokio::time::sleep_until(next_timed.unwrap_or(run_deadline)), if next_timed.is_some() => {
+            _ = tokio::time::sleep_until(next_timed.unwrap_or(run_deadline)), if next_timed.is_some() && !pause.is_paused() => {
                 let now_ms = mission_start.elapsed().as_millis() as u64;
                 victims_to_kill.extend(faults.on_time(now_ms));
                 freezes_to_start.extend(faults.freezes_due(now_ms).into_iter().map(|(r, ms)| (r, ms, false)));
             }
-            _ = tokio::time::sleep_until(next_thaw.unwrap_or(run_deadline)), if next_thaw.is_some() => {
+            _ = tokio::time::sleep_until(next_thaw.unwrap_or(run_deadline)), if next_thaw.is_some() && !pause.is_paused() => {
                 let now = tokio::time::Instant::now();
                 let due: Vec<(Rank, bool)> = thaws.iter().filter(|(_, (at, _))| *at <= now).map(|(r, (_, release))| (*r, *release)).collect();
                 for (rank, release) in due {
@@ -515,11 +521,27 @@ async fn follow(
                 }
             }
             command = control::next_command(&mut surface) => {
-                if control::answer(command, fleet, &faults, &mut victims_to_kill, &mut control_kills) == control::Act::Stop {
-                    break "stopped".to_owned();
+                let was_paused = pause.is_paused();
+                match control::answer(command, fleet, &faults, &mut pause, &mut victims_to_kill, &mut control_kills) {
+                    control::Act::Stop => break "stopped".to_owned(),
+                    control::Act::Resumed(length) => {
+                        mission_start += length;
+                        run_deadline += length;
+                        for (at, _) in thaws.values_mut() {
+                            *at += length;
+                        }
+                        if !quiet {
+                            println!("resumed at iteration {} after a pause of {} ms", faults.round(), length.as_millis());
+                        }
+                    }
+                    control::Act::Continue => {
+                        if !was_paused && pause.is_paused() && !quiet {
+                            println!("paused at iteration {} (orchestrator resume to go on)", faults.round());
+                        }
+                    }
                 }
             }
-            _ = tokio::time::sleep_until(run_deadline) => break "timeout".to_owned(),
+            _ = tokio::time::sleep_until(run_deadline), if !pause.is_paused() => break "timeout".to_owned(),
             _ = tokio::signal::ctrl_c() => break "interrupted".to_owned(),
             _ = terminate.recv() => break "interrupted".to_owned(),
         }
@@ -743,6 +765,12 @@ impl Fleet {
     }
 
     /// The nodes of the fleet: the robots of `team`, and the central node if there is one.
+    /// The nodes that are alive by the fault plan's book: its live robots and the central node.
+    pub(crate) fn nodes_alive(&self, faults: &FaultPlan) -> Vec<Endpoint> {
+        let alive: Vec<Rank> = faults.alive().iter().copied().collect();
+        self.nodes(&alive).collect()
+    }
+
     fn nodes<'a>(&self, team: &'a [Rank]) -> impl Iterator<Item = Endpoint> + 'a {
         let central = self.planner.is_some().then_some(Endpoint::Planner);
         team.iter().map(|r| Endpoint::Robot(*r)).chain(central)

@@ -239,6 +239,16 @@ impl NodeHost {
                             anyhow::bail!("the world refused {}'s body command: {reason}", self.me);
                         }
                         (_, Message::OrchestratorToRobot(orchestrator_to_robot::Message::ReleaseTrap)) => driver.release_trap(now),
+                        // The operator's pause: the driver stops the node's clock (see
+                        // `coord::host::pause`), so no τ1 or τ2 falls due during it.
+                        (_, Message::OrchestratorToRobot(orchestrator_to_robot::Message::Pause)) => {
+                            tracing::info!("paused by the operator");
+                            driver.pause(now);
+                        }
+                        (_, Message::OrchestratorToRobot(orchestrator_to_robot::Message::Resume)) => {
+                            tracing::info!("resumed by the operator");
+                            driver.resume(now);
+                        }
                         (_, Message::OrchestratorToRobot(orchestrator_to_robot::Message::PeerDown { peer })) => {
                             if peer != self.me {
                                 tracing::info!(%peer, "the supervisor reports a peer down");

@@ -345,3 +345,83 @@ fn the_verbs_fail_with_exit_2_without_a_running_fleet() {
     assert!(stderr(&output).contains("is not a control file"), "{}", stderr(&output));
     let _ = std::fs::remove_dir_all(&empty);
 }
+
+/// Pauses a live FAST fleet for longer than τ1 + τ2 and resumes it: no robot may take the pause
+/// for a failure (no beacon, no exclusion, no recovery), nothing moves while paused, and the run
+/// makes the same decisions as the simulated host (iterations and moves), as an unpaused run does.
+#[test]
+fn a_pause_longer_than_both_timeouts_is_no_failure_and_changes_no_decision() {
+    let _guard = fleet_lock();
+    let map = test_map("room-32-32-4.map");
+    let map = map.to_str().unwrap();
+    let config_dir = fresh_out("pause-config");
+    std::fs::create_dir_all(&config_dir).unwrap();
+    let config = config_dir.join("timing.toml");
+    // τ1 and τ2 short enough for a pause to outlast both several times over, long enough that a
+    // stall of a loaded machine does not fire them.
+    std::fs::write(&config, "[timing]\ntoken_timeout_floor_ms = 1000\nbeacon_timeout_floor_ms = 500\n").unwrap();
+    let config = config.to_str().unwrap();
+    let common = ["--map", map, "--robots", "4", "--seed", "3", "--move-ms", "10", "--json"];
+    let out = fresh_out("pause");
+    let out_s = out.to_str().unwrap().to_owned();
+    let mut args = vec!["run", config, "--out", &out_s];
+    args.extend(common);
+    let mut child = spawn_orchestrator(&args);
+    wait_for_file(&out.join("control.json"));
+    std::thread::sleep(Duration::from_millis(700));
+
+    let paused = verb(&["pause", &out_s]);
+    assert!(paused.status.success(), "{}", stderr(&paused));
+    let paused_at = Instant::now();
+    assert!(String::from_utf8_lossy(&paused.stdout).contains("paused at iteration"));
+    let again = verb(&["pause", &out_s]);
+    assert_eq!(again.status.code(), Some(2), "a paused run cannot be paused again");
+    assert!(stderr(&again).contains("paused already"), "{}", stderr(&again));
+    // Let what was in flight at the pause land, then nothing may move.
+    std::thread::sleep(Duration::from_millis(300));
+    let status = |out: &str| -> serde_json::Value {
+        let output = verb(&["status", out, "--json"]);
+        assert!(output.status.success(), "{}", stderr(&output));
+        serde_json::from_slice(&output.stdout).unwrap()
+    };
+    let before = status(&out_s);
+    assert_eq!(before["paused"], true);
+    let pause_ms = 3000u64;
+    std::thread::sleep(Duration::from_millis(pause_ms).saturating_sub(paused_at.elapsed()));
+    let after = status(&out_s);
+    assert_eq!((&after["iteration"], &after["visited"]), (&before["iteration"], &before["visited"]), "the fleet moved while paused");
+    let resumed = verb(&["resume", &out_s]);
+    assert!(resumed.status.success(), "{}", stderr(&resumed));
+    let not_paused = verb(&["resume", &out_s]);
+    assert_eq!(not_paused.status.code(), Some(2));
+    assert!(stderr(&not_paused).contains("not paused"), "{}", stderr(&not_paused));
+
+    let output = wait_output(&mut child, LIMIT);
+    let metrics = metrics_of(&output);
+    assert!(output.status.success(), "{metrics}");
+    assert_eq!(metrics["completed"], true);
+    let timeouts = metrics["token_timeout_ms"].as_u64().unwrap() + metrics["beacon_timeout_ms"].as_u64().unwrap();
+    assert!(pause_ms > timeouts, "the pause ({pause_ms} ms) must outlast τ1 + τ2 ({timeouts} ms)");
+    assert_eq!(metrics["excluded"], serde_json::json!([]), "{metrics}");
+    assert_eq!(metrics["failures"], serde_json::json!([]), "{metrics}");
+    assert_eq!(metrics["recovery_ms"], serde_json::json!([]), "{metrics}");
+    let trace = read_trace(&out);
+    let recovery: Vec<String> = trace
+        .iter()
+        .map(|r| format!("{:?}", r.event))
+        .filter(|e| ["Beacon", "RingFormed", "Excluded", "TokenDropped"].iter().any(|k| e.contains(k)))
+        .collect();
+    assert!(recovery.is_empty(), "the pause was read as a failure: {recovery:?}");
+
+    let sim_out = fresh_out("pause-sim");
+    let sim_s = sim_out.to_str().unwrap().to_owned();
+    let mut args = vec!["simulate", config, "--out", &sim_s];
+    args.extend(common);
+    let sim = metrics_of(&orchestrator(&args, LIMIT));
+    assert_eq!(metrics["iterations"], sim["iterations"], "paused live and simulated iterations differ (trace in {})", out.display());
+    assert_eq!(metrics["total_moves"], sim["total_moves"], "paused live and simulated moves differ");
+    assert_fleet_gone(&out);
+    for dir in [&out, &sim_out, &config_dir] {
+        let _ = std::fs::remove_dir_all(dir);
+    }
+}

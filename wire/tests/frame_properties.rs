@@ -367,6 +367,8 @@ fn orchestrator_to_robot_message() -> impl Strategy<Value = orchestrator_to_robo
             }),
         Just(orchestrator_to_robot::Message::Stop),
         Just(orchestrator_to_robot::Message::ReleaseTrap),
+        Just(orchestrator_to_robot::Message::Pause),
+        Just(orchestrator_to_robot::Message::Resume),
         any::<u32>().prop_map(|seq| orchestrator_to_robot::Message::Ping { seq }),
         (proptest::collection::vec(rank(), 0..8), any::<bool>())
             .prop_map(|(team, has_central)| orchestrator_to_robot::Message::OpenRoutes { team, has_central }),
@@ -403,6 +405,8 @@ fn orchestrator_to_world_message() -> impl Strategy<Value = orchestrator_to_worl
         Just(orchestrator_to_world::Message::Stop),
         Just(orchestrator_to_world::Message::StartFormation),
         Just(orchestrator_to_world::Message::StartPartition),
+        Just(orchestrator_to_world::Message::Pause),
+        Just(orchestrator_to_world::Message::Resume),
     ]
 }
 
@@ -656,6 +660,8 @@ fn every_variant_has_a_strategy(from: Endpoint, message: &Message) {
             orchestrator_to_robot::Message::Start(_)
             | orchestrator_to_robot::Message::Stop
             | orchestrator_to_robot::Message::ReleaseTrap
+            | orchestrator_to_robot::Message::Pause
+            | orchestrator_to_robot::Message::Resume
             | orchestrator_to_robot::Message::Ping { .. }
             | orchestrator_to_robot::Message::OpenRoutes { .. }
             | orchestrator_to_robot::Message::PeerDown { .. }
@@ -666,7 +672,9 @@ fn every_variant_has_a_strategy(from: Endpoint, message: &Message) {
             orchestrator_to_world::Message::Killed { .. }
             | orchestrator_to_world::Message::Stop
             | orchestrator_to_world::Message::StartFormation
-            | orchestrator_to_world::Message::StartPartition => {}
+            | orchestrator_to_world::Message::StartPartition
+            | orchestrator_to_world::Message::Pause
+            | orchestrator_to_world::Message::Resume => {}
         },
         Message::WorldToOrchestrator(m) => match m {
             world_to_orchestrator::Message::Ready { .. }

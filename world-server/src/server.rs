@@ -5,15 +5,20 @@
 //! completed step (for the trace and its progress line), the moment coverage completes, and the
 //! final ground truth when it stops the world. Commands the world refuses are answered with a
 //! reason; nothing a peer sends can panic the process.
+//!
+//! The operator's pause (`orchestrator pause`, the orchestrator's `Pause`) stops the world's
+//! clock with the robots' ([`coord::host::PauseClock`]): robot commands that arrive meanwhile
+//! wait in order, no step completes, and at `Resume` every step in progress is due as much later
+//! as the pause lasted and the step clock goes on from where it stood.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, VecDeque};
 use std::path::PathBuf;
 use std::time::Duration;
 
 use anyhow::Context;
 use coord::coverage::Rank;
 use coord::grid::Cell;
-use coord::host::StepClock;
+use coord::host::{PauseClock, StepClock};
 use coord::time::Millis;
 use tokio::time::Instant;
 use wire::messages::world_to_orchestrator::TruthReport;
@@ -132,52 +137,128 @@ pub async fn run(args: Args) -> anyhow::Result<()> {
     serve(world, mailbox, Duration::from_millis(args.move_ms)).await
 }
 
+/// Robot commands kept while the run is paused; more are refused (a robot sends one or two per
+/// step, and a paused robot sends none, so only those in flight at the pause arrive).
+const MAX_COMMANDS_DURING_PAUSE: usize = 4096;
+
+/// The steps in progress and the step clock, as the world-server keeps them.
+struct Steps {
+    /// When each step completes (host instant, a tie-breaking id), and whose it is.
+    due: BTreeMap<(Instant, u64), Rank>,
+    next_id: u64,
+    duration: Duration,
+    clock: StepClock,
+    /// The mission time of the first robot command: the step clock of moves tagged
+    /// WORLD_COUNTS_ROUND starts then, when the robots start the mission.
+    clock_epoch: Option<Millis>,
+    /// The operator's pauses (`coord::host::PauseClock`): the step clock stands still and no
+    /// step completes while paused.
+    pause: PauseClock,
+    started: Instant,
+}
+
+impl Steps {
+    fn host_now(&self) -> Millis {
+        Millis(self.started.elapsed().as_millis() as u64)
+    }
+
+    fn pause(&mut self) {
+        self.pause.pause(self.host_now());
+    }
+
+    /// Ends a pause: every step in progress completes as much later as the pause lasted.
+    fn resume(&mut self) {
+        let Some(length) = self.pause.resume(self.host_now()) else { return };
+        let shift = Duration::from_millis(length);
+        self.due = std::mem::take(&mut self.due).into_iter().map(|((at, id), rank)| ((at + shift, id), rank)).collect();
+    }
+}
+
+/// Carries out one robot's command.
+fn robot_command(world: &mut World, mailbox: &Mailbox, steps: &mut Steps, command: robot_to_world::Message) {
+    let mission_now = steps.pause.mission(steps.host_now());
+    steps.clock_epoch.get_or_insert(mission_now);
+    match command {
+        robot_to_world::Message::Sense { rank } => {
+            let reply = match world.sense(rank) {
+                Ok(reading) => world_to_robot::Message::Sensed(reading),
+                Err(error) => world_to_robot::Message::Refused { reason: error.to_string() },
+            };
+            send(mailbox, Endpoint::Robot(rank), Message::WorldToRobot(reply));
+        }
+        robot_to_world::Message::MoveTo { rank, cell, round } => {
+            let elapsed = mission_now.0.saturating_sub(steps.clock_epoch.map_or(0, |e| e.0));
+            let round = steps.clock.stamp(round, Millis(elapsed));
+            match world.begin_step(rank, cell, round) {
+                Ok(()) => {
+                    steps.next_id += 1;
+                    steps.due.insert((Instant::now() + steps.duration, steps.next_id), rank);
+                }
+                Err(error) => {
+                    tracing::warn!(%rank, %error, "refused a step");
+                    send(
+                        mailbox,
+                        Endpoint::Robot(rank),
+                        Message::WorldToRobot(world_to_robot::Message::Refused { reason: error.to_string() }),
+                    );
+                    send(
+                        mailbox,
+                        Endpoint::Orchestrator,
+                        Message::WorldToOrchestrator(world_to_orchestrator::Message::Refused { rank, reason: error.to_string() }),
+                    );
+                }
+            }
+        }
+        other => tracing::warn!(?other, "unexpected robot command"),
+    }
+}
+
+fn send(mailbox: &Mailbox, to: Endpoint, message: Message) {
+    if let Err(error) = mailbox.send(to, &message) {
+        tracing::warn!(%to, %error, "send failed");
+    }
+}
+
 /// Serves `world` on `mailbox` until told to stop.
 pub async fn serve(mut world: World, mut mailbox: Mailbox, move_time: Duration) -> anyhow::Result<()> {
-    let send = |mailbox: &Mailbox, to: Endpoint, message: Message| {
-        if let Err(error) = mailbox.send(to, &message) {
-            tracing::warn!(%to, %error, "send failed");
-        }
-    };
     send(&mailbox, Endpoint::Orchestrator, Message::WorldToOrchestrator(world_to_orchestrator::Message::Ready { pid: std::process::id() }));
-    let mut steps: BTreeMap<(Instant, u64), Rank> = BTreeMap::new();
-    let mut step_id = 0u64;
-    let step_clock = StepClock::new(move_time.as_millis() as u64);
+    let mut steps = Steps {
+        due: BTreeMap::new(),
+        next_id: 0,
+        duration: move_time,
+        clock: StepClock::new(move_time.as_millis() as u64),
+        clock_epoch: None,
+        pause: PauseClock::default(),
+        started: Instant::now(),
+    };
+    // Robot commands that arrived while paused, in order.
+    let mut held: VecDeque<robot_to_world::Message> = VecDeque::new();
     let mut completion_reported = false;
-    // The step clock of moves tagged WORLD_COUNTS_ROUND starts with the first body command, which
-    // the robots send when the mission starts.
-    let mut clock_epoch: Option<Instant> = None;
     let mut terminate =
         tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).context("installing the SIGTERM handler")?;
     loop {
-        let next_step = steps.keys().next().map(|(at, _)| *at);
+        let next_step = if steps.pause.is_paused() { None } else { steps.due.keys().next().map(|(at, _)| *at) };
         tokio::select! {
             received = mailbox.recv_envelope() => {
                 let Some(envelope) = received else { anyhow::bail!("the world's inbox closed") };
-                if matches!(envelope.message, Message::RobotToWorld(_)) {
-                    clock_epoch.get_or_insert_with(Instant::now);
-                }
                 match envelope.message {
-                    Message::RobotToWorld(robot_to_world::Message::Sense { rank }) => {
-                        let reply = match world.sense(rank) {
-                            Ok(reading) => world_to_robot::Message::Sensed(reading),
-                            Err(error) => world_to_robot::Message::Refused { reason: error.to_string() },
-                        };
-                        send(&mailbox, Endpoint::Robot(rank), Message::WorldToRobot(reply));
+                    Message::RobotToWorld(command) if steps.pause.is_paused() => {
+                        if held.len() < MAX_COMMANDS_DURING_PAUSE {
+                            held.push_back(command);
+                        } else {
+                            tracing::warn!(?command, "a robot command dropped: too many arrived during the pause");
+                        }
                     }
-                    Message::RobotToWorld(robot_to_world::Message::MoveTo { rank, cell, round }) => {
-                        let elapsed = clock_epoch.map(|epoch| epoch.elapsed()).unwrap_or_default();
-                        let round = step_clock.stamp(round, Millis(elapsed.as_millis() as u64));
-                        match world.begin_step(rank, cell, round) {
-                            Ok(()) => {
-                                step_id += 1;
-                                steps.insert((Instant::now() + move_time, step_id), rank);
-                            }
-                            Err(error) => {
-                                tracing::warn!(%rank, %error, "refused a step");
-                                send(&mailbox, Endpoint::Robot(rank), Message::WorldToRobot(world_to_robot::Message::Refused { reason: error.to_string() }));
-                                send(&mailbox, Endpoint::Orchestrator, Message::WorldToOrchestrator(world_to_orchestrator::Message::Refused { rank, reason: error.to_string() }));
-                            }
+                    Message::RobotToWorld(command) => robot_command(&mut world, &mailbox, &mut steps, command),
+                    Message::OrchestratorToWorld(orchestrator_to_world::Message::Pause) => {
+                        tracing::info!("paused by the operator");
+                        steps.pause();
+                    }
+                    Message::OrchestratorToWorld(orchestrator_to_world::Message::Resume) => {
+                        tracing::info!(held = held.len(), "resumed by the operator");
+                        steps.resume();
+                        while let Some(command) = held.pop_front() {
+                            robot_command(&mut world, &mailbox, &mut steps, command);
                         }
                     }
                     Message::OrchestratorToWorld(orchestrator_to_world::Message::Killed { rank }) => {
@@ -197,7 +278,7 @@ pub async fn serve(mut world: World, mut mailbox: Mailbox, move_time: Duration) 
                 }
             }
             _ = sleep_until(next_step) => {
-                let Some(((_, _), rank)) = steps.pop_first() else { continue };
+                let Some(((_, _), rank)) = steps.due.pop_first() else { continue };
                 let from = world.bodies().get(&rank).map(|b| b.cell);
                 let target = world.bodies().get(&rank).and_then(|b| b.stepping_to);
                 let (Some(from), Some((to, round))) = (from, target) else { continue };

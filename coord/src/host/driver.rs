@@ -16,10 +16,16 @@
 //!   then [`Effect::Trapped`], and nothing more (the token never leaves). The host then kills
 //!   the robot: the simulated host at once, the orchestrator on seeing the event. Without the
 //!   trap, a live robot would pass the token on before its SIGKILL arrived.
+//! - **The pause.** An operator's pause of a live run ([`Driver::pause`], [`Driver::resume`])
+//!   stops the node's clock ([`PauseClock`]): inputs that arrive meanwhile wait in order, as in a
+//!   hold, no timer fires, and the node is handed mission time (host time less the paused time),
+//!   so every deadline it set (FAST's τ1 and τ2, a hold's end) moves by the length of the pause.
+//!   A node never learns that it was paused.
 
 use std::collections::VecDeque;
 
 use super::node::{Family, HostedNode, Input, Milestone, NodeId, Output};
+use super::pause::PauseClock;
 use crate::time::Millis;
 
 /// Inputs kept while a node holds; more are dropped with a warning (a hold is milliseconds to
@@ -48,9 +54,11 @@ pub enum Effect<F: Family> {
 #[derive(Debug)]
 pub struct Driver<F: Family, N> {
     node: N,
-    /// The end of a hold in progress.
+    /// The end of a hold in progress, in mission time.
     busy_until: Option<Millis>,
-    /// Inputs that arrived during the hold, in order.
+    /// Host time less the paused time: the only time the node sees.
+    clock: PauseClock,
+    /// Inputs that arrived during a hold or a pause, in order.
     waiting: VecDeque<Input<F>>,
     effects: VecDeque<Effect<F>>,
     /// Stop the node when it takes the token in this iteration or later.
@@ -68,6 +76,7 @@ impl<F: Family, N: HostedNode<F>> Driver<F, N> {
         Driver {
             node,
             busy_until: None,
+            clock: PauseClock::default(),
             waiting: VecDeque::new(),
             effects: VecDeque::new(),
             trap_from: None,
@@ -110,12 +119,36 @@ impl<F: Family, N: HostedNode<F>> Driver<F, N> {
         self.dropped
     }
 
-    /// Hands `input` to the node at `now` (or keeps it until a hold ends).
+    /// Whether a pause is in progress.
+    pub fn is_paused(&self) -> bool {
+        self.clock.is_paused()
+    }
+
+    /// Pauses the node at host time `now`: it takes no input and no timer fires until
+    /// [`Driver::resume`]. A second pause is ignored.
+    pub fn pause(&mut self, now: Millis) {
+        self.clock.pause(now);
+    }
+
+    /// Ends a pause at host time `now`: the node's clock goes on from where it stood, and the
+    /// inputs that arrived meanwhile are handed over in order (unless a hold is still in
+    /// progress). Without a pause, nothing happens.
+    pub fn resume(&mut self, now: Millis) {
+        if self.clock.resume(now).is_none() || self.trapped {
+            return;
+        }
+        let now = self.clock.mission(now);
+        self.drain(now);
+        self.hand_over_waiting(now);
+    }
+
+    /// Hands `input` to the node at host time `now` (or keeps it until a hold or a pause ends).
     pub fn handle(&mut self, now: Millis, input: Input<F>) {
         if self.trapped {
             return;
         }
-        if self.busy_until.is_some() {
+        let now = self.clock.mission(now);
+        if self.busy_until.is_some() || self.clock.is_paused() {
             if self.waiting.len() < MAX_INPUTS_DURING_HOLD {
                 self.waiting.push_back(input);
             } else {
@@ -128,30 +161,28 @@ impl<F: Family, N: HostedNode<F>> Driver<F, N> {
         self.drain(now);
     }
 
-    /// The next instant the driver wants [`Driver::wake`]: the end of a hold, else the node's own
-    /// timer. `None` once trapped.
+    /// The next host instant the driver wants [`Driver::wake`]: the end of a hold, else the
+    /// node's own timer. `None` once trapped, and while paused.
     pub fn next_wakeup(&self) -> Option<Millis> {
-        if self.trapped {
+        if self.trapped || self.clock.is_paused() {
             return None;
         }
-        self.busy_until.or_else(|| self.node.poll_timeout())
+        self.busy_until.or_else(|| self.node.poll_timeout()).map(|at| self.clock.host(at))
     }
 
-    /// Wakes the driver at `now`: ends a hold that is over (releasing the node's later outputs,
-    /// then its waiting inputs) or fires the node's timer if it is due.
+    /// Wakes the driver at host time `now`: ends a hold that is over (releasing the node's later
+    /// outputs, then its waiting inputs) or fires the node's timer if it is due. Nothing happens
+    /// while paused.
     pub fn wake(&mut self, now: Millis) {
-        if self.trapped {
+        if self.trapped || self.clock.is_paused() {
             return;
         }
+        let now = self.clock.mission(now);
         match self.busy_until {
             Some(until) if until <= now => {
                 self.busy_until = None;
                 self.drain(now);
-                while self.busy_until.is_none() && !self.trapped {
-                    let Some(input) = self.waiting.pop_front() else { break };
-                    self.node.handle(now, input);
-                    self.drain(now);
-                }
+                self.hand_over_waiting(now);
             }
             Some(_) => {}
             None => {
@@ -163,9 +194,19 @@ impl<F: Family, N: HostedNode<F>> Driver<F, N> {
         }
     }
 
+    /// Hands the inputs that waited to the node at mission time `now`, until one starts a hold.
+    fn hand_over_waiting(&mut self, now: Millis) {
+        while self.busy_until.is_none() && !self.trapped {
+            let Some(input) = self.waiting.pop_front() else { break };
+            self.node.handle(now, input);
+            self.drain(now);
+        }
+    }
+
     /// Opens a closed token trap again (the host may not kill the node after all: it is the last
     /// robot alive), releasing what the node does next.
     pub fn release_trap(&mut self, now: Millis) {
+        let now = self.clock.mission(now);
         if self.trapped {
             self.trapped = false;
             self.trap_from = None;
@@ -180,7 +221,7 @@ impl<F: Family, N: HostedNode<F>> Driver<F, N> {
     }
 
     fn drain(&mut self, now: Millis) {
-        while self.busy_until.is_none() && !self.trapped {
+        while self.busy_until.is_none() && !self.trapped && !self.clock.is_paused() {
             let Some(output) = self.node.poll_output() else { break };
             match output {
                 Output::Send { to, message } => self.effects.push_back(Effect::Send { to, message }),
@@ -288,6 +329,41 @@ mod tests {
         assert!(drained(&mut driver).is_empty());
         assert!(driver.is_trapped());
         assert_eq!(driver.next_wakeup(), None);
+    }
+
+    #[test]
+    fn a_pause_stops_the_nodes_clock_and_keeps_its_inputs_in_order() {
+        let mut driver = Driver::new(Echo { timer: Some(Millis(7)), ..Echo::default() });
+        driver.handle(Millis(2), Input::Message { from: NodeId::Central, message: 0 });
+        assert_eq!(drained(&mut driver).len(), 3);
+        driver.pause(Millis(5));
+        assert!(driver.is_paused());
+        assert_eq!(driver.next_wakeup(), None, "no timer fires while paused");
+        driver.wake(Millis(50));
+        driver.handle(Millis(60), Input::Message { from: NodeId::Central, message: 0 });
+        assert!(drained(&mut driver).is_empty(), "a paused node takes no input");
+        driver.resume(Millis(105));
+        // The waiting input is handed over at the mission time of the pause (5), and the timer
+        // set for 7 is now due 100 ms later on the host's clock.
+        assert_eq!(drained(&mut driver), vec!["Event(0)", "Command(5)", "Send { to: Central, message: 0 }"]);
+        assert_eq!(driver.next_wakeup(), Some(Millis(107)));
+        driver.wake(Millis(106));
+        assert!(drained(&mut driver).is_empty());
+        driver.wake(Millis(107));
+        assert_eq!(drained(&mut driver), vec!["Command(7)"], "the node sees mission time");
+    }
+
+    #[test]
+    fn a_pause_during_a_hold_lengthens_the_hold_by_the_pause() {
+        let mut driver = Driver::new(Echo::default());
+        driver.handle(Millis(10), Input::Message { from: NodeId::Central, message: 5 });
+        assert_eq!(drained(&mut driver), vec!["Event(5)"]);
+        driver.pause(Millis(12));
+        driver.resume(Millis(1012));
+        assert!(drained(&mut driver).is_empty(), "the hold is not over");
+        assert_eq!(driver.next_wakeup(), Some(Millis(1015)));
+        driver.wake(Millis(1015));
+        assert_eq!(drained(&mut driver), vec!["Command(10)", "Send { to: Central, message: 5 }"]);
     }
 
     #[test]

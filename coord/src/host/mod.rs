@@ -25,6 +25,8 @@
 //! - [`failure`]: the failure detector both missions use (a transport's own death signal, and
 //!   heartbeats for a peer that is frozen or cut off).
 //! - [`early`]: the bounded buffer of inputs that arrive before a node has started.
+//! - [`pause`]: [`PauseClock`], an operator's pause of a live run, in which the mission's clock
+//!   stands still (the driver's and the world's).
 
 pub mod clock;
 pub mod driver;
@@ -33,8 +35,10 @@ pub mod failure;
 pub mod faults;
 pub mod network;
 pub mod node;
+pub mod pause;
 
 pub use clock::StepClock;
 pub use driver::{Driver, Effect};
 pub use failure::FailureDetector;
 pub use node::{CoverageFamily, Family, FormationFamily, FormationObservation, HostedNode, Input, Milestone, NodeId, Output};
+pub use pause::PauseClock;

@@ -1,4 +1,5 @@
-//! The verbs that talk to a live run: `orchestrator status | kill | stop | logs [DIR]`.
+//! The verbs that talk to a live run: `orchestrator status | kill | pause | resume | stop | logs
+//! [DIR]`.
 //!
 //! Each reads `DIR/control.json`, connects to the socket it names (plain blocking std IO: one
 //! request, one answer), and fails with a one-line error and exit code 2 when there is no
@@ -44,6 +45,17 @@ pub enum ControlVerb {
         /// The run's output directory.
         dir: Option<PathBuf>,
     },
+    /// Pause a live run: the world and every node's timers stop together, so no robot takes the
+    /// pause for a failure; `orchestrator resume` lets it go on.
+    Pause {
+        /// The run's output directory.
+        dir: Option<PathBuf>,
+    },
+    /// Resume a paused live run: every clock goes on from where it stood.
+    Resume {
+        /// The run's output directory.
+        dir: Option<PathBuf>,
+    },
     /// Stop a live run in order: the fleet is stopped and metrics and artifacts are written.
     Stop {
         /// The run's output directory.
@@ -80,6 +92,16 @@ pub fn execute(verb: &ControlVerb) -> anyhow::Result<ExitCode> {
             let killed = run.ask("kill", Some(*rank))?.killed.context("the run answered kill without saying whom")?;
             let pid = killed.pid.map_or("remote".to_owned(), |p| format!("pid {p}"));
             println!("killed robot {} ({pid}) at iteration {}", killed.rank, killed.iteration);
+        }
+        ControlVerb::Pause { dir } => {
+            let run = Run::find(&dir_of(dir))?;
+            let answer = run.ask("pause", None)?.paused.context("the run answered pause without an iteration")?;
+            println!("paused at iteration {}", answer.iteration);
+        }
+        ControlVerb::Resume { dir } => {
+            let run = Run::find(&dir_of(dir))?;
+            let answer = run.ask("resume", None)?.paused.context("the run answered resume without an iteration")?;
+            println!("resumed at iteration {} after a pause of {} ms", answer.iteration, answer.paused_ms.unwrap_or(0));
         }
         ControlVerb::Stop { dir } => {
             let dir = dir_of(dir);
@@ -175,7 +197,7 @@ fn pid_exists(pid: u32) -> bool {
 /// The status as a table.
 pub fn describe(status: &FleetStatus) -> String {
     let mut text = format!(
-        "{} on {}: iteration {}, coverage {:.1}% ({} of {} cells), {} robots alive; orchestrator pid {}\n",
+        "{} on {}: iteration {}, coverage {:.1}% ({} of {} cells), {} robots alive{}; orchestrator pid {}\n",
         status.algorithm,
         status.map,
         status.iteration,
@@ -183,6 +205,7 @@ pub fn describe(status: &FleetStatus) -> String {
         status.visited,
         status.free_cells,
         status.robots_alive,
+        if status.paused { ", paused" } else { "" },
         status.orchestrator_pid
     );
     text.push_str(&format!("{:<20} {:>5} {:>8}  alive\n", "role", "rank", "pid"));

@@ -1,5 +1,5 @@
 //! The control surface of a live coverage run: a loopback TCP socket that answers `status`,
-//! `kill` and `stop` while `orchestrator run|demo` goes on, the command-line verbs that talk to
+//! `kill`, `pause`, `resume` and `stop` while `orchestrator run|demo` goes on, the command-line verbs that talk to
 //! it ([`client`]), and the shared picture of the run that the live view draws
 //! ([`crate::view`]).
 //!
@@ -11,10 +11,21 @@
 //! already knows.
 //!
 //! The protocol (docs/interface.md, "Control socket") is one JSON object per line each way:
-//! `{"token": T, "verb": "ping"|"status"|"kill"|"stop", "rank": R}` in, [`Response`] out. The
-//! address and a per-run secret token are in `DIR/control.json` (mode 0600), which exists only
-//! while the run goes on. Pause and resume are not offered: see docs/interface.md for why
-//! stopping every process with SIGSTOP would read as a failure to FAST.
+//! `{"token": T, "verb": "ping"|"status"|"kill"|"pause"|"resume"|"stop", "rank": R}` in,
+//! [`Response`] out. The address and a per-run secret token are in `DIR/control.json` (mode
+//! 0600), which exists only while the run goes on.
+//!
+//! **Pause** stops the mission's clock in every process at once, so that FAST (thesis 5.4,
+//! 5.9.1) does not read the pause as a failure: the follow loop sends `Pause` to every robot
+//! node, the planner and the world-server; each host's driver then holds its node's inputs and
+//! timers and hands it mission time, host time less the paused time
+//! ([`coord::host::PauseClock`], the one rule), so each τ1 and τ2 lies as far ahead after the
+//! pause as before it; the world completes no step and holds the robots' commands. The follow
+//! loop's own deadlines (`--timeout`, timed faults, thaws of frozen robots, the step clock of the
+//! algorithms other than FAST) move by the pause too. **Resume** sends `Resume` to the world,
+//! then to the nodes. Stopping the processes with SIGSTOP instead would not do: their monotonic
+//! clocks run on, and every deadline that fell due in the pause would fire at SIGCONT. A kill
+//! and a stop are taken while paused (a killed robot's peers learn of it at resume).
 
 pub mod client;
 mod server;
@@ -36,6 +47,8 @@ use tokio::sync::{mpsc, oneshot};
 
 use crate::live::Fleet;
 use crate::view::state::ViewState;
+use wire::messages::{orchestrator_to_robot, orchestrator_to_world, Message};
+use wire::Endpoint;
 
 /// The control file's name in the run directory.
 pub const CONTROL_FILE: &str = "control.json";
@@ -71,7 +84,7 @@ pub struct ControlFile {
 pub struct Request {
     /// The token from `control.json`.
     pub token: String,
-    /// `ping`, `status`, `kill` or `stop`.
+    /// `ping`, `status`, `kill`, `pause`, `resume` or `stop`.
     pub verb: String,
     /// The robot to kill (`kill` only).
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -89,6 +102,13 @@ pub enum Verb {
     Kill(Rank),
     /// End the run in order.
     Stop,
+    /// Stop the mission's clock in every process.
+    Pause,
+    /// Let it go on.
+    Resume,
+    /// A replay: show the run from the start of this iteration (the view's seek; a live run
+    /// refuses it).
+    Seek(u64),
 }
 
 impl Request {
@@ -98,10 +118,12 @@ impl Request {
             ("ping", None) => Ok(Verb::Ping),
             ("status", None) => Ok(Verb::Status),
             ("stop", None) => Ok(Verb::Stop),
+            ("pause", None) => Ok(Verb::Pause),
+            ("resume", None) => Ok(Verb::Resume),
             ("kill", Some(rank)) => Ok(Verb::Kill(Rank(rank))),
             ("kill", None) => Err("kill needs a rank".into()),
-            ("ping" | "status" | "stop", Some(_)) => Err(format!("{} takes no rank", self.verb)),
-            (other, _) => Err(format!("unknown verb {other:?} (ping, status, kill, stop)")),
+            ("ping" | "status" | "stop" | "pause" | "resume", Some(_)) => Err(format!("{} takes no rank", self.verb)),
+            (other, _) => Err(format!("unknown verb {other:?} (ping, status, kill, pause, resume, stop)")),
         }
     }
 }
@@ -116,7 +138,8 @@ pub enum ErrorCode {
     Token,
     /// Too many connections or queued requests; try again.
     Busy,
-    /// The run refused it (e.g. killing a dead robot or the last one alive).
+    /// The run refused it (e.g. killing a dead robot or the last one alive, pausing a paused
+    /// run).
     Refused,
     /// The run is ending and no longer takes requests.
     Ending,
@@ -139,16 +162,29 @@ pub struct Response {
     /// `kill`'s answer.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub killed: Option<Killed>,
+    /// `pause`'s and `resume`'s answer.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub paused: Option<PauseAnswer>,
+}
+
+/// `pause`'s and `resume`'s answer.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct PauseAnswer {
+    /// The iteration at which the run was paused or resumed.
+    pub iteration: u64,
+    /// `resume`: how long the pause lasted, in milliseconds.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub paused_ms: Option<u64>,
 }
 
 impl Response {
     fn done() -> Response {
-        Response { ok: true, error: None, code: None, status: None, killed: None }
+        Response { ok: true, error: None, code: None, status: None, killed: None, paused: None }
     }
 
     /// A failure.
     pub fn failed(code: ErrorCode, error: impl Into<String>) -> Response {
-        Response { ok: false, error: Some(error.into()), code: Some(code), status: None, killed: None }
+        Response { ok: false, error: Some(error.into()), code: Some(code), status: None, killed: None, paused: None }
     }
 }
 
@@ -171,6 +207,9 @@ pub struct FleetStatus {
     pub coverage_pct: f64,
     /// Robots alive.
     pub robots_alive: usize,
+    /// Whether the operator has paused the run.
+    #[serde(default)]
+    pub paused: bool,
     /// Every process of the fleet.
     pub processes: Vec<ProcessStatus>,
 }
@@ -205,6 +244,9 @@ pub(crate) enum Command {
     Status(oneshot::Sender<FleetStatus>),
     Kill { rank: Rank, reply: oneshot::Sender<Result<Killed, String>> },
     Stop(oneshot::Sender<()>),
+    Pause(oneshot::Sender<Result<PauseAnswer, String>>),
+    Resume(oneshot::Sender<Result<PauseAnswer, String>>),
+    Seek { iteration: u64, reply: oneshot::Sender<Result<PauseAnswer, String>> },
 }
 
 /// What the follow loop does after a command.
@@ -212,6 +254,22 @@ pub(crate) enum Command {
 pub(crate) enum Act {
     Continue,
     Stop,
+    /// A pause of this length ended: move the follow loop's own deadlines by it.
+    Resumed(std::time::Duration),
+}
+
+/// The operator's pause, as the follow loop keeps it.
+#[derive(Debug, Default)]
+pub(crate) struct OperatorPause {
+    /// When the pause in progress began.
+    since: Option<tokio::time::Instant>,
+}
+
+impl OperatorPause {
+    /// Whether a pause is in progress.
+    pub(crate) fn is_paused(&self) -> bool {
+        self.since.is_some()
+    }
 }
 
 /// A kill the follow loop has scheduled and will answer once it is done.
@@ -228,12 +286,47 @@ pub(crate) fn answer(
     command: Command,
     fleet: &Fleet,
     faults: &FaultPlan,
+    pause: &mut OperatorPause,
     victims: &mut Vec<(Rank, u64)>,
     pending: &mut Vec<PendingKill>,
 ) -> Act {
     match command {
         Command::Status(reply) => {
-            let _ = reply.send(status_of(fleet, faults));
+            let mut status = status_of(fleet, faults);
+            status.paused = pause.is_paused();
+            let _ = reply.send(status);
+            Act::Continue
+        }
+        Command::Pause(reply) => {
+            if pause.is_paused() {
+                let _ = reply.send(Err("the run is paused already".into()));
+                return Act::Continue;
+            }
+            pause.since = Some(tokio::time::Instant::now());
+            // The nodes first, then the world: whatever a node sent before its pause reaches a
+            // world that holds it, or one that has not paused yet; either way in order.
+            for node in fleet.nodes_alive(faults) {
+                fleet.send(node, Message::OrchestratorToRobot(orchestrator_to_robot::Message::Pause));
+            }
+            fleet.send(Endpoint::World, Message::OrchestratorToWorld(orchestrator_to_world::Message::Pause));
+            let _ = reply.send(Ok(PauseAnswer { iteration: faults.round(), paused_ms: None }));
+            Act::Continue
+        }
+        Command::Resume(reply) => {
+            let Some(since) = pause.since.take() else {
+                let _ = reply.send(Err("the run is not paused".into()));
+                return Act::Continue;
+            };
+            fleet.send(Endpoint::World, Message::OrchestratorToWorld(orchestrator_to_world::Message::Resume));
+            for node in fleet.nodes_alive(faults) {
+                fleet.send(node, Message::OrchestratorToRobot(orchestrator_to_robot::Message::Resume));
+            }
+            let length = since.elapsed();
+            let _ = reply.send(Ok(PauseAnswer { iteration: faults.round(), paused_ms: Some(length.as_millis() as u64) }));
+            Act::Resumed(length)
+        }
+        Command::Seek { reply, .. } => {
+            let _ = reply.send(Err("a live run cannot seek (`orchestrator replay` can)".into()));
             Act::Continue
         }
         Command::Kill { rank, reply } => {
@@ -295,6 +388,7 @@ fn status_of(fleet: &Fleet, faults: &FaultPlan) -> FleetStatus {
         free_cells: 0,
         coverage_pct: 0.0,
         robots_alive: alive.len(),
+        paused: false,
         processes,
     }
 }
@@ -334,6 +428,20 @@ pub(crate) struct Handle {
 }
 
 impl Handle {
+    /// A handle with a fresh token on `state`, and the queue of its commands.
+    pub(crate) fn new(state: ViewState, map: &str) -> (Handle, mpsc::Receiver<Command>) {
+        let algorithm: Arc<str> = state.init().algorithm.clone().into();
+        let (sender, commands) = mpsc::channel(COMMAND_QUEUE);
+        let handle = Handle {
+            commands: sender,
+            token: fresh_token().into(),
+            state: SharedState(Arc::new(Mutex::new(state))),
+            algorithm,
+            map: map.into(),
+        };
+        (handle, commands)
+    }
+
     /// Whether `token` is this run's (compared in time independent of where they differ).
     pub(crate) fn token_matches(&self, token: &str) -> bool {
         let (a, b) = (self.token.as_bytes(), token.as_bytes());
@@ -383,6 +491,27 @@ impl Handle {
                 Ok(Err(refused)) => Response::failed(ErrorCode::Refused, refused),
                 Err(failed) => failed,
             },
+            Verb::Pause => match self.ask(Command::Pause).await {
+                Ok(Ok(answer)) => {
+                    self.state.lock().set_paused(true);
+                    Response { paused: Some(answer), ..Response::done() }
+                }
+                Ok(Err(refused)) => Response::failed(ErrorCode::Refused, refused),
+                Err(failed) => failed,
+            },
+            Verb::Resume => match self.ask(Command::Resume).await {
+                Ok(Ok(answer)) => {
+                    self.state.lock().set_paused(false);
+                    Response { paused: Some(answer), ..Response::done() }
+                }
+                Ok(Err(refused)) => Response::failed(ErrorCode::Refused, refused),
+                Err(failed) => failed,
+            },
+            Verb::Seek(iteration) => match self.ask(|reply| Command::Seek { iteration, reply }).await {
+                Ok(Ok(answer)) => Response { paused: Some(answer), ..Response::done() },
+                Ok(Err(refused)) => Response::failed(ErrorCode::Refused, refused),
+                Err(failed) => failed,
+            },
             Verb::Stop => match self.ask(Command::Stop).await {
                 Ok(()) => Response::done(),
                 Err(failed) => failed,
@@ -413,16 +542,8 @@ impl Surface {
     /// Opens the control socket on an ephemeral loopback port, writes `out/control.json`, and
     /// with `options.view` starts the live view and writes `out/view.url`.
     pub(crate) async fn open(out: &Path, options: &SurfaceOptions, state: ViewState, map: &str) -> anyhow::Result<Surface> {
-        let token = fresh_token();
-        let algorithm: Arc<str> = state.init().algorithm.clone().into();
-        let (sender, commands) = mpsc::channel(COMMAND_QUEUE);
-        let handle = Handle {
-            commands: sender,
-            token: token.clone().into(),
-            state: SharedState(Arc::new(Mutex::new(state))),
-            algorithm,
-            map: map.into(),
-        };
+        let (handle, commands) = Handle::new(state, map);
+        let token = handle.token().to_owned();
         let listener = tokio::net::TcpListener::bind((std::net::Ipv4Addr::LOCALHOST, 0)).await.context("opening the control socket")?;
         let addr = listener.local_addr().context("reading the control socket's address")?;
         let control_task = tokio::spawn(server::serve(listener, handle.clone()));
@@ -489,7 +610,7 @@ fn fresh_token() -> String {
 
 /// Writes `text` to `path` readable by its owner only, through a temporary file and a rename so
 /// that a reader never sees half a file.
-fn write_private(path: &Path, text: &str) -> anyhow::Result<()> {
+pub(crate) fn write_private(path: &Path, text: &str) -> anyhow::Result<()> {
     let tmp = path.with_extension("tmp");
     let _ = std::fs::remove_file(&tmp);
     let mut file = std::fs::OpenOptions::new()
@@ -512,7 +633,10 @@ mod tests {
         assert_eq!(parse(r#"{"token":"t","verb":"kill","rank":3}"#), Ok(Verb::Kill(Rank(3))));
         assert_eq!(parse(r#"{"token":"t","verb":"status"}"#), Ok(Verb::Status));
         assert!(parse(r#"{"token":"t","verb":"kill"}"#).unwrap_err().contains("rank"));
-        assert!(parse(r#"{"token":"t","verb":"pause"}"#).unwrap_err().contains("unknown verb"));
+        assert_eq!(parse(r#"{"token":"t","verb":"pause"}"#), Ok(Verb::Pause));
+        assert_eq!(parse(r#"{"token":"t","verb":"resume"}"#), Ok(Verb::Resume));
+        assert!(parse(r#"{"token":"t","verb":"pause","rank":1}"#).unwrap_err().contains("no rank"));
+        assert!(parse(r#"{"token":"t","verb":"freeze"}"#).unwrap_err().contains("unknown verb"));
         assert!(parse(r#"{"token":"t","verb":"stop","extra":1}"#).is_err());
         assert!(parse(r#"{"verb":"stop"}"#).is_err());
         assert!(parse("not json").is_err());

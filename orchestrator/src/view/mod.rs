@@ -13,9 +13,11 @@
 //! Guarding: the view listens on loopback only; every request must carry the run's token in
 //! its query (`?token=`), else 401; its `Host` must be a loopback name with the view's own port
 //! and an `Origin`, if sent, the view's own origin, else 403, so neither another local page nor a
-//! DNS-rebinding site can use the kill button. The kill button posts to `/api/kill`, which goes
-//! through the control path ([`crate::control`]) like `orchestrator kill`.
+//! DNS-rebinding site can use the kill button. The kill button posts to `/api/kill`, the pause
+//! and resume buttons to `/api/pause` and `/api/resume`; each goes through the control path
+//! ([`crate::control`]) like `orchestrator kill`, `pause` and `resume`.
 
+pub mod replay;
 pub mod state;
 
 use std::convert::Infallible;
@@ -120,6 +122,9 @@ pub(crate) async fn serve(addr: SocketAddr, handle: Handle) -> anyhow::Result<Vi
         .route("/events", get(events))
         .route("/api/status", get(status))
         .route("/api/kill", post(kill))
+        .route("/api/pause", post(pause))
+        .route("/api/resume", post(resume))
+        .route("/api/seek", post(seek))
         .with_state(ctx);
     let task = tokio::spawn(async move {
         if let Err(error) = axum::serve(listener, router).await {
@@ -200,6 +205,30 @@ async fn kill(State(ctx): State<Ctx>, headers: HeaderMap, RawQuery(query): RawQu
     private(axum_json(&ctx.handle.execute(Verb::Kill(coord::coverage::Rank(rank))).await))
 }
 
+async fn pause(State(ctx): State<Ctx>, headers: HeaderMap, RawQuery(query): RawQuery) -> Response {
+    if let Err(refused) = guard(&ctx, &headers, &query) {
+        return refused;
+    }
+    private(axum_json(&ctx.handle.execute(Verb::Pause).await))
+}
+
+async fn resume(State(ctx): State<Ctx>, headers: HeaderMap, RawQuery(query): RawQuery) -> Response {
+    if let Err(refused) = guard(&ctx, &headers, &query) {
+        return refused;
+    }
+    private(axum_json(&ctx.handle.execute(Verb::Resume).await))
+}
+
+async fn seek(State(ctx): State<Ctx>, headers: HeaderMap, RawQuery(query): RawQuery) -> Response {
+    if let Err(refused) = guard(&ctx, &headers, &query) {
+        return refused;
+    }
+    let Some(iteration) = query_value(&query, "iteration").and_then(|i| i.parse::<u64>().ok()) else {
+        return (StatusCode::BAD_REQUEST, "seek needs ?iteration=N\n").into_response();
+    };
+    private(axum_json(&ctx.handle.execute(Verb::Seek(iteration)).await))
+}
+
 fn axum_json(value: &impl serde::Serialize) -> Response {
     match serde_json::to_string(value) {
         Ok(text) => ([(header::CONTENT_TYPE, "application/json")], text).into_response(),
@@ -224,7 +253,8 @@ struct Stream {
     cursor: Cursor,
     ticks: tokio::time::Interval,
     ended: Arc<Notify>,
-    sent_init: bool,
+    /// The picture's generation the last `init` was sent for (`None`: not sent yet).
+    generation: Option<u64>,
     done: bool,
     _slot: StreamSlot,
 }
@@ -244,7 +274,7 @@ async fn events(State(ctx): State<Ctx>, headers: HeaderMap, RawQuery(query): Raw
         cursor: Cursor::default(),
         ticks,
         ended: Arc::clone(&ctx.ended),
-        sent_init: false,
+        generation: None,
         done: false,
         _slot: StreamSlot(Arc::clone(&ctx.streams)),
     };
@@ -252,9 +282,17 @@ async fn events(State(ctx): State<Ctx>, headers: HeaderMap, RawQuery(query): Raw
         if stream.done {
             return None;
         }
-        if !stream.sent_init {
-            stream.sent_init = true;
-            let init = serde_json::to_string(stream.handle.state().lock().init()).unwrap_or_default();
+        // First, and again whenever the picture was rebuilt (a replay's seek): the map and the
+        // team, after which the stream starts over.
+        let (init, generation) = {
+            let state = stream.handle.state().lock();
+            let generation = state.generation();
+            let init = (stream.generation != Some(generation)).then(|| serde_json::to_string(state.init()).unwrap_or_default());
+            (init, generation)
+        };
+        if let Some(init) = init {
+            stream.generation = Some(generation);
+            stream.cursor = Cursor::default();
             return Some((Ok::<Event, Infallible>(Event::default().event("init").data(init)), stream));
         }
         // The next tick, or at once when the run ends (a stream not waiting then sees the end

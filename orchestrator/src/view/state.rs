@@ -7,6 +7,10 @@
 //! reader's position in the append-only parts; [`ViewState::frame`] gives what is new for it,
 //! itself capped per frame, so a reader that fell behind catches up over several frames and a
 //! reader that never reads costs nothing.
+//!
+//! The same picture serves a live run (folded as the follow loop writes the trace) and a replay
+//! of a finished one (`orchestrator replay`, [`crate::view::replay`], folded from `trace.jsonl`
+//! at the replay's pace): one fold, so a replay shows exactly what the live view showed.
 
 use std::collections::VecDeque;
 
@@ -39,6 +43,29 @@ pub struct ViewInit {
     pub free_cells: u64,
     /// Start cells `[row, col]` by rank.
     pub starts: Vec<[u16; 2]>,
+    /// Set when the page shows a replay (`orchestrator replay`) rather than a live run.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub replay: Option<ReplayInfo>,
+}
+
+/// What a replay's page needs to know of the whole trace.
+#[derive(Debug, Clone, Serialize)]
+pub struct ReplayInfo {
+    /// The highest iteration in the trace (the end of the seek range).
+    pub last_iteration: u64,
+    /// The last record's stamp, in trace milliseconds.
+    pub end_ms: u64,
+    /// Trace milliseconds per wall millisecond.
+    pub speed: f64,
+}
+
+/// Where a replay stands.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct ReplayPosition {
+    /// The trace time shown, in milliseconds.
+    pub t_ms: u64,
+    /// Whether every record has been shown.
+    pub finished: bool,
 }
 
 /// One robot as the trace tells it.
@@ -81,6 +108,11 @@ pub struct ViewState {
     events_total: u64,
     ended: Option<String>,
     records: u64,
+    paused: bool,
+    /// Bumped when the picture is rebuilt (a replay's seek): a reader of an older generation
+    /// starts over from the `init` event.
+    generation: u64,
+    position: Option<ReplayPosition>,
 }
 
 /// One reader's position in the append-only parts of a [`ViewState`].
@@ -146,6 +178,11 @@ pub struct Frame {
     /// Trace records folded in: the frame is the picture of the first `records` lines of a
     /// full `trace.jsonl`.
     pub records: u64,
+    /// Whether the operator has paused the run (or the replay).
+    pub paused: bool,
+    /// A replay's position.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub replay: Option<ReplayPosition>,
 }
 
 impl ViewState {
@@ -160,6 +197,7 @@ impl ViewState {
             blocked: text,
             free_cells,
             starts: starts.iter().map(|c| [c.row, c.col]).collect(),
+            replay: None,
         };
         let mut state = ViewState {
             init,
@@ -177,6 +215,9 @@ impl ViewState {
             events_total: 0,
             ended: None,
             records: 0,
+            paused: false,
+            generation: 0,
+            position: None,
         };
         for (rank, cell) in starts.iter().enumerate() {
             state.visit(*cell, rank as u16);
@@ -299,6 +340,35 @@ impl ViewState {
         }
     }
 
+    /// The operator paused (`true`) or resumed the run.
+    pub fn set_paused(&mut self, paused: bool) {
+        self.paused = paused;
+    }
+
+    /// Makes this the picture of a replay of a trace described by `info`.
+    pub fn set_replay(&mut self, info: ReplayInfo) {
+        self.init.replay = Some(info);
+        self.position = Some(ReplayPosition { t_ms: 0, finished: false });
+    }
+
+    /// Where the replay stands.
+    pub fn set_position(&mut self, position: ReplayPosition) {
+        self.position = Some(position);
+    }
+
+    /// The rebuild counter (see [`Frame`] readers and [`ViewState::replace_with`]).
+    pub fn generation(&self) -> u64 {
+        self.generation
+    }
+
+    /// Replaces the picture with `next` (a replay's seek), keeping the pause and bumping the
+    /// generation so that every reader starts over.
+    pub fn replace_with(&mut self, mut next: ViewState) {
+        next.generation = self.generation + 1;
+        next.paused = self.paused;
+        *self = next;
+    }
+
     /// The run ended for `reason`.
     pub fn end(&mut self, reason: &str) {
         self.ended = Some(reason.to_owned());
@@ -317,6 +387,11 @@ impl ViewState {
     /// `100 * visited / free_cells`.
     pub fn coverage_pct(&self) -> f64 {
         100.0 * self.visited().min(self.init.free_cells) as f64 / self.init.free_cells.max(1) as f64
+    }
+
+    /// Robots not marked killed or excluded.
+    pub fn alive(&self) -> usize {
+        self.robots.iter().filter(|r| r.down.is_none()).count()
     }
 
     /// The highest iteration begun, as the trace tells it.
@@ -365,7 +440,7 @@ impl ViewState {
             moves: self.moves,
             redundant_moves: self.redundant_moves,
             redundancy_pct: 100.0 * self.redundant_moves as f64 / free,
-            alive: self.robots.iter().filter(|r| r.down.is_none()).count(),
+            alive: self.alive(),
             token_holder: self.token_holder,
             token_to: self.token_to,
             ring: self.ring.clone(),
@@ -375,6 +450,8 @@ impl ViewState {
             events,
             ended: self.ended.clone(),
             records: self.records,
+            paused: self.paused,
+            replay: self.position,
         }
     }
 }

@@ -105,4 +105,10 @@ pub enum Message {
     ReleaseTrap,
     /// Stop and exit.
     Stop,
+    /// The operator paused the run: stop the node's clock (`coord::host::Driver::pause`); inputs
+    /// wait and no timer fires until `Resume`.
+    Pause,
+    /// The operator resumed the run: the node's clock goes on from where it stood
+    /// (`coord::host::Driver::resume`).
+    Resume,
 }

@@ -17,4 +17,10 @@ pub enum Message {
     StartFormation,
     /// Partition: start step 1 (or, without dispersion, place the robots).
     StartPartition,
+    /// Coverage: the operator paused the run. Robots' commands wait, no step completes, and the
+    /// step clock stands still (`coord::host::PauseClock`) until `Resume`.
+    Pause,
+    /// Coverage: the operator resumed the run; steps in progress complete as much later as the
+    /// pause lasted.
+    Resume,
 }

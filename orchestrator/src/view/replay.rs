@@ -1,0 +1,342 @@
+//! `orchestrator replay DIR [--speed X] [--view-addr ADDR]`: a finished coverage run's
+//! `trace.jsonl` streamed again to the live view's page, with pause, resume and seek.
+//!
+//! Nothing here draws or serves: the replay folds the trace's records into the same
+//! [`ViewState`] the live run folds them into, at the pace of their stamps times `--speed`, and
+//! the same view server ([`crate::view::serve`]) streams it. The page's buttons reach this loop
+//! through the same control path ([`Handle::execute`], a bounded queue of [`Command`]s) as a
+//! live run's reach its follow loop; here `pause` and `resume` stop and restart the replay's
+//! clock, `seek` rebuilds the picture from the trace's start up to the iteration asked for (the
+//! page's streams start over from a fresh `init`), `kill` is refused (a replay has no
+//! processes) and `stop` ends the replay. A simulated run's trace replays as well as a live
+//! one's (its stamps are virtual milliseconds).
+//!
+//! Input, checked before anything is served, each a [`ReplayError`] (exit 2): the directory must
+//! hold a coverage run's `config.resolved.toml` and a full `trace.jsonl` (a run with `--trace
+//! none` wrote none; `--trace events` has no moves to replay), every line of which must parse.
+//! The replay serves until `stop`, Ctrl-C or SIGTERM.
+
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::Duration;
+
+use anyhow::Context;
+use coord::grid::Cell;
+use coord::trace::TraceRecord;
+use tokio::sync::mpsc;
+
+use super::state::{ReplayInfo, ReplayPosition, ViewState};
+use crate::control::{Command, FleetStatus, Handle, PauseAnswer, VIEW_URL_FILE};
+
+/// How often the replay folds in the records that fell due.
+const STEP_EVERY: Duration = Duration::from_millis(20);
+
+/// `orchestrator replay`'s flags.
+#[derive(Debug, Clone, clap::Args)]
+pub struct ReplayFlags {
+    /// The finished run's output directory (with config.resolved.toml and a full trace.jsonl).
+    pub dir: PathBuf,
+    /// Trace milliseconds per wall millisecond (2: twice as fast as the run went).
+    #[arg(long, default_value_t = 1.0)]
+    pub speed: f64,
+    /// The view's address; loopback only (default 127.0.0.1:0, an ephemeral port).
+    #[arg(long, value_name = "ADDR")]
+    pub view_addr: Option<SocketAddr>,
+}
+
+/// Why a directory cannot be replayed.
+#[derive(Debug, thiserror::Error)]
+pub enum ReplayError {
+    /// No `config.resolved.toml`: not a run's output directory.
+    #[error("{0} is not a run's output directory (no config.resolved.toml)")]
+    NotARun(PathBuf),
+    /// The config does not say what the replay needs.
+    #[error("{path}: {why}")]
+    BadConfig {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        why: String,
+    },
+    /// Not a coverage run.
+    #[error("replay shows the coverage mission only, and {dir} holds a {mission} run")]
+    NotCoverage {
+        /// The directory.
+        dir: PathBuf,
+        /// Its mission.
+        mission: String,
+    },
+    /// The run was made with `--trace none`.
+    #[error("{0} was run with --trace none and has no trace.jsonl to replay; run it again with the default --trace full")]
+    TraceNone(PathBuf),
+    /// The run was made with `--trace events`: no per-step records.
+    #[error("{0} was run with --trace events, whose trace.jsonl holds no moves to replay; run it again with the default --trace full")]
+    TraceEvents(PathBuf),
+    /// No trace file.
+    #[error("no trace to replay: {0} does not exist")]
+    NoTrace(PathBuf),
+    /// A line that is not a trace record.
+    #[error("{path} line {line} is not a trace record: {why}")]
+    BadTrace {
+        /// The file.
+        path: PathBuf,
+        /// The line number, from 1.
+        line: usize,
+        /// The parser's message.
+        why: String,
+    },
+    /// The run is still going.
+    #[error("the run in {0} is still going (control.json exists): watch it with --view, replay it once it has ended")]
+    StillRunning(PathBuf),
+    /// A speed that is not a positive number.
+    #[error("--speed {0} is not a positive number")]
+    BadSpeed(f64),
+}
+
+/// A run, read for replay.
+#[derive(Debug)]
+pub struct Recorded {
+    /// The picture before the first record.
+    pub initial: ViewState,
+    /// Every record of `trace.jsonl`, in file order.
+    pub records: Vec<TraceRecord>,
+    /// The map as the config names it.
+    pub map: String,
+}
+
+/// Reads `dir` for replay at `speed`.
+pub fn load(dir: &Path, speed: f64) -> Result<Recorded, ReplayError> {
+    if !(speed.is_finite() && speed > 0.0) {
+        return Err(ReplayError::BadSpeed(speed));
+    }
+    let config_path = dir.join("config.resolved.toml");
+    let text = std::fs::read_to_string(&config_path).map_err(|_| ReplayError::NotARun(dir.to_path_buf()))?;
+    let bad = |why: String| ReplayError::BadConfig { path: config_path.clone(), why };
+    let config: toml::Table = text.parse().map_err(|e: toml::de::Error| bad(e.message().to_owned()))?;
+    let mission = config.get("mission").and_then(|v| v.as_str()).unwrap_or("coverage");
+    if mission != "coverage" {
+        return Err(ReplayError::NotCoverage { dir: dir.to_path_buf(), mission: mission.to_owned() });
+    }
+    match config.get("trace").and_then(|v| v.as_str()) {
+        Some("none") => return Err(ReplayError::TraceNone(dir.to_path_buf())),
+        Some("events") => return Err(ReplayError::TraceEvents(dir.to_path_buf())),
+        _ => {}
+    }
+    if dir.join(crate::control::CONTROL_FILE).exists() {
+        return Err(ReplayError::StillRunning(dir.to_path_buf()));
+    }
+    let algorithm = config.get("algorithm").and_then(|v| v.as_str()).ok_or_else(|| bad("no algorithm".into()))?.to_owned();
+    let map = config.get("map").and_then(|v| v.as_str()).ok_or_else(|| bad("no map".into()))?.to_owned();
+    let cell_size = config.get("cell_size").and_then(|v| v.as_float().or_else(|| v.as_integer().map(|i| i as f64)));
+    let starts: Vec<Cell> = config
+        .get("starts")
+        .and_then(|v| v.as_array())
+        .ok_or_else(|| bad("no starts".into()))?
+        .iter()
+        .map(|pair| {
+            let pair = pair.as_array().filter(|p| p.len() == 2)?;
+            let row = u16::try_from(pair[0].as_integer()?).ok()?;
+            let col = u16::try_from(pair[1].as_integer()?).ok()?;
+            Some(Cell::new(row, col))
+        })
+        .collect::<Option<_>>()
+        .ok_or_else(|| bad("starts is not a list of [row, col]".into()))?;
+    // A live run keeps the map it used; a simulated one names a shipped map or a file.
+    let kept = dir.join("map.map");
+    let terrain = if kept.is_file() {
+        world::terrain::Terrain::load(&kept).map_err(|e| bad(format!("the run's map {}: {e}", kept.display())))?
+    } else {
+        crate::maps::load(&map, cell_size).map_err(|e| bad(format!("map {map}: {e}")))?
+    };
+    let free_cells = world::World::new(terrain.clone(), &starts)
+        .map(|w| w.ground_truth().free_cells as u64)
+        .map_err(|e| bad(format!("the start cells do not fit the map: {e}")))?
+        .max(1);
+
+    let trace_path = dir.join("trace.jsonl");
+    let text = std::fs::read_to_string(&trace_path).map_err(|_| ReplayError::NoTrace(trace_path.clone()))?;
+    let records = text
+        .lines()
+        .enumerate()
+        .filter(|(_, line)| !line.trim().is_empty())
+        .map(|(i, line)| {
+            serde_json::from_str::<TraceRecord>(line).map_err(|e| ReplayError::BadTrace {
+                path: trace_path.clone(),
+                line: i + 1,
+                why: e.to_string(),
+            })
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+
+    let size = terrain.size();
+    let blocked: Vec<bool> = (0..size.cell_count()).map(|i| !terrain.is_free(size.cell_at(i))).collect();
+    let fast = algorithm == "fast";
+    let mut initial = ViewState::new(algorithm, size, &blocked, free_cells, &starts, fast);
+    let mut whole = initial.clone();
+    for record in &records {
+        whole.record(record);
+    }
+    let end_ms = records.iter().map(|r| r.t_ms).max().unwrap_or(0);
+    initial.set_replay(ReplayInfo { last_iteration: whole.iteration(), end_ms, speed });
+    Ok(Recorded { initial, records, map })
+}
+
+/// The replay's clock and place in the trace.
+#[derive(Debug)]
+struct Player {
+    recorded: Recorded,
+    /// The next record to fold in.
+    next: usize,
+    /// The trace time shown.
+    position_ms: f64,
+    speed: f64,
+    playing: bool,
+}
+
+impl Player {
+    fn position(&self) -> ReplayPosition {
+        ReplayPosition { t_ms: self.position_ms as u64, finished: self.next >= self.recorded.records.len() }
+    }
+
+    /// Advances the clock by `wall` (if playing) and folds in every record that fell due.
+    fn advance(&mut self, handle: &Handle, wall: Duration) {
+        if !self.playing {
+            return;
+        }
+        self.position_ms += wall.as_secs_f64() * 1000.0 * self.speed;
+        let mut state = handle.state().lock();
+        while let Some(record) = self.recorded.records.get(self.next) {
+            if record.t_ms as f64 > self.position_ms {
+                break;
+            }
+            state.record(record);
+            self.next += 1;
+        }
+        if self.next >= self.recorded.records.len() {
+            self.position_ms = self.position_ms.min(self.recorded.records.last().map_or(0.0, |r| r.t_ms as f64));
+        }
+        state.set_position(self.position());
+    }
+
+    /// Rebuilds the picture at the first record of iteration `iteration` (the end of the trace
+    /// if it has no such iteration); returns the iteration shown.
+    fn seek(&mut self, handle: &Handle, iteration: u64) -> u64 {
+        let mut state = self.recorded.initial.clone();
+        let mut next = 0;
+        while let Some(record) = self.recorded.records.get(next) {
+            if state.iteration() >= iteration {
+                break;
+            }
+            state.record(record);
+            next += 1;
+        }
+        self.next = next;
+        self.position_ms = next.checked_sub(1).and_then(|i| self.recorded.records.get(i)).map_or(0.0, |r| r.t_ms as f64);
+        state.set_position(self.position());
+        let shown = state.iteration();
+        handle.state().lock().replace_with(state);
+        shown
+    }
+
+    /// Answers one command of the page; `false` to end the replay.
+    fn answer(&mut self, handle: &Handle, command: Command) -> bool {
+        let (iteration, alive) = {
+            let state = handle.state().lock();
+            (state.iteration(), state.alive())
+        };
+        match command {
+            Command::Status(reply) => {
+                let _ = reply.send(FleetStatus {
+                    orchestrator_pid: std::process::id(),
+                    algorithm: String::new(),
+                    map: String::new(),
+                    iteration,
+                    visited: 0,
+                    free_cells: 0,
+                    coverage_pct: 0.0,
+                    robots_alive: alive,
+                    paused: !self.playing,
+                    processes: Vec::new(),
+                });
+            }
+            Command::Kill { reply, .. } => {
+                let _ = reply.send(Err("a replay has no processes to kill".into()));
+            }
+            Command::Pause(reply) => {
+                let answer = if self.playing {
+                    self.playing = false;
+                    Ok(PauseAnswer { iteration, paused_ms: None })
+                } else {
+                    Err("the replay is paused already".into())
+                };
+                let _ = reply.send(answer);
+            }
+            Command::Resume(reply) => {
+                let answer = if self.playing {
+                    Err("the replay is not paused".into())
+                } else {
+                    self.playing = true;
+                    Ok(PauseAnswer { iteration, paused_ms: None })
+                };
+                let _ = reply.send(answer);
+            }
+            Command::Seek { iteration, reply } => {
+                let shown = self.seek(handle, iteration);
+                let _ = reply.send(Ok(PauseAnswer { iteration: shown, paused_ms: None }));
+            }
+            Command::Stop(reply) => {
+                let _ = reply.send(());
+                return false;
+            }
+        }
+        true
+    }
+}
+
+/// Runs `orchestrator replay`.
+pub fn execute(flags: &ReplayFlags) -> anyhow::Result<ExitCode> {
+    let recorded = load(&flags.dir, flags.speed)?;
+    let addr = crate::view::ViewFlags { view: true, view_addr: flags.view_addr }.address()?.context("the view's address")?;
+    let runtime =
+        tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().context("starting the async runtime")?;
+    runtime.block_on(serve(recorded, flags, addr))?;
+    Ok(ExitCode::SUCCESS)
+}
+
+async fn serve(recorded: Recorded, flags: &ReplayFlags, addr: SocketAddr) -> anyhow::Result<()> {
+    let (handle, mut commands): (Handle, mpsc::Receiver<Command>) = Handle::new(recorded.initial.clone(), &recorded.map);
+    let server = crate::view::serve(addr, handle.clone()).await?;
+    let url_file = flags.dir.join(VIEW_URL_FILE);
+    crate::control::write_private(&url_file, &format!("{}\n", server.url))?;
+    println!("replaying {} records of {} at {}x: {}", recorded.records.len(), flags.dir.display(), flags.speed, server.url);
+    let mut player = Player { recorded, next: 0, position_ms: 0.0, speed: flags.speed, playing: true };
+    let mut ticks = tokio::time::interval(STEP_EVERY);
+    ticks.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    let mut last = tokio::time::Instant::now();
+    let mut terminate =
+        tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).context("installing the SIGTERM handler")?;
+    loop {
+        tokio::select! {
+            _ = ticks.tick() => {
+                let now = tokio::time::Instant::now();
+                player.advance(&handle, now - last);
+                last = now;
+            }
+            command = commands.recv() => match command {
+                Some(command) => {
+                    if !player.answer(&handle, command) {
+                        break;
+                    }
+                }
+                None => break,
+            },
+            _ = tokio::signal::ctrl_c() => break,
+            _ = terminate.recv() => break,
+        }
+    }
+    handle.state().lock().end("replay stopped");
+    server.drain().await;
+    let _ = std::fs::remove_file(&url_file);
+    Ok(())
+}
