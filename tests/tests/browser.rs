@@ -1,8 +1,10 @@
 //! The live view in a real browser: headless Chromium (Debian's `chromium` and
 //! `chromium-driver`, which .ci/run installs when missing) driven over the W3C WebDriver
 //! protocol through `chromedriver`. One test reads what the page displays and checks it against
-//! the run's trace; the other clicks a robot's kill button and checks that its process is gone
-//! and the run still completes.
+//! the run's trace; one clicks a robot's kill button and checks that its process is gone and
+//! the run still completes; one pauses and resumes a run with the page's buttons; and one
+//! replays a 100-robot run on a 200x200 map at 10x, pauses and seeks it, and reports how
+//! responsive the page stayed (animation-frame gaps, click to effect).
 //!
 //! The WebDriver client is the few calls these tests make (new session, navigate, execute a
 //! script, find and click an element, screenshot, delete the session) over HTTP/1.1 with std's
@@ -168,7 +170,8 @@ impl Drop for Browser {
 const READ_PAGE: &str = r#"
 const t = id => document.getElementById(id).textContent;
 return { rows: document.querySelectorAll('#robots tr').length, iteration: t('iteration'), coverage: t('coverage'),
-         token: t('token'), ring: t('ring'), records: t('records'), alive: t('alive'), message: t('message') };
+         token: t('token'), ring: t('ring'), records: t('records'), alive: t('alive'), message: t('message'),
+         state: t('run-state'), position: t('position'), stats: window.viewStats };
 "#;
 
 fn start_run(label: &str) -> (Child, PathBuf, String) {
@@ -320,4 +323,139 @@ fn the_kill_button_kills_the_robot_and_the_run_still_completes() {
     assert_eq!(failures[0]["rank"], 2);
     assert_fleet_gone(&out);
     let _ = std::fs::remove_dir_all(&out);
+}
+
+fn number(page: &Value, key: &str) -> u64 {
+    page[key].as_str().and_then(|v| v.parse().ok()).unwrap_or_else(|| panic!("{key} is not a number: {page}"))
+}
+
+#[test]
+fn the_pause_button_stops_the_fleet_and_resume_lets_it_finish_without_a_recovery() {
+    let _guard = fleet_lock();
+    let browser = Browser::start("pause");
+    let (mut child, out, url) = start_run("browser-pause");
+    browser.goto(&url);
+    wait_for_page(&browser, "a run under way", |p| p["rows"] == 4 && number(p, "iteration") >= 10);
+    browser.click("#pause");
+    let paused = wait_for_page(&browser, "the pause", |p| p["state"] == "paused");
+    // What was in flight at the pause lands; after that nothing moves.
+    std::thread::sleep(Duration::from_millis(400));
+    let before = browser.script(READ_PAGE);
+    std::thread::sleep(Duration::from_millis(1500));
+    let after = browser.script(READ_PAGE);
+    assert_eq!((&before["iteration"], &before["coverage"]), (&after["iteration"], &after["coverage"]), "the fleet moved while paused");
+    assert!(number(&after, "iteration") <= number(&paused, "iteration") + 1, "{paused} {after}");
+    browser.click("#resume");
+    wait_for_page(&browser, "the run going on", |p| p["state"] != "paused");
+    drop(browser);
+
+    let output = wait_output(&mut child, LIMIT);
+    let metrics = metrics_of(&output);
+    assert!(output.status.success(), "{metrics}");
+    assert_eq!(metrics["cells_unvisited"], 0);
+    assert_eq!(metrics["excluded"], json!([]), "{metrics}");
+    assert_eq!(metrics["failures"], json!([]), "{metrics}");
+    assert_fleet_gone(&out);
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+/// A 200x200 map: open floor with walls that leave doors, so the robots spread over rooms.
+fn big_map(path: &Path) {
+    let mut text = String::from("type octile\nheight 200\nwidth 200\nmap\n");
+    for r in 0..200 {
+        for c in 0..200 {
+            let wall = (c % 40 == 20 && r % 50 > 8) || (r % 50 == 25 && c % 40 > 8 && c % 40 < 32);
+            text.push(if wall { '@' } else { '.' });
+        }
+        text.push('\n');
+    }
+    std::fs::write(path, text).unwrap();
+}
+
+#[test]
+fn a_replay_of_100_robots_on_a_200x200_map_at_10x_stays_responsive_and_seeks() {
+    // No fleet: a simulated run, then its replay.
+    let dir = fresh_out("replay-big");
+    std::fs::create_dir_all(&dir).unwrap();
+    let map = dir.join("big.map");
+    big_map(&map);
+    let run = dir.join("run");
+    let run_s = run.to_str().unwrap().to_owned();
+    let simulated =
+        orchestrator(&["simulate", "--map", map.to_str().unwrap(), "--robots", "100", "--seed", "1", "--out", &run_s, "--json"], LIMIT);
+    let metrics = metrics_of(&simulated);
+    assert!(simulated.status.success(), "{metrics}");
+    let trace = read_trace(&run);
+    let starts = starts_of(&run);
+    assert_eq!(starts.len(), 100);
+
+    let browser = Browser::start("replay");
+    let mut replay = Command::new(bin("orchestrator"))
+        .args(["replay", &run_s, "--speed", "10"])
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let deadline = Instant::now() + Duration::from_secs(60);
+    let url = loop {
+        if let Ok(url) = std::fs::read_to_string(run.join("view.url")) {
+            if !url.is_empty() {
+                break url.trim().to_owned();
+            }
+        }
+        assert!(Instant::now() < deadline, "the replay wrote no view.url");
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    browser.goto(&url);
+    wait_for_page(&browser, "the replay under way", |p| p["rows"] == 100 && number(p, "iteration") >= 20);
+    // Let it play at 10x for a while, then pause with the button.
+    std::thread::sleep(Duration::from_secs(2));
+    browser.click("#pause");
+    let paused = wait_for_page(&browser, "the pause", |p| p["state"] == "paused");
+    std::thread::sleep(Duration::from_millis(600));
+    let still = browser.script(READ_PAGE);
+    assert_eq!(paused["records"], still["records"], "a paused replay folds in nothing");
+
+    // Seek back to iteration 150: the page shows the trace's picture there.
+    browser.script("document.getElementById('seek-to').value = 150; return null;");
+    browser.click("#seek");
+    let seeked = wait_for_page(&browser, "iteration 150", |p| p["iteration"] == "150" && p["state"] == "paused");
+    let records: usize = seeked["records"].as_str().unwrap().parse().unwrap();
+    let (iteration, visited, token) = picture(&trace, records, &starts);
+    let free = metrics["free_cells"].as_u64().unwrap();
+    assert_eq!(seeked["iteration"], iteration.to_string());
+    assert_eq!(seeked["coverage"], format!("{:.1}% ({visited} of {free})", 100.0 * visited as f64 / free as f64));
+    assert_eq!(seeked["token"], token);
+    let shot = browser.screenshot();
+    let artifact = Path::new(env!("CARGO_TARGET_TMPDIR")).join("replay-100-robots.png");
+    std::fs::write(&artifact, &shot).unwrap();
+    println!("screenshot of the replay: {}", artifact.display());
+
+    // Play on from there, at 10x, for a few seconds, and read how smoothly the page kept up.
+    browser.click("#resume");
+    wait_for_page(&browser, "the replay going on", |p| p["state"] != "paused");
+    std::thread::sleep(Duration::from_secs(4));
+    browser.click("#pause");
+    let end = wait_for_page(&browser, "the second pause", |p| p["state"] == "paused");
+    let stats = &end["stats"];
+    let clicks: Vec<f64> = stats["clickToEffectMs"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+    println!(
+        "replay of 100 robots on 200x200 at 10x: click to effect {clicks:?} ms (pause, seek, resume, pause); animation frames {}, largest gap {:.0} ms, gaps over 50 ms {}",
+        stats["animationFrames"], stats["maxGapMs"].as_f64().unwrap(), stats["gapsOver50ms"]
+    );
+    assert_eq!(clicks.len(), 4, "every click took effect: {stats}");
+    // A sanity bound only: a page that took this long to answer a click would be unusable.
+    assert!(clicks.iter().all(|ms| *ms < 10_000.0), "{clicks:?}");
+    drop(browser);
+
+    send_signal(replay.id(), libc::SIGTERM);
+    let deadline = Instant::now() + Duration::from_secs(20);
+    while replay.try_wait().unwrap().is_none() {
+        assert!(Instant::now() < deadline, "the replay did not end on SIGTERM");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    assert!(replay.wait().unwrap().success());
+    assert!(!run.join("view.url").exists(), "the replay removes its view.url");
+    let _ = std::fs::remove_dir_all(&dir);
 }

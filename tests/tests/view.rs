@@ -425,3 +425,38 @@ fn a_pause_longer_than_both_timeouts_is_no_failure_and_changes_no_decision() {
         let _ = std::fs::remove_dir_all(dir);
     }
 }
+
+#[test]
+fn replay_names_what_is_wrong_with_its_input_and_exits_2() {
+    // Simulated runs only, so no lock.
+    let root = fresh_out("replay-bad");
+    std::fs::create_dir_all(&root).unwrap();
+    let replay = |dir: &Path| verb(&["replay", dir.to_str().unwrap()]);
+    let nothing = replay(&root);
+    assert_eq!(nothing.status.code(), Some(2));
+    assert!(stderr(&nothing).contains("not a run's output directory"), "{}", stderr(&nothing));
+    for (trace, expected) in [("none", "--trace none"), ("events", "--trace events")] {
+        let out = root.join(trace);
+        let simulated = verb(&["simulate", "--map", "office", "--robots", "2", "--trace", trace, "--out", out.to_str().unwrap(), "--json"]);
+        assert!(simulated.status.success(), "{}", stderr(&simulated));
+        let refused = replay(&out);
+        assert_eq!(refused.status.code(), Some(2), "--trace {trace}");
+        assert!(stderr(&refused).contains(expected), "{}", stderr(&refused));
+    }
+    let full = root.join("full");
+    let simulated = verb(&["simulate", "--map", "office", "--robots", "2", "--out", full.to_str().unwrap(), "--json"]);
+    assert!(simulated.status.success(), "{}", stderr(&simulated));
+    let too_fast = verb(&["replay", full.to_str().unwrap(), "--speed", "0"]);
+    assert_eq!(too_fast.status.code(), Some(2));
+    assert!(stderr(&too_fast).contains("not a positive number"), "{}", stderr(&too_fast));
+    let trace = full.join("trace.jsonl");
+    std::fs::write(&trace, "{\"t_ms\": 1}\n").unwrap();
+    let broken = replay(&full);
+    assert_eq!(broken.status.code(), Some(2));
+    assert!(stderr(&broken).contains("line 1 is not a trace record"), "{}", stderr(&broken));
+    std::fs::remove_file(&trace).unwrap();
+    let missing = replay(&full);
+    assert_eq!(missing.status.code(), Some(2));
+    assert!(stderr(&missing).contains("no trace to replay"), "{}", stderr(&missing));
+    let _ = std::fs::remove_dir_all(&root);
+}
