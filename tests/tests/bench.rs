@@ -56,6 +56,15 @@ fn quick_bench_measures_every_section_and_leaves_no_process() {
         samples(&formation["kill_to_survivor_notice"], "formation notice");
         samples(&formation["kill_to_all_noticed"], "formation all noticed");
     }
+    let views = section("view");
+    assert_eq!(views.len(), 1, "one view-cost measurement");
+    let view = &views[0];
+    samples(&view["without_view"], "runs without the view");
+    samples(&view["with_view"], "runs with the view");
+    let frames = view["frames_read"].as_array().unwrap();
+    assert_eq!(frames.len(), view["pairs"].as_u64().unwrap() as usize);
+    assert!(frames.iter().all(|f| f.as_u64().unwrap() > 0), "a page read every run with the view: {view}");
+    assert!(view["ratio_of_medians"].as_f64().unwrap() > 0.0);
     assert!(!section("ratios").is_empty());
     // Listed, not asserted empty: another developer's fleet may hold /dev/shm entries meanwhile.
     assert!(report["dev_shm_new_entries"].is_array());
@@ -66,5 +75,5 @@ fn quick_bench_measures_every_section_and_leaves_no_process() {
         assert_fleet_gone(&fleet.unwrap().path());
         checked += 1;
     }
-    assert!(checked >= 5, "expected hop, ring and formation fleets, found {checked}");
+    assert!(checked >= 6, "expected hop, ring, formation and view fleets, found {checked}");
 }

@@ -1,7 +1,7 @@
 //! `orchestrator bench`: what coordination costs on this machine, measured through the same
 //! code paths a fleet uses, and written to `DIR/bench.json`.
 //!
-//! Four sections (schema in docs/interface.md, numbers in docs/results/benchmarks.md):
+//! Five sections (schema in docs/interface.md, numbers in docs/results/benchmarks.md):
 //! 1. `floor`: a ping-pong through `wire::transport::Mailbox` between this process and a copy of
 //!    the orchestrator started as the hidden `orchestrator bench-echo` ([`floor`]), per
 //!    transport, plus a bare-socket TCP ping-pong;
@@ -10,7 +10,9 @@
 //! 3. `ring`: FAST fleets of 2 to 32 robot processes, the ring round before a kill and the time
 //!    from the kill until the survivors' ring has the token back;
 //! 4. `formation`: a live STATE formation of 6 whose robot 2 is killed at convergence, the time
-//!    until each survivor declares it dead.
+//!    until each survivor declares it dead;
+//! 5. `view`: alternating pairs of a live FAST fleet without and with `--view` and one page
+//!    reading its event stream ([`view`]), the wall time of each and the ratio of the medians.
 //!
 //! Nothing here asserts a timing: it measures and reports. It fails (non-zero exit) only when a
 //! fleet or a peer cannot be run or does not produce the events a measurement needs. Fleets run
@@ -20,6 +22,7 @@
 pub mod fleets;
 pub mod floor;
 pub mod stats;
+pub mod view;
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -48,6 +51,24 @@ pub struct BenchFlags {
     /// Print the bench.json object as the last stdout line.
     #[arg(long)]
     pub json: bool,
+    /// Run only these sections (repeatable; default: all), e.g. `--only view`.
+    #[arg(long, value_enum)]
+    pub only: Vec<Section>,
+}
+
+/// A section of the bench.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Section {
+    /// The transport floor.
+    Floor,
+    /// The token hop of a fault-free FAST fleet.
+    TokenHop,
+    /// Ring rounds and recovery from a kill.
+    Ring,
+    /// A formation fleet's reaction to a kill.
+    Formation,
+    /// The live view's cost.
+    View,
 }
 
 /// What the bench measured: `bench.json`.
@@ -75,6 +96,8 @@ pub struct BenchReport {
     pub ring: Vec<RingResult>,
     /// Section 4.
     pub formation: Vec<FormationResult>,
+    /// Section 5.
+    pub view: Vec<view::ViewResult>,
     /// Dimensionless comparisons of the above.
     pub ratios: Vec<Ratio>,
     /// Entries of /dev/shm present after the bench that were not before it: iceoryx2 resources
@@ -127,36 +150,45 @@ pub fn execute(flags: &BenchFlags) -> anyhow::Result<ExitCode> {
         out.display()
     ));
     let plan = Plan::new(flags.quick);
+    let runs = |section: Section| flags.only.is_empty() || flags.only.contains(&section);
     let shm_before = dev_shm();
 
     // Section 1 first, without fleets running: the bare socket without the async runtime.
-    let mut floor_results = vec![floor::bare_tcp_floor(plan.round_trips, &logs)?];
+    let mut floor_results = if runs(Section::Floor) { vec![floor::bare_tcp_floor(plan.round_trips, &logs)?] } else { Vec::new() };
     let runtime =
         tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().context("starting the async runtime")?;
-    let (token_hop, ring, formation) = runtime.block_on(async {
-        for kind in [TransportKind::Iceoryx2, TransportKind::Tcp] {
+    let (token_hop, ring, formation, view) = runtime.block_on(async {
+        for kind in [TransportKind::Iceoryx2, TransportKind::Tcp].into_iter().filter(|_| runs(Section::Floor)) {
             say(format!("floor: {kind} Mailbox ping-pong, {} round trips per payload", plan.round_trips));
             floor_results.extend(floor::mailbox_floor(kind, plan.round_trips, &logs).await?);
         }
         let mut hops = Vec::new();
-        for kind in [TransportKind::Iceoryx2, TransportKind::Tcp] {
+        for kind in [TransportKind::Iceoryx2, TransportKind::Tcp].into_iter().filter(|_| runs(Section::TokenHop)) {
             say(format!("token hop: FAST on {} with {} robots over {kind}", plan.map, 4));
             let dir = fleets_dir.join(format!("hop-{kind}-{}-4", plan.map));
             hops.push(fleets::token_hop(kind, plan.map, 4, plan.hop_iterations, &dir).await?);
         }
         let mut rings = Vec::new();
-        for (kind, robots) in &plan.rings {
+        for (kind, robots) in plan.rings.iter().filter(|_| runs(Section::Ring)) {
             say(format!("ring: FAST on {} with {robots} robots over {kind}, rank 1 killed at iteration {}", plan.map, plan.kill_at));
             let dir = fleets_dir.join(format!("ring-{kind}-{}-{robots}", plan.map));
             rings.push(fleets::ring(*kind, plan.map, *robots, plan.kill_at, plan.after_kill, &dir).await?);
         }
         let mut formations = Vec::new();
-        for kind in &plan.formation_transports {
+        for kind in plan.formation_transports.iter().filter(|_| runs(Section::Formation)) {
             say(format!("formation: STATE with 6 robots over {kind}, robot 2 killed at convergence"));
             let dir = fleets_dir.join(format!("formation-{kind}-state-6"));
             formations.push(fleets::formation(*kind, 6, &dir).await?);
         }
-        anyhow::Ok((hops, rings, formations))
+        let mut view = Vec::new();
+        if runs(Section::View) {
+            say(format!(
+                "view: FAST on {} with 4 robots over iceoryx2, {} pairs without and with --view and one page",
+                plan.map, plan.view_pairs
+            ));
+            view.push(view::view_cost(TransportKind::Iceoryx2, plan.map, 4, plan.view_pairs, &fleets_dir.join("view")).await?);
+        }
+        anyhow::Ok((hops, rings, formations, view))
     })?;
     drop(runtime);
     let ratios = ratios(&floor_results, &token_hop);
@@ -172,6 +204,7 @@ pub fn execute(flags: &BenchFlags) -> anyhow::Result<ExitCode> {
         token_hop,
         ring,
         formation,
+        view,
         ratios,
         dev_shm_new_entries: dev_shm().difference(&shm_before).cloned().collect(),
     };
@@ -199,6 +232,7 @@ struct Plan {
     kill_at: u64,
     after_kill: u64,
     formation_transports: Vec<TransportKind>,
+    view_pairs: usize,
 }
 
 impl Plan {
@@ -215,6 +249,7 @@ impl Plan {
                 kill_at: 12,
                 after_kill: 5,
                 formation_transports: vec![Iceoryx2],
+                view_pairs: 2,
             }
         } else {
             let sizes = [2u16, 4, 8, 16, 32];
@@ -228,6 +263,7 @@ impl Plan {
                 // runs ten iterations in a few tens of milliseconds).
                 after_kill: 100,
                 formation_transports: vec![Iceoryx2, Tcp],
+                view_pairs: 8,
             }
         }
     }
@@ -351,6 +387,14 @@ pub fn summary(report: &BenchReport, path: &Path) -> String {
     for f in &report.formation {
         lines.push(row(format!("formation {} {}: kill to a survivor's notice", f.transport, f.robots), &f.kill_to_survivor_notice));
         lines.push(row(format!("formation {} {}: kill to all noticed", f.transport, f.robots), &f.kill_to_all_noticed));
+    }
+    for v in &report.view {
+        lines.push(row(format!("run without the view {} {} robots", v.transport, v.robots), &v.without_view));
+        lines.push(row(format!("run with the view and a page {} {} robots", v.transport, v.robots), &v.with_view));
+        lines.push(format!(
+            "  view cost: median with / without {:.2} over {} pairs (pairs {:?}; runs with a beacon: {} without, {} with)",
+            v.ratio_of_medians, v.pairs, v.pair_ratios, v.runs_with_beacons[0], v.runs_with_beacons[1]
+        ));
     }
     for r in &report.ratios {
         lines.push(format!("ratio {:<42} {:>8.2}  ({})", r.name, r.value, r.definition));
