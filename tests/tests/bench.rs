@@ -72,8 +72,17 @@ fn quick_bench_measures_every_section_and_leaves_no_process() {
     let fleets = std::fs::read_dir(out.join("fleets")).unwrap();
     let mut checked = 0;
     for fleet in fleets {
-        assert_fleet_gone(&fleet.unwrap().path());
+        let path = fleet.unwrap().path();
+        // The view section's fleets are one level down, a directory per run of each pair.
+        if path.file_name().is_some_and(|n| n == "view") {
+            for run in std::fs::read_dir(&path).unwrap() {
+                assert_fleet_gone(&run.unwrap().path());
+                checked += 1;
+            }
+            continue;
+        }
+        assert_fleet_gone(&path);
         checked += 1;
     }
-    assert!(checked >= 6, "expected hop, ring, formation and view fleets, found {checked}");
+    assert!(checked >= 9, "expected hop, ring, formation and view fleets, found {checked}");
 }
