@@ -368,7 +368,20 @@ fn a_pause_longer_than_both_timeouts_is_no_failure_and_changes_no_decision() {
     args.extend(common);
     let mut child = spawn_orchestrator(&args);
     wait_for_file(&out.join("control.json"));
-    std::thread::sleep(Duration::from_millis(700));
+    let status = |out: &str| -> serde_json::Value {
+        let output = verb(&["status", out, "--json"]);
+        assert!(output.status.success(), "{}", stderr(&output));
+        serde_json::from_slice(&output.stdout).unwrap()
+    };
+    // Well into the run, with every robot under way. (The node-level half of the rule, a paused
+    // robot's τ1 moving by the pause, is tested on a FAST node in `coord::host::driver`: in a
+    // fault-free FAST fleet whose world holds every move, each robot ends up waiting for its own
+    // step, which arms no timer, so this test cannot tell that half from the world's.)
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while status(&out_s)["coverage_pct"].as_f64().unwrap() < 85.0 {
+        assert!(Instant::now() < deadline, "the run never reached 85% coverage");
+        std::thread::sleep(Duration::from_millis(50));
+    }
 
     let paused = verb(&["pause", &out_s]);
     assert!(paused.status.success(), "{}", stderr(&paused));
@@ -379,11 +392,6 @@ fn a_pause_longer_than_both_timeouts_is_no_failure_and_changes_no_decision() {
     assert!(stderr(&again).contains("paused already"), "{}", stderr(&again));
     // Let what was in flight at the pause land, then nothing may move.
     std::thread::sleep(Duration::from_millis(300));
-    let status = |out: &str| -> serde_json::Value {
-        let output = verb(&["status", out, "--json"]);
-        assert!(output.status.success(), "{}", stderr(&output));
-        serde_json::from_slice(&output.stdout).unwrap()
-    };
     let before = status(&out_s);
     assert_eq!(before["paused"], true);
     let pause_ms = 3000u64;

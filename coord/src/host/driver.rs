@@ -366,6 +366,56 @@ mod tests {
         assert_eq!(drained(&mut driver), vec!["Command(10)", "Send { to: Central, message: 5 }"]);
     }
 
+    /// The rule on the node it was made for: a FAST robot waiting for the token (τ1 armed) is
+    /// paused for far longer than τ1 + τ2 and issues no beacon; after the resume its τ1 lies as
+    /// far ahead as it did at the pause.
+    #[test]
+    fn a_paused_fast_robot_takes_no_pause_for_a_lost_token() {
+        use crate::coverage::fast::PreferredDirection;
+        use crate::coverage::fast::{FastEvent, FastTiming};
+        use crate::coverage::node::{robot_node, Algorithm, AlgorithmParams, NodeEvent, RobotSetup};
+        use crate::coverage::Rank;
+        use crate::grid::{Cell, GridSize};
+        use crate::host::node::CoverageFamily;
+
+        let size = GridSize { height: 5, width: 5 };
+        let timing = FastTiming { token_timeout_ms: 100, beacon_timeout_ms: 40 };
+        let setup = RobotSetup {
+            rank: Rank(0),
+            team: vec![Rank(0), Rank(1)],
+            size,
+            preferred_direction: PreferredDirection::North,
+            fast_timing: timing,
+            seed: 1,
+            params: AlgorithmParams::default(),
+            token_hold_ms: 0,
+        };
+        let mut driver: Driver<CoverageFamily, _> = Driver::new(robot_node(Algorithm::Fast, &setup));
+        let reading = |at| crate::coverage::testing::open_reading(size, at);
+        let beacons = |driver: &mut Driver<CoverageFamily, _>| {
+            std::iter::from_fn(|| driver.poll_effect())
+                .filter(|e| matches!(e, Effect::Event(NodeEvent::Fast(FastEvent::BeaconIssued { .. }))))
+                .count()
+        };
+        driver.handle(Millis(0), Input::Start(()));
+        // The monitor senses, passes the token on and moves; once the step is done it waits for
+        // the token, with τ1 armed.
+        driver.handle(Millis(1), Input::Observation(reading(Cell::new(2, 2))));
+        driver.handle(Millis(10), Input::Observation(reading(Cell::new(1, 2))));
+        assert_eq!(beacons(&mut driver), 0);
+        assert_eq!(driver.next_wakeup(), Some(Millis(110)));
+        driver.pause(Millis(20));
+        driver.wake(Millis(5_000));
+        assert_eq!(beacons(&mut driver), 0, "a beacon during the pause");
+        driver.resume(Millis(5_020));
+        assert_eq!(driver.next_wakeup(), Some(Millis(5_110)), "τ1 lies 90 ms ahead after the pause, as at it");
+        driver.wake(Millis(5_109));
+        assert_eq!(beacons(&mut driver), 0);
+        // Without the token, τ1 still runs out, 100 ms of mission time after it was armed.
+        driver.wake(Millis(5_110));
+        assert_eq!(beacons(&mut driver), 1);
+    }
+
     #[test]
     fn a_due_timer_fires_once() {
         let mut driver = Driver::new(Echo { timer: Some(Millis(7)), ..Echo::default() });
