@@ -74,7 +74,7 @@ pub enum Command {
     /// The real robot bridge: emulate an e-puck on a pseudo-terminal, or probe a robot's port.
     #[command(subcommand)]
     Bridge(crate::bridge::BridgeCommand),
-    /// Talk to a live run: status, kill, stop, logs.
+    /// Talk to a live run: status, kill, pause, resume, stop, logs.
     #[command(flatten)]
     Control(crate::control::client::ControlVerb),
     /// The deterministic fault search: random small maps, teams and fault schedules on the

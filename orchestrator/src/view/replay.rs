@@ -340,3 +340,58 @@ async fn serve(recorded: Recorded, flags: &ReplayFlags, addr: SocketAddr) -> any
     let _ = std::fs::remove_file(&url_file);
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use coord::coverage::Rank;
+    use coord::grid::GridSize;
+    use coord::trace::{HostEvent, TraceEvent};
+
+    use super::*;
+
+    fn moved(t_ms: u64, to: u16, round: u64) -> TraceRecord {
+        TraceRecord {
+            t_ms,
+            rank: Some(Rank(0)),
+            event: TraceEvent::Host(HostEvent::Moved { from: Cell::new(0, to - 1), to: Cell::new(0, to), round, redundant: false }),
+        }
+    }
+
+    fn player(speed: f64) -> (Player, Handle) {
+        let size = GridSize { height: 1, width: 6 };
+        let initial = ViewState::new("fast".into(), size, &[false; 6], 6, &[Cell::new(0, 0)], true);
+        let records = (1..=5).map(|i| moved(10 * i, i as u16, i)).collect();
+        let recorded = Recorded { initial: initial.clone(), records, map: "test".into() };
+        let (handle, _commands) = Handle::new(initial, "test");
+        (Player { recorded, next: 0, position_ms: 0.0, speed, playing: true }, handle)
+    }
+
+    #[test]
+    fn the_replay_folds_records_at_their_stamps_times_the_speed() {
+        let (mut player, handle) = player(2.0);
+        player.advance(&handle, Duration::from_millis(10));
+        assert_eq!(handle.state().lock().iteration(), 2, "20 trace ms in 10 wall ms at 2x");
+        player.playing = false;
+        player.advance(&handle, Duration::from_secs(1));
+        assert_eq!(handle.state().lock().iteration(), 2, "a paused replay stands still");
+        player.playing = true;
+        player.advance(&handle, Duration::from_secs(1));
+        assert_eq!(handle.state().lock().iteration(), 5);
+        assert!(player.position().finished);
+    }
+
+    #[test]
+    fn a_seek_rebuilds_the_picture_at_the_iteration_and_starts_every_reader_over() {
+        let (mut player, handle) = player(1.0);
+        player.advance(&handle, Duration::from_millis(45));
+        let generation = handle.state().lock().generation();
+        assert_eq!(player.seek(&handle, 2), 2);
+        let state = handle.state().lock();
+        assert_eq!((state.iteration(), state.visited()), (2, 3));
+        assert_eq!(state.generation(), generation + 1);
+        drop(state);
+        assert_eq!(player.position().t_ms, 20);
+        assert_eq!(player.seek(&handle, 99), 5, "past the end: the end of the trace");
+    }
+}
