@@ -78,7 +78,7 @@ pub enum Command {
     /// The real robot bridge: emulate an e-puck on a pseudo-terminal, or probe a robot's port.
     #[command(subcommand)]
     Bridge(crate::bridge::BridgeCommand),
-    /// Talk to a live run: status, kill, stop, logs.
+    /// Talk to a live run: status, kill, pause, resume, stop, logs.
     #[command(flatten)]
     Control(crate::control::client::ControlVerb),
     /// The deterministic fault search: random small maps, teams and fault schedules on the
@@ -101,6 +101,9 @@ pub enum Command {
         #[arg(long, value_name = "FILE")]
         mcap: PathBuf,
     },
+    /// Replay a finished coverage run's trace.jsonl on the live view's page, with pause and
+    /// seek (`--speed X`: X times as fast as the run went).
+    Replay(crate::view::replay::ReplayFlags),
 }
 
 /// Runs the command line and returns the process exit code.
@@ -137,6 +140,7 @@ fn execute(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::FuzzFaults(flags) => return crate::fuzz::execute(&flags),
         Command::Verify { dir } => return crate::artefacts::verify::execute(&dir),
         Command::Export { dir, mcap } => return crate::artefacts::export::execute(&dir, &mcap),
+        Command::Replay(flags) => return crate::view::replay::execute(&flags),
     };
     let live = verb.is_live();
     let (file, base_dir) = match &config_path {

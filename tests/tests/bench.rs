@@ -61,6 +61,15 @@ fn quick_bench_measures_every_section_and_leaves_no_process() {
         samples(&formation["kill_to_survivor_notice"], "formation notice");
         samples(&formation["kill_to_all_noticed"], "formation all noticed");
     }
+    let views = section("view");
+    assert_eq!(views.len(), 1, "one view-cost measurement");
+    let view = &views[0];
+    samples(&view["without_view"], "runs without the view");
+    samples(&view["with_view"], "runs with the view");
+    let frames = view["frames_read"].as_array().unwrap();
+    assert_eq!(frames.len(), view["pairs"].as_u64().unwrap() as usize);
+    assert!(frames.iter().all(|f| f.as_u64().unwrap() > 0), "a page read every run with the view: {view}");
+    assert!(view["ratio_of_medians"].as_f64().unwrap() > 0.0);
     let ratios = section("ratios");
     for name in ["token_transport_vs_floor_iceoryx2", "token_transport_vs_floor_tcp", "token_transport_vs_bare_tcp"] {
         assert!(ratios.iter().any(|r| r["name"] == name && r["value"].as_f64().is_some_and(|v| v > 0.0)), "no ratio {name}: {ratios:?}");
@@ -71,8 +80,17 @@ fn quick_bench_measures_every_section_and_leaves_no_process() {
     let fleets = std::fs::read_dir(out.join("fleets")).unwrap();
     let mut checked = 0;
     for fleet in fleets {
-        assert_fleet_gone(&fleet.unwrap().path());
+        let path = fleet.unwrap().path();
+        // The view section's fleets are one level down, a directory per run of each pair.
+        if path.file_name().is_some_and(|n| n == "view") {
+            for run in std::fs::read_dir(&path).unwrap() {
+                assert_fleet_gone(&run.unwrap().path());
+                checked += 1;
+            }
+            continue;
+        }
+        assert_fleet_gone(&path);
         checked += 1;
     }
-    assert!(checked >= 5, "expected hop, ring and formation fleets, found {checked}");
+    assert!(checked >= 9, "expected hop, ring, formation and view fleets, found {checked}");
 }
