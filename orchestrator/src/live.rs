@@ -593,6 +593,10 @@ async fn follow(
     }
     trace.flush();
     // Ask the world for its final ground truth (it also answers when coverage did not complete).
+    // A completed run keeps the truth at completion, as the simulated host reports it: robots of
+    // some algorithms (CAC) go on stepping until they are stopped, and those steps are neither
+    // the mission's nor in the trace, whose last moves are the completion's.
+    let completed_truth = truth.take().filter(|_| end_reason == "completed");
     fleet.send(Endpoint::World, Message::OrchestratorToWorld(orchestrator_to_world::Message::Stop));
     let final_deadline = tokio::time::Instant::now() + Duration::from_secs(2);
     loop {
@@ -610,7 +614,7 @@ async fn follow(
         }
     }
     Ok(Followed {
-        truth,
+        truth: completed_truth.or(truth),
         last_round: faults.round(),
         end_reason,
         tally: trace.tally,
