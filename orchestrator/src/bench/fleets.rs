@@ -40,13 +40,20 @@ fn fast_overrides(transport: TransportKind, map: &str, robots: u16, out: &Path) 
 
 /// Runs one live FAST fleet as `orchestrator run` would, quietly, and returns its metrics and
 /// trace. An `Err` names the fleet; so does an end other than completion or the iteration cap.
-async fn run_fast(label: &str, flags: &Overrides) -> anyhow::Result<(crate::metrics::Metrics, Vec<TraceRecord>)> {
+/// Resolves a bench fleet's flags as `orchestrator run` would: its start cells chosen, its output
+/// directory made and `config.resolved.toml` written.
+pub(crate) fn prepare(flags: &Overrides) -> anyhow::Result<config::Resolved> {
     let mut resolved = config::resolve(ConfigFile::default(), flags, Path::new("."), "runs/bench")?;
     let terrain = crate::maps::load(&resolved.map, resolved.cell_size).with_context(|| format!("loading map {}", resolved.map))?;
     let starts = crate::maps::choose_starts(&terrain, usize::from(resolved.robots), &resolved.starts, resolved.seed)?;
     resolved.starts = starts.iter().map(|c| [c.row, c.col]).collect();
     std::fs::create_dir_all(&resolved.out).with_context(|| format!("creating {}", resolved.out.display()))?;
     crate::metrics::write_resolved(&resolved.out, &resolved)?;
+    Ok(resolved)
+}
+
+async fn run_fast(label: &str, flags: &Overrides) -> anyhow::Result<(crate::metrics::Metrics, Vec<TraceRecord>)> {
+    let resolved = prepare(flags)?;
     let metrics = crate::live::run(&resolved, true).await.with_context(|| format!("fleet {label} failed"))?;
     if metrics.end_reason != "completed" && metrics.end_reason != "max_iterations" {
         bail!("fleet {label} ended with {:?} after {} iterations; see {}", metrics.end_reason, metrics.iterations, resolved.out.display());

@@ -20,7 +20,7 @@ use serde::Serialize;
 use wire::transport::TransportKind;
 
 use super::stats::Summary;
-use crate::config::{self, ConfigFile, Overrides};
+use crate::config::Overrides;
 use crate::control::SurfaceOptions;
 
 /// The view's cost, measured.
@@ -87,12 +87,7 @@ fn page(dir: PathBuf, patience: Duration) -> u64 {
 /// One live FAST run; `view`: with the view and a page. Returns the wall time, whether a beacon
 /// was issued, and the page's frames.
 async fn one_run(label: &str, flags: &Overrides, view: bool) -> anyhow::Result<(f64, bool, u64)> {
-    let mut resolved = config::resolve(ConfigFile::default(), flags, Path::new("."), "runs/bench")?;
-    let terrain = crate::maps::load(&resolved.map, resolved.cell_size).with_context(|| format!("loading map {}", resolved.map))?;
-    let starts = crate::maps::choose_starts(&terrain, usize::from(resolved.robots), &resolved.starts, resolved.seed)?;
-    resolved.starts = starts.iter().map(|c| [c.row, c.col]).collect();
-    std::fs::create_dir_all(&resolved.out).with_context(|| format!("creating {}", resolved.out.display()))?;
-    crate::metrics::write_resolved(&resolved.out, &resolved)?;
+    let resolved = super::fleets::prepare(flags)?;
     let surface = SurfaceOptions { view: view.then(|| std::net::SocketAddr::from(([127, 0, 0, 1], 0))) };
     let client = view.then(|| {
         let dir = resolved.out.clone();
