@@ -131,6 +131,12 @@ const MAX_RECEIVERS: usize = 2;
 /// only a safety net (and the cadence of its fallback drain of the inbox, see `Inbox`); it is
 /// not on the message path.
 pub const IDLE_WAIT: Duration = Duration::from_millis(100);
+/// The longest [`Iceoryx2Mailbox::recv`] waits for its wake event before it looks for messages
+/// anyway. Every message is announced by a notification, so this is a watchdog, not the message
+/// path: live fleets twice stopped receiving for good in one process (a FAST robot-node, a
+/// world-server) with messages waiting, which no later notification woke (cause not found). An
+/// idle receiver pays one wake-up per period.
+pub const RECV_WATCHDOG: Duration = Duration::from_millis(20);
 /// The IO thread's park while outbound messages wait for a full receiver (which does not
 /// notify when room appears).
 pub const BUSY_WAIT: Duration = Duration::from_millis(1);
@@ -568,6 +574,8 @@ pub struct Iceoryx2Mailbox {
     thread: Option<JoinHandle<()>>,
     /// The dead-node watch, started by the first [`Iceoryx2Mailbox::watch`].
     watch: Mutex<Option<NodeWatch>>,
+    /// Rate limit of the receive watchdog's warning.
+    missed_wakeups: Throttle,
 }
 
 impl std::fmt::Debug for Iceoryx2Mailbox {
@@ -656,6 +664,7 @@ impl Starting {
                     inbox,
                     thread: Some(self.thread),
                     watch: Mutex::new(None),
+                    missed_wakeups: Throttle::default(),
                 })
             }
             Ok(Err(e)) => {
@@ -891,8 +900,23 @@ impl Iceoryx2Mailbox {
                 }
             }
             match &self.readiness {
-                Some(fd) => match fd.readable().await {
-                    Ok(mut guard) => {
+                Some(fd) => match tokio::time::timeout(RECV_WATCHDOG, fd.readable()).await {
+                    Err(_elapsed) => {
+                        // No wake-up for a while: consume whatever notifications are queued (a
+                        // full queue of them would stop senders from notifying again) and look
+                        // for messages once more. A message found here arrived without waking
+                        // this task; say so, since the wake-up path lost it.
+                        if let Err(e) = self.listener.try_wait(|_| {}) {
+                            tracing::debug!(endpoint = %self.endpoint, error = ?e, "iceoryx2: consuming notifications failed");
+                        }
+                        if let Some(payload) = self.try_recv() {
+                            if self.missed_wakeups.ready() {
+                                tracing::warn!(endpoint = %self.endpoint, "iceoryx2: a message was waiting without a wake-up; found by the receive watchdog");
+                            }
+                            return Some(payload);
+                        }
+                    }
+                    Ok(Ok(mut guard)) => {
                         // Consume the notifications, then forget the readiness: the next
                         // loop takes every message they announced (each was published before
                         // its notification), and a notification that arrives after this
@@ -902,7 +926,7 @@ impl Iceoryx2Mailbox {
                         }
                         guard.clear_ready();
                     }
-                    Err(error) => {
+                    Ok(Err(error)) => {
                         tracing::error!(endpoint = %self.endpoint, %error, "iceoryx2: waiting for the wake event failed; polling");
                         self.readiness = None;
                         self.readiness_failed = true;
