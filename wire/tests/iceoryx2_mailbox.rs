@@ -325,3 +325,49 @@ async fn the_dead_node_watch_reports_a_sigkilled_endpoint_once_and_nothing_else(
     assert_eq!(closed, vec!["bystander".to_owned()]);
     cleanup_dead_nodes().unwrap();
 }
+
+/// Three senders that send as fast as they can, each from its own thread, to one receiver: every
+/// message arrives in each sender's order, and each was announced by a wake-up (none had to be
+/// found by the receive watchdog). Before `consume_notifications`, iceoryx2's event could be left
+/// "notified" with an empty socket, after which no sender's notification woke the receiver and
+/// every message came through the watchdog.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn concurrent_senders_wake_the_receiver_for_every_message() {
+    const SENDERS: u32 = 3;
+    const PER_SENDER: u32 = 10000;
+    let fleet = fleet_name();
+    let mut receiver = open(&fleet, "receiver");
+    let senders: Vec<_> = (0..SENDERS)
+        .map(|k| {
+            let sender = open(&fleet, &format!("sender-{k}"));
+            std::thread::spawn(move || {
+                let deadline = Instant::now() + WAIT;
+                for i in 0..PER_SENDER {
+                    let payload = [k.to_le_bytes(), i.to_le_bytes()].concat();
+                    // A full outbound queue refuses a reliable message: wait for room.
+                    while sender.send("receiver", payload.clone()).is_err() {
+                        assert!(Instant::now() < deadline, "sender-{k} could not send message {i}");
+                        std::thread::sleep(Duration::from_micros(200));
+                    }
+                    if i % 64 == 0 {
+                        std::thread::yield_now();
+                    }
+                }
+                // Keep the mailbox (and its publishers) until the receiver has everything.
+                sender
+            })
+        })
+        .collect();
+    let mut next = [0u32; SENDERS as usize];
+    for _ in 0..SENDERS * PER_SENDER {
+        let payload = recv(&mut receiver).await;
+        let k = u32::from_le_bytes(payload[0..4].try_into().unwrap()) as usize;
+        let i = u32::from_le_bytes(payload[4..8].try_into().unwrap());
+        assert_eq!(i, next[k], "sender-{k}'s messages out of order");
+        next[k] += 1;
+    }
+    for sender in senders {
+        drop(sender.join().expect("a sender thread panicked"));
+    }
+    assert_eq!(receiver.found_by_watchdog(), 0, "messages arrived without a wake-up");
+}
