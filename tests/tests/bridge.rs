@@ -151,6 +151,19 @@ fn centre(cell: &serde_json::Value, cell_m: f64) -> [f64; 2] {
     [(col + 0.5) * cell_m, -(row + 0.5) * cell_m]
 }
 
+/// The offsets from a cell's centre to its own (zero) and its eight neighbours' centres.
+fn neighbour_offsets(cell_m: f64) -> impl Iterator<Item = [f64; 2]> {
+    (-1..=1).flat_map(move |dr: i32| (-1..=1).map(move |dc: i32| [f64::from(dc) * cell_m, f64::from(dr) * cell_m]))
+}
+
+/// The distance from `p` to the segment from `a` to `b`.
+fn distance_to_segment(p: [f64; 2], a: [f64; 2], b: [f64; 2]) -> f64 {
+    let (ab, ap) = ([b[0] - a[0], b[1] - a[1]], [p[0] - a[0], p[1] - a[1]]);
+    let length_squared = ab[0] * ab[0] + ab[1] * ab[1];
+    let t = if length_squared == 0.0 { 0.0 } else { ((ap[0] * ab[0] + ap[1] * ab[1]) / length_squared).clamp(0.0, 1.0) };
+    (ap[0] - t * ab[0]).hypot(ap[1] - t * ab[1])
+}
+
 #[test]
 fn a_fast_fleet_with_an_emulated_epuck_decides_as_the_simulated_one_and_the_robot_ends_where_the_world_says() {
     let _guard = fleet_lock();
@@ -183,8 +196,14 @@ fn a_fast_fleet_with_an_emulated_epuck_decides_as_the_simulated_one_and_the_robo
         let [start_x, start_y] = centre(&moves[0]["from"], 0.1);
         let [end_x, end_y] = centre(&moves[moves.len() - 1]["to"], 0.1);
         let (x, y) = (pose["x_m"].as_f64().unwrap(), pose["y_m"].as_f64().unwrap());
-        let miss = (x - (end_x - start_x)).hypot(y - (end_y - start_y));
-        assert!(miss < 0.01, "{transport}: the robot stopped {miss} m from its last cell's centre ({pose})");
+        // The robot stands where the world last put it, or, when the mission completed while it
+        // drove its next move (which the world then never applied), somewhere on the way to a
+        // neighbouring cell: the node's exit stops the wheels at once (docs/bridge.md).
+        let last = [end_x - start_x, end_y - start_y];
+        let miss = neighbour_offsets(0.1)
+            .map(|[dx, dy]| distance_to_segment([x, y], last, [last[0] + dx, last[1] + dy]))
+            .fold(f64::INFINITY, f64::min);
+        assert!(miss < 0.01, "{transport}: the robot stopped {miss} m from its last cell and the ways out of it ({pose})");
     }
 }
 
