@@ -117,10 +117,19 @@ async fn host(me: Peer, transport: &fleet_process::TransportArgs, real_body: Opt
         Peer::Robot(rank) => tracing::info_span!("robot", rank = rank.0),
         Peer::Central => tracing::info_span!("planner"),
     };
-    NodeHost { mailbox, me, real_body, epoch: Instant::now(), commands: Vec::new(), sends: Vec::new(), events: Vec::new() }
-        .serve()
-        .instrument(span)
-        .await
+    serve_on(mailbox, me, real_body).instrument(span).await
+}
+
+/// Serves node `me` (a robot with the world's body, or the central node) on an open mailbox
+/// until the orchestrator stops it: the whole host loop of this process, without its start-up.
+/// Besides [`run`] and [`run_planner`], tests use it to drive the live environment's code in one
+/// process (`robot-node/tests/environments.rs`).
+pub async fn serve(mailbox: Mailbox, me: Peer) -> anyhow::Result<()> {
+    serve_on(mailbox, me, None).await
+}
+
+async fn serve_on(mailbox: Mailbox, me: Peer, real_body: Option<body::RealBody>) -> anyhow::Result<()> {
+    NodeHost { mailbox, me, real_body, epoch: Instant::now(), commands: Vec::new(), sends: Vec::new(), events: Vec::new() }.serve().await
 }
 
 /// What the orchestrator started: a coverage or a formation mission.

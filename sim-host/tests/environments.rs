@@ -12,32 +12,18 @@
 
 mod common;
 
+use common::{decision, Decision};
+
 use std::collections::VecDeque;
 
-use coord::coverage::fast::{FastEvent, FastTiming, PreferredDirection};
+use coord::coverage::fast::{FastTiming, PreferredDirection};
 use coord::coverage::node::{robot_node, Algorithm, AlgorithmParams, CoverageNode, NodeEvent, Peer, RobotSetup, WORLD_COUNTS_ROUND};
 use coord::coverage::{BodyCommand, Rank};
 use coord::grid::Cell;
 use coord::host::{CoverageFamily, Driver, Effect, Input};
 use coord::time::Millis;
-use coord::trace::TraceEvent;
 use sim_host::{simulate, EndReason, SimulationSetup};
 use world::{Terrain, World};
-
-/// What a run decided, in order: each token acceptance (seq, round, who) and each target chosen.
-#[derive(Debug, PartialEq, Eq)]
-enum Decision {
-    Accepted { rank: Rank, seq: u64, round: u64 },
-    Target { rank: Rank, cell: Option<Cell> },
-}
-
-fn decision(rank: Rank, event: &FastEvent) -> Option<Decision> {
-    match event {
-        FastEvent::TokenAccepted { seq, round, .. } => Some(Decision::Accepted { rank, seq: *seq, round: *round }),
-        FastEvent::TargetSelected { cell, .. } => Some(Decision::Target { rank, cell: *cell }),
-        _ => None,
-    }
-}
 
 enum Pending {
     Deliver { to: Rank, from: Peer, message: coord::coverage::node::CoverageMessage },
@@ -126,14 +112,7 @@ fn the_simulated_host_and_a_first_in_first_out_host_decide_the_same() {
         let starts = common::starts(&terrain, robots);
         let outcome = simulate(&SimulationSetup::for_algorithm(Algorithm::Fast, terrain.clone(), starts.clone())).unwrap();
         assert_eq!(outcome.end, EndReason::Completed);
-        let simulated: Vec<Decision> = outcome
-            .trace
-            .iter()
-            .filter_map(|r| match (&r.event, r.rank) {
-                (TraceEvent::Fast(event), Some(rank)) => decision(rank, event),
-                _ => None,
-            })
-            .collect();
+        let simulated = common::simulated_decisions(&outcome);
         let (fifo, moves, completed) = first_in_first_out(&terrain, &starts);
         assert!(simulated.len() > 10, "{}: the run decided something", terrain.name());
         // The first-in first-out run stops the moment coverage completes; the simulated one may

@@ -5,7 +5,10 @@
 
 use std::path::Path;
 
+use coord::coverage::fast::FastEvent;
+use coord::coverage::Rank;
 use coord::grid::Cell;
+use coord::trace::TraceEvent;
 use sim_host::{simulate, EndReason, SimulationOutcome, SimulationSetup};
 use world::Terrain;
 
@@ -49,4 +52,34 @@ pub fn run_to_completion(setup: &SimulationSetup) -> SimulationOutcome {
     );
     assert_eq!(outcome.truth.visited_cells, outcome.truth.free_cells);
     outcome
+}
+
+/// What a FAST run decided, in order: each token acceptance (seq, round, who) and each target
+/// chosen. The token serialises these, so every environment of the host runtime must agree on
+/// them (`tests/environments.rs` here, `robot-node/tests/environments.rs` for the live one).
+#[derive(Debug, PartialEq, Eq)]
+pub enum Decision {
+    Accepted { rank: Rank, seq: u64, round: u64 },
+    Target { rank: Rank, cell: Option<Cell> },
+}
+
+/// The decision `event` of robot `rank` records, if it is one.
+pub fn decision(rank: Rank, event: &FastEvent) -> Option<Decision> {
+    match event {
+        FastEvent::TokenAccepted { seq, round, .. } => Some(Decision::Accepted { rank, seq: *seq, round: *round }),
+        FastEvent::TargetSelected { cell, .. } => Some(Decision::Target { rank, cell: *cell }),
+        _ => None,
+    }
+}
+
+/// The decisions of a simulated FAST run, from its trace.
+pub fn simulated_decisions(outcome: &SimulationOutcome) -> Vec<Decision> {
+    outcome
+        .trace
+        .iter()
+        .filter_map(|r| match (&r.event, r.rank) {
+            (TraceEvent::Fast(event), Some(rank)) => decision(rank, event),
+            _ => None,
+        })
+        .collect()
 }
