@@ -910,11 +910,14 @@ impl Iceoryx2Mailbox {
                         // full queue of them would stop senders from notifying again) and look
                         // for messages once more. A message found here arrived without waking
                         // this task; say so, since the wake-up path lost it.
-                        self.consume_notifications();
+                        let notifications = self.consume_notifications();
                         if let Some(payload) = self.try_recv() {
                             self.found_by_watchdog += 1;
                             if self.missed_wakeups.ready() {
-                                tracing::warn!(endpoint = %self.endpoint, "iceoryx2: a message was waiting without a wake-up; found by the receive watchdog");
+                                // `notifications`: how many were pending without waking this
+                                // task (a lost wake-up of the event), 0 if the message came
+                                // without one.
+                                tracing::warn!(endpoint = %self.endpoint, notifications, found = self.found_by_watchdog, "iceoryx2: a message was waiting without a wake-up; found by the receive watchdog");
                             }
                             return Some(payload);
                         }
@@ -955,18 +958,21 @@ impl Iceoryx2Mailbox {
     /// A second pass that finds the state "notified" resets it; a pass that drains no event
     /// means no notifier finished in between. A notifier stalled between its event bit and its
     /// state change can still slip through both passes; [`RECV_WATCHDOG`] is the backstop.
-    fn consume_notifications(&self) {
+    /// Returns how many notifications it consumed.
+    fn consume_notifications(&self) -> u64 {
         const MAX_PASSES: usize = 8;
+        let mut consumed = 0;
         for _ in 0..MAX_PASSES {
             match self.listener.try_wait(|_| {}) {
-                Ok(0) => return,
-                Ok(_) => {}
+                Ok(0) => break,
+                Ok(count) => consumed += count,
                 Err(e) => {
                     tracing::debug!(endpoint = %self.endpoint, error = ?e, "iceoryx2: consuming notifications failed");
-                    return;
+                    break;
                 }
             }
         }
+        consumed
     }
 
     /// How many times [`Iceoryx2Mailbox::recv`] returned a message that no wake-up announced,
