@@ -41,6 +41,10 @@ pub enum ConfigError {
     /// A fault flag or `[faults]` entry does not follow the fault grammar (docs/interface.md).
     #[error("invalid fault: {0}")]
     Fault(#[from] FaultSpecError),
+    /// The `[params.*]` ask for a combination no algorithm can honour (the message names the
+    /// key and says why).
+    #[error(transparent)]
+    Params(#[from] coord::coverage::node::ParamsError),
 }
 
 /// The config file's schema. Every key is optional.
@@ -718,11 +722,13 @@ pub fn resolve(file: ConfigFile, flags: &Overrides, base_dir: &Path, default_out
             return Err(ConfigError::Invalid(format!("starts lists {} cells for {robots} robots", starts.len())));
         }
     }
+    let params = file.params.unwrap_or_default();
+    params.validate()?;
     Ok(Resolved {
         version: crate::version(),
         mission,
         algorithm,
-        params: file.params.unwrap_or_default(),
+        params,
         map,
         cell_size: flags.cell_size.or(file.cell_size),
         robots,
@@ -794,6 +800,27 @@ pub(crate) mod tests {
         assert!(err.contains("always") || err.contains("every-section"), "{err}");
         let err = parse("[params.burgard]\nutility = \"printd\"").unwrap_err();
         assert!(err.contains("printd") || err.contains("printed"), "{err}");
+    }
+
+    #[test]
+    fn plan_through_unknown_parses_for_every_algorithm_and_bsa_refuses_it_by_name() {
+        let file = parse(
+            "[params.yamauchi]\nplan_through_unknown = true\n[params.burgard]\nplan_through_unknown = true\n\
+             [params.puig]\nplan_through_unknown = true\n[params.cac]\nplan_through_unknown = true\n\
+             [params.fast]\nplan_through_unknown = true\n",
+        )
+        .unwrap();
+        let params = file.params.clone().unwrap();
+        assert!(params.yamauchi.plan_through_unknown && params.burgard.plan_through_unknown && params.puig.plan_through_unknown);
+        assert!(params.cac.plan_through_unknown && params.fast.plan_through_unknown);
+        assert!(resolve(file, &Overrides::default(), Path::new("."), "o").is_ok());
+        // The default is the behaviour before the switch existed: known-free cells only.
+        let defaults = coord::coverage::node::AlgorithmParams::default();
+        assert!(!defaults.cac.plan_through_unknown && !defaults.yamauchi.plan_through_unknown && !defaults.bsa.plan_through_unknown);
+        let bsa = parse("algorithm = \"bsa-cm\"\n[params.bsa]\nplan_through_unknown = true\n").unwrap();
+        let err = resolve(bsa, &Overrides::default(), Path::new("."), "o").unwrap_err();
+        assert!(matches!(err, ConfigError::Params(coord::coverage::node::ParamsError::BsaCannotPlanThroughUnknown)), "{err}");
+        assert!(err.to_string().contains("plan_through_unknown"), "{err}");
     }
 
     #[test]

@@ -19,7 +19,8 @@
 //!
 //! Choices where the thesis is silent (also in docs/algorithms.md):
 //! - **Distance in P** is the path length over known-free cells between the two targets (the
-//!   same metric as the cost), not the Euclidean distance. Two targets on either side of a wall
+//!   same metric as the cost, and like it over unknown cells too with
+//!   [`Params::plan_through_unknown`]), not the Euclidean distance. Two targets on either side of a wall
 //!   cover disjoint cells, so they should not discount each other. Each announced target costs
 //!   one breadth-first search bounded by λ, i.e. a few dozen cells.
 //! - **λ = 3** (the thesis gives no value). Burgard's λ is the sensor range: the discount is
@@ -66,7 +67,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::coverage::map::{CellState, CoverageMap};
 use crate::coverage::node::{CoverageEvent, CoverageMessage, CoverageNode, NodeEvent, NodeOutput, Peer, RobotSetup, WORLD_COUNTS_ROUND};
-use crate::coverage::paths::FlatSearch;
+use crate::coverage::paths::{FlatSearch, PathCells};
 use crate::coverage::{BodyCommand, Rank, SenseReading};
 use crate::grid::{Cell, GridSize};
 use crate::time::Millis;
@@ -104,11 +105,22 @@ pub struct Params {
     /// Which utility a frontier gets from the other robots' targets. Default
     /// [`Utility::Burgard2005`].
     pub utility: Utility,
+    /// Whether paths (eq. 4.2's cost, the distance in P and the path walked) may cross unknown
+    /// cells ([`PathCells::NotKnownBlocked`]). Default false: the thesis's Burgard uses
+    /// Yamauchi's path function, which gives unknown cells infinite cost.
+    pub plan_through_unknown: bool,
 }
 
 impl Default for Params {
     fn default() -> Self {
-        Self { lambda: 3.0, beta: 1.0, announcement_expiry_moves: 10, utility: Utility::Burgard2005 }
+        Self { lambda: 3.0, beta: 1.0, announcement_expiry_moves: 10, utility: Utility::Burgard2005, plan_through_unknown: false }
+    }
+}
+
+impl Params {
+    /// Which cells a path may use.
+    pub fn path_cells(&self) -> PathCells {
+        PathCells::through_unknown(self.plan_through_unknown)
     }
 }
 
@@ -240,12 +252,12 @@ impl Robot {
         if self.needs_target() {
             self.choose_target();
         }
-        let mut step = self.target.and_then(|t| self.scratch.from_robot.first_step(&self.map, at, t));
+        let mut step = self.target.and_then(|t| self.scratch.from_robot.first_step(&self.map, at, t, self.params.path_cells()));
         if step.is_none() && self.target.is_some() {
             // The path is gone (it cannot be on a map that only grows, but never stall on it).
             self.target = None;
             self.choose_target();
-            step = self.target.and_then(|t| self.scratch.from_robot.first_step(&self.map, at, t));
+            step = self.target.and_then(|t| self.scratch.from_robot.first_step(&self.map, at, t, self.params.path_cells()));
         }
         self.broadcast(Message::Sensed { reading, target: self.target });
         match step {
@@ -322,7 +334,8 @@ impl Scratch {
         let size = map.size();
         let states = map.cells();
         // The robot's own cell counts as free.
-        let free = |idx: usize| idx == from || states.get(idx).is_some_and(|s| s.is_known_free());
+        let cells = params.path_cells();
+        let free = |idx: usize| idx == from || states.get(idx).is_some_and(|s| cells.admits(*s));
         let is_frontier = |idx: usize| states.get(idx) == Some(&CellState::Frontier);
 
         // First search only as deep as the nearest frontiers.
@@ -500,6 +513,18 @@ mod tests {
     }
 
     #[test]
+    fn planning_through_unknown_cells_changes_the_cost_and_so_the_choice() {
+        use crate::coverage::testing::{shortcut_map, SHORTCUT_AT, SHORTCUT_TARGET};
+        // A teammate heads for (3,0), which discounts the three frontiers beside the robot.
+        // Over known-free cells (2,4) is the farthest frontier (V = 1) and a discounted
+        // neighbour wins; through the unknown cells it is 4 steps away of 5 and wins.
+        let map = shortcut_map();
+        let through = Params { plan_through_unknown: true, ..Params::default() };
+        assert_eq!(select_target(&map, SHORTCUT_AT, &[Cell::new(3, 0)], &Params::default()), Some(Cell::new(2, 1)));
+        assert_eq!(select_target(&map, SHORTCUT_AT, &[Cell::new(3, 0)], &through), Some(SHORTCUT_TARGET));
+    }
+
+    #[test]
     fn discount_falls_linearly_to_nothing_at_lambda() {
         let map = two_frontier_map();
         let size = map.size();
@@ -534,13 +559,18 @@ mod tests {
             }
             let from = Cell::new(2, 3);
             map.set(from, CellState::Visited);
-            let expected = crate::coverage::paths::path_lengths(&map, from, |_| false);
-            let free = |idx: usize| map.cells()[idx].is_known_free();
-            search.run(size, size.index(from), u32::MAX, &free, &|_| false);
-            assert_eq!(search.lengths(), &expected[..]);
-            for idx in 0..size.cell_count() {
-                let target = size.cell_at(idx);
-                assert_eq!(search.first_step(&map, from, target), crate::coverage::paths::next_step(&map, from, target), "to {target}");
+            for cells in [PathCells::KnownFree, PathCells::NotKnownBlocked] {
+                let expected = crate::coverage::paths::path_lengths(&map, from, cells, |_| false);
+                let free = |idx: usize| cells.admits(map.cells()[idx]);
+                search.run(size, size.index(from), u32::MAX, &free, &|_| false);
+                assert_eq!(search.lengths(), &expected[..]);
+                for idx in 0..size.cell_count() {
+                    let target = size.cell_at(idx);
+                    let shared = crate::coverage::paths::next_step(&map, from, target, cells);
+                    assert_eq!(search.first_step(&map, from, target, cells), shared, "to {target}, {cells:?}");
+                    // A step lands on a sensed free cell only, whatever the path may cross.
+                    assert!(shared.is_none_or(|s| map.state(s).is_known_free() || s == target), "{s:?}", s = shared);
+                }
             }
         }
     }
@@ -549,11 +579,11 @@ mod tests {
     fn reference_choice(map: &CoverageMap, at: Cell, assigned: &[Cell], params: &Params) -> Option<Cell> {
         use crate::coverage::paths::path_lengths;
         let size = map.size();
-        let lengths = path_lengths(map, at, |_| false);
+        let lengths = path_lengths(map, at, params.path_cells(), |_| false);
         let frontiers: Vec<usize> =
             (0..size.cell_count()).filter(|i| lengths[*i] != u32::MAX && map.cells()[*i] == CellState::Frontier).collect();
         let farthest = frontiers.iter().map(|i| lengths[*i]).max()?.max(1);
-        let around: Vec<Vec<u32>> = assigned.iter().map(|a| path_lengths(map, *a, |_| false)).collect();
+        let around: Vec<Vec<u32>> = assigned.iter().map(|a| path_lengths(map, *a, params.path_cells(), |_| false)).collect();
         let mut best: Option<(f64, usize)> = None;
         for idx in frontiers {
             let near = around.iter().map(|d| f64::from(d[idx])).filter(|d| *d < params.lambda);
@@ -601,7 +631,9 @@ mod tests {
                 Params { lambda: 5.5, beta: 0.3, ..Params::default() },
                 Params { beta: 0.0, ..Params::default() },
                 printed.clone(),
-                Params { lambda: 5.5, beta: 0.3, ..printed },
+                Params { lambda: 5.5, beta: 0.3, ..printed.clone() },
+                Params { plan_through_unknown: true, ..Params::default() },
+                Params { plan_through_unknown: true, ..printed },
             ] {
                 assert_eq!(
                     select_target(&map, at, &assigned, &params),
@@ -611,7 +643,7 @@ mod tests {
                 checked += 1;
             }
         }
-        assert_eq!(checked, 1500);
+        assert_eq!(checked, 2100);
     }
 
     #[test]

@@ -236,6 +236,32 @@ pub struct AlgorithmParams {
     pub fast: crate::coverage::fast::Params,
 }
 
+/// A combination of parameters that no algorithm can honour, found by
+/// [`AlgorithmParams::validate`] before any node is built.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum ParamsError {
+    /// `[params.bsa] plan_through_unknown = true`. BSA's spiral steps only onto sensed
+    /// 4-neighbours, so there is nothing to plan there; its one planned path, the return to a
+    /// backtracking point, is computed once when the point is chosen and then walked without a
+    /// re-plan, so a path through unknown cells would walk into the first obstacle on it. The
+    /// switch would need a re-planning return that the thesis's BSA does not have.
+    #[error(
+        "[params.bsa] plan_through_unknown = true is refused: BSA's spiral steps onto sensed neighbours only, and its return to a backtracking point walks a path fixed when the point is chosen, without re-planning, so a path through unknown cells would walk into obstacles (docs/algorithms.md, BSA)"
+    )]
+    BsaCannotPlanThroughUnknown,
+}
+
+impl AlgorithmParams {
+    /// Refuses the combinations no algorithm can honour ([`ParamsError`]). Hosts call it when
+    /// they resolve a run or a sweep, so bad input is a named error and never a wrong run.
+    pub fn validate(&self) -> Result<(), ParamsError> {
+        if self.bsa.plan_through_unknown {
+            return Err(ParamsError::BsaCannotPlanThroughUnknown);
+        }
+        Ok(())
+    }
+}
+
 /// Everything a robot node is configured with at start-up.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RobotSetup {
@@ -283,6 +309,7 @@ pub fn robot_node(algorithm: Algorithm, setup: &RobotSetup) -> Box<dyn CoverageN
                 preferred_direction: setup.preferred_direction,
                 timing: setup.fast_timing,
                 reselect: setup.params.fast.reselect,
+                path_cells: crate::coverage::paths::PathCells::through_unknown(setup.params.fast.plan_through_unknown),
             }),
             token_hold_ms: setup.token_hold_ms,
             hold_next: false,
@@ -362,5 +389,24 @@ impl CoverageNode for FastNode {
 
     fn coverage_map(&self) -> Option<&crate::coverage::map::CoverageMap> {
         Some(self.robot.map())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn bsa_refuses_to_plan_through_unknown_cells_by_name() {
+        assert_eq!(AlgorithmParams::default().validate(), Ok(()));
+        let mut params = AlgorithmParams::default();
+        params.yamauchi.plan_through_unknown = true;
+        params.burgard.plan_through_unknown = true;
+        params.puig.plan_through_unknown = true;
+        params.cac.plan_through_unknown = true;
+        params.fast.plan_through_unknown = true;
+        assert_eq!(params.validate(), Ok(()));
+        params.bsa.plan_through_unknown = true;
+        assert_eq!(params.validate(), Err(ParamsError::BsaCannotPlanThroughUnknown));
     }
 }

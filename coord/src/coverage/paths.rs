@@ -1,22 +1,76 @@
 //! Shortest paths over a robot's local map, shared by every coverage algorithm (thesis eq. 5.1:
-//! distance is the length of a shortest path over cells known to be free, under the grid's
-//! stepping rule of no corner cutting).
+//! distance is the length of a shortest path under the grid's stepping rule of no corner
+//! cutting), and [`PathCells`], the one rule of which cells such a path may use.
+//!
+//! By default a path uses cells known to be free only. Eqs. 4.10 and 5.1 exclude only the known
+//! obstacles ("considering the locations of the known obstacles"), so `plan_through_unknown =
+//! true` in an algorithm's parameters ([`PathCells::NotKnownBlocked`]) lets paths cross cells
+//! nobody has sensed. A robot still only ever *steps* onto a cell it knows to be free
+//! ([`PathCells::admits_step`]): it senses its eight neighbours after every step, so the first
+//! step of any path is onto a sensed cell, and every algorithm asks for a new first step after
+//! each sensing, which is the re-plan when sensing finds an obstacle on the planned path.
 
-use crate::coverage::map::CoverageMap;
+use serde::{Deserialize, Serialize};
+
+use crate::coverage::map::{CellState, CoverageMap};
 use crate::grid::{Cell, GridSize, NEIGHBOUR_OFFSETS};
 
-/// Breadth-first search over known-free cells from `from`, returning the step count of every
-/// cell reached (`u32::MAX` for the rest), stopping after the first layer in which `stop` holds
-/// for some cell. Hand-written rather than `pathfinding`'s generic searches: on a dense grid a
+/// Which cells a path may use: the one statement of the rule for every planner (these searches,
+/// and the algorithms' own breadth-first searches and metrics).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PathCells {
+    /// Cells someone has sensed free (frontier, flagged, visited): every algorithm's default.
+    #[default]
+    KnownFree,
+    /// Every cell not known to be blocked: the known-free cells and the unknown ones (eqs. 4.10
+    /// and 5.1), chosen with `plan_through_unknown = true`.
+    NotKnownBlocked,
+}
+
+impl PathCells {
+    /// The rule an algorithm's `plan_through_unknown` switch selects.
+    pub fn through_unknown(plan_through_unknown: bool) -> Self {
+        if plan_through_unknown {
+            PathCells::NotKnownBlocked
+        } else {
+            PathCells::KnownFree
+        }
+    }
+
+    /// Whether a path may pass through a cell in `state`.
+    pub fn admits(self, state: CellState) -> bool {
+        match self {
+            PathCells::KnownFree => state.is_known_free(),
+            PathCells::NotKnownBlocked => state != CellState::Occupied,
+        }
+    }
+
+    /// Whether the robot may take a step onto (or diagonally past) a cell in `state`; `is_target`
+    /// says the cell is the path's target. A path may be planned through unknown cells, but a
+    /// step lands only on a cell known free, so no robot ever walks into an obstacle nobody has
+    /// sensed. (The default also admits the target whatever its state, as it always has; targets
+    /// are frontiers, so that never admits an unknown or occupied cell in practice.)
+    pub fn admits_step(self, state: CellState, is_target: bool) -> bool {
+        match self {
+            PathCells::KnownFree => state.is_known_free() || is_target,
+            PathCells::NotKnownBlocked => state.is_known_free(),
+        }
+    }
+}
+
+/// Breadth-first search from `from` over the cells `cells` admits, returning the step count of
+/// every cell reached (`u32::MAX` for the rest), stopping after the first layer in which `stop`
+/// holds for some cell. Hand-written rather than `pathfinding`'s generic searches: on a dense grid a
 /// flat distance array with early exit is an order of magnitude faster, and this runs in every
 /// critical section.
-pub fn path_lengths(map: &CoverageMap, from: Cell, stop: impl Fn(Cell) -> bool) -> Vec<u32> {
+pub fn path_lengths(map: &CoverageMap, from: Cell, cells: PathCells, stop: impl Fn(Cell) -> bool) -> Vec<u32> {
     let size = map.size();
     let mut lengths = vec![u32::MAX; size.cell_count()];
     if !size.contains(from) {
         return lengths;
     }
-    let passable = |c: Cell| c == from || map.state(c).is_known_free();
+    let passable = |c: Cell| c == from || cells.admits(map.state(c));
     lengths[size.index(from)] = 0;
     let mut layer = vec![from];
     let mut depth = 0;
@@ -40,20 +94,21 @@ pub fn path_lengths(map: &CoverageMap, from: Cell, stop: impl Fn(Cell) -> bool) 
     lengths
 }
 
-/// The first step of a shortest path from `at` to `target` over known-free cells, or `None` if
-/// the target is unreachable or already reached. Ties go to the smallest cell.
-pub fn next_step(map: &CoverageMap, at: Cell, target: Cell) -> Option<Cell> {
+/// The first step of a shortest path from `at` to `target` over the cells `cells` admits, or
+/// `None` if the target is unreachable, already reached, or no first step of a shortest path
+/// lands on a cell known free ([`PathCells::admits_step`]). Ties go to the smallest cell.
+pub fn next_step(map: &CoverageMap, at: Cell, target: Cell, cells: PathCells) -> Option<Cell> {
     if at == target {
         return None;
     }
     // Lengths from the target; the stepping rule is symmetric, so they are lengths to it.
     let size = map.size();
-    let from_target = path_lengths(map, target, |c| c == at);
+    let from_target = path_lengths(map, target, cells, |c| c == at);
     let here = *from_target.get(size.index(at))?;
     if here == u32::MAX {
         return None;
     }
-    let passable = |c: Cell| map.state(c).is_known_free() || c == target;
+    let passable = |c: Cell| cells.admits_step(map.state(c), c == target);
     size.steps(at, &passable).filter(|next| from_target[size.index(*next)].wrapping_add(1) == here).min()
 }
 
@@ -126,24 +181,75 @@ impl FlatSearch {
         }
     }
 
-    /// The first step of a shortest path from `at` to `target` over known-free cells, or None
-    /// if the target is unreachable or reached; ties go to the smallest cell. The same answer as
-    /// [`next_step`].
-    pub fn first_step(&mut self, map: &CoverageMap, at: Cell, target: Cell) -> Option<Cell> {
+    /// The first step of a shortest path from `at` to `target` over the cells `cells` admits,
+    /// or None if the target is unreachable or reached (or no first step lands on a known-free
+    /// cell); ties go to the smallest cell. The same answer as [`next_step`].
+    pub fn first_step(&mut self, map: &CoverageMap, at: Cell, target: Cell, cells: PathCells) -> Option<Cell> {
         let size = map.size();
         if at == target || !size.contains(at) || !size.contains(target) {
             return None;
         }
         let (at_idx, target_idx) = (size.index(at), size.index(target));
         let states = map.cells();
-        let free = |idx: usize| idx == target_idx || states.get(idx).is_some_and(|s| s.is_known_free());
+        let free = |idx: usize| idx == target_idx || states.get(idx).is_some_and(|s| cells.admits(*s));
         // Lengths from the target; the stepping rule is symmetric, so they are lengths to it.
         self.run(size, target_idx, u32::MAX, &free, &|idx| idx == at_idx);
         let here = self.lengths[at_idx];
         if here == u32::MAX {
             return None;
         }
-        let passable = |c: Cell| free(size.index(c));
+        let passable = |c: Cell| cells.admits_step(map.state(c), c == target);
         size.steps(at, &passable).filter(|next| self.lengths[size.index(*next)].wrapping_add(1) == here).min()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::coverage::testing::{shortcut_map, SHORTCUT_AT, SHORTCUT_TARGET};
+
+    #[test]
+    fn through_unknown_cells_the_path_takes_the_short_way_the_default_does_not() {
+        let map = shortcut_map();
+        let (at, target) = (SHORTCUT_AT, SHORTCUT_TARGET);
+        let size = map.size();
+        assert_eq!(path_lengths(&map, at, PathCells::KnownFree, |_| false)[size.index(target)], 8);
+        assert_eq!(path_lengths(&map, at, PathCells::NotKnownBlocked, |_| false)[size.index(target)], 4);
+        // The default goes round by the top row; through the unknown cells the robot heads
+        // straight along its own row.
+        assert_eq!(next_step(&map, at, target, PathCells::KnownFree), Some(Cell::new(1, 0)));
+        assert_eq!(next_step(&map, at, target, PathCells::NotKnownBlocked), Some(Cell::new(2, 1)));
+        let mut search = FlatSearch::default();
+        assert_eq!(search.first_step(&map, at, target, PathCells::KnownFree), Some(Cell::new(1, 0)));
+        assert_eq!(search.first_step(&map, at, target, PathCells::NotKnownBlocked), Some(Cell::new(2, 1)));
+    }
+
+    #[test]
+    fn a_step_never_lands_on_a_cell_nobody_sensed() {
+        // A map in which the robot's own neighbour is unknown (its sensing not merged): a path
+        // exists through it, but the step onto it is refused, so the caller re-plans.
+        let size = GridSize { height: 1, width: 3 };
+        let mut map = CoverageMap::new(size);
+        map.set(Cell::new(0, 0), CellState::Visited);
+        map.set(Cell::new(0, 2), CellState::Frontier);
+        let (at, target) = (Cell::new(0, 0), Cell::new(0, 2));
+        assert_eq!(path_lengths(&map, at, PathCells::NotKnownBlocked, |_| false)[2], 2);
+        assert_eq!(next_step(&map, at, target, PathCells::NotKnownBlocked), None);
+        assert_eq!(FlatSearch::default().first_step(&map, at, target, PathCells::NotKnownBlocked), None);
+        // Known obstacles stay impassable either way.
+        map.set(Cell::new(0, 1), CellState::Occupied);
+        assert_eq!(path_lengths(&map, at, PathCells::NotKnownBlocked, |_| false)[2], u32::MAX);
+        // Once sensed free, the step is taken.
+        map.set(Cell::new(0, 1), CellState::Frontier);
+        assert_eq!(next_step(&map, at, target, PathCells::NotKnownBlocked), Some(Cell::new(0, 1)));
+    }
+
+    #[test]
+    fn the_switch_selects_the_rule() {
+        assert_eq!(PathCells::through_unknown(false), PathCells::KnownFree);
+        assert_eq!(PathCells::through_unknown(true), PathCells::NotKnownBlocked);
+        assert!(PathCells::NotKnownBlocked.admits(CellState::Unknown));
+        assert!(!PathCells::KnownFree.admits(CellState::Unknown));
+        assert!(!PathCells::NotKnownBlocked.admits(CellState::Occupied));
     }
 }

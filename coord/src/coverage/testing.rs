@@ -67,3 +67,41 @@ pub(crate) fn open_reading(size: GridSize, at: Cell) -> SenseReading {
     }
     SenseReading { at, neighbours }
 }
+
+/// A map as sensing leaves it (every neighbour of a visited cell is known) in which the short
+/// way from the robot at [`SHORTCUT_AT`] to the frontier [`SHORTCUT_TARGET`] crosses two
+/// unknown cells, while the way over known-free cells goes round by the top row:
+///
+/// ```text
+///   V V V V V        V visited, F frontier, O occupied, U unknown
+///   V O O O F
+///   V F U U F        robot at (2,0), target (2,4)
+///   F F U U U
+/// ```
+///
+/// Over known-free cells the target is 8 steps away and the first step is (1,0); through the
+/// unknown cells it is 4 steps away and the first step is (2,1). The frontier (1,4) is 7 steps
+/// away over known-free cells and 5 through the unknown ones.
+pub(crate) fn shortcut_map() -> crate::coverage::map::CoverageMap {
+    use crate::coverage::map::{CellState, CoverageMap};
+    let rows = ["VVVVV", "VOOOF", "VFUUF", "FFUUU"];
+    let size = GridSize { height: 4, width: 5 };
+    let mut map = CoverageMap::new(size);
+    for (r, row) in rows.iter().enumerate() {
+        for (c, ch) in row.chars().enumerate() {
+            let state = match ch {
+                'V' => CellState::Visited,
+                'F' => CellState::Frontier,
+                'O' => CellState::Occupied,
+                _ => CellState::Unknown,
+            };
+            map.set(Cell::new(r as u16, c as u16), state);
+        }
+    }
+    map
+}
+
+/// Where the robot stands in [`shortcut_map`].
+pub(crate) const SHORTCUT_AT: Cell = Cell::new(2, 0);
+/// The frontier it heads for in [`shortcut_map`].
+pub(crate) const SHORTCUT_TARGET: Cell = Cell::new(2, 4);

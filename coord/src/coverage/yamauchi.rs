@@ -23,8 +23,9 @@
 //!   (a region joined only diagonally may have its target beyond a corner the robot cannot cut),
 //!   so nothing reachable is left uncovered.
 //! - Path lengths are breadth-first step counts under the 8-connected, no-corner-cutting rule,
-//!   over cells known free (Dijkstra on unit weights). Ties between first steps go to the
-//!   smallest (row, column).
+//!   over cells known free (Dijkstra on unit weights), as the thesis's account gives unknown
+//!   cells infinite cost; [`Params::plan_through_unknown`] lets them cross unknown cells
+//!   ([`PathCells`]). Ties between first steps go to the smallest (row, column).
 //! - Ties between equally near frontiers ([`Params::tie_break`]) are broken by a uniform pick
 //!   from the robot's own generator (seeded by the run's seed and the rank), not by the smallest
 //!   cell. With the smallest cell, robots that step in lockstep fall into a chase: a robot one
@@ -55,7 +56,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::coverage::map::{CellState, CoverageMap};
 use crate::coverage::node::{CoverageEvent, CoverageMessage, CoverageNode, NodeEvent, NodeOutput, Peer, RobotSetup, WORLD_COUNTS_ROUND};
-use crate::coverage::paths::FlatSearch;
+use crate::coverage::paths::{FlatSearch, PathCells};
 use crate::coverage::{BodyCommand, Rank, SenseReading};
 use crate::grid::Cell;
 use crate::time::Millis;
@@ -76,6 +77,10 @@ pub struct Params {
     pub tie_break: TieBreak,
     /// Which frontier cells are candidate targets. Default [`Target::Cell`].
     pub target: Target,
+    /// Whether paths (eq. 4.1's nearest frontier and the path to it) may cross unknown cells
+    /// ([`PathCells::NotKnownBlocked`]). Default false: the thesis's account of Yamauchi gives
+    /// unknown cells infinite cost.
+    pub plan_through_unknown: bool,
 }
 
 /// Which frontier cells a robot may choose as its target (`[params.yamauchi] target`).
@@ -128,6 +133,8 @@ pub struct Robot {
     phase: Phase,
     tie_break: TieBreak,
     target: Target,
+    /// Which cells its paths may use (`plan_through_unknown`).
+    path_cells: PathCells,
     rng: ChaCha8Rng,
     /// Search buffers reused between steps.
     search: FlatSearch,
@@ -150,6 +157,7 @@ impl Robot {
             phase: Phase::Starting,
             tie_break: setup.params.yamauchi.tie_break,
             target: setup.params.yamauchi.target,
+            path_cells: PathCells::through_unknown(setup.params.yamauchi.plan_through_unknown),
             // Each robot its own stream: the same seed must not make teammates pick alike.
             rng: ChaCha8Rng::seed_from_u64(setup.seed ^ u64::from(setup.rank.0).wrapping_mul(0x9E37_79B9_7F4A_7C15)),
             search: FlatSearch::default(),
@@ -203,7 +211,8 @@ impl Robot {
         }
         let from = size.index(at);
         let states = self.map.cells();
-        let free = |idx: usize| idx == from || states.get(idx).is_some_and(|s| s.is_known_free());
+        let cells = self.path_cells;
+        let free = |idx: usize| idx == from || states.get(idx).is_some_and(|s| cells.admits(*s));
         let is_frontier = |idx: usize| states.get(idx) == Some(&CellState::Frontier);
         let mut nearest: Vec<usize> = match self.target {
             Target::Cell => {
@@ -263,7 +272,7 @@ impl Robot {
                 self.goal = Some(goal);
                 self.event(CoverageEvent::GoalSet { cell: Some(goal) });
             }
-            if let Some(step) = self.goal.and_then(|goal| self.search.first_step(&self.map, at, goal)) {
+            if let Some(step) = self.goal.and_then(|goal| self.search.first_step(&self.map, at, goal, self.path_cells)) {
                 self.outputs.push_back(NodeOutput::Body(BodyCommand::MoveTo { cell: step, round: WORLD_COUNTS_ROUND }));
                 return;
             }
@@ -383,6 +392,24 @@ mod tests {
 
     fn observation(reading: SenseReading) -> CoverageMessage {
         CoverageMessage::Yamauchi(Message::Observation(reading))
+    }
+
+    #[test]
+    fn planning_through_unknown_cells_takes_the_short_way_to_the_goal() {
+        use crate::coverage::testing::{shortcut_map, SHORTCUT_AT, SHORTCUT_TARGET};
+        let first_move = |plan_through_unknown: bool| {
+            let mut setup = setup(0, 1, shortcut_map().size());
+            setup.params.yamauchi.plan_through_unknown = plan_through_unknown;
+            let mut robot = Robot::new(&setup);
+            robot.map = shortcut_map();
+            robot.position = Some(SHORTCUT_AT);
+            robot.phase = Phase::Exploring;
+            robot.goal = Some(SHORTCUT_TARGET);
+            robot.advance();
+            moves(&drain(&mut robot))
+        };
+        assert_eq!(first_move(false), vec![Cell::new(1, 0)]);
+        assert_eq!(first_move(true), vec![Cell::new(2, 1)]);
     }
 
     #[test]

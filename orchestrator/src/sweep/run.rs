@@ -290,6 +290,8 @@ pub fn resolve(file: Option<(&Path, ExperimentFile)>, flags: &SweepFlags) -> any
     };
     let jobs = flags.jobs.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)).max(1);
     let default_title = if failure_kind { "Failure experiment" } else { "Coverage sweep" };
+    let params = file.params.unwrap_or_default();
+    params.validate()?;
     Ok(Experiment {
         title: file.title.unwrap_or_else(|| default_title.to_owned()),
         maps,
@@ -300,7 +302,7 @@ pub fn resolve(file: Option<(&Path, ExperimentFile)>, flags: &SweepFlags) -> any
         kill_every,
         out: flags.out.clone().unwrap_or_else(|| PathBuf::from("runs/sweep")),
         jobs,
-        params: file.params.unwrap_or_default(),
+        params,
         timing: file.timing,
         max_iterations: file.max_iterations,
         timeout_s: file.timeout_s,

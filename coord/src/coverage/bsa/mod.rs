@@ -206,6 +206,10 @@ pub struct Params {
     pub station_timeout_ms: u64,
     /// BSA-CMI (5.8): how many of the cheapest listed points a grant carries. Default: 64.
     pub grant_points: usize,
+    /// The switch the other algorithms take (paths through unknown cells). Accepted as a key so
+    /// that it can be refused by name: true is [`crate::coverage::node::ParamsError`]'s
+    /// `BsaCannotPlanThroughUnknown` (BSA's return paths are not re-planned). Default false.
+    pub plan_through_unknown: bool,
 }
 
 impl Default for Params {
@@ -222,6 +226,7 @@ impl Default for Params {
             station_lease_ms: 50,
             station_timeout_ms: 500,
             grant_points: 64,
+            plan_through_unknown: false,
         }
     }
 }

@@ -24,6 +24,7 @@
 use rand::Rng;
 
 use crate::coverage::map::CoverageMap;
+use crate::coverage::paths::PathCells;
 use crate::grid::{Cell, GridSize, NEIGHBOUR_OFFSETS};
 
 /// What a cell that no centroid reaches adds to the K-means objective.
@@ -53,8 +54,9 @@ impl Metric for Euclidean {
     }
 }
 
-/// Shortest-path length over the cells a map knows to be free, under the grid's stepping rule
-/// (thesis 4.6 and eq. 4.10: the path on the known map).
+/// Shortest-path length over the cells a path may use on a map (known-free ones by default,
+/// [`PathCells`]), under the grid's stepping rule (thesis 4.6 and eq. 4.10: the path on the
+/// known map).
 #[derive(Debug, Clone)]
 pub struct Geodesic {
     size: GridSize,
@@ -67,10 +69,10 @@ pub struct Geodesic {
 }
 
 impl Geodesic {
-    /// The metric of `map` as it is now.
-    pub fn new(map: &CoverageMap) -> Self {
+    /// The metric of `map` as it is now, over the cells `cells` admits.
+    pub fn new(map: &CoverageMap, cells: PathCells) -> Self {
         let size = map.size();
-        let free: Vec<bool> = map.cells().iter().map(|s| s.is_known_free()).collect();
+        let free: Vec<bool> = map.cells().iter().map(|s| cells.admits(*s)).collect();
         let passable = |c: Cell| free[size.index(c)];
         let steps = (0..size.cell_count())
             .map(|idx| {
@@ -364,6 +366,14 @@ mod tests {
     use super::*;
     use crate::coverage::map::CellState;
 
+    #[test]
+    fn planning_through_unknown_cells_shortens_eq_4_10s_path() {
+        use crate::coverage::testing::{shortcut_map, SHORTCUT_AT, SHORTCUT_TARGET};
+        let map = shortcut_map();
+        assert_eq!(Geodesic::new(&map, PathCells::KnownFree).distances(SHORTCUT_AT, &[SHORTCUT_TARGET]), vec![Some(8)]);
+        assert_eq!(Geodesic::new(&map, PathCells::NotKnownBlocked).distances(SHORTCUT_AT, &[SHORTCUT_TARGET]), vec![Some(4)]);
+    }
+
     /// A map whose '.' cells are known free (frontiers), '#' occupied.
     fn known(rows: &[&str]) -> CoverageMap {
         let size = GridSize { height: rows.len() as u16, width: rows[0].len() as u16 };
@@ -397,15 +407,18 @@ mod tests {
         let mean_nearest = points[update_centres(&points, &start, &labels)[0]];
         assert_eq!(mean_nearest.col, 5, "{mean_nearest}");
         assert_ne!(mean_nearest.row, 1);
-        assert_eq!(points[medoids(&points, &start, &labels, &Geodesic::new(&map))[0]], Cell::new(1, 9));
+        assert_eq!(points[medoids(&points, &start, &labels, &Geodesic::new(&map, PathCells::KnownFree))[0]], Cell::new(1, 9));
         // Under the Euclidean metric the medoid is a cell of an arm again.
         assert_ne!(points[medoids(&points, &start, &labels, &Euclidean)[0]], Cell::new(1, 9));
         // And through the public entry point, with one cluster: the rule decides the centroid.
         let medoid = KMeansConfig { centre: CentreRule::Medoid, ..CONFIG };
         let mut rng = ChaCha8Rng::seed_from_u64(3);
-        assert_eq!(kmeans(&points, 1, &Geodesic::new(&map), medoid, &mut rng).unwrap().centroids, vec![Cell::new(1, 9)]);
+        assert_eq!(
+            kmeans(&points, 1, &Geodesic::new(&map, PathCells::KnownFree), medoid, &mut rng).unwrap().centroids,
+            vec![Cell::new(1, 9)]
+        );
         let mut rng = ChaCha8Rng::seed_from_u64(3);
-        assert_eq!(kmeans(&points, 1, &Geodesic::new(&map), CONFIG, &mut rng).unwrap().centroids, vec![mean_nearest]);
+        assert_eq!(kmeans(&points, 1, &Geodesic::new(&map, PathCells::KnownFree), CONFIG, &mut rng).unwrap().centroids, vec![mean_nearest]);
     }
 
     #[test]
@@ -419,7 +432,7 @@ mod tests {
             ".....#.....",
         ]);
         let points: Vec<Cell> = map.frontiers().collect();
-        let metric = Geodesic::new(&map);
+        let metric = Geodesic::new(&map, PathCells::KnownFree);
         for seed in 0..10 {
             let mut rng = ChaCha8Rng::seed_from_u64(seed);
             let clustering = kmeans(&points, 2, &metric, CONFIG, &mut rng).unwrap();
@@ -444,7 +457,7 @@ mod tests {
         ]);
         let points: Vec<Cell> = map.frontiers().collect();
         let mut rng = ChaCha8Rng::seed_from_u64(7);
-        let geodesic = kmeans(&points, 2, &Geodesic::new(&map), CONFIG, &mut rng).unwrap();
+        let geodesic = kmeans(&points, 2, &Geodesic::new(&map, PathCells::KnownFree), CONFIG, &mut rng).unwrap();
         let label = |c: &Clustering, cell: Cell| c.labels[c.points.iter().position(|p| *p == cell).unwrap()];
         // The far west ends of the two corridors are 39 steps apart: never one cluster.
         assert_ne!(label(&geodesic, Cell::new(0, 0)), label(&geodesic, Cell::new(2, 0)));
@@ -458,7 +471,7 @@ mod tests {
         let map = known(&["...."]);
         let points: Vec<Cell> = map.frontiers().take(3).collect();
         let mut rng = ChaCha8Rng::seed_from_u64(1);
-        let clustering = kmeans(&points, 5, &Geodesic::new(&map), CONFIG, &mut rng).unwrap();
+        let clustering = kmeans(&points, 5, &Geodesic::new(&map, PathCells::KnownFree), CONFIG, &mut rng).unwrap();
         assert_eq!(clustering.len(), 3);
         for (j, c) in clustering.centroids.iter().enumerate() {
             assert!(clustering.members(j).contains(c));
@@ -470,7 +483,8 @@ mod tests {
     fn the_same_seed_gives_the_same_clusters() {
         let map = known(&["..........", "..........", "....##....", ".........."]);
         let points: Vec<Cell> = map.frontiers().collect();
-        let run = |seed| kmeans(&points, 3, &Geodesic::new(&map), CONFIG, &mut ChaCha8Rng::seed_from_u64(seed)).unwrap();
+        let run =
+            |seed| kmeans(&points, 3, &Geodesic::new(&map, PathCells::KnownFree), CONFIG, &mut ChaCha8Rng::seed_from_u64(seed)).unwrap();
         assert_eq!(run(3), run(3));
     }
 }

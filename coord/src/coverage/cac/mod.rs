@@ -21,8 +21,9 @@
 //! map plus its own sensing.
 //!
 //! Choices where the thesis is silent or would not terminate, also in docs/algorithms.md:
-//! - "Nearest" is the shortest path over known-free cells; ties go to the smallest cell in
-//!   row-major order (4.8.3 allows row- or column-major). A listed cell no path reaches is
+//! - "Nearest" is the shortest path over known-free cells (over unknown cells too with
+//!   [`Params::plan_through_unknown`], as eq. 4.10 allows, for the planner's metric as well);
+//!   ties go to the smallest cell in row-major order (4.8.3 allows row- or column-major). A listed cell no path reaches is
 //!   skipped, or the loop of lines 7-26 would never end.
 //! - The planner's frontier list holds only frontiers reachable from a live robot.
 //! - Allocation and global map (Algorithm 4.1 lines 14-15) travel in one message, so a robot
@@ -52,6 +53,7 @@ mod tests;
 use serde::{Deserialize, Serialize};
 
 use crate::coverage::map::{CellState, CellUpdate, CoverageMap};
+use crate::coverage::paths::PathCells;
 use crate::grid::Cell;
 
 pub use planner::Planner;
@@ -171,6 +173,11 @@ pub struct Params {
     /// What a cycle's barrier, map reports and allocation cost in time. Default
     /// [`PlannerLatency::Host`].
     pub planner_latency: PlannerLatency,
+    /// Whether paths may cross unknown cells, as eq. 4.10 allows ("considering the locations of
+    /// the known obstacles"): the planner's reachable frontiers, K-means distances and eq.
+    /// 4.10's cost, and a robot's nearest cells and the path it walks
+    /// ([`PathCells::NotKnownBlocked`]). Default false: known-free cells only.
+    pub plan_through_unknown: bool,
 }
 
 /// What the messages between CAC's planner and its robots cost (`[params.cac]
@@ -191,6 +198,11 @@ pub enum PlannerLatency {
 }
 
 impl Params {
+    /// Which cells a path may use (`plan_through_unknown`).
+    pub fn path_cells(&self) -> PathCells {
+        PathCells::through_unknown(self.plan_through_unknown)
+    }
+
     /// The one-way delay of messages between the planner and its robots, when the switch fixes
     /// it: `Some(0)` with [`PlannerLatency::Zero`], else `None` (the host's own latency).
     pub fn central_latency_ms(&self) -> Option<u64> {
@@ -240,6 +252,7 @@ impl Default for Params {
             planner_timeout_ms: 300,
             centre: Centre::MeanNearest,
             planner_latency: PlannerLatency::Host,
+            plan_through_unknown: false,
         }
     }
 }

@@ -101,10 +101,11 @@ impl Planner {
         }
     }
 
-    /// Frontier cells a live robot can reach over known-free cells (line 2).
+    /// Frontier cells a live robot can reach over the cells a path may use (line 2).
     fn reachable_frontiers(&self, from: &[Cell]) -> Vec<Cell> {
         let size = self.size;
-        let passable = |c: Cell| self.map.state(c).is_known_free();
+        let cells = self.params.path_cells();
+        let passable = |c: Cell| cells.admits(self.map.state(c));
         let mut seen = vec![false; size.cell_count()];
         let mut stack: Vec<Cell> = Vec::new();
         for c in from {
@@ -152,7 +153,7 @@ impl Planner {
         }
         // Lines 3-8: k is the number of robots, or of frontier cells when fewer.
         let k = live.len().min(frontiers.len());
-        let metric = Geodesic::new(&self.map);
+        let metric = Geodesic::new(&self.map, self.params.path_cells());
         let centre = match self.params.centre {
             super::Centre::MeanNearest => CentreRule::MeanNearest,
             super::Centre::GeodesicMedoid => CentreRule::Medoid,

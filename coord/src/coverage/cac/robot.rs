@@ -184,11 +184,12 @@ impl Robot {
     /// The first nearest cell (shortest path, then row-major order) for which `candidate`
     /// holds, preferring among equally near ones those for which `preferred` holds.
     fn first_nearest(&self, candidate: impl Fn(Cell) -> bool, preferred: impl Fn(Cell) -> bool) -> Option<Cell> {
-        // Breadth-first by layers over known-free cells, stopping at the first layer that holds
-        // a candidate.
+        // Breadth-first by layers over the cells a path may use, stopping at the first layer that
+        // holds a candidate.
         let at = self.at?;
         let size = self.size;
-        let passable = |c: Cell| c == at || self.map.state(c).is_known_free();
+        let cells = self.params.path_cells();
+        let passable = |c: Cell| c == at || cells.admits(self.map.state(c));
         let mut seen = vec![false; size.cell_count()];
         seen[size.index(at)] = true;
         let mut layer = vec![at];
@@ -288,7 +289,7 @@ impl Robot {
     /// One move towards `target` (lines 16, 32, 41). False if no path is known.
     fn step_towards(&mut self, target: Cell) -> bool {
         let Some(at) = self.at else { return false };
-        let Some(next) = next_step(&self.map, at, target) else { return false };
+        let Some(next) = next_step(&self.map, at, target, self.params.path_cells()) else { return false };
         self.set_goal(Some(target));
         self.outputs.push_back(NodeOutput::Body(BodyCommand::MoveTo { cell: next, round: WORLD_COUNTS_ROUND }));
         self.moving = true;
@@ -472,5 +473,32 @@ impl CoverageNode for Robot {
 
     fn is_finished(&self) -> bool {
         self.finished
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::coverage::testing::{drain, moves, robot_setup, shortcut_map, SHORTCUT_AT, SHORTCUT_TARGET};
+
+    #[test]
+    fn planning_through_unknown_cells_changes_the_nearest_allotted_cell_and_the_path() {
+        // Allotted (1,4) and (2,4): (1,4) is nearer over known-free cells (7 steps against 8),
+        // (2,4) through the unknown ones (4 against 5), and the path to it runs along row 2.
+        let decide = |plan_through_unknown: bool| {
+            let map = shortcut_map();
+            let mut setup = robot_setup(0, 1, map.size());
+            setup.params.cac.plan_through_unknown = plan_through_unknown;
+            let mut robot = Robot::new(&setup);
+            robot.map = map;
+            robot.at = Some(SHORTCUT_AT);
+            robot.allotted = CellList::from_cells(robot.size, &[Cell::new(1, 4), SHORTCUT_TARGET]);
+            robot.phase = Phase::Allotted;
+            let chosen = robot.choose_from_cluster();
+            robot.decide(Millis(0));
+            (chosen, moves(&drain(&mut robot)))
+        };
+        assert_eq!(decide(false), (Some(Cell::new(1, 4)), vec![Cell::new(1, 0)]));
+        assert_eq!(decide(true), (Some(SHORTCUT_TARGET), vec![Cell::new(2, 1)]));
     }
 }

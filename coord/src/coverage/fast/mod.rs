@@ -54,6 +54,7 @@ use std::collections::{BTreeMap, VecDeque};
 use serde::{Deserialize, Serialize};
 
 use crate::coverage::map::{CellState, CoverageMap};
+use crate::coverage::paths::PathCells;
 use crate::coverage::{BodyCommand, Rank, SenseReading};
 use crate::grid::{Cell, GridSize};
 use crate::time::Millis;
@@ -78,6 +79,8 @@ pub struct FastConfig {
     pub timing: FastTiming,
     /// When SelectNextTarget runs ([`Params::reselect`]).
     pub reselect: Reselect,
+    /// Which cells eq. 5.1's paths may use ([`Params::plan_through_unknown`]).
+    pub path_cells: PathCells,
 }
 
 /// Parameters of FAST that the thesis leaves open or that switch a deviation from its printed
@@ -87,6 +90,10 @@ pub struct FastConfig {
 pub struct Params {
     /// When a robot calls SelectNextTarget. Default [`Reselect::OnArrival`].
     pub reselect: Reselect,
+    /// Whether eq. 5.1's paths (the distance ρ of Algorithm 5.3 and the path walked, line 19)
+    /// may cross unknown cells, as eq. 5.1 allows ([`PathCells::NotKnownBlocked`]). Default
+    /// false: paths over known-free cells only.
+    pub plan_through_unknown: bool,
 }
 
 /// When a FAST robot calls SelectNextTarget (Algorithm 5.2, line 16).
@@ -330,7 +337,7 @@ impl FastRobot {
         let epoch = Epoch { number: 0, monitor: ring.first().copied().unwrap_or(config.rank) };
         Self {
             map,
-            search: select::TargetSearch::default(),
+            search: select::TargetSearch::new(config.path_cells),
             position: None,
             pending_sensings: Vec::new(),
             target: None,

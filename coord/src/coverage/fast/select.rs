@@ -1,8 +1,9 @@
 //! SelectNextTarget (thesis Algorithm 5.3, section 5.6.3) and the one-cell move of the remainder
 //! section (Algorithm 5.2, line 19).
 //!
-//! Distances are shortest-path lengths over cells known to be free (eq. 5.1), under the grid's
-//! stepping rule, computed by a breadth-first search ([`FlatSearch`]) that stops after the first
+//! Distances are shortest-path lengths over cells known to be free (eq. 5.1; with
+//! `plan_through_unknown` over every cell not known to be blocked, as eq. 5.1 allows:
+//! [`PathCells`]), under the grid's stepping rule, computed by a breadth-first search ([`FlatSearch`]) that stops after the first
 //! layer holding an unallotted frontier and keeps its buffers between calls: a selection costs
 //! the cells no farther than the closest frontier, however large the map. Among the closest
 //! unallotted frontiers the one whose direction from the robot deviates least from the global
@@ -18,7 +19,7 @@ use std::cmp::Ordering;
 use serde::{Deserialize, Serialize};
 
 use crate::coverage::map::{CellState, CoverageMap};
-use crate::coverage::paths::FlatSearch;
+use crate::coverage::paths::{FlatSearch, PathCells};
 use crate::grid::Cell;
 
 /// The global preferred direction θ_P (thesis 5.6.3). North is the direction of decreasing rows.
@@ -60,11 +61,18 @@ pub fn select_next_target(map: &CoverageMap, at: Cell, preferred: PreferredDirec
 #[derive(Debug, Default, Clone)]
 pub struct TargetSearch {
     search: FlatSearch,
+    /// Which cells the paths may use (known-free by default).
+    cells: PathCells,
     /// The closest unallotted frontiers of the last selection, reused between calls.
     closest: Vec<usize>,
 }
 
 impl TargetSearch {
+    /// The searches of a robot whose paths use `cells` (eq. 5.1; `plan_through_unknown`).
+    pub fn new(cells: PathCells) -> Self {
+        Self { cells, ..Self::default() }
+    }
+
     /// Algorithm 5.3, as [`select_next_target`]. The breadth-first search from `at` stops after
     /// the first layer that holds an unallotted frontier, so it reaches only the cells no farther
     /// than the closest frontier; that layer's frontiers are the list L of line 1.
@@ -76,7 +84,8 @@ impl TargetSearch {
         let from = size.index(at);
         let states = map.cells();
         // The robot's own cell is always passable, whatever its state in the map.
-        let free = |idx: usize| idx == from || states.get(idx).is_some_and(|s| s.is_known_free());
+        let cells = self.cells;
+        let free = |idx: usize| idx == from || states.get(idx).is_some_and(|s| cells.admits(*s));
         let is_frontier = |idx: usize| states.get(idx) == Some(&CellState::Frontier);
         self.search.run(size, from, u32::MAX, &free, &is_frontier);
         let lengths = self.search.lengths();
@@ -91,10 +100,11 @@ impl TargetSearch {
         self.closest.iter().map(|idx| size.cell_at(*idx)).min_by(|a, b| compare_deviation(at, *a, *b, preferred))
     }
 
-    /// The first step of a shortest path from `at` to `target` over known-free cells, ties to the
-    /// smallest cell (Algorithm 5.2, line 19): [`crate::coverage::paths::next_step`]'s answer.
+    /// The first step of a shortest path from `at` to `target` over the cells this search's
+    /// paths may use, ties to the smallest cell (Algorithm 5.2, line 19):
+    /// [`crate::coverage::paths::next_step`]'s answer.
     pub fn first_step(&mut self, map: &CoverageMap, at: Cell, target: Cell) -> Option<Cell> {
-        self.search.first_step(map, at, target)
+        self.search.first_step(map, at, target, self.cells)
     }
 }
 
@@ -180,11 +190,27 @@ mod tests {
         assert_eq!(select_next_target(&map, at, PreferredDirection::North), None);
     }
 
+    #[test]
+    fn planning_through_unknown_cells_changes_the_closest_frontier() {
+        use crate::coverage::testing::{shortcut_map, SHORTCUT_AT, SHORTCUT_TARGET};
+        // Teammates hold the frontiers beside the robot; of the two left, (1,4) is closer over
+        // known-free cells (7 steps against 8) and (2,4) through the unknown ones (4 against 5).
+        let mut map = shortcut_map();
+        for c in [Cell::new(2, 1), Cell::new(3, 0), Cell::new(3, 1)] {
+            map.set(c, CellState::Flagged(Rank(1)));
+        }
+        let north = PreferredDirection::North;
+        assert_eq!(TargetSearch::new(PathCells::KnownFree).select_next_target(&map, SHORTCUT_AT, north), Some(Cell::new(1, 4)));
+        let mut through = TargetSearch::new(PathCells::NotKnownBlocked);
+        assert_eq!(through.select_next_target(&map, SHORTCUT_AT, north), Some(SHORTCUT_TARGET));
+        assert_eq!(through.first_step(&map, SHORTCUT_AT, SHORTCUT_TARGET), Some(Cell::new(2, 1)));
+    }
+
     /// Algorithm 5.3 as first written: a whole-grid search, then every frontier of the map
     /// scanned for the closest. The bounded search must agree with it everywhere.
-    fn select_by_scanning_the_map(map: &CoverageMap, at: Cell, preferred: PreferredDirection) -> Option<Cell> {
+    fn select_by_scanning_the_map(map: &CoverageMap, at: Cell, preferred: PreferredDirection, cells: PathCells) -> Option<Cell> {
         let size = map.size();
-        let lengths = crate::coverage::paths::path_lengths(map, at, |c| map.state(c) == CellState::Frontier);
+        let lengths = crate::coverage::paths::path_lengths(map, at, cells, |c| map.state(c) == CellState::Frontier);
         let closest = map.frontiers().filter_map(|c| Some(lengths[size.index(c)]).filter(|l| *l != u32::MAX)).min()?;
         map.frontiers().filter(|c| lengths[size.index(*c)] == closest).min_by(|a, b| compare_deviation(at, *a, *b, preferred))
     }
@@ -195,6 +221,7 @@ mod tests {
             states in proptest::collection::vec(0u8..8, 100),
             at in 0usize..100,
             direction in 0u8..4,
+            through_unknown in proptest::bool::ANY,
         ) {
             let size = GridSize { height: 10, width: 10 };
             let cells = states
@@ -210,13 +237,14 @@ mod tests {
             let map = CoverageMap::from_cells(size, cells).unwrap();
             let preferred = [PreferredDirection::North, PreferredDirection::South, PreferredDirection::East, PreferredDirection::West][usize::from(direction)];
             let at = size.cell_at(at);
-            let mut search = TargetSearch::default();
+            let path_cells = PathCells::through_unknown(through_unknown);
+            let mut search = TargetSearch::new(path_cells);
             // Twice with the same buffers: the second search must not see the first one's cells.
             for _ in 0..2 {
-                proptest::prop_assert_eq!(search.select_next_target(&map, at, preferred), select_by_scanning_the_map(&map, at, preferred));
+                proptest::prop_assert_eq!(search.select_next_target(&map, at, preferred), select_by_scanning_the_map(&map, at, preferred, path_cells));
             }
-            if let Some(target) = select_by_scanning_the_map(&map, at, preferred) {
-                proptest::prop_assert_eq!(search.first_step(&map, at, target), next_step(&map, at, target));
+            if let Some(target) = select_by_scanning_the_map(&map, at, preferred, path_cells) {
+                proptest::prop_assert_eq!(search.first_step(&map, at, target), next_step(&map, at, target, path_cells));
             }
         }
     }
@@ -226,7 +254,7 @@ mod tests {
         let size = GridSize { height: 1, width: 5 };
         let at = Cell::new(0, 0);
         let map = open_map(size, &[at, Cell::new(0, 1), Cell::new(0, 2), Cell::new(0, 3)], &[Cell::new(0, 4)]);
-        assert_eq!(next_step(&map, at, Cell::new(0, 4)), Some(Cell::new(0, 1)));
-        assert_eq!(next_step(&map, Cell::new(0, 4), Cell::new(0, 4)), None);
+        assert_eq!(next_step(&map, at, Cell::new(0, 4), PathCells::KnownFree), Some(Cell::new(0, 1)));
+        assert_eq!(next_step(&map, Cell::new(0, 4), Cell::new(0, 4), PathCells::KnownFree), None);
     }
 }

@@ -14,6 +14,7 @@ fn robot(rank: u16, team: u16) -> FastRobot {
         preferred_direction: PreferredDirection::North,
         timing: TIMING,
         reselect: Reselect::OnArrival,
+        path_cells: PathCells::KnownFree,
     })
 }
 
@@ -205,6 +206,7 @@ fn a_team_without_rank_zero_starts_from_its_lowest_rank() {
         preferred_direction: PreferredDirection::North,
         timing: TIMING,
         reselect: Reselect::OnArrival,
+        path_cells: PathCells::KnownFree,
     };
     let mut lowest = FastRobot::new(config(3));
     assert_eq!(lowest.monitor(), Rank(3));
@@ -225,6 +227,7 @@ fn robot_offered_a_nearer_frontier(reselect: Reselect) -> FastRobot {
         preferred_direction: PreferredDirection::North,
         timing: TIMING,
         reselect,
+        path_cells: PathCells::KnownFree,
     });
     robot.handle_start(Millis(0));
     robot.handle_body_report(Millis(1), reading(Cell::new(0, 0)));

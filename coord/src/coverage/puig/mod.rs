@@ -16,7 +16,8 @@
 //!   ("linear programming" in the thesis; the Hungarian method here, [`assignment`]).
 //! - Frontier choice (eq. 4.9, garbled in the thesis's typesetting). Robot r ranks frontier f by
 //!   δ(r, f) + g(f, nc) + ρ1·[an obstacle lies between f and nc] + ρ2·[another robot has chosen
-//!   f], where δ is the shortest path over known-free cells and nc the cell of r's region nearest
+//!   f], where δ is the shortest path over known-free cells (also over unknown ones with
+//!   [`Params::plan_through_unknown`]) and nc the cell of r's region nearest
 //!   to f. A frontier inside the region has g = 0 and no ρ1: inside its region a robot takes the
 //!   nearest frontier nobody else has chosen, which is what the thesis's "Burgard's algorithm
 //!   within the region" amounts to with a one-cell sensor (the utility of a frontier falls when
@@ -62,6 +63,7 @@ mod tests;
 use serde::{Deserialize, Serialize};
 
 use crate::coverage::map::{CellState, CoverageMap};
+use crate::coverage::paths::PathCells;
 use crate::coverage::{Rank, SenseReading};
 use crate::grid::Cell;
 
@@ -138,11 +140,31 @@ pub struct Params {
     /// The planner presumes a robot silent this long dead and re-clusters without it; also how
     /// long it waits for every robot's first sensing. Default 100.
     pub robot_timeout_ms: u64,
+    /// Whether paths (eq. 4.6's path to a frontier, eq. 4.9's path length and the path walked)
+    /// may cross unknown cells ([`PathCells::NotKnownBlocked`]). Default false: the thesis's
+    /// Puig uses the "shortest real path" of the approaches before it, over known cells.
+    pub plan_through_unknown: bool,
 }
 
 impl Default for Params {
     fn default() -> Self {
-        Self { rho: 10, rho1: 5, rho2: 10, kmeans_restarts: 3, kmeans_iterations: 10, recluster_period_ms: 250, robot_timeout_ms: 100 }
+        Self {
+            rho: 10,
+            rho1: 5,
+            rho2: 10,
+            kmeans_restarts: 3,
+            kmeans_iterations: 10,
+            recluster_period_ms: 250,
+            robot_timeout_ms: 100,
+            plan_through_unknown: false,
+        }
+    }
+}
+
+impl Params {
+    /// Which cells a path may use (`plan_through_unknown`).
+    pub fn path_cells(&self) -> PathCells {
+        PathCells::through_unknown(self.plan_through_unknown)
     }
 }
 

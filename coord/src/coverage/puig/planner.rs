@@ -82,7 +82,7 @@ impl Planner {
             label[size.index(*p)] = *l;
         }
         // Eq. 4.6: region cells beside a reachable frontier, at the path length to it.
-        let lengths = path_lengths(&self.map, at, |_| false);
+        let lengths = path_lengths(&self.map, at, self.params.path_cells(), |_| false);
         let mut accessible: Vec<Option<u64>> = vec![None; k];
         let mut has_access = vec![false; size.cell_count()];
         for (idx, state) in self.map.cells().iter().enumerate() {

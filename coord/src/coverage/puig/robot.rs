@@ -153,7 +153,8 @@ impl Robot {
     fn select_target(&self) -> Option<Cell> {
         let at = self.at?;
         let size = self.size;
-        let passable = |c: Cell| c == at || self.map.state(c).is_known_free();
+        let cells = self.params.path_cells();
+        let passable = |c: Cell| c == at || cells.admits(self.map.state(c));
         let mut seen = vec![false; size.cell_count()];
         seen[size.index(at)] = true;
         let mut layer = vec![at];
@@ -205,7 +206,7 @@ impl Robot {
                 self.target = self.select_target();
             }
             let (Some(at), Some(target)) = (self.at, self.target) else { break };
-            if let Some(next) = next_step(&self.map, at, target) {
+            if let Some(next) = next_step(&self.map, at, target, self.params.path_cells()) {
                 self.finished = false;
                 if self.goal != Some(target) {
                     self.goal = Some(target);
@@ -296,5 +297,28 @@ impl CoverageNode for Robot {
 
     fn is_finished(&self) -> bool {
         self.finished
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::coverage::testing::{drain, moves, robot_setup, shortcut_map, SHORTCUT_AT, SHORTCUT_TARGET};
+
+    #[test]
+    fn planning_through_unknown_cells_takes_the_short_way_to_the_target() {
+        let first_move = |plan_through_unknown: bool| {
+            let map = shortcut_map();
+            let mut setup = robot_setup(0, 1, map.size());
+            setup.params.puig.plan_through_unknown = plan_through_unknown;
+            let mut robot = Robot::new(&setup);
+            robot.map = map;
+            robot.at = Some(SHORTCUT_AT);
+            robot.target = Some(SHORTCUT_TARGET);
+            robot.decide();
+            moves(&drain(&mut robot))
+        };
+        assert_eq!(first_move(false), vec![Cell::new(1, 0)]);
+        assert_eq!(first_move(true), vec![Cell::new(2, 1)]);
     }
 }
