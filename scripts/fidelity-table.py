@@ -14,8 +14,9 @@ after it, from sweep directories (runs.csv and summary.json as `orchestrator swe
 
 Improvement is the thesis's, 100 (mean_b - mean_a) / mean_b over runs paired by seed. The
 p-values of the "effect" table are two-sided Wilcoxon signed-rank tests over every pair (normal
-approximation with tie correction, zero differences dropped), computed here so the script needs
-nothing beyond the standard library.
+approximation with tie correction, zero differences dropped); the cells counted by "cac-switch"
+use the sweep's own one-tailed test (signed_rank.wilcoxon_less). Both are computed here so the
+script needs nothing beyond the standard library.
 """
 
 import csv
@@ -136,16 +137,10 @@ def clock(failure_dir, ch5_dir):
 
 
 def one_tailed_less(pairs):
-    """p for "a < b" over (a, b) pairs: Wilcoxon signed-rank, normal approximation."""
-    d = [a - b for a, b in pairs if a != b]
-    if not d:
-        return 1.0
-    two = wilcoxon_two_sided(d)
-    # The two-sided p halves towards the side the ranks lean to.
-    n = len(d)
-    ranks, _ = signed_rank.ranks_of(d)
-    w_minus = signed_rank.w_minus(d, ranks)
-    return two / 2 if w_minus > n * (n + 1) / 4 else 1 - two / 2
+    """p for "a < b" over (a, b) pairs: the sweep's own one-tailed Wilcoxon signed-rank test
+    (signed_rank.wilcoxon_less), so a cell counts as the sweep's summary.json would count it."""
+    p = signed_rank.wilcoxon_less(pairs)
+    return 1.0 if p is None else p
 
 
 def cac_switch(default_dir, switch_dir):

@@ -10,14 +10,14 @@ Completion time is `completion_ms` (the host's milliseconds at which the step th
 last free cell ended) in seconds, the test-bed's measure, for every algorithm alike; FAST's token
 rounds and the others' step-clock iterations do not enter. Improvement is the thesis's,
 100 (mean_b - mean_a) / mean_b, over runs paired by seed (both completed). p is the one-tailed
-Wilcoxon signed-rank p-value for "a is lower than b" (normal approximation with tie and
-continuity correction, zero differences dropped), computed here so the script needs nothing
-beyond the standard library.
+Wilcoxon signed-rank p-value for "a is lower than b", the sweep's own test
+(signed_rank.wilcoxon_less: exact when at most 50 differences are left with no zero and no ties,
+else the tie-corrected normal approximation), computed here so the script needs nothing beyond
+the standard library.
 """
 
 import csv
 import json
-import math
 import os
 import sys
 from collections import defaultdict
@@ -39,20 +39,8 @@ def load_runs(directory):
 
 
 def wilcoxon_less(pairs):
-    """One-tailed p for "a < b" over (a, b) pairs."""
-    d = [a - b for a, b in pairs if a != b]
-    n = len(d)
-    if n == 0:
-        return None
-    ranks, tie_term = signed_rank.ranks_of(d)
-    w_minus = signed_rank.w_minus(d, ranks)
-    mean = n * (n + 1) / 4
-    var = signed_rank.variance(n, tie_term)
-    if var <= 0:
-        return None
-    # Large W- (a below b) is evidence for "a lower"; continuity correction towards the mean.
-    z = (w_minus - mean - 0.5) / math.sqrt(var)
-    return 0.5 * math.erfc(z / math.sqrt(2))
+    """One-tailed p for "a < b" over (a, b) pairs: the sweep's test."""
+    return signed_rank.wilcoxon_less(pairs)
 
 
 def fmt_p(p):
@@ -71,7 +59,8 @@ def tables(directory):
     runs = load_runs(directory)
     for name, table in thesis.items():
         m, a = table["map"], table["a"]
-        print(f"### Table {name}: {a.upper()} against the others, {m}\n")
+        title = " ".join(word.capitalize() for word in m.split("-"))
+        print(f"### Table {name}: {a.upper()} against the others, {title}\n")
         print("| Robots | vs. | time: thesis | time: ours (p, n) | mean seconds: ours, a / b "
               "| non-overlap: thesis | redundancy: ours (p, n) |")
         print("|---:|---|---:|---:|---:|---:|---:|")
