@@ -45,6 +45,11 @@ const HOP_ROUNDS: u32 = 8;
 
 /// How long processes get to come up and report ready.
 pub(crate) const STARTUP_PATIENCE: Duration = Duration::from_secs(30);
+/// What one route costs the fleet to open when every node opens all of its routes at once
+/// (`Fleet::open_routes`): an iceoryx2 publisher takes 10-30 ms of a core, and all of them
+/// share this machine's cores. A 64-robot fleet on iceoryx2 (4,356 routes on 2 cores) did not
+/// have them open within [`STARTUP_PATIENCE`]; this allows it 87 s.
+const ROUTE_OPEN_ALLOWANCE: Duration = Duration::from_millis(20);
 /// How often the supervisor looks for robot processes that ended on their own (a `kill -9` by
 /// hand, a crash): `waitpid(WNOHANG)` per child, cheap; the survivors hear of it at most this late.
 pub(crate) const REAP_EVERY: Duration = Duration::from_millis(10);
@@ -835,9 +840,16 @@ impl Fleet {
     /// message of the mission pays for opening one: on iceoryx2 a publisher costs 10-30 ms, and a
     /// beacon to the whole team early in a run would otherwise open one per peer while the
     /// acknowledgements wait. On TCP nodes answer at once.
+    ///
+    /// Every node opens a route to every other at once, so the fleet opens about
+    /// `processes²` of them together: `patience` is raised to that many times
+    /// [`ROUTE_OPEN_ALLOWANCE`] where that is longer.
     async fn open_routes(&mut self, team: &[Rank], patience: Duration, logs: &Path) -> anyhow::Result<()> {
         let has_central = self.planner.is_some();
         let mut waiting: BTreeSet<Endpoint> = self.nodes(team).collect();
+        // The nodes, the world and this process.
+        let processes = waiting.len() as u32 + 2;
+        let patience = patience.max(ROUTE_OPEN_ALLOWANCE * processes * processes);
         let ask = Message::OrchestratorToRobot(orchestrator_to_robot::Message::OpenRoutes { team: team.to_vec(), has_central });
         for node in &waiting {
             self.send(*node, ask.clone());
