@@ -5,6 +5,8 @@
 //! and compares a fingerprint of the bytes with the one recorded for this version: a change to
 //! the format fails it until the version is bumped and the fingerprint updated together.
 
+#![allow(clippy::expect_used)]
+
 use coord::coverage::fast::{FastTiming, PreferredDirection};
 use coord::coverage::node::{Algorithm, AlgorithmParams};
 use coord::coverage::Rank;
