@@ -76,6 +76,25 @@ pub enum HostEvent {
         /// Where its body stopped.
         cell: Option<Cell>,
     },
+    /// The operator paused a live run (the control socket's `pause`): from here every node's,
+    /// the world's and the orchestrator's mission clock stands still. The record's `t_ms` is the
+    /// wall clock, which runs on.
+    Paused {
+        /// The iteration during which it was paused.
+        round: u64,
+        /// The mission's clock at the pause: milliseconds since the run began, less every
+        /// earlier pause.
+        mission_ms: u64,
+    },
+    /// The operator resumed a paused live run; every mission clock goes on from where it stood.
+    Resumed {
+        /// The iteration during which it was resumed.
+        round: u64,
+        /// The mission's clock at the resume (the same as at its pause).
+        mission_ms: u64,
+        /// How long the pause lasted on the wall clock.
+        paused_ms: u64,
+    },
     /// Every reachable free cell has been visited.
     CoverageComplete {
         /// The iteration of the last first visit.

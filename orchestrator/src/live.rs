@@ -271,7 +271,8 @@ pub async fn run_with(resolved: &Resolved, quiet: bool, surface: Option<&Surface
             last_round: followed.last_round,
             end_reason: &followed.end_reason,
             wall_ms,
-            mission_ms: wall_ms,
+            mission_ms: wall_ms.saturating_sub(followed.paused_ms),
+            paused_ms: Some(followed.paused_ms),
             tally: &followed.tally,
             timing: followed.timing,
             hop_ms: followed.hop_ms,
@@ -321,6 +322,8 @@ struct Followed {
     timing: coord::coverage::fast::FastTiming,
     hop_ms: f64,
     token_transport: Option<crate::metrics::TokenTransport>,
+    /// The operator's pauses in all, in wall milliseconds.
+    paused_ms: u64,
 }
 
 /// Start-up handshake, then the run itself until completion, a cap, or an interruption.
@@ -402,6 +405,10 @@ async fn follow(
     // The operator's pause (control socket): while it lasts, none of this loop's own clocks
     // (the step clock, timed faults, thaws, `--timeout`) runs, and at resume they move by it.
     let mut pause = control::OperatorPause::default();
+    // The pauses that ended, in wall milliseconds (each as its `resumed` record says).
+    let mut paused_ms = 0u64;
+    // The mission's clock at the pause in progress.
+    let mut paused_at_mission_ms = 0u64;
     let mut terminate =
         tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).context("installing the SIGTERM handler")?;
     // (configuration number, ms from the latest kill to its formation), for the progress line.
@@ -535,24 +542,33 @@ async fn follow(
                 }
             }
             command = control::next_command(&mut surface) => {
-                let was_paused = pause.is_paused();
                 match control::answer(command, fleet, &faults, &mut pause, &mut victims_to_kill, &mut control_kills) {
                     control::Act::Stop => break "stopped".to_owned(),
+                    control::Act::Paused => {
+                        paused_at_mission_ms = (started.elapsed().as_millis() as u64).saturating_sub(paused_ms);
+                        trace.record(None, TraceEvent::Host(HostEvent::Paused { round: faults.round(), mission_ms: paused_at_mission_ms }));
+                        if !quiet {
+                            println!("paused at iteration {} (orchestrator resume to go on)", faults.round());
+                        }
+                    }
                     control::Act::Resumed(length) => {
                         mission_start += length;
                         run_deadline += length;
                         for (at, _) in thaws.values_mut() {
                             *at += length;
                         }
+                        // The length as the resume's answer gives it, so that metrics.json's
+                        // total is the sum of the records'.
+                        let length_ms = length.as_millis() as u64;
+                        paused_ms += length_ms;
+                        // The mission's clock stood still.
+                        let mission_ms = paused_at_mission_ms;
+                        trace.record(None, TraceEvent::Host(HostEvent::Resumed { round: faults.round(), mission_ms, paused_ms: length_ms }));
                         if !quiet {
-                            println!("resumed at iteration {} after a pause of {} ms", faults.round(), length.as_millis());
+                            println!("resumed at iteration {} after a pause of {length_ms} ms", faults.round());
                         }
                     }
-                    control::Act::Continue => {
-                        if !was_paused && pause.is_paused() && !quiet {
-                            println!("paused at iteration {} (orchestrator resume to go on)", faults.round());
-                        }
-                    }
+                    control::Act::Continue => {}
                 }
             }
             _ = tokio::time::sleep_until(run_deadline), if !pause.is_paused() => break "timeout".to_owned(),
@@ -587,6 +603,8 @@ async fn follow(
         }
         control::settle_kills(&mut control_kills, &faults);
     };
+    // A run stopped while paused: its last pause lasted until now (no `resumed` record says so).
+    paused_ms += pause.open_for().map_or(0, |open| open.as_millis() as u64);
     // A stopped process cannot obey the orderly stop that follows.
     for rank in thaws.keys() {
         fleet.signal(*rank, libc::SIGCONT);
@@ -622,6 +640,7 @@ async fn follow(
         timing,
         hop_ms,
         token_transport: token_transport.summary(),
+        paused_ms,
     })
 }
 

@@ -100,10 +100,17 @@ pub struct Metrics {
     pub redundancy_pct: f64,
     /// Eq. 5.3 as printed: `100 * total_moves / free_cells`.
     pub thesis_redundancy_pct: f64,
-    /// Wall-clock duration of the run.
+    /// Wall-clock duration of the run, from the orchestrator's start to the end of the run,
+    /// operator pauses included.
     pub wall_ms: u64,
-    /// Virtual duration (simulated host), or the same as `wall_ms` live.
+    /// Virtual duration (simulated host); live, `wall_ms` less `paused_ms`, the time the
+    /// mission's clock ran.
     pub mission_ms: u64,
+    /// Live runs: the operator's pauses (the control socket's `pause` to `resume`, or to the end
+    /// of a run stopped while paused) in wall milliseconds, each also in `trace.jsonl` as a
+    /// `paused` and a `resumed` record. Absent on the simulated host, which has no pause.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub paused_ms: Option<u64>,
     /// τ1 used.
     pub token_timeout_ms: u64,
     /// τ2 used.
@@ -254,8 +261,10 @@ pub struct RunOutcome<'a> {
     pub end_reason: &'a str,
     /// Wall-clock duration.
     pub wall_ms: u64,
-    /// Mission duration (virtual on the simulated host).
+    /// Mission duration (virtual on the simulated host; live, wall less paused).
     pub mission_ms: u64,
+    /// Live: the operator's pauses in all (`None` on the simulated host).
+    pub paused_ms: Option<u64>,
     /// What the metrics read off the trace, tallied as the run went.
     pub tally: &'a TraceTally,
     /// τ1 and τ2 the nodes were started with.
@@ -351,6 +360,10 @@ pub struct TraceTally {
     /// Whether steps are kept for [`cac_idle`] (CAC runs only: other runs would keep a record
     /// per move for nothing).
     keep_steps: bool,
+    /// The operator's pauses that ended (`resumed` records), in wall milliseconds.
+    resumed_pauses_ms: u64,
+    /// Whether the last `paused` record has no `resumed` after it (yet).
+    pause_open: bool,
 }
 
 impl TraceTally {
@@ -374,6 +387,11 @@ impl TraceTally {
             TraceEvent::Coverage(
                 coord::coverage::node::CoverageEvent::Cycle { .. } | coord::coverage::node::CoverageEvent::PlanComputed { .. },
             ) => self.cac_records.push(record.clone()),
+            TraceEvent::Host(HostEvent::Paused { .. }) => self.pause_open = true,
+            TraceEvent::Host(HostEvent::Resumed { paused_ms, .. }) => {
+                self.pause_open = false;
+                self.resumed_pauses_ms += paused_ms;
+            }
             _ => {}
         }
         if let TraceEvent::Host(HostEvent::Moved { to, redundant, .. }) = &record.event {
@@ -393,6 +411,12 @@ impl TraceTally {
             tally.observe(record);
         }
         tally
+    }
+
+    /// The operator's pauses so far, in wall milliseconds: the ones that ended, and whether one
+    /// is still going on (whose length no record says yet).
+    pub fn pauses(&self) -> (u64, bool) {
+        (self.resumed_pauses_ms, self.pause_open)
     }
 
     /// The mean (to 2 decimals) and the largest number of cell updates per released FAST token
@@ -439,6 +463,7 @@ pub fn assemble(resolved: &Resolved, run: &RunOutcome<'_>) -> Metrics {
         thesis_redundancy_pct: round2(100.0 * truth.total_moves as f64 / free),
         wall_ms: run.wall_ms,
         mission_ms: run.mission_ms,
+        paused_ms: run.paused_ms,
         token_timeout_ms: run.timing.token_timeout_ms,
         beacon_timeout_ms: run.timing.beacon_timeout_ms,
         hop_ms: (run.hop_ms * 1000.0).round() / 1000.0,

@@ -144,6 +144,7 @@ fn run(
             end_reason: end,
             wall_ms,
             mission_ms: outcome.virtual_ms,
+            paused_ms: None,
             tally: &recorder.tally,
             timing: setup.timing,
             hop_ms: resolved.message_latency_ms as f64,

@@ -391,7 +391,7 @@ fn a_replay_of_100_robots_on_a_200x200_map_at_10x_stays_responsive_and_seeks() {
 
     let browser = Browser::start("replay");
     let mut replay = Command::new(bin("orchestrator"))
-        .args(["replay", &run_s, "--speed", "10"])
+        .args(["replay", &run_s, "--speed", "10", "--stay"])
         .stdin(Stdio::null())
         .stdout(Stdio::null())
         .stderr(Stdio::null())
@@ -457,5 +457,6 @@ fn a_replay_of_100_robots_on_a_200x200_map_at_10x_stays_responsive_and_seeks() {
     }
     assert!(replay.wait().unwrap().success());
     assert!(!run.join("view.url").exists(), "the replay removes its view.url");
+    assert!(!run.join("control.json").exists(), "the replay removes its control.json");
     let _ = std::fs::remove_dir_all(&dir);
 }

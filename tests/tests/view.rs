@@ -420,6 +420,27 @@ fn a_pause_longer_than_both_timeouts_is_no_failure_and_changes_no_decision() {
         .filter(|e| ["Beacon", "RingFormed", "Excluded", "TokenDropped"].iter().any(|k| e.contains(k)))
         .collect();
     assert!(recovery.is_empty(), "the pause was read as a failure: {recovery:?}");
+    // The pause is in the record: one `paused` and one `resumed`, the mission's clock standing
+    // still between them, and metrics.json's `paused_ms` their length, net of which `mission_ms`
+    // is `wall_ms`.
+    let pauses: Vec<&HostEvent> = trace
+        .iter()
+        .filter_map(|r| match &r.event {
+            TraceEvent::Host(event @ (HostEvent::Paused { .. } | HostEvent::Resumed { .. })) => Some(event),
+            _ => None,
+        })
+        .collect();
+    let [HostEvent::Paused { mission_ms: paused_mission, .. }, HostEvent::Resumed { mission_ms: resumed_mission, paused_ms, .. }] =
+        pauses.as_slice()
+    else {
+        panic!("expected one paused and one resumed record, got {pauses:?}");
+    };
+    assert_eq!(paused_mission, resumed_mission, "the mission's clock moved while paused");
+    assert!(*paused_ms >= pause_ms, "the resume came after at least {pause_ms} ms, the record says {paused_ms}");
+    assert_eq!(metrics["paused_ms"].as_u64(), Some(*paused_ms));
+    assert_eq!(metrics["mission_ms"].as_u64(), Some(metrics["wall_ms"].as_u64().unwrap() - paused_ms));
+    let verified = verb(&["verify", &out_s]);
+    assert!(verified.status.success(), "a paused run verifies: {}", stderr(&verified));
 
     let sim_out = fresh_out("pause-sim");
     let sim_s = sim_out.to_str().unwrap().to_owned();
@@ -467,4 +488,94 @@ fn replay_names_what_is_wrong_with_its_input_and_exits_2() {
     assert_eq!(missing.status.code(), Some(2));
     assert!(stderr(&missing).contains("no trace to replay"), "{}", stderr(&missing));
     let _ = std::fs::remove_dir_all(&root);
+}
+
+/// `orchestrator replay` opens the control socket of a live run: `status`, `pause`, `seek`,
+/// `resume` and `stop` through the command-line verbs (`kill` refused), and without `--stay` it
+/// ends by itself at the end of the recording, removing control.json and view.url.
+#[test]
+fn a_replay_is_steered_through_the_control_verbs_and_ends_with_its_recording() {
+    // A simulated run only, so no lock.
+    let out = fresh_out("replay-control");
+    let out_s = out.to_str().unwrap().to_owned();
+    let simulated = verb(&["simulate", "--map", "office", "--robots", "2", "--out", &out_s, "--json"]);
+    assert!(simulated.status.success(), "{}", stderr(&simulated));
+    let last = read_trace(&out)
+        .iter()
+        .filter_map(|r| match &r.event {
+            TraceEvent::Host(HostEvent::Moved { round, .. }) => Some(*round),
+            TraceEvent::Fast(coord::coverage::fast::FastEvent::RoundStarted { round }) => Some(*round),
+            _ => None,
+        })
+        .max()
+        .unwrap();
+    let mut replay = spawn_orchestrator(&["replay", &out_s]);
+    wait_for_file(&out.join("control.json"));
+    assert!(std::fs::read_to_string(out.join("view.url")).is_ok_and(|u| u.contains("token=")));
+    let status = || -> serde_json::Value {
+        let output = verb(&["status", &out_s, "--json"]);
+        assert!(output.status.success(), "{}", stderr(&output));
+        serde_json::from_slice(&output.stdout).unwrap()
+    };
+    assert_eq!(status()["replay"], true);
+    let paused = verb(&["pause", &out_s]);
+    assert!(paused.status.success(), "{}", stderr(&paused));
+    assert_eq!(status()["paused"], true);
+    let again = verb(&["pause", &out_s]);
+    assert_eq!(again.status.code(), Some(2), "a paused replay cannot be paused again");
+    // Seek to the middle of the recording: the picture is the trace's up to there.
+    let middle = last / 2;
+    let sought = verb(&["seek", &middle.to_string(), &out_s]);
+    assert!(sought.status.success(), "{}", stderr(&sought));
+    assert!(String::from_utf8_lossy(&sought.stdout).contains(&format!("showing iteration {middle}")));
+    let shown = status();
+    assert_eq!(shown["iteration"], middle);
+    // The trace's records up to the one that begins that iteration: the start cells (two
+    // robots, two cells) and the first visits among them.
+    let (mut iteration, mut visited) = (0u64, 2u64);
+    for record in read_trace(&out) {
+        if iteration >= middle {
+            break;
+        }
+        match &record.event {
+            TraceEvent::Host(HostEvent::Moved { round, redundant, .. }) => {
+                iteration = iteration.max(*round);
+                visited += u64::from(!redundant);
+            }
+            TraceEvent::Fast(coord::coverage::fast::FastEvent::RoundStarted { round }) => iteration = iteration.max(*round),
+            _ => {}
+        }
+    }
+    assert_eq!(shown["visited"].as_u64(), Some(visited), "{shown}");
+    // Still paused after the seek: nothing moves.
+    assert_eq!(status()["iteration"], middle);
+    let killed = verb(&["kill", "0", &out_s]);
+    assert_eq!(killed.status.code(), Some(2));
+    assert!(stderr(&killed).contains("no processes to kill"), "{}", stderr(&killed));
+    let resumed = verb(&["resume", &out_s]);
+    assert!(resumed.status.success(), "{}", stderr(&resumed));
+    // Without --stay the replay ends by itself once the last record is shown.
+    let output = wait_output(&mut replay, LIMIT);
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    assert!(String::from_utf8_lossy(&output.stdout).contains("replay finished"));
+    assert!(!out.join("control.json").exists() && !out.join("view.url").exists());
+
+    // With --stay it serves on past the end until it is stopped.
+    let mut staying = spawn_orchestrator(&["replay", &out_s, "--speed", "1000", "--stay"]);
+    wait_for_file(&out.join("control.json"));
+    let deadline = Instant::now() + LIMIT;
+    while status()["iteration"] != last {
+        assert!(Instant::now() < deadline, "the replay never reached the end of the recording");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    assert!(staying.try_wait().unwrap().is_none(), "a replay with --stay ended at the end of the recording");
+    let seek_back = verb(&["seek", "1", &out_s]);
+    assert!(seek_back.status.success(), "{}", stderr(&seek_back));
+    let stopped = verb(&["stop", &out_s]);
+    assert!(stopped.status.success(), "{}", stderr(&stopped));
+    let output = wait_output(&mut staying, LIMIT);
+    assert!(output.status.success());
+    assert!(String::from_utf8_lossy(&output.stdout).contains("replay stopped"));
+    assert!(!out.join("control.json").exists());
+    let _ = std::fs::remove_dir_all(&out);
 }

@@ -15,7 +15,8 @@
 //! (`end_reason`; a completed run must say `completed`), the network windows of `faults` (the
 //! simulated host's delivery, not a trace record), and, for a run that did not complete with an
 //! algorithm counted by the world's step clock, `iterations` (the clock's last iteration is not
-//! a record). τ1 and τ2 (`token_timeout_ms`, `beacon_timeout_ms`) are recomputed from the
+//! a record), and for a live run stopped while paused, `paused_ms` (the last pause's length is
+//! not a record; otherwise `paused_ms` is the sum of the `resumed` records). τ1 and τ2 (`token_timeout_ms`, `beacon_timeout_ms`) are recomputed from the
 //! config and the hop time (recorded `hop_ms` live, the configured latency simulated).
 
 use std::path::{Path, PathBuf};
@@ -221,6 +222,16 @@ pub fn verify(dir: &Path) -> Result<Verdict, VerifyError> {
     } else {
         last_round
     };
+    // A live run's pauses are the sum of its `resumed` records; one that was still going on at
+    // the end has no record of its length.
+    let paused_ms = match (recorded_metrics.paused_ms, tally.pauses()) {
+        (None, _) => None,
+        (Some(_), (ended, false)) => Some(ended),
+        (Some(recorded), (_, true)) => {
+            skipped.push(("paused_ms".into(), "the run ended paused, and the last pause's length is not in the trace"));
+            Some(recorded)
+        }
+    };
     let recomputed = metrics::assemble(
         &resolved,
         &RunOutcome {
@@ -231,6 +242,7 @@ pub fn verify(dir: &Path) -> Result<Verdict, VerifyError> {
             end_reason: &end_reason,
             wall_ms: recorded_metrics.wall_ms,
             mission_ms: recorded_metrics.mission_ms,
+            paused_ms,
             tally: &tally,
             timing,
             hop_ms: recorded_metrics.hop_ms,

@@ -1,5 +1,5 @@
-//! The verbs that talk to a live run: `orchestrator status | kill | pause | resume | stop | logs
-//! [DIR]`.
+//! The verbs that talk to a live run: `orchestrator status | kill | pause | resume | seek | stop |
+//! logs [DIR]` (and to a replay, which takes `status`, `pause`, `resume`, `seek` and `stop`).
 //!
 //! Each reads `DIR/control.json`, connects to the socket it names (plain blocking std IO: one
 //! request, one answer), and fails with a one-line error and exit code 2 when there is no
@@ -56,6 +56,14 @@ pub enum ControlVerb {
         /// The run's output directory.
         dir: Option<PathBuf>,
     },
+    /// A replay (`orchestrator replay DIR`): show the run from the start of iteration
+    /// ITERATION (a live run refuses it).
+    Seek {
+        /// The iteration.
+        iteration: u64,
+        /// The replayed run's output directory.
+        dir: Option<PathBuf>,
+    },
     /// Stop a live run in order: the fleet is stopped and metrics and artifacts are written.
     Stop {
         /// The run's output directory.
@@ -101,11 +109,20 @@ pub fn execute(verb: &ControlVerb) -> anyhow::Result<ExitCode> {
         ControlVerb::Resume { dir } => {
             let run = Run::find(&dir_of(dir))?;
             let answer = run.ask("resume", None)?.paused.context("the run answered resume without an iteration")?;
-            println!("resumed at iteration {} after a pause of {} ms", answer.iteration, answer.paused_ms.unwrap_or(0));
+            match answer.paused_ms {
+                Some(ms) => println!("resumed at iteration {} after a pause of {ms} ms", answer.iteration),
+                None => println!("resumed at iteration {}", answer.iteration),
+            }
+        }
+        ControlVerb::Seek { iteration, dir } => {
+            let run = Run::find(&dir_of(dir))?;
+            let answer = run.ask_with("seek", None, Some(*iteration))?.paused.context("the run answered seek without an iteration")?;
+            println!("showing iteration {}", answer.iteration);
         }
         ControlVerb::Stop { dir } => {
             let dir = dir_of(dir);
             let run = Run::find(&dir)?;
+            let replay = run.ask("status", None)?.status.is_some_and(|s| s.replay);
             run.ask("stop", None)?;
             // The control file goes once the artifacts are written.
             let deadline = Instant::now() + STOP_PATIENCE;
@@ -115,7 +132,11 @@ pub fn execute(verb: &ControlVerb) -> anyhow::Result<ExitCode> {
                 }
                 std::thread::sleep(Duration::from_millis(50));
             }
-            println!("stopped the run in {}; its metrics and artifacts are there", dir.display());
+            if replay {
+                println!("stopped the replay of {}", dir.display());
+            } else {
+                println!("stopped the run in {}; its metrics and artifacts are there", dir.display());
+            }
         }
         ControlVerb::Logs { dir, rank, follow } => {
             let dir = dir_of(dir);
@@ -152,6 +173,11 @@ impl Run {
 
     /// One request, one answer; a failed answer is an error naming the run.
     fn ask(&self, verb: &str, rank: Option<u16>) -> anyhow::Result<Response> {
+        self.ask_with(verb, rank, None)
+    }
+
+    /// [`Run::ask`] with a `seek`'s iteration.
+    fn ask_with(&self, verb: &str, rank: Option<u16>, iteration: Option<u64>) -> anyhow::Result<Response> {
         let stale = |why: String| {
             let owner = if pid_exists(self.file.pid) { "still exists" } else { "is gone" };
             anyhow::anyhow!(
@@ -164,7 +190,7 @@ impl Run {
         let mut stream =
             TcpStream::connect_timeout(&self.file.addr, CONNECT_PATIENCE).map_err(|e| stale(format!("cannot connect ({e})")))?;
         stream.set_read_timeout(Some(ANSWER_PATIENCE)).context("setting a read timeout")?;
-        let request = Request { token: self.file.token.clone(), verb: verb.to_owned(), rank };
+        let request = Request { token: self.file.token.clone(), verb: verb.to_owned(), rank, iteration };
         let mut line = serde_json::to_string(&request).context("serialising the request")?;
         line.push('\n');
         stream.write_all(line.as_bytes()).map_err(|e| stale(format!("cannot send ({e})")))?;
@@ -205,9 +231,17 @@ pub fn describe(status: &FleetStatus) -> String {
         status.visited,
         status.free_cells,
         status.robots_alive,
-        if status.paused { ", paused" } else { "" },
+        match (status.replay, status.paused) {
+            (true, true) => ", replay paused",
+            (true, false) => ", replay",
+            (false, true) => ", paused",
+            (false, false) => "",
+        },
         status.orchestrator_pid
     );
+    if status.processes.is_empty() {
+        return text;
+    }
     text.push_str(&format!("{:<20} {:>5} {:>8}  alive\n", "role", "rank", "pid"));
     for p in &status.processes {
         let rank = p.rank.map_or("-".to_owned(), |r| r.to_string());

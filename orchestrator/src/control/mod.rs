@@ -1,7 +1,8 @@
 //! The control surface of a live coverage run: a loopback TCP socket that answers `status`,
 //! `kill`, `pause`, `resume` and `stop` while `orchestrator run|demo` goes on, the command-line verbs that talk to
 //! it ([`client`]), and the shared picture of the run that the live view draws
-//! ([`crate::view`]).
+//! ([`crate::view`]). `orchestrator replay` opens the same surface over a finished run's trace
+//! ([`crate::view::replay`]), where `pause`, `resume` and `seek` move the replay's clock.
 //!
 //! The socket is not a second way of running the fleet: every request becomes a [`Command`] that
 //! the run's own follow loop (`live::follow`) takes from a bounded queue between two events, and
@@ -11,7 +12,8 @@
 //! already knows.
 //!
 //! The protocol (docs/interface.md, "Control socket") is one JSON object per line each way:
-//! `{"token": T, "verb": "ping"|"status"|"kill"|"pause"|"resume"|"stop", "rank": R}` in,
+//! `{"token": T, "verb": "ping"|"status"|"kill"|"pause"|"resume"|"seek"|"stop", "rank": R,
+//! "iteration": N}` in,
 //! [`Response`] out. The address and a per-run secret token are in `DIR/control.json` (mode
 //! 0600), which exists only while the run goes on.
 //!
@@ -66,6 +68,10 @@ pub const IDLE: Duration = Duration::from_secs(30);
 /// process or the fleet starts up).
 pub const ANSWER_PATIENCE: Duration = Duration::from_secs(10);
 
+/// How long the end of a run waits for the socket to write the answers it has (bounded, so that
+/// a peer that reads nothing cannot hold the end up).
+pub const ANSWER_DRAIN: Duration = Duration::from_secs(1);
+
 /// `DIR/control.json`.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -84,11 +90,14 @@ pub struct ControlFile {
 pub struct Request {
     /// The token from `control.json`.
     pub token: String,
-    /// `ping`, `status`, `kill`, `pause`, `resume` or `stop`.
+    /// `ping`, `status`, `kill`, `pause`, `resume`, `seek` or `stop`.
     pub verb: String,
     /// The robot to kill (`kill` only).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub rank: Option<u16>,
+    /// The iteration to show (`seek` only, which a replay takes and a live run refuses).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub iteration: Option<u64>,
 }
 
 /// What a request asks for, once checked.
@@ -114,16 +123,20 @@ pub enum Verb {
 impl Request {
     /// The verb, or why the request is not one.
     pub fn verb(&self) -> Result<Verb, String> {
+        if self.iteration.is_some() && self.verb != "seek" {
+            return Err(format!("{} takes no iteration", self.verb));
+        }
         match (self.verb.as_str(), self.rank) {
             ("ping", None) => Ok(Verb::Ping),
             ("status", None) => Ok(Verb::Status),
             ("stop", None) => Ok(Verb::Stop),
             ("pause", None) => Ok(Verb::Pause),
             ("resume", None) => Ok(Verb::Resume),
+            ("seek", None) => self.iteration.map(Verb::Seek).ok_or_else(|| "seek needs an iteration".to_owned()),
             ("kill", Some(rank)) => Ok(Verb::Kill(Rank(rank))),
             ("kill", None) => Err("kill needs a rank".into()),
-            ("ping" | "status" | "stop" | "pause" | "resume", Some(_)) => Err(format!("{} takes no rank", self.verb)),
-            (other, _) => Err(format!("unknown verb {other:?} (ping, status, kill, pause, resume, stop)")),
+            ("ping" | "status" | "stop" | "pause" | "resume" | "seek", Some(_)) => Err(format!("{} takes no rank", self.verb)),
+            (other, _) => Err(format!("unknown verb {other:?} (ping, status, kill, pause, resume, seek, stop)")),
         }
     }
 }
@@ -210,6 +223,9 @@ pub struct FleetStatus {
     /// Whether the operator has paused the run.
     #[serde(default)]
     pub paused: bool,
+    /// Whether this is `orchestrator replay` showing a finished run (no processes).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub replay: bool,
     /// Every process of the fleet.
     pub processes: Vec<ProcessStatus>,
 }
@@ -254,6 +270,8 @@ pub(crate) enum Command {
 pub(crate) enum Act {
     Continue,
     Stop,
+    /// The run was paused.
+    Paused,
     /// A pause of this length ended: move the follow loop's own deadlines by it.
     Resumed(std::time::Duration),
 }
@@ -269,6 +287,11 @@ impl OperatorPause {
     /// Whether a pause is in progress.
     pub(crate) fn is_paused(&self) -> bool {
         self.since.is_some()
+    }
+
+    /// How long the pause in progress has lasted, if one is.
+    pub(crate) fn open_for(&self) -> Option<std::time::Duration> {
+        self.since.map(|since| since.elapsed())
     }
 }
 
@@ -310,7 +333,7 @@ pub(crate) fn answer(
             }
             fleet.send(Endpoint::World, Message::OrchestratorToWorld(orchestrator_to_world::Message::Pause));
             let _ = reply.send(Ok(PauseAnswer { iteration: faults.round(), paused_ms: None }));
-            Act::Continue
+            Act::Paused
         }
         Command::Resume(reply) => {
             let Some(since) = pause.since.take() else {
@@ -389,6 +412,7 @@ fn status_of(fleet: &Fleet, faults: &FaultPlan) -> FleetStatus {
         coverage_pct: 0.0,
         robots_alive: alive.len(),
         paused: false,
+        replay: false,
         processes,
     }
 }
@@ -425,6 +449,19 @@ pub(crate) struct Handle {
     state: SharedState,
     algorithm: Arc<str>,
     map: Arc<str>,
+    /// Requests taken by the socket and not yet answered, so that the end of a run waits for
+    /// their answers (a `stop`'s above all) before its runtime goes.
+    answering: Arc<std::sync::atomic::AtomicUsize>,
+}
+
+/// Counts a request from its receipt until its answer is written.
+#[derive(Debug)]
+pub(crate) struct Answering(Arc<std::sync::atomic::AtomicUsize>);
+
+impl Drop for Answering {
+    fn drop(&mut self) {
+        self.0.fetch_sub(1, std::sync::atomic::Ordering::SeqCst);
+    }
 }
 
 impl Handle {
@@ -438,6 +475,7 @@ impl Handle {
             state: SharedState(Arc::new(Mutex::new(state))),
             algorithm,
             map: map.into(),
+            answering: Arc::default(),
         };
         (handle, commands)
     }
@@ -455,6 +493,12 @@ impl Handle {
 
     pub(crate) fn state(&self) -> &SharedState {
         &self.state
+    }
+
+    /// Marks a request as being answered until the guard is dropped.
+    pub(crate) fn answering(&self) -> Answering {
+        self.answering.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+        Answering(Arc::clone(&self.answering))
     }
 
     async fn ask<T>(&self, make: impl FnOnce(oneshot::Sender<T>) -> Command) -> Result<T, Response> {
@@ -566,6 +610,11 @@ impl Surface {
         self.view.as_ref().map(|v| v.url.as_str())
     }
 
+    /// The way into the run (a replay's player folds records into its state).
+    pub(crate) fn handle(&self) -> &Handle {
+        &self.handle
+    }
+
     /// The trace sink's tap.
     pub(crate) fn tap(&self) -> Tap {
         Tap(self.handle.state.clone())
@@ -578,6 +627,12 @@ impl Surface {
         self.handle.state.lock().end(reason);
         if let Some(view) = &self.view {
             view.drain().await;
+        }
+        // The answers already given to the follow loop's replies (the `stop` that ended the run)
+        // are written before the runtime that writes them goes.
+        let deadline = tokio::time::Instant::now() + ANSWER_DRAIN;
+        while self.handle.answering.load(std::sync::atomic::Ordering::SeqCst) > 0 && tokio::time::Instant::now() < deadline {
+            tokio::time::sleep(Duration::from_millis(5)).await;
         }
     }
 }
@@ -637,6 +692,9 @@ mod tests {
         assert_eq!(parse(r#"{"token":"t","verb":"resume"}"#), Ok(Verb::Resume));
         assert!(parse(r#"{"token":"t","verb":"pause","rank":1}"#).unwrap_err().contains("no rank"));
         assert!(parse(r#"{"token":"t","verb":"freeze"}"#).unwrap_err().contains("unknown verb"));
+        assert_eq!(parse(r#"{"token":"t","verb":"seek","iteration":7}"#), Ok(Verb::Seek(7)));
+        assert!(parse(r#"{"token":"t","verb":"seek"}"#).unwrap_err().contains("needs an iteration"));
+        assert!(parse(r#"{"token":"t","verb":"pause","iteration":7}"#).unwrap_err().contains("no iteration"));
         assert!(parse(r#"{"token":"t","verb":"stop","extra":1}"#).is_err());
         assert!(parse(r#"{"verb":"stop"}"#).is_err());
         assert!(parse("not json").is_err());

@@ -85,8 +85,10 @@ async fn connection(stream: TcpStream, handle: &Handle) -> std::io::Result<()> {
                 return Ok(());
             }
         };
+        let answering = handle.answering();
         let response = handle.execute(verb).await;
         write_response(&mut write, &response).await?;
+        drop(answering);
     }
 }
 

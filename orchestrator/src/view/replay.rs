@@ -1,10 +1,12 @@
-//! `orchestrator replay DIR [--speed X] [--view-addr ADDR]`: a finished coverage run's
+//! `orchestrator replay DIR [--speed X] [--view-addr ADDR] [--stay]`: a finished coverage run's
 //! `trace.jsonl` streamed again to the live view's page, with pause, resume and seek.
 //!
 //! Nothing here draws or serves: the replay folds the trace's records into the same
 //! [`ViewState`] the live run folds them into, at the pace of their stamps times `--speed`, and
-//! the same view server ([`crate::view::serve`]) streams it. The page's buttons reach this loop
-//! through the same control path ([`Handle::execute`], a bounded queue of [`Command`]s) as a
+//! the same control surface ([`Surface`]: the control socket with `DIR/control.json`, and the
+//! view server) serves it. The page's buttons and the command-line verbs (`orchestrator status |
+//! pause | resume | seek | stop DIR`) reach this loop through the same control path
+//! ([`crate::control::Handle::execute`], a bounded queue of [`Command`]s) as a
 //! live run's reach its follow loop; here `pause` and `resume` stop and restart the replay's
 //! clock, `seek` rebuilds the picture from the trace's start up to the iteration asked for (the
 //! page's streams start over from a fresh `init`), `kill` is refused (a replay has no
@@ -14,7 +16,8 @@
 //! Input, checked before anything is served, each a [`ReplayError`] (exit 2): the directory must
 //! hold a coverage run's `config.resolved.toml` and a full `trace.jsonl` (a run with `--trace
 //! none` wrote none; `--trace events` has no moves to replay), every line of which must parse.
-//! The replay serves until `stop`, Ctrl-C or SIGTERM.
+//! The replay ends by itself once it has shown the last record, unless `--stay` keeps it serving
+//! (to seek back), and on `stop`, Ctrl-C or SIGTERM.
 
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
@@ -24,10 +27,9 @@ use std::time::Duration;
 use anyhow::Context;
 use coord::grid::Cell;
 use coord::trace::TraceRecord;
-use tokio::sync::mpsc;
 
 use super::state::{ReplayInfo, ReplayPosition, ViewState};
-use crate::control::{Command, FleetStatus, Handle, PauseAnswer, VIEW_URL_FILE};
+use crate::control::{Command, FleetStatus, Handle, PauseAnswer, Surface, SurfaceOptions};
 
 /// How often the replay folds in the records that fell due.
 const STEP_EVERY: Duration = Duration::from_millis(20);
@@ -43,6 +45,10 @@ pub struct ReplayFlags {
     /// The view's address; loopback only (default 127.0.0.1:0, an ephemeral port).
     #[arg(long, value_name = "ADDR")]
     pub view_addr: Option<SocketAddr>,
+    /// Keep serving after the last record has been shown (to seek back) until `orchestrator
+    /// stop DIR`, Ctrl-C or SIGTERM; without it the replay ends with the recording.
+    #[arg(long)]
+    pub stay: bool,
 }
 
 /// Why a directory cannot be replayed.
@@ -86,8 +92,10 @@ pub enum ReplayError {
         /// The parser's message.
         why: String,
     },
-    /// The run is still going.
-    #[error("the run in {0} is still going (control.json exists): watch it with --view, replay it once it has ended")]
+    /// The run is still going, or is being replayed.
+    #[error(
+        "the run in {0} is still going or being replayed (control.json names a live process): watch a live run with --view, replay it once it has ended"
+    )]
     StillRunning(PathBuf),
     /// A speed that is not a positive number.
     #[error("--speed {0} is not a positive number")]
@@ -123,7 +131,7 @@ pub fn load(dir: &Path, speed: f64) -> Result<Recorded, ReplayError> {
         Some("events") => return Err(ReplayError::TraceEvents(dir.to_path_buf())),
         _ => {}
     }
-    if dir.join(crate::control::CONTROL_FILE).exists() {
+    if control_file_is_live(dir) {
         return Err(ReplayError::StillRunning(dir.to_path_buf()));
     }
     let algorithm = config.get("algorithm").and_then(|v| v.as_str()).ok_or_else(|| bad("no algorithm".into()))?.to_owned();
@@ -180,6 +188,17 @@ pub fn load(dir: &Path, speed: f64) -> Result<Recorded, ReplayError> {
     let end_ms = records.iter().map(|r| r.t_ms).max().unwrap_or(0);
     initial.set_replay(ReplayInfo { last_iteration: whole.iteration(), end_ms, speed });
     Ok(Recorded { initial, records, map })
+}
+
+/// Whether `dir/control.json` names a process that is still there (a live run, or another
+/// replay); a file left by a SIGKILLed process is stale and is replaced.
+fn control_file_is_live(dir: &Path) -> bool {
+    let Ok(text) = std::fs::read_to_string(dir.join(crate::control::CONTROL_FILE)) else { return false };
+    match serde_json::from_str::<crate::control::ControlFile>(&text) {
+        Ok(file) => Path::new(&format!("/proc/{}", file.pid)).exists(),
+        // Half a file, or not one: treat it as in use rather than overwrite what we do not know.
+        Err(_) => true,
+    }
 }
 
 /// The replay's clock and place in the trace.
@@ -257,6 +276,7 @@ impl Player {
                     coverage_pct: 0.0,
                     robots_alive: alive,
                     paused: !self.playing,
+                    replay: true,
                     processes: Vec::new(),
                 });
             }
@@ -305,39 +325,41 @@ pub fn execute(flags: &ReplayFlags) -> anyhow::Result<ExitCode> {
 }
 
 async fn serve(recorded: Recorded, flags: &ReplayFlags, addr: SocketAddr) -> anyhow::Result<()> {
-    let (handle, mut commands): (Handle, mpsc::Receiver<Command>) = Handle::new(recorded.initial.clone(), &recorded.map);
-    let server = crate::view::serve(addr, handle.clone()).await?;
-    let url_file = flags.dir.join(VIEW_URL_FILE);
-    crate::control::write_private(&url_file, &format!("{}\n", server.url))?;
-    println!("replaying {} records of {} at {}x: {}", recorded.records.len(), flags.dir.display(), flags.speed, server.url);
+    let options = SurfaceOptions { view: Some(addr) };
+    let mut surface = Surface::open(&flags.dir, &options, recorded.initial.clone(), &recorded.map).await?;
+    let url = surface.view_url().unwrap_or_default().to_owned();
+    println!("replaying {} records of {} at {}x: {url}", recorded.records.len(), flags.dir.display(), flags.speed);
+    let handle = surface.handle().clone();
     let mut player = Player { recorded, next: 0, position_ms: 0.0, speed: flags.speed, playing: true };
     let mut ticks = tokio::time::interval(STEP_EVERY);
     ticks.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     let mut last = tokio::time::Instant::now();
     let mut terminate =
         tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).context("installing the SIGTERM handler")?;
-    loop {
+    let mut commands = Some(&mut surface);
+    let reason = loop {
         tokio::select! {
             _ = ticks.tick() => {
                 let now = tokio::time::Instant::now();
                 player.advance(&handle, now - last);
                 last = now;
-            }
-            command = commands.recv() => match command {
-                Some(command) => {
-                    if !player.answer(&handle, command) {
-                        break;
-                    }
+                if player.position().finished && !flags.stay {
+                    break "replay finished";
                 }
-                None => break,
-            },
-            _ = tokio::signal::ctrl_c() => break,
-            _ = terminate.recv() => break,
+            }
+            command = crate::control::next_command(&mut commands) => {
+                if !player.answer(&handle, command) {
+                    break "replay stopped";
+                }
+            }
+            _ = tokio::signal::ctrl_c() => break "replay stopped",
+            _ = terminate.recv() => break "replay stopped",
         }
-    }
-    handle.state().lock().end("replay stopped");
-    server.drain().await;
-    let _ = std::fs::remove_file(&url_file);
+    };
+    surface.finish(reason).await;
+    println!("{reason}");
+    // Dropping the surface removes control.json and view.url.
+    drop(surface);
     Ok(())
 }
 

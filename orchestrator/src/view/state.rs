@@ -299,6 +299,12 @@ impl ViewState {
                 let Some(r) = rank else { return };
                 self.note(record.t_ms, format!("robot {r} resumed at iteration {round}"));
             }
+            TraceEvent::Host(HostEvent::Paused { round, .. }) => {
+                self.note(record.t_ms, format!("paused by the operator at iteration {round}"));
+            }
+            TraceEvent::Host(HostEvent::Resumed { round, paused_ms, .. }) => {
+                self.note(record.t_ms, format!("resumed at iteration {round} after a pause of {paused_ms} ms"));
+            }
             TraceEvent::Fast(event) => self.fast(record.t_ms, rank, event),
             TraceEvent::Coverage(_) => {}
         }
