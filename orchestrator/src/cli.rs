@@ -164,17 +164,17 @@ fn execute(cli: Cli) -> anyhow::Result<ExitCode> {
             _ => flags.kills.push("2@150".into()),
         }
     }
-    if view.view && mission != "coverage" {
-        anyhow::bail!("--view shows the coverage mission only, not {mission}");
+    if view.view && mission == "partition" {
+        anyhow::bail!("--view shows the coverage and formation missions only, not {mission}");
     }
     if mission == "partition" {
         return crate::partition::execute(live, file, &base_dir, config_path.as_deref(), &flags, default_out);
     }
+    let surface = crate::control::SurfaceOptions { view: view.address()? };
     if mission == "formation" {
-        return crate::formation::execute(live, file, config_path.as_deref(), &flags, default_out);
+        return crate::formation::execute(live, file, config_path.as_deref(), &flags, default_out, &surface);
     }
     let json = flags.json;
-    let surface = crate::control::SurfaceOptions { view: view.address()? };
     let mut resolved = config::resolve(file, &flags, &base_dir, default_out)?;
     if live && resolved.params.cac.central_latency_ms().is_some() && resolved.algorithm == coord::coverage::node::Algorithm::Cac {
         anyhow::bail!(

@@ -460,3 +460,102 @@ fn a_replay_of_100_robots_on_a_200x200_map_at_10x_stays_responsive_and_seeks() {
     assert!(!run.join("control.json").exists(), "the replay removes its control.json");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// What the formation page shows, read in one script.
+const READ_FORMATION_PAGE: &str = r#"
+const t = id => document.getElementById(id).textContent;
+return { rows: document.querySelectorAll('#robots tr').length, time: t('time'), activations: t('activations'),
+         alive: t('alive'), gap: t('gap'), records: t('records'), message: t('message'), title: t('title'),
+         pause_buttons: document.querySelectorAll('#pause, #resume').length, stats: window.viewStats };
+"#;
+
+/// A live formation run with `--view`: the page shows the team, the SEC's gap error and the
+/// activations of the trace at the displayed line count, has no pause button (formation nodes
+/// take no pause), and its kill button kills the robot's process through the control path while
+/// the survivors still converge.
+#[test]
+fn chromium_shows_a_formation_run_and_kills_one_of_its_robots() {
+    let _guard = fleet_lock();
+    let browser = Browser::start("formation");
+    let out = fresh_out("browser-formation");
+    let mut child = spawn_orchestrator(&[
+        "run",
+        "--mission",
+        "formation",
+        "--algorithm",
+        "dk",
+        "--robots",
+        "8",
+        "--diameter",
+        "1",
+        "--placement",
+        "random",
+        "--seed",
+        "4",
+        // Slow enough that the page loads and the click lands before the formation converges.
+        "--speedup",
+        "2",
+        "--out",
+        out.to_str().unwrap(),
+        "--json",
+        "--view",
+    ]);
+    let deadline = Instant::now() + Duration::from_secs(30);
+    let url = loop {
+        if let Ok(url) = std::fs::read_to_string(out.join("view.url")) {
+            if !url.is_empty() {
+                break url.trim().to_owned();
+            }
+        }
+        assert!(Instant::now() < deadline, "no view.url in {}", out.display());
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    browser.goto(&url);
+    let number = |p: &Value, key: &str| p[key].as_str().and_then(|r| r.parse::<u64>().ok()).unwrap_or(0);
+    let wait = |what: &str, ready: &dyn Fn(&Value) -> bool| {
+        let deadline = Instant::now() + Duration::from_secs(40);
+        loop {
+            let page = browser.script(READ_FORMATION_PAGE);
+            if ready(&page) {
+                return page;
+            }
+            assert!(Instant::now() < deadline, "the page never showed {what}: {page}");
+            std::thread::sleep(Duration::from_millis(100));
+        }
+    };
+    let page = wait("a formation under way", &|p| p["rows"] == 8 && number(p, "activations") > 0);
+    assert_eq!(page["pause_buttons"], 0, "a formation run has no pause button");
+    assert!(page["gap"].as_str().unwrap().ends_with("(tolerance 0.02)"), "the SEC's gap error is shown: {page}");
+    let shot = browser.screenshot();
+    assert!(shot.starts_with(b"\x89PNG"));
+    let artifact = Path::new(env!("CARGO_TARGET_TMPDIR")).join("view-formation.png");
+    std::fs::write(&artifact, &shot).unwrap();
+    println!("screenshot of the formation view: {}", artifact.display());
+
+    let pids = fleet_pids(&out);
+    let victim = 3usize;
+    let fleet: Value = serde_json::from_str(&std::fs::read_to_string(out.join("fleet.json")).unwrap()).unwrap();
+    let victim_pid = fleet.as_array().unwrap().iter().find(|e| e["rank"] == victim).unwrap()["pid"].as_u64().unwrap() as u32;
+    assert!(pids.contains(&victim_pid));
+    browser.click(&format!("#robots tr:nth-child({}) button", victim + 1));
+    let page = wait("the kill's answer", &|p| !p["message"].as_str().unwrap_or("").is_empty());
+    assert_eq!(page["message"], format!("killed robot {victim}"), "{page}");
+    assert!(!process_exists(victim_pid), "robot {victim}'s process is gone");
+    wait("the kill", &|p| p["alive"] == "7 of 8");
+    drop(browser);
+
+    let output = wait_output(&mut child, LIMIT);
+    let metrics = metrics_of(&output);
+    assert!(output.status.success(), "the survivors converge: {metrics}");
+    assert_eq!(metrics["final_positions"].as_array().unwrap().len(), 7);
+    let trace: Vec<Value> =
+        std::fs::read_to_string(out.join("trace.jsonl")).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    assert!(trace.iter().any(|l| l["event"] == "killed" && l["robot"] == victim), "the kill is in the trace");
+    // What the page showed is the trace's first `records` lines.
+    let records = number(&page, "records") as usize;
+    assert!(records <= trace.len());
+    let started = trace[..records].iter().filter(|l| l["event"] == "activation_started").count();
+    assert_eq!(number(&page, "activations"), started as u64, "the displayed activations are the trace's after {records} lines");
+    assert_fleet_gone(&out);
+    let _ = std::fs::remove_dir_all(&out);
+}

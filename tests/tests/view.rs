@@ -579,3 +579,60 @@ fn a_replay_is_steered_through_the_control_verbs_and_ends_with_its_recording() {
     assert!(!out.join("control.json").exists());
     let _ = std::fs::remove_dir_all(&out);
 }
+
+/// A live formation run has the same control socket: `status` shows its progress and
+/// processes, `kill` goes through its removal path, `pause` is refused (formation nodes take no
+/// pause) and `stop` ends it in order.
+#[test]
+fn a_formation_run_is_steered_through_the_same_control_socket() {
+    let _guard = fleet_lock();
+    let out = fresh_out("formation-control");
+    let out_s = out.to_str().unwrap().to_owned();
+    let mut child = spawn_orchestrator(&[
+        "run",
+        "--mission",
+        "formation",
+        "--algorithm",
+        "dk",
+        "--robots",
+        "6",
+        "--placement",
+        "random",
+        "--seed",
+        "4",
+        // Slow enough to be stopped before it converges.
+        "--speedup",
+        "1",
+        "--out",
+        &out_s,
+        "--json",
+    ]);
+    wait_for_file(&out.join("control.json"));
+    assert!(!out.join("view.url").exists(), "no view without --view");
+    let output = verb(&["status", &out_s, "--json"]);
+    assert!(output.status.success(), "{}", stderr(&output));
+    let status: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
+    assert_eq!(status["algorithm"], "dk");
+    assert!(status["formation"]["world_s"].is_number(), "{status}");
+    let robots = status["processes"].as_array().unwrap().iter().filter(|p| p["role"] == "robot-node").count();
+    assert_eq!(robots, 6);
+    let paused = verb(&["pause", &out_s]);
+    assert_eq!(paused.status.code(), Some(2));
+    assert!(stderr(&paused).contains("cannot be paused"), "{}", stderr(&paused));
+    let killed = verb(&["kill", "2", &out_s]);
+    assert!(killed.status.success(), "{}", stderr(&killed));
+    assert!(String::from_utf8_lossy(&killed.stdout).contains("world s"));
+    let again = verb(&["kill", "2", &out_s]);
+    assert_eq!(again.status.code(), Some(2));
+    assert!(stderr(&again).contains("already dead"), "{}", stderr(&again));
+    let stopped = verb(&["stop", &out_s]);
+    assert!(stopped.status.success(), "{}", stderr(&stopped));
+    let output = wait_output(&mut child, LIMIT);
+    let metrics = metrics_of(&output);
+    assert_eq!(metrics["end_reason"], "stopped", "{metrics}");
+    let trace = std::fs::read_to_string(out.join("trace.jsonl")).unwrap();
+    assert!(trace.lines().any(|l| l.contains("\"killed\"") && l.contains("\"robot\":2")), "the kill is in the trace");
+    assert!(!out.join("control.json").exists());
+    assert_fleet_gone(&out);
+    let _ = std::fs::remove_dir_all(&out);
+}

@@ -99,7 +99,10 @@ pub fn execute(verb: &ControlVerb) -> anyhow::Result<ExitCode> {
             let run = Run::find(&dir_of(dir))?;
             let killed = run.ask("kill", Some(*rank))?.killed.context("the run answered kill without saying whom")?;
             let pid = killed.pid.map_or("remote".to_owned(), |p| format!("pid {p}"));
-            println!("killed robot {} ({pid}) at iteration {}", killed.rank, killed.iteration);
+            match killed.world_s {
+                Some(world_s) => println!("killed robot {} ({pid}) at {world_s:.1} world s", killed.rank),
+                None => println!("killed robot {} ({pid}) at iteration {}", killed.rank, killed.iteration),
+            }
         }
         ControlVerb::Pause { dir } => {
             let run = Run::find(&dir_of(dir))?;
@@ -222,7 +225,32 @@ fn pid_exists(pid: u32) -> bool {
 
 /// The status as a table.
 pub fn describe(status: &FleetStatus) -> String {
-    let mut text = format!(
+    let mut text = match &status.formation {
+        Some(formation) => format!(
+            "{} formation: {:.1} world s, {} activations, {} robots alive, {}; orchestrator pid {}\n",
+            status.algorithm,
+            formation.world_s,
+            formation.activations,
+            status.robots_alive,
+            if formation.converged { "converged" } else { "not converged" },
+            status.orchestrator_pid
+        ),
+        None => describe_coverage(status),
+    };
+    if status.processes.is_empty() {
+        return text;
+    }
+    text.push_str(&format!("{:<20} {:>5} {:>8}  alive\n", "role", "rank", "pid"));
+    for p in &status.processes {
+        let rank = p.rank.map_or("-".to_owned(), |r| r.to_string());
+        text.push_str(&format!("{:<20} {rank:>5} {:>8}  {}\n", p.role, p.pid, if p.alive { "yes" } else { "no" }));
+    }
+    text
+}
+
+/// The first line of a coverage run's status.
+fn describe_coverage(status: &FleetStatus) -> String {
+    format!(
         "{} on {}: iteration {}, coverage {:.1}% ({} of {} cells), {} robots alive{}; orchestrator pid {}\n",
         status.algorithm,
         status.map,
@@ -238,16 +266,7 @@ pub fn describe(status: &FleetStatus) -> String {
             (false, false) => "",
         },
         status.orchestrator_pid
-    );
-    if status.processes.is_empty() {
-        return text;
-    }
-    text.push_str(&format!("{:<20} {:>5} {:>8}  alive\n", "role", "rank", "pid"));
-    for p in &status.processes {
-        let rank = p.rank.map_or("-".to_owned(), |r| r.to_string());
-        text.push_str(&format!("{:<20} {rank:>5} {:>8}  {}\n", p.role, p.pid, if p.alive { "yes" } else { "no" }));
-    }
-    text
+    )
 }
 
 /// One log file being read.

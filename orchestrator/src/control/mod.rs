@@ -48,7 +48,7 @@ use serde::{Deserialize, Serialize};
 use tokio::sync::{mpsc, oneshot};
 
 use crate::live::Fleet;
-use crate::view::state::ViewState;
+use crate::view::picture::Picture;
 use wire::messages::{orchestrator_to_robot, orchestrator_to_world, Message};
 use wire::Endpoint;
 
@@ -226,8 +226,22 @@ pub struct FleetStatus {
     /// Whether this is `orchestrator replay` showing a finished run (no processes).
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub replay: bool,
+    /// A formation run's progress (its `iteration`, `visited` and coverage are 0).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub formation: Option<FormationStatus>,
     /// Every process of the fleet.
     pub processes: Vec<ProcessStatus>,
+}
+
+/// A formation run's progress, as its trace tells it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FormationStatus {
+    /// World seconds so far.
+    pub world_s: f64,
+    /// Activations begun, all robots.
+    pub activations: u64,
+    /// Whether the live robots pass the convergence test now.
+    pub converged: bool,
 }
 
 /// One process of the fleet.
@@ -244,14 +258,17 @@ pub struct ProcessStatus {
 }
 
 /// `kill`'s answer.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Killed {
     /// The robot.
     pub rank: u16,
     /// Its process (none for a remote robot).
     pub pid: Option<u32>,
-    /// The iteration recorded for the kill.
+    /// The iteration recorded for the kill (0 for formation, which has `world_s`).
     pub iteration: u64,
+    /// Formation: the world time of the kill.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub world_s: Option<f64>,
 }
 
 /// A request handed to the run's follow loop.
@@ -377,7 +394,7 @@ pub(crate) fn answer(
 pub(crate) fn settle_kills(pending: &mut Vec<PendingKill>, faults: &FaultPlan) {
     for kill in pending.drain(..) {
         let result = if faults.killed().contains(&kill.rank) {
-            Ok(Killed { rank: kill.rank.0, pid: kill.pid, iteration: faults.round() })
+            Ok(Killed { rank: kill.rank.0, pid: kill.pid, iteration: faults.round(), world_s: None })
         } else {
             Err(format!("robot {} was not killed (the fault schedule's rules refused it)", kill.rank.0))
         };
@@ -385,12 +402,75 @@ pub(crate) fn settle_kills(pending: &mut Vec<PendingKill>, faults: &FaultPlan) {
     }
 }
 
+/// The follow loop of a live formation run's side of a command, on the same path as a coverage
+/// run's: `status` at once; a kill scheduled through `kill_now` (the list its removal schedule
+/// fills, whose rule keeps at least two robots) or refused; `pause` and `resume` refused, since
+/// formation nodes and the floor run on wall time and take no pause; `seek` refused.
+pub(crate) fn answer_formation(
+    command: Command,
+    fleet: &Fleet,
+    alive: &BTreeSet<Rank>,
+    kill_now: &mut Vec<Rank>,
+    pending: &mut Vec<PendingKill>,
+) -> Act {
+    match command {
+        Command::Status(reply) => {
+            let _ = reply.send(status_with(fleet, alive, 0));
+            Act::Continue
+        }
+        Command::Pause(reply) | Command::Resume(reply) => {
+            let _ = reply.send(Err(FORMATION_NO_PAUSE.into()));
+            Act::Continue
+        }
+        Command::Seek { reply, .. } => {
+            let _ = reply.send(Err("a live run cannot seek (`orchestrator replay` can, for coverage runs)".into()));
+            Act::Continue
+        }
+        Command::Kill { rank, reply } => {
+            if !fleet.robots.contains_key(&rank) {
+                let _ = reply.send(Err(format!("robot {} is not in the team", rank.0)));
+            } else if !alive.contains(&rank) {
+                let _ = reply.send(Err(format!("robot {} is already dead", rank.0)));
+            } else if alive.len() <= 2 {
+                let _ = reply.send(Err(format!("robot {} is one of the last two alive (a formation needs two)", rank.0)));
+            } else {
+                kill_now.push(rank);
+                pending.push(PendingKill { rank, pid: fleet.robots.get(&rank).map(|s| s.pid), reply });
+            }
+            Act::Continue
+        }
+        Command::Stop(reply) => {
+            let _ = reply.send(());
+            Act::Stop
+        }
+    }
+}
+
+/// Why a formation run refuses `pause` and `resume`.
+pub const FORMATION_NO_PAUSE: &str =
+    "a formation run cannot be paused: its robot nodes, heartbeats and floor run on wall time and take no pause";
+
+/// Answers the kills of [`answer_formation`] once the follow loop has applied them.
+pub(crate) fn settle_formation_kills(pending: &mut Vec<PendingKill>, killed: &BTreeSet<Rank>, world_s: f64) {
+    for kill in pending.drain(..) {
+        let result = if killed.contains(&kill.rank) {
+            Ok(Killed { rank: kill.rank.0, pid: kill.pid, iteration: 0, world_s: Some(world_s) })
+        } else {
+            Err(format!("robot {} was not killed (a formation keeps at least two robots)", kill.rank.0))
+        };
+        let _ = kill.reply.send(result);
+    }
+}
+
 fn status_of(fleet: &Fleet, faults: &FaultPlan) -> FleetStatus {
+    status_with(fleet, faults.alive(), faults.round())
+}
+
+fn status_with(fleet: &Fleet, alive: &BTreeSet<Rank>, iteration: u64) -> FleetStatus {
     let mut processes = vec![ProcessStatus { role: "world-server".into(), rank: None, pid: fleet.world.pid, alive: !fleet.world.reaped }];
     if let Some(planner) = &fleet.planner {
         processes.push(ProcessStatus { role: fleet.planner_role.into(), rank: None, pid: planner.pid, alive: !planner.reaped });
     }
-    let alive: &BTreeSet<Rank> = faults.alive();
     for (rank, spawned) in &fleet.robots {
         processes.push(ProcessStatus {
             role: "robot-node".into(),
@@ -406,13 +486,14 @@ fn status_of(fleet: &Fleet, faults: &FaultPlan) -> FleetStatus {
         orchestrator_pid: std::process::id(),
         algorithm: String::new(),
         map: String::new(),
-        iteration: faults.round(),
+        iteration,
         visited: 0,
         free_cells: 0,
         coverage_pct: 0.0,
         robots_alive: alive.len(),
         paused: false,
         replay: false,
+        formation: None,
         processes,
     }
 }
@@ -420,12 +501,12 @@ fn status_of(fleet: &Fleet, faults: &FaultPlan) -> FleetStatus {
 /// The run's picture, shared between the follow loop (the only writer, one short lock per trace
 /// record) and the readers (status, the view's streams).
 #[derive(Debug, Clone)]
-pub(crate) struct SharedState(Arc<Mutex<ViewState>>);
+pub(crate) struct SharedState(Arc<Mutex<Picture>>);
 
 impl SharedState {
     /// The state, also after a reader panicked while holding it (the state is a plain value that
     /// every method leaves whole).
-    pub(crate) fn lock(&self) -> MutexGuard<'_, ViewState> {
+    pub(crate) fn lock(&self) -> MutexGuard<'_, Picture> {
         self.0.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
     }
 }
@@ -438,6 +519,11 @@ impl Tap {
     /// Folds a trace record into the shared state.
     pub(crate) fn record(&self, record: &TraceRecord) {
         self.0.lock().record(record);
+    }
+
+    /// Folds a formation trace line into the shared state.
+    pub(crate) fn record_formation(&self, line: &crate::formation::metrics::FormationTraceLine) {
+        self.0.lock().record_formation(line);
     }
 }
 
@@ -466,8 +552,8 @@ impl Drop for Answering {
 
 impl Handle {
     /// A handle with a fresh token on `state`, and the queue of its commands.
-    pub(crate) fn new(state: ViewState, map: &str) -> (Handle, mpsc::Receiver<Command>) {
-        let algorithm: Arc<str> = state.init().algorithm.clone().into();
+    pub(crate) fn new(state: Picture, map: &str) -> (Handle, mpsc::Receiver<Command>) {
+        let algorithm: Arc<str> = state.algorithm().into();
         let (sender, commands) = mpsc::channel(COMMAND_QUEUE);
         let handle = Handle {
             commands: sender,
@@ -524,8 +610,12 @@ impl Handle {
                     status.algorithm = self.algorithm.to_string();
                     status.map = self.map.to_string();
                     status.visited = state.visited();
-                    status.free_cells = state.init().free_cells;
+                    status.free_cells = state.free_cells();
                     status.coverage_pct = state.coverage_pct();
+                    if let Some(picture) = state.formation() {
+                        let (world_s, activations, _) = picture.progress();
+                        status.formation = Some(FormationStatus { world_s, activations, converged: picture.converged() });
+                    }
                     Response { status: Some(status), ..Response::done() }
                 }
                 Err(failed) => failed,
@@ -585,7 +675,7 @@ pub struct Surface {
 impl Surface {
     /// Opens the control socket on an ephemeral loopback port, writes `out/control.json`, and
     /// with `options.view` starts the live view and writes `out/view.url`.
-    pub(crate) async fn open(out: &Path, options: &SurfaceOptions, state: ViewState, map: &str) -> anyhow::Result<Surface> {
+    pub(crate) async fn open(out: &Path, options: &SurfaceOptions, state: Picture, map: &str) -> anyhow::Result<Surface> {
         let (handle, commands) = Handle::new(state, map);
         let token = handle.token().to_owned();
         let listener = tokio::net::TcpListener::bind((std::net::Ipv4Addr::LOCALHOST, 0)).await.context("opening the control socket")?;

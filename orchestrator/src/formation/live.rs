@@ -35,9 +35,12 @@ use wire::messages::{orchestrator_to_world, robot_to_orchestrator, world_to_orch
 use wire::transport::Mailbox;
 use wire::Endpoint;
 
+use crate::control::{Surface, SurfaceOptions};
 use crate::formation::config::FormationResolved;
 use crate::formation::metrics::{self, CameraLatency, FormationMetrics, FormationOutcome, FormationTraceLine, LatencySummary};
 use crate::live::{fleet_transport, sibling_binary, spawn, Fleet, Spawned, STARTUP_PATIENCE};
+use crate::view::formation::FormationPicture;
+use crate::view::picture::Picture;
 
 /// How often a node sends its heartbeat (wall ms).
 pub const HEARTBEAT_MS: u64 = 200;
@@ -55,9 +58,21 @@ pub fn camera_max_age_wall_ms(max_age_s: f64, speedup: f64) -> u64 {
 /// few hundred milliseconds, which must not blank every robot's view.
 pub const MIN_CAMERA_AGE_MS: u64 = 500;
 
-/// Runs a live formation fleet. Returns the metrics and the trace, also when the formation did
-/// not converge; an `Err` means the fleet could not be run at all.
+/// Runs a live formation fleet without a control socket. Returns the metrics and the trace, also
+/// when the formation did not converge; an `Err` means the fleet could not be run at all.
 pub async fn run(resolved: &FormationResolved, quiet: bool) -> anyhow::Result<(FormationMetrics, Vec<FormationTraceLine>)> {
+    let (metrics, trace, _) = run_with(resolved, quiet, None).await?;
+    Ok((metrics, trace))
+}
+
+/// [`run`] with the control socket (`orchestrator status | kill | stop DIR`) and, if asked for,
+/// the live view, the same surface as a coverage run's ([`crate::control`]): returned open, so
+/// that the caller closes it (removing `control.json`) once the artifacts are written.
+pub async fn run_with(
+    resolved: &FormationResolved,
+    quiet: bool,
+    surface: Option<&SurfaceOptions>,
+) -> anyhow::Result<(FormationMetrics, Vec<FormationTraceLine>, Option<Surface>)> {
     let started = Instant::now();
     let out = &resolved.out;
     let logs = out.join("logs");
@@ -126,7 +141,21 @@ pub async fn run(resolved: &FormationResolved, quiet: bool) -> anyhow::Result<(F
         println!("fleet up: world-server pid {}; robot-node pids {}{clock}", fleet.world.pid, fleet.robot_pids_text());
         println!("kill a robot by hand with `kill -9 PID`; the pids are also in {}", out.join("fleet.json").display());
     }
-    let result = follow(&mut fleet, resolved, &team, quiet, localizer.as_mut().map(|c| &mut c.process)).await;
+    let mut surface = match surface {
+        Some(options) => match open_surface(options, resolved, quiet).await {
+            Ok(surface) => Some(surface),
+            Err(error) => {
+                if let Some(camera) = localizer.as_mut() {
+                    fleet.send(Endpoint::Localizer, Message::OrchestratorToRobot(orchestrator_to_robot::Message::Stop));
+                    stop_process(&mut camera.process).await;
+                }
+                fleet.shutdown().await;
+                return Err(error);
+            }
+        },
+        None => None,
+    };
+    let result = follow(&mut fleet, resolved, &team, quiet, localizer.as_mut().map(|c| &mut c.process), surface.as_mut()).await;
     if let Some(camera) = localizer.as_mut() {
         fleet.send(Endpoint::Localizer, Message::OrchestratorToRobot(orchestrator_to_robot::Message::Stop));
         stop_process(&mut camera.process).await;
@@ -155,7 +184,38 @@ pub async fn run(resolved: &FormationResolved, quiet: bool) -> anyhow::Result<(F
         },
     );
     let metrics = FormationMetrics { camera_latency: followed.camera_latency, ..metrics };
-    Ok((metrics, followed.trace))
+    Ok((metrics, followed.trace, surface))
+}
+
+/// The control socket and, if asked for, the live view of a formation run, its picture the
+/// robots at their starts; prints the view's URL.
+async fn open_surface(options: &SurfaceOptions, resolved: &FormationResolved, quiet: bool) -> anyhow::Result<Surface> {
+    let picture = Picture::Formation(FormationPicture::new(resolved.algorithm, &resolved.starts(), resolved.tolerance));
+    let surface = Surface::open(&resolved.out, options, picture, "formation floor").await?;
+    if let Some(url) = surface.view_url() {
+        // On stderr with --json, whose stdout is the metrics line.
+        if quiet {
+            eprintln!("live view: {url}");
+        } else {
+            println!("live view: {url}");
+        }
+    }
+    Ok(surface)
+}
+
+/// The trace as the run makes it, every line also shown to the control surface's picture.
+struct TraceLines {
+    lines: Vec<FormationTraceLine>,
+    tap: Option<crate::control::Tap>,
+}
+
+impl TraceLines {
+    fn push(&mut self, line: FormationTraceLine) {
+        if let Some(tap) = &self.tap {
+            tap.record_formation(&line);
+        }
+        self.lines.push(line);
+    }
 }
 
 /// Activation spans from a live trace, timed by the nodes' wall-clock stamps. Each robot's
@@ -300,6 +360,7 @@ async fn follow(
     team: &[Rank],
     quiet: bool,
     mut localizer: Option<&mut Spawned>,
+    mut surface: Option<&mut Surface>,
 ) -> anyhow::Result<Followed> {
     // Start-up: every process reports ready.
     fleet.await_ready(team, STARTUP_PATIENCE, &resolved.out.join("logs"), |_, _, _| Ok(())).await?;
@@ -328,7 +389,9 @@ async fn follow(
     let mut activations: BTreeMap<Rank, u64> = BTreeMap::new();
     // Robots whose activation has started and not yet ended, as far as their events have come.
     let mut open: BTreeSet<Rank> = BTreeSet::new();
-    let mut trace: Vec<FormationTraceLine> = Vec::new();
+    let mut trace = TraceLines { lines: Vec::new(), tap: surface.as_ref().map(|s| s.tap()) };
+    // Kills asked for through the control socket, answered once applied.
+    let mut control_kills = Vec::new();
     let mut poses: Vec<(RobotId, Point)> = resolved.starts();
     let mut world_s = 0.0f64;
     let mut first_converged_s = None;
@@ -442,6 +505,11 @@ async fn follow(
                     }
                 }
             }
+            command = crate::control::next_command(&mut surface) => {
+                if crate::control::answer_formation(command, fleet, &alive, &mut kill_now, &mut control_kills) == crate::control::Act::Stop {
+                    break "stopped";
+                }
+            }
             _ = tokio::time::sleep_until(run_deadline) => break "timeout",
             _ = tokio::signal::ctrl_c() => break "interrupted",
             _ = terminate.recv() => break "interrupted",
@@ -458,6 +526,7 @@ async fn follow(
                 println!("killed robot {rank} ({pid}) at {world_s:.1} world s");
             }
         }
+        crate::control::settle_formation_kills(&mut control_kills, &killed, world_s);
     };
     // The ends of activations under way at the end are still on their way (a robot's last
     // arrival and the world's poses travel on different channels): wait briefly for them, so the
@@ -493,7 +562,7 @@ async fn follow(
         poses,
         // The world's removals, or the kills if the world never got to remove them.
         removed,
-        trace,
+        trace: trace.lines,
         camera_latency: resolved.camera.as_ref().map(|_| latency.summary()),
     })
 }

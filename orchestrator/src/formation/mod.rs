@@ -26,7 +26,15 @@ use metrics::{FormationMetrics, FormationOutcome, FormationTraceLine};
 /// returns the exit code (0 converged, 1 not).
 /// `config` is the file being run, which the output directory must not hold
 /// ([`crate::command_line::replace_out_dir`]).
-pub fn execute(live: bool, file: ConfigFile, config: Option<&Path>, flags: &Overrides, default_out: &str) -> anyhow::Result<ExitCode> {
+/// A live run has the control socket, and with `surface.view` the live view.
+pub fn execute(
+    live: bool,
+    file: ConfigFile,
+    config: Option<&Path>,
+    flags: &Overrides,
+    default_out: &str,
+    surface: &crate::control::SurfaceOptions,
+) -> anyhow::Result<ExitCode> {
     let resolved = config::resolve(file, flags, default_out)?;
     if live && resolved.state_rule != coord::formation::state::StateRule::default() {
         return Err(crate::config::ConfigError::Invalid(format!(
@@ -48,18 +56,29 @@ pub fn execute(live: bool, file: ConfigFile, config: Option<&Path>, flags: &Over
             resolved.seed
         );
     }
-    let (metrics, trace) = if live {
+    let write = |metrics: &FormationMetrics, trace: &[FormationTraceLine]| -> anyhow::Result<()> {
+        metrics::write_trace(&resolved.out, trace, resolved.trace)?;
+        crate::metrics::write_metrics(&resolved.out, metrics)?;
+        crate::artefacts::formation::write(&resolved.out, &resolved.starts(), trace, metrics)
+    };
+    let metrics = if live {
         let runtime =
             tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().context("starting the async runtime")?;
-        runtime.block_on(live::run(&resolved, flags.json))?
+        runtime.block_on(async {
+            let (metrics, trace, surface) = live::run_with(&resolved, flags.json, Some(surface)).await?;
+            write(&metrics, &trace)?;
+            // The control file goes once the artifacts are written (what `stop` waits for).
+            if let Some(mut surface) = surface {
+                surface.finish(&metrics.end_reason).await;
+            }
+            anyhow::Ok(metrics)
+        })?
     } else {
         // The trajectory is kept whatever the trace level: the picture draws it.
         let (metrics, run) = simulate(&resolved, true)?;
-        (metrics, trace_of(&run))
+        write(&metrics, &trace_of(&run))?;
+        metrics
     };
-    metrics::write_trace(&resolved.out, &trace, resolved.trace)?;
-    crate::metrics::write_metrics(&resolved.out, &metrics)?;
-    crate::artefacts::formation::write(&resolved.out, &resolved.starts(), &trace, &metrics)?;
     Ok(report(&metrics, &resolved.out, flags.json))
 }
 

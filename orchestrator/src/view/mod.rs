@@ -1,5 +1,8 @@
-//! The live view of a coverage run (`orchestrator run|demo --view`): one HTML page embedded in
-//! the binary, fed by server-sent events, served by axum on the run's own tokio runtime.
+//! The live view of a coverage or formation run (`orchestrator run|demo --view`): one HTML page
+//! per mission embedded in the binary, fed by server-sent events, served by one axum server on
+//! the run's own tokio runtime. The server, its guards, the event stream and the control path
+//! are the mission's own in nothing: only the picture ([`picture::Picture`]: [`state`] for
+//! coverage, [`formation`] for formation) and the page it picks differ.
 //!
 //! What it draws comes only from the trace records the follow loop makes, every one of them
 //! whatever `--trace` writes to `trace.jsonl` ([`state::ViewState`], folded through the trace
@@ -17,6 +20,8 @@
 //! and resume buttons to `/api/pause` and `/api/resume`; each goes through the control path
 //! ([`crate::control`]) like `orchestrator kill`, `pause` and `resume`.
 
+pub mod formation;
+pub mod picture;
 pub mod replay;
 pub mod state;
 
@@ -36,7 +41,7 @@ use axum::Router;
 use tokio::sync::Notify;
 
 use crate::control::{Handle, Verb};
-use state::{Cursor, FRAME_VISITS_CAP};
+use state::Cursor;
 
 /// How often an event stream sends a frame (10 Hz).
 pub const FRAME_EVERY: Duration = Duration::from_millis(100);
@@ -45,8 +50,10 @@ pub const FINAL_FRAME_PATIENCE: Duration = Duration::from_secs(1);
 /// Event streams served at once; one more gets 503.
 pub const MAX_STREAMS: usize = 8;
 
-/// The page, embedded so nothing is fetched at run time.
+/// The coverage page, embedded so nothing is fetched at run time.
 const PAGE: &str = include_str!("page.html");
+/// The formation page, the same way.
+const FORMATION_PAGE: &str = include_str!("formation.html");
 
 /// `run`/`demo` flags of the live view.
 #[derive(Debug, Clone, Default, clap::Args)]
@@ -179,7 +186,8 @@ async fn index(State(ctx): State<Ctx>, headers: HeaderMap, RawQuery(query): RawQ
     if let Err(refused) = guard(&ctx, &headers, &query) {
         return refused;
     }
-    let mut response = PAGE.into_response();
+    let page = if ctx.handle.state().lock().mission() == "formation" { FORMATION_PAGE } else { PAGE };
+    let mut response = page.into_response();
     response.headers_mut().insert(header::CONTENT_TYPE, HeaderValue::from_static("text/html; charset=utf-8"));
     response.headers_mut().insert(
         header::CONTENT_SECURITY_POLICY,
@@ -287,7 +295,7 @@ async fn events(State(ctx): State<Ctx>, headers: HeaderMap, RawQuery(query): Raw
         let (init, generation) = {
             let state = stream.handle.state().lock();
             let generation = state.generation();
-            let init = (stream.generation != Some(generation)).then(|| serde_json::to_string(state.init()).unwrap_or_default());
+            let init = (stream.generation != Some(generation)).then(|| state.init_json());
             (init, generation)
         };
         if let Some(init) = init {
@@ -301,13 +309,13 @@ async fn events(State(ctx): State<Ctx>, headers: HeaderMap, RawQuery(query): Raw
             _ = stream.ticks.tick() => {}
             _ = stream.ended.notified() => {}
         }
-        let (frame, ended) = {
+        let (data, caught_up, ended) = {
             let state = stream.handle.state().lock();
-            (state.frame(&mut stream.cursor), state.ended())
+            let (data, caught_up) = state.frame_json(&mut stream.cursor);
+            (data, caught_up, state.ended())
         };
         // The last frame of an ended run, unless it is still catching up.
-        stream.done = ended && frame.visits.len() < FRAME_VISITS_CAP;
-        let data = serde_json::to_string(&frame).unwrap_or_default();
+        stream.done = ended && caught_up;
         Some((Ok(Event::default().event("frame").data(data)), stream))
     });
     private(Sse::new(events).into_response())

@@ -28,6 +28,7 @@ use anyhow::Context;
 use coord::grid::Cell;
 use coord::trace::TraceRecord;
 
+use super::picture::Picture;
 use super::state::{ReplayInfo, ReplayPosition, ViewState};
 use crate::control::{Command, FleetStatus, Handle, PauseAnswer, Surface, SurfaceOptions};
 
@@ -277,6 +278,7 @@ impl Player {
                     robots_alive: alive,
                     paused: !self.playing,
                     replay: true,
+                    formation: None,
                     processes: Vec::new(),
                 });
             }
@@ -326,7 +328,7 @@ pub fn execute(flags: &ReplayFlags) -> anyhow::Result<ExitCode> {
 
 async fn serve(recorded: Recorded, flags: &ReplayFlags, addr: SocketAddr) -> anyhow::Result<()> {
     let options = SurfaceOptions { view: Some(addr) };
-    let mut surface = Surface::open(&flags.dir, &options, recorded.initial.clone(), &recorded.map).await?;
+    let mut surface = Surface::open(&flags.dir, &options, Picture::Coverage(recorded.initial.clone()), &recorded.map).await?;
     let url = surface.view_url().unwrap_or_default().to_owned();
     println!("replaying {} records of {} at {}x: {url}", recorded.records.len(), flags.dir.display(), flags.speed);
     let handle = surface.handle().clone();
@@ -385,7 +387,7 @@ mod tests {
         let initial = ViewState::new("fast".into(), size, &[false; 6], 6, &[Cell::new(0, 0)], true);
         let records = (1..=5).map(|i| moved(10 * i, i as u16, i)).collect();
         let recorded = Recorded { initial: initial.clone(), records, map: "test".into() };
-        let (handle, _commands) = Handle::new(initial, "test");
+        let (handle, _commands) = Handle::new(Picture::Coverage(initial), "test");
         (Player { recorded, next: 0, position_ms: 0.0, speed, playing: true }, handle)
     }
 

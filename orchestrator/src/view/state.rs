@@ -118,9 +118,9 @@ pub struct ViewState {
 /// One reader's position in the append-only parts of a [`ViewState`].
 #[derive(Debug, Clone, Default)]
 pub struct Cursor {
-    visits: usize,
-    robot_moves: Vec<u64>,
-    events: u64,
+    pub(crate) visits: usize,
+    pub(crate) robot_moves: Vec<u64>,
+    pub(crate) events: u64,
 }
 
 /// A robot in a frame.

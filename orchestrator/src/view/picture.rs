@@ -1,0 +1,165 @@
+//! What one view server shows: the picture of a coverage run ([`ViewState`]) or of a formation
+//! run ([`FormationPicture`]). The server, its guards, the control path and the event stream are
+//! the same for both; only the page and the payload of its `init` and `frame` events differ.
+
+use coord::trace::TraceRecord;
+
+use super::formation::FormationPicture;
+use super::state::{Cursor, ReplayPosition, ViewState, FRAME_VISITS_CAP};
+use crate::formation::metrics::FormationTraceLine;
+
+/// The picture a view serves.
+#[derive(Debug, Clone)]
+pub enum Picture {
+    /// A coverage run, live or replayed.
+    Coverage(ViewState),
+    /// A live formation run.
+    Formation(FormationPicture),
+}
+
+impl Picture {
+    /// The mission's name, which picks the page.
+    pub fn mission(&self) -> &'static str {
+        match self {
+            Picture::Coverage(_) => "coverage",
+            Picture::Formation(_) => "formation",
+        }
+    }
+
+    /// The algorithm's name.
+    pub fn algorithm(&self) -> String {
+        match self {
+            Picture::Coverage(state) => state.init().algorithm.clone(),
+            Picture::Formation(picture) => picture.init().algorithm.to_owned(),
+        }
+    }
+
+    /// The `init` event's JSON.
+    pub fn init_json(&self) -> String {
+        match self {
+            Picture::Coverage(state) => serde_json::to_string(state.init()),
+            Picture::Formation(picture) => serde_json::to_string(picture.init()),
+        }
+        .unwrap_or_default()
+    }
+
+    /// The next `frame` event's JSON for `cursor`, and whether the reader has caught up with
+    /// the picture (so that an ended run's stream may close after it).
+    pub fn frame_json(&self, cursor: &mut Cursor) -> (String, bool) {
+        match self {
+            Picture::Coverage(state) => {
+                let frame = state.frame(cursor);
+                (serde_json::to_string(&frame).unwrap_or_default(), frame.visits.len() < FRAME_VISITS_CAP)
+            }
+            Picture::Formation(picture) => (serde_json::to_string(&picture.frame(cursor)).unwrap_or_default(), true),
+        }
+    }
+
+    /// The rebuild counter (a replay's seek; a formation picture is never rebuilt).
+    pub fn generation(&self) -> u64 {
+        match self {
+            Picture::Coverage(state) => state.generation(),
+            Picture::Formation(_) => 0,
+        }
+    }
+
+    /// Whether the run has ended.
+    pub fn ended(&self) -> bool {
+        match self {
+            Picture::Coverage(state) => state.ended(),
+            Picture::Formation(picture) => picture.ended(),
+        }
+    }
+
+    /// The run ended for `reason`.
+    pub fn end(&mut self, reason: &str) {
+        match self {
+            Picture::Coverage(state) => state.end(reason),
+            Picture::Formation(picture) => picture.end(reason),
+        }
+    }
+
+    /// The operator paused or resumed the run (formation runs take no pause).
+    pub fn set_paused(&mut self, paused: bool) {
+        if let Picture::Coverage(state) = self {
+            state.set_paused(paused);
+        }
+    }
+
+    /// Folds a coverage trace record in (a formation picture takes none).
+    pub fn record(&mut self, record: &TraceRecord) {
+        if let Picture::Coverage(state) = self {
+            state.record(record);
+        }
+    }
+
+    /// Folds a formation trace line in (a coverage picture takes none).
+    pub fn record_formation(&mut self, line: &FormationTraceLine) {
+        if let Picture::Formation(picture) = self {
+            picture.record(line);
+        }
+    }
+
+    /// Coverage: the highest iteration begun (0 for formation).
+    pub fn iteration(&self) -> u64 {
+        match self {
+            Picture::Coverage(state) => state.iteration(),
+            Picture::Formation(_) => 0,
+        }
+    }
+
+    /// Robots not marked down.
+    pub fn alive(&self) -> usize {
+        match self {
+            Picture::Coverage(state) => state.alive(),
+            Picture::Formation(picture) => picture.progress().2,
+        }
+    }
+
+    /// Coverage: visited cells, starts included (0 for formation).
+    pub fn visited(&self) -> u64 {
+        match self {
+            Picture::Coverage(state) => state.visited(),
+            Picture::Formation(_) => 0,
+        }
+    }
+
+    /// Coverage: reachable free cells (0 for formation).
+    pub fn free_cells(&self) -> u64 {
+        match self {
+            Picture::Coverage(state) => state.init().free_cells,
+            Picture::Formation(_) => 0,
+        }
+    }
+
+    /// Coverage: `100 * visited / free_cells` (0 for formation).
+    pub fn coverage_pct(&self) -> f64 {
+        match self {
+            Picture::Coverage(state) => state.coverage_pct(),
+            Picture::Formation(_) => 0.0,
+        }
+    }
+
+    /// A replay's position (coverage only).
+    pub fn set_position(&mut self, position: ReplayPosition) {
+        if let Picture::Coverage(state) = self {
+            state.set_position(position);
+        }
+    }
+
+    /// A replay's seek: the picture becomes `next`, every reader starts over.
+    pub fn replace_with(&mut self, next: ViewState) {
+        match self {
+            Picture::Coverage(state) => state.replace_with(next),
+            Picture::Formation(_) => *self = Picture::Coverage(next),
+        }
+    }
+
+    /// The formation picture, if this is one.
+    pub fn formation(&self) -> Option<&FormationPicture> {
+        match self {
+            Picture::Formation(picture) => Some(picture),
+            Picture::Coverage(_) => None,
+        }
+    }
+}
