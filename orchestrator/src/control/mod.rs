@@ -1,7 +1,8 @@
 //! The control surface of a live coverage run: a loopback TCP socket that answers `status`,
 //! `kill`, `pause`, `resume` and `stop` while `orchestrator run|demo` goes on, the command-line verbs that talk to
 //! it ([`client`]), and the shared picture of the run that the live view draws
-//! ([`crate::view`]). `orchestrator replay` opens the same surface over a finished run's trace
+//! ([`crate::view`]). A live formation run opens the same surface over its own picture and
+//! answers through [`answer_formation`] (no pause: its nodes take none). `orchestrator replay` opens the same surface over a finished run's trace
 //! ([`crate::view::replay`]), where `pause`, `resume` and `seek` move the replay's clock.
 //!
 //! The socket is not a second way of running the fleet: every request becomes a [`Command`] that
