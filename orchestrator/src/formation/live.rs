@@ -12,6 +12,11 @@
 //! world-server ignores the orchestrator's note of the kill), the world takes the body off the
 //! floor, and the run goes on until the survivors are uniform. Every process is stopped and reaped at the end, on a cap, or on Ctrl-C / SIGTERM.
 //!
+//! `orchestrator run` gives the run the control surface of a coverage run ([`crate::control`]:
+//! `status`, `kill` through the same kill path as the schedule's, `stop`; `pause` is refused, as
+//! the nodes take none) and with `--view` the live view of its trace lines
+//! ([`crate::view::formation`]).
+//!
 //! A camera run (`--localization camera`) adds one process, `localizer serve` (role
 //! `localizer` in `fleet.json`, `logs/localizer.log`), started before the world and the robots:
 //! the orchestrator writes the camera model (`camera.json`, `sim_host::camera::camera_model`,
