@@ -164,13 +164,10 @@ fn execute(cli: Cli) -> anyhow::Result<ExitCode> {
             _ => flags.kills.push("2@150".into()),
         }
     }
-    if view.view && mission == "partition" {
-        anyhow::bail!("--view shows the coverage and formation missions only, not {mission}");
-    }
-    if mission == "partition" {
-        return crate::partition::execute(live, file, &base_dir, config_path.as_deref(), &flags, default_out);
-    }
     let surface = crate::control::SurfaceOptions { view: view.address()? };
+    if mission == "partition" {
+        return crate::partition::execute(live, file, &base_dir, config_path.as_deref(), &flags, default_out, &surface);
+    }
     if mission == "formation" {
         return crate::formation::execute(live, file, config_path.as_deref(), &flags, default_out, &surface);
     }

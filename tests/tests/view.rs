@@ -636,3 +636,65 @@ fn a_formation_run_is_steered_through_the_same_control_socket() {
     assert_fleet_gone(&out);
     let _ = std::fs::remove_dir_all(&out);
 }
+
+/// A live partition run's fleet part has the same control socket and view: the page's payload is
+/// the robots' events (where each came to rest, its territory once it reports it), `kill` and
+/// `pause` are refused, and the last frame shows every robot's final territory as the trace
+/// reports it.
+#[test]
+fn a_partition_run_streams_its_territories_on_the_same_view() {
+    let _guard = fleet_lock();
+    let out = fresh_out("partition-view");
+    let out_s = out.to_str().unwrap().to_owned();
+    let map = test_map("room-32-32-4.map");
+    let mut child = spawn_orchestrator(&[
+        "run",
+        "--mission",
+        "partition",
+        "--map",
+        map.to_str().unwrap(),
+        "--robots",
+        "3",
+        "--seed",
+        "5",
+        // Slow enough for the stream to be open before the robots finish.
+        "--speedup",
+        "500",
+        "--out",
+        &out_s,
+        "--json",
+        "--view",
+    ]);
+    let url = wait_for_file(&out.join("view.url"));
+    let (authority, token) = split_url(&url);
+    let (seen, reader) = watch(&authority, &token);
+    let killed = verb(&["kill", "1", &out_s]);
+    assert_eq!(killed.status.code(), Some(2));
+    assert!(stderr(&killed).contains("dies only at its kill's moment"), "{}", stderr(&killed));
+    let paused = verb(&["pause", &out_s]);
+    assert_eq!(paused.status.code(), Some(2));
+    let output = wait_output(&mut child, LIMIT);
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    reader.join().unwrap();
+    let seen = seen.lock().unwrap();
+    let init = seen.init.as_ref().expect("an init event");
+    assert_eq!((&init["mission"], &init["rows"], &init["cols"], &init["robots"]), (&"partition".into(), &32.into(), &32.into(), &3.into()));
+    let last = seen.last.as_ref().expect("a frame");
+    assert!(last["ended"].is_string(), "{last}");
+    assert_eq!(last["finished"], 3);
+    // Each robot's territory on the page is the one its `finished` line reports.
+    let trace = std::fs::read_to_string(out.join("trace.jsonl")).unwrap();
+    let lines: Vec<serde_json::Value> = trace.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    assert_eq!(last["records"].as_u64(), Some(lines.len() as u64));
+    for robot in last["robots"].as_array().unwrap() {
+        let finished = lines
+            .iter()
+            .find(|l| l["robot"] == robot["rank"] && l["event"].get("finished").is_some())
+            .unwrap_or_else(|| panic!("no finished line for {robot}"));
+        let cells: u64 = finished["event"]["finished"]["territory"].as_array().unwrap().iter().map(|run| run[1].as_u64().unwrap()).sum();
+        assert_eq!(robot["territory_cells"].as_u64(), Some(cells), "{robot}");
+    }
+    assert!(!out.join("control.json").exists() && !out.join("view.url").exists());
+    assert_fleet_gone(&out);
+    let _ = std::fs::remove_dir_all(&out);
+}

@@ -235,7 +235,13 @@ pub fn describe(status: &FleetStatus) -> String {
             if formation.converged { "converged" } else { "not converged" },
             status.orchestrator_pid
         ),
-        None => describe_coverage(status),
+        None => match status.partition_finished {
+            Some(finished) => format!(
+                "{} partition on {}: {finished} robots finished steps 1-4, {} robots alive; orchestrator pid {}\n",
+                status.algorithm, status.map, status.robots_alive, status.orchestrator_pid
+            ),
+            None => describe_coverage(status),
+        },
     };
     if status.processes.is_empty() {
         return text;

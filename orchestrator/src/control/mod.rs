@@ -230,6 +230,10 @@ pub struct FleetStatus {
     /// A formation run's progress (its `iteration`, `visited` and coverage are 0).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub formation: Option<FormationStatus>,
+    /// A partition run's fleet part: robots that have reported their final territory (its
+    /// `iteration`, `visited` and coverage are 0).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub partition_finished: Option<usize>,
     /// Every process of the fleet.
     pub processes: Vec<ProcessStatus>,
 }
@@ -447,6 +451,38 @@ pub(crate) fn answer_formation(
     }
 }
 
+/// The follow loop of a live partition run's side of a command: `status` at once, `stop` ends
+/// the run (as SIGTERM does: the robots' stages are incomplete, so it fails); `kill` is refused,
+/// since the partition robots' death rule is defined only at the moments of `--kill
+/// R@dispersion|walls|auction`, and so are `pause` and `resume` (the nodes take none) and `seek`.
+pub(crate) fn answer_partition(command: Command, fleet: &Fleet, alive: &BTreeSet<Rank>) -> Act {
+    match command {
+        Command::Status(reply) => {
+            let _ = reply.send(status_with(fleet, alive, 0));
+            Act::Continue
+        }
+        Command::Pause(reply) | Command::Resume(reply) => {
+            let _ = reply.send(Err("a partition run cannot be paused: its robot nodes take no pause".into()));
+            Act::Continue
+        }
+        Command::Seek { reply, .. } => {
+            let _ = reply.send(Err("a live run cannot seek (`orchestrator replay` can, for coverage runs)".into()));
+            Act::Continue
+        }
+        Command::Kill { reply, .. } => {
+            let _ = reply.send(Err(
+                "a partition robot dies only at its kill's moment (--kill R@dispersion|walls|auction), where the death rule is defined"
+                    .into(),
+            ));
+            Act::Continue
+        }
+        Command::Stop(reply) => {
+            let _ = reply.send(());
+            Act::Stop
+        }
+    }
+}
+
 /// Why a formation run refuses `pause` and `resume`.
 pub const FORMATION_NO_PAUSE: &str =
     "a formation run cannot be paused: its robot nodes, heartbeats and floor run on wall time and take no pause";
@@ -495,6 +531,7 @@ fn status_with(fleet: &Fleet, alive: &BTreeSet<Rank>, iteration: u64) -> FleetSt
         paused: false,
         replay: false,
         formation: None,
+        partition_finished: None,
         processes,
     }
 }
@@ -520,6 +557,17 @@ impl Tap {
     /// Folds a trace record into the shared state.
     pub(crate) fn record(&self, record: &TraceRecord) {
         self.0.lock().record(record);
+    }
+
+    /// Folds robot `rank`'s partition event at `t_ms` into the shared state, or (`event` None)
+    /// its kill.
+    pub(crate) fn record_partition(&self, t_ms: u64, rank: u16, event: Option<&coord::partition::robot::PartitionEvent>) {
+        if let Some(picture) = self.0.lock().partition_mut() {
+            match event {
+                Some(event) => picture.record(t_ms, rank, event),
+                None => picture.killed(t_ms, rank),
+            }
+        }
     }
 
     /// Folds a formation trace line into the shared state.
@@ -617,6 +665,7 @@ impl Handle {
                         let (world_s, activations, _) = picture.progress();
                         status.formation = Some(FormationStatus { world_s, activations, converged: picture.converged() });
                     }
+                    status.partition_finished = state.partition().map(|p| p.finished());
                     Response { status: Some(status), ..Response::done() }
                 }
                 Err(failed) => failed,

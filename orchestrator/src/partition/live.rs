@@ -18,6 +18,11 @@
 //! (`Fleet::kill`); the survivors' death rule does the rest. A robot process that exits
 //! otherwise fails the run (the death rule is defined at those moments, not at any instant), as
 //! does the wall-clock limit (`timeout_s`).
+//!
+//! `orchestrator run` gives the fleet part the control surface of the other missions
+//! ([`crate::control`]: `status`, and `stop`, which fails the run like SIGTERM; no kill, for the
+//! reason above, and no pause) and with `--view` the live view of the robots' events
+//! ([`crate::view::partition`]).
 
 use std::collections::BTreeMap;
 use std::io::Write;
@@ -38,7 +43,10 @@ use wire::Endpoint;
 use world_server::partition_server::WorldSetup;
 
 use super::config::PartitionResolved;
+use crate::control::{Surface, SurfaceOptions};
 use crate::live::{fleet_transport, sibling_binary, spawn, Fleet, STARTUP_PATIENCE};
+use crate::view::partition::PartitionPicture;
+use crate::view::picture::Picture;
 
 /// One line of a live partition run's `trace.jsonl`.
 #[derive(Debug, Serialize)]
@@ -71,8 +79,15 @@ fn kill_moments(resolved: &PartitionResolved) -> anyhow::Result<Vec<Option<Death
 }
 
 /// Runs steps 1-4 on a live fleet for `pipeline` (which has run no stage yet) and returns what
-/// the robots came to, and the wall time it took in milliseconds.
-pub async fn run_robot_stages(resolved: &PartitionResolved, pipeline: &Pipeline, quiet: bool) -> anyhow::Result<(RobotStages, f64)> {
+/// the robots came to, and the wall time it took in milliseconds. With `surface`, the fleet part
+/// has the control socket (`status`, `stop`; no kill or pause) and, if asked for, the live view
+/// of its robots' events ([`crate::view::partition`]), both closed when the robots have finished.
+pub async fn run_robot_stages(
+    resolved: &PartitionResolved,
+    pipeline: &Pipeline,
+    quiet: bool,
+    surface: Option<&SurfaceOptions>,
+) -> anyhow::Result<(RobotStages, f64)> {
     refuse_unsupported(resolved)?;
     let out = &resolved.out;
     let logs = out.join("logs");
@@ -115,9 +130,44 @@ pub async fn run_robot_stages(resolved: &PartitionResolved, pipeline: &Pipeline,
     if !quiet {
         println!("fleet up: world-server pid {}; robot-node pids {}", fleet.world.pid, fleet.robot_pids_text());
     }
+    let mut surface = match surface {
+        Some(options) => {
+            let picture = PartitionPicture::new(
+                resolved.algorithm.name().to_owned(),
+                floor.height(),
+                floor.width(),
+                |i| floor.is_free(i),
+                resolved.robots,
+                floor.cell_m(),
+            );
+            match Surface::open(out, options, Picture::Partition(picture), &resolved.map).await {
+                Ok(surface) => {
+                    if let Some(url) = surface.view_url() {
+                        // On stderr with --json, whose stdout is the metrics line.
+                        if quiet {
+                            eprintln!("live view: {url}");
+                        } else {
+                            println!("live view: {url}");
+                        }
+                    }
+                    Some(surface)
+                }
+                Err(error) => {
+                    fleet.shutdown().await;
+                    return Err(error);
+                }
+            }
+        }
+        None => None,
+    };
     let started = Instant::now();
-    let result = follow(&mut fleet, resolved, &team, pipeline, &logs, quiet).await;
+    let result = follow(&mut fleet, resolved, &team, pipeline, &logs, quiet, surface.as_mut()).await;
     fleet.shutdown().await;
+    if let Some(surface) = surface.as_mut() {
+        let reason = if result.is_ok() { "the robots finished (steps 5-11 follow centrally)" } else { "the fleet failed" };
+        surface.finish(reason).await;
+    }
+    drop(surface);
     let stages = result?;
     Ok((stages, started.elapsed().as_secs_f64() * 1e3))
 }
@@ -129,7 +179,9 @@ async fn follow(
     pipeline: &Pipeline,
     logs: &std::path::Path,
     quiet: bool,
+    mut surface: Option<&mut Surface>,
 ) -> anyhow::Result<RobotStages> {
+    let tap = surface.as_ref().map(|s| s.tap());
     let floor = pipeline.floor();
     let moments = kill_moments(resolved)?;
     fleet.await_ready(team, STARTUP_PATIENCE, logs, |_, _, _| Ok(())).await?;
@@ -153,6 +205,9 @@ async fn follow(
         let how = fleet.kill(rank).await;
         killed.insert(rank);
         reports.record_death(usize::from(rank.0));
+        if let Some(tap) = &tap {
+            tap.record_partition(0, rank.0, None);
+        }
         if !quiet {
             println!("killed robot {rank} ({how}) at dispersion");
         }
@@ -182,12 +237,18 @@ async fn follow(
                 if serde_json::to_writer(&mut trace, &line).is_ok() {
                     let _ = trace.write_all(b"\n");
                 }
+                if let Some(tap) = &tap {
+                    tap.record_partition(line.t_ms as u64, robot.0, Some(&event));
+                }
                 reports.record(slot, &event);
                 let moment = moments[slot];
                 let due = moment.and_then(death_milestone).is_some_and(|m| PartitionFamily::milestone(&event) == Some(m));
                 if due && killed.insert(robot) {
                     let how = fleet.kill(robot).await;
                     reports.record_death(slot);
+                    if let Some(tap) = &tap {
+                        tap.record_partition(line.t_ms as u64, robot.0, None);
+                    }
                     if !quiet {
                         println!("killed robot {robot} ({how}) at {}", if moment == Some(DeathStage::InAuction) { "auction" } else { "walls" });
                     }
@@ -205,6 +266,12 @@ async fn follow(
             _ = tokio::time::sleep_until(deadline) => {
                 let waiting: Vec<String> = reports.unfinished().iter().map(|r| r.to_string()).collect();
                 bail!("the robots did not finish within timeout_s = {} s (waiting for ranks {})", resolved.timeout_s, waiting.join(", "));
+            }
+            command = crate::control::next_command(&mut surface) => {
+                let alive: std::collections::BTreeSet<Rank> = team.iter().copied().filter(|r| !killed.contains(r)).collect();
+                if crate::control::answer_partition(command, fleet, &alive) == crate::control::Act::Stop {
+                    bail!("stopped through the control socket (`orchestrator stop`) before the robots finished");
+                }
             }
             _ = terminate.recv() => bail!("SIGTERM: the run was stopped"),
         }

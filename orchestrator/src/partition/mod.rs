@@ -31,7 +31,8 @@ use metrics::{PartMetrics, PartitionMetrics, StageTime};
 /// `orchestrator run|simulate --mission partition`: resolves, runs, writes the artifacts and
 /// returns the exit code (0 on success).
 /// `config` is the file being run, which the output directory must not hold
-/// ([`crate::command_line::replace_out_dir`]).
+/// ([`crate::command_line::replace_out_dir`]). A live run's fleet part has the control socket,
+/// and with `surface.view` the live view.
 pub fn execute(
     live: bool,
     file: ConfigFile,
@@ -39,6 +40,7 @@ pub fn execute(
     config: Option<&Path>,
     flags: &Overrides,
     default_out: &str,
+    surface: &crate::control::SurfaceOptions,
 ) -> anyhow::Result<ExitCode> {
     let resolved = config::resolve(file, flags, base_dir, default_out)?;
     if live {
@@ -68,7 +70,7 @@ pub fn execute(
         let runtime =
             tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().context("starting the async runtime")?;
         run_pipeline(&resolved, &plan, "live", |pipeline| {
-            runtime.block_on(live::run_robot_stages(&resolved, pipeline, flags.json)).map(Some)
+            runtime.block_on(live::run_robot_stages(&resolved, pipeline, flags.json, Some(surface))).map(Some)
         })?
     } else {
         simulate(&resolved, &plan)?

@@ -1,8 +1,9 @@
-//! The live view of a coverage or formation run (`orchestrator run|demo --view`): one HTML page
-//! per mission embedded in the binary, fed by server-sent events, served by one axum server on
+//! The live view of a coverage, formation or partition run (`orchestrator run|demo --view`): one
+//! HTML page per mission embedded in the binary, fed by server-sent events, served by one axum server on
 //! the run's own tokio runtime. The server, its guards, the event stream and the control path
 //! are the mission's own in nothing: only the picture ([`picture::Picture`]: [`state`] for
-//! coverage, [`formation`] for formation) and the page it picks differ.
+//! coverage, [`formation`] for formation, [`partition`] for a partition run's fleet part) and the
+//! page it picks differ.
 //!
 //! What it draws comes only from the trace records the follow loop makes, every one of them
 //! whatever `--trace` writes to `trace.jsonl` ([`state::ViewState`], folded through the trace
@@ -21,6 +22,7 @@
 //! ([`crate::control`]) like `orchestrator kill`, `pause` and `resume`.
 
 pub mod formation;
+pub mod partition;
 pub mod picture;
 pub mod replay;
 pub mod state;
@@ -54,6 +56,8 @@ pub const MAX_STREAMS: usize = 8;
 const PAGE: &str = include_str!("page.html");
 /// The formation page, the same way.
 const FORMATION_PAGE: &str = include_str!("formation.html");
+/// The partition page, the same way.
+const PARTITION_PAGE: &str = include_str!("partition.html");
 
 /// `run`/`demo` flags of the live view.
 #[derive(Debug, Clone, Default, clap::Args)]
@@ -186,7 +190,11 @@ async fn index(State(ctx): State<Ctx>, headers: HeaderMap, RawQuery(query): RawQ
     if let Err(refused) = guard(&ctx, &headers, &query) {
         return refused;
     }
-    let page = if ctx.handle.state().lock().mission() == "formation" { FORMATION_PAGE } else { PAGE };
+    let page = match ctx.handle.state().lock().mission() {
+        "formation" => FORMATION_PAGE,
+        "partition" => PARTITION_PAGE,
+        _ => PAGE,
+    };
     let mut response = page.into_response();
     response.headers_mut().insert(header::CONTENT_TYPE, HeaderValue::from_static("text/html; charset=utf-8"));
     response.headers_mut().insert(

@@ -1,10 +1,11 @@
-//! What one view server shows: the picture of a coverage run ([`ViewState`]) or of a formation
-//! run ([`FormationPicture`]). The server, its guards, the control path and the event stream are
+//! What one view server shows: the picture of a coverage run ([`ViewState`]), of a formation
+//! run ([`FormationPicture`]) or of a partition run's fleet part ([`PartitionPicture`]). The server, its guards, the control path and the event stream are
 //! the same for both; only the page and the payload of its `init` and `frame` events differ.
 
 use coord::trace::TraceRecord;
 
 use super::formation::FormationPicture;
+use super::partition::PartitionPicture;
 use super::state::{Cursor, ReplayPosition, ViewState, FRAME_VISITS_CAP};
 use crate::formation::metrics::FormationTraceLine;
 
@@ -15,6 +16,8 @@ pub enum Picture {
     Coverage(ViewState),
     /// A live formation run.
     Formation(FormationPicture),
+    /// A live partition run's fleet part (steps 1-4).
+    Partition(PartitionPicture),
 }
 
 impl Picture {
@@ -23,6 +26,7 @@ impl Picture {
         match self {
             Picture::Coverage(_) => "coverage",
             Picture::Formation(_) => "formation",
+            Picture::Partition(_) => "partition",
         }
     }
 
@@ -31,6 +35,7 @@ impl Picture {
         match self {
             Picture::Coverage(state) => state.init().algorithm.clone(),
             Picture::Formation(picture) => picture.init().algorithm.to_owned(),
+            Picture::Partition(picture) => picture.init().algorithm.clone(),
         }
     }
 
@@ -39,6 +44,7 @@ impl Picture {
         match self {
             Picture::Coverage(state) => serde_json::to_string(state.init()),
             Picture::Formation(picture) => serde_json::to_string(picture.init()),
+            Picture::Partition(picture) => serde_json::to_string(picture.init()),
         }
         .unwrap_or_default()
     }
@@ -52,6 +58,7 @@ impl Picture {
                 (serde_json::to_string(&frame).unwrap_or_default(), frame.visits.len() < FRAME_VISITS_CAP)
             }
             Picture::Formation(picture) => (serde_json::to_string(&picture.frame(cursor)).unwrap_or_default(), true),
+            Picture::Partition(picture) => (serde_json::to_string(&picture.frame(cursor)).unwrap_or_default(), true),
         }
     }
 
@@ -59,7 +66,7 @@ impl Picture {
     pub fn generation(&self) -> u64 {
         match self {
             Picture::Coverage(state) => state.generation(),
-            Picture::Formation(_) => 0,
+            Picture::Formation(_) | Picture::Partition(_) => 0,
         }
     }
 
@@ -68,6 +75,7 @@ impl Picture {
         match self {
             Picture::Coverage(state) => state.ended(),
             Picture::Formation(picture) => picture.ended(),
+            Picture::Partition(picture) => picture.ended(),
         }
     }
 
@@ -76,6 +84,7 @@ impl Picture {
         match self {
             Picture::Coverage(state) => state.end(reason),
             Picture::Formation(picture) => picture.end(reason),
+            Picture::Partition(picture) => picture.end(reason),
         }
     }
 
@@ -104,7 +113,7 @@ impl Picture {
     pub fn iteration(&self) -> u64 {
         match self {
             Picture::Coverage(state) => state.iteration(),
-            Picture::Formation(_) => 0,
+            Picture::Formation(_) | Picture::Partition(_) => 0,
         }
     }
 
@@ -113,6 +122,7 @@ impl Picture {
         match self {
             Picture::Coverage(state) => state.alive(),
             Picture::Formation(picture) => picture.progress().2,
+            Picture::Partition(picture) => picture.alive(),
         }
     }
 
@@ -120,7 +130,7 @@ impl Picture {
     pub fn visited(&self) -> u64 {
         match self {
             Picture::Coverage(state) => state.visited(),
-            Picture::Formation(_) => 0,
+            Picture::Formation(_) | Picture::Partition(_) => 0,
         }
     }
 
@@ -128,7 +138,7 @@ impl Picture {
     pub fn free_cells(&self) -> u64 {
         match self {
             Picture::Coverage(state) => state.init().free_cells,
-            Picture::Formation(_) => 0,
+            Picture::Formation(_) | Picture::Partition(_) => 0,
         }
     }
 
@@ -136,7 +146,7 @@ impl Picture {
     pub fn coverage_pct(&self) -> f64 {
         match self {
             Picture::Coverage(state) => state.coverage_pct(),
-            Picture::Formation(_) => 0.0,
+            Picture::Formation(_) | Picture::Partition(_) => 0.0,
         }
     }
 
@@ -151,7 +161,7 @@ impl Picture {
     pub fn replace_with(&mut self, next: ViewState) {
         match self {
             Picture::Coverage(state) => state.replace_with(next),
-            Picture::Formation(_) => *self = Picture::Coverage(next),
+            Picture::Formation(_) | Picture::Partition(_) => *self = Picture::Coverage(next),
         }
     }
 
@@ -159,7 +169,23 @@ impl Picture {
     pub fn formation(&self) -> Option<&FormationPicture> {
         match self {
             Picture::Formation(picture) => Some(picture),
-            Picture::Coverage(_) => None,
+            Picture::Coverage(_) | Picture::Partition(_) => None,
+        }
+    }
+
+    /// The partition picture, if this is one.
+    pub fn partition(&self) -> Option<&PartitionPicture> {
+        match self {
+            Picture::Partition(picture) => Some(picture),
+            Picture::Coverage(_) | Picture::Formation(_) => None,
+        }
+    }
+
+    /// The partition picture to fold into, if this is one.
+    pub fn partition_mut(&mut self) -> Option<&mut PartitionPicture> {
+        match self {
+            Picture::Partition(picture) => Some(picture),
+            Picture::Coverage(_) | Picture::Formation(_) => None,
         }
     }
 }

@@ -279,6 +279,7 @@ impl Player {
                     paused: !self.playing,
                     replay: true,
                     formation: None,
+                    partition_finished: None,
                     processes: Vec::new(),
                 });
             }

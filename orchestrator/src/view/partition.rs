@@ -1,0 +1,247 @@
+//! The view's picture of a live partition run's fleet part (steps 1-4 of thesis 6.6): the floor,
+//! where each robot came to rest after the dispersion (step 1), the size of the territory each
+//! discovered (step 3), the auctions (step 4) and each robot's final territory once it reports
+//! it, folded from the same robot events the run writes to `trace.jsonl`. These are the parts as
+//! the fleet knows them; steps 5-11, which make the final parts, run centrally after the fleet
+//! has finished and are in `partition.png` and metrics.json, not on the page.
+
+use std::collections::VecDeque;
+
+use coord::partition::robot::PartitionEvent;
+use serde::Serialize;
+
+use super::state::{Cursor, ViewEvent, EVENT_CAP};
+
+/// What the page needs once.
+#[derive(Debug, Clone, Serialize)]
+pub struct PartitionInit {
+    /// Always `partition`: the page's choice of drawing.
+    pub mission: &'static str,
+    /// The method's name.
+    pub algorithm: String,
+    /// Grid rows.
+    pub rows: usize,
+    /// Grid columns.
+    pub cols: usize,
+    /// Row-major, one character per cell: `#` blocked, `.` free.
+    pub blocked: String,
+    /// Team size.
+    pub robots: u16,
+    /// Metres per cell side.
+    pub cell_m: f64,
+}
+
+/// One robot as its events tell it.
+#[derive(Debug, Clone, Default)]
+struct RobotView {
+    placed: Option<u32>,
+    discovered: Option<usize>,
+    auctions: u64,
+    territory: Option<Vec<(u32, u32)>>,
+    killed: bool,
+}
+
+/// A robot in a frame.
+#[derive(Debug, Clone, Serialize)]
+pub struct PartitionFrameRobot {
+    /// Its rank.
+    pub rank: u16,
+    /// `dispersing`, `placed`, `discovered`, `finished` or `killed`.
+    pub state: &'static str,
+    /// Where it came to rest after the dispersion, `[row, col]`.
+    pub placed: Option<[usize; 2]>,
+    /// Cells of the territory it discovered in step 3.
+    pub discovered_cells: Option<usize>,
+    /// Auctions it held.
+    pub auctions: u64,
+    /// Cells of its final territory.
+    pub territory_cells: Option<usize>,
+    /// The final territory as runs `[first cell, length]` of row-major cell indices, sent once
+    /// per reader.
+    pub territory: Option<Vec<(u32, u32)>>,
+}
+
+/// What a reader gets per tick.
+#[derive(Debug, Clone, Serialize)]
+pub struct PartitionFrame {
+    /// Robots that have reported their final territory.
+    pub finished: usize,
+    /// Every robot.
+    pub robots: Vec<PartitionFrameRobot>,
+    /// New events.
+    pub events: Vec<ViewEvent>,
+    /// Why the fleet part ended, once it has.
+    pub ended: Option<String>,
+    /// Trace lines folded in.
+    pub records: u64,
+    /// Always false (partition runs do not pause).
+    pub paused: bool,
+}
+
+/// The fleet part's picture.
+#[derive(Debug, Clone)]
+pub struct PartitionPicture {
+    init: PartitionInit,
+    robots: Vec<RobotView>,
+    events: VecDeque<ViewEvent>,
+    events_total: u64,
+    ended: Option<String>,
+    records: u64,
+}
+
+impl PartitionPicture {
+    /// The picture before the start: a `height` x `width` floor whose free cells `free` says.
+    pub fn new(algorithm: String, height: usize, width: usize, free: impl Fn(usize) -> bool, robots: u16, cell_m: f64) -> PartitionPicture {
+        let blocked = (0..height * width).map(|i| if free(i) { '.' } else { '#' }).collect();
+        PartitionPicture {
+            init: PartitionInit { mission: "partition", algorithm, rows: height, cols: width, blocked, robots, cell_m },
+            robots: vec![RobotView::default(); usize::from(robots)],
+            events: VecDeque::new(),
+            events_total: 0,
+            ended: None,
+            records: 0,
+        }
+    }
+
+    /// The page's `init`.
+    pub fn init(&self) -> &PartitionInit {
+        &self.init
+    }
+
+    fn note(&mut self, t_ms: u64, text: String) {
+        if self.events.len() == EVENT_CAP {
+            self.events.pop_front();
+        }
+        self.events.push_back(ViewEvent { t_ms, text });
+        self.events_total += 1;
+    }
+
+    /// Folds robot `rank`'s event at `t_ms` in (the trace line's stamp). Events of unknown
+    /// robots are ignored.
+    pub fn record(&mut self, t_ms: u64, rank: u16, event: &PartitionEvent) {
+        self.records += 1;
+        let Some(robot) = self.robots.get_mut(usize::from(rank)) else { return };
+        match event {
+            PartitionEvent::Placed { cell, .. } => robot.placed = Some(*cell),
+            PartitionEvent::Discovered { territory_cells, portions } => {
+                robot.discovered = Some(*territory_cells);
+                let text = format!("robot {rank} discovered a territory of {territory_cells} cells and {portions} portions to auction");
+                self.note(t_ms, text);
+            }
+            PartitionEvent::AuctionHeld { winner, portion_cells, .. } => {
+                robot.auctions += 1;
+                let to = winner.map_or("nobody bid".to_owned(), |w| format!("robot {w} won it"));
+                self.note(t_ms, format!("robot {rank} auctioned {portion_cells} cells: {to}"));
+            }
+            PartitionEvent::Swept { dead, pieces } => {
+                let dead: Vec<String> = dead.iter().map(u16::to_string).collect();
+                self.note(t_ms, format!("robot {rank} swept the land of robots {} into {pieces} portions", dead.join(", ")));
+            }
+            PartitionEvent::Finished { territory, .. } => {
+                robot.territory = Some(territory.0.clone());
+                let cells = territory.len();
+                self.note(t_ms, format!("robot {rank} finished with {cells} cells"));
+            }
+            PartitionEvent::FirstCall { .. } => {}
+        }
+    }
+
+    /// A robot the orchestrator killed at its kill's moment.
+    pub fn killed(&mut self, t_ms: u64, rank: u16) {
+        if let Some(robot) = self.robots.get_mut(usize::from(rank)) {
+            robot.killed = true;
+            self.note(t_ms, format!("robot {rank} killed"));
+        }
+    }
+
+    /// What is new for `cursor`, and the whole status. Each territory goes to a reader once
+    /// (`cursor.robot_moves[r]` is 1 once it has been sent).
+    pub fn frame(&self, cursor: &mut Cursor) -> PartitionFrame {
+        cursor.robot_moves.resize(self.robots.len(), 0);
+        let cols = self.init.cols.max(1);
+        let robots = self
+            .robots
+            .iter()
+            .zip(cursor.robot_moves.iter_mut())
+            .enumerate()
+            .map(|(rank, (robot, sent))| {
+                let territory = match (&robot.territory, *sent) {
+                    (Some(runs), 0) => {
+                        *sent = 1;
+                        Some(runs.clone())
+                    }
+                    _ => None,
+                };
+                let state = match robot {
+                    RobotView { killed: true, .. } => "killed",
+                    RobotView { territory: Some(_), .. } => "finished",
+                    RobotView { discovered: Some(_), .. } => "discovered",
+                    RobotView { placed: Some(_), .. } => "placed",
+                    _ => "dispersing",
+                };
+                PartitionFrameRobot {
+                    rank: rank as u16,
+                    state,
+                    placed: robot.placed.map(|c| [c as usize / cols, c as usize % cols]),
+                    discovered_cells: robot.discovered,
+                    auctions: robot.auctions,
+                    territory_cells: robot.territory.as_ref().map(|runs| runs.iter().map(|&(_, len)| len as usize).sum()),
+                    territory,
+                }
+            })
+            .collect();
+        let first_new = self.events_total - self.events.len() as u64;
+        let skip = cursor.events.saturating_sub(first_new) as usize;
+        let events = self.events.iter().skip(skip).cloned().collect();
+        cursor.events = self.events_total;
+        PartitionFrame { finished: self.finished(), robots, events, ended: self.ended.clone(), records: self.records, paused: false }
+    }
+
+    /// Marks the fleet part ended.
+    pub fn end(&mut self, reason: &str) {
+        self.ended = Some(reason.to_owned());
+    }
+
+    /// Whether it has ended.
+    pub fn ended(&self) -> bool {
+        self.ended.is_some()
+    }
+
+    /// Robots that have reported their final territory.
+    pub fn finished(&self) -> usize {
+        self.robots.iter().filter(|r| r.territory.is_some()).count()
+    }
+
+    /// Robots not killed.
+    pub fn alive(&self) -> usize {
+        self.robots.iter().filter(|r| !r.killed).count()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use coord::partition::robot::CellRuns;
+
+    use super::*;
+
+    #[test]
+    fn territories_go_to_each_reader_once_and_states_follow_the_events() {
+        let mut picture = PartitionPicture::new("mbcp".into(), 2, 3, |i| i != 4, 2, 0.5);
+        assert_eq!(picture.init().blocked, "....#.");
+        let mut reader = Cursor::default();
+        picture.record(1, 0, &PartitionEvent::Placed { cell: 5, steps: 3 });
+        picture.record(2, 0, &PartitionEvent::Discovered { territory_cells: 3, portions: 1 });
+        picture.record(3, 0, &PartitionEvent::Finished { territory: CellRuns(vec![(0, 3), (5, 1)]), walked_cells: 9, kept_unsold: 0 });
+        picture.killed(4, 1);
+        let frame = picture.frame(&mut reader);
+        assert_eq!(frame.robots[0].placed, Some([1, 2]));
+        assert_eq!((frame.robots[0].state, frame.robots[0].territory_cells), ("finished", Some(4)));
+        assert_eq!(frame.robots[0].territory.as_deref(), Some(&[(0, 3), (5, 1)][..]));
+        assert_eq!(frame.robots[1].state, "killed");
+        assert_eq!((frame.finished, frame.records, frame.events.len()), (1, 3, 3));
+        let again = picture.frame(&mut reader);
+        assert!(again.robots[0].territory.is_none() && again.events.is_empty());
+        assert_eq!(picture.frame(&mut Cursor::default()).robots[0].territory_cells, Some(4));
+    }
+}
