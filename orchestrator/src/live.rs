@@ -24,7 +24,7 @@ use coord::coverage::Rank;
 use coord::host::faults::{FaultPlan, TrapAction};
 use coord::host::{Milestone, StepClock};
 use coord::time::Millis;
-use coord::trace::{HostEvent, TraceEvent, TraceLevel, TraceRecord};
+use coord::trace::{HostEvent, TraceEvent, TraceRecord};
 use serde::Serialize;
 use tokio::process::{Child, Command};
 use wire::messages::orchestrator_to_robot::{self, Start};
@@ -254,8 +254,7 @@ pub async fn run_with(resolved: &Resolved, quiet: bool, surface: Option<&Surface
         None => None,
     };
 
-    let result = match TraceSink::create(&resolved.out, resolved.trace, resolved.algorithm, started, RunArtefacts::new(resolved, &terrain))
-    {
+    let result = match TraceSink::create(resolved, started, RunArtefacts::new(resolved, &terrain)) {
         Ok(trace) => follow(&mut fleet, resolved, size, free_cells, quiet, surface.as_mut(), trace).await,
         Err(error) => Err(error),
     };
@@ -663,16 +662,10 @@ struct TraceSink {
 const STAMP_TRUST_MS: u64 = 5_000;
 
 impl TraceSink {
-    fn create(
-        out: &Path,
-        level: TraceLevel,
-        algorithm: coord::coverage::node::Algorithm,
-        started: Instant,
-        artefacts: RunArtefacts,
-    ) -> anyhow::Result<TraceSink> {
-        let file = TraceFile::create(out, level)?;
+    fn create(resolved: &Resolved, started: Instant, artefacts: RunArtefacts) -> anyhow::Result<TraceSink> {
+        let file = TraceFile::create(&resolved.out, resolved.trace)?.in_frame(resolved.map_frame);
         let started_wall_us = fleet_process::wall_us().saturating_sub(started.elapsed().as_micros() as u64);
-        Ok(TraceSink { file, tally: TraceTally::for_algorithm(algorithm), artefacts, started, started_wall_us, tap: None })
+        Ok(TraceSink { file, tally: TraceTally::for_algorithm(resolved.algorithm), artefacts, started, started_wall_us, tap: None })
     }
 
     /// Records an event at its receipt.

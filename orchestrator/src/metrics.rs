@@ -670,7 +670,12 @@ pub fn write_metrics(out: &Path, metrics: &impl Serialize) -> anyhow::Result<()>
 
 /// `trace.jsonl` written record by record as a run makes them, holding the records `level`
 /// keeps; at [`TraceLevel::None`] no file is created (and an old one is removed, so a directory
-/// never shows the trace of another run).
+/// never shows the trace of another run). The one writer of both hosts' coverage traces.
+///
+/// On a ROS map ([`TraceFile::in_frame`]) a record that places a robot on a cell (`moved`: its
+/// `to`; `killed`, `excluded`: its `cell`) also gets `at_m: [x, y]`, the cell's centre in metres
+/// in the map frame (the rule of metrics.json's `map_frame`), beside `t_ms`, `rank` and `event`;
+/// readers of [`TraceRecord`] ignore it.
 #[derive(Debug)]
 pub struct TraceFile {
     writer: Option<std::io::BufWriter<std::fs::File>>,
@@ -678,6 +683,25 @@ pub struct TraceFile {
     path: std::path::PathBuf,
     /// The first write that failed; later records are not written.
     failed: Option<std::io::Error>,
+    /// A ROS map's frame, for `at_m`.
+    frame: Option<crate::maps::MapFrame>,
+}
+
+/// A trace line with the metres of the cell it places a robot on.
+#[derive(Serialize)]
+struct LineInFrame<'a> {
+    #[serde(flatten)]
+    record: &'a TraceRecord,
+    at_m: [f64; 2],
+}
+
+/// The cell a record places its robot on, if any.
+fn placed_cell(record: &TraceRecord) -> Option<Cell> {
+    match &record.event {
+        TraceEvent::Host(HostEvent::Moved { to, .. }) => Some(*to),
+        TraceEvent::Host(HostEvent::Killed { cell, .. } | HostEvent::Excluded { cell, .. }) => *cell,
+        _ => None,
+    }
 }
 
 impl TraceFile {
@@ -698,7 +722,14 @@ impl TraceFile {
                 Some(std::io::BufWriter::new(file))
             }
         };
-        Ok(TraceFile { writer, level, path, failed: None })
+        Ok(TraceFile { writer, level, path, failed: None, frame: None })
+    }
+
+    /// Writes each placed cell's metres in `frame` too (a ROS map's; `None`: a map without a
+    /// frame).
+    pub fn in_frame(mut self, frame: Option<crate::maps::MapFrame>) -> TraceFile {
+        self.frame = frame;
+        self
     }
 
     /// Writes `record` if the level keeps it.
@@ -707,7 +738,12 @@ impl TraceFile {
             return;
         }
         let Some(writer) = self.writer.as_mut() else { return };
-        let written = serde_json::to_writer(&mut *writer, record).map_err(std::io::Error::from).and_then(|()| writer.write_all(b"\n"));
+        let in_frame = self.frame.zip(placed_cell(record)).map(|(frame, cell)| LineInFrame { record, at_m: frame.cell_centre(cell) });
+        let serialised = match &in_frame {
+            Some(line) => serde_json::to_writer(&mut *writer, line),
+            None => serde_json::to_writer(&mut *writer, record),
+        };
+        let written = serialised.map_err(std::io::Error::from).and_then(|()| writer.write_all(b"\n"));
         if let Err(error) = written {
             self.failed = Some(error);
         }

@@ -24,7 +24,7 @@ use crate::metrics::{self, Metrics, RunOutcome, TraceFile, TraceTally};
 /// Runs the resolved configuration on the simulated host and writes the artifacts.
 pub fn simulate(resolved: &Resolved) -> anyhow::Result<(Metrics, Vec<Violation>)> {
     let terrain = crate::maps::load(&resolved.map, resolved.cell_size).with_context(|| format!("loading map {}", resolved.map))?;
-    let mut file = TraceFile::create(&resolved.out, resolved.trace)?;
+    let mut file = TraceFile::create(&resolved.out, resolved.trace)?.in_frame(resolved.map_frame);
     let mut artefacts = RunArtefacts::new(resolved, &terrain);
     let (metrics, _, violations) = run(resolved, terrain, Some(&mut file), Some(&mut artefacts), false)?;
     file.flush()?;

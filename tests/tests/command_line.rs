@@ -139,11 +139,34 @@ fn a_ros_map_reports_its_frame_and_the_starts_in_metres() {
     assert_eq!(frame["origin"].as_array().map(Vec::len), Some(3), "{frame}");
     let starts = frame["starts_m"].as_array().unwrap();
     assert_eq!(starts.len(), metrics["robots"].as_u64().unwrap() as usize);
+    // The trace places every step in metres too: each `moved` record's `at_m` is its `to` cell's
+    // centre by the frame's rule (`origin + R(yaw) · ((col + 0.5) · cell_m, height_m − (row +
+    // 0.5) · cell_m)`).
+    let (cell_m, [ox, oy, yaw]) = (frame["cell_m"].as_f64().unwrap(), [0, 1, 2].map(|i| frame["origin"][i].as_f64().unwrap()));
+    let height_m = frame["image_height_px"].as_f64().unwrap() * resolution;
+    let trace = std::fs::read_to_string(out.join("trace.jsonl")).unwrap();
+    let mut placed = 0;
+    for line in trace.lines().map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap()) {
+        let Some(to) = line["event"].get("moved").map(|m| &m["to"]) else {
+            assert!(line.get("at_m").is_none() || line["event"].get("killed").is_some() || line["event"].get("excluded").is_some());
+            continue;
+        };
+        let (row, col) = (to["row"].as_f64().unwrap(), to["col"].as_f64().unwrap());
+        let (x, y) = ((col + 0.5) * cell_m, height_m - (row + 0.5) * cell_m);
+        let expected = [ox + yaw.cos() * x - yaw.sin() * y, oy + yaw.sin() * x + yaw.cos() * y];
+        let at = [0, 1].map(|i| line["at_m"][i].as_f64().unwrap_or_else(|| panic!("no at_m in {line}")));
+        assert!((at[0] - expected[0]).abs() < 1e-9 && (at[1] - expected[1]).abs() < 1e-9, "{line}: expected {expected:?}");
+        placed += 1;
+    }
+    assert!(placed > 0, "the run made moves");
+    let verified = orchestrator(&["verify", out.to_str().unwrap()], LIMIT);
+    assert!(verified.status.success(), "a ROS map's run verifies, map_frame too: {}", String::from_utf8_lossy(&verified.stderr));
     // The existing fields are unchanged, and a Moving AI map, which has no frame, has none.
     assert!(metrics["iterations"].as_u64().is_some());
     let plain = fresh_out("no-frame");
     let output = orchestrator(&["simulate", "--map", "tiny-rooms", "--out", plain.to_str().unwrap(), "--json"], LIMIT);
     assert!(metrics_of(&output).get("map_frame").is_none());
+    assert!(!std::fs::read_to_string(plain.join("trace.jsonl")).unwrap().contains("at_m"), "no metres without a frame");
     let _ = std::fs::remove_dir_all(&out);
     let _ = std::fs::remove_dir_all(&plain);
 }

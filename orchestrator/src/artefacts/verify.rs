@@ -154,7 +154,10 @@ pub fn load_terrain(dir: &Path, resolved: &Resolved) -> Result<world::Terrain, V
 
 /// Recomputes DIR's metrics.json and compares it field by field.
 pub fn verify(dir: &Path) -> Result<Verdict, VerifyError> {
-    let (resolved, trace) = load_run(dir)?;
+    let (mut resolved, trace) = load_run(dir)?;
+    // A ROS map's frame is read from the map as the run read it (config.resolved.toml does not
+    // hold it); a map that cannot be read again leaves none, and the difference shows.
+    resolved.map_frame = crate::maps::load_framed(&resolved.map, resolved.cell_size).ok().and_then(|(_, frame)| frame);
     let metrics_path = dir.join("metrics.json");
     let text = read(&metrics_path, "the metrics to verify")?;
     let recorded: Value =
