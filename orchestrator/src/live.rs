@@ -24,7 +24,7 @@ use coord::coverage::Rank;
 use coord::host::faults::{FaultPlan, TrapAction};
 use coord::host::{Milestone, StepClock};
 use coord::time::Millis;
-use coord::trace::{HostEvent, TraceEvent, TraceLevel, TraceRecord};
+use coord::trace::{HostEvent, TraceEvent, TraceRecord};
 use serde::Serialize;
 use tokio::process::{Child, Command};
 use wire::messages::orchestrator_to_robot::{self, Start};
@@ -259,8 +259,7 @@ pub async fn run_with(resolved: &Resolved, quiet: bool, surface: Option<&Surface
         None => None,
     };
 
-    let result = match TraceSink::create(&resolved.out, resolved.trace, resolved.algorithm, started, RunArtefacts::new(resolved, &terrain))
-    {
+    let result = match TraceSink::create(resolved, started, RunArtefacts::new(resolved, &terrain)) {
         Ok(trace) => follow(&mut fleet, resolved, size, free_cells, quiet, surface.as_mut(), trace).await,
         Err(error) => Err(error),
     };
@@ -276,7 +275,8 @@ pub async fn run_with(resolved: &Resolved, quiet: bool, surface: Option<&Surface
             last_round: followed.last_round,
             end_reason: &followed.end_reason,
             wall_ms,
-            mission_ms: wall_ms,
+            mission_ms: wall_ms.saturating_sub(followed.paused_ms),
+            paused_ms: Some(followed.paused_ms),
             tally: &followed.tally,
             timing: followed.timing,
             hop_ms: followed.hop_ms,
@@ -305,7 +305,7 @@ async fn open_surface(
     let blocked: Vec<bool> = (0..size.cell_count()).map(|i| !terrain.is_free(size.cell_at(i))).collect();
     let fast = resolved.algorithm == coord::coverage::node::Algorithm::Fast;
     let state = ViewState::new(resolved.algorithm.to_string(), size, &blocked, free_cells, &resolved.start_cells(), fast);
-    let surface = Surface::open(&resolved.out, options, state, &resolved.map).await?;
+    let surface = Surface::open(&resolved.out, options, crate::view::picture::Picture::Coverage(state), &resolved.map).await?;
     if let Some(url) = surface.view_url() {
         // On stderr with --json, whose stdout is the metrics line.
         if quiet {
@@ -326,6 +326,8 @@ struct Followed {
     timing: coord::coverage::fast::FastTiming,
     hop_ms: f64,
     token_transport: Option<crate::metrics::TokenTransport>,
+    /// The operator's pauses in all, in wall milliseconds.
+    paused_ms: u64,
 }
 
 /// Start-up handshake, then the run itself until completion, a cap, or an interruption.
@@ -407,6 +409,10 @@ async fn follow(
     // The operator's pause (control socket): while it lasts, none of this loop's own clocks
     // (the step clock, timed faults, thaws, `--timeout`) runs, and at resume they move by it.
     let mut pause = control::OperatorPause::default();
+    // The pauses that ended, in wall milliseconds (each as its `resumed` record says).
+    let mut paused_ms = 0u64;
+    // The mission's clock at the pause in progress.
+    let mut paused_at_mission_ms = 0u64;
     let mut terminate =
         tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).context("installing the SIGTERM handler")?;
     // (configuration number, ms from the latest kill to its formation), for the progress line.
@@ -540,24 +546,33 @@ async fn follow(
                 }
             }
             command = control::next_command(&mut surface) => {
-                let was_paused = pause.is_paused();
                 match control::answer(command, fleet, &faults, &mut pause, &mut victims_to_kill, &mut control_kills) {
                     control::Act::Stop => break "stopped".to_owned(),
+                    control::Act::Paused => {
+                        paused_at_mission_ms = (started.elapsed().as_millis() as u64).saturating_sub(paused_ms);
+                        trace.record(None, TraceEvent::Host(HostEvent::Paused { round: faults.round(), mission_ms: paused_at_mission_ms }));
+                        if !quiet {
+                            println!("paused at iteration {} (orchestrator resume to go on)", faults.round());
+                        }
+                    }
                     control::Act::Resumed(length) => {
                         mission_start += length;
                         run_deadline += length;
                         for (at, _) in thaws.values_mut() {
                             *at += length;
                         }
+                        // The length as the resume's answer gives it, so that metrics.json's
+                        // total is the sum of the records'.
+                        let length_ms = length.as_millis() as u64;
+                        paused_ms += length_ms;
+                        // The mission's clock stood still.
+                        let mission_ms = paused_at_mission_ms;
+                        trace.record(None, TraceEvent::Host(HostEvent::Resumed { round: faults.round(), mission_ms, paused_ms: length_ms }));
                         if !quiet {
-                            println!("resumed at iteration {} after a pause of {} ms", faults.round(), length.as_millis());
+                            println!("resumed at iteration {} after a pause of {length_ms} ms", faults.round());
                         }
                     }
-                    control::Act::Continue => {
-                        if !was_paused && pause.is_paused() && !quiet {
-                            println!("paused at iteration {} (orchestrator resume to go on)", faults.round());
-                        }
-                    }
+                    control::Act::Continue => {}
                 }
             }
             _ = tokio::time::sleep_until(run_deadline), if !pause.is_paused() => break "timeout".to_owned(),
@@ -592,6 +607,8 @@ async fn follow(
         }
         control::settle_kills(&mut control_kills, &faults);
     };
+    // A run stopped while paused: its last pause lasted until now (no `resumed` record says so).
+    paused_ms += pause.open_for().map_or(0, |open| open.as_millis() as u64);
     // A stopped process cannot obey the orderly stop that follows.
     for rank in thaws.keys() {
         fleet.signal(*rank, libc::SIGCONT);
@@ -627,6 +644,7 @@ async fn follow(
         timing,
         hop_ms,
         token_transport: token_transport.summary(),
+        paused_ms,
     })
 }
 
@@ -649,16 +667,10 @@ struct TraceSink {
 const STAMP_TRUST_MS: u64 = 5_000;
 
 impl TraceSink {
-    fn create(
-        out: &Path,
-        level: TraceLevel,
-        algorithm: coord::coverage::node::Algorithm,
-        started: Instant,
-        artefacts: RunArtefacts,
-    ) -> anyhow::Result<TraceSink> {
-        let file = TraceFile::create(out, level)?;
+    fn create(resolved: &Resolved, started: Instant, artefacts: RunArtefacts) -> anyhow::Result<TraceSink> {
+        let file = TraceFile::create(&resolved.out, resolved.trace)?.in_frame(resolved.map_frame);
         let started_wall_us = fleet_process::wall_us().saturating_sub(started.elapsed().as_micros() as u64);
-        Ok(TraceSink { file, tally: TraceTally::for_algorithm(algorithm), artefacts, started, started_wall_us, tap: None })
+        Ok(TraceSink { file, tally: TraceTally::for_algorithm(resolved.algorithm), artefacts, started, started_wall_us, tap: None })
     }
 
     /// Records an event at its receipt.

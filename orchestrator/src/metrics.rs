@@ -100,10 +100,17 @@ pub struct Metrics {
     pub redundancy_pct: f64,
     /// Eq. 5.3 as printed: `100 * total_moves / free_cells`.
     pub thesis_redundancy_pct: f64,
-    /// Wall-clock duration of the run.
+    /// Wall-clock duration of the run, from the orchestrator's start to the end of the run,
+    /// operator pauses included.
     pub wall_ms: u64,
-    /// Virtual duration (simulated host), or the same as `wall_ms` live.
+    /// Virtual duration (simulated host); live, `wall_ms` less `paused_ms`, the time the
+    /// mission's clock ran.
     pub mission_ms: u64,
+    /// Live runs: the operator's pauses (the control socket's `pause` to `resume`, or to the end
+    /// of a run stopped while paused) in wall milliseconds, each also in `trace.jsonl` as a
+    /// `paused` and a `resumed` record. Absent on the simulated host, which has no pause.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub paused_ms: Option<u64>,
     /// τ1 used.
     pub token_timeout_ms: u64,
     /// τ2 used.
@@ -254,8 +261,10 @@ pub struct RunOutcome<'a> {
     pub end_reason: &'a str,
     /// Wall-clock duration.
     pub wall_ms: u64,
-    /// Mission duration (virtual on the simulated host).
+    /// Mission duration (virtual on the simulated host; live, wall less paused).
     pub mission_ms: u64,
+    /// Live: the operator's pauses in all (`None` on the simulated host).
+    pub paused_ms: Option<u64>,
     /// What the metrics read off the trace, tallied as the run went.
     pub tally: &'a TraceTally,
     /// τ1 and τ2 the nodes were started with.
@@ -351,6 +360,10 @@ pub struct TraceTally {
     /// Whether steps are kept for [`cac_idle`] (CAC runs only: other runs would keep a record
     /// per move for nothing).
     keep_steps: bool,
+    /// The operator's pauses that ended (`resumed` records), in wall milliseconds.
+    resumed_pauses_ms: u64,
+    /// Whether the last `paused` record has no `resumed` after it (yet).
+    pause_open: bool,
 }
 
 impl TraceTally {
@@ -374,6 +387,11 @@ impl TraceTally {
             TraceEvent::Coverage(
                 coord::coverage::node::CoverageEvent::Cycle { .. } | coord::coverage::node::CoverageEvent::PlanComputed { .. },
             ) => self.cac_records.push(record.clone()),
+            TraceEvent::Host(HostEvent::Paused { .. }) => self.pause_open = true,
+            TraceEvent::Host(HostEvent::Resumed { paused_ms, .. }) => {
+                self.pause_open = false;
+                self.resumed_pauses_ms += paused_ms;
+            }
             _ => {}
         }
         if let TraceEvent::Host(HostEvent::Moved { to, redundant, .. }) = &record.event {
@@ -393,6 +411,12 @@ impl TraceTally {
             tally.observe(record);
         }
         tally
+    }
+
+    /// The operator's pauses so far, in wall milliseconds: the ones that ended, and whether one
+    /// is still going on (whose length no record says yet).
+    pub fn pauses(&self) -> (u64, bool) {
+        (self.resumed_pauses_ms, self.pause_open)
     }
 
     /// The mean (to 2 decimals) and the largest number of cell updates per released FAST token
@@ -439,6 +463,7 @@ pub fn assemble(resolved: &Resolved, run: &RunOutcome<'_>) -> Metrics {
         thesis_redundancy_pct: round2(100.0 * truth.total_moves as f64 / free),
         wall_ms: run.wall_ms,
         mission_ms: run.mission_ms,
+        paused_ms: run.paused_ms,
         token_timeout_ms: run.timing.token_timeout_ms,
         beacon_timeout_ms: run.timing.beacon_timeout_ms,
         hop_ms: (run.hop_ms * 1000.0).round() / 1000.0,
@@ -645,7 +670,12 @@ pub fn write_metrics(out: &Path, metrics: &impl Serialize) -> anyhow::Result<()>
 
 /// `trace.jsonl` written record by record as a run makes them, holding the records `level`
 /// keeps; at [`TraceLevel::None`] no file is created (and an old one is removed, so a directory
-/// never shows the trace of another run).
+/// never shows the trace of another run). The one writer of both hosts' coverage traces.
+///
+/// On a ROS map ([`TraceFile::in_frame`]) a record that places a robot on a cell (`moved`: its
+/// `to`; `killed`, `excluded`: its `cell`) also gets `at_m: [x, y]`, the cell's centre in metres
+/// in the map frame (the rule of metrics.json's `map_frame`), beside `t_ms`, `rank` and `event`;
+/// readers of [`TraceRecord`] ignore it.
 #[derive(Debug)]
 pub struct TraceFile {
     writer: Option<std::io::BufWriter<std::fs::File>>,
@@ -653,6 +683,25 @@ pub struct TraceFile {
     path: std::path::PathBuf,
     /// The first write that failed; later records are not written.
     failed: Option<std::io::Error>,
+    /// A ROS map's frame, for `at_m`.
+    frame: Option<crate::maps::MapFrame>,
+}
+
+/// A trace line with the metres of the cell it places a robot on.
+#[derive(Serialize)]
+struct LineInFrame<'a> {
+    #[serde(flatten)]
+    record: &'a TraceRecord,
+    at_m: [f64; 2],
+}
+
+/// The cell a record places its robot on, if any.
+fn placed_cell(record: &TraceRecord) -> Option<Cell> {
+    match &record.event {
+        TraceEvent::Host(HostEvent::Moved { to, .. }) => Some(*to),
+        TraceEvent::Host(HostEvent::Killed { cell, .. } | HostEvent::Excluded { cell, .. }) => *cell,
+        _ => None,
+    }
 }
 
 impl TraceFile {
@@ -673,7 +722,14 @@ impl TraceFile {
                 Some(std::io::BufWriter::new(file))
             }
         };
-        Ok(TraceFile { writer, level, path, failed: None })
+        Ok(TraceFile { writer, level, path, failed: None, frame: None })
+    }
+
+    /// Writes each placed cell's metres in `frame` too (a ROS map's; `None`: a map without a
+    /// frame).
+    pub fn in_frame(mut self, frame: Option<crate::maps::MapFrame>) -> TraceFile {
+        self.frame = frame;
+        self
     }
 
     /// Writes `record` if the level keeps it.
@@ -682,7 +738,12 @@ impl TraceFile {
             return;
         }
         let Some(writer) = self.writer.as_mut() else { return };
-        let written = serde_json::to_writer(&mut *writer, record).map_err(std::io::Error::from).and_then(|()| writer.write_all(b"\n"));
+        let in_frame = self.frame.zip(placed_cell(record)).map(|(frame, cell)| LineInFrame { record, at_m: frame.cell_centre(cell) });
+        let serialised = match &in_frame {
+            Some(line) => serde_json::to_writer(&mut *writer, line),
+            None => serde_json::to_writer(&mut *writer, record),
+        };
+        let written = serialised.map_err(std::io::Error::from).and_then(|()| writer.write_all(b"\n"));
         if let Err(error) = written {
             self.failed = Some(error);
         }

@@ -15,7 +15,8 @@
 //! (`end_reason`; a completed run must say `completed`), the network windows of `faults` (the
 //! simulated host's delivery, not a trace record), and, for a run that did not complete with an
 //! algorithm counted by the world's step clock, `iterations` (the clock's last iteration is not
-//! a record). τ1 and τ2 (`token_timeout_ms`, `beacon_timeout_ms`) are recomputed from the
+//! a record), and for a live run stopped while paused, `paused_ms` (the last pause's length is
+//! not a record; otherwise `paused_ms` is the sum of the `resumed` records). τ1 and τ2 (`token_timeout_ms`, `beacon_timeout_ms`) are recomputed from the
 //! config and the hop time (recorded `hop_ms` live, the configured latency simulated).
 
 use std::path::{Path, PathBuf};
@@ -153,7 +154,10 @@ pub fn load_terrain(dir: &Path, resolved: &Resolved) -> Result<world::Terrain, V
 
 /// Recomputes DIR's metrics.json and compares it field by field.
 pub fn verify(dir: &Path) -> Result<Verdict, VerifyError> {
-    let (resolved, trace) = load_run(dir)?;
+    let (mut resolved, trace) = load_run(dir)?;
+    // A ROS map's frame is read from the map as the run read it (config.resolved.toml does not
+    // hold it); a map that cannot be read again leaves none, and the difference shows.
+    resolved.map_frame = crate::maps::load_framed(&resolved.map, resolved.cell_size).ok().and_then(|(_, frame)| frame);
     let metrics_path = dir.join("metrics.json");
     let text = read(&metrics_path, "the metrics to verify")?;
     let recorded: Value =
@@ -221,6 +225,16 @@ pub fn verify(dir: &Path) -> Result<Verdict, VerifyError> {
     } else {
         last_round
     };
+    // A live run's pauses are the sum of its `resumed` records; one that was still going on at
+    // the end has no record of its length.
+    let paused_ms = match (recorded_metrics.paused_ms, tally.pauses()) {
+        (None, _) => None,
+        (Some(_), (ended, false)) => Some(ended),
+        (Some(recorded), (_, true)) => {
+            skipped.push(("paused_ms".into(), "the run ended paused, and the last pause's length is not in the trace"));
+            Some(recorded)
+        }
+    };
     let recomputed = metrics::assemble(
         &resolved,
         &RunOutcome {
@@ -231,6 +245,7 @@ pub fn verify(dir: &Path) -> Result<Verdict, VerifyError> {
             end_reason: &end_reason,
             wall_ms: recorded_metrics.wall_ms,
             mission_ms: recorded_metrics.mission_ms,
+            paused_ms,
             tally: &tally,
             timing,
             hop_ms: recorded_metrics.hop_ms,

@@ -1,7 +1,9 @@
 //! The control surface of a live coverage run: a loopback TCP socket that answers `status`,
 //! `kill`, `pause`, `resume` and `stop` while `orchestrator run|demo` goes on, the command-line verbs that talk to
 //! it ([`client`]), and the shared picture of the run that the live view draws
-//! ([`crate::view`]).
+//! ([`crate::view`]). A live formation run opens the same surface over its own picture and
+//! answers through [`answer_formation`] (no pause: its nodes take none). `orchestrator replay` opens the same surface over a finished run's trace
+//! ([`crate::view::replay`]), where `pause`, `resume` and `seek` move the replay's clock.
 //!
 //! The socket is not a second way of running the fleet: every request becomes a [`Command`] that
 //! the run's own follow loop (`live::follow`) takes from a bounded queue between two events, and
@@ -11,7 +13,8 @@
 //! already knows.
 //!
 //! The protocol (docs/interface.md, "Control socket") is one JSON object per line each way:
-//! `{"token": T, "verb": "ping"|"status"|"kill"|"pause"|"resume"|"stop", "rank": R}` in,
+//! `{"token": T, "verb": "ping"|"status"|"kill"|"pause"|"resume"|"seek"|"stop", "rank": R,
+//! "iteration": N}` in,
 //! [`Response`] out. The address and a per-run secret token are in `DIR/control.json` (mode
 //! 0600), which exists only while the run goes on.
 //!
@@ -46,7 +49,7 @@ use serde::{Deserialize, Serialize};
 use tokio::sync::{mpsc, oneshot};
 
 use crate::live::Fleet;
-use crate::view::state::ViewState;
+use crate::view::picture::Picture;
 use wire::messages::{orchestrator_to_robot, orchestrator_to_world, Message};
 use wire::Endpoint;
 
@@ -66,6 +69,10 @@ pub const IDLE: Duration = Duration::from_secs(30);
 /// process or the fleet starts up).
 pub const ANSWER_PATIENCE: Duration = Duration::from_secs(10);
 
+/// How long the end of a run waits for the socket to write the answers it has (bounded, so that
+/// a peer that reads nothing cannot hold the end up).
+pub const ANSWER_DRAIN: Duration = Duration::from_secs(1);
+
 /// `DIR/control.json`.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -84,11 +91,14 @@ pub struct ControlFile {
 pub struct Request {
     /// The token from `control.json`.
     pub token: String,
-    /// `ping`, `status`, `kill`, `pause`, `resume` or `stop`.
+    /// `ping`, `status`, `kill`, `pause`, `resume`, `seek` or `stop`.
     pub verb: String,
     /// The robot to kill (`kill` only).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub rank: Option<u16>,
+    /// The iteration to show (`seek` only, which a replay takes and a live run refuses).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub iteration: Option<u64>,
 }
 
 /// What a request asks for, once checked.
@@ -114,16 +124,20 @@ pub enum Verb {
 impl Request {
     /// The verb, or why the request is not one.
     pub fn verb(&self) -> Result<Verb, String> {
+        if self.iteration.is_some() && self.verb != "seek" {
+            return Err(format!("{} takes no iteration", self.verb));
+        }
         match (self.verb.as_str(), self.rank) {
             ("ping", None) => Ok(Verb::Ping),
             ("status", None) => Ok(Verb::Status),
             ("stop", None) => Ok(Verb::Stop),
             ("pause", None) => Ok(Verb::Pause),
             ("resume", None) => Ok(Verb::Resume),
+            ("seek", None) => self.iteration.map(Verb::Seek).ok_or_else(|| "seek needs an iteration".to_owned()),
             ("kill", Some(rank)) => Ok(Verb::Kill(Rank(rank))),
             ("kill", None) => Err("kill needs a rank".into()),
-            ("ping" | "status" | "stop" | "pause" | "resume", Some(_)) => Err(format!("{} takes no rank", self.verb)),
-            (other, _) => Err(format!("unknown verb {other:?} (ping, status, kill, pause, resume, stop)")),
+            ("ping" | "status" | "stop" | "pause" | "resume" | "seek", Some(_)) => Err(format!("{} takes no rank", self.verb)),
+            (other, _) => Err(format!("unknown verb {other:?} (ping, status, kill, pause, resume, seek, stop)")),
         }
     }
 }
@@ -210,8 +224,29 @@ pub struct FleetStatus {
     /// Whether the operator has paused the run.
     #[serde(default)]
     pub paused: bool,
+    /// Whether this is `orchestrator replay` showing a finished run (no processes).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub replay: bool,
+    /// A formation run's progress (its `iteration`, `visited` and coverage are 0).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub formation: Option<FormationStatus>,
+    /// A partition run's fleet part: robots that have reported their final territory (its
+    /// `iteration`, `visited` and coverage are 0).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub partition_finished: Option<usize>,
     /// Every process of the fleet.
     pub processes: Vec<ProcessStatus>,
+}
+
+/// A formation run's progress, as its trace tells it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FormationStatus {
+    /// World seconds so far.
+    pub world_s: f64,
+    /// Activations begun, all robots.
+    pub activations: u64,
+    /// Whether the live robots pass the convergence test now.
+    pub converged: bool,
 }
 
 /// One process of the fleet.
@@ -228,14 +263,17 @@ pub struct ProcessStatus {
 }
 
 /// `kill`'s answer.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Killed {
     /// The robot.
     pub rank: u16,
     /// Its process (none for a remote robot).
     pub pid: Option<u32>,
-    /// The iteration recorded for the kill.
+    /// The iteration recorded for the kill (0 for formation, which has `world_s`).
     pub iteration: u64,
+    /// Formation: the world time of the kill.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub world_s: Option<f64>,
 }
 
 /// A request handed to the run's follow loop.
@@ -254,6 +292,8 @@ pub(crate) enum Command {
 pub(crate) enum Act {
     Continue,
     Stop,
+    /// The run was paused.
+    Paused,
     /// A pause of this length ended: move the follow loop's own deadlines by it.
     Resumed(std::time::Duration),
 }
@@ -269,6 +309,11 @@ impl OperatorPause {
     /// Whether a pause is in progress.
     pub(crate) fn is_paused(&self) -> bool {
         self.since.is_some()
+    }
+
+    /// How long the pause in progress has lasted, if one is.
+    pub(crate) fn open_for(&self) -> Option<std::time::Duration> {
+        self.since.map(|since| since.elapsed())
     }
 }
 
@@ -310,7 +355,7 @@ pub(crate) fn answer(
             }
             fleet.send(Endpoint::World, Message::OrchestratorToWorld(orchestrator_to_world::Message::Pause));
             let _ = reply.send(Ok(PauseAnswer { iteration: faults.round(), paused_ms: None }));
-            Act::Continue
+            Act::Paused
         }
         Command::Resume(reply) => {
             let Some(since) = pause.since.take() else {
@@ -354,7 +399,7 @@ pub(crate) fn answer(
 pub(crate) fn settle_kills(pending: &mut Vec<PendingKill>, faults: &FaultPlan) {
     for kill in pending.drain(..) {
         let result = if faults.killed().contains(&kill.rank) {
-            Ok(Killed { rank: kill.rank.0, pid: kill.pid, iteration: faults.round() })
+            Ok(Killed { rank: kill.rank.0, pid: kill.pid, iteration: faults.round(), world_s: None })
         } else {
             Err(format!("robot {} was not killed (the fault schedule's rules refused it)", kill.rank.0))
         };
@@ -362,12 +407,107 @@ pub(crate) fn settle_kills(pending: &mut Vec<PendingKill>, faults: &FaultPlan) {
     }
 }
 
+/// The follow loop of a live formation run's side of a command, on the same path as a coverage
+/// run's: `status` at once; a kill scheduled through `kill_now` (the list its removal schedule
+/// fills, whose rule keeps at least two robots) or refused; `pause` and `resume` refused, since
+/// formation nodes and the floor run on wall time and take no pause; `seek` refused.
+pub(crate) fn answer_formation(
+    command: Command,
+    fleet: &Fleet,
+    alive: &BTreeSet<Rank>,
+    kill_now: &mut Vec<Rank>,
+    pending: &mut Vec<PendingKill>,
+) -> Act {
+    match command {
+        Command::Status(reply) => {
+            let _ = reply.send(status_with(fleet, alive, 0));
+            Act::Continue
+        }
+        Command::Pause(reply) | Command::Resume(reply) => {
+            let _ = reply.send(Err(FORMATION_NO_PAUSE.into()));
+            Act::Continue
+        }
+        Command::Seek { reply, .. } => {
+            let _ = reply.send(Err("a live run cannot seek (`orchestrator replay` can, for coverage runs)".into()));
+            Act::Continue
+        }
+        Command::Kill { rank, reply } => {
+            if !fleet.robots.contains_key(&rank) {
+                let _ = reply.send(Err(format!("robot {} is not in the team", rank.0)));
+            } else if !alive.contains(&rank) {
+                let _ = reply.send(Err(format!("robot {} is already dead", rank.0)));
+            } else if alive.len() <= 2 {
+                let _ = reply.send(Err(format!("robot {} is one of the last two alive (a formation needs two)", rank.0)));
+            } else {
+                kill_now.push(rank);
+                pending.push(PendingKill { rank, pid: fleet.robots.get(&rank).map(|s| s.pid), reply });
+            }
+            Act::Continue
+        }
+        Command::Stop(reply) => {
+            let _ = reply.send(());
+            Act::Stop
+        }
+    }
+}
+
+/// The follow loop of a live partition run's side of a command: `status` at once, `stop` ends
+/// the run (as SIGTERM does: the robots' stages are incomplete, so it fails); `kill` is refused,
+/// since the partition robots' death rule is defined only at the moments of `--kill
+/// R@dispersion|walls|auction`, and so are `pause` and `resume` (the nodes take none) and `seek`.
+pub(crate) fn answer_partition(command: Command, fleet: &Fleet, alive: &BTreeSet<Rank>) -> Act {
+    match command {
+        Command::Status(reply) => {
+            let _ = reply.send(status_with(fleet, alive, 0));
+            Act::Continue
+        }
+        Command::Pause(reply) | Command::Resume(reply) => {
+            let _ = reply.send(Err("a partition run cannot be paused: its robot nodes take no pause".into()));
+            Act::Continue
+        }
+        Command::Seek { reply, .. } => {
+            let _ = reply.send(Err("a live run cannot seek (`orchestrator replay` can, for coverage runs)".into()));
+            Act::Continue
+        }
+        Command::Kill { reply, .. } => {
+            let _ = reply.send(Err(
+                "a partition robot dies only at its kill's moment (--kill R@dispersion|walls|auction), where the death rule is defined"
+                    .into(),
+            ));
+            Act::Continue
+        }
+        Command::Stop(reply) => {
+            let _ = reply.send(());
+            Act::Stop
+        }
+    }
+}
+
+/// Why a formation run refuses `pause` and `resume`.
+pub const FORMATION_NO_PAUSE: &str =
+    "a formation run cannot be paused: its robot nodes, heartbeats and floor run on wall time and take no pause";
+
+/// Answers the kills of [`answer_formation`] once the follow loop has applied them.
+pub(crate) fn settle_formation_kills(pending: &mut Vec<PendingKill>, killed: &BTreeSet<Rank>, world_s: f64) {
+    for kill in pending.drain(..) {
+        let result = if killed.contains(&kill.rank) {
+            Ok(Killed { rank: kill.rank.0, pid: kill.pid, iteration: 0, world_s: Some(world_s) })
+        } else {
+            Err(format!("robot {} was not killed (a formation keeps at least two robots)", kill.rank.0))
+        };
+        let _ = kill.reply.send(result);
+    }
+}
+
 fn status_of(fleet: &Fleet, faults: &FaultPlan) -> FleetStatus {
+    status_with(fleet, faults.alive(), faults.round())
+}
+
+fn status_with(fleet: &Fleet, alive: &BTreeSet<Rank>, iteration: u64) -> FleetStatus {
     let mut processes = vec![ProcessStatus { role: "world-server".into(), rank: None, pid: fleet.world.pid, alive: !fleet.world.reaped }];
     if let Some(planner) = &fleet.planner {
         processes.push(ProcessStatus { role: fleet.planner_role.into(), rank: None, pid: planner.pid, alive: !planner.reaped });
     }
-    let alive: &BTreeSet<Rank> = faults.alive();
     for (rank, spawned) in &fleet.robots {
         processes.push(ProcessStatus {
             role: "robot-node".into(),
@@ -383,12 +523,15 @@ fn status_of(fleet: &Fleet, faults: &FaultPlan) -> FleetStatus {
         orchestrator_pid: std::process::id(),
         algorithm: String::new(),
         map: String::new(),
-        iteration: faults.round(),
+        iteration,
         visited: 0,
         free_cells: 0,
         coverage_pct: 0.0,
         robots_alive: alive.len(),
         paused: false,
+        replay: false,
+        formation: None,
+        partition_finished: None,
         processes,
     }
 }
@@ -396,12 +539,12 @@ fn status_of(fleet: &Fleet, faults: &FaultPlan) -> FleetStatus {
 /// The run's picture, shared between the follow loop (the only writer, one short lock per trace
 /// record) and the readers (status, the view's streams).
 #[derive(Debug, Clone)]
-pub(crate) struct SharedState(Arc<Mutex<ViewState>>);
+pub(crate) struct SharedState(Arc<Mutex<Picture>>);
 
 impl SharedState {
     /// The state, also after a reader panicked while holding it (the state is a plain value that
     /// every method leaves whole).
-    pub(crate) fn lock(&self) -> MutexGuard<'_, ViewState> {
+    pub(crate) fn lock(&self) -> MutexGuard<'_, Picture> {
         self.0.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
     }
 }
@@ -415,6 +558,22 @@ impl Tap {
     pub(crate) fn record(&self, record: &TraceRecord) {
         self.0.lock().record(record);
     }
+
+    /// Folds robot `rank`'s partition event at `t_ms` into the shared state, or (`event` None)
+    /// its kill.
+    pub(crate) fn record_partition(&self, t_ms: u64, rank: u16, event: Option<&coord::partition::robot::PartitionEvent>) {
+        if let Some(picture) = self.0.lock().partition_mut() {
+            match event {
+                Some(event) => picture.record(t_ms, rank, event),
+                None => picture.killed(t_ms, rank),
+            }
+        }
+    }
+
+    /// Folds a formation trace line into the shared state.
+    pub(crate) fn record_formation(&self, line: &crate::formation::metrics::FormationTraceLine) {
+        self.0.lock().record_formation(line);
+    }
 }
 
 /// What the socket and the view serve with: the way into the follow loop, the token, the state.
@@ -425,12 +584,25 @@ pub(crate) struct Handle {
     state: SharedState,
     algorithm: Arc<str>,
     map: Arc<str>,
+    /// Requests taken by the socket and not yet answered, so that the end of a run waits for
+    /// their answers (a `stop`'s above all) before its runtime goes.
+    answering: Arc<std::sync::atomic::AtomicUsize>,
+}
+
+/// Counts a request from its receipt until its answer is written.
+#[derive(Debug)]
+pub(crate) struct Answering(Arc<std::sync::atomic::AtomicUsize>);
+
+impl Drop for Answering {
+    fn drop(&mut self) {
+        self.0.fetch_sub(1, std::sync::atomic::Ordering::SeqCst);
+    }
 }
 
 impl Handle {
     /// A handle with a fresh token on `state`, and the queue of its commands.
-    pub(crate) fn new(state: ViewState, map: &str) -> (Handle, mpsc::Receiver<Command>) {
-        let algorithm: Arc<str> = state.init().algorithm.clone().into();
+    pub(crate) fn new(state: Picture, map: &str) -> (Handle, mpsc::Receiver<Command>) {
+        let algorithm: Arc<str> = state.algorithm().into();
         let (sender, commands) = mpsc::channel(COMMAND_QUEUE);
         let handle = Handle {
             commands: sender,
@@ -438,6 +610,7 @@ impl Handle {
             state: SharedState(Arc::new(Mutex::new(state))),
             algorithm,
             map: map.into(),
+            answering: Arc::default(),
         };
         (handle, commands)
     }
@@ -455,6 +628,12 @@ impl Handle {
 
     pub(crate) fn state(&self) -> &SharedState {
         &self.state
+    }
+
+    /// Marks a request as being answered until the guard is dropped.
+    pub(crate) fn answering(&self) -> Answering {
+        self.answering.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+        Answering(Arc::clone(&self.answering))
     }
 
     async fn ask<T>(&self, make: impl FnOnce(oneshot::Sender<T>) -> Command) -> Result<T, Response> {
@@ -480,8 +659,13 @@ impl Handle {
                     status.algorithm = self.algorithm.to_string();
                     status.map = self.map.to_string();
                     status.visited = state.visited();
-                    status.free_cells = state.init().free_cells;
+                    status.free_cells = state.free_cells();
                     status.coverage_pct = state.coverage_pct();
+                    if let Some(picture) = state.formation() {
+                        let (world_s, activations, _) = picture.progress();
+                        status.formation = Some(FormationStatus { world_s, activations, converged: picture.converged() });
+                    }
+                    status.partition_finished = state.partition().map(|p| p.finished());
                     Response { status: Some(status), ..Response::done() }
                 }
                 Err(failed) => failed,
@@ -541,7 +725,7 @@ pub struct Surface {
 impl Surface {
     /// Opens the control socket on an ephemeral loopback port, writes `out/control.json`, and
     /// with `options.view` starts the live view and writes `out/view.url`.
-    pub(crate) async fn open(out: &Path, options: &SurfaceOptions, state: ViewState, map: &str) -> anyhow::Result<Surface> {
+    pub(crate) async fn open(out: &Path, options: &SurfaceOptions, state: Picture, map: &str) -> anyhow::Result<Surface> {
         let (handle, commands) = Handle::new(state, map);
         let token = handle.token().to_owned();
         let listener = tokio::net::TcpListener::bind((std::net::Ipv4Addr::LOCALHOST, 0)).await.context("opening the control socket")?;
@@ -566,6 +750,11 @@ impl Surface {
         self.view.as_ref().map(|v| v.url.as_str())
     }
 
+    /// The way into the run (a replay's player folds records into its state).
+    pub(crate) fn handle(&self) -> &Handle {
+        &self.handle
+    }
+
     /// The trace sink's tap.
     pub(crate) fn tap(&self) -> Tap {
         Tap(self.handle.state.clone())
@@ -578,6 +767,12 @@ impl Surface {
         self.handle.state.lock().end(reason);
         if let Some(view) = &self.view {
             view.drain().await;
+        }
+        // The answers already given to the follow loop's replies (the `stop` that ended the run)
+        // are written before the runtime that writes them goes.
+        let deadline = tokio::time::Instant::now() + ANSWER_DRAIN;
+        while self.handle.answering.load(std::sync::atomic::Ordering::SeqCst) > 0 && tokio::time::Instant::now() < deadline {
+            tokio::time::sleep(Duration::from_millis(5)).await;
         }
     }
 }
@@ -637,6 +832,9 @@ mod tests {
         assert_eq!(parse(r#"{"token":"t","verb":"resume"}"#), Ok(Verb::Resume));
         assert!(parse(r#"{"token":"t","verb":"pause","rank":1}"#).unwrap_err().contains("no rank"));
         assert!(parse(r#"{"token":"t","verb":"freeze"}"#).unwrap_err().contains("unknown verb"));
+        assert_eq!(parse(r#"{"token":"t","verb":"seek","iteration":7}"#), Ok(Verb::Seek(7)));
+        assert!(parse(r#"{"token":"t","verb":"seek"}"#).unwrap_err().contains("needs an iteration"));
+        assert!(parse(r#"{"token":"t","verb":"pause","iteration":7}"#).unwrap_err().contains("no iteration"));
         assert!(parse(r#"{"token":"t","verb":"stop","extra":1}"#).is_err());
         assert!(parse(r#"{"verb":"stop"}"#).is_err());
         assert!(parse("not json").is_err());

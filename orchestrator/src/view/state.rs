@@ -118,9 +118,9 @@ pub struct ViewState {
 /// One reader's position in the append-only parts of a [`ViewState`].
 #[derive(Debug, Clone, Default)]
 pub struct Cursor {
-    visits: usize,
-    robot_moves: Vec<u64>,
-    events: u64,
+    pub(crate) visits: usize,
+    pub(crate) robot_moves: Vec<u64>,
+    pub(crate) events: u64,
 }
 
 /// A robot in a frame.
@@ -298,6 +298,12 @@ impl ViewState {
             TraceEvent::Host(HostEvent::Thawed { round }) => {
                 let Some(r) = rank else { return };
                 self.note(record.t_ms, format!("robot {r} resumed at iteration {round}"));
+            }
+            TraceEvent::Host(HostEvent::Paused { round, .. }) => {
+                self.note(record.t_ms, format!("paused by the operator at iteration {round}"));
+            }
+            TraceEvent::Host(HostEvent::Resumed { round, paused_ms, .. }) => {
+                self.note(record.t_ms, format!("resumed at iteration {round} after a pause of {paused_ms} ms"));
             }
             TraceEvent::Fast(event) => self.fast(record.t_ms, rank, event),
             TraceEvent::Coverage(_) => {}
