@@ -306,14 +306,7 @@ async fn open_surface(
     let fast = resolved.algorithm == coord::coverage::node::Algorithm::Fast;
     let state = ViewState::new(resolved.algorithm.to_string(), size, &blocked, free_cells, &resolved.start_cells(), fast);
     let surface = Surface::open(&resolved.out, options, crate::view::picture::Picture::Coverage(state), &resolved.map).await?;
-    if let Some(url) = surface.view_url() {
-        // On stderr with --json, whose stdout is the metrics line.
-        if quiet {
-            eprintln!("live view: {url}");
-        } else {
-            println!("live view: {url}");
-        }
-    }
+    surface.announce_view(quiet);
     Ok(surface)
 }
 

@@ -174,3 +174,22 @@ pub fn send_signal(pid: u32, signal: i32) {
     let rc = unsafe { libc::kill(pid as i32, signal) };
     assert_eq!(rc, 0, "kill({pid}, {signal}) failed");
 }
+
+/// The text of `path` once a process has written it (non-empty), waiting at most `limit`.
+pub fn wait_for_file_within(path: &Path, limit: Duration) -> String {
+    let deadline = Instant::now() + limit;
+    loop {
+        if let Ok(text) = std::fs::read_to_string(path) {
+            if !text.is_empty() {
+                return text;
+            }
+        }
+        assert!(Instant::now() < deadline, "{} never appeared", path.display());
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// [`wait_for_file_within`] 30 s.
+pub fn wait_for_file(path: &Path) -> String {
+    wait_for_file_within(path, Duration::from_secs(30))
+}

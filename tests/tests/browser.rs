@@ -191,16 +191,7 @@ fn start_run(label: &str) -> (Child, PathBuf, String) {
         "--json",
         "--view",
     ]);
-    let deadline = Instant::now() + Duration::from_secs(30);
-    let url = loop {
-        if let Ok(url) = std::fs::read_to_string(out.join("view.url")) {
-            if !url.is_empty() {
-                break url.trim().to_owned();
-            }
-        }
-        assert!(Instant::now() < deadline, "no view.url in {}", out.display());
-        std::thread::sleep(Duration::from_millis(20));
-    };
+    let url = wait_for_file(&out.join("view.url")).trim().to_owned();
     (child, out, url)
 }
 
@@ -397,16 +388,7 @@ fn a_replay_of_100_robots_on_a_200x200_map_at_10x_stays_responsive_and_seeks() {
         .stderr(Stdio::null())
         .spawn()
         .unwrap();
-    let deadline = Instant::now() + Duration::from_secs(60);
-    let url = loop {
-        if let Ok(url) = std::fs::read_to_string(run.join("view.url")) {
-            if !url.is_empty() {
-                break url.trim().to_owned();
-            }
-        }
-        assert!(Instant::now() < deadline, "the replay wrote no view.url");
-        std::thread::sleep(Duration::from_millis(50));
-    };
+    let url = wait_for_file_within(&run.join("view.url"), Duration::from_secs(60)).trim().to_owned();
     browser.goto(&url);
     wait_for_page(&browser, "the replay under way", |p| p["rows"] == 100 && number(p, "iteration") >= 20);
     // Let it play at 10x for a while, then pause with the button.
@@ -500,16 +482,7 @@ fn chromium_shows_a_formation_run_and_kills_one_of_its_robots() {
         "--json",
         "--view",
     ]);
-    let deadline = Instant::now() + Duration::from_secs(30);
-    let url = loop {
-        if let Ok(url) = std::fs::read_to_string(out.join("view.url")) {
-            if !url.is_empty() {
-                break url.trim().to_owned();
-            }
-        }
-        assert!(Instant::now() < deadline, "no view.url in {}", out.display());
-        std::thread::sleep(Duration::from_millis(20));
-    };
+    let url = wait_for_file(&out.join("view.url")).trim().to_owned();
     browser.goto(&url);
     let number = |p: &Value, key: &str| p[key].as_str().and_then(|r| r.parse::<u64>().ok()).unwrap_or(0);
     let wait = |what: &str, ready: &dyn Fn(&Value) -> bool| {

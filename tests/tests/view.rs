@@ -18,20 +18,6 @@ use fleet_tests::*;
 
 const LIMIT: Duration = Duration::from_secs(120);
 
-/// Waits (bounded) for a file the run writes, and returns its text.
-fn wait_for_file(path: &Path) -> String {
-    let deadline = Instant::now() + Duration::from_secs(30);
-    loop {
-        if let Ok(text) = std::fs::read_to_string(path) {
-            if !text.is_empty() {
-                return text;
-            }
-        }
-        assert!(Instant::now() < deadline, "{} never appeared", path.display());
-        std::thread::sleep(Duration::from_millis(20));
-    }
-}
-
 /// `http://127.0.0.1:PORT/?token=T` into (`127.0.0.1:PORT`, `T`).
 fn split_url(url: &str) -> (String, String) {
     let rest = url.trim().strip_prefix("http://").expect("an http URL");

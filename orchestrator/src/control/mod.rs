@@ -750,6 +750,18 @@ impl Surface {
         self.view.as_ref().map(|v| v.url.as_str())
     }
 
+    /// Prints the live view's address, if there is a view: on stdout, or on stderr when
+    /// `quiet` (with `--json`, whose stdout is the metrics line).
+    pub fn announce_view(&self, quiet: bool) {
+        if let Some(url) = self.view_url() {
+            if quiet {
+                eprintln!("live view: {url}");
+            } else {
+                println!("live view: {url}");
+            }
+        }
+    }
+
     /// The way into the run (a replay's player folds records into its state).
     pub(crate) fn handle(&self) -> &Handle {
         &self.handle

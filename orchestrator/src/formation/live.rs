@@ -197,14 +197,7 @@ pub async fn run_with(
 async fn open_surface(options: &SurfaceOptions, resolved: &FormationResolved, quiet: bool) -> anyhow::Result<Surface> {
     let picture = Picture::Formation(FormationPicture::new(resolved.algorithm, &resolved.starts(), resolved.tolerance));
     let surface = Surface::open(&resolved.out, options, picture, "formation floor").await?;
-    if let Some(url) = surface.view_url() {
-        // On stderr with --json, whose stdout is the metrics line.
-        if quiet {
-            eprintln!("live view: {url}");
-        } else {
-            println!("live view: {url}");
-        }
-    }
+    surface.announce_view(quiet);
     Ok(surface)
 }
 

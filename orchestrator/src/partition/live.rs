@@ -142,14 +142,7 @@ pub async fn run_robot_stages(
             );
             match Surface::open(out, options, Picture::Partition(picture), &resolved.map).await {
                 Ok(surface) => {
-                    if let Some(url) = surface.view_url() {
-                        // On stderr with --json, whose stdout is the metrics line.
-                        if quiet {
-                            eprintln!("live view: {url}");
-                        } else {
-                            println!("live view: {url}");
-                        }
-                    }
+                    surface.announce_view(quiet);
                     Some(surface)
                 }
                 Err(error) => {
