@@ -519,20 +519,28 @@ fn status_with(fleet: &Fleet, alive: &BTreeSet<Rank>, iteration: u64) -> FleetSt
     for (rank, pid) in &fleet.remote_pids {
         processes.push(ProcessStatus { role: "robot-node (remote)".into(), rank: Some(rank.0), pid: *pid, alive: alive.contains(rank) });
     }
-    FleetStatus {
-        orchestrator_pid: std::process::id(),
-        algorithm: String::new(),
-        map: String::new(),
-        iteration,
-        visited: 0,
-        free_cells: 0,
-        coverage_pct: 0.0,
-        robots_alive: alive.len(),
-        paused: false,
-        replay: false,
-        formation: None,
-        partition_finished: None,
-        processes,
+    FleetStatus::of_processes(iteration, alive.len(), processes)
+}
+
+impl FleetStatus {
+    /// This process's status at `iteration`, before the run's picture fills in what it knows
+    /// (algorithm, map, coverage, formation, partition): not paused, not a replay.
+    pub(crate) fn of_processes(iteration: u64, robots_alive: usize, processes: Vec<ProcessStatus>) -> FleetStatus {
+        FleetStatus {
+            orchestrator_pid: std::process::id(),
+            algorithm: String::new(),
+            map: String::new(),
+            iteration,
+            visited: 0,
+            free_cells: 0,
+            coverage_pct: 0.0,
+            robots_alive,
+            paused: false,
+            replay: false,
+            formation: None,
+            partition_finished: None,
+            processes,
+        }
     }
 }
 

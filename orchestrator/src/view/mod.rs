@@ -204,45 +204,44 @@ async fn index(State(ctx): State<Ctx>, headers: HeaderMap, RawQuery(query): RawQ
     private(response)
 }
 
-async fn status(State(ctx): State<Ctx>, headers: HeaderMap, RawQuery(query): RawQuery) -> Response {
-    if let Err(refused) = guard(&ctx, &headers, &query) {
+/// A control verb from the page: the request is checked first (token, Host, Origin), then
+/// `verb` reads its arguments from the query, then the run answers it.
+async fn answer(ctx: &Ctx, headers: &HeaderMap, query: &Option<String>, verb: impl FnOnce() -> Result<Verb, Response>) -> Response {
+    if let Err(refused) = guard(ctx, headers, query) {
         return refused;
     }
-    private(axum_json(&ctx.handle.execute(Verb::Status).await))
+    match verb() {
+        Ok(verb) => private(axum_json(&ctx.handle.execute(verb).await)),
+        Err(bad_request) => bad_request,
+    }
+}
+
+async fn status(State(ctx): State<Ctx>, headers: HeaderMap, RawQuery(query): RawQuery) -> Response {
+    answer(&ctx, &headers, &query, || Ok(Verb::Status)).await
 }
 
 async fn kill(State(ctx): State<Ctx>, headers: HeaderMap, RawQuery(query): RawQuery) -> Response {
-    if let Err(refused) = guard(&ctx, &headers, &query) {
-        return refused;
-    }
-    let Some(rank) = query_value(&query, "rank").and_then(|r| r.parse::<u16>().ok()) else {
-        return (StatusCode::BAD_REQUEST, "kill needs ?rank=R\n").into_response();
-    };
-    private(axum_json(&ctx.handle.execute(Verb::Kill(coord::coverage::Rank(rank))).await))
+    answer(&ctx, &headers, &query, || match query_value(&query, "rank").and_then(|r| r.parse::<u16>().ok()) {
+        Some(rank) => Ok(Verb::Kill(coord::coverage::Rank(rank))),
+        None => Err((StatusCode::BAD_REQUEST, "kill needs ?rank=R\n").into_response()),
+    })
+    .await
 }
 
 async fn pause(State(ctx): State<Ctx>, headers: HeaderMap, RawQuery(query): RawQuery) -> Response {
-    if let Err(refused) = guard(&ctx, &headers, &query) {
-        return refused;
-    }
-    private(axum_json(&ctx.handle.execute(Verb::Pause).await))
+    answer(&ctx, &headers, &query, || Ok(Verb::Pause)).await
 }
 
 async fn resume(State(ctx): State<Ctx>, headers: HeaderMap, RawQuery(query): RawQuery) -> Response {
-    if let Err(refused) = guard(&ctx, &headers, &query) {
-        return refused;
-    }
-    private(axum_json(&ctx.handle.execute(Verb::Resume).await))
+    answer(&ctx, &headers, &query, || Ok(Verb::Resume)).await
 }
 
 async fn seek(State(ctx): State<Ctx>, headers: HeaderMap, RawQuery(query): RawQuery) -> Response {
-    if let Err(refused) = guard(&ctx, &headers, &query) {
-        return refused;
-    }
-    let Some(iteration) = query_value(&query, "iteration").and_then(|i| i.parse::<u64>().ok()) else {
-        return (StatusCode::BAD_REQUEST, "seek needs ?iteration=N\n").into_response();
-    };
-    private(axum_json(&ctx.handle.execute(Verb::Seek(iteration)).await))
+    answer(&ctx, &headers, &query, || match query_value(&query, "iteration").and_then(|i| i.parse::<u64>().ok()) {
+        Some(iteration) => Ok(Verb::Seek(iteration)),
+        None => Err((StatusCode::BAD_REQUEST, "seek needs ?iteration=N\n").into_response()),
+    })
+    .await
 }
 
 fn axum_json(value: &impl serde::Serialize) -> Response {

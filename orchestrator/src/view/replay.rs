@@ -267,21 +267,8 @@ impl Player {
         };
         match command {
             Command::Status(reply) => {
-                let _ = reply.send(FleetStatus {
-                    orchestrator_pid: std::process::id(),
-                    algorithm: String::new(),
-                    map: String::new(),
-                    iteration,
-                    visited: 0,
-                    free_cells: 0,
-                    coverage_pct: 0.0,
-                    robots_alive: alive,
-                    paused: !self.playing,
-                    replay: true,
-                    formation: None,
-                    partition_finished: None,
-                    processes: Vec::new(),
-                });
+                let status = FleetStatus { paused: !self.playing, replay: true, ..FleetStatus::of_processes(iteration, alive, Vec::new()) };
+                let _ = reply.send(status);
             }
             Command::Kill { reply, .. } => {
                 let _ = reply.send(Err("a replay has no processes to kill".into()));
