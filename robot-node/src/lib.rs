@@ -40,8 +40,10 @@
 //! after the token has left, so on iceoryx2 the next holder is the first process woken and the
 //! orchestrator is woken once for the three events, not three times (on two cores a woken
 //! process took the sender's core; the move's and the token's sends cost 33 and 52 µs of a
-//! 170 µs hop, the move's now 5 µs). Over TCP the writer tasks run in send order once this
-//! task yields, as before.
+//! 170 µs hop, the move's now 5 µs). Over TCP a send to an idle connection is written at once
+//! (wire's TCP transport), so the move, the token and the events leave in that order while this
+//! task runs, and the kernel wakes each receiver as its bytes arrive: the world before the next
+//! holder, which TCP offers no way to put off.
 //!
 //! # Event stamps
 //!

@@ -348,3 +348,70 @@ async fn frames_larger_than_a_publishers_first_samples_arrive_whole() {
     }
     assert!(matches!(prepared.send("big-receiver", vec![0; 64 * 1024 + 1]), Err(Iceoryx2Error::PayloadTooLarge { .. })));
 }
+
+/// A FAST token of about 1 KB numbered by its sequence number, big enough that a burst of them
+/// fills the sockets' buffers.
+fn numbered_token(n: u32) -> Message {
+    use coord::coverage::fast::messages::{Epoch, FastMessage, Token};
+    use coord::coverage::map::{CellState, CellUpdate};
+    use coord::coverage::node::CoverageMessage;
+    use coord::coverage::Rank;
+    let updates = (0..200u16).map(|i| CellUpdate { cell: coord::grid::Cell::new(i, i), state: CellState::Visited }).collect();
+    let token = Token {
+        seq: u64::from(n),
+        epoch: Epoch::INITIAL,
+        round: 0,
+        from: Rank(0),
+        to: Rank(1),
+        updates,
+        full_map: None,
+        complete_by: None,
+    };
+    Message::RobotToRobot(CoverageMessage::Fast(FastMessage::Token(token)))
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn tcp_direct_and_queued_writes_keep_the_send_order_with_and_without_a_key() {
+    use coord::coverage::fast::messages::FastMessage;
+    use coord::coverage::node::CoverageMessage;
+    const TOKENS: u32 = 8_000;
+    let key = wire::transport::auth::FleetKey::from_bytes(b"a fleet secret of more than sixteen bytes").expect("a long key");
+    for key in [None, Some(std::sync::Arc::new(key))] {
+        let endpoints = [Endpoint::World, Endpoint::Orchestrator];
+        let addresses: BTreeMap<Endpoint, SocketAddr> = endpoints.iter().copied().zip(free_addresses(2)).collect();
+        let directory = Directory::Tcp { addresses, bind: None, key: key.clone() };
+        let world = std::sync::Arc::new(open_tcp(Endpoint::World, &directory).await);
+        let mut orchestrator = open_tcp(Endpoint::Orchestrator, &directory).await;
+        // One sending thread: the first sends go through the writer task (not connected yet),
+        // then directly while the sockets have room, then through the queue again once the
+        // receiver, which starts late, lets the buffers fill.
+        let sender = {
+            let world = std::sync::Arc::clone(&world);
+            tokio::task::spawn_blocking(move || {
+                for n in 0..TOKENS {
+                    loop {
+                        match world.send(Endpoint::Orchestrator, &numbered_token(n)) {
+                            Ok(()) => break,
+                            Err(error) if error.is_queue_full() => std::thread::sleep(Duration::from_millis(1)),
+                            Err(error) => panic!("send {n}: {error}"),
+                        }
+                    }
+                }
+            })
+        };
+        tokio::time::sleep(Duration::from_millis(200)).await;
+        for n in 0..TOKENS {
+            let envelope = match timeout(WAIT, orchestrator.recv()).await {
+                Ok(Some(Ok(envelope))) => envelope,
+                other => panic!("token {n} (key: {}): {other:?}", key.is_some()),
+            };
+            match envelope.message {
+                Message::RobotToRobot(CoverageMessage::Fast(FastMessage::Token(token))) => {
+                    assert_eq!(token.seq, u64::from(n), "out of order (key: {})", key.is_some())
+                }
+                other => panic!("unexpected {other:?}"),
+            }
+        }
+        timeout(WAIT, sender).await.expect("the sender finishes").expect("the sender does not panic");
+    }
+}

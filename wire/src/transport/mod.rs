@@ -202,8 +202,9 @@ impl Mailbox {
     /// (TCP) when this returns, so every receiver still sees each sender's messages in send
     /// order and a message sent before another is in its inbox first; only the order of the
     /// wake-ups changes. A host uses it to wake the token's receiver before the world and the
-    /// orchestrator (see robot-node). TCP: the same as [`Mailbox::send`] (its writer tasks run
-    /// once the caller yields, in send order).
+    /// orchestrator (see robot-node). TCP: the same as [`Mailbox::send`]: the frame is written to
+    /// the socket at once when the connection is idle (the kernel then wakes the receiver, which
+    /// cannot be put off), else queued for the peer's writer task.
     pub fn send_deferred(&self, to: Endpoint, message: &Message) -> Result<(), TransportError> {
         let bytes = frame::encode(self.me, message)?;
         match &self.inner {
@@ -215,7 +216,8 @@ impl Mailbox {
         }
     }
 
-    /// Wakes every receiver that [`Mailbox::send_deferred`] has not woken yet (TCP: nothing to do).
+    /// Wakes every receiver that [`Mailbox::send_deferred`] has not woken yet (TCP: nothing to do,
+    /// see there).
     pub fn wake_deferred(&self) {
         match &self.inner {
             Inner::Tcp(..) => {}

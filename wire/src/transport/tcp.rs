@@ -6,6 +6,15 @@
 //! one way only: a process writes on the connections it opened and reads on those it accepted.
 //! `TCP_NODELAY` is set on both ends, since every message here is small and latency-bound.
 //!
+//! # The direct write
+//!
+//! While a peer's connection is up and nothing is queued for it, [`TcpMailbox::send`] writes the
+//! frame to the socket itself (one non-blocking `write`), so the message is in the peer's
+//! socket when `send` returns: no task wake-up, and no waiting for the caller to yield to the
+//! runtime. Otherwise the frame is queued for the peer's writer task, which also finishes a
+//! direct write the socket could not take whole. Both sides write only while holding the
+//! peer's lock and only when the other is not writing, so frames keep their send order.
+//!
 //! # Queues and what happens when they are full
 //!
 //! * Outbound, per peer: at most [`OUTBOUND_CAPACITY`] messages wait for the peer's writer
@@ -37,7 +46,7 @@ use std::net::SocketAddr;
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::Duration;
 
-use tokio::io::{AsyncReadExt, AsyncWriteExt};
+use tokio::io::{AsyncReadExt, BufReader};
 use tokio::net::{TcpListener, TcpStream};
 use tokio::sync::{mpsc, Notify};
 use tokio::time::Instant;
@@ -65,6 +74,8 @@ const DOWN_EVENTS_CAPACITY: usize = 1024;
 /// A writer coalesces queued frames into one write of at most this many bytes (fewer system
 /// calls and packets under bursts, without delaying a lone message).
 const COALESCE_BYTES: usize = 64 * 1024;
+/// The reader's buffer per accepted connection.
+const READ_BUFFER_BYTES: usize = 16 * 1024;
 /// Pause between connection attempts to a peer not yet listening.
 const CONNECT_RETRY: Duration = Duration::from_millis(25);
 /// How long the fleet handshake of one connection may take (transport/auth.rs).
@@ -113,6 +124,28 @@ enum Link {
     Down { retry_at: Instant, backoff: Duration },
 }
 
+/// An open connection to a peer: the stream, shared by the writer task (which watches it and
+/// writes batches) and `send` (the direct write), and the tagger of its frames.
+#[derive(Debug)]
+struct Connection {
+    stream: Arc<TcpStream>,
+    sealer: Option<Sealer>,
+}
+
+impl Connection {
+    fn new((stream, sealer): (TcpStream, Option<Sealer>)) -> Connection {
+        Connection { stream: Arc::new(stream), sealer }
+    }
+}
+
+/// A frame whose direct write the socket did not take whole: the bytes still to write on the
+/// same connection, and the frame itself, to tag again if the connection has to be replaced.
+#[derive(Debug)]
+struct Unfinished {
+    frame: Vec<u8>,
+    rest: Vec<u8>,
+}
+
 /// The state of one peer shared by `send` and the peer's writer task.
 #[derive(Debug)]
 struct PeerQueue {
@@ -120,6 +153,20 @@ struct PeerQueue {
     link: Link,
     /// Set when the mailbox is dropped: the writer flushes what is queued and exits.
     closed: bool,
+    /// The connection while it is up.
+    connection: Option<Connection>,
+    /// The writer has taken frames out of the queue and not yet written them: a direct write
+    /// now would overtake them.
+    writing: bool,
+    /// A direct write to finish before anything queued.
+    unfinished: Option<Unfinished>,
+}
+
+impl PeerQueue {
+    /// Whether `send` may write a frame itself: connected, and nothing queued or being written.
+    fn can_write_directly(&self) -> bool {
+        self.connection.is_some() && self.queue.is_empty() && self.unfinished.is_none() && !self.writing && !self.closed
+    }
 }
 
 #[derive(Debug)]
@@ -130,10 +177,60 @@ struct Peer {
 }
 
 impl Peer {
+    fn new() -> Peer {
+        Peer {
+            state: Mutex::new(PeerQueue {
+                queue: VecDeque::new(),
+                link: Link::New,
+                closed: false,
+                connection: None,
+                writing: false,
+                unfinished: None,
+            }),
+            wake: Notify::new(),
+        }
+    }
+
     fn state(&self) -> MutexGuard<'_, PeerQueue> {
         // A poisoned lock means a thread panicked while holding it; every update leaves the
         // queue consistent, so carrying on is safe.
         self.state.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    /// [`TcpMailbox::send_with`] once the peer is found: the direct write, or the queue.
+    fn send(&self, to: SocketAddr, frame: Vec<u8>, delivery: Delivery) -> Result<(), TcpError> {
+        let mut state = self.state();
+        if let Link::Down { retry_at, .. } = state.link {
+            if Instant::now() < retry_at {
+                return Err(TcpError::PeerDown { addr: to });
+            }
+            // The writer makes one connection attempt for this message.
+        }
+        if state.can_write_directly() {
+            if let Some(unfinished) = write_directly(&mut state, frame) {
+                // The socket was full or failed: the writer finishes the frame, or reconnects
+                // and sends it again.
+                state.unfinished = Some(unfinished);
+                drop(state);
+                self.wake.notify_one();
+            }
+            return Ok(());
+        }
+        if state.queue.len() >= OUTBOUND_CAPACITY {
+            match delivery {
+                Delivery::Reliable => return Err(TcpError::QueueFull { addr: to, capacity: OUTBOUND_CAPACITY }),
+                Delivery::DropOldest => match state.queue.iter().position(|(_, d)| *d == Delivery::DropOldest) {
+                    Some(oldest) => {
+                        state.queue.remove(oldest);
+                    }
+                    None => return Ok(()),
+                },
+            }
+        }
+        state.queue.push_back((frame, delivery));
+        drop(state);
+        self.wake.notify_one();
+        Ok(())
     }
 }
 
@@ -179,9 +276,11 @@ impl TcpMailbox {
         self.send_with(to, frame, Delivery::Reliable)
     }
 
-    /// Queues a frame for `to`. Never blocks: it takes two short mutexes and wakes the peer's
-    /// writer task (started on first use). Errors: [`TcpError::PeerDown`] while the peer is
-    /// known down, [`TcpError::QueueFull`] for a reliable message to a full queue.
+    /// Sends a frame to `to`: written at once while the connection is up and idle (see the
+    /// module docs on the direct write), else queued for the peer's writer task (started on
+    /// first use). Never blocks: it takes two short mutexes and makes at most one non-blocking
+    /// write. Errors: [`TcpError::PeerDown`] while the peer is known down,
+    /// [`TcpError::QueueFull`] for a reliable message to a full queue.
     pub fn send_with(&self, to: SocketAddr, frame: Vec<u8>, delivery: Delivery) -> Result<(), TcpError> {
         let peer = {
             // See `Peer::state` on poisoning.
@@ -189,39 +288,14 @@ impl TcpMailbox {
             match peers.get(&to) {
                 Some(peer) => Arc::clone(peer),
                 None => {
-                    let peer = Arc::new(Peer {
-                        state: Mutex::new(PeerQueue { queue: VecDeque::new(), link: Link::New, closed: false }),
-                        wake: Notify::new(),
-                    });
+                    let peer = Arc::new(Peer::new());
                     self.runtime.spawn(writer(to, Arc::clone(&peer), Arc::clone(&self.down_events), self.key.clone()));
                     peers.insert(to, Arc::clone(&peer));
                     peer
                 }
             }
         };
-        {
-            let mut state = peer.state();
-            if let Link::Down { retry_at, .. } = state.link {
-                if Instant::now() < retry_at {
-                    return Err(TcpError::PeerDown { addr: to });
-                }
-                // The writer makes one connection attempt for this message.
-            }
-            if state.queue.len() >= OUTBOUND_CAPACITY {
-                match delivery {
-                    Delivery::Reliable => return Err(TcpError::QueueFull { addr: to, capacity: OUTBOUND_CAPACITY }),
-                    Delivery::DropOldest => match state.queue.iter().position(|(_, d)| *d == Delivery::DropOldest) {
-                        Some(oldest) => {
-                            state.queue.remove(oldest);
-                        }
-                        None => return Ok(()),
-                    },
-                }
-            }
-            state.queue.push_back((frame, delivery));
-        }
-        peer.wake.notify_one();
-        Ok(())
+        peer.send(to, frame, delivery)
     }
 
     /// The next frame received from any peer.
@@ -277,10 +351,10 @@ async fn read_frames(stream: TcpStream, peer: SocketAddr, tx: mpsc::Sender<Vec<u
     }
 }
 
-async fn read_frames_until_closed(mut stream: TcpStream, peer: SocketAddr, tx: &mpsc::Sender<Vec<u8>>, key: Option<&FleetKey>) {
+async fn read_frames_until_closed(mut raw: TcpStream, peer: SocketAddr, tx: &mpsc::Sender<Vec<u8>>, key: Option<&FleetKey>) {
     let mut opener: Option<Opener> = None;
     if let Some(key) = key {
-        match tokio::time::timeout(HANDSHAKE_TIMEOUT, auth::accept(&mut stream, key)).await {
+        match tokio::time::timeout(HANDSHAKE_TIMEOUT, auth::accept(&mut raw, key)).await {
             Ok(Ok(checked)) => opener = Some(checked),
             Ok(Err(error)) => {
                 tracing::warn!(%peer, %error, "refused a connection: it failed the fleet handshake");
@@ -292,6 +366,9 @@ async fn read_frames_until_closed(mut stream: TcpStream, peer: SocketAddr, tx: &
             }
         }
     }
+    // One read takes whatever has arrived (often several frames, or a frame with its length),
+    // instead of one system call per length prefix and one per frame.
+    let mut stream = BufReader::with_capacity(READ_BUFFER_BYTES, raw);
     loop {
         let mut len = [0u8; 4];
         if stream.read_exact(&mut len).await.is_err() {
@@ -330,6 +407,36 @@ async fn read_frames_until_closed(mut stream: TcpStream, peer: SocketAddr, tx: &
     }
 }
 
+/// Writes `frame` on the peer's connection with one non-blocking write. `None` when the socket
+/// took it whole; otherwise what is left for the writer (the whole frame when nothing was
+/// written: the socket was full, or the write failed and the writer's next write will fail too
+/// and reconnect).
+fn write_directly(state: &mut PeerQueue, frame: Vec<u8>) -> Option<Unfinished> {
+    let connection = state.connection.as_mut()?;
+    let mut bytes = Vec::with_capacity(frame.len() + 4 + FRAME_TAG);
+    encode_batch(std::slice::from_ref(&frame), connection.sealer.as_mut(), &mut bytes);
+    let written = connection.stream.try_write(&bytes).unwrap_or(0);
+    if written == bytes.len() {
+        return None;
+    }
+    bytes.drain(..written);
+    Some(Unfinished { frame, rest: bytes })
+}
+
+/// Writes all of `bytes` on a stream that `send` may also write on (hence `&TcpStream`).
+async fn write_all(stream: &TcpStream, mut bytes: &[u8]) -> std::io::Result<()> {
+    while !bytes.is_empty() {
+        stream.writable().await?;
+        match stream.try_write(bytes) {
+            Ok(0) => return Err(std::io::ErrorKind::WriteZero.into()),
+            Ok(n) => bytes = &bytes[n..],
+            Err(error) if error.kind() == std::io::ErrorKind::WouldBlock => {}
+            Err(error) => return Err(error),
+        }
+    }
+    Ok(())
+}
+
 /// What the writer took from the queue: frames of at most [`COALESCE_BYTES`] in all (or one).
 fn take_batch(state: &mut PeerQueue) -> Vec<Vec<u8>> {
     let mut batch = Vec::new();
@@ -345,10 +452,9 @@ fn take_batch(state: &mut PeerQueue) -> Vec<Vec<u8>> {
     batch
 }
 
-/// The bytes of `frames` as they travel on a connection: each length-prefixed, and tagged when
-/// the connection is authenticated.
+/// Appends the bytes of `frames` as they travel on a connection: each length-prefixed, and
+/// tagged when the connection is authenticated.
 fn encode_batch(frames: &[Vec<u8>], sealer: Option<&mut Sealer>, out: &mut Vec<u8>) {
-    out.clear();
     match sealer {
         Some(sealer) => frames.iter().for_each(|frame| sealer.seal(frame, out)),
         None => {
@@ -361,7 +467,7 @@ fn encode_batch(frames: &[Vec<u8>], sealer: Option<&mut Sealer>, out: &mut Vec<u
 }
 
 /// Marks the peer down, drops its queue, and reports the transition if it had been up.
-fn mark_down(to: SocketAddr, peer: &Peer, down_events: &DownEvents, why: &str, lost_in_flight: bool) {
+fn mark_down(to: SocketAddr, peer: &Peer, down_events: &DownEvents, why: &str, lost_in_flight: usize) {
     let mut state = peer.state();
     let backoff = match state.link {
         Link::Down { backoff, .. } => (backoff * 2).min(RECONNECT_BACKOFF_MAX),
@@ -369,7 +475,8 @@ fn mark_down(to: SocketAddr, peer: &Peer, down_events: &DownEvents, why: &str, l
     };
     let was_up = state.link == Link::Up;
     state.link = Link::Down { retry_at: Instant::now() + backoff, backoff };
-    let dropped = state.queue.len() + usize::from(lost_in_flight);
+    state.connection = None;
+    let dropped = state.queue.len() + lost_in_flight + usize::from(state.unfinished.take().is_some());
     state.queue.clear();
     drop(state);
     if dropped > 0 {
@@ -389,34 +496,35 @@ fn mark_down(to: SocketAddr, peer: &Peer, down_events: &DownEvents, why: &str, l
 
 async fn writer(to: SocketAddr, peer: Arc<Peer>, down_events: DownEvents, key: Option<Arc<FleetKey>>) {
     let key = key.as_deref();
-    // The connection and, when authenticated, the tagger of its frames.
-    let mut stream: Option<(TcpStream, Option<Sealer>)> = None;
     let mut bytes = Vec::new();
     let mut scratch = [0u8; 64];
     loop {
         // Wait for work; while idle, watch the connection so a dead peer is noticed at once.
-        let (idle, closed) = {
+        let (idle, closed, watched) = {
             let state = peer.state();
-            (state.queue.is_empty(), state.closed)
+            let idle = state.queue.is_empty() && state.unfinished.is_none();
+            (idle, state.closed, state.connection.as_ref().map(|c| Arc::clone(&c.stream)))
         };
         if idle {
             if closed {
+                // Close the connection now rather than when the last handle goes.
+                peer.state().connection = None;
                 return;
             }
-            match stream.as_mut() {
-                Some((s, _)) => {
+            match watched {
+                Some(stream) => {
                     tokio::select! {
                         () = peer.wake.notified() => {}
-                        read = s.read(&mut scratch) => {
+                        readable = stream.readable() => {
                             // Peers never write on this connection: data is a protocol error,
                             // end-of-file or an error means the peer closed it.
-                            stream = None;
-                            let why = match read {
+                            let why = match readable.and_then(|()| stream.try_read(&mut scratch)) {
+                                Err(error) if error.kind() == std::io::ErrorKind::WouldBlock => continue,
                                 Ok(0) => "connection closed by the peer",
                                 Ok(_) => "peer wrote on a send-only connection",
                                 Err(_) => "connection reset",
                             };
-                            mark_down(to, &peer, &down_events, why, false);
+                            mark_down(to, &peer, &down_events, why, 0);
                         }
                     }
                 }
@@ -427,40 +535,67 @@ async fn writer(to: SocketAddr, peer: Arc<Peer>, down_events: DownEvents, key: O
 
         // Connect before taking messages out of the queue, so they stay counted against its
         // capacity (and can still be evicted) while the peer is starting up.
-        if stream.is_none() {
+        if watched.is_none() {
             let link = peer.state().link;
-            stream = match link {
+            let connected = match link {
                 Link::New => connect_patiently(to, key).await,
                 Link::Up | Link::Down { .. } => connect_once(to, key).await,
             };
-            match &stream {
-                Some(_) => peer.state().link = Link::Up,
-                None => {
-                    mark_down(to, &peer, &down_events, "connection failed", false);
-                    continue;
+            match connected {
+                Some(connected) => {
+                    let mut state = peer.state();
+                    state.connection = Some(Connection::new(connected));
+                    state.link = Link::Up;
                 }
+                None => mark_down(to, &peer, &down_events, "connection failed", 0),
             }
+            continue;
         }
-        let batch = take_batch(&mut peer.state());
-        let Some((s, sealer)) = stream.as_mut() else { continue };
-        encode_batch(&batch, sealer.as_mut(), &mut bytes);
-        if let Err(error) = s.write_all(&bytes).await {
+        // Take the work: an unfinished direct write first, then a batch from the queue.
+        let (stream, unfinished, batch) = {
+            let mut state = peer.state();
+            // Only this task clears the connection, and it was there above.
+            let Some(mut connection) = state.connection.take() else { continue };
+            let unfinished = state.unfinished.take();
+            let batch = take_batch(&mut state);
+            bytes.clear();
+            if let Some(unfinished) = &unfinished {
+                bytes.extend_from_slice(&unfinished.rest);
+            }
+            encode_batch(&batch, connection.sealer.as_mut(), &mut bytes);
+            let stream = Arc::clone(&connection.stream);
+            state.connection = Some(connection);
+            state.writing = true;
+            (stream, unfinished, batch)
+        };
+        let written = write_all(&stream, &bytes).await;
+        drop(stream);
+        if let Err(error) = written {
             tracing::debug!(%to, %error, "write failed; reconnecting once");
             // The old connection is gone; the peer may have restarted at the same address. A new
-            // connection has a new session: the batch is tagged again for it.
-            stream = connect_once(to, key).await;
-            let retried = match stream.as_mut() {
-                Some((s, sealer)) => {
-                    encode_batch(&batch, sealer.as_mut(), &mut bytes);
-                    s.write_all(&bytes).await.is_ok()
+            // connection has a new session: the frames are tagged again for it.
+            peer.state().connection = None;
+            let frames: Vec<Vec<u8>> = unfinished.map(|u| u.frame).into_iter().chain(batch).collect();
+            let retried = match connect_once(to, key).await {
+                Some(connected) => {
+                    let mut connection = Connection::new(connected);
+                    bytes.clear();
+                    encode_batch(&frames, connection.sealer.as_mut(), &mut bytes);
+                    let ok = write_all(&connection.stream, &bytes).await.is_ok();
+                    if ok {
+                        peer.state().connection = Some(connection);
+                    }
+                    ok
                 }
                 None => false,
             };
             if !retried {
-                stream = None;
-                mark_down(to, &peer, &down_events, "write failed", true);
+                peer.state().writing = false;
+                mark_down(to, &peer, &down_events, "write failed", frames.len());
+                continue;
             }
         }
+        peer.state().writing = false;
     }
 }
 
@@ -502,5 +637,51 @@ async fn connect_once(to: SocketAddr, key: Option<&FleetKey>) -> Option<(TcpStre
             None
         }
         Err(_) => None,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    // Test set-up: a failed step should stop the test loudly.
+    #![allow(clippy::expect_used, clippy::unwrap_used)]
+    use super::*;
+
+    #[tokio::test(flavor = "current_thread")]
+    async fn direct_writes_the_socket_cannot_take_fall_back_to_the_writer_in_send_order() {
+        // Small kernel buffers on both ends, so a few frames fill them.
+        let listening = tokio::net::TcpSocket::new_v4().unwrap();
+        listening.set_recv_buffer_size(4096).unwrap();
+        listening.bind("127.0.0.1:0".parse().unwrap()).unwrap();
+        let listener = listening.listen(1).unwrap();
+        let addr = listener.local_addr().unwrap();
+        let connecting = tokio::net::TcpSocket::new_v4().unwrap();
+        connecting.set_send_buffer_size(4096).unwrap();
+        let (stream, accepted) = tokio::join!(connecting.connect(addr), listener.accept());
+        let (mut accepted, _) = accepted.unwrap();
+
+        let peer = Arc::new(Peer::new());
+        {
+            let mut state = peer.state();
+            state.connection = Some(Connection::new((stream.unwrap(), None)));
+            state.link = Link::Up;
+        }
+        let frames: Vec<Vec<u8>> = (0..400u32).map(|n| n.to_le_bytes().repeat(250)).collect();
+        for frame in &frames {
+            peer.send(addr, frame.clone(), Delivery::Reliable).unwrap();
+        }
+        // Nothing has been read, so the kernel buffers are full and later frames were queued.
+        assert!(!peer.state().queue.is_empty(), "every frame fitted in the kernel buffers; the test proves nothing");
+        let down_events: DownEvents = Arc::default();
+        let writer = tokio::spawn(writer(addr, Arc::clone(&peer), Arc::clone(&down_events), None));
+
+        let mut expected = Vec::new();
+        encode_batch(&frames, None, &mut expected);
+        let mut received = vec![0u8; expected.len()];
+        tokio::time::timeout(Duration::from_secs(20), accepted.read_exact(&mut received)).await.unwrap().unwrap();
+        assert!(received == expected, "the bytes on the connection are not the frames in send order");
+        peer.state().closed = true;
+        peer.wake.notify_one();
+        tokio::time::timeout(Duration::from_secs(20), writer).await.unwrap().unwrap();
+        assert!(down_events.lock().unwrap().is_empty());
     }
 }
