@@ -121,6 +121,11 @@ pub enum DriveError {
     },
 }
 
+/// The arrival tolerance of a formation robot's moves: its goals are points of a circle that
+/// its neighbours measure it on, so it stops closer than a grid robot (whose goal is a cell's
+/// centre, [`ControllerConfig::arrival_tolerance_m`]).
+pub const FORMATION_ARRIVAL_TOLERANCE_M: f64 = 0.001;
+
 /// A pose and when it was taken, on the caller's clock.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct StampedPose {

@@ -48,6 +48,9 @@ use wire::messages::{formation_peers, localizer_to_robot, robot_to_orchestrator,
 use wire::transport::Mailbox;
 use wire::Endpoint;
 
+use crate::body::epuck::EpuckBody;
+use crate::body::{BodyReport, RealBody};
+
 /// A published CSC as the wire carries it: `(id, [x, y])` in the world's frame.
 pub(crate) type Csc = Vec<(Rank, [f64; 2])>;
 
@@ -60,6 +63,8 @@ pub(crate) struct Early {
 
 pub(crate) struct FormationHost {
     mailbox: Mailbox,
+    /// An e-puck driven from here instead of the world's body ([`crate::body`]).
+    real_body: Option<EpuckBody>,
     me: Peer,
     start: FormationStart,
     frame: Frame,
@@ -78,7 +83,17 @@ pub(crate) struct FormationHost {
 use fleet_process::wall_us;
 
 impl FormationHost {
-    pub(crate) fn new(mailbox: Mailbox, me: Peer, start: FormationStart) -> anyhow::Result<FormationHost> {
+    pub(crate) fn new(mailbox: Mailbox, me: Peer, start: FormationStart, real_body: Option<RealBody>) -> anyhow::Result<FormationHost> {
+        let real_body = match real_body {
+            None => None,
+            Some(RealBody::Epuck(body)) => Some(body),
+            Some(RealBody::Bridged(_)) => {
+                anyhow::bail!("a robot behind the bridge protocol cannot run a formation: its protocol has no point goals yet")
+            }
+        };
+        if real_body.is_some() && start.camera_max_age_ms.is_some() {
+            anyhow::bail!("an e-puck body in a camera run is not supported: its pose comes from its odometry");
+        }
         let node = match me {
             Peer::Robot(rank) => {
                 if !start.team.contains(&rank) {
@@ -110,6 +125,7 @@ impl FormationHost {
         let camera = start.camera_max_age_ms.map(|max_age_ms| CameraGate::new(CameraRule { max_age_ms }));
         Ok(FormationHost {
             camera,
+            real_body,
             mailbox,
             me,
             start,
@@ -182,7 +198,11 @@ impl FormationHost {
                     let Peer::Robot(rank) = self.me else { continue };
                     let goal = self.frame.to_global(&local);
                     tracing::debug!(?goal, "move to");
-                    self.send(Endpoint::World, Message::RobotToWorld(robot_to_world::Message::GoTo { rank, goal: [goal.x, goal.y] }));
+                    match self.real_body.as_mut() {
+                        // The robot drives; the world hears where it stopped (`Placed`).
+                        Some(body) => body.go_to([goal.x, goal.y]),
+                        None => self.send(Endpoint::World, Message::RobotToWorld(robot_to_world::Message::GoTo { rank, goal: [goal.x, goal.y] })),
+                    }
                 }
                 Effect::Event(event) => {
                     tracing::debug!(?event, stamp, "event");
@@ -240,6 +260,14 @@ impl FormationHost {
             if !started && (self.me == Peer::Central || csc.is_some()) {
                 started = true;
                 let stamp = wall_us();
+                if let (Some(body), Peer::Robot(rank)) = (self.real_body.as_mut(), self.me) {
+                    // The real robot stands where the world put its body, facing the floor's start
+                    // heading: its odometry starts there.
+                    match csc.as_deref().unwrap_or_default().iter().find(|(id, _)| *id == rank) {
+                        Some((_, at)) => body.start_at(*at, 0.0),
+                        None => anyhow::bail!("the world's first CSC does not show robot {rank}: its e-puck's start is unknown"),
+                    }
+                }
                 self.publish(csc.as_deref().unwrap_or_default());
                 let view = self.view();
                 let now = self.now();
@@ -324,6 +352,16 @@ impl FormationHost {
                     }
                     self.carry_out(stamp);
                 }
+                report = next_epuck_report(self.real_body.as_mut()) => {
+                    let Peer::Robot(rank) = self.me else { anyhow::bail!("the clock has no body") };
+                    match report {
+                        BodyReport::Stopped { pose } => {
+                            self.send(Endpoint::World, Message::RobotToWorld(robot_to_world::Message::Placed { rank, pose }));
+                        }
+                        BodyReport::Arrived { cell, .. } => anyhow::bail!("{}'s e-puck reported a grid cell {cell} in a formation", self.me),
+                        BodyReport::Failed(reason) => anyhow::bail!("{}'s real body failed and was stopped: {reason}", self.me),
+                    }
+                }
                 _ = crate::sleep_until(deadline(watch_deadline)) => {
                     let stamp = wall_us();
                     self.watch(started);
@@ -354,5 +392,13 @@ impl FormationHost {
                 }
             }
         }
+    }
+}
+
+/// The e-puck's next report; never, without one.
+async fn next_epuck_report(body: Option<&mut EpuckBody>) -> BodyReport {
+    match body {
+        Some(body) => body.next_report().await,
+        None => std::future::pending().await,
     }
 }

@@ -205,8 +205,8 @@ impl NodeHost {
             None => return Ok(()),
             Some(Begin::Coverage(start)) => *start,
             Some(Begin::Formation(start)) => {
-                let NodeHost { mailbox, me, .. } = self;
-                return formation::FormationHost::new(mailbox, me, *start)?.serve(early_formation, &mut terminate).await;
+                let NodeHost { mailbox, me, real_body, .. } = self;
+                return formation::FormationHost::new(mailbox, me, *start, real_body)?.serve(early_formation, &mut terminate).await;
             }
             Some(Begin::Partition(start)) => {
                 let NodeHost { mailbox, me, .. } = self;
@@ -290,6 +290,7 @@ impl NodeHost {
                             self.send(Endpoint::World, Message::RobotToWorld(robot_to_world::Message::MoveTo { rank, cell, round }));
                         }
                         body::BodyReport::Failed(reason) => anyhow::bail!("{}'s real body failed and was stopped: {reason}", self.me),
+                        body::BodyReport::Stopped { .. } => anyhow::bail!("{}'s real body reported a formation stop in a coverage mission", self.me),
                     }
                     continue;
                 }

@@ -417,3 +417,60 @@ fn the_sim_to_real_check_passes_a_sound_config_and_refuses_one_that_asks_too_muc
     assert!(String::from_utf8_lossy(&output.stderr).contains("sim-to-real check refused"), "{output:?}");
     assert!(!out.exists(), "a refused run wrote {}", out.display());
 }
+
+/// The formation's starts in the e-puck test below: five robots near a 1 m circle, unevenly
+/// spaced, so every robot has somewhere to go.
+const FORMATION_STARTS: [[f64; 2]; 5] = [[0.5, 0.0], [0.2, 0.45], [-0.45, 0.2], [-0.35, -0.35], [0.15, -0.47]];
+
+#[test]
+fn a_state_formation_with_emulated_epucks_converges_and_the_world_puts_them_where_they_stopped() {
+    let _guard = fleet_lock();
+    // iceoryx2 with two e-pucks, TCP with one.
+    for (transport, epucks) in [("iceoryx2", &[1u16, 3][..]), ("tcp", &[2u16][..])] {
+        let dir = fresh_out(&format!("bridge-formation-{transport}"));
+        std::fs::create_dir_all(&dir).unwrap();
+        let positions: Vec<String> = FORMATION_STARTS.iter().map(|[x, y]| format!("[{x}, {y}]")).collect();
+        let mut text = format!(
+            "mission = \"formation\"\nalgorithm = \"state\"\nrobots = 5\nseed = 4\n\n[formation]\npositions = [{}]\n",
+            positions.join(", ")
+        );
+        let mut emulators = Vec::new();
+        for rank in epucks {
+            let link = dir.join(format!("epuck{rank}"));
+            text.push_str(&format!("\n[[nodes]]\nrank = {rank}\nbody = {{ kind = \"epuck\", port = \"{}\", control_ms = 2 }}\n", link.display()));
+            // Facing +x, as the world's bodies start: the emulator's frame is then the world's,
+            // shifted to the robot's start.
+            emulators.push((*rank, Emulator::start(&link, &["--speedup", "20", "--pose", "0,0,0"])));
+        }
+        let config = dir.join("formation.toml");
+        std::fs::write(&config, text).unwrap();
+        let live_out = dir.join("live");
+        let output = orchestrator(&["run", config.to_str().unwrap(), "--transport", transport, "--out", live_out.to_str().unwrap(), "--json"], LIMIT);
+        let live = metrics_of(&output);
+        assert!(output.status.success(), "{transport}: {}", String::from_utf8_lossy(&output.stderr));
+        assert_eq!(live["converged"], true, "{transport}: {live}");
+        assert!(live["max_angle_error_rad"].as_f64().unwrap() <= live["angle_tolerance_rad"].as_f64().unwrap(), "{live}");
+        assert!(live["max_radius_error"].as_f64().unwrap() <= live["radius_tolerance"].as_f64().unwrap(), "{live}");
+        assert_fleet_gone(&live_out);
+        for (rank, emulator) in emulators {
+            let pose = emulator.stop();
+            assert_eq!(pose["wheel_speeds"], serde_json::json!([0, 0]), "{transport}: robot {rank} {pose}");
+            // Where the world last put the robot's body, against how far the emulated robot
+            // truly drove: the body follows the robot's own odometry.
+            let index = live["final_ids"].as_array().unwrap().iter().position(|id| id.as_u64() == Some(u64::from(rank))).unwrap();
+            let end = &live["final_positions"][index];
+            let [x0, y0] = FORMATION_STARTS[usize::from(rank)];
+            let world = [end[0].as_f64().unwrap() - x0, end[1].as_f64().unwrap() - y0];
+            let truth = [pose["x_m"].as_f64().unwrap(), pose["y_m"].as_f64().unwrap()];
+            let miss = (world[0] - truth[0]).hypot(world[1] - truth[1]);
+            let drove = truth[0].hypot(truth[1]);
+            assert!(drove > 0.02, "{transport}: robot {rank} hardly moved ({drove} m), so the check proves little");
+            assert!(miss < 0.002, "{transport}: robot {rank}: the world moved it by {world:?}, the robot drove {truth:?}");
+        }
+        // `simulate` takes the same config, the e-pucks as ordinary bodies.
+        let sim_out = dir.join("sim");
+        let output = orchestrator(&["simulate", config.to_str().unwrap(), "--out", sim_out.to_str().unwrap(), "--json"], LIMIT);
+        assert!(output.status.success(), "{transport}: {}", String::from_utf8_lossy(&output.stderr));
+        assert_eq!(metrics_of(&output)["converged"], true);
+    }
+}

@@ -236,6 +236,7 @@ fn robot_to_world_message() -> impl Strategy<Value = robot_to_world::Message> {
         (rank(), cell(), any::<u64>()).prop_map(|(rank, cell, round)| robot_to_world::Message::MoveTo { rank, cell, round }),
         (rank(), point()).prop_map(|(rank, goal)| robot_to_world::Message::GoTo { rank, goal }),
         rank().prop_map(|rank| robot_to_world::Message::Heartbeat { rank }),
+        (rank(), point(), -4f64..4.0).prop_map(|(rank, [x, y], heading)| robot_to_world::Message::Placed { rank, pose: [x, y, heading] }),
     ]
 }
 
@@ -615,6 +616,7 @@ fn every_variant_has_a_strategy(from: Endpoint, message: &Message) {
             robot_to_world::Message::Sense { .. }
             | robot_to_world::Message::MoveTo { .. }
             | robot_to_world::Message::GoTo { .. }
+            | robot_to_world::Message::Placed { .. }
             | robot_to_world::Message::Heartbeat { .. } => {}
         },
         Message::WorldToRobot(m) => match m {

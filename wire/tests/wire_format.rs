@@ -17,7 +17,7 @@ use wire::messages::{orchestrator_to_world, Message};
 
 /// (version, fingerprint) of the messages below. When this fails: bump `PROTOCOL_VERSION` in
 /// wire/src/frame.rs (and its line in docs/interface.md), then record the new pair here.
-const RECORDED: (u16, u64) = (13, 7731779311136689972);
+const RECORDED: (u16, u64) = (14, 7731779311136689972);
 
 fn samples() -> Vec<Message> {
     let start = Start {

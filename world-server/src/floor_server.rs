@@ -8,6 +8,10 @@
 //! it into its own) and each arrived robot an `Arrived`; the orchestrator gets the true poses
 //! then and every [`POSES_EVERY`].
 //!
+//! A robot with a real body (an e-puck driven from its node, docs/bridge.md) drives to its goal
+//! itself and reports where it stopped (`Placed`): its body is put there without physics, the
+//! CSC published, and the robot told `Arrived`, as after a simulated body's arrival.
+//!
 //! Death ([`coord::host::FailureDetector`], the detector every host uses): a robot whose process
 //! the orchestrator saw end (its `Killed` note) is dead at once; every robot node also sends a
 //! heartbeat, and one silent for the failure timeout is dead too (a frozen process, a cut link).
@@ -307,6 +311,14 @@ impl FloorServer {
                                 tracing::warn!(%rank, %error, "goal refused; the body stays");
                                 self.arrived(rank);
                             }
+                        }
+                        Message::RobotToWorld(robot_to_world::Message::Placed { rank, pose: [x, y, heading] }) => {
+                            // A real robot's body: it drove to its goal itself and stopped here.
+                            if let Err(error) = self.stage.place(rank, Point::new(x, y), heading) {
+                                tracing::warn!(%rank, %error, "a real robot's pose refused; its body stays where it was");
+                            }
+                            self.publish();
+                            self.arrived(rank);
                         }
                         Message::RobotToWorld(robot_to_world::Message::Heartbeat { .. }) => {}
                         Message::OrchestratorToWorld(orchestrator_to_world::Message::StartFormation) => {

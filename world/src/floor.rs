@@ -434,6 +434,30 @@ impl Floor {
         Ok(())
     }
 
+    /// Puts a robot's body at `position` facing `heading`, at rest and without a goal, with no
+    /// physics on the way: a real robot reported where it stopped, and its body in the world
+    /// follows it. Bodies it now overlaps are pushed apart by the next step's contacts.
+    ///
+    /// # Errors
+    /// An unknown robot, a non-finite pose, or a position where the body would not be inside the
+    /// bounds.
+    pub fn place(&mut self, id: Rank, position: Point, heading: f64) -> Result<(), FloorError> {
+        if !(position.x.is_finite() && position.y.is_finite() && heading.is_finite()) {
+            return Err(FloorError::NonFiniteGoal(id));
+        }
+        let inside = self.bounds.contains_disc(&position, self.spec.radius_m(), 0.0);
+        let body = self.body_mut(id)?;
+        if !inside {
+            return Err(FloorError::GoalOutsideBounds { id, x: position.x, y: position.y });
+        }
+        body.position = position;
+        body.heading = heading;
+        body.left_mps = 0.0;
+        body.right_mps = 0.0;
+        body.goal = None;
+        Ok(())
+    }
+
     /// Cancels a robot's goal; it brakes to a stop where it is.
     ///
     /// # Errors

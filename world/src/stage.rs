@@ -108,6 +108,18 @@ impl Stage {
         self.floor.set_goal(id, goal)
     }
 
+    /// A real robot stopped at `at` facing `heading` ([`Floor::place`]): its body is put there and
+    /// the CSC published with it, as at an arrival. Returns that arrival.
+    ///
+    /// # Errors
+    /// As [`Floor::place`].
+    pub fn place(&mut self, id: Rank, at: Point, heading: f64) -> Result<StageEvent, FloorError> {
+        self.floor.place(id, at, heading)?;
+        self.settling.remove(&id);
+        self.publish_resting();
+        Ok(StageEvent::Arrived { id, at, blocked: false })
+    }
+
     /// Takes a robot off the floor and out of the published CSC (its process died).
     ///
     /// # Errors
@@ -216,6 +228,22 @@ mod tests {
             }
         }
         assert_eq!(arrived, [Rank(1), Rank(3), Rank(4)].into_iter().collect(), "every goal ends in an arrival");
+    }
+
+    #[test]
+    fn a_placed_body_is_published_where_it_was_put_and_a_place_off_the_floor_is_refused() {
+        let mut stage = stage(&[(0, 0.0, 0.0), (1, 1.0, 0.0)]);
+        stage.set_goal(Rank(0), Point::new(0.5, 0.5)).unwrap();
+        stage.step(0.1);
+        let event = stage.place(Rank(0), Point::new(0.2, 0.4), 1.0).unwrap();
+        assert_eq!(event, StageEvent::Arrived { id: Rank(0), at: Point::new(0.2, 0.4), blocked: false });
+        assert_eq!(stage.published()[0], (Rank(0), Point::new(0.2, 0.4)));
+        assert_eq!(stage.floor().pose(Rank(0)).unwrap().heading, 1.0);
+        assert!(!stage.is_moving(), "the placed body has no goal left and stands still");
+        assert!(matches!(stage.place(Rank(0), Point::new(50.0, 0.0), 0.0), Err(FloorError::GoalOutsideBounds { .. })));
+        assert!(matches!(stage.place(Rank(0), Point::new(f64::NAN, 0.0), 0.0), Err(FloorError::NonFiniteGoal(_))));
+        assert!(matches!(stage.place(Rank(7), Point::new(0.0, 0.0), 0.0), Err(FloorError::UnknownRobot(_))));
+        assert_eq!(stage.published()[0], (Rank(0), Point::new(0.2, 0.4)), "a refused place changes nothing");
     }
 
     #[test]

@@ -19,7 +19,7 @@ use sim_host::camera::{camera_model, camera_node_tolerance, CameraSettings};
 use sim_host::formation::{default_node_tolerance, Removal, RemovalTime};
 use wire::transport::TransportKind;
 
-use crate::config::{ConfigError, ConfigFile, Overrides};
+use crate::config::{BodyFile, ConfigError, ConfigFile, NodeFile, Overrides};
 
 /// Every setting of a formation run, as used.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -80,6 +80,11 @@ pub struct FormationResolved {
     /// STATE's `phi_main` (simulated runs; live fleets run the default).
     #[serde(default, skip_serializing_if = "is_default_rule")]
     pub state_rule: StateRule,
+    /// Ranks whose body is an e-puck (`[[nodes]] body = { kind = "epuck", port }`): a live run
+    /// drives it from the robot's node, `simulate` simulates it as an ordinary body
+    /// (docs/bridge.md, "Formation").
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub bodies: Vec<(u16, BodyFile)>,
 }
 
 fn is_default_rule(rule: &StateRule) -> bool {
@@ -129,6 +134,12 @@ impl FormationResolved {
                 camera_max_age_s: camera.map(|c| c.max_age_s),
                 state_rule: (self.state_rule != StateRule::default()).then(|| self.state_rule.to_string()),
             }),
+            nodes: (!self.bodies.is_empty()).then(|| {
+                self.bodies
+                    .iter()
+                    .map(|(rank, body)| NodeFile { rank: *rank, remote: false, address: None, body: Some(body.clone()) })
+                    .collect()
+            }),
             ..ConfigFile::default()
         }
     }
@@ -166,7 +177,6 @@ pub fn resolve(file: ConfigFile, flags: &Overrides, default_out: &str) -> Result
         ("--freeze", !flags.freezes.is_empty()),
         ("--kill-every", flags.kill_every.is_some()),
         ("params", file.params.is_some()),
-        ("nodes", file.nodes.is_some()),
         ("[partition]", file.partition.is_some()),
     ];
     if let Some((key, _)) = coverage_only.iter().find(|(_, set)| *set) {
@@ -296,6 +306,16 @@ pub fn resolve(file: ConfigFile, flags: &Overrides, default_out: &str) -> Result
         }
         (None, None) => default_node_tolerance(usize::from(robots), &tolerance),
     };
+    let bodies = formation_bodies(file.nodes.unwrap_or_default(), robots, localization)?;
+    // An e-puck stops within `FORMATION_ARRIVAL_TOLERANCE_M` of a goal, not the floor's 0.5 mm:
+    // a node asking for more would command corrections its robot cannot make, for ever (each
+    // one a move of nothing). So with an e-puck in the team, unless given, the nodes count
+    // themselves in place within twice that distance on the placement circle (docs/bridge.md).
+    let node_angle_tolerance_rad = if bodies.is_empty() || formation.node_angle_tolerance_rad.is_some() {
+        node_angle_tolerance_rad
+    } else {
+        node_angle_tolerance_rad.max(2.0 * bridge::controller::FORMATION_ARRIVAL_TOLERANCE_M / (diameter_m / 2.0))
+    };
     Ok(FormationResolved {
         version: crate::version(),
         mission: "formation".into(),
@@ -322,7 +342,38 @@ pub fn resolve(file: ConfigFile, flags: &Overrides, default_out: &str) -> Result
         camera,
         save_frames: flags.save_frames.clone(),
         state_rule,
+        bodies,
     })
+}
+
+/// The `[[nodes]]` of a formation: only e-puck bodies of local robots, in runs whose views come
+/// from the world (an e-puck's pose is its odometry; the camera's marker is not read yet).
+fn formation_bodies(nodes: Vec<NodeFile>, robots: u16, localization: Localization) -> Result<Vec<(u16, BodyFile)>, ConfigError> {
+    let mut bodies = Vec::new();
+    for node in nodes {
+        let refuse = |what: &str| Err(ConfigError::Invalid(format!("[[nodes]] rank {}: {what}", node.rank)));
+        if node.rank >= robots {
+            return refuse(&format!("the team has ranks 0..{}", robots - 1));
+        }
+        if node.remote || node.address.is_some() {
+            return refuse("remote nodes and node addresses are coverage settings; a formation's nodes are all local");
+        }
+        match node.body {
+            None | Some(BodyFile::World) => {}
+            Some(BodyFile::Bridge { .. }) => return refuse("a robot behind the bridge protocol cannot run a formation yet (no point goals)"),
+            Some(BodyFile::Epuck { cell_m: Some(_), .. }) => return refuse("cell_m is a grid setting; a formation has no cells"),
+            Some(body @ BodyFile::Epuck { .. }) => {
+                if localization != Localization::Truth {
+                    return refuse("an e-puck body needs `localization = \"truth\"`: its pose comes from its odometry");
+                }
+                if bodies.iter().any(|(rank, _)| *rank == node.rank) {
+                    return refuse("named twice");
+                }
+                bodies.push((node.rank, body));
+            }
+        }
+    }
+    Ok(bodies)
 }
 
 /// Positions must be finite and pairwise distinct (thesis 3.5.1: robots are points at distinct
@@ -441,6 +492,36 @@ mod tests {
         assert_eq!(resolve(ConfigFile::default(), &two, "o").unwrap().positions.len(), 2);
         let bad = Overrides { kills: vec!["1@later".into()], ..flags() };
         assert!(resolve(ConfigFile::default(), &bad, "o").unwrap_err().to_string().contains("ROBOT@converged"));
+    }
+
+    #[test]
+    fn an_epuck_body_is_taken_with_a_wider_node_tolerance_and_what_a_formation_cannot_drive_is_refused() {
+        let with_body = |body: &str| {
+            let text = format!("robots = 5\n[[nodes]]\nrank = 1\nbody = {body}\n");
+            resolve(toml::from_str(&text).unwrap(), &flags(), "o")
+        };
+        let resolved = with_body("{ kind = \"epuck\", port = \"/dev/rfcomm0\" }").unwrap();
+        assert_eq!(resolved.bodies.len(), 1);
+        let plain = resolve(ConfigFile { robots: Some(5), ..ConfigFile::default() }, &flags(), "o").unwrap();
+        assert!(resolved.node_angle_tolerance_rad > plain.node_angle_tolerance_rad);
+        assert_eq!(resolved.node_angle_tolerance_rad, 2.0 * bridge::controller::FORMATION_ARRIVAL_TOLERANCE_M / 0.5);
+        // The body survives the resolved config's round trip.
+        assert_eq!(resolve(resolved.to_config_file(), &flags(), "o").unwrap().bodies, resolved.bodies);
+        for (body, named) in [
+            ("{ kind = \"bridge\", address = \"127.0.0.1:7400\" }", "bridge protocol"),
+            ("{ kind = \"epuck\", port = \"p\", cell_m = 0.1 }", "cell_m is a grid setting"),
+        ] {
+            let err = with_body(body).unwrap_err().to_string();
+            assert!(err.contains(named), "{err}");
+        }
+        let camera = Overrides { localization: Some("camera".into()), ..flags() };
+        let text = "robots = 5\n[[nodes]]\nrank = 1\nbody = { kind = \"epuck\", port = \"p\" }\n";
+        let err = resolve(toml::from_str(text).unwrap(), &camera, "o").unwrap_err().to_string();
+        assert!(err.contains("localization"), "{err}");
+        let err = resolve(toml::from_str("robots = 5\n[[nodes]]\nrank = 7\nbody = { kind = \"epuck\", port = \"p\" }\n").unwrap(), &flags(), "o")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("ranks 0..4"), "{err}");
     }
 
     #[test]

@@ -135,7 +135,15 @@ pub async fn run_with(
         fleet.start_planner(clock_bin, &transport_args, &logs).await?;
     }
     for rank in &team {
-        fleet.start_robot(&robot_bin, *rank, &transport_args, &logs).await?;
+        let mut args = transport_args.clone();
+        if let Some((_, body)) = resolved.bodies.iter().find(|(r, _)| *r == rank.0) {
+            // An e-puck driven from the robot's node; the supervisor stops it if the node dies.
+            args.extend(body.robot_node_args());
+            if let crate::config::BodyFile::Epuck { port, .. } = body {
+                fleet.real_bodies.insert(*rank, port.clone());
+            }
+        }
+        fleet.start_robot(&robot_bin, *rank, &args, &logs).await?;
     }
     fleet.write_fleet_json(out)?;
     if let Some(camera) = &localizer {

@@ -35,6 +35,16 @@ pub fn execute(
     default_out: &str,
     surface: &crate::control::SurfaceOptions,
 ) -> anyhow::Result<ExitCode> {
+    let mut file = file;
+    // An e-puck's port is relative to the config file, as in a coverage config.
+    let base_dir = config.and_then(Path::parent).unwrap_or(Path::new("."));
+    for node in file.nodes.iter_mut().flatten() {
+        if let Some(crate::config::BodyFile::Epuck { port, .. }) = node.body.as_mut() {
+            if port.is_relative() {
+                *port = base_dir.join(&*port);
+            }
+        }
+    }
     let resolved = config::resolve(file, flags, default_out)?;
     if live && resolved.state_rule != coord::formation::state::StateRule::default() {
         return Err(crate::config::ConfigError::Invalid(format!(

@@ -1,6 +1,9 @@
-//! An e-puck over its serial port as a grid robot's body: each move is driven on the robot with
-//! the go-to-goal controller ([`bridge::controller`]) on the pose from its own step counters
-//! ([`bridge::odometry`]), never from world truth.
+//! An e-puck over its serial port as a robot's body: each move is driven on the robot with the
+//! go-to-goal controller ([`bridge::controller`]) on the pose from its own step counters
+//! ([`bridge::odometry`]), never from world truth. A grid robot's moves go to cell centres
+//! ([`EpuckBody::sensed`], [`EpuckBody::move_to`]); a formation robot's to points of the floor
+//! in the world's frame ([`EpuckBody::start_at`], [`EpuckBody::go_to`]), and it reports the
+//! pose it stopped at.
 //!
 //! The serial link blocks, so it lives on a thread of its own, which the node talks to through
 //! two bounded channels (room for the start cell and one move; one report). When the node drops
@@ -22,12 +25,19 @@ use super::{cell_centre, BodyArgs, BodyReport};
 
 #[derive(Debug, Clone, Copy)]
 enum Goal {
-    /// The robot stands at the centre of this cell.
-    Origin(Cell),
-    MoveTo {
-        cell: Cell,
-        round: u64,
-    },
+    /// The robot stands at `at` facing `heading` (floor frame): where its odometry starts.
+    Origin { at: [f64; 2], heading: f64 },
+    /// Drive to `at`, then report the arrival.
+    MoveTo { at: [f64; 2], arrival: Arrival },
+}
+
+/// What to report once a move's goal is reached.
+#[derive(Debug, Clone, Copy)]
+enum Arrival {
+    /// A grid move: the cell, and the iteration of the move.
+    Cell { cell: Cell, round: u64 },
+    /// A formation move: the pose the robot stopped at.
+    Pose,
 }
 
 /// An e-puck driven from this node (module docs).
@@ -36,6 +46,8 @@ pub struct EpuckBody {
     goals: SyncSender<Goal>,
     reports: tokio::sync::mpsc::Receiver<BodyReport>,
     origin_set: bool,
+    /// Side of a grid cell on the floor, metres.
+    cell_m: f64,
     /// Why the body cannot go on, found on this side of the channels (reported next).
     broken: Option<String>,
     thread: Option<std::thread::JoinHandle<()>>,
@@ -54,7 +66,6 @@ impl EpuckBody {
         let (goals, goal_rx) = std::sync::mpsc::sync_channel(2);
         let (report_tx, reports) = tokio::sync::mpsc::channel(1);
         let settings = Settings {
-            cell_m: args.cell_m,
             move_limit: Duration::from_millis(args.move_limit_ms),
             period: Duration::from_millis(args.control_ms.max(1)),
         };
@@ -62,20 +73,34 @@ impl EpuckBody {
             .name("epuck".into())
             .spawn(move || drive(link, settings, goal_rx, report_tx))
             .map_err(|error| anyhow::anyhow!("starting the e-puck thread: {error}"))?;
-        Ok(EpuckBody { goals, reports, origin_set: false, broken: None, thread: Some(thread) })
+        Ok(EpuckBody { goals, reports, origin_set: false, cell_m: args.cell_m, broken: None, thread: Some(thread) })
     }
 
-    /// Takes a reading from the world: the first one says where the robot starts.
+    /// Takes a reading from the world: the first one says where the robot starts (the centre of
+    /// that cell, facing north; module docs of [`super`]).
     pub fn sensed(&mut self, at: Cell) {
+        self.start_at(cell_centre(at, self.cell_m), std::f64::consts::FRAC_PI_2);
+    }
+
+    /// Where the robot stands before its first move, in the frame its goals will use: its
+    /// odometry starts there. Only the first call counts.
+    pub fn start_at(&mut self, at: [f64; 2], heading: f64) {
         if !self.origin_set {
             self.origin_set = true;
-            self.give(Goal::Origin(at));
+            self.give(Goal::Origin { at, heading });
         }
     }
 
-    /// Drives the robot to `cell`; [`EpuckBody::next_report`] says when it is there.
+    /// Drives the robot to the centre of `cell`; [`EpuckBody::next_report`] says when it is there
+    /// ([`BodyReport::Arrived`]).
     pub fn move_to(&mut self, cell: Cell, round: u64) {
-        self.give(Goal::MoveTo { cell, round });
+        self.give(Goal::MoveTo { at: cell_centre(cell, self.cell_m), arrival: Arrival::Cell { cell, round } });
+    }
+
+    /// Drives the robot to `at` (the frame of [`EpuckBody::start_at`]); [`EpuckBody::next_report`]
+    /// says where it stopped ([`BodyReport::Stopped`]).
+    pub fn go_to(&mut self, at: [f64; 2]) {
+        self.give(Goal::MoveTo { at, arrival: Arrival::Pose });
     }
 
     fn give(&mut self, goal: Goal) {
@@ -110,15 +135,8 @@ impl Drop for EpuckBody {
 
 #[derive(Debug, Clone, Copy)]
 struct Settings {
-    cell_m: f64,
     move_limit: Duration,
     period: Duration,
-}
-
-impl Settings {
-    fn centre(&self, cell: Cell) -> [f64; 2] {
-        cell_centre(cell, self.cell_m)
-    }
 }
 
 /// The robot's thread: waits for goals, drives to each, reports; stops the wheels on the way out.
@@ -130,7 +148,9 @@ fn drive<P: std::io::Read + std::io::Write>(
 ) {
     let epoch = Instant::now();
     let mut odometry: Option<Odometry> = None;
-    let mut controller = GoToGoal::new(ControllerConfig::default());
+    let mut grid_controller = GoToGoal::new(ControllerConfig::default());
+    let mut formation_controller =
+        GoToGoal::new(ControllerConfig { arrival_tolerance_m: bridge::controller::FORMATION_ARRIVAL_TOLERANCE_M, ..ControllerConfig::default() });
     let outcome = loop {
         let goal = match goals.recv_timeout(Duration::from_millis(200)) {
             Ok(goal) => goal,
@@ -138,9 +158,8 @@ fn drive<P: std::io::Read + std::io::Write>(
             Err(RecvTimeoutError::Disconnected) => break Ok(()),
         };
         match goal {
-            Goal::Origin(cell) => {
-                let [x, y] = settings.centre(cell);
-                let mut start = Odometry::new(ControllerConfig::default().wheels, Pose::new(x, y, std::f64::consts::FRAC_PI_2));
+            Goal::Origin { at: [x, y], heading } => {
+                let mut start = Odometry::new(ControllerConfig::default().wheels, Pose::new(x, y, heading));
                 match read_steps(&mut link) {
                     Ok([left, right]) => {
                         start.update(left, right);
@@ -149,14 +168,25 @@ fn drive<P: std::io::Read + std::io::Write>(
                     Err(error) => break Err(error),
                 }
             }
-            Goal::MoveTo { cell, round } => {
+            Goal::MoveTo { at, arrival } => {
                 let Some(odometry) = odometry.as_mut() else {
-                    break Err("a move before the world's first reading: the start cell is unknown".to_owned());
+                    break Err("a move before the world's first reading: the start is unknown".to_owned());
                 };
-                controller.set_goal(settings.centre(cell), epoch.elapsed(), settings.move_limit);
-                match drive_to_goal(&mut link, &settings, odometry, &mut controller, &goals, epoch) {
+                let controller = match arrival {
+                    Arrival::Cell { .. } => &mut grid_controller,
+                    Arrival::Pose => &mut formation_controller,
+                };
+                controller.set_goal(at, epoch.elapsed(), settings.move_limit);
+                match drive_to_goal(&mut link, &settings, odometry, controller, &goals, epoch) {
                     Ok(true) => {
-                        if reports.blocking_send(BodyReport::Arrived { cell, round }).is_err() {
+                        let report = match arrival {
+                            Arrival::Cell { cell, round } => BodyReport::Arrived { cell, round },
+                            Arrival::Pose => {
+                                let pose = odometry.pose();
+                                BodyReport::Stopped { pose: [pose.x, pose.y, pose.heading] }
+                            }
+                        };
+                        if reports.blocking_send(report).is_err() {
                             break Ok(());
                         }
                     }

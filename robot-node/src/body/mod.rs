@@ -13,6 +13,11 @@
 //!   within its limit) stops the robot and ends the node with an error, which the orchestrator
 //!   handles as that robot's failure.
 //!
+//! A formation robot (e-puck only): its odometry starts where the world's first CSC puts it,
+//! facing the floor's start heading (+x, east), so its goals and poses are in the world's frame;
+//! each `GoTo` is driven on the robot, and where it stopped goes to the world as `Placed`, which
+//! puts the body there and answers `Arrived` (docs/bridge.md, "Formation").
+//!
 //! The grid on the floor (defaults, overridable by flags): square cells of `--cell-m` (0.1 m),
 //! x east and y north, the origin at the north-west corner of cell (0, 0), so the centre of cell
 //! (row, col) is ((col + ½)·s, −(row + ½)·s); the robot starts at its start cell's centre facing
@@ -60,6 +65,11 @@ pub enum BodyReport {
         cell: Cell,
         /// The iteration of the move.
         round: u64,
+    },
+    /// A formation robot stopped at `pose` (`[x, y, heading]`, world frame) after its goal.
+    Stopped {
+        /// Where, from its own odometry.
+        pose: [f64; 3],
     },
     /// The robot was stopped: it cannot go on.
     Failed(String),

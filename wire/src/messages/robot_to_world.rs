@@ -29,6 +29,16 @@ pub enum Message {
         /// The goal.
         goal: [f64; 2],
     },
+    /// Formation, a real robot's body (an e-puck driven from its node): the robot has stopped at
+    /// `pose` (`[x, y, heading]`, world frame, metres and radians, from its own odometry) after
+    /// the goal of its last move. The world puts the body there, without physics, and answers
+    /// `Arrived`, so the world's CSC, the camera and the metrics see the robot where it is.
+    Placed {
+        /// The robot.
+        rank: Rank,
+        /// Where it stopped.
+        pose: [f64; 3],
+    },
     /// Formation: this robot's process is alive (see `formation_peers::Message::Heartbeat`).
     Heartbeat {
         /// The robot.
