@@ -201,7 +201,8 @@ impl FormationHost {
                     match self.real_body.as_mut() {
                         // The robot drives; the world hears where it stopped (`Placed`).
                         Some(body) => body.go_to([goal.x, goal.y]),
-                        None => self.send(Endpoint::World, Message::RobotToWorld(robot_to_world::Message::GoTo { rank, goal: [goal.x, goal.y] })),
+                        None => self
+                            .send(Endpoint::World, Message::RobotToWorld(robot_to_world::Message::GoTo { rank, goal: [goal.x, goal.y] })),
                     }
                 }
                 Effect::Event(event) => {

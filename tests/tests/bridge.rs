@@ -437,7 +437,10 @@ fn a_state_formation_with_emulated_epucks_converges_and_the_world_puts_them_wher
         let mut emulators = Vec::new();
         for rank in epucks {
             let link = dir.join(format!("epuck{rank}"));
-            text.push_str(&format!("\n[[nodes]]\nrank = {rank}\nbody = {{ kind = \"epuck\", port = \"{}\", control_ms = 2 }}\n", link.display()));
+            text.push_str(&format!(
+                "\n[[nodes]]\nrank = {rank}\nbody = {{ kind = \"epuck\", port = \"{}\", control_ms = 2 }}\n",
+                link.display()
+            ));
             // Facing +x, as the world's bodies start: the emulator's frame is then the world's,
             // shifted to the robot's start.
             emulators.push((*rank, Emulator::start(&link, &["--speedup", "20", "--pose", "0,0,0"])));
@@ -445,7 +448,10 @@ fn a_state_formation_with_emulated_epucks_converges_and_the_world_puts_them_wher
         let config = dir.join("formation.toml");
         std::fs::write(&config, text).unwrap();
         let live_out = dir.join("live");
-        let output = orchestrator(&["run", config.to_str().unwrap(), "--transport", transport, "--out", live_out.to_str().unwrap(), "--json"], LIMIT);
+        let output = orchestrator(
+            &["run", config.to_str().unwrap(), "--transport", transport, "--out", live_out.to_str().unwrap(), "--json"],
+            LIMIT,
+        );
         let live = metrics_of(&output);
         assert!(output.status.success(), "{transport}: {}", String::from_utf8_lossy(&output.stderr));
         assert_eq!(live["converged"], true, "{transport}: {live}");

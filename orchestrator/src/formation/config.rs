@@ -360,7 +360,9 @@ fn formation_bodies(nodes: Vec<NodeFile>, robots: u16, localization: Localizatio
         }
         match node.body {
             None | Some(BodyFile::World) => {}
-            Some(BodyFile::Bridge { .. }) => return refuse("a robot behind the bridge protocol cannot run a formation yet (no point goals)"),
+            Some(BodyFile::Bridge { .. }) => {
+                return refuse("a robot behind the bridge protocol cannot run a formation yet (no point goals)")
+            }
             Some(BodyFile::Epuck { cell_m: Some(_), .. }) => return refuse("cell_m is a grid setting; a formation has no cells"),
             Some(body @ BodyFile::Epuck { .. }) => {
                 if localization != Localization::Truth {
@@ -518,9 +520,10 @@ mod tests {
         let text = "robots = 5\n[[nodes]]\nrank = 1\nbody = { kind = \"epuck\", port = \"p\" }\n";
         let err = resolve(toml::from_str(text).unwrap(), &camera, "o").unwrap_err().to_string();
         assert!(err.contains("localization"), "{err}");
-        let err = resolve(toml::from_str("robots = 5\n[[nodes]]\nrank = 7\nbody = { kind = \"epuck\", port = \"p\" }\n").unwrap(), &flags(), "o")
-            .unwrap_err()
-            .to_string();
+        let err =
+            resolve(toml::from_str("robots = 5\n[[nodes]]\nrank = 7\nbody = { kind = \"epuck\", port = \"p\" }\n").unwrap(), &flags(), "o")
+                .unwrap_err()
+                .to_string();
         assert!(err.contains("ranks 0..4"), "{err}");
     }
 

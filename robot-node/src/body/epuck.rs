@@ -65,10 +65,8 @@ impl EpuckBody {
         link.stop()?;
         let (goals, goal_rx) = std::sync::mpsc::sync_channel(2);
         let (report_tx, reports) = tokio::sync::mpsc::channel(1);
-        let settings = Settings {
-            move_limit: Duration::from_millis(args.move_limit_ms),
-            period: Duration::from_millis(args.control_ms.max(1)),
-        };
+        let settings =
+            Settings { move_limit: Duration::from_millis(args.move_limit_ms), period: Duration::from_millis(args.control_ms.max(1)) };
         let thread = std::thread::Builder::new()
             .name("epuck".into())
             .spawn(move || drive(link, settings, goal_rx, report_tx))
@@ -149,8 +147,10 @@ fn drive<P: std::io::Read + std::io::Write>(
     let epoch = Instant::now();
     let mut odometry: Option<Odometry> = None;
     let mut grid_controller = GoToGoal::new(ControllerConfig::default());
-    let mut formation_controller =
-        GoToGoal::new(ControllerConfig { arrival_tolerance_m: bridge::controller::FORMATION_ARRIVAL_TOLERANCE_M, ..ControllerConfig::default() });
+    let mut formation_controller = GoToGoal::new(ControllerConfig {
+        arrival_tolerance_m: bridge::controller::FORMATION_ARRIVAL_TOLERANCE_M,
+        ..ControllerConfig::default()
+    });
     let outcome = loop {
         let goal = match goals.recv_timeout(Duration::from_millis(200)) {
             Ok(goal) => goal,
