@@ -56,7 +56,7 @@ use std::path::{Path, PathBuf};
 use coord::grid::{Cell, GridSize};
 
 pub use rooms::{load_room_labels, RoomLabels, ROOM_MIN_PIXELS_ABOVE, ROOM_PIXEL_ABOVE};
-pub use ros::{MapMode, Occupancy, RosMap, RosMapYaml};
+pub use ros::{decode_image, MapMode, Occupancy, RosMap, RosMapYaml, MAX_IMAGE_BYTES, MAX_IMAGE_SIDE};
 
 /// The static terrain of a rectangular grid world.
 #[derive(Debug, Clone, PartialEq, Eq)]

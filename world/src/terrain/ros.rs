@@ -162,17 +162,38 @@ pub struct RosMap {
 /// expanded to RGBA first), which `to_rgba8` reproduces. The ground-truth room images of
 /// `rooms.rs` are decoded here too, so both readers agree on what a pixel's value is.
 pub(super) fn read_image(image: &Path) -> Result<(usize, usize, Vec<f64>), TerrainError> {
-    let unreadable = |reason: String| TerrainError::ImageUnreadable { image: image.to_owned(), reason };
     let bytes = std::fs::read(image).map_err(|e| match e.kind() {
         std::io::ErrorKind::NotFound => TerrainError::ImageNotFound { image: image.to_owned() },
-        _ => unreadable(e.to_string()),
+        _ => TerrainError::ImageUnreadable { image: image.to_owned(), reason: e.to_string() },
     })?;
+    decode_image(&bytes, image)
+}
+
+/// The largest side of a map image, in pixels: 16 384 pixels at 0.05 m is 819 m, past any
+/// floor plan, and caps what a forged header can make the decoder allocate.
+pub const MAX_IMAGE_SIDE: u32 = 16_384;
+/// The most bytes the decoder may allocate for one image.
+pub const MAX_IMAGE_BYTES: u64 = 512 * 1024 * 1024;
+
+/// [`read_image`] on bytes already read (`image` names them in errors): what the fuzz target
+/// of map images runs.
+pub fn decode_image(bytes: &[u8], image: &Path) -> Result<(usize, usize, Vec<f64>), TerrainError> {
+    let unreadable = |reason: String| TerrainError::ImageUnreadable { image: image.to_owned(), reason };
     // The format is taken from the content, not the extension, so a PGM named `.png` still loads.
-    let decoded = image::ImageReader::new(Cursor::new(bytes))
-        .with_guessed_format()
-        .map_err(|e| unreadable(e.to_string()))?
-        .decode()
-        .map_err(|e| unreadable(e.to_string()))?;
+    let mut reader = image::ImageReader::new(Cursor::new(bytes)).with_guessed_format().map_err(|e| unreadable(e.to_string()))?;
+    let mut limits = image::Limits::default();
+    limits.max_image_width = Some(MAX_IMAGE_SIDE);
+    limits.max_image_height = Some(MAX_IMAGE_SIDE);
+    limits.max_alloc = Some(MAX_IMAGE_BYTES);
+    reader.limits(limits.clone());
+    let (width, height) = reader.into_dimensions().map_err(|e| unreadable(e.to_string()))?;
+    // One mean (8 bytes) per pixel is kept beside the decoded image.
+    if u64::from(width) * u64::from(height) * 8 > MAX_IMAGE_BYTES {
+        return Err(unreadable(format!("the image is {width}x{height} pixels, more than this reader takes")));
+    }
+    let mut reader = image::ImageReader::new(Cursor::new(bytes)).with_guessed_format().map_err(|e| unreadable(e.to_string()))?;
+    reader.limits(limits);
+    let decoded = reader.decode().map_err(|e| unreadable(e.to_string()))?;
     let (width, height) = (decoded.width() as usize, decoded.height() as usize);
     if width == 0 || height == 0 {
         return Err(unreadable(format!("the image is {width}x{height} pixels")));
