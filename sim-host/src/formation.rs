@@ -101,6 +101,12 @@ pub struct FormationSimulation {
     pub max_time_s: f64,
     /// Keep the true positions at every change of the CSC (for trajectory plots).
     pub record_trajectory: bool,
+    /// With `record_trajectory`: keep, at each change, only the robots whose true position
+    /// changed since the last record. A robot's path is the same (the plots add a point only
+    /// where a robot moved), at a fraction of the memory: a 1000-robot STATE run keeps one
+    /// robot's move per arrival instead of 1000 positions. A trace with every robot's position
+    /// at every change (`--trace full`) needs the whole record.
+    pub record_changes_only: bool,
     /// Where the robots' views come from.
     pub localization: Localization,
     /// The camera, for [`Localization::Camera`].
@@ -146,6 +152,7 @@ impl FormationSimulation {
             max_activations: 100_000,
             max_time_s: 20_000.0,
             record_trajectory: false,
+            record_changes_only: false,
             localization: Localization::Truth,
             camera: CameraSettings::default(),
         }
@@ -549,8 +556,12 @@ pub fn simulate_formation_observed(
         camera,
     };
     let mut trajectory = Vec::new();
+    // The positions last recorded, for `record_changes_only`.
+    let mut recorded: BTreeMap<RobotId, Point> = BTreeMap::new();
     if setup.record_trajectory {
-        trajectory.push((0.0, host.stage.true_positions()));
+        let start = host.stage.true_positions();
+        recorded.extend(start.iter().copied());
+        trajectory.push((0.0, start));
     }
     if host.camera.is_some() {
         // Rule 1: the team starts on a frame that shows all of it; nothing moves before the
@@ -632,7 +643,13 @@ pub fn simulate_formation_observed(
             if !events.is_empty() {
                 dirty = true;
                 if setup.record_trajectory {
-                    trajectory.push((host.now_s(), host.stage.true_positions()));
+                    let mut positions = host.stage.true_positions();
+                    if setup.record_changes_only {
+                        positions.retain(|(id, p)| recorded.insert(*id, *p) != Some(*p));
+                    }
+                    if !positions.is_empty() {
+                        trajectory.push((host.now_s(), positions));
+                    }
                 }
                 host.publish();
                 for StageEvent::Arrived { id, .. } in events {

@@ -161,4 +161,20 @@ mod tests {
         let decoded = image::load_from_memory(&png).unwrap();
         assert_eq!(decoded.width(), PNG_SIDE);
     }
+
+    #[test]
+    fn a_run_without_a_full_trace_keeps_only_the_moves_and_draws_the_same_paths() {
+        let flags = crate::config::Overrides { mission: Some("formation".into()), robots: Some(12), ..Default::default() };
+        let full = crate::formation::config::resolve(crate::config::ConfigFile::default(), &flags, "o").unwrap();
+        let events = crate::formation::config::FormationResolved { trace: coord::trace::TraceLevel::Events, ..full.clone() };
+        let mut drawn = Vec::new();
+        let mut kept = Vec::new();
+        for resolved in [&full, &events] {
+            let (metrics, run) = crate::formation::simulate(resolved, true).unwrap();
+            kept.push(run.trajectory.iter().map(|(_, positions)| positions.len()).sum::<usize>());
+            drawn.push(paths(&resolved.starts(), &crate::formation::trace_of(&run), &metrics));
+        }
+        assert_eq!(drawn[0], drawn[1], "the picture differs");
+        assert!(kept[1] * 3 < kept[0], "the moves-only record keeps {} positions against {}", kept[1], kept[0]);
+    }
 }

@@ -105,6 +105,9 @@ pub fn simulate(resolved: &FormationResolved, record_trajectory: bool) -> anyhow
     setup.max_activations = resolved.max_activations;
     setup.max_time_s = resolved.max_time_s;
     setup.record_trajectory = record_trajectory;
+    // Only a full trace writes every robot's position at every change; the picture needs only
+    // the moves.
+    setup.record_changes_only = resolved.trace != coord::trace::TraceLevel::Full;
     setup.localization = resolved.localization;
     setup.state_rule = resolved.state_rule;
     if let Some(camera) = &resolved.camera {
