@@ -7,6 +7,14 @@
 //! The value sets are built from the enums that own the names (`coord`'s `Algorithm::ALL`,
 //! `FormationAlgorithm::ALL`, `Method::ALL`, `Placement::ALL`, `Localization::ALL`, the shipped
 //! maps), never from a second list, so a new algorithm or map shows in `--help` by itself.
+//!
+//! They are clap possible-values parsers rather than `#[derive(clap::ValueEnum)]` types: the
+//! enums that own the names live in `coord` and `wire`, which may not depend on clap
+//! (`tests/tests/architecture.rs`), so a value enum here would be a second list of the same
+//! names; and `--algorithm` is one set across three missions' enums. What a value enum gives a
+//! user, the values listed under each flag in `--help` (`[possible values: ...]`) and a wrong
+//! value refused by clap with exit 2 naming the valid ones, the parsers give the same way
+//! (`tests/tests/command_line.rs`).
 
 use std::path::Path;
 

@@ -304,7 +304,8 @@ async fn open_surface(
     let size = terrain.size();
     let blocked: Vec<bool> = (0..size.cell_count()).map(|i| !terrain.is_free(size.cell_at(i))).collect();
     let fast = resolved.algorithm == coord::coverage::node::Algorithm::Fast;
-    let state = ViewState::new(resolved.algorithm.to_string(), size, &blocked, free_cells, &resolved.start_cells(), fast);
+    let state = ViewState::new(resolved.algorithm.to_string(), size, &blocked, free_cells, &resolved.start_cells(), fast)
+        .in_frame(resolved.map_frame);
     let surface = Surface::open(&resolved.out, options, crate::view::picture::Picture::Coverage(state), &resolved.map).await?;
     surface.announce_view(quiet);
     Ok(surface)

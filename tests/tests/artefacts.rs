@@ -94,6 +94,12 @@ fn check_export(out: &Path) {
         trace.iter().filter(|r| matches!(r.event, TraceEvent::Host(HostEvent::Killed { .. } | HostEvent::Excluded { .. }))).count() as u64;
     assert!(kills > 0 && token > 0);
     expected.insert("/kills".into(), kills);
+    let pauses =
+        trace.iter().filter(|r| matches!(r.event, TraceEvent::Host(HostEvent::Paused { .. } | HostEvent::Resumed { .. }))).count() as u64;
+    // A channel without messages is not in the stream (a run without a pause has none).
+    if pauses > 0 {
+        expected.insert("/pauses".into(), pauses);
+    }
 
     let bytes = std::fs::read(&file).unwrap();
     let mut counts: std::collections::BTreeMap<String, u64> = std::collections::BTreeMap::new();
@@ -105,7 +111,7 @@ fn check_export(out: &Path) {
         let expected_schema = match topic.as_str() {
             "/map" => "foxglove.Grid",
             "/token" => "mrc.TraceRecord",
-            "/kills" => "foxglove.Log",
+            "/kills" | "/pauses" => "foxglove.Log",
             _ => "foxglove.PoseInFrame",
         };
         assert_eq!(schema.name, expected_schema, "{topic}");

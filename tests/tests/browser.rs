@@ -171,7 +171,7 @@ const READ_PAGE: &str = r#"
 const t = id => document.getElementById(id).textContent;
 return { rows: document.querySelectorAll('#robots tr').length, iteration: t('iteration'), coverage: t('coverage'),
          token: t('token'), ring: t('ring'), records: t('records'), alive: t('alive'), message: t('message'),
-         state: t('run-state'), position: t('position'), stats: window.viewStats };
+         state: t('run-state'), position: t('position'), kind: t('kind'), stats: window.viewStats };
 "#;
 
 fn start_run(label: &str) -> (Child, PathBuf, String) {
@@ -284,6 +284,7 @@ fn chromium_shows_the_robots_coverage_and_token_holder_of_the_trace() {
     assert_eq!(page["token"], token, "the displayed token holder is the trace's");
     assert_eq!(page["alive"], "4 of 4");
     assert!(page["ring"].as_str().unwrap().starts_with("0 → 1 → 2 → 3"), "{page}");
+    assert_eq!(page["kind"], "LIVE", "the panel says the page shows a live run");
     assert_fleet_gone(&out);
     let _ = std::fs::remove_dir_all(&out);
 }
@@ -390,7 +391,8 @@ fn a_replay_of_100_robots_on_a_200x200_map_at_10x_stays_responsive_and_seeks() {
         .unwrap();
     let url = wait_for_file_within(&run.join("view.url"), Duration::from_secs(60)).trim().to_owned();
     browser.goto(&url);
-    wait_for_page(&browser, "the replay under way", |p| p["rows"] == 100 && number(p, "iteration") >= 20);
+    let under_way = wait_for_page(&browser, "the replay under way", |p| p["rows"] == 100 && number(p, "iteration") >= 20);
+    assert_eq!(under_way["kind"], "REPLAY", "the panel says the page shows a replay");
     // Let it play at 10x for a while, then pause with the button.
     std::thread::sleep(Duration::from_secs(2));
     browser.click("#pause");
@@ -448,7 +450,7 @@ const READ_FORMATION_PAGE: &str = r#"
 const t = id => document.getElementById(id).textContent;
 return { rows: document.querySelectorAll('#robots tr').length, time: t('time'), activations: t('activations'),
          alive: t('alive'), gap: t('gap'), records: t('records'), message: t('message'), title: t('title'),
-         pause_buttons: document.querySelectorAll('#pause, #resume').length, stats: window.viewStats };
+         pause_buttons: document.querySelectorAll('#pause, #resume').length, kind: t('kind'), stats: window.viewStats };
 "#;
 
 /// A live formation run with `--view`: the page shows the team, the SEC's gap error and the
@@ -498,6 +500,7 @@ fn chromium_shows_a_formation_run_and_kills_one_of_its_robots() {
     };
     let page = wait("a formation under way", &|p| p["rows"] == 8 && number(p, "activations") > 0);
     assert_eq!(page["pause_buttons"], 0, "a formation run has no pause button");
+    assert_eq!(page["kind"], "LIVE", "the panel says the page shows a live run");
     assert!(page["gap"].as_str().unwrap().ends_with("(tolerance 0.02)"), "the SEC's gap error is shown: {page}");
     let shot = browser.screenshot();
     assert!(shot.starts_with(b"\x89PNG"));

@@ -52,6 +52,9 @@ fn help_lists_the_closed_value_sets_and_every_shipped_map() {
     for map in orchestrator::maps::shipped_names() {
         assert!(help.contains(map), "--help does not name the shipped map {map}");
     }
+    for plan in orchestrator::partition::config::SHIPPED_PLANS {
+        assert!(help.contains(plan), "--help does not name the shipped partition plan {plan}");
+    }
     let run = String::from_utf8_lossy(&orchestrator(&["run", "--help"], LIMIT).stdout).into_owned();
     assert!(run.contains("iceoryx2, tcp"), "{run}");
     let sweep = String::from_utf8_lossy(&orchestrator(&["sweep", "--help"], LIMIT).stdout).into_owned();
@@ -159,6 +162,39 @@ fn a_ros_map_reports_its_frame_and_the_starts_in_metres() {
         placed += 1;
     }
     assert!(placed > 0, "the run made moves");
+    // The MCAP export puts the poses in the same metres: each robot's pose messages after its
+    // start are its `moved` records' `at_m`, in order, and the grid is `cell_m` wide cells.
+    let mcap_file = out.join("run.mcap");
+    let exported = orchestrator(&["export", out.to_str().unwrap(), "--mcap", mcap_file.to_str().unwrap()], LIMIT);
+    assert!(exported.status.success(), "{}", stderr_of(&exported));
+    let bytes = std::fs::read(&mcap_file).unwrap();
+    let mut poses: std::collections::BTreeMap<String, Vec<[f64; 2]>> = std::collections::BTreeMap::new();
+    for message in mcap::MessageStream::new(&bytes).unwrap() {
+        let message = message.unwrap();
+        let value: serde_json::Value = serde_json::from_slice(&message.data).unwrap();
+        if message.channel.topic == "/map" {
+            assert!((value["cell_size"]["x"].as_f64().unwrap() - cell_m).abs() < 1e-12, "{}", value["cell_size"]);
+        } else if message.channel.topic.starts_with("/robots/") {
+            let position = &value["pose"]["position"];
+            poses
+                .entry(message.channel.topic.clone())
+                .or_default()
+                .push([position["x"].as_f64().unwrap(), position["y"].as_f64().unwrap()]);
+        }
+    }
+    for (rank, start) in starts.iter().enumerate() {
+        let mut expected = vec![[start[0].as_f64().unwrap(), start[1].as_f64().unwrap()]];
+        for line in trace.lines().map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap()) {
+            if line["rank"].as_u64() == Some(rank as u64) && line["event"].get("moved").is_some() {
+                expected.push([line["at_m"][0].as_f64().unwrap(), line["at_m"][1].as_f64().unwrap()]);
+            }
+        }
+        let got = &poses[&format!("/robots/{rank}/pose")];
+        assert_eq!(got.len(), expected.len(), "robot {rank}'s poses");
+        for (a, b) in got.iter().zip(&expected) {
+            assert!((a[0] - b[0]).abs() < 1e-9 && (a[1] - b[1]).abs() < 1e-9, "robot {rank}: pose {a:?}, at_m {b:?}");
+        }
+    }
     let verified = orchestrator(&["verify", out.to_str().unwrap()], LIMIT);
     assert!(verified.status.success(), "a ROS map's run verifies, map_frame too: {}", String::from_utf8_lossy(&verified.stderr));
     // The existing fields are unchanged, and a Moving AI map, which has no frame, has none.

@@ -52,6 +52,8 @@ struct Seen {
     init: Option<serde_json::Value>,
     frames: usize,
     last: Option<serde_json::Value>,
+    /// A partition run's final parts, from the one frame that carries them.
+    final_parts: Option<serde_json::Value>,
 }
 
 fn watch(authority: &str, token: &str) -> (Arc<Mutex<Seen>>, std::thread::JoinHandle<()>) {
@@ -73,6 +75,9 @@ fn watch(authority: &str, token: &str) -> (Arc<Mutex<Seen>>, std::thread::JoinHa
                     seen.init = Some(value);
                 } else {
                     seen.frames += 1;
+                    if value.get("final_parts").is_some_and(|p| !p.is_null()) {
+                        seen.final_parts = Some(value["final_parts"].clone());
+                    }
                     seen.last = Some(value);
                 }
             }
@@ -308,7 +313,7 @@ fn the_verbs_fail_with_exit_2_without_a_running_fleet() {
     let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
     let addr = listener.local_addr().unwrap();
     let server = std::thread::spawn(move || {
-        for _ in 0..2 {
+        for _ in 0..4 {
             let (mut stream, _) = listener.accept().unwrap();
             let mut line = String::new();
             let _ = BufReader::new(stream.try_clone().unwrap()).read_line(&mut line);
@@ -317,7 +322,7 @@ fn the_verbs_fail_with_exit_2_without_a_running_fleet() {
     });
     let foreign = format!(r#"{{"addr":"{addr}","token":"{}","pid":{}}}"#, "a".repeat(32), std::process::id());
     std::fs::write(empty.join("control.json"), &foreign).unwrap();
-    for args in [vec!["status", dir], vec!["stop", dir]] {
+    for args in [vec!["status", dir], vec!["kill", "0", dir], vec!["stop", dir], vec!["logs", dir]] {
         let output = verb(&args);
         assert_eq!(output.status.code(), Some(2), "{args:?}");
         assert!(stderr(&output).contains("not an orchestrator's control socket"), "{args:?}: {}", stderr(&output));
@@ -427,6 +432,39 @@ fn a_pause_longer_than_both_timeouts_is_no_failure_and_changes_no_decision() {
     assert_eq!(metrics["mission_ms"].as_u64(), Some(metrics["wall_ms"].as_u64().unwrap() - paused_ms));
     let verified = verb(&["verify", &out_s]);
     assert!(verified.status.success(), "a paused run verifies: {}", stderr(&verified));
+    // timeline.csv counts the pause in its iteration's `paused_ms`, not in the mission clock.
+    let timeline = std::fs::read_to_string(out.join("timeline.csv")).unwrap();
+    let mut rows = timeline.lines();
+    let header: Vec<&str> = rows.next().unwrap().split(',').collect();
+    let column = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let (mission_col, paused_col) = (column("mission_ms"), column("paused_ms"));
+    let rows: Vec<Vec<u64>> = rows
+        .map(|row| {
+            row.split(',').enumerate().filter(|(i, _)| [mission_col, paused_col].contains(i)).map(|(_, v)| v.parse().unwrap()).collect()
+        })
+        .collect();
+    assert_eq!(rows.iter().map(|r| r[1]).sum::<u64>(), *paused_ms, "the pause is in timeline.csv's paused_ms");
+    assert!(rows.windows(2).all(|w| w[0][0] <= w[1][0]), "the mission clock never goes back");
+    let last_mission = rows.last().unwrap()[0];
+    assert!(last_mission <= metrics["mission_ms"].as_u64().unwrap(), "timeline.csv's clock counts no paused time: {last_mission}");
+    // The MCAP export marks the pause on /pauses, at one instant of the mission clock.
+    let mcap_file = out.join("run.mcap");
+    let exported = verb(&["export", &out_s, "--mcap", mcap_file.to_str().unwrap()]);
+    assert!(exported.status.success(), "{}", stderr(&exported));
+    let bytes = std::fs::read(&mcap_file).unwrap();
+    let mut pause_times = Vec::new();
+    let mut last_time = 0;
+    for message in mcap::MessageStream::new(&bytes).unwrap() {
+        let message = message.unwrap();
+        assert!(message.log_time >= last_time, "log times go back at {}", message.channel.topic);
+        last_time = message.log_time;
+        if message.channel.topic == "/pauses" {
+            assert_eq!(message.channel.schema.as_ref().unwrap().name, "foxglove.Log");
+            pause_times.push(message.log_time);
+        }
+    }
+    assert_eq!(pause_times.len(), 2, "one pause and one resume on /pauses");
+    assert_eq!(pause_times[0], pause_times[1], "the mission clock stands still in the pause");
 
     let sim_out = fresh_out("pause-sim");
     let sim_s = sim_out.to_str().unwrap().to_owned();
@@ -458,6 +496,22 @@ fn replay_names_what_is_wrong_with_its_input_and_exits_2() {
         assert_eq!(refused.status.code(), Some(2), "--trace {trace}");
         assert!(stderr(&refused).contains(expected), "{}", stderr(&refused));
     }
+    // A partition run has no trace of its parts to replay; a formation run without positions
+    // has nothing to move.
+    let partition = root.join("partition");
+    let simulated =
+        verb(&["simulate", "--mission", "partition", "--map", "office", "--robots", "2", "--out", partition.to_str().unwrap(), "--json"]);
+    assert!(simulated.status.success(), "{}", stderr(&simulated));
+    let refused = replay(&partition);
+    assert_eq!(refused.status.code(), Some(2));
+    assert!(stderr(&refused).contains("replay shows coverage and formation runs"), "{}", stderr(&refused));
+    let formation = root.join("formation-events");
+    let simulated =
+        verb(&["simulate", "--mission", "formation", "--robots", "4", "--trace", "events", "--out", formation.to_str().unwrap(), "--json"]);
+    assert!(simulated.status.success(), "{}", stderr(&simulated));
+    let refused = replay(&formation);
+    assert_eq!(refused.status.code(), Some(2));
+    assert!(stderr(&refused).contains("--trace events"), "{}", stderr(&refused));
     let full = root.join("full");
     let simulated = verb(&["simulate", "--map", "office", "--robots", "2", "--out", full.to_str().unwrap(), "--json"]);
     assert!(simulated.status.success(), "{}", stderr(&simulated));
@@ -566,6 +620,62 @@ fn a_replay_is_steered_through_the_control_verbs_and_ends_with_its_recording() {
     let _ = std::fs::remove_dir_all(&out);
 }
 
+/// `orchestrator replay` of a formation run: the formation page's picture at the trace's world
+/// seconds, with the same control verbs as a coverage replay; `seek N` shows the run from its
+/// N-th activation.
+#[test]
+fn a_formation_replay_is_steered_and_seeks_by_activations() {
+    // A simulated run only, so no lock.
+    let out = fresh_out("replay-formation");
+    let out_s = out.to_str().unwrap().to_owned();
+    let simulated = verb(&["simulate", "--mission", "formation", "--algorithm", "dk", "--robots", "5", "--out", &out_s, "--json"]);
+    assert!(simulated.status.success(), "{}", stderr(&simulated));
+    let lines: Vec<serde_json::Value> =
+        std::fs::read_to_string(out.join("trace.jsonl")).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    let activations = lines.iter().filter(|l| l["event"] == "activation_started").count() as u64;
+    assert!(activations > 4, "{activations}");
+    let mut replay = spawn_orchestrator(&["replay", &out_s, "--stay"]);
+    let url = wait_for_file(&out.join("view.url"));
+    let (authority, token) = split_url(&url);
+    let (seen, reader) = watch(&authority, &token);
+    let status = || -> serde_json::Value {
+        let output = verb(&["status", &out_s, "--json"]);
+        assert!(output.status.success(), "{}", stderr(&output));
+        serde_json::from_slice(&output.stdout).unwrap()
+    };
+    let paused = verb(&["pause", &out_s]);
+    assert!(paused.status.success(), "{}", stderr(&paused));
+    let shown = status();
+    assert_eq!((&shown["replay"], &shown["paused"]), (&true.into(), &true.into()), "{shown}");
+    assert!(shown["formation"].is_object(), "{shown}");
+    let middle = activations / 2;
+    let sought = verb(&["seek", &middle.to_string(), &out_s]);
+    assert!(sought.status.success(), "{}", stderr(&sought));
+    assert!(
+        String::from_utf8_lossy(&sought.stdout).contains(&format!("showing activation {middle}")),
+        "{}",
+        String::from_utf8_lossy(&sought.stdout)
+    );
+    assert_eq!(status()["formation"]["activations"], middle);
+    let killed = verb(&["kill", "0", &out_s]);
+    assert_eq!(killed.status.code(), Some(2));
+    assert!(stderr(&killed).contains("no processes to kill"), "{}", stderr(&killed));
+    let stopped = verb(&["stop", &out_s]);
+    assert!(stopped.status.success(), "{}", stderr(&stopped));
+    let output = wait_output(&mut replay, LIMIT);
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    reader.join().unwrap();
+    let seen = seen.lock().unwrap();
+    let init = seen.init.as_ref().expect("an init event");
+    assert_eq!(init["mission"], "formation");
+    assert_eq!(init["replay"]["last_iteration"], activations, "{init}");
+    assert_eq!(init["pausable"], true);
+    let last = seen.last.as_ref().expect("a frame");
+    assert_eq!((&last["activations"], &last["paused"]), (&middle.into(), &true.into()), "the last frame is the sought picture, paused");
+    assert!(!out.join("control.json").exists() && !out.join("view.url").exists());
+    let _ = std::fs::remove_dir_all(&out);
+}
+
 /// A live formation run has the same control socket: `status` shows its progress and
 /// processes, `kill` goes through its removal path, `pause` is refused (formation nodes take no
 /// pause) and `stop` ends it in order.
@@ -625,8 +735,9 @@ fn a_formation_run_is_steered_through_the_same_control_socket() {
 
 /// A live partition run's fleet part has the same control socket and view: the page's payload is
 /// the robots' events (where each came to rest, its territory once it reports it), `kill` and
-/// `pause` are refused, and the last frame shows every robot's final territory as the trace
-/// reports it.
+/// `pause` are refused, the last frame shows every robot's final territory as the trace
+/// reports it, and the page goes on to show steps 5-11 and the final parts as metrics.json has
+/// them.
 #[test]
 fn a_partition_run_streams_its_territories_on_the_same_view() {
     let _guard = fleet_lock();
@@ -661,11 +772,29 @@ fn a_partition_run_streams_its_territories_on_the_same_view() {
     assert_eq!(paused.status.code(), Some(2));
     let output = wait_output(&mut child, LIMIT);
     assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    let metrics = metrics_of(&output);
     reader.join().unwrap();
     let seen = seen.lock().unwrap();
     let init = seen.init.as_ref().expect("an init event");
     assert_eq!((&init["mission"], &init["rows"], &init["cols"], &init["robots"]), (&"partition".into(), &32.into(), &32.into(), &3.into()));
+    // After the fleet's part, the page shows steps 5-11 as metrics.json times them, and then the
+    // final parts: each part's robot and area as metrics.json has them, its cells those areas.
     let last = seen.last.as_ref().expect("a frame");
+    let shown: Vec<&str> = last["stages"].as_array().unwrap().iter().map(|s| s["stage"].as_str().unwrap()).collect();
+    let timed: Vec<&str> =
+        metrics["stage_ms"].as_array().unwrap().iter().map(|s| s["stage"].as_str().unwrap()).filter(|s| *s != "robots").collect();
+    assert!(!shown.is_empty());
+    assert_eq!(shown, timed, "the central steps on the page are metrics.json's");
+    let final_parts = seen.final_parts.as_ref().expect("a frame with the final parts");
+    let parts = final_parts["parts"].as_array().unwrap();
+    assert_eq!(parts.len(), metrics["parts"].as_array().unwrap().len());
+    let cell_area = metrics["cell_m"].as_f64().unwrap().powi(2);
+    for (shown, recorded) in parts.iter().zip(metrics["parts"].as_array().unwrap()) {
+        assert_eq!((&shown["id"], &shown["robot"]), (&recorded["id"], &recorded["robot"]), "{shown} against {recorded}");
+        let cells: u64 =
+            final_parts["runs"].as_array().unwrap().iter().filter(|r| r[2] == shown["id"]).map(|r| r[1].as_u64().unwrap()).sum();
+        assert!((cells as f64 * cell_area - recorded["area_m2"].as_f64().unwrap()).abs() < 1e-6, "part {}: {cells} cells", shown["id"]);
+    }
     assert!(last["ended"].is_string(), "{last}");
     assert_eq!(last["finished"], 3);
     // Each robot's territory on the page is the one its `finished` line reports.

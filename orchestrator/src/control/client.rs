@@ -57,7 +57,7 @@ pub enum ControlVerb {
         dir: Option<PathBuf>,
     },
     /// A replay (`orchestrator replay DIR`): show the run from the start of iteration
-    /// ITERATION (a live run refuses it).
+    /// ITERATION (a formation replay: from its ITERATION-th activation; a live run refuses it).
     Seek {
         /// The iteration.
         iteration: u64,
@@ -120,7 +120,9 @@ pub fn execute(verb: &ControlVerb) -> anyhow::Result<ExitCode> {
         ControlVerb::Seek { iteration, dir } => {
             let run = Run::find(&dir_of(dir))?;
             let answer = run.ask_with("seek", None, Some(*iteration))?.paused.context("the run answered seek without an iteration")?;
-            println!("showing iteration {}", answer.iteration);
+            // A formation replay seeks by the activations begun, its steps.
+            let formation = run.ask("status", None)?.status.is_some_and(|s| s.formation.is_some());
+            println!("showing {} {}", if formation { "activation" } else { "iteration" }, answer.iteration);
         }
         ControlVerb::Stop { dir } => {
             let dir = dir_of(dir);

@@ -578,6 +578,20 @@ impl Tap {
         }
     }
 
+    /// A partition run's central step `stage` took `ms` milliseconds.
+    pub(crate) fn partition_stage(&self, stage: &str, ms: f64) {
+        if let Some(picture) = self.0.lock().partition_mut() {
+            picture.stage_done(stage, ms);
+        }
+    }
+
+    /// A partition run's final parts (see [`crate::view::partition::PartitionPicture::parts_done`]).
+    pub(crate) fn partition_parts(&self, labels: &[u32], parts: Vec<crate::view::partition::FinalPart>) {
+        if let Some(picture) = self.0.lock().partition_mut() {
+            picture.parts_done(labels, parts);
+        }
+    }
+
     /// Folds a formation trace line into the shared state.
     pub(crate) fn record_formation(&self, line: &crate::formation::metrics::FormationTraceLine) {
         self.0.lock().record_formation(line);
@@ -778,6 +792,12 @@ impl Surface {
     /// The trace sink's tap.
     pub(crate) fn tap(&self) -> Tap {
         Tap(self.handle.state.clone())
+    }
+
+    /// Takes no more requests: each one waiting or to come is answered that the run is ending
+    /// (a partition run once its fleet has gone, while the view shows its central steps).
+    pub(crate) fn close_commands(&mut self) {
+        self.commands.close();
     }
 
     /// Marks the run ended (`reason`) so the view's streams send a last frame and close, and

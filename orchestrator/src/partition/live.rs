@@ -22,7 +22,9 @@
 //! `orchestrator run` gives the fleet part the control surface of the other missions
 //! ([`crate::control`]: `status`, and `stop`, which fails the run like SIGTERM; no kill, for the
 //! reason above, and no pause) and with `--view` the live view of the robots' events
-//! ([`crate::view::partition`]).
+//! ([`crate::view::partition`]); once the robots have finished, the surface is handed on with its
+//! commands closed, so the view goes on to show steps 5-11 and the final parts
+//! ([`super::execute`]).
 
 use std::collections::BTreeMap;
 use std::io::Write;
@@ -78,16 +80,23 @@ fn kill_moments(resolved: &PartitionResolved) -> anyhow::Result<Vec<Option<Death
     Ok(moments)
 }
 
+/// What the fleet part hands on: the robots' stages, its wall time in milliseconds, and the
+/// surface it opened, still serving, for the central steps to be shown on (its command queue
+/// closed, since no fleet is left to steer).
+pub type FleetPart = (RobotStages, f64, Option<Surface>);
+
 /// Runs steps 1-4 on a live fleet for `pipeline` (which has run no stage yet) and returns what
 /// the robots came to, and the wall time it took in milliseconds. With `surface`, the fleet part
 /// has the control socket (`status`, `stop`; no kill or pause) and, if asked for, the live view
-/// of its robots' events ([`crate::view::partition`]), both closed when the robots have finished.
+/// of its robots' events ([`crate::view::partition`]); when the robots have finished, the
+/// surface is returned with its commands closed, so that the view goes on to show steps 5-11,
+/// and on a failure it is closed here.
 pub async fn run_robot_stages(
     resolved: &PartitionResolved,
     pipeline: &Pipeline,
     quiet: bool,
     surface: Option<&SurfaceOptions>,
-) -> anyhow::Result<(RobotStages, f64)> {
+) -> anyhow::Result<FleetPart> {
     refuse_unsupported(resolved)?;
     let out = &resolved.out;
     let logs = out.join("logs");
@@ -156,13 +165,19 @@ pub async fn run_robot_stages(
     let started = Instant::now();
     let result = follow(&mut fleet, resolved, &team, pipeline, &logs, quiet, surface.as_mut()).await;
     fleet.shutdown().await;
+    let stages = match result {
+        Ok(stages) => stages,
+        Err(error) => {
+            if let Some(surface) = surface.as_mut() {
+                surface.finish("the fleet failed").await;
+            }
+            return Err(error);
+        }
+    };
     if let Some(surface) = surface.as_mut() {
-        let reason = if result.is_ok() { "the robots finished (steps 5-11 follow centrally)" } else { "the fleet failed" };
-        surface.finish(reason).await;
+        surface.close_commands();
     }
-    drop(surface);
-    let stages = result?;
-    Ok((stages, started.elapsed().as_secs_f64() * 1e3))
+    Ok((stages, started.elapsed().as_secs_f64() * 1e3, surface))
 }
 
 async fn follow(

@@ -32,7 +32,8 @@ use metrics::{PartMetrics, PartitionMetrics, StageTime};
 /// returns the exit code (0 on success).
 /// `config` is the file being run, which the output directory must not hold
 /// ([`crate::command_line::replace_out_dir`]). A live run's fleet part has the control socket,
-/// and with `surface.view` the live view.
+/// and with `surface.view` the live view, which goes on to show each of steps 5-11 as it
+/// completes and the final parts.
 pub fn execute(
     live: bool,
     file: ConfigFile,
@@ -69,9 +70,42 @@ pub fn execute(
         crate::command_line::replace_out_dir(&resolved.out, config)?;
         let runtime =
             tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().context("starting the async runtime")?;
-        run_pipeline(&resolved, &plan, "live", |pipeline| {
-            runtime.block_on(live::run_robot_stages(&resolved, pipeline, flags.json, Some(surface))).map(Some)
-        })?
+        // The fleet part's surface goes on serving (on the runtime's workers) while this thread
+        // runs steps 5-11, each shown on the view as it completes, then the final parts.
+        let opened = std::cell::OnceCell::<crate::control::Surface>::new();
+        let result = run_pipeline(
+            &resolved,
+            &plan,
+            "live",
+            |pipeline| {
+                let (stages, ms, surface) = runtime.block_on(live::run_robot_stages(&resolved, pipeline, flags.json, Some(surface)))?;
+                if let Some(surface) = surface {
+                    let _ = opened.set(surface);
+                }
+                Ok(Some((stages, ms)))
+            },
+            &|stage, ms| {
+                if let Some(surface) = opened.get() {
+                    surface.tap().partition_stage(stage, ms);
+                }
+            },
+        );
+        if let Some(mut surface) = opened.into_inner() {
+            let reason = match &result {
+                Ok((outcome, metrics)) => {
+                    let parts = metrics
+                        .parts
+                        .iter()
+                        .map(|p| crate::view::partition::FinalPart { id: p.id, robot: p.robot, area_m2: p.area_m2 })
+                        .collect();
+                    surface.tap().partition_parts(&outcome.parts, parts);
+                    "partition complete: the final parts are shown"
+                }
+                Err(_) => "steps 5-11 failed",
+            };
+            runtime.block_on(surface.finish(reason));
+        }
+        result?
     } else {
         simulate(&resolved, &plan)?
     };
@@ -156,16 +190,18 @@ pub fn floor_of(terrain: &Terrain, cell_m: f64) -> anyhow::Result<Floor> {
 /// Runs the pipeline on `floor`, timing each stage, and computes the metrics. Sweeps call this
 /// once per run.
 pub fn simulate(resolved: &PartitionResolved, plan: &Plan) -> anyhow::Result<(PartitionOutcome, PartitionMetrics)> {
-    run_pipeline(resolved, plan, "simulated", |_| Ok(None))
+    run_pipeline(resolved, plan, "simulated", |_| Ok(None), &|_, _| {})
 }
 
 /// Runs the pipeline, with steps 1-4 from `robot_stages` when it returns them (a live fleet's
-/// territories and its wall time in ms, reported as the stage `robots`), else computed here.
+/// territories and its wall time in ms, reported as the stage `robots`), else computed here;
+/// `on_stage` hears of each stage run here as it completes, with its time in ms.
 fn run_pipeline(
     resolved: &PartitionResolved,
     plan: &Plan,
     host: &str,
     robot_stages: impl FnOnce(&Pipeline) -> anyhow::Result<Option<(RobotStages, f64)>>,
+    on_stage: &dyn Fn(&str, f64),
 ) -> anyhow::Result<(PartitionOutcome, PartitionMetrics)> {
     let (floor, rooms) = (&plan.floor, plan.rooms.as_ref());
     let start = match resolved.start {
@@ -195,7 +231,9 @@ fn run_pipeline(
     loop {
         let before = Instant::now();
         let Some(stage) = pipeline.run_next_stage()? else { break };
-        stage_ms.push(StageTime { stage: stage.name().into(), ms: before.elapsed().as_secs_f64() * 1e3 });
+        let ms = before.elapsed().as_secs_f64() * 1e3;
+        on_stage(stage.name(), ms);
+        stage_ms.push(StageTime { stage: stage.name().into(), ms });
     }
     let outcome = pipeline.finish()?;
     let wall_ms = started.elapsed().as_secs_f64() * 1e3;

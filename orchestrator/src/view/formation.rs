@@ -18,6 +18,11 @@
 //!
 //! Bounded like the coverage picture: each trail by [`TRAIL_CAP`] points, the events by
 //! [`EVENT_CAP`].
+//!
+//! The same picture serves `orchestrator replay` of a finished formation run
+//! ([`crate::view::replay`]): the trace's lines folded at the replay's pace, pausable (the
+//! replay's clock) and rebuilt on a seek ([`FormationPicture::replace_with`]), which a live
+//! formation run is not.
 
 use std::collections::VecDeque;
 use std::f64::consts::TAU;
@@ -27,7 +32,7 @@ use coord::formation::geometry::{angle_around, Point};
 use coord::formation::node::{FormationAlgorithm, RobotId};
 use serde::Serialize;
 
-use super::state::{Cursor, ViewEvent, EVENT_CAP, TRAIL_CAP};
+use super::state::{Cursor, ReplayInfo, ReplayPosition, ViewEvent, EVENT_CAP, TRAIL_CAP};
 use crate::formation::metrics::FormationTraceLine;
 
 /// What the page needs once.
@@ -45,8 +50,12 @@ pub struct FormationInit {
     pub angle_tolerance_rad: f64,
     /// As a fraction of the radius.
     pub radius_tolerance: f64,
-    /// Whether the run takes `pause` (formation nodes do not: always false).
+    /// Whether the run takes `pause`: a replay's clock does; a live run's nodes do not.
     pub pausable: bool,
+    /// Set when the page shows a replay (`orchestrator replay`): `last_iteration` is the
+    /// trace's activations, the seek range.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub replay: Option<ReplayInfo>,
 }
 
 /// One robot as the trace tells it.
@@ -135,8 +144,11 @@ pub struct FormationFrame {
     pub ended: Option<String>,
     /// Trace lines folded in.
     pub records: u64,
-    /// Always false (formation runs do not pause).
+    /// Whether a replay is paused (a live formation run never is).
     pub paused: bool,
+    /// A replay's position.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub replay: Option<ReplayPosition>,
 }
 
 /// The run's picture.
@@ -152,6 +164,10 @@ pub struct FormationPicture {
     ever_converged: bool,
     ended: Option<String>,
     records: u64,
+    paused: bool,
+    /// Bumped by a replay's seek, so every reader starts over.
+    generation: u64,
+    position: Option<ReplayPosition>,
 }
 
 impl FormationPicture {
@@ -165,6 +181,7 @@ impl FormationPicture {
             angle_tolerance_rad: tolerance.angle_rad,
             radius_tolerance: tolerance.radius_fraction,
             pausable: false,
+            replay: None,
         };
         let robots = starts
             .iter()
@@ -189,7 +206,45 @@ impl FormationPicture {
             ever_converged: false,
             ended: None,
             records: 0,
+            paused: false,
+            generation: 0,
+            position: None,
         }
+    }
+
+    /// Makes this the picture of a replay of a trace described by `info`.
+    pub fn set_replay(&mut self, info: ReplayInfo) {
+        self.init.replay = Some(info);
+        self.init.pausable = true;
+        self.position = Some(ReplayPosition { t_ms: 0, finished: false });
+    }
+
+    /// Where the replay stands.
+    pub fn set_position(&mut self, position: ReplayPosition) {
+        self.position = Some(position);
+    }
+
+    /// A replay was paused (`true`) or resumed.
+    pub fn set_paused(&mut self, paused: bool) {
+        self.paused = paused;
+    }
+
+    /// The rebuild counter.
+    pub fn generation(&self) -> u64 {
+        self.generation
+    }
+
+    /// Replaces the picture with `next` (a replay's seek), keeping the pause and bumping the
+    /// generation so that every reader starts over.
+    pub fn replace_with(&mut self, mut next: FormationPicture) {
+        next.generation = self.generation + 1;
+        next.paused = self.paused;
+        *self = next;
+    }
+
+    /// Activations begun, all robots: a replay's seek position.
+    pub fn activations(&self) -> u64 {
+        self.robots.iter().map(|r| r.activations).sum()
     }
 
     /// The page's `init`.
@@ -338,7 +393,8 @@ impl FormationPicture {
             events,
             ended: self.ended.clone(),
             records: self.records,
-            paused: false,
+            paused: self.paused,
+            replay: self.position,
         }
     }
 

@@ -1,9 +1,12 @@
-//! The view's picture of a live partition run's fleet part (steps 1-4 of thesis 6.6): the floor,
-//! where each robot came to rest after the dispersion (step 1), the size of the territory each
-//! discovered (step 3), the auctions (step 4) and each robot's final territory once it reports
-//! it, folded from the same robot events the run writes to `trace.jsonl`. These are the parts as
-//! the fleet knows them; steps 5-11, which make the final parts, run centrally after the fleet
-//! has finished and are in `partition.png` and metrics.json, not on the page.
+//! The view's picture of a live partition run (thesis 6.6): the floor, where each robot came to
+//! rest after the dispersion (step 1), the size of the territory each discovered (step 3), the
+//! auctions (step 4) and each robot's final territory once it reports it, folded from the same
+//! robot events the run writes to `trace.jsonl`; then, as the orchestrator runs steps 5-11
+//! centrally on the merged territories, each step as it completes ([`PartitionPicture::stage_done`],
+//! with its time, the `stage_ms` of metrics.json) and at the end the final parts, each with the
+//! robot it is assigned to and its area ([`PartitionPicture::parts_done`], the `parts` of
+//! metrics.json and `parts.png`), so the page ends on the run's result and not on the fleet's
+//! half of it.
 
 use std::collections::VecDeque;
 
@@ -61,6 +64,36 @@ pub struct PartitionFrameRobot {
     pub territory: Option<Vec<(u32, u32)>>,
 }
 
+/// A final part, as the page draws and lists it.
+#[derive(Debug, Clone, Serialize)]
+pub struct FinalPart {
+    /// The part's id (1..), as in metrics.json's `parts`.
+    pub id: u32,
+    /// The robot it is assigned to.
+    pub robot: usize,
+    /// Its area, square metres.
+    pub area_m2: f64,
+}
+
+/// The final parts (steps 5-11), sent to a reader once.
+#[derive(Debug, Clone, Serialize)]
+pub struct FinalParts {
+    /// Every part.
+    pub parts: Vec<FinalPart>,
+    /// The cells of each part as runs `[first cell, length, part id]` of row-major cell
+    /// indices.
+    pub runs: Vec<(u32, u32, u32)>,
+}
+
+/// A central step of the pipeline that has completed.
+#[derive(Debug, Clone, Serialize)]
+pub struct StageDone {
+    /// Its name, as in metrics.json's `stage_ms`.
+    pub stage: String,
+    /// How long it took, milliseconds.
+    pub ms: f64,
+}
+
 /// What a reader gets per tick.
 #[derive(Debug, Clone, Serialize)]
 pub struct PartitionFrame {
@@ -76,9 +109,13 @@ pub struct PartitionFrame {
     pub records: u64,
     /// Always false (partition runs do not pause).
     pub paused: bool,
+    /// The central steps completed so far (steps 5-11; every frame has all of them).
+    pub stages: Vec<StageDone>,
+    /// The final parts, once computed; sent to each reader once.
+    pub final_parts: Option<FinalParts>,
 }
 
-/// The fleet part's picture.
+/// The run's picture.
 #[derive(Debug, Clone)]
 pub struct PartitionPicture {
     init: PartitionInit,
@@ -87,6 +124,10 @@ pub struct PartitionPicture {
     events_total: u64,
     ended: Option<String>,
     records: u64,
+    /// The latest stamp folded in, ms since the robots started.
+    last_t_ms: u64,
+    stages: Vec<StageDone>,
+    final_parts: Option<FinalParts>,
 }
 
 impl PartitionPicture {
@@ -100,6 +141,9 @@ impl PartitionPicture {
             events_total: 0,
             ended: None,
             records: 0,
+            last_t_ms: 0,
+            stages: Vec::new(),
+            final_parts: None,
         }
     }
 
@@ -120,6 +164,7 @@ impl PartitionPicture {
     /// robots are ignored.
     pub fn record(&mut self, t_ms: u64, rank: u16, event: &PartitionEvent) {
         self.records += 1;
+        self.last_t_ms = self.last_t_ms.max(t_ms);
         let Some(robot) = self.robots.get_mut(usize::from(rank)) else { return };
         match event {
             PartitionEvent::Placed { cell, .. } => robot.placed = Some(*cell),
@@ -146,6 +191,30 @@ impl PartitionPicture {
         }
     }
 
+    /// A central step of the pipeline took `ms` milliseconds; its event is stamped after the
+    /// fleet's last event and the steps before it.
+    pub fn stage_done(&mut self, stage: &str, ms: f64) {
+        self.last_t_ms += ms.max(0.0).round() as u64;
+        self.stages.push(StageDone { stage: stage.to_owned(), ms });
+        self.note(self.last_t_ms, format!("step {stage} done in {ms:.1} ms"));
+    }
+
+    /// The pipeline's final parts: `labels` gives each cell's part (1..=parts, 0 for none), and
+    /// `parts` each part's robot and area, in id order.
+    pub fn parts_done(&mut self, labels: &[u32], parts: Vec<FinalPart>) {
+        let mut runs: Vec<(u32, u32, u32)> = Vec::new();
+        for (cell, &part) in labels.iter().enumerate() {
+            match runs.last_mut() {
+                Some((first, len, id)) if *id == part && (*first + *len) as usize == cell => *len += 1,
+                _ if part == 0 => {}
+                _ => runs.push((cell as u32, 1, part)),
+            }
+        }
+        let count = parts.len();
+        self.note(self.last_t_ms, format!("the final {count} parts are assigned"));
+        self.final_parts = Some(FinalParts { parts, runs });
+    }
+
     /// A robot the orchestrator killed at its kill's moment.
     pub fn killed(&mut self, t_ms: u64, rank: u16) {
         if let Some(robot) = self.robots.get_mut(usize::from(rank)) {
@@ -155,8 +224,16 @@ impl PartitionPicture {
     }
 
     /// What is new for `cursor`, and the whole status. Each territory goes to a reader once
-    /// (`cursor.robot_moves[r]` is 1 once it has been sent).
+    /// (`cursor.robot_moves[r]` is 1 once it has been sent), and so do the final parts
+    /// (`cursor.visits` is 1 once they have been sent).
     pub fn frame(&self, cursor: &mut Cursor) -> PartitionFrame {
+        let final_parts = match (&self.final_parts, cursor.visits) {
+            (Some(parts), 0) => {
+                cursor.visits = 1;
+                Some(parts.clone())
+            }
+            _ => None,
+        };
         cursor.robot_moves.resize(self.robots.len(), 0);
         let cols = self.init.cols.max(1);
         let robots = self
@@ -194,7 +271,16 @@ impl PartitionPicture {
         let skip = cursor.events.saturating_sub(first_new) as usize;
         let events = self.events.iter().skip(skip).cloned().collect();
         cursor.events = self.events_total;
-        PartitionFrame { finished: self.finished(), robots, events, ended: self.ended.clone(), records: self.records, paused: false }
+        PartitionFrame {
+            finished: self.finished(),
+            robots,
+            events,
+            ended: self.ended.clone(),
+            records: self.records,
+            paused: false,
+            stages: self.stages.clone(),
+            final_parts,
+        }
     }
 
     /// Marks the fleet part ended.
@@ -243,5 +329,25 @@ mod tests {
         let again = picture.frame(&mut reader);
         assert!(again.robots[0].territory.is_none() && again.events.is_empty());
         assert_eq!(picture.frame(&mut Cursor::default()).robots[0].territory_cells, Some(4));
+    }
+
+    #[test]
+    fn the_central_steps_and_the_final_parts_follow_the_fleet_part() {
+        let mut picture = PartitionPicture::new("mbcp".into(), 2, 3, |i| i != 4, 2, 0.5);
+        picture.record(40, 0, &PartitionEvent::Placed { cell: 5, steps: 3 });
+        let mut reader = Cursor::default();
+        assert!(picture.frame(&mut reader).final_parts.is_none());
+        picture.stage_done("clearance", 2.4);
+        picture.stage_done("regions", 7.6);
+        let parts = vec![FinalPart { id: 1, robot: 1, area_m2: 0.75 }, FinalPart { id: 2, robot: 0, area_m2: 0.5 }];
+        picture.parts_done(&[1, 1, 2, 1, 0, 2], parts);
+        let frame = picture.frame(&mut reader);
+        assert_eq!(frame.stages.iter().map(|s| s.stage.as_str()).collect::<Vec<_>>(), ["clearance", "regions"]);
+        assert_eq!(frame.events.iter().map(|e| e.t_ms).collect::<Vec<_>>(), [42, 50, 50], "after the fleet's last event");
+        let sent = frame.final_parts.unwrap();
+        assert_eq!(sent.runs, vec![(0, 2, 1), (2, 1, 2), (3, 1, 1), (5, 1, 2)]);
+        assert_eq!(sent.parts.len(), 2);
+        assert!(picture.frame(&mut reader).final_parts.is_none(), "the parts go to a reader once");
+        assert!(picture.frame(&mut Cursor::default()).final_parts.is_some());
     }
 }

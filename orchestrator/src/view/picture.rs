@@ -1,5 +1,5 @@
 //! What one view server shows: the picture of a coverage run ([`ViewState`]), of a formation
-//! run ([`FormationPicture`]) or of a partition run's fleet part ([`PartitionPicture`]). The server, its guards, the control path and the event stream are
+//! run ([`FormationPicture`]) or of a partition run ([`PartitionPicture`]). The server, its guards, the control path and the event stream are
 //! the same for both; only the page and the payload of its `init` and `frame` events differ.
 
 use coord::trace::TraceRecord;
@@ -14,9 +14,9 @@ use crate::formation::metrics::FormationTraceLine;
 pub enum Picture {
     /// A coverage run, live or replayed.
     Coverage(ViewState),
-    /// A live formation run.
+    /// A formation run, live or replayed.
     Formation(FormationPicture),
-    /// A live partition run's fleet part (steps 1-4).
+    /// A live partition run: its fleet part (steps 1-4), then the central steps and the parts.
     Partition(PartitionPicture),
 }
 
@@ -62,11 +62,12 @@ impl Picture {
         }
     }
 
-    /// The rebuild counter (a replay's seek; a formation picture is never rebuilt).
+    /// The rebuild counter (a replay's seek; a partition picture is never rebuilt).
     pub fn generation(&self) -> u64 {
         match self {
             Picture::Coverage(state) => state.generation(),
-            Picture::Formation(_) | Picture::Partition(_) => 0,
+            Picture::Formation(picture) => picture.generation(),
+            Picture::Partition(_) => 0,
         }
     }
 
@@ -88,10 +89,13 @@ impl Picture {
         }
     }
 
-    /// The operator paused or resumed the run (formation runs take no pause).
+    /// The operator paused or resumed the run or the replay (live formation and partition runs
+    /// take no pause, and never get here paused).
     pub fn set_paused(&mut self, paused: bool) {
-        if let Picture::Coverage(state) = self {
-            state.set_paused(paused);
+        match self {
+            Picture::Coverage(state) => state.set_paused(paused),
+            Picture::Formation(picture) => picture.set_paused(paused),
+            Picture::Partition(_) => {}
         }
     }
 
@@ -150,18 +154,32 @@ impl Picture {
         }
     }
 
-    /// A replay's position (coverage only).
+    /// A replay's position (coverage and formation).
     pub fn set_position(&mut self, position: ReplayPosition) {
-        if let Picture::Coverage(state) = self {
-            state.set_position(position);
+        match self {
+            Picture::Coverage(state) => state.set_position(position),
+            Picture::Formation(picture) => picture.set_position(position),
+            Picture::Partition(_) => {}
         }
     }
 
-    /// A replay's seek: the picture becomes `next`, every reader starts over.
-    pub fn replace_with(&mut self, next: ViewState) {
+    /// A replay's seek position: coverage the iteration, formation the activations begun.
+    pub fn replay_steps(&self) -> u64 {
         match self {
-            Picture::Coverage(state) => state.replace_with(next),
-            Picture::Formation(_) | Picture::Partition(_) => *self = Picture::Coverage(next),
+            Picture::Coverage(state) => state.iteration(),
+            Picture::Formation(picture) => picture.activations(),
+            Picture::Partition(_) => 0,
+        }
+    }
+
+    /// A replay's seek: the picture becomes `next` (of the same mission), every reader starts
+    /// over.
+    pub fn replace_with(&mut self, next: Picture) {
+        match (self, next) {
+            (Picture::Coverage(state), Picture::Coverage(next)) => state.replace_with(next),
+            (Picture::Formation(picture), Picture::Formation(next)) => picture.replace_with(next),
+            // A replay seeks within its own run, whose mission does not change.
+            (this, next) => *this = next,
         }
     }
 

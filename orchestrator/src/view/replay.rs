@@ -1,21 +1,26 @@
-//! `orchestrator replay DIR [--speed X] [--view-addr ADDR] [--stay]`: a finished coverage run's
-//! `trace.jsonl` streamed again to the live view's page, with pause, resume and seek.
+//! `orchestrator replay DIR [--speed X] [--view-addr ADDR] [--stay]`: a finished coverage or
+//! formation run's `trace.jsonl` streamed again to the live view's page, with pause, resume and
+//! seek.
 //!
-//! Nothing here draws or serves: the replay folds the trace's records into the same
-//! [`ViewState`] the live run folds them into, at the pace of their stamps times `--speed`, and
+//! Nothing here draws or serves: the replay folds the trace's records into the same picture the
+//! live run folds them into ([`ViewState`] for coverage, [`FormationPicture`] for formation, the
+//! lines' world seconds as its stamps), at the pace of their stamps times `--speed`, and
 //! the same control surface ([`Surface`]: the control socket with `DIR/control.json`, and the
 //! view server) serves it. The page's buttons and the command-line verbs (`orchestrator status |
 //! pause | resume | seek | stop DIR`) reach this loop through the same control path
 //! ([`crate::control::Handle::execute`], a bounded queue of [`Command`]s) as a
 //! live run's reach its follow loop; here `pause` and `resume` stop and restart the replay's
-//! clock, `seek` rebuilds the picture from the trace's start up to the iteration asked for (the
-//! page's streams start over from a fresh `init`), `kill` is refused (a replay has no
+//! clock, `seek` rebuilds the picture from the trace's start up to the iteration asked for (for a
+//! formation run: the activations begun; the page's streams start over from a fresh `init`),
+//! `kill` is refused (a replay has no
 //! processes) and `stop` ends the replay. A simulated run's trace replays as well as a live
 //! one's (its stamps are virtual milliseconds).
 //!
 //! Input, checked before anything is served, each a [`ReplayError`] (exit 2): the directory must
-//! hold a coverage run's `config.resolved.toml` and a full `trace.jsonl` (a run with `--trace
-//! none` wrote none; `--trace events` has no moves to replay), every line of which must parse.
+//! hold a coverage or formation run's `config.resolved.toml` and a full `trace.jsonl` (a run with
+//! `--trace none` wrote none; `--trace events` has no moves or positions to replay), every line
+//! of which must parse. A partition run is refused: its trace holds the robots' steps 1-4 only,
+//! and its parts are in `parts.png` and metrics.json, not in a trace to replay.
 //! The replay ends by itself once it has shown the last record, unless `--stay` keeps it serving
 //! (to seek back), and on `stop`, Ctrl-C or SIGTERM.
 
@@ -28,9 +33,12 @@ use anyhow::Context;
 use coord::grid::Cell;
 use coord::trace::TraceRecord;
 
+use super::formation::FormationPicture;
 use super::picture::Picture;
 use super::state::{ReplayInfo, ReplayPosition, ViewState};
 use crate::control::{Command, FleetStatus, Handle, PauseAnswer, Surface, SurfaceOptions};
+use crate::formation::config::FormationResolved;
+use crate::formation::metrics::FormationTraceLine;
 
 /// How often the replay folds in the records that fell due.
 const STEP_EVERY: Duration = Duration::from_millis(20);
@@ -66,9 +74,9 @@ pub enum ReplayError {
         /// What is wrong.
         why: String,
     },
-    /// Not a coverage run.
-    #[error("replay shows the coverage mission only, and {dir} holds a {mission} run")]
-    NotCoverage {
+    /// A mission replay does not show (partition).
+    #[error("replay shows coverage and formation runs, and {dir} holds a {mission} run (its parts are in parts.png and metrics.json)")]
+    NotReplayable {
         /// The directory.
         dir: PathBuf,
         /// Its mission.
@@ -78,7 +86,9 @@ pub enum ReplayError {
     #[error("{0} was run with --trace none and has no trace.jsonl to replay; run it again with the default --trace full")]
     TraceNone(PathBuf),
     /// The run was made with `--trace events`: no per-step records.
-    #[error("{0} was run with --trace events, whose trace.jsonl holds no moves to replay; run it again with the default --trace full")]
+    #[error(
+        "{0} was run with --trace events, whose trace.jsonl holds no moves or positions to replay; run it again with the default --trace full"
+    )]
     TraceEvents(PathBuf),
     /// No trace file.
     #[error("no trace to replay: {0} does not exist")]
@@ -103,14 +113,68 @@ pub enum ReplayError {
     BadSpeed(f64),
 }
 
+/// The lines of a run's `trace.jsonl`, in file order, of the mission's type.
+#[derive(Debug)]
+pub enum Lines {
+    /// A coverage run's records.
+    Coverage(Vec<TraceRecord>),
+    /// A formation run's lines.
+    Formation(Vec<FormationTraceLine>),
+}
+
+impl Lines {
+    fn len(&self) -> usize {
+        match self {
+            Lines::Coverage(records) => records.len(),
+            Lines::Formation(lines) => lines.len(),
+        }
+    }
+
+    /// Line `i`'s stamp in trace milliseconds (a formation line's world seconds, in ms).
+    fn stamp_ms(&self, i: usize) -> Option<f64> {
+        match self {
+            Lines::Coverage(records) => records.get(i).map(|r| r.t_ms as f64),
+            Lines::Formation(lines) => lines.get(i).map(|l| formation_t_s(l) * 1000.0),
+        }
+    }
+
+    /// Folds line `i` into `picture`.
+    fn fold(&self, i: usize, picture: &mut Picture) {
+        match self {
+            Lines::Coverage(records) => {
+                if let Some(record) = records.get(i) {
+                    picture.record(record);
+                }
+            }
+            Lines::Formation(lines) => {
+                if let Some(line) = lines.get(i) {
+                    picture.record_formation(line);
+                }
+            }
+        }
+    }
+}
+
+/// A formation line's world time.
+fn formation_t_s(line: &FormationTraceLine) -> f64 {
+    match line {
+        FormationTraceLine::ActivationStarted { t_s, .. }
+        | FormationTraceLine::ActivationEnded { t_s, .. }
+        | FormationTraceLine::Killed { t_s, .. }
+        | FormationTraceLine::PeerDead { t_s, .. }
+        | FormationTraceLine::Removed { t_s, .. }
+        | FormationTraceLine::Positions { t_s, .. } => *t_s,
+    }
+}
+
 /// A run, read for replay.
 #[derive(Debug)]
 pub struct Recorded {
-    /// The picture before the first record.
-    pub initial: ViewState,
-    /// Every record of `trace.jsonl`, in file order.
-    pub records: Vec<TraceRecord>,
-    /// The map as the config names it.
+    /// The picture before the first line.
+    pub initial: Picture,
+    /// Every line of `trace.jsonl`, in file order.
+    pub lines: Lines,
+    /// The map as the config names it (`formation floor` for a formation run).
     pub map: String,
 }
 
@@ -124,8 +188,8 @@ pub fn load(dir: &Path, speed: f64) -> Result<Recorded, ReplayError> {
     let bad = |why: String| ReplayError::BadConfig { path: config_path.clone(), why };
     let config: toml::Table = text.parse().map_err(|e: toml::de::Error| bad(e.message().to_owned()))?;
     let mission = config.get("mission").and_then(|v| v.as_str()).unwrap_or("coverage");
-    if mission != "coverage" {
-        return Err(ReplayError::NotCoverage { dir: dir.to_path_buf(), mission: mission.to_owned() });
+    if !matches!(mission, "coverage" | "formation") {
+        return Err(ReplayError::NotReplayable { dir: dir.to_path_buf(), mission: mission.to_owned() });
     }
     match config.get("trace").and_then(|v| v.as_str()) {
         Some("none") => return Err(ReplayError::TraceNone(dir.to_path_buf())),
@@ -134,6 +198,9 @@ pub fn load(dir: &Path, speed: f64) -> Result<Recorded, ReplayError> {
     }
     if control_file_is_live(dir) {
         return Err(ReplayError::StillRunning(dir.to_path_buf()));
+    }
+    if mission == "formation" {
+        return load_formation(dir, &text, speed);
     }
     let algorithm = config.get("algorithm").and_then(|v| v.as_str()).ok_or_else(|| bad("no algorithm".into()))?.to_owned();
     let map = config.get("map").and_then(|v| v.as_str()).ok_or_else(|| bad("no map".into()))?.to_owned();
@@ -163,32 +230,46 @@ pub fn load(dir: &Path, speed: f64) -> Result<Recorded, ReplayError> {
         .map_err(|e| bad(format!("the start cells do not fit the map: {e}")))?
         .max(1);
 
-    let trace_path = dir.join("trace.jsonl");
-    let text = std::fs::read_to_string(&trace_path).map_err(|_| ReplayError::NoTrace(trace_path.clone()))?;
-    let records = text
-        .lines()
-        .enumerate()
-        .filter(|(_, line)| !line.trim().is_empty())
-        .map(|(i, line)| {
-            serde_json::from_str::<TraceRecord>(line).map_err(|e| ReplayError::BadTrace {
-                path: trace_path.clone(),
-                line: i + 1,
-                why: e.to_string(),
-            })
-        })
-        .collect::<Result<Vec<_>, _>>()?;
+    let records: Vec<TraceRecord> = read_lines(dir)?;
 
     let size = terrain.size();
     let blocked: Vec<bool> = (0..size.cell_count()).map(|i| !terrain.is_free(size.cell_at(i))).collect();
     let fast = algorithm == "fast";
-    let mut initial = ViewState::new(algorithm, size, &blocked, free_cells, &starts, fast);
+    let frame = crate::artefacts::export::recorded_frame(dir, &map, cell_size);
+    let mut initial = ViewState::new(algorithm, size, &blocked, free_cells, &starts, fast).in_frame(frame);
     let mut whole = initial.clone();
     for record in &records {
         whole.record(record);
     }
     let end_ms = records.iter().map(|r| r.t_ms).max().unwrap_or(0);
     initial.set_replay(ReplayInfo { last_iteration: whole.iteration(), end_ms, speed });
-    Ok(Recorded { initial, records, map })
+    Ok(Recorded { initial: Picture::Coverage(initial), lines: Lines::Coverage(records), map })
+}
+
+/// Every line of `dir/trace.jsonl` as a `T`, or the first that is not one.
+fn read_lines<T: serde::de::DeserializeOwned>(dir: &Path) -> Result<Vec<T>, ReplayError> {
+    let trace_path = dir.join("trace.jsonl");
+    let text = std::fs::read_to_string(&trace_path).map_err(|_| ReplayError::NoTrace(trace_path.clone()))?;
+    text.lines()
+        .enumerate()
+        .filter(|(_, line)| !line.trim().is_empty())
+        .map(|(i, line)| {
+            serde_json::from_str::<T>(line).map_err(|e| ReplayError::BadTrace { path: trace_path.clone(), line: i + 1, why: e.to_string() })
+        })
+        .collect()
+}
+
+/// A formation run (`config` its resolved config's text): the robots at their starts, then
+/// its trace lines at their world seconds.
+fn load_formation(dir: &Path, config: &str, speed: f64) -> Result<Recorded, ReplayError> {
+    let resolved: FormationResolved = toml::from_str(config)
+        .map_err(|e| ReplayError::BadConfig { path: dir.join("config.resolved.toml"), why: e.message().to_owned() })?;
+    let lines: Vec<FormationTraceLine> = read_lines(dir)?;
+    let mut initial = FormationPicture::new(resolved.algorithm, &resolved.starts(), resolved.tolerance);
+    let activations = lines.iter().filter(|l| matches!(l, FormationTraceLine::ActivationStarted { .. })).count() as u64;
+    let end_ms = lines.iter().map(|l| formation_t_s(l) * 1000.0).fold(0.0, f64::max) as u64;
+    initial.set_replay(ReplayInfo { last_iteration: activations, end_ms, speed });
+    Ok(Recorded { initial: Picture::Formation(initial), lines: Lines::Formation(lines), map: "formation floor".to_owned() })
 }
 
 /// Whether `dir/control.json` names a process that is still there (a live run, or another
@@ -216,54 +297,59 @@ struct Player {
 
 impl Player {
     fn position(&self) -> ReplayPosition {
-        ReplayPosition { t_ms: self.position_ms as u64, finished: self.next >= self.recorded.records.len() }
+        ReplayPosition { t_ms: self.position_ms as u64, finished: self.next >= self.recorded.lines.len() }
     }
 
-    /// Advances the clock by `wall` (if playing) and folds in every record that fell due.
+    /// Advances the clock by `wall` (if playing) and folds in every line that fell due.
     fn advance(&mut self, handle: &Handle, wall: Duration) {
         if !self.playing {
             return;
         }
         self.position_ms += wall.as_secs_f64() * 1000.0 * self.speed;
+        let lines = &self.recorded.lines;
         let mut state = handle.state().lock();
-        while let Some(record) = self.recorded.records.get(self.next) {
-            if record.t_ms as f64 > self.position_ms {
+        while let Some(stamp) = lines.stamp_ms(self.next) {
+            if stamp > self.position_ms {
                 break;
             }
-            state.record(record);
+            lines.fold(self.next, &mut state);
             self.next += 1;
         }
-        if self.next >= self.recorded.records.len() {
-            self.position_ms = self.position_ms.min(self.recorded.records.last().map_or(0.0, |r| r.t_ms as f64));
+        if self.next >= lines.len() {
+            self.position_ms = self.position_ms.min(lines.len().checked_sub(1).and_then(|i| lines.stamp_ms(i)).unwrap_or(0.0));
         }
         state.set_position(self.position());
     }
 
-    /// Rebuilds the picture at the first record of iteration `iteration` (the end of the trace
-    /// if it has no such iteration); returns the iteration shown.
-    fn seek(&mut self, handle: &Handle, iteration: u64) -> u64 {
+    /// Rebuilds the picture at the first line at which the seek position (coverage: the
+    /// iteration; formation: the activations begun) reaches `to` (the end of the trace if it
+    /// never does); returns the position shown.
+    fn seek(&mut self, handle: &Handle, to: u64) -> u64 {
+        let lines = &self.recorded.lines;
         let mut state = self.recorded.initial.clone();
         let mut next = 0;
-        while let Some(record) = self.recorded.records.get(next) {
-            if state.iteration() >= iteration {
+        while next < lines.len() {
+            if state.replay_steps() >= to {
                 break;
             }
-            state.record(record);
+            lines.fold(next, &mut state);
             next += 1;
         }
         self.next = next;
-        self.position_ms = next.checked_sub(1).and_then(|i| self.recorded.records.get(i)).map_or(0.0, |r| r.t_ms as f64);
+        self.position_ms = next.checked_sub(1).and_then(|i| lines.stamp_ms(i)).unwrap_or(0.0);
         state.set_position(self.position());
-        let shown = state.iteration();
+        let shown = state.replay_steps();
         handle.state().lock().replace_with(state);
         shown
     }
 
     /// Answers one command of the page; `false` to end the replay.
     fn answer(&mut self, handle: &Handle, command: Command) -> bool {
-        let (iteration, alive) = {
+        // Pause and resume answer the seek position (coverage: the iteration; formation: the
+        // activations begun); status has a coverage run's iteration (a formation's is 0).
+        let (iteration, steps, alive) = {
             let state = handle.state().lock();
-            (state.iteration(), state.alive())
+            (state.iteration(), state.replay_steps(), state.alive())
         };
         match command {
             Command::Status(reply) => {
@@ -276,7 +362,7 @@ impl Player {
             Command::Pause(reply) => {
                 let answer = if self.playing {
                     self.playing = false;
-                    Ok(PauseAnswer { iteration, paused_ms: None })
+                    Ok(PauseAnswer { iteration: steps, paused_ms: None })
                 } else {
                     Err("the replay is paused already".into())
                 };
@@ -287,7 +373,7 @@ impl Player {
                     Err("the replay is not paused".into())
                 } else {
                     self.playing = true;
-                    Ok(PauseAnswer { iteration, paused_ms: None })
+                    Ok(PauseAnswer { iteration: steps, paused_ms: None })
                 };
                 let _ = reply.send(answer);
             }
@@ -316,9 +402,9 @@ pub fn execute(flags: &ReplayFlags) -> anyhow::Result<ExitCode> {
 
 async fn serve(recorded: Recorded, flags: &ReplayFlags, addr: SocketAddr) -> anyhow::Result<()> {
     let options = SurfaceOptions { view: Some(addr) };
-    let mut surface = Surface::open(&flags.dir, &options, Picture::Coverage(recorded.initial.clone()), &recorded.map).await?;
+    let mut surface = Surface::open(&flags.dir, &options, recorded.initial.clone(), &recorded.map).await?;
     let url = surface.view_url().unwrap_or_default().to_owned();
-    println!("replaying {} records of {} at {}x: {url}", recorded.records.len(), flags.dir.display(), flags.speed);
+    println!("replaying {} records of {} at {}x: {url}", recorded.lines.len(), flags.dir.display(), flags.speed);
     let handle = surface.handle().clone();
     let mut player = Player { recorded, next: 0, position_ms: 0.0, speed: flags.speed, playing: true };
     let mut ticks = tokio::time::interval(STEP_EVERY);
@@ -374,7 +460,7 @@ mod tests {
         let size = GridSize { height: 1, width: 6 };
         let initial = ViewState::new("fast".into(), size, &[false; 6], 6, &[Cell::new(0, 0)], true);
         let records = (1..=5).map(|i| moved(10 * i, i as u16, i)).collect();
-        let recorded = Recorded { initial: initial.clone(), records, map: "test".into() };
+        let recorded = Recorded { initial: Picture::Coverage(initial.clone()), lines: Lines::Coverage(records), map: "test".into() };
         let (handle, _commands) = Handle::new(Picture::Coverage(initial), "test");
         (Player { recorded, next: 0, position_ms: 0.0, speed, playing: true }, handle)
     }
@@ -390,6 +476,31 @@ mod tests {
         player.playing = true;
         player.advance(&handle, Duration::from_secs(1));
         assert_eq!(handle.state().lock().iteration(), 5);
+        assert!(player.position().finished);
+    }
+
+    #[test]
+    fn a_formation_replay_plays_world_seconds_and_seeks_by_activations() {
+        use coord::formation::convergence::Tolerance;
+        use coord::formation::geometry::Point;
+        use coord::formation::node::FormationAlgorithm;
+        let starts: Vec<_> =
+            [(0.0, 0.0), (1.0, 0.0), (0.0, 1.0)].iter().enumerate().map(|(i, (x, y))| (Rank(i as u16), Point::new(*x, *y))).collect();
+        let mut initial = FormationPicture::new(FormationAlgorithm::Dk, &starts, Tolerance::default());
+        initial.set_replay(ReplayInfo { last_iteration: 3, end_ms: 3000, speed: 1.0 });
+        let lines: Vec<FormationTraceLine> =
+            (1..=3u16).map(|i| FormationTraceLine::ActivationStarted { t_s: f64::from(i), robot: i - 1, wall_us: None }).collect();
+        let recorded =
+            Recorded { initial: Picture::Formation(initial.clone()), lines: Lines::Formation(lines), map: "formation floor".into() };
+        let (handle, _commands) = Handle::new(Picture::Formation(initial), "formation floor");
+        let mut player = Player { recorded, next: 0, position_ms: 0.0, speed: 1.0, playing: true };
+        player.advance(&handle, Duration::from_millis(2500));
+        assert_eq!(handle.state().lock().replay_steps(), 2, "two activations by 2.5 world s");
+        let generation = handle.state().lock().generation();
+        assert_eq!(player.seek(&handle, 1), 1);
+        assert_eq!(handle.state().lock().generation(), generation + 1, "a seek starts every reader over");
+        assert_eq!(player.position().t_ms, 1000);
+        assert_eq!(player.seek(&handle, 9), 3, "past the end: the end of the trace");
         assert!(player.position().finished);
     }
 

@@ -8,6 +8,10 @@
 //! itself capped per frame, so a reader that fell behind catches up over several frames and a
 //! reader that never reads costs nothing.
 //!
+//! On a ROS map the picture knows the map's frame ([`ViewState::in_frame`]) and gives every
+//! robot's cell in metres in it too (`at_m`, the rule of the trace's `at_m`,
+//! [`crate::maps::MapFrame::cell_centre`]).
+//!
 //! The same picture serves a live run (folded as the follow loop writes the trace) and a replay
 //! of a finished one (`orchestrator replay`, [`crate::view::replay`], folded from `trace.jsonl`
 //! at the replay's pace): one fold, so a replay shows exactly what the live view showed.
@@ -15,6 +19,7 @@
 use std::collections::VecDeque;
 
 use coord::coverage::fast::FastEvent;
+use coord::coverage::node::CoverageEvent;
 use coord::coverage::Rank;
 use coord::grid::{Cell, GridSize};
 use coord::trace::{HostEvent, TraceEvent, TraceRecord};
@@ -46,6 +51,9 @@ pub struct ViewInit {
     /// Set when the page shows a replay (`orchestrator replay`) rather than a live run.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub replay: Option<ReplayInfo>,
+    /// A ROS map's frame, in which the frames' `at_m` are; absent for a Moving AI map.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub map_frame: Option<crate::maps::MapFrame>,
 }
 
 /// What a replay's page needs to know of the whole trace.
@@ -72,6 +80,9 @@ pub struct ReplayPosition {
 #[derive(Debug, Clone)]
 struct RobotView {
     cell: Cell,
+    /// The cell it is heading for: FAST's allotted (flagged) frontier, `target_selected`; the
+    /// other algorithms' goal, `goal_set`.
+    target: Option<Cell>,
     /// Moves seen so far; the trail holds the cells of the last `trail.len()` of them.
     moves: u64,
     trail: VecDeque<Cell>,
@@ -130,6 +141,12 @@ pub struct FrameRobot {
     pub rank: u16,
     /// Where it stands (where it stopped, if down).
     pub cell: [u16; 2],
+    /// On a ROS map: the centre of `cell` in metres in the map frame, `[x, y]`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub at_m: Option<[f64; 2]>,
+    /// The cell it is heading for, `[row, col]`: FAST's flagged frontier (its last
+    /// `target_selected`), the other algorithms' goal (`goal_set`); none once it is down.
+    pub target: Option<[u16; 2]>,
     /// Moves it has made.
     pub moves: u64,
     /// `alive`, `killed` or `excluded`.
@@ -198,12 +215,13 @@ impl ViewState {
             free_cells,
             starts: starts.iter().map(|c| [c.row, c.col]).collect(),
             replay: None,
+            map_frame: None,
         };
         let mut state = ViewState {
             init,
             visitor: vec![0; cells],
             first_visits: Vec::new(),
-            robots: starts.iter().map(|c| RobotView { cell: *c, moves: 0, trail: VecDeque::new(), down: None }).collect(),
+            robots: starts.iter().map(|c| RobotView { cell: *c, target: None, moves: 0, trail: VecDeque::new(), down: None }).collect(),
             moves: 0,
             redundant_moves: 0,
             iteration: 0,
@@ -223,6 +241,12 @@ impl ViewState {
             state.visit(*cell, rank as u16);
         }
         state
+    }
+
+    /// The picture of a run on a ROS map whose frame is `frame` (`None`: a map without one).
+    pub fn in_frame(mut self, frame: Option<crate::maps::MapFrame>) -> ViewState {
+        self.init.map_frame = frame;
+        self
     }
 
     /// The map and the team.
@@ -306,12 +330,20 @@ impl ViewState {
                 self.note(record.t_ms, format!("resumed at iteration {round} after a pause of {paused_ms} ms"));
             }
             TraceEvent::Fast(event) => self.fast(record.t_ms, rank, event),
+            TraceEvent::Coverage(CoverageEvent::GoalSet { cell }) => self.set_target(rank, *cell),
             TraceEvent::Coverage(_) => {}
+        }
+    }
+
+    fn set_target(&mut self, rank: Option<u16>, target: Option<Cell>) {
+        if let Some(robot) = rank.and_then(|r| self.robots.get_mut(usize::from(r))) {
+            robot.target = target;
         }
     }
 
     fn fast(&mut self, t_ms: u64, rank: Option<u16>, event: &FastEvent) {
         match event {
+            FastEvent::TargetSelected { cell, .. } => self.set_target(rank, *cell),
             FastEvent::RoundStarted { round } => self.iteration = self.iteration.max(*round),
             FastEvent::TokenAccepted { epoch, .. } => {
                 self.token_holder = rank;
@@ -427,6 +459,8 @@ impl ViewState {
                 FrameRobot {
                     rank: rank as u16,
                     cell: [robot.cell.row, robot.cell.col],
+                    at_m: self.init.map_frame.map(|frame| frame.cell_centre(robot.cell)),
+                    target: robot.target.filter(|_| robot.down.is_none()).map(|c| [c.row, c.col]),
                     moves: robot.moves,
                     state: robot.down.map_or("alive", |(how, _)| how),
                     down_at: robot.down.map(|(_, at)| at),
@@ -534,10 +568,35 @@ mod tests {
         let f = s.frame(&mut a);
         assert_eq!(f.robots[1].state, "killed");
         assert_eq!(f.robots[1].cell, [1, 2]);
+        assert_eq!(f.robots[1].target, None, "a dead robot heads nowhere");
         assert_eq!(f.alive, 1);
         assert_eq!(f.ring, vec![0]);
         assert_eq!(f.events.len(), 2);
         assert!(s.frame(&mut a).events.is_empty());
+    }
+
+    #[test]
+    fn on_a_ros_map_every_robot_is_also_in_metres_in_the_map_frame() {
+        let frame = crate::maps::MapFrame { resolution_m: 0.5, cell_m: 1.0, origin: [-1.0, 2.0, 0.0], image_height_px: 4 };
+        let mut s = state().in_frame(Some(frame));
+        s.record(&moved(0, (0, 0), (0, 1), 1, false));
+        let f = s.frame(&mut Cursor::default());
+        assert_eq!(f.robots[0].at_m, Some(frame.cell_centre(Cell::new(0, 1))));
+        assert_eq!(f.robots[0].at_m, Some([0.5, 3.5]));
+        assert!(state().frame(&mut Cursor::default()).robots[0].at_m.is_none(), "no frame, no metres");
+        assert!(serde_json::to_string(s.init()).unwrap().contains("\"map_frame\""));
+    }
+
+    #[test]
+    fn each_robot_shows_its_flagged_frontier_or_goal() {
+        let mut s = state();
+        let target = |rank: u16, event: TraceEvent| TraceRecord { t_ms: 1, rank: Some(Rank(rank)), event };
+        s.record(&target(0, TraceEvent::Fast(FastEvent::TargetSelected { cell: Some(Cell::new(1, 2)), seq: 1 })));
+        s.record(&target(1, TraceEvent::Coverage(CoverageEvent::GoalSet { cell: Some(Cell::new(0, 2)) })));
+        let f = s.frame(&mut Cursor::default());
+        assert_eq!((f.robots[0].target, f.robots[1].target), (Some([1, 2]), Some([0, 2])));
+        s.record(&target(0, TraceEvent::Fast(FastEvent::TargetSelected { cell: None, seq: 2 })));
+        assert_eq!(s.frame(&mut Cursor::default()).robots[0].target, None, "no target: it holds none");
     }
 
     #[test]
