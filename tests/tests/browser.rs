@@ -171,7 +171,7 @@ const READ_PAGE: &str = r#"
 const t = id => document.getElementById(id).textContent;
 return { rows: document.querySelectorAll('#robots tr').length, iteration: t('iteration'), coverage: t('coverage'),
          token: t('token'), ring: t('ring'), records: t('records'), alive: t('alive'), message: t('message'),
-         state: t('run-state'), position: t('position'), kind: t('kind'), stats: window.viewStats };
+         state: t('run-state'), position: t('position'), kind: t('kind'), frontier: t('frontier'), stats: window.viewStats };
 "#;
 
 fn start_run(label: &str) -> (Child, PathBuf, String) {
@@ -352,12 +352,37 @@ fn the_pause_button_stops_the_fleet_and_resume_lets_it_finish_without_a_recovery
 }
 
 /// A 200x200 map: open floor with walls that leave doors, so the robots spread over rooms.
+/// Whether cell (r, c) of [`big_map`] is a wall.
+fn big_map_wall(r: i32, c: i32) -> bool {
+    (c % 40 == 20 && r % 50 > 8) || (r % 50 == 25 && c % 40 > 8 && c % 40 < 32)
+}
+
+/// The page's frontier after the trace's first `n` records, by its display rule: the free cells
+/// not visited among the 8 neighbours of a visited cell.
+fn frontier_of(trace: &[TraceRecord], n: usize, starts: &[Cell], rows: i32, cols: i32, wall: impl Fn(i32, i32) -> bool) -> usize {
+    let mut visited: BTreeSet<(i32, i32)> = starts.iter().map(|c| (i32::from(c.row), i32::from(c.col))).collect();
+    for record in &trace[..n] {
+        if let TraceEvent::Host(HostEvent::Moved { to, .. }) = &record.event {
+            visited.insert((i32::from(to.row), i32::from(to.col)));
+        }
+    }
+    let mut frontier = BTreeSet::new();
+    for &(r, c) in &visited {
+        for (dr, dc) in (-1..=1).flat_map(|dr| (-1..=1).map(move |dc| (dr, dc))) {
+            let (rr, cc) = (r + dr, c + dc);
+            if (0..rows).contains(&rr) && (0..cols).contains(&cc) && !wall(rr, cc) && !visited.contains(&(rr, cc)) {
+                frontier.insert((rr, cc));
+            }
+        }
+    }
+    frontier.len()
+}
+
 fn big_map(path: &Path) {
     let mut text = String::from("type octile\nheight 200\nwidth 200\nmap\n");
     for r in 0..200 {
         for c in 0..200 {
-            let wall = (c % 40 == 20 && r % 50 > 8) || (r % 50 == 25 && c % 40 > 8 && c % 40 < 32);
-            text.push(if wall { '@' } else { '.' });
+            text.push(if big_map_wall(r, c) { '@' } else { '.' });
         }
         text.push('\n');
     }
@@ -411,6 +436,13 @@ fn a_replay_of_100_robots_on_a_200x200_map_at_10x_stays_responsive_and_seeks() {
     assert_eq!(seeked["iteration"], iteration.to_string());
     assert_eq!(seeked["coverage"], format!("{:.1}% ({visited} of {free})", 100.0 * visited as f64 / free as f64));
     assert_eq!(seeked["token"], token);
+    let frontier = frontier_of(&trace, records, &starts, 200, 200, big_map_wall);
+    assert!(frontier > 0);
+    assert!(
+        seeked["frontier"].as_str().unwrap().starts_with(&format!("{frontier} cells")),
+        "the page's frontier is the trace's at iteration 150 ({frontier} cells): {}",
+        seeked["frontier"]
+    );
     let shot = browser.screenshot();
     let artifact = Path::new(env!("CARGO_TARGET_TMPDIR")).join("replay-100-robots.png");
     std::fs::write(&artifact, &shot).unwrap();

@@ -225,3 +225,38 @@ fn the_demo_takes_two_robots_and_the_formation_mission() {
     let _ = std::fs::remove_dir_all(&out);
     let _ = std::fs::remove_dir_all(&formation);
 }
+
+#[test]
+fn a_failing_coverage_sweep_case_prints_the_command_that_reproduces_it() {
+    let dir = fresh_out("sweep-reproduce");
+    std::fs::create_dir_all(&dir).unwrap();
+    let experiment = dir.join("experiment.toml");
+    std::fs::write(&experiment, "maps = [\"office\"]\nalgorithms = [\"fast\"]\nrobots = [2]\nseeds = 1\nmax_iterations = 5\n").unwrap();
+    let out = dir.join("sweep");
+    let output = orchestrator(&["sweep", experiment.to_str().unwrap(), "--out", out.to_str().unwrap(), "--jobs", "1"], LIMIT);
+    assert_eq!(output.status.code(), Some(1), "a case that does not complete fails the sweep: {}", stderr_of(&output));
+    let stderr = stderr_of(&output);
+    let line = stderr.lines().find(|l| l.contains("did not complete (")).unwrap_or_else(|| panic!("no failing case in:\n{stderr}"));
+    let (_, command) = line.split_once("reproduce: ").unwrap_or_else(|| panic!("no reproduce command in {line:?}"));
+    let words: Vec<&str> = command.split_whitespace().collect();
+    assert_eq!(words[..2], ["orchestrator", "simulate"], "{command}");
+    // The command, into a directory of its own, gives the case's row back.
+    let again = dir.join("again");
+    let mut args: Vec<&str> = words[1..].to_vec();
+    let at = args.iter().position(|w| *w == "--out").unwrap();
+    args[at + 1] = again.to_str().unwrap();
+    args.push("--json");
+    let rerun = orchestrator(&args, LIMIT);
+    let metrics = metrics_of(&rerun);
+    assert_eq!(metrics["end_reason"], "max_iterations", "{metrics}");
+    let unvisited = metrics["cells_unvisited"].as_u64().unwrap();
+    assert!(line.contains(&format!("{unvisited} cells unvisited")), "{line} against {metrics}");
+    let runs = std::fs::read_to_string(out.join("runs.csv")).unwrap();
+    let mut rows = runs.lines();
+    let header: Vec<&str> = rows.next().unwrap().split(',').collect();
+    let row: Vec<&str> = rows.next().unwrap().split(',').collect();
+    let column = |name: &str| row[header.iter().position(|h| *h == name).unwrap()];
+    assert_eq!(column("total_moves"), metrics["total_moves"].to_string());
+    assert_eq!(column("iterations"), metrics["iterations"].to_string());
+    let _ = std::fs::remove_dir_all(&dir);
+}
