@@ -4,7 +4,8 @@
 //! the run's trace; one clicks a robot's kill button and checks that its process is gone and
 //! the run still completes; one pauses and resumes a run with the page's buttons; and one
 //! replays a 100-robot run on a 200x200 map at 10x, pauses and seeks it, and reports how
-//! responsive the page stayed (animation-frame gaps, click to effect).
+//! responsive the page stayed (animation-frame gaps, click to effect); one shows a formation run
+//! and kills one of its robots; and one follows a partition run to its final parts.
 //!
 //! The WebDriver client is the few calls these tests make (new session, navigate, execute a
 //! script, find and click an element, screenshot, delete the session) over HTTP/1.1 with std's
@@ -564,6 +565,72 @@ fn chromium_shows_a_formation_run_and_kills_one_of_its_robots() {
     assert!(records <= trace.len());
     let started = trace[..records].iter().filter(|l| l["event"] == "activation_started").count();
     assert_eq!(number(&page, "activations"), started as u64, "the displayed activations are the trace's after {records} lines");
+    assert_fleet_gone(&out);
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+/// What the partition page shows, read in one script.
+const READ_PARTITION_PAGE: &str = r#"
+const t = id => document.getElementById(id).textContent;
+return { robots: document.querySelectorAll('#robots tr').length, parts: document.querySelectorAll('#parts tr').length,
+         finished: t('finished'), stages: t('stages'), final: t('final'), kind: t('kind'), ended: t('ended') };
+"#;
+
+/// A live partition run with `--view`: the page follows the fleet's part and then the central
+/// steps to the final parts, which it lists as metrics.json has them.
+#[test]
+fn chromium_shows_a_partition_run_to_its_final_parts() {
+    let _guard = fleet_lock();
+    let browser = Browser::start("partition");
+    let out = fresh_out("browser-partition");
+    let map = test_map("room-32-32-4.map");
+    let mut child = spawn_orchestrator(&[
+        "run",
+        "--mission",
+        "partition",
+        "--map",
+        map.to_str().unwrap(),
+        "--robots",
+        "3",
+        "--seed",
+        "5",
+        // Slow enough for the page to load while the robots disperse.
+        "--speedup",
+        "100",
+        "--out",
+        out.to_str().unwrap(),
+        "--json",
+        "--view",
+    ]);
+    let url = wait_for_file(&out.join("view.url")).trim().to_owned();
+    browser.goto(&url);
+    let output = wait_output(&mut child, LIMIT);
+    let metrics = metrics_of(&output);
+    assert!(output.status.success(), "{metrics}");
+    // The page keeps what the stream last said once the run has closed it.
+    let deadline = Instant::now() + Duration::from_secs(20);
+    let page = loop {
+        let page = browser.script(READ_PARTITION_PAGE);
+        if page["final"].as_str().is_some_and(|f| f.ends_with("parts")) {
+            break page;
+        }
+        assert!(Instant::now() < deadline, "the page never showed the final parts: {page}");
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    let parts = metrics["parts"].as_array().unwrap().len();
+    assert_eq!(page["final"], format!("{parts} parts"), "{page}");
+    assert_eq!(page["parts"], parts, "one row per part");
+    assert_eq!(page["robots"], 3);
+    assert_eq!(page["kind"], "LIVE");
+    for stage in metrics["stage_ms"].as_array().unwrap().iter().map(|s| s["stage"].as_str().unwrap()).filter(|s| *s != "robots") {
+        assert!(page["stages"].as_str().unwrap().contains(stage), "the page lists step {stage}: {page}");
+    }
+    let shot = browser.screenshot();
+    assert!(shot.starts_with(b"\x89PNG"));
+    let artifact = Path::new(env!("CARGO_TARGET_TMPDIR")).join("view-partition.png");
+    std::fs::write(&artifact, &shot).unwrap();
+    println!("screenshot of the partition view: {}", artifact.display());
+    drop(browser);
     assert_fleet_gone(&out);
     let _ = std::fs::remove_dir_all(&out);
 }
