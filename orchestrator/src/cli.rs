@@ -101,8 +101,8 @@ pub enum Command {
         #[arg(long, value_name = "FILE")]
         mcap: PathBuf,
     },
-    /// Replay a finished coverage or formation run's trace.jsonl on the live view's page, with
-    /// pause and seek (`--speed X`: X times as fast as the run went).
+    /// Replay a finished coverage, formation or live partition run's trace.jsonl on the live
+    /// view's page, with pause and seek (`--speed X`: X times as fast as the run went).
     Replay(crate::view::replay::ReplayFlags),
 }
 

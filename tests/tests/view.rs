@@ -496,15 +496,15 @@ fn replay_names_what_is_wrong_with_its_input_and_exits_2() {
         assert_eq!(refused.status.code(), Some(2), "--trace {trace}");
         assert!(stderr(&refused).contains(expected), "{}", stderr(&refused));
     }
-    // A partition run has no trace of its parts to replay; a formation run without positions
-    // has nothing to move.
+    // A simulated partition run writes no trace (its steps 1-4 are computed centrally); a
+    // formation run without positions has nothing to move.
     let partition = root.join("partition");
     let simulated =
         verb(&["simulate", "--mission", "partition", "--map", "office", "--robots", "2", "--out", partition.to_str().unwrap(), "--json"]);
     assert!(simulated.status.success(), "{}", stderr(&simulated));
     let refused = replay(&partition);
     assert_eq!(refused.status.code(), Some(2));
-    assert!(stderr(&refused).contains("replay shows coverage and formation runs"), "{}", stderr(&refused));
+    assert!(stderr(&refused).contains("simulated partition run, which writes no trace.jsonl"), "{}", stderr(&refused));
     let formation = root.join("formation-events");
     let simulated =
         verb(&["simulate", "--mission", "formation", "--robots", "4", "--trace", "events", "--out", formation.to_str().unwrap(), "--json"]);
@@ -779,13 +779,13 @@ fn a_partition_run_streams_its_territories_on_the_same_view() {
     assert_eq!((&init["mission"], &init["rows"], &init["cols"], &init["robots"]), (&"partition".into(), &32.into(), &32.into(), &3.into()));
     // After the fleet's part, the page shows steps 5-11 as metrics.json times them, and then the
     // final parts: each part's robot and area as metrics.json has them, its cells those areas.
-    let last = seen.last.as_ref().expect("a frame");
+    let last = seen.last.clone().expect("a frame");
     let shown: Vec<&str> = last["stages"].as_array().unwrap().iter().map(|s| s["stage"].as_str().unwrap()).collect();
     let timed: Vec<&str> =
         metrics["stage_ms"].as_array().unwrap().iter().map(|s| s["stage"].as_str().unwrap()).filter(|s| *s != "robots").collect();
     assert!(!shown.is_empty());
     assert_eq!(shown, timed, "the central steps on the page are metrics.json's");
-    let final_parts = seen.final_parts.as_ref().expect("a frame with the final parts");
+    let final_parts = seen.final_parts.clone().expect("a frame with the final parts");
     let parts = final_parts["parts"].as_array().unwrap();
     assert_eq!(parts.len(), metrics["parts"].as_array().unwrap().len());
     let cell_area = metrics["cell_m"].as_f64().unwrap().powi(2);
@@ -811,5 +811,29 @@ fn a_partition_run_streams_its_territories_on_the_same_view() {
     }
     assert!(!out.join("control.json").exists() && !out.join("view.url").exists());
     assert_fleet_gone(&out);
+    drop(seen);
+
+    // The finished run replays on the same page: the robots' events, then the central steps
+    // and the parts as the run recorded them.
+    let mut replay = spawn_orchestrator(&["replay", &out_s, "--speed", "20"]);
+    let url = wait_for_file(&out.join("view.url"));
+    let (authority, token) = split_url(&url);
+    let (seen, reader) = watch(&authority, &token);
+    let output = wait_output(&mut replay, LIMIT);
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    reader.join().unwrap();
+    let seen = seen.lock().unwrap();
+    let init = seen.init.as_ref().expect("an init event");
+    assert_eq!(init["mission"], "partition");
+    let steps = (lines.len() + timed.len() + 1) as u64;
+    assert_eq!(init["replay"]["last_iteration"], steps, "trace lines, central steps and the parts: {init}");
+    let replayed = seen.last.as_ref().expect("a frame");
+    assert_eq!(replayed["finished"], 3);
+    assert_eq!(replayed["records"].as_u64(), Some(lines.len() as u64));
+    assert_eq!(replayed["stages"], last["stages"], "the replay's central steps are the run's");
+    let replayed_parts = seen.final_parts.as_ref().expect("the replay shows the final parts");
+    assert_eq!(replayed_parts["parts"], final_parts["parts"]);
+    assert_eq!(replayed_parts["runs"], final_parts["runs"], "the replayed parts' cells are the run's (parts.png)");
+    assert!(!out.join("control.json").exists() && !out.join("view.url").exists());
     let _ = std::fs::remove_dir_all(&out);
 }

@@ -57,7 +57,8 @@ pub enum ControlVerb {
         dir: Option<PathBuf>,
     },
     /// A replay (`orchestrator replay DIR`): show the run from the start of iteration
-    /// ITERATION (a formation replay: from its ITERATION-th activation; a live run refuses it).
+    /// ITERATION (a formation replay: from its ITERATION-th activation; a partition replay: from
+    /// its ITERATION-th line; a live run refuses it).
     Seek {
         /// The iteration.
         iteration: u64,
@@ -120,9 +121,14 @@ pub fn execute(verb: &ControlVerb) -> anyhow::Result<ExitCode> {
         ControlVerb::Seek { iteration, dir } => {
             let run = Run::find(&dir_of(dir))?;
             let answer = run.ask_with("seek", None, Some(*iteration))?.paused.context("the run answered seek without an iteration")?;
-            // A formation replay seeks by the activations begun, its steps.
-            let formation = run.ask("status", None)?.status.is_some_and(|s| s.formation.is_some());
-            println!("showing {} {}", if formation { "activation" } else { "iteration" }, answer.iteration);
+            // A formation replay seeks by the activations begun, a partition replay by its lines.
+            let status = run.ask("status", None)?.status;
+            let unit = match status {
+                Some(status) if status.formation.is_some() => "activation",
+                Some(status) if status.partition_finished.is_some() => "line",
+                _ => "iteration",
+            };
+            println!("showing {unit} {}", answer.iteration);
         }
         ControlVerb::Stop { dir } => {
             let dir = dir_of(dir);

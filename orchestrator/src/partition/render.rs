@@ -42,6 +42,15 @@ pub fn write_label_png(path: &Path, height: usize, width: usize, labels: &[u32])
     image.save(path).with_context(|| format!("writing {}", path.display()))
 }
 
+/// Reads a label image [`write_label_png`] wrote, row-major, checked to be `height` x `width`.
+pub fn read_label_png(path: &Path, height: usize, width: usize) -> anyhow::Result<Vec<u32>> {
+    let image = image::open(path).with_context(|| format!("reading {}", path.display()))?.into_luma16();
+    if (image.height() as usize, image.width() as usize) != (height, width) {
+        anyhow::bail!("{} is {}x{} pixels, the map {width}x{height}", path.display(), image.width(), image.height());
+    }
+    Ok(image.as_raw().iter().map(|&v| u32::from(v)).collect())
+}
+
 /// The colour of part `part` (1-based): evenly spread hues, light enough for black text.
 pub fn part_colour(part: u32) -> [u8; 3] {
     // The golden angle spreads any number of hues without two neighbours in numbering alike.
@@ -197,9 +206,8 @@ mod tests {
         let path = dir.path().join("labels.png");
         let labels = vec![0, 1, 2, 300, 65535, 7];
         write_label_png(&path, 2, 3, &labels).unwrap();
-        let read = image::open(&path).unwrap().into_luma16();
-        assert_eq!((read.width(), read.height()), (3, 2));
-        assert_eq!(read.as_raw().iter().map(|&v| u32::from(v)).collect::<Vec<_>>(), labels);
+        assert_eq!(read_label_png(&path, 2, 3).unwrap(), labels);
+        assert!(read_label_png(&path, 3, 2).is_err(), "the map's size is checked");
         assert!(write_label_png(&path, 1, 1, &[70000]).is_err());
     }
 

@@ -7,13 +7,17 @@
 //! robot it is assigned to and its area ([`PartitionPicture::parts_done`], the `parts` of
 //! metrics.json and `parts.png`), so the page ends on the run's result and not on the fleet's
 //! half of it.
+//!
+//! The same picture serves `orchestrator replay` of a finished live partition run
+//! ([`crate::view::replay`]): its trace's robot events at their stamps, then its steps 5-11 and
+//! parts as metrics.json and `parts.png` recorded them.
 
 use std::collections::VecDeque;
 
 use coord::partition::robot::PartitionEvent;
 use serde::Serialize;
 
-use super::state::{Cursor, ViewEvent, EVENT_CAP};
+use super::state::{Cursor, ReplayInfo, ReplayPosition, ViewEvent, EVENT_CAP};
 
 /// What the page needs once.
 #[derive(Debug, Clone, Serialize)]
@@ -32,6 +36,10 @@ pub struct PartitionInit {
     pub robots: u16,
     /// Metres per cell side.
     pub cell_m: f64,
+    /// Set when the page shows a replay: `last_iteration` is the replay's steps (trace lines,
+    /// then central steps, then the parts), the seek range.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub replay: Option<ReplayInfo>,
 }
 
 /// One robot as its events tell it.
@@ -107,8 +115,11 @@ pub struct PartitionFrame {
     pub ended: Option<String>,
     /// Trace lines folded in.
     pub records: u64,
-    /// Always false (partition runs do not pause).
+    /// Whether a replay is paused (a live partition run never is).
     pub paused: bool,
+    /// A replay's position.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub replay: Option<ReplayPosition>,
     /// The central steps completed so far (steps 5-11; every frame has all of them).
     pub stages: Vec<StageDone>,
     /// The final parts, once computed; sent to each reader once.
@@ -128,6 +139,10 @@ pub struct PartitionPicture {
     last_t_ms: u64,
     stages: Vec<StageDone>,
     final_parts: Option<FinalParts>,
+    paused: bool,
+    /// Bumped by a replay's seek, so every reader starts over.
+    generation: u64,
+    position: Option<ReplayPosition>,
 }
 
 impl PartitionPicture {
@@ -135,7 +150,7 @@ impl PartitionPicture {
     pub fn new(algorithm: String, height: usize, width: usize, free: impl Fn(usize) -> bool, robots: u16, cell_m: f64) -> PartitionPicture {
         let blocked = (0..height * width).map(|i| if free(i) { '.' } else { '#' }).collect();
         PartitionPicture {
-            init: PartitionInit { mission: "partition", algorithm, rows: height, cols: width, blocked, robots, cell_m },
+            init: PartitionInit { mission: "partition", algorithm, rows: height, cols: width, blocked, robots, cell_m, replay: None },
             robots: vec![RobotView::default(); usize::from(robots)],
             events: VecDeque::new(),
             events_total: 0,
@@ -144,7 +159,45 @@ impl PartitionPicture {
             last_t_ms: 0,
             stages: Vec::new(),
             final_parts: None,
+            paused: false,
+            generation: 0,
+            position: None,
         }
+    }
+
+    /// Makes this the picture of a replay described by `info`.
+    pub fn set_replay(&mut self, info: ReplayInfo) {
+        self.init.replay = Some(info);
+        self.position = Some(ReplayPosition { t_ms: 0, finished: false });
+    }
+
+    /// Where the replay stands.
+    pub fn set_position(&mut self, position: ReplayPosition) {
+        self.position = Some(position);
+    }
+
+    /// A replay was paused (`true`) or resumed.
+    pub fn set_paused(&mut self, paused: bool) {
+        self.paused = paused;
+    }
+
+    /// The rebuild counter.
+    pub fn generation(&self) -> u64 {
+        self.generation
+    }
+
+    /// Replaces the picture with `next` (a replay's seek), keeping the pause and bumping the
+    /// generation so that every reader starts over.
+    pub fn replace_with(&mut self, mut next: PartitionPicture) {
+        next.generation = self.generation + 1;
+        next.paused = self.paused;
+        *self = next;
+    }
+
+    /// What has been folded in, a replay's seek position: trace lines, central steps, and 1
+    /// for the parts.
+    pub fn steps(&self) -> u64 {
+        self.records + self.stages.len() as u64 + u64::from(self.final_parts.is_some())
     }
 
     /// The page's `init`.
@@ -277,7 +330,8 @@ impl PartitionPicture {
             events,
             ended: self.ended.clone(),
             records: self.records,
-            paused: false,
+            paused: self.paused,
+            replay: self.position,
             stages: self.stages.clone(),
             final_parts,
         }

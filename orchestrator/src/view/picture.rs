@@ -62,12 +62,12 @@ impl Picture {
         }
     }
 
-    /// The rebuild counter (a replay's seek; a partition picture is never rebuilt).
+    /// The rebuild counter (a replay's seek).
     pub fn generation(&self) -> u64 {
         match self {
             Picture::Coverage(state) => state.generation(),
             Picture::Formation(picture) => picture.generation(),
-            Picture::Partition(_) => 0,
+            Picture::Partition(picture) => picture.generation(),
         }
     }
 
@@ -95,7 +95,7 @@ impl Picture {
         match self {
             Picture::Coverage(state) => state.set_paused(paused),
             Picture::Formation(picture) => picture.set_paused(paused),
-            Picture::Partition(_) => {}
+            Picture::Partition(picture) => picture.set_paused(paused),
         }
     }
 
@@ -154,21 +154,22 @@ impl Picture {
         }
     }
 
-    /// A replay's position (coverage and formation).
+    /// A replay's position.
     pub fn set_position(&mut self, position: ReplayPosition) {
         match self {
             Picture::Coverage(state) => state.set_position(position),
             Picture::Formation(picture) => picture.set_position(position),
-            Picture::Partition(_) => {}
+            Picture::Partition(picture) => picture.set_position(position),
         }
     }
 
-    /// A replay's seek position: coverage the iteration, formation the activations begun.
+    /// A replay's seek position: coverage the iteration, formation the activations begun,
+    /// partition the lines shown (trace lines, central steps, the parts).
     pub fn replay_steps(&self) -> u64 {
         match self {
             Picture::Coverage(state) => state.iteration(),
             Picture::Formation(picture) => picture.activations(),
-            Picture::Partition(_) => 0,
+            Picture::Partition(picture) => picture.steps(),
         }
     }
 
@@ -178,6 +179,7 @@ impl Picture {
         match (self, next) {
             (Picture::Coverage(state), Picture::Coverage(next)) => state.replace_with(next),
             (Picture::Formation(picture), Picture::Formation(next)) => picture.replace_with(next),
+            (Picture::Partition(picture), Picture::Partition(next)) => picture.replace_with(next),
             // A replay seeks within its own run, whose mission does not change.
             (this, next) => *this = next,
         }

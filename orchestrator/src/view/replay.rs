@@ -1,17 +1,21 @@
-//! `orchestrator replay DIR [--speed X] [--view-addr ADDR] [--stay]`: a finished coverage or
-//! formation run's `trace.jsonl` streamed again to the live view's page, with pause, resume and
-//! seek.
+//! `orchestrator replay DIR [--speed X] [--view-addr ADDR] [--stay]`: a finished coverage,
+//! formation or live partition run's `trace.jsonl` streamed again to the live view's page, with
+//! pause, resume and seek.
 //!
 //! Nothing here draws or serves: the replay folds the trace's records into the same picture the
 //! live run folds them into ([`ViewState`] for coverage, [`FormationPicture`] for formation, the
-//! lines' world seconds as its stamps), at the pace of their stamps times `--speed`, and
+//! lines' world seconds as its stamps; [`PartitionPicture`] for partition, its robots' events
+//! and then, after the last of them, each central step at its recorded time (metrics.json's
+//! `stage_ms`) and the final parts (metrics.json's `parts`, `parts.png`'s cells)), at the pace of
+//! their stamps times `--speed`, and
 //! the same control surface ([`Surface`]: the control socket with `DIR/control.json`, and the
 //! view server) serves it. The page's buttons and the command-line verbs (`orchestrator status |
 //! pause | resume | seek | stop DIR`) reach this loop through the same control path
 //! ([`crate::control::Handle::execute`], a bounded queue of [`Command`]s) as a
 //! live run's reach its follow loop; here `pause` and `resume` stop and restart the replay's
 //! clock, `seek` rebuilds the picture from the trace's start up to the iteration asked for (for a
-//! formation run: the activations begun; the page's streams start over from a fresh `init`),
+//! formation run: the activations begun; for a partition run: the lines shown; the page's
+//! streams start over from a fresh `init`),
 //! `kill` is refused (a replay has no
 //! processes) and `stop` ends the replay. A simulated run's trace replays as well as a live
 //! one's (its stamps are virtual milliseconds).
@@ -19,8 +23,9 @@
 //! Input, checked before anything is served, each a [`ReplayError`] (exit 2): the directory must
 //! hold a coverage or formation run's `config.resolved.toml` and a full `trace.jsonl` (a run with
 //! `--trace none` wrote none; `--trace events` has no moves or positions to replay), every line
-//! of which must parse. A partition run is refused: its trace holds the robots' steps 1-4 only,
-//! and its parts are in `parts.png` and metrics.json, not in a trace to replay.
+//! of which must parse; a partition run must be a live one (a simulated partition run computes
+//! steps 1-4 centrally and writes no trace) with its metrics.json and `parts.png`. A partition
+//! trace does not record kills, so a partition replay does not mark killed robots.
 //! The replay ends by itself once it has shown the last record, unless `--stay` keeps it serving
 //! (to seek back), and on `stop`, Ctrl-C or SIGTERM.
 
@@ -33,12 +38,16 @@ use anyhow::Context;
 use coord::grid::Cell;
 use coord::trace::TraceRecord;
 
+use coord::partition::robot::PartitionEvent;
+
 use super::formation::FormationPicture;
+use super::partition::{FinalPart, PartitionPicture};
 use super::picture::Picture;
 use super::state::{ReplayInfo, ReplayPosition, ViewState};
 use crate::control::{Command, FleetStatus, Handle, PauseAnswer, Surface, SurfaceOptions};
 use crate::formation::config::FormationResolved;
 use crate::formation::metrics::FormationTraceLine;
+use crate::partition::config::PartitionResolved;
 
 /// How often the replay folds in the records that fell due.
 const STEP_EVERY: Duration = Duration::from_millis(20);
@@ -74,8 +83,8 @@ pub enum ReplayError {
         /// What is wrong.
         why: String,
     },
-    /// A mission replay does not show (partition).
-    #[error("replay shows coverage and formation runs, and {dir} holds a {mission} run (its parts are in parts.png and metrics.json)")]
+    /// A mission replay does not know.
+    #[error("replay shows coverage, formation and partition runs, and {dir} holds a {mission} run")]
     NotReplayable {
         /// The directory.
         dir: PathBuf,
@@ -93,6 +102,19 @@ pub enum ReplayError {
     /// No trace file.
     #[error("no trace to replay: {0} does not exist")]
     NoTrace(PathBuf),
+    /// A simulated partition run: its steps 1-4 were computed centrally, with no trace.
+    #[error(
+        "{0} holds a simulated partition run, which writes no trace.jsonl (steps 1-4 are computed centrally); replay a live one (`orchestrator run --mission partition`)"
+    )]
+    PartitionWithoutTrace(PathBuf),
+    /// A partition run's result files are missing or unreadable.
+    #[error("{path}: {why}")]
+    PartitionResult {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        why: String,
+    },
     /// A line that is not a trace record.
     #[error("{path} line {line} is not a trace record: {why}")]
     BadTrace {
@@ -120,6 +142,57 @@ pub enum Lines {
     Coverage(Vec<TraceRecord>),
     /// A formation run's lines.
     Formation(Vec<FormationTraceLine>),
+    /// A live partition run's robot events, then its central steps and parts.
+    Partition(Vec<PartitionLine>),
+}
+
+/// One line of a partition replay.
+#[derive(Debug, Clone)]
+pub enum PartitionLine {
+    /// A line of `trace.jsonl`: robot `robot`'s event at `t_ms`.
+    Robot {
+        /// Milliseconds since the robots were started.
+        t_ms: f64,
+        /// The robot.
+        robot: u16,
+        /// Its event.
+        event: PartitionEvent,
+    },
+    /// A central step, as metrics.json's `stage_ms` times it.
+    Stage {
+        /// When it completed: after the last robot event and the steps before it.
+        t_ms: f64,
+        /// The step's name.
+        stage: String,
+        /// Its time, ms.
+        ms: f64,
+    },
+    /// The final parts: `parts.png`'s cells and metrics.json's `parts`.
+    Parts {
+        /// After the last step.
+        t_ms: f64,
+        /// Each cell's part.
+        labels: Vec<u32>,
+        /// Each part's robot and area.
+        parts: Vec<FinalPart>,
+    },
+}
+
+impl PartitionLine {
+    fn t_ms(&self) -> f64 {
+        match self {
+            PartitionLine::Robot { t_ms, .. } | PartitionLine::Stage { t_ms, .. } | PartitionLine::Parts { t_ms, .. } => *t_ms,
+        }
+    }
+}
+
+/// A line of a live partition run's `trace.jsonl`, as its follow loop writes it.
+#[derive(Debug, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct PartitionTraceLine {
+    t_ms: f64,
+    robot: u16,
+    event: PartitionEvent,
 }
 
 impl Lines {
@@ -127,6 +200,7 @@ impl Lines {
         match self {
             Lines::Coverage(records) => records.len(),
             Lines::Formation(lines) => lines.len(),
+            Lines::Partition(lines) => lines.len(),
         }
     }
 
@@ -135,6 +209,7 @@ impl Lines {
         match self {
             Lines::Coverage(records) => records.get(i).map(|r| r.t_ms as f64),
             Lines::Formation(lines) => lines.get(i).map(|l| formation_t_s(l) * 1000.0),
+            Lines::Partition(lines) => lines.get(i).map(PartitionLine::t_ms),
         }
     }
 
@@ -149,6 +224,14 @@ impl Lines {
             Lines::Formation(lines) => {
                 if let Some(line) = lines.get(i) {
                     picture.record_formation(line);
+                }
+            }
+            Lines::Partition(lines) => {
+                let (Some(line), Some(picture)) = (lines.get(i), picture.partition_mut()) else { return };
+                match line {
+                    PartitionLine::Robot { t_ms, robot, event } => picture.record(*t_ms as u64, *robot, event),
+                    PartitionLine::Stage { stage, ms, .. } => picture.stage_done(stage, *ms),
+                    PartitionLine::Parts { labels, parts, .. } => picture.parts_done(labels, parts.clone()),
                 }
             }
         }
@@ -188,7 +271,7 @@ pub fn load(dir: &Path, speed: f64) -> Result<Recorded, ReplayError> {
     let bad = |why: String| ReplayError::BadConfig { path: config_path.clone(), why };
     let config: toml::Table = text.parse().map_err(|e: toml::de::Error| bad(e.message().to_owned()))?;
     let mission = config.get("mission").and_then(|v| v.as_str()).unwrap_or("coverage");
-    if !matches!(mission, "coverage" | "formation") {
+    if !matches!(mission, "coverage" | "formation" | "partition") {
         return Err(ReplayError::NotReplayable { dir: dir.to_path_buf(), mission: mission.to_owned() });
     }
     match config.get("trace").and_then(|v| v.as_str()) {
@@ -201,6 +284,9 @@ pub fn load(dir: &Path, speed: f64) -> Result<Recorded, ReplayError> {
     }
     if mission == "formation" {
         return load_formation(dir, &text, speed);
+    }
+    if mission == "partition" {
+        return load_partition(dir, &text, speed);
     }
     let algorithm = config.get("algorithm").and_then(|v| v.as_str()).ok_or_else(|| bad("no algorithm".into()))?.to_owned();
     let map = config.get("map").and_then(|v| v.as_str()).ok_or_else(|| bad("no map".into()))?.to_owned();
@@ -257,6 +343,47 @@ fn read_lines<T: serde::de::DeserializeOwned>(dir: &Path) -> Result<Vec<T>, Repl
             serde_json::from_str::<T>(line).map_err(|e| ReplayError::BadTrace { path: trace_path.clone(), line: i + 1, why: e.to_string() })
         })
         .collect()
+}
+
+/// A live partition run (`config` its resolved config's text): its floor, its robots' events,
+/// then its central steps and parts as the run recorded them.
+fn load_partition(dir: &Path, config: &str, speed: f64) -> Result<Recorded, ReplayError> {
+    let config_path = dir.join("config.resolved.toml");
+    let resolved: PartitionResolved =
+        toml::from_str(config).map_err(|e| ReplayError::BadConfig { path: config_path.clone(), why: e.message().to_owned() })?;
+    if !dir.join("trace.jsonl").is_file() {
+        return Err(ReplayError::PartitionWithoutTrace(dir.to_path_buf()));
+    }
+    let plan = crate::partition::load_plan(&resolved).map_err(|e| ReplayError::BadConfig { path: config_path, why: format!("{e:#}") })?;
+    let floor = &plan.floor;
+    let trace: Vec<PartitionTraceLine> = read_lines(dir)?;
+    let metrics_path = dir.join("metrics.json");
+    let result = |why: String| ReplayError::PartitionResult { path: metrics_path.clone(), why };
+    let metrics: crate::partition::metrics::PartitionMetrics = std::fs::read_to_string(&metrics_path)
+        .map_err(|e| result(e.to_string()))
+        .and_then(|text| serde_json::from_str(&text).map_err(|e| result(e.to_string())))?;
+    let parts_path = dir.join("parts.png");
+    let labels = crate::partition::render::read_label_png(&parts_path, floor.height(), floor.width())
+        .map_err(|e| ReplayError::PartitionResult { path: parts_path.clone(), why: format!("{e:#}") })?;
+    let mut t_ms = trace.iter().map(|l| l.t_ms).fold(0.0, f64::max);
+    let mut lines: Vec<PartitionLine> =
+        trace.into_iter().map(|l| PartitionLine::Robot { t_ms: l.t_ms, robot: l.robot, event: l.event }).collect();
+    for stage in metrics.stage_ms.iter().filter(|s| s.stage != "robots") {
+        t_ms += stage.ms.max(0.0);
+        lines.push(PartitionLine::Stage { t_ms, stage: stage.stage.clone(), ms: stage.ms });
+    }
+    let parts = metrics.parts.iter().map(|p| FinalPart { id: p.id, robot: p.robot, area_m2: p.area_m2 }).collect();
+    lines.push(PartitionLine::Parts { t_ms, labels, parts });
+    let mut initial = PartitionPicture::new(
+        resolved.algorithm.name().to_owned(),
+        floor.height(),
+        floor.width(),
+        |i| floor.is_free(i),
+        resolved.robots,
+        floor.cell_m(),
+    );
+    initial.set_replay(ReplayInfo { last_iteration: lines.len() as u64, end_ms: t_ms as u64, speed });
+    Ok(Recorded { initial: Picture::Partition(initial), lines: Lines::Partition(lines), map: resolved.map.clone() })
 }
 
 /// A formation run (`config` its resolved config's text): the robots at their starts, then
@@ -447,6 +574,7 @@ mod tests {
     use coord::trace::{HostEvent, TraceEvent};
 
     use super::*;
+    use crate::view::state::Cursor;
 
     fn moved(t_ms: u64, to: u16, round: u64) -> TraceRecord {
         TraceRecord {
@@ -502,6 +630,34 @@ mod tests {
         assert_eq!(player.position().t_ms, 1000);
         assert_eq!(player.seek(&handle, 9), 3, "past the end: the end of the trace");
         assert!(player.position().finished);
+    }
+
+    #[test]
+    fn a_partition_replay_shows_the_robots_then_the_steps_then_the_parts() {
+        let mut initial = PartitionPicture::new("kh".into(), 1, 4, |_| true, 2, 1.0);
+        initial.set_replay(ReplayInfo { last_iteration: 4, end_ms: 30, speed: 1.0 });
+        let lines = vec![
+            PartitionLine::Robot { t_ms: 5.0, robot: 0, event: PartitionEvent::Placed { cell: 0, steps: 1 } },
+            PartitionLine::Robot { t_ms: 10.0, robot: 1, event: PartitionEvent::Placed { cell: 3, steps: 1 } },
+            PartitionLine::Stage { t_ms: 20.0, stage: "assignment".into(), ms: 10.0 },
+            PartitionLine::Parts {
+                t_ms: 20.0,
+                labels: vec![1, 1, 2, 2],
+                parts: vec![FinalPart { id: 1, robot: 0, area_m2: 2.0 }, FinalPart { id: 2, robot: 1, area_m2: 2.0 }],
+            },
+        ];
+        let recorded = Recorded { initial: Picture::Partition(initial.clone()), lines: Lines::Partition(lines), map: "office".into() };
+        let (handle, _commands) = Handle::new(Picture::Partition(initial), "office");
+        let mut player = Player { recorded, next: 0, position_ms: 0.0, speed: 1.0, playing: true };
+        player.advance(&handle, Duration::from_millis(12));
+        assert_eq!(handle.state().lock().replay_steps(), 2, "the robots' lines by 12 ms");
+        player.advance(&handle, Duration::from_millis(20));
+        let frame = handle.state().lock().partition().unwrap().frame(&mut Cursor::default());
+        assert_eq!(frame.stages.len(), 1);
+        assert_eq!(frame.final_parts.unwrap().runs, vec![(0, 2, 1), (2, 2, 2)]);
+        assert!(player.position().finished);
+        assert_eq!(player.seek(&handle, 1), 1, "a seek to the first line");
+        assert!(handle.state().lock().partition().unwrap().frame(&mut Cursor::default()).final_parts.is_none());
     }
 
     #[test]
