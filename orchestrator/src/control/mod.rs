@@ -742,6 +742,8 @@ pub struct Surface {
     out: PathBuf,
     control_task: tokio::task::JoinHandle<()>,
     view: Option<crate::view::ViewServer>,
+    /// [`Surface::answer_central`]'s task, once the follow loop has handed the requests to it.
+    central_task: Option<tokio::task::JoinHandle<()>>,
 }
 
 impl Surface {
@@ -764,7 +766,7 @@ impl Surface {
             }
             None => None,
         };
-        Ok(Surface { commands, handle, out: out.to_path_buf(), control_task, view })
+        Ok(Surface { commands, handle, out: out.to_path_buf(), control_task, view, central_task: None })
     }
 
     /// The view's URL, token included, if the view is served.
@@ -794,16 +796,29 @@ impl Surface {
         Tap(self.handle.state.clone())
     }
 
-    /// Takes no more requests: each one waiting or to come is answered that the run is ending
-    /// (a partition run once its fleet has gone, while the view shows its central steps).
-    pub(crate) fn close_commands(&mut self) {
-        self.commands.close();
+    /// Answers the requests from now on on the runtime, for a run whose fleet has gone while
+    /// its central work goes on (a partition run's steps 5-11, on another thread): `status` from
+    /// the picture (no processes), `stop` by raising `stop` for that work to see between its
+    /// steps, and every verb that needs a fleet or a replay refused.
+    pub(crate) fn answer_central(&mut self, stop: Arc<std::sync::atomic::AtomicBool>) {
+        let (_, closed) = mpsc::channel(1);
+        let mut commands = std::mem::replace(&mut self.commands, closed);
+        let state = self.handle.state.clone();
+        self.central_task = Some(tokio::spawn(async move {
+            while let Some(command) = commands.recv().await {
+                answer_central(command, &state, &stop);
+            }
+        }));
     }
 
     /// Marks the run ended (`reason`) so the view's streams send a last frame and close, and
     /// gives them up to [`crate::view::FINAL_FRAME_PATIENCE`] to do so.
     pub(crate) async fn finish(&mut self, reason: &str) {
         self.commands.close();
+        // Its queue goes with it, so a request still waiting is answered that the run is ending.
+        if let Some(task) = self.central_task.take() {
+            task.abort();
+        }
         self.handle.state.lock().end(reason);
         if let Some(view) = &self.view {
             view.drain().await;
@@ -813,6 +828,28 @@ impl Surface {
         let deadline = tokio::time::Instant::now() + ANSWER_DRAIN;
         while self.handle.answering.load(std::sync::atomic::Ordering::SeqCst) > 0 && tokio::time::Instant::now() < deadline {
             tokio::time::sleep(Duration::from_millis(5)).await;
+        }
+    }
+}
+
+/// Why a run whose fleet has gone refuses the verbs that need one.
+const CENTRAL_ONLY: &str = "the robots have finished and the fleet is gone; the run's central steps take no kill, pause or seek";
+
+/// [`Surface::answer_central`]'s side of a command.
+fn answer_central(command: Command, state: &SharedState, stop: &std::sync::atomic::AtomicBool) {
+    match command {
+        Command::Status(reply) => {
+            let _ = reply.send(FleetStatus::of_processes(0, state.lock().alive(), Vec::new()));
+        }
+        Command::Stop(reply) => {
+            stop.store(true, std::sync::atomic::Ordering::SeqCst);
+            let _ = reply.send(());
+        }
+        Command::Kill { reply, .. } => {
+            let _ = reply.send(Err(CENTRAL_ONLY.into()));
+        }
+        Command::Pause(reply) | Command::Resume(reply) | Command::Seek { reply, .. } => {
+            let _ = reply.send(Err(CENTRAL_ONLY.into()));
         }
     }
 }
@@ -831,6 +868,9 @@ pub(crate) async fn next_command(surface: &mut Option<&mut Surface>) -> Command 
 impl Drop for Surface {
     fn drop(&mut self) {
         self.control_task.abort();
+        if let Some(task) = &self.central_task {
+            task.abort();
+        }
         for name in [CONTROL_FILE, VIEW_URL_FILE] {
             let _ = std::fs::remove_file(self.out.join(name));
         }
@@ -878,6 +918,27 @@ mod tests {
         assert!(parse(r#"{"token":"t","verb":"stop","extra":1}"#).is_err());
         assert!(parse(r#"{"verb":"stop"}"#).is_err());
         assert!(parse("not json").is_err());
+    }
+
+    #[test]
+    fn with_the_fleet_gone_status_and_stop_are_answered_and_the_rest_refused() {
+        let picture = crate::view::partition::PartitionPicture::new("kh".into(), 1, 2, |_| true, 2, 1.0);
+        let (handle, _commands) = Handle::new(Picture::Partition(picture), "office");
+        let stop = std::sync::atomic::AtomicBool::new(false);
+        let (reply, mut status) = oneshot::channel();
+        answer_central(Command::Status(reply), handle.state(), &stop);
+        let status = status.try_recv().unwrap_or_else(|_| unreachable!("status is answered at once"));
+        assert_eq!((status.robots_alive, status.processes.len()), (2, 0));
+        let (reply, mut killed) = oneshot::channel();
+        answer_central(Command::Kill { rank: Rank(1), reply }, handle.state(), &stop);
+        assert!(killed.try_recv().is_ok_and(|answer| answer.is_err_and(|why| why.contains("fleet is gone"))));
+        let (reply, mut paused) = oneshot::channel();
+        answer_central(Command::Pause(reply), handle.state(), &stop);
+        assert!(paused.try_recv().is_ok_and(|answer| answer.is_err()));
+        assert!(!stop.load(std::sync::atomic::Ordering::SeqCst));
+        let (reply, mut stopped) = oneshot::channel();
+        answer_central(Command::Stop(reply), handle.state(), &stop);
+        assert!(stopped.try_recv().is_ok() && stop.load(std::sync::atomic::Ordering::SeqCst), "stop raises the flag");
     }
 
     #[test]

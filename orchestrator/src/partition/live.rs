@@ -22,12 +22,14 @@
 //! `orchestrator run` gives the fleet part the control surface of the other missions
 //! ([`crate::control`]: `status`, and `stop`, which fails the run like SIGTERM; no kill, for the
 //! reason above, and no pause) and with `--view` the live view of the robots' events
-//! ([`crate::view::partition`]); once the robots have finished, the surface is handed on with its
-//! commands closed, so the view goes on to show steps 5-11 and the final parts
-//! ([`super::execute`]).
+//! ([`crate::view::partition`]); once the robots have finished, the surface is handed on with the
+//! fleet gone: the view goes on to show steps 5-11 and the final parts, and the socket answers
+//! `status`, and `stop`, which ends the run after the step under way ([`super::execute`]).
 
 use std::collections::BTreeMap;
 use std::io::Write;
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context};
@@ -81,16 +83,16 @@ fn kill_moments(resolved: &PartitionResolved) -> anyhow::Result<Vec<Option<Death
 }
 
 /// What the fleet part hands on: the robots' stages, its wall time in milliseconds, and the
-/// surface it opened, still serving, for the central steps to be shown on (its command queue
-/// closed, since no fleet is left to steer).
-pub type FleetPart = (RobotStages, f64, Option<Surface>);
+/// surface it opened, still serving, for the central steps to be shown on, with the flag its
+/// `stop` raises from now on ([`Surface::answer_central`]: no fleet is left to steer).
+pub type FleetPart = (RobotStages, f64, Option<(Surface, Arc<AtomicBool>)>);
 
 /// Runs steps 1-4 on a live fleet for `pipeline` (which has run no stage yet) and returns what
 /// the robots came to, and the wall time it took in milliseconds. With `surface`, the fleet part
 /// has the control socket (`status`, `stop`; no kill or pause) and, if asked for, the live view
 /// of its robots' events ([`crate::view::partition`]); when the robots have finished, the
-/// surface is returned with its commands closed, so that the view goes on to show steps 5-11,
-/// and on a failure it is closed here.
+/// surface is returned, answering `status` and `stop` on its own, so that the view goes on to
+/// show steps 5-11, and on a failure it is closed here.
 pub async fn run_robot_stages(
     resolved: &PartitionResolved,
     pipeline: &Pipeline,
@@ -174,9 +176,11 @@ pub async fn run_robot_stages(
             return Err(error);
         }
     };
-    if let Some(surface) = surface.as_mut() {
-        surface.close_commands();
-    }
+    let surface = surface.map(|mut surface| {
+        let stop = Arc::new(AtomicBool::new(false));
+        surface.answer_central(Arc::clone(&stop));
+        (surface, stop)
+    });
     Ok((stages, started.elapsed().as_secs_f64() * 1e3, surface))
 }
 

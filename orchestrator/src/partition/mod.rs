@@ -72,7 +72,7 @@ pub fn execute(
             tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().context("starting the async runtime")?;
         // The fleet part's surface goes on serving (on the runtime's workers) while this thread
         // runs steps 5-11, each shown on the view as it completes, then the final parts.
-        let opened = std::cell::OnceCell::<crate::control::Surface>::new();
+        let opened = std::cell::OnceCell::<(crate::control::Surface, std::sync::Arc<std::sync::atomic::AtomicBool>)>::new();
         let result = run_pipeline(
             &resolved,
             &plan,
@@ -85,12 +85,15 @@ pub fn execute(
                 Ok(Some((stages, ms)))
             },
             &|stage, ms| {
-                if let Some(surface) = opened.get() {
-                    surface.tap().partition_stage(stage, ms);
+                let Some((surface, stop)) = opened.get() else { return Ok(()) };
+                surface.tap().partition_stage(stage, ms);
+                if stop.load(std::sync::atomic::Ordering::SeqCst) {
+                    anyhow::bail!("stopped through the control socket (`orchestrator stop`) during steps 5-11, after {stage}");
                 }
+                Ok(())
             },
         );
-        if let Some(mut surface) = opened.into_inner() {
+        if let Some((mut surface, _)) = opened.into_inner() {
             let reason = match &result {
                 Ok((outcome, metrics)) => {
                     let parts = metrics
@@ -190,18 +193,19 @@ pub fn floor_of(terrain: &Terrain, cell_m: f64) -> anyhow::Result<Floor> {
 /// Runs the pipeline on `floor`, timing each stage, and computes the metrics. Sweeps call this
 /// once per run.
 pub fn simulate(resolved: &PartitionResolved, plan: &Plan) -> anyhow::Result<(PartitionOutcome, PartitionMetrics)> {
-    run_pipeline(resolved, plan, "simulated", |_| Ok(None), &|_, _| {})
+    run_pipeline(resolved, plan, "simulated", |_| Ok(None), &|_, _| Ok(()))
 }
 
 /// Runs the pipeline, with steps 1-4 from `robot_stages` when it returns them (a live fleet's
 /// territories and its wall time in ms, reported as the stage `robots`), else computed here;
-/// `on_stage` hears of each stage run here as it completes, with its time in ms.
+/// `on_stage` hears of each stage run here as it completes, with its time in ms, and ends the
+/// run with its error (a `stop` through the control socket).
 fn run_pipeline(
     resolved: &PartitionResolved,
     plan: &Plan,
     host: &str,
     robot_stages: impl FnOnce(&Pipeline) -> anyhow::Result<Option<(RobotStages, f64)>>,
-    on_stage: &dyn Fn(&str, f64),
+    on_stage: &dyn Fn(&str, f64) -> anyhow::Result<()>,
 ) -> anyhow::Result<(PartitionOutcome, PartitionMetrics)> {
     let (floor, rooms) = (&plan.floor, plan.rooms.as_ref());
     let start = match resolved.start {
@@ -232,7 +236,7 @@ fn run_pipeline(
         let before = Instant::now();
         let Some(stage) = pipeline.run_next_stage()? else { break };
         let ms = before.elapsed().as_secs_f64() * 1e3;
-        on_stage(stage.name(), ms);
+        on_stage(stage.name(), ms)?;
         stage_ms.push(StageTime { stage: stage.name().into(), ms });
     }
     let outcome = pipeline.finish()?;
