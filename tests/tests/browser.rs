@@ -4,7 +4,8 @@
 //! the run's trace; one clicks a robot's kill button and checks that its process is gone and
 //! the run still completes; one pauses and resumes a run with the page's buttons; and one
 //! replays a 100-robot run on a 200x200 map at 10x, pauses and seeks it, and reports how
-//! responsive the page stayed (animation-frame gaps, click to effect).
+//! responsive the page stayed (animation-frame gaps, click to effect); one shows a formation run
+//! and kills one of its robots; and one follows a partition run to its final parts.
 //!
 //! The WebDriver client is the few calls these tests make (new session, navigate, execute a
 //! script, find and click an element, screenshot, delete the session) over HTTP/1.1 with std's
@@ -171,7 +172,7 @@ const READ_PAGE: &str = r#"
 const t = id => document.getElementById(id).textContent;
 return { rows: document.querySelectorAll('#robots tr').length, iteration: t('iteration'), coverage: t('coverage'),
          token: t('token'), ring: t('ring'), records: t('records'), alive: t('alive'), message: t('message'),
-         state: t('run-state'), position: t('position'), stats: window.viewStats };
+         state: t('run-state'), position: t('position'), kind: t('kind'), frontier: t('frontier'), stats: window.viewStats };
 "#;
 
 fn start_run(label: &str) -> (Child, PathBuf, String) {
@@ -284,6 +285,7 @@ fn chromium_shows_the_robots_coverage_and_token_holder_of_the_trace() {
     assert_eq!(page["token"], token, "the displayed token holder is the trace's");
     assert_eq!(page["alive"], "4 of 4");
     assert!(page["ring"].as_str().unwrap().starts_with("0 → 1 → 2 → 3"), "{page}");
+    assert_eq!(page["kind"], "LIVE", "the panel says the page shows a live run");
     assert_fleet_gone(&out);
     let _ = std::fs::remove_dir_all(&out);
 }
@@ -351,12 +353,37 @@ fn the_pause_button_stops_the_fleet_and_resume_lets_it_finish_without_a_recovery
 }
 
 /// A 200x200 map: open floor with walls that leave doors, so the robots spread over rooms.
+/// Whether cell (r, c) of [`big_map`] is a wall.
+fn big_map_wall(r: i32, c: i32) -> bool {
+    (c % 40 == 20 && r % 50 > 8) || (r % 50 == 25 && c % 40 > 8 && c % 40 < 32)
+}
+
+/// The page's frontier after the trace's first `n` records, by its display rule: the free cells
+/// not visited among the 8 neighbours of a visited cell.
+fn frontier_of(trace: &[TraceRecord], n: usize, starts: &[Cell], rows: i32, cols: i32, wall: impl Fn(i32, i32) -> bool) -> usize {
+    let mut visited: BTreeSet<(i32, i32)> = starts.iter().map(|c| (i32::from(c.row), i32::from(c.col))).collect();
+    for record in &trace[..n] {
+        if let TraceEvent::Host(HostEvent::Moved { to, .. }) = &record.event {
+            visited.insert((i32::from(to.row), i32::from(to.col)));
+        }
+    }
+    let mut frontier = BTreeSet::new();
+    for &(r, c) in &visited {
+        for (dr, dc) in (-1..=1).flat_map(|dr| (-1..=1).map(move |dc| (dr, dc))) {
+            let (rr, cc) = (r + dr, c + dc);
+            if (0..rows).contains(&rr) && (0..cols).contains(&cc) && !wall(rr, cc) && !visited.contains(&(rr, cc)) {
+                frontier.insert((rr, cc));
+            }
+        }
+    }
+    frontier.len()
+}
+
 fn big_map(path: &Path) {
     let mut text = String::from("type octile\nheight 200\nwidth 200\nmap\n");
     for r in 0..200 {
         for c in 0..200 {
-            let wall = (c % 40 == 20 && r % 50 > 8) || (r % 50 == 25 && c % 40 > 8 && c % 40 < 32);
-            text.push(if wall { '@' } else { '.' });
+            text.push(if big_map_wall(r, c) { '@' } else { '.' });
         }
         text.push('\n');
     }
@@ -390,7 +417,8 @@ fn a_replay_of_100_robots_on_a_200x200_map_at_10x_stays_responsive_and_seeks() {
         .unwrap();
     let url = wait_for_file_within(&run.join("view.url"), Duration::from_secs(60)).trim().to_owned();
     browser.goto(&url);
-    wait_for_page(&browser, "the replay under way", |p| p["rows"] == 100 && number(p, "iteration") >= 20);
+    let under_way = wait_for_page(&browser, "the replay under way", |p| p["rows"] == 100 && number(p, "iteration") >= 20);
+    assert_eq!(under_way["kind"], "REPLAY", "the panel says the page shows a replay");
     // Let it play at 10x for a while, then pause with the button.
     std::thread::sleep(Duration::from_secs(2));
     browser.click("#pause");
@@ -409,6 +437,13 @@ fn a_replay_of_100_robots_on_a_200x200_map_at_10x_stays_responsive_and_seeks() {
     assert_eq!(seeked["iteration"], iteration.to_string());
     assert_eq!(seeked["coverage"], format!("{:.1}% ({visited} of {free})", 100.0 * visited as f64 / free as f64));
     assert_eq!(seeked["token"], token);
+    let frontier = frontier_of(&trace, records, &starts, 200, 200, big_map_wall);
+    assert!(frontier > 0);
+    assert!(
+        seeked["frontier"].as_str().unwrap().starts_with(&format!("{frontier} cells")),
+        "the page's frontier is the trace's at iteration 150 ({frontier} cells): {}",
+        seeked["frontier"]
+    );
     let shot = browser.screenshot();
     let artifact = Path::new(env!("CARGO_TARGET_TMPDIR")).join("replay-100-robots.png");
     std::fs::write(&artifact, &shot).unwrap();
@@ -448,7 +483,7 @@ const READ_FORMATION_PAGE: &str = r#"
 const t = id => document.getElementById(id).textContent;
 return { rows: document.querySelectorAll('#robots tr').length, time: t('time'), activations: t('activations'),
          alive: t('alive'), gap: t('gap'), records: t('records'), message: t('message'), title: t('title'),
-         pause_buttons: document.querySelectorAll('#pause, #resume').length, stats: window.viewStats };
+         pause_buttons: document.querySelectorAll('#pause, #resume').length, kind: t('kind'), stats: window.viewStats };
 "#;
 
 /// A live formation run with `--view`: the page shows the team, the SEC's gap error and the
@@ -498,6 +533,7 @@ fn chromium_shows_a_formation_run_and_kills_one_of_its_robots() {
     };
     let page = wait("a formation under way", &|p| p["rows"] == 8 && number(p, "activations") > 0);
     assert_eq!(page["pause_buttons"], 0, "a formation run has no pause button");
+    assert_eq!(page["kind"], "LIVE", "the panel says the page shows a live run");
     assert!(page["gap"].as_str().unwrap().ends_with("(tolerance 0.02)"), "the SEC's gap error is shown: {page}");
     let shot = browser.screenshot();
     assert!(shot.starts_with(b"\x89PNG"));
@@ -529,6 +565,72 @@ fn chromium_shows_a_formation_run_and_kills_one_of_its_robots() {
     assert!(records <= trace.len());
     let started = trace[..records].iter().filter(|l| l["event"] == "activation_started").count();
     assert_eq!(number(&page, "activations"), started as u64, "the displayed activations are the trace's after {records} lines");
+    assert_fleet_gone(&out);
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+/// What the partition page shows, read in one script.
+const READ_PARTITION_PAGE: &str = r#"
+const t = id => document.getElementById(id).textContent;
+return { robots: document.querySelectorAll('#robots tr').length, parts: document.querySelectorAll('#parts tr').length,
+         finished: t('finished'), stages: t('stages'), final: t('final'), kind: t('kind'), ended: t('ended') };
+"#;
+
+/// A live partition run with `--view`: the page follows the fleet's part and then the central
+/// steps to the final parts, which it lists as metrics.json has them.
+#[test]
+fn chromium_shows_a_partition_run_to_its_final_parts() {
+    let _guard = fleet_lock();
+    let browser = Browser::start("partition");
+    let out = fresh_out("browser-partition");
+    let map = test_map("room-32-32-4.map");
+    let mut child = spawn_orchestrator(&[
+        "run",
+        "--mission",
+        "partition",
+        "--map",
+        map.to_str().unwrap(),
+        "--robots",
+        "3",
+        "--seed",
+        "5",
+        // Slow enough for the page to load while the robots disperse.
+        "--speedup",
+        "100",
+        "--out",
+        out.to_str().unwrap(),
+        "--json",
+        "--view",
+    ]);
+    let url = wait_for_file(&out.join("view.url")).trim().to_owned();
+    browser.goto(&url);
+    let output = wait_output(&mut child, LIMIT);
+    let metrics = metrics_of(&output);
+    assert!(output.status.success(), "{metrics}");
+    // The page keeps what the stream last said once the run has closed it.
+    let deadline = Instant::now() + Duration::from_secs(20);
+    let page = loop {
+        let page = browser.script(READ_PARTITION_PAGE);
+        if page["final"].as_str().is_some_and(|f| f.ends_with("parts")) {
+            break page;
+        }
+        assert!(Instant::now() < deadline, "the page never showed the final parts: {page}");
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    let parts = metrics["parts"].as_array().unwrap().len();
+    assert_eq!(page["final"], format!("{parts} parts"), "{page}");
+    assert_eq!(page["parts"], parts, "one row per part");
+    assert_eq!(page["robots"], 3);
+    assert_eq!(page["kind"], "LIVE");
+    for stage in metrics["stage_ms"].as_array().unwrap().iter().map(|s| s["stage"].as_str().unwrap()).filter(|s| *s != "robots") {
+        assert!(page["stages"].as_str().unwrap().contains(stage), "the page lists step {stage}: {page}");
+    }
+    let shot = browser.screenshot();
+    assert!(shot.starts_with(b"\x89PNG"));
+    let artifact = Path::new(env!("CARGO_TARGET_TMPDIR")).join("view-partition.png");
+    std::fs::write(&artifact, &shot).unwrap();
+    println!("screenshot of the partition view: {}", artifact.display());
+    drop(browser);
     assert_fleet_gone(&out);
     let _ = std::fs::remove_dir_all(&out);
 }

@@ -52,6 +52,9 @@ fn help_lists_the_closed_value_sets_and_every_shipped_map() {
     for map in orchestrator::maps::shipped_names() {
         assert!(help.contains(map), "--help does not name the shipped map {map}");
     }
+    for plan in orchestrator::partition::config::SHIPPED_PLANS {
+        assert!(help.contains(plan), "--help does not name the shipped partition plan {plan}");
+    }
     let run = String::from_utf8_lossy(&orchestrator(&["run", "--help"], LIMIT).stdout).into_owned();
     assert!(run.contains("iceoryx2, tcp"), "{run}");
     let sweep = String::from_utf8_lossy(&orchestrator(&["sweep", "--help"], LIMIT).stdout).into_owned();
@@ -159,6 +162,39 @@ fn a_ros_map_reports_its_frame_and_the_starts_in_metres() {
         placed += 1;
     }
     assert!(placed > 0, "the run made moves");
+    // The MCAP export puts the poses in the same metres: each robot's pose messages after its
+    // start are its `moved` records' `at_m`, in order, and the grid is `cell_m` wide cells.
+    let mcap_file = out.join("run.mcap");
+    let exported = orchestrator(&["export", out.to_str().unwrap(), "--mcap", mcap_file.to_str().unwrap()], LIMIT);
+    assert!(exported.status.success(), "{}", stderr_of(&exported));
+    let bytes = std::fs::read(&mcap_file).unwrap();
+    let mut poses: std::collections::BTreeMap<String, Vec<[f64; 2]>> = std::collections::BTreeMap::new();
+    for message in mcap::MessageStream::new(&bytes).unwrap() {
+        let message = message.unwrap();
+        let value: serde_json::Value = serde_json::from_slice(&message.data).unwrap();
+        if message.channel.topic == "/map" {
+            assert!((value["cell_size"]["x"].as_f64().unwrap() - cell_m).abs() < 1e-12, "{}", value["cell_size"]);
+        } else if message.channel.topic.starts_with("/robots/") {
+            let position = &value["pose"]["position"];
+            poses
+                .entry(message.channel.topic.clone())
+                .or_default()
+                .push([position["x"].as_f64().unwrap(), position["y"].as_f64().unwrap()]);
+        }
+    }
+    for (rank, start) in starts.iter().enumerate() {
+        let mut expected = vec![[start[0].as_f64().unwrap(), start[1].as_f64().unwrap()]];
+        for line in trace.lines().map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap()) {
+            if line["rank"].as_u64() == Some(rank as u64) && line["event"].get("moved").is_some() {
+                expected.push([line["at_m"][0].as_f64().unwrap(), line["at_m"][1].as_f64().unwrap()]);
+            }
+        }
+        let got = &poses[&format!("/robots/{rank}/pose")];
+        assert_eq!(got.len(), expected.len(), "robot {rank}'s poses");
+        for (a, b) in got.iter().zip(&expected) {
+            assert!((a[0] - b[0]).abs() < 1e-9 && (a[1] - b[1]).abs() < 1e-9, "robot {rank}: pose {a:?}, at_m {b:?}");
+        }
+    }
     let verified = orchestrator(&["verify", out.to_str().unwrap()], LIMIT);
     assert!(verified.status.success(), "a ROS map's run verifies, map_frame too: {}", String::from_utf8_lossy(&verified.stderr));
     // The existing fields are unchanged, and a Moving AI map, which has no frame, has none.
@@ -188,4 +224,39 @@ fn the_demo_takes_two_robots_and_the_formation_mission() {
     assert_eq!(metrics["converged"], true, "{metrics}");
     let _ = std::fs::remove_dir_all(&out);
     let _ = std::fs::remove_dir_all(&formation);
+}
+
+#[test]
+fn a_failing_coverage_sweep_case_prints_the_command_that_reproduces_it() {
+    let dir = fresh_out("sweep-reproduce");
+    std::fs::create_dir_all(&dir).unwrap();
+    let experiment = dir.join("experiment.toml");
+    std::fs::write(&experiment, "maps = [\"office\"]\nalgorithms = [\"fast\"]\nrobots = [2]\nseeds = 1\nmax_iterations = 5\n").unwrap();
+    let out = dir.join("sweep");
+    let output = orchestrator(&["sweep", experiment.to_str().unwrap(), "--out", out.to_str().unwrap(), "--jobs", "1"], LIMIT);
+    assert_eq!(output.status.code(), Some(1), "a case that does not complete fails the sweep: {}", stderr_of(&output));
+    let stderr = stderr_of(&output);
+    let line = stderr.lines().find(|l| l.contains("did not complete (")).unwrap_or_else(|| panic!("no failing case in:\n{stderr}"));
+    let (_, command) = line.split_once("reproduce: ").unwrap_or_else(|| panic!("no reproduce command in {line:?}"));
+    let words: Vec<&str> = command.split_whitespace().collect();
+    assert_eq!(words[..2], ["orchestrator", "simulate"], "{command}");
+    // The command, into a directory of its own, gives the case's row back.
+    let again = dir.join("again");
+    let mut args: Vec<&str> = words[1..].to_vec();
+    let at = args.iter().position(|w| *w == "--out").unwrap();
+    args[at + 1] = again.to_str().unwrap();
+    args.push("--json");
+    let rerun = orchestrator(&args, LIMIT);
+    let metrics = metrics_of(&rerun);
+    assert_eq!(metrics["end_reason"], "max_iterations", "{metrics}");
+    let unvisited = metrics["cells_unvisited"].as_u64().unwrap();
+    assert!(line.contains(&format!("{unvisited} cells unvisited")), "{line} against {metrics}");
+    let runs = std::fs::read_to_string(out.join("runs.csv")).unwrap();
+    let mut rows = runs.lines();
+    let header: Vec<&str> = rows.next().unwrap().split(',').collect();
+    let row: Vec<&str> = rows.next().unwrap().split(',').collect();
+    let column = |name: &str| row[header.iter().position(|h| *h == name).unwrap()];
+    assert_eq!(column("total_moves"), metrics["total_moves"].to_string());
+    assert_eq!(column("iterations"), metrics["iterations"].to_string());
+    let _ = std::fs::remove_dir_all(&dir);
 }
