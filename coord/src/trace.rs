@@ -68,6 +68,17 @@ pub enum HostEvent {
         /// The iteration during which it resumed.
         round: u64,
     },
+    /// The fault schedule restarted a robot (`--restart`): killed if it was alive, then started
+    /// again at once as a new incarnation, which joins the fleet (FAST: `coverage::fast::join`);
+    /// its body goes on from where it stopped.
+    Restarted {
+        /// The iteration during which it was restarted.
+        round: u64,
+        /// The incarnation started.
+        incarnation: crate::coverage::fast::Incarnation,
+        /// Where its body stands.
+        cell: Option<Cell>,
+    },
     /// The host removed a robot that the others took for dead and that learned it was left out
     /// ([`crate::host::Milestone::LeftTeam`]); live, its process was killed (fenced).
     Excluded {

@@ -418,6 +418,10 @@ fn describe_faults(resolved: &Resolved) -> String {
     if !freezes.is_empty() {
         text.push_str(&format!("; freezes {}", freezes.join(", ")));
     }
+    let restarts: Vec<String> = resolved.faults.restarts.iter().map(|r| format!("robot {} at {}", r.rank, r.at)).collect();
+    if !restarts.is_empty() {
+        text.push_str(&format!("; restarts {}", restarts.join(", ")));
+    }
     if !resolved.network.is_empty() {
         text.push_str(&format!("; {} network fault windows", resolved.network.windows.len()));
     }

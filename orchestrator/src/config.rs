@@ -139,6 +139,9 @@ pub struct FaultsFile {
     pub kill_at: Option<Vec<String>>,
     /// Freezes in the `--freeze` grammar, `R@MOMENT+MS` or `R@I:token+MS`.
     pub freeze: Option<Vec<String>>,
+    /// Restarts in the `--restart` grammar, `R@MOMENT` (an iteration or `Ts` world seconds).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub restart: Option<Vec<String>>,
     /// `[faults.network]`: delay, duplication, reordering, loss and cuts in time windows
     /// (simulated host only).
     pub network: Option<NetworkFaults>,
@@ -271,6 +274,11 @@ pub struct Overrides {
     /// `R@Ts+MS`, or `R@I:token+MS` (frozen holding the token). Repeatable.
     #[arg(long = "freeze", value_name = "RANK@MOMENT+MS")]
     pub freezes: Vec<String>,
+    /// Restart rank R at MOMENT (coverage): kill it, then start a fresh process of the same rank
+    /// at once, a new incarnation that joins the running fleet (FAST: docs/algorithms.md, joining
+    /// robots): `R@I` or `R@Ts`. Repeatable.
+    #[arg(long = "restart", value_name = "RANK@MOMENT")]
+    pub restarts: Vec<String>,
     /// Kill a pseudo-random robot every K iterations, never the last (thesis 5.9.1);
     /// `kill-every:K` is the same.
     #[arg(long = "kill-every", value_name = "K")]
@@ -434,6 +442,7 @@ impl Resolved {
             .iter()
             .map(|f| format!("{}@{}{}+{}", f.rank, f.at, if f.while_holding_token { ":token" } else { "" }, f.duration_ms))
             .collect();
+        let restart: Vec<String> = faults.restarts.iter().map(|r| format!("{}@{}", r.rank, r.at)).collect();
         let mut ranks: Vec<u16> = self.remote_ranks.clone();
         ranks.extend(self.node_addresses.iter().map(|(rank, _)| *rank));
         ranks.extend(self.bodies.iter().map(|(rank, _)| *rank));
@@ -483,6 +492,7 @@ impl Resolved {
                 kill_every: faults.every.map(|every| every.iterations),
                 kill_at: (!kill_at.is_empty()).then_some(kill_at),
                 freeze: (!freeze.is_empty()).then_some(freeze),
+                restart: (!restart.is_empty()).then_some(restart),
                 network: (!self.network.is_empty()).then(|| self.network.clone()),
                 check_invariants: Some(self.check_invariants),
             }),
@@ -550,14 +560,23 @@ pub fn parse_kill(text: &str) -> Result<Kill, ConfigError> {
 }
 
 /// The coverage fault schedule of kill texts (`R@MOMENT[:token]`), freeze texts
-/// (`R@MOMENT+MS`) and a kill period (`K` or `kill-every:K`), parsed by the one fault grammar.
-pub fn fault_schedule(kills: &[String], freezes: &[String], kill_every: Option<&str>) -> Result<FaultSchedule, ConfigError> {
+/// (`R@MOMENT+MS`), restart texts (`R@MOMENT`) and a kill period (`K` or `kill-every:K`), parsed
+/// by the one fault grammar.
+pub fn fault_schedule(
+    kills: &[String],
+    freezes: &[String],
+    restarts: &[String],
+    kill_every: Option<&str>,
+) -> Result<FaultSchedule, ConfigError> {
     let mut schedule = FaultSchedule::default();
     for text in kills {
         schedule.add_kill(text, fault_grammar::parse_fault(text)?)?;
     }
     for text in freezes {
         schedule.freezes.push(fault_grammar::parse_freeze(text)?);
+    }
+    for text in restarts {
+        schedule.restarts.push(fault_grammar::parse_restart(text)?);
     }
     if let Some(text) = kill_every {
         schedule.every = Some(KillEvery { iterations: fault_grammar::parse_kill_every(text)?, seed: 0 });
@@ -636,14 +655,14 @@ pub fn resolve(file: ConfigFile, flags: &Overrides, base_dir: &Path, default_out
     let mut network = NetworkFaults::default();
     let mut check_invariants = false;
     if let Some(f) = file.faults {
-        faults = fault_schedule(&f.kill_at.unwrap_or_default(), &f.freeze.unwrap_or_default(), None)?;
+        faults = fault_schedule(&f.kill_at.unwrap_or_default(), &f.freeze.unwrap_or_default(), &f.restart.unwrap_or_default(), None)?;
         faults.kills.splice(0..0, f.kill.unwrap_or_default());
         faults.every = f.kill_every.map(|iterations| KillEvery { iterations, seed: 0 });
         network = f.network.unwrap_or_default();
         check_invariants = f.check_invariants.unwrap_or(false);
     }
-    if !flags.kills.is_empty() || !flags.freezes.is_empty() || flags.kill_every.is_some() {
-        faults = fault_schedule(&flags.kills, &flags.freezes, flags.kill_every.as_deref())?;
+    if !flags.kills.is_empty() || !flags.freezes.is_empty() || !flags.restarts.is_empty() || flags.kill_every.is_some() {
+        faults = fault_schedule(&flags.kills, &flags.freezes, &flags.restarts, flags.kill_every.as_deref())?;
     }
     if flags.no_faults {
         faults = FaultSchedule::default();

@@ -165,6 +165,7 @@ pub fn case_config(case: &SearchCase) -> anyhow::Result<String> {
         .iter()
         .map(|f| format!("{}@{}{}+{}", f.rank, f.at, if f.while_holding_token { ":token" } else { "" }, f.duration_ms))
         .collect();
+    let restart: Vec<String> = case.faults.restarts.iter().map(|r| format!("{}@{}", r.rank, r.at)).collect();
     let file = ConfigFile {
         algorithm: Some(case.algorithm.name().to_owned()),
         map: Some("map.map".into()),
@@ -185,6 +186,7 @@ pub fn case_config(case: &SearchCase) -> anyhow::Result<String> {
             kill_every: case.faults.every.map(|every| every.iterations),
             kill_at: (!kill_at.is_empty()).then_some(kill_at),
             freeze: (!freeze.is_empty()).then_some(freeze),
+            restart: (!restart.is_empty()).then_some(restart),
             network: (!case.network.is_empty()).then(|| case.network.clone()),
             check_invariants: Some(true),
         }),

@@ -84,6 +84,9 @@ pub(crate) struct Fleet {
     /// Serial ports of the real robots driven by local robot-nodes: when such a node dies the
     /// supervisor stops its robot, which a stock e-puck would not do by itself.
     pub(crate) real_bodies: BTreeMap<Rank, PathBuf>,
+    /// How each robot started here was started (binary, arguments, log folder), so a restart
+    /// starts the same command again.
+    pub(crate) robot_commands: BTreeMap<Rank, (PathBuf, Vec<String>, PathBuf)>,
 }
 
 /// Locates a fleet binary beside the orchestrator's own executable.
@@ -366,6 +369,7 @@ async fn follow(
         preferred_direction: resolved.preferred_direction,
         timing,
         token_trap: None,
+        join: None,
         token_hold_ms: resolved.token_hold_ms,
     };
     // The same bookkeeping of the fault schedule as on the simulated host.
@@ -416,6 +420,10 @@ async fn follow(
     let mut thaws: BTreeMap<Rank, (tokio::time::Instant, bool)> = BTreeMap::new();
     // Freezes whose moment came (rank, ms, holding the token), carried out with the kills below.
     let mut freezes_to_start: Vec<(Rank, u64, bool)> = Vec::new();
+    // Restarts whose moment came, carried out after the kills and freezes.
+    let mut restarts_to_start: Vec<Rank> = Vec::new();
+    // Restarted robots whose new process has not reported ready yet: the `Start` each gets then.
+    let mut restarting: BTreeMap<Rank, Start> = BTreeMap::new();
     let end_reason = loop {
         let next_timed = faults.next_timed_ms().map(|ms| mission_start + Duration::from_millis(ms));
         let next_thaw = thaws.values().map(|(at, _)| *at).min();
@@ -459,6 +467,7 @@ async fn follow(
                             victims_to_kill.extend(victims);
                             let now_ms = mission_start.elapsed().as_millis() as u64;
                             freezes_to_start.extend(faults.freezes_due(now_ms).into_iter().map(|(r, ms)| (r, ms, false)));
+                restarts_to_start.extend(faults.restarts_due(now_ms));
                         }
                         if let FastEvent::RingFormed { epoch, .. } = &event {
                             let now_ms = started.elapsed().as_millis() as u64;
@@ -478,6 +487,12 @@ async fn follow(
                     }
                     Message::WorldToOrchestrator(world_to_orchestrator::Message::Refused { rank, reason }) => {
                         tracing::error!(%rank, %reason, "the world refused a robot's command");
+                    }
+                    Message::RobotToOrchestrator(robot_to_orchestrator::Message::Ready { node: Peer::Robot(rank), .. }) => {
+                        // A restarted robot's new process is up: it joins with its `Start`.
+                        if let Some(start) = restarting.remove(&rank) {
+                            fleet.send(Endpoint::Robot(rank), Message::OrchestratorToRobot(orchestrator_to_robot::Message::Start(Box::new(start))));
+                        }
                     }
                     Message::RobotToOrchestrator(robot_to_orchestrator::Message::Ready { .. }) => {}
                     other => tracing::debug!(?other, "unexpected message"),
@@ -514,11 +529,13 @@ async fn follow(
                 let now_round = clock.round_at(Millis(now_ms));
                 victims_to_kill.extend(faults.on_clock(now_round));
                 freezes_to_start.extend(faults.freezes_due(now_ms).into_iter().map(|(r, ms)| (r, ms, false)));
+                restarts_to_start.extend(faults.restarts_due(now_ms));
             }
             _ = tokio::time::sleep_until(next_timed.unwrap_or(run_deadline)), if next_timed.is_some() && !pause.is_paused() => {
                 let now_ms = mission_start.elapsed().as_millis() as u64;
                 victims_to_kill.extend(faults.on_time(now_ms));
                 freezes_to_start.extend(faults.freezes_due(now_ms).into_iter().map(|(r, ms)| (r, ms, false)));
+                restarts_to_start.extend(faults.restarts_due(now_ms));
             }
             _ = tokio::time::sleep_until(next_thaw.unwrap_or(run_deadline)), if next_thaw.is_some() && !pause.is_paused() => {
                 let now = tokio::time::Instant::now();
@@ -596,6 +613,36 @@ async fn follow(
             trace.record(Some(rank), TraceEvent::Host(HostEvent::Frozen { round: faults.round(), duration_ms: ms, holding_token }));
             if !quiet {
                 println!("froze robot {rank} for {ms} ms at iteration {}", faults.round());
+            }
+        }
+        for rank in std::mem::take(&mut restarts_to_start) {
+            // Kill (with its death notice to the world and the survivors), then start again: the
+            // survivors hear of the old incarnation's death before the new one can speak.
+            let round = faults.round();
+            if faults.alive().contains(&rank) {
+                fleet.kill(rank).await;
+                faults.record_death(rank);
+            }
+            thaws.remove(&rank);
+            let incarnation = faults.record_restart(rank);
+            fleet.send(Endpoint::World, Message::OrchestratorToWorld(orchestrator_to_world::Message::Restarted { rank }));
+            match fleet.restart_robot(rank, incarnation) {
+                Ok(pid) => {
+                    restarting.insert(rank, Start { token_trap: faults.token_trap(rank), join: Some(incarnation), ..start.clone() });
+                    trace.record(
+                        Some(rank),
+                        TraceEvent::Host(HostEvent::Restarted { round, incarnation, cell: positions.get(&rank).copied() }),
+                    );
+                    if !quiet {
+                        println!("restarted robot {rank} at iteration {round}: incarnation {incarnation}, pid {pid}");
+                    }
+                    fleet.write_fleet_json(&resolved.out)?;
+                }
+                Err(error) => {
+                    tracing::error!(%rank, %error, "a restart could not start the robot again; it stays dead");
+                    faults.record_death(rank);
+                    trace.record(Some(rank), TraceEvent::Host(HostEvent::Killed { round, cell: positions.get(&rank).copied() }));
+                }
             }
         }
         control::settle_kills(&mut control_kills, &faults);
@@ -714,6 +761,7 @@ impl Fleet {
             remote_pids: BTreeMap::new(),
             transport,
             real_bodies: BTreeMap::new(),
+            robot_commands: BTreeMap::new(),
         }
     }
 
@@ -741,6 +789,7 @@ impl Fleet {
         match spawn(cmd, &logs.join(format!("robot-{}.log", rank.0))) {
             Ok(spawned) => {
                 self.robots.insert(rank, spawned);
+                self.robot_commands.insert(rank, (bin.to_owned(), transport_args.to_vec(), logs.to_owned()));
                 Ok(())
             }
             Err(error) => {
@@ -748,6 +797,20 @@ impl Fleet {
                 Err(error.context(format!("starting robot-node {rank}")))
             }
         }
+    }
+
+    /// Starts robot `rank`'s node again, as `incarnation` (a restart: the old process was
+    /// killed and reaped first), with the command it was first started with; its log is
+    /// `robot-R.I.log`. A robot not started here cannot be restarted from here.
+    pub(crate) fn restart_robot(&mut self, rank: Rank, incarnation: coord::coverage::fast::Incarnation) -> anyhow::Result<u32> {
+        let (bin, args, logs) = self.robot_commands.get(&rank).cloned().with_context(|| format!("robot {rank} was not started here"))?;
+        let mut cmd = Command::new(&bin);
+        cmd.arg("--rank").arg(rank.0.to_string()).args(&args);
+        let spawned = spawn(cmd, &logs.join(format!("robot-{}.{}.log", rank.0, incarnation.0)))
+            .with_context(|| format!("starting robot-node {rank} again"))?;
+        let pid = spawned.pid;
+        self.robots.insert(rank, spawned);
+        Ok(pid)
     }
 
     pub(crate) fn send(&self, to: Endpoint, message: Message) {

@@ -41,7 +41,8 @@
 //!   count;
 //! - `faults`: every fault the host actually applied, in order: `{kind: "kill", rank,
 //!   at_iteration, at_ms}` per kill (scheduled, by hand or a crash: the same as `failures`),
-//!   `{kind: "freeze", rank, at_iteration, at_ms, duration_ms, holding_token}` per freeze, and
+//!   `{kind: "freeze", rank, at_iteration, at_ms, duration_ms, holding_token}` per freeze,
+//!   `{kind: "restart", rank, at_iteration, at_ms, incarnation}` per restart, and
 //!   one entry per network window that touched a message, `{kind: "network", at_ms (its start),
 //!   until_ms, messages, delayed, duplicated, reordered, lost, cut}`;
 //! - `token_updates_mean`, `token_updates_max`: FAST only (null otherwise), the cell updates
@@ -280,7 +281,7 @@ pub struct RunOutcome<'a> {
 /// One applied fault in metrics.json's `faults` (see the module doc).
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct AppliedFault {
-    /// `kill`, `freeze` or `network`.
+    /// `kill`, `freeze`, `restart` or `network`.
     pub kind: String,
     /// The robot (none for a network window).
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -296,6 +297,9 @@ pub struct AppliedFault {
     /// A freeze taken holding the token.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub holding_token: Option<bool>,
+    /// The incarnation a restart started.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub incarnation: Option<coord::coverage::fast::Incarnation>,
     /// A network window's end.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub until_ms: Option<u64>,
@@ -321,6 +325,14 @@ fn applied_fault(record: &TraceRecord) -> Option<AppliedFault> {
             at_ms: record.t_ms,
             duration_ms: Some(*duration_ms),
             holding_token: Some(*holding_token),
+            ..AppliedFault::default()
+        }),
+        TraceEvent::Host(HostEvent::Restarted { round, incarnation, .. }) => Some(AppliedFault {
+            kind: "restart".into(),
+            rank: record.rank,
+            at_iteration: Some(*round),
+            at_ms: record.t_ms,
+            incarnation: Some(*incarnation),
             ..AppliedFault::default()
         }),
         _ => None,

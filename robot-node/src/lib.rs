@@ -184,6 +184,7 @@ impl NodeHost {
                     seed: start.seed,
                     params: start.params,
                     token_hold_ms: start.token_hold_ms,
+                    join: start.join,
                 },
             )),
             Peer::Central => {

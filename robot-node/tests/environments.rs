@@ -119,6 +119,7 @@ async fn live(setup: &SimulationSetup) -> LiveRun {
         preferred_direction: setup.preferred_direction,
         timing: setup.timing,
         token_trap: None,
+        join: None,
         token_hold_ms: setup.token_hold_ms,
     };
     for rank in &team {

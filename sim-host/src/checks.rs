@@ -11,13 +11,17 @@ use coord::trace::{HostEvent, TraceEvent, TraceRecord};
 ///
 /// A robot holds the target of its latest `target_selected` event until it selects another or
 /// dies. A live trace can show events a robot sent just before it was killed after its `killed`
-/// record (they were in flight); a robot's death is final, so they are ignored. Returns the
-/// first violation found.
+/// record (they were in flight); a robot's death is final for its incarnation, so they are
+/// ignored, until a `restarted` record starts the rank's next incarnation, which holds nothing
+/// until it selects. Returns the first violation found.
 pub fn check_mutual_exclusion(trace: &[TraceRecord]) -> Result<(), String> {
     let mut holding: BTreeMap<Rank, Cell> = BTreeMap::new();
     let mut dead: BTreeSet<Rank> = BTreeSet::new();
     for record in trace {
         let Some(rank) = record.rank else { continue };
+        if matches!(record.event, TraceEvent::Host(HostEvent::Restarted { .. })) {
+            dead.remove(&rank);
+        }
         if dead.contains(&rank) {
             continue;
         }
@@ -37,6 +41,9 @@ pub fn check_mutual_exclusion(trace: &[TraceRecord]) -> Result<(), String> {
             TraceEvent::Host(HostEvent::Killed { .. } | HostEvent::Excluded { .. }) => {
                 holding.remove(&rank);
                 dead.insert(rank);
+            }
+            TraceEvent::Host(HostEvent::Restarted { .. }) => {
+                holding.remove(&rank);
             }
             // A configuration without them takes them for dead: their flags are cleared and
             // whatever they do later no longer counts (they stop when they hear of it).

@@ -16,7 +16,12 @@
 //! loss and cuts in time windows), the rules the live orchestrator shares. A frozen robot
 //! neither receives nor fires timers: every input for it waits (in order) until it thaws, its
 //! body's step in progress completes in the world as a real body's would, and its reading waits
-//! too. [`search`] is the deterministic fault search built on this host.
+//! too. A restarted robot (`--restart`) is killed if alive and started again at once as a new
+//! incarnation that joins the fleet: its body goes on from where it stopped, whatever its old
+//! incarnation's body had under way is dropped, and with a failure detector modelled
+//! ([`SimulationSetup::peer_down_after_ms`]) the survivors hear of the old incarnation's death
+//! before the new one speaks, as a live supervisor announces a death before it starts the new
+//! process. [`search`] is the deterministic fault search built on this host.
 //!
 //! This crate is for tests and sweeps; it is not a place for algorithm logic.
 
@@ -29,7 +34,7 @@ pub mod search;
 
 use std::collections::{BTreeMap, BTreeSet};
 
-use coord::coverage::fast::{FastTiming, PreferredDirection};
+use coord::coverage::fast::{FastTiming, Incarnation, PreferredDirection};
 use coord::coverage::map::CellState;
 use coord::coverage::node::{
     planner_node, robot_node, Algorithm, AlgorithmParams, CoverageMessage, CoverageNode, NodeEvent, Peer, PlannerSetup, RobotSetup,
@@ -43,7 +48,7 @@ use coord::time::Millis;
 use coord::trace::{HostEvent, TraceEvent, TraceRecord};
 use world::{GroundTruth, Terrain, World, WorldError};
 
-pub use coord::host::faults::{FaultPlan, FaultSchedule, Freeze, Kill, KillEvery, Moment, TimedKill};
+pub use coord::host::faults::{FaultPlan, FaultSchedule, Freeze, Kill, KillEvery, Moment, Restart, TimedKill};
 pub use coord::host::network::NetworkFaults;
 pub use recovery::{exclusion, exclusions, recovery_times, Failure, RecoveryTally};
 
@@ -199,12 +204,16 @@ enum Scheduled {
         to: Peer,
         peer: Peer,
     },
+    /// The body of `incarnation` of `rank` finished its command (dropped if the robot was
+    /// restarted meanwhile: the new incarnation did not ask for it).
     BodyDone {
         rank: Rank,
+        incarnation: Incarnation,
     },
     /// A body's reading held back while its robot was frozen.
     Observe {
         rank: Rank,
+        incarnation: Incarnation,
         reading: SenseReading,
     },
 }
@@ -277,17 +286,7 @@ impl<'a> Simulation<'a> {
         let mut nodes: BTreeMap<Peer, Hosted> = team
             .iter()
             .map(|rank| {
-                let robot = RobotSetup {
-                    rank: *rank,
-                    team: team.clone(),
-                    size: setup.terrain.size(),
-                    preferred_direction: setup.preferred_direction,
-                    fast_timing: setup.timing,
-                    seed: setup.seed,
-                    params: setup.params.clone(),
-                    token_hold_ms: setup.token_hold_ms,
-                };
-                let mut driver = Driver::new(robot_node(setup.algorithm, &robot));
+                let mut driver = Driver::new(robot_node(setup.algorithm, &robot_setup(setup, *rank, None)));
                 if let Some(round) = faults.token_trap(*rank) {
                     driver.trap_token_from(round);
                 }
@@ -354,7 +353,7 @@ impl<'a> Simulation<'a> {
                 && next_host != Some(next)
             {
                 self.now = self.now.max(next);
-                self.advance_clock_rounds();
+                self.advance_clock_rounds()?;
                 continue;
             }
             if next.0 > self.setup.max_virtual_ms {
@@ -362,7 +361,7 @@ impl<'a> Simulation<'a> {
             }
             self.now = self.now.max(next);
             if self.clock_counted {
-                self.advance_clock_rounds();
+                self.advance_clock_rounds()?;
             }
             if next_host == Some(next) {
                 self.host_faults()?;
@@ -457,7 +456,62 @@ impl<'a> Simulation<'a> {
             self.kill_at(victim, at);
         }
         self.start_due_freezes();
+        self.start_due_restarts()
+    }
+
+    /// Restarts whom the fault plan names now.
+    fn start_due_restarts(&mut self) -> Result<(), SimulationError> {
+        for rank in self.faults.restarts_due(self.now.0) {
+            self.restart(rank)?;
+        }
         Ok(())
+    }
+
+    /// Kills `rank` if it is alive and starts it again as its next incarnation, which joins
+    /// the fleet (see the module doc).
+    fn restart(&mut self, rank: Rank) -> Result<(), SimulationError> {
+        let round = self.faults.round();
+        let was_alive = self.faults.record_death(rank);
+        self.frozen.remove(&rank);
+        self.knowledge.remove(&rank);
+        let at_ms = self.now.0;
+        let cell = self.world.revive(rank).map_err(|refusal| SimulationError::World { rank, at_ms, refusal })?;
+        let incarnation = self.faults.record_restart(rank);
+        self.record(Some(rank), TraceEvent::Host(HostEvent::Restarted { round, incarnation, cell: Some(cell) }));
+        if self.setup.peer_down_after_ms.is_some() {
+            // Every death notice of the old incarnation is delivered now, before the new one
+            // can say anything (the supervisor knows it is dead: it killed it).
+            let pending: Vec<(Millis, u64)> = self
+                .queue
+                .iter()
+                .filter(|(_, event)| matches!(event, Scheduled::PeerDown { peer: Peer::Robot(r), .. } if *r == rank))
+                .map(|(key, _)| *key)
+                .collect();
+            for key in pending {
+                if let Some(event) = self.queue.remove(&key) {
+                    self.schedule(0, event);
+                }
+            }
+            if was_alive {
+                let survivors: Vec<Peer> = self.running().filter(|p| *p != Peer::Robot(rank)).collect();
+                for to in survivors {
+                    self.schedule(0, Scheduled::PeerDown { to, peer: Peer::Robot(rank) });
+                }
+            }
+        }
+        let mut driver = Driver::new(robot_node(self.setup.algorithm, &self.robot_setup(rank, Some(incarnation))));
+        if let Some(round) = self.faults.token_trap(rank) {
+            driver.trap_token_from(round);
+        }
+        driver.handle(self.now, Input::Start(()));
+        self.nodes.insert(Peer::Robot(rank), driver);
+        self.pump(Peer::Robot(rank))
+    }
+
+    /// The setup of robot `rank`, a member of the team at set-up (`join` None) or a later
+    /// incarnation that joins.
+    fn robot_setup(&self, rank: Rank, join: Option<Incarnation>) -> RobotSetup {
+        robot_setup(self.setup, rank, join)
     }
 
     /// Freezes whom the fault plan names now.
@@ -546,8 +600,8 @@ impl<'a> Simulation<'a> {
                 }
                 self.pump(to)
             }
-            Scheduled::BodyDone { rank } => {
-                if !self.faults.alive().contains(&rank) {
+            Scheduled::BodyDone { rank, incarnation } => {
+                if !self.faults.alive().contains(&rank) || incarnation != self.faults.incarnation(rank) {
                     return Ok(());
                 }
                 let at_ms = self.now.0;
@@ -569,8 +623,8 @@ impl<'a> Simulation<'a> {
                 }
                 self.observe(rank, reading)
             }
-            Scheduled::Observe { rank, reading } => {
-                if !self.faults.alive().contains(&rank) {
+            Scheduled::Observe { rank, incarnation, reading } => {
+                if !self.faults.alive().contains(&rank) || incarnation != self.faults.incarnation(rank) {
                     return Ok(());
                 }
                 self.observe(rank, reading)
@@ -584,7 +638,8 @@ impl<'a> Simulation<'a> {
     /// Hands a robot its body's reading, or keeps it for the thaw while the robot is frozen.
     fn observe(&mut self, rank: Rank, reading: SenseReading) -> Result<(), SimulationError> {
         if self.frozen.contains_key(&rank) {
-            self.hold_for_thaw(rank, Scheduled::Observe { rank, reading });
+            let incarnation = self.faults.incarnation(rank);
+            self.hold_for_thaw(rank, Scheduled::Observe { rank, incarnation, reading });
             return Ok(());
         }
         if let Some(node) = self.nodes.get_mut(&Peer::Robot(rank)) {
@@ -629,12 +684,16 @@ impl<'a> Simulation<'a> {
                         return Err(SimulationError::Setup(format!("the central node of {} sent a body command", self.setup.algorithm)));
                     };
                     match command {
-                        BodyCommand::Sense => self.schedule(self.setup.message_latency_ms, Scheduled::BodyDone { rank }),
+                        BodyCommand::Sense => {
+                            let incarnation = self.faults.incarnation(rank);
+                            self.schedule(self.setup.message_latency_ms, Scheduled::BodyDone { rank, incarnation });
+                        }
                         BodyCommand::MoveTo { cell, round } => {
                             let round = self.clock.stamp(round, self.now);
                             let at_ms = self.now.0;
                             self.world.begin_step(rank, cell, round).map_err(|refusal| SimulationError::World { rank, at_ms, refusal })?;
-                            self.schedule(self.setup.move_ms, Scheduled::BodyDone { rank });
+                            let incarnation = self.faults.incarnation(rank);
+                            self.schedule(self.setup.move_ms, Scheduled::BodyDone { rank, incarnation });
                         }
                     }
                 }
@@ -680,6 +739,7 @@ impl<'a> Simulation<'a> {
         }
         if freezes_may_be_due {
             self.start_due_freezes();
+            self.start_due_restarts()?;
         }
         if let Peer::Robot(rank) = peer {
             self.watch(rank);
@@ -689,12 +749,13 @@ impl<'a> Simulation<'a> {
 
     /// Moves the step clock's iteration count forward to now and kills whom the fault schedule
     /// names for the iterations begun, each recorded at its own iteration.
-    fn advance_clock_rounds(&mut self) {
+    fn advance_clock_rounds(&mut self) -> Result<(), SimulationError> {
         let round = self.clock.round_at(self.now);
         for (victim, at) in self.faults.on_clock(round) {
             self.kill_at(victim, at);
         }
         self.start_due_freezes();
+        self.start_due_restarts()
     }
 
     fn kill_at(&mut self, rank: Rank, round: u64) {
@@ -719,6 +780,22 @@ impl<'a> Simulation<'a> {
                 self.schedule(delay, Scheduled::PeerDown { to, peer: Peer::Robot(rank) });
             }
         }
+    }
+}
+
+/// The setup of robot `rank` in `setup`'s fleet: a member of the team at set-up (`join` None) or
+/// a later incarnation that joins.
+fn robot_setup(setup: &SimulationSetup, rank: Rank, join: Option<Incarnation>) -> RobotSetup {
+    RobotSetup {
+        rank,
+        team: (0..setup.starts.len()).map(|i| Rank(i as u16)).collect(),
+        size: setup.terrain.size(),
+        preferred_direction: setup.preferred_direction,
+        fast_timing: setup.timing,
+        seed: setup.seed,
+        params: setup.params.clone(),
+        token_hold_ms: setup.token_hold_ms,
+        join,
     }
 }
 

@@ -13,7 +13,11 @@
 //!   monitor (rank 0), of several robots in the same iteration; freezes short (below τ2: nothing
 //!   may change) and long (past τ1 + τ2: the robot is left out for good, thesis 5.7 with the
 //!   "left out means out" rule of docs/algorithms.md), at an iteration, a time or holding the
-//!   token; network windows of extra delay, duplication and reordering.
+//!   token; network windows of extra delay, duplication and reordering;
+//! - up to two restarts (a robot killed and started again as a new incarnation that joins, the
+//!   monitor among them), at an iteration or a world time, drawn from a second generator of the
+//!   seed so the rest of a case is what it was before restarts existed
+//!   ([`SearchCase::generate_base`], which the fixed seeds below were found with).
 //!
 //! Loss and cuts are left out of the search (the vocabulary and the simulated host have them):
 //! FAST assumes reliable delivery (5.4) and has no retransmission, so a lost token or beacon
@@ -41,7 +45,8 @@ use world::Terrain;
 
 use crate::checks::check_mutual_exclusion;
 use crate::{
-    simulate, EndReason, FaultSchedule, Freeze, Kill, KillEvery, Moment, SimulationError, SimulationOutcome, SimulationSetup, TimedKill,
+    simulate, EndReason, FaultSchedule, Freeze, Kill, KillEvery, Moment, Restart, SimulationError, SimulationOutcome, SimulationSetup,
+    TimedKill,
 };
 
 /// The shape of a generated map.
@@ -110,8 +115,37 @@ pub struct CaseResult {
 }
 
 impl SearchCase {
-    /// The case of `seed`.
+    /// The case of `seed`: [`SearchCase::generate_base`] and up to two restarts.
     pub fn generate(seed: u64) -> SearchCase {
+        let mut case = SearchCase::generate_base(seed);
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x2E57_A27E_D0B0_7500);
+        let team = case.starts.len() as u16;
+        let (iterations, span_ms) = case.fault_span();
+        for _ in 0..[0, 0, 1, 2][rng.random_range(0..4)] {
+            let rank = if rng.random_bool(0.3) { Rank(0) } else { Rank(rng.random_range(0..team)) };
+            let at = if rng.random_bool(0.5) {
+                Moment::Iteration(rng.random_range(1..=iterations))
+            } else {
+                Moment::WorldMs(rng.random_range(1..=span_ms.max(2)))
+            };
+            case.faults.restarts.push(Restart { rank, at });
+        }
+        case
+    }
+
+    /// The iterations and the virtual time a fault-free run of this case needs, roughly, so
+    /// that faults fall inside the run.
+    fn fault_span(&self) -> (u64, u64) {
+        let free = self.rows.iter().map(|row| row.chars().filter(|c| *c == '.').count()).sum::<usize>();
+        let team = self.starts.len().max(1);
+        let iterations = (free / team).max(4) as u64 + 4;
+        let lap_ms = team as u64 * (self.message_latency_ms + self.token_hold_ms) + self.move_ms;
+        (iterations, iterations * lap_ms)
+    }
+
+    /// The case of `seed` as the search drew it before restarts existed: map, team, pacing,
+    /// kills, freezes and network windows.
+    pub fn generate_base(seed: u64) -> SearchCase {
         let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5EA5_C4F0_0D15_EA5E);
         let height = rng.random_range(8..=24usize);
         let width = rng.random_range(8..=24usize);
@@ -323,6 +357,7 @@ pub fn faults_applied(outcome: &SimulationOutcome) -> BTreeMap<&'static str, u64
             TraceEvent::Host(HostEvent::Frozen { holding_token: true, .. }) => "freeze_holding_token",
             TraceEvent::Host(HostEvent::Frozen { .. }) => "freeze",
             TraceEvent::Host(HostEvent::Excluded { .. }) => "excluded",
+            TraceEvent::Host(HostEvent::Restarted { .. }) => "restart",
             _ => continue,
         };
         *counts.entry(kind).or_insert(0) += 1;
@@ -355,12 +390,18 @@ pub fn check_outcome(team: usize, outcome: &SimulationOutcome) -> Vec<Violation>
     for detail in outcome.forgotten.iter().take(1) {
         violations.push(Violation { invariant: "forgotten", detail: detail.clone() });
     }
-    let gone: BTreeSet<Rank> = outcome
-        .trace
-        .iter()
-        .filter(|r| matches!(r.event, TraceEvent::Host(HostEvent::Killed { .. } | HostEvent::Excluded { .. })))
-        .filter_map(|r| r.rank)
-        .collect();
+    let mut gone: BTreeSet<Rank> = BTreeSet::new();
+    for record in &outcome.trace {
+        match (&record.event, record.rank) {
+            (TraceEvent::Host(HostEvent::Killed { .. } | HostEvent::Excluded { .. }), Some(rank)) => {
+                gone.insert(rank);
+            }
+            (TraceEvent::Host(HostEvent::Restarted { .. }), Some(rank)) => {
+                gone.remove(&rank);
+            }
+            _ => {}
+        }
+    }
     let survivors = team.saturating_sub(gone.len());
     match outcome.end {
         EndReason::Completed => {}
@@ -396,17 +437,38 @@ pub fn check_outcome(team: usize, outcome: &SimulationOutcome) -> Vec<Violation>
 /// were accepted, so no token was accepted twice and no second token circulated beside the first.
 /// Robots dead, excluded or left out of a newer ring no longer count (as in
 /// [`check_mutual_exclusion`]).
+///
+/// A configuration is its number, and, if the monitor that formed it was a restarted robot, that
+/// monitor and its incarnation: a robot restarted with nobody left who remembers the fleet's
+/// configurations (a lone survivor, restarted) numbers its own from the start again, and its old
+/// incarnation's configurations died with it. Without restarts a configuration is its number
+/// alone.
 pub fn check_one_token(trace: &[TraceRecord]) -> Result<(), String> {
-    let mut last: BTreeMap<u64, (u64, Rank)> = BTreeMap::new();
+    type Configuration = (u64, Option<(Rank, u32)>);
+    let mut last: BTreeMap<Configuration, (u64, Rank)> = BTreeMap::new();
     let mut out: BTreeSet<Rank> = BTreeSet::new();
+    // Restarts per rank, and the configuration each robot adopted last: (number, the monitor's
+    // restarts when it formed it).
+    let mut restarts: BTreeMap<Rank, u32> = BTreeMap::new();
+    let mut adopted: BTreeMap<Rank, Configuration> = BTreeMap::new();
     for record in trace {
         match (&record.event, record.rank) {
             (TraceEvent::Host(HostEvent::Killed { .. } | HostEvent::Excluded { .. }), Some(rank)) => {
                 out.insert(rank);
             }
+            (TraceEvent::Host(HostEvent::Restarted { .. }), Some(rank)) => {
+                out.remove(&rank);
+                adopted.remove(&rank);
+                *restarts.entry(rank).or_default() += 1;
+            }
             (TraceEvent::Fast(FastEvent::RingFormed { removed, .. }), _) => out.extend(removed.iter().copied()),
+            (TraceEvent::Fast(FastEvent::RingAdopted { epoch, monitor, .. }), Some(rank)) => {
+                let restarted_monitor = restarts.get(monitor).map(|n| (*monitor, *n));
+                adopted.insert(rank, (*epoch, restarted_monitor));
+            }
             (TraceEvent::Fast(FastEvent::TokenAccepted { seq, epoch, .. }), Some(rank)) if !out.contains(&rank) => {
-                if let Some((previous, by)) = last.get(epoch) {
+                let configuration = adopted.get(&rank).copied().filter(|(number, _)| number == epoch).unwrap_or((*epoch, None));
+                if let Some((previous, by)) = last.get(&configuration) {
                     if seq <= previous {
                         return Err(format!(
                             "at {} ms robot {rank} accepted token {seq} of configuration {epoch} after robot {by} accepted token {previous}",
@@ -414,7 +476,7 @@ pub fn check_one_token(trace: &[TraceRecord]) -> Result<(), String> {
                         ));
                     }
                 }
-                last.insert(*epoch, (*seq, rank));
+                last.insert(configuration, (*seq, rank));
             }
             _ => {}
         }
@@ -489,6 +551,7 @@ mod tests {
         assert!(report.is_empty(), "{}", report.join("\n"));
         assert!(summary.faults.get("kill").copied().unwrap_or(0) > 0, "{:?}", summary.faults);
         assert!(summary.faults.get("freeze").copied().unwrap_or(0) > 0, "{:?}", summary.faults);
+        assert!(summary.faults.get("restart").copied().unwrap_or(0) > 0, "{:?}", summary.faults);
     }
 
     /// Seeds the search once failed on (of this generator), each fixed since: a monitor boxed
@@ -498,7 +561,7 @@ mod tests {
     #[test]
     fn the_seeds_once_found_failing_pass() {
         for seed in [733, 992, 1340, 2602, 2763, 3301, 908, 1849, 2377, 2578, 2829, 3350] {
-            let result = run_case(&SearchCase::generate(seed));
+            let result = run_case(&SearchCase::generate_base(seed));
             assert!(result.violations.is_empty(), "seed {seed}: {:?}", result.violations);
         }
     }

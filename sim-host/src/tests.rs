@@ -447,3 +447,104 @@ fn a_zero_latency_planner_link_costs_cac_no_time_between_cycles() {
     assert!(run(Some(0)).iter().all(|gap| *gap == (0, 0)));
     assert!(run(None).iter().all(|gap| *gap == (3, 3)));
 }
+
+/// A restart scenario on the rooms map with four robots, checked for everything the fault search
+/// checks: coverage complete, no two robots on one target, one token per sequence number, no
+/// visited cell forgotten. Returns the trace.
+fn restarted(restarts: &[(u16, Moment)], peer_down_after_ms: Option<u64>) -> Vec<TraceRecord> {
+    let mut s = setup(&ROOMS, &[Cell::new(7, 0), Cell::new(0, 9), Cell::new(3, 3), Cell::new(7, 9)]);
+    s.faults.restarts = restarts.iter().map(|(rank, at)| Restart { rank: Rank(*rank), at: *at }).collect();
+    s.watch_knowledge = true;
+    s.peer_down_after_ms = peer_down_after_ms;
+    let outcome = simulate(&s).unwrap();
+    assert_eq!(outcome.end, EndReason::Completed, "{:?}", outcome.truth);
+    assert_eq!(outcome.truth.cells_unvisited(), 0);
+    assert!(outcome.forgotten.is_empty(), "{:?}", outcome.forgotten);
+    check_mutual_exclusion(&outcome.trace).unwrap();
+    search::check_one_token(&outcome.trace).unwrap();
+    assert_eq!(count(&outcome.trace, |e| matches!(e, TraceEvent::Host(HostEvent::Restarted { .. }))), restarts.len());
+    outcome.trace
+}
+
+/// The incarnations a robot was admitted at, from the monitors' `robots_admitted` records.
+fn admitted(trace: &[TraceRecord], rank: u16) -> Vec<Incarnation> {
+    trace
+        .iter()
+        .filter_map(|r| match &r.event {
+            TraceEvent::Fast(FastEvent::RobotsAdmitted { admitted, .. }) => {
+                admitted.iter().find(|(a, _)| *a == Rank(rank)).map(|(_, i)| *i)
+            }
+            _ => None,
+        })
+        .collect()
+}
+
+/// After its (last) restart, whether robot `rank` took the token, selected a target and moved.
+fn covers_after_restart(trace: &[TraceRecord], rank: u16) -> bool {
+    let Some(at) =
+        trace.iter().rposition(|r| r.rank == Some(Rank(rank)) && matches!(r.event, TraceEvent::Host(HostEvent::Restarted { .. })))
+    else {
+        return false;
+    };
+    let later = &trace[at..];
+    let mine = |pred: &dyn Fn(&TraceEvent) -> bool| later.iter().any(|r| r.rank == Some(Rank(rank)) && pred(&r.event));
+    mine(&|e| matches!(e, TraceEvent::Fast(FastEvent::TokenAccepted { .. })))
+        && mine(&|e| matches!(e, TraceEvent::Fast(FastEvent::TargetSelected { cell: Some(_), .. })))
+        && mine(&|e| matches!(e, TraceEvent::Host(HostEvent::Moved { .. })))
+}
+
+#[test]
+fn a_restarted_robot_joins_receives_the_map_and_covers() {
+    let trace = restarted(&[(2, Moment::Iteration(4))], None);
+    assert_eq!(admitted(&trace, 2), vec![Incarnation(1)]);
+    assert!(covers_after_restart(&trace, 2));
+    // Its first token in the ring that took it in carried the whole map.
+    let joined_at = trace.iter().position(|r| matches!(&r.event, TraceEvent::Fast(FastEvent::RobotsAdmitted { .. }))).unwrap();
+    let first = trace[joined_at..]
+        .iter()
+        .find_map(|r| match &r.event {
+            TraceEvent::Fast(FastEvent::TokenReleased { to: Rank(2), full_map, .. }) => Some(*full_map),
+            _ => None,
+        })
+        .unwrap();
+    assert!(first, "the first token to the joined robot carries the whole map");
+}
+
+#[test]
+fn a_robot_restarted_several_times_joins_each_time() {
+    let trace = restarted(&[(1, Moment::Iteration(3)), (1, Moment::Iteration(9)), (1, Moment::Iteration(15))], None);
+    assert_eq!(admitted(&trace, 1), vec![Incarnation(1), Incarnation(2), Incarnation(3)]);
+    assert!(covers_after_restart(&trace, 1));
+}
+
+#[test]
+fn a_restarted_monitor_does_not_take_the_monitor_role_back() {
+    let trace = restarted(&[(0, Moment::Iteration(4))], None);
+    assert_eq!(admitted(&trace, 0), vec![Incarnation(1)]);
+    assert!(covers_after_restart(&trace, 0));
+    // Every configuration formed after the restart has another monitor than rank 0.
+    let restart = trace.iter().position(|r| matches!(r.event, TraceEvent::Host(HostEvent::Restarted { .. }))).unwrap();
+    let monitors: Vec<Rank> = trace[restart..]
+        .iter()
+        .filter(|r| matches!(r.event, TraceEvent::Fast(FastEvent::RingFormed { .. })))
+        .filter_map(|r| r.rank)
+        .collect();
+    assert!(!monitors.is_empty() && !monitors.contains(&Rank(0)), "{monitors:?}");
+}
+
+#[test]
+fn restarts_at_world_times_and_with_a_failure_detector_complete() {
+    // Rank 0 twice (the second time a member, no longer the monitor) and rank 3 with it.
+    restarted(&[(0, Moment::WorldMs(100)), (3, Moment::WorldMs(100)), (0, Moment::Iteration(14))], Some(2));
+    restarted(&[(1, Moment::Iteration(2)), (2, Moment::Iteration(2))], Some(5));
+}
+
+#[test]
+fn runs_without_restarts_never_mention_incarnations() {
+    let s = setup(&ROOMS, &[Cell::new(7, 0), Cell::new(0, 9), Cell::new(3, 3)]);
+    let outcome = simulate(&s).unwrap();
+    assert_eq!(
+        count(&outcome.trace, |e| matches!(e, TraceEvent::Fast(FastEvent::JoinAnnounced { .. } | FastEvent::RobotsAdmitted { .. }))),
+        0
+    );
+}

@@ -48,6 +48,7 @@ fn first_in_first_out(terrain: &Terrain, starts: &[Cell]) -> (Vec<Decision>, u64
                     seed: 1,
                     params: AlgorithmParams::default(),
                     token_hold_ms: 0,
+                    join: None,
                 },
             ))
         })

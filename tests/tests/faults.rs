@@ -1,6 +1,7 @@
 //! The fault vocabulary on a live fleet: `--freeze` SIGSTOPs a robot process and SIGCONTs it
 //! later, and the mission completes either way (a short freeze changes nothing, a long one
-//! leaves the robot out for good); network faults are refused live.
+//! leaves the robot out for good); `--restart` kills a robot's process and starts a new
+//! incarnation that joins; network faults are refused live.
 // Test code: a panic is how a test fails.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
@@ -95,6 +96,61 @@ fn a_short_freeze_resumes_and_a_long_one_is_left_out_and_both_missions_complete(
     let _ = std::fs::remove_dir_all(&out);
 }
 
+/// `--restart` on a live fleet: the orchestrator SIGKILLs the robot's process, reaps it, and
+/// starts a fresh robot-node of the same rank, a new incarnation, which announces itself; the
+/// monitor splices it into the ring (or a re-formation takes it in), it gets the map with its
+/// first token and covers, and the mission completes with every cell covered. Rank 1 is
+/// restarted, then rank 0, the monitor, which must not take the monitor role back.
+fn a_live_fleet_takes_restarted_robots_back(transport: &str) {
+    let (output, metrics, out) = run_frozen(&format!("restart-{transport}"), 1000, transport, &["--restart", "1@15", "--restart", "0@35"]);
+    assert!(output.status.success(), "{metrics}\n{}", String::from_utf8_lossy(&output.stderr));
+    assert_eq!(metrics["cells_unvisited"], 0, "{metrics}");
+    let restarts: Vec<(u64, u64)> = metrics["faults"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|f| f["kind"] == "restart")
+        .map(|f| (f["rank"].as_u64().unwrap(), f["incarnation"].as_u64().unwrap()))
+        .collect();
+    assert_eq!(restarts, vec![(1, 1), (0, 1)], "{metrics}");
+    let trace = read_trace(&out.join("run"));
+    for rank in [1u16, 0] {
+        let restarted = trace
+            .iter()
+            .position(|r| r.rank == Some(Rank(rank)) && matches!(r.event, TraceEvent::Host(HostEvent::Restarted { .. })))
+            .expect("a restarted record");
+        let later = &trace[restarted..];
+        let admitted = later.iter().any(|r| {
+            matches!(&r.event, TraceEvent::Fast(FastEvent::RobotsAdmitted { admitted, .. }) if admitted.iter().any(|(a, i)| *a == Rank(rank) && i.0 == 1))
+        });
+        assert!(admitted, "robot {rank} was never taken back in");
+        // Its new incarnation took the token and moved.
+        assert!(later.iter().any(|r| r.rank == Some(Rank(rank)) && matches!(r.event, TraceEvent::Fast(FastEvent::TokenAccepted { .. }))));
+        assert!(later.iter().any(|r| r.rank == Some(Rank(rank)) && matches!(r.event, TraceEvent::Host(HostEvent::Moved { .. }))));
+    }
+    // No ring formed after the monitor's restart has rank 0 as its monitor.
+    let monitor_restarted =
+        trace.iter().position(|r| r.rank == Some(Rank(0)) && matches!(r.event, TraceEvent::Host(HostEvent::Restarted { .. }))).unwrap();
+    assert!(!trace[monitor_restarted..]
+        .iter()
+        .any(|r| r.rank == Some(Rank(0)) && matches!(r.event, TraceEvent::Fast(FastEvent::RingFormed { .. }))));
+    check_mutual_exclusion(&trace).unwrap();
+    assert_fleet_gone(&out.join("run"));
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
+fn restarted_robots_rejoin_a_live_fleet_on_iceoryx2() {
+    let _guard = fleet_lock();
+    a_live_fleet_takes_restarted_robots_back("iceoryx2");
+}
+
+#[test]
+fn restarted_robots_rejoin_a_live_fleet_over_tcp() {
+    let _guard = fleet_lock();
+    a_live_fleet_takes_restarted_robots_back("tcp");
+}
+
 #[test]
 fn network_faults_and_bad_fault_flags_are_refused_with_exit_2() {
     let out = fresh_out("network-live");
@@ -105,7 +161,12 @@ fn network_faults_and_bad_fault_flags_are_refused_with_exit_2() {
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert_eq!(output.status.code(), Some(2), "{stderr}");
     assert!(stderr.contains("[faults.network]"), "{stderr}");
-    for (flag, value, token) in [("--freeze", "1@5+later", "\"later\""), ("--kill", "1@soon", "\"soon\""), ("--kill-every", "x", "\"x\"")] {
+    for (flag, value, token) in [
+        ("--freeze", "1@5+later", "\"later\""),
+        ("--kill", "1@soon", "\"soon\""),
+        ("--kill-every", "x", "\"x\""),
+        ("--restart", "1@5:token", "\"token\""),
+    ] {
         let output = orchestrator(&["simulate", flag, value, "--out", out.join("sim").to_str().unwrap()], LIMIT);
         let stderr = String::from_utf8_lossy(&output.stderr);
         assert_eq!(output.status.code(), Some(2), "{flag} {value}: {stderr}");

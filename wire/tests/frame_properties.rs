@@ -11,7 +11,7 @@
 //! Case counts are kept small so the file runs in a few seconds.
 
 use coord::coverage::fast::{
-    Acknowledgement, BeaconId, Epoch, FastEvent, FastMessage, FastTiming, PreferredDirection, RingConfig, Token, TokenStamp,
+    Acknowledgement, BeaconId, Epoch, FastEvent, FastMessage, FastTiming, Incarnation, PreferredDirection, RingConfig, Token, TokenStamp,
 };
 use coord::coverage::map::{CellState, CellUpdate};
 use coord::coverage::node::{Algorithm, AlgorithmParams, CoverageEvent, CoverageMessage, NodeEvent, Peer};
@@ -127,27 +127,47 @@ fn token() -> impl Strategy<Value = Token> {
 }
 
 fn acknowledgement() -> impl Strategy<Value = Acknowledgement> {
-    (beacon_id(), rank(), token_stamp(), option::of(cell()), epoch())
-        .prop_map(|(beacon, rank, last_released, target, epoch)| Acknowledgement { beacon, rank, last_released, target, epoch })
+    (beacon_id(), rank(), token_stamp(), option::of(cell()), epoch(), any::<u32>(), any::<bool>()).prop_map(
+        |(beacon, rank, last_released, target, epoch, incarnation, needs_map)| Acknowledgement {
+            beacon,
+            rank,
+            last_released,
+            target,
+            epoch,
+            incarnation: Incarnation(incarnation),
+            needs_map,
+        },
+    )
 }
 
 fn ring_config() -> impl Strategy<Value = RingConfig> {
-    (epoch(), ranks(), rank(), token_stamp(), vec((rank(), cell()), 0..12), (any::<u64>(), any::<u64>())).prop_map(
-        |(epoch, ring, resume_from, resume, flags, (tau1, tau2))| RingConfig {
+    (
+        epoch(),
+        ranks(),
+        rank(),
+        token_stamp(),
+        vec((rank(), cell()), 0..12),
+        (any::<u64>(), any::<u64>()),
+        vec((rank(), any::<u32>()), 0..12),
+        ranks(),
+    )
+        .prop_map(|(epoch, ring, resume_from, resume, flags, (tau1, tau2), incarnations, joined)| RingConfig {
             epoch,
             ring,
             resume_from,
             resume,
             flags,
             timing: FastTiming { token_timeout_ms: tau1, beacon_timeout_ms: tau2 },
-        },
-    )
+            incarnations: incarnations.into_iter().map(|(rank, i)| (rank, Incarnation(i))).collect(),
+            joined,
+        })
 }
 
 fn fast_message() -> impl Strategy<Value = FastMessage> {
     prop_oneof![
         token().prop_map(FastMessage::Token),
-        beacon_id().prop_map(|beacon| FastMessage::Beacon { beacon }),
+        (beacon_id(), any::<u32>()).prop_map(|(beacon, incarnation)| FastMessage::Beacon { beacon, incarnation: Incarnation(incarnation) }),
+        any::<u32>().prop_map(|incarnation| FastMessage::Join { incarnation: Incarnation(incarnation) }),
         acknowledgement().prop_map(FastMessage::Acknowledgement),
         (beacon_id(), vec(acknowledgement(), 0..8))
             .prop_map(|(beacon, acknowledgements)| { FastMessage::BeaconResults { beacon, acknowledgements } }),
@@ -176,6 +196,11 @@ fn fast_event() -> BoxedStrategy<FastEvent> {
             .prop_map(|(epoch, monitor, cleared_flags)| { FastEvent::RingAdopted { epoch, monitor, cleared_flags } }),
         any::<u64>().prop_map(|round| FastEvent::Finished { round }),
         (any::<u64>(), rank()).prop_map(|(epoch, monitor)| FastEvent::Excluded { epoch, monitor }),
+        any::<u32>().prop_map(|incarnation| FastEvent::JoinAnnounced { incarnation: Incarnation(incarnation) }),
+        (any::<u64>(), vec((rank(), any::<u32>()), 0..8)).prop_map(|(epoch, admitted)| FastEvent::RobotsAdmitted {
+            epoch,
+            admitted: admitted.into_iter().map(|(rank, i)| (rank, Incarnation(i))).collect()
+        }),
     ]
     .boxed()
 }
@@ -348,9 +373,10 @@ fn orchestrator_to_robot_message() -> impl Strategy<Value = orchestrator_to_robo
             preferred_direction(),
             fast_timing(),
             any::<u64>(),
-            proptest::option::of(any::<u64>())
+            proptest::option::of(any::<u64>()),
+            proptest::option::of(any::<u32>())
         )
-            .prop_map(|(algorithm, seed, team, size, preferred_direction, timing, token_hold_ms, token_trap)| {
+            .prop_map(|(algorithm, seed, team, size, preferred_direction, timing, token_hold_ms, token_trap, join)| {
                 orchestrator_to_robot::Message::Start(Box::new(orchestrator_to_robot::Start {
                     algorithm,
                     params: AlgorithmParams::default(),
@@ -361,6 +387,7 @@ fn orchestrator_to_robot_message() -> impl Strategy<Value = orchestrator_to_robo
                     timing,
                     token_trap,
                     token_hold_ms,
+                    join: join.map(Incarnation),
                 }))
             }),
         Just(orchestrator_to_robot::Message::Stop),
@@ -405,6 +432,7 @@ fn orchestrator_to_world_message() -> impl Strategy<Value = orchestrator_to_worl
         Just(orchestrator_to_world::Message::StartPartition),
         Just(orchestrator_to_world::Message::Pause),
         Just(orchestrator_to_world::Message::Resume),
+        rank().prop_map(|rank| orchestrator_to_world::Message::Restarted { rank }),
     ]
 }
 
@@ -603,7 +631,8 @@ fn every_variant_has_a_strategy(from: Endpoint, message: &Message) {
                 | FastMessage::Beacon { .. }
                 | FastMessage::Acknowledgement(_)
                 | FastMessage::BeaconResults { .. }
-                | FastMessage::RingConfig(_),
+                | FastMessage::RingConfig(_)
+                | FastMessage::Join { .. },
             ) => {}
             CoverageMessage::Yamauchi(_)
             | CoverageMessage::Burgard(_)
@@ -651,7 +680,9 @@ fn every_variant_has_a_strategy(from: Endpoint, message: &Message) {
                 | FastEvent::RingFormed { .. }
                 | FastEvent::RingAdopted { .. }
                 | FastEvent::Finished { .. }
-                | FastEvent::Excluded { .. } => {}
+                | FastEvent::Excluded { .. }
+                | FastEvent::JoinAnnounced { .. }
+                | FastEvent::RobotsAdmitted { .. } => {}
             },
         },
         Message::OrchestratorToRobot(m) => match m {
@@ -672,7 +703,8 @@ fn every_variant_has_a_strategy(from: Endpoint, message: &Message) {
             | orchestrator_to_world::Message::StartFormation
             | orchestrator_to_world::Message::StartPartition
             | orchestrator_to_world::Message::Pause
-            | orchestrator_to_world::Message::Resume => {}
+            | orchestrator_to_world::Message::Resume
+            | orchestrator_to_world::Message::Restarted { .. } => {}
         },
         Message::WorldToOrchestrator(m) => match m {
             world_to_orchestrator::Message::Ready { .. }

@@ -17,7 +17,7 @@ use wire::messages::{orchestrator_to_world, Message};
 
 /// (version, fingerprint) of the messages below. When this fails: bump `PROTOCOL_VERSION` in
 /// wire/src/frame.rs (and its line in docs/interface.md), then record the new pair here.
-const RECORDED: (u16, u64) = (13, 7731779311136689972);
+const RECORDED: (u16, u64) = (14, 10118863971039396491);
 
 fn samples() -> Vec<Message> {
     let start = Start {
@@ -29,6 +29,7 @@ fn samples() -> Vec<Message> {
         preferred_direction: PreferredDirection::North,
         timing: FastTiming { token_timeout_ms: 1500, beacon_timeout_ms: 500 },
         token_trap: Some(12),
+        join: Some(coord::coverage::fast::Incarnation(2)),
         token_hold_ms: 3,
     };
     vec![

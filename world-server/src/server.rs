@@ -267,6 +267,12 @@ pub async fn serve(mut world: World, mut mailbox: Mailbox, move_time: Duration) 
                             Err(error) => tracing::warn!(%rank, %error, "kill of an unknown robot"),
                         }
                     }
+                    Message::OrchestratorToWorld(orchestrator_to_world::Message::Restarted { rank }) => {
+                        match world.revive(rank) {
+                            Ok(cell) => tracing::info!(%rank, %cell, "robot restarted; its body goes on from where it stopped"),
+                            Err(error) => tracing::warn!(%rank, %error, "restart of an unknown robot"),
+                        }
+                    }
                     Message::OrchestratorToWorld(orchestrator_to_world::Message::Stop) => {
                         let truth = truth_report(world.ground_truth());
                         send(&mailbox, Endpoint::Orchestrator, Message::WorldToOrchestrator(world_to_orchestrator::Message::Final(truth)));

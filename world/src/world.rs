@@ -232,6 +232,15 @@ impl World {
         Ok(body.cell)
     }
 
+    /// The robot's process was started again (a restart): its body, stopped where the old
+    /// process died, takes commands again.
+    pub fn revive(&mut self, rank: Rank) -> Result<Cell, WorldError> {
+        let body = self.bodies.get_mut(&rank).ok_or(WorldError::UnknownRobot(rank))?;
+        body.alive = true;
+        body.stepping_to = None;
+        Ok(body.cell)
+    }
+
     fn live_body(&self, rank: Rank) -> Result<Body, WorldError> {
         let body = *self.bodies.get(&rank).ok_or(WorldError::UnknownRobot(rank))?;
         if !body.alive {

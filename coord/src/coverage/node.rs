@@ -283,6 +283,10 @@ pub struct RobotSetup {
     /// robot's critical section (5.9.2 measured 0.654 s; 0 by default). The node says so with a
     /// [`NodeOutput::Hold`] right after its `token_accepted` event.
     pub token_hold_ms: u64,
+    /// `None`: a robot of the team at network set-up. `Some(incarnation)`: a robot started
+    /// later (restarted, or added), which joins the running fleet as that incarnation (FAST:
+    /// [`crate::coverage::fast::join`]; the other algorithms start as they always do).
+    pub join: Option<crate::coverage::fast::Incarnation>,
 }
 
 /// Everything a planner or station is configured with at start-up.
@@ -310,6 +314,7 @@ pub fn robot_node(algorithm: Algorithm, setup: &RobotSetup) -> Box<dyn CoverageN
                 timing: setup.fast_timing,
                 reselect: setup.params.fast.reselect,
                 path_cells: crate::coverage::paths::PathCells::through_unknown(setup.params.fast.plan_through_unknown),
+                join: setup.join,
             }),
             token_hold_ms: setup.token_hold_ms,
             hold_next: false,

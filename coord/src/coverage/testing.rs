@@ -38,6 +38,7 @@ pub(crate) fn robot_setup(rank: u16, team: u16, size: GridSize) -> RobotSetup {
         seed: 1,
         params: AlgorithmParams::default(),
         token_hold_ms: 0,
+        join: None,
     }
 }
 

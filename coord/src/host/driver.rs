@@ -389,6 +389,7 @@ mod tests {
             seed: 1,
             params: AlgorithmParams::default(),
             token_hold_ms: 0,
+            join: None,
         };
         let mut driver: Driver<CoverageFamily, _> = Driver::new(robot_node(Algorithm::Fast, &setup));
         let reading = |at| crate::coverage::testing::open_reading(size, at);

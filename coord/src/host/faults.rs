@@ -11,12 +11,16 @@
 //! ([`Moment::WorldMs`]) and a robot can *freeze* ([`Freeze`]): it stops for a while and then
 //! goes on with whatever it held, the case of a descheduled process or a robot whose radio
 //! dropped out (live: SIGSTOP, then SIGCONT; simulated: its inputs wait and its timers do not
-//! fire). The grammar of every fault flag is parsed here ([`parse_fault`], [`parse_freeze`],
-//! [`parse_kill_every`]), so `run`, `simulate` and `sweep` of both missions read one language.
+//! fire), and a robot can be *restarted* ([`Restart`]): killed, then started again as a new
+//! incarnation of its rank, which joins the running fleet (FAST: `coverage::fast::join`). The
+//! grammar of every fault flag is parsed here ([`parse_fault`], [`parse_freeze`],
+//! [`parse_restart`], [`parse_kill_every`]), so `run`, `simulate` and `sweep` of both missions
+//! read one language.
 //! Network faults (delay, duplication, reordering, loss, cuts) are in [`super::network`].
 
-use std::collections::BTreeSet;
+use std::collections::{BTreeMap, BTreeSet};
 
+use crate::coverage::fast::Incarnation;
 use crate::coverage::Rank;
 use crate::host::node::Milestone;
 use serde::{Deserialize, Serialize};
@@ -120,6 +124,7 @@ pub enum FaultSpecError {
 
 const KILL_GRAMMAR: &str = "RANK@MOMENT or RANK@MOMENT:token, MOMENT = ITERATION | SECONDSs | converged";
 const FREEZE_GRAMMAR: &str = "RANK@MOMENT+MS or RANK@ITERATION:token+MS, MOMENT = ITERATION | SECONDSs";
+const RESTART_GRAMMAR: &str = "RANK@MOMENT, MOMENT = ITERATION | SECONDSs";
 const KILL_EVERY_GRAMMAR: &str = "K or kill-every:K with K >= 1 iterations";
 
 fn bad_token(flag: &'static str, text: &str, token: &str, what: &'static str, expected: &'static str) -> FaultSpecError {
@@ -186,6 +191,30 @@ pub fn parse_freeze(text: &str) -> Result<Freeze, FaultSpecError> {
     Ok(Freeze { rank: spec.rank, at: spec.at, while_holding_token: spec.on_token, duration_ms })
 }
 
+/// Parses `--restart R@MOMENT`: kill robot R when the moment comes, then start it again as a
+/// new incarnation that joins the fleet. Iteration and world-time moments only.
+pub fn parse_restart(text: &str) -> Result<Restart, FaultSpecError> {
+    let flag = "--restart";
+    let spec = parse_spec(flag, text, text, RESTART_GRAMMAR)?;
+    if spec.on_token {
+        return Err(FaultSpecError::Unsupported {
+            flag,
+            text: text.to_owned(),
+            token: "token".into(),
+            reason: "is not taken by a restart; give RANK@MOMENT",
+        });
+    }
+    if spec.at == Moment::Converged {
+        return Err(FaultSpecError::Unsupported {
+            flag,
+            text: text.to_owned(),
+            token: "converged".into(),
+            reason: "is not a coverage moment; restarts are for the coverage mission",
+        });
+    }
+    Ok(Restart { rank: spec.rank, at: spec.at })
+}
+
 /// Parses `--kill-every K`, also written `kill-every:K` (the sweep's `--failures` value).
 pub fn parse_kill_every(text: &str) -> Result<u64, FaultSpecError> {
     let flag = "--kill-every";
@@ -217,6 +246,17 @@ pub struct Freeze {
     pub duration_ms: u64,
 }
 
+/// A robot killed and started again at once as a new incarnation of its rank
+/// (`--restart R@MOMENT`); a robot already dead is only started. The new process joins the
+/// running fleet (FAST's join, docs/algorithms.md).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Restart {
+    /// The robot.
+    pub rank: Rank,
+    /// When (an iteration or a world time).
+    pub at: Moment,
+}
+
 /// What a host does with a robot its token trap stopped ([`FaultPlan::on_trapped`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum TrapAction {
@@ -241,12 +281,15 @@ pub struct FaultSchedule {
     /// Freezes.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub freezes: Vec<Freeze>,
+    /// Restarts.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub restarts: Vec<Restart>,
 }
 
 impl FaultSchedule {
     /// Whether the schedule kills nobody.
     pub fn is_empty(&self) -> bool {
-        self.kills.is_empty() && self.every.is_none() && self.timed_kills.is_empty() && self.freezes.is_empty()
+        self.kills.is_empty() && self.every.is_none() && self.timed_kills.is_empty() && self.freezes.is_empty() && self.restarts.is_empty()
     }
 
     /// A schedule of named kills only (the shape before freezes and timed kills existed).
@@ -276,7 +319,12 @@ impl FaultSchedule {
 
     /// Every robot the schedule names, for range checks against the team.
     pub fn ranks(&self) -> impl Iterator<Item = Rank> + '_ {
-        self.kills.iter().map(|k| k.rank).chain(self.timed_kills.iter().map(|k| k.rank)).chain(self.freezes.iter().map(|f| f.rank))
+        self.kills
+            .iter()
+            .map(|k| k.rank)
+            .chain(self.timed_kills.iter().map(|k| k.rank))
+            .chain(self.freezes.iter().map(|f| f.rank))
+            .chain(self.restarts.iter().map(|r| r.rank))
     }
 
     /// A rank with two `:token` faults: the token trap is armed once per robot, so the second
@@ -292,13 +340,15 @@ impl FaultSchedule {
         trapped.find(|rank| !seen.insert(*rank))
     }
 
-    /// Robots to kill because iteration `round` began, given who is still alive and who has
-    /// already been killed. Never kills the last survivor.
-    pub fn victims_at_round_start(&self, round: u64, alive: &BTreeSet<Rank>, already_killed: &BTreeSet<Rank>) -> Vec<Rank> {
+    /// Robots to kill because iteration `round` began, given who is still alive and the
+    /// iteration of each robot's latest death (a named kill has fired once its robot died at
+    /// or after the kill's iteration; a restarted robot can be killed again by a later one).
+    /// Never kills the last survivor.
+    pub fn victims_at_round_start(&self, round: u64, alive: &BTreeSet<Rank>, deaths: &BTreeMap<Rank, u64>) -> Vec<Rank> {
         let mut victims: Vec<Rank> = self
             .kills
             .iter()
-            .filter(|k| !k.while_holding_token && k.at_iteration <= round && !already_killed.contains(&k.rank) && alive.contains(&k.rank))
+            .filter(|k| !k.while_holding_token && k.at_iteration <= round && not_yet_fired(k, deaths) && alive.contains(&k.rank))
             .map(|k| k.rank)
             .collect();
         if let Some(every) = self.every {
@@ -324,14 +374,14 @@ impl FaultSchedule {
     /// robot is never picked twice and the last survivor is never killed). Hosts whose
     /// iterations come from a step clock call this when the clock has moved on by several
     /// iterations at once.
-    pub fn victims_in_rounds(&self, after: u64, upto: u64, alive: &BTreeSet<Rank>, already_killed: &BTreeSet<Rank>) -> Vec<(Rank, u64)> {
+    pub fn victims_in_rounds(&self, after: u64, upto: u64, alive: &BTreeSet<Rank>, deaths: &BTreeMap<Rank, u64>) -> Vec<(Rank, u64)> {
         let mut alive = alive.clone();
-        let mut killed = already_killed.clone();
+        let mut deaths = deaths.clone();
         let mut victims = Vec::new();
         for round in after.saturating_add(1)..=upto {
-            for victim in self.victims_at_round_start(round, &alive, &killed) {
+            for victim in self.victims_at_round_start(round, &alive, &deaths) {
                 alive.remove(&victim);
-                killed.insert(victim);
+                deaths.insert(victim, round);
                 victims.push((victim, round));
             }
         }
@@ -339,9 +389,14 @@ impl FaultSchedule {
     }
 
     /// Whether `rank`, accepting the token in iteration `round`, must die now.
-    pub fn kills_on_token(&self, rank: Rank, round: u64, already_killed: &BTreeSet<Rank>) -> bool {
-        self.kills.iter().any(|k| k.while_holding_token && k.rank == rank && k.at_iteration <= round && !already_killed.contains(&rank))
+    pub fn kills_on_token(&self, rank: Rank, round: u64, deaths: &BTreeMap<Rank, u64>) -> bool {
+        self.kills.iter().any(|k| k.while_holding_token && k.rank == rank && k.at_iteration <= round && not_yet_fired(k, deaths))
     }
+}
+
+/// Whether named kill `kill` has not fired yet: its robot has not died at or after its iteration.
+fn not_yet_fired(kill: &Kill, deaths: &BTreeMap<Rank, u64>) -> bool {
+    deaths.get(&kill.rank).is_none_or(|died| *died < kill.at_iteration)
 }
 
 /// The fault schedule's bookkeeping during a run: who is alive, who has been killed, which
@@ -352,7 +407,14 @@ impl FaultSchedule {
 pub struct FaultPlan {
     schedule: FaultSchedule,
     alive: BTreeSet<Rank>,
+    /// The robots dead now (killed or found dead, and not restarted since).
     killed: BTreeSet<Rank>,
+    /// The iteration of each robot's latest death, for which named kills have fired.
+    deaths: BTreeMap<Rank, u64>,
+    /// The incarnation each restarted robot runs (absent: 0).
+    incarnations: BTreeMap<Rank, Incarnation>,
+    /// Indices into `schedule.restarts` that have fired.
+    fired_restarts: BTreeSet<usize>,
     round: u64,
     /// Indices into `schedule.timed_kills` that have fired.
     fired_timed_kills: BTreeSet<usize>,
@@ -367,6 +429,9 @@ impl FaultPlan {
             schedule,
             alive: team.into_iter().collect(),
             killed: BTreeSet::new(),
+            deaths: BTreeMap::new(),
+            incarnations: BTreeMap::new(),
+            fired_restarts: BTreeSet::new(),
             round: 0,
             fired_timed_kills: BTreeSet::new(),
             fired_freezes: BTreeSet::new(),
@@ -388,7 +453,7 @@ impl FaultPlan {
         &self.alive
     }
 
-    /// The robots killed (or found dead) so far.
+    /// The robots dead now: killed (or found dead) and not restarted since.
     pub fn killed(&self) -> &BTreeSet<Rank> {
         &self.killed
     }
@@ -396,7 +461,12 @@ impl FaultPlan {
     /// The iteration from which `rank` must be stopped when it takes the token (a `:token` kill),
     /// for its driver's token trap ([`crate::host::Driver::trap_token_from`]).
     pub fn token_trap(&self, rank: Rank) -> Option<u64> {
-        let kills = self.schedule.kills.iter().filter(|k| k.while_holding_token && k.rank == rank).map(|k| k.at_iteration);
+        let kills = self
+            .schedule
+            .kills
+            .iter()
+            .filter(|k| k.while_holding_token && k.rank == rank && not_yet_fired(k, &self.deaths))
+            .map(|k| k.at_iteration);
         let freezes = self.schedule.freezes.iter().filter(|f| f.while_holding_token && f.rank == rank).filter_map(|f| match f.at {
             Moment::Iteration(i) => Some(i),
             Moment::WorldMs(_) | Moment::Converged => None,
@@ -418,7 +488,7 @@ impl FaultPlan {
             self.fired_freezes.insert(index);
             return TrapAction::Freeze(duration_ms);
         }
-        let killing = self.schedule.kills.iter().any(|k| k.while_holding_token && k.rank == rank);
+        let killing = self.schedule.kills.iter().any(|k| k.while_holding_token && k.rank == rank && not_yet_fired(k, &self.deaths));
         if killing && self.may_kill(rank) {
             TrapAction::Kill
         } else {
@@ -478,7 +548,50 @@ impl FaultPlan {
                     Moment::Iteration(_) | Moment::Converged => None,
                 },
             );
-        kills.chain(freezes).min()
+        let restarts =
+            self.schedule.restarts.iter().enumerate().filter(|(i, _)| !self.fired_restarts.contains(i)).filter_map(|(_, r)| match r.at {
+                Moment::WorldMs(t) => Some(t),
+                Moment::Iteration(_) | Moment::Converged => None,
+            });
+        kills.chain(freezes).chain(restarts).min()
+    }
+
+    /// The restarts whose moment has come by iteration [`Self::round`] and world time `now_ms`,
+    /// each once, in the schedule's order. Hosts call it where they call
+    /// [`Self::freezes_due`], and restart each robot named: kill it if it is alive (never
+    /// refused, since it comes back at once), then [`Self::record_restart`] and start it again.
+    pub fn restarts_due(&mut self, now_ms: u64) -> Vec<Rank> {
+        let mut due = Vec::new();
+        for (index, restart) in self.schedule.restarts.iter().enumerate() {
+            if self.fired_restarts.contains(&index) {
+                continue;
+            }
+            let come = match restart.at {
+                Moment::Iteration(i) => i <= self.round,
+                Moment::WorldMs(t) => t <= now_ms,
+                Moment::Converged => false,
+            };
+            if come {
+                self.fired_restarts.insert(index);
+                due.push(restart.rank);
+            }
+        }
+        due
+    }
+
+    /// `rank` was started again (after [`Self::record_death`] if it was alive): it is alive,
+    /// and runs the returned incarnation, one more than its last.
+    pub fn record_restart(&mut self, rank: Rank) -> Incarnation {
+        let incarnation = self.incarnations.entry(rank).or_default();
+        incarnation.0 = incarnation.0.saturating_add(1);
+        self.killed.remove(&rank);
+        self.alive.insert(rank);
+        *incarnation
+    }
+
+    /// The incarnation `rank` runs (0 until it is restarted).
+    pub fn incarnation(&self, rank: Rank) -> Incarnation {
+        self.incarnations.get(&rank).copied().unwrap_or_default()
     }
 
     /// Whether `milestone`, reported by `rank`, closes its token trap: the same rule as the
@@ -493,10 +606,10 @@ impl FaultPlan {
         match milestone {
             Milestone::IterationBegan(round) => {
                 self.round = self.round.max(round);
-                self.schedule.victims_at_round_start(round, &self.alive, &self.killed).into_iter().map(|v| (v, self.round)).collect()
+                self.schedule.victims_at_round_start(round, &self.alive, &self.deaths).into_iter().map(|v| (v, self.round)).collect()
             }
             Milestone::TokenTaken(round) => {
-                if self.schedule.kills_on_token(rank, round, &self.killed) && self.alive.len() > 1 && self.alive.contains(&rank) {
+                if self.schedule.kills_on_token(rank, round, &self.deaths) && self.alive.len() > 1 && self.alive.contains(&rank) {
                     vec![(rank, self.round)]
                 } else {
                     Vec::new()
@@ -520,7 +633,7 @@ impl FaultPlan {
         if round <= self.round {
             return Vec::new();
         }
-        let victims = self.schedule.victims_in_rounds(self.round, round, &self.alive, &self.killed);
+        let victims = self.schedule.victims_in_rounds(self.round, round, &self.alive, &self.deaths);
         self.round = round;
         victims
     }
@@ -534,6 +647,9 @@ impl FaultPlan {
     pub fn record_death(&mut self, rank: Rank) -> bool {
         let was_alive = self.alive.remove(&rank);
         self.killed.insert(rank);
+        if was_alive {
+            self.deaths.insert(rank, self.round);
+        }
         was_alive
     }
 }
@@ -553,10 +669,10 @@ mod tests {
     fn never_kills_the_last_robot() {
         let schedule = FaultSchedule { kills: vec![], every: Some(KillEvery { iterations: 10, seed: 3 }), ..FaultSchedule::default() };
         let alive: BTreeSet<Rank> = [Rank(2)].into();
-        assert!(schedule.victims_at_round_start(10, &alive, &BTreeSet::new()).is_empty());
+        assert!(schedule.victims_at_round_start(10, &alive, &BTreeMap::new()).is_empty());
         let alive: BTreeSet<Rank> = [Rank(0), Rank(1), Rank(2)].into();
-        assert_eq!(schedule.victims_at_round_start(10, &alive, &BTreeSet::new()).len(), 1);
-        assert!(schedule.victims_at_round_start(11, &alive, &BTreeSet::new()).is_empty());
+        assert_eq!(schedule.victims_at_round_start(10, &alive, &BTreeMap::new()).len(), 1);
+        assert!(schedule.victims_at_round_start(11, &alive, &BTreeMap::new()).is_empty());
     }
 
     #[test]
@@ -618,6 +734,39 @@ mod tests {
     }
 
     #[test]
+    fn a_restart_fires_once_and_a_later_kill_takes_the_new_incarnation() {
+        assert_eq!(parse_restart("1@20").unwrap(), Restart { rank: Rank(1), at: Moment::Iteration(20) });
+        assert_eq!(parse_restart("0@1.5s").unwrap().at, Moment::WorldMs(1500));
+        assert!(parse_restart("1@20:token").unwrap_err().to_string().contains("\"token\""));
+        assert!(parse_restart("1@converged").is_err());
+        assert!(matches!(parse_restart("1"), Err(FaultSpecError::MissingAt { .. })));
+        let schedule = FaultSchedule {
+            kills: vec![
+                Kill { rank: Rank(1), at_iteration: 5, while_holding_token: false },
+                Kill { rank: Rank(1), at_iteration: 12, while_holding_token: false },
+            ],
+            restarts: vec![Restart { rank: Rank(1), at: Moment::Iteration(8) }, Restart { rank: Rank(2), at: Moment::WorldMs(40) }],
+            ..FaultSchedule::default()
+        };
+        let mut plan = FaultPlan::new(schedule, (0..3).map(Rank));
+        assert_eq!(plan.next_timed_ms(), Some(40));
+        assert_eq!(plan.on_milestone(Rank(0), Milestone::IterationBegan(5)), vec![(Rank(1), 5)]);
+        plan.record_death(Rank(1));
+        assert!(plan.restarts_due(0).is_empty());
+        plan.on_milestone(Rank(0), Milestone::IterationBegan(8));
+        assert_eq!(plan.restarts_due(0), vec![Rank(1)]);
+        assert_eq!(plan.record_restart(Rank(1)), Incarnation(1));
+        assert!(plan.alive().contains(&Rank(1)) && !plan.killed().contains(&Rank(1)));
+        // The kill at 5 has fired; the one at 12 takes the new incarnation.
+        assert!(plan.on_milestone(Rank(0), Milestone::IterationBegan(9)).is_empty());
+        assert_eq!(plan.on_milestone(Rank(0), Milestone::IterationBegan(12)), vec![(Rank(1), 12)]);
+        assert_eq!(plan.restarts_due(40), vec![Rank(2)]);
+        assert!(plan.restarts_due(50).is_empty());
+        assert_eq!(plan.next_timed_ms(), None);
+        assert_eq!(plan.incarnation(Rank(2)), Incarnation(0));
+    }
+
+    #[test]
     fn a_timed_kill_never_takes_the_last_robot() {
         let schedule = FaultSchedule {
             timed_kills: vec![TimedKill { rank: Rank(0), at_ms: 5 }, TimedKill { rank: Rank(1), at_ms: 5 }],
@@ -635,9 +784,9 @@ mod tests {
             ..FaultSchedule::default()
         };
         let alive: BTreeSet<Rank> = [Rank(0), Rank(1)].into();
-        assert!(schedule.victims_at_round_start(4, &alive, &BTreeSet::new()).is_empty());
-        assert_eq!(schedule.victims_at_round_start(5, &alive, &BTreeSet::new()), vec![Rank(1)]);
-        assert!(schedule.victims_at_round_start(6, &alive, &[Rank(1)].into()).is_empty());
+        assert!(schedule.victims_at_round_start(4, &alive, &BTreeMap::new()).is_empty());
+        assert_eq!(schedule.victims_at_round_start(5, &alive, &BTreeMap::new()), vec![Rank(1)]);
+        assert!(schedule.victims_at_round_start(6, &alive, &[(Rank(1), 5)].into()).is_empty());
     }
 
     #[test]
@@ -645,7 +794,7 @@ mod tests {
         let schedule = FaultSchedule { kills: Vec::new(), every: Some(KillEvery { iterations: 10, seed: 2 }), ..FaultSchedule::default() };
         let alive: BTreeSet<Rank> = (0..3).map(Rank).collect();
         // Iterations 1..=45 in one go: kills at 10 and 20, then only one robot is left.
-        let victims = schedule.victims_in_rounds(0, 45, &alive, &BTreeSet::new());
+        let victims = schedule.victims_in_rounds(0, 45, &alive, &BTreeMap::new());
         assert_eq!(victims.iter().map(|(_, round)| *round).collect::<Vec<_>>(), vec![10, 20]);
         assert_ne!(victims[0].0, victims[1].0);
     }

@@ -164,6 +164,7 @@ pub fn resolve(file: ConfigFile, flags: &Overrides, default_out: &str) -> Result
         ("timing", file.timing.is_some() || flags.move_ms.is_some()),
         ("faults", file.faults.is_some()),
         ("--freeze", !flags.freezes.is_empty()),
+        ("--restart", !flags.restarts.is_empty()),
         ("--kill-every", flags.kill_every.is_some()),
         ("params", file.params.is_some()),
         ("nodes", file.nodes.is_some()),

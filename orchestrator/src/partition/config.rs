@@ -166,6 +166,7 @@ pub fn resolve(file: ConfigFile, flags: &Overrides, base_dir: &Path, default_out
         ("timing", file.timing.is_some() || flags.move_ms.is_some()),
         ("faults (use [partition] kill or --kill R@dispersion|walls|auction)", file.faults.is_some()),
         ("--freeze", !flags.freezes.is_empty()),
+        ("--restart", !flags.restarts.is_empty()),
         ("--kill-every", flags.kill_every.is_some()),
         ("params", file.params.is_some()),
         ("nodes", file.nodes.is_some()),

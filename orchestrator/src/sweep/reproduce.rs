@@ -37,6 +37,9 @@ pub fn command(config: Option<&Path>, flags: &Overrides) -> String {
     for freeze in &flags.freezes {
         flag("freeze", Some(freeze.clone()));
     }
+    for restart in &flags.restarts {
+        flag("restart", Some(restart.clone()));
+    }
     flag("kill-every", flags.kill_every.clone());
     flag("max-iterations", flags.max_iterations.map(|m| m.to_string()));
     flag("max-activations", flags.max_activations.map(|m| m.to_string()));

@@ -287,6 +287,19 @@ impl ViewState {
                 }
                 self.note(record.t_ms, format!("robot {r} {how} at iteration {round}"));
             }
+            TraceEvent::Host(HostEvent::Restarted { round, incarnation, cell }) => {
+                let Some(r) = rank else { return };
+                if let Some(robot) = self.robots.get_mut(usize::from(r)) {
+                    robot.down = None;
+                    if let Some(cell) = cell {
+                        robot.cell = *cell;
+                    }
+                }
+                if self.token_holder == Some(r) {
+                    self.token_holder = None;
+                }
+                self.note(record.t_ms, format!("robot {r} restarted at iteration {round} (incarnation {incarnation})"));
+            }
             TraceEvent::Host(HostEvent::CoverageComplete { round }) => {
                 self.note(record.t_ms, format!("coverage complete at iteration {round}"));
             }

@@ -28,6 +28,10 @@ pub struct Start {
     pub token_trap: Option<u64>,
     /// How long to hold the token before releasing it (emulates a robot's critical section time).
     pub token_hold_ms: u64,
+    /// `None`: a robot of the team at network set-up. `Some(incarnation)`: a robot started
+    /// after it (a restart, an added robot), which joins the running fleet as that incarnation
+    /// ([`coord::coverage::node::RobotSetup::join`]).
+    pub join: Option<coord::coverage::fast::Incarnation>,
 }
 
 /// An orchestrator command.

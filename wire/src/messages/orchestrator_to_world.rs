@@ -23,4 +23,10 @@ pub enum Message {
     /// Coverage: the operator resumed the run; steps in progress complete as much later as the
     /// pause lasted.
     Resume,
+    /// Coverage: this robot's process was started again (a restart): its body, stopped where
+    /// the old process died, takes commands again.
+    Restarted {
+        /// The robot.
+        rank: Rank,
+    },
 }

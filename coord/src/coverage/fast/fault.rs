@@ -31,7 +31,7 @@
 
 use std::collections::BTreeMap;
 
-use super::{Acknowledgement, BeaconId, Epoch, FastEvent, FastMessage, FastRobot, FastTiming, Protocol, RingConfig, Token};
+use super::{Acknowledgement, BeaconId, Epoch, FastEvent, FastMessage, FastRobot, FastTiming, Incarnation, Protocol, RingConfig, Token};
 
 /// How far τ1 and τ2 may grow above their configured values after false alarms.
 const MAX_TIMEOUT_GROWTH: u64 = 64;
@@ -52,8 +52,9 @@ impl FastRobot {
         let me = self.config.rank;
         // Every robot of the team not taken for dead hears the beacon.
         let team: Vec<Rank> = self.config.team.iter().copied().filter(|r| *r != me && !self.excluded.contains(r)).collect();
+        let incarnation = self.incarnation;
         for rank in &team {
-            self.send(*rank, FastMessage::Beacon { beacon });
+            self.send(*rank, FastMessage::Beacon { beacon, incarnation });
         }
         if self.whole_team_answered() {
             self.timers.gather = None;
@@ -83,7 +84,7 @@ impl FastRobot {
 
     pub(super) fn receive_acknowledgement(&mut self, now: Millis, ack: Acknowledgement) {
         let gathering_this = matches!(&self.protocol, Protocol::Gathering { beacon, .. } if *beacon == ack.beacon);
-        if !gathering_this {
+        if !gathering_this || self.is_stale_incarnation(ack.rank, ack.incarnation) {
             // Too late: the beacon's ring was formed without it, and a robot left out is out.
             return;
         }
@@ -130,7 +131,9 @@ impl FastRobot {
         // The freshest configuration among the respondents names the monitor they follow.
         let newest = acks.iter().map(|a| a.epoch).max().unwrap_or(self.epoch);
         let monitor = newest.monitor;
-        let monitor_alive = acks.iter().any(|a| a.rank == monitor);
+        // A robot without a map is not the monitor it names, whatever its rank: a restarted
+        // monitor is a new incarnation that knows nothing of the ring (see `join`).
+        let monitor_alive = acks.iter().any(|a| a.rank == monitor && !a.needs_map);
         if monitor_alive && monitor != self.config.rank {
             self.timers.beacon = Some(now.plus(self.timing.beacon_timeout_ms.saturating_mul(2)));
             self.send(monitor, FastMessage::BeaconResults { beacon, acknowledgements: acks });
@@ -143,8 +146,9 @@ impl FastRobot {
         let me = self.config.rank;
         let newest = acks.iter().map(|a| a.epoch).max().unwrap_or(self.epoch);
         // Results gathered under an older configuration than ours are stale: we have re-formed
-        // since, and forming again from them could issue a second configuration.
-        if newest.monitor != me || newest < self.epoch {
+        // since, and forming again from them could issue a second configuration. A joining
+        // robot is not the monitor it may once have been.
+        if newest.monitor != me || newest < self.epoch || !self.has_map {
             return;
         }
         if !acks.iter().any(|a| a.rank == me) {
@@ -154,25 +158,34 @@ impl FastRobot {
     }
 
     /// As monitor, set up the network of the living robots (Algorithm 5.4, line 14).
-    fn form_ring(&mut self, now: Millis, acks: Vec<Acknowledgement>) {
+    fn form_ring(&mut self, now: Millis, mut acks: Vec<Acknowledgement>) {
         let me = self.config.rank;
+        // An answer of an incarnation older than one that has announced itself (gathered
+        // before the restart, forwarded since) speaks for a process that is gone.
+        acks.retain(|a| a.rank == me || !self.is_stale_incarnation(a.rank, a.incarnation));
         let number = acks.iter().map(|a| a.epoch.number).max().unwrap_or(0).max(self.epoch.number).saturating_add(1);
         let mut ring: Vec<Rank> = acks.iter().map(|a| a.rank).collect();
         ring.sort();
         ring.dedup();
-        // The freshest released token; ties (nobody released one yet) go to the lowest rank.
+        // The freshest released token; ties (nobody released one yet) go to the lowest rank. A
+        // robot without a map never resumes: its whole map would wipe the others'. If no one
+        // has a map (only joiners answered), this robot resumes with what it sensed.
         let freshest = acks
             .iter()
+            .filter(|a| !a.needs_map)
             .max_by(|a, b| a.last_released.seq.cmp(&b.last_released.seq).then_with(|| b.rank.cmp(&a.rank)))
             .map(|a| (a.rank, a.last_released))
             .unwrap_or((me, self.last_released));
         let removed: Vec<Rank> = self.ring.iter().copied().filter(|r| !ring.contains(r)).collect();
+        let joined: Vec<Rank> = acks.iter().filter(|a| a.needs_map && a.rank != freshest.0).map(|a| a.rank).collect();
+        let admitted: Vec<(Rank, Incarnation)> =
+            acks.iter().filter(|a| a.needs_map && a.rank != me).map(|a| (a.rank, a.incarnation)).collect();
         // A re-formation that found everyone of the old ring alive was a false alarm: τ1 is too
         // short for this fleet, so the new configuration doubles it (up to 64 times the
         // configured value). The thesis sets τ1 empirically (5.9.2); this keeps an
         // underestimate from livelocking the fleet in endless re-formations.
         let mut timing = self.timing;
-        if removed.is_empty() {
+        if removed.is_empty() && joined.is_empty() {
             let cap = self.config.timing.token_timeout_ms.saturating_mul(MAX_TIMEOUT_GROWTH);
             timing.token_timeout_ms = timing.token_timeout_ms.saturating_mul(2).min(cap).max(timing.token_timeout_ms);
         }
@@ -181,10 +194,18 @@ impl FastRobot {
             ring: ring.clone(),
             resume_from: freshest.0,
             resume: freshest.1,
-            flags: acks.iter().filter_map(|a| Some((a.rank, a.target?))).collect(),
+            flags: acks.iter().filter(|a| !a.needs_map).filter_map(|a| Some((a.rank, a.target?))).collect(),
             timing,
+            incarnations: ring
+                .iter()
+                .map(|r| (*r, acks.iter().find(|a| a.rank == *r).map_or(Incarnation::default(), |a| a.incarnation)))
+                .collect(),
+            joined,
         };
         self.event(FastEvent::RingFormed { epoch: number, ring: ring.clone(), removed: removed.clone(), resume_from: freshest.0 });
+        if !admitted.is_empty() {
+            self.event(FastEvent::RobotsAdmitted { epoch: number, admitted });
+        }
         // The removed robots hear it too: one that was only stalled learns that it is out.
         for rank in ring.iter().copied().filter(|r| *r != me).chain(removed.iter().copied()) {
             self.send(rank, FastMessage::RingConfig(config.clone()));
@@ -199,38 +220,28 @@ impl FastRobot {
         if config.epoch <= self.epoch {
             return;
         }
-        if !config.ring.contains(&me) {
-            self.leave_team(config.epoch);
+        if config.incarnation_of(me) != Some(self.incarnation) {
+            // A joiner is not left out by a configuration formed before it was heard of (or
+            // meant for its old incarnation): it waits to be taken in.
+            if self.joining {
+                // Not for this incarnation, but it says how far the configurations have come.
+                self.epoch = self.epoch.max(config.epoch);
+            } else {
+                self.leave_team(config.epoch);
+            }
             return;
         }
-        self.excluded.extend(self.ring.iter().copied().filter(|r| !config.ring.contains(r)));
-        self.last_config = Some(config.clone());
-        self.epoch = config.epoch;
-        self.ring = config.ring.clone();
-        // Never below the configured values, whatever a peer says.
-        self.timing = FastTiming {
-            token_timeout_ms: config.timing.token_timeout_ms.max(self.config.timing.token_timeout_ms),
-            beacon_timeout_ms: config.timing.beacon_timeout_ms.max(self.config.timing.beacon_timeout_ms),
-        };
         self.protocol = Protocol::Running;
         self.timers.gather = None;
         self.timers.beacon = None;
         self.timers.backoff = None;
         self.timers.token = None;
-        let ring = self.ring.clone();
-        let cleared_flags = self.map.clear_flags_except(|r| ring.contains(&r));
-        for (rank, cell) in &config.flags {
-            if self.map.state(*cell) == CellState::Frontier {
-                self.map.set(*cell, CellState::Flagged(*rank));
-            }
-        }
-        self.event(FastEvent::RingAdopted { epoch: config.epoch.number, monitor: config.epoch.monitor, cleared_flags });
-        if self.held_token.as_ref().is_some_and(|t| t.epoch < self.epoch) {
-            self.held_token = None;
-        }
+        self.take_config(&config);
         if config.resume_from == me {
             let seq = config.resume.seq.max(self.last_released.seq).max(self.last_accepted_seq.unwrap_or(0)).saturating_add(1);
             let to = self.downstream();
+            // The map this robot sends on is the mission's from now on, whatever it had.
+            self.has_map = true;
             let token = Token {
                 seq,
                 epoch: self.epoch,
@@ -244,6 +255,37 @@ impl FastRobot {
             self.release(token);
         }
         self.enter_entry_section(now);
+    }
+
+    /// Takes `config` as this robot's configuration: members, monitor, timeouts, incarnations,
+    /// and the flags of the departed and of the joined cleared (5.7.2). Shared by a member that
+    /// adopts a configuration and by the monitor that splices joiners in (`join`).
+    pub(super) fn take_config(&mut self, config: &RingConfig) {
+        self.excluded.extend(self.ring.iter().copied().filter(|r| !config.ring.contains(r)));
+        self.learn_incarnations(config);
+        self.joining = false;
+        self.last_config = Some(config.clone());
+        self.epoch = config.epoch;
+        self.ring = config.ring.clone();
+        // Never below the configured values, whatever a peer says.
+        self.timing = FastTiming {
+            token_timeout_ms: config.timing.token_timeout_ms.max(self.config.timing.token_timeout_ms),
+            beacon_timeout_ms: config.timing.beacon_timeout_ms.max(self.config.timing.beacon_timeout_ms),
+        };
+        let ring = self.ring.clone();
+        let joined = config.joined.clone();
+        let cleared_flags = self.map.clear_flags_except(|r| ring.contains(&r)) + self.map.clear_flags_and_resend(|r| !joined.contains(&r));
+        for (rank, cell) in &config.flags {
+            if self.map.state(*cell) == CellState::Frontier {
+                self.map.set(*cell, CellState::Flagged(*rank));
+            }
+        }
+        let downstream = self.downstream();
+        self.full_map_for = (downstream != self.config.rank && joined.contains(&downstream)).then_some(downstream);
+        self.event(FastEvent::RingAdopted { epoch: config.epoch.number, monitor: config.epoch.monitor, cleared_flags });
+        if self.held_token.as_ref().is_some_and(|t| t.epoch < self.epoch) {
+            self.held_token = None;
+        }
     }
 
     /// Left out of configuration `epoch`: stop for good.
@@ -269,6 +311,14 @@ impl FastRobot {
     }
 
     fn own_acknowledgement(&self, beacon: BeaconId) -> Acknowledgement {
-        Acknowledgement { beacon, rank: self.config.rank, last_released: self.last_released, target: self.target, epoch: self.epoch }
+        Acknowledgement {
+            beacon,
+            rank: self.config.rank,
+            last_released: self.last_released,
+            target: self.target,
+            epoch: self.epoch,
+            incarnation: self.incarnation,
+            needs_map: !self.has_map,
+        }
     }
 }

@@ -33,6 +33,9 @@ pub struct LocalMap {
     /// For each cell written to a different state since the last release, by row-major index:
     /// its state at that release (its cell of M_i^{t-1}).
     released_states: BTreeMap<usize, CellState>,
+    /// Cells the next release carries whatever their state then (see
+    /// [`LocalMap::clear_flags_and_resend`]).
+    resend: BTreeSet<usize>,
     /// Row-major indices of the cells in state [`CellState::Frontier`] (unallotted frontiers).
     frontiers: BTreeSet<usize>,
     /// Row-major indices of the cells in state [`CellState::Flagged`].
@@ -42,7 +45,13 @@ pub struct LocalMap {
 impl LocalMap {
     /// An all-unknown map of `size`, released as it is (nothing has changed yet).
     pub fn new(size: GridSize) -> Self {
-        Self { map: CoverageMap::new(size), released_states: BTreeMap::new(), frontiers: BTreeSet::new(), flags: BTreeSet::new() }
+        Self {
+            map: CoverageMap::new(size),
+            released_states: BTreeMap::new(),
+            resend: BTreeSet::new(),
+            frontiers: BTreeSet::new(),
+            flags: BTreeSet::new(),
+        }
     }
 
     /// The map itself.
@@ -145,22 +154,40 @@ impl LocalMap {
         departed.len()
     }
 
+    /// Like [`LocalMap::clear_flags_except`], and the next release carries every cleared cell
+    /// whatever its state then. For the flags of a robot that joined again (FAST's join): every
+    /// member clears them itself, and when the rank's new incarnation flags the same cell again,
+    /// a member whose state at its last release was that very flag would see no change and not
+    /// pass it on, so the members after it would take the cell for an unallotted frontier.
+    pub fn clear_flags_and_resend(&mut self, keep: impl Fn(Rank) -> bool) -> usize {
+        let departed: Vec<usize> =
+            self.flags.iter().copied().filter(|idx| matches!(self.map.cells()[*idx], CellState::Flagged(rank) if !keep(rank))).collect();
+        for idx in &departed {
+            self.set_index(*idx, CellState::Frontier);
+            self.resend.insert(*idx);
+        }
+        departed.len()
+    }
+
     /// The exclusive-or of eq. 5.2: every cell whose state differs from the one it had at the
     /// last release, with its state now, in row-major order. The same list as
     /// [`CoverageMap::diff_since`] against a copy taken at the release.
     pub fn changes_since_release(&self) -> Vec<CellUpdate> {
         let size = self.map.size();
         let cells = self.map.cells();
-        self.released_states
-            .iter()
-            .filter(|(idx, then)| cells[**idx] != **then)
-            .map(|(idx, _)| CellUpdate { cell: size.cell_at(*idx), state: cells[*idx] })
-            .collect()
+        let changed = self.released_states.iter().filter(|(idx, then)| cells[**idx] != **then).map(|(idx, _)| *idx);
+        if self.resend.is_empty() {
+            return changed.map(|idx| CellUpdate { cell: size.cell_at(idx), state: cells[idx] }).collect();
+        }
+        let mut indices: BTreeSet<usize> = changed.collect();
+        indices.extend(self.resend.iter().copied());
+        indices.into_iter().map(|idx| CellUpdate { cell: size.cell_at(idx), state: cells[idx] }).collect()
     }
 
     /// The token was released: the map as it is now becomes M_i^{t-1}.
     pub fn mark_released(&mut self) {
         self.released_states.clear();
+        self.resend.clear();
     }
 
     /// Whether some frontier is allotted to a robot.

@@ -39,6 +39,20 @@ impl PartialOrd for Epoch {
     }
 }
 
+/// Which start of a robot's process this is: 0 for the robots of the team at network set-up
+/// (thesis 5.7.1), one more for every later start of the same rank (a restarted robot), so a
+/// rank's newer incarnation is told from its older ones and the older ones' messages stay
+/// rejected (docs/algorithms.md, FAST, joining robots).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Default, Serialize, Deserialize)]
+#[serde(transparent)]
+pub struct Incarnation(pub u32);
+
+impl std::fmt::Display for Incarnation {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}", self.0)
+    }
+}
+
 /// Identifies one released token: enough for a beacon sender to tell the freshest survivor.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 pub struct TokenStamp {
@@ -94,6 +108,12 @@ pub struct Acknowledgement {
     pub target: Option<Cell>,
     /// The configuration this robot is in, and so who it believes the monitor is.
     pub epoch: Epoch,
+    /// The responder's incarnation: a ring formed from this answer lists the responder at it.
+    pub incarnation: Incarnation,
+    /// The responder has no map of the mission yet (a joining robot, or one admitted whose first
+    /// token has not reached it): it is never the one that resumes the ring, never counts as the
+    /// monitor, and the robot before it in the new ring sends it the whole map.
+    pub needs_map: bool,
 }
 
 /// A new ring configuration, sent by the monitor to every member (Algorithm 5.4, line 14).
@@ -112,6 +132,19 @@ pub struct RingConfig {
     pub flags: Vec<(Rank, Cell)>,
     /// τ1 and τ2 for the new configuration.
     pub timing: FastTiming,
+    /// The incarnation of every member: a robot is a member only at the incarnation listed.
+    pub incarnations: Vec<(Rank, Incarnation)>,
+    /// The members that have no map yet (joined in this configuration, or admitted earlier and
+    /// still without one): the flags an older incarnation of theirs set are void, and the member
+    /// before each in the ring sends it the whole map with the first token it passes on.
+    pub joined: Vec<Rank>,
+}
+
+impl RingConfig {
+    /// The incarnation at which `rank` is a member, if it is one.
+    pub fn incarnation_of(&self, rank: Rank) -> Option<Incarnation> {
+        self.ring.contains(&rank).then(|| self.incarnations.iter().find(|(r, _)| *r == rank).map_or(Incarnation::default(), |(_, i)| *i))
+    }
 }
 
 /// Every message a FAST robot sends to another.
@@ -123,6 +156,9 @@ pub enum FastMessage {
     Beacon {
         /// The beacon's id.
         beacon: BeaconId,
+        /// The sender's incarnation: a beacon of an incarnation older than the receiver knows of
+        /// is ignored.
+        incarnation: Incarnation,
     },
     /// An acknowledgement of a beacon.
     Acknowledgement(Acknowledgement),
@@ -135,6 +171,13 @@ pub enum FastMessage {
     },
     /// A new ring configuration.
     RingConfig(RingConfig),
+    /// A robot started after the network set-up (restarted, or added) announces itself to the
+    /// team: the monitor splices it into the ring at its next token pass, or the next
+    /// re-formation takes it in (docs/algorithms.md, FAST, joining robots).
+    Join {
+        /// The joiner's incarnation, higher than any earlier one of its rank.
+        incarnation: Incarnation,
+    },
 }
 
 /// Counters beyond this come from a broken or hostile peer: at one token hop per microsecond a
@@ -147,7 +190,7 @@ pub fn is_plausible(message: &FastMessage) -> bool {
     let ack_ok = |a: &Acknowledgement| ok(a.epoch.number) && ok(a.last_released.seq) && ok(a.last_released.round);
     match message {
         FastMessage::Token(t) => ok(t.seq) && ok(t.round) && ok(t.epoch.number),
-        FastMessage::Beacon { .. } => true,
+        FastMessage::Beacon { .. } | FastMessage::Join { .. } => true,
         FastMessage::Acknowledgement(a) => ack_ok(a),
         FastMessage::BeaconResults { acknowledgements, .. } => acknowledgements.iter().all(ack_ok),
         FastMessage::RingConfig(c) => ok(c.epoch.number) && ok(c.resume.seq) && ok(c.resume.round),

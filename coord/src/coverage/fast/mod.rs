@@ -44,6 +44,7 @@
 //! after every input and wake the node at [`FastRobot::poll_timeout`].
 
 pub mod fault;
+pub mod join;
 pub mod local_map;
 pub mod messages;
 pub mod select;
@@ -60,7 +61,7 @@ use crate::grid::{Cell, GridSize};
 use crate::time::Millis;
 use local_map::LocalMap;
 
-pub use messages::{Acknowledgement, BeaconId, Epoch, FastMessage, RingConfig, Token, TokenStamp};
+pub use messages::{Acknowledgement, BeaconId, Epoch, FastMessage, Incarnation, RingConfig, Token, TokenStamp};
 pub use select::PreferredDirection;
 pub use timing::{Components as TimingComponents, FastTiming, TimingBasis};
 
@@ -81,6 +82,10 @@ pub struct FastConfig {
     pub reselect: Reselect,
     /// Which cells eq. 5.1's paths may use ([`Params::plan_through_unknown`]).
     pub path_cells: PathCells,
+    /// `None`: a member of the team at network set-up. `Some(incarnation)`: started after it (a
+    /// restarted or an added robot), so it joins the running fleet ([`join`]) as that
+    /// incarnation instead of taking part in the set-up.
+    pub join: Option<Incarnation>,
 }
 
 /// Parameters of FAST that the thesis leaves open or that switch a deviation from its printed
@@ -205,6 +210,19 @@ pub enum FastEvent {
         /// The iteration in which it learned so.
         round: u64,
     },
+    /// This robot started after the network set-up and announced itself to the team ([`join`]).
+    JoinAnnounced {
+        /// Its incarnation.
+        incarnation: Incarnation,
+    },
+    /// This robot, as monitor, took robots that announced themselves into the configuration it
+    /// formed (by a splice at its token pass, or in a re-formation); a `ring_formed` precedes it.
+    RobotsAdmitted {
+        /// The configuration number.
+        epoch: u64,
+        /// The robots taken in, each with its incarnation.
+        admitted: Vec<(Rank, Incarnation)>,
+    },
     /// A newer configuration left this robot out: the others took it for dead (it answered a
     /// beacon too late, or not at all while it was stalled). It stops for good, and its host
     /// removes it from the mission as it would a dead robot ([`FastRobot::handle_peer_down`]).
@@ -319,6 +337,22 @@ pub struct FastRobot {
     excluded: std::collections::BTreeSet<Rank>,
     /// The configuration this robot adopted last (none before the first re-formation).
     last_config: Option<RingConfig>,
+    /// This robot's incarnation ([`FastConfig::join`]).
+    incarnation: Incarnation,
+    /// Started after the network set-up and not yet a member of a configuration that lists it
+    /// at its incarnation ([`join`]).
+    joining: bool,
+    /// Whether this robot holds the mission's map: from the start for the robots of the set-up,
+    /// for a joining robot from the first whole map a token brings it.
+    has_map: bool,
+    /// The newest incarnation heard of, per rank (0 for the team at set-up).
+    incarnations: BTreeMap<Rank, Incarnation>,
+    /// Robots that announced an incarnation the ring does not have yet: the monitor splices them
+    /// in at its next critical section, a re-formation takes them in from their answers.
+    joiners: BTreeMap<Rank, Incarnation>,
+    /// The member after this one that joined and has no map yet: the next token released to it
+    /// carries the whole map.
+    full_map_for: Option<Rank>,
     /// τ1 and τ2 in force: the configured ones, τ1 raised by re-formations that found nobody
     /// dead (see [`fault`]).
     timing: FastTiming,
@@ -352,6 +386,12 @@ impl FastRobot {
             beacon_attempts: 0,
             excluded: std::collections::BTreeSet::new(),
             last_config: None,
+            incarnation: config.join.unwrap_or_default(),
+            joining: config.join.is_some(),
+            has_map: config.join.is_none(),
+            incarnations: config.team.iter().map(|r| (*r, Incarnation::default())).collect(),
+            joiners: BTreeMap::new(),
+            full_map_for: None,
             timing: config.timing,
             timers: Timers::default(),
             outputs: VecDeque::new(),
@@ -425,7 +465,12 @@ impl FastRobot {
             return;
         }
         // The initial monitor creates the token once it has sensed its start cell (5.6.2).
-        if !self.token_generated && self.epoch.number == 0 && self.config.rank == self.epoch.monitor && self.last_accepted_seq.is_none() {
+        if !self.token_generated
+            && !self.joining
+            && self.epoch.number == 0
+            && self.config.rank == self.epoch.monitor
+            && self.last_accepted_seq.is_none()
+        {
             self.token_generated = true;
             let me = self.config.rank;
             self.held_token = Some(Token {
@@ -447,6 +492,12 @@ impl FastRobot {
         if self.has_stopped() {
             return;
         }
+        // A newer incarnation of a rank taken for dead is not that rank's old self: its
+        // announcement is heard whatever became of the old one.
+        if let FastMessage::Join { incarnation } = message {
+            self.receive_join(now, from, incarnation);
+            return;
+        }
         if self.excluded.contains(&from) {
             self.answer_excluded(from, &message);
             return;
@@ -457,10 +508,16 @@ impl FastRobot {
         }
         match message {
             FastMessage::Token(token) => self.receive_token(now, token),
-            FastMessage::Beacon { beacon } => self.acknowledge_beacon(now, beacon),
+            FastMessage::Beacon { beacon, incarnation } => {
+                if self.is_stale_incarnation(from, incarnation) {
+                    return;
+                }
+                self.acknowledge_beacon(now, beacon)
+            }
             FastMessage::Acknowledgement(ack) => self.receive_acknowledgement(now, ack),
             FastMessage::BeaconResults { beacon, acknowledgements } => self.receive_beacon_results(now, from, beacon, acknowledgements),
             FastMessage::RingConfig(config) => self.adopt_ring(now, config),
+            FastMessage::Join { .. } => {}
         }
     }
 
@@ -546,8 +603,17 @@ impl FastRobot {
         if self.protocol != Protocol::Running || self.body_busy || self.position.is_none() {
             return;
         }
+        if self.joining {
+            self.announce_join(now);
+            return;
+        }
         if let Some(token) = self.held_token.take() {
-            if token.epoch == self.epoch {
+            if token.epoch == self.epoch && !self.has_map && token.full_map.is_none() {
+                // Acting on updates without the map they update would select frontiers others
+                // hold: the token is dropped, and the re-formation its loss leads to names this
+                // robot as one without a map, so the robot before it sends the whole map.
+                self.event(FastEvent::TokenDropped { seq: token.seq, reason: "no map yet, and the token carries none".to_owned() });
+            } else if token.epoch == self.epoch {
                 self.critical_section(now, token);
                 return;
             }
@@ -556,9 +622,10 @@ impl FastRobot {
                 self.held_token = Some(token);
             }
         }
-        if self.excluded.contains(&self.downstream()) {
-            // The token went (or would go) to a robot reported dead: it is lost, and waiting τ1
-            // for it would only delay the beacon (see `handle_peer_down`).
+        if self.excluded.contains(&self.downstream()) || self.joiners.contains_key(&self.downstream()) {
+            // The token went (or would go) to a robot reported dead, or to a rank whose newer
+            // incarnation announced itself (so the one in the ring is gone): it is lost, and
+            // waiting τ1 for it would only delay the beacon (see `handle_peer_down`).
             self.issue_beacon(now);
             return;
         }
@@ -568,6 +635,8 @@ impl FastRobot {
     fn receive_token(&mut self, now: Millis, token: Token) {
         let drop_reason = if token.to != self.config.rank {
             Some(format!("addressed to {}", token.to))
+        } else if self.joining {
+            Some("not yet a member: this incarnation has not been taken into a ring".to_owned())
         } else if token.epoch < self.epoch {
             Some(format!("stale configuration {}", token.epoch.number))
         } else {
@@ -598,7 +667,9 @@ impl FastRobot {
         // which are newer.
         match &token.full_map {
             Some(cells) => {
-                if !self.map.replace_with(cells) {
+                if self.map.replace_with(cells) {
+                    self.has_map = true;
+                } else {
                     self.event(FastEvent::TokenDropped {
                         seq: token.seq,
                         reason: "full map of the wrong size; its updates were applied without it".to_owned(),
@@ -681,6 +752,15 @@ impl FastRobot {
             return;
         }
 
+        // A joining robot is spliced in at the monitor's token pass ([`join`]): the token goes on
+        // in the new configuration, so no map is lost on the way.
+        let next = if me == self.epoch.monitor && !self.joiners.is_empty() {
+            self.splice_joiners(TokenStamp { seq, round });
+            self.downstream()
+        } else {
+            next
+        };
+
         // Line 18: release the token with the exclusive-or of our map (eq. 5.2).
         let updates = self.map.changes_since_release();
         self.release(Token { seq, epoch: self.epoch, round, from: me, to: next, updates, full_map: None, complete_by: None });
@@ -699,7 +779,14 @@ impl FastRobot {
         }
     }
 
-    fn release(&mut self, token: Token) {
+    fn release(&mut self, mut token: Token) {
+        // A member that joined and has no map yet gets the whole map with its first token.
+        if token.full_map.is_none() && self.full_map_for == Some(token.to) {
+            token.full_map = Some(self.map.cells().to_vec());
+        }
+        if self.full_map_for == Some(token.to) {
+            self.full_map_for = None;
+        }
         self.map.mark_released();
         self.last_released = TokenStamp { seq: token.seq, round: token.round };
         self.event(FastEvent::TokenReleased {

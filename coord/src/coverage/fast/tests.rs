@@ -15,6 +15,7 @@ fn robot(rank: u16, team: u16) -> FastRobot {
         timing: TIMING,
         reselect: Reselect::OnArrival,
         path_cells: PathCells::KnownFree,
+        join: None,
     })
 }
 
@@ -158,6 +159,8 @@ fn bad_peer_input_does_not_panic() {
             resume: TokenStamp::default(),
             flags: vec![],
             timing: TIMING,
+            incarnations: vec![],
+            joined: vec![],
         }),
     );
     drain(&mut other);
@@ -190,6 +193,8 @@ fn counters_near_overflow_are_rejected_not_wrapped() {
         resume: TokenStamp { seq: u64::MAX, round: 1 },
         flags: vec![],
         timing: TIMING,
+        incarnations: vec![],
+        joined: vec![],
     };
     other.handle_peer_message(Millis(3), Rank(0), FastMessage::RingConfig(config));
     assert!(sent_token(&drain(&mut other)).is_none());
@@ -207,6 +212,7 @@ fn a_team_without_rank_zero_starts_from_its_lowest_rank() {
         timing: TIMING,
         reselect: Reselect::OnArrival,
         path_cells: PathCells::KnownFree,
+        join: None,
     };
     let mut lowest = FastRobot::new(config(3));
     assert_eq!(lowest.monitor(), Rank(3));
@@ -228,6 +234,7 @@ fn robot_offered_a_nearer_frontier(reselect: Reselect) -> FastRobot {
         timing: TIMING,
         reselect,
         path_cells: PathCells::KnownFree,
+        join: None,
     });
     robot.handle_start(Millis(0));
     robot.handle_body_report(Millis(1), reading(Cell::new(0, 0)));
