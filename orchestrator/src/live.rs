@@ -422,7 +422,8 @@ async fn follow(
     let mut freezes_to_start: Vec<(Rank, u64, bool)> = Vec::new();
     // Restarts whose moment came, carried out after the kills and freezes.
     let mut restarts_to_start: Vec<Rank> = Vec::new();
-    // Restarted robots whose new process has not reported ready yet: the `Start` each gets then.
+    // Restarted robots whose new process has not started its mission yet: the `Start` each gets
+    // at its `Ready` (again at each, until it announces itself).
     let mut restarting: BTreeMap<Rank, Start> = BTreeMap::new();
     let end_reason = loop {
         let next_timed = faults.next_timed_ms().map(|ms| mission_start + Duration::from_millis(ms));
@@ -438,6 +439,9 @@ async fn follow(
                         trace.record_stamped(node.rank(), TraceEvent::Coverage(event), wall_us);
                     }
                     Message::RobotToOrchestrator(robot_to_orchestrator::Message::Event { node: Peer::Robot(rank), event: NodeEvent::Fast(event), wall_us, input_sent_us }) => {
+                        if matches!(event, FastEvent::JoinAnnounced { .. }) {
+                            restarting.remove(&rank);
+                        }
                         if let Some(milestone) = event.milestone() {
                             if matches!(milestone, Milestone::TokenTaken(_)) && resolved.remote_ranks.is_empty() {
                                 token_transport.observe(wall_us, input_sent_us);
@@ -489,9 +493,11 @@ async fn follow(
                         tracing::error!(%rank, %reason, "the world refused a robot's command");
                     }
                     Message::RobotToOrchestrator(robot_to_orchestrator::Message::Ready { node: Peer::Robot(rank), .. }) => {
-                        // A restarted robot's new process is up: it joins with its `Start`.
-                        if let Some(start) = restarting.remove(&rank) {
-                            fleet.send(Endpoint::Robot(rank), Message::OrchestratorToRobot(orchestrator_to_robot::Message::Start(Box::new(start))));
+                        // A restarted robot's new process is up: it joins with its `Start`, sent
+                        // again at every `Ready` until it reports an event (over TCP the first
+                        // may go down the old process's dead connection).
+                        if let Some(start) = restarting.get(&rank) {
+                            fleet.send(Endpoint::Robot(rank), Message::OrchestratorToRobot(orchestrator_to_robot::Message::Start(Box::new(start.clone()))));
                         }
                     }
                     Message::RobotToOrchestrator(robot_to_orchestrator::Message::Ready { .. }) => {}
