@@ -277,3 +277,54 @@ fn re_selecting_every_section_moves_the_target_to_a_nearer_frontier() {
     assert_eq!(moves.map().state(Cell::new(2, 0)), CellState::Flagged(Rank(1)));
     assert_eq!(moves.map().state(Cell::new(0, 4)), CellState::Frontier);
 }
+
+/// The join rule on one member by hand: a rank taken for dead announces a newer incarnation,
+/// which ends its exclusion; a beacon of the old incarnation is then ignored, one of the new is
+/// answered with the new incarnation; a joiner takes no token and is not made a member by a
+/// configuration that lists its old incarnation.
+#[test]
+fn a_newer_incarnation_ends_the_exclusion_and_the_old_ones_messages_stay_rejected() {
+    let mut member = robot(0, 3);
+    member.handle_start(Millis(0));
+    member.handle_body_report(Millis(1), reading(Cell::new(2, 2)));
+    drain(&mut member);
+    member.handle_peer_down(Millis(2), Rank(2));
+    drain(&mut member);
+    let beacon =
+        |attempt, incarnation| FastMessage::Beacon { beacon: BeaconId { from: Rank(2), attempt }, incarnation: Incarnation(incarnation) };
+    member.handle_peer_message(Millis(3), Rank(2), FastMessage::Join { incarnation: Incarnation(1) });
+    drain(&mut member);
+    member.handle_peer_message(Millis(4), Rank(2), beacon(7, 0));
+    assert!(
+        drain(&mut member).iter().all(|o| !matches!(o, Output::Send { message: FastMessage::Acknowledgement(_), .. })),
+        "an old incarnation's beacon is answered"
+    );
+    member.handle_peer_message(Millis(5), Rank(2), beacon(1, 1));
+    let answered = drain(&mut member).iter().any(|o| matches!(o, Output::Send { to: Rank(2), message: FastMessage::Acknowledgement(a) } if a.incarnation == Incarnation(0) && !a.needs_map));
+    assert!(answered, "the new incarnation's beacon is answered");
+
+    let mut joiner = FastRobot::new(FastConfig { join: Some(Incarnation(1)), ..robot(2, 3).config.clone() });
+    joiner.handle_start(Millis(0));
+    joiner.handle_body_report(Millis(1), reading(Cell::new(4, 4)));
+    let outputs = drain(&mut joiner);
+    assert!(outputs.contains(&Output::Event(FastEvent::JoinAnnounced { incarnation: Incarnation(1) })));
+    assert_eq!(outputs.iter().filter(|o| matches!(o, Output::Send { message: FastMessage::Join { .. }, .. })).count(), 2);
+    assert!(sent_token(&outputs).is_none(), "a joiner never forms the initial token");
+    let token =
+        Token { seq: 5, epoch: Epoch::INITIAL, round: 1, from: Rank(1), to: Rank(2), updates: vec![], full_map: None, complete_by: None };
+    joiner.handle_peer_message(Millis(2), Rank(1), FastMessage::Token(token));
+    assert!(drain(&mut joiner).iter().any(|o| matches!(o, Output::Event(FastEvent::TokenDropped { .. }))));
+    let old = RingConfig {
+        epoch: Epoch { number: 1, monitor: Rank(0) },
+        ring: vec![Rank(0), Rank(1), Rank(2)],
+        resume_from: Rank(2),
+        resume: TokenStamp::default(),
+        flags: vec![],
+        timing: TIMING,
+        incarnations: vec![(Rank(2), Incarnation(0))],
+        joined: vec![],
+    };
+    joiner.handle_peer_message(Millis(3), Rank(0), FastMessage::RingConfig(old));
+    let outputs = drain(&mut joiner);
+    assert!(sent_token(&outputs).is_none() && !joiner.is_excluded(), "{outputs:?}");
+}
