@@ -510,6 +510,31 @@ fn a_restarted_robot_joins_receives_the_map_and_covers() {
     assert!(first, "the first token to the joined robot carries the whole map");
 }
 
+/// How a restarted robot was taken in: `Some(true)` by the monitor's splice at its token pass
+/// (no beacon since the restart; the ring formed by the monitor, resuming from itself, removing
+/// nobody), `Some(false)` by a re-formation (a beacon round), `None` never.
+fn spliced(trace: &[TraceRecord]) -> Option<bool> {
+    let restart = trace.iter().position(|r| matches!(r.event, TraceEvent::Host(HostEvent::Restarted { .. })))?;
+    let admitted = restart + trace[restart..].iter().position(|r| matches!(r.event, TraceEvent::Fast(FastEvent::RobotsAdmitted { .. })))?;
+    let beacons = trace[restart..admitted].iter().any(|r| matches!(r.event, TraceEvent::Fast(FastEvent::BeaconIssued { .. })));
+    let by_monitor = trace[restart..admitted].iter().rev().find_map(|r| match &r.event {
+        TraceEvent::Fast(FastEvent::RingFormed { removed, resume_from, .. }) => Some(removed.is_empty() && Some(*resume_from) == r.rank),
+        _ => None,
+    })?;
+    Some(by_monitor && !beacons)
+}
+
+/// Both ways in happen, and both keep every invariant: robot 1 restarted at each of 60
+/// consecutive world milliseconds is taken in by the monitor's splice when its announcement
+/// reaches the monitor before the token reaches its old incarnation, and by a re-formation when
+/// the token was lost to it first.
+#[test]
+fn a_joiner_is_spliced_in_at_the_token_pass_or_taken_in_by_a_re_formation() {
+    let ways: Vec<Option<bool>> = (100..160).map(|ms| spliced(&restarted(&[(1, Moment::WorldMs(ms))], None))).collect();
+    assert!(ways.iter().all(Option::is_some), "{ways:?}");
+    assert!(ways.contains(&Some(true)) && ways.contains(&Some(false)), "{ways:?}");
+}
+
 #[test]
 fn a_robot_restarted_several_times_joins_each_time() {
     let trace = restarted(&[(1, Moment::Iteration(3)), (1, Moment::Iteration(9)), (1, Moment::Iteration(15))], None);
