@@ -32,7 +32,7 @@ use coord::formation::geometry::{angle_around, Point};
 use coord::formation::node::{FormationAlgorithm, RobotId};
 use serde::Serialize;
 
-use super::state::{Cursor, ReplayInfo, ReplayPosition, ViewEvent, EVENT_CAP, TRAIL_CAP};
+use super::state::{Cursor, ReplayControl, ReplayInfo, ReplayPosition, ViewEvent, EVENT_CAP, TRAIL_CAP};
 use crate::formation::metrics::FormationTraceLine;
 
 /// What the page needs once.
@@ -164,10 +164,8 @@ pub struct FormationPicture {
     ever_converged: bool,
     ended: Option<String>,
     records: u64,
-    paused: bool,
-    /// Bumped by a replay's seek, so every reader starts over.
-    generation: u64,
-    position: Option<ReplayPosition>,
+    /// The replay's pause, position and rebuild counter.
+    pub(crate) control: ReplayControl,
 }
 
 impl FormationPicture {
@@ -206,9 +204,7 @@ impl FormationPicture {
             ever_converged: false,
             ended: None,
             records: 0,
-            paused: false,
-            generation: 0,
-            position: None,
+            control: ReplayControl::default(),
         }
     }
 
@@ -216,29 +212,13 @@ impl FormationPicture {
     pub fn set_replay(&mut self, info: ReplayInfo) {
         self.init.replay = Some(info);
         self.init.pausable = true;
-        self.position = Some(ReplayPosition { t_ms: 0, finished: false });
-    }
-
-    /// Where the replay stands.
-    pub fn set_position(&mut self, position: ReplayPosition) {
-        self.position = Some(position);
-    }
-
-    /// A replay was paused (`true`) or resumed.
-    pub fn set_paused(&mut self, paused: bool) {
-        self.paused = paused;
-    }
-
-    /// The rebuild counter.
-    pub fn generation(&self) -> u64 {
-        self.generation
+        self.control.start();
     }
 
     /// Replaces the picture with `next` (a replay's seek), keeping the pause and bumping the
     /// generation so that every reader starts over.
     pub fn replace_with(&mut self, mut next: FormationPicture) {
-        next.generation = self.generation + 1;
-        next.paused = self.paused;
+        self.control.hand_on_to(&mut next.control);
         *self = next;
     }
 
@@ -393,8 +373,8 @@ impl FormationPicture {
             events,
             ended: self.ended.clone(),
             records: self.records,
-            paused: self.paused,
-            replay: self.position,
+            paused: self.control.paused(),
+            replay: self.control.position(),
         }
     }
 

@@ -17,7 +17,7 @@ use std::collections::VecDeque;
 use coord::partition::robot::PartitionEvent;
 use serde::Serialize;
 
-use super::state::{Cursor, ReplayInfo, ReplayPosition, ViewEvent, EVENT_CAP};
+use super::state::{Cursor, ReplayControl, ReplayInfo, ReplayPosition, ViewEvent, EVENT_CAP};
 
 /// What the page needs once.
 #[derive(Debug, Clone, Serialize)]
@@ -139,10 +139,8 @@ pub struct PartitionPicture {
     last_t_ms: u64,
     stages: Vec<StageDone>,
     final_parts: Option<FinalParts>,
-    paused: bool,
-    /// Bumped by a replay's seek, so every reader starts over.
-    generation: u64,
-    position: Option<ReplayPosition>,
+    /// The replay's pause, position and rebuild counter.
+    pub(crate) control: ReplayControl,
 }
 
 impl PartitionPicture {
@@ -159,38 +157,20 @@ impl PartitionPicture {
             last_t_ms: 0,
             stages: Vec::new(),
             final_parts: None,
-            paused: false,
-            generation: 0,
-            position: None,
+            control: ReplayControl::default(),
         }
     }
 
     /// Makes this the picture of a replay described by `info`.
     pub fn set_replay(&mut self, info: ReplayInfo) {
         self.init.replay = Some(info);
-        self.position = Some(ReplayPosition { t_ms: 0, finished: false });
-    }
-
-    /// Where the replay stands.
-    pub fn set_position(&mut self, position: ReplayPosition) {
-        self.position = Some(position);
-    }
-
-    /// A replay was paused (`true`) or resumed.
-    pub fn set_paused(&mut self, paused: bool) {
-        self.paused = paused;
-    }
-
-    /// The rebuild counter.
-    pub fn generation(&self) -> u64 {
-        self.generation
+        self.control.start();
     }
 
     /// Replaces the picture with `next` (a replay's seek), keeping the pause and bumping the
     /// generation so that every reader starts over.
     pub fn replace_with(&mut self, mut next: PartitionPicture) {
-        next.generation = self.generation + 1;
-        next.paused = self.paused;
+        self.control.hand_on_to(&mut next.control);
         *self = next;
     }
 
@@ -330,8 +310,8 @@ impl PartitionPicture {
             events,
             ended: self.ended.clone(),
             records: self.records,
-            paused: self.paused,
-            replay: self.position,
+            paused: self.control.paused(),
+            replay: self.control.position(),
             stages: self.stages.clone(),
             final_parts,
         }

@@ -6,7 +6,7 @@ use coord::trace::TraceRecord;
 
 use super::formation::FormationPicture;
 use super::partition::PartitionPicture;
-use super::state::{Cursor, ReplayPosition, ViewState, FRAME_VISITS_CAP};
+use super::state::{Cursor, ReplayControl, ReplayPosition, ViewState, FRAME_VISITS_CAP};
 use crate::formation::metrics::FormationTraceLine;
 
 /// The picture a view serves.
@@ -62,13 +62,26 @@ impl Picture {
         }
     }
 
+    /// The replay's pause, position and rebuild counter, whatever the mission.
+    fn control(&self) -> &ReplayControl {
+        match self {
+            Picture::Coverage(state) => &state.control,
+            Picture::Formation(picture) => &picture.control,
+            Picture::Partition(picture) => &picture.control,
+        }
+    }
+
+    fn control_mut(&mut self) -> &mut ReplayControl {
+        match self {
+            Picture::Coverage(state) => &mut state.control,
+            Picture::Formation(picture) => &mut picture.control,
+            Picture::Partition(picture) => &mut picture.control,
+        }
+    }
+
     /// The rebuild counter (a replay's seek).
     pub fn generation(&self) -> u64 {
-        match self {
-            Picture::Coverage(state) => state.generation(),
-            Picture::Formation(picture) => picture.generation(),
-            Picture::Partition(picture) => picture.generation(),
-        }
+        self.control().generation()
     }
 
     /// Whether the run has ended.
@@ -92,11 +105,7 @@ impl Picture {
     /// The operator paused or resumed the run or the replay (live formation and partition runs
     /// take no pause, and never get here paused).
     pub fn set_paused(&mut self, paused: bool) {
-        match self {
-            Picture::Coverage(state) => state.set_paused(paused),
-            Picture::Formation(picture) => picture.set_paused(paused),
-            Picture::Partition(picture) => picture.set_paused(paused),
-        }
+        self.control_mut().set_paused(paused);
     }
 
     /// Folds a coverage trace record in (a formation picture takes none).
@@ -156,11 +165,7 @@ impl Picture {
 
     /// A replay's position.
     pub fn set_position(&mut self, position: ReplayPosition) {
-        match self {
-            Picture::Coverage(state) => state.set_position(position),
-            Picture::Formation(picture) => picture.set_position(position),
-            Picture::Partition(picture) => picture.set_position(position),
-        }
+        self.control_mut().set_position(position);
     }
 
     /// A replay's seek position: coverage the iteration, formation the activations begun,

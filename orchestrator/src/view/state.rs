@@ -76,6 +76,56 @@ pub struct ReplayPosition {
     pub finished: bool,
 }
 
+/// What a picture knows of the replay that drives it, the same for every mission: whether it is
+/// paused, where it stands, and the rebuild counter that makes every reader of an older generation
+/// start over from the `init` event after a seek. A live run's picture keeps the default (never
+/// a replay; a coverage run's operator pause sets `paused`).
+#[derive(Debug, Clone, Default)]
+pub struct ReplayControl {
+    paused: bool,
+    generation: u64,
+    position: Option<ReplayPosition>,
+}
+
+impl ReplayControl {
+    /// The picture is now a replay's, at its start.
+    pub fn start(&mut self) {
+        self.position = Some(ReplayPosition { t_ms: 0, finished: false });
+    }
+
+    /// Where the replay stands.
+    pub fn set_position(&mut self, position: ReplayPosition) {
+        self.position = Some(position);
+    }
+
+    /// The run or the replay was paused (`true`) or resumed.
+    pub fn set_paused(&mut self, paused: bool) {
+        self.paused = paused;
+    }
+
+    /// Whether it is paused.
+    pub fn paused(&self) -> bool {
+        self.paused
+    }
+
+    /// A replay's position; `None` for a live run.
+    pub fn position(&self) -> Option<ReplayPosition> {
+        self.position
+    }
+
+    /// The rebuild counter.
+    pub fn generation(&self) -> u64 {
+        self.generation
+    }
+
+    /// `next` replaces the picture this one controls (a seek): it keeps the pause and starts a
+    /// new generation.
+    pub fn hand_on_to(&self, next: &mut ReplayControl) {
+        next.generation = self.generation + 1;
+        next.paused = self.paused;
+    }
+}
+
 /// One robot as the trace tells it.
 #[derive(Debug, Clone)]
 struct RobotView {
@@ -119,11 +169,8 @@ pub struct ViewState {
     events_total: u64,
     ended: Option<String>,
     records: u64,
-    paused: bool,
-    /// Bumped when the picture is rebuilt (a replay's seek): a reader of an older generation
-    /// starts over from the `init` event.
-    generation: u64,
-    position: Option<ReplayPosition>,
+    /// The replay's pause, position and rebuild counter (a live run's pause too).
+    pub(crate) control: ReplayControl,
 }
 
 /// One reader's position in the append-only parts of a [`ViewState`].
@@ -233,9 +280,7 @@ impl ViewState {
             events_total: 0,
             ended: None,
             records: 0,
-            paused: false,
-            generation: 0,
-            position: None,
+            control: ReplayControl::default(),
         };
         for (rank, cell) in starts.iter().enumerate() {
             state.visit(*cell, rank as u16);
@@ -391,32 +436,16 @@ impl ViewState {
         }
     }
 
-    /// The operator paused (`true`) or resumed the run.
-    pub fn set_paused(&mut self, paused: bool) {
-        self.paused = paused;
-    }
-
     /// Makes this the picture of a replay of a trace described by `info`.
     pub fn set_replay(&mut self, info: ReplayInfo) {
         self.init.replay = Some(info);
-        self.position = Some(ReplayPosition { t_ms: 0, finished: false });
-    }
-
-    /// Where the replay stands.
-    pub fn set_position(&mut self, position: ReplayPosition) {
-        self.position = Some(position);
-    }
-
-    /// The rebuild counter (see [`Frame`] readers and [`ViewState::replace_with`]).
-    pub fn generation(&self) -> u64 {
-        self.generation
+        self.control.start();
     }
 
     /// Replaces the picture with `next` (a replay's seek), keeping the pause and bumping the
     /// generation so that every reader starts over.
     pub fn replace_with(&mut self, mut next: ViewState) {
-        next.generation = self.generation + 1;
-        next.paused = self.paused;
+        self.control.hand_on_to(&mut next.control);
         *self = next;
     }
 
@@ -503,8 +532,8 @@ impl ViewState {
             events,
             ended: self.ended.clone(),
             records: self.records,
-            paused: self.paused,
-            replay: self.position,
+            paused: self.control.paused(),
+            replay: self.control.position(),
         }
     }
 }
