@@ -119,15 +119,45 @@ pub fn assert_fleet_gone(out: &Path) {
     }
 }
 
-/// Starts `orchestrator ARGS` in the background (stdout captured for the metrics line).
-pub fn spawn_orchestrator(args: &[&str]) -> std::process::Child {
-    Command::new(bin("orchestrator"))
-        .args(args)
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .expect("spawn orchestrator")
+/// A child process this test started, SIGKILLed and reaped when dropped if it is still running:
+/// a test that fails half-way leaves nothing behind.
+#[derive(Debug)]
+pub struct KillOnDrop(pub std::process::Child);
+
+impl std::ops::Deref for KillOnDrop {
+    type Target = std::process::Child;
+    fn deref(&self) -> &std::process::Child {
+        &self.0
+    }
+}
+
+impl std::ops::DerefMut for KillOnDrop {
+    fn deref_mut(&mut self) -> &mut std::process::Child {
+        &mut self.0
+    }
+}
+
+impl Drop for KillOnDrop {
+    fn drop(&mut self) {
+        if matches!(self.0.try_wait(), Ok(None)) {
+            let _ = self.0.kill();
+            let _ = self.0.wait();
+        }
+    }
+}
+
+/// Starts `orchestrator ARGS` in the background (stdout captured for the metrics line); killed
+/// when dropped if the test did not reap it.
+pub fn spawn_orchestrator(args: &[&str]) -> KillOnDrop {
+    KillOnDrop(
+        Command::new(bin("orchestrator"))
+            .args(args)
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("spawn orchestrator"),
+    )
 }
 
 /// Waits (bounded) until `fleet.json` in `out` lists `rank` (`None`: the world-server), and

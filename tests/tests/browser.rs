@@ -175,7 +175,7 @@ return { rows: document.querySelectorAll('#robots tr').length, iteration: t('ite
          state: t('run-state'), position: t('position'), kind: t('kind'), frontier: t('frontier'), stats: window.viewStats };
 "#;
 
-fn start_run(label: &str) -> (Child, PathBuf, String) {
+fn start_run(label: &str) -> (KillOnDrop, PathBuf, String) {
     let out = fresh_out(label);
     let child = spawn_orchestrator(&[
         "run",
@@ -408,13 +408,15 @@ fn a_replay_of_100_robots_on_a_200x200_map_at_10x_stays_responsive_and_seeks() {
     assert_eq!(starts.len(), 100);
 
     let browser = Browser::start("replay");
-    let mut replay = Command::new(bin("orchestrator"))
-        .args(["replay", &run_s, "--speed", "10", "--stay"])
-        .stdin(Stdio::null())
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
+    let mut replay = KillOnDrop(
+        Command::new(bin("orchestrator"))
+            .args(["replay", &run_s, "--speed", "10", "--stay"])
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
     let url = wait_for_file_within(&run.join("view.url"), Duration::from_secs(60)).trim().to_owned();
     browser.goto(&url);
     let under_way = wait_for_page(&browser, "the replay under way", |p| p["rows"] == 100 && number(p, "iteration") >= 20);

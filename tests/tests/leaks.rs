@@ -120,7 +120,7 @@ fn fleet_name_of(pid: u32) -> String {
 
 /// Starts an iceoryx2 fleet of `ROBOTS` robots and waits (bounded) until every process of it has
 /// opened its mailbox: each holds iceoryx2 files.
-fn start_fleet(label: &str) -> (std::process::Child, PathBuf, FleetFiles) {
+fn start_fleet(label: &str) -> (KillOnDrop, PathBuf, FleetFiles) {
     let out = fresh_out(label);
     let before = iceoryx2_files();
     let robots = ROBOTS.to_string();
