@@ -32,7 +32,7 @@ use coord::formation::geometry::{angle_around, Point};
 use coord::formation::node::{FormationAlgorithm, RobotId};
 use serde::Serialize;
 
-use super::state::{Cursor, ReplayControl, ReplayInfo, ReplayPosition, ViewEvent, EVENT_CAP, TRAIL_CAP};
+use super::state::{Cursor, EventLog, ReplayControl, ReplayInfo, ReplayPosition, ViewEvent, TRAIL_CAP};
 use crate::formation::metrics::FormationTraceLine;
 
 /// What the page needs once.
@@ -159,8 +159,7 @@ pub struct FormationPicture {
     tolerance: Tolerance,
     robots: Vec<RobotView>,
     t_s: f64,
-    events: VecDeque<ViewEvent>,
-    events_total: u64,
+    events: EventLog,
     ever_converged: bool,
     ended: Option<String>,
     records: u64,
@@ -199,8 +198,7 @@ impl FormationPicture {
             tolerance,
             robots,
             t_s: 0.0,
-            events: VecDeque::new(),
-            events_total: 0,
+            events: EventLog::default(),
             ever_converged: false,
             ended: None,
             records: 0,
@@ -237,13 +235,9 @@ impl FormationPicture {
     }
 
     fn note(&mut self, text: String) {
-        if self.events.len() == EVENT_CAP {
-            self.events.pop_front();
-        }
         // Formation traces are timed in world seconds; the panel shows them as milliseconds of
         // world time like the coverage page's.
-        self.events.push_back(ViewEvent { t_ms: (self.t_s * 1000.0) as u64, text });
-        self.events_total += 1;
+        self.events.push(ViewEvent { t_ms: (self.t_s * 1000.0) as u64, text });
     }
 
     /// Folds one trace line in. Lines of unknown robots are ignored.
@@ -355,10 +349,7 @@ impl FormationPicture {
                 }
             })
             .collect();
-        let first_new = self.events_total - self.events.len() as u64;
-        let skip = cursor.events.saturating_sub(first_new) as usize;
-        let events = self.events.iter().skip(skip).cloned().collect();
-        cursor.events = self.events_total;
+        let events = self.events.since(&mut cursor.events);
         let shape = self.shape();
         FormationFrame {
             t_s: self.t_s,

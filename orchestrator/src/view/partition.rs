@@ -12,12 +12,10 @@
 //! ([`crate::view::replay`]): its trace's robot events at their stamps, then its steps 5-11 and
 //! parts as metrics.json and `parts.png` recorded them.
 
-use std::collections::VecDeque;
-
 use coord::partition::robot::PartitionEvent;
 use serde::Serialize;
 
-use super::state::{Cursor, ReplayControl, ReplayInfo, ReplayPosition, ViewEvent, EVENT_CAP};
+use super::state::{Cursor, EventLog, ReplayControl, ReplayInfo, ReplayPosition, ViewEvent};
 
 /// What the page needs once.
 #[derive(Debug, Clone, Serialize)]
@@ -131,8 +129,7 @@ pub struct PartitionFrame {
 pub struct PartitionPicture {
     init: PartitionInit,
     robots: Vec<RobotView>,
-    events: VecDeque<ViewEvent>,
-    events_total: u64,
+    events: EventLog,
     ended: Option<String>,
     records: u64,
     /// The latest stamp folded in, ms since the robots started.
@@ -150,8 +147,7 @@ impl PartitionPicture {
         PartitionPicture {
             init: PartitionInit { mission: "partition", algorithm, rows: height, cols: width, blocked, robots, cell_m, replay: None },
             robots: vec![RobotView::default(); usize::from(robots)],
-            events: VecDeque::new(),
-            events_total: 0,
+            events: EventLog::default(),
             ended: None,
             records: 0,
             last_t_ms: 0,
@@ -186,11 +182,7 @@ impl PartitionPicture {
     }
 
     fn note(&mut self, t_ms: u64, text: String) {
-        if self.events.len() == EVENT_CAP {
-            self.events.pop_front();
-        }
-        self.events.push_back(ViewEvent { t_ms, text });
-        self.events_total += 1;
+        self.events.push(ViewEvent { t_ms, text });
     }
 
     /// Folds robot `rank`'s event at `t_ms` in (the trace line's stamp). Events of unknown
@@ -300,10 +292,7 @@ impl PartitionPicture {
                 }
             })
             .collect();
-        let first_new = self.events_total - self.events.len() as u64;
-        let skip = cursor.events.saturating_sub(first_new) as usize;
-        let events = self.events.iter().skip(skip).cloned().collect();
-        cursor.events = self.events_total;
+        let events = self.events.since(&mut cursor.events);
         PartitionFrame {
             finished: self.finished(),
             robots,

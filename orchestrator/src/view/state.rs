@@ -76,6 +76,32 @@ pub struct ReplayPosition {
     pub finished: bool,
 }
 
+/// A picture's panel of events: the last [`EVENT_CAP`] kept, and a count of all, so that each
+/// reader gets those it has not seen (fewer if it fell more than the cap behind).
+#[derive(Debug, Clone, Default)]
+pub struct EventLog {
+    kept: VecDeque<ViewEvent>,
+    total: u64,
+}
+
+impl EventLog {
+    /// Adds an event, forgetting the oldest kept one when full.
+    pub fn push(&mut self, event: ViewEvent) {
+        if self.kept.len() == EVENT_CAP {
+            self.kept.pop_front();
+        }
+        self.kept.push_back(event);
+        self.total += 1;
+    }
+
+    /// The events after the reader's count `seen`, which moves to the end.
+    pub fn since(&self, seen: &mut u64) -> Vec<ViewEvent> {
+        let new = self.total.saturating_sub(*seen).min(self.kept.len() as u64) as usize;
+        *seen = self.total;
+        self.kept.iter().skip(self.kept.len() - new).cloned().collect()
+    }
+}
+
 /// What a picture knows of the replay that drives it, the same for every mission: whether it is
 /// paused, where it stands, and the rebuild counter that makes every reader of an older generation
 /// start over from the `init` event after a seek. A live run's picture keeps the default (never
@@ -165,8 +191,7 @@ pub struct ViewState {
     token_to: Option<u16>,
     ring: Vec<u16>,
     epoch: u64,
-    events: VecDeque<ViewEvent>,
-    events_total: u64,
+    events: EventLog,
     ended: Option<String>,
     records: u64,
     /// The replay's pause, position and rebuild counter (a live run's pause too).
@@ -276,8 +301,7 @@ impl ViewState {
             token_to: None,
             ring: if fast { (0..starts.len() as u16).collect() } else { Vec::new() },
             epoch: 0,
-            events: VecDeque::new(),
-            events_total: 0,
+            events: EventLog::default(),
             ended: None,
             records: 0,
             control: ReplayControl::default(),
@@ -314,11 +338,7 @@ impl ViewState {
     }
 
     fn note(&mut self, t_ms: u64, text: String) {
-        if self.events.len() == EVENT_CAP {
-            self.events.pop_front();
-        }
-        self.events.push_back(ViewEvent { t_ms, text });
-        self.events_total += 1;
+        self.events.push(ViewEvent { t_ms, text });
     }
 
     /// Folds one trace record in. Records of unknown robots are ignored.
@@ -511,9 +531,7 @@ impl ViewState {
                 }
             })
             .collect();
-        let new_events = self.events_total.saturating_sub(cursor.events).min(self.events.len() as u64) as usize;
-        let events = self.events.iter().skip(self.events.len() - new_events).cloned().collect();
-        cursor.events = self.events_total;
+        let events = self.events.since(&mut cursor.events);
         let free = self.init.free_cells.max(1) as f64;
         Frame {
             iteration: self.iteration,
@@ -554,6 +572,25 @@ mod tests {
     fn state() -> ViewState {
         let size = GridSize { height: 2, width: 3 };
         ViewState::new("fast".into(), size, &[false; 6], 6, &[Cell::new(0, 0), Cell::new(1, 0)], true)
+    }
+
+    #[test]
+    fn an_event_log_keeps_the_last_events_and_gives_each_reader_what_it_has_not_seen() {
+        let mut log = EventLog::default();
+        let event = |t_ms| ViewEvent { t_ms, text: String::new() };
+        let (mut early, mut late) = (0, 0);
+        log.push(event(1));
+        assert_eq!(log.since(&mut early).len(), 1);
+        for t in 2..=(EVENT_CAP as u64 + 10) {
+            log.push(event(t));
+        }
+        // A reader further behind than the cap gets the kept events, the newest last.
+        let behind = log.since(&mut late);
+        assert_eq!((behind.len(), behind[0].t_ms, behind[EVENT_CAP - 1].t_ms), (EVENT_CAP, 11, EVENT_CAP as u64 + 10));
+        assert_eq!(log.since(&mut early).len(), EVENT_CAP);
+        log.push(event(0));
+        assert_eq!(log.since(&mut late).len(), 1);
+        assert!(log.since(&mut late).is_empty());
     }
 
     #[test]
