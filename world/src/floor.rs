@@ -242,6 +242,19 @@ pub enum FloorError {
     /// A goal is NaN or infinite.
     #[error("the goal of robot {0} is not finite")]
     NonFiniteGoal(Rank),
+    /// A real robot reported a pose that is NaN or infinite.
+    #[error("the reported pose of robot {0} is not finite")]
+    NonFinitePose(Rank),
+    /// A real robot reported a position where its body would not be inside the bounds.
+    #[error("robot {id} reported itself at ({x}, {y}), where its body would not be inside the bounds")]
+    PoseOutsideBounds {
+        /// The robot.
+        id: Rank,
+        /// The reported x coordinate.
+        x: f64,
+        /// The reported y coordinate.
+        y: f64,
+    },
     /// A goal at which the robot's body would not be inside the bounds.
     #[error("robot {id} cannot reach ({x}, {y}): its body would not be inside the bounds there")]
     GoalOutsideBounds {
@@ -443,12 +456,12 @@ impl Floor {
     /// bounds.
     pub fn place(&mut self, id: Rank, position: Point, heading: f64) -> Result<(), FloorError> {
         if !(position.x.is_finite() && position.y.is_finite() && heading.is_finite()) {
-            return Err(FloorError::NonFiniteGoal(id));
+            return Err(FloorError::NonFinitePose(id));
         }
         let inside = self.bounds.contains_disc(&position, self.spec.radius_m(), 0.0);
         let body = self.body_mut(id)?;
         if !inside {
-            return Err(FloorError::GoalOutsideBounds { id, x: position.x, y: position.y });
+            return Err(FloorError::PoseOutsideBounds { id, x: position.x, y: position.y });
         }
         body.position = position;
         body.heading = heading;

@@ -240,8 +240,8 @@ mod tests {
         assert_eq!(stage.published()[0], (Rank(0), Point::new(0.2, 0.4)));
         assert_eq!(stage.floor().pose(Rank(0)).unwrap().heading, 1.0);
         assert!(!stage.is_moving(), "the placed body has no goal left and stands still");
-        assert!(matches!(stage.place(Rank(0), Point::new(50.0, 0.0), 0.0), Err(FloorError::GoalOutsideBounds { .. })));
-        assert!(matches!(stage.place(Rank(0), Point::new(f64::NAN, 0.0), 0.0), Err(FloorError::NonFiniteGoal(_))));
+        assert!(matches!(stage.place(Rank(0), Point::new(50.0, 0.0), 0.0), Err(FloorError::PoseOutsideBounds { .. })));
+        assert!(matches!(stage.place(Rank(0), Point::new(f64::NAN, 0.0), 0.0), Err(FloorError::NonFinitePose(_))));
         assert!(matches!(stage.place(Rank(7), Point::new(0.0, 0.0), 0.0), Err(FloorError::UnknownRobot(_))));
         assert_eq!(stage.published()[0], (Rank(0), Point::new(0.2, 0.4)), "a refused place changes nothing");
     }
