@@ -353,7 +353,7 @@ impl FormationHost {
                     }
                     self.carry_out(stamp);
                 }
-                report = next_epuck_report(self.real_body.as_mut()) => {
+                report = crate::or_never(self.real_body.as_mut().map(|body| body.next_report())) => {
                     let Peer::Robot(rank) = self.me else { anyhow::bail!("the clock has no body") };
                     match report {
                         BodyReport::Stopped { pose } => {
@@ -393,13 +393,5 @@ impl FormationHost {
                 }
             }
         }
-    }
-}
-
-/// The e-puck's next report; never, without one.
-async fn next_epuck_report(body: Option<&mut EpuckBody>) -> BodyReport {
-    match body {
-        Some(body) => body.next_report().await,
-        None => std::future::pending().await,
     }
 }

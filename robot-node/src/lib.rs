@@ -283,7 +283,7 @@ impl NodeHost {
                     taken_us = fleet_process::wall_us();
                     driver.wake(self.now());
                 }
-                report = next_body_report(self.real_body.as_mut()) => {
+                report = or_never(self.real_body.as_mut().map(|body| body.next_report())) => {
                     match report {
                         // The robot is where the node sent it: now the world moves its body there.
                         body::BodyReport::Arrived { cell, round } => {
@@ -439,10 +439,10 @@ pub(crate) fn prepare_routes(mailbox: &Mailbox, me: Peer, team: &[Rank], has_cen
     }
 }
 
-/// The real body's next report, or never without one.
-async fn next_body_report(real_body: Option<&mut body::RealBody>) -> body::BodyReport {
-    match real_body {
-        Some(real_body) => real_body.next_report().await,
+/// What `future` gives, or never without one (a `select!` branch that only a real body has).
+pub(crate) async fn or_never<F: std::future::Future>(future: Option<F>) -> F::Output {
+    match future {
+        Some(future) => future.await,
         None => std::future::pending().await,
     }
 }
