@@ -14,13 +14,30 @@ use coord::trace::{HostEvent, TraceEvent, TraceRecord};
 /// record (they were in flight); a robot's death is final for its incarnation, so they are
 /// ignored, until a `restarted` record starts the rank's next incarnation, which holds nothing
 /// until it selects. Returns the first violation found.
+///
+/// Two robots are held to it when they share a ring: each one's current configuration (the one
+/// it formed or adopted last; the whole team before any) lists the other. A fleet that delays
+/// beyond τ2 splits into rings that each run on their own (docs/algorithms.md, "Delays beyond
+/// τ2 can split the fleet"); such rings exclude each other, and the token of one never orders
+/// the other's selections. A restarted robot that several of them took in is in the ring of the
+/// configuration it adopted, not in the others' that list it.
 pub fn check_mutual_exclusion(trace: &[TraceRecord]) -> Result<(), String> {
     let mut holding: BTreeMap<Rank, Cell> = BTreeMap::new();
     let mut dead: BTreeSet<Rank> = BTreeSet::new();
+    let mut rings_formed: BTreeMap<(u64, Rank), Vec<Rank>> = BTreeMap::new();
+    // Each robot's current ring; absent or `None`: the whole team (the initial configuration).
+    let mut ring_of: BTreeMap<Rank, Option<Vec<Rank>>> = BTreeMap::new();
+    let lists = |ring_of: &BTreeMap<Rank, Option<Vec<Rank>>>, rank: Rank, other: Rank| {
+        ring_of.get(&rank).is_none_or(|ring| ring.as_ref().is_none_or(|ring| ring.contains(&other)))
+    };
     for record in trace {
         let Some(rank) = record.rank else { continue };
         if matches!(record.event, TraceEvent::Host(HostEvent::Restarted { .. })) {
             dead.remove(&rank);
+        }
+        // Whoever formed it, a configuration says who its adopters share a ring with.
+        if let TraceEvent::Fast(FastEvent::RingFormed { epoch, ring, .. }) = &record.event {
+            rings_formed.insert((*epoch, rank), ring.clone());
         }
         if dead.contains(&rank) {
             continue;
@@ -29,7 +46,9 @@ pub fn check_mutual_exclusion(trace: &[TraceRecord]) -> Result<(), String> {
             TraceEvent::Fast(FastEvent::TargetSelected { cell, seq }) => {
                 holding.remove(&rank);
                 if let Some(cell) = cell {
-                    if let Some((other, _)) = holding.iter().find(|(_, c)| *c == cell) {
+                    let rival =
+                        holding.iter().find(|(other, c)| *c == cell && lists(&ring_of, rank, **other) && lists(&ring_of, **other, rank));
+                    if let Some((other, _)) = rival {
                         return Err(format!(
                             "at {} ms robot {rank} selected {cell} (token {seq}) while robot {other} held it",
                             record.t_ms
@@ -44,6 +63,11 @@ pub fn check_mutual_exclusion(trace: &[TraceRecord]) -> Result<(), String> {
             }
             TraceEvent::Host(HostEvent::Restarted { .. }) => {
                 holding.remove(&rank);
+                ring_of.remove(&rank);
+            }
+            TraceEvent::Fast(FastEvent::RingAdopted { epoch, monitor, .. }) => {
+                // A configuration whose formation the trace lacks counts as the whole team.
+                ring_of.insert(rank, rings_formed.get(&(*epoch, *monitor)).cloned());
             }
             // A configuration without them takes them for dead: their flags are cleared and
             // whatever they do later no longer counts (they stop when they hear of it).
@@ -73,4 +97,41 @@ pub fn check_token_bound(trace: &[TraceRecord], team: usize) -> Result<(), Strin
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn record(rank: u16, event: FastEvent) -> TraceRecord {
+        TraceRecord { t_ms: 1, rank: Some(Rank(rank)), event: TraceEvent::Fast(event) }
+    }
+    fn formed(rank: u16, ring: &[u16]) -> TraceRecord {
+        let ring = ring.iter().copied().map(Rank).collect();
+        record(rank, FastEvent::RingFormed { epoch: 1, ring, removed: Vec::new(), resume_from: Rank(rank) })
+    }
+    fn adopted(rank: u16, monitor: u16) -> TraceRecord {
+        record(rank, FastEvent::RingAdopted { epoch: 1, monitor: Rank(monitor), cleared_flags: 0 })
+    }
+    fn selected(rank: u16) -> TraceRecord {
+        record(rank, FastEvent::TargetSelected { cell: Some(Cell::new(3, 4)), seq: 9 })
+    }
+
+    #[test]
+    fn robots_of_one_ring_never_share_a_target_and_robots_of_rings_apart_are_not_held_to_it() {
+        // The whole team is one ring until a configuration says otherwise.
+        assert!(check_mutual_exclusion(&[selected(0), selected(1)]).is_err());
+        let one_ring = [formed(0, &[0, 1]), adopted(0, 0), adopted(1, 0), selected(0), selected(1)];
+        assert!(check_mutual_exclusion(&one_ring).is_err());
+        // A fleet split into two rings (each formed by its own monitor).
+        let split = [formed(0, &[0]), adopted(0, 0), formed(1, &[1]), adopted(1, 1), selected(0), selected(1)];
+        assert!(check_mutual_exclusion(&split).is_ok());
+        // A joiner (rank 2) both rings listed is in the one it adopted, and held to it there.
+        let listed_by_both = [formed(0, &[0, 2]), adopted(0, 0), formed(1, &[1, 2]), adopted(1, 1), adopted(2, 1)];
+        let beside_the_other_ring = [listed_by_both.to_vec(), vec![selected(0), selected(2)]].concat();
+        assert!(check_mutual_exclusion(&beside_the_other_ring).is_ok());
+        let within_its_ring = [listed_by_both.to_vec(), vec![selected(1), selected(2)]].concat();
+        let error = check_mutual_exclusion(&within_its_ring).unwrap_err();
+        assert!(error.contains("robot 2 selected (3, 4) (token 9) while robot 1 held it"), "{error}");
+    }
 }

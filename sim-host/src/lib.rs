@@ -265,6 +265,8 @@ struct Simulation<'a> {
     complete_logged: bool,
     /// Frozen robots: until when, and whether the token trap is to be released at the thaw.
     frozen: BTreeMap<Rank, (Millis, bool)>,
+    /// The queue keys of the inputs each frozen robot has waiting for its thaw.
+    held: BTreeMap<Rank, Vec<(Millis, u64)>>,
     network: NetworkModel,
     /// With `watch_knowledge`: each FAST robot's visited cells at its latest input.
     knowledge: BTreeMap<Rank, BTreeSet<usize>>,
@@ -310,6 +312,7 @@ impl<'a> Simulation<'a> {
             clock_counted: setup.algorithm != Algorithm::Fast,
             complete_logged: false,
             frozen: BTreeMap::new(),
+            held: BTreeMap::new(),
             network: NetworkModel::new(&setup.network, setup.seed),
             knowledge: BTreeMap::new(),
             forgotten: Vec::new(),
@@ -438,6 +441,7 @@ impl<'a> Simulation<'a> {
             self.frozen.iter().filter(|(_, (until, _))| *until <= now).map(|(rank, (_, release))| (*rank, *release)).collect();
         for (rank, release) in thawed {
             self.frozen.remove(&rank);
+            self.held.remove(&rank);
             if !self.faults.alive().contains(&rank) {
                 continue;
             }
@@ -472,7 +476,7 @@ impl<'a> Simulation<'a> {
     fn restart(&mut self, rank: Rank) -> Result<(), SimulationError> {
         let round = self.faults.round();
         let was_alive = self.faults.record_death(rank);
-        self.frozen.remove(&rank);
+        self.forget_inputs_of_ended_incarnation(rank);
         self.knowledge.remove(&rank);
         let at_ms = self.now.0;
         let cell = self.world.revive(rank).map_err(|refusal| SimulationError::World { rank, at_ms, refusal })?;
@@ -536,7 +540,21 @@ impl<'a> Simulation<'a> {
         let Some((until, _)) = self.frozen.get(&rank).copied() else { return false };
         self.next_id += 1;
         self.queue.insert((until, self.next_id), event);
+        self.held.entry(rank).or_default().push((until, self.next_id));
         true
+    }
+
+    /// The incarnation of `rank` ends (killed or restarted): what was already its own dies with
+    /// it, as with a process: the inputs it was handed while frozen (a stopped process's socket
+    /// buffers) and the messages it sent itself (a ring of one passes the token to itself). A
+    /// later incarnation must never act on them. Messages others sent stay in flight.
+    fn forget_inputs_of_ended_incarnation(&mut self, rank: Rank) {
+        self.frozen.remove(&rank);
+        for key in self.held.remove(&rank).unwrap_or_default() {
+            self.queue.remove(&key);
+        }
+        let own = Peer::Robot(rank);
+        self.queue.retain(|_, event| !matches!(event, Scheduled::Deliver { to, from, .. } if *to == own && *from == own));
     }
 
     /// With `watch_knowledge`: records a violation if `rank`'s map lost a visited cell.
@@ -769,7 +787,7 @@ impl<'a> Simulation<'a> {
     /// the trace records a kill or (`fenced`) an exclusion, and the survivors hear of it after
     /// the failure detector's delay, if the run models one.
     fn remove(&mut self, rank: Rank, round: u64, fenced: bool) {
-        self.frozen.remove(&rank);
+        self.forget_inputs_of_ended_incarnation(rank);
         self.knowledge.remove(&rank);
         let cell = self.world.kill(rank).ok();
         let event = if fenced { HostEvent::Excluded { round, cell } } else { HostEvent::Killed { round, cell } };

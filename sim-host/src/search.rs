@@ -554,6 +554,19 @@ mod tests {
         assert!(summary.faults.get("restart").copied().unwrap_or(0) > 0, "{:?}", summary.faults);
     }
 
+    /// Seeds the search with restarts once failed on, each fixed since: an answer of a gone
+    /// incarnation formed a ring (1295); a joiner taken in by two rings of a split fleet was
+    /// held to mutual exclusion with the ring it did not join (239, 7398: the check was wrong,
+    /// `checks::check_mutual_exclusion`); a robot restarted while frozen acted on the inputs its
+    /// old incarnation had waiting (23968). Seeds 5, 1 and 18 are in the CI-sized search.
+    #[test]
+    fn the_join_seeds_once_found_failing_pass() {
+        for seed in [1295, 239, 7398, 23968] {
+            let result = run_case(&SearchCase::generate(seed));
+            assert!(result.violations.is_empty(), "seed {seed}: {:?}", result.violations);
+        }
+    }
+
     /// Seeds the search once failed on (of this generator), each fixed since: a monitor boxed
     /// in at its start ended the mission in iteration 1 (733, 992, 1340, 2602, 2763, 3301); a
     /// lone survivor walled in circled the token until the iteration cap (908, 1849, 2377,
