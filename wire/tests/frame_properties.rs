@@ -166,7 +166,11 @@ fn ring_config() -> impl Strategy<Value = RingConfig> {
 fn fast_message() -> impl Strategy<Value = FastMessage> {
     prop_oneof![
         token().prop_map(FastMessage::Token),
-        (beacon_id(), any::<u32>()).prop_map(|(beacon, incarnation)| FastMessage::Beacon { beacon, incarnation: Incarnation(incarnation) }),
+        (beacon_id(), any::<u32>(), epoch()).prop_map(|(beacon, incarnation, epoch)| FastMessage::Beacon {
+            beacon,
+            incarnation: Incarnation(incarnation),
+            epoch
+        }),
         any::<u32>().prop_map(|incarnation| FastMessage::Join { incarnation: Incarnation(incarnation) }),
         acknowledgement().prop_map(FastMessage::Acknowledgement),
         (beacon_id(), vec(acknowledgement(), 0..8))

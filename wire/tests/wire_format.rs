@@ -7,8 +7,8 @@
 
 #![allow(clippy::expect_used)]
 
-use coord::coverage::fast::{FastTiming, PreferredDirection};
-use coord::coverage::node::{Algorithm, AlgorithmParams};
+use coord::coverage::fast::{BeaconId, Epoch, FastMessage, FastTiming, Incarnation, PreferredDirection};
+use coord::coverage::node::{Algorithm, AlgorithmParams, CoverageMessage};
 use coord::coverage::Rank;
 use coord::grid::GridSize;
 use wire::frame::PROTOCOL_VERSION;
@@ -17,7 +17,7 @@ use wire::messages::{orchestrator_to_world, Message};
 
 /// (version, fingerprint) of the messages below. When this fails: bump `PROTOCOL_VERSION` in
 /// wire/src/frame.rs (and its line in docs/interface.md), then record the new pair here.
-const RECORDED: (u16, u64) = (15, 10118863971039396491);
+const RECORDED: (u16, u64) = (16, 6473831916968801119);
 
 fn samples() -> Vec<Message> {
     let start = Start {
@@ -29,7 +29,7 @@ fn samples() -> Vec<Message> {
         preferred_direction: PreferredDirection::North,
         timing: FastTiming { token_timeout_ms: 1500, beacon_timeout_ms: 500 },
         token_trap: Some(12),
-        join: Some(coord::coverage::fast::Incarnation(2)),
+        join: Some(Incarnation(2)),
         token_hold_ms: 3,
     };
     vec![
@@ -37,6 +37,12 @@ fn samples() -> Vec<Message> {
         Message::OrchestratorToRobot(orchestrator_to_robot::Message::Pause),
         Message::OrchestratorToRobot(orchestrator_to_robot::Message::Stop),
         Message::OrchestratorToWorld(orchestrator_to_world::Message::Killed { rank: Rank(2) }),
+        // The robots' own messages change too (a beacon's fields did, at version 16).
+        Message::RobotToRobot(CoverageMessage::Fast(FastMessage::Beacon {
+            beacon: BeaconId { from: Rank(1), attempt: 2 },
+            incarnation: Incarnation(1),
+            epoch: Epoch { number: 3, monitor: Rank(0) },
+        })),
     ]
 }
 

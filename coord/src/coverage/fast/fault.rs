@@ -53,8 +53,9 @@ impl FastRobot {
         // Every robot of the team not taken for dead hears the beacon.
         let team: Vec<Rank> = self.config.team.iter().copied().filter(|r| *r != me && !self.excluded.contains(r)).collect();
         let incarnation = self.incarnation;
+        let epoch = self.epoch;
         for rank in &team {
-            self.send(*rank, FastMessage::Beacon { beacon, incarnation });
+            self.send(*rank, FastMessage::Beacon { beacon, incarnation, epoch });
         }
         if self.whole_team_answered() {
             self.timers.gather = None;
@@ -63,7 +64,7 @@ impl FastRobot {
     }
 
     /// Algorithm 5.5: answer a beacon and wait for the new ring.
-    pub(super) fn acknowledge_beacon(&mut self, now: Millis, beacon: BeaconId) {
+    pub(super) fn acknowledge_beacon(&mut self, now: Millis, beacon: BeaconId, sender_epoch: Epoch) {
         if let Protocol::Gathering { beacon: mine, .. } = &self.protocol {
             if mine.from < beacon.from {
                 // Our own beacon takes precedence; the other sender will answer ours.
@@ -77,6 +78,7 @@ impl FastRobot {
         // with one τ2 the timer would expire just as a timely configuration reaches us.
         self.timers.beacon = Some(now.plus(self.timing.beacon_timeout_ms.saturating_mul(2)));
         self.protocol = Protocol::AwaitingRing;
+        self.superseded_by_awaited_ring = Some(sender_epoch);
         let ack = self.own_acknowledgement(beacon);
         self.event(FastEvent::BeaconAcknowledged { beacon });
         self.send(beacon.from, FastMessage::Acknowledgement(ack));
@@ -218,6 +220,16 @@ impl FastRobot {
     pub(super) fn adopt_ring(&mut self, now: Millis, config: RingConfig) {
         let me = self.config.rank;
         if config.epoch <= self.epoch {
+            return;
+        }
+        let awaited = self.superseded_by_awaited_ring.filter(|_| self.protocol == Protocol::AwaitingRing);
+        if awaited.is_some_and(|beyond| config.epoch <= beyond) && config.incarnation_of(me) == Some(self.incarnation) {
+            // Formed before the beacon this robot answered (the beacon's sender held it, or a
+            // newer one, already): the ring that beacon round forms supersedes it, and the
+            // acknowledgement this robot gave says how far its map had come. Going back to work
+            // in it would move that map on behind the acknowledgement; the robot learns the
+            // configuration and goes on waiting.
+            self.take_config(&config);
             return;
         }
         if config.incarnation_of(me) != Some(self.incarnation) {

@@ -159,6 +159,10 @@ pub enum FastMessage {
         /// The sender's incarnation: a beacon of an incarnation older than the receiver knows of
         /// is ignored.
         incarnation: Incarnation,
+        /// The configuration its sender held when it issued it: the ring the beacon round forms
+        /// supersedes it, so a robot that acknowledged the beacon and then receives it (or an
+        /// older one) goes on waiting for that ring.
+        epoch: Epoch,
     },
     /// An acknowledgement of a beacon.
     Acknowledgement(Acknowledgement),

@@ -335,6 +335,9 @@ pub struct FastRobot {
     /// (a beacon is answered with the configuration that left its sender out), so a process that
     /// was only stalled cannot bring a stale token or configuration back.
     excluded: std::collections::BTreeSet<Rank>,
+    /// While waiting for the ring of a beacon round this robot acknowledged: the configuration
+    /// that beacon's sender held, which that ring supersedes.
+    superseded_by_awaited_ring: Option<Epoch>,
     /// The configuration this robot adopted last (none before the first re-formation).
     last_config: Option<RingConfig>,
     /// This robot's incarnation ([`FastConfig::join`]).
@@ -385,6 +388,7 @@ impl FastRobot {
             token_generated: false,
             beacon_attempts: 0,
             excluded: std::collections::BTreeSet::new(),
+            superseded_by_awaited_ring: None,
             last_config: None,
             incarnation: config.join.unwrap_or_default(),
             joining: config.join.is_some(),
@@ -508,11 +512,11 @@ impl FastRobot {
         }
         match message {
             FastMessage::Token(token) => self.receive_token(now, token),
-            FastMessage::Beacon { beacon, incarnation } => {
+            FastMessage::Beacon { beacon, incarnation, epoch } => {
                 if self.is_stale_incarnation(from, incarnation) {
                     return;
                 }
-                self.acknowledge_beacon(now, beacon)
+                self.acknowledge_beacon(now, beacon, epoch)
             }
             FastMessage::Acknowledgement(ack) => self.receive_acknowledgement(now, ack),
             FastMessage::BeaconResults { beacon, acknowledgements } => self.receive_beacon_results(now, from, beacon, acknowledgements),

@@ -290,8 +290,11 @@ fn a_newer_incarnation_ends_the_exclusion_and_the_old_ones_messages_stay_rejecte
     drain(&mut member);
     member.handle_peer_down(Millis(2), Rank(2));
     drain(&mut member);
-    let beacon =
-        |attempt, incarnation| FastMessage::Beacon { beacon: BeaconId { from: Rank(2), attempt }, incarnation: Incarnation(incarnation) };
+    let beacon = |attempt, incarnation| FastMessage::Beacon {
+        beacon: BeaconId { from: Rank(2), attempt },
+        incarnation: Incarnation(incarnation),
+        epoch: Epoch::INITIAL,
+    };
     member.handle_peer_message(Millis(3), Rank(2), FastMessage::Join { incarnation: Incarnation(1) });
     drain(&mut member);
     member.handle_peer_message(Millis(4), Rank(2), beacon(7, 0));
@@ -327,4 +330,54 @@ fn a_newer_incarnation_ends_the_exclusion_and_the_old_ones_messages_stay_rejecte
     joiner.handle_peer_message(Millis(3), Rank(0), FastMessage::RingConfig(old));
     let outputs = drain(&mut joiner);
     assert!(sent_token(&outputs).is_none() && !joiner.is_excluded(), "{outputs:?}");
+}
+
+#[test]
+fn a_respondent_learns_a_configuration_older_than_the_beacon_but_waits_for_the_ring_it_forms() {
+    let mut respondent = robot(1, 3);
+    respondent.handle_start(Millis(0));
+    respondent.handle_body_report(Millis(1), reading(Cell::new(0, 4)));
+    drain(&mut respondent);
+    let config = |number, resume_from| RingConfig {
+        epoch: Epoch { number, monitor: Rank(0) },
+        ring: vec![Rank(0), Rank(1), Rank(2)],
+        resume_from: Rank(resume_from),
+        resume: TokenStamp { seq: 5, round: 2 },
+        flags: vec![],
+        timing: TIMING,
+        incarnations: vec![],
+        joined: vec![],
+    };
+    // Rank 2 beacons in configuration 1, which has not reached rank 1 yet.
+    let beacon = FastMessage::Beacon {
+        beacon: BeaconId { from: Rank(2), attempt: 1 },
+        incarnation: Incarnation(0),
+        epoch: Epoch { number: 1, monitor: Rank(0) },
+    };
+    respondent.handle_peer_message(Millis(2), Rank(2), beacon);
+    assert!(drain(&mut respondent).iter().any(|o| matches!(o, Output::Send { to: Rank(2), message: FastMessage::Acknowledgement(_) })));
+    assert_eq!(respondent.fsm_state(), FsmState::HandleTimeout);
+
+    // Configuration 1 arrives late, naming rank 1 to resume: learned, not acted on.
+    respondent.handle_peer_message(Millis(3), Rank(0), FastMessage::RingConfig(config(1, 1)));
+    assert!(sent_token(&drain(&mut respondent)).is_none(), "a ring older than the awaited one does not resume");
+    assert_eq!(respondent.fsm_state(), FsmState::HandleTimeout);
+    let token = Token {
+        seq: 6,
+        epoch: Epoch { number: 1, monitor: Rank(0) },
+        round: 2,
+        from: Rank(0),
+        to: Rank(1),
+        updates: vec![],
+        full_map: None,
+        complete_by: None,
+    };
+    respondent.handle_peer_message(Millis(4), Rank(0), FastMessage::Token(token));
+    assert!(sent_token(&drain(&mut respondent)).is_none(), "no critical section while waiting for the beacon's ring");
+
+    // The beacon round's configuration (2) ends the wait.
+    respondent.handle_peer_message(Millis(5), Rank(0), FastMessage::RingConfig(config(2, 1)));
+    let resumed = sent_token(&drain(&mut respondent)).expect("the respondent named to resume sends the map on");
+    assert_eq!((resumed.epoch.number, resumed.to), (2, Rank(2)));
+    assert!(resumed.full_map.is_some());
 }
