@@ -208,12 +208,16 @@ pub fn epuck_step_bound_ms(cell_m: f64, control_ms: u64) -> f64 {
 }
 
 impl BodyFile {
-    /// The robot-node flags that select this body.
-    pub fn robot_node_args(&self) -> Vec<String> {
+    /// The robot-node flags that select this body; a robot bridge connection is authenticated
+    /// with the fleet secret when the fleet has one.
+    pub fn robot_node_args(&self, fleet_key_file: Option<&Path>) -> Vec<String> {
         match self {
             BodyFile::World => Vec::new(),
             BodyFile::Bridge { address, cell_m, move_limit_ms } => {
                 let mut args = vec!["--bridge".to_owned(), address.clone()];
+                if let Some(path) = fleet_key_file {
+                    args.extend(["--bridge-key-file".to_owned(), path.display().to_string()]);
+                }
                 let options = [("--cell-m", cell_m.map(|v| v.to_string())), ("--move-limit-ms", move_limit_ms.map(|v| v.to_string()))];
                 for (flag, value) in options {
                     if let Some(value) = value {
@@ -859,7 +863,7 @@ pub(crate) mod tests {
             resolve_text("robots = 3\n[timing]\nt2_ms = 7.0\n[[nodes]]\nrank = 2\nbody = { kind = \"epuck\", port = \"p\" }\n").unwrap();
         assert_eq!(given.timing_basis.given.t2_ms, Some(7.0));
         // A relative port is the config file's neighbour.
-        assert_eq!(body.robot_node_args(), ["--epuck", "/lab/pts/epuck", "--cell-m", "0.05"]);
+        assert_eq!(body.robot_node_args(None), ["--epuck", "/lab/pts/epuck", "--cell-m", "0.05"]);
         assert!(resolve_text("robots = 3\n[[nodes]]\nrank = 1\nbody = { kind = \"world\" }\n").unwrap().bodies.is_empty());
         let refused = |text: &str| match resolve_text(text) {
             Err(ConfigError::Invalid(message)) => message,
@@ -867,7 +871,9 @@ pub(crate) mod tests {
         };
         let bridged =
             resolve_text("robots = 3\n[[nodes]]\nrank = 1\nbody = { kind = \"bridge\", address = \"10.0.0.12:7400\" }\n").unwrap();
-        assert_eq!(bridged.bodies[0].1.robot_node_args(), ["--bridge", "10.0.0.12:7400"]);
+        assert_eq!(bridged.bodies[0].1.robot_node_args(None), ["--bridge", "10.0.0.12:7400"]);
+        let keyed = bridged.bodies[0].1.robot_node_args(Some(Path::new("/lab/fleet.key")));
+        assert_eq!(keyed, ["--bridge", "10.0.0.12:7400", "--bridge-key-file", "/lab/fleet.key"]);
         assert!(refused("robots = 3\n[[nodes]]\nrank = 1\nbody = { kind = \"bridge\", address = \"robot-3\" }\n").contains("IP:PORT"));
         assert!(refused("robots = 3\n[[nodes]]\nrank = 1\nremote = true\nbody = { kind = \"epuck\", port = \"x\" }\n").contains("own host"));
         assert!(refused("robots = 3\n[[nodes]]\nrank = 1\nbody = { kind = \"epuck\", port = \"x\", cell_m = -1.0 }\n").contains("cell_m"));

@@ -167,6 +167,26 @@ pub(crate) fn fleet_transport(
     Ok((directory, transport_args))
 }
 
+/// A robot adapter reached beyond this host could be sent goals by anyone on its network: its
+/// connection needs the fleet secret (docs/bridge-protocol.md, "Authentication"), whatever the
+/// fleet's own transport.
+fn refuse_unkeyed_bridges_beyond_this_host(bodies: &[(u16, crate::config::BodyFile)], fleet_key: Option<&Path>) -> anyhow::Result<()> {
+    if fleet_key.is_some() {
+        return Ok(());
+    }
+    for (rank, body) in bodies {
+        if let crate::config::BodyFile::Bridge { address, .. } = body {
+            let beyond = address.parse::<SocketAddr>().map(|a| !a.ip().is_loopback()).unwrap_or(true);
+            if beyond {
+                bail!(
+                    "robot {rank}'s robot bridge at {address} is beyond this host and needs a fleet secret: give --fleet-key-file FILE (mode 0600) and the same secret to its adapter"
+                );
+            }
+        }
+    }
+    Ok(())
+}
+
 /// Runs the resolved configuration as a live fleet. Returns the metrics, also when the mission
 /// did not complete; an `Err` means the fleet could not be run at all.
 pub async fn run(resolved: &Resolved, quiet: bool) -> anyhow::Result<Metrics> {
@@ -202,6 +222,7 @@ pub async fn run_with(resolved: &Resolved, quiet: bool, surface: Option<&Surface
     }
     let fixed: BTreeMap<Endpoint, SocketAddr> =
         resolved.node_addresses.iter().filter_map(|(rank, address)| Some((Endpoint::Robot(Rank(*rank)), address.parse().ok()?))).collect();
+    refuse_unkeyed_bridges_beyond_this_host(&resolved.bodies, resolved.fleet_key_file.as_deref())?;
     let (directory, transport_args) = fleet_transport(
         resolved.transport,
         &resolved.bind,
@@ -238,7 +259,7 @@ pub async fn run_with(resolved: &Resolved, quiet: bool, surface: Option<&Surface
         }
         let mut args = transport_args.clone();
         if let Some((_, body)) = resolved.bodies.iter().find(|(rank, _)| *rank == r) {
-            args.extend(body.robot_node_args());
+            args.extend(body.robot_node_args(resolved.fleet_key_file.as_deref()));
             if let crate::config::BodyFile::Epuck { port, .. } = body {
                 fleet.real_bodies.insert(Rank(r), port.clone());
             }

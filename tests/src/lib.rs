@@ -35,6 +35,19 @@ pub fn bin(name: &str) -> PathBuf {
     path
 }
 
+/// The fleet secret the tests' key files hold.
+pub const FLEET_SECRET: &str = "correct horse battery staple, and then some";
+
+/// Writes `DIR/fleet.key` holding [`FLEET_SECRET`] (and a newline, as a user's file would) with
+/// permission bits `mode`.
+pub fn fleet_key_file(dir: &Path, mode: u32) -> PathBuf {
+    use std::os::unix::fs::PermissionsExt;
+    let path = dir.join("fleet.key");
+    std::fs::write(&path, format!("{FLEET_SECRET}\n")).unwrap_or_else(|e| panic!("writing {}: {e}", path.display()));
+    std::fs::set_permissions(&path, std::fs::Permissions::from_mode(mode)).unwrap_or_else(|e| panic!("chmod {}: {e}", path.display()));
+    path
+}
+
 /// A fresh output directory under the system's temp dir.
 pub fn fresh_out(label: &str) -> PathBuf {
     let n = NEXT_DIR.fetch_add(1, Ordering::SeqCst);

@@ -294,12 +294,14 @@ impl Drop for Adapter {
 /// FAST on tiny-rooms with 3 robots, rank 1 behind the bridge protocol served by `adapter`:
 /// the same decisions as the simulated run, and the adapter's robot ends at the centre of the
 /// last cell the world recorded for rank 1.
-fn bridged_run_matches_the_simulated_one(adapter: Adapter, label: &str) {
+fn bridged_run_matches_the_simulated_one(adapter: Adapter, label: &str, run_flags: &[&str]) {
     let dir = fresh_out(label);
     std::fs::create_dir_all(&dir).unwrap();
     let config = fleet_config(&dir, &format!("{{ kind = \"bridge\", address = \"{}\" }}", adapter.address));
     let live_out = dir.join("live");
-    let output = orchestrator(&["run", config.to_str().unwrap(), "--out", live_out.to_str().unwrap(), "--json"], LIMIT);
+    let mut args = vec!["run", config.to_str().unwrap(), "--out", live_out.to_str().unwrap(), "--json"];
+    args.extend(run_flags);
+    let output = orchestrator(&args, LIMIT);
     let live = metrics_of(&output);
     assert!(output.status.success(), "{label}: {}", String::from_utf8_lossy(&output.stderr));
     assert_fleet_gone(&live_out);
@@ -322,7 +324,7 @@ fn the_rust_example_adapter_drives_a_bridged_robot_that_decides_as_the_simulated
     let _guard = fleet_lock();
     let example = bin_dir().join("examples/robot_adapter");
     assert!(example.is_file(), "{} is missing: `cargo test --workspace` builds the examples", example.display());
-    bridged_run_matches_the_simulated_one(Adapter::start(&mut Command::new(example)), "bridge-rust-adapter");
+    bridged_run_matches_the_simulated_one(Adapter::start(&mut Command::new(example)), "bridge-rust-adapter", &[]);
 }
 
 #[test]
@@ -331,7 +333,87 @@ fn the_python_example_adapter_drives_a_bridged_robot_that_decides_as_the_simulat
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../bridge/examples/robot_adapter.py");
     let mut command = Command::new("python3");
     command.arg("-u").arg(script);
-    bridged_run_matches_the_simulated_one(Adapter::start(&mut command), "bridge-python-adapter");
+    bridged_run_matches_the_simulated_one(Adapter::start(&mut command), "bridge-python-adapter", &[]);
+}
+
+/// With the fleet secret (docs/bridge-protocol.md, "Authentication"): each example adapter
+/// (the Rust one, and the Python one a ROS 2 user starts from) refuses a stranger that speaks the
+/// protocol but has no secret (its goal is never driven: the adapter's arrivals are exactly the
+/// fleet's moves) and a robot-node without the secret, then drives the robot of a fleet run with
+/// the secret as the simulated run decides.
+#[test]
+fn keyed_adapters_refuse_strangers_and_drive_the_robot_of_a_fleet_with_the_secret() {
+    use std::io::{BufRead, Write};
+    let _guard = fleet_lock();
+    let dir = fresh_out("bridge-keyed-adapter");
+    std::fs::create_dir_all(&dir).unwrap();
+    let key = fleet_key_file(&dir, 0o600);
+    let example = bin_dir().join("examples/robot_adapter");
+    assert!(example.is_file(), "{} is missing: `cargo test --workspace` builds the examples", example.display());
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../bridge/examples/robot_adapter.py");
+    let mut python = Command::new("python3");
+    python.arg("-u").arg(script);
+    for (label, mut command) in [("rust", Command::new(example)), ("python", python)] {
+        command.arg("--key-file").arg(&key);
+        let adapter = Adapter::start(&mut command);
+
+        let stranger = std::net::TcpStream::connect(&adapter.address).unwrap();
+        stranger.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+        let mut reader = std::io::BufReader::new(stranger.try_clone().unwrap());
+        let mut challenge = String::new();
+        reader.read_line(&mut challenge).unwrap();
+        assert!(challenge.starts_with("{\"challenge\":{\"nonce\":\""), "{label}: {challenge:?}");
+        (&stranger)
+            .write_all(
+                b"{\"hello\":{\"protocol\":\"mrc-bridge\",\"version\":1,\"rank\":1}}\n{\"goal\":{\"id\":1,\"x_m\":0.25,\"y_m\":-0.25}}\n",
+            )
+            .unwrap();
+        let mut answer = String::new();
+        let read = reader.read_line(&mut answer).unwrap_or(0);
+        assert_eq!((read, answer.as_str()), (0, ""), "{label}: the adapter answered a stranger");
+
+        let unkeyed = ["--rank", "1", "--fleet", "bridge-keyed-test", "--bridge", &adapter.address];
+        let unkeyed = run_bounded(Command::new(bin("robot-node")).args(unkeyed), LIMIT);
+        assert!(!unkeyed.status.success(), "{label}");
+        let stderr = String::from_utf8_lossy(&unkeyed.stderr);
+        assert!(stderr.contains("asks for the fleet secret") && stderr.contains("--fleet-key-file"), "{label}: {stderr}");
+
+        let flags = ["--fleet-key-file", key.to_str().unwrap()];
+        bridged_run_matches_the_simulated_one(adapter, &format!("bridge-keyed-fleet-{label}"), &flags);
+    }
+}
+
+/// A robot-node given the secret refuses an adapter that does not authenticate (one that
+/// begins with its `hello`), naming what is missing; and a fleet whose adapter is beyond this
+/// host is refused before anything starts unless it has the secret.
+#[test]
+fn a_bridge_without_authentication_is_refused_by_a_keyed_node_and_beyond_this_host() {
+    let dir = fresh_out("bridge-unauthenticated");
+    std::fs::create_dir_all(&dir).unwrap();
+    let key = fleet_key_file(&dir, 0o600);
+    let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let address = listener.local_addr().unwrap().to_string();
+    let server = std::thread::spawn(move || {
+        use std::io::Write;
+        let (mut stream, _) = listener.accept().unwrap();
+        stream.write_all(b"{\"hello\":{\"protocol\":\"mrc-bridge\",\"version\":1,\"robot\":\"open adapter\"}}\n").unwrap();
+        std::thread::sleep(Duration::from_millis(500));
+    });
+    let keyed = ["--rank", "1", "--fleet", "bridge-unauthenticated-test", "--bridge", &address, "--bridge-key-file", key.to_str().unwrap()];
+    let output = run_bounded(Command::new(bin("robot-node")).args(keyed), LIMIT);
+    server.join().unwrap();
+    assert!(!output.status.success());
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(stderr.contains("not the challenge of an authenticated adapter"), "{stderr}");
+
+    // 198.18.0.0/15 is for tests; nothing is contacted, the run is refused first.
+    let config = fleet_config(&dir, "{ kind = \"bridge\", address = \"198.18.0.12:7400\" }");
+    let out = dir.join("run");
+    let output = orchestrator(&["run", config.to_str().unwrap(), "--out", out.to_str().unwrap()], LIMIT);
+    assert_eq!(output.status.code(), Some(2), "{output:?}");
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(stderr.contains("198.18.0.12:7400") && stderr.contains("--fleet-key-file"), "{stderr}");
+    assert!(!out.join("fleet.json").exists(), "a refused run started a fleet");
 }
 
 #[test]
@@ -471,7 +553,12 @@ fn a_state_formation_with_emulated_epucks_converges_and_the_world_puts_them_wher
             let miss = (world[0] - truth[0]).hypot(world[1] - truth[1]);
             let drove = truth[0].hypot(truth[1]);
             assert!(drove > 0.02, "{transport}: robot {rank} hardly moved ({drove} m), so the check proves little");
-            assert!(miss < 0.002, "{transport}: robot {rank}: the world moved it by {world:?}, the robot drove {truth:?}");
+            // Within the arrival tolerance, unless the run stopped while the robot drove a last
+            // correction: the world hears where a real body is only when it stops (docs/bridge.md,
+            // "Formation"), so the robot may be up to that correction further on. Near
+            // convergence a correction is within the test's tolerance, 0.02 rad on the 0.5 m
+            // radius: 10 mm.
+            assert!(miss < 0.010, "{transport}: robot {rank}: the world moved it by {world:?}, the robot drove {truth:?}");
         }
         // `simulate` takes the same config, the e-pucks as ordinary bodies.
         let sim_out = dir.join("sim");

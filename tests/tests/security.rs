@@ -5,7 +5,6 @@
 // Test code: a panic is how a test fails.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use std::os::unix::fs::PermissionsExt;
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -16,14 +15,7 @@ use wire::messages::orchestrator_to_robot;
 use wire::{Endpoint, Message};
 
 const LIMIT: Duration = Duration::from_secs(120);
-const SECRET: &str = "correct horse battery staple, and then some";
-
-fn key_file(dir: &Path, mode: u32) -> std::path::PathBuf {
-    let path = dir.join("fleet.key");
-    std::fs::write(&path, format!("{SECRET}\n")).unwrap();
-    std::fs::set_permissions(&path, std::fs::Permissions::from_mode(mode)).unwrap();
-    path
-}
+const SECRET: &str = FLEET_SECRET;
 
 #[test]
 fn a_fleet_reachable_beyond_this_host_needs_a_private_fleet_key_before_anything_starts() {
@@ -37,7 +29,7 @@ fn a_fleet_reachable_beyond_this_host_needs_a_private_fleet_key_before_anything_
     assert!(String::from_utf8_lossy(&output.stderr).contains("--fleet-key-file"), "{output:?}");
     assert!(!out.join("fleet.json").exists(), "a refused run started a fleet");
     // A key others may read is refused too, naming the fix.
-    let loose = key_file(&dir, 0o644);
+    let loose = fleet_key_file(&dir, 0o644);
     let mut args = base.to_vec();
     args.extend(["--fleet-key-file", loose.to_str().unwrap()]);
     let output = orchestrator(&args, LIMIT);
@@ -110,7 +102,7 @@ fn a_stranger_cannot_stop_a_robot_of_a_keyed_fleet_and_can_of_an_open_one() {
     // simulated one.
     let keyed_dir = dir.join("keyed");
     std::fs::create_dir_all(&keyed_dir).unwrap();
-    let key = key_file(&keyed_dir, 0o600);
+    let key = fleet_key_file(&keyed_dir, 0o600);
     let (keyed, out, _) = run_with_a_stranger(&keyed_dir, Some(&key));
     let keyed = keyed.expect("the keyed run printed its metrics");
     assert_eq!(keyed["completed"], true, "{keyed}");

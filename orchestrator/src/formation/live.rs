@@ -138,7 +138,8 @@ pub async fn run_with(
         let mut args = transport_args.clone();
         if let Some((_, body)) = resolved.bodies.iter().find(|(r, _)| *r == rank.0) {
             // An e-puck driven from the robot's node; the supervisor stops it if the node dies.
-            args.extend(body.robot_node_args());
+            // Formation runs refuse robot bridge bodies, the only ones that take the key.
+            args.extend(body.robot_node_args(None));
             if let crate::config::BodyFile::Epuck { port, .. } = body {
                 fleet.real_bodies.insert(*rank, port.clone());
             }

@@ -8,10 +8,15 @@
 //! covers a SIGKILLed node) and fails the robot, after sending `stop`, when the adapter reports a
 //! fault, the connection closes or a frame is malformed, no pose or arrival comes for
 //! [`POSE_STALE_MS`] while a goal is driven to, or a goal is not reached within its limit.
+//!
+//! With `--bridge-key-file` the connection is authenticated with the fleet secret before the
+//! `hello`s ([`bridge::protocol::auth`]): an adapter that does not challenge, or does not know
+//! the secret, is refused, and every later line in both directions carries its tag.
 
 use std::net::SocketAddr;
 use std::time::Duration;
 
+use bridge::protocol::auth::{self, Session, NONCE_BYTES};
 use bridge::protocol::{self, Decoder, FloorPose, NodeToRobot, RobotToNode, HEARTBEAT_MS, POSE_STALE_MS};
 use coord::grid::Cell;
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
@@ -46,10 +51,23 @@ impl BridgedBody {
             .map_err(|_| anyhow::anyhow!("no robot bridge at {address} within {patience:?}"))?
             .map_err(|error| anyhow::anyhow!("connecting to the robot bridge at {address}: {error}"))?;
         stream.set_nodelay(true)?;
-        let hello = NodeToRobot::Hello { protocol: protocol::PROTOCOL.into(), version: protocol::VERSION, rank };
-        stream.write_all(&protocol::encode(&hello)).await?;
         let mut decoder = Decoder::default();
-        let answer = tokio::time::timeout(patience, read_frame(&mut stream, &mut decoder))
+        let mut session = match &args.bridge_key_file {
+            Some(path) => {
+                let key =
+                    wire::transport::auth::FleetKey::from_file(path).map_err(|error| anyhow::anyhow!("--bridge-key-file: {error}"))?;
+                let session = tokio::time::timeout(patience, authenticate(&mut stream, &mut decoder, key.secret()))
+                    .await
+                    .map_err(|_| anyhow::anyhow!("the robot bridge at {address} sent no challenge within {patience:?}: it does not authenticate (give its adapter the fleet secret)"))?
+                    .map_err(|error| anyhow::anyhow!("the robot bridge at {address}: {error}"))?;
+                tracing::info!(%address, "robot bridge authenticated");
+                Some(session)
+            }
+            None => None,
+        };
+        let hello = NodeToRobot::Hello { protocol: protocol::PROTOCOL.into(), version: protocol::VERSION, rank };
+        stream.write_all(&protocol::encode_on(session.as_mut(), &hello)).await?;
+        let answer = tokio::time::timeout(patience, read_frame(&mut stream, &mut decoder, &mut session))
             .await
             .map_err(|_| anyhow::anyhow!("the robot bridge at {address} sent no hello within {patience:?}"))??;
         match answer {
@@ -57,13 +75,18 @@ impl BridgedBody {
                 protocol::check_version(&protocol, version).map_err(|error| anyhow::anyhow!("the robot bridge at {address}: {error}"))?;
                 tracing::info!(%address, %robot, "robot bridge answered");
             }
+            RobotToNode::Challenge { .. } => {
+                anyhow::bail!(
+                    "the robot bridge at {address} asks for the fleet secret: give --fleet-key-file (the robot-node's --bridge-key-file)"
+                )
+            }
             other => anyhow::bail!("the robot bridge at {address} began with {other:?}, not hello"),
         }
         // Room for the start pose and one move (see the e-puck body for why two).
         let (goals, goal_rx) = mpsc::channel(2);
         let (report_tx, reports) = mpsc::channel(1);
         let connection =
-            Connection { stream, decoder, cell_m: args.cell_m, move_limit: Duration::from_millis(args.move_limit_ms), address };
+            Connection { stream, decoder, session, cell_m: args.cell_m, move_limit: Duration::from_millis(args.move_limit_ms), address };
         let task = tokio::spawn(connection.serve(goal_rx, report_tx));
         Ok(BridgedBody { goals, reports, origin_set: false, broken: None, task })
     }
@@ -107,6 +130,8 @@ impl Drop for BridgedBody {
 struct Connection {
     stream: TcpStream,
     decoder: Decoder,
+    /// With the fleet secret: every line is tagged.
+    session: Option<Session>,
     cell_m: f64,
     move_limit: Duration,
     address: SocketAddr,
@@ -123,7 +148,7 @@ struct Driving {
 impl Connection {
     async fn serve(mut self, mut goals: mpsc::Receiver<Goal>, reports: mpsc::Sender<BodyReport>) {
         let outcome = self.run(&mut goals, &reports).await;
-        let _ = self.stream.write_all(&protocol::encode(&NodeToRobot::Stop {})).await;
+        let _ = self.stream.write_all(&protocol::encode_on(self.session.as_mut(), &NodeToRobot::Stop {})).await;
         if let Err(reason) = outcome {
             tracing::error!(address = %self.address, %reason, "the bridged robot failed; told it to stop");
             let _ = reports.send(BodyReport::Failed(reason)).await;
@@ -163,7 +188,7 @@ impl Connection {
                     }
                     last_heard = Instant::now();
                     self.decoder.push(&buffer[..read]);
-                    while let Some(message) = self.decoder.next_frame::<RobotToNode>().map_err(|error| error.to_string())? {
+                    while let Some(message) = self.decoder.next_message::<RobotToNode>(self.session.as_mut()).map_err(|error| error.to_string())? {
                         match message {
                             RobotToNode::Arrived { id } => match driving.take() {
                                 Some(goal) if goal.id == id => {
@@ -180,6 +205,9 @@ impl Connection {
                             RobotToNode::Sensors { proximity } => tracing::trace!(?proximity, "sensors"),
                             RobotToNode::Fault { reason } => return Err(format!("the robot reported a fault: {reason}")),
                             RobotToNode::Hello { .. } => return Err("a second hello from the robot bridge".into()),
+                            RobotToNode::Challenge { .. } | RobotToNode::Accepted { .. } => {
+                                return Err("a handshake line from the robot bridge after its hello".into())
+                            }
                         }
                     }
                 }
@@ -196,14 +224,34 @@ impl Connection {
     }
 
     async fn send(&mut self, message: &NodeToRobot) -> Result<(), String> {
-        self.stream.write_all(&protocol::encode(message)).await.map_err(|error| format!("writing to the robot bridge: {error}"))
+        let line = protocol::encode_on(self.session.as_mut(), message);
+        self.stream.write_all(&line).await.map_err(|error| format!("writing to the robot bridge: {error}"))
     }
 }
 
-async fn read_frame(stream: &mut TcpStream, decoder: &mut Decoder) -> anyhow::Result<RobotToNode> {
+/// The node's side of the handshake (module docs): the adapter's challenge, the node's proof,
+/// the adapter's acceptance, checked.
+async fn authenticate(stream: &mut TcpStream, decoder: &mut Decoder, key: &[u8]) -> anyhow::Result<Session> {
+    let mut untagged = None;
+    let nonce = match read_frame(stream, decoder, &mut untagged).await? {
+        RobotToNode::Challenge { nonce } => nonce,
+        other => anyhow::bail!("it began with {other:?}, not the challenge of an authenticated adapter (is its fleet secret missing?)"),
+    };
+    let mut node_nonce = [0u8; NONCE_BYTES];
+    rand::fill(&mut node_nonce);
+    let (proof, waiting) = auth::prove(key, &nonce, node_nonce)?;
+    stream.write_all(&protocol::encode(&proof)).await?;
+    match read_frame(stream, decoder, &mut untagged).await {
+        Ok(RobotToNode::Accepted { mac }) => Ok(waiting.confirm(&mac)?),
+        Ok(other) => anyhow::bail!("it answered the proof with {other:?}, not acceptance"),
+        Err(error) => anyhow::bail!("it refused the fleet secret ({error}): the adapter has another secret"),
+    }
+}
+
+async fn read_frame(stream: &mut TcpStream, decoder: &mut Decoder, session: &mut Option<Session>) -> anyhow::Result<RobotToNode> {
     let mut buffer = [0u8; 4096];
     loop {
-        if let Some(message) = decoder.next_frame::<RobotToNode>()? {
+        if let Some(message) = decoder.next_message::<RobotToNode>(session.as_mut())? {
             return Ok(message);
         }
         let read = stream.read(&mut buffer).await?;

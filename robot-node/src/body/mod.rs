@@ -41,6 +41,10 @@ pub struct BodyArgs {
     /// the world.
     #[arg(long)]
     pub bridge: Option<SocketAddr>,
+    /// Authenticate the robot bridge connection with the fleet secret in this file (mode 0600;
+    /// docs/bridge-protocol.md, "Authentication"). The adapter must be given the same secret.
+    #[arg(long, requires = "bridge")]
+    pub bridge_key_file: Option<PathBuf>,
     /// Side of a grid cell on the floor, metres.
     #[arg(long, default_value_t = 0.1)]
     pub cell_m: f64,

@@ -119,6 +119,12 @@ impl FleetKey {
     fn mac(&self, parts: &[&[u8]]) -> [u8; MAC] {
         mac_with(&self.0, parts)
     }
+
+    /// The secret itself, for the fleet's other authenticated protocol (the robot bridge's,
+    /// `bridge::protocol::auth`, which cannot depend on this crate). Never log or send it.
+    pub fn secret(&self) -> &[u8] {
+        &self.0
+    }
 }
 
 fn mac_with(key: &[u8], parts: &[&[u8]]) -> [u8; MAC] {

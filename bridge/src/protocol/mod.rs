@@ -18,6 +18,8 @@
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
+pub mod auth;
+
 /// The protocol's name in `hello`.
 pub const PROTOCOL: &str = "mrc-bridge";
 /// The version this build speaks; a peer with another is refused.
@@ -76,6 +78,14 @@ pub enum NodeToRobot {
     Stop {},
     /// The node is alive.
     Heartbeat {},
+    /// With the fleet secret, the answer to the adapter's challenge ([`auth`]): the node's nonce
+    /// and its MAC, in hex.
+    Proof {
+        /// 16 bytes, hex.
+        nonce: String,
+        /// 32 bytes, hex.
+        mac: String,
+    },
 }
 
 /// From the robot to the node.
@@ -111,6 +121,16 @@ pub enum RobotToNode {
         /// Why.
         reason: String,
     },
+    /// With the fleet secret, the adapter's first line ([`auth`]): its nonce, in hex.
+    Challenge {
+        /// 16 bytes, hex.
+        nonce: String,
+    },
+    /// With the fleet secret, the adapter's answer to a correct proof ([`auth`]): its MAC, in hex.
+    Accepted {
+        /// 32 bytes, hex.
+        mac: String,
+    },
 }
 
 /// What is wrong with a frame.
@@ -122,6 +142,9 @@ pub enum FrameError {
     /// Not UTF-8 JSON of a known message.
     #[error("a malformed frame: {0}")]
     Malformed(#[from] serde_json::Error),
+    /// An authenticated connection's line or handshake was refused.
+    #[error(transparent)]
+    Auth(#[from] auth::AuthError),
     /// The peer speaks another protocol or version.
     #[error("the peer speaks {protocol} version {version}; this build speaks {PROTOCOL} version {VERSION}")]
     Version {
@@ -139,6 +162,15 @@ pub fn encode<T: Serialize>(message: &T) -> Vec<u8> {
     let mut bytes = serde_json::to_vec(message).unwrap_or_else(|_| b"{}".to_vec());
     bytes.push(b'\n');
     bytes
+}
+
+/// One line of `message`, tagged on an authenticated connection (`session`).
+pub fn encode_on<T: Serialize>(session: Option<&mut auth::Session>, message: &T) -> Vec<u8> {
+    let frame = encode(message);
+    match session {
+        Some(session) => session.seal(&frame),
+        None => frame,
+    }
 }
 
 /// Checks a peer's `hello`.
@@ -165,6 +197,22 @@ impl Decoder {
     /// The next complete frame, if one has arrived. A frame that is too long or malformed is an
     /// error; the stream should then be closed (it cannot be resynchronised reliably).
     pub fn next_frame<T: for<'de> Deserialize<'de>>(&mut self) -> Result<Option<T>, FrameError> {
+        self.next_line()?.map(|line| parse(&line)).transpose()
+    }
+
+    /// The next complete message; on an authenticated connection (`session`) its tag is
+    /// checked first.
+    pub fn next_message<T: for<'de> Deserialize<'de>>(&mut self, session: Option<&mut auth::Session>) -> Result<Option<T>, FrameError> {
+        let Some(line) = self.next_line()? else { return Ok(None) };
+        match session {
+            Some(session) => parse(session.open(&line)?).map(Some),
+            None => parse(&line).map(Some),
+        }
+    }
+
+    /// The next complete line, without its newline (an authenticated connection's lines go
+    /// through [`auth::Session::open`] before [`parse`]).
+    pub fn next_line(&mut self) -> Result<Option<Vec<u8>>, FrameError> {
         let Some(end) = self.pending.iter().position(|&byte| byte == b'\n') else {
             if self.pending.len() > MAX_FRAME {
                 return Err(FrameError::TooLong);
@@ -174,9 +222,15 @@ impl Decoder {
         if end + 1 > MAX_FRAME {
             return Err(FrameError::TooLong);
         }
-        let line: Vec<u8> = self.pending.drain(..=end).collect();
-        Ok(Some(serde_json::from_slice(&line)?))
+        let mut line: Vec<u8> = self.pending.drain(..=end).collect();
+        line.pop();
+        Ok(Some(line))
     }
+}
+
+/// A frame's JSON as a message.
+pub fn parse<T: for<'de> Deserialize<'de>>(json: &[u8]) -> Result<T, FrameError> {
+    Ok(serde_json::from_slice(json)?)
 }
 
 #[cfg(test)]
