@@ -1,4 +1,4 @@
-//! The command line: `run`, `simulate`, `demo`, `sweep` and `bench`.
+//! The command line: `run`, `simulate`, `demo`, `sweep`, `bench`, `fuzz-faults`, `soak` and the rest.
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -84,6 +84,11 @@ pub enum Command {
     /// The deterministic fault search: random small maps, teams and fault schedules on the
     /// simulated host, each run checked against the invariants of docs/reliability.md.
     FuzzFaults(crate::fuzz::FuzzFlags),
+    /// Repeated live runs with real faults: random maps and teams, SIGKILLs (at an iteration and
+    /// holding the token), SIGSTOP/SIGCONT freezes short and long, and restarts; each run
+    /// checked for hanging, lost coverage and processes or iceoryx2 files left behind, each
+    /// failure with the `orchestrator run` command that replays it (exit 1 if any run failed).
+    Soak(crate::soak::SoakFlags),
     /// The echo peer `bench` starts (internal).
     #[command(hide = true)]
     BenchEcho(crate::bench::floor::EchoFlags),
@@ -138,6 +143,7 @@ fn execute(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Bridge(command) => return crate::bridge::execute(&command),
         Command::BenchEcho(flags) => return crate::bench::floor::echo_main(&flags).map(|()| ExitCode::SUCCESS),
         Command::FuzzFaults(flags) => return crate::fuzz::execute(&flags),
+        Command::Soak(flags) => return crate::soak::execute(&flags),
         Command::Verify { dir } => return crate::artefacts::verify::execute(&dir),
         Command::Export { dir, mcap } => return crate::artefacts::export::execute(&dir, &mcap),
         Command::Replay(flags) => return crate::view::replay::execute(&flags),
@@ -172,17 +178,12 @@ fn execute(cli: Cli) -> anyhow::Result<ExitCode> {
         return crate::formation::execute(live, file, config_path.as_deref(), &flags, default_out, &surface);
     }
     let json = flags.json;
-    let mut resolved = config::resolve(file, &flags, &base_dir, default_out)?;
+    let (resolved, terrain) = resolve_placed(file, &flags, &base_dir, default_out)?;
     if live && resolved.params.cac.central_latency_ms().is_some() && resolved.algorithm == coord::coverage::node::Algorithm::Cac {
         anyhow::bail!(
             "[params.cac] planner_latency = \"zero\" idealises the planner's link: simulated host only (`orchestrator simulate`)"
         );
     }
-    let (terrain, map_frame) =
-        crate::maps::load_framed(&resolved.map, resolved.cell_size).with_context(|| format!("loading map {}", resolved.map))?;
-    resolved.map_frame = map_frame;
-    let starts = crate::maps::choose_starts(&terrain, usize::from(resolved.robots), &resolved.starts, resolved.seed)?;
-    resolved.starts = starts.iter().map(|c| [c.row, c.col]).collect();
     if default_out == "runs/check" || (live && !resolved.bodies.is_empty() && !flags.no_check) {
         let findings = crate::bridge::check::check(&resolved, terrain.clone())?;
         use crate::bridge::check::{report, ReportTo};
@@ -234,6 +235,24 @@ fn execute(cli: Cli) -> anyhow::Result<ExitCode> {
         return Ok(ExitCode::FAILURE);
     }
     Ok(code)
+}
+
+/// A coverage run's settings resolved from `file` and `flags`, with its map loaded and its robots
+/// placed (the configured starts, or the seed's): what `run` and `simulate` start from, and what
+/// `orchestrator soak` builds each of its runs with, so that its replay command is the same run.
+pub fn resolve_placed(
+    file: ConfigFile,
+    flags: &Overrides,
+    base_dir: &Path,
+    default_out: &str,
+) -> anyhow::Result<(Resolved, world::Terrain)> {
+    let mut resolved = config::resolve(file, flags, base_dir, default_out)?;
+    let (terrain, map_frame) =
+        crate::maps::load_framed(&resolved.map, resolved.cell_size).with_context(|| format!("loading map {}", resolved.map))?;
+    resolved.map_frame = map_frame;
+    let starts = crate::maps::choose_starts(&terrain, usize::from(resolved.robots), &resolved.starts, resolved.seed)?;
+    resolved.starts = starts.iter().map(|c| [c.row, c.col]).collect();
+    Ok((resolved, terrain))
 }
 
 /// The command line of this process with the seed made explicit: what replays a failing run

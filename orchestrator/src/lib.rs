@@ -18,6 +18,7 @@ pub mod maps;
 pub mod metrics;
 pub mod partition;
 pub mod simulate;
+pub mod soak;
 pub mod sweep;
 pub mod view;
 

@@ -87,6 +87,41 @@ pub(crate) struct Fleet {
     /// How each robot started here was started (binary, arguments, log folder), so a restart
     /// starts the same command again.
     pub(crate) robot_commands: BTreeMap<Rank, (PathBuf, Vec<String>, PathBuf)>,
+    /// Every process started here, for a caller that checks they are all gone afterwards.
+    pub(crate) footprint: Footprint,
+}
+
+/// What a live run started, filled in as it starts things so that it is complete even when the
+/// run is abandoned half-way (`orchestrator soak` bounds each run and then checks that nothing
+/// is left): every process's pid (a restarted robot's old and new ones) and, on iceoryx2, the
+/// fleet's name, the prefix of every service it opened. Clones share one record.
+#[derive(Debug, Clone, Default)]
+pub struct Footprint(std::sync::Arc<std::sync::Mutex<Started>>);
+
+/// A [`Footprint`]'s contents.
+#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize)]
+pub struct Started {
+    /// Every process started, in order.
+    pub pids: Vec<u32>,
+    /// The iceoryx2 fleet name (`--fleet`), none over TCP.
+    pub iceoryx2_fleet: Option<String>,
+}
+
+impl Footprint {
+    /// What was started so far.
+    pub fn started(&self) -> Started {
+        self.0.lock().map(|started| started.clone()).unwrap_or_default()
+    }
+
+    fn record(&self, change: impl FnOnce(&mut Started)) {
+        if let Ok(mut started) = self.0.lock() {
+            change(&mut started);
+        }
+    }
+
+    pub(crate) fn add_pid(&self, pid: u32) {
+        self.record(|started| started.pids.push(pid));
+    }
 }
 
 /// Locates a fleet binary beside the orchestrator's own executable.
@@ -176,6 +211,16 @@ pub async fn run(resolved: &Resolved, quiet: bool) -> anyhow::Result<Metrics> {
 /// [`run`], with the control socket (and the live view, if `surface.view`) of
 /// [`crate::control`] open while the fleet runs.
 pub async fn run_with(resolved: &Resolved, quiet: bool, surface: Option<&SurfaceOptions>) -> anyhow::Result<Metrics> {
+    run_recorded(resolved, quiet, surface, Footprint::default()).await
+}
+
+/// [`run_with`], recording in `footprint` what it starts as it starts it.
+pub async fn run_recorded(
+    resolved: &Resolved,
+    quiet: bool,
+    surface: Option<&SurfaceOptions>,
+    footprint: Footprint,
+) -> anyhow::Result<Metrics> {
     let started = Instant::now();
     let out = &resolved.out;
     let logs = out.join("logs");
@@ -211,6 +256,9 @@ pub async fn run_with(resolved: &Resolved, quiet: bool, surface: Option<&Surface
         full_map_bytes,
         resolved.fleet_key_file.as_deref(),
     )?;
+    if let Directory::Iceoryx2 { fleet, .. } = &directory {
+        footprint.record(|started| started.iceoryx2_fleet = Some(fleet.clone()));
+    }
     let mailbox = Mailbox::open(Endpoint::Orchestrator, &directory).await.context("opening the orchestrator's inbox")?;
 
     let mut world_cmd = Command::new(&world_bin);
@@ -223,7 +271,9 @@ pub async fn run_with(resolved: &Resolved, quiet: bool, surface: Option<&Surface
         .arg(resolved.move_ms.to_string())
         .args(&transport_args);
     let world = spawn(world_cmd, &logs.join("world-server.log")).context("starting world-server")?;
+    footprint.add_pid(world.pid);
     let mut fleet = Fleet::new(mailbox, world, resolved.transport, "coverage-planner");
+    fleet.footprint = footprint;
     if let Some(planner_bin) = &planner_bin {
         fleet.start_planner(planner_bin, &transport_args, &logs).await?;
     }
@@ -769,6 +819,7 @@ impl Fleet {
             transport,
             real_bodies: BTreeMap::new(),
             robot_commands: BTreeMap::new(),
+            footprint: Footprint::default(),
         }
     }
 
@@ -779,6 +830,7 @@ impl Fleet {
         cmd.args(transport_args);
         match spawn(cmd, &logs.join(format!("{}.log", self.planner_role))) {
             Ok(spawned) => {
+                self.footprint.add_pid(spawned.pid);
                 self.planner = Some(spawned);
                 Ok(())
             }
@@ -795,6 +847,7 @@ impl Fleet {
         cmd.arg("--rank").arg(rank.0.to_string()).args(transport_args);
         match spawn(cmd, &logs.join(format!("robot-{}.log", rank.0))) {
             Ok(spawned) => {
+                self.footprint.add_pid(spawned.pid);
                 self.robots.insert(rank, spawned);
                 self.robot_commands.insert(rank, (bin.to_owned(), transport_args.to_vec(), logs.to_owned()));
                 Ok(())
@@ -816,6 +869,7 @@ impl Fleet {
         let spawned = spawn(cmd, &logs.join(format!("robot-{}.{}.log", rank.0, incarnation.0)))
             .with_context(|| format!("starting robot-node {rank} again"))?;
         let pid = spawned.pid;
+        self.footprint.add_pid(pid);
         self.robots.insert(rank, spawned);
         Ok(pid)
     }

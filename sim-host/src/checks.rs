@@ -7,6 +7,43 @@ use coord::coverage::Rank;
 use coord::grid::Cell;
 use coord::trace::{HostEvent, TraceEvent, TraceRecord};
 
+/// The robots a trace leaves gone: killed or left out (`excluded`) since their last start; a
+/// `restarted` record brings its rank back. The survivor count of the fault search's coverage
+/// and termination checks and of the live soak.
+pub fn gone_at_end(trace: &[TraceRecord]) -> BTreeSet<Rank> {
+    let mut gone = BTreeSet::new();
+    for record in trace {
+        match (&record.event, record.rank) {
+            (TraceEvent::Host(HostEvent::Killed { .. } | HostEvent::Excluded { .. }), Some(rank)) => {
+                gone.insert(rank);
+            }
+            (TraceEvent::Host(HostEvent::Restarted { .. }), Some(rank)) => {
+                gone.remove(&rank);
+            }
+            _ => {}
+        }
+    }
+    gone
+}
+
+/// Where a trace leaves a team that started on `starts` (by rank): every cell visited (the
+/// starts and every step's destination) and where each survivor ([`gone_at_end`]) stands.
+/// With [`world::Terrain::unvisited_within_reach`], the coverage invariant for a host whose
+/// world is in another process (the live soak); the simulated host asks its world directly.
+pub fn visited_and_survivors(starts: &[Cell], trace: &[TraceRecord]) -> (BTreeSet<Cell>, Vec<Cell>) {
+    let mut visited: BTreeSet<Cell> = starts.iter().copied().collect();
+    let mut positions: BTreeMap<Rank, Cell> = starts.iter().enumerate().map(|(rank, cell)| (Rank(rank as u16), *cell)).collect();
+    for record in trace {
+        if let (TraceEvent::Host(HostEvent::Moved { to, .. }), Some(rank)) = (&record.event, record.rank) {
+            visited.insert(*to);
+            positions.insert(rank, *to);
+        }
+    }
+    let gone = gone_at_end(trace);
+    let survivors = positions.into_iter().filter(|(rank, _)| !gone.contains(rank)).map(|(_, cell)| cell).collect();
+    (visited, survivors)
+}
+
 /// Mutual exclusion of frontier targets: no two living robots ever hold the same frontier.
 ///
 /// A robot holds the target of its latest `target_selected` event until it selects another or

@@ -412,18 +412,8 @@ impl<'a> Simulation<'a> {
 
     /// Free cells in the components of the surviving bodies that were never visited.
     fn unvisited_within_reach(&self) -> usize {
-        let terrain = self.world.terrain();
-        let mut within = vec![false; terrain.size().cell_count()];
-        let mut seen = BTreeSet::new();
-        for body in self.world.bodies().values().filter(|b| b.alive) {
-            if !seen.insert(body.cell) || within[terrain.size().index(body.cell)] {
-                continue;
-            }
-            for (slot, member) in within.iter_mut().zip(terrain.component_of(body.cell)) {
-                *slot |= member;
-            }
-        }
-        within.iter().enumerate().filter(|(i, w)| **w && !self.world.is_visited(terrain.size().cell_at(*i))).count()
+        let survivors = self.world.bodies().values().filter(|b| b.alive).map(|b| b.cell);
+        self.world.terrain().unvisited_within_reach(survivors, |cell| self.world.is_visited(cell))
     }
 
     fn is_frozen(&self, peer: Peer) -> bool {

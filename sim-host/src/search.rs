@@ -292,7 +292,10 @@ impl SearchCase {
     }
 }
 
-fn draw_map(rng: &mut ChaCha8Rng, kind: MapKind, height: usize, width: usize) -> Vec<String> {
+/// A map of `kind`, `height` x `width`, drawn from `rng` (`.` free, `@` blocked): open; rooms
+/// (one wall each way, with doorways on both halves of each, so every room is reachable); or
+/// 5-25% random obstacles (which can wall off pockets). The search's maps, and the live soak's.
+pub fn draw_map(rng: &mut ChaCha8Rng, kind: MapKind, height: usize, width: usize) -> Vec<String> {
     let mut grid = vec![vec!['.'; width]; height];
     match kind {
         MapKind::Open => {}
@@ -390,18 +393,7 @@ pub fn check_outcome(team: usize, outcome: &SimulationOutcome) -> Vec<Violation>
     for detail in outcome.forgotten.iter().take(1) {
         violations.push(Violation { invariant: "forgotten", detail: detail.clone() });
     }
-    let mut gone: BTreeSet<Rank> = BTreeSet::new();
-    for record in &outcome.trace {
-        match (&record.event, record.rank) {
-            (TraceEvent::Host(HostEvent::Killed { .. } | HostEvent::Excluded { .. }), Some(rank)) => {
-                gone.insert(rank);
-            }
-            (TraceEvent::Host(HostEvent::Restarted { .. }), Some(rank)) => {
-                gone.remove(&rank);
-            }
-            _ => {}
-        }
-    }
+    let gone = crate::checks::gone_at_end(&outcome.trace);
     let survivors = team.saturating_sub(gone.len());
     match outcome.end {
         EndReason::Completed => {}

@@ -3,24 +3,14 @@
 //!
 //! # Which iceoryx2 files are this fleet's
 //!
-//! Other fleets run on this machine at the same time, so a test may only look at its own files.
-//! iceoryx2 0.10 does not put the service name into its `/dev/shm` names: every file there is
-//! `iox2_<hash>_<ids>.<suffix>` (`.data`, `.connection`, `.dynamic`, `.event_mgmt`, ...), where
-//! the hash names the *kind* of storage (the same in every fleet) and the ids are decimal
-//! `UniqueSystemId`s (a `u128`: seconds, nanoseconds, **pid**, counter, low to high 32 bits) of
-//! the port, listener or service the file belongs to, created by the process with that pid. The
-//! node files under `/tmp/iceoryx2/nodes` are named by node ids of the same form. So the rule is:
-//!
-//! * a file is this fleet's if an id in its name carries the pid of one of the fleet's processes
-//!   (the orchestrator this test spawned and every pid in its `fleet.json`), and it was not there
-//!   before the orchestrator started (a pid reused from a process of an earlier fleet);
-//! * a service's static config, `/tmp/iceoryx2/services/iox2_<hash of the name>.service`, is this
-//!   fleet's if it says `service_name = "<fleet>/...`, with the fleet name read from the
-//!   world-server's `--fleet` argument while it runs.
-//!
-//! Each test also checks that the rule finds the files of its running fleet, so that "no file
-//! left" cannot pass because the rule finds nothing. Nothing here deletes a file, and no lock
-//! across test binaries is needed: the rule is by pid, not by a difference of directory listings.
+//! Other fleets run on this machine at the same time, so a test may only look at its own files:
+//! those carrying the pid of one of the fleet's processes (the orchestrator this test spawned and
+//! every pid in its `fleet.json`) that were not there before it started, and the services named
+//! by its fleet (read from the world-server's `--fleet` argument while it runs). The rule is
+//! `orchestrator::soak::leftovers`, which `orchestrator soak` applies after every run. Each test
+//! also checks that the rule finds the files of its running fleet, so that "no file left" cannot
+//! pass because the rule finds nothing. Nothing here deletes a file, and no lock across test
+//! binaries is needed: the rule is by pid, not by a difference of directory listings.
 //!
 //! iceoryx2's dead-node cleanup is machine-wide: any process of any fleet that opens a mailbox
 //! meanwhile removes this fleet's dead nodes too. So a regression can pass unnoticed while
@@ -34,6 +24,7 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use fleet_tests::*;
+use orchestrator::soak::leftovers::{iceoryx2_files, pids_in, FleetFiles};
 
 /// How long the fleet's processes and files may take to go.
 const GONE_WITHIN: Duration = Duration::from_secs(10);
@@ -41,73 +32,10 @@ const GONE_WITHIN: Duration = Duration::from_secs(10);
 const LIMIT: Duration = Duration::from_secs(60);
 const ROBOTS: u16 = 3;
 
-/// Every iceoryx2 file on the machine: `/dev/shm/iox2_*` and everything under `/tmp/iceoryx2`.
-fn iceoryx2_files() -> BTreeSet<PathBuf> {
-    let mut files = BTreeSet::new();
-    if let Ok(entries) = std::fs::read_dir("/dev/shm") {
-        for entry in entries.flatten() {
-            if entry.file_name().to_string_lossy().starts_with("iox2_") {
-                files.insert(entry.path());
-            }
-        }
-    }
-    let mut dirs = vec![PathBuf::from("/tmp/iceoryx2")];
-    while let Some(dir) = dirs.pop() {
-        let Ok(entries) = std::fs::read_dir(&dir) else { continue };
-        for entry in entries.flatten() {
-            match entry.file_type() {
-                Ok(kind) if kind.is_dir() => dirs.push(entry.path()),
-                Ok(_) => {
-                    files.insert(entry.path());
-                }
-                Err(_) => {}
-            }
-        }
-    }
-    files
-}
-
-/// The pids carried by the iceoryx2 ids in a path: every run of 20 or more decimal digits (a
-/// `u128` id; the hex hashes are cut at their letters and the ids of this machine's pids and
-/// clock are far above 10^19) whose bits 64..96 hold the pid.
-fn pids_in(path: &Path) -> Vec<u32> {
-    let text = path.to_string_lossy();
-    text.split(|c: char| !c.is_ascii_alphanumeric())
-        .filter(|part| part.len() >= 20 && part.bytes().all(|b| b.is_ascii_digit()))
-        .filter_map(|part| part.parse::<u128>().ok())
-        .map(|id| (id >> 64) as u32)
-        .collect()
-}
-
-/// A running fleet's identity, for the attribution rule of the module docs.
-struct FleetFiles {
-    /// iceoryx2 files that existed before the orchestrator started.
-    before: BTreeSet<PathBuf>,
-    /// The orchestrator's and its children's pids.
-    pids: BTreeSet<u32>,
-    /// The fleet's service-name prefix, `<fleet>/`.
-    service_prefix: String,
-}
-
-impl FleetFiles {
-    /// This fleet's iceoryx2 files now.
-    fn now(&self) -> Vec<PathBuf> {
-        iceoryx2_files().into_iter().filter(|path| !self.before.contains(path) && self.is_ours(path)).collect()
-    }
-
-    fn is_ours(&self, path: &Path) -> bool {
-        if pids_in(path).iter().any(|pid| self.pids.contains(pid)) {
-            return true;
-        }
-        path.extension().is_some_and(|e| e == "service")
-            && std::fs::read_to_string(path).is_ok_and(|text| text.contains(&format!("service_name = \"{}", self.service_prefix)))
-    }
-
-    /// The fleet's pids that hold no iceoryx2 file (yet).
-    fn pids_without_files(&self) -> Vec<u32> {
-        let files = self.now();
-        self.pids.iter().copied().filter(|pid| !files.iter().any(|path| pids_in(path).contains(pid))).collect()
-    }
+/// The fleet's pids that hold no iceoryx2 file (yet).
+fn pids_without_files(fleet: &FleetFiles) -> Vec<u32> {
+    let files = fleet.now();
+    fleet.pids.iter().copied().filter(|pid| !files.iter().any(|path| pids_in(path).contains(pid))).collect()
 }
 
 /// The value of `--fleet` on a running process's command line.
@@ -147,10 +75,10 @@ fn start_fleet(label: &str) -> (KillOnDrop, PathBuf, FleetFiles) {
     }
     let mut pids: BTreeSet<u32> = fleet_pids(&out).into_iter().collect();
     pids.insert(child.id());
-    let fleet = FleetFiles { before, pids, service_prefix: format!("{}/", fleet_name_of(world)) };
+    let fleet = FleetFiles { before, pids, fleet: Some(fleet_name_of(world)) };
     let deadline = Instant::now() + Duration::from_secs(30);
     loop {
-        let waiting = fleet.pids_without_files();
+        let waiting = pids_without_files(&fleet);
         if waiting.is_empty() {
             break;
         }

@@ -443,12 +443,41 @@ impl Terrain {
     pub fn component_of(&self, cell: Cell) -> Vec<bool> {
         self.size.component(cell, &|c: Cell| self.is_free(c))
     }
+
+    /// The free cells in the components of `survivors` (where the surviving robots stand) that
+    /// `visited` says were never visited: what the fleet left undone that it could still have
+    /// reached. A pocket reachable only from where a dead robot stood is beyond everyone and not
+    /// counted. The one coverage rule of the fault search and the live soak
+    /// (docs/reliability.md, invariant 3).
+    pub fn unvisited_within_reach(&self, survivors: impl IntoIterator<Item = Cell>, visited: impl Fn(Cell) -> bool) -> usize {
+        let mut within = vec![false; self.size.cell_count()];
+        for cell in survivors {
+            if !self.size.contains(cell) || within[self.size.index(cell)] {
+                continue;
+            }
+            for (slot, member) in within.iter_mut().zip(self.component_of(cell)) {
+                *slot |= member;
+            }
+        }
+        within.iter().enumerate().filter(|(i, w)| **w && !visited(self.size.cell_at(*i))).count()
+    }
 }
 
 #[cfg(test)]
 #[allow(clippy::unwrap_used, clippy::expect_used)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn only_the_survivors_pieces_count_as_within_reach() {
+        let t = Terrain::from_rows("two", &["..@...", "..@..."]).unwrap();
+        let visited = |c: Cell| c.col == 0;
+        // The survivor stands left: of its four cells, two were never visited.
+        assert_eq!(t.unvisited_within_reach([Cell::new(0, 1)], visited), 2);
+        // Both pieces: the six right cells too; the same piece twice counts once.
+        assert_eq!(t.unvisited_within_reach([Cell::new(0, 1), Cell::new(1, 5), Cell::new(0, 4)], visited), 8);
+        assert_eq!(t.unvisited_within_reach([], visited), 0);
+    }
 
     #[test]
     fn components_largest_first_and_no_corner_cutting() {
