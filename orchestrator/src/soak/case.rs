@@ -109,7 +109,7 @@ impl SoakCase {
     /// The iterations fall in the first three quarters of a fault-free run's (about free cells /
     /// robots, as the fault search estimates it).
     pub fn generate(index: u64, seed: u64, transport: TransportKind) -> SoakCase {
-        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x50A4_0F_F1EE_7000);
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x0050_A40F_F1EE_7000);
         let height = rng.random_range(12..=24usize);
         let width = rng.random_range(12..=24usize);
         let map_kind = [MapKind::Open, MapKind::Rooms, MapKind::Obstacles][rng.random_range(0..3)];

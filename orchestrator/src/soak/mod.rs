@@ -62,7 +62,7 @@ impl SoakTransport {
         match self {
             SoakTransport::Iceoryx2 => TransportKind::Iceoryx2,
             SoakTransport::Tcp => TransportKind::Tcp,
-            SoakTransport::Both if index % 2 == 0 => TransportKind::Iceoryx2,
+            SoakTransport::Both if index.is_multiple_of(2) => TransportKind::Iceoryx2,
             SoakTransport::Both => TransportKind::Tcp,
         }
     }
