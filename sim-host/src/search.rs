@@ -551,11 +551,12 @@ mod tests {
     /// held to mutual exclusion with the ring it did not join (239, 7398: the check was wrong,
     /// `checks::check_mutual_exclusion`); a robot restarted while frozen acted on the inputs its
     /// old incarnation had waiting (23968); robots that had acknowledged a beacon went back to
-    /// work in a configuration older than it (24698). Seeds 5, 1 and 18 are in the CI-sized
-    /// search.
+    /// work in a configuration older than it (24698), and the first version of that rule left a
+    /// beacon sender that had acknowledged an earlier beacon waiting for its own ring for ever
+    /// (32233, 42769). Seeds 5, 1 and 18 are in the CI-sized search.
     #[test]
     fn the_join_seeds_once_found_failing_pass() {
-        for seed in [1295, 239, 7398, 23968, 24698] {
+        for seed in [1295, 239, 7398, 23968, 24698, 32233, 42769] {
             let result = run_case(&SearchCase::generate(seed));
             assert!(result.violations.is_empty(), "seed {seed}: {:?}", result.violations);
         }

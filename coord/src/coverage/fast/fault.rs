@@ -48,6 +48,8 @@ impl FastRobot {
         self.timers.backoff = None;
         self.timers.gather = Some(now.plus(self.timing.beacon_timeout_ms));
         self.protocol = Protocol::Gathering { beacon, acknowledgements: BTreeMap::new() };
+        // Its own round now: the ring it waits for is the one it forms (or is forwarded).
+        self.superseded_by_awaited_ring = None;
         self.event(FastEvent::BeaconIssued { beacon });
         let me = self.config.rank;
         // Every robot of the team not taken for dead hears the beacon.
@@ -244,6 +246,7 @@ impl FastRobot {
             return;
         }
         self.protocol = Protocol::Running;
+        self.superseded_by_awaited_ring = None;
         self.timers.gather = None;
         self.timers.beacon = None;
         self.timers.backoff = None;
