@@ -381,3 +381,43 @@ fn a_respondent_learns_a_configuration_older_than_the_beacon_but_waits_for_the_r
     assert_eq!((resumed.epoch.number, resumed.to), (2, Rank(2)));
     assert!(resumed.full_map.is_some());
 }
+
+#[test]
+fn a_late_death_notice_of_a_restarted_robots_old_incarnation_does_not_shut_out_its_new_one() {
+    let mut member = robot(1, 3);
+    member.handle_start(Millis(0));
+    member.handle_body_report(Millis(1), reading(Cell::new(0, 4)));
+    drain(&mut member);
+    // Rank 2 restarts: its new incarnation announces itself, then the host's notice of the old
+    // process's death arrives (on a live host they come from different processes).
+    member.handle_peer_message(Millis(2), Rank(2), FastMessage::Join { incarnation: Incarnation(1) });
+    member.handle_peer_down(Millis(3), Rank(2));
+    drain(&mut member);
+    // The monitor takes the new incarnation in.
+    let config = RingConfig {
+        epoch: Epoch { number: 1, monitor: Rank(0) },
+        ring: vec![Rank(0), Rank(1), Rank(2)],
+        resume_from: Rank(0),
+        resume: TokenStamp { seq: 5, round: 2 },
+        flags: vec![],
+        timing: TIMING,
+        incarnations: vec![(Rank(0), Incarnation(0)), (Rank(1), Incarnation(0)), (Rank(2), Incarnation(1))],
+        joined: vec![Rank(2)],
+    };
+    member.handle_peer_message(Millis(4), Rank(0), FastMessage::RingConfig(config));
+    drain(&mut member);
+    // Its token is taken, not ignored as a dead robot's.
+    let token = Token {
+        seq: 9,
+        epoch: Epoch { number: 1, monitor: Rank(0) },
+        round: 3,
+        from: Rank(2),
+        to: Rank(1),
+        updates: vec![],
+        full_map: None,
+        complete_by: None,
+    };
+    member.handle_peer_message(Millis(5), Rank(2), FastMessage::Token(token));
+    let passed = sent_token(&drain(&mut member)).expect("the member acts on the new incarnation's token");
+    assert_eq!((passed.seq, passed.to), (10, Rank(2)));
+}
