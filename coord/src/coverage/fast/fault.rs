@@ -42,6 +42,7 @@ impl FastRobot {
     /// Algorithm 5.4, lines 1-2: broadcast a beacon and start gathering acknowledgements.
     pub(super) fn issue_beacon(&mut self, now: Millis) {
         self.beacon_attempts += 1;
+        self.held_token_predates_round |= self.held_token.is_some();
         let beacon = BeaconId { from: self.config.rank, attempt: self.beacon_attempts };
         self.timers.token = None;
         self.timers.beacon = None;
@@ -77,6 +78,7 @@ impl FastRobot {
         // with one τ2 the timer would expire just as a timely configuration reaches us.
         self.timers.beacon = Some(now.plus(self.timing.beacon_timeout_ms.saturating_mul(2)));
         self.protocol = Protocol::AwaitingRing;
+        self.held_token_predates_round |= self.held_token.is_some();
         let ack = self.own_acknowledgement(beacon);
         self.event(FastEvent::BeaconAcknowledged { beacon });
         self.send(beacon.from, FastMessage::Acknowledgement(ack));
@@ -286,6 +288,20 @@ impl FastRobot {
         if self.held_token.as_ref().is_some_and(|t| t.epoch < self.epoch) {
             self.held_token = None;
         }
+        // A token of this very configuration (number and monitor) that was held before the
+        // beacon round leading here was sent under an earlier configuration of the same number:
+        // one a monitor's previous incarnation formed and whose configuration never arrived
+        // (lost), the number then reused by its restarted incarnation, which never heard of it.
+        // Acting on it would run a second token beside the one this configuration resumes.
+        if self.held_token_predates_round {
+            if let Some(token) = self.held_token.take_if(|t| t.epoch == self.epoch) {
+                self.event(FastEvent::TokenDropped {
+                    seq: token.seq,
+                    reason: format!("held since before the beacon round that formed configuration {}", self.epoch.number),
+                });
+            }
+        }
+        self.held_token_predates_round = false;
     }
 
     /// Left out of configuration `epoch`: stop for good.

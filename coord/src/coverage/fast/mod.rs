@@ -326,6 +326,10 @@ pub struct FastRobot {
     last_released: TokenStamp,
     /// A token that arrived while the body was busy or before its configuration was adopted.
     held_token: Option<Token>,
+    /// The held token was already held when this robot last answered or issued a beacon, and no
+    /// configuration was adopted since: it cannot be a token of the configuration that round
+    /// forms (docs/algorithms.md, FAST item 12c).
+    held_token_predates_round: bool,
     /// Whether the initial monitor has generated the first token.
     token_generated: bool,
     beacon_attempts: u32,
@@ -382,6 +386,7 @@ impl FastRobot {
             last_accepted_seq: None,
             last_released: TokenStamp::default(),
             held_token: None,
+            held_token_predates_round: false,
             token_generated: false,
             beacon_attempts: 0,
             excluded: std::collections::BTreeSet::new(),
@@ -649,6 +654,7 @@ impl FastRobot {
         let newer = self.held_token.as_ref().is_none_or(|held| (token.epoch, token.seq) > (held.epoch, held.seq));
         if newer {
             self.held_token = Some(token);
+            self.held_token_predates_round = false;
         }
         self.enter_entry_section(now);
     }
