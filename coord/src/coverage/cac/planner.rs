@@ -259,8 +259,14 @@ impl CoverageNode for Planner {
             // Planner-to-robot messages sent to the planner are ignored.
             Message::Allocation { .. } | Message::EndActivation { .. } | Message::Terminate => {}
         }
+        // Idle, the planner took every robot for dead; whoever speaks again may have covered
+        // and discovered much since its last map report (a robot whose allocation is late roams,
+        // one that completed covers its bonus list), and is likely to stand where the global map
+        // knows nothing. Planning on that map would see no reachable frontier and terminate the
+        // mission (found by the fault search, docs/reliability.md): the maps are gathered first,
+        // as after any activation (line 18). A map report has merged its map already.
         if self.stage == Stage::Idle {
-            self.plan(now);
+            self.end_activation(now);
         }
     }
 
