@@ -1,5 +1,6 @@
 //! `orchestrator fuzz-faults`: the deterministic fault search (`sim_host::search`) run for a
-//! wall-clock budget on every core, with each violation written out as a config and a map that
+//! wall-clock budget on every core, FAST alone or with the other coverage algorithms
+//! (`--algorithms`), with each violation written out as a config and a map that
 //! `orchestrator simulate` replays exactly (docs/reliability.md).
 
 use std::collections::BTreeMap;
@@ -10,6 +11,7 @@ use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
+use coord::coverage::node::Algorithm;
 use serde::Serialize;
 use sim_host::search::{run_case, SearchCase, SearchSummary};
 
@@ -36,6 +38,28 @@ pub struct FuzzFlags {
     /// Worker threads (default: available cores).
     #[arg(long)]
     pub jobs: Option<usize>,
+    /// The coverage algorithms searched: `fast` (the default), `all`, or a comma-separated
+    /// list (`fast,cac,bsa-cmi`). Each seed is run by each of them in turn.
+    #[arg(long, default_value = "fast")]
+    pub algorithms: String,
+}
+
+/// The algorithms of `--algorithms`: `all`, or names separated by commas, each once.
+pub fn parse_algorithms(text: &str) -> anyhow::Result<Vec<Algorithm>> {
+    if text.trim() == "all" {
+        return Ok(Algorithm::ALL.to_vec());
+    }
+    let mut algorithms = Vec::new();
+    for name in text.split(',').map(str::trim) {
+        let Some(algorithm) = Algorithm::parse(name) else {
+            let known: Vec<&str> = Algorithm::ALL.iter().map(|a| a.name()).collect();
+            anyhow::bail!("--algorithms {text:?}: unknown coverage algorithm {name:?} (expected all, or some of {})", known.join(", "));
+        };
+        if !algorithms.contains(&algorithm) {
+            algorithms.push(algorithm);
+        }
+    }
+    Ok(algorithms)
 }
 
 /// One violation as `--json` prints it.
@@ -43,6 +67,8 @@ pub struct FuzzFlags {
 pub struct ViolationReport {
     /// The case's seed.
     pub seed: u64,
+    /// The coverage algorithm of the case.
+    pub algorithm: String,
     /// The invariant broken.
     pub invariant: String,
     /// What happened.
@@ -62,6 +88,8 @@ pub struct FuzzReport {
     pub violations: Vec<ViolationReport>,
     /// The first seed.
     pub first_seed: u64,
+    /// The algorithms searched, each seed run by each.
+    pub algorithms: Vec<String>,
     /// Wall-clock seconds spent.
     pub seconds: f64,
 }
@@ -71,6 +99,7 @@ pub fn execute(flags: &FuzzFlags) -> anyhow::Result<ExitCode> {
     if !(flags.minutes.is_finite() && flags.minutes > 0.0) {
         anyhow::bail!("--minutes {}: expected a positive number", flags.minutes);
     }
+    let algorithms = parse_algorithms(&flags.algorithms)?;
     let out = flags.out.clone().unwrap_or_else(|| PathBuf::from("runs/fuzz-faults"));
     let jobs = flags.jobs.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)).max(1);
     let started = Instant::now();
@@ -87,7 +116,10 @@ pub fn execute(flags: &FuzzFlags) -> anyhow::Result<ExitCode> {
                 if flags.runs.is_some_and(|runs| index >= runs) {
                     break;
                 }
-                let result = run_case(&SearchCase::generate(flags.seed.wrapping_add(index)));
+                // Run `index` is seed SEED + index / k with the (index mod k)-th algorithm.
+                let per_seed = algorithms.len() as u64;
+                let seed = flags.seed.wrapping_add(index / per_seed);
+                let result = run_case(&SearchCase::generate_for(seed, algorithms[(index % per_seed) as usize]));
                 match summary.lock() {
                     Ok(mut summary) => summary.add(result),
                     Err(_) => break,
@@ -97,14 +129,16 @@ pub fn execute(flags: &FuzzFlags) -> anyhow::Result<ExitCode> {
     });
     let seconds = started.elapsed().as_secs_f64();
     let mut summary = summary.into_inner().map_err(|_| anyhow::anyhow!("a search thread panicked"))?;
-    summary.failures.sort_by_key(|f| f.case.seed);
+    let position = |a: Algorithm| algorithms.iter().position(|b| *b == a);
+    summary.failures.sort_by_key(|f| (f.case.seed, position(f.case.algorithm)));
     let mut violations = Vec::new();
     for failure in &summary.failures {
-        let dir = out.join(format!("seed-{}", failure.case.seed));
+        let dir = out.join(case_dir_name(&failure.case));
         let config = write_case(&failure.case, &dir)?;
         for violation in &failure.violations {
             violations.push(ViolationReport {
                 seed: failure.case.seed,
+                algorithm: failure.case.algorithm.name().to_owned(),
                 invariant: violation.invariant.to_owned(),
                 detail: violation.detail.clone(),
                 replay: format!("orchestrator simulate {}", crate::cli::shell_quote(&config.display().to_string())),
@@ -116,14 +150,16 @@ pub fn execute(flags: &FuzzFlags) -> anyhow::Result<ExitCode> {
         faults: summary.faults.iter().map(|(k, v)| ((*k).to_owned(), *v)).collect(),
         violations,
         first_seed: flags.seed,
+        algorithms: algorithms.iter().map(|a| a.name().to_owned()).collect(),
         seconds,
     };
     if flags.json {
         println!("{}", serde_json::to_string(&report).context("printing the report")?);
     } else {
         println!(
-            "fuzz-faults: {} runs in {seconds:.1} s from seed {} ({:.0} runs/minute) on {jobs} threads",
+            "fuzz-faults: {} runs of {} in {seconds:.1} s from seed {} ({:.0} runs/minute) on {jobs} threads",
             report.runs,
+            report.algorithms.join(", "),
             flags.seed,
             report.runs as f64 / (seconds / 60.0).max(1e-9)
         );
@@ -131,10 +167,22 @@ pub fn execute(flags: &FuzzFlags) -> anyhow::Result<ExitCode> {
         println!("faults applied: {}", if faults.is_empty() { "none".to_owned() } else { faults.join(", ") });
         println!("violations: {}", report.violations.len());
         for violation in &report.violations {
-            println!("  seed {} {}: {}\n    replay: {}", violation.seed, violation.invariant, violation.detail, violation.replay);
+            println!(
+                "  seed {} {} {}: {}\n    replay: {}",
+                violation.seed, violation.algorithm, violation.invariant, violation.detail, violation.replay
+            );
         }
     }
     Ok(if report.violations.is_empty() { ExitCode::SUCCESS } else { ExitCode::FAILURE })
+}
+
+/// Where a violation's case is written under `--out`: `seed-N` for FAST (as before other
+/// algorithms were searched), `seed-N-ALGORITHM` for the others.
+pub fn case_dir_name(case: &SearchCase) -> String {
+    match case.algorithm {
+        Algorithm::Fast => format!("seed-{}", case.seed),
+        other => format!("seed-{}-{}", case.seed, other.name()),
+    }
 }
 
 /// Writes `case` as `DIR/map.map` and `DIR/case.toml`, a config `orchestrator simulate` replays
@@ -199,13 +247,29 @@ pub fn case_config(case: &SearchCase) -> anyhow::Result<String> {
 mod tests {
     use super::*;
 
+    #[test]
+    fn algorithms_are_all_or_a_list_of_known_names() {
+        assert_eq!(parse_algorithms("fast").unwrap(), vec![Algorithm::Fast]);
+        assert_eq!(parse_algorithms("all").unwrap(), Algorithm::ALL.to_vec());
+        assert_eq!(parse_algorithms("cac, bsa-cmi,cac").unwrap(), vec![Algorithm::Cac, Algorithm::BsaCmi]);
+        let error = parse_algorithms("fast,state").unwrap_err().to_string();
+        assert!(error.contains("unknown coverage algorithm \"state\""), "{error}");
+    }
+
     /// A case written out and read back through the config resolves to the very run the search
     /// made: same trace, same invariants.
     #[test]
     fn a_written_case_replays_exactly_through_simulate() {
         let dir = std::env::temp_dir().join(format!("fuzz-replay-{}", std::process::id()));
-        for seed in [3, 17, 29] {
-            let case = SearchCase::generate(seed);
+        // Three seeds, and the first with a loss window and the first with a cut.
+        let first = |has: fn(&coord::host::network::NetworkWindow) -> bool| {
+            (1..).find(|seed| SearchCase::generate(*seed).network.windows.iter().any(has)).unwrap()
+        };
+        let fast = [3, 17, 29, first(|w| w.loss > 0.0), first(|w| !w.cut.is_empty())].map(|seed| (seed, Algorithm::Fast));
+        let others = Algorithm::ALL.into_iter().filter(|a| *a != Algorithm::Fast).zip([3, 5, 7, 9, 11, 13, 17]);
+        for (seed, algorithm) in fast.into_iter().chain(others.map(|(a, seed)| (seed, a))) {
+            let case = SearchCase::generate_for(seed, algorithm);
+            let dir = dir.join(case_dir_name(&case));
             let config = write_case(&case, &dir).unwrap();
             let file = crate::config::read_file(&config).unwrap();
             let resolved = crate::config::resolve(file, &crate::config::Overrides::default(), &dir, "o").unwrap();
@@ -213,8 +277,8 @@ mod tests {
             let terrain = crate::maps::load(&resolved.map, resolved.cell_size).unwrap();
             let (_, trace, violations) = crate::simulate::simulate_checked(&resolved, terrain).unwrap();
             let direct = sim_host::simulate(&case.setup().unwrap()).unwrap();
-            assert_eq!(trace, direct.trace, "seed {seed}");
-            assert_eq!(violations, sim_host::search::check_outcome(case.starts.len(), &direct), "seed {seed}");
+            assert_eq!(trace, direct.trace, "seed {seed} {algorithm}");
+            assert_eq!(violations, sim_host::search::check_outcome(case.starts.len(), &direct), "seed {seed} {algorithm}");
         }
         let _ = std::fs::remove_dir_all(&dir);
     }

@@ -74,3 +74,61 @@ pub fn check_token_bound(trace: &[TraceRecord], team: usize) -> Result<(), Strin
     }
     Ok(())
 }
+
+/// A ring configuration as a robot holds it: its number and its monitor (`None` before the
+/// robot adopted one: the first ring, or a joiner not yet taken in).
+pub type ConfigurationId = Option<(u64, Rank)>;
+
+/// Mutual exclusion of frontier targets within each ring configuration: no two living robots
+/// that hold the same configuration (number and monitor) hold the same target at once.
+///
+/// This is what FAST guarantees when the network may lose messages or cut links: with no quorum
+/// (a lone survivor must carry on, so a partition cannot be told from deaths; thesis 5.7 and
+/// docs/algorithms.md, FAST's known limitations) the two sides of a partition each form a ring
+/// and cover apart until one hears of the other's newer configuration and stops. Robots of two
+/// different configurations may therefore hold one cell; two robots of one configuration never
+/// may. A robot holds the target of its latest `target_selected` until it selects another, dies
+/// or is restarted, and counts in the configuration it adopted last. Returns the first
+/// violation found.
+pub fn check_mutual_exclusion_per_configuration(trace: &[TraceRecord]) -> Result<(), String> {
+    let mut holding: BTreeMap<Rank, Cell> = BTreeMap::new();
+    let mut configuration: BTreeMap<Rank, ConfigurationId> = BTreeMap::new();
+    let mut dead: BTreeSet<Rank> = BTreeSet::new();
+    for record in trace {
+        let Some(rank) = record.rank else { continue };
+        if matches!(record.event, TraceEvent::Host(HostEvent::Restarted { .. })) {
+            dead.remove(&rank);
+            holding.remove(&rank);
+            configuration.remove(&rank);
+        }
+        if dead.contains(&rank) {
+            continue;
+        }
+        match &record.event {
+            TraceEvent::Fast(FastEvent::RingAdopted { epoch, monitor, .. }) => {
+                configuration.insert(rank, Some((*epoch, *monitor)));
+            }
+            TraceEvent::Fast(FastEvent::TargetSelected { cell, seq }) => {
+                holding.remove(&rank);
+                if let Some(cell) = cell {
+                    let mine = configuration.get(&rank).copied().flatten();
+                    let other = holding.iter().find(|(other, held)| *held == cell && configuration.get(*other).copied().flatten() == mine);
+                    if let Some((other, _)) = other {
+                        let named = mine.map_or("the first".to_owned(), |(epoch, monitor)| format!("{epoch} of monitor {monitor}"));
+                        return Err(format!(
+                            "at {} ms robot {rank} selected {cell} (token {seq}) while robot {other} of the same configuration ({named}) held it",
+                            record.t_ms
+                        ));
+                    }
+                    holding.insert(rank, *cell);
+                }
+            }
+            TraceEvent::Host(HostEvent::Killed { .. } | HostEvent::Excluded { .. }) => {
+                holding.remove(&rank);
+                dead.insert(rank);
+            }
+            _ => {}
+        }
+    }
+    Ok(())
+}

@@ -19,17 +19,30 @@
 //!   seed so the rest of a case is what it was before restarts existed
 //!   ([`SearchCase::generate_base`], which the fixed seeds below were found with).
 //!
-//! Loss and cuts are left out of the search (the vocabulary and the simulated host have them):
-//! FAST assumes reliable delivery (5.4) and has no retransmission, so a lost token or beacon
-//! answer is read as a death and a live robot is left out for good; that is the documented
-//! design, not a violation, and a search that produced it at every turn would hide real ones.
+//! - up to two windows of message loss (1-20%) or of a link cut between two robots, drawn from a
+//!   third generator of the seed ([`SearchCase::generate`]; half of the cases have none and are
+//!   what [`SearchCase::generate_with_restarts`] drew).
 //!
-//! Invariants ([`check_outcome`]): no two robots hold the same target at once; at most one token
-//! acted on per sequence number within a configuration (the sequence numbers accepted in a
-//! configuration strictly increase); every reachable free cell visited while at least one robot
-//! lives (precisely: every free cell a survivor can reach from where it ends; a pocket reachable
-//! only from where a dead robot stood is beyond anyone); no robot's map forgets a visited cell;
-//! the run ends within its budget.
+//! FAST assumes reliable delivery (5.4) and has no retransmission: a lost token or beacon answer
+//! is read as a death and a live robot is left out for good, and lost or cut messages can split
+//! the fleet into groups that each form a ring and cover apart (there is no quorum: a lone
+//! survivor must carry on, so a partition cannot be told from deaths) until one hears of the
+//! other's newer configuration and stops. That is the documented design, so under loss and cuts
+//! the exclusion and one-token invariants are checked within each configuration (its number and
+//! its monitor), which is what FAST still guarantees; every other invariant is checked as is.
+//!
+//! [`SearchCase::generate_for`] runs a seed's case by another coverage algorithm (Yamauchi,
+//! Burgard, Puig, CAC and the BSA family): the same map, team, pacing and faults, less restarts
+//! (only FAST has a join rule) and with token faults made plain (there is no token). For those
+//! the invariants that apply are coverage by the survivors, termination and the world's
+//! refusals; exclusive targets, the one token and the knowledge watch are FAST's.
+//!
+//! Invariants ([`check_outcome`]): no two robots hold the same target at once (under loss or
+//! cuts: no two of one configuration); at most one token acted on per sequence number within a
+//! configuration (the sequence numbers accepted in a configuration strictly increase); every
+//! reachable free cell visited while at least one robot lives (precisely: every free cell a
+//! survivor can reach from where it ends; a pocket reachable only from where a dead robot stood
+//! is beyond anyone); no robot's map forgets a visited cell; the run ends within its budget.
 
 use std::collections::{BTreeMap, BTreeSet};
 
@@ -43,7 +56,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use world::Terrain;
 
-use crate::checks::check_mutual_exclusion;
+use crate::checks::{check_mutual_exclusion, check_mutual_exclusion_per_configuration};
 use crate::{
     simulate, EndReason, FaultSchedule, Freeze, Kill, KillEvery, Moment, Restart, SimulationError, SimulationOutcome, SimulationSetup,
     TimedKill,
@@ -115,8 +128,62 @@ pub struct CaseResult {
 }
 
 impl SearchCase {
-    /// The case of `seed`: [`SearchCase::generate_base`] and up to two restarts.
+    /// The case of `seed`: [`SearchCase::generate_with_restarts`] and, from a third generator
+    /// of the seed, up to two windows of message loss or link cuts (half of the cases have none,
+    /// and are exactly the case of [`SearchCase::generate_with_restarts`]).
+    ///
+    /// A loss window loses each message sent in it with a probability of 1-20%; a cut window
+    /// drops every message between two robots, both ways, for up to the span of a fault-free
+    /// run (a cut that outlasts the mission is a lasting partition). Both fall inside the run.
     pub fn generate(seed: u64) -> SearchCase {
+        let mut case = SearchCase::generate_with_restarts(seed);
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x1055_C075_0F7E_4B1D);
+        let team = case.starts.len() as u16;
+        let (_, span_ms) = case.fault_span();
+        let span_ms = span_ms.max(2);
+        for _ in 0..[0, 0, 1, 2][rng.random_range(0..4)] {
+            let from_ms = rng.random_range(1..=span_ms);
+            let until_ms = from_ms + rng.random_range(1..=span_ms);
+            let window = if team >= 2 && rng.random_bool(0.5) {
+                let a = rng.random_range(0..team);
+                let b = (a + rng.random_range(1..team)) % team;
+                NetworkWindow { from_ms, until_ms, cut: vec![[a, b]], ..NetworkWindow::default() }
+            } else {
+                NetworkWindow { from_ms, until_ms, loss: rng.random_range(0.01..0.2), ..NetworkWindow::default() }
+            };
+            case.network.windows.push(window);
+        }
+        case
+    }
+
+    /// The case of `seed` run by `algorithm`: for FAST exactly [`SearchCase::generate`], so a
+    /// FAST seed's case is the same whatever else is searched; for every other coverage
+    /// algorithm the same map, team, pacing and faults, less what its host cannot apply to it:
+    /// a restart is dropped (the thesis and this project give a join rule to FAST only; no other
+    /// algorithm takes a new incarnation of a rank in), and a kill or freeze "while holding the
+    /// token" becomes the same fault at its iteration (there is no token). Kills at an
+    /// iteration (the world's step clock counts them) or a world time, `kill-every`, freezes and
+    /// every network window apply as for FAST; the planner or station of Puig, CAC and BSA-CMI
+    /// is never a victim (the fault plan names robots only).
+    pub fn generate_for(seed: u64, algorithm: Algorithm) -> SearchCase {
+        let mut case = SearchCase::generate(seed);
+        if algorithm == Algorithm::Fast {
+            return case;
+        }
+        case.algorithm = algorithm;
+        case.faults.restarts.clear();
+        for kill in &mut case.faults.kills {
+            kill.while_holding_token = false;
+        }
+        for freeze in &mut case.faults.freezes {
+            freeze.while_holding_token = false;
+        }
+        case
+    }
+
+    /// The case of `seed` as the search drew it before loss and cuts were searched:
+    /// [`SearchCase::generate_base`] and up to two restarts.
+    pub fn generate_with_restarts(seed: u64) -> SearchCase {
         let mut case = SearchCase::generate_base(seed);
         let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x2E57_A27E_D0B0_7500);
         let team = case.starts.len() as u16;
@@ -381,10 +448,15 @@ pub fn faults_applied(outcome: &SimulationOutcome) -> BTreeMap<&'static str, u64
 /// Every invariant of the search, checked on a finished run of a team of `team`.
 pub fn check_outcome(team: usize, outcome: &SimulationOutcome) -> Vec<Violation> {
     let mut violations = Vec::new();
-    if let Err(detail) = check_mutual_exclusion(&outcome.trace) {
+    // Lost or cut messages can partition the fleet, whose sides FAST lets cover apart (no
+    // quorum): exclusion and the one token then hold within each configuration.
+    let partitioning = outcome.network.iter().any(|(window, _)| window.loss > 0.0 || !window.cut.is_empty());
+    let exclusion =
+        if partitioning { check_mutual_exclusion_per_configuration(&outcome.trace) } else { check_mutual_exclusion(&outcome.trace) };
+    if let Err(detail) = exclusion {
         violations.push(Violation { invariant: "mutual_exclusion", detail });
     }
-    if let Err(detail) = check_one_token(&outcome.trace) {
+    if let Err(detail) = check_one_token_within(&outcome.trace, partitioning) {
         violations.push(Violation { invariant: "one_token", detail });
     }
     for detail in outcome.forgotten.iter().take(1) {
@@ -444,6 +516,14 @@ pub fn check_outcome(team: usize, outcome: &SimulationOutcome) -> Vec<Violation>
 /// incarnation's configurations died with it. Without restarts a configuration is its number
 /// alone.
 pub fn check_one_token(trace: &[TraceRecord]) -> Result<(), String> {
+    check_one_token_within(trace, false)
+}
+
+/// [`check_one_token`], with `by_monitor` a configuration being its number and its monitor
+/// always: under loss and cuts the sides of a partition each form rings, and two formed apart
+/// with the same number are different configurations (ordered by monitor rank when they meet,
+/// docs/algorithms.md FAST item 7), each with its own token.
+pub fn check_one_token_within(trace: &[TraceRecord], by_monitor: bool) -> Result<(), String> {
     type Configuration = (u64, Option<(Rank, u32)>);
     let mut last: BTreeMap<Configuration, (u64, Rank)> = BTreeMap::new();
     let mut out: BTreeSet<Rank> = BTreeSet::new();
@@ -461,9 +541,14 @@ pub fn check_one_token(trace: &[TraceRecord]) -> Result<(), String> {
                 adopted.remove(&rank);
                 *restarts.entry(rank).or_default() += 1;
             }
-            (TraceEvent::Fast(FastEvent::RingFormed { removed, .. }), _) => out.extend(removed.iter().copied()),
+            // Left out, a robot no longer counts; unless partitions are searched, where the side
+            // left out goes on in its own configurations, which are checked on their own.
+            (TraceEvent::Fast(FastEvent::RingFormed { removed, .. }), _) if !by_monitor => out.extend(removed.iter().copied()),
             (TraceEvent::Fast(FastEvent::RingAdopted { epoch, monitor, .. }), Some(rank)) => {
-                let restarted_monitor = restarts.get(monitor).map(|n| (*monitor, *n));
+                let restarted_monitor = match restarts.get(monitor) {
+                    Some(n) => Some((*monitor, *n)),
+                    None => by_monitor.then_some((*monitor, 0)),
+                };
                 adopted.insert(rank, (*epoch, restarted_monitor));
             }
             (TraceEvent::Fast(FastEvent::TokenAccepted { seq, epoch, .. }), Some(rank)) if !out.contains(&rank) => {
@@ -508,11 +593,19 @@ impl SearchSummary {
     }
 }
 
-/// Runs the cases of seeds `first .. first + runs`, one after another (a CI-sized search).
+/// Runs the FAST cases of seeds `first .. first + runs`, one after another (a CI-sized search).
 pub fn search(first: u64, runs: u64) -> SearchSummary {
+    search_algorithms(first, runs, &[Algorithm::Fast])
+}
+
+/// Runs the cases of seeds `first .. first + seeds` with each of `algorithms`
+/// ([`SearchCase::generate_for`]), one after another.
+pub fn search_algorithms(first: u64, seeds: u64, algorithms: &[Algorithm]) -> SearchSummary {
     let mut summary = SearchSummary::default();
-    for seed in first..first.saturating_add(runs) {
-        summary.add(run_case(&SearchCase::generate(seed)));
+    for seed in first..first.saturating_add(seeds) {
+        for algorithm in algorithms {
+            summary.add(run_case(&SearchCase::generate_for(seed, *algorithm)));
+        }
     }
     summary
 }
@@ -542,6 +635,27 @@ mod tests {
         assert!(error.contains("token 2 of configuration 0"), "{error}");
     }
 
+    #[test]
+    fn under_partitions_exclusion_is_checked_within_each_configuration() {
+        let record = |t_ms, rank, event| TraceRecord { t_ms, rank: Some(Rank(rank)), event: TraceEvent::Fast(event) };
+        let adopted =
+            |t_ms, rank, epoch, monitor| record(t_ms, rank, FastEvent::RingAdopted { epoch, monitor: Rank(monitor), cleared_flags: 0 });
+        let selected = |t_ms, rank, seq| record(t_ms, rank, FastEvent::TargetSelected { cell: Some(Cell::new(2, 3)), seq });
+        // Two sides of a partition, each in its own configuration 1, take the same cell: allowed.
+        let apart = [adopted(1, 0, 1, 0), adopted(1, 1, 1, 1), selected(2, 0, 5), selected(3, 1, 5)];
+        assert!(crate::checks::check_mutual_exclusion_per_configuration(&apart).is_ok());
+        assert!(check_mutual_exclusion(&apart).is_err(), "the global check sees both");
+        // Two robots of one configuration: a violation.
+        let together = [adopted(1, 0, 1, 0), adopted(1, 1, 1, 0), selected(2, 0, 5), selected(3, 1, 6)];
+        let error = crate::checks::check_mutual_exclusion_per_configuration(&together).unwrap_err();
+        assert!(error.contains("same configuration (1 of monitor 0)"), "{error}");
+        // One token per configuration, the monitor being part of it.
+        let accepted = |t_ms, rank, seq, epoch| record(t_ms, rank, FastEvent::TokenAccepted { seq, round: 1, epoch, from: Rank(0) });
+        let two_rings = [adopted(1, 0, 1, 0), adopted(1, 1, 1, 1), accepted(2, 0, 7, 1), accepted(3, 1, 7, 1)];
+        assert!(check_one_token_within(&two_rings, true).is_ok());
+        assert!(check_one_token_within(&two_rings, false).is_err());
+    }
+
     /// The CI-sized search: fixed seeds, a few seconds; every seed it ever failed on is also a
     /// regression test below.
     #[test]
@@ -552,6 +666,24 @@ mod tests {
         assert!(summary.faults.get("kill").copied().unwrap_or(0) > 0, "{:?}", summary.faults);
         assert!(summary.faults.get("freeze").copied().unwrap_or(0) > 0, "{:?}", summary.faults);
         assert!(summary.faults.get("restart").copied().unwrap_or(0) > 0, "{:?}", summary.faults);
+        assert!(summary.faults.get("lost_messages").copied().unwrap_or(0) > 0, "{:?}", summary.faults);
+        assert!(summary.faults.get("cut_messages").copied().unwrap_or(0) > 0, "{:?}", summary.faults);
+    }
+
+    /// The CI-sized search of the other coverage algorithms: the same fixed seeds' cases, less
+    /// restarts and token faults, each run by every algorithm but FAST.
+    #[test]
+    fn a_ci_sized_search_of_the_other_algorithms_finds_no_violation() {
+        let others: Vec<Algorithm> = Algorithm::ALL.into_iter().filter(|a| *a != Algorithm::Fast).collect();
+        let summary = search_algorithms(1, 8, &others);
+        assert_eq!(summary.runs, 8 * 7);
+        let report: Vec<String> =
+            summary.failures.iter().map(|f| format!("seed {} {}: {:?}", f.case.seed, f.case.algorithm, f.violations)).collect();
+        assert!(report.is_empty(), "{}", report.join("\n"));
+        assert!(summary.faults.get("kill").copied().unwrap_or(0) > 0, "{:?}", summary.faults);
+        assert!(summary.faults.get("freeze").copied().unwrap_or(0) > 0, "{:?}", summary.faults);
+        assert!(summary.faults.get("lost_messages").copied().unwrap_or(0) > 0, "{:?}", summary.faults);
+        assert!(!summary.faults.contains_key("restart"), "{:?}", summary.faults);
     }
 
     /// Seeds the search once failed on (of this generator), each fixed since: a monitor boxed
@@ -562,6 +694,34 @@ mod tests {
     fn the_seeds_once_found_failing_pass() {
         for seed in [733, 992, 1340, 2602, 2763, 3301, 908, 1849, 2377, 2578, 2829, 3350] {
             let result = run_case(&SearchCase::generate_base(seed));
+            assert!(result.violations.is_empty(), "seed {seed}: {:?}", result.violations);
+        }
+    }
+
+    /// Seeds the search of the other algorithms once failed on, fixed since: CAC's planner, having
+    /// taken its lone survivor for dead during a delay window, heard from it again and planned on
+    /// a global map that did not know where it stood, saw no frontier and ended the mission with
+    /// 52 cells unvisited (3792: `coverage`; docs/reliability.md).
+    #[test]
+    fn the_seeds_once_found_failing_with_the_other_algorithms_pass() {
+        const FOUND: [(u64, Algorithm); 1] = [(3792, Algorithm::Cac)];
+        for (seed, algorithm) in FOUND {
+            let result = run_case(&SearchCase::generate_for(seed, algorithm));
+            assert!(result.violations.is_empty(), "seed {seed} {algorithm}: {:?}", result.violations);
+        }
+    }
+
+    /// Seeds the search with loss and cuts once failed on, fixed since: a token that waited for
+    /// a lost configuration was accepted in the same-numbered ring of its monitor's restarted
+    /// incarnation, beside the ring's own token (1581: `one_token`, then `termination`;
+    /// docs/algorithms.md FAST item 12c).
+    #[test]
+    fn the_seeds_once_found_failing_with_loss_and_cuts_pass() {
+        const FOUND: [u64; 1] = [1581];
+        for seed in FOUND {
+            let case = SearchCase::generate(seed);
+            assert!(case.network.windows.iter().any(|w| w.loss > 0.0), "seed {seed}'s case has changed");
+            let result = run_case(&case);
             assert!(result.violations.is_empty(), "seed {seed}: {:?}", result.violations);
         }
     }
