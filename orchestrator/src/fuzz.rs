@@ -13,6 +13,8 @@ use std::time::{Duration, Instant};
 use anyhow::Context;
 use coord::coverage::node::Algorithm;
 use serde::Serialize;
+use sim_host::formation::RemovalTime;
+use sim_host::formation_search::{run_formation_case, FormationCase, FormationCaseResult};
 use sim_host::search::{run_case, SearchCase, SearchSummary};
 
 use crate::config::{ConfigFile, FaultsFile, TimingFile};
@@ -42,6 +44,10 @@ pub struct FuzzFlags {
     /// list (`fast,cac,bsa-cmi`). Each seed is run by each of them in turn.
     #[arg(long, default_value = "fast")]
     pub algorithms: String,
+    /// `coverage` (the default) or `formation`: the seeded formation search of STATE and DK
+    /// (`sim_host::formation_search`; `--algorithms` does not apply, each case draws its own).
+    #[arg(long, default_value = "coverage")]
+    pub mission: String,
 }
 
 /// The algorithms of `--algorithms`: `all`, or names separated by commas, each once.
@@ -99,6 +105,11 @@ pub fn execute(flags: &FuzzFlags) -> anyhow::Result<ExitCode> {
     if !(flags.minutes.is_finite() && flags.minutes > 0.0) {
         anyhow::bail!("--minutes {}: expected a positive number", flags.minutes);
     }
+    match flags.mission.as_str() {
+        "coverage" => {}
+        "formation" => return execute_formation(flags),
+        other => anyhow::bail!("--mission {other:?}: expected coverage or formation"),
+    }
     let algorithms = parse_algorithms(&flags.algorithms)?;
     let out = flags.out.clone().unwrap_or_else(|| PathBuf::from("runs/fuzz-faults"));
     let jobs = flags.jobs.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)).max(1);
@@ -153,15 +164,21 @@ pub fn execute(flags: &FuzzFlags) -> anyhow::Result<ExitCode> {
         algorithms: algorithms.iter().map(|a| a.name().to_owned()).collect(),
         seconds,
     };
+    print_report(&report, flags, jobs)
+}
+
+/// Prints `report` as `--json` or text; exit 1 if it has a violation.
+fn print_report(report: &FuzzReport, flags: &FuzzFlags, jobs: usize) -> anyhow::Result<ExitCode> {
     if flags.json {
-        println!("{}", serde_json::to_string(&report).context("printing the report")?);
+        println!("{}", serde_json::to_string(report).context("printing the report")?);
     } else {
         println!(
-            "fuzz-faults: {} runs of {} in {seconds:.1} s from seed {} ({:.0} runs/minute) on {jobs} threads",
+            "fuzz-faults: {} runs of {} in {:.1} s from seed {} ({:.0} runs/minute) on {jobs} threads",
             report.runs,
             report.algorithms.join(", "),
+            report.seconds,
             flags.seed,
-            report.runs as f64 / (seconds / 60.0).max(1e-9)
+            report.runs as f64 / (report.seconds / 60.0).max(1e-9)
         );
         let faults: Vec<String> = report.faults.iter().map(|(k, v)| format!("{k} {v}")).collect();
         println!("faults applied: {}", if faults.is_empty() { "none".to_owned() } else { faults.join(", ") });
@@ -174,6 +191,86 @@ pub fn execute(flags: &FuzzFlags) -> anyhow::Result<ExitCode> {
         }
     }
     Ok(if report.violations.is_empty() { ExitCode::SUCCESS } else { ExitCode::FAILURE })
+}
+
+/// `--mission formation`: the formation search for the budget, each violation with the
+/// `orchestrator simulate` command that replays it.
+fn execute_formation(flags: &FuzzFlags) -> anyhow::Result<ExitCode> {
+    let jobs = flags.jobs.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)).max(1);
+    let started = Instant::now();
+    let deadline = started + Duration::from_secs_f64(flags.minutes * 60.0);
+    let next = AtomicU64::new(0);
+    let results = Mutex::new((0u64, 0u64, Vec::<FormationCaseResult>::new()));
+    std::thread::scope(|scope| {
+        for _ in 0..jobs {
+            scope.spawn(|| loop {
+                if Instant::now() >= deadline {
+                    break;
+                }
+                let index = next.fetch_add(1, Ordering::Relaxed);
+                if flags.runs.is_some_and(|runs| index >= runs) {
+                    break;
+                }
+                let result = run_formation_case(&FormationCase::generate(flags.seed.wrapping_add(index)));
+                match results.lock() {
+                    Ok(mut results) => {
+                        results.0 += 1;
+                        results.1 += result.removed as u64;
+                        if !result.violations.is_empty() {
+                            results.2.push(result);
+                        }
+                    }
+                    Err(_) => break,
+                }
+            });
+        }
+    });
+    let seconds = started.elapsed().as_secs_f64();
+    let (runs, removals, mut failures) = results.into_inner().map_err(|_| anyhow::anyhow!("a search thread panicked"))?;
+    failures.sort_by_key(|f| f.case.seed);
+    let violations = failures
+        .iter()
+        .flat_map(|failure| {
+            failure.violations.iter().map(|violation| ViolationReport {
+                seed: failure.case.seed,
+                algorithm: failure.case.algorithm.name().to_owned(),
+                invariant: violation.invariant.to_owned(),
+                detail: violation.detail.clone(),
+                replay: formation_replay(&failure.case),
+            })
+        })
+        .collect();
+    let report = FuzzReport {
+        runs,
+        faults: [("removal".to_owned(), removals)].into_iter().collect(),
+        violations,
+        first_seed: flags.seed,
+        algorithms: vec!["state".to_owned(), "dk".to_owned()],
+        seconds,
+    };
+    print_report(&report, flags, jobs)
+}
+
+/// The `orchestrator simulate` command that runs `case` exactly: its placement is drawn from its
+/// seed as the search drew it, and its removals are `--kill` faults.
+pub fn formation_replay(case: &FormationCase) -> String {
+    let mut command = format!(
+        "orchestrator simulate --mission formation --algorithm {} --activation-probability {} --robots {} --placement {} --diameter {} --seed {}",
+        case.algorithm.name(),
+        case.activation_probability,
+        case.robots,
+        case.placement.name(),
+        case.diameter_m,
+        case.seed
+    );
+    for removal in &case.removals {
+        let when = match removal.when {
+            RemovalTime::AfterConvergence => "converged".to_owned(),
+            RemovalTime::AtSecond(s) => sim_host::Moment::WorldMs((s * 1000.0).round() as u64).to_string(),
+        };
+        command.push_str(&format!(" --kill {}@{when}", removal.robot));
+    }
+    command
 }
 
 /// Where a violation's case is written under `--out`: `seed-N` for FAST (as before other
@@ -254,6 +351,43 @@ mod tests {
         assert_eq!(parse_algorithms("cac, bsa-cmi,cac").unwrap(), vec![Algorithm::Cac, Algorithm::BsaCmi]);
         let error = parse_algorithms("fast,state").unwrap_err().to_string();
         assert!(error.contains("unknown coverage algorithm \"state\""), "{error}");
+    }
+
+    use clap::Parser;
+
+    /// A formation case's replay command, parsed and resolved as `orchestrator simulate` does,
+    /// runs the very run the search made.
+    #[test]
+    fn a_formation_case_replays_exactly_through_simulate() {
+        let timed = |c: &FormationCase| c.removals.iter().any(|r| matches!(r.when, RemovalTime::AtSecond(_)));
+        let converged = |c: &FormationCase| c.removals.iter().any(|r| r.when == RemovalTime::AfterConvergence);
+        let small = |c: &FormationCase| c.robots <= 10;
+        let cases: Vec<FormationCase> = [
+            (1..)
+                .map(FormationCase::generate)
+                .find(|c| small(c) && timed(c) && c.algorithm == coord::formation::node::FormationAlgorithm::State),
+            (1..)
+                .map(FormationCase::generate)
+                .find(|c| small(c) && converged(c) && c.algorithm == coord::formation::node::FormationAlgorithm::Dk),
+        ]
+        .into_iter()
+        .flatten()
+        .collect();
+        assert_eq!(cases.len(), 2);
+        for case in cases {
+            let replay = formation_replay(&case);
+            let cli = crate::cli::Cli::try_parse_from(replay.split_whitespace()).unwrap();
+            let crate::cli::Command::Simulate { flags, .. } = cli.command else { panic!("{replay}: not a simulate command") };
+            let resolved = crate::formation::config::resolve(crate::config::ConfigFile::default(), &flags, "o").unwrap();
+            let (_, replayed) = crate::formation::simulate(&resolved, false).unwrap();
+            let direct = sim_host::formation::simulate_formation(&case.setup().unwrap()).unwrap();
+            assert_eq!(
+                format!("{:?}", (replayed.end, &replayed.spans, &replayed.removed, &replayed.final_positions)),
+                format!("{:?}", (direct.end, &direct.spans, &direct.removed, &direct.final_positions)),
+                "{replay}"
+            );
+            assert!(!direct.removed.is_empty(), "{replay}: nothing was removed");
+        }
     }
 
     /// A case written out and read back through the config resolves to the very run the search

@@ -21,13 +21,15 @@
 //! incarnation's body had under way is dropped, and with a failure detector modelled
 //! ([`SimulationSetup::peer_down_after_ms`]) the survivors hear of the old incarnation's death
 //! before the new one speaks, as a live supervisor announces a death before it starts the new
-//! process. [`search`] is the deterministic fault search built on this host.
+//! process. [`search`] is the deterministic fault search built on this host, [`formation_search`]
+//! its formation counterpart.
 //!
 //! This crate is for tests and sweeps; it is not a place for algorithm logic.
 
 pub mod camera;
 pub mod checks;
 pub mod formation;
+pub mod formation_search;
 pub mod partition;
 pub mod recovery;
 pub mod search;
