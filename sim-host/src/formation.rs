@@ -292,6 +292,10 @@ struct Host {
     /// outputs, so a drain visits them alone instead of every robot (the host's cost per event
     /// would otherwise grow with the team).
     touched: BTreeSet<RobotId>,
+    /// Goals the floor refused, per robot: a robot whose target lies off the floor asks again at
+    /// every activation, so the warning is logged at the 1st, 2nd, 4th, 8th, ... refusal only
+    /// (a fault-search run once wrote gigabytes of it).
+    goals_refused: BTreeMap<RobotId, u64>,
     /// Each robot's next wake-up, as it was when the robot was last drained; a wake-up changes
     /// only when the robot takes an input, and every input is followed by a drain.
     wakeups: BTreeMap<RobotId, Millis>,
@@ -374,7 +378,11 @@ impl Host {
                 if self.stage.set_goal(id, goal).is_err() {
                     // A goal off the floor (or not finite): the body stays, and the activation
                     // ends as an arrival where it stands.
-                    tracing::warn!(robot = id.0, ?goal, "goal refused by the floor; the body stays");
+                    let refused = self.goals_refused.entry(id).or_default();
+                    *refused += 1;
+                    if refused.is_power_of_two() {
+                        tracing::warn!(robot = id.0, ?goal, refused = *refused, "goal refused by the floor; the body stays");
+                    }
                     self.arrive(id);
                 }
             }
@@ -551,6 +559,7 @@ pub fn simulate_formation_observed(
         frames: team.iter().map(|id| (*id, robot_frame(setup.seed, *id))).collect(),
         csc: PublishedCsc::new(stage_csc),
         touched: BTreeSet::new(),
+        goals_refused: BTreeMap::new(),
         wakeups: BTreeMap::new(),
         total_activations: 0,
         camera,
