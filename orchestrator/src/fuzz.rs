@@ -112,33 +112,15 @@ pub fn execute(flags: &FuzzFlags) -> anyhow::Result<ExitCode> {
     }
     let algorithms = parse_algorithms(&flags.algorithms)?;
     let out = flags.out.clone().unwrap_or_else(|| PathBuf::from("runs/fuzz-faults"));
-    let jobs = flags.jobs.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)).max(1);
-    let started = Instant::now();
-    let deadline = started + Duration::from_secs_f64(flags.minutes * 60.0);
-    let next = AtomicU64::new(0);
+    let jobs = jobs_of(flags);
     let summary = Mutex::new(SearchSummary::default());
-    std::thread::scope(|scope| {
-        for _ in 0..jobs {
-            scope.spawn(|| loop {
-                if Instant::now() >= deadline {
-                    break;
-                }
-                let index = next.fetch_add(1, Ordering::Relaxed);
-                if flags.runs.is_some_and(|runs| index >= runs) {
-                    break;
-                }
-                // Run `index` is seed SEED + index / k with the (index mod k)-th algorithm.
-                let per_seed = algorithms.len() as u64;
-                let seed = flags.seed.wrapping_add(index / per_seed);
-                let result = run_case(&SearchCase::generate_for(seed, algorithms[(index % per_seed) as usize]));
-                match summary.lock() {
-                    Ok(mut summary) => summary.add(result),
-                    Err(_) => break,
-                }
-            });
-        }
+    let seconds = run_within_budget(flags, jobs, |index| {
+        // Run `index` is seed SEED + index / k with the (index mod k)-th algorithm.
+        let per_seed = algorithms.len() as u64;
+        let seed = flags.seed.wrapping_add(index / per_seed);
+        let result = run_case(&SearchCase::generate_for(seed, algorithms[(index % per_seed) as usize]));
+        summary.lock().map(|mut summary| summary.add(result)).is_ok()
     });
-    let seconds = started.elapsed().as_secs_f64();
     let mut summary = summary.into_inner().map_err(|_| anyhow::anyhow!("a search thread panicked"))?;
     let position = |a: Algorithm| algorithms.iter().position(|b| *b == a);
     summary.failures.sort_by_key(|f| (f.case.seed, position(f.case.algorithm)));
@@ -193,14 +175,18 @@ fn print_report(report: &FuzzReport, flags: &FuzzFlags, jobs: usize) -> anyhow::
     Ok(if report.violations.is_empty() { ExitCode::SUCCESS } else { ExitCode::FAILURE })
 }
 
-/// `--mission formation`: the formation search for the budget, each violation with the
-/// `orchestrator simulate` command that replays it.
-fn execute_formation(flags: &FuzzFlags) -> anyhow::Result<ExitCode> {
-    let jobs = flags.jobs.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)).max(1);
+/// The worker threads `--jobs` asks for (default: the available cores).
+fn jobs_of(flags: &FuzzFlags) -> usize {
+    flags.jobs.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)).max(1)
+}
+
+/// Runs `run(index)` for the indices 0, 1, ... on `jobs` threads, each index once, until the
+/// wall-clock budget (`--minutes`, checked between runs) or `--runs` is spent, or a run returns
+/// false; the seconds it took.
+fn run_within_budget(flags: &FuzzFlags, jobs: usize, run: impl Fn(u64) -> bool + Sync) -> f64 {
     let started = Instant::now();
     let deadline = started + Duration::from_secs_f64(flags.minutes * 60.0);
     let next = AtomicU64::new(0);
-    let results = Mutex::new((0u64, 0u64, Vec::<FormationCaseResult>::new()));
     std::thread::scope(|scope| {
         for _ in 0..jobs {
             scope.spawn(|| loop {
@@ -208,24 +194,30 @@ fn execute_formation(flags: &FuzzFlags) -> anyhow::Result<ExitCode> {
                     break;
                 }
                 let index = next.fetch_add(1, Ordering::Relaxed);
-                if flags.runs.is_some_and(|runs| index >= runs) {
+                if flags.runs.is_some_and(|runs| index >= runs) || !run(index) {
                     break;
-                }
-                let result = run_formation_case(&FormationCase::generate(flags.seed.wrapping_add(index)));
-                match results.lock() {
-                    Ok(mut results) => {
-                        results.0 += 1;
-                        results.1 += result.removed as u64;
-                        if !result.violations.is_empty() {
-                            results.2.push(result);
-                        }
-                    }
-                    Err(_) => break,
                 }
             });
         }
     });
-    let seconds = started.elapsed().as_secs_f64();
+    started.elapsed().as_secs_f64()
+}
+
+/// `--mission formation`: the formation search for the budget, each violation with the
+/// `orchestrator simulate` command that replays it.
+fn execute_formation(flags: &FuzzFlags) -> anyhow::Result<ExitCode> {
+    let jobs = jobs_of(flags);
+    let results = Mutex::new((0u64, 0u64, Vec::<FormationCaseResult>::new()));
+    let seconds = run_within_budget(flags, jobs, |index| {
+        let result = run_formation_case(&FormationCase::generate(flags.seed.wrapping_add(index)));
+        let Ok(mut results) = results.lock() else { return false };
+        results.0 += 1;
+        results.1 += result.removed as u64;
+        if !result.violations.is_empty() {
+            results.2.push(result);
+        }
+        true
+    });
     let (runs, removals, mut failures) = results.into_inner().map_err(|_| anyhow::anyhow!("a search thread panicked"))?;
     failures.sort_by_key(|f| f.case.seed);
     let violations = failures
