@@ -44,25 +44,46 @@ pub fn visited_and_survivors(starts: &[Cell], trace: &[TraceRecord]) -> (BTreeSe
     (visited, survivors)
 }
 
-/// Mutual exclusion of frontier targets: no two living robots ever hold the same frontier.
+/// Which pairs of living robots mutual exclusion holds between.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ExclusionScope {
+    /// Robots that share a ring: each one's current configuration (the one it formed or
+    /// adopted last; the whole team before any) lists the other. A fleet that delays beyond τ2
+    /// splits into rings that each run on their own (docs/algorithms.md, "Delays beyond τ2 can
+    /// split the fleet"); such rings exclude each other, and the token of one never orders the
+    /// other's selections. A restarted robot that several of them took in is in the ring of the
+    /// configuration it adopted, not in the others' that list it. Robots a configuration left
+    /// out no longer count (they stop when they hear of it).
+    SharedRing,
+    /// Robots that hold the same configuration (number and monitor). This is what FAST
+    /// guarantees when the network may lose messages or cut links: with no quorum (a lone
+    /// survivor must carry on, so a partition cannot be told from deaths; thesis 5.7 and
+    /// docs/algorithms.md, FAST's known limitations) the two sides of a partition each form a
+    /// ring, and may list each other, and cover apart until one hears of the other's newer
+    /// configuration and stops.
+    SameConfiguration,
+}
+
+/// Mutual exclusion of frontier targets ([`ExclusionScope::SharedRing`]): no two living robots
+/// of one ring ever hold the same frontier.
+pub fn check_mutual_exclusion(trace: &[TraceRecord]) -> Result<(), String> {
+    check_mutual_exclusion_within(trace, ExclusionScope::SharedRing)
+}
+
+/// Mutual exclusion of frontier targets between the robots `scope` names.
 ///
 /// A robot holds the target of its latest `target_selected` event until it selects another or
 /// dies. A live trace can show events a robot sent just before it was killed after its `killed`
 /// record (they were in flight); a robot's death is final for its incarnation, so they are
 /// ignored, until a `restarted` record starts the rank's next incarnation, which holds nothing
 /// until it selects. Returns the first violation found.
-///
-/// Two robots are held to it when they share a ring: each one's current configuration (the one
-/// it formed or adopted last; the whole team before any) lists the other. A fleet that delays
-/// beyond τ2 splits into rings that each run on their own (docs/algorithms.md, "Delays beyond
-/// τ2 can split the fleet"); such rings exclude each other, and the token of one never orders
-/// the other's selections. A restarted robot that several of them took in is in the ring of the
-/// configuration it adopted, not in the others' that list it.
-pub fn check_mutual_exclusion(trace: &[TraceRecord]) -> Result<(), String> {
+pub fn check_mutual_exclusion_within(trace: &[TraceRecord], scope: ExclusionScope) -> Result<(), String> {
     let mut holding: BTreeMap<Rank, Cell> = BTreeMap::new();
     let mut dead: BTreeSet<Rank> = BTreeSet::new();
     let mut rings_formed: BTreeMap<(u64, Rank), Vec<Rank>> = BTreeMap::new();
-    // Each robot's current ring; absent or `None`: the whole team (the initial configuration).
+    // Each robot's current configuration, and its ring; absent (or a ring of `None`): the
+    // initial configuration, the whole team.
+    let mut configuration: BTreeMap<Rank, (u64, Rank)> = BTreeMap::new();
     let mut ring_of: BTreeMap<Rank, Option<Vec<Rank>>> = BTreeMap::new();
     let lists = |ring_of: &BTreeMap<Rank, Option<Vec<Rank>>>, rank: Rank, other: Rank| {
         ring_of.get(&rank).is_none_or(|ring| ring.as_ref().is_none_or(|ring| ring.contains(&other)))
@@ -71,6 +92,9 @@ pub fn check_mutual_exclusion(trace: &[TraceRecord]) -> Result<(), String> {
         let Some(rank) = record.rank else { continue };
         if matches!(record.event, TraceEvent::Host(HostEvent::Restarted { .. })) {
             dead.remove(&rank);
+            holding.remove(&rank);
+            configuration.remove(&rank);
+            ring_of.remove(&rank);
         }
         // Whoever formed it, a configuration says who its adopters share a ring with.
         if let TraceEvent::Fast(FastEvent::RingFormed { epoch, ring, .. }) = &record.event {
@@ -82,33 +106,36 @@ pub fn check_mutual_exclusion(trace: &[TraceRecord]) -> Result<(), String> {
         match &record.event {
             TraceEvent::Fast(FastEvent::TargetSelected { cell, seq }) => {
                 holding.remove(&rank);
-                if let Some(cell) = cell {
-                    let rival =
-                        holding.iter().find(|(other, c)| *c == cell && lists(&ring_of, rank, **other) && lists(&ring_of, **other, rank));
-                    if let Some((other, _)) = rival {
-                        return Err(format!(
-                            "at {} ms robot {rank} selected {cell} (token {seq}) while robot {other} held it",
-                            record.t_ms
-                        ));
-                    }
-                    holding.insert(rank, *cell);
+                let Some(cell) = cell else { continue };
+                let held_to = |other: Rank| match scope {
+                    ExclusionScope::SharedRing => lists(&ring_of, rank, other) && lists(&ring_of, other, rank),
+                    ExclusionScope::SameConfiguration => configuration.get(&rank) == configuration.get(&other),
+                };
+                if let Some((other, _)) = holding.iter().find(|(other, held)| *held == cell && held_to(**other)) {
+                    let within = match (scope, configuration.get(&rank)) {
+                        (ExclusionScope::SharedRing, _) => String::new(),
+                        (ExclusionScope::SameConfiguration, None) => " of the same configuration (the first)".to_owned(),
+                        (ExclusionScope::SameConfiguration, Some((epoch, monitor))) => {
+                            format!(" of the same configuration ({epoch} of monitor {monitor})")
+                        }
+                    };
+                    return Err(format!(
+                        "at {} ms robot {rank} selected {cell} (token {seq}) while robot {other}{within} held it",
+                        record.t_ms
+                    ));
                 }
+                holding.insert(rank, *cell);
             }
             TraceEvent::Host(HostEvent::Killed { .. } | HostEvent::Excluded { .. }) => {
                 holding.remove(&rank);
                 dead.insert(rank);
             }
-            TraceEvent::Host(HostEvent::Restarted { .. }) => {
-                holding.remove(&rank);
-                ring_of.remove(&rank);
-            }
             TraceEvent::Fast(FastEvent::RingAdopted { epoch, monitor, .. }) => {
+                configuration.insert(rank, (*epoch, *monitor));
                 // A configuration whose formation the trace lacks counts as the whole team.
                 ring_of.insert(rank, rings_formed.get(&(*epoch, *monitor)).cloned());
             }
-            // A configuration without them takes them for dead: their flags are cleared and
-            // whatever they do later no longer counts (they stop when they hear of it).
-            TraceEvent::Fast(FastEvent::RingFormed { removed, .. }) => {
+            TraceEvent::Fast(FastEvent::RingFormed { removed, .. }) if scope == ExclusionScope::SharedRing => {
                 for gone in removed {
                     holding.remove(gone);
                     dead.insert(*gone);
@@ -129,64 +156,6 @@ pub fn check_token_bound(trace: &[TraceRecord], team: usize) -> Result<(), Strin
             TraceEvent::Fast(FastEvent::TokenAccepted { round: r, .. }) => round = *r,
             TraceEvent::Fast(FastEvent::TokenReleased { seq, updates, full_map: false, .. }) if round > 1 && *updates > 9 * team => {
                 return Err(format!("token {seq} in iteration {round} carried {updates} updates, more than 9 x {team}"));
-            }
-            _ => {}
-        }
-    }
-    Ok(())
-}
-
-/// A ring configuration as a robot holds it: its number and its monitor (`None` before the
-/// robot adopted one: the first ring, or a joiner not yet taken in).
-pub type ConfigurationId = Option<(u64, Rank)>;
-
-/// Mutual exclusion of frontier targets within each ring configuration: no two living robots
-/// that hold the same configuration (number and monitor) hold the same target at once.
-///
-/// This is what FAST guarantees when the network may lose messages or cut links: with no quorum
-/// (a lone survivor must carry on, so a partition cannot be told from deaths; thesis 5.7 and
-/// docs/algorithms.md, FAST's known limitations) the two sides of a partition each form a ring
-/// and cover apart until one hears of the other's newer configuration and stops. Robots of two
-/// different configurations may therefore hold one cell; two robots of one configuration never
-/// may. A robot holds the target of its latest `target_selected` until it selects another, dies
-/// or is restarted, and counts in the configuration it adopted last. Returns the first
-/// violation found.
-pub fn check_mutual_exclusion_per_configuration(trace: &[TraceRecord]) -> Result<(), String> {
-    let mut holding: BTreeMap<Rank, Cell> = BTreeMap::new();
-    let mut configuration: BTreeMap<Rank, ConfigurationId> = BTreeMap::new();
-    let mut dead: BTreeSet<Rank> = BTreeSet::new();
-    for record in trace {
-        let Some(rank) = record.rank else { continue };
-        if matches!(record.event, TraceEvent::Host(HostEvent::Restarted { .. })) {
-            dead.remove(&rank);
-            holding.remove(&rank);
-            configuration.remove(&rank);
-        }
-        if dead.contains(&rank) {
-            continue;
-        }
-        match &record.event {
-            TraceEvent::Fast(FastEvent::RingAdopted { epoch, monitor, .. }) => {
-                configuration.insert(rank, Some((*epoch, *monitor)));
-            }
-            TraceEvent::Fast(FastEvent::TargetSelected { cell, seq }) => {
-                holding.remove(&rank);
-                if let Some(cell) = cell {
-                    let mine = configuration.get(&rank).copied().flatten();
-                    let other = holding.iter().find(|(other, held)| *held == cell && configuration.get(*other).copied().flatten() == mine);
-                    if let Some((other, _)) = other {
-                        let named = mine.map_or("the first".to_owned(), |(epoch, monitor)| format!("{epoch} of monitor {monitor}"));
-                        return Err(format!(
-                            "at {} ms robot {rank} selected {cell} (token {seq}) while robot {other} of the same configuration ({named}) held it",
-                            record.t_ms
-                        ));
-                    }
-                    holding.insert(rank, *cell);
-                }
-            }
-            TraceEvent::Host(HostEvent::Killed { .. } | HostEvent::Excluded { .. }) => {
-                holding.remove(&rank);
-                dead.insert(rank);
             }
             _ => {}
         }

@@ -56,7 +56,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use world::Terrain;
 
-use crate::checks::{check_mutual_exclusion, check_mutual_exclusion_per_configuration};
+use crate::checks::{check_mutual_exclusion_within, ExclusionScope};
 use crate::{
     simulate, EndReason, FaultSchedule, Freeze, Kill, KillEvery, Moment, Restart, SimulationError, SimulationOutcome, SimulationSetup,
     TimedKill,
@@ -454,8 +454,8 @@ pub fn check_outcome(team: usize, outcome: &SimulationOutcome) -> Vec<Violation>
     // Lost or cut messages can partition the fleet, whose sides FAST lets cover apart (no
     // quorum): exclusion and the one token then hold within each configuration.
     let partitioning = outcome.network.iter().any(|(window, _)| window.loss > 0.0 || !window.cut.is_empty());
-    let exclusion =
-        if partitioning { check_mutual_exclusion_per_configuration(&outcome.trace) } else { check_mutual_exclusion(&outcome.trace) };
+    let scope = if partitioning { ExclusionScope::SameConfiguration } else { ExclusionScope::SharedRing };
+    let exclusion = check_mutual_exclusion_within(&outcome.trace, scope);
     if let Err(detail) = exclusion {
         violations.push(Violation { invariant: "mutual_exclusion", detail });
     }
@@ -635,11 +635,11 @@ mod tests {
         let selected = |t_ms, rank, seq| record(t_ms, rank, FastEvent::TargetSelected { cell: Some(Cell::new(2, 3)), seq });
         // Two sides of a partition, each in its own configuration 1, take the same cell: allowed.
         let apart = [adopted(1, 0, 1, 0), adopted(1, 1, 1, 1), selected(2, 0, 5), selected(3, 1, 5)];
-        assert!(crate::checks::check_mutual_exclusion_per_configuration(&apart).is_ok());
-        assert!(check_mutual_exclusion(&apart).is_err(), "the global check sees both");
+        assert!(check_mutual_exclusion_within(&apart, ExclusionScope::SameConfiguration).is_ok());
+        assert!(crate::checks::check_mutual_exclusion(&apart).is_err(), "the global check sees both");
         // Two robots of one configuration: a violation.
         let together = [adopted(1, 0, 1, 0), adopted(1, 1, 1, 0), selected(2, 0, 5), selected(3, 1, 6)];
-        let error = crate::checks::check_mutual_exclusion_per_configuration(&together).unwrap_err();
+        let error = check_mutual_exclusion_within(&together, ExclusionScope::SameConfiguration).unwrap_err();
         assert!(error.contains("same configuration (1 of monitor 0)"), "{error}");
         // One token per configuration, the monitor being part of it.
         let accepted = |t_ms, rank, seq, epoch| record(t_ms, rank, FastEvent::TokenAccepted { seq, round: 1, epoch, from: Rank(0) });
