@@ -279,12 +279,6 @@ impl FastRobot {
     /// adopts a configuration and by the monitor that splices joiners in (`join`).
     pub(super) fn take_config(&mut self, config: &RingConfig) {
         self.excluded.extend(self.ring.iter().copied().filter(|r| !config.ring.contains(r)));
-        // A restarted robot the configuration takes in is not excluded, whatever this robot heard
-        // of its old incarnation: a live host's death notice of the old process can arrive after
-        // the new one's `Join` (they come from different processes), and would otherwise shut
-        // the new incarnation out for good. Without restarts every incarnation is 0 and nothing
-        // changes.
-        self.excluded.retain(|r| config.incarnation_of(*r).is_none_or(|incarnation| incarnation == Incarnation::default()));
         self.learn_incarnations(config);
         self.joining = false;
         self.last_config = Some(config.clone());
