@@ -148,6 +148,12 @@ pub struct FaultsFile {
     /// `simulate` checks the fault search's invariants on the run and fails (exit 1) naming the
     /// first broken one (the replay configs of `fuzz-faults` set it).
     pub check_invariants: Option<bool>,
+    /// Simulated host only: the supervisor's death notice (`PeerDown`, naming the incarnation
+    /// that died) reaches every survivor this many ms after a kill or a restart, as a live
+    /// fleet's orchestrator sends it when it reaps the process. Absent: no notice, the thesis's
+    /// setting (5.9.1 has no failure detector). A live fleet always has its supervisor.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub death_notice_ms: Option<u64>,
 }
 
 /// `[[nodes]]`.
@@ -402,6 +408,9 @@ pub struct Resolved {
     /// Check the fault search's invariants after a simulated run.
     #[serde(default)]
     pub check_invariants: bool,
+    /// The simulated supervisor's death-notice delay (`[faults] death_notice_ms`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub death_notice_ms: Option<u64>,
     /// Ranks started by hand elsewhere.
     pub remote_ranks: Vec<u16>,
     /// Fixed TCP addresses of nodes, `[rank, "HOST:PORT"]`.
@@ -499,6 +508,7 @@ impl Resolved {
                 restart: (!restart.is_empty()).then_some(restart),
                 network: (!self.network.is_empty()).then(|| self.network.clone()),
                 check_invariants: Some(self.check_invariants),
+                death_notice_ms: self.death_notice_ms,
             }),
             nodes: (!nodes.is_empty()).then_some(nodes),
             formation: None,
@@ -658,7 +668,9 @@ pub fn resolve(file: ConfigFile, flags: &Overrides, base_dir: &Path, default_out
     let mut faults = FaultSchedule::default();
     let mut network = NetworkFaults::default();
     let mut check_invariants = false;
+    let mut death_notice_ms = None;
     if let Some(f) = file.faults {
+        death_notice_ms = f.death_notice_ms;
         faults = fault_schedule(&f.kill_at.unwrap_or_default(), &f.freeze.unwrap_or_default(), &f.restart.unwrap_or_default(), None)?;
         faults.kills.splice(0..0, f.kill.unwrap_or_default());
         faults.every = f.kill_every.map(|iterations| KillEvery { iterations, seed: 0 });
@@ -771,6 +783,7 @@ pub fn resolve(file: ConfigFile, flags: &Overrides, base_dir: &Path, default_out
         faults,
         network,
         check_invariants,
+        death_notice_ms,
         remote_ranks,
         node_addresses,
         fleet_key_file: flags

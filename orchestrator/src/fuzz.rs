@@ -326,6 +326,7 @@ pub fn case_config(case: &SearchCase) -> anyhow::Result<String> {
             restart: (!restart.is_empty()).then_some(restart),
             network: (!case.network.is_empty()).then(|| case.network.clone()),
             check_invariants: Some(true),
+            death_notice_ms: case.death_notice_ms,
         }),
         ..ConfigFile::default()
     };

@@ -79,6 +79,9 @@ pub(crate) struct Fleet {
     /// Its name in `fleet.json` and messages.
     pub(crate) planner_role: &'static str,
     pub(crate) robots: BTreeMap<Rank, Spawned>,
+    /// The incarnation each restarted robot's process runs (absent: 0, its first start), so a
+    /// death notice names the process that died.
+    pub(crate) incarnations: BTreeMap<Rank, coord::coverage::fast::Incarnation>,
     pub(crate) remote_pids: BTreeMap<Rank, u32>,
     pub(crate) transport: TransportKind,
     /// Serial ports of the real robots driven by local robot-nodes: when such a node dies the
@@ -836,6 +839,7 @@ impl Fleet {
             planner: None,
             planner_role,
             robots: BTreeMap::new(),
+            incarnations: BTreeMap::new(),
             remote_pids: BTreeMap::new(),
             transport,
             real_bodies: BTreeMap::new(),
@@ -892,6 +896,7 @@ impl Fleet {
         let pid = spawned.pid;
         self.footprint.add_pid(pid);
         self.robots.insert(rank, spawned);
+        self.incarnations.insert(rank, incarnation);
         Ok(pid)
     }
 
@@ -1122,7 +1127,9 @@ impl Fleet {
     /// supervisor sees (a frozen process, a cut link, a robot started by hand elsewhere).
     pub(crate) fn announce_down(&self, rank: Rank) {
         self.send(Endpoint::World, Message::OrchestratorToWorld(orchestrator_to_world::Message::Killed { rank }));
-        let down = Message::OrchestratorToRobot(orchestrator_to_robot::Message::PeerDown { peer: Peer::Robot(rank) });
+        // A child of ours runs a known incarnation; a robot started by hand elsewhere may not.
+        let incarnation = self.robots.contains_key(&rank).then(|| self.incarnations.get(&rank).copied().unwrap_or_default());
+        let down = Message::OrchestratorToRobot(orchestrator_to_robot::Message::PeerDown { peer: Peer::Robot(rank), incarnation });
         for other in self.robots.keys().chain(self.remote_pids.keys()).filter(|r| **r != rank) {
             self.send(Endpoint::Robot(*other), down.clone());
         }

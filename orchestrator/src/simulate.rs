@@ -115,7 +115,7 @@ fn run(
         watch_knowledge: resolved.check_invariants,
         // The thesis's experiments (and so the sweeps) have no failure detector: deaths are
         // found by FAST's own timeouts. A live fleet also gets its supervisor's signal.
-        peer_down_after_ms: None,
+        peer_down_after_ms: resolved.death_notice_ms,
         max_iterations: resolved.max_iterations,
         max_virtual_ms: resolved.timeout_s.saturating_mul(1000),
     };

@@ -246,7 +246,8 @@ impl FormationHost {
                 }
                 NodeId::Central => tracing::warn!("the clock is silent: no more ticks will come"),
             }
-            self.driver.handle(now, Input::PeerDown(peer));
+            // The detector knows which rank went silent, not which of its processes.
+            self.driver.handle(now, Input::PeerDown { peer, incarnation: None });
         }
     }
 
@@ -341,7 +342,7 @@ impl FormationHost {
                                 self.driver.handle(now, Input::Observation(FormationObservation::Arrived));
                             }
                         }
-                        Message::OrchestratorToRobot(orchestrator_to_robot::Message::PeerDown { peer }) => {
+                        Message::OrchestratorToRobot(orchestrator_to_robot::Message::PeerDown { peer, .. }) => {
                             self.detector.transport_closed(peer);
                             self.watch(started);
                         }

@@ -266,10 +266,10 @@ impl NodeHost {
                             tracing::info!("resumed by the operator");
                             driver.resume(now);
                         }
-                        (_, Message::OrchestratorToRobot(orchestrator_to_robot::Message::PeerDown { peer })) => {
+                        (_, Message::OrchestratorToRobot(orchestrator_to_robot::Message::PeerDown { peer, incarnation })) => {
                             if peer != self.me {
-                                tracing::info!(%peer, "the supervisor reports a peer down");
-                                driver.handle(now, Input::PeerDown(peer));
+                                tracing::info!(%peer, ?incarnation, "the supervisor reports a peer down");
+                                driver.handle(now, Input::PeerDown { peer, incarnation });
                             }
                         }
                         (_, Message::OrchestratorToRobot(orchestrator_to_robot::Message::Stop)) => {

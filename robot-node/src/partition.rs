@@ -116,10 +116,10 @@ impl PartitionHost {
                     let Some(envelope) = received else { anyhow::bail!("the inbox of robot {} closed", self.rank) };
                     match envelope.message {
                         Message::Partition(message) => self.handle(envelope.from, message),
-                        Message::OrchestratorToRobot(orchestrator_to_robot::Message::PeerDown { peer }) => {
+                        Message::OrchestratorToRobot(orchestrator_to_robot::Message::PeerDown { peer, incarnation }) => {
                             let now = self.now();
                             tracing::warn!(%peer, "a peer is down");
-                            self.driver.handle(now, Input::PeerDown(peer));
+                            self.driver.handle(now, Input::PeerDown { peer, incarnation });
                         }
                         Message::OrchestratorToRobot(orchestrator_to_robot::Message::Stop) => {
                             tracing::info!("stopped by the orchestrator");

@@ -705,10 +705,10 @@ pub fn simulate_formation_observed(
                 Event::PeerRemoved { robot } => {
                     let ids: Vec<RobotId> = host.robots.keys().copied().collect();
                     for id in ids {
-                        host.handle_robot(id, Millis(next), Input::PeerDown(NodeId::Robot(robot)));
+                        host.handle_robot(id, Millis(next), Input::PeerDown { peer: NodeId::Robot(robot), incarnation: None });
                     }
                     if let Some(clock) = host.clock.as_mut() {
-                        clock.handle(Millis(next), Input::PeerDown(NodeId::Robot(robot)));
+                        clock.handle(Millis(next), Input::PeerDown { peer: NodeId::Robot(robot), incarnation: None });
                     }
                     dirty = true;
                 }

@@ -20,8 +20,10 @@
 //! incarnation that joins the fleet: its body goes on from where it stopped, whatever its old
 //! incarnation's body had under way is dropped, and with a failure detector modelled
 //! ([`SimulationSetup::peer_down_after_ms`]) the survivors hear of the old incarnation's death
-//! before the new one speaks, as a live supervisor announces a death before it starts the new
-//! process. [`search`] is the deterministic fault search built on this host, [`formation_search`]
+//! that long after the restart, whatever the new incarnation has said meanwhile: a live
+//! supervisor announces the death before it starts the new process, but the notice and the new
+//! process's first messages travel by different routes and may arrive in either order. The
+//! notice names the incarnation that died. [`search`] is the deterministic fault search built on this host, [`formation_search`]
 //! its formation counterpart.
 //!
 //! This crate is for tests and sweeps; it is not a place for algorithm logic.
@@ -205,6 +207,8 @@ enum Scheduled {
     PeerDown {
         to: Peer,
         peer: Peer,
+        /// The incarnation that died.
+        incarnation: Incarnation,
     },
     /// The body of `incarnation` of `rank` finished its command (dropped if the robot was
     /// restarted meanwhile: the new incarnation did not ask for it).
@@ -467,6 +471,7 @@ impl<'a> Simulation<'a> {
     /// the fleet (see the module doc).
     fn restart(&mut self, rank: Rank) -> Result<(), SimulationError> {
         let round = self.faults.round();
+        let ended = self.faults.incarnation(rank);
         let was_alive = self.faults.record_death(rank);
         self.forget_inputs_of_ended_incarnation(rank);
         self.knowledge.remove(&rank);
@@ -474,25 +479,13 @@ impl<'a> Simulation<'a> {
         let cell = self.world.revive(rank).map_err(|refusal| SimulationError::World { rank, at_ms, refusal })?;
         let incarnation = self.faults.record_restart(rank);
         self.record(Some(rank), TraceEvent::Host(HostEvent::Restarted { round, incarnation, cell: Some(cell) }));
-        if self.setup.peer_down_after_ms.is_some() {
-            // Every death notice of the old incarnation is delivered now, before the new one
-            // can say anything (the supervisor knows it is dead: it killed it).
-            let pending: Vec<(Millis, u64)> = self
-                .queue
-                .iter()
-                .filter(|(_, event)| matches!(event, Scheduled::PeerDown { peer: Peer::Robot(r), .. } if *r == rank))
-                .map(|(key, _)| *key)
-                .collect();
-            for key in pending {
-                if let Some(event) = self.queue.remove(&key) {
-                    self.schedule(0, event);
-                }
-            }
-            if was_alive {
-                let survivors: Vec<Peer> = self.running().filter(|p| *p != Peer::Robot(rank)).collect();
-                for to in survivors {
-                    self.schedule(0, Scheduled::PeerDown { to, peer: Peer::Robot(rank) });
-                }
+        if let (Some(delay), true) = (self.setup.peer_down_after_ms, was_alive) {
+            // The supervisor killed the old incarnation; its notice takes the detector's delay
+            // like any other, so it may land after the new incarnation's announcement (and a
+            // notice of an earlier kill still in flight is left where it is, for the same reason).
+            let survivors: Vec<Peer> = self.running().filter(|p| *p != Peer::Robot(rank)).collect();
+            for to in survivors {
+                self.schedule(delay, Scheduled::PeerDown { to, peer: Peer::Robot(rank), incarnation: ended });
             }
         }
         let mut driver = Driver::new(robot_node(self.setup.algorithm, &self.robot_setup(rank, Some(incarnation))));
@@ -596,17 +589,17 @@ impl<'a> Simulation<'a> {
                 }
                 self.pump(to)
             }
-            Scheduled::PeerDown { to, peer } => {
+            Scheduled::PeerDown { to, peer, incarnation } => {
                 if !self.is_running(to) {
                     return Ok(());
                 }
                 if let Peer::Robot(rank) = to {
-                    if self.hold_for_thaw(rank, Scheduled::PeerDown { to, peer }) {
+                    if self.hold_for_thaw(rank, Scheduled::PeerDown { to, peer, incarnation }) {
                         return Ok(());
                     }
                 }
                 if let Some(node) = self.nodes.get_mut(&to) {
-                    node.handle(self.now, Input::PeerDown(peer));
+                    node.handle(self.now, Input::PeerDown { peer, incarnation: Some(incarnation) });
                 }
                 self.pump(to)
             }
@@ -785,9 +778,10 @@ impl<'a> Simulation<'a> {
         let event = if fenced { HostEvent::Excluded { round, cell } } else { HostEvent::Killed { round, cell } };
         self.record(Some(rank), TraceEvent::Host(event));
         if let Some(delay) = self.setup.peer_down_after_ms {
+            let incarnation = self.faults.incarnation(rank);
             let survivors: Vec<Peer> = self.running().collect();
             for to in survivors {
-                self.schedule(delay, Scheduled::PeerDown { to, peer: Peer::Robot(rank) });
+                self.schedule(delay, Scheduled::PeerDown { to, peer: Peer::Robot(rank), incarnation });
             }
         }
     }

@@ -111,7 +111,7 @@ pub fn robot_stages(
         // Before the mission starts: nothing is released.
         let _ = world.remove(rank);
         for other in (0..team).filter(|&o| o != rank) {
-            post(&mut channels, Source::Supervisor, other, Input::PeerDown(NodeId::Robot(Rank(rank as u16))));
+            post(&mut channels, Source::Supervisor, other, Input::PeerDown { peer: NodeId::Robot(Rank(rank as u16)), incarnation: None });
         }
     }
     for reply in world.begin() {
@@ -152,7 +152,12 @@ pub fn robot_stages(
             // On the dead robot's own channel: after whatever it sent before it died (the
             // delivery assumption of `coord::partition::robot`).
             for other in (0..team).filter(|&o| o != rank && !dead[o]) {
-                post(&mut channels, Source::Robot(rank), other, Input::PeerDown(NodeId::Robot(Rank(rank as u16))));
+                post(
+                    &mut channels,
+                    Source::Robot(rank),
+                    other,
+                    Input::PeerDown { peer: NodeId::Robot(Rank(rank as u16)), incarnation: None },
+                );
             }
         }
         let heads: Vec<(Source, usize)> = channels.iter().filter(|(_, q)| !q.is_empty()).map(|(k, _)| *k).collect();

@@ -20,8 +20,13 @@
 //!   ([`SearchCase::generate_base`], which the fixed seeds below were found with).
 //!
 //! - up to two windows of message loss (1-20%) or of a link cut between two robots, drawn from a
-//!   third generator of the seed ([`SearchCase::generate`]; half of the cases have none and are
-//!   what [`SearchCase::generate_with_restarts`] drew).
+//!   third generator of the seed ([`SearchCase::generate_with_loss`]; half of the cases have
+//!   none and are what [`SearchCase::generate_with_restarts`] drew);
+//! - for half of the cases, from a fourth generator, a supervisor: every survivor hears of a
+//!   kill or a restart by a death notice naming the incarnation that died, 0 to 4 message
+//!   latencies after it, as a live fleet's orchestrator reports the processes it reaps
+//!   ([`SearchCase::generate`]). The notice of a restarted robot's old process may then arrive
+//!   after its new incarnation's announcement, an order only the live host produced before.
 //!
 //! FAST assumes reliable delivery (5.4) and has no retransmission: a lost token or beacon answer
 //! is read as a death and a live robot is left out for good, and lost or cut messages can split
@@ -102,6 +107,8 @@ pub struct SearchCase {
     pub max_iterations: u64,
     /// The virtual-time budget.
     pub max_virtual_ms: u64,
+    /// The supervisor's death-notice delay (`None`: no supervisor, the thesis's setting).
+    pub death_notice_ms: Option<u64>,
 }
 
 /// A broken invariant.
@@ -128,14 +135,27 @@ pub struct CaseResult {
 }
 
 impl SearchCase {
-    /// The case of `seed`: [`SearchCase::generate_with_restarts`] and, from a third generator
-    /// of the seed, up to two windows of message loss or link cuts (half of the cases have none,
+    /// The case of `seed`: [`SearchCase::generate_with_loss`] and, for half of the cases, from
+    /// a fourth generator of the seed, a supervisor whose death notices reach the survivors 0 to
+    /// 4 message latencies after a kill or a restart (the other half are exactly the case of
+    /// [`SearchCase::generate_with_loss`]).
+    pub fn generate(seed: u64) -> SearchCase {
+        let mut case = SearchCase::generate_with_loss(seed);
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5E9E_4A1D_0DEA_7D00);
+        if rng.random_bool(0.5) {
+            case.death_notice_ms = Some(rng.random_range(0..=4 * case.message_latency_ms));
+        }
+        case
+    }
+
+    /// The case of `seed` as the search drew it before the supervisor's notices were searched:
+    /// [`SearchCase::generate_with_restarts`] and, from a third generator of the seed, up to two windows of message loss or link cuts (half of the cases have none,
     /// and are exactly the case of [`SearchCase::generate_with_restarts`]).
     ///
     /// A loss window loses each message sent in it with a probability of 1-20%; a cut window
     /// drops every message between two robots, both ways, for up to the span of a fault-free
     /// run (a cut that outlasts the mission is a lasting partition). Both fall inside the run.
-    pub fn generate(seed: u64) -> SearchCase {
+    pub fn generate_with_loss(seed: u64) -> SearchCase {
         let mut case = SearchCase::generate_with_restarts(seed);
         let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x1055_C075_0F7E_4B1D);
         let team = case.starts.len() as u16;
@@ -253,6 +273,7 @@ impl SearchCase {
             network: NetworkFaults::default(),
             max_iterations: 40 * free.len() as u64 + 200,
             max_virtual_ms: 600_000,
+            death_notice_ms: None,
         };
         let timing = case.timing();
         // Iterations and time a fault-free run needs, roughly, so faults fall inside the run.
@@ -352,7 +373,7 @@ impl SearchCase {
             delays: Vec::new(),
             network: self.network.clone(),
             watch_knowledge: true,
-            peer_down_after_ms: None,
+            peer_down_after_ms: self.death_notice_ms,
             max_iterations: self.max_iterations,
             max_virtual_ms: self.max_virtual_ms,
         })
@@ -689,7 +710,7 @@ mod tests {
     #[test]
     fn the_join_seeds_once_found_failing_pass() {
         for seed in [1295, 239, 7398, 9183, 23968, 24698, 32233, 42769] {
-            let result = run_case(&SearchCase::generate(seed));
+            let result = run_case(&SearchCase::generate_with_loss(seed));
             assert!(result.violations.is_empty(), "seed {seed}: {:?}", result.violations);
         }
     }
@@ -719,6 +740,22 @@ mod tests {
         }
     }
 
+    /// Seeds the search with a supervisor's death notices once failed on (all with restarts
+    /// and cuts or loss), fixed since: a member that took a restarted robot's old incarnation
+    /// for dead and never heard its new one's `Join` ignored the new one's tokens for good,
+    /// though every configuration listed it (2625, 1530 and 74: `termination`;
+    /// docs/algorithms.md FAST item 12d).
+    #[test]
+    fn the_seeds_once_found_failing_with_a_supervisor_pass() {
+        const FOUND: [u64; 3] = [74, 1530, 2625];
+        for seed in FOUND {
+            let case = SearchCase::generate(seed);
+            assert!(case.death_notice_ms.is_some() && !case.faults.restarts.is_empty(), "seed {seed}'s case has changed");
+            let result = run_case(&case);
+            assert!(result.violations.is_empty(), "seed {seed}: {:?}", result.violations);
+        }
+    }
+
     /// Seeds the search with loss and cuts once failed on, fixed since: a token that waited for
     /// a lost configuration was accepted in the same-numbered ring of its monitor's restarted
     /// incarnation, beside the ring's own token (1581: `one_token`, then `termination`;
@@ -727,7 +764,7 @@ mod tests {
     fn the_seeds_once_found_failing_with_loss_and_cuts_pass() {
         const FOUND: [u64; 1] = [1581];
         for seed in FOUND {
-            let case = SearchCase::generate(seed);
+            let case = SearchCase::generate_with_loss(seed);
             assert!(case.network.windows.iter().any(|w| w.loss > 0.0), "seed {seed}'s case has changed");
             let result = run_case(&case);
             assert!(result.violations.is_empty(), "seed {seed}: {:?}", result.violations);

@@ -564,6 +564,25 @@ fn restarts_at_world_times_and_with_a_failure_detector_complete() {
     restarted(&[(1, Moment::Iteration(2)), (2, Moment::Iteration(2))], Some(5));
 }
 
+/// The supervisor's notice of a restarted robot's old process reaches the survivors well after
+/// the new incarnation has announced itself (as the live soak saw, seed 155): the notice names
+/// the old incarnation, so it does not shut the new one out: the new one is never left out, and
+/// covers.
+#[test]
+fn a_death_notice_that_arrives_after_the_new_incarnation_spoke_leaves_it_in() {
+    for rank in [1, 2] {
+        let trace = restarted(&[(rank, Moment::Iteration(4))], Some(40));
+        let restart = trace.iter().position(|r| matches!(r.event, TraceEvent::Host(HostEvent::Restarted { .. }))).unwrap();
+        let join = trace[restart..].iter().find(|r| matches!(r.event, TraceEvent::Fast(FastEvent::JoinAnnounced { .. }))).unwrap();
+        assert!(join.t_ms < trace[restart].t_ms + 40, "the announcement comes before the notice");
+        assert_eq!(admitted(&trace, rank), vec![Incarnation(1)]);
+        assert!(covers_after_restart(&trace, rank), "rank {rank}");
+        let left_out =
+            trace[restart..].iter().any(|r| r.rank == Some(Rank(rank)) && matches!(r.event, TraceEvent::Fast(FastEvent::Excluded { .. })));
+        assert!(!left_out, "rank {rank}'s new incarnation was left out");
+    }
+}
+
 #[test]
 fn runs_without_restarts_never_mention_incarnations() {
     let s = setup(&ROOMS, &[Cell::new(7, 0), Cell::new(0, 9), Cell::new(3, 3)]);

@@ -402,7 +402,10 @@ fn orchestrator_to_robot_message() -> impl Strategy<Value = orchestrator_to_robo
         any::<u32>().prop_map(|seq| orchestrator_to_robot::Message::Ping { seq }),
         (proptest::collection::vec(rank(), 0..8), any::<bool>())
             .prop_map(|(team, has_central)| orchestrator_to_robot::Message::OpenRoutes { team, has_central }),
-        rank().prop_map(|r| orchestrator_to_robot::Message::PeerDown { peer: coord::host::NodeId::Robot(r) }),
+        (rank(), proptest::option::of(any::<u32>())).prop_map(|(r, incarnation)| orchestrator_to_robot::Message::PeerDown {
+            peer: coord::host::NodeId::Robot(r),
+            incarnation: incarnation.map(Incarnation),
+        }),
         (proptest::sample::select(FormationAlgorithm::ALL.to_vec()), 0.0f64..=1.0, ranks(), any::<u64>(), any::<u64>()).prop_map(
             |(algorithm, activation_probability, team, seed, heartbeat_ms)| {
                 orchestrator_to_robot::Message::StartFormation(Box::new(orchestrator_to_robot::FormationStart {

@@ -17,7 +17,7 @@ use wire::messages::{orchestrator_to_world, Message};
 
 /// (version, fingerprint) of the messages below. When this fails: bump `PROTOCOL_VERSION` in
 /// wire/src/frame.rs (and its line in docs/interface.md), then record the new pair here.
-const RECORDED: (u16, u64) = (16, 6473831916968801119);
+const RECORDED: (u16, u64) = (17, 13991296135239847530);
 
 fn samples() -> Vec<Message> {
     let start = Start {
@@ -37,6 +37,11 @@ fn samples() -> Vec<Message> {
         Message::OrchestratorToRobot(orchestrator_to_robot::Message::Pause),
         Message::OrchestratorToRobot(orchestrator_to_robot::Message::Stop),
         Message::OrchestratorToWorld(orchestrator_to_world::Message::Killed { rank: Rank(2) }),
+        // A death notice names the incarnation that died (since version 17).
+        Message::OrchestratorToRobot(orchestrator_to_robot::Message::PeerDown {
+            peer: coord::host::NodeId::Robot(Rank(2)),
+            incarnation: Some(Incarnation(1)),
+        }),
         // The robots' own messages change too (a beacon's fields did, at version 16).
         Message::RobotToRobot(CoverageMessage::Fast(FastMessage::Beacon {
             beacon: BeaconId { from: Rank(1), attempt: 2 },

@@ -198,9 +198,10 @@ pub trait CoverageNode: Send {
     /// Fires every timer due at or before `now`. Nodes without timers keep the default.
     fn handle_timeout(&mut self, _now: Millis) {}
     /// The host's failure detector declared `peer` dead (a closed connection, a dead iceoryx2
-    /// node, a silent heartbeat). Algorithms that do not use it ignore it; FAST starts its
-    /// beacon round at once instead of waiting for its token timeout.
-    fn handle_peer_down(&mut self, _now: Millis, _peer: Peer) {}
+    /// node, a silent heartbeat); `incarnation` is the process that died, when the reporter
+    /// knows it. Algorithms that do not use it ignore it; FAST starts its beacon round at once
+    /// instead of waiting for its token timeout.
+    fn handle_peer_down(&mut self, _now: Millis, _peer: Peer, _incarnation: Option<crate::coverage::fast::Incarnation>) {}
     /// The next output, if any.
     fn poll_output(&mut self) -> Option<NodeOutput>;
     /// The earliest instant the node wants [`CoverageNode::handle_timeout`] called (never, by
@@ -364,9 +365,9 @@ impl CoverageNode for FastNode {
         self.robot.handle_timeout(now);
     }
 
-    fn handle_peer_down(&mut self, now: Millis, peer: Peer) {
+    fn handle_peer_down(&mut self, now: Millis, peer: Peer, incarnation: Option<crate::coverage::fast::Incarnation>) {
         if let Peer::Robot(rank) = peer {
-            self.robot.handle_peer_down(now, rank);
+            self.robot.handle_peer_down(now, rank, incarnation);
         }
     }
 

@@ -11,6 +11,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::coverage::fast::Incarnation;
 use crate::coverage::node::{CoverageMessage, CoverageNode, NodeEvent, NodeOutput};
 use crate::coverage::{BodyCommand, Rank, SenseReading};
 use crate::formation::geometry::Point;
@@ -101,7 +102,16 @@ pub enum Input<F: Family> {
     /// A time the node asked for ([`HostedNode::poll_timeout`]) has come.
     Timeout,
     /// The failure detector declared a peer dead.
-    PeerDown(NodeId),
+    PeerDown {
+        /// Who died.
+        peer: NodeId,
+        /// Which of its processes died, when the reporter knows (a supervisor that reaped its own
+        /// child does; a heartbeat timeout or a closed connection does not). A notice of an
+        /// incarnation older than one the node has already heard from is about a process that
+        /// is already replaced: the notice and the new process's first message come by
+        /// different routes, so a live host can deliver them in either order.
+        incarnation: Option<Incarnation>,
+    },
 }
 
 /// An output of a node.
@@ -159,7 +169,7 @@ impl HostedNode<CoverageFamily> for Box<dyn CoverageNode> {
             Input::Message { from, message } => self.handle_message(now, from, message),
             Input::Observation(reading) => self.handle_body_report(now, reading),
             Input::Timeout => self.handle_timeout(now),
-            Input::PeerDown(peer) => self.handle_peer_down(now, peer),
+            Input::PeerDown { peer, incarnation } => self.handle_peer_down(now, peer, incarnation),
         }
     }
 
@@ -213,9 +223,9 @@ impl HostedNode<FormationFamily> for Box<dyn FormationNode> {
             Input::Observation(FormationObservation::View(view)) => self.handle_view(now, view),
             Input::Observation(FormationObservation::Arrived) => self.handle_arrived(now),
             Input::Timeout => self.handle_timeout(now),
-            Input::PeerDown(NodeId::Robot(rank)) => self.handle_peer_removed(now, rank),
+            Input::PeerDown { peer: NodeId::Robot(rank), .. } => self.handle_peer_removed(now, rank),
             // The clock does not die alone; its robots have nothing to do about it.
-            Input::PeerDown(NodeId::Central) => {}
+            Input::PeerDown { peer: NodeId::Central, .. } => {}
         }
     }
 

@@ -952,8 +952,8 @@ impl HostedNode<PartitionFamily> for PartitionRobot {
                 self.walked_cells += cells;
                 self.progress();
             }
-            Input::PeerDown(NodeId::Robot(rank)) => self.on_peer_down(usize::from(rank.0)),
-            Input::Timeout | Input::PeerDown(_) => {}
+            Input::PeerDown { peer: NodeId::Robot(rank), .. } => self.on_peer_down(usize::from(rank.0)),
+            Input::Timeout | Input::PeerDown { .. } => {}
         }
     }
 

@@ -88,6 +88,10 @@ pub enum Message {
     PeerDown {
         /// Who died.
         peer: coord::host::NodeId,
+        /// Which of its processes died (`None`: not known here, e.g. a robot started by hand
+        /// on another host). A node that has already heard from a newer incarnation of the
+        /// same rank ignores the notice ([`coord::host::Input::PeerDown`]).
+        incarnation: Option<coord::coverage::fast::Incarnation>,
     },
     /// Open the routes to these nodes now, before the mission starts, and answer `RoutesOpen`
     /// once they are open: a fleet that starts with every route open pays nothing for one later

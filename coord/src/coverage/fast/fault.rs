@@ -54,7 +54,7 @@ impl FastRobot {
         self.event(FastEvent::BeaconIssued { beacon });
         let me = self.config.rank;
         // Every robot of the team not taken for dead hears the beacon.
-        let team: Vec<Rank> = self.config.team.iter().copied().filter(|r| *r != me && !self.excluded.contains(r)).collect();
+        let team: Vec<Rank> = self.config.team.iter().copied().filter(|r| *r != me && !self.excluded.contains_key(r)).collect();
         let incarnation = self.incarnation;
         let epoch = self.epoch;
         for rank in &team {
@@ -124,7 +124,7 @@ impl FastRobot {
             return false;
         };
         let me = self.config.rank;
-        self.config.team.iter().all(|r| *r == me || acknowledgements.contains_key(r) || self.excluded.contains(r))
+        self.config.team.iter().all(|r| *r == me || acknowledgements.contains_key(r) || self.excluded.contains_key(r))
     }
 
     /// Algorithm 5.4, lines 3-15: hand the results to a living monitor, or become the monitor.
@@ -278,7 +278,18 @@ impl FastRobot {
     /// and the flags of the departed and of the joined cleared (5.7.2). Shared by a member that
     /// adopts a configuration and by the monitor that splices joiners in (`join`).
     pub(super) fn take_config(&mut self, config: &RingConfig) {
-        self.excluded.extend(self.ring.iter().copied().filter(|r| !config.ring.contains(r)));
+        for left_out in self.ring.clone().into_iter().filter(|r| !config.ring.contains(r)) {
+            // The incarnation the old ring had (the ring at set-up: 0), not the newest heard of:
+            // a newer one that has announced itself was not a member, and is not left out.
+            let incarnation = self.last_config.as_ref().and_then(|c| c.incarnation_of(left_out)).unwrap_or_default();
+            let excluded = self.excluded.entry(left_out).or_insert(incarnation);
+            *excluded = (*excluded).max(incarnation);
+        }
+        // A member listed at an incarnation newer than the one excluded here was taken in by
+        // the monitor after it announced itself: as its `Join` would have, that ends the
+        // exclusion of the old one (the `Join` to this robot may have been lost, or the death
+        // notice of the old process may have come after it).
+        self.excluded.retain(|rank, dead| config.incarnation_of(*rank).is_none_or(|listed| listed <= *dead));
         self.learn_incarnations(config);
         self.joining = false;
         self.last_config = Some(config.clone());
@@ -291,7 +302,11 @@ impl FastRobot {
         };
         let ring = self.ring.clone();
         let joined = config.joined.clone();
-        let cleared_flags = self.map.clear_flags_except(|r| ring.contains(&r)) + self.map.clear_flags_and_resend(|r| !joined.contains(&r));
+        // The departed's flags and the joined's (an old incarnation's target) are cleared, and
+        // the next release carries the cleared cells: a departed rank can come back as a new
+        // incarnation and flag the same cell again, which a member whose state at its last
+        // release was that very flag would not pass on (fault search seed 1 531).
+        let cleared_flags = self.map.clear_flags_and_resend(|r| ring.contains(&r) && !joined.contains(&r));
         for (rank, cell) in &config.flags {
             if self.map.state(*cell) == CellState::Frontier {
                 self.map.set(*cell, CellState::Flagged(*rank));

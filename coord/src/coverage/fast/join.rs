@@ -41,6 +41,11 @@ use crate::coverage::Rank;
 use crate::time::Millis;
 
 impl FastRobot {
+    /// The newest incarnation of `rank` this robot has heard of (0 if none).
+    pub(super) fn known_incarnation(&self, rank: Rank) -> Incarnation {
+        self.incarnations.get(&rank).copied().unwrap_or_default()
+    }
+
     /// Whether `from`'s message comes from an incarnation older than the newest heard of.
     pub(super) fn is_stale_incarnation(&self, from: Rank, incarnation: Incarnation) -> bool {
         self.incarnations.get(&from).is_some_and(|known| incarnation < *known)
@@ -52,7 +57,7 @@ impl FastRobot {
         let incarnation = self.incarnation;
         if self.timers.token.is_none() {
             self.event(FastEvent::JoinAnnounced { incarnation });
-            let team: Vec<Rank> = self.config.team.iter().copied().filter(|r| *r != me && !self.excluded.contains(r)).collect();
+            let team: Vec<Rank> = self.config.team.iter().copied().filter(|r| *r != me && !self.excluded.contains_key(r)).collect();
             for rank in team {
                 self.send(rank, FastMessage::Join { incarnation });
             }

@@ -133,11 +133,21 @@ impl LocalMap {
     /// Takes on a whole map received after a re-formation (5.7.2), if its length matches; cells
     /// that differ count as changes, exactly as if each had been written. Returns whether the
     /// map was taken.
+    ///
+    /// A cell this map knows as visited stays visited, and the next release carries it: the
+    /// sender's map lacks it only if the two robots covered apart (a partition, or groups that
+    /// a restarted robot joined one after the other; fault search seed 1 698), and a visit is a
+    /// fact no later map can undo. In a fleet that never split the freshest survivor's map
+    /// holds every visit released (5.7.2), so nothing is kept this way.
     pub fn replace_with(&mut self, cells: &[CellState]) -> bool {
         if cells.len() != self.map.cells().len() {
             return false;
         }
         for (idx, state) in cells.iter().enumerate() {
+            if self.map.cells()[idx] == CellState::Visited && *state != CellState::Visited {
+                self.resend.insert(idx);
+                continue;
+            }
             self.set_index(idx, *state);
         }
         true

@@ -337,8 +337,10 @@ pub struct FastRobot {
     /// ([`FastRobot::handle_peer_down`]) or left out of a configuration this robot adopted. They
     /// are not waited for when gathering acknowledgements and their later messages are ignored
     /// (a beacon is answered with the configuration that left its sender out), so a process that
-    /// was only stalled cannot bring a stale token or configuration back.
-    excluded: std::collections::BTreeSet<Rank>,
+    /// was only stalled cannot bring a stale token or configuration back. Each with the
+    /// incarnation taken for dead (a rank's newer incarnation is not excluded: its `Join`, or a
+    /// configuration that lists it, ends the exclusion; see `join`).
+    excluded: BTreeMap<Rank, Incarnation>,
     /// While waiting for the ring of a beacon round this robot acknowledged: the configuration
     /// that beacon's sender held, which that ring supersedes.
     superseded_by_awaited_ring: Option<Epoch>,
@@ -392,7 +394,7 @@ impl FastRobot {
             held_token_predates_round: false,
             token_generated: false,
             beacon_attempts: 0,
-            excluded: std::collections::BTreeSet::new(),
+            excluded: BTreeMap::new(),
             superseded_by_awaited_ring: None,
             last_config: None,
             incarnation: config.join.unwrap_or_default(),
@@ -507,7 +509,7 @@ impl FastRobot {
             self.receive_join(now, from, incarnation);
             return;
         }
-        if self.excluded.contains(&from) {
+        if self.excluded.contains_key(&from) {
             self.answer_excluded(from, &message);
             return;
         }
@@ -562,14 +564,28 @@ impl FastRobot {
     /// - a beacon's gathering ends as soon as every robot of the team not reported down has
     ///   answered, instead of at τ2;
     /// - that incarnation is excluded for good: its later messages are ignored, so a process that
-    ///   was only stalled cannot bring a stale token or configuration back.
+    ///   was only stalled cannot bring a stale token or configuration back;
+    /// - a notice naming an incarnation older than one this robot has heard announce itself
+    ///   (`Join`) is ignored: that process is already replaced, and the notice only came late
+    ///   (the supervisor's notice and the new incarnation's announcement travel by different
+    ///   routes). A notice that names no incarnation (a heartbeat timeout, a closed connection)
+    ///   is about whichever process the rank runs.
     ///
     /// τ1 and τ2 stay the fallback for a death no detector reports. A host without a detector
     /// (the simulated host today) never calls this, and the node behaves exactly as printed.
-    pub fn handle_peer_down(&mut self, now: Millis, peer: Rank) {
-        if peer == self.config.rank || self.has_stopped() || !self.excluded.insert(peer) {
+    pub fn handle_peer_down(&mut self, now: Millis, peer: Rank, incarnation: Option<Incarnation>) {
+        if incarnation.is_some_and(|dead| self.is_stale_incarnation(peer, dead)) {
             return;
         }
+        if peer == self.config.rank || self.has_stopped() {
+            return;
+        }
+        let dead = incarnation.unwrap_or_else(|| self.known_incarnation(peer));
+        if let Some(excluded) = self.excluded.get_mut(&peer) {
+            *excluded = (*excluded).max(dead);
+            return;
+        }
+        self.excluded.insert(peer, dead);
         if self.whole_team_answered() {
             self.timers.gather = None;
             self.finish_gathering(now);
@@ -631,7 +647,7 @@ impl FastRobot {
                 self.held_token = Some(token);
             }
         }
-        if self.excluded.contains(&self.downstream()) || self.joiners.contains_key(&self.downstream()) {
+        if self.excluded.contains_key(&self.downstream()) || self.joiners.contains_key(&self.downstream()) {
             // The token went (or would go) to a robot reported dead, or to a rank whose newer
             // incarnation announced itself (so the one in the ring is gone): it is lost, and
             // waiting τ1 for it would only delay the beacon (see `handle_peer_down`).

@@ -288,7 +288,7 @@ fn a_newer_incarnation_ends_the_exclusion_and_the_old_ones_messages_stay_rejecte
     member.handle_start(Millis(0));
     member.handle_body_report(Millis(1), reading(Cell::new(2, 2)));
     drain(&mut member);
-    member.handle_peer_down(Millis(2), Rank(2));
+    member.handle_peer_down(Millis(2), Rank(2), None);
     drain(&mut member);
     let beacon = |attempt, incarnation| FastMessage::Beacon {
         beacon: BeaconId { from: Rank(2), attempt },
@@ -330,6 +330,74 @@ fn a_newer_incarnation_ends_the_exclusion_and_the_old_ones_messages_stay_rejecte
     joiner.handle_peer_message(Millis(3), Rank(0), FastMessage::RingConfig(old));
     let outputs = drain(&mut joiner);
     assert!(sent_token(&outputs).is_none() && !joiner.is_excluded(), "{outputs:?}");
+}
+
+/// The supervisor's notice of a dead process and the announcement of the rank's next
+/// incarnation come by different routes: a notice naming the old incarnation that arrives after
+/// the new one's `Join` must not shut the new one out (found by the live soak, seed 155), while
+/// a notice naming no incarnation, or the newest one, still excludes the rank.
+#[test]
+fn a_late_notice_of_a_replaced_incarnation_leaves_the_new_one_in() {
+    let beacon = FastMessage::Beacon { beacon: BeaconId { from: Rank(2), attempt: 1 }, incarnation: Incarnation(1), epoch: Epoch::INITIAL };
+    let answers =
+        |outputs: &[Output]| outputs.iter().any(|o| matches!(o, Output::Send { to: Rank(2), message: FastMessage::Acknowledgement(_) }));
+    for (notice, excluded) in [(Some(Incarnation(0)), false), (Some(Incarnation(1)), true), (None, true)] {
+        let mut member = robot(0, 3);
+        member.handle_start(Millis(0));
+        member.handle_body_report(Millis(1), reading(Cell::new(2, 2)));
+        drain(&mut member);
+        member.handle_peer_message(Millis(2), Rank(2), FastMessage::Join { incarnation: Incarnation(1) });
+        drain(&mut member);
+        member.handle_peer_down(Millis(3), Rank(2), notice);
+        drain(&mut member);
+        member.handle_peer_message(Millis(4), Rank(2), beacon.clone());
+        assert_eq!(answers(&drain(&mut member)), !excluded, "notice {notice:?}");
+    }
+}
+
+/// A member that took rank 2's first incarnation for dead, and never heard the second one's
+/// `Join` (lost, or cut off), acts on that incarnation's token once a configuration lists it:
+/// the monitor took it in. A configuration listing the very incarnation taken for dead does not
+/// end the exclusion (fault search seed 2625: the member ignored every token of the new
+/// incarnation and the ring stalled).
+#[test]
+fn a_configuration_listing_a_newer_incarnation_ends_the_exclusion_of_the_old_one() {
+    for (listed, acted_on) in [(Incarnation(1), true), (Incarnation(0), false)] {
+        let mut member = robot(1, 3);
+        member.handle_start(Millis(0));
+        member.handle_body_report(Millis(1), reading(Cell::new(0, 4)));
+        drain(&mut member);
+        member.handle_peer_down(Millis(2), Rank(2), Some(Incarnation(0)));
+        drain(&mut member);
+        let config = RingConfig {
+            epoch: Epoch { number: 1, monitor: Rank(0) },
+            ring: vec![Rank(0), Rank(1), Rank(2)],
+            resume_from: Rank(0),
+            resume: TokenStamp { seq: 5, round: 2 },
+            flags: vec![],
+            timing: TIMING,
+            incarnations: vec![(Rank(0), Incarnation(0)), (Rank(1), Incarnation(0)), (Rank(2), listed)],
+            joined: vec![Rank(2)],
+        };
+        member.handle_peer_message(Millis(4), Rank(0), FastMessage::RingConfig(config));
+        drain(&mut member);
+        let token = Token {
+            seq: 9,
+            epoch: Epoch { number: 1, monitor: Rank(0) },
+            round: 3,
+            from: Rank(2),
+            to: Rank(1),
+            updates: vec![],
+            full_map: None,
+            complete_by: None,
+        };
+        member.handle_peer_message(Millis(5), Rank(2), FastMessage::Token(token));
+        let passed = sent_token(&drain(&mut member));
+        assert_eq!(passed.is_some(), acted_on, "listed at {listed}: {passed:?}");
+        if let Some(passed) = passed {
+            assert_eq!((passed.seq, passed.to), (10, Rank(2)));
+        }
+    }
 }
 
 #[test]
