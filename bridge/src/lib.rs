@@ -12,6 +12,8 @@
 //!   speeds, with an arrival tolerance, a time limit and a stop on a stale pose.
 //! - [`protocol`]: the robot bridge protocol, JSON lines over TCP, for robots that run their own
 //!   controller (docs/bridge-protocol.md).
+//! - [`hold`]: when the bridge process that holds a robot's serial port for its robot-node
+//!   must stop the robot (connection lost, heartbeat lost, a refused line, a signal).
 //! - [`firmware`]: the stock firmware as a state machine (request lines in, reply lines out,
 //!   wheels moved by an explicit time step), which `orchestrator bridge emulate` serves on a
 //!   pseudo-terminal.
@@ -21,6 +23,7 @@
 
 pub mod controller;
 pub mod firmware;
+pub mod hold;
 pub mod odometry;
 pub mod protocol;
 pub mod sercom;

@@ -187,6 +187,9 @@ pub enum BodyFile {
         control_ms: Option<u64>,
         /// A move not finished within this many milliseconds fails the robot (default 30000).
         move_limit_ms: Option<u64>,
+        /// The bridge process that holds the port stops the robot when nothing came from its
+        /// robot-node for this many milliseconds (default 300; docs/bridge.md).
+        heartbeat_ms: Option<u64>,
     },
     /// A robot with its own controller behind the robot bridge protocol
     /// (docs/bridge-protocol.md), reached over TCP.
@@ -210,7 +213,10 @@ pub fn epuck_step_bound_ms(cell_m: f64, control_ms: u64) -> f64 {
 impl BodyFile {
     /// The robot-node flags that select this body; a robot bridge connection is authenticated
     /// with the fleet secret when the fleet has one.
-    pub fn robot_node_args(&self, fleet_key_file: Option<&Path>) -> Vec<String> {
+    ///
+    /// An e-puck is reached through the bridge process holding its port when `held` names that
+    /// process's socket (what the orchestrator does), else through its port directly.
+    pub fn robot_node_args(&self, fleet_key_file: Option<&Path>, held: Option<&Path>) -> Vec<String> {
         match self {
             BodyFile::World => Vec::new(),
             BodyFile::Bridge { address, cell_m, move_limit_ms } => {
@@ -226,8 +232,16 @@ impl BodyFile {
                 }
                 args
             }
-            BodyFile::Epuck { port, cell_m, control_ms, move_limit_ms, .. } => {
-                let mut args = vec!["--epuck".to_owned(), port.display().to_string()];
+            BodyFile::Epuck { port, cell_m, control_ms, move_limit_ms, heartbeat_ms, .. } => {
+                let mut args = match held {
+                    Some(socket) => vec![
+                        "--epuck-socket".to_owned(),
+                        socket.display().to_string(),
+                        "--heartbeat-ms".to_owned(),
+                        heartbeat_ms.unwrap_or(bridge::hold::DEFAULT_HEARTBEAT_TIMEOUT.as_millis() as u64).to_string(),
+                    ],
+                    None => vec!["--epuck".to_owned(), port.display().to_string()],
+                };
                 let options = [
                     ("--cell-m", cell_m.map(|v| v.to_string())),
                     ("--control-ms", control_ms.map(|v| v.to_string())),
@@ -240,6 +254,16 @@ impl BodyFile {
                 }
                 args
             }
+        }
+    }
+}
+
+impl BodyFile {
+    /// An e-puck's heartbeat timeout as the config gives it.
+    pub fn heartbeat_ms(&self) -> Option<u64> {
+        match self {
+            BodyFile::Epuck { heartbeat_ms, .. } => *heartbeat_ms,
+            _ => None,
         }
     }
 }
@@ -707,12 +731,15 @@ pub fn resolve(file: ConfigFile, flags: &Overrides, base_dir: &Path, default_out
                     node.rank
                 )))
             }
-            Some(BodyFile::Epuck { port, marker_id, cell_m, control_ms, move_limit_ms }) => {
+            Some(BodyFile::Epuck { port, marker_id, cell_m, control_ms, move_limit_ms, heartbeat_ms }) => {
                 if cell_m.is_some_and(|side| !(side.is_finite() && side > 0.0)) {
                     return Err(ConfigError::Invalid(format!("[[nodes]] rank {}: cell_m must be a positive length", node.rank)));
                 }
+                if heartbeat_ms == Some(0) {
+                    return Err(ConfigError::Invalid(format!("[[nodes]] rank {}: heartbeat_ms must be at least 1", node.rank)));
+                }
                 let port = if port.is_relative() { base_dir.join(port) } else { port };
-                bodies.push((node.rank, BodyFile::Epuck { port, marker_id, cell_m, control_ms, move_limit_ms }));
+                bodies.push((node.rank, BodyFile::Epuck { port, marker_id, cell_m, control_ms, move_limit_ms, heartbeat_ms }));
             }
             Some(BodyFile::Bridge { address, cell_m, move_limit_ms }) => {
                 if address.parse::<std::net::SocketAddr>().is_err() {
@@ -863,7 +890,16 @@ pub(crate) mod tests {
             resolve_text("robots = 3\n[timing]\nt2_ms = 7.0\n[[nodes]]\nrank = 2\nbody = { kind = \"epuck\", port = \"p\" }\n").unwrap();
         assert_eq!(given.timing_basis.given.t2_ms, Some(7.0));
         // A relative port is the config file's neighbour.
-        assert_eq!(body.robot_node_args(None), ["--epuck", "/lab/pts/epuck", "--cell-m", "0.05"]);
+        assert_eq!(body.robot_node_args(None, None), ["--epuck", "/lab/pts/epuck", "--cell-m", "0.05"]);
+        // Through the bridge process that holds the port, with its heartbeat timeout.
+        assert_eq!(
+            body.robot_node_args(None, Some(Path::new("/run/bridge-2.sock"))),
+            ["--epuck-socket", "/run/bridge-2.sock", "--heartbeat-ms", "300", "--cell-m", "0.05"]
+        );
+        let slow =
+            resolve_text("robots = 3\n[[nodes]]\nrank = 2\nbody = { kind = \"epuck\", port = \"p\", heartbeat_ms = 900 }\n").unwrap();
+        assert_eq!(slow.bodies[0].1.heartbeat_ms(), Some(900));
+        assert!(resolve_text("robots = 3\n[[nodes]]\nrank = 2\nbody = { kind = \"epuck\", port = \"p\", heartbeat_ms = 0 }\n").is_err());
         assert!(resolve_text("robots = 3\n[[nodes]]\nrank = 1\nbody = { kind = \"world\" }\n").unwrap().bodies.is_empty());
         let refused = |text: &str| match resolve_text(text) {
             Err(ConfigError::Invalid(message)) => message,
@@ -871,8 +907,8 @@ pub(crate) mod tests {
         };
         let bridged =
             resolve_text("robots = 3\n[[nodes]]\nrank = 1\nbody = { kind = \"bridge\", address = \"10.0.0.12:7400\" }\n").unwrap();
-        assert_eq!(bridged.bodies[0].1.robot_node_args(None), ["--bridge", "10.0.0.12:7400"]);
-        let keyed = bridged.bodies[0].1.robot_node_args(Some(Path::new("/lab/fleet.key")));
+        assert_eq!(bridged.bodies[0].1.robot_node_args(None, None), ["--bridge", "10.0.0.12:7400"]);
+        let keyed = bridged.bodies[0].1.robot_node_args(Some(Path::new("/lab/fleet.key")), None);
         assert_eq!(keyed, ["--bridge", "10.0.0.12:7400", "--bridge-key-file", "/lab/fleet.key"]);
         assert!(refused("robots = 3\n[[nodes]]\nrank = 1\nbody = { kind = \"bridge\", address = \"robot-3\" }\n").contains("IP:PORT"));
         assert!(refused("robots = 3\n[[nodes]]\nrank = 1\nremote = true\nbody = { kind = \"epuck\", port = \"x\" }\n").contains("own host"));

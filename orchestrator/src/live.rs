@@ -56,6 +56,9 @@ pub(crate) const REAP_EVERY: Duration = Duration::from_millis(10);
 /// How long a stopped process gets to exit before it is killed.
 pub(crate) const STOP_PATIENCE: Duration = Duration::from_secs(3);
 
+/// How long a bridge process may take to open its robot's port and listen on its socket.
+const BRIDGE_START_PATIENCE: Duration = Duration::from_secs(10);
+
 /// One line of `fleet.json`.
 #[derive(Debug, Clone, Serialize)]
 struct FleetEntry {
@@ -81,9 +84,13 @@ pub(crate) struct Fleet {
     pub(crate) robots: BTreeMap<Rank, Spawned>,
     pub(crate) remote_pids: BTreeMap<Rank, u32>,
     pub(crate) transport: TransportKind,
-    /// Serial ports of the real robots driven by local robot-nodes: when such a node dies the
-    /// supervisor stops its robot, which a stock e-puck would not do by itself.
+    /// Serial ports of the real robots driven by local robot-nodes. Each is held by a bridge
+    /// process ([`Fleet::hold_epuck`]), which stops the robot when its node's connection or
+    /// heartbeat drops, as a stock e-puck would not by itself; should that process be gone when
+    /// the node dies, the supervisor opens the port and stops the robot itself.
     pub(crate) real_bodies: BTreeMap<Rank, PathBuf>,
+    /// The bridge process holding each e-puck's port, and its socket.
+    pub(crate) bridges: BTreeMap<Rank, (Spawned, PathBuf)>,
     /// How each robot started here was started (binary, arguments, log folder), so a restart
     /// starts the same command again.
     pub(crate) robot_commands: BTreeMap<Rank, (PathBuf, Vec<String>, PathBuf)>,
@@ -309,10 +316,8 @@ pub async fn run_recorded(
         }
         let mut args = transport_args.clone();
         if let Some((_, body)) = resolved.bodies.iter().find(|(rank, _)| *rank == r) {
-            args.extend(body.robot_node_args(resolved.fleet_key_file.as_deref()));
-            if let crate::config::BodyFile::Epuck { port, .. } = body {
-                fleet.real_bodies.insert(Rank(r), port.clone());
-            }
+            let held = fleet.hold_epuck(Rank(r), body, out, &logs).await?;
+            args.extend(body.robot_node_args(resolved.fleet_key_file.as_deref(), held.as_deref()));
         }
         fleet.start_robot(&robot_bin, Rank(r), &args, &logs).await?;
     }
@@ -839,6 +844,7 @@ impl Fleet {
             remote_pids: BTreeMap::new(),
             transport,
             real_bodies: BTreeMap::new(),
+            bridges: BTreeMap::new(),
             robot_commands: BTreeMap::new(),
             footprint: Footprint::default(),
         }
@@ -860,6 +866,67 @@ impl Fleet {
                 Err(error.context(format!("starting {}", self.planner_role)))
             }
         }
+    }
+
+    /// Starts the bridge process that holds `rank`'s e-puck port (`orchestrator bridge hold`,
+    /// logging to `logs/bridge-R.log`) and returns its socket, `out/bridge-R.sock`, for the
+    /// node; `None` for a body that is no e-puck. Waits until the socket is there; on failure
+    /// stops the fleet started so far.
+    pub(crate) async fn hold_epuck(
+        &mut self,
+        rank: Rank,
+        body: &crate::config::BodyFile,
+        out: &Path,
+        logs: &Path,
+    ) -> anyhow::Result<Option<PathBuf>> {
+        let crate::config::BodyFile::Epuck { port, .. } = body else { return Ok(None) };
+        self.real_bodies.insert(rank, port.clone());
+        match self.start_bridge(rank, port, body.heartbeat_ms(), out, logs).await {
+            Ok(socket) => Ok(Some(socket)),
+            Err(error) => {
+                self.shutdown().await;
+                Err(error.context(format!("starting the bridge process of robot {rank}'s e-puck ({})", port.display())))
+            }
+        }
+    }
+
+    async fn start_bridge(
+        &mut self,
+        rank: Rank,
+        port: &Path,
+        heartbeat_ms: Option<u64>,
+        out: &Path,
+        logs: &Path,
+    ) -> anyhow::Result<PathBuf> {
+        let socket = out.join(format!("bridge-{}.sock", rank.0));
+        let log = logs.join(format!("bridge-{}.log", rank.0));
+        let mut cmd = Command::new(sibling_binary("orchestrator")?);
+        cmd.args(["bridge", "hold", "--port"]).arg(port).arg("--listen").arg(&socket);
+        if let Some(ms) = heartbeat_ms {
+            cmd.arg("--heartbeat-ms").arg(ms.to_string());
+        }
+        let mut spawned = spawn(cmd, &log)?;
+        self.footprint.add_pid(spawned.pid);
+        let deadline = tokio::time::Instant::now() + BRIDGE_START_PATIENCE;
+        loop {
+            if let Ok(Some(status)) = spawned.child.try_wait() {
+                spawned.reaped = true;
+                let said = std::fs::read_to_string(&log).unwrap_or_default();
+                bail!("it exited ({status}): {}", said.trim());
+            }
+            if std::fs::symlink_metadata(&socket).is_ok() {
+                break;
+            }
+            if tokio::time::Instant::now() >= deadline {
+                let _ = spawned.child.start_kill();
+                let _ = tokio::time::timeout(STOP_PATIENCE, spawned.child.wait()).await;
+                spawned.reaped = true;
+                bail!("its socket {} did not appear within {} s; see {}", socket.display(), BRIDGE_START_PATIENCE.as_secs(), log.display());
+            }
+            tokio::time::sleep(Duration::from_millis(10)).await;
+        }
+        self.bridges.insert(rank, (spawned, socket.clone()));
+        Ok(socket)
     }
 
     /// Starts robot `rank`'s node; on failure stops the fleet started so far.
@@ -915,6 +982,9 @@ impl Fleet {
         }
         for (rank, pid) in &self.remote_pids {
             entries.push(FleetEntry { rank: Some(rank.0), pid: *pid, role: "robot-node (remote)" });
+        }
+        for (rank, (bridge, _)) in &self.bridges {
+            entries.push(FleetEntry { rank: Some(rank.0), pid: bridge.pid, role: "bridge" });
         }
         let path = out.join("fleet.json");
         let text = serde_json::to_string_pretty(&entries).context("serialising fleet.json")?;
@@ -1120,7 +1190,7 @@ impl Fleet {
     /// supervisor knows (it reaped the child): the failure detector's fastest signal, the same
     /// on both transports. The nodes' own timeouts and heartbeats stay as the fallback for what no
     /// supervisor sees (a frozen process, a cut link, a robot started by hand elsewhere).
-    pub(crate) fn announce_down(&self, rank: Rank) {
+    pub(crate) fn announce_down(&mut self, rank: Rank) {
         self.send(Endpoint::World, Message::OrchestratorToWorld(orchestrator_to_world::Message::Killed { rank }));
         let down = Message::OrchestratorToRobot(orchestrator_to_robot::Message::PeerDown { peer: Peer::Robot(rank) });
         for other in self.robots.keys().chain(self.remote_pids.keys()).filter(|r| **r != rank) {
@@ -1135,8 +1205,17 @@ impl Fleet {
     /// Sends `S` to `rank`'s real robot, if it has one: its node is dead and a stock e-puck drives
     /// on at its last wheel speed. On a thread of its own (opening a serial port and waiting for
     /// the reply may take a while); the time from here to the robot's acknowledgement is logged.
-    fn stop_real_body(&self, rank: Rank) {
+    fn stop_real_body(&mut self, rank: Rank) {
         let Some(port) = self.real_bodies.get(&rank).cloned() else { return };
+        if let Some((bridge, _)) = self.bridges.get_mut(&rank) {
+            if !bridge.reaped && matches!(bridge.child.try_wait(), Ok(None)) {
+                // Its bridge process sends the `S` as the node's connection closes.
+                tracing::info!(%rank, "the bridge process stops the e-puck of a dead robot-node");
+                return;
+            }
+            bridge.reaped = true;
+            tracing::warn!(%rank, "the bridge process of a dead robot-node's e-puck is gone too; stopping the robot from here");
+        }
         let since = std::time::Instant::now();
         let stopping = std::thread::Builder::new().name(format!("stop-epuck-{}", rank.0)).spawn(move || {
             let result = bridge_serial::open(&port, Duration::from_millis(500)).and_then(|mut link| link.stop());
@@ -1221,10 +1300,35 @@ impl Fleet {
             }
             spawned.reaped = true;
         }
+        self.release_epucks().await;
         if self.transport == TransportKind::Iceoryx2 {
             if let Err(error) = wire::transport::iceoryx2::cleanup_dead_nodes() {
                 tracing::warn!(%error, "iceoryx2 dead-node cleanup failed");
             }
+        }
+    }
+
+    /// Ends the bridge processes, once their nodes are gone: SIGTERM (each stops its robot and
+    /// removes its socket), then SIGKILL after a grace period, always followed by waitpid.
+    #[allow(unsafe_code)]
+    async fn release_epucks(&mut self) {
+        for (rank, (bridge, socket)) in &mut self.bridges {
+            if bridge.reaped {
+                continue;
+            }
+            // Our own unreaped child's pid, so it cannot have been reused.
+            // SAFETY: kill(2) with a valid signal number has no memory-safety preconditions.
+            if unsafe { libc::kill(bridge.pid as libc::pid_t, libc::SIGTERM) } != 0 {
+                tracing::warn!(%rank, pid = bridge.pid, "could not signal a bridge process");
+            }
+            if tokio::time::timeout(STOP_PATIENCE, bridge.child.wait()).await.is_err() {
+                tracing::warn!(%rank, "a bridge process did not end on SIGTERM; killed");
+                let _ = bridge.child.start_kill();
+                let _ = tokio::time::timeout(STOP_PATIENCE, bridge.child.wait()).await;
+            }
+            bridge.reaped = true;
+            // Removed by the process itself unless it was killed.
+            let _ = std::fs::remove_file(&*socket);
         }
     }
 }

@@ -6,8 +6,8 @@
 //!
 //! - `coord`, `world`, `sim-host` and `localizer` are IO-free: no tokio, iceoryx2, mio or clap,
 //!   however deep (the `localizer` binary is the separate package `localizer-cli`);
-//! - `bridge` (the robot bridge's protocol, odometry, controller and emulated firmware) is
-//!   IO-free too, and has no serial port (that is `bridge-serial`);
+//! - `bridge` (the robot bridge's protocol, odometry, controller, the bridge process's stop rule
+//!   and the emulated firmware) is IO-free too, and has no serial port (that is `bridge-serial`);
 //! - `wire` holds messages, frames and transports only: no clap or tracing-subscriber (process
 //!   start-up is `fleet-process`'s).
 //!
@@ -149,7 +149,7 @@ fn bridge_is_io_free() {
     Graph::get().assert_free_of(
         "bridge",
         &forbidden,
-        "the e-puck's protocol, odometry, controller and emulated firmware are IO-free; the serial port is bridge-serial's",
+        "the e-puck's protocol, odometry, controller, the bridge process's stop rule and emulated firmware are IO-free; the serial port is bridge-serial's",
     );
 }
 

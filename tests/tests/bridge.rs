@@ -12,10 +12,13 @@ use fleet_tests::*;
 
 const LIMIT: Duration = Duration::from_secs(120);
 
-/// An emulator started by this test, stopped (SIGTERM) and reaped when dropped.
+/// An emulator started by this test, stopped (SIGTERM) and reaped when dropped. Its stdout is
+/// read on a thread as it comes (it prints a line whenever the wheels start or stop), so it
+/// never blocks on a full pipe.
 struct Emulator {
     child: Option<Child>,
     link: PathBuf,
+    lines: std::sync::mpsc::Receiver<String>,
 }
 
 impl Emulator {
@@ -37,7 +40,34 @@ impl Emulator {
             }
             std::thread::sleep(Duration::from_millis(10));
         }
-        Emulator { child: Some(child), link: link.to_owned() }
+        let stdout = child.stdout.take().unwrap();
+        let (sender, lines) = std::sync::mpsc::channel();
+        std::thread::spawn(move || {
+            for line in std::io::BufRead::lines(std::io::BufReader::new(stdout)).map_while(Result::ok) {
+                if sender.send(line).is_err() {
+                    break;
+                }
+            }
+        });
+        Emulator { child: Some(child), link: link.to_owned(), lines }
+    }
+
+    /// The wheel speeds of the next start or stop the emulator reports within `limit`.
+    fn next_wheels(&self, limit: Duration) -> Option<[i64; 2]> {
+        let deadline = Instant::now() + limit;
+        loop {
+            let line = self.lines.recv_timeout(deadline.saturating_duration_since(Instant::now())).ok()?;
+            if let Ok(value) = serde_json::from_str::<serde_json::Value>(&line) {
+                if let Some(wheels) = value["wheels"].as_array() {
+                    return Some([wheels[0].as_i64().unwrap(), wheels[1].as_i64().unwrap()]);
+                }
+            }
+        }
+    }
+
+    /// Forgets what the emulator reported so far.
+    fn drain(&self) {
+        while self.lines.try_recv().is_ok() {}
     }
 
     /// Stops the emulator and returns the true final pose it printed.
@@ -47,9 +77,9 @@ impl Emulator {
         let output = wait_output(&mut child, Duration::from_secs(10));
         assert!(output.status.success(), "the emulator failed: {output:?}");
         assert!(std::fs::symlink_metadata(&self.link).is_err(), "the emulator left its link behind");
-        let text = String::from_utf8(output.stdout).unwrap();
-        let last = text.lines().last().expect("the emulator printed its final pose");
-        serde_json::from_str::<serde_json::Value>(last).unwrap()["stopped"].clone()
+        // The reader thread ends at the end of the pipe, after the last line.
+        let last = self.lines.iter().last().expect("the emulator printed its final pose");
+        serde_json::from_str::<serde_json::Value>(&last).unwrap()["stopped"].clone()
     }
 }
 
@@ -207,14 +237,19 @@ fn a_fast_fleet_with_an_emulated_epuck_decides_as_the_simulated_one_and_the_robo
     }
 }
 
+/// What the bridge process of `rank` logged (`logs/bridge-R.log`).
+fn bridge_log(out: &Path, rank: u16) -> String {
+    std::fs::read_to_string(out.join("logs").join(format!("bridge-{rank}.log"))).unwrap_or_default()
+}
+
 #[test]
-fn a_killed_bridged_node_has_its_robot_stopped_by_the_supervisor_and_the_others_finish() {
+fn a_killed_bridged_node_has_its_robot_stopped_by_its_bridge_process_and_the_others_finish() {
     let _guard = fleet_lock();
     let dir = fresh_out("bridge-kill");
     std::fs::create_dir_all(&dir).unwrap();
     let link = dir.join("epuck1");
     let config = fleet_config(&dir, &format!("{{ kind = \"epuck\", port = \"{}\", control_ms = 2 }}", link.display()));
-    // The stock firmware has no watchdog: without the supervisor's S the robot would drive on.
+    // The stock firmware has no watchdog: without the bridge's S the robot would drive on.
     let emulator = Emulator::start(&link, &["--speedup", "20"]);
     let out = dir.join("live");
     let output = orchestrator(&["run", config.to_str().unwrap(), "--kill", "1@20", "--out", out.to_str().unwrap(), "--json"], LIMIT);
@@ -222,12 +257,61 @@ fn a_killed_bridged_node_has_its_robot_stopped_by_the_supervisor_and_the_others_
     assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
     assert_eq!(metrics["completed"], true);
     assert_eq!(metrics["cells_unvisited"], 0);
-    // Give the stopping thread its moment if the run ended right after the kill.
-    std::thread::sleep(Duration::from_millis(300));
     let pose = emulator.stop();
     assert_eq!(pose["wheel_speeds"], serde_json::json!([0, 0]), "{pose}");
-    let stderr = String::from_utf8_lossy(&output.stderr);
-    assert!(stderr.contains("stopped the e-puck of a dead robot-node"), "{stderr}");
+    // The bridge stopped the robot as the killed node's connection closed (and again at the
+    // end, when the orchestrator ended it).
+    let log = bridge_log(&out, 1);
+    assert!(log.contains("the robot-node closed its connection") && log.contains("stopped the robot (it acknowledged S)"), "{log}");
+    assert!(!out.join("bridge-1.sock").exists(), "the bridge's socket was left behind");
+    assert_fleet_gone(&out);
+}
+
+#[test]
+fn a_frozen_bridged_node_has_its_driving_robot_stopped_by_its_bridge_process_and_the_others_finish() {
+    let _guard = fleet_lock();
+    let dir = fresh_out("bridge-freeze");
+    std::fs::create_dir_all(&dir).unwrap();
+    let link = dir.join("epuck1");
+    let config = fleet_config(&dir, &format!("{{ kind = \"epuck\", port = \"{}\" }}", link.display()));
+    // At real speed a move takes about a second, so the node is frozen in the middle of one.
+    let emulator = Emulator::start(&link, &["--speedup", "1"]);
+    let out = dir.join("live");
+    let mut run = spawn_orchestrator(&["run", config.to_str().unwrap(), "--out", out.to_str().unwrap(), "--json"]);
+    let node = wait_for_pid(&out, Some(1));
+    let fleet = std::fs::read_to_string(out.join("fleet.json")).unwrap();
+    let entries: serde_json::Value = serde_json::from_str(&fleet).unwrap();
+    let role = entries.as_array().unwrap().iter().find(|e| e["pid"] == node).map(|e| e["role"].clone());
+    assert_eq!(role, Some(serde_json::json!("robot-node")), "{fleet}");
+    // Wheels turning: the node has just sent a D with speeds that are not zero.
+    let mut turning = None;
+    while turning.is_none() {
+        match emulator.next_wheels(LIMIT) {
+            Some([0, 0]) => {}
+            Some(wheels) => turning = Some(wheels),
+            None => panic!("the emulated robot never drove"),
+        }
+    }
+    emulator.drain();
+    send_signal(node, libc::SIGSTOP);
+    // Frozen, the node can send nothing: only its bridge process can stop the wheels.
+    let stopped = emulator.next_wheels(Duration::from_secs(10));
+    let log = bridge_log(&out, 1);
+    send_signal(node, libc::SIGCONT);
+    assert_eq!(stopped, Some([0, 0]), "the frozen node's robot kept driving; bridge log:\n{log}");
+    assert!(log.contains("no request or heartbeat from the robot-node"), "{log}");
+    assert!(log.contains("stopped the robot (it acknowledged S)"), "{log}");
+    // The bridge logged the speeds the robot was driving at when it stopped it.
+    let stop_line = log.lines().find(|line| line.contains("stopping the robot") && line.contains("heartbeat")).unwrap();
+    assert!(!stop_line.contains("left=0 right=0"), "the robot had already stopped when the node froze: {stop_line}");
+    // Thawed, the node finds its link closed, fails as a robot does, and the others finish.
+    let output = wait_output(&mut run, LIMIT);
+    assert!(output.status.success(), "the run failed");
+    let metrics = metrics_of(&output);
+    assert_eq!(metrics["completed"], true, "{metrics}");
+    assert_eq!(metrics["cells_unvisited"], 0, "{metrics}");
+    let pose = emulator.stop();
+    assert_eq!(pose["wheel_speeds"], serde_json::json!([0, 0]), "{pose}");
     assert_fleet_gone(&out);
 }
 

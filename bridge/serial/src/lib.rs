@@ -4,6 +4,10 @@
 //! Bluetooth SPP (`/dev/rfcomm0`) or USB serial and to `orchestrator bridge emulate`'s
 //! pseudo-terminal.
 //!
+//! A robot-node started by the orchestrator does not open the port itself: the bridge process
+//! `orchestrator bridge hold` holds it and relays the node's lines from a Unix socket
+//! ([`connect`]); the link above the byte stream is the same [`SercomLink`] either way.
+//!
 //! Serial settings: 115200 baud, 8 data bits, no parity, 1 stop bit, no flow control (over
 //! Bluetooth SPP the baud rate is nominal; the radio sets the pace).
 
@@ -31,6 +35,14 @@ pub enum LinkError {
         port: String,
         /// Why.
         reason: serialport::Error,
+    },
+    /// The bridge process's socket could not be reached.
+    #[error("cannot connect to the bridge process at {socket}: {source}")]
+    Connect {
+        /// The socket's path.
+        socket: String,
+        /// Why.
+        source: std::io::Error,
     },
     /// Reading or writing failed.
     #[error("serial IO on {port}: {source}")]
@@ -78,17 +90,62 @@ impl<P> std::fmt::Debug for SercomLink<P> {
 
 /// Opens `port` with the e-puck's settings.
 pub fn open(port: &Path, reply_limit: Duration) -> Result<SercomLink<Box<dyn serialport::SerialPort>>, LinkError> {
+    let serial = open_port(port)?;
+    Ok(SercomLink::new(Box::new(serial), port.display().to_string(), reply_limit))
+}
+
+/// Opens `port` with the e-puck's settings, as the serial port itself (for a process that reads
+/// it without a [`SercomLink`], as the bridge process does). Opened for this process alone: a
+/// second opener is refused while it is held.
+pub fn open_port(port: &Path) -> Result<serialport::TTYPort, LinkError> {
     let name = port.display().to_string();
-    let serial = serialport::new(name.clone(), BAUD)
+    serialport::new(name.clone(), BAUD)
         .data_bits(serialport::DataBits::Eight)
         .parity(serialport::Parity::None)
         .stop_bits(serialport::StopBits::One)
         .flow_control(serialport::FlowControl::None)
         // Each read waits at most this long, so a request's time limit is kept to within it.
         .timeout(Duration::from_millis(20))
-        .open()
-        .map_err(|source| LinkError::Open { port: name.clone(), reason: source })?;
-    Ok(SercomLink::new(serial, name, reply_limit))
+        .open_native()
+        .map_err(|source| LinkError::Open { port: name, reason: source })
+}
+
+/// Connects to the bridge process holding a robot's port at `socket` (`orchestrator bridge
+/// hold --listen SOCKET`): a link whose lines the bridge relays to the robot unchanged.
+pub fn connect(socket: &Path, reply_limit: Duration) -> Result<SercomLink<BridgeSocket>, LinkError> {
+    let name = socket.display().to_string();
+    let stream = std::os::unix::net::UnixStream::connect(socket).map_err(|source| LinkError::Connect { socket: name.clone(), source })?;
+    // Each read waits at most this long, as on a serial port.
+    stream.set_read_timeout(Some(Duration::from_millis(20))).map_err(|source| LinkError::Connect { socket: name.clone(), source })?;
+    Ok(SercomLink::new(BridgeSocket(stream), name, reply_limit))
+}
+
+/// The node's end of a bridge process's socket. The end of the stream is an error here (the
+/// bridge closed the session: it stopped the robot), where a serial port that has nothing to
+/// say merely times out.
+#[derive(Debug)]
+pub struct BridgeSocket(std::os::unix::net::UnixStream);
+
+impl Read for BridgeSocket {
+    fn read(&mut self, buffer: &mut [u8]) -> std::io::Result<usize> {
+        match self.0.read(buffer)? {
+            0 if !buffer.is_empty() => Err(std::io::Error::new(
+                std::io::ErrorKind::ConnectionAborted,
+                "the bridge process closed the connection (it has stopped the robot)",
+            )),
+            read => Ok(read),
+        }
+    }
+}
+
+impl Write for BridgeSocket {
+    fn write(&mut self, bytes: &[u8]) -> std::io::Result<usize> {
+        self.0.write(bytes)
+    }
+
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.0.flush()
+    }
 }
 
 impl<P: Read + Write> SercomLink<P> {
@@ -139,6 +196,9 @@ impl<P: Read + Write> SercomLink<P> {
                     }
                 }
                 Err(error) if error.kind() == std::io::ErrorKind::TimedOut || error.kind() == std::io::ErrorKind::WouldBlock => {}
+                // A wait with a time limit returns EINTR after the process was stopped and
+                // continued (SIGSTOP, SIGCONT), signal handler or not: not a fault of the link.
+                Err(error) if error.kind() == std::io::ErrorKind::Interrupted => {}
                 Err(source) => return Err(LinkError::Io { port: self.name.clone(), source }),
             }
         }

@@ -6,9 +6,11 @@
 //! Its clock can run `--speedup` times faster than the wall clock, so a test on a small map
 //! stays short; the firmware is advanced by the scaled wall time that passed before each batch
 //! of bytes is answered. It keeps the device end open itself, so a bridge may close the port
-//! and open it again (a robot-node restarted) without the emulator noticing. SIGINT or SIGTERM
-//! ends it, removes the link, and prints the robot's true final pose as one JSON line
-//! (`{"stopped": {"x_m", "y_m", "heading_rad", "wheel_speeds"}}`).
+//! and open it again (a robot-node restarted) without the emulator noticing. Each time the
+//! wheels start or stop it prints one JSON line (`{"wheels": [left, right], "at_s": S}`, steps/s
+//! and seconds of its clock since it started), so a test or a user can watch the robot from
+//! outside. SIGINT or SIGTERM ends it, removes the link, and prints the robot's true final pose
+//! as one JSON line (`{"stopped": {"x_m", "y_m", "heading_rad", "wheel_speeds"}}`).
 
 use std::io::{Read, Write};
 use std::path::PathBuf;
@@ -74,6 +76,8 @@ pub fn execute(flags: &EmulateFlags) -> anyhow::Result<()> {
     master.set_timeout(Duration::from_millis(10)).context("setting the pseudo-terminal's read timeout")?;
     let mut last = Instant::now();
     let mut buffer = [0u8; 512];
+    let mut clock = Duration::ZERO;
+    let mut was_moving = false;
     while !fleet_process::exit_signalled() {
         let read = match master.read(&mut buffer) {
             Ok(read) => read,
@@ -82,13 +86,21 @@ pub fn execute(flags: &EmulateFlags) -> anyhow::Result<()> {
             Err(error) => return Err(error).context("reading the pseudo-terminal"),
         };
         let now = Instant::now();
-        robot.advance(now.duration_since(last).mul_f64(flags.speedup));
+        let step = now.duration_since(last).mul_f64(flags.speedup);
+        robot.advance(step);
+        clock += step;
         last = now;
         if read > 0 {
             let answer = robot.receive(&buffer[..read]);
             if !answer.is_empty() {
                 master.write_all(&answer).context("answering on the pseudo-terminal")?;
             }
+        }
+        let wheels = robot.wheel_speeds();
+        let moving = wheels != [0, 0];
+        if moving != was_moving {
+            was_moving = moving;
+            println!("{}", serde_json::json!({ "wheels": wheels, "at_s": clock.as_secs_f64() }));
         }
     }
     // Where the robot truly ended, for a test or a user to compare with what the bridge believed.

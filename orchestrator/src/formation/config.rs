@@ -365,6 +365,7 @@ fn formation_bodies(nodes: Vec<NodeFile>, robots: u16, localization: Localizatio
                 return refuse("a robot behind the bridge protocol cannot run a formation yet (no point goals)")
             }
             Some(BodyFile::Epuck { cell_m: Some(_), .. }) => return refuse("cell_m is a grid setting; a formation has no cells"),
+            Some(BodyFile::Epuck { heartbeat_ms: Some(0), .. }) => return refuse("heartbeat_ms must be at least 1"),
             Some(body @ BodyFile::Epuck { .. }) => {
                 if localization != Localization::Truth {
                     return refuse("an e-puck body needs `localization = \"truth\"`: its pose comes from its odometry");

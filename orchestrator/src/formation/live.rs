@@ -137,12 +137,11 @@ pub async fn run_with(
     for rank in &team {
         let mut args = transport_args.clone();
         if let Some((_, body)) = resolved.bodies.iter().find(|(r, _)| *r == rank.0) {
-            // An e-puck driven from the robot's node; the supervisor stops it if the node dies.
-            // Formation runs refuse robot bridge bodies, the only ones that take the key.
-            args.extend(body.robot_node_args(None));
-            if let crate::config::BodyFile::Epuck { port, .. } = body {
-                fleet.real_bodies.insert(*rank, port.clone());
-            }
+            // An e-puck driven from the robot's node through the bridge process that holds its
+            // port, which stops it if the node dies or freezes. Formation runs refuse robot
+            // bridge bodies, the only ones that take the key.
+            let held = fleet.hold_epuck(*rank, body, out, &logs).await?;
+            args.extend(body.robot_node_args(None, held.as_deref()));
         }
         fleet.start_robot(&robot_bin, *rank, &args, &logs).await?;
     }

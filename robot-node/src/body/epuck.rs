@@ -5,11 +5,21 @@
 //! in the world's frame ([`EpuckBody::start_at`], [`EpuckBody::go_to`]), and it reports the
 //! pose it stopped at.
 //!
-//! The serial link blocks, so it lives on a thread of its own, which the node talks to through
-//! two bounded channels (room for the start cell and one move; one report). When the node drops
-//! the body (any exit short of SIGKILL) the thread stops the wheels. A SIGKILLed node cannot: a
-//! stock e-puck then drives on at its last speed, and the orchestrator sends the `S`
-//! (docs/bridge.md).
+//! The link is the serial port itself (`--epuck PORT`, by hand) or the bridge process that
+//! holds the port (`--epuck-socket SOCKET`, what the orchestrator starts; `orchestrator bridge
+//! hold`), which relays the same SerCom lines: the code that speaks to the robot is the same
+//! [`bridge_serial::SercomLink`] either way. Through the bridge the node sends a heartbeat
+//! ([`bridge::hold::HEARTBEAT_REQUEST`], a harmless read) whenever it has had nothing to ask
+//! for a third of the bridge's timeout, so the bridge can tell a frozen or hung node from an
+//! idle one and stop the robot of the first.
+//!
+//! The link blocks, so it lives on a thread of its own, which the node talks to through two
+//! bounded channels (room for the start cell and one move; one report). When the node drops the
+//! body (any exit short of SIGKILL) the thread stops the wheels. A SIGKILLed or frozen node
+//! cannot: a stock e-puck then drives on at its last speed, and the bridge process sends the `S`
+//! (docs/bridge.md). The heartbeat comes from this thread, not from the node's event loop: a
+//! node whose loop hangs while this thread lives finishes the move it was given, and the robot
+//! stops at its goal or at the move's time limit.
 
 use std::path::PathBuf;
 use std::sync::mpsc::{Receiver, RecvTimeoutError, SyncSender, TryRecvError};
@@ -57,7 +67,25 @@ impl EpuckBody {
     /// Opens the port and checks that an e-puck answers it (its version), then starts the
     /// robot's thread.
     pub fn open(args: &BodyArgs, port: PathBuf) -> anyhow::Result<EpuckBody> {
-        let mut link = bridge_serial::open(&port, Duration::from_millis(args.reply_ms))?;
+        let link = bridge_serial::open(&port, Duration::from_millis(args.reply_ms))?;
+        Self::start(args, link, &port, None)
+    }
+
+    /// Connects to the bridge process holding the robot's port at `socket`, checks that an
+    /// e-puck answers through it, then starts the robot's thread, which keeps the bridge's
+    /// heartbeat.
+    pub fn connect(args: &BodyArgs, socket: PathBuf) -> anyhow::Result<EpuckBody> {
+        let link = bridge_serial::connect(&socket, Duration::from_millis(args.reply_ms))?;
+        let heartbeat = bridge::hold::heartbeat_period(Duration::from_millis(args.heartbeat_ms));
+        Self::start(args, link, &socket, Some(heartbeat))
+    }
+
+    fn start<P: std::io::Read + std::io::Write + Send + 'static>(
+        args: &BodyArgs,
+        mut link: bridge_serial::SercomLink<P>,
+        port: &std::path::Path,
+        heartbeat: Option<Duration>,
+    ) -> anyhow::Result<EpuckBody> {
         match link.request(Request::Version)? {
             Reply::Version(version) => tracing::info!(port = %port.display(), %version, "e-puck answered"),
             other => anyhow::bail!("{}: expected a version reply, got {other:?}", port.display()),
@@ -65,8 +93,11 @@ impl EpuckBody {
         link.stop()?;
         let (goals, goal_rx) = std::sync::mpsc::sync_channel(2);
         let (report_tx, reports) = tokio::sync::mpsc::channel(1);
-        let settings =
-            Settings { move_limit: Duration::from_millis(args.move_limit_ms), period: Duration::from_millis(args.control_ms.max(1)) };
+        let settings = Settings {
+            move_limit: Duration::from_millis(args.move_limit_ms),
+            period: Duration::from_millis(args.control_ms.max(1)),
+            heartbeat,
+        };
         let thread = std::thread::Builder::new()
             .name("epuck".into())
             .spawn(move || drive(link, settings, goal_rx, report_tx))
@@ -135,6 +166,8 @@ impl Drop for EpuckBody {
 struct Settings {
     move_limit: Duration,
     period: Duration,
+    /// Through a bridge process: the longest the link may stay quiet.
+    heartbeat: Option<Duration>,
 }
 
 /// The robot's thread: waits for goals, drives to each, reports; stops the wheels on the way out.
@@ -152,9 +185,12 @@ fn drive<P: std::io::Read + std::io::Write>(
         ..ControllerConfig::default()
     });
     let outcome = loop {
-        let goal = match goals.recv_timeout(Duration::from_millis(200)) {
+        let goal = match goals.recv_timeout(settings.heartbeat.unwrap_or(Duration::from_millis(200))) {
             Ok(goal) => goal,
-            Err(RecvTimeoutError::Timeout) => continue,
+            Err(RecvTimeoutError::Timeout) => match heartbeat(&mut link, &settings) {
+                Ok(()) => continue,
+                Err(error) => break Err(error),
+            },
             Err(RecvTimeoutError::Disconnected) => break Ok(()),
         };
         match goal {
@@ -236,7 +272,35 @@ fn drive_to_goal<P: std::io::Read + std::io::Write>(
             Drive::Idle => return Ok(true),
             Drive::Failed(error) => return Err(error.to_string()),
         }
+        pause(link, settings)?;
+    }
+}
+
+/// Waits one control period; through a bridge process, with a heartbeat in every stretch of it
+/// as long as the heartbeat period, so a slow controller is not taken for a frozen node.
+fn pause<P: std::io::Read + std::io::Write>(link: &mut bridge_serial::SercomLink<P>, settings: &Settings) -> Result<(), String> {
+    let Some(beat) = settings.heartbeat else {
         std::thread::sleep(settings.period);
+        return Ok(());
+    };
+    let mut left = settings.period;
+    while left > beat {
+        std::thread::sleep(beat);
+        heartbeat(link, settings)?;
+        left -= beat;
+    }
+    std::thread::sleep(left);
+    Ok(())
+}
+
+/// Through a bridge process, the heartbeat (module docs); nothing on a port of our own.
+fn heartbeat<P: std::io::Read + std::io::Write>(link: &mut bridge_serial::SercomLink<P>, settings: &Settings) -> Result<(), String> {
+    if settings.heartbeat.is_none() {
+        return Ok(());
+    }
+    match link.request(bridge::hold::HEARTBEAT_REQUEST) {
+        Ok(_) => Ok(()),
+        Err(error) => Err(format!("the bridge's heartbeat failed: {error}")),
     }
 }
 

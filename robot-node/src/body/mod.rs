@@ -1,5 +1,5 @@
 //! A real robot as a grid robot's body, in place of the body the world-server simulates: an
-//! e-puck over its serial port ([`epuck`]) or a robot with its own controller behind the TCP
+//! e-puck over its serial port or through the bridge process that holds the port ([`epuck`]), or a robot with its own controller behind the TCP
 //! robot bridge protocol ([`bridged`], docs/bridge-protocol.md). The algorithm in the node does
 //! not change; only where its body commands go does.
 //!
@@ -37,6 +37,17 @@ pub struct BodyArgs {
     /// Drive an e-puck on this serial port instead of a body in the world.
     #[arg(long, conflicts_with = "bridge")]
     pub epuck: Option<PathBuf>,
+    /// Drive an e-puck through the bridge process that holds its serial port (`orchestrator
+    /// bridge hold --listen SOCKET`, which the orchestrator starts for every e-puck of a live
+    /// run) instead of a body in the world; the bridge stops the robot if this node's heartbeat
+    /// stops.
+    #[arg(long, conflicts_with_all = ["epuck", "bridge"])]
+    pub epuck_socket: Option<PathBuf>,
+    /// With --epuck-socket: the bridge process's heartbeat timeout, milliseconds (its
+    /// `--heartbeat-ms`); the node sends a heartbeat every third of it while it has nothing else
+    /// to ask the robot.
+    #[arg(long, default_value_t = 300)]
+    pub heartbeat_ms: u64,
     /// Drive a robot that speaks the robot bridge protocol at this address instead of a body in
     /// the world.
     #[arg(long)]
@@ -96,6 +107,12 @@ impl RealBody {
         }
         if let Some(port) = &args.epuck {
             return Ok(Some(RealBody::Epuck(epuck::EpuckBody::open(args, port.clone())?)));
+        }
+        if let Some(socket) = &args.epuck_socket {
+            if args.heartbeat_ms == 0 {
+                anyhow::bail!("--heartbeat-ms must be at least 1");
+            }
+            return Ok(Some(RealBody::Epuck(epuck::EpuckBody::connect(args, socket.clone())?)));
         }
         if let Some(address) = args.bridge {
             return Ok(Some(RealBody::Bridged(bridged::BridgedBody::connect(args, address, rank).await?)));
