@@ -242,6 +242,118 @@ fn bridge_log(out: &Path, rank: u16) -> String {
     std::fs::read_to_string(out.join("logs").join(format!("bridge-{rank}.log"))).unwrap_or_default()
 }
 
+/// The next line `stream` receives (without its line end), `None` at the end of the stream.
+fn read_line(stream: &mut std::os::unix::net::UnixStream) -> Option<String> {
+    use std::io::Read;
+    let mut line = Vec::new();
+    let mut byte = [0u8; 1];
+    loop {
+        match stream.read(&mut byte) {
+            Ok(0) => return None,
+            Ok(_) if byte[0] == b'\n' => return Some(String::from_utf8_lossy(&line).trim_end_matches('\r').to_owned()),
+            Ok(_) => line.push(byte[0]),
+            Err(error) => panic!("reading from the bridge: {error}"),
+        }
+    }
+}
+
+/// Connects to a bridge process's socket as a robot-node would.
+fn node_of(socket: &Path) -> std::os::unix::net::UnixStream {
+    let stream = std::os::unix::net::UnixStream::connect(socket).unwrap();
+    stream.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+    stream
+}
+
+#[test]
+fn the_bridge_process_relays_and_refuses_a_bad_line_or_a_second_node_and_stops_the_robot_each_time() {
+    use std::io::Write;
+    let _guard = fleet_lock();
+    let dir = fresh_out("bridge-hold");
+    std::fs::create_dir_all(&dir).unwrap();
+    let link = dir.join("epuck");
+    let emulator = Emulator::start(&link, &[]);
+    let hold = |port: &Path, socket: &Path, extra: &[&str]| {
+        let mut args = vec!["bridge", "hold", "--port", port.to_str().unwrap(), "--listen", socket.to_str().unwrap()];
+        args.extend(extra);
+        orchestrator(&args, Duration::from_secs(10))
+    };
+    // Bad flags and files: exit 2 and a named error.
+    let refused = [
+        (hold(&link, &dir.join("a.sock"), &["--heartbeat-ms", "0"]), "--heartbeat-ms must be at least 1"),
+        (hold(&dir.join("nothing"), &dir.join("b.sock"), &[]), "cannot open the serial port"),
+        (
+            {
+                std::fs::write(dir.join("file.sock"), "a file").unwrap();
+                hold(&link, &dir.join("file.sock"), &[])
+            },
+            "exists and is not a socket",
+        ),
+    ];
+    for (output, named) in refused {
+        assert_eq!(output.status.code(), Some(2), "{output:?}");
+        assert!(String::from_utf8_lossy(&output.stderr).contains(named), "{output:?}");
+    }
+    let socket = dir.join("bridge.sock");
+    let log_path = dir.join("bridge.log");
+    let mut bridge = KillOnDrop(
+        Command::new(bin("orchestrator"))
+            .args(["bridge", "hold", "--port", link.to_str().unwrap(), "--listen", socket.to_str().unwrap(), "--heartbeat-ms", "2000"])
+            .stdout(Stdio::null())
+            .stderr(std::fs::File::create(&log_path).unwrap())
+            .spawn()
+            .unwrap(),
+    );
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while !socket.exists() {
+        assert!(Instant::now() < deadline && bridge.try_wait().unwrap().is_none(), "the bridge never listened");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    // Lines are relayed as they are, the wheel speeds clamped to the firmware's range.
+    let mut node = node_of(&socket);
+    node.write_all(b"D,300,5000\r").unwrap();
+    assert_eq!(read_line(&mut node).as_deref(), Some("d"));
+    node.write_all(b"E\r").unwrap();
+    assert_eq!(read_line(&mut node).as_deref(), Some("e,300,1000"));
+    assert_eq!(emulator.next_wheels(Duration::from_secs(5)), Some([300, 1000]));
+    // One node at a time: a second one's connection is closed at once, the first goes on.
+    let mut second = node_of(&socket);
+    assert_eq!(read_line(&mut second), None);
+    node.write_all(b"E\r").unwrap();
+    assert_eq!(read_line(&mut node).as_deref(), Some("e,300,1000"));
+    // A line the bridge does not relay stops the robot and ends the session.
+    node.write_all(b"X,1\r").unwrap();
+    assert_eq!(read_line(&mut node), None);
+    assert_eq!(emulator.next_wheels(Duration::from_secs(5)), Some([0, 0]));
+    // The next node is served; a closed connection stops its robot too.
+    let mut third = node_of(&socket);
+    third.write_all(b"D,100,100\r").unwrap();
+    assert_eq!(read_line(&mut third).as_deref(), Some("d"));
+    assert_eq!(emulator.next_wheels(Duration::from_secs(5)), Some([100, 100]));
+    drop(third);
+    assert_eq!(emulator.next_wheels(Duration::from_secs(5)), Some([0, 0]));
+    // SIGTERM: the robot is stopped again, the socket removed, exit 0.
+    let mut fourth = node_of(&socket);
+    fourth.write_all(b"D,-200,200\r").unwrap();
+    assert_eq!(read_line(&mut fourth).as_deref(), Some("d"));
+    assert_eq!(emulator.next_wheels(Duration::from_secs(5)), Some([-200, 200]));
+    send_signal(bridge.id(), libc::SIGTERM);
+    let status = wait_output(&mut bridge, Duration::from_secs(10)).status;
+    assert!(status.success(), "{status:?}");
+    assert_eq!(emulator.next_wheels(Duration::from_secs(5)), Some([0, 0]));
+    assert!(!socket.exists(), "the socket was left behind");
+    let log = std::fs::read_to_string(&log_path).unwrap();
+    for said in [
+        "refused a second robot-node",
+        "refused the robot-node's line \"X,1\"",
+        "the robot-node closed its connection",
+        "the bridge process was told to end left=-200 right=200",
+    ] {
+        assert!(log.contains(said), "{said:?} not in the log:\n{log}");
+    }
+    assert_eq!(log.matches("stopped the robot (it acknowledged S)").count(), 3, "{log}");
+    emulator.stop();
+}
+
 #[test]
 fn a_killed_bridged_node_has_its_robot_stopped_by_its_bridge_process_and_the_others_finish() {
     let _guard = fleet_lock();
@@ -296,7 +408,13 @@ fn a_frozen_bridged_node_has_its_driving_robot_stopped_by_its_bridge_process_and
     send_signal(node, libc::SIGSTOP);
     // Frozen, the node can send nothing: only its bridge process can stop the wheels.
     let stopped = emulator.next_wheels(Duration::from_secs(10));
-    let log = bridge_log(&out, 1);
+    // The bridge logs the stop once the robot's acknowledgement is in, just after the wheels stop.
+    let deadline = Instant::now() + Duration::from_secs(5);
+    let mut log = bridge_log(&out, 1);
+    while !log.contains("stopped the robot (it acknowledged S)") && Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(20));
+        log = bridge_log(&out, 1);
+    }
     send_signal(node, libc::SIGCONT);
     assert_eq!(stopped, Some([0, 0]), "the frozen node's robot kept driving; bridge log:\n{log}");
     assert!(log.contains("no request or heartbeat from the robot-node"), "{log}");

@@ -140,7 +140,9 @@ async fn serve(flags: &HoldFlags) -> anyhow::Result<std::process::ExitCode> {
             },
             Wake::FromNode(read) => {
                 let stop = match read {
+                    // A node that dies with replies unread resets the connection: it closed it.
                     Ok(0) => hold.node_closed(),
+                    Err(error) if error.kind() == std::io::ErrorKind::ConnectionReset => hold.node_closed(),
                     Ok(read) => relay_to_robot(&mut hold, node.as_mut(), &from_node[..read], now, &mut port).await,
                     Err(error) => hold.node_failed(error.to_string()),
                 };
