@@ -8,8 +8,9 @@
 //!
 //! - the node's connection closes or fails (the node exited, was killed, or crashed);
 //! - nothing arrived from the node within the heartbeat timeout of the last line either way
-//!   (the node's last request, or the robot's last reply to it): the node is frozen (SIGSTOP)
-//!   or hung. A healthy node sends a heartbeat while it has nothing to ask
+//!   (the node's last request, or the robot's first line after it: the node may have been
+//!   waiting for that reply): the node is frozen (SIGSTOP) or hung. Further lines from the robot
+//!   do not count, so a robot that chatters cannot keep a frozen node's session open. A healthy node sends a heartbeat while it has nothing to ask
 //!   ([`HEARTBEAT_REQUEST`], a harmless read);
 //! - a line from the node is not a request the bridge relays ([`Request::parse`]), is longer
 //!   than [`MAX_LINE`], or the node does not read its replies;
@@ -111,6 +112,8 @@ pub struct Busy;
 struct Session {
     /// The last line either way.
     last_heard: Duration,
+    /// A request was relayed and the robot has not answered it yet.
+    awaiting_reply: bool,
     wheels: [i32; 2],
 }
 
@@ -142,7 +145,7 @@ impl Hold {
         if self.session.is_some() {
             return Err(Busy);
         }
-        self.session = Some(Session { last_heard: now, wheels: [0, 0] });
+        self.session = Some(Session { last_heard: now, awaiting_reply: false, wheels: [0, 0] });
         Ok(())
     }
 
@@ -158,6 +161,7 @@ impl Hold {
             }
         };
         session.last_heard = session.last_heard.max(now);
+        session.awaiting_reply = true;
         match request {
             // What the robot is actually told: the line clamps.
             Request::SetSpeed { left, right } => session.wheels = [left, right].map(|speed| speed.clamp(-MAX_WHEEL_SPEED, MAX_WHEEL_SPEED)),
@@ -172,11 +176,14 @@ impl Hold {
         self.end(StopReason::Malformed { line: String::new(), error: SercomError::TooLong(length) })
     }
 
-    /// The robot sent a line at `now` (relayed to the node while one is served): the node may
-    /// have been waiting for it, so the silence counts from here.
+    /// The robot sent a line at `now` (relayed to the node while one is served): if it is the
+    /// first since the node's last request, the node may have been waiting for it, so the
+    /// silence counts from here.
     pub fn robot_line(&mut self, now: Duration) {
         if let Some(session) = self.session.as_mut() {
-            session.last_heard = session.last_heard.max(now);
+            if std::mem::take(&mut session.awaiting_reply) {
+                session.last_heard = session.last_heard.max(now);
+            }
         }
     }
 
@@ -303,6 +310,19 @@ mod tests {
         hold.robot_line(MS(250));
         assert_eq!(hold.tick(MS(500)), None);
         assert!(hold.tick(MS(550)).is_some());
+    }
+
+    #[test]
+    fn a_robot_that_chatters_does_not_keep_a_silent_nodes_robot_driving() {
+        let mut hold = Hold::new(MS(300));
+        hold.connect(MS(0)).unwrap();
+        driving(&mut hold, 0);
+        hold.robot_line(MS(10));
+        for at in (20..400).step_by(20) {
+            hold.robot_line(MS(at));
+        }
+        assert_eq!(hold.deadline(), Some(MS(310)));
+        assert_eq!(hold.tick(MS(310)).map(|stop| stop.wheels), Some([400, -1000]));
     }
 
     #[test]

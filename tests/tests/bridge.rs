@@ -265,6 +265,36 @@ fn node_of(socket: &Path) -> std::os::unix::net::UnixStream {
 }
 
 #[test]
+fn a_killed_orchestrator_has_its_bridge_processes_stop_their_driving_robots() {
+    let _guard = fleet_lock();
+    let dir = fresh_out("bridge-orphan");
+    std::fs::create_dir_all(&dir).unwrap();
+    let link = dir.join("epuck1");
+    let config = fleet_config(&dir, &format!("{{ kind = \"epuck\", port = \"{}\" }}", link.display()));
+    let emulator = Emulator::start(&link, &["--speedup", "1"]);
+    let out = dir.join("live");
+    // Over TCP: the orchestrator is SIGKILLed, so it cannot clean iceoryx2's files up itself.
+    let mut run = spawn_orchestrator(&["run", config.to_str().unwrap(), "--transport", "tcp", "--out", out.to_str().unwrap(), "--json"]);
+    loop {
+        match emulator.next_wheels(LIMIT) {
+            Some([0, 0]) => {}
+            Some(_) => break,
+            None => panic!("the emulated robot never drove"),
+        }
+    }
+    emulator.drain();
+    run.kill().unwrap();
+    run.wait().unwrap();
+    // The kernel sends each fleet process SIGTERM as its parent dies: the bridge stops the robot.
+    assert_eq!(emulator.next_wheels(Duration::from_secs(10)), Some([0, 0]));
+    assert_fleet_gone(&out);
+    let log = bridge_log(&out, 1);
+    assert!(log.contains("the bridge process was told to end") && log.contains("stopped the robot (it acknowledged S)"), "{log}");
+    assert!(!out.join("bridge-1.sock").exists(), "the bridge's socket was left behind");
+    assert_eq!(emulator.stop()["wheel_speeds"], serde_json::json!([0, 0]));
+}
+
+#[test]
 fn the_bridge_process_relays_and_refuses_a_bad_line_or_a_second_node_and_stops_the_robot_each_time() {
     use std::io::Write;
     let _guard = fleet_lock();

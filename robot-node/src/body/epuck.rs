@@ -234,7 +234,12 @@ fn drive<P: std::io::Read + std::io::Write>(
     };
     // The stock firmware drives on at its last speed until told to stop.
     if let Err(error) = link.stop() {
-        tracing::error!(%error, "could not stop the e-puck");
+        if settings.heartbeat.is_some() {
+            // The bridge process sends the `S` itself when the link drops.
+            tracing::warn!(%error, "could not send S through the bridge process, which stops the robot itself when the link drops");
+        } else {
+            tracing::error!(%error, "could not stop the e-puck");
+        }
     }
     if let Err(reason) = outcome {
         tracing::error!(%reason, "the e-puck body failed; the robot is stopped");
