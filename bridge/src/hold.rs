@@ -273,6 +273,7 @@ impl LineBuffer {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use proptest::strategy::Strategy;
 
     const MS: fn(u64) -> Duration = Duration::from_millis;
 
@@ -386,6 +387,47 @@ mod tests {
         hold.node_line("E", MS(900));
         assert_eq!(hold.deadline(), Some(MS(1300)));
         assert_eq!(hold.tick(MS(100)), None);
+    }
+
+    proptest::proptest! {
+        /// Whatever a node sends, the rule never panics, relays only requests the firmware reads
+        /// with their speeds in range, and a session it ended stays ended.
+        #[test]
+        fn no_input_panics_the_rule_or_gets_an_unchecked_line_through(
+            chunks in proptest::collection::vec(
+                proptest::prop_oneof![
+                    proptest::collection::vec(proptest::num::u8::ANY, 0..400),
+                    proptest::string::string_regex("([DdEQNPSVRHz]|DD)(,-?[0-9]{1,7}){0,3}\r")
+                        .unwrap()
+                        .prop_map(String::into_bytes),
+                ],
+                0..12,
+            )
+        ) {
+            let mut hold = Hold::new(MS(300));
+            let mut lines = LineBuffer::default();
+            hold.connect(MS(0)).unwrap();
+            for (at, chunk) in chunks.iter().enumerate() {
+                for input in lines.push(chunk) {
+                    let relay = match input {
+                        Input::Line(line) => hold.node_line(&line, MS(at as u64)),
+                        Input::Overlong(length) => hold.node_overlong(length).map_or(Relay::Nothing, Relay::Stop),
+                    };
+                    match relay {
+                        Relay::Forward(line) => {
+                            proptest::prop_assert!(hold.serving());
+                            let request = Request::parse(&line);
+                            proptest::prop_assert!(request.is_ok(), "{:?}", line);
+                            if let Ok(Request::SetSpeed { left, right }) = request {
+                                proptest::prop_assert!(left.abs() <= MAX_WHEEL_SPEED && right.abs() <= MAX_WHEEL_SPEED);
+                            }
+                        }
+                        Relay::Stop(_) => proptest::prop_assert!(!hold.serving()),
+                        Relay::Nothing => {}
+                    }
+                }
+            }
+        }
     }
 
     #[test]
