@@ -166,7 +166,8 @@ impl Drop for EpuckBody {
 struct Settings {
     move_limit: Duration,
     period: Duration,
-    /// Through a bridge process: the longest the link may stay quiet.
+    /// Through a bridge process: the heartbeat period, the longest this thread lets the link
+    /// stay quiet.
     heartbeat: Option<Duration>,
 }
 
