@@ -75,7 +75,8 @@ pub enum Command {
         #[command(flatten)]
         flags: Overrides,
     },
-    /// The real robot bridge: emulate an e-puck on a pseudo-terminal, or probe a robot's port.
+    /// The real robot bridge: hold an e-puck's port for its robot-node, emulate an e-puck on a
+    /// pseudo-terminal, or probe a robot's port.
     #[command(subcommand)]
     Bridge(crate::bridge::BridgeCommand),
     /// Talk to a live run: status, kill, pause, resume, stop, logs.
