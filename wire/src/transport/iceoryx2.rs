@@ -92,6 +92,11 @@
 //! its stale resources ([`cleanup_dead_nodes`]). [`Iceoryx2Mailbox::watch`] turns that into a
 //! peer-down report ([`NodeWatch`]) for endpoints no supervisor of ours started, the shared-memory
 //! counterpart of a TCP connection the dead peer's kernel closes.
+//!
+//! A process SIGKILLed while it is still starting up can leave files that iceoryx2's cleanup
+//! never removes (it was writing one of its node's files). A supervisor that reaped it removes
+//! them with [`cleanup_after`], which knows the process's nodes by the pid and the creation time
+//! in their ids, and, once a whole fleet is reaped, [`cleanup_after_fleet`] (see [`reaped`]).
 
 use std::collections::{HashMap, VecDeque};
 use std::hash::{BuildHasher, Hasher};
@@ -116,6 +121,9 @@ use ::iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubF
 use tokio::sync::oneshot;
 
 pub use super::Delivery;
+pub use reaped::{cleanup_after, cleanup_after_fleet, Cleaned, ReapedProcess};
+
+pub mod reaped;
 
 /// The iceoryx2 service flavour of every port here: `ipc` with thread-safe internals, so the
 /// public side can hold a `Notifier` on its own wake event (see the module docs). It shares
