@@ -30,7 +30,7 @@ use tokio::process::{Child, Command};
 use wire::messages::orchestrator_to_robot::{self, Start};
 use wire::messages::world_to_orchestrator::TruthReport;
 use wire::messages::{orchestrator_to_world, robot_to_orchestrator, world_to_orchestrator, Message};
-use wire::transport::iceoryx2::Iceoryx2Sizing;
+use wire::transport::iceoryx2::{Iceoryx2Sizing, ReapedProcess};
 use wire::transport::{format_tcp_addresses, Directory, Mailbox, TransportKind};
 use wire::Endpoint;
 
@@ -67,7 +67,26 @@ struct FleetEntry {
 pub(crate) struct Spawned {
     pub(crate) child: Child,
     pub(crate) pid: u32,
-    pub(crate) reaped: bool,
+    /// Taken before the process was started.
+    started: Instant,
+    /// Taken once `waitpid` returned for it (or it was given up on after a SIGKILL).
+    reaped: Option<Instant>,
+}
+
+impl Spawned {
+    pub(crate) fn is_reaped(&self) -> bool {
+        self.reaped.is_some()
+    }
+
+    /// Records that the process was reaped, now (the first time only).
+    pub(crate) fn mark_reaped(&mut self) {
+        self.reaped.get_or_insert_with(Instant::now);
+    }
+
+    /// The process's life, for the iceoryx2 clean-up after it, once it is reaped.
+    fn reaped_process(&self) -> Option<ReapedProcess> {
+        Some(ReapedProcess { pid: self.pid, started: self.started, reaped: self.reaped? })
+    }
 }
 
 /// The fleet's processes and the orchestrator's inbox; shared by both missions.
@@ -89,6 +108,8 @@ pub(crate) struct Fleet {
     pub(crate) robot_commands: BTreeMap<Rank, (PathBuf, Vec<String>, PathBuf)>,
     /// Every process started here, for a caller that checks they are all gone afterwards.
     pub(crate) footprint: Footprint,
+    /// Robot processes replaced by a restart (reaped before it), for the clean-up after the fleet.
+    replaced: Vec<Spawned>,
 }
 
 /// What a live run started, filled in as it starts things so that it is complete even when the
@@ -841,6 +862,7 @@ impl Fleet {
             real_bodies: BTreeMap::new(),
             robot_commands: BTreeMap::new(),
             footprint: Footprint::default(),
+            replaced: Vec::new(),
         }
     }
 
@@ -891,7 +913,7 @@ impl Fleet {
             .with_context(|| format!("starting robot-node {rank} again"))?;
         let pid = spawned.pid;
         self.footprint.add_pid(pid);
-        self.robots.insert(rank, spawned);
+        self.replaced.extend(self.robots.insert(rank, spawned));
         Ok(pid)
     }
 
@@ -1059,18 +1081,18 @@ impl Fleet {
     /// The first process that has already exited, if any.
     pub(crate) fn exited_early(&mut self) -> Option<String> {
         if matches!(self.world.child.try_wait(), Ok(Some(_))) {
-            self.world.reaped = true;
+            self.world.mark_reaped();
             return Some("world-server".into());
         }
         if let Some(planner) = &mut self.planner {
             if matches!(planner.child.try_wait(), Ok(Some(_))) {
-                planner.reaped = true;
+                planner.mark_reaped();
                 return Some(self.planner_role.into());
             }
         }
         for (rank, spawned) in &mut self.robots {
             if matches!(spawned.child.try_wait(), Ok(Some(_))) {
-                spawned.reaped = true;
+                spawned.mark_reaped();
                 return Some(format!("robot-node {rank}"));
             }
         }
@@ -1082,11 +1104,11 @@ impl Fleet {
     pub(crate) fn crashed_robots(&mut self, killed: &BTreeSet<Rank>) -> Vec<Rank> {
         let mut gone = Vec::new();
         for (rank, spawned) in &mut self.robots {
-            if killed.contains(rank) || spawned.reaped {
+            if killed.contains(rank) || spawned.is_reaped() {
                 continue;
             }
             if let Ok(Some(status)) = spawned.child.try_wait() {
-                spawned.reaped = true;
+                spawned.mark_reaped();
                 tracing::warn!(%rank, %status, "robot-node exited");
                 gone.push(*rank);
             }
@@ -1156,7 +1178,7 @@ impl Fleet {
     #[allow(unsafe_code)]
     pub(crate) fn signal(&self, rank: Rank, signal: libc::c_int) {
         match self.robots.get(&rank) {
-            Some(spawned) if !spawned.reaped => {
+            Some(spawned) if !spawned.is_reaped() => {
                 // The pid is our own unreaped child's, so it cannot have been reused.
                 let pid = spawned.pid as libc::pid_t;
                 // SAFETY: kill(2) with a valid signal number has no memory-safety preconditions.
@@ -1177,7 +1199,7 @@ impl Fleet {
                 // Reap at once: a zombie keeps its pid and file locks, and iceoryx2 would not see
                 // the node as dead.
                 let _ = tokio::time::timeout(STOP_PATIENCE, spawned.child.wait()).await;
-                spawned.reaped = true;
+                spawned.mark_reaped();
                 format!("pid {pid}")
             }
             None => "remote; not killable from here".to_owned(),
@@ -1185,9 +1207,11 @@ impl Fleet {
         self.announce_down(rank);
         if self.transport == TransportKind::Iceoryx2 {
             // Listing and removing a dead node's resources takes tens to hundreds of ms: off the
-            // runtime thread, so the supervisor keeps reading the fleet meanwhile.
-            tokio::task::spawn_blocking(|| {
-                if let Err(error) = wire::transport::iceoryx2::cleanup_dead_nodes() {
+            // runtime thread, so the supervisor keeps reading the fleet meanwhile. The process's
+            // own nodes first, also what iceoryx2 would leave of a process killed while starting.
+            let reaped: Vec<ReapedProcess> = self.robots.get(&rank).and_then(Spawned::reaped_process).into_iter().collect();
+            tokio::task::spawn_blocking(move || {
+                if let Err(error) = wire::transport::iceoryx2::cleanup_after(&reaped) {
                     tracing::warn!(%error, "iceoryx2 dead-node cleanup failed");
                 }
             });
@@ -1212,19 +1236,39 @@ impl Fleet {
         all.extend(self.planner.as_mut());
         all.push(&mut self.world);
         for spawned in all {
-            if spawned.reaped {
+            if spawned.is_reaped() {
                 continue;
             }
             if tokio::time::timeout(STOP_PATIENCE, spawned.child.wait()).await.is_err() {
                 let _ = spawned.child.start_kill();
                 let _ = tokio::time::timeout(STOP_PATIENCE, spawned.child.wait()).await;
             }
-            spawned.reaped = true;
+            spawned.mark_reaped();
         }
         if self.transport == TransportKind::Iceoryx2 {
-            if let Err(error) = wire::transport::iceoryx2::cleanup_dead_nodes() {
-                tracing::warn!(%error, "iceoryx2 dead-node cleanup failed");
+            self.clean_up_after_the_fleet();
+        }
+    }
+
+    /// Removes what the fleet's processes, all reaped, left in iceoryx2: their nodes, also what
+    /// iceoryx2's own cleanup would leave of a process killed while it started (a restarted robot
+    /// fenced at once), and the fleet's unfinished services; then every other dead node.
+    fn clean_up_after_the_fleet(&self) {
+        let mut spawned: Vec<&Spawned> = vec![&self.world];
+        spawned.extend(self.planner.iter());
+        spawned.extend(self.robots.values());
+        spawned.extend(self.replaced.iter());
+        let reaped: Vec<ReapedProcess> = spawned.into_iter().filter_map(Spawned::reaped_process).collect();
+        let cleaned = match self.mailbox.iceoryx2_fleet() {
+            Some(fleet) => wire::transport::iceoryx2::cleanup_after_fleet(fleet, &reaped),
+            None => wire::transport::iceoryx2::cleanup_after(&reaped),
+        };
+        match cleaned {
+            Ok(cleaned) if cleaned.unfinished_files + cleaned.unfinished_services > 0 => {
+                tracing::info!(?cleaned, "iceoryx2: removed files its own cleanup leaves of processes killed while starting")
             }
+            Ok(_) => {}
+            Err(error) => tracing::warn!(%error, "iceoryx2 dead-node cleanup failed"),
         }
     }
 }
@@ -1233,9 +1277,10 @@ pub(crate) fn spawn(mut cmd: Command, log: &Path) -> anyhow::Result<Spawned> {
     let file = std::fs::File::create(log).with_context(|| format!("creating {}", log.display()))?;
     let stderr = file.try_clone().with_context(|| format!("duplicating {}", log.display()))?;
     cmd.stdin(Stdio::null()).stdout(Stdio::from(file)).stderr(Stdio::from(stderr)).kill_on_drop(true);
+    let started = Instant::now();
     let child = cmd.spawn().context("spawning the process")?;
     let pid = child.id().context("the process exited before its pid could be read")?;
-    Ok(Spawned { child, pid, reaped: false })
+    Ok(Spawned { child, pid, started, reaped: None })
 }
 
 /// Chooses `count` distinct TCP ports that can be bound on `ip` now, for the listeners of the

@@ -504,16 +504,17 @@ fn status_of(fleet: &Fleet, faults: &FaultPlan) -> FleetStatus {
 }
 
 fn status_with(fleet: &Fleet, alive: &BTreeSet<Rank>, iteration: u64) -> FleetStatus {
-    let mut processes = vec![ProcessStatus { role: "world-server".into(), rank: None, pid: fleet.world.pid, alive: !fleet.world.reaped }];
+    let mut processes =
+        vec![ProcessStatus { role: "world-server".into(), rank: None, pid: fleet.world.pid, alive: !fleet.world.is_reaped() }];
     if let Some(planner) = &fleet.planner {
-        processes.push(ProcessStatus { role: fleet.planner_role.into(), rank: None, pid: planner.pid, alive: !planner.reaped });
+        processes.push(ProcessStatus { role: fleet.planner_role.into(), rank: None, pid: planner.pid, alive: !planner.is_reaped() });
     }
     for (rank, spawned) in &fleet.robots {
         processes.push(ProcessStatus {
             role: "robot-node".into(),
             rank: Some(rank.0),
             pid: spawned.pid,
-            alive: alive.contains(rank) && !spawned.reaped,
+            alive: alive.contains(rank) && !spawned.is_reaped(),
         });
     }
     for (rank, pid) in &fleet.remote_pids {

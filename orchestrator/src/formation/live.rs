@@ -351,14 +351,14 @@ fn add_to_fleet_json(out: &std::path::Path, pid: u32) -> anyhow::Result<()> {
 
 /// Waits for a process told to stop; kills it if it does not.
 async fn stop_process(process: &mut Spawned) {
-    if process.reaped {
+    if process.is_reaped() {
         return;
     }
     if tokio::time::timeout(crate::live::STOP_PATIENCE, process.child.wait()).await.is_err() {
         let _ = process.child.start_kill();
         let _ = tokio::time::timeout(crate::live::STOP_PATIENCE, process.child.wait()).await;
     }
-    process.reaped = true;
+    process.mark_reaped();
 }
 
 async fn follow(
@@ -503,7 +503,7 @@ async fn follow(
                 }
                 if let Some(process) = localizer.as_deref_mut() {
                     if let Ok(Some(status)) = process.child.try_wait() {
-                        process.reaped = true;
+                        process.mark_reaped();
                         tracing::warn!(%status, "the localizer process ended: the robots' configuration goes stale");
                         if !quiet {
                             println!("the localizer ({}) is gone at {world_s:.1} world s: localizer_lost", process.pid);

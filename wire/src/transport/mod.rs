@@ -164,6 +164,14 @@ impl Mailbox {
         self.me
     }
 
+    /// The iceoryx2 fleet name (the prefix of its services), if iceoryx2.
+    pub fn iceoryx2_fleet(&self) -> Option<&str> {
+        match &self.inner {
+            Inner::Tcp(..) => None,
+            Inner::Iceoryx2(mailbox) => Some(mailbox.fleet()),
+        }
+    }
+
     /// The TCP address actually listened on, if TCP.
     pub fn tcp_local_addr(&self) -> Option<SocketAddr> {
         match &self.inner {
