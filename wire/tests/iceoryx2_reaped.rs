@@ -55,7 +55,7 @@ fn left_by(pids: &[u32], fleet: &str) -> Vec<PathBuf> {
 // created its inbox's service can leave that service's dynamic config half made, and iceoryx2's
 // own dead-node cleanup (`cleanup_dead_nodes`, which `cleanup_after` ends with) then waits on it
 // without end (seen once in six runs on the loaded development machine; and in two of five a
-// port's `/dev/shm` event file was left, which `cleanup_after` now removes). Run it by hand:
+// port's `/dev/shm` event file was left, which no cleanup removes). Run it by hand:
 // `cargo test -p wire --test iceoryx2_reaped -- --ignored` (docs/reliability.md).
 #[test]
 #[ignore = "can hang inside iceoryx2's dead-node cleanup; run by hand (see the comment)"]

@@ -83,9 +83,6 @@ pub struct Cleaned {
     pub left: usize,
     /// Unfinished service static configs removed ([`cleanup_after_fleet`] only).
     pub unfinished_services: usize,
-    /// Shared-memory files of the reaped processes' ports that no cleanup removed (their port
-    /// was never listed: a process killed while it opened it), removed.
-    pub orphaned_shm: usize,
 }
 
 /// [`cleanup_after`] for a whole fleet whose every process (`processes`) is reaped: also removes
@@ -138,7 +135,6 @@ pub fn cleanup_after(processes: &[ReapedProcess]) -> Result<Cleaned, Iceoryx2Err
         }
     }
     cleanup_dead_nodes()?;
-    cleaned.orphaned_shm = layout.remove_orphaned_shm(processes);
     Ok(cleaned)
 }
 
@@ -259,30 +255,19 @@ impl Layout {
     fn nodes_of(&self, processes: &[ReapedProcess]) -> BTreeSet<u128> {
         let Ok(entries) = std::fs::read_dir(&self.nodes) else { return BTreeSet::new() };
         let ids: BTreeSet<u128> = entries.flatten().filter_map(|entry| self.id_in(&entry.file_name().to_string_lossy())).collect();
-        let Some(made_by) = MadeBy::now(processes) else { return BTreeSet::new() };
-        ids.into_iter().filter(|id| made_by.one_of_them(*id)).collect()
-    }
-
-    /// Removes the shared-memory files (`/dev/shm/iox2_<hash>_<id>.<kind>`) whose id was made by
-    /// one of the reaped `processes` (the same rule as for nodes): a port's resources, left
-    /// when the process was killed while it opened the port, so that no listing names them.
-    /// Called after iceoryx2's own cleanup, which removes every one it knows. Returns how many.
-    fn remove_orphaned_shm(&self, processes: &[ReapedProcess]) -> usize {
-        let Ok(entries) = std::fs::read_dir(SHM_DIR) else { return 0 };
-        let Some(made_by) = MadeBy::now(processes) else { return 0 };
-        entries
-            .flatten()
-            .filter(|entry| {
-                let name = entry.file_name().to_string_lossy().into_owned();
-                name.strip_prefix(&self.prefix)
-                    .and_then(|rest| rest.split('.').next())
-                    .and_then(|stem| stem.rsplit('_').next())
-                    .filter(|digits| digits.len() >= 20)
-                    .and_then(|digits| digits.parse::<u128>().ok())
-                    .is_some_and(|id| made_by.one_of_them(id))
+        // The monotonic clock's now, then `Instant::now`: a node's creation is placed at most
+        // the gap between the two later than it was, never earlier.
+        let Ok(monotonic_now) = Time::now_with_clock(ClockType::Monotonic).map(|now| now.as_duration()) else {
+            tracing::warn!("iceoryx2: the monotonic clock could not be read; the nodes of reaped processes are left to iceoryx2");
+            return BTreeSet::new();
+        };
+        let now = Instant::now();
+        ids.into_iter()
+            .filter(|id| {
+                let Some(made) = now.checked_sub(monotonic_now.saturating_sub(made_at(*id))) else { return false };
+                processes.iter().any(|p| p.pid == pid_of(*id) && p.started <= made && made <= p.reaped)
             })
-            .filter(|entry| remove(&entry.path()))
-            .count()
+            .collect()
     }
 
     fn directory(&self, id: u128) -> PathBuf {
@@ -337,35 +322,6 @@ impl Layout {
             }
         }
         removed
-    }
-}
-
-/// Where POSIX shared memory has its names on Linux.
-const SHM_DIR: &str = "/dev/shm";
-
-/// Which ids the reaped processes made: an id carries its maker's pid and its creation on the
-/// monotonic clock (see the module docs).
-struct MadeBy<'a> {
-    processes: &'a [ReapedProcess],
-    monotonic_now: Duration,
-    now: Instant,
-}
-
-impl<'a> MadeBy<'a> {
-    fn now(processes: &'a [ReapedProcess]) -> Option<Self> {
-        // The monotonic clock's now, then `Instant::now`: an id's creation is placed at most the
-        // gap between the two later than it was, never earlier.
-        let Ok(monotonic_now) = Time::now_with_clock(ClockType::Monotonic).map(|now| now.as_duration()) else {
-            tracing::warn!("iceoryx2: the monotonic clock could not be read; the files of reaped processes are left to iceoryx2");
-            return None;
-        };
-        Some(MadeBy { processes, monotonic_now, now: Instant::now() })
-    }
-
-    /// Whether `id` was made by one of the processes during its life.
-    fn one_of_them(&self, id: u128) -> bool {
-        let Some(made) = self.now.checked_sub(self.monotonic_now.saturating_sub(made_at(id))) else { return false };
-        self.processes.iter().any(|p| p.pid == pid_of(id) && p.started <= made && made <= p.reaped)
     }
 }
 
