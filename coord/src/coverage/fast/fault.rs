@@ -278,12 +278,16 @@ impl FastRobot {
     /// and the flags of the departed and of the joined cleared (5.7.2). Shared by a member that
     /// adopts a configuration and by the monitor that splices joiners in (`join`).
     pub(super) fn take_config(&mut self, config: &RingConfig) {
-        for left_out in self.ring.clone().into_iter().filter(|r| !config.ring.contains(r)) {
-            // The incarnation the old ring had (the ring at set-up: 0), not the newest heard of:
-            // a newer one that has announced itself was not a member, and is not left out.
-            let incarnation = self.last_config.as_ref().and_then(|c| c.incarnation_of(left_out)).unwrap_or_default();
-            let excluded = self.excluded.entry(left_out).or_insert(incarnation);
-            *excluded = (*excluded).max(incarnation);
+        // Each left out at the incarnation the old ring had (the ring at set-up: 0), not the
+        // newest heard of: a newer one that has announced itself was not a member.
+        let left_out: Vec<(Rank, Incarnation)> = self
+            .ring
+            .iter()
+            .filter(|r| !config.ring.contains(r))
+            .map(|r| (*r, self.last_config.as_ref().and_then(|c| c.incarnation_of(*r)).unwrap_or_default()))
+            .collect();
+        for (rank, incarnation) in left_out {
+            self.exclude(rank, incarnation);
         }
         // A member listed at an incarnation newer than the one excluded here was taken in by
         // the monitor after it announced itself: as its `Join` would have, that ends the

@@ -119,7 +119,7 @@ impl FastRobot {
             resume: stamp,
             flags: Vec::new(),
             timing: self.timing,
-            incarnations: ring.iter().map(|r| (*r, self.incarnations.get(r).copied().unwrap_or_default())).collect(),
+            incarnations: ring.iter().map(|r| (*r, self.known_incarnation(*r))).collect(),
             joined,
         };
         self.event(FastEvent::RingFormed { epoch: config.epoch.number, ring: ring.clone(), removed: Vec::new(), resume_from: me });

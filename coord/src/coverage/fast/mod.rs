@@ -572,7 +572,8 @@ impl FastRobot {
     ///   is about whichever process the rank runs.
     ///
     /// τ1 and τ2 stay the fallback for a death no detector reports. A host without a detector
-    /// (the simulated host today) never calls this, and the node behaves exactly as printed.
+    /// (the simulated host unless it models the supervisor, as in the thesis's setting and the
+    /// sweeps) never calls this, and the node behaves exactly as printed.
     pub fn handle_peer_down(&mut self, now: Millis, peer: Rank, incarnation: Option<Incarnation>) {
         if incarnation.is_some_and(|dead| self.is_stale_incarnation(peer, dead)) {
             return;
@@ -581,11 +582,9 @@ impl FastRobot {
             return;
         }
         let dead = incarnation.unwrap_or_else(|| self.known_incarnation(peer));
-        if let Some(excluded) = self.excluded.get_mut(&peer) {
-            *excluded = (*excluded).max(dead);
+        if !self.exclude(peer, dead) {
             return;
         }
-        self.excluded.insert(peer, dead);
         if self.whole_team_answered() {
             self.timers.gather = None;
             self.finish_gathering(now);
@@ -605,6 +604,21 @@ impl FastRobot {
     /// The next output, if any.
     pub fn poll_output(&mut self) -> Option<Output> {
         self.outputs.pop_front()
+    }
+
+    /// Takes incarnation `incarnation` of `rank` for dead (or a later one it already took);
+    /// returns whether the rank was not excluded before.
+    fn exclude(&mut self, rank: Rank, incarnation: Incarnation) -> bool {
+        match self.excluded.get_mut(&rank) {
+            Some(excluded) => {
+                *excluded = (*excluded).max(incarnation);
+                false
+            }
+            None => {
+                self.excluded.insert(rank, incarnation);
+                true
+            }
+        }
     }
 
     /// The next robot in the ring after this one, the Nearest Downstream Neighbour (5.7.1).
