@@ -401,10 +401,12 @@ fn a_killed_bridged_node_has_its_robot_stopped_by_its_bridge_process_and_the_oth
     assert_eq!(metrics["cells_unvisited"], 0);
     let pose = emulator.stop();
     assert_eq!(pose["wheel_speeds"], serde_json::json!([0, 0]), "{pose}");
-    // The bridge stopped the robot as the killed node's connection closed (and again at the
-    // end, when the orchestrator ended it).
+    // The bridge stopped the robot as the killed node's connection dropped (and again at the
+    // end, when the orchestrator ended it). A killed peer's socket reads as closed, or as a
+    // failed write (EPIPE) if the bridge was writing to it at that moment: both are the drop.
     let log = bridge_log(&out, 1);
-    assert!(log.contains("the robot-node closed its connection") && log.contains("stopped the robot (it acknowledged S)"), "{log}");
+    let dropped = log.contains("the robot-node closed its connection") || log.contains("the connection to the robot-node failed");
+    assert!(dropped && log.contains("stopped the robot (it acknowledged S)"), "{log}");
     assert!(!out.join("bridge-1.sock").exists(), "the bridge's socket was left behind");
     assert_fleet_gone(&out);
 }
