@@ -2,7 +2,7 @@
 
 use std::collections::{BTreeMap, BTreeSet};
 
-use coord::coverage::fast::FastEvent;
+use coord::coverage::fast::{FastEvent, Incarnation};
 use coord::coverage::Rank;
 use coord::grid::Cell;
 use coord::trace::{HostEvent, TraceEvent, TraceRecord};
@@ -80,17 +80,21 @@ pub fn check_mutual_exclusion(trace: &[TraceRecord]) -> Result<(), String> {
 pub fn check_mutual_exclusion_within(trace: &[TraceRecord], scope: ExclusionScope) -> Result<(), String> {
     let mut holding: BTreeMap<Rank, Cell> = BTreeMap::new();
     let mut dead: BTreeSet<Rank> = BTreeSet::new();
-    let mut rings_formed: BTreeMap<(u64, Rank), Vec<Rank>> = BTreeMap::new();
+    // A configuration is its number, its monitor and the monitor's incarnation (a restarted
+    // monitor that heard from nobody numbers its rings afresh).
+    let mut rings_formed: BTreeMap<(u64, Rank, Incarnation), Vec<Rank>> = BTreeMap::new();
+    let mut incarnation_of: BTreeMap<Rank, Incarnation> = BTreeMap::new();
     // Each robot's current configuration, and its ring; absent (or a ring of `None`): the
     // initial configuration, the whole team.
-    let mut configuration: BTreeMap<Rank, (u64, Rank)> = BTreeMap::new();
+    let mut configuration: BTreeMap<Rank, (u64, Rank, Incarnation)> = BTreeMap::new();
     let mut ring_of: BTreeMap<Rank, Option<Vec<Rank>>> = BTreeMap::new();
     let lists = |ring_of: &BTreeMap<Rank, Option<Vec<Rank>>>, rank: Rank, other: Rank| {
         ring_of.get(&rank).is_none_or(|ring| ring.as_ref().is_none_or(|ring| ring.contains(&other)))
     };
     for record in trace {
         let Some(rank) = record.rank else { continue };
-        if matches!(record.event, TraceEvent::Host(HostEvent::Restarted { .. })) {
+        if let TraceEvent::Host(HostEvent::Restarted { incarnation, .. }) = record.event {
+            incarnation_of.insert(rank, incarnation);
             dead.remove(&rank);
             holding.remove(&rank);
             configuration.remove(&rank);
@@ -98,7 +102,7 @@ pub fn check_mutual_exclusion_within(trace: &[TraceRecord], scope: ExclusionScop
         }
         // Whoever formed it, a configuration says who its adopters share a ring with.
         if let TraceEvent::Fast(FastEvent::RingFormed { epoch, ring, .. }) = &record.event {
-            rings_formed.insert((*epoch, rank), ring.clone());
+            rings_formed.insert((*epoch, rank, incarnation_of.get(&rank).copied().unwrap_or_default()), ring.clone());
         }
         if dead.contains(&rank) {
             continue;
@@ -115,8 +119,8 @@ pub fn check_mutual_exclusion_within(trace: &[TraceRecord], scope: ExclusionScop
                     let within = match (scope, configuration.get(&rank)) {
                         (ExclusionScope::SharedRing, _) => String::new(),
                         (ExclusionScope::SameConfiguration, None) => " of the same configuration (the first)".to_owned(),
-                        (ExclusionScope::SameConfiguration, Some((epoch, monitor))) => {
-                            format!(" of the same configuration ({epoch} of monitor {monitor})")
+                        (ExclusionScope::SameConfiguration, Some((epoch, monitor, incarnation))) => {
+                            format!(" of the same configuration ({epoch} of monitor {monitor}, incarnation {incarnation})")
                         }
                     };
                     return Err(format!(
@@ -130,10 +134,11 @@ pub fn check_mutual_exclusion_within(trace: &[TraceRecord], scope: ExclusionScop
                 holding.remove(&rank);
                 dead.insert(rank);
             }
-            TraceEvent::Fast(FastEvent::RingAdopted { epoch, monitor, .. }) => {
-                configuration.insert(rank, (*epoch, *monitor));
+            TraceEvent::Fast(FastEvent::RingAdopted { epoch, monitor, monitor_incarnation, .. }) => {
+                let key = (*epoch, *monitor, *monitor_incarnation);
+                configuration.insert(rank, key);
                 // A configuration whose formation the trace lacks counts as the whole team.
-                ring_of.insert(rank, rings_formed.get(&(*epoch, *monitor)).cloned());
+                ring_of.insert(rank, rings_formed.get(&key).cloned());
             }
             TraceEvent::Fast(FastEvent::RingFormed { removed, .. }) if scope == ExclusionScope::SharedRing => {
                 for gone in removed {
@@ -175,7 +180,7 @@ mod tests {
         record(rank, FastEvent::RingFormed { epoch: 1, ring, removed: Vec::new(), resume_from: Rank(rank) })
     }
     fn adopted(rank: u16, monitor: u16) -> TraceRecord {
-        record(rank, FastEvent::RingAdopted { epoch: 1, monitor: Rank(monitor), cleared_flags: 0 })
+        record(rank, FastEvent::RingAdopted { epoch: 1, monitor: Rank(monitor), monitor_incarnation: Incarnation(0), cleared_flags: 0 })
     }
     fn selected(rank: u16) -> TraceRecord {
         record(rank, FastEvent::TargetSelected { cell: Some(Cell::new(3, 4)), seq: 9 })

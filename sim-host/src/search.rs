@@ -651,8 +651,19 @@ mod tests {
     #[test]
     fn under_partitions_exclusion_is_checked_within_each_configuration() {
         let record = |t_ms, rank, event| TraceRecord { t_ms, rank: Some(Rank(rank)), event: TraceEvent::Fast(event) };
-        let adopted =
-            |t_ms, rank, epoch, monitor| record(t_ms, rank, FastEvent::RingAdopted { epoch, monitor: Rank(monitor), cleared_flags: 0 });
+        let adopted_of = |t_ms, rank, epoch, monitor, incarnation| {
+            record(
+                t_ms,
+                rank,
+                FastEvent::RingAdopted {
+                    epoch,
+                    monitor: Rank(monitor),
+                    monitor_incarnation: coord::coverage::fast::Incarnation(incarnation),
+                    cleared_flags: 0,
+                },
+            )
+        };
+        let adopted = |t_ms, rank, epoch, monitor| adopted_of(t_ms, rank, epoch, monitor, 0);
         let selected = |t_ms, rank, seq| record(t_ms, rank, FastEvent::TargetSelected { cell: Some(Cell::new(2, 3)), seq });
         // Two sides of a partition, each in its own configuration 1, take the same cell: allowed.
         let apart = [adopted(1, 0, 1, 0), adopted(1, 1, 1, 1), selected(2, 0, 5), selected(3, 1, 5)];
@@ -661,7 +672,10 @@ mod tests {
         // Two robots of one configuration: a violation.
         let together = [adopted(1, 0, 1, 0), adopted(1, 1, 1, 0), selected(2, 0, 5), selected(3, 1, 6)];
         let error = check_mutual_exclusion_within(&together, ExclusionScope::SameConfiguration).unwrap_err();
-        assert!(error.contains("same configuration (1 of monitor 0)"), "{error}");
+        assert!(error.contains("same configuration (1 of monitor 0, incarnation 0)"), "{error}");
+        // A restarted monitor's configuration 1 is not its old incarnation's configuration 1.
+        let restarted_monitor = [adopted(1, 1, 1, 0), adopted_of(1, 0, 1, 0, 1), selected(2, 0, 5), selected(3, 1, 5)];
+        assert!(check_mutual_exclusion_within(&restarted_monitor, ExclusionScope::SameConfiguration).is_ok());
         // One token per configuration, the monitor being part of it.
         let accepted = |t_ms, rank, seq, epoch| record(t_ms, rank, FastEvent::TokenAccepted { seq, round: 1, epoch, from: Rank(0) });
         let two_rings = [adopted(1, 0, 1, 0), adopted(1, 1, 1, 1), accepted(2, 0, 7, 1), accepted(3, 1, 7, 1)];
@@ -751,6 +765,38 @@ mod tests {
         for seed in FOUND {
             let case = SearchCase::generate(seed);
             assert!(case.death_notice_ms.is_some() && !case.faults.restarts.is_empty(), "seed {seed}'s case has changed");
+            let result = run_case(&case);
+            assert!(result.violations.is_empty(), "seed {seed}: {:?}", result.violations);
+        }
+    }
+
+    /// Seeds the search once failed on where the fleet split into two sides whose monitors
+    /// each formed a configuration of the same number leaving the other side out, and merged
+    /// again: a member that had adopted one side's ignored, for good, a member of the other side
+    /// that the merged ring listed, and the ring stalled when it passed the token between them
+    /// (12333, 26120 and 28557: `termination`; docs/algorithms.md FAST item 12d).
+    #[test]
+    fn the_seeds_once_found_failing_with_a_split_fleet_pass() {
+        const FOUND: [u64; 3] = [12333, 26120, 28557];
+        for seed in FOUND {
+            let result = run_case(&SearchCase::generate(seed));
+            assert!(result.violations.is_empty(), "seed {seed}: {:?}", result.violations);
+        }
+    }
+
+    /// Seeds the search once failed on with restarts and freezes, fixed since: a survivor took
+    /// a token whose updates had a cell it had visited as unvisited (the sender never learnt of
+    /// the visit: a restarted robot's first token after a whole map that lacked it, or a
+    /// difference taken after a dropped token) and forgot the visit (14205 and 29882:
+    /// `forgotten`; docs/algorithms.md FAST item 12e); a monitor restarted while its only peer was frozen formed a ring numbered as
+    /// its old incarnation's, and the peer, thawed, acted on the old one's token beside it
+    /// (27408: `mutual_exclusion`; item 12f).
+    #[test]
+    fn the_seeds_once_found_failing_with_restarts_and_freezes_pass() {
+        const FOUND: [u64; 3] = [14205, 29882, 27408];
+        for seed in FOUND {
+            let case = SearchCase::generate(seed);
+            assert!(!case.faults.restarts.is_empty() || !case.faults.freezes.is_empty(), "seed {seed}'s case has changed");
             let result = run_case(&case);
             assert!(result.violations.is_empty(), "seed {seed}: {:?}", result.violations);
         }

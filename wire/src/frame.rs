@@ -14,7 +14,7 @@ use crate::messages::Message;
 pub const MAGIC: [u8; 4] = *b"MRCF";
 
 /// The protocol version this build speaks; bump it on any change to [`Message`].
-pub const PROTOCOL_VERSION: u16 = 17;
+pub const PROTOCOL_VERSION: u16 = 18;
 
 /// The largest frame accepted from a peer (a full-map token of a 1000x1000 map fits).
 pub const MAX_FRAME_BYTES: usize = 4 * 1024 * 1024;

@@ -75,7 +75,11 @@ fn cell_update() -> impl Strategy<Value = CellUpdate> {
 }
 
 fn epoch() -> impl Strategy<Value = Epoch> {
-    (any::<u64>(), rank()).prop_map(|(number, monitor)| Epoch { number, monitor })
+    (any::<u64>(), rank(), any::<u32>()).prop_map(|(number, monitor, incarnation)| Epoch {
+        number,
+        monitor,
+        monitor_incarnation: Incarnation(incarnation),
+    })
 }
 
 fn token_stamp() -> impl Strategy<Value = TokenStamp> {
@@ -196,8 +200,9 @@ fn fast_event() -> BoxedStrategy<FastEvent> {
         beacon_id().prop_map(|beacon| FastEvent::BeaconAcknowledged { beacon }),
         (any::<u64>(), ranks(), ranks(), rank())
             .prop_map(|(epoch, ring, removed, resume_from)| { FastEvent::RingFormed { epoch, ring, removed, resume_from } }),
-        (any::<u64>(), rank(), any::<usize>())
-            .prop_map(|(epoch, monitor, cleared_flags)| { FastEvent::RingAdopted { epoch, monitor, cleared_flags } }),
+        (any::<u64>(), rank(), any::<u32>(), any::<usize>()).prop_map(|(epoch, monitor, incarnation, cleared_flags)| {
+            FastEvent::RingAdopted { epoch, monitor, monitor_incarnation: Incarnation(incarnation), cleared_flags }
+        }),
         any::<u64>().prop_map(|round| FastEvent::Finished { round }),
         (any::<u64>(), rank()).prop_map(|(epoch, monitor)| FastEvent::Excluded { epoch, monitor }),
         any::<u32>().prop_map(|incarnation| FastEvent::JoinAnnounced { incarnation: Incarnation(incarnation) }),

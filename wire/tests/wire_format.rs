@@ -17,7 +17,7 @@ use wire::messages::{orchestrator_to_world, Message};
 
 /// (version, fingerprint) of the messages below. When this fails: bump `PROTOCOL_VERSION` in
 /// wire/src/frame.rs (and its line in docs/interface.md), then record the new pair here.
-const RECORDED: (u16, u64) = (17, 13991296135239847530);
+const RECORDED: (u16, u64) = (18, 9383869184192667521);
 
 fn samples() -> Vec<Message> {
     let start = Start {
@@ -46,7 +46,7 @@ fn samples() -> Vec<Message> {
         Message::RobotToRobot(CoverageMessage::Fast(FastMessage::Beacon {
             beacon: BeaconId { from: Rank(1), attempt: 2 },
             incarnation: Incarnation(1),
-            epoch: Epoch { number: 3, monitor: Rank(0) },
+            epoch: Epoch { number: 3, monitor: Rank(0), monitor_incarnation: Incarnation(0) },
         })),
     ]
 }

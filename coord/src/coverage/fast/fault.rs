@@ -31,7 +31,10 @@
 
 use std::collections::BTreeMap;
 
-use super::{Acknowledgement, BeaconId, Epoch, FastEvent, FastMessage, FastRobot, FastTiming, Incarnation, Protocol, RingConfig, Token};
+use super::{
+    Acknowledgement, BeaconId, Epoch, ExclusionCause, FastEvent, FastMessage, FastRobot, FastTiming, Incarnation, Protocol, RingConfig,
+    Token,
+};
 
 /// How far τ1 and τ2 may grow above their configured values after false alarms.
 const MAX_TIMEOUT_GROWTH: u64 = 64;
@@ -196,7 +199,7 @@ impl FastRobot {
             timing.token_timeout_ms = timing.token_timeout_ms.saturating_mul(2).min(cap).max(timing.token_timeout_ms);
         }
         let config = RingConfig {
-            epoch: Epoch { number, monitor: me },
+            epoch: Epoch { number, monitor: me, monitor_incarnation: self.incarnation },
             ring: ring.clone(),
             resume_from: freshest.0,
             resume: freshest.1,
@@ -287,13 +290,28 @@ impl FastRobot {
             .map(|r| (*r, self.last_config.as_ref().and_then(|c| c.incarnation_of(*r)).unwrap_or_default()))
             .collect();
         for (rank, incarnation) in left_out {
-            self.exclude(rank, incarnation);
+            self.exclude(rank, incarnation, ExclusionCause::LeftOut);
         }
-        // A member listed at an incarnation newer than the one excluded here was taken in by
-        // the monitor after it announced itself: as its `Join` would have, that ends the
-        // exclusion of the old one (the `Join` to this robot may have been lost, or the death
-        // notice of the old process may have come after it).
-        self.excluded.retain(|rank, dead| config.incarnation_of(*rank).is_none_or(|listed| listed <= *dead));
+        // A configuration that lists an excluded rank ends the exclusion when:
+        // - it lists a newer incarnation than the one excluded here: the monitor took it in after
+        //   it announced itself, as its `Join` would have (the `Join` to this robot may have been
+        //   lost, or the death notice of the old process may have come after it);
+        // - it lists the same incarnation, and only a configuration had left that one out, never
+        //   a report of its death. A monitor lists only ranks that answered its beacon round and
+        //   that it had not excluded itself, and a robot that adopts a configuration leaving it
+        //   out stops for good and answers no beacon; so the listed robot is alive and has never
+        //   been out. This is what a fleet split into two sides needs when the sides merge
+        //   again: a member that had adopted one side's configuration (leaving out the other
+        //   side) would otherwise ignore a member of the other side for good, and when the
+        //   merged ring passes the token from one to the other the ring stalls for ever (fault
+        //   search seeds 12 333 and 28 557). A reported death stays: the report may be younger
+        //   than the answer the monitor heard.
+        self.excluded.retain(|rank, exclusion| match config.incarnation_of(*rank) {
+            None => true,
+            Some(listed) => {
+                listed < exclusion.incarnation || (listed == exclusion.incarnation && exclusion.cause == ExclusionCause::ReportedDead)
+            }
+        });
         self.learn_incarnations(config);
         self.joining = false;
         self.last_config = Some(config.clone());
@@ -318,7 +336,12 @@ impl FastRobot {
         }
         let downstream = self.downstream();
         self.full_map_for = (downstream != self.config.rank && joined.contains(&downstream)).then_some(downstream);
-        self.event(FastEvent::RingAdopted { epoch: config.epoch.number, monitor: config.epoch.monitor, cleared_flags });
+        self.event(FastEvent::RingAdopted {
+            epoch: config.epoch.number,
+            monitor: config.epoch.monitor,
+            monitor_incarnation: config.epoch.monitor_incarnation,
+            cleared_flags,
+        });
         if self.held_token.as_ref().is_some_and(|t| t.epoch < self.epoch) {
             self.held_token = None;
         }

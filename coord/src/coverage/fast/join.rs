@@ -113,7 +113,7 @@ impl FastRobot {
         ring.dedup();
         let joined: Vec<Rank> = admitted.iter().map(|(rank, _)| *rank).collect();
         let config = RingConfig {
-            epoch: super::Epoch { number: self.epoch.number.saturating_add(1), monitor: me },
+            epoch: super::Epoch { number: self.epoch.number.saturating_add(1), monitor: me, monitor_incarnation: self.incarnation },
             ring: ring.clone(),
             resume_from: me,
             resume: stamp,

@@ -123,9 +123,20 @@ impl LocalMap {
         }
     }
 
-    /// Overwrites cells with the states carried by a token.
+    /// Overwrites cells with the states carried by a token, except that a cell this map knows
+    /// as visited stays visited, and the next release carries it (as in
+    /// [`LocalMap::replace_with`]). A token says a visited cell is anything else only when its
+    /// sender never learnt of the visit: the token that carried it was dropped on the way (stale
+    /// after a re-formation) and the next one, a difference against the dropped one's release,
+    /// no longer had it, or a whole map that lacked it was passed on (fault search seed 14 205:
+    /// a restarted robot's first token overwrote a survivor's visit with the flag its whole map
+    /// still had). In a run without faults no token ever does, so nothing changes there.
     pub fn apply(&mut self, updates: &[CellUpdate]) {
         for update in updates {
+            if self.state(update.cell) == CellState::Visited && update.state != CellState::Visited {
+                self.resend.insert(self.map.size().index(update.cell));
+                continue;
+            }
             self.set(update.cell, update.state);
         }
     }
@@ -305,5 +316,26 @@ mod tests {
         assert!(!map.replace_with(&whole[..3]), "a map of the wrong size is refused");
         assert_eq!(map.frontier_indices().iter().copied().collect::<Vec<_>>(), vec![1]);
         assert!(map.has_reachable_frontiers());
+    }
+
+    #[test]
+    fn an_update_never_undoes_a_visit_and_the_visit_is_sent_on() {
+        let size = GridSize { height: 2, width: 2 };
+        let mut map = LocalMap::new(size);
+        map.set(Cell::new(0, 1), CellState::Visited);
+        map.mark_released();
+        map.apply(&[
+            CellUpdate { cell: Cell::new(0, 1), state: CellState::Flagged(Rank(3)) },
+            CellUpdate { cell: Cell::new(1, 0), state: CellState::Frontier },
+        ]);
+        assert_eq!(map.state(Cell::new(0, 1)), CellState::Visited);
+        assert_eq!(map.state(Cell::new(1, 0)), CellState::Frontier);
+        assert_eq!(
+            map.changes_since_release(),
+            vec![
+                CellUpdate { cell: Cell::new(0, 1), state: CellState::Visited },
+                CellUpdate { cell: Cell::new(1, 0), state: CellState::Frontier }
+            ]
+        );
     }
 }

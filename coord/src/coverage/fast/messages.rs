@@ -13,23 +13,40 @@ use crate::grid::Cell;
 
 /// A token-ring configuration's identity. A newer configuration has a larger `number`; two
 /// configurations formed concurrently with the same number are ordered by the monitor's rank, the
-/// lower rank winning, so every robot settles on the same one.
+/// lower rank winning, so every robot settles on the same one; and two that one rank formed with
+/// the same number, in different incarnations, by the incarnation, the newer winning.
+///
+/// The incarnation is part of the identity because a restarted monitor that heard from nobody
+/// numbers its rings afresh: without it, its first ring and one its old incarnation formed were
+/// the same configuration, and a robot that had been frozen through the restart went on acting
+/// on the old one's token beside the new one's (fault search seed 27 408: two robots held one
+/// target; docs/algorithms.md FAST item 12f).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 pub struct Epoch {
     /// How many re-formations precede this configuration.
     pub number: u64,
     /// The monitor that formed it.
     pub monitor: Rank,
+    /// The monitor's incarnation when it formed it.
+    pub monitor_incarnation: Incarnation,
 }
 
 impl Epoch {
     /// The configuration set up at start-up: rank 0 is the initial monitor (thesis 5.6.2).
-    pub const INITIAL: Epoch = Epoch { number: 0, monitor: Rank(0) };
+    pub const INITIAL: Epoch = Epoch::first(Rank(0));
+
+    /// The configuration at network set-up, with `monitor` its (first-incarnation) monitor.
+    pub const fn first(monitor: Rank) -> Epoch {
+        Epoch { number: 0, monitor, monitor_incarnation: Incarnation(0) }
+    }
 }
 
 impl Ord for Epoch {
     fn cmp(&self, other: &Self) -> Ordering {
-        self.number.cmp(&other.number).then_with(|| other.monitor.cmp(&self.monitor))
+        self.number
+            .cmp(&other.number)
+            .then_with(|| other.monitor.cmp(&self.monitor))
+            .then_with(|| self.monitor_incarnation.cmp(&other.monitor_incarnation))
     }
 }
 

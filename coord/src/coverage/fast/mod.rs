@@ -202,6 +202,10 @@ pub enum FastEvent {
         epoch: u64,
         /// Its monitor.
         monitor: Rank,
+        /// The monitor's incarnation when it formed the configuration (0 when a trace written
+        /// before it was recorded is read).
+        #[serde(default)]
+        monitor_incarnation: Incarnation,
         /// Flags of departed robots cleared in this robot's map.
         cleared_flags: usize,
     },
@@ -302,6 +306,25 @@ impl Timers {
     }
 }
 
+/// An incarnation of a rank this robot takes for dead.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct Exclusion {
+    incarnation: Incarnation,
+    cause: ExclusionCause,
+}
+
+/// What took an incarnation for dead here; it decides what ends the exclusion (see
+/// `take_config`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum ExclusionCause {
+    /// The host's failure detector reported it dead ([`FastRobot::handle_peer_down`]).
+    ReportedDead,
+    /// A configuration this robot adopted left it out. With competing configurations of one
+    /// number (a split fleet, each side's monitor leaving out the other's), being left out says
+    /// only that one monitor did not hear it.
+    LeftOut,
+}
+
 /// One robot running FAST.
 #[derive(Debug, Clone)]
 pub struct FastRobot {
@@ -339,8 +362,8 @@ pub struct FastRobot {
     /// (a beacon is answered with the configuration that left its sender out), so a process that
     /// was only stalled cannot bring a stale token or configuration back. Each with the
     /// incarnation taken for dead (a rank's newer incarnation is not excluded: its `Join`, or a
-    /// configuration that lists it, ends the exclusion; see `join`).
-    excluded: BTreeMap<Rank, Incarnation>,
+    /// configuration that lists it, ends the exclusion; see `join`), and why.
+    excluded: BTreeMap<Rank, Exclusion>,
     /// While waiting for the ring of a beacon round this robot acknowledged: the configuration
     /// that beacon's sender held, which that ring supersedes.
     superseded_by_awaited_ring: Option<Epoch>,
@@ -377,7 +400,7 @@ impl FastRobot {
         ring.dedup();
         let map = LocalMap::new(config.size);
         // The lowest rank is the initial monitor (rank 0 in a full team, thesis 5.6.2).
-        let epoch = Epoch { number: 0, monitor: ring.first().copied().unwrap_or(config.rank) };
+        let epoch = Epoch::first(ring.first().copied().unwrap_or(config.rank));
         Self {
             map,
             search: select::TargetSearch::new(config.path_cells),
@@ -582,7 +605,7 @@ impl FastRobot {
             return;
         }
         let dead = incarnation.unwrap_or_else(|| self.known_incarnation(peer));
-        if !self.exclude(peer, dead) {
+        if !self.exclude(peer, dead, ExclusionCause::ReportedDead) {
             return;
         }
         if self.whole_team_answered() {
@@ -606,16 +629,20 @@ impl FastRobot {
         self.outputs.pop_front()
     }
 
-    /// Takes incarnation `incarnation` of `rank` for dead (or a later one it already took);
-    /// returns whether the rank was not excluded before.
-    fn exclude(&mut self, rank: Rank, incarnation: Incarnation) -> bool {
+    /// Takes incarnation `incarnation` of `rank` for dead (or a later one it already took), for
+    /// `cause`; returns whether the rank was not excluded before. A report of death outlasts a
+    /// configuration's leaving out: once reported, the exclusion stays reported.
+    fn exclude(&mut self, rank: Rank, incarnation: Incarnation, cause: ExclusionCause) -> bool {
         match self.excluded.get_mut(&rank) {
             Some(excluded) => {
-                *excluded = (*excluded).max(incarnation);
+                excluded.incarnation = excluded.incarnation.max(incarnation);
+                if cause == ExclusionCause::ReportedDead {
+                    excluded.cause = cause;
+                }
                 false
             }
             None => {
-                self.excluded.insert(rank, incarnation);
+                self.excluded.insert(rank, Exclusion { incarnation, cause });
                 true
             }
         }

@@ -153,7 +153,7 @@ fn bad_peer_input_does_not_panic() {
         Millis(5),
         Rank(5),
         FastMessage::RingConfig(RingConfig {
-            epoch: Epoch { number: 3, monitor: Rank(5) },
+            epoch: Epoch { number: 3, monitor: Rank(5), monitor_incarnation: Incarnation(0) },
             ring: vec![],
             resume_from: Rank(5),
             resume: TokenStamp::default(),
@@ -187,7 +187,7 @@ fn counters_near_overflow_are_rejected_not_wrapped() {
     assert!(sent_token(&outputs).is_none());
     assert!(outputs.iter().any(|o| matches!(o, Output::Event(FastEvent::TokenDropped { reason, .. }) if reason.contains("implausible"))));
     let config = RingConfig {
-        epoch: Epoch { number: u64::MAX, monitor: Rank(0) },
+        epoch: Epoch { number: u64::MAX, monitor: Rank(0), monitor_incarnation: Incarnation(0) },
         ring: vec![Rank(0), Rank(1)],
         resume_from: Rank(1),
         resume: TokenStamp { seq: u64::MAX, round: 1 },
@@ -318,7 +318,7 @@ fn a_newer_incarnation_ends_the_exclusion_and_the_old_ones_messages_stay_rejecte
     joiner.handle_peer_message(Millis(2), Rank(1), FastMessage::Token(token));
     assert!(drain(&mut joiner).iter().any(|o| matches!(o, Output::Event(FastEvent::TokenDropped { .. }))));
     let old = RingConfig {
-        epoch: Epoch { number: 1, monitor: Rank(0) },
+        epoch: Epoch { number: 1, monitor: Rank(0), monitor_incarnation: Incarnation(0) },
         ring: vec![Rank(0), Rank(1), Rank(2)],
         resume_from: Rank(2),
         resume: TokenStamp::default(),
@@ -370,7 +370,7 @@ fn a_configuration_listing_a_newer_incarnation_ends_the_exclusion_of_the_old_one
         member.handle_peer_down(Millis(2), Rank(2), Some(Incarnation(0)));
         drain(&mut member);
         let config = RingConfig {
-            epoch: Epoch { number: 1, monitor: Rank(0) },
+            epoch: Epoch { number: 1, monitor: Rank(0), monitor_incarnation: Incarnation(0) },
             ring: vec![Rank(0), Rank(1), Rank(2)],
             resume_from: Rank(0),
             resume: TokenStamp { seq: 5, round: 2 },
@@ -383,7 +383,7 @@ fn a_configuration_listing_a_newer_incarnation_ends_the_exclusion_of_the_old_one
         drain(&mut member);
         let token = Token {
             seq: 9,
-            epoch: Epoch { number: 1, monitor: Rank(0) },
+            epoch: Epoch { number: 1, monitor: Rank(0), monitor_incarnation: Incarnation(0) },
             round: 3,
             from: Rank(2),
             to: Rank(1),
@@ -400,6 +400,55 @@ fn a_configuration_listing_a_newer_incarnation_ends_the_exclusion_of_the_old_one
     }
 }
 
+/// A split fleet merging again: rank 1 adopted one side's configuration, which left rank 0 out
+/// (its monitor did not hear 0); a newer configuration lists rank 0 at the same incarnation, so
+/// 0 answered that monitor and was never out. Rank 1 takes its token. Had a report of 0's death
+/// excluded it instead, the listing would not end the exclusion (fault search seeds 12 333 and
+/// 28 557 stalled for ever on the first case).
+#[test]
+fn a_configuration_listing_a_rank_another_one_left_out_ends_the_exclusion_but_not_a_reported_death() {
+    let config = |number, monitor, ring: Vec<u16>| RingConfig {
+        epoch: Epoch { number, monitor: Rank(monitor), monitor_incarnation: Incarnation(0) },
+        ring: ring.iter().copied().map(Rank).collect(),
+        resume_from: Rank(monitor),
+        resume: TokenStamp { seq: 5, round: 2 },
+        flags: vec![],
+        timing: TIMING,
+        incarnations: ring.iter().map(|r| (Rank(*r), Incarnation(0))).collect(),
+        joined: vec![],
+    };
+    for (reported_dead, acted_on) in [(false, true), (true, false)] {
+        let mut member = robot(1, 3);
+        member.handle_start(Millis(0));
+        member.handle_body_report(Millis(1), reading(Cell::new(0, 4)));
+        drain(&mut member);
+        if reported_dead {
+            member.handle_peer_down(Millis(2), Rank(0), Some(Incarnation(0)));
+        } else {
+            member.handle_peer_message(Millis(2), Rank(2), FastMessage::RingConfig(config(1, 2, vec![1, 2])));
+        }
+        drain(&mut member);
+        member.handle_peer_message(Millis(4), Rank(2), FastMessage::RingConfig(config(2, 2, vec![0, 1, 2])));
+        drain(&mut member);
+        let token = Token {
+            seq: 9,
+            epoch: Epoch { number: 2, monitor: Rank(2), monitor_incarnation: Incarnation(0) },
+            round: 3,
+            from: Rank(0),
+            to: Rank(1),
+            updates: vec![],
+            full_map: None,
+            complete_by: None,
+        };
+        member.handle_peer_message(Millis(5), Rank(0), FastMessage::Token(token));
+        let passed = sent_token(&drain(&mut member));
+        assert_eq!(passed.is_some(), acted_on, "reported dead: {reported_dead}: {passed:?}");
+        if let Some(passed) = passed {
+            assert_eq!((passed.seq, passed.to), (10, Rank(2)));
+        }
+    }
+}
+
 #[test]
 fn a_respondent_learns_a_configuration_older_than_the_beacon_but_waits_for_the_ring_it_forms() {
     let mut respondent = robot(1, 3);
@@ -407,7 +456,7 @@ fn a_respondent_learns_a_configuration_older_than_the_beacon_but_waits_for_the_r
     respondent.handle_body_report(Millis(1), reading(Cell::new(0, 4)));
     drain(&mut respondent);
     let config = |number, resume_from| RingConfig {
-        epoch: Epoch { number, monitor: Rank(0) },
+        epoch: Epoch { number, monitor: Rank(0), monitor_incarnation: Incarnation(0) },
         ring: vec![Rank(0), Rank(1), Rank(2)],
         resume_from: Rank(resume_from),
         resume: TokenStamp { seq: 5, round: 2 },
@@ -420,7 +469,7 @@ fn a_respondent_learns_a_configuration_older_than_the_beacon_but_waits_for_the_r
     let beacon = FastMessage::Beacon {
         beacon: BeaconId { from: Rank(2), attempt: 1 },
         incarnation: Incarnation(0),
-        epoch: Epoch { number: 1, monitor: Rank(0) },
+        epoch: Epoch { number: 1, monitor: Rank(0), monitor_incarnation: Incarnation(0) },
     };
     respondent.handle_peer_message(Millis(2), Rank(2), beacon);
     assert!(drain(&mut respondent).iter().any(|o| matches!(o, Output::Send { to: Rank(2), message: FastMessage::Acknowledgement(_) })));
@@ -432,7 +481,7 @@ fn a_respondent_learns_a_configuration_older_than_the_beacon_but_waits_for_the_r
     assert_eq!(respondent.fsm_state(), FsmState::HandleTimeout);
     let token = Token {
         seq: 6,
-        epoch: Epoch { number: 1, monitor: Rank(0) },
+        epoch: Epoch { number: 1, monitor: Rank(0), monitor_incarnation: Incarnation(0) },
         round: 2,
         from: Rank(0),
         to: Rank(1),
