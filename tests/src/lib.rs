@@ -105,6 +105,16 @@ pub fn read_trace(out: &Path) -> Vec<TraceRecord> {
     text.lines().map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("bad trace line {l}: {e}"))).collect()
 }
 
+/// Waits (at most 60 s) until the run in `out` has written at least one trace record: the fleet
+/// has started, however long its processes took to come up on a loaded machine.
+pub fn wait_for_trace(out: &Path) {
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while std::fs::read_to_string(out.join("trace.jsonl")).map_or(true, |text| text.lines().next().is_none()) {
+        assert!(Instant::now() < deadline, "{} never got a trace record", out.display());
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
 /// The pids in `fleet.json`.
 pub fn fleet_pids(out: &Path) -> Vec<u32> {
     let text = std::fs::read_to_string(out.join("fleet.json")).expect("fleet.json");

@@ -364,7 +364,8 @@ fn sigterm_stops_the_fleet_cleanly_and_keeps_partial_artifacts() {
     let mut child =
         spawn_orchestrator(&["run", "--map", "office", "--robots", "3", "--move-ms", "20", "--out", out.to_str().unwrap(), "--json"]);
     wait_for_pid(&out, None);
-    std::thread::sleep(Duration::from_millis(1000));
+    // Mid-run: the fleet has started (a fixed pause was too short once on a loaded machine).
+    wait_for_trace(&out);
     send_signal(child.id(), libc::SIGTERM);
     let output = wait_output(&mut child, LIMIT);
     assert_eq!(output.status.code(), Some(1));
