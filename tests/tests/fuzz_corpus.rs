@@ -26,11 +26,13 @@ mod moving_ai_map;
 mod ros_map;
 #[path = "../../fuzz/checks/sercom_reply.rs"]
 mod sercom_reply;
+#[path = "../../fuzz/checks/tcp_handshake.rs"]
+mod tcp_handshake;
 
 /// A fuzz check: returns, or panics on a broken invariant.
 type Check = fn(&[u8]);
 
-const CHECKS: [(&str, Check); 8] = [
+const CHECKS: [(&str, Check); 9] = [
     ("frame", frame::check as Check),
     ("localizer_frame", localizer_frame::check as Check),
     ("config", config::check as Check),
@@ -39,6 +41,7 @@ const CHECKS: [(&str, Check); 8] = [
     ("ros_map", ros_map::check as Check),
     ("sercom_reply", sercom_reply::check as Check),
     ("bridge_protocol", bridge_protocol::check as Check),
+    ("tcp_handshake", tcp_handshake::check as Check),
 ];
 
 /// SplitMix64: a fixed, dependency-free stream of mutations.
@@ -91,4 +94,37 @@ fn every_fuzz_check_holds_on_its_corpus_and_its_mutations() {
         }
     }
     assert!(failures.is_empty(), "checks failed:\n{}", failures.join("\n"));
+}
+
+/// The TCP handshake corpus's keyed transcripts (written by `scripts/tcp-handshake-corpus.py`
+/// with Python's `hmac`, from the construction in docs/security.md) are taken by the real
+/// handshake, frames and all, so the check's accepting path is exercised by the corpus, and
+/// another key's transcript is not: the Rust code and the documented construction agree.
+#[test]
+fn the_keyed_tcp_handshake_transcripts_of_the_corpus_are_accepted_and_another_keys_is_not() {
+    use wire::transport::auth::{AcceptingHandshake, ConnectingHandshake, FleetKey, ANSWER_BYTES, FRAME_TAG, HELLO_BYTES};
+    let corpus = Path::new(env!("CARGO_MANIFEST_DIR")).join("../fuzz/corpus/tcp_handshake");
+    let key = FleetKey::from_bytes(tcp_handshake::KEY).unwrap();
+    let accepting = AcceptingHandshake::new(tcp_handshake::SERVER_NONCE);
+    // A connecting peer's answer, then three tagged frames.
+    let taken_frames = |name: &str| -> Option<usize> {
+        let data = std::fs::read(corpus.join(name)).unwrap();
+        let (_, mut opener) = accepting.check_answer(&key, data[..ANSWER_BYTES].try_into().unwrap()).ok()?;
+        let mut rest = &data[ANSWER_BYTES..];
+        let mut taken = 0;
+        while !rest.is_empty() {
+            let len = u32::from_le_bytes(rest[..4].try_into().unwrap()) as usize;
+            let (frame, tag) = (&rest[4..4 + len], &rest[4 + len..4 + len + FRAME_TAG]);
+            assert!(opener.open(frame, tag.try_into().unwrap()), "{name}: frame {taken} failed its tag");
+            taken += 1;
+            rest = &rest[4 + len + FRAME_TAG..];
+        }
+        Some(taken)
+    };
+    assert_eq!(taken_frames("keyed-connecting-peer"), Some(3));
+    assert_eq!(taken_frames("other-key-connecting-peer"), None);
+    // An accepting peer's hello and proof, to the check's connecting process.
+    let data = std::fs::read(corpus.join("keyed-accepting-peer")).unwrap();
+    let (_, connecting) = ConnectingHandshake::answer(&key, data[..HELLO_BYTES].try_into().unwrap(), tcp_handshake::CLIENT_NONCE).unwrap();
+    assert!(connecting.check_proof(&key, data[HELLO_BYTES..].try_into().unwrap()).is_ok());
 }

@@ -185,43 +185,114 @@ impl Opener {
     }
 }
 
-/// The accepting side's handshake (steps 1 and 3 of the module docs).
-pub async fn accept(stream: &mut TcpStream, key: &FleetKey) -> Result<Opener, AuthError> {
-    let server_nonce = nonce();
-    let mut hello = Vec::with_capacity(MAGIC.len() + 1 + NONCE);
-    hello.extend_from_slice(MAGIC);
-    hello.push(VERSION);
-    hello.extend_from_slice(&server_nonce);
-    stream.write_all(&hello).await?;
-    let mut answer = [0u8; NONCE + MAC];
-    stream.read_exact(&mut answer).await.map_err(|_| AuthError::NotAHandshake)?;
-    let (client_nonce, proof) = answer.split_at(NONCE);
-    if !verify_with(&key.0, &[b"mrc client", &server_nonce, client_nonce], proof) {
-        return Err(AuthError::BadProof);
-    }
-    stream.write_all(&key.mac(&[b"mrc server", client_nonce, &server_nonce])).await?;
-    Ok(Opener { session: key.mac(&[b"mrc session", &server_nonce, client_nonce]), sequence: 0 })
+/// Bytes of the accepting side's first message: magic, version, its nonce.
+pub const HELLO_BYTES: usize = MAGIC.len() + 1 + NONCE;
+/// Bytes of the connecting side's answer: its nonce and its proof.
+pub const ANSWER_BYTES: usize = NONCE + MAC;
+/// Bytes of the accepting side's proof.
+pub const PROOF_BYTES: usize = MAC;
+/// Bytes of each side's nonce.
+pub const NONCE_BYTES: usize = NONCE;
+
+/// The accepting side's half of the handshake as a state machine over byte arrays, so that it
+/// can be driven without a socket (the fuzz check `fuzz/checks/tcp_handshake.rs` does): it
+/// sends [`AcceptingHandshake::hello`] (step 1), and [`AcceptingHandshake::check_answer`] takes
+/// the connecting side's answer and returns the proof to send back and the frame checker (step
+/// 3). [`accept`] is this over a TCP stream, with a fresh nonce.
+#[derive(Debug)]
+pub struct AcceptingHandshake {
+    server_nonce: [u8; NONCE],
 }
 
-/// The connecting side's handshake (steps 2 and 3 of the module docs).
+impl AcceptingHandshake {
+    /// The handshake with the accepting side's nonce `server_nonce` (fresh for every
+    /// connection: [`accept`] draws it from the operating system's generator).
+    pub fn new(server_nonce: [u8; NONCE]) -> AcceptingHandshake {
+        AcceptingHandshake { server_nonce }
+    }
+
+    /// Step 1: `MRCA`, the version, the nonce.
+    pub fn hello(&self) -> [u8; HELLO_BYTES] {
+        let mut hello = [0u8; HELLO_BYTES];
+        hello[..MAGIC.len()].copy_from_slice(MAGIC);
+        hello[MAGIC.len()] = VERSION;
+        hello[MAGIC.len() + 1..].copy_from_slice(&self.server_nonce);
+        hello
+    }
+
+    /// Step 3: checks the connecting side's answer (in constant time); if it proves the key,
+    /// the accepting side's own proof to send back and the checker of the connection's frames.
+    pub fn check_answer(&self, key: &FleetKey, answer: &[u8; ANSWER_BYTES]) -> Result<([u8; PROOF_BYTES], Opener), AuthError> {
+        let (client_nonce, proof) = answer.split_at(NONCE);
+        if !verify_with(&key.0, &[b"mrc client", &self.server_nonce, client_nonce], proof) {
+            return Err(AuthError::BadProof);
+        }
+        let own_proof = key.mac(&[b"mrc server", client_nonce, &self.server_nonce]);
+        Ok((own_proof, Opener { session: key.mac(&[b"mrc session", &self.server_nonce, client_nonce]), sequence: 0 }))
+    }
+}
+
+/// The connecting side's half of the handshake over byte arrays (see [`AcceptingHandshake`]):
+/// [`ConnectingHandshake::answer`] reads the accepting side's hello and returns the answer to
+/// send (step 2), then [`ConnectingHandshake::check_proof`] checks the accepting side's proof and
+/// returns the tagger of the connection's frames (step 3). [`connect`] is this over a TCP
+/// stream, with a fresh nonce.
+#[derive(Debug)]
+pub struct ConnectingHandshake {
+    server_nonce: [u8; NONCE],
+    client_nonce: [u8; NONCE],
+}
+
+impl ConnectingHandshake {
+    /// Step 2: refuses a `hello` that is not this handshake at this version; otherwise the
+    /// answer (`client_nonce`, fresh for every connection, and the proof of the key) and the
+    /// handshake waiting for the accepting side's proof.
+    pub fn answer(
+        key: &FleetKey,
+        hello: &[u8; HELLO_BYTES],
+        client_nonce: [u8; NONCE],
+    ) -> Result<([u8; ANSWER_BYTES], ConnectingHandshake), AuthError> {
+        if &hello[..MAGIC.len()] != MAGIC || hello[MAGIC.len()] != VERSION {
+            return Err(AuthError::NotAHandshake);
+        }
+        let mut server_nonce = [0u8; NONCE];
+        server_nonce.copy_from_slice(&hello[MAGIC.len() + 1..]);
+        let mut answer = [0u8; ANSWER_BYTES];
+        answer[..NONCE].copy_from_slice(&client_nonce);
+        answer[NONCE..].copy_from_slice(&key.mac(&[b"mrc client", &server_nonce, &client_nonce]));
+        Ok((answer, ConnectingHandshake { server_nonce, client_nonce }))
+    }
+
+    /// Step 3: checks the accepting side's proof (in constant time); if it proves the key, the
+    /// tagger of the frames this side sends.
+    pub fn check_proof(self, key: &FleetKey, proof: &[u8; PROOF_BYTES]) -> Result<Sealer, AuthError> {
+        if !verify_with(&key.0, &[b"mrc server", &self.client_nonce, &self.server_nonce], proof) {
+            return Err(AuthError::BadProof);
+        }
+        Ok(Sealer { session: key.mac(&[b"mrc session", &self.server_nonce, &self.client_nonce]), sequence: 0 })
+    }
+}
+
+/// The accepting side's handshake (steps 1 and 3 of the module docs) on a TCP stream.
+pub async fn accept(stream: &mut TcpStream, key: &FleetKey) -> Result<Opener, AuthError> {
+    let handshake = AcceptingHandshake::new(nonce());
+    stream.write_all(&handshake.hello()).await?;
+    let mut answer = [0u8; ANSWER_BYTES];
+    stream.read_exact(&mut answer).await.map_err(|_| AuthError::NotAHandshake)?;
+    let (proof, opener) = handshake.check_answer(key, &answer)?;
+    stream.write_all(&proof).await?;
+    Ok(opener)
+}
+
+/// The connecting side's handshake (steps 2 and 3 of the module docs) on a TCP stream.
 pub async fn connect(stream: &mut TcpStream, key: &FleetKey) -> Result<Sealer, AuthError> {
-    let mut hello = [0u8; 4 + 1 + NONCE];
+    let mut hello = [0u8; HELLO_BYTES];
     stream.read_exact(&mut hello).await.map_err(|_| AuthError::NotAHandshake)?;
-    if &hello[..4] != MAGIC || hello[4] != VERSION {
-        return Err(AuthError::NotAHandshake);
-    }
-    let server_nonce = &hello[5..];
-    let client_nonce = nonce();
-    let mut answer = Vec::with_capacity(NONCE + MAC);
-    answer.extend_from_slice(&client_nonce);
-    answer.extend_from_slice(&key.mac(&[b"mrc client", server_nonce, &client_nonce]));
+    let (answer, handshake) = ConnectingHandshake::answer(key, &hello, nonce())?;
     stream.write_all(&answer).await?;
-    let mut proof = [0u8; MAC];
+    let mut proof = [0u8; PROOF_BYTES];
     stream.read_exact(&mut proof).await.map_err(|_| AuthError::BadProof)?;
-    if !verify_with(&key.0, &[b"mrc server", &client_nonce, server_nonce], &proof) {
-        return Err(AuthError::BadProof);
-    }
-    Ok(Sealer { session: key.mac(&[b"mrc session", server_nonce, &client_nonce]), sequence: 0 })
+    handshake.check_proof(key, &proof)
 }
 
 #[cfg(test)]
@@ -247,6 +318,27 @@ mod tests {
         // Another session.
         assert!(!Opener { session: [8u8; MAC], sequence: 0 }.open(b"first", &first_tag));
         assert!(!Opener { session, sequence: 0 }.open(b"firsT", &first_tag));
+    }
+
+    #[test]
+    fn the_handshake_driven_from_bytes_agrees_between_keyed_sides_and_refuses_another_key() {
+        let key = FleetKey::from_bytes(b"the fleet's own secret").unwrap();
+        let other = FleetKey::from_bytes(b"another fleet's secret").unwrap();
+        let accepting = AcceptingHandshake::new([1; NONCE]);
+        let (answer, connecting) = ConnectingHandshake::answer(&key, &accepting.hello(), [2; NONCE]).unwrap();
+        let (proof, mut opener) = accepting.check_answer(&key, &answer).unwrap();
+        let mut sealer = connecting.check_proof(&key, &proof).unwrap();
+        let mut wire = Vec::new();
+        sealer.seal(b"hello", &mut wire);
+        assert!(opener.open(b"hello", wire[4 + 5..].try_into().unwrap()));
+        // A side with another key fails on either end.
+        assert!(matches!(accepting.check_answer(&other, &answer), Err(AuthError::BadProof)));
+        let (_, stranger) = ConnectingHandshake::answer(&other, &accepting.hello(), [2; NONCE]).unwrap();
+        assert!(matches!(stranger.check_proof(&other, &proof), Err(AuthError::BadProof)));
+        // Not our hello at all.
+        let mut hello = accepting.hello();
+        hello[0] = b'X';
+        assert!(matches!(ConnectingHandshake::answer(&key, &hello, [2; NONCE]), Err(AuthError::NotAHandshake)));
     }
 
     #[test]

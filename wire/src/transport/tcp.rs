@@ -375,7 +375,7 @@ async fn read_frames_until_closed(mut raw: TcpStream, peer: SocketAddr, tx: &mps
             return;
         }
         let len = u32::from_le_bytes(len) as usize;
-        if !(6..=MAX_FRAME_BYTES).contains(&len) {
+        if !is_plausible_frame_length(len) {
             tracing::warn!(%peer, len, "dropping connection: length prefix is not a plausible frame (garbage or another protocol)");
             return;
         }
@@ -405,6 +405,13 @@ async fn read_frames_until_closed(mut raw: TcpStream, peer: SocketAddr, tx: &mps
             return;
         }
     }
+}
+
+/// Whether a length prefix read from a connection may be that of a frame of ours: at least a
+/// frame header (6 bytes), at most [`MAX_FRAME_BYTES`]. Anything else is garbage or another
+/// protocol, and the connection is dropped before a byte is allocated for the claimed frame.
+pub fn is_plausible_frame_length(len: usize) -> bool {
+    (6..=MAX_FRAME_BYTES).contains(&len)
 }
 
 /// Writes `frame` on the peer's connection with one non-blocking write. `None` when the socket
