@@ -16,9 +16,9 @@ pub fn check(data: &[u8]) {
         assert!(resolve(resolved.to_config_file(), &Overrides::default(), base, "o").is_ok(), "a resolved config did not resolve again");
     }
     let formation = Overrides { mission: Some("formation".into()), ..Overrides::default() };
-    if let Ok(resolved) = orchestrator::formation::config::resolve(file, &formation, "o") {
+    if let Ok(resolved) = orchestrator::formation::config::resolve(file, &formation, base, "o") {
         assert!(
-            orchestrator::formation::config::resolve(resolved.to_config_file(), &formation, "o").is_ok(),
+            orchestrator::formation::config::resolve(resolved.to_config_file(), &formation, base, "o").is_ok(),
             "a resolved formation did not resolve again"
         );
     }

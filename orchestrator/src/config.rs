@@ -813,13 +813,18 @@ pub fn resolve(file: ConfigFile, flags: &Overrides, base_dir: &Path, default_out
         death_notice_ms,
         remote_ranks,
         node_addresses,
-        fleet_key_file: flags
-            .fleet_key_file
-            .clone()
-            .or_else(|| file.fleet_key_file.map(|path| if path.is_relative() { base_dir.join(path) } else { path })),
+        fleet_key_file: fleet_key_file(flags, file.fleet_key_file, base_dir),
         bodies,
         map_frame: None,
     })
+}
+
+/// The fleet secret's file of a live run of any mission: `--fleet-key-file`, else the config's
+/// `fleet_key_file` (relative to the config file's folder). Only the path is kept and written to
+/// `config.resolved.toml`; the secret itself is read from the file by the processes that use it
+/// (`crate::live::fleet_transport` checks it, and refuses a fleet beyond this host without one).
+pub(crate) fn fleet_key_file(flags: &Overrides, from_file: Option<PathBuf>, base_dir: &Path) -> Option<PathBuf> {
+    flags.fleet_key_file.clone().or_else(|| from_file.map(|path| if path.is_relative() { base_dir.join(path) } else { path }))
 }
 
 #[cfg(test)]

@@ -371,7 +371,8 @@ mod tests {
             let replay = formation_replay(&case);
             let cli = crate::cli::Cli::try_parse_from(replay.split_whitespace()).unwrap();
             let crate::cli::Command::Simulate { flags, .. } = cli.command else { panic!("{replay}: not a simulate command") };
-            let resolved = crate::formation::config::resolve(crate::config::ConfigFile::default(), &flags, "o").unwrap();
+            let resolved =
+                crate::formation::config::resolve(crate::config::ConfigFile::default(), &flags, std::path::Path::new("."), "o").unwrap();
             let (_, replayed) = crate::formation::simulate(&resolved, false).unwrap();
             let direct = sim_host::formation::simulate_formation(&case.setup().unwrap()).unwrap();
             assert_eq!(

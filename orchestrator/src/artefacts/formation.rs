@@ -165,7 +165,7 @@ mod tests {
     #[test]
     fn a_run_without_a_full_trace_keeps_only_the_moves_and_draws_the_same_paths() {
         let flags = crate::config::Overrides { mission: Some("formation".into()), robots: Some(12), ..Default::default() };
-        let full = crate::formation::config::resolve(crate::config::ConfigFile::default(), &flags, "o").unwrap();
+        let full = crate::formation::config::resolve(crate::config::ConfigFile::default(), &flags, std::path::Path::new("."), "o").unwrap();
         let events = crate::formation::config::FormationResolved { trace: coord::trace::TraceLevel::Events, ..full.clone() };
         let mut drawn = Vec::new();
         let mut kept = Vec::new();

@@ -317,7 +317,7 @@ pub async fn formation(transport: TransportKind, robots: u16, out: &Path) -> any
         timeout_s: Some(120),
         ..Overrides::default()
     };
-    let resolved = crate::formation::config::resolve(ConfigFile::default(), &flags, "runs/bench")?;
+    let resolved = crate::formation::config::resolve(ConfigFile::default(), &flags, Path::new("."), "runs/bench")?;
     std::fs::create_dir_all(&resolved.out).with_context(|| format!("creating {}", resolved.out.display()))?;
     crate::metrics::write_resolved(&resolved.out, &resolved)?;
     let (metrics, trace) = crate::formation::live::run(&resolved, true).await.with_context(|| format!("fleet {label} failed"))?;

@@ -5,7 +5,7 @@
 //! flags override it, unknown keys are errors. Keys that belong to the other mission (a map, a
 //! FAST timing, ...) are errors naming the key rather than silently ignored.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use coord::coverage::Rank;
 use coord::formation::convergence::Tolerance;
@@ -46,6 +46,10 @@ pub struct FormationResolved {
     pub transport: TransportKind,
     /// TCP listen address.
     pub bind: String,
+    /// The fleet secret's file (its path; the secret never leaves the file): TCP fleets
+    /// authenticate every connection with it, and need it beyond this host (docs/security.md).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fleet_key_file: Option<PathBuf>,
     /// Live runs: world seconds per wall-clock second.
     pub speedup: f64,
     /// The convergence test on the true poses.
@@ -111,6 +115,7 @@ impl FormationResolved {
             seed: Some(self.seed),
             transport: Some(self.transport),
             bind: Some(self.bind.clone()),
+            fleet_key_file: self.fleet_key_file.clone(),
             timeout_s: Some(self.timeout_s),
             out: Some(self.out.clone()),
             trace: Some(self.trace),
@@ -164,8 +169,9 @@ pub fn parse_removal(text: &str) -> Result<Removal, ConfigError> {
     Ok(Removal { robot: spec.rank, when })
 }
 
-/// Merges file and flags into the settings of a formation run and draws the starts.
-pub fn resolve(file: ConfigFile, flags: &Overrides, default_out: &str) -> Result<FormationResolved, ConfigError> {
+/// Merges file and flags into the settings of a formation run and draws the starts; a relative
+/// `fleet_key_file` in the file is relative to `base_dir`, the file's folder.
+pub fn resolve(file: ConfigFile, flags: &Overrides, base_dir: &Path, default_out: &str) -> Result<FormationResolved, ConfigError> {
     let coverage_only = [
         ("map", file.map.is_some() || flags.map.is_some()),
         ("cell_size", file.cell_size.is_some() || flags.cell_size.is_some()),
@@ -329,6 +335,7 @@ pub fn resolve(file: ConfigFile, flags: &Overrides, default_out: &str) -> Result
         positions,
         transport: flags.transport.or(file.transport).unwrap_or(TransportKind::Iceoryx2),
         bind: flags.bind.clone().or(file.bind).unwrap_or_else(|| "127.0.0.1".into()),
+        fleet_key_file: crate::config::fleet_key_file(flags, file.fleet_key_file, base_dir),
         speedup,
         tolerance,
         node_angle_tolerance_rad,
@@ -448,18 +455,21 @@ mod tests {
 
     #[test]
     fn the_state_rule_is_a_setting_of_state_and_named_when_unknown() {
-        assert_eq!(resolve(ConfigFile::default(), &flags(), "o").unwrap().state_rule, StateRule::Corrected);
+        assert_eq!(resolve(ConfigFile::default(), &flags(), Path::new("."), "o").unwrap().state_rule, StateRule::Corrected);
         let printed = Overrides { state_rule: Some("printed".into()), ..flags() };
-        assert_eq!(resolve(ConfigFile::default(), &printed, "o").unwrap().state_rule, StateRule::Printed);
+        assert_eq!(resolve(ConfigFile::default(), &printed, Path::new("."), "o").unwrap().state_rule, StateRule::Printed);
         let dk = Overrides { algorithm: Some("dk".into()), ..printed };
-        assert!(resolve(ConfigFile::default(), &dk, "o").unwrap_err().to_string().contains("setting of STATE"));
+        assert!(resolve(ConfigFile::default(), &dk, Path::new("."), "o").unwrap_err().to_string().contains("setting of STATE"));
         let unknown = Overrides { state_rule: Some("as-printed".into()), ..flags() };
-        assert!(resolve(ConfigFile::default(), &unknown, "o").unwrap_err().to_string().contains("unknown STATE rule \"as-printed\""));
+        assert!(resolve(ConfigFile::default(), &unknown, Path::new("."), "o")
+            .unwrap_err()
+            .to_string()
+            .contains("unknown STATE rule \"as-printed\""));
     }
 
     #[test]
     fn defaults_draw_five_robots_on_a_one_metre_circle() {
-        let resolved = resolve(ConfigFile::default(), &flags(), "o").unwrap();
+        let resolved = resolve(ConfigFile::default(), &flags(), Path::new("."), "o").unwrap();
         assert_eq!(resolved.robots, 5);
         assert_eq!(resolved.algorithm, FormationAlgorithm::State);
         assert_eq!(resolved.placement, "random");
@@ -474,43 +484,43 @@ mod tests {
             formation: Some(FormationFile { positions: Some(vec![[0.0, 0.0], [1.0, 0.0], [0.0, 0.0]]), ..FormationFile::default() }),
             ..ConfigFile::default()
         };
-        let err = resolve(file, &flags(), "o").unwrap_err().to_string();
+        let err = resolve(file, &flags(), Path::new("."), "o").unwrap_err().to_string();
         assert!(err.contains("robots 0 and 2 start at the same point"), "{err}");
     }
 
     #[test]
     fn coverage_keys_and_bad_values_are_refused() {
-        let err = resolve(ConfigFile { map: Some("office".into()), ..ConfigFile::default() }, &flags(), "o").unwrap_err();
+        let err = resolve(ConfigFile { map: Some("office".into()), ..ConfigFile::default() }, &flags(), Path::new("."), "o").unwrap_err();
         assert!(err.to_string().contains("map is a coverage setting"), "{err}");
         let bad = Overrides { activation_probability: Some(1.5), ..flags() };
-        assert!(resolve(ConfigFile::default(), &bad, "o").unwrap_err().to_string().contains("activation probability"));
+        assert!(resolve(ConfigFile::default(), &bad, Path::new("."), "o").unwrap_err().to_string().contains("activation probability"));
         let bad = Overrides { placement: Some("sideways".into()), ..flags() };
-        assert!(resolve(ConfigFile::default(), &bad, "o").unwrap_err().to_string().contains("unknown placement"));
+        assert!(resolve(ConfigFile::default(), &bad, Path::new("."), "o").unwrap_err().to_string().contains("unknown placement"));
         let bad = Overrides { algorithm: Some("fast".into()), ..flags() };
-        assert!(resolve(ConfigFile::default(), &bad, "o").unwrap_err().to_string().contains("unknown formation algorithm"));
+        assert!(resolve(ConfigFile::default(), &bad, Path::new("."), "o").unwrap_err().to_string().contains("unknown formation algorithm"));
         let bad = Overrides { robots: Some(40), ..flags() };
-        assert!(resolve(ConfigFile::default(), &bad, "o").unwrap_err().to_string().contains("do not fit"));
+        assert!(resolve(ConfigFile::default(), &bad, Path::new("."), "o").unwrap_err().to_string().contains("do not fit"));
         let bad = Overrides { algorithm: Some("leader".into()), robots: Some(2), ..flags() };
-        assert!(resolve(ConfigFile::default(), &bad, "o").unwrap_err().to_string().contains("at least 3 robots"));
+        assert!(resolve(ConfigFile::default(), &bad, Path::new("."), "o").unwrap_err().to_string().contains("at least 3 robots"));
         let two = Overrides { algorithm: Some("dk".into()), robots: Some(2), ..flags() };
-        assert_eq!(resolve(ConfigFile::default(), &two, "o").unwrap().positions.len(), 2);
+        assert_eq!(resolve(ConfigFile::default(), &two, Path::new("."), "o").unwrap().positions.len(), 2);
         let bad = Overrides { kills: vec!["1@later".into()], ..flags() };
-        assert!(resolve(ConfigFile::default(), &bad, "o").unwrap_err().to_string().contains("ROBOT@converged"));
+        assert!(resolve(ConfigFile::default(), &bad, Path::new("."), "o").unwrap_err().to_string().contains("ROBOT@converged"));
     }
 
     #[test]
     fn an_epuck_body_is_taken_with_a_wider_node_tolerance_and_what_a_formation_cannot_drive_is_refused() {
         let with_body = |body: &str| {
             let text = format!("robots = 5\n[[nodes]]\nrank = 1\nbody = {body}\n");
-            resolve(toml::from_str(&text).unwrap(), &flags(), "o")
+            resolve(toml::from_str(&text).unwrap(), &flags(), Path::new("."), "o")
         };
         let resolved = with_body("{ kind = \"epuck\", port = \"/dev/rfcomm0\" }").unwrap();
         assert_eq!(resolved.bodies.len(), 1);
-        let plain = resolve(ConfigFile { robots: Some(5), ..ConfigFile::default() }, &flags(), "o").unwrap();
+        let plain = resolve(ConfigFile { robots: Some(5), ..ConfigFile::default() }, &flags(), Path::new("."), "o").unwrap();
         assert!(resolved.node_angle_tolerance_rad > plain.node_angle_tolerance_rad);
         assert_eq!(resolved.node_angle_tolerance_rad, 2.0 * bridge::controller::FORMATION_ARRIVAL_TOLERANCE_M / 0.5);
         // The body survives the resolved config's round trip.
-        assert_eq!(resolve(resolved.to_config_file(), &flags(), "o").unwrap().bodies, resolved.bodies);
+        assert_eq!(resolve(resolved.to_config_file(), &flags(), Path::new("."), "o").unwrap().bodies, resolved.bodies);
         for (body, named) in [
             ("{ kind = \"bridge\", address = \"127.0.0.1:7400\" }", "bridge protocol"),
             ("{ kind = \"epuck\", port = \"p\", cell_m = 0.1 }", "cell_m is a grid setting"),
@@ -520,13 +530,30 @@ mod tests {
         }
         let camera = Overrides { localization: Some("camera".into()), ..flags() };
         let text = "robots = 5\n[[nodes]]\nrank = 1\nbody = { kind = \"epuck\", port = \"p\" }\n";
-        let err = resolve(toml::from_str(text).unwrap(), &camera, "o").unwrap_err().to_string();
+        let err = resolve(toml::from_str(text).unwrap(), &camera, Path::new("."), "o").unwrap_err().to_string();
         assert!(err.contains("localization"), "{err}");
-        let err =
-            resolve(toml::from_str("robots = 5\n[[nodes]]\nrank = 7\nbody = { kind = \"epuck\", port = \"p\" }\n").unwrap(), &flags(), "o")
-                .unwrap_err()
-                .to_string();
+        let err = resolve(
+            toml::from_str("robots = 5\n[[nodes]]\nrank = 7\nbody = { kind = \"epuck\", port = \"p\" }\n").unwrap(),
+            &flags(),
+            Path::new("."),
+            "o",
+        )
+        .unwrap_err()
+        .to_string();
         assert!(err.contains("ranks 0..4"), "{err}");
+    }
+
+    #[test]
+    fn the_fleet_key_file_is_the_flag_or_the_configs_beside_it_and_survives_the_round_trip() {
+        let file = ConfigFile { fleet_key_file: Some("fleet.key".into()), ..ConfigFile::default() };
+        let resolved = resolve(file.clone(), &flags(), Path::new("/configs"), "o").unwrap();
+        assert_eq!(resolved.fleet_key_file.as_deref(), Some(Path::new("/configs/fleet.key")));
+        let text = toml::to_string_pretty(&resolved).unwrap();
+        let again = crate::config::tests::read_back("keyed", &text);
+        assert_eq!(resolve(again.file, &Overrides::default(), Path::new(""), "elsewhere").unwrap(), resolved);
+        let flagged = Overrides { fleet_key_file: Some("/keys/k".into()), ..flags() };
+        assert_eq!(resolve(file, &flagged, Path::new("/configs"), "o").unwrap().fleet_key_file.as_deref(), Some(Path::new("/keys/k")));
+        assert_eq!(resolve(ConfigFile::default(), &flags(), Path::new("."), "o").unwrap().fleet_key_file, None);
     }
 
     #[test]
@@ -556,11 +583,11 @@ mod tests {
                 },
             ),
         ] {
-            let resolved = resolve(file, &flags(), "o").unwrap();
+            let resolved = resolve(file, &flags(), Path::new("."), "o").unwrap();
             let text = toml::to_string_pretty(&resolved).unwrap();
             let again = crate::config::tests::read_back(label, &text);
             assert!(again.resolved, "{label}: not resolved");
-            assert_eq!(resolve(again.file, &Overrides::default(), "elsewhere").unwrap(), resolved, "{label}");
+            assert_eq!(resolve(again.file, &Overrides::default(), Path::new(""), "elsewhere").unwrap(), resolved, "{label}");
         }
     }
 

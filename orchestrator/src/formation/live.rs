@@ -1,6 +1,9 @@
 //! `orchestrator run --mission formation`: a live formation fleet (thesis chapter 3, 3.6): one
 //! world-server serving the e-puck floor, one robot-node per robot, and for DK one
-//! formation-clock, talking over iceoryx2 or TCP.
+//! formation-clock, talking over iceoryx2 or TCP. A TCP fleet is launched as a coverage fleet is
+//! ([`crate::live::fleet_transport`]): with `--fleet-key-file` every process authenticates every
+//! connection, and without one a fleet reachable beyond this host is refused before anything
+//! starts (docs/security.md).
 //!
 //! The orchestrator starts them (binaries beside its own executable), writes `fleet.json`, waits
 //! for every process to report ready, sends `StartFormation` to the nodes and then to the world
@@ -98,8 +101,15 @@ pub async fn run_with(
         endpoints.push(Endpoint::Localizer);
     }
     let fleet_processes = fleet_processes + usize::from(resolved.camera.is_some());
-    let (directory, transport_args) =
-        fleet_transport(resolved.transport, &resolved.bind, &endpoints, &BTreeMap::new(), fleet_processes, max_message_bytes, None)?;
+    let (directory, transport_args) = fleet_transport(
+        resolved.transport,
+        &resolved.bind,
+        &endpoints,
+        &BTreeMap::new(),
+        fleet_processes,
+        max_message_bytes,
+        resolved.fleet_key_file.as_deref(),
+    )?;
     let mailbox = Mailbox::open(Endpoint::Orchestrator, &directory).await.context("opening the orchestrator's inbox")?;
     let mut localizer = match &resolved.camera {
         Some(settings) => Some(start_localizer(resolved, settings, &directory, &transport_args, &logs)?),
@@ -138,10 +148,9 @@ pub async fn run_with(
         let mut args = transport_args.clone();
         if let Some((_, body)) = resolved.bodies.iter().find(|(r, _)| *r == rank.0) {
             // An e-puck driven from the robot's node through the bridge process that holds its
-            // port, which stops it if the node dies or freezes. Formation runs refuse robot
-            // bridge bodies, the only ones that take the key.
+            // port, which stops it if the node dies or freezes.
             let held = fleet.hold_epuck(*rank, body, out, &logs).await?;
-            args.extend(body.robot_node_args(None, held.as_deref()));
+            args.extend(body.robot_node_args(resolved.fleet_key_file.as_deref(), held.as_deref()));
         }
         fleet.start_robot(&robot_bin, *rank, &args, &logs).await?;
     }

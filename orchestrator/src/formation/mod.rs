@@ -45,7 +45,7 @@ pub fn execute(
             }
         }
     }
-    let resolved = config::resolve(file, flags, default_out)?;
+    let resolved = config::resolve(file, flags, base_dir, default_out)?;
     if live && resolved.state_rule != coord::formation::state::StateRule::default() {
         return Err(crate::config::ConfigError::Invalid(format!(
             "--state-rule {} is for the simulated host (`orchestrator simulate`); live fleets run the corrected rule",

@@ -91,6 +91,10 @@ pub struct PartitionResolved {
     pub transport: TransportKind,
     /// Live runs over TCP: the address the processes listen on.
     pub bind: String,
+    /// The fleet secret's file (its path; the secret never leaves the file): TCP fleets
+    /// authenticate every connection with it, and need it beyond this host (docs/security.md).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fleet_key_file: Option<PathBuf>,
     /// Live runs: world seconds per wall-clock second.
     pub speedup: f64,
     /// Live runs: the wall-clock limit in seconds.
@@ -111,6 +115,7 @@ impl PartitionResolved {
             seed: Some(self.seed),
             transport: Some(self.transport),
             bind: Some(self.bind.clone()),
+            fleet_key_file: self.fleet_key_file.clone(),
             timeout_s: Some(self.timeout_s),
             out: Some(self.out.clone()),
             partition: Some(PartitionFile {
@@ -234,6 +239,7 @@ pub fn resolve(file: ConfigFile, flags: &Overrides, base_dir: &Path, default_out
         darp: partition.darp.unwrap_or_default(),
         transport: flags.transport.or(file.transport).unwrap_or(TransportKind::Iceoryx2),
         bind: flags.bind.clone().or(file.bind).unwrap_or_else(|| "127.0.0.1".into()),
+        fleet_key_file: crate::config::fleet_key_file(flags, file.fleet_key_file, base_dir),
         speedup,
         timeout_s: flags.timeout_s.or(file.timeout_s).unwrap_or(DEFAULT_TIMEOUT_S),
         out: flags.out.clone().or(file.out).unwrap_or_else(|| PathBuf::from(default_out)),
@@ -257,9 +263,11 @@ mod tests {
         };
         let file = ConfigFile {
             partition: Some(PartitionFile { start: Some([3, 4]), ground_truth: Some("gt.png".into()), ..PartitionFile::default() }),
+            fleet_key_file: Some("fleet.key".into()),
             ..ConfigFile::default()
         };
         let resolved = resolve(file, &flags, Path::new("/plans"), "o").unwrap();
+        assert_eq!(resolved.fleet_key_file.as_deref(), Some(Path::new("/plans/fleet.key")));
         let text = toml::to_string_pretty(&resolved).unwrap();
         let again = crate::config::tests::read_back("partition", &text);
         assert!(again.resolved, "not resolved:\n{text}");

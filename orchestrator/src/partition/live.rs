@@ -1,6 +1,8 @@
 //! `orchestrator run --mission partition`: steps 1-4 of thesis 6.6 by a live fleet, one
 //! world-server serving the partition world (`world_server::partition_server`) and one
-//! robot-node per robot running `coord::partition::robot::PartitionRobot`, over iceoryx2 or TCP;
+//! robot-node per robot running `coord::partition::robot::PartitionRobot`, over iceoryx2 or TCP
+//! (launched as the other missions' fleets are, [`crate::live::fleet_transport`]: with the
+//! fleet secret when one is given, and refused beyond this host without one);
 //! then steps 5-11 here, on the merged map the robots' territories make up.
 //!
 //! The orchestrator writes the world's setup (`partition-world.json`: the partitioned
@@ -127,8 +129,15 @@ pub async fn run_robot_stages(
     let team: Vec<Rank> = (0..resolved.robots).map(Rank).collect();
     let mut endpoints = vec![Endpoint::World, Endpoint::Orchestrator];
     endpoints.extend(team.iter().map(|r| Endpoint::Robot(*r)));
-    let (directory, transport_args) =
-        fleet_transport(resolved.transport, &resolved.bind, &endpoints, &BTreeMap::new(), robots + 2, max_message_bytes, None)?;
+    let (directory, transport_args) = fleet_transport(
+        resolved.transport,
+        &resolved.bind,
+        &endpoints,
+        &BTreeMap::new(),
+        robots + 2,
+        max_message_bytes,
+        resolved.fleet_key_file.as_deref(),
+    )?;
     let mailbox = Mailbox::open(Endpoint::Orchestrator, &directory).await.context("opening the orchestrator's inbox")?;
     let mut world_cmd = Command::new(&world_bin);
     world_cmd.arg("--partition").arg(&setup_path).arg("--speedup").arg(resolved.speedup.to_string()).args(&transport_args);

@@ -331,7 +331,7 @@ impl Job {
                 .map(|realism| crate::formation::config::FormationFile { camera_realism: Some(realism.clone()), ..Default::default() }),
             ..ConfigFile::default()
         };
-        Ok(resolve_run(file, &self.overrides(experiment), "runs/reproduce")?)
+        Ok(resolve_run(file, &self.overrides(experiment), Path::new("."), "runs/reproduce")?)
     }
 
     fn row(&self, metrics: Option<&FormationMetrics>, error: Option<String>) -> FormationRow {
