@@ -790,9 +790,16 @@ fn a_state_formation_with_emulated_epucks_converges_and_the_world_puts_them_wher
             // Within the arrival tolerance, unless the run stopped while the robot drove a last
             // correction: the world hears where a real body is only when it stops (docs/bridge.md,
             // "Formation"), so the robot may be up to that correction further on. Near
-            // convergence a correction is within the test's tolerance, 0.02 rad on the 0.5 m
-            // radius: 10 mm.
-            assert!(miss < 0.010, "{transport}: robot {rank}: the world moved it by {world:?}, the robot drove {truth:?}");
+            // convergence a correction moves a robot by at most its gap error along the circle
+            // and its radius error across it, each within the run's tolerance (0.02 rad and 1 %
+            // of the radius: 15 mm on the 0.5 m circle), plus the 1 mm arrival tolerance. (A
+            // bound of the angular part alone, 10 mm, was missed once in CI, by 12.6 mm.)
+            let radius = live["sec"]["radius"].as_f64().unwrap_or_else(|| panic!("{transport}: no SEC radius in {live}"));
+            let correction = (live["angle_tolerance_rad"].as_f64().unwrap() + live["radius_tolerance"].as_f64().unwrap()) * radius;
+            assert!(
+                miss < correction + 0.001,
+                "{transport}: robot {rank}: the world moved it by {world:?}, the robot drove {truth:?} (bound {correction} m + 1 mm)"
+            );
         }
         // `simulate` takes the same config, the e-pucks as ordinary bodies.
         let sim_out = dir.join("sim");
