@@ -442,6 +442,8 @@ async fn follow(
     trace.tap = surface.as_ref().map(|s| s.tap());
     // Kills asked for through the control socket, answered once applied.
     let mut control_kills = Vec::new();
+    // Restarts asked for on the control socket, carried out with the schedule's.
+    let mut control_restarts: Vec<control::PendingRestart> = Vec::new();
     let mut token_transport = crate::metrics::TokenTransportSamples::default();
 
     // Start-up: every process reports ready.
@@ -663,7 +665,7 @@ async fn follow(
                 }
             }
             command = control::next_command(&mut surface) => {
-                match control::answer(command, fleet, &faults, &mut pause, &mut victims_to_kill, &mut control_kills) {
+                match control::answer(command, fleet, &faults, &mut pause, &mut victims_to_kill, &mut control_kills, &mut control_restarts) {
                     control::Act::Stop => break "stopped".to_owned(),
                     control::Act::Paused => {
                         paused_at_mission_ms = (started.elapsed().as_millis() as u64).saturating_sub(paused_ms);
@@ -722,6 +724,13 @@ async fn follow(
                 println!("froze robot {rank} for {ms} ms at iteration {}", faults.round());
             }
         }
+        // The operator's restarts join the schedule's, on the same path.
+        for restart in &control_restarts {
+            if !restarts_to_start.contains(&restart.rank()) {
+                restarts_to_start.push(restart.rank());
+            }
+        }
+        let mut restart_outcomes = control::RestartOutcomes::new();
         for rank in std::mem::take(&mut restarts_to_start) {
             // Kill (with its death notice to the world and the survivors), then start again: the
             // survivors hear of the old incarnation's death before the new one can speak.
@@ -735,6 +744,7 @@ async fn follow(
             fleet.send(Endpoint::World, Message::OrchestratorToWorld(orchestrator_to_world::Message::Restarted { rank }));
             match fleet.restart_robot(rank, incarnation) {
                 Ok(pid) => {
+                    restart_outcomes.insert(rank, Ok((pid, incarnation)));
                     restarting.insert(rank, Start { token_trap: faults.token_trap(rank), join: Some(incarnation), ..start.clone() });
                     trace.record(
                         Some(rank),
@@ -746,6 +756,7 @@ async fn follow(
                     fleet.write_fleet_json(&resolved.out)?;
                 }
                 Err(error) => {
+                    restart_outcomes.insert(rank, Err(format!("{error:#}")));
                     tracing::error!(%rank, %error, "a restart could not start the robot again; it stays dead");
                     faults.record_death(rank);
                     trace.record(Some(rank), TraceEvent::Host(HostEvent::Killed { round, cell: positions.get(&rank).copied() }));
@@ -753,6 +764,7 @@ async fn follow(
             }
         }
         control::settle_kills(&mut control_kills, &faults);
+        control::settle_restarts(&mut control_restarts, &restart_outcomes, faults.round());
     };
     // A run stopped while paused: its last pause lasted until now (no `resumed` record says so).
     paused_ms += pause.open_for().map_or(0, |open| open.as_millis() as u64);

@@ -12,6 +12,8 @@ use std::path::Path;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
+use coord::coverage::fast::FastEvent;
+use coord::coverage::Rank;
 use coord::grid::Cell;
 use coord::trace::{HostEvent, TraceEvent};
 use fleet_tests::*;
@@ -249,6 +251,68 @@ fn the_view_streams_the_trace_and_the_control_socket_kills_through_the_fault_pat
     let after = verb(&["status", &out_s]);
     assert_eq!(after.status.code(), Some(2));
     assert!(stderr(&after).contains("no running fleet"), "{}", stderr(&after));
+    assert_fleet_gone(&out);
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+/// `orchestrator restart R`: the run kills robot 1's process and starts its next incarnation on
+/// the path `--restart` takes; it announces itself, is taken back in and covers, and the run
+/// completes with every cell covered. A robot killed by hand can be brought back the same way;
+/// a rank not in the team is refused.
+#[test]
+fn the_control_socket_restarts_robots_that_rejoin_and_the_run_completes() {
+    let _guard = fleet_lock();
+    let out = fresh_out("restart-verb");
+    let out_s = out.to_str().unwrap().to_owned();
+    let mut child =
+        spawn_orchestrator(&["run", "--map", "office", "--robots", "4", "--move-ms", "15", "--seed", "3", "--out", &out_s, "--json"]);
+    wait_for_file(&out.join("control.json"));
+    wait_for_trace(&out);
+    let old_pid = wait_for_pid(&out, Some(1));
+
+    let restarted = verb(&["restart", "1", &out_s]);
+    assert!(restarted.status.success(), "{}", stderr(&restarted));
+    let said = String::from_utf8_lossy(&restarted.stdout).into_owned();
+    assert!(said.starts_with("restarted robot 1 at iteration ") && said.contains("incarnation 1, pid "), "{said}");
+    let new_pid: u32 = said.trim().rsplit(' ').next().unwrap().parse().unwrap();
+    assert_ne!(new_pid, old_pid);
+    assert!(!process_exists(old_pid), "the old incarnation is reaped before the answer");
+    assert_eq!(wait_for_pid(&out, Some(1)), new_pid, "fleet.json lists the new process");
+
+    let killed = verb(&["kill", "2", &out_s]);
+    assert!(killed.status.success(), "{}", stderr(&killed));
+    let back = verb(&["restart", "2", &out_s]);
+    assert!(back.status.success(), "{}", stderr(&back));
+    assert!(String::from_utf8_lossy(&back.stdout).contains("incarnation 1, pid "));
+    let unknown = verb(&["restart", "9", &out_s]);
+    assert_eq!(unknown.status.code(), Some(2));
+    assert!(stderr(&unknown).contains("not in the team"), "{}", stderr(&unknown));
+
+    let output = wait_output(&mut child, LIMIT);
+    let metrics = metrics_of(&output);
+    assert!(output.status.success(), "{metrics}\n{}", stderr(&output));
+    assert_eq!(metrics["cells_unvisited"], 0, "{metrics}");
+    let restarts: Vec<(u64, u64)> = metrics["faults"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|f| f["kind"] == "restart")
+        .map(|f| (f["rank"].as_u64().unwrap(), f["incarnation"].as_u64().unwrap()))
+        .collect();
+    assert_eq!(restarts, vec![(1, 1), (2, 1)], "{metrics}");
+    let trace = read_trace(&out);
+    for rank in [1u16, 2] {
+        let restarted = trace
+            .iter()
+            .position(|r| r.rank == Some(Rank(rank)) && matches!(r.event, TraceEvent::Host(HostEvent::Restarted { .. })))
+            .expect("a restarted record");
+        // Its new incarnation is taken in and takes the token.
+        let later = &trace[restarted..];
+        assert!(
+            later.iter().any(|r| r.rank == Some(Rank(rank)) && matches!(r.event, TraceEvent::Fast(FastEvent::TokenAccepted { .. }))),
+            "robot {rank}'s new incarnation never took the token"
+        );
+    }
     assert_fleet_gone(&out);
     let _ = std::fs::remove_dir_all(&out);
 }

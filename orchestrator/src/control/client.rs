@@ -1,5 +1,5 @@
-//! The verbs that talk to a live run: `orchestrator status | kill | pause | resume | seek | stop |
-//! logs [DIR]` (and to a replay, which takes `status`, `pause`, `resume`, `seek` and `stop`).
+//! The verbs that talk to a live run: `orchestrator status | kill | restart | pause | resume | seek
+//! | stop | logs [DIR]` (and to a replay, which takes `status`, `pause`, `resume`, `seek` and `stop`).
 //!
 //! Each reads `DIR/control.json`, connects to the socket it names (plain blocking std IO: one
 //! request, one answer), and fails with a one-line error and exit code 2 when there is no
@@ -40,6 +40,15 @@ pub enum ControlVerb {
     },
     /// Kill robot RANK of a live run now (SIGKILL; metrics.json lists it under failures).
     Kill {
+        /// The robot.
+        rank: u16,
+        /// The run's output directory.
+        dir: Option<PathBuf>,
+    },
+    /// Start robot RANK of a live coverage run again as a fresh process, its next incarnation
+    /// (killing the one it runs, if alive): it announces itself and FAST's monitor splices it
+    /// into the ring (metrics.json lists it under faults, as `--restart` does).
+    Restart {
         /// The robot.
         rank: u16,
         /// The run's output directory.
@@ -104,6 +113,14 @@ pub fn execute(verb: &ControlVerb) -> anyhow::Result<ExitCode> {
                 Some(world_s) => println!("killed robot {} ({pid}) at {world_s:.1} world s", killed.rank),
                 None => println!("killed robot {} ({pid}) at iteration {}", killed.rank, killed.iteration),
             }
+        }
+        ControlVerb::Restart { rank, dir } => {
+            let run = Run::find(&dir_of(dir))?;
+            let restarted = run.ask("restart", Some(*rank))?.restarted.context("the run answered restart without saying whom")?;
+            println!(
+                "restarted robot {} at iteration {}: incarnation {}, pid {}",
+                restarted.rank, restarted.iteration, restarted.incarnation, restarted.pid
+            );
         }
         ControlVerb::Pause { dir } => {
             let run = Run::find(&dir_of(dir))?;

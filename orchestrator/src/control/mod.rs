@@ -13,7 +13,7 @@
 //! already knows.
 //!
 //! The protocol (docs/interface.md, "Control socket") is one JSON object per line each way:
-//! `{"token": T, "verb": "ping"|"status"|"kill"|"pause"|"resume"|"seek"|"stop", "rank": R,
+//! `{"token": T, "verb": "ping"|"status"|"kill"|"restart"|"pause"|"resume"|"seek"|"stop", "rank": R,
 //! "iteration": N}` in,
 //! [`Response`] out. The address and a per-run secret token are in `DIR/control.json` (mode
 //! 0600), which exists only while the run goes on.
@@ -33,7 +33,7 @@
 pub mod client;
 mod server;
 
-use std::collections::BTreeSet;
+use std::collections::{BTreeMap, BTreeSet};
 use std::io::Write;
 use std::net::SocketAddr;
 use std::os::unix::fs::OpenOptionsExt;
@@ -110,6 +110,9 @@ pub enum Verb {
     Status,
     /// Kill this robot now.
     Kill(Rank),
+    /// Start this robot's node again as its next incarnation (killing the one it runs, if
+    /// alive), as `--restart R@MOMENT` does.
+    Restart(Rank),
     /// End the run in order.
     Stop,
     /// Stop the mission's clock in every process.
@@ -136,8 +139,10 @@ impl Request {
             ("seek", None) => self.iteration.map(Verb::Seek).ok_or_else(|| "seek needs an iteration".to_owned()),
             ("kill", Some(rank)) => Ok(Verb::Kill(Rank(rank))),
             ("kill", None) => Err("kill needs a rank".into()),
+            ("restart", Some(rank)) => Ok(Verb::Restart(Rank(rank))),
+            ("restart", None) => Err("restart needs a rank".into()),
             ("ping" | "status" | "stop" | "pause" | "resume" | "seek", Some(_)) => Err(format!("{} takes no rank", self.verb)),
-            (other, _) => Err(format!("unknown verb {other:?} (ping, status, kill, pause, resume, seek, stop)")),
+            (other, _) => Err(format!("unknown verb {other:?} (ping, status, kill, restart, pause, resume, seek, stop)")),
         }
     }
 }
@@ -176,6 +181,9 @@ pub struct Response {
     /// `kill`'s answer.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub killed: Option<Killed>,
+    /// `restart`'s answer.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub restarted: Option<Restarted>,
     /// `pause`'s and `resume`'s answer.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub paused: Option<PauseAnswer>,
@@ -193,12 +201,12 @@ pub struct PauseAnswer {
 
 impl Response {
     fn done() -> Response {
-        Response { ok: true, error: None, code: None, status: None, killed: None, paused: None }
+        Response { ok: true, error: None, code: None, status: None, killed: None, restarted: None, paused: None }
     }
 
     /// A failure.
     pub fn failed(code: ErrorCode, error: impl Into<String>) -> Response {
-        Response { ok: false, error: Some(error.into()), code: Some(code), status: None, killed: None, paused: None }
+        Response { ok: false, error: Some(error.into()), code: Some(code), status: None, killed: None, restarted: None, paused: None }
     }
 }
 
@@ -276,11 +284,29 @@ pub struct Killed {
     pub world_s: Option<f64>,
 }
 
+/// `restart`'s answer.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Restarted {
+    /// The robot.
+    pub rank: u16,
+    /// Its new process.
+    pub pid: u32,
+    /// The incarnation the new process runs.
+    pub incarnation: u32,
+    /// The iteration recorded for the restart.
+    pub iteration: u64,
+}
+
+/// Why every run but a live coverage run refuses `restart`.
+pub const RESTART_LIVE_COVERAGE_ONLY: &str =
+    "only a live coverage run can restart a robot (a formation or partition run, and a replay, cannot)";
+
 /// A request handed to the run's follow loop.
 #[derive(Debug)]
 pub(crate) enum Command {
     Status(oneshot::Sender<FleetStatus>),
     Kill { rank: Rank, reply: oneshot::Sender<Result<Killed, String>> },
+    Restart { rank: Rank, reply: oneshot::Sender<Result<Restarted, String>> },
     Stop(oneshot::Sender<()>),
     Pause(oneshot::Sender<Result<PauseAnswer, String>>),
     Resume(oneshot::Sender<Result<PauseAnswer, String>>),
@@ -325,8 +351,40 @@ pub(crate) struct PendingKill {
     reply: oneshot::Sender<Result<Killed, String>>,
 }
 
+/// A restart the follow loop has scheduled and will answer once it is done.
+#[derive(Debug)]
+pub(crate) struct PendingRestart {
+    rank: Rank,
+    reply: oneshot::Sender<Result<Restarted, String>>,
+}
+
+impl PendingRestart {
+    /// The robot to restart.
+    pub(crate) fn rank(&self) -> Rank {
+        self.rank
+    }
+}
+
+/// What the follow loop made of the restarts it carried out: each rank's new pid and
+/// incarnation, or why it could not start it again.
+pub(crate) type RestartOutcomes = BTreeMap<Rank, Result<(u32, coord::coverage::fast::Incarnation), String>>;
+
+/// Answers the restarts of [`answer`] once the follow loop has carried them out.
+pub(crate) fn settle_restarts(pending: &mut Vec<PendingRestart>, outcomes: &RestartOutcomes, iteration: u64) {
+    for restart in pending.drain(..) {
+        let result = match outcomes.get(&restart.rank) {
+            Some(Ok((pid, incarnation))) => Ok(Restarted { rank: restart.rank.0, pid: *pid, incarnation: incarnation.0, iteration }),
+            Some(Err(error)) => Err(format!("robot {} could not be started again: {error}", restart.rank.0)),
+            None => Err(format!("robot {} was not restarted", restart.rank.0)),
+        };
+        let _ = restart.reply.send(result);
+    }
+}
+
 /// The follow loop's side of a command: answers `status` at once, schedules a kill through
-/// `victims` (the same list the fault schedule fills) or refuses it, and says whether to stop.
+/// `victims` (the same list the fault schedule fills) or refuses it, schedules a restart
+/// through `restarts` (carried out where the schedule's restarts are), and says whether to stop.
+#[allow(clippy::too_many_arguments)]
 pub(crate) fn answer(
     command: Command,
     fleet: &Fleet,
@@ -334,6 +392,7 @@ pub(crate) fn answer(
     pause: &mut OperatorPause,
     victims: &mut Vec<(Rank, u64)>,
     pending: &mut Vec<PendingKill>,
+    restarts: &mut Vec<PendingRestart>,
 ) -> Act {
     match command {
         Command::Status(reply) => {
@@ -385,6 +444,20 @@ pub(crate) fn answer(
             } else {
                 victims.push((rank, faults.round()));
                 pending.push(PendingKill { rank, pid: fleet.robots.get(&rank).map(|s| s.pid), reply });
+            }
+            Act::Continue
+        }
+        Command::Restart { rank, reply } => {
+            if fleet.remote_pids.contains_key(&rank) {
+                let _ = reply.send(Err(format!("robot {} runs on another host: restart it there", rank.0)));
+            } else if !fleet.robots.contains_key(&rank) {
+                let _ = reply.send(Err(format!("robot {} is not in the team", rank.0)));
+            } else if pause.is_paused() {
+                let _ = reply.send(Err("the run is paused: resume it first".into()));
+            } else if restarts.iter().any(|r| r.rank == rank) {
+                let _ = reply.send(Err(format!("robot {} is being restarted already", rank.0)));
+            } else {
+                restarts.push(PendingRestart { rank, reply });
             }
             Act::Continue
         }
@@ -444,6 +517,10 @@ pub(crate) fn answer_formation(
             }
             Act::Continue
         }
+        Command::Restart { reply, .. } => {
+            let _ = reply.send(Err(RESTART_LIVE_COVERAGE_ONLY.into()));
+            Act::Continue
+        }
         Command::Stop(reply) => {
             let _ = reply.send(());
             Act::Stop
@@ -474,6 +551,10 @@ pub(crate) fn answer_partition(command: Command, fleet: &Fleet, alive: &BTreeSet
                 "a partition robot dies only at its kill's moment (--kill R@dispersion|walls|auction), where the death rule is defined"
                     .into(),
             ));
+            Act::Continue
+        }
+        Command::Restart { reply, .. } => {
+            let _ = reply.send(Err(RESTART_LIVE_COVERAGE_ONLY.into()));
             Act::Continue
         }
         Command::Stop(reply) => {
@@ -698,6 +779,11 @@ impl Handle {
                 Ok(Err(refused)) => Response::failed(ErrorCode::Refused, refused),
                 Err(failed) => failed,
             },
+            Verb::Restart(rank) => match self.ask(|reply| Command::Restart { rank, reply }).await {
+                Ok(Ok(restarted)) => Response { restarted: Some(restarted), ..Response::done() },
+                Ok(Err(refused)) => Response::failed(ErrorCode::Refused, refused),
+                Err(failed) => failed,
+            },
             Verb::Pause => match self.ask(Command::Pause).await {
                 Ok(Ok(answer)) => {
                     self.state.lock().set_paused(true);
@@ -834,7 +920,7 @@ impl Surface {
 }
 
 /// Why a run whose fleet has gone refuses the verbs that need one.
-const CENTRAL_ONLY: &str = "the robots have finished and the fleet is gone; the run's central steps take no kill, pause or seek";
+const CENTRAL_ONLY: &str = "the robots have finished and the fleet is gone; the run's central steps take no kill, restart, pause or seek";
 
 /// [`Surface::answer_central`]'s side of a command.
 fn answer_central(command: Command, state: &SharedState, stop: &std::sync::atomic::AtomicBool) {
@@ -847,6 +933,9 @@ fn answer_central(command: Command, state: &SharedState, stop: &std::sync::atomi
             let _ = reply.send(());
         }
         Command::Kill { reply, .. } => {
+            let _ = reply.send(Err(CENTRAL_ONLY.into()));
+        }
+        Command::Restart { reply, .. } => {
             let _ = reply.send(Err(CENTRAL_ONLY.into()));
         }
         Command::Pause(reply) | Command::Resume(reply) | Command::Seek { reply, .. } => {
@@ -907,6 +996,8 @@ mod tests {
     fn requests_parse_into_verbs_or_say_why_not() {
         let parse = |line: &str| serde_json::from_str::<Request>(line).map_err(|e| e.to_string()).and_then(|r| r.verb());
         assert_eq!(parse(r#"{"token":"t","verb":"kill","rank":3}"#), Ok(Verb::Kill(Rank(3))));
+        assert_eq!(parse(r#"{"token":"t","verb":"restart","rank":3}"#), Ok(Verb::Restart(Rank(3))));
+        assert!(parse(r#"{"token":"t","verb":"restart"}"#).unwrap_err().contains("rank"));
         assert_eq!(parse(r#"{"token":"t","verb":"status"}"#), Ok(Verb::Status));
         assert!(parse(r#"{"token":"t","verb":"kill"}"#).unwrap_err().contains("rank"));
         assert_eq!(parse(r#"{"token":"t","verb":"pause"}"#), Ok(Verb::Pause));

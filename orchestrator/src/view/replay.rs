@@ -486,6 +486,9 @@ impl Player {
             Command::Kill { reply, .. } => {
                 let _ = reply.send(Err("a replay has no processes to kill".into()));
             }
+            Command::Restart { reply, .. } => {
+                let _ = reply.send(Err(crate::control::RESTART_LIVE_COVERAGE_ONLY.into()));
+            }
             Command::Pause(reply) => {
                 let answer = if self.playing {
                     self.playing = false;
