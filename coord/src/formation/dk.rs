@@ -69,7 +69,7 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::formation::geometry::{
     angle_around, cell_arc_target, cell_point_nearest_circumference, clockwise_neighbours, counter_clockwise_angle, distance,
-    signed_angle_difference, smallest_enclosing_circle, voronoi_cell, Circle, Point,
+    signed_angle_difference, voronoi_cell, Circle, Point, SecShuffle,
 };
 use crate::formation::node::{
     FormationEvent, FormationMessage, FormationNode, FormationOutput, FormationPeer, FormationSetup, LocalView, RobotId, TickActivation,
@@ -97,12 +97,18 @@ pub const VERTEX_APPROACH: f64 = 0.9;
 /// `angle_tolerance_rad` decides "on the SEC" (as a fraction of the radius) and "too small a
 /// move to make".
 pub fn dk_target(view: &LocalView, angle_tolerance_rad: f64) -> Option<Point> {
+    dk_target_with(view, angle_tolerance_rad, &mut SecShuffle::new(SEC_SHUFFLE_SEED))
+}
+
+/// [`dk_target`] with the SEC's shuffle kept by the robot between looks (the same circle to the
+/// last bit, see [`SecShuffle`]); `sec_shuffle` must have been made with [`SEC_SHUFFLE_SEED`].
+fn dk_target_with(view: &LocalView, angle_tolerance_rad: f64, sec_shuffle: &mut SecShuffle) -> Option<Point> {
     let me = view.robots().iter().position(|(id, _)| *id == view.me)?;
     let points: Vec<Point> = view.robots().iter().map(|(_, p)| *p).collect();
     if points.len() < 2 {
         return None;
     }
-    let sec = smallest_enclosing_circle(&points, &mut ChaCha8Rng::seed_from_u64(SEC_SHUFFLE_SEED)).ok()?;
+    let sec = sec_shuffle.smallest_enclosing_circle(&points).ok()?;
     let has_extent = sec.radius > 0.0;
     if !has_extent {
         return None;
@@ -204,6 +210,8 @@ pub struct DkRobot {
     angle_tolerance_rad: f64,
     /// The activation draws (3.8): a stream of the setup's seed of this robot's own.
     rng: ChaCha8Rng,
+    /// The SEC's shuffle for the team size, kept between looks.
+    sec_shuffle: SecShuffle,
     view: Option<LocalView>,
     /// The tick whose activation is under way (the body is moving).
     activation: Option<u64>,
@@ -223,6 +231,7 @@ impl DkRobot {
             me: setup.me,
             angle_tolerance_rad: setup.angle_tolerance_rad,
             rng,
+            sec_shuffle: SecShuffle::new(SEC_SHUFFLE_SEED),
             view: None,
             activation: None,
             last_answered: None,
@@ -254,7 +263,7 @@ impl DkRobot {
             return;
         }
         self.outputs.push_back(FormationOutput::Event(FormationEvent::ActivationStarted));
-        let target = self.view.as_ref().and_then(|view| dk_target(view, self.angle_tolerance_rad));
+        let target = self.view.as_ref().and_then(|view| dk_target_with(view, self.angle_tolerance_rad, &mut self.sec_shuffle));
         tracing::debug!(robot = %self.me, tick = number, ?target, "dk activation");
         match target {
             Some(target) => {

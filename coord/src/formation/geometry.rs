@@ -36,7 +36,7 @@ use std::f64::consts::{FRAC_PI_4, PI, TAU};
 
 use nalgebra::{Point2, Rotation2, Vector2};
 use rand::seq::SliceRandom;
-use rand::Rng;
+use rand::{Rng, SeedableRng};
 
 /// A position in the plane, in some robot's frame or in the global one.
 pub type Point = Point2<f64>;
@@ -469,6 +469,11 @@ pub fn smallest_enclosing_circle<R: Rng + ?Sized>(points: &[Point], rng: &mut R)
     first_non_finite(points)?;
     let mut shuffled = points.to_vec();
     shuffled.shuffle(rng);
+    smallest_enclosing_circle_of_shuffled(&shuffled)
+}
+
+/// Welzl's loops of [`smallest_enclosing_circle`] over points already shuffled.
+fn smallest_enclosing_circle_of_shuffled(shuffled: &[Point]) -> Result<Circle, GeometryError> {
     let Some(first) = shuffled.first() else {
         return Err(GeometryError::NoPoints);
     };
@@ -494,6 +499,57 @@ pub fn smallest_enclosing_circle<R: Rng + ?Sized>(points: &[Point], rng: &mut R)
         }
     }
     Ok(circle)
+}
+
+/// [`smallest_enclosing_circle`] with a generator of fixed seed, as a robot computes it at every
+/// look, with the one part of the work that does not depend on the positions kept between looks:
+/// the shuffle. Welzl's shuffle of `N` points draws the same swaps from a generator of the same
+/// seed whatever the points are (rand's Fisher–Yates depends on the length alone), so the
+/// permutation is computed once per team size and applied to each new view: the points reach
+/// Welzl's loops in exactly the order [`smallest_enclosing_circle`] puts them in, and the circle
+/// is the same to the last bit.
+///
+/// What is not kept: the circle of a view that differs from the last one only in points inside
+/// it. The SEC of such a view is the same circle in exact arithmetic (it is determined by its
+/// support points), but the computed one need not be the same to the last bit: the loops end with
+/// the circle through the support points in the roles they meet them in, and which intermediate
+/// circles (hence which roles, and whether a fourth point within the slack of the circumference
+/// takes a support point's place) the loops go through depends on the interior points too. A
+/// different last bit of the SEC can flip a later decision ("on the SEC" within the tolerance),
+/// so such a reuse could change a run's rows.
+#[derive(Debug, Clone)]
+pub struct SecShuffle {
+    seed: u64,
+    /// `order[k]` is the index of the point Welzl's loops take `k`-th, for `order.len()` points.
+    order: Vec<u32>,
+}
+
+impl SecShuffle {
+    /// The SEC of every view as [`smallest_enclosing_circle`] computes it with
+    /// `ChaCha8Rng::seed_from_u64(seed)`.
+    pub fn new(seed: u64) -> Self {
+        SecShuffle { seed, order: Vec::new() }
+    }
+
+    /// The smallest enclosing circle of `points`, equal to the last bit to
+    /// `smallest_enclosing_circle(points, &mut ChaCha8Rng::seed_from_u64(seed))`.
+    ///
+    /// # Errors
+    /// As [`smallest_enclosing_circle`].
+    pub fn smallest_enclosing_circle(&mut self, points: &[Point]) -> Result<Circle, GeometryError> {
+        first_non_finite(points)?;
+        if points.len() >= u32::MAX as usize {
+            // rand shuffles slices this long with other draws; no team is this large.
+            return smallest_enclosing_circle(points, &mut rand_chacha::ChaCha8Rng::seed_from_u64(self.seed));
+        }
+        if self.order.len() != points.len() {
+            let mut order: Vec<u32> = (0..points.len()).map(|k| k as u32).collect();
+            order.shuffle(&mut rand_chacha::ChaCha8Rng::seed_from_u64(self.seed));
+            self.order = order;
+        }
+        let shuffled: Vec<Point> = self.order.iter().map(|&k| points[k as usize]).collect();
+        smallest_enclosing_circle_of_shuffled(&shuffled)
+    }
 }
 
 /// The indices of the points lying on the circumference of `circle`, within `eps` (see
@@ -653,19 +709,48 @@ impl Frame {
 /// distinct positions. If the bound and all points collapse to one point, the cell is that point.
 ///
 /// The cell is computed directly, by clipping the square with the half-plane of the
-/// perpendicular bisector of every other generator (Sutherland–Hodgman), in `O(N)` per cell and
-/// `O(N²)` for all of them; a generator farther than twice the cell's reach from the site cannot
-/// cut it and costs one distance. This is preferred to a Delaunay triangulation (such as the `spade`
-/// crate's) because formations are small (N ≤ 100, so the quadratic cost is negligible), and
-/// because the inputs formations produce are exactly a triangulation's degenerate cases: one or
-/// two robots, collinear robots (no triangles at all), and robots cocircular on the SEC (every
-/// Voronoi vertex at the centre), each of which would need a separate path.
+/// perpendicular bisector of every other generator (Sutherland–Hodgman), in index order. This is
+/// preferred to a Delaunay triangulation (such as the `spade` crate's) because the inputs
+/// formations produce are exactly a triangulation's degenerate cases: one or two robots,
+/// collinear robots (no triangles at all), and robots cocircular on the SEC (every Voronoi vertex
+/// at the centre), each of which would need a separate path.
+///
+/// Only generators that can cut the cell are clipped with (see [`CellClipper`]); from
+/// [`VORONOI_GRID_MIN_POINTS`] generators on they are found through a [`GeneratorGrid`] instead
+/// of by a distance to each, and the cell is the same to the last bit either way.
 ///
 /// # Errors
 /// [`GeometryError::IndexOutOfRange`] if `i` is not an index of `points`,
 /// [`GeometryError::NonFinitePoint`] for a non-finite coordinate,
 /// [`GeometryError::InvalidCircle`] for an invalid `bound`.
 pub fn voronoi_cell(points: &[Point], i: usize, bound: &Circle) -> Result<Vec<Point>, GeometryError> {
+    let strategy = if points.len() >= VORONOI_GRID_MIN_POINTS { CandidateSearch::Grid } else { CandidateSearch::EveryGenerator };
+    voronoi_cell_with(points, i, bound, strategy)
+}
+
+/// How [`voronoi_cell_with`] finds the generators to clip with; both give the same cell to the
+/// last bit.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CandidateSearch {
+    /// Every generator in index order, a far one costing one distance.
+    EveryGenerator,
+    /// The generators near the site, from a [`GeneratorGrid`], still in index order.
+    Grid,
+}
+
+/// The team size from which [`voronoi_cell`] finds the generators near the site through a
+/// [`GeneratorGrid`]: below it one distance per generator is cheaper than building the grid.
+pub const VORONOI_GRID_MIN_POINTS: usize = 128;
+
+/// The relative widening of every grid search, far above the rounding of a distance or of a
+/// coordinate (about `1e-16` relative) and far below a bucket.
+const SEARCH_SLACK: f64 = 1e-9;
+
+/// [`voronoi_cell`] with the candidate search chosen by the caller (see [`CandidateSearch`]).
+///
+/// # Errors
+/// As [`voronoi_cell`].
+pub fn voronoi_cell_with(points: &[Point], i: usize, bound: &Circle, search: CandidateSearch) -> Result<Vec<Point>, GeometryError> {
     let site = *points.get(i).ok_or(GeometryError::IndexOutOfRange { index: i, len: points.len() })?;
     first_non_finite(points)?;
     if !bound.is_valid() {
@@ -678,40 +763,241 @@ pub fn voronoi_cell(points: &[Point], i: usize, bound: &Circle) -> Result<Vec<Po
     if !has_extent {
         return Ok(vec![center]);
     }
-    let tolerance = CELL_RELATIVE_EPSILON * half_side.max(center.coords.amax());
-    let mut cell = vec![
-        center + Vector::new(-half_side, -half_side),
-        center + Vector::new(half_side, -half_side),
-        center + Vector::new(half_side, half_side),
-        center + Vector::new(-half_side, half_side),
-    ];
-    // How far the cell reaches from the site. A generator whose bisector lies beyond that, with
-    // room to spare for rounding, leaves every vertex inside its half-plane, and clipping by it
-    // would return the very same polygon; it is skipped, so a far robot costs one distance, not a
-    // pass over the cell. The generators are still taken in index order, the order the cell's
-    // vertices are computed in, so the cell is the same to the last bit as without the skip.
-    let reach_of = |cell: &[Point]| cell.iter().map(|v| distance(v, &site)).fold(0.0, f64::max);
-    let mut cell_reach = reach_of(&cell);
-    for (j, other) in points.iter().enumerate() {
-        if j == i {
-            continue;
+    let mut clipper = CellClipper::new(site, center, half_side);
+    match search {
+        CandidateSearch::EveryGenerator => {
+            for (j, other) in points.iter().enumerate() {
+                if j != i && !clipper.clip(other) {
+                    break;
+                }
+            }
         }
-        let normal = other - site;
-        let length = normal.norm();
-        let distinct = length > tolerance;
-        if !distinct {
-            continue;
-        }
-        if length / 2.0 > cell_reach + 2.0 * tolerance {
-            continue;
-        }
-        cell = clip_by_half_plane(&cell, &nalgebra::center(&site, other), &(normal / length), tolerance);
-        if cell.len() < 2 {
-            break;
-        }
-        cell_reach = reach_of(&cell);
+        CandidateSearch::Grid => clip_grid_candidates(&mut clipper, points, i, &GeneratorGrid::new(points)),
     }
-    Ok(cell)
+    Ok(clipper.cell)
+}
+
+/// A Voronoi cell under construction: the bounding square, clipped by bisectors one at a time.
+///
+/// Why a generator may be skipped, to the bit: the cell is convex and every vertex lies within
+/// `reach` of the site. The half-plane of generator `q`, at distance `d` from the site, is
+/// `(x − m)·n ≤ 0` with `m` the mid-point and `n` the unit vector towards `q`; for a vertex `v`,
+/// `(v − m)·n = (v − site)·n − d/2 ≤ reach − d/2`. So a generator farther than twice the reach
+/// (with room for rounding: `d/2 > reach + 2·tolerance`) leaves every vertex on its side by more
+/// than the clipping tolerance; [`clip_by_half_plane`] would keep every vertex and add none, and
+/// [`remove_repeated_vertices`] would remove none (consecutive vertices of a clipped cell are
+/// already farther apart than the tolerance, and the square's corners are far apart): the very
+/// same polygon. Skipping such a generator, however it is recognised, leaves the sequence of
+/// polygons the clipping goes through unchanged, so the cell does not depend on which far
+/// generators were looked at, only on the order of those that cut it, which stays the index order.
+#[derive(Debug)]
+struct CellClipper {
+    site: Point,
+    tolerance: f64,
+    cell: Vec<Point>,
+    /// The largest distance from the site to a vertex of `cell`.
+    reach: f64,
+}
+
+impl CellClipper {
+    fn new(site: Point, center: Point, half_side: f64) -> Self {
+        let cell = vec![
+            center + Vector::new(-half_side, -half_side),
+            center + Vector::new(half_side, -half_side),
+            center + Vector::new(half_side, half_side),
+            center + Vector::new(-half_side, half_side),
+        ];
+        let tolerance = CELL_RELATIVE_EPSILON * half_side.max(center.coords.amax());
+        let reach = Self::reach_of(&cell, &site);
+        CellClipper { site, tolerance, cell, reach }
+    }
+
+    fn reach_of(cell: &[Point], site: &Point) -> f64 {
+        cell.iter().map(|v| distance(v, site)).fold(0.0, f64::max)
+    }
+
+    /// The distance from the site beyond which a generator cannot cut the cell (see the type's
+    /// doc): twice the reach, with the rounding allowance.
+    fn cutting_range(&self) -> f64 {
+        2.0 * (self.reach + 2.0 * self.tolerance)
+    }
+
+    /// Clips the cell by the bisector of `other` if it can cut it; `false` once the cell has
+    /// collapsed to fewer than two vertices, when no further generator can change it.
+    fn clip(&mut self, other: &Point) -> bool {
+        let normal = other - self.site;
+        let length = normal.norm();
+        let distinct = length > self.tolerance;
+        if !distinct || length / 2.0 > self.reach + 2.0 * self.tolerance {
+            return true;
+        }
+        self.cell = clip_by_half_plane(&self.cell, &nalgebra::center(&self.site, other), &(normal / length), self.tolerance);
+        if self.cell.len() < 2 {
+            return false;
+        }
+        self.reach = Self::reach_of(&self.cell, &self.site);
+        true
+    }
+}
+
+/// Clips `clipper` by the generators of `points` (but `i`) that the grid finds within the
+/// cell's cutting range, in index order.
+///
+/// Every generator outside the range at the time of a search is skipped without a look; that is
+/// exact because the range only shrinks as the cell does (a clipped cell lies inside the one
+/// before, up to rounding, which the search checks: it searches again should the reach ever grow)
+/// and a generator beyond it cannot cut the cell (see [`CellClipper`]). Generators inside it are
+/// offered to [`CellClipper::clip`] in index order, which applies the very same test as the loop
+/// over every generator.
+///
+/// While the range covers much of the grid (the first generators clip a square larger than the
+/// disc), the generators are taken one by one; the search starts once the range covers at most a
+/// quarter of the grid's buckets, and is repeated each time the range has halved.
+fn clip_grid_candidates(clipper: &mut CellClipper, points: &[Point], i: usize, grid: &GeneratorGrid) {
+    let mut next = 0usize;
+    // Generators one by one while a search would return most of the team.
+    while next < points.len() && grid.covered_fraction(&clipper.site, clipper.cutting_range()) > 0.25 {
+        if next != i && !clipper.clip(&points[next]) {
+            return;
+        }
+        next += 1;
+    }
+    let mut candidates: Vec<u32> = Vec::new();
+    while next < points.len() {
+        let searched_reach = clipper.reach;
+        let searched_range = clipper.cutting_range();
+        // A generator left out is farther than the range by more than the rounding of its
+        // computed distance, so `clip` would have skipped it on the distance alone.
+        grid.members_within(&clipper.site, searched_range * (1.0 + SEARCH_SLACK), next, &mut candidates);
+        candidates.sort_unstable();
+        let mut resumed_at = None;
+        for &j in &candidates {
+            let j = j as usize;
+            if j != i && !clipper.clip(&points[j]) {
+                return;
+            }
+            let range_halved = clipper.cutting_range() <= searched_range / 2.0;
+            if clipper.reach > searched_reach || range_halved {
+                resumed_at = Some(j + 1);
+                break;
+            }
+        }
+        match resumed_at {
+            Some(j) => next = j,
+            None => return,
+        }
+    }
+}
+
+/// A uniform grid over a set of generators, for finding those near a point (DK's Voronoi cells in
+/// large teams). Buckets are squares sized for about two generators each over the bounding box
+/// of the set; each bucket lists its generators' indices in increasing order.
+///
+/// Built in `O(N)` (a counting sort by bucket), deterministic, and exact in what it promises: a
+/// search returns every generator within the distance asked (it takes one bucket more on each
+/// side than the distance reaches, so rounding in the bucket arithmetic cannot lose one), and
+/// possibly a few beyond.
+#[derive(Debug, Clone)]
+pub struct GeneratorGrid {
+    origin: Point,
+    bucket_side: f64,
+    columns: usize,
+    rows: usize,
+    /// `members[starts[b]..starts[b + 1]]` are the indices in bucket `b` (row-major).
+    starts: Vec<u32>,
+    members: Vec<u32>,
+}
+
+impl GeneratorGrid {
+    /// The grid over `points`, which must be finite (as [`voronoi_cell`] checks).
+    pub fn new(points: &[Point]) -> Self {
+        let (mut low, mut high) = (Point::new(f64::INFINITY, f64::INFINITY), Point::new(f64::NEG_INFINITY, f64::NEG_INFINITY));
+        for p in points {
+            low = Point::new(low.x.min(p.x), low.y.min(p.y));
+            high = Point::new(high.x.max(p.x), high.y.max(p.y));
+        }
+        let target_buckets = (points.len() / 2).max(1) as f64;
+        let (width, height) = ((high.x - low.x).max(0.0), (high.y - low.y).max(0.0));
+        // Square buckets, about `target_buckets` of them; a box flat in one direction (collinear
+        // generators) gets one row or column instead of a bucket side of zero.
+        let bucket_side = (width * height / target_buckets).sqrt().max(width.max(height) / target_buckets);
+        let usable = bucket_side.is_finite() && bucket_side > 0.0;
+        let (columns, rows) = if usable { (Self::span(width, bucket_side), Self::span(height, bucket_side)) } else { (1, 1) };
+        let mut grid = GeneratorGrid {
+            origin: low,
+            bucket_side: if usable { bucket_side } else { 1.0 },
+            columns,
+            rows,
+            starts: Vec::new(),
+            members: Vec::new(),
+        };
+        let buckets: Vec<usize> = points.iter().map(|p| grid.bucket_of(p)).collect();
+        let mut starts = vec![0u32; columns * rows + 1];
+        for &b in &buckets {
+            starts[b + 1] += 1;
+        }
+        for b in 0..columns * rows {
+            starts[b + 1] += starts[b];
+        }
+        let mut filled = starts.clone();
+        let mut members = vec![0u32; points.len()];
+        for (index, &b) in buckets.iter().enumerate() {
+            members[filled[b] as usize] = index as u32;
+            filled[b] += 1;
+        }
+        grid.starts = starts;
+        grid.members = members;
+        grid
+    }
+
+    fn span(extent: f64, bucket_side: f64) -> usize {
+        // Saturating float-to-integer conversion; a box a bucket wide has one or two buckets.
+        ((extent / bucket_side) as usize).saturating_add(1)
+    }
+
+    fn column_of(&self, x: f64) -> usize {
+        // Negative and NaN convert to 0, too large ones saturate; both are clamped to the grid.
+        (((x - self.origin.x) / self.bucket_side) as usize).min(self.columns - 1)
+    }
+
+    fn row_of(&self, y: f64) -> usize {
+        (((y - self.origin.y) / self.bucket_side) as usize).min(self.rows - 1)
+    }
+
+    fn bucket_of(&self, p: &Point) -> usize {
+        self.row_of(p.y) * self.columns + self.column_of(p.x)
+    }
+
+    /// The ranges of columns and rows a search around `center` within `range` looks at: the
+    /// buckets the square of half side `range` touches, and one more on each side.
+    fn searched(&self, center: &Point, range: f64) -> (std::ops::RangeInclusive<usize>, std::ops::RangeInclusive<usize>) {
+        // Far more than the rounding of `center ± range`, so the computed bounds lie outside the
+        // exact ones; the bucket of a coordinate is a monotone function of it (a subtraction, a
+        // division by a positive side, a truncation), so a generator within `range` falls in a
+        // bucket between those of the bounds.
+        let range = range + SEARCH_SLACK * (range + center.coords.amax());
+        let columns = self.column_of(center.x - range).saturating_sub(1)..=(self.column_of(center.x + range) + 1).min(self.columns - 1);
+        let rows = self.row_of(center.y - range).saturating_sub(1)..=(self.row_of(center.y + range) + 1).min(self.rows - 1);
+        (columns, rows)
+    }
+
+    /// The fraction of the buckets a search around `center` within `range` would look at.
+    pub fn covered_fraction(&self, center: &Point, range: f64) -> f64 {
+        let (columns, rows) = self.searched(center, range);
+        (columns.count() * rows.count()) as f64 / (self.columns * self.rows) as f64
+    }
+
+    /// Replaces `found` with the indices from `from` on of every generator within `range` of
+    /// `center` (and possibly of some a little farther), in no particular order.
+    pub fn members_within(&self, center: &Point, range: f64, from: usize, found: &mut Vec<u32>) {
+        found.clear();
+        let (columns, rows) = self.searched(center, range);
+        for row in rows {
+            let first = self.starts[row * self.columns + *columns.start()] as usize;
+            let last = self.starts[row * self.columns + *columns.end() + 1] as usize;
+            found.extend(self.members[first..last].iter().filter(|&&j| j as usize >= from));
+        }
+    }
 }
 
 /// The part of the convex polygon `polygon` where `(x − on_line) · unit_normal ≤ 0`, the side of
@@ -1433,6 +1719,93 @@ mod tests {
         assert!(skipped_somewhere, "no generator was far enough to be skipped");
     }
 
+    /// `n` points of one of the layouts the grid search must not be fooled by: scattered in a
+    /// disc, clustered (a few tight clusters with exact duplicates), collinear (with duplicates),
+    /// on a circle with some inside, or on a ring of rays; far from the origin for some seeds.
+    fn grid_layout(kind: u8, n: usize, seed: u64) -> Vec<Point> {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let offset =
+            if seed % 3 == 0 { Vector::new(1e4, -3e4) } else { Vector::new(rng.random_range(-5.0..5.0), rng.random_range(-5.0..5.0)) };
+        let radius = 0.045 * n as f64;
+        let centres: Vec<Point> = (0..4).map(|_| pt(rng.random_range(-radius..radius), rng.random_range(-radius..radius))).collect();
+        let mut points: Vec<Point> = (0..n)
+            .map(|k| {
+                let local = match kind % 5 {
+                    0 => {
+                        let (angle, r) = (rng.random::<f64>() * TAU, radius * rng.random::<f64>().sqrt());
+                        pt(r * angle.cos(), r * angle.sin())
+                    }
+                    1 => centres[k % 4] + Vector::new(rng.random_range(-1e-3..1e-3), rng.random_range(-1e-3..1e-3)),
+                    2 => {
+                        let t = rng.random_range(-radius..radius);
+                        pt(t, 0.5 * t)
+                    }
+                    3 => {
+                        let angle = rng.random::<f64>() * TAU;
+                        let r = if k % 5 == 0 { radius * rng.random::<f64>() } else { radius };
+                        pt(r * angle.cos(), r * angle.sin())
+                    }
+                    _ => {
+                        let angle = TAU * f64::from(rng.random_range(0..16u32)) / 16.0;
+                        let r = radius * f64::from(rng.random_range(1..8u32)) / 8.0;
+                        pt(r * angle.cos(), r * angle.sin())
+                    }
+                };
+                local + offset
+            })
+            .collect();
+        // Exact duplicates of earlier points.
+        for k in (7..n).step_by(7) {
+            points[k] = points[k / 2];
+        }
+        points
+    }
+
+    #[test]
+    fn grid_search_finds_every_generator_within_the_range() {
+        for kind in 0..5 {
+            let points = grid_layout(kind, 400, u64::from(kind) + 1);
+            let grid = GeneratorGrid::new(&points);
+            let mut found = Vec::new();
+            let mut fewer_somewhere = false;
+            for (i, site) in points.iter().enumerate().step_by(13) {
+                for range in [0.0, 0.05, 0.5, 3.0, 1e3] {
+                    grid.members_within(site, range, i / 2, &mut found);
+                    let expected: Vec<u32> =
+                        (i / 2..points.len()).filter(|&j| distance(&points[j], site) <= range).map(|j| j as u32).collect();
+                    assert!(expected.iter().all(|j| found.contains(j)), "kind {kind}, site {i}, range {range}");
+                    assert!(found.iter().all(|&j| j as usize >= i / 2));
+                    fewer_somewhere |= found.len() < points.len() / 4;
+                }
+            }
+            assert!(fewer_somewhere, "kind {kind}: no search returned less than a quarter of the team");
+        }
+        // All generators in one point: one bucket.
+        let same = vec![pt(2.0, -1.0); 200];
+        let grid = GeneratorGrid::new(&same);
+        let mut found = Vec::new();
+        grid.members_within(&same[0], 0.0, 0, &mut found);
+        assert_eq!(found.len(), 200);
+    }
+
+    #[test]
+    fn grid_cells_are_those_of_every_generator_to_the_bit() {
+        // The layouts of the clockwise-order tests (rays, sub-tolerance clusters, points at the
+        // centre), teams of 65 to 1000.
+        let mut rng = ChaCha8Rng::seed_from_u64(23);
+        for (_, points) in layouts(&mut rng) {
+            let sec = smallest_enclosing_circle(&points, &mut ChaCha8Rng::seed_from_u64(1)).unwrap();
+            for i in (0..points.len()).step_by(1 + points.len() / 150) {
+                assert_eq!(
+                    voronoi_cell_with(&points, i, &sec, CandidateSearch::Grid),
+                    voronoi_cell_with(&points, i, &sec, CandidateSearch::EveryGenerator),
+                    "{} points, cell {i}",
+                    points.len()
+                );
+            }
+        }
+    }
+
     proptest! {
         #[test]
         fn clockwise_neighbours_match_the_full_order(
@@ -1454,6 +1827,33 @@ mod tests {
             for me in 0..points.len() {
                 prop_assert_eq!(clockwise_neighbours(&center, &points, me, 2), neighbours_from_full_order(&order, me, 2));
             }
+        }
+
+        #[test]
+        fn grid_search_gives_the_same_cells_to_the_bit(kind in 0u8..5, n in 2usize..500, seed in 0u64..1_000_000) {
+            let points = grid_layout(kind, n, seed);
+            let sec = smallest_enclosing_circle(&points, &mut ChaCha8Rng::seed_from_u64(seed)).unwrap();
+            for i in (0..n).step_by(1 + n / 60) {
+                prop_assert_eq!(
+                    voronoi_cell_with(&points, i, &sec, CandidateSearch::Grid),
+                    voronoi_cell_with(&points, i, &sec, CandidateSearch::EveryGenerator)
+                );
+            }
+        }
+
+        #[test]
+        fn kept_shuffle_gives_the_same_sec_to_the_bit(kind in 0u8..5, n in 1usize..400, seed in 0u64..1_000_000, looks in 1usize..4) {
+            // One robot's looks at views of changing size and content, as a team that loses robots.
+            let mut kept = SecShuffle::new(seed);
+            for look in 0..looks {
+                let points = grid_layout(kind, n.saturating_sub(look * 7).max(1), seed + look as u64);
+                let fresh = smallest_enclosing_circle(&points, &mut ChaCha8Rng::seed_from_u64(seed)).unwrap();
+                let circle = kept.smallest_enclosing_circle(&points).unwrap();
+                prop_assert_eq!((circle.center.x.to_bits(), circle.center.y.to_bits(), circle.radius.to_bits()),
+                    (fresh.center.x.to_bits(), fresh.center.y.to_bits(), fresh.radius.to_bits()));
+            }
+            prop_assert_eq!(kept.smallest_enclosing_circle(&[]), Err(GeometryError::NoPoints));
+            prop_assert_eq!(kept.smallest_enclosing_circle(&[pt(f64::NAN, 0.0)]), Err(GeometryError::NonFinitePoint { index: 0 }));
         }
 
         #[test]

@@ -120,6 +120,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::formation::geometry::{
     angle_around, angles_equal, clockwise_angle, clockwise_neighbours, distance, normalize_angle, smallest_enclosing_circle, Circle, Point,
+    SecShuffle,
 };
 use crate::formation::node::{
     FormationEvent, FormationMessage, FormationNode, FormationOutput, FormationPeer, FormationSetup, LocalView, RobotId,
@@ -225,6 +226,8 @@ pub struct StateRobot {
     /// The live robots in clockwise order, fixed by the first view and shrunk by removals.
     ring: Vec<RobotId>,
     philosopher: Philosopher,
+    /// The SEC's shuffle for the team size, kept between looks.
+    sec_shuffle: SecShuffle,
     started: bool,
     view: Option<LocalView>,
     /// Whether a `MoveTo` is under way (the activation ends on arrival).
@@ -246,6 +249,7 @@ impl StateRobot {
             rule: setup.state_rule,
             ring: Vec::new(),
             philosopher: Philosopher::new(setup.me, &[]),
+            sec_shuffle: SecShuffle::new(SEC_SHUFFLE_SEED),
             started: false,
             view: None,
             moving: false,
@@ -279,7 +283,7 @@ impl StateRobot {
     fn activate(&mut self) {
         self.outputs.push_back(FormationOutput::Event(FormationEvent::ActivationStarted));
         let decision = match &self.view {
-            Some(view) => state_decision(view, &self.ring, self.angle_tolerance_rad, self.rule),
+            Some(view) => state_decision_with(view, &self.ring, self.angle_tolerance_rad, self.rule, &mut self.sec_shuffle),
             None => StateDecision::Stay(StayReason::NoGeometry),
         };
         tracing::trace!(me = %self.me, ?decision, "STATE activation");
@@ -454,11 +458,23 @@ fn at_centre(sec: &Circle, p: &Point) -> bool {
 /// The decision of an activation of `view.me` (3.5.5), in its frame. `ring` is the schedule's
 /// clockwise ring; it is used only to place a robot that starts at the centre.
 pub fn state_decision(view: &LocalView, ring: &[RobotId], angle_tolerance_rad: f64, rule: StateRule) -> StateDecision {
+    state_decision_with(view, ring, angle_tolerance_rad, rule, &mut SecShuffle::new(SEC_SHUFFLE_SEED))
+}
+
+/// [`state_decision`] with the SEC's shuffle kept by the robot between looks (the same circle to
+/// the last bit, see [`SecShuffle`]); `sec_shuffle` must have been made with [`SEC_SHUFFLE_SEED`].
+fn state_decision_with(
+    view: &LocalView,
+    ring: &[RobotId],
+    angle_tolerance_rad: f64,
+    rule: StateRule,
+    sec_shuffle: &mut SecShuffle,
+) -> StateDecision {
     let Some(me) = view.robots().iter().position(|(id, _)| *id == view.me) else {
         return StateDecision::Stay(StayReason::NoGeometry);
     };
     let points: Vec<Point> = view.robots().iter().map(|(_, p)| *p).collect();
-    let Ok(sec) = smallest_enclosing_circle(&points, &mut ChaCha8Rng::seed_from_u64(SEC_SHUFFLE_SEED)) else {
+    let Ok(sec) = sec_shuffle.smallest_enclosing_circle(&points) else {
         return StateDecision::Stay(StayReason::NoGeometry);
     };
     let has_extent = sec.radius > 0.0 && sec.radius.is_finite();
