@@ -12,13 +12,22 @@
 //! are capped by activations, so that a sample stays within seconds. Run with
 //! `cargo bench -p sim-host --bench formation_scale`; docs/results/benchmarks.md ("Formation at
 //! scale") has the numbers.
+//!
+//! The group `formation_geometry` times the two per-look computations whose cost grows with the
+//! team, on DK's scattered placement: a Voronoi cell by each candidate search (every generator,
+//! or the grid), and the SEC with a fresh shuffle or the kept one; both give the same results to
+//! the bit (the coord unit tests check it), so only the time differs. Filter with
+//! `cargo bench -p sim-host --bench formation_scale -- formation_geometry`.
 #![allow(clippy::expect_used)]
 
 use std::time::Duration;
 
+use coord::formation::geometry::{smallest_enclosing_circle, voronoi_cell_with, CandidateSearch, Point, SecShuffle};
 use coord::formation::node::FormationAlgorithm;
 use coord::formation::placement::{place, Placement};
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
 use sim_host::formation::{simulate_formation, FormationSimulation};
 
 /// Team sizes, each with its activation cap (`None`: until converged), for STATE and for DK.
@@ -55,5 +64,34 @@ fn missions(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, missions);
+fn geometry(c: &mut Criterion) {
+    let mut group = c.benchmark_group("formation_geometry");
+    group.sample_size(20).warm_up_time(Duration::from_secs(1)).measurement_time(Duration::from_secs(3));
+    for robots in [100usize, 300, 1000] {
+        let points: Vec<Point> = place(Placement::Scattered, robots, 0.09 * robots as f64, 1)
+            .expect("the circle has room for the team")
+            .into_iter()
+            .map(|(_, p)| p)
+            .collect();
+        let sec = smallest_enclosing_circle(&points, &mut ChaCha8Rng::seed_from_u64(0x5EC)).expect("a SEC");
+        // Every robot's cell once: one element is one cell.
+        group.throughput(Throughput::Elements(robots as u64));
+        for (name, search) in [("every_generator", CandidateSearch::EveryGenerator), ("grid", CandidateSearch::Grid)] {
+            group.bench_function(format!("voronoi_{name}_{robots}_robots"), |b| {
+                b.iter(|| (0..robots).map(|i| voronoi_cell_with(&points, i, &sec, search).expect("a cell").len()).sum::<usize>())
+            });
+        }
+        group.throughput(Throughput::Elements(1));
+        group.bench_function(format!("sec_fresh_shuffle_{robots}_robots"), |b| {
+            b.iter(|| smallest_enclosing_circle(&points, &mut ChaCha8Rng::seed_from_u64(0x5EC)).expect("a SEC"))
+        });
+        let mut kept = SecShuffle::new(0x5EC);
+        group.bench_function(format!("sec_kept_shuffle_{robots}_robots"), |b| {
+            b.iter(|| kept.smallest_enclosing_circle(&points).expect("a SEC"))
+        });
+    }
+    group.finish();
+}
+
+criterion_group!(benches, missions, geometry);
 criterion_main!(benches);

@@ -11,7 +11,8 @@
 //!   agree on it without talking. [`smallest_enclosing_circle`] is Welzl's randomised algorithm;
 //!   the thesis cites Skyum's algorithm (1991), and Welzl's is used here as the accepted
 //!   substitute: it yields the same, unique circle, in expected linear time, and is simpler to
-//!   make robust to duplicates and collinear points.
+//!   make robust to duplicates and collinear points. A robot keeps the shuffle's permutation
+//!   for its team size between looks ([`SecShuffle`]); the circle is the same to the bit.
 //! - The move to the circumference (3.5.5 step 3): the thesis intersects the line through the
 //!   centre and the robot with the circle (its equations 3.1-3.6) and keeps the nearer of the two
 //!   points; [`nearest_point_on_circle`] is the same point, written as a radial projection.
@@ -22,7 +23,10 @@
 //! - Voronoi cells for DK's `phi_circle` (3.4.1): an interior robot heads for the part of the
 //!   circumference that lies in its own Voronoi cell ([`voronoi_cell`], [`cell_arc_target`]),
 //!   or, when its cell does not reach the circumference, for the point of its cell nearest to it
-//!   ([`cell_point_nearest_circumference`]).
+//!   ([`cell_point_nearest_circumference`]). Only generators that can cut a cell are clipped
+//!   with, in index order; a uniform grid ([`GeneratorGrid`]) can find them instead of a look at
+//!   each ([`voronoi_cell_with`]), with the same cell to the bit, but is slower for one cell per
+//!   look and is not what [`voronoi_cell`] uses.
 //!
 //! What is not here: any decision of an algorithm (who may move, STATE's stability rules, DK's
 //! schedule), and the convergence tolerance of a run, which is a parameter of the caller.
@@ -473,32 +477,56 @@ pub fn smallest_enclosing_circle<R: Rng + ?Sized>(points: &[Point], rng: &mut R)
 }
 
 /// Welzl's loops of [`smallest_enclosing_circle`] over points already shuffled.
+///
+/// The membership test is [`Circle::contains`] with [`SEC_RELATIVE_EPSILON`], with the parts of
+/// its slack that do not change from one test to the next computed once: each point's largest
+/// absolute coordinate, and the circle's `max(radius, |centre|)`. The maximum of the same
+/// numbers is the same number in any grouping, so every test decides exactly as
+/// `circle.contains(p, eps)` does.
 fn smallest_enclosing_circle_of_shuffled(shuffled: &[Point]) -> Result<Circle, GeometryError> {
     let Some(first) = shuffled.first() else {
         return Err(GeometryError::NoPoints);
     };
-    let eps = SEC_RELATIVE_EPSILON;
-    let mut circle = Circle::new(*first, 0.0);
+    let magnitudes: Vec<f64> = shuffled.iter().map(|p| p.coords.amax()).collect();
+    let mut disc = SlackedCircle::new(Circle::new(*first, 0.0));
     for (i, pi) in shuffled.iter().enumerate().skip(1) {
-        if circle.contains(pi, eps) {
+        if disc.contains(pi, magnitudes[i]) {
             continue;
         }
         // The SEC of the first i + 1 points has `pi` on its boundary.
-        circle = Circle::new(*pi, 0.0);
+        disc = SlackedCircle::new(Circle::new(*pi, 0.0));
         for (j, pj) in shuffled[..i].iter().enumerate() {
-            if circle.contains(pj, eps) {
+            if disc.contains(pj, magnitudes[j]) {
                 continue;
             }
             // ... and then `pj` too.
-            circle = Circle::diametral(pi, pj);
-            for pk in &shuffled[..j] {
-                if !circle.contains(pk, eps) {
-                    circle = circle_through_three(pi, pj, pk);
+            disc = SlackedCircle::new(Circle::diametral(pi, pj));
+            for (pk, magnitude) in shuffled[..j].iter().zip(&magnitudes) {
+                if !disc.contains(pk, *magnitude) {
+                    disc = SlackedCircle::new(circle_through_three(pi, pj, pk));
                 }
             }
         }
     }
-    Ok(circle)
+    Ok(disc.circle)
+}
+
+/// A circle with the point-independent part of [`Circle::contains`]'s scale.
+struct SlackedCircle {
+    circle: Circle,
+    /// `max(radius, |centre|)`, the scale before the point's own coordinates.
+    scale: f64,
+}
+
+impl SlackedCircle {
+    fn new(circle: Circle) -> Self {
+        SlackedCircle { circle, scale: circle.radius.max(circle.center.coords.amax()) }
+    }
+
+    /// `circle.contains(p, SEC_RELATIVE_EPSILON)`, given `p`'s largest absolute coordinate.
+    fn contains(&self, p: &Point, magnitude: f64) -> bool {
+        distance(&self.circle.center, p) <= self.circle.radius + SEC_RELATIVE_EPSILON * self.scale.max(magnitude)
+    }
 }
 
 /// [`smallest_enclosing_circle`] with a generator of fixed seed, as a robot computes it at every
@@ -715,32 +743,34 @@ impl Frame {
 /// collinear robots (no triangles at all), and robots cocircular on the SEC (every Voronoi vertex
 /// at the centre), each of which would need a separate path.
 ///
-/// Only generators that can cut the cell are clipped with (see [`CellClipper`]); from
-/// [`VORONOI_GRID_MIN_POINTS`] generators on they are found through a [`GeneratorGrid`] instead
-/// of by a distance to each, and the cell is the same to the last bit either way.
+/// Only generators that can cut the cell are clipped with (see [`CellClipper`]): a generator
+/// farther than twice the cell's reach costs one distance, one nearer whose bisector leaves the
+/// cell whole one side test per vertex. They are found by looking at every generator, not
+/// through the [`GeneratorGrid`] of [`voronoi_cell_with`], because a robot computes one cell per
+/// look, so the grid would be built for one search: measured, that is about twice as slow in
+/// teams of 100 to 1000 (docs/results/benchmarks.md, "Formation at scale"). The cell is the same
+/// to the last bit either way.
 ///
 /// # Errors
 /// [`GeometryError::IndexOutOfRange`] if `i` is not an index of `points`,
 /// [`GeometryError::NonFinitePoint`] for a non-finite coordinate,
 /// [`GeometryError::InvalidCircle`] for an invalid `bound`.
 pub fn voronoi_cell(points: &[Point], i: usize, bound: &Circle) -> Result<Vec<Point>, GeometryError> {
-    let strategy = if points.len() >= VORONOI_GRID_MIN_POINTS { CandidateSearch::Grid } else { CandidateSearch::EveryGenerator };
-    voronoi_cell_with(points, i, bound, strategy)
+    voronoi_cell_with(points, i, bound, CandidateSearch::EveryGenerator)
 }
 
 /// How [`voronoi_cell_with`] finds the generators to clip with; both give the same cell to the
 /// last bit.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum CandidateSearch {
-    /// Every generator in index order, a far one costing one distance.
+    /// Every generator in index order, a far one costing one distance ([`voronoi_cell`]'s).
     EveryGenerator,
-    /// The generators near the site, from a [`GeneratorGrid`], still in index order.
+    /// The generators near the site, from a [`GeneratorGrid`] built for the call, still in index
+    /// order. It pays only where the search is narrow; in DK's configurations the cells of the
+    /// robots nearest the circle reach the bounding square, so their range covers most of the
+    /// team, and building the grid costs more than the distances it saves.
     Grid,
 }
-
-/// The team size from which [`voronoi_cell`] finds the generators near the site through a
-/// [`GeneratorGrid`]: below it one distance per generator is cheaper than building the grid.
-pub const VORONOI_GRID_MIN_POINTS: usize = 128;
 
 /// The relative widening of every grid search, far above the rounding of a distance or of a
 /// coordinate (about `1e-16` relative) and far below a bucket.
@@ -787,7 +817,9 @@ pub fn voronoi_cell_with(points: &[Point], i: usize, bound: &Circle, search: Can
 /// than the clipping tolerance; [`clip_by_half_plane`] would keep every vertex and add none, and
 /// [`remove_repeated_vertices`] would remove none (consecutive vertices of a clipped cell are
 /// already farther apart than the tolerance, and the square's corners are far apart): the very
-/// same polygon. Skipping such a generator, however it is recognised, leaves the sequence of
+/// same polygon. The same holds of any generator whose half-plane holds every vertex, which
+/// [`CellClipper::clip`] checks vertex by vertex for the generators within range before it builds
+/// a clipped polygon. Skipping such a generator, however it is recognised, leaves the sequence of
 /// polygons the clipping goes through unchanged, so the cell does not depend on which far
 /// generators were looked at, only on the order of those that cut it, which stays the index order.
 #[derive(Debug)]
@@ -831,7 +863,14 @@ impl CellClipper {
         if !distinct || length / 2.0 > self.reach + 2.0 * self.tolerance {
             return true;
         }
-        self.cell = clip_by_half_plane(&self.cell, &nalgebra::center(&self.site, other), &(normal / length), self.tolerance);
+        let on_line = nalgebra::center(&self.site, other);
+        let unit_normal = normal / length;
+        // Every vertex on the kept side (by the very test `clip_by_half_plane` applies): the
+        // clipping would return the same polygon, so it is not built.
+        if self.cell.iter().all(|v| (v - on_line).dot(&unit_normal) <= self.tolerance) {
+            return true;
+        }
+        self.cell = clip_by_half_plane(&self.cell, &on_line, &unit_normal, self.tolerance);
         if self.cell.len() < 2 {
             return false;
         }
@@ -1662,6 +1701,37 @@ mod tests {
             .prop_map(|(x, y, angle, scale)| Frame::new(pt(x, y), angle, scale).unwrap())
     }
 
+    /// Welzl's loops as written before the membership test's scale was kept between tests, with
+    /// `Circle::contains` itself: the reference the kept scale must match to the bit.
+    fn smallest_enclosing_circle_by_contains(points: &[Point], seed: u64) -> Circle {
+        let mut shuffled = points.to_vec();
+        shuffled.shuffle(&mut ChaCha8Rng::seed_from_u64(seed));
+        let eps = SEC_RELATIVE_EPSILON;
+        let mut circle = Circle::new(shuffled[0], 0.0);
+        for (i, pi) in shuffled.iter().enumerate().skip(1) {
+            if circle.contains(pi, eps) {
+                continue;
+            }
+            circle = Circle::new(*pi, 0.0);
+            for (j, pj) in shuffled[..i].iter().enumerate() {
+                if circle.contains(pj, eps) {
+                    continue;
+                }
+                circle = Circle::diametral(pi, pj);
+                for pk in &shuffled[..j] {
+                    if !circle.contains(pk, eps) {
+                        circle = circle_through_three(pi, pj, pk);
+                    }
+                }
+            }
+        }
+        circle
+    }
+
+    fn bits(circle: &Circle) -> (u64, u64, u64) {
+        (circle.center.x.to_bits(), circle.center.y.to_bits(), circle.radius.to_bits())
+    }
+
     /// [`voronoi_cell`] without its skip of far generators: every bisector clips.
     fn voronoi_cell_clipping_every_bisector(points: &[Point], i: usize, bound: &Circle) -> Vec<Point> {
         let site = points[i];
@@ -1789,6 +1859,19 @@ mod tests {
     }
 
     #[test]
+    fn sec_with_the_kept_scale_and_shuffle_is_the_same_to_the_bit() {
+        // Formations' configurations, cocircular ones included (every robot on one circle, within
+        // rounding: the slack decides there), teams of 65 to 1000.
+        let mut rng = ChaCha8Rng::seed_from_u64(29);
+        let mut kept = SecShuffle::new(0x5EC);
+        for (_, points) in layouts(&mut rng) {
+            let reference = smallest_enclosing_circle_by_contains(&points, 0x5EC);
+            assert_eq!(bits(&smallest_enclosing_circle(&points, &mut ChaCha8Rng::seed_from_u64(0x5EC)).unwrap()), bits(&reference));
+            assert_eq!(bits(&kept.smallest_enclosing_circle(&points).unwrap()), bits(&reference), "{} points", points.len());
+        }
+    }
+
+    #[test]
     fn grid_cells_are_those_of_every_generator_to_the_bit() {
         // The layouts of the clockwise-order tests (rays, sub-tolerance clusters, points at the
         // centre), teams of 65 to 1000.
@@ -1847,10 +1930,11 @@ mod tests {
             let mut kept = SecShuffle::new(seed);
             for look in 0..looks {
                 let points = grid_layout(kind, n.saturating_sub(look * 7).max(1), seed + look as u64);
+                let reference = smallest_enclosing_circle_by_contains(&points, seed);
                 let fresh = smallest_enclosing_circle(&points, &mut ChaCha8Rng::seed_from_u64(seed)).unwrap();
                 let circle = kept.smallest_enclosing_circle(&points).unwrap();
-                prop_assert_eq!((circle.center.x.to_bits(), circle.center.y.to_bits(), circle.radius.to_bits()),
-                    (fresh.center.x.to_bits(), fresh.center.y.to_bits(), fresh.radius.to_bits()));
+                prop_assert_eq!(bits(&fresh), bits(&reference));
+                prop_assert_eq!(bits(&circle), bits(&reference));
             }
             prop_assert_eq!(kept.smallest_enclosing_circle(&[]), Err(GeometryError::NoPoints));
             prop_assert_eq!(kept.smallest_enclosing_circle(&[pt(f64::NAN, 0.0)]), Err(GeometryError::NonFinitePoint { index: 0 }));
