@@ -1794,8 +1794,11 @@ mod tests {
     /// on a circle with some inside, or on a ring of rays; far from the origin for some seeds.
     fn grid_layout(kind: u8, n: usize, seed: u64) -> Vec<Point> {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let offset =
-            if seed % 3 == 0 { Vector::new(1e4, -3e4) } else { Vector::new(rng.random_range(-5.0..5.0), rng.random_range(-5.0..5.0)) };
+        let offset = if seed.is_multiple_of(3) {
+            Vector::new(1e4, -3e4)
+        } else {
+            Vector::new(rng.random_range(-5.0..5.0), rng.random_range(-5.0..5.0))
+        };
         let radius = 0.045 * n as f64;
         let centres: Vec<Point> = (0..4).map(|_| pt(rng.random_range(-radius..radius), rng.random_range(-radius..radius))).collect();
         let mut points: Vec<Point> = (0..n)
