@@ -115,6 +115,12 @@ pub fn wait_for_trace(out: &Path) {
     }
 }
 
+/// The restarts a run's metrics.json lists under `faults`, each as (rank, incarnation).
+pub fn restarts_in(metrics: &serde_json::Value) -> Vec<(u64, u64)> {
+    let faults = metrics["faults"].as_array().unwrap_or_else(|| panic!("no faults in {metrics}"));
+    faults.iter().filter(|f| f["kind"] == "restart").map(|f| (f["rank"].as_u64().unwrap(), f["incarnation"].as_u64().unwrap())).collect()
+}
+
 /// The pids in `fleet.json`.
 pub fn fleet_pids(out: &Path) -> Vec<u32> {
     let text = std::fs::read_to_string(out.join("fleet.json")).expect("fleet.json");

@@ -105,13 +105,7 @@ fn a_live_fleet_takes_restarted_robots_back(transport: &str) {
     let (output, metrics, out) = run_frozen(&format!("restart-{transport}"), 1000, transport, &["--restart", "1@15", "--restart", "0@35"]);
     assert!(output.status.success(), "{metrics}\n{}", String::from_utf8_lossy(&output.stderr));
     assert_eq!(metrics["cells_unvisited"], 0, "{metrics}");
-    let restarts: Vec<(u64, u64)> = metrics["faults"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .filter(|f| f["kind"] == "restart")
-        .map(|f| (f["rank"].as_u64().unwrap(), f["incarnation"].as_u64().unwrap()))
-        .collect();
+    let restarts = restarts_in(&metrics);
     assert_eq!(restarts, vec![(1, 1), (0, 1)], "{metrics}");
     let trace = read_trace(&out.join("run"));
     for rank in [1u16, 0] {

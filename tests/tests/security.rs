@@ -105,10 +105,22 @@ fn run_with_a_stranger(dir: &Path, key: Option<&Path>) -> (Option<serde_json::Va
         format!("algorithm = \"fast\"\nmap = \"tiny-rooms\"\nrobots = 3\nseed = 1\ntransport = \"tcp\"\n{key_line}\n[[nodes]]\nrank = 1\naddress = \"{port}\"\n"),
     )
     .unwrap();
-    let stop = Arc::new(AtomicBool::new(false));
-    let stranger = stranger(move || Some(port), Arc::clone(&stop));
     let out = dir.join("live");
-    let output = orchestrator(&["run", config.to_str().unwrap(), "--out", out.to_str().unwrap(), "--json"], LIMIT);
+    run_beside_a_stranger(&["run", config.to_str().unwrap(), "--out", out.to_str().unwrap(), "--json"], out.clone(), move || Some(port))
+}
+
+/// Runs `orchestrator ARGS` (its output directory `out`) while a stranger keeps sending robot 1
+/// the orchestrator's `Stop` at the address `target` finds; checks that it reached the port and
+/// that the fleet is gone. Returns the metrics (`None`: the run did not get as far as printing
+/// them), `out` and the orchestrator's stderr.
+fn run_beside_a_stranger(
+    args: &[&str],
+    out: std::path::PathBuf,
+    target: impl Fn() -> Option<SocketAddr> + Send + 'static,
+) -> (Option<serde_json::Value>, std::path::PathBuf, String) {
+    let stop = Arc::new(AtomicBool::new(false));
+    let stranger = stranger(target, Arc::clone(&stop));
+    let output = orchestrator(args, LIMIT);
     stop.store(true, Ordering::Relaxed);
     let attempts = stranger.join().unwrap();
     assert!(attempts > 0, "the stranger never reached robot 1's port");
@@ -170,16 +182,8 @@ fn formation_with_a_stranger(dir: &Path, key: Option<&Path>) -> (Option<serde_js
     if let Some(key) = &key_s {
         args.extend(["--fleet-key-file", key]);
     }
-    let stop = Arc::new(AtomicBool::new(false));
     let target = out.clone();
-    let stranger = stranger(move || tcp_address_of(&target, 1), Arc::clone(&stop));
-    let output = orchestrator(&args, LIMIT);
-    stop.store(true, Ordering::Relaxed);
-    let attempts = stranger.join().unwrap();
-    assert!(attempts > 0, "the stranger never reached robot 1's port");
-    assert_fleet_gone(&out);
-    let metrics = String::from_utf8_lossy(&output.stdout).lines().last().and_then(|line| serde_json::from_str(line).ok());
-    (metrics, out, String::from_utf8_lossy(&output.stderr).into_owned())
+    run_beside_a_stranger(&args, out.clone(), move || tcp_address_of(&target, 1))
 }
 
 #[test]

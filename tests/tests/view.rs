@@ -292,13 +292,7 @@ fn the_control_socket_restarts_robots_that_rejoin_and_the_run_completes() {
     let metrics = metrics_of(&output);
     assert!(output.status.success(), "{metrics}\n{}", stderr(&output));
     assert_eq!(metrics["cells_unvisited"], 0, "{metrics}");
-    let restarts: Vec<(u64, u64)> = metrics["faults"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .filter(|f| f["kind"] == "restart")
-        .map(|f| (f["rank"].as_u64().unwrap(), f["incarnation"].as_u64().unwrap()))
-        .collect();
+    let restarts = restarts_in(&metrics);
     assert_eq!(restarts, vec![(1, 1), (2, 1)], "{metrics}");
     let trace = read_trace(&out);
     for rank in [1u16, 2] {
