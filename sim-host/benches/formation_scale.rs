@@ -22,7 +22,7 @@
 
 use std::time::Duration;
 
-use coord::formation::geometry::{smallest_enclosing_circle, voronoi_cell_with, CandidateSearch, Point, SecShuffle};
+use coord::formation::geometry::{smallest_enclosing_circle, voronoi_cell, Point, SecShuffle};
 use coord::formation::node::FormationAlgorithm;
 use coord::formation::placement::{place, Placement};
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
@@ -76,11 +76,9 @@ fn geometry(c: &mut Criterion) {
         let sec = smallest_enclosing_circle(&points, &mut ChaCha8Rng::seed_from_u64(0x5EC)).expect("a SEC");
         // Every robot's cell once: one element is one cell.
         group.throughput(Throughput::Elements(robots as u64));
-        for (name, search) in [("every_generator", CandidateSearch::EveryGenerator), ("grid", CandidateSearch::Grid)] {
-            group.bench_function(format!("voronoi_{name}_{robots}_robots"), |b| {
-                b.iter(|| (0..robots).map(|i| voronoi_cell_with(&points, i, &sec, search).expect("a cell").len()).sum::<usize>())
-            });
-        }
+        group.bench_function(format!("voronoi_every_generator_{robots}_robots"), |b| {
+            b.iter(|| (0..robots).map(|i| voronoi_cell(&points, i, &sec).expect("a cell").len()).sum::<usize>())
+        });
         group.throughput(Throughput::Elements(1));
         group.bench_function(format!("sec_fresh_shuffle_{robots}_robots"), |b| {
             b.iter(|| smallest_enclosing_circle(&points, &mut ChaCha8Rng::seed_from_u64(0x5EC)).expect("a SEC"))

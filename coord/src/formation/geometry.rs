@@ -24,9 +24,7 @@
 //!   circumference that lies in its own Voronoi cell ([`voronoi_cell`], [`cell_arc_target`]),
 //!   or, when its cell does not reach the circumference, for the point of its cell nearest to it
 //!   ([`cell_point_nearest_circumference`]). Only generators that can cut a cell are clipped
-//!   with, in index order; a uniform grid ([`GeneratorGrid`]) can find them instead of a look at
-//!   each ([`voronoi_cell_with`]), with the same cell to the bit, but is slower for one cell per
-//!   look and is not what [`voronoi_cell`] uses.
+//!   with, in index order.
 //!
 //! What is not here: any decision of an algorithm (who may move, STATE's stability rules, DK's
 //! schedule), and the convergence tolerance of a run, which is a parameter of the caller.
@@ -746,41 +744,15 @@ impl Frame {
 /// Only generators that can cut the cell are clipped with (see [`CellClipper`]): a generator
 /// farther than twice the cell's reach costs one distance, one nearer whose bisector leaves the
 /// cell whole one side test per vertex. They are found by looking at every generator, not
-/// through the [`GeneratorGrid`] of [`voronoi_cell_with`], because a robot computes one cell per
-/// look, so the grid would be built for one search: measured, that is about twice as slow in
-/// teams of 100 to 1000 (docs/results/benchmarks.md, "Formation at scale"). The cell is the same
-/// to the last bit either way.
+/// through a spatial index: a robot computes one cell per look, so the index would be built for
+/// one search, and a uniform grid measured about twice as slow in teams of 100 to 1000
+/// (docs/results/benchmarks.md, "Formation at scale").
 ///
 /// # Errors
 /// [`GeometryError::IndexOutOfRange`] if `i` is not an index of `points`,
 /// [`GeometryError::NonFinitePoint`] for a non-finite coordinate,
 /// [`GeometryError::InvalidCircle`] for an invalid `bound`.
 pub fn voronoi_cell(points: &[Point], i: usize, bound: &Circle) -> Result<Vec<Point>, GeometryError> {
-    voronoi_cell_with(points, i, bound, CandidateSearch::EveryGenerator)
-}
-
-/// How [`voronoi_cell_with`] finds the generators to clip with; both give the same cell to the
-/// last bit.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum CandidateSearch {
-    /// Every generator in index order, a far one costing one distance ([`voronoi_cell`]'s).
-    EveryGenerator,
-    /// The generators near the site, from a [`GeneratorGrid`] built for the call, still in index
-    /// order. It pays only where the search is narrow; in DK's configurations the cells of the
-    /// robots nearest the circle reach the bounding square, so their range covers most of the
-    /// team, and building the grid costs more than the distances it saves.
-    Grid,
-}
-
-/// The relative widening of every grid search, far above the rounding of a distance or of a
-/// coordinate (about `1e-16` relative) and far below a bucket.
-const SEARCH_SLACK: f64 = 1e-9;
-
-/// [`voronoi_cell`] with the candidate search chosen by the caller (see [`CandidateSearch`]).
-///
-/// # Errors
-/// As [`voronoi_cell`].
-pub fn voronoi_cell_with(points: &[Point], i: usize, bound: &Circle, search: CandidateSearch) -> Result<Vec<Point>, GeometryError> {
     let site = *points.get(i).ok_or(GeometryError::IndexOutOfRange { index: i, len: points.len() })?;
     first_non_finite(points)?;
     if !bound.is_valid() {
@@ -794,15 +766,10 @@ pub fn voronoi_cell_with(points: &[Point], i: usize, bound: &Circle, search: Can
         return Ok(vec![center]);
     }
     let mut clipper = CellClipper::new(site, center, half_side);
-    match search {
-        CandidateSearch::EveryGenerator => {
-            for (j, other) in points.iter().enumerate() {
-                if j != i && !clipper.clip(other) {
-                    break;
-                }
-            }
+    for (j, other) in points.iter().enumerate() {
+        if j != i && !clipper.clip(other) {
+            break;
         }
-        CandidateSearch::Grid => clip_grid_candidates(&mut clipper, points, i, &GeneratorGrid::new(points)),
     }
     Ok(clipper.cell)
 }
@@ -848,12 +815,6 @@ impl CellClipper {
         cell.iter().map(|v| distance(v, site)).fold(0.0, f64::max)
     }
 
-    /// The distance from the site beyond which a generator cannot cut the cell (see the type's
-    /// doc): twice the reach, with the rounding allowance.
-    fn cutting_range(&self) -> f64 {
-        2.0 * (self.reach + 2.0 * self.tolerance)
-    }
-
     /// Clips the cell by the bisector of `other` if it can cut it; `false` once the cell has
     /// collapsed to fewer than two vertices, when no further generator can change it.
     fn clip(&mut self, other: &Point) -> bool {
@@ -876,166 +837,6 @@ impl CellClipper {
         }
         self.reach = Self::reach_of(&self.cell, &self.site);
         true
-    }
-}
-
-/// Clips `clipper` by the generators of `points` (but `i`) that the grid finds within the
-/// cell's cutting range, in index order.
-///
-/// Every generator outside the range at the time of a search is skipped without a look; that is
-/// exact because the range only shrinks as the cell does (a clipped cell lies inside the one
-/// before, up to rounding, which the search checks: it searches again should the reach ever grow)
-/// and a generator beyond it cannot cut the cell (see [`CellClipper`]). Generators inside it are
-/// offered to [`CellClipper::clip`] in index order, which applies the very same test as the loop
-/// over every generator.
-///
-/// While the range covers much of the grid (the first generators clip a square larger than the
-/// disc), the generators are taken one by one; the search starts once the range covers at most a
-/// quarter of the grid's buckets, and is repeated each time the range has halved.
-fn clip_grid_candidates(clipper: &mut CellClipper, points: &[Point], i: usize, grid: &GeneratorGrid) {
-    let mut next = 0usize;
-    // Generators one by one while a search would return most of the team.
-    while next < points.len() && grid.covered_fraction(&clipper.site, clipper.cutting_range()) > 0.25 {
-        if next != i && !clipper.clip(&points[next]) {
-            return;
-        }
-        next += 1;
-    }
-    let mut candidates: Vec<u32> = Vec::new();
-    while next < points.len() {
-        let searched_reach = clipper.reach;
-        let searched_range = clipper.cutting_range();
-        // A generator left out is farther than the range by more than the rounding of its
-        // computed distance, so `clip` would have skipped it on the distance alone.
-        grid.members_within(&clipper.site, searched_range * (1.0 + SEARCH_SLACK), next, &mut candidates);
-        candidates.sort_unstable();
-        let mut resumed_at = None;
-        for &j in &candidates {
-            let j = j as usize;
-            if j != i && !clipper.clip(&points[j]) {
-                return;
-            }
-            let range_halved = clipper.cutting_range() <= searched_range / 2.0;
-            if clipper.reach > searched_reach || range_halved {
-                resumed_at = Some(j + 1);
-                break;
-            }
-        }
-        match resumed_at {
-            Some(j) => next = j,
-            None => return,
-        }
-    }
-}
-
-/// A uniform grid over a set of generators, for finding those near a point (DK's Voronoi cells in
-/// large teams). Buckets are squares sized for about two generators each over the bounding box
-/// of the set; each bucket lists its generators' indices in increasing order.
-///
-/// Built in `O(N)` (a counting sort by bucket), deterministic, and exact in what it promises: a
-/// search returns every generator within the distance asked (it takes one bucket more on each
-/// side than the distance reaches, so rounding in the bucket arithmetic cannot lose one), and
-/// possibly a few beyond.
-#[derive(Debug, Clone)]
-pub struct GeneratorGrid {
-    origin: Point,
-    bucket_side: f64,
-    columns: usize,
-    rows: usize,
-    /// `members[starts[b]..starts[b + 1]]` are the indices in bucket `b` (row-major).
-    starts: Vec<u32>,
-    members: Vec<u32>,
-}
-
-impl GeneratorGrid {
-    /// The grid over `points`, which must be finite (as [`voronoi_cell`] checks).
-    pub fn new(points: &[Point]) -> Self {
-        let (mut low, mut high) = (Point::new(f64::INFINITY, f64::INFINITY), Point::new(f64::NEG_INFINITY, f64::NEG_INFINITY));
-        for p in points {
-            low = Point::new(low.x.min(p.x), low.y.min(p.y));
-            high = Point::new(high.x.max(p.x), high.y.max(p.y));
-        }
-        let target_buckets = (points.len() / 2).max(1) as f64;
-        let (width, height) = ((high.x - low.x).max(0.0), (high.y - low.y).max(0.0));
-        // Square buckets, about `target_buckets` of them; a box flat in one direction (collinear
-        // generators) gets one row or column instead of a bucket side of zero.
-        let bucket_side = (width * height / target_buckets).sqrt().max(width.max(height) / target_buckets);
-        let usable = bucket_side.is_finite() && bucket_side > 0.0;
-        let (columns, rows) = if usable { (Self::span(width, bucket_side), Self::span(height, bucket_side)) } else { (1, 1) };
-        let mut grid = GeneratorGrid {
-            origin: low,
-            bucket_side: if usable { bucket_side } else { 1.0 },
-            columns,
-            rows,
-            starts: Vec::new(),
-            members: Vec::new(),
-        };
-        let buckets: Vec<usize> = points.iter().map(|p| grid.bucket_of(p)).collect();
-        let mut starts = vec![0u32; columns * rows + 1];
-        for &b in &buckets {
-            starts[b + 1] += 1;
-        }
-        for b in 0..columns * rows {
-            starts[b + 1] += starts[b];
-        }
-        let mut filled = starts.clone();
-        let mut members = vec![0u32; points.len()];
-        for (index, &b) in buckets.iter().enumerate() {
-            members[filled[b] as usize] = index as u32;
-            filled[b] += 1;
-        }
-        grid.starts = starts;
-        grid.members = members;
-        grid
-    }
-
-    fn span(extent: f64, bucket_side: f64) -> usize {
-        // Saturating float-to-integer conversion; a box a bucket wide has one or two buckets.
-        ((extent / bucket_side) as usize).saturating_add(1)
-    }
-
-    fn column_of(&self, x: f64) -> usize {
-        // Negative and NaN convert to 0, too large ones saturate; both are clamped to the grid.
-        (((x - self.origin.x) / self.bucket_side) as usize).min(self.columns - 1)
-    }
-
-    fn row_of(&self, y: f64) -> usize {
-        (((y - self.origin.y) / self.bucket_side) as usize).min(self.rows - 1)
-    }
-
-    fn bucket_of(&self, p: &Point) -> usize {
-        self.row_of(p.y) * self.columns + self.column_of(p.x)
-    }
-
-    /// The ranges of columns and rows a search around `center` within `range` looks at: the
-    /// buckets the square of half side `range` touches, and one more on each side.
-    fn searched(&self, center: &Point, range: f64) -> (std::ops::RangeInclusive<usize>, std::ops::RangeInclusive<usize>) {
-        // Far more than the rounding of `center ± range`, so the computed bounds lie outside the
-        // exact ones; the bucket of a coordinate is a monotone function of it (a subtraction, a
-        // division by a positive side, a truncation), so a generator within `range` falls in a
-        // bucket between those of the bounds.
-        let range = range + SEARCH_SLACK * (range + center.coords.amax());
-        let columns = self.column_of(center.x - range).saturating_sub(1)..=(self.column_of(center.x + range) + 1).min(self.columns - 1);
-        let rows = self.row_of(center.y - range).saturating_sub(1)..=(self.row_of(center.y + range) + 1).min(self.rows - 1);
-        (columns, rows)
-    }
-
-    /// The fraction of the buckets a search around `center` within `range` would look at.
-    pub fn covered_fraction(&self, center: &Point, range: f64) -> f64 {
-        let (columns, rows) = self.searched(center, range);
-        (columns.count() * rows.count()) as f64 / (self.columns * self.rows) as f64
-    }
-
-    /// Replaces `found` with the indices from `from` on of every generator within `range` of
-    /// `center` (and possibly of some a little farther), in no particular order.
-    pub fn members_within(&self, center: &Point, range: f64, from: usize, found: &mut Vec<u32>) {
-        found.clear();
-        let (columns, rows) = self.searched(center, range);
-        for row in rows {
-            let first = self.starts[row * self.columns + *columns.start()] as usize;
-            let last = self.starts[row * self.columns + *columns.end() + 1] as usize;
-            found.extend(self.members[first..last].iter().filter(|&&j| j as usize >= from));
-        }
     }
 }
 
@@ -1789,10 +1590,10 @@ mod tests {
         assert!(skipped_somewhere, "no generator was far enough to be skipped");
     }
 
-    /// `n` points of one of the layouts the grid search must not be fooled by: scattered in a
+    /// `n` points of one of the layouts that test the cells and the SEC: scattered in a
     /// disc, clustered (a few tight clusters with exact duplicates), collinear (with duplicates),
     /// on a circle with some inside, or on a ring of rays; far from the origin for some seeds.
-    fn grid_layout(kind: u8, n: usize, seed: u64) -> Vec<Point> {
+    fn formation_layout(kind: u8, n: usize, seed: u64) -> Vec<Point> {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let offset = if seed.is_multiple_of(3) {
             Vector::new(1e4, -3e4)
@@ -1835,33 +1636,6 @@ mod tests {
     }
 
     #[test]
-    fn grid_search_finds_every_generator_within_the_range() {
-        for kind in 0..5 {
-            let points = grid_layout(kind, 400, u64::from(kind) + 1);
-            let grid = GeneratorGrid::new(&points);
-            let mut found = Vec::new();
-            let mut fewer_somewhere = false;
-            for (i, site) in points.iter().enumerate().step_by(13) {
-                for range in [0.0, 0.05, 0.5, 3.0, 1e3] {
-                    grid.members_within(site, range, i / 2, &mut found);
-                    let expected: Vec<u32> =
-                        (i / 2..points.len()).filter(|&j| distance(&points[j], site) <= range).map(|j| j as u32).collect();
-                    assert!(expected.iter().all(|j| found.contains(j)), "kind {kind}, site {i}, range {range}");
-                    assert!(found.iter().all(|&j| j as usize >= i / 2));
-                    fewer_somewhere |= found.len() < points.len() / 4;
-                }
-            }
-            assert!(fewer_somewhere, "kind {kind}: no search returned less than a quarter of the team");
-        }
-        // All generators in one point: one bucket.
-        let same = vec![pt(2.0, -1.0); 200];
-        let grid = GeneratorGrid::new(&same);
-        let mut found = Vec::new();
-        grid.members_within(&same[0], 0.0, 0, &mut found);
-        assert_eq!(found.len(), 200);
-    }
-
-    #[test]
     fn sec_with_the_kept_scale_and_shuffle_is_the_same_to_the_bit() {
         // Formations' configurations, cocircular ones included (every robot on one circle, within
         // rounding: the slack decides there), teams of 65 to 1000.
@@ -1875,7 +1649,7 @@ mod tests {
     }
 
     #[test]
-    fn grid_cells_are_those_of_every_generator_to_the_bit() {
+    fn large_teams_cells_are_those_of_every_bisector_to_the_bit() {
         // The layouts of the clockwise-order tests (rays, sub-tolerance clusters, points at the
         // centre), teams of 65 to 1000.
         let mut rng = ChaCha8Rng::seed_from_u64(23);
@@ -1883,8 +1657,8 @@ mod tests {
             let sec = smallest_enclosing_circle(&points, &mut ChaCha8Rng::seed_from_u64(1)).unwrap();
             for i in (0..points.len()).step_by(1 + points.len() / 150) {
                 assert_eq!(
-                    voronoi_cell_with(&points, i, &sec, CandidateSearch::Grid),
-                    voronoi_cell_with(&points, i, &sec, CandidateSearch::EveryGenerator),
+                    voronoi_cell(&points, i, &sec).unwrap(),
+                    voronoi_cell_clipping_every_bisector(&points, i, &sec),
                     "{} points, cell {i}",
                     points.len()
                 );
@@ -1916,14 +1690,11 @@ mod tests {
         }
 
         #[test]
-        fn grid_search_gives_the_same_cells_to_the_bit(kind in 0u8..5, n in 2usize..500, seed in 0u64..1_000_000) {
-            let points = grid_layout(kind, n, seed);
+        fn cells_of_formation_layouts_are_those_of_every_bisector_to_the_bit(kind in 0u8..5, n in 2usize..500, seed in 0u64..1_000_000) {
+            let points = formation_layout(kind, n, seed);
             let sec = smallest_enclosing_circle(&points, &mut ChaCha8Rng::seed_from_u64(seed)).unwrap();
             for i in (0..n).step_by(1 + n / 60) {
-                prop_assert_eq!(
-                    voronoi_cell_with(&points, i, &sec, CandidateSearch::Grid),
-                    voronoi_cell_with(&points, i, &sec, CandidateSearch::EveryGenerator)
-                );
+                prop_assert_eq!(voronoi_cell(&points, i, &sec).unwrap(), voronoi_cell_clipping_every_bisector(&points, i, &sec));
             }
         }
 
@@ -1932,7 +1703,7 @@ mod tests {
             // One robot's looks at views of changing size and content, as a team that loses robots.
             let mut kept = SecShuffle::new(seed);
             for look in 0..looks {
-                let points = grid_layout(kind, n.saturating_sub(look * 7).max(1), seed + look as u64);
+                let points = formation_layout(kind, n.saturating_sub(look * 7).max(1), seed + look as u64);
                 let reference = smallest_enclosing_circle_by_contains(&points, seed);
                 let fresh = smallest_enclosing_circle(&points, &mut ChaCha8Rng::seed_from_u64(seed)).unwrap();
                 let circle = kept.smallest_enclosing_circle(&points).unwrap();
