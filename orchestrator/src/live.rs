@@ -1363,7 +1363,13 @@ impl Fleet {
             None => wire::transport::iceoryx2::cleanup_after(&reaped),
         };
         match cleaned {
-            Ok(cleaned) if cleaned.unfinished_files + cleaned.unfinished_services > 0 => {
+            Ok(cleaned)
+                if cleaned.unfinished_files
+                    + cleaned.unfinished_services
+                    + cleaned.half_made_dynamic_configs
+                    + cleaned.orphan_listener_events
+                    > 0 =>
+            {
                 tracing::info!(?cleaned, "iceoryx2: removed files its own cleanup leaves of processes killed while starting")
             }
             Ok(_) => {}

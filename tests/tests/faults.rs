@@ -122,12 +122,13 @@ fn a_live_fleet_takes_restarted_robots_back(transport: &str) {
         assert!(later.iter().any(|r| r.rank == Some(Rank(rank)) && matches!(r.event, TraceEvent::Fast(FastEvent::TokenAccepted { .. }))));
         assert!(later.iter().any(|r| r.rank == Some(Rank(rank)) && matches!(r.event, TraceEvent::Host(HostEvent::Moved { .. }))));
     }
-    // No ring formed after the monitor's restart has rank 0 as its monitor.
-    let monitor_restarted =
-        trace.iter().position(|r| r.rank == Some(Rank(0)) && matches!(r.event, TraceEvent::Host(HostEvent::Restarted { .. }))).unwrap();
-    assert!(!trace[monitor_restarted..]
-        .iter()
-        .any(|r| r.rank == Some(Rank(0)) && matches!(r.event, TraceEvent::Fast(FastEvent::RingFormed { .. }))));
+    // No configuration has rank 0's new incarnation as its monitor. (Asked by incarnation, not
+    // by the trace's order: the old incarnation's last records can reach the trace after the
+    // orchestrator's `restarted` record.)
+    assert!(!trace.iter().any(|r| matches!(
+        &r.event,
+        TraceEvent::Fast(FastEvent::RingAdopted { monitor, monitor_incarnation, .. }) if *monitor == Rank(0) && monitor_incarnation.0 >= 1
+    )));
     check_mutual_exclusion(&trace).unwrap();
     assert_fleet_gone(&out.join("run"));
     let _ = std::fs::remove_dir_all(&out);

@@ -97,6 +97,8 @@
 //! never removes (it was writing one of its node's files). A supervisor that reaped it removes
 //! them with [`cleanup_after`], which knows the process's nodes by the pid and the creation time
 //! in their ids, and, once a whole fleet is reaped, [`cleanup_after_fleet`] (see [`reaped`]).
+//! One thing such a process leaves, an empty dynamic config of a service it was creating, would
+//! make iceoryx2's own cleanup wait for ever; every cleanup here removes it first.
 
 use std::collections::{HashMap, VecDeque};
 use std::hash::{BuildHasher, Hasher};
@@ -364,10 +366,17 @@ fn new_sender_id() -> u64 {
 }
 
 /// Removes the iceoryx2 resources left by dead processes (nodes whose process died, e.g. by SIGKILL), using iceoryx2's own
-/// dead-node listing and stale-resource removal (Node::list + DeadNodeView::try_remove_stale_resources); never deletes /dev/shm files by hand.
+/// dead-node listing and stale-resource removal (Node::list + DeadNodeView::try_remove_stale_resources). It deletes two
+/// kinds of file by hand, both made by a process that no longer runs: first a service's empty dynamic config, because
+/// iceoryx2's cleanup would wait on it for ever ([`reaped::remove_half_made_dynamic_configs`]), and last a listener's
+/// event segment that no cleanup of iceoryx2's knows ([`reaped::remove_orphan_listener_events`]).
 /// Returns how many dead nodes were cleaned.
 pub fn cleanup_dead_nodes() -> Result<usize, Iceoryx2Error> {
     init_iceoryx2_logging();
+    let half_made = reaped::remove_half_made_dynamic_configs();
+    if half_made > 0 {
+        tracing::info!(half_made, "iceoryx2: removed empty dynamic configs of services whose creator is gone");
+    }
     let mut cleaned = 0usize;
     let mut dead = 0usize;
     Node::<Svc>::list(Config::global_config(), |state| {
@@ -386,6 +395,10 @@ pub fn cleanup_dead_nodes() -> Result<usize, Iceoryx2Error> {
     .map_err(|e| Iceoryx2Error::Cleanup { reason: format!("{e:?}") })?;
     if cleaned > 0 {
         tracing::info!(cleaned, dead, "iceoryx2: removed stale resources of dead nodes");
+    }
+    let orphans = reaped::remove_orphan_listener_events();
+    if orphans > 0 {
+        tracing::info!(orphans, "iceoryx2: removed listener events of processes that are gone, which no cleanup knew");
     }
     Ok(cleaned)
 }

@@ -21,6 +21,16 @@
 //! * an unfinished **service** (killed while creating a service, after its service tag): its
 //!   static config (`/tmp/iceoryx2/services/iox2_<hash>.service`) stays in mode `0600`, and
 //!   anyone opening the service later waits for a creation that never ends.
+//! * a **half-made dynamic config** (killed between creating a service's shared-memory dynamic
+//!   config, `/dev/shm/iox2_<hash>_<id>.dynamic`, and giving it its size): the file stays empty,
+//!   and iceoryx2's dead-node cleanup, which opens the dynamic config of every service a dead
+//!   node's tags name, waits for its size to be set without any time limit (0.10's
+//!   `posix_shared_memory` open retries an empty segment every millisecond, whatever its
+//!   timeout): the cleanup, and the process calling it, hang for good.
+//! * an **orphan listener event** (`/dev/shm/iox2_<hash>_<id>.event_mgmt`, a listener's
+//!   event segment, `<id>` the listener port's): left by a process killed while creating its
+//!   listener, before the port was recorded anywhere iceoryx2's cleanup looks, so no cleanup
+//!   removes it.
 //!
 //! An unfinished file guards nothing: iceoryx2 creates a tag before the resource it stands for,
 //! and a node's ports and services only once the node exists. So a supervisor that knows a
@@ -36,6 +46,15 @@
 //! process's: the pid was that process's all that time. A node of an earlier process with the
 //! same pid was created before the start, and one of a later process (the pid reused) after
 //! the reaping. Nothing here touches a node that iceoryx2 lists as alive.
+//!
+//! The shared-memory files in `/dev/shm` carry the same kind of id, of the port or service
+//! the file belongs to, made by the process that created it. Of those, only the two above are
+//! removed by hand: an empty dynamic config before any cleanup opens it (its creator dead: a
+//! reaped process, or for [`remove_half_made_dynamic_configs`] any pid with no live process),
+//! and a listener event of a reaped process or of a pid with no live process, once iceoryx2's
+//! cleanup has removed what it knows ([`remove_orphan_listener_events`]). A
+//! finished dynamic config outlives its creator (the service is everyone's who opened it: a
+//! restarted robot reopens its old inbox's), so it is never removed here.
 //!
 //! A service has no creator in its name, and another process may be creating it right now, so
 //! unfinished services are removed only by [`cleanup_after_fleet`], once every process of a
@@ -83,6 +102,10 @@ pub struct Cleaned {
     pub left: usize,
     /// Unfinished service static configs removed ([`cleanup_after_fleet`] only).
     pub unfinished_services: usize,
+    /// Empty dynamic configs of services removed (see the module docs).
+    pub half_made_dynamic_configs: usize,
+    /// Listener events of the reaped processes that no cleanup knew, removed.
+    pub orphan_listener_events: usize,
 }
 
 /// [`cleanup_after`] for a whole fleet whose every process (`processes`) is reaped: also removes
@@ -105,7 +128,13 @@ pub fn cleanup_after(processes: &[ReapedProcess]) -> Result<Cleaned, Iceoryx2Err
     let config = Config::global_config();
     let layout = Layout::of(config);
     let ours = layout.nodes_of(processes);
-    let mut cleaned = Cleaned { nodes: ours.len(), ..Cleaned::default() };
+    let mut cleaned = Cleaned {
+        nodes: ours.len(),
+        // Before anything opens a dynamic config (iceoryx2's cleanup below would hang on an
+        // empty one).
+        half_made_dynamic_configs: layout.remove_half_made_dynamic_configs(|id| layout.made_by(id, processes) || creator_is_gone(id)),
+        ..Cleaned::default()
+    };
     if !ours.is_empty() {
         let listed = listed_states(config, &ours)?;
         for id in &ours {
@@ -135,7 +164,38 @@ pub fn cleanup_after(processes: &[ReapedProcess]) -> Result<Cleaned, Iceoryx2Err
         }
     }
     cleanup_dead_nodes()?;
+    cleaned.orphan_listener_events = layout.remove_listener_events_of(processes);
     Ok(cleaned)
+}
+
+/// Removes the empty dynamic configs of services whose creator no longer runs (see the module
+/// docs), which iceoryx2's dead-node cleanup would wait on for ever; returns how many.
+/// [`cleanup_dead_nodes`] calls it first.
+pub fn remove_half_made_dynamic_configs() -> usize {
+    let layout = Layout::of(Config::global_config());
+    layout.remove_half_made_dynamic_configs(creator_is_gone)
+}
+
+/// Removes the listener events made by a process that no longer runs (see the module docs),
+/// which no cleanup of iceoryx2's knows when the process died before its port was recorded;
+/// returns how many. Only after iceoryx2's own cleanup, which removes those it knows:
+/// [`cleanup_dead_nodes`] calls it last.
+pub fn remove_orphan_listener_events() -> usize {
+    let layout = Layout::of(Config::global_config());
+    let orphans = layout.segments(&layout.listener_event_suffix, |id, _| creator_is_gone(id));
+    orphans.iter().filter(|path| remove(path)).count()
+}
+
+/// Whether no live process has the pid in `id` (see the module docs). A process that died but
+/// was not reaped yet (a zombie) runs no more; a pid taken again by a later process counts as
+/// alive (the creator is then left to [`cleanup_after`], whose supervisor knows it reaped it).
+fn creator_is_gone(id: u128) -> bool {
+    match std::fs::read_to_string(format!("/proc/{}/stat", pid_of(id))) {
+        // The state is the first field after the command, which is in parentheses and may hold
+        // anything.
+        Ok(stat) => stat.rsplit_once(')').is_some_and(|(_, rest)| rest.trim_start().starts_with(['Z', 'X'])),
+        Err(error) => error.kind() == std::io::ErrorKind::NotFound,
+    }
 }
 
 /// How iceoryx2 lists a node.
@@ -190,6 +250,13 @@ struct Layout {
     services: PathBuf,
     /// The suffix of a service's static config (`.service`).
     service_suffix: String,
+    /// Where the shared-memory segments are (`/dev/shm`, POSIX shared memory on Linux).
+    shm: PathBuf,
+    /// The suffix of a service's dynamic config (`.dynamic`).
+    dynamic_suffix: String,
+    /// The suffix of a listener's event segment (`.event_mgmt`: iceoryx2-cal appends `_mgmt` to
+    /// the event suffix).
+    listener_event_suffix: String,
 }
 
 impl Layout {
@@ -203,7 +270,47 @@ impl Layout {
             tag_suffixes: [node.port_tag_suffix.to_string(), node.service_tag_suffix.to_string()],
             services: PathBuf::from(config.global.service_dir().to_string()),
             service_suffix: config.global.service.static_config_storage_suffix.to_string(),
+            shm: PathBuf::from("/dev/shm"),
+            dynamic_suffix: config.global.service.dynamic_config_storage_suffix.to_string(),
+            listener_event_suffix: format!("{}_mgmt", config.global.service.event_connection_suffix),
         }
+    }
+
+    /// The id in a shared-memory segment's name, `iox2_<hash>_<id><suffix>`.
+    fn shm_id(&self, name: &str, suffix: &str) -> Option<u128> {
+        let (_hash, id) = name.strip_prefix(&self.prefix)?.strip_suffix(suffix)?.split_once('_')?;
+        if id.is_empty() || !id.bytes().all(|b| b.is_ascii_digit()) {
+            return None;
+        }
+        id.parse().ok()
+    }
+
+    /// The shared-memory segments with `suffix` and an id for which `pick` holds.
+    fn segments(&self, suffix: &str, mut pick: impl FnMut(u128, &std::fs::Metadata) -> bool) -> Vec<PathBuf> {
+        let Ok(entries) = std::fs::read_dir(&self.shm) else { return Vec::new() };
+        entries
+            .flatten()
+            .filter(|entry| {
+                let name = entry.file_name().to_string_lossy().into_owned();
+                let Some(id) = self.shm_id(&name, suffix) else { return false };
+                entry.metadata().is_ok_and(|meta| meta.is_file() && pick(id, &meta))
+            })
+            .map(|entry| entry.path())
+            .collect()
+    }
+
+    /// Removes the empty dynamic configs made by a creator for which `gone` holds; returns how
+    /// many.
+    fn remove_half_made_dynamic_configs(&self, gone: impl Fn(u128) -> bool) -> usize {
+        let half_made = self.segments(&self.dynamic_suffix, |id, meta| meta.len() == 0 && gone(id));
+        half_made.iter().filter(|path| remove(path)).count()
+    }
+
+    /// Removes the listener events made by the reaped `processes` that are still there (once
+    /// iceoryx2's cleanup has run, no port of theirs is left to use one); returns how many.
+    fn remove_listener_events_of(&self, processes: &[ReapedProcess]) -> usize {
+        let events = self.segments(&self.listener_event_suffix, |id, _| self.made_by(id, processes));
+        events.iter().filter(|path| remove(path)).count()
     }
 
     /// The service hashes named by node `id`'s service tags (`iox2_<hash>.service_tag`).
@@ -255,19 +362,21 @@ impl Layout {
     fn nodes_of(&self, processes: &[ReapedProcess]) -> BTreeSet<u128> {
         let Ok(entries) = std::fs::read_dir(&self.nodes) else { return BTreeSet::new() };
         let ids: BTreeSet<u128> = entries.flatten().filter_map(|entry| self.id_in(&entry.file_name().to_string_lossy())).collect();
-        // The monotonic clock's now, then `Instant::now`: a node's creation is placed at most
+        ids.into_iter().filter(|id| self.made_by(*id, processes)).collect()
+    }
+
+    /// Whether the iceoryx2 id `id` was made by one of the reaped `processes`: it carries the
+    /// pid of one and was made while that one lived (see the module docs).
+    fn made_by(&self, id: u128, processes: &[ReapedProcess]) -> bool {
+        // The monotonic clock's now, then `Instant::now`: the id's creation is placed at most
         // the gap between the two later than it was, never earlier.
         let Ok(monotonic_now) = Time::now_with_clock(ClockType::Monotonic).map(|now| now.as_duration()) else {
-            tracing::warn!("iceoryx2: the monotonic clock could not be read; the nodes of reaped processes are left to iceoryx2");
-            return BTreeSet::new();
+            tracing::warn!("iceoryx2: the monotonic clock could not be read; the files of reaped processes are left to iceoryx2");
+            return false;
         };
         let now = Instant::now();
-        ids.into_iter()
-            .filter(|id| {
-                let Some(made) = now.checked_sub(monotonic_now.saturating_sub(made_at(*id))) else { return false };
-                processes.iter().any(|p| p.pid == pid_of(*id) && p.started <= made && made <= p.reaped)
-            })
-            .collect()
+        let Some(made) = now.checked_sub(monotonic_now.saturating_sub(made_at(id))) else { return false };
+        processes.iter().any(|p| p.pid == pid_of(id) && p.started <= made && made <= p.reaped)
     }
 
     fn directory(&self, id: u128) -> PathBuf {
