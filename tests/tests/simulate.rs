@@ -152,6 +152,86 @@ fn a_failure_sweep_kills_robots_until_one_is_left() {
     let _ = std::fs::remove_dir_all(&out);
 }
 
+/// The fault grammar of `run` and `simulate` on a sweep: an experiment's `[faults]` table (as a
+/// run config's) and the flags (`--kill`, `--freeze`, `--restart`, which replace the table's
+/// schedule, as on `simulate`) apply to every run, and each case equals `orchestrator simulate`
+/// with the same faults; a schedule that names a rank outside a team is an error of the sweep
+/// (exit 2) naming it, before anything runs.
+#[test]
+fn a_sweep_applies_the_fault_grammar_to_every_run_as_simulate_does() {
+    let out = fresh_out("sweep-fault-grammar");
+    std::fs::create_dir_all(&out).unwrap();
+    let faults = "[faults]\nfreeze = [\"3@50+40\"]\nrestart = [\"1@20\"]\n";
+    let experiment = out.join("faults.toml");
+    std::fs::write(&experiment, format!("maps = [\"office\"]\nalgorithms = [\"fast\"]\nrobots = [4]\nseeds = 2\n\n{faults}")).unwrap();
+    let config = out.join("case.toml");
+    std::fs::write(&config, faults).unwrap();
+    // (flags, faults applied, failures) per sweep: the table's freeze and restart; then a kill
+    // flag, which replaces them.
+    let kill = ["--kill", "2@40:token"];
+    for (label, flags, applied, failures) in [("table", &[][..], "2", "0"), ("flags", &kill[..], "1", "1")] {
+        let sweep_out = out.join(label);
+        let mut args = vec!["sweep", experiment.to_str().unwrap(), "--out", sweep_out.to_str().unwrap()];
+        args.extend(flags);
+        let output = orchestrator(&args, LIMIT);
+        assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+        let csv = std::fs::read_to_string(sweep_out.join("runs.csv")).unwrap();
+        let mut lines = csv.lines();
+        let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+        let column = |name: &str| header.iter().position(|c| *c == name).unwrap();
+        let rows: Vec<Vec<String>> = lines.map(|line| line.split(',').map(str::to_owned).collect()).collect();
+        assert_eq!(rows.len(), 2);
+        for (index, row) in rows.iter().enumerate() {
+            assert_eq!(row[column("faults_count")], applied, "{label}: {row:?}");
+            assert_eq!(row[column("failures_count")], failures, "{label}: {row:?}");
+            assert_eq!(row[column("cells_unvisited")], "0", "{label}: {row:?}");
+            let alone = out.join(format!("{label}-alone-{index}"));
+            let seed = (index + 1).to_string();
+            let mut args = vec!["simulate", config.to_str().unwrap(), "--map", "office", "--algorithm", "fast", "--robots", "4"];
+            args.extend(["--seed", &seed]);
+            args.extend(flags);
+            args.extend(["--out", alone.to_str().unwrap(), "--json"]);
+            let output = orchestrator(&args, LIMIT);
+            let metrics = metrics_of(&output);
+            assert!(output.status.success(), "{metrics}");
+            assert_eq!(row[column("iterations")], metrics["iterations"].to_string(), "{label}, seed {seed}");
+            assert_eq!(row[column("total_moves")], metrics["total_moves"].to_string(), "{label}, seed {seed}");
+        }
+        let report = std::fs::read_to_string(sweep_out.join("report.md")).unwrap();
+        let setting = if flags.is_empty() { "- failures: freeze 3@50+40; restart 1@20" } else { "- failures: kill 2@40:token\n" };
+        assert!(report.contains(setting), "{report}");
+    }
+
+    let refused_out = out.join("refused");
+    let refused = orchestrator(
+        &[
+            "sweep",
+            "--maps",
+            "office",
+            "--algorithms",
+            "fast",
+            "--robots",
+            "2,4",
+            "--seeds",
+            "1",
+            "--restart",
+            "3@20",
+            "--out",
+            refused_out.to_str().unwrap(),
+        ],
+        LIMIT,
+    );
+    assert_eq!(refused.status.code(), Some(2));
+    let stderr = String::from_utf8_lossy(&refused.stderr);
+    assert!(stderr.contains("2 robots") && stderr.contains("rank 3"), "{stderr}");
+    assert!(!refused_out.join("runs.csv").exists());
+    let formation =
+        orchestrator(&["sweep", "--mission", "formation", "--restart", "1@20", "--out", out.join("formation").to_str().unwrap()], LIMIT);
+    assert_eq!(formation.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&formation.stderr).contains("--restart"));
+    let _ = std::fs::remove_dir_all(&out);
+}
+
 #[test]
 fn a_formation_sweep_writes_the_thesis_tables_and_plots() {
     let out = fresh_out("formation-sweep");

@@ -87,6 +87,10 @@ pub fn resolve(file: Option<(&Path, ExperimentFile)>, flags: &SweepFlags) -> any
     let coverage_or_formation = [
         ("--compare", !flags.compare.is_empty() || file.compare.is_some()),
         ("--failures", flags.failures.is_some() || file.failures.is_some()),
+        ("--kill", !flags.kills.is_empty()),
+        ("--freeze", !flags.freezes.is_empty()),
+        ("--restart", !flags.restarts.is_empty()),
+        ("faults", file.faults.is_some()),
         ("--diameters", flags.diameters.is_some() || file.diameters.is_some()),
         ("--placements", flags.placements.is_some() || file.placements.is_some()),
         ("--activation-probabilities", flags.activation_probabilities.is_some() || file.activation_probabilities.is_some()),

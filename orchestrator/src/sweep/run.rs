@@ -19,7 +19,7 @@ use serde::{Deserialize, Serialize};
 use world::Terrain;
 
 use super::report::{self, RunRow};
-use crate::config::{self, ConfigFile, Overrides, TimingFile};
+use crate::config::{self, ConfigFile, FaultsFile, Overrides, TimingFile};
 use crate::metrics::Metrics;
 
 /// An experiment file: every key optional; flags override it.
@@ -45,6 +45,9 @@ pub struct ExperimentFile {
     pub compare: Option<Vec<String>>,
     /// `kill-every:K`, or `none`.
     pub failures: Option<String>,
+    /// Coverage: the fault schedule of every run, as a run config's `[faults]` (`kill_at`,
+    /// `freeze`, `restart`, `[faults.network]`, ...; `kill_every` is `failures`).
+    pub faults: Option<FaultsFile>,
     /// Algorithm parameters, as in a run config.
     pub params: Option<AlgorithmParams>,
     /// Timing, as in a run config.
@@ -109,6 +112,21 @@ pub struct SweepFlags {
     /// `kill-every:K` (a random robot every K iterations until one is left) or `none`.
     #[arg(long)]
     pub failures: Option<String>,
+    /// Coverage: SIGKILL rank R in every run, in `run`'s grammar (`R@I`, `R@I:token`, `R@Ts`).
+    /// Repeatable; with --freeze and --restart, replaces the experiment's `[faults]` kills,
+    /// freezes and restarts.
+    #[arg(long = "kill", value_name = "RANK@MOMENT")]
+    #[serde(default)]
+    pub kills: Vec<String>,
+    /// Coverage: freeze rank R in every run (`R@I+MS`, `R@Ts+MS`, `R@I:token+MS`). Repeatable.
+    #[arg(long = "freeze", value_name = "RANK@MOMENT+MS")]
+    #[serde(default)]
+    pub freezes: Vec<String>,
+    /// Coverage: restart rank R in every run, a new incarnation that joins (`R@I`, `R@Ts`).
+    /// Repeatable.
+    #[arg(long = "restart", value_name = "RANK@MOMENT")]
+    #[serde(default)]
+    pub restarts: Vec<String>,
     /// Output directory.
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -189,6 +207,15 @@ pub struct Experiment {
     pub compare: Vec<(Algorithm, Algorithm)>,
     /// Kill a random robot every this many iterations.
     pub kill_every: Option<u64>,
+    /// The experiment's `[faults]` (without `kill_every`, which is [`Self::kill_every`]).
+    #[serde(skip)]
+    faults: Option<FaultsFile>,
+    /// `--kill`, `--freeze` and `--restart` as given, in every run.
+    pub kills: Vec<String>,
+    /// See [`Self::kills`].
+    pub freezes: Vec<String>,
+    /// See [`Self::kills`].
+    pub restarts: Vec<String>,
     /// Output directory.
     pub out: PathBuf,
     /// Worker threads.
@@ -281,6 +308,10 @@ pub fn resolve(file: Option<(&Path, ExperimentFile)>, flags: &SweepFlags) -> any
         }
         compare.push((a, b));
     }
+    let faults = file.faults;
+    if faults.as_ref().is_some_and(|faults| faults.kill_every.is_some()) {
+        bail!("[faults] kill_every: a sweep's random kills are `failures = \"kill-every:K\"` (or --failures)");
+    }
     let failures = flags.failures.clone().or(file.failures).or_else(|| failure_kind.then(|| "kill-every:250".to_owned()));
     let kill_every = match failures.as_deref() {
         None | Some("none") => None,
@@ -300,6 +331,10 @@ pub fn resolve(file: Option<(&Path, ExperimentFile)>, flags: &SweepFlags) -> any
         seeds,
         compare,
         kill_every,
+        faults,
+        kills: flags.kills.clone(),
+        freezes: flags.freezes.clone(),
+        restarts: flags.restarts.clone(),
         out: flags.out.clone().unwrap_or_else(|| PathBuf::from("runs/sweep")),
         jobs,
         params,
@@ -356,6 +391,7 @@ pub fn run_shard(experiment: &Experiment, shard: Option<&super::shard::ShardPlan
         terrains.insert(map.clone(), terrain);
     }
     let jobs = jobs_of(experiment);
+    check_faults(experiment, &jobs)?;
     let cases = super::shard::cases_of(jobs.len(), shard.map(|plan| plan.shard));
     let selected: Vec<Job> = cases.iter().map(|case| jobs[*case].clone()).collect();
     let results =
@@ -364,6 +400,20 @@ pub fn run_shard(experiment: &Experiment, shard: Option<&super::shard::ShardPlan
         super::shard::write(&experiment.out, plan, "coverage", experiment.jobs, jobs.len(), &cases, &results)?;
     }
     finish(experiment, &selected, results)
+}
+
+/// A fault schedule that does not fit a team (a rank outside it, a bad moment) fails every run
+/// of that team the same way: an error of the sweep, named once, before anything runs. Resolved
+/// by the code every run resolves with.
+fn check_faults(experiment: &Experiment, jobs: &[Job]) -> anyhow::Result<()> {
+    let mut checked = std::collections::BTreeSet::new();
+    for job in jobs {
+        if checked.insert((job.algorithm, job.robots)) {
+            config::resolve(case_file(experiment), &case_flags(experiment, job), Path::new("."), &experiment.out.display().to_string())
+                .with_context(|| format!("the sweep's faults with {} and {} robots", job.algorithm, job.robots))?;
+        }
+    }
+    Ok(())
 }
 
 /// Writes the files of a sweep whose shards ran elsewhere, from their results in case order.
@@ -469,6 +519,7 @@ fn case_file(experiment: &Experiment) -> ConfigFile {
     ConfigFile {
         params: (experiment.params != AlgorithmParams::default()).then(|| experiment.params.clone()),
         timing: experiment.timing.clone(),
+        faults: experiment.faults.clone(),
         ..ConfigFile::default()
     }
 }
@@ -482,6 +533,9 @@ fn case_flags(experiment: &Experiment, job: &Job) -> Overrides {
         robots: Some(job.robots),
         seed: Some(job.seed),
         kill_every: experiment.kill_every.map(|k| k.to_string()),
+        kills: experiment.kills.clone(),
+        freezes: experiment.freezes.clone(),
+        restarts: experiment.restarts.clone(),
         max_iterations: experiment.max_iterations,
         timeout_s: experiment.timeout_s,
         ..Overrides::default()
@@ -505,6 +559,32 @@ fn run_one(experiment: &Experiment, job: &Job, terrain: &Terrain) -> anyhow::Res
         return crate::simulate::simulate_with_pictures(&resolved, terrain.clone(), &experiment.out.join("pictures").join(name));
     }
     crate::simulate::simulate_metrics(&resolved, terrain.clone())
+}
+
+/// The report's `failures` setting: the random kills and the fixed schedule.
+fn failures_setting(experiment: &Experiment) -> String {
+    let mut parts = Vec::new();
+    if let Some(k) = experiment.kill_every {
+        parts.push(format!("a random robot killed every {k} iterations until one is left"));
+    }
+    let flag_given = !(experiment.kills.is_empty() && experiment.freezes.is_empty() && experiment.restarts.is_empty());
+    let file = experiment.faults.as_ref().filter(|_| !flag_given);
+    let list = |flag: &str, given: &[String], in_file: Option<&Vec<String>>| -> Option<String> {
+        let values: Vec<&String> =
+            if flag_given { given.iter().collect() } else { in_file.map(|v| v.iter().collect()).unwrap_or_default() };
+        (!values.is_empty()).then(|| format!("{flag} {}", values.iter().map(|v| v.as_str()).collect::<Vec<_>>().join(", ")))
+    };
+    parts.extend(list("kill", &experiment.kills, file.and_then(|f| f.kill_at.as_ref())));
+    parts.extend(list("freeze", &experiment.freezes, file.and_then(|f| f.freeze.as_ref())));
+    parts.extend(list("restart", &experiment.restarts, file.and_then(|f| f.restart.as_ref())));
+    if experiment.faults.as_ref().is_some_and(|f| f.network.is_some()) {
+        parts.push("network faults ([faults.network], case.toml)".to_owned());
+    }
+    if parts.is_empty() {
+        "none".to_owned()
+    } else {
+        parts.join("; ")
+    }
 }
 
 fn row_of(job: &Job, metrics: Option<&Metrics>, failed: Option<String>) -> RunRow {
@@ -542,7 +622,7 @@ fn write_outputs(
         experiment.algorithms.iter().map(|a| a.name()).collect::<Vec<_>>().join(", "),
         experiment.robots.iter().map(|r| r.to_string()).collect::<Vec<_>>().join(", "),
         experiment.seeds,
-        experiment.kill_every.map_or("none".to_owned(), |k| format!("a random robot killed every {k} iterations until one is left")),
+        failures_setting(experiment),
         crate::version(),
     ));
     write("report.md", &markdown)?;
