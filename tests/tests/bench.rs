@@ -70,6 +70,27 @@ fn quick_bench_measures_every_section_and_leaves_no_process() {
     assert_eq!(frames.len(), view["pairs"].as_u64().unwrap() as usize);
     assert!(frames.iter().all(|f| f.as_u64().unwrap() > 0), "a page read every run with the view: {view}");
     assert!(view["ratio_of_medians"].as_f64().unwrap() > 0.0);
+    // Whole simulated missions, each its own process: measured (positive CPU time and memory),
+    // complete, and the same counts as the run's own metrics.json.
+    let scale = section("scale");
+    for algorithm in ["fast", "yamauchi", "state", "dk"] {
+        assert!(scale.iter().any(|r| r["algorithm"] == algorithm), "no {algorithm} scale run: {scale:?}");
+    }
+    for run in &scale {
+        assert!(run["moves"].as_u64().unwrap() > 0 && run["cpu_s"].as_f64().unwrap() > 0.0, "{run}");
+        assert!(run["peak_rss_kib"].as_u64().unwrap() > 0, "{run}");
+        let metrics: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(out.join("scale").join("runs").join(run["name"].as_str().unwrap()).join("metrics.json")).unwrap(),
+        )
+        .unwrap();
+        if run["mission"] == "coverage" {
+            assert_eq!(run["completed"], true, "{run}");
+            assert_eq!(run["moves"], metrics["total_moves"], "{run}");
+        } else {
+            assert_eq!(run["moves"], metrics["total_activations"], "{run}");
+        }
+    }
+    assert!(section("scale_growth").iter().all(|g| g["exponent"].is_number() && g["points"].as_u64().unwrap() >= 2));
     let ratios = section("ratios");
     for name in ["token_transport_vs_floor_iceoryx2", "token_transport_vs_floor_tcp", "token_transport_vs_bare_tcp"] {
         assert!(ratios.iter().any(|r| r["name"] == name && r["value"].as_f64().is_some_and(|v| v > 0.0)), "no ratio {name}: {ratios:?}");

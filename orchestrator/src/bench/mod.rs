@@ -12,7 +12,9 @@
 //! 4. `formation`: a live STATE formation of 6 whose robot 2 is killed at convergence, the time
 //!    until each survivor declares it dead;
 //! 5. `view`: alternating pairs of a live FAST fleet without and with `--view` and one page
-//!    reading its event stream ([`view`]), the wall time of each and the ratio of the medians.
+//!    reading its event stream ([`view`]), the wall time of each and the ratio of the medians;
+//! 6. `scale`: whole simulated missions as maps and teams grow, each its own process (CPU time,
+//!    peak memory), with fitted growth ([`scale`]).
 //!
 //! Nothing here asserts a timing: it measures and reports. It fails (non-zero exit) only when a
 //! fleet or a peer cannot be run or does not produce the events a measurement needs. Fleets run
@@ -21,6 +23,7 @@
 
 pub mod fleets;
 pub mod floor;
+pub mod scale;
 pub mod stats;
 pub mod view;
 
@@ -54,6 +57,10 @@ pub struct BenchFlags {
     /// Run only these sections (repeatable; default: all), e.g. `--only view`.
     #[arg(long, value_enum)]
     pub only: Vec<Section>,
+    /// Only the `scale` section (whole simulated missions as maps and teams grow): the same as
+    /// `--only scale`.
+    #[arg(long)]
+    pub scale: bool,
 }
 
 /// A section of the bench.
@@ -69,6 +76,8 @@ pub enum Section {
     Formation,
     /// The live view's cost.
     View,
+    /// Whole simulated missions as maps and teams grow.
+    Scale,
 }
 
 /// What the bench measured: `bench.json`.
@@ -98,6 +107,10 @@ pub struct BenchReport {
     pub formation: Vec<FormationResult>,
     /// Section 5.
     pub view: Vec<view::ViewResult>,
+    /// Section 6.
+    pub scale: Vec<scale::ScaleResult>,
+    /// Section 6's fitted growth.
+    pub scale_growth: Vec<scale::GrowthFit>,
     /// Dimensionless comparisons of the above.
     pub ratios: Vec<Ratio>,
     /// Entries of /dev/shm present after the bench that were not before it: iceoryx2 resources
@@ -150,7 +163,8 @@ pub fn execute(flags: &BenchFlags) -> anyhow::Result<ExitCode> {
         out.display()
     ));
     let plan = Plan::new(flags.quick);
-    let runs = |section: Section| flags.only.is_empty() || flags.only.contains(&section);
+    let only: Vec<Section> = flags.only.iter().copied().chain(flags.scale.then_some(Section::Scale)).collect();
+    let runs = |section: Section| only.is_empty() || only.contains(&section);
     let shm_before = dev_shm();
 
     // Section 1 first, without fleets running: the bare socket without the async runtime.
@@ -191,6 +205,12 @@ pub fn execute(flags: &BenchFlags) -> anyhow::Result<ExitCode> {
         anyhow::Ok((hops, rings, formations, view))
     })?;
     drop(runtime);
+    let (scale, scale_growth) = if runs(Section::Scale) {
+        say(format!("scale: whole simulated missions, each its own process{}", if flags.quick { " (quick: small ones)" } else { "" }));
+        scale::run(flags.quick, &out.join("scale"), &say)?
+    } else {
+        (Vec::new(), Vec::new())
+    };
     let ratios = ratios(&floor_results, &token_hop);
     let report = BenchReport {
         schema: SCHEMA.into(),
@@ -205,6 +225,8 @@ pub fn execute(flags: &BenchFlags) -> anyhow::Result<ExitCode> {
         ring,
         formation,
         view,
+        scale,
+        scale_growth,
         ratios,
         dev_shm_new_entries: dev_shm().difference(&shm_before).cloned().collect(),
     };
@@ -427,6 +449,28 @@ pub fn summary(report: &BenchReport, path: &Path) -> String {
             "  view cost: median with / without {:.2} over {} pairs (pairs {:?}; runs with a beacon: {} without, {} with)",
             v.ratio_of_medians, v.pairs, v.pair_ratios, v.runs_with_beacons[0], v.runs_with_beacons[1]
         ));
+    }
+    if !report.scale.is_empty() {
+        lines.push(format!(
+            "{:<34} {:>9} {:>10} {:>9} {:>9} {:>10} {:>11}",
+            "scale run", "steps", "moves", "wall s", "CPU s", "peak MiB", "µs/move"
+        ));
+    }
+    for r in &report.scale {
+        lines.push(format!(
+            "{:<34} {:>9} {:>10} {:>9.2} {:>9.2} {:>10.1} {:>11.2}{}",
+            r.name,
+            r.steps,
+            r.moves,
+            r.wall_s,
+            r.cpu_s,
+            r.peak_rss_kib as f64 / 1024.0,
+            r.cpu_us_per_move,
+            if r.completed { String::new() } else { format!("  ({})", r.end_reason) }
+        ));
+    }
+    for g in &report.scale_growth {
+        lines.push(format!("growth {}: exponent {:.2} over {} points", g.name, g.exponent, g.points));
     }
     for r in &report.ratios {
         lines.push(format!("ratio {:<42} {:>8.2}  ({})", r.name, r.value, r.definition));
