@@ -61,6 +61,19 @@ impl Default for ControllerConfig {
 }
 
 impl ControllerConfig {
+    /// The controller of a formation robot's moves: the default, stopping within
+    /// [`FORMATION_ARRIVAL_TOLERANCE_M`] (what robot-node drives, and what the sim-to-real check
+    /// bounds a formation move with).
+    pub fn formation() -> Self {
+        Self { arrival_tolerance_m: FORMATION_ARRIVAL_TOLERANCE_M, ..Self::default() }
+    }
+
+    /// The fastest the robot drives straight, metres per second (the e-puck's 1000 steps/s are
+    /// 0.129 m/s).
+    pub fn top_speed_mps(&self) -> f64 {
+        f64::from(self.max_wheel_speed.clamp(1, MAX_WHEEL_SPEED)) * self.wheels.metres_per_step()
+    }
+
     /// An upper bound on how long this controller takes to drive `distance_m` from a standstill
     /// facing away from the goal: a half turn on the spot at the top turn rate, the distance at
     /// the top speed, the two proportional tails (the turn slowing from its saturation angle to
@@ -70,7 +83,7 @@ impl ControllerConfig {
     /// e-puck is this bound for a diagonal cell step (checked against the emulated firmware in
     /// the tests).
     pub fn move_time_bound(&self, distance_m: f64, control_period: Duration) -> Duration {
-        let top_speed = f64::from(self.max_wheel_speed.clamp(1, MAX_WHEEL_SPEED)) * self.wheels.metres_per_step();
+        let top_speed = self.top_speed_mps();
         let top_turn = 2.0 * top_speed / self.wheels.axle_m;
         let turn = std::f64::consts::PI / top_turn;
         let drive = distance_m.max(0.0) / top_speed;
@@ -192,7 +205,7 @@ impl GoToGoal {
         }
         let bearing = wrap_angle(dy.atan2(dx) - pose.heading);
         let wheels = self.config.wheels;
-        let top = f64::from(self.config.max_wheel_speed.clamp(1, MAX_WHEEL_SPEED)) * wheels.metres_per_step();
+        let top = self.config.top_speed_mps();
         let forward = if bearing.abs() > self.config.turn_in_place_rad {
             0.0
         } else {

@@ -181,10 +181,7 @@ fn drive<P: std::io::Read + std::io::Write>(
     let epoch = Instant::now();
     let mut odometry: Option<Odometry> = None;
     let mut grid_controller = GoToGoal::new(ControllerConfig::default());
-    let mut formation_controller = GoToGoal::new(ControllerConfig {
-        arrival_tolerance_m: bridge::controller::FORMATION_ARRIVAL_TOLERANCE_M,
-        ..ControllerConfig::default()
-    });
+    let mut formation_controller = GoToGoal::new(ControllerConfig::formation());
     let outcome = loop {
         let goal = match goals.recv_timeout(settings.heartbeat.unwrap_or(Duration::from_millis(200))) {
             Ok(goal) => goal,
