@@ -66,8 +66,9 @@ pub enum Command {
     /// Measure this machine: transport round trips, FAST token hops, ring recovery after a kill
     /// and a formation's reaction to one; writes DIR/bench.json.
     Bench(crate::bench::BenchFlags),
-    /// The sim-to-real gate: refuse a config whose bridged robots would be asked for more than
-    /// they can do (exit 2, with the reasons); `run` does it first for such a fleet.
+    /// The sim-to-real gate: refuse a coverage or formation config whose bridged robots would be
+    /// asked for more than they can do, or collide (exit 2, with the reasons); `run` does it
+    /// first for such a fleet.
     Check {
         /// A TOML config (optional).
         config: Option<PathBuf>,
@@ -176,7 +177,7 @@ fn execute(cli: Cli) -> anyhow::Result<ExitCode> {
         return crate::partition::execute(live, file, &base_dir, config_path.as_deref(), &flags, default_out, &surface);
     }
     if mission == "formation" {
-        return crate::formation::execute(live, file, config_path.as_deref(), &flags, default_out, &surface);
+        return crate::formation::execute(verb, file, config_path.as_deref(), &flags, default_out, &surface);
     }
     let json = flags.json;
     let (resolved, terrain) = resolve_placed(file, &flags, &base_dir, default_out)?;
@@ -185,21 +186,9 @@ fn execute(cli: Cli) -> anyhow::Result<ExitCode> {
             "[params.cac] planner_latency = \"zero\" idealises the planner's link: simulated host only (`orchestrator simulate`)"
         );
     }
-    if default_out == "runs/check" || (live && !resolved.bodies.is_empty() && !flags.no_check) {
-        let findings = crate::bridge::check::check(&resolved, terrain.clone())?;
-        use crate::bridge::check::{report, ReportTo};
-        let to = match (default_out == "runs/check", json) {
-            (true, true) => ReportTo::Json,
-            (true, false) => ReportTo::Stdout,
-            (false, _) => ReportTo::Stderr,
-        };
-        let passed = report(&findings, to);
-        if !passed {
-            anyhow::bail!("the sim-to-real check refused this config (above); fix it, or skip the check with --no-check");
-        }
-        if default_out == "runs/check" {
-            return Ok(ExitCode::SUCCESS);
-        }
+    let check = || crate::bridge::check::check_coverage(&resolved, terrain.clone());
+    if crate::bridge::check::gate(verb, flags.no_check, json, !resolved.bodies.is_empty(), check)? {
+        return Ok(ExitCode::SUCCESS);
     }
     crate::command_line::replace_out_dir(&resolved.out, config_path.as_deref())?;
     metrics::write_resolved(&resolved.out, &resolved)?;

@@ -302,8 +302,11 @@ pub fn refuse_flags_that_do_not_apply(verb: Verb, mission: &str, flags: &Overrid
             return refuse(flag, format!("`{}` starts no processes (it is for `run` and `demo`)", verb.name()));
         }
     }
-    if verb == Verb::Check && mission != "coverage" {
-        return refuse("--mission", format!("`check` gates the bridged robots of a coverage fleet, not a {mission} mission"));
+    if verb == Verb::Check && mission == "partition" {
+        return refuse(
+            "--mission",
+            "`check` gates the bridged robots of a coverage or formation fleet, not a partition mission".to_owned(),
+        );
     }
     if mission != "formation" {
         let formation_only = [
@@ -460,7 +463,8 @@ mod tests {
         assert!(refuse_flags_that_do_not_apply(Verb::Run, "formation", &timeout).is_ok());
         let camera = Overrides { localization: Some("camera".into()), ..Overrides::default() };
         assert!(refused(Verb::Simulate, "coverage", camera).contains("--localization"));
-        assert!(refused(Verb::Check, "formation", Overrides::default()).contains("check"));
+        assert!(refused(Verb::Check, "partition", Overrides::default()).contains("check"));
+        assert!(refuse_flags_that_do_not_apply(Verb::Check, "formation", &Overrides::default()).is_ok());
         let trace = Overrides { trace: Some(TraceLevel::Events), ..Overrides::default() };
         assert!(refused(Verb::Simulate, "partition", trace).contains("--trace"));
     }

@@ -739,6 +739,55 @@ fn the_sim_to_real_check_passes_a_sound_config_and_refuses_one_that_asks_too_muc
 const FORMATION_STARTS: [[f64; 2]; 5] = [[0.5, 0.0], [0.2, 0.45], [-0.45, 0.2], [-0.35, -0.35], [0.15, -0.47]];
 
 #[test]
+fn the_sim_to_real_check_of_a_formation_passes_one_epuck_and_refuses_overlapping_ones_and_a_small_arena() {
+    let dir = fresh_out("bridge-formation-check");
+    std::fs::create_dir_all(&dir).unwrap();
+    let write = |name: &str, positions: &[[f64; 2]], arena: &str, epucks: &[u16]| {
+        let positions: Vec<String> = positions.iter().map(|[x, y]| format!("[{x}, {y}]")).collect();
+        let mut text = format!(
+            "mission = \"formation\"\nalgorithm = \"state\"\nrobots = {}\nseed = 4\n\n[formation]\npositions = [{}]\n{arena}\n",
+            positions.len(),
+            positions.join(", ")
+        );
+        for rank in epucks {
+            text.push_str(&format!("\n[[nodes]]\nrank = {rank}\nbody = {{ kind = \"epuck\", port = \"nowhere-{rank}\" }}\n"));
+        }
+        let path = dir.join(name);
+        std::fs::write(&path, text).unwrap();
+        path
+    };
+    let check = |config: &Path| {
+        let output = orchestrator(&["check", config.to_str().unwrap(), "--json"], LIMIT);
+        let findings: serde_json::Value = serde_json::from_str(String::from_utf8_lossy(&output.stdout).lines().next().unwrap()).unwrap();
+        (output.status.code(), findings["refused"].to_string(), findings["notes"].to_string())
+    };
+    let sound = write("sound.toml", &FORMATION_STARTS, "", &[1]);
+    let (code, refused, notes) = check(&sound);
+    assert_eq!(code, Some(0), "{refused}");
+    assert_eq!(refused, "[]");
+    for note in ["converges when simulated", "no arena given", "robot 1: its fastest stretch"] {
+        assert!(notes.contains(note), "{note}: {notes}");
+    }
+    // Two e-pucks whose bodies overlap where they start.
+    let mut crowded = FORMATION_STARTS;
+    crowded[1] = [0.54, 0.02];
+    let (code, refused, _) = check(&write("overlapping.toml", &crowded, "", &[0, 1]));
+    assert_eq!(code, Some(2), "{refused}");
+    assert!(refused.contains("robots 0 and 1 (both real) would collide: at 0.00 s"), "{refused}");
+    // An arena the formation's real robot does not fit in: robot 1 starts at y = 0.45.
+    let small = write("small-arena.toml", &FORMATION_STARTS, "arena = [-0.6, -0.6, 0.6, 0.4]", &[1]);
+    let (code, refused, _) = check(&small);
+    assert_eq!(code, Some(2), "{refused}");
+    assert!(refused.contains("robot 1 leaves the arena [-0.6, -0.6, 0.6, 0.4] m"), "{refused}");
+    // `run` performs the check first and starts nothing when it refuses.
+    let out = dir.join("refused-run");
+    let output = orchestrator(&["run", small.to_str().unwrap(), "--out", out.to_str().unwrap()], LIMIT);
+    assert_eq!(output.status.code(), Some(2), "{output:?}");
+    assert!(String::from_utf8_lossy(&output.stderr).contains("sim-to-real check refused"), "{output:?}");
+    assert!(!out.exists(), "a refused run wrote {}", out.display());
+}
+
+#[test]
 fn a_state_formation_with_emulated_epucks_converges_and_the_world_puts_them_where_they_stopped() {
     let _guard = fleet_lock();
     // iceoryx2 with two e-pucks, TCP with one.

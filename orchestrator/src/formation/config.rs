@@ -89,6 +89,11 @@ pub struct FormationResolved {
     /// (docs/bridge.md, "Formation").
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub bodies: Vec<(u16, BodyFile)>,
+    /// The lab's floor the real bodies must stay on, `[xmin, ymin, xmax, ymax]` in metres of the
+    /// world frame (`orchestrator check` holds them to it; the simulated floor is not bounded by
+    /// it).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub arena: Option<[f64; 4]>,
 }
 
 fn is_default_rule(rule: &StateRule) -> bool {
@@ -138,6 +143,7 @@ impl FormationResolved {
                 camera_realism: camera.map(|c| c.realism.clone()),
                 camera_max_age_s: camera.map(|c| c.max_age_s),
                 state_rule: (self.state_rule != StateRule::default()).then(|| self.state_rule.to_string()),
+                arena: self.arena,
             }),
             nodes: (!self.bodies.is_empty()).then(|| {
                 self.bodies
@@ -321,8 +327,15 @@ pub fn resolve(file: ConfigFile, flags: &Overrides, base_dir: &Path, default_out
     let node_angle_tolerance_rad = if bodies.is_empty() || formation.node_angle_tolerance_rad.is_some() {
         node_angle_tolerance_rad
     } else {
-        node_angle_tolerance_rad.max(2.0 * bridge::controller::FORMATION_ARRIVAL_TOLERANCE_M / (diameter_m / 2.0))
+        node_angle_tolerance_rad.max(epuck_node_tolerance_floor(diameter_m))
     };
+    if let Some(arena @ [xmin, ymin, xmax, ymax]) = formation.arena {
+        if !(arena.iter().all(|v| v.is_finite()) && xmin < xmax && ymin < ymax) {
+            return Err(ConfigError::Invalid(format!(
+                "arena {arena:?} must be [xmin, ymin, xmax, ymax] in metres, finite, with xmin < xmax and ymin < ymax"
+            )));
+        }
+    }
     Ok(FormationResolved {
         version: crate::version(),
         mission: "formation".into(),
@@ -351,7 +364,18 @@ pub fn resolve(file: ConfigFile, flags: &Overrides, base_dir: &Path, default_out
         save_frames: flags.save_frames.clone(),
         state_rule,
         bodies,
+        arena: formation.arena,
     })
+}
+
+/// The smallest nodes' angle tolerance a team with an e-puck can meet on a placement circle of
+/// `diameter_m`: twice the robot's arrival tolerance
+/// ([`bridge::controller::FORMATION_ARRIVAL_TOLERANCE_M`]) as an angle on the circle. A node
+/// asking for less commands corrections shorter than the robot's arrival tolerance, which end at
+/// once without moving, for ever. The default of a team with an e-puck, and what
+/// `orchestrator check` refuses a given tolerance below.
+pub fn epuck_node_tolerance_floor(diameter_m: f64) -> f64 {
+    2.0 * bridge::controller::FORMATION_ARRIVAL_TOLERANCE_M / (diameter_m / 2.0)
 }
 
 /// The `[[nodes]]` of a formation: only e-puck bodies of local robots, in runs whose views come
@@ -442,6 +466,8 @@ pub struct FormationFile {
     pub camera_max_age_s: Option<f64>,
     /// STATE, simulated: `corrected` (default), `printed` or `printed-completed`.
     pub state_rule: Option<String>,
+    /// The lab's floor for real bodies, `[xmin, ymin, xmax, ymax]` metres in the world frame.
+    pub arena: Option<[f64; 4]>,
 }
 
 #[cfg(test)]
@@ -504,6 +530,11 @@ mod tests {
         assert!(resolve(ConfigFile::default(), &bad, Path::new("."), "o").unwrap_err().to_string().contains("at least 3 robots"));
         let two = Overrides { algorithm: Some("dk".into()), robots: Some(2), ..flags() };
         assert_eq!(resolve(ConfigFile::default(), &two, Path::new("."), "o").unwrap().positions.len(), 2);
+        for arena in [[0.0, 0.0, -1.0, 1.0], [0.0, 0.0, 1.0, f64::NAN]] {
+            let file =
+                ConfigFile { formation: Some(FormationFile { arena: Some(arena), ..FormationFile::default() }), ..ConfigFile::default() };
+            assert!(resolve(file, &flags(), Path::new("."), "o").unwrap_err().to_string().contains("xmin < xmax"), "{arena:?}");
+        }
         let bad = Overrides { kills: vec!["1@later".into()], ..flags() };
         assert!(resolve(ConfigFile::default(), &bad, Path::new("."), "o").unwrap_err().to_string().contains("ROBOT@converged"));
     }
@@ -566,6 +597,7 @@ mod tests {
                     formation: Some(FormationFile {
                         positions: Some(vec![[0.0, 0.0], [1.0, 0.1], [0.3, 0.9]]),
                         kill: Some(vec!["1@converged".into()]),
+                        arena: Some([-1.0, -0.5, 1.5, 1.2]),
                         ..FormationFile::default()
                     }),
                     ..ConfigFile::default()

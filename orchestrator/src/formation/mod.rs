@@ -22,13 +22,14 @@ use crate::config::{ConfigFile, Overrides};
 use config::FormationResolved;
 use metrics::{FormationMetrics, FormationOutcome, FormationTraceLine};
 
-/// `orchestrator run|simulate --mission formation`: resolves, runs, writes the artifacts and
-/// returns the exit code (0 converged, 1 not).
+/// `orchestrator run|simulate|check --mission formation`: resolves, runs, writes the artifacts
+/// and returns the exit code (0 converged, 1 not). `check`, and `run` of a fleet with an e-puck
+/// body (unless `--no-check`), pass the sim-to-real gate first (`crate::bridge::check::gate`).
 /// `config` is the file being run, which the output directory must not hold
 /// ([`crate::command_line::replace_out_dir`]).
 /// A live run has the control socket, and with `surface.view` the live view.
 pub fn execute(
-    live: bool,
+    verb: crate::command_line::Verb,
     file: ConfigFile,
     config: Option<&Path>,
     flags: &Overrides,
@@ -45,13 +46,19 @@ pub fn execute(
             }
         }
     }
+    let live = verb.is_live();
     let resolved = config::resolve(file, flags, base_dir, default_out)?;
-    if live && resolved.state_rule != coord::formation::state::StateRule::default() {
+    // The check gates a live run, which runs only the corrected rule.
+    if (live || verb == crate::command_line::Verb::Check) && resolved.state_rule != coord::formation::state::StateRule::default() {
         return Err(crate::config::ConfigError::Invalid(format!(
             "--state-rule {} is for the simulated host (`orchestrator simulate`); live fleets run the corrected rule",
             resolved.state_rule
         ))
         .into());
+    }
+    let check = || Ok(crate::bridge::check::formation::check_formation(&resolved));
+    if crate::bridge::check::gate(verb, flags.no_check, flags.json, !resolved.bodies.is_empty(), check)? {
+        return Ok(ExitCode::SUCCESS);
     }
     crate::command_line::replace_out_dir(&resolved.out, config)?;
     crate::metrics::write_resolved(&resolved.out, &resolved)?;

@@ -1,10 +1,11 @@
 //! `orchestrator check [CONFIG]`: the sim-to-real gate, in the spirit of the Robotarium's check
 //! before a user's code meets real robots. It refuses, with the reasons, a config whose bridged
 //! robots would be asked for more than they can do, and `run` performs it first when the fleet
-//! has a bridged robot (unless `--no-check`).
+//! has a bridged robot (unless `--no-check`): [`gate`] is that rule, for every mission that has
+//! one.
 //!
 //! Grid (coverage) missions share cells by design (bodies never block one another), so what can
-//! be checked is limits and bounds, not collisions:
+//! be checked is limits and bounds, not collisions ([`check_coverage`]):
 //! - the robot fits in a cell (an e-puck is 70 mm across);
 //! - its slowest step (a diagonal, from facing away: [`bridge::controller::ControllerConfig::move_time_bound`])
 //!   fits in the move limit, and in FAST's t2 (eq. 5.4) when t2 was given outright, or the
@@ -18,12 +19,18 @@
 //!
 //! A robot behind the bridge protocol runs its own controller, whose limits the config does not
 //! know: only the simulated run is checked for it.
+//!
+//! A formation's robots move continuously, so there collisions between real bodies count too
+//! ([`formation`]).
 
 use coord::trace::{HostEvent, TraceEvent};
 use serde::Serialize;
 use world::Terrain;
 
+use crate::command_line::Verb;
 use crate::config::{epuck_step_bound_ms, BodyFile, Resolved};
+
+pub mod formation;
 
 /// An e-puck's diameter, metres.
 pub const EPUCK_DIAMETER_M: f64 = 0.070;
@@ -37,8 +44,8 @@ pub struct Findings {
     pub notes: Vec<String>,
 }
 
-/// Checks `resolved` on its map (`terrain`, loaded) and returns the findings.
-pub fn check(resolved: &Resolved, terrain: Terrain) -> anyhow::Result<Findings> {
+/// Checks a coverage run's `resolved` on its map (`terrain`, loaded) and returns the findings.
+pub fn check_coverage(resolved: &Resolved, terrain: Terrain) -> anyhow::Result<Findings> {
     let mut findings = Findings::default();
     let size = terrain.size();
     let t2_given = resolved.timing_basis.given.t2_ms;
@@ -101,6 +108,36 @@ pub fn check(resolved: &Resolved, terrain: Terrain) -> anyhow::Result<Findings> 
         findings.notes.push(format!("robot {rank}: {moves} moves in the simulated run{bound}"));
     }
     Ok(findings)
+}
+
+/// The gate before a mission starts, the one rule of every mission that has a check:
+/// `orchestrator check` (`verb` [`Verb::Check`]) always checks and starts nothing after; `run`
+/// and `demo` check first when the fleet has a bridged robot (`bridged`), unless `--no-check`.
+/// `findings` checks the mission's resolved config. Returns true when the caller must stop here
+/// with success (a `check` that passed).
+///
+/// # Errors
+/// The check refused the config (its reasons printed first: exit 2), or could not run.
+pub fn gate(
+    verb: Verb,
+    no_check: bool,
+    json: bool,
+    bridged: bool,
+    findings: impl FnOnce() -> anyhow::Result<Findings>,
+) -> anyhow::Result<bool> {
+    let checking = verb == Verb::Check;
+    if !(checking || (verb.is_live() && bridged && !no_check)) {
+        return Ok(false);
+    }
+    let to = match (checking, json) {
+        (true, true) => ReportTo::Json,
+        (true, false) => ReportTo::Stdout,
+        (false, _) => ReportTo::Stderr,
+    };
+    if !report(&findings()?, to) {
+        anyhow::bail!("the sim-to-real check refused this config (above); fix it, or skip the check with --no-check");
+    }
+    Ok(checking)
 }
 
 /// How [`report`] prints.
