@@ -111,6 +111,10 @@ pub struct FormationSimulation {
     pub localization: Localization,
     /// The camera, for [`Localization::Camera`].
     pub camera: CameraSettings,
+    /// Robots whose closest approach to every other body is kept over every physics step
+    /// ([`FormationRun::closest_approaches`]): the real bodies the sim-to-real check judges.
+    /// Watching changes nothing in the run.
+    pub watch_approaches: Vec<RobotId>,
 }
 
 /// The largest default angle tolerance of the nodes (rad).
@@ -155,7 +159,65 @@ impl FormationSimulation {
             record_changes_only: false,
             localization: Localization::Truth,
             camera: CameraSettings::default(),
+            watch_approaches: Vec::new(),
         }
+    }
+}
+
+/// The closest two bodies' centres came during a run.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Approach {
+    /// One robot (the smaller id).
+    pub a: RobotId,
+    /// The other.
+    pub b: RobotId,
+    /// Their centres' smallest distance, metres.
+    pub distance_m: f64,
+    /// When, world seconds (the first time, if it was reached again).
+    pub at_s: f64,
+}
+
+/// Keeps, for every pair of bodies with at least one watched robot among them, their closest
+/// approach over the instants it is shown. Memory is one entry per pair, whatever the run's
+/// length.
+#[derive(Debug, Clone, Default)]
+pub struct ApproachWatch {
+    watched: BTreeSet<RobotId>,
+    closest: BTreeMap<(RobotId, RobotId), Approach>,
+}
+
+impl ApproachWatch {
+    /// A watch on `robots`.
+    pub fn new(robots: &[RobotId]) -> Self {
+        ApproachWatch { watched: robots.iter().copied().collect(), closest: BTreeMap::new() }
+    }
+
+    /// Whether it watches anyone.
+    pub fn is_empty(&self) -> bool {
+        self.watched.is_empty()
+    }
+
+    /// Takes the bodies' positions at world time `at_s`.
+    pub fn observe(&mut self, at_s: f64, positions: &[(RobotId, Point)]) {
+        for (id, p) in positions.iter().filter(|(id, _)| self.watched.contains(id)) {
+            for (other, q) in positions {
+                // A pair of watched robots once, from the smaller id.
+                if other == id || (self.watched.contains(other) && other < id) {
+                    continue;
+                }
+                let distance_m = coord::formation::geometry::distance(p, q);
+                let (a, b) = ((*id).min(*other), (*id).max(*other));
+                let entry = self.closest.entry((a, b)).or_insert(Approach { a, b, distance_m, at_s });
+                if distance_m < entry.distance_m {
+                    *entry = Approach { a, b, distance_m, at_s };
+                }
+            }
+        }
+    }
+
+    /// The closest approach of every pair seen, by pair.
+    pub fn approaches(&self) -> Vec<Approach> {
+        self.closest.values().copied().collect()
     }
 }
 
@@ -208,6 +270,9 @@ pub struct FormationRun {
     pub removed: Vec<(RobotId, f64)>,
     /// What the camera did, for a camera run.
     pub camera: Option<CameraStats>,
+    /// With [`FormationSimulation::watch_approaches`]: the closest approach of every pair of
+    /// bodies with a watched robot, over the start and every physics step.
+    pub closest_approaches: Vec<Approach>,
 }
 
 impl FormationRun {
@@ -564,6 +629,10 @@ pub fn simulate_formation_observed(
         total_activations: 0,
         camera,
     };
+    let mut approaches = ApproachWatch::new(&setup.watch_approaches);
+    if !approaches.is_empty() {
+        approaches.observe(0.0, &host.stage.true_positions());
+    }
     let mut trajectory = Vec::new();
     // The positions last recorded, for `record_changes_only`.
     let mut recorded: BTreeMap<RobotId, Point> = BTreeMap::new();
@@ -646,6 +715,9 @@ pub fn simulate_formation_observed(
         if next_physics.is_some_and(|t| t <= next) || (frame_now && moving && next > host.now_ms) {
             let events = host.stage.step((next - host.now_ms) as f64 / 1000.0);
             host.now_ms = next;
+            if !approaches.is_empty() {
+                approaches.observe(host.now_s(), &host.stage.true_positions());
+            }
             if let Some(camera) = host.camera.as_mut() {
                 camera.scene_changed = true;
             }
@@ -740,6 +812,7 @@ pub fn simulate_formation_observed(
         spans: host.spans,
         removed,
         camera: host.camera.map(|c| c.stats),
+        closest_approaches: approaches.approaches(),
     })
 }
 

@@ -181,3 +181,33 @@ fn a_seed_reproduces_its_run() {
     assert_eq!(a.time_s, b.time_s);
     assert_eq!(a.final_positions, b.final_positions);
 }
+
+#[test]
+fn watching_approaches_changes_nothing_and_keeps_each_pairs_closest_over_the_steps() {
+    let starts = place(Placement::Random, 6, 1.0, 3).unwrap();
+    let mut setup = FormationSimulation::new(FormationAlgorithm::State, starts.clone());
+    setup.record_trajectory = true;
+    let plain = simulate_formation(&setup).unwrap();
+    setup.watch_approaches = vec![Rank(1), Rank(4)];
+    let watched = simulate_formation(&setup).unwrap();
+    assert!(plain.closest_approaches.is_empty());
+    assert_eq!(
+        (plain.activations, plain.time_s, plain.trajectory),
+        (watched.activations.clone(), watched.time_s, watched.trajectory.clone())
+    );
+    // Every pair with robot 1 or 4 once: 5 + 4 of the 6 robots' 15 pairs.
+    let pairs: BTreeSet<(Rank, Rank)> = watched.closest_approaches.iter().map(|a| (a.a, a.b)).collect();
+    assert_eq!(pairs.len(), 9);
+    assert!(pairs.iter().all(|(a, b)| a < b && [*a, *b].iter().any(|r| *r == Rank(1) || *r == Rank(4))));
+    // Each pair's closest over every physics step is no farther than at any recorded instant,
+    // the start included (the trajectory records only the robots that moved).
+    for approach in &watched.closest_approaches {
+        let mut now: std::collections::BTreeMap<Rank, Point> = std::collections::BTreeMap::new();
+        for (t_s, positions) in &watched.trajectory {
+            now.extend(positions.iter().copied());
+            let apart = coord::formation::geometry::distance(&now[&approach.a], &now[&approach.b]);
+            assert!(approach.distance_m <= apart + 1e-12, "{approach:?} but {apart} m at {t_s} s");
+        }
+        assert!(approach.distance_m >= 0.07 - 1e-6, "{approach:?}: bodies overlap");
+    }
+}

@@ -739,7 +739,7 @@ fn the_sim_to_real_check_passes_a_sound_config_and_refuses_one_that_asks_too_muc
 const FORMATION_STARTS: [[f64; 2]; 5] = [[0.5, 0.0], [0.2, 0.45], [-0.45, 0.2], [-0.35, -0.35], [0.15, -0.47]];
 
 #[test]
-fn the_sim_to_real_check_of_a_formation_passes_one_epuck_and_refuses_overlapping_ones_and_a_small_arena() {
+fn the_sim_to_real_check_of_a_formation_passes_one_epuck_and_refuses_colliding_ones_and_a_small_arena() {
     let dir = fresh_out("bridge-formation-check");
     std::fs::create_dir_all(&dir).unwrap();
     let write = |name: &str, positions: &[[f64; 2]], arena: &str, epucks: &[u16]| {
@@ -773,7 +773,19 @@ fn the_sim_to_real_check_of_a_formation_passes_one_epuck_and_refuses_overlapping
     crowded[1] = [0.54, 0.02];
     let (code, refused, _) = check(&write("overlapping.toml", &crowded, "", &[0, 1]));
     assert_eq!(code, Some(2), "{refused}");
-    assert!(refused.contains("robots 0 and 1 (both real) would collide: at 0.00 s"), "{refused}");
+    assert!(refused.contains("robots 0 and 1 (both real) would collide: their centres come 0.0447 m apart at 0.00 s"), "{refused}");
+    // Two e-pucks that the formation drives into each other: STATE, 10 robots scattered on a
+    // 0.6 m circle, seed 1 (found by trying seeds: robots 1 and 7 meet 1.2 s in).
+    let driven = dir.join("driven.toml");
+    std::fs::write(
+        &driven,
+        "mission = \"formation\"\nalgorithm = \"state\"\nrobots = 10\nseed = 1\n[formation]\ndiameter = 0.6\nplacement = \"scattered\"\n\
+         [[nodes]]\nrank = 1\nbody = { kind = \"epuck\", port = \"a\" }\n[[nodes]]\nrank = 7\nbody = { kind = \"epuck\", port = \"b\" }\n",
+    )
+    .unwrap();
+    let (code, refused, _) = check(&driven);
+    assert_eq!(code, Some(2), "{refused}");
+    assert!(refused.contains("robots 1 and 7 (both real) would collide: their centres come 0.0700 m apart at 1.20 s"), "{refused}");
     // An arena the formation's real robot does not fit in: robot 1 starts at y = 0.45.
     let small = write("small-arena.toml", &FORMATION_STARTS, "arena = [-0.6, -0.6, 0.6, 0.4]", &[1]);
     let (code, refused, _) = check(&small);

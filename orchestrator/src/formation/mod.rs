@@ -117,6 +117,8 @@ pub fn simulate(resolved: &FormationResolved, record_trajectory: bool) -> anyhow
     setup.record_changes_only = resolved.trace != coord::trace::TraceLevel::Full;
     setup.localization = resolved.localization;
     setup.state_rule = resolved.state_rule;
+    // The real bodies' closest approaches, for the sim-to-real check; watching changes nothing.
+    setup.watch_approaches = resolved.bodies.iter().map(|(rank, _)| coord::coverage::Rank(*rank)).collect();
     if let Some(camera) = &resolved.camera {
         setup.camera = camera.clone();
     }

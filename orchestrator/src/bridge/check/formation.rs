@@ -1,14 +1,16 @@
 //! The sim-to-real gate for a formation (thesis chapter 3) whose `[[nodes]]` give some robots an
 //! e-puck body: the mission is simulated exactly as `orchestrator simulate` runs it, the e-pucks
-//! as ordinary bodies of the floor, and the simulated trajectory (the true positions the
-//! simulated host records at the start and at every change of the configuration, what
-//! formation.svg draws) is held to what real robots can do:
+//! as ordinary bodies of the floor, and the simulated run is held to what real robots can do.
+//! It reads the trajectory (the true positions the simulated host records at the start and at
+//! every change of the configuration, what formation.svg draws) and, for collisions, the closest
+//! approach of every pair with a real body over every physics step, which the simulated host
+//! keeps for the bodies it is told to watch ([`sim_host::formation::ApproachWatch`]):
 //!
-//! - **collisions**: two real bodies closer than their footprints (an e-puck is
-//!   [`EPUCK_DIAMETER_M`] across) plus [`CLEARANCE_M`] at a recorded instant are refused. The
-//!   simulated floor resolves contacts by pushing the bodies apart, so in the trajectory a
-//!   collision shows as two bodies in contact, never overlapping; a real e-puck drives blind to
-//!   its goal and would hit the other. A real body against a simulated one is reported, not
+//! - **collisions**: two real bodies whose centres come closer than their footprints (an e-puck
+//!   is [`EPUCK_DIAMETER_M`] across) plus [`CLEARANCE_M`] at any physics step are refused. The
+//!   simulated floor resolves contacts by pushing the bodies apart, so a collision shows as two
+//!   bodies in contact, never overlapping; a real e-puck drives blind to its goal and would hit
+//!   the other. A real body against a simulated one is reported, not
 //!   refused: nothing physical meets (the simulated body exists only in the world), though the
 //!   world then pushes the real robot's body away from where its odometry says it is;
 //! - **the arena**: with `[formation] arena = [xmin, ymin, xmax, ymax]` (metres, world frame)
@@ -30,10 +32,10 @@
 //!   it, so it is refused by the rule itself;
 //! - **convergence**: the simulated mission must converge within its caps.
 //!
-//! What it is not: a continuous collision test. Between two recorded instants the floor may
-//! push bodies apart and let them go again; such a contact is seen only if it lasts to the next
-//! change of the configuration (a body pushing another keeps it in contact until its own arrival,
-//! which is recorded).
+//! What it is not: a continuous collision test. Bodies are compared after every physics step
+//! (20 ms; at the e-puck's top speed two bodies close by 5 mm in that time), and the floor's
+//! contact resolution runs inside a step, so a contact shows as bodies in contact at the step's
+//! end; one made and undone within a single step is not seen.
 
 use std::collections::BTreeMap;
 
@@ -41,7 +43,7 @@ use bridge::controller::{ControllerConfig, FORMATION_ARRIVAL_TOLERANCE_M};
 use coord::coverage::Rank;
 use coord::formation::geometry::{distance, Point};
 use coord::formation::node::RobotId;
-use sim_host::formation::{FormationEnd, FormationRun};
+use sim_host::formation::{Approach, ApproachWatch, FormationEnd, FormationRun};
 
 use super::{Findings, EPUCK_DIAMETER_M};
 use crate::config::BodyFile;
@@ -97,8 +99,9 @@ pub fn check_formation(resolved: &FormationResolved) -> Findings {
     match crate::formation::simulate(&quiet, true) {
         Ok((_, run)) => judge_run(&real, &limits, &run, &mut findings),
         Err(error) => {
-            let starts = vec![(0.0, resolved.starts())];
-            judge_collisions(&real, &instants(&starts, &[]), &mut findings);
+            let mut starts = ApproachWatch::new(&real.iter().map(|body| body.robot).collect::<Vec<_>>());
+            starts.observe(0.0, &resolved.starts());
+            judge_collisions(&real, &starts.approaches(), &mut findings);
             // The chain without the links that only repeat the one before (a source whose text
             // its wrapper already shows).
             let mut reasons: Vec<String> = Vec::new();
@@ -186,7 +189,7 @@ pub fn instants(trajectory: &[(f64, Vec<(RobotId, Point)>)], removed: &[(RobotId
 pub fn judge_run(real: &[RealBody], limits: &RunLimits, run: &FormationRun, findings: &mut Findings) {
     let instants = instants(&run.trajectory, &run.removed);
     if !real.is_empty() {
-        judge_collisions(real, &instants, findings);
+        judge_collisions(real, &run.closest_approaches, findings);
         judge_arena(real, limits.arena, &instants, findings);
         judge_speeds(real, &instants, findings);
         judge_moves(real, limits, run, &instants, findings);
@@ -217,81 +220,45 @@ pub fn judge_run(real: &[RealBody], limits: &RunLimits, run: &FormationRun, find
     }
 }
 
-/// How close one pair came.
-#[derive(Debug, Clone, Copy)]
-struct Contact {
-    first_s: f64,
-    first_m: f64,
-    closest_s: f64,
-    closest_m: f64,
-    instants: usize,
-}
-
-fn judge_collisions(real: &[RealBody], instants: &[(f64, BTreeMap<RobotId, Point>)], findings: &mut Findings) {
+fn judge_collisions(real: &[RealBody], approaches: &[Approach], findings: &mut Findings) {
     let is_real = |robot: &RobotId| real.iter().any(|body| body.robot == *robot);
     let needed = EPUCK_DIAMETER_M + CLEARANCE_M;
-    let mut contacts: BTreeMap<(RobotId, RobotId), Contact> = BTreeMap::new();
-    for (t_s, positions) in instants {
-        for body in real {
-            let Some(p) = positions.get(&body.robot) else { continue };
-            for (other, q) in positions {
-                // A pair of real bodies once, with the smaller id first; a real body against
-                // every simulated one.
-                if *other == body.robot || (is_real(other) && *other < body.robot) {
-                    continue;
-                }
-                let apart = distance(p, q);
-                if apart >= needed {
-                    continue;
-                }
-                let key = (body.robot.min(*other), body.robot.max(*other));
-                let contact = contacts.entry(key).or_insert(Contact {
-                    first_s: *t_s,
-                    first_m: apart,
-                    closest_s: *t_s,
-                    closest_m: apart,
-                    instants: 0,
-                });
-                contact.instants += 1;
-                if apart < contact.closest_m {
-                    contact.closest_m = apart;
-                    contact.closest_s = *t_s;
-                }
-            }
-        }
-    }
     let mut real_pairs = 0;
-    for ((a, b), contact) in &contacts {
+    let mut closest_real: Option<&Approach> = None;
+    for approach in approaches {
+        let both_real = is_real(&approach.a) && is_real(&approach.b);
+        if both_real && closest_real.is_none_or(|closest| approach.distance_m < closest.distance_m) {
+            closest_real = Some(approach);
+        }
+        if approach.distance_m >= needed {
+            continue;
+        }
         let detail = format!(
-            "at {:.2} s their centres are {:.4} m apart, less than an e-puck's {EPUCK_DIAMETER_M} m plus {:.0} mm of clearance (closest {:.4} m at {:.2} s; at {} of {} recorded instants)",
-            contact.first_s,
-            contact.first_m,
-            CLEARANCE_M * 1000.0,
-            contact.closest_m,
-            contact.closest_s,
-            contact.instants,
-            instants.len()
+            "their centres come {:.4} m apart at {:.2} s (the closest over every physics step of the simulated run), less than an e-puck's {EPUCK_DIAMETER_M} m plus {:.0} mm of clearance",
+            approach.distance_m,
+            approach.at_s,
+            CLEARANCE_M * 1000.0
         );
-        if is_real(a) && is_real(b) {
+        if both_real {
             real_pairs += 1;
-            findings.refused.push(format!("robots {} and {} (both real) would collide: {detail}", a.0, b.0));
+            findings.refused.push(format!("robots {} and {} (both real) would collide: {detail}", approach.a.0, approach.b.0));
         } else {
-            let (real_one, simulated) = if is_real(a) { (a, b) } else { (b, a) };
+            let (real_one, simulated) = if is_real(&approach.a) { (approach.a, approach.b) } else { (approach.b, approach.a) };
             findings.notes.push(format!(
                 "robot {} (real) touches robot {} (simulated): {detail}; nothing physical meets, but the world pushes the real robot's body from where its odometry puts it",
                 real_one.0, simulated.0
             ));
         }
     }
-    if real_pairs == 0 {
-        let pairs = real.len() * real.len().saturating_sub(1) / 2;
-        if pairs > 0 {
-            findings.notes.push(format!(
-                "no two real bodies come within {EPUCK_DIAMETER_M} m + {:.0} mm of each other at any of {} recorded instants",
-                CLEARANCE_M * 1000.0,
-                instants.len()
-            ));
-        }
+    if let (0, Some(closest)) = (real_pairs, closest_real) {
+        findings.notes.push(format!(
+            "no two real bodies come within {EPUCK_DIAMETER_M} m + {:.0} mm of each other at any physics step (the closest: robots {} and {}, {:.3} m apart at {:.2} s)",
+            CLEARANCE_M * 1000.0,
+            closest.a.0,
+            closest.b.0,
+            closest.distance_m,
+            closest.at_s
+        ));
     }
 }
 
@@ -456,6 +423,11 @@ mod tests {
     /// instants when `moves` names them.
     fn run(end: FormationEnd, trajectory: Vec<(f64, Vec<(RobotId, Point)>)>, spans: Vec<ActivationSpan>) -> FormationRun {
         let time_s = trajectory.last().map(|(t, _)| *t).unwrap_or(0.0);
+        // Every robot is watched, as if it were real; the check judges the pairs it is given.
+        let mut watch = ApproachWatch::new(&(0..4).map(Rank).collect::<Vec<_>>());
+        for (t_s, positions) in instants(&trajectory, &[]) {
+            watch.observe(t_s, &positions.into_iter().collect::<Vec<_>>());
+        }
         FormationRun {
             end,
             activations: spans.iter().fold(BTreeMap::new(), |mut counts, span| {
@@ -470,6 +442,7 @@ mod tests {
             spans,
             removed: Vec::new(),
             camera: None,
+            closest_approaches: watch.approaches(),
         }
     }
 
@@ -515,9 +488,9 @@ mod tests {
         let findings = judged(&[epuck(1), epuck(2)], &limits(), &run(FormationEnd::Converged, trajectory, Vec::new()));
         let refused = findings.refused.join("\n");
         assert_eq!(findings.refused.len(), 1, "{refused}");
-        assert!(refused.contains("robots 1 and 2 (both real) would collide: at 4.00 s their centres are 0.0700 m apart"), "{refused}");
+        assert!(refused.contains("robots 1 and 2 (both real) would collide: their centres come 0.0700 m apart at 4.00 s"), "{refused}");
         let notes = findings.notes.join("\n");
-        assert!(notes.contains("robot 1 (real) touches robot 0 (simulated): at 0.00 s"), "{notes}");
+        assert!(notes.contains("robot 1 (real) touches robot 0 (simulated): their centres come 0.0700 m apart at 0.00 s"), "{notes}");
     }
 
     #[test]
@@ -584,7 +557,7 @@ mod tests {
         let text = "robots = 3\n[formation]\npositions = [[0.0, 0.0], [0.05, 0.0], [0.3, 0.6]]\n[[nodes]]\nrank = 0\nbody = { kind = \"epuck\", port = \"p\" }\n[[nodes]]\nrank = 1\nbody = { kind = \"epuck\", port = \"q\" }\n";
         let overlapping = check_formation(&resolved(text));
         let refused = overlapping.refused.join("\n");
-        assert!(refused.contains("robots 0 and 1 (both real) would collide: at 0.00 s their centres are 0.0500 m apart"), "{refused}");
+        assert!(refused.contains("robots 0 and 1 (both real) would collide: their centres come 0.0500 m apart at 0.00 s"), "{refused}");
         assert!(refused.contains("cannot be simulated"), "{refused}");
     }
 
