@@ -68,7 +68,7 @@ fn flags_a_verb_would_ignore_and_bad_values_exit_2_naming_them() {
     exits_2_with(&["simulate", "--mission", "formation", "--timeout", "5"], "--timeout does not apply");
     exits_2_with(&["simulate", "--localization", "camera"], "--localization does not apply");
     exits_2_with(&["simulate", "--mission", "partition", "--trace", "none"], "--trace does not apply");
-    exits_2_with(&["check", "--mission", "formation"], "`check` gates");
+    exits_2_with(&["check", "--mission", "partition"], "`check` gates");
     exits_2_with(&["simulate", "--mission", "patrol"], "patrol");
     exits_2_with(&["simulate", "--algorithm", "fats"], "fats");
     exits_2_with(&["simulate", "--mission", "formation", "--placement", "sideways"], "sideways");

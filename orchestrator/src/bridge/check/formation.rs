@@ -10,9 +10,9 @@
 //!   is [`EPUCK_DIAMETER_M`] across) plus [`CLEARANCE_M`] at any physics step are refused. The
 //!   simulated floor resolves contacts by pushing the bodies apart, so a collision shows as two
 //!   bodies in contact, never overlapping; a real e-puck drives blind to its goal and would hit
-//!   the other. A real body against a simulated one is reported, not
-//!   refused: nothing physical meets (the simulated body exists only in the world), though the
-//!   world then pushes the real robot's body away from where its odometry says it is;
+//!   the other. A real body against a simulated one is reported, not refused: nothing physical
+//!   meets (the simulated body exists only in the world), though the world then pushes the real
+//!   robot's body away from where its odometry says it is;
 //! - **the arena**: with `[formation] arena = [xmin, ymin, xmax, ymax]` (metres, world frame)
 //!   every recorded position of a real body must keep its footprint inside; without it the
 //!   footprints' bounding box is reported, for comparison with the lab's floor;
@@ -82,7 +82,7 @@ pub struct RunLimits {
 
 /// Checks a formation config: simulates it (as `orchestrator simulate` does) and judges the run.
 /// A config that cannot be simulated (overlapping starts, ...) is refused with the simulator's
-/// reason, after its starts are judged as the trajectory's first instant.
+/// reason, after its real bodies' starts are judged for collisions.
 pub fn check_formation(resolved: &FormationResolved) -> Findings {
     let mut findings = Findings::default();
     let real = real_bodies(resolved);
