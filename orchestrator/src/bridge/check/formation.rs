@@ -101,7 +101,7 @@ pub fn check_formation(resolved: &FormationResolved) -> Findings {
         Err(error) => {
             let mut starts = ApproachWatch::new(&real.iter().map(|body| body.robot).collect::<Vec<_>>());
             starts.observe(0.0, &resolved.starts());
-            judge_collisions(&real, &starts.approaches(), &mut findings);
+            judge_collisions(&real, &starts.approaches(), "the start", &mut findings);
             // The chain without the links that only repeat the one before (a source whose text
             // its wrapper already shows).
             let mut reasons: Vec<String> = Vec::new();
@@ -189,7 +189,7 @@ pub fn instants(trajectory: &[(f64, Vec<(RobotId, Point)>)], removed: &[(RobotId
 pub fn judge_run(real: &[RealBody], limits: &RunLimits, run: &FormationRun, findings: &mut Findings) {
     let instants = instants(&run.trajectory, &run.removed);
     if !real.is_empty() {
-        judge_collisions(real, &run.closest_approaches, findings);
+        judge_collisions(real, &run.closest_approaches, "every physics step of the simulated run", findings);
         judge_arena(real, limits.arena, &instants, findings);
         judge_speeds(real, &instants, findings);
         judge_moves(real, limits, run, &instants, findings);
@@ -220,7 +220,9 @@ pub fn judge_run(real: &[RealBody], limits: &RunLimits, run: &FormationRun, find
     }
 }
 
-fn judge_collisions(real: &[RealBody], approaches: &[Approach], findings: &mut Findings) {
+/// `approaches` are the closest approaches `over` some instants (`"every physics step of the
+/// simulated run"`, or `"the start"` of a run that cannot be simulated).
+fn judge_collisions(real: &[RealBody], approaches: &[Approach], over: &str, findings: &mut Findings) {
     let is_real = |robot: &RobotId| real.iter().any(|body| body.robot == *robot);
     let needed = EPUCK_DIAMETER_M + CLEARANCE_M;
     let mut real_pairs = 0;
@@ -234,7 +236,7 @@ fn judge_collisions(real: &[RealBody], approaches: &[Approach], findings: &mut F
             continue;
         }
         let detail = format!(
-            "their centres come {:.4} m apart at {:.2} s (the closest over every physics step of the simulated run), less than an e-puck's {EPUCK_DIAMETER_M} m plus {:.0} mm of clearance",
+            "their centres come {:.4} m apart at {:.2} s (the closest over {over}), less than an e-puck's {EPUCK_DIAMETER_M} m plus {:.0} mm of clearance",
             approach.distance_m,
             approach.at_s,
             CLEARANCE_M * 1000.0
@@ -252,7 +254,7 @@ fn judge_collisions(real: &[RealBody], approaches: &[Approach], findings: &mut F
     }
     if let (0, Some(closest)) = (real_pairs, closest_real) {
         findings.notes.push(format!(
-            "no two real bodies come within {EPUCK_DIAMETER_M} m + {:.0} mm of each other at any physics step (the closest: robots {} and {}, {:.3} m apart at {:.2} s)",
+            "no two real bodies come within {EPUCK_DIAMETER_M} m + {:.0} mm of each other over {over} (the closest: robots {} and {}, {:.3} m apart at {:.2} s)",
             CLEARANCE_M * 1000.0,
             closest.a.0,
             closest.b.0,
