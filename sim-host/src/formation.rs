@@ -366,6 +366,9 @@ struct Host {
     wakeups: BTreeMap<RobotId, Millis>,
     /// The sum of `activations`.
     total_activations: u64,
+    /// The activation cap ([`FormationSimulation::max_activations`]): draining stops there, so
+    /// nodes that keep activating in no virtual time still end the run.
+    max_activations: u64,
     /// The camera of a camera run.
     camera: Option<SimCamera>,
 }
@@ -403,8 +406,15 @@ impl Host {
     /// then the clock, as long as a pass found something. Only touched robots are visited; a
     /// robot touched during a pass is visited in that pass if its id comes later, else in the
     /// next, which is the order a pass over every robot would take.
+    ///
+    /// Draining also stops once the activation cap is reached: outputs that keep coming without
+    /// the clock advancing (a node that activates again at once, and again) would otherwise never
+    /// let the run's loop test its caps.
     fn drain(&mut self) {
         loop {
+            if self.total_activations >= self.max_activations {
+                return;
+            }
             let mut progressed = false;
             let mut cursor: Option<RobotId> = None;
             loop {
@@ -416,6 +426,9 @@ impl Host {
                 while let Some(output) = self.robots.get_mut(&id).and_then(|r| r.poll_effect()) {
                     progressed = true;
                     self.apply(FormationPeer::Robot(id), output);
+                    if self.total_activations >= self.max_activations {
+                        return;
+                    }
                 }
                 self.touched.remove(&id);
                 match self.robots.get(&id).and_then(|r| r.next_wakeup()) {
@@ -627,6 +640,7 @@ pub fn simulate_formation_observed(
         goals_refused: BTreeMap::new(),
         wakeups: BTreeMap::new(),
         total_activations: 0,
+        max_activations: setup.max_activations,
         camera,
     };
     let mut approaches = ApproachWatch::new(&setup.watch_approaches);

@@ -221,6 +221,28 @@ mod tests {
         assert!(as_if_state.iter().any(|v| v.invariant == "state_exclusion"), "{as_if_state:?}");
     }
 
+    /// Seeds that once never ended: a robot's goal lay beyond the floor's edge, the host
+    /// answered the refusal with an arrival at once, and the STATE robot, seeing the
+    /// configuration it had just looked at, made the same move again and again without the
+    /// world clock advancing (seed 6637: 134 million refusals in minutes). A move that changes
+    /// nothing now ends as a silent activation, so each run ends. Each ends stalled: bodies
+    /// pushed outward by robots joining the SEC grew the circle until it left the floor
+    /// (docs/reliability.md), so these seeds stay `convergence` violations, reported with their
+    /// replay commands, not runs that never end. All are STATE from the scattered placement.
+    #[test]
+    fn the_seeds_that_once_never_ended_end() {
+        const FOUND: [u64; 14] = [6637, 9818, 9952, 10650, 10821, 11453, 11460, 15104, 15639, 17151, 17235, 19224, 19361, 21709];
+        for seed in FOUND {
+            let case = FormationCase::generate(seed);
+            assert_eq!((case.algorithm, case.placement), (FormationAlgorithm::State, Placement::Scattered), "seed {seed}'s case changed");
+            let result = run_formation_case(&case);
+            assert_eq!(result.end, Some(FormationEnd::Stalled), "seed {seed}: {:?}", result.violations);
+            let invariants: Vec<&str> = result.violations.iter().map(|v| v.invariant).collect();
+            assert_eq!(invariants, ["convergence"], "seed {seed}");
+            assert!(result.activations < 2_000, "seed {seed} ends soon after its last move: {} activations", result.activations);
+        }
+    }
+
     /// The CI-sized formation search: fixed seeds, seconds.
     #[test]
     fn a_ci_sized_formation_search_finds_no_violation() {

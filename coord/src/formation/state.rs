@@ -105,6 +105,14 @@
 //! (3.5.2 (a), "within a bounded time"), with the bound given by the next change. If no robot can
 //! change anything, everyone stays idle and the host sees a quiescent, non-uniform run.
 //!
+//! A move whose arrival leaves the configuration as the robot looked at it counts as silent in
+//! the same way: the body did not move (the floor refused the goal, or the goal was where the
+//! body stood), so the next Look would decide the same move again. The robot waits for its view
+//! to change instead. Without this, a host that answers a refused goal with an arrival at once
+//! (both do, so that no activation waits for ever) sent such a robot round its cycle again and
+//! again at one instant: the simulated host never let virtual time advance (a fault-search run
+//! logged 134 million refusals of one goal), the live one ran a round trip per cycle.
+//!
 //! A removed robot (its process died) leaves the ring; its two neighbours become neighbours, the
 //! lower id holding the regenerated fork (see the philosophers module), and `N` is the number of
 //! live robots in the view.
@@ -230,8 +238,11 @@ pub struct StateRobot {
     sec_shuffle: SecShuffle,
     started: bool,
     view: Option<LocalView>,
-    /// Whether a `MoveTo` is under way (the activation ends on arrival).
-    moving: bool,
+    /// While a `MoveTo` is under way (the activation ends on arrival): the view the robot
+    /// looked at when it decided to move. An arrival that leaves the view unchanged (the body
+    /// did not move: the floor refused the goal, or the goal was where the body stood) ends the
+    /// activation as a silent one.
+    moving_from: Option<LocalView>,
     /// After a silent activation: the positions it looked at. The robot becomes hungry again
     /// when the view differs.
     idle_since_look: Option<LocalView>,
@@ -252,7 +263,7 @@ impl StateRobot {
             sec_shuffle: SecShuffle::new(SEC_SHUFFLE_SEED),
             started: false,
             view: None,
-            moving: false,
+            moving_from: None,
             idle_since_look: None,
             outputs: VecDeque::new(),
         }
@@ -289,7 +300,7 @@ impl StateRobot {
         tracing::trace!(me = %self.me, ?decision, "STATE activation");
         match decision {
             StateDecision::MoveTo(target) => {
-                self.moving = true;
+                self.moving_from = Some(self.view.clone().unwrap_or_else(|| LocalView::new(self.me, Vec::new())));
                 self.outputs.push_back(FormationOutput::MoveTo(target));
             }
             StateDecision::Stay(_) => {
@@ -337,13 +348,20 @@ impl FormationNode for StateRobot {
     }
 
     fn handle_arrived(&mut self, _now: Millis) {
-        if !self.moving {
-            return;
-        }
-        self.moving = false;
-        self.outputs.push_back(FormationOutput::Event(FormationEvent::ActivationEnded { moved: true }));
+        let Some(looked) = self.moving_from.take() else { return };
+        // Oblivious and deterministic: if the configuration is what the robot looked at (its
+        // body did not move, so nothing was published), a second Look would decide the same
+        // move again, and on a host that answers a refused goal at once, again and again in no
+        // time at all. So it waits, as after a silent activation, for the view to change.
+        let stayed = self.view.as_ref().is_some_and(|view| view.same_positions_as(&looked));
+        self.outputs.push_back(FormationOutput::Event(FormationEvent::ActivationEnded { moved: !stayed }));
         self.philosopher.finish_eating();
-        self.become_hungry();
+        if stayed {
+            self.idle_since_look = Some(looked);
+            self.pump();
+        } else {
+            self.become_hungry();
+        }
     }
 
     fn handle_message(&mut self, _now: Millis, from: FormationPeer, message: FormationMessage) {
@@ -370,7 +388,7 @@ impl FormationNode for StateRobot {
         }
         self.pump();
         // N changed: a robot idle after a silent look has something new to look at.
-        if self.idle_since_look.is_some() && !self.moving && !self.philosopher.is_eating() {
+        if self.idle_since_look.is_some() && self.moving_from.is_none() && !self.philosopher.is_eating() {
             self.become_hungry();
         }
     }
@@ -878,6 +896,58 @@ mod tests {
         robot.handle_peer_removed(Millis(3), Rank(99));
         assert_eq!(robot.poll_output(), None);
         assert_eq!(robot.poll_timeout(), None);
+    }
+
+    #[test]
+    fn a_move_that_changes_nothing_ends_as_a_silent_activation() {
+        // Robot 2 is inside the SEC of 0 and 1 and holds both forks (the higher rank): it looks
+        // and moves at once.
+        let starts = points(&[(-1.0, 0.0), (1.0, 0.0), (0.2, 0.3)]);
+        let view = |robots: &BTreeMap<RobotId, Point>| LocalView::new(Rank(2), robots.iter().map(|(id, p)| (*id, *p)).collect());
+        let drained = |robot: &mut StateRobot| std::iter::from_fn(|| robot.poll_output()).collect::<Vec<_>>();
+        let started = |outputs: &[FormationOutput]| {
+            outputs.iter().filter(|o| **o == FormationOutput::Event(FormationEvent::ActivationStarted)).count()
+        };
+        let mut robot = StateRobot::new(&setup(2, 3));
+        robot.handle_start(Millis(0), view(&starts));
+        let first = drained(&mut robot);
+        assert_eq!(started(&first), 1);
+        let Some(FormationOutput::MoveTo(target)) = first.iter().find(|o| matches!(o, FormationOutput::MoveTo(_))).cloned() else {
+            panic!("robot 2 should move: {first:?}")
+        };
+        // The floor refused the goal: the arrival comes with no new view. The activation ends as
+        // a silent one, and the robot does not look again at what it has seen.
+        robot.handle_arrived(Millis(1));
+        let refused = drained(&mut robot);
+        assert!(refused.contains(&FormationOutput::Event(FormationEvent::ActivationEnded { moved: false })), "{refused:?}");
+        assert_eq!(started(&refused), 0, "{refused:?}");
+        robot.handle_view(Millis(2), view(&starts));
+        assert!(drained(&mut robot).is_empty(), "the same configuration again changes nothing");
+        // A configuration that did change (here: robot 2 stands where it wanted to go) makes it
+        // hungry again, as after any silent activation.
+        let mut moved = starts.clone();
+        moved.insert(Rank(2), target);
+        robot.handle_view(Millis(3), view(&moved));
+        assert_eq!(started(&drained(&mut robot)), 1);
+    }
+
+    #[test]
+    fn a_move_that_arrives_somewhere_new_goes_on_at_once() {
+        let starts = points(&[(-1.0, 0.0), (1.0, 0.0), (0.2, 0.3), (0.1, -0.4)]);
+        let view = |robots: &BTreeMap<RobotId, Point>| LocalView::new(Rank(3), robots.iter().map(|(id, p)| (*id, *p)).collect());
+        let mut robot = StateRobot::new(&setup(3, 4));
+        robot.handle_start(Millis(0), view(&starts));
+        let first: Vec<_> = std::iter::from_fn(|| robot.poll_output()).collect();
+        let Some(FormationOutput::MoveTo(target)) = first.iter().find(|o| matches!(o, FormationOutput::MoveTo(_))).cloned() else {
+            panic!("robot 3 should move: {first:?}")
+        };
+        let mut arrived = starts.clone();
+        arrived.insert(Rank(3), target);
+        robot.handle_view(Millis(1), view(&arrived));
+        robot.handle_arrived(Millis(1));
+        let after: Vec<_> = std::iter::from_fn(|| robot.poll_output()).collect();
+        assert!(after.contains(&FormationOutput::Event(FormationEvent::ActivationEnded { moved: true })), "{after:?}");
+        assert!(after.contains(&FormationOutput::Event(FormationEvent::ActivationStarted)), "hungry again at once: {after:?}");
     }
 
     #[test]
