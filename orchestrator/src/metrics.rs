@@ -616,50 +616,86 @@ pub fn largest_region_shares<const N: usize>(
     levels_pct: [u64; N],
 ) -> [Option<f64>; N] {
     let mut shares = [None; N];
-    let mut visited: BTreeSet<Cell> = starts.iter().copied().collect();
-    let firsts = first_visits.iter().map(|(_, cell)| *cell);
+    let mut visited = CellMask::covering(starts.iter().chain(first_visits.iter().map(|(_, cell)| cell)));
+    for cell in starts {
+        visited.insert(*cell);
+    }
     let mut pending = levels_pct.iter().enumerate().peekable();
-    let mut check = |visited: &BTreeSet<Cell>, shares: &mut [Option<f64>; N]| {
+    let mut check = |visited: &CellMask, shares: &mut [Option<f64>; N]| {
         while let Some((i, level)) = pending.peek() {
-            if (visited.len() as u64) * 100 < *level * free_cells.max(1) {
+            if (visited.len as u64) * 100 < *level * free_cells.max(1) {
                 break;
             }
-            shares[*i] = Some(round2(100.0 * largest_region(visited) as f64 / visited.len().max(1) as f64));
+            shares[*i] = Some(round2(100.0 * visited.largest_region() as f64 / visited.len.max(1) as f64));
             pending.next();
         }
     };
     check(&visited, &mut shares);
-    for cell in firsts {
-        if visited.insert(cell) {
+    for (_, cell) in first_visits {
+        if visited.insert(*cell) {
             check(&visited, &mut shares);
         }
     }
     shares
 }
 
-fn largest_region(cells: &BTreeSet<Cell>) -> usize {
-    let mut seen: BTreeSet<Cell> = BTreeSet::new();
-    let mut best = 0;
-    for start in cells {
-        if !seen.insert(*start) {
-            continue;
-        }
-        let mut size = 0;
-        let mut stack = vec![*start];
-        while let Some(cell) = stack.pop() {
-            size += 1;
-            for (dr, dc) in coord::grid::NEIGHBOUR_OFFSETS {
-                let (row, col) = (i32::from(cell.row) + dr, i32::from(cell.col) + dc);
-                let (Ok(row), Ok(col)) = (u16::try_from(row), u16::try_from(col)) else { continue };
-                let next = Cell::new(row, col);
-                if cells.contains(&next) && seen.insert(next) {
-                    stack.push(next);
+/// A set of cells as a dense mask over the rows and columns its cells can have: the flood fills
+/// of [`largest_region_shares`] look up each cell's eight neighbours, which a tree set made the
+/// larger part of a sweep's metrics time.
+struct CellMask {
+    rows: usize,
+    cols: usize,
+    cells: Vec<bool>,
+    len: usize,
+}
+
+impl CellMask {
+    fn covering<'a>(cells: impl Iterator<Item = &'a Cell>) -> Self {
+        let (rows, cols) =
+            cells.fold((0, 0), |(rows, cols), cell| (rows.max(usize::from(cell.row) + 1), cols.max(usize::from(cell.col) + 1)));
+        Self { rows, cols, cells: vec![false; rows * cols], len: 0 }
+    }
+
+    /// Adds `cell` (one of those it was made to cover); false if it was there.
+    fn insert(&mut self, cell: Cell) -> bool {
+        let index = usize::from(cell.row) * self.cols + usize::from(cell.col);
+        let added = !self.cells[index];
+        self.cells[index] = true;
+        self.len += usize::from(added);
+        added
+    }
+
+    /// The size of the largest 8-connected region of the set.
+    fn largest_region(&self) -> usize {
+        let mut seen = vec![false; self.cells.len()];
+        let mut best = 0;
+        let mut stack = Vec::new();
+        for start in 0..self.cells.len() {
+            if !self.cells[start] || seen[start] {
+                continue;
+            }
+            seen[start] = true;
+            stack.push(start);
+            let mut size = 0;
+            while let Some(index) = stack.pop() {
+                size += 1;
+                let (row, col) = ((index / self.cols) as i64, (index % self.cols) as i64);
+                for (dr, dc) in coord::grid::NEIGHBOUR_OFFSETS {
+                    let (r, c) = (row + i64::from(dr), col + i64::from(dc));
+                    if r < 0 || c < 0 || r >= self.rows as i64 || c >= self.cols as i64 {
+                        continue;
+                    }
+                    let next = r as usize * self.cols + c as usize;
+                    if self.cells[next] && !seen[next] {
+                        seen[next] = true;
+                        stack.push(next);
+                    }
                 }
             }
+            best = best.max(size);
         }
-        best = best.max(size);
+        best
     }
-    best
 }
 
 fn round2(x: f64) -> f64 {

@@ -202,7 +202,9 @@ enum Scheduled {
     Deliver {
         to: Peer,
         from: Peer,
-        message: CoverageMessage,
+        /// Boxed: a message is ten times the size of the other events, and the queue's B-tree
+        /// moves its values on every pop (10% of a BSA sweep's time was that memmove).
+        message: Box<CoverageMessage>,
     },
     PeerDown {
         to: Peer,
@@ -212,16 +214,9 @@ enum Scheduled {
     },
     /// The body of `incarnation` of `rank` finished its command (dropped if the robot was
     /// restarted meanwhile: the new incarnation did not ask for it).
-    BodyDone {
-        rank: Rank,
-        incarnation: Incarnation,
-    },
+    BodyDone { rank: Rank, incarnation: Incarnation },
     /// A body's reading held back while its robot was frozen.
-    Observe {
-        rank: Rank,
-        incarnation: Incarnation,
-        reading: SenseReading,
-    },
+    Observe { rank: Rank, incarnation: Incarnation, reading: SenseReading },
 }
 
 /// Runs a fleet to completion (or a cap) and returns its outcome, the whole trace with it.
@@ -585,7 +580,7 @@ impl<'a> Simulation<'a> {
                     }
                 }
                 if let Some(node) = self.nodes.get_mut(&to) {
-                    node.handle(self.now, Input::Message { from, message });
+                    node.handle(self.now, Input::Message { from, message: *message });
                 }
                 self.pump(to)
             }
@@ -676,10 +671,10 @@ impl<'a> Simulation<'a> {
                     let mut copies = self.network.deliveries(self.now, peer, to);
                     let last = copies.pop();
                     for copy in copies {
-                        self.schedule(latency + extra + copy, Scheduled::Deliver { to, from: peer, message: message.clone() });
+                        self.schedule(latency + extra + copy, Scheduled::Deliver { to, from: peer, message: Box::new(message.clone()) });
                     }
                     if let Some(copy) = last {
-                        self.schedule(latency + extra + copy, Scheduled::Deliver { to, from: peer, message });
+                        self.schedule(latency + extra + copy, Scheduled::Deliver { to, from: peer, message: Box::new(message) });
                     }
                 }
                 Effect::Command(command) => {

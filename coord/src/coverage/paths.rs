@@ -120,8 +120,13 @@ pub fn next_step(map: &CoverageMap, at: Cell, target: Cell, cells: PathCells) ->
 pub struct FlatSearch {
     /// Step counts of the last run (u32::MAX where it did not reach).
     lengths: Vec<u32>,
-    /// Cells the last run reached, in order of depth.
+    /// Cells the last run reached, in order of depth (after [`FlatSearch::first_step`]: the
+    /// cells it labelled, in no particular order).
     order: Vec<usize>,
+    /// [`FlatSearch::first_step`]'s open list, by key (length + heuristic) modulo 3: a step
+    /// raises the key by 0, 1 or 2 (the heuristic is consistent), so three buckets hold every
+    /// key not yet settled.
+    open: [Vec<usize>; 3],
 }
 
 impl FlatSearch {
@@ -139,14 +144,7 @@ impl FlatSearch {
     /// neighbours; a diagonal step needs both orthogonal cells free), at most `max_depth` steps
     /// deep, and no deeper than the first layer holding a cell where `stop` holds.
     pub fn run(&mut self, size: GridSize, from: usize, max_depth: u32, free: &impl Fn(usize) -> bool, stop: &impl Fn(usize) -> bool) {
-        if self.lengths.len() != size.cell_count() {
-            self.lengths = vec![u32::MAX; size.cell_count()];
-        } else {
-            for &idx in &self.order {
-                self.lengths[idx] = u32::MAX;
-            }
-        }
-        self.order.clear();
+        self.reset(size);
         if from >= self.lengths.len() {
             return;
         }
@@ -184,6 +182,17 @@ impl FlatSearch {
     /// The first step of a shortest path from `at` to `target` over the cells `cells` admits,
     /// or None if the target is unreachable or reached (or no first step lands on a known-free
     /// cell); ties go to the smallest cell. The same answer as [`next_step`].
+    ///
+    /// An A* search from the target towards `at` with the Chebyshev distance to `at` as its
+    /// heuristic (admissible and consistent: a step changes it by at most one), rather than a
+    /// breadth-first search, whose cost is every cell nearer the target than the robot: on a
+    /// map of rooms the robot heading for a frontier rooms away paid for all of them at every
+    /// step. The answer is the breadth-first one because every cell whose length is needed is
+    /// settled exactly: the search goes on until the least key left exceeds `d`, the robot's
+    /// length, and a neighbour of the robot one step nearer the target has key `(d - 1) + 1`.
+    /// Keys come out in order (the heuristic is consistent), so a cell taken out with its
+    /// current key is settled whatever the order among equal keys.
+    /// Written by hand for the same reason as [`path_lengths`], and because the buffers are kept.
     pub fn first_step(&mut self, map: &CoverageMap, at: Cell, target: Cell, cells: PathCells) -> Option<Cell> {
         let size = map.size();
         if at == target || !size.contains(at) || !size.contains(target) {
@@ -192,14 +201,70 @@ impl FlatSearch {
         let (at_idx, target_idx) = (size.index(at), size.index(target));
         let states = map.cells();
         let free = |idx: usize| idx == target_idx || states.get(idx).is_some_and(|s| cells.admits(*s));
+        self.reset(size);
+        let (height, width) = (i32::from(size.height), i32::from(size.width));
+        let open_cell = |r: i32, c: i32| r >= 0 && c >= 0 && r < height && c < width && free((r * width + c) as usize);
+        let (at_row, at_col) = (i32::from(at.row), i32::from(at.col));
+        let heuristic = |r: i32, c: i32| (r - at_row).unsigned_abs().max((c - at_col).unsigned_abs());
         // Lengths from the target; the stepping rule is symmetric, so they are lengths to it.
-        self.run(size, target_idx, u32::MAX, &free, &|idx| idx == at_idx);
-        let here = self.lengths[at_idx];
-        if here == u32::MAX {
-            return None;
+        self.lengths[target_idx] = 0;
+        self.order.push(target_idx);
+        for bucket in &mut self.open {
+            bucket.clear();
         }
+        let mut key = heuristic(i32::from(target.row), i32::from(target.col));
+        self.open[key as usize % 3].push(target_idx);
+        let mut here = None;
+        loop {
+            let Some(idx) = self.open[key as usize % 3].pop() else {
+                if self.open.iter().all(Vec::is_empty) {
+                    break;
+                }
+                key += 1;
+                if here.is_some_and(|d| key > d) {
+                    break;
+                }
+                continue;
+            };
+            let (row, col) = ((idx / usize::from(size.width)) as i32, (idx % usize::from(size.width)) as i32);
+            let length = self.lengths[idx];
+            if key != length + heuristic(row, col) {
+                // Queued before a shorter way to the cell was found.
+                continue;
+            }
+            if idx == at_idx {
+                here = Some(length);
+            }
+            for (dr, dc) in NEIGHBOUR_OFFSETS {
+                let (r, c) = (row + dr, col + dc);
+                if !open_cell(r, c) || (dr != 0 && dc != 0 && !(open_cell(row + dr, col) && open_cell(row, col + dc))) {
+                    continue;
+                }
+                let next = (r * width + c) as usize;
+                if length + 1 < self.lengths[next] {
+                    if self.lengths[next] == u32::MAX {
+                        self.order.push(next);
+                    }
+                    self.lengths[next] = length + 1;
+                    self.open[(length + 1 + heuristic(r, c)) as usize % 3].push(next);
+                }
+            }
+        }
+        let here = here?;
         let passable = |c: Cell| cells.admits_step(map.state(c), c == target);
         size.steps(at, &passable).filter(|next| self.lengths[size.index(*next)].wrapping_add(1) == here).min()
+    }
+
+    /// Clears the last search's labels (only the cells it reached) and sizes the buffers.
+    fn reset(&mut self, size: GridSize) {
+        if self.lengths.len() != size.cell_count() {
+            self.lengths = vec![u32::MAX; size.cell_count()];
+        } else {
+            for &idx in &self.order {
+                self.lengths[idx] = u32::MAX;
+            }
+        }
+        self.order.clear();
     }
 }
 
@@ -242,6 +307,40 @@ mod tests {
         // Once sensed free, the step is taken.
         map.set(Cell::new(0, 1), CellState::Frontier);
         assert_eq!(next_step(&map, at, target, PathCells::NotKnownBlocked), Some(Cell::new(0, 1)));
+    }
+
+    proptest::proptest! {
+        /// The A* first step against the breadth-first [`next_step`], on maps of every state
+        /// (walls of occupied and unknown cells make the detours the heuristic cannot see), for
+        /// any two cells, with the buffers of earlier searches of other sizes and targets kept.
+        #[test]
+        fn the_directed_first_step_is_the_breadth_first_one(
+            height in 1u16..14,
+            width in 1u16..14,
+            states in proptest::collection::vec(0u8..9, 14 * 14),
+            pairs in proptest::collection::vec((0usize..196, 0usize..196), 1..6),
+            through_unknown in proptest::bool::ANY,
+        ) {
+            let size = GridSize { height, width };
+            let cells = states
+                .iter()
+                .take(size.cell_count())
+                .map(|s| match s {
+                    0 => CellState::Unknown,
+                    1 | 2 => CellState::Occupied,
+                    3 => CellState::Frontier,
+                    4 => CellState::Flagged(crate::coverage::Rank(1)),
+                    _ => CellState::Visited,
+                })
+                .collect();
+            let map = CoverageMap::from_cells(size, cells).unwrap();
+            let rule = PathCells::through_unknown(through_unknown);
+            let mut search = FlatSearch::default();
+            for (at, target) in pairs {
+                let (at, target) = (size.cell_at(at % size.cell_count()), size.cell_at(target % size.cell_count()));
+                proptest::prop_assert_eq!(search.first_step(&map, at, target, rule), next_step(&map, at, target, rule), "{} to {}", at, target);
+            }
+        }
     }
 
     #[test]

@@ -154,7 +154,10 @@ fn cases(quick: bool, maps: &Path) -> anyhow::Result<Vec<Case>> {
                 "--diameter",
                 &diameter.to_string(),
                 "--placement",
-                "random",
+                // From the random placement a team of more than 314 passes the convergence test
+                // at once (its 0.02 rad exceeds the uniform gap 2π/N), so DK's large team starts
+                // scattered (docs/results/benchmarks.md).
+                if algorithm == "dk" && robots > 314 { "scattered" } else { "random" },
                 "--seed",
                 "1",
             ]
@@ -163,7 +166,12 @@ fn cases(quick: bool, maps: &Path) -> anyhow::Result<Vec<Case>> {
             .collect();
             // DK converges slowly at large teams (docs/results/benchmarks.md): a capped run
             // measures its cost per activation, STATE runs to convergence.
-            let cap = if algorithm == "dk" { 2000 * u64::from(robots).max(1) } else { 5_000_000 };
+            // Its 1000-robot run is capped at its first 5 000 activations (about 4 s).
+            let cap = match (algorithm, robots) {
+                ("dk", 1000..) => 5_000,
+                ("dk", _) => 2000 * u64::from(robots).max(1),
+                _ => 5_000_000,
+            };
             args.extend(["--max-activations".to_owned(), cap.to_string()]);
             cases.push(Case {
                 name: format!("{algorithm}-circle-{robots}"),

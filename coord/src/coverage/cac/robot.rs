@@ -1,11 +1,12 @@
 //! CAC's robot, Algorithm 4.2 (*CAC_Robot*).
 
+use std::cell::RefCell;
 use std::collections::VecDeque;
 
 use crate::coverage::cac::{merge_map, CycleStage, MapDelta, Message, Params};
 use crate::coverage::map::{CellState, CoverageMap};
 use crate::coverage::node::{CoverageEvent, CoverageMessage, CoverageNode, NodeEvent, NodeOutput, Peer, RobotSetup, WORLD_COUNTS_ROUND};
-use crate::coverage::paths::next_step;
+use crate::coverage::paths::FlatSearch;
 use crate::coverage::{BodyCommand, Rank, SenseReading};
 use crate::grid::{Cell, GridSize};
 use crate::time::Millis;
@@ -102,6 +103,9 @@ pub struct Robot {
     finished: bool,
     done_reported: bool,
     outputs: VecDeque<NodeOutput>,
+    /// The breadth-first searches' buffers, kept between moves (a search costs what it
+    /// explores, not a grid's allocation). In a cell because the choices are made from `&self`.
+    search: RefCell<FlatSearch>,
 }
 
 impl Robot {
@@ -130,6 +134,7 @@ impl Robot {
             finished: false,
             done_reported: false,
             outputs: VecDeque::new(),
+            search: RefCell::new(FlatSearch::default()),
         }
     }
 
@@ -189,27 +194,19 @@ impl Robot {
         let at = self.at?;
         let size = self.size;
         let cells = self.params.path_cells();
-        let passable = |c: Cell| c == at || cells.admits(self.map.state(c));
-        let mut seen = vec![false; size.cell_count()];
-        seen[size.index(at)] = true;
-        let mut layer = vec![at];
-        while !layer.is_empty() {
-            if let Some(best) = layer.iter().copied().filter(|c| candidate(*c)).min_by_key(|c| (!preferred(*c), *c)) {
-                return Some(best);
-            }
-            let mut next_layer = Vec::new();
-            for cell in layer {
-                for next in size.steps(cell, &passable) {
-                    let idx = size.index(next);
-                    if !seen[idx] {
-                        seen[idx] = true;
-                        next_layer.push(next);
-                    }
-                }
-            }
-            layer = next_layer;
-        }
-        None
+        let states = self.map.cells();
+        let at_idx = size.index(at);
+        let free = |idx: usize| idx == at_idx || cells.admits(states[idx]);
+        let is_candidate = |idx: usize| candidate(size.cell_at(idx));
+        let mut search = self.search.borrow_mut();
+        search.run(size, at_idx, u32::MAX, &free, &is_candidate);
+        let (order, lengths) = (search.order(), search.lengths());
+        let depth = order.iter().filter(|idx| is_candidate(**idx)).map(|idx| lengths[*idx]).min()?;
+        order
+            .iter()
+            .filter(|idx| lengths[**idx] == depth && is_candidate(**idx))
+            .map(|idx| size.cell_at(*idx))
+            .min_by_key(|c| (!preferred(*c), *c))
     }
 
     /// Lines 7-14: the nearest unvisited cell of allottedList or extendedList, allottedList
@@ -217,6 +214,11 @@ impl Robot {
     fn choose_from_cluster(&self) -> Option<Cell> {
         let size = self.size;
         let unvisited = |c: Cell| self.map.state(c) != CellState::Visited;
+        // Without a candidate anywhere the search below would visit every reachable cell to
+        // find none; the lists are short, the map is not.
+        if !self.allotted.cells.iter().chain(&self.extended.cells).any(|c| unvisited(*c)) {
+            return None;
+        }
         self.first_nearest(
             |c| unvisited(c) && (self.allotted.contains(size, c) || self.extended.contains(size, c)),
             |c| self.allotted.contains(size, c),
@@ -226,11 +228,16 @@ impl Robot {
     /// Line 30: the nearest unvisited cell of bonusList.
     fn choose_from_bonus(&self) -> Option<Cell> {
         let size = self.size;
+        if self.bonus.cells.iter().all(|c| self.is_visited(*c)) {
+            return None;
+        }
         self.first_nearest(|c| self.map.state(c) != CellState::Visited && self.bonus.contains(size, c), |_| true)
     }
 
     /// Line 39: the nearest frontier visible in the robot's map.
     fn choose_visible(&self) -> Option<Cell> {
+        // A scan of the map is far cheaper than a search that finds nothing.
+        self.map.frontiers().next()?;
         self.first_nearest(|c| self.map.state(c) == CellState::Frontier, |_| true)
     }
 
@@ -289,7 +296,7 @@ impl Robot {
     /// One move towards `target` (lines 16, 32, 41). False if no path is known.
     fn step_towards(&mut self, target: Cell) -> bool {
         let Some(at) = self.at else { return false };
-        let Some(next) = next_step(&self.map, at, target, self.params.path_cells()) else { return false };
+        let Some(next) = self.search.get_mut().first_step(&self.map, at, target, self.params.path_cells()) else { return false };
         self.set_goal(Some(target));
         self.outputs.push_back(NodeOutput::Body(BodyCommand::MoveTo { cell: next, round: WORLD_COUNTS_ROUND }));
         self.moving = true;

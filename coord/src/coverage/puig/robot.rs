@@ -5,7 +5,7 @@ use std::collections::{BTreeMap, VecDeque};
 use crate::coverage::cac::kmeans::squared_euclidean;
 use crate::coverage::map::{CellState, CoverageMap};
 use crate::coverage::node::{CoverageEvent, CoverageMessage, CoverageNode, NodeEvent, NodeOutput, Peer, RobotSetup, WORLD_COUNTS_ROUND};
-use crate::coverage::paths::next_step;
+use crate::coverage::paths::FlatSearch;
 use crate::coverage::puig::{line_blocked, tenths, Message, Params, RegionAssignment, TENTHS};
 use crate::coverage::{BodyCommand, Rank, SenseReading};
 use crate::grid::{Cell, GridSize};
@@ -74,6 +74,8 @@ pub struct Robot {
     finished: bool,
     done_reported: bool,
     outputs: VecDeque<NodeOutput>,
+    /// The path search's buffers, kept between moves.
+    search: FlatSearch,
 }
 
 impl Robot {
@@ -97,6 +99,7 @@ impl Robot {
             finished: false,
             done_reported: false,
             outputs: VecDeque::new(),
+            search: FlatSearch::default(),
         }
     }
 
@@ -206,7 +209,7 @@ impl Robot {
                 self.target = self.select_target();
             }
             let (Some(at), Some(target)) = (self.at, self.target) else { break };
-            if let Some(next) = next_step(&self.map, at, target, self.params.path_cells()) {
+            if let Some(next) = self.search.first_step(&self.map, at, target, self.params.path_cells()) {
                 self.finished = false;
                 if self.goal != Some(target) {
                     self.goal = Some(target);
