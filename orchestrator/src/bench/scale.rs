@@ -256,18 +256,18 @@ fn fits(results: &[ScaleResult]) -> Vec<GrowthFit> {
             fits.push(GrowthFit { name: name.into(), definition: definition.into(), exponent: round3(exponent), points: data.len(), data });
         }
     };
-    let fast_open = |robots: u16| -> Vec<(f64, f64)> {
+    let fast_on = |layout: &str, robots: u16| -> Vec<(f64, f64)> {
         results
             .iter()
-            .filter(|r| r.algorithm == "fast" && r.layout == "open" && r.robots == robots && r.completed && r.moves > 0)
+            .filter(|r| r.algorithm == "fast" && r.layout == layout && r.robots == robots && r.completed && r.moves > 0)
             .map(|r| (r.free_cells as f64, r.cpu_us_per_move))
             .collect()
     };
-    for robots in [4, 10, 100] {
+    for (layout, robots) in [("open", 4), ("open", 10), ("open", 100), ("office", 4), ("office", 10)] {
         fit(
-            &format!("fast_open_{robots}_cpu_per_move_vs_cells"),
-            &format!("FAST, {robots} robots, open maps: CPU µs per move against free cells (exponent 0: a move's cost does not grow with the map)"),
-            fast_open(robots),
+            &format!("fast_{layout}_{robots}_cpu_per_move_vs_cells"),
+            &format!("FAST, {robots} robots, {layout} maps: CPU µs per move against free cells (exponent 0: a move's cost does not grow with the map)"),
+            fast_on(layout, robots),
         );
     }
     for algorithm in ["state", "dk"] {
