@@ -20,26 +20,38 @@
 //!
 //! This is FAST's own bookkeeping; the other algorithms use [`CoverageMap`] directly.
 
-use std::collections::{BTreeMap, BTreeSet};
+use std::collections::BTreeSet;
+
+use fixedbitset::FixedBitSet;
 
 use crate::coverage::map::{CellState, CellUpdate, CoverageMap};
 use crate::coverage::{Rank, SenseReading};
 use crate::grid::{Cell, GridSize};
 
 /// A robot's local map with the changes since its last release and its frontier and flag sets.
-#[derive(Debug, Clone, PartialEq, Eq)]
+///
+/// The sets are bit sets over the grid, not trees: a critical section of a large team applies
+/// up to 9N updates, and tree insertions and removals were about 45% of a 100-robot mission's
+/// time (`perf`, open 200x200); with bit sets that mission takes 0.4 of the time. The record of changes is a list in write order with a bit set of
+/// the cells listed, sorted at release (it holds what one critical section wrote).
+#[derive(Debug, Clone)]
 pub struct LocalMap {
     map: CoverageMap,
-    /// For each cell written to a different state since the last release, by row-major index:
-    /// its state at that release (its cell of M_i^{t-1}).
-    released_states: BTreeMap<usize, CellState>,
+    /// For each cell written to a different state since the last release, by row-major index,
+    /// in the order first written: its state at that release (its cell of M_i^{t-1}).
+    released_states: Vec<(usize, CellState)>,
+    /// The cells listed in `released_states`.
+    recorded: FixedBitSet,
     /// Cells the next release carries whatever their state then (see
     /// [`LocalMap::clear_flags_and_resend`]).
     resend: BTreeSet<usize>,
-    /// Row-major indices of the cells in state [`CellState::Frontier`] (unallotted frontiers).
-    frontiers: BTreeSet<usize>,
-    /// Row-major indices of the cells in state [`CellState::Flagged`].
-    flags: BTreeSet<usize>,
+    /// Row-major indices of the cells in state [`CellState::Frontier`] (unallotted frontiers),
+    /// and how many there are.
+    frontiers: FixedBitSet,
+    frontier_count: usize,
+    /// Row-major indices of the cells in state [`CellState::Flagged`], and how many there are.
+    flags: FixedBitSet,
+    flag_count: usize,
 }
 
 impl LocalMap {
@@ -47,10 +59,13 @@ impl LocalMap {
     pub fn new(size: GridSize) -> Self {
         Self {
             map: CoverageMap::new(size),
-            released_states: BTreeMap::new(),
+            released_states: Vec::new(),
+            recorded: FixedBitSet::with_capacity(size.cell_count()),
             resend: BTreeSet::new(),
-            frontiers: BTreeSet::new(),
-            flags: BTreeSet::new(),
+            frontiers: FixedBitSet::with_capacity(size.cell_count()),
+            frontier_count: 0,
+            flags: FixedBitSet::with_capacity(size.cell_count()),
+            flag_count: 0,
         }
     }
 
@@ -75,8 +90,13 @@ impl LocalMap {
     }
 
     /// The unallotted frontiers, as row-major indices in increasing order.
-    pub fn frontier_indices(&self) -> &BTreeSet<usize> {
-        &self.frontiers
+    pub fn frontier_indices(&self) -> impl Iterator<Item = usize> + '_ {
+        self.frontiers.ones()
+    }
+
+    /// Whether some cell is an unallotted frontier.
+    pub fn has_unallotted_frontiers(&self) -> bool {
+        self.frontier_count > 0
     }
 
     /// Sets `cell` to `state`; cells outside the grid are ignored, since they come from peers and
@@ -94,22 +114,28 @@ impl LocalMap {
         if old == state {
             return;
         }
-        self.released_states.entry(idx).or_insert(old);
+        if !self.recorded.put(idx) {
+            self.released_states.push((idx, old));
+        }
         match old {
             CellState::Frontier => {
-                self.frontiers.remove(&idx);
+                self.frontiers.set(idx, false);
+                self.frontier_count -= 1;
             }
             CellState::Flagged(_) => {
-                self.flags.remove(&idx);
+                self.flags.set(idx, false);
+                self.flag_count -= 1;
             }
             _ => {}
         }
         match state {
             CellState::Frontier => {
                 self.frontiers.insert(idx);
+                self.frontier_count += 1;
             }
             CellState::Flagged(_) => {
                 self.flags.insert(idx);
+                self.flag_count += 1;
             }
             _ => {}
         }
@@ -168,7 +194,7 @@ impl LocalMap {
     /// Returns how many were cleared.
     pub fn clear_flags_except(&mut self, keep: impl Fn(Rank) -> bool) -> usize {
         let departed: Vec<usize> =
-            self.flags.iter().copied().filter(|idx| matches!(self.map.cells()[*idx], CellState::Flagged(rank) if !keep(rank))).collect();
+            self.flags.ones().filter(|idx| matches!(self.map.cells()[*idx], CellState::Flagged(rank) if !keep(rank))).collect();
         for idx in &departed {
             self.set_index(*idx, CellState::Frontier);
         }
@@ -182,7 +208,7 @@ impl LocalMap {
     /// pass it on, so the members after it would take the cell for an unallotted frontier.
     pub fn clear_flags_and_resend(&mut self, keep: impl Fn(Rank) -> bool) -> usize {
         let departed: Vec<usize> =
-            self.flags.iter().copied().filter(|idx| matches!(self.map.cells()[*idx], CellState::Flagged(rank) if !keep(rank))).collect();
+            self.flags.ones().filter(|idx| matches!(self.map.cells()[*idx], CellState::Flagged(rank) if !keep(rank))).collect();
         for idx in &departed {
             self.set_index(*idx, CellState::Frontier);
             self.resend.insert(*idx);
@@ -196,24 +222,25 @@ impl LocalMap {
     pub fn changes_since_release(&self) -> Vec<CellUpdate> {
         let size = self.map.size();
         let cells = self.map.cells();
-        let changed = self.released_states.iter().filter(|(idx, then)| cells[**idx] != **then).map(|(idx, _)| *idx);
-        if self.resend.is_empty() {
-            return changed.map(|idx| CellUpdate { cell: size.cell_at(idx), state: cells[idx] }).collect();
-        }
-        let mut indices: BTreeSet<usize> = changed.collect();
+        let mut indices: Vec<usize> = self.released_states.iter().filter(|(idx, then)| cells[*idx] != *then).map(|(idx, _)| *idx).collect();
         indices.extend(self.resend.iter().copied());
+        // Row-major order, each cell once (a resent cell may have changed too).
+        indices.sort_unstable();
+        indices.dedup();
         indices.into_iter().map(|idx| CellUpdate { cell: size.cell_at(idx), state: cells[idx] }).collect()
     }
 
     /// The token was released: the map as it is now becomes M_i^{t-1}.
     pub fn mark_released(&mut self) {
-        self.released_states.clear();
+        for (idx, _) in self.released_states.drain(..) {
+            self.recorded.set(idx, false);
+        }
         self.resend.clear();
     }
 
     /// Whether some frontier is allotted to a robot.
     pub fn has_flags(&self) -> bool {
-        !self.flags.is_empty()
+        self.flag_count > 0
     }
 
     /// The loop condition of Algorithm 5.2, the same answer as
@@ -226,12 +253,12 @@ impl LocalMap {
     /// way). That looks at the eight neighbours of each frontier instead of searching the map,
     /// and it is only needed when no robot holds a flag, which is at the end of a mission.
     pub fn has_reachable_frontiers(&self) -> bool {
-        if !self.flags.is_empty() {
+        if self.flag_count > 0 {
             return true;
         }
         let size = self.map.size();
         let passable = |c: Cell| self.map.state(c).is_known_free();
-        self.frontiers.iter().any(|idx| size.steps(size.cell_at(*idx), &passable).any(|next| self.map.state(next) == CellState::Visited))
+        self.frontiers.ones().any(|idx| size.steps(size.cell_at(idx), &passable).any(|next| self.map.state(next) == CellState::Visited))
     }
 }
 
@@ -263,7 +290,8 @@ mod tests {
                 released = literal.clone();
             }
             prop_assert_eq!(tracked.has_reachable_frontiers(), literal.has_reachable_frontiers());
-            let frontiers: Vec<Cell> = tracked.frontier_indices().iter().map(|i| size.cell_at(*i)).collect();
+            let frontiers: Vec<Cell> = tracked.frontier_indices().map(|i| size.cell_at(i)).collect();
+            prop_assert_eq!(tracked.has_unallotted_frontiers(), !frontiers.is_empty());
             prop_assert_eq!(frontiers, literal.frontiers().collect::<Vec<_>>());
         }
         prop_assert_eq!(tracked.coverage_map(), &literal);
@@ -314,7 +342,7 @@ mod tests {
         assert_eq!(map.cells(), &whole);
         assert_eq!(map.changes_since_release().len(), 2);
         assert!(!map.replace_with(&whole[..3]), "a map of the wrong size is refused");
-        assert_eq!(map.frontier_indices().iter().copied().collect::<Vec<_>>(), vec![1]);
+        assert_eq!(map.frontier_indices().collect::<Vec<_>>(), vec![1]);
         assert!(map.has_reachable_frontiers());
     }
 

@@ -777,7 +777,7 @@ impl FastRobot {
         if !still_ours {
             let at = self.position.unwrap_or(Cell::new(0, 0));
             // With no unallotted frontier anywhere there is nothing to search for.
-            let selected = if self.map.frontier_indices().is_empty() {
+            let selected = if !self.map.has_unallotted_frontiers() {
                 None
             } else {
                 self.search.select_next_target(self.map.coverage_map(), at, self.config.preferred_direction)
