@@ -86,6 +86,16 @@ fn quick_bench_measures_every_section_and_leaves_no_process() {
         if run["mission"] == "coverage" {
             assert_eq!(run["completed"], true, "{run}");
             assert_eq!(run["moves"], metrics["total_moves"], "{run}");
+            if run["algorithm"] == "fast" {
+                // The token's figures are the run's own, and the frames are at least what they carry.
+                assert_eq!(run["token_updates_max"], metrics["token_updates_max"], "{run}");
+                let updates = run["token_updates_max"].as_u64().unwrap();
+                assert!(updates > 0 && run["token_frame_bytes_max"].as_u64().unwrap() > 2 * updates, "{run}");
+                let side = run["side"].as_u64().unwrap();
+                assert!(run["full_map_frame_bytes"].as_u64().unwrap() > side * side, "{run}");
+            } else {
+                assert!(run["token_frame_bytes_max"].is_null(), "{run}");
+            }
         } else {
             assert_eq!(run["moves"], metrics["total_activations"], "{run}");
         }

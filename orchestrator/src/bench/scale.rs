@@ -59,6 +59,19 @@ pub struct ScaleResult {
     pub moves_per_cpu_s: f64,
     /// `cpu_s / moves`, µs.
     pub cpu_us_per_move: f64,
+    /// FAST: the mean number of cell updates a token carried (the run's `token_updates_mean`).
+    pub token_updates_mean: Option<f64>,
+    /// FAST: the most cell updates one token carried (`token_updates_max`).
+    pub token_updates_max: Option<u64>,
+    /// FAST: the bytes of a frame carrying a token with `token_updates_max` updates, each of the
+    /// map's last cell flagged by the team's last rank (the longest an update encodes to on this
+    /// map), encoded by the wire's own encoder ([`token_frame_bytes`]): a bound on the largest
+    /// token frame of the run, computed, not captured.
+    pub token_frame_bytes_max: Option<u64>,
+    /// FAST: the bytes of the frame that carries a whole map after a re-formation (thesis
+    /// 5.7.2), for this map with every free cell visited and every other cell occupied, encoded
+    /// the same way.
+    pub full_map_frame_bytes: Option<u64>,
     /// The command line of the run, to repeat it.
     pub command: String,
 }
@@ -224,13 +237,17 @@ pub fn run(quick: bool, dir: &Path, say: &dyn Fn(String)) -> anyhow::Result<(Vec
             )
         };
         let cpu_s = usage.cpu_s;
+        let free_cells = metrics["free_cells"].as_u64().unwrap_or(0);
+        let fast = case.algorithm == "fast";
+        let token_updates_max = metrics["token_updates_max"].as_u64().filter(|_| fast);
+        let frames = token_updates_max.map(|updates| token_frame_bytes(case.side, free_cells, case.robots, updates)).transpose()?;
         results.push(ScaleResult {
             name: case.name.clone(),
             mission: case.mission.into(),
             algorithm: case.algorithm.into(),
             layout: case.layout.into(),
             side: case.side,
-            free_cells: metrics["free_cells"].as_u64().unwrap_or(0),
+            free_cells,
             robots: case.robots,
             completed,
             end_reason: metrics["end_reason"].as_str().unwrap_or("").to_owned(),
@@ -241,11 +258,49 @@ pub fn run(quick: bool, dir: &Path, say: &dyn Fn(String)) -> anyhow::Result<(Vec
             peak_rss_kib: usage.peak_rss_kib,
             moves_per_cpu_s: if cpu_s > 0.0 { (moves as f64 / cpu_s).round() } else { 0.0 },
             cpu_us_per_move: if moves > 0 { round3(cpu_s * 1e6 / moves as f64) } else { 0.0 },
+            token_updates_mean: metrics["token_updates_mean"].as_f64().filter(|_| fast),
+            token_updates_max,
+            token_frame_bytes_max: frames.map(|(token, _)| token),
+            full_map_frame_bytes: frames.map(|(_, full)| full),
             command: format!("orchestrator {}", args.join(" ")),
         });
     }
     let fits = fits(&results);
     Ok((results, fits))
+}
+
+/// The frame bytes of a FAST token with `updates` cell updates on a `side` x `side` map, each
+/// update the map's last cell flagged by the last rank of `robots` (postcard's varints are
+/// longest there), and of the token that carries the whole map after a re-formation, with
+/// `free_cells` cells visited and the rest occupied: (token, full map). Encoded by
+/// [`wire::encode`], the one place messages become bytes, so the figures follow the format.
+fn token_frame_bytes(side: u32, free_cells: u64, robots: u16, updates: u64) -> anyhow::Result<(u64, u64)> {
+    use coord::coverage::fast::{Epoch, FastMessage, Token};
+    use coord::coverage::map::{CellState, CellUpdate};
+    use coord::coverage::node::CoverageMessage;
+    use coord::coverage::Rank;
+    use coord::grid::Cell;
+    let last = u16::try_from(side.saturating_sub(1)).unwrap_or(u16::MAX);
+    let rank = Rank(robots.saturating_sub(1));
+    let token = |updates: Vec<CellUpdate>, full_map: Option<Vec<CellState>>| {
+        let message = wire::Message::RobotToRobot(CoverageMessage::Fast(FastMessage::Token(Token {
+            seq: u64::from(u32::MAX),
+            epoch: Epoch::first(Rank(0)),
+            round: u64::from(u32::MAX),
+            from: rank,
+            to: Rank(0),
+            updates,
+            full_map,
+            complete_by: None,
+        })));
+        wire::encode(wire::Endpoint::Robot(rank), &message).map(|frame| frame.len() as u64).context("encoding a token frame")
+    };
+    let update = CellUpdate { cell: Cell::new(last, last), state: CellState::Flagged(rank) };
+    let largest = token(vec![update; usize::try_from(updates).unwrap_or(usize::MAX)], None)?;
+    let cells = u64::from(side) * u64::from(side);
+    let whole: Vec<CellState> = (0..cells).map(|i| if i < free_cells { CellState::Visited } else { CellState::Occupied }).collect();
+    let full = token(Vec::new(), Some(whole))?;
+    Ok((largest, full))
 }
 
 /// The fitted growths of `results` (those with at least two points).
