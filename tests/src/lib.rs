@@ -252,3 +252,27 @@ pub fn wait_for_file_within(path: &Path, limit: Duration) -> String {
 pub fn wait_for_file(path: &Path) -> String {
     wait_for_file_within(path, Duration::from_secs(30))
 }
+
+/// Starts `orchestrator run CONFIG --out OUT --json` for a config with a remote rank, and reads
+/// from its stderr the `robot-node ...` command it prints for that rank: the child (stdout
+/// piped) and the command's arguments. The rest of its stderr is drained so it never blocks on
+/// a full pipe.
+pub fn run_with_remote_rank(config: &Path, out: &Path) -> (std::process::Child, Vec<String>) {
+    let mut orchestrator = Command::new(bin("orchestrator"))
+        .args(["run", config.to_str().unwrap(), "--out", out.to_str().unwrap(), "--json"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let stderr = orchestrator.stderr.take().unwrap();
+    let mut lines = std::io::BufRead::lines(std::io::BufReader::new(stderr));
+    let command = loop {
+        let line = lines.next().expect("orchestrator ended before printing the remote command").unwrap();
+        if let Some(rest) = line.trim().strip_prefix("robot-node ") {
+            break rest.to_owned();
+        }
+    };
+    std::thread::spawn(move || lines.for_each(drop));
+    let args = command.split_whitespace().map(|a| a.trim_matches('\'').to_owned()).collect();
+    (orchestrator, args)
+}

@@ -261,23 +261,7 @@ fn start_with_a_remote_rank(label: &str, config_text: &str) -> (std::process::Ch
     let config_file = config.join("remote.toml");
     std::fs::write(&config_file, config_text).unwrap();
     let out = fresh_out(label);
-    let mut orchestrator = std::process::Command::new(bin("orchestrator"))
-        .args(["run", config_file.to_str().unwrap(), "--out", out.to_str().unwrap(), "--json"])
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
-    let stderr = orchestrator.stderr.take().unwrap();
-    let mut lines = std::io::BufRead::lines(std::io::BufReader::new(stderr));
-    let command = loop {
-        let line = lines.next().expect("orchestrator ended before printing the remote command").unwrap();
-        if let Some(rest) = line.trim().strip_prefix("robot-node ") {
-            break rest.to_owned();
-        }
-    };
-    // Keep draining the orchestrator's stderr so it never blocks on a full pipe.
-    std::thread::spawn(move || lines.for_each(drop));
-    let args: Vec<String> = command.split_whitespace().map(|a| a.trim_matches('\'').to_owned()).collect();
+    let (orchestrator, args) = run_with_remote_rank(&config_file, &out);
     let remote = std::process::Command::new(bin("robot-node")).args(&args).stderr(std::process::Stdio::null()).spawn().unwrap();
     let _ = std::fs::remove_dir_all(&config);
     (orchestrator, remote, out)

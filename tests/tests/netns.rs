@@ -128,22 +128,7 @@ fn a_remote_robot_in_another_network_namespace_whose_link_is_cut_is_left_out_and
     )
     .unwrap();
     let out = dir.join("run");
-    let mut orchestrator = Command::new(bin("orchestrator"))
-        .args(["run", config.to_str().unwrap(), "--out", out.to_str().unwrap(), "--json"])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let stderr = orchestrator.stderr.take().unwrap();
-    let mut lines = std::io::BufRead::lines(std::io::BufReader::new(stderr));
-    let command = loop {
-        let line = lines.next().expect("orchestrator ended before printing the remote command").unwrap();
-        if let Some(rest) = line.trim().strip_prefix("robot-node ") {
-            break rest.to_owned();
-        }
-    };
-    std::thread::spawn(move || lines.for_each(drop));
-    let args: Vec<String> = command.split_whitespace().map(|a| a.trim_matches('\'').to_owned()).collect();
+    let (mut orchestrator, args) = run_with_remote_rank(&config, &out);
     // `ip netns exec` runs the program in place, so this child is the robot-node itself.
     let mut remote = Command::new("ip")
         .args(["netns", "exec", &namespace.name])
