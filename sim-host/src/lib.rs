@@ -272,6 +272,15 @@ struct Simulation<'a> {
     /// With `watch_knowledge`: each FAST robot's visited cells at its latest input.
     knowledge: BTreeMap<Rank, BTreeSet<usize>>,
     forgotten: Vec<String>,
+    /// Every node's next wake-up ([`Driver::next_wakeup`]) in time order, so the run's loop finds
+    /// the earliest without asking every node at every event (with 100 robots that asking was
+    /// a fifth of a mission's time). Kept exact by `stale_wakeups`: any node handed out mutably
+    /// ([`Simulation::node_mut`]) is looked at again before the next query.
+    wakeups: BTreeSet<(Millis, Peer)>,
+    /// The entry of each node in `wakeups`.
+    wakeup_of: BTreeMap<Peer, Millis>,
+    /// Nodes whose wake-up may have changed since `wakeups` was last brought up to date.
+    stale_wakeups: BTreeSet<Peer>,
 }
 
 impl<'a> Simulation<'a> {
@@ -300,6 +309,7 @@ impl<'a> Simulation<'a> {
         if let Some(planner) = planner_node(setup.algorithm, &planner) {
             nodes.insert(Peer::Central, Driver::new(planner));
         }
+        let stale_wakeups = nodes.keys().copied().collect();
         Ok(Self {
             setup,
             sink,
@@ -317,15 +327,40 @@ impl<'a> Simulation<'a> {
             network: NetworkModel::new(&setup.network, setup.seed),
             knowledge: BTreeMap::new(),
             forgotten: Vec::new(),
+            wakeups: BTreeSet::new(),
+            wakeup_of: BTreeMap::new(),
+            stale_wakeups,
         })
+    }
+
+    /// A node, to act on: its wake-up is looked at again before the next query.
+    fn node_mut(&mut self, peer: Peer) -> Option<&mut Hosted> {
+        self.stale_wakeups.insert(peer);
+        self.nodes.get_mut(&peer)
+    }
+
+    /// The earliest wake-up of a running node that is not frozen: the minimum over those nodes
+    /// of [`Driver::next_wakeup`], read from `wakeups` once the stale entries are redone.
+    fn next_timer(&mut self) -> Option<Millis> {
+        for peer in std::mem::take(&mut self.stale_wakeups) {
+            if let Some(at) = self.wakeup_of.remove(&peer) {
+                self.wakeups.remove(&(at, peer));
+            }
+            if let Some(at) = self.nodes.get(&peer).and_then(|node| node.next_wakeup()) {
+                self.wakeups.insert((at, peer));
+                self.wakeup_of.insert(peer, at);
+            }
+        }
+        self.wakeups.iter().find(|(_, peer)| self.is_running(*peer) && !self.is_frozen(*peer)).map(|(at, _)| *at)
     }
 
     fn run(mut self) -> Result<SimulationOutcome, SimulationError> {
         // The central node first, so that it is ready when the robots' first reports come.
         let peers: Vec<Peer> = self.nodes.keys().copied().rev().collect();
         for peer in peers {
-            if let Some(node) = self.nodes.get_mut(&peer) {
-                node.handle(self.now, Input::Start(()));
+            let now = self.now;
+            if let Some(node) = self.node_mut(peer) {
+                node.handle(now, Input::Start(()));
             }
             self.pump(peer)?;
         }
@@ -337,7 +372,7 @@ impl<'a> Simulation<'a> {
                 break EndReason::MaxIterations;
             }
             let next_event = self.queue.keys().next().map(|(t, _)| *t);
-            let next_timer = self.running().filter(|p| !self.is_frozen(*p)).filter_map(|p| self.nodes.get(&p)?.next_wakeup()).min();
+            let next_timer = self.next_timer();
             // A thaw, or a fault due at a world time, is a moment of its own.
             let next_thaw = self.frozen.values().map(|(until, _)| *until).min();
             let next_fault = self.faults.next_timed_ms().map(|ms| Millis(ms).max(self.now));
@@ -382,8 +417,9 @@ impl<'a> Simulation<'a> {
                     .filter(|p| !self.is_frozen(*p) && self.nodes.get(p).and_then(|n| n.next_wakeup()).is_some_and(|t| t <= now))
                     .collect();
                 for peer in due {
-                    if let Some(node) = self.nodes.get_mut(&peer) {
-                        node.wake(self.now);
+                    let now = self.now;
+                    if let Some(node) = self.node_mut(peer) {
+                        node.wake(now);
                     }
                     self.pump(peer)?;
                 }
@@ -438,7 +474,7 @@ impl<'a> Simulation<'a> {
             }
             let round = self.faults.round();
             self.record(Some(rank), TraceEvent::Host(HostEvent::Thawed { round }));
-            if let Some(node) = self.nodes.get_mut(&Peer::Robot(rank)) {
+            if let Some(node) = self.node_mut(Peer::Robot(rank)) {
                 if release {
                     node.release_trap(now);
                 }
@@ -489,6 +525,7 @@ impl<'a> Simulation<'a> {
         }
         driver.handle(self.now, Input::Start(()));
         self.nodes.insert(Peer::Robot(rank), driver);
+        self.stale_wakeups.insert(Peer::Robot(rank));
         self.pump(Peer::Robot(rank))
     }
 
@@ -579,8 +616,9 @@ impl<'a> Simulation<'a> {
                         return Ok(());
                     }
                 }
-                if let Some(node) = self.nodes.get_mut(&to) {
-                    node.handle(self.now, Input::Message { from, message: *message });
+                let now = self.now;
+                if let Some(node) = self.node_mut(to) {
+                    node.handle(now, Input::Message { from, message: *message });
                 }
                 self.pump(to)
             }
@@ -593,8 +631,9 @@ impl<'a> Simulation<'a> {
                         return Ok(());
                     }
                 }
-                if let Some(node) = self.nodes.get_mut(&to) {
-                    node.handle(self.now, Input::PeerDown { peer, incarnation: Some(incarnation) });
+                let now = self.now;
+                if let Some(node) = self.node_mut(to) {
+                    node.handle(now, Input::PeerDown { peer, incarnation: Some(incarnation) });
                 }
                 self.pump(to)
             }
@@ -640,8 +679,9 @@ impl<'a> Simulation<'a> {
             self.hold_for_thaw(rank, Scheduled::Observe { rank, incarnation, reading });
             return Ok(());
         }
-        if let Some(node) = self.nodes.get_mut(&Peer::Robot(rank)) {
-            node.handle(self.now, Input::Observation(reading));
+        let now = self.now;
+        if let Some(node) = self.node_mut(Peer::Robot(rank)) {
+            node.handle(now, Input::Observation(reading));
         }
         self.pump(Peer::Robot(rank))
     }
@@ -657,7 +697,7 @@ impl<'a> Simulation<'a> {
             if self.is_frozen(peer) {
                 break;
             }
-            let Some(effect) = self.nodes.get_mut(&peer).and_then(|n| n.poll_effect()) else {
+            let Some(effect) = self.node_mut(peer).and_then(|n| n.poll_effect()) else {
                 break;
             };
             match effect {
@@ -722,8 +762,9 @@ impl<'a> Simulation<'a> {
                             break;
                         }
                         TrapAction::Release => {
-                            if let Some(node) = self.nodes.get_mut(&peer) {
-                                node.release_trap(self.now);
+                            let now = self.now;
+                            if let Some(node) = self.node_mut(peer) {
+                                node.release_trap(now);
                             }
                         }
                     }
