@@ -312,7 +312,8 @@ mod tests {
     proptest::proptest! {
         /// The A* first step against the breadth-first [`next_step`], on maps of every state
         /// (walls of occupied and unknown cells make the detours the heuristic cannot see), for
-        /// any two cells, with the buffers of earlier searches of other sizes and targets kept.
+        /// several pairs of cells searched one after the other with the same buffers (each search
+        /// must clear what the one before it labelled).
         #[test]
         fn the_directed_first_step_is_the_breadth_first_one(
             height in 1u16..14,

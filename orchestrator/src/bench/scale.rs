@@ -10,11 +10,17 @@
 //! - STATE and DK (chapter 3) with 10, 100 and 1000 robots, random placement on a circle of
 //!   0.09 m of diameter per robot, at least 1.5 m (at least three body widths between neighbours
 //!   once uniform, as the shipped formation-scale experiment spaces its teams: 1.5, 9 and 90 m),
-//!   DK capped at 2000 activations per robot.
+//!   DK capped at 2000 activations per robot; DK's 1000 start scattered and stop at 5 000
+//!   activations (from the random placement a team that large passes the convergence test at
+//!   once).
 //!
-//! Growth is a least-squares line through (log x, log y): for FAST with 10 robots on open maps,
-//! CPU time per move against the free cells; for STATE, CPU time per activation against the
-//! team. An exponent near 0 is a cost per step independent of the map (or team), 1 linear.
+//! For FAST each result also carries the run's token update counts and the frame bytes of its
+//! largest token and of a full-map token, computed with the wire's encoder
+//! (`token_frame_bytes`).
+//!
+//! Growth is a least-squares line through (log x, log y): for FAST on open and office maps,
+//! CPU time per move against the free cells; for STATE and DK, CPU time per activation against
+//! the team. An exponent near 0 is a cost per step independent of the map (or team), 1 linear.
 //! Nothing here asserts a time.
 
 use std::path::{Path, PathBuf};
